@@ -1,0 +1,88 @@
+//! Command-line front end: one file per subcommand, each with its clap `Args` and a `run`.
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+mod check;
+mod design;
+mod dump;
+mod error_model;
+mod estimate;
+mod geometry_args;
+mod run;
+mod simulate;
+mod solve;
+
+/// Triple-beam laser Doppler velocimeter → CAN gateway.
+#[derive(Debug, Parser)]
+#[command(name = "tldv", version, about, propagate_version = true)]
+struct Cli {
+    /// Log level (error, warn, info, debug, trace) or a tracing filter expression.
+    #[arg(long, global = true, default_value = "info")]
+    log_level: String,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Design metrics of a beam geometry (paper §4): angles, sensitivity, resolution, speed range.
+    Design(design::Args),
+    /// Doppler shifts of the three beams → body-frame velocity, slip and pitch angles.
+    Solve(solve::Args),
+    /// Velocity error caused by bump (pitch) and heave (paper eq. 19) vs full simulation.
+    ErrorModel(error_model::Args),
+    /// Estimate the beat frequency of raw samples of one beam read on stdin.
+    Estimate(estimate::Args),
+    /// Run the simulated laser head: write a recording or stream it over UDP.
+    Simulate(simulate::Args),
+    /// Decode CAN frames with the DBC (live interface, candump log, or stdin).
+    Dump(dump::Args),
+    /// Run the gateway service: laser head in, CAN frames out.
+    Run(run::Args),
+    /// Validate a configuration together with its DBC and print the effective plan.
+    Check(check::Args),
+}
+
+/// Parse the command line, run the subcommand, map errors to exit status 1 (2 for usage).
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_tracing(&cli.log_level);
+    let result = match cli.command {
+        Command::Design(a) => design::run(a),
+        Command::Solve(a) => solve::run(a),
+        Command::ErrorModel(a) => error_model::run(a),
+        Command::Estimate(a) => estimate::run(a),
+        Command::Simulate(a) => simulate::run(a),
+        Command::Dump(a) => dump::run(a),
+        Command::Run(a) => run::run(a),
+        Command::Check(a) => check::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            if is_broken_pipe(&e) {
+                return ExitCode::SUCCESS;
+            }
+            eprintln!("tldv: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// A closed stdout (`tldv dump | head`) is a normal end, not an error.
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
+fn init_tracing(level: &str) {
+    let filter = tracing_subscriber::EnvFilter::try_new(level)
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+}

@@ -1,0 +1,1 @@
+//! The candump-style inspector behind `tldv dump`.

@@ -1,0 +1,1 @@
+//! Named physical values of the gateway output, mapped onto DBC messages.
