@@ -64,7 +64,9 @@ pub enum GeometryError {
         why: &'static str,
     },
     /// A beam entry of the config gives neither angles nor a vector, or both.
-    #[error("beam {beam}: give either `alpha_deg` and `theta_deg`, or `unit`, not both or neither")]
+    #[error(
+        "beam {beam}: give either `alpha_deg` and `theta_deg`, or `unit`, not both or neither"
+    )]
     AmbiguousBeam {
         /// 1-based beam number.
         beam: usize,
@@ -221,7 +223,11 @@ impl Geometry {
         let sv = matrix.clone().svd(false, false).singular_values;
         let smax = sv.max();
         let smin = sv.min();
-        let condition = if smin > 0.0 { smax / smin } else { f64::INFINITY };
+        let condition = if smin > 0.0 {
+            smax / smin
+        } else {
+            f64::INFINITY
+        };
         if !(condition <= MAX_CONDITION_NUMBER) {
             return Err(GeometryError::IllConditioned { condition });
         }
