@@ -8,6 +8,9 @@ pub enum Error {
     /// Bad beam geometry or attitude.
     #[error(transparent)]
     Geometry(#[from] crate::geometry::GeometryError),
+    /// A design computation got bad parameters.
+    #[error(transparent)]
+    Design(#[from] crate::design::DesignError),
     /// Velocity solution failed.
     #[error(transparent)]
     Solve(#[from] crate::solve::SolveError),
