@@ -232,7 +232,8 @@ pub fn design(
         })
         .fold(f64::INFINITY, f64::min);
     Ok(DesignReport {
-        wavelength_nm: lambda * 1e9,
+        // Rounded to 1 fm so 1550 nm prints as 1550, not 1550.0000000000002.
+        wavelength_nm: (lambda * 1e15).round() / 1e6,
         beam_count: geometry.beam_count(),
         gamma_x_deg: beams[1.min(beams.len() - 1)].gamma_x_deg,
         gamma_y_deg: beams[1.min(beams.len() - 1)].gamma_y_deg,

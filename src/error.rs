@@ -32,6 +32,9 @@ pub enum Error {
     /// The configuration file is invalid.
     #[error(transparent)]
     Config(#[from] crate::config::ConfigError),
+    /// A figure could not be drawn.
+    #[error(transparent)]
+    Plot(#[from] crate::plots::PlotError),
     /// An I/O error outside any module's own handling.
     #[error(transparent)]
     Io(#[from] std::io::Error),

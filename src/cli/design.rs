@@ -1,10 +1,120 @@
-//! Placeholder subcommand: filled in by the issue that owns it.
+//! `tldv design`: the paper's §4 design figures for a geometry and sampling plan.
 
-/// Flags of this subcommand.
+use super::geometry_args::{print_json, GeometryArgs, SamplingArgs};
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+use tldv::design::{design, Sampling, SamplingPlan};
+
+/// How the head samples the beat signal.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum SamplingKind {
+    /// Real samples, no optical shift (sign assumed).
+    Real,
+    /// Real samples with an optical shift (`--shift-hz`).
+    RealShift,
+    /// Complex I/Q samples.
+    Iq,
+}
+
+/// Flags of `tldv design`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    #[command(flatten)]
+    geometry: GeometryArgs,
+    #[command(flatten)]
+    sampling: SamplingArgs,
+    /// Sampling kind: decides the unambiguous speed range.
+    #[arg(long, value_enum, default_value = "real")]
+    sampling_kind: SamplingKind,
+    /// Optical frequency shift in Hz (with `--sampling-kind real-shift`).
+    #[arg(long, value_name = "HZ")]
+    shift_hz: Option<f64>,
+    /// Target velocity resolution for γ_max and α_max, m/s.
+    #[arg(long, value_name = "MPS", default_value_t = 0.01)]
+    velocity_resolution_mps: f64,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Also write the paper's Fig. 4 and Fig. 5 (PNG and SVG) into this folder.
+    #[arg(long, value_name = "DIR")]
+    plot_dir: Option<PathBuf>,
+}
 
-/// Run the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("this subcommand is not implemented yet")
+/// Run `tldv design`.
+pub fn run(args: Args) -> Result<()> {
+    let (geometry, from) = args.geometry.build()?;
+    let (fs_hz, n) = args.sampling.resolve(&from);
+    let sampling = match (args.sampling_kind, args.shift_hz) {
+        (SamplingKind::Real, None) => Sampling::Real,
+        (SamplingKind::Iq, None) => Sampling::Iq,
+        (SamplingKind::RealShift, Some(shift_hz)) => Sampling::RealShift { shift_hz },
+        (SamplingKind::RealShift, None) => {
+            anyhow::bail!("--sampling-kind real-shift needs --shift-hz")
+        }
+        (_, Some(_)) => {
+            anyhow::bail!("--shift-hz is only meaningful with --sampling-kind real-shift")
+        }
+    };
+    let plan = SamplingPlan { fs_hz, n, sampling };
+    let r = design(&geometry, &plan, args.velocity_resolution_mps)?;
+    if let Some(dir) = &args.plot_dir {
+        let files = tldv::plots::write_figures(dir, &geometry)
+            .with_context(|| format!("writing figures to {}", dir.display()))?;
+        for f in files {
+            eprintln!("wrote {}", f.display());
+        }
+    }
+    if args.json {
+        return print_json(&r);
+    }
+    println!(
+        "TLDV design ({} beams, λ = {} nm, fs = {} Hz, N = {})",
+        r.beam_count, r.wavelength_nm, fs_hz, n
+    );
+    println!("  beam   γx (deg)   γy (deg)   γz (deg)");
+    for (i, b) in r.beams.iter().enumerate() {
+        println!(
+            "  {:>4}   {:>8.3}   {:>8.3}   {:>8.3}",
+            i + 1,
+            b.gamma_x_deg,
+            b.gamma_y_deg,
+            b.gamma_z_deg
+        );
+    }
+    println!(
+        "  sensitivity S = 4 cos γx2 / λ   {:.6e} Hz/(m/s) = {:.4} kHz/(cm/s)",
+        r.sensitivity_hz_per_mps, r.sensitivity_khz_per_cmps
+    );
+    println!(
+        "  frequency resolution F = fs/N   {:.3} Hz",
+        r.frequency_resolution_hz
+    );
+    let [x, y, z] = r.velocity_resolution_mps;
+    println!("  velocity resolution x/y/z       {x:.5} / {y:.5} / {z:.5} m/s");
+    println!(
+        "  for {} m/s resolution:  γ_max = {:.3}°, α_max = {}",
+        r.target_resolution_mps,
+        r.gamma_max_deg,
+        r.alpha_max_deg
+            .map_or("none (θ too far from 45°)".to_string(), |a| format!(
+                "{a:.3}°"
+            ))
+    );
+    println!(
+        "  unambiguous Doppler band        {:.0} … {:.0} Hz ({:?})",
+        r.doppler_band_hz.0, r.doppler_band_hz.1, sampling
+    );
+    println!(
+        "  max speed straight ahead        {:.3} m/s",
+        r.max_speed_mps
+    );
+    println!(
+        "  max speed, any heading          {:.3} m/s",
+        r.max_speed_any_heading_mps
+    );
+    println!(
+        "  condition number of M           {:.4}",
+        r.condition_number
+    );
+    Ok(())
 }
