@@ -1,11 +1,441 @@
-//! The service configuration file (TOML).
+//! The gateway configuration file (TOML): what `tldv run` and `tldv check` read.
 //!
-//! (Placeholder: filled in by the issue that owns this module.)
+//! Owns the schema (serde, `deny_unknown_fields` everywhere), its validation into typed
+//! settings ([`InputSource`], [`OutputTarget`]), and error messages that name the file, the
+//! key and what is accepted. Every key is documented in place in `config/default.toml` (the
+//! embedded default) and `config/vehicle.toml`.
+//!
+//! ```toml
+//! [input]
+//! source = "sim:straight"          # or udp://127.0.0.1:5555, tcp://…, unix:PATH, file:REC, stdin, can:can1
+//! [output]
+//! target = "log:-"                 # or a CAN interface name such as can0, or log:PATH
+//! ```
 
-/// Errors of this module.
-#[derive(Debug, thiserror::Error)]
+use crate::dsp::{EstimatorConfig, Sign};
+use crate::geometry::GeometryConfig;
+use crate::service::tracker::GatingConfig;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// The embedded default configuration (`config/default.toml`).
+pub const DEFAULT_CONFIG: &str = include_str!("../config/default.toml");
+
+/// Errors reading or validating a configuration.
+#[derive(Debug, Error)]
 pub enum ConfigError {
-    /// Not implemented yet.
-    #[error("not implemented yet")]
-    NotImplemented,
+    /// The file could not be read.
+    #[error("cannot read config {file}: {source}")]
+    Read {
+        /// The file.
+        file: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// TOML syntax error, unknown key or wrong type (toml's message names key and line).
+    #[error("{file}: {message}")]
+    Parse {
+        /// The file.
+        file: String,
+        /// toml's message.
+        message: String,
+    },
+    /// A value is out of range or inconsistent.
+    #[error("{file}: `{key}`: {message}")]
+    Invalid {
+        /// The file.
+        file: String,
+        /// Dotted key.
+        key: String,
+        /// What is wrong and what is accepted.
+        message: String,
+    },
+}
+
+/// How a recording (`file:` input) is paced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Pace {
+    /// At the pace of the recorded receive timestamps.
+    #[default]
+    Realtime,
+    /// As fast as possible.
+    Fast,
+}
+
+/// `[input]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InputConfig {
+    /// Where records come from (see [`InputSource::parse`]).
+    pub source: String,
+    /// Pacing of `file:` and `sim:` inputs.
+    pub pace: Pace,
+    /// Largest record accepted, bytes.
+    pub max_record_bytes: usize,
+    /// Sign per beam for real unsigned sampling, e.g. `["negative", "positive", "positive"]`
+    /// (forward driving with the Janus layout, θ = 45°).
+    pub sign_pattern: Vec<Sign>,
+    /// For `sim:` inputs: stop after this many seconds of head time (default: the scenario's).
+    pub sim_duration_s: Option<f64>,
+}
+
+impl Default for InputConfig {
+    fn default() -> Self {
+        InputConfig {
+            source: "sim:straight".into(),
+            pace: Pace::Realtime,
+            max_record_bytes: 1 << 20,
+            sign_pattern: vec![Sign::Negative, Sign::Positive, Sign::Positive],
+            sim_duration_s: None,
+        }
+    }
+}
+
+/// Send mode of one message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SendMode {
+    /// At the DBC cycle time, with the newest measurement.
+    Cyclic,
+    /// As soon as a new measurement is ready, at most once per `min_interval_ms`.
+    OnMeasurement,
+}
+
+/// `[output.messages.NAME]`: per-message overrides of the DBC.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MessageOverride {
+    /// Cycle time in ms instead of the DBC's `GenMsgCycleTime`.
+    pub cycle_ms: Option<u32>,
+    /// Send mode instead of the DBC's `GenMsgSendType`.
+    pub send: Option<SendMode>,
+    /// Rate limit for `on_measurement`, ms (default 1).
+    pub min_interval_ms: Option<u32>,
+    /// `false` to not send this message at all.
+    pub enabled: Option<bool>,
+}
+
+/// `[output]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OutputConfig {
+    /// Where frames go (see [`OutputTarget::parse`]).
+    pub target: String,
+    /// DBC file; the embedded `dbc/tldv.dbc` when absent.
+    pub dbc: Option<PathBuf>,
+    /// Frames held while the bus is busy or down; the oldest are dropped beyond it.
+    pub queue_len: usize,
+    /// How often a down CAN interface is retried, ms.
+    pub retry_ms: u64,
+    /// Per-message overrides, keyed by DBC message name.
+    pub messages: BTreeMap<String, MessageOverride>,
+}
+
+impl Default for OutputConfig {
+    fn default() -> Self {
+        OutputConfig {
+            target: "log:-".into(),
+            dbc: None,
+            queue_len: 256,
+            retry_ms: 200,
+            messages: BTreeMap::new(),
+        }
+    }
+}
+
+/// `[log]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogConfig {
+    /// Seconds between one-line summaries at info level (0: none).
+    pub summary_interval_s: u64,
+    /// Interface name written in candump log lines.
+    pub log_interface: String,
+}
+
+impl Default for LogConfig {
+    fn default() -> Self {
+        LogConfig {
+            summary_interval_s: 10,
+            log_interface: "vcan0".into(),
+        }
+    }
+}
+
+/// The whole configuration file.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// `[input]`.
+    pub input: InputConfig,
+    /// `[geometry]`.
+    pub geometry: GeometryConfig,
+    /// `[dsp]`: estimator settings for sample records (fs and N come from each record).
+    pub dsp: EstimatorConfig,
+    /// `[gating]`: timeouts and validity gates.
+    pub gating: GatingConfig,
+    /// `[output]`.
+    pub output: OutputConfig,
+    /// `[log]`.
+    pub log: LogConfig,
+    /// Where this config came from (not a key).
+    #[serde(skip)]
+    pub origin: String,
+}
+
+/// A validated input source.
+#[derive(Debug, Clone, PartialEq)]
+pub enum InputSource {
+    /// One record per datagram.
+    Udp(SocketAddr),
+    /// Length-prefixed records; the gateway listens.
+    Tcp(SocketAddr),
+    /// Length-prefixed records on a Unix stream socket; the gateway listens.
+    Unix(PathBuf),
+    /// A recording file.
+    File(PathBuf),
+    /// Length-prefixed records on standard input.
+    Stdin,
+    /// The built-in simulated head: a scenario name (`straight`, …) or a TOML path.
+    Sim(String),
+    /// `TLDV_HeadDoppler` frames on a CAN interface.
+    Can(String),
+}
+
+fn parse_addr(rest: &str) -> Result<SocketAddr, String> {
+    let with_host = if rest.starts_with(':') {
+        format!("127.0.0.1{rest}")
+    } else {
+        rest.to_string()
+    };
+    use std::net::ToSocketAddrs;
+    with_host
+        .to_socket_addrs()
+        .map_err(|e| format!("`{rest}` is not HOST:PORT ({e})"))?
+        .next()
+        .ok_or_else(|| format!("`{rest}` resolves to no address"))
+}
+
+impl InputSource {
+    /// Parse `udp://HOST:PORT`, `tcp://HOST:PORT` (`:PORT` binds 127.0.0.1), `unix:PATH`,
+    /// `file:REC`, `stdin`, `sim:SCENARIO`, `can:IFACE`.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        const ACCEPTED: &str =
+            "udp://HOST:PORT, tcp://HOST:PORT, unix:PATH, file:PATH, stdin, sim:SCENARIO, can:IFACE";
+        let nonempty = |v: &str, what: &str| {
+            if v.is_empty() {
+                Err(format!("`{s}`: {what} is empty (accepted: {ACCEPTED})"))
+            } else {
+                Ok(v.to_string())
+            }
+        };
+        if let Some(r) = s.strip_prefix("udp://") {
+            return parse_addr(r).map(InputSource::Udp);
+        }
+        if let Some(r) = s.strip_prefix("tcp://") {
+            return parse_addr(r).map(InputSource::Tcp);
+        }
+        if let Some(r) = s.strip_prefix("unix:") {
+            return nonempty(r, "the path").map(|p| InputSource::Unix(p.into()));
+        }
+        if let Some(r) = s.strip_prefix("file:") {
+            return nonempty(r, "the path").map(|p| InputSource::File(p.into()));
+        }
+        if let Some(r) = s.strip_prefix("sim:") {
+            return nonempty(r, "the scenario").map(InputSource::Sim);
+        }
+        if let Some(r) = s.strip_prefix("can:") {
+            return nonempty(r, "the interface").map(InputSource::Can);
+        }
+        if s == "stdin" || s == "-" {
+            return Ok(InputSource::Stdin);
+        }
+        Err(format!("unknown input source `{s}` (accepted: {ACCEPTED})"))
+    }
+}
+
+/// A validated output target.
+#[derive(Debug, Clone, PartialEq)]
+pub enum OutputTarget {
+    /// A SocketCAN interface.
+    Can(String),
+    /// A candump log file.
+    LogFile(PathBuf),
+    /// candump log lines on standard output.
+    Stdout,
+}
+
+impl OutputTarget {
+    /// Parse `log:-`, `log:PATH`, or a CAN interface name (`can0`, `vcan0`, `can:can0`).
+    pub fn parse(s: &str) -> Result<Self, String> {
+        if s == "log:-" || s == "-" {
+            return Ok(OutputTarget::Stdout);
+        }
+        if let Some(p) = s.strip_prefix("log:") {
+            if p.is_empty() {
+                return Err("`log:` needs a path or `-`".into());
+            }
+            return Ok(OutputTarget::LogFile(p.into()));
+        }
+        let iface = s.strip_prefix("can:").unwrap_or(s);
+        let ok = !iface.is_empty()
+            && iface.len() < 16
+            && iface
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.');
+        if ok {
+            Ok(OutputTarget::Can(iface.to_string()))
+        } else {
+            Err(format!(
+                "`{s}` is neither `log:-`, `log:PATH` nor a CAN interface name (≤ 15 characters)"
+            ))
+        }
+    }
+}
+
+impl Config {
+    /// Parse TOML text; `origin` names the file in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let mut c: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        c.origin = origin.to_string();
+        c.validate()?;
+        Ok(c)
+    }
+
+    /// The embedded default (`config/default.toml`).
+    pub fn embedded_default() -> Result<Self, ConfigError> {
+        Self::from_toml(DEFAULT_CONFIG, "<embedded config/default.toml>")
+    }
+
+    /// Read and validate a file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            file: file.clone(),
+            source,
+        })?;
+        Self::from_toml(&text, &file)
+    }
+
+    fn invalid(&self, key: &str, message: impl Into<String>) -> ConfigError {
+        ConfigError::Invalid {
+            file: self.origin.clone(),
+            key: key.to_string(),
+            message: message.into(),
+        }
+    }
+
+    /// Check every value; errors name the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.input_source()?;
+        self.output_target()?;
+        self.geometry
+            .build()
+            .map_err(|e| self.invalid("geometry", e.to_string()))?;
+        self.dsp
+            .validate()
+            .map_err(|e| self.invalid("dsp", e.to_string()))?;
+        self.gating
+            .validate()
+            .map_err(|e| self.invalid("gating", e))?;
+        if self.input.max_record_bytes < 64 {
+            return Err(self.invalid("input.max_record_bytes", "must be at least 64"));
+        }
+        if self.output.queue_len == 0 {
+            return Err(self.invalid("output.queue_len", "must be at least 1"));
+        }
+        if self.output.retry_ms == 0 {
+            return Err(self.invalid("output.retry_ms", "must be at least 1"));
+        }
+        if let Some(d) = self.input.sim_duration_s {
+            if !(d.is_finite() && d > 0.0) {
+                return Err(self.invalid("input.sim_duration_s", "must be a positive number of seconds"));
+            }
+        }
+        for (name, o) in &self.output.messages {
+            if o.cycle_ms == Some(0) {
+                return Err(self.invalid(&format!("output.messages.{name}.cycle_ms"), "must be ≥ 1"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The typed input source.
+    pub fn input_source(&self) -> Result<InputSource, ConfigError> {
+        InputSource::parse(&self.input.source).map_err(|e| self.invalid("input.source", e))
+    }
+
+    /// The typed output target.
+    pub fn output_target(&self) -> Result<OutputTarget, ConfigError> {
+        OutputTarget::parse(&self.output.target).map_err(|e| self.invalid("output.target", e))
+    }
+
+    /// A 32-bit FNV-1a hash of the effective settings, sent in `TLDV_Info`.
+    pub fn hash32(&self) -> u32 {
+        let text = toml::to_string(self).unwrap_or_default();
+        text.bytes().fold(0x811c_9dc5u32, |h, b| {
+            (h ^ u32::from(b)).wrapping_mul(0x0100_0193)
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_default_is_valid_and_runs_the_simulator_to_stdout() {
+        let c = Config::embedded_default().unwrap();
+        assert!(matches!(c.input_source().unwrap(), InputSource::Sim(_)));
+        assert_eq!(c.output_target().unwrap(), OutputTarget::Stdout);
+    }
+
+    #[test]
+    fn shipped_configs_parse() {
+        for f in ["config/default.toml", "config/vehicle.toml"] {
+            let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(f);
+            Config::load(&p).unwrap_or_else(|e| panic!("{f}: {e}"));
+        }
+    }
+
+    #[test]
+    fn typo_names_file_and_key_and_accepted_ones() {
+        let e = Config::from_toml("[input]\nsorce = \"stdin\"\n", "my.toml").unwrap_err().to_string();
+        assert!(e.contains("my.toml") && e.contains("sorce") && e.contains("source"), "{e}");
+    }
+
+    #[test]
+    fn bad_values_name_the_key() {
+        for (text, key) in [
+            ("[input]\nsource = \"http://x\"\n", "input.source"),
+            ("[output]\ntarget = \"log:\"\n", "output.target"),
+            ("[geometry]\nalpha_deg = 120\n", "geometry"),
+            ("[gating]\nslip_on_speed_mps = 0.1\nslip_off_speed_mps = 0.5\n", "gating"),
+            ("[output]\nqueue_len = 0\n", "output.queue_len"),
+        ] {
+            let e = Config::from_toml(text, "x.toml").unwrap_err().to_string();
+            assert!(e.contains(key) && e.contains("x.toml"), "{text}: {e}");
+        }
+    }
+
+    #[test]
+    fn sources_and_targets_parse() {
+        assert_eq!(
+            InputSource::parse("udp://:5555").unwrap(),
+            InputSource::Udp("127.0.0.1:5555".parse().unwrap())
+        );
+        assert_eq!(InputSource::parse("can:vcan1").unwrap(), InputSource::Can("vcan1".into()));
+        assert_eq!(InputSource::parse("stdin").unwrap(), InputSource::Stdin);
+        assert!(InputSource::parse("file:").is_err());
+        assert_eq!(OutputTarget::parse("vcan0").unwrap(), OutputTarget::Can("vcan0".into()));
+        assert_eq!(OutputTarget::parse("log:/tmp/x.log").unwrap(), OutputTarget::LogFile("/tmp/x.log".into()));
+        assert!(OutputTarget::parse("this-name-is-far-too-long").is_err());
+    }
 }

@@ -1,0 +1,186 @@
+//! One laser-head record (bytes) → one [`Measurement`]: wire decode, then either the Doppler
+//! values as they are, or per-beam DSP of the samples.
+//!
+//! Owns the per-beam estimators: they are built once for the record geometry (fs, N, real or
+//! complex) and rebuilt only when a record announces a different one, so steady-state
+//! processing plans no FFT and allocates nothing (sample scratch buffers are reused).
+//! Pure: no sockets, no tokio.
+
+use super::tracker::Measurement;
+use crate::dsp::{BeamEstimator, Direction, EstimatorConfig, Invalid, Sign};
+use crate::protocol::{self, ProtocolError, RecordKind, RecordView};
+use crate::solve::MAX_BEAMS;
+use thiserror::Error;
+
+/// Why a record produced no measurement.
+#[derive(Debug, Error)]
+pub enum PipelineError {
+    /// The bytes are not a valid record.
+    #[error("malformed record: {0}")]
+    Malformed(#[from] ProtocolError),
+    /// The record's beam count does not match the configured geometry.
+    #[error("record has {got} beams, the geometry has {expected}")]
+    BeamCount {
+        /// Beams in the geometry.
+        expected: usize,
+        /// Beams in the record.
+        got: usize,
+    },
+    /// The estimator cannot be built for this record's sampling (e.g. real samples with
+    /// `dsp.direction = "iq"`).
+    #[error("cannot process sample record (fs {fs_hz} Hz, N {n}): {message}")]
+    Dsp {
+        /// Record sample rate.
+        fs_hz: f64,
+        /// Record block length.
+        n: u32,
+        /// The estimator's complaint.
+        message: String,
+    },
+}
+
+/// Per-beam outcome of the last sample record, for diagnostics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BeamOutcome {
+    /// Why the beam was invalid, if it was.
+    pub invalid: Option<Invalid>,
+}
+
+/// Turns records into measurements.
+#[derive(Debug)]
+pub struct Pipeline {
+    beams: usize,
+    dsp: EstimatorConfig,
+    sign_pattern: Vec<Sign>,
+    /// Estimators for the current (fs, N, complex) and the key they were built for.
+    estimators: Vec<BeamEstimator>,
+    key: Option<(u64, u32, bool)>,
+    scratch: Vec<f32>,
+    last_outcome: [BeamOutcome; MAX_BEAMS],
+}
+
+impl Pipeline {
+    /// A pipeline for `beams` beams with estimator settings `dsp` (fs and N are replaced by
+    /// each record's) and the assumed sign per beam for real unsigned sampling.
+    pub fn new(beams: usize, dsp: EstimatorConfig, sign_pattern: Vec<Sign>) -> Self {
+        Pipeline {
+            beams,
+            dsp,
+            sign_pattern,
+            estimators: Vec::new(),
+            key: None,
+            scratch: Vec::new(),
+            last_outcome: [BeamOutcome { invalid: None }; MAX_BEAMS],
+        }
+    }
+
+    /// Per-beam outcome of the last sample record.
+    pub fn last_outcome(&self) -> &[BeamOutcome] {
+        &self.last_outcome[..self.beams]
+    }
+
+    /// Process one record.
+    pub fn process(&mut self, bytes: &[u8]) -> Result<Measurement, PipelineError> {
+        let rec = protocol::decode(bytes)?;
+        let got = rec.beam_count();
+        if got != self.beams {
+            return Err(PipelineError::BeamCount {
+                expected: self.beams,
+                got,
+            });
+        }
+        let h = rec.header;
+        let mut m = Measurement::empty(self.beams, h.timestamp_ns, h.sequence);
+        match h.kind {
+            RecordKind::Doppler => {
+                for (b, d) in rec.doppler_beams().enumerate().take(self.beams) {
+                    m.valid[b] = d.valid && d.frequency_hz.is_finite();
+                    m.doppler_hz[b] = d.frequency_hz;
+                    m.snr_db[b] = d.snr_db.is_finite().then_some(f64::from(d.snr_db));
+                    m.sign_assumed |= d.sign_assumed;
+                }
+            }
+            RecordKind::RealSamples | RecordKind::IqSamples => self.process_samples(&rec, &mut m)?,
+        }
+        Ok(m)
+    }
+
+    fn ensure_estimators(&mut self, fs_hz: f64, n: u32, complex: bool) -> Result<(), PipelineError> {
+        let key = (fs_hz.to_bits(), n, complex);
+        if self.key == Some(key) {
+            return Ok(());
+        }
+        let err = |message: String| PipelineError::Dsp { fs_hz, n, message };
+        let mut cfg = self.dsp.clone();
+        cfg.fs_hz = fs_hz;
+        // A record carries K·N samples per beam when the spectra of K blocks are averaged.
+        let k = cfg.averaging_blocks.max(1);
+        if n as usize % k != 0 {
+            return Err(err(format!(
+                "record N = {n} is not a multiple of dsp.averaging_blocks = {k}"
+            )));
+        }
+        cfg.n = n as usize / k;
+        if complex {
+            cfg.direction = Direction::Iq;
+        } else if cfg.direction == Direction::Iq {
+            return Err(err(
+                "real samples need dsp.direction = real-shift or real-unsigned, not iq".into(),
+            ));
+        }
+        let mut estimators = Vec::with_capacity(self.beams);
+        for b in 0..self.beams {
+            let mut c = cfg.clone();
+            if let Direction::RealUnsigned { .. } = c.direction {
+                let sign = self.sign_pattern.get(b).copied().unwrap_or(Sign::Positive);
+                c.direction = Direction::RealUnsigned { assumed_sign: sign };
+            }
+            estimators.push(BeamEstimator::new(&c).map_err(|e| err(e.to_string()))?);
+        }
+        let values = estimators.first().map_or(0, BeamEstimator::block_values);
+        self.scratch.resize(values, 0.0);
+        self.estimators = estimators;
+        self.key = Some(key);
+        Ok(())
+    }
+
+    fn process_samples(&mut self, rec: &RecordView<'_>, m: &mut Measurement) -> Result<(), PipelineError> {
+        let h = rec.header;
+        let complex = h.kind == RecordKind::IqSamples;
+        self.ensure_estimators(h.sample_rate_hz, h.n, complex)?;
+        for b in 0..self.beams {
+            let Some(samples) = rec.samples(b) else {
+                m.valid[b] = false;
+                continue;
+            };
+            let est = if complex {
+                let mut filled = 0;
+                if let Some(iter) = samples.complex() {
+                    for (slot, c) in self.scratch.chunks_exact_mut(2).zip(iter) {
+                        slot[0] = c.re;
+                        slot[1] = c.im;
+                        filled += 2;
+                    }
+                }
+                self.estimators[b].estimate_iq_f32(&self.scratch[..filled])
+            } else {
+                let filled = samples.copy_real_into(&mut self.scratch).unwrap_or(0);
+                self.estimators[b].estimate_real_f32(&self.scratch[..filled])
+            };
+            self.last_outcome[b] = BeamOutcome {
+                invalid: est.result.err(),
+            };
+            m.snr_db[b] = est.snr_db;
+            m.sigma_hz[b] = est.sigma_hz;
+            m.sign_assumed |= est.sign_assumed;
+            match est.result {
+                Ok(f) => {
+                    m.doppler_hz[b] = f;
+                    m.valid[b] = true;
+                }
+                Err(_) => m.valid[b] = false,
+            }
+        }
+        Ok(())
+    }
+}
