@@ -1,11 +1,113 @@
-//! DBC loading and the compiled encode/decode plans, with AUTOSAR E2E.
+//! DBC loading and the compiled encode/decode plans, with AUTOSAR E2E Profile 11.
 //!
-//! (Placeholder: filled in by the issue that owns this module.)
+//! The DBC is read once at start-up with `can-dbc` and compiled into a [`Database`] of
+//! [`MessagePlan`]s: bit positions (Intel and Motorola), signedness, factor/offset, limits,
+//! multiplexing (one `M` switch per message, `mN` pages), standard and extended IDs, CAN FD
+//! payloads up to 64 bytes. Encoding then writes straight into a [`CanFrame`]'s inline buffer:
+//! no allocation.
+//!
+//! Out-of-range rule (never wrap into a neighbour): a finite physical value outside the
+//! signal's `[min, max]` (narrowed to what the raw field can hold) **saturates** at the
+//! limit; NaN is **not available**: it writes the signal's `NA` raw value (a `VAL_` entry
+//! described `NA`), and a signal without one cannot take NaN (an error). Validity bits are
+//! the gateway's business (see `crate::signals`).
+//!
+//! E2E ([`e2e`]): messages with the `TLDV_E2EDataID` attribute ≥ 0 have an 8-bit `*_CRC`
+//! signal on a byte boundary and a 4-bit `*_Counter`; [`MessagePlan::protect`] fills both.
+//! A sample frame (`TLDV_Velocity`, vx = 12.34 m/s, counter 0), candump form:
+//!
+//! ```text
+//! (1700000000.000000) vcan0 300#B5F0D20400000000
+//! ```
+
+pub mod bits;
+pub mod e2e;
+pub mod frame;
+pub mod plan;
+pub mod require;
+
+pub use bits::ByteOrder;
+pub use frame::{make_id, raw_id, CanFrame, MAX_DATA};
+pub use plan::{Database, E2eLayout, MessagePlan, MuxRole, SignalPlan};
+pub use require::{RequirementFailure, SignalRequirement};
 
 /// Errors of this module.
 #[derive(Debug, thiserror::Error)]
 pub enum CodecError {
-    /// Not implemented yet.
-    #[error("not implemented yet")]
-    NotImplemented,
+    /// The DBC text could not be parsed.
+    #[error("DBC parse error: {0}")]
+    Parse(String),
+    /// The DBC file could not be read.
+    #[error("cannot read DBC {path}: {source}")]
+    Read {
+        /// File path.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A DBC feature this codec does not implement.
+    #[error("DBC message {message} signal {signal}: {what} is not supported")]
+    Unsupported {
+        /// Message name.
+        message: String,
+        /// Signal name (empty for message-level features).
+        signal: String,
+        /// The feature.
+        what: String,
+    },
+    /// A message or signal layout that cannot be encoded (does not fit, overlaps, ...).
+    #[error("DBC message {message} {signal}: {reason}")]
+    Layout {
+        /// Message name.
+        message: String,
+        /// Signal name (empty for message-level problems).
+        signal: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The DBC lacks what the gateway needs (all failures listed).
+    #[error("the DBC does not meet the gateway's needs:\n  {}", .0.iter().map(ToString::to_string).collect::<Vec<_>>().join("\n  "))]
+    Requirements(Vec<RequirementFailure>),
+    /// NaN given for a signal with no not-available raw value.
+    #[error("signal {signal} has no NA raw value, so a missing (NaN) value cannot be encoded")]
+    NoNotAvailable {
+        /// Signal name.
+        signal: String,
+    },
+    /// A received frame is shorter than its message.
+    #[error("{message}: frame has {len} bytes, message needs {need}")]
+    ShortFrame {
+        /// Message name.
+        message: String,
+        /// Bytes received.
+        len: usize,
+        /// Bytes the message has.
+        need: usize,
+    },
+    /// A received frame's multiplexer value selects no page.
+    #[error("{message}: multiplexer value {value} is not defined in the DBC")]
+    UnknownMux {
+        /// Message name.
+        message: String,
+        /// The value read.
+        value: u64,
+    },
+    /// A frame for a different message was given to a decoder.
+    #[error("frame ID {id:#X} is not {message}")]
+    WrongId {
+        /// Message expected.
+        message: String,
+        /// ID received.
+        id: u32,
+    },
+    /// The same per-beam counter twice in a row: a stale or duplicated input frame.
+    #[error("{message}: beam {beam} counter {counter} repeated (stale or duplicated frame)")]
+    RepeatedCounter {
+        /// Message name.
+        message: String,
+        /// Beam index (0-based).
+        beam: usize,
+        /// The repeated counter value.
+        counter: u8,
+    },
 }

@@ -1,0 +1,592 @@
+//! A DBC compiled into encode/decode plans: one [`MessagePlan`] per `BO_`, one [`SignalPlan`]
+//! per `SG_`, with everything the hot path needs precomputed (bit position, raw limits,
+//! saturation limits, not-available raw value, E2E layout).
+
+use super::bits::{self, ByteOrder};
+use super::e2e;
+use super::frame::{make_id, raw_id, CanFrame};
+use super::CodecError;
+use can_dbc::{AttributeValue, AttributeValueType, AttributeDefinition, Dbc, MultiplexIndicator};
+use embedded_can::Id;
+use std::collections::HashMap;
+
+/// Role of a signal in multiplexing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MuxRole {
+    /// Present in every frame of the message.
+    Plain,
+    /// The multiplexer switch (`M`).
+    Multiplexor,
+    /// Present only when the switch has this value (`mN`).
+    Multiplexed(u64),
+}
+
+/// One signal, compiled.
+#[derive(Debug, Clone)]
+pub struct SignalPlan {
+    /// Signal name.
+    pub name: String,
+    /// DBC start bit (Intel: LSB; Motorola: MSB).
+    pub start_bit: u32,
+    /// Length in bits (1..=64).
+    pub len: u32,
+    /// Byte order.
+    pub byte_order: ByteOrder,
+    /// Two's-complement signed raw value.
+    pub signed: bool,
+    /// Physical = raw × factor + offset.
+    pub factor: f64,
+    /// Physical = raw × factor + offset.
+    pub offset: f64,
+    /// Unit string from the DBC.
+    pub unit: String,
+    /// Multiplexing role.
+    pub mux: MuxRole,
+    /// Raw value meaning "not available" (a `VAL_` entry named `NA`), if any.
+    pub na_raw: Option<u64>,
+    /// Value table (`VAL_`): raw value → description.
+    pub choices: Vec<(i64, String)>,
+    /// Lowest physical value an encode can produce (DBC min, narrowed to the raw range).
+    pub phys_lo: f64,
+    /// Highest physical value an encode can produce (DBC max, narrowed to the raw range).
+    pub phys_hi: f64,
+    raw_lo: i128,
+    raw_hi: i128,
+}
+
+impl SignalPlan {
+    /// Raw integer for a physical value. Rule: finite values (and ±∞) outside
+    /// `[phys_lo, phys_hi]` saturate to the nearest limit, never wrap; NaN has no raw value
+    /// and gives `None` (the caller writes the not-available raw or clears a validity bit).
+    pub fn raw_from_phys(&self, phys: f64) -> Option<u64> {
+        if phys.is_nan() {
+            return None;
+        }
+        let p = phys.clamp(self.phys_lo, self.phys_hi);
+        let r = ((p - self.offset) / self.factor).round();
+        let r = (r.clamp(self.raw_lo as f64, self.raw_hi as f64) as i128).clamp(self.raw_lo, self.raw_hi);
+        Some((r as u64) & bits::mask(self.len))
+    }
+
+    /// Physical value of a raw integer (as read from the frame, before sign extension).
+    pub fn phys_from_raw(&self, raw: u64) -> f64 {
+        self.raw_value(raw) as f64 * self.factor + self.offset
+    }
+
+    /// The raw integer with sign extension applied.
+    pub fn raw_value(&self, raw: u64) -> i128 {
+        if self.signed {
+            i128::from(bits::sign_extend(raw, self.len))
+        } else {
+            i128::from(raw)
+        }
+    }
+
+    /// Write a physical value (saturating, see [`SignalPlan::raw_from_phys`]); NaN writes the
+    /// not-available raw value, or fails if the signal has none.
+    pub fn encode(&self, data: &mut [u8], phys: f64) -> Result<(), CodecError> {
+        match self.raw_from_phys(phys) {
+            Some(raw) => {
+                self.encode_raw(data, raw);
+                Ok(())
+            }
+            None => self.encode_na(data),
+        }
+    }
+
+    /// Write the not-available raw value; an error if the DBC defines none for this signal.
+    pub fn encode_na(&self, data: &mut [u8]) -> Result<(), CodecError> {
+        match self.na_raw {
+            Some(raw) => {
+                self.encode_raw(data, raw);
+                Ok(())
+            }
+            None => Err(CodecError::NoNotAvailable {
+                signal: self.name.clone(),
+            }),
+        }
+    }
+
+    /// Write a raw integer (low `len` bits).
+    pub fn encode_raw(&self, data: &mut [u8], raw: u64) {
+        bits::insert(data, self.byte_order, self.start_bit, self.len, raw);
+    }
+
+    /// Read the raw integer (unsigned, not sign-extended).
+    pub fn decode_raw(&self, data: &[u8]) -> u64 {
+        bits::extract(data, self.byte_order, self.start_bit, self.len)
+    }
+
+    /// Read the physical value; `None` when the frame carries the not-available raw value.
+    pub fn decode(&self, data: &[u8]) -> Option<f64> {
+        let raw = self.decode_raw(data);
+        if self.na_raw == Some(raw) {
+            None
+        } else {
+            Some(self.phys_from_raw(raw))
+        }
+    }
+
+    /// Description of a raw value from the value table.
+    pub fn choice(&self, raw: u64) -> Option<&str> {
+        let v = self.raw_value(raw);
+        self.choices
+            .iter()
+            .find(|(k, _)| i128::from(*k) == v)
+            .map(|(_, s)| s.as_str())
+    }
+
+    /// Whether this signal is present in a frame whose multiplexer reads `mux`.
+    pub fn active(&self, mux: Option<u64>) -> bool {
+        match self.mux {
+            MuxRole::Plain | MuxRole::Multiplexor => true,
+            MuxRole::Multiplexed(v) => mux == Some(v),
+        }
+    }
+}
+
+/// Where the E2E Profile 11 fields of a message sit.
+#[derive(Debug, Clone)]
+pub struct E2eLayout {
+    /// Profile 11 Data ID (DBC attribute `TLDV_E2EDataID`).
+    pub data_id: u16,
+    /// Byte holding the CRC.
+    pub crc_byte: usize,
+    /// Index of the CRC signal in [`MessagePlan::signals`].
+    pub crc_signal: usize,
+    /// Index of the alive-counter signal in [`MessagePlan::signals`].
+    pub counter_signal: usize,
+}
+
+/// One message, compiled.
+#[derive(Debug, Clone)]
+pub struct MessagePlan {
+    /// Message name.
+    pub name: String,
+    /// CAN identifier.
+    pub id: Id,
+    /// Payload length in bytes (DBC DLC field).
+    pub size: usize,
+    /// Sent as CAN FD (payload > 8 bytes, or a `VFrameFormat` attribute naming FD).
+    pub fd: bool,
+    /// `GenMsgCycleTime` in ms, if set and non-zero.
+    pub cycle_time_ms: Option<u32>,
+    /// `GenMsgSendType` as its enum label, if set.
+    pub send_type: Option<String>,
+    /// Signals in DBC order.
+    pub signals: Vec<SignalPlan>,
+    /// Index of the multiplexer switch, if the message is multiplexed.
+    pub multiplexor: Option<usize>,
+    /// Multiplexer values that select at least one signal.
+    pub mux_values: Vec<u64>,
+    /// E2E Profile 11 layout, if the message is protected.
+    pub e2e: Option<E2eLayout>,
+    /// `CM_ BO_` comment.
+    pub comment: Option<String>,
+    template: CanFrame,
+}
+
+impl MessagePlan {
+    /// Index of a signal by name.
+    pub fn signal_index(&self, name: &str) -> Option<usize> {
+        self.signals.iter().position(|s| s.name == name)
+    }
+
+    /// A zeroed frame of this message's ID, length and FD-ness.
+    pub fn new_frame(&self) -> CanFrame {
+        self.template
+    }
+
+    /// Multiplexer value of a payload, if the message is multiplexed.
+    pub fn mux_value(&self, data: &[u8]) -> Option<u64> {
+        self.multiplexor.map(|i| self.signals[i].decode_raw(data))
+    }
+
+    /// Check a received payload before decoding: long enough, and a known multiplexer value.
+    /// Returns the multiplexer value.
+    pub fn check_payload(&self, data: &[u8]) -> Result<Option<u64>, CodecError> {
+        if data.len() < self.size {
+            return Err(CodecError::ShortFrame {
+                message: self.name.clone(),
+                len: data.len(),
+                need: self.size,
+            });
+        }
+        let mux = self.mux_value(data);
+        if let Some(v) = mux {
+            if !self.mux_values.contains(&v) {
+                return Err(CodecError::UnknownMux {
+                    message: self.name.clone(),
+                    value: v,
+                });
+            }
+        }
+        Ok(mux)
+    }
+
+    /// Signals present in `data` (after [`MessagePlan::check_payload`]).
+    pub fn active_signals<'a>(&'a self, mux: Option<u64>) -> impl Iterator<Item = &'a SignalPlan> + 'a {
+        self.signals.iter().filter(move |s| s.active(mux))
+    }
+
+    /// Fill in the alive counter and then the CRC (no-op for unprotected messages).
+    pub fn protect(&self, data: &mut [u8], counter: u8) {
+        if let Some(e) = &self.e2e {
+            self.signals[e.counter_signal].encode_raw(data, u64::from(counter));
+            data[e.crc_byte] = e2e::crc(e.data_id, data, e.crc_byte);
+        }
+    }
+
+    /// Whether the CRC of a received payload is right; `None` if the message has no E2E or
+    /// the payload is shorter than the message.
+    pub fn crc_ok(&self, data: &[u8]) -> Option<bool> {
+        let e = self.e2e.as_ref()?;
+        let data = data.get(..self.size)?;
+        Some(data[e.crc_byte] == e2e::crc(e.data_id, data, e.crc_byte))
+    }
+
+    /// Alive counter of a received payload, if the message has E2E.
+    pub fn counter(&self, data: &[u8]) -> Option<u8> {
+        let e = self.e2e.as_ref()?;
+        Some(self.signals[e.counter_signal].decode_raw(data) as u8)
+    }
+}
+
+/// A whole DBC, compiled.
+#[derive(Debug, Clone)]
+pub struct Database {
+    messages: Vec<MessagePlan>,
+    by_id: HashMap<(u32, bool), usize>,
+}
+
+/// Name of the message attribute holding the Profile 11 Data ID (−1 or absent: no E2E).
+pub const E2E_ATTRIBUTE: &str = "TLDV_E2EDataID";
+
+impl Database {
+    /// Parse and compile DBC text.
+    pub fn from_dbc_str(text: &str) -> Result<Self, CodecError> {
+        let dbc = Dbc::try_from(text).map_err(|e| CodecError::Parse(format!("{e:?}")))?;
+        Self::compile(&dbc)
+    }
+
+    /// Read, parse and compile a DBC file.
+    pub fn from_file(path: &std::path::Path) -> Result<Self, CodecError> {
+        let text = std::fs::read_to_string(path).map_err(|e| CodecError::Read {
+            path: path.display().to_string(),
+            source: e,
+        })?;
+        Self::from_dbc_str(&text).map_err(|e| match e {
+            CodecError::Parse(m) => CodecError::Parse(format!("{}: {m}", path.display())),
+            other => other,
+        })
+    }
+
+    /// Compile a parsed DBC.
+    pub fn compile(dbc: &Dbc) -> Result<Self, CodecError> {
+        if !dbc.extended_multiplex.is_empty() {
+            return Err(CodecError::Unsupported {
+                message: String::new(),
+                signal: String::new(),
+                what: "extended multiplexing (SG_MUL_VAL_)".into(),
+            });
+        }
+        let mut messages = Vec::with_capacity(dbc.messages.len());
+        let mut by_id = HashMap::new();
+        for m in &dbc.messages {
+            let plan = compile_message(dbc, m)?;
+            if by_id.insert(raw_id(plan.id), messages.len()).is_some() {
+                return Err(CodecError::Layout {
+                    message: plan.name,
+                    signal: String::new(),
+                    reason: "duplicate CAN ID".into(),
+                });
+            }
+            messages.push(plan);
+        }
+        Ok(Self { messages, by_id })
+    }
+
+    /// All messages in DBC order.
+    pub fn messages(&self) -> &[MessagePlan] {
+        &self.messages
+    }
+
+    /// The message with this identifier.
+    pub fn message(&self, id: Id) -> Option<&MessagePlan> {
+        self.by_id.get(&raw_id(id)).map(|&i| &self.messages[i])
+    }
+
+    /// The message with this name.
+    pub fn message_by_name(&self, name: &str) -> Option<&MessagePlan> {
+        self.messages.iter().find(|m| m.name == name)
+    }
+}
+
+fn numeric(v: &can_dbc::NumericValue) -> f64 {
+    match *v {
+        can_dbc::NumericValue::Uint(u) => u as f64,
+        can_dbc::NumericValue::Int(i) => i as f64,
+        can_dbc::NumericValue::Double(d) => d,
+    }
+}
+
+fn attr_number(v: &AttributeValue) -> Option<f64> {
+    match v {
+        AttributeValue::Uint(u) => Some(*u as f64),
+        AttributeValue::Int(i) => Some(*i as f64),
+        AttributeValue::Double(d) => Some(*d),
+        AttributeValue::String(s) => s.trim().parse().ok(),
+    }
+}
+
+/// An enum attribute's value as its label (values are indices; defaults are labels).
+fn attr_label(dbc: &Dbc, name: &str, v: &AttributeValue) -> Option<String> {
+    let labels = dbc.attribute_definitions.iter().find_map(|d| match d {
+        AttributeDefinition::Message(n, AttributeValueType::Enum(l)) if n == name => Some(l),
+        _ => None,
+    });
+    match (v, labels) {
+        (AttributeValue::String(s), _) => Some(s.clone()),
+        (v, Some(l)) => attr_number(v).and_then(|i| l.get(i as usize).cloned()),
+        (v, None) => attr_number(v).map(|n| n.to_string()),
+    }
+}
+
+fn compile_message(dbc: &Dbc, m: &can_dbc::Message) -> Result<MessagePlan, CodecError> {
+    let layout_err = |signal: &str, reason: String| CodecError::Layout {
+        message: m.name.clone(),
+        signal: signal.to_string(),
+        reason,
+    };
+    let (raw, ext) = match m.id {
+        can_dbc::MessageId::Standard(s) => (u32::from(s), false),
+        can_dbc::MessageId::Extended(e) => (e, true),
+    };
+    let id = make_id(raw, ext).ok_or_else(|| layout_err("", format!("CAN ID {raw:#X} out of range")))?;
+    let size = usize::try_from(m.size).unwrap_or(usize::MAX);
+    let fd_attr = dbc
+        .resolved_message_attribute(m.id, "VFrameFormat")
+        .and_then(|v| attr_label(dbc, "VFrameFormat", v))
+        .is_some_and(|l| l.contains("FD") || l == "14" || l == "15");
+    let fd = size > 8 || fd_attr;
+    let template = CanFrame::zeroed(id, size, fd).ok_or_else(|| {
+        layout_err(
+            "",
+            format!("length {size} bytes is not a CAN (0..8) or CAN FD (12,16,20,24,32,48,64) length"),
+        )
+    })?;
+    let cycle_time_ms = dbc
+        .resolved_message_attribute(m.id, "GenMsgCycleTime")
+        .and_then(attr_number)
+        .filter(|&c| c > 0.0)
+        .map(|c| c as u32);
+    let send_type = dbc
+        .resolved_message_attribute(m.id, "GenMsgSendType")
+        .and_then(|v| attr_label(dbc, "GenMsgSendType", v));
+
+    let mut signals = Vec::with_capacity(m.signals.len());
+    for s in &m.signals {
+        signals.push(compile_signal(dbc, m, s)?);
+    }
+    let multiplexor = signals.iter().position(|s| s.mux == MuxRole::Multiplexor);
+    if signals.iter().filter(|s| s.mux == MuxRole::Multiplexor).count() > 1 {
+        return Err(layout_err("", "more than one multiplexer switch".into()));
+    }
+    let mut mux_values: Vec<u64> = signals
+        .iter()
+        .filter_map(|s| match s.mux {
+            MuxRole::Multiplexed(v) => Some(v),
+            _ => None,
+        })
+        .collect();
+    mux_values.sort_unstable();
+    mux_values.dedup();
+    if !mux_values.is_empty() && multiplexor.is_none() {
+        return Err(layout_err("", "multiplexed signals but no multiplexer switch (M)".into()));
+    }
+    check_overlap(m, &signals, size)?;
+
+    let e2e = match dbc
+        .resolved_message_attribute(m.id, E2E_ATTRIBUTE)
+        .and_then(attr_number)
+    {
+        Some(d) if d >= 0.0 => Some(e2e_layout(m, &signals, d)?),
+        _ => None,
+    };
+    Ok(MessagePlan {
+        name: m.name.clone(),
+        id,
+        size,
+        fd,
+        cycle_time_ms,
+        send_type,
+        signals,
+        multiplexor,
+        mux_values,
+        e2e,
+        comment: dbc.message_comment(m.id).map(str::to_string),
+        template,
+    })
+}
+
+fn e2e_layout(m: &can_dbc::Message, signals: &[SignalPlan], data_id: f64) -> Result<E2eLayout, CodecError> {
+    let err = |reason: String| CodecError::Layout {
+        message: m.name.clone(),
+        signal: String::new(),
+        reason,
+    };
+    if data_id > f64::from(u16::MAX) || data_id.fract() != 0.0 {
+        return Err(err(format!("{E2E_ATTRIBUTE} {data_id} is not a 16-bit Data ID")));
+    }
+    let find = |suffix: &str| {
+        signals
+            .iter()
+            .position(|s| s.name.ends_with(suffix))
+            .ok_or_else(|| err(format!("has {E2E_ATTRIBUTE} but no signal named *{suffix}")))
+    };
+    let crc_signal = find("_CRC")?;
+    let counter_signal = find("_Counter")?;
+    let c = &signals[crc_signal];
+    let byte_aligned = match c.byte_order {
+        ByteOrder::Intel => c.start_bit % 8 == 0,
+        ByteOrder::Motorola => c.start_bit % 8 == 7,
+    };
+    if c.len != 8 || !byte_aligned || c.mux != MuxRole::Plain {
+        return Err(err(format!("E2E CRC signal {} must be 8 bits on a byte boundary, not multiplexed", c.name)));
+    }
+    let k = &signals[counter_signal];
+    if k.len != 4 || k.mux != MuxRole::Plain || k.signed {
+        return Err(err(format!("E2E counter signal {} must be 4 bits unsigned, not multiplexed", k.name)));
+    }
+    Ok(E2eLayout {
+        data_id: data_id as u16,
+        crc_byte: (c.start_bit / 8) as usize,
+        crc_signal,
+        counter_signal,
+    })
+}
+
+fn compile_signal(dbc: &Dbc, m: &can_dbc::Message, s: &can_dbc::Signal) -> Result<SignalPlan, CodecError> {
+    let err = |reason: String| CodecError::Layout {
+        message: m.name.clone(),
+        signal: s.name.clone(),
+        reason,
+    };
+    if dbc.extended_value_type_for_signal(m.id, &s.name).is_some() {
+        return Err(CodecError::Unsupported {
+            message: m.name.clone(),
+            signal: s.name.clone(),
+            what: "IEEE float signals (SIG_VALTYPE_)".into(),
+        });
+    }
+    let mux = match s.multiplexer_indicator {
+        MultiplexIndicator::Plain => MuxRole::Plain,
+        MultiplexIndicator::Multiplexor => MuxRole::Multiplexor,
+        MultiplexIndicator::MultiplexedSignal(v) => MuxRole::Multiplexed(v),
+        MultiplexIndicator::MultiplexorAndMultiplexedSignal(_) => {
+            return Err(CodecError::Unsupported {
+                message: m.name.clone(),
+                signal: s.name.clone(),
+                what: "nested multiplexer (mNM)".into(),
+            })
+        }
+    };
+    let len = u32::try_from(s.size).unwrap_or(u32::MAX);
+    let start_bit = u32::try_from(s.start_bit).unwrap_or(u32::MAX);
+    let byte_order = match s.byte_order {
+        can_dbc::ByteOrder::LittleEndian => ByteOrder::Intel,
+        can_dbc::ByteOrder::BigEndian => ByteOrder::Motorola,
+    };
+    let size = usize::try_from(m.size).unwrap_or(usize::MAX);
+    if !bits::fits(byte_order, start_bit, len, size) {
+        return Err(err(format!(
+            "{len} bits from start bit {start_bit} do not fit in {size} bytes (1..64 bits)"
+        )));
+    }
+    if !(s.factor.is_finite() && s.factor != 0.0 && s.offset.is_finite()) {
+        return Err(err(format!("factor {} / offset {} unusable", s.factor, s.offset)));
+    }
+    let signed = s.value_type == can_dbc::ValueType::Signed;
+    let (raw_lo, raw_hi): (i128, i128) = if signed {
+        (-(1i128 << (len - 1)), (1i128 << (len - 1)) - 1)
+    } else {
+        (0, (1i128 << len) - 1)
+    };
+    let choices: Vec<(i64, String)> = dbc
+        .value_descriptions_for_signal(m.id, &s.name)
+        .map(|v| v.iter().map(|d| (d.id, d.description.clone())).collect())
+        .unwrap_or_default();
+    let na = choices
+        .iter()
+        .find(|(_, d)| d.eq_ignore_ascii_case("NA") || d.eq_ignore_ascii_case("not_available"))
+        .map(|(k, _)| *k);
+    let na_raw = na.map(|k| (k as u64) & bits::mask(len));
+    // Physical span of the raw range (factor may be negative).
+    let a = raw_lo as f64 * s.factor + s.offset;
+    let b = raw_hi as f64 * s.factor + s.offset;
+    let (rep_lo, rep_hi) = (a.min(b), a.max(b));
+    let (dmin, dmax) = (numeric(&s.min), numeric(&s.max));
+    let (mut phys_lo, mut phys_hi) = if dmin == 0.0 && dmax == 0.0 {
+        (rep_lo, rep_hi)
+    } else if dmin > dmax {
+        return Err(err(format!("minimum {dmin} above maximum {dmax}")));
+    } else {
+        (dmin.max(rep_lo), dmax.min(rep_hi))
+    };
+    if let Some(k) = na {
+        let na_phys = k as f64 * s.factor + s.offset;
+        let step = s.factor.abs();
+        if (na_phys - phys_hi).abs() < step / 2.0 {
+            phys_hi -= step;
+        } else if (na_phys - phys_lo).abs() < step / 2.0 {
+            phys_lo += step;
+        } else if na_phys > phys_lo && na_phys < phys_hi {
+            return Err(err(format!(
+                "not-available raw {k} (= {na_phys}) lies inside the valid range [{phys_lo}, {phys_hi}]"
+            )));
+        }
+    }
+    Ok(SignalPlan {
+        name: s.name.clone(),
+        start_bit,
+        len,
+        byte_order,
+        signed,
+        factor: s.factor,
+        offset: s.offset,
+        unit: s.unit.clone(),
+        mux,
+        na_raw,
+        choices,
+        phys_lo,
+        phys_hi,
+        raw_lo,
+        raw_hi,
+    })
+}
+
+/// Reject two signals that occupy the same bit and can appear in the same frame.
+fn check_overlap(m: &can_dbc::Message, signals: &[SignalPlan], size: usize) -> Result<(), CodecError> {
+    let occupancy = |s: &SignalPlan| {
+        let mut d = vec![0u8; size];
+        bits::insert(&mut d, s.byte_order, s.start_bit, s.len, u64::MAX);
+        d
+    };
+    let maps: Vec<Vec<u8>> = signals.iter().map(occupancy).collect();
+    for i in 0..signals.len() {
+        for j in i + 1..signals.len() {
+            let coexist = match (signals[i].mux, signals[j].mux) {
+                (MuxRole::Multiplexed(a), MuxRole::Multiplexed(b)) => a == b,
+                _ => true,
+            };
+            if coexist && maps[i].iter().zip(&maps[j]).any(|(a, b)| a & b != 0) {
+                return Err(CodecError::Layout {
+                    message: m.name.clone(),
+                    signal: signals[j].name.clone(),
+                    reason: format!("overlaps signal {}", signals[i].name),
+                });
+            }
+        }
+    }
+    Ok(())
+}
