@@ -17,7 +17,7 @@
 //! A sample frame (`TLDV_Velocity`, vx = 12.34 m/s, counter 0), candump form:
 //!
 //! ```text
-//! (1700000000.000000) vcan0 300#B5F0D20400000000
+//! (1700000000.000000) vcan0 300#8510D20400000000
 //! ```
 
 pub mod bits;
