@@ -1,11 +1,95 @@
-//! The simulated laser head: scenarios and synthesis.
+//! The simulated laser head: scenarios, motion profiles, signal synthesis and ground truth.
 //!
-//! (Placeholder: filled in by the issue that owns this module.)
+//! Owns: the scenario TOML form ([`Scenario`], examples in `config/scenarios/`), the
+//! piecewise-linear motion profile ([`MotionProfile`]), the synthesis of per-beam samples or
+//! Doppler records from the forward model of [`crate::geometry`] ([`Simulator`]), and the
+//! ground-truth sidecar CSV ([`truth`]).
+//!
+//! Per block k (timestamp `t_k = k / block_rate_hz`) and beam i the simulator evaluates the
+//! motion profile at `t_k`, computes the true Doppler `f_i` with
+//! [`crate::geometry::Geometry::forward_into`], and either
+//!
+//! - synthesises N samples of a tone at `f_i` (I/Q), `shift_hz + f_i` (real) or `|f_i|`
+//!   (real unsigned), frequency held constant within the block, phase continuous across
+//!   blocks (the tone runs on between blocks), with white Gaussian noise, speckle (a Wiener
+//!   phase walk giving a Lorentzian line of FWHM `line_broadening · |f_i|`, plus a slow
+//!   Rayleigh-type amplitude fading) and dropouts (amplitude 0: noise only); or
+//! - writes a Doppler record: `f_i` plus Gaussian error at the Cramér–Rao bound for the
+//!   block's SNR, invalid during dropouts or when `N·SNR` is below 16 dB.
+//!
+//! **SNR** is per sample: complex `ρ = A²/σ²` (σ² the total complex noise variance, σ²/2 per
+//! component), real `η = A²/(2σ²)` (σ² the noise variance). Samples are generated with σ = 1;
+//! f32 output keeps that scale, i16 output is scaled so the per-component RMS of signal plus
+//! noise is [`I16_RMS_COUNTS`] counts (about −24 dBFS, so clipping is practically absent).
+//!
+//! Ground truth: [`Truth`] per record (t, vx, vy, vz, pitch, roll, true Doppler per beam,
+//! dropout state), written by `tldv simulate` to `REC.truth.csv`:
+//!
+//! ```text
+//! seq,t_s,vx_mps,vy_mps,vz_mps,pitch_deg,roll_deg,f1_hz,f2_hz,f3_hz,signal1,signal2,signal3
+//! 0,0.000000000,10.000000,0.000000,0.000000,0.000000,0.000000,-5992.806e3,…,1,1,1
+//! ```
+//!
+//! Deterministic: the same scenario and seed give the same bytes (ChaCha8).
+
+mod motion;
+mod scenario;
+mod synth;
+pub mod truth;
+
+pub use motion::{Keyframe, MotionProfile, MotionState};
+pub use scenario::{Dropouts, Mode, Output, SampleType, Scenario, Speckle};
+pub use synth::{Simulator, I16_RMS_COUNTS};
+pub use truth::Truth;
+
+use thiserror::Error;
 
 /// Errors of this module.
-#[derive(Debug, thiserror::Error)]
+#[derive(Debug, Error)]
 pub enum SimError {
-    /// Not implemented yet.
-    #[error("not implemented yet")]
-    NotImplemented,
+    /// The scenario file could not be read.
+    #[error("cannot read scenario {file}: {message}")]
+    Read {
+        /// The file.
+        file: String,
+        /// The I/O error.
+        message: String,
+    },
+    /// The scenario is not valid TOML or has unknown/mistyped keys.
+    #[error("scenario {file}: {message}")]
+    Parse {
+        /// The file.
+        file: String,
+        /// The TOML error, naming the key and line.
+        message: String,
+    },
+    /// A scenario value is out of range or inconsistent.
+    #[error("scenario {file}: `{key}` {why}")]
+    Invalid {
+        /// The file (or `<scenario>` when not loaded from a file).
+        file: String,
+        /// The key, e.g. `motion[2].t_s`.
+        key: String,
+        /// What is wrong and what is accepted.
+        why: String,
+    },
+    /// The geometry section is invalid.
+    #[error("scenario {file}: [geometry]: {source}")]
+    Geometry {
+        /// The file.
+        file: String,
+        /// The geometry error.
+        source: crate::geometry::GeometryError,
+    },
+    /// Encoding a record failed (a scenario the checks let through).
+    #[error("encoding a simulated record: {0}")]
+    Protocol(#[from] crate::protocol::ProtocolError),
+    /// A ground-truth CSV line is malformed.
+    #[error("truth CSV line {line}: {why}")]
+    TruthCsv {
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong.
+        why: String,
+    },
 }

@@ -1,0 +1,365 @@
+//! The scenario TOML form and its validation. Every field is documented in the example files
+//! under `config/scenarios/`.
+
+use super::motion::{Keyframe, MotionProfile};
+use super::SimError;
+use crate::geometry::{Geometry, GeometryConfig};
+use crate::protocol::{CRC_LEN, HEADER_LEN, MAX_BEAMS, MAX_N, MAX_RECORD_LEN};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// How the head detects the beat signal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Mode {
+    /// Complex I/Q samples: sign unambiguous over ±fs/2.
+    Iq,
+    /// Real samples with an optical frequency shift `shift_hz`: the tone sits at
+    /// `shift_hz + f`, which must lie in (0, fs/2).
+    Real,
+    /// Real samples, no shift: only |f| is observable; the sign is assumed (forward driving).
+    RealUnsigned,
+}
+
+/// What the simulated head sends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Output {
+    /// Raw sample records (real or I/Q per `mode`).
+    #[default]
+    Samples,
+    /// Doppler-frequency records (the head estimates internally).
+    Doppler,
+}
+
+/// Numeric type of samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SampleType {
+    /// 16-bit integers (ci16 for I/Q).
+    #[default]
+    I16,
+    /// 32-bit floats (cf32 for I/Q).
+    F32,
+}
+
+/// Speckle fading.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Speckle {
+    /// Lorentzian line width (FWHM) as a fraction of |f| (e.g. 0.007 for 0.7 %); 0 = pure tone.
+    pub line_broadening: f64,
+    /// Depth of amplitude fading in [0, 1]: 0 none, 1 full Rayleigh fading of the amplitude.
+    pub amplitude_fading: f64,
+    /// Correlation time of the amplitude fading, seconds (> 0).
+    pub fading_time_s: f64,
+}
+
+impl Default for Speckle {
+    fn default() -> Self {
+        Speckle {
+            line_broadening: 0.0,
+            amplitude_fading: 0.0,
+            fading_time_s: 0.01,
+        }
+    }
+}
+
+/// Signal dropouts, independent per beam.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Dropouts {
+    /// Mean number of dropouts per second per beam (0 = none).
+    pub rate_hz: f64,
+    /// Mean dropout duration, seconds (exponentially distributed, at least one block).
+    pub mean_duration_s: f64,
+}
+
+impl Default for Dropouts {
+    fn default() -> Self {
+        Dropouts {
+            rate_hz: 0.0,
+            mean_duration_s: 0.005,
+        }
+    }
+}
+
+/// A simulator scenario (TOML, unknown keys rejected).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Length of the scenario, seconds.
+    pub duration_s: f64,
+    /// Blocks (records) per second the head sends.
+    pub block_rate_hz: f64,
+    /// Beam geometry.
+    #[serde(default)]
+    pub geometry: GeometryConfig,
+    /// Sample rate, Hz.
+    pub fs_hz: f64,
+    /// Samples per beam per block.
+    pub n: u32,
+    /// Detection mode.
+    pub mode: Mode,
+    /// Optical frequency shift for `mode = "real"`, Hz.
+    #[serde(default)]
+    pub shift_hz: f64,
+    /// Samples or Doppler records.
+    #[serde(default)]
+    pub output: Output,
+    /// i16 or f32 samples.
+    #[serde(default)]
+    pub sample_type: SampleType,
+    /// Per-sample SNR per beam, dB (see the module docs for the definition).
+    pub snr_db: Vec<f64>,
+    /// Speckle fading.
+    #[serde(default)]
+    pub speckle: Speckle,
+    /// Dropouts.
+    #[serde(default)]
+    pub dropouts: Dropouts,
+    /// RNG seed.
+    #[serde(default)]
+    pub seed: u64,
+    /// Let tones leave the measurable band (they alias) instead of rejecting the scenario.
+    #[serde(default)]
+    pub allow_out_of_band: bool,
+    /// Motion keyframes (`[[motion]]`), piecewise linear in time.
+    pub motion: Vec<Keyframe>,
+    /// Where the scenario came from, for error messages (not a TOML key).
+    #[serde(skip)]
+    pub origin: String,
+}
+
+/// Points checked per motion segment by the band check.
+const BAND_CHECK_POINTS: usize = 64;
+
+impl Scenario {
+    /// Parse a scenario from TOML text; `origin` names it in errors (e.g. the file path).
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, SimError> {
+        let mut s: Scenario = toml::from_str(text).map_err(|e| SimError::Parse {
+            file: origin.to_string(),
+            message: e.to_string(),
+        })?;
+        s.origin = origin.to_string();
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// Read, parse and validate a scenario file.
+    pub fn load(path: &Path) -> Result<Self, SimError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| SimError::Read {
+            file: file.clone(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, &file)
+    }
+
+    fn origin(&self) -> String {
+        if self.origin.is_empty() {
+            "<scenario>".to_string()
+        } else {
+            self.origin.clone()
+        }
+    }
+
+    fn invalid(&self, key: impl Into<String>, why: impl Into<String>) -> SimError {
+        SimError::Invalid {
+            file: self.origin(),
+            key: key.into(),
+            why: why.into(),
+        }
+    }
+
+    /// Number of blocks in the scenario: `floor(duration_s · block_rate_hz)`.
+    pub fn block_count(&self) -> u64 {
+        // The small epsilon keeps 10 s × 1000 Hz at 10000 despite round-off.
+        (self.duration_s * self.block_rate_hz + 1e-9).floor() as u64
+    }
+
+    /// Whether samples are complex.
+    pub fn is_complex(&self) -> bool {
+        self.mode == Mode::Iq
+    }
+
+    /// The built geometry.
+    pub fn build_geometry(&self) -> Result<Geometry, SimError> {
+        self.geometry.build().map_err(|source| SimError::Geometry {
+            file: self.origin(),
+            source,
+        })
+    }
+
+    /// The motion profile.
+    pub fn profile(&self) -> Result<MotionProfile, SimError> {
+        MotionProfile::new(self.motion.clone())
+            .map_err(|(i, why)| self.invalid(format!("motion[{i}]"), why))
+    }
+
+    /// The frequency at which beam tone `f` (Doppler, Hz) appears in the samples.
+    pub fn tone_hz(&self, f: f64) -> f64 {
+        match self.mode {
+            Mode::Iq => f,
+            Mode::Real => self.shift_hz + f,
+            Mode::RealUnsigned => f.abs(),
+        }
+    }
+
+    /// The measurable tone band `(low, high)` in Hz (open interval) of this mode.
+    pub fn band_hz(&self) -> (f64, f64) {
+        let nyq = self.fs_hz / 2.0;
+        match self.mode {
+            Mode::Iq => (-nyq, nyq),
+            Mode::Real | Mode::RealUnsigned => (0.0, nyq),
+        }
+    }
+
+    /// Check every value and the consistency of the whole; errors name the key.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let pos = |key: &str, v: f64| -> Result<(), SimError> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(self.invalid(key, format!("= {v} must be a finite number > 0")))
+            }
+        };
+        pos("duration_s", self.duration_s)?;
+        pos("block_rate_hz", self.block_rate_hz)?;
+        pos("fs_hz", self.fs_hz)?;
+        if self.n == 0 || self.n > MAX_N {
+            return Err(self.invalid("n", format!("= {} must lie in 1..={MAX_N}", self.n)));
+        }
+        let block_s = f64::from(self.n) / self.fs_hz;
+        if block_s > 1.0 / self.block_rate_hz {
+            return Err(self.invalid(
+                "block_rate_hz",
+                format!(
+                    "= {} leaves {:.3e} s per block, less than the {:.3e} s that n / fs_hz \
+                     samples take",
+                    self.block_rate_hz,
+                    1.0 / self.block_rate_hz,
+                    block_s
+                ),
+            ));
+        }
+        if self.block_count() == 0 {
+            return Err(self.invalid("duration_s", "is shorter than one block period"));
+        }
+        if !self.shift_hz.is_finite() {
+            return Err(self.invalid("shift_hz", "must be a finite number"));
+        }
+        if self.mode != Mode::Real && self.shift_hz != 0.0 {
+            return Err(self.invalid("shift_hz", "applies only to mode = \"real\""));
+        }
+        let geometry = self.build_geometry()?;
+        let beams = geometry.beam_count();
+        if beams > MAX_BEAMS {
+            return Err(self.invalid(
+                "geometry",
+                format!("has {beams} beams; records carry at most {MAX_BEAMS}"),
+            ));
+        }
+        if self.snr_db.len() != beams {
+            return Err(self.invalid(
+                "snr_db",
+                format!(
+                    "has {} entries, the geometry has {beams} beams",
+                    self.snr_db.len()
+                ),
+            ));
+        }
+        if let Some((i, v)) = self
+            .snr_db
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !v.is_finite() || v.abs() > 200.0)
+        {
+            return Err(self.invalid(
+                format!("snr_db[{i}]"),
+                format!("= {v} must be within ±200 dB"),
+            ));
+        }
+        let sp = &self.speckle;
+        if !(0.0..=0.5).contains(&sp.line_broadening) {
+            return Err(self.invalid(
+                "speckle.line_broadening",
+                format!("= {} must lie in [0, 0.5]", sp.line_broadening),
+            ));
+        }
+        if !(0.0..=1.0).contains(&sp.amplitude_fading) {
+            return Err(self.invalid(
+                "speckle.amplitude_fading",
+                format!("= {} must lie in [0, 1]", sp.amplitude_fading),
+            ));
+        }
+        pos("speckle.fading_time_s", sp.fading_time_s)?;
+        if !(self.dropouts.rate_hz.is_finite() && self.dropouts.rate_hz >= 0.0) {
+            return Err(self.invalid(
+                "dropouts.rate_hz",
+                format!("= {} must be a finite number ≥ 0", self.dropouts.rate_hz),
+            ));
+        }
+        pos("dropouts.mean_duration_s", self.dropouts.mean_duration_s)?;
+        let sample_len = match (self.is_complex(), self.sample_type) {
+            (false, SampleType::I16) => 2,
+            (false, SampleType::F32) | (true, SampleType::I16) => 4,
+            (true, SampleType::F32) => 8,
+        };
+        let record = HEADER_LEN + CRC_LEN + beams * self.n as usize * sample_len;
+        if self.output == Output::Samples && record > MAX_RECORD_LEN {
+            return Err(self.invalid(
+                "n",
+                format!("makes {record}-byte records, above the {MAX_RECORD_LEN}-byte limit"),
+            ));
+        }
+        let profile = self.profile()?;
+        if !self.allow_out_of_band {
+            self.check_band(&geometry, &profile)?;
+        }
+        Ok(())
+    }
+
+    /// Every tone over the scenario (keyframes and [`BAND_CHECK_POINTS`] points per segment)
+    /// must lie strictly inside the mode's band.
+    fn check_band(&self, g: &Geometry, p: &MotionProfile) -> Result<(), SimError> {
+        let (lo, hi) = self.band_hz();
+        let keys = p.keyframes();
+        let end = self.duration_s;
+        let mut times: Vec<f64> = vec![0.0, end];
+        for w in keys.windows(2) {
+            for j in 0..=BAND_CHECK_POINTS {
+                times.push(w[0].t_s + (w[1].t_s - w[0].t_s) * j as f64 / BAND_CHECK_POINTS as f64);
+            }
+        }
+        times.extend(keys.iter().map(|k| k.t_s));
+        let mut f = vec![0.0; g.beam_count()];
+        for &t in times.iter().filter(|&&t| (0.0..=end).contains(&t)) {
+            let s = p.at(t);
+            g.forward_into(&s.v, &s.attitude(), &mut f)
+                .map_err(|source| SimError::Geometry {
+                    file: self.origin(),
+                    source,
+                })?;
+            for (i, &fi) in f.iter().enumerate() {
+                let tone = self.tone_hz(fi);
+                if !(tone > lo && tone < hi) {
+                    return Err(self.invalid(
+                        "motion",
+                        format!(
+                            "puts beam {} at a tone of {:.0} Hz at t = {t:.4} s (Doppler {fi:.0} \
+                             Hz), outside the measurable band ({lo:.0}, {hi:.0}) Hz of mode {:?} \
+                             at fs_hz = {}; lower the speed, raise fs_hz, use mode = \"iq\", or \
+                             set allow_out_of_band = true",
+                            i + 1,
+                            tone,
+                            self.mode,
+                            self.fs_hz
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
