@@ -1,0 +1,653 @@
+//! [`BeamEstimator`]: one beam's block of samples → one [`Estimate`].
+//!
+//! All buffers and the FFT plan are created in [`BeamEstimator::new`]; the `estimate_*`
+//! methods only read the input and write into those buffers (no allocation per block).
+
+use nalgebra::{Matrix3, Vector3};
+use num_complex::{Complex, Complex64};
+use realfft::{RealFftPlanner, RealToComplex};
+use rustfft::{Fft, FftPlanner};
+use std::fmt;
+use std::sync::Arc;
+
+use super::config::{Direction, EstimatorConfig, EstimatorKind, Window};
+use super::dtft::{dirichlet, padded_len, Dtft};
+use super::interp::{crlb_var_complex_hz2, crlb_var_real_hz2, three_bin_offset};
+use super::DspError;
+
+/// Why a block gave no frequency.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Invalid {
+    /// Detection SNR (dB, N·K·SNR) below the configured minimum.
+    LowSnr {
+        /// Estimated detection SNR in dB.
+        block_snr_db: f64,
+        /// Configured minimum in dB.
+        min_db: f64,
+    },
+    /// The interpolated peak lies outside the search band.
+    OutsideBand {
+        /// Interpolated peak frequency in Hz of the sampled signal.
+        peak_hz: f64,
+    },
+    /// The strongest bin is the first or last bin of the search band: the true peak may lie
+    /// outside it.
+    AtBandEdge {
+        /// Frequency of that bin in Hz of the sampled signal.
+        bin_hz: f64,
+    },
+    /// Too many samples at or beyond the clip level.
+    Clipped {
+        /// Number of clipped samples in the block.
+        count: usize,
+    },
+    /// One segment of a block lost its signal (energy far below the block's mean), or the
+    /// block is all constant.
+    Dropout {
+        /// Lowest segment energy over mean segment energy.
+        ratio: f64,
+    },
+    /// A NaN or infinite input sample, or a non-finite intermediate result.
+    NotANumber,
+    /// The input slice does not hold K·N samples (2·K·N values for interleaved I/Q).
+    WrongLength {
+        /// Values received.
+        got: usize,
+        /// Values expected.
+        expected: usize,
+    },
+}
+
+impl Invalid {
+    /// Short machine-readable name (`low-snr`, `outside-band`, ...).
+    pub fn code(&self) -> &'static str {
+        match self {
+            Invalid::LowSnr { .. } => "low-snr",
+            Invalid::OutsideBand { .. } => "outside-band",
+            Invalid::AtBandEdge { .. } => "at-band-edge",
+            Invalid::Clipped { .. } => "clipped",
+            Invalid::Dropout { .. } => "dropout",
+            Invalid::NotANumber => "not-a-number",
+            Invalid::WrongLength { .. } => "wrong-length",
+        }
+    }
+}
+
+impl fmt::Display for Invalid {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Invalid::LowSnr {
+                block_snr_db,
+                min_db,
+            } => write!(f, "low SNR: {block_snr_db:.1} dB < {min_db:.1} dB"),
+            Invalid::OutsideBand { peak_hz } => {
+                write!(f, "peak at {peak_hz:.1} Hz is outside the search band")
+            }
+            Invalid::AtBandEdge { bin_hz } => {
+                write!(f, "peak at the band edge ({bin_hz:.1} Hz): true peak may be outside")
+            }
+            Invalid::Clipped { count } => write!(f, "clipped: {count} samples at full scale"),
+            Invalid::Dropout { ratio } => {
+                write!(f, "signal dropout: a segment holds {ratio:.3} of the mean energy")
+            }
+            Invalid::NotANumber => write!(f, "NaN or infinite sample or result"),
+            Invalid::WrongLength { got, expected } => {
+                write!(f, "wrong block length: {got} values, expected {expected}")
+            }
+        }
+    }
+}
+
+/// Result of one block.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// Signed Doppler frequency in Hz, or why there is none.
+    pub result: Result<f64, Invalid>,
+    /// Estimated per-sample SNR in dB, as in the CRLB formulas: ρ = A²/σ² for I/Q,
+    /// η = A²/(2σ²) for real samples. `None` when the block was rejected before the FFT.
+    pub snr_db: Option<f64>,
+    /// Detection SNR in dB: 10·log10(K·N·ρ) for I/Q, 10·log10(K·N·η/2) for real (the
+    /// peak-to-noise power ratio of the averaged spectrum), compared with `min_block_snr_db`.
+    pub block_snr_db: Option<f64>,
+    /// Interpolated peak frequency in Hz of the sampled signal (before shift / sign).
+    pub peak_hz: Option<f64>,
+    /// True when the sign of `result` is assumed (`Direction::RealUnsigned`).
+    pub sign_assumed: bool,
+    /// Standard deviation of the frequency in Hz from the CRLB at the estimated SNR (the
+    /// interpolators reach it within ~1–15 %, see docs/performance.md); for σ propagation.
+    pub sigma_hz: Option<f64>,
+}
+
+impl Estimate {
+    fn rejected(why: Invalid, sign_assumed: bool) -> Self {
+        Estimate {
+            result: Err(why),
+            snr_db: None,
+            block_snr_db: None,
+            peak_hz: None,
+            sign_assumed,
+            sigma_hz: None,
+        }
+    }
+}
+
+/// An input sample type (i16 ADC counts or f32).
+pub trait Sample: Copy {
+    /// The sample as f32.
+    fn to_f32(self) -> f32;
+}
+impl Sample for i16 {
+    fn to_f32(self) -> f32 {
+        self as f32
+    }
+}
+impl Sample for f32 {
+    fn to_f32(self) -> f32 {
+        self
+    }
+}
+
+enum Plan {
+    Real(Arc<dyn RealToComplex<f32>>),
+    Complex(Arc<dyn Fft<f32>>),
+}
+
+/// Time-domain statistics of one sub-block gathered while loading it.
+#[derive(Debug, Clone, Copy, Default)]
+struct BlockStats {
+    energy: f64,
+    sum: f64,
+}
+
+/// Fine estimate of one sub-block.
+#[derive(Debug, Clone, Copy)]
+struct Fine {
+    /// Frequency in bins (signed for I/Q).
+    nu: f64,
+    /// |a|²: squared complex amplitude of the e^{jωn} component.
+    amp2: f64,
+    /// Noise variance per sample (total complex variance for I/Q).
+    noise: f64,
+}
+
+/// Estimator for one beam: FFT planned once, all scratch owned and reused.
+pub struct BeamEstimator {
+    cfg: EstimatorConfig,
+    plan: Plan,
+    /// Window coefficients (length N).
+    window: Vec<f32>,
+    /// K sub-blocks, each padded to `padded_len(N)`: real part / real samples.
+    re: Vec<f32>,
+    /// Imaginary parts (I/Q only; empty for real input).
+    im: Vec<f32>,
+    /// FFT input (real FFT only; realfft uses it as scratch).
+    fft_in: Vec<f32>,
+    /// K spectra, `spec_len` bins each.
+    spectra: Vec<Complex<f32>>,
+    fft_scratch: Vec<Complex<f32>>,
+    /// Averaged power over the band bins `band_bins.0 ..= band_bins.1`.
+    power: Vec<f32>,
+    stats: Vec<BlockStats>,
+    dtft: Dtft,
+    /// Search band in signed bins (inclusive).
+    band_bins: (i64, i64),
+    /// Search band in Hz.
+    band_hz: (f64, f64),
+    spec_len: usize,
+    pad: usize,
+}
+
+impl fmt::Debug for BeamEstimator {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("BeamEstimator")
+            .field("cfg", &self.cfg)
+            .field("band_bins", &self.band_bins)
+            .finish_non_exhaustive()
+    }
+}
+
+impl BeamEstimator {
+    /// Validate `cfg`, plan the FFT and allocate every buffer the estimator will use.
+    pub fn new(cfg: &EstimatorConfig) -> Result<Self, DspError> {
+        cfg.validate()?;
+        let n = cfg.n;
+        let k = cfg.averaging_blocks;
+        let iq = !cfg.direction.is_real();
+        let (plan, spec_len, scratch_len) = if iq {
+            let p = FftPlanner::<f32>::new().plan_fft_forward(n);
+            let s = p.get_inplace_scratch_len();
+            (Plan::Complex(p), n, s)
+        } else {
+            let p = RealFftPlanner::<f32>::new().plan_fft_forward(n);
+            let s = p.get_scratch_len();
+            (Plan::Real(p), n / 2 + 1, s)
+        };
+        let bin = cfg.bin_hz();
+        let band_hz = cfg.effective_band_hz();
+        let band_bins = (
+            (band_hz.0 / bin).ceil() as i64,
+            (band_hz.1 / bin).floor() as i64,
+        );
+        if band_bins.1 - band_bins.0 < 2 {
+            return Err(DspError::Config {
+                field: "band_hz",
+                message: format!("[{}, {}] Hz holds fewer than 3 bins", band_hz.0, band_hz.1),
+            });
+        }
+        let pad = padded_len(n);
+        let window = (0..n)
+            .map(|i| cfg.window.coefficient(i, n) as f32)
+            .collect();
+        Ok(BeamEstimator {
+            cfg: cfg.clone(),
+            plan,
+            window,
+            re: vec![0.0; k * pad],
+            im: if iq { vec![0.0; k * pad] } else { Vec::new() },
+            fft_in: if iq { Vec::new() } else { vec![0.0; n] },
+            spectra: vec![Complex::new(0.0, 0.0); k * spec_len],
+            fft_scratch: vec![Complex::new(0.0, 0.0); scratch_len],
+            power: vec![0.0; (band_bins.1 - band_bins.0 + 1) as usize],
+            stats: vec![BlockStats::default(); k],
+            dtft: Dtft::new(n),
+            band_bins,
+            band_hz,
+            spec_len,
+            pad,
+        })
+    }
+
+    /// The configuration this estimator was built with.
+    pub fn config(&self) -> &EstimatorConfig {
+        &self.cfg
+    }
+
+    /// Values one call expects: K·N for real input, 2·K·N for interleaved I/Q.
+    pub fn block_values(&self) -> usize {
+        let v = self.cfg.n * self.cfg.averaging_blocks;
+        if self.cfg.direction.is_real() {
+            v
+        } else {
+            2 * v
+        }
+    }
+
+    /// Estimate from K·N real i16 samples (ADC counts).
+    pub fn estimate_real_i16(&mut self, x: &[i16]) -> Estimate {
+        self.estimate_real(x)
+    }
+
+    /// Estimate from K·N real f32 samples.
+    pub fn estimate_real_f32(&mut self, x: &[f32]) -> Estimate {
+        self.estimate_real(x)
+    }
+
+    /// Estimate from K·N complex samples, interleaved I, Q as i16.
+    pub fn estimate_iq_i16(&mut self, x: &[i16]) -> Estimate {
+        self.estimate_iq(x)
+    }
+
+    /// Estimate from K·N complex samples, interleaved I, Q as f32.
+    pub fn estimate_iq_f32(&mut self, x: &[f32]) -> Estimate {
+        self.estimate_iq(x)
+    }
+
+    fn sign_assumed(&self) -> bool {
+        matches!(self.cfg.direction, Direction::RealUnsigned { .. })
+    }
+
+    fn estimate_real<T: Sample>(&mut self, x: &[T]) -> Estimate {
+        if !self.cfg.direction.is_real() {
+            return Estimate::rejected(
+                Invalid::WrongLength {
+                    got: x.len(),
+                    expected: self.block_values(),
+                },
+                false,
+            );
+        }
+        if let Err(why) = self.load(x, 1) {
+            return Estimate::rejected(why, self.sign_assumed());
+        }
+        self.finish()
+    }
+
+    fn estimate_iq<T: Sample>(&mut self, x: &[T]) -> Estimate {
+        if self.cfg.direction.is_real() {
+            return Estimate::rejected(
+                Invalid::WrongLength {
+                    got: x.len(),
+                    expected: self.block_values(),
+                },
+                self.sign_assumed(),
+            );
+        }
+        if let Err(why) = self.load(x, 2) {
+            return Estimate::rejected(why, false);
+        }
+        self.finish()
+    }
+
+    /// Copy the input into the padded f32 sub-block buffers, checking length, NaN,
+    /// clipping and dropout on the way. `stride` is 1 (real) or 2 (interleaved I/Q).
+    fn load<T: Sample>(&mut self, x: &[T], stride: usize) -> Result<(), Invalid> {
+        let expected = self.block_values();
+        if x.len() != expected {
+            return Err(Invalid::WrongLength {
+                got: x.len(),
+                expected,
+            });
+        }
+        let n = self.cfg.n;
+        let clip = self.cfg.clip_level as f32;
+        let nseg = self.cfg.dropout_segments;
+        let seg_len = n / nseg;
+        let mut clipped = 0usize;
+        let mut worst_ratio = f64::INFINITY;
+        for (kb, chunk) in x.chunks_exact(n * stride).enumerate() {
+            let re = &mut self.re[kb * self.pad..kb * self.pad + n];
+            let mut stats = BlockStats::default();
+            let mut seg_min = f64::INFINITY;
+            for (s, seg) in chunk.chunks_exact(seg_len * stride).enumerate() {
+                let (mut e, mut sr, mut si) = (0.0f64, 0.0f64, 0.0f64);
+                for (i, v) in seg.chunks_exact(stride).enumerate() {
+                    let idx = s * seg_len + i;
+                    let r = v[0].to_f32();
+                    if !r.is_finite() {
+                        return Err(Invalid::NotANumber);
+                    }
+                    clipped += usize::from(r.abs() >= clip);
+                    re[idx] = r;
+                    e += (r as f64) * (r as f64);
+                    sr += r as f64;
+                    if stride == 2 {
+                        let q = v[1].to_f32();
+                        if !q.is_finite() {
+                            return Err(Invalid::NotANumber);
+                        }
+                        clipped += usize::from(q.abs() >= clip);
+                        self.im[kb * self.pad + idx] = q;
+                        e += (q as f64) * (q as f64);
+                        si += q as f64;
+                    }
+                }
+                // AC energy of the segment (its own mean removed: DC offset is no signal).
+                let ac = e - (sr * sr + si * si) / seg_len as f64;
+                seg_min = seg_min.min(ac);
+                stats.energy += e;
+                stats.sum += sr;
+            }
+            let total_ac = stats.energy - stats.sum * stats.sum / n as f64;
+            let mean_seg = total_ac / nseg as f64;
+            let ratio = if mean_seg > 0.0 { seg_min.max(0.0) / mean_seg } else { 0.0 };
+            worst_ratio = worst_ratio.min(ratio);
+            self.stats[kb] = stats;
+        }
+        let max_clipped = (self.cfg.max_clipped_fraction * x.len() as f64).floor() as usize;
+        if clipped > max_clipped {
+            return Err(Invalid::Clipped { count: clipped });
+        }
+        if worst_ratio < self.cfg.dropout_ratio || worst_ratio == 0.0 {
+            return Err(Invalid::Dropout { ratio: worst_ratio });
+        }
+        Ok(())
+    }
+
+    /// FFT every sub-block, average the band power, find the peak, interpolate, validate.
+    fn finish(&mut self) -> Estimate {
+        let sign_assumed = self.sign_assumed();
+        if self.fft_all().is_err() {
+            // Only possible if buffer sizes were wrong, which `new` rules out.
+            return Estimate::rejected(Invalid::NotANumber, sign_assumed);
+        }
+        let (lo, hi) = self.band_bins;
+        let mut best = (lo, f32::NEG_INFINITY);
+        for (i, p) in self.power.iter().enumerate() {
+            if *p > best.1 {
+                best = (lo + i as i64, *p);
+            }
+        }
+        let k = best.0;
+        let n = self.cfg.n;
+        let kb = self.cfg.averaging_blocks;
+        let (mut wsum, mut nu_acc, mut amp_acc, mut noise_acc, mut info) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for b in 0..kb {
+            let fine = self.fine(b, k);
+            let rho = fine.amp2 / fine.noise;
+            // Inverse-variance weights: var(ν) ∝ 1/ρ.
+            let w = if rho.is_finite() { rho } else { 0.0 };
+            wsum += w;
+            nu_acc += w * fine.nu;
+            amp_acc += fine.amp2;
+            noise_acc += fine.noise;
+            info += 1.0 / self.crlb_var_bins2(self.per_sample_snr(fine.amp2, fine.noise));
+        }
+        let nu = if wsum > 0.0 { nu_acc / wsum } else { k as f64 };
+        let snr = self.per_sample_snr(amp_acc, noise_acc);
+        let bin = self.cfg.bin_hz();
+        let eff = if self.cfg.direction.is_real() { snr / 2.0 } else { snr };
+        let block_snr_db = 10.0 * (eff * (n * kb) as f64).log10();
+        let snr_db = 10.0 * snr.log10();
+        let peak_hz = nu * bin;
+        let sigma_hz = bin / info.sqrt();
+        let finite = [snr_db, block_snr_db, peak_hz, sigma_hz].iter().all(|v| v.is_finite());
+        let result = if !finite {
+            Err(Invalid::NotANumber)
+        } else if block_snr_db < self.cfg.min_block_snr_db {
+            Err(Invalid::LowSnr {
+                block_snr_db,
+                min_db: self.cfg.min_block_snr_db,
+            })
+        } else if k == lo || k == hi {
+            Err(Invalid::AtBandEdge {
+                bin_hz: k as f64 * bin,
+            })
+        } else if peak_hz < self.band_hz.0 || peak_hz > self.band_hz.1 {
+            Err(Invalid::OutsideBand { peak_hz })
+        } else {
+            Ok(match self.cfg.direction {
+                Direction::Iq => peak_hz,
+                Direction::RealShift { shift_hz } => peak_hz - shift_hz,
+                Direction::RealUnsigned { assumed_sign } => assumed_sign.factor() * peak_hz,
+            })
+        };
+        let opt = |v: f64| v.is_finite().then_some(v);
+        Estimate {
+            result,
+            snr_db: opt(snr_db),
+            block_snr_db: opt(block_snr_db),
+            peak_hz: opt(peak_hz),
+            sign_assumed,
+            sigma_hz: opt(sigma_hz),
+        }
+    }
+
+    /// Per-sample SNR in the CRLB convention from |a|² and the noise variance.
+    fn per_sample_snr(&self, amp2: f64, noise: f64) -> f64 {
+        if self.cfg.direction.is_real() {
+            2.0 * amp2 / noise // η = A²/(2σ²), A = 2|a|
+        } else {
+            amp2 / noise // ρ = A²/σ², A = |a|
+        }
+    }
+
+    /// CRLB variance in bins² at per-sample SNR `snr`.
+    fn crlb_var_bins2(&self, snr: f64) -> f64 {
+        let n = self.cfg.n;
+        // fs = N gives the variance in bins².
+        if self.cfg.direction.is_real() {
+            crlb_var_real_hz2(n as f64, n, snr)
+        } else {
+            crlb_var_complex_hz2(n as f64, n, snr)
+        }
+    }
+
+    fn fft_all(&mut self) -> Result<(), realfft::FftError> {
+        let n = self.cfg.n;
+        let (lo, _) = self.band_bins;
+        self.power.iter_mut().for_each(|p| *p = 0.0);
+        for b in 0..self.cfg.averaging_blocks {
+            let x = &self.re[b * self.pad..b * self.pad + n];
+            let spec = &mut self.spectra[b * self.spec_len..(b + 1) * self.spec_len];
+            match &self.plan {
+                Plan::Real(p) => {
+                    for ((d, s), w) in self.fft_in.iter_mut().zip(x).zip(&self.window) {
+                        *d = s * w;
+                    }
+                    p.process_with_scratch(&mut self.fft_in, spec, &mut self.fft_scratch)?;
+                }
+                Plan::Complex(p) => {
+                    let im = &self.im[b * self.pad..b * self.pad + n];
+                    for (((d, r), i), w) in spec.iter_mut().zip(x).zip(im).zip(&self.window) {
+                        *d = Complex::new(r * w, i * w);
+                    }
+                    p.process_with_scratch(spec, &mut self.fft_scratch);
+                }
+            }
+            for (i, p) in self.power.iter_mut().enumerate() {
+                let idx = (lo + i as i64).rem_euclid(self.spec_len as i64) as usize;
+                *p += spec[idx].norm_sqr();
+            }
+        }
+        Ok(())
+    }
+
+    /// Bin `k` (signed) of sub-block `b`'s spectrum, as f64.
+    fn bin(&self, b: usize, k: i64) -> Complex64 {
+        let n = self.cfg.n as i64;
+        let idx = if self.cfg.direction.is_real() {
+            // Real spectrum holds bins 0..=N/2; the band keeps k±1 inside it.
+            k.clamp(0, n / 2) as usize
+        } else {
+            k.rem_euclid(n) as usize
+        };
+        let c = self.spectra[b * self.spec_len + idx];
+        Complex64::new(c.re as f64, c.im as f64)
+    }
+
+    /// X(ν−½), X(ν), X(ν+½) of sub-block `b`'s (unwindowed) samples.
+    fn dtft3(&mut self, b: usize, nu: f64) -> [Complex64; 3] {
+        let nus = [nu - 0.5, nu, nu + 0.5];
+        let r = &self.re[b * self.pad..(b + 1) * self.pad];
+        if self.cfg.direction.is_real() {
+            self.dtft.eval_real(r, &nus)
+        } else {
+            let i = &self.im[b * self.pad..(b + 1) * self.pad];
+            self.dtft.eval_complex(r, i, &nus)
+        }
+    }
+
+    /// Fine estimate of sub-block `b` around coarse bin `k`.
+    fn fine(&mut self, b: usize, k: i64) -> Fine {
+        let real = self.cfg.direction.is_real();
+        let n = self.cfg.n;
+        let mut nu = k as f64;
+        let mut x0;
+        match self.cfg.estimator {
+            EstimatorKind::AboutaniosMulgrew { iterations } => {
+                let mut x = self.dtft3(b, nu);
+                for _ in 0..iterations {
+                    let (mut xm, mut xp) = (x[0], x[2]);
+                    if real {
+                        let fit = RealFit::solve(x[1], self.stats[b].sum, nu, n);
+                        xm -= fit.leak(nu - 0.5, nu, n);
+                        xp -= fit.leak(nu + 0.5, nu, n);
+                    }
+                    let step = 0.5 * ((xp + xm) / (xp - xm)).re;
+                    if !step.is_finite() {
+                        break;
+                    }
+                    nu += step.clamp(-1.0, 1.0);
+                    x = self.dtft3(b, nu);
+                }
+                x0 = x[1];
+            }
+            kind => {
+                let mut bins = [self.bin(b, k - 1), self.bin(b, k), self.bin(b, k + 1)];
+                nu = k as f64 + three_bin_offset(kind, bins, n);
+                x0 = self.dtft3(b, nu)[1];
+                if real && self.cfg.window == Window::Rectangular && nu.is_finite() {
+                    // Remove the negative-frequency image's leakage from the bins, redo.
+                    let fit = RealFit::solve(x0, self.stats[b].sum, nu, n);
+                    for (m, c) in bins.iter_mut().enumerate() {
+                        *c -= fit.leak((k - 1 + m as i64) as f64, nu, n);
+                    }
+                    nu = k as f64 + three_bin_offset(kind, bins, n);
+                    x0 = self.dtft3(b, nu)[1];
+                }
+            }
+        }
+        let st = self.stats[b];
+        let nf = n as f64;
+        if real {
+            let fit = RealFit::solve(x0, st.sum, nu, n);
+            // Energy of the least-squares projection: θ̂ᵀ Hᵀ y.
+            let proj = 2.0 * (fit.a.conj() * x0).re + fit.c * st.sum;
+            Fine {
+                nu,
+                amp2: fit.a.norm_sqr(),
+                noise: ((st.energy - proj) / (nf - 3.0)).max(noise_floor(st.energy, nf)),
+            }
+        } else {
+            let energy = st.energy;
+            Fine {
+                nu,
+                amp2: x0.norm_sqr() / (nf * nf),
+                noise: ((energy - x0.norm_sqr() / nf) / (nf - 1.0)).max(noise_floor(energy, nf)),
+            }
+        }
+    }
+}
+
+/// Smallest noise variance credited: f32 rounding of the samples (~1e-7 relative amplitude)
+/// makes anything below ~−140 dB of the block power meaningless, so the SNR saturates there.
+fn noise_floor(energy: f64, n: f64) -> f64 {
+    (1e-14 * energy / n).max(f64::MIN_POSITIVE)
+}
+
+/// Least-squares fit of a real tone plus DC, x[n] ≈ a e^{jωn} + a* e^{−jωn} + c, at a given
+/// frequency ν (bins), from X(ν) and Σx. Used to subtract the image's and DC's leakage.
+#[derive(Debug, Clone, Copy)]
+struct RealFit {
+    a: Complex64,
+    c: f64,
+}
+
+impl RealFit {
+    fn solve(x0: Complex64, sum: f64, nu: f64, n: usize) -> Self {
+        let nf = n as f64;
+        let s2 = dirichlet(2.0 * nu, n);
+        let s1 = dirichlet(nu, n);
+        // Columns of H: 2cos(ωn), −2sin(ωn), 1; unknowns Re a, Im a, c.
+        let cc = 2.0 * (nf + s2.re); // Σ 4cos²
+        let ss = 2.0 * (nf - s2.re); // Σ 4sin²
+        let cs = -2.0 * s2.im; // Σ −4 cos sin
+        let h = Matrix3::new(
+            cc,
+            cs,
+            2.0 * s1.re,
+            cs,
+            ss,
+            -2.0 * s1.im,
+            2.0 * s1.re,
+            -2.0 * s1.im,
+            nf,
+        );
+        let rhs = Vector3::new(2.0 * x0.re, 2.0 * x0.im, sum);
+        match h.lu().solve(&rhs) {
+            Some(t) if t.iter().all(|v| v.is_finite()) => RealFit {
+                a: Complex64::new(t[0], t[1]),
+                c: t[2],
+            },
+            _ => RealFit {
+                a: x0 / nf,
+                c: sum / nf,
+            },
+        }
+    }
+
+    /// Leakage of the image (a* at −ν) and of DC into the DTFT at `at` bins.
+    fn leak(&self, at: f64, nu: f64, n: usize) -> Complex64 {
+        self.a.conj() * dirichlet(-(at + nu), n) + self.c * dirichlet(-at, n)
+    }
+}
