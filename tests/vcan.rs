@@ -37,7 +37,9 @@ fn socketcan_round_trip_on_vcan0() {
     let rx = open(VCAN0);
     let sent: Vec<CanFrame> = (0..=8u8)
         .map(|len| {
-            let data: Vec<u8> = (0..len).map(|i| i.wrapping_mul(37).wrapping_add(len)).collect();
+            let data: Vec<u8> = (0..len)
+                .map(|i| i.wrapping_mul(37).wrapping_add(len))
+                .collect();
             if len % 2 == 0 {
                 frame(0x100 + u16::from(len), &data)
             } else {
@@ -91,7 +93,8 @@ fn our_frames_seen_by_candump() {
     let _s = serial();
     let dump = Candump::start(VCAN0, &[]);
     let tx = open(VCAN0);
-    tx.write_frame(&frame(0x321, &[1, 2, 3, 4, 5, 6, 7, 8])).unwrap();
+    tx.write_frame(&frame(0x321, &[1, 2, 3, 4, 5, 6, 7, 8]))
+        .unwrap();
     let ext = CanFrame::new(ExtendedId::new(0x1ABC_DE0F).unwrap(), &[0xCA, 0xFE]).unwrap();
     tx.write_frame(&ext).unwrap();
     tx.write_frame(&frame(0x010, &[])).unwrap();
@@ -101,13 +104,23 @@ fn our_frames_seen_by_candump() {
         std::thread::sleep(Duration::from_millis(10));
     }
     let recs = dump.stop();
-    let lines: Vec<String> = recs.iter().map(|r| format!("{} {:X}", r.device, r.frame)).collect();
+    let lines: Vec<String> = recs
+        .iter()
+        .map(|r| format!("{} {:X}", r.device, r.frame))
+        .collect();
     assert_eq!(
         lines,
-        ["vcan0 321#0102030405060708", "vcan0 1ABCDE0F#CAFE", "vcan0 010#"],
+        [
+            "vcan0 321#0102030405060708",
+            "vcan0 1ABCDE0F#CAFE",
+            "vcan0 010#"
+        ],
         "candump saw {recs:?}"
     );
-    assert!(recs.windows(2).all(|w| w[0].t_us <= w[1].t_us), "timestamps go backwards: {recs:?}");
+    assert!(
+        recs.windows(2).all(|w| w[0].t_us <= w[1].t_us),
+        "timestamps go backwards: {recs:?}"
+    );
 }
 
 /// (c) Link down: our write fails with ENETDOWN (errno 100), not a silent drop; once the link
@@ -120,13 +133,25 @@ fn link_down_gives_enetdown_and_up_recovers_within_1s() {
     let probe = frame(0x0D0, &[0xD0]);
 
     let down = LinkDownGuard::down(VCAN0);
-    let err = tx.write_frame(&probe).expect_err("a write on a down link must fail");
-    assert_eq!(err.raw_os_error(), Some(libc::ENETDOWN), "write on a down link gave {err}");
+    let err = tx
+        .write_frame(&probe)
+        .expect_err("a write on a down link must fail");
+    assert_eq!(
+        err.raw_os_error(),
+        Some(libc::ENETDOWN),
+        "write on a down link gave {err}"
+    );
 
     // The receiving socket is told too: its next read reports ENETDOWN once (the kernel sets
     // sk_err on NETDEV_DOWN), then it behaves normally again.
-    let rerr = rx.read_frame_timeout(Duration::from_millis(100)).expect_err("no frame expected");
-    assert_eq!(rerr.raw_os_error(), Some(libc::ENETDOWN), "read after link down gave {rerr}");
+    let rerr = rx
+        .read_frame_timeout(Duration::from_millis(100))
+        .expect_err("no frame expected");
+    assert_eq!(
+        rerr.raw_os_error(),
+        Some(libc::ENETDOWN),
+        "read after link down gave {rerr}"
+    );
 
     down.up();
     let t0 = Instant::now();
@@ -141,11 +166,19 @@ fn link_down_gives_enetdown_and_up_recovers_within_1s() {
             }
             Err(e) => assert_eq!(e.raw_os_error(), Some(libc::ENETDOWN), "unexpected {e}"),
         }
-        assert!(t0.elapsed() < Duration::from_secs(1), "no frame through 1 s after link up");
+        assert!(
+            t0.elapsed() < Duration::from_secs(1),
+            "no frame through 1 s after link up"
+        );
     };
     assert_eq!(got.data(), [0xD0]);
     // vcan is up as soon as `ip link set up` returns: the first write already works.
-    assert_eq!(attempts, 1, "writes failed for {:?} after link up", t0.elapsed());
+    assert_eq!(
+        attempts,
+        1,
+        "writes failed for {:?} after link up",
+        t0.elapsed()
+    );
 }
 
 /// (d, part 1) vcan has no TX queue to fill: `txqueuelen 1` or not, a flood of 10 000 frames
@@ -156,7 +189,10 @@ fn link_down_gives_enetdown_and_up_recovers_within_1s() {
 fn vcan_tx_queue_never_fills() {
     let _s = serial();
     let qdisc = tc(&["qdisc", "show", "dev", VCAN0]);
-    assert!(qdisc.contains("noqueue"), "vcan0 should have no qdisc, has: {qdisc}");
+    assert!(
+        qdisc.contains("noqueue"),
+        "vcan0 should have no qdisc, has: {qdisc}"
+    );
     let before = std::fs::read_to_string("/sys/class/net/vcan0/tx_queue_len").unwrap();
     ip(&["link", "set", VCAN0, "txqueuelen", "1"]);
     let tx = open(VCAN0);
@@ -198,11 +234,20 @@ fn full_tx_queue_gives_enobufs_without_blocking() {
         let r = tx.write_frame(&frame(0x0F2, &[i]));
         // 100 ms: a write that waited for queue space would hang forever here (the plug never
         // opens by itself); anything under that is "returned at once" even in the slow guest.
-        assert!(t0.elapsed() < Duration::from_millis(100), "write {i} blocked");
+        assert!(
+            t0.elapsed() < Duration::from_millis(100),
+            "write {i} blocked"
+        );
         results.push(r.map_err(|e| e.raw_os_error()));
     }
     let expected: Vec<Result<(), Option<i32>>> = (0..HELD + 4)
-        .map(|i| if i < HELD { Ok(()) } else { Err(Some(libc::ENOBUFS)) })
+        .map(|i| {
+            if i < HELD {
+                Ok(())
+            } else {
+                Err(Some(libc::ENOBUFS))
+            }
+        })
         .collect();
     assert_eq!(results, expected);
     let drain = |timeout: Duration| -> Vec<u8> {
@@ -219,8 +264,15 @@ fn full_tx_queue_gives_enobufs_without_blocking() {
     while tx_packets() < tx_before + HELD as u64 && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(5));
     }
-    assert_eq!(tx_packets(), tx_before + HELD as u64, "held frames transmitted on release");
-    assert!(drain(Duration::from_millis(100)).is_empty(), "release must not echo again");
+    assert_eq!(
+        tx_packets(),
+        tx_before + HELD as u64,
+        "held frames transmitted on release"
+    );
+    assert!(
+        drain(Duration::from_millis(100)).is_empty(),
+        "release must not echo again"
+    );
     drop(plug);
     tx.write_frame(&frame(0x0F2, &[0xFF])).unwrap();
     assert!(recv_matching(&rx, RX_TIMEOUT, |_| true).is_some());
@@ -234,14 +286,26 @@ fn vcan1_is_a_separate_bus() {
     let rx0 = open_filtered(VCAN0, 0x111);
     let rx1 = open_filtered(VCAN1, 0x111);
     cansend(VCAN1, "111#01");
-    assert!(recv_matching(&rx1, RX_TIMEOUT, |_| true).is_some(), "vcan1 frame lost");
-    assert!(recv_matching(&rx0, Duration::from_millis(100), |_| true).is_none(), "leaked to vcan0");
+    assert!(
+        recv_matching(&rx1, RX_TIMEOUT, |_| true).is_some(),
+        "vcan1 frame lost"
+    );
+    assert!(
+        recv_matching(&rx0, Duration::from_millis(100), |_| true).is_none(),
+        "leaked to vcan0"
+    );
 }
 
 /// The binary the end-to-end tests will drive is built and runs in this environment.
 #[test]
 fn tldv_binary_runs() {
     let _s = serial();
-    let out = run(Command::new(tldv_bin()).arg("--help"), Duration::from_secs(10));
-    assert!(out.contains("Usage"), "unexpected `tldv --help` output:\n{out}");
+    let out = run(
+        Command::new(tldv_bin()).arg("--help"),
+        Duration::from_secs(10),
+    );
+    assert!(
+        out.contains("Usage"),
+        "unexpected `tldv --help` output:\n{out}"
+    );
 }

@@ -71,7 +71,11 @@ pub fn require_vcan(iface: &str) {
              `modprobe vcan && ip link add dev {iface} type vcan && ip link set {iface} up`"
         )
     });
-    assert_eq!(ty.trim(), "280", "{iface} exists but is not a CAN interface (type {ty})");
+    assert_eq!(
+        ty.trim(),
+        "280",
+        "{iface} exists but is not a CAN interface (type {ty})"
+    );
 }
 
 /// Opens a raw CAN socket on `iface` (checked with [`require_vcan`] first).
@@ -91,7 +95,8 @@ pub fn open_filtered(iface: &str, id: u16) -> CanSocket {
 /// A classic data frame with a standard ID.
 pub fn frame(id: u16, data: &[u8]) -> CanFrame {
     let sid = StandardId::new(id).unwrap_or_else(|| panic!("{id:#x} is not an 11-bit CAN ID"));
-    CanFrame::new(sid, data).unwrap_or_else(|| panic!("{} data bytes do not fit a frame", data.len()))
+    CanFrame::new(sid, data)
+        .unwrap_or_else(|| panic!("{} data bytes do not fit a frame", data.len()))
 }
 
 /// The raw numeric value of a frame's ID (standard or extended).
@@ -148,7 +153,10 @@ pub fn tc(args: &[&str]) -> String {
 
 /// Runs can-utils' `cansend IFACE FRAME` (e.g. `123#DEADBEEF`) with a 10 s timeout.
 pub fn cansend(iface: &str, frame: &str) {
-    run(Command::new("cansend").args([iface, frame]), Duration::from_secs(10));
+    run(
+        Command::new("cansend").args([iface, frame]),
+        Duration::from_secs(10),
+    );
 }
 
 /// What a finished [`Spawned`] process left behind.
@@ -223,7 +231,12 @@ impl Spawned {
             .unwrap_or_else(|e| panic!("cannot start {what}: {e} (is it installed and on PATH?)"));
         let stdout = Captured::new(child.stdout.take());
         let stderr = Captured::new(child.stderr.take());
-        Spawned { child, what, stdout, stderr }
+        Spawned {
+            child,
+            what,
+            stdout,
+            stderr,
+        }
     }
 
     /// Process id.
@@ -259,7 +272,10 @@ impl Spawned {
         }
         let what = self.what.clone();
         let f = self.stop();
-        panic!("{what} did not finish within {timeout:?}; it wrote:\n{}\n{}", f.stdout, f.stderr);
+        panic!(
+            "{what} did not finish within {timeout:?}; it wrote:\n{}\n{}",
+            f.stdout, f.stderr
+        );
     }
 
     /// Stops the process: SIGTERM (so it can flush its output), then SIGKILL if it is still
@@ -267,7 +283,9 @@ impl Spawned {
     pub fn stop(mut self) -> Finished {
         if self.is_running() {
             // `kill(1)` rather than libc::kill: the crate forbids unsafe code.
-            let _sent = Command::new("kill").args(["-TERM", &self.id().to_string()]).status();
+            let _sent = Command::new("kill")
+                .args(["-TERM", &self.id().to_string()])
+                .status();
             let deadline = Instant::now() + Duration::from_secs(2);
             while self.is_running() && Instant::now() < deadline {
                 std::thread::sleep(Duration::from_millis(5));
@@ -284,7 +302,11 @@ impl Spawned {
             .child
             .wait()
             .unwrap_or_else(|e| panic!("waiting for {} failed: {e}", self.what));
-        Finished { status, stdout: self.stdout.finish(), stderr: self.stderr.finish() }
+        Finished {
+            status,
+            stdout: self.stdout.finish(),
+            stderr: self.stderr.finish(),
+        }
     }
 }
 
@@ -311,15 +333,22 @@ impl Candump {
     pub fn start(iface: &str, extra: &[&str]) -> Candump {
         let tx = open(iface);
         // stdbuf: candump's stdout is a pipe here; make sure lines arrive as they are printed.
-        let mut proc =
-            Spawned::start(Command::new("stdbuf").args(["-oL", "candump", "-L", iface]).args(extra));
+        let mut proc = Spawned::start(
+            Command::new("stdbuf")
+                .args(["-oL", "candump", "-L", iface])
+                .args(extra),
+        );
         let sync = frame(SYNC_ID, b"SYNC");
         let marker = format!(" {iface} {SYNC_ID:03X}#");
         let deadline = Instant::now() + Duration::from_secs(5);
         while !proc.stdout_so_far().contains(&marker) {
             assert!(proc.is_running(), "candump exited early: {:?}", proc.stop());
-            assert!(Instant::now() < deadline, "candump on {iface} did not start listening in 5 s");
-            tx.write_frame(&sync).unwrap_or_else(|e| panic!("sending the sync frame failed: {e}"));
+            assert!(
+                Instant::now() < deadline,
+                "candump on {iface} did not start listening in 5 s"
+            );
+            tx.write_frame(&sync)
+                .unwrap_or_else(|e| panic!("sending the sync frame failed: {e}"));
             std::thread::sleep(Duration::from_millis(20));
         }
         Candump { proc }
@@ -337,7 +366,9 @@ impl Candump {
 }
 
 fn without_sync(recs: Vec<CanDumpRecord>) -> Vec<CanDumpRecord> {
-    recs.into_iter().filter(|r| raw_id(&r.frame) != u32::from(SYNC_ID)).collect()
+    recs.into_iter()
+        .filter(|r| raw_id(&r.frame) != u32::from(SYNC_ID))
+        .collect()
 }
 
 /// Parses `candump -L` output (one `(secs.micros) iface ID#DATA` per line) with the socketcan
@@ -360,7 +391,9 @@ impl LinkDownGuard {
     /// `ip link set IFACE down`.
     pub fn down(iface: &str) -> LinkDownGuard {
         ip(&["link", "set", iface, "down"]);
-        LinkDownGuard { iface: iface.to_owned() }
+        LinkDownGuard {
+            iface: iface.to_owned(),
+        }
     }
 
     /// `ip link set IFACE up` now, consuming the guard.
@@ -399,13 +432,25 @@ impl TxQueuePlug {
     /// plugged, i.e. holding).
     pub fn hold(iface: &str, limit_frames: usize) -> TxQueuePlug {
         let limit = (limit_frames * CAN_FRAME_BYTES).to_string();
-        tc(&["qdisc", "add", "dev", iface, "root", "plug", "limit", &limit]);
-        TxQueuePlug { iface: iface.to_owned() }
+        tc(&[
+            "qdisc", "add", "dev", iface, "root", "plug", "limit", &limit,
+        ]);
+        TxQueuePlug {
+            iface: iface.to_owned(),
+        }
     }
 
     /// Lets the held frames (and every later one) through.
     pub fn release(&self) {
-        tc(&["qdisc", "change", "dev", &self.iface, "root", "plug", "release_indefinite"]);
+        tc(&[
+            "qdisc",
+            "change",
+            "dev",
+            &self.iface,
+            "root",
+            "plug",
+            "release_indefinite",
+        ]);
     }
 }
 
