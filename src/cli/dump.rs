@@ -1,10 +1,96 @@
-//! Placeholder subcommand: filled in by the issue that owns it.
+//! `tldv dump [IFACE | --log FILE | -] [--dbc F] [--json]`: decode CAN frames with the DBC.
+
+use anyhow::{bail, Context};
+use std::io::{BufRead, BufReader, Write};
+use std::path::PathBuf;
+use tldv::bus::candump::{CandumpReader, IfaceName, LogRecord};
+use tldv::codec::Database;
+use tldv::dump::{json_value, text_line, Dumper};
+use tldv::signals::DEFAULT_DBC;
 
 /// Flags of this subcommand.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// CAN interface to listen on (e.g. vcan0), or `-` to read a `candump -L` log on stdin.
+    #[arg(value_name = "IFACE|-")]
+    source: Option<String>,
+    /// Read a `candump -L` log file instead.
+    #[arg(long, value_name = "FILE", conflicts_with = "source")]
+    log: Option<PathBuf>,
+    /// DBC file (default: the DBC built into tldv, `dbc/tldv.dbc`).
+    #[arg(long, value_name = "FILE")]
+    dbc: Option<PathBuf>,
+    /// One JSON object per frame instead of text.
+    #[arg(long)]
+    json: bool,
+}
 
 /// Run the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("this subcommand is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let db = match &args.dbc {
+        Some(p) => Database::from_file(p)?,
+        None => Database::from_dbc_str(DEFAULT_DBC).context("built-in DBC")?,
+    };
+    let mut dumper = Dumper::new(db);
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let json = args.json;
+    let mut emit = |dumper: &mut Dumper, rec: &LogRecord, out: &mut dyn Write| -> std::io::Result<()> {
+        let r = dumper.process(rec);
+        if json {
+            writeln!(out, "{}", json_value(&r))
+        } else {
+            writeln!(out, "{}", text_line(&r))
+        }
+    };
+    let input: Box<dyn BufRead> = match (&args.log, args.source.as_deref()) {
+        (Some(p), _) => Box::new(BufReader::new(
+            std::fs::File::open(p).with_context(|| format!("cannot open log {}", p.display()))?,
+        )),
+        (None, Some("-")) => Box::new(BufReader::new(std::io::stdin())),
+        (None, Some(iface)) => return live(iface, &mut dumper, &mut out, &mut emit),
+        (None, None) => bail!("say where frames come from: a CAN interface (tldv dump vcan0), --log FILE, or - for stdin"),
+    };
+    let mut bad = 0usize;
+    for item in CandumpReader::new(input) {
+        match item {
+            Ok(rec) => emit(&mut dumper, &rec, &mut out)?,
+            Err(e @ tldv::bus::BusError::Parse { .. }) => {
+                bad += 1;
+                out.flush()?;
+                eprintln!("tldv dump: {e}");
+            }
+            Err(e) => return Err(e.into()),
+        }
+    }
+    out.flush()?;
+    if bad > 0 {
+        bail!("{bad} line(s) of the log could not be parsed (shown above)");
+    }
+    Ok(())
+}
+
+type Emit<'a> = dyn FnMut(&mut Dumper, &LogRecord, &mut dyn Write) -> std::io::Result<()> + 'a;
+
+/// Listen on a live interface until Ctrl-C; each line is flushed as it comes.
+fn live(iface: &str, dumper: &mut Dumper, out: &mut dyn Write, emit: &mut Emit<'_>) -> anyhow::Result<()> {
+    let name = IfaceName::new(iface).with_context(|| format!("bad interface name {iface:?}"))?;
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    rt.block_on(async {
+        let mut src = tldv::bus::socketcan::SocketCanSource::open(iface)?;
+        loop {
+            let next = tokio::select! {
+                r = src.recv() => r,
+                _ = tokio::signal::ctrl_c() => return Ok(()),
+            };
+            match next {
+                Ok((frame, t)) => {
+                    emit(dumper, &LogRecord { t, iface: name, frame }, out)?;
+                    out.flush()?;
+                }
+                Err(e @ tldv::bus::BusError::ErrorFrame(_)) => eprintln!("tldv dump: {e}"),
+                Err(e) => return Err(anyhow::Error::from(e)),
+            }
+        }
+    })
 }
