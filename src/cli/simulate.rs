@@ -1,10 +1,191 @@
-//! Placeholder subcommand: filled in by the issue that owns it.
+//! `tldv simulate`: run the simulated laser head from a scenario file.
+//!
+//! ```text
+//! tldv simulate --scenario config/scenarios/straight.toml --out straight.tldvrec
+//! tldv simulate --scenario config/scenarios/cornering.toml --udp 127.0.0.1:5700
+//! tldv simulate --scenario config/scenarios/bumpy.toml --csv bumpy.csv --duration 2
+//! ```
+//!
+//! `--out` writes a recording as fast as possible, with the ground truth beside it in
+//! `REC.truth.csv` (or `--truth`); `--udp` sends one record per datagram, paced on absolute
+//! time at the head's block rate; `--csv` writes the Doppler CSV form (the scenario's output
+//! is switched to Doppler records for that). Outputs combine.
 
-/// Flags of this subcommand.
+use anyhow::{bail, Context};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+use tldv::protocol::csv::CsvWriter;
+use tldv::protocol::recording::{FileInfo, RecordingWriter};
+use tldv::protocol::{decode, MAX_DATAGRAM_LEN};
+use tldv::sim::{truth, Output, Scenario, Simulator};
+
+/// Flags of `tldv simulate`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Scenario TOML file (see config/scenarios/).
+    #[arg(long, value_name = "FILE")]
+    scenario: PathBuf,
+    /// Write a recording file (as fast as possible).
+    #[arg(long, value_name = "REC")]
+    out: Option<PathBuf>,
+    /// Ground-truth CSV path (default: REC.truth.csv next to --out).
+    #[arg(long, value_name = "FILE")]
+    truth: Option<PathBuf>,
+    /// Stream records over UDP to ADDR (host:port), live at the block rate.
+    #[arg(long, value_name = "ADDR")]
+    udp: Option<String>,
+    /// Write Doppler CSV (`t_s,f1_hz,…`); switches the scenario to Doppler output.
+    #[arg(long, value_name = "FILE")]
+    csv: Option<PathBuf>,
+    /// Stop after this many records.
+    #[arg(long)]
+    count: Option<u64>,
+    /// Override the scenario's duration, seconds.
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Override the scenario's RNG seed.
+    #[arg(long)]
+    seed: Option<u64>,
+}
+
+fn create(path: &Path) -> anyhow::Result<BufWriter<File>> {
+    Ok(BufWriter::new(File::create(path).with_context(|| {
+        format!("cannot create {}", path.display())
+    })?))
+}
 
 /// Run the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("this subcommand is not implemented yet")
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.out.is_none() && args.udp.is_none() && args.csv.is_none() {
+        bail!("nothing to do: give --out REC, --udp ADDR and/or --csv FILE");
+    }
+    let mut scenario = Scenario::load(&args.scenario)?;
+    if let Some(d) = args.duration {
+        scenario.duration_s = d;
+    }
+    if let Some(s) = args.seed {
+        scenario.seed = s;
+    }
+    if args.csv.is_some() {
+        scenario.output = Output::Doppler;
+    }
+    let mut sim = Simulator::new(&scenario).with_context(|| {
+        format!(
+            "with the command-line overrides applied to {}",
+            args.scenario.display()
+        )
+    })?;
+    if let Some(c) = args.count {
+        sim.limit_blocks(c);
+    }
+    let beams = sim.beam_count();
+    let block_ns = f64::from(scenario.n) / scenario.fs_hz * 1e9;
+
+    let mut rec = match &args.out {
+        Some(p) => {
+            let created_ns = SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .map(|d| d.as_nanos() as u64)
+                .unwrap_or(0);
+            let info = FileInfo {
+                created_ns,
+                creator: format!(
+                    "tldv {} simulate {}",
+                    env!("CARGO_PKG_VERSION"),
+                    args.scenario.display()
+                ),
+            };
+            Some(RecordingWriter::new(create(p)?, &info)?)
+        }
+        None => None,
+    };
+    let truth_path = args.truth.clone().or_else(|| {
+        args.out.as_ref().map(|p| {
+            let mut s = p.clone().into_os_string();
+            s.push(".truth.csv");
+            PathBuf::from(s)
+        })
+    });
+    let mut truth_w = match &truth_path {
+        Some(p) => {
+            let mut w = create(p)?;
+            truth::write_header(&mut w, beams)?;
+            Some(w)
+        }
+        None => None,
+    };
+    let mut csv = match &args.csv {
+        Some(p) => Some(CsvWriter::new(create(p)?, beams)?),
+        None => None,
+    };
+    let udp = match &args.udp {
+        Some(addr) => {
+            let sock =
+                std::net::UdpSocket::bind("0.0.0.0:0").context("cannot open a UDP socket")?;
+            sock.connect(addr)
+                .with_context(|| format!("cannot reach UDP destination {addr}"))?;
+            Some(sock)
+        }
+        None => None,
+    };
+
+    let period = sim.block_period();
+    let start = Instant::now();
+    let mut buf = Vec::new();
+    let mut freqs = vec![None; beams];
+    let mut k: u64 = 0;
+    while let Some(t) = sim.next_record(&mut buf)? {
+        if let Some(w) = rec.as_mut() {
+            // Simulated arrival: when the block's last sample has been taken.
+            w.write((t.t_s * 1e9 + block_ns).round() as u64, &buf)?;
+        }
+        if let Some(w) = truth_w.as_mut() {
+            truth::write_row(w, &t)?;
+        }
+        if let Some(w) = csv.as_mut() {
+            let view = decode(&buf)?;
+            for (slot, d) in freqs.iter_mut().zip(view.doppler_beams()) {
+                *slot = d.valid.then_some(d.frequency_hz);
+            }
+            w.write_row(t.t_s, &freqs)?;
+        }
+        if let Some(s) = &udp {
+            if buf.len() > MAX_DATAGRAM_LEN {
+                bail!(
+                    "records are {} bytes, more than one UDP datagram carries ({MAX_DATAGRAM_LEN}); \
+                     lower n or use sample_type = \"i16\"",
+                    buf.len()
+                );
+            }
+            // Pace on absolute time so jitter does not accumulate.
+            let due = start + period.mul_f64(k as f64);
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+            s.send(&buf).context("sending a UDP datagram")?;
+        }
+        k += 1;
+    }
+    if let Some(w) = rec {
+        w.finish()?;
+    }
+    if let Some(mut w) = truth_w {
+        w.flush()?;
+    }
+    if let Some(w) = csv {
+        w.finish()?;
+    }
+    let elapsed = start.elapsed();
+    eprintln!(
+        "simulated {k} records ({:.3} s of head time) in {:.3} s{}",
+        k as f64 * period.as_secs_f64(),
+        elapsed.as_secs_f64(),
+        truth_path
+            .map(|p| format!("; truth in {}", p.display()))
+            .unwrap_or_default()
+    );
+    Ok(())
 }
