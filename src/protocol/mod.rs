@@ -12,15 +12,21 @@
 //! - [`csv`]: the text form of Doppler records, `t_s,f1_hz,f2_hz,f3_hz`.
 //!
 //! The full specification, with a hex dump produced by this code, is
-//! `docs/laser-head-protocol.md`. A Doppler record of three beams (88 bytes):
+//! `docs/laser-head-protocol.md`. A Doppler record of three beams (100 bytes):
 //!
 //! ```text
 //! 0000  54 4c 44 56 01 01 03 00 30 00 00 00 30 00 00 00  TLDV....0...0...
 //! 0010  2a 00 00 00 00 00 00 00 00 e1 f5 05 00 00 00 00  *...............
-//! ...   header: magic "TLDV", version 1, kind 1 (Doppler), 3 beams, format 0,
-//!       header length 48, payload length 48, sequence 42, timestamp 100 ms, fs, N;
-//!       payload: 3 × (f64 Hz, f32 SNR dB, u8 flags, 3 zero bytes); CRC-32 trailer.
+//! 0020  00 00 00 00 d0 12 63 41 00 04 00 00 00 00 00 00  ......cA........
+//! 0030  00 00 00 10 d0 12 53 c1 00 00 8c 41 01 00 00 00  ......S....A....
+//! 0040  00 00 00 20 d0 12 53 41 00 00 90 41 01 00 00 00  ... ..SA...A....
+//! 0050  00 00 00 f0 cf 12 53 41 00 00 82 41 03 00 00 00  ......SA...A....
+//! 0060  9a 95 ca 68                                      ...h
 //! ```
+//!
+//! Header: magic `TLDV`, version 1, kind 1 (Doppler), 3 beams, format 0, header length 48,
+//! payload length 48, sequence 42, timestamp 0.1 s, fs 10 MHz, N 1024. Payload: per beam f64
+//! Hz, f32 SNR dB, flags (valid, sign assumed), 3 zero bytes. Trailer: CRC-32.
 //!
 //! The codec is pure and synchronous: no sockets, no tokio. The service wraps it.
 
@@ -202,4 +208,33 @@ impl ProtocolError {
             message: e.to_string(),
         }
     }
+}
+
+/// Classic hex dump: offset, 16 bytes in hex, ASCII (`.` for non-printable), one line per 16
+/// bytes, each line ending in `\n`. Used by the protocol document and by tools.
+pub fn hex_dump(bytes: &[u8]) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    for (i, chunk) in bytes.chunks(16).enumerate() {
+        // Writing into a String cannot fail.
+        let _ = write!(s, "{:04x} ", i * 16);
+        for j in 0..16 {
+            match chunk.get(j) {
+                Some(b) => {
+                    let _ = write!(s, " {b:02x}");
+                }
+                None => s.push_str("   "),
+            }
+        }
+        s.push_str("  ");
+        s.extend(chunk.iter().map(|&b| {
+            if b.is_ascii_graphic() || b == b' ' {
+                b as char
+            } else {
+                '.'
+            }
+        }));
+        s.push('\n');
+    }
+    s
 }

@@ -5,7 +5,7 @@
 //! little-endian `u32`:
 //!
 //! ```text
-//! 58 00 00 00  54 4c 44 56 01 01 03 00 …   (88-byte Doppler record follows)
+//! 64 00 00 00  54 4c 44 56 01 01 03 00 …   (100-byte Doppler record follows)
 //! ```
 //!
 //! [`read_framed`] reads one frame from any [`Read`]; [`split_frame`] finds one frame at the
