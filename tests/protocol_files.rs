@@ -1,0 +1,242 @@
+//! Stream framing, recording files and the Doppler CSV form.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use proptest::prelude::*;
+use std::io::Cursor;
+use tldv::protocol::csv::{CsvReader, CsvRow, CsvWriter};
+use tldv::protocol::recording::{FileInfo, RecordingReader, RecordingWriter, FILE_MAGIC};
+use tldv::protocol::stream::{read_framed, split_frame, write_framed};
+use tldv::protocol::{encode_doppler, DopplerBeam, Meta, ProtocolError, MAX_RECORD_LEN};
+
+fn record(seq: u64) -> Vec<u8> {
+    let m = Meta {
+        sequence: seq,
+        timestamp_ns: seq * 1_000_000,
+        sample_rate_hz: 1e7,
+        n: 1024,
+    };
+    let b = DopplerBeam {
+        frequency_hz: seq as f64 * 1000.0 - 2.5,
+        snr_db: 12.0,
+        valid: true,
+        sign_assumed: false,
+    };
+    let mut out = Vec::new();
+    encode_doppler(&m, &[b, b, b], &mut out).unwrap();
+    out
+}
+
+#[test]
+fn framed_stream_round_trip_and_clean_eof() {
+    let mut s = Vec::new();
+    for k in 0..3 {
+        write_framed(&mut s, &record(k)).unwrap();
+    }
+    let mut r = Cursor::new(&s);
+    let mut buf = Vec::new();
+    for k in 0..3 {
+        assert!(read_framed(&mut r, &mut buf).unwrap());
+        assert_eq!(buf, record(k));
+        assert_eq!(tldv::protocol::decode(&buf).unwrap().header.sequence, k);
+    }
+    assert!(!read_framed(&mut r, &mut buf).unwrap(), "clean EOF");
+
+    // split_frame on a growing buffer.
+    assert_eq!(split_frame(&s[..3]).unwrap(), None);
+    assert_eq!(split_frame(&s[..50]).unwrap(), None);
+    let (rec, used) = split_frame(&s).unwrap().unwrap();
+    assert_eq!(rec, &record(0)[..]);
+    assert_eq!(used, 4 + record(0).len());
+}
+
+#[test]
+fn framed_stream_errors() {
+    let mut s = Vec::new();
+    write_framed(&mut s, &record(1)).unwrap();
+    let mut buf = Vec::new();
+    let e = read_framed(&mut Cursor::new(&s[..30]), &mut buf).unwrap_err();
+    assert_eq!(
+        e,
+        ProtocolError::Truncated {
+            what: "framed record",
+            need: 100,
+            have: 26
+        }
+    );
+    let e = read_framed(&mut Cursor::new(&s[..2]), &mut buf).unwrap_err();
+    assert!(matches!(
+        e,
+        ProtocolError::Truncated {
+            need: 4,
+            have: 2,
+            ..
+        }
+    ));
+    let huge = (MAX_RECORD_LEN as u32 + 1).to_le_bytes();
+    let e = read_framed(&mut Cursor::new(&huge), &mut buf).unwrap_err();
+    assert!(matches!(e, ProtocolError::Oversized { .. }));
+    assert!(split_frame(&huge).is_err());
+}
+
+#[test]
+fn recording_round_trip() {
+    let info = FileInfo {
+        created_ns: 1_700_000_000_000_000_000,
+        creator: "tldv test".into(),
+    };
+    let mut w = RecordingWriter::new(Vec::new(), &info).unwrap();
+    for k in 0..5 {
+        w.write(10_000 + k, &record(k)).unwrap();
+    }
+    assert_eq!(w.entries(), 5);
+    let bytes = w.finish().unwrap();
+    assert_eq!(&bytes[..8], &FILE_MAGIC);
+
+    let mut r = RecordingReader::new(Cursor::new(&bytes)).unwrap();
+    assert_eq!(r.info(), &info);
+    let mut k = 0;
+    while let Some((t, v)) = r.next_record().unwrap() {
+        assert_eq!(t, 10_000 + k);
+        assert_eq!(v.header.sequence, k);
+        k += 1;
+    }
+    assert_eq!(k, 5);
+}
+
+#[test]
+fn recording_errors() {
+    let info = FileInfo {
+        created_ns: 0,
+        creator: "x".into(),
+    };
+    let mut w = RecordingWriter::new(Vec::new(), &info).unwrap();
+    w.write(1, &record(0)).unwrap();
+    let bytes = w.finish().unwrap();
+
+    let mut bad = bytes.clone();
+    bad[0] = b'Y';
+    assert!(matches!(
+        RecordingReader::new(Cursor::new(&bad)).unwrap_err(),
+        ProtocolError::BadMagic { .. }
+    ));
+    let mut bad = bytes.clone();
+    bad[8] = 9;
+    assert!(matches!(
+        RecordingReader::new(Cursor::new(&bad)).unwrap_err(),
+        ProtocolError::UnsupportedVersion { found: 9, .. }
+    ));
+    assert!(matches!(
+        RecordingReader::new(Cursor::new(&bytes[..10])).unwrap_err(),
+        ProtocolError::Truncated { .. }
+    ));
+    // Cut inside the entry: truncated, not a clean end.
+    let cut = &bytes[..bytes.len() - 10];
+    let mut r = RecordingReader::new(Cursor::new(cut)).unwrap();
+    let e = r.next_raw().unwrap_err();
+    assert!(matches!(
+        e,
+        ProtocolError::Truncated {
+            what: "recorded record",
+            ..
+        }
+    ));
+    assert_eq!(r.entry_number(), 1);
+    // A corrupted record inside a well-framed entry is a decode error.
+    let mut bad = bytes.clone();
+    let last = bad.len() - 1;
+    bad[last] ^= 1;
+    let mut r = RecordingReader::new(Cursor::new(&bad)).unwrap();
+    assert!(matches!(
+        r.next_record().unwrap_err(),
+        ProtocolError::BadCrc { .. }
+    ));
+}
+
+#[test]
+fn csv_round_trip_with_invalid_cells() {
+    let mut w = CsvWriter::new(Vec::new(), 3).unwrap();
+    w.write_row(0.0, &[Some(-2616643.791), Some(2616643.791), Some(1.5)])
+        .unwrap();
+    w.write_row(0.001, &[Some(-1.0), None, Some(2.0)]).unwrap();
+    let text = String::from_utf8(w.finish().unwrap()).unwrap();
+    assert_eq!(
+        text,
+        "t_s,f1_hz,f2_hz,f3_hz\n0.000000000,-2616643.791,2616643.791,1.500\n\
+         0.001000000,-1.000,,2.000\n"
+    );
+    let mut r = CsvReader::new(Cursor::new(text)).unwrap();
+    assert_eq!(r.beams(), 3);
+    let mut row = CsvRow {
+        t_s: 0.0,
+        freqs_hz: Vec::new(),
+    };
+    assert!(r.read_row(&mut row).unwrap());
+    assert_eq!(
+        row.freqs_hz,
+        vec![Some(-2616643.791), Some(2616643.791), Some(1.5)]
+    );
+    assert!(r.read_row(&mut row).unwrap());
+    assert_eq!(row.t_s, 0.001);
+    assert_eq!(row.freqs_hz, vec![Some(-1.0), None, Some(2.0)]);
+    assert!(!r.read_row(&mut row).unwrap());
+}
+
+fn csv_error(text: &str) -> String {
+    let mut row = CsvRow {
+        t_s: 0.0,
+        freqs_hz: Vec::new(),
+    };
+    match CsvReader::new(Cursor::new(text.to_string())) {
+        Err(e) => e.to_string(),
+        Ok(mut r) => loop {
+            match r.read_row(&mut row) {
+                Err(e) => break e.to_string(),
+                Ok(true) => continue,
+                Ok(false) => panic!("no error in {text:?}"),
+            }
+        },
+    }
+}
+
+#[test]
+fn csv_errors_name_line_and_column() {
+    let h = "t_s,f1_hz,f2_hz,f3_hz\n";
+    assert_eq!(
+        csv_error(&format!("{h}0,1,2,3\n0.1,1,abc,3\n")),
+        "CSV line 3, column f2_hz: \"abc\" is not a number"
+    );
+    assert_eq!(
+        csv_error(&format!("{h}0.1,1,NaN,3\n")),
+        "CSV line 2, column f2_hz: \"NaN\" is not a finite number"
+    );
+    assert_eq!(
+        csv_error(&format!("{h}0.1,1,2\n")),
+        "CSV line 2, column f3_hz: missing column: 3 fields, the header has 4"
+    );
+    assert!(csv_error(&format!("{h}0.1,1,2,3,4\n")).contains("extra column"));
+    assert!(csv_error(&format!("{h},1,2,3\n")).contains("column t_s: time is empty"));
+    assert!(csv_error("time,f1_hz\n").contains("expected \"t_s\""));
+    assert!(csv_error("t_s,f1_hz,f3_hz\n").contains("expected \"f2_hz\""));
+    assert!(csv_error("").contains("empty input"));
+}
+
+proptest! {
+    /// The CSV reader never panics on arbitrary text.
+    #[test]
+    fn csv_reader_never_panics(text in "\\PC{0,200}") {
+        let mut row = CsvRow { t_s: 0.0, freqs_hz: Vec::new() };
+        if let Ok(mut r) = CsvReader::new(Cursor::new(text)) {
+            while let Ok(true) = r.read_row(&mut row) {}
+        }
+    }
+
+    /// The recording reader never panics on arbitrary bytes after a valid magic.
+    #[test]
+    fn recording_reader_never_panics(tail in proptest::collection::vec(any::<u8>(), 0..200)) {
+        let mut bytes = FILE_MAGIC.to_vec();
+        bytes.extend_from_slice(&tail);
+        if let Ok(mut r) = RecordingReader::new(Cursor::new(bytes)) {
+            while let Ok(Some(_)) = r.next_record() {}
+        }
+    }
+}
