@@ -559,7 +559,7 @@ pub struct BeamSamples<'a> {
     pub bytes: &'a [u8],
 }
 
-impl BeamSamples<'_> {
+impl<'a> BeamSamples<'a> {
     /// Number of samples.
     pub fn len(&self) -> usize {
         self.bytes.len() / self.format.sample_len().max(1)
@@ -571,40 +571,34 @@ impl BeamSamples<'_> {
     }
 
     /// Real samples as f32 (i16 is converted to f32 counts). `None` for complex formats.
-    pub fn real(&self) -> Option<impl Iterator<Item = f32> + '_> {
+    pub fn real(&self) -> Option<impl Iterator<Item = f32> + 'a> {
         let f = self.format;
         match f {
             SampleFormat::I16 | SampleFormat::F32 => {}
             _ => return None,
         }
-        Some(
-            self.bytes
-                .chunks_exact(f.sample_len())
-                .map(move |c| match f {
-                    SampleFormat::I16 => f32::from(i16::from_le_bytes([c[0], c[1]])),
-                    _ => rd_f32(c, 0),
-                }),
-        )
+        let bytes: &'a [u8] = self.bytes;
+        Some(bytes.chunks_exact(f.sample_len()).map(move |c| match f {
+            SampleFormat::I16 => f32::from(i16::from_le_bytes([c[0], c[1]])),
+            _ => rd_f32(c, 0),
+        }))
     }
 
     /// Complex samples as `Complex<f32>` (ci16 is converted to counts). `None` for real formats.
-    pub fn complex(&self) -> Option<impl Iterator<Item = Complex<f32>> + '_> {
+    pub fn complex(&self) -> Option<impl Iterator<Item = Complex<f32>> + 'a> {
         let f = self.format;
         match f {
             SampleFormat::Ci16 | SampleFormat::Cf32 => {}
             _ => return None,
         }
-        Some(
-            self.bytes
-                .chunks_exact(f.sample_len())
-                .map(move |c| match f {
-                    SampleFormat::Ci16 => Complex::new(
-                        f32::from(i16::from_le_bytes([c[0], c[1]])),
-                        f32::from(i16::from_le_bytes([c[2], c[3]])),
-                    ),
-                    _ => Complex::new(rd_f32(c, 0), rd_f32(c, 4)),
-                }),
-        )
+        let bytes: &'a [u8] = self.bytes;
+        Some(bytes.chunks_exact(f.sample_len()).map(move |c| match f {
+            SampleFormat::Ci16 => Complex::new(
+                f32::from(i16::from_le_bytes([c[0], c[1]])),
+                f32::from(i16::from_le_bytes([c[2], c[3]])),
+            ),
+            _ => Complex::new(rd_f32(c, 0), rd_f32(c, 4)),
+        }))
     }
 
     /// Copy real samples into `out` (as f32), returning how many were written; `None` when the
