@@ -356,12 +356,17 @@ impl Config {
         }
         if let Some(d) = self.input.sim_duration_s {
             if !(d.is_finite() && d > 0.0) {
-                return Err(self.invalid("input.sim_duration_s", "must be a positive number of seconds"));
+                return Err(self.invalid(
+                    "input.sim_duration_s",
+                    "must be a positive number of seconds",
+                ));
             }
         }
         for (name, o) in &self.output.messages {
             if o.cycle_ms == Some(0) {
-                return Err(self.invalid(&format!("output.messages.{name}.cycle_ms"), "must be ≥ 1"));
+                return Err(
+                    self.invalid(&format!("output.messages.{name}.cycle_ms"), "must be ≥ 1")
+                );
             }
         }
         Ok(())
@@ -407,8 +412,13 @@ mod tests {
 
     #[test]
     fn typo_names_file_and_key_and_accepted_ones() {
-        let e = Config::from_toml("[input]\nsorce = \"stdin\"\n", "my.toml").unwrap_err().to_string();
-        assert!(e.contains("my.toml") && e.contains("sorce") && e.contains("source"), "{e}");
+        let e = Config::from_toml("[input]\nsorce = \"stdin\"\n", "my.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("my.toml") && e.contains("sorce") && e.contains("source"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -417,7 +427,10 @@ mod tests {
             ("[input]\nsource = \"http://x\"\n", "input.source"),
             ("[output]\ntarget = \"log:\"\n", "output.target"),
             ("[geometry]\nalpha_deg = 120\n", "geometry"),
-            ("[gating]\nslip_on_speed_mps = 0.1\nslip_off_speed_mps = 0.5\n", "gating"),
+            (
+                "[gating]\nslip_on_speed_mps = 0.1\nslip_off_speed_mps = 0.5\n",
+                "gating",
+            ),
             ("[output]\nqueue_len = 0\n", "output.queue_len"),
         ] {
             let e = Config::from_toml(text, "x.toml").unwrap_err().to_string();
@@ -431,11 +444,20 @@ mod tests {
             InputSource::parse("udp://:5555").unwrap(),
             InputSource::Udp("127.0.0.1:5555".parse().unwrap())
         );
-        assert_eq!(InputSource::parse("can:vcan1").unwrap(), InputSource::Can("vcan1".into()));
+        assert_eq!(
+            InputSource::parse("can:vcan1").unwrap(),
+            InputSource::Can("vcan1".into())
+        );
         assert_eq!(InputSource::parse("stdin").unwrap(), InputSource::Stdin);
         assert!(InputSource::parse("file:").is_err());
-        assert_eq!(OutputTarget::parse("vcan0").unwrap(), OutputTarget::Can("vcan0".into()));
-        assert_eq!(OutputTarget::parse("log:/tmp/x.log").unwrap(), OutputTarget::LogFile("/tmp/x.log".into()));
+        assert_eq!(
+            OutputTarget::parse("vcan0").unwrap(),
+            OutputTarget::Can("vcan0".into())
+        );
+        assert_eq!(
+            OutputTarget::parse("log:/tmp/x.log").unwrap(),
+            OutputTarget::LogFile("/tmp/x.log".into())
+        );
         assert!(OutputTarget::parse("this-name-is-far-too-long").is_err());
     }
 }

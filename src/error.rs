@@ -35,6 +35,9 @@ pub enum Error {
     /// A figure could not be drawn.
     #[error(transparent)]
     Plot(#[from] crate::plots::PlotError),
+    /// The service stopped on an error.
+    #[error(transparent)]
+    Service(#[from] crate::service::ServiceError),
     /// An I/O error outside any module's own handling.
     #[error(transparent)]
     Io(#[from] std::io::Error),

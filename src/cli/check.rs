@@ -1,10 +1,77 @@
-//! Placeholder subcommand: filled in by the issue that owns it.
+//! `tldv check`: validate a configuration together with its DBC and print the effective plan.
 
-/// Flags of this subcommand.
+use super::run::effective_config;
+use anyhow::Result;
+use std::path::PathBuf;
+use tldv::service::schedule::Mode;
+use tldv::service::{build_encoder, send_plan};
+
+/// Flags of `tldv check`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Configuration file [default: the embedded config/default.toml].
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Output override, as for `tldv run`.
+    #[arg(long, value_name = "TARGET")]
+    pub output: Option<String>,
+    /// Input override, as for `tldv run`.
+    #[arg(long, value_name = "SOURCE")]
+    pub input: Option<String>,
+}
 
-/// Run the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("this subcommand is not implemented yet")
+/// Run `tldv check`.
+pub fn run(args: Args) -> Result<()> {
+    let config = effective_config(&args.config, &args.output, &args.input, &None)?;
+    let (encoder, _db) = build_encoder(&config)?;
+    let plan = send_plan(&config, &encoder)?;
+    let g = config.geometry.build()?;
+    println!("config   {}", config.origin);
+    println!(
+        "input    {:?} (pace {:?})",
+        config.input_source()?,
+        config.input.pace
+    );
+    println!(
+        "output   {:?}, queue {} frames, retry {} ms",
+        config.output_target()?,
+        config.output.queue_len,
+        config.output.retry_ms
+    );
+    println!(
+        "dbc      {}",
+        config
+            .output
+            .dbc
+            .as_ref()
+            .map_or("<embedded dbc/tldv.dbc>".to_string(), |p| p
+                .display()
+                .to_string())
+    );
+    println!(
+        "geometry {} beams, λ {} nm, condition number {:.3}",
+        g.beam_count(),
+        config.geometry.wavelength_nm,
+        g.condition_number()
+    );
+    for (i, b) in g.beams().iter().enumerate() {
+        println!(
+            "  beam {}  A = ({:+.4}, {:+.4}, {:+.4})",
+            i + 1,
+            b.x,
+            b.y,
+            b.z
+        );
+    }
+    println!("messages");
+    for p in &plan {
+        let id = tldv::codec::raw_id(encoder.id(p.kind));
+        let mode = match p.mode {
+            Mode::Cyclic(d) => format!("cyclic every {} ms", d.as_millis()),
+            Mode::OnMeasurement(d) => format!("on measurement, at most every {} ms", d.as_millis()),
+        };
+        println!("  {:#05X}  {:<14} {mode}", id.0, p.kind.message_name());
+    }
+    println!("ok");
+    Ok(())
 }

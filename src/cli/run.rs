@@ -1,10 +1,93 @@
-//! Placeholder subcommand: filled in by the issue that owns it.
+//! `tldv run`: the gateway service.
 
-/// Flags of this subcommand.
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+use tldv::config::Config;
+
+/// Flags of `tldv run`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Configuration file [default: the embedded config/default.toml: simulated head,
+    /// candump lines on stdout].
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Output: a CAN interface (`can0`, `vcan0`), `log:PATH`, or `log:-` (stdout).
+    /// Overrides `output.target`.
+    #[arg(long, value_name = "TARGET")]
+    pub output: Option<String>,
+    /// Input source, overriding `input.source` (e.g. `udp://127.0.0.1:5555`, `sim:cornering`,
+    /// `file:run.rec`, `can:vcan1`).
+    #[arg(long, value_name = "SOURCE")]
+    pub input: Option<String>,
+    /// Pace of file:/sim: inputs: realtime or fast. Overrides `input.pace`.
+    #[arg(long, value_name = "PACE")]
+    pub pace: Option<String>,
+}
 
-/// Run the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("this subcommand is not implemented yet")
+/// Load the config named by `--config` (or the embedded default) and apply overrides.
+pub fn effective_config(
+    config: &Option<PathBuf>,
+    output: &Option<String>,
+    input: &Option<String>,
+    pace: &Option<String>,
+) -> Result<Config> {
+    let mut c = match config {
+        Some(p) => Config::load(p)?,
+        None => Config::embedded_default()?,
+    };
+    if let Some(o) = output {
+        c.output.target = o.clone();
+    }
+    if let Some(i) = input {
+        c.input.source = i.clone();
+    }
+    if let Some(p) = pace {
+        c.input.pace = match p.as_str() {
+            "realtime" => tldv::config::Pace::Realtime,
+            "fast" => tldv::config::Pace::Fast,
+            other => anyhow::bail!("--pace {other:?}: expected realtime or fast"),
+        };
+    }
+    c.validate()
+        .with_context(|| "after applying command-line overrides")?;
+    Ok(c)
+}
+
+async fn shutdown_signal() {
+    use tokio::signal::unix::{signal, SignalKind};
+    let term = signal(SignalKind::terminate());
+    let int = signal(SignalKind::interrupt());
+    match (term, int) {
+        (Ok(mut t), Ok(mut i)) => {
+            tokio::select! {
+                _ = t.recv() => {}
+                _ = i.recv() => {}
+            }
+        }
+        _ => {
+            let _ = tokio::signal::ctrl_c().await;
+        }
+    }
+}
+
+/// Run `tldv run`.
+pub fn run(args: Args) -> Result<()> {
+    let config = effective_config(&args.config, &args.output, &args.input, &args.pace)?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    let summary = rt.block_on(tldv::service::run(config, shutdown_signal()))?;
+    tracing::info!(
+        "done: {} measurements, {} frames sent, {} dropped, {} malformed, {} sequence gaps",
+        summary.measurements,
+        summary.frames_sent,
+        summary.frames_dropped,
+        summary.malformed,
+        summary.sequence_gaps
+    );
+    // Input threads may still sit in a blocking read (stdin): do not wait for them.
+    rt.shutdown_timeout(std::time::Duration::from_millis(200));
+    Ok(())
 }

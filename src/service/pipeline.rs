@@ -100,12 +100,19 @@ impl Pipeline {
                     m.sign_assumed |= d.sign_assumed;
                 }
             }
-            RecordKind::RealSamples | RecordKind::IqSamples => self.process_samples(&rec, &mut m)?,
+            RecordKind::RealSamples | RecordKind::IqSamples => {
+                self.process_samples(&rec, &mut m)?
+            }
         }
         Ok(m)
     }
 
-    fn ensure_estimators(&mut self, fs_hz: f64, n: u32, complex: bool) -> Result<(), PipelineError> {
+    fn ensure_estimators(
+        &mut self,
+        fs_hz: f64,
+        n: u32,
+        complex: bool,
+    ) -> Result<(), PipelineError> {
         let key = (fs_hz.to_bits(), n, complex);
         if self.key == Some(key) {
             return Ok(());
@@ -144,7 +151,11 @@ impl Pipeline {
         Ok(())
     }
 
-    fn process_samples(&mut self, rec: &RecordView<'_>, m: &mut Measurement) -> Result<(), PipelineError> {
+    fn process_samples(
+        &mut self,
+        rec: &RecordView<'_>,
+        m: &mut Measurement,
+    ) -> Result<(), PipelineError> {
         let h = rec.header;
         let complex = h.kind == RecordKind::IqSamples;
         self.ensure_estimators(h.sample_rate_hz, h.n, complex)?;

@@ -157,7 +157,10 @@ mod tests {
         run(&mut s, t0);
         let late = t0 + 55 * MS;
         let sent = run(&mut s, late);
-        assert_eq!(sent.iter().filter(|k| **k == MessageKind::Velocity).count(), 1);
+        assert_eq!(
+            sent.iter().filter(|k| **k == MessageKind::Velocity).count(),
+            1
+        );
         assert_eq!(s.next_deadline(), Some(late + 10 * MS));
     }
 

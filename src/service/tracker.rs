@@ -87,7 +87,9 @@ impl GatingConfig {
         }
         let finite_pos = |v: f64| v.is_finite() && v >= 0.0;
         if !finite_pos(self.slip_on_speed_mps) || !finite_pos(self.slip_off_speed_mps) {
-            return Err("gating.slip_on_speed_mps / slip_off_speed_mps must be finite and ≥ 0".into());
+            return Err(
+                "gating.slip_on_speed_mps / slip_off_speed_mps must be finite and ≥ 0".into(),
+            );
         }
         if self.slip_off_speed_mps > self.slip_on_speed_mps {
             return Err(format!(
@@ -294,7 +296,10 @@ impl Tracker {
             };
         }
         out.quality.sign_assumed = m.sign_assumed;
-        if matches!(state, SensorState::NoSignal | SensorState::Fault | SensorState::Init) {
+        if matches!(
+            state,
+            SensorState::NoSignal | SensorState::Fault | SensorState::Init
+        ) {
             return;
         }
         let s = &l.solution;
@@ -348,7 +353,8 @@ mod tests {
         let mut s = GatewaySignals::default();
         t.signals(t0, &mut s);
         assert_eq!(s.quality.state, SensorState::Init);
-        t.update(&meas(&g, Vector3::new(10.0, 0.5, 0.0), 0, 1), t0).unwrap();
+        t.update(&meas(&g, Vector3::new(10.0, 0.5, 0.0), 0, 1), t0)
+            .unwrap();
         t.signals(t0 + Duration::from_millis(10), &mut s);
         assert_eq!(s.quality.state, SensorState::Ok);
         // 1e-9 m/s: exact inversion, round-off only.
@@ -358,7 +364,8 @@ mod tests {
         assert_eq!(s.quality.state, SensorState::NoSignal);
         assert!(s.velocity.vx.is_none() && s.angles.speed_mps.is_none());
         let t1 = t0 + Duration::from_millis(200);
-        t.update(&meas(&g, Vector3::new(10.0, 0.5, 0.0), 200_000_000, 2), t1).unwrap();
+        t.update(&meas(&g, Vector3::new(10.0, 0.5, 0.0), 200_000_000, 2), t1)
+            .unwrap();
         t.signals(t1, &mut s);
         assert_eq!(s.quality.state, SensorState::Ok);
     }
@@ -373,7 +380,10 @@ mod tests {
         let mut s = GatewaySignals::default();
         t.signals(now, &mut s);
         assert_eq!(s.quality.state, SensorState::Degraded);
-        assert!((s.velocity.vx.unwrap() - 10.0).abs() < 1e-9, "vx exact from the fore/aft pair");
+        assert!(
+            (s.velocity.vx.unwrap() - 10.0).abs() < 1e-9,
+            "vx exact from the fore/aft pair"
+        );
         assert!(s.velocity.vy.is_some() && s.velocity.vz_assumed);
         assert!(s.velocity.vz.is_none());
         assert!(!s.quality.beam_valid[2] && s.doppler[2].hz.is_none());
@@ -385,15 +395,24 @@ mod tests {
         let now = Instant::now();
         let mut s = GatewaySignals::default();
         let mut step = |t: &mut Tracker, speed: f64, seq: u64| {
-            t.update(&meas(&g, Vector3::new(speed, 0.01, 0.0), seq * 10_000_000, seq), now)
-                .unwrap();
+            t.update(
+                &meas(&g, Vector3::new(speed, 0.01, 0.0), seq * 10_000_000, seq),
+                now,
+            )
+            .unwrap();
             t.signals(now, &mut s);
             s.angles.slip_deg.is_some()
         };
         assert!(!step(&mut t, 0.2, 1), "standstill: slip invalid");
-        assert!(!step(&mut t, 0.8, 2), "between thresholds from below: still invalid");
+        assert!(
+            !step(&mut t, 0.8, 2),
+            "between thresholds from below: still invalid"
+        );
         assert!(step(&mut t, 1.2, 3), "above slip_on: valid");
-        assert!(step(&mut t, 0.8, 4), "between thresholds from above: stays valid");
+        assert!(
+            step(&mut t, 0.8, 4),
+            "between thresholds from above: stays valid"
+        );
         assert!(!step(&mut t, 0.4, 5), "below slip_off: invalid");
     }
 
@@ -405,7 +424,11 @@ mod tests {
         // wall clock says (all arrive at the same `now`).
         for k in 0..=100u64 {
             let seq = if k >= 50 { k + 3 } else { k };
-            t.update(&meas(&g, Vector3::new(20.0, 0.0, 0.0), k * 10_000_000, seq), now).unwrap();
+            t.update(
+                &meas(&g, Vector3::new(20.0, 0.0, 0.0), k * 10_000_000, seq),
+                now,
+            )
+            .unwrap();
         }
         // Trapezoid on constant speed is exact: 1e-9 m is round-off.
         assert!((t.distance_m() - 20.0).abs() < 1e-9, "{}", t.distance_m());
@@ -424,6 +447,10 @@ mod tests {
         assert!(t.update(&m, now).is_err());
         let mut s = GatewaySignals::default();
         t.signals(now, &mut s);
-        assert_eq!(s.quality.state, SensorState::Init, "rejected input leaves no solution");
+        assert_eq!(
+            s.quality.state,
+            SensorState::Init,
+            "rejected input leaves no solution"
+        );
     }
 }

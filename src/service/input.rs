@@ -1,0 +1,493 @@
+//! Where laser-head records come from: UDP, TCP, Unix socket, stdin, a recording file, the
+//! built-in simulator, or `TLDV_HeadDoppler` frames on a CAN interface.
+//!
+//! Owns the reading and framing of each source (one record per UDP datagram, length-
+//! prefixed records on streams, recordings paced by their receive timestamps) and runs the
+//! record [`Pipeline`] next to the read, so what crosses into the service loop is a small
+//! `Copy` [`Measurement`] (no per-record allocation). Byte sources run on their own thread
+//! with short read timeouts so they notice when the service stops; the CAN source is a tokio
+//! task.
+
+use super::pipeline::Pipeline;
+use super::tracker::Measurement;
+use crate::bus::socketcan::SocketCanSource;
+use crate::codec::Database;
+use crate::config::{InputSource, Pace};
+use crate::protocol::recording::RecordingReader;
+use crate::protocol::stream::split_frame;
+use crate::signals::HeadDopplerDecoder;
+use crate::sim::{Scenario, Simulator};
+use std::io::{ErrorKind, Read};
+use std::path::Path;
+use std::time::{Duration, Instant};
+use tokio::sync::mpsc;
+
+/// What an input delivers to the service loop.
+#[derive(Debug, Clone)]
+pub enum InputEvent {
+    /// A measurement is ready.
+    Measurement(Measurement),
+    /// A record or frame was rejected (counted, logged at a limited rate).
+    Malformed(String),
+    /// A finite source (file, stdin, simulator) is exhausted.
+    End,
+    /// The source failed for good (e.g. cannot bind); the service stops with this error.
+    Failed(String),
+}
+
+/// Read timeout that bounds how long a source thread takes to notice the service stopped.
+const POLL: Duration = Duration::from_millis(100);
+
+/// Built-in scenarios, embedded so `sim:NAME` works from any directory.
+pub const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
+    (
+        "straight",
+        include_str!("../../config/scenarios/straight.toml"),
+    ),
+    (
+        "cornering",
+        include_str!("../../config/scenarios/cornering.toml"),
+    ),
+    ("bumpy", include_str!("../../config/scenarios/bumpy.toml")),
+    (
+        "standstill",
+        include_str!("../../config/scenarios/standstill.toml"),
+    ),
+];
+
+/// Load `sim:NAME` (a built-in scenario) or `sim:PATH` (a scenario TOML).
+pub fn load_scenario(name: &str) -> Result<Scenario, crate::sim::SimError> {
+    if let Some((n, text)) = BUILTIN_SCENARIOS.iter().find(|(n, _)| *n == name) {
+        return Scenario::from_toml_str(text, &format!("<built-in scenario {n}>"));
+    }
+    Scenario::load(Path::new(name))
+}
+
+type Tx = mpsc::Sender<InputEvent>;
+
+/// Send, blocking the source thread; false when the service has stopped.
+fn deliver(tx: &Tx, ev: InputEvent) -> bool {
+    tx.blocking_send(ev).is_ok()
+}
+
+fn process(pipeline: &mut Pipeline, bytes: &[u8], tx: &Tx) -> bool {
+    let ev = match pipeline.process(bytes) {
+        Ok(m) => InputEvent::Measurement(m),
+        Err(e) => InputEvent::Malformed(e.to_string()),
+    };
+    deliver(tx, ev)
+}
+
+/// Framed records from any byte stream until EOF or the service stops. Returns false when
+/// the service stopped. Read timeouts only wake the loop to check for that; partial frames
+/// are kept across them.
+fn pump_stream(mut r: impl Read, pipeline: &mut Pipeline, tx: &Tx, max_len: usize) -> bool {
+    let mut buf: Vec<u8> = Vec::with_capacity(256 * 1024);
+    let mut chunk = vec![0u8; 64 * 1024];
+    loop {
+        loop {
+            let (ev, used) = match split_frame(&buf) {
+                Ok(Some((rec, used))) if rec.len() > max_len => (
+                    InputEvent::Malformed(format!(
+                        "record of {} bytes exceeds input.max_record_bytes = {max_len}",
+                        rec.len()
+                    )),
+                    used,
+                ),
+                Ok(Some((rec, used))) => match pipeline.process(rec) {
+                    Ok(m) => (InputEvent::Measurement(m), used),
+                    Err(e) => (InputEvent::Malformed(e.to_string()), used),
+                },
+                Ok(None) => break,
+                Err(e) => {
+                    // An absurd length prefix: the stream cannot be re-synchronised.
+                    return deliver(tx, InputEvent::Malformed(format!("stream dropped: {e}")));
+                }
+            };
+            buf.drain(..used);
+            if !deliver(tx, ev) {
+                return false;
+            }
+        }
+        match r.read(&mut chunk) {
+            Ok(0) => {
+                if !buf.is_empty() {
+                    let msg = format!(
+                        "stream ended inside a record ({} bytes left over)",
+                        buf.len()
+                    );
+                    return deliver(tx, InputEvent::Malformed(msg));
+                }
+                return true;
+            }
+            Ok(k) => buf.extend_from_slice(&chunk[..k]),
+            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
+                if tx.is_closed() {
+                    return false;
+                }
+            }
+            Err(e) if e.kind() == ErrorKind::Interrupted => {}
+            Err(e) => return deliver(tx, InputEvent::Malformed(format!("stream read: {e}"))),
+        }
+    }
+}
+
+fn run_udp(sock: std::net::UdpSocket, mut pipeline: Pipeline, tx: Tx, max_len: usize) {
+    let mut buf = vec![0u8; 65_536];
+    while !tx.is_closed() {
+        match sock.recv_from(&mut buf) {
+            Ok((len, _)) if len > max_len => {
+                let msg =
+                    format!("datagram of {len} bytes exceeds input.max_record_bytes = {max_len}");
+                if !deliver(&tx, InputEvent::Malformed(msg)) {
+                    return;
+                }
+            }
+            Ok((len, _)) => {
+                if !process(&mut pipeline, &buf[..len], &tx) {
+                    return;
+                }
+            }
+            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {}
+            Err(e) => {
+                deliver(&tx, InputEvent::Malformed(format!("UDP receive: {e}")));
+            }
+        }
+    }
+}
+
+fn run_listener<S: Read>(
+    mut accept: impl FnMut() -> std::io::Result<Option<S>>,
+    mut pipeline: Pipeline,
+    tx: Tx,
+    max_len: usize,
+) {
+    while !tx.is_closed() {
+        match accept() {
+            Ok(Some(stream)) => {
+                tracing::info!("laser head connected");
+                if !pump_stream(stream, &mut pipeline, &tx, max_len) {
+                    return;
+                }
+                tracing::info!("laser head disconnected");
+            }
+            Ok(None) => std::thread::sleep(Duration::from_millis(20)),
+            Err(e) => {
+                deliver(&tx, InputEvent::Failed(format!("accept: {e}")));
+                return;
+            }
+        }
+    }
+}
+
+fn run_file(path: &Path, pace: Pace, mut pipeline: Pipeline, tx: Tx) {
+    let file = match std::fs::File::open(path) {
+        Ok(f) => f,
+        Err(e) => {
+            deliver(
+                &tx,
+                InputEvent::Failed(format!("cannot open recording {}: {e}", path.display())),
+            );
+            return;
+        }
+    };
+    let mut reader = match RecordingReader::new(std::io::BufReader::new(file)) {
+        Ok(r) => r,
+        Err(e) => {
+            deliver(&tx, InputEvent::Failed(format!("{}: {e}", path.display())));
+            return;
+        }
+    };
+    let start = Instant::now();
+    let mut first: Option<u64> = None;
+    loop {
+        match reader.next_raw() {
+            Ok(Some((recv_ns, bytes))) => {
+                if pace == Pace::Realtime {
+                    let t0 = *first.get_or_insert(recv_ns);
+                    let due = start + Duration::from_nanos(recv_ns.saturating_sub(t0));
+                    if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                        std::thread::sleep(wait);
+                    }
+                }
+                if !process(&mut pipeline, bytes, &tx) {
+                    return;
+                }
+            }
+            Ok(None) => break,
+            Err(e) => {
+                let msg = format!("{} entry {}: {e}", path.display(), reader.entry_number());
+                if !deliver(&tx, InputEvent::Malformed(msg)) {
+                    return;
+                }
+                break;
+            }
+        }
+    }
+    deliver(&tx, InputEvent::End);
+}
+
+fn run_sim(mut sim: Simulator, pace: Pace, mut pipeline: Pipeline, tx: Tx) {
+    let period = sim.block_period();
+    let start = Instant::now();
+    let mut buf = Vec::new();
+    let mut k: u32 = 0;
+    loop {
+        match sim.next_record(&mut buf) {
+            Ok(Some(_truth)) => {}
+            Ok(None) => break,
+            Err(e) => {
+                deliver(&tx, InputEvent::Failed(format!("simulator: {e}")));
+                return;
+            }
+        }
+        if pace == Pace::Realtime {
+            let due = start + period * k;
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+        }
+        k = k.saturating_add(1);
+        if !process(&mut pipeline, &buf, &tx) {
+            return;
+        }
+    }
+    deliver(&tx, InputEvent::End);
+}
+
+/// Assembles `TLDV_HeadDoppler` frames (one per beam) into measurements.
+#[derive(Debug)]
+pub struct HeadAssembler {
+    decoder: HeadDopplerDecoder,
+    current: Measurement,
+    seen: [bool; 3],
+    sequence: u64,
+}
+
+impl HeadAssembler {
+    /// An assembler for the DBC's `TLDV_HeadDoppler` (3 beams).
+    pub fn new(db: &Database) -> Result<Self, crate::codec::CodecError> {
+        Ok(HeadAssembler {
+            decoder: HeadDopplerDecoder::new(db)?,
+            current: Measurement::empty(3, 0, 0),
+            seen: [false; 3],
+            sequence: 0,
+        })
+    }
+
+    /// Feed one frame received at `t_ns`. A measurement is complete when every beam has
+    /// reported; a beam reporting twice before that closes the set early, with the missing
+    /// beams invalid. Lost frames (counter jumps) advance the sequence number, so the tracker
+    /// counts them as gaps.
+    pub fn push(
+        &mut self,
+        frame: &crate::codec::CanFrame,
+        t_ns: u64,
+    ) -> Result<Option<Measurement>, crate::codec::CodecError> {
+        let hd = self.decoder.decode(frame)?;
+        let mut done = None;
+        if self.seen[hd.beam] {
+            done = Some(self.current);
+            self.seen = [false; 3];
+        }
+        if !self.seen.iter().any(|s| *s) {
+            self.sequence += 1 + u64::from(hd.missed);
+            self.current = Measurement::empty(3, t_ns, self.sequence);
+        }
+        let b = hd.beam;
+        self.current.doppler_hz[b] = hd.doppler_hz;
+        self.current.valid[b] = hd.valid && hd.doppler_hz.is_finite();
+        self.current.snr_db[b] = hd.snr_db;
+        self.seen[b] = true;
+        if self.seen.iter().all(|s| *s) {
+            self.seen = [false; 3];
+            return Ok(Some(self.current));
+        }
+        Ok(done)
+    }
+}
+
+async fn run_can(iface: String, db: Database, tx: Tx) {
+    let mut asm = match HeadAssembler::new(&db) {
+        Ok(a) => a,
+        Err(e) => {
+            let _ = tx
+                .send(InputEvent::Failed(format!("can:{iface}: {e}")))
+                .await;
+            return;
+        }
+    };
+    let mut src: Option<SocketCanSource> = None;
+    let mut warned = false;
+    loop {
+        let Some(s) = src.as_mut() else {
+            match SocketCanSource::open(&iface) {
+                Ok(s) => {
+                    src = Some(s);
+                    warned = false;
+                }
+                Err(e) => {
+                    if !warned {
+                        tracing::warn!("input can:{iface}: {e}; retrying");
+                        warned = true;
+                    }
+                    tokio::time::sleep(Duration::from_millis(200)).await;
+                    if tx.is_closed() {
+                        return;
+                    }
+                }
+            }
+            continue;
+        };
+        let got = tokio::select! {
+            r = s.recv() => r,
+            _ = tx.closed() => return,
+        };
+        let ev = match got {
+            Ok((frame, at)) => {
+                let t_ns = u64::try_from(at.as_duration().as_nanos()).unwrap_or(u64::MAX);
+                match asm.push(&frame, t_ns) {
+                    Ok(Some(m)) => InputEvent::Measurement(m),
+                    Ok(None) => continue,
+                    Err(e) => InputEvent::Malformed(format!("can:{iface}: {e}")),
+                }
+            }
+            Err(crate::bus::BusError::InterfaceDown { .. }) => {
+                src = None;
+                continue;
+            }
+            Err(e) => InputEvent::Malformed(format!("can:{iface}: {e}")),
+        };
+        if tx.send(ev).await.is_err() {
+            return;
+        }
+    }
+}
+
+/// Settings an input needs besides its source.
+pub struct InputSetup {
+    /// Pacing of file and sim sources.
+    pub pace: Pace,
+    /// Largest record accepted.
+    pub max_record_bytes: usize,
+    /// For `sim:` sources: run at most this long (head time).
+    pub sim_duration_s: Option<f64>,
+    /// DBC, for `can:` sources.
+    pub db: Database,
+}
+
+/// Start `source`; events arrive on the returned receiver. Must be called inside a tokio
+/// runtime. Errors that prevent starting (bind, open) are returned at once.
+pub fn start(
+    source: &InputSource,
+    mut pipeline: Pipeline,
+    setup: InputSetup,
+) -> Result<mpsc::Receiver<InputEvent>, String> {
+    let (tx, rx) = mpsc::channel(1024);
+    let max = setup.max_record_bytes;
+    let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
+        std::thread::Builder::new()
+            .name(format!("tldv-input-{name}"))
+            .spawn(f)
+            .map(|_| ())
+            .map_err(|e| format!("cannot start input thread: {e}"))
+    };
+    match source.clone() {
+        InputSource::Udp(addr) => {
+            let sock = std::net::UdpSocket::bind(addr)
+                .map_err(|e| format!("cannot bind UDP {addr}: {e}"))?;
+            sock.set_read_timeout(Some(POLL))
+                .map_err(|e| e.to_string())?;
+            tracing::info!("listening for laser-head records on udp://{addr}");
+            spawn("udp", Box::new(move || run_udp(sock, pipeline, tx, max)))?;
+        }
+        InputSource::Tcp(addr) => {
+            let l = std::net::TcpListener::bind(addr)
+                .map_err(|e| format!("cannot listen on TCP {addr}: {e}"))?;
+            l.set_nonblocking(true).map_err(|e| e.to_string())?;
+            tracing::info!("listening for laser-head records on tcp://{addr}");
+            spawn(
+                "tcp",
+                Box::new(move || {
+                    run_listener(
+                        || match l.accept() {
+                            Ok((s, _)) => {
+                                s.set_nonblocking(false)?;
+                                s.set_read_timeout(Some(POLL))?;
+                                Ok(Some(s))
+                            }
+                            Err(e) if e.kind() == ErrorKind::WouldBlock => Ok(None),
+                            Err(e) => Err(e),
+                        },
+                        pipeline,
+                        tx,
+                        max,
+                    )
+                }),
+            )?;
+        }
+        InputSource::Unix(path) => {
+            let _ = std::fs::remove_file(&path);
+            let l = std::os::unix::net::UnixListener::bind(&path)
+                .map_err(|e| format!("cannot listen on {}: {e}", path.display()))?;
+            l.set_nonblocking(true).map_err(|e| e.to_string())?;
+            tracing::info!(
+                "listening for laser-head records on unix:{}",
+                path.display()
+            );
+            spawn(
+                "unix",
+                Box::new(move || {
+                    run_listener(
+                        || match l.accept() {
+                            Ok((s, _)) => {
+                                s.set_nonblocking(false)?;
+                                s.set_read_timeout(Some(POLL))?;
+                                Ok(Some(s))
+                            }
+                            Err(e) if e.kind() == ErrorKind::WouldBlock => Ok(None),
+                            Err(e) => Err(e),
+                        },
+                        pipeline,
+                        tx,
+                        max,
+                    )
+                }),
+            )?;
+        }
+        InputSource::Stdin => spawn(
+            "stdin",
+            Box::new(move || {
+                if pump_stream(std::io::stdin().lock(), &mut pipeline, &tx, max) {
+                    deliver(&tx, InputEvent::End);
+                }
+            }),
+        )?,
+        InputSource::File(path) => {
+            spawn(
+                "file",
+                Box::new(move || run_file(&path, setup.pace, pipeline, tx)),
+            )?;
+        }
+        InputSource::Sim(name) => {
+            let scenario = load_scenario(&name).map_err(|e| e.to_string())?;
+            let mut sim = Simulator::new(&scenario).map_err(|e| e.to_string())?;
+            if let Some(d) = setup.sim_duration_s {
+                sim.limit_blocks((d * scenario.block_rate_hz).ceil() as u64);
+            }
+            tracing::info!(
+                "simulated head: scenario {name}, {} blocks at {} Hz",
+                sim.block_count(),
+                scenario.block_rate_hz
+            );
+            spawn(
+                "sim",
+                Box::new(move || run_sim(sim, setup.pace, pipeline, tx)),
+            )?;
+        }
+        InputSource::Can(iface) => {
+            tokio::spawn(run_can(iface, setup.db, tx));
+        }
+    }
+    Ok(rx)
+}
