@@ -81,9 +81,12 @@ impl DecodedSignal<'_> {
 
     /// The value printed with as many decimals as the signal's scale has.
     pub fn value_text(&self) -> String {
+        let p = self.plan;
         match self.value() {
             None => "NA".into(),
-            Some(v) => format!("{:.*}", decimals(self.plan), v),
+            // Integers of up to 64 bits print exactly, not through f64.
+            Some(_) if p.factor == 1.0 && p.offset == 0.0 => p.raw_value(self.raw).to_string(),
+            Some(v) => format!("{:.*}", decimals(p), v),
         }
     }
 }

@@ -1,0 +1,295 @@
+//! Interop with Python cantools (an independent DBC implementation), both directions:
+//! our encoder → cantools decode, and cantools encode → our decoder, for every message of
+//! `dbc/tldv.dbc` and of `tests/golden/features.dbc` (extended ID, Motorola, CAN FD 64 bytes,
+//! odd widths, 64-bit fields), with seeded random values.
+//!
+//! Needs the venv made by `tools/ensure-venv`; if it cannot be made the test FAILS.
+
+use embedded_can::Frame;
+use rand::{Rng, SeedableRng};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use tldv::bus::candump::{CandumpReader, CandumpSink};
+use tldv::bus::{FrameSink, Timestamp};
+use tldv::codec::{make_id, CanFrame, Database, MessagePlan, SignalPlan};
+use tldv::signals::*;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn python() -> PathBuf {
+    let out = Command::new(root().join("tools/ensure-venv"))
+        .output()
+        .expect("cannot run tools/ensure-venv");
+    assert!(
+        out.status.success(),
+        "tools/ensure-venv failed (cantools interop tests need it):\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
+}
+
+fn run_py(args: &[&str]) -> Vec<Value> {
+    let out = Command::new(python())
+        .arg(root().join("tests/dbc_cantools.py"))
+        .args(args)
+        .output()
+        .expect("cannot run the venv python");
+    assert!(out.status.success(), "dbc_cantools.py {args:?} failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("bad JSON from dbc_cantools.py"))
+        .collect()
+}
+
+fn num(v: &Value) -> f64 {
+    v.as_f64().unwrap_or_else(|| panic!("not a number: {v}"))
+}
+
+/// Our decode of every signal present in the frame: name → (plan, physical of raw).
+fn our_decode<'a>(m: &'a MessagePlan, data: &[u8]) -> Vec<(&'a SignalPlan, f64)> {
+    let mux = m.check_payload(data).expect("our decoder rejected a frame cantools made");
+    m.active_signals(mux).map(|s| (s, s.phys_from_raw(s.decode_raw(data)))).collect()
+}
+
+/// Two decoders of the same raw value differ only by float rounding: allow 1e-6 of a step
+/// (and 1e-12 relative, for 64-bit integers beyond f64's 53-bit mantissa).
+fn same_decode(a: f64, b: f64, s: &SignalPlan) -> bool {
+    (a - b).abs() <= s.factor.abs() * 1e-6 + a.abs().max(b.abs()) * 1e-12
+}
+
+fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
+    let opt = |rng: &mut dyn rand::RngCore, lo: f64, hi: f64| -> Option<f64> {
+        if rng.gen_bool(0.2) {
+            None
+        } else {
+            Some(rng.gen_range(lo..hi))
+        }
+    };
+    let mut s = GatewaySignals::default();
+    s.velocity = VelocitySignals {
+        vx: opt(rng, -100.0, 100.0),
+        vy: opt(rng, -50.0, 50.0),
+        vz: opt(rng, -10.0, 10.0),
+        vz_assumed: rng.gen(),
+    };
+    s.angles = AngleSignals {
+        slip_deg: opt(rng, -180.0, 180.0),
+        pitch_deg: opt(rng, -45.0, 45.0),
+        speed_mps: opt(rng, 0.0, 100.0),
+    };
+    let q = &mut s.quality;
+    for b in 0..3 {
+        q.beam_snr_db[b] = opt(rng, -10.0, 53.0);
+        q.beam_valid[b] = rng.gen();
+        s.doppler[b] = DopplerSignal { hz: opt(rng, -5e7, 5e7), snr_db: opt(rng, -10.0, 53.0) };
+    }
+    q.sigma_vx = opt(rng, 0.0, 4.0);
+    q.sigma_vy = opt(rng, 0.0, 4.0);
+    q.sigma_vz = opt(rng, 0.0, 4.0);
+    q.state = [SensorState::Init, SensorState::Ok, SensorState::Degraded, SensorState::NoSignal, SensorState::Fault]
+        [rng.gen_range(0..5)];
+    q.input_age_ms = rng.gen_range(0.0..6000.0);
+    q.frames_dropped = rng.gen_range(0..1_000_000);
+    q.sequence_gaps = rng.gen_range(0..1_000_000);
+    q.sign_assumed = rng.gen();
+    s.distance_m = rng.gen_range(-1e7..1e9);
+    s.info = InfoSignals {
+        sw_version: (rng.gen(), rng.gen(), rng.gen()),
+        config_hash: rng.gen(),
+        alpha_deg: rng.gen_range(0.0..90.0),
+        theta_deg: rng.gen_range(0.0..180.0),
+        wavelength_nm: rng.gen_range(200.0..2000.0),
+    };
+    s
+}
+
+/// What each signal of a frame should hold, from the inputs: `Some(x)` a value, `None` the
+/// NA raw (or 0 with its validity bit cleared, given separately).
+fn expected(s: &GatewaySignals, m: &MessagePlan, data: &[u8]) -> Vec<(&'static str, f64)> {
+    let b = |x: bool| f64::from(u8::from(x));
+    let v = &s.velocity;
+    let pair = |name: &'static str, valid: &'static str, x: Option<f64>| [(name, x.unwrap_or(0.0)), (valid, b(x.is_some()))];
+    let mux = m.mux_value(data);
+    let q = &s.quality;
+    let mut e: Vec<(&'static str, f64)> = Vec::new();
+    match m.name.as_str() {
+        "TLDV_Velocity" => {
+            e.extend(pair("Vx", "VxValid", v.vx));
+            e.extend(pair("Vy", "VyValid", v.vy));
+            e.extend(pair("Vz", "VzValid", v.vz));
+            e.push(("VzAssumed", b(v.vz_assumed)));
+        }
+        "TLDV_Angles" => {
+            e.extend(pair("SlipAngle", "SlipValid", s.angles.slip_deg));
+            e.extend(pair("PitchAngle", "PitchValid", s.angles.pitch_deg));
+            e.extend(pair("Speed", "SpeedValid", s.angles.speed_mps));
+        }
+        "TLDV_Quality" => {
+            e.push(("State", q.state as u8 as f64));
+            e.push(("SignAssumed", b(q.sign_assumed)));
+            for (k, n) in ["Beam1Valid", "Beam2Valid", "Beam3Valid"].into_iter().enumerate() {
+                e.push((n, b(q.beam_valid[k])));
+            }
+            match mux {
+                Some(0) => {
+                    for (k, n) in ["Beam1Snr", "Beam2Snr", "Beam3Snr"].into_iter().enumerate() {
+                        e.push((n, q.beam_snr_db[k].unwrap_or(f64::NAN)));
+                    }
+                    e.push(("InputAge", q.input_age_ms));
+                }
+                Some(1) => {
+                    e.push(("SigmaVx", q.sigma_vx.unwrap_or(f64::NAN)));
+                    e.push(("SigmaVy", q.sigma_vy.unwrap_or(f64::NAN)));
+                    e.push(("SigmaVz", q.sigma_vz.unwrap_or(f64::NAN)));
+                }
+                _ => {
+                    e.push(("FramesDropped", f64::from(q.frames_dropped)));
+                    e.push(("SequenceGaps", f64::from(q.sequence_gaps)));
+                }
+            }
+        }
+        "TLDV_Doppler" => {
+            let k = mux.unwrap_or(0) as usize;
+            let names = [
+                ("Doppler1_Freq", "Doppler1_Valid", "Doppler1_Snr"),
+                ("Doppler2_Freq", "Doppler2_Valid", "Doppler2_Snr"),
+                ("Doppler3_Freq", "Doppler3_Valid", "Doppler3_Snr"),
+            ][k];
+            e.extend(pair(names.0, names.1, s.doppler[k].hz));
+            e.push((names.2, s.doppler[k].snr_db.unwrap_or(f64::NAN)));
+        }
+        "TLDV_Distance" => e.push(("Distance", s.distance_m)),
+        "TLDV_Info" => {
+            let i = &s.info;
+            if mux == Some(0) {
+                e.push(("SwMajor", f64::from(i.sw_version.0)));
+                e.push(("SwMinor", f64::from(i.sw_version.1)));
+                e.push(("SwPatch", f64::from(i.sw_version.2)));
+                e.push(("ConfigHash", f64::from(i.config_hash)));
+            } else {
+                e.push(("Alpha", i.alpha_deg));
+                e.push(("Theta", i.theta_deg));
+                e.push(("Wavelength", i.wavelength_nm));
+            }
+        }
+        other => panic!("unexpected message {other}"),
+    }
+    e
+}
+
+#[test]
+fn our_encoder_then_cantools_decode() {
+    let mut enc = GatewayEncoder::from_default_dbc().unwrap();
+    let db = enc.database().clone();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2024);
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("ours.log");
+    let mut sink = CandumpSink::new(std::fs::File::create(&log).unwrap(), "vcan0", "ours.log");
+    let mut sent: Vec<(GatewaySignals, CanFrame)> = Vec::new();
+    let mut buf = FrameBuf::new();
+    for round in 0..60u64 {
+        let s = random_signals(&mut rng);
+        for kind in MessageKind::ALL {
+            enc.encode(kind, &s, &mut buf).unwrap();
+            for f in buf.frames() {
+                sink.send(f, Timestamp { secs: 1_700_000_000 + round, micros: 0 }).unwrap();
+                sent.push((s, *f));
+            }
+        }
+    }
+    sink.flush().unwrap();
+    drop(sink);
+    let log_s = log.to_str().unwrap();
+    let dbc_s = root().join("dbc/tldv.dbc");
+    let theirs = run_py(&["decode", dbc_s.to_str().unwrap(), log_s]);
+    assert_eq!(theirs.len(), sent.len());
+    let mut checked = 0;
+    for ((s, f), t) in sent.iter().zip(&theirs) {
+        let m = db.message(f.id()).unwrap();
+        let sig = &t["signals"];
+        assert!(sig.is_object(), "cantools did not know {}: {t}", m.name);
+        for (plan, ours) in our_decode(m, f.data()) {
+            let c = num(&sig[&plan.name]);
+            assert!(same_decode(ours, c, plan), "{}.{}: ours {ours} cantools {c}", m.name, plan.name);
+        }
+        for (name, want) in expected(s, m, f.data()) {
+            let plan = &m.signals[m.signal_index(name).unwrap()];
+            let c = num(&sig[name]);
+            if want.is_nan() {
+                // Not available: the NA raw value.
+                let na = plan.na_raw.map(|r| plan.phys_from_raw(r)).unwrap();
+                assert!(same_decode(c, na, plan), "{}.{name}: NA expected, cantools {c}", m.name);
+            } else {
+                // Inputs are inside the DBC range, so the only error is rounding to the step:
+                // at most half a step (plus float slack of 1e-9 of a step).
+                let want = want.clamp(plan.phys_lo, plan.phys_hi);
+                assert!(
+                    (c - want).abs() <= plan.factor.abs() * (0.5 + 1e-9),
+                    "{}.{name}: input {want}, cantools decoded {c} (step {})",
+                    m.name,
+                    plan.factor
+                );
+            }
+            checked += 1;
+        }
+    }
+    assert!(checked > 1000, "only {checked} values compared");
+}
+
+fn cantools_encode_then_ours(dbc: &Path, n: usize, seed: u64) {
+    let db = Database::from_file(dbc).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("theirs.log");
+    let rows = run_py(&["encode", dbc.to_str().unwrap(), &n.to_string(), &seed.to_string(), log.to_str().unwrap()]);
+    let recs: Vec<_> = CandumpReader::new(std::io::BufReader::new(std::fs::File::open(&log).unwrap()))
+        .collect::<Result<_, _>>()
+        .unwrap();
+    assert_eq!(recs.len(), rows.len());
+    assert_eq!(rows.len(), n * db.messages().len());
+    for (rec, row) in recs.iter().zip(&rows) {
+        let id = make_id(row["id"].as_u64().unwrap() as u32, row["extended"].as_bool().unwrap()).unwrap();
+        assert_eq!(rec.frame.id(), id);
+        let m = db.message(id).unwrap();
+        assert_eq!(rec.frame.is_fd(), m.fd, "{}", m.name);
+        if m.e2e.is_some() {
+            assert_eq!(m.crc_ok(rec.frame.data()), Some(true), "{}: Python-computed P11 CRC disagrees", m.name);
+        }
+        let ours = our_decode(m, rec.frame.data());
+        let theirs = row["signals"].as_object().unwrap();
+        assert_eq!(ours.len(), theirs.len(), "{}: signal sets differ", m.name);
+        for (plan, v) in ours {
+            let c = num(&theirs[&plan.name]);
+            assert!(same_decode(v, c, plan), "{}.{}: ours {v}, cantools {c}", m.name, plan.name);
+            // cantools' input was a whole number of steps: exact up to half a step.
+            let input = num(&row["inputs"][&plan.name]);
+            assert!((v - input).abs() <= plan.factor.abs() * 0.5 + input.abs() * 1e-12, "{}.{}: input {input}, ours {v}", m.name, plan.name);
+        }
+    }
+}
+
+#[test]
+fn cantools_encode_then_our_decoder_tldv_dbc() {
+    cantools_encode_then_ours(&root().join("dbc/tldv.dbc"), 40, 7);
+}
+
+#[test]
+fn cantools_encode_then_our_decoder_feature_dbc() {
+    cantools_encode_then_ours(&root().join("tests/golden/features.dbc"), 60, 8);
+}
+
+#[test]
+fn cantools_strict_load_of_the_dbc() {
+    let out = Command::new(python())
+        .args(["-m", "cantools", "dump"])
+        .arg(root().join("dbc/tldv.dbc"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "cantools dump failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    for name in MessageKind::ALL.map(MessageKind::message_name).iter().chain([&HEAD_DOPPLER]) {
+        assert!(text.contains(name), "{name} missing from cantools dump");
+    }
+}
