@@ -9,10 +9,10 @@
 //! (1700000000.040000) vcan0 123#DEADBEEF <unknown>
 //! ```
 //!
-//! JSON (`--json`, one object per line):
+//! JSON (`--json`, one object per line, keys sorted; integer signals as integers, NA as null):
 //!
 //! ```text
-//! {"t":1700000000.0,"iface":"vcan0","id":768,"extended":false,"data":"8510D20400000000","name":"TLDV_Velocity","signals":{"Vx":12.34,...},"e2e":"ok","cycle":null,"error":null}
+//! {"cycle":null,"data":"8510D20400000000","e2e":"ok","error":null,"extended":false,"id":768,"iface":"vcan0","name":"TLDV_Velocity","signals":{"Velocity_CRC":133,"Velocity_Counter":0,"Vx":12.34,"VxValid":1,...},"t":1700000000.0}
 //! ```
 //!
 //! `e2e` is `ok`, `crc_error`, `counter_jump` (also for a repeated or invalid counter) or
@@ -253,10 +253,16 @@ pub fn json_value(r: &DumpRecord<'_>) -> Value {
     let (id, ext) = r.rec.frame.raw_id();
     let mut signals = Map::new();
     for d in &r.signals {
-        let v = d
-            .value()
-            .and_then(|_| d.value_text().parse::<f64>().ok())
-            .map_or(Value::Null, |x| json!(x));
+        let p = d.plan;
+        let v = match d.value() {
+            None => Value::Null,
+            // Integer signals stay integers (exact up to 64 bits).
+            Some(_) if p.factor == 1.0 && p.offset == 0.0 => {
+                let r = p.raw_value(d.raw);
+                i64::try_from(r).map(Value::from).or_else(|_| u64::try_from(r).map(Value::from)).unwrap_or(Value::Null)
+            }
+            Some(_) => d.value_text().parse::<f64>().map_or(Value::Null, |x| json!(x)),
+        };
         signals.insert(d.plan.name.clone(), v);
     }
     json!({
