@@ -1,0 +1,41 @@
+//! Encoding a full set of gateway messages allocates nothing (counted by an instrumented
+//! global allocator; this binary holds a single test so no other thread allocates meanwhile).
+
+use stats_alloc::{Region, StatsAlloc, INSTRUMENTED_SYSTEM};
+use std::alloc::System;
+use tldv::signals::*;
+
+#[global_allocator]
+static GLOBAL: &StatsAlloc<System> = &INSTRUMENTED_SYSTEM;
+
+#[test]
+fn full_encode_allocates_nothing() {
+    let mut enc = GatewayEncoder::from_default_dbc().unwrap();
+    let mut buf = FrameBuf::new();
+    let mut s = GatewaySignals::default();
+    s.velocity.vx = Some(15.0);
+    s.velocity.vz = None;
+    s.quality.beam_snr_db = [Some(30.0), None, Some(-50.0)];
+    s.doppler[0].hz = Some(-7.7e6);
+    s.distance_m = 1e12; // saturates
+    let mut frames = 0usize;
+    // Warm-up outside the region (nothing lazy is expected, but be fair).
+    for kind in MessageKind::ALL {
+        enc.encode(kind, &s, &mut buf).unwrap();
+    }
+    let region = Region::new(GLOBAL);
+    for _ in 0..100 {
+        for kind in MessageKind::ALL {
+            enc.encode(kind, &s, &mut buf).unwrap();
+            frames += buf.len();
+        }
+    }
+    let stats = region.change();
+    // The counter itself works: one known allocation is seen.
+    let probe = Region::new(GLOBAL);
+    let v = std::hint::black_box(vec![0u8; 16]);
+    assert_eq!(probe.change().allocations, 1);
+    drop(v);
+    assert_eq!(frames, 100 * 11);
+    assert_eq!((stats.allocations, stats.reallocations), (0, 0), "{stats:?}");
+}
