@@ -3,6 +3,12 @@
 //!
 //! Run: `cargo bench --bench codec`.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::field_reassign_with_default
+)]
+
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use embedded_can::Frame;
 use tldv::codec::CanFrame;
@@ -10,8 +16,17 @@ use tldv::signals::*;
 
 fn signals() -> GatewaySignals {
     let mut s = GatewaySignals::default();
-    s.velocity = VelocitySignals { vx: Some(15.03), vy: Some(-0.25), vz: Some(0.01), vz_assumed: false };
-    s.angles = AngleSignals { slip_deg: Some(-0.95), pitch_deg: Some(1.5), speed_mps: Some(15.03) };
+    s.velocity = VelocitySignals {
+        vx: Some(15.03),
+        vy: Some(-0.25),
+        vz: Some(0.01),
+        vz_assumed: false,
+    };
+    s.angles = AngleSignals {
+        slip_deg: Some(-0.95),
+        pitch_deg: Some(1.5),
+        speed_mps: Some(15.03),
+    };
     s.quality.beam_snr_db = [Some(31.0), Some(28.0), Some(25.0)];
     s.quality.beam_valid = [true; 3];
     s.quality.sigma_vx = Some(0.004);
@@ -39,7 +54,8 @@ fn bench(c: &mut Criterion) {
     });
     c.bench_function("encode TLDV_Velocity", |b| {
         b.iter(|| {
-            enc.encode(MessageKind::Velocity, black_box(&s), &mut buf).unwrap();
+            enc.encode(MessageKind::Velocity, black_box(&s), &mut buf)
+                .unwrap();
             black_box(buf.len())
         })
     });

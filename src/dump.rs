@@ -139,12 +139,22 @@ fn micros(t: Timestamp) -> i128 {
 impl Dumper {
     /// A dumper for this DBC.
     pub fn new(db: Database) -> Self {
-        Self { db, ids: HashMap::new() }
+        Self {
+            db,
+            ids: HashMap::new(),
+        }
     }
 
     /// Decode and check one frame.
     pub fn process(&mut self, rec: &LogRecord) -> DumpRecord<'_> {
-        let mut out = DumpRecord { rec: *rec, msg: None, signals: Vec::new(), e2e: None, cycle: None, error: None };
+        let mut out = DumpRecord {
+            rec: *rec,
+            msg: None,
+            signals: Vec::new(),
+            e2e: None,
+            cycle: None,
+            error: None,
+        };
         let f = &rec.frame;
         let Some(m) = self.db.message(f.id()) else {
             return out;
@@ -164,7 +174,10 @@ impl Dumper {
         };
         out.signals = m
             .active_signals(mux)
-            .map(|plan| DecodedSignal { plan, raw: plan.decode_raw(data) })
+            .map(|plan| DecodedSignal {
+                plan,
+                raw: plan.decode_raw(data),
+            })
             .collect();
         let st = self.ids.entry(f.raw_id()).or_default();
         if let (Some(crc_ok), Some(counter)) = (m.crc_ok(data), m.counter(data)) {
@@ -174,7 +187,9 @@ impl Dumper {
                 let prev = st.counter.clone();
                 match st.counter.observe(counter) {
                     CounterStatus::First | CounterStatus::Ok => E2eVerdict::Ok,
-                    CounterStatus::Repeated => E2eVerdict::CounterJump(format!("counter {counter} repeated")),
+                    CounterStatus::Repeated => {
+                        E2eVerdict::CounterJump(format!("counter {counter} repeated"))
+                    }
                     CounterStatus::Invalid => {
                         st.counter = prev;
                         E2eVerdict::CounterJump(format!("counter {counter} out of range 0..14"))
@@ -192,7 +207,10 @@ impl Dumper {
                     let dt_ms = (micros(rec.t) - micros(*last)) as f64 / 1000.0;
                     let c = f64::from(cycle);
                     if dt_ms > 1.5 * c || dt_ms < 0.5 * c {
-                        out.cycle = Some(CycleNote { dt_ms, expected_ms: cycle });
+                        out.cycle = Some(CycleNote {
+                            dt_ms,
+                            expected_ms: cycle,
+                        });
                     }
                     *last = rec.t;
                 }
@@ -204,10 +222,12 @@ impl Dumper {
 }
 
 fn data_hex(f: &crate::codec::CanFrame) -> String {
-    f.data().iter().fold(String::with_capacity(2 * f.len()), |mut s, b| {
-        let _ = write!(s, "{b:02X}");
-        s
-    })
+    f.data()
+        .iter()
+        .fold(String::with_capacity(2 * f.len()), |mut s, b| {
+            let _ = write!(s, "{b:02X}");
+            s
+        })
 }
 
 /// Render a record as one text line (no newline).
@@ -240,7 +260,11 @@ pub fn text_line(r: &DumpRecord<'_>) -> String {
         None => {}
     }
     if let Some(c) = r.cycle {
-        let _ = write!(s, " [cycle {:.1} ms, expected {} ms]", c.dt_ms, c.expected_ms);
+        let _ = write!(
+            s,
+            " [cycle {:.1} ms, expected {} ms]",
+            c.dt_ms, c.expected_ms
+        );
     }
     if let Some(e) = &r.error {
         let _ = write!(s, " [error: {e}]");
@@ -259,9 +283,15 @@ pub fn json_value(r: &DumpRecord<'_>) -> Value {
             // Integer signals stay integers (exact up to 64 bits).
             Some(_) if p.factor == 1.0 && p.offset == 0.0 => {
                 let r = p.raw_value(d.raw);
-                i64::try_from(r).map(Value::from).or_else(|_| u64::try_from(r).map(Value::from)).unwrap_or(Value::Null)
+                i64::try_from(r)
+                    .map(Value::from)
+                    .or_else(|_| u64::try_from(r).map(Value::from))
+                    .unwrap_or(Value::Null)
             }
-            Some(_) => d.value_text().parse::<f64>().map_or(Value::Null, |x| json!(x)),
+            Some(_) => d
+                .value_text()
+                .parse::<f64>()
+                .map_or(Value::Null, |x| json!(x)),
         };
         signals.insert(d.plan.name.clone(), v);
     }
@@ -280,6 +310,11 @@ pub fn json_value(r: &DumpRecord<'_>) -> Value {
 }
 
 #[cfg(test)]
+#[allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::field_reassign_with_default
+)]
 mod tests {
     use super::*;
     use crate::bus::candump::parse_line;
@@ -302,12 +337,20 @@ mod tests {
         let r = parse_line("(1700000000.050000) vcan0 300#8510D20500000000", 3).unwrap();
         let p = d.process(&r);
         assert_eq!(p.e2e, Some(E2eVerdict::CrcError));
-        assert!(p.cycle.is_some_and(|c| (c.dt_ms - 40.0).abs() < 1e-9 && c.expected_ms == 10));
+        assert!(p
+            .cycle
+            .is_some_and(|c| (c.dt_ms - 40.0).abs() < 1e-9 && c.expected_ms == 10));
         let r = parse_line("(1700000000.060000) vcan0 123#DEADBEEF", 4).unwrap();
-        assert_eq!(text_line(&d.process(&r)), "(1700000000.060000) vcan0 123#DEADBEEF <unknown>");
+        assert_eq!(
+            text_line(&d.process(&r)),
+            "(1700000000.060000) vcan0 123#DEADBEEF <unknown>"
+        );
         let r = parse_line("(1700000000.060000) vcan0 300#85", 5).unwrap();
         let p = d.process(&r);
-        assert!(p.error.as_deref().is_some_and(|e| e.contains("1 bytes, message needs 8")));
+        assert!(p
+            .error
+            .as_deref()
+            .is_some_and(|e| e.contains("1 bytes, message needs 8")));
         assert_eq!(json_value(&p)["signals"], json!({}));
     }
 }

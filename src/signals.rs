@@ -17,7 +17,9 @@
 //! (1700000000.000100) can1 306#5150A06E00A00100
 //! ```
 
-use crate::codec::{e2e::AliveCounter, CanFrame, CodecError, Database, MessagePlan, MuxRole, SignalRequirement};
+use crate::codec::{
+    e2e::AliveCounter, CanFrame, CodecError, Database, MessagePlan, MuxRole, SignalRequirement,
+};
 use embedded_can::{Frame, Id};
 
 /// The DBC shipped with the gateway, embedded so the binary works from anywhere.
@@ -178,8 +180,20 @@ impl MessageKind {
 /// Name of the laser-head input message.
 pub const HEAD_DOPPLER: &str = "TLDV_HeadDoppler";
 
-const fn req(message: &'static str, signal: &'static str, min: f64, max: f64, resolution: f64) -> SignalRequirement {
-    SignalRequirement { message, signal, min, max, resolution }
+const fn req(
+    message: &'static str,
+    signal: &'static str,
+    min: f64,
+    max: f64,
+    resolution: f64,
+) -> SignalRequirement {
+    SignalRequirement {
+        message,
+        signal,
+        min,
+        max,
+        resolution,
+    }
 }
 
 const FLAG: (f64, f64, f64) = (0.0, 1.0, 1.0);
@@ -365,7 +379,11 @@ fn msg_index(db: &Database, name: &str) -> Result<usize, CodecError> {
     db.messages()
         .iter()
         .position(|m| m.name == name)
-        .ok_or_else(|| CodecError::Requirements(vec![crate::codec::RequirementFailure::MissingMessage { message: name.into() }]))
+        .ok_or_else(|| {
+            CodecError::Requirements(vec![crate::codec::RequirementFailure::MissingMessage {
+                message: name.into(),
+            }])
+        })
 }
 
 fn sig(m: &MessagePlan, name: &str) -> Result<usize, CodecError> {
@@ -407,14 +425,23 @@ impl GatewayEncoder {
                 return Err(CodecError::Layout {
                     message: m.name.clone(),
                     signal: String::new(),
-                    reason: format!("needs E2E protection (attribute {})", crate::codec::plan::E2E_ATTRIBUTE),
+                    reason: format!(
+                        "needs E2E protection (attribute {})",
+                        crate::codec::plan::E2E_ATTRIBUTE
+                    ),
                 });
             }
-            kinds.push(KindPlan { msg, counter: AliveCounter::new() });
+            kinds.push(KindPlan {
+                msg,
+                counter: AliveCounter::new(),
+            });
         }
         let m = |k: MessageKind| &db.messages()[kinds[k.index()].msg];
         let slot = |mp: &MessagePlan, v: &str, valid: &str| -> Result<Slot, CodecError> {
-            Ok(Slot { value: sig(mp, v)?, valid: Some(sig(mp, valid)?) })
+            Ok(Slot {
+                value: sig(mp, v)?,
+                valid: Some(sig(mp, valid)?),
+            })
         };
         let vel = m(MessageKind::Velocity);
         let ang = m(MessageKind::Angles);
@@ -422,29 +449,53 @@ impl GatewayEncoder {
         let d = m(MessageKind::Doppler);
         let i = m(MessageKind::Info);
         Ok(Self {
-            velocity: [slot(vel, "Vx", "VxValid")?, slot(vel, "Vy", "VyValid")?, slot(vel, "Vz", "VzValid")?],
+            velocity: [
+                slot(vel, "Vx", "VxValid")?,
+                slot(vel, "Vy", "VyValid")?,
+                slot(vel, "Vz", "VzValid")?,
+            ],
             vz_assumed: sig(vel, "VzAssumed")?,
             angles: [
                 slot(ang, "SlipAngle", "SlipValid")?,
                 slot(ang, "PitchAngle", "PitchValid")?,
                 slot(ang, "Speed", "SpeedValid")?,
             ],
-            q_pages: [page_of(q, "Beam1Snr")?, page_of(q, "SigmaVx")?, page_of(q, "FramesDropped")?],
+            q_pages: [
+                page_of(q, "Beam1Snr")?,
+                page_of(q, "SigmaVx")?,
+                page_of(q, "FramesDropped")?,
+            ],
             q_state: sig(q, "State")?,
             q_sign: sig(q, "SignAssumed")?,
-            q_valid: [sig(q, "Beam1Valid")?, sig(q, "Beam2Valid")?, sig(q, "Beam3Valid")?],
-            q_snr: [sig(q, "Beam1Snr")?, sig(q, "Beam2Snr")?, sig(q, "Beam3Snr")?],
+            q_valid: [
+                sig(q, "Beam1Valid")?,
+                sig(q, "Beam2Valid")?,
+                sig(q, "Beam3Valid")?,
+            ],
+            q_snr: [
+                sig(q, "Beam1Snr")?,
+                sig(q, "Beam2Snr")?,
+                sig(q, "Beam3Snr")?,
+            ],
             q_age: sig(q, "InputAge")?,
             q_sigma: [sig(q, "SigmaVx")?, sig(q, "SigmaVy")?, sig(q, "SigmaVz")?],
             q_dropped: sig(q, "FramesDropped")?,
             q_gaps: sig(q, "SequenceGaps")?,
-            d_pages: [page_of(d, "Doppler1_Freq")?, page_of(d, "Doppler2_Freq")?, page_of(d, "Doppler3_Freq")?],
+            d_pages: [
+                page_of(d, "Doppler1_Freq")?,
+                page_of(d, "Doppler2_Freq")?,
+                page_of(d, "Doppler3_Freq")?,
+            ],
             d_freq: [
                 slot(d, "Doppler1_Freq", "Doppler1_Valid")?,
                 slot(d, "Doppler2_Freq", "Doppler2_Valid")?,
                 slot(d, "Doppler3_Freq", "Doppler3_Valid")?,
             ],
-            d_snr: [sig(d, "Doppler1_Snr")?, sig(d, "Doppler2_Snr")?, sig(d, "Doppler3_Snr")?],
+            d_snr: [
+                sig(d, "Doppler1_Snr")?,
+                sig(d, "Doppler2_Snr")?,
+                sig(d, "Doppler3_Snr")?,
+            ],
             distance: sig(m(MessageKind::Distance), "Distance")?,
             i_pages: [page_of(i, "SwMajor")?, page_of(i, "Alpha")?],
             i_version: [sig(i, "SwMajor")?, sig(i, "SwMinor")?, sig(i, "SwPatch")?],
@@ -483,20 +534,26 @@ impl GatewayEncoder {
     /// Encode one kind into `out` (cleared first). No allocation on success; fails only for a
     /// NaN distance (the one value with neither validity bit nor NA raw). `Some(NaN)` in an
     /// optional value is treated as `None`.
-    pub fn encode(&mut self, kind: MessageKind, s: &GatewaySignals, out: &mut FrameBuf) -> Result<(), CodecError> {
+    pub fn encode(
+        &mut self,
+        kind: MessageKind,
+        s: &GatewaySignals,
+        out: &mut FrameBuf,
+    ) -> Result<(), CodecError> {
         out.clear();
         let msg = self.kinds[kind.index()].msg;
         let m = &self.db.messages()[msg];
         let counter = &mut self.kinds[kind.index()].counter;
-        let mut emit = |fill: &mut dyn FnMut(&mut [u8]) -> Result<(), CodecError>| -> Result<(), CodecError> {
-            let mut f = m.new_frame();
-            fill(f.data_mut())?;
-            if m.e2e.is_some() {
-                m.protect(f.data_mut(), counter.advance());
-            }
-            out.push(f);
-            Ok(())
-        };
+        let mut emit =
+            |fill: &mut dyn FnMut(&mut [u8]) -> Result<(), CodecError>| -> Result<(), CodecError> {
+                let mut f = m.new_frame();
+                fill(f.data_mut())?;
+                if m.e2e.is_some() {
+                    m.protect(f.data_mut(), counter.advance());
+                }
+                out.push(f);
+                Ok(())
+            };
         let sg = &m.signals;
         let opt = |d: &mut [u8], slot: Slot, v: Option<f64>| -> Result<(), CodecError> {
             let v = v.filter(|x| !x.is_nan());
@@ -512,7 +569,10 @@ impl GatewayEncoder {
                 None => sg[slot.value].encode_na(d),
             }
         };
-        let na = |i: usize| Slot { value: i, valid: None };
+        let na = |i: usize| Slot {
+            value: i,
+            valid: None,
+        };
         let flag = |d: &mut [u8], i: usize, b: bool| sg[i].encode_raw(d, u64::from(b));
         let page = |d: &mut [u8], p: Page| sg[p.mux_signal].encode_raw(d, p.value);
         match kind {
@@ -585,7 +645,10 @@ impl GatewayEncoder {
                 })?;
                 emit(&mut |d| {
                     page(d, self.i_pages[1]);
-                    for (k, v) in [i.alpha_deg, i.theta_deg, i.wavelength_nm].into_iter().enumerate() {
+                    for (k, v) in [i.alpha_deg, i.theta_deg, i.wavelength_nm]
+                        .into_iter()
+                        .enumerate()
+                    {
                         sg[self.i_geometry[k]].encode(d, v)?;
                     }
                     Ok(())
@@ -637,7 +700,12 @@ impl HeadDopplerDecoder {
                 sig(&plan, &format!("Head{n}_Valid"))?,
             );
         }
-        Ok(Self { counter: sig(&plan, "HeadCounter")?, plan, beams, last: [None; 3] })
+        Ok(Self {
+            counter: sig(&plan, "HeadCounter")?,
+            plan,
+            beams,
+            last: [None; 3],
+        })
     }
 
     /// CAN identifier of the input message.
@@ -660,7 +728,10 @@ impl HeadDopplerDecoder {
             .beams
             .iter()
             .position(|b| Some(b.0) == mux)
-            .ok_or_else(|| CodecError::UnknownMux { message: self.plan.name.clone(), value: mux.unwrap_or(0) })?;
+            .ok_or_else(|| CodecError::UnknownMux {
+                message: self.plan.name.clone(),
+                value: mux.unwrap_or(0),
+            })?;
         let (_, fi, si, vi) = self.beams[beam];
         let sg = &self.plan.signals;
         let cs = &sg[self.counter];
@@ -671,7 +742,11 @@ impl HeadDopplerDecoder {
             Some(prev) => {
                 let delta = (u16::from(counter) + modulo - u16::from(prev)) % modulo;
                 if delta == 0 {
-                    return Err(CodecError::RepeatedCounter { message: self.plan.name.clone(), beam, counter });
+                    return Err(CodecError::RepeatedCounter {
+                        message: self.plan.name.clone(),
+                        beam,
+                        counter,
+                    });
                 }
                 (delta - 1) as u8
             }
@@ -689,6 +764,11 @@ impl HeadDopplerDecoder {
 }
 
 #[cfg(test)]
+#[allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::field_reassign_with_default
+)]
 mod tests {
     use super::*;
     use crate::codec::make_id;
@@ -713,7 +793,12 @@ mod tests {
         let mut enc = encoder();
         let mut out = FrameBuf::new();
         let mut s = GatewaySignals::default();
-        s.velocity = VelocitySignals { vx: Some(12.34), vy: Some(-400.0), vz: None, vz_assumed: true };
+        s.velocity = VelocitySignals {
+            vx: Some(12.34),
+            vy: Some(-400.0),
+            vz: None,
+            vz_assumed: true,
+        };
         enc.encode(MessageKind::Velocity, &s, &mut out).unwrap();
         assert_eq!(out.len(), 1);
         let f = out.frames().next().unwrap();
@@ -749,7 +834,10 @@ mod tests {
         let mut enc = encoder();
         let mut out = FrameBuf::new();
         let mut s = GatewaySignals::default();
-        s.doppler[1] = DopplerSignal { hz: Some(7.25e6), snr_db: None };
+        s.doppler[1] = DopplerSignal {
+            hz: Some(7.25e6),
+            snr_db: None,
+        };
         s.quality.sigma_vx = Some(0.012);
         enc.encode(MessageKind::Doppler, &s, &mut out).unwrap();
         let fs: Vec<CanFrame> = out.frames().copied().collect();
@@ -774,7 +862,10 @@ mod tests {
     fn nan_distance_is_an_error_not_a_number() {
         let mut enc = encoder();
         let mut out = FrameBuf::new();
-        let s = GatewaySignals { distance_m: f64::NAN, ..Default::default() };
+        let s = GatewaySignals {
+            distance_m: f64::NAN,
+            ..Default::default()
+        };
         let e = enc.encode(MessageKind::Distance, &s, &mut out).unwrap_err();
         assert!(e.to_string().contains("Distance"), "{e}");
     }
@@ -801,8 +892,12 @@ mod tests {
             let d = f.data_mut();
             sg[m.signal_index("HeadBeam").unwrap()].encode_raw(d, beam);
             sg[m.signal_index("HeadCounter").unwrap()].encode_raw(d, counter);
-            sg[m.signal_index(&format!("Head{n}_Freq")).unwrap()].encode(d, hz).unwrap();
-            sg[m.signal_index(&format!("Head{n}_Snr")).unwrap()].encode(d, 30.0).unwrap();
+            sg[m.signal_index(&format!("Head{n}_Freq")).unwrap()]
+                .encode(d, hz)
+                .unwrap();
+            sg[m.signal_index(&format!("Head{n}_Snr")).unwrap()]
+                .encode(d, 30.0)
+                .unwrap();
             sg[m.signal_index(&format!("Head{n}_Valid")).unwrap()].encode_raw(d, 1);
             f
         };
@@ -810,15 +905,38 @@ mod tests {
         // The frame shown in the module docs.
         assert_eq!(hex(&f), "5150A06E00A00100");
         let h = dec.decode(&f).unwrap();
-        assert_eq!((h.beam, h.doppler_hz, h.snr_db, h.valid, h.counter, h.missed), (1, 7.25e6, Some(30.0), true, 5, 0));
-        assert!(matches!(dec.decode(&f), Err(CodecError::RepeatedCounter { beam: 1, counter: 5, .. })));
+        assert_eq!(
+            (h.beam, h.doppler_hz, h.snr_db, h.valid, h.counter, h.missed),
+            (1, 7.25e6, Some(30.0), true, 5, 0)
+        );
+        assert!(matches!(
+            dec.decode(&f),
+            Err(CodecError::RepeatedCounter {
+                beam: 1,
+                counter: 5,
+                ..
+            })
+        ));
         assert_eq!(dec.decode(&mk(1, 8, -1.0)).unwrap().missed, 2);
         assert_eq!(dec.decode(&mk(1, 0, -1.0)).unwrap().missed, 7);
         let short = CanFrame::new_data(m.id, &[0x01, 0, 0]).unwrap();
-        assert!(matches!(dec.decode(&short), Err(CodecError::ShortFrame { len: 3, need: 8, .. })));
+        assert!(matches!(
+            dec.decode(&short),
+            Err(CodecError::ShortFrame {
+                len: 3,
+                need: 8,
+                ..
+            })
+        ));
         let bad = CanFrame::new_data(m.id, &[0x07, 0, 0, 0, 0, 0, 0, 0]).unwrap();
-        assert!(matches!(dec.decode(&bad), Err(CodecError::UnknownMux { value: 7, .. })));
+        assert!(matches!(
+            dec.decode(&bad),
+            Err(CodecError::UnknownMux { value: 7, .. })
+        ));
         let other = CanFrame::new_data(make_id(0x300, false).unwrap(), &[0; 8]).unwrap();
-        assert!(matches!(dec.decode(&other), Err(CodecError::WrongId { id: 0x300, .. })));
+        assert!(matches!(
+            dec.decode(&other),
+            Err(CodecError::WrongId { id: 0x300, .. })
+        ));
     }
 }

@@ -1,6 +1,12 @@
 //! Encoding a full set of gateway messages allocates nothing (counted by an instrumented
 //! global allocator; this binary holds a single test so no other thread allocates meanwhile).
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::field_reassign_with_default
+)]
+
 use stats_alloc::{Region, StatsAlloc, INSTRUMENTED_SYSTEM};
 use std::alloc::System;
 use tldv::signals::*;
@@ -37,5 +43,9 @@ fn full_encode_allocates_nothing() {
     assert_eq!(probe.change().allocations, 1);
     drop(v);
     assert_eq!(frames, 100 * 11);
-    assert_eq!((stats.allocations, stats.reallocations), (0, 0), "{stats:?}");
+    assert_eq!(
+        (stats.allocations, stats.reallocations),
+        (0, 0),
+        "{stats:?}"
+    );
 }

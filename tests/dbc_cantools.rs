@@ -5,6 +5,12 @@
 //!
 //! Needs the venv made by `tools/ensure-venv`; if it cannot be made the test FAILS.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::field_reassign_with_default
+)]
+
 use embedded_can::Frame;
 use rand::{Rng, SeedableRng};
 use serde_json::Value;
@@ -37,7 +43,11 @@ fn run_py(args: &[&str]) -> Vec<Value> {
         .args(args)
         .output()
         .expect("cannot run the venv python");
-    assert!(out.status.success(), "dbc_cantools.py {args:?} failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "dbc_cantools.py {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     String::from_utf8_lossy(&out.stdout)
         .lines()
         .map(|l| serde_json::from_str(l).expect("bad JSON from dbc_cantools.py"))
@@ -50,8 +60,12 @@ fn num(v: &Value) -> f64 {
 
 /// Our decode of every signal present in the frame: name → (plan, physical of raw).
 fn our_decode<'a>(m: &'a MessagePlan, data: &[u8]) -> Vec<(&'a SignalPlan, f64)> {
-    let mux = m.check_payload(data).expect("our decoder rejected a frame cantools made");
-    m.active_signals(mux).map(|s| (s, s.phys_from_raw(s.decode_raw(data)))).collect()
+    let mux = m
+        .check_payload(data)
+        .expect("our decoder rejected a frame cantools made");
+    m.active_signals(mux)
+        .map(|s| (s, s.phys_from_raw(s.decode_raw(data))))
+        .collect()
 }
 
 /// Two decoders of the same raw value differ only by float rounding: allow 1e-6 of a step
@@ -84,13 +98,21 @@ fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
     for b in 0..3 {
         q.beam_snr_db[b] = opt(rng, -10.0, 53.0);
         q.beam_valid[b] = rng.gen();
-        s.doppler[b] = DopplerSignal { hz: opt(rng, -5e7, 5e7), snr_db: opt(rng, -10.0, 53.0) };
+        s.doppler[b] = DopplerSignal {
+            hz: opt(rng, -5e7, 5e7),
+            snr_db: opt(rng, -10.0, 53.0),
+        };
     }
     q.sigma_vx = opt(rng, 0.0, 4.0);
     q.sigma_vy = opt(rng, 0.0, 4.0);
     q.sigma_vz = opt(rng, 0.0, 4.0);
-    q.state = [SensorState::Init, SensorState::Ok, SensorState::Degraded, SensorState::NoSignal, SensorState::Fault]
-        [rng.gen_range(0..5)];
+    q.state = [
+        SensorState::Init,
+        SensorState::Ok,
+        SensorState::Degraded,
+        SensorState::NoSignal,
+        SensorState::Fault,
+    ][rng.gen_range(0..5)];
     q.input_age_ms = rng.gen_range(0.0..6000.0);
     q.frames_dropped = rng.gen_range(0..1_000_000);
     q.sequence_gaps = rng.gen_range(0..1_000_000);
@@ -111,7 +133,9 @@ fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
 fn expected(s: &GatewaySignals, m: &MessagePlan, data: &[u8]) -> Vec<(&'static str, f64)> {
     let b = |x: bool| f64::from(u8::from(x));
     let v = &s.velocity;
-    let pair = |name: &'static str, valid: &'static str, x: Option<f64>| [(name, x.unwrap_or(0.0)), (valid, b(x.is_some()))];
+    let pair = |name: &'static str, valid: &'static str, x: Option<f64>| {
+        [(name, x.unwrap_or(0.0)), (valid, b(x.is_some()))]
+    };
     let mux = m.mux_value(data);
     let q = &s.quality;
     let mut e: Vec<(&'static str, f64)> = Vec::new();
@@ -130,7 +154,10 @@ fn expected(s: &GatewaySignals, m: &MessagePlan, data: &[u8]) -> Vec<(&'static s
         "TLDV_Quality" => {
             e.push(("State", q.state as u8 as f64));
             e.push(("SignAssumed", b(q.sign_assumed)));
-            for (k, n) in ["Beam1Valid", "Beam2Valid", "Beam3Valid"].into_iter().enumerate() {
+            for (k, n) in ["Beam1Valid", "Beam2Valid", "Beam3Valid"]
+                .into_iter()
+                .enumerate()
+            {
                 e.push((n, b(q.beam_valid[k])));
             }
             match mux {
@@ -195,7 +222,14 @@ fn our_encoder_then_cantools_decode() {
         for kind in MessageKind::ALL {
             enc.encode(kind, &s, &mut buf).unwrap();
             for f in buf.frames() {
-                sink.send(f, Timestamp { secs: 1_700_000_000 + round, micros: 0 }).unwrap();
+                sink.send(
+                    f,
+                    Timestamp {
+                        secs: 1_700_000_000 + round,
+                        micros: 0,
+                    },
+                )
+                .unwrap();
                 sent.push((s, *f));
             }
         }
@@ -213,7 +247,12 @@ fn our_encoder_then_cantools_decode() {
         assert!(sig.is_object(), "cantools did not know {}: {t}", m.name);
         for (plan, ours) in our_decode(m, f.data()) {
             let c = num(&sig[&plan.name]);
-            assert!(same_decode(ours, c, plan), "{}.{}: ours {ours} cantools {c}", m.name, plan.name);
+            assert!(
+                same_decode(ours, c, plan),
+                "{}.{}: ours {ours} cantools {c}",
+                m.name,
+                plan.name
+            );
         }
         for (name, want) in expected(s, m, f.data()) {
             let plan = &m.signals[m.signal_index(name).unwrap()];
@@ -221,7 +260,11 @@ fn our_encoder_then_cantools_decode() {
             if want.is_nan() {
                 // Not available: the NA raw value.
                 let na = plan.na_raw.map(|r| plan.phys_from_raw(r)).unwrap();
-                assert!(same_decode(c, na, plan), "{}.{name}: NA expected, cantools {c}", m.name);
+                assert!(
+                    same_decode(c, na, plan),
+                    "{}.{name}: NA expected, cantools {c}",
+                    m.name
+                );
             } else {
                 // Inputs are inside the DBC range, so the only error is rounding to the step:
                 // at most half a step (plus float slack of 1e-9 of a step).
@@ -243,29 +286,55 @@ fn cantools_encode_then_ours(dbc: &Path, n: usize, seed: u64) {
     let db = Database::from_file(dbc).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("theirs.log");
-    let rows = run_py(&["encode", dbc.to_str().unwrap(), &n.to_string(), &seed.to_string(), log.to_str().unwrap()]);
-    let recs: Vec<_> = CandumpReader::new(std::io::BufReader::new(std::fs::File::open(&log).unwrap()))
-        .collect::<Result<_, _>>()
-        .unwrap();
+    let rows = run_py(&[
+        "encode",
+        dbc.to_str().unwrap(),
+        &n.to_string(),
+        &seed.to_string(),
+        log.to_str().unwrap(),
+    ]);
+    let recs: Vec<_> =
+        CandumpReader::new(std::io::BufReader::new(std::fs::File::open(&log).unwrap()))
+            .collect::<Result<_, _>>()
+            .unwrap();
     assert_eq!(recs.len(), rows.len());
     assert_eq!(rows.len(), n * db.messages().len());
     for (rec, row) in recs.iter().zip(&rows) {
-        let id = make_id(row["id"].as_u64().unwrap() as u32, row["extended"].as_bool().unwrap()).unwrap();
+        let id = make_id(
+            row["id"].as_u64().unwrap() as u32,
+            row["extended"].as_bool().unwrap(),
+        )
+        .unwrap();
         assert_eq!(rec.frame.id(), id);
         let m = db.message(id).unwrap();
         assert_eq!(rec.frame.is_fd(), m.fd, "{}", m.name);
         if m.e2e.is_some() {
-            assert_eq!(m.crc_ok(rec.frame.data()), Some(true), "{}: Python-computed P11 CRC disagrees", m.name);
+            assert_eq!(
+                m.crc_ok(rec.frame.data()),
+                Some(true),
+                "{}: Python-computed P11 CRC disagrees",
+                m.name
+            );
         }
         let ours = our_decode(m, rec.frame.data());
         let theirs = row["signals"].as_object().unwrap();
         assert_eq!(ours.len(), theirs.len(), "{}: signal sets differ", m.name);
         for (plan, v) in ours {
             let c = num(&theirs[&plan.name]);
-            assert!(same_decode(v, c, plan), "{}.{}: ours {v}, cantools {c}", m.name, plan.name);
+            assert!(
+                same_decode(v, c, plan),
+                "{}.{}: ours {v}, cantools {c}",
+                m.name,
+                plan.name
+            );
             // cantools' input was a whole number of steps: exact up to half a step.
             let input = num(&row["inputs"][&plan.name]);
-            assert!((v - input).abs() <= plan.factor.abs() * 0.5 + input.abs() * 1e-12, "{}.{}: input {input}, ours {v}", m.name, plan.name);
+            assert!(
+                (v - input).abs() <= plan.factor.abs() * 0.5 + input.abs() * 1e-12,
+                "{}.{}: input {input}, ours {v}",
+                m.name,
+                plan.name
+            );
         }
     }
 }
@@ -287,9 +356,17 @@ fn cantools_strict_load_of_the_dbc() {
         .arg(root().join("dbc/tldv.dbc"))
         .output()
         .unwrap();
-    assert!(out.status.success(), "cantools dump failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "cantools dump failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8_lossy(&out.stdout);
-    for name in MessageKind::ALL.map(MessageKind::message_name).iter().chain([&HEAD_DOPPLER]) {
+    for name in MessageKind::ALL
+        .map(MessageKind::message_name)
+        .iter()
+        .chain([&HEAD_DOPPLER])
+    {
         assert!(text.contains(name), "{name} missing from cantools dump");
     }
 }

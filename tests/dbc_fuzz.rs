@@ -1,8 +1,14 @@
 //! Decoding arbitrary bytes, IDs and log lines never panics.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::field_reassign_with_default
+)]
+
 use embedded_can::Frame;
 use proptest::prelude::*;
-use tldv::bus::candump::{parse_line, LogRecord, IfaceName};
+use tldv::bus::candump::{parse_line, IfaceName, LogRecord};
 use tldv::bus::Timestamp;
 use tldv::codec::{make_id, CanFrame, Database};
 use tldv::dump::{json_value, text_line, Dumper};

@@ -1,11 +1,20 @@
 //! The start-up requirement check refuses a DBC that lacks what the gateway needs, and says
 //! which message and signal, and what is needed versus what is there.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::field_reassign_with_default
+)]
+
 use tldv::codec::{CodecError, Database};
 use tldv::signals::{GatewayEncoder, HeadDopplerDecoder, DEFAULT_DBC};
 
 fn with_edit(from: &str, to: &str) -> String {
-    assert!(DEFAULT_DBC.contains(from), "test edit target not in the DBC: {from}");
+    assert!(
+        DEFAULT_DBC.contains(from),
+        "test edit target not in the DBC: {from}"
+    );
     DEFAULT_DBC.replace(from, to)
 }
 
@@ -39,15 +48,24 @@ fn too_small_range_says_need_and_have() {
         "SG_ Vx : 16|16@1- (0.01,0) [-327.68|327.67]",
         "SG_ Vx : 16|8@1- (0.01,0) [-327.68|327.67]",
     ));
-    assert!(e.contains("TLDV_Velocity.Vx: range [-100, 100] needed, DBC encodes only [-1.28, 1.27]"), "{e}");
+    assert!(
+        e.contains("TLDV_Velocity.Vx: range [-100, 100] needed, DBC encodes only [-1.28, 1.27]"),
+        "{e}"
+    );
 }
 
 #[test]
 fn coarse_resolution_and_missing_message_are_all_listed() {
-    let text = with_edit("SG_ SlipAngle : 16|16@1- (0.01,0)", "SG_ SlipAngle : 16|16@1- (0.1,0)")
-        .replace("BO_ 772 TLDV_Distance:", "BO_ 772 TLDV_Odometer:");
+    let text = with_edit(
+        "SG_ SlipAngle : 16|16@1- (0.01,0)",
+        "SG_ SlipAngle : 16|16@1- (0.1,0)",
+    )
+    .replace("BO_ 772 TLDV_Distance:", "BO_ 772 TLDV_Odometer:");
     let e = encoder_error(&text);
-    assert!(e.contains("TLDV_Angles.SlipAngle: resolution 0.01 or finer needed, DBC has 0.1"), "{e}");
+    assert!(
+        e.contains("TLDV_Angles.SlipAngle: resolution 0.01 or finer needed, DBC has 0.1"),
+        "{e}"
+    );
     assert!(e.contains("message TLDV_Distance is missing"), "{e}");
 }
 
@@ -62,13 +80,19 @@ fn broken_layouts_are_refused_at_load() {
     // A signal past the end of the frame.
     let text = with_edit("SG_ Vz : 48|16@1-", "SG_ Vz : 56|16@1-");
     let e = Database::from_dbc_str(&text).unwrap_err().to_string();
-    assert!(e.contains("TLDV_Velocity") && e.contains("Vz") && e.contains("do not fit"), "{e}");
+    assert!(
+        e.contains("TLDV_Velocity") && e.contains("Vz") && e.contains("do not fit"),
+        "{e}"
+    );
     // Overlapping signals.
     let text = with_edit("SG_ Vy : 32|16@1-", "SG_ Vy : 24|16@1-");
     let e = Database::from_dbc_str(&text).unwrap_err().to_string();
     assert!(e.contains("Vy") && e.contains("overlaps signal Vx"), "{e}");
     // Not a DBC at all.
-    assert!(matches!(Database::from_dbc_str("BO_ nonsense"), Err(CodecError::Parse(_))));
+    assert!(matches!(
+        Database::from_dbc_str("BO_ nonsense"),
+        Err(CodecError::Parse(_))
+    ));
 }
 
 #[test]
@@ -77,6 +101,11 @@ fn head_decoder_requirements() {
         "SG_ Head2_Freq m1 : 8|32@1- (1,0) [-2147483648|2147483647]",
         "SG_ Head2_Freq m1 : 8|32@1- (10,0) [-2147483648|2147483647]",
     );
-    let e = HeadDopplerDecoder::new(&Database::from_dbc_str(&text).unwrap()).unwrap_err().to_string();
-    assert!(e.contains("TLDV_HeadDoppler.Head2_Freq: resolution 1 or finer needed, DBC has 10"), "{e}");
+    let e = HeadDopplerDecoder::new(&Database::from_dbc_str(&text).unwrap())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("TLDV_HeadDoppler.Head2_Freq: resolution 1 or finer needed, DBC has 10"),
+        "{e}"
+    );
 }

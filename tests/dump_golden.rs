@@ -4,6 +4,12 @@
 //!
 //! Set `UPDATE_GOLDEN=1` to rewrite the files under `tests/golden/` after a deliberate change.
 
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::field_reassign_with_default
+)]
+
 use serde_json::Value;
 use std::path::PathBuf;
 use std::process::Command;
@@ -13,7 +19,9 @@ use tldv::codec::{make_id, CanFrame};
 use tldv::signals::*;
 
 fn golden(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/golden").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/golden")
+        .join(name)
 }
 
 fn check_golden(name: &str, actual: &str) {
@@ -22,8 +30,12 @@ fn check_golden(name: &str, actual: &str) {
         std::fs::write(&path, actual).unwrap();
         return;
     }
-    let want = std::fs::read_to_string(&path)
-        .unwrap_or_else(|e| panic!("{}: {e} (run with UPDATE_GOLDEN=1 to create)", path.display()));
+    let want = std::fs::read_to_string(&path).unwrap_or_else(|e| {
+        panic!(
+            "{}: {e} (run with UPDATE_GOLDEN=1 to create)",
+            path.display()
+        )
+    });
     if want != actual {
         let first = want.lines().zip(actual.lines()).position(|(a, b)| a != b);
         panic!(
@@ -37,8 +49,17 @@ fn check_golden(name: &str, actual: &str) {
 fn signals(t: usize) -> GatewaySignals {
     let k = t as f64;
     let mut s = GatewaySignals::default();
-    s.velocity = VelocitySignals { vx: Some(15.0 + 0.01 * k), vy: Some(-0.25), vz: None, vz_assumed: true };
-    s.angles = AngleSignals { slip_deg: Some(-0.95), pitch_deg: Some(1.5), speed_mps: Some(15.002) };
+    s.velocity = VelocitySignals {
+        vx: Some(15.0 + 0.01 * k),
+        vy: Some(-0.25),
+        vz: None,
+        vz_assumed: true,
+    };
+    s.angles = AngleSignals {
+        slip_deg: Some(-0.95),
+        pitch_deg: Some(1.5),
+        speed_mps: Some(15.002),
+    };
     s.quality = QualitySignals {
         beam_snr_db: [Some(31.25), Some(28.0), None],
         beam_valid: [true, true, false],
@@ -52,9 +73,18 @@ fn signals(t: usize) -> GatewaySignals {
         sign_assumed: true,
     };
     s.doppler = [
-        DopplerSignal { hz: Some(-7_701_234.0), snr_db: Some(31.25) },
-        DopplerSignal { hz: Some(7_712_001.0), snr_db: Some(28.0) },
-        DopplerSignal { hz: None, snr_db: None },
+        DopplerSignal {
+            hz: Some(-7_701_234.0),
+            snr_db: Some(31.25),
+        },
+        DopplerSignal {
+            hz: Some(7_712_001.0),
+            snr_db: Some(28.0),
+        },
+        DopplerSignal {
+            hz: None,
+            snr_db: None,
+        },
     ];
     s.distance_m = 1234.567 + 0.15 * k;
     s.info = InfoSignals {
@@ -81,9 +111,13 @@ fn gateway_log() -> String {
             if ms % cycle != 0 {
                 continue;
             }
-            enc.encode(kind, &signals(ms as usize / 10), &mut buf).unwrap();
+            enc.encode(kind, &signals(ms as usize / 10), &mut buf)
+                .unwrap();
             for f in buf.frames() {
-                let at = Timestamp { secs: t0, micros: ms * 1000 + n * 100 };
+                let at = Timestamp {
+                    secs: t0,
+                    micros: ms * 1000 + n * 100,
+                };
                 n += 1;
                 sink.send(f, at).unwrap();
             }
@@ -95,7 +129,9 @@ fn gateway_log() -> String {
 /// The gateway log with anomalies spliced in.
 fn anomalous_log() -> String {
     let mut lines: Vec<String> = gateway_log().lines().map(str::to_string).collect();
-    let velocity: Vec<usize> = (0..lines.len()).filter(|&i| lines[i].contains(" 300#")).collect();
+    let velocity: Vec<usize> = (0..lines.len())
+        .filter(|&i| lines[i].contains(" 300#"))
+        .collect();
     // Flip a payload bit of the 3rd velocity frame: CRC error.
     let i = velocity[2];
     let mut r = parse_line(&lines[i], 1).unwrap();
@@ -109,10 +145,25 @@ fn anomalous_log() -> String {
     r.t.micros += 9000;
     lines[i] = format_line(r.t, "vcan0", &r.frame);
     let id = |raw, ext| make_id(raw, ext).unwrap();
-    let t = Timestamp { secs: 1_700_000_000, micros: 199_900 };
-    lines.push(format_line(t, "vcan0", &CanFrame::new_data(id(0x123, false), &[0xDE, 0xAD, 0xBE, 0xEF]).unwrap()));
-    lines.push(format_line(t, "vcan0", &CanFrame::new_fd(id(0x1ABC_DEF0, true), &[0x11; 12], true).unwrap()));
-    lines.push(format_line(t, "vcan0", &CanFrame::new_data(id(0x300, false), &[0x85, 0x10]).unwrap()));
+    let t = Timestamp {
+        secs: 1_700_000_000,
+        micros: 199_900,
+    };
+    lines.push(format_line(
+        t,
+        "vcan0",
+        &CanFrame::new_data(id(0x123, false), &[0xDE, 0xAD, 0xBE, 0xEF]).unwrap(),
+    ));
+    lines.push(format_line(
+        t,
+        "vcan0",
+        &CanFrame::new_fd(id(0x1ABC_DEF0, true), &[0x11; 12], true).unwrap(),
+    ));
+    lines.push(format_line(
+        t,
+        "vcan0",
+        &CanFrame::new_data(id(0x300, false), &[0x85, 0x10]).unwrap(),
+    ));
     // A head input frame (beam 2, +7.25 MHz, SNR 30 dB, valid, counter 5) and a bad mux.
     lines.push(format!("({t}) can1 306#5150A06E00A00100"));
     lines.push(format!("({t}) can1 306#0F00000000000000"));
@@ -120,8 +171,16 @@ fn anomalous_log() -> String {
 }
 
 fn run_dump(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_tldv")).arg("dump").args(args).output().unwrap();
-    assert!(out.status.success(), "tldv dump {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(env!("CARGO_BIN_EXE_tldv"))
+        .arg("dump")
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "tldv dump {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     String::from_utf8(out.stdout).unwrap()
 }
 
@@ -141,7 +200,9 @@ fn golden_text_output() {
     assert!(got.contains("123#DEADBEEF <unknown>"));
     assert!(got.contains("[error: TLDV_Velocity: frame has 2 bytes, message needs 8]"));
     assert!(got.contains("Head2_Freq=7250000 Hz Head2_Snr=30.00 dB Head2_Valid=1"));
-    assert!(got.contains("[error: TLDV_HeadDoppler: multiplexer value 15 is not defined in the DBC]"));
+    assert!(
+        got.contains("[error: TLDV_HeadDoppler: multiplexer value 15 is not defined in the DBC]")
+    );
 }
 
 #[test]
@@ -159,7 +220,10 @@ fn golden_json_output_and_stdin() {
     assert!(out.status.success());
     let got = String::from_utf8(out.stdout).unwrap();
     check_golden("dump_json.out", &got);
-    let rows: Vec<Value> = got.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let rows: Vec<Value> = got
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     assert_eq!(rows.len(), log.iter().filter(|&&b| b == b'\n').count());
     for r in &rows {
         for k in ["t", "id", "name", "signals", "e2e"] {
@@ -180,7 +244,11 @@ fn bad_log_line_is_reported_with_its_number() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("bad.log");
     std::fs::write(&p, "(1700000000.000000) vcan0 123#00\nnot a frame\n").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_tldv")).args(["dump", "--log"]).arg(&p).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_tldv"))
+        .args(["dump", "--log"])
+        .arg(&p)
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("line 2"), "{err}");
@@ -197,19 +265,39 @@ fn gateway_log_decodes_the_same_with_cantools_and_tldv_dump() {
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
-    let py = Command::new(root.join("tools/ensure-venv")).output().unwrap();
-    assert!(py.status.success(), "tools/ensure-venv failed: {}", String::from_utf8_lossy(&py.stderr));
-    let out = Command::new(String::from_utf8_lossy(&py.stdout).trim())
-        .arg(root.join("tests/dbc_cantools.py"))
-        .args(["decode", root.join("dbc/tldv.dbc").to_str().unwrap(), p.to_str().unwrap()])
+    let py = Command::new(root.join("tools/ensure-venv"))
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let theirs: Vec<Value> = String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert!(
+        py.status.success(),
+        "tools/ensure-venv failed: {}",
+        String::from_utf8_lossy(&py.stderr)
+    );
+    let out = Command::new(String::from_utf8_lossy(&py.stdout).trim())
+        .arg(root.join("tests/dbc_cantools.py"))
+        .args([
+            "decode",
+            root.join("dbc/tldv.dbc").to_str().unwrap(),
+            p.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let theirs: Vec<Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     assert_eq!(ours.len(), theirs.len());
     for (o, t) in ours.iter().zip(&theirs) {
         assert_eq!(o["e2e"].as_str().unwrap_or("ok"), "ok", "{o}");
-        let (os, ts) = (o["signals"].as_object().unwrap(), t["signals"].as_object().unwrap());
+        let (os, ts) = (
+            o["signals"].as_object().unwrap(),
+            t["signals"].as_object().unwrap(),
+        );
         assert_eq!(os.len(), ts.len(), "{o} vs {t}");
         for (k, v) in os {
             // NA signals are null in tldv dump; cantools shows the raw NA value instead.
@@ -217,7 +305,10 @@ fn gateway_log_decodes_the_same_with_cantools_and_tldv_dump() {
             let tv = ts[k].as_f64().unwrap();
             // tldv dump rounds to the signal's decimals, which are exact for its step:
             // agreement to 1e-9 (relative) is float noise only.
-            assert!((ov - tv).abs() <= 1e-9 * tv.abs().max(1.0), "{k}: tldv {ov} cantools {tv}");
+            assert!(
+                (ov - tv).abs() <= 1e-9 * tv.abs().max(1.0),
+                "{k}: tldv {ov} cantools {tv}"
+            );
         }
     }
 }

@@ -45,7 +45,10 @@ impl IfaceName {
         }
         let mut bytes = [0u8; 16];
         bytes[..b.len()].copy_from_slice(b);
-        Some(Self { len: b.len() as u8, bytes })
+        Some(Self {
+            len: b.len() as u8,
+            bytes,
+        })
     }
 
     /// The name.
@@ -72,7 +75,11 @@ const HEX: &[u8; 16] = b"0123456789ABCDEF";
 pub fn format_frame(out: &mut String, frame: &CanFrame) {
     let (id, ext) = frame.raw_id();
     // Writing to a String cannot fail.
-    let _ = if ext { write!(out, "{id:08X}") } else { write!(out, "{id:03X}") };
+    let _ = if ext {
+        write!(out, "{id:08X}")
+    } else {
+        write!(out, "{id:03X}")
+    };
     if frame.is_remote_frame() {
         out.push_str("#R");
         if frame.dlc() > 0 {
@@ -133,10 +140,12 @@ impl<W: Write> FrameSink for CandumpSink<W> {
         let _ = write!(self.line, "({at}) {} ", self.iface);
         format_frame(&mut self.line, frame);
         self.line.push('\n');
-        self.out.write_all(self.line.as_bytes()).map_err(|e| BusError::Io {
-            context: format!("writing candump log {}", self.what),
-            source: e,
-        })
+        self.out
+            .write_all(self.line.as_bytes())
+            .map_err(|e| BusError::Io {
+                context: format!("writing candump log {}", self.what),
+                source: e,
+            })
     }
 
     fn flush(&mut self) -> Result<(), BusError> {
@@ -177,19 +186,30 @@ pub fn parse_line(text: &str, line_no: usize) -> Result<LogRecord, BusError> {
         .strip_prefix('(')
         .and_then(|t| t.strip_suffix(')'))
         .ok_or_else(|| err("time stamp must look like (1700000000.123456)"))?;
-    let (s, us) = ts.split_once('.').ok_or_else(|| err("time stamp needs a '.'"))?;
-    let secs: u64 = s.parse().map_err(|_| err("time stamp seconds are not a number"))?;
+    let (s, us) = ts
+        .split_once('.')
+        .ok_or_else(|| err("time stamp needs a '.'"))?;
+    let secs: u64 = s
+        .parse()
+        .map_err(|_| err("time stamp seconds are not a number"))?;
     if us.is_empty() || us.len() > 9 || !us.bytes().all(|c| c.is_ascii_digit()) {
         return Err(err("time stamp fraction must be 1 to 9 digits"));
     }
     // Normalise the fraction to microseconds (candump writes 6 digits).
     let mut micros: u64 = us.parse().map_err(|_| err("bad time stamp fraction"))?;
     let digits = us.len() as u32;
-    micros = if digits >= 6 { micros / 10u64.pow(digits - 6) } else { micros * 10u64.pow(6 - digits) };
+    micros = if digits >= 6 {
+        micros / 10u64.pow(digits - 6)
+    } else {
+        micros * 10u64.pow(6 - digits)
+    };
     let iface = IfaceName::new(iface).ok_or_else(|| err("interface name longer than 16 bytes"))?;
-    let frame = parse_frame(frame).map_err(|r| err(r))?;
+    let frame = parse_frame(frame).map_err(err)?;
     Ok(LogRecord {
-        t: Timestamp { secs, micros: micros as u32 },
+        t: Timestamp {
+            secs,
+            micros: micros as u32,
+        },
         iface,
         frame,
     })
@@ -197,26 +217,38 @@ pub fn parse_line(text: &str, line_no: usize) -> Result<LogRecord, BusError> {
 
 /// Parse the frame part of a line (`123#DEADBEEF`, ...).
 pub fn parse_frame(s: &str) -> Result<CanFrame, &'static str> {
-    let (id_s, rest) = s.split_once('#').ok_or("frame needs '#' between ID and data")?;
+    let (id_s, rest) = s
+        .split_once('#')
+        .ok_or("frame needs '#' between ID and data")?;
     let ext = match id_s.len() {
         3 => false,
         8 => true,
         _ => return Err("ID must be 3 (standard) or 8 (extended) hex digits"),
     };
     let id = u32::from_str_radix(id_s, 16).map_err(|_| "ID is not hexadecimal")?;
-    let id = make_id(id, ext).ok_or(if ext { "extended ID above 0x1FFFFFFF" } else { "standard ID above 0x7FF" })?;
+    let id = make_id(id, ext).ok_or(if ext {
+        "extended ID above 0x1FFFFFFF"
+    } else {
+        "standard ID above 0x7FF"
+    })?;
     let rest = rest.as_bytes();
     if let Some(r) = rest.strip_prefix(b"R") {
         let dlc = match r {
             [] => 0,
-            [c] => usize::from(hex_nibble(*c).filter(|&d| d <= 8).ok_or("remote DLC must be 0..8")?),
+            [c] => usize::from(
+                hex_nibble(*c)
+                    .filter(|&d| d <= 8)
+                    .ok_or("remote DLC must be 0..8")?,
+            ),
             _ => return Err("remote frame: at most one DLC digit after R"),
         };
         return CanFrame::new_remote(id, dlc).ok_or("bad remote frame");
     }
     let (fd, brs, data) = match rest.strip_prefix(b"#") {
         Some(r) => {
-            let (&f, d) = r.split_first().ok_or("CAN FD frame needs a flags digit after ##")?;
+            let (&f, d) = r
+                .split_first()
+                .ok_or("CAN FD frame needs a flags digit after ##")?;
             let flags = hex_nibble(f).ok_or("CAN FD flags digit is not hex")?;
             (true, flags & 1 != 0, d)
         }
@@ -231,7 +263,11 @@ pub fn parse_frame(s: &str) -> Result<CanFrame, &'static str> {
             continue;
         }
         let hi = hex_nibble(data[i]).ok_or("data is not hexadecimal")?;
-        let lo = data.get(i + 1).copied().and_then(hex_nibble).ok_or("data must be whole hex byte pairs")?;
+        let lo = data
+            .get(i + 1)
+            .copied()
+            .and_then(hex_nibble)
+            .ok_or("data must be whole hex byte pairs")?;
         if n == buf.len() {
             return Err("more than 64 data bytes");
         }
@@ -240,9 +276,12 @@ pub fn parse_frame(s: &str) -> Result<CanFrame, &'static str> {
         i += 2;
     }
     if fd {
-        CanFrame::new_fd(id, &buf[..n], brs).ok_or("CAN FD length must be 0..8, 12, 16, 20, 24, 32, 48 or 64")
+        CanFrame::new_fd(id, &buf[..n], brs)
+            .ok_or("CAN FD length must be 0..8, 12, 16, 20, 24, 32, 48 or 64")
     } else {
-        CanFrame::new_data(id, &buf[..n]).filter(|_| n <= 8).ok_or("classic CAN frame has more than 8 data bytes")
+        CanFrame::new_data(id, &buf[..n])
+            .filter(|_| n <= 8)
+            .ok_or("classic CAN frame has more than 8 data bytes")
     }
 }
 
@@ -257,7 +296,11 @@ pub struct CandumpReader<R: BufRead> {
 impl<R: BufRead> CandumpReader<R> {
     /// Wrap a reader.
     pub fn new(input: R) -> Self {
-        Self { input, line_no: 0, buf: String::new() }
+        Self {
+            input,
+            line_no: 0,
+            buf: String::new(),
+        }
     }
 }
 
@@ -289,6 +332,11 @@ impl<R: BufRead> Iterator for CandumpReader<R> {
 }
 
 #[cfg(test)]
+#[allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::field_reassign_with_default
+)]
 mod tests {
     use super::*;
 
@@ -310,16 +358,30 @@ mod tests {
 
     #[test]
     fn sink_writes_exact_lines() {
-        let f = CanFrame::new_data(make_id(0x123, false).unwrap(), &[0xDE, 0xAD, 0xBE, 0xEF]).unwrap();
+        let f =
+            CanFrame::new_data(make_id(0x123, false).unwrap(), &[0xDE, 0xAD, 0xBE, 0xEF]).unwrap();
         let mut s = CandumpSink::new(Vec::new(), "vcan0", "test");
-        s.send(&f, Timestamp { secs: 1_700_000_000, micros: 123_456 }).unwrap();
+        s.send(
+            &f,
+            Timestamp {
+                secs: 1_700_000_000,
+                micros: 123_456,
+            },
+        )
+        .unwrap();
         assert_eq!(s.into_inner(), b"(1700000000.123456) vcan0 123#DEADBEEF\n");
     }
 
     #[test]
     fn lenient_forms() {
         let r = parse_line("(1700000000.5) vcan0 123#de.ad T", 1).unwrap();
-        assert_eq!(r.t, Timestamp { secs: 1_700_000_000, micros: 500_000 });
+        assert_eq!(
+            r.t,
+            Timestamp {
+                secs: 1_700_000_000,
+                micros: 500_000
+            }
+        );
         assert_eq!(r.frame.data(), &[0xDE, 0xAD]);
     }
 
@@ -330,7 +392,10 @@ mod tests {
         assert_eq!(got.len(), 2);
         assert!(got[0].is_ok());
         let e = got[1].as_ref().unwrap_err().to_string();
-        assert!(e.contains("line 3") && e.contains("3 (standard) or 8"), "{e}");
+        assert!(
+            e.contains("line 3") && e.contains("3 (standard) or 8"),
+            "{e}"
+        );
         for bad in [
             "1.0 vcan0 123#00",
             "(1.0) vcan0 123#0",

@@ -66,6 +66,11 @@ impl FrameSink for MemorySink {
 }
 
 #[cfg(test)]
+#[allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::field_reassign_with_default
+)]
 mod tests {
     use super::*;
     use crate::codec::make_id;
@@ -76,7 +81,10 @@ mod tests {
         let mut s = MemorySink::bounded(1);
         let handle = s.clone();
         s.send(&f, Timestamp::default()).unwrap();
-        assert!(matches!(s.send(&f, Timestamp::default()), Err(BusError::WouldBlock)));
+        assert!(matches!(
+            s.send(&f, Timestamp::default()),
+            Err(BusError::WouldBlock)
+        ));
         assert_eq!(handle.rejected(), 1);
         assert_eq!(handle.take().len(), 1);
         s.send(&f, Timestamp::default()).unwrap();

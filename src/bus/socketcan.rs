@@ -14,7 +14,8 @@
 use super::{BusError, FrameSink, Timestamp};
 use crate::codec::CanFrame;
 use ::socketcan::{
-    id::FdFlags, CanAnyFrame, CanDataFrame, CanFdFrame, CanRemoteFrame, EmbeddedFrame, Socket, SocketOptions,
+    id::FdFlags, CanAnyFrame, CanDataFrame, CanFdFrame, CanRemoteFrame, EmbeddedFrame, Socket,
+    SocketOptions,
 };
 use std::io;
 
@@ -39,24 +40,41 @@ pub fn to_socketcan(f: &CanFrame) -> Result<CanAnyFrame, BusError> {
     use embedded_can::Frame;
     let bad = || BusError::BadFrame(format!("{f:?}"));
     if f.is_remote_frame() {
-        return CanRemoteFrame::new_remote(f.id(), f.dlc()).map(CanAnyFrame::Remote).ok_or_else(bad);
+        return CanRemoteFrame::new_remote(f.id(), f.dlc())
+            .map(CanAnyFrame::Remote)
+            .ok_or_else(bad);
     }
     if f.is_fd() {
-        let flags = if f.is_brs() { FdFlags::BRS } else { FdFlags::empty() };
-        return CanFdFrame::with_flags(f.id(), f.data(), flags).map(CanAnyFrame::Fd).ok_or_else(bad);
+        let flags = if f.is_brs() {
+            FdFlags::BRS
+        } else {
+            FdFlags::empty()
+        };
+        return CanFdFrame::with_flags(f.id(), f.data(), flags)
+            .map(CanAnyFrame::Fd)
+            .ok_or_else(bad);
     }
-    CanDataFrame::new(f.id(), f.data()).map(CanAnyFrame::Normal).ok_or_else(bad)
+    CanDataFrame::new(f.id(), f.data())
+        .map(CanAnyFrame::Normal)
+        .ok_or_else(bad)
 }
 
 /// Convert a socketcan frame to a codec frame; error frames become [`BusError::ErrorFrame`].
 pub fn from_socketcan(f: &CanAnyFrame) -> Result<CanFrame, BusError> {
     let bad = || BusError::BadFrame(format!("{f:?}"));
     match f {
-        CanAnyFrame::Normal(d) => CanFrame::new_data(EmbeddedFrame::id(d), EmbeddedFrame::data(d)).ok_or_else(bad),
-        CanAnyFrame::Remote(r) => {
-            <CanFrame as embedded_can::Frame>::new_remote(EmbeddedFrame::id(r), EmbeddedFrame::dlc(r)).ok_or_else(bad)
+        CanAnyFrame::Normal(d) => {
+            CanFrame::new_data(EmbeddedFrame::id(d), EmbeddedFrame::data(d)).ok_or_else(bad)
         }
-        CanAnyFrame::Fd(d) => CanFrame::new_fd(EmbeddedFrame::id(d), EmbeddedFrame::data(d), d.is_brs()).ok_or_else(bad),
+        CanAnyFrame::Remote(r) => <CanFrame as embedded_can::Frame>::new_remote(
+            EmbeddedFrame::id(r),
+            EmbeddedFrame::dlc(r),
+        )
+        .ok_or_else(bad),
+        CanAnyFrame::Fd(d) => {
+            CanFrame::new_fd(EmbeddedFrame::id(d), EmbeddedFrame::data(d), d.is_brs())
+                .ok_or_else(bad)
+        }
         CanAnyFrame::Error(e) => Err(BusError::ErrorFrame(e.error_bits())),
     }
 }
@@ -71,10 +89,16 @@ impl SocketCanSink {
     /// Open `iface` (e.g. `vcan0`), FD frames enabled, non-blocking. Our own frames are not
     /// looped back to this socket.
     pub fn open(iface: &str) -> Result<Self, BusError> {
-        let sock = ::socketcan::CanFdSocket::open(iface).map_err(|e| map_io(iface, "opening", e))?;
-        sock.set_nonblocking(true).map_err(|e| map_io(iface, "setting non-blocking", e))?;
-        sock.set_recv_own_msgs(false).map_err(|e| map_io(iface, "configuring", e))?;
-        Ok(Self { sock, iface: iface.to_string() })
+        let sock =
+            ::socketcan::CanFdSocket::open(iface).map_err(|e| map_io(iface, "opening", e))?;
+        sock.set_nonblocking(true)
+            .map_err(|e| map_io(iface, "setting non-blocking", e))?;
+        sock.set_recv_own_msgs(false)
+            .map_err(|e| map_io(iface, "configuring", e))?;
+        Ok(Self {
+            sock,
+            iface: iface.to_string(),
+        })
     }
 
     /// Interface name.
@@ -86,7 +110,9 @@ impl SocketCanSink {
 impl FrameSink for SocketCanSink {
     fn send(&mut self, frame: &CanFrame, _at: Timestamp) -> Result<(), BusError> {
         let f = to_socketcan(frame)?;
-        self.sock.write_frame(&f).map_err(|e| map_io(&self.iface, "sending", e))
+        self.sock
+            .write_frame(&f)
+            .map_err(|e| map_io(&self.iface, "sending", e))
     }
 }
 
@@ -99,8 +125,12 @@ pub struct SocketCanSource {
 impl SocketCanSource {
     /// Open `iface`; must be called inside a tokio runtime.
     pub fn open(iface: &str) -> Result<Self, BusError> {
-        let sock = ::socketcan::tokio::CanFdSocket::open(iface).map_err(|e| map_io(iface, "opening", e))?;
-        Ok(Self { sock, iface: iface.to_string() })
+        let sock = ::socketcan::tokio::CanFdSocket::open(iface)
+            .map_err(|e| map_io(iface, "opening", e))?;
+        Ok(Self {
+            sock,
+            iface: iface.to_string(),
+        })
     }
 
     /// Interface name.
@@ -110,12 +140,21 @@ impl SocketCanSource {
 
     /// Next frame and its arrival time (system clock at wake-up).
     pub async fn recv(&mut self) -> Result<(CanFrame, Timestamp), BusError> {
-        let f = self.sock.read_frame().await.map_err(|e| map_io(&self.iface, "receiving", e))?;
+        let f = self
+            .sock
+            .read_frame()
+            .await
+            .map_err(|e| map_io(&self.iface, "receiving", e))?;
         Ok((from_socketcan(&f)?, Timestamp::now()))
     }
 }
 
 #[cfg(test)]
+#[allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::field_reassign_with_default
+)]
 mod tests {
     use super::*;
     use crate::codec::make_id;
@@ -123,10 +162,22 @@ mod tests {
     #[test]
     fn errno_mapping() {
         let e = |n| io::Error::from_raw_os_error(n);
-        assert!(matches!(map_io("can0", "x", e(libc::ENOBUFS)), BusError::WouldBlock));
-        assert!(matches!(map_io("can0", "x", e(libc::EAGAIN)), BusError::WouldBlock));
-        assert!(matches!(map_io("can0", "x", e(libc::ENETDOWN)), BusError::InterfaceDown { .. }));
-        assert!(matches!(map_io("can0", "x", e(libc::ENODEV)), BusError::InterfaceDown { .. }));
+        assert!(matches!(
+            map_io("can0", "x", e(libc::ENOBUFS)),
+            BusError::WouldBlock
+        ));
+        assert!(matches!(
+            map_io("can0", "x", e(libc::EAGAIN)),
+            BusError::WouldBlock
+        ));
+        assert!(matches!(
+            map_io("can0", "x", e(libc::ENETDOWN)),
+            BusError::InterfaceDown { .. }
+        ));
+        assert!(matches!(
+            map_io("can0", "x", e(libc::ENODEV)),
+            BusError::InterfaceDown { .. }
+        ));
         let other = map_io("can0", "sending", e(libc::EINVAL)).to_string();
         assert!(other.contains("sending on CAN interface can0"), "{other}");
     }

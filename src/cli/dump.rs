@@ -35,14 +35,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let json = args.json;
-    let mut emit = |dumper: &mut Dumper, rec: &LogRecord, out: &mut dyn Write| -> std::io::Result<()> {
-        let r = dumper.process(rec);
-        if json {
-            writeln!(out, "{}", json_value(&r))
-        } else {
-            writeln!(out, "{}", text_line(&r))
-        }
-    };
+    let mut emit =
+        |dumper: &mut Dumper, rec: &LogRecord, out: &mut dyn Write| -> std::io::Result<()> {
+            let r = dumper.process(rec);
+            if json {
+                writeln!(out, "{}", json_value(&r))
+            } else {
+                writeln!(out, "{}", text_line(&r))
+            }
+        };
     let input: Box<dyn BufRead> = match (&args.log, args.source.as_deref()) {
         (Some(p), _) => Box::new(BufReader::new(
             std::fs::File::open(p).with_context(|| format!("cannot open log {}", p.display()))?,
@@ -73,9 +74,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 type Emit<'a> = dyn FnMut(&mut Dumper, &LogRecord, &mut dyn Write) -> std::io::Result<()> + 'a;
 
 /// Listen on a live interface until Ctrl-C; each line is flushed as it comes.
-fn live(iface: &str, dumper: &mut Dumper, out: &mut dyn Write, emit: &mut Emit<'_>) -> anyhow::Result<()> {
+fn live(
+    iface: &str,
+    dumper: &mut Dumper,
+    out: &mut dyn Write,
+    emit: &mut Emit<'_>,
+) -> anyhow::Result<()> {
     let name = IfaceName::new(iface).with_context(|| format!("bad interface name {iface:?}"))?;
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
     rt.block_on(async {
         let mut src = tldv::bus::socketcan::SocketCanSource::open(iface)?;
         loop {
@@ -85,7 +93,15 @@ fn live(iface: &str, dumper: &mut Dumper, out: &mut dyn Write, emit: &mut Emit<'
             };
             match next {
                 Ok((frame, t)) => {
-                    emit(dumper, &LogRecord { t, iface: name, frame }, out)?;
+                    emit(
+                        dumper,
+                        &LogRecord {
+                            t,
+                            iface: name,
+                            frame,
+                        },
+                        out,
+                    )?;
                     out.flush()?;
                 }
                 Err(e @ tldv::bus::BusError::ErrorFrame(_)) => eprintln!("tldv dump: {e}"),

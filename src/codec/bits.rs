@@ -103,6 +103,11 @@ pub fn sign_extend(raw: u64, len: u32) -> i64 {
 }
 
 #[cfg(test)]
+#[allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::field_reassign_with_default
+)]
 mod tests {
     use super::*;
 
@@ -150,5 +155,76 @@ mod tests {
         assert_eq!(d, [0x0F, 0xF0, 0xFF, 0xFF]);
         assert_eq!(sign_extend(0xFFF, 12), -1);
         assert_eq!(sign_extend(0x7FF, 12), 2047);
+    }
+}
+
+/// For a field that fits in 8 bytes: its shift inside the payload read as one `u64` (little
+/// endian for Intel, big endian for Motorola), where it is a contiguous run of bits. `None`
+/// if the field does not fit in 8 bytes.
+pub fn word_shift(order: ByteOrder, start: u32, len: u32) -> Option<u32> {
+    if !fits(order, start, len, 8) {
+        return None;
+    }
+    Some(match order {
+        ByteOrder::Intel => start,
+        ByteOrder::Motorola => {
+            let (byte, shift) = lsb_position(order, start, len);
+            8 * (7 - byte as u32) + shift
+        }
+    })
+}
+
+fn load(order: ByteOrder, data: &[u8; 8]) -> u64 {
+    match order {
+        ByteOrder::Intel => u64::from_le_bytes(*data),
+        ByteOrder::Motorola => u64::from_be_bytes(*data),
+    }
+}
+
+/// [`insert`] on exactly 8 bytes with a precomputed [`word_shift`]: one load, one store.
+pub fn insert_word(data: &mut [u8; 8], order: ByteOrder, shift: u32, len: u32, raw: u64) {
+    let m = mask(len) << shift;
+    let w = (load(order, data) & !m) | ((raw << shift) & m);
+    *data = match order {
+        ByteOrder::Intel => w.to_le_bytes(),
+        ByteOrder::Motorola => w.to_be_bytes(),
+    };
+}
+
+/// [`extract`] on exactly 8 bytes with a precomputed [`word_shift`].
+pub fn extract_word(data: &[u8; 8], order: ByteOrder, shift: u32, len: u32) -> u64 {
+    (load(order, data) >> shift) & mask(len)
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod word_tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The one-word fast path agrees with the byte walk on every field that fits 8 bytes.
+    #[test]
+    fn word_path_matches_byte_walk() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for order in [ByteOrder::Intel, ByteOrder::Motorola] {
+            for start in 0..64 {
+                for len in 1..=64 {
+                    let Some(shift) = word_shift(order, start, len) else {
+                        assert!(!fits(order, start, len, 8));
+                        continue;
+                    };
+                    let mut a: [u8; 8] = rng.gen();
+                    let mut b = a;
+                    let raw: u64 = rng.gen();
+                    insert(&mut a, order, start, len, raw);
+                    insert_word(&mut b, order, shift, len, raw);
+                    assert_eq!(a, b, "{order:?} start {start} len {len}");
+                    assert_eq!(
+                        extract_word(&b, order, shift, len),
+                        extract(&a, order, start, len)
+                    );
+                }
+            }
+        }
     }
 }

@@ -106,6 +106,11 @@ impl CounterMonitor {
 }
 
 #[cfg(test)]
+#[allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::field_reassign_with_default
+)]
 mod tests {
     use super::*;
 
@@ -115,7 +120,11 @@ mod tests {
         for &b in bytes {
             c ^= b;
             for _ in 0..8 {
-                c = if c & 0x80 != 0 { (c << 1) ^ 0x1D } else { c << 1 };
+                c = if c & 0x80 != 0 {
+                    (c << 1) ^ 0x1D
+                } else {
+                    c << 1
+                };
             }
         }
         c
@@ -157,7 +166,12 @@ mod tests {
             let id: u16 = rng.gen();
             let at = rng.gen_range(0..len);
             let mut feed = id.to_le_bytes().to_vec();
-            feed.extend(data.iter().enumerate().filter(|(i, _)| *i != at).map(|(_, b)| *b));
+            feed.extend(
+                data.iter()
+                    .enumerate()
+                    .filter(|(i, _)| *i != at)
+                    .map(|(_, b)| *b),
+            );
             assert_eq!(crc(id, &data, at), reference(&feed));
         }
     }

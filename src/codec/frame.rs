@@ -175,6 +175,11 @@ impl fmt::Debug for CanFrame {
 }
 
 #[cfg(test)]
+#[allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::field_reassign_with_default
+)]
 mod tests {
     use super::*;
     use embedded_can::Frame;
@@ -195,7 +200,10 @@ mod tests {
     #[test]
     fn ids() {
         assert_eq!(make_id(0x800, false), None);
-        assert_eq!(make_id(0x1FFF_FFFF, true).map(raw_id), Some((0x1FFF_FFFF, true)));
+        assert_eq!(
+            make_id(0x1FFF_FFFF, true).map(raw_id),
+            Some((0x1FFF_FFFF, true))
+        );
         assert_eq!(make_id(0x2000_0000, true), None);
     }
 }

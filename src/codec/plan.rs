@@ -6,7 +6,7 @@ use super::bits::{self, ByteOrder};
 use super::e2e;
 use super::frame::{make_id, raw_id, CanFrame};
 use super::CodecError;
-use can_dbc::{AttributeValue, AttributeValueType, AttributeDefinition, Dbc, MultiplexIndicator};
+use can_dbc::{AttributeDefinition, AttributeValue, AttributeValueType, Dbc, MultiplexIndicator};
 use embedded_can::Id;
 use std::collections::HashMap;
 
@@ -52,6 +52,8 @@ pub struct SignalPlan {
     pub phys_hi: f64,
     raw_lo: i128,
     raw_hi: i128,
+    /// Shift in the 8-byte payload word when the message is exactly 8 bytes (fast path).
+    word_shift: Option<u32>,
 }
 
 impl SignalPlan {
@@ -64,7 +66,8 @@ impl SignalPlan {
         }
         let p = phys.clamp(self.phys_lo, self.phys_hi);
         let r = ((p - self.offset) / self.factor).round();
-        let r = (r.clamp(self.raw_lo as f64, self.raw_hi as f64) as i128).clamp(self.raw_lo, self.raw_hi);
+        let r = (r.clamp(self.raw_lo as f64, self.raw_hi as f64) as i128)
+            .clamp(self.raw_lo, self.raw_hi);
         Some((r as u64) & bits::mask(self.len))
     }
 
@@ -109,12 +112,20 @@ impl SignalPlan {
 
     /// Write a raw integer (low `len` bits).
     pub fn encode_raw(&self, data: &mut [u8], raw: u64) {
-        bits::insert(data, self.byte_order, self.start_bit, self.len, raw);
+        if let (Some(shift), Ok(word)) = (self.word_shift, <&mut [u8; 8]>::try_from(&mut *data)) {
+            bits::insert_word(word, self.byte_order, shift, self.len, raw);
+        } else {
+            bits::insert(data, self.byte_order, self.start_bit, self.len, raw);
+        }
     }
 
     /// Read the raw integer (unsigned, not sign-extended).
     pub fn decode_raw(&self, data: &[u8]) -> u64 {
-        bits::extract(data, self.byte_order, self.start_bit, self.len)
+        if let (Some(shift), Ok(word)) = (self.word_shift, <&[u8; 8]>::try_from(data)) {
+            bits::extract_word(word, self.byte_order, shift, self.len)
+        } else {
+            bits::extract(data, self.byte_order, self.start_bit, self.len)
+        }
     }
 
     /// Read the physical value; `None` when the frame carries the not-available raw value.
@@ -225,7 +236,10 @@ impl MessagePlan {
     }
 
     /// Signals present in `data` (after [`MessagePlan::check_payload`]).
-    pub fn active_signals<'a>(&'a self, mux: Option<u64>) -> impl Iterator<Item = &'a SignalPlan> + 'a {
+    pub fn active_signals<'a>(
+        &'a self,
+        mux: Option<u64>,
+    ) -> impl Iterator<Item = &'a SignalPlan> + 'a {
         self.signals.iter().filter(move |s| s.active(mux))
     }
 
@@ -362,7 +376,8 @@ fn compile_message(dbc: &Dbc, m: &can_dbc::Message) -> Result<MessagePlan, Codec
         can_dbc::MessageId::Standard(s) => (u32::from(s), false),
         can_dbc::MessageId::Extended(e) => (e, true),
     };
-    let id = make_id(raw, ext).ok_or_else(|| layout_err("", format!("CAN ID {raw:#X} out of range")))?;
+    let id =
+        make_id(raw, ext).ok_or_else(|| layout_err("", format!("CAN ID {raw:#X} out of range")))?;
     let size = usize::try_from(m.size).unwrap_or(usize::MAX);
     let fd_attr = dbc
         .resolved_message_attribute(m.id, "VFrameFormat")
@@ -372,7 +387,9 @@ fn compile_message(dbc: &Dbc, m: &can_dbc::Message) -> Result<MessagePlan, Codec
     let template = CanFrame::zeroed(id, size, fd).ok_or_else(|| {
         layout_err(
             "",
-            format!("length {size} bytes is not a CAN (0..8) or CAN FD (12,16,20,24,32,48,64) length"),
+            format!(
+                "length {size} bytes is not a CAN (0..8) or CAN FD (12,16,20,24,32,48,64) length"
+            ),
         )
     })?;
     let cycle_time_ms = dbc
@@ -389,7 +406,12 @@ fn compile_message(dbc: &Dbc, m: &can_dbc::Message) -> Result<MessagePlan, Codec
         signals.push(compile_signal(dbc, m, s)?);
     }
     let multiplexor = signals.iter().position(|s| s.mux == MuxRole::Multiplexor);
-    if signals.iter().filter(|s| s.mux == MuxRole::Multiplexor).count() > 1 {
+    if signals
+        .iter()
+        .filter(|s| s.mux == MuxRole::Multiplexor)
+        .count()
+        > 1
+    {
         return Err(layout_err("", "more than one multiplexer switch".into()));
     }
     let mut mux_values: Vec<u64> = signals
@@ -402,7 +424,10 @@ fn compile_message(dbc: &Dbc, m: &can_dbc::Message) -> Result<MessagePlan, Codec
     mux_values.sort_unstable();
     mux_values.dedup();
     if !mux_values.is_empty() && multiplexor.is_none() {
-        return Err(layout_err("", "multiplexed signals but no multiplexer switch (M)".into()));
+        return Err(layout_err(
+            "",
+            "multiplexed signals but no multiplexer switch (M)".into(),
+        ));
     }
     check_overlap(m, &signals, size)?;
 
@@ -429,14 +454,20 @@ fn compile_message(dbc: &Dbc, m: &can_dbc::Message) -> Result<MessagePlan, Codec
     })
 }
 
-fn e2e_layout(m: &can_dbc::Message, signals: &[SignalPlan], data_id: f64) -> Result<E2eLayout, CodecError> {
+fn e2e_layout(
+    m: &can_dbc::Message,
+    signals: &[SignalPlan],
+    data_id: f64,
+) -> Result<E2eLayout, CodecError> {
     let err = |reason: String| CodecError::Layout {
         message: m.name.clone(),
         signal: String::new(),
         reason,
     };
     if data_id > f64::from(u16::MAX) || data_id.fract() != 0.0 {
-        return Err(err(format!("{E2E_ATTRIBUTE} {data_id} is not a 16-bit Data ID")));
+        return Err(err(format!(
+            "{E2E_ATTRIBUTE} {data_id} is not a 16-bit Data ID"
+        )));
     }
     let find = |suffix: &str| {
         signals
@@ -448,15 +479,21 @@ fn e2e_layout(m: &can_dbc::Message, signals: &[SignalPlan], data_id: f64) -> Res
     let counter_signal = find("_Counter")?;
     let c = &signals[crc_signal];
     let byte_aligned = match c.byte_order {
-        ByteOrder::Intel => c.start_bit % 8 == 0,
+        ByteOrder::Intel => c.start_bit.is_multiple_of(8),
         ByteOrder::Motorola => c.start_bit % 8 == 7,
     };
     if c.len != 8 || !byte_aligned || c.mux != MuxRole::Plain {
-        return Err(err(format!("E2E CRC signal {} must be 8 bits on a byte boundary, not multiplexed", c.name)));
+        return Err(err(format!(
+            "E2E CRC signal {} must be 8 bits on a byte boundary, not multiplexed",
+            c.name
+        )));
     }
     let k = &signals[counter_signal];
     if k.len != 4 || k.mux != MuxRole::Plain || k.signed {
-        return Err(err(format!("E2E counter signal {} must be 4 bits unsigned, not multiplexed", k.name)));
+        return Err(err(format!(
+            "E2E counter signal {} must be 4 bits unsigned, not multiplexed",
+            k.name
+        )));
     }
     Ok(E2eLayout {
         data_id: data_id as u16,
@@ -466,7 +503,11 @@ fn e2e_layout(m: &can_dbc::Message, signals: &[SignalPlan], data_id: f64) -> Res
     })
 }
 
-fn compile_signal(dbc: &Dbc, m: &can_dbc::Message, s: &can_dbc::Signal) -> Result<SignalPlan, CodecError> {
+fn compile_signal(
+    dbc: &Dbc,
+    m: &can_dbc::Message,
+    s: &can_dbc::Signal,
+) -> Result<SignalPlan, CodecError> {
     let err = |reason: String| CodecError::Layout {
         message: m.name.clone(),
         signal: s.name.clone(),
@@ -504,7 +545,10 @@ fn compile_signal(dbc: &Dbc, m: &can_dbc::Message, s: &can_dbc::Signal) -> Resul
         )));
     }
     if !(s.factor.is_finite() && s.factor != 0.0 && s.offset.is_finite()) {
-        return Err(err(format!("factor {} / offset {} unusable", s.factor, s.offset)));
+        return Err(err(format!(
+            "factor {} / offset {} unusable",
+            s.factor, s.offset
+        )));
     }
     let signed = s.value_type == can_dbc::ValueType::Signed;
     let (raw_lo, raw_hi): (i128, i128) = if signed {
@@ -562,11 +606,20 @@ fn compile_signal(dbc: &Dbc, m: &can_dbc::Message, s: &can_dbc::Signal) -> Resul
         phys_hi,
         raw_lo,
         raw_hi,
+        word_shift: if size == 8 {
+            bits::word_shift(byte_order, start_bit, len)
+        } else {
+            None
+        },
     })
 }
 
 /// Reject two signals that occupy the same bit and can appear in the same frame.
-fn check_overlap(m: &can_dbc::Message, signals: &[SignalPlan], size: usize) -> Result<(), CodecError> {
+fn check_overlap(
+    m: &can_dbc::Message,
+    signals: &[SignalPlan],
+    size: usize,
+) -> Result<(), CodecError> {
     let occupancy = |s: &SignalPlan| {
         let mut d = vec![0u8; size];
         bits::insert(&mut d, s.byte_order, s.start_bit, s.len, u64::MAX);

@@ -65,12 +65,22 @@ impl fmt::Display for RequirementFailure {
             Self::MissingSignal { message, signal } => {
                 write!(f, "message {message} has no signal {signal}")
             }
-            Self::Range { message, signal, need, have } => write!(
+            Self::Range {
+                message,
+                signal,
+                need,
+                have,
+            } => write!(
                 f,
                 "{message}.{signal}: range [{}, {}] needed, DBC encodes only [{}, {}]",
                 need.0, need.1, have.0, have.1
             ),
-            Self::Resolution { message, signal, need, have } => write!(
+            Self::Resolution {
+                message,
+                signal,
+                need,
+                have,
+            } => write!(
                 f,
                 "{message}.{signal}: resolution {need} or finer needed, DBC has {have}"
             ),
@@ -83,7 +93,9 @@ pub fn check(db: &Database, reqs: &[SignalRequirement]) -> Vec<RequirementFailur
     let mut out = Vec::new();
     for r in reqs {
         let Some(m) = db.message_by_name(r.message) else {
-            let f = RequirementFailure::MissingMessage { message: r.message.into() };
+            let f = RequirementFailure::MissingMessage {
+                message: r.message.into(),
+            };
             if !out.contains(&f) {
                 out.push(f);
             }
