@@ -66,9 +66,10 @@ impl SignalPlan {
         }
         let p = phys.clamp(self.phys_lo, self.phys_hi);
         let r = ((p - self.offset) / self.factor).round();
-        let r = (r.clamp(self.raw_lo as f64, self.raw_hi as f64) as i128)
-            .clamp(self.raw_lo, self.raw_hi);
-        Some((r as u64) & bits::mask(self.len))
+        // f64 → int casts saturate, so a limit rounded up to 2^63 / 2^64 still cannot wrap.
+        let r = r.clamp(self.raw_lo as f64, self.raw_hi as f64);
+        let raw = if self.signed { r as i64 as u64 } else { r as u64 };
+        Some(raw & bits::mask(self.len))
     }
 
     /// Physical value of a raw integer (as read from the frame, before sign extension).
