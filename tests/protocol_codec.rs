@@ -401,3 +401,35 @@ proptest! {
         prop_assert_eq!(v.header.timestamp_ns, ts);
     }
 }
+
+#[test]
+fn reserved_fields_and_sample_rate_are_checked() {
+    let mut b = doppler_bytes();
+    b[10] = 1;
+    fix_crc(&mut b);
+    assert_eq!(
+        decode(&b),
+        Err(ProtocolError::Reserved {
+            what: "header bytes 10..12",
+            value: 1
+        })
+    );
+    let mut b = doppler_bytes();
+    b[47] = 0x80;
+    fix_crc(&mut b);
+    assert_eq!(
+        decode(&b),
+        Err(ProtocolError::Reserved {
+            what: "header bytes 44..48",
+            value: 0x8000_0000
+        })
+    );
+    let mut b = doppler_bytes();
+    b[32..40].copy_from_slice(&f64::NAN.to_le_bytes());
+    fix_crc(&mut b);
+    assert!(matches!(decode(&b), Err(ProtocolError::BadSampleRate(_))));
+    let mut b = doppler_bytes();
+    b[HEADER_LEN + 14] = 1; // beam padding
+    fix_crc(&mut b);
+    assert!(matches!(decode(&b), Err(ProtocolError::Reserved { .. })));
+}

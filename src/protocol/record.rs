@@ -386,15 +386,13 @@ pub fn decode(bytes: &[u8]) -> Result<RecordView<'_>, ProtocolError> {
             got,
         });
     }
-    for (what, at, len) in [
-        ("header bytes 10..12", 10, 2),
-        ("header bytes 44..48", 44, 4),
-    ] {
-        let v = bytes[at..at + len]
-            .iter()
-            .fold(0u64, |acc, &b| (acc << 8) | u64::from(b));
-        if v != 0 {
-            return Err(ProtocolError::Reserved { what, value: v });
+    let reserved = [
+        ("header bytes 10..12", u64::from(rd_u16(bytes, 10))),
+        ("header bytes 44..48", u64::from(rd_u32(bytes, 44))),
+    ];
+    for (what, value) in reserved {
+        if value != 0 {
+            return Err(ProtocolError::Reserved { what, value });
         }
     }
     let sample_rate_hz = rd_f64(bytes, 32);

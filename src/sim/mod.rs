@@ -27,7 +27,7 @@
 //!
 //! ```text
 //! seq,t_s,vx_mps,vy_mps,vz_mps,pitch_deg,roll_deg,f1_hz,f2_hz,f3_hz,signal1,signal2,signal3
-//! 0,0.000000000,10.000000,0.000000,0.000000,0.000000,0.000000,-5992.806e3,…,1,1,1
+//! 0,0.000000000,5.000000000,0.000000000,0.000000000,0.000000000,0.000000000,-2616643.791,2616643.791,2616643.791,1,1,1
 //! ```
 //!
 //! Deterministic: the same scenario and seed give the same bytes (ChaCha8).
