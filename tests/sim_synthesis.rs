@@ -373,3 +373,36 @@ fn recording_with_truth_decodes_back() {
     }
     assert_eq!(k, 50);
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig { cases: 200, ..Default::default() })]
+
+    /// Arbitrary scenario values never panic: either a named error or records that decode.
+    #[test]
+    fn arbitrary_scenarios_error_or_decode(
+        mode in 0usize..3, out in 0usize..2, ty in 0usize..2,
+        fs in -1e3f64..1e8, n in 0u32..300, rate in -10f64..1e5, dur in -0.001f64..0.01,
+        vx in -60f64..60.0, vz in -2f64..2.0, pitch in -100f64..100.0,
+        snr in -40f64..60.0, lb in -0.1f64..0.6, fade in -0.1f64..1.2,
+        drop in 0f64..1e4, oob in proptest::bool::ANY, shift in 0f64..5e7,
+    ) {
+        let modes = ["\"iq\"", "\"real\"", "\"real_unsigned\""];
+        let shift = if mode == 1 { shift } else { 0.0 };
+        let text = format!(
+            "duration_s = {dur:e}\nblock_rate_hz = {rate:e}\nfs_hz = {fs:e}\nn = {n}\n\
+             mode = {}\nshift_hz = {shift:e}\noutput = \"{}\"\nsample_type = \"{}\"\n\
+             snr_db = [{snr:e}, {snr:e}, {snr:e}]\nallow_out_of_band = {oob}\n\
+             [speckle]\nline_broadening = {lb:e}\namplitude_fading = {fade:e}\n\
+             [dropouts]\nrate_hz = {drop:e}\n\
+             [[motion]]\nt_s = 0\nvx_mps = {vx:e}\nvz_mps = {vz:e}\npitch_deg = {pitch:e}\n",
+            modes[mode], ["samples", "doppler"][out], ["i16", "f32"][ty],
+        );
+        if let Ok(s) = Scenario::from_toml_str(&text, "prop") {
+            for (bytes, t) in run(&s, 3) {
+                let v = decode(&bytes).unwrap();
+                proptest::prop_assert_eq!(v.beam_count(), 3);
+                proptest::prop_assert_eq!(v.header.sequence, t.sequence);
+            }
+        }
+    }
+}

@@ -131,6 +131,9 @@ pub struct Scenario {
     pub origin: String,
 }
 
+/// Longest accepted scenario, seconds (about 116 days).
+pub const MAX_DURATION_S: f64 = 1e7;
+
 /// Points checked per motion segment by the band check.
 const BAND_CHECK_POINTS: usize = 64;
 
@@ -224,9 +227,17 @@ impl Scenario {
                 Err(self.invalid(key, format!("= {v} must be a finite number > 0")))
             }
         };
+        let within = |key: &str, v: f64, lo: f64, hi: f64| -> Result<(), SimError> {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(self.invalid(key, format!("= {v} must lie in [{lo:e}, {hi:e}]")))
+            }
+        };
         pos("duration_s", self.duration_s)?;
-        pos("block_rate_hz", self.block_rate_hz)?;
-        pos("fs_hz", self.fs_hz)?;
+        within("duration_s", self.duration_s, 0.0, MAX_DURATION_S)?;
+        within("block_rate_hz", self.block_rate_hz, 1e-3, 1e6)?;
+        within("fs_hz", self.fs_hz, 1.0, 1e11)?;
         if self.n == 0 || self.n > MAX_N {
             return Err(self.invalid("n", format!("= {} must lie in 1..={MAX_N}", self.n)));
         }
