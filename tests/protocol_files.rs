@@ -240,3 +240,33 @@ proptest! {
         }
     }
 }
+
+#[tokio::test]
+async fn async_framing_matches_sync() {
+    use tldv::protocol::asyncio::{read_framed_async, write_framed_async};
+    let mut w: Vec<u8> = Vec::new();
+    for k in 0..3 {
+        write_framed_async(&mut w, &record(k)).await.unwrap();
+    }
+    let mut sync = Vec::new();
+    for k in 0..3 {
+        write_framed(&mut sync, &record(k)).unwrap();
+    }
+    assert_eq!(w, sync, "same bytes as the sync writer");
+    let mut r: &[u8] = &w;
+    let mut buf = Vec::new();
+    for k in 0..3 {
+        assert!(read_framed_async(&mut r, &mut buf).await.unwrap());
+        assert_eq!(buf, record(k));
+    }
+    assert!(!read_framed_async(&mut r, &mut buf).await.unwrap());
+    let mut cut: &[u8] = &w[..30];
+    assert_eq!(
+        read_framed_async(&mut cut, &mut buf).await.unwrap_err(),
+        ProtocolError::Truncated {
+            what: "framed record",
+            need: 100,
+            have: 26
+        }
+    );
+}

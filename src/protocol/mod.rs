@@ -10,6 +10,7 @@
 //! - [`recording`]: a recording file (file header, then records each with a receive timestamp),
 //!   read from any [`std::io::Read`] and written to any [`std::io::Write`].
 //! - [`csv`]: the text form of Doppler records, `t_s,f1_hz,f2_hz,f3_hz`.
+//! - [`asyncio`]: tokio versions of the stream framing, for the service (I/O only).
 //!
 //! The full specification, with a hex dump produced by this code, is
 //! `docs/laser-head-protocol.md`. A Doppler record of three beams (100 bytes):
@@ -28,8 +29,10 @@
 //! payload length 48, sequence 42, timestamp 0.1 s, fs 10 MHz, N 1024. Payload: per beam f64
 //! Hz, f32 SNR dB, flags (valid, sign assumed), 3 zero bytes. Trailer: CRC-32.
 //!
-//! The codec is pure and synchronous: no sockets, no tokio. The service wraps it.
+//! The codec is pure and synchronous: no sockets, no tokio (only [`asyncio`] touches tokio,
+//! and only for reading and writing frames). The service wraps it.
 
+pub mod asyncio;
 pub mod csv;
 pub mod record;
 pub mod recording;

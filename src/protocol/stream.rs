@@ -17,7 +17,7 @@ use std::io::{ErrorKind, Read, Write};
 /// Length of the frame prefix.
 pub const PREFIX_LEN: usize = 4;
 
-fn check_len(len: usize) -> Result<usize, ProtocolError> {
+pub(crate) fn check_len(len: usize) -> Result<usize, ProtocolError> {
     if len > MAX_RECORD_LEN {
         return Err(ProtocolError::Oversized {
             what: "framed record",
@@ -64,8 +64,23 @@ pub(crate) fn read_full<R: Read + ?Sized>(
 pub fn read_framed<R: Read + ?Sized>(r: &mut R, buf: &mut Vec<u8>) -> Result<bool, ProtocolError> {
     let mut prefix = [0u8; PREFIX_LEN];
     let got = read_full(r, &mut prefix, "reading a frame length")?;
-    if got == 0 {
+    let Some(len) = parse_prefix(&prefix, got)? else {
         return Ok(false);
+    };
+    buf.clear();
+    buf.resize(len, 0);
+    let got = read_full(r, buf, "reading a framed record")?;
+    check_body(len, got)
+}
+
+/// The record length a prefix announces: `Ok(None)` when no prefix byte was read (clean end
+/// of stream), an error when the prefix is cut short or the length is oversized.
+pub(crate) fn parse_prefix(
+    prefix: &[u8; PREFIX_LEN],
+    got: usize,
+) -> Result<Option<usize>, ProtocolError> {
+    if got == 0 {
+        return Ok(None);
     }
     if got < PREFIX_LEN {
         return Err(ProtocolError::Truncated {
@@ -74,10 +89,11 @@ pub fn read_framed<R: Read + ?Sized>(r: &mut R, buf: &mut Vec<u8>) -> Result<boo
             have: got,
         });
     }
-    let len = check_len(u32::from_le_bytes(prefix) as usize)?;
-    buf.clear();
-    buf.resize(len, 0);
-    let got = read_full(r, buf, "reading a framed record")?;
+    check_len(u32::from_le_bytes(*prefix) as usize).map(Some)
+}
+
+/// `Ok(true)` when the whole announced record was read.
+pub(crate) fn check_body(len: usize, got: usize) -> Result<bool, ProtocolError> {
     if got < len {
         return Err(ProtocolError::Truncated {
             what: "framed record",
