@@ -171,3 +171,32 @@ fn bad_scenario_names_file_and_key() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("duration_s"), "{err}");
 }
+
+#[test]
+fn framed_output_is_the_stream_form() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("s.framed");
+    let out = simulate(&[
+        "--scenario",
+        &scenario_path("bumpy"),
+        "--framed",
+        f.to_str().unwrap(),
+        "--count",
+        "4",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut r = BufReader::new(File::open(&f).unwrap());
+    let mut buf = Vec::new();
+    let mut k = 0;
+    while tldv::protocol::stream::read_framed(&mut r, &mut buf).unwrap() {
+        let v = decode(&buf).unwrap();
+        assert_eq!(v.header.sequence, k);
+        assert_eq!(v.header.n, 1024);
+        k += 1;
+    }
+    assert_eq!(k, 4);
+}

@@ -9,7 +9,8 @@
 //! `--out` writes a recording as fast as possible, with the ground truth beside it in
 //! `REC.truth.csv` (or `--truth`); `--udp` sends one record per datagram, paced on absolute
 //! time at the head's block rate; `--csv` writes the Doppler CSV form (the scenario's output
-//! is switched to Doppler records for that). Outputs combine.
+//! is switched to Doppler records for that); `--framed` writes the length-prefixed stream
+//! form to a file or stdout. Outputs combine.
 
 use anyhow::{bail, Context};
 use std::fs::File;
@@ -36,6 +37,11 @@ pub struct Args {
     /// Stream records over UDP to ADDR (host:port), live at the block rate.
     #[arg(long, value_name = "ADDR")]
     udp: Option<String>,
+    /// Write length-prefixed records (the stream form) to FILE, or to stdout with `-`;
+    /// e.g. `tldv simulate --scenario S --framed - | tldv run …`. Fast as possible unless
+    /// --udp paces the run.
+    #[arg(long, value_name = "FILE")]
+    framed: Option<PathBuf>,
     /// Write Doppler CSV (`t_s,f1_hz,…`); switches the scenario to Doppler output.
     #[arg(long, value_name = "FILE")]
     csv: Option<PathBuf>,
@@ -58,8 +64,8 @@ fn create(path: &Path) -> anyhow::Result<BufWriter<File>> {
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    if args.out.is_none() && args.udp.is_none() && args.csv.is_none() {
-        bail!("nothing to do: give --out REC, --udp ADDR and/or --csv FILE");
+    if args.out.is_none() && args.udp.is_none() && args.csv.is_none() && args.framed.is_none() {
+        bail!("nothing to do: give --out REC, --udp ADDR, --framed FILE and/or --csv FILE");
     }
     let mut scenario = Scenario::load(&args.scenario)?;
     if let Some(d) = args.duration {
@@ -120,6 +126,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(p) => Some(CsvWriter::new(create(p)?, beams)?),
         None => None,
     };
+    let mut framed: Option<Box<dyn Write>> = match &args.framed {
+        Some(p) if p.as_os_str() == "-" => Some(Box::new(BufWriter::new(std::io::stdout().lock()))),
+        Some(p) => Some(Box::new(create(p)?)),
+        None => None,
+    };
     let udp = match &args.udp {
         Some(addr) => {
             let sock =
@@ -143,6 +154,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         if let Some(w) = truth_w.as_mut() {
             truth::write_row(w, &t)?;
+        }
+        if let Some(w) = framed.as_mut() {
+            // The stream form (see protocol::stream), written here with plain io so that a
+            // closed pipe surfaces as an io::Error (a normal end for `| head`).
+            w.write_all(&(buf.len() as u32).to_le_bytes())?;
+            w.write_all(&buf)?;
         }
         if let Some(w) = csv.as_mut() {
             let view = decode(&buf)?;
@@ -177,6 +194,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(w) = csv {
         w.finish()?;
+    }
+    if let Some(mut w) = framed {
+        w.flush()?;
     }
     let elapsed = start.elapsed();
     eprintln!(
