@@ -346,11 +346,11 @@ impl BeamEstimator {
         let mut worst_ratio = f64::INFINITY;
         for (kb, chunk) in x.chunks_exact(n * stride).enumerate() {
             let re = &mut self.re[kb * self.pad..kb * self.pad + n];
-            let mut stats = BlockStats::default();
-            let mut seg_min = f64::INFINITY;
-            for (s, seg) in chunk.chunks_exact(seg_len * stride).enumerate() {
+            // Per segment: Σ|x|², Σre, Σim (at most 64 segments, validated).
+            let mut seg = [(0.0f64, 0.0f64, 0.0f64); 64];
+            for (s, part) in chunk.chunks_exact(seg_len * stride).enumerate() {
                 let (mut e, mut sr, mut si) = (0.0f64, 0.0f64, 0.0f64);
-                for (i, v) in seg.chunks_exact(stride).enumerate() {
+                for (i, v) in part.chunks_exact(stride).enumerate() {
                     let idx = s * seg_len + i;
                     let r = v[0].to_f32();
                     if !r.is_finite() {
@@ -371,17 +371,25 @@ impl BeamEstimator {
                         si += q as f64;
                     }
                 }
-                // AC energy of the segment (its own mean removed: DC offset is no signal).
-                let ac = e - (sr * sr + si * si) / seg_len as f64;
-                seg_min = seg_min.min(ac);
-                stats.energy += e;
-                stats.sum += sr;
+                seg[s] = (e, sr, si);
             }
-            let total_ac = stats.energy - stats.sum * stats.sum / n as f64;
-            let mean_seg = total_ac / nseg as f64;
+            let seg = &seg[..nseg];
+            let energy: f64 = seg.iter().map(|s| s.0).sum();
+            let (sum_re, sum_im) = seg.iter().fold((0.0, 0.0), |a, s| (a.0 + s.1, a.1 + s.2));
+            let (mr, mi) = (sum_re / n as f64, sum_im / n as f64);
+            // AC energy of each segment about the *block* mean (DC offset is no signal).
+            let l = seg_len as f64;
+            let ac = |s: &(f64, f64, f64)| {
+                s.0 - 2.0 * (mr * s.1 + mi * s.2) + l * (mr * mr + mi * mi)
+            };
+            let seg_min = seg.iter().map(ac).fold(f64::INFINITY, f64::min);
+            let mean_seg = seg.iter().map(ac).sum::<f64>() / nseg as f64;
             let ratio = if mean_seg > 0.0 { seg_min.max(0.0) / mean_seg } else { 0.0 };
             worst_ratio = worst_ratio.min(ratio);
-            self.stats[kb] = stats;
+            self.stats[kb] = BlockStats {
+                energy,
+                sum: sum_re,
+            };
         }
         let max_clipped = (self.cfg.max_clipped_fraction * x.len() as f64).floor() as usize;
         if clipped > max_clipped {

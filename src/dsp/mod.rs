@@ -31,6 +31,7 @@ mod config;
 mod dtft;
 mod estimator;
 mod interp;
+pub mod synth;
 
 pub use config::{Direction, EstimatorConfig, EstimatorKind, Sign, Window};
 pub use dtft::{dirichlet, Dtft};
