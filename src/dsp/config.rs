@@ -191,7 +191,8 @@ pub struct EstimatorConfig {
     pub max_clipped_fraction: f64,
     /// Each block of N is cut into this many segments (2..=64, dividing N); if the energy of
     /// one segment falls below `dropout_ratio` × the mean segment energy, the block is a
-    /// dropout (signal lost, beam blocked or stuck ADC).
+    /// dropout (signal lost, beam blocked or stuck ADC). A loss is caught for sure when it
+    /// covers a whole segment, i.e. lasts ≥ 2·N/segments samples wherever it falls.
     pub dropout_segments: usize,
     /// See `dropout_segments` (0 ≤ x < 1; 0 disables the check).
     pub dropout_ratio: f64,

@@ -446,12 +446,12 @@ impl BeamEstimator {
                 block_snr_db,
                 min_db: self.cfg.min_block_snr_db,
             })
+        } else if peak_hz < self.band_hz.0 || peak_hz > self.band_hz.1 {
+            Err(Invalid::OutsideBand { peak_hz })
         } else if k == lo || k == hi {
             Err(Invalid::AtBandEdge {
                 bin_hz: k as f64 * bin,
             })
-        } else if peak_hz < self.band_hz.0 || peak_hz > self.band_hz.1 {
-            Err(Invalid::OutsideBand { peak_hz })
         } else {
             Ok(match self.cfg.direction {
                 Direction::Iq => peak_hz,
