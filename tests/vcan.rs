@@ -7,8 +7,8 @@
 //! Facts these tests pin down about vcan (kernel 6.1, Debian's stock build):
 //! * a write while the link is down fails with `ENETDOWN`; once it is up again the very next
 //!   write goes through, and a socket that was open across the down/up keeps working;
-//! * vcan has no TX queue (`qdisc noqueue`, `txqueuelen 0`): a flood never fails a write,
-//!   `txqueuelen 1` changes nothing. A full TX queue (`ENOBUFS`, as a real controller gives)
+//! * vcan has no TX queue (`qdisc noqueue`, `txqueuelen 0`): a flood never fails a write;
+//!   `txqueuelen 1` changes nothing, even across a down/up. A full TX queue (`ENOBUFS`, as a real controller gives)
 //!   needs a queueing qdisc that holds frames: [`vcan_support::TxQueuePlug`]. Even then local
 //!   listeners see every *accepted* frame at write time (vcan `echo=0`: the CAN core echoes
 //!   before the qdisc), so the hold is visible only in `tx_packets`.
@@ -181,30 +181,56 @@ fn link_down_gives_enetdown_and_up_recovers_within_1s() {
     );
 }
 
-/// (d, part 1) vcan has no TX queue to fill: `txqueuelen 1` or not, a flood of 10 000 frames
-/// from a blocking socket never fails a write (no ENOBUFS, no EAGAIN) — the loopback delivers
-/// each frame synchronously inside `write()`. A slow reader loses frames at its own receive
-/// buffer instead; that is the reader's loss, invisible to the writer.
+/// (d, part 1) vcan has no TX queue to fill. It runs the `noqueue` qdisc (`txqueuelen 0`), and
+/// keeps it: `ip link set vcan0 txqueuelen 1` changes nothing, not even after a down/up (a
+/// no-queue device: observed on 6.1, the kernel never gives it pfifo_fast). A flood of 10 000 frames
+/// from a blocking socket never fails a write (no ENOBUFS, no EAGAIN): every frame is "sent"
+/// inside `write()`. A slow reader loses frames at its own receive buffer instead, invisible
+/// to the writer. To see a full queue, use [`TxQueuePlug`] (part 2).
 #[test]
 fn vcan_tx_queue_never_fills() {
     let _s = serial();
-    let qdisc = tc(&["qdisc", "show", "dev", VCAN0]);
+    let flood = |what: &str| {
+        let tx = open(VCAN0);
+        let failures: Vec<String> = (0..10_000u32)
+            .filter_map(|i| tx.write_frame(&frame(0x0F1, &i.to_le_bytes())).err())
+            .map(|e| e.to_string())
+            .collect();
+        assert!(
+            failures.is_empty(),
+            "{what}: {} writes failed, first: {}",
+            failures.len(),
+            failures[0]
+        );
+    };
+    let qdisc = || tc(&["qdisc", "show", "dev", VCAN0]);
     assert!(
-        qdisc.contains("noqueue"),
-        "vcan0 should have no qdisc, has: {qdisc}"
+        qdisc().contains("noqueue"),
+        "vcan0 should start with noqueue, has: {}",
+        qdisc()
     );
     let before = std::fs::read_to_string("/sys/class/net/vcan0/tx_queue_len").unwrap();
+    let before = before.trim().to_owned();
+    let _restore = OnDrop::new(|| {
+        ip(&["link", "set", VCAN0, "txqueuelen", &before]);
+        drop(LinkDownGuard::down(VCAN0)); // as the test left it: after a down/up
+    });
+
     ip(&["link", "set", VCAN0, "txqueuelen", "1"]);
-    let tx = open(VCAN0);
-    let mut failures = 0usize;
-    for i in 0..10_000u32 {
-        if let Err(e) = tx.write_frame(&frame(0x0F1, &i.to_le_bytes())) {
-            failures += 1;
-            eprintln!("write {i}: {e}");
-        }
-    }
-    ip(&["link", "set", VCAN0, "txqueuelen", before.trim()]);
-    assert_eq!(failures, 0, "vcan refused writes in a flood");
+    assert!(
+        qdisc().contains("noqueue"),
+        "txqueuelen alone changed the qdisc: {}",
+        qdisc()
+    );
+    flood("noqueue, txqueuelen 1");
+
+    drop(LinkDownGuard::down(VCAN0));
+    assert!(
+        qdisc().contains("noqueue"),
+        "vcan0 got a queue after down/up: {}",
+        qdisc()
+    );
+    flood("noqueue, txqueuelen 1, after down/up");
 }
 
 /// (d, part 2) A TX queue that really fills (plug qdisc holding 8 frames, like a controller

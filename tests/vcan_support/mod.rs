@@ -381,6 +381,32 @@ pub fn parse_candump(text: &str) -> Vec<CanDumpRecord> {
         .collect()
 }
 
+/// Runs a closure when dropped — to undo a change to the shared interfaces even when the test
+/// fails half way.
+pub struct OnDrop<F: FnMut()>(F);
+
+impl<F: FnMut()> OnDrop<F> {
+    /// Arms the guard.
+    pub fn new(undo: F) -> OnDrop<F> {
+        OnDrop(undo)
+    }
+}
+
+impl<F: FnMut()> Drop for OnDrop<F> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            // Already failing: a second panic escaping a destructor would abort the whole
+            // test binary, so report an undo failure instead of raising it.
+            let undo = std::panic::AssertUnwindSafe(|| (self.0)());
+            if std::panic::catch_unwind(undo).is_err() {
+                eprintln!("(undoing a test's change to the interfaces failed as well)");
+            }
+        } else {
+            (self.0)();
+        }
+    }
+}
+
 /// Sets an interface down; dropping the guard sets it up again (also when the test fails).
 #[derive(Debug)]
 pub struct LinkDownGuard {
