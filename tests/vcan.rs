@@ -21,7 +21,7 @@ mod vcan_support;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use socketcan::{CanFrame, EmbeddedFrame, ExtendedId, Socket};
+use socketcan::{CanFrame, EmbeddedFrame, ExtendedId, Socket, SocketOptions};
 use vcan_support::*;
 
 /// Generous bound for one frame to come back on vcan: loopback is microseconds on the host,
@@ -98,11 +98,8 @@ fn our_frames_seen_by_candump() {
     let ext = CanFrame::new(ExtendedId::new(0x1ABC_DE0F).unwrap(), &[0xCA, 0xFE]).unwrap();
     tx.write_frame(&ext).unwrap();
     tx.write_frame(&frame(0x010, &[])).unwrap();
-    // Wait until all three are printed rather than sleeping a fixed time.
-    let deadline = Instant::now() + RX_TIMEOUT;
-    while dump.records_so_far().len() < 3 && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    // Wait until all three are printed rather than sleeping a fixed time (asserted below).
+    wait_until(RX_TIMEOUT, || dump.records_so_far().len() >= 3);
     let recs = dump.stop();
     let lines: Vec<String> = recs
         .iter()
@@ -286,10 +283,7 @@ fn full_tx_queue_gives_enobufs_without_blocking() {
     assert_eq!(tx_packets(), tx_before, "the plug let frames out");
 
     plug.release();
-    let deadline = Instant::now() + RX_TIMEOUT;
-    while tx_packets() < tx_before + HELD as u64 && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    wait_until(RX_TIMEOUT, || tx_packets() >= tx_before + HELD as u64);
     assert_eq!(
         tx_packets(),
         tx_before + HELD as u64,
@@ -333,5 +327,38 @@ fn tldv_binary_runs() {
     assert!(
         out.contains("Usage"),
         "unexpected `tldv --help` output:\n{out}"
+    );
+}
+
+/// canplayer replays a candump log (written by hand here; by the gateway in the e2e tests)
+/// onto another interface (`vcan0=vcan1` maps the log's vcan1 to vcan0), in order.
+#[test]
+fn canplayer_replays_a_candump_log() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("sample.log");
+    std::fs::write(
+        &log,
+        "(1765605220.000000) vcan1 333#01\n\
+         (1765605220.010000) vcan1 333#0202\n\
+         (1765605220.020000) vcan1 1FFFFFFF#030303\n",
+    )
+    .unwrap();
+    let rx = open(VCAN0);
+    let (eff, mask) = (libc::CAN_EFF_FLAG, libc::CAN_EFF_MASK);
+    let filters = [(0x333, 0x7FF | eff), (0x1FFF_FFFF | eff, mask | eff)];
+    rx.set_filters(&filters).unwrap();
+    canplayer(&log, &[], &["vcan0=vcan1"], Duration::from_secs(10));
+    let got: Vec<(u32, Vec<u8>)> =
+        std::iter::from_fn(|| recv_matching(&rx, RX_TIMEOUT / 4, |_| true))
+            .map(|f| (raw_id(&f), f.data().to_vec()))
+            .collect();
+    assert_eq!(
+        got,
+        [
+            (0x333, vec![1]),
+            (0x333, vec![2, 2]),
+            (0x1FFF_FFFF, vec![3, 3, 3])
+        ]
     );
 }

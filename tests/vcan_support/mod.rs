@@ -6,7 +6,8 @@
 //!   `--test-threads=1`, this is the belt to those braces).
 //! * [`require_vcan`] — fail loudly (never skip) when the interface is missing.
 //! * [`open`], [`recv_matching`], [`frame`] — socketcan-crate sockets and frames.
-//! * [`run`] — run a command to completion with a timeout, non-zero exit is a failure.
+//! * [`run`] — run a command to completion with a timeout, non-zero exit is a failure;
+//!   [`cansend`], [`canplayer`], [`ip`], [`tc`] on top of it; [`wait_until`] polls.
 //! * [`Spawned`] — a long-running child (the gateway, `candump`, `canplayer`) whose stdout and
 //!   stderr are collected in the background, stopped with SIGTERM then SIGKILL.
 //! * [`Candump`] — `candump -L` started and *proven listening* (a sync frame round trip)
@@ -126,6 +127,21 @@ pub fn recv_matching(
     }
 }
 
+/// Polls `cond` every 5 ms until it holds (`true`) or `timeout` passes (`false`). The caller
+/// asserts on what it waited for, so a timeout fails with the caller's own message.
+pub fn wait_until(timeout: Duration, mut cond: impl FnMut() -> bool) -> bool {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if cond() {
+            return true;
+        }
+        if Instant::now() >= deadline {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 /// Runs `cmd` to completion within `timeout`; panics (naming the command) if it can't start,
 /// times out, or exits non-zero. Returns its stdout.
 pub fn run(cmd: &mut Command, timeout: Duration) -> String {
@@ -149,6 +165,20 @@ pub fn ip(args: &[&str]) -> String {
 /// Runs `tc ARGS...` (iproute2) with a 10 s timeout.
 pub fn tc(args: &[&str]) -> String {
     run(Command::new("tc").args(args), Duration::from_secs(10))
+}
+
+/// Runs can-utils' `canplayer -I LOG MAP...` (e.g. map `vcan0=vcan1`: frames logged on vcan1
+/// are sent on vcan0) to completion, with a timeout. `extra` takes options such as `-t`
+/// (ignore timestamps) before the map.
+pub fn canplayer(log: &Path, extra: &[&str], maps: &[&str], timeout: Duration) {
+    run(
+        Command::new("canplayer")
+            .arg("-I")
+            .arg(log)
+            .args(extra)
+            .args(maps),
+        timeout,
+    );
 }
 
 /// Runs can-utils' `cansend IFACE FRAME` (e.g. `123#DEADBEEF`) with a 10 s timeout.
