@@ -255,10 +255,11 @@ fn full_tx_queue_gives_enobufs_without_blocking() {
     for i in 0..(HELD as u8 + 4) {
         let t0 = Instant::now();
         let r = tx.write_frame(&frame(0x0F2, &[i]));
-        // 100 ms: a write that waited for queue space would hang forever here (the plug never
-        // opens by itself); anything under that is "returned at once" even in the slow guest.
+        // 500 ms: a write that waited for queue space would hang forever here (the plug never
+        // opens by itself); anything under that is "returned at once", with room for a loaded
+        // TCG guest to be descheduled.
         assert!(
-            t0.elapsed() < Duration::from_millis(100),
+            t0.elapsed() < Duration::from_millis(500),
             "write {i} blocked"
         );
         results.push(r.map_err(|e| e.raw_os_error()));
