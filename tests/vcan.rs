@@ -7,8 +7,8 @@
 //! Facts these tests pin down about vcan (kernel 6.1, Debian's stock build):
 //! * a write while the link is down fails with `ENETDOWN`; once it is up again the very next
 //!   write goes through, and a socket that was open across the down/up keeps working;
-//! * vcan has no TX queue (`qdisc noqueue`, `txqueuelen 0`): a flood never fails a write,
-//!   `txqueuelen 1` changes nothing. A full TX queue (`ENOBUFS`, as a real controller gives)
+//! * vcan has no TX queue (`qdisc noqueue`, `txqueuelen 0`): a flood never fails a write;
+//!   `txqueuelen 1` changes nothing, even across a down/up. A full TX queue (`ENOBUFS`, as a real controller gives)
 //!   needs a queueing qdisc that holds frames: [`vcan_support::TxQueuePlug`]. Even then local
 //!   listeners see every *accepted* frame at write time (vcan `echo=0`: the CAN core echoes
 //!   before the qdisc), so the hold is visible only in `tx_packets`.
@@ -21,7 +21,7 @@ mod vcan_support;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use socketcan::{CanFrame, EmbeddedFrame, ExtendedId, Socket};
+use socketcan::{CanFrame, EmbeddedFrame, ExtendedId, Socket, SocketOptions};
 use vcan_support::*;
 
 /// Generous bound for one frame to come back on vcan: loopback is microseconds on the host,
@@ -98,11 +98,8 @@ fn our_frames_seen_by_candump() {
     let ext = CanFrame::new(ExtendedId::new(0x1ABC_DE0F).unwrap(), &[0xCA, 0xFE]).unwrap();
     tx.write_frame(&ext).unwrap();
     tx.write_frame(&frame(0x010, &[])).unwrap();
-    // Wait until all three are printed rather than sleeping a fixed time.
-    let deadline = Instant::now() + RX_TIMEOUT;
-    while dump.records_so_far().len() < 3 && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    // Wait until all three are printed rather than sleeping a fixed time (asserted below).
+    wait_until(RX_TIMEOUT, || dump.records_so_far().len() >= 3);
     let recs = dump.stop();
     let lines: Vec<String> = recs
         .iter()
@@ -181,30 +178,56 @@ fn link_down_gives_enetdown_and_up_recovers_within_1s() {
     );
 }
 
-/// (d, part 1) vcan has no TX queue to fill: `txqueuelen 1` or not, a flood of 10 000 frames
-/// from a blocking socket never fails a write (no ENOBUFS, no EAGAIN) — the loopback delivers
-/// each frame synchronously inside `write()`. A slow reader loses frames at its own receive
-/// buffer instead; that is the reader's loss, invisible to the writer.
+/// (d, part 1) vcan has no TX queue to fill. It runs the `noqueue` qdisc (`txqueuelen 0`), and
+/// keeps it: `ip link set vcan0 txqueuelen 1` changes nothing, not even after a down/up (a
+/// no-queue device: observed on 6.1, the kernel never gives it pfifo_fast). A flood of 10 000 frames
+/// from a blocking socket never fails a write (no ENOBUFS, no EAGAIN): every frame is "sent"
+/// inside `write()`. A slow reader loses frames at its own receive buffer instead, invisible
+/// to the writer. To see a full queue, use [`TxQueuePlug`] (part 2).
 #[test]
 fn vcan_tx_queue_never_fills() {
     let _s = serial();
-    let qdisc = tc(&["qdisc", "show", "dev", VCAN0]);
+    let flood = |what: &str| {
+        let tx = open(VCAN0);
+        let failures: Vec<String> = (0..10_000u32)
+            .filter_map(|i| tx.write_frame(&frame(0x0F1, &i.to_le_bytes())).err())
+            .map(|e| e.to_string())
+            .collect();
+        assert!(
+            failures.is_empty(),
+            "{what}: {} writes failed, first: {}",
+            failures.len(),
+            failures[0]
+        );
+    };
+    let qdisc = || tc(&["qdisc", "show", "dev", VCAN0]);
     assert!(
-        qdisc.contains("noqueue"),
-        "vcan0 should have no qdisc, has: {qdisc}"
+        qdisc().contains("noqueue"),
+        "vcan0 should start with noqueue, has: {}",
+        qdisc()
     );
     let before = std::fs::read_to_string("/sys/class/net/vcan0/tx_queue_len").unwrap();
+    let before = before.trim().to_owned();
+    let _restore = OnDrop::new(|| {
+        ip(&["link", "set", VCAN0, "txqueuelen", &before]);
+        drop(LinkDownGuard::down(VCAN0)); // as the test left it: after a down/up
+    });
+
     ip(&["link", "set", VCAN0, "txqueuelen", "1"]);
-    let tx = open(VCAN0);
-    let mut failures = 0usize;
-    for i in 0..10_000u32 {
-        if let Err(e) = tx.write_frame(&frame(0x0F1, &i.to_le_bytes())) {
-            failures += 1;
-            eprintln!("write {i}: {e}");
-        }
-    }
-    ip(&["link", "set", VCAN0, "txqueuelen", before.trim()]);
-    assert_eq!(failures, 0, "vcan refused writes in a flood");
+    assert!(
+        qdisc().contains("noqueue"),
+        "txqueuelen alone changed the qdisc: {}",
+        qdisc()
+    );
+    flood("noqueue, txqueuelen 1");
+
+    drop(LinkDownGuard::down(VCAN0));
+    assert!(
+        qdisc().contains("noqueue"),
+        "vcan0 got a queue after down/up: {}",
+        qdisc()
+    );
+    flood("noqueue, txqueuelen 1, after down/up");
 }
 
 /// (d, part 2) A TX queue that really fills (plug qdisc holding 8 frames, like a controller
@@ -232,10 +255,11 @@ fn full_tx_queue_gives_enobufs_without_blocking() {
     for i in 0..(HELD as u8 + 4) {
         let t0 = Instant::now();
         let r = tx.write_frame(&frame(0x0F2, &[i]));
-        // 100 ms: a write that waited for queue space would hang forever here (the plug never
-        // opens by itself); anything under that is "returned at once" even in the slow guest.
+        // 500 ms: a write that waited for queue space would hang forever here (the plug never
+        // opens by itself); anything under that is "returned at once", with room for a loaded
+        // TCG guest to be descheduled.
         assert!(
-            t0.elapsed() < Duration::from_millis(100),
+            t0.elapsed() < Duration::from_millis(500),
             "write {i} blocked"
         );
         results.push(r.map_err(|e| e.raw_os_error()));
@@ -260,10 +284,7 @@ fn full_tx_queue_gives_enobufs_without_blocking() {
     assert_eq!(tx_packets(), tx_before, "the plug let frames out");
 
     plug.release();
-    let deadline = Instant::now() + RX_TIMEOUT;
-    while tx_packets() < tx_before + HELD as u64 && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    wait_until(RX_TIMEOUT, || tx_packets() >= tx_before + HELD as u64);
     assert_eq!(
         tx_packets(),
         tx_before + HELD as u64,
@@ -307,5 +328,38 @@ fn tldv_binary_runs() {
     assert!(
         out.contains("Usage"),
         "unexpected `tldv --help` output:\n{out}"
+    );
+}
+
+/// canplayer replays a candump log (written by hand here; by the gateway in the e2e tests)
+/// onto another interface (`vcan0=vcan1` maps the log's vcan1 to vcan0), in order.
+#[test]
+fn canplayer_replays_a_candump_log() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("sample.log");
+    std::fs::write(
+        &log,
+        "(1765605220.000000) vcan1 333#01\n\
+         (1765605220.010000) vcan1 333#0202\n\
+         (1765605220.020000) vcan1 1FFFFFFF#030303\n",
+    )
+    .unwrap();
+    let rx = open(VCAN0);
+    let (eff, mask) = (libc::CAN_EFF_FLAG, libc::CAN_EFF_MASK);
+    let filters = [(0x333, 0x7FF | eff), (0x1FFF_FFFF | eff, mask | eff)];
+    rx.set_filters(&filters).unwrap();
+    canplayer(&log, &[], &["vcan0=vcan1"], Duration::from_secs(10));
+    let got: Vec<(u32, Vec<u8>)> =
+        std::iter::from_fn(|| recv_matching(&rx, RX_TIMEOUT / 4, |_| true))
+            .map(|f| (raw_id(&f), f.data().to_vec()))
+            .collect();
+    assert_eq!(
+        got,
+        [
+            (0x333, vec![1]),
+            (0x333, vec![2, 2]),
+            (0x1FFF_FFFF, vec![3, 3, 3])
+        ]
     );
 }
