@@ -167,6 +167,7 @@ impl Output {
 mod tests {
     use super::*;
     use crate::codec::make_id;
+    use embedded_can::Frame;
     use std::sync::{Arc, Mutex};
 
     /// A sink whose behaviour the test scripts: accept up to `room` frames per flush, or be down.
