@@ -147,6 +147,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut buf = Vec::new();
     let mut freqs = vec![None; beams];
     let mut k: u64 = 0;
+    // Datagrams sent more than one block period after their due time.
+    let mut late: u64 = 0;
     while let Some(t) = sim.next_record(&mut buf)? {
         if let Some(w) = rec.as_mut() {
             // Simulated arrival: when the block's last sample has been taken.
@@ -181,6 +183,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let now = Instant::now();
             if due > now {
                 std::thread::sleep(due - now);
+            } else if now - due > period {
+                late += 1;
             }
             s.send(&buf).context("sending a UDP datagram")?;
         }
@@ -199,6 +203,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         w.flush()?;
     }
     let elapsed = start.elapsed();
+    if late > 0 {
+        eprintln!(
+            "warning: {late} of {k} datagrams left more than one block period late: the \
+             simulator cannot keep up with the block rate (try a release build, or lower \
+             n or block_rate_hz)"
+        );
+    }
     eprintln!(
         "simulated {k} records ({:.3} s of head time) in {:.3} s{}",
         k as f64 * period.as_secs_f64(),
