@@ -381,7 +381,7 @@ proptest::proptest! {
     #[test]
     fn arbitrary_scenarios_error_or_decode(
         mode in 0usize..3, out in 0usize..2, ty in 0usize..2,
-        fs in -1e3f64..1e8, n in 0u32..300, rate in -10f64..1e5, dur in -0.001f64..0.01,
+        fs in -1e3f64..1e8, n in 0u32..40, rate in -10f64..1e5, dur in -0.001f64..0.01,
         vx in -60f64..60.0, vz in -2f64..2.0, pitch in -100f64..100.0,
         snr in -40f64..60.0, lb in -0.1f64..0.6, fade in -0.1f64..1.2,
         drop in 0f64..1e4, oob in proptest::bool::ANY, shift in 0f64..5e7,

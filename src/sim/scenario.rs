@@ -238,8 +238,14 @@ impl Scenario {
         within("duration_s", self.duration_s, 0.0, MAX_DURATION_S)?;
         within("block_rate_hz", self.block_rate_hz, 1e-3, 1e6)?;
         within("fs_hz", self.fs_hz, 1.0, 1e11)?;
-        if self.n == 0 || self.n > MAX_N {
-            return Err(self.invalid("n", format!("= {} must lie in 1..={MAX_N}", self.n)));
+        if self.n < 2 || self.n > MAX_N {
+            return Err(self.invalid(
+                "n",
+                format!(
+                    "= {} must lie in 2..={MAX_N} (one sample has no frequency)",
+                    self.n
+                ),
+            ));
         }
         let block_s = f64::from(self.n) / self.fs_hz;
         if block_s > 1.0 / self.block_rate_hz {
