@@ -29,6 +29,22 @@
 //! payload length 48, sequence 42, timestamp 0.1 s, fs 10 MHz, N 1024. Payload: per beam f64
 //! Hz, f32 SNR dB, flags (valid, sign assumed), 3 zero bytes. Trailer: CRC-32.
 //!
+//! Encoding into a reused buffer and decoding without copying:
+//!
+//! ```
+//! use tldv::protocol::{decode, encode_doppler, DopplerBeam, Meta};
+//!
+//! let meta = Meta { sequence: 1, timestamp_ns: 1_000_000, sample_rate_hz: 10e6, n: 1024 };
+//! let beam = |f| DopplerBeam { frequency_hz: f, snr_db: 12.0, valid: true, sign_assumed: false };
+//! let mut buf = Vec::new();
+//! encode_doppler(&meta, &[beam(-4.1e6), beam(4.2e6), beam(4.0e6)], &mut buf)?;
+//! let rec = decode(&buf)?;
+//! assert_eq!(rec.doppler(1).map(|b| b.frequency_hz), Some(4.2e6));
+//! buf[60] ^= 1; // a flipped bit
+//! assert!(decode(&buf).unwrap_err().to_string().starts_with("wrong CRC-32"));
+//! # Ok::<(), tldv::protocol::ProtocolError>(())
+//! ```
+//!
 //! The codec is pure and synchronous: no sockets, no tokio (only [`asyncio`] touches tokio,
 //! and only for reading and writing frames). The service wraps it.
 

@@ -31,6 +31,40 @@
 //! ```
 //!
 //! Deterministic: the same scenario and seed give the same bytes (ChaCha8).
+//!
+//! Use from code (what the service's `sim:` input does, pacing on [`Simulator::block_period`]):
+//!
+//! ```
+//! use tldv::protocol::{decode, RecordKind};
+//! use tldv::sim::{Scenario, Simulator};
+//!
+//! let s = Scenario::from_toml_str(
+//!     r#"
+//!     duration_s = 0.01
+//!     block_rate_hz = 1000.0
+//!     fs_hz = 40.0e6
+//!     n = 1024
+//!     mode = "iq"
+//!     snr_db = [0.0, 0.0, 0.0]
+//!     [[motion]]
+//!     t_s = 0.0
+//!     vx_mps = 15.0
+//!     "#,
+//!     "inline",
+//! )?;
+//! let mut sim = Simulator::new(&s)?;
+//! let mut buf = Vec::new(); // reused: one record at a time
+//! let mut records = 0;
+//! while let Some(truth) = sim.next_record(&mut buf)? {
+//!     let rec = decode(&buf)?;
+//!     assert_eq!(rec.header.kind, RecordKind::IqSamples);
+//!     assert_eq!(rec.header.sequence, truth.sequence);
+//!     assert!(truth.doppler()[1] > 7.0e6); // beam 2 at 15 m/s: ≈ 7.85 MHz
+//!     records += 1;
+//! }
+//! assert_eq!(records, 10);
+//! # Ok::<(), tldv::Error>(())
+//! ```
 
 mod motion;
 mod scenario;
