@@ -433,3 +433,12 @@ fn reserved_fields_and_sample_rate_are_checked() {
     fix_crc(&mut b);
     assert!(matches!(decode(&b), Err(ProtocolError::Reserved { .. })));
 }
+
+#[test]
+fn oversized_input_is_rejected_before_parsing() {
+    let big = vec![0u8; tldv::protocol::MAX_RECORD_LEN + 1];
+    assert!(matches!(
+        decode(&big),
+        Err(ProtocolError::Oversized { what: "record", .. })
+    ));
+}

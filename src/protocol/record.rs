@@ -247,28 +247,6 @@ fn rd_f64(b: &[u8], at: usize) -> f64 {
     f64::from_bits(rd_u64(b, at))
 }
 
-/// Total record length (header + payload + CRC) that the first [`HEADER_LEN`] bytes announce,
-/// without checking anything but the length fields. Useful for framing on streams.
-pub fn announced_len(bytes: &[u8]) -> Result<usize, ProtocolError> {
-    if bytes.len() < 16 {
-        return Err(ProtocolError::Truncated {
-            what: "record header",
-            need: 16,
-            have: bytes.len(),
-        });
-    }
-    let payload = rd_u32(bytes, 12) as usize;
-    let total = HEADER_LEN + payload + CRC_LEN;
-    if total > MAX_RECORD_LEN {
-        return Err(ProtocolError::Oversized {
-            what: "record",
-            len: total,
-            limit: MAX_RECORD_LEN,
-        });
-    }
-    Ok(total)
-}
-
 /// Check the header fields and return the payload length they imply, with how it was derived.
 fn expected_payload(
     kind: RecordKind,
@@ -320,10 +298,17 @@ fn check_sample_rate(kind: RecordKind, fs: f64) -> Result<(), ProtocolError> {
 
 /// Decode one record occupying exactly `bytes` (e.g. a UDP datagram).
 ///
-/// Checks, in order: length, magic, version, header length, kind, format, beam count, N,
+/// Checks, in order: length (at most [`MAX_RECORD_LEN`]), magic, version, header length, kind, format, beam count, N,
 /// payload length, CRC, reserved fields, then the payload values (finite Doppler and SNR,
 /// known flags, finite float samples). The payload is borrowed, not copied.
 pub fn decode(bytes: &[u8]) -> Result<RecordView<'_>, ProtocolError> {
+    if bytes.len() > MAX_RECORD_LEN {
+        return Err(ProtocolError::Oversized {
+            what: "record",
+            len: bytes.len(),
+            limit: MAX_RECORD_LEN,
+        });
+    }
     if bytes.len() < HEADER_LEN + CRC_LEN {
         return Err(ProtocolError::Truncated {
             what: "record header",
