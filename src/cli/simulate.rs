@@ -133,9 +133,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let udp = match &args.udp {
         Some(addr) => {
-            let sock =
-                std::net::UdpSocket::bind("0.0.0.0:0").context("cannot open a UDP socket")?;
-            sock.connect(addr)
+            use std::net::ToSocketAddrs;
+            let dest = addr
+                .to_socket_addrs()
+                .with_context(|| format!("cannot resolve UDP destination {addr:?} (host:port)"))?
+                .next()
+                .with_context(|| format!("UDP destination {addr:?} resolves to no address"))?;
+            let local = if dest.is_ipv6() {
+                "[::]:0"
+            } else {
+                "0.0.0.0:0"
+            };
+            let sock = std::net::UdpSocket::bind(local).context("cannot open a UDP socket")?;
+            sock.connect(dest)
                 .with_context(|| format!("cannot reach UDP destination {addr}"))?;
             Some(sock)
         }
