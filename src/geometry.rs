@@ -228,7 +228,8 @@ impl Geometry {
         } else {
             f64::INFINITY
         };
-        if !(condition <= MAX_CONDITION_NUMBER) {
+        // NaN or infinite counts as ill-conditioned too.
+        if condition.is_nan() || condition > MAX_CONDITION_NUMBER {
             return Err(GeometryError::IllConditioned { condition });
         }
         // (MᵀM)⁻¹Mᵀ; MᵀM is 3×3 and well conditioned (κ² ≤ 1e12) after the check above.

@@ -202,9 +202,9 @@ fn plan_subset(geometry: &Geometry, mask: usize) -> SubsetPlan {
                 };
             }
         } else {
-            for j in 0..3 {
-                if exact[j] {
-                    plan.status[j] = ComponentStatus::Exact;
+            for (status, &e) in plan.status.iter_mut().zip(&exact) {
+                if e {
+                    *status = ComponentStatus::Exact;
                 }
             }
         }

@@ -23,6 +23,10 @@ use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 
 /// What an input delivers to the service loop.
+///
+/// `Measurement` is much larger than the other variants on purpose: it is plain `Copy` data
+/// moved through the channel, and boxing it would allocate once per record.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum InputEvent {
     /// A measurement is ready.

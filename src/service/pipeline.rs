@@ -122,7 +122,7 @@ impl Pipeline {
         cfg.fs_hz = fs_hz;
         // A record carries K·N samples per beam when the spectra of K blocks are averaged.
         let k = cfg.averaging_blocks.max(1);
-        if n as usize % k != 0 {
+        if !(n as usize).is_multiple_of(k) {
             return Err(err(format!(
                 "record N = {n} is not a multiple of dsp.averaging_blocks = {k}"
             )));

@@ -97,7 +97,7 @@ impl GatingConfig {
                 self.slip_off_speed_mps, self.slip_on_speed_mps
             ));
         }
-        if !(self.max_residual_hz > 0.0) {
+        if self.max_residual_hz.is_nan() || self.max_residual_hz <= 0.0 {
             return Err("gating.max_residual_hz must be > 0".into());
         }
         Ok(())
@@ -337,8 +337,8 @@ mod tests {
     fn meas(g: &crate::geometry::Geometry, v: Vector3<f64>, t_ns: u64, seq: u64) -> Measurement {
         let mut m = Measurement::empty(3, t_ns, seq);
         let f = g.forward(&v, &Attitude::LEVEL);
-        for b in 0..3 {
-            m.doppler_hz[b] = f[b];
+        for (b, &fb) in f.iter().enumerate() {
+            m.doppler_hz[b] = fb;
             m.valid[b] = true;
             m.snr_db[b] = Some(30.0);
             m.sigma_hz[b] = Some(100.0);
