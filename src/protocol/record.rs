@@ -247,13 +247,14 @@ fn rd_f64(b: &[u8], at: usize) -> f64 {
     f64::from_bits(rd_u64(b, at))
 }
 
-/// Check the header fields and return the payload length they imply, with how it was derived.
+/// Check the header fields and return the payload length they imply. Allocates nothing: the
+/// explanation for an error message is built only when needed ([`payload_derivation`]).
 fn expected_payload(
     kind: RecordKind,
     beams: usize,
     format: SampleFormat,
     n: u32,
-) -> Result<(usize, String), ProtocolError> {
+) -> Result<usize, ProtocolError> {
     if beams == 0 || beams > MAX_BEAMS {
         return Err(ProtocolError::BadBeamCount(beams));
     }
@@ -264,22 +265,25 @@ fn expected_payload(
         });
     }
     if kind == RecordKind::Doppler {
-        return Ok((
-            beams * DOPPLER_BEAM_LEN,
-            format!("{beams} beams × {DOPPLER_BEAM_LEN} bytes (Doppler)"),
-        ));
+        return Ok(beams * DOPPLER_BEAM_LEN);
     }
     if n == 0 || n > MAX_N {
         return Err(ProtocolError::BadSampleCount(u64::from(n)));
     }
-    let s = format.sample_len();
-    Ok((
-        beams * n as usize * s,
+    Ok(beams * n as usize * format.sample_len())
+}
+
+/// How [`expected_payload`] derived its length, for error messages.
+fn payload_derivation(kind: RecordKind, beams: usize, format: SampleFormat, n: u32) -> String {
+    if kind == RecordKind::Doppler {
+        format!("{beams} beams × {DOPPLER_BEAM_LEN} bytes (Doppler)")
+    } else {
         format!(
-            "{beams} beams × {n} samples × {s} bytes ({})",
+            "{beams} beams × {n} samples × {} bytes ({})",
+            format.sample_len(),
             format.name()
-        ),
-    ))
+        )
+    }
 }
 
 fn check_sample_rate(kind: RecordKind, fs: f64) -> Result<(), ProtocolError> {
@@ -339,12 +343,13 @@ pub fn decode(bytes: &[u8]) -> Result<RecordView<'_>, ProtocolError> {
     let beams = usize::from(bytes[6]);
     let n = rd_u32(bytes, 40);
     let payload_len = rd_u32(bytes, 12) as usize;
-    let (expected, why) = expected_payload(kind, beams, format, n)?;
+    let expected = expected_payload(kind, beams, format, n)?;
+    let why = || payload_derivation(kind, beams, format, n);
     if payload_len != expected {
         return Err(ProtocolError::PayloadLength {
             found: payload_len,
             expected,
-            why,
+            why: why(),
         });
     }
     let total = HEADER_LEN + payload_len + CRC_LEN;
@@ -359,7 +364,7 @@ pub fn decode(bytes: &[u8]) -> Result<RecordView<'_>, ProtocolError> {
         return Err(ProtocolError::PayloadLength {
             found: bytes.len() - HEADER_LEN - CRC_LEN,
             expected,
-            why: format!("{why}; the input has trailing bytes"),
+            why: format!("{}; the input has trailing bytes", why()),
         });
     }
     let body = &bytes[..HEADER_LEN + payload_len];
@@ -683,13 +688,13 @@ pub fn encode_samples(
         RecordKind::RealSamples
     };
     check_sample_rate(kind, meta.sample_rate_hz)?;
-    let (expected, why) = expected_payload(kind, beam_count, format, meta.n)?;
+    let expected = expected_payload(kind, beam_count, format, meta.n)?;
     let payload = samples.len() * format.sample_len();
     if payload != expected {
         return Err(ProtocolError::PayloadLength {
             found: payload,
             expected,
-            why,
+            why: payload_derivation(kind, beam_count, format, meta.n),
         });
     }
     if HEADER_LEN + payload + CRC_LEN > MAX_RECORD_LEN {
