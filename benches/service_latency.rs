@@ -1,0 +1,153 @@
+//! Latency of the gateway service: a record leaves a UDP socket on loopback → the gateway's
+//! UDP input → pipeline (decode; DSP for sample records) → tracker → on-measurement schedule
+//! → codec → output queue → the sink's `send`. Ping-pong, one record in flight at a time, so
+//! no queueing is measured: p50 / p99 / max over 10 000 records, for Doppler records and for
+//! 3 × 1024-sample I/Q records.
+//!
+//! `cargo bench --bench service_latency` prints a markdown table; with
+//! `TLDV_BENCH_DOCS=docs/performance.md` it also replaces the table between the
+//! `<!-- latency:begin -->` / `<!-- latency:end -->` markers of that file.
+
+use std::net::UdpSocket;
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+use tldv::bus::{BusError, FrameSink, Timestamp};
+use tldv::codec::CanFrame;
+use tldv::config::{Config, InputSource};
+use tldv::service::input::{self, InputSetup};
+use tldv::service::output::Output;
+use tldv::service::{build_encoder, build_pipeline, run_with};
+use tldv::sim::{Scenario, Simulator};
+
+/// Tells the bench thread when a frame reaches the bus.
+struct Notify(mpsc::Sender<Instant>);
+
+impl FrameSink for Notify {
+    fn send(&mut self, _: &CanFrame, _: Timestamp) -> Result<(), BusError> {
+        let _ = self.0.send(Instant::now());
+        Ok(())
+    }
+}
+
+fn free_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .map(|a| a.port())
+        .expect("a free UDP port")
+}
+
+fn records(output: &str, count: usize) -> Vec<Vec<u8>> {
+    let text = include_str!("../config/scenarios/straight.toml").replace(
+        "output = \"samples\"",
+        &format!("output = \"{output}\""),
+    );
+    let scenario = Scenario::from_toml_str(&text, "straight").expect("scenario");
+    let mut sim = Simulator::new(&scenario).expect("sim");
+    (0..count)
+        .map(|_| {
+            let mut b = Vec::new();
+            sim.next_record(&mut b).expect("synth").expect("record");
+            b
+        })
+        .collect()
+}
+
+fn measure(kind: &str, recs: &[Vec<u8>], n: usize) -> Vec<Duration> {
+    let port = free_port();
+    let text = format!(
+        "[input]\nsource = \"udp://127.0.0.1:{port}\"\n[dsp]\ndirection = \"iq\"\n[log]\nsummary_interval_s = 0\n\
+         [output.messages.TLDV_Velocity]\nsend = \"on_measurement\"\nmin_interval_ms = 0\n\
+         [output.messages.TLDV_Angles]\nenabled = false\n[output.messages.TLDV_Quality]\nenabled = false\n\
+         [output.messages.TLDV_Doppler]\nenabled = false\n[output.messages.TLDV_Distance]\nenabled = false\n\
+         [output.messages.TLDV_Info]\nenabled = false\n"
+    );
+    let config = Config::from_toml(&text, "bench").expect("config");
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .expect("runtime");
+    let (tx, rx) = mpsc::channel();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let cfg = config.clone();
+    let service = rt.spawn(async move {
+        let (encoder, db) = build_encoder(&cfg).expect("encoder");
+        let pipeline = build_pipeline(&cfg, 3).expect("pipeline");
+        let setup = InputSetup {
+            pace: cfg.input.pace,
+            max_record_bytes: cfg.input.max_record_bytes,
+            sim_duration_s: None,
+            db,
+        };
+        let src = InputSource::parse(&cfg.input.source).expect("source");
+        let events = input::start(&src, pipeline, setup).expect("input");
+        let output = Output::new(Box::new(Notify(tx)), None, 64, Duration::from_millis(200));
+        run_with(&cfg, encoder, output, events, async {
+            let _ = stop_rx.await;
+        })
+        .await
+    });
+    std::thread::sleep(Duration::from_millis(200));
+    let sock = UdpSocket::bind("127.0.0.1:0").expect("sender");
+    sock.connect(("127.0.0.1", port)).expect("connect");
+    let mut lat = Vec::with_capacity(n);
+    let warmup = 200;
+    for i in 0..n + warmup {
+        let rec = &recs[i % recs.len()];
+        let t0 = Instant::now();
+        sock.send(rec).expect("send");
+        let t1 = rx.recv_timeout(Duration::from_secs(2)).unwrap_or_else(|_| panic!("{kind}: no frame for record {i}"));
+        if i >= warmup {
+            lat.push(t1 - t0);
+        }
+    }
+    let _ = stop_tx.send(());
+    let _ = rt.block_on(service);
+    rt.shutdown_timeout(Duration::from_millis(300));
+    lat.sort();
+    lat
+}
+
+fn pct(v: &[Duration], p: f64) -> f64 {
+    let i = ((v.len() as f64 - 1.0) * p).round() as usize;
+    v[i].as_secs_f64() * 1e6
+}
+
+fn main() {
+    // `cargo bench` passes `--bench`; `cargo test --benches` passes nothing special: keep
+    // that run short so it only proves the bench works.
+    let quick = !std::env::args().any(|a| a == "--bench");
+    let n = if quick { 200 } else { 10_000 };
+    let mut rows = Vec::new();
+    for (kind, label) in [("doppler", "Doppler record (3 beams)"), ("samples", "3 × 1024 I/Q ci16 samples")] {
+        let recs = records(kind, 64);
+        let lat = measure(kind, &recs, n);
+        rows.push(format!(
+            "| {label} | {} | {:.1} | {:.1} | {:.1} | {:.2} |",
+            lat.len(),
+            pct(&lat, 0.5),
+            pct(&lat, 0.99),
+            pct(&lat, 1.0),
+            pct(&lat, 0.99) / 200.0
+        ));
+    }
+    let table = format!(
+        "| record | n | p50 (µs) | p99 (µs) | max (µs) | p99 / 200 µs target |\n|---|---|---|---|---|---|\n{}\n",
+        rows.join("\n")
+    );
+    println!("{table}");
+    if let (false, Ok(path)) = (quick, std::env::var("TLDV_BENCH_DOCS")) {
+        let doc = std::fs::read_to_string(&path).unwrap_or_default();
+        let (b, e) = ("<!-- latency:begin -->", "<!-- latency:end -->");
+        let body = format!(
+            "{b}\nUDP loopback → sink, on-measurement mode, one record in flight, release build \
+             (`TLDV_BENCH_DOCS=docs/performance.md cargo bench --bench service_latency`):\n\n{table}{e}"
+        );
+        let new = match (doc.find(b), doc.find(e)) {
+            (Some(i), Some(j)) if j > i => format!("{}{}{}", &doc[..i], body, &doc[j + e.len()..]),
+            _ => format!("{doc}\n## Service latency\n\n{body}\n"),
+        };
+        std::fs::write(&path, new).expect("write docs");
+        eprintln!("updated {path}");
+    }
+}
