@@ -8,6 +8,8 @@
     clippy::expect_used,
     clippy::field_reassign_with_default
 )]
+// criterion_group! generates undocumented items.
+#![allow(missing_docs)]
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use embedded_can::Frame;
