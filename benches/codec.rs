@@ -61,6 +61,18 @@ fn bench(c: &mut Criterion) {
             black_box(buf.len())
         })
     });
+    let vel = enc.message(MessageKind::Velocity).clone();
+    let vx = &vel.signals[vel.signal_index("Vx").unwrap()];
+    let mut data = [0u8; 8];
+    c.bench_function("one signal: physical -> raw -> bits (Vx)", |b| {
+        b.iter(|| {
+            vx.encode(&mut data, black_box(12.34)).unwrap();
+            black_box(data[2])
+        })
+    });
+    c.bench_function("E2E P11 CRC of an 8-byte frame", |b| {
+        b.iter(|| black_box(tldv::codec::e2e::crc(0x300, black_box(&data), 0)))
+    });
     let mut frames: Vec<CanFrame> = Vec::new();
     for kind in MessageKind::ALL {
         enc.encode(kind, &s, &mut buf).unwrap();

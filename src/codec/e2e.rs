@@ -16,7 +16,7 @@
 use crc::{Crc, CRC_8_GSM_A};
 
 /// The Profile 11 CRC engine (poly 0x1D, init 0x00, no reflection, xorout 0x00).
-const P11: Crc<u8> = Crc::<u8>::new(&CRC_8_GSM_A);
+static P11: Crc<u8> = Crc::<u8>::new(&CRC_8_GSM_A);
 
 /// Largest alive-counter value; the counter wraps from here to 0.
 pub const COUNTER_MAX: u8 = 14;

@@ -68,7 +68,11 @@ impl SignalPlan {
         let r = ((p - self.offset) / self.factor).round();
         // f64 → int casts saturate, so a limit rounded up to 2^63 / 2^64 still cannot wrap.
         let r = r.clamp(self.raw_lo as f64, self.raw_hi as f64);
-        let raw = if self.signed { r as i64 as u64 } else { r as u64 };
+        let raw = if self.signed {
+            r as i64 as u64
+        } else {
+            r as u64
+        };
         Some(raw & bits::mask(self.len))
     }
 
