@@ -65,9 +65,10 @@ impl SignalPlan {
             return None;
         }
         let p = phys.clamp(self.phys_lo, self.phys_hi);
-        let r = ((p - self.offset) / self.factor).round();
-        // f64 → int casts saturate, so a limit rounded up to 2^63 / 2^64 still cannot wrap.
-        let r = r.clamp(self.raw_lo as f64, self.raw_hi as f64);
+        let r = ((p - self.offset) / self.factor).clamp(self.raw_lo as f64, self.raw_hi as f64);
+        // Round half away from zero with the truncating cast (no libm call); f64 → int casts
+        // saturate, so a limit rounded up to 2^63 / 2^64 still cannot wrap.
+        let r = r + 0.5f64.copysign(r);
         let raw = if self.signed {
             r as i64 as u64
         } else {
