@@ -312,3 +312,28 @@ fn gateway_log_decodes_the_same_with_cantools_and_tldv_dump() {
         }
     }
 }
+
+#[test]
+fn no_source_says_what_to_give() {
+    let out = Command::new(env!("CARGO_BIN_EXE_tldv"))
+        .arg("dump")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--log FILE") && err.contains("stdin"), "{err}");
+}
+
+#[test]
+fn dbc_flag_overrides_the_built_in_dbc() {
+    let log = golden("dump_input.log");
+    let features = golden("features.dbc");
+    let got = run_dump(&[
+        "--dbc",
+        features.to_str().unwrap(),
+        "--log",
+        log.to_str().unwrap(),
+    ]);
+    // None of tldv's IDs are in the feature DBC: every frame is shown raw.
+    assert!(got.lines().all(|l| l.ends_with("<unknown>")), "{got}");
+}

@@ -50,8 +50,9 @@ pub struct SignalPlan {
     pub phys_lo: f64,
     /// Highest physical value an encode can produce (DBC max, narrowed to the raw range).
     pub phys_hi: f64,
-    raw_lo: i128,
-    raw_hi: i128,
+    /// Raw limits as f64 (precomputed: i128 → f64 is a slow software conversion).
+    raw_lo: f64,
+    raw_hi: f64,
     /// Shift in the 8-byte payload word when the message is exactly 8 bytes (fast path).
     word_shift: Option<u32>,
 }
@@ -65,7 +66,7 @@ impl SignalPlan {
             return None;
         }
         let p = phys.clamp(self.phys_lo, self.phys_hi);
-        let r = ((p - self.offset) / self.factor).clamp(self.raw_lo as f64, self.raw_hi as f64);
+        let r = ((p - self.offset) / self.factor).clamp(self.raw_lo, self.raw_hi);
         // Round half away from zero with the truncating cast (no libm call); f64 → int casts
         // saturate, so a limit rounded up to 2^63 / 2^64 still cannot wrap.
         let r = r + 0.5f64.copysign(r);
@@ -79,7 +80,12 @@ impl SignalPlan {
 
     /// Physical value of a raw integer (as read from the frame, before sign extension).
     pub fn phys_from_raw(&self, raw: u64) -> f64 {
-        self.raw_value(raw) as f64 * self.factor + self.offset
+        let r = if self.signed {
+            bits::sign_extend(raw, self.len) as f64
+        } else {
+            raw as f64
+        };
+        r * self.factor + self.offset
     }
 
     /// The raw integer with sign extension applied.
@@ -610,8 +616,8 @@ fn compile_signal(
         choices,
         phys_lo,
         phys_hi,
-        raw_lo,
-        raw_hi,
+        raw_lo: raw_lo as f64,
+        raw_hi: raw_hi as f64,
         word_shift: if size == 8 {
             bits::word_shift(byte_order, start_bit, len)
         } else {
