@@ -448,7 +448,7 @@ impl GatewayEncoder {
         let q = m(MessageKind::Quality);
         let d = m(MessageKind::Doppler);
         let i = m(MessageKind::Info);
-        Ok(Self {
+        let enc = Self {
             velocity: [
                 slot(vel, "Vx", "VxValid")?,
                 slot(vel, "Vy", "VyValid")?,
@@ -503,7 +503,75 @@ impl GatewayEncoder {
             i_geometry: [sig(i, "Alpha")?, sig(i, "Theta")?, sig(i, "Wavelength")?],
             kinds,
             db,
-        })
+        };
+        enc.check_pages()?;
+        Ok(enc)
+    }
+
+    /// Every signal is written on the frame (page) it belongs to: the DBC could put, say,
+    /// `Beam2Snr` on another page than `Beam1Snr`; refuse that instead of sending it wrong.
+    fn check_pages(&self) -> Result<(), CodecError> {
+        let check = |kind: MessageKind, page: Option<Page>, sigs: &[usize]| {
+            let m = self.message(kind);
+            for &i in sigs {
+                let s = &m.signals[i];
+                let ok = match (s.mux, page) {
+                    (MuxRole::Plain, _) => true,
+                    (MuxRole::Multiplexed(v), Some(p)) => v == p.value,
+                    _ => false,
+                };
+                if !ok {
+                    return Err(CodecError::Layout {
+                        message: m.name.clone(),
+                        signal: s.name.clone(),
+                        reason: match page {
+                            Some(p) => format!(
+                                "must be on multiplexer page {} (or not multiplexed)",
+                                p.value
+                            ),
+                            None => "must not be multiplexed".into(),
+                        },
+                    });
+                }
+            }
+            Ok(())
+        };
+        let slots = |v: &[Slot]| -> Vec<usize> {
+            v.iter()
+                .flat_map(|s| [Some(s.value), s.valid])
+                .flatten()
+                .collect()
+        };
+        check(
+            MessageKind::Velocity,
+            None,
+            &[slots(&self.velocity), vec![self.vz_assumed]].concat(),
+        )?;
+        check(MessageKind::Angles, None, &slots(&self.angles))?;
+        check(MessageKind::Distance, None, &[self.distance])?;
+        let q = MessageKind::Quality;
+        check(
+            q,
+            None,
+            &[&[self.q_state, self.q_sign][..], &self.q_valid].concat(),
+        )?;
+        check(
+            q,
+            Some(self.q_pages[0]),
+            &[&self.q_snr[..], &[self.q_age]].concat(),
+        )?;
+        check(q, Some(self.q_pages[1]), &self.q_sigma)?;
+        check(q, Some(self.q_pages[2]), &[self.q_dropped, self.q_gaps])?;
+        for b in 0..3 {
+            let sigs = [slots(&self.d_freq[b..=b]), vec![self.d_snr[b]]].concat();
+            check(MessageKind::Doppler, Some(self.d_pages[b]), &sigs)?;
+        }
+        check(
+            MessageKind::Info,
+            Some(self.i_pages[0]),
+            &[&self.i_version[..], &[self.i_hash]].concat(),
+        )?;
+        check(MessageKind::Info, Some(self.i_pages[1]), &self.i_geometry)
     }
 
     /// The compiled DBC.
