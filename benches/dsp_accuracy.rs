@@ -13,7 +13,8 @@ use tldv::dsp::{
 
 const N: usize = 1024;
 const SNRS: [f64; 10] = [10.0, 14.0, 16.0, 18.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0];
-const KINDS: [EstimatorKind; 5] = [
+const KINDS: [EstimatorKind; 6] = [
+    EstimatorKind::AboutaniosMulgrew { iterations: 1 },
     EstimatorKind::AboutaniosMulgrew { iterations: 2 },
     EstimatorKind::Quinn2,
     EstimatorKind::Macleod,
@@ -102,6 +103,15 @@ impl Bench {
     }
 }
 
+fn label(k: EstimatorKind) -> String {
+    match k {
+        EstimatorKind::AboutaniosMulgrew { iterations } => {
+            format!("aboutanios-mulgrew ×{iterations}")
+        }
+        k => k.name().to_string(),
+    }
+}
+
 fn arg(name: &str, default: u64) -> u64 {
     let args: Vec<String> = std::env::args().collect();
     args.iter()
@@ -137,7 +147,7 @@ fn main() {
     let mut default_rows = Vec::new();
     for real in [false, true] {
         for kind in KINDS {
-            print!("| {} | {} |", if real { "real" } else { "complex" }, kind.name());
+            print!("| {} | {} |", if real { "real" } else { "complex" }, label(kind));
             for s in SNRS {
                 let c = if real {
                     b.cell(kind, real, s, trials, real_band)
@@ -153,7 +163,7 @@ fn main() {
         }
     }
 
-    println!("\n#### Default estimator (aboutanios-mulgrew): bias, outliers (|error| > 1 bin), blocks flagged low-SNR at the default 18 dB threshold\n");
+    println!("\n#### Default estimator (aboutanios-mulgrew, 1 step after the Jacobsen seed): bias, outliers (|error| > 1 bin), blocks flagged low-SNR at the default 18 dB threshold\n");
     println!("| input | N·SNR | RMSE/√CRLB | mean error (bin) | outliers % | flagged % |");
     println!("|---|---:|---:|---:|---:|---:|");
     for (real, s, c) in &default_rows {
@@ -172,7 +182,7 @@ fn main() {
     println!("| estimator | complex | real 5 % | real 50 % | real 95 % |");
     println!("|---|---:|---:|---:|---:|");
     for kind in KINDS {
-        print!("| {} |", kind.name());
+        print!("| {} |", label(kind));
         for (real, centre) in [(false, 200.0), (true, 0.05 * nf / 2.0), (true, 0.5 * nf / 2.0), (true, 0.95 * nf / 2.0)] {
             let c0 = f64::round(centre);
             let worst = (0..=10)

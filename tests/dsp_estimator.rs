@@ -12,7 +12,8 @@ use tldv::dsp::{
 };
 
 const N: usize = 1024;
-const ALL: [EstimatorKind; 5] = [
+const ALL: [EstimatorKind; 6] = [
+    EstimatorKind::AboutaniosMulgrew { iterations: 1 },
     EstimatorKind::AboutaniosMulgrew { iterations: 2 },
     EstimatorKind::Quinn2,
     EstimatorKind::Macleod,
@@ -58,6 +59,7 @@ fn naive_dtft(x: &[Complex64], nu: f64) -> Complex64 {
 
 /// Reference estimator written from the textbook formulas with a naive DFT: argmax of |X|²
 /// over the band, then the three-bin formula, or Aboutanios–Mulgrew with naive DTFT sums.
+/// (Complex input, so no image fit is involved.)
 fn reference(x: &[Complex64], kind: EstimatorKind, band: (i64, i64)) -> f64 {
     let mut best = (band.0, f64::MIN);
     for k in band.0..=band.1 {
@@ -67,23 +69,22 @@ fn reference(x: &[Complex64], kind: EstimatorKind, band: (i64, i64)) -> f64 {
         }
     }
     let k = best.0 as f64;
+    let bins = [
+        naive_dtft(x, k - 1.0),
+        naive_dtft(x, k),
+        naive_dtft(x, k + 1.0),
+    ];
     match kind {
         EstimatorKind::AboutaniosMulgrew { iterations } => {
-            let mut nu = k;
+            // Seeded with Jacobsen's estimate, as DESIGN §2 allows.
+            let mut nu = k + three_bin_offset(EstimatorKind::Jacobsen, bins, x.len());
             for _ in 0..iterations {
                 let (xp, xm) = (naive_dtft(x, nu + 0.5), naive_dtft(x, nu - 0.5));
                 nu += 0.5 * ((xp + xm) / (xp - xm)).re;
             }
             nu
         }
-        kind => {
-            let bins = [
-                naive_dtft(x, k - 1.0),
-                naive_dtft(x, k),
-                naive_dtft(x, k + 1.0),
-            ];
-            k + three_bin_offset(kind, bins, x.len())
-        }
+        kind => k + three_bin_offset(kind, bins, x.len()),
     }
 }
 

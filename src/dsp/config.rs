@@ -39,10 +39,12 @@ impl Window {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case", deny_unknown_fields)]
 pub enum EstimatorKind {
-    /// Aboutanios–Mulgrew iterative interpolation on the DTFT at ±½ bin (default), with a
-    /// fit of the negative-frequency image and DC for real input.
+    /// Aboutanios–Mulgrew iterative interpolation on the DTFT at ±½ bin (default), seeded
+    /// with Jacobsen's estimate from the FFT bins, with a fit of the negative-frequency
+    /// image and DC for real input.
     AboutaniosMulgrew {
-        /// Number of iterations (2 reaches the bound; 1..=8 accepted).
+        /// AM steps after the seed (1 reaches the bound from the Jacobsen seed, see
+        /// docs/performance.md; 1..=8 accepted).
         iterations: u8,
     },
     /// Quinn's second estimator on three FFT bins.
@@ -57,7 +59,7 @@ pub enum EstimatorKind {
 
 impl Default for EstimatorKind {
     fn default() -> Self {
-        EstimatorKind::AboutaniosMulgrew { iterations: 2 }
+        EstimatorKind::AboutaniosMulgrew { iterations: 1 }
     }
 }
 
@@ -154,7 +156,7 @@ impl Direction {
 /// fs_hz = 10e6
 /// n = 1024
 /// window = "rectangular"
-/// estimator = { aboutanios-mulgrew = { iterations = 2 } }
+/// estimator = { aboutanios-mulgrew = { iterations = 1 } }
 /// direction = { real-shift = { shift_hz = 2.5e6 } }
 /// band_hz = [0.3e6, 4.7e6]
 /// averaging_blocks = 1

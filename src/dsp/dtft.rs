@@ -18,6 +18,9 @@ use std::f64::consts::PI;
 /// Row length of the matrix view of a block.
 pub const L: usize = 32;
 
+/// Columns processed together in registers.
+const W: usize = 8;
+
 /// Number of frequencies evaluated together.
 pub const NF: usize = 3;
 
@@ -37,26 +40,34 @@ pub fn padded_len(n: usize) -> usize {
     n.div_ceil(L) * L
 }
 
-/// Evaluator of X(ν) for blocks of `n` samples; owns its phasor scratch (sized once).
+/// Evaluator of X(ν − ½), X(ν), X(ν + ½) for blocks of `n` samples; owns its phasor
+/// tables (built once in [`Dtft::new`]) and scratch.
 #[derive(Debug, Clone)]
 pub struct Dtft {
     n: usize,
-    rows: usize,
+    /// e^{-jπ L a / N}: the half-bin shift of the row phasors.
+    half_row: Vec<Complex64>,
+    /// e^{-jπ b / N}: the half-bin shift of the column phasors.
+    half_col: [Complex64; L],
     /// Per row a: Re, Im of e^{-j2πν_f L a/N} for the NF frequencies.
     row_phasors: Vec<[f32; 2 * NF]>,
+    /// Scratch: e^{-j2πνLa/N} for the centre frequency.
+    row0: Vec<Complex64>,
 }
 
-/// Geometric sequence w^0..w^(len−1) of w = e^{-j2π·step}, by recursion in f64 with a
-/// renormalisation every 64 steps (accumulated phase error stays ~1e-14).
-fn phasor_sequence(step: f64, len: usize, mut put: impl FnMut(usize, Complex64)) {
+/// w^0..w^(len−1) into `out`, w = e^{-j2π·step}: eight interleaved recursions (so the
+/// multiplies pipeline instead of forming one long dependency chain), each seeded exactly.
+fn phasor_sequence(step: f64, out: &mut [Complex64]) {
     let w = Complex64::from_polar(1.0, -2.0 * PI * step);
-    let mut p = Complex64::new(1.0, 0.0);
-    for i in 0..len {
-        put(i, p);
-        p *= w;
-        if i % 64 == 63 {
-            p = Complex64::from_polar(1.0, -2.0 * PI * step * (i + 1) as f64);
-        }
+    let mut seed = Complex64::new(1.0, 0.0);
+    let head = out.len().min(8);
+    for o in out.iter_mut().take(head) {
+        *o = seed;
+        seed *= w;
+    }
+    // seed = w⁸ now (or w^len for short sequences, unused then).
+    for i in 8..out.len() {
+        out[i] = out[i - 8] * seed;
     }
 }
 
@@ -64,60 +75,96 @@ impl Dtft {
     /// Evaluator for blocks of `n` samples (the caller pads blocks to [`padded_len`]).
     pub fn new(n: usize) -> Self {
         let rows = padded_len(n) / L;
+        let nf = n as f64;
+        let mut half_row = vec![Complex64::new(0.0, 0.0); rows];
+        for (a, h) in half_row.iter_mut().enumerate() {
+            *h = Complex64::from_polar(1.0, -PI * (L * a) as f64 / nf);
+        }
+        let mut half_col = [Complex64::new(0.0, 0.0); L];
+        for (b, h) in half_col.iter_mut().enumerate() {
+            *h = Complex64::from_polar(1.0, -PI * b as f64 / nf);
+        }
         Dtft {
             n,
-            rows,
+            half_row,
+            half_col,
             row_phasors: vec![[0.0; 2 * NF]; rows],
+            row0: vec![Complex64::new(0.0, 0.0); rows],
         }
     }
 
-    fn prepare(&mut self, nus: &[f64; NF]) -> [[Complex64; L]; NF] {
+    /// Fill the row phasors for ν − ½, ν, ν + ½ and return the column phasors.
+    fn prepare(&mut self, nu: f64) -> [[Complex64; L]; NF] {
         let nf = self.n as f64;
+        phasor_sequence(nu * L as f64 / nf, &mut self.row0);
+        for ((r, p), h) in self.row_phasors.iter_mut().zip(&self.row0).zip(&self.half_row) {
+            let (m, c, q) = (p * h.conj(), *p, p * h);
+            *r = [
+                m.re as f32,
+                m.im as f32,
+                c.re as f32,
+                c.im as f32,
+                q.re as f32,
+                q.im as f32,
+            ];
+        }
+        let mut c0 = [Complex64::new(0.0, 0.0); L];
+        phasor_sequence(nu / nf, &mut c0);
         let mut col = [[Complex64::new(0.0, 0.0); L]; NF];
-        for (f, &nu) in nus.iter().enumerate() {
-            let rows = &mut self.row_phasors;
-            phasor_sequence(nu * L as f64 / nf, self.rows, |a, p| {
-                rows[a][2 * f] = p.re as f32;
-                rows[a][2 * f + 1] = p.im as f32;
-            });
-            phasor_sequence(nu / nf, L, |b, p| col[f][b] = p);
+        for b in 0..L {
+            col[0][b] = c0[b] * self.half_col[b].conj();
+            col[1][b] = c0[b];
+            col[2][b] = c0[b] * self.half_col[b];
         }
         col
     }
 
-    /// X(ν) = Σ x[n] e^{-j2πνn/N} of a real block (`x.len() == padded_len(n)`, zero tail)
-    /// at the NF frequencies `nus` (in bins).
-    pub fn eval_real(&mut self, x: &[f32], nus: &[f64; NF]) -> [Complex64; NF] {
-        let col = self.prepare(nus);
+    /// X(ν−½), X(ν), X(ν+½), X(ν) = Σ x[n] e^{-j2πνn/N}, of a real block
+    /// (`x.len() == padded_len(n)`, zero tail), ν in bins.
+    pub fn eval_real(&mut self, x: &[f32], nu: f64) -> [Complex64; NF] {
+        let col = self.prepare(nu);
         let mut acc = [[0.0f32; L]; 2 * NF];
         let (rows, _) = x.as_chunks::<L>();
-        for (row, ph) in rows.iter().zip(&self.row_phasors) {
-            for (k, a) in acc.iter_mut().enumerate() {
-                let c = ph[k];
-                for (s, v) in a.iter_mut().zip(row) {
-                    *s += v * c;
+        // Register blocking: for each group of W columns keep the 2·NF accumulators in
+        // registers and stream down the rows.
+        for cb in (0..L).step_by(W) {
+            let mut a6 = [[0.0f32; W]; 2 * NF];
+            for (row, ph) in rows.iter().zip(&self.row_phasors) {
+                let xv = &row[cb..cb + W];
+                for (k, a) in a6.iter_mut().enumerate() {
+                    for i in 0..W {
+                        a[i] += xv[i] * ph[k];
+                    }
                 }
+            }
+            for (k, a) in a6.iter().enumerate() {
+                acc[k][cb..cb + W].copy_from_slice(a);
             }
         }
         combine(&acc, &col)
     }
 
     /// As [`Dtft::eval_real`] for a complex block given as separate real and imaginary parts.
-    pub fn eval_complex(&mut self, re: &[f32], im: &[f32], nus: &[f64; NF]) -> [Complex64; NF] {
-        let col = self.prepare(nus);
+    pub fn eval_complex(&mut self, re: &[f32], im: &[f32], nu: f64) -> [Complex64; NF] {
+        let col = self.prepare(nu);
         // acc[2f] / acc[2f+1]: real / imaginary part of Σ_a (re + j im)·(cr + j ci).
         let mut acc = [[0.0f32; L]; 2 * NF];
         let (rows_re, _) = re.as_chunks::<L>();
         let (rows_im, _) = im.as_chunks::<L>();
-        for ((rr, ri), ph) in rows_re.iter().zip(rows_im).zip(&self.row_phasors) {
-            for f in 0..NF {
-                let (cr, ci) = (ph[2 * f], ph[2 * f + 1]);
-                let (ar, ai) = acc.split_at_mut(2 * f + 1);
-                let (ar, ai) = (&mut ar[2 * f], &mut ai[0]);
-                for b in 0..L {
-                    ar[b] += rr[b] * cr - ri[b] * ci;
-                    ai[b] += rr[b] * ci + ri[b] * cr;
+        for cb in (0..L).step_by(W) {
+            let mut a6 = [[0.0f32; W]; 2 * NF];
+            for ((rr, ri), ph) in rows_re.iter().zip(rows_im).zip(&self.row_phasors) {
+                let (xr, xi) = (&rr[cb..cb + W], &ri[cb..cb + W]);
+                for f in 0..NF {
+                    let (cr, ci) = (ph[2 * f], ph[2 * f + 1]);
+                    for i in 0..W {
+                        a6[2 * f][i] += xr[i] * cr - xi[i] * ci;
+                        a6[2 * f + 1][i] += xr[i] * ci + xi[i] * cr;
+                    }
                 }
+            }
+            for (k, a) in a6.iter().enumerate() {
+                acc[k][cb..cb + W].copy_from_slice(a);
             }
         }
         combine(&acc, &col)
@@ -160,16 +207,18 @@ mod tests {
                 re[i] = v.re as f32;
                 im[i] = v.im as f32;
             }
-            let nus = [3.3, 17.5, n as f64 * 0.5 - 0.25];
             let mut d = Dtft::new(n);
-            let got_c = d.eval_complex(&re, &im, &nus);
+            for nu in [3.3, 17.5, -20.2, n as f64 * 0.5 - 0.25] {
+            let nus = [nu - 0.5, nu, nu + 0.5];
+            let got_c = d.eval_complex(&re, &im, nu);
             let xr: Vec<Complex64> = x.iter().map(|v| Complex64::new(v.re, 0.0)).collect();
-            let got_r = d.eval_real(&re, &nus);
+            let got_r = d.eval_real(&re, nu);
             for f in 0..NF {
                 // f32 data and accumulators: error ~1e-6 relative to Σ|x| (≤ 2N here).
                 let tol = 2e-6 * 2.0 * n as f64;
                 assert!((got_c[f] - naive(&x, nus[f])).norm() < tol, "complex n={n} f={f}");
                 assert!((got_r[f] - naive(&xr, nus[f])).norm() < tol, "real n={n} f={f}");
+            }
             }
         }
     }

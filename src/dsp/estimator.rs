@@ -12,7 +12,7 @@ use std::sync::Arc;
 
 use super::config::{Direction, EstimatorConfig, EstimatorKind, Window};
 use super::dtft::{dirichlet, padded_len, Dtft};
-use super::interp::{crlb_var_complex_hz2, crlb_var_real_hz2, three_bin_offset};
+use super::interp::{crlb_var_complex_hz2, crlb_var_real_hz2, jacobsen, three_bin_offset};
 use super::DspError;
 
 /// Why a block gave no frequency.
@@ -306,7 +306,7 @@ impl BeamEstimator {
                 false,
             );
         }
-        if let Err(why) = self.load(x, 1) {
+        if let Err(why) = self.load::<T, 1>(x) {
             return Estimate::rejected(why, self.sign_assumed());
         }
         self.finish()
@@ -322,15 +322,15 @@ impl BeamEstimator {
                 self.sign_assumed(),
             );
         }
-        if let Err(why) = self.load(x, 2) {
+        if let Err(why) = self.load::<T, 2>(x) {
             return Estimate::rejected(why, false);
         }
         self.finish()
     }
 
     /// Copy the input into the padded f32 sub-block buffers, checking length, NaN,
-    /// clipping and dropout on the way. `stride` is 1 (real) or 2 (interleaved I/Q).
-    fn load<T: Sample>(&mut self, x: &[T], stride: usize) -> Result<(), Invalid> {
+    /// clipping and dropout on the way. `S` is 1 (real) or 2 (interleaved I/Q).
+    fn load<T: Sample, const S: usize>(&mut self, x: &[T]) -> Result<(), Invalid> {
         let expected = self.block_values();
         if x.len() != expected {
             return Err(Invalid::WrongLength {
@@ -344,40 +344,41 @@ impl BeamEstimator {
         let seg_len = n / nseg;
         let mut clipped = 0usize;
         let mut worst_ratio = f64::INFINITY;
-        for (kb, chunk) in x.chunks_exact(n * stride).enumerate() {
-            let re = &mut self.re[kb * self.pad..kb * self.pad + n];
+        for (kb, chunk) in x.chunks_exact(n * S).enumerate() {
             // Per segment: Σ|x|², Σre, Σim (at most 64 segments, validated).
             let mut seg = [(0.0f64, 0.0f64, 0.0f64); 64];
-            for (s, part) in chunk.chunks_exact(seg_len * stride).enumerate() {
-                let (mut e, mut sr, mut si) = (0.0f64, 0.0f64, 0.0f64);
-                for (i, v) in part.chunks_exact(stride).enumerate() {
-                    let idx = s * seg_len + i;
-                    let r = v[0].to_f32();
-                    if !r.is_finite() {
-                        return Err(Invalid::NotANumber);
+            for (s, part) in chunk.chunks_exact(seg_len * S).enumerate() {
+                let at = kb * self.pad + s * seg_len;
+                let re = &mut self.re[at..at + seg_len];
+                if S == 1 {
+                    for (d, v) in re.iter_mut().zip(part) {
+                        *d = v.to_f32();
                     }
-                    clipped += usize::from(r.abs() >= clip);
-                    re[idx] = r;
-                    e += (r as f64) * (r as f64);
-                    sr += r as f64;
-                    if stride == 2 {
-                        let q = v[1].to_f32();
-                        if !q.is_finite() {
-                            return Err(Invalid::NotANumber);
-                        }
-                        clipped += usize::from(q.abs() >= clip);
-                        self.im[kb * self.pad + idx] = q;
-                        e += (q as f64) * (q as f64);
-                        si += q as f64;
+                    let st = lane_stats(re, clip);
+                    seg[s] = (st.0, st.1, 0.0);
+                    clipped += st.2;
+                } else {
+                    let im = &mut self.im[at..at + seg_len];
+                    for ((dr, di), v) in re.iter_mut().zip(im.iter_mut()).zip(part.chunks_exact(2)) {
+                        *dr = v[0].to_f32();
+                        *di = v[1].to_f32();
                     }
+                    let (a, b) = (lane_stats(re, clip), lane_stats(im, clip));
+                    seg[s] = (a.0 + b.0, a.1, b.1);
+                    clipped += a.2 + b.2;
                 }
-                seg[s] = (e, sr, si);
+                // NaN or ±inf anywhere in the segment makes its energy non-finite.
+                if !seg[s].0.is_finite() {
+                    return Err(Invalid::NotANumber);
+                }
             }
             let seg = &seg[..nseg];
             let energy: f64 = seg.iter().map(|s| s.0).sum();
             let (sum_re, sum_im) = seg.iter().fold((0.0, 0.0), |a, s| (a.0 + s.1, a.1 + s.2));
-            let (mr, mi) = (sum_re / n as f64, sum_im / n as f64);
-            // AC energy of each segment about the *block* mean (DC offset is no signal).
+            // Real input: AC energy of each segment about the *block* mean (a DC offset is no
+            // signal, and real tones near DC are outside any valid band). I/Q: raw energy, as
+            // a tone near 0 Hz (standstill) is mostly "DC" over a block.
+            let (mr, mi) = if S == 1 { (sum_re / n as f64, 0.0) } else { (0.0, 0.0) };
             let l = seg_len as f64;
             let ac = |s: &(f64, f64, f64)| {
                 s.0 - 2.0 * (mr * s.1 + mi * s.2) + l * (mr * mr + mi * mi)
@@ -499,8 +500,12 @@ impl BeamEstimator {
             let spec = &mut self.spectra[b * self.spec_len..(b + 1) * self.spec_len];
             match &self.plan {
                 Plan::Real(p) => {
-                    for ((d, s), w) in self.fft_in.iter_mut().zip(x).zip(&self.window) {
-                        *d = s * w;
+                    if self.cfg.window == Window::Rectangular {
+                        self.fft_in.copy_from_slice(x);
+                    } else {
+                        for ((d, s), w) in self.fft_in.iter_mut().zip(x).zip(&self.window) {
+                            *d = s * w;
+                        }
                     }
                     p.process_with_scratch(&mut self.fft_in, spec, &mut self.fft_scratch)?;
                 }
@@ -512,9 +517,15 @@ impl BeamEstimator {
                     p.process_with_scratch(spec, &mut self.fft_scratch);
                 }
             }
-            for (i, p) in self.power.iter_mut().enumerate() {
-                let idx = (lo + i as i64).rem_euclid(self.spec_len as i64) as usize;
+            // Band bins are contiguous in the spectrum, except that an I/Q band crossing 0 Hz
+            // starts in the negative half (indices N+lo..N) and continues at 0.
+            let mut idx = lo.rem_euclid(self.spec_len as i64) as usize;
+            for p in self.power.iter_mut() {
                 *p += spec[idx].norm_sqr();
+                idx += 1;
+                if idx == self.spec_len {
+                    idx = 0;
+                }
             }
         }
         Ok(())
@@ -535,13 +546,12 @@ impl BeamEstimator {
 
     /// X(ν−½), X(ν), X(ν+½) of sub-block `b`'s (unwindowed) samples.
     fn dtft3(&mut self, b: usize, nu: f64) -> [Complex64; 3] {
-        let nus = [nu - 0.5, nu, nu + 0.5];
         let r = &self.re[b * self.pad..(b + 1) * self.pad];
         if self.cfg.direction.is_real() {
-            self.dtft.eval_real(r, &nus)
+            self.dtft.eval_real(r, nu)
         } else {
             let i = &self.im[b * self.pad..(b + 1) * self.pad];
-            self.dtft.eval_complex(r, i, &nus)
+            self.dtft.eval_complex(r, i, nu)
         }
     }
 
@@ -553,8 +563,15 @@ impl BeamEstimator {
         let mut x0;
         match self.cfg.estimator {
             EstimatorKind::AboutaniosMulgrew { iterations } => {
+                // Seed from the FFT bins (Jacobsen, nearly free), then AM steps on the
+                // DTFT at ±½ bin, each with the image/DC leakage removed for real input.
+                let bins = [self.bin(b, k - 1), self.bin(b, k), self.bin(b, k + 1)];
+                let seed = jacobsen(bins, n);
+                if seed.is_finite() {
+                    nu += seed.clamp(-0.5, 0.5);
+                }
                 let mut x = self.dtft3(b, nu);
-                for _ in 0..iterations {
+                for it in 0..iterations {
                     let (mut xm, mut xp) = (x[0], x[2]);
                     if real {
                         let fit = RealFit::solve(x[1], self.stats[b].sum, nu, n);
@@ -566,8 +583,12 @@ impl BeamEstimator {
                         break;
                     }
                     nu += step.clamp(-1.0, 1.0);
-                    x = self.dtft3(b, nu);
+                    if it + 1 < iterations {
+                        x = self.dtft3(b, nu);
+                    }
                 }
+                // X at the last-but-one ν: within ~0.01 bin of the final one, so |X| is
+                // low by (π·0.01)²/6 ≈ 2e-4 relative at worst — negligible for the SNR.
                 x0 = x[1];
             }
             kind => {
@@ -605,6 +626,29 @@ impl BeamEstimator {
             }
         }
     }
+}
+
+/// (Σv², Σv, #|v| ≥ clip) of a segment, accumulated in eight f32 lanes so it vectorises
+/// (segments are short: f32 partial sums keep ~1e-7 relative accuracy), totals in f64.
+fn lane_stats(v: &[f32], clip: f32) -> (f64, f64, usize) {
+    let (chunks, rest) = v.as_chunks::<8>();
+    let (mut e, mut s, mut c) = ([0.0f32; 8], [0.0f32; 8], [0u32; 8]);
+    for ch in chunks {
+        for i in 0..8 {
+            e[i] += ch[i] * ch[i];
+            s[i] += ch[i];
+            c[i] += u32::from(ch[i].abs() >= clip);
+        }
+    }
+    let mut energy: f64 = e.iter().map(|&v| v as f64).sum();
+    let mut sum: f64 = s.iter().map(|&v| v as f64).sum();
+    let mut clipped: usize = c.iter().map(|&v| v as usize).sum();
+    for &r in rest {
+        energy += (r as f64) * (r as f64);
+        sum += r as f64;
+        clipped += usize::from(r.abs() >= clip);
+    }
+    (energy, sum, clipped)
 }
 
 /// Smallest noise variance credited: f32 rounding of the samples (~1e-7 relative amplitude)
