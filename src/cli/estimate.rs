@@ -66,7 +66,7 @@ pub struct Args {
     #[arg(long, value_enum, default_value = "rectangular")]
     window: WindowArg,
     /// Search band of the spectral peak, "MIN,MAX" in Hz (signed for I/Q).
-    #[arg(long, value_name = "MIN,MAX")]
+    #[arg(long, value_name = "MIN,MAX", allow_hyphen_values = true)]
     band_hz: Option<String>,
     /// Known optical frequency shift in Hz (real input): Doppler = f_peak − shift.
     #[arg(long)]
@@ -78,7 +78,7 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     average: usize,
     /// Minimum detection SNR (N·K·SNR) in dB.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     min_block_snr_db: Option<f64>,
     /// Read samples from this file instead of stdin.
     #[arg(long)]

@@ -519,13 +519,14 @@ impl BeamEstimator {
             }
             // Band bins are contiguous in the spectrum, except that an I/Q band crossing 0 Hz
             // starts in the negative half (indices N+lo..N) and continues at 0.
-            let mut idx = lo.rem_euclid(self.spec_len as i64) as usize;
-            for p in self.power.iter_mut() {
-                *p += spec[idx].norm_sqr();
-                idx += 1;
-                if idx == self.spec_len {
-                    idx = 0;
-                }
+            let start = lo.rem_euclid(self.spec_len as i64) as usize;
+            let first = (self.spec_len - start).min(self.power.len());
+            let (p1, p2) = self.power.split_at_mut(first);
+            for (p, c) in p1.iter_mut().zip(&spec[start..]) {
+                *p += c.re * c.re + c.im * c.im;
+            }
+            for (p, c) in p2.iter_mut().zip(spec.iter()) {
+                *p += c.re * c.re + c.im * c.im;
             }
         }
         Ok(())
@@ -632,16 +633,17 @@ impl BeamEstimator {
 /// (segments are short: f32 partial sums keep ~1e-7 relative accuracy), totals in f64.
 fn lane_stats(v: &[f32], clip: f32) -> (f64, f64, usize) {
     let (chunks, rest) = v.as_chunks::<8>();
-    let (mut e, mut s, mut c) = ([0.0f32; 8], [0.0f32; 8], [0u32; 8]);
+    let (mut e, mut s, mut c) = ([0.0f32; 8], [0.0f32; 8], [0.0f32; 8]);
     for ch in chunks {
         for i in 0..8 {
             e[i] += ch[i] * ch[i];
             s[i] += ch[i];
-            c[i] += u32::from(ch[i].abs() >= clip);
+            c[i] += if ch[i].abs() >= clip { 1.0 } else { 0.0 };
         }
     }
     let mut energy: f64 = e.iter().map(|&v| v as f64).sum();
     let mut sum: f64 = s.iter().map(|&v| v as f64).sum();
+    // Exact: counts per lane stay far below 2²⁴.
     let mut clipped: usize = c.iter().map(|&v| v as usize).sum();
     for &r in rest {
         energy += (r as f64) * (r as f64);
