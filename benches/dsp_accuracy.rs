@@ -147,7 +147,11 @@ fn main() {
     let mut default_rows = Vec::new();
     for real in [false, true] {
         for kind in KINDS {
-            print!("| {} | {} |", if real { "real" } else { "complex" }, label(kind));
+            print!(
+                "| {} | {} |",
+                if real { "real" } else { "complex" },
+                label(kind)
+            );
             for s in SNRS {
                 let c = if real {
                     b.cell(kind, real, s, trials, real_band)
@@ -183,7 +187,12 @@ fn main() {
     println!("|---|---:|---:|---:|---:|");
     for kind in KINDS {
         print!("| {} |", label(kind));
-        for (real, centre) in [(false, 200.0), (true, 0.05 * nf / 2.0), (true, 0.5 * nf / 2.0), (true, 0.95 * nf / 2.0)] {
+        for (real, centre) in [
+            (false, 200.0),
+            (true, 0.05 * nf / 2.0),
+            (true, 0.5 * nf / 2.0),
+            (true, 0.95 * nf / 2.0),
+        ] {
             let c0 = f64::round(centre);
             let worst = (0..=10)
                 .map(|i| {

@@ -4,6 +4,9 @@
 //! real FFT for scale. Real-time factor = (N / 10 MS/s) / time per 3-beam block; tools/bench-dsp
 //! computes it from criterion's estimates.
 
+// criterion_group! generates an undocumented `pub fn`.
+#![allow(missing_docs)]
+
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -54,7 +57,11 @@ fn pipeline(c: &mut Criterion) {
         let data = blocks(real);
         // Sanity: every beam yields a valid estimate, else the timing means nothing.
         for (e, d) in beams.iter_mut().zip(&data) {
-            let r = if real { e.estimate_real_i16(d) } else { e.estimate_iq_i16(d) };
+            let r = if real {
+                e.estimate_real_i16(d)
+            } else {
+                e.estimate_iq_i16(d)
+            };
             assert!(r.result.is_ok(), "bench block invalid: {:?}", r.result);
         }
         c.bench_function(&format!("dsp_3beam_{name}_i16_n1024"), |b| {

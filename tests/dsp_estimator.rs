@@ -97,7 +97,14 @@ fn each_estimator_matches_naive_dft_reference_on_noisy_complex_tones() {
         let mut e = est(&c);
         for _ in 0..8 {
             let f = rng.gen_range(-400.0..400.0);
-            complex_tone(&mut buf, f, 1.0, 0.7, sigma_for_snr(1.0, -5.0, false), &mut rng);
+            complex_tone(
+                &mut buf,
+                f,
+                1.0,
+                0.7,
+                sigma_for_snr(1.0, -5.0, false),
+                &mut rng,
+            );
             let x: Vec<Complex64> = buf
                 .chunks_exact(2)
                 .map(|p| Complex64::new(p[0] as f64, p[1] as f64))
@@ -106,7 +113,10 @@ fn each_estimator_matches_naive_dft_reference_on_noisy_complex_tones() {
             let got = e.estimate_iq_f32(&buf).peak_hz.unwrap_or(f64::NAN);
             // f32 FFT/accumulation vs f64 naive sums: agreement to ~1e-5 bin; 1e-3 allows
             // for the conditioning of the ratio formulas at N·SNR = 25 dB.
-            assert!((got - want).abs() < 1e-3, "{kind:?} f={f}: got {got}, ref {want}");
+            assert!(
+                (got - want).abs() < 1e-3,
+                "{kind:?} f={f}: got {got}, ref {want}"
+            );
         }
     }
 }
@@ -146,12 +156,24 @@ fn known_tones_noise_free_complex_and_real() {
                 // Noise-free: AM/Quinn/Macleod/Jacobsen are exact up to O(1/N²) model terms
                 // and f32 rounding (≤ 2e-4 bin measured worst near the band ends);
                 // log-parabolic on Blackman–Harris has a known bias of up to ~0.02 bin.
-                let tol = if kind == EstimatorKind::Parabolic { 0.03 } else { 2e-4 };
+                let tol = if kind == EstimatorKind::Parabolic {
+                    0.03
+                } else {
+                    2e-4
+                };
                 assert!((r - f).abs() < tol, "{dir:?} {kind:?} f={f}: got {r}");
                 // Noise-free: the SNR is limited by the interpolation error only (the
                 // parabolic's 0.02-bin bias leaves a residual ~45 dB down).
-                let min_snr = if kind == EstimatorKind::Parabolic { 30.0 } else { 60.0 };
-                assert!(got.snr_db.is_some_and(|s| s > min_snr), "{kind:?} f={f} SNR {:?}", got.snr_db);
+                let min_snr = if kind == EstimatorKind::Parabolic {
+                    30.0
+                } else {
+                    60.0
+                };
+                assert!(
+                    got.snr_db.is_some_and(|s| s > min_snr),
+                    "{kind:?} f={f} SNR {:?}",
+                    got.snr_db
+                );
             }
         }
     }
@@ -162,12 +184,18 @@ fn direction_modes_give_the_sign() {
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let mut b = vec![0f32; N];
     // Real with a known shift at bin 256: a tone at 200 is Doppler −56, at 300 is +44.
-    let mut e = est(&cfg(Direction::RealShift { shift_hz: 256.0 }, EstimatorKind::default()));
+    let mut e = est(&cfg(
+        Direction::RealShift { shift_hz: 256.0 },
+        EstimatorKind::default(),
+    ));
     for (tone, doppler) in [(200.25, -55.75), (300.5, 44.5)] {
         real_tone(&mut b, tone, 100.0, 0.0, 0.0, &mut rng);
         let r = e.estimate_real_f32(&b);
         // Noise-free, mid band: exact to 1e-4 bin (see known_tones).
-        assert!((r.result.unwrap_or(f64::NAN) - doppler).abs() < 1e-4, "{r:?}");
+        assert!(
+            (r.result.unwrap_or(f64::NAN) - doppler).abs() < 1e-4,
+            "{r:?}"
+        );
         assert!(!r.sign_assumed);
     }
     // Real unsigned with an assumed negative sign.
@@ -241,7 +269,10 @@ fn every_invalid_reason() {
 
     // Clipped: an i16 sine driven past full scale.
     let q: Vec<i16> = (0..N)
-        .map(|i| (40000.0 * (2.0 * PI * 50.3 * i as f64 / N as f64).sin()).clamp(-32768.0, 32767.0) as i16)
+        .map(|i| {
+            (40000.0 * (2.0 * PI * 50.3 * i as f64 / N as f64).sin()).clamp(-32768.0, 32767.0)
+                as i16
+        })
         .collect();
     let r = e.estimate_real_i16(&q);
     expect_invalid(r.result, "clipped");
@@ -279,7 +310,12 @@ fn no_false_dropout_or_clip_on_clean_tones_across_the_band() {
 }
 
 /// RMSE/√CRLB and mean error (bins) of the default estimator over `trials` blocks.
-fn monte_carlo(dir: Direction, nsnr_db: f64, trials: usize, mut f: impl FnMut(&mut ChaCha8Rng) -> f64) -> (f64, f64) {
+fn monte_carlo(
+    dir: Direction,
+    nsnr_db: f64,
+    trials: usize,
+    mut f: impl FnMut(&mut ChaCha8Rng) -> f64,
+) -> (f64, f64) {
     let real = dir.is_real();
     let mut e = est(&cfg(dir, EstimatorKind::default()));
     let mut rng = ChaCha8Rng::seed_from_u64(1234);
@@ -324,8 +360,14 @@ fn default_estimator_near_crlb_small_monte_carlo() {
     ];
     for (dir, nsnr, (lo, hi)) in cases {
         let (ratio, bias) = monte_carlo(dir, nsnr, 400, |r| r.gen_range(lo..hi));
-        assert!((0.85..1.15).contains(&ratio), "{dir:?} {nsnr} dB [{lo},{hi}]: RMSE/√CRLB {ratio}");
-        assert!(bias.abs() < 0.01, "{dir:?} {nsnr} dB [{lo},{hi}]: bias {bias} bin");
+        assert!(
+            (0.85..1.15).contains(&ratio),
+            "{dir:?} {nsnr} dB [{lo},{hi}]: RMSE/√CRLB {ratio}"
+        );
+        assert!(
+            bias.abs() < 0.01,
+            "{dir:?} {nsnr} dB [{lo},{hi}]: bias {bias} bin"
+        );
     }
 }
 
@@ -337,7 +379,14 @@ fn snr_estimate_and_sigma_track_the_truth() {
     let true_db = 0.0;
     let (mut s_db, mut s_sigma) = (0.0, 0.0);
     for _ in 0..50 {
-        complex_tone(&mut b, 123.4, 1.0, 0.0, sigma_for_snr(1.0, true_db, false), &mut rng);
+        complex_tone(
+            &mut b,
+            123.4,
+            1.0,
+            0.0,
+            sigma_for_snr(1.0, true_db, false),
+            &mut rng,
+        );
         let r = e.estimate_iq_f32(&b);
         s_db += r.snr_db.unwrap_or(f64::NAN);
         s_sigma += r.sigma_hz.unwrap_or(f64::NAN);
@@ -346,7 +395,11 @@ fn snr_estimate_and_sigma_track_the_truth() {
     // Noise variance from N = 1024 samples: ~3 % std per block, mean of 50 → 0.02 dB; 0.3 dB
     // leaves room for the small +1/(N·ρ) amplitude bias.
     assert!((s_db / 50.0 - true_db).abs() < 0.3, "snr {}", s_db / 50.0);
-    assert!((s_sigma / 50.0 / crlb - 1.0).abs() < 0.05, "sigma {} vs {crlb}", s_sigma / 50.0);
+    assert!(
+        (s_sigma / 50.0 / crlb - 1.0).abs() < 0.05,
+        "sigma {} vs {crlb}",
+        s_sigma / 50.0
+    );
 }
 
 #[test]
@@ -359,34 +412,89 @@ fn averaging_k_blocks_shrinks_sigma() {
     };
     let (mut e1, mut e4) = (est(&one), est(&four));
     let mut b = vec![0f32; 4 * N];
-    real_tone(&mut b, 4.0 * 180.3, 1.0, 0.0, sigma_for_snr(1.0, -5.0, true), &mut rng);
+    real_tone(
+        &mut b,
+        4.0 * 180.3,
+        1.0,
+        0.0,
+        sigma_for_snr(1.0, -5.0, true),
+        &mut rng,
+    );
     // The tone spans 4N samples at 4·180.3 cycles per 4N → 180.3 bins per block.
     let r1 = e1.estimate_real_f32(&b[..N]);
     let r4 = e4.estimate_real_f32(&b);
-    assert!(e4.estimate_real_f32(&b[..N]).result.is_err(), "K·N samples required");
+    assert!(
+        e4.estimate_real_f32(&b[..N]).result.is_err(),
+        "K·N samples required"
+    );
     let (s1, s4) = (r1.sigma_hz.unwrap_or(0.0), r4.sigma_hz.unwrap_or(0.0));
     // σ ∝ 1/√K; SNR estimates of the blocks differ by a few %, hence 10 %.
     assert!((s1 / s4 - 2.0).abs() < 0.2, "σ1 {s1} σ4 {s4}");
     // 5 σ of the averaged estimate.
-    assert!((r4.result.unwrap_or(f64::NAN) - 180.3).abs() < 5.0 * s4, "{r4:?}");
+    assert!(
+        (r4.result.unwrap_or(f64::NAN) - 180.3).abs() < 5.0 * s4,
+        "{r4:?}"
+    );
 }
 
 #[test]
 fn config_errors_name_the_field() {
     let base = EstimatorConfig::default();
     let cases: Vec<(EstimatorConfig, &str)> = vec![
-        (EstimatorConfig { n: 1000 + 1, ..base.clone() }, "`n`"),
-        (EstimatorConfig { fs_hz: 0.0, ..base.clone() }, "`fs_hz`"),
-        (EstimatorConfig { window: Window::Hann, ..base.clone() }, "`window`"),
-        (EstimatorConfig { band_hz: Some((1e6, 6e6)), ..base.clone() }, "`band_hz`"),
-        (EstimatorConfig { averaging_blocks: 0, ..base.clone() }, "`averaging_blocks`"),
-        (EstimatorConfig { dropout_segments: 7, ..base.clone() }, "`dropout_segments`"),
         (
-            EstimatorConfig { direction: Direction::RealShift { shift_hz: 6e6 }, ..base.clone() },
+            EstimatorConfig {
+                n: 1000 + 1,
+                ..base.clone()
+            },
+            "`n`",
+        ),
+        (
+            EstimatorConfig {
+                fs_hz: 0.0,
+                ..base.clone()
+            },
+            "`fs_hz`",
+        ),
+        (
+            EstimatorConfig {
+                window: Window::Hann,
+                ..base.clone()
+            },
+            "`window`",
+        ),
+        (
+            EstimatorConfig {
+                band_hz: Some((1e6, 6e6)),
+                ..base.clone()
+            },
+            "`band_hz`",
+        ),
+        (
+            EstimatorConfig {
+                averaging_blocks: 0,
+                ..base.clone()
+            },
+            "`averaging_blocks`",
+        ),
+        (
+            EstimatorConfig {
+                dropout_segments: 7,
+                ..base.clone()
+            },
+            "`dropout_segments`",
+        ),
+        (
+            EstimatorConfig {
+                direction: Direction::RealShift { shift_hz: 6e6 },
+                ..base.clone()
+            },
             "`direction.shift_hz`",
         ),
         (
-            EstimatorConfig { estimator: EstimatorKind::AboutaniosMulgrew { iterations: 0 }, ..base.clone() },
+            EstimatorConfig {
+                estimator: EstimatorKind::AboutaniosMulgrew { iterations: 0 },
+                ..base.clone()
+            },
             "`estimator`",
         ),
     ];
@@ -418,6 +526,11 @@ min_block_snr_db = 18.0
         toml::from_str(&toml::to_string(&c).unwrap_or_default()).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(back, c);
     let bad = format!("{text}\nfs = 1.0\n");
-    let err = toml::from_str::<EstimatorConfig>(&bad).err().map(|e| e.to_string());
-    assert!(err.is_some_and(|e| e.contains("fs")), "unknown key must be rejected");
+    let err = toml::from_str::<EstimatorConfig>(&bad)
+        .err()
+        .map(|e| e.to_string());
+    assert!(
+        err.is_some_and(|e| e.contains("fs")),
+        "unknown key must be rejected"
+    );
 }

@@ -10,9 +10,7 @@
 use anyhow::{bail, Context};
 use std::io::{BufWriter, Read, Write};
 use std::path::PathBuf;
-use tldv::dsp::{
-    BeamEstimator, Direction, Estimate, EstimatorConfig, EstimatorKind, Sign, Window,
-};
+use tldv::dsp::{BeamEstimator, Direction, Estimate, EstimatorConfig, EstimatorKind, Sign, Window};
 
 /// Sample format on the input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -92,8 +90,14 @@ fn parse_band(s: &str) -> anyhow::Result<(f64, f64)> {
     let (a, b) = s
         .split_once(',')
         .with_context(|| format!("--band-hz {s:?}: expected MIN,MAX in Hz, e.g. 1e5,4.9e6"))?;
-    let lo: f64 = a.trim().parse().with_context(|| format!("--band-hz: bad MIN {a:?}"))?;
-    let hi: f64 = b.trim().parse().with_context(|| format!("--band-hz: bad MAX {b:?}"))?;
+    let lo: f64 = a
+        .trim()
+        .parse()
+        .with_context(|| format!("--band-hz: bad MIN {a:?}"))?;
+    let hi: f64 = b
+        .trim()
+        .parse()
+        .with_context(|| format!("--band-hz: bad MAX {b:?}"))?;
     if lo >= hi {
         bail!("--band-hz {s:?}: MIN must be below MAX");
     }
@@ -166,7 +170,11 @@ fn line(block: u64, e: &Estimate, json: bool) -> String {
             Ok(f) => format!(
                 "block {block}: {f:.2} Hz ± {:.2} Hz{}  {snr}",
                 e.sigma_hz.unwrap_or(f64::NAN),
-                if e.sign_assumed { " (sign assumed)" } else { "" }
+                if e.sign_assumed {
+                    " (sign assumed)"
+                } else {
+                    ""
+                }
             ),
             Err(why) => format!("block {block}: invalid ({}): {why}  {snr}", why.code()),
         }
@@ -218,7 +226,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                  bytes = K·N{}); no estimate for the partial block",
                 bytes.len(),
                 values,
-                if values == 2 * cfg.n * cfg.averaging_blocks { "·2 for I/Q" } else { "" }
+                if values == 2 * cfg.n * cfg.averaging_blocks {
+                    "·2 for I/Q"
+                } else {
+                    ""
+                }
             );
         }
         let e = match a.format {

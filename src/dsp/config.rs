@@ -251,8 +251,11 @@ impl EstimatorConfig {
         if !(self.fs_hz.is_finite() && self.fs_hz > 0.0) {
             return Err(bad("fs_hz", format!("must be > 0 Hz, got {}", self.fs_hz)));
         }
-        if !(16..=65536).contains(&self.n) || self.n % 2 != 0 {
-            return Err(bad("n", format!("must be even and within 16..=65536, got {}", self.n)));
+        if !(16..=65536).contains(&self.n) || !self.n.is_multiple_of(2) {
+            return Err(bad(
+                "n",
+                format!("must be even and within 16..=65536, got {}", self.n),
+            ));
         }
         if !(1..=64).contains(&self.averaging_blocks) {
             return Err(bad(
@@ -315,7 +318,10 @@ impl EstimatorConfig {
             return Err(bad("min_block_snr_db", "must be a finite number of dB"));
         }
         if !(self.clip_level.is_finite() && self.clip_level > 0.0) {
-            return Err(bad("clip_level", format!("must be > 0, got {}", self.clip_level)));
+            return Err(bad(
+                "clip_level",
+                format!("must be > 0, got {}", self.clip_level),
+            ));
         }
         if !(0.0..1.0).contains(&self.max_clipped_fraction) {
             return Err(bad(
@@ -323,7 +329,9 @@ impl EstimatorConfig {
                 format!("must be within [0, 1), got {}", self.max_clipped_fraction),
             ));
         }
-        if !(2..=64).contains(&self.dropout_segments) || self.n % self.dropout_segments != 0 {
+        if !(2..=64).contains(&self.dropout_segments)
+            || !self.n.is_multiple_of(self.dropout_segments)
+        {
             return Err(bad(
                 "dropout_segments",
                 format!(

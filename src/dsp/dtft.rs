@@ -97,7 +97,12 @@ impl Dtft {
     fn prepare(&mut self, nu: f64) -> [[Complex64; L]; NF] {
         let nf = self.n as f64;
         phasor_sequence(nu * L as f64 / nf, &mut self.row0);
-        for ((r, p), h) in self.row_phasors.iter_mut().zip(&self.row0).zip(&self.half_row) {
+        for ((r, p), h) in self
+            .row_phasors
+            .iter_mut()
+            .zip(&self.row0)
+            .zip(&self.half_row)
+        {
             let (m, c, q) = (p * h.conj(), *p, p * h);
             *r = [
                 m.re as f32,
@@ -209,16 +214,22 @@ mod tests {
             }
             let mut d = Dtft::new(n);
             for nu in [3.3, 17.5, -20.2, n as f64 * 0.5 - 0.25] {
-            let nus = [nu - 0.5, nu, nu + 0.5];
-            let got_c = d.eval_complex(&re, &im, nu);
-            let xr: Vec<Complex64> = x.iter().map(|v| Complex64::new(v.re, 0.0)).collect();
-            let got_r = d.eval_real(&re, nu);
-            for f in 0..NF {
-                // f32 data and accumulators: error ~1e-6 relative to Σ|x| (≤ 2N here).
-                let tol = 2e-6 * 2.0 * n as f64;
-                assert!((got_c[f] - naive(&x, nus[f])).norm() < tol, "complex n={n} f={f}");
-                assert!((got_r[f] - naive(&xr, nus[f])).norm() < tol, "real n={n} f={f}");
-            }
+                let nus = [nu - 0.5, nu, nu + 0.5];
+                let got_c = d.eval_complex(&re, &im, nu);
+                let xr: Vec<Complex64> = x.iter().map(|v| Complex64::new(v.re, 0.0)).collect();
+                let got_r = d.eval_real(&re, nu);
+                for f in 0..NF {
+                    // f32 data and accumulators: error ~1e-6 relative to Σ|x| (≤ 2N here).
+                    let tol = 2e-6 * 2.0 * n as f64;
+                    assert!(
+                        (got_c[f] - naive(&x, nus[f])).norm() < tol,
+                        "complex n={n} f={f}"
+                    );
+                    assert!(
+                        (got_r[f] - naive(&xr, nus[f])).norm() < tol,
+                        "real n={n} f={f}"
+                    );
+                }
             }
         }
     }

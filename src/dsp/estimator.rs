@@ -84,11 +84,17 @@ impl fmt::Display for Invalid {
                 write!(f, "peak at {peak_hz:.1} Hz is outside the search band")
             }
             Invalid::AtBandEdge { bin_hz } => {
-                write!(f, "peak at the band edge ({bin_hz:.1} Hz): true peak may be outside")
+                write!(
+                    f,
+                    "peak at the band edge ({bin_hz:.1} Hz): true peak may be outside"
+                )
             }
             Invalid::Clipped { count } => write!(f, "clipped: {count} samples at full scale"),
             Invalid::Dropout { ratio } => {
-                write!(f, "signal dropout: a segment holds {ratio:.3} of the mean energy")
+                write!(
+                    f,
+                    "signal dropout: a segment holds {ratio:.3} of the mean energy"
+                )
             }
             Invalid::NotANumber => write!(f, "NaN or infinite sample or result"),
             Invalid::WrongLength { got, expected } => {
@@ -359,7 +365,8 @@ impl BeamEstimator {
                     clipped += st.2;
                 } else {
                     let im = &mut self.im[at..at + seg_len];
-                    for ((dr, di), v) in re.iter_mut().zip(im.iter_mut()).zip(part.chunks_exact(2)) {
+                    for ((dr, di), v) in re.iter_mut().zip(im.iter_mut()).zip(part.chunks_exact(2))
+                    {
                         *dr = v[0].to_f32();
                         *di = v[1].to_f32();
                     }
@@ -374,18 +381,20 @@ impl BeamEstimator {
             }
             let seg = &seg[..nseg];
             let energy: f64 = seg.iter().map(|s| s.0).sum();
-            let (sum_re, sum_im) = seg.iter().fold((0.0, 0.0), |a, s| (a.0 + s.1, a.1 + s.2));
+            let sum_re: f64 = seg.iter().map(|s| s.1).sum();
             // Real input: AC energy of each segment about the *block* mean (a DC offset is no
             // signal, and real tones near DC are outside any valid band). I/Q: raw energy, as
             // a tone near 0 Hz (standstill) is mostly "DC" over a block.
-            let (mr, mi) = if S == 1 { (sum_re / n as f64, 0.0) } else { (0.0, 0.0) };
+            let mr = if S == 1 { sum_re / n as f64 } else { 0.0 };
             let l = seg_len as f64;
-            let ac = |s: &(f64, f64, f64)| {
-                s.0 - 2.0 * (mr * s.1 + mi * s.2) + l * (mr * mr + mi * mi)
-            };
+            let ac = |s: &(f64, f64, f64)| s.0 - 2.0 * mr * s.1 + l * mr * mr;
             let seg_min = seg.iter().map(ac).fold(f64::INFINITY, f64::min);
             let mean_seg = seg.iter().map(ac).sum::<f64>() / nseg as f64;
-            let ratio = if mean_seg > 0.0 { seg_min.max(0.0) / mean_seg } else { 0.0 };
+            let ratio = if mean_seg > 0.0 {
+                seg_min.max(0.0) / mean_seg
+            } else {
+                0.0
+            };
             worst_ratio = worst_ratio.min(ratio);
             self.stats[kb] = BlockStats {
                 energy,
@@ -419,7 +428,8 @@ impl BeamEstimator {
         let k = best.0;
         let n = self.cfg.n;
         let kb = self.cfg.averaging_blocks;
-        let (mut wsum, mut nu_acc, mut amp_acc, mut noise_acc, mut info) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        let (mut wsum, mut nu_acc, mut amp_acc, mut noise_acc, mut info) =
+            (0.0, 0.0, 0.0, 0.0, 0.0);
         for b in 0..kb {
             let fine = self.fine(b, k);
             let rho = fine.amp2 / fine.noise;
@@ -434,12 +444,18 @@ impl BeamEstimator {
         let nu = if wsum > 0.0 { nu_acc / wsum } else { k as f64 };
         let snr = self.per_sample_snr(amp_acc, noise_acc);
         let bin = self.cfg.bin_hz();
-        let eff = if self.cfg.direction.is_real() { snr / 2.0 } else { snr };
+        let eff = if self.cfg.direction.is_real() {
+            snr / 2.0
+        } else {
+            snr
+        };
         let block_snr_db = 10.0 * (eff * (n * kb) as f64).log10();
         let snr_db = 10.0 * snr.log10();
         let peak_hz = nu * bin;
         let sigma_hz = bin / info.sqrt();
-        let finite = [snr_db, block_snr_db, peak_hz, sigma_hz].iter().all(|v| v.is_finite());
+        let finite = [snr_db, block_snr_db, peak_hz, sigma_hz]
+            .iter()
+            .all(|v| v.is_finite());
         let result = if !finite {
             Err(Invalid::NotANumber)
         } else if block_snr_db < self.cfg.min_block_snr_db {

@@ -7,7 +7,14 @@ use std::f64::consts::PI;
 
 /// Fill `out` (length N) with `amp·cos(2π·f_bins·n/N + phase)` plus real Gaussian noise of
 /// standard deviation `sigma`. Per-sample SNR η = amp²/(2σ²).
-pub fn real_tone(out: &mut [f32], f_bins: f64, amp: f64, phase: f64, sigma: f64, rng: &mut impl Rng) {
+pub fn real_tone(
+    out: &mut [f32],
+    f_bins: f64,
+    amp: f64,
+    phase: f64,
+    sigma: f64,
+    rng: &mut impl Rng,
+) {
     let n = out.len() as f64;
     for (i, o) in out.iter_mut().enumerate() {
         let w: f64 = StandardNormal.sample(rng);
