@@ -645,13 +645,13 @@ impl BeamEstimator {
     }
 }
 
-/// (Σv², Σv, #|v| ≥ clip) of a segment, accumulated in eight f32 lanes so it vectorises
+/// (Σv², Σv, #|v| ≥ clip) of a segment, accumulated in four f32 lanes (one SSE register) so it vectorises
 /// (segments are short: f32 partial sums keep ~1e-7 relative accuracy), totals in f64.
 fn lane_stats(v: &[f32], clip: f32) -> (f64, f64, usize) {
-    let (chunks, rest) = v.as_chunks::<8>();
-    let (mut e, mut s, mut c) = ([0.0f32; 8], [0.0f32; 8], [0.0f32; 8]);
+    let (chunks, rest) = v.as_chunks::<4>();
+    let (mut e, mut s, mut c) = ([0.0f32; 4], [0.0f32; 4], [0.0f32; 4]);
     for ch in chunks {
-        for i in 0..8 {
+        for i in 0..4 {
             e[i] += ch[i] * ch[i];
             s[i] += ch[i];
             c[i] += if ch[i].abs() >= clip { 1.0 } else { 0.0 };
