@@ -534,3 +534,40 @@ min_block_snr_db = 18.0
         "unknown key must be rejected"
     );
 }
+
+#[test]
+fn speckle_broadened_line_is_estimated_at_its_centre_with_averaging() {
+    // A phase random walk of σ = 0.093 rad/sample gives a Lorentzian line of FWHM
+    // N·σ²/(2π) ≈ 1.4 bins: the ~0.7 % broadening of a speckle signal at 200 bins.
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let k = 4;
+    let c = EstimatorConfig {
+        averaging_blocks: k,
+        min_block_snr_db: 18.0,
+        ..cfg(unsigned(), EstimatorKind::default())
+    };
+    let mut e = est(&c);
+    let f0 = 200.3;
+    let mut b = vec![0f32; k * N];
+    let (mut sum, mut valid) = (0.0, 0usize);
+    let trials = 40;
+    for _ in 0..trials {
+        let mut phase = rng.gen_range(0.0..2.0 * PI);
+        for (i, v) in b.iter_mut().enumerate() {
+            let w: f64 = rng.sample(rand_distr::StandardNormal);
+            phase += 0.093 * w;
+            let noise: f64 = rng.sample(rand_distr::StandardNormal);
+            *v = ((2.0 * PI * f0 * i as f64 / N as f64 + phase).cos() + 0.3 * noise) as f32;
+        }
+        if let Ok(f) = e.estimate_real_f32(&b).result {
+            sum += f;
+            valid += 1;
+        }
+    }
+    // A broadened line is still a strong peak: no block may be rejected.
+    assert_eq!(valid, trials, "speckle blocks rejected");
+    // The line centre, not a side lobe: the mean over 40 estimates must be within 0.15 bin
+    // (a tenth of the line width; the per-estimate scatter is ~0.3 bin, /√40 ≈ 0.05).
+    let mean = sum / valid as f64;
+    assert!((mean - f0).abs() < 0.15, "mean {mean} vs {f0}");
+}
