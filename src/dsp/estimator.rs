@@ -527,8 +527,14 @@ impl BeamEstimator {
                 }
                 Plan::Complex(p) => {
                     let im = &self.im[b * self.pad..b * self.pad + n];
-                    for (((d, r), i), w) in spec.iter_mut().zip(x).zip(im).zip(&self.window) {
-                        *d = Complex::new(r * w, i * w);
+                    if self.cfg.window == Window::Rectangular {
+                        for ((d, r), i) in spec.iter_mut().zip(x).zip(im) {
+                            *d = Complex::new(*r, *i);
+                        }
+                    } else {
+                        for (((d, r), i), w) in spec.iter_mut().zip(x).zip(im).zip(&self.window) {
+                            *d = Complex::new(r * w, i * w);
+                        }
                     }
                     p.process_with_scratch(spec, &mut self.fft_scratch);
                 }
