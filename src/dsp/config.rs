@@ -39,10 +39,12 @@ impl Window {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case", deny_unknown_fields)]
 pub enum EstimatorKind {
-    /// Aboutanios–Mulgrew iterative interpolation on the DTFT at ±½ bin (default), with a
-    /// fit of the negative-frequency image and DC for real input.
+    /// Aboutanios–Mulgrew iterative interpolation on the DTFT at ±½ bin (default), seeded
+    /// with Jacobsen's estimate from the FFT bins, with a fit of the negative-frequency
+    /// image and DC for real input.
     AboutaniosMulgrew {
-        /// Number of iterations (2 reaches the bound; 1..=8 accepted).
+        /// AM steps after the seed (1 reaches the bound from the Jacobsen seed, see
+        /// docs/performance.md; 1..=8 accepted).
         iterations: u8,
     },
     /// Quinn's second estimator on three FFT bins.
@@ -57,7 +59,7 @@ pub enum EstimatorKind {
 
 impl Default for EstimatorKind {
     fn default() -> Self {
-        EstimatorKind::AboutaniosMulgrew { iterations: 2 }
+        EstimatorKind::AboutaniosMulgrew { iterations: 1 }
     }
 }
 
@@ -154,7 +156,7 @@ impl Direction {
 /// fs_hz = 10e6
 /// n = 1024
 /// window = "rectangular"
-/// estimator = { aboutanios-mulgrew = { iterations = 2 } }
+/// estimator = { aboutanios-mulgrew = { iterations = 1 } }
 /// direction = { real-shift = { shift_hz = 2.5e6 } }
 /// band_hz = [0.3e6, 4.7e6]
 /// averaging_blocks = 1
@@ -249,8 +251,11 @@ impl EstimatorConfig {
         if !(self.fs_hz.is_finite() && self.fs_hz > 0.0) {
             return Err(bad("fs_hz", format!("must be > 0 Hz, got {}", self.fs_hz)));
         }
-        if !(16..=65536).contains(&self.n) || self.n % 2 != 0 {
-            return Err(bad("n", format!("must be even and within 16..=65536, got {}", self.n)));
+        if !(16..=65536).contains(&self.n) || !self.n.is_multiple_of(2) {
+            return Err(bad(
+                "n",
+                format!("must be even and within 16..=65536, got {}", self.n),
+            ));
         }
         if !(1..=64).contains(&self.averaging_blocks) {
             return Err(bad(
@@ -313,7 +318,10 @@ impl EstimatorConfig {
             return Err(bad("min_block_snr_db", "must be a finite number of dB"));
         }
         if !(self.clip_level.is_finite() && self.clip_level > 0.0) {
-            return Err(bad("clip_level", format!("must be > 0, got {}", self.clip_level)));
+            return Err(bad(
+                "clip_level",
+                format!("must be > 0, got {}", self.clip_level),
+            ));
         }
         if !(0.0..1.0).contains(&self.max_clipped_fraction) {
             return Err(bad(
@@ -321,7 +329,9 @@ impl EstimatorConfig {
                 format!("must be within [0, 1), got {}", self.max_clipped_fraction),
             ));
         }
-        if !(2..=64).contains(&self.dropout_segments) || self.n % self.dropout_segments != 0 {
+        if !(2..=64).contains(&self.dropout_segments)
+            || !self.n.is_multiple_of(self.dropout_segments)
+        {
             return Err(bad(
                 "dropout_segments",
                 format!(
