@@ -38,9 +38,16 @@ fn run(mode: &str, snr_db: f64, broadening: f64, blocks: usize) -> Row {
     let text = scenario(snr_db, broadening, blocks, mode);
     let sc = Scenario::from_toml_str(&text, "bench").expect("scenario");
     let mut sim = Simulator::new(&sc).expect("sim");
-    let dir = if mode == "iq" { "\"iq\"" } else { "{ real-shift = { shift_hz = 12.5e6 } }" };
+    let dir = if mode == "iq" {
+        "\"iq\""
+    } else {
+        "{ real-shift = { shift_hz = 12.5e6 } }"
+    };
     let cfg = Config::from_toml(
-        &format!("[input]\nsource = \"stdin\"\n[dsp]\nfs_hz = {}\ndirection = {dir}\n", sc.fs_hz),
+        &format!(
+            "[input]\nsource = \"stdin\"\n[dsp]\nfs_hz = {}\ndirection = {dir}\n",
+            sc.fs_hz
+        ),
         "bench",
     )
     .expect("config");
@@ -51,8 +58,11 @@ fn run(mode: &str, snr_db: f64, broadening: f64, blocks: usize) -> Row {
     let (n, fs) = (1024.0f64, sc.fs_hz);
     let snr = 10f64.powf(snr_db / 10.0);
     let c = if mode == "iq" { 6.0 } else { 12.0 };
-    let crlb_f = (c * fs * fs / ((2.0 * std::f64::consts::PI).powi(2) * snr * n * (n * n - 1.0))).sqrt();
-    let bound_sol = solver.solve_masked(&[0.0; 3], &[true; 3], Some(&[crlb_f; 3])).expect("bound");
+    let crlb_f =
+        (c * fs * fs / ((2.0 * std::f64::consts::PI).powi(2) * snr * n * (n * n - 1.0))).sqrt();
+    let bound_sol = solver
+        .solve_masked(&[0.0; 3], &[true; 3], Some(&[crlb_f; 3]))
+        .expect("bound");
     let bound = [0, 1, 2].map(|j| bound_sol.sigma(j).expect("sigma"));
     let mut sq = [0.0f64; 3];
     let mut count = 0usize;
@@ -72,7 +82,11 @@ fn run(mode: &str, snr_db: f64, broadening: f64, blocks: usize) -> Row {
     }
     let rmse = sq.map(|s| (s / count.max(1) as f64).sqrt());
     Row {
-        label: format!("{mode}, N·SNR {:.0} dB, line width {:.1} %", snr_db + 30.1, broadening * 100.0),
+        label: format!(
+            "{mode}, N·SNR {:.0} dB, line width {:.1} %",
+            snr_db + 30.1,
+            broadening * 100.0
+        ),
         ratio: [0, 1, 2].map(|j| rmse[j] / bound[j]),
         rmse,
         bound,
@@ -125,7 +139,9 @@ fn main() {
         );
         let new = match (doc.find(b), doc.find(e)) {
             (Some(i), Some(j)) if j > i => format!("{}{}{}", &doc[..i], body, &doc[j + e.len()..]),
-            _ => format!("{doc}\n## End to end in simulation: velocity vs the propagated CRLB\n\n{body}\n"),
+            _ => format!(
+                "{doc}\n## End to end in simulation: velocity vs the propagated CRLB\n\n{body}\n"
+            ),
         };
         std::fs::write(&path, new).expect("write docs");
         eprintln!("updated {path}");

@@ -37,10 +37,8 @@ fn free_port() -> u16 {
 }
 
 fn records(output: &str, count: usize) -> Vec<Vec<u8>> {
-    let text = include_str!("../config/scenarios/straight.toml").replace(
-        "output = \"samples\"",
-        &format!("output = \"{output}\""),
-    );
+    let text = include_str!("../config/scenarios/straight.toml")
+        .replace("output = \"samples\"", &format!("output = \"{output}\""));
     let scenario = Scenario::from_toml_str(&text, "straight").expect("scenario");
     let mut sim = Simulator::new(&scenario).expect("sim");
     (0..count)
@@ -96,7 +94,9 @@ fn measure(kind: &str, recs: &[Vec<u8>], n: usize) -> Vec<Duration> {
         let rec = &recs[i % recs.len()];
         let t0 = Instant::now();
         sock.send(rec).expect("send");
-        let t1 = rx.recv_timeout(Duration::from_secs(2)).unwrap_or_else(|_| panic!("{kind}: no frame for record {i}"));
+        let t1 = rx
+            .recv_timeout(Duration::from_secs(2))
+            .unwrap_or_else(|_| panic!("{kind}: no frame for record {i}"));
         if i >= warmup {
             lat.push(t1 - t0);
         }
@@ -119,7 +119,10 @@ fn main() {
     let quick = !std::env::args().any(|a| a == "--bench");
     let n = if quick { 200 } else { 10_000 };
     let mut rows = Vec::new();
-    for (kind, label) in [("doppler", "Doppler record (3 beams)"), ("samples", "3 × 1024 I/Q ci16 samples")] {
+    for (kind, label) in [
+        ("doppler", "Doppler record (3 beams)"),
+        ("samples", "3 × 1024 I/Q ci16 samples"),
+    ] {
         let recs = records(kind, 64);
         let lat = measure(kind, &recs, n);
         rows.push(format!(

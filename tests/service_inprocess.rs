@@ -32,7 +32,11 @@ fn value(db: &Database, frame: &CanFrame, signal: &str) -> Option<f64> {
     s.decode(frame.data())
 }
 
-fn frames_named<'a>(db: &Database, frames: &'a [(Timestamp, CanFrame)], name: &str) -> Vec<&'a (Timestamp, CanFrame)> {
+fn frames_named<'a>(
+    db: &Database,
+    frames: &'a [(Timestamp, CanFrame)],
+    name: &str,
+) -> Vec<&'a (Timestamp, CanFrame)> {
     let id = db.message_by_name(name).expect("message").id;
     frames.iter().filter(|(_, f)| f.id() == id).collect()
 }
@@ -64,7 +68,12 @@ struct Harness {
 
 fn start(cfg: Config, sink: MemorySink, queue: usize) -> Harness {
     let (encoder, _) = build_encoder(&cfg).expect("encoder");
-    let output = Output::new(Box::new(sink.clone()), None, queue, Duration::from_millis(200));
+    let output = Output::new(
+        Box::new(sink.clone()),
+        None,
+        queue,
+        Duration::from_millis(200),
+    );
     let (tx, rx) = mpsc::channel(64);
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let geometry = cfg.geometry.build().expect("geometry");
@@ -74,13 +83,22 @@ fn start(cfg: Config, sink: MemorySink, queue: usize) -> Harness {
         })
         .await
     });
-    Harness { sink, tx, stop, task, geometry }
+    Harness {
+        sink,
+        tx,
+        stop,
+        task,
+        geometry,
+    }
 }
 
 impl Harness {
     async fn feed(&self, v: Vector3<f64>, t_ms: u64, seq: u64) {
         let m = measurement(&self.geometry, v, t_ms * 1_000_000, seq);
-        self.tx.send(InputEvent::Measurement(m)).await.expect("service alive");
+        self.tx
+            .send(InputEvent::Measurement(m))
+            .await
+            .expect("service alive");
     }
 
     async fn finish(self) -> (RunSummary, Vec<(Timestamp, CanFrame)>) {
@@ -104,9 +122,17 @@ async fn cycle_times_follow_the_dbc() {
     // there may be one more), 100 ms messages 10 (×3 pages for Quality and Doppler), 1000 ms
     // Info 1 (×2 pages), each ±1 cycle for the boundaries.
     let count = |name| frames_named(&db, &frames, name).len();
-    assert!((100..=102).contains(&count("TLDV_Velocity")), "{}", count("TLDV_Velocity"));
+    assert!(
+        (100..=102).contains(&count("TLDV_Velocity")),
+        "{}",
+        count("TLDV_Velocity")
+    );
     assert!((100..=102).contains(&count("TLDV_Angles")));
-    assert!((30..=36).contains(&count("TLDV_Quality")), "{}", count("TLDV_Quality"));
+    assert!(
+        (30..=36).contains(&count("TLDV_Quality")),
+        "{}",
+        count("TLDV_Quality")
+    );
     assert!((10..=12).contains(&count("TLDV_Distance")));
     assert!((2..=4).contains(&count("TLDV_Info")));
     // Spacing of Velocity frames is exactly 10 ms (paused clock, µs timestamps).
@@ -153,7 +179,12 @@ async fn stale_input_goes_no_signal_within_two_cycles_and_recovers() {
     assert!(invalid_from <= 0.260, "invalid only at {invalid_from}");
     // Recovered once data returns at 500 ms.
     let late: Vec<_> = vel.iter().filter(|f| at(f) > 0.52).collect();
-    assert!(!late.is_empty() && late.iter().all(|f| value(&db, &f.1, "VxValid") == Some(1.0)));
+    assert!(
+        !late.is_empty()
+            && late
+                .iter()
+                .all(|f| value(&db, &f.1, "VxValid") == Some(1.0))
+    );
     let q = frames_named(&db, &frames, "TLDV_Quality");
     let states: Vec<f64> = q.iter().filter_map(|f| value(&db, &f.1, "State")).collect();
     assert!(states.contains(&3.0), "no_signal seen: {states:?}");
@@ -184,7 +215,11 @@ async fn one_beam_invalid_degrades_and_keeps_what_two_beams_give() {
     assert_eq!(value(&db, last, "VyValid"), Some(1.0));
     assert_eq!(value(&db, last, "VzAssumed"), Some(1.0));
     let q = frames_named(&db, &frames, "TLDV_Quality");
-    let last_q = q.iter().rev().find(|f| value(&db, &f.1, "Beam3Valid").is_some()).expect("quality");
+    let last_q = q
+        .iter()
+        .rev()
+        .find(|f| value(&db, &f.1, "Beam3Valid").is_some())
+        .expect("quality");
     assert_eq!(value(&db, &last_q.1, "State"), Some(2.0), "degraded");
     assert_eq!(value(&db, &last_q.1, "Beam3Valid"), Some(0.0));
 }
@@ -213,18 +248,29 @@ async fn a_full_bus_drops_oldest_never_stalls_and_reports_drops_on_the_bus() {
     assert_eq!(summary.measurements, 60);
     // Once the bus drains, fresh frames flow again and carry the drop count.
     let vel_after: Vec<_> = frames_named(&db, &seen, "TLDV_Velocity");
-    assert!(vel_after.len() >= 25, "{} Velocity frames after the bus drained", vel_after.len());
+    assert!(
+        vel_after.len() >= 25,
+        "{} Velocity frames after the bus drained",
+        vel_after.len()
+    );
     let dropped_on_bus: Vec<f64> = frames_named(&db, &seen, "TLDV_Quality")
         .iter()
         .filter_map(|f| value(&db, &f.1, "FramesDropped"))
         .collect();
-    let last = dropped_on_bus.last().copied().expect("Quality page 2 frames");
-    assert!(last > 0.0 && last <= summary.frames_dropped as f64, "{dropped_on_bus:?}");
+    let last = dropped_on_bus
+        .last()
+        .copied()
+        .expect("Quality page 2 frames");
+    assert!(
+        last > 0.0 && last <= summary.frames_dropped as f64,
+        "{dropped_on_bus:?}"
+    );
 }
 
 #[tokio::test(start_paused = true)]
 async fn on_measurement_mode_sends_each_measurement_rate_limited() {
-    let cfg = config("[output.messages.TLDV_Velocity]\nsend = \"on_measurement\"\nmin_interval_ms = 5\n");
+    let cfg =
+        config("[output.messages.TLDV_Velocity]\nsend = \"on_measurement\"\nmin_interval_ms = 5\n");
     let h = start(cfg, MemorySink::new(), 256);
     // 20 measurements 2 ms apart: with a 5 ms limit about one in three leaves (≤ 40 ms / 5 ms + 1).
     for k in 0..20u64 {
@@ -234,7 +280,11 @@ async fn on_measurement_mode_sends_each_measurement_rate_limited() {
     let (_, frames) = h.finish().await;
     let db = db();
     let vel = frames_named(&db, &frames, "TLDV_Velocity");
-    assert!((7..=9).contains(&vel.len()), "{} Velocity frames", vel.len());
+    assert!(
+        (7..=9).contains(&vel.len()),
+        "{} Velocity frames",
+        vel.len()
+    );
     for w in vel.windows(2) {
         let dt = w[1].0.as_secs_f64() - w[0].0.as_secs_f64();
         assert!(dt >= 0.005 - 2e-6, "rate limit broken: {dt}");
@@ -245,13 +295,19 @@ async fn on_measurement_mode_sends_each_measurement_rate_limited() {
 async fn malformed_input_is_counted_not_fatal_and_shutdown_is_prompt() {
     let h = start(config(""), MemorySink::new(), 256);
     for _ in 0..100 {
-        h.tx.send(InputEvent::Malformed("bad CRC".into())).await.expect("alive");
+        h.tx.send(InputEvent::Malformed("bad CRC".into()))
+            .await
+            .expect("alive");
     }
     h.feed(Vector3::new(5.0, 0.0, 0.0), 0, 1).await;
     tokio::time::sleep(Duration::from_millis(20)).await;
     let t = tokio::time::Instant::now();
     let (summary, _) = h.finish().await;
-    assert!(t.elapsed() < Duration::from_millis(1), "shutdown took {:?}", t.elapsed());
+    assert!(
+        t.elapsed() < Duration::from_millis(1),
+        "shutdown took {:?}",
+        t.elapsed()
+    );
     assert_eq!(summary.malformed, 100);
     assert_eq!(summary.measurements, 1);
 }
@@ -260,8 +316,13 @@ async fn malformed_input_is_counted_not_fatal_and_shutdown_is_prompt() {
 fn config_naming_an_unknown_message_is_refused() {
     let cfg = config("[output.messages.TLDV_Velocty]\ncycle_ms = 20\n");
     let (enc, _) = build_encoder(&cfg).expect("encoder");
-    let e = tldv::service::send_plan(&cfg, &enc).expect_err("typo").to_string();
-    assert!(e.contains("TLDV_Velocty") && e.contains("TLDV_Velocity"), "{e}");
+    let e = tldv::service::send_plan(&cfg, &enc)
+        .expect_err("typo")
+        .to_string();
+    assert!(
+        e.contains("TLDV_Velocty") && e.contains("TLDV_Velocity"),
+        "{e}"
+    );
 }
 
 #[test]

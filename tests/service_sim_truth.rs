@@ -38,7 +38,9 @@ vy_mps = 1.2
 fn value(db: &Database, frame: &CanFrame, signal: &str) -> Option<f64> {
     let plan = db.message(frame.id())?;
     let s = &plan.signals[plan.signal_index(signal)?];
-    s.active(plan.mux_value(frame.data())).then(|| s.decode(frame.data())).flatten()
+    s.active(plan.mux_value(frame.data()))
+        .then(|| s.decode(frame.data()))
+        .flatten()
 }
 
 #[test]
@@ -64,8 +66,14 @@ fn decoded_velocity_and_slip_match_ground_truth_within_crlb_tolerances() {
     )
     .expect("config");
     let sink = MemorySink::new();
-    let output = Output::new(Box::new(sink.clone()), None, 4096, Duration::from_millis(200));
-    let summary = run_offline(&config, records.iter().map(|r| Ok(r.as_slice())), output).expect("run");
+    let output = Output::new(
+        Box::new(sink.clone()),
+        None,
+        4096,
+        Duration::from_millis(200),
+    );
+    let summary =
+        run_offline(&config, records.iter().map(|r| Ok(r.as_slice())), output).expect("run");
     assert_eq!(summary.measurements, 200);
     assert_eq!(summary.malformed, 0);
 
@@ -94,8 +102,14 @@ fn decoded_velocity_and_slip_match_ground_truth_within_crlb_tolerances() {
     for (_, f) in frames.iter().filter(|(_, f)| f.id() == vel_id).skip(1) {
         let got_vx = value(&db, f, "Vx").expect("vx valid");
         let got_vy = value(&db, f, "Vy").expect("vy valid");
-        assert!((got_vx - vx).abs() <= tol_v, "vx {got_vx} vs {vx} (tol {tol_v})");
-        assert!((got_vy - vy).abs() <= tol_v, "vy {got_vy} vs {vy} (tol {tol_v})");
+        assert!(
+            (got_vx - vx).abs() <= tol_v,
+            "vx {got_vx} vs {vx} (tol {tol_v})"
+        );
+        assert!(
+            (got_vy - vy).abs() <= tol_v,
+            "vy {got_vy} vs {vy} (tol {tol_v})"
+        );
         sq += (got_vx - vx).powi(2);
         n_vel += 1;
     }
@@ -106,7 +120,10 @@ fn decoded_velocity_and_slip_match_ground_truth_within_crlb_tolerances() {
     assert!(rms <= 2.0 * sigma_v + 0.0029, "vx RMS {rms} vs σ {sigma_v}");
     for (_, f) in frames.iter().filter(|(_, f)| f.id() == ang_id).skip(1) {
         let slip = value(&db, f, "SlipAngle").expect("slip valid above 1 m/s");
-        assert!((slip - slip_true).abs() <= tol_slip, "slip {slip} vs {slip_true} (tol {tol_slip})");
+        assert!(
+            (slip - slip_true).abs() <= tol_slip,
+            "slip {slip} vs {slip_true} (tol {tol_slip})"
+        );
     }
     // Distance: 1 s of head time at 15 m/s minus the first block period (integration starts
     // at the first measurement): 15 × 0.995 = 14.925 m, within 1 mm steps and the 5σ noise.

@@ -1,0 +1,343 @@
+//! `tldv run` and `tldv check` as a user runs them: every byte input (recording file, stdin,
+//! UDP, TCP, Unix socket) into a candump log, malformed records counted, SIGTERM, and
+//! `tldv check` explaining broken configurations.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const TLDV: &str = env!("CARGO_BIN_EXE_tldv");
+
+/// A short scenario: 0.3 s of Doppler records at 200 Hz (fast to synthesise in debug builds).
+const SCENARIO: &str = r#"
+duration_s = 0.3
+block_rate_hz = 200.0
+fs_hz = 40.0e6
+n = 1024
+mode = "iq"
+output = "doppler"
+snr_db = [0.0, 0.0, 0.0]
+seed = 3
+[[motion]]
+t_s = 0.0
+vx_mps = 12.0
+vy_mps = 0.5
+"#;
+
+struct Dir {
+    tmp: tempfile::TempDir,
+}
+
+impl Dir {
+    fn new() -> Self {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        std::fs::write(tmp.path().join("scenario.toml"), SCENARIO).expect("scenario");
+        Dir { tmp }
+    }
+    fn path(&self, name: &str) -> PathBuf {
+        self.tmp.path().join(name)
+    }
+    fn s(&self, name: &str) -> String {
+        self.path(name).display().to_string()
+    }
+}
+
+fn run(args: &[&str]) -> Output {
+    Command::new(TLDV).args(args).output().expect("spawn tldv")
+}
+
+fn ok(args: &[&str]) -> Output {
+    let o = run(args);
+    assert!(
+        o.status.success(),
+        "tldv {args:?} failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+/// Decoded Velocity frames of a candump log: (vx, vx_valid) via `tldv dump --json`.
+fn velocities(log: &Path) -> Vec<(f64, bool)> {
+    let o = ok(&["dump", "--json", "--log", &log.display().to_string()]);
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v["name"] == "TLDV_Velocity")
+        .map(|v| {
+            assert_eq!(v["e2e"], "ok", "{v}");
+            (
+                v["signals"]["Vx"].as_f64().unwrap_or(f64::NAN),
+                v["signals"]["VxValid"].as_f64() == Some(1.0),
+            )
+        })
+        .collect()
+}
+
+fn assert_tracks_12_mps(log: &Path) {
+    let v = velocities(log);
+    let valid: Vec<f64> = v.iter().filter(|x| x.1).map(|x| x.0).collect();
+    assert!(
+        valid.len() >= 5,
+        "only {} valid Velocity frames of {}",
+        valid.len(),
+        v.len()
+    );
+    for x in valid {
+        // Doppler-mode records carry the CRLB-sized error of N·SNR = 30 dB (σ ≈ 0.7 mm/s):
+        // 0.02 m/s is > 25σ plus the 0.005 m/s quantisation.
+        assert!((x - 12.0).abs() < 0.02, "vx {x}");
+    }
+}
+
+fn wait_with_timeout(mut child: Child, limit: Duration) -> Output {
+    let t = Instant::now();
+    loop {
+        if child.try_wait().expect("wait").is_some() {
+            return child.wait_with_output().expect("output");
+        }
+        if t.elapsed() > limit {
+            let _ = child.kill();
+            panic!("process did not exit within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn free_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .expect("port")
+        .port()
+}
+
+fn spawn_gateway(input: &str, log: &str) -> Child {
+    Command::new(TLDV)
+        .args([
+            "run",
+            "--input",
+            input,
+            "--output",
+            &format!("log:{log}"),
+            "--log-level",
+            "info",
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn gateway")
+}
+
+fn terminate(child: Child) -> Output {
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("kill");
+    assert!(status.success());
+    let t = Instant::now();
+    let out = wait_with_timeout(child, Duration::from_secs(3));
+    // Issue 5: SIGTERM → drain and exit 0 within 1 s.
+    assert!(
+        t.elapsed() < Duration::from_secs(1),
+        "took {:?}",
+        t.elapsed()
+    );
+    assert!(
+        out.status.success(),
+        "exit {:?}: {}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+#[test]
+fn recording_file_through_the_gateway_to_a_candump_log() {
+    let d = Dir::new();
+    ok(&[
+        "simulate",
+        "--scenario",
+        &d.s("scenario.toml"),
+        "--out",
+        &d.s("run.rec"),
+    ]);
+    ok(&[
+        "run",
+        "--input",
+        &format!("file:{}", d.s("run.rec")),
+        "--pace",
+        "fast",
+        "--output",
+        &format!("log:{}", d.s("out.log")),
+    ]);
+    assert_tracks_12_mps(&d.path("out.log"));
+}
+
+#[test]
+fn framed_records_on_stdin() {
+    let d = Dir::new();
+    let sim = ok(&[
+        "simulate",
+        "--scenario",
+        &d.s("scenario.toml"),
+        "--framed",
+        "-",
+    ]);
+    let mut child = Command::new(TLDV)
+        .args([
+            "run",
+            "--input",
+            "stdin",
+            "--output",
+            &format!("log:{}", d.s("out.log")),
+        ])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let mut stdin = child.stdin.take().expect("stdin");
+    // Real time for the gateway's cycles: feed over 0.3 s rather than all at once.
+    for chunk in sim.stdout.chunks(sim.stdout.len() / 10 + 1) {
+        stdin.write_all(chunk).expect("write");
+        std::thread::sleep(Duration::from_millis(30));
+    }
+    drop(stdin);
+    let out = wait_with_timeout(child, Duration::from_secs(10));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_tracks_12_mps(&d.path("out.log"));
+}
+
+#[test]
+fn udp_input_streams_live_and_counts_malformed_datagrams() {
+    let d = Dir::new();
+    let port = free_port();
+    let addr = format!("127.0.0.1:{port}");
+    let child = spawn_gateway(&format!("udp://{addr}"), &d.s("out.log"));
+    std::thread::sleep(Duration::from_millis(300));
+    let junk = std::net::UdpSocket::bind("127.0.0.1:0").expect("sock");
+    for _ in 0..7 {
+        junk.send_to(b"not a TLDV record", &addr).expect("send");
+    }
+    ok(&[
+        "simulate",
+        "--scenario",
+        &d.s("scenario.toml"),
+        "--udp",
+        &addr,
+    ]);
+    let out = terminate(child);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("7 malformed"),
+        "the summary counts the 7 junk datagrams: {err}"
+    );
+    assert!(
+        err.contains("60 measurements"),
+        "60 records of 0.3 s at 200 Hz: {err}"
+    );
+    assert_tracks_12_mps(&d.path("out.log"));
+}
+
+#[test]
+fn tcp_and_unix_stream_inputs() {
+    let d = Dir::new();
+    let sim = ok(&[
+        "simulate",
+        "--scenario",
+        &d.s("scenario.toml"),
+        "--framed",
+        "-",
+    ])
+    .stdout;
+    let port = free_port();
+    let sock = d.s("head.sock");
+    for (input, log) in [
+        (format!("tcp://127.0.0.1:{port}"), "tcp.log"),
+        (format!("unix:{sock}"), "unix.log"),
+    ] {
+        let child = spawn_gateway(&input, &d.s(log));
+        std::thread::sleep(Duration::from_millis(300));
+        let mut conn: Box<dyn Write> = if input.starts_with("tcp") {
+            Box::new(std::net::TcpStream::connect(("127.0.0.1", port)).expect("connect tcp"))
+        } else {
+            Box::new(std::os::unix::net::UnixStream::connect(&sock).expect("connect unix"))
+        };
+        for chunk in sim.chunks(sim.len() / 10 + 1) {
+            conn.write_all(chunk).expect("write");
+            std::thread::sleep(Duration::from_millis(30));
+        }
+        drop(conn);
+        std::thread::sleep(Duration::from_millis(100));
+        terminate(child);
+        assert_tracks_12_mps(&d.path(log));
+    }
+}
+
+#[test]
+fn check_explains_broken_configs() {
+    let d = Dir::new();
+    let cases = [
+        (
+            "[input]\nsorce = \"stdin\"\n",
+            vec!["sorce", "source", "bad.toml"],
+        ),
+        (
+            "[output]\ntarget = \"log:\"\n",
+            vec!["output.target", "bad.toml"],
+        ),
+        (
+            "[input]\nsource = \"http://x\"\n",
+            vec!["input.source", "udp://"],
+        ),
+        (
+            "[output.messages.TLDV_Velocty]\ncycle_ms = 5\n",
+            vec!["TLDV_Velocty", "TLDV_Velocity"],
+        ),
+        (
+            "[output]\ndbc = \"/nonexistent.dbc\"\n",
+            vec!["/nonexistent.dbc"],
+        ),
+    ];
+    for (text, needles) in cases {
+        std::fs::write(d.path("bad.toml"), text).expect("write");
+        let o = run(&["check", "--config", &d.s("bad.toml")]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{text} accepted");
+        for n in needles {
+            assert!(err.contains(n), "{text}: `{n}` missing in: {err}");
+        }
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    let good = ok(&[
+        "check",
+        "--config",
+        concat!(env!("CARGO_MANIFEST_DIR"), "/config/vehicle.toml"),
+    ]);
+    let text = String::from_utf8_lossy(&good.stdout);
+    assert!(
+        text.contains("0x300")
+            && text.contains("TLDV_Velocity")
+            && text.contains("cyclic every 10 ms"),
+        "{text}"
+    );
+}
+
+#[test]
+fn missing_recording_is_a_clear_error() {
+    let o = run(&[
+        "run",
+        "--input",
+        "file:/nonexistent/x.rec",
+        "--output",
+        "log:-",
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("/nonexistent/x.rec"), "{err}");
+}
