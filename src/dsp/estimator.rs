@@ -583,7 +583,9 @@ impl BeamEstimator {
         let real = self.cfg.direction.is_real();
         let n = self.cfg.n;
         let mut nu = k as f64;
-        let mut x0;
+        // X(ν_x0) and ν_x0: the tone amplitude/SNR fit must use the ν where X was evaluated.
+        let (mut x0, mut nu_x0);
+        let mut fit_x0 = None;
         match self.cfg.estimator {
             EstimatorKind::AboutaniosMulgrew { iterations } => {
                 // Seed from the FFT bins (Jacobsen, nearly free), then AM steps on the
@@ -594,12 +596,14 @@ impl BeamEstimator {
                     nu += seed.clamp(-0.5, 0.5);
                 }
                 let mut x = self.dtft3(b, nu);
+                nu_x0 = nu;
                 for it in 0..iterations {
                     let (mut xm, mut xp) = (x[0], x[2]);
                     if real {
                         let fit = RealFit::solve(x[1], self.stats[b].sum, nu, n);
                         xm -= fit.leak(nu - 0.5, nu, n);
                         xp -= fit.leak(nu + 0.5, nu, n);
+                        fit_x0 = Some(fit);
                     }
                     let step = 0.5 * ((xp + xm) / (xp - xm)).re;
                     if !step.is_finite() {
@@ -608,6 +612,8 @@ impl BeamEstimator {
                     nu += step.clamp(-1.0, 1.0);
                     if it + 1 < iterations {
                         x = self.dtft3(b, nu);
+                        nu_x0 = nu;
+                        fit_x0 = None;
                     }
                 }
                 // X at the last-but-one ν: within ~0.01 bin of the final one, so |X| is
@@ -618,6 +624,7 @@ impl BeamEstimator {
                 let mut bins = [self.bin(b, k - 1), self.bin(b, k), self.bin(b, k + 1)];
                 nu = k as f64 + three_bin_offset(kind, bins, n);
                 x0 = self.dtft3(b, nu)[1];
+                nu_x0 = nu;
                 if real && self.cfg.window == Window::Rectangular && nu.is_finite() {
                     // Remove the negative-frequency image's leakage from the bins, redo.
                     let fit = RealFit::solve(x0, self.stats[b].sum, nu, n);
@@ -626,13 +633,14 @@ impl BeamEstimator {
                     }
                     nu = k as f64 + three_bin_offset(kind, bins, n);
                     x0 = self.dtft3(b, nu)[1];
+                    nu_x0 = nu;
                 }
             }
         }
         let st = self.stats[b];
         let nf = n as f64;
         if real {
-            let fit = RealFit::solve(x0, st.sum, nu, n);
+            let fit = fit_x0.unwrap_or_else(|| RealFit::solve(x0, st.sum, nu_x0, n));
             // Energy of the least-squares projection: θ̂ᵀ Hᵀ y.
             let proj = 2.0 * (fit.a.conj() * x0).re + fit.c * st.sum;
             Fine {
