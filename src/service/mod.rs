@@ -24,6 +24,7 @@ use crate::bus::Timestamp;
 use crate::codec::Database;
 use crate::config::{Config, InputSource, OutputTarget, SendMode};
 use crate::dsp::Direction;
+use crate::protocol::recording::RecordingReader;
 use crate::signals::{
     FrameBuf, GatewayEncoder, GatewaySignals, InfoSignals, MessageKind, DEFAULT_DBC,
 };
@@ -364,12 +365,19 @@ pub fn build_encoder(config: &Config) -> Result<(GatewayEncoder, Database), Serv
     Ok((enc, db))
 }
 
-/// Run the gateway until `shutdown` resolves or a finite input ends.
+/// Run the gateway until `shutdown` resolves or a finite input ends. `file:` and `sim:`
+/// inputs with `pace = "fast"` run on the head's clock instead (see [`run_offline`]).
 pub async fn run(
     config: Config,
     shutdown: impl Future<Output = ()>,
 ) -> Result<RunSummary, ServiceError> {
     config.validate()?;
+    let source = config.input_source()?;
+    if config.input.pace == crate::config::Pace::Fast
+        && matches!(source, InputSource::File(_) | InputSource::Sim(_))
+    {
+        return run_fast(&config, &source);
+    }
     let (encoder, db) = build_encoder(&config)?;
     let output = open_output(&config)?;
     let beams = config
@@ -463,6 +471,29 @@ pub fn run_offline<'a>(
     records: impl IntoIterator<Item = Result<&'a [u8], String>>,
     output: Output,
 ) -> Result<RunSummary, ServiceError> {
+    let mut it = records.into_iter();
+    run_offline_from(
+        config,
+        |buf| {
+            it.next().map(|r| {
+                r.map(|b| {
+                    buf.clear();
+                    buf.extend_from_slice(b);
+                })
+            })
+        },
+        output,
+    )
+}
+
+/// [`run_offline`] over a pull source: `next(buf)` fills `buf` with the next record and
+/// returns `Some(Ok(()))`, `Some(Err(why))` for a rejected entry (counted), or `None` at the
+/// end. The buffer is reused, so a long recording allocates nothing per record.
+pub fn run_offline_from(
+    config: &Config,
+    mut next: impl FnMut(&mut Vec<u8>) -> Option<Result<(), String>>,
+    output: Output,
+) -> Result<RunSummary, ServiceError> {
     let (encoder, _db) = build_encoder(config)?;
     let beams = config
         .geometry
@@ -474,15 +505,13 @@ pub fn run_offline<'a>(
     let mut core = Core::new(config, encoder, output, base, SystemTime::now())?;
     let mut first: Option<u64> = None;
     let mut t = base;
-    for r in records {
-        let bytes = match r {
-            Ok(b) => b,
-            Err(why) => {
-                core.on_malformed(&why, t);
-                continue;
-            }
-        };
-        match pipeline.process(bytes) {
+    let mut buf = Vec::new();
+    while let Some(r) = next(&mut buf) {
+        if let Err(why) = r {
+            core.on_malformed(&why, t);
+            continue;
+        }
+        match pipeline.process(&buf) {
             Ok(m) => {
                 let t0 = *first.get_or_insert(m.head_time_ns);
                 t = t.max(base + Duration::from_nanos(m.head_time_ns.saturating_sub(t0)));
@@ -497,4 +526,66 @@ pub fn run_offline<'a>(
     }
     core.output.flush(t)?;
     Ok(core.summary())
+}
+
+/// `file:` and `sim:` inputs at `pace = "fast"`: as fast as possible on the head's clock.
+fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, ServiceError> {
+    let output = open_output(config)?;
+    match source {
+        InputSource::File(path) => {
+            let file = std::fs::File::open(path).map_err(|e| {
+                ServiceError::Input(format!("cannot open recording {}: {e}", path.display()))
+            })?;
+            let mut reader = RecordingReader::new(std::io::BufReader::new(file))
+                .map_err(|e| ServiceError::Input(format!("{}: {e}", path.display())))?;
+            let mut failed = false;
+            run_offline_from(
+                config,
+                |buf| {
+                    if failed {
+                        return None;
+                    }
+                    match reader.next_raw() {
+                        Ok(Some((_, bytes))) => {
+                            buf.clear();
+                            buf.extend_from_slice(bytes);
+                            Some(Ok(()))
+                        }
+                        Ok(None) => None,
+                        Err(e) => {
+                            // Framing is lost after a bad entry: count it and stop.
+                            failed = true;
+                            Some(Err(format!(
+                                "{} entry {}: {e}",
+                                path.display(),
+                                reader.entry_number()
+                            )))
+                        }
+                    }
+                },
+                output,
+            )
+        }
+        InputSource::Sim(name) => {
+            let scenario =
+                input::load_scenario(name).map_err(|e| ServiceError::Input(e.to_string()))?;
+            let mut sim = crate::sim::Simulator::new(&scenario)
+                .map_err(|e| ServiceError::Input(e.to_string()))?;
+            if let Some(d) = config.input.sim_duration_s {
+                sim.limit_blocks((d * scenario.block_rate_hz).ceil() as u64);
+            }
+            run_offline_from(
+                config,
+                |buf| match sim.next_record(buf) {
+                    Ok(Some(_)) => Some(Ok(())),
+                    Ok(None) => None,
+                    Err(e) => Some(Err(format!("simulator: {e}"))),
+                },
+                output,
+            )
+        }
+        _ => Err(ServiceError::Plan(
+            "pace = \"fast\" applies to file: and sim: inputs only".into(),
+        )),
+    }
 }
