@@ -6,6 +6,8 @@
 //! `TLDV_BENCH_DOCS=docs/performance.md` it replaces the part between
 //! `<!-- e2e:begin -->` and `<!-- e2e:end -->` of that file.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
+
 use tldv::config::Config;
 use tldv::service::build_pipeline;
 use tldv::sim::{Scenario, Simulator};
@@ -75,8 +77,8 @@ fn run(mode: &str, snr_db: f64, broadening: f64, blocks: usize) -> Row {
             continue;
         }
         let s = solver.solve(&m.doppler_hz[..3]).expect("solve");
-        for j in 0..3 {
-            sq[j] += (s.velocity[j] - truth.v_mps[j]).powi(2);
+        for (j, acc) in sq.iter_mut().enumerate() {
+            *acc += (s.velocity[j] - truth.v_mps[j]).powi(2);
         }
         count += 1;
     }

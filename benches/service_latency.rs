@@ -8,6 +8,8 @@
 //! `TLDV_BENCH_DOCS=docs/performance.md` it also replaces the table between the
 //! `<!-- latency:begin -->` / `<!-- latency:end -->` markers of that file.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
+
 use std::net::UdpSocket;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};

@@ -1,6 +1,8 @@
 //! Core physics end to end: property tests of forward ∘ inverse, the paper's invariances,
 //! and the `design` / `solve` / `error-model` subcommands as a user runs them.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
+
 use nalgebra::Vector3;
 use proptest::prelude::*;
 use std::process::Command;

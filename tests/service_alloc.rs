@@ -3,6 +3,8 @@
 //! instrumented global allocator; this binary holds a single test so no other thread
 //! allocates meanwhile.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
+
 use stats_alloc::{Region, StatsAlloc, INSTRUMENTED_SYSTEM};
 use std::alloc::System;
 use std::time::{Duration, Instant, SystemTime};

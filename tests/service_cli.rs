@@ -2,6 +2,8 @@
 //! UDP, TCP, Unix socket) into a candump log, malformed records counted, SIGTERM, and
 //! `tldv check` explaining broken configurations.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};

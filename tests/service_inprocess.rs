@@ -2,6 +2,8 @@
 //! paused so cycle times are exact. Covers cycle times, staleness and recovery, per-beam
 //! degradation, the drop counter, on-measurement mode and shutdown.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
+
 use embedded_can::Frame;
 use nalgebra::Vector3;
 use std::time::Duration;
@@ -49,8 +51,8 @@ fn config(extra: &str) -> Config {
 fn measurement(g: &Geometry, v: Vector3<f64>, t_ns: u64, seq: u64) -> Measurement {
     let mut m = Measurement::empty(3, t_ns, seq);
     let f = g.forward(&v, &Attitude::LEVEL);
-    for b in 0..3 {
-        m.doppler_hz[b] = f[b];
+    for (b, &fb) in f.iter().enumerate() {
+        m.doppler_hz[b] = fb;
         m.valid[b] = true;
         m.snr_db[b] = Some(25.0);
         m.sigma_hz[b] = Some(500.0);

@@ -2,6 +2,8 @@
 //! decoded again and compared with the scenario's ground truth, with tolerances derived from
 //! the simulated SNR through the Cramér–Rao bound and the geometry.
 
+#![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
+
 use embedded_can::Frame;
 use std::time::Duration;
 use tldv::bus::memory::MemorySink;
@@ -125,14 +127,22 @@ fn decoded_velocity_and_slip_match_ground_truth_within_crlb_tolerances() {
             "slip {slip} vs {slip_true} (tol {tol_slip})"
         );
     }
-    // Distance: 1 s of head time at 15 m/s minus the first block period (integration starts
-    // at the first measurement): 15 × 0.995 = 14.925 m, within 1 mm steps and the 5σ noise.
+    // Distance integrates vx over head time: a Distance frame sent Δt after the first
+    // measurement holds the integral up to the newest measurement, which is at most one
+    // block period (5 ms) older. So vx·(Δt − 5 ms) − ε ≤ d ≤ vx·Δt + ε, with ε = 1 mm (the
+    // DBC step) + 5σ_v·Δt for the noise of the integrated vx.
     let dist_id = db.message_by_name("TLDV_Distance").expect("msg").id;
-    let last_d = frames
-        .iter()
-        .filter(|(_, f)| f.id() == dist_id)
-        .filter_map(|(_, f)| value(&db, f, "Distance"))
-        .last()
-        .expect("distance frames");
-    assert!(last_d > 13.0 && last_d <= 14.93, "distance {last_d}");
+    let t0 = frames[0].0.as_secs_f64();
+    let mut checked = 0;
+    for (ts, f) in frames.iter().filter(|(_, f)| f.id() == dist_id) {
+        let d = value(&db, f, "Distance").expect("distance");
+        let dt = ts.as_secs_f64() - t0;
+        let eps = 0.001 + 5.0 * sigma_v * dt;
+        assert!(
+            d >= vx * (dt - 0.005) - eps && d <= vx * dt + eps,
+            "distance {d} m at Δt {dt} s"
+        );
+        checked += 1;
+    }
+    assert!(checked >= 9, "{checked} Distance frames");
 }
