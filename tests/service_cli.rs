@@ -92,6 +92,18 @@ fn assert_tracks_12_mps(log: &Path) {
     }
 }
 
+/// The scenario's records, length-prefixed, as `tldv simulate --framed -` writes them.
+fn framed_records(d: &Dir) -> Vec<u8> {
+    ok(&[
+        "simulate",
+        "--scenario",
+        &d.s("scenario.toml"),
+        "--framed",
+        "-",
+    ])
+    .stdout
+}
+
 fn wait_with_timeout(mut child: Child, limit: Duration) -> Output {
     let t = Instant::now();
     loop {
@@ -179,13 +191,7 @@ fn recording_file_through_the_gateway_to_a_candump_log() {
 #[test]
 fn framed_records_on_stdin() {
     let d = Dir::new();
-    let sim = ok(&[
-        "simulate",
-        "--scenario",
-        &d.s("scenario.toml"),
-        "--framed",
-        "-",
-    ]);
+    let sim = framed_records(&d);
     let mut child = Command::new(TLDV)
         .args([
             "run",
@@ -201,7 +207,7 @@ fn framed_records_on_stdin() {
         .expect("spawn");
     let mut stdin = child.stdin.take().expect("stdin");
     // Real time for the gateway's cycles: feed over 0.3 s rather than all at once.
-    for chunk in sim.stdout.chunks(sim.stdout.len() / 10 + 1) {
+    for chunk in sim.chunks(sim.len() / 10 + 1) {
         stdin.write_all(chunk).expect("write");
         std::thread::sleep(Duration::from_millis(30));
     }
@@ -249,14 +255,7 @@ fn udp_input_streams_live_and_counts_malformed_datagrams() {
 #[test]
 fn tcp_and_unix_stream_inputs() {
     let d = Dir::new();
-    let sim = ok(&[
-        "simulate",
-        "--scenario",
-        &d.s("scenario.toml"),
-        "--framed",
-        "-",
-    ])
-    .stdout;
+    let sim = framed_records(&d);
     let port = free_port();
     let sock = d.s("head.sock");
     for (input, log) in [

@@ -1,28 +1,20 @@
 //! `tldv check`: validate a configuration together with its DBC and print the effective plan.
 
-use super::run::effective_config;
+use super::run::ConfigArgs;
 use anyhow::Result;
-use std::path::PathBuf;
 use tldv::service::schedule::Mode;
 use tldv::service::{build_encoder, send_plan};
 
-/// Flags of `tldv check`.
+/// Flags of `tldv check`: the same as `tldv run`'s.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Configuration file [default: the embedded config/default.toml].
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    /// Output override, as for `tldv run`.
-    #[arg(long, value_name = "TARGET")]
-    pub output: Option<String>,
-    /// Input override, as for `tldv run`.
-    #[arg(long, value_name = "SOURCE")]
-    pub input: Option<String>,
+    #[command(flatten)]
+    config: ConfigArgs,
 }
 
 /// Run `tldv check`.
 pub fn run(args: Args) -> Result<()> {
-    let config = effective_config(&args.config, &args.output, &args.input, &None)?;
+    let config = args.config.effective()?;
     let (encoder, _db) = build_encoder(&config)?;
     let plan = send_plan(&config, &encoder)?;
     let g = config.geometry.build()?;

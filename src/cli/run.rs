@@ -4,9 +4,9 @@ use anyhow::{Context, Result};
 use std::path::PathBuf;
 use tldv::config::Config;
 
-/// Flags of `tldv run`.
+/// Config flags shared by `tldv run` and `tldv check`.
 #[derive(Debug, clap::Args)]
-pub struct Args {
+pub struct ConfigArgs {
     /// Configuration file [default: the embedded config/default.toml: simulated head,
     /// candump lines on stdout].
     #[arg(long, value_name = "FILE")]
@@ -24,33 +24,37 @@ pub struct Args {
     pub pace: Option<String>,
 }
 
-/// Load the config named by `--config` (or the embedded default) and apply overrides.
-pub fn effective_config(
-    config: &Option<PathBuf>,
-    output: &Option<String>,
-    input: &Option<String>,
-    pace: &Option<String>,
-) -> Result<Config> {
-    let mut c = match config {
-        Some(p) => Config::load(p)?,
-        None => Config::embedded_default()?,
-    };
-    if let Some(o) = output {
-        c.output.target = o.clone();
-    }
-    if let Some(i) = input {
-        c.input.source = i.clone();
-    }
-    if let Some(p) = pace {
-        c.input.pace = match p.as_str() {
-            "realtime" => tldv::config::Pace::Realtime,
-            "fast" => tldv::config::Pace::Fast,
-            other => anyhow::bail!("--pace {other:?}: expected realtime or fast"),
+/// Flags of `tldv run`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    config: ConfigArgs,
+}
+
+impl ConfigArgs {
+    /// Load the config named by `--config` (or the embedded default) and apply overrides.
+    pub fn effective(&self) -> Result<Config> {
+        let mut c = match &self.config {
+            Some(p) => Config::load(p)?,
+            None => Config::embedded_default()?,
         };
+        if let Some(o) = &self.output {
+            c.output.target = o.clone();
+        }
+        if let Some(i) = &self.input {
+            c.input.source = i.clone();
+        }
+        if let Some(p) = &self.pace {
+            c.input.pace = match p.as_str() {
+                "realtime" => tldv::config::Pace::Realtime,
+                "fast" => tldv::config::Pace::Fast,
+                other => anyhow::bail!("--pace {other:?}: expected realtime or fast"),
+            };
+        }
+        c.validate()
+            .with_context(|| "after applying command-line overrides")?;
+        Ok(c)
     }
-    c.validate()
-        .with_context(|| "after applying command-line overrides")?;
-    Ok(c)
 }
 
 async fn shutdown_signal() {
@@ -72,7 +76,7 @@ async fn shutdown_signal() {
 
 /// Run `tldv run`.
 pub fn run(args: Args) -> Result<()> {
-    let config = effective_config(&args.config, &args.output, &args.input, &args.pace)?;
+    let config = args.config.effective()?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

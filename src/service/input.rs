@@ -160,24 +160,77 @@ fn run_udp(sock: std::net::UdpSocket, mut pipeline: Pipeline, tx: Tx, max_len: u
     }
 }
 
-fn run_listener<S: Read>(
-    mut accept: impl FnMut() -> std::io::Result<Option<S>>,
+/// A listening stream socket (TCP or Unix), accepted from without blocking.
+trait StreamListener {
+    /// The connection type.
+    type Stream: Read;
+    /// Make `accept` non-blocking.
+    fn nonblocking(&self) -> std::io::Result<()>;
+    /// A new connection, set to blocking reads with the [`POLL`] timeout, if one is waiting.
+    fn try_accept(&self) -> std::io::Result<Option<Self::Stream>>;
+}
+
+/// `Ok(None)` for would-block, the error otherwise.
+fn would_block<T>(e: std::io::Error) -> std::io::Result<Option<T>> {
+    if e.kind() == ErrorKind::WouldBlock {
+        Ok(None)
+    } else {
+        Err(e)
+    }
+}
+
+/// TCP and Unix listeners have the same accept API with different types.
+macro_rules! stream_listener {
+    ($listener:ty, $stream:ty) => {
+        impl StreamListener for $listener {
+            type Stream = $stream;
+            fn nonblocking(&self) -> std::io::Result<()> {
+                self.set_nonblocking(true)
+            }
+            fn try_accept(&self) -> std::io::Result<Option<Self::Stream>> {
+                match self.accept() {
+                    Ok((s, _)) => s
+                        .set_nonblocking(false)
+                        .and(s.set_read_timeout(Some(POLL)))
+                        .map(|()| Some(s)),
+                    Err(e) => would_block(e),
+                }
+            }
+        }
+    };
+}
+
+stream_listener!(std::net::TcpListener, std::net::TcpStream);
+stream_listener!(
+    std::os::unix::net::UnixListener,
+    std::os::unix::net::UnixStream
+);
+
+/// Serve one laser-head connection at a time until the service stops.
+fn run_listener(
+    l: impl StreamListener,
+    what: &str,
     mut pipeline: Pipeline,
     tx: Tx,
     max_len: usize,
 ) {
+    if let Err(e) = l.nonblocking() {
+        deliver(&tx, InputEvent::Failed(format!("{what}: {e}")));
+        return;
+    }
+    tracing::info!("listening for laser-head records on {what}");
     while !tx.is_closed() {
-        match accept() {
+        match l.try_accept() {
             Ok(Some(stream)) => {
-                tracing::info!("laser head connected");
+                tracing::info!("laser head connected on {what}");
                 if !pump_stream(stream, &mut pipeline, &tx, max_len) {
                     return;
                 }
-                tracing::info!("laser head disconnected");
+                tracing::info!("laser head disconnected from {what}");
             }
             Ok(None) => std::thread::sleep(Duration::from_millis(20)),
             Err(e) => {
-                deliver(&tx, InputEvent::Failed(format!("accept: {e}")));
+                deliver(&tx, InputEvent::Failed(format!("{what}: accept: {e}")));
                 return;
             }
         }
@@ -408,55 +461,20 @@ pub fn start(
         InputSource::Tcp(addr) => {
             let l = std::net::TcpListener::bind(addr)
                 .map_err(|e| format!("cannot listen on TCP {addr}: {e}"))?;
-            l.set_nonblocking(true).map_err(|e| e.to_string())?;
-            tracing::info!("listening for laser-head records on tcp://{addr}");
+            let what = format!("tcp://{addr}");
             spawn(
                 "tcp",
-                Box::new(move || {
-                    run_listener(
-                        || match l.accept() {
-                            Ok((s, _)) => {
-                                s.set_nonblocking(false)?;
-                                s.set_read_timeout(Some(POLL))?;
-                                Ok(Some(s))
-                            }
-                            Err(e) if e.kind() == ErrorKind::WouldBlock => Ok(None),
-                            Err(e) => Err(e),
-                        },
-                        pipeline,
-                        tx,
-                        max,
-                    )
-                }),
+                Box::new(move || run_listener(l, &what, pipeline, tx, max)),
             )?;
         }
         InputSource::Unix(path) => {
             let _ = std::fs::remove_file(&path);
             let l = std::os::unix::net::UnixListener::bind(&path)
                 .map_err(|e| format!("cannot listen on {}: {e}", path.display()))?;
-            l.set_nonblocking(true).map_err(|e| e.to_string())?;
-            tracing::info!(
-                "listening for laser-head records on unix:{}",
-                path.display()
-            );
+            let what = format!("unix:{}", path.display());
             spawn(
                 "unix",
-                Box::new(move || {
-                    run_listener(
-                        || match l.accept() {
-                            Ok((s, _)) => {
-                                s.set_nonblocking(false)?;
-                                s.set_read_timeout(Some(POLL))?;
-                                Ok(Some(s))
-                            }
-                            Err(e) if e.kind() == ErrorKind::WouldBlock => Ok(None),
-                            Err(e) => Err(e),
-                        },
-                        pipeline,
-                        tx,
-                        max,
-                    )
-                }),
+                Box::new(move || run_listener(l, &what, pipeline, tx, max)),
             )?;
         }
         InputSource::Stdin => spawn(

@@ -176,6 +176,19 @@ mod tests {
         state: Arc<Mutex<(usize, bool, Vec<CanFrame>)>>,
     }
 
+    impl Scripted {
+        /// First data byte of every frame accepted so far.
+        fn sent_ids(&self) -> Vec<u8> {
+            self.state
+                .lock()
+                .unwrap()
+                .2
+                .iter()
+                .map(|f| f.data()[0])
+                .collect()
+        }
+    }
+
     impl FrameSink for Scripted {
         fn send(&mut self, frame: &CanFrame, _at: Timestamp) -> Result<(), BusError> {
             let mut s = self.state.lock().unwrap();
@@ -211,14 +224,7 @@ mod tests {
         assert_eq!(out.stats.dropped, 6);
         s.state.lock().unwrap().0 = 100;
         out.flush(now).unwrap();
-        let sent: Vec<u8> = s
-            .state
-            .lock()
-            .unwrap()
-            .2
-            .iter()
-            .map(|f| f.data()[0])
-            .collect();
+        let sent = s.sent_ids();
         assert_eq!(sent, vec![6, 7, 8, 9], "the newest frames survive");
     }
 
@@ -255,14 +261,7 @@ mod tests {
         out.push(frame(2), t1, Timestamp::default());
         out.flush(t1).unwrap();
         assert!(!out.is_down());
-        let sent: Vec<u8> = s
-            .state
-            .lock()
-            .unwrap()
-            .2
-            .iter()
-            .map(|f| f.data()[0])
-            .collect();
+        let sent = s.sent_ids();
         assert_eq!(
             sent,
             vec![2],
