@@ -21,6 +21,7 @@ pub mod error;
 pub mod geometry;
 pub mod plots;
 pub mod protocol;
+pub mod replay;
 pub mod service;
 pub mod signals;
 pub mod sim;
