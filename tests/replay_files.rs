@@ -1,0 +1,355 @@
+//! The replay tool on real files: a simulated recording replayed offline into a candump log
+//! that `tldv dump` decodes with E2E ok and values matching the ground truth; the same
+//! recording over UDP and a candump log printed (dry run) on a fake clock's schedule; and
+//! the errors for missing, corrupt and truncated files.
+// Test code: a failed step is a failed test.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::cell::Cell;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::rc::Rc;
+use std::time::{Duration, Instant};
+use tldv::protocol::recording::{FileInfo, RecordingWriter};
+use tldv::replay::{
+    replay_can, replay_head, replay_offline, CanReplay, Clock, IfaceMap, Pacer, ReplayError,
+    Routing, Speed, Timing,
+};
+use tldv::sim::{truth::Truth, Scenario, Simulator};
+
+/// Writes `duration_s` of config/scenarios/straight.toml as a recording; returns the truth.
+fn simulate(path: &Path, duration_s: f64) -> Vec<Truth> {
+    let mut sc = Scenario::load(Path::new("config/scenarios/straight.toml")).unwrap();
+    sc.duration_s = duration_s;
+    let mut sim = Simulator::new(&sc).unwrap();
+    let info = FileInfo {
+        created_ns: 0,
+        creator: "replay_files test".into(),
+    };
+    let mut w = RecordingWriter::new(std::fs::File::create(path).unwrap(), &info).unwrap();
+    let mut buf = Vec::new();
+    let mut truth = Vec::new();
+    while let Some(t) = sim.next_record(&mut buf).unwrap() {
+        w.write((t.t_s * 1e9).round() as u64, &buf).unwrap();
+        truth.push(t);
+    }
+    w.finish().unwrap();
+    truth
+}
+
+fn tmp() -> tempfile::TempDir {
+    tempfile::tempdir().unwrap()
+}
+
+fn hidden() -> indicatif::ProgressBar {
+    indicatif::ProgressBar::hidden()
+}
+
+/// `tldv dump --json --log LOG`, one JSON value per line.
+fn dump_json(log: &Path) -> Vec<serde_json::Value> {
+    let out = Command::new(env!("CARGO_BIN_EXE_tldv"))
+        .args(["dump", "--json", "--log"])
+        .arg(log)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "tldv dump failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+/// `tldv-replay offline` (the binary) of 0.5 s of the straight scenario: every frame decodes
+/// with E2E ok, every message leaves at its DBC cycle time on the head's clock, and each
+/// valid Vx matches the true vx of the newest record at that head time.
+#[test]
+fn offline_replay_decodes_with_e2e_ok_and_matches_truth() {
+    let dir = tmp();
+    let rec = dir.path().join("straight.tldvrec");
+    let log = dir.path().join("straight.log");
+    let truth = simulate(&rec, 0.5);
+    let out = Command::new(env!("CARGO_BIN_EXE_tldv-replay"))
+        .arg("offline")
+        .arg(&rec)
+        .arg("--out")
+        .arg(&log)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "tldv-replay offline failed: {stderr}");
+    assert!(
+        stderr.contains("500 measurements") && stderr.contains("0 malformed"),
+        "{stderr}"
+    );
+
+    let frames = dump_json(&log);
+    let t0 = frames[0]["t"].as_f64().unwrap();
+    let mut per_name: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+    let mut checked = 0;
+    for f in &frames {
+        let name = f["name"].as_str().expect("every frame is a DBC message");
+        assert!(f["e2e"].is_null() || f["e2e"] == "ok", "{f}");
+        assert!(f["cycle"].is_null(), "cycle-time violation: {f}");
+        let t = f["t"].as_f64().unwrap();
+        // Quality sends one frame per multiplexer page each cycle: time each page apart.
+        let key = match f["signals"]["QualityPage"].as_u64() {
+            Some(page) => format!("{name}/{page}"),
+            None => name.to_string(),
+        };
+        per_name.entry(key).or_default().push(t);
+        if name == "TLDV_Velocity" && f["signals"]["VxValid"] == 1 {
+            // Head time of the frame; the newest record at or before it (1 µs: the log's
+            // time stamp resolution).
+            let head_t = truth[0].t_s + (t - t0);
+            let newest = truth.iter().rev().find(|r| r.t_s <= head_t + 1e-6).unwrap();
+            let vx = f["signals"]["Vx"].as_f64().unwrap();
+            // 0.05 m/s: speckle broadening (0.7 % of ≈ 4–13 MHz) dominates the estimator
+            // error (CRLB at N·SNR = 30 dB is < 1 mm/s); plus the DBC's 0.01 m/s step.
+            assert!(
+                (vx - newest.v_mps[0]).abs() < 0.05,
+                "Vx {vx} at head time {head_t:.4} s, truth {}",
+                newest.v_mps[0]
+            );
+            checked += 1;
+        }
+    }
+    // 0.5 s at 10 ms: 50 velocity frames, most valid (dropouts make some beams invalid).
+    assert!(checked >= 40, "only {checked} valid velocity frames");
+    for (name, cycle_s) in [
+        ("TLDV_Velocity", 0.010),
+        ("TLDV_Angles", 0.010),
+        ("TLDV_Quality/0", 0.100),
+        ("TLDV_Quality/2", 0.100),
+        ("TLDV_Distance", 0.100),
+    ] {
+        let ts = &per_name[name];
+        // Offline the schedule runs on the head's clock: gaps are the cycle time to the µs.
+        for w in ts.windows(2) {
+            assert!(
+                ((w[1] - w[0]) - cycle_s).abs() < 2e-6,
+                "{name}: gap {} s",
+                w[1] - w[0]
+            );
+        }
+        let expected = (0.5 / cycle_s) as usize;
+        assert!(
+            ts.len().abs_diff(expected) <= 1,
+            "{name}: {} frames",
+            ts.len()
+        );
+    }
+}
+
+/// A clock that jumps to each deadline (a replay with a fake clock runs instantly).
+#[derive(Clone)]
+struct JumpClock(Rc<Cell<Instant>>, Rc<Cell<Vec<Duration>>>);
+
+impl JumpClock {
+    fn new() -> Self {
+        JumpClock(Rc::new(Cell::new(Instant::now())), Rc::default())
+    }
+}
+
+impl Clock for JumpClock {
+    fn now(&self) -> Instant {
+        self.0.get()
+    }
+
+    fn sleep_until(&mut self, deadline: Instant) {
+        let mut v = self.1.take();
+        v.push(deadline.saturating_duration_since(self.0.get()));
+        self.1.set(v);
+        self.0.set(self.0.get().max(deadline));
+    }
+}
+
+/// `replay_head` sends every record, unchanged and in order, to a UDP socket; paced on the
+/// recorded times (1 ms apart, here at ×2: 0.5 ms sleeps).
+#[test]
+fn head_replay_sends_every_record_over_udp_on_schedule() {
+    let dir = tmp();
+    let rec = dir.path().join("r.tldvrec");
+    simulate(&rec, 0.008);
+    let rx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    rx.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+    let addr = rx.local_addr().unwrap().to_string();
+    // 8 datagrams of 12 KiB: well inside a default receive buffer, even sent back to back.
+    let receiver = std::thread::spawn(move || {
+        let mut buf = vec![0u8; 65536];
+        (0..8)
+            .map(|_| {
+                let n = rx.recv(&mut buf).unwrap();
+                buf[..n].to_vec()
+            })
+            .collect::<Vec<_>>()
+    });
+    let clock = JumpClock::new();
+    let mut pacer = Pacer::new(clock.clone(), Speed::Times(2.0));
+    let s = replay_head(&rec, &addr, &mut pacer, &hidden()).unwrap();
+    assert_eq!((s.sent, s.skipped), (8, 0));
+    assert_eq!(s.schedule, Duration::from_millis(7));
+    // First entry at once; the others 1 ms / 2 after the previous.
+    let sleeps = clock.1.take();
+    assert_eq!(sleeps[0], Duration::ZERO);
+    assert!(
+        sleeps[1..].iter().all(|d| *d == Duration::from_micros(500)),
+        "{sleeps:?}"
+    );
+
+    let mut reader =
+        tldv::protocol::recording::RecordingReader::new(std::fs::File::open(&rec).unwrap())
+            .unwrap();
+    let got = receiver.join().unwrap();
+    for (i, datagram) in got.iter().enumerate() {
+        let (_, want) = reader.next_raw().unwrap().unwrap();
+        assert_eq!(datagram.as_slice(), want, "record {i}");
+    }
+    assert!(reader.next_raw().unwrap().is_none());
+}
+
+const LOG: &str = "(1765605220.000000) can0 300#01\n\
+                   (1765605220.010000) can1 301#02\n\
+                   (1765605220.030000) can0 302#0303\n";
+
+fn can_opts(routing: Routing, out: &Path) -> CanReplay {
+    CanReplay {
+        routing,
+        print: Some(out.display().to_string()),
+        timing: Timing::Recorded,
+        skip_over: None,
+        loop_gap: Duration::from_millis(1),
+        loops: Some(2),
+        count: None,
+        busy_timeout: Duration::from_millis(100),
+    }
+}
+
+/// Frame part of each printed line (`vcan0 300#01`), without the send-time stamp.
+fn printed(out: &Path) -> Vec<String> {
+    std::fs::read_to_string(out)
+        .unwrap()
+        .lines()
+        .map(|l| l.split_once(' ').unwrap().1.to_string())
+        .collect()
+}
+
+/// canplayer-style assignment `vcan0=can0`: only can0's frames go out, renamed, two loops;
+/// the schedule is the log's gaps, and loops chain with the 1 ms gap.
+#[test]
+fn can_replay_maps_interfaces_and_loops_on_schedule() {
+    let dir = tmp();
+    let log = dir.path().join("in.log");
+    let out = dir.path().join("out.log");
+    std::fs::write(&log, LOG).unwrap();
+    let routing = Routing {
+        maps: vec!["vcan0=can0".parse::<IfaceMap>().unwrap()],
+        all_to: None,
+    };
+    let clock = JumpClock::new();
+    let mut pacer = Pacer::new(clock.clone(), Speed::Times(1.0));
+    let s = replay_can(&log, &can_opts(routing, &out), &mut pacer, &hidden()).unwrap();
+    assert_eq!((s.sent, s.skipped), (4, 2));
+    assert_eq!(
+        printed(&out),
+        [
+            "vcan0 300#01",
+            "vcan0 302#0303",
+            "vcan0 300#01",
+            "vcan0 302#0303"
+        ]
+    );
+    // Sends due at 0, 30, 31 (loop gap), 61 ms: sleeps of 0, 30, 1, 30 ms.
+    let ms = Duration::from_millis;
+    assert_eq!(clock.1.take(), [ms(0), ms(30), ms(1), ms(30)]);
+    assert_eq!(s.schedule, ms(61));
+}
+
+/// Without assignments frames keep their logged interface; `--iface` sends all on one.
+#[test]
+fn can_replay_routing_defaults_and_single_interface() {
+    let dir = tmp();
+    let log = dir.path().join("in.log");
+    let out = dir.path().join("out.log");
+    std::fs::write(&log, LOG).unwrap();
+    let mut pacer = Pacer::new(JumpClock::new(), Speed::Fast);
+    let mut opts = can_opts(Routing::default(), &out);
+    opts.loops = Some(1);
+    replay_can(&log, &opts, &mut pacer, &hidden()).unwrap();
+    assert_eq!(
+        printed(&out),
+        ["can0 300#01", "can1 301#02", "can0 302#0303"]
+    );
+    opts.routing.all_to = Some("vcan9".into());
+    opts.count = Some(2);
+    replay_can(&log, &opts, &mut pacer, &hidden()).unwrap();
+    assert_eq!(printed(&out), ["vcan9 300#01", "vcan9 301#02"]);
+}
+
+fn offline_err(path: &Path) -> ReplayError {
+    let cfg = tldv::config::Config::embedded_default().unwrap();
+    let out = path.with_extension("log");
+    replay_offline(path, cfg, &out.display().to_string(), &hidden()).unwrap_err()
+}
+
+/// A missing file names the file; a file that is not a recording says so (bad magic); a
+/// recording cut inside an entry names the entry.
+#[test]
+fn missing_corrupt_and_truncated_files_are_errors() {
+    let dir = tmp();
+    let missing: PathBuf = dir.path().join("nope.tldvrec");
+    let e = offline_err(&missing).to_string();
+    assert!(
+        e.contains("nope.tldvrec") && e.contains("No such file"),
+        "{e}"
+    );
+
+    let junk = dir.path().join("junk.tldvrec");
+    std::fs::write(&junk, b"this is not a recording at all").unwrap();
+    let e = offline_err(&junk);
+    assert!(
+        matches!(e, ReplayError::Recording { entry: 0, .. }),
+        "{e:?}"
+    );
+    assert!(e.to_string().to_lowercase().contains("magic"), "{e}");
+
+    let cut = dir.path().join("cut.tldvrec");
+    simulate(&cut, 0.003);
+    let len = std::fs::metadata(&cut).unwrap().len();
+    let f = std::fs::OpenOptions::new().write(true).open(&cut).unwrap();
+    f.set_len(len - 10).unwrap();
+    let e = offline_err(&cut);
+    assert!(
+        matches!(e, ReplayError::Recording { entry: 3, .. }),
+        "{e:?}"
+    );
+
+    let log = dir.path().join("bad.log");
+    std::fs::write(
+        &log,
+        "(1765605220.000000) can0 300#01\nnot a candump line\n",
+    )
+    .unwrap();
+    let mut pacer = Pacer::new(JumpClock::new(), Speed::Fast);
+    let opts = can_opts(Routing::default(), &dir.path().join("o.log"));
+    let e = replay_can(&log, &opts, &mut pacer, &hidden())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("bad.log") && e.contains("line 2"), "{e}");
+}
+
+/// The binary: a missing log is an error naming it (exit status 1, no panic).
+#[test]
+fn binary_reports_a_missing_log() {
+    let out = Command::new(env!("CARGO_BIN_EXE_tldv-replay"))
+        .args(["can", "-I", "/nonexistent/x.log", "--dry-run"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/nonexistent/x.log"), "{err}");
+}
