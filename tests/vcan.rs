@@ -363,3 +363,486 @@ fn canplayer_replays_a_candump_log() {
         ]
     );
 }
+
+// ---------------------------------------------------------------------------------------
+// End to end with the gateway (`tldv run`), the simulator and can-utils.
+// ---------------------------------------------------------------------------------------
+
+/// The gateway config of these tests (CLI flags give input and output).
+const GATEWAY_TOML: &str = "\
+[gating]
+# Under TCG the simulator's datagrams can arrive tens of ms late; 250 ms still flags a real
+# outage but not emulation jitter.
+input_timeout_ms = 250
+[log]
+summary_interval_s = 0
+";
+
+/// config/scenarios/straight.toml made light enough for a TCG guest (~10x slower than the
+/// host, where simulating and estimating 1000 blocks/s of 3 x 1024 samples takes ~9 ms per
+/// block): 2 s, 200 blocks/s of 256 samples (N·SNR = 24 dB, still far above the ~17 dB
+/// peak-search threshold). Motion unchanged: vx ramps 5 → 25 m/s over 4 s, so 5 → 15 here.
+fn short_scenario(dir: &std::path::Path) -> std::path::PathBuf {
+    let base = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenarios/straight.toml"),
+    )
+    .unwrap();
+    let mut text = base.clone();
+    for (from, to) in [
+        ("duration_s = 5.0 ", "duration_s = 2.0 "),
+        ("block_rate_hz = 1000.0 ", "block_rate_hz = 200.0 "),
+        ("n = 1024 ", "n = 256 "),
+    ] {
+        assert!(text.contains(from), "straight.toml no longer has {from:?}");
+        text = text.replacen(from, to, 1);
+    }
+    let p = dir.join("short.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// Log timestamps of the frames of `name` (and multiplexer page, for Quality) in a
+/// `tldv dump --json` output.
+fn times_of(frames: &[serde_json::Value], name: &str, page: Option<u64>) -> Vec<f64> {
+    frames
+        .iter()
+        .filter(|f| f["name"] == name)
+        .filter(|f| page.is_none() || f["signals"]["QualityPage"].as_u64() == page)
+        .map(|f| f["t"].as_f64().unwrap())
+        .collect()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    assert!(!v.is_empty(), "median of nothing");
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// The simulator streams 2 s of a straight-line run over UDP to `tldv run --output vcan0`;
+/// `candump -L vcan0` records the bus. Checked on that independent capture:
+/// - every message at its DBC cycle time: median period within 20 % and no gap over 3
+///   periods (generous for a TCG guest, still fails a wrong or stalling schedule);
+/// - E2E ok on every frame (`tldv dump`), and cantools decodes the same values;
+/// - Vx follows the truth ramp (5 → 15 m/s) and Vy ≈ 0.
+#[test]
+fn e2e_simulator_udp_to_vcan0_seen_by_candump() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = short_scenario(dir.path());
+    let port = free_udp_port();
+    let input = format!("udp://127.0.0.1:{port}");
+    let dump = Candump::start(VCAN0, &[]);
+    let gw = Gateway::start(
+        dir,
+        GATEWAY_TOML,
+        &["--input", &input, "--output", VCAN0],
+        Some(VCAN0),
+    );
+    let rec = gw.path("run.tldvrec");
+    run(
+        Command::new(tldv_bin())
+            .args(["simulate", "--scenario"])
+            .arg(&scenario)
+            .arg("--out")
+            .arg(&rec)
+            .args(["--udp", &format!("127.0.0.1:{port}")]),
+        Duration::from_secs(60),
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let log = gw.path("vcan0.log");
+    std::fs::write(&log, dump.stop_log()).unwrap();
+    let gw_out = gw.proc.stop();
+    assert!(gw_out.status.success(), "gateway: {gw_out:?}");
+
+    let frames = tldv_dump_json(&log);
+    for f in &frames {
+        assert!(f["name"].is_string(), "unknown frame on vcan0: {f}");
+        assert!(f["e2e"].is_null() || f["e2e"] == "ok", "E2E: {f}");
+    }
+    for (name, page, cycle_s) in [
+        ("TLDV_Velocity", None, 0.010),
+        ("TLDV_Angles", None, 0.010),
+        ("TLDV_Quality", Some(0), 0.100),
+        ("TLDV_Quality", Some(2), 0.100),
+        ("TLDV_Distance", None, 0.100),
+    ] {
+        let ts = times_of(&frames, name, page);
+        assert!(ts.len() >= 10, "{name}: only {} frames", ts.len());
+        let gaps: Vec<f64> = ts.windows(2).map(|w| w[1] - w[0]).collect();
+        let med = median(gaps.clone());
+        let max = gaps.iter().copied().fold(0.0, f64::max);
+        assert!(
+            (med - cycle_s).abs() <= 0.2 * cycle_s,
+            "{name}: median period {med} s"
+        );
+        assert!(max <= 3.0 * cycle_s, "{name}: gap of {max} s");
+    }
+
+    // Ground truth: the simulator's own CSV. The bus has wall-clock times and the truth head
+    // times; the offset between them is fitted (median of where each Vx sits on the ramp),
+    // then every valid Vx must lie on the ramp at its own time.
+    let truth = tldv::sim::truth::read_all(std::io::BufReader::new(
+        std::fs::File::open(format!("{}.truth.csv", rec.display())).unwrap(),
+    ))
+    .unwrap();
+    let vel: Vec<(f64, f64, f64)> = frames
+        .iter()
+        .filter(|f| f["name"] == "TLDV_Velocity" && f["signals"]["VxValid"] == 1)
+        .map(|f| {
+            let s = &f["signals"];
+            (
+                f["t"].as_f64().unwrap(),
+                s["Vx"].as_f64().unwrap(),
+                s["Vy"].as_f64().unwrap_or(0.0),
+            )
+        })
+        .collect();
+    // 2 s at 10 ms is 200 frames; start-up, the tail and dropouts take some.
+    assert!(vel.len() >= 120, "only {} valid velocity frames", vel.len());
+    let t_on_ramp = |vx: f64| truth.iter().find(|r| r.v_mps[0] >= vx).map(|r| r.t_s);
+    let offset = median(
+        vel.iter()
+            .filter_map(|(t, vx, _)| t_on_ramp(*vx).map(|h| t - h))
+            .collect(),
+    );
+    let (lo, hi) = vel.iter().fold((f64::MAX, f64::MIN), |(lo, hi), v| {
+        (lo.min(v.1), hi.max(v.1))
+    });
+    assert!(
+        lo < 6.0 && hi > 14.0,
+        "Vx spans only {lo}..{hi} m/s (truth 5..15)"
+    );
+    for (t, vx, vy) in &vel {
+        let head_t = t - offset;
+        let Some(r) = truth.iter().rev().find(|r| r.t_s <= head_t) else {
+            continue; // before the first record (the fitted offset's own scatter)
+        };
+        // 0.25 m/s = 50 ms of the 5 m/s² ramp: TCG scheduling and UDP delivery jitter
+        // between the simulator and the gateway, plus ≤ 0.05 m/s speckle-limited error.
+        assert!(
+            (vx - r.v_mps[0]).abs() < 0.25,
+            "Vx {vx} at {t}, truth {}",
+            r.v_mps[0]
+        );
+        // Vy: truth 0; the same speckle-limited error, 0.1 m/s.
+        assert!(vy.abs() < 0.1, "Vy {vy} at {t}");
+    }
+
+    // cantools, an independent decoder, reads the same values from the same capture.
+    match cantools_decode(&log) {
+        None => {
+            eprintln!("(no .venv with cantools: run tools/ensure-venv; cantools check skipped)")
+        }
+        Some(ct) => {
+            assert_eq!(ct.len(), frames.len());
+            for (c, f) in ct.iter().zip(&frames) {
+                assert_eq!(c["id"], f["id"]);
+                let (cs, fs) = (&c["signals"], f["signals"].as_object().unwrap());
+                for (k, v) in fs {
+                    // NA (null) is tldv's reading of a raw value cantools shows as a number.
+                    if let Some(v) = v.as_f64() {
+                        let cv = cs[k]
+                            .as_f64()
+                            .unwrap_or_else(|| panic!("cantools lacks {k}: {c}"));
+                        // Both scale the same raw integer: agree to float rounding.
+                        assert!(
+                            (cv - v).abs() <= 1e-9 * v.abs().max(1.0),
+                            "{k}: {cv} vs {v}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// One `TLDV_HeadDoppler` frame (see dbc/tldv.dbc): byte 0 = beam | counter << 4, bytes 1..5
+/// the signed frequency in Hz (little-endian), byte 5 the SNR ((dB + 10) / 0.25), byte 6 bit 0
+/// valid.
+fn head_frame(beam: u8, counter: u8, hz: i32, valid: bool) -> String {
+    let mut d = [0u8; 8];
+    d[0] = beam | (counter << 4);
+    d[1..5].copy_from_slice(&hz.to_le_bytes());
+    d[5] = ((30.0 + 10.0) / 0.25) as u8;
+    d[6] = u8::from(valid);
+    let hex: String = d.iter().map(|b| format!("{b:02X}")).collect();
+    format!("306#{hex}")
+}
+
+/// Doppler of the paper's Janus head (α = 55°, θ = 45°, λ = 1550 nm) at vx = `vx`:
+/// f = (2/λ)·A·v with A1x = −cos α cos θ, A2x = A3x = +cos α cos θ.
+fn janus_doppler(vx: f64) -> [i32; 3] {
+    let a = 55f64.to_radians().cos() * 45f64.to_radians().cos();
+    let f = 2.0 / 1550e-9 * a * vx;
+    [(-f).round() as i32, f.round() as i32, f.round() as i32]
+}
+
+/// Pulls "N malformed" and "N sequence gaps" out of the gateway's final summary line.
+fn summary_count(stderr: &str, what: &str) -> u64 {
+    let line = stderr
+        .lines()
+        .rev()
+        .find(|l| l.contains("done:"))
+        .unwrap_or_else(|| panic!("no summary line in:\n{stderr}"));
+    let before = line
+        .split(&format!(" {what}"))
+        .next()
+        .filter(|b| b.len() < line.len())
+        .unwrap_or_else(|| panic!("no '{what}' in {line}"));
+    before.rsplit(' ').next().unwrap().parse().unwrap()
+}
+
+/// A head's `TLDV_HeadDoppler` frames, played with canplayer on vcan1 (100 sets, 10 ms
+/// apart, vx = 10 m/s), become valid velocity frames on vcan0. Then junk is injected with
+/// cansend: an unknown ID, a short frame, a repeated counter; and a set whose counter jumps.
+/// The gateway counts them (malformed ≥ 3, sequence gaps ≥ 1) and keeps running.
+#[test]
+fn can_input_head_doppler_on_vcan1_to_velocity_on_vcan0() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let f = janus_doppler(10.0);
+    let mut log = String::new();
+    for k in 0..100u32 {
+        for b in 0..3u8 {
+            let t = 1_765_605_220.0 + f64::from(k) * 0.010 + f64::from(b) * 0.0002;
+            log += &format!(
+                "({t:.6}) vcan1 {}\n",
+                head_frame(b, (k % 16) as u8, f[usize::from(b)], true)
+            );
+        }
+    }
+    let head_log = dir.path().join("head.log");
+    std::fs::write(&head_log, log).unwrap();
+
+    let dump = Candump::start(VCAN0, &[]);
+    let mut gw = Gateway::start(
+        dir,
+        GATEWAY_TOML,
+        &["--input", "can:vcan1", "--output", VCAN0],
+        Some(VCAN0),
+    );
+    std::thread::sleep(Duration::from_millis(200)); // the CAN input opens its socket
+    canplayer(&head_log, &[], &[], Duration::from_secs(30));
+    // Last set used counter 99 % 16 = 3.
+    cansend(VCAN1, "123#DEADBEEF"); // not a head frame
+    cansend(VCAN1, "306#01"); // too short
+    cansend(VCAN1, &head_frame(2, 3, f[2], true)); // beam 3 repeats counter 3
+    for b in 0..3u8 {
+        cansend(VCAN1, &head_frame(b, 9, f[usize::from(b)], true)); // 4..8 lost
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(gw.proc.is_running(), "junk on vcan1 stopped the gateway");
+    let out_log = gw.path("vcan0.log");
+    std::fs::write(&out_log, dump.stop_log()).unwrap();
+    let (fin, _) = gw.proc.terminate(Duration::from_secs(1));
+    assert!(fin.status.success(), "{fin:?}");
+
+    let frames = tldv_dump_json(&out_log);
+    let vx: Vec<f64> = frames
+        .iter()
+        .filter(|f| f["name"] == "TLDV_Velocity" && f["signals"]["VxValid"] == 1)
+        .map(|f| f["signals"]["Vx"].as_f64().unwrap())
+        .collect();
+    // 1 s of input at a 10 ms cycle: ~100 frames; at least half under TCG.
+    assert!(vx.len() >= 50, "only {} valid velocity frames", vx.len());
+    // Frequencies rounded to 1 Hz are 2e-6 m/s of vx; the DBC step is 0.01 m/s.
+    assert!(vx.iter().all(|v| (v - 10.0).abs() <= 0.01), "{vx:?}");
+    assert!(
+        summary_count(&fin.stderr, "malformed") >= 3,
+        "{}",
+        fin.stderr
+    );
+    assert!(
+        summary_count(&fin.stderr, "sequence gaps") >= 1,
+        "{}",
+        fin.stderr
+    );
+}
+
+/// `ip link set vcan0 down` for 0.5 s while the gateway sends: it keeps running, and once
+/// the link is up again its frames are back within 1 s (it retries every 200 ms).
+#[test]
+fn gateway_survives_link_down_and_resumes_within_1s() {
+    let _s = serial();
+    let port = free_udp_port().to_string();
+    let input = format!("udp://127.0.0.1:{port}");
+    let mut gw = Gateway::start(
+        tempfile::tempdir().unwrap(),
+        GATEWAY_TOML,
+        &["--input", &input, "--output", VCAN0],
+        Some(VCAN0),
+    );
+    let down = LinkDownGuard::down(VCAN0);
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(
+        gw.proc.is_running(),
+        "the gateway exited on link down: {:?}",
+        gw.proc.stop()
+    );
+    down.up();
+    let t0 = Instant::now();
+    let rx = open_filtered(VCAN0, VELOCITY_ID);
+    let got = recv_matching(&rx, Duration::from_secs(1), |_| true);
+    let took = t0.elapsed();
+    assert!(
+        got.is_some() && took < Duration::from_secs(1),
+        "no frame {took:?} after link up"
+    );
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(gw.proc.is_running());
+    let (fin, _) = gw.proc.terminate(Duration::from_secs(1));
+    assert!(fin.status.success(), "{fin:?}");
+    assert!(
+        fin.stderr.contains("down"),
+        "the outage was not logged: {}",
+        fin.stderr
+    );
+}
+
+/// A plug qdisc holding 8 frames makes the TX queue full (ENOBUFS) for 1 s: the gateway's
+/// own queue (16 here) overflows and drops the oldest; it never stalls. After release,
+/// frames resume within 1 s and `TLDV_Quality` page 2 reports FramesDropped > 0.
+#[test]
+fn full_tx_queue_drops_are_counted_and_frames_resume() {
+    let _s = serial();
+    let port = free_udp_port().to_string();
+    let input = format!("udp://127.0.0.1:{port}");
+    let config = format!("{GATEWAY_TOML}[output]\nqueue_len = 16\n");
+    let dump = Candump::start(VCAN0, &[]);
+    let mut gw = Gateway::start(
+        tempfile::tempdir().unwrap(),
+        &config,
+        &["--input", &input, "--output", VCAN0],
+        Some(VCAN0),
+    );
+    let plug = TxQueuePlug::hold(VCAN0, 8);
+    std::thread::sleep(Duration::from_secs(1));
+    assert!(gw.proc.is_running(), "gateway exited on a full TX queue");
+    let released = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64();
+    plug.release();
+    let rx = open_filtered(VCAN0, VELOCITY_ID);
+    let t0 = Instant::now();
+    assert!(
+        recv_matching(&rx, Duration::from_secs(1), |_| true).is_some(),
+        "no frame within 1 s of the release"
+    );
+    let resumed = t0.elapsed();
+    std::thread::sleep(Duration::from_millis(400)); // a few Quality cycles after the release
+    drop(plug);
+    let log = gw.path("vcan0.log");
+    std::fs::write(&log, dump.stop_log()).unwrap();
+    let (fin, _) = gw.proc.terminate(Duration::from_secs(1));
+    assert!(fin.status.success(), "{fin:?}");
+    let dropped: Vec<u64> = tldv_dump_json(&log)
+        .iter()
+        .filter(|f| f["name"] == "TLDV_Quality" && f["t"].as_f64().unwrap() > released)
+        .filter_map(|f| f["signals"]["FramesDropped"].as_u64())
+        .collect();
+    assert!(!dropped.is_empty(), "no Quality page 2 after the release");
+    assert!(
+        dropped.iter().any(|d| *d > 0),
+        "FramesDropped stayed 0: {dropped:?} (resumed after {resumed:?})"
+    );
+}
+
+/// (ID, data) of each frame of a `tldv dump --json` output, and the decoded part (name,
+/// E2E verdict, signals) without the timestamp and cycle notes.
+fn frames_and_decoding(frames: &[serde_json::Value]) -> Vec<(String, String)> {
+    frames
+        .iter()
+        .map(|f| {
+            let mut f = f.clone();
+            let o = f.as_object_mut().unwrap();
+            o.remove("t");
+            o.remove("cycle");
+            o.remove("iface");
+            (
+                format!("{}#{}", f["id"], f["data"].as_str().unwrap()),
+                f.to_string(),
+            )
+        })
+        .collect()
+}
+
+/// A candump log written by the gateway (`--output log:FILE`, 1 s of the simulated head),
+/// played onto vcan0 with canplayer and with `tldv-replay can`, is captured by candump and
+/// decodes identically with `tldv dump` (same frames in the same order, same values and E2E
+/// verdicts; timestamps differ by design).
+#[test]
+fn gateway_log_replayed_by_canplayer_and_tldv_replay_decodes_identically() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = short_scenario(dir.path());
+    let log = dir.path().join("gw.log");
+    let config = format!("[input]\nsim_duration_s = 1.0\n{GATEWAY_TOML}");
+    let gw = Gateway::start(
+        dir,
+        &config,
+        &[
+            "--input",
+            &format!("sim:{}", scenario.display()),
+            "--output",
+            &format!("log:{}", log.display()),
+        ],
+        None,
+    );
+    let fin = gw.proc.wait(Duration::from_secs(60));
+    assert!(fin.status.success(), "{fin:?}");
+    let original = frames_and_decoding(&tldv_dump_json(&log));
+    assert!(
+        original.len() >= 200,
+        "the gateway logged only {} frames",
+        original.len()
+    );
+
+    let capture = |name: &str, play: &mut dyn FnMut()| {
+        let dump = Candump::start(VCAN0, &[]);
+        play();
+        let n = original.len();
+        wait_until(RX_TIMEOUT, || dump.records_so_far().len() >= n);
+        let p = gw.dir.path().join(name);
+        std::fs::write(&p, dump.stop_log()).unwrap();
+        frames_and_decoding(&tldv_dump_json(&p))
+    };
+    let by_canplayer = capture("canplayer.log", &mut || {
+        canplayer(&log, &[], &[], Duration::from_secs(30));
+    });
+    let mut replay_err = String::new();
+    let by_replay = capture("replay.log", &mut || {
+        let out = Spawned::start(Command::new(replay_bin()).arg("can").arg(&log))
+            .wait(Duration::from_secs(30));
+        assert!(out.status.success(), "tldv-replay can: {out:?}");
+        replay_err = out.stderr;
+    });
+    assert_eq!(by_canplayer, original, "canplayer's replay differs");
+    assert_eq!(by_replay, original, "tldv-replay's replay differs");
+    assert!(
+        replay_err.contains(&format!("{} sent", original.len())),
+        "tldv-replay summary: {replay_err}"
+    );
+}
+
+/// SIGTERM → `tldv run` drains and exits 0 within 1 s.
+#[test]
+fn sigterm_exits_0_within_1s() {
+    let _s = serial();
+    let port = free_udp_port().to_string();
+    let input = format!("udp://127.0.0.1:{port}");
+    let gw = Gateway::start(
+        tempfile::tempdir().unwrap(),
+        GATEWAY_TOML,
+        &["--input", &input, "--output", VCAN0],
+        Some(VCAN0),
+    );
+    let (fin, took) = gw.proc.terminate(Duration::from_secs(1));
+    assert!(
+        fin.status.success(),
+        "exit status {}: {}",
+        fin.status,
+        fin.stderr
+    );
+    assert!(took < Duration::from_secs(1), "took {took:?} to exit");
+}

@@ -308,6 +308,26 @@ impl Spawned {
         );
     }
 
+    /// Sends SIGTERM and waits for the process to exit on its own; returns what it left and
+    /// how long it took. Fails the test (after SIGKILL) if it has not exited after `limit`
+    /// × 5, so a slow exit is measured rather than hidden.
+    pub fn terminate(mut self, limit: Duration) -> (Finished, Duration) {
+        let t0 = Instant::now();
+        let _sent = Command::new("kill")
+            .args(["-TERM", &self.id().to_string()])
+            .status();
+        while self.is_running() && t0.elapsed() < limit * 5 {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let took = t0.elapsed();
+        if self.is_running() {
+            let what = self.what.clone();
+            let f = self.stop();
+            panic!("{what} ignored SIGTERM for {took:?}: {f:?}");
+        }
+        (self.collect(), took)
+    }
+
     /// Stops the process: SIGTERM (so it can flush its output), then SIGKILL if it is still
     /// running after 2 s. Returns what it wrote.
     pub fn stop(mut self) -> Finished {
@@ -393,6 +413,76 @@ impl Candump {
     pub fn stop(self) -> Vec<CanDumpRecord> {
         without_sync(parse_candump(&self.proc.stop().stdout))
     }
+
+    /// Stops candump and returns its output as a `candump -L` log text (complete lines, sync
+    /// frames left out), ready for `tldv dump --log`, cantools or canplayer.
+    pub fn stop_log(self) -> String {
+        let out = self.proc.stop().stdout;
+        let complete = &out[..out.rfind('\n').map_or(0, |i| i + 1)];
+        let sync = format!("{SYNC_ID:03X}#");
+        complete
+            .lines()
+            .filter(|l| {
+                l.split_whitespace()
+                    .nth(2)
+                    .is_none_or(|f| !f.starts_with(&sync))
+            })
+            .flat_map(|l| [l, "\n"])
+            .collect()
+    }
+}
+
+/// Path of the `tldv-replay` binary cargo built for these tests.
+pub fn replay_bin() -> &'static Path {
+    Path::new(env!("CARGO_BIN_EXE_tldv-replay"))
+}
+
+/// A UDP port on 127.0.0.1 that was free a moment ago (bound, then released).
+pub fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .map(|a| a.port())
+        .unwrap_or_else(|e| panic!("cannot find a free UDP port: {e}"))
+}
+
+/// `tldv dump --json --log LOG`: one JSON object per frame.
+pub fn tldv_dump_json(log: &Path) -> Vec<serde_json::Value> {
+    let out = run(
+        Command::new(tldv_bin())
+            .args(["dump", "--json", "--log"])
+            .arg(log),
+        Duration::from_secs(60),
+    );
+    out.lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("tldv dump line {l:?}: {e}")))
+        .collect()
+}
+
+/// The Python with cantools made by `tools/ensure-venv` (`.venv/bin/python`), if present.
+pub fn cantools_python() -> Option<std::path::PathBuf> {
+    let py = Path::new(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
+    py.exists().then_some(py)
+}
+
+/// cantools' decode of a candump log (`tests/dbc_cantools.py decode`), one JSON object per
+/// frame (`{"id", "extended", "signals"}`); `None` when there is no venv with cantools.
+pub fn cantools_decode(log: &Path) -> Option<Vec<serde_json::Value>> {
+    let py = cantools_python()?;
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let out = run(
+        Command::new(py)
+            .arg("-B") // the tree is read-only in the VM: no __pycache__
+            .arg(root.join("tests/dbc_cantools.py"))
+            .arg("decode")
+            .arg(root.join("dbc/tldv.dbc"))
+            .arg(log),
+        Duration::from_secs(120),
+    );
+    Some(
+        out.lines()
+            .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("cantools line {l:?}: {e}")))
+            .collect(),
+    )
 }
 
 fn without_sync(recs: Vec<CanDumpRecord>) -> Vec<CanDumpRecord> {
@@ -520,5 +610,57 @@ impl Drop for TxQueuePlug {
         if !ok && !std::thread::panicking() {
             panic!("could not remove the plug qdisc from {}", self.iface);
         }
+    }
+}
+
+/// A `tldv run` process with its config in a temporary directory (also the place for the
+/// test's other files).
+#[derive(Debug)]
+pub struct Gateway {
+    /// The running gateway.
+    pub proc: Spawned,
+    /// Holds `gateway.toml`; tests put their scenario, logs and truth here too.
+    pub dir: tempfile::TempDir,
+}
+
+/// The gateway's first `TLDV_Velocity` frame (0x300) shows it is up and sending.
+pub const VELOCITY_ID: u16 = 0x300;
+
+impl Gateway {
+    /// Writes `config` to `<dir>/gateway.toml` and starts `tldv run --config it ARGS...`
+    /// (ARGS may name files in `dir` with `{dir}`). With `ready_on`, waits (10 s at most)
+    /// until a velocity frame appears on that interface.
+    pub fn start(
+        dir: tempfile::TempDir,
+        config: &str,
+        args: &[&str],
+        ready_on: Option<&str>,
+    ) -> Gateway {
+        let cfg = dir.path().join("gateway.toml");
+        std::fs::write(&cfg, config).unwrap_or_else(|e| panic!("writing {}: {e}", cfg.display()));
+        let d = dir.path().display().to_string();
+        let args: Vec<String> = args.iter().map(|a| a.replace("{dir}", &d)).collect();
+        let ready = ready_on.map(|i| open_filtered(i, VELOCITY_ID));
+        let mut proc = Spawned::start(
+            Command::new(tldv_bin())
+                .arg("run")
+                .arg("--config")
+                .arg(&cfg)
+                .args(&args),
+        );
+        if let Some(sock) = ready {
+            let seen = recv_matching(&sock, Duration::from_secs(10), |_| true).is_some();
+            assert!(
+                seen && proc.is_running(),
+                "the gateway sent nothing in 10 s: {:?}",
+                proc.stop()
+            );
+        }
+        Gateway { proc, dir }
+    }
+
+    /// A path inside the gateway's temporary directory.
+    pub fn path(&self, name: &str) -> std::path::PathBuf {
+        self.dir.path().join(name)
     }
 }
