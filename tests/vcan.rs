@@ -380,8 +380,8 @@ summary_interval_s = 0
 
 /// config/scenarios/straight.toml made light enough for a TCG guest (~10x slower than the
 /// host, where simulating and estimating 1000 blocks/s of 3 x 1024 samples takes ~9 ms per
-/// block): 2 s, 200 blocks/s of 256 samples (N·SNR = 24 dB, still far above the ~17 dB
-/// peak-search threshold). Motion unchanged: vx ramps 5 → 25 m/s over 4 s, so 5 → 15 here.
+/// block): 2 s, 100 blocks/s (one per Velocity cycle) of 256 samples (N·SNR = 24 dB, still
+/// far above the ~17 dB peak-search threshold). Motion unchanged: vx ramps 5 → 25 m/s over 4 s, so 5 → 15 here.
 fn short_scenario(dir: &std::path::Path) -> std::path::PathBuf {
     let base = std::fs::read_to_string(
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenarios/straight.toml"),
@@ -390,7 +390,7 @@ fn short_scenario(dir: &std::path::Path) -> std::path::PathBuf {
     let mut text = base.clone();
     for (from, to) in [
         ("duration_s = 5.0 ", "duration_s = 2.0 "),
-        ("block_rate_hz = 1000.0 ", "block_rate_hz = 200.0 "),
+        ("block_rate_hz = 1000.0 ", "block_rate_hz = 100.0 "),
         ("n = 1024 ", "n = 256 "),
     ] {
         assert!(text.contains(from), "straight.toml no longer has {from:?}");
@@ -420,8 +420,10 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 /// The simulator streams 2 s of a straight-line run over UDP to `tldv run --output vcan0`;
 /// `candump -L vcan0` records the bus. Checked on that independent capture:
-/// - every message at its DBC cycle time: median period within 20 % and no gap over 3
-///   periods (generous for a TCG guest, still fails a wrong or stalling schedule);
+/// - every message at its DBC cycle time: median period within 20 %, at most 5 % of the
+///   gaps over 3 periods and none over 250 ms, at least 75 % of span / cycle frames
+///   (generous for a TCG guest, whose own hiccups reach ~70 ms; still fails a wrong,
+///   drifting or stalling schedule);
 /// - E2E ok on every frame (`tldv dump`), and cantools decodes the same values;
 /// - Vx follows the truth ramp (5 → 15 m/s) and Vy ≈ 0.
 #[test]
@@ -439,8 +441,12 @@ fn e2e_simulator_udp_to_vcan0_seen_by_candump() {
         Some(VCAN0),
     );
     let rec = gw.path("run.tldvrec");
+    // The head is another device in a car; here it shares the guest's two CPUs with the
+    // gateway, so it runs at a lower priority.
     run(
-        Command::new(tldv_bin())
+        Command::new("nice")
+            .args(["-n", "10"])
+            .arg(tldv_bin())
             .args(["simulate", "--scenario"])
             .arg(&scenario)
             .arg("--out")
@@ -475,7 +481,37 @@ fn e2e_simulator_udp_to_vcan0_seen_by_candump() {
             (med - cycle_s).abs() <= 0.2 * cycle_s,
             "{name}: median period {med} s"
         );
-        assert!(max <= 3.0 * cycle_s, "{name}: gap of {max} s");
+        let long: Vec<String> = gaps
+            .iter()
+            .enumerate()
+            .filter(|(_, g)| **g > 3.0 * cycle_s)
+            .map(|(i, g)| format!("{:.3} s after the first: {g:.3} s", ts[i] - ts[0]))
+            .collect();
+        // The TCG guest itself stalls now and then: can-utils' `cangen -g 10` in the same VM
+        // showed ~1 % of its gaps over 30 ms, the longest 64 ms (the idle gateway: 71 ms).
+        // So: at most 5 % of the gaps over 3 periods, none over 250 ms (a real stall), and
+        // few frames missing overall (below).
+        assert!(
+            long.len() * 20 <= gaps.len() && max <= 0.25,
+            "{name}: {} of {} gaps over 3 periods: {long:?}",
+            long.len(),
+            gaps.len()
+        );
+        // After a stall longer than a period the schedule skips the missed slots (no burst of
+        // stale frames), so guest stalls cost frames: at least 75 % of span / cycle.
+        let span = ts[ts.len() - 1] - ts[0];
+        let expected = span / cycle_s;
+        let mut sorted = gaps.clone();
+        sorted.sort_by(f64::total_cmp);
+        let pct = |p: f64| sorted[((sorted.len() - 1) as f64 * p) as usize];
+        assert!(
+            (gaps.len() as f64) >= 0.75 * expected,
+            "{name}: {} frames in {span:.3} s; gaps p50 {:.4} p90 {:.4} p99 {:.4} max {max:.4} s",
+            ts.len(),
+            pct(0.5),
+            pct(0.9),
+            pct(0.99)
+        );
     }
 
     // Ground truth: the simulator's own CSV. The bus has wall-clock times and the truth head
@@ -512,21 +548,31 @@ fn e2e_simulator_udp_to_vcan0_seen_by_candump() {
         lo < 6.0 && hi > 14.0,
         "Vx spans only {lo}..{hi} m/s (truth 5..15)"
     );
+    let last_t = truth.last().unwrap().t_s;
     for (t, vx, vy) in &vel {
         let head_t = t - offset;
-        let Some(r) = truth.iter().rev().find(|r| r.t_s <= head_t) else {
-            continue; // before the first record (the fitted offset's own scatter)
-        };
-        // 0.25 m/s = 50 ms of the 5 m/s² ramp: TCG scheduling and UDP delivery jitter
-        // between the simulator and the gateway, plus ≤ 0.05 m/s speckle-limited error.
+        // The value: within 0.05 m/s (speckle-limited estimator error plus the 0.01 m/s DBC
+        // step) of the true vx of a record near its time. Near: at most 200 ms before or
+        // 50 ms after the fitted head time — how far the emulated guest delays the
+        // simulator's datagrams (its own stalls reach ~70 ms, the simulator runs at a lower
+        // priority). The exact-time check of the same values is the offline replay test.
+        let near = truth
+            .iter()
+            // After the run the gateway holds the last record until input_timeout_ms.
+            .filter(|r| r.t_s >= (head_t - 0.2).min(last_t) && r.t_s <= head_t + 0.05)
+            .map(|r| (vx - r.v_mps[0]).abs())
+            .fold(f64::MAX, f64::min);
         assert!(
-            (vx - r.v_mps[0]).abs() < 0.25,
-            "Vx {vx} at {t}, truth {}",
-            r.v_mps[0]
+            near < 0.05,
+            "Vx {vx} at {t} (head time {head_t:.3} s): {near} m/s off"
         );
-        // Vy: truth 0; the same speckle-limited error, 0.1 m/s.
-        assert!(vy.abs() < 0.1, "Vy {vy} at {t}");
+        // Vy: truth 0. Offline on the host this scenario (N = 256, 0.7 % speckle broadening)
+        // gives Vy rms 0.068 m/s, max 0.28 m/s over 10 s up to 25 m/s: allow 0.35 m/s per
+        // frame (≈ 5 σ) and an rms of 0.1 m/s below.
+        assert!(vy.abs() < 0.35, "Vy {vy} at {t}");
     }
+    let vy_rms = (vel.iter().map(|v| v.2 * v.2).sum::<f64>() / vel.len() as f64).sqrt();
+    assert!(vy_rms < 0.1, "Vy rms {vy_rms} m/s");
 
     // cantools, an independent decoder, reads the same values from the same capture.
     match cantools_decode(&log) {
