@@ -49,7 +49,7 @@ pub enum ReplayError {
         source: std::io::Error,
     },
     /// A recording is not a valid laser-head recording (bad header, truncated entry).
-    #[error("{path}: entry {entry}: {source}")]
+    #[error("{path}: {}: {source}", entry_name(*.entry))]
     Recording {
         /// The file.
         path: PathBuf,
@@ -88,6 +88,14 @@ pub enum ReplayError {
     /// The gateway pipeline stopped (offline replay).
     #[error(transparent)]
     Service(#[from] ServiceError),
+}
+
+fn entry_name(entry: u64) -> String {
+    if entry == 0 {
+        "file header".to_string()
+    } else {
+        format!("entry {entry}")
+    }
 }
 
 /// How fast to replay.

@@ -122,7 +122,27 @@ fn duration_ms(ms: f64, what: &str) -> anyhow::Result<Duration> {
         .with_context(|| format!("{what} {ms}: must be a number of milliseconds ≥ 0"))
 }
 
-fn main() -> anyhow::Result<()> {
+/// A closed stdout (`tldv-replay can LOG --dry-run | head`) is a normal end, not an error.
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
+}
+
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) if is_broken_pipe(&e) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            // The library errors embed their causes in their own message.
+            eprintln!("tldv-replay: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let show = !cli.quiet;
     match cli.cmd {
