@@ -396,8 +396,22 @@ pub fn replay_head<C: Clock>(
         addr: addr.to_string(),
         source,
     };
-    let sock = std::net::UdpSocket::bind("0.0.0.0:0").map_err(udp_err)?;
-    sock.connect(addr).map_err(udp_err)?;
+    let dest = std::net::ToSocketAddrs::to_socket_addrs(addr)
+        .map_err(udp_err)?
+        .next()
+        .ok_or_else(|| {
+            udp_err(std::io::Error::new(
+                std::io::ErrorKind::NotFound,
+                "the name resolves to no address",
+            ))
+        })?;
+    let any = if dest.is_ipv6() {
+        "[::]:0"
+    } else {
+        "0.0.0.0:0"
+    };
+    let sock = std::net::UdpSocket::bind(any).map_err(udp_err)?;
+    sock.connect(dest).map_err(udp_err)?;
     let began = pacer.clock().now();
     let mut s = ReplaySummary::default();
     let mut timeline = Timeline::new(Timing::Recorded, None, Duration::ZERO);
@@ -420,25 +434,39 @@ pub fn replay_head<C: Clock>(
 
 /// Runs the recording at `path` through the gateway pipeline on the head's clock, as fast as
 /// possible, writing a candump log to `out` (`-` for stdout). `config` decides geometry, DSP
-/// and the send plan; its `output.target` is replaced.
+/// and the send plan; its `output.target` is replaced. The recording is streamed; a corrupt
+/// or truncated entry ends the replay with an error naming it (the log keeps the frames of
+/// the entries before it).
 pub fn replay_offline(
     path: &Path,
     mut config: Config,
     out: &str,
     bar: &indicatif::ProgressBar,
 ) -> Result<RunSummary, ReplayError> {
-    // run_offline takes borrowed records, so the (already checked) entries are read first.
-    let mut records: Vec<Vec<u8>> = Vec::new();
-    for_each_entry(path, bar, |_, bytes| {
-        records.push(bytes.to_vec());
-        Ok(())
-    })?;
-    bar.finish_and_clear();
     config.output.target = format!("log:{out}");
     config.validate().map_err(ServiceError::from)?;
+    let mut rec = open_recording(path, bar)?;
     let output = crate::service::open_output(&config)?;
-    let summary =
-        crate::service::run_offline(&config, records.iter().map(|r| Ok(r.as_slice())), output)?;
+    // Streamed: one record in memory at a time. A corrupt entry ends the stream; the log
+    // then holds what came before it, and the entry is reported as the error.
+    let mut corrupt: Option<ReplayError> = None;
+    let records = std::iter::from_fn(|| match rec.next_raw() {
+        Ok(Some((_, bytes))) => Some(Ok::<Vec<u8>, String>(bytes.to_vec())),
+        Ok(None) => None,
+        Err(source) => {
+            corrupt = Some(ReplayError::Recording {
+                path: path.to_path_buf(),
+                entry: rec.entry_number(),
+                source,
+            });
+            None
+        }
+    });
+    let summary = crate::service::run_offline(&config, records, output)?;
+    bar.finish_and_clear();
+    if let Some(e) = corrupt {
+        return Err(e);
+    }
     Ok(summary)
 }
 

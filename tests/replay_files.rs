@@ -297,7 +297,7 @@ fn offline_err(path: &Path) -> ReplayError {
 }
 
 /// A missing file names the file; a file that is not a recording says so (bad magic); a
-/// recording cut inside an entry names the entry.
+/// recording cut inside an entry names the entry, after replaying the entries before it.
 #[test]
 fn missing_corrupt_and_truncated_files_are_errors() {
     let dir = tmp();
@@ -326,6 +326,12 @@ fn missing_corrupt_and_truncated_files_are_errors() {
     assert!(
         matches!(e, ReplayError::Recording { entry: 3, .. }),
         "{e:?}"
+    );
+    // Streamed: the frames of the two complete entries are in the log.
+    let kept = std::fs::read_to_string(cut.with_extension("log")).unwrap();
+    assert!(
+        kept.lines().count() >= 6,
+        "log of the complete entries: {kept:?}"
     );
 
     let log = dir.path().join("bad.log");

@@ -457,10 +457,11 @@ pub async fn run_with(
 
 /// Run a recording (or any record sequence) through the gateway on the head's own clock,
 /// as fast as possible: cyclic messages fall at head-time deadlines, so the candump log
-/// looks as if recorded live. `records` yields raw record bytes.
-pub fn run_offline<'a>(
+/// looks as if recorded live. `records` yields raw record bytes (borrowed or owned, so a
+/// recording can be streamed rather than held in memory).
+pub fn run_offline<B: AsRef<[u8]>>(
     config: &Config,
-    records: impl IntoIterator<Item = Result<&'a [u8], String>>,
+    records: impl IntoIterator<Item = Result<B, String>>,
     output: Output,
 ) -> Result<RunSummary, ServiceError> {
     let (encoder, _db) = build_encoder(config)?;
@@ -475,10 +476,10 @@ pub fn run_offline<'a>(
     let mut first: Option<u64> = None;
     let mut t = base;
     for r in records {
-        let bytes = match r {
-            Ok(b) => b,
+        let bytes = match &r {
+            Ok(b) => b.as_ref(),
             Err(why) => {
-                core.on_malformed(&why, t);
+                core.on_malformed(why, t);
                 continue;
             }
         };
