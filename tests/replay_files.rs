@@ -359,3 +359,70 @@ fn binary_reports_a_missing_log() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("/nonexistent/x.log"), "{err}");
 }
+
+/// `tldv-replay head` into a live `tldv run` (UDP in, candump log out) in real time: the
+/// gateway takes every record as a measurement (none malformed, no sequence gaps) and its log
+/// decodes with E2E ok and valid velocities. Host only: no CAN needed with `log:`.
+#[test]
+fn head_replay_feeds_a_running_gateway() {
+    let dir = tmp();
+    let rec = dir.path().join("r.tldvrec");
+    simulate(&rec, 0.3);
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let log = dir.path().join("gw.log");
+    let mut gw = Command::new(env!("CARGO_BIN_EXE_tldv"))
+        .args([
+            "run",
+            "--input",
+            &format!("udp://127.0.0.1:{port}"),
+            "--output",
+        ])
+        .arg(format!("log:{}", log.display()))
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The gateway writes cyclic frames from the start: a non-empty log means it is up.
+    let t0 = Instant::now();
+    while std::fs::metadata(&log).map_or(0, |m| m.len()) == 0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "gateway did not start"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_tldv-replay"))
+        .arg("head")
+        .arg(&rec)
+        .args(["--udp", &format!("127.0.0.1:{port}")])
+        .output()
+        .unwrap();
+    let summary = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{summary}");
+    assert!(summary.contains("300 sent, 0 skipped"), "{summary}");
+    std::thread::sleep(Duration::from_millis(100));
+    Command::new("kill")
+        .args(["-TERM", &gw.id().to_string()])
+        .status()
+        .unwrap();
+    let fin = gw.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&fin.stderr);
+    assert!(fin.status.success(), "{err}");
+    assert!(
+        err.contains("done: 300 measurements") && err.contains(" 0 malformed, 0 sequence gaps"),
+        "{err}"
+    );
+    let frames = dump_json(&log);
+    assert!(frames
+        .iter()
+        .all(|f| f["e2e"].is_null() || f["e2e"] == "ok"));
+    let valid = frames
+        .iter()
+        .filter(|f| f["name"] == "TLDV_Velocity" && f["signals"]["VxValid"] == 1)
+        .count();
+    // 0.3 s of records at a 10 ms cycle: ~30 frames with valid vx (a few lost to dropouts).
+    assert!(valid >= 20, "{valid} valid velocity frames");
+}
