@@ -12,6 +12,13 @@
 //!   needs a queueing qdisc that holds frames: [`vcan_support::TxQueuePlug`]. Even then local
 //!   listeners see every *accepted* frame at write time (vcan `echo=0`: the CAN core echoes
 //!   before the qdisc), so the hold is visible only in `tx_packets`.
+//!
+//! End to end with the gateway (`tldv run`), the simulator (`tldv simulate --udp`), can-utils
+//! (`candump`, `cansend`, `canplayer`), cantools and `tldv-replay`: cycle times, E2E and
+//! values on an independent capture; CAN input from a head on vcan1 with junk injected; link
+//! down and a full TX queue; replays of a gateway log; SIGTERM. Tolerances are set for a TCG
+//! guest (≈ 10× slower than the host, with stalls of its own up to ≈ 70 ms, measured with
+//! `cangen -g 10` in the same VM) and stated at each assertion.
 #![cfg(feature = "vcan-tests")]
 // Test code: a failed step is a failed test, and the message says which.
 #![allow(clippy::unwrap_used, clippy::expect_used)]

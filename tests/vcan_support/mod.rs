@@ -16,6 +16,12 @@
 //! * [`LinkDownGuard`], [`TxQueuePlug`] — fault injection (`ip link set ... down`, a `plug`
 //!   qdisc that holds every frame so the TX queue really fills) that always undoes itself,
 //!   even when the test fails half way.
+//! * [`Gateway`] — `tldv run` with its config in a temporary directory, started and proven
+//!   sending (its first `TLDV_Velocity` frame seen on the bus); [`Spawned::terminate`] stops
+//!   it with SIGTERM and measures how long it took to exit.
+//! * [`Candump::stop_log`], [`tldv_dump_json`], [`cantools_decode`] — a capture as a candump
+//!   log, decoded by `tldv dump --json` and by cantools (`tests/dbc_cantools.py` with the
+//!   `.venv` of `tools/ensure-venv`, when present).
 //!
 //! Adding an end-to-end test is then a few lines, e.g.:
 //!
@@ -27,7 +33,7 @@
 //! let (gw_out, recs) = (gw.stop(), dump.stop());
 //! ```
 
-// Helpers for tests that are still to come (e2e with the service) are kept here unused.
+// Not every helper is used by every test; they are kept for tests to come.
 #![allow(dead_code)]
 
 use std::io::Read;
