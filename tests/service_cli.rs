@@ -245,10 +245,24 @@ fn udp_input_streams_live_and_counts_malformed_datagrams() {
         err.contains("7 malformed"),
         "the summary counts the 7 junk datagrams: {err}"
     );
+    // 60 records of 0.3 s at 200 Hz, each either measured or (lost datagram on a loaded
+    // machine) counted as a sequence gap.
+    let done = err
+        .lines()
+        .find_map(|l| l.split("done: ").nth(1))
+        .unwrap_or_default();
+    let n = |w: &str| -> u64 {
+        done.split(", ")
+            .find_map(|p| p.split_once(' ').filter(|(_, r)| r.starts_with(w)))
+            .and_then(|(v, _)| v.parse().ok())
+            .unwrap_or_else(|| panic!("no `{w}` in `{done}`"))
+    };
+    // (A datagram lost at the very start or end leaves no gap to count: allow 2 there.)
     assert!(
-        err.contains("60 measurements"),
-        "60 records of 0.3 s at 200 Hz: {err}"
+        (58..=60).contains(&(n("measurements") + n("sequence gaps"))),
+        "{done}"
     );
+    assert!(n("measurements") >= 54, "{done}");
     assert_tracks_12_mps(&d.path("out.log"));
 }
 

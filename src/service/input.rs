@@ -136,6 +136,24 @@ fn pump_stream(mut r: impl Read, pipeline: &mut Pipeline, tx: &Tx, max_len: usiz
     }
 }
 
+/// Receive buffer asked for on the UDP input: at 1 kHz with 3 × 1024 ci16 samples (12 KB per
+/// record) the default (~208 KB) rides out only ~17 ms of a stalled gateway thread. The
+/// kernel caps the request at `net.core.rmem_max`.
+const UDP_RECV_BUFFER: usize = 4 << 20;
+
+fn bind_udp(addr: std::net::SocketAddr) -> std::io::Result<std::net::UdpSocket> {
+    use socket2::{Domain, Socket, Type};
+    let s = Socket::new(Domain::for_address(addr), Type::DGRAM, None)?;
+    if let Err(e) = s.set_recv_buffer_size(UDP_RECV_BUFFER) {
+        tracing::warn!("cannot enlarge the UDP receive buffer: {e}");
+    }
+    s.bind(&addr.into())?;
+    tracing::debug!("UDP receive buffer: {:?} bytes", s.recv_buffer_size());
+    let sock: std::net::UdpSocket = s.into();
+    sock.set_read_timeout(Some(POLL))?;
+    Ok(sock)
+}
+
 fn run_udp(sock: std::net::UdpSocket, mut pipeline: Pipeline, tx: Tx, max_len: usize) {
     let mut buf = vec![0u8; 65_536];
     while !tx.is_closed() {
@@ -451,10 +469,7 @@ pub fn start(
     };
     match source.clone() {
         InputSource::Udp(addr) => {
-            let sock = std::net::UdpSocket::bind(addr)
-                .map_err(|e| format!("cannot bind UDP {addr}: {e}"))?;
-            sock.set_read_timeout(Some(POLL))
-                .map_err(|e| e.to_string())?;
+            let sock = bind_udp(addr).map_err(|e| format!("cannot bind UDP {addr}: {e}"))?;
             tracing::info!("listening for laser-head records on udp://{addr}");
             spawn("udp", Box::new(move || run_udp(sock, pipeline, tx, max)))?;
         }
@@ -560,8 +575,8 @@ mod tests {
             .unwrap();
         assert_eq!(m.head_time_ns, 10);
         assert_eq!(&m.valid[..3], &[true; 3]);
-        for b in 0..3 {
-            assert!((m.doppler_hz[b] - f[b]).abs() <= 0.5);
+        for (got, want) in m.doppler_hz.iter().zip(f) {
+            assert!((got - want).abs() <= 0.5);
         }
         // Beam 3 lost: beam 1 reporting again closes the set early with beam 3 invalid.
         assert!(asm

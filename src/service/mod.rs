@@ -466,9 +466,9 @@ pub async fn run_with(
 /// Run a recording (or any record sequence) through the gateway on the head's own clock,
 /// as fast as possible: cyclic messages fall at head-time deadlines, so the candump log
 /// looks as if recorded live. `records` yields raw record bytes.
-pub fn run_offline<'a>(
+pub fn run_offline<B: AsRef<[u8]>>(
     config: &Config,
-    records: impl IntoIterator<Item = Result<&'a [u8], String>>,
+    records: impl IntoIterator<Item = Result<B, String>>,
     output: Output,
 ) -> Result<RunSummary, ServiceError> {
     let mut it = records.into_iter();
@@ -478,7 +478,7 @@ pub fn run_offline<'a>(
             it.next().map(|r| {
                 r.map(|b| {
                     buf.clear();
-                    buf.extend_from_slice(b);
+                    buf.extend_from_slice(b.as_ref());
                 })
             })
         },
