@@ -899,3 +899,45 @@ fn sigterm_exits_0_within_1s() {
     );
     assert!(took < Duration::from_secs(1), "took {took:?} to exit");
 }
+
+/// `tldv dump vcan0 --json` reads a live interface: a known `TLDV_Velocity` frame (vx 12.34
+/// m/s, counter 0, CRC 0x85, from dbc/README.md) decodes with E2E ok, an unknown ID is shown
+/// raw, and a corrupted CRC is reported.
+#[test]
+fn tldv_dump_reads_a_live_interface() {
+    let _s = serial();
+    require_vcan(VCAN0);
+    let dump = Spawned::start(Command::new(tldv_bin()).args(["dump", VCAN0, "--json"]));
+    // The socket is open once the process is up; give it a moment under emulation.
+    std::thread::sleep(Duration::from_millis(1500));
+    cansend(VCAN0, "300#8510D20400000000");
+    cansend(VCAN0, "123#DEADBEEF");
+    cansend(VCAN0, "300#0011D20400000000");
+    let seen = wait_until(Duration::from_secs(10), || {
+        dump.stdout_so_far().lines().count() >= 3
+    });
+    let fin = dump.stop();
+    assert!(
+        seen,
+        "tldv dump printed: {:?} / {:?}",
+        fin.stdout, fin.stderr
+    );
+    let lines: Vec<serde_json::Value> = fin
+        .stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{l:?}: {e}")))
+        .collect();
+    assert_eq!(lines[0]["name"], "TLDV_Velocity");
+    assert_eq!(lines[0]["e2e"], "ok");
+    // 12.34 m/s at 0.01 m/s resolution: exact to half a step.
+    let vx = lines[0]["signals"]["Vx"].as_f64().unwrap();
+    assert!((vx - 12.34).abs() <= 0.005, "{vx}");
+    assert_eq!(lines[1]["id"], 0x123);
+    assert!(
+        lines[1]["name"].is_null(),
+        "unknown ID shown raw: {}",
+        lines[1]
+    );
+    assert_eq!(lines[1]["data"], "DEADBEEF");
+    assert_eq!(lines[2]["e2e"], "crc_error", "{}", lines[2]);
+}
