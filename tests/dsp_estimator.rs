@@ -230,6 +230,82 @@ fn i16_input_matches_f32_input() {
     assert_eq!(a, f);
 }
 
+#[test]
+fn iterator_input_matches_slice_input() {
+    // N = 1000 is not a multiple of the DTFT row length (zero-padded rows) and K = 2
+    // exercises the sub-block layout; the same values in give bit-identical results.
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let n = 1000;
+    for real in [true, false] {
+        let c = EstimatorConfig {
+            n,
+            fs_hz: n as f64,
+            averaging_blocks: 2,
+            ..cfg(
+                if real { unsigned() } else { iq() },
+                EstimatorKind::default(),
+            )
+        };
+        let mut e = est(&c);
+        let mut x = vec![0f32; 2 * n * if real { 1 } else { 2 }];
+        let half = x.len() / 2;
+        for blk in x.chunks_exact_mut(half) {
+            if real {
+                real_tone(blk, 210.3, 1000.0, 0.4, 30.0, &mut rng);
+            } else {
+                complex_tone(blk, -310.7, 1000.0, 0.4, 30.0, &mut rng);
+            }
+        }
+        let (a, b) = if real {
+            (
+                e.estimate_real_f32(&x),
+                e.estimate_real_iter(x.iter().copied()),
+            )
+        } else {
+            let it = x
+                .chunks_exact(2)
+                .map(|v| num_complex::Complex::new(v[0], v[1]));
+            (e.estimate_iq_f32(&x), e.estimate_iq_iter(it))
+        };
+        assert!(a.result.is_ok(), "{:?}", a.result);
+        assert_eq!(a, b, "real = {real}");
+        // Too short, too long (reported with the true length) and the wrong kind.
+        let short = if real {
+            e.estimate_real_iter(x[1..].iter().copied())
+        } else {
+            e.estimate_iq_iter(
+                x[2..]
+                    .chunks_exact(2)
+                    .map(|v| num_complex::Complex::new(v[0], v[1])),
+            )
+        };
+        expect_invalid(short.result, "wrong-length");
+        let long = if real {
+            e.estimate_real_iter(x.iter().copied().chain([0.0; 3]))
+        } else {
+            e.estimate_iq_iter(
+                x.chunks_exact(2)
+                    .map(|v| num_complex::Complex::new(v[0], v[1]))
+                    .chain([num_complex::Complex::new(0.0, 0.0)]),
+            )
+        };
+        let want = x.len() + if real { 3 } else { 2 };
+        assert_eq!(
+            long.result,
+            Err(Invalid::WrongLength {
+                got: want,
+                expected: x.len()
+            })
+        );
+        let other = if real {
+            e.estimate_iq_iter([num_complex::Complex::new(1.0, 0.0)])
+        } else {
+            e.estimate_real_iter([1.0])
+        };
+        expect_invalid(other.result, "wrong-length");
+    }
+}
+
 fn expect_invalid(r: Result<f64, Invalid>, code: &str) {
     match r {
         Err(w) => assert_eq!(w.code(), code, "got {w}"),

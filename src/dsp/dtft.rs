@@ -18,11 +18,17 @@ use std::f64::consts::PI;
 /// Row length of the matrix view of a block.
 pub const L: usize = 32;
 
-/// Columns processed together in registers.
-const W: usize = 8;
+/// f32 lanes of one SSE register: the accumulation kernel works on groups of `V` values
+/// and the row phasors are stored pre-broadcast to `V` lanes, so the inner loop is pure
+/// vertical multiply-adds with memory operands (six accumulators + one data register fit
+/// the 16 SSE registers of the baseline x86-64 target without spilling).
+const V: usize = 4;
 
 /// Number of frequencies evaluated together.
 pub const NF: usize = 3;
+
+/// Per row a: Re, Im of e^{-j2πν_f L a/N} for the NF frequencies, each broadcast to V lanes.
+type RowPhasors = [[f32; V]; 2 * NF];
 
 /// Σ_{n=0}^{N−1} e^{j2πμn/N}: the (unnormalised) Dirichlet kernel at μ bins.
 pub fn dirichlet(mu: f64, n: usize) -> Complex64 {
@@ -49,8 +55,8 @@ pub struct Dtft {
     half_row: Vec<Complex64>,
     /// e^{-jπ b / N}: the half-bin shift of the column phasors.
     half_col: [Complex64; L],
-    /// Per row a: Re, Im of e^{-j2πν_f L a/N} for the NF frequencies.
-    row_phasors: Vec<[f32; 2 * NF]>,
+    /// Per row: the phasors of the NF frequencies (see [`RowPhasors`]).
+    row_phasors: Vec<RowPhasors>,
     /// Scratch: e^{-j2πνLa/N} for the centre frequency.
     row0: Vec<Complex64>,
 }
@@ -71,6 +77,36 @@ fn phasor_sequence(step: f64, out: &mut [Complex64]) {
     }
 }
 
+/// acc[k][g][i] = Σ_a rows[a][g][i] · ph[a][k][i]: for every value of a row (G groups of V)
+/// and each of the 2·NF phasor components, the sum down the rows. One group at a time so
+/// its 2·NF accumulators stay in registers while streaming down the rows.
+fn accumulate<const G: usize>(
+    rows: &[[[f32; V]; G]],
+    ph: &[RowPhasors],
+) -> [[[f32; V]; G]; 2 * NF] {
+    let mut acc = [[[0.0f32; V]; G]; 2 * NF];
+    for g in 0..G {
+        let mut a = [[0.0f32; V]; 2 * NF];
+        for (row, p) in rows.iter().zip(ph) {
+            let x = &row[g];
+            for (ak, pk) in a.iter_mut().zip(p) {
+                for i in 0..V {
+                    ak[i] += x[i] * pk[i];
+                }
+            }
+        }
+        for (acck, ak) in acc.iter_mut().zip(&a) {
+            acck[g] = *ak;
+        }
+    }
+    acc
+}
+
+/// The block (`len` values, whole rows of `R = G·V` values) as rows of G groups of V.
+fn as_rows<const G: usize>(x: &[f32]) -> &[[[f32; V]; G]] {
+    x.as_chunks::<V>().0.as_chunks::<G>().0
+}
+
 impl Dtft {
     /// Evaluator for blocks of `n` samples (the caller pads blocks to [`padded_len`]).
     pub fn new(n: usize) -> Self {
@@ -88,7 +124,7 @@ impl Dtft {
             n,
             half_row,
             half_col,
-            row_phasors: vec![[0.0; 2 * NF]; rows],
+            row_phasors: vec![[[0.0; V]; 2 * NF]; rows],
             row0: vec![Complex64::new(0.0, 0.0); rows],
         }
     }
@@ -104,14 +140,7 @@ impl Dtft {
             .zip(&self.half_row)
         {
             let (m, c, q) = (p * h.conj(), *p, p * h);
-            *r = [
-                m.re as f32,
-                m.im as f32,
-                c.re as f32,
-                c.im as f32,
-                q.re as f32,
-                q.im as f32,
-            ];
+            *r = [m.re, m.im, c.re, c.im, q.re, q.im].map(|v| [v as f32; V]);
         }
         let mut c0 = [Complex64::new(0.0, 0.0); L];
         phasor_sequence(nu / nf, &mut c0);
@@ -128,60 +157,43 @@ impl Dtft {
     /// (`x.len() == padded_len(n)`, zero tail), ν in bins.
     pub fn eval_real(&mut self, x: &[f32], nu: f64) -> [Complex64; NF] {
         let col = self.prepare(nu);
-        let mut acc = [[0.0f32; L]; 2 * NF];
-        let (rows, _) = x.as_chunks::<L>();
-        // Register blocking: for each group of W columns keep the 2·NF accumulators in
-        // registers and stream down the rows.
-        for cb in (0..L).step_by(W) {
-            let mut a6 = [[0.0f32; W]; 2 * NF];
-            for (row, ph) in rows.iter().zip(&self.row_phasors) {
-                let xv = &row[cb..cb + W];
-                for (k, a) in a6.iter_mut().enumerate() {
-                    for i in 0..W {
-                        a[i] += xv[i] * ph[k];
-                    }
-                }
-            }
-            for (k, a) in a6.iter().enumerate() {
-                acc[k][cb..cb + W].copy_from_slice(a);
-            }
-        }
-        combine(&acc, &col)
+        let acc = accumulate::<{ L / V }>(as_rows(x), &self.row_phasors);
+        // Column b = g·V + i: Σ_a x·(cr + j ci) = acc[2f] + j acc[2f+1].
+        combine(&col, |f, b| {
+            let (g, i) = (b / V, b % V);
+            (acc[2 * f][g][i], acc[2 * f + 1][g][i])
+        })
     }
 
-    /// As [`Dtft::eval_real`] for a complex block given as separate real and imaginary parts.
-    pub fn eval_complex(&mut self, re: &[f32], im: &[f32], nu: f64) -> [Complex64; NF] {
+    /// As [`Dtft::eval_real`] for a complex block given interleaved (re, im, re, im, ...),
+    /// `x.len() == 2·padded_len(n)`, zero tail.
+    pub fn eval_complex(&mut self, x: &[f32], nu: f64) -> [Complex64; NF] {
         let col = self.prepare(nu);
-        // acc[2f] / acc[2f+1]: real / imaginary part of Σ_a (re + j im)·(cr + j ci).
-        let mut acc = [[0.0f32; L]; 2 * NF];
-        let (rows_re, _) = re.as_chunks::<L>();
-        let (rows_im, _) = im.as_chunks::<L>();
-        for cb in (0..L).step_by(W) {
-            let mut a6 = [[0.0f32; W]; 2 * NF];
-            for ((rr, ri), ph) in rows_re.iter().zip(rows_im).zip(&self.row_phasors) {
-                let (xr, xi) = (&rr[cb..cb + W], &ri[cb..cb + W]);
-                for f in 0..NF {
-                    let (cr, ci) = (ph[2 * f], ph[2 * f + 1]);
-                    for i in 0..W {
-                        a6[2 * f][i] += xr[i] * cr - xi[i] * ci;
-                        a6[2 * f + 1][i] += xr[i] * ci + xi[i] * cr;
-                    }
-                }
-            }
-            for (k, a) in a6.iter().enumerate() {
-                acc[k][cb..cb + W].copy_from_slice(a);
-            }
-        }
-        combine(&acc, &col)
+        let acc = accumulate::<{ 2 * L / V }>(as_rows(x), &self.row_phasors);
+        // Column b holds values 2b (re) and 2b+1 (im); with S_c = Σ_a v·cr, S_s = Σ_a v·ci:
+        // Σ_a (xr + j xi)(cr + j ci) = (S_c[2b] − S_s[2b+1]) + j (S_s[2b] + S_c[2b+1]).
+        combine(&col, |f, b| {
+            let at = |k: usize, j: usize| acc[k][j / V][j % V];
+            let (c, s) = (2 * f, 2 * f + 1);
+            (
+                at(c, 2 * b) - at(s, 2 * b + 1),
+                at(s, 2 * b) + at(c, 2 * b + 1),
+            )
+        })
     }
 }
 
-/// Σ_b col[f][b] · (acc[2f][b] + j·acc[2f+1][b]) for each frequency f.
-fn combine(acc: &[[f32; L]; 2 * NF], col: &[[Complex64; L]; NF]) -> [Complex64; NF] {
+/// Σ_b col[f][b] · row_sum(f, b) for each frequency f, in f64, where `row_sum(f, b)` gives
+/// (Re, Im) of Σ_a x[L·a + b] · e^{-j2πν_f L a/N}.
+fn combine(
+    col: &[[Complex64; L]; NF],
+    row_sum: impl Fn(usize, usize) -> (f32, f32),
+) -> [Complex64; NF] {
     let mut out = [Complex64::new(0.0, 0.0); NF];
     for (f, o) in out.iter_mut().enumerate() {
         for (b, c) in col[f].iter().enumerate() {
-            *o += Complex64::new(acc[2 * f][b] as f64, acc[2 * f + 1][b] as f64) * c;
+            let (re, im) = row_sum(f, b);
+            *o += Complex64::new(re as f64, im as f64) * c;
         }
     }
     out
@@ -207,15 +219,16 @@ mod tests {
                 .map(|i| Complex64::new((i as f64 * 0.37).sin() + 0.1, (i as f64 * 0.11).cos()))
                 .collect();
             let mut re = vec![0.0f32; padded_len(n)];
-            let mut im = vec![0.0f32; padded_len(n)];
+            let mut iq = vec![0.0f32; 2 * padded_len(n)];
             for (i, v) in x.iter().enumerate() {
                 re[i] = v.re as f32;
-                im[i] = v.im as f32;
+                iq[2 * i] = v.re as f32;
+                iq[2 * i + 1] = v.im as f32;
             }
             let mut d = Dtft::new(n);
             for nu in [3.3, 17.5, -20.2, n as f64 * 0.5 - 0.25] {
                 let nus = [nu - 0.5, nu, nu + 0.5];
-                let got_c = d.eval_complex(&re, &im, nu);
+                let got_c = d.eval_complex(&iq, nu);
                 let xr: Vec<Complex64> = x.iter().map(|v| Complex64::new(v.re, 0.0)).collect();
                 let got_r = d.eval_real(&re, nu);
                 for f in 0..NF {

@@ -182,10 +182,11 @@ pub struct BeamEstimator {
     plan: Plan,
     /// Window coefficients (length N).
     window: Vec<f32>,
-    /// K sub-blocks, each padded to `padded_len(N)`: real part / real samples.
-    re: Vec<f32>,
-    /// Imaginary parts (I/Q only; empty for real input).
-    im: Vec<f32>,
+    /// K sub-blocks of time samples as f32, each `S·padded_len(N)` values with a zero tail:
+    /// real samples (S = 1) or interleaved I, Q (S = 2), as the DTFT kernel reads them.
+    time: Vec<f32>,
+    /// Values per sample: 1 (real) or 2 (I/Q).
+    s: usize,
     /// FFT input (real FFT only; realfft uses it as scratch).
     fft_in: Vec<f32>,
     /// K spectra, `spec_len` bins each.
@@ -248,8 +249,8 @@ impl BeamEstimator {
             cfg: cfg.clone(),
             plan,
             window,
-            re: vec![0.0; k * pad],
-            im: if iq { vec![0.0; k * pad] } else { Vec::new() },
+            time: vec![0.0; k * pad * if iq { 2 } else { 1 }],
+            s: if iq { 2 } else { 1 },
             fft_in: if iq { Vec::new() } else { vec![0.0; n] },
             spectra: vec![Complex::new(0.0, 0.0); k * spec_len],
             fft_scratch: vec![Complex::new(0.0, 0.0); scratch_len],
@@ -298,96 +299,131 @@ impl BeamEstimator {
         self.estimate_iq(x)
     }
 
+    /// Estimate from K·N complex samples, e.g. decoded straight from a record's bytes:
+    /// the samples are written once, into the estimator's own buffer (no caller scratch).
+    pub fn estimate_iq_iter(&mut self, x: impl IntoIterator<Item = Complex<f32>>) -> Estimate {
+        if self.cfg.direction.is_real() {
+            let got = 2 * x.into_iter().count();
+            return self.wrong_mode(got);
+        }
+        let got = self.fill_iter(x.into_iter().flat_map(|c| [c.re, c.im]));
+        self.check_and_finish(got)
+    }
+
+    /// Estimate from K·N real samples given as an iterator (see
+    /// [`BeamEstimator::estimate_iq_iter`]).
+    pub fn estimate_real_iter(&mut self, x: impl IntoIterator<Item = f32>) -> Estimate {
+        if !self.cfg.direction.is_real() {
+            let got = x.into_iter().count();
+            return self.wrong_mode(got);
+        }
+        let got = self.fill_iter(x.into_iter());
+        self.check_and_finish(got)
+    }
+
     fn sign_assumed(&self) -> bool {
         matches!(self.cfg.direction, Direction::RealUnsigned { .. })
     }
 
+    /// The input's kind (real / I/Q) does not match the configured direction.
+    fn wrong_mode(&self, got: usize) -> Estimate {
+        Estimate::rejected(
+            Invalid::WrongLength {
+                got,
+                expected: self.block_values(),
+            },
+            self.sign_assumed(),
+        )
+    }
+
     fn estimate_real<T: Sample>(&mut self, x: &[T]) -> Estimate {
         if !self.cfg.direction.is_real() {
-            return Estimate::rejected(
-                Invalid::WrongLength {
-                    got: x.len(),
-                    expected: self.block_values(),
-                },
-                false,
-            );
+            return self.wrong_mode(x.len());
         }
-        if let Err(why) = self.load::<T, 1>(x) {
-            return Estimate::rejected(why, self.sign_assumed());
-        }
-        self.finish()
+        self.estimate_slice(x)
     }
 
     fn estimate_iq<T: Sample>(&mut self, x: &[T]) -> Estimate {
         if self.cfg.direction.is_real() {
-            return Estimate::rejected(
-                Invalid::WrongLength {
-                    got: x.len(),
-                    expected: self.block_values(),
-                },
-                self.sign_assumed(),
-            );
+            return self.wrong_mode(x.len());
         }
-        if let Err(why) = self.load::<T, 2>(x) {
-            return Estimate::rejected(why, false);
-        }
-        self.finish()
+        self.estimate_slice(x)
     }
 
-    /// Copy the input into the padded f32 sub-block buffers, checking length, NaN,
-    /// clipping and dropout on the way. `S` is 1 (real) or 2 (interleaved I/Q).
-    fn load<T: Sample, const S: usize>(&mut self, x: &[T]) -> Result<(), Invalid> {
+    fn estimate_slice<T: Sample>(&mut self, x: &[T]) -> Estimate {
         let expected = self.block_values();
         if x.len() != expected {
-            return Err(Invalid::WrongLength {
-                got: x.len(),
-                expected,
-            });
+            return self.check_and_finish(x.len());
+        }
+        let row = self.cfg.n * self.s;
+        let stride = self.pad * self.s;
+        for (dst, src) in self.time.chunks_exact_mut(stride).zip(x.chunks_exact(row)) {
+            for (d, v) in dst.iter_mut().zip(src) {
+                *d = v.to_f32();
+            }
+        }
+        self.check_and_finish(expected)
+    }
+
+    /// Write the values of `x` into the sub-block buffers; returns how many `x` held (all
+    /// are counted, so a too-long input is reported with its true length).
+    fn fill_iter(&mut self, mut x: impl Iterator<Item = f32>) -> usize {
+        let row = self.cfg.n * self.s;
+        let stride = self.pad * self.s;
+        let mut got = 0;
+        for dst in self.time.chunks_exact_mut(stride) {
+            for (d, v) in dst[..row].iter_mut().zip(&mut x) {
+                *d = v;
+                got += 1;
+            }
+        }
+        got + x.count()
+    }
+
+    /// Validate the loaded block (`got` values were given) and estimate.
+    fn check_and_finish(&mut self, got: usize) -> Estimate {
+        match self.check(got) {
+            Ok(()) => self.finish(),
+            Err(why) => Estimate::rejected(why, self.sign_assumed()),
+        }
+    }
+
+    /// Check length, NaN, clipping and dropout of the block loaded into `time`, and record
+    /// each sub-block's energy and sum, in one pass over the samples.
+    fn check(&mut self, got: usize) -> Result<(), Invalid> {
+        let expected = self.block_values();
+        if got != expected {
+            return Err(Invalid::WrongLength { got, expected });
         }
         let n = self.cfg.n;
+        let s = self.s;
         let clip = self.cfg.clip_level as f32;
         let nseg = self.cfg.dropout_segments;
         let seg_len = n / nseg;
         let mut clipped = 0usize;
         let mut worst_ratio = f64::INFINITY;
-        for (kb, chunk) in x.chunks_exact(n * S).enumerate() {
-            // Per segment: Σ|x|², Σre, Σim (at most 64 segments, validated).
-            let mut seg = [(0.0f64, 0.0f64, 0.0f64); 64];
-            for (s, part) in chunk.chunks_exact(seg_len * S).enumerate() {
-                let at = kb * self.pad + s * seg_len;
-                let re = &mut self.re[at..at + seg_len];
-                if S == 1 {
-                    for (d, v) in re.iter_mut().zip(part) {
-                        *d = v.to_f32();
-                    }
-                    let st = lane_stats(re, clip);
-                    seg[s] = (st.0, st.1, 0.0);
-                    clipped += st.2;
-                } else {
-                    let im = &mut self.im[at..at + seg_len];
-                    for ((dr, di), v) in re.iter_mut().zip(im.iter_mut()).zip(part.chunks_exact(2))
-                    {
-                        *dr = v[0].to_f32();
-                        *di = v[1].to_f32();
-                    }
-                    let (a, b) = (lane_stats(re, clip), lane_stats(im, clip));
-                    seg[s] = (a.0 + b.0, a.1, b.1);
-                    clipped += a.2 + b.2;
-                }
+        for (kb, block) in self.time.chunks_exact(self.pad * s).enumerate() {
+            // Per segment: Σ|x|², Σx (at most 64 segments, validated). For I/Q the values are
+            // interleaved, so Σ|x|² = Σ(I² + Q²) and clipped I and Q values count separately.
+            let mut seg = [(0.0f64, 0.0f64); 64];
+            for (st, part) in seg.iter_mut().zip(block[..n * s].chunks_exact(seg_len * s)) {
+                let (e, sum, c) = lane_stats(part, clip);
                 // NaN or ±inf anywhere in the segment makes its energy non-finite.
-                if !seg[s].0.is_finite() {
+                if !e.is_finite() {
                     return Err(Invalid::NotANumber);
                 }
+                *st = (e, sum);
+                clipped += c;
             }
             let seg = &seg[..nseg];
             let energy: f64 = seg.iter().map(|s| s.0).sum();
-            let sum_re: f64 = seg.iter().map(|s| s.1).sum();
+            let sum: f64 = seg.iter().map(|s| s.1).sum();
             // Real input: AC energy of each segment about the *block* mean (a DC offset is no
             // signal, and real tones near DC are outside any valid band). I/Q: raw energy, as
             // a tone near 0 Hz (standstill) is mostly "DC" over a block.
-            let mr = if S == 1 { sum_re / n as f64 } else { 0.0 };
+            let mr = if s == 1 { sum / n as f64 } else { 0.0 };
             let l = seg_len as f64;
-            let ac = |s: &(f64, f64, f64)| s.0 - 2.0 * mr * s.1 + l * mr * mr;
+            let ac = |s: &(f64, f64)| s.0 - 2.0 * mr * s.1 + l * mr * mr;
             let seg_min = seg.iter().map(ac).fold(f64::INFINITY, f64::min);
             let mean_seg = seg.iter().map(ac).sum::<f64>() / nseg as f64;
             let ratio = if mean_seg > 0.0 {
@@ -396,12 +432,10 @@ impl BeamEstimator {
                 0.0
             };
             worst_ratio = worst_ratio.min(ratio);
-            self.stats[kb] = BlockStats {
-                energy,
-                sum: sum_re,
-            };
+            // `sum` is only used by the real-input image/DC fit (for I/Q it mixes I and Q).
+            self.stats[kb] = BlockStats { energy, sum };
         }
-        let max_clipped = (self.cfg.max_clipped_fraction * x.len() as f64).floor() as usize;
+        let max_clipped = (self.cfg.max_clipped_fraction * expected as f64).floor() as usize;
         if clipped > max_clipped {
             return Err(Invalid::Clipped { count: clipped });
         }
@@ -419,13 +453,7 @@ impl BeamEstimator {
             return Estimate::rejected(Invalid::NotANumber, sign_assumed);
         }
         let (lo, hi) = self.band_bins;
-        let mut best = (lo, f32::NEG_INFINITY);
-        for (i, p) in self.power.iter().enumerate() {
-            if *p > best.1 {
-                best = (lo + i as i64, *p);
-            }
-        }
-        let k = best.0;
+        let k = lo + argmax(&self.power) as i64;
         let n = self.cfg.n;
         let kb = self.cfg.averaging_blocks;
         let (mut wsum, mut nu_acc, mut amp_acc, mut noise_acc, mut info) =
@@ -510,13 +538,14 @@ impl BeamEstimator {
     fn fft_all(&mut self) -> Result<(), realfft::FftError> {
         let n = self.cfg.n;
         let (lo, _) = self.band_bins;
-        self.power.iter_mut().for_each(|p| *p = 0.0);
+        let stride = self.pad * self.s;
+        let rect = self.cfg.window == Window::Rectangular;
         for b in 0..self.cfg.averaging_blocks {
-            let x = &self.re[b * self.pad..b * self.pad + n];
+            let x = &self.time[b * stride..b * stride + n * self.s];
             let spec = &mut self.spectra[b * self.spec_len..(b + 1) * self.spec_len];
             match &self.plan {
                 Plan::Real(p) => {
-                    if self.cfg.window == Window::Rectangular {
+                    if rect {
                         self.fft_in.copy_from_slice(x);
                     } else {
                         for ((d, s), w) in self.fft_in.iter_mut().zip(x).zip(&self.window) {
@@ -526,14 +555,14 @@ impl BeamEstimator {
                     p.process_with_scratch(&mut self.fft_in, spec, &mut self.fft_scratch)?;
                 }
                 Plan::Complex(p) => {
-                    let im = &self.im[b * self.pad..b * self.pad + n];
-                    if self.cfg.window == Window::Rectangular {
-                        for ((d, r), i) in spec.iter_mut().zip(x).zip(im) {
-                            *d = Complex::new(*r, *i);
+                    let iq = x.as_chunks::<2>().0;
+                    if rect {
+                        for (d, v) in spec.iter_mut().zip(iq) {
+                            *d = Complex::new(v[0], v[1]);
                         }
                     } else {
-                        for (((d, r), i), w) in spec.iter_mut().zip(x).zip(im).zip(&self.window) {
-                            *d = Complex::new(r * w, i * w);
+                        for ((d, v), w) in spec.iter_mut().zip(iq).zip(&self.window) {
+                            *d = Complex::new(v[0] * w, v[1] * w);
                         }
                     }
                     p.process_with_scratch(spec, &mut self.fft_scratch);
@@ -544,12 +573,10 @@ impl BeamEstimator {
             let start = lo.rem_euclid(self.spec_len as i64) as usize;
             let first = (self.spec_len - start).min(self.power.len());
             let (p1, p2) = self.power.split_at_mut(first);
-            for (p, c) in p1.iter_mut().zip(&spec[start..]) {
-                *p += c.re * c.re + c.im * c.im;
-            }
-            for (p, c) in p2.iter_mut().zip(spec.iter()) {
-                *p += c.re * c.re + c.im * c.im;
-            }
+            // The first sub-block writes the power, the others add to it (no zeroing pass).
+            let add = b > 0;
+            add_power(p1, &spec[start..], add);
+            add_power(p2, spec, add);
         }
         Ok(())
     }
@@ -569,12 +596,12 @@ impl BeamEstimator {
 
     /// X(ν−½), X(ν), X(ν+½) of sub-block `b`'s (unwindowed) samples.
     fn dtft3(&mut self, b: usize, nu: f64) -> [Complex64; 3] {
-        let r = &self.re[b * self.pad..(b + 1) * self.pad];
+        let stride = self.pad * self.s;
+        let x = &self.time[b * stride..(b + 1) * stride];
         if self.cfg.direction.is_real() {
-            self.dtft.eval_real(r, nu)
+            self.dtft.eval_real(x, nu)
         } else {
-            let i = &self.im[b * self.pad..(b + 1) * self.pad];
-            self.dtft.eval_complex(r, i, nu)
+            self.dtft.eval_complex(x, nu)
         }
     }
 
@@ -659,28 +686,73 @@ impl BeamEstimator {
     }
 }
 
-/// (Σv², Σv, #|v| ≥ clip) of a segment, accumulated in four f32 lanes (one SSE register) so it vectorises
-/// (segments are short: f32 partial sums keep ~1e-7 relative accuracy), totals in f64.
-fn lane_stats(v: &[f32], clip: f32) -> (f64, f64, usize) {
-    let (chunks, rest) = v.as_chunks::<4>();
-    let (mut e, mut s, mut c) = ([0.0f32; 4], [0.0f32; 4], [0.0f32; 4]);
+/// f32 lanes of the vectorised helpers below (two SSE registers / one AVX register).
+const LANES: usize = 8;
+
+/// Σ f(v) over `chunks`, accumulated in [`LANES`] f32 lanes, total in f64. One quantity per
+/// loop: the SLP vectoriser turns the lanes into whole registers only when a loop
+/// accumulates a single array (fusing Σv² and Σv in one loop came out as scalar code).
+fn lane_sum(chunks: &[[f32; LANES]], f: impl Fn(f32) -> f32) -> f64 {
+    let mut acc = [0.0f32; LANES];
     for ch in chunks {
-        for i in 0..4 {
-            e[i] += ch[i] * ch[i];
-            s[i] += ch[i];
-            c[i] += if ch[i].abs() >= clip { 1.0 } else { 0.0 };
+        for i in 0..LANES {
+            acc[i] += f(ch[i]);
         }
     }
-    let mut energy: f64 = e.iter().map(|&v| v as f64).sum();
-    let mut sum: f64 = s.iter().map(|&v| v as f64).sum();
-    // Exact: counts per lane stay far below 2²⁴.
-    let mut clipped: usize = c.iter().map(|&v| v as usize).sum();
+    acc.iter().map(|&v| v as f64).sum()
+}
+
+/// (Σv², Σv, #|v| ≥ clip) of a segment: float sums in [`LANES`] f32 lanes so they vectorise
+/// (segments are short: f32 partial sums keep ~1e-7 relative accuracy), totals in f64; the
+/// count is an exact integer reduction.
+fn lane_stats(v: &[f32], clip: f32) -> (f64, f64, usize) {
+    let (chunks, rest) = v.as_chunks::<LANES>();
+    let mut energy = lane_sum(chunks, |x| x * x);
+    let mut sum = lane_sum(chunks, |x| x);
     for &r in rest {
         energy += (r as f64) * (r as f64);
         sum += r as f64;
-        clipped += usize::from(r.abs() >= clip);
     }
-    (energy, sum, clipped)
+    let clipped: u32 = v.iter().map(|x| u32::from(x.abs() >= clip)).sum();
+    (energy, sum, clipped as usize)
+}
+
+/// p = |c|² (or p += |c|² when `add`) over the common length of `p` and `c`.
+fn add_power(p: &mut [f32], c: &[Complex<f32>], add: bool) {
+    if add {
+        for (p, c) in p.iter_mut().zip(c) {
+            *p += c.re * c.re + c.im * c.im;
+        }
+    } else {
+        for (p, c) in p.iter_mut().zip(c) {
+            *p = c.re * c.re + c.im * c.im;
+        }
+    }
+}
+
+/// Index of the first largest value of `p` (0 for an empty slice or when no value is
+/// > −∞, e.g. all NaN), as a sequential scan with `>` would give: the maximum in
+/// [`LANES`] lanes (vectorises), then the first chunk holding it, scanned.
+fn argmax(p: &[f32]) -> usize {
+    let (chunks, rest) = p.as_chunks::<LANES>();
+    let mut m = [f32::NEG_INFINITY; LANES];
+    for ch in chunks {
+        for i in 0..LANES {
+            m[i] = if ch[i] > m[i] { ch[i] } else { m[i] };
+        }
+    }
+    let max = m
+        .iter()
+        .chain(rest)
+        .fold(f32::NEG_INFINITY, |a, &v| if v > a { v } else { a });
+    if max == f32::NEG_INFINITY {
+        return 0;
+    }
+    p.chunks(LANES)
+        .enumerate()
+        .find(|(_, ch)| ch.iter().fold(false, |hit, &v| hit | (v == max)))
+        .and_then(|(j, ch)| Some(j * LANES + ch.iter().position(|&v| v == max)?))
+        .unwrap_or(0)
 }
 
 /// Smallest noise variance credited: f32 rounding of the samples (~1e-7 relative amplitude)
@@ -733,5 +805,54 @@ impl RealFit {
     /// Leakage of the image (a* at −ν) and of DC into the DTFT at `at` bins.
     fn leak(&self, at: f64, nu: f64, n: usize) -> Complex64 {
         self.a.conj() * dirichlet(-(at + nu), n) + self.c * dirichlet(-at, n)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The sequential scan `argmax` must agree with.
+    fn first_max(p: &[f32]) -> usize {
+        let mut best = (0, f32::NEG_INFINITY);
+        for (i, &v) in p.iter().enumerate() {
+            if v > best.1 {
+                best = (i, v);
+            }
+        }
+        best.0
+    }
+
+    #[test]
+    fn argmax_is_the_first_maximum() {
+        // Lengths around the lane count (tail only, whole chunks, chunks + tail), ties in
+        // different lanes and chunks, and NaNs (never the maximum).
+        for len in [0usize, 1, 7, 8, 9, 16, 29, 1021] {
+            let mut p: Vec<f32> = (0..len).map(|i| ((i * 37) % 101) as f32).collect();
+            assert_eq!(argmax(&p), first_max(&p), "len {len}");
+            if len > 3 {
+                p[len / 2] = 500.0;
+                p[len - 1] = 500.0;
+                p[1] = f32::NAN;
+                assert_eq!(argmax(&p), first_max(&p), "ties, len {len}");
+                assert_eq!(argmax(&p), len / 2);
+            }
+        }
+        assert_eq!(argmax(&[f32::NAN; 12]), 0);
+    }
+
+    #[test]
+    fn lane_stats_match_f64_sums() {
+        let v: Vec<f32> = (0..203).map(|i| ((i as f32) * 0.731).sin() * 3e4).collect();
+        let (e, s, c) = lane_stats(&v, 2.9e4);
+        let e64: f64 = v.iter().map(|&x| (x as f64) * (x as f64)).sum();
+        let s64: f64 = v.iter().map(|&x| x as f64).sum();
+        let c64 = v.iter().filter(|x| x.abs() >= 2.9e4).count();
+        // f32 lane sums of ~26 terms each: relative error ≲ 26 · 6e-8 ≈ 2e-6 of the energy;
+        // Σv cancels, so its error is bounded against Σ|v| (≤ 203 · 3e4) instead.
+        assert!((e - e64).abs() <= 2e-6 * e64, "{e} vs {e64}");
+        assert!((s - s64).abs() <= 2e-6 * 203.0 * 3e4, "{s} vs {s64}");
+        assert_eq!(c, c64);
+        assert!(c > 0, "the test vector must exercise the clip count");
     }
 }
