@@ -85,18 +85,22 @@ fn accumulate<const G: usize>(
     ph: &[RowPhasors],
 ) -> [[[f32; V]; G]; 2 * NF] {
     let mut acc = [[[0.0f32; V]; G]; 2 * NF];
-    for g in 0..G {
-        let mut a = [[0.0f32; V]; 2 * NF];
+    // Two groups per pass down the rows: 12 accumulators + 2 data registers, and half the
+    // loop overhead per multiply-add.
+    for g in (0..G).step_by(2) {
+        let mut a = [[[0.0f32; V]; 2]; 2 * NF];
         for (row, p) in rows.iter().zip(ph) {
-            let x = &row[g];
+            let (x0, x1) = (&row[g], &row[g + 1]);
             for (ak, pk) in a.iter_mut().zip(p) {
                 for i in 0..V {
-                    ak[i] += x[i] * pk[i];
+                    ak[0][i] += x0[i] * pk[i];
+                    ak[1][i] += x1[i] * pk[i];
                 }
             }
         }
         for (acck, ak) in acc.iter_mut().zip(&a) {
-            acck[g] = *ak;
+            acck[g] = ak[0];
+            acck[g + 1] = ak[1];
         }
     }
     acc

@@ -407,7 +407,7 @@ impl BeamEstimator {
             // interleaved, so Σ|x|² = Σ(I² + Q²) and clipped I and Q values count separately.
             let mut seg = [(0.0f64, 0.0f64); 64];
             for (st, part) in seg.iter_mut().zip(block[..n * s].chunks_exact(seg_len * s)) {
-                let (e, sum, c) = lane_stats(part, clip);
+                let (e, sum, c) = lane_stats(part, clip, s == 1);
                 // NaN or ±inf anywhere in the segment makes its energy non-finite.
                 if !e.is_finite() {
                     return Err(Invalid::NotANumber);
@@ -432,7 +432,7 @@ impl BeamEstimator {
                 0.0
             };
             worst_ratio = worst_ratio.min(ratio);
-            // `sum` is only used by the real-input image/DC fit (for I/Q it mixes I and Q).
+            // `sum` is only used by the real-input image/DC fit (not computed for I/Q).
             self.stats[kb] = BlockStats { energy, sum };
         }
         let max_clipped = (self.cfg.max_clipped_fraction * expected as f64).floor() as usize;
@@ -702,16 +702,22 @@ fn lane_sum(chunks: &[[f32; LANES]], f: impl Fn(f32) -> f32) -> f64 {
     acc.iter().map(|&v| v as f64).sum()
 }
 
-/// (Σv², Σv, #|v| ≥ clip) of a segment: float sums in [`LANES`] f32 lanes so they vectorise
+/// (Σv², Σv, #|v| ≥ clip) of a segment (Σv only `with_sum`, else 0): float sums in [`LANES`] f32 lanes so they vectorise
 /// (segments are short: f32 partial sums keep ~1e-7 relative accuracy), totals in f64; the
 /// count is an exact integer reduction.
-fn lane_stats(v: &[f32], clip: f32) -> (f64, f64, usize) {
+fn lane_stats(v: &[f32], clip: f32, with_sum: bool) -> (f64, f64, usize) {
     let (chunks, rest) = v.as_chunks::<LANES>();
     let mut energy = lane_sum(chunks, |x| x * x);
-    let mut sum = lane_sum(chunks, |x| x);
+    let mut sum = if with_sum {
+        lane_sum(chunks, |x| x)
+    } else {
+        0.0
+    };
     for &r in rest {
         energy += (r as f64) * (r as f64);
-        sum += r as f64;
+        if with_sum {
+            sum += r as f64;
+        }
     }
     let clipped: u32 = v.iter().map(|x| u32::from(x.abs() >= clip)).sum();
     (energy, sum, clipped as usize)
@@ -730,8 +736,8 @@ fn add_power(p: &mut [f32], c: &[Complex<f32>], add: bool) {
     }
 }
 
-/// Index of the first largest value of `p` (0 for an empty slice or when no value is
-/// > −∞, e.g. all NaN), as a sequential scan with `>` would give: the maximum in
+/// Index of the first largest value of `p` (0 for an empty slice or when no value
+/// exceeds −∞, e.g. all NaN), as a sequential scan with `>` would give: the maximum in
 /// [`LANES`] lanes (vectorises), then the first chunk holding it, scanned.
 fn argmax(p: &[f32]) -> usize {
     let (chunks, rest) = p.as_chunks::<LANES>();
@@ -844,7 +850,8 @@ mod tests {
     #[test]
     fn lane_stats_match_f64_sums() {
         let v: Vec<f32> = (0..203).map(|i| ((i as f32) * 0.731).sin() * 3e4).collect();
-        let (e, s, c) = lane_stats(&v, 2.9e4);
+        let (e, s, c) = lane_stats(&v, 2.9e4, true);
+        assert_eq!(lane_stats(&v, 2.9e4, false).1, 0.0);
         let e64: f64 = v.iter().map(|&x| (x as f64) * (x as f64)).sum();
         let s64: f64 = v.iter().map(|&x| x as f64).sum();
         let c64 = v.iter().filter(|x| x.abs() >= 2.9e4).count();
