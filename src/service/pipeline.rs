@@ -3,7 +3,8 @@
 //!
 //! Owns the per-beam estimators: they are built once for the record geometry (fs, N, real or
 //! complex) and rebuilt only when a record announces a different one, so steady-state
-//! processing plans no FFT and allocates nothing (sample scratch buffers are reused).
+//! processing plans no FFT and allocates nothing (samples are decoded straight into each
+//! estimator's own buffer).
 //! Pure: no sockets, no tokio.
 
 use super::tracker::Measurement;
@@ -55,7 +56,6 @@ pub struct Pipeline {
     /// Estimators for the current (fs, N, complex) and the key they were built for.
     estimators: Vec<BeamEstimator>,
     key: Option<(u64, u32, bool)>,
-    scratch: Vec<f32>,
     last_outcome: [BeamOutcome; MAX_BEAMS],
 }
 
@@ -69,7 +69,6 @@ impl Pipeline {
             sign_pattern,
             estimators: Vec::new(),
             key: None,
-            scratch: Vec::new(),
             last_outcome: [BeamOutcome { invalid: None }; MAX_BEAMS],
         }
     }
@@ -144,8 +143,6 @@ impl Pipeline {
             }
             estimators.push(BeamEstimator::new(&c).map_err(|e| err(e.to_string()))?);
         }
-        let values = estimators.first().map_or(0, BeamEstimator::block_values);
-        self.scratch.resize(values, 0.0);
         self.estimators = estimators;
         self.key = Some(key);
         Ok(())
@@ -164,19 +161,11 @@ impl Pipeline {
                 m.valid[b] = false;
                 continue;
             };
+            // Samples go straight from the record bytes into the estimator's own buffer.
             let est = if complex {
-                let mut filled = 0;
-                if let Some(iter) = samples.complex() {
-                    for (slot, c) in self.scratch.chunks_exact_mut(2).zip(iter) {
-                        slot[0] = c.re;
-                        slot[1] = c.im;
-                        filled += 2;
-                    }
-                }
-                self.estimators[b].estimate_iq_f32(&self.scratch[..filled])
+                self.estimators[b].estimate_iq_iter(samples.complex().into_iter().flatten())
             } else {
-                let filled = samples.copy_real_into(&mut self.scratch).unwrap_or(0);
-                self.estimators[b].estimate_real_f32(&self.scratch[..filled])
+                self.estimators[b].estimate_real_iter(samples.real().into_iter().flatten())
             };
             self.last_outcome[b] = BeamOutcome {
                 invalid: est.result.err(),
