@@ -13,14 +13,7 @@ use tldv::dsp::{
 
 const N: usize = 1024;
 const SNRS: [f64; 10] = [10.0, 14.0, 16.0, 18.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0];
-const KINDS: [EstimatorKind; 6] = [
-    EstimatorKind::AboutaniosMulgrew { iterations: 1 },
-    EstimatorKind::AboutaniosMulgrew { iterations: 2 },
-    EstimatorKind::Quinn2,
-    EstimatorKind::Macleod,
-    EstimatorKind::Jacobsen,
-    EstimatorKind::Parabolic,
-];
+const KINDS: [EstimatorKind; 6] = EstimatorKind::ALL;
 
 #[derive(Default, Clone, Copy)]
 struct Cell {

@@ -12,14 +12,7 @@ use tldv::dsp::{
 };
 
 const N: usize = 1024;
-const ALL: [EstimatorKind; 6] = [
-    EstimatorKind::AboutaniosMulgrew { iterations: 1 },
-    EstimatorKind::AboutaniosMulgrew { iterations: 2 },
-    EstimatorKind::Quinn2,
-    EstimatorKind::Macleod,
-    EstimatorKind::Jacobsen,
-    EstimatorKind::Parabolic,
-];
+const ALL: [EstimatorKind; 6] = EstimatorKind::ALL;
 
 fn iq() -> Direction {
     Direction::Iq

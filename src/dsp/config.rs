@@ -64,6 +64,16 @@ impl Default for EstimatorKind {
 }
 
 impl EstimatorKind {
+    /// Every estimator, in the order the benchmark tables list them.
+    pub const ALL: [EstimatorKind; 6] = [
+        EstimatorKind::AboutaniosMulgrew { iterations: 1 },
+        EstimatorKind::AboutaniosMulgrew { iterations: 2 },
+        EstimatorKind::Quinn2,
+        EstimatorKind::Macleod,
+        EstimatorKind::Jacobsen,
+        EstimatorKind::Parabolic,
+    ];
+
     /// Short kebab-case name, as accepted by the CLI.
     pub fn name(self) -> &'static str {
         match self {
