@@ -125,8 +125,11 @@ fn free_port() -> u16 {
         .port()
 }
 
+/// Start `tldv run` and wait until it is up: the input is bound before the service loop
+/// starts, and the loop writes its first cyclic frames at once, so a non-empty log means the
+/// gateway is listening.
 fn spawn_gateway(input: &str, log: &str) -> Child {
-    Command::new(TLDV)
+    let child = Command::new(TLDV)
         .args([
             "run",
             "--input",
@@ -140,7 +143,16 @@ fn spawn_gateway(input: &str, log: &str) -> Child {
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
-        .expect("spawn gateway")
+        .expect("spawn gateway");
+    let t0 = Instant::now();
+    while std::fs::metadata(log).map_or(0, |m| m.len()) == 0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "gateway did not start"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    child
 }
 
 fn terminate(child: Child) -> Output {
@@ -227,7 +239,6 @@ fn udp_input_streams_live_and_counts_malformed_datagrams() {
     let port = free_port();
     let addr = format!("127.0.0.1:{port}");
     let child = spawn_gateway(&format!("udp://{addr}"), &d.s("out.log"));
-    std::thread::sleep(Duration::from_millis(300));
     let junk = std::net::UdpSocket::bind("127.0.0.1:0").expect("sock");
     for _ in 0..7 {
         junk.send_to(b"not a TLDV record", &addr).expect("send");
@@ -277,7 +288,6 @@ fn tcp_and_unix_stream_inputs() {
         (format!("unix:{sock}"), "unix.log"),
     ] {
         let child = spawn_gateway(&input, &d.s(log));
-        std::thread::sleep(Duration::from_millis(300));
         let mut conn: Box<dyn Write> = if input.starts_with("tcp") {
             Box::new(std::net::TcpStream::connect(("127.0.0.1", port)).expect("connect tcp"))
         } else {
