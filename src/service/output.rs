@@ -130,7 +130,7 @@ impl Output {
                 Err(e @ BusError::InterfaceDown { .. }) => {
                     if !was_down {
                         self.stats.outages += 1;
-                        tracing::warn!("{e}; retrying every {} ms", self.retry.as_millis());
+                        tracing::warn!("{e} every {} ms", self.retry.as_millis());
                     }
                     self.next_retry = Some(now + self.retry);
                     break;
