@@ -6,10 +6,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tldv::dsp::synth::{complex_tone, real_tone, sigma_for_snr};
-use tldv::dsp::{
-    crlb_var_complex_hz2, crlb_var_real_hz2, BeamEstimator, Direction, EstimatorConfig,
-    EstimatorKind, Sign,
-};
+use tldv::dsp::{crlb_var_hz2, BeamEstimator, Direction, EstimatorConfig, EstimatorKind, Sign};
 
 const N: usize = 1024;
 const SNRS: [f64; 10] = [10.0, 14.0, 16.0, 18.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0];
@@ -59,11 +56,7 @@ impl Bench {
         let snr_db = nsnr_db - 10.0 * (N as f64).log10();
         let sigma = sigma_for_snr(1.0, snr_db, real);
         let snr = 10f64.powf(snr_db / 10.0);
-        let crlb = if real {
-            crlb_var_real_hz2(N as f64, N, snr)
-        } else {
-            crlb_var_complex_hz2(N as f64, N, snr)
-        };
+        let crlb = crlb_var_hz2(N as f64, N, snr, real);
         let (mut se, mut sum, mut out, mut flag) = (0.0, 0.0, 0usize, 0usize);
         let default_min = EstimatorConfig::default().min_block_snr_db;
         self.buf.resize(if real { N } else { 2 * N }, 0.0);

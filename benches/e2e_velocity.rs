@@ -9,6 +9,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
 
 use tldv::config::Config;
+use tldv::dsp::crlb_var_hz2;
 use tldv::service::build_pipeline;
 use tldv::sim::{Scenario, Simulator};
 use tldv::solve::Solver;
@@ -56,12 +57,9 @@ fn run(mode: &str, snr_db: f64, broadening: f64, blocks: usize) -> Row {
     let mut pipeline = build_pipeline(&cfg, 3).expect("pipeline");
     let geometry = cfg.geometry.build().expect("geometry");
     let solver = Solver::new(&geometry).expect("solver");
-    // CRLB per beam: complex var = 6 fs² / ((2π)² ρ N (N²−1)), real 12 fs² / ((2π)² η N (N²−1)).
-    let (n, fs) = (1024.0f64, sc.fs_hz);
+    // CRLB per beam (complex ρ = A²/σ², real η = A²/(2σ²); see tldv::dsp::crlb_var_hz2).
     let snr = 10f64.powf(snr_db / 10.0);
-    let c = if mode == "iq" { 6.0 } else { 12.0 };
-    let crlb_f =
-        (c * fs * fs / ((2.0 * std::f64::consts::PI).powi(2) * snr * n * (n * n - 1.0))).sqrt();
+    let crlb_f = crlb_var_hz2(sc.fs_hz, 1024, snr, mode != "iq").sqrt();
     let bound_sol = solver
         .solve_masked(&[0.0; 3], &[true; 3], Some(&[crlb_f; 3]))
         .expect("bound");

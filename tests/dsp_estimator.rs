@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use std::f64::consts::PI;
 use tldv::dsp::synth::{complex_tone, real_tone, sigma_for_snr};
 use tldv::dsp::{
-    crlb_var_complex_hz2, crlb_var_real_hz2, three_bin_offset, BeamEstimator, Direction,
+    crlb_var_complex_hz2, crlb_var_hz2, three_bin_offset, BeamEstimator, Direction,
     EstimatorConfig, EstimatorKind, Invalid, Sign, Window,
 };
 
@@ -391,11 +391,7 @@ fn monte_carlo(
     let snr_db = nsnr_db - 10.0 * (N as f64).log10();
     let sigma = sigma_for_snr(1.0, snr_db, real);
     let snr = 10f64.powf(snr_db / 10.0);
-    let crlb = if real {
-        crlb_var_real_hz2(N as f64, N, snr)
-    } else {
-        crlb_var_complex_hz2(N as f64, N, snr)
-    };
+    let crlb = crlb_var_hz2(N as f64, N, snr, real);
     let mut b = vec![0f32; if real { N } else { 2 * N }];
     let (mut se, mut s) = (0.0, 0.0);
     for _ in 0..trials {

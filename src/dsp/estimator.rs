@@ -12,7 +12,7 @@ use std::sync::Arc;
 
 use super::config::{Direction, EstimatorConfig, EstimatorKind, Window};
 use super::dtft::{dirichlet, padded_len, Dtft};
-use super::interp::{crlb_var_complex_hz2, crlb_var_real_hz2, jacobsen, three_bin_offset};
+use super::interp::{crlb_var_hz2, jacobsen, three_bin_offset};
 use super::DspError;
 
 /// Why a block gave no frequency.
@@ -528,11 +528,7 @@ impl BeamEstimator {
     fn crlb_var_bins2(&self, snr: f64) -> f64 {
         let n = self.cfg.n;
         // fs = N gives the variance in bins².
-        if self.cfg.direction.is_real() {
-            crlb_var_real_hz2(n as f64, n, snr)
-        } else {
-            crlb_var_complex_hz2(n as f64, n, snr)
-        }
+        crlb_var_hz2(n as f64, n, snr, self.cfg.direction.is_real())
     }
 
     fn fft_all(&mut self) -> Result<(), realfft::FftError> {

@@ -77,3 +77,12 @@ pub fn crlb_var_complex_hz2(fs_hz: f64, n: usize, rho: f64) -> f64 {
 pub fn crlb_var_real_hz2(fs_hz: f64, n: usize, eta: f64) -> f64 {
     2.0 * crlb_var_complex_hz2(fs_hz, n, eta)
 }
+
+/// [`crlb_var_real_hz2`] for real input, [`crlb_var_complex_hz2`] otherwise.
+pub fn crlb_var_hz2(fs_hz: f64, n: usize, snr: f64, real: bool) -> f64 {
+    if real {
+        crlb_var_real_hz2(fs_hz, n, snr)
+    } else {
+        crlb_var_complex_hz2(fs_hz, n, snr)
+    }
+}

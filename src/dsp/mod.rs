@@ -37,8 +37,8 @@ pub use config::{Direction, EstimatorConfig, EstimatorKind, Sign, Window};
 pub use dtft::{dirichlet, Dtft};
 pub use estimator::{BeamEstimator, Estimate, Invalid, Sample};
 pub use interp::{
-    crlb_var_complex_hz2, crlb_var_real_hz2, jacobsen, macleod, parabolic_log, quinn2,
-    three_bin_offset,
+    crlb_var_complex_hz2, crlb_var_hz2, crlb_var_real_hz2, jacobsen, macleod, parabolic_log,
+    quinn2, three_bin_offset,
 };
 
 /// Errors of this module (configuration only: bad blocks give [`Invalid`], not errors).
