@@ -8,9 +8,8 @@
 //! Pure: no sockets, no tokio.
 
 use super::tracker::Measurement;
-use crate::dsp::{BeamEstimator, Direction, EstimatorConfig, Invalid, Sign};
+use crate::dsp::{BeamEstimator, Direction, EstimatorConfig, Sign};
 use crate::protocol::{self, ProtocolError, RecordKind, RecordView};
-use crate::solve::MAX_BEAMS;
 use thiserror::Error;
 
 /// Why a record produced no measurement.
@@ -40,13 +39,6 @@ pub enum PipelineError {
     },
 }
 
-/// Per-beam outcome of the last sample record, for diagnostics.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct BeamOutcome {
-    /// Why the beam was invalid, if it was.
-    pub invalid: Option<Invalid>,
-}
-
 /// Turns records into measurements.
 #[derive(Debug)]
 pub struct Pipeline {
@@ -56,7 +48,6 @@ pub struct Pipeline {
     /// Estimators for the current (fs, N, complex) and the key they were built for.
     estimators: Vec<BeamEstimator>,
     key: Option<(u64, u32, bool)>,
-    last_outcome: [BeamOutcome; MAX_BEAMS],
 }
 
 impl Pipeline {
@@ -69,13 +60,7 @@ impl Pipeline {
             sign_pattern,
             estimators: Vec::new(),
             key: None,
-            last_outcome: [BeamOutcome { invalid: None }; MAX_BEAMS],
         }
-    }
-
-    /// Per-beam outcome of the last sample record.
-    pub fn last_outcome(&self) -> &[BeamOutcome] {
-        &self.last_outcome[..self.beams]
     }
 
     /// Process one record.
@@ -166,9 +151,6 @@ impl Pipeline {
                 self.estimators[b].estimate_iq_iter(samples.complex().into_iter().flatten())
             } else {
                 self.estimators[b].estimate_real_iter(samples.real().into_iter().flatten())
-            };
-            self.last_outcome[b] = BeamOutcome {
-                invalid: est.result.err(),
             };
             m.snr_db[b] = est.snr_db;
             m.sigma_hz[b] = est.sigma_hz;

@@ -57,11 +57,6 @@ impl Schedule {
         Schedule { entries }
     }
 
-    /// The plan as given.
-    pub fn plan(&self) -> impl Iterator<Item = Planned> + '_ {
-        self.entries.iter().map(|e| e.planned)
-    }
-
     /// A new measurement is ready at `now`: on-measurement messages become due, at the
     /// earliest when their rate limit allows.
     pub fn on_measurement(&mut self, now: Instant) {
