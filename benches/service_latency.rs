@@ -1,8 +1,13 @@
-//! Latency of the gateway service: a record leaves a UDP socket on loopback → the gateway's
+//! Latency of the gateway service: a record arrives on the gateway's UDP socket (loopback) →
 //! UDP input → pipeline (decode; DSP for sample records) → tracker → on-measurement schedule
 //! → codec → output queue → the sink's `send`. Ping-pong, one record in flight at a time, so
 //! no queueing is measured: p50 / p99 / max over 10 000 records, for Doppler records and for
 //! 3 × 1024-sample I/Q records.
+//!
+//! "Arrival" is when the sender's `send()` returns: on loopback the kernel has queued the
+//! datagram on the gateway's socket by then. The table also gives the time from the `send()`
+//! call (which adds the kernel's copy of a 12 KB datagram) and the pipeline alone (decode +
+//! DSP in a tight loop, no I/O), so the parts can be told apart.
 //!
 //! `cargo bench --bench service_latency` prints a markdown table; with
 //! `TLDV_BENCH_DOCS=docs/performance.md` it also replaces the table between the
@@ -10,6 +15,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
 
+use std::hint::black_box;
 use std::net::UdpSocket;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
@@ -52,7 +58,30 @@ fn records(output: &str, count: usize) -> Vec<Vec<u8>> {
         .collect()
 }
 
-fn measure(kind: &str, recs: &[Vec<u8>], n: usize) -> Vec<Duration> {
+/// Latencies of one run, each sorted.
+struct Latencies {
+    /// From the sender's `send()` returning (the record is on the gateway's socket).
+    from_arrival: Vec<Duration>,
+    /// From the sender's `send()` call.
+    from_send_call: Vec<Duration>,
+}
+
+/// The pipeline alone (decode + DSP of each record, no I/O), sorted.
+fn pipeline_alone(recs: &[Vec<u8>], n: usize) -> Vec<Duration> {
+    let cfg = Config::from_toml("[dsp]\ndirection = \"iq\"\n", "bench").expect("config");
+    let mut p = build_pipeline(&cfg, 3).expect("pipeline");
+    let mut v: Vec<Duration> = (0..n)
+        .map(|i| {
+            let t = Instant::now();
+            black_box(p.process(black_box(&recs[i % recs.len()])).expect("record"));
+            t.elapsed()
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+fn measure(kind: &str, recs: &[Vec<u8>], n: usize) -> Latencies {
     let port = free_port();
     let text = format!(
         "[input]\nsource = \"udp://127.0.0.1:{port}\"\n[dsp]\ndirection = \"iq\"\n[log]\nsummary_interval_s = 0\n\
@@ -90,24 +119,31 @@ fn measure(kind: &str, recs: &[Vec<u8>], n: usize) -> Vec<Duration> {
     std::thread::sleep(Duration::from_millis(200));
     let sock = UdpSocket::bind("127.0.0.1:0").expect("sender");
     sock.connect(("127.0.0.1", port)).expect("connect");
-    let mut lat = Vec::with_capacity(n);
+    let mut from_arrival = Vec::with_capacity(n);
+    let mut from_send_call = Vec::with_capacity(n);
     let warmup = 200;
     for i in 0..n + warmup {
         let rec = &recs[i % recs.len()];
         let t0 = Instant::now();
         sock.send(rec).expect("send");
+        let t_sent = Instant::now();
         let t1 = rx
             .recv_timeout(Duration::from_secs(2))
             .unwrap_or_else(|_| panic!("{kind}: no frame for record {i}"));
         if i >= warmup {
-            lat.push(t1 - t0);
+            from_arrival.push(t1.saturating_duration_since(t_sent));
+            from_send_call.push(t1 - t0);
         }
     }
     let _ = stop_tx.send(());
     let _ = rt.block_on(service);
     rt.shutdown_timeout(Duration::from_millis(300));
-    lat.sort();
-    lat
+    from_arrival.sort();
+    from_send_call.sort();
+    Latencies {
+        from_arrival,
+        from_send_call,
+    }
 }
 
 fn pct(v: &[Duration], p: f64) -> f64 {
@@ -126,18 +162,23 @@ fn main() {
         ("samples", "3 × 1024 I/Q ci16 samples"),
     ] {
         let recs = records(kind, 64);
+        let alone = pipeline_alone(&recs, n);
         let lat = measure(kind, &recs, n);
+        let a = &lat.from_arrival;
         rows.push(format!(
-            "| {label} | {} | {:.1} | {:.1} | {:.1} | {:.2} |",
-            lat.len(),
-            pct(&lat, 0.5),
-            pct(&lat, 0.99),
-            pct(&lat, 1.0),
-            pct(&lat, 0.99) / 200.0
+            "| {label} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} | {:.1} |",
+            a.len(),
+            pct(&alone, 0.5),
+            pct(a, 0.5),
+            pct(a, 0.99),
+            pct(a, 1.0),
+            pct(a, 0.99) / 200.0,
+            pct(&lat.from_send_call, 0.99),
         ));
     }
     let table = format!(
-        "| record | n | p50 (µs) | p99 (µs) | max (µs) | p99 / 200 µs target |\n|---|---|---|---|---|---|\n{}\n",
+        "| record | n | pipeline alone p50 (µs) | arrival → sink p50 (µs) | p99 (µs) | max (µs) | \
+         p99 / 200 µs target | from send() call p99 (µs) |\n|---|---|---|---|---|---|---|---|\n{}\n",
         rows.join("\n")
     );
     println!("{table}");

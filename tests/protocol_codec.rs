@@ -3,7 +3,7 @@
 
 use num_complex::Complex;
 use proptest::prelude::*;
-use tldv::protocol::record::{CRC32, DOPPLER_BEAM_LEN};
+use tldv::protocol::record::{crc32, DOPPLER_BEAM_LEN};
 use tldv::protocol::{
     decode, encode_doppler, encode_samples, DopplerBeam, Meta, ProtocolError, RecordKind,
     SampleData, SampleFormat, HEADER_LEN, MAX_BEAMS,
@@ -50,7 +50,7 @@ fn doppler_bytes() -> Vec<u8> {
 /// Rewrite the CRC trailer after tampering with the body, so a later check is reached.
 fn fix_crc(b: &mut [u8]) {
     let end = b.len() - 4;
-    let crc = CRC32.checksum(&b[..end]);
+    let crc = crc32(&b[..end]);
     b[end..].copy_from_slice(&crc.to_le_bytes());
 }
 

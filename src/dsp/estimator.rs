@@ -152,6 +152,19 @@ impl Sample for f32 {
         self
     }
 }
+/// A little-endian i16 as it lies in a record's bytes (`bytes.as_chunks::<2>()`), so a
+/// record's samples load with no decode pass of their own.
+impl Sample for [u8; 2] {
+    fn to_f32(self) -> f32 {
+        f32::from(i16::from_le_bytes(self))
+    }
+}
+/// A little-endian f32 as it lies in a record's bytes (`bytes.as_chunks::<4>()`).
+impl Sample for [u8; 4] {
+    fn to_f32(self) -> f32 {
+        f32::from_le_bytes(self)
+    }
+}
 
 enum Plan {
     Real(Arc<dyn RealToComplex<f32>>),
@@ -336,14 +349,17 @@ impl BeamEstimator {
         )
     }
 
-    fn estimate_real<T: Sample>(&mut self, x: &[T]) -> Estimate {
+    /// Estimate from K·N real samples of any [`Sample`] type (the typed methods above are
+    /// this with `T` fixed).
+    pub fn estimate_real<T: Sample>(&mut self, x: &[T]) -> Estimate {
         if !self.cfg.direction.is_real() {
             return self.wrong_mode(x.len());
         }
         self.estimate_slice(x)
     }
 
-    fn estimate_iq<T: Sample>(&mut self, x: &[T]) -> Estimate {
+    /// Estimate from K·N complex samples, interleaved I, Q, of any [`Sample`] type.
+    pub fn estimate_iq<T: Sample>(&mut self, x: &[T]) -> Estimate {
         if self.cfg.direction.is_real() {
             return self.wrong_mode(x.len());
         }

@@ -25,11 +25,14 @@
 //! beam 1's N samples, then beam 2's, …; complex samples are I then Q.
 
 use super::{ProtocolError, CRC_LEN, HEADER_LEN, MAGIC, MAX_BEAMS, MAX_N, MAX_RECORD_LEN, VERSION};
-use crc::{Crc, CRC_32_ISO_HDLC};
 use num_complex::Complex;
 
-/// The CRC used by the trailer (CRC-32/ISO-HDLC, the zlib/Ethernet CRC).
-pub const CRC32: Crc<u32> = Crc::<u32>::new(&CRC_32_ISO_HDLC);
+/// The trailer's CRC: CRC-32/ISO-HDLC (the zlib/Ethernet CRC), computed by `crc32fast`
+/// (PCLMULQDQ/SSE4.2 where the CPU has them: ~10 GB/s, where the table-driven `crc` crate
+/// took ~25 µs of every 12 KB sample record).
+pub fn crc32(bytes: &[u8]) -> u32 {
+    crc32fast::hash(bytes)
+}
 
 /// Bytes per beam in a Doppler payload.
 pub const DOPPLER_BEAM_LEN: usize = 16;
@@ -369,7 +372,7 @@ pub fn decode(bytes: &[u8]) -> Result<RecordView<'_>, ProtocolError> {
     }
     let body = &bytes[..HEADER_LEN + payload_len];
     let expected_crc = rd_u32(bytes, HEADER_LEN + payload_len);
-    let got = CRC32.checksum(body);
+    let got = crc32(body);
     if got != expected_crc {
         return Err(ProtocolError::BadCrc {
             expected: expected_crc,
@@ -624,7 +627,7 @@ fn write_header(
 }
 
 fn finish_crc(out: &mut Vec<u8>, start: usize) {
-    let crc = CRC32.checksum(&out[start..]);
+    let crc = crc32(&out[start..]);
     out.extend_from_slice(&crc.to_le_bytes());
 }
 
@@ -756,7 +759,24 @@ mod tests {
     #[test]
     fn crc_is_iso_hdlc() {
         // The catalogue's check value for "123456789".
-        assert_eq!(CRC32.checksum(b"123456789"), 0xcbf4_3926);
+        assert_eq!(crc32(b"123456789"), 0xcbf4_3926);
+    }
+
+    #[test]
+    fn crc_matches_the_reference_table_implementation_at_record_sizes() {
+        // crc32fast takes a SIMD path for long inputs: check it against the plain table CRC
+        // of the `crc` crate's catalogue on lengths up to a large sample record.
+        let reference = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+        let data: Vec<u8> = (0..70_000u32)
+            .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+            .collect();
+        for len in [0, 1, 15, 16, 63, 64, 65, 1000, 12_340, 70_000] {
+            assert_eq!(
+                crc32(&data[..len]),
+                reference.checksum(&data[..len]),
+                "length {len}"
+            );
+        }
     }
 
     #[test]

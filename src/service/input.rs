@@ -141,39 +141,41 @@ fn pump_stream(mut r: impl Read, pipeline: &mut Pipeline, tx: &Tx, max_len: usiz
 /// kernel caps the request at `net.core.rmem_max`.
 const UDP_RECV_BUFFER: usize = 4 << 20;
 
-fn bind_udp(addr: std::net::SocketAddr) -> std::io::Result<std::net::UdpSocket> {
+fn bind_udp(addr: std::net::SocketAddr) -> std::io::Result<tokio::net::UdpSocket> {
     use socket2::{Domain, Socket, Type};
     let s = Socket::new(Domain::for_address(addr), Type::DGRAM, None)?;
     if let Err(e) = s.set_recv_buffer_size(UDP_RECV_BUFFER) {
         tracing::warn!("cannot enlarge the UDP receive buffer: {e}");
     }
     s.bind(&addr.into())?;
+    s.set_nonblocking(true)?;
     tracing::debug!("UDP receive buffer: {:?} bytes", s.recv_buffer_size());
-    let sock: std::net::UdpSocket = s.into();
-    sock.set_read_timeout(Some(POLL))?;
-    Ok(sock)
+    tokio::net::UdpSocket::from_std(s.into())
 }
 
-fn run_udp(sock: std::net::UdpSocket, mut pipeline: Pipeline, tx: Tx, max_len: usize) {
+/// The UDP input is a tokio task, not a thread: a datagram wakes the runtime's own I/O
+/// driver, the record is decoded and processed right there, and the measurement is handed
+/// to the service task on the same worker. That saves one cross-thread wake-up per record,
+/// which on an idle VM is most of the arrival-to-frame latency (docs/performance.md).
+async fn run_udp(sock: tokio::net::UdpSocket, mut pipeline: Pipeline, tx: Tx, max_len: usize) {
     let mut buf = vec![0u8; 65_536];
-    while !tx.is_closed() {
-        match sock.recv_from(&mut buf) {
-            Ok((len, _)) if len > max_len => {
-                let msg =
-                    format!("datagram of {len} bytes exceeds input.max_record_bytes = {max_len}");
-                if !deliver(&tx, InputEvent::Malformed(msg)) {
-                    return;
-                }
-            }
-            Ok((len, _)) => {
-                if !process(&mut pipeline, &buf[..len], &tx) {
-                    return;
-                }
-            }
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {}
-            Err(e) => {
-                deliver(&tx, InputEvent::Malformed(format!("UDP receive: {e}")));
-            }
+    loop {
+        let received = tokio::select! {
+            r = sock.recv_from(&mut buf) => r,
+            () = tx.closed() => return,
+        };
+        let ev = match received {
+            Ok((len, _)) if len > max_len => InputEvent::Malformed(format!(
+                "datagram of {len} bytes exceeds input.max_record_bytes = {max_len}"
+            )),
+            Ok((len, _)) => match pipeline.process(&buf[..len]) {
+                Ok(m) => InputEvent::Measurement(m),
+                Err(e) => InputEvent::Malformed(e.to_string()),
+            },
+            Err(e) => InputEvent::Malformed(format!("UDP receive: {e}")),
+        };
+        if tx.send(ev).await.is_err() {
+            return;
         }
     }
 }
@@ -471,7 +473,7 @@ pub fn start(
         InputSource::Udp(addr) => {
             let sock = bind_udp(addr).map_err(|e| format!("cannot bind UDP {addr}: {e}"))?;
             tracing::info!("listening for laser-head records on udp://{addr}");
-            spawn("udp", Box::new(move || run_udp(sock, pipeline, tx, max)))?;
+            tokio::spawn(run_udp(sock, pipeline, tx, max));
         }
         InputSource::Tcp(addr) => {
             let l = std::net::TcpListener::bind(addr)

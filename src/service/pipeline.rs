@@ -8,7 +8,8 @@
 //! Pure: no sockets, no tokio.
 
 use super::tracker::Measurement;
-use crate::dsp::{BeamEstimator, Direction, EstimatorConfig, Sign};
+use crate::dsp::{BeamEstimator, Direction, Estimate, EstimatorConfig, Sample, Sign};
+use crate::protocol::record::SampleFormat;
 use crate::protocol::{self, ProtocolError, RecordKind, RecordView};
 use thiserror::Error;
 
@@ -146,11 +147,22 @@ impl Pipeline {
                 m.valid[b] = false;
                 continue;
             };
-            // Samples go straight from the record bytes into the estimator's own buffer.
-            let est = if complex {
-                self.estimators[b].estimate_iq_iter(samples.complex().into_iter().flatten())
-            } else {
-                self.estimators[b].estimate_real_iter(samples.real().into_iter().flatten())
+            // Samples go straight from the record bytes into the estimator's own buffer, as
+            // little-endian words (one monomorphic loop per format, no decode pass).
+            let e = &mut self.estimators[b];
+            let est = match samples.format {
+                SampleFormat::I16 | SampleFormat::Ci16 => {
+                    estimate(e, complex, samples.bytes.as_chunks::<2>().0)
+                }
+                SampleFormat::F32 | SampleFormat::Cf32 => {
+                    estimate(e, complex, samples.bytes.as_chunks::<4>().0)
+                }
+                SampleFormat::None => {
+                    // Not reachable through `protocol::decode` (sample kinds need a sample
+                    // format); treat as a missing beam rather than trust it.
+                    m.valid[b] = false;
+                    continue;
+                }
             };
             m.snr_db[b] = est.snr_db;
             m.sigma_hz[b] = est.sigma_hz;
@@ -164,5 +176,14 @@ impl Pipeline {
             }
         }
         Ok(())
+    }
+}
+
+/// One beam's estimate from samples of type `T`, real or interleaved I/Q.
+fn estimate<T: Sample>(e: &mut BeamEstimator, complex: bool, x: &[T]) -> Estimate {
+    if complex {
+        e.estimate_iq(x)
+    } else {
+        e.estimate_real(x)
     }
 }
