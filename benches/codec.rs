@@ -1,4 +1,4 @@
-//! Codec speed: encoding a full set of gateway messages (all six kinds, 11 frames with E2E),
+//! Codec speed: encoding a full set of gateway messages (all six kinds, 12 frames with E2E),
 //! and decoding one frame of each kind with the compiled plans.
 //!
 //! Run: `cargo bench --bench codec`.
@@ -44,7 +44,7 @@ fn bench(c: &mut Criterion) {
     let mut enc = GatewayEncoder::from_default_dbc().unwrap();
     let mut buf = FrameBuf::new();
     let s = signals();
-    c.bench_function("encode full set (6 kinds, 11 frames)", |b| {
+    c.bench_function("encode full set (6 kinds, 12 frames)", |b| {
         b.iter(|| {
             let mut n = 0;
             for kind in MessageKind::ALL {
@@ -79,7 +79,7 @@ fn bench(c: &mut Criterion) {
         frames.extend(buf.frames().copied());
     }
     let db = enc.database().clone();
-    c.bench_function("decode all signals of 11 frames", |b| {
+    c.bench_function("decode all signals of 12 frames", |b| {
         b.iter(|| {
             let mut acc = 0.0;
             for f in &frames {

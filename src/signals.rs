@@ -7,8 +7,8 @@
 //! and signal), resolves every signal index, and then encodes a [`MessageKind`] into a
 //! [`FrameBuf`] with no allocation, running the E2E alive counters itself.
 //!
-//! Frames per kind: Velocity, Angles, Distance one each; Quality three (pages 0 SNR/age,
-//! 1 σ, 2 counters); Doppler three (one per beam); Info two (version, geometry).
+//! Frames per kind: Velocity, Angles, Distance one each; Quality four (pages 0 SNR/age,
+//! 1 σ, 2 output counters, 3 input counters); Doppler three (one per beam); Info two (version, geometry).
 //!
 //! [`HeadDopplerDecoder`] is the input side: `TLDV_HeadDoppler` frames from a laser head on
 //! a sensor bus, e.g. beam 2 at +7.25 MHz, SNR 30 dB, valid, counter 5 (candump form):
@@ -87,6 +87,8 @@ pub struct QualitySignals {
     pub frames_dropped: u32,
     /// Sequence gaps seen on the laser-head input.
     pub sequence_gaps: u32,
+    /// Laser-head records or frames rejected as malformed.
+    pub malformed_inputs: u32,
     /// Doppler signs assumed from configuration rather than measured.
     pub sign_assumed: bool,
 }
@@ -233,6 +235,7 @@ pub const REQUIREMENTS: &[SignalRequirement] = &[
     req("TLDV_Quality", "SigmaVz", 0.0, 1.0, 0.001),
     req("TLDV_Quality", "FramesDropped", 0.0, 65535.0, 1.0),
     req("TLDV_Quality", "SequenceGaps", 0.0, 65535.0, 1.0),
+    req("TLDV_Quality", "MalformedInputs", 0.0, 65535.0, 1.0),
     req("TLDV_Doppler", "Doppler1_Freq", -50e6, 50e6, 1.0),
     req("TLDV_Doppler", "Doppler2_Freq", -50e6, 50e6, 1.0),
     req("TLDV_Doppler", "Doppler3_Freq", -50e6, 50e6, 1.0),
@@ -356,7 +359,7 @@ pub struct GatewayEncoder {
     velocity: [Slot; 3],
     vz_assumed: usize,
     angles: [Slot; 3],
-    q_pages: [Page; 3],
+    q_pages: [Page; 4],
     q_state: usize,
     q_sign: usize,
     q_valid: [usize; 3],
@@ -365,6 +368,7 @@ pub struct GatewayEncoder {
     q_sigma: [usize; 3],
     q_dropped: usize,
     q_gaps: usize,
+    q_malformed: usize,
     d_pages: [Page; 3],
     d_freq: [Slot; 3],
     d_snr: [usize; 3],
@@ -464,6 +468,7 @@ impl GatewayEncoder {
                 page_of(q, "Beam1Snr")?,
                 page_of(q, "SigmaVx")?,
                 page_of(q, "FramesDropped")?,
+                page_of(q, "MalformedInputs")?,
             ],
             q_state: sig(q, "State")?,
             q_sign: sig(q, "SignAssumed")?,
@@ -481,6 +486,7 @@ impl GatewayEncoder {
             q_sigma: [sig(q, "SigmaVx")?, sig(q, "SigmaVy")?, sig(q, "SigmaVz")?],
             q_dropped: sig(q, "FramesDropped")?,
             q_gaps: sig(q, "SequenceGaps")?,
+            q_malformed: sig(q, "MalformedInputs")?,
             d_pages: [
                 page_of(d, "Doppler1_Freq")?,
                 page_of(d, "Doppler2_Freq")?,
@@ -562,6 +568,7 @@ impl GatewayEncoder {
         )?;
         check(q, Some(self.q_pages[1]), &self.q_sigma)?;
         check(q, Some(self.q_pages[2]), &[self.q_dropped, self.q_gaps])?;
+        check(q, Some(self.q_pages[3]), &[self.q_malformed])?;
         for b in 0..3 {
             let sigs = [slots(&self.d_freq[b..=b]), vec![self.d_snr[b]]].concat();
             check(MessageKind::Doppler, Some(self.d_pages[b]), &sigs)?;
@@ -680,10 +687,11 @@ impl GatewayEncoder {
                                 opt(d, na(self.q_sigma[1]), q.sigma_vy)?;
                                 opt(d, na(self.q_sigma[2]), q.sigma_vz)
                             }
-                            _ => {
+                            2 => {
                                 sg[self.q_dropped].encode(d, f64::from(q.frames_dropped))?;
                                 sg[self.q_gaps].encode(d, f64::from(q.sequence_gaps))
                             }
+                            _ => sg[self.q_malformed].encode(d, f64::from(q.malformed_inputs)),
                         }
                     })?;
                 }
@@ -907,6 +915,7 @@ mod tests {
             snr_db: None,
         };
         s.quality.sigma_vx = Some(0.012);
+        s.quality.malformed_inputs = 2_000_000; // beyond the 20-bit field: saturates
         enc.encode(MessageKind::Doppler, &s, &mut out).unwrap();
         let fs: Vec<CanFrame> = out.frames().copied().collect();
         assert_eq!(fs.len(), 3);
@@ -918,10 +927,12 @@ mod tests {
         assert_eq!(decode(&enc, &fs[0], "Doppler1_Valid"), Some(0.0));
         enc.encode(MessageKind::Quality, &s, &mut out).unwrap();
         let q: Vec<CanFrame> = out.frames().copied().collect();
-        assert_eq!(q.len(), 3);
+        assert_eq!(q.len(), 4);
         // σ step 0.001 m/s: exact to half a step.
         assert!((decode(&enc, &q[1], "SigmaVx").unwrap() - 0.012).abs() <= 0.0005);
         assert_eq!(decode(&enc, &q[1], "SigmaVy"), None);
+        // Counters are integers: exact, saturating at the field's 2^20 − 1.
+        assert_eq!(decode(&enc, &q[3], "MalformedInputs"), Some(1_048_575.0));
         enc.encode(MessageKind::Info, &s, &mut out).unwrap();
         assert_eq!(out.len(), 2);
     }

@@ -116,6 +116,7 @@ fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
     q.input_age_ms = rng.gen_range(0.0..6000.0);
     q.frames_dropped = rng.gen_range(0..1_000_000);
     q.sequence_gaps = rng.gen_range(0..1_000_000);
+    q.malformed_inputs = rng.gen_range(0..1_000_000);
     q.sign_assumed = rng.gen();
     s.distance_m = rng.gen_range(-1e7..1e9);
     s.info = InfoSignals {
@@ -172,10 +173,11 @@ fn expected(s: &GatewaySignals, m: &MessagePlan, data: &[u8]) -> Vec<(&'static s
                     e.push(("SigmaVy", q.sigma_vy.unwrap_or(f64::NAN)));
                     e.push(("SigmaVz", q.sigma_vz.unwrap_or(f64::NAN)));
                 }
-                _ => {
+                Some(2) => {
                     e.push(("FramesDropped", f64::from(q.frames_dropped)));
                     e.push(("SequenceGaps", f64::from(q.sequence_gaps)));
                 }
+                _ => e.push(("MalformedInputs", f64::from(q.malformed_inputs))),
             }
         }
         "TLDV_Doppler" => {

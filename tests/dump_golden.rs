@@ -70,6 +70,7 @@ fn signals(t: usize) -> GatewaySignals {
         input_age_ms: 3.4,
         frames_dropped: 2,
         sequence_gaps: 1,
+        malformed_inputs: 2,
         sign_assumed: true,
     };
     s.doppler = [

@@ -121,8 +121,8 @@ async fn cycle_times_follow_the_dbc() {
     let (_, frames) = h.finish().await;
     let db = db();
     // One second of paused time: 10 ms messages 100 (+1 for the send at t = 0 and at the end
-    // there may be one more), 100 ms messages 10 (×3 pages for Quality and Doppler), 1000 ms
-    // Info 1 (×2 pages), each ±1 cycle for the boundaries.
+    // there may be one more), 100 ms messages 10 (×4 pages for Quality, ×3 for Doppler),
+    // 1000 ms Info 1 (×2 pages), each ±1 cycle for the boundaries.
     let count = |name| frames_named(&db, &frames, name).len();
     assert!(
         (100..=102).contains(&count("TLDV_Velocity")),
@@ -131,7 +131,7 @@ async fn cycle_times_follow_the_dbc() {
     );
     assert!((100..=102).contains(&count("TLDV_Angles")));
     assert!(
-        (30..=36).contains(&count("TLDV_Quality")),
+        (40..=48).contains(&count("TLDV_Quality")),
         "{}",
         count("TLDV_Quality")
     );
@@ -302,9 +302,10 @@ async fn malformed_input_is_counted_not_fatal_and_shutdown_is_prompt() {
             .expect("alive");
     }
     h.feed(Vector3::new(5.0, 0.0, 0.0), 0, 1).await;
-    tokio::time::sleep(Duration::from_millis(20)).await;
+    // Past one 100 ms Quality cycle, so page 3 has gone out after the rejects.
+    tokio::time::sleep(Duration::from_millis(120)).await;
     let t = tokio::time::Instant::now();
-    let (summary, _) = h.finish().await;
+    let (summary, frames) = h.finish().await;
     assert!(
         t.elapsed() < Duration::from_millis(1),
         "shutdown took {:?}",
@@ -312,6 +313,13 @@ async fn malformed_input_is_counted_not_fatal_and_shutdown_is_prompt() {
     );
     assert_eq!(summary.malformed, 100);
     assert_eq!(summary.measurements, 1);
+    // The ECU sees the count too: TLDV_Quality page 3, MalformedInputs (exact integer).
+    let db = db();
+    let on_bus: Vec<f64> = frames_named(&db, &frames, "TLDV_Quality")
+        .iter()
+        .filter_map(|f| value(&db, &f.1, "MalformedInputs"))
+        .collect();
+    assert_eq!(on_bus.last().copied(), Some(100.0), "{on_bus:?}");
 }
 
 #[test]

@@ -477,6 +477,7 @@ fn e2e_simulator_udp_to_vcan0_seen_by_candump() {
         ("TLDV_Angles", None, 0.010),
         ("TLDV_Quality", Some(0), 0.100),
         ("TLDV_Quality", Some(2), 0.100),
+        ("TLDV_Quality", Some(3), 0.100),
         ("TLDV_Distance", None, 0.100),
     ] {
         let ts = times_of(&frames, name, page);
@@ -700,10 +701,18 @@ fn can_input_head_doppler_on_vcan1_to_velocity_on_vcan0() {
     assert!(vx.len() >= 50, "only {} valid velocity frames", vx.len());
     // Frequencies rounded to 1 Hz are 2e-6 m/s of vx; the DBC step is 0.01 m/s.
     assert!(vx.iter().all(|v| (v - 10.0).abs() <= 0.01), "{vx:?}");
+    let malformed = summary_count(&fin.stderr, "malformed");
+    assert!(malformed >= 3, "{}", fin.stderr);
+    // The ECU sees the rejects too: TLDV_Quality page 3 (sent every 100 ms; the 200 ms wait
+    // after the junk covers a cycle even with TCG's stalls).
+    let on_bus = frames
+        .iter()
+        .filter(|f| f["name"] == "TLDV_Quality" && f["signals"]["QualityPage"] == 3)
+        .filter_map(|f| f["signals"]["MalformedInputs"].as_u64())
+        .last();
     assert!(
-        summary_count(&fin.stderr, "malformed") >= 3,
-        "{}",
-        fin.stderr
+        on_bus.is_some_and(|n| (3..=malformed).contains(&n)),
+        "MalformedInputs on the bus {on_bus:?}, gateway summary {malformed}"
     );
     assert!(
         summary_count(&fin.stderr, "sequence gaps") >= 1,

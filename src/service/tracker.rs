@@ -280,6 +280,7 @@ impl Tracker {
         out.quality.state = state;
         out.quality.frames_dropped = self.counters.frames_dropped;
         out.quality.sequence_gaps = self.counters.sequence_gaps;
+        out.quality.malformed_inputs = self.counters.malformed;
         out.quality.input_age_ms = self
             .age(now)
             .map_or(f64::INFINITY, |a| a.as_secs_f64() * 1000.0);
