@@ -707,9 +707,9 @@ fn can_input_head_doppler_on_vcan1_to_velocity_on_vcan0() {
     // after the junk covers a cycle even with TCG's stalls).
     let on_bus = frames
         .iter()
+        .rev()
         .filter(|f| f["name"] == "TLDV_Quality" && f["signals"]["QualityPage"] == 3)
-        .filter_map(|f| f["signals"]["MalformedInputs"].as_u64())
-        .last();
+        .find_map(|f| f["signals"]["MalformedInputs"].as_u64());
     assert!(
         on_bus.is_some_and(|n| (3..=malformed).contains(&n)),
         "MalformedInputs on the bus {on_bus:?}, gateway summary {malformed}"
