@@ -2,7 +2,12 @@
 """cantools side of the DBC interop tests (run with the venv python of tools/ensure-venv).
 
   decode DBC LOG          print one JSON line per frame of a candump -L log:
-                          {"id": int, "extended": bool, "signals": {name: number} | null}
+                          {"id": int, "extended": bool, "signals": {name: number} | null,
+                           "e2e_ref": bool | null}
+                          e2e_ref: for messages with TLDV_E2EDataID >= 0, the verdict of
+                          autosar-e2e's e2e_p11_check (ZF's C implementation of AUTOSAR E2E,
+                          Data ID mode BOTH, header at byte 0: CRC byte 0, counter low nibble
+                          of byte 1, the layout of dbc/tldv.dbc); null for other messages.
   encode DBC N SEED LOG   for every message, N frames with random physical values (uniform
                           over the raw steps inside [min, max]); write them as a candump -L
                           log and print one JSON line per frame:
@@ -18,6 +23,7 @@ import random
 import sys
 
 import cantools
+from e2e.p11 import E2E_P11_DATAID_BOTH, e2e_p11_check
 
 
 def crc8_p11(data_id, payload, crc_byte):
@@ -60,8 +66,13 @@ def decode(dbc, log):
             print(json.dumps({"id": ident, "extended": ext, "signals": None}))
             continue
         sig = msg.decode(data, decode_choices=False, scaling=True)
+        data_id = e2e_data_id(msg)
+        ref = None
+        if data_id is not None:
+            ref = bool(e2e_p11_check(bytearray(data), data_id, data_id_mode=E2E_P11_DATAID_BOTH,
+                                     length=len(data)))
         print(json.dumps({"id": ident, "extended": ext,
-                          "signals": {k: number(v) for k, v in sig.items()}}))
+                          "signals": {k: number(v) for k, v in sig.items()}, "e2e_ref": ref}))
 
 
 def e2e_data_id(msg):

@@ -1,7 +1,8 @@
 //! Interop with Python cantools (an independent DBC implementation), both directions:
 //! our encoder → cantools decode, and cantools encode → our decoder, for every message of
 //! `dbc/tldv.dbc` and of `tests/golden/features.dbc` (extended ID, Motorola, CAN FD 64 bytes,
-//! odd widths, 64-bit fields), with seeded random values.
+//! odd widths, 64-bit fields), with seeded random values. The E2E Profile 11 CRC and counter
+//! of our frames are also checked by `autosar-e2e` (a third, C implementation).
 //!
 //! Needs the venv made by `tools/ensure-venv`; if it cannot be made the test FAILS.
 
@@ -243,10 +244,22 @@ fn our_encoder_then_cantools_decode() {
     let theirs = run_py(&["decode", dbc_s.to_str().unwrap(), log_s]);
     assert_eq!(theirs.len(), sent.len());
     let mut checked = 0;
+    let mut e2e_checked = 0;
     for ((s, f), t) in sent.iter().zip(&theirs) {
         let m = db.message(f.id()).unwrap();
         let sig = &t["signals"];
         assert!(sig.is_object(), "cantools did not know {}: {t}", m.name);
+        // E2E: the reference implementation (autosar-e2e) accepts our CRC and counter.
+        if m.e2e.is_some() {
+            assert_eq!(
+                t["e2e_ref"], true,
+                "autosar-e2e rejects our {}: {t}",
+                m.name
+            );
+            e2e_checked += 1;
+        } else {
+            assert!(t["e2e_ref"].is_null(), "{}: {t}", m.name);
+        }
         for (plan, ours) in our_decode(m, f.data()) {
             let c = num(&sig[&plan.name]);
             assert!(
@@ -282,6 +295,7 @@ fn our_encoder_then_cantools_decode() {
         }
     }
     assert!(checked > 1000, "only {checked} values compared");
+    assert!(e2e_checked > 100, "only {e2e_checked} E2E frames checked");
 }
 
 fn cantools_encode_then_ours(dbc: &Path, n: usize, seed: u64) {
