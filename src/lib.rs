@@ -19,6 +19,7 @@ pub mod dsp;
 pub mod dump;
 pub mod error;
 pub mod geometry;
+pub mod logging;
 pub mod plots;
 pub mod protocol;
 pub mod replay;

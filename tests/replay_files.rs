@@ -348,6 +348,45 @@ fn missing_corrupt_and_truncated_files_are_errors() {
     assert!(e.contains("bad.log") && e.contains("line 2"), "{e}");
 }
 
+/// A recording of real samples (config/scenarios/bumpy.toml samples real, unsigned) replayed
+/// with the default config (I/Q): every record is rejected, and the binary says why on
+/// stderr, not only how many.
+#[test]
+fn offline_replay_says_why_records_are_rejected() {
+    let dir = tmp();
+    let rec = dir.path().join("real.tldvrec");
+    let log = dir.path().join("real.log");
+    let mut sc = Scenario::load(Path::new("config/scenarios/bumpy.toml")).unwrap();
+    sc.duration_s = 0.01;
+    let mut sim = Simulator::new(&sc).unwrap();
+    let info = FileInfo {
+        created_ns: 0,
+        creator: "replay_files test".into(),
+    };
+    let mut w = RecordingWriter::new(std::fs::File::create(&rec).unwrap(), &info).unwrap();
+    let mut buf = Vec::new();
+    let mut n = 0;
+    while let Some(t) = sim.next_record(&mut buf).unwrap() {
+        w.write((t.t_s * 1e9).round() as u64, &buf).unwrap();
+        n += 1;
+    }
+    w.finish().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_tldv-replay"))
+        .args(["offline", "-q"])
+        .arg(&rec)
+        .arg("--out")
+        .arg(&log)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains(&format!("{n} malformed")), "{err}");
+    assert!(
+        err.contains("real samples need dsp.direction = real-shift or real-unsigned"),
+        "the reason is missing: {err}"
+    );
+}
+
 /// The binary: a missing log is an error naming it (exit status 1, no panic).
 #[test]
 fn binary_reports_a_missing_log() {

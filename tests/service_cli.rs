@@ -366,3 +366,25 @@ fn missing_recording_is_a_clear_error() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("/nonexistent/x.rec"), "{err}");
 }
+
+/// A `--log-level` typo is a usage error naming it (exit status 2), not a silent fallback to
+/// `info`; plain text on a non-terminal stderr (no colour escapes in journald).
+#[test]
+fn bad_log_level_is_a_usage_error_and_logs_are_plain_text() {
+    let o = run(&["--log-level", "tldv=loud", "check"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--log-level 'tldv=loud'"), "{err}");
+    let o = run(&[
+        "--log-level",
+        "debug",
+        "run",
+        "--input",
+        "file:/nonexistent/x.rec",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !err.contains('\u{1b}'),
+        "colour escapes in piped logs: {err:?}"
+    );
+}

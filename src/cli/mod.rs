@@ -47,7 +47,10 @@ enum Command {
 /// Parse the command line, run the subcommand, map errors to exit status 1 (2 for usage).
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
-    init_tracing(&cli.log_level);
+    if let Err(e) = tldv::logging::init(&cli.log_level) {
+        eprintln!("tldv: error: {e}");
+        return ExitCode::from(2);
+    }
     let result = match cli.command {
         Command::Design(a) => design::run(a),
         Command::Solve(a) => solve::run(a),
@@ -76,13 +79,4 @@ fn is_broken_pipe(e: &anyhow::Error) -> bool {
         c.downcast_ref::<std::io::Error>()
             .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
     })
-}
-
-fn init_tracing(level: &str) {
-    let filter = tracing_subscriber::EnvFilter::try_new(level)
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .init();
 }

@@ -27,6 +27,10 @@ struct Cli {
     /// No progress bar.
     #[arg(long, short = 'q', global = true)]
     quiet: bool,
+    /// Log level (error, warn, info, debug, trace) or a tracing filter expression. At the
+    /// default, the reasons for rejected records are shown (the first few, then every 10 s).
+    #[arg(long, global = true, default_value = "warn")]
+    log_level: String,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -144,6 +148,7 @@ fn main() -> std::process::ExitCode {
 
 fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
+    tldv::logging::init(&cli.log_level).map_err(anyhow::Error::msg)?;
     let show = !cli.quiet;
     match cli.cmd {
         Cmd::Head { rec, udp, pace } => {
