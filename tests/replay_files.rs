@@ -382,7 +382,7 @@ fn offline_replay_says_why_records_are_rejected() {
     assert!(out.status.success(), "{err}");
     assert!(err.contains(&format!("{n} malformed")), "{err}");
     assert!(
-        err.contains("real samples need dsp.direction = real-shift or real-unsigned"),
+        err.contains("real samples need dsp.direction = { real-shift = { shift_hz = … } } or"),
         "the reason is missing: {err}"
     );
 }

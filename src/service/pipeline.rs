@@ -117,7 +117,9 @@ impl Pipeline {
             cfg.direction = Direction::Iq;
         } else if cfg.direction == Direction::Iq {
             return Err(err(
-                "real samples need dsp.direction = real-shift or real-unsigned, not iq".into(),
+                "real samples need dsp.direction = { real-shift = { shift_hz = … } } or \
+                 { real-unsigned = { assumed_sign = \"positive\" } }, not \"iq\""
+                    .into(),
             ));
         }
         let mut estimators = Vec::with_capacity(self.beams);

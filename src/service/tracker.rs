@@ -216,9 +216,12 @@ impl Tracker {
         Ok(&latest.solution)
     }
 
+    /// Trapezoid rule over head time between consecutive measurements *with* vx. One without
+    /// vx (a dropout, too few beams) leaves the last point in place, so the next valid one
+    /// bridges the gap linearly, as long as it is at most `max_distance_step_ms` long;
+    /// resetting instead made the distance read short by every dropout's share of the run.
     fn integrate_distance(&mut self, t_ns: u64, vx: Option<f64>) {
         let Some(vx) = vx else {
-            self.last_distance_point = None;
             return;
         };
         if let Some((t0, v0)) = self.last_distance_point {
@@ -434,6 +437,30 @@ mod tests {
         // Trapezoid on constant speed is exact: 1e-9 m is round-off.
         assert!((t.distance_m() - 20.0).abs() < 1e-9, "{}", t.distance_m());
         assert_eq!(t.counters.sequence_gaps, 3);
+    }
+
+    /// 20 m/s on a 10 ms head clock for 1 s, with vx missing (all beams invalid) in the
+    /// middle: a 60 ms gap is bridged (constant speed, so exactly 20 m), a 620 ms gap is
+    /// longer than max_distance_step_ms (500 ms) and is not integrated (0.38 s of 1 s).
+    #[test]
+    fn distance_bridges_short_vx_gaps_and_skips_long_ones() {
+        for (gap, want) in [(45..=50u64, 20.0), (20..=80, 20.0 * 0.38)] {
+            let (mut t, g) = tracker();
+            let now = Instant::now();
+            for k in 0..=100u64 {
+                let mut m = meas(&g, Vector3::new(20.0, 0.0, 0.0), k * 10_000_000, k);
+                if gap.contains(&k) {
+                    m.valid = [false; MAX_BEAMS];
+                }
+                t.update(&m, now).unwrap();
+            }
+            // Trapezoids of a constant speed are exact: 1e-9 m is round-off.
+            assert!(
+                (t.distance_m() - want).abs() < 1e-9,
+                "gap {gap:?}: {} m, want {want}",
+                t.distance_m()
+            );
+        }
     }
 
     #[test]
