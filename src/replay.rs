@@ -444,6 +444,9 @@ pub fn replay_offline(
     bar: &indicatif::ProgressBar,
 ) -> Result<RunSummary, ReplayError> {
     config.output.target = format!("log:{out}");
+    // The recording is the input: without this the default `sim:` source would make the
+    // pipeline take the simulated scenario's sampling mode instead of `dsp.direction`.
+    config.input.source = format!("file:{}", path.display());
     config.validate().map_err(ServiceError::from)?;
     let mut rec = open_recording(path, bar)?;
     let output = crate::service::open_output(&config)?;

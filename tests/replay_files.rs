@@ -350,7 +350,7 @@ fn missing_corrupt_and_truncated_files_are_errors() {
 
 /// A recording of real samples (config/scenarios/bumpy.toml samples real, unsigned) replayed
 /// with the default config (I/Q): every record is rejected, and the binary says why on
-/// stderr, not only how many.
+/// stderr, not only how many. With `dsp.direction = "real-unsigned"` all are taken.
 #[test]
 fn offline_replay_says_why_records_are_rejected() {
     let dir = tmp();
@@ -371,19 +371,32 @@ fn offline_replay_says_why_records_are_rejected() {
         n += 1;
     }
     w.finish().unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_tldv-replay"))
-        .args(["offline", "-q"])
-        .arg(&rec)
-        .arg("--out")
-        .arg(&log)
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{err}");
+    // `tldv-replay offline -q [EXTRA…] REC --out LOG`: its stderr, after checking it succeeded.
+    let replay = |extra: &[&Path]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_tldv-replay"));
+        c.args(["offline", "-q"]);
+        if let Some(cfg) = extra.first() {
+            c.arg("--config").arg(cfg);
+        }
+        let out = c.arg(&rec).arg("--out").arg(&log).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "{err}");
+        err
+    };
+    let err = replay(&[]);
     assert!(err.contains(&format!("{n} malformed")), "{err}");
     assert!(
-        err.contains("real samples need dsp.direction = { real-shift = { shift_hz = … } } or"),
+        err.contains("real samples need dsp.direction = \"real-unsigned\" or"),
         "the reason is missing: {err}"
+    );
+    // With the direction the error asks for, every record is a measurement (the config's
+    // dsp.direction applies to a recording, not the default sim: scenario's mode).
+    let cfg = dir.path().join("real.toml");
+    std::fs::write(&cfg, "[dsp]\ndirection = \"real-unsigned\"\n").unwrap();
+    let err = replay(&[&cfg]);
+    assert!(
+        err.contains(&format!("{n} measurements")) && err.contains(" 0 malformed"),
+        "{err}"
     );
 }
 

@@ -128,8 +128,12 @@ impl Sign {
 }
 
 /// How the sign of the Doppler shift is recovered (DESIGN §1).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+///
+/// In TOML: `"iq"`, `{ real-shift = { shift_hz = 2.5e6 } }`, or `{ real-unsigned =
+/// { assumed_sign = "positive" } }`; the bare string `"real-unsigned"` means an assumed
+/// positive sign (the service takes the sign per beam from `input.sign_pattern` anyway).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum Direction {
     /// Complex I/Q samples: signed over ±fs/2.
     Iq,
@@ -143,6 +147,57 @@ pub enum Direction {
         /// Sign given to the estimate.
         assumed_sign: Sign,
     },
+}
+
+/// The table forms of [`Direction`], as serde derives them (their errors name the fields).
+#[derive(Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+enum DirectionTable {
+    Iq,
+    RealShift { shift_hz: f64 },
+    RealUnsigned { assumed_sign: Sign },
+}
+
+impl<'de> Deserialize<'de> for Direction {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = Direction;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str(
+                    "\"iq\", \"real-unsigned\", { real-shift = { shift_hz = … } } or \
+                     { real-unsigned = { assumed_sign = \"positive\" | \"negative\" } }",
+                )
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Direction, E> {
+                match v {
+                    "iq" => Ok(Direction::Iq),
+                    "real-unsigned" => Ok(Direction::RealUnsigned {
+                        assumed_sign: Sign::Positive,
+                    }),
+                    "real-shift" => Err(E::custom(
+                        "real-shift needs its shift: { real-shift = { shift_hz = … } }",
+                    )),
+                    other => Err(E::unknown_variant(
+                        other,
+                        &["iq", "real-shift", "real-unsigned"],
+                    )),
+                }
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, m: A) -> Result<Direction, A::Error> {
+                let t =
+                    DirectionTable::deserialize(serde::de::value::MapAccessDeserializer::new(m))?;
+                Ok(match t {
+                    DirectionTable::Iq => Direction::Iq,
+                    DirectionTable::RealShift { shift_hz } => Direction::RealShift { shift_hz },
+                    DirectionTable::RealUnsigned { assumed_sign } => {
+                        Direction::RealUnsigned { assumed_sign }
+                    }
+                })
+            }
+        }
+        d.deserialize_any(V)
+    }
 }
 
 impl Default for Direction {
@@ -357,5 +412,49 @@ impl EstimatorConfig {
             ));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    #[derive(Serialize, Deserialize)]
+    struct W {
+        direction: Direction,
+    }
+
+    fn parse(v: &str) -> Result<Direction, String> {
+        toml::from_str::<W>(&format!("direction = {v}"))
+            .map(|w| w.direction)
+            .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn direction_accepts_strings_and_tables_and_names_mistakes() {
+        let unsigned = |s| Direction::RealUnsigned { assumed_sign: s };
+        assert_eq!(parse("\"iq\""), Ok(Direction::Iq));
+        assert_eq!(parse("\"real-unsigned\""), Ok(unsigned(Sign::Positive)));
+        assert_eq!(
+            parse("{ real-unsigned = { assumed_sign = \"negative\" } }"),
+            Ok(unsigned(Sign::Negative))
+        );
+        assert_eq!(
+            parse("{ real-shift = { shift_hz = 2.5e6 } }"),
+            Ok(Direction::RealShift { shift_hz: 2.5e6 })
+        );
+        let e = parse("\"real-shift\"").unwrap_err();
+        assert!(e.contains("shift_hz"), "{e}");
+        let e = parse("\"IQ\"").unwrap_err();
+        assert!(e.contains("IQ") && e.contains("real-unsigned"), "{e}");
+        let e = parse("{ real-shift = { shift_khz = 2500 } }").unwrap_err();
+        assert!(e.contains("shift_khz"), "{e}");
+        // What serde writes back reads the same.
+        for d in [Direction::Iq, unsigned(Sign::Negative)] {
+            let text = toml::to_string(&W { direction: d }).unwrap();
+            let back: W = toml::from_str(&text).unwrap();
+            assert_eq!(back.direction, d, "{text}");
+        }
     }
 }

@@ -117,8 +117,8 @@ impl Pipeline {
             cfg.direction = Direction::Iq;
         } else if cfg.direction == Direction::Iq {
             return Err(err(
-                "real samples need dsp.direction = { real-shift = { shift_hz = … } } or \
-                 { real-unsigned = { assumed_sign = \"positive\" } }, not \"iq\""
+                "real samples need dsp.direction = \"real-unsigned\" or \
+                 { real-shift = { shift_hz = … } }, not \"iq\""
                     .into(),
             ));
         }
