@@ -351,6 +351,20 @@ fn check_explains_broken_configs() {
             && text.contains("cyclic every 10 ms"),
         "{text}"
     );
+    // The sampling mode records will be processed with: the config's for a real head, the
+    // scenario's for sim: (bumpy samples real, unsigned; straight I/Q).
+    assert!(text.contains("dsp      Iq, estimator"), "{text}");
+    for (input, want) in [
+        (
+            "sim:bumpy",
+            "dsp      RealUnsigned, signs [Negative, Positive, Positive]",
+        ),
+        ("sim:straight", "dsp      Iq (the sim: scenario's sampling)"),
+    ] {
+        let o = ok(&["check", "--input", input]);
+        let text = String::from_utf8_lossy(&o.stdout);
+        assert!(text.contains(want), "{input}: {text}");
+    }
 }
 
 #[test]

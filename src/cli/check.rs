@@ -2,8 +2,10 @@
 
 use super::run::ConfigArgs;
 use anyhow::Result;
+use tldv::config::InputSource;
+use tldv::dsp::Direction;
 use tldv::service::schedule::Mode;
-use tldv::service::{build_encoder, send_plan};
+use tldv::service::{build_encoder, build_pipeline, send_plan};
 
 /// Flags of `tldv check`: the same as `tldv run`'s.
 #[derive(Debug, clap::Args)]
@@ -55,6 +57,25 @@ pub fn run(args: Args) -> Result<()> {
             b.z
         );
     }
+    let pipeline = build_pipeline(&config, g.beam_count())?;
+    let d = pipeline.dsp();
+    let from_sim = matches!(config.input_source()?, InputSource::Sim(_));
+    // Real unsigned: the pipeline takes each beam's sign from input.sign_pattern.
+    let direction = match d.direction {
+        Direction::RealUnsigned { .. } => format!(
+            "RealUnsigned, signs {:?} (input.sign_pattern)",
+            config.input.sign_pattern
+        ),
+        other => format!("{other:?}"),
+    };
+    println!(
+        "dsp      {direction}{}, estimator {:?}, window {:?}, averaging {} block(s), min N·K·SNR {} dB",
+        if from_sim { " (the sim: scenario's sampling)" } else { "" },
+        d.estimator,
+        d.window,
+        d.averaging_blocks,
+        d.min_block_snr_db
+    );
     println!("messages");
     for p in &plan {
         let id = tldv::codec::raw_id(encoder.id(p.kind));

@@ -64,6 +64,11 @@ impl Pipeline {
         }
     }
 
+    /// The estimator settings records are processed with (fs and N come from each record).
+    pub fn dsp(&self) -> &EstimatorConfig {
+        &self.dsp
+    }
+
     /// Process one record.
     pub fn process(&mut self, bytes: &[u8]) -> Result<Measurement, PipelineError> {
         let rec = protocol::decode(bytes)?;
