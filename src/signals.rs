@@ -8,7 +8,8 @@
 //! [`FrameBuf`] with no allocation, running the E2E alive counters itself.
 //!
 //! Frames per kind: Velocity, Angles, Distance one each; Quality four (pages 0 SNR/age,
-//! 1 σ, 2 output counters, 3 input counters); Doppler three (one per beam); Info two (version, geometry).
+//! 1 σ, 2 output counters, 3 input counters); Doppler three (one per beam); Info two
+//! (version, geometry).
 //!
 //! [`HeadDopplerDecoder`] is the input side: `TLDV_HeadDoppler` frames from a laser head on
 //! a sensor bus, e.g. beam 2 at +7.25 MHz, SNR 30 dB, valid, counter 5 (candump form):

@@ -19,7 +19,12 @@ use tldv::sim::{truth::Truth, Scenario, Simulator};
 
 /// Writes `duration_s` of config/scenarios/straight.toml as a recording; returns the truth.
 fn simulate(path: &Path, duration_s: f64) -> Vec<Truth> {
-    let mut sc = Scenario::load(Path::new("config/scenarios/straight.toml")).unwrap();
+    simulate_scenario(path, "config/scenarios/straight.toml", duration_s)
+}
+
+/// Writes `duration_s` of the scenario file `scenario` as a recording; returns the truth.
+fn simulate_scenario(path: &Path, scenario: &str, duration_s: f64) -> Vec<Truth> {
+    let mut sc = Scenario::load(Path::new(scenario)).unwrap();
     sc.duration_s = duration_s;
     let mut sim = Simulator::new(&sc).unwrap();
     let info = FileInfo {
@@ -356,26 +361,13 @@ fn offline_replay_says_why_records_are_rejected() {
     let dir = tmp();
     let rec = dir.path().join("real.tldvrec");
     let log = dir.path().join("real.log");
-    let mut sc = Scenario::load(Path::new("config/scenarios/bumpy.toml")).unwrap();
-    sc.duration_s = 0.01;
-    let mut sim = Simulator::new(&sc).unwrap();
-    let info = FileInfo {
-        created_ns: 0,
-        creator: "replay_files test".into(),
-    };
-    let mut w = RecordingWriter::new(std::fs::File::create(&rec).unwrap(), &info).unwrap();
-    let mut buf = Vec::new();
-    let mut n = 0;
-    while let Some(t) = sim.next_record(&mut buf).unwrap() {
-        w.write((t.t_s * 1e9).round() as u64, &buf).unwrap();
-        n += 1;
-    }
-    w.finish().unwrap();
-    // `tldv-replay offline -q [EXTRA…] REC --out LOG`: its stderr, after checking it succeeded.
-    let replay = |extra: &[&Path]| {
+    let n = simulate_scenario(&rec, "config/scenarios/bumpy.toml", 0.01).len();
+    // `tldv-replay offline -q [--config CFG] REC --out LOG`: its stderr, after checking it
+    // succeeded.
+    let replay = |config: Option<&Path>| {
         let mut c = Command::new(env!("CARGO_BIN_EXE_tldv-replay"));
         c.args(["offline", "-q"]);
-        if let Some(cfg) = extra.first() {
+        if let Some(cfg) = config {
             c.arg("--config").arg(cfg);
         }
         let out = c.arg(&rec).arg("--out").arg(&log).output().unwrap();
@@ -383,7 +375,7 @@ fn offline_replay_says_why_records_are_rejected() {
         assert!(out.status.success(), "{err}");
         err
     };
-    let err = replay(&[]);
+    let err = replay(None);
     assert!(err.contains(&format!("{n} malformed")), "{err}");
     assert!(
         err.contains("real samples need dsp.direction = \"real-unsigned\" or"),
@@ -393,7 +385,7 @@ fn offline_replay_says_why_records_are_rejected() {
     // dsp.direction applies to a recording, not the default sim: scenario's mode).
     let cfg = dir.path().join("real.toml");
     std::fs::write(&cfg, "[dsp]\ndirection = \"real-unsigned\"\n").unwrap();
-    let err = replay(&[&cfg]);
+    let err = replay(Some(&cfg));
     assert!(
         err.contains(&format!("{n} measurements")) && err.contains(" 0 malformed"),
         "{err}"

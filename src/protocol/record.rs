@@ -28,8 +28,8 @@ use super::{ProtocolError, CRC_LEN, HEADER_LEN, MAGIC, MAX_BEAMS, MAX_N, MAX_REC
 use num_complex::Complex;
 
 /// The trailer's CRC: CRC-32/ISO-HDLC (the zlib/Ethernet CRC), computed by `crc32fast`
-/// (PCLMULQDQ/SSE4.2 where the CPU has them: ~10 GB/s, where the table-driven `crc` crate
-/// took ~25 µs of every 12 KB sample record).
+/// (carry-less multiply where the CPU has it). The table-driven `crc` crate used before took
+/// about 48 µs of every 12 KB sample record, more than the DSP (docs/performance.md).
 pub fn crc32(bytes: &[u8]) -> u32 {
     crc32fast::hash(bytes)
 }

@@ -74,12 +74,16 @@ fn deliver(tx: &Tx, ev: InputEvent) -> bool {
     tx.blocking_send(ev).is_ok()
 }
 
-fn process(pipeline: &mut Pipeline, bytes: &[u8], tx: &Tx) -> bool {
-    let ev = match pipeline.process(bytes) {
+/// The event one record makes: its measurement, or why it was rejected.
+fn record_event(pipeline: &mut Pipeline, bytes: &[u8]) -> InputEvent {
+    match pipeline.process(bytes) {
         Ok(m) => InputEvent::Measurement(m),
         Err(e) => InputEvent::Malformed(e.to_string()),
-    };
-    deliver(tx, ev)
+    }
+}
+
+fn process(pipeline: &mut Pipeline, bytes: &[u8], tx: &Tx) -> bool {
+    deliver(tx, record_event(pipeline, bytes))
 }
 
 /// Framed records from any byte stream until EOF or the service stops. Returns false when
@@ -98,10 +102,7 @@ fn pump_stream(mut r: impl Read, pipeline: &mut Pipeline, tx: &Tx, max_len: usiz
                     )),
                     used,
                 ),
-                Ok(Some((rec, used))) => match pipeline.process(rec) {
-                    Ok(m) => (InputEvent::Measurement(m), used),
-                    Err(e) => (InputEvent::Malformed(e.to_string()), used),
-                },
+                Ok(Some((rec, used))) => (record_event(pipeline, rec), used),
                 Ok(None) => break,
                 Err(e) => {
                     // An absurd length prefix: the stream cannot be re-synchronised.
@@ -168,10 +169,7 @@ async fn run_udp(sock: tokio::net::UdpSocket, mut pipeline: Pipeline, tx: Tx, ma
             Ok((len, _)) if len > max_len => InputEvent::Malformed(format!(
                 "datagram of {len} bytes exceeds input.max_record_bytes = {max_len}"
             )),
-            Ok((len, _)) => match pipeline.process(&buf[..len]) {
-                Ok(m) => InputEvent::Measurement(m),
-                Err(e) => InputEvent::Malformed(e.to_string()),
-            },
+            Ok((len, _)) => record_event(&mut pipeline, &buf[..len]),
             Err(e) => InputEvent::Malformed(format!("UDP receive: {e}")),
         };
         if tx.send(ev).await.is_err() {
