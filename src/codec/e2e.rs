@@ -11,7 +11,7 @@
 //! expected counter of 0, so a receiver joining a running bus (every `tldv dump` of a log)
 //! reports a wrong sequence on its first frame; its protect/check take a fixed data length
 //! of at most 30 bytes and return `String` errors. Its known-answer vectors (the AUTOSAR PRS
-//! examples) are reproduced in the tests below, and `tests/dbc_cantools.rs` has every frame
+//! examples) are reproduced in the tests below, and `tests/bus/dbc_cantools.rs` has every frame
 //! the gateway encodes checked by the Python `autosar-e2e` package (a C implementation).
 
 use crc::{Crc, CRC_8_GSM_A};

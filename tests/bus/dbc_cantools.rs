@@ -6,41 +6,20 @@
 //!
 //! Needs the venv made by `tools/ensure-venv`; if it cannot be made the test FAILS.
 
-#![allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::field_reassign_with_default
-)]
-
+use crate::common::{repo_path, venv_python};
 use embedded_can::Frame;
 use rand::{Rng, SeedableRng};
 use serde_json::Value;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use tldv::bus::candump::{CandumpReader, CandumpSink};
 use tldv::bus::{FrameSink, Timestamp};
 use tldv::codec::{make_id, CanFrame, Database, MessagePlan, SignalPlan};
 use tldv::signals::*;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn python() -> PathBuf {
-    let out = Command::new(root().join("tools/ensure-venv"))
-        .output()
-        .expect("cannot run tools/ensure-venv");
-    assert!(
-        out.status.success(),
-        "tools/ensure-venv failed (cantools interop tests need it):\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
-}
-
 fn run_py(args: &[&str]) -> Vec<Value> {
-    let out = Command::new(python())
-        .arg(root().join("tests/dbc_cantools.py"))
+    let out = Command::new(venv_python())
+        .arg(repo_path("tests/dbc_cantools.py"))
         .args(args)
         .output()
         .expect("cannot run the venv python");
@@ -240,7 +219,7 @@ fn our_encoder_then_cantools_decode() {
     sink.flush().unwrap();
     drop(sink);
     let log_s = log.to_str().unwrap();
-    let dbc_s = root().join("dbc/tldv.dbc");
+    let dbc_s = repo_path("dbc/tldv.dbc");
     let theirs = run_py(&["decode", dbc_s.to_str().unwrap(), log_s]);
     assert_eq!(theirs.len(), sent.len());
     let mut checked = 0;
@@ -357,19 +336,19 @@ fn cantools_encode_then_ours(dbc: &Path, n: usize, seed: u64) {
 
 #[test]
 fn cantools_encode_then_our_decoder_tldv_dbc() {
-    cantools_encode_then_ours(&root().join("dbc/tldv.dbc"), 40, 7);
+    cantools_encode_then_ours(&repo_path("dbc/tldv.dbc"), 40, 7);
 }
 
 #[test]
 fn cantools_encode_then_our_decoder_feature_dbc() {
-    cantools_encode_then_ours(&root().join("tests/golden/features.dbc"), 60, 8);
+    cantools_encode_then_ours(&repo_path("tests/golden/features.dbc"), 60, 8);
 }
 
 #[test]
 fn cantools_strict_load_of_the_dbc() {
-    let out = Command::new(python())
+    let out = Command::new(venv_python())
         .args(["-m", "cantools", "dump"])
-        .arg(root().join("dbc/tldv.dbc"))
+        .arg(repo_path("dbc/tldv.dbc"))
         .output()
         .unwrap();
     assert!(

@@ -2,12 +2,11 @@
 //! decoded again and compared with the scenario's ground truth, with tolerances derived from
 //! the simulated SNR through the Cramér–Rao bound and the geometry.
 
-#![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
-
+use crate::common::signal_value as value;
 use embedded_can::Frame;
 use std::time::Duration;
 use tldv::bus::memory::MemorySink;
-use tldv::codec::{CanFrame, Database};
+use tldv::codec::Database;
 use tldv::config::Config;
 use tldv::service::output::Output;
 use tldv::service::run_offline;
@@ -36,14 +35,6 @@ t_s = 0.0
 vx_mps = 15.0
 vy_mps = 1.2
 "#;
-
-fn value(db: &Database, frame: &CanFrame, signal: &str) -> Option<f64> {
-    let plan = db.message(frame.id())?;
-    let s = &plan.signals[plan.signal_index(signal)?];
-    s.active(plan.mux_value(frame.data()))
-        .then(|| s.decode(frame.data()))
-        .flatten()
-}
 
 #[test]
 fn decoded_velocity_and_slip_match_ground_truth_within_crlb_tolerances() {

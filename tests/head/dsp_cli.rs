@@ -1,10 +1,9 @@
 //! `tldv estimate` end to end: a synthetic tone of known frequency and SNR on stdin, JSON
 //! lines out; a partial trailing block is an error, not a number.
 
+use crate::common::tldv_with_stdin;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use std::io::Write;
-use std::process::{Command, Stdio};
 use tldv::dsp::crlb_var_complex_hz2;
 use tldv::dsp::synth::{complex_tone, sigma_for_snr};
 
@@ -12,22 +11,7 @@ const N: usize = 1024;
 const FS: f64 = 10e6;
 
 fn run(args: &[&str], input: &[u8]) -> (bool, String, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_tldv"))
-        .arg("estimate")
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap_or_else(|e| panic!("spawn tldv: {e}"));
-    if let Some(mut stdin) = child.stdin.take() {
-        stdin
-            .write_all(input)
-            .unwrap_or_else(|e| panic!("write stdin: {e}"));
-    }
-    let out = child
-        .wait_with_output()
-        .unwrap_or_else(|e| panic!("wait: {e}"));
+    let out = tldv_with_stdin(&[&["estimate"], args].concat(), input);
     (
         out.status.success(),
         String::from_utf8_lossy(&out.stdout).into_owned(),

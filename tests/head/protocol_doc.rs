@@ -1,7 +1,6 @@
 //! The hex samples in `docs/laser-head-protocol.md` are what the encoder writes.
 //!
-//! `TLDV_BLESS=1 cargo test --test protocol_doc` rewrites them from the code.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
+//! `TLDV_BLESS=1 cargo test --test head protocol_doc` rewrites them from the code.
 
 use num_complex::Complex;
 use tldv::protocol::{

@@ -1,11 +1,5 @@
 //! Decoding arbitrary bytes, IDs and log lines never panics.
 
-#![allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::field_reassign_with_default
-)]
-
 use embedded_can::Frame;
 use proptest::prelude::*;
 use tldv::bus::candump::{parse_line, IfaceName, LogRecord};

@@ -1,14 +1,14 @@
 //! Scenario files: the examples load, bad ones are errors naming file and key, and the motion
 //! profile interpolates as documented.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use crate::common::scenario_path;
 use std::path::Path;
 use tldv::sim::{Keyframe, MotionProfile, Scenario, SimError};
 
 const EXAMPLES: [&str; 4] = ["straight", "cornering", "bumpy", "standstill"];
 
 fn example(name: &str) -> Scenario {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("config/scenarios/{name}.toml"));
+    let p = scenario_path(name);
     Scenario::load(&p).unwrap_or_else(|e| panic!("{name}: {e}"))
 }
 

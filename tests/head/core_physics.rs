@@ -1,11 +1,9 @@
 //! Core physics end to end: property tests of forward ∘ inverse, the paper's invariances,
 //! and the `design` / `solve` / `error-model` subcommands as a user runs them.
 
-#![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
-
+use crate::common::tldv;
 use nalgebra::Vector3;
 use proptest::prelude::*;
-use std::process::Command;
 use tldv::geometry::{Attitude, BeamConfig, Geometry, GeometryConfig};
 use tldv::solve::{relative_error_eq19, simulated_relative_error, ComponentStatus, Solver};
 
@@ -82,13 +80,6 @@ proptest! {
         prop_assert!((base - other).abs() < 1e-10);
         prop_assert!((base - eq19).abs() < 1e-10);
     }
-}
-
-fn tldv(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_tldv"))
-        .args(args)
-        .output()
-        .expect("run tldv")
 }
 
 fn json(args: &[&str]) -> serde_json::Value {

@@ -1,8 +1,7 @@
 //! The replay tool's schedule, with a fake clock: absolute pacing (no drift), speed factors,
 //! lateness statistics, and the timeline rules (loops, skipped gaps, fixed gaps).
-// Test code: a failed step is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
+// Test code: a failed step is a failed test.
 use std::cell::{Cell, RefCell};
 use std::rc::Rc;
 use std::time::{Duration, Instant};

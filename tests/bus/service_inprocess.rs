@@ -2,8 +2,7 @@
 //! paused so cycle times are exact. Covers cycle times, staleness and recovery, per-beam
 //! degradation, the drop counter, on-measurement mode and shutdown.
 
-#![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
-
+use crate::common::signal_value as value;
 use embedded_can::Frame;
 use nalgebra::Vector3;
 use std::time::Duration;
@@ -21,17 +20,6 @@ use tokio::sync::mpsc;
 
 fn db() -> Database {
     Database::from_dbc_str(DEFAULT_DBC).expect("embedded DBC")
-}
-
-/// Physical value of `signal` in `frame` (None when not present in this mux page, or NA).
-fn value(db: &Database, frame: &CanFrame, signal: &str) -> Option<f64> {
-    let plan = db.message(frame.id())?;
-    let mux = plan.mux_value(frame.data());
-    let s = &plan.signals[plan.signal_index(signal)?];
-    if !s.active(mux) {
-        return None;
-    }
-    s.decode(frame.data())
 }
 
 fn frames_named<'a>(

@@ -2,9 +2,9 @@
 //! that `tldv dump` decodes with E2E ok and values matching the ground truth; the same
 //! recording over UDP and a candump log printed (dry run) on a fake clock's schedule; and
 //! the errors for missing, corrupt and truncated files.
-// Test code: a failed step is a failed test.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
+// Test code: a failed step is a failed test.
+use crate::common::tldv_ok;
 use std::cell::Cell;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -52,16 +52,7 @@ fn hidden() -> indicatif::ProgressBar {
 
 /// `tldv dump --json --log LOG`, one JSON value per line.
 fn dump_json(log: &Path) -> Vec<serde_json::Value> {
-    let out = Command::new(env!("CARGO_BIN_EXE_tldv"))
-        .args(["dump", "--json", "--log"])
-        .arg(log)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "tldv dump failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = tldv_ok(&["dump", "--json", "--log", log.to_str().unwrap()]);
     String::from_utf8(out.stdout)
         .unwrap()
         .lines()

@@ -1,5 +1,4 @@
 //! Record codec: round trips, every error kind, and arbitrary bytes never panic.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use num_complex::Complex;
 use proptest::prelude::*;

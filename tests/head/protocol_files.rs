@@ -1,5 +1,4 @@
 //! Stream framing, recording files and the Doppler CSV form.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use proptest::prelude::*;
 use std::io::Cursor;

@@ -4,12 +4,7 @@
 //!
 //! Set `UPDATE_GOLDEN=1` to rewrite the files under `tests/golden/` after a deliberate change.
 
-#![allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::field_reassign_with_default
-)]
-
+use crate::common::{repo_path, tldv, tldv_ok, tldv_with_stdin, venv_python};
 use serde_json::Value;
 use std::path::PathBuf;
 use std::process::Command;
@@ -19,9 +14,7 @@ use tldv::codec::{make_id, CanFrame};
 use tldv::signals::*;
 
 fn golden(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/golden")
-        .join(name)
+    repo_path("tests/golden").join(name)
 }
 
 fn check_golden(name: &str, actual: &str) {
@@ -172,17 +165,7 @@ fn anomalous_log() -> String {
 }
 
 fn run_dump(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_tldv"))
-        .arg("dump")
-        .args(args)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "tldv dump {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
+    String::from_utf8(tldv_ok(&[&["dump"], args].concat()).stdout).unwrap()
 }
 
 #[test]
@@ -209,15 +192,7 @@ fn golden_text_output() {
 #[test]
 fn golden_json_output_and_stdin() {
     let log = std::fs::read(golden("dump_input.log")).unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_tldv"))
-        .args(["dump", "--json", "-"])
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    use std::io::Write;
-    child.stdin.take().unwrap().write_all(&log).unwrap();
-    let out = child.wait_with_output().unwrap();
+    let out = tldv_with_stdin(&["dump", "--json", "-"], &log);
     assert!(out.status.success());
     let got = String::from_utf8(out.stdout).unwrap();
     check_golden("dump_json.out", &got);
@@ -245,11 +220,7 @@ fn bad_log_line_is_reported_with_its_number() {
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("bad.log");
     std::fs::write(&p, "(1700000000.000000) vcan0 123#00\nnot a frame\n").unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_tldv"))
-        .args(["dump", "--log"])
-        .arg(&p)
-        .output()
-        .unwrap();
+    let out = tldv(&["dump", "--log", p.to_str().unwrap()]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("line 2"), "{err}");
@@ -258,7 +229,6 @@ fn bad_log_line_is_reported_with_its_number() {
 
 #[test]
 fn gateway_log_decodes_the_same_with_cantools_and_tldv_dump() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("gw.log");
     std::fs::write(&p, gateway_log()).unwrap();
@@ -266,19 +236,11 @@ fn gateway_log_decodes_the_same_with_cantools_and_tldv_dump() {
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
-    let py = Command::new(root.join("tools/ensure-venv"))
-        .output()
-        .unwrap();
-    assert!(
-        py.status.success(),
-        "tools/ensure-venv failed: {}",
-        String::from_utf8_lossy(&py.stderr)
-    );
-    let out = Command::new(String::from_utf8_lossy(&py.stdout).trim())
-        .arg(root.join("tests/dbc_cantools.py"))
+    let out = Command::new(venv_python())
+        .arg(repo_path("tests/dbc_cantools.py"))
         .args([
             "decode",
-            root.join("dbc/tldv.dbc").to_str().unwrap(),
+            repo_path("dbc/tldv.dbc").to_str().unwrap(),
             p.to_str().unwrap(),
         ])
         .output()
@@ -316,10 +278,7 @@ fn gateway_log_decodes_the_same_with_cantools_and_tldv_dump() {
 
 #[test]
 fn no_source_says_what_to_give() {
-    let out = Command::new(env!("CARGO_BIN_EXE_tldv"))
-        .arg("dump")
-        .output()
-        .unwrap();
+    let out = tldv(&["dump"]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--log FILE") && err.contains("stdin"), "{err}");

@@ -1,29 +1,19 @@
 //! `tldv simulate` end to end: recording + truth, Doppler CSV, UDP, and bad scenarios.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use crate::common::{self, tldv};
 use std::fs::File;
 use std::io::BufReader;
-use std::process::Command;
 use tldv::protocol::csv::{CsvReader, CsvRow};
 use tldv::protocol::recording::RecordingReader;
 use tldv::protocol::{decode, RecordKind};
 use tldv::sim::truth;
 
-const EXE: &str = env!("CARGO_BIN_EXE_tldv");
-
 fn scenario_path(name: &str) -> String {
-    format!(
-        "{}/config/scenarios/{name}.toml",
-        env!("CARGO_MANIFEST_DIR")
-    )
+    common::scenario_path(name).display().to_string()
 }
 
 fn simulate(args: &[&str]) -> std::process::Output {
-    Command::new(EXE)
-        .arg("simulate")
-        .args(args)
-        .output()
-        .unwrap()
+    tldv(&[&["simulate"], args].concat())
 }
 
 #[test]

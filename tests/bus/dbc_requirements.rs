@@ -1,12 +1,6 @@
 //! The start-up requirement check refuses a DBC that lacks what the gateway needs, and says
 //! which message and signal, and what is needed versus what is there.
 
-#![allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::field_reassign_with_default
-)]
-
 use tldv::codec::{CodecError, Database};
 use tldv::signals::{GatewayEncoder, HeadDopplerDecoder, DEFAULT_DBC};
 

@@ -2,14 +2,10 @@
 //! UDP, TCP, Unix socket) into a candump log, malformed records counted, SIGTERM, and
 //! `tldv check` explaining broken configurations.
 
-#![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
-
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
-
-const TLDV: &str = env!("CARGO_BIN_EXE_tldv");
 
 /// A short scenario: 0.3 s of Doppler records at 200 Hz (fast to synthesise in debug builds).
 const SCENARIO: &str = r#"
@@ -45,19 +41,7 @@ impl Dir {
     }
 }
 
-fn run(args: &[&str]) -> Output {
-    Command::new(TLDV).args(args).output().expect("spawn tldv")
-}
-
-fn ok(args: &[&str]) -> Output {
-    let o = run(args);
-    assert!(
-        o.status.success(),
-        "tldv {args:?} failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    o
-}
+use crate::common::{tldv as run, tldv_ok as ok, TLDV};
 
 /// Decoded Velocity frames of a candump log: (vx, vx_valid) via `tldv dump --json`.
 fn velocities(log: &Path) -> Vec<(f64, bool)> {

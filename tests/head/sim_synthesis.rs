@@ -1,7 +1,6 @@
 //! Synthesis: records decode, truth follows the forward model, tones sit at the right DFT bin,
 //! SNR and i16 scaling follow their definitions, phase is continuous, speckle has the
 //! configured line width, and everything is deterministic in the seed.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use nalgebra::Vector3;
 use num_complex::Complex;

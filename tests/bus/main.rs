@@ -1,0 +1,27 @@
+//! Integration tests from a measurement to the CAN bus: the DBC and its requirements, cantools
+//! interop, `tldv dump`, the service (in process and `tldv run`/`tldv check`) and `tldv-replay`.
+//!
+//! One test binary (linked once); each file is a module named for what it covers. Add a test
+//! to the module of its topic, or add a module here. Shared helpers: `tests/common/mod.rs`.
+//! The counting-allocator tests are separate binaries (`tests/*_alloc.rs`, each needs its own
+//! global allocator and no other test running), and so is `tests/vcan.rs` (real vcan, feature
+//! `vcan-tests`).
+
+#![allow(
+    clippy::unwrap_used,
+    clippy::expect_used,
+    clippy::field_reassign_with_default
+)] // test code: a panic is the failure report
+
+#[path = "../common/mod.rs"]
+mod common;
+
+mod dbc_cantools;
+mod dbc_fuzz;
+mod dbc_requirements;
+mod dump_golden;
+mod replay_files;
+mod replay_pacing;
+mod service_cli;
+mod service_inprocess;
+mod service_sim_truth;

@@ -1,0 +1,91 @@
+//! Helpers shared by the integration-test binaries (`tests/head/`, `tests/bus/`): where the
+//! repository and the built binaries are, running `tldv` to completion, and decoding one
+//! signal of a gateway frame with our own codec.
+//!
+//! Each binary includes this file with `#[path = "../common/mod.rs"] mod common;`; a binary
+//! need not use every helper.
+
+#![allow(dead_code)]
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Command, Output, Stdio};
+
+use embedded_can::Frame;
+use tldv::codec::{CanFrame, Database};
+
+/// The `tldv` binary cargo built for these tests.
+pub const TLDV: &str = env!("CARGO_BIN_EXE_tldv");
+
+/// `rel` inside the repository (e.g. `config/scenarios/straight.toml`).
+pub fn repo_path(rel: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
+/// A shipped scenario, `config/scenarios/<name>.toml`.
+pub fn scenario_path(name: &str) -> PathBuf {
+    repo_path(&format!("config/scenarios/{name}.toml"))
+}
+
+/// Runs `tldv ARGS` to completion (stdin empty).
+pub fn tldv(args: &[&str]) -> Output {
+    Command::new(TLDV)
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run tldv {args:?}: {e}"))
+}
+
+/// Runs `tldv ARGS` and fails the test, showing its stderr, unless it exits 0.
+pub fn tldv_ok(args: &[&str]) -> Output {
+    let out = tldv(args);
+    assert!(
+        out.status.success(),
+        "tldv {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// Runs `tldv ARGS` with `input` on its stdin, to completion.
+pub fn tldv_with_stdin(args: &[&str], input: &[u8]) -> Output {
+    let mut child = Command::new(TLDV)
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot spawn tldv {args:?}: {e}"));
+    if let Some(mut stdin) = child.stdin.take() {
+        stdin
+            .write_all(input)
+            .unwrap_or_else(|e| panic!("write stdin of tldv {args:?}: {e}"));
+    }
+    child
+        .wait_with_output()
+        .unwrap_or_else(|e| panic!("wait for tldv {args:?}: {e}"))
+}
+
+/// The python of the project's `.venv` (created by `tools/ensure-venv`, which must succeed:
+/// the cantools interop tests never skip).
+pub fn venv_python() -> PathBuf {
+    let out = Command::new(repo_path("tools/ensure-venv"))
+        .output()
+        .expect("cannot run tools/ensure-venv");
+    assert!(
+        out.status.success(),
+        "tools/ensure-venv failed (cantools interop tests need it):\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
+}
+
+/// Physical value of `signal` in `frame` decoded by our codec (None when the message is
+/// unknown, the signal is not on this multiplexer page, or it carries the NA pattern).
+pub fn signal_value(db: &Database, frame: &CanFrame, signal: &str) -> Option<f64> {
+    let plan = db.message(frame.id())?;
+    let s = &plan.signals[plan.signal_index(signal)?];
+    s.active(plan.mux_value(frame.data()))
+        .then(|| s.decode(frame.data()))
+        .flatten()
+}
