@@ -8,9 +8,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
 
+use tldv::assemble::build_pipeline;
 use tldv::config::Config;
 use tldv::dsp::crlb_var_hz2;
-use tldv::service::build_pipeline;
 use tldv::sim::{Scenario, Simulator};
 use tldv::solve::Solver;
 

@@ -19,12 +19,13 @@ use std::hint::black_box;
 use std::net::UdpSocket;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
+use tldv::assemble::{build_encoder, build_pipeline};
+use tldv::bus::queue::Output;
 use tldv::bus::{BusError, FrameSink, Timestamp};
 use tldv::codec::CanFrame;
 use tldv::config::{Config, InputSource};
 use tldv::service::input::{self, InputSetup};
-use tldv::service::output::Output;
-use tldv::service::{build_encoder, build_pipeline, run_with};
+use tldv::service::run_with;
 use tldv::sim::{Scenario, Simulator};
 
 /// Tells the bench thread when a frame reaches the bus.

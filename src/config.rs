@@ -13,8 +13,8 @@
 //! ```
 
 use crate::dsp::{EstimatorConfig, Sign};
+use crate::gateway::tracker::GatingConfig;
 use crate::geometry::GeometryConfig;
-use crate::service::tracker::GatingConfig;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::net::SocketAddr;

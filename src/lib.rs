@@ -1,23 +1,31 @@
 //! TLDV gateway: a triple-beam (Janus) laser Doppler velocimeter turned into CAN frames.
 //!
-//! Data flows one way, pure logic in the middle and I/O at the edges:
+//! Data flows one way, pure logic in the middle and I/O at the edges. Each layer uses only
+//! the layers below it:
 //!
 //! ```text
-//! laser head ─▶ protocol (wire decode) ─▶ dsp (samples → Doppler, SNR) ─▶ solve (→ v, slip,
-//! pitch, validity) ─▶ signals (named physical values) ─▶ codec (DBC bytes, counter, CRC) ─▶
-//! bus (SocketCAN | candump log)
+//! service/   tokio I/O and wiring: inputs (UDP, TCP, Unix, stdin, file, sim, CAN) → core → bus
+//! assemble   validated Config → the components below
+//! config     the TOML file → typed, validated settings
+//! gateway/   pure, synchronous core: pipeline (record → Measurement), tracker (→ signal
+//!            values), schedule (time → what to send), core (tracker + schedule + encoder
+//!            + output queue)
+//! signals    named physical values ↔ DBC messages (encoder, laser-head decoder)
+//! codec/ bus/ protocol/ dsp/ solve geometry design sim/   building blocks
 //! ```
 //!
 //! Beat-frequency input enters at [`solve`]. The pure modules ([`geometry`], [`solve`],
-//! [`design`], [`dsp`], [`codec`]) know nothing of tokio or sockets.
+//! [`design`], [`dsp`], [`codec`], [`gateway`]) know nothing of tokio or sockets. The
+//! binaries (`src/main.rs` with `src/cli/`, `tldv-replay`) sit on top.
 
+pub mod assemble;
 pub mod bus;
 pub mod codec;
 pub mod config;
 pub mod design;
 pub mod dsp;
 pub mod dump;
-pub mod error;
+pub mod gateway;
 pub mod geometry;
 pub mod logging;
 pub mod plots;
@@ -27,5 +35,3 @@ pub mod service;
 pub mod signals;
 pub mod sim;
 pub mod solve;
-
-pub use error::{Error, Result};

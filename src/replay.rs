@@ -5,7 +5,7 @@
 //!   [`crate::protocol::recording`]) sent to a running gateway over UDP, one record per
 //!   datagram, paced by the recorded receive times;
 //! - [`replay_offline`]: the same recording run through the gateway pipeline on the head's own
-//!   clock ([`crate::service::run_offline`]) straight to a candump log;
+//!   clock ([`crate::assemble::run_offline`]) straight to a candump log;
 //! - [`replay_can`]: a `candump -L` log put back onto CAN interfaces with its original timing,
 //!   canplayer style (`vcan0=can0` maps frames logged on `can0` to `vcan0`), e.g. the lines
 //!
@@ -22,13 +22,14 @@
 //! schedule is measured and summarised ([`TimingStats`]). Time comes from a [`Clock`], so the
 //! schedule is tested with a fake one.
 
+use crate::assemble::AssembleError;
 use crate::bus::candump::{CandumpReader, CandumpSink, LogRecord};
 use crate::bus::socketcan::SocketCanSink;
 use crate::bus::{BusError, FrameSink, Timestamp};
 use crate::config::Config;
+use crate::gateway::core::RunSummary;
 use crate::protocol::recording::RecordingReader;
 use crate::protocol::ProtocolError;
-use crate::service::{RunSummary, ServiceError};
 use std::collections::HashMap;
 use std::fmt;
 use std::fs::File;
@@ -87,7 +88,7 @@ pub enum ReplayError {
     },
     /// The gateway pipeline stopped (offline replay).
     #[error(transparent)]
-    Service(#[from] ServiceError),
+    Service(#[from] AssembleError),
 }
 
 fn entry_name(entry: u64) -> String {
@@ -447,9 +448,9 @@ pub fn replay_offline(
     // The recording is the input: without this the default `sim:` source would make the
     // pipeline take the simulated scenario's sampling mode instead of `dsp.direction`.
     config.input.source = format!("file:{}", path.display());
-    config.validate().map_err(ServiceError::from)?;
+    config.validate().map_err(AssembleError::from)?;
     let mut rec = open_recording(path, bar)?;
-    let output = crate::service::open_output(&config)?;
+    let output = crate::assemble::open_output(&config)?;
     // Streamed: one record in memory at a time. A corrupt entry ends the stream; the log
     // then holds what came before it, and the entry is reported as the error.
     let mut corrupt: Option<ReplayError> = None;
@@ -469,7 +470,7 @@ pub fn replay_offline(
             None
         }
     };
-    let summary = crate::service::run_offline_from(&config, next, output)?;
+    let summary = crate::assemble::run_offline_from(&config, next, output)?;
     bar.finish_and_clear();
     if let Some(e) = corrupt {
         return Err(e);

@@ -8,11 +8,11 @@
 use stats_alloc::{Region, StatsAlloc, INSTRUMENTED_SYSTEM};
 use std::alloc::System;
 use std::time::{Duration, Instant, SystemTime};
+use tldv::assemble::{build_core, build_encoder, build_pipeline};
+use tldv::bus::queue::Output;
 use tldv::bus::{BusError, FrameSink, Timestamp};
 use tldv::codec::CanFrame;
 use tldv::config::Config;
-use tldv::service::output::Output;
-use tldv::service::{build_encoder, build_pipeline, Core};
 use tldv::sim::{Scenario, Simulator};
 
 #[global_allocator]
@@ -49,7 +49,7 @@ fn steady_state_processing_allocates_nothing() {
     let mut pipeline = build_pipeline(&config, 3).expect("pipeline");
     let output = Output::new(Box::new(Null(0)), None, 256, Duration::from_millis(200));
     let t0 = Instant::now();
-    let mut core = Core::new(&config, encoder, output, t0, SystemTime::now()).expect("core");
+    let mut core = build_core(&config, encoder, output, t0, SystemTime::now()).expect("core");
     let mut step = |k: usize, r: &[u8]| {
         let now = t0 + Duration::from_millis(k as u64);
         let m = pipeline.process(r).expect("record");

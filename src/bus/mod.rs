@@ -16,11 +16,15 @@
 //!   (`##` marks CAN FD, followed by one hex digit of flags: 1 = BRS, 2 = ESI.)
 //! - [`memory::MemorySink`]: in-memory, optionally bounded, for tests.
 //!
+//! [`queue::Output`] is the bounded drop-oldest queue in front of a sink, with the retry of a
+//! CAN interface that is down.
+//!
 //! Sources: [`candump::CandumpReader`] (any `BufRead`; errors name the line) and
 //! [`socketcan::SocketCanSource`] (tokio).
 
 pub mod candump;
 pub mod memory;
+pub mod queue;
 pub mod socketcan;
 
 use crate::codec::CanFrame;

@@ -2,10 +2,10 @@
 
 use super::run::ConfigArgs;
 use anyhow::Result;
+use tldv::assemble::{build_encoder, build_pipeline, send_plan};
 use tldv::config::InputSource;
 use tldv::dsp::Direction;
-use tldv::service::schedule::Mode;
-use tldv::service::{build_encoder, build_pipeline, send_plan};
+use tldv::gateway::schedule::Mode;
 
 /// Flags of `tldv check`: the same as `tldv run`'s.
 #[derive(Debug, clap::Args)]

@@ -8,15 +8,16 @@
 //! with short read timeouts so they notice when the service stops; the CAN source is a tokio
 //! task.
 
-use super::pipeline::Pipeline;
-use super::tracker::Measurement;
+use crate::assemble::load_scenario;
 use crate::bus::socketcan::SocketCanSource;
 use crate::codec::Database;
 use crate::config::{InputSource, Pace};
+use crate::gateway::pipeline::Pipeline;
+use crate::gateway::tracker::Measurement;
 use crate::protocol::recording::RecordingReader;
 use crate::protocol::stream::split_frame;
 use crate::signals::HeadDopplerDecoder;
-use crate::sim::{Scenario, Simulator};
+use crate::sim::Simulator;
 use std::io::{ErrorKind, Read};
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -41,31 +42,6 @@ pub enum InputEvent {
 
 /// Read timeout that bounds how long a source thread takes to notice the service stopped.
 const POLL: Duration = Duration::from_millis(100);
-
-/// Built-in scenarios, embedded so `sim:NAME` works from any directory.
-pub const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
-    (
-        "straight",
-        include_str!("../../config/scenarios/straight.toml"),
-    ),
-    (
-        "cornering",
-        include_str!("../../config/scenarios/cornering.toml"),
-    ),
-    ("bumpy", include_str!("../../config/scenarios/bumpy.toml")),
-    (
-        "standstill",
-        include_str!("../../config/scenarios/standstill.toml"),
-    ),
-];
-
-/// Load `sim:NAME` (a built-in scenario) or `sim:PATH` (a scenario TOML).
-pub fn load_scenario(name: &str) -> Result<Scenario, crate::sim::SimError> {
-    if let Some((n, text)) = BUILTIN_SCENARIOS.iter().find(|(n, _)| *n == name) {
-        return Scenario::from_toml_str(text, &format!("<built-in scenario {n}>"));
-    }
-    Scenario::load(Path::new(name))
-}
 
 type Tx = mpsc::Sender<InputEvent>;
 

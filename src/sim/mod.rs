@@ -63,7 +63,7 @@
 //!     records += 1;
 //! }
 //! assert_eq!(records, 10);
-//! # Ok::<(), tldv::Error>(())
+//! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
 mod motion;

@@ -1,4 +1,4 @@
-//! The bus side of the service: a bounded frame queue with a drop-oldest policy in front of
+//! The output queue: a bounded frame queue with a drop-oldest policy in front of
 //! a [`FrameSink`], and the retry of a CAN interface that is down or gone.
 //!
 //! Owns the rules that keep the pipeline from ever blocking on the bus:
@@ -12,7 +12,7 @@
 //! Other sink errors (a log file that cannot be written, a closed stdout) are returned: they
 //! end the service.
 
-use crate::bus::{BusError, FrameSink, Timestamp};
+use super::{BusError, FrameSink, Timestamp};
 use crate::codec::CanFrame;
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};

@@ -1,0 +1,296 @@
+//! Assembling the gateway from a validated [`Config`]: the DBC and its encoder, the send
+//! plan, the record pipeline, the tracker, the output queue and its sink, and the offline
+//! run that ties them together without tokio.
+//!
+//! The layer between the configuration and the components (as ripgrep builds its matcher,
+//! searcher and printer from its validated arguments): [`crate::gateway`] knows nothing of
+//! the config file, [`crate::service`] and [`crate::replay`] call this module.
+
+use crate::bus::candump::CandumpSink;
+use crate::bus::queue::{BoxSink, Output, Reopen};
+use crate::bus::socketcan::SocketCanSink;
+use crate::bus::{BusError, FrameSink, Timestamp};
+use crate::codec::{CanFrame, CodecError, Database};
+use crate::config::{Config, ConfigError, InputSource, OutputTarget, SendMode};
+use crate::dsp::Direction;
+use crate::gateway::core::{self, Core, RunSummary};
+use crate::gateway::pipeline::Pipeline;
+use crate::gateway::schedule::{Mode, Planned};
+use crate::gateway::tracker::Tracker;
+use crate::signals::{GatewayEncoder, InfoSignals, MessageKind, DEFAULT_DBC};
+use crate::sim::Scenario;
+use crate::solve::Solver;
+use std::path::Path;
+use std::time::{Duration, Instant, SystemTime};
+use thiserror::Error;
+
+/// Why the gateway cannot be assembled from a config.
+#[derive(Debug, Error)]
+pub enum AssembleError {
+    /// The DBC lacks something or cannot be read.
+    #[error("DBC {origin}: {source}")]
+    Dbc {
+        /// Which DBC.
+        origin: String,
+        /// Why.
+        source: CodecError,
+    },
+    /// A send-plan setting is inconsistent with the DBC.
+    #[error("{0}")]
+    Plan(String),
+    /// The `sim:` scenario cannot be loaded or simulated.
+    #[error("input: {0}")]
+    Scenario(String),
+    /// The output cannot be opened, or failed in an offline run.
+    #[error("output: {0}")]
+    Output(#[from] BusError),
+    /// Bad configuration.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+}
+
+/// Built-in scenarios, embedded so `sim:NAME` works from any directory.
+pub const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
+    (
+        "straight",
+        include_str!("../config/scenarios/straight.toml"),
+    ),
+    (
+        "cornering",
+        include_str!("../config/scenarios/cornering.toml"),
+    ),
+    ("bumpy", include_str!("../config/scenarios/bumpy.toml")),
+    (
+        "standstill",
+        include_str!("../config/scenarios/standstill.toml"),
+    ),
+];
+
+/// Load `sim:NAME` (a built-in scenario) or `sim:PATH` (a scenario TOML).
+pub fn load_scenario(name: &str) -> Result<Scenario, crate::sim::SimError> {
+    if let Some((n, text)) = BUILTIN_SCENARIOS.iter().find(|(n, _)| *n == name) {
+        return Scenario::from_toml_str(text, &format!("<built-in scenario {n}>"));
+    }
+    Scenario::load(Path::new(name))
+}
+
+/// Load the configured DBC (or the embedded one).
+pub fn load_dbc(config: &Config) -> Result<(Database, String), AssembleError> {
+    match &config.output.dbc {
+        Some(p) => {
+            let origin = p.display().to_string();
+            Database::from_file(p)
+                .map(|d| (d, origin.clone()))
+                .map_err(|source| AssembleError::Dbc { origin, source })
+        }
+        None => {
+            let origin = "<embedded dbc/tldv.dbc>".to_string();
+            Database::from_dbc_str(DEFAULT_DBC)
+                .map(|d| (d, origin.clone()))
+                .map_err(|source| AssembleError::Dbc { origin, source })
+        }
+    }
+}
+
+/// Build the encoder (checking the DBC against what the gateway needs).
+pub fn build_encoder(config: &Config) -> Result<(GatewayEncoder, Database), AssembleError> {
+    let (db, origin) = load_dbc(config)?;
+    let enc =
+        GatewayEncoder::new(db.clone()).map_err(|source| AssembleError::Dbc { origin, source })?;
+    Ok((enc, db))
+}
+
+/// The effective send plan: DBC cycle times and send types, overridden by the config.
+pub fn send_plan(config: &Config, encoder: &GatewayEncoder) -> Result<Vec<Planned>, AssembleError> {
+    for name in config.output.messages.keys() {
+        if !MessageKind::ALL.iter().any(|k| k.message_name() == name) {
+            let known: Vec<_> = MessageKind::ALL.iter().map(|k| k.message_name()).collect();
+            return Err(AssembleError::Plan(format!(
+                "{}: `output.messages.{name}` is not an output message (accepted: {})",
+                config.origin,
+                known.join(", ")
+            )));
+        }
+    }
+    let mut plan = Vec::new();
+    for kind in MessageKind::ALL {
+        let name = kind.message_name();
+        let o = config
+            .output
+            .messages
+            .get(name)
+            .cloned()
+            .unwrap_or_default();
+        if o.enabled == Some(false) {
+            continue;
+        }
+        let dbc_mode = match encoder.send_type(kind) {
+            Some("Event") | Some("OnChange") | Some("OnMeasurement") => SendMode::OnMeasurement,
+            _ => SendMode::Cyclic,
+        };
+        let mode = match o.send.unwrap_or(dbc_mode) {
+            SendMode::Cyclic => {
+                let ms = o.cycle_ms.or(encoder.cycle_time_ms(kind)).filter(|ms| *ms > 0).ok_or_else(|| {
+                    AssembleError::Plan(format!(
+                        "{name} is cyclic but the DBC gives no GenMsgCycleTime: set output.messages.{name}.cycle_ms"
+                    ))
+                })?;
+                Mode::Cyclic(Duration::from_millis(u64::from(ms)))
+            }
+            SendMode::OnMeasurement => Mode::OnMeasurement(Duration::from_millis(u64::from(
+                o.min_interval_ms.unwrap_or(1),
+            ))),
+        };
+        plan.push(Planned { kind, mode });
+    }
+    Ok(plan)
+}
+
+/// `TLDV_Info` contents for a config.
+pub fn info_signals(config: &Config) -> InfoSignals {
+    let v = |s: &str| s.parse::<u8>().unwrap_or(0);
+    InfoSignals {
+        sw_version: (
+            v(env!("CARGO_PKG_VERSION_MAJOR")),
+            v(env!("CARGO_PKG_VERSION_MINOR")),
+            v(env!("CARGO_PKG_VERSION_PATCH")),
+        ),
+        config_hash: config.hash32(),
+        alpha_deg: config.geometry.alpha_deg,
+        theta_deg: config.geometry.theta_deg,
+        wavelength_nm: config.geometry.wavelength_nm,
+    }
+}
+
+/// Number of beams of the configured geometry.
+pub fn beam_count(config: &Config) -> Result<usize, AssembleError> {
+    Ok(config
+        .geometry
+        .build()
+        .map_err(|e| AssembleError::Plan(e.to_string()))?
+        .beam_count())
+}
+
+/// The record pipeline for a config (for `sim:` inputs the scenario's own sampling mode
+/// replaces `dsp.direction`, since the built-in head knows how it samples).
+pub fn build_pipeline(config: &Config, beams: usize) -> Result<Pipeline, AssembleError> {
+    let mut dsp = config.dsp.clone();
+    if let InputSource::Sim(name) = config.input_source()? {
+        let sc = load_scenario(&name).map_err(|e| AssembleError::Scenario(e.to_string()))?;
+        dsp.direction = match sc.mode {
+            crate::sim::Mode::Iq => Direction::Iq,
+            crate::sim::Mode::Real => Direction::RealShift {
+                shift_hz: sc.shift_hz,
+            },
+            crate::sim::Mode::RealUnsigned => Direction::RealUnsigned {
+                assumed_sign: crate::dsp::Sign::Positive,
+            },
+        };
+    }
+    Ok(Pipeline::new(beams, dsp, config.input.sign_pattern.clone()))
+}
+
+/// The gateway core for a config: tracker (geometry, gating, info), send plan, `encoder` and
+/// `output`; `start` is time zero of the schedule and `wall` its wall-clock time.
+pub fn build_core(
+    config: &Config,
+    encoder: GatewayEncoder,
+    output: Output,
+    start: Instant,
+    wall: SystemTime,
+) -> Result<Core, AssembleError> {
+    let geometry = config
+        .geometry
+        .build()
+        .map_err(|e| AssembleError::Plan(e.to_string()))?;
+    let solver = Solver::new(&geometry).map_err(|e| AssembleError::Plan(e.to_string()))?;
+    let plan = send_plan(config, &encoder)?;
+    let tracker = Tracker::new(solver, config.gating.clone(), info_signals(config));
+    Ok(Core::new(tracker, encoder, &plan, output, start, wall))
+}
+
+/// Open the configured output.
+pub fn open_output(config: &Config) -> Result<Output, AssembleError> {
+    let queue = config.output.queue_len;
+    let retry = Duration::from_millis(config.output.retry_ms);
+    let iface = config.log.log_interface.clone();
+    let (sink, reopen): (BoxSink, Option<Reopen>) = match config.output_target()? {
+        OutputTarget::Stdout => (
+            Box::new(CandumpSink::new(std::io::stdout(), &iface, "stdout")),
+            None,
+        ),
+        OutputTarget::LogFile(p) => {
+            let f = std::fs::File::create(&p).map_err(|source| BusError::Io {
+                context: format!("creating candump log {}", p.display()),
+                source,
+            })?;
+            let what = p.display().to_string();
+            (
+                Box::new(CandumpSink::new(std::io::BufWriter::new(f), &iface, &what)),
+                None,
+            )
+        }
+        OutputTarget::Can(name) => {
+            let reopen_name = name.clone();
+            let reopen: Reopen =
+                Box::new(move || SocketCanSink::open(&reopen_name).map(|s| Box::new(s) as BoxSink));
+            let sink: BoxSink = match SocketCanSink::open(&name) {
+                Ok(s) => Box::new(s),
+                Err(e) => {
+                    // Start anyway: the interface may come up later; Output retries.
+                    tracing::warn!("{e}");
+                    Box::new(DownSink(name.clone()))
+                }
+            };
+            (sink, Some(reopen))
+        }
+    };
+    Ok(Output::new(sink, reopen, queue, retry))
+}
+
+/// Stand-in for an interface that could not be opened at start-up.
+struct DownSink(String);
+
+impl FrameSink for DownSink {
+    fn send(&mut self, _: &CanFrame, _: Timestamp) -> Result<(), BusError> {
+        Err(BusError::InterfaceDown {
+            iface: self.0.clone(),
+            source: std::io::Error::from_raw_os_error(libc::ENODEV),
+        })
+    }
+}
+
+/// Run a recording (or any record sequence) through the gateway on the head's own clock,
+/// as fast as possible (see [`core::run_offline`]). `records` yields raw record bytes.
+pub fn run_offline<B: AsRef<[u8]>>(
+    config: &Config,
+    records: impl IntoIterator<Item = Result<B, String>>,
+    output: Output,
+) -> Result<RunSummary, AssembleError> {
+    let mut it = records.into_iter();
+    run_offline_from(
+        config,
+        |buf| {
+            it.next().map(|r| {
+                r.map(|b| {
+                    buf.clear();
+                    buf.extend_from_slice(b.as_ref());
+                })
+            })
+        },
+        output,
+    )
+}
+
+/// [`run_offline`] over a pull source (see [`core::run_offline`] for `next`).
+pub fn run_offline_from(
+    config: &Config,
+    next: impl FnMut(&mut Vec<u8>) -> Option<Result<(), String>>,
+    output: Output,
+) -> Result<RunSummary, AssembleError> {
+    let (encoder, _db) = build_encoder(config)?;
+    let mut pipeline = build_pipeline(config, beam_count(config)?)?;
+    let base = Instant::now();
+    let core = build_core(config, encoder, output, base, SystemTime::now())?;
+    Ok(core::run_offline(&mut pipeline, core, base, next)?)
+}

@@ -1,0 +1,181 @@
+//! [`Core`]: everything between a measurement and the sink — tracker, schedule, encoder,
+//! output queue — independent of what time is, and [`run_offline`], which drives a pipeline
+//! and a core on the head's own clock as fast as possible.
+
+use super::pipeline::Pipeline;
+use super::schedule::{Planned, Schedule};
+use super::tracker::{Measurement, Tracker};
+use crate::bus::queue::Output;
+use crate::bus::{BusError, Timestamp};
+use crate::signals::{FrameBuf, GatewayEncoder, GatewaySignals};
+use std::time::{Duration, Instant, SystemTime};
+
+/// What a finished run reports.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct RunSummary {
+    /// Measurements accepted.
+    pub measurements: u64,
+    /// Records or frames rejected.
+    pub malformed: u64,
+    /// Frames handed to the bus.
+    pub frames_sent: u64,
+    /// Frames dropped by the queue.
+    pub frames_dropped: u64,
+    /// Sequence gaps seen.
+    pub sequence_gaps: u32,
+}
+
+/// Everything between a measurement and the sink, independent of what time is.
+pub struct Core {
+    /// Measurement state.
+    pub tracker: Tracker,
+    encoder: GatewayEncoder,
+    schedule: Schedule,
+    /// Bus output.
+    pub output: Output,
+    signals: GatewaySignals,
+    frames: FrameBuf,
+    malformed: u64,
+    malformed_logged: u64,
+    last_malformed_log: Option<Instant>,
+    epoch: (Instant, SystemTime),
+}
+
+impl std::fmt::Debug for Core {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Core")
+            .field("output", &self.output)
+            .finish()
+    }
+}
+
+impl Core {
+    /// A core sending `plan`; `start` is time zero of the schedule and `wall` the wall-clock
+    /// time that corresponds to it (for candump timestamps).
+    pub fn new(
+        tracker: Tracker,
+        encoder: GatewayEncoder,
+        plan: &[Planned],
+        output: Output,
+        start: Instant,
+        wall: SystemTime,
+    ) -> Self {
+        Core {
+            tracker,
+            encoder,
+            schedule: Schedule::new(plan, start),
+            output,
+            signals: GatewaySignals::default(),
+            frames: FrameBuf::new(),
+            malformed: 0,
+            malformed_logged: 0,
+            last_malformed_log: None,
+            epoch: (start, wall),
+        }
+    }
+
+    fn timestamp(&self, now: Instant) -> Timestamp {
+        Timestamp::from_system_time(self.epoch.1 + now.saturating_duration_since(self.epoch.0))
+    }
+
+    /// A measurement arrived at `now`.
+    pub fn on_measurement(&mut self, m: &Measurement, now: Instant) {
+        match self.tracker.update(m, now) {
+            Ok(_) => self.schedule.on_measurement(now),
+            Err(e) => self.on_malformed(&format!("measurement rejected: {e}"), now),
+        }
+    }
+
+    /// A record was rejected: count it; log the first few, then at most every 10 s.
+    pub fn on_malformed(&mut self, why: &str, now: Instant) {
+        self.malformed += 1;
+        self.tracker.counters.malformed = u32::try_from(self.malformed).unwrap_or(u32::MAX);
+        let quiet = self
+            .last_malformed_log
+            .is_some_and(|t| now.saturating_duration_since(t) < Duration::from_secs(10));
+        if self.malformed_logged < 5 || !quiet {
+            tracing::warn!("malformed input ({} so far): {why}", self.malformed);
+            self.malformed_logged += 1;
+            self.last_malformed_log = Some(now);
+        }
+    }
+
+    /// Send whatever is due at `now` and flush the output.
+    pub fn tick(&mut self, now: Instant) -> Result<(), BusError> {
+        self.tracker.counters.frames_dropped =
+            u32::try_from(self.output.stats.dropped).unwrap_or(u32::MAX);
+        self.tracker.signals(now, &mut self.signals);
+        let at = self.timestamp(now);
+        let (encoder, output, signals, frames) = (
+            &mut self.encoder,
+            &mut self.output,
+            &self.signals,
+            &mut self.frames,
+        );
+        self.schedule
+            .take_due(now, |kind| match encoder.encode(kind, signals, frames) {
+                Ok(()) => {
+                    for f in frames.frames() {
+                        output.push(*f, now, at);
+                    }
+                }
+                Err(e) => tracing::error!("encoding {}: {e}", kind.message_name()),
+            });
+        self.output.flush(now)
+    }
+
+    /// The next time `tick` has work.
+    pub fn next_deadline(&self) -> Option<Instant> {
+        match (self.schedule.next_deadline(), self.output.next_retry()) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        }
+    }
+
+    /// Counters so far.
+    pub fn summary(&self) -> RunSummary {
+        RunSummary {
+            measurements: self.tracker.counters.measurements,
+            malformed: self.malformed,
+            frames_sent: self.output.stats.sent,
+            frames_dropped: self.output.stats.dropped,
+            sequence_gaps: self.tracker.counters.sequence_gaps,
+        }
+    }
+}
+
+/// Run records through `pipeline` and `core` on the head's own clock, as fast as possible:
+/// cyclic messages fall at head-time deadlines, so the candump log looks as if recorded live.
+/// `next(buf)` fills `buf` with the next record and returns `Some(Ok(()))`, `Some(Err(why))`
+/// for a rejected entry (counted), or `None` at the end. The buffer is reused, so a long
+/// recording allocates nothing per record. `core` must have been started at `base`.
+pub fn run_offline(
+    pipeline: &mut Pipeline,
+    mut core: Core,
+    base: Instant,
+    mut next: impl FnMut(&mut Vec<u8>) -> Option<Result<(), String>>,
+) -> Result<RunSummary, BusError> {
+    let mut first: Option<u64> = None;
+    let mut t = base;
+    let mut buf = Vec::new();
+    while let Some(r) = next(&mut buf) {
+        if let Err(why) = r {
+            core.on_malformed(&why, t);
+            continue;
+        }
+        match pipeline.process(&buf) {
+            Ok(m) => {
+                let t0 = *first.get_or_insert(m.head_time_ns);
+                t = t.max(base + Duration::from_nanos(m.head_time_ns.saturating_sub(t0)));
+                while let Some(d) = core.next_deadline().filter(|d| *d < t) {
+                    core.tick(d)?;
+                }
+                core.on_measurement(&m, t);
+                core.tick(t)?;
+            }
+            Err(e) => core.on_malformed(&e.to_string(), t),
+        }
+    }
+    core.output.flush(t)?;
+    Ok(core.summary())
+}

@@ -1,0 +1,26 @@
+//! The gateway core: pure, synchronous stages between a laser-head record and the frames on
+//! the bus. No tokio, no sockets, no configuration file: each stage takes its own settings
+//! and time as `Instant` arguments, so tests and the offline replay drive it with any clock.
+//!
+//! ```text
+//! record bytes ─▶ pipeline ─▶ Measurement ─▶ tracker ─▶ GatewaySignals ─▶ encoder ─▶ frames
+//!                 (decode, DSP)              (solve, state,   (signals)      ▲
+//!                                             gating)                        │
+//!                                  time ─▶ schedule (what is due) ───────────┘
+//! ```
+//!
+//! - [`pipeline`]: one record's bytes → [`tracker::Measurement`];
+//! - [`tracker`]: measurements → bus signal values, with state, staleness and gating
+//!   ([`tracker::GatingConfig`] is its `[gating]` table);
+//! - [`schedule`]: when each message leaves (cyclic / on measurement);
+//! - [`core`]: [`core::Core`] ties tracker, schedule, encoder and the output queue together,
+//!   the same whether time is the wall clock (the live service) or the head's own timestamps
+//!   ([`core::run_offline`]).
+//!
+//! Built from a [`crate::config::Config`] by [`crate::assemble`]; run live by
+//! [`crate::service`].
+
+pub mod core;
+pub mod pipeline;
+pub mod schedule;
+pub mod tracker;
