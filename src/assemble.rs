@@ -27,8 +27,8 @@ use thiserror::Error;
 /// Why the gateway cannot be assembled from a config.
 #[derive(Debug, Error)]
 pub enum AssembleError {
-    /// The DBC lacks something or cannot be read.
-    #[error("DBC {origin}: {source}")]
+    /// The DBC lacks something or cannot be read (the cause is the `source`).
+    #[error("DBC {origin}")]
     Dbc {
         /// Which DBC.
         origin: String,

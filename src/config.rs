@@ -27,8 +27,8 @@ pub const DEFAULT_CONFIG: &str = include_str!("../config/default.toml");
 /// Errors reading or validating a configuration.
 #[derive(Debug, Error)]
 pub enum ConfigError {
-    /// The file could not be read.
-    #[error("cannot read config {file}: {source}")]
+    /// The file could not be read (the cause is the `source`, printed after it).
+    #[error("cannot read config {file}")]
     Read {
         /// The file.
         file: String,
@@ -66,6 +66,15 @@ pub enum Pace {
     Fast,
 }
 
+impl std::fmt::Display for Pace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Pace::Realtime => "realtime",
+            Pace::Fast => "fast",
+        })
+    }
+}
+
 /// `[input]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -79,7 +88,8 @@ pub struct InputConfig {
     /// Sign per beam for real unsigned sampling, e.g. `["negative", "positive", "positive"]`
     /// (forward driving with the Janus layout, θ = 45°).
     pub sign_pattern: Vec<Sign>,
-    /// For `sim:` inputs: stop after this many seconds of head time (default: the scenario's).
+    /// For `sim:` inputs: run this many seconds of head time instead of the scenario's
+    /// `duration_s`, shorter or longer (a soak: the motion holds its last keyframe).
     pub sim_duration_s: Option<f64>,
 }
 
@@ -258,6 +268,21 @@ impl InputSource {
     }
 }
 
+/// The config-file form: `sim:straight`, `udp://127.0.0.1:5555`, …
+impl std::fmt::Display for InputSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            InputSource::Udp(a) => write!(f, "udp://{a}"),
+            InputSource::Tcp(a) => write!(f, "tcp://{a}"),
+            InputSource::Unix(p) => write!(f, "unix:{}", p.display()),
+            InputSource::File(p) => write!(f, "file:{}", p.display()),
+            InputSource::Stdin => f.write_str("stdin"),
+            InputSource::Sim(s) => write!(f, "sim:{s}"),
+            InputSource::Can(i) => write!(f, "can:{i}"),
+        }
+    }
+}
+
 /// A validated output target.
 #[derive(Debug, Clone, PartialEq)]
 pub enum OutputTarget {
@@ -267,6 +292,17 @@ pub enum OutputTarget {
     LogFile(PathBuf),
     /// candump log lines on standard output.
     Stdout,
+}
+
+/// The config-file form: `log:-`, `log:PATH` or the interface name.
+impl std::fmt::Display for OutputTarget {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            OutputTarget::Can(i) => f.write_str(i),
+            OutputTarget::LogFile(p) => write!(f, "log:{}", p.display()),
+            OutputTarget::Stdout => f.write_str("log:-"),
+        }
+    }
 }
 
 impl OutputTarget {
@@ -382,9 +418,16 @@ impl Config {
         OutputTarget::parse(&self.output.target).map_err(|e| self.invalid("output.target", e))
     }
 
-    /// A 32-bit FNV-1a hash of the effective settings, sent in `TLDV_Info`.
+    /// A 32-bit FNV-1a hash of the effective settings, sent in `TLDV_Info.ConfigHash`.
+    ///
+    /// Covers what decides the values on the bus; leaves out where the frames go
+    /// (`output.target`) and the `[log]` table, so the same config gives the same hash on
+    /// every run, whatever log file or interface it writes to.
     pub fn hash32(&self) -> u32 {
-        let text = toml::to_string(self).unwrap_or_default();
+        let mut hashed = self.clone();
+        hashed.output.target.clear();
+        hashed.log = LogConfig::default();
+        let text = toml::to_string(&hashed).unwrap_or_default();
         text.bytes().fold(0x811c_9dc5u32, |h, b| {
             (h ^ u32::from(b)).wrapping_mul(0x0100_0193)
         })
@@ -436,6 +479,36 @@ mod tests {
             let e = Config::from_toml(text, "x.toml").unwrap_err().to_string();
             assert!(e.contains(key) && e.contains("x.toml"), "{text}: {e}");
         }
+    }
+
+    #[test]
+    fn sources_and_targets_print_as_written() {
+        for s in [
+            "sim:straight",
+            "udp://127.0.0.1:5555",
+            "tcp://127.0.0.1:7000",
+            "unix:/tmp/h.sock",
+            "file:run.tldvrec",
+            "stdin",
+            "can:vcan1",
+        ] {
+            assert_eq!(InputSource::parse(s).unwrap().to_string(), s);
+        }
+        for s in ["log:-", "log:/tmp/x.log", "vcan0"] {
+            assert_eq!(OutputTarget::parse(s).unwrap().to_string(), s);
+        }
+        assert_eq!(Pace::Fast.to_string(), "fast");
+    }
+
+    #[test]
+    fn config_hash_ignores_where_frames_go_but_not_what_they_say() {
+        let a = Config::embedded_default().unwrap();
+        let mut b = a.clone();
+        b.output.target = "log:/tmp/elsewhere.log".into();
+        b.log.summary_interval_s = 0;
+        assert_eq!(a.hash32(), b.hash32());
+        b.geometry.alpha_deg += 1.0;
+        assert_ne!(a.hash32(), b.hash32());
     }
 
     #[test]

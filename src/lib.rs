@@ -35,3 +35,21 @@ pub mod service;
 pub mod signals;
 pub mod sim;
 pub mod solve;
+
+/// Error reports: an error and its `source()` chain, each cause printed once.
+pub mod report {
+    use std::fmt::Write as _;
+
+    /// `error: cause: cause…` — the `Display` of `e` and of every error in its `source()`
+    /// chain, joined by `": "` (what `tldv: error: …` prints). Errors do not repeat their
+    /// source in their own message, so each cause appears once.
+    pub fn chain(e: &(dyn std::error::Error + 'static)) -> String {
+        let mut out = e.to_string();
+        let mut cause = e.source();
+        while let Some(c) = cause {
+            let _ = write!(out, ": {c}");
+            cause = c.source();
+        }
+        out
+    }
+}

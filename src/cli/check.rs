@@ -22,12 +22,12 @@ pub fn run(args: Args) -> Result<()> {
     let g = config.geometry.build()?;
     println!("config   {}", config.origin);
     println!(
-        "input    {:?} (pace {:?})",
+        "input    {} (pace {})",
         config.input_source()?,
         config.input.pace
     );
     println!(
-        "output   {:?}, queue {} frames, retry {} ms",
+        "output   {}, queue {} frames, retry {} ms",
         config.output_target()?,
         config.output.queue_len,
         config.output.retry_ms

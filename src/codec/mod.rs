@@ -38,7 +38,7 @@ pub enum CodecError {
     #[error("DBC parse error: {0}")]
     Parse(String),
     /// The DBC file could not be read.
-    #[error("cannot read DBC {path}: {source}")]
+    #[error("cannot read DBC {path}")]
     Read {
         /// File path.
         path: String,

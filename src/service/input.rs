@@ -486,7 +486,7 @@ pub fn start(
             let scenario = load_scenario(&name).map_err(|e| e.to_string())?;
             let mut sim = Simulator::new(&scenario).map_err(|e| e.to_string())?;
             if let Some(d) = setup.sim_duration_s {
-                sim.limit_blocks((d * scenario.block_rate_hz).ceil() as u64);
+                sim.set_block_count((d * scenario.block_rate_hz).ceil() as u64);
             }
             tracing::info!(
                 "simulated head: scenario {name}, {} blocks at {} Hz",

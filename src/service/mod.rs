@@ -175,7 +175,7 @@ fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, Service
             let mut sim = crate::sim::Simulator::new(&scenario)
                 .map_err(|e| ServiceError::Input(e.to_string()))?;
             if let Some(d) = config.input.sim_duration_s {
-                sim.limit_blocks((d * scenario.block_rate_hz).ceil() as u64);
+                sim.set_block_count((d * scenario.block_rate_hz).ceil() as u64);
             }
             Ok(run_offline_from(
                 config,

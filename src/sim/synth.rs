@@ -157,6 +157,12 @@ impl Simulator {
         self.blocks = self.blocks.min(count);
     }
 
+    /// Produce exactly `count` blocks, fewer or more than the scenario's `duration_s` gives
+    /// (a soak run): past the last keyframe the motion is held, as everywhere after it.
+    pub fn set_block_count(&mut self, count: u64) {
+        self.blocks = count;
+    }
+
     /// Number of beams.
     pub fn beam_count(&self) -> usize {
         self.geometry.beam_count()

@@ -323,6 +323,22 @@ fn check_explains_broken_configs() {
         }
         assert!(!err.contains("panicked"), "{err}");
     }
+    // Each cause printed once (the error's own message, then its source).
+    let o = run(&["run", "--config", "/nonexistent"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(
+            "tldv: error: cannot read config /nonexistent: No such file or directory (os error 2)"
+        ) && err.matches("No such file").count() == 1,
+        "{err}"
+    );
+    // Typed values print in their config-file form, not as Rust Debug text.
+    let o = ok(&["check", "--input", "sim:straight"]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("input    sim:straight (pace realtime)") && text.contains("output   log:-,"),
+        "{text}"
+    );
     let good = ok(&[
         "check",
         "--config",
@@ -384,5 +400,31 @@ fn bad_log_level_is_a_usage_error_and_logs_are_plain_text() {
     assert!(
         !err.contains('\u{1b}'),
         "colour escapes in piped logs: {err:?}"
+    );
+}
+
+/// `input.sim_duration_s` longer than the scenario's `duration_s` (5 s for `straight`) runs
+/// the longer time: a soak is one config line, it does not stop at the scenario's end.
+#[test]
+fn sim_duration_longer_than_the_scenario_runs_longer() {
+    let d = Dir::new();
+    let log = d.path("soak.log");
+    std::fs::write(
+        d.path("soak.toml"),
+        format!(
+            "[input]\nsource = \"sim:straight\"\npace = \"fast\"\nsim_duration_s = 6.0\n\
+             [output]\ntarget = \"log:{}\"\n",
+            log.display()
+        ),
+    )
+    .expect("config");
+    ok(&["run", "--config", &d.s("soak.toml")]);
+    let text = std::fs::read_to_string(&log).expect("log");
+    let velocity = text.lines().filter(|l| l.contains(" 300#")).count();
+    // TLDV_Velocity every 10 ms over 6 s of head time: 600 frames, ±1 for where the first
+    // and last deadline fall relative to the first and last record (5 s would give 500).
+    assert!(
+        (599..=601).contains(&velocity),
+        "{velocity} Velocity frames"
     );
 }

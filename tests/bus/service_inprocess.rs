@@ -331,6 +331,6 @@ fn a_dbc_without_a_needed_signal_is_refused_naming_it() {
     let p = dir.path().join("broken.dbc");
     std::fs::write(&p, DEFAULT_DBC.replace(" SG_ Vy ", " SG_ Vyy ")).expect("write");
     let cfg = config(&format!("[output]\ndbc = {:?}\n", p.display().to_string()));
-    let e = build_encoder(&cfg).expect_err("must refuse").to_string();
+    let e = tldv::report::chain(&build_encoder(&cfg).expect_err("must refuse"));
     assert!(e.contains("TLDV_Velocity") && e.contains("Vy"), "{e}");
 }
