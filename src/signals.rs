@@ -2,10 +2,26 @@
 //!
 //! [`GatewaySignals`] is what the solver side hands over, in SI-ish units and independent of
 //! bytes; `None` means "not available on the bus" (validity bit cleared or `NA` raw value).
-//! [`GatewayEncoder`] is built once from the loaded [`Database`]: it checks
-//! [`REQUIREMENTS`] (refusing a DBC that lacks a signal, range or resolution, naming message
-//! and signal), resolves every signal index, and then encodes a [`MessageKind`] into a
+//! Every bus signal is declared once, in the table [`SIGNALS`]: its message and page, its
+//! name, the range and resolution the DBC must give it, its validity bit and how it is
+//! filled from [`GatewaySignals`]. [`GatewayEncoder`] is built once from the loaded
+//! [`Database`]: it checks the [`requirements`] derived from the table (refusing a DBC that
+//! lacks a signal, range or resolution, naming message and signal), resolves every entry
+//! to signal indices, checks each is on its page, and then encodes a [`MessageKind`] into a
 //! [`FrameBuf`] with no allocation, running the E2E alive counters itself.
+//!
+//! Adding a signal to an existing message: one [`SIGNALS`] entry plus the field it carries
+//! in [`GatewaySignals`] (and the signal in `dbc/tldv.dbc`), e.g.
+//!
+//! ```ignore
+//! spec(Angles, None, "YawRate", (-180.0, 180.0), 0.01, Some("YawRateValid"),
+//!      Fill::Opt(|s| s.angles.yaw_rate_dps)),
+//! ```
+//!
+//! Adding a message: a [`MessageKind`] variant (with its name in `message_name` and in
+//! `ALL`), its entries in [`SIGNALS`] (with `page: Some(k)` for a multiplexed message, one
+//! frame per page in page order), and its struct in [`GatewaySignals`]. The send plan and
+//! `tldv check` pick it up from the DBC's cycle time.
 //!
 //! Frames per kind: Velocity, Angles, Distance one each; Quality four (pages 0 SNR/age,
 //! 1 σ, 2 output counters, 3 input counters); Doppler three (one per beam); Info two
@@ -175,6 +191,11 @@ impl MessageKind {
         }
     }
 
+    /// Whether the message must carry E2E protection (counter and CRC) in the DBC.
+    pub fn needs_e2e(self) -> bool {
+        self != Self::Info
+    }
+
     fn index(self) -> usize {
         self as usize
     }
@@ -183,92 +204,180 @@ impl MessageKind {
 /// Name of the laser-head input message.
 pub const HEAD_DOPPLER: &str = "TLDV_HeadDoppler";
 
-const fn req(
-    message: &'static str,
-    signal: &'static str,
-    min: f64,
-    max: f64,
+/// How one bus signal gets its value from [`GatewaySignals`].
+#[derive(Debug, Clone, Copy)]
+pub enum Fill {
+    /// A value that may be unavailable (`None`, or NaN). With a validity bit the bit says
+    /// whether it is there and the value is raw 0 when not; without one, the DBC's NA raw.
+    Opt(fn(&GatewaySignals) -> Option<f64>),
+    /// A value that is always there (NaN is an encoding error).
+    Phys(fn(&GatewaySignals) -> f64),
+    /// A raw integer (state codes, version numbers, hashes).
+    Raw(fn(&GatewaySignals) -> u64),
+    /// A one-bit flag.
+    Flag(fn(&GatewaySignals) -> bool),
+}
+
+/// One bus signal of the gateway's output, declared once in [`SIGNALS`].
+#[derive(Debug, Clone, Copy)]
+pub struct SignalSpec {
+    /// The message it is sent in.
+    pub message: MessageKind,
+    /// Multiplexer page (0-based position among the message's pages, in send order), or
+    /// `None` for a signal on every frame of the message (it must not be multiplexed). The
+    /// switch value of a page is the DBC's `mN` of the page's first entry in the table.
+    pub page: Option<u8>,
+    /// DBC signal name.
+    pub name: &'static str,
+    /// Physical range `[min, max]` the DBC signal must cover.
+    pub range: (f64, f64),
+    /// Step the DBC signal must resolve (at most).
+    pub resolution: f64,
+    /// Name of the one-bit validity signal set alongside it, if any.
+    pub valid: Option<&'static str>,
+    /// How its value is filled.
+    pub fill: Fill,
+}
+
+const FLAG: (f64, f64) = (0.0, 1.0);
+
+const fn spec(
+    message: MessageKind,
+    page: Option<u8>,
+    name: &'static str,
+    range: (f64, f64),
     resolution: f64,
-) -> SignalRequirement {
-    SignalRequirement {
+    valid: Option<&'static str>,
+    fill: Fill,
+) -> SignalSpec {
+    SignalSpec {
         message,
+        page,
+        name,
+        range,
+        resolution,
+        valid,
+        fill,
+    }
+}
+
+/// A flag on every frame of `message`.
+const fn flag(
+    message: MessageKind,
+    name: &'static str,
+    f: fn(&GatewaySignals) -> bool,
+) -> SignalSpec {
+    spec(message, None, name, FLAG, 1.0, None, Fill::Flag(f))
+}
+
+use MessageKind::{Angles, Distance, Doppler, Info, Quality, Velocity};
+
+/// Every signal the gateway sends: message, page, name, required range and resolution,
+/// validity bit, and how it is filled. The DBC requirements ([`requirements`]), the
+/// encoder's signal indices and its page checks are all derived from this table.
+///
+/// Adding a signal is one entry here plus the field it carries in [`GatewaySignals`];
+/// adding a message is also one [`MessageKind`] variant (name, and whether it needs E2E).
+/// Entries of a multiplexed message's pages are sent in page order, one frame per page.
+#[rustfmt::skip]
+pub const SIGNALS: &[SignalSpec] = &[
+    spec(Velocity, None, "Vx", (-100.0, 100.0), 0.01, Some("VxValid"), Fill::Opt(|s| s.velocity.vx)),
+    spec(Velocity, None, "Vy", (-50.0, 50.0), 0.01, Some("VyValid"), Fill::Opt(|s| s.velocity.vy)),
+    spec(Velocity, None, "Vz", (-10.0, 10.0), 0.01, Some("VzValid"), Fill::Opt(|s| s.velocity.vz)),
+    flag(Velocity, "VzAssumed", |s| s.velocity.vz_assumed),
+    spec(Angles, None, "SlipAngle", (-180.0, 180.0), 0.01, Some("SlipValid"), Fill::Opt(|s| s.angles.slip_deg)),
+    spec(Angles, None, "PitchAngle", (-45.0, 45.0), 0.01, Some("PitchValid"), Fill::Opt(|s| s.angles.pitch_deg)),
+    spec(Angles, None, "Speed", (0.0, 100.0), 0.01, Some("SpeedValid"), Fill::Opt(|s| s.angles.speed_mps)),
+    spec(Quality, None, "State", (0.0, 4.0), 1.0, None, Fill::Raw(|s| s.quality.state as u64)),
+    flag(Quality, "SignAssumed", |s| s.quality.sign_assumed),
+    flag(Quality, "Beam1Valid", |s| s.quality.beam_valid[0]),
+    flag(Quality, "Beam2Valid", |s| s.quality.beam_valid[1]),
+    flag(Quality, "Beam3Valid", |s| s.quality.beam_valid[2]),
+    spec(Quality, Some(0), "Beam1Snr", (0.0, 50.0), 0.5, None, Fill::Opt(|s| s.quality.beam_snr_db[0])),
+    spec(Quality, Some(0), "Beam2Snr", (0.0, 50.0), 0.5, None, Fill::Opt(|s| s.quality.beam_snr_db[1])),
+    spec(Quality, Some(0), "Beam3Snr", (0.0, 50.0), 0.5, None, Fill::Opt(|s| s.quality.beam_snr_db[2])),
+    spec(Quality, Some(0), "InputAge", (0.0, 1000.0), 1.0, None, Fill::Phys(|s| s.quality.input_age_ms.max(0.0))),
+    spec(Quality, Some(1), "SigmaVx", (0.0, 1.0), 0.001, None, Fill::Opt(|s| s.quality.sigma_vx)),
+    spec(Quality, Some(1), "SigmaVy", (0.0, 1.0), 0.001, None, Fill::Opt(|s| s.quality.sigma_vy)),
+    spec(Quality, Some(1), "SigmaVz", (0.0, 1.0), 0.001, None, Fill::Opt(|s| s.quality.sigma_vz)),
+    spec(Quality, Some(2), "FramesDropped", (0.0, 65535.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.frames_dropped))),
+    spec(Quality, Some(2), "SequenceGaps", (0.0, 65535.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.sequence_gaps))),
+    spec(Quality, Some(3), "MalformedInputs", (0.0, 65535.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.malformed_inputs))),
+    spec(Doppler, Some(0), "Doppler1_Freq", (-50e6, 50e6), 1.0, Some("Doppler1_Valid"), Fill::Opt(|s| s.doppler[0].hz)),
+    spec(Doppler, Some(0), "Doppler1_Snr", (0.0, 50.0), 0.5, None, Fill::Opt(|s| s.doppler[0].snr_db)),
+    spec(Doppler, Some(1), "Doppler2_Freq", (-50e6, 50e6), 1.0, Some("Doppler2_Valid"), Fill::Opt(|s| s.doppler[1].hz)),
+    spec(Doppler, Some(1), "Doppler2_Snr", (0.0, 50.0), 0.5, None, Fill::Opt(|s| s.doppler[1].snr_db)),
+    spec(Doppler, Some(2), "Doppler3_Freq", (-50e6, 50e6), 1.0, Some("Doppler3_Valid"), Fill::Opt(|s| s.doppler[2].hz)),
+    spec(Doppler, Some(2), "Doppler3_Snr", (0.0, 50.0), 0.5, None, Fill::Opt(|s| s.doppler[2].snr_db)),
+    spec(Distance, None, "Distance", (-1e7, 1e9), 0.001, None, Fill::Phys(|s| s.distance_m)),
+    spec(Info, Some(0), "SwMajor", (0.0, 255.0), 1.0, None, Fill::Raw(|s| u64::from(s.info.sw_version.0))),
+    spec(Info, Some(0), "SwMinor", (0.0, 255.0), 1.0, None, Fill::Raw(|s| u64::from(s.info.sw_version.1))),
+    spec(Info, Some(0), "SwPatch", (0.0, 255.0), 1.0, None, Fill::Raw(|s| u64::from(s.info.sw_version.2))),
+    spec(Info, Some(0), "ConfigHash", (0.0, 4294967295.0), 1.0, None, Fill::Raw(|s| u64::from(s.info.config_hash))),
+    spec(Info, Some(1), "Alpha", (0.0, 90.0), 0.01, None, Fill::Phys(|s| s.info.alpha_deg)),
+    spec(Info, Some(1), "Theta", (0.0, 180.0), 0.01, None, Fill::Phys(|s| s.info.theta_deg)),
+    spec(Info, Some(1), "Wavelength", (200.0, 2000.0), 0.1, None, Fill::Phys(|s| s.info.wavelength_nm)),
+];
+
+/// What the gateway needs of the DBC, derived from [`SIGNALS`]: each signal's range and
+/// resolution, and each validity bit as a flag. Counter and CRC fields are checked by the
+/// E2E layout, mux switches by the page lookup.
+pub fn requirements() -> Vec<SignalRequirement> {
+    let mut out = Vec::with_capacity(SIGNALS.len() * 2);
+    for s in SIGNALS {
+        let message = s.message.message_name();
+        out.push(SignalRequirement {
+            message,
+            signal: s.name,
+            min: s.range.0,
+            max: s.range.1,
+            resolution: s.resolution,
+        });
+        if let Some(valid) = s.valid {
+            out.push(SignalRequirement {
+                message,
+                signal: valid,
+                min: FLAG.0,
+                max: FLAG.1,
+                resolution: 1.0,
+            });
+        }
+    }
+    out
+}
+
+/// The laser-head input signals per beam: (frequency, SNR, validity bit).
+const HEAD_BEAMS: [(&str, &str, &str); 3] = [
+    ("Head1_Freq", "Head1_Snr", "Head1_Valid"),
+    ("Head2_Freq", "Head2_Snr", "Head2_Valid"),
+    ("Head3_Freq", "Head3_Snr", "Head3_Valid"),
+];
+
+/// The laser-head input's per-beam counter.
+const HEAD_COUNTER: &str = "HeadCounter";
+
+/// Requirements of the laser-head input message (derived from its signal names).
+pub fn head_requirements() -> Vec<SignalRequirement> {
+    let req = |signal, (min, max), resolution| SignalRequirement {
+        message: HEAD_DOPPLER,
         signal,
         min,
         max,
         resolution,
-    }
-}
-
-const FLAG: (f64, f64, f64) = (0.0, 1.0, 1.0);
-macro_rules! flag {
-    ($m:expr, $s:expr) => {
-        req($m, $s, FLAG.0, FLAG.1, FLAG.2)
     };
+    let mut out: Vec<_> = HEAD_BEAMS
+        .iter()
+        .flat_map(|&(freq, snr, valid)| {
+            [
+                req(freq, (-50e6, 50e6), 1.0),
+                req(snr, (0.0, 50.0), 0.5),
+                req(valid, FLAG, 1.0),
+            ]
+        })
+        .collect();
+    out.push(req(HEAD_COUNTER, (0.0, 15.0), 1.0));
+    out
 }
-
-/// What the gateway needs of the DBC (message, signal, range, resolution). Counter and CRC
-/// fields are checked by the E2E layout, mux switches by the page lookup.
-pub const REQUIREMENTS: &[SignalRequirement] = &[
-    req("TLDV_Velocity", "Vx", -100.0, 100.0, 0.01),
-    req("TLDV_Velocity", "Vy", -50.0, 50.0, 0.01),
-    req("TLDV_Velocity", "Vz", -10.0, 10.0, 0.01),
-    flag!("TLDV_Velocity", "VxValid"),
-    flag!("TLDV_Velocity", "VyValid"),
-    flag!("TLDV_Velocity", "VzValid"),
-    flag!("TLDV_Velocity", "VzAssumed"),
-    req("TLDV_Angles", "SlipAngle", -180.0, 180.0, 0.01),
-    req("TLDV_Angles", "PitchAngle", -45.0, 45.0, 0.01),
-    req("TLDV_Angles", "Speed", 0.0, 100.0, 0.01),
-    flag!("TLDV_Angles", "SlipValid"),
-    flag!("TLDV_Angles", "PitchValid"),
-    flag!("TLDV_Angles", "SpeedValid"),
-    req("TLDV_Quality", "State", 0.0, 4.0, 1.0),
-    flag!("TLDV_Quality", "SignAssumed"),
-    flag!("TLDV_Quality", "Beam1Valid"),
-    flag!("TLDV_Quality", "Beam2Valid"),
-    flag!("TLDV_Quality", "Beam3Valid"),
-    req("TLDV_Quality", "Beam1Snr", 0.0, 50.0, 0.5),
-    req("TLDV_Quality", "Beam2Snr", 0.0, 50.0, 0.5),
-    req("TLDV_Quality", "Beam3Snr", 0.0, 50.0, 0.5),
-    req("TLDV_Quality", "InputAge", 0.0, 1000.0, 1.0),
-    req("TLDV_Quality", "SigmaVx", 0.0, 1.0, 0.001),
-    req("TLDV_Quality", "SigmaVy", 0.0, 1.0, 0.001),
-    req("TLDV_Quality", "SigmaVz", 0.0, 1.0, 0.001),
-    req("TLDV_Quality", "FramesDropped", 0.0, 65535.0, 1.0),
-    req("TLDV_Quality", "SequenceGaps", 0.0, 65535.0, 1.0),
-    req("TLDV_Quality", "MalformedInputs", 0.0, 65535.0, 1.0),
-    req("TLDV_Doppler", "Doppler1_Freq", -50e6, 50e6, 1.0),
-    req("TLDV_Doppler", "Doppler2_Freq", -50e6, 50e6, 1.0),
-    req("TLDV_Doppler", "Doppler3_Freq", -50e6, 50e6, 1.0),
-    req("TLDV_Doppler", "Doppler1_Snr", 0.0, 50.0, 0.5),
-    req("TLDV_Doppler", "Doppler2_Snr", 0.0, 50.0, 0.5),
-    req("TLDV_Doppler", "Doppler3_Snr", 0.0, 50.0, 0.5),
-    flag!("TLDV_Doppler", "Doppler1_Valid"),
-    flag!("TLDV_Doppler", "Doppler2_Valid"),
-    flag!("TLDV_Doppler", "Doppler3_Valid"),
-    req("TLDV_Distance", "Distance", -1e7, 1e9, 0.001),
-    req("TLDV_Info", "SwMajor", 0.0, 255.0, 1.0),
-    req("TLDV_Info", "SwMinor", 0.0, 255.0, 1.0),
-    req("TLDV_Info", "SwPatch", 0.0, 255.0, 1.0),
-    req("TLDV_Info", "ConfigHash", 0.0, 4294967295.0, 1.0),
-    req("TLDV_Info", "Alpha", 0.0, 90.0, 0.01),
-    req("TLDV_Info", "Theta", 0.0, 180.0, 0.01),
-    req("TLDV_Info", "Wavelength", 200.0, 2000.0, 0.1),
-];
-
-/// Requirements of the laser-head input message.
-pub const HEAD_REQUIREMENTS: &[SignalRequirement] = &[
-    req(HEAD_DOPPLER, "Head1_Freq", -50e6, 50e6, 1.0),
-    req(HEAD_DOPPLER, "Head2_Freq", -50e6, 50e6, 1.0),
-    req(HEAD_DOPPLER, "Head3_Freq", -50e6, 50e6, 1.0),
-    req(HEAD_DOPPLER, "Head1_Snr", 0.0, 50.0, 0.5),
-    req(HEAD_DOPPLER, "Head2_Snr", 0.0, 50.0, 0.5),
-    req(HEAD_DOPPLER, "Head3_Snr", 0.0, 50.0, 0.5),
-    flag!(HEAD_DOPPLER, "Head1_Valid"),
-    flag!(HEAD_DOPPLER, "Head2_Valid"),
-    flag!(HEAD_DOPPLER, "Head3_Valid"),
-    req(HEAD_DOPPLER, "HeadCounter", 0.0, 15.0, 1.0),
-];
 
 /// Check requirements, turning failures into one error that lists them all.
 pub fn check_requirements(db: &Database, reqs: &[SignalRequirement]) -> Result<(), CodecError> {
@@ -332,24 +441,27 @@ impl FrameBuf {
     }
 }
 
-/// A value with an optional validity bit, resolved to signal indices.
+/// One table entry resolved to signal indices of its message.
 #[derive(Debug, Clone, Copy)]
 struct Slot {
     value: usize,
     valid: Option<usize>,
+    fill: Fill,
 }
 
-/// A multiplexed page: switch value and the frame's message.
-#[derive(Debug, Clone, Copy)]
-struct Page {
-    mux_signal: usize,
-    value: u64,
+/// One frame of a message: the multiplexer switch (signal index, value) if paged, and the
+/// signals written on it.
+#[derive(Debug, Clone)]
+struct FramePlan {
+    mux: Option<(usize, u64)>,
+    slots: Vec<Slot>,
 }
 
 #[derive(Debug, Clone)]
 struct KindPlan {
     msg: usize,
     counter: AliveCounter,
+    frames: Vec<FramePlan>,
 }
 
 /// Encodes [`GatewaySignals`] into DBC frames; see the module docs.
@@ -357,27 +469,6 @@ struct KindPlan {
 pub struct GatewayEncoder {
     db: Database,
     kinds: Vec<KindPlan>,
-    velocity: [Slot; 3],
-    vz_assumed: usize,
-    angles: [Slot; 3],
-    q_pages: [Page; 4],
-    q_state: usize,
-    q_sign: usize,
-    q_valid: [usize; 3],
-    q_snr: [usize; 3],
-    q_age: usize,
-    q_sigma: [usize; 3],
-    q_dropped: usize,
-    q_gaps: usize,
-    q_malformed: usize,
-    d_pages: [Page; 3],
-    d_freq: [Slot; 3],
-    d_snr: [usize; 3],
-    distance: usize,
-    i_pages: [Page; 2],
-    i_version: [usize; 3],
-    i_hash: usize,
-    i_geometry: [usize; 3],
 }
 
 fn msg_index(db: &Database, name: &str) -> Result<usize, CodecError> {
@@ -400,11 +491,11 @@ fn sig(m: &MessagePlan, name: &str) -> Result<usize, CodecError> {
     })
 }
 
-/// The page (switch index, switch value) on which signal `name` lives.
-fn page_of(m: &MessagePlan, name: &str) -> Result<Page, CodecError> {
+/// The multiplexer switch (signal index, value) of the page on which signal `name` lives.
+fn page_of(m: &MessagePlan, name: &str) -> Result<(usize, u64), CodecError> {
     let s = &m.signals[sig(m, name)?];
     match (s.mux, m.multiplexor) {
-        (MuxRole::Multiplexed(value), Some(mux_signal)) => Ok(Page { mux_signal, value }),
+        (MuxRole::Multiplexed(value), Some(mux_signal)) => Ok((mux_signal, value)),
         _ => Err(CodecError::Layout {
             message: m.name.clone(),
             signal: name.into(),
@@ -413,20 +504,85 @@ fn page_of(m: &MessagePlan, name: &str) -> Result<Page, CodecError> {
     }
 }
 
+/// Signal `i` of `m` may be written on a frame with switch `mux`: a plain signal anywhere,
+/// a multiplexed one only on its own page. The DBC could put, say, `Beam2Snr` on another
+/// page than `Beam1Snr`; refuse that instead of sending it wrong.
+fn check_page(m: &MessagePlan, i: usize, mux: Option<(usize, u64)>) -> Result<(), CodecError> {
+    let s = &m.signals[i];
+    let ok = match (s.mux, mux) {
+        (MuxRole::Plain, _) => true,
+        (MuxRole::Multiplexed(v), Some((_, p))) => v == p,
+        _ => false,
+    };
+    if ok {
+        return Ok(());
+    }
+    Err(CodecError::Layout {
+        message: m.name.clone(),
+        signal: s.name.clone(),
+        reason: match mux {
+            Some((_, p)) => format!("must be on multiplexer page {p} (or not multiplexed)"),
+            None => "must not be multiplexed".into(),
+        },
+    })
+}
+
+/// The frames of `kind` in `m`, resolved from [`SIGNALS`].
+fn plan_frames(kind: MessageKind, m: &MessagePlan) -> Result<Vec<FramePlan>, CodecError> {
+    let entries = || SIGNALS.iter().filter(move |s| s.message == kind);
+    let pages = entries().filter_map(|s| s.page).max().map_or(0, |p| p + 1);
+    let resolve = |s: &SignalSpec| -> Result<Slot, CodecError> {
+        Ok(Slot {
+            value: sig(m, s.name)?,
+            valid: s.valid.map(|v| sig(m, v)).transpose()?,
+            fill: s.fill,
+        })
+    };
+    let mut frames = Vec::new();
+    for page in (0..pages.max(1)).map(|p| (pages > 0).then_some(p)) {
+        let mux = match page {
+            None => None,
+            Some(p) => {
+                let first = entries()
+                    .find(|s| s.page == Some(p))
+                    .ok_or(CodecError::Layout {
+                        message: m.name.clone(),
+                        signal: String::new(),
+                        reason: format!("the signal table has no entry on page {p}"),
+                    })?;
+                Some(page_of(m, first.name)?)
+            }
+        };
+        let mut slots = Vec::new();
+        for s in entries().filter(|s| s.page.is_none() || s.page == page) {
+            let slot = resolve(s)?;
+            // Entries on every frame must not be multiplexed; paged ones on their page.
+            let on = if s.page.is_none() { None } else { mux };
+            check_page(m, slot.value, on)?;
+            if let Some(v) = slot.valid {
+                check_page(m, v, on)?;
+            }
+            slots.push(slot);
+        }
+        frames.push(FramePlan { mux, slots });
+    }
+    Ok(frames)
+}
+
 impl GatewayEncoder {
     /// Build from the embedded [`DEFAULT_DBC`].
     pub fn from_default_dbc() -> Result<Self, CodecError> {
         Self::new(Database::from_dbc_str(DEFAULT_DBC)?)
     }
 
-    /// Check [`REQUIREMENTS`] against `db` and resolve every signal.
+    /// Check [`requirements`] against `db` and resolve every signal of [`SIGNALS`].
     pub fn new(db: Database) -> Result<Self, CodecError> {
-        check_requirements(&db, REQUIREMENTS)?;
+        check_requirements(&db, &requirements())?;
         let mut kinds = Vec::with_capacity(MessageKind::ALL.len());
         for k in MessageKind::ALL {
             let msg = msg_index(&db, k.message_name())?;
             let m = &db.messages()[msg];
-            if k != MessageKind::Info && m.e2e.is_none() {
+            if k.needs_e2e() && m.e2e.is_none() {
                 return Err(CodecError::Layout {
                     message: m.name.clone(),
                     signal: String::new(),
@@ -439,147 +595,10 @@ impl GatewayEncoder {
             kinds.push(KindPlan {
                 msg,
                 counter: AliveCounter::new(),
+                frames: plan_frames(k, m)?,
             });
         }
-        let m = |k: MessageKind| &db.messages()[kinds[k.index()].msg];
-        let slot = |mp: &MessagePlan, v: &str, valid: &str| -> Result<Slot, CodecError> {
-            Ok(Slot {
-                value: sig(mp, v)?,
-                valid: Some(sig(mp, valid)?),
-            })
-        };
-        let vel = m(MessageKind::Velocity);
-        let ang = m(MessageKind::Angles);
-        let q = m(MessageKind::Quality);
-        let d = m(MessageKind::Doppler);
-        let i = m(MessageKind::Info);
-        let enc = Self {
-            velocity: [
-                slot(vel, "Vx", "VxValid")?,
-                slot(vel, "Vy", "VyValid")?,
-                slot(vel, "Vz", "VzValid")?,
-            ],
-            vz_assumed: sig(vel, "VzAssumed")?,
-            angles: [
-                slot(ang, "SlipAngle", "SlipValid")?,
-                slot(ang, "PitchAngle", "PitchValid")?,
-                slot(ang, "Speed", "SpeedValid")?,
-            ],
-            q_pages: [
-                page_of(q, "Beam1Snr")?,
-                page_of(q, "SigmaVx")?,
-                page_of(q, "FramesDropped")?,
-                page_of(q, "MalformedInputs")?,
-            ],
-            q_state: sig(q, "State")?,
-            q_sign: sig(q, "SignAssumed")?,
-            q_valid: [
-                sig(q, "Beam1Valid")?,
-                sig(q, "Beam2Valid")?,
-                sig(q, "Beam3Valid")?,
-            ],
-            q_snr: [
-                sig(q, "Beam1Snr")?,
-                sig(q, "Beam2Snr")?,
-                sig(q, "Beam3Snr")?,
-            ],
-            q_age: sig(q, "InputAge")?,
-            q_sigma: [sig(q, "SigmaVx")?, sig(q, "SigmaVy")?, sig(q, "SigmaVz")?],
-            q_dropped: sig(q, "FramesDropped")?,
-            q_gaps: sig(q, "SequenceGaps")?,
-            q_malformed: sig(q, "MalformedInputs")?,
-            d_pages: [
-                page_of(d, "Doppler1_Freq")?,
-                page_of(d, "Doppler2_Freq")?,
-                page_of(d, "Doppler3_Freq")?,
-            ],
-            d_freq: [
-                slot(d, "Doppler1_Freq", "Doppler1_Valid")?,
-                slot(d, "Doppler2_Freq", "Doppler2_Valid")?,
-                slot(d, "Doppler3_Freq", "Doppler3_Valid")?,
-            ],
-            d_snr: [
-                sig(d, "Doppler1_Snr")?,
-                sig(d, "Doppler2_Snr")?,
-                sig(d, "Doppler3_Snr")?,
-            ],
-            distance: sig(m(MessageKind::Distance), "Distance")?,
-            i_pages: [page_of(i, "SwMajor")?, page_of(i, "Alpha")?],
-            i_version: [sig(i, "SwMajor")?, sig(i, "SwMinor")?, sig(i, "SwPatch")?],
-            i_hash: sig(i, "ConfigHash")?,
-            i_geometry: [sig(i, "Alpha")?, sig(i, "Theta")?, sig(i, "Wavelength")?],
-            kinds,
-            db,
-        };
-        enc.check_pages()?;
-        Ok(enc)
-    }
-
-    /// Every signal is written on the frame (page) it belongs to: the DBC could put, say,
-    /// `Beam2Snr` on another page than `Beam1Snr`; refuse that instead of sending it wrong.
-    fn check_pages(&self) -> Result<(), CodecError> {
-        let check = |kind: MessageKind, page: Option<Page>, sigs: &[usize]| {
-            let m = self.message(kind);
-            for &i in sigs {
-                let s = &m.signals[i];
-                let ok = match (s.mux, page) {
-                    (MuxRole::Plain, _) => true,
-                    (MuxRole::Multiplexed(v), Some(p)) => v == p.value,
-                    _ => false,
-                };
-                if !ok {
-                    return Err(CodecError::Layout {
-                        message: m.name.clone(),
-                        signal: s.name.clone(),
-                        reason: match page {
-                            Some(p) => format!(
-                                "must be on multiplexer page {} (or not multiplexed)",
-                                p.value
-                            ),
-                            None => "must not be multiplexed".into(),
-                        },
-                    });
-                }
-            }
-            Ok(())
-        };
-        let slots = |v: &[Slot]| -> Vec<usize> {
-            v.iter()
-                .flat_map(|s| [Some(s.value), s.valid])
-                .flatten()
-                .collect()
-        };
-        check(
-            MessageKind::Velocity,
-            None,
-            &[slots(&self.velocity), vec![self.vz_assumed]].concat(),
-        )?;
-        check(MessageKind::Angles, None, &slots(&self.angles))?;
-        check(MessageKind::Distance, None, &[self.distance])?;
-        let q = MessageKind::Quality;
-        check(
-            q,
-            None,
-            &[&[self.q_state, self.q_sign][..], &self.q_valid].concat(),
-        )?;
-        check(
-            q,
-            Some(self.q_pages[0]),
-            &[&self.q_snr[..], &[self.q_age]].concat(),
-        )?;
-        check(q, Some(self.q_pages[1]), &self.q_sigma)?;
-        check(q, Some(self.q_pages[2]), &[self.q_dropped, self.q_gaps])?;
-        check(q, Some(self.q_pages[3]), &[self.q_malformed])?;
-        for b in 0..3 {
-            let sigs = [slots(&self.d_freq[b..=b]), vec![self.d_snr[b]]].concat();
-            check(MessageKind::Doppler, Some(self.d_pages[b]), &sigs)?;
-        }
-        check(
-            MessageKind::Info,
-            Some(self.i_pages[0]),
-            &[&self.i_version[..], &[self.i_hash]].concat(),
-        )?;
-        check(MessageKind::Info, Some(self.i_pages[1]), &self.i_geometry)
+        Ok(Self { db, kinds })
     }
 
     /// The compiled DBC.
@@ -607,9 +626,10 @@ impl GatewayEncoder {
         self.message(kind).send_type.as_deref()
     }
 
-    /// Encode one kind into `out` (cleared first). No allocation on success; fails only for a
-    /// NaN distance (the one value with neither validity bit nor NA raw). `Some(NaN)` in an
-    /// optional value is treated as `None`.
+    /// Encode one kind into `out` (cleared first), one frame per page. No allocation on
+    /// success; fails only for a NaN in a value that is always there (distance, geometry)
+    /// or a missing value with neither validity bit nor NA raw. `Some(NaN)` in an optional
+    /// value is treated as `None`.
     pub fn encode(
         &mut self,
         kind: MessageKind,
@@ -617,121 +637,40 @@ impl GatewayEncoder {
         out: &mut FrameBuf,
     ) -> Result<(), CodecError> {
         out.clear();
-        let msg = self.kinds[kind.index()].msg;
-        let m = &self.db.messages()[msg];
-        let counter = &mut self.kinds[kind.index()].counter;
-        let mut emit =
-            |fill: &mut dyn FnMut(&mut [u8]) -> Result<(), CodecError>| -> Result<(), CodecError> {
-                let mut f = m.new_frame();
-                fill(f.data_mut())?;
-                if m.e2e.is_some() {
-                    m.protect(f.data_mut(), counter.advance());
-                }
-                out.push(f);
-                Ok(())
-            };
+        let plan = &mut self.kinds[kind.index()];
+        let m = &self.db.messages()[plan.msg];
         let sg = &m.signals;
-        let opt = |d: &mut [u8], slot: Slot, v: Option<f64>| -> Result<(), CodecError> {
-            let v = v.filter(|x| !x.is_nan());
-            if let Some(valid) = slot.valid {
-                sg[valid].encode_raw(d, u64::from(v.is_some()));
+        for frame in &plan.frames {
+            let mut f = m.new_frame();
+            let d = f.data_mut();
+            if let Some((switch, value)) = frame.mux {
+                sg[switch].encode_raw(d, value);
             }
-            match v {
-                Some(x) => sg[slot.value].encode(d, x),
-                None if slot.valid.is_some() => {
-                    sg[slot.value].encode_raw(d, 0);
-                    Ok(())
-                }
-                None => sg[slot.value].encode_na(d),
-            }
-        };
-        let na = |i: usize| Slot {
-            value: i,
-            valid: None,
-        };
-        let flag = |d: &mut [u8], i: usize, b: bool| sg[i].encode_raw(d, u64::from(b));
-        let page = |d: &mut [u8], p: Page| sg[p.mux_signal].encode_raw(d, p.value);
-        match kind {
-            MessageKind::Velocity => emit(&mut |d| {
-                let v = &s.velocity;
-                opt(d, self.velocity[0], v.vx)?;
-                opt(d, self.velocity[1], v.vy)?;
-                opt(d, self.velocity[2], v.vz)?;
-                flag(d, self.vz_assumed, v.vz_assumed);
-                Ok(())
-            }),
-            MessageKind::Angles => emit(&mut |d| {
-                let a = &s.angles;
-                opt(d, self.angles[0], a.slip_deg)?;
-                opt(d, self.angles[1], a.pitch_deg)?;
-                opt(d, self.angles[2], a.speed_mps)
-            }),
-            MessageKind::Quality => {
-                let q = &s.quality;
-                for (p, pg) in self.q_pages.iter().enumerate() {
-                    emit(&mut |d| {
-                        page(d, *pg);
-                        sg[self.q_state].encode_raw(d, q.state as u64);
-                        flag(d, self.q_sign, q.sign_assumed);
-                        for b in 0..3 {
-                            flag(d, self.q_valid[b], q.beam_valid[b]);
+            for slot in &frame.slots {
+                let value = &sg[slot.value];
+                match slot.fill {
+                    Fill::Opt(get) => {
+                        let v = get(s).filter(|x| !x.is_nan());
+                        if let Some(valid) = slot.valid {
+                            sg[valid].encode_raw(d, u64::from(v.is_some()));
                         }
-                        match p {
-                            0 => {
-                                for b in 0..3 {
-                                    opt(d, na(self.q_snr[b]), q.beam_snr_db[b])?;
-                                }
-                                sg[self.q_age].encode(d, q.input_age_ms.max(0.0))
-                            }
-                            1 => {
-                                opt(d, na(self.q_sigma[0]), q.sigma_vx)?;
-                                opt(d, na(self.q_sigma[1]), q.sigma_vy)?;
-                                opt(d, na(self.q_sigma[2]), q.sigma_vz)
-                            }
-                            2 => {
-                                sg[self.q_dropped].encode(d, f64::from(q.frames_dropped))?;
-                                sg[self.q_gaps].encode(d, f64::from(q.sequence_gaps))
-                            }
-                            _ => sg[self.q_malformed].encode(d, f64::from(q.malformed_inputs)),
+                        match v {
+                            Some(x) => value.encode(d, x)?,
+                            None if slot.valid.is_some() => value.encode_raw(d, 0),
+                            None => value.encode_na(d)?,
                         }
-                    })?;
-                }
-                Ok(())
-            }
-            MessageKind::Doppler => {
-                for b in 0..3 {
-                    emit(&mut |d| {
-                        page(d, self.d_pages[b]);
-                        opt(d, self.d_freq[b], s.doppler[b].hz)?;
-                        opt(d, na(self.d_snr[b]), s.doppler[b].snr_db)
-                    })?;
-                }
-                Ok(())
-            }
-            MessageKind::Distance => emit(&mut |d| sg[self.distance].encode(d, s.distance_m)),
-            MessageKind::Info => {
-                let i = &s.info;
-                emit(&mut |d| {
-                    page(d, self.i_pages[0]);
-                    let (a, b, c) = i.sw_version;
-                    for (k, v) in [a, b, c].into_iter().enumerate() {
-                        sg[self.i_version[k]].encode_raw(d, u64::from(v));
                     }
-                    sg[self.i_hash].encode_raw(d, u64::from(i.config_hash));
-                    Ok(())
-                })?;
-                emit(&mut |d| {
-                    page(d, self.i_pages[1]);
-                    for (k, v) in [i.alpha_deg, i.theta_deg, i.wavelength_nm]
-                        .into_iter()
-                        .enumerate()
-                    {
-                        sg[self.i_geometry[k]].encode(d, v)?;
-                    }
-                    Ok(())
-                })
+                    Fill::Phys(get) => value.encode(d, get(s))?,
+                    Fill::Raw(get) => value.encode_raw(d, get(s)),
+                    Fill::Flag(get) => value.encode_raw(d, u64::from(get(s))),
+                }
             }
+            if m.e2e.is_some() {
+                m.protect(f.data_mut(), plan.counter.advance());
+            }
+            out.push(f);
         }
+        Ok(())
     }
 }
 
@@ -762,23 +701,21 @@ pub struct HeadDopplerDecoder {
 }
 
 impl HeadDopplerDecoder {
-    /// Resolve the message in `db`, checking [`HEAD_REQUIREMENTS`].
+    /// Resolve the message in `db`, checking [`head_requirements`].
     pub fn new(db: &Database) -> Result<Self, CodecError> {
-        check_requirements(db, HEAD_REQUIREMENTS)?;
+        check_requirements(db, &head_requirements())?;
         let plan = db.messages()[msg_index(db, HEAD_DOPPLER)?].clone();
         let mut beams = [(0, 0, 0, 0); 3];
-        for (b, slot) in beams.iter_mut().enumerate() {
-            let n = b + 1;
-            let freq = format!("Head{n}_Freq");
+        for (slot, (freq, snr, valid)) in beams.iter_mut().zip(HEAD_BEAMS) {
             *slot = (
-                page_of(&plan, &freq)?.value,
-                sig(&plan, &freq)?,
-                sig(&plan, &format!("Head{n}_Snr"))?,
-                sig(&plan, &format!("Head{n}_Valid"))?,
+                page_of(&plan, freq)?.1,
+                sig(&plan, freq)?,
+                sig(&plan, snr)?,
+                sig(&plan, valid)?,
             );
         }
         Ok(Self {
-            counter: sig(&plan, "HeadCounter")?,
+            counter: sig(&plan, HEAD_COUNTER)?,
             plan,
             beams,
             last: [None; 3],
