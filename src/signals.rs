@@ -13,7 +13,7 @@
 //! Adding a signal to an existing message: one [`SIGNALS`] entry plus the field it carries
 //! in [`GatewaySignals`] (and the signal in `dbc/tldv.dbc`), e.g.
 //!
-//! ```ignore
+//! ```text
 //! spec(Angles, None, "YawRate", (-180.0, 180.0), 0.01, Some("YawRateValid"),
 //!      Fill::Opt(|s| s.angles.yaw_rate_dps)),
 //! ```
