@@ -23,7 +23,7 @@
 use crate::bus::candump::{format_frame, LogRecord};
 use crate::bus::Timestamp;
 use crate::codec::e2e::{CounterMonitor, CounterStatus};
-use crate::codec::{Database, MessagePlan, SignalPlan};
+use crate::codec::{Database, MessagePlan, SignalPlan, ValueKind};
 use embedded_can::Frame;
 use serde_json::{json, Map, Value};
 use std::collections::HashMap;
@@ -79,27 +79,46 @@ impl DecodedSignal<'_> {
         }
     }
 
-    /// The value printed with as many decimals as the signal's scale has.
+    /// The value printed with the precision its scale implies (see [`decimals`]); integers
+    /// of up to 64 bits exactly; IEEE floats in their shortest exact form; `NA` for the
+    /// not-available raw value.
     pub fn value_text(&self) -> String {
         let p = self.plan;
         match self.value() {
             None => "NA".into(),
-            // Integers of up to 64 bits print exactly, not through f64.
-            Some(_) if p.factor == 1.0 && p.offset == 0.0 => p.raw_value(self.raw).to_string(),
-            Some(v) => format!("{:.*}", decimals(p), v),
+            Some(_) if p.is_identity_integer() => p.raw_value(self.raw).to_string(),
+            Some(v) if p.value_kind == ValueKind::Float32 && p.factor == 1.0 && p.offset == 0.0 => {
+                (v as f32).to_string()
+            }
+            Some(v) if p.value_kind != ValueKind::Integer => v.to_string(),
+            Some(v) => format!("{:.*}", decimals_for(p, v), v),
         }
+    }
+
+    /// The `VAL_` description of the raw value, if it has one.
+    pub fn choice(&self) -> Option<&str> {
+        self.plan.choice(self.raw)
     }
 }
 
-/// Decimals needed to show every step of a signal exactly (0..=9).
+/// Decimals that show every step of a signal exactly: as many as its factor and offset have
+/// in their shortest decimal form (factor 0.01 → 2, 9.53e-07 → 9, 2^-20 → 20).
 pub fn decimals(s: &SignalPlan) -> usize {
-    (0..=9)
-        .find(|&d| {
-            let k = 10f64.powi(d as i32);
-            let ok = |x: f64| ((x * k).round() - x * k).abs() < 1e-6;
-            ok(s.factor) && ok(s.offset)
-        })
-        .unwrap_or(9)
+    fn frac_digits(x: f64) -> usize {
+        let t = x.abs().to_string();
+        t.split_once('.').map_or(0, |(_, f)| f.len())
+    }
+    frac_digits(s.factor).max(frac_digits(s.offset))
+}
+
+/// [`decimals`], but no more than 17 significant digits of `v` (what an f64 holds).
+fn decimals_for(s: &SignalPlan, v: f64) -> usize {
+    let int_digits = if v.abs() >= 1.0 {
+        v.abs().log10().floor() as usize + 1
+    } else {
+        0
+    };
+    decimals(s).min(17usize.saturating_sub(int_digits))
 }
 
 /// Everything known about one frame.
@@ -128,7 +147,7 @@ struct IdState {
 /// Stateful decoder over a stream of frames.
 #[derive(Debug)]
 pub struct Dumper {
-    db: Database,
+    dbs: Vec<Database>,
     ids: HashMap<(u32, bool), IdState>,
 }
 
@@ -139,8 +158,14 @@ fn micros(t: Timestamp) -> i128 {
 impl Dumper {
     /// A dumper for this DBC.
     pub fn new(db: Database) -> Self {
+        Self::with_databases(vec![db])
+    }
+
+    /// A dumper for several DBCs (a vehicle bus carries several ECUs' messages): a frame is
+    /// decoded with the first DBC, in the order given, that has its ID.
+    pub fn with_databases(dbs: Vec<Database>) -> Self {
         Self {
-            db,
+            dbs,
             ids: HashMap::new(),
         }
     }
@@ -156,7 +181,7 @@ impl Dumper {
             error: None,
         };
         let f = &rec.frame;
-        let Some(m) = self.db.message(f.id()) else {
+        let Some(m) = self.dbs.iter().find_map(|db| db.message(f.id())) else {
             return out;
         };
         out.msg = Some(m);
@@ -165,20 +190,22 @@ impl Dumper {
             return out;
         }
         let data = f.data();
-        let mux = match m.check_payload(data) {
-            Ok(mux) => mux,
+        match m.present_signals(data) {
+            Ok(present) => {
+                out.signals = present
+                    .into_iter()
+                    .map(|plan| DecodedSignal {
+                        plan,
+                        raw: plan.decode_raw(data),
+                    })
+                    .collect();
+            }
             Err(e) => {
                 out.error = Some(e.to_string());
                 return out;
             }
-        };
-        out.signals = m
-            .active_signals(mux)
-            .map(|plan| DecodedSignal {
-                plan,
-                raw: plan.decode_raw(data),
-            })
-            .collect();
+        }
+        let mux = m.mux_value(data);
         let st = self.ids.entry(f.raw_id()).or_default();
         if let (Some(crc_ok), Some(counter)) = (m.crc_ok(data), m.counter(data)) {
             out.e2e = Some(if !crc_ok {
@@ -272,23 +299,31 @@ pub fn text_line(r: &DumpRecord<'_>) -> String {
     s
 }
 
-/// Render a record as a JSON object.
+/// Render a record as a JSON object (signals as numbers).
 pub fn json_value(r: &DumpRecord<'_>) -> Value {
+    json_value_opts(r, false)
+}
+
+/// Render a record as a JSON object; with `choice_names`, a signal whose raw value has a
+/// `VAL_` description is that description (a string), as `cantools decode` shows it.
+pub fn json_value_opts(r: &DumpRecord<'_>, choice_names: bool) -> Value {
     let (id, ext) = r.rec.frame.raw_id();
     let mut signals = Map::new();
     for d in &r.signals {
         let p = d.plan;
-        let v = match d.value() {
-            None => Value::Null,
+        let v = match (d.choice(), d.value()) {
+            (Some(c), _) if choice_names => Value::from(c),
+            (_, None) => Value::Null,
             // Integer signals stay integers (exact up to 64 bits).
-            Some(_) if p.factor == 1.0 && p.offset == 0.0 => {
+            (_, Some(v)) if p.value_kind != ValueKind::Integer => json!(v),
+            (_, Some(_)) if p.is_identity_integer() => {
                 let r = p.raw_value(d.raw);
                 i64::try_from(r)
                     .map(Value::from)
                     .or_else(|_| u64::try_from(r).map(Value::from))
                     .unwrap_or(Value::Null)
             }
-            Some(_) => d
+            (_, Some(_)) => d
                 .value_text()
                 .parse::<f64>()
                 .map_or(Value::Null, |x| json!(x)),

@@ -1,11 +1,12 @@
-//! `tldv dump [IFACE | --log FILE | -] [--dbc F] [--json]`: decode CAN frames with the DBC.
+//! `tldv dump [IFACE | --log FILE | -] [--dbc F]... [--json [--choice-names]]`: decode CAN
+//! frames with one or more DBCs.
 
 use anyhow::{bail, Context};
 use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
 use tldv::bus::candump::{CandumpReader, IfaceName, LogRecord};
-use tldv::codec::Database;
-use tldv::dump::{json_value, text_line, Dumper};
+use tldv::codec::{Database, DbcKind};
+use tldv::dump::{json_value_opts, text_line, Dumper};
 use tldv::signals::DEFAULT_DBC;
 
 /// Flags of this subcommand.
@@ -17,21 +18,32 @@ pub struct Args {
     /// Read a `candump -L` log file instead.
     #[arg(long, value_name = "FILE", conflicts_with = "source")]
     log: Option<PathBuf>,
-    /// DBC file (default: the DBC built into tldv, `dbc/tldv.dbc`).
+    /// DBC file, any a vehicle ships (UTF-8 or Windows-1252); repeat for several ECUs' DBCs
+    /// (a frame decodes with the first that has its ID). Default: the DBC built into tldv,
+    /// `dbc/tldv.dbc`.
     #[arg(long, value_name = "FILE")]
-    dbc: Option<PathBuf>,
+    dbc: Vec<PathBuf>,
     /// One JSON object per frame instead of text.
     #[arg(long)]
     json: bool,
+    /// With --json: a signal whose value has a VAL_ description is that name (a string),
+    /// as `cantools decode` shows it, instead of its number.
+    #[arg(long, requires = "json")]
+    choice_names: bool,
 }
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let db = match &args.dbc {
-        Some(p) => Database::from_file(p)?,
-        None => Database::from_dbc_str(DEFAULT_DBC).context("built-in DBC")?,
+    let dbs = if args.dbc.is_empty() {
+        vec![Database::from_dbc_str(DEFAULT_DBC).context("built-in DBC")?]
+    } else {
+        args.dbc
+            .iter()
+            .map(|p| Database::load_file(p, DbcKind::Decode))
+            .collect::<Result<_, _>>()?
     };
-    let mut dumper = Dumper::new(db);
+    let mut dumper = Dumper::with_databases(dbs);
+    let choice_names = args.choice_names;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let json = args.json;
@@ -39,7 +51,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         |dumper: &mut Dumper, rec: &LogRecord, out: &mut dyn Write| -> std::io::Result<()> {
             let r = dumper.process(rec);
             if json {
-                writeln!(out, "{}", json_value(&r))
+                writeln!(out, "{}", json_value_opts(&r, choice_names))
             } else {
                 writeln!(out, "{}", text_line(&r))
             }

@@ -23,12 +23,16 @@
 pub mod bits;
 pub mod e2e;
 pub mod frame;
+pub mod load;
+pub mod mux;
 pub mod plan;
 pub mod require;
 
 pub use bits::ByteOrder;
 pub use frame::{make_id, raw_id, CanFrame, MAX_DATA};
-pub use plan::{Database, E2eLayout, MessagePlan, MuxRole, SignalPlan};
+pub use load::{decode_text, DbcKind};
+pub use mux::Selector;
+pub use plan::{Database, E2eLayout, MessagePlan, MuxRole, SignalPlan, ValueKind};
 pub use require::{RequirementFailure, SignalRequirement};
 
 /// Errors of this module.
@@ -91,6 +95,14 @@ pub enum CodecError {
         message: String,
         /// The value read.
         value: u64,
+    },
+    /// A value was given for a signal the message does not have.
+    #[error("message {message} has no signal {signal}")]
+    UnknownSignal {
+        /// Message name.
+        message: String,
+        /// Signal name asked for.
+        signal: String,
     },
     /// A frame for a different message was given to a decoder.
     #[error("frame ID {id:#X} is not {message}")]

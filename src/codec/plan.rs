@@ -4,11 +4,31 @@
 
 use super::bits::{self, ByteOrder};
 use super::e2e;
-use super::frame::{make_id, raw_id, CanFrame};
+use super::frame::{make_id, raw_id, CanFrame, FD_LENGTHS, MAX_DATA};
+use super::load::DbcKind;
+use super::mux::{self, Selector};
 use super::CodecError;
-use can_dbc::{AttributeDefinition, AttributeValue, AttributeValueType, Dbc, MultiplexIndicator};
+use can_dbc::{
+    AttributeDefinition, AttributeValue, AttributeValueType, Dbc, MultiplexIndicator,
+    SignalExtendedValueType,
+};
 use embedded_can::Id;
 use std::collections::HashMap;
+
+/// How a signal's raw bits become a number (`SIG_VALTYPE_`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ValueKind {
+    /// Two's-complement or unsigned integer (the default).
+    Integer,
+    /// IEEE 754 single precision (`SIG_VALTYPE_ … 1`, 32 bits).
+    Float32,
+    /// IEEE 754 double precision (`SIG_VALTYPE_ … 2`, 64 bits).
+    Float64,
+}
+
+/// Name of the message placeholder Vector tools use for signals assigned to no frame; it is
+/// skipped when a DBC is loaded (as cantools does).
+pub const PLACEHOLDER_MESSAGE: &str = "VECTOR__INDEPENDENT_SIG_MSG";
 
 /// Role of a signal in multiplexing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -50,6 +70,16 @@ pub struct SignalPlan {
     pub phys_lo: f64,
     /// Highest physical value an encode can produce (DBC max, narrowed to the raw range).
     pub phys_hi: f64,
+    /// Integer or IEEE float (`SIG_VALTYPE_`).
+    pub value_kind: ValueKind,
+    /// The switch and values that select this signal (any multiplexing; `None`: always
+    /// present). See [`super::mux`].
+    pub selector: Option<Selector>,
+    /// For a switch (`M` or `mNM`): the values that select a signal or name a `VAL_` entry,
+    /// as inclusive ranges; empty for other signals.
+    pub pages: Vec<(u64, u64)>,
+    /// `CM_ SG_` comment.
+    pub comment: Option<String>,
     /// Raw limits as f64 (precomputed: i128 → f64 is a slow software conversion).
     raw_lo: f64,
     raw_hi: f64,
@@ -66,6 +96,15 @@ impl SignalPlan {
             return None;
         }
         let p = phys.clamp(self.phys_lo, self.phys_hi);
+        match self.value_kind {
+            ValueKind::Integer => {}
+            ValueKind::Float32 => {
+                return Some(u64::from(
+                    (((p - self.offset) / self.factor) as f32).to_bits(),
+                ))
+            }
+            ValueKind::Float64 => return Some(((p - self.offset) / self.factor).to_bits()),
+        }
         let r = ((p - self.offset) / self.factor).clamp(self.raw_lo, self.raw_hi);
         // Round half away from zero with the truncating cast (no libm call); f64 → int casts
         // saturate, so a limit rounded up to 2^63 / 2^64 still cannot wrap.
@@ -80,12 +119,35 @@ impl SignalPlan {
 
     /// Physical value of a raw integer (as read from the frame, before sign extension).
     pub fn phys_from_raw(&self, raw: u64) -> f64 {
-        let r = if self.signed {
+        let r = match self.value_kind {
+            ValueKind::Integer => self.int_raw_f64(raw),
+            ValueKind::Float32 => f64::from(f32::from_bits(raw as u32)),
+            ValueKind::Float64 => f64::from_bits(raw),
+        };
+        r * self.factor + self.offset
+    }
+
+    fn int_raw_f64(&self, raw: u64) -> f64 {
+        if self.signed {
             bits::sign_extend(raw, self.len) as f64
         } else {
             raw as f64
-        };
-        r * self.factor + self.offset
+        }
+    }
+
+    /// Whether physical values are exactly the raw integers (factor 1, offset 0, integer).
+    pub fn is_identity_integer(&self) -> bool {
+        self.value_kind == ValueKind::Integer && self.factor == 1.0 && self.offset == 0.0
+    }
+
+    /// The number a switch's raw value selects pages by: the raw value, or for a scaled
+    /// switch its physical value truncated (cantools' rule); `None` if negative or not finite.
+    pub fn mux_key(&self, raw: u64) -> Option<u64> {
+        if self.is_identity_integer() {
+            return u64::try_from(self.raw_value(raw)).ok();
+        }
+        let p = self.phys_from_raw(raw).trunc();
+        (p.is_finite() && p >= 0.0 && p < 18_446_744_073_709_551_616.0).then_some(p as u64)
     }
 
     /// The raw integer with sign extension applied.
@@ -160,10 +222,12 @@ impl SignalPlan {
     }
 
     /// Whether this signal is present in a frame whose multiplexer reads `mux`.
+    /// For a message with one switch level only; [`MessagePlan::present_signals`] handles all.
     pub fn active(&self, mux: Option<u64>) -> bool {
-        match self.mux {
-            MuxRole::Plain | MuxRole::Multiplexor => true,
-            MuxRole::Multiplexed(v) => mux == Some(v),
+        match (&self.selector, self.mux) {
+            (Some(sel), _) => mux.is_some_and(|v| sel.contains(v)),
+            (None, MuxRole::Plain | MuxRole::Multiplexor) => true,
+            (None, MuxRole::Multiplexed(v)) => mux == Some(v),
         }
     }
 }
@@ -255,6 +319,25 @@ impl MessagePlan {
         self.signals.iter().filter(move |s| s.active(mux))
     }
 
+    /// A frame with the given physical values (by signal name), every other bit 0. Switches
+    /// are ordinary signals here: give them the page value. Saturation and NaN follow
+    /// [`SignalPlan::encode`].
+    pub fn encode_named(&self, values: &[(&str, f64)]) -> Result<CanFrame, CodecError> {
+        let mut f = self.new_frame();
+        for &(name, v) in values {
+            let s = self
+                .signals
+                .iter()
+                .find(|s| s.name == name)
+                .ok_or_else(|| CodecError::UnknownSignal {
+                    message: self.name.clone(),
+                    signal: name.to_string(),
+                })?;
+            s.encode(f.data_mut(), v)?;
+        }
+        Ok(f)
+    }
+
     /// Fill in the alive counter and then the CRC (no-op for unprotected messages).
     pub fn protect(&self, data: &mut [u8], counter: u8) {
         if let Some(e) = &self.e2e {
@@ -283,53 +366,75 @@ impl MessagePlan {
 pub struct Database {
     messages: Vec<MessagePlan>,
     by_id: HashMap<(u32, bool), usize>,
+    kind: DbcKind,
 }
 
 /// Name of the message attribute holding the Profile 11 Data ID (−1 or absent: no E2E).
 pub const E2E_ATTRIBUTE: &str = "TLDV_E2EDataID";
 
 impl Database {
-    /// Parse and compile DBC text.
+    /// Parse and compile DBC text as a send database ([`DbcKind::Send`]).
     pub fn from_dbc_str(text: &str) -> Result<Self, CodecError> {
+        Self::from_dbc_str_kind(text, DbcKind::Send)
+    }
+
+    /// Parse and compile DBC text of the given kind.
+    pub fn from_dbc_str_kind(text: &str, kind: DbcKind) -> Result<Self, CodecError> {
         let dbc = Dbc::try_from(text).map_err(|e| CodecError::Parse(format!("{e:?}")))?;
-        Self::compile(&dbc)
+        Self::compile_kind(&dbc, kind)
     }
 
-    /// Read, parse and compile a DBC file.
+    /// Read, parse and compile a send DBC file (any encoding, see
+    /// [`super::load::decode_text`]).
     pub fn from_file(path: &std::path::Path) -> Result<Self, CodecError> {
-        let text = std::fs::read_to_string(path).map_err(|e| CodecError::Read {
-            path: path.display().to_string(),
-            source: e,
-        })?;
-        Self::from_dbc_str(&text).map_err(|e| match e {
-            CodecError::Parse(m) => CodecError::Parse(format!("{}: {m}", path.display())),
-            other => other,
-        })
+        Self::load_file(path, DbcKind::Send)
     }
 
-    /// Compile a parsed DBC.
+    /// Compile a parsed DBC as a send database.
     pub fn compile(dbc: &Dbc) -> Result<Self, CodecError> {
-        if !dbc.extended_multiplex.is_empty() {
-            return Err(CodecError::Unsupported {
-                message: String::new(),
-                signal: String::new(),
-                what: "extended multiplexing (SG_MUL_VAL_)".into(),
-            });
-        }
-        let mut messages = Vec::with_capacity(dbc.messages.len());
+        Self::compile_kind(dbc, DbcKind::Send)
+    }
+
+    /// Compile a parsed DBC of the given kind.
+    pub fn compile_kind(dbc: &Dbc, kind: DbcKind) -> Result<Self, CodecError> {
+        let mut messages: Vec<MessagePlan> = Vec::with_capacity(dbc.messages.len());
         let mut by_id = HashMap::new();
         for m in &dbc.messages {
-            let plan = compile_message(dbc, m)?;
-            if by_id.insert(raw_id(plan.id), messages.len()).is_some() {
-                return Err(CodecError::Layout {
-                    message: plan.name,
-                    signal: String::new(),
-                    reason: "duplicate CAN ID".into(),
-                });
+            if m.name == PLACEHOLDER_MESSAGE {
+                tracing::debug!(
+                    "DBC message {PLACEHOLDER_MESSAGE} (signals assigned to no frame) skipped"
+                );
+                continue;
+            }
+            let plan = compile_message(dbc, m, kind)?;
+            match by_id.insert(raw_id(plan.id), messages.len()) {
+                Some(old) if kind == DbcKind::Send => {
+                    return Err(CodecError::Layout {
+                        message: plan.name,
+                        signal: String::new(),
+                        reason: format!("duplicate CAN ID (also {})", messages[old].name),
+                    })
+                }
+                Some(old) => tracing::debug!(
+                    "DBC messages {} and {} share a CAN ID; frames decode as {}",
+                    messages[old].name,
+                    plan.name,
+                    plan.name
+                ),
+                None => {}
             }
             messages.push(plan);
         }
-        Ok(Self { messages, by_id })
+        Ok(Self {
+            messages,
+            by_id,
+            kind,
+        })
+    }
+
+    /// Which rules this database was compiled under.
+    pub fn kind(&self) -> DbcKind {
+        self.kind
     }
 
     /// All messages in DBC order.
@@ -365,6 +470,13 @@ fn attr_number(v: &AttributeValue) -> Option<f64> {
     }
 }
 
+fn attr_string(v: Option<&AttributeValue>) -> Option<String> {
+    match v {
+        Some(AttributeValue::String(s)) if !s.is_empty() => Some(s.clone()),
+        _ => None,
+    }
+}
+
 /// An enum attribute's value as its label (values are indices; defaults are labels).
 fn attr_label(dbc: &Dbc, name: &str, v: &AttributeValue) -> Option<String> {
     let labels = dbc.attribute_definitions.iter().find_map(|d| match d {
@@ -378,9 +490,31 @@ fn attr_label(dbc: &Dbc, name: &str, v: &AttributeValue) -> Option<String> {
     }
 }
 
-fn compile_message(dbc: &Dbc, m: &can_dbc::Message) -> Result<MessagePlan, CodecError> {
+/// The frame template of a message: its own length, or for a decode database whose DBC
+/// gives a length no frame has (9..11, 13..15, ... bytes), the next CAN FD length.
+fn template(id: Id, size: usize, fd: bool, kind: DbcKind) -> Option<CanFrame> {
+    CanFrame::zeroed(id, size, fd).or_else(|| match kind {
+        DbcKind::Send => None,
+        DbcKind::Decode => {
+            let len = FD_LENGTHS
+                .iter()
+                .copied()
+                .find(|&l| l >= size)
+                .unwrap_or(MAX_DATA);
+            CanFrame::zeroed(id, len, true)
+        }
+    })
+}
+
+fn compile_message(
+    dbc: &Dbc,
+    m: &can_dbc::Message,
+    kind: DbcKind,
+) -> Result<MessagePlan, CodecError> {
+    let name = attr_string(dbc.message_attribute(m.id, "SystemMessageLongSymbol"))
+        .unwrap_or_else(|| m.name.clone());
     let layout_err = |signal: &str, reason: String| CodecError::Layout {
-        message: m.name.clone(),
+        message: name.clone(),
         signal: signal.to_string(),
         reason,
     };
@@ -396,7 +530,7 @@ fn compile_message(dbc: &Dbc, m: &can_dbc::Message) -> Result<MessagePlan, Codec
         .and_then(|v| attr_label(dbc, "VFrameFormat", v))
         .is_some_and(|l| l.contains("FD") || l == "14" || l == "15");
     let fd = size > 8 || fd_attr;
-    let template = CanFrame::zeroed(id, size, fd).ok_or_else(|| {
+    let template = template(id, size, fd, kind).ok_or_else(|| {
         layout_err(
             "",
             format!(
@@ -415,43 +549,55 @@ fn compile_message(dbc: &Dbc, m: &can_dbc::Message) -> Result<MessagePlan, Codec
 
     let mut signals = Vec::with_capacity(m.signals.len());
     for s in &m.signals {
-        signals.push(compile_signal(dbc, m, s)?);
+        signals.push(compile_signal(dbc, m, &name, s, kind)?);
+    }
+    let selectors = mux::selectors(dbc, m);
+    for (i, sel) in selectors.iter().enumerate() {
+        signals[i].selector = sel.clone();
+    }
+    for i in 0..signals.len() {
+        if m.signals[i].multiplexer_indicator != MultiplexIndicator::Plain {
+            signals[i].pages = mux::switch_pages(&signals, &selectors, i);
+        }
     }
     let multiplexor = signals.iter().position(|s| s.mux == MuxRole::Multiplexor);
-    if signals
-        .iter()
-        .filter(|s| s.mux == MuxRole::Multiplexor)
-        .count()
-        > 1
-    {
-        return Err(layout_err("", "more than one multiplexer switch".into()));
-    }
-    let mut mux_values: Vec<u64> = signals
-        .iter()
-        .filter_map(|s| match s.mux {
-            MuxRole::Multiplexed(v) => Some(v),
-            _ => None,
-        })
-        .collect();
+    let mut mux_values: Vec<u64> = match multiplexor {
+        Some(i) => signals
+            .iter()
+            .filter_map(|s| match (s.mux, &s.selector) {
+                (MuxRole::Multiplexed(v), Some(sel)) if sel.switch == i => Some(v),
+                _ => None,
+            })
+            .chain(
+                signals[i]
+                    .choices
+                    .iter()
+                    .filter_map(|(k, _)| u64::try_from(*k).ok()),
+            )
+            .collect(),
+        None => Vec::new(),
+    };
     mux_values.sort_unstable();
     mux_values.dedup();
-    if !mux_values.is_empty() && multiplexor.is_none() {
-        return Err(layout_err(
-            "",
-            "multiplexed signals but no multiplexer switch (M)".into(),
-        ));
+    if kind == DbcKind::Send {
+        send_rules(&name, &signals, size)?;
     }
-    check_overlap(m, &signals, size)?;
-
     let e2e = match dbc
         .resolved_message_attribute(m.id, E2E_ATTRIBUTE)
         .and_then(attr_number)
     {
-        Some(d) if d >= 0.0 => Some(e2e_layout(m, &signals, d)?),
+        Some(d) if d >= 0.0 => match (e2e_layout(&name, &signals, d), kind) {
+            (Ok(l), _) => Some(l),
+            (Err(e), DbcKind::Send) => return Err(e),
+            (Err(e), DbcKind::Decode) => {
+                tracing::debug!("E2E not checked: {e}");
+                None
+            }
+        },
         _ => None,
     };
     Ok(MessagePlan {
-        name: m.name.clone(),
+        name,
         id,
         size,
         fd,
@@ -466,13 +612,33 @@ fn compile_message(dbc: &Dbc, m: &can_dbc::Message) -> Result<MessagePlan, Codec
     })
 }
 
-fn e2e_layout(
-    m: &can_dbc::Message,
-    signals: &[SignalPlan],
-    data_id: f64,
-) -> Result<E2eLayout, CodecError> {
+/// The layout rules a send database must meet: at most one top-level switch, no `mN`
+/// without it, and no two signals on the same bit in the same frame.
+fn send_rules(name: &str, signals: &[SignalPlan], size: usize) -> Result<(), CodecError> {
+    let err = |reason: &str| CodecError::Layout {
+        message: name.to_string(),
+        signal: String::new(),
+        reason: reason.into(),
+    };
+    let switches = signals
+        .iter()
+        .filter(|s| s.mux == MuxRole::Multiplexor)
+        .count();
+    if switches > 1 {
+        return Err(err("more than one multiplexer switch"));
+    }
+    let multiplexed = signals
+        .iter()
+        .any(|s| matches!(s.mux, MuxRole::Multiplexed(_)));
+    if multiplexed && switches == 0 {
+        return Err(err("multiplexed signals but no multiplexer switch (M)"));
+    }
+    check_overlap(name, signals, size)
+}
+
+fn e2e_layout(name: &str, signals: &[SignalPlan], data_id: f64) -> Result<E2eLayout, CodecError> {
     let err = |reason: String| CodecError::Layout {
-        message: m.name.clone(),
+        message: name.to_string(),
         signal: String::new(),
         reason,
     };
@@ -518,33 +684,41 @@ fn e2e_layout(
 fn compile_signal(
     dbc: &Dbc,
     m: &can_dbc::Message,
+    message: &str,
     s: &can_dbc::Signal,
+    kind: DbcKind,
 ) -> Result<SignalPlan, CodecError> {
+    let name = attr_string(dbc.signal_attribute(m.id, &s.name, "SystemSignalLongSymbol"))
+        .unwrap_or_else(|| s.name.clone());
     let err = |reason: String| CodecError::Layout {
-        message: m.name.clone(),
-        signal: s.name.clone(),
+        message: message.to_string(),
+        signal: name.clone(),
         reason,
     };
-    if dbc.extended_value_type_for_signal(m.id, &s.name).is_some() {
+    let len = u32::try_from(s.size).unwrap_or(u32::MAX);
+    let value_kind = match dbc.extended_value_type_for_signal(m.id, &s.name) {
+        None | Some(SignalExtendedValueType::SignedOrUnsignedInteger) => ValueKind::Integer,
+        Some(SignalExtendedValueType::IEEEfloat32Bit) => ValueKind::Float32,
+        Some(SignalExtendedValueType::IEEEdouble64bit) => ValueKind::Float64,
+    };
+    let float_len = match value_kind {
+        ValueKind::Integer => None,
+        ValueKind::Float32 => Some(32),
+        ValueKind::Float64 => Some(64),
+    };
+    if float_len.is_some_and(|l| l != len) {
         return Err(CodecError::Unsupported {
-            message: m.name.clone(),
-            signal: s.name.clone(),
-            what: "IEEE float signals (SIG_VALTYPE_)".into(),
+            message: message.to_string(),
+            signal: name,
+            what: format!("an IEEE float (SIG_VALTYPE_) of {len} bits"),
         });
     }
     let mux = match s.multiplexer_indicator {
         MultiplexIndicator::Plain => MuxRole::Plain,
         MultiplexIndicator::Multiplexor => MuxRole::Multiplexor,
-        MultiplexIndicator::MultiplexedSignal(v) => MuxRole::Multiplexed(v),
-        MultiplexIndicator::MultiplexorAndMultiplexedSignal(_) => {
-            return Err(CodecError::Unsupported {
-                message: m.name.clone(),
-                signal: s.name.clone(),
-                what: "nested multiplexer (mNM)".into(),
-            })
-        }
+        MultiplexIndicator::MultiplexedSignal(v)
+        | MultiplexIndicator::MultiplexorAndMultiplexedSignal(v) => MuxRole::Multiplexed(v),
     };
-    let len = u32::try_from(s.size).unwrap_or(u32::MAX);
     let start_bit = u32::try_from(s.start_bit).unwrap_or(u32::MAX);
     let byte_order = match s.byte_order {
         can_dbc::ByteOrder::LittleEndian => ByteOrder::Intel,
@@ -556,7 +730,8 @@ fn compile_signal(
             "{len} bits from start bit {start_bit} do not fit in {size} bytes (1..64 bits)"
         )));
     }
-    if !(s.factor.is_finite() && s.factor != 0.0 && s.offset.is_finite()) {
+    let usable = s.factor.is_finite() && s.offset.is_finite();
+    if !usable || (s.factor == 0.0 && kind == DbcKind::Send) {
         return Err(err(format!(
             "factor {} / offset {} unusable",
             s.factor, s.offset
@@ -578,18 +753,27 @@ fn compile_signal(
         .map(|(k, _)| *k);
     let na_raw = na.map(|k| (k as u64) & bits::mask(len));
     // Physical span of the raw range (factor may be negative).
-    let a = raw_lo as f64 * s.factor + s.offset;
-    let b = raw_hi as f64 * s.factor + s.offset;
-    let (rep_lo, rep_hi) = (a.min(b), a.max(b));
+    let (rep_lo, rep_hi) = match value_kind {
+        ValueKind::Integer => {
+            let a = raw_lo as f64 * s.factor + s.offset;
+            let b = raw_hi as f64 * s.factor + s.offset;
+            (a.min(b), a.max(b))
+        }
+        ValueKind::Float32 | ValueKind::Float64 => (f64::NEG_INFINITY, f64::INFINITY),
+    };
     let (dmin, dmax) = (numeric(&s.min), numeric(&s.max));
     let (mut phys_lo, mut phys_hi) = if dmin == 0.0 && dmax == 0.0 {
         (rep_lo, rep_hi)
     } else if dmin > dmax {
-        return Err(err(format!("minimum {dmin} above maximum {dmax}")));
+        match kind {
+            DbcKind::Send => return Err(err(format!("minimum {dmin} above maximum {dmax}"))),
+            // cantools keeps such limits; decoding does not use them.
+            DbcKind::Decode => (rep_lo, rep_hi),
+        }
     } else {
         (dmin.max(rep_lo), dmax.min(rep_hi))
     };
-    if let Some(k) = na {
+    if let (Some(k), DbcKind::Send) = (na, kind) {
         let na_phys = k as f64 * s.factor + s.offset;
         let step = s.factor.abs();
         if (na_phys - phys_hi).abs() < step / 2.0 {
@@ -602,8 +786,18 @@ fn compile_signal(
             )));
         }
     }
+    if !(phys_lo <= phys_hi) {
+        match kind {
+            DbcKind::Send => {
+                return Err(err(format!(
+                    "range [{dmin}, {dmax}] leaves nothing the raw field [{rep_lo}, {rep_hi}] can encode"
+                )))
+            }
+            DbcKind::Decode => (phys_lo, phys_hi) = (rep_lo, rep_hi),
+        }
+    }
     Ok(SignalPlan {
-        name: s.name.clone(),
+        name,
         start_bit,
         len,
         byte_order,
@@ -616,6 +810,10 @@ fn compile_signal(
         choices,
         phys_lo,
         phys_hi,
+        value_kind,
+        selector: None,
+        pages: Vec::new(),
+        comment: dbc.signal_comment(m.id, &s.name).map(str::to_string),
         raw_lo: raw_lo as f64,
         raw_hi: raw_hi as f64,
         word_shift: if size == 8 {
@@ -627,11 +825,7 @@ fn compile_signal(
 }
 
 /// Reject two signals that occupy the same bit and can appear in the same frame.
-fn check_overlap(
-    m: &can_dbc::Message,
-    signals: &[SignalPlan],
-    size: usize,
-) -> Result<(), CodecError> {
+fn check_overlap(name: &str, signals: &[SignalPlan], size: usize) -> Result<(), CodecError> {
     let occupancy = |s: &SignalPlan| {
         let mut d = vec![0u8; size];
         bits::insert(&mut d, s.byte_order, s.start_bit, s.len, u64::MAX);
@@ -646,7 +840,7 @@ fn check_overlap(
             };
             if coexist && maps[i].iter().zip(&maps[j]).any(|(a, b)| a & b != 0) {
                 return Err(CodecError::Layout {
-                    message: m.name.clone(),
+                    message: name.to_string(),
                     signal: signals[j].name.clone(),
                     reason: format!("overlaps signal {}", signals[i].name),
                 });
