@@ -113,12 +113,13 @@ pub fn decimals(s: &SignalPlan) -> usize {
 
 /// [`decimals`], but no more than 17 significant digits of `v` (what an f64 holds).
 fn decimals_for(s: &SignalPlan, v: f64) -> usize {
-    let int_digits = if v.abs() >= 1.0 {
-        v.abs().log10().floor() as usize + 1
-    } else {
-        0
-    };
-    decimals(s).min(17usize.saturating_sub(int_digits))
+    let d = decimals(s);
+    if v == 0.0 || !v.is_finite() {
+        return d;
+    }
+    // Digits after the point that are still within 17 significant digits of v.
+    let cap = 16 - v.abs().log10().floor() as i64;
+    d.min(usize::try_from(cap).unwrap_or(0))
 }
 
 /// Everything known about one frame.

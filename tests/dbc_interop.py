@@ -61,15 +61,23 @@ def parse_log(path):
 
 
 def random_raw(rng, s):
-    lo = -(1 << (s.length - 1)) if s.is_signed else 0
-    hi = (1 << (s.length - 1)) - 1 if s.is_signed else (1 << s.length) - 1
+    """A raw value the field holds, inside [min, max] when any raw value is (some real DBCs
+    give limits the field cannot reach; then any raw value)."""
+    rlo = -(1 << (s.length - 1)) if s.is_signed else 0
+    rhi = (1 << (s.length - 1)) - 1 if s.is_signed else (1 << s.length) - 1
+    lo, hi = rlo, rhi
     scale, offset = s.scale, s.offset
     if s.minimum is not None and s.maximum is not None and scale != 0:
         a = (s.minimum - offset) / scale
         b = (s.maximum - offset) / scale
         lo = max(lo, math.ceil(min(a, b)))
         hi = min(hi, math.floor(max(a, b)))
-    return rng.randint(lo, hi) if lo <= hi else lo
+    if lo > hi:
+        lo, hi = rlo, rhi
+    return rng.randint(lo, hi)
+
+
+FD_LENGTHS = [12, 16, 20, 24, 32, 48, 64]
 
 
 def random_value(rng, s):
@@ -106,7 +114,13 @@ def encode(dbc, n, seed, log):
             for _ in range(n):
                 values = {}
                 fill(rng, msg._codecs, values)
-                data = msg.encode(values, scaling=True, strict=True, padding=False)
+                try:
+                    data = msg.encode(values, scaling=True, strict=True, padding=False)
+                except Exception:  # noqa: BLE001 - limits no raw value meets: encode anyway
+                    data = msg.encode(values, scaling=True, strict=False, padding=False)
+                if len(data) > 8 and len(data) not in FD_LENGTHS:
+                    # A CAN FD controller pads to the next length a frame can have.
+                    data = data + bytes(next(n for n in FD_LENGTHS if n >= len(data)) - len(data))
                 decoded = msg.decode(data, decode_choices=True, scaling=True)
                 ident = ("%08X" if msg.is_extended_frame else "%03X") % msg.frame_id
                 sep = "##0" if len(data) > 8 else "#"

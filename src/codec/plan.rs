@@ -556,7 +556,11 @@ fn compile_message(
         signals[i].selector = sel.clone();
     }
     for i in 0..signals.len() {
-        if m.signals[i].multiplexer_indicator != MultiplexIndicator::Plain {
+        if matches!(
+            m.signals[i].multiplexer_indicator,
+            MultiplexIndicator::Multiplexor
+                | MultiplexIndicator::MultiplexorAndMultiplexedSignal(_)
+        ) {
             signals[i].pages = mux::switch_pages(&signals, &selectors, i);
         }
     }
