@@ -147,7 +147,9 @@ impl SignalPlan {
             return u64::try_from(self.raw_value(raw)).ok();
         }
         let p = self.phys_from_raw(raw).trunc();
-        (p.is_finite() && p >= 0.0 && p < 18_446_744_073_709_551_616.0).then_some(p as u64)
+        (0.0..18_446_744_073_709_551_616.0)
+            .contains(&p)
+            .then_some(p as u64)
     }
 
     /// The raw integer with sign extension applied.
@@ -790,7 +792,8 @@ fn compile_signal(
             )));
         }
     }
-    if !(phys_lo <= phys_hi) {
+    // Inverted (or NaN) limits: nothing the raw field holds is inside them.
+    if phys_lo.partial_cmp(&phys_hi).is_none_or(|o| o.is_gt()) {
         match kind {
             DbcKind::Send => {
                 return Err(err(format!(
