@@ -1,5 +1,12 @@
-//! The candump-style inspector behind `tldv dump`: decodes frames with a DBC, checks E2E
-//! (CRC, alive-counter jumps) and cycle times, and renders text or JSON lines.
+//! The candump-style inspector behind `tldv dump`: decodes frames with one or more DBCs
+//! (the first that has a frame's ID decodes it), checks E2E (CRC, alive-counter jumps) and
+//! cycle times, and renders text or JSON lines. Each value is printed with the precision its
+//! scale implies ([`decimals`]: scale 0.01 → 2 decimals, 9.53e-07 → 9, never beyond 17
+//! significant digits), integers exactly, IEEE floats in their shortest exact form; a value
+//! with a `VAL_` description shows it (text: `State=2 (degraded)`; JSON with
+//! [`json_value_opts`]`(.., true)`: `"State":"degraded"`, as `cantools decode`). A
+//! multiplexer value named in its value table but selecting no signal decodes the
+//! multiplexer (and the unmultiplexed signals) alone.
 //!
 //! Text (one line per frame; unknown IDs are shown raw):
 //!

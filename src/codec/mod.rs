@@ -1,14 +1,23 @@
 //! DBC loading and the compiled encode/decode plans, with AUTOSAR E2E Profile 11.
 //!
-//! The DBC is read once at start-up with `can-dbc` and compiled into a [`Database`] of
-//! [`MessagePlan`]s: bit positions (Intel and Motorola), signedness, factor/offset, limits,
-//! multiplexing (one `M` switch per message, `mN` pages), standard and extended IDs, CAN FD
-//! payloads up to 64 bytes. Encoding then writes straight into a [`CanFrame`]'s inline buffer:
-//! no allocation.
+//! A DBC is read once with `can-dbc` 10 (the newest release; its pest grammar parses every
+//! file of cantools' test set and of opendbc that cantools loads strictly) from text decoded by
+//! [`load`] (UTF-8 with or without BOM, else Windows-1252 via `encoding_rs`; CRLF), and
+//! compiled into a [`Database`] of [`MessagePlan`]s: bit positions (Intel and Motorola, 1..64
+//! bits, signed), factor/offset, IEEE float and double signals (`SIG_VALTYPE_`), limits,
+//! multiplexing of any shape ([`mux`]: one `M` switch with `mN` pages, nested `mNM`
+//! switches, several switches, `SG_MUL_VAL_` ranges), standard and extended IDs (J1939 PGN
+//! IDs are extended IDs), CAN FD payloads up to 64 bytes, cantools' long names
+//! (`SystemMessageLongSymbol`, `SystemSignalLongSymbol`); attributes it does not use stay in
+//! the parsed DBC and are never an error. Vector's placeholder message
+//! `VECTOR__INDEPENDENT_SIG_MSG` is skipped (debug log). Two kinds of database
+//! ([`DbcKind`]): one the gateway sends with, held to its rules below, and one it only
+//! decodes, which the gateway's rules never make fail. Encoding writes straight into a
+//! [`CanFrame`]'s inline buffer: no allocation.
 //!
 //! Out-of-range rule (never wrap into a neighbour): a finite physical value outside the
-//! signal's `[min, max]` (narrowed to what the raw field can hold) **saturates** at the
-//! limit; NaN is **not available**: it writes the signal's `NA` raw value (a `VAL_` entry
+//! signal's `[min, max]` (narrowed to what the raw field can hold; in a send database also
+//! to exclude the NA raw value) **saturates** at the limit; NaN is **not available**: it writes the signal's `NA` raw value (a `VAL_` entry
 //! described `NA`), and a signal without one cannot take NaN (an error). Validity bits are
 //! the gateway's business (see `crate::signals`).
 //!
