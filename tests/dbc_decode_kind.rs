@@ -245,3 +245,16 @@ fn cp1252_units_and_comments_read_as_text() {
     assert_eq!(m.cycle_time_ms, Some(10));
     assert!(db.message_by_name("VECTOR__INDEPENDENT_SIG_MSG").is_none());
 }
+
+#[test]
+fn escaped_quotes_in_strings_read_as_quotes() {
+    let text = dbc(
+        "BO_ 1 M: 1 A\n SG_ S : 0|8@1+ (1,0) [0|0] \"\\\"u\\\"\" B",
+        "CM_ SG_ 1 S \"say \\\"hi\\\"\";\nVAL_ 1 S 1 \"switch to \\\"Stop\\\"\" ;",
+    );
+    let db = Database::from_dbc_str_kind(&text, DbcKind::Decode).unwrap();
+    let s = &db.messages()[0].signals[0];
+    assert_eq!(s.choice(1), Some("switch to \"Stop\""));
+    assert_eq!(s.comment.as_deref(), Some("say \"hi\""));
+    assert_eq!(s.unit, "\"u\"");
+}

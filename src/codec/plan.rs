@@ -474,9 +474,14 @@ fn attr_number(v: &AttributeValue) -> Option<f64> {
 
 fn attr_string(v: Option<&AttributeValue>) -> Option<String> {
     match v {
-        Some(AttributeValue::String(s)) if !s.is_empty() => Some(s.clone()),
+        Some(AttributeValue::String(s)) if !s.is_empty() => Some(unescape(s)),
         _ => None,
     }
+}
+
+/// A DBC string's text: `\"` stands for `"` (the only escape; cantools reads it the same).
+fn unescape(s: &str) -> String {
+    s.replace("\\\"", "\"")
 }
 
 /// An enum attribute's value as its label (values are indices; defaults are labels).
@@ -613,7 +618,7 @@ fn compile_message(
         multiplexor,
         mux_values,
         e2e,
-        comment: dbc.message_comment(m.id).map(str::to_string),
+        comment: dbc.message_comment(m.id).map(unescape),
         template,
     })
 }
@@ -751,7 +756,7 @@ fn compile_signal(
     };
     let choices: Vec<(i64, String)> = dbc
         .value_descriptions_for_signal(m.id, &s.name)
-        .map(|v| v.iter().map(|d| (d.id, d.description.clone())).collect())
+        .map(|v| v.iter().map(|d| (d.id, unescape(&d.description))).collect())
         .unwrap_or_default();
     let na = choices
         .iter()
@@ -811,7 +816,7 @@ fn compile_signal(
         signed,
         factor: s.factor,
         offset: s.offset,
-        unit: s.unit.clone(),
+        unit: unescape(&s.unit),
         mux,
         na_raw,
         choices,
@@ -820,7 +825,7 @@ fn compile_signal(
         value_kind,
         selector: None,
         pages: Vec::new(),
-        comment: dbc.signal_comment(m.id, &s.name).map(str::to_string),
+        comment: dbc.signal_comment(m.id, &s.name).map(unescape),
         raw_lo: raw_lo as f64,
         raw_hi: raw_hi as f64,
         word_shift: if size == 8 {
