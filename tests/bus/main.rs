@@ -17,6 +17,9 @@
 mod common;
 
 mod dbc_cantools;
+mod dbc_decode_kind;
+mod dbc_interop;
+mod dbc_loader_fuzz;
 mod dbc_fuzz;
 mod dbc_requirements;
 mod dump_golden;
