@@ -14,10 +14,13 @@
 pub mod bus;
 pub mod codec;
 pub mod config;
+pub mod decoded_log;
 pub mod design;
+pub mod drive_plot;
 pub mod dsp;
 pub mod dump;
 pub mod error;
+pub mod export;
 pub mod geometry;
 pub mod logging;
 pub mod plots;

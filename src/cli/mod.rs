@@ -8,8 +8,11 @@ mod design;
 mod dump;
 mod error_model;
 mod estimate;
+mod export;
 mod geometry_args;
+mod plot;
 mod run;
+mod see_input;
 mod simulate;
 mod solve;
 
@@ -42,6 +45,10 @@ enum Command {
     Run(run::Args),
     /// Validate a configuration together with its DBC and print the effective plan.
     Check(check::Args),
+    /// Export a candump log as MDF4 (decoded signals or CAN bus logging) or CSV.
+    Export(export::Args),
+    /// Plot a drive from a candump log (or a recording): speed, slip, pitch, SNR, distance.
+    Plot(plot::Args),
 }
 
 /// Parse the command line, run the subcommand, map errors to exit status 1 (2 for usage).
@@ -60,6 +67,8 @@ pub fn main() -> ExitCode {
         Command::Dump(a) => dump::run(a),
         Command::Run(a) => run::run(a),
         Command::Check(a) => check::run(a),
+        Command::Export(a) => export::run(a),
+        Command::Plot(a) => plot::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

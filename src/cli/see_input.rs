@@ -1,0 +1,34 @@
+//! Inputs shared by `tldv plot`, `tldv export` and `tldv monitor`: the DBC and a candump log.
+
+use anyhow::Context;
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use tldv::bus::candump::{CandumpReader, LogRecord};
+use tldv::codec::Database;
+use tldv::signals::DEFAULT_DBC;
+
+/// The DBC named by `--dbc`, or the built-in one.
+pub fn load_db(path: Option<&Path>) -> anyhow::Result<Database> {
+    Ok(match path {
+        Some(p) => Database::from_file(p)?,
+        None => Database::from_dbc_str(DEFAULT_DBC).context("built-in DBC")?,
+    })
+}
+
+/// Open a log file, or stdin for `-`.
+pub fn open_log(path: &Path) -> anyhow::Result<Box<dyn BufRead + Send>> {
+    Ok(if path.as_os_str() == "-" {
+        Box::new(BufReader::new(std::io::stdin()))
+    } else {
+        Box::new(BufReader::new(std::fs::File::open(path).with_context(
+            || format!("cannot open log {}", path.display()),
+        )?))
+    })
+}
+
+/// Every record of a candump log; the first bad line is an error naming the file.
+pub fn read_records(path: &Path) -> anyhow::Result<Vec<LogRecord>> {
+    CandumpReader::new(open_log(path)?)
+        .collect::<Result<Vec<_>, _>>()
+        .with_context(|| format!("reading {}", path.display()))
+}
