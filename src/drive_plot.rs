@@ -288,14 +288,14 @@ pub fn build_figure(log: &DecodedLog, opts: &PlotOptions) -> Result<Figure, Driv
             "--from {from} --to {to}: times are finite seconds ≥ 0 since the first frame"
         )));
     }
-    if to <= from {
-        return Err(DrivePlotError::Window(format!(
-            "--from {from} s is not before --to {to} s (the log spans 0 … {end:.3} s)"
-        )));
-    }
     if from > end {
         return Err(DrivePlotError::Window(format!(
             "--from {from} s is after the end of the log ({end:.3} s)"
+        )));
+    }
+    if to <= from {
+        return Err(DrivePlotError::Window(format!(
+            "--from {from} s is not before --to {to} s (the log spans 0 … {end:.3} s)"
         )));
     }
     let window = (from, to);
@@ -437,6 +437,8 @@ fn draw_panel<DB: DrawingBackend>(
     }
     for (i, s) in p.series.iter().enumerate() {
         let color = PALETTE[i % PALETTE.len()];
+        // The first line is drawn wider, under the others: Speed stays visible around Vx.
+        let width = if i == 0 { 5 } else { 2 };
         let mut labelled = false;
         // Contiguous valid runs, each its own line.
         let mut run: Vec<(f64, f64)> = Vec::new();
@@ -445,11 +447,11 @@ fn draw_panel<DB: DrawingBackend>(
                 return Ok(());
             }
             let series = chart
-                .draw_series(LineSeries::new(run.drain(..), color.stroke_width(2)))
+                .draw_series(LineSeries::new(run.drain(..), color.stroke_width(width)))
                 .map_err(|x| e(&x))?;
             if !*labelled {
                 series.label(s.label.clone()).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(width))
                 });
                 *labelled = true;
             }

@@ -23,6 +23,7 @@ pub mod error;
 pub mod export;
 pub mod geometry;
 pub mod logging;
+pub mod monitor;
 pub mod plots;
 pub mod protocol;
 pub mod replay;

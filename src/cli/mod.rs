@@ -10,6 +10,7 @@ mod error_model;
 mod estimate;
 mod export;
 mod geometry_args;
+mod monitor;
 mod plot;
 mod run;
 mod see_input;
@@ -49,6 +50,8 @@ enum Command {
     Export(export::Args),
     /// Plot a drive from a candump log (or a recording): speed, slip, pitch, SNR, distance.
     Plot(plot::Args),
+    /// Live view of a bus (one row per message) or, with --head, of the laser head's spectra.
+    Monitor(monitor::Args),
 }
 
 /// Parse the command line, run the subcommand, map errors to exit status 1 (2 for usage).
@@ -69,6 +72,7 @@ pub fn main() -> ExitCode {
         Command::Check(a) => check::run(a),
         Command::Export(a) => export::run(a),
         Command::Plot(a) => plot::run(a),
+        Command::Monitor(a) => monitor::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,174 @@
+//! `tldv export` checked by the tools people open its files with: asammdf reads the MDF4 with
+//! the values `tldv dump --json` shows for every signal, asammdf's `extract_bus_logging` with
+//! our DBC gets the same from the bus-logging MDF4, and the CSV loads with the csv module and
+//! pandas (tests/see_export.py does the comparing). The log is the built-in drive
+//! (`tldv run --pace fast`).
+//!
+//! Needs the venv made by `tools/ensure-venv`; if it cannot be made the test FAILS.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use serde_json::Value;
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const TLDV: &str = env!("CARGO_BIN_EXE_tldv");
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn python() -> PathBuf {
+    let out = Command::new(root().join("tools/ensure-venv"))
+        .output()
+        .expect("cannot run tools/ensure-venv");
+    assert!(
+        out.status.success(),
+        "tools/ensure-venv failed (asammdf checks need it):\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
+}
+
+fn tldv(args: &[&str]) -> Output {
+    Command::new(TLDV).args(args).output().expect("spawn tldv")
+}
+
+fn ok(args: &[&str]) -> Output {
+    let out = tldv(args);
+    assert!(
+        out.status.success(),
+        "tldv {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// The built-in drive as a candump log, and `tldv dump --json` of it.
+fn drive(dir: &Path) -> (PathBuf, PathBuf) {
+    let log = dir.join("drive.log");
+    let out = ok(&["run", "--pace", "fast", "--log-level", "warn"]);
+    std::fs::write(&log, &out.stdout).unwrap();
+    let dump = dir.join("dump.jsonl");
+    let out = ok(&["dump", "--log", log.to_str().unwrap(), "--json"]);
+    std::fs::write(&dump, &out.stdout).unwrap();
+    (log, dump)
+}
+
+/// Distinct (message, signal) pairs and non-null values in the dump.
+fn dump_counts(dump: &Path) -> (usize, usize) {
+    let mut names = BTreeSet::new();
+    let mut values = 0;
+    for line in std::fs::read_to_string(dump).unwrap().lines() {
+        let v: Value = serde_json::from_str(line).unwrap();
+        if let Some(sigs) = v["signals"].as_object() {
+            for (k, x) in sigs {
+                names.insert((v["name"].as_str().unwrap().to_string(), k.clone()));
+                values += usize::from(!x.is_null());
+            }
+        }
+    }
+    (names.len(), values)
+}
+
+fn check(mode: &str, file: &Path, dump: &Path) -> Value {
+    let out = Command::new(python())
+        .arg(root().join("tests/see_export.py"))
+        .args([mode, file.to_str().unwrap(), dump.to_str().unwrap()])
+        .arg(root().join("dbc/tldv.dbc"))
+        .output()
+        .expect("cannot run the venv python");
+    assert!(
+        out.status.success(),
+        "see_export.py {mode} found mismatches:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("bad JSON from see_export.py")
+}
+
+#[test]
+fn asammdf_and_pandas_read_what_tldv_dump_shows() {
+    let dir = tempfile::tempdir().unwrap();
+    let (log, dump) = drive(dir.path());
+    let (signals, values) = dump_counts(&dump);
+    assert!(
+        signals >= 50 && values > 5000,
+        "a real drive: {signals} signals, {values} values"
+    );
+    let log = log.to_str().unwrap();
+    for (format, mode, name) in [
+        ("mf4", "mf4", "drive.mf4"),
+        ("mf4-bus", "bus", "bus.mf4"),
+        ("csv", "csv", "drive.csv"),
+    ] {
+        let file = dir.path().join(name);
+        ok(&[
+            "export",
+            log,
+            "--format",
+            format,
+            "--out",
+            file.to_str().unwrap(),
+        ]);
+        let r = check(mode, &file, &dump);
+        // The checker compares every value it finds and fails on any sample missing on
+        // either side; here: it found every signal and at least every non-null value.
+        assert!(
+            r["values"].as_u64().unwrap() as usize >= values,
+            "{format}: {r} checked, the dump has {values} values"
+        );
+        if mode != "csv" {
+            assert_eq!(
+                r["signals"].as_u64().unwrap() as usize,
+                signals,
+                "{format}: {r}"
+            );
+        }
+    }
+}
+
+#[test]
+fn bad_format_and_foreign_log_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("foreign.log");
+    std::fs::write(&log, "(1700000000.000000) vcan0 123#DEADBEEF\n").unwrap();
+    let out_file = dir.path().join("x.mf4");
+    let args = |f: &'static str| {
+        vec![
+            "export".to_string(),
+            log.to_str().unwrap().to_string(),
+            "--format".into(),
+            f.into(),
+            "--out".into(),
+            out_file.to_str().unwrap().to_string(),
+        ]
+    };
+    let run = |a: Vec<String>| Command::new(TLDV).args(a).output().unwrap();
+    let o = run(args("mdf"));
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("expected mf4, csv or mf4-bus"));
+    let o = run(args("mf4"));
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("no frame of any message in the DBC"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(!out_file.exists(), "no file written on error");
+    // Raw bus logging needs no DBC: the unknown frame is logged.
+    assert!(run(args("mf4-bus")).status.success());
+    assert!(std::fs::metadata(&out_file).unwrap().len() > 200);
+    let bad = dir.path().join("bad.log");
+    std::fs::write(&bad, "not a candump line\n").unwrap();
+    let o = tldv(&[
+        "export",
+        bad.to_str().unwrap(),
+        "--format",
+        "csv",
+        "--out",
+        "-",
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("bad.log"));
+}
