@@ -162,13 +162,12 @@ fn merge(mut v: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
     out
 }
 
+/// Lines of one signal, its unit and its invalid stretches.
+type SignalLines = (Vec<Series>, String, Vec<(f64, f64)>);
+
 /// Series (one per multiplexer value where the signal is on every page) of signal `name`,
 /// with its unit and invalid stretches; `None` when no frame carries it.
-fn signal_series(
-    log: &DecodedLog,
-    name: &str,
-    window: (f64, f64),
-) -> Option<(Vec<Series>, String, Vec<(f64, f64)>)> {
+fn signal_series(log: &DecodedLog, name: &str, window: (f64, f64)) -> Option<SignalLines> {
     let (ti, si) = log.find_signal(name)?;
     let t = &log.tables[ti];
     let plan = &t.plan.signals[si];
@@ -437,8 +436,9 @@ fn draw_panel<DB: DrawingBackend>(
     }
     for (i, s) in p.series.iter().enumerate() {
         let color = PALETTE[i % PALETTE.len()];
-        // The first line is drawn wider, under the others: Speed stays visible around Vx.
-        let width = if i == 0 { 5 } else { 2 };
+        // With several lines the first is drawn wider, under the others: Speed stays
+        // visible around Vx.
+        let width = if i == 0 && p.series.len() > 1 { 4 } else { 2 };
         let mut labelled = false;
         // Contiguous valid runs, each its own line.
         let mut run: Vec<(f64, f64)> = Vec::new();

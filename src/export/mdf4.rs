@@ -111,11 +111,7 @@ impl Group {
     /// Number of records.
     pub fn cycles(&self) -> u64 {
         let size = (self.data_bytes + self.inval_bytes) as usize;
-        if size == 0 {
-            0
-        } else {
-            (self.records.len() / size) as u64
-        }
+        self.records.len().checked_div(size).unwrap_or(0) as u64
     }
 }
 
@@ -129,7 +125,7 @@ struct Buf {
 impl Buf {
     /// Append a block; returns its address. Links are patched later with [`Buf::link`].
     fn block(&mut self, id: &[u8; 2], links: usize, data: &[u8]) -> u64 {
-        while self.bytes.len() % 8 != 0 {
+        while !self.bytes.len().is_multiple_of(8) {
             self.bytes.push(0);
         }
         let at = self.bytes.len() as u64;
