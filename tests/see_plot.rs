@@ -178,3 +178,83 @@ fn a_recording_is_plotted_through_the_offline_pipeline() {
         "at least speed, slip, pitch, SNR/distance: {h} px"
     );
 }
+
+/// The built-in DBC plus what other issues add: `TLDV_RefPoint` (paged by `RefPointIndex`,
+/// `RefSlipAngle` on every page, `RefValid`; the page signals `RefAge0/1` tell the decoder
+/// which pages exist) and a per-beam line width on a new message.
+fn extended_dbc() -> String {
+    let extra = "BO_ 776 TLDV_RefPoint: 8 TLDV
+ SG_ RefPointIndex M : 0|4@1+ (1,0) [0|15] \"\" VEHICLE
+ SG_ RefValid : 4|1@1+ (1,0) [0|1] \"\" VEHICLE
+ SG_ RefSlipAngle : 16|16@1- (0.01,0) [-180|180] \"deg\" VEHICLE
+ SG_ RefAge0 m0 : 32|8@1+ (1,0) [0|255] \"ms\" VEHICLE
+ SG_ RefAge1 m1 : 32|8@1+ (1,0) [0|255] \"ms\" VEHICLE
+
+BO_ 777 TLDV_LineWidth: 8 TLDV
+ SG_ Beam1LineWidth : 0|16@1+ (10,0) [0|655350] \"Hz\" VEHICLE
+ SG_ Beam2LineWidth : 16|16@1+ (10,0) [0|655350] \"Hz\" VEHICLE
+
+";
+    let at = DEFAULT_DBC.find("CM_ ").unwrap();
+    format!("{}{extra}{}", &DEFAULT_DBC[..at], &DEFAULT_DBC[at..])
+}
+
+#[test]
+fn reference_points_and_line_width_get_their_panels() {
+    use tldv::bus::candump::{IfaceName, LogRecord};
+    use tldv::bus::Timestamp;
+    let db = Database::from_dbc_str(&extended_dbc()).unwrap();
+    let rp = db.message_by_name("TLDV_RefPoint").unwrap();
+    let lw = db.message_by_name("TLDV_LineWidth").unwrap();
+    let set = |m: &tldv::codec::MessagePlan, data: &mut [u8], name: &str, v: f64| {
+        m.signals[m.signal_index(name).unwrap()]
+            .encode(data, v)
+            .unwrap();
+    };
+    let mut recs = Vec::new();
+    for k in 0..40u32 {
+        let t = Timestamp {
+            secs: 100,
+            micros: k * 10_000,
+        };
+        let iface = IfaceName::new("vcan0").unwrap();
+        for idx in 0..2u32 {
+            let mut f = rp.new_frame();
+            let d = f.data_mut();
+            set(rp, d, "RefPointIndex", f64::from(idx));
+            // Point 1 invalid for the second half: a violet stretch, a gap in its line.
+            set(
+                rp,
+                d,
+                "RefValid",
+                if idx == 1 && k >= 20 { 0.0 } else { 1.0 },
+            );
+            set(rp, d, "RefSlipAngle", f64::from(idx) + 0.01 * f64::from(k));
+            recs.push(LogRecord { t, iface, frame: f });
+        }
+        let mut f = lw.new_frame();
+        set(lw, f.data_mut(), "Beam1LineWidth", 18_000.0);
+        set(lw, f.data_mut(), "Beam2LineWidth", 19_000.0);
+        recs.push(LogRecord { t, iface, frame: f });
+    }
+    let log = DecodedLog::from_records(&recs, db).unwrap();
+    let fig = build_figure(&log, &PlotOptions::default()).unwrap();
+    let titles: Vec<&str> = fig.panels.iter().map(|p| p.title.as_str()).collect();
+    assert_eq!(titles, ["Slip angle", "Line width per beam"]);
+    let slip = &fig.panels[0];
+    let labels: Vec<&str> = slip.series.iter().map(|s| s.label.as_str()).collect();
+    assert_eq!(labels, ["RefSlipAngle [0]", "RefSlipAngle [1]"]);
+    // Point 1's samples from k = 20 on are invalid: not drawn, and shaded from 0.20 s to the
+    // end (0.39 s), exactly (times are multiples of 10 ms).
+    let bad = slip.series[1]
+        .points
+        .iter()
+        .filter(|p| p.1.is_none())
+        .count();
+    assert_eq!(bad, 20);
+    assert_eq!(slip.invalid, vec![(0.2, 0.39)]);
+    assert_eq!(fig.panels[1].unit, "Hz");
+    assert_eq!(fig.panels[1].series.len(), 2);
+    let svg = render_svg(&fig).unwrap();
+    assert!(svg.contains("RefSlipAngle [1]") && svg.contains("Line width per beam (Hz)"));
+}
