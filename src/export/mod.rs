@@ -271,3 +271,58 @@ pub fn write_csv(log: &DecodedLog, out: &mut impl Write) -> Result<(), ExportErr
     }
     Ok(())
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use crate::bus::candump::parse_line;
+    use crate::codec::Database;
+    use crate::signals::DEFAULT_DBC;
+
+    #[test]
+    fn formats_and_empty_input_are_errors_not_files() {
+        assert_eq!("mf4-bus".parse::<Format>().unwrap(), Format::Mf4Bus);
+        let e = "mdf".parse::<Format>().unwrap_err();
+        assert!(e.to_string().contains("expected mf4, csv or mf4-bus"));
+        let mut out = Vec::new();
+        assert!(matches!(
+            write_mf4_bus(&[], &mut out),
+            Err(ExportError::Empty)
+        ));
+        assert!(out.is_empty());
+    }
+
+    #[test]
+    fn containers_dlc_and_csv_quoting() {
+        assert_eq!(
+            [1, 8, 9, 16, 17, 32, 33, 64].map(container_bytes),
+            [1, 1, 2, 2, 4, 4, 8, 8]
+        );
+        assert_eq!(
+            [8, 12, 16, 20, 24, 32, 48, 64].map(dlc_code),
+            [8, 9, 10, 11, 12, 13, 14, 15]
+        );
+        assert_eq!(csv_field("a,b\"c"), "\"a,b\"\"c\"");
+        assert_eq!(csv_field("Vx"), "Vx");
+    }
+
+    #[test]
+    fn csv_of_the_doc_sample() {
+        let db = Database::from_dbc_str(DEFAULT_DBC).unwrap();
+        let r = parse_line("(1700000000.000000) vcan0 300#8510D20400000000", 1).unwrap();
+        let log = DecodedLog::from_records(&[r], db).unwrap();
+        let mut out = Vec::new();
+        write_csv(&log, &mut out).unwrap();
+        let text = String::from_utf8(out).unwrap();
+        let mut lines = text.lines();
+        assert_eq!(
+            lines.next().unwrap(),
+            "t,message,Velocity_CRC,Velocity_Counter,VxValid,VyValid,VzValid,VzAssumed,Vx,Vy,Vz"
+        );
+        assert_eq!(
+            lines.next().unwrap(),
+            "1700000000.000000,TLDV_Velocity,133,0,1,0,0,0,12.34,0.00,0.000"
+        );
+    }
+}
