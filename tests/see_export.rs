@@ -73,10 +73,14 @@ fn dump_counts(dump: &Path) -> (usize, usize) {
 }
 
 fn check(mode: &str, file: &Path, dump: &Path) -> Value {
+    check_with(mode, file, dump, &root().join("dbc/tldv.dbc"))
+}
+
+fn check_with(mode: &str, file: &Path, dump: &Path, dbc: &Path) -> Value {
     let out = Command::new(python())
         .arg(root().join("tests/see_export.py"))
         .args([mode, file.to_str().unwrap(), dump.to_str().unwrap()])
-        .arg(root().join("dbc/tldv.dbc"))
+        .arg(dbc)
         .output()
         .expect("cannot run the venv python");
     assert!(
@@ -171,4 +175,83 @@ fn bad_format_and_foreign_log_are_clear_errors() {
     ]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("bad.log"));
+}
+
+/// A log over `tests/golden/features.dbc` (extended IDs, Motorola, CAN FD 64 bytes, odd
+/// widths, 64-bit fields): every message, every multiplexer page, 20 frames each, values
+/// spread over each signal's range by a fixed pattern.
+fn features_log(db: &tldv::codec::Database) -> String {
+    let mut text = String::new();
+    let mut t = tldv::bus::Timestamp {
+        secs: 1_700_000_000,
+        micros: 0,
+    };
+    for k in 0..20u32 {
+        for m in db.messages() {
+            let pages: Vec<Option<u64>> = if m.mux_values.is_empty() {
+                vec![None]
+            } else {
+                m.mux_values.iter().map(|&v| Some(v)).collect()
+            };
+            for page in pages {
+                let mut f = m.new_frame();
+                let data = f.data_mut();
+                if let (Some(p), Some(i)) = (page, m.multiplexor) {
+                    m.signals[i].encode(data, p as f64).unwrap();
+                }
+                for (j, s) in m.active_signals(page).enumerate() {
+                    if s.mux == tldv::codec::MuxRole::Multiplexor {
+                        continue;
+                    }
+                    let frac = f64::from((k * 7 + j as u32 * 3) % 11) / 10.0;
+                    s.encode(data, s.phys_lo + frac * (s.phys_hi - s.phys_lo))
+                        .unwrap();
+                }
+                t.micros += 1000;
+                text.push_str(&tldv::bus::candump::format_line(t, "vcan0", &f));
+                text.push('\n');
+            }
+        }
+    }
+    text
+}
+
+#[test]
+fn extended_ids_motorola_and_can_fd_survive_every_format() {
+    let dir = tempfile::tempdir().unwrap();
+    let dbc = root().join("tests/golden/features.dbc");
+    let db = tldv::codec::Database::from_file(&dbc).unwrap();
+    let log = dir.path().join("features.log");
+    std::fs::write(&log, features_log(&db)).unwrap();
+    let (log, dbc_s) = (log.to_str().unwrap(), dbc.to_str().unwrap());
+    let out = ok(&["dump", "--log", log, "--dbc", dbc_s, "--json"]);
+    let dump = dir.path().join("features.jsonl");
+    std::fs::write(&dump, &out.stdout).unwrap();
+    let (signals, values) = dump_counts(&dump);
+    assert!(
+        signals >= 8 && values >= 100,
+        "{signals} signals, {values} values"
+    );
+    for (format, mode, name) in [
+        ("mf4", "mf4", "f.mf4"),
+        ("mf4-bus", "bus", "fbus.mf4"),
+        ("csv", "csv", "f.csv"),
+    ] {
+        let file = dir.path().join(name);
+        ok(&[
+            "export",
+            log,
+            "--dbc",
+            dbc_s,
+            "--format",
+            format,
+            "--out",
+            file.to_str().unwrap(),
+        ]);
+        let r = check_with(mode, &file, &dump, &dbc);
+        assert!(
+            r["values"].as_u64().unwrap() as usize >= values,
+            "{format}: {r}"
+        );
+    }
 }
