@@ -28,3 +28,6 @@ mod replay_pacing;
 mod service_cli;
 mod service_inprocess;
 mod service_sim_truth;
+mod see_export;
+mod see_monitor;
+mod see_plot;
