@@ -299,7 +299,7 @@ fn put(shared: &Mutex<HeadShared>, bytes: &[u8]) {
 fn read_head(src: &HeadSource, paced: bool, shared: &Mutex<HeadShared>) -> anyhow::Result<()> {
     match src {
         HeadSource::Sim(name) => {
-            let scenario = tldv::service::input::load_scenario(name)
+            let scenario = tldv::assemble::load_scenario(name)
                 .with_context(|| format!("scenario {name}"))?;
             let mut sim = tldv::sim::Simulator::new(&scenario)?;
             let period = sim.block_period();
