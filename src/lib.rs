@@ -18,6 +18,7 @@ pub mod design;
 pub mod dsp;
 pub mod dump;
 pub mod error;
+pub mod filter;
 pub mod geometry;
 pub mod logging;
 pub mod plots;

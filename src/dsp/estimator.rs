@@ -13,7 +13,16 @@ use std::sync::Arc;
 use super::config::{Direction, EstimatorConfig, EstimatorKind, Window};
 use super::dtft::{dirichlet, padded_len, Dtft};
 use super::interp::{crlb_var_hz2, jacobsen, three_bin_offset};
+use super::line::{self, KAPPA};
 use super::DspError;
+
+/// A line at least this wide (FWHM, bins) is treated as a broadened line: gated on its
+/// integrated power and estimated at its power centroid.
+pub const WIDE_LINE_BINS: f64 = 1.0;
+
+/// Smoothing of the line width across blocks: exponential, weight 1/`WIDTH_BLOCKS` per
+/// block (the surface and the optics change slowly; one block's width is noisy).
+const WIDTH_BLOCKS: f64 = 16.0;
 
 /// Why a block gave no frequency.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -119,9 +128,20 @@ pub struct Estimate {
     pub peak_hz: Option<f64>,
     /// True when the sign of `result` is assumed (`Direction::RealUnsigned`).
     pub sign_assumed: bool,
-    /// Standard deviation of the frequency in Hz from the CRLB at the estimated SNR (the
-    /// interpolators reach it within ~1–15 %, see docs/performance.md); for σ propagation.
+    /// Standard deviation of the frequency in Hz: the CRLB at the estimated SNR (the
+    /// interpolators reach it within ~1–15 %, see docs/performance.md) plus the scatter a
+    /// broadened line adds, `KAPPA · Γ` bins² for a line width Γ (bins) smoothed over the
+    /// last blocks when it is significant ([`BeamEstimator::line_width_hz`]); for σ
+    /// propagation.
     pub sigma_hz: Option<f64>,
+    /// This block's line width (Lorentzian FWHM, Hz) from the lag correlation of the samples.
+    /// Unclamped: noise scatters it about the true width, below 0 for a pure tone, so that
+    /// averages stay unbiased; clamp it for display.
+    pub line_width_hz: Option<f64>,
+    /// Detection SNR in dB of the line's power integrated over its width (same convention
+    /// as `block_snr_db`, which is the power at the fitted tone only). The validity gate uses
+    /// this one for lines wider than [`WIDE_LINE_BINS`].
+    pub line_snr_db: Option<f64>,
 }
 
 impl Estimate {
@@ -133,6 +153,8 @@ impl Estimate {
             peak_hz: None,
             sign_assumed,
             sigma_hz: None,
+            line_width_hz: None,
+            line_snr_db: None,
         }
     }
 }
@@ -215,6 +237,63 @@ pub struct BeamEstimator {
     band_hz: (f64, f64),
     spec_len: usize,
     pad: usize,
+    /// Smoothed line width (bins) and its noise variance (bins²), over recent blocks.
+    width: WidthTrack,
+}
+
+/// Smoothed line width and the variance of that smoothed value: a running mean over the
+/// first `WIDTH_BLOCKS` blocks, exponential after.
+#[derive(Debug, Clone, Copy, Default)]
+struct WidthTrack {
+    mean: f64,
+    /// Smoothed per-block noise variance of the width estimate (bins²).
+    block_var: f64,
+    /// Blocks seen (saturating).
+    count: u32,
+}
+
+impl WidthTrack {
+    /// Add one block's width `g` (bins) with noise variance `var`; returns the width to
+    /// credit in σ (see [`WidthTrack::credited`]).
+    fn push(&mut self, g: f64, var: f64) -> f64 {
+        if !g.is_finite() || !var.is_finite() {
+            return self.credited();
+        }
+        // One block's width is heavy-tailed (a noise burst can wrap a segment's phase):
+        // clip it to 4σ about the mean, σ from its noise and from a line's own scatter
+        // (≈ 0.45 Γ per block, measured for 0.1–2 bins).
+        let g = if self.count > 0 {
+            let sd = (self.block_var + (0.45 * self.mean.max(0.0)).powi(2)).sqrt();
+            g.clamp(self.mean - 4.0 * sd, self.mean + 4.0 * sd)
+        } else {
+            g
+        };
+        self.count = self.count.saturating_add(1);
+        let a = (1.0 / f64::from(self.count)).max(1.0 / WIDTH_BLOCKS);
+        self.mean += a * (g - self.mean);
+        self.block_var += a * (var - self.block_var);
+        self.credited()
+    }
+
+    /// The smoothed width less 4σ of its noise, at least 0.
+    fn credited(&self) -> f64 {
+        // Variance of the mean: 1/count of the per-block one while it is a running mean,
+        // a/(2−a) once it is exponential with weight a.
+        let a = 1.0 / WIDTH_BLOCKS;
+        let c = f64::from(self.count);
+        let factor = if c < WIDTH_BLOCKS {
+            1.0 / c
+        } else {
+            a / (2.0 - a)
+        };
+        // Soft threshold at 4σ of the mean's noise: a pure tone's noise is never credited,
+        // a real line loses only 4σ (≈ 0.02 bin at per-sample SNR 0 dB, N = 1024).
+        if self.count > 0 {
+            (self.mean - 4.0 * (self.block_var * factor).sqrt()).max(0.0)
+        } else {
+            0.0
+        }
+    }
 }
 
 impl fmt::Debug for BeamEstimator {
@@ -274,7 +353,14 @@ impl BeamEstimator {
             band_hz,
             spec_len,
             pad,
+            width: WidthTrack::default(),
         })
+    }
+
+    /// The line width (FWHM, Hz) smoothed over the last ~16 blocks, as credited in
+    /// `sigma_hz`: 0 while it is not significantly above its own noise (a pure tone).
+    pub fn line_width_hz(&self) -> f64 {
+        self.width.credited() * self.cfg.bin_hz()
     }
 
     /// The configuration this estimator was built with.
@@ -469,11 +555,18 @@ impl BeamEstimator {
             return Estimate::rejected(Invalid::NotANumber, sign_assumed);
         }
         let (lo, hi) = self.band_bins;
-        let k = lo + argmax(&self.power) as i64;
+        let peak = argmax(&self.power);
+        let k = lo + peak as i64;
         let n = self.cfg.n;
         let kb = self.cfg.averaging_blocks;
-        let (mut wsum, mut nu_acc, mut amp_acc, mut noise_acc, mut info) =
+        let real = self.cfg.direction.is_real();
+        let (mut wsum, mut nu_acc, mut amp_acc, mut noise_acc, mut crlb_info) =
             (0.0, 0.0, 0.0, 0.0, 0.0);
+        let (mut g_acc, mut g_var) = (0.0, 0.0);
+        // Noise power per bin of the K-summed spectrum, outside ±32 bins of the peak (wider
+        // than any line the width estimate measures), and per sample: K·N·σ² per bin.
+        let noise_bin = line::noise_floor(&self.power, peak, 32);
+        let noise_sample = noise_bin / (kb * n) as f64;
         for b in 0..kb {
             let fine = self.fine(b, k);
             let rho = fine.amp2 / fine.noise;
@@ -483,28 +576,55 @@ impl BeamEstimator {
             nu_acc += w * fine.nu;
             amp_acc += fine.amp2;
             noise_acc += fine.noise;
-            info += 1.0 / self.crlb_var_bins2(self.per_sample_snr(fine.amp2, fine.noise));
+            crlb_info += 1.0 / self.crlb_var_bins2(self.per_sample_snr(fine.amp2, fine.noise));
+            let stride = self.pad * self.s;
+            let x = &self.time[b * stride..(b + 1) * stride];
+            let (g, v) = line::width_bins(x, n, real, fine.nu, noise_sample);
+            g_acc += g;
+            g_var += v;
         }
-        let nu = if wsum > 0.0 { nu_acc / wsum } else { k as f64 };
+        // This block's width (mean over the K sub-blocks) and the width credited in σ.
+        let gamma = g_acc / kb as f64;
+        let gamma_var = g_var / (kb * kb) as f64;
+        let credited = self.width.push(gamma, gamma_var);
         let snr = self.per_sample_snr(amp_acc, noise_acc);
         let bin = self.cfg.bin_hz();
-        let eff = if self.cfg.direction.is_real() {
-            snr / 2.0
-        } else {
-            snr
-        };
+        let eff = if real { snr / 2.0 } else { snr };
         let block_snr_db = 10.0 * (eff * (n * kb) as f64).log10();
         let snr_db = 10.0 * snr.log10();
+        // The line integrated over its width: ±(3Γ + 3) bins, at least ±4 (a pure tone's
+        // Dirichlet side lobes beyond ±4 bins hold ≈ 5 % of its power).
+        let half = (3.0 * gamma.max(0.0) + 3.0).ceil().clamp(4.0, 32.0) as usize;
+        let lp = line::line_power(&self.power, peak, half, noise_bin);
+        let line_snr = kb as f64 * lp.line / lp.noise;
+        let line_snr_db = 10.0 * line_snr.log10();
+        let wide = gamma >= WIDE_LINE_BINS;
+        let (nu, gate_db) = if wide {
+            (lo as f64 + lp.centroid, line_snr_db)
+        } else {
+            (
+                if wsum > 0.0 { nu_acc / wsum } else { k as f64 },
+                block_snr_db,
+            )
+        };
+        // σ²: the CRLB at the line's SNR (the tone-fit SNR for a narrow line) plus the
+        // scatter of a broadened line, KAPPA·Γ bins² per block, over K blocks.
+        let crlb_var = if wide {
+            let per_sample = if real { 2.0 } else { 1.0 } * line_snr / (kb * n) as f64;
+            self.crlb_var_bins2(per_sample) / kb as f64
+        } else {
+            1.0 / crlb_info
+        };
+        let sigma_hz = bin * (crlb_var + KAPPA * credited / kb as f64).sqrt();
         let peak_hz = nu * bin;
-        let sigma_hz = bin / info.sqrt();
         let finite = [snr_db, block_snr_db, peak_hz, sigma_hz]
             .iter()
             .all(|v| v.is_finite());
         let result = if !finite {
             Err(Invalid::NotANumber)
-        } else if block_snr_db < self.cfg.min_block_snr_db {
+        } else if !(gate_db >= self.cfg.min_block_snr_db) {
             Err(Invalid::LowSnr {
-                block_snr_db,
+                block_snr_db: gate_db,
                 min_db: self.cfg.min_block_snr_db,
             })
         } else if peak_hz < self.band_hz.0 || peak_hz > self.band_hz.1 {
@@ -528,6 +648,8 @@ impl BeamEstimator {
             peak_hz: opt(peak_hz),
             sign_assumed,
             sigma_hz: opt(sigma_hz),
+            line_width_hz: opt(gamma * bin),
+            line_snr_db: opt(line_snr_db),
         }
     }
 

@@ -31,15 +31,17 @@ mod config;
 mod dtft;
 mod estimator;
 mod interp;
+mod line;
 pub mod synth;
 
 pub use config::{Direction, EstimatorConfig, EstimatorKind, Sign, Window};
 pub use dtft::{dirichlet, Dtft};
-pub use estimator::{BeamEstimator, Estimate, Invalid, Sample};
+pub use estimator::{BeamEstimator, Estimate, Invalid, Sample, WIDE_LINE_BINS};
 pub use interp::{
     crlb_var_complex_hz2, crlb_var_hz2, crlb_var_real_hz2, jacobsen, macleod, parabolic_log,
     quinn2, three_bin_offset,
 };
+pub use line::KAPPA;
 
 /// Errors of this module (configuration only: bad blocks give [`Invalid`], not errors).
 #[derive(Debug, thiserror::Error)]

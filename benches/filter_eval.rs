@@ -1,0 +1,357 @@
+//! Issue 10's figures: per scenario, the frames an ECU receives compared with the truth at
+//! each frame's own time — invalid `TLDV_Velocity` fraction, vx / vy RMS error and bias,
+//! slip RMS error, RMS(error)/RMS(σ) — for `newest` (today's gateway: the run is the
+//! in-process equivalent of `tldv run --input sim:S --pace fast --output log:L`, frames
+//! decoded with the DBC) and for the cycle filter; plus the filter's step and ramp response.
+//!
+//! `cargo bench --bench filter_eval` prints markdown tables (`-- --quick` runs 1 s of each
+//! scenario); with `TLDV_BENCH_DOCS=docs/performance.md` it replaces the part between
+//! `<!-- filter:begin -->` and `<!-- filter:end -->` of that file.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // bench code: a panic is the failure report
+
+use embedded_can::Frame;
+use std::time::Duration;
+use tldv::bus::memory::MemorySink;
+use tldv::codec::{CanFrame, Database};
+use tldv::config::Config;
+use tldv::filter::{AxisMeasurement, FilterConfig, VelocityFilter};
+use tldv::service::input::load_scenario;
+use tldv::service::output::Output;
+use tldv::service::{build_pipeline, run_offline};
+use tldv::signals::DEFAULT_DBC;
+use tldv::sim::{MotionProfile, Scenario, Simulator};
+use tldv::solve::{ComponentStatus, Solver};
+
+/// Scenarios: the shipped built-ins, then the ones written for this issue.
+const SCENARIOS: &[&str] = &[
+    "straight",
+    "cornering",
+    "bumpy",
+    "standstill",
+    "config/scenarios/drift20.toml",
+    "config/scenarios/braking.toml",
+    "config/scenarios/smooth.toml",
+    "config/scenarios/rough.toml",
+];
+
+/// `TLDV_Velocity` cycle (ms), as in the DBC.
+const CYCLE_MS: u64 = 10;
+/// DBC resolution of Vx / Vy (m/s) and of SlipAngle (°).
+const V_STEP: f64 = 0.01;
+const SLIP_STEP: f64 = 0.01;
+/// Slip is sent above this speed (gating default).
+const SLIP_ON_MPS: f64 = 1.0;
+
+/// One frame as the ECU sees it.
+#[derive(Debug, Clone, Copy)]
+struct Seen {
+    t_s: f64,
+    vx: Option<f64>,
+    vy: Option<f64>,
+    sigma: [Option<f64>; 2],
+    slip_deg: Option<f64>,
+}
+
+#[derive(Debug, Default, Clone, Copy)]
+struct Stats {
+    frames: usize,
+    invalid: usize,
+    mean_speed: f64,
+    rms: [f64; 2],
+    bias: [f64; 2],
+    ratio: [f64; 2],
+    slip_rms: f64,
+    slip_n: usize,
+}
+
+fn stats(seen: &[Seen], profile: &MotionProfile) -> Stats {
+    let mut s = Stats {
+        frames: seen.len(),
+        ..Default::default()
+    };
+    let (mut e2, mut e1, mut s2, mut n) = ([0.0; 2], [0.0; 2], [0.0; 2], [0usize; 2]);
+    let (mut sl2, mut speed) = (0.0, 0.0);
+    for f in seen {
+        let truth = profile.at(f.t_s).v;
+        speed += truth.x.hypot(truth.y);
+        if f.vx.is_none() {
+            s.invalid += 1;
+        }
+        for (j, v) in [f.vx, f.vy].into_iter().enumerate() {
+            let (Some(v), Some(sig)) = (v, f.sigma[j]) else {
+                continue;
+            };
+            let e = v - truth[j];
+            e2[j] += e * e;
+            e1[j] += e;
+            s2[j] += sig * sig;
+            n[j] += 1;
+        }
+        if let Some(sl) = f.slip_deg {
+            let want = truth.y.atan2(truth.x).to_degrees();
+            sl2 += (sl - want).powi(2);
+            s.slip_n += 1;
+        }
+    }
+    s.mean_speed = speed / seen.len().max(1) as f64;
+    for j in 0..2 {
+        let k = n[j].max(1) as f64;
+        s.rms[j] = (e2[j] / k).sqrt();
+        s.bias[j] = e1[j] / k;
+        s.ratio[j] = s.rms[j] / (s2[j] / k).sqrt();
+    }
+    s.slip_rms = (sl2 / s.slip_n.max(1) as f64).sqrt();
+    s
+}
+
+fn value(db: &Database, frame: &CanFrame, signal: &str) -> Option<f64> {
+    let plan = db.message(frame.id())?;
+    let s = &plan.signals[plan.signal_index(signal)?];
+    s.active(plan.mux_value(frame.data()))
+        .then(|| s.decode(frame.data()))
+        .flatten()
+}
+
+fn records(sc: &Scenario, seconds: Option<f64>) -> Vec<Vec<u8>> {
+    let mut sim = Simulator::new(sc).expect("simulator");
+    if let Some(d) = seconds {
+        sim.limit_blocks((d * sc.block_rate_hz) as u64);
+    }
+    let mut out = Vec::new();
+    loop {
+        let mut buf = Vec::new();
+        match sim.next_record(&mut buf).expect("synthesis") {
+            Some(_) => out.push(buf),
+            None => return out,
+        }
+    }
+}
+
+fn config(name: &str) -> Config {
+    Config::from_toml(
+        &format!("[input]\nsource = \"sim:{name}\"\n[log]\nsummary_interval_s = 0\n"),
+        "filter_eval",
+    )
+    .expect("config")
+}
+
+/// Today's gateway: frames decoded from the bus.
+fn newest(name: &str, recs: &[Vec<u8>]) -> Vec<Seen> {
+    let cfg = config(name);
+    let sink = MemorySink::new();
+    let output = Output::new(
+        Box::new(sink.clone()),
+        None,
+        1 << 16,
+        Duration::from_millis(200),
+    );
+    run_offline(&cfg, recs.iter().map(|r| Ok(r.as_slice())), output).expect("run");
+    let db = Database::from_dbc_str(DEFAULT_DBC).expect("dbc");
+    let id = |n: &str| db.message_by_name(n).expect("message").id;
+    let (vel, qual, ang) = (id("TLDV_Velocity"), id("TLDV_Quality"), id("TLDV_Angles"));
+    let frames = sink.frames();
+    let t0 = frames.first().map_or(0.0, |f| f.0.as_secs_f64());
+    let mut sigma = [None, None];
+    let mut out = Vec::new();
+    for (ts, f) in &frames {
+        if f.id() == qual {
+            if let (Some(x), Some(y)) = (value(&db, f, "SigmaVx"), value(&db, f, "SigmaVy")) {
+                sigma = [Some(x), Some(y)];
+            }
+        } else if f.id() == ang {
+            // Angles leave right after Velocity in the same tick.
+            if let Some(last) = out.last_mut() {
+                let last: &mut Seen = last;
+                last.slip_deg = value(&db, f, "SlipAngle");
+            }
+        } else if f.id() == vel {
+            out.push(Seen {
+                t_s: ts.as_secs_f64() - t0,
+                vx: value(&db, f, "Vx"),
+                vy: value(&db, f, "Vy"),
+                sigma,
+                slip_deg: None,
+            });
+        }
+    }
+    out
+}
+
+fn quantise(v: f64, step: f64) -> f64 {
+    (v / step).round() * step
+}
+
+/// The cycle filter, run beside the pipeline: measurements → solve → filter; a frame every
+/// 10 ms of head time, before the measurement at or after its deadline, with values and
+/// σ rounded to the DBC's steps (σ also carries the rounding of the value it describes,
+/// step/√12, as the bus σ will).
+fn filtered(name: &str, recs: &[Vec<u8>], fc: &FilterConfig) -> Vec<Seen> {
+    let cfg = config(name);
+    let mut pipeline = build_pipeline(&cfg, 3).expect("pipeline");
+    let solver = Solver::new(&cfg.geometry.build().expect("geometry")).expect("solver");
+    let mut filter = VelocityFilter::new(fc).expect("filter");
+    let mut out = Vec::new();
+    let mut next_ns = 0u64;
+    let mut t_first = None;
+    let q2 = V_STEP * V_STEP / 12.0;
+    let mut frame = |filter: &VelocityFilter, t_ns: u64, out: &mut Vec<Seen>| {
+        let o = filter.outputs(t_ns);
+        let vx = o[0].map(|a| quantise(a.value, V_STEP));
+        let vy = o[1].map(|a| quantise(a.value, V_STEP));
+        let sig = |j: usize| o[j].map(|a| quantise((a.sigma * a.sigma + q2).sqrt(), 0.001));
+        let slip = match (o[0], o[1]) {
+            (Some(x), Some(y)) if x.value.hypot(y.value) >= SLIP_ON_MPS => {
+                Some(quantise(y.value.atan2(x.value).to_degrees(), SLIP_STEP))
+            }
+            _ => None,
+        };
+        out.push(Seen {
+            t_s: t_ns as f64 * 1e-9,
+            vx,
+            vy,
+            sigma: [sig(0), sig(1)],
+            slip_deg: slip,
+        });
+    };
+    for r in recs {
+        let Ok(m) = pipeline.process(r) else { continue };
+        let t0 = *t_first.get_or_insert(m.head_time_ns);
+        let t = m.head_time_ns - t0;
+        while next_ns < t {
+            frame(&filter, next_ns, &mut out);
+            next_ns += CYCLE_MS * 1_000_000;
+        }
+        let sig: Vec<f64> = (0..3).map(|b| m.sigma_hz[b].unwrap_or(0.0)).collect();
+        let Ok(sol) = solver.solve_masked(&m.doppler_hz[..3], &m.valid[..3], Some(&sig)) else {
+            continue;
+        };
+        let axes = [0, 1, 2].map(|j| {
+            (sol.status[j] == ComponentStatus::Exact)
+                .then(|| {
+                    Some(AxisMeasurement {
+                        value: sol.component(j)?,
+                        variance: sol.sigma(j)?.powi(2),
+                    })
+                })
+                .flatten()
+        });
+        filter.update(t, axes);
+        if next_ns == t {
+            frame(&filter, next_ns, &mut out);
+            next_ns += CYCLE_MS * 1_000_000;
+        }
+    }
+    out
+}
+
+/// Step and ramp response of the filter on noise-free measurements at 1 kHz whose claimed
+/// σ is 40 mm/s (the straight scenario's per-measurement scatter), sampled at 10 ms frames.
+fn responses(fc: &FilterConfig) -> (f64, f64, f64, f64) {
+    let r = 0.04f64 * 0.04;
+    let run = |truth: &dyn Fn(f64) -> f64| {
+        let mut f = VelocityFilter::new(fc).expect("filter");
+        let mut seen = Vec::new();
+        for k in 0..3000u64 {
+            let t = k * 1_000_000;
+            let z = Some(AxisMeasurement {
+                value: truth(k as f64 * 1e-3),
+                variance: r,
+            });
+            f.update(t, [z, None, None]);
+            if k % CYCLE_MS == 0 {
+                if let Some(o) = f.output(0, t) {
+                    seen.push((t as f64 * 1e-9, o.value));
+                }
+            }
+        }
+        seen
+    };
+    // Step of 1 m/s at 1 s: delay to 50 %, overshoot.
+    let step = run(&|t| if t >= 1.0 { 11.0 } else { 10.0 });
+    let half = step
+        .iter()
+        .find(|(t, v)| *t >= 1.0 && *v >= 10.5)
+        .map_or(f64::NAN, |(t, _)| t - 1.0);
+    let over = step
+        .iter()
+        .filter(|(t, _)| *t >= 1.0)
+        .map(|(_, v)| v - 11.0)
+        .fold(0.0f64, f64::max);
+    // Ramp 5 m/s² from 1 s: the steady error (mean over 2–3 s) and its equivalent delay.
+    let ramp = run(&|t| 10.0 + 5.0 * (t - 1.0).max(0.0));
+    let late: Vec<f64> = ramp
+        .iter()
+        .filter(|(t, _)| *t >= 2.0)
+        .map(|(t, v)| v - (10.0 + 5.0 * (t - 1.0)))
+        .collect();
+    let lag = late.iter().sum::<f64>() / late.len().max(1) as f64;
+    (half * 1e3, over, lag, -lag / 5.0 * 1e3)
+}
+
+fn main() {
+    let quick = std::env::args().any(|a| a == "--quick");
+    let seconds = quick.then_some(1.0);
+    let fc = FilterConfig::default();
+    let mut table = String::from(
+        "| scenario | mean speed | mode | invalid frames | vx RMS (mm/s, % of speed) | vx bias | vy RMS | vy bias | slip RMS | RMS(err)/RMS(σ) vx / vy |\n|---|---:|---|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for name in SCENARIOS {
+        let sc = load_scenario(name).expect("scenario");
+        let profile = sc.profile().expect("profile");
+        let recs = records(&sc, seconds);
+        let short = name
+            .trim_start_matches("config/scenarios/")
+            .trim_end_matches(".toml");
+        for (mode, seen) in [
+            ("newest", newest(name, &recs)),
+            ("kalman", filtered(name, &recs, &fc)),
+        ] {
+            let s = stats(&seen, &profile);
+            table.push_str(&format!(
+                "| {short} | {:.1} m/s | {mode} | {:.1} % of {} | {:.1} ({:.3} %) | {:+.1} | {:.1} | {:+.1} | {:.3}° | {:.2} / {:.2} |\n",
+                s.mean_speed,
+                100.0 * s.invalid as f64 / s.frames.max(1) as f64,
+                s.frames,
+                s.rms[0] * 1e3,
+                100.0 * s.rms[0] / s.mean_speed.max(1e-9),
+                s.bias[0] * 1e3,
+                s.rms[1] * 1e3,
+                s.bias[1] * 1e3,
+                s.slip_rms,
+                s.ratio[0],
+                s.ratio[1],
+            ));
+        }
+        eprintln!("{short} done");
+    }
+    let mut resp = String::from(
+        "| filter | step: delay to 50 % | step: overshoot | ramp 5 m/s²: steady error | equivalent delay |\n|---|---:|---:|---:|---:|\n",
+    );
+    for sm in [0.0, 100.0] {
+        let c = FilterConfig {
+            smoothing_ms: sm,
+            ..fc.clone()
+        };
+        let (d, o, lag, eq) = responses(&c);
+        resp.push_str(&format!(
+            "| kalman, smoothing_ms = {sm} | {d:.0} ms | {:.1} % | {:+.1} mm/s | {eq:.1} ms |\n",
+            o * 100.0,
+            lag * 1e3
+        ));
+    }
+    println!("{table}\n{resp}");
+    if let (false, Ok(path)) = (quick, std::env::var("TLDV_BENCH_DOCS")) {
+        let doc = std::fs::read_to_string(&path).unwrap_or_default();
+        let (b, e) = ("<!-- filter:begin -->", "<!-- filter:end -->");
+        let body = format!(
+            "{b}\nFrames compared with the truth at their own time (`TLDV_BENCH_DOCS=docs/performance.md cargo bench --bench filter_eval`):\n\n{table}\nStep (1 m/s) and ramp response of the filter, noise-free measurements at 1 kHz claiming σ = 40 mm/s, read at 10 ms frames:\n\n{resp}{e}"
+        );
+        let new = match (doc.find(b), doc.find(e)) {
+            (Some(i), Some(j)) if j > i => format!("{}{}{}", &doc[..i], body, &doc[j + e.len()..]),
+            _ => format!("{doc}\n## Cycle filter: frames against the truth (issue 10)\n\n{body}\n"),
+        };
+        std::fs::write(&path, new).expect("write docs");
+        eprintln!("updated {path}");
+    }
+}

@@ -1,0 +1,231 @@
+//! Broadened spectral lines (speckle): the line's width from the lag correlation of the
+//! samples, and its integrated power and centroid over the averaged spectrum.
+//!
+//! A speckle signal is a tone whose phase walks (Wiener phase noise): its line is a
+//! Lorentzian of FWHM Γ, and the walk's variance grows as 2πΓ per unit time, which the
+//! phase steps between segments of the block show (see [`width_bins`]). A line wider than a bin spreads its power over several bins: the peak bin's SNR
+//! understates it, so the validity gate of a wide line uses the power integrated over the
+//! line, and its frequency is the power centroid of the line rather than the peak of one
+//! realisation's periodogram.
+//!
+//! Everything here works on buffers the estimator owns; nothing allocates.
+
+/// f32 lanes of the band-power sum.
+const LANES: usize = 8;
+
+/// Segments a block is cut into for the width: the phase of each segment's demodulated sum
+/// follows the line's phase walk; 16 segments of 64 samples at N = 1024.
+const SEGMENTS: usize = 16;
+
+/// The frequency error variance of one block of a Lorentzian line of FWHM Γ bins, in bins²,
+/// is `KAPPA · Γ` (for Γ·T small this is the least-squares slope of a Wiener phase,
+/// 3/(5π) ≈ 0.19; the value used is the one measured with the estimator in
+/// `cargo bench --bench filter_eval`, see docs/performance.md).
+pub const KAPPA: f64 = 0.19;
+
+/// Line width estimate (FWHM, bins of N) of one block of `n` samples held in `x` (real, or
+/// interleaved I/Q), whose line lies at `nu` bins, with per-sample noise variance `noise`
+/// (total complex variance for I/Q, the real variance for real input).
+///
+/// The block is demodulated by the line frequency and cut into S segments of L samples;
+/// the phase differences Δ of consecutive segment sums scatter, about their mean (the
+/// residual frequency), with variance (2/3)·D·L + (the two segments' phase noise), where
+/// D = 2πΓ/N is the phase-walk variance per sample of a line of FWHM Γ bins. The noise
+/// term of segment s is L·σ²/(2·P_s) with P_s its signal power, so
+/// Γ = (var Δ − noise)·3/(2L)·N/(2π).
+///
+/// Returns the width and its noise variance (bins²; the variance of a sample variance of
+/// S−1 values, 2/(S−2) of its square, without the width's own share). Unclamped: noise
+/// makes it scatter about the true width (and below zero for a pure tone), so averages
+/// over blocks stay unbiased; clamp before display.
+pub fn width_bins(x: &[f32], n: usize, real: bool, nu: f64, noise: f64) -> (f64, f64) {
+    let segs = SEGMENTS.min(n / 8).max(3);
+    let l = n / segs;
+    let omega = 2.0 * std::f64::consts::PI * nu / n as f64;
+    let step = num_complex::Complex64::from_polar(1.0, -omega);
+    let mut c = [num_complex::Complex64::new(0.0, 0.0); SEGMENTS];
+    for (s, cs) in c.iter_mut().enumerate().take(segs) {
+        let mut w = num_complex::Complex64::from_polar(1.0, -omega * (s * l) as f64);
+        let mut acc = num_complex::Complex64::new(0.0, 0.0);
+        if real {
+            for &v in &x[s * l..(s + 1) * l] {
+                acc += w * f64::from(v);
+                w *= step;
+            }
+        } else {
+            for v in x[2 * s * l..2 * (s + 1) * l].as_chunks::<2>().0 {
+                acc += w * num_complex::Complex64::new(f64::from(v[0]), f64::from(v[1]));
+                w *= step;
+            }
+        }
+        *cs = acc;
+    }
+    let c = &c[..segs];
+    // Mean phase step (the residual frequency), then the scatter about it.
+    let mean: num_complex::Complex64 = c.windows(2).map(|p| p[1] * p[0].conj()).sum();
+    if !(mean.norm() > 0.0) {
+        return (f64::NAN, f64::NAN);
+    }
+    let rot = (mean / mean.norm()).conj();
+    let lf = l as f64;
+    let floor = lf * noise;
+    let (mut var, mut nv) = (0.0, 0.0);
+    let seg_noise = |p: &num_complex::Complex64| {
+        // Phase variance of a segment sum: (L σ²/2) / signal power; a segment with less
+        // signal than noise has no usable phase (uniform phase: π²/3).
+        let sig = p.norm_sqr() - floor;
+        if sig > floor {
+            floor / (2.0 * sig)
+        } else {
+            std::f64::consts::PI.powi(2) / 3.0
+        }
+    };
+    for p in c.windows(2) {
+        let d = (p[1] * p[0].conj() * rot).arg();
+        var += d * d;
+        nv += seg_noise(&p[0]) + seg_noise(&p[1]);
+    }
+    let k = (segs - 1) as f64;
+    // One degree of freedom goes to the mean.
+    let v = var / (k - 1.0);
+    let noise_part = nv / k;
+    // Phase noise above 0.5 rad² per step (segment SNR below ≈ 0 dB): not measurable.
+    if !(noise_part < 0.5) {
+        return (f64::NAN, f64::NAN);
+    }
+    let scale = 3.0 / (2.0 * lf) * n as f64 / (2.0 * std::f64::consts::PI);
+    let g = (v - noise_part) * scale;
+    (g, 2.0 / (k - 1.0) * (noise_part * scale).powi(2))
+}
+
+/// The line in the averaged band power `p` (one value per band bin) around index `peak`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinePower {
+    /// Noise power per bin (mean of the band outside the line window).
+    pub noise: f64,
+    /// Power of the line above the noise, summed over the window.
+    pub line: f64,
+    /// Power-weighted centroid of the line, as a fractional index into `p`.
+    pub centroid: f64,
+}
+
+/// Integrated line power and centroid over `peak ± half` bins of `p`.
+/// `noise` is the noise power per bin ([`noise_floor`]).
+pub fn line_power(p: &[f32], peak: usize, half: usize, noise: f64) -> LinePower {
+    let lo = peak.saturating_sub(half);
+    let hi = (peak + half).min(p.len().saturating_sub(1));
+    let win = &p[lo..=hi];
+    let (mut w, mut wk) = (0.0, 0.0);
+    for (j, &v) in win.iter().enumerate() {
+        let e = f64::from(v) - noise;
+        w += e;
+        wk += e * (lo + j) as f64;
+    }
+    LinePower {
+        noise,
+        line: w,
+        centroid: if w > 0.0 { wk / w } else { peak as f64 },
+    }
+}
+
+/// Noise power per bin: the mean of `p` outside `peak ± half` (0 if nothing is outside).
+pub fn noise_floor(p: &[f32], peak: usize, half: usize) -> f64 {
+    let lo = peak.saturating_sub(half);
+    let hi = (peak + half).min(p.len().saturating_sub(1));
+    let outside = p.len() - (hi + 1 - lo);
+    if outside == 0 {
+        return 0.0;
+    }
+    ((sum(p) - sum(&p[lo..=hi])) / outside as f64).max(0.0)
+}
+
+fn sum(p: &[f32]) -> f64 {
+    let (chunks, rest) = p.as_chunks::<LANES>();
+    let mut acc = [0.0f32; LANES];
+    for ch in chunks {
+        for i in 0..LANES {
+            acc[i] += ch[i];
+        }
+    }
+    acc.iter().chain(rest).map(|&v| f64::from(v)).sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use std::f64::consts::PI;
+
+    /// A Wiener-phase tone of FWHM `gamma` bins at `nu` bins plus noise of variance `s2`.
+    fn speckle(
+        n: usize,
+        nu: f64,
+        gamma: f64,
+        s2: f64,
+        real: bool,
+        rng: &mut ChaCha8Rng,
+    ) -> Vec<f32> {
+        // Phase increment variance 2π·Γ/N per sample gives FWHM Γ bins.
+        let step = (2.0 * PI * gamma / n as f64).sqrt();
+        let mut ph: f64 = rng.gen_range(0.0..2.0 * PI);
+        let mut out = Vec::new();
+        for i in 0..n {
+            let w: f64 = rng.sample(rand_distr::StandardNormal);
+            let (a, b): (f64, f64) = (
+                rng.sample(rand_distr::StandardNormal),
+                rng.sample(rand_distr::StandardNormal),
+            );
+            let th = 2.0 * PI * nu * i as f64 / n as f64 + ph;
+            if real {
+                out.push((th.cos() * 2f64.sqrt() + a * s2.sqrt()) as f32);
+            } else {
+                out.push((th.cos() + a * (s2 / 2.0).sqrt()) as f32);
+                out.push((th.sin() + b * (s2 / 2.0).sqrt()) as f32);
+            }
+            ph += step * w;
+        }
+        out
+    }
+
+    #[test]
+    fn width_follows_the_phase_walk() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let n = 1024;
+        for real in [false, true] {
+            for gamma in [0.0, 0.5, 2.0] {
+                let trials = 200;
+                let mut acc = 0.0;
+                for _ in 0..trials {
+                    let x = speckle(n, 200.3, gamma, 0.5, real, &mut rng);
+                    acc += width_bins(&x, n, real, 200.3, 0.5).0;
+                }
+                let got = acc / trials as f64;
+                // Mean of 200 blocks at per-sample SNR 3 dB: per-block scatter ≈ 0.1 bin,
+                // so ±0.05 bin plus 10 % of Γ for the finite-block bias of the lag ratio.
+                assert!(
+                    (got - gamma).abs() < 0.05 + 0.1 * gamma,
+                    "real {real}, Γ {gamma}: mean estimate {got}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn line_power_integrates_a_spread_line() {
+        // Flat noise 1 per bin over 200 bins, a line of 100 spread over 5 bins at 50..=54.
+        let mut p = vec![1.0f32; 200];
+        for (j, v) in [10.0f32, 20.0, 40.0, 20.0, 10.0].iter().enumerate() {
+            p[50 + j] += v;
+        }
+        let l = line_power(&p, 52, 4, noise_floor(&p, 52, 4));
+        // Exact arithmetic on small integers in f32/f64: 1e-9 is round-off.
+        assert!((l.noise - 1.0).abs() < 1e-9, "{l:?}");
+        assert!((l.line - 100.0).abs() < 1e-6, "{l:?}");
+        assert!((l.centroid - 52.0).abs() < 1e-9, "{l:?}");
+        // A window clipped at the band edge, away from the line, finds none: its bins are
+        // at the noise floor (1 + 100/194 counting the line as noise), so ≤ 0.
+        let e = line_power(&p, 1, 4, noise_floor(&p, 1, 4));
+        assert!(e.line <= 0.0, "{e:?}");
+    }
+}
