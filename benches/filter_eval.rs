@@ -113,6 +113,13 @@ fn value(db: &Database, frame: &CanFrame, signal: &str) -> Option<f64> {
         .flatten()
 }
 
+/// `signal` when its valid bit `flag` is 1.
+fn valid(db: &Database, frame: &CanFrame, flag: &str, signal: &str) -> Option<f64> {
+    (value(db, frame, flag)? == 1.0)
+        .then(|| value(db, frame, signal))
+        .flatten()
+}
+
 fn records(sc: &Scenario, seconds: Option<f64>) -> Vec<Vec<u8>> {
     let mut sim = Simulator::new(sc).expect("simulator");
     if let Some(d) = seconds {
@@ -163,13 +170,13 @@ fn newest(name: &str, recs: &[Vec<u8>]) -> Vec<Seen> {
             // Angles leave right after Velocity in the same tick.
             if let Some(last) = out.last_mut() {
                 let last: &mut Seen = last;
-                last.slip_deg = value(&db, f, "SlipAngle");
+                last.slip_deg = valid(&db, f, "SlipValid", "SlipAngle");
             }
         } else if f.id() == vel {
             out.push(Seen {
                 t_s: ts.as_secs_f64() - t0,
-                vx: value(&db, f, "Vx"),
-                vy: value(&db, f, "Vy"),
+                vx: valid(&db, f, "VxValid", "Vx"),
+                vy: valid(&db, f, "VyValid", "Vy"),
                 sigma,
                 slip_deg: None,
             });
@@ -246,8 +253,10 @@ fn filtered(name: &str, recs: &[Vec<u8>], fc: &FilterConfig) -> Vec<Seen> {
 }
 
 /// Step and ramp response of the filter on noise-free measurements at 1 kHz whose claimed
-/// σ is 40 mm/s (the straight scenario's per-measurement scatter), sampled at 10 ms frames.
-fn responses(fc: &FilterConfig) -> (f64, f64, f64, f64) {
+/// σ is 40 mm/s (the straight scenario's per-measurement scatter), read at 10 ms frames.
+/// Returns (delay to 50 % of a `step` (ms), its overshoot (fraction), the steady error on
+/// a 5 m/s² ramp (m/s) and that error as a delay (ms)).
+fn responses(fc: &FilterConfig, step: f64) -> (f64, f64, f64, f64) {
     let r = 0.04f64 * 0.04;
     let run = |truth: &dyn Fn(f64) -> f64| {
         let mut f = VelocityFilter::new(fc).expect("filter");
@@ -267,17 +276,18 @@ fn responses(fc: &FilterConfig) -> (f64, f64, f64, f64) {
         }
         seen
     };
-    // Step of 1 m/s at 1 s: delay to 50 %, overshoot.
-    let step = run(&|t| if t >= 1.0 { 11.0 } else { 10.0 });
-    let half = step
+    // The step at 1 s: frames at 1 s and later, delay to 50 %, overshoot.
+    let stepped = run(&|t| if t >= 1.0 { 10.0 + step } else { 10.0 });
+    let half = stepped
         .iter()
-        .find(|(t, v)| *t >= 1.0 && *v >= 10.5)
+        .find(|(t, v)| *t >= 1.0 && *v >= 10.0 + step / 2.0)
         .map_or(f64::NAN, |(t, _)| t - 1.0);
-    let over = step
+    let over = stepped
         .iter()
         .filter(|(t, _)| *t >= 1.0)
-        .map(|(_, v)| v - 11.0)
-        .fold(0.0f64, f64::max);
+        .map(|(_, v)| v - 10.0 - step)
+        .fold(0.0f64, f64::max)
+        / step;
     // Ramp 5 m/s² from 1 s: the steady error (mean over 2–3 s) and its equivalent delay.
     let ramp = run(&|t| 10.0 + 5.0 * (t - 1.0).max(0.0));
     let late: Vec<f64> = ramp
@@ -326,19 +336,23 @@ fn main() {
         eprintln!("{short} done");
     }
     let mut resp = String::from(
-        "| filter | step: delay to 50 % | step: overshoot | ramp 5 m/s²: steady error | equivalent delay |\n|---|---:|---:|---:|---:|\n",
+        "| filter | step | delay to 50 % | overshoot | ramp 5 m/s²: steady error | as a delay |\n|---|---:|---:|---:|---:|---:|\n",
     );
     for sm in [0.0, 100.0] {
         let c = FilterConfig {
             smoothing_ms: sm,
             ..fc.clone()
         };
-        let (d, o, lag, eq) = responses(&c);
-        resp.push_str(&format!(
-            "| kalman, smoothing_ms = {sm} | {d:.0} ms | {:.1} % | {:+.1} mm/s | {eq:.1} ms |\n",
-            o * 100.0,
-            lag * 1e3
-        ));
+        // 0.1 m/s lies inside the gate (2.5 σ of one measurement); 1 m/s is rejected
+        // `max_rejects` times, then the filter restarts at the new level.
+        for step in [0.1, 1.0] {
+            let (d, o, lag, eq) = responses(&c, step);
+            resp.push_str(&format!(
+                "| kalman, smoothing_ms = {sm} | {step} m/s | {d:.0} ms | {:.1} % | {:+.1} mm/s | {eq:.1} ms |\n",
+                o * 100.0,
+                lag * 1e3
+            ));
+        }
     }
     println!("{table}\n{resp}");
     if let (false, Ok(path)) = (quick, std::env::var("TLDV_BENCH_DOCS")) {
