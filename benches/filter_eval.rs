@@ -252,6 +252,64 @@ fn filtered(name: &str, recs: &[Vec<u8>], fc: &FilterConfig) -> Vec<Seen> {
     out
 }
 
+/// The plain mean of each cycle's valid measurements (the baseline, not a mode of
+/// the gateway): value and σ of the mean (from the measurements' own σ), no prediction.
+fn cycle_mean(name: &str, recs: &[Vec<u8>]) -> Vec<Seen> {
+    let cfg = config(name);
+    let mut pipeline = build_pipeline(&cfg, 3).expect("pipeline");
+    let solver = Solver::new(&cfg.geometry.build().expect("geometry")).expect("solver");
+    let mut out = Vec::new();
+    let mut next_ns = 0u64;
+    let mut t_first = None;
+    // Per axis: Σ value, Σ variance, count.
+    let mut acc = [(0.0, 0.0, 0usize); 2];
+    let emit = |acc: &mut [(f64, f64, usize); 2], t_ns: u64, out: &mut Vec<Seen>| {
+        let q2 = V_STEP * V_STEP / 12.0;
+        let v = acc.map(|(s, _, n)| (n > 0).then(|| s / n as f64));
+        let sig = acc.map(|(_, var, n)| {
+            (n > 0).then(|| quantise((var / (n * n) as f64 + q2).sqrt(), 0.001))
+        });
+        let slip = match (v[0], v[1]) {
+            (Some(x), Some(y)) if x.hypot(y) >= SLIP_ON_MPS => {
+                Some(quantise(y.atan2(x).to_degrees(), SLIP_STEP))
+            }
+            _ => None,
+        };
+        out.push(Seen {
+            t_s: t_ns as f64 * 1e-9,
+            vx: v[0].map(|x| quantise(x, V_STEP)),
+            vy: v[1].map(|x| quantise(x, V_STEP)),
+            sigma: sig,
+            slip_deg: slip,
+        });
+        *acc = [(0.0, 0.0, 0); 2];
+    };
+    for r in recs {
+        let Ok(m) = pipeline.process(r) else { continue };
+        let t0 = *t_first.get_or_insert(m.head_time_ns);
+        let t = m.head_time_ns - t0;
+        while next_ns < t {
+            emit(&mut acc, next_ns, &mut out);
+            next_ns += CYCLE_MS * 1_000_000;
+        }
+        let sig: Vec<f64> = (0..3).map(|b| m.sigma_hz[b].unwrap_or(0.0)).collect();
+        if let Ok(sol) = solver.solve_masked(&m.doppler_hz[..3], &m.valid[..3], Some(&sig)) {
+            for (j, a) in acc.iter_mut().enumerate() {
+                if let (ComponentStatus::Exact, Some(v), Some(s)) =
+                    (sol.status[j], sol.component(j), sol.sigma(j))
+                {
+                    *a = (a.0 + v, a.1 + s * s, a.2 + 1);
+                }
+            }
+        }
+        if next_ns == t {
+            emit(&mut acc, next_ns, &mut out);
+            next_ns += CYCLE_MS * 1_000_000;
+        }
+    }
+    out
+}
+
 /// Step and ramp response of the filter on noise-free measurements at 1 kHz whose claimed
 /// σ is 40 mm/s (the straight scenario's per-measurement scatter), read at 10 ms frames.
 /// Returns (delay to 50 % of a `step` (ms), its overshoot (fraction), the steady error on
@@ -299,6 +357,76 @@ fn responses(fc: &FilterConfig, step: f64) -> (f64, f64, f64, f64) {
     (half * 1e3, over, lag, -lag / 5.0 * 1e3)
 }
 
+/// One beam's estimator on Wiener-phase (Lorentzian) lines of FWHM `gamma` bins at a
+/// per-sample SNR of 0 dB (N·SNR 30 dB), tone uniform within bin 200: RMSE / RMS(σ_hz), the
+/// smoothed width against the truth, and the invalid fraction.
+fn line_row(real: bool, gamma: f64, trials: usize) -> String {
+    use rand::{Rng, SeedableRng};
+    use std::f64::consts::PI;
+    use tldv::dsp::{BeamEstimator, Direction, EstimatorConfig};
+    let n = 1024;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let direction = if real {
+        Direction::RealShift { shift_hz: 1.0 }
+    } else {
+        Direction::Iq
+    };
+    let cfg = EstimatorConfig {
+        fs_hz: n as f64,
+        n,
+        direction,
+        ..Default::default()
+    };
+    let mut e = BeamEstimator::new(&cfg).expect("estimator");
+    let (mut e2, mut s2, mut ok, mut w) = (0.0, 0.0, 0usize, 0.0);
+    let mut x = Vec::with_capacity(2 * n);
+    for _ in 0..trials {
+        let f0 = 200.0 + rng.gen::<f64>();
+        let step = (2.0 * PI * gamma / n as f64).sqrt();
+        let mut ph: f64 = rng.gen_range(0.0..2.0 * PI);
+        x.clear();
+        for i in 0..n {
+            let th = 2.0 * PI * f0 * i as f64 / n as f64 + ph;
+            let (a, b): (f64, f64) = (
+                rng.sample(rand_distr::StandardNormal),
+                rng.sample(rand_distr::StandardNormal),
+            );
+            if real {
+                // η = A²/(2σ²) = 1 with A = √2, σ = 1.
+                x.push((2f64.sqrt() * th.cos() + a) as f32);
+            } else {
+                // ρ = A²/σ² = 1 with A = 1, σ² = 1.
+                x.push((th.cos() + a * 0.5f64.sqrt()) as f32);
+                x.push((th.sin() + b * 0.5f64.sqrt()) as f32);
+            }
+            let dw: f64 = rng.sample(rand_distr::StandardNormal);
+            ph += step * dw;
+        }
+        let r = if real {
+            e.estimate_real_f32(&x)
+        } else {
+            e.estimate_iq_f32(&x)
+        };
+        w += e.line_width_hz();
+        if let (Ok(f), Some(sig)) = (r.result, r.sigma_hz) {
+            let f = if real { f + 1.0 } else { f };
+            e2 += (f - f0).powi(2);
+            s2 += sig * sig;
+            ok += 1;
+        }
+    }
+    let k = ok.max(1) as f64;
+    format!(
+        "| {} | {gamma} | {:.3} | {:.3} | {:.2} | {:.3} | {:.1} % |\n",
+        if real { "real" } else { "complex" },
+        (e2 / k).sqrt(),
+        (s2 / k).sqrt(),
+        (e2 / s2.max(1e-300)).sqrt(),
+        w / trials as f64,
+        100.0 * (trials - ok) as f64 / trials as f64
+    )
+}
+
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let seconds = quick.then_some(1.0);
@@ -315,6 +443,7 @@ fn main() {
             .trim_end_matches(".toml");
         for (mode, seen) in [
             ("newest", newest(name, &recs)),
+            ("cycle mean", cycle_mean(name, &recs)),
             ("kalman", filtered(name, &recs, &fc)),
         ] {
             let s = stats(&seen, &profile);
@@ -354,12 +483,21 @@ fn main() {
             ));
         }
     }
-    println!("{table}\n{resp}");
+    let mut lines = String::from(
+        "| input | line FWHM Γ (bins) | RMSE (bins) | RMS σ_hz (bins) | RMSE / RMS σ | smoothed width (bins) | invalid |\n|---|---:|---:|---:|---:|---:|---:|\n",
+    );
+    let trials = if quick { 300 } else { 2000 };
+    for real in [false, true] {
+        for gamma in [0.0, 0.3, 1.0, 2.5] {
+            lines.push_str(&line_row(real, gamma, trials));
+        }
+    }
+    println!("{table}\n{resp}\n{lines}");
     if let (false, Ok(path)) = (quick, std::env::var("TLDV_BENCH_DOCS")) {
         let doc = std::fs::read_to_string(&path).unwrap_or_default();
         let (b, e) = ("<!-- filter:begin -->", "<!-- filter:end -->");
         let body = format!(
-            "{b}\nFrames compared with the truth at their own time (`TLDV_BENCH_DOCS=docs/performance.md cargo bench --bench filter_eval`):\n\n{table}\nStep (1 m/s) and ramp response of the filter, noise-free measurements at 1 kHz claiming σ = 40 mm/s, read at 10 ms frames:\n\n{resp}{e}"
+            "{b}\nFrames compared with the truth at their own time (`TLDV_BENCH_DOCS=docs/performance.md cargo bench --bench filter_eval`):\n\n{table}\nStep (1 m/s) and ramp response of the filter, noise-free measurements at 1 kHz claiming σ = 40 mm/s, read at 10 ms frames:\n\n{resp}\nOne beam's estimator on Lorentzian (Wiener-phase) lines at N·SNR 30 dB, {trials} blocks per row: σ_hz follows the line width (`KAPPA`·Γ bins² on top of the CRLB), and the width smoothed over ~16 blocks tracks the truth:\n\n{lines}{e}"
         );
         let new = match (doc.find(b), doc.find(e)) {
             (Some(i), Some(j)) if j > i => format!("{}{}{}", &doc[..i], body, &doc[j + e.len()..]),

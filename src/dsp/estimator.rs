@@ -16,8 +16,8 @@ use super::interp::{crlb_var_hz2, jacobsen, three_bin_offset};
 use super::line::{self, KAPPA};
 use super::DspError;
 
-/// A line at least this wide (FWHM, bins) is treated as a broadened line: gated on its
-/// integrated power and estimated at its power centroid.
+/// A line at least this wide (FWHM, bins, smoothed over the last blocks) is treated as a
+/// broadened line: gated on its integrated power and estimated at its power centroid.
 pub const WIDE_LINE_BINS: f64 = 1.0;
 
 /// Smoothing of the line width across blocks: exponential, weight 1/`WIDTH_BLOCKS` per
@@ -594,11 +594,13 @@ impl BeamEstimator {
         let snr_db = 10.0 * snr.log10();
         // The line integrated over its width: ±(3Γ + 3) bins, at least ±4 (a pure tone's
         // Dirichlet side lobes beyond ±4 bins hold ≈ 5 % of its power).
-        let half = (3.0 * gamma.max(0.0) + 3.0).ceil().clamp(4.0, 32.0) as usize;
+        // Wide or not, and the window, follow the smoothed width: one block's width is too
+        // noisy to switch a pure tone at low SNR away from the interpolator.
+        let half = (3.0 * credited + 3.0).ceil().clamp(4.0, 32.0) as usize;
         let lp = line::line_power(&self.power, peak, half, noise_bin);
         let line_snr = kb as f64 * lp.line / lp.noise;
         let line_snr_db = 10.0 * line_snr.log10();
-        let wide = gamma >= WIDE_LINE_BINS;
+        let wide = credited >= WIDE_LINE_BINS;
         let (nu, gate_db) = if wide {
             (lo as f64 + lp.centroid, line_snr_db)
         } else {
