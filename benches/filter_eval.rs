@@ -202,7 +202,7 @@ fn filtered(name: &str, recs: &[Vec<u8>], fc: &FilterConfig) -> Vec<Seen> {
     let mut next_ns = 0u64;
     let mut t_first = None;
     let q2 = V_STEP * V_STEP / 12.0;
-    let mut frame = |filter: &VelocityFilter, t_ns: u64, out: &mut Vec<Seen>| {
+    let frame = |filter: &VelocityFilter, t_ns: u64, out: &mut Vec<Seen>| {
         let o = filter.outputs(t_ns);
         let vx = o[0].map(|a| quantise(a.value, V_STEP));
         let vy = o[1].map(|a| quantise(a.value, V_STEP));

@@ -3,13 +3,14 @@
 //! Data flows one way, pure logic in the middle and I/O at the edges:
 //!
 //! ```text
-//! laser head ─▶ protocol (wire decode) ─▶ dsp (samples → Doppler, SNR) ─▶ solve (→ v, slip,
-//! pitch, validity) ─▶ signals (named physical values) ─▶ codec (DBC bytes, counter, CRC) ─▶
-//! bus (SocketCAN | candump log)
+//! laser head ─▶ protocol (wire decode) ─▶ dsp (samples → Doppler, SNR, line width) ─▶ solve
+//! (→ v, slip, pitch, validity) ─▶ filter (every measurement → the value at the send instant)
+//! ─▶ signals (named physical values) ─▶ codec (DBC bytes, counter, CRC) ─▶ bus (SocketCAN |
+//! candump log)
 //! ```
 //!
 //! Beat-frequency input enters at [`solve`]. The pure modules ([`geometry`], [`solve`],
-//! [`design`], [`dsp`], [`codec`]) know nothing of tokio or sockets.
+//! [`design`], [`dsp`], [`filter`], [`codec`]) know nothing of tokio or sockets.
 
 pub mod bus;
 pub mod codec;

@@ -636,3 +636,66 @@ fn speckle_broadened_line_is_estimated_at_its_centre_with_averaging() {
     let mean = sum / valid as f64;
     assert!((mean - f0).abs() < 0.15, "mean {mean} vs {f0}");
 }
+
+/// A Lorentzian line of FWHM `gamma` bins (Wiener phase walk) at `f0` bins, complex
+/// amplitude 1, noise of total variance `s2`.
+fn lorentzian_iq(f0: f64, gamma: f64, s2: f64, rng: &mut ChaCha8Rng) -> Vec<f32> {
+    let step = (2.0 * PI * gamma / N as f64).sqrt();
+    let mut ph = rng.gen_range(0.0..2.0 * PI);
+    let mut out = Vec::with_capacity(2 * N);
+    for i in 0..N {
+        let th = 2.0 * PI * f0 * i as f64 / N as f64 + ph;
+        let (a, b): (f64, f64) = (
+            rng.sample(rand_distr::StandardNormal),
+            rng.sample(rand_distr::StandardNormal),
+        );
+        out.push((th.cos() + a * (s2 / 2.0).sqrt()) as f32);
+        out.push((th.sin() + b * (s2 / 2.0).sqrt()) as f32);
+        let w: f64 = rng.sample(rand_distr::StandardNormal);
+        ph += step * w;
+    }
+    out
+}
+
+#[test]
+fn a_broadened_line_is_signal_gated_on_its_integrated_power_with_an_honest_sigma() {
+    // A 2.5-bin line at N·ρ = 23 dB: its power is spread, so the fitted tone holds ~5 dB
+    // less than the line; the default 18 dB gate must judge the line, not the tone.
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let c = EstimatorConfig {
+        min_block_snr_db: 18.0,
+        ..cfg(iq(), EstimatorKind::default())
+    };
+    let mut e = est(&c);
+    let s2 = 10f64.powf(-(23.0 - 10.0 * (N as f64).log10()) / 10.0);
+    let trials = 400;
+    let (mut valid, mut below_tone_gate, mut e2, mut sig2) = (0usize, 0usize, 0.0, 0.0);
+    for _ in 0..trials {
+        let f0 = 300.0 + rng.gen::<f64>();
+        let r = e.estimate_iq_f32(&lorentzian_iq(f0, 2.5, s2, &mut rng));
+        if let (Ok(f), Some(s)) = (r.result, r.sigma_hz) {
+            valid += 1;
+            e2 += (f - f0).powi(2);
+            sig2 += s * s;
+            below_tone_gate += usize::from(r.block_snr_db.is_some_and(|b| b < 18.0));
+        }
+    }
+    // After the first ~16 blocks (the width is smoothed before a line counts as wide) every
+    // block must be valid: allow those 16 plus 1 %.
+    assert!(
+        valid >= trials - 16 - trials / 100,
+        "{valid} of {trials} valid"
+    );
+    // The fitted tone alone would have failed the gate on many of them (≥ 20 %).
+    assert!(
+        below_tone_gate >= trials / 5,
+        "{below_tone_gate} below the tone gate"
+    );
+    // σ is the scatter: RMSE / RMS σ within ±25 % (400 blocks: ±7 % statistical, the rest
+    // for KAPPA's model of the centroid's scatter, measured 0.97 in filter_eval).
+    let ratio = (e2 / sig2).sqrt();
+    assert!((ratio - 1.0).abs() < 0.25, "RMSE / RMS σ = {ratio}");
+    // The smoothed width reads the line: 2.5 bins within 20 %.
+    let w = e.line_width_hz();
+    assert!((w - 2.5).abs() < 0.5, "width {w} bins");
+}

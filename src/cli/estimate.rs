@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! $ tldv estimate --fs-hz 10e6 --n 1024 --format cf32 --json < beam1.cf32
-//! {"block":0,"frequency_hz":1234567.8,"snr_db":0.1,"block_snr_db":30.2,"peak_hz":1234567.8,"sigma_hz":15.7,"sign_assumed":false,"valid":true}
+//! {"block":0,"frequency_hz":1234567.8,"snr_db":0.1,"block_snr_db":30.2,"peak_hz":1234567.8,"sigma_hz":15.7,"line_width_hz":-3.1,"line_snr_db":30.1,"sign_assumed":false,"valid":true}
 //! {"block":1,"frequency_hz":null,...,"valid":false,"reason":"low-snr","message":"low SNR: 9.8 dB < 18.0 dB"}
 //! ```
 
@@ -153,6 +153,8 @@ fn line(block: u64, e: &Estimate, json: bool) -> String {
             "block_snr_db": e.block_snr_db,
             "peak_hz": e.peak_hz,
             "sigma_hz": e.sigma_hz,
+            "line_width_hz": e.line_width_hz,
+            "line_snr_db": e.line_snr_db,
             "sign_assumed": e.sign_assumed,
             "valid": e.result.is_ok(),
         });

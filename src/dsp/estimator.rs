@@ -624,7 +624,7 @@ impl BeamEstimator {
             .all(|v| v.is_finite());
         let result = if !finite {
             Err(Invalid::NotANumber)
-        } else if !(gate_db >= self.cfg.min_block_snr_db) {
+        } else if gate_db.is_nan() || gate_db < self.cfg.min_block_snr_db {
             Err(Invalid::LowSnr {
                 block_snr_db: gate_db,
                 min_db: self.cfg.min_block_snr_db,

@@ -63,7 +63,7 @@ pub fn width_bins(x: &[f32], n: usize, real: bool, nu: f64, noise: f64) -> (f64,
     let c = &c[..segs];
     // Mean phase step (the residual frequency), then the scatter about it.
     let mean: num_complex::Complex64 = c.windows(2).map(|p| p[1] * p[0].conj()).sum();
-    if !(mean.norm() > 0.0) {
+    if mean.norm().is_nan() || mean.norm() <= 0.0 {
         return (f64::NAN, f64::NAN);
     }
     let rot = (mean / mean.norm()).conj();
@@ -90,7 +90,7 @@ pub fn width_bins(x: &[f32], n: usize, real: bool, nu: f64, noise: f64) -> (f64,
     let v = var / (k - 1.0);
     let noise_part = nv / k;
     // Phase noise above 0.5 rad² per step (segment SNR below ≈ 0 dB): not measurable.
-    if !(noise_part < 0.5) {
+    if noise_part.is_nan() || noise_part >= 0.5 {
         return (f64::NAN, f64::NAN);
     }
     let scale = 3.0 / (2.0 * lf) * n as f64 / (2.0 * std::f64::consts::PI);

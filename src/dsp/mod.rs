@@ -6,6 +6,13 @@
 //! a least-squares tone fit → validity. Real input gets a fit of the negative-frequency image
 //! and DC so the estimate stays unbiased near DC and Nyquist.
 //!
+//! Speckle broadens the line (a Lorentzian, 0.2–1.5 % of the Doppler wide): each block's line
+//! width is measured from the samples and smoothed over ~16 blocks; a line wider than
+//! [`WIDE_LINE_BINS`] is gated on its power integrated over the line (not the fitted tone's)
+//! and estimated at its power centroid; and `sigma_hz` adds the scatter the width causes
+//! ([`KAPPA`]·Γ bins²) to the CRLB, so it stays the standard deviation of the error under
+//! speckle too. A pure tone takes exactly the path it took before.
+//!
 //! ```
 //! use tldv::dsp::{BeamEstimator, EstimatorConfig, Direction};
 //! let cfg = EstimatorConfig { fs_hz: 10e6, n: 1024, direction: Direction::Iq,
@@ -23,7 +30,7 @@
 //! The `tldv estimate --json` line of one block:
 //!
 //! ```text
-//! {"block":0,"valid":true,"frequency_hz":1234500.02,"snr_db":20.0,"block_snr_db":50.1,"peak_hz":1234500.02,"sigma_hz":3.1,"sign_assumed":false}
+//! {"block":0,"valid":true,"frequency_hz":1234500.02,"snr_db":20.0,"block_snr_db":50.1,"peak_hz":1234500.02,"sigma_hz":3.1,"line_width_hz":0.4,"line_snr_db":50.0,"sign_assumed":false}
 //! {"block":1,"valid":false,"reason":"low-snr","message":"low SNR: 9.2 dB < 18.0 dB",...}
 //! ```
 
