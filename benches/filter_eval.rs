@@ -238,7 +238,7 @@ fn filtered(name: &str, recs: &[Vec<u8>], fc: &FilterConfig) -> Vec<Seen> {
                 .then(|| {
                     Some(AxisMeasurement {
                         value: sol.component(j)?,
-                        variance: sol.sigma(j)?.powi(2),
+                        variance: Some(sol.sigma(j)?.powi(2)),
                     })
                 })
                 .flatten()
@@ -323,7 +323,7 @@ fn responses(fc: &FilterConfig, step: f64) -> (f64, f64, f64, f64) {
             let t = k * 1_000_000;
             let z = Some(AxisMeasurement {
                 value: truth(k as f64 * 1e-3),
-                variance: r,
+                variance: Some(r),
             });
             f.update(t, [z, None, None]);
             if k % CYCLE_MS == 0 {

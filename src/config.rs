@@ -53,6 +53,15 @@ pub enum ConfigError {
         /// What is wrong and what is accepted.
         message: String,
     },
+    /// A `[filter]` key is out of range (the source names the key).
+    #[error("{file}: {source}")]
+    Filter {
+        /// The file.
+        file: String,
+        /// Which key and why.
+        #[source]
+        source: crate::filter::FilterError,
+    },
 }
 
 /// How a recording (`file:` input) is paced.
@@ -178,6 +187,8 @@ pub struct Config {
     pub dsp: EstimatorConfig,
     /// `[gating]`: timeouts and validity gates.
     pub gating: GatingConfig,
+    /// `[filter]`: the cycle filter between measurements and frames.
+    pub filter: crate::filter::FilterConfig,
     /// `[output]`.
     pub output: OutputConfig,
     /// `[log]`.
@@ -345,6 +356,12 @@ impl Config {
         self.gating
             .validate()
             .map_err(|e| self.invalid("gating", e))?;
+        self.filter
+            .validate()
+            .map_err(|source| ConfigError::Filter {
+                file: self.origin.clone(),
+                source,
+            })?;
         if self.input.max_record_bytes < 64 {
             return Err(self.invalid("input.max_record_bytes", "must be at least 64"));
         }

@@ -46,9 +46,15 @@ pub enum FilterError {
 pub struct AxisMeasurement {
     /// Measured velocity component (m/s).
     pub value: f64,
-    /// Its variance (m²/s²) from the measurement itself (> 0).
-    pub variance: f64,
+    /// Its variance (m²/s², > 0) from the measurement itself, or `None` when the source
+    /// gives no σ (Doppler records without one): the filter then uses the scatter of its
+    /// innovations alone, starting from [`UNKNOWN_VARIANCE`].
+    pub variance: Option<f64>,
 }
+
+/// Measurement variance assumed for a measurement without σ until the innovation scatter
+/// has been learnt ((0.1 m/s)²: coarse, so the gate does not reject a good start).
+pub const UNKNOWN_VARIANCE: f64 = 0.01;
 
 /// What the filter gives for one axis at a send instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -143,8 +149,11 @@ impl VelocityFilter {
     /// The measurement variance the filter uses for `m` on `axis`: the larger of the
     /// measurement's own and the averaged innovation scatter.
     pub fn effective_variance(&self, axis: usize, m: &AxisMeasurement) -> f64 {
-        let s = self.axes.get(axis).and_then(|a| a.scatter).unwrap_or(0.0);
-        m.variance.max(s)
+        let s = self.axes.get(axis).and_then(|a| a.scatter);
+        match m.variance.filter(|v| *v > 0.0) {
+            Some(v) => v.max(s.unwrap_or(0.0)),
+            None => s.unwrap_or(UNKNOWN_VARIANCE),
+        }
     }
 
     fn stale_ns(&self) -> u64 {
@@ -160,7 +169,9 @@ impl VelocityFilter {
         for (i, z) in m.iter().enumerate() {
             let ax = &mut self.axes[i];
             ax.newest = z.map(|z| (t_ns, z));
-            let Some(z) = z.filter(|z| z.value.is_finite() && z.variance > 0.0) else {
+            let Some(z) = z.filter(|z| {
+                z.value.is_finite() && z.variance.is_none_or(|v| v.is_finite() && v > 0.0)
+            }) else {
                 continue;
             };
             // Too old to predict from: start again.
@@ -172,7 +183,10 @@ impl VelocityFilter {
                 ax.kf.reset();
                 ax.smooth = None;
             }
-            let r = z.variance.max(ax.scatter.unwrap_or(0.0));
+            let r = match z.variance {
+                Some(v) => v.max(ax.scatter.unwrap_or(0.0)),
+                None => ax.scatter.unwrap_or(UNKNOWN_VARIANCE),
+            };
             let Some(inn) = ax.kf.innovation(t_ns, z.value, r) else {
                 ax.kf.update(t_ns, z.value, r);
                 self.stats.restarts[i] += 1;
@@ -196,7 +210,7 @@ impl VelocityFilter {
             let sample = (inn.nu * inn.nu - (inn.s - r)).max(0.0);
             let w = 1.0 / f64::from(self.cfg.scatter_measurements);
             ax.scatter = Some(match ax.scatter {
-                None => z.variance,
+                None => z.variance.unwrap_or(UNKNOWN_VARIANCE),
                 Some(s) => s + w * (sample - s),
             });
             ax.kf.update(t_ns, z.value, r);
@@ -229,7 +243,7 @@ impl VelocityFilter {
                 // Only the newest measurement counts: an axis it lacks is not available.
                 (Some(t) == self.newest_ns).then_some(AxisOutput {
                     value: m.value,
-                    sigma: m.variance.sqrt(),
+                    sigma: m.variance.map_or(f64::NAN, f64::sqrt),
                 })
             }
             FilterMode::Kalman => {
@@ -265,7 +279,7 @@ mod tests {
     fn m(v: f64, sd: f64) -> Option<AxisMeasurement> {
         Some(AxisMeasurement {
             value: v,
-            variance: sd * sd,
+            variance: Some(sd * sd),
         })
     }
 
@@ -344,10 +358,43 @@ mod tests {
             0,
             &AxisMeasurement {
                 value: 0.0,
-                variance: 1e-4,
+                variance: Some(1e-4),
             },
         );
         assert!((r / 1.6e-3 - 1.0).abs() < 0.3, "{r}");
+    }
+
+    #[test]
+    fn measurements_without_sigma_learn_the_noise_from_the_scatter() {
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        // Doppler records give no σ: 5 mm/s true scatter, learnt from 2000 innovations
+        // (200-measurement average: ≈ 10 % scatter), so the variance used must come down
+        // from the 0.01 m²/s² start to within 30 % of 2.5e-5.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let noise = Normal::new(0.0, 0.005).unwrap_or_else(|_| panic!("normal"));
+        let mut f = VelocityFilter::new(&FilterConfig::default()).unwrap_or_else(|e| panic!("{e}"));
+        let z = |v: f64| {
+            Some(AxisMeasurement {
+                value: v,
+                variance: None,
+            })
+        };
+        for k in 0..2000u64 {
+            f.update(k * MS, [z(8.0 + noise.sample(&mut rng)), None, None]);
+        }
+        let r = f.effective_variance(
+            0,
+            &AxisMeasurement {
+                value: 0.0,
+                variance: None,
+            },
+        );
+        assert!((r / 2.5e-5 - 1.0).abs() < 0.3, "{r}");
+        let o = f
+            .output(0, 2000 * MS)
+            .unwrap_or_else(|| panic!("available"));
+        assert!((o.value - 8.0).abs() < 0.005 && o.sigma < 0.005, "{o:?}");
     }
 
     #[test]

@@ -218,7 +218,12 @@ impl Core {
         let solver = Solver::new(&geometry).map_err(|e| ServiceError::Plan(e.to_string()))?;
         let plan = send_plan(config, &encoder)?;
         Ok(Core {
-            tracker: Tracker::new(solver, config.gating.clone(), info_signals(config)),
+            tracker: Tracker::new(solver, config.gating.clone(), info_signals(config))
+                .with_filter(&config.filter)
+                .map_err(|source| crate::config::ConfigError::Filter {
+                    file: config.origin.clone(),
+                    source,
+                })?,
             encoder,
             schedule: Schedule::new(&plan, start),
             output,

@@ -173,6 +173,7 @@ impl Pipeline {
             };
             m.snr_db[b] = est.snr_db;
             m.sigma_hz[b] = est.sigma_hz;
+            m.line_width_hz[b] = Some(self.estimators[b].line_width_hz());
             m.sign_assumed |= est.sign_assumed;
             match est.result {
                 Ok(f) => {

@@ -7,10 +7,18 @@
 //! timestamps (trapezoid rule on vx, never the wall clock), and the low-speed gate of the
 //! slip and pitch angles, with hysteresis.
 //!
+//! The velocities sent come from the cycle filter ([`crate::filter::VelocityFilter`]): every
+//! measurement is offered to it (components determined by the valid beams; a component that
+//! needs the no-heave assumption only when the filter would otherwise go stale on it), and
+//! each frame carries its prediction to the send instant, mapped to head time as the newest
+//! measurement's head time plus the time since it arrived. `filter.mode = "newest"` sends the
+//! newest measurement's solution as it is.
+//!
 //! Pure: time comes in as `std::time::Instant` arguments, so tests drive it with any clock.
 
+use crate::filter::{AxisMeasurement, FilterConfig, FilterError, FilterMode, VelocityFilter};
 use crate::signals::{DopplerSignal, GatewaySignals, InfoSignals, SensorState};
-use crate::solve::{Solution, SolveError, Solver, MAX_BEAMS};
+use crate::solve::{ComponentStatus, Solution, SolveError, Solver, MAX_BEAMS};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
@@ -29,8 +37,11 @@ pub struct Measurement {
     pub valid: [bool; MAX_BEAMS],
     /// Per-beam SNR (dB) when known.
     pub snr_db: [Option<f64>; MAX_BEAMS],
-    /// Per-beam frequency standard deviation (Hz) when known (CRLB from the SNR).
+    /// Per-beam frequency standard deviation (Hz) when known (CRLB from the SNR plus the
+    /// scatter of a broadened line).
     pub sigma_hz: [Option<f64>; MAX_BEAMS],
+    /// Per-beam spectral line width (FWHM, Hz), smoothed over the last blocks, when known.
+    pub line_width_hz: [Option<f64>; MAX_BEAMS],
     /// Whether any beam's sign was assumed (real unsigned sampling).
     pub sign_assumed: bool,
 }
@@ -46,6 +57,7 @@ impl Measurement {
             valid: [false; MAX_BEAMS],
             snr_db: [None; MAX_BEAMS],
             sigma_hz: [None; MAX_BEAMS],
+            line_width_hz: [None; MAX_BEAMS],
             sign_assumed: false,
         }
     }
@@ -136,13 +148,19 @@ pub struct Tracker {
     last_distance_point: Option<(u64, f64)>,
     slip_enabled: bool,
     last_sequence: Option<u64>,
+    filter: VelocityFilter,
+    /// Per axis: whether the filter's last update of it relied on the no-heave assumption.
+    assumed: [bool; 3],
     /// Counters, public for the service to add bus drops and malformed records.
     pub counters: Counters,
 }
 
 impl Tracker {
-    /// A tracker for `solver`'s geometry.
+    /// A tracker for `solver`'s geometry, with the default cycle filter.
     pub fn new(solver: Solver, gating: GatingConfig, info: InfoSignals) -> Self {
+        #[allow(clippy::expect_used)] // the default config is valid (tested in filter::config)
+        let filter = VelocityFilter::new(&FilterConfig::default())
+            .expect("the default filter config is valid");
         Tracker {
             solver,
             gating,
@@ -152,8 +170,73 @@ impl Tracker {
             last_distance_point: None,
             slip_enabled: false,
             last_sequence: None,
+            filter,
+            assumed: [false; 3],
             counters: Counters::default(),
         }
+    }
+
+    /// The same tracker with the cycle filter configured by `cfg` (`[filter]`).
+    pub fn with_filter(mut self, cfg: &FilterConfig) -> Result<Self, FilterError> {
+        self.filter = VelocityFilter::new(cfg)?;
+        Ok(self)
+    }
+
+    /// The cycle filter (its prediction and σ per axis, e.g. for a plausibility gate).
+    pub fn filter(&self) -> &VelocityFilter {
+        &self.filter
+    }
+
+    fn kalman(&self) -> bool {
+        self.filter.config().mode == FilterMode::Kalman
+    }
+
+    /// Offer `solution` (of a measurement at head time `t_ns`) to the filter.
+    fn feed_filter(&mut self, t_ns: u64, solution: &Solution) {
+        let half_stale = (self.filter.config().stale_ms * 0.5e6) as u64;
+        let mut offer = [None; 3];
+        for (j, o) in offer.iter_mut().enumerate() {
+            let Some(value) = solution.component(j) else {
+                continue;
+            };
+            let fresh = self
+                .filter
+                .axis(j)
+                .and_then(|a| a.last_update_ns())
+                .is_some_and(|t0| t_ns.saturating_sub(t0) <= half_stale);
+            let use_it = match solution.status[j] {
+                ComponentStatus::Exact => true,
+                // The no-heave assumption only bridges what would otherwise go stale.
+                ComponentStatus::AssumesNoHeave => !fresh || self.assumed[j],
+                ComponentStatus::Unavailable => false,
+            };
+            if use_it {
+                *o = Some(AxisMeasurement {
+                    value,
+                    variance: solution.sigma(j).map(|sd| (sd * sd).max(f64::MIN_POSITIVE)),
+                });
+            }
+        }
+        let outcome = self.filter.update(t_ns, offer);
+        for j in 0..3 {
+            if outcome[j] != crate::filter::Outcome::Missing
+                && outcome[j] != crate::filter::Outcome::Rejected
+            {
+                self.assumed[j] = solution.status[j] == ComponentStatus::AssumesNoHeave;
+            }
+        }
+    }
+
+    /// Head time (ns) corresponding to `now`: the newest measurement's head time plus the
+    /// time since it arrived.
+    fn head_time_at(&self, now: Instant) -> Option<u64> {
+        let l = self.latest.as_ref()?;
+        let since = now.saturating_duration_since(l.received).as_nanos();
+        Some(
+            l.measurement
+                .head_time_ns
+                .saturating_add(u64::try_from(since).unwrap_or(u64::MAX)),
+        )
     }
 
     /// Number of beams expected.
@@ -195,7 +278,16 @@ impl Tracker {
         self.last_sequence = Some(m.sequence);
         self.counters.measurements += 1;
         self.integrate_distance(m.head_time_ns, solution.component(0));
-        if let Some(speed) = solution.speed() {
+        // Without per-beam σ (Doppler records carry none) the filter learns the noise from
+        // its innovations.
+        self.feed_filter(m.head_time_ns, &solution);
+        let speed = if self.kalman() {
+            let o = self.filter.outputs(m.head_time_ns);
+            o[0].zip(o[1]).map(|(x, y)| x.value.hypot(y.value))
+        } else {
+            solution.speed()
+        };
+        if let Some(speed) = speed {
             if speed >= self.gating.slip_on_speed_mps {
                 self.slip_enabled = true;
             } else if speed < self.gating.slip_off_speed_mps {
@@ -266,7 +358,17 @@ impl Tracker {
         let n = self.beam_count();
         let valid = l.measurement.valid[..n].iter().filter(|v| **v).count();
         if valid == 0 || l.solution.status.iter().all(|s| !s.is_available()) {
-            SensorState::NoSignal
+            // With the filter, a bad newest block does not end the signal: the values the
+            // filter still predicts (from measurements within `filter.stale_ms`) are sent.
+            let bridged = self.kalman()
+                && self
+                    .head_time_at(now)
+                    .is_some_and(|t| self.filter.outputs(t).iter().any(Option::is_some));
+            if bridged {
+                SensorState::Degraded
+            } else {
+                SensorState::NoSignal
+            }
         } else if valid < n || l.solution.assumes_no_heave() {
             SensorState::Degraded
         } else {
@@ -306,6 +408,10 @@ impl Tracker {
         ) {
             return;
         }
+        if self.kalman() {
+            self.filtered_signals(now, out);
+            return;
+        }
         let s = &l.solution;
         out.velocity.vx = s.component(0);
         out.velocity.vy = s.component(1);
@@ -318,6 +424,32 @@ impl Tracker {
         if self.slip_enabled {
             out.angles.slip_deg = s.slip_angle().map(f64::to_degrees);
             out.angles.pitch_deg = s.pitch_angle().map(f64::to_degrees);
+        }
+    }
+
+    /// Velocities, σ and angles from the filter's prediction to the send instant `now`.
+    fn filtered_signals(&self, now: Instant, out: &mut GatewaySignals) {
+        let Some(t) = self.head_time_at(now) else {
+            return;
+        };
+        let o = self.filter.outputs(t);
+        let v = o.map(|a| a.map(|a| a.value));
+        out.velocity.vx = v[0];
+        out.velocity.vy = v[1];
+        out.velocity.vz = v[2];
+        out.velocity.vz_assumed =
+            (v[0].is_some() && self.assumed[0]) || (v[1].is_some() && self.assumed[1]);
+        out.quality.sigma_vx = o[0].map(|a| a.sigma);
+        out.quality.sigma_vy = o[1].map(|a| a.sigma);
+        out.quality.sigma_vz = o[2].map(|a| a.sigma);
+        out.angles.speed_mps = v[0].zip(v[1]).map(|(x, y)| x.hypot(y));
+        if self.slip_enabled {
+            out.angles.slip_deg = v[0].zip(v[1]).map(|(x, y)| y.atan2(x).to_degrees());
+            // As Solution::pitch_angle: the apparent flow angle atan(vz / vx).
+            out.angles.pitch_deg = v[0]
+                .zip(v[2])
+                .filter(|(x, _)| *x != 0.0)
+                .map(|(x, z)| (z / x).atan().to_degrees());
         }
     }
 }
@@ -395,7 +527,14 @@ mod tests {
 
     #[test]
     fn slip_is_gated_at_low_speed_with_hysteresis() {
-        let (mut t, g) = tracker();
+        // The gate acts on whatever speed is sent; with `newest` that is each measurement's
+        // own, so every step below is seen at once (the filter would smooth the jumps).
+        let (t, g) = tracker();
+        let newest = FilterConfig {
+            mode: FilterMode::Newest,
+            ..FilterConfig::default()
+        };
+        let mut t = t.with_filter(&newest).unwrap();
         let now = Instant::now();
         let mut s = GatewaySignals::default();
         let mut step = |t: &mut Tracker, speed: f64, seq: u64| {
@@ -461,6 +600,70 @@ mod tests {
                 t.distance_m()
             );
         }
+    }
+
+    /// Signals at `ms` milliseconds of head time after a measurement at head time 0 arrived
+    /// at `t0` (head time and wall time run together, as offline).
+    fn at(t: &Tracker, t0: Instant, ms: f64) -> GatewaySignals {
+        let mut s = GatewaySignals::default();
+        t.signals(t0 + Duration::from_secs_f64(ms * 1e-3), &mut s);
+        s
+    }
+
+    #[test]
+    fn a_ramp_through_the_filter_has_no_lag() {
+        // 5 m/s² from 10 m/s, a measurement every ms (σ 100 Hz per beam, noise-free values),
+        // frames every 10 ms half-way between two measurements. The newest measurement
+        // would be 0.5 ms old there (2.5 mm/s behind), a cycle mean 5 ms (25 mm/s). The
+        // filter predicts to the send instant: after 0.3 s to settle, every frame must be
+        // within 0.5 mm/s of the truth at its own time (≤ 0.1 ms of equivalent lag).
+        let (mut t, g) = tracker();
+        let t0 = Instant::now();
+        let mut worst = 0.0f64;
+        for k in 0..1000u64 {
+            let v = 10.0 + 5.0 * k as f64 * 1e-3;
+            let now = t0 + Duration::from_millis(k);
+            t.update(&meas(&g, Vector3::new(v, 0.0, 0.0), k * 1_000_000, k), now)
+                .unwrap();
+            if k % 10 == 0 && k >= 300 {
+                let ms = k as f64 + 0.5;
+                let s = at(&t, t0, ms);
+                let want = 10.0 + 5.0 * ms * 1e-3;
+                worst = worst.max((s.velocity.vx.unwrap() - want).abs());
+            }
+        }
+        assert!(worst < 5e-4, "worst frame error {worst} m/s");
+    }
+
+    #[test]
+    fn every_third_block_invalid_still_gives_valid_frames() {
+        // 1 kHz, every third block with no valid beam (the newest measurement at a frame
+        // is then often invalid): every frame must still carry vx, vy, vz and σ, and the
+        // state must not be no_signal.
+        let (mut t, g) = tracker();
+        let t0 = Instant::now();
+        for k in 0..600u64 {
+            let mut m = meas(&g, Vector3::new(20.0, 0.5, 0.1), k * 1_000_000, k);
+            if k % 3 == 2 {
+                m.valid = [false; MAX_BEAMS];
+            }
+            t.update(&m, t0 + Duration::from_millis(k)).unwrap();
+            if k % 10 == 2 {
+                let s = at(&t, t0, k as f64 + 0.5);
+                assert!(
+                    s.velocity.vx.is_some() && s.velocity.vy.is_some() && s.velocity.vz.is_some(),
+                    "frame after block {k}: {:?}",
+                    s.velocity
+                );
+                assert!(s.quality.sigma_vx.is_some());
+                assert_ne!(s.quality.state, SensorState::NoSignal, "block {k}");
+                // 1e-3 m/s: σ of the noise-free filtered value is ~1e-5, quantisation-free.
+                assert!((s.velocity.vx.unwrap() - 20.0).abs() < 1e-3);
+            }
+        }
+        // 50 ms (filter.stale_ms) after the last valid block the values go.
+        let s = at(&t, t0, 598.0 + 51.0);
+        assert!(s.velocity.vx.is_none());
     }
 
     #[test]
