@@ -1,8 +1,10 @@
 //! Issue 10's figures: per scenario, the frames an ECU receives compared with the truth at
 //! each frame's own time — invalid `TLDV_Velocity` fraction, vx / vy RMS error and bias,
-//! slip RMS error, RMS(error)/RMS(σ) — for `newest` (today's gateway: the run is the
-//! in-process equivalent of `tldv run --input sim:S --pace fast --output log:L`, frames
-//! decoded with the DBC) and for the cycle filter; plus the filter's step and ramp response.
+//! slip RMS error, RMS(error)/RMS(σ) — for `[filter] mode = "newest"` (the gateway before
+//! the filter) and `"kalman"` (the default), each run through the gateway (the in-process
+//! equivalent of `tldv run --input sim:S --pace fast --output log:L`) and decoded from the
+//! bus with the DBC; a plain per-cycle mean as a reference; plus the filter's step and ramp
+//! response, and the DSP's σ on broadened lines.
 //!
 //! `cargo bench --bench filter_eval` prints markdown tables (`-- --quick` runs 1 s of each
 //! scenario); with `TLDV_BENCH_DOCS=docs/performance.md` it replaces the part between
@@ -135,17 +137,21 @@ fn records(sc: &Scenario, seconds: Option<f64>) -> Vec<Vec<u8>> {
     }
 }
 
-fn config(name: &str) -> Config {
+fn config(name: &str, mode: &str) -> Config {
     Config::from_toml(
-        &format!("[input]\nsource = \"sim:{name}\"\n[log]\nsummary_interval_s = 0\n"),
+        &format!(
+            "[input]\nsource = \"sim:{name}\"\n[filter]\nmode = \"{mode}\"\n[log]\nsummary_interval_s = 0\n"
+        ),
         "filter_eval",
     )
     .expect("config")
 }
 
-/// Today's gateway: frames decoded from the bus.
-fn newest(name: &str, recs: &[Vec<u8>]) -> Vec<Seen> {
-    let cfg = config(name);
+/// The gateway with `[filter] mode = mode`: frames decoded from the bus; each
+/// `TLDV_Velocity` frame is paired with the σ of the newest `TLDV_Quality` page 1 before it
+/// (what an ECU has at that moment) and the `TLDV_Angles` frame of the same tick.
+fn gateway(name: &str, recs: &[Vec<u8>], mode: &str) -> Vec<Seen> {
+    let cfg = config(name, mode);
     let sink = MemorySink::new();
     let output = Output::new(
         Box::new(sink.clone()),
@@ -189,73 +195,10 @@ fn quantise(v: f64, step: f64) -> f64 {
     (v / step).round() * step
 }
 
-/// The cycle filter, run beside the pipeline: measurements → solve → filter; a frame every
-/// 10 ms of head time, before the measurement at or after its deadline, with values and
-/// σ rounded to the DBC's steps (σ also carries the rounding of the value it describes,
-/// step/√12, as the bus σ will).
-fn filtered(name: &str, recs: &[Vec<u8>], fc: &FilterConfig) -> Vec<Seen> {
-    let cfg = config(name);
-    let mut pipeline = build_pipeline(&cfg, 3).expect("pipeline");
-    let solver = Solver::new(&cfg.geometry.build().expect("geometry")).expect("solver");
-    let mut filter = VelocityFilter::new(fc).expect("filter");
-    let mut out = Vec::new();
-    let mut next_ns = 0u64;
-    let mut t_first = None;
-    let q2 = V_STEP * V_STEP / 12.0;
-    let frame = |filter: &VelocityFilter, t_ns: u64, out: &mut Vec<Seen>| {
-        let o = filter.outputs(t_ns);
-        let vx = o[0].map(|a| quantise(a.value, V_STEP));
-        let vy = o[1].map(|a| quantise(a.value, V_STEP));
-        let sig = |j: usize| o[j].map(|a| quantise((a.sigma * a.sigma + q2).sqrt(), 0.001));
-        let slip = match (o[0], o[1]) {
-            (Some(x), Some(y)) if x.value.hypot(y.value) >= SLIP_ON_MPS => {
-                Some(quantise(y.value.atan2(x.value).to_degrees(), SLIP_STEP))
-            }
-            _ => None,
-        };
-        out.push(Seen {
-            t_s: t_ns as f64 * 1e-9,
-            vx,
-            vy,
-            sigma: [sig(0), sig(1)],
-            slip_deg: slip,
-        });
-    };
-    for r in recs {
-        let Ok(m) = pipeline.process(r) else { continue };
-        let t0 = *t_first.get_or_insert(m.head_time_ns);
-        let t = m.head_time_ns - t0;
-        while next_ns < t {
-            frame(&filter, next_ns, &mut out);
-            next_ns += CYCLE_MS * 1_000_000;
-        }
-        let sig: Vec<f64> = (0..3).map(|b| m.sigma_hz[b].unwrap_or(0.0)).collect();
-        let Ok(sol) = solver.solve_masked(&m.doppler_hz[..3], &m.valid[..3], Some(&sig)) else {
-            continue;
-        };
-        let axes = [0, 1, 2].map(|j| {
-            (sol.status[j] == ComponentStatus::Exact)
-                .then(|| {
-                    Some(AxisMeasurement {
-                        value: sol.component(j)?,
-                        variance: Some(sol.sigma(j)?.powi(2)),
-                    })
-                })
-                .flatten()
-        });
-        filter.update(t, axes);
-        if next_ns == t {
-            frame(&filter, next_ns, &mut out);
-            next_ns += CYCLE_MS * 1_000_000;
-        }
-    }
-    out
-}
-
 /// The plain mean of each cycle's valid measurements (the issue's baseline, not a mode of
 /// the gateway): value and σ of the mean (from the measurements' own σ), no prediction.
 fn cycle_mean(name: &str, recs: &[Vec<u8>]) -> Vec<Seen> {
-    let cfg = config(name);
+    let cfg = config(name, "newest");
     let mut pipeline = build_pipeline(&cfg, 3).expect("pipeline");
     let solver = Solver::new(&cfg.geometry.build().expect("geometry")).expect("solver");
     let mut out = Vec::new();
@@ -442,9 +385,9 @@ fn main() {
             .trim_start_matches("config/scenarios/")
             .trim_end_matches(".toml");
         for (mode, seen) in [
-            ("newest", newest(name, &recs)),
+            ("newest", gateway(name, &recs, "newest")),
             ("cycle mean", cycle_mean(name, &recs)),
-            ("kalman", filtered(name, &recs, &fc)),
+            ("kalman", gateway(name, &recs, "kalman")),
         ] {
             let s = stats(&seen, &profile);
             table.push_str(&format!(

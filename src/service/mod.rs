@@ -217,13 +217,18 @@ impl Core {
             .map_err(|e| ServiceError::Plan(e.to_string()))?;
         let solver = Solver::new(&geometry).map_err(|e| ServiceError::Plan(e.to_string()))?;
         let plan = send_plan(config, &encoder)?;
+        let mut tracker = Tracker::new(solver, config.gating.clone(), info_signals(config))
+            .with_filter(&config.filter)
+            .map_err(|source| crate::config::ConfigError::Filter {
+                file: config.origin.clone(),
+                source,
+            })?;
+        let vel = encoder.message(MessageKind::Velocity);
+        tracker.set_value_steps(
+            ["Vx", "Vy", "Vz"].map(|n| vel.signal_index(n).map_or(0.0, |i| vel.signals[i].factor)),
+        );
         Ok(Core {
-            tracker: Tracker::new(solver, config.gating.clone(), info_signals(config))
-                .with_filter(&config.filter)
-                .map_err(|source| crate::config::ConfigError::Filter {
-                    file: config.origin.clone(),
-                    source,
-                })?,
+            tracker,
             encoder,
             schedule: Schedule::new(&plan, start),
             output,

@@ -151,6 +151,8 @@ pub struct Tracker {
     filter: VelocityFilter,
     /// Per axis: whether the filter's last update of it relied on the no-heave assumption.
     assumed: [bool; 3],
+    /// Resolution of vx, vy, vz on the bus (m/s): the σ sent includes their rounding.
+    value_steps: [f64; 3],
     /// Counters, public for the service to add bus drops and malformed records.
     pub counters: Counters,
 }
@@ -172,6 +174,7 @@ impl Tracker {
             last_sequence: None,
             filter,
             assumed: [false; 3],
+            value_steps: [0.0; 3],
             counters: Counters::default(),
         }
     }
@@ -180,6 +183,12 @@ impl Tracker {
     pub fn with_filter(mut self, cfg: &FilterConfig) -> Result<Self, FilterError> {
         self.filter = VelocityFilter::new(cfg)?;
         Ok(self)
+    }
+
+    /// The resolution of vx, vy, vz on the bus (m/s, the DBC factors): the σ the filter
+    /// sends then describes the value as received, `√(σ² + step²/12)`.
+    pub fn set_value_steps(&mut self, steps: [f64; 3]) {
+        self.value_steps = steps.map(|s| if s.is_finite() { s.abs() } else { 0.0 });
     }
 
     /// The cycle filter (its prediction and σ per axis, e.g. for a plausibility gate).
@@ -439,9 +448,13 @@ impl Tracker {
         out.velocity.vz = v[2];
         out.velocity.vz_assumed =
             (v[0].is_some() && self.assumed[0]) || (v[1].is_some() && self.assumed[1]);
-        out.quality.sigma_vx = o[0].map(|a| a.sigma);
-        out.quality.sigma_vy = o[1].map(|a| a.sigma);
-        out.quality.sigma_vz = o[2].map(|a| a.sigma);
+        let sigma = |j: usize| {
+            let q = self.value_steps[j];
+            o[j].map(|a| (a.sigma * a.sigma + q * q / 12.0).sqrt())
+        };
+        out.quality.sigma_vx = sigma(0);
+        out.quality.sigma_vy = sigma(1);
+        out.quality.sigma_vz = sigma(2);
         out.angles.speed_mps = v[0].zip(v[1]).map(|(x, y)| x.hypot(y));
         if self.slip_enabled {
             out.angles.slip_deg = v[0].zip(v[1]).map(|(x, y)| y.atan2(x).to_degrees());
