@@ -14,13 +14,12 @@
 
 use embedded_can::Frame;
 use std::time::Duration;
+use tldv::assemble::{build_pipeline, load_scenario, run_offline};
 use tldv::bus::memory::MemorySink;
+use tldv::bus::queue::Output;
 use tldv::codec::{CanFrame, Database};
 use tldv::config::Config;
 use tldv::filter::{AxisMeasurement, FilterConfig, VelocityFilter};
-use tldv::service::input::load_scenario;
-use tldv::service::output::Output;
-use tldv::service::{build_pipeline, run_offline};
 use tldv::signals::DEFAULT_DBC;
 use tldv::sim::{MotionProfile, Scenario, Simulator};
 use tldv::solve::{ComponentStatus, Solver};

@@ -1,25 +1,33 @@
 //! TLDV gateway: a triple-beam (Janus) laser Doppler velocimeter turned into CAN frames.
 //!
-//! Data flows one way, pure logic in the middle and I/O at the edges:
+//! Data flows one way, pure logic in the middle and I/O at the edges. Each layer uses only
+//! the layers below it:
 //!
 //! ```text
-//! laser head ─▶ protocol (wire decode) ─▶ dsp (samples → Doppler, SNR, line width) ─▶ solve
-//! (→ v, slip, pitch, validity) ─▶ filter (every measurement → the value at the send instant)
-//! ─▶ signals (named physical values) ─▶ codec (DBC bytes, counter, CRC) ─▶ bus (SocketCAN |
-//! candump log)
+//! service/   tokio I/O and wiring: inputs (UDP, TCP, Unix, stdin, file, sim, CAN) → core → bus
+//! assemble   validated Config → the components below
+//! config     the TOML file → typed, validated settings
+//! gateway/   pure, synchronous core: pipeline (record → Measurement), tracker (→ signal
+//!            values), schedule (time → what to send), core (tracker + schedule + encoder
+//!            + output queue)
+//! filter/    pure cycle filter: every measurement → the value at the send instant, with σ
+//! signals    named physical values ↔ DBC messages (encoder, laser-head decoder)
+//! codec/ bus/ protocol/ dsp/ solve geometry design sim/   building blocks
 //! ```
 //!
 //! Beat-frequency input enters at [`solve`]. The pure modules ([`geometry`], [`solve`],
-//! [`design`], [`dsp`], [`filter`], [`codec`]) know nothing of tokio or sockets.
+//! [`design`], [`dsp`], [`filter`], [`codec`], [`gateway`]) know nothing of tokio or sockets. The
+//! binaries (`src/main.rs` with `src/cli/`, `tldv-replay`) sit on top.
 
+pub mod assemble;
 pub mod bus;
 pub mod codec;
 pub mod config;
 pub mod design;
 pub mod dsp;
 pub mod dump;
-pub mod error;
 pub mod filter;
+pub mod gateway;
 pub mod geometry;
 pub mod logging;
 pub mod plots;
@@ -30,4 +38,20 @@ pub mod signals;
 pub mod sim;
 pub mod solve;
 
-pub use error::{Error, Result};
+/// Error reports: an error and its `source()` chain, each cause printed once.
+pub mod report {
+    use std::fmt::Write as _;
+
+    /// `error: cause: cause…` — the `Display` of `e` and of every error in its `source()`
+    /// chain, joined by `": "` (what `tldv: error: …` prints). Errors do not repeat their
+    /// source in their own message, so each cause appears once.
+    pub fn chain(e: &(dyn std::error::Error + 'static)) -> String {
+        let mut out = e.to_string();
+        let mut cause = e.source();
+        while let Some(c) = cause {
+            let _ = write!(out, ": {c}");
+            cause = c.source();
+        }
+        out
+    }
+}
