@@ -121,7 +121,7 @@ pub fn send_plan(config: &Config, encoder: &GatewayEncoder) -> Result<Vec<Planne
             .get(name)
             .cloned()
             .unwrap_or_default();
-        if o.enabled == Some(false) {
+        if !o.enabled.unwrap_or(kind.default_enabled()) {
             continue;
         }
         let dbc_mode = match encoder.send_type(kind) {

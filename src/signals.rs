@@ -23,9 +23,9 @@
 //! frame per page in page order), and its struct in [`GatewaySignals`]. The send plan and
 //! `tldv check` pick it up from the DBC's cycle time.
 //!
-//! Frames per kind: Velocity, Angles, Distance one each; Quality four (pages 0 SNR/age,
-//! 1 σ, 2 output counters, 3 input counters); Doppler three (one per beam); Info two
-//! (version, geometry).
+//! Frames per kind: Velocity, Angles, Distance, VelocityRaw one each; Quality five (pages
+//! 0 SNR/age, 1 σ, 2 output counters, 3 input counters, 4 line widths); Doppler three (one
+//! per beam); Info two (version, geometry).
 //!
 //! [`HeadDopplerDecoder`] is the input side: `TLDV_HeadDoppler` frames from a laser head on
 //! a sensor bus, e.g. beam 2 at +7.25 MHz, SNR 30 dB, valid, counter 5 (candump form):
@@ -108,6 +108,9 @@ pub struct QualitySignals {
     pub malformed_inputs: u32,
     /// Doppler signs assumed from configuration rather than measured.
     pub sign_assumed: bool,
+    /// Per-beam spectral line width (FWHM, Hz), smoothed; `None` when not measured (Doppler
+    /// records).
+    pub beam_line_width_hz: [Option<f64>; 3],
 }
 
 /// `TLDV_Doppler`, one beam.
@@ -137,8 +140,10 @@ pub struct InfoSignals {
 /// Everything the gateway puts on the bus.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct GatewaySignals {
-    /// Velocity.
+    /// Velocity (filtered, at the send instant).
     pub velocity: VelocitySignals,
+    /// `TLDV_VelocityRaw`: the newest measurement's own velocity, unfiltered.
+    pub velocity_raw: VelocitySignals,
     /// Angles and speed.
     pub angles: AngleSignals,
     /// Quality.
@@ -166,17 +171,20 @@ pub enum MessageKind {
     Distance,
     /// `TLDV_Info`.
     Info,
+    /// `TLDV_VelocityRaw`: unfiltered, on measurement, disabled unless configured.
+    VelocityRaw,
 }
 
 impl MessageKind {
     /// All kinds, in ID order.
-    pub const ALL: [MessageKind; 6] = [
+    pub const ALL: [MessageKind; 7] = [
         Self::Velocity,
         Self::Angles,
         Self::Quality,
         Self::Doppler,
         Self::Distance,
         Self::Info,
+        Self::VelocityRaw,
     ];
 
     /// DBC message name.
@@ -188,7 +196,14 @@ impl MessageKind {
             Self::Doppler => "TLDV_Doppler",
             Self::Distance => "TLDV_Distance",
             Self::Info => "TLDV_Info",
+            Self::VelocityRaw => "TLDV_VelocityRaw",
         }
+    }
+
+    /// Whether the message is sent when the config says nothing
+    /// (`output.messages.NAME.enabled`): all but `TLDV_VelocityRaw`.
+    pub fn default_enabled(self) -> bool {
+        self != Self::VelocityRaw
     }
 
     /// Whether the message must carry E2E protection (counter and CRC) in the DBC.
@@ -270,7 +285,7 @@ const fn flag(
     spec(message, None, name, FLAG, 1.0, None, Fill::Flag(f))
 }
 
-use MessageKind::{Angles, Distance, Doppler, Info, Quality, Velocity};
+use MessageKind::{Angles, Distance, Doppler, Info, Quality, Velocity, VelocityRaw};
 
 /// Every signal the gateway sends: message, page, name, required range and resolution,
 /// validity bit, and how it is filled. The DBC requirements ([`requirements`]), the
@@ -303,6 +318,9 @@ pub const SIGNALS: &[SignalSpec] = &[
     spec(Quality, Some(2), "FramesDropped", (0.0, 65535.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.frames_dropped))),
     spec(Quality, Some(2), "SequenceGaps", (0.0, 65535.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.sequence_gaps))),
     spec(Quality, Some(3), "MalformedInputs", (0.0, 65535.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.malformed_inputs))),
+    spec(Quality, Some(4), "Beam1LineWidth", (0.0, 500e3), 100.0, None, Fill::Opt(|s| s.quality.beam_line_width_hz[0])),
+    spec(Quality, Some(4), "Beam2LineWidth", (0.0, 500e3), 100.0, None, Fill::Opt(|s| s.quality.beam_line_width_hz[1])),
+    spec(Quality, Some(4), "Beam3LineWidth", (0.0, 500e3), 100.0, None, Fill::Opt(|s| s.quality.beam_line_width_hz[2])),
     spec(Doppler, Some(0), "Doppler1_Freq", (-50e6, 50e6), 1.0, Some("Doppler1_Valid"), Fill::Opt(|s| s.doppler[0].hz)),
     spec(Doppler, Some(0), "Doppler1_Snr", (0.0, 50.0), 0.5, None, Fill::Opt(|s| s.doppler[0].snr_db)),
     spec(Doppler, Some(1), "Doppler2_Freq", (-50e6, 50e6), 1.0, Some("Doppler2_Valid"), Fill::Opt(|s| s.doppler[1].hz)),
@@ -317,6 +335,10 @@ pub const SIGNALS: &[SignalSpec] = &[
     spec(Info, Some(1), "Alpha", (0.0, 90.0), 0.01, None, Fill::Phys(|s| s.info.alpha_deg)),
     spec(Info, Some(1), "Theta", (0.0, 180.0), 0.01, None, Fill::Phys(|s| s.info.theta_deg)),
     spec(Info, Some(1), "Wavelength", (200.0, 2000.0), 0.1, None, Fill::Phys(|s| s.info.wavelength_nm)),
+    spec(VelocityRaw, None, "RawVx", (-100.0, 100.0), 0.01, Some("RawVxValid"), Fill::Opt(|s| s.velocity_raw.vx)),
+    spec(VelocityRaw, None, "RawVy", (-50.0, 50.0), 0.01, Some("RawVyValid"), Fill::Opt(|s| s.velocity_raw.vy)),
+    spec(VelocityRaw, None, "RawVz", (-10.0, 10.0), 0.01, Some("RawVzValid"), Fill::Opt(|s| s.velocity_raw.vz)),
+    flag(VelocityRaw, "RawVzAssumed", |s| s.velocity_raw.vz_assumed),
 ];
 
 /// What the gateway needs of the DBC, derived from [`SIGNALS`]: each signal's range and
@@ -390,7 +412,7 @@ pub fn check_requirements(db: &Database, reqs: &[SignalRequirement]) -> Result<(
 }
 
 /// Most frames one [`MessageKind`] encodes to.
-pub const MAX_FRAMES_PER_KIND: usize = 4;
+pub const MAX_FRAMES_PER_KIND: usize = 5;
 
 /// Fixed-capacity output of one encode: no heap.
 #[derive(Debug, Clone)]
@@ -853,6 +875,7 @@ mod tests {
             snr_db: None,
         };
         s.quality.sigma_vx = Some(0.012);
+        s.quality.beam_line_width_hz[1] = Some(71_930.0);
         s.quality.malformed_inputs = 2_000_000; // beyond the 20-bit field: saturates
         enc.encode(MessageKind::Doppler, &s, &mut out).unwrap();
         let fs: Vec<CanFrame> = out.frames().copied().collect();
@@ -865,7 +888,10 @@ mod tests {
         assert_eq!(decode(&enc, &fs[0], "Doppler1_Valid"), Some(0.0));
         enc.encode(MessageKind::Quality, &s, &mut out).unwrap();
         let q: Vec<CanFrame> = out.frames().copied().collect();
-        assert_eq!(q.len(), 4);
+        assert_eq!(q.len(), 5);
+        // Line width step 100 Hz: exact to half a step; a beam without one reads NA.
+        assert!((decode(&enc, &q[4], "Beam2LineWidth").unwrap() - 71_930.0).abs() <= 50.0);
+        assert_eq!(decode(&enc, &q[4], "Beam1LineWidth"), None);
         // σ step 0.001 m/s: exact to half a step.
         assert!((decode(&enc, &q[1], "SigmaVx").unwrap() - 0.012).abs() <= 0.0005);
         assert_eq!(decode(&enc, &q[1], "SigmaVy"), None);

@@ -411,6 +411,20 @@ impl Tracker {
             };
         }
         out.quality.sign_assumed = m.sign_assumed;
+        for (w, src) in out
+            .quality
+            .beam_line_width_hz
+            .iter_mut()
+            .zip(&m.line_width_hz)
+        {
+            *w = src.map(|h| h.max(0.0));
+        }
+        // TLDV_VelocityRaw: this measurement's own solution, whatever the filter does.
+        let s = &l.solution;
+        out.velocity_raw.vx = s.component(0);
+        out.velocity_raw.vy = s.component(1);
+        out.velocity_raw.vz = s.component(2);
+        out.velocity_raw.vz_assumed = s.assumes_no_heave();
         if matches!(
             state,
             SensorState::NoSignal | SensorState::Fault | SensorState::Init

@@ -98,6 +98,15 @@ fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
     q.sequence_gaps = rng.gen_range(0..1_000_000);
     q.malformed_inputs = rng.gen_range(0..1_000_000);
     q.sign_assumed = rng.gen();
+    for w in &mut q.beam_line_width_hz {
+        *w = opt(rng, 0.0, 800e3);
+    }
+    s.velocity_raw = VelocitySignals {
+        vx: opt(rng, -100.0, 100.0),
+        vy: opt(rng, -50.0, 50.0),
+        vz: opt(rng, -10.0, 10.0),
+        vz_assumed: rng.gen(),
+    };
     s.distance_m = rng.gen_range(-1e7..1e9);
     s.info = InfoSignals {
         sw_version: (rng.gen(), rng.gen(), rng.gen()),
@@ -157,8 +166,23 @@ fn expected(s: &GatewaySignals, m: &MessagePlan, data: &[u8]) -> Vec<(&'static s
                     e.push(("FramesDropped", f64::from(q.frames_dropped)));
                     e.push(("SequenceGaps", f64::from(q.sequence_gaps)));
                 }
-                _ => e.push(("MalformedInputs", f64::from(q.malformed_inputs))),
+                Some(3) => e.push(("MalformedInputs", f64::from(q.malformed_inputs))),
+                _ => {
+                    for (k, n) in ["Beam1LineWidth", "Beam2LineWidth", "Beam3LineWidth"]
+                        .into_iter()
+                        .enumerate()
+                    {
+                        e.push((n, q.beam_line_width_hz[k].unwrap_or(f64::NAN)));
+                    }
+                }
             }
+        }
+        "TLDV_VelocityRaw" => {
+            let r = &s.velocity_raw;
+            e.extend(pair("RawVx", "RawVxValid", r.vx));
+            e.extend(pair("RawVy", "RawVyValid", r.vy));
+            e.extend(pair("RawVz", "RawVzValid", r.vz));
+            e.push(("RawVzAssumed", b(r.vz_assumed)));
         }
         "TLDV_Doppler" => {
             let k = mux.unwrap_or(0) as usize;
@@ -240,6 +264,12 @@ fn our_encoder_then_cantools_decode() {
             assert!(t["e2e_ref"].is_null(), "{}: {t}", m.name);
         }
         for (plan, ours) in our_decode(m, f.data()) {
+            assert!(
+                !sig[&plan.name].is_null(),
+                "cantools has no {}.{} in {t}",
+                m.name,
+                plan.name
+            );
             let c = num(&sig[&plan.name]);
             assert!(
                 same_decode(ours, c, plan),

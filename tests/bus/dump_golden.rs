@@ -65,6 +65,7 @@ fn signals(t: usize) -> GatewaySignals {
         sequence_gaps: 1,
         malformed_inputs: 2,
         sign_assumed: true,
+        beam_line_width_hz: [Some(73_400.0), Some(71_900.0), None],
     };
     s.doppler = [
         DopplerSignal {
@@ -101,7 +102,10 @@ fn gateway_log() -> String {
         // Frames of one tick go out 100 µs apart, in kind order.
         let mut n = 0u32;
         for kind in MessageKind::ALL {
-            let cycle = enc.cycle_time_ms(kind).unwrap();
+            // Cyclic messages only (TLDV_VelocityRaw is sent on measurement).
+            let Some(cycle) = enc.cycle_time_ms(kind).filter(|c| *c > 0) else {
+                continue;
+            };
             if ms % cycle != 0 {
                 continue;
             }

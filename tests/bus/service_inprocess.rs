@@ -111,7 +111,7 @@ async fn cycle_times_follow_the_dbc() {
     let (_, frames) = h.finish().await;
     let db = db();
     // One second of paused time: 10 ms messages 100 (+1 for the send at t = 0 and at the end
-    // there may be one more), 100 ms messages 10 (×4 pages for Quality, ×3 for Doppler),
+    // there may be one more), 100 ms messages 10 (×5 pages for Quality, ×3 for Doppler),
     // 1000 ms Info 1 (×2 pages), each ±1 cycle for the boundaries.
     let count = |name| frames_named(&db, &frames, name).len();
     assert!(
@@ -121,7 +121,7 @@ async fn cycle_times_follow_the_dbc() {
     );
     assert!((100..=102).contains(&count("TLDV_Angles")));
     assert!(
-        (40..=48).contains(&count("TLDV_Quality")),
+        (50..=60).contains(&count("TLDV_Quality")),
         "{}",
         count("TLDV_Quality")
     );
