@@ -16,7 +16,9 @@
 //!
 //! Pure: time comes in as `std::time::Instant` arguments, so tests drive it with any clock.
 
-use crate::filter::{AxisMeasurement, FilterConfig, FilterError, FilterMode, VelocityFilter};
+use crate::filter::{
+    AxisMeasurement, FilterConfig, FilterError, FilterMode, Outcome, VelocityFilter,
+};
 use crate::signals::{DopplerSignal, GatewaySignals, InfoSignals, SensorState};
 use crate::solve::{ComponentStatus, Solution, SolveError, Solver, MAX_BEAMS};
 use serde::{Deserialize, Serialize};
@@ -227,11 +229,9 @@ impl Tracker {
             }
         }
         let outcome = self.filter.update(t_ns, offer);
-        for j in 0..3 {
-            if outcome[j] != crate::filter::Outcome::Missing
-                && outcome[j] != crate::filter::Outcome::Rejected
-            {
-                self.assumed[j] = solution.status[j] == ComponentStatus::AssumesNoHeave;
+        for ((assumed, o), status) in self.assumed.iter_mut().zip(outcome).zip(solution.status) {
+            if matches!(o, Outcome::Accepted | Outcome::Started) {
+                *assumed = status == ComponentStatus::AssumesNoHeave;
             }
         }
     }

@@ -137,3 +137,155 @@ fn decoded_velocity_and_slip_match_ground_truth_within_crlb_tolerances() {
     }
     assert!(checked >= 9, "{checked} Distance frames");
 }
+
+/// A speckled run (0.7 % Lorentzian line, fading, dropouts) under acceleration and slip.
+const SPECKLED: &str = r#"
+duration_s = 2.0
+block_rate_hz = 1000.0
+fs_hz = 40.0e6
+n = 1024
+mode = "iq"
+output = "samples"
+sample_type = "i16"
+snr_db = [-1.0, -1.0, -1.0]
+seed = 17
+[speckle]
+line_broadening = 0.007
+amplitude_fading = 0.3
+fading_time_s = 0.01
+[dropouts]
+rate_hz = 2.0
+mean_duration_s = 0.004
+[[motion]]
+t_s = 0.0
+vx_mps = 12.0
+[[motion]]
+t_s = 2.0
+vx_mps = 18.0
+vy_mps = 1.2
+"#;
+
+/// Records and truth of a scenario.
+fn simulate(text: &str) -> (Scenario, Vec<Vec<u8>>) {
+    let scenario = Scenario::from_toml_str(text, "test scenario").expect("scenario");
+    let mut sim = Simulator::new(&scenario).expect("simulator");
+    let mut records = Vec::new();
+    loop {
+        let mut buf = Vec::new();
+        match sim.next_record(&mut buf).expect("synthesis") {
+            Some(_) => records.push(buf),
+            None => return (scenario, records),
+        }
+    }
+}
+
+/// Frames of an offline run of `records` with config `extra` (TOML appended).
+fn frames_of(
+    records: &[Vec<u8>],
+    extra: &str,
+) -> Vec<(tldv::bus::Timestamp, tldv::codec::CanFrame)> {
+    let config = Config::from_toml(
+        &format!(
+            "[input]\nsource = \"stdin\"\n[dsp]\ndirection = \"iq\"\n[log]\nsummary_interval_s = 0\n{extra}"
+        ),
+        "test.toml",
+    )
+    .expect("config");
+    let sink = MemorySink::new();
+    let output = Output::new(
+        Box::new(sink.clone()),
+        None,
+        1 << 16,
+        Duration::from_millis(200),
+    );
+    run_offline(&config, records.iter().map(|r| Ok(r.as_slice())), output).expect("run");
+    sink.frames()
+}
+
+#[test]
+fn sigma_on_the_bus_matches_the_error_of_the_frames_under_speckle() {
+    // 2 s at 1 kHz → 200 TLDV_Velocity frames (and 20 σ pages), each compared with the truth
+    // at its own time. The frames' errors are correlated over the filter's ~20 ms memory,
+    // so the 200 frames are ≈ 100 independent trials: RMS(err)/RMS(σ) then scatters by
+    // ≈ ±7 % (1/√(2·100)); issue 10 asks for [0.6, 1.6] (the figures give 0.85–0.95).
+    let (scenario, records) = simulate(SPECKLED);
+    let profile = scenario.profile().expect("profile");
+    let frames = frames_of(&records, "");
+    let db = Database::from_dbc_str(DEFAULT_DBC).expect("dbc");
+    let id = |n: &str| db.message_by_name(n).expect("message").id;
+    let (vel, qual) = (id("TLDV_Velocity"), id("TLDV_Quality"));
+    assert!(
+        frames.iter().all(|(_, f)| f.id() != id("TLDV_VelocityRaw")),
+        "TLDV_VelocityRaw is disabled by default"
+    );
+    let t0 = frames[0].0.as_secs_f64();
+    let mut sigma = None;
+    let (mut n, mut invalid, mut e2, mut s2) = (0usize, 0usize, [0.0; 2], [0.0; 2]);
+    let mut speed = 0.0;
+    for (ts, f) in &frames {
+        if f.id() == qual {
+            if let (Some(x), Some(y)) = (value(&db, f, "SigmaVx"), value(&db, f, "SigmaVy")) {
+                sigma = Some([x, y]);
+            }
+        } else if f.id() == vel {
+            n += 1;
+            let truth = profile.at(ts.as_secs_f64() - t0).v;
+            speed += truth.x;
+            if value(&db, f, "VxValid") != Some(1.0) || value(&db, f, "VyValid") != Some(1.0) {
+                invalid += 1;
+                continue;
+            }
+            let Some(sig) = sigma else { continue };
+            for (j, name) in ["Vx", "Vy"].into_iter().enumerate() {
+                let e = value(&db, f, name).expect("value") - truth[j];
+                e2[j] += e * e;
+                s2[j] += sig[j] * sig[j];
+            }
+        }
+    }
+    assert!((199..=201).contains(&n), "{n} Velocity frames");
+    // ≤ 2 % invalid (issue 10): at most 4 of 200.
+    assert!(invalid <= 4, "{invalid} of {n} frames invalid");
+    let valid = (n - invalid) as f64;
+    let rms_vx = (e2[0] / valid).sqrt();
+    // vx RMS ≤ 0.12 % of the mean speed (15 m/s here: 18 mm/s).
+    assert!(rms_vx <= 0.0012 * speed / n as f64, "vx RMS {rms_vx} m/s");
+    for j in 0..2 {
+        let ratio = (e2[j] / s2[j]).sqrt();
+        assert!(
+            (0.6..=1.6).contains(&ratio),
+            "axis {j}: RMS(err)/RMS(σ) = {ratio}"
+        );
+    }
+}
+
+#[test]
+fn velocity_raw_when_enabled_carries_each_measurement_unfiltered() {
+    // 100 ms of the speckled run with TLDV_VelocityRaw on: one frame per measurement (1 kHz,
+    // min_interval 1 ms) against 10 filtered TLDV_Velocity frames; the raw values scatter
+    // by the per-measurement σ (tens of mm/s at 0.7 % speckle), the filtered ones less.
+    let (_, records) = simulate(&SPECKLED.replace("duration_s = 2.0", "duration_s = 0.1"));
+    let frames = frames_of(
+        &records,
+        "[output.messages.TLDV_VelocityRaw]\nenabled = true\n",
+    );
+    let db = Database::from_dbc_str(DEFAULT_DBC).expect("dbc");
+    let raw_id = db.message_by_name("TLDV_VelocityRaw").expect("message").id;
+    let raw: Vec<f64> = frames
+        .iter()
+        .filter(|(_, f)| f.id() == raw_id)
+        .filter_map(|(_, f)| {
+            (value(&db, f, "RawVxValid") == Some(1.0))
+                .then(|| value(&db, f, "RawVx"))
+                .flatten()
+        })
+        .collect();
+    // 100 records, a few without vx (dropouts): at least 90 raw frames with a value.
+    assert!(
+        raw.len() >= 90 && raw.len() <= 100,
+        "{} raw frames",
+        raw.len()
+    );
+    // Accelerating from 12 m/s at 3 m/s²: within 0.1 s every raw vx is 12..12.3 ± 5σ.
+    assert!(raw.iter().all(|v| (11.8..12.5).contains(v)), "{raw:?}");
+}
