@@ -42,7 +42,7 @@ fn full_encode_allocates_nothing() {
     let v = std::hint::black_box(vec![0u8; 16]);
     assert_eq!(probe.change().allocations, 1);
     drop(v);
-    assert_eq!(frames, 100 * 12); // 1 + 1 + 4 Quality pages + 3 Doppler + 1 + 2 Info
+    assert_eq!(frames, 100 * 14); // 1 + 1 + 5 Quality pages + 3 Doppler + 1 + 2 Info + 1 VelocityRaw
     assert_eq!(
         (stats.allocations, stats.reallocations),
         (0, 0),
