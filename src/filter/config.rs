@@ -41,7 +41,8 @@ pub struct FilterConfig {
     pub stale_ms: f64,
     /// Optional extra smoothing of the sent value (ms, 0 = none): an exponential average
     /// with time constant `smoothing_ms / 2`, whose group delay is `smoothing_ms / 2` —
-    /// the same as a moving mean over `smoothing_ms` (VBOX-style window). Not compensated.
+    /// the same as a moving mean over `smoothing_ms` (VBOX-style window). Not compensated;
+    /// σ stays the unsmoothed filter's (its noise part only: the lag is not in it).
     pub smoothing_ms: f64,
 }
 
