@@ -10,12 +10,13 @@
 //! gateway/   pure, synchronous core: pipeline (record → Measurement), tracker (→ signal
 //!            values), schedule (time → what to send), core (tracker + schedule + encoder
 //!            + output queue)
+//! filter/    pure cycle filter: every measurement → the value at the send instant, with σ
 //! signals    named physical values ↔ DBC messages (encoder, laser-head decoder)
 //! codec/ bus/ protocol/ dsp/ solve geometry design sim/   building blocks
 //! ```
 //!
 //! Beat-frequency input enters at [`solve`]. The pure modules ([`geometry`], [`solve`],
-//! [`design`], [`dsp`], [`codec`], [`gateway`]) know nothing of tokio or sockets. The
+//! [`design`], [`dsp`], [`filter`], [`codec`], [`gateway`]) know nothing of tokio or sockets. The
 //! binaries (`src/main.rs` with `src/cli/`, `tldv-replay`) sit on top.
 
 pub mod assemble;
@@ -28,6 +29,7 @@ pub mod drive_plot;
 pub mod dsp;
 pub mod dump;
 pub mod export;
+pub mod filter;
 pub mod gateway;
 pub mod geometry;
 pub mod logging;
