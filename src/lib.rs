@@ -18,6 +18,8 @@ pub mod design;
 pub mod dsp;
 pub mod dump;
 pub mod error;
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod geometry;
 pub mod logging;
 pub mod plots;
