@@ -25,6 +25,7 @@ pub mod logging;
 pub mod plots;
 pub mod protocol;
 pub mod replay;
+pub mod sdnotify;
 pub mod service;
 pub mod signals;
 pub mod sim;
