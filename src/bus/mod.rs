@@ -16,10 +16,14 @@
 //!   (`##` marks CAN FD, followed by one hex digit of flags: 1 = BRS, 2 = ESI.)
 //! - [`memory::MemorySink`]: in-memory, optionally bounded, for tests.
 //!
+//! [`health::BusHealth`] holds the output controller's state (bus-off, error passive) from
+//! the error frames a sink reads ([`FrameSink::poll_health`]).
+//!
 //! Sources: [`candump::CandumpReader`] (any `BufRead`; errors name the line) and
 //! [`socketcan::SocketCanSource`] (tokio).
 
 pub mod candump;
+pub mod health;
 pub mod memory;
 pub mod socketcan;
 
@@ -83,6 +87,10 @@ pub trait FrameSink {
     fn flush(&mut self) -> Result<(), BusError> {
         Ok(())
     }
+
+    /// Feed what the bus reported about itself since the last call (error frames) into
+    /// `health`, at `now`; never blocks. A no-op for sinks without a CAN controller.
+    fn poll_health(&mut self, _health: &mut health::BusHealth, _now: std::time::Instant) {}
 }
 
 impl<S: FrameSink + ?Sized> FrameSink for Box<S> {
@@ -92,6 +100,10 @@ impl<S: FrameSink + ?Sized> FrameSink for Box<S> {
 
     fn flush(&mut self) -> Result<(), BusError> {
         (**self).flush()
+    }
+
+    fn poll_health(&mut self, health: &mut health::BusHealth, now: std::time::Instant) {
+        (**self).poll_health(health, now)
     }
 }
 

@@ -8,9 +8,15 @@
 //! 1000`) makes that rarer. `ENETDOWN`, `ENODEV`, `ENXIO` become
 //! [`BusError::InterfaceDown`]: the service reopens the socket with back-off.
 //!
+//! The sink's socket also receives the interface's error frames (error mask
+//! [`super::health::ERROR_MASK`], all data frames filtered out): [`FrameSink::poll_health`]
+//! reads them without blocking into [`super::health::BusHealth`] (bus-off, error passive,
+//! restarts → `TLDV_Quality.State`).
+//!
 //! The source is async (tokio) for the service's CAN input and `tldv dump IFACE`.
 //! Not testable on this project's CI host (its kernel has no CAN); a vcan test runs in a VM.
 
+use super::health::BusHealth;
 use super::{BusError, FrameSink, Timestamp};
 use crate::codec::CanFrame;
 use ::socketcan::{
@@ -18,6 +24,7 @@ use ::socketcan::{
     SocketOptions,
 };
 use std::io;
+use std::time::Instant;
 
 /// Map an OS error of interface `iface` to the bus error the caller acts on.
 pub fn map_io(iface: &str, what: &str, e: io::Error) -> BusError {
@@ -95,6 +102,10 @@ impl SocketCanSink {
             .map_err(|e| map_io(iface, "setting non-blocking", e))?;
         sock.set_recv_own_msgs(false)
             .map_err(|e| map_io(iface, "configuring", e))?;
+        // Receive error frames only: no data frame fills this socket's receive queue.
+        sock.set_filter_drop_all()
+            .and_then(|()| sock.set_error_filter(super::health::ERROR_MASK))
+            .map_err(|e| map_io(iface, "subscribing to error frames", e))?;
         Ok(Self {
             sock,
             iface: iface.to_string(),
@@ -113,6 +124,29 @@ impl FrameSink for SocketCanSink {
         self.sock
             .write_frame(&f)
             .map_err(|e| map_io(&self.iface, "sending", e))
+    }
+
+    fn poll_health(&mut self, health: &mut BusHealth, now: Instant) {
+        // Bounded, so a babbling controller cannot hold up the send path.
+        for _ in 0..MAX_ERROR_FRAMES_PER_POLL {
+            match self.sock.read_frame() {
+                Ok(f) => feed_error_frame(&self.iface, &f, health, now),
+                // WouldBlock: nothing pending. Any other error (interface down) shows on
+                // the next send, which handles it.
+                Err(_) => return,
+            }
+        }
+    }
+}
+
+/// Most error frames read per [`FrameSink::poll_health`] call.
+pub const MAX_ERROR_FRAMES_PER_POLL: usize = 64;
+
+/// Feed one frame read from the output socket to `health` (data frames are ignored: the
+/// socket's filter drops them anyway).
+pub fn feed_error_frame(iface: &str, f: &CanAnyFrame, health: &mut BusHealth, now: Instant) {
+    if let CanAnyFrame::Error(e) = f {
+        health.on_error(iface, &e.into_error(), now);
     }
 }
 

@@ -262,6 +262,9 @@ impl Core {
         self.tracker.counters.frames_dropped =
             u32::try_from(self.output.stats.dropped).unwrap_or(u32::MAX);
         self.tracker.signals(now, &mut self.signals);
+        // The output controller's health (bus-off, error passive) on top of the sensor's.
+        self.output.poll_health(now);
+        self.signals.quality.state = self.output.health.quality(now, self.signals.quality.state);
         let at = self.timestamp(now);
         let (encoder, output, signals, frames) = (
             &mut self.encoder,

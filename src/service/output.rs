@@ -9,9 +9,13 @@
 //!   `retry` by reopening the sink; frames older than `max_age` are dropped rather than
 //!   sent late when it comes back (an ECU wants fresh values, not a burst of stale ones).
 //!
+//! - the sink's error frames (bus-off, error passive, restarts) keep [`Output::health`]
+//!   current ([`Output::poll_health`]); a sink reopened after an outage starts error active.
+//!
 //! Other sink errors (a log file that cannot be written, a closed stdout) are returned: they
 //! end the service.
 
+use crate::bus::health::BusHealth;
 use crate::bus::{BusError, FrameSink, Timestamp};
 use crate::codec::CanFrame;
 use std::collections::VecDeque;
@@ -45,6 +49,8 @@ pub struct Output {
     next_retry: Option<Instant>,
     /// Counters.
     pub stats: OutputStats,
+    /// The CAN controller's state, from the sink's error frames.
+    pub health: BusHealth,
 }
 
 impl std::fmt::Debug for Output {
@@ -70,6 +76,14 @@ impl Output {
             max_age: Duration::from_millis(100),
             next_retry: None,
             stats: OutputStats::default(),
+            health: BusHealth::new(),
+        }
+    }
+
+    /// Read the sink's pending error frames into [`Output::health`] (never blocks).
+    pub fn poll_health(&mut self, now: Instant) {
+        if let Some(sink) = self.sink.as_mut() {
+            sink.poll_health(&mut self.health, now);
         }
     }
 
@@ -100,7 +114,10 @@ impl Output {
             }
             if let Some(reopen) = self.reopen.as_mut() {
                 match reopen() {
-                    Ok(s) => self.sink = Some(s),
+                    Ok(s) => {
+                        self.sink = Some(s);
+                        self.health.on_reopened(now);
+                    }
                     Err(e) => {
                         tracing::debug!("reopen failed: {e}");
                         self.next_retry = Some(now + self.retry);
