@@ -16,7 +16,9 @@ pub mod input;
 pub mod output;
 pub mod pipeline;
 pub mod schedule;
+pub mod senders;
 pub mod tracker;
+pub mod watchdog;
 
 use crate::bus::candump::CandumpSink;
 use crate::bus::socketcan::SocketCanSink;
