@@ -15,6 +15,7 @@
 pub mod input;
 pub mod output;
 pub mod pipeline;
+pub mod queue;
 pub mod schedule;
 pub mod senders;
 pub mod tracker;
