@@ -13,7 +13,9 @@
 //! CRC-32) use the first input byte as a mode: bit 0 set = fix the checksum(s) before
 //! parsing, so mutations reach the checks behind it.
 
+use crate::assemble::{build_core, build_encoder, build_pipeline, run_offline};
 use crate::bus::candump::{format_line, parse_line, CandumpSink, IfaceName, LogRecord};
+use crate::bus::queue::Output;
 use crate::bus::Timestamp;
 use crate::codec::{make_id, CanFrame, Database};
 use crate::config::Config;
@@ -22,8 +24,6 @@ use crate::protocol::record::crc32;
 use crate::protocol::recording::{RecordingReader, ENTRY_PREFIX_LEN, FILE_HEADER_FIXED_LEN};
 use crate::protocol::{self, stream::split_frame, CRC_LEN, HEADER_LEN};
 use crate::service::input::HeadAssembler;
-use crate::service::output::Output;
-use crate::service::{build_encoder, build_pipeline, run_offline, Core};
 use crate::signals::DEFAULT_DBC;
 use embedded_can::Frame;
 use std::sync::OnceLock;
@@ -305,7 +305,7 @@ pub fn head_frame(data: &[u8]) {
         return;
     };
     let start = Instant::now();
-    let Ok(mut core) = Core::new(
+    let Ok(mut core) = build_core(
         config,
         encoder,
         null_output(),

@@ -16,6 +16,9 @@
 //!   (`##` marks CAN FD, followed by one hex digit of flags: 1 = BRS, 2 = ESI.)
 //! - [`memory::MemorySink`]: in-memory, optionally bounded, for tests.
 //!
+//! [`queue::Output`] is the bounded drop-oldest queue in front of a sink, with the retry of a
+//! CAN interface that is down.
+//!
 //! [`health::BusHealth`] holds the output controller's state (bus-off, error passive) from
 //! the error frames a sink reads ([`FrameSink::poll_health`]).
 //!
@@ -25,6 +28,7 @@
 pub mod candump;
 pub mod health;
 pub mod memory;
+pub mod queue;
 pub mod socketcan;
 
 use crate::codec::CanFrame;

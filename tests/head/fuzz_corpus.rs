@@ -3,8 +3,6 @@
 //! point (`tldv::fuzzing`) the cargo-fuzz target calls. A panic is a failure; the
 //! regressions are the inputs that once crashed a target (see docs/reliability.md).
 
-#![allow(clippy::unwrap_used, clippy::expect_used)]
-
 use std::path::Path;
 
 fn replay(dir: &str, require: bool) {

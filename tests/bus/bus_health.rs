@@ -4,23 +4,22 @@
 //! `fault`, error passive `degraded`, and after the restart the state returns to `ok` once
 //! the recovery hold has passed.
 
-#![allow(clippy::unwrap_used, clippy::expect_used)] // test code: a panic is the failure report
-
 use embedded_can::Frame;
 use nalgebra::Vector3;
 use socketcan::{CanAnyFrame, CanErrorFrame};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime};
+use tldv::assemble::{build_core, build_encoder};
 use tldv::bus::health::{BusHealth, RECOVERY_HOLD};
 use tldv::bus::memory::MemorySink;
+use tldv::bus::queue::Output;
 use tldv::bus::socketcan::feed_error_frame;
 use tldv::bus::{BusError, FrameSink, Timestamp};
 use tldv::codec::{CanFrame, Database};
 use tldv::config::Config;
+use tldv::gateway::core::Core;
+use tldv::gateway::tracker::Measurement;
 use tldv::geometry::Attitude;
-use tldv::service::output::Output;
-use tldv::service::tracker::Measurement;
-use tldv::service::{build_encoder, Core};
 use tldv::signals::DEFAULT_DBC;
 
 /// A memory sink whose `poll_health` delivers the error frames queued in `pending`.
@@ -65,7 +64,7 @@ fn bus_off_and_error_passive_show_in_the_quality_state() {
     };
     let output = Output::new(Box::new(sink), None, 256, Duration::from_millis(200));
     let t0 = Instant::now();
-    let mut core = Core::new(&cfg, encoder, output, t0, SystemTime::now()).unwrap();
+    let mut core = build_core(&cfg, encoder, output, t0, SystemTime::now()).unwrap();
 
     // Run 0..until_ms, a measurement every 10 ms; return the State values sent.
     let mut seq = 0;

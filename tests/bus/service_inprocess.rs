@@ -2,36 +2,26 @@
 //! paused so cycle times are exact. Covers cycle times, staleness and recovery, per-beam
 //! degradation, the drop counter, on-measurement mode and shutdown.
 
-#![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
-
+use crate::common::signal_value as value;
 use embedded_can::Frame;
 use nalgebra::Vector3;
 use std::time::Duration;
+use tldv::assemble::build_encoder;
 use tldv::bus::memory::MemorySink;
+use tldv::bus::queue::Output;
 use tldv::bus::Timestamp;
 use tldv::codec::{CanFrame, Database};
 use tldv::config::Config;
+use tldv::gateway::core::RunSummary;
+use tldv::gateway::tracker::Measurement;
 use tldv::geometry::{Attitude, Geometry};
 use tldv::service::input::InputEvent;
-use tldv::service::output::Output;
-use tldv::service::tracker::Measurement;
-use tldv::service::{build_encoder, run_with, RunSummary};
+use tldv::service::run_with;
 use tldv::signals::DEFAULT_DBC;
 use tokio::sync::mpsc;
 
 fn db() -> Database {
     Database::from_dbc_str(DEFAULT_DBC).expect("embedded DBC")
-}
-
-/// Physical value of `signal` in `frame` (None when not present in this mux page, or NA).
-fn value(db: &Database, frame: &CanFrame, signal: &str) -> Option<f64> {
-    let plan = db.message(frame.id())?;
-    let mux = plan.mux_value(frame.data());
-    let s = &plan.signals[plan.signal_index(signal)?];
-    if !s.active(mux) {
-        return None;
-    }
-    s.decode(frame.data())
 }
 
 fn frames_named<'a>(
@@ -326,7 +316,7 @@ async fn malformed_input_is_counted_not_fatal_and_shutdown_is_prompt() {
 fn config_naming_an_unknown_message_is_refused() {
     let cfg = config("[output.messages.TLDV_Velocty]\ncycle_ms = 20\n");
     let (enc, _) = build_encoder(&cfg).expect("encoder");
-    let e = tldv::service::send_plan(&cfg, &enc)
+    let e = tldv::assemble::send_plan(&cfg, &enc)
         .expect_err("typo")
         .to_string();
     assert!(
@@ -341,6 +331,6 @@ fn a_dbc_without_a_needed_signal_is_refused_naming_it() {
     let p = dir.path().join("broken.dbc");
     std::fs::write(&p, DEFAULT_DBC.replace(" SG_ Vy ", " SG_ Vyy ")).expect("write");
     let cfg = config(&format!("[output]\ndbc = {:?}\n", p.display().to_string()));
-    let e = build_encoder(&cfg).expect_err("must refuse").to_string();
+    let e = tldv::report::chain(&build_encoder(&cfg).expect_err("must refuse"));
     assert!(e.contains("TLDV_Velocity") && e.contains("Vy"), "{e}");
 }
