@@ -103,12 +103,8 @@ fn measure(kind: &str, recs: &[Vec<u8>], n: usize) -> Latencies {
     let service = rt.spawn(async move {
         let (encoder, db) = build_encoder(&cfg).expect("encoder");
         let pipeline = build_pipeline(&cfg, 3).expect("pipeline");
-        let setup = InputSetup {
-            pace: cfg.input.pace,
-            max_record_bytes: cfg.input.max_record_bytes,
-            sim_duration_s: None,
-            db,
-        };
+        let progress = tldv::service::watchdog::Progress::new();
+        let setup = InputSetup::from_config(&cfg, db, progress).expect("input setup");
         let src = InputSource::parse(&cfg.input.source).expect("source");
         let events = input::start(&src, pipeline, setup).expect("input");
         let output = Output::new(Box::new(Notify(tx)), None, 64, Duration::from_millis(200));

@@ -91,6 +91,11 @@ pub struct InputConfig {
     /// For `sim:` inputs: run this many seconds of head time instead of the scenario's
     /// `duration_s`, shorter or longer (a soak: the motion holds its last keyframe).
     pub sim_duration_s: Option<f64>,
+    /// UDP/TCP senders accepted: addresses or CIDR ranges (empty: any; the first sender of
+    /// a valid record is then the head until silent for `gating.input_timeout_ms`).
+    pub allowed_senders: Vec<String>,
+    /// Permission bits of the `unix:` input's socket file (e.g. `0o660`).
+    pub unix_socket_mode: u32,
 }
 
 impl Default for InputConfig {
@@ -101,6 +106,8 @@ impl Default for InputConfig {
             max_record_bytes: 1 << 20,
             sign_pattern: vec![Sign::Negative, Sign::Positive, Sign::Positive],
             sim_duration_s: None,
+            allowed_senders: Vec::new(),
+            unix_socket_mode: 0o660,
         }
     }
 }
@@ -389,6 +396,17 @@ impl Config {
         }
         if self.output.retry_ms == 0 {
             return Err(self.invalid("output.retry_ms", "must be at least 1"));
+        }
+        crate::gateway::senders::parse_allowed(&self.input.allowed_senders)
+            .map_err(|e| self.invalid("input.allowed_senders", e))?;
+        if self.input.unix_socket_mode > 0o777 {
+            return Err(self.invalid(
+                "input.unix_socket_mode",
+                format!(
+                    "{:#o} is not a permission mode (0o000 ..= 0o777, e.g. 0o660)",
+                    self.input.unix_socket_mode
+                ),
+            ));
         }
         if let Some(d) = self.input.sim_duration_s {
             if !(d.is_finite() && d > 0.0) {

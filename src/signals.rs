@@ -106,6 +106,8 @@ pub struct QualitySignals {
     pub sequence_gaps: u32,
     /// Laser-head records or frames rejected as malformed.
     pub malformed_inputs: u32,
+    /// Datagrams and connections rejected by sender control (not the head, not allowed).
+    pub rejected_senders: u32,
     /// Doppler signs assumed from configuration rather than measured.
     pub sign_assumed: bool,
 }
@@ -303,6 +305,7 @@ pub const SIGNALS: &[SignalSpec] = &[
     spec(Quality, Some(2), "FramesDropped", (0.0, 65535.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.frames_dropped))),
     spec(Quality, Some(2), "SequenceGaps", (0.0, 65535.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.sequence_gaps))),
     spec(Quality, Some(3), "MalformedInputs", (0.0, 65535.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.malformed_inputs))),
+    spec(Quality, Some(3), "RejectedSenders", (0.0, 65535.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.rejected_senders))),
     spec(Doppler, Some(0), "Doppler1_Freq", (-50e6, 50e6), 1.0, Some("Doppler1_Valid"), Fill::Opt(|s| s.doppler[0].hz)),
     spec(Doppler, Some(0), "Doppler1_Snr", (0.0, 50.0), 0.5, None, Fill::Opt(|s| s.doppler[0].snr_db)),
     spec(Doppler, Some(1), "Doppler2_Freq", (-50e6, 50e6), 1.0, Some("Doppler2_Valid"), Fill::Opt(|s| s.doppler[1].hz)),

@@ -23,6 +23,8 @@ pub struct RunSummary {
     pub frames_dropped: u64,
     /// Sequence gaps seen.
     pub sequence_gaps: u32,
+    /// Datagrams and connections rejected by sender control.
+    pub rejected: u64,
 }
 
 /// Everything between a measurement and the sink, independent of what time is.
@@ -36,6 +38,8 @@ pub struct Core {
     signals: GatewaySignals,
     frames: FrameBuf,
     malformed: u64,
+    rejected: u64,
+    rejected_log: crate::logging::LogLimiter,
     malformed_logged: u64,
     last_malformed_log: Option<Instant>,
     epoch: (Instant, SystemTime),
@@ -68,6 +72,8 @@ impl Core {
             signals: GatewaySignals::default(),
             frames: FrameBuf::new(),
             malformed: 0,
+            rejected: 0,
+            rejected_log: crate::logging::LogLimiter::new(5, Duration::from_secs(10)),
             malformed_logged: 0,
             last_malformed_log: None,
             epoch: (start, wall),
@@ -97,6 +103,19 @@ impl Core {
             tracing::warn!("malformed input ({} so far): {why}", self.malformed);
             self.malformed_logged += 1;
             self.last_malformed_log = Some(now);
+        }
+    }
+
+    /// Sender control rejected a datagram or connection (`why` names the peer): count it
+    /// (`TLDV_Quality.RejectedSenders`); log the first few, then at most every 10 s.
+    pub fn on_rejected(&mut self, why: &str, now: Instant) {
+        self.rejected += 1;
+        self.tracker.counters.rejected = u32::try_from(self.rejected).unwrap_or(u32::MAX);
+        if let Some(left_out) = self.rejected_log.allow(now) {
+            tracing::warn!(
+                "rejected input ({} so far, {left_out} not logged): {why}",
+                self.rejected
+            );
         }
     }
 
@@ -143,6 +162,7 @@ impl Core {
             frames_sent: self.output.stats.sent,
             frames_dropped: self.output.stats.dropped,
             sequence_gaps: self.tracker.counters.sequence_gaps,
+            rejected: self.rejected,
         }
     }
 }

@@ -13,6 +13,7 @@
 //! - [`tracker`]: measurements → bus signal values, with state, staleness and gating
 //!   ([`tracker::GatingConfig`] is its `[gating]` table);
 //! - [`schedule`]: when each message leaves (cyclic / on measurement);
+//! - [`senders`]: which network peer may feed records (allowed ranges, one head at a time);
 //! - [`core`]: [`core::Core`] ties tracker, schedule, encoder and the output queue together,
 //!   the same whether time is the wall clock (the live service) or the head's own timestamps
 //!   ([`core::run_offline`]).
@@ -23,4 +24,5 @@
 pub mod core;
 pub mod pipeline;
 pub mod schedule;
+pub mod senders;
 pub mod tracker;

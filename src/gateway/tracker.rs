@@ -115,6 +115,8 @@ pub struct Counters {
     pub frames_dropped: u32,
     /// Malformed input records.
     pub malformed: u32,
+    /// Datagrams and connections rejected by sender control.
+    pub rejected: u32,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -284,6 +286,7 @@ impl Tracker {
         out.quality.frames_dropped = self.counters.frames_dropped;
         out.quality.sequence_gaps = self.counters.sequence_gaps;
         out.quality.malformed_inputs = self.counters.malformed;
+        out.quality.rejected_senders = self.counters.rejected;
         out.quality.input_age_ms = self
             .age(now)
             .map_or(f64::INFINITY, |a| a.as_secs_f64() * 1000.0);

@@ -7,19 +7,33 @@
 //! `Copy` [`Measurement`] (no per-record allocation). Byte sources run on their own thread
 //! with short read timeouts so they notice when the service stops; the CAN source is a tokio
 //! task.
+//!
+//! Sender control ([`crate::gateway::senders`]): UDP datagrams pass a [`SenderGate`]; a TCP
+//! connection from outside `input.allowed_senders` is closed at once, and while one
+//! connection is the head (its last valid record within `gating.input_timeout_ms`) every
+//! other connection is closed at once; a silent head is replaced by the newcomer. Each such
+//! datagram or connection is an [`InputEvent::Rejected`]. The `unix:` socket file is created
+//! with `input.unix_socket_mode` and never replaces a file that is not a socket.
+//!
+//! Every source loop beats [`Stage::Input`] of the watchdog's [`Progress`], also when idle
+//! (its poll timeout), so only a source stuck in a call stops the beats.
 
+use super::watchdog::{Progress, Stage};
 use crate::assemble::load_scenario;
 use crate::bus::socketcan::SocketCanSource;
 use crate::codec::Database;
 use crate::config::{InputSource, Pace};
 use crate::gateway::pipeline::Pipeline;
+use crate::gateway::senders::{IpRange, SenderGate};
 use crate::gateway::tracker::Measurement;
 use crate::protocol::recording::RecordingReader;
 use crate::protocol::stream::split_frame;
 use crate::signals::HeadDopplerDecoder;
 use crate::sim::Simulator;
 use std::io::{ErrorKind, Read};
+use std::net::SocketAddr;
 use std::path::Path;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 
@@ -34,6 +48,9 @@ pub enum InputEvent {
     Measurement(Measurement),
     /// A record or frame was rejected (counted, logged at a limited rate).
     Malformed(String),
+    /// Sender control turned a datagram or connection away (counted, logged at a limited
+    /// rate); the text names the peer and why.
+    Rejected(String),
     /// A finite source (file, stdin, simulator) is exhausted.
     End,
     /// The source failed for good (e.g. cannot bind); the service stops with this error.
@@ -65,10 +82,19 @@ fn process(pipeline: &mut Pipeline, bytes: &[u8], tx: &Tx) -> bool {
 /// Framed records from any byte stream until EOF or the service stops. Returns false when
 /// the service stopped. Read timeouts only wake the loop to check for that; partial frames
 /// are kept across them.
-fn pump_stream(mut r: impl Read, pipeline: &mut Pipeline, tx: &Tx, max_len: usize) -> bool {
+fn pump_stream(
+    mut r: impl Read,
+    pipeline: &mut Pipeline,
+    tx: &Tx,
+    max_len: usize,
+    ctl: &mut dyn StreamCtl,
+) -> bool {
     let mut buf: Vec<u8> = Vec::with_capacity(256 * 1024);
     let mut chunk = vec![0u8; 64 * 1024];
     loop {
+        if ctl.abandon(tx) {
+            return !tx.is_closed();
+        }
         loop {
             let (ev, used) = match split_frame(&buf) {
                 Ok(Some((rec, used))) if rec.len() > max_len => (
@@ -86,6 +112,7 @@ fn pump_stream(mut r: impl Read, pipeline: &mut Pipeline, tx: &Tx, max_len: usiz
                 }
             };
             buf.drain(..used);
+            ctl.on_event(&ev);
             if !deliver(tx, ev) {
                 return false;
             }
@@ -113,6 +140,26 @@ fn pump_stream(mut r: impl Read, pipeline: &mut Pipeline, tx: &Tx, max_len: usiz
     }
 }
 
+/// What a stream's reader is told and asked between reads.
+trait StreamCtl {
+    /// An event the stream produced.
+    fn on_event(&mut self, _ev: &InputEvent) {}
+    /// Called after every read (at least every [`POLL`]): `true` to drop this stream.
+    fn abandon(&mut self, _tx: &Tx) -> bool {
+        false
+    }
+}
+
+/// Standard input: nothing to control, beats the watchdog.
+struct Plain(Arc<Progress>);
+
+impl StreamCtl for Plain {
+    fn abandon(&mut self, _tx: &Tx) -> bool {
+        self.0.beat(Stage::Input);
+        false
+    }
+}
+
 /// Receive buffer asked for on the UDP input: at 1 kHz with 3 × 1024 ci16 samples (12 KB per
 /// record) the default (~208 KB) rides out only ~17 ms of a stalled gateway thread. The
 /// kernel caps the request at `net.core.rmem_max`.
@@ -134,18 +181,37 @@ fn bind_udp(addr: std::net::SocketAddr) -> std::io::Result<tokio::net::UdpSocket
 /// driver, the record is decoded and processed right there, and the measurement is handed
 /// to the service task on the same worker. That saves one cross-thread wake-up per record,
 /// which on an idle VM is most of the arrival-to-frame latency (docs/performance.md).
-async fn run_udp(sock: tokio::net::UdpSocket, mut pipeline: Pipeline, tx: Tx, max_len: usize) {
+async fn run_udp(
+    sock: tokio::net::UdpSocket,
+    mut pipeline: Pipeline,
+    tx: Tx,
+    max_len: usize,
+    mut gate: SenderGate,
+    progress: Arc<Progress>,
+) {
     let mut buf = vec![0u8; 65_536];
     loop {
+        progress.beat(Stage::Input);
         let received = tokio::select! {
             r = sock.recv_from(&mut buf) => r,
             () = tx.closed() => return,
+            () = tokio::time::sleep(POLL) => continue,
         };
+        let now = Instant::now();
         let ev = match received {
-            Ok((len, _)) if len > max_len => InputEvent::Malformed(format!(
-                "datagram of {len} bytes exceeds input.max_record_bytes = {max_len}"
-            )),
-            Ok((len, _)) => record_event(&mut pipeline, &buf[..len]),
+            Ok((len, peer)) => match gate.check(peer, now) {
+                Err(why) => InputEvent::Rejected(format!("UDP datagram from {peer}: {why}")),
+                Ok(()) if len > max_len => InputEvent::Malformed(format!(
+                    "datagram of {len} bytes exceeds input.max_record_bytes = {max_len}"
+                )),
+                Ok(()) => {
+                    let ev = record_event(&mut pipeline, &buf[..len]);
+                    if matches!(ev, InputEvent::Measurement(_)) && gate.on_valid(peer, now) {
+                        tracing::info!("laser head on UDP: {peer}");
+                    }
+                    ev
+                }
+            },
             Err(e) => InputEvent::Malformed(format!("UDP receive: {e}")),
         };
         if tx.send(ev).await.is_err() {
@@ -160,8 +226,9 @@ trait StreamListener {
     type Stream: Read;
     /// Make `accept` non-blocking.
     fn nonblocking(&self) -> std::io::Result<()>;
-    /// A new connection, set to blocking reads with the [`POLL`] timeout, if one is waiting.
-    fn try_accept(&self) -> std::io::Result<Option<Self::Stream>>;
+    /// A new connection, set to blocking reads with the [`POLL`] timeout, and its peer's
+    /// address (TCP), if one is waiting.
+    fn try_accept(&self) -> std::io::Result<Option<(Self::Stream, Option<SocketAddr>)>>;
 }
 
 /// `Ok(None)` for would-block, the error otherwise.
@@ -173,54 +240,154 @@ fn would_block<T>(e: std::io::Error) -> std::io::Result<Option<T>> {
     }
 }
 
-/// TCP and Unix listeners have the same accept API with different types.
-macro_rules! stream_listener {
-    ($listener:ty, $stream:ty) => {
-        impl StreamListener for $listener {
-            type Stream = $stream;
-            fn nonblocking(&self) -> std::io::Result<()> {
-                self.set_nonblocking(true)
-            }
-            fn try_accept(&self) -> std::io::Result<Option<Self::Stream>> {
-                match self.accept() {
-                    Ok((s, _)) => s
-                        .set_nonblocking(false)
-                        .and(s.set_read_timeout(Some(POLL)))
-                        .map(|()| Some(s)),
-                    Err(e) => would_block(e),
-                }
-            }
+impl StreamListener for std::net::TcpListener {
+    type Stream = std::net::TcpStream;
+    fn nonblocking(&self) -> std::io::Result<()> {
+        self.set_nonblocking(true)
+    }
+    fn try_accept(&self) -> std::io::Result<Option<(Self::Stream, Option<SocketAddr>)>> {
+        match self.accept() {
+            Ok((s, peer)) => s
+                .set_nonblocking(false)
+                .and(s.set_read_timeout(Some(POLL)))
+                .map(|()| Some((s, Some(peer)))),
+            Err(e) => would_block(e),
         }
-    };
+    }
 }
 
-stream_listener!(std::net::TcpListener, std::net::TcpStream);
-stream_listener!(
-    std::os::unix::net::UnixListener,
-    std::os::unix::net::UnixStream
-);
+impl StreamListener for std::os::unix::net::UnixListener {
+    type Stream = std::os::unix::net::UnixStream;
+    fn nonblocking(&self) -> std::io::Result<()> {
+        self.set_nonblocking(true)
+    }
+    fn try_accept(&self) -> std::io::Result<Option<(Self::Stream, Option<SocketAddr>)>> {
+        match self.accept() {
+            Ok((s, _)) => s
+                .set_nonblocking(false)
+                .and(s.set_read_timeout(Some(POLL)))
+                .map(|()| Some((s, None))),
+            Err(e) => would_block(e),
+        }
+    }
+}
 
-/// Serve one laser-head connection at a time until the service stops.
-fn run_listener(
-    l: impl StreamListener,
+/// Sender control of a listener: the allowed ranges, how long a silent head keeps its
+/// place, the watchdog's progress.
+struct ListenCtl {
+    allowed: Vec<IpRange>,
+    head_timeout: Duration,
+    progress: Arc<Progress>,
+}
+
+impl ListenCtl {
+    fn allows(&self, peer: Option<SocketAddr>) -> bool {
+        peer.is_none_or(|p| {
+            self.allowed.is_empty() || self.allowed.iter().any(|r| r.contains(p.ip()))
+        })
+    }
+}
+
+fn peer_name(peer: Option<SocketAddr>) -> String {
+    peer.map_or_else(|| "a local client".to_string(), |p| p.to_string())
+}
+
+/// The connection being served and the newcomers knocking meanwhile.
+struct Connection<'a, L: StreamListener> {
+    listener: &'a L,
+    ctl: &'a ListenCtl,
+    what: &'a str,
+    peer: Option<SocketAddr>,
+    last_valid: Option<Instant>,
+    takeover: Option<(L::Stream, Option<SocketAddr>)>,
+}
+
+impl<L: StreamListener> StreamCtl for Connection<'_, L> {
+    fn on_event(&mut self, ev: &InputEvent) {
+        if matches!(ev, InputEvent::Measurement(_)) {
+            self.last_valid = Some(Instant::now());
+        }
+    }
+
+    fn abandon(&mut self, tx: &Tx) -> bool {
+        self.ctl.progress.beat(Stage::Input);
+        while let Ok(Some((stream, peer))) = self.listener.try_accept() {
+            let is_head = self
+                .last_valid
+                .is_some_and(|t| t.elapsed() <= self.ctl.head_timeout);
+            let why = if !self.ctl.allows(peer) {
+                "not in input.allowed_senders".to_string()
+            } else if is_head {
+                format!("{} is the head", peer_name(self.peer))
+            } else {
+                tracing::info!(
+                    "{}: {} takes over from the silent {}",
+                    self.what,
+                    peer_name(peer),
+                    peer_name(self.peer)
+                );
+                self.takeover = Some((stream, peer));
+                return true;
+            };
+            drop(stream);
+            let msg = format!("{}: connection from {}: {why}", self.what, peer_name(peer));
+            if !deliver(tx, InputEvent::Rejected(msg)) {
+                return true;
+            }
+        }
+        false
+    }
+}
+
+/// Serve one laser-head connection at a time until the service stops (see the module doc
+/// for who is turned away).
+fn run_listener<L: StreamListener>(
+    l: L,
     what: &str,
     mut pipeline: Pipeline,
     tx: Tx,
     max_len: usize,
+    ctl: ListenCtl,
 ) {
     if let Err(e) = l.nonblocking() {
         deliver(&tx, InputEvent::Failed(format!("{what}: {e}")));
         return;
     }
     tracing::info!("listening for laser-head records on {what}");
+    let mut next: Option<(L::Stream, Option<SocketAddr>)> = None;
     while !tx.is_closed() {
-        match l.try_accept() {
-            Ok(Some(stream)) => {
-                tracing::info!("laser head connected on {what}");
-                if !pump_stream(stream, &mut pipeline, &tx, max_len) {
+        ctl.progress.beat(Stage::Input);
+        let accepted = match next.take() {
+            Some(c) => Ok(Some(c)),
+            None => l.try_accept(),
+        };
+        match accepted {
+            Ok(Some((_, peer))) if !ctl.allows(peer) => {
+                let msg = format!(
+                    "{what}: connection from {}: not in input.allowed_senders",
+                    peer_name(peer)
+                );
+                if !deliver(&tx, InputEvent::Rejected(msg)) {
                     return;
                 }
-                tracing::info!("laser head disconnected from {what}");
+            }
+            Ok(Some((stream, peer))) => {
+                tracing::info!("laser head connected on {what} from {}", peer_name(peer));
+                let mut conn = Connection {
+                    listener: &l,
+                    ctl: &ctl,
+                    what,
+                    peer,
+                    last_valid: None,
+                    takeover: None,
+                };
+                if !pump_stream(stream, &mut pipeline, &tx, max_len, &mut conn) {
+                    return;
+                }
+                next = conn.takeover.take();
+                if next.is_none() {
+                    tracing::info!("laser head disconnected from {what}");
+                }
             }
             Ok(None) => std::thread::sleep(Duration::from_millis(20)),
             Err(e) => {
@@ -231,7 +398,39 @@ fn run_listener(
     }
 }
 
-fn run_file(path: &Path, pace: Pace, mut pipeline: Pipeline, tx: Tx) {
+/// Bind the `unix:` input's socket at `path` with permission bits `mode`: a stale socket
+/// there is replaced, any other file is an error (never deleted).
+fn bind_unix(path: &Path, mode: u32) -> Result<std::os::unix::net::UnixListener, String> {
+    use std::os::unix::fs::{FileTypeExt, PermissionsExt};
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if m.file_type().is_socket() => std::fs::remove_file(path)
+            .map_err(|e| format!("cannot remove the stale socket {}: {e}", path.display()))?,
+        Ok(_) => {
+            return Err(format!(
+                "{} exists and is not a socket; not replacing it (remove it or choose another \
+                 unix: path)",
+                path.display()
+            ))
+        }
+        Err(_) => {}
+    }
+    let l = std::os::unix::net::UnixListener::bind(path)
+        .map_err(|e| format!("cannot listen on {}: {e}", path.display()))?;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode))
+        .map_err(|e| format!("cannot set mode {mode:#o} on {}: {e}", path.display()))?;
+    Ok(l)
+}
+
+/// Sleep `wait`, beating the watchdog every [`POLL`].
+fn sleep_beating(wait: Duration, progress: &Progress) {
+    let until = Instant::now() + wait;
+    while let Some(left) = until.checked_duration_since(Instant::now()) {
+        progress.beat(Stage::Input);
+        std::thread::sleep(left.min(POLL));
+    }
+}
+
+fn run_file(path: &Path, pace: Pace, mut pipeline: Pipeline, tx: Tx, progress: Arc<Progress>) {
     let file = match std::fs::File::open(path) {
         Ok(f) => f,
         Err(e) => {
@@ -258,9 +457,10 @@ fn run_file(path: &Path, pace: Pace, mut pipeline: Pipeline, tx: Tx) {
                     let t0 = *first.get_or_insert(recv_ns);
                     let due = start + Duration::from_nanos(recv_ns.saturating_sub(t0));
                     if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                        std::thread::sleep(wait);
+                        sleep_beating(wait, &progress);
                     }
                 }
+                progress.beat(Stage::Input);
                 if !process(&mut pipeline, bytes, &tx) {
                     return;
                 }
@@ -278,7 +478,13 @@ fn run_file(path: &Path, pace: Pace, mut pipeline: Pipeline, tx: Tx) {
     deliver(&tx, InputEvent::End);
 }
 
-fn run_sim(mut sim: Simulator, pace: Pace, mut pipeline: Pipeline, tx: Tx) {
+fn run_sim(
+    mut sim: Simulator,
+    pace: Pace,
+    mut pipeline: Pipeline,
+    tx: Tx,
+    progress: Arc<Progress>,
+) {
     let period = sim.block_period();
     let start = Instant::now();
     let mut buf = Vec::new();
@@ -295,9 +501,10 @@ fn run_sim(mut sim: Simulator, pace: Pace, mut pipeline: Pipeline, tx: Tx) {
         if pace == Pace::Realtime {
             let due = start + period * k;
             if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                std::thread::sleep(wait);
+                sleep_beating(wait, &progress);
             }
         }
+        progress.beat(Stage::Input);
         k = k.saturating_add(1);
         if !process(&mut pipeline, &buf, &tx) {
             return;
@@ -358,7 +565,7 @@ impl HeadAssembler {
     }
 }
 
-async fn run_can(iface: String, db: Database, tx: Tx) {
+async fn run_can(iface: String, db: Database, tx: Tx, progress: Arc<Progress>) {
     let mut asm = match HeadAssembler::new(&db) {
         Ok(a) => a,
         Err(e) => {
@@ -371,6 +578,7 @@ async fn run_can(iface: String, db: Database, tx: Tx) {
     let mut src: Option<SocketCanSource> = None;
     let mut warned = false;
     loop {
+        progress.beat(Stage::Input);
         let Some(s) = src.as_mut() else {
             match SocketCanSource::open(&iface) {
                 Ok(s) => {
@@ -393,6 +601,7 @@ async fn run_can(iface: String, db: Database, tx: Tx) {
         let got = tokio::select! {
             r = s.recv() => r,
             _ = tx.closed() => return,
+            () = tokio::time::sleep(POLL) => continue,
         };
         let ev = match got {
             Ok((frame, at)) => {
@@ -425,6 +634,35 @@ pub struct InputSetup {
     pub sim_duration_s: Option<f64>,
     /// DBC, for `can:` sources.
     pub db: Database,
+    /// `input.allowed_senders`, parsed (empty: any address).
+    pub allowed_senders: Vec<IpRange>,
+    /// How long a silent head keeps its place (`gating.input_timeout_ms`).
+    pub head_timeout: Duration,
+    /// Permission bits of a `unix:` socket.
+    pub unix_socket_mode: u32,
+    /// The watchdog's progress counters; every source beats [`Stage::Input`].
+    pub progress: Arc<Progress>,
+}
+
+impl InputSetup {
+    /// The settings of `config`'s `[input]` (and `gating.input_timeout_ms`), with `db` for
+    /// `can:` sources and the watchdog's `progress`.
+    pub fn from_config(
+        config: &crate::config::Config,
+        db: Database,
+        progress: Arc<Progress>,
+    ) -> Result<Self, String> {
+        Ok(InputSetup {
+            pace: config.input.pace,
+            max_record_bytes: config.input.max_record_bytes,
+            sim_duration_s: config.input.sim_duration_s,
+            db,
+            allowed_senders: crate::gateway::senders::parse_allowed(&config.input.allowed_senders)?,
+            head_timeout: Duration::from_millis(config.gating.input_timeout_ms),
+            unix_socket_mode: config.input.unix_socket_mode,
+            progress,
+        })
+    }
 }
 
 /// Start `source`; events arrive on the returned receiver. Must be called inside a tokio
@@ -447,31 +685,41 @@ pub fn start(
         InputSource::Udp(addr) => {
             let sock = bind_udp(addr).map_err(|e| format!("cannot bind UDP {addr}: {e}"))?;
             tracing::info!("listening for laser-head records on udp://{addr}");
-            tokio::spawn(run_udp(sock, pipeline, tx, max));
+            let gate = SenderGate::new(setup.allowed_senders, setup.head_timeout);
+            tokio::spawn(run_udp(sock, pipeline, tx, max, gate, setup.progress));
         }
         InputSource::Tcp(addr) => {
             let l = std::net::TcpListener::bind(addr)
                 .map_err(|e| format!("cannot listen on TCP {addr}: {e}"))?;
             let what = format!("tcp://{addr}");
+            let ctl = ListenCtl {
+                allowed: setup.allowed_senders,
+                head_timeout: setup.head_timeout,
+                progress: setup.progress,
+            };
             spawn(
                 "tcp",
-                Box::new(move || run_listener(l, &what, pipeline, tx, max)),
+                Box::new(move || run_listener(l, &what, pipeline, tx, max, ctl)),
             )?;
         }
         InputSource::Unix(path) => {
-            let _ = std::fs::remove_file(&path);
-            let l = std::os::unix::net::UnixListener::bind(&path)
-                .map_err(|e| format!("cannot listen on {}: {e}", path.display()))?;
+            let l = bind_unix(&path, setup.unix_socket_mode)?;
             let what = format!("unix:{}", path.display());
+            let ctl = ListenCtl {
+                allowed: Vec::new(),
+                head_timeout: setup.head_timeout,
+                progress: setup.progress,
+            };
             spawn(
                 "unix",
-                Box::new(move || run_listener(l, &what, pipeline, tx, max)),
+                Box::new(move || run_listener(l, &what, pipeline, tx, max, ctl)),
             )?;
         }
         InputSource::Stdin => spawn(
             "stdin",
             Box::new(move || {
-                if pump_stream(std::io::stdin().lock(), &mut pipeline, &tx, max) {
+                let mut ctl = Plain(setup.progress);
+                if pump_stream(std::io::stdin().lock(), &mut pipeline, &tx, max, &mut ctl) {
                     deliver(&tx, InputEvent::End);
                 }
             }),
@@ -479,7 +727,7 @@ pub fn start(
         InputSource::File(path) => {
             spawn(
                 "file",
-                Box::new(move || run_file(&path, setup.pace, pipeline, tx)),
+                Box::new(move || run_file(&path, setup.pace, pipeline, tx, setup.progress)),
             )?;
         }
         InputSource::Sim(name) => {
@@ -495,11 +743,11 @@ pub fn start(
             );
             spawn(
                 "sim",
-                Box::new(move || run_sim(sim, setup.pace, pipeline, tx)),
+                Box::new(move || run_sim(sim, setup.pace, pipeline, tx, setup.progress)),
             )?;
         }
         InputSource::Can(iface) => {
-            tokio::spawn(run_can(iface, setup.db, tx));
+            tokio::spawn(run_can(iface, setup.db, tx, setup.progress));
         }
     }
     Ok(rx)
@@ -595,5 +843,22 @@ mod tests {
         let ok = head_frame(&db, 0, 4, 1.0e6, true);
         asm.push(&ok, 0).unwrap();
         assert!(asm.push(&ok, 1).is_err(), "repeated counter");
+    }
+
+    #[test]
+    fn unix_socket_never_replaces_a_file() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("head.sock");
+        std::fs::write(&path, b"precious").unwrap();
+        let e = bind_unix(&path, 0o660).unwrap_err();
+        assert!(e.contains("not a socket") && e.contains("head.sock"), "{e}");
+        assert_eq!(std::fs::read(&path).unwrap(), b"precious");
+        // A stale socket is replaced, and the new one gets the configured mode.
+        let stale = dir.path().join("stale.sock");
+        drop(std::os::unix::net::UnixListener::bind(&stale).unwrap());
+        let _l = bind_unix(&stale, 0o640).unwrap();
+        let mode = std::fs::metadata(&stale).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o640);
     }
 }

@@ -8,8 +8,11 @@
 
 pub mod input;
 pub mod record_queue;
-pub mod senders;
 pub mod watchdog;
+
+use crate::sdnotify::{watchdog_timeout, Notifier};
+use std::sync::Arc;
+use watchdog::{Progress, Stage};
 
 use crate::assemble::{
     beam_count, build_core, build_encoder, build_pipeline, load_scenario, open_output,
@@ -42,11 +45,60 @@ pub enum ServiceError {
     Config(#[from] crate::config::ConfigError),
 }
 
+/// The service manager to tell about the service's life (`sd_notify`).
+#[derive(Debug, Clone)]
+pub struct Notify {
+    /// Where notifications go.
+    pub notifier: Arc<Notifier>,
+    /// `WatchdogSec` as systemd passed it (`WATCHDOG_USEC`); `None`: no watchdog.
+    pub watchdog: Option<Duration>,
+}
+
+impl Notify {
+    /// From the environment (`NOTIFY_SOCKET`, `WATCHDOG_USEC`, `WATCHDOG_PID`); `None` when
+    /// not run by systemd with `Type=notify`. A malformed variable is logged and ignored.
+    pub fn from_env() -> Option<Self> {
+        let notifier = match Notifier::from_env() {
+            Ok(n) => n?,
+            Err(e) => {
+                tracing::warn!("sd_notify disabled: {e}");
+                return None;
+            }
+        };
+        let watchdog = watchdog_timeout().unwrap_or_else(|e| {
+            tracing::warn!("watchdog disabled: {e}");
+            None
+        });
+        Some(Notify {
+            notifier: Arc::new(notifier),
+            watchdog,
+        })
+    }
+
+    fn send(&self, what: &str) {
+        if let Err(e) = self.notifier.notify(what) {
+            tracing::warn!("sd_notify: {e}");
+        }
+    }
+}
+
 /// Run the gateway until `shutdown` resolves or a finite input ends. `file:` and `sim:`
 /// inputs with `pace = "fast"` run on the head's clock instead (see [`run_offline`]).
+/// Tells systemd (`NOTIFY_SOCKET`, if set) READY, WATCHDOG and STOPPING ([`run_notified`]).
 pub async fn run(
     config: Config,
     shutdown: impl Future<Output = ()>,
+) -> Result<RunSummary, ServiceError> {
+    run_notified(config, shutdown, Notify::from_env()).await
+}
+
+/// [`run`] telling `notify`: `READY=1` once the input and the output are up, `WATCHDOG=1`
+/// every half watchdog interval while the input, the schedule and the output all make
+/// progress ([`watchdog`]), `STOPPING=1` on shutdown.
+pub async fn run_notified(
+    config: Config,
+    shutdown: impl Future<Output = ()>,
+    notify: Option<Notify>,
 ) -> Result<RunSummary, ServiceError> {
     config.validate()?;
     let source = config.input_source()?;
@@ -58,15 +110,12 @@ pub async fn run(
     let (encoder, db) = build_encoder(&config)?;
     let output = open_output(&config)?;
     let pipeline = build_pipeline(&config, beam_count(&config)?)?;
-    let setup = InputSetup {
-        pace: config.input.pace,
-        max_record_bytes: config.input.max_record_bytes,
-        sim_duration_s: config.input.sim_duration_s,
-        db,
-    };
+    let progress = Progress::new();
+    let setup =
+        InputSetup::from_config(&config, db, progress.clone()).map_err(ServiceError::Input)?;
     let events =
         input::start(&config.input_source()?, pipeline, setup).map_err(ServiceError::Input)?;
-    run_with(&config, encoder, output, events, shutdown).await
+    run_loop(&config, encoder, output, events, shutdown, notify, progress).await
 }
 
 /// The service loop over given parts (tests pass an in-memory output and their own events).
@@ -74,8 +123,60 @@ pub async fn run_with(
     config: &Config,
     encoder: GatewayEncoder,
     output: Output,
+    events: tokio::sync::mpsc::Receiver<InputEvent>,
+    shutdown: impl Future<Output = ()>,
+) -> Result<RunSummary, ServiceError> {
+    run_loop(
+        config,
+        encoder,
+        output,
+        events,
+        shutdown,
+        None,
+        Progress::new(),
+    )
+    .await
+}
+
+/// The service loop, telling `notify` (READY at once: the input and output are up when
+/// this is called), beating `progress` for the watchdog.
+pub async fn run_loop(
+    config: &Config,
+    encoder: GatewayEncoder,
+    output: Output,
     mut events: tokio::sync::mpsc::Receiver<InputEvent>,
     shutdown: impl Future<Output = ()>,
+    notify: Option<Notify>,
+    progress: Arc<Progress>,
+) -> Result<RunSummary, ServiceError> {
+    let mut dog = None;
+    if let Some(n) = &notify {
+        n.send("READY=1");
+        if let Some(timeout) = n.watchdog {
+            dog = Some(
+                watchdog::spawn(n.notifier.clone(), progress.clone(), timeout)
+                    .map_err(|e| ServiceError::Input(format!("cannot start the watchdog: {e}")))?,
+            );
+        }
+    }
+    let result = service_loop(config, encoder, output, &mut events, shutdown, &progress).await;
+    if let Some(n) = &notify {
+        n.send("STOPPING=1");
+    }
+    progress.stop();
+    if let Some(h) = dog {
+        let _ = h.join();
+    }
+    result
+}
+
+async fn service_loop(
+    config: &Config,
+    encoder: GatewayEncoder,
+    output: Output,
+    events: &mut tokio::sync::mpsc::Receiver<InputEvent>,
+    shutdown: impl Future<Output = ()>,
+    progress: &Progress,
 ) -> Result<RunSummary, ServiceError> {
     let now = || tokio::time::Instant::now().into_std();
     let mut core: Core = build_core(config, encoder, output, now(), SystemTime::now())?;
@@ -84,7 +185,9 @@ pub async fn run_with(
     let mut last = core.summary();
     tokio::pin!(shutdown);
     loop {
-        let deadline = [core.next_deadline(), next_summary]
+        // At least every 250 ms, so an idle schedule still shows the watchdog it is alive.
+        let idle = Some(now() + Duration::from_millis(250));
+        let deadline = [core.next_deadline(), next_summary, idle]
             .into_iter()
             .flatten()
             .min();
@@ -103,6 +206,7 @@ pub async fn run_with(
             ev = events.recv() => match ev {
                 Some(InputEvent::Measurement(m)) => core.on_measurement(&m, now()),
                 Some(InputEvent::Malformed(why)) => core.on_malformed(&why, now()),
+                Some(InputEvent::Rejected(why)) => core.on_rejected(&why, now()),
                 Some(InputEvent::Failed(why)) => return Err(ServiceError::Input(why)),
                 Some(InputEvent::End) | None => {
                     tracing::info!("input ended");
@@ -113,7 +217,9 @@ pub async fn run_with(
             () = sleep => {}
         }
         let t = now();
+        progress.beat(Stage::Schedule);
         core.tick(t)?;
+        progress.beat(Stage::Output);
         if let Some(ns) = next_summary.filter(|ns| t >= *ns) {
             let s = core.summary();
             let secs = summary_every.as_secs_f64();

@@ -97,6 +97,7 @@ fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
     q.frames_dropped = rng.gen_range(0..1_000_000);
     q.sequence_gaps = rng.gen_range(0..1_000_000);
     q.malformed_inputs = rng.gen_range(0..1_000_000);
+    q.rejected_senders = rng.gen_range(0..1_000_000);
     q.sign_assumed = rng.gen();
     s.distance_m = rng.gen_range(-1e7..1e9);
     s.info = InfoSignals {
@@ -157,7 +158,10 @@ fn expected(s: &GatewaySignals, m: &MessagePlan, data: &[u8]) -> Vec<(&'static s
                     e.push(("FramesDropped", f64::from(q.frames_dropped)));
                     e.push(("SequenceGaps", f64::from(q.sequence_gaps)));
                 }
-                _ => e.push(("MalformedInputs", f64::from(q.malformed_inputs))),
+                _ => {
+                    e.push(("MalformedInputs", f64::from(q.malformed_inputs)));
+                    e.push(("RejectedSenders", f64::from(q.rejected_senders)));
+                }
             }
         }
         "TLDV_Doppler" => {

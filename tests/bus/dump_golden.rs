@@ -64,6 +64,7 @@ fn signals(t: usize) -> GatewaySignals {
         frames_dropped: 2,
         sequence_gaps: 1,
         malformed_inputs: 2,
+        rejected_senders: 3,
         sign_assumed: true,
     };
     s.doppler = [

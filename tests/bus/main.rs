@@ -21,6 +21,7 @@ mod dbc_cantools;
 mod dbc_fuzz;
 mod dbc_requirements;
 mod dump_golden;
+mod hardening;
 mod replay_files;
 mod replay_pacing;
 mod service_cli;
