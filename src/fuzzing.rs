@@ -1,5 +1,5 @@
 //! Fuzz entry points: one function per untrusted-input parser, shared by the cargo-fuzz
-//! targets in `fuzz/` (nightly, libFuzzer) and by `tests/fuzz_corpus.rs`, which replays the
+//! targets in `fuzz/` (nightly, libFuzzer) and by `tests/head/fuzz_corpus.rs`, which replays the
 //! committed corpora (`fuzz/corpus/<target>/*`) on stable Rust.
 //!
 //! Each function takes arbitrary bytes and must never panic; where the parser has an
