@@ -30,6 +30,8 @@ pub mod dsp;
 pub mod dump;
 pub mod export;
 pub mod filter;
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod gateway;
 pub mod geometry;
 pub mod logging;
@@ -37,6 +39,7 @@ pub mod monitor;
 pub mod plots;
 pub mod protocol;
 pub mod replay;
+pub mod sdnotify;
 pub mod service;
 pub mod signals;
 pub mod sim;

@@ -106,6 +106,8 @@ pub struct QualitySignals {
     pub sequence_gaps: u32,
     /// Laser-head records or frames rejected as malformed.
     pub malformed_inputs: u32,
+    /// Datagrams and connections rejected by sender control (not the head, not allowed).
+    pub rejected_senders: u32,
     /// Doppler signs assumed from configuration rather than measured.
     pub sign_assumed: bool,
     /// Per-beam spectral line width (FWHM, Hz), smoothed; `None` when not measured (Doppler
@@ -318,6 +320,7 @@ pub const SIGNALS: &[SignalSpec] = &[
     spec(Quality, Some(2), "FramesDropped", (0.0, 65535.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.frames_dropped))),
     spec(Quality, Some(2), "SequenceGaps", (0.0, 65535.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.sequence_gaps))),
     spec(Quality, Some(3), "MalformedInputs", (0.0, 65535.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.malformed_inputs))),
+    spec(Quality, Some(3), "RejectedSenders", (0.0, 65535.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.rejected_senders))),
     spec(Quality, Some(4), "Beam1LineWidth", (0.0, 500e3), 100.0, None, Fill::Opt(|s| s.quality.beam_line_width_hz[0])),
     spec(Quality, Some(4), "Beam2LineWidth", (0.0, 500e3), 100.0, None, Fill::Opt(|s| s.quality.beam_line_width_hz[1])),
     spec(Quality, Some(4), "Beam3LineWidth", (0.0, 500e3), 100.0, None, Fill::Opt(|s| s.quality.beam_line_width_hz[2])),

@@ -97,6 +97,7 @@ fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
     q.frames_dropped = rng.gen_range(0..1_000_000);
     q.sequence_gaps = rng.gen_range(0..1_000_000);
     q.malformed_inputs = rng.gen_range(0..1_000_000);
+    q.rejected_senders = rng.gen_range(0..1_000_000);
     q.sign_assumed = rng.gen();
     for w in &mut q.beam_line_width_hz {
         *w = opt(rng, 0.0, 800e3);
@@ -166,7 +167,10 @@ fn expected(s: &GatewaySignals, m: &MessagePlan, data: &[u8]) -> Vec<(&'static s
                     e.push(("FramesDropped", f64::from(q.frames_dropped)));
                     e.push(("SequenceGaps", f64::from(q.sequence_gaps)));
                 }
-                Some(3) => e.push(("MalformedInputs", f64::from(q.malformed_inputs))),
+                Some(3) => {
+                    e.push(("MalformedInputs", f64::from(q.malformed_inputs)));
+                    e.push(("RejectedSenders", f64::from(q.rejected_senders)));
+                }
                 _ => {
                     for (k, n) in ["Beam1LineWidth", "Beam2LineWidth", "Beam3LineWidth"]
                         .into_iter()

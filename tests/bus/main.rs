@@ -16,6 +16,7 @@
 #[path = "../common/mod.rs"]
 mod common;
 
+mod bus_health;
 mod dbc_cantools;
 mod dbc_decode_kind;
 mod dbc_interop;
@@ -23,6 +24,7 @@ mod dbc_loader_fuzz;
 mod dbc_fuzz;
 mod dbc_requirements;
 mod dump_golden;
+mod hardening;
 mod replay_files;
 mod replay_pacing;
 mod service_cli;

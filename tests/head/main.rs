@@ -13,6 +13,7 @@ mod common;
 mod core_physics;
 mod dsp_cli;
 mod dsp_estimator;
+mod fuzz_corpus;
 mod protocol_codec;
 mod protocol_doc;
 mod protocol_files;
