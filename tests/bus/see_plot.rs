@@ -45,7 +45,8 @@ fn every_panel_of_the_drive_is_drawn() {
     .unwrap();
     let fig = build_figure(&log, &PlotOptions::default()).unwrap();
     let titles: Vec<&str> = fig.panels.iter().map(|p| p.title.as_str()).collect();
-    // The built-in DBC has no line-width or reference-point signal: those panels are absent.
+    // The built-in DBC carries per-beam line width (TLDV_Quality page 4) but the built-in
+    // drive has no reference points: that panel is absent.
     assert_eq!(
         titles,
         [
@@ -53,6 +54,7 @@ fn every_panel_of_the_drive_is_drawn() {
             "Slip angle",
             "Pitch (bump) angle",
             "SNR per beam",
+            "Line width per beam",
             "Distance"
         ]
     );
