@@ -11,6 +11,7 @@
 //! Beat-frequency input enters at [`solve`]. The pure modules ([`geometry`], [`solve`],
 //! [`design`], [`dsp`], [`codec`]) know nothing of tokio or sockets.
 
+pub mod ambiguity;
 pub mod bus;
 pub mod codec;
 pub mod config;

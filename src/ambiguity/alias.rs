@@ -1,0 +1,252 @@
+//! How a sampled head measures a Doppler shift, and every true shift a measurement allows.
+//!
+//! - I/Q (complex samples): the tone is known modulo fs; the estimator reports it in
+//!   `[−fs/2, fs/2)`. True Doppler `f = f_meas + k·fs`.
+//! - Real with an optical shift s: the tone `s + f` is folded into `[0, fs/2]` (`p`); the
+//!   estimator reports `p − s`. True Doppler `f = ±p + k·fs − s`.
+//! - Real unsigned: `|f|` folded into `[0, fs/2]`; the estimator reports `sign · p` with the
+//!   assumed sign. True Doppler `f = ±p + k·fs`.
+//!
+//! [`Aliasing::observe`] is the forward model (what an ideal estimator reports for a true
+//! shift); [`Aliasing::candidates`] inverts it within an interval.
+
+use crate::dsp::{Direction, Sign};
+
+/// Most candidates one beam may have inside a window; more means the window is wider than the
+/// alias spacing allows to resolve (the caller reports the measurement as ambiguous).
+pub const MAX_CANDIDATES: usize = 8;
+
+/// The sampling mode as far as aliasing is concerned.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Aliasing {
+    /// Complex samples: known modulo fs.
+    Iq,
+    /// Real samples with an optical (Bragg) shift in Hz: folded at 0 and fs/2 around the shift.
+    RealShift {
+        /// The shift in Hz (zero speed sits here).
+        shift_hz: f64,
+    },
+    /// Real samples, no shift: `|f|` folded at 0 and fs/2, sign assumed.
+    RealUnsigned,
+}
+
+/// A window holds more candidates than [`MAX_CANDIDATES`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TooManyCandidates;
+
+/// `x` folded into `[0, fs/2]` (what a real spectrum shows of a tone at `x`).
+pub fn fold(x: f64, fs_hz: f64) -> f64 {
+    let r = x.rem_euclid(fs_hz);
+    if r > fs_hz / 2.0 {
+        fs_hz - r
+    } else {
+        r
+    }
+}
+
+/// `x` wrapped into `[−fs/2, fs/2)` (what a complex spectrum shows of a tone at `x`).
+pub fn wrap(x: f64, fs_hz: f64) -> f64 {
+    (x + fs_hz / 2.0).rem_euclid(fs_hz) - fs_hz / 2.0
+}
+
+impl From<Direction> for Aliasing {
+    fn from(d: Direction) -> Self {
+        match d {
+            Direction::Iq => Aliasing::Iq,
+            Direction::RealShift { shift_hz } => Aliasing::RealShift { shift_hz },
+            Direction::RealUnsigned { .. } => Aliasing::RealUnsigned,
+        }
+    }
+}
+
+impl Aliasing {
+    /// The shift subtracted from the tone (0 unless real with shift).
+    fn shift(self) -> f64 {
+        match self {
+            Aliasing::RealShift { shift_hz } => shift_hz,
+            _ => 0.0,
+        }
+    }
+
+    /// The signed Doppler band `(lo, hi)` reported as itself (open interval); for real
+    /// unsigned sampling the half that the assumed `sign` selects.
+    pub fn band_hz(self, fs_hz: f64, sign: Sign) -> (f64, f64) {
+        let half = fs_hz / 2.0;
+        match (self, sign) {
+            (Aliasing::Iq, _) => (-half, half),
+            (Aliasing::RealShift { shift_hz }, _) => (-shift_hz, half - shift_hz),
+            (Aliasing::RealUnsigned, Sign::Positive) => (0.0, half),
+            (Aliasing::RealUnsigned, Sign::Negative) => (-half, 0.0),
+        }
+    }
+
+    /// What an ideal estimator reports for true Doppler `f_hz` (`sign`: the assumed sign of
+    /// real unsigned sampling; ignored otherwise).
+    pub fn observe(self, f_hz: f64, fs_hz: f64, sign: Sign) -> f64 {
+        match self {
+            Aliasing::Iq => wrap(f_hz, fs_hz),
+            Aliasing::RealShift { shift_hz } => fold(shift_hz + f_hz, fs_hz) - shift_hz,
+            Aliasing::RealUnsigned => sign.factor() * fold(f_hz, fs_hz),
+        }
+    }
+
+    /// Whether true Doppler `f_hz` is reported as itself (with assumed sign `sign` for real
+    /// unsigned), within `tol_hz`.
+    pub fn is_identity(self, f_hz: f64, fs_hz: f64, sign: Sign, tol_hz: f64) -> bool {
+        (self.observe(f_hz, fs_hz, sign) - f_hz).abs() <= tol_hz
+    }
+
+    /// Every true Doppler in `[lo_hz, hi_hz]` that is reported as `measured_hz`, ascending,
+    /// written to the front of `out`; returns how many. Two candidates closer than 1 Hz (a
+    /// tone at a fold) count once.
+    pub fn candidates(
+        self,
+        measured_hz: f64,
+        fs_hz: f64,
+        lo_hz: f64,
+        hi_hz: f64,
+        out: &mut [f64; MAX_CANDIDATES],
+    ) -> Result<usize, TooManyCandidates> {
+        let mut n = 0usize;
+        let mut push = |f: f64, n: &mut usize| -> Result<(), TooManyCandidates> {
+            if f < lo_hz || f > hi_hz {
+                return Ok(());
+            }
+            if out[..*n].iter().any(|c| (c - f).abs() < 1.0) {
+                return Ok(());
+            }
+            if *n == MAX_CANDIDATES {
+                return Err(TooManyCandidates);
+            }
+            out[*n] = f;
+            *n += 1;
+            Ok(())
+        };
+        // Base values b with f = b + k·fs.
+        let s = self.shift();
+        let (bases, count) = match self {
+            Aliasing::Iq => ([measured_hz, 0.0], 1),
+            Aliasing::RealShift { .. } => {
+                let p = measured_hz + s;
+                ([p - s, -p - s], 2)
+            }
+            Aliasing::RealUnsigned => {
+                let p = measured_hz.abs();
+                ([p, -p], 2)
+            }
+        };
+        if !(lo_hz <= hi_hz) || !fs_hz.is_finite() || fs_hz <= 0.0 {
+            return Ok(0);
+        }
+        for &b in &bases[..count] {
+            let k0 = ((lo_hz - b) / fs_hz).ceil();
+            let k1 = ((hi_hz - b) / fs_hz).floor();
+            if k1 - k0 >= MAX_CANDIDATES as f64 {
+                return Err(TooManyCandidates);
+            }
+            let mut k = k0;
+            while k <= k1 {
+                push(b + k * fs_hz, &mut n)?;
+                k += 1.0;
+            }
+        }
+        out[..n].sort_by(f64::total_cmp);
+        Ok(n)
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    const FS: f64 = 10e6;
+    const MODES: [Aliasing; 3] = [
+        Aliasing::Iq,
+        Aliasing::RealShift { shift_hz: 2.5e6 },
+        Aliasing::RealUnsigned,
+    ];
+
+    #[test]
+    fn observe_is_identity_inside_the_band_and_aliases_outside() {
+        // In band: reported as itself (exact arithmetic on these values).
+        assert_eq!(Aliasing::Iq.observe(4.0e6, FS, Sign::Positive), 4.0e6);
+        assert_eq!(Aliasing::Iq.observe(6.0e6, FS, Sign::Positive), -4.0e6);
+        let shift = Aliasing::RealShift { shift_hz: 2.5e6 };
+        assert_eq!(shift.observe(-2.0e6, FS, Sign::Positive), -2.0e6);
+        // 3 MHz + 2.5 MHz = 5.5 MHz folds to 4.5 MHz, reported as 2 MHz.
+        assert_eq!(shift.observe(3.0e6, FS, Sign::Positive), 2.0e6);
+        // −3 MHz + 2.5 MHz = −0.5 MHz folds to +0.5 MHz, reported as −2 MHz.
+        assert_eq!(shift.observe(-3.0e6, FS, Sign::Positive), -2.0e6);
+        let u = Aliasing::RealUnsigned;
+        assert_eq!(u.observe(-3.0e6, FS, Sign::Negative), -3.0e6);
+        assert_eq!(u.observe(6.0e6, FS, Sign::Positive), 4.0e6);
+        assert_eq!(
+            u.observe(-1.0e6, FS, Sign::Positive),
+            1.0e6,
+            "sign lost at 0"
+        );
+    }
+
+    /// Every true value in a window is among the candidates of what it is observed as, and
+    /// every candidate is observed as the same value (the inversion is exact and complete).
+    #[test]
+    fn candidates_invert_observe_in_every_mode() {
+        let mut out = [0.0; MAX_CANDIDATES];
+        for mode in MODES {
+            for i in 0..2000 {
+                let f = -17.0e6 + i as f64 * 17_003.0;
+                for sign in [Sign::Positive, Sign::Negative] {
+                    let m = mode.observe(f, FS, sign);
+                    let n = mode
+                        .candidates(m, FS, f - 12e6, f + 12e6, &mut out)
+                        .unwrap();
+                    // 1 Hz: candidates are rebuilt from m with a few additions of fs.
+                    assert!(
+                        out[..n].iter().any(|c| (c - f).abs() < 1.0),
+                        "{mode:?} f {f} m {m}: {:?}",
+                        &out[..n]
+                    );
+                    for c in &out[..n] {
+                        let back = mode.observe(*c, FS, sign);
+                        // Real unsigned loses the sign: compare magnitudes there.
+                        let same = if mode == Aliasing::RealUnsigned {
+                            (back.abs() - m.abs()).abs() < 1.0
+                        } else {
+                            (back - m).abs() < 1.0
+                        };
+                        assert!(same, "{mode:?} candidate {c} of {m} observes as {back}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn iq_candidates_are_fs_apart_and_a_wide_window_is_refused() {
+        let mut out = [0.0; MAX_CANDIDATES];
+        let n = Aliasing::Iq
+            .candidates(1.0e6, FS, -20e6, 20e6, &mut out)
+            .unwrap();
+        assert_eq!(&out[..n], &[-19e6, -9e6, 1e6, 11e6]);
+        assert_eq!(
+            Aliasing::Iq.candidates(1.0e6, FS, -1e9, 1e9, &mut out),
+            Err(TooManyCandidates)
+        );
+        assert_eq!(
+            Aliasing::Iq.candidates(1.0e6, FS, 2e6, 1e6, &mut out),
+            Ok(0),
+            "empty window"
+        );
+    }
+
+    #[test]
+    fn a_tone_at_a_fold_gives_one_candidate_not_two() {
+        let mut out = [0.0; MAX_CANDIDATES];
+        // Real unsigned at exactly fs/2: +5 MHz and −5 MHz + 10 MHz coincide.
+        let n = Aliasing::RealUnsigned
+            .candidates(5.0e6, FS, 0.0, 9.0e6, &mut out)
+            .unwrap();
+        assert_eq!(&out[..n], &[5.0e6]);
+    }
+}

@@ -1,0 +1,430 @@
+//! The lock: whether the gateway knows which alias each beam is on, and how it came to know.
+//!
+//! ```text
+//!            coarse speed resolves uniquely ─┐
+//!  start ─▶ Unlocked ── in band at start-up ─┼─▶ Locked ── tracked: each measurement resolved
+//!              ▲        (acquire = "in-band",│      │      against the prediction
+//!              │         envelope holds)     │      │
+//!              │        unique in envelope ──┘      │ ambiguous / implausible for
+//!              └────────────────────────────────────┘ lose_lock_after_ms, or the coarse
+//!                                                     speed disagrees
+//! ```
+//!
+//! While unlocked every measurement is refused (the velocity is never sent as valid). After
+//! a lost lock the start-up assumption no longer applies (the speed was last seen near or
+//! beyond the band): only a coarse speed or a resolution unique inside the whole physical
+//! envelope locks again.
+//!
+//! While locked, each measurement is resolved against the filter's prediction when the
+//! caller has one ([`Selection::Track`]), otherwise against the last accepted velocity with
+//! the physical window only ([`Selection::Unique`]).
+
+use super::config::Acquire;
+use super::resolve::{Measured, Prior, Reason, Resolution, Resolver, Selection, Verdict};
+use nalgebra::{Matrix3, Vector3};
+
+/// Whether the aliases are known.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LockState {
+    /// Not known: velocities are invalid.
+    #[default]
+    Unlocked,
+    /// Known and tracked.
+    Locked,
+}
+
+/// How a lock was acquired.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Basis {
+    /// At start-up, the as-measured velocity inside the envelope (assumed in band).
+    InBandAtStartup,
+    /// A coarse speed resolved every beam uniquely.
+    CoarseSpeed,
+    /// The only resolution inside the whole physical envelope.
+    Envelope,
+}
+
+/// What the lock refused, since start.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// Measurements refused as a jump no vehicle can make (or outside the envelope while
+    /// locked).
+    pub implausible: u32,
+    /// Measurements refused as ambiguous while locked.
+    pub ambiguous: u32,
+    /// Locks lost.
+    pub lost: u32,
+    /// Locks dropped because a coarse speed disagreed with the tracked speed.
+    pub coarse_disagreements: u32,
+}
+
+/// The result of one measurement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// The resolution (accepted or refused, with the reason).
+    pub resolution: Resolution,
+    /// The lock state after this measurement.
+    pub state: LockState,
+    /// Set when this measurement acquired the lock.
+    pub acquired: Option<Basis>,
+}
+
+/// The lock state machine over a stream of measurements.
+#[derive(Debug, Clone)]
+pub struct Lock {
+    resolver: Resolver,
+    state: LockState,
+    lost: bool,
+    last_accepted_ns: Option<u64>,
+    last: Option<(Vector3<f64>, Matrix3<f64>)>,
+    /// What was refused so far.
+    pub counters: Counters,
+}
+
+impl Lock {
+    /// A lock, unlocked, for `resolver`'s geometry, sampling and limits.
+    pub fn new(resolver: Resolver) -> Self {
+        Lock {
+            resolver,
+            state: LockState::Unlocked,
+            lost: false,
+            last_accepted_ns: None,
+            last: None,
+            counters: Counters::default(),
+        }
+    }
+
+    /// The resolver in use.
+    pub fn resolver(&self) -> &Resolver {
+        &self.resolver
+    }
+
+    /// Current state.
+    pub fn state(&self) -> LockState {
+        self.state
+    }
+
+    /// Whether a lock has been lost since start (the start-up assumption is then spent).
+    pub fn has_lost_lock(&self) -> bool {
+        self.lost
+    }
+
+    /// Seconds of head time from the last accepted measurement to `t_ns`.
+    fn elapsed_s(&self, t_ns: u64) -> f64 {
+        self.last_accepted_ns
+            .map_or(0.0, |t0| t_ns.saturating_sub(t0) as f64 * 1e-9)
+    }
+
+    /// One measurement at head time `t_ns`. `prediction`: the filter's predicted velocity and
+    /// covariance at `t_ns`, when it has one; `coarse_mps`: a fresh coarse speed (e.g. wheel
+    /// speed), when there is one.
+    pub fn step(
+        &mut self,
+        t_ns: u64,
+        m: &Measured<'_>,
+        prediction: Option<(Vector3<f64>, Matrix3<f64>)>,
+        coarse_mps: Option<f64>,
+    ) -> Step {
+        let coarse_mps = coarse_mps.filter(|s| s.is_finite() && *s >= 0.0);
+        if self.state == LockState::Locked {
+            let step = self.track(t_ns, m, prediction);
+            let Some(speed) = coarse_mps else {
+                return step;
+            };
+            // A coarse speed must agree with what is tracked; if not, the lock was wrong
+            // (e.g. acquired in band at start-up above the band) and is acquired again.
+            let agrees = step
+                .resolution
+                .solution
+                .and_then(|s| s.speed())
+                .is_none_or(|v| {
+                    (v - speed).abs() <= self.resolver.config().coarse_tolerance(speed)
+                });
+            if agrees {
+                return step;
+            }
+            self.counters.coarse_disagreements += 1;
+            self.unlock();
+        }
+        self.acquire(t_ns, m, coarse_mps)
+    }
+
+    fn unlock(&mut self) {
+        self.state = LockState::Unlocked;
+        self.lost = true;
+        self.last = None;
+        self.last_accepted_ns = None;
+        self.counters.lost += 1;
+    }
+
+    fn accept(&mut self, t_ns: u64, r: &Resolution) {
+        if let Some(s) = &r.solution {
+            let cov = s.covariance.unwrap_or_else(Matrix3::zeros);
+            self.last = Some((s.velocity, cov));
+        }
+        self.last_accepted_ns = Some(t_ns);
+        self.state = LockState::Locked;
+    }
+
+    fn track(
+        &mut self,
+        t_ns: u64,
+        m: &Measured<'_>,
+        prediction: Option<(Vector3<f64>, Matrix3<f64>)>,
+    ) -> Step {
+        let elapsed_s = self.elapsed_s(t_ns);
+        let (prior, selection) = match (prediction, self.last) {
+            (Some((velocity, covariance)), _) => (
+                Prior {
+                    velocity,
+                    covariance,
+                    elapsed_s,
+                },
+                Selection::Track,
+            ),
+            (None, Some((velocity, covariance))) => (
+                Prior {
+                    velocity,
+                    covariance,
+                    elapsed_s,
+                },
+                Selection::Unique,
+            ),
+            (None, None) => {
+                // Locked without any velocity (cannot happen through `accept`): start over.
+                self.unlock();
+                return Step {
+                    resolution: self.resolver.resolve(m, None, Selection::Unique),
+                    state: self.state,
+                    acquired: None,
+                };
+            }
+        };
+        let mut resolution = self.resolver.resolve(m, Some(&prior), selection);
+        // A velocity whose only unavailable component is vz is still judged component-wise
+        // by the resolver; the degraded components beyond that are the solver's business.
+        match resolution.verdict {
+            Verdict::InBand | Verdict::Unwrapped => self.accept(t_ns, &resolution),
+            Verdict::Rejected(reason) => {
+                match reason {
+                    Reason::Implausible | Reason::OutOfEnvelope => self.counters.implausible += 1,
+                    Reason::Ambiguous => self.counters.ambiguous += 1,
+                    Reason::NoBeams | Reason::NotLocked => {}
+                }
+                let counts = !matches!(reason, Reason::NoBeams);
+                let limit = self.resolver.config().lose_lock_after_ms as f64 * 1e-3;
+                if counts && elapsed_s > limit {
+                    self.unlock();
+                    resolution.verdict = Verdict::Rejected(Reason::NotLocked);
+                }
+            }
+        }
+        Step {
+            resolution,
+            state: self.state,
+            acquired: None,
+        }
+    }
+
+    fn acquire(&mut self, t_ns: u64, m: &Measured<'_>, coarse_mps: Option<f64>) -> Step {
+        let cfg = self.resolver.config();
+        let (resolution, basis) = if let Some(speed) = coarse_mps {
+            let prior = Prior::from_coarse_speed(speed, cfg);
+            (
+                self.resolver.resolve(m, Some(&prior), Selection::Unique),
+                Basis::CoarseSpeed,
+            )
+        } else if cfg.acquire == Acquire::InBand && !self.lost {
+            (
+                self.resolver.resolve(m, None, Selection::Unique),
+                Basis::InBandAtStartup,
+            )
+        } else {
+            let prior = Prior::envelope(cfg);
+            let mut r = self.resolver.resolve(m, Some(&prior), Selection::Unique);
+            if r.verdict == Verdict::Rejected(Reason::Ambiguous) {
+                r.verdict = Verdict::Rejected(Reason::NotLocked);
+            }
+            (r, Basis::Envelope)
+        };
+        let acquired = resolution.verdict.is_accepted().then_some(basis);
+        if acquired.is_some() {
+            self.accept(t_ns, &resolution);
+        }
+        Step {
+            resolution,
+            state: self.state,
+            acquired,
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use crate::ambiguity::{Aliasing, AmbiguityConfig};
+    use crate::dsp::Sign;
+    use crate::geometry::{Attitude, Geometry, GeometryConfig};
+
+    const SIGNS: [Sign; 3] = [Sign::Negative, Sign::Positive, Sign::Positive];
+
+    fn lock(aliasing: Aliasing, cfg: AmbiguityConfig) -> (Geometry, Lock) {
+        let g = GeometryConfig::default().build().unwrap();
+        let r = Resolver::new(&g, aliasing, &cfg).unwrap();
+        (g, Lock::new(r))
+    }
+
+    fn seen(g: &Geometry, a: Aliasing, fs: f64, vx: f64) -> [f64; 3] {
+        let f = g.forward(&Vector3::new(vx, 0.0, 0.0), &Attitude::LEVEL);
+        [0, 1, 2].map(|i| a.observe(f[i], fs, SIGNS[i]))
+    }
+
+    /// Drive `lock` along `speed(t)` (1 kHz blocks, no filter: the fallback prior) and return
+    /// (accepted, accepted-and-wrong by > 1 cm/s) counts.
+    fn drive(
+        g: &Geometry,
+        l: &mut Lock,
+        a: Aliasing,
+        fs: f64,
+        blocks: u64,
+        speed: impl Fn(f64) -> f64,
+        coarse: impl Fn(f64) -> Option<f64>,
+    ) -> (usize, usize) {
+        let (mut ok, mut wrong) = (0, 0);
+        for b in 0..blocks {
+            let t = b as f64 * 1e-3;
+            let f = seen(g, a, fs, speed(t));
+            let m = Measured {
+                fs_hz: fs,
+                doppler_hz: &f,
+                valid: &[true; 3],
+                sigma_hz: &[Some(1e3); 3],
+            };
+            let s = l.step(b * 1_000_000, &m, None, coarse(t));
+            if let Some(sol) = s.resolution.solution {
+                ok += 1;
+                // 1 cm/s: noise-free input, round-off only; anything else is a wrong alias.
+                if (sol.velocity.x - speed(t)).abs() > 0.01 {
+                    wrong += 1;
+                }
+            }
+        }
+        (ok, wrong)
+    }
+
+    #[test]
+    fn in_band_start_tracks_up_through_the_edge_and_back_down() {
+        let (g, mut l) = lock(Aliasing::Iq, AmbiguityConfig::default());
+        // 30 → 48 → 30 m/s at 6 m/s² (the edge is 38.2 m/s), 6 s at 1 kHz.
+        let v = |t: f64| {
+            if t < 3.0 {
+                30.0 + 6.0 * t
+            } else {
+                48.0 - 6.0 * (t - 3.0)
+            }
+        };
+        let (ok, wrong) = drive(&g, &mut l, Aliasing::Iq, 40e6, 6000, v, |_| None);
+        assert_eq!(wrong, 0);
+        assert_eq!(ok, 6000, "every block resolved");
+        assert_eq!(l.counters, Counters::default());
+    }
+
+    #[test]
+    fn a_start_above_the_band_waits_for_a_coarse_speed() {
+        let (g, mut l) = lock(Aliasing::Iq, AmbiguityConfig::default());
+        // 45 m/s from the start: nothing accepted in the first second.
+        let (ok, _) = drive(&g, &mut l, Aliasing::Iq, 40e6, 1000, |_| 45.0, |_| None);
+        assert_eq!(ok, 0);
+        assert_eq!(l.state(), LockState::Unlocked);
+        // A coarse speed from t = 0.5 s on: locked from then, and right.
+        let (g, mut l) = lock(Aliasing::Iq, AmbiguityConfig::default());
+        let coarse = |t: f64| (t >= 0.5).then_some(44.2);
+        let (ok, wrong) = drive(&g, &mut l, Aliasing::Iq, 40e6, 1000, |_| 45.0, coarse);
+        assert_eq!((ok, wrong), (500, 0));
+    }
+
+    /// Real unsigned at 10 MS/s started at 14.5 m/s reads 4.6 m/s: in band at start-up that
+    /// is taken as the speed (nothing in the signal tells), but a coarse speed that arrives
+    /// later disagrees, drops the wrong lock and locks on the truth.
+    #[test]
+    fn a_coarse_speed_corrects_a_wrong_start_up_assumption() {
+        let a = Aliasing::RealUnsigned;
+        let (g, mut l) = lock(a, AmbiguityConfig::default());
+        let coarse = |t: f64| (t >= 0.1).then_some(14.3);
+        let mut wrong_after = 0;
+        for b in 0..300u64 {
+            let t = b as f64 * 1e-3;
+            let f = seen(&g, a, 10e6, 14.5);
+            let m = Measured {
+                fs_hz: 10e6,
+                doppler_hz: &f,
+                valid: &[true; 3],
+                sigma_hz: &[Some(1e3); 3],
+            };
+            let s = l.step(b * 1_000_000, &m, None, coarse(t));
+            if let (true, Some(sol)) = (t >= 0.1, s.resolution.solution) {
+                // 1 cm/s: noise-free input.
+                wrong_after += usize::from((sol.velocity.x - 14.5).abs() > 0.01);
+            }
+        }
+        assert_eq!(wrong_after, 0);
+        assert_eq!(l.counters.coarse_disagreements, 1);
+        assert_eq!(l.state(), LockState::Locked);
+    }
+
+    #[test]
+    fn acquire_coarse_speed_refuses_the_in_band_assumption() {
+        let cfg = AmbiguityConfig {
+            acquire: Acquire::CoarseSpeed,
+            ..AmbiguityConfig::default()
+        };
+        // Real unsigned at 7 m/s: 7 and 12.1 m/s both inside the envelope → never locked.
+        let (g, mut l) = lock(Aliasing::RealUnsigned, cfg.clone());
+        let (ok, _) = drive(
+            &g,
+            &mut l,
+            Aliasing::RealUnsigned,
+            10e6,
+            200,
+            |_| 7.0,
+            |_| None,
+        );
+        assert_eq!(ok, 0);
+        // I/Q at 40 MS/s at 30 m/s: the alias 106 m/s is beyond max_speed 100: unique.
+        let (g, mut l) = lock(Aliasing::Iq, cfg);
+        let (ok, wrong) = drive(&g, &mut l, Aliasing::Iq, 40e6, 200, |_| 30.0, |_| None);
+        assert_eq!((ok, wrong), (200, 0));
+    }
+
+    /// A gap with no measurement above the band, then a jump: the lock refuses what no
+    /// vehicle can do, counts it, and after lose_lock_after_ms of refusals is lost; the
+    /// start-up assumption is then spent, so an in-band reading no longer locks by itself.
+    #[test]
+    fn persistent_implausible_jumps_lose_the_lock() {
+        let a = Aliasing::Iq;
+        let (g, mut l) = lock(a, AmbiguityConfig::default());
+        let (ok, _) = drive(&g, &mut l, a, 40e6, 10, |_| 20.0, |_| None);
+        assert_eq!(ok, 10);
+        // From block 10 on the head reports 30 m/s: 10 m/s in 1 ms.
+        let mut last = None;
+        for b in 10..400u64 {
+            let f = seen(&g, a, 40e6, 30.0);
+            let m = Measured {
+                fs_hz: 40e6,
+                doppler_hz: &f,
+                valid: &[true; 3],
+                sigma_hz: &[Some(1e3); 3],
+            };
+            last = Some(l.step(b * 1_000_000, &m, None, None));
+            if b < 200 {
+                assert!(last.unwrap().resolution.solution.is_none(), "block {b}");
+            }
+        }
+        assert!(l.has_lost_lock());
+        assert_eq!(l.counters.lost, 1);
+        // 30 m/s (alias 106.4 m/s > max_speed) is unique in the envelope: locked again.
+        assert_eq!(last.unwrap().state, LockState::Locked);
+        assert!(l.counters.implausible >= 190, "{:?}", l.counters);
+    }
+}
