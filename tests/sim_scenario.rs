@@ -5,7 +5,14 @@
 use std::path::Path;
 use tldv::sim::{Keyframe, MotionProfile, Scenario, SimError};
 
-const EXAMPLES: [&str; 4] = ["straight", "cornering", "bumpy", "standstill"];
+const EXAMPLES: [&str; 6] = [
+    "straight",
+    "cornering",
+    "bumpy",
+    "standstill",
+    "edge_crossing",
+    "fold_real",
+];
 
 fn example(name: &str) -> Scenario {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("config/scenarios/{name}.toml"));
@@ -28,6 +35,47 @@ fn err(text: &str) -> String {
     Scenario::from_toml_str(text, "test.toml")
         .unwrap_err()
         .to_string()
+}
+
+/// The two out-of-band examples really leave the band (and come back): the I/Q one crosses
+/// the ±fs/2 edge upward and back down, the real unsigned one folds at fs/2; the others
+/// stay inside, so they load without allow_out_of_band.
+#[test]
+fn out_of_band_examples_cross_the_edge_and_come_back() {
+    let g = tldv::geometry::GeometryConfig::default().build().unwrap();
+    for (name, out_of_band) in [
+        ("edge_crossing", true),
+        ("fold_real", true),
+        ("straight", false),
+        ("cornering", false),
+        ("bumpy", false),
+        ("standstill", false),
+    ] {
+        let s = example(name);
+        assert_eq!(s.allow_out_of_band, out_of_band, "{name}");
+        let p = s.profile().unwrap();
+        let band = s.band_hz();
+        let inside = |t: f64| {
+            let m = p.at(t);
+            let f = g.forward(&m.v, &m.attitude());
+            f.iter().all(|&fi| {
+                let tone = s.tone_hz(fi);
+                tone > band.0 && tone < band.1
+            })
+        };
+        let steps = (s.duration_s * 100.0) as usize;
+        let states: Vec<bool> = (0..=steps).map(|i| inside(i as f64 * 0.01)).collect();
+        let crossings = states.windows(2).filter(|w| w[0] != w[1]).count();
+        if out_of_band {
+            assert!(
+                states[0] && states[steps],
+                "{name}: starts and ends in band"
+            );
+            assert_eq!(crossings, 2, "{name}: out once and back once");
+        } else {
+            assert_eq!(crossings, 0, "{name}");
+        }
+    }
 }
 
 #[test]

@@ -126,6 +126,78 @@ fn tones_sit_at_the_right_dft_bin_in_every_mode() {
     }
 }
 
+/// Out of band (allow_out_of_band = true) the head aliases for real: the sampled tone's DFT
+/// peak sits at the wrapped (I/Q) or folded (real) frequency, and a Doppler record reports
+/// that aliased value, while the truth keeps the true shift beyond the band.
+#[test]
+fn out_of_band_tones_and_doppler_records_alias_like_a_real_head() {
+    use tldv::dsp::Sign;
+    // 45 m/s: beams at ±23.5 MHz, beyond 20 MHz (I/Q at 40 MS/s); 12 m/s: ±6.3 MHz, beyond
+    // 5 MHz (real at 10 MS/s; with the 2.5 MHz shift the tone is at 8.8 / −3.8 MHz).
+    let heads = [
+        ("fs_hz = 40e6\nmode = \"iq\"", 45.0),
+        ("fs_hz = 10e6\nmode = \"real\"\nshift_hz = 2.5e6", 12.0),
+        ("fs_hz = 10e6\nmode = \"real_unsigned\"", 12.0),
+    ];
+    for (head, vx) in heads {
+        let motion = format!("[[motion]]\nt_s = 0.0\nvx_mps = {vx}\n");
+        let extra = "snr_db = [0.0, 0.0, 0.0]\nallow_out_of_band = true";
+        let s = scenario(head, &motion, extra);
+        let n = s.n as usize;
+        for (bytes, t) in run(&s, 2) {
+            for beam in 0..3 {
+                let f = t.doppler()[beam];
+                assert!(
+                    f.abs() > s.fs_hz / 2.0 - s.shift_hz,
+                    "{head}: truth is out of band"
+                );
+                let x = beam_samples(&bytes, beam);
+                let tone = s.tone_hz(f);
+                let seen = if s.is_complex() {
+                    tldv::ambiguity::wrap(tone, s.fs_hz)
+                } else {
+                    tldv::ambiguity::fold(tone, s.fs_hz)
+                };
+                let bin = (seen / s.fs_hz * n as f64).round().rem_euclid(n as f64) as i64;
+                let found = if s.is_complex() {
+                    peak_bin(&x, 0..n)
+                } else {
+                    peak_bin(&x, 1..n / 2)
+                } as i64;
+                // 0 dB per sample, N = 256: the peak is ~24 dB up; ±1 bin for a half-bin tone.
+                let d = (found - bin).rem_euclid(n as i64);
+                assert!(
+                    d <= 1 || d == n as i64 - 1,
+                    "{head}: beam {beam} aliased tone at bin {bin}, DFT peak at {found}"
+                );
+            }
+        }
+        let s = scenario(
+            &format!("{head}\noutput = \"doppler\""),
+            &motion,
+            "snr_db = [10.0, 10.0, 10.0]\nallow_out_of_band = true",
+        );
+        for (bytes, t) in run(&s, 5) {
+            let v = decode(&bytes).unwrap();
+            for (i, d) in v.doppler_beams().enumerate() {
+                let sign = if i == 0 {
+                    Sign::Negative
+                } else {
+                    Sign::Positive
+                };
+                let want = s.aliasing().observe(t.doppler()[i], s.fs_hz, sign);
+                // 10 dB per sample, N = 256: the simulated CRLB error is ≈ 1 kHz; 20 kHz is
+                // > 15σ, while a value that had not aliased is MHz away.
+                assert!(
+                    (d.frequency_hz - want).abs() < 20e3,
+                    "{head}: beam {i} reports {} Hz, aliased truth {want} Hz",
+                    d.frequency_hz
+                );
+            }
+        }
+    }
+}
+
 #[test]
 fn snr_follows_the_documented_definitions() {
     // f32 output keeps σ = 1, so mean power per sample is A² + 1 (complex, ρ = A²) and

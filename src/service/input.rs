@@ -57,6 +57,14 @@ pub const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
         "standstill",
         include_str!("../../config/scenarios/standstill.toml"),
     ),
+    (
+        "edge_crossing",
+        include_str!("../../config/scenarios/edge_crossing.toml"),
+    ),
+    (
+        "fold_real",
+        include_str!("../../config/scenarios/fold_real.toml"),
+    ),
 ];
 
 /// Load `sim:NAME` (a built-in scenario) or `sim:PATH` (a scenario TOML).

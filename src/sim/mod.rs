@@ -17,6 +17,11 @@
 //! - writes a Doppler record: `f_i` plus Gaussian error at the Cramér–Rao bound for the
 //!   block's SNR, invalid during dropouts or when `N·SNR` is below 16 dB.
 //!
+//! Out of band (`allow_out_of_band = true`) both alias as a real head would: the sampled
+//! tone wraps modulo fs (I/Q) or folds at 0 and fs/2 (real), and a Doppler record carries
+//! what the head's estimator would report ([`crate::ambiguity::Aliasing::observe`]), while
+//! the truth keeps the true shift.
+//!
 //! **SNR** is per sample: complex `ρ = A²/σ²` (σ² the total complex noise variance, σ²/2 per
 //! component), real `η = A²/(2σ²)` (σ² the noise variance). Samples are generated with σ = 1;
 //! f32 output keeps that scale, i16 output is scaled so the per-component RMS of signal plus

@@ -3,6 +3,7 @@
 
 use super::motion::{Keyframe, MotionProfile};
 use super::SimError;
+use crate::ambiguity::Aliasing;
 use crate::geometry::{Geometry, GeometryConfig};
 use crate::protocol::{CRC_LEN, HEADER_LEN, MAX_BEAMS, MAX_N, MAX_RECORD_LEN};
 use serde::{Deserialize, Serialize};
@@ -206,6 +207,17 @@ impl Scenario {
             Mode::Iq => f,
             Mode::Real => self.shift_hz + f,
             Mode::RealUnsigned => f.abs(),
+        }
+    }
+
+    /// How this mode aliases a Doppler shift (what an ideal estimator reports).
+    pub fn aliasing(&self) -> Aliasing {
+        match self.mode {
+            Mode::Iq => Aliasing::Iq,
+            Mode::Real => Aliasing::RealShift {
+                shift_hz: self.shift_hz,
+            },
+            Mode::RealUnsigned => Aliasing::RealUnsigned,
         }
     }
 

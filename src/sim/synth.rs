@@ -4,6 +4,7 @@ use super::motion::MotionProfile;
 use super::scenario::{Mode, Output, SampleType, Scenario};
 use super::truth::Truth;
 use super::SimError;
+use crate::dsp::Sign;
 use crate::geometry::Geometry;
 use crate::protocol::{encode_doppler, encode_samples, DopplerBeam, Meta, SampleData, MAX_BEAMS};
 use nalgebra::Vector3;
@@ -260,11 +261,13 @@ impl Simulator {
             let c = if complex { 6.0 } else { 12.0 };
             let var = c * sc.fs_hz * sc.fs_hz / (TAU * TAU * snr * n * (n * n - 1.0));
             let measured = self.doppler[i] + var.sqrt() * normal(&mut self.rng);
-            let frequency_hz = if sign_assumed {
-                b.assumed_sign * measured.abs()
+            // What the head's own estimator reports: aliased into its band like the samples.
+            let sign = if b.assumed_sign < 0.0 {
+                Sign::Negative
             } else {
-                measured
+                Sign::Positive
             };
+            let frequency_hz = sc.aliasing().observe(measured, sc.fs_hz, sign);
             self.doppler_out.push(DopplerBeam {
                 frequency_hz,
                 snr_db: (10.0 * snr.log10()) as f32,
