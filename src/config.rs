@@ -12,6 +12,7 @@
 //! target = "log:-"                 # or a CAN interface name such as can0, or log:PATH
 //! ```
 
+use crate::ambiguity::{AmbiguityConfig, AmbiguityError};
 use crate::dsp::{EstimatorConfig, Sign};
 use crate::geometry::GeometryConfig;
 use crate::service::tracker::GatingConfig;
@@ -42,6 +43,15 @@ pub enum ConfigError {
         file: String,
         /// toml's message.
         message: String,
+    },
+    /// A `[ambiguity]` value is out of range.
+    #[error("{file}: {source}")]
+    Ambiguity {
+        /// The file.
+        file: String,
+        /// Which key and why.
+        #[source]
+        source: AmbiguityError,
     },
     /// A value is out of range or inconsistent.
     #[error("{file}: `{key}`: {message}")]
@@ -178,6 +188,8 @@ pub struct Config {
     pub dsp: EstimatorConfig,
     /// `[gating]`: timeouts and validity gates.
     pub gating: GatingConfig,
+    /// `[ambiguity]`: physical limits, alias resolution and lock acquisition.
+    pub ambiguity: AmbiguityConfig,
     /// `[output]`.
     pub output: OutputConfig,
     /// `[log]`.
@@ -345,6 +357,12 @@ impl Config {
         self.gating
             .validate()
             .map_err(|e| self.invalid("gating", e))?;
+        self.ambiguity
+            .validate()
+            .map_err(|source| ConfigError::Ambiguity {
+                file: self.origin.clone(),
+                source,
+            })?;
         if self.input.max_record_bytes < 64 {
             return Err(self.invalid("input.max_record_bytes", "must be at least 64"));
         }
@@ -432,6 +450,10 @@ mod tests {
                 "gating",
             ),
             ("[output]\nqueue_len = 0\n", "output.queue_len"),
+            (
+                "[ambiguity]\nmax_lateral_accel_mps2 = -1\n",
+                "ambiguity.max_lateral_accel_mps2",
+            ),
         ] {
             let e = Config::from_toml(text, "x.toml").unwrap_err().to_string();
             assert!(e.contains(key) && e.contains("x.toml"), "{text}: {e}");

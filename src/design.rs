@@ -4,12 +4,15 @@
 //! `S = 4 cos γx2 / λ` (eq. 21), the frequency resolution `F = fs/N` (eq. 23), the velocity
 //! resolution per axis, the largest γ and α that still resolve a target velocity step
 //! (eqs. 24–26), and the speed range whose Doppler shifts stay unambiguous for the chosen
-//! sampling (real, real with an optical shift, or complex I/Q).
+//! sampling (real, real with an optical shift, or complex I/Q), and the range with tracking
+//! beyond it ([`tracking`], bounded by the acceleration limit, the block rate and the
+//! dropouts to bridge; see [`crate::ambiguity`]).
 //!
 //! Velocity resolution of axis j is `(λ/2) · F · max_i |W_ji|` with `W = M⁺`: the velocity
 //! step on that axis that moves the beam combination measuring it by one frequency bin. For
 //! the Janus layout this is exactly the paper's `F / S` for vx (and the analogue for vy, vz).
 
+use crate::ambiguity::{tracking_range, Aliasing, TrackingLimits, TrackingRange};
 use crate::geometry::Geometry;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -37,6 +40,16 @@ impl Sampling {
         match *self {
             Sampling::Real | Sampling::Iq => (-nyq, nyq),
             Sampling::RealShift { shift_hz } => (-shift_hz, nyq - shift_hz),
+        }
+    }
+}
+
+impl From<Sampling> for Aliasing {
+    fn from(s: Sampling) -> Self {
+        match s {
+            Sampling::Real => Aliasing::RealUnsigned,
+            Sampling::RealShift { shift_hz } => Aliasing::RealShift { shift_hz },
+            Sampling::Iq => Aliasing::Iq,
         }
     }
 }
@@ -252,6 +265,34 @@ pub fn design(
     })
 }
 
+/// The range with tracking of `plan` for `geometry` (whose unambiguous speed `report`
+/// already holds): the longest gap tracking bridges at `limits.max_accel_mps2`, and whether
+/// the speed range is then the vehicle's (`limits.max_speed_mps`) or only the band's.
+pub fn tracking(
+    geometry: &Geometry,
+    plan: &SamplingPlan,
+    report: &DesignReport,
+    limits: &TrackingLimits,
+) -> Result<TrackingRange, DesignError> {
+    positive("max_accel_mps2", limits.max_accel_mps2)?;
+    positive("block_rate_hz", limits.block_rate_hz)?;
+    positive("max_speed_mps", limits.max_speed_mps)?;
+    if !(limits.max_dropout_s.is_finite() && limits.max_dropout_s >= 0.0) {
+        return Err(DesignError::BadParameter {
+            name: "max_dropout_ms",
+            value: limits.max_dropout_s * 1e3,
+            why: "must be a finite number ≥ 0",
+        });
+    }
+    Ok(tracking_range(
+        plan.sampling.into(),
+        geometry.wavelength_m(),
+        positive("fs_hz", plan.fs_hz)?,
+        report.max_speed_mps,
+        limits,
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -314,6 +355,53 @@ mod tests {
         assert!((shifted.max_speed_mps / (2.5e6 / k) - 1.0).abs() < 1e-12);
         // Any heading is never better than straight ahead.
         assert!(real.max_speed_any_heading_mps <= real.max_speed_mps + 1e-9);
+    }
+
+    /// The issue-15 heads: I/Q at 40 MS/s measures 38.2 m/s unambiguously and, tracking at
+    /// 15 m/s², bridges gaps of 1.03 s; real unsigned at 10 MS/s 9.55 m/s and 129 ms. With
+    /// 20 ms dropouts both then reach the vehicle's top speed.
+    #[test]
+    fn tracking_range_of_the_issue_heads() {
+        let g = GeometryConfig::default().build().unwrap();
+        let limits = TrackingLimits {
+            max_accel_mps2: 15.0,
+            block_rate_hz: 1000.0,
+            max_dropout_s: 0.02,
+            max_speed_mps: 70.0,
+        };
+        for (fs_hz, sampling, band, gap_ms) in [
+            (40e6, Sampling::Iq, 38.217, 1033.3),
+            (10e6, Sampling::Real, 9.554, 129.2),
+        ] {
+            let plan = SamplingPlan {
+                fs_hz,
+                n: 1024,
+                sampling,
+            };
+            // 5 cm/s: 40 MS/s with N = 1024 cannot resolve 1 cm/s (γ_max does not exist).
+            let r = design(&g, &plan, 0.05).unwrap();
+            // Bands to print rounding (±0.001 m/s), the gaps to 0.1 ms.
+            assert!(
+                (r.max_speed_mps - band).abs() < 0.001,
+                "{}",
+                r.max_speed_mps
+            );
+            let t = tracking(&g, &plan, &r, &limits).unwrap();
+            assert!((t.max_gap_ms - gap_ms).abs() < 0.1, "{}", t.max_gap_ms);
+            assert!(t.dropout_bridged);
+            assert_eq!(t.tracked_speed_mps, 70.0);
+        }
+        let plan = SamplingPlan {
+            fs_hz: 10e6,
+            n: 1024,
+            sampling: Sampling::Iq,
+        };
+        let r = design(&g, &plan, 0.01).unwrap();
+        let bad = TrackingLimits {
+            max_accel_mps2: 0.0,
+            ..limits
+        };
+        assert!(tracking(&g, &plan, &r, &bad).is_err());
     }
 
     #[test]

@@ -121,6 +121,42 @@ fn design_json_has_the_paper_numbers() {
     assert!((num(&v, "max_speed_mps") - 9.554).abs() < 0.001);
 }
 
+/// Issue 15: the band of I/Q at 40 MS/s (38.2 m/s) and the range with tracking: λ·fs/4 =
+/// 15.5 m/s along a beam between accepted blocks, 1.03 s of gap at 15 m/s², so 20 ms
+/// dropouts are bridged and the range is the top speed; a 2 s dropout is not.
+#[test]
+fn design_json_has_the_unambiguous_and_the_tracking_range() {
+    let base = [
+        "design",
+        "--json",
+        "--sampling-kind",
+        "iq",
+        "--fs-hz",
+        "40e6",
+        "--velocity-resolution-mps",
+        "0.05",
+        "--max-speed-mps",
+        "70",
+    ];
+    let v = json(&base);
+    // 20 MHz / ((2/λ) cos α cos θ) = 38.217 m/s (±0.001 print rounding).
+    assert!((num(&v, "max_speed_mps") - 38.217).abs() < 0.001);
+    let t = &v["tracking"];
+    // λ fs / 4 = 15.5 m/s exactly up to round-off; / 15 m/s² = 1033.33 ms.
+    assert!((num(t, "max_step_along_beam_mps") - 15.5).abs() < 1e-9);
+    assert!((num(t, "max_gap_ms") - 1033.333).abs() < 0.001);
+    assert_eq!(t["dropout_bridged"], serde_json::Value::Bool(true));
+    assert_eq!(num(t, "tracked_speed_mps"), 70.0);
+    let mut long = base.to_vec();
+    long.extend(["--max-dropout-ms", "2000"]);
+    let v = json(&long);
+    assert_eq!(
+        v["tracking"]["dropout_bridged"],
+        serde_json::Value::Bool(false)
+    );
+    assert!((num(&v["tracking"], "tracked_speed_mps") - 38.217).abs() < 0.001);
+}
+
 #[test]
 fn solve_json_inverts_the_forward_model() {
     let g = paper();

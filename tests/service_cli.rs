@@ -360,6 +360,17 @@ fn check_explains_broken_configs() {
             "dsp      RealUnsigned, signs [Negative, Positive, Positive]",
         ),
         ("sim:straight", "dsp      Iq (the sim: scenario's sampling)"),
+        // Issue 15: the band and the range with tracking of the scenario's sampling.
+        (
+            "sim:straight",
+            "range    unambiguous 38.217 m/s straight ahead",
+        ),
+        (
+            "sim:edge_crossing",
+            "speed range with tracking     100.000 m/s (top speed)",
+        ),
+        ("sim:fold_real", "range    unambiguous 9.554 m/s"),
+        ("sim:fold_real", "acquire = \"coarse-speed\""),
     ] {
         let o = ok(&["check", "--input", input]);
         let text = String::from_utf8_lossy(&o.stdout);

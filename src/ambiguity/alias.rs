@@ -135,7 +135,8 @@ impl Aliasing {
                 ([p, -p], 2)
             }
         };
-        if !(lo_hz <= hi_hz) || !fs_hz.is_finite() || fs_hz <= 0.0 {
+        if lo_hz.partial_cmp(&hi_hz).is_none_or(|o| o.is_gt()) || !fs_hz.is_finite() || fs_hz <= 0.0
+        {
             return Ok(0);
         }
         for &b in &bases[..count] {

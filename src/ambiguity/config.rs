@@ -194,6 +194,18 @@ mod tests {
         assert!(e.to_string().contains("max_accel"), "{e}");
     }
 
+    /// `config/default.toml` documents every key of `[ambiguity]` with its default value.
+    #[test]
+    fn default_toml_lists_every_key_with_its_default() {
+        let t: toml::Table = toml::from_str(crate::config::DEFAULT_CONFIG).unwrap();
+        let table = t["ambiguity"].as_table().unwrap();
+        let parsed: AmbiguityConfig = toml::Value::Table(table.clone()).try_into().unwrap();
+        assert_eq!(parsed, AmbiguityConfig::default());
+        let all: toml::Table = toml::from_str(&toml::to_string(&parsed).unwrap()).unwrap();
+        let missing: Vec<_> = all.keys().filter(|k| !table.contains_key(*k)).collect();
+        assert!(missing.is_empty(), "undocumented: {missing:?}");
+    }
+
     #[test]
     fn coarse_tolerance_and_vertical_limit() {
         let c = AmbiguityConfig::default();

@@ -99,7 +99,7 @@ mod tests {
         // I/Q: λ fs / 4 = 1550e-9 · 40e6 / 4 = 15.5 m/s; / 15 m/s² = 1.0333 s (relative 1e-12).
         let r = tracking_range(Aliasing::Iq, 1550e-9, 40e6, 38.2, &LIMITS);
         assert!((r.max_step_along_beam_mps / 15.5 - 1.0).abs() < 1e-12);
-        assert!((r.max_gap_ms / 1033.333_333_333 - 1.0).abs() < 1e-9);
+        assert!((r.max_gap_ms / 1_033.333_333_333 - 1.0).abs() < 1e-9);
         assert!(r.dropout_bridged);
         assert_eq!(r.tracked_speed_mps, 100.0);
         // Real unsigned: λ fs / 8 = 1.9375 m/s, 129.2 ms at 15 m/s².

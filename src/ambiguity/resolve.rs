@@ -248,10 +248,8 @@ impl Resolver {
                 return false;
             }
         }
-        if s.status[2] == ComponentStatus::Exact {
-            if s.velocity[2].abs() > c.max_vertical_at(speed) {
-                return false;
-            }
+        if s.status[2] == ComponentStatus::Exact && s.velocity[2].abs() > c.max_vertical_at(speed) {
+            return false;
         }
         true
     }

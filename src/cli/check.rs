@@ -2,7 +2,9 @@
 
 use super::run::ConfigArgs;
 use anyhow::Result;
+use tldv::ambiguity::TrackingLimits;
 use tldv::config::InputSource;
+use tldv::design::{design, tracking, Sampling, SamplingPlan};
 use tldv::dsp::Direction;
 use tldv::service::schedule::Mode;
 use tldv::service::{build_encoder, build_pipeline, send_plan};
@@ -76,6 +78,7 @@ pub fn run(args: Args) -> Result<()> {
         d.averaging_blocks,
         d.min_block_snr_db
     );
+    print_ranges(&config, &g, d)?;
     println!("messages");
     for p in &plan {
         let id = tldv::codec::raw_id(encoder.id(p.kind));
@@ -86,5 +89,71 @@ pub fn run(args: Args) -> Result<()> {
         println!("  {:#05X}  {:<14} {mode}", id.0, p.kind.message_name());
     }
     println!("ok");
+    Ok(())
+}
+
+/// The unambiguous speed range and the range with tracking of the sampling in use (the
+/// `sim:` scenario's when the input is one, else `[dsp]`'s), with `[ambiguity]`'s limits.
+fn print_ranges(
+    config: &tldv::config::Config,
+    g: &tldv::geometry::Geometry,
+    d: &tldv::dsp::EstimatorConfig,
+) -> Result<()> {
+    let scenario = match config.input_source()? {
+        InputSource::Sim(name) => Some(tldv::service::input::load_scenario(&name)?),
+        _ => None,
+    };
+    let (fs_hz, n, direction, block_rate) = match &scenario {
+        Some(s) => {
+            let direction = match s.mode {
+                tldv::sim::Mode::Iq => Sampling::Iq,
+                tldv::sim::Mode::Real => Sampling::RealShift {
+                    shift_hz: s.shift_hz,
+                },
+                tldv::sim::Mode::RealUnsigned => Sampling::Real,
+            };
+            (s.fs_hz, s.n as usize, direction, Some(s.block_rate_hz))
+        }
+        None => {
+            let direction = match d.direction {
+                Direction::Iq => Sampling::Iq,
+                Direction::RealShift { shift_hz } => Sampling::RealShift { shift_hz },
+                Direction::RealUnsigned { .. } => Sampling::Real,
+            };
+            (d.fs_hz, d.n, direction, None)
+        }
+    };
+    let plan = SamplingPlan {
+        fs_hz,
+        n,
+        sampling: direction,
+    };
+    // Only the band figures are printed: a coarse resolution target (1 m/s) keeps the γ_max
+    // part of the design from refusing fast sampling (40 MS/s cannot resolve 1 cm/s).
+    let r = design(g, &plan, 1.0)?;
+    let a = &config.ambiguity;
+    let limits = TrackingLimits {
+        max_accel_mps2: a.max_longitudinal_accel_mps2.max(a.max_lateral_accel_mps2),
+        block_rate_hz: block_rate.unwrap_or(1000.0),
+        max_dropout_s: config.gating.input_timeout_ms as f64 * 1e-3,
+        max_speed_mps: a.max_speed_mps,
+    };
+    let t = tracking(g, &plan, &r, &limits)?;
+    println!(
+        "range    unambiguous {:.3} m/s straight ahead ({:.3} m/s any heading) at fs {} Hz{}",
+        r.max_speed_mps,
+        r.max_speed_any_heading_mps,
+        fs_hz,
+        if block_rate.is_none() {
+            "; block rate not known for this input, 1 kHz assumed"
+        } else {
+            ""
+        }
+    );
+    println!(
+        "  (dropouts up to gating.input_timeout_ms; acquire = {:?})",
+        a.acquire
+    );
+    super::design::print_tracking(&t, &limits, direction);
     Ok(())
 }

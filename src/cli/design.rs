@@ -3,7 +3,8 @@
 use super::geometry_args::{print_json, GeometryArgs, SamplingArgs};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
-use tldv::design::{design, Sampling, SamplingPlan};
+use tldv::ambiguity::{TrackingLimits, TrackingRange};
+use tldv::design::{design, tracking, DesignReport, Sampling, SamplingPlan};
 
 /// How the head samples the beat signal.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -32,6 +33,19 @@ pub struct Args {
     /// Target velocity resolution for γ_max and α_max, m/s.
     #[arg(long, value_name = "MPS", default_value_t = 0.01)]
     velocity_resolution_mps: f64,
+    /// Acceleration limit for the range with tracking, m/s² (`[ambiguity]
+    /// max_longitudinal_accel_mps2`).
+    #[arg(long, value_name = "MPS2", default_value_t = 15.0)]
+    max_accel_mps2: f64,
+    /// Blocks (measurements) per second the head sends.
+    #[arg(long, value_name = "HZ", default_value_t = 1000.0)]
+    block_rate_hz: f64,
+    /// Longest dropout of all beams that tracking must bridge, ms.
+    #[arg(long, value_name = "MS", default_value_t = 20.0)]
+    max_dropout_ms: f64,
+    /// The vehicle's top speed, m/s (`[ambiguity] max_speed_mps`).
+    #[arg(long, value_name = "MPS", default_value_t = 100.0)]
+    max_speed_mps: f64,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     json: bool,
@@ -57,6 +71,13 @@ pub fn run(args: Args) -> Result<()> {
     };
     let plan = SamplingPlan { fs_hz, n, sampling };
     let r = design(&geometry, &plan, args.velocity_resolution_mps)?;
+    let limits = TrackingLimits {
+        max_accel_mps2: args.max_accel_mps2,
+        block_rate_hz: args.block_rate_hz,
+        max_dropout_s: args.max_dropout_ms * 1e-3,
+        max_speed_mps: args.max_speed_mps,
+    };
+    let t = tracking(&geometry, &plan, &r, &limits)?;
     if let Some(dir) = &args.plot_dir {
         let files = tldv::plots::write_figures(dir, &geometry)
             .with_context(|| format!("writing figures to {}", dir.display()))?;
@@ -65,7 +86,10 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     if args.json {
-        return print_json(&r);
+        return print_json(&WithTracking {
+            report: &r,
+            tracking: t,
+        });
     }
     println!(
         "TLDV design ({} beams, λ = {} nm, fs = {} Hz, N = {})",
@@ -116,5 +140,55 @@ pub fn run(args: Args) -> Result<()> {
         "  condition number of M           {:.4}",
         r.condition_number
     );
+    print_tracking(&t, &limits, sampling);
     Ok(())
+}
+
+/// The design report with the tracking figures, as one JSON object.
+#[derive(serde::Serialize)]
+struct WithTracking<'a> {
+    #[serde(flatten)]
+    report: &'a DesignReport,
+    tracking: TrackingRange,
+}
+
+/// The range-with-tracking lines shared by `tldv design` and `tldv check`.
+pub fn print_tracking(t: &TrackingRange, limits: &TrackingLimits, sampling: Sampling) {
+    println!(
+        "  tracking beyond the band        steps ≤ {:.3} m/s along a beam between accepted blocks",
+        t.max_step_along_beam_mps
+    );
+    println!(
+        "    longest gap bridged           {:.1} ms at {} m/s² ({:.0} blocks at {} Hz; \
+         up to {:.0} m/s² with no dropout)",
+        t.max_gap_ms,
+        limits.max_accel_mps2,
+        t.max_gap_blocks,
+        limits.block_rate_hz,
+        t.max_accel_tracked_mps2
+    );
+    if t.dropout_bridged {
+        println!(
+            "    speed range with tracking     {:.3} m/s (top speed), with dropouts ≤ {} ms",
+            t.tracked_speed_mps, t.dropout_ms
+        );
+    } else {
+        println!(
+            "    speed range with tracking     {:.3} m/s only: a {} ms dropout is longer than \
+             tracking bridges",
+            t.tracked_speed_mps, t.dropout_ms
+        );
+    }
+    if sampling == Sampling::Iq {
+        println!(
+            "    start above the band          reads as a fast reverse speed: refused until a \
+             coarse speed ([vehicle] speed) resolves it"
+        );
+    } else {
+        println!(
+            "    start above the band          folds into a plausible lower speed that no \
+             signal tells apart: use a coarse speed ([vehicle] speed) with \
+             [ambiguity] acquire = \"coarse-speed\""
+        );
+    }
 }
