@@ -98,7 +98,8 @@ impl Aliasing {
 
     /// Every true Doppler in `[lo_hz, hi_hz]` that is reported as `measured_hz`, ascending,
     /// written to the front of `out`; returns how many. Two candidates closer than 1 Hz (a
-    /// tone at a fold) count once.
+    /// tone at a fold) count once. Without a sample rate (`fs_hz` not > 0) only the reported
+    /// value itself.
     pub fn candidates(
         self,
         measured_hz: f64,
@@ -135,9 +136,14 @@ impl Aliasing {
                 ([p, -p], 2)
             }
         };
-        if lo_hz.partial_cmp(&hi_hz).is_none_or(|o| o.is_gt()) || !fs_hz.is_finite() || fs_hz <= 0.0
-        {
+        if lo_hz.partial_cmp(&hi_hz).is_none_or(|o| o.is_gt()) || !measured_hz.is_finite() {
             return Ok(0);
+        }
+        if !(fs_hz.is_finite() && fs_hz > 0.0) {
+            // No sample rate known (a head that reports frequencies without one): the value
+            // as reported is the only candidate.
+            push(measured_hz, &mut n)?;
+            return Ok(n);
         }
         for &b in &bases[..count] {
             let k0 = ((lo_hz - b) / fs_hz).ceil();
@@ -239,6 +245,10 @@ mod tests {
             Ok(0),
             "empty window"
         );
+        let n = Aliasing::Iq
+            .candidates(1.0e6, 0.0, -20e6, 20e6, &mut out)
+            .unwrap();
+        assert_eq!(&out[..n], &[1e6], "no sample rate: as reported");
     }
 
     #[test]

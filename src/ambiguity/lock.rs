@@ -15,11 +15,13 @@
 //! beyond the band): only a coarse speed or a resolution unique inside the whole physical
 //! envelope locks again.
 //!
-//! While locked, each measurement is resolved against the filter's prediction when the
-//! caller has one ([`Selection::Track`]), otherwise against the last accepted velocity with
-//! the physical window only ([`Selection::Unique`]).
+//! While locked, each measurement is resolved ([`Selection::Track`]) against the filter's
+//! prediction when the caller has one, otherwise against the lock's own α-β predictor; the
+//! innovation scatter of the accepted measurements adds to the prediction's covariance (the
+//! DSP's σ is the tone's bound, which speckle exceeds many times).
 
 use super::config::Acquire;
+use super::predict::Predictor;
 use super::resolve::{Measured, Prior, Reason, Resolution, Resolver, Selection, Verdict};
 use nalgebra::{Matrix3, Vector3};
 
@@ -76,7 +78,7 @@ pub struct Lock {
     state: LockState,
     lost: bool,
     last_accepted_ns: Option<u64>,
-    last: Option<(Vector3<f64>, Matrix3<f64>)>,
+    predictor: Option<Predictor>,
     /// What was refused so far.
     pub counters: Counters,
 }
@@ -89,7 +91,7 @@ impl Lock {
             state: LockState::Unlocked,
             lost: false,
             last_accepted_ns: None,
-            last: None,
+            predictor: None,
             counters: Counters::default(),
         }
     }
@@ -152,15 +154,17 @@ impl Lock {
     fn unlock(&mut self) {
         self.state = LockState::Unlocked;
         self.lost = true;
-        self.last = None;
+        self.predictor = None;
         self.last_accepted_ns = None;
         self.counters.lost += 1;
     }
 
     fn accept(&mut self, t_ns: u64, r: &Resolution) {
         if let Some(s) = &r.solution {
-            let cov = s.covariance.unwrap_or_else(Matrix3::zeros);
-            self.last = Some((s.velocity, cov));
+            match &mut self.predictor {
+                Some(p) => p.update(t_ns, s),
+                None => self.predictor = Some(Predictor::start(t_ns, s)),
+            }
         }
         self.last_accepted_ns = Some(t_ns);
         self.state = LockState::Locked;
@@ -173,33 +177,25 @@ impl Lock {
         prediction: Option<(Vector3<f64>, Matrix3<f64>)>,
     ) -> Step {
         let elapsed_s = self.elapsed_s(t_ns);
-        let (prior, selection) = match (prediction, self.last) {
-            (Some((velocity, covariance)), _) => (
-                Prior {
-                    velocity,
-                    covariance,
-                    elapsed_s,
-                },
-                Selection::Track,
-            ),
-            (None, Some((velocity, covariance))) => (
-                Prior {
-                    velocity,
-                    covariance,
-                    elapsed_s,
-                },
-                Selection::Unique,
-            ),
-            (None, None) => {
-                // Locked without any velocity (cannot happen through `accept`): start over.
-                self.unlock();
-                return Step {
-                    resolution: self.resolver.resolve(m, None, Selection::Unique),
-                    state: self.state,
-                    acquired: None,
-                };
-            }
+        let Some(own) = self.predictor else {
+            // Locked without any velocity (cannot happen through `accept`): start over.
+            self.unlock();
+            return Step {
+                resolution: self.resolver.resolve(m, None, Selection::Unique),
+                state: self.state,
+                acquired: None,
+            };
         };
+        let (velocity, covariance) = match prediction {
+            Some((v, p)) => (v, p + own.scatter()),
+            None => (own.velocity_at(t_ns), own.scatter()),
+        };
+        let prior = Prior {
+            velocity,
+            covariance,
+            elapsed_s,
+        };
+        let selection = Selection::Track;
         let mut resolution = self.resolver.resolve(m, Some(&prior), selection);
         // A velocity whose only unavailable component is vz is still judged component-wise
         // by the resolver; the degraded components beyond that are the solver's business.
@@ -247,6 +243,16 @@ impl Lock {
             }
             (r, Basis::Envelope)
         };
+        // A lock needs vx determined by the beams themselves (the fore/aft pair at least);
+        // components it lacks start the predictor as unknown.
+        let complete = resolution
+            .solution
+            .is_some_and(|s| s.status[0] == crate::solve::ComponentStatus::Exact);
+        let mut resolution = resolution;
+        if resolution.verdict.is_accepted() && !complete {
+            resolution.verdict = Verdict::Rejected(Reason::NotLocked);
+            resolution.solution = None;
+        }
         let acquired = resolution.verdict.is_accepted().then_some(basis);
         if acquired.is_some() {
             self.accept(t_ns, &resolution);
@@ -269,9 +275,9 @@ mod tests {
 
     const SIGNS: [Sign; 3] = [Sign::Negative, Sign::Positive, Sign::Positive];
 
-    fn lock(aliasing: Aliasing, cfg: AmbiguityConfig) -> (Geometry, Lock) {
+    fn lock(cfg: AmbiguityConfig) -> (Geometry, Lock) {
         let g = GeometryConfig::default().build().unwrap();
-        let r = Resolver::new(&g, aliasing, &cfg).unwrap();
+        let r = Resolver::new(&g, &cfg).unwrap();
         (g, Lock::new(r))
     }
 
@@ -296,6 +302,7 @@ mod tests {
             let t = b as f64 * 1e-3;
             let f = seen(g, a, fs, speed(t));
             let m = Measured {
+                aliasing: a,
                 fs_hz: fs,
                 doppler_hz: &f,
                 valid: &[true; 3],
@@ -315,7 +322,7 @@ mod tests {
 
     #[test]
     fn in_band_start_tracks_up_through_the_edge_and_back_down() {
-        let (g, mut l) = lock(Aliasing::Iq, AmbiguityConfig::default());
+        let (g, mut l) = lock(AmbiguityConfig::default());
         // 30 → 48 → 30 m/s at 6 m/s² (the edge is 38.2 m/s), 6 s at 1 kHz.
         let v = |t: f64| {
             if t < 3.0 {
@@ -332,13 +339,13 @@ mod tests {
 
     #[test]
     fn a_start_above_the_band_waits_for_a_coarse_speed() {
-        let (g, mut l) = lock(Aliasing::Iq, AmbiguityConfig::default());
+        let (g, mut l) = lock(AmbiguityConfig::default());
         // 45 m/s from the start: nothing accepted in the first second.
         let (ok, _) = drive(&g, &mut l, Aliasing::Iq, 40e6, 1000, |_| 45.0, |_| None);
         assert_eq!(ok, 0);
         assert_eq!(l.state(), LockState::Unlocked);
         // A coarse speed from t = 0.5 s on: locked from then, and right.
-        let (g, mut l) = lock(Aliasing::Iq, AmbiguityConfig::default());
+        let (g, mut l) = lock(AmbiguityConfig::default());
         let coarse = |t: f64| (t >= 0.5).then_some(44.2);
         let (ok, wrong) = drive(&g, &mut l, Aliasing::Iq, 40e6, 1000, |_| 45.0, coarse);
         assert_eq!((ok, wrong), (500, 0));
@@ -350,13 +357,14 @@ mod tests {
     #[test]
     fn a_coarse_speed_corrects_a_wrong_start_up_assumption() {
         let a = Aliasing::RealUnsigned;
-        let (g, mut l) = lock(a, AmbiguityConfig::default());
+        let (g, mut l) = lock(AmbiguityConfig::default());
         let coarse = |t: f64| (t >= 0.1).then_some(14.3);
         let mut wrong_after = 0;
         for b in 0..300u64 {
             let t = b as f64 * 1e-3;
             let f = seen(&g, a, 10e6, 14.5);
             let m = Measured {
+                aliasing: a,
                 fs_hz: 10e6,
                 doppler_hz: &f,
                 valid: &[true; 3],
@@ -373,6 +381,39 @@ mod tests {
         assert_eq!(l.state(), LockState::Locked);
     }
 
+    /// Beams 1 and 3 alone do not determine vx: no lock from them, even in band; the
+    /// fore/aft pair 1 and 2 does, and the next complete measurement tracks.
+    #[test]
+    fn a_lock_needs_vx_from_the_beams() {
+        let a = Aliasing::Iq;
+        let (g, mut l) = lock(AmbiguityConfig::default());
+        let f = seen(&g, a, 40e6, 10.0);
+        let m = Measured {
+            aliasing: a,
+            fs_hz: 40e6,
+            doppler_hz: &f,
+            valid: &[true, false, true],
+            sigma_hz: &[Some(1e3); 3],
+        };
+        let s = l.step(0, &m, None, None);
+        assert_eq!(s.resolution.verdict, Verdict::Rejected(Reason::NotLocked));
+        assert_eq!(s.state, LockState::Unlocked);
+        let m = Measured {
+            valid: &[true, true, false],
+            ..m
+        };
+        assert_eq!(
+            l.step(1_000_000, &m, None, None).acquired,
+            Some(Basis::InBandAtStartup)
+        );
+        let m = Measured {
+            valid: &[true; 3],
+            ..m
+        };
+        let s = l.step(2_000_000, &m, None, None);
+        assert_eq!(s.resolution.verdict, Verdict::InBand);
+    }
+
     #[test]
     fn acquire_coarse_speed_refuses_the_in_band_assumption() {
         let cfg = AmbiguityConfig {
@@ -380,7 +421,7 @@ mod tests {
             ..AmbiguityConfig::default()
         };
         // Real unsigned at 7 m/s: 7 and 12.1 m/s both inside the envelope → never locked.
-        let (g, mut l) = lock(Aliasing::RealUnsigned, cfg.clone());
+        let (g, mut l) = lock(cfg.clone());
         let (ok, _) = drive(
             &g,
             &mut l,
@@ -392,7 +433,7 @@ mod tests {
         );
         assert_eq!(ok, 0);
         // I/Q at 40 MS/s at 30 m/s: the alias 106 m/s is beyond max_speed 100: unique.
-        let (g, mut l) = lock(Aliasing::Iq, cfg);
+        let (g, mut l) = lock(cfg);
         let (ok, wrong) = drive(&g, &mut l, Aliasing::Iq, 40e6, 200, |_| 30.0, |_| None);
         assert_eq!((ok, wrong), (200, 0));
     }
@@ -403,7 +444,7 @@ mod tests {
     #[test]
     fn persistent_implausible_jumps_lose_the_lock() {
         let a = Aliasing::Iq;
-        let (g, mut l) = lock(a, AmbiguityConfig::default());
+        let (g, mut l) = lock(AmbiguityConfig::default());
         let (ok, _) = drive(&g, &mut l, a, 40e6, 10, |_| 20.0, |_| None);
         assert_eq!(ok, 10);
         // From block 10 on the head reports 30 m/s: 10 m/s in 1 ms.
@@ -411,6 +452,7 @@ mod tests {
         for b in 10..400u64 {
             let f = seen(&g, a, 40e6, 30.0);
             let m = Measured {
+                aliasing: a,
                 fs_hz: 40e6,
                 doppler_hz: &f,
                 valid: &[true; 3],

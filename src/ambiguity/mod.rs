@@ -22,11 +22,11 @@
 //! use tldv::geometry::{Attitude, GeometryConfig};
 //! use nalgebra::Vector3;
 //! let g = GeometryConfig::default().build()?;
-//! let r = Resolver::new(&g, Aliasing::Iq, &AmbiguityConfig::default())?;
+//! let r = Resolver::new(&g, &AmbiguityConfig::default())?;
 //! // 45 m/s straight ahead, sampled I/Q at 40 MS/s: every beam aliases.
 //! let truth = g.forward(&Vector3::new(45.0, 0.0, 0.0), &Attitude::LEVEL);
 //! let seen: Vec<f64> = truth.iter().map(|&f| Aliasing::Iq.observe(f, 40e6, tldv::dsp::Sign::Positive)).collect();
-//! let m = Measured { fs_hz: 40e6, doppler_hz: &seen, valid: &[true; 3], sigma_hz: &[Some(1e3); 3] };
+//! let m = Measured { aliasing: Aliasing::Iq, fs_hz: 40e6, doppler_hz: &seen, valid: &[true; 3], sigma_hz: &[Some(1e3); 3] };
 //! // As measured it is −31.4 m/s, a reverse speed no car does: refused.
 //! assert!(!r.resolve(&m, None, Selection::Track).verdict.is_accepted());
 //! // With a coarse speed of 44 m/s it unwraps to 45 m/s.
@@ -39,12 +39,14 @@
 mod alias;
 mod config;
 mod lock;
+mod predict;
 mod range;
 mod resolve;
 
 pub use alias::{fold, wrap, Aliasing, TooManyCandidates, MAX_CANDIDATES};
 pub use config::{Acquire, AmbiguityConfig};
-pub use lock::{Counters, Lock, LockState, Step};
+pub use lock::{Basis, Counters, Lock, LockState, Step};
+pub use predict::Predictor;
 pub use range::{tracking_range, TrackingLimits, TrackingRange};
 pub use resolve::{Measured, Prior, Reason, Resolution, Resolver, Selection, Verdict};
 

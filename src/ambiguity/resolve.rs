@@ -100,7 +100,9 @@ pub enum Selection {
 /// One measurement of all beams as the estimator reported it.
 #[derive(Debug, Clone, Copy)]
 pub struct Measured<'a> {
-    /// Sample rate of the record (Hz).
+    /// How the head's sampling aliases.
+    pub aliasing: Aliasing,
+    /// Sample rate of the record (Hz); 0 when unknown (then no alias is considered).
     pub fs_hz: f64,
     /// Reported (aliased) Doppler per beam, Hz; ignored where not valid.
     pub doppler_hz: &'a [f64],
@@ -174,7 +176,6 @@ pub struct Resolution {
 #[derive(Debug, Clone)]
 pub struct Resolver {
     solver: Solver,
-    aliasing: Aliasing,
     cfg: AmbiguityConfig,
 }
 
@@ -185,27 +186,25 @@ struct ValidBeams {
 }
 
 impl Resolver {
-    /// A resolver for `geometry` sampled as `aliasing`, with the limits of `cfg`.
-    pub fn new(
-        geometry: &Geometry,
-        aliasing: Aliasing,
-        cfg: &AmbiguityConfig,
-    ) -> Result<Self, SolveError> {
+    /// A resolver for `geometry` with the limits of `cfg`.
+    pub fn new(geometry: &Geometry, cfg: &AmbiguityConfig) -> Result<Self, SolveError> {
         Ok(Resolver {
             solver: Solver::new(geometry)?,
-            aliasing,
             cfg: cfg.clone(),
         })
+    }
+
+    /// A resolver from an already built solver (of the gateway's geometry).
+    pub fn from_solver(solver: Solver, cfg: &AmbiguityConfig) -> Self {
+        Resolver {
+            solver,
+            cfg: cfg.clone(),
+        }
     }
 
     /// The limits in use.
     pub fn config(&self) -> &AmbiguityConfig {
         &self.cfg
-    }
-
-    /// The sampling mode in use.
-    pub fn aliasing(&self) -> Aliasing {
-        self.aliasing
     }
 
     /// The physical window half-widths (m/s) per axis around `prior`, before the
@@ -355,7 +354,7 @@ impl Resolver {
             let half = k * (a.x.abs() * w[0] + a.y.abs() * w[1] + a.z.abs() * w[2])
                 + gate * Self::sigma(m, i);
             predicted[slot] = f_hat;
-            match self.aliasing.candidates(
+            match m.aliasing.candidates(
                 m.doppler_hz[i],
                 m.fs_hz,
                 f_hat - half,
@@ -512,9 +511,9 @@ mod tests {
     ];
     const SIGNS: [Sign; 3] = [Sign::Negative, Sign::Positive, Sign::Positive];
 
-    fn setup(aliasing: Aliasing) -> (Geometry, Resolver) {
+    fn setup() -> (Geometry, Resolver) {
         let g = GeometryConfig::default().build().unwrap();
-        let r = Resolver::new(&g, aliasing, &AmbiguityConfig::default()).unwrap();
+        let r = Resolver::new(&g, &AmbiguityConfig::default()).unwrap();
         (g, r)
     }
 
@@ -579,7 +578,7 @@ mod tests {
     fn random_velocities_across_the_band_edge_resolve_to_the_truth() {
         let mut rng = ChaCha8Rng::seed_from_u64(15);
         for (aliasing, fs) in MODES {
-            let (g, r) = setup(aliasing);
+            let (g, r) = setup();
             let edge = edge_speed(&g, aliasing, fs);
             let sigma_hz = 2_000.0;
             let sigma_pred = 0.01;
@@ -597,6 +596,7 @@ mod tests {
                 let p = prior(v + off, sigma_pred, 0.001);
                 let sig = [Some(sigma_hz); 3];
                 let m = Measured {
+                    aliasing,
                     fs_hz: fs,
                     doppler_hz: &meas,
                     valid: &[true; 3],
@@ -633,10 +633,11 @@ mod tests {
     #[test]
     fn one_beam_off_by_fs_is_implausible_even_with_a_wide_prior() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let (g, r) = setup(Aliasing::Iq);
+        let (g, r) = setup();
         let v = Vector3::new(30.0, 0.0, 0.0);
         let meas = observe(&g, Aliasing::Iq, 40e6, v, 0.0, &mut rng);
         let m_ok = Measured {
+            aliasing: Aliasing::Iq,
             fs_hz: 40e6,
             doppler_hz: &meas,
             valid: &[true; 3],
@@ -661,7 +662,7 @@ mod tests {
     #[test]
     fn a_jump_no_vehicle_can_make_is_implausible() {
         let mut rng = ChaCha8Rng::seed_from_u64(4);
-        let (g, r) = setup(Aliasing::Iq);
+        let (g, r) = setup();
         // Predicted 20 m/s, measured 21 m/s 1 ms later: 1000 m/s², far above 15 m/s².
         let meas = observe(
             &g,
@@ -672,6 +673,7 @@ mod tests {
             &mut rng,
         );
         let m = Measured {
+            aliasing: Aliasing::Iq,
             fs_hz: 40e6,
             doppler_hz: &meas,
             valid: &[true; 3],
@@ -695,10 +697,11 @@ mod tests {
     #[test]
     fn a_start_above_the_band_is_refused_without_and_resolved_with_a_coarse_speed() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let (g, r) = setup(Aliasing::Iq);
+        let (g, r) = setup();
         let v = Vector3::new(45.0, 0.0, 0.0);
         let meas = observe(&g, Aliasing::Iq, 40e6, v, 1e3, &mut rng);
         let m = Measured {
+            aliasing: Aliasing::Iq,
             fs_hz: 40e6,
             doppler_hz: &meas,
             valid: &[true; 3],
@@ -728,7 +731,7 @@ mod tests {
     #[test]
     fn real_unsigned_fold_needs_a_coarse_speed_and_the_geometry() {
         let mut rng = ChaCha8Rng::seed_from_u64(6);
-        let (g, r) = setup(Aliasing::RealUnsigned);
+        let (g, r) = setup();
         let measure = |vx: f64, rng: &mut ChaCha8Rng| {
             observe(
                 &g,
@@ -741,6 +744,7 @@ mod tests {
         };
         let meas = measure(14.5, &mut rng);
         let m = Measured {
+            aliasing: Aliasing::RealUnsigned,
             fs_hz: 10e6,
             doppler_hz: &meas,
             valid: &[true; 3],
@@ -777,10 +781,11 @@ mod tests {
     #[test]
     fn real_unsigned_sign_at_zero_follows_the_prediction() {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
-        let (g, r) = setup(Aliasing::RealUnsigned);
+        let (g, r) = setup();
         for v in [Vector3::new(-0.8, 0.0, 0.0), Vector3::new(1.0, 1.1, 0.0)] {
             let meas = observe(&g, Aliasing::RealUnsigned, 10e6, v, 500.0, &mut rng);
             let m = Measured {
+                aliasing: Aliasing::RealUnsigned,
                 fs_hz: 10e6,
                 doppler_hz: &meas,
                 valid: &[true; 3],
@@ -801,8 +806,9 @@ mod tests {
 
     #[test]
     fn no_valid_beam_and_a_nan_prior_are_refused() {
-        let (_, r) = setup(Aliasing::Iq);
+        let (_, r) = setup();
         let m = Measured {
+            aliasing: Aliasing::Iq,
             fs_hz: 40e6,
             doppler_hz: &[1e6, 2e6, 3e6],
             valid: &[false; 3],

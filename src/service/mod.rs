@@ -218,7 +218,8 @@ impl Core {
         let solver = Solver::new(&geometry).map_err(|e| ServiceError::Plan(e.to_string()))?;
         let plan = send_plan(config, &encoder)?;
         Ok(Core {
-            tracker: Tracker::new(solver, config.gating.clone(), info_signals(config)),
+            tracker: Tracker::new(solver, config.gating.clone(), info_signals(config))
+                .with_ambiguity(&config.ambiguity),
             encoder,
             schedule: Schedule::new(&plan, start),
             output,

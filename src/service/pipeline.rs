@@ -8,6 +8,7 @@
 //! Pure: no sockets, no tokio.
 
 use super::tracker::Measurement;
+use crate::ambiguity::Aliasing;
 use crate::dsp::{BeamEstimator, Direction, Estimate, EstimatorConfig, Sample, Sign};
 use crate::protocol::record::SampleFormat;
 use crate::protocol::{self, ProtocolError, RecordKind, RecordView};
@@ -81,6 +82,12 @@ impl Pipeline {
         }
         let h = rec.header;
         let mut m = Measurement::empty(self.beams, h.timestamp_ns, h.sequence);
+        m.fs_hz = h.sample_rate_hz;
+        m.aliasing = match h.kind {
+            RecordKind::IqSamples => Aliasing::Iq,
+            // Real samples and frequencies the head estimated: the configured sampling.
+            RecordKind::RealSamples | RecordKind::Doppler => Aliasing::from(self.dsp.direction),
+        };
         match h.kind {
             RecordKind::Doppler => {
                 for (b, d) in rec.doppler_beams().enumerate().take(self.beams) {

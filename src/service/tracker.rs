@@ -9,6 +9,7 @@
 //!
 //! Pure: time comes in as `std::time::Instant` arguments, so tests drive it with any clock.
 
+use crate::ambiguity::{Aliasing, AmbiguityConfig, Lock, Measured, Resolver, Step};
 use crate::signals::{DopplerSignal, GatewaySignals, InfoSignals, SensorState};
 use crate::solve::{Solution, SolveError, Solver, MAX_BEAMS};
 use serde::{Deserialize, Serialize};
@@ -33,6 +34,10 @@ pub struct Measurement {
     pub sigma_hz: [Option<f64>; MAX_BEAMS],
     /// Whether any beam's sign was assumed (real unsigned sampling).
     pub sign_assumed: bool,
+    /// Sample rate of the record (Hz); 0 when unknown (no alias is then considered).
+    pub fs_hz: f64,
+    /// How the head's sampling aliases the Doppler shifts.
+    pub aliasing: Aliasing,
 }
 
 impl Measurement {
@@ -47,6 +52,8 @@ impl Measurement {
             snr_db: [None; MAX_BEAMS],
             sigma_hz: [None; MAX_BEAMS],
             sign_assumed: false,
+            fs_hz: 0.0,
+            aliasing: Aliasing::Iq,
         }
     }
 }
@@ -123,6 +130,8 @@ struct Latest {
     measurement: Measurement,
     solution: Solution,
     fault: bool,
+    /// The alias resolution of this measurement (unwrapped Doppler, or why refused).
+    ambiguity: Step,
 }
 
 /// Turns measurements into bus signals.
@@ -136,6 +145,8 @@ pub struct Tracker {
     last_distance_point: Option<(u64, f64)>,
     slip_enabled: bool,
     last_sequence: Option<u64>,
+    lock: Lock,
+    coarse_speed_mps: Option<f64>,
     /// Counters, public for the service to add bus drops and malformed records.
     pub counters: Counters,
 }
@@ -143,7 +154,13 @@ pub struct Tracker {
 impl Tracker {
     /// A tracker for `solver`'s geometry.
     pub fn new(solver: Solver, gating: GatingConfig, info: InfoSignals) -> Self {
+        let lock = Lock::new(Resolver::from_solver(
+            solver.clone(),
+            &AmbiguityConfig::default(),
+        ));
         Tracker {
+            lock,
+            coarse_speed_mps: None,
             solver,
             gating,
             info,
@@ -154,6 +171,24 @@ impl Tracker {
             last_sequence: None,
             counters: Counters::default(),
         }
+    }
+
+    /// The same tracker with the `[ambiguity]` limits `cfg` (alias resolution and lock).
+    pub fn with_ambiguity(mut self, cfg: &AmbiguityConfig) -> Self {
+        self.lock = Lock::new(Resolver::from_solver(self.solver.clone(), cfg));
+        self
+    }
+
+    /// A fresh coarse speed (m/s, e.g. wheel speed from the vehicle bus), or `None` when
+    /// there is none or it went stale: it resolves the aliases at start-up and after a lost
+    /// lock, and drops a lock that disagrees with it.
+    pub fn set_coarse_speed(&mut self, speed_mps: Option<f64>) {
+        self.coarse_speed_mps = speed_mps;
+    }
+
+    /// The alias lock (state and refusal counters).
+    pub fn lock(&self) -> &Lock {
+        &self.lock
     }
 
     /// Number of beams expected.
@@ -178,6 +213,23 @@ impl Tracker {
         for (s, o) in sigma.iter_mut().zip(&m.sigma_hz) {
             *s = o.unwrap_or(0.0);
         }
+        // Unwrap each beam's alias (or refuse the measurement) before the solve.
+        let ambiguity = self.lock.step(
+            m.head_time_ns,
+            &Measured {
+                aliasing: m.aliasing,
+                fs_hz: m.fs_hz,
+                doppler_hz: &m.doppler_hz[..n],
+                valid: &m.valid[..n],
+                sigma_hz: &m.sigma_hz[..n],
+            },
+            None,
+            self.coarse_speed_mps,
+        );
+        let mut m = *m;
+        if ambiguity.resolution.verdict.is_accepted() {
+            m.doppler_hz[..n].copy_from_slice(&ambiguity.resolution.doppler_hz[..n]);
+        }
         let solution = self.solver.solve_masked(
             &m.doppler_hz[..n],
             &m.valid[..n],
@@ -194,8 +246,10 @@ impl Tracker {
         }
         self.last_sequence = Some(m.sequence);
         self.counters.measurements += 1;
-        self.integrate_distance(m.head_time_ns, solution.component(0));
-        if let Some(speed) = solution.speed() {
+        // A refused measurement (alias unresolved, implausible jump) carries no velocity.
+        let trusted = ambiguity.resolution.verdict.is_accepted();
+        self.integrate_distance(m.head_time_ns, solution.component(0).filter(|_| trusted));
+        if let Some(speed) = solution.speed().filter(|_| trusted) {
             if speed >= self.gating.slip_on_speed_mps {
                 self.slip_enabled = true;
             } else if speed < self.gating.slip_off_speed_mps {
@@ -209,9 +263,10 @@ impl Tracker {
             .is_some_and(|r| r > self.gating.max_residual_hz);
         let latest = self.latest.insert(Latest {
             received: now,
-            measurement: *m,
+            measurement: m,
             solution,
             fault,
+            ambiguity,
         });
         Ok(&latest.solution)
     }
@@ -263,6 +318,13 @@ impl Tracker {
         if l.fault {
             return SensorState::Fault;
         }
+        if !l.ambiguity.resolution.verdict.is_accepted()
+            && l.ambiguity.resolution.verdict
+                != crate::ambiguity::Verdict::Rejected(crate::ambiguity::Reason::NoBeams)
+        {
+            // Signal present, but the speed is not known (or not plausible): not usable.
+            return SensorState::Degraded;
+        }
         let n = self.beam_count();
         let valid = l.measurement.valid[..n].iter().filter(|v| **v).count();
         if valid == 0 || l.solution.status.iter().all(|s| !s.is_available()) {
@@ -303,7 +365,8 @@ impl Tracker {
         if matches!(
             state,
             SensorState::NoSignal | SensorState::Fault | SensorState::Init
-        ) {
+        ) || !l.ambiguity.resolution.verdict.is_accepted()
+        {
             return;
         }
         let s = &l.solution;
@@ -378,7 +441,10 @@ mod tests {
     fn one_beam_out_degrades_and_flags_the_assumption() {
         let (mut t, g) = tracker();
         let now = Instant::now();
-        let mut m = meas(&g, Vector3::new(10.0, 0.5, 0.2), 0, 1);
+        // The alias lock is acquired from a complete measurement first.
+        t.update(&meas(&g, Vector3::new(10.0, 0.5, 0.2), 0, 0), now)
+            .unwrap();
+        let mut m = meas(&g, Vector3::new(10.0, 0.5, 0.2), 1_000_000, 1);
         m.valid[2] = false;
         t.update(&m, now).unwrap();
         let mut s = GatewaySignals::default();
@@ -400,7 +466,8 @@ mod tests {
         let mut s = GatewaySignals::default();
         let mut step = |t: &mut Tracker, speed: f64, seq: u64| {
             t.update(
-                &meas(&g, Vector3::new(speed, 0.01, 0.0), seq * 10_000_000, seq),
+                // 1 s apart: the speed steps stay within the acceleration limit.
+                &meas(&g, Vector3::new(speed, 0.01, 0.0), seq * 1_000_000_000, seq),
                 now,
             )
             .unwrap();
