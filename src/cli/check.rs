@@ -3,11 +3,11 @@
 use super::run::ConfigArgs;
 use anyhow::Result;
 use tldv::ambiguity::TrackingLimits;
+use tldv::assemble::{build_encoder, build_pipeline, send_plan};
 use tldv::config::InputSource;
 use tldv::design::{design, tracking, Sampling, SamplingPlan};
 use tldv::dsp::Direction;
-use tldv::service::schedule::Mode;
-use tldv::service::{build_encoder, build_pipeline, send_plan};
+use tldv::gateway::schedule::Mode;
 
 /// Flags of `tldv check`: the same as `tldv run`'s.
 #[derive(Debug, clap::Args)]
@@ -24,12 +24,12 @@ pub fn run(args: Args) -> Result<()> {
     let g = config.geometry.build()?;
     println!("config   {}", config.origin);
     println!(
-        "input    {:?} (pace {:?})",
+        "input    {} (pace {})",
         config.input_source()?,
         config.input.pace
     );
     println!(
-        "output   {:?}, queue {} frames, retry {} ms",
+        "output   {}, queue {} frames, retry {} ms",
         config.output_target()?,
         config.output.queue_len,
         config.output.retry_ms
@@ -100,7 +100,7 @@ fn print_ranges(
     d: &tldv::dsp::EstimatorConfig,
 ) -> Result<()> {
     let scenario = match config.input_source()? {
-        InputSource::Sim(name) => Some(tldv::service::input::load_scenario(&name)?),
+        InputSource::Sim(name) => Some(tldv::assemble::load_scenario(&name)?),
         _ => None,
     };
     let (fs_hz, n, direction, block_rate) = match &scenario {
