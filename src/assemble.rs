@@ -129,7 +129,7 @@ pub fn send_plan(config: &Config, encoder: &GatewayEncoder) -> Result<Vec<Planne
             .get(name)
             .cloned()
             .unwrap_or_default();
-        if o.enabled == Some(false) {
+        if !o.enabled.unwrap_or(kind.default_enabled()) {
             continue;
         }
         let dbc_mode = match encoder.send_type(kind) {
@@ -198,7 +198,7 @@ pub fn build_pipeline(config: &Config, beams: usize) -> Result<Pipeline, Assembl
     Ok(Pipeline::new(beams, dsp, config.input.sign_pattern.clone()))
 }
 
-/// The gateway core for a config: tracker (geometry, gating, info), send plan, `encoder` and
+/// The gateway core for a config: tracker (geometry, gating, cycle filter, info), send plan, `encoder` and
 /// `output`; `start` is time zero of the schedule and `wall` its wall-clock time.
 pub fn build_core(
     config: &Config,
@@ -213,8 +213,18 @@ pub fn build_core(
         .map_err(|e| AssembleError::Plan(e.to_string()))?;
     let solver = Solver::new(&geometry).map_err(|e| AssembleError::Plan(e.to_string()))?;
     let plan = send_plan(config, &encoder)?;
-    let tracker = Tracker::new(solver, config.gating.clone(), info_signals(config))
-        .with_ambiguity(&config.ambiguity);
+    let mut tracker = Tracker::new(solver, config.gating.clone(), info_signals(config))
+        .with_ambiguity(&config.ambiguity)
+        .with_filter(&config.filter)
+        .map_err(|source| ConfigError::Filter {
+            file: config.origin.clone(),
+            source,
+        })?;
+    // The σ sent describes the value as the bus carries it, rounding included.
+    let vel = encoder.message(MessageKind::Velocity);
+    tracker.set_value_steps(
+        ["Vx", "Vy", "Vz"].map(|n| vel.signal_index(n).map_or(0.0, |i| vel.signals[i].factor)),
+    );
     Ok(Core::new(tracker, encoder, &plan, output, start, wall))
 }
 

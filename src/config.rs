@@ -63,6 +63,15 @@ pub enum ConfigError {
         /// What is wrong and what is accepted.
         message: String,
     },
+    /// A `[filter]` key is out of range (the source names the key).
+    #[error("{file}: {source}")]
+    Filter {
+        /// The file.
+        file: String,
+        /// Which key and why.
+        #[source]
+        source: crate::filter::FilterError,
+    },
 }
 
 /// How a recording (`file:` input) is paced.
@@ -200,6 +209,8 @@ pub struct Config {
     pub gating: GatingConfig,
     /// `[ambiguity]`: physical limits, alias resolution and lock acquisition.
     pub ambiguity: AmbiguityConfig,
+    /// `[filter]`: the cycle filter between measurements and frames.
+    pub filter: crate::filter::FilterConfig,
     /// `[output]`.
     pub output: OutputConfig,
     /// `[log]`.
@@ -396,6 +407,12 @@ impl Config {
         self.ambiguity
             .validate()
             .map_err(|source| ConfigError::Ambiguity {
+                file: self.origin.clone(),
+                source,
+            })?;
+        self.filter
+            .validate()
+            .map_err(|source| ConfigError::Filter {
                 file: self.origin.clone(),
                 source,
             })?;

@@ -7,11 +7,22 @@
 //! timestamps (trapezoid rule on vx, never the wall clock), and the low-speed gate of the
 //! slip and pitch angles, with hysteresis.
 //!
+//! The velocities sent come from the cycle filter ([`crate::filter::VelocityFilter`]): every
+//! measurement is offered to it (components determined by the valid beams; a component that
+//! needs the no-heave assumption only when the filter would otherwise go stale on it), and
+//! each frame carries its prediction to the send instant, mapped to head time as the newest
+//! measurement's head time plus the time since it arrived. `filter.mode = "newest"` sends the
+//! newest measurement's solution as it is.
+//!
 //! Pure: time comes in as `std::time::Instant` arguments, so tests drive it with any clock.
 
-use crate::ambiguity::{Aliasing, AmbiguityConfig, Lock, Measured, Resolver, Step};
+use crate::ambiguity::{Aliasing, AmbiguityConfig, Lock, LockState, Measured, Resolver, Step};
+use crate::filter::{
+    AxisMeasurement, FilterConfig, FilterError, FilterMode, Outcome, VelocityFilter,
+};
 use crate::signals::{DopplerSignal, GatewaySignals, InfoSignals, SensorState};
-use crate::solve::{Solution, SolveError, Solver, MAX_BEAMS};
+use crate::solve::{ComponentStatus, Solution, SolveError, Solver, MAX_BEAMS};
+use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
@@ -30,8 +41,11 @@ pub struct Measurement {
     pub valid: [bool; MAX_BEAMS],
     /// Per-beam SNR (dB) when known.
     pub snr_db: [Option<f64>; MAX_BEAMS],
-    /// Per-beam frequency standard deviation (Hz) when known (CRLB from the SNR).
+    /// Per-beam frequency standard deviation (Hz) when known (CRLB from the SNR plus the
+    /// scatter of a broadened line).
     pub sigma_hz: [Option<f64>; MAX_BEAMS],
+    /// Per-beam spectral line width (FWHM, Hz), smoothed over the last blocks, when known.
+    pub line_width_hz: [Option<f64>; MAX_BEAMS],
     /// Whether any beam's sign was assumed (real unsigned sampling).
     pub sign_assumed: bool,
     /// Sample rate of the record (Hz); 0 when unknown (no alias is then considered).
@@ -51,6 +65,7 @@ impl Measurement {
             valid: [false; MAX_BEAMS],
             snr_db: [None; MAX_BEAMS],
             sigma_hz: [None; MAX_BEAMS],
+            line_width_hz: [None; MAX_BEAMS],
             sign_assumed: false,
             fs_hz: 0.0,
             aliasing: Aliasing::Iq,
@@ -147,13 +162,21 @@ pub struct Tracker {
     last_sequence: Option<u64>,
     lock: Lock,
     coarse_speed_mps: Option<f64>,
+    filter: VelocityFilter,
+    /// Per axis: whether the filter's last update of it relied on the no-heave assumption.
+    assumed: [bool; 3],
+    /// Resolution of vx, vy, vz on the bus (m/s): the σ sent includes their rounding.
+    value_steps: [f64; 3],
     /// Counters, public for the service to add bus drops and malformed records.
     pub counters: Counters,
 }
 
 impl Tracker {
-    /// A tracker for `solver`'s geometry.
+    /// A tracker for `solver`'s geometry, with the default cycle filter.
     pub fn new(solver: Solver, gating: GatingConfig, info: InfoSignals) -> Self {
+        #[allow(clippy::expect_used)] // the default config is valid (tested in filter::config)
+        let filter = VelocityFilter::new(&FilterConfig::default())
+            .expect("the default filter config is valid");
         let lock = Lock::new(Resolver::from_solver(
             solver.clone(),
             &AmbiguityConfig::default(),
@@ -169,6 +192,9 @@ impl Tracker {
             last_distance_point: None,
             slip_enabled: false,
             last_sequence: None,
+            filter,
+            assumed: [false; 3],
+            value_steps: [0.0; 3],
             counters: Counters::default(),
         }
     }
@@ -189,6 +215,99 @@ impl Tracker {
     /// The alias lock (state and refusal counters).
     pub fn lock(&self) -> &Lock {
         &self.lock
+    }
+
+    /// The filter's prediction (velocity, covariance) at head time `t_ns`, when it has vx
+    /// and vy; a vz it lacks is taken as 0 with the envelope's spread.
+    fn prediction(&self, t_ns: u64) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+        if !self.kalman() {
+            return None;
+        }
+        let p = [0, 1, 2].map(|j| self.filter.axis(j).and_then(|a| a.predict(t_ns)));
+        let (x, y) = (p[0]?, p[1]?);
+        let (z, zvar) = match p[2] {
+            Some(z) => (z.v, z.p[0][0]),
+            None => {
+                let c = self.lock.resolver().config();
+                let w = c.max_vertical_at(x.v.hypot(y.v)) / c.gate_sigma;
+                (0.0, w * w)
+            }
+        };
+        Some((
+            Vector3::new(x.v, y.v, z),
+            Matrix3::from_diagonal(&Vector3::new(x.p[0][0], y.p[0][0], zvar)),
+        ))
+    }
+
+    /// The same tracker with the cycle filter configured by `cfg` (`[filter]`).
+    pub fn with_filter(mut self, cfg: &FilterConfig) -> Result<Self, FilterError> {
+        self.filter = VelocityFilter::new(cfg)?;
+        Ok(self)
+    }
+
+    /// The resolution of vx, vy, vz on the bus (m/s, the DBC factors): the σ the filter
+    /// sends then describes the value as received, `√(σ² + step²/12)`.
+    pub fn set_value_steps(&mut self, steps: [f64; 3]) {
+        self.value_steps = steps.map(|s| if s.is_finite() { s.abs() } else { 0.0 });
+    }
+
+    /// The cycle filter (its prediction and σ per axis, e.g. for a plausibility gate).
+    pub fn filter(&self) -> &VelocityFilter {
+        &self.filter
+    }
+
+    fn locked(&self) -> bool {
+        self.lock.state() == LockState::Locked
+    }
+
+    fn kalman(&self) -> bool {
+        self.filter.config().mode == FilterMode::Kalman
+    }
+
+    /// Offer `solution` (of a measurement at head time `t_ns`) to the filter.
+    fn feed_filter(&mut self, t_ns: u64, solution: &Solution) {
+        let half_stale = (self.filter.config().stale_ms * 0.5e6) as u64;
+        let mut offer = [None; 3];
+        for (j, o) in offer.iter_mut().enumerate() {
+            let Some(value) = solution.component(j) else {
+                continue;
+            };
+            let fresh = self
+                .filter
+                .axis(j)
+                .and_then(|a| a.last_update_ns())
+                .is_some_and(|t0| t_ns.saturating_sub(t0) <= half_stale);
+            let use_it = match solution.status[j] {
+                ComponentStatus::Exact => true,
+                // The no-heave assumption only bridges what would otherwise go stale.
+                ComponentStatus::AssumesNoHeave => !fresh || self.assumed[j],
+                ComponentStatus::Unavailable => false,
+            };
+            if use_it {
+                *o = Some(AxisMeasurement {
+                    value,
+                    variance: solution.sigma(j).map(|sd| (sd * sd).max(f64::MIN_POSITIVE)),
+                });
+            }
+        }
+        let outcome = self.filter.update(t_ns, offer);
+        for ((assumed, o), status) in self.assumed.iter_mut().zip(outcome).zip(solution.status) {
+            if matches!(o, Outcome::Accepted | Outcome::Started) {
+                *assumed = status == ComponentStatus::AssumesNoHeave;
+            }
+        }
+    }
+
+    /// Head time (ns) corresponding to `now`: the newest measurement's head time plus the
+    /// time since it arrived.
+    fn head_time_at(&self, now: Instant) -> Option<u64> {
+        let l = self.latest.as_ref()?;
+        let since = now.saturating_duration_since(l.received).as_nanos();
+        Some(
+            l.measurement
+                .head_time_ns
+                .saturating_add(u64::try_from(since).unwrap_or(u64::MAX)),
+        )
     }
 
     /// Number of beams expected.
@@ -213,7 +332,9 @@ impl Tracker {
         for (s, o) in sigma.iter_mut().zip(&m.sigma_hz) {
             *s = o.unwrap_or(0.0);
         }
-        // Unwrap each beam's alias (or refuse the measurement) before the solve.
+        // Unwrap each beam's alias from the filter's prediction (or refuse the measurement)
+        // before the solve.
+        let prediction = self.prediction(m.head_time_ns);
         let ambiguity = self.lock.step(
             m.head_time_ns,
             &Measured {
@@ -223,11 +344,12 @@ impl Tracker {
                 valid: &m.valid[..n],
                 sigma_hz: &m.sigma_hz[..n],
             },
-            None,
+            prediction,
             self.coarse_speed_mps,
         );
+        let trusted = ambiguity.resolution.verdict.is_accepted();
         let mut m = *m;
-        if ambiguity.resolution.verdict.is_accepted() {
+        if trusted {
             m.doppler_hz[..n].copy_from_slice(&ambiguity.resolution.doppler_hz[..n]);
         }
         let solution = self.solver.solve_masked(
@@ -246,10 +368,23 @@ impl Tracker {
         }
         self.last_sequence = Some(m.sequence);
         self.counters.measurements += 1;
-        // A refused measurement (alias unresolved, implausible jump) carries no velocity.
-        let trusted = ambiguity.resolution.verdict.is_accepted();
-        self.integrate_distance(m.head_time_ns, solution.component(0).filter(|_| trusted));
-        if let Some(speed) = solution.speed().filter(|_| trusted) {
+        // A refused measurement (alias unresolved, implausible jump) carries no velocity: not
+        // integrated, not offered to the filter.
+        if trusted {
+            self.integrate_distance(m.head_time_ns, solution.component(0));
+            // Without per-beam σ (Doppler records carry none) the filter learns the noise
+            // from its innovations.
+            self.feed_filter(m.head_time_ns, &solution);
+        }
+        let speed = if !self.locked() {
+            None
+        } else if self.kalman() {
+            let o = self.filter.outputs(m.head_time_ns);
+            o[0].zip(o[1]).map(|(x, y)| x.value.hypot(y.value))
+        } else {
+            solution.speed().filter(|_| trusted)
+        };
+        if let Some(speed) = speed {
             if speed >= self.gating.slip_on_speed_mps {
                 self.slip_enabled = true;
             } else if speed < self.gating.slip_off_speed_mps {
@@ -318,17 +453,26 @@ impl Tracker {
         if l.fault {
             return SensorState::Fault;
         }
-        if !l.ambiguity.resolution.verdict.is_accepted()
-            && l.ambiguity.resolution.verdict
-                != crate::ambiguity::Verdict::Rejected(crate::ambiguity::Reason::NoBeams)
-        {
-            // Signal present, but the speed is not known (or not plausible): not usable.
+        let refused = !l.ambiguity.resolution.verdict.is_accepted()
+            && l.measurement.valid[..self.beam_count()].iter().any(|v| *v);
+        if !self.locked() || refused {
+            // Signal present, but the speed is not known (or this block was implausible).
             return SensorState::Degraded;
         }
         let n = self.beam_count();
         let valid = l.measurement.valid[..n].iter().filter(|v| **v).count();
         if valid == 0 || l.solution.status.iter().all(|s| !s.is_available()) {
-            SensorState::NoSignal
+            // With the filter, a bad newest block does not end the signal: the values the
+            // filter still predicts (from measurements within `filter.stale_ms`) are sent.
+            let bridged = self.kalman()
+                && self
+                    .head_time_at(now)
+                    .is_some_and(|t| self.filter.outputs(t).iter().any(Option::is_some));
+            if bridged {
+                SensorState::Degraded
+            } else {
+                SensorState::NoSignal
+            }
         } else if valid < n || l.solution.assumes_no_heave() {
             SensorState::Degraded
         } else {
@@ -362,14 +506,41 @@ impl Tracker {
             };
         }
         out.quality.sign_assumed = m.sign_assumed;
+        for (w, src) in out
+            .quality
+            .beam_line_width_hz
+            .iter_mut()
+            .zip(&m.line_width_hz)
+        {
+            *w = src.map(|h| h.max(0.0));
+        }
+        let trusted = l.ambiguity.resolution.verdict.is_accepted();
+        if !self.locked() {
+            // Aliases unknown: no velocity at all, raw or filtered.
+            return;
+        }
+        // TLDV_VelocityRaw: this measurement's own solution, whatever the filter does (none
+        // when the measurement was refused).
+        let s = &l.solution;
+        if trusted {
+            out.velocity_raw.vx = s.component(0);
+            out.velocity_raw.vy = s.component(1);
+            out.velocity_raw.vz = s.component(2);
+            out.velocity_raw.vz_assumed = s.assumes_no_heave();
+        }
         if matches!(
             state,
             SensorState::NoSignal | SensorState::Fault | SensorState::Init
-        ) || !l.ambiguity.resolution.verdict.is_accepted()
-        {
+        ) {
             return;
         }
-        let s = &l.solution;
+        if self.kalman() {
+            self.filtered_signals(now, out);
+            return;
+        }
+        if !trusted {
+            return;
+        }
         out.velocity.vx = s.component(0);
         out.velocity.vy = s.component(1);
         out.velocity.vz = s.component(2);
@@ -383,13 +554,42 @@ impl Tracker {
             out.angles.pitch_deg = s.pitch_angle().map(f64::to_degrees);
         }
     }
+
+    /// Velocities, σ and angles from the filter's prediction to the send instant `now`.
+    fn filtered_signals(&self, now: Instant, out: &mut GatewaySignals) {
+        let Some(t) = self.head_time_at(now) else {
+            return;
+        };
+        let o = self.filter.outputs(t);
+        let v = o.map(|a| a.map(|a| a.value));
+        out.velocity.vx = v[0];
+        out.velocity.vy = v[1];
+        out.velocity.vz = v[2];
+        out.velocity.vz_assumed =
+            (v[0].is_some() && self.assumed[0]) || (v[1].is_some() && self.assumed[1]);
+        let sigma = |j: usize| {
+            let q = self.value_steps[j];
+            o[j].map(|a| (a.sigma * a.sigma + q * q / 12.0).sqrt())
+        };
+        out.quality.sigma_vx = sigma(0);
+        out.quality.sigma_vy = sigma(1);
+        out.quality.sigma_vz = sigma(2);
+        out.angles.speed_mps = v[0].zip(v[1]).map(|(x, y)| x.hypot(y));
+        if self.slip_enabled {
+            out.angles.slip_deg = v[0].zip(v[1]).map(|(x, y)| y.atan2(x).to_degrees());
+            // As Solution::pitch_angle: the apparent flow angle atan(vz / vx).
+            out.angles.pitch_deg = v[0]
+                .zip(v[2])
+                .filter(|(x, _)| *x != 0.0)
+                .map(|(x, z)| (z / x).atan().to_degrees());
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::geometry::{Attitude, GeometryConfig};
-    use nalgebra::Vector3;
 
     fn tracker() -> (Tracker, crate::geometry::Geometry) {
         let g = GeometryConfig::default().build().unwrap();
@@ -441,10 +641,7 @@ mod tests {
     fn one_beam_out_degrades_and_flags_the_assumption() {
         let (mut t, g) = tracker();
         let now = Instant::now();
-        // The alias lock is acquired from a complete measurement first.
-        t.update(&meas(&g, Vector3::new(10.0, 0.5, 0.2), 0, 0), now)
-            .unwrap();
-        let mut m = meas(&g, Vector3::new(10.0, 0.5, 0.2), 1_000_000, 1);
+        let mut m = meas(&g, Vector3::new(10.0, 0.5, 0.2), 0, 1);
         m.valid[2] = false;
         t.update(&m, now).unwrap();
         let mut s = GatewaySignals::default();
@@ -461,12 +658,20 @@ mod tests {
 
     #[test]
     fn slip_is_gated_at_low_speed_with_hysteresis() {
-        let (mut t, g) = tracker();
+        // The gate acts on whatever speed is sent; with `newest` that is each measurement's
+        // own, so every step below is seen at once (the filter would smooth the jumps).
+        let (t, g) = tracker();
+        let newest = FilterConfig {
+            mode: FilterMode::Newest,
+            ..FilterConfig::default()
+        };
+        let mut t = t.with_filter(&newest).unwrap();
         let now = Instant::now();
         let mut s = GatewaySignals::default();
         let mut step = |t: &mut Tracker, speed: f64, seq: u64| {
             t.update(
-                // 1 s apart: the speed steps stay within the acceleration limit.
+                // 1 s apart: the speed steps stay within the acceleration limit of the
+                // alias lock.
                 &meas(&g, Vector3::new(speed, 0.01, 0.0), seq * 1_000_000_000, seq),
                 now,
             )
@@ -528,6 +733,70 @@ mod tests {
                 t.distance_m()
             );
         }
+    }
+
+    /// Signals at `ms` milliseconds of head time after a measurement at head time 0 arrived
+    /// at `t0` (head time and wall time run together, as offline).
+    fn at(t: &Tracker, t0: Instant, ms: f64) -> GatewaySignals {
+        let mut s = GatewaySignals::default();
+        t.signals(t0 + Duration::from_secs_f64(ms * 1e-3), &mut s);
+        s
+    }
+
+    #[test]
+    fn a_ramp_through_the_filter_has_no_lag() {
+        // 5 m/s² from 10 m/s, a measurement every ms (σ 100 Hz per beam, noise-free values),
+        // frames every 10 ms half-way between two measurements. The newest measurement
+        // would be 0.5 ms old there (2.5 mm/s behind), a cycle mean 5 ms (25 mm/s). The
+        // filter predicts to the send instant: after 0.3 s to settle, every frame must be
+        // within 0.5 mm/s of the truth at its own time (≤ 0.1 ms of equivalent lag).
+        let (mut t, g) = tracker();
+        let t0 = Instant::now();
+        let mut worst = 0.0f64;
+        for k in 0..1000u64 {
+            let v = 10.0 + 5.0 * k as f64 * 1e-3;
+            let now = t0 + Duration::from_millis(k);
+            t.update(&meas(&g, Vector3::new(v, 0.0, 0.0), k * 1_000_000, k), now)
+                .unwrap();
+            if k % 10 == 0 && k >= 300 {
+                let ms = k as f64 + 0.5;
+                let s = at(&t, t0, ms);
+                let want = 10.0 + 5.0 * ms * 1e-3;
+                worst = worst.max((s.velocity.vx.unwrap() - want).abs());
+            }
+        }
+        assert!(worst < 5e-4, "worst frame error {worst} m/s");
+    }
+
+    #[test]
+    fn every_third_block_invalid_still_gives_valid_frames() {
+        // 1 kHz, every third block with no valid beam (the newest measurement at a frame
+        // is then often invalid): every frame must still carry vx, vy, vz and σ, and the
+        // state must not be no_signal.
+        let (mut t, g) = tracker();
+        let t0 = Instant::now();
+        for k in 0..600u64 {
+            let mut m = meas(&g, Vector3::new(20.0, 0.5, 0.1), k * 1_000_000, k);
+            if k % 3 == 2 {
+                m.valid = [false; MAX_BEAMS];
+            }
+            t.update(&m, t0 + Duration::from_millis(k)).unwrap();
+            if k % 10 == 2 {
+                let s = at(&t, t0, k as f64 + 0.5);
+                assert!(
+                    s.velocity.vx.is_some() && s.velocity.vy.is_some() && s.velocity.vz.is_some(),
+                    "frame after block {k}: {:?}",
+                    s.velocity
+                );
+                assert!(s.quality.sigma_vx.is_some());
+                assert_ne!(s.quality.state, SensorState::NoSignal, "block {k}");
+                // 1e-3 m/s: σ of the noise-free filtered value is ~1e-5, quantisation-free.
+                assert!((s.velocity.vx.unwrap() - 20.0).abs() < 1e-3);
+            }
+        }
+        // 50 ms (filter.stale_ms) after the last valid block the values go.
+        let s = at(&t, t0, 598.0 + 51.0);
+        assert!(s.velocity.vx.is_none());
     }
 
     #[test]
