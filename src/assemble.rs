@@ -64,6 +64,14 @@ pub const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
         "standstill",
         include_str!("../config/scenarios/standstill.toml"),
     ),
+    (
+        "edge_crossing",
+        include_str!("../config/scenarios/edge_crossing.toml"),
+    ),
+    (
+        "fold_real",
+        include_str!("../config/scenarios/fold_real.toml"),
+    ),
 ];
 
 /// Load `sim:NAME` (a built-in scenario) or `sim:PATH` (a scenario TOML).
@@ -206,6 +214,7 @@ pub fn build_core(
     let solver = Solver::new(&geometry).map_err(|e| AssembleError::Plan(e.to_string()))?;
     let plan = send_plan(config, &encoder)?;
     let mut tracker = Tracker::new(solver, config.gating.clone(), info_signals(config))
+        .with_ambiguity(&config.ambiguity)
         .with_filter(&config.filter)
         .map_err(|source| ConfigError::Filter {
             file: config.origin.clone(),

@@ -19,6 +19,7 @@
 //! [`design`], [`dsp`], [`filter`], [`codec`], [`gateway`]) know nothing of tokio or sockets. The
 //! binaries (`src/main.rs` with `src/cli/`, `tldv-replay`) sit on top.
 
+pub mod ambiguity;
 pub mod assemble;
 pub mod bus;
 pub mod codec;

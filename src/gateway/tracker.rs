@@ -16,11 +16,13 @@
 //!
 //! Pure: time comes in as `std::time::Instant` arguments, so tests drive it with any clock.
 
+use crate::ambiguity::{Aliasing, AmbiguityConfig, Lock, LockState, Measured, Resolver, Step};
 use crate::filter::{
     AxisMeasurement, FilterConfig, FilterError, FilterMode, Outcome, VelocityFilter,
 };
 use crate::signals::{DopplerSignal, GatewaySignals, InfoSignals, SensorState};
 use crate::solve::{ComponentStatus, Solution, SolveError, Solver, MAX_BEAMS};
+use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
@@ -46,6 +48,10 @@ pub struct Measurement {
     pub line_width_hz: [Option<f64>; MAX_BEAMS],
     /// Whether any beam's sign was assumed (real unsigned sampling).
     pub sign_assumed: bool,
+    /// Sample rate of the record (Hz); 0 when unknown (no alias is then considered).
+    pub fs_hz: f64,
+    /// How the head's sampling aliases the Doppler shifts.
+    pub aliasing: Aliasing,
 }
 
 impl Measurement {
@@ -61,6 +67,8 @@ impl Measurement {
             sigma_hz: [None; MAX_BEAMS],
             line_width_hz: [None; MAX_BEAMS],
             sign_assumed: false,
+            fs_hz: 0.0,
+            aliasing: Aliasing::Iq,
         }
     }
 }
@@ -139,6 +147,8 @@ struct Latest {
     measurement: Measurement,
     solution: Solution,
     fault: bool,
+    /// The alias resolution of this measurement (unwrapped Doppler, or why refused).
+    ambiguity: Step,
 }
 
 /// Turns measurements into bus signals.
@@ -152,6 +162,8 @@ pub struct Tracker {
     last_distance_point: Option<(u64, f64)>,
     slip_enabled: bool,
     last_sequence: Option<u64>,
+    lock: Lock,
+    coarse_speed_mps: Option<f64>,
     filter: VelocityFilter,
     /// Per axis: whether the filter's last update of it relied on the no-heave assumption.
     assumed: [bool; 3],
@@ -167,7 +179,13 @@ impl Tracker {
         #[allow(clippy::expect_used)] // the default config is valid (tested in filter::config)
         let filter = VelocityFilter::new(&FilterConfig::default())
             .expect("the default filter config is valid");
+        let lock = Lock::new(Resolver::from_solver(
+            solver.clone(),
+            &AmbiguityConfig::default(),
+        ));
         Tracker {
+            lock,
+            coarse_speed_mps: None,
             solver,
             gating,
             info,
@@ -181,6 +199,51 @@ impl Tracker {
             value_steps: [0.0; 3],
             counters: Counters::default(),
         }
+    }
+
+    /// The same tracker with the `[ambiguity]` limits `cfg` (alias resolution and lock).
+    pub fn with_ambiguity(mut self, cfg: &AmbiguityConfig) -> Self {
+        self.lock = Lock::new(Resolver::from_solver(self.solver.clone(), cfg));
+        self
+    }
+
+    /// A fresh coarse speed (m/s, e.g. wheel speed from the vehicle bus), or `None` when
+    /// there is none or it went stale: it resolves the aliases at start-up and after a lost
+    /// lock, and drops a lock that disagrees with it.
+    pub fn set_coarse_speed(&mut self, speed_mps: Option<f64>) {
+        self.coarse_speed_mps = speed_mps;
+    }
+
+    /// The alias lock (state and refusal counters).
+    pub fn lock(&self) -> &Lock {
+        &self.lock
+    }
+
+    /// Not used for alias resolution (see [`Tracker::update`]): always `None`.
+    fn filter_prediction_if_wanted(&self, _t_ns: u64) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+        None
+    }
+
+    /// The filter's prediction (velocity, covariance) at head time `t_ns`, when it has vx
+    /// and vy; a vz it lacks is taken as 0 with the envelope's spread.
+    pub fn filter_prediction(&self, t_ns: u64) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+        if !self.kalman() {
+            return None;
+        }
+        let p = [0, 1, 2].map(|j| self.filter.axis(j).and_then(|a| a.predict(t_ns)));
+        let (x, y) = (p[0]?, p[1]?);
+        let (z, zvar) = match p[2] {
+            Some(z) => (z.v, z.p[0][0]),
+            None => {
+                let c = self.lock.resolver().config();
+                let w = c.max_vertical_at(x.v.hypot(y.v)) / c.gate_sigma;
+                (0.0, w * w)
+            }
+        };
+        Some((
+            Vector3::new(x.v, y.v, z),
+            Matrix3::from_diagonal(&Vector3::new(x.p[0][0], y.p[0][0], zvar)),
+        ))
     }
 
     /// The same tracker with the cycle filter configured by `cfg` (`[filter]`).
@@ -198,6 +261,10 @@ impl Tracker {
     /// The cycle filter (its prediction and σ per axis, e.g. for a plausibility gate).
     pub fn filter(&self) -> &VelocityFilter {
         &self.filter
+    }
+
+    fn locked(&self) -> bool {
+        self.lock.state() == LockState::Locked
     }
 
     fn kalman(&self) -> bool {
@@ -272,6 +339,30 @@ impl Tracker {
         for (s, o) in sigma.iter_mut().zip(&m.sigma_hz) {
             *s = o.unwrap_or(0.0);
         }
+        // Unwrap each beam's alias (or refuse the measurement) before the solve. The lock
+        // predicts with its own α-β tracker and innovation scatter, not with the cycle
+        // filter's prediction: measured on fold_real, the filter's smaller σ picked the wrong
+        // mirror at the real-unsigned fold (132 of 174 valid frames wrong by > 0.3 m/s),
+        // the lock's own prediction none. `prediction` stays available for a caller that
+        // wants the filter's.
+        let prediction = None.or_else(|| self.filter_prediction_if_wanted(m.head_time_ns));
+        let ambiguity = self.lock.step(
+            m.head_time_ns,
+            &Measured {
+                aliasing: m.aliasing,
+                fs_hz: m.fs_hz,
+                doppler_hz: &m.doppler_hz[..n],
+                valid: &m.valid[..n],
+                sigma_hz: &m.sigma_hz[..n],
+            },
+            prediction,
+            self.coarse_speed_mps,
+        );
+        let trusted = ambiguity.resolution.verdict.is_accepted();
+        let mut m = *m;
+        if trusted {
+            m.doppler_hz[..n].copy_from_slice(&ambiguity.resolution.doppler_hz[..n]);
+        }
         let solution = self.solver.solve_masked(
             &m.doppler_hz[..n],
             &m.valid[..n],
@@ -288,15 +379,21 @@ impl Tracker {
         }
         self.last_sequence = Some(m.sequence);
         self.counters.measurements += 1;
-        self.integrate_distance(m.head_time_ns, solution.component(0));
-        // Without per-beam σ (Doppler records carry none) the filter learns the noise from
-        // its innovations.
-        self.feed_filter(m.head_time_ns, &solution);
-        let speed = if self.kalman() {
+        // A refused measurement (alias unresolved, implausible jump) carries no velocity: not
+        // integrated, not offered to the filter.
+        if trusted {
+            self.integrate_distance(m.head_time_ns, solution.component(0));
+            // Without per-beam σ (Doppler records carry none) the filter learns the noise
+            // from its innovations.
+            self.feed_filter(m.head_time_ns, &solution);
+        }
+        let speed = if !self.locked() {
+            None
+        } else if self.kalman() {
             let o = self.filter.outputs(m.head_time_ns);
             o[0].zip(o[1]).map(|(x, y)| x.value.hypot(y.value))
         } else {
-            solution.speed()
+            solution.speed().filter(|_| trusted)
         };
         if let Some(speed) = speed {
             if speed >= self.gating.slip_on_speed_mps {
@@ -312,9 +409,10 @@ impl Tracker {
             .is_some_and(|r| r > self.gating.max_residual_hz);
         let latest = self.latest.insert(Latest {
             received: now,
-            measurement: *m,
+            measurement: m,
             solution,
             fault,
+            ambiguity,
         });
         Ok(&latest.solution)
     }
@@ -365,6 +463,12 @@ impl Tracker {
         }
         if l.fault {
             return SensorState::Fault;
+        }
+        let refused = !l.ambiguity.resolution.verdict.is_accepted()
+            && l.measurement.valid[..self.beam_count()].iter().any(|v| *v);
+        if !self.locked() || refused {
+            // Signal present, but the speed is not known (or this block was implausible).
+            return SensorState::Degraded;
         }
         let n = self.beam_count();
         let valid = l.measurement.valid[..n].iter().filter(|v| **v).count();
@@ -422,12 +526,20 @@ impl Tracker {
         {
             *w = src.map(|h| h.max(0.0));
         }
-        // TLDV_VelocityRaw: this measurement's own solution, whatever the filter does.
+        let trusted = l.ambiguity.resolution.verdict.is_accepted();
+        if !self.locked() {
+            // Aliases unknown: no velocity at all, raw or filtered.
+            return;
+        }
+        // TLDV_VelocityRaw: this measurement's own solution, whatever the filter does (none
+        // when the measurement was refused).
         let s = &l.solution;
-        out.velocity_raw.vx = s.component(0);
-        out.velocity_raw.vy = s.component(1);
-        out.velocity_raw.vz = s.component(2);
-        out.velocity_raw.vz_assumed = s.assumes_no_heave();
+        if trusted {
+            out.velocity_raw.vx = s.component(0);
+            out.velocity_raw.vy = s.component(1);
+            out.velocity_raw.vz = s.component(2);
+            out.velocity_raw.vz_assumed = s.assumes_no_heave();
+        }
         if matches!(
             state,
             SensorState::NoSignal | SensorState::Fault | SensorState::Init
@@ -438,7 +550,9 @@ impl Tracker {
             self.filtered_signals(now, out);
             return;
         }
-        let s = &l.solution;
+        if !trusted {
+            return;
+        }
         out.velocity.vx = s.component(0);
         out.velocity.vy = s.component(1);
         out.velocity.vz = s.component(2);
@@ -488,7 +602,6 @@ impl Tracker {
 mod tests {
     use super::*;
     use crate::geometry::{Attitude, GeometryConfig};
-    use nalgebra::Vector3;
 
     fn tracker() -> (Tracker, crate::geometry::Geometry) {
         let g = GeometryConfig::default().build().unwrap();
@@ -569,7 +682,9 @@ mod tests {
         let mut s = GatewaySignals::default();
         let mut step = |t: &mut Tracker, speed: f64, seq: u64| {
             t.update(
-                &meas(&g, Vector3::new(speed, 0.01, 0.0), seq * 10_000_000, seq),
+                // 1 s apart: the speed steps stay within the acceleration limit of the
+                // alias lock.
+                &meas(&g, Vector3::new(speed, 0.01, 0.0), seq * 1_000_000_000, seq),
                 now,
             )
             .unwrap();
