@@ -67,7 +67,11 @@ fn every_panel_of_the_drive_is_drawn() {
         assert!(svg.contains(unit), "unit {unit} not in the SVG");
     }
     let (w, h) = figure_size(&fig);
-    assert_eq!((w, h), (1400, 60 + 230 * 5));
+    assert_eq!(
+        (w, h),
+        (1400, 60 + 230 * 6),
+        "six panels of 230 px under a 60 px title"
+    );
     let rgb = render_rgb(&fig).unwrap();
     for (i, p) in fig.panels.iter().enumerate() {
         let (y0, y1) = (60 + 230 * i as u32, 60 + 230 * (i as u32 + 1));
