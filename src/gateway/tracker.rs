@@ -217,11 +217,6 @@ impl Tracker {
         &self.lock
     }
 
-    /// Not used for alias resolution (see [`Tracker::update`]): always `None`.
-    fn filter_prediction_if_wanted(&self, _t_ns: u64) -> Option<(Vector3<f64>, Matrix3<f64>)> {
-        None
-    }
-
     /// The filter's prediction (velocity, covariance) at head time `t_ns`, when it has vx
     /// and vy; a vz it lacks is taken as 0 with the envelope's spread.
     pub fn filter_prediction(&self, t_ns: u64) -> Option<(Vector3<f64>, Matrix3<f64>)> {
@@ -341,9 +336,9 @@ impl Tracker {
         // predicts with its own α-β tracker and innovation scatter, not with the cycle
         // filter's prediction: measured on fold_real, the filter's smaller σ picked the wrong
         // mirror at the real-unsigned fold (132 of 174 valid frames wrong by > 0.3 m/s),
-        // the lock's own prediction none. `prediction` stays available for a caller that
-        // wants the filter's.
-        let prediction = None.or_else(|| self.filter_prediction_if_wanted(m.head_time_ns));
+        // the lock's own prediction none ([`Tracker::filter_prediction`] gives the filter's
+        // for a caller that wants it).
+        let prediction = None;
         let ambiguity = self.lock.step(
             m.head_time_ns,
             &Measured {
