@@ -27,5 +27,6 @@ pub mod service;
 pub mod signals;
 pub mod sim;
 pub mod solve;
+pub mod vehicle;
 
 pub use error::{Error, Result};

@@ -146,6 +146,7 @@ fn key(t_s: f64, vx: f64, pitch: f64) -> Keyframe {
         vz_mps: 0.5 * vx,
         pitch_deg: pitch,
         roll_deg: -pitch,
+        yaw_rate_dps: 2.0 * pitch,
     }
 }
 
@@ -162,6 +163,7 @@ fn motion_is_piecewise_linear_and_held_at_the_ends() {
     let m = p.at(1.25);
     assert!(close(m.v.x, 12.5) && close(m.v.y, -12.5) && close(m.v.z, 6.25));
     assert!(close(m.pitch_deg, 1.0) && close(m.roll_deg, -1.0));
+    assert!(close(m.yaw_rate_dps, 2.0));
     let m = p.at(3.0);
     assert!(close(m.v.x, 10.0) && close(m.pitch_deg, 2.0));
     assert!(close(p.at(2.0).v.x, 20.0), "exact at a keyframe");

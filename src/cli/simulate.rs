@@ -4,23 +4,28 @@
 //! tldv simulate --scenario config/scenarios/straight.toml --out straight.tldvrec
 //! tldv simulate --scenario config/scenarios/cornering.toml --udp 127.0.0.1:5700
 //! tldv simulate --scenario config/scenarios/bumpy.toml --csv bumpy.csv --duration 2
+//! tldv simulate --scenario config/scenarios/slalom.toml --out s.tldvrec --vehicle-log s.log
 //! ```
 //!
 //! `--out` writes a recording as fast as possible, with the ground truth beside it in
 //! `REC.truth.csv` (or `--truth`); `--udp` sends one record per datagram, paced on absolute
 //! time at the head's block rate; `--csv` writes the Doppler CSV form (the scenario's output
 //! is switched to Doppler records for that); `--framed` writes the length-prefixed stream
-//! form to a file or stdout. Outputs combine.
+//! form to a file or stdout; `--vehicle-log` writes the vehicle bus (`VEH_Dynamics` yaw-rate
+//! frames, see `tldv::sim::vehicle_bus`) as candump lines on the head clock. Outputs combine.
 
 use anyhow::{bail, Context};
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::time::{Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use tldv::bus::candump::format_line;
+use tldv::bus::Timestamp;
 use tldv::protocol::csv::CsvWriter;
 use tldv::protocol::recording::{FileInfo, RecordingWriter};
 use tldv::protocol::{decode, MAX_DATAGRAM_LEN};
-use tldv::sim::{truth, Output, Scenario, Simulator};
+use tldv::sim::vehicle_bus::VEHICLE_LOG_IFACE;
+use tldv::sim::{truth, Output, Scenario, Simulator, VehicleBusSim};
 
 /// Flags of `tldv simulate`.
 #[derive(Debug, clap::Args)]
@@ -45,6 +50,10 @@ pub struct Args {
     /// Write Doppler CSV (`t_s,f1_hz,…`); switches the scenario to Doppler output.
     #[arg(long, value_name = "FILE")]
     csv: Option<PathBuf>,
+    /// Write the vehicle bus (yaw rate as `VEH_Dynamics` frames) as candump lines on the
+    /// head clock, for `[vehicle] source = "log:FILE"`.
+    #[arg(long, value_name = "FILE")]
+    vehicle_log: Option<PathBuf>,
     /// Stop after this many records.
     #[arg(long)]
     count: Option<u64>,
@@ -56,6 +65,22 @@ pub struct Args {
     seed: Option<u64>,
 }
 
+/// Write the scenario's vehicle bus up to head time `end_s` as candump lines.
+fn write_vehicle_log(scenario: &Scenario, end_s: f64, path: &Path) -> anyhow::Result<()> {
+    let mut bus = VehicleBusSim::new(scenario)?;
+    bus.limit_to(end_s);
+    let mut w = create(path)?;
+    while let Some(s) = bus.next_sample() {
+        let frame = bus.frame(&s)?;
+        let t = Timestamp::from_duration(Duration::from_nanos((s.t_s * 1e9).round() as u64));
+        writeln!(w, "{}", format_line(t, VEHICLE_LOG_IFACE, &frame))
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    w.flush()
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
 fn create(path: &Path) -> anyhow::Result<BufWriter<File>> {
     Ok(BufWriter::new(File::create(path).with_context(|| {
         format!("cannot create {}", path.display())
@@ -64,8 +89,16 @@ fn create(path: &Path) -> anyhow::Result<BufWriter<File>> {
 
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    if args.out.is_none() && args.udp.is_none() && args.csv.is_none() && args.framed.is_none() {
-        bail!("nothing to do: give --out REC, --udp ADDR, --framed FILE and/or --csv FILE");
+    if args.out.is_none()
+        && args.udp.is_none()
+        && args.csv.is_none()
+        && args.framed.is_none()
+        && args.vehicle_log.is_none()
+    {
+        bail!(
+            "nothing to do: give --out REC, --udp ADDR, --framed FILE, --csv FILE and/or \
+             --vehicle-log FILE"
+        );
     }
     let mut scenario = Scenario::load(&args.scenario)?;
     if let Some(d) = args.duration {
@@ -85,6 +118,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     if let Some(c) = args.count {
         sim.limit_blocks(c);
+    }
+    if let Some(p) = &args.vehicle_log {
+        let end_s = sim.block_count() as f64 / scenario.block_rate_hz;
+        write_vehicle_log(&scenario, end_s, p)?;
     }
     let beams = sim.beam_count();
     let block_ns = f64::from(scenario.n) / scenario.fs_hz * 1e9;

@@ -22,12 +22,19 @@
 //! f32 output keeps that scale, i16 output is scaled so the per-component RMS of signal plus
 //! noise is [`I16_RMS_COUNTS`] counts (about −24 dBFS, so clipping is practically absent).
 //!
-//! Ground truth: [`Truth`] per record (t, vx, vy, vz, pitch, roll, true Doppler per beam,
-//! dropout state), written by `tldv simulate` to `REC.truth.csv`:
+//! **Vehicle.** `[[motion]]` velocities are those of the vehicle origin in vehicle axes,
+//! with `yaw_rate_dps` about +Z (positive turning right). With a `[mounting]` the head sits
+//! at `position_m`, turned by `R = Rz(yaw) Ry(pitch) Rx(roll)` (`v_vehicle = R v_head`), and
+//! its point moves at `v + ω × r` ([`Scenario::forward_input`]); without one the head is the
+//! origin, aligned, and the output is exactly that of earlier versions. [`VehicleBusSim`]
+//! sends the yaw rate as `VEH_Dynamics` frames on the head clock.
+//!
+//! Ground truth: [`Truth`] per record (t, the origin's vx, vy, vz, pitch, roll, true Doppler
+//! per beam, dropout state, yaw rate), written by `tldv simulate` to `REC.truth.csv`:
 //!
 //! ```text
-//! seq,t_s,vx_mps,vy_mps,vz_mps,pitch_deg,roll_deg,f1_hz,f2_hz,f3_hz,signal1,signal2,signal3
-//! 0,0.000000000,5.000000000,0.000000000,0.000000000,0.000000000,0.000000000,-2616643.791,2616643.791,2616643.791,1,1,1
+//! seq,t_s,vx_mps,vy_mps,vz_mps,pitch_deg,roll_deg,f1_hz,f2_hz,f3_hz,signal1,signal2,signal3,yaw_rate_dps
+//! 0,0.000000000,5.000000000,0.000000000,0.000000000,0.000000000,0.000000000,-2616643.791,2616643.791,2616643.791,1,1,1,0.000000000
 //! ```
 //!
 //! Deterministic: the same scenario and seed give the same bytes (ChaCha8).
@@ -70,11 +77,13 @@ mod motion;
 mod scenario;
 mod synth;
 pub mod truth;
+pub mod vehicle_bus;
 
 pub use motion::{Keyframe, MotionProfile, MotionState};
-pub use scenario::{Dropouts, Mode, Output, SampleType, Scenario, Speckle};
+pub use scenario::{Dropouts, Mode, Output, SampleType, Scenario, Speckle, VehicleBus};
 pub use synth::{Simulator, I16_RMS_COUNTS};
 pub use truth::Truth;
+pub use vehicle_bus::{VehicleBusSim, YawSample};
 
 use thiserror::Error;
 
@@ -114,6 +123,15 @@ pub enum SimError {
         file: String,
         /// The geometry error.
         source: crate::geometry::GeometryError,
+    },
+    /// The `[mounting]` section is invalid.
+    #[error("scenario {file}: {source}")]
+    Vehicle {
+        /// The file.
+        file: String,
+        /// The mounting error, naming the key.
+        #[source]
+        source: Box<crate::vehicle::VehicleError>,
     },
     /// Encoding a record failed (a scenario the checks let through).
     #[error("encoding a simulated record: {0}")]

@@ -1,24 +1,29 @@
-//! Piecewise-linear motion profile: keyframes of body velocity and attitude over time.
+//! Piecewise-linear motion profile: keyframes of the vehicle origin's velocity, attitude and
+//! yaw rate over time.
 
 use crate::geometry::Attitude;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
+/// Largest |yaw rate| of a keyframe, deg/s.
+pub const MAX_YAW_RATE_DPS: f64 = 1000.0;
+
 /// One keyframe of the motion profile (`[[motion]]` in a scenario).
 ///
-/// Between keyframes every quantity is interpolated linearly in time; before the first
+/// Velocities are those of the vehicle origin, in vehicle axes; with a `[mounting]` the
+/// head moves at `v + ω × r_head` (see [`crate::sim`]). Between keyframes every quantity is interpolated linearly in time; before the first
 /// keyframe and after the last the nearest keyframe is held.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Keyframe {
     /// Time, seconds from the start of the scenario.
     pub t_s: f64,
-    /// Forward velocity vx (body X), m/s.
+    /// Forward velocity vx of the vehicle origin (vehicle X), m/s.
     pub vx_mps: f64,
-    /// Lateral velocity vy (body Y, right), m/s.
+    /// Lateral velocity vy of the vehicle origin (vehicle Y, right), m/s.
     #[serde(default)]
     pub vy_mps: f64,
-    /// Vertical velocity vz (body Z, down), m/s.
+    /// Vertical velocity vz of the vehicle origin (vehicle Z, down), m/s.
     #[serde(default)]
     pub vz_mps: f64,
     /// Bump (pitch) angle β, degrees.
@@ -27,17 +32,26 @@ pub struct Keyframe {
     /// Shake (roll) angle φ, degrees.
     #[serde(default)]
     pub roll_deg: f64,
+    /// Yaw rate about +Z (down), deg/s, positive turning right (SAE J670).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub yaw_rate_dps: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// The state of motion at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MotionState {
-    /// Body-frame velocity (m/s).
+    /// Velocity of the vehicle origin in vehicle axes (m/s).
     pub v: Vector3<f64>,
     /// Pitch (bump) β, degrees.
     pub pitch_deg: f64,
     /// Roll (shake) φ, degrees.
     pub roll_deg: f64,
+    /// Yaw rate about +Z, deg/s (positive turning right).
+    pub yaw_rate_dps: f64,
 }
 
 impl MotionState {
@@ -58,6 +72,7 @@ fn state_of(k: &Keyframe) -> MotionState {
         v: Vector3::new(k.vx_mps, k.vy_mps, k.vz_mps),
         pitch_deg: k.pitch_deg,
         roll_deg: k.roll_deg,
+        yaw_rate_dps: k.yaw_rate_dps,
     }
 }
 
@@ -75,12 +90,19 @@ impl MotionProfile {
                 ("vz_mps", k.vz_mps),
                 ("pitch_deg", k.pitch_deg),
                 ("roll_deg", k.roll_deg),
+                ("yaw_rate_dps", k.yaw_rate_dps),
             ];
             if let Some((name, v)) = vals.iter().find(|(_, v)| !v.is_finite()) {
                 return Err((i, format!("{name} = {v} is not a finite number")));
             }
             if k.pitch_deg.abs() >= 90.0 || k.roll_deg.abs() >= 90.0 {
                 return Err((i, "pitch_deg and roll_deg must lie within ±90°".into()));
+            }
+            if k.yaw_rate_dps.abs() > MAX_YAW_RATE_DPS {
+                return Err((
+                    i,
+                    format!("yaw_rate_dps must lie within ±{MAX_YAW_RATE_DPS} deg/s"),
+                ));
             }
             if i > 0 && k.t_s <= keys[i - 1].t_s {
                 return Err((
@@ -121,6 +143,7 @@ impl MotionProfile {
             ),
             pitch_deg: lerp(a.pitch_deg, b.pitch_deg),
             roll_deg: lerp(a.roll_deg, b.roll_deg),
+            yaw_rate_dps: lerp(a.yaw_rate_dps, b.yaw_rate_dps),
         }
     }
 }

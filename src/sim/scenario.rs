@@ -1,10 +1,12 @@
 //! The scenario TOML form and its validation. Every field is documented in the example files
 //! under `config/scenarios/`.
 
-use super::motion::{Keyframe, MotionProfile};
+use super::motion::{Keyframe, MotionProfile, MotionState};
 use super::SimError;
-use crate::geometry::{Geometry, GeometryConfig};
+use crate::geometry::{Attitude, Geometry, GeometryConfig};
 use crate::protocol::{CRC_LEN, HEADER_LEN, MAX_BEAMS, MAX_N, MAX_RECORD_LEN};
+use crate::vehicle::{yaw_lever, Mounting, MountingConfig};
+use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -84,6 +86,26 @@ impl Default for Dropouts {
     }
 }
 
+/// The simulated vehicle bus (`[vehicle_bus]`): the yaw rate as `VEH_Dynamics` frames of
+/// `dbc/vehicle-example.dbc`, written by `tldv simulate --vehicle-log`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VehicleBus {
+    /// Frames per second, on the head clock (the first at t = 0).
+    pub rate_hz: f64,
+    /// Standard deviation of white Gaussian noise on the yaw rate, deg/s.
+    pub yaw_rate_noise_dps: f64,
+}
+
+impl Default for VehicleBus {
+    fn default() -> Self {
+        VehicleBus {
+            rate_hz: 100.0,
+            yaw_rate_noise_dps: 0.0,
+        }
+    }
+}
+
 /// A simulator scenario (TOML, unknown keys rejected).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -124,7 +146,14 @@ pub struct Scenario {
     /// Let tones leave the measurable band (they alias) instead of rejecting the scenario.
     #[serde(default)]
     pub allow_out_of_band: bool,
-    /// Motion keyframes (`[[motion]]`), piecewise linear in time.
+    /// The head's true mounting on the vehicle (`[mounting]`); absent: at the vehicle origin,
+    /// aligned with the vehicle axes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mounting: Option<MountingConfig>,
+    /// The simulated vehicle bus (`[vehicle_bus]`); absent: the defaults.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vehicle_bus: Option<VehicleBus>,
+    /// Motion keyframes (`[[motion]]`) of the vehicle origin, piecewise linear in time.
     pub motion: Vec<Keyframe>,
     /// Where the scenario came from, for error messages (not a TOML key).
     #[serde(skip)]
@@ -198,6 +227,42 @@ impl Scenario {
     pub fn profile(&self) -> Result<MotionProfile, SimError> {
         MotionProfile::new(self.motion.clone())
             .map_err(|(i, why)| self.invalid(format!("motion[{i}]"), why))
+    }
+
+    /// The head's mounting (`None` when the scenario has no `[mounting]`).
+    pub fn build_mounting(&self) -> Result<Option<Mounting>, SimError> {
+        self.mounting
+            .map(|m| m.build("mounting"))
+            .transpose()
+            .map_err(|source| SimError::Vehicle {
+                file: self.origin(),
+                source: Box::new(source),
+            })
+    }
+
+    /// The vehicle bus settings (defaults when `[vehicle_bus]` is absent).
+    pub fn vehicle_bus(&self) -> VehicleBus {
+        self.vehicle_bus.unwrap_or_default()
+    }
+
+    /// What the forward model sees at motion state `s`: the velocity and the attitude to
+    /// give [`Geometry::forward_into`]. Without a mounting this is the origin's velocity
+    /// and the attitude, untouched (the scenario's head sits at the origin). With one, the
+    /// head's point moves at `v_H = v + ω × r_H`; its beams are `R_att · R · A_i`, so the
+    /// Doppler is `(2/λ) A_i · (Rᵀ R_attᵀ v_H)`: that head-axis velocity with a level attitude.
+    pub fn forward_input(
+        &self,
+        mounting: Option<&Mounting>,
+        s: &MotionState,
+    ) -> (Vector3<f64>, Attitude) {
+        match mounting {
+            None => (s.v, s.attitude()),
+            Some(m) => {
+                let v_h = s.v + yaw_lever(s.yaw_rate_dps.to_radians(), &m.position());
+                let level = s.attitude().rotation().transpose() * v_h;
+                (m.to_head(&level), Attitude::LEVEL)
+            }
+        }
     }
 
     /// The frequency at which beam tone `f` (Doppler, Hz) appears in the samples.
@@ -331,15 +396,29 @@ impl Scenario {
             ));
         }
         let profile = self.profile()?;
+        let mounting = self.build_mounting()?;
+        let bus = self.vehicle_bus();
+        within("vehicle_bus.rate_hz", bus.rate_hz, 1e-3, 1e5)?;
+        within(
+            "vehicle_bus.yaw_rate_noise_dps",
+            bus.yaw_rate_noise_dps,
+            0.0,
+            100.0,
+        )?;
         if !self.allow_out_of_band {
-            self.check_band(&geometry, &profile)?;
+            self.check_band(&geometry, &profile, mounting.as_ref())?;
         }
         Ok(())
     }
 
     /// Every tone over the scenario (keyframes and [`BAND_CHECK_POINTS`] points per segment)
     /// must lie strictly inside the mode's band.
-    fn check_band(&self, g: &Geometry, p: &MotionProfile) -> Result<(), SimError> {
+    fn check_band(
+        &self,
+        g: &Geometry,
+        p: &MotionProfile,
+        mounting: Option<&Mounting>,
+    ) -> Result<(), SimError> {
         let (lo, hi) = self.band_hz();
         let keys = p.keyframes();
         let end = self.duration_s;
@@ -352,8 +431,8 @@ impl Scenario {
         times.extend(keys.iter().map(|k| k.t_s));
         let mut f = vec![0.0; g.beam_count()];
         for &t in times.iter().filter(|&&t| (0.0..=end).contains(&t)) {
-            let s = p.at(t);
-            g.forward_into(&s.v, &s.attitude(), &mut f)
+            let (v, att) = self.forward_input(mounting, &p.at(t));
+            g.forward_into(&v, &att, &mut f)
                 .map_err(|source| SimError::Geometry {
                     file: self.origin(),
                     source,

@@ -6,6 +6,7 @@ use super::truth::Truth;
 use super::SimError;
 use crate::geometry::Geometry;
 use crate::protocol::{encode_doppler, encode_samples, DopplerBeam, Meta, SampleData, MAX_BEAMS};
+use crate::vehicle::Mounting;
 use nalgebra::Vector3;
 use num_complex::Complex;
 use rand::{Rng, SeedableRng};
@@ -48,6 +49,7 @@ pub struct Simulator {
     scenario: Scenario,
     geometry: Geometry,
     profile: MotionProfile,
+    mounting: Option<Mounting>,
     rng: ChaCha8Rng,
     beams: Vec<BeamState>,
     block: u64,
@@ -70,6 +72,7 @@ impl Simulator {
         scenario.validate()?;
         let geometry = scenario.build_geometry()?;
         let profile = scenario.profile()?;
+        let mounting = scenario.build_mounting()?;
         let mut rng = ChaCha8Rng::seed_from_u64(scenario.seed);
         let nb = geometry.beam_count();
         let mut assumed = vec![0.0; nb];
@@ -124,6 +127,7 @@ impl Simulator {
             scenario: scenario.clone(),
             geometry,
             profile,
+            mounting,
             rng,
             beams,
             block: 0,
@@ -173,8 +177,9 @@ impl Simulator {
         let sc = &self.scenario;
         let t_s = k as f64 / sc.block_rate_hz;
         let state = self.profile.at(t_s);
+        let (v, attitude) = sc.forward_input(self.mounting.as_ref(), &state);
         self.geometry
-            .forward_into(&state.v, &state.attitude(), &mut self.doppler)
+            .forward_into(&v, &attitude, &mut self.doppler)
             .map_err(|source| SimError::Geometry {
                 file: sc.origin.clone(),
                 source,
@@ -190,6 +195,7 @@ impl Simulator {
             v_mps: [state.v.x, state.v.y, state.v.z],
             pitch_deg: state.pitch_deg,
             roll_deg: state.roll_deg,
+            yaw_rate_dps: state.yaw_rate_dps,
             beams: self.doppler.len(),
             doppler_hz: [0.0; MAX_BEAMS],
             signal: [false; MAX_BEAMS],

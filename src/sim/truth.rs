@@ -1,13 +1,16 @@
 //! Ground truth of simulated records and its sidecar CSV (`REC.truth.csv`).
 //!
 //! ```text
-//! seq,t_s,vx_mps,vy_mps,vz_mps,pitch_deg,roll_deg,f1_hz,f2_hz,f3_hz,signal1,signal2,signal3
-//! 0,0.000000000,5.000000000,0.000000000,0.000000000,0.000000000,0.000000000,-2616643.791,2616643.791,2616643.791,1,1,1
+//! seq,t_s,vx_mps,vy_mps,vz_mps,pitch_deg,roll_deg,f1_hz,f2_hz,f3_hz,signal1,signal2,signal3,yaw_rate_dps
+//! 0,0.000000000,5.000000000,0.000000000,0.000000000,0.000000000,0.000000000,-2616643.791,2616643.791,2616643.791,1,1,1,0.000000000
 //! ```
 //!
-//! `seq` is the record's sequence number, `t_s` its head timestamp in seconds, `fN_hz` the
-//! true signed Doppler of beam N (what an ideal estimator returns, before any optical shift),
-//! `signalN` 1 when beam N carries signal and 0 during a dropout.
+//! `seq` is the record's sequence number, `t_s` its head timestamp in seconds, `v*_mps` the
+//! velocity of the vehicle origin in vehicle axes (the head's own when the scenario has no
+//! `[mounting]`), `fN_hz` the true signed Doppler of beam N (what an ideal estimator returns,
+//! before any optical shift), `signalN` 1 when beam N carries signal and 0 during a dropout,
+//! `yaw_rate_dps` the yaw rate about +Z (positive turning right). Files written before the
+//! yaw-rate column existed (no last column) are read with a yaw rate of 0.
 
 use super::SimError;
 use crate::protocol::MAX_BEAMS;
@@ -26,6 +29,8 @@ pub struct Truth {
     pub pitch_deg: f64,
     /// Roll (shake) φ, degrees.
     pub roll_deg: f64,
+    /// Yaw rate about +Z, deg/s (positive turning right).
+    pub yaw_rate_dps: f64,
     /// Number of beams used in the arrays below.
     pub beams: usize,
     /// True signed Doppler per beam, Hz (first `beams` entries).
@@ -55,6 +60,7 @@ pub fn header_line(beams: usize) -> String {
     for i in 1..=beams {
         s.push_str(&format!(",signal{i}"));
     }
+    s.push_str(",yaw_rate_dps");
     s
 }
 
@@ -76,7 +82,7 @@ pub fn write_row<W: Write>(w: &mut W, t: &Truth) -> std::io::Result<()> {
     for s in t.signal() {
         write!(w, ",{}", u8::from(*s))?;
     }
-    writeln!(w)
+    writeln!(w, ",{:.9}", t.yaw_rate_dps)
 }
 
 /// Read a whole truth CSV (as written by [`write_row`]).
@@ -88,15 +94,23 @@ pub fn read_all<R: BufRead>(r: R) -> Result<Vec<Truth>, SimError> {
         None => return Err(err(1, "empty file".into())),
     };
     let cols = header.trim_end().split(',').count();
-    if cols < 7 || (cols - 7) % 2 != 0 || (cols - 7) / 2 == 0 || (cols - 7) / 2 > MAX_BEAMS {
+    // 7 + 2·beams columns, plus yaw_rate_dps in files of this version (8 + 2·beams: even).
+    let has_yaw = cols % 2 == 0;
+    let per_beam = cols.saturating_sub(7 + usize::from(has_yaw));
+    if cols < 9 || per_beam / 2 > MAX_BEAMS {
         return Err(err(
             1,
-            format!("header has {cols} columns, not 7 + 2·beams"),
+            format!("header has {cols} columns, not 7 + 2·beams (+ yaw_rate_dps)"),
         ));
     }
-    let beams = (cols - 7) / 2;
-    if header.trim_end() != header_line(beams) {
-        return Err(err(1, format!("header is not {:?}", header_line(beams))));
+    let beams = per_beam / 2;
+    let expect = if has_yaw {
+        header_line(beams)
+    } else {
+        header_line(beams).replace(",yaw_rate_dps", "")
+    };
+    if header.trim_end() != expect {
+        return Err(err(1, format!("header is not {expect:?}")));
     }
     let mut out = Vec::new();
     for (i, line) in lines.enumerate() {
@@ -128,6 +142,7 @@ pub fn read_all<R: BufRead>(r: R) -> Result<Vec<Truth>, SimError> {
             v_mps: [num(2)?, num(3)?, num(4)?],
             pitch_deg: num(5)?,
             roll_deg: num(6)?,
+            yaw_rate_dps: if has_yaw { num(7 + 2 * beams)? } else { 0.0 },
             beams,
             doppler_hz: [0.0; MAX_BEAMS],
             signal: [false; MAX_BEAMS],
