@@ -9,7 +9,8 @@
 //! travel. It is taken from the config (`[mounting] roll_deg`, measured).
 //!
 //! The head time is cut into windows of [`CalibrationSettings::window_s`]. A window counts
-//! as straight when every sample in it has a velocity, its mean speed is at least
+//! as straight when at least half its samples have a velocity (the others are skipped:
+//! dropouts), its mean speed is at least
 //! `min_speed_mps`, its speed trend (least squares) is within `max_accel_mps2`, and, when a
 //! yaw rate is configured, every sample has a valid yaw rate within `max_yaw_rate_dps`.
 //! The estimate is the mean of the window angles; its σ is their standard deviation over
@@ -56,7 +57,8 @@ impl Default for CalibrationSettings {
     }
 }
 
-/// The yaw rate of one calibration sample.
+/// The yaw rate of one calibration sample (a configured yaw rate that is missing at any
+/// sample of a window disqualifies the window: its straightness is unknown).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum CalibrationYaw {
     /// No yaw rate configured: straightness is assumed from speed and steadiness alone.
@@ -153,6 +155,8 @@ struct Window {
     stt: f64,
     ss: f64,
     sts: f64,
+    /// Samples without a velocity.
+    missing: usize,
     gap: bool,
     turning: bool,
 }
@@ -263,9 +267,12 @@ impl Calibrator {
             }
             CalibrationYaw::Valid(_) | CalibrationYaw::Missing => None,
         };
-        let (Some(v), Some(omega)) = (v_head.filter(|v| v.iter().all(|c| c.is_finite())), omega)
-        else {
+        let Some(omega) = omega else {
             win.gap = true;
+            return;
+        };
+        let Some(v) = v_head.filter(|v| v.iter().all(|c| c.is_finite())) else {
+            win.missing += 1;
             return;
         };
         // The speed trend is taken with the lever-arm term removed in roll axes (to first
@@ -283,7 +290,7 @@ impl Calibrator {
 
     fn close(&mut self) {
         let Some(w) = self.win.take() else { return };
-        if w.gap || w.n < 3 {
+        if w.gap || w.n < 3 || w.missing > w.n {
             self.rejected[3] += 1;
             return;
         }
@@ -306,7 +313,8 @@ impl Calibrator {
             self.rejected[2] += 1;
             return;
         }
-        let duration = (w.t_last - w.t0) * n / (n - 1.0);
+        let total = (w.n + w.missing) as f64;
+        let duration = (w.t_last - w.t0) * total / (total - 1.0);
         self.straight.push((w.sum_v / n, w.sum_w / n, duration));
     }
 
@@ -517,6 +525,22 @@ mod tests {
             }
             r => panic!("expected a rejection, got {r:?}"),
         }
+    }
+
+    #[test]
+    fn dropouts_are_skipped_unless_they_are_most_of_a_window() {
+        let mut c = Calibrator::new(CalibrationSettings::default(), false).unwrap();
+        let v = Vector3::new(20.0, -0.2, 0.1);
+        for k in 0..8000 {
+            // First 4 s: every third sample missing (kept); last 4 s: two in three (rejected).
+            let missing = if k < 4000 { k % 3 == 0 } else { k % 3 != 0 };
+            let v = (!missing).then_some(v);
+            c.push(k as f64 * 1e-3, v, CalibrationYaw::NotConfigured);
+        }
+        let cal = c.finish().unwrap();
+        assert_eq!(cal.windows, 8);
+        // Durations count every sample period, valid or not: 8 × 0.5 s (1e-9 s rounding).
+        assert!((cal.straight_s - 4.0).abs() < 1e-9, "{cal:?}");
     }
 
     #[test]
