@@ -13,11 +13,13 @@
 //!   axes → reference points;
 //! - the calibration estimator ([`calibrate`]): yaw and pitch of the head with σ from
 //!   straight driving (roll cannot be seen from it);
+//! - a recorded vehicle bus ([`log`]) replayed in step with the head's records;
 //! - the `[mounting]`, `[[reference_points]]` and `[vehicle]` config tables.
 
 pub mod calibrate;
 pub mod config;
 pub mod decode;
+pub mod log;
 pub mod mounting;
 pub mod points;
 pub mod stage;
@@ -28,6 +30,7 @@ pub use calibrate::{
 };
 pub use config::{VehicleConfig, VehicleSource, YawRateSignalConfig, EXAMPLE_VEHICLE_DBC};
 pub use decode::YawRateCodec;
+pub use log::{VehicleLogError, YawRateLog};
 pub use mounting::{rotation_zyx, yaw_lever, Mounting, MountingConfig};
 pub use points::{
     build_points, PointOutput, ReferencePoint, ReferencePointConfig, MAX_REFERENCE_POINTS,
