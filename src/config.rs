@@ -15,6 +15,10 @@
 use crate::dsp::{EstimatorConfig, Sign};
 use crate::geometry::GeometryConfig;
 use crate::service::tracker::GatingConfig;
+use crate::vehicle::{
+    build_points, Mounting, MountingConfig, ReferencePoint, ReferencePointConfig, VehicleConfig,
+    VehicleError,
+};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
@@ -182,6 +186,16 @@ pub struct Config {
     pub output: OutputConfig,
     /// `[log]`.
     pub log: LogConfig,
+    /// `[mounting]`: where the head is on the vehicle and how it is turned (absent: at the
+    /// vehicle origin, aligned — the bus then carries head-axis values as before).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mounting: Option<MountingConfig>,
+    /// `[vehicle]`: where the yaw rate comes from (absent: `source = "none"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vehicle: Option<VehicleConfig>,
+    /// `[[reference_points]]`: up to 8 points of the vehicle body sent in `TLDV_RefPoint`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub reference_points: Vec<ReferencePointConfig>,
     /// Where this config came from (not a key).
     #[serde(skip)]
     pub origin: String,
@@ -369,7 +383,36 @@ impl Config {
                 );
             }
         }
+        self.mounting()?;
+        self.reference_points()?;
+        self.vehicle_config()
+            .validate()
+            .map_err(|e| self.vehicle_invalid(e))?;
         Ok(())
+    }
+
+    fn vehicle_invalid(&self, e: VehicleError) -> ConfigError {
+        match e {
+            VehicleError::Invalid { key, why } => self.invalid(&key, why),
+            other => self.invalid("vehicle", other.to_string()),
+        }
+    }
+
+    /// The head's mounting (the aligned default when `[mounting]` is absent).
+    pub fn mounting(&self) -> Result<Mounting, ConfigError> {
+        self.mounting
+            .map_or(Ok(Mounting::default()), |m| m.build("mounting"))
+            .map_err(|e| self.vehicle_invalid(e))
+    }
+
+    /// The validated reference points, in config order.
+    pub fn reference_points(&self) -> Result<Vec<ReferencePoint>, ConfigError> {
+        build_points(&self.reference_points).map_err(|e| self.vehicle_invalid(e))
+    }
+
+    /// The `[vehicle]` table (its defaults, `source = "none"`, when absent).
+    pub fn vehicle_config(&self) -> VehicleConfig {
+        self.vehicle.clone().unwrap_or_default()
     }
 
     /// The typed input source.
@@ -394,6 +437,50 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn vehicle_tables_parse_and_stay_out_of_the_hash_when_absent() {
+        let c = Config::load(Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/config/slalom.toml"
+        )))
+        .unwrap();
+        assert_eq!(c.reference_points().unwrap().len(), 3);
+        let m = c.mounting().unwrap();
+        assert!((m.angles_rad()[0].to_degrees() - 1.0).abs() < 1e-12);
+        assert_eq!(
+            c.vehicle_config().source,
+            crate::vehicle::VehicleSource::Log("s.log".into())
+        );
+        // Without the tables nothing of them is serialised: the ConfigHash is unchanged.
+        let d = Config::embedded_default().unwrap();
+        let text = toml::to_string(&d).unwrap();
+        assert!(
+            !text.contains("mounting") && !text.contains("vehicle") && !text.contains("reference")
+        );
+        assert!(toml::to_string(&c)
+            .unwrap()
+            .contains("[[reference_points]]"));
+    }
+
+    #[test]
+    fn vehicle_errors_name_file_and_key() {
+        for (extra, key) in [
+            ("[mounting]\npitch_deg = 91.0\n", "mounting.pitch_deg"),
+            ("[vehicle]\nsource = \"bus\"\n", "vehicle.source"),
+            ("[vehicle]\ntimeout_ms = 0\n", "vehicle.timeout_ms"),
+            (
+                "[[reference_points]]\nname = \"a b\"\nposition_m = [0.0, 0.0, 0.0]\n",
+                "reference_points[0].name",
+            ),
+            ("[mounting]\nposition = [0.0, 0.0, 0.0]\n", "position"),
+        ] {
+            let e = Config::from_toml(&format!("{DEFAULT_CONFIG}\n{extra}"), "x.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("x.toml") && e.contains(key), "{e}");
+        }
+    }
 
     #[test]
     fn embedded_default_is_valid_and_runs_the_simulator_to_stdout() {
