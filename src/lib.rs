@@ -12,6 +12,7 @@
 //! [`design`], [`dsp`], [`codec`]) know nothing of tokio or sockets.
 
 pub mod bus;
+pub mod calibration;
 pub mod codec;
 pub mod config;
 pub mod design;
@@ -28,5 +29,6 @@ pub mod signals;
 pub mod sim;
 pub mod solve;
 pub mod vehicle;
+pub mod vehicle_feed;
 
 pub use error::{Error, Result};

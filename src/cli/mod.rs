@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+mod calibrate;
 mod check;
 mod design;
 mod dump;
@@ -42,6 +43,8 @@ enum Command {
     Run(run::Args),
     /// Validate a configuration together with its DBC and print the effective plan.
     Check(check::Args),
+    /// Estimate the head's yaw and pitch on the vehicle from straight driving.
+    Calibrate(calibrate::Args),
 }
 
 /// Parse the command line, run the subcommand, map errors to exit status 1 (2 for usage).
@@ -60,6 +63,7 @@ pub fn main() -> ExitCode {
         Command::Dump(a) => dump::run(a),
         Command::Run(a) => run::run(a),
         Command::Check(a) => check::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

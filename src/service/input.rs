@@ -57,6 +57,7 @@ pub const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
         "standstill",
         include_str!("../../config/scenarios/standstill.toml"),
     ),
+    ("slalom", include_str!("../../config/scenarios/slalom.toml")),
 ];
 
 /// Load `sim:NAME` (a built-in scenario) or `sim:PATH` (a scenario TOML).

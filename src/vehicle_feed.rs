@@ -1,0 +1,204 @@
+//! The yaw rate the gateway uses, built from `[vehicle]`: the vehicle DBC and signal, the
+//! monitor (timeout, range, unit, factor), and where samples come from.
+//!
+//! [`VehicleInput`] is the one object every entry point holds (`tldv run`, `tldv-replay
+//! offline`, `tldv calibrate`): live inputs hand it CAN frames ([`VehicleInput::on_frame`]);
+//! offline ones let it read its own feed up to each record's head time
+//! ([`VehicleInput::advance_to`]): a candump log (`log:PATH`) or the simulated head's vehicle
+//! bus (`sim`, through the same DBC encode/decode as on a real bus). Times are ns on the
+//! clock the caller uses for "now" (the head clock offline, the service's clock live).
+
+use crate::codec::Database;
+use crate::config::Config;
+use crate::sim::{Scenario, VehicleBusSim, YawSample};
+use crate::vehicle::{
+    VehicleError, VehicleLogError, VehicleSource, YawRateCodec, YawRateFault, YawRateLog,
+    YawRateMonitor, YawRateStatus, EXAMPLE_VEHICLE_DBC,
+};
+use embedded_can::Frame;
+use std::fs::File;
+use std::io::BufReader;
+
+/// Errors building or feeding the vehicle input.
+#[derive(Debug, thiserror::Error)]
+pub enum VehicleInputError {
+    /// The vehicle DBC or signal is unusable.
+    #[error("[vehicle] in {file}: {source}")]
+    Setup {
+        /// The config file.
+        file: String,
+        /// What is wrong.
+        #[source]
+        source: Box<VehicleError>,
+    },
+    /// The vehicle log could not be opened.
+    #[error("[vehicle] source = \"log:{path}\": {source}")]
+    Open {
+        /// The log path.
+        path: String,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The vehicle log is malformed.
+    #[error(transparent)]
+    Log(#[from] VehicleLogError),
+    /// The simulated vehicle bus failed.
+    #[error("simulated vehicle bus: {0}")]
+    Sim(#[source] Box<crate::sim::SimError>),
+    /// `source = "sim"` without a `sim:` input to take it from.
+    #[error("[vehicle] source = \"sim\" needs a sim: input (the scenario carries the yaw rate)")]
+    SimWithoutScenario,
+}
+
+enum Feed {
+    Quiet,
+    Log(Box<YawRateLog<BufReader<File>>>),
+    Sim(Box<VehicleBusSim>, Option<YawSample>),
+}
+
+/// The yaw rate in use: codec, monitor and feed.
+pub struct VehicleInput {
+    codec: YawRateCodec,
+    monitor: YawRateMonitor,
+    feed: Feed,
+    source: VehicleSource,
+}
+
+impl std::fmt::Debug for VehicleInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("VehicleInput")
+            .field("source", &self.source)
+            .finish_non_exhaustive()
+    }
+}
+
+impl VehicleInput {
+    /// Build from `config`; `scenario` is the `sim:` input's scenario, if any (needed by
+    /// `source = "sim"`). A `can:` source gets no feed: the caller delivers its frames.
+    pub fn from_config(
+        config: &Config,
+        scenario: Option<&Scenario>,
+    ) -> Result<Self, VehicleInputError> {
+        let vc = config.vehicle_config();
+        let setup = |source: VehicleError| VehicleInputError::Setup {
+            file: config.origin.clone(),
+            source: Box::new(source),
+        };
+        let (db, dbc_name) = match &vc.dbc {
+            Some(p) => (Database::from_file(p), p.display().to_string()),
+            None => (
+                Database::from_dbc_str(EXAMPLE_VEHICLE_DBC),
+                "<embedded dbc/vehicle-example.dbc>".to_string(),
+            ),
+        };
+        let db = db.map_err(|source| {
+            setup(VehicleError::Dbc {
+                path: dbc_name,
+                source,
+            })
+        })?;
+        let codec = YawRateCodec::new(&db, &vc.yaw_rate).map_err(setup)?;
+        let scale = vc.yaw_rate.scale().map_err(setup)?;
+        let monitor = YawRateMonitor::new(scale, vc.timeout_ms * 1_000_000, Some(codec.range()));
+        let feed = match &vc.source {
+            VehicleSource::None | VehicleSource::Can(_) => Feed::Quiet,
+            VehicleSource::Log(p) => {
+                let f = File::open(p).map_err(|source| VehicleInputError::Open {
+                    path: p.display().to_string(),
+                    source,
+                })?;
+                let name = p.display().to_string();
+                Feed::Log(Box::new(YawRateLog::new(
+                    BufReader::new(f),
+                    &name,
+                    codec.clone(),
+                )))
+            }
+            VehicleSource::Sim => {
+                let sc = scenario.ok_or(VehicleInputError::SimWithoutScenario)?;
+                let bus =
+                    VehicleBusSim::new(sc).map_err(|e| VehicleInputError::Sim(Box::new(e)))?;
+                Feed::Sim(Box::new(bus), None)
+            }
+        };
+        Ok(VehicleInput {
+            codec,
+            monitor,
+            feed,
+            source: vc.source,
+        })
+    }
+
+    /// Where the yaw rate comes from.
+    pub fn source(&self) -> &VehicleSource {
+        &self.source
+    }
+
+    /// Whether a yaw rate is configured at all.
+    pub fn is_configured(&self) -> bool {
+        self.source != VehicleSource::None
+    }
+
+    /// The live interface to read, for `can:IFACE`.
+    pub fn can_interface(&self) -> Option<&str> {
+        match &self.source {
+            VehicleSource::Can(i) => Some(i),
+            _ => None,
+        }
+    }
+
+    /// A frame from the vehicle bus at `t_ns`: pushed if it is the yaw-rate message;
+    /// `Err` if it is but cannot be decoded (too short).
+    pub fn on_frame(&mut self, t_ns: u64, frame: &impl Frame) -> Result<bool, VehicleError> {
+        match self.codec.decode(frame)? {
+            Some(r) => {
+                self.monitor.push(t_ns, r);
+                Ok(true)
+            }
+            None => Ok(false),
+        }
+    }
+
+    /// Read the offline feed (log or sim) up to and including `now_ns`.
+    pub fn advance_to(&mut self, now_ns: u64) -> Result<(), VehicleInputError> {
+        match &mut self.feed {
+            Feed::Quiet => Ok(()),
+            Feed::Log(l) => Ok(l.advance_to(now_ns, &mut self.monitor)?),
+            Feed::Sim(bus, pending) => loop {
+                if pending.is_none() {
+                    *pending = bus.next_sample();
+                }
+                let Some(s) = pending.filter(|s| (s.t_s * 1e9).round() as u64 <= now_ns) else {
+                    return Ok(());
+                };
+                *pending = None;
+                let frame = bus
+                    .frame(&s)
+                    .map_err(|e| VehicleInputError::Sim(Box::new(e)))?;
+                if let Some(r) = self.codec.decode(&frame).map_err(|e| {
+                    VehicleInputError::Sim(Box::new(crate::sim::SimError::Vehicle {
+                        file: String::new(),
+                        source: Box::new(e),
+                    }))
+                })? {
+                    self.monitor.push((s.t_s * 1e9).round() as u64, r);
+                }
+            },
+        }
+    }
+
+    /// The yaw rate in use at `now_ns`.
+    pub fn status(&self, now_ns: u64) -> YawRateStatus {
+        if self.is_configured() {
+            self.monitor.status(now_ns)
+        } else {
+            YawRateStatus::Invalid(YawRateFault::NotConfigured)
+        }
+    }
+
+    /// Time of the newest yaw-rate sample, ns.
+    pub fn newest_time_ns(&self) -> Option<u64> {
+        self.monitor.newest_time_ns()
+    }
+}
