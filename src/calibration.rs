@@ -41,7 +41,7 @@ pub enum CalibrationRunError {
     Setup(String),
     /// The yaw-rate input failed.
     #[error(transparent)]
-    Vehicle(#[from] VehicleInputError),
+    Vehicle(#[from] Box<VehicleInputError>),
     /// The estimator found no answer.
     #[error(transparent)]
     Estimate(#[from] CalibrationError),
@@ -87,7 +87,7 @@ pub fn calibrate(config: &Config) -> Result<CalibrationRun, CalibrationRunError>
         }
         _ => None,
     };
-    let mut vehicle = VehicleInput::from_config(config, scenario.as_ref())?;
+    let mut vehicle = VehicleInput::from_config(config, scenario.as_ref()).map_err(Box::new)?;
     if let Some(i) = vehicle.can_interface() {
         return Err(CalibrationRunError::LiveYawRate(i.to_string()));
     }
@@ -105,7 +105,7 @@ pub fn calibrate(config: &Config) -> Result<CalibrationRun, CalibrationRunError>
             .ok()
             .filter(|s| s.status.iter().all(|c| *c == ComponentStatus::Exact))
             .map(|s| Vector3::new(s.velocity.x, s.velocity.y, s.velocity.z));
-        vehicle.advance_to(m.head_time_ns)?;
+        vehicle.advance_to(m.head_time_ns).map_err(Box::new)?;
         let yaw = if vehicle.is_configured() {
             vehicle
                 .status(m.head_time_ns)

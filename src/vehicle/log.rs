@@ -28,7 +28,7 @@ pub enum VehicleLogError {
         file: String,
         /// The candump error, naming the line.
         #[source]
-        source: BusError,
+        source: Box<BusError>,
     },
     /// A yaw-rate frame could not be decoded.
     #[error("vehicle log {file} line {line}: {source}")]
@@ -39,7 +39,7 @@ pub enum VehicleLogError {
         line: usize,
         /// The decode error.
         #[source]
-        source: VehicleError,
+        source: Box<VehicleError>,
     },
 }
 
@@ -83,7 +83,7 @@ impl<R: BufRead> YawRateLog<R> {
             self.line += 1;
             let rec = rec.map_err(|source| VehicleLogError::Line {
                 file: self.file.clone(),
-                source,
+                source: Box::new(source),
             })?;
             let reading =
                 self.codec
@@ -91,7 +91,7 @@ impl<R: BufRead> YawRateLog<R> {
                     .map_err(|source| VehicleLogError::Frame {
                         file: self.file.clone(),
                         line: self.line,
-                        source,
+                        source: Box::new(source),
                     })?;
             if let Some(r) = reading {
                 let t = rec.t;
