@@ -7,9 +7,9 @@
 //! head time, then [`Calibrator::push`]. The estimator's settings take the roll and the lever
 //! arm from `[mounting]` (roll cannot be calibrated from straight driving).
 
+use crate::assemble::{build_pipeline, load_scenario};
 use crate::config::{Config, InputSource};
 use crate::protocol::recording::RecordingReader;
-use crate::service::build_pipeline;
 use crate::sim::Simulator;
 use crate::solve::{ComponentStatus, Solver};
 use crate::vehicle::{
@@ -79,7 +79,7 @@ pub fn calibrate(config: &Config) -> Result<CalibrationRun, CalibrationRunError>
     let mut pipeline = build_pipeline(config, geometry.beam_count()).map_err(|e| setup(&e))?;
     let scenario = match &input {
         InputSource::Sim(name) => {
-            let mut sc = crate::service::input::load_scenario(name).map_err(|e| setup(&e))?;
+            let mut sc = load_scenario(name).map_err(|e| setup(&e))?;
             if let Some(d) = config.input.sim_duration_s {
                 sc.duration_s = d;
             }

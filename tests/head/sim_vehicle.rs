@@ -1,7 +1,6 @@
 //! The simulator's vehicle side: `[mounting]` (lever arm and rotation of the head), the yaw
 //! rate in `[[motion]]`, the vehicle bus (`[vehicle_bus]`, `--vehicle-log`) and the truth
 //! CSV's yaw-rate column — and that scenarios without them give exactly the bytes they did.
-#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use nalgebra::Vector3;
 use std::io::{BufReader, Cursor};
@@ -251,7 +250,7 @@ fn truth_csv_carries_the_yaw_rate_and_reads_old_files() {
 fn simulate_writes_the_vehicle_log_on_the_head_clock() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("v.log");
-    let out = Command::new(env!("CARGO_BIN_EXE_tldv"))
+    let out = Command::new(crate::common::TLDV)
         .args(["simulate", "--scenario"])
         .arg(format!(
             "{}/config/scenarios/slalom.toml",
