@@ -17,9 +17,12 @@ use crate::gateway::core::{self, Core, RunSummary};
 use crate::gateway::pipeline::Pipeline;
 use crate::gateway::schedule::{Mode, Planned};
 use crate::gateway::tracker::Tracker;
+use crate::gateway::vehicle::VehicleCore;
 use crate::signals::{GatewayEncoder, InfoSignals, MessageKind, DEFAULT_DBC};
 use crate::sim::Scenario;
 use crate::solve::Solver;
+use crate::vehicle::{SlipGate, VehicleStage};
+use crate::vehicle_feed::VehicleInput;
 use std::path::Path;
 use std::time::{Duration, Instant, SystemTime};
 use thiserror::Error;
@@ -47,6 +50,9 @@ pub enum AssembleError {
     /// Bad configuration.
     #[error(transparent)]
     Config(#[from] ConfigError),
+    /// The yaw-rate input cannot be set up.
+    #[error(transparent)]
+    Vehicle(#[from] Box<crate::vehicle_feed::VehicleInputError>),
 }
 
 /// Built-in scenarios, embedded so `sim:NAME` works from any directory.
@@ -122,7 +128,7 @@ pub fn send_plan(config: &Config, encoder: &GatewayEncoder) -> Result<Vec<Planne
             .get(name)
             .cloned()
             .unwrap_or_default();
-        if o.enabled == Some(false) {
+        if o.enabled == Some(false) || (kind.is_vehicle() && config.reference_points.is_empty()) {
             continue;
         }
         let dbc_mode = match encoder.send_type(kind) {
@@ -207,7 +213,40 @@ pub fn build_core(
     let solver = Solver::new(&geometry).map_err(|e| AssembleError::Plan(e.to_string()))?;
     let plan = send_plan(config, &encoder)?;
     let tracker = Tracker::new(solver, config.gating.clone(), info_signals(config));
-    Ok(Core::new(tracker, encoder, &plan, output, start, wall))
+    let core = Core::new(tracker, encoder, &plan, output, start, wall);
+    Ok(match build_vehicle(config, start)? {
+        Some(v) => core.with_vehicle(v),
+        None => core,
+    })
+}
+
+/// The vehicle stage for a config, or `None` when it has none of `[mounting]`,
+/// `[[reference_points]]`, `[vehicle]` (the bus is then exactly as without the stage).
+pub fn build_vehicle(
+    config: &Config,
+    start: Instant,
+) -> Result<Option<VehicleCore>, AssembleError> {
+    if config.mounting.is_none() && config.reference_points.is_empty() && config.vehicle.is_none() {
+        return Ok(None);
+    }
+    let scenario = match config.input_source()? {
+        InputSource::Sim(name) => {
+            let mut sc =
+                load_scenario(&name).map_err(|e| AssembleError::Scenario(e.to_string()))?;
+            if let Some(d) = config.input.sim_duration_s {
+                sc.duration_s = d;
+            }
+            Some(sc)
+        }
+        _ => None,
+    };
+    let input = VehicleInput::from_config(config, scenario.as_ref()).map_err(Box::new)?;
+    let gate = SlipGate {
+        on_mps: config.gating.slip_on_speed_mps,
+        off_mps: config.gating.slip_off_speed_mps,
+    };
+    let stage = VehicleStage::new(config.mounting()?, config.reference_points()?, gate);
+    Ok(Some(VehicleCore::new(stage, input, start)))
 }
 
 /// Open the configured output.

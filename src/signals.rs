@@ -23,9 +23,10 @@
 //! frame per page in page order), and its struct in [`GatewaySignals`]. The send plan and
 //! `tldv check` pick it up from the DBC's cycle time.
 //!
-//! Frames per kind: Velocity, Angles, Distance one each; Quality four (pages 0 SNR/age,
-//! 1 σ, 2 output counters, 3 input counters); Doppler three (one per beam); Info two
-//! (version, geometry).
+//! Frames per kind: Velocity, Angles, Distance, YawRate one each; Quality four (pages 0
+//! SNR/age, 1 σ, 2 output counters, 3 input counters); Doppler three (one per beam); Info
+//! two (version, geometry); RefPoint one per reference point (the same signals, its index
+//! in `RefPointIndex`: entries with a `…At` fill get the repetition number).
 //!
 //! [`HeadDopplerDecoder`] is the input side: `TLDV_HeadDoppler` frames from a laser head on
 //! a sensor bus, e.g. beam 2 at +7.25 MHz, SNR 30 dB, valid, counter 5 (candump form):
@@ -134,6 +135,26 @@ pub struct InfoSignals {
     pub wavelength_nm: f64,
 }
 
+/// `TLDV_RefPoint`: one frame per reference point.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RefPointSignals {
+    /// Number of configured points (frames per cycle).
+    pub count: usize,
+    /// Per point, in config order.
+    pub points: [crate::vehicle::PointOutput; crate::vehicle::MAX_REFERENCE_POINTS],
+}
+
+/// `TLDV_YawRate`: the yaw rate in use.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct YawRateSignals {
+    /// Yaw rate in deg/s about +Z (positive turning right), `None` when not valid.
+    pub dps: Option<f64>,
+    /// State code (0 valid, see [`crate::vehicle::YawRateFault::code`]).
+    pub state: u8,
+    /// Age of the newest sample at send time, ms.
+    pub age_ms: Option<f64>,
+}
+
 /// Everything the gateway puts on the bus.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct GatewaySignals {
@@ -149,6 +170,10 @@ pub struct GatewaySignals {
     pub distance_m: f64,
     /// Static information.
     pub info: InfoSignals,
+    /// Reference points (vehicle stage).
+    pub ref_points: RefPointSignals,
+    /// The yaw rate in use (vehicle stage).
+    pub yaw_rate: YawRateSignals,
 }
 
 /// The gateway's output messages.
@@ -166,17 +191,23 @@ pub enum MessageKind {
     Distance,
     /// `TLDV_Info`.
     Info,
+    /// `TLDV_RefPoint` (one frame per reference point).
+    RefPoint,
+    /// `TLDV_YawRate`.
+    YawRate,
 }
 
 impl MessageKind {
     /// All kinds, in ID order.
-    pub const ALL: [MessageKind; 6] = [
+    pub const ALL: [MessageKind; 8] = [
         Self::Velocity,
         Self::Angles,
         Self::Quality,
         Self::Doppler,
         Self::Distance,
         Self::Info,
+        Self::RefPoint,
+        Self::YawRate,
     ];
 
     /// DBC message name.
@@ -188,6 +219,23 @@ impl MessageKind {
             Self::Doppler => "TLDV_Doppler",
             Self::Distance => "TLDV_Distance",
             Self::Info => "TLDV_Info",
+            Self::RefPoint => "TLDV_RefPoint",
+            Self::YawRate => "TLDV_YawRate",
+        }
+    }
+
+    /// Whether the message is part of the vehicle-level output (sent only when the config
+    /// has reference points).
+    pub fn is_vehicle(self) -> bool {
+        matches!(self, Self::RefPoint | Self::YawRate)
+    }
+
+    /// How many times its frames are sent per cycle: once per reference point for
+    /// `TLDV_RefPoint` (the index is the fill's argument), once for the others.
+    pub fn repeats(self, s: &GatewaySignals) -> usize {
+        match self {
+            Self::RefPoint => s.ref_points.count.min(crate::vehicle::MAX_REFERENCE_POINTS),
+            _ => 1,
         }
     }
 
@@ -216,6 +264,10 @@ pub enum Fill {
     Raw(fn(&GatewaySignals) -> u64),
     /// A one-bit flag.
     Flag(fn(&GatewaySignals) -> bool),
+    /// [`Fill::Opt`] of repetition `i` (see [`MessageKind::repeats`]).
+    OptAt(fn(&GatewaySignals, usize) -> Option<f64>),
+    /// [`Fill::Raw`] of repetition `i`.
+    RawAt(fn(&GatewaySignals, usize) -> u64),
 }
 
 /// One bus signal of the gateway's output, declared once in [`SIGNALS`].
@@ -270,7 +322,7 @@ const fn flag(
     spec(message, None, name, FLAG, 1.0, None, Fill::Flag(f))
 }
 
-use MessageKind::{Angles, Distance, Doppler, Info, Quality, Velocity};
+use MessageKind::{Angles, Distance, Doppler, Info, Quality, RefPoint, Velocity, YawRate};
 
 /// Every signal the gateway sends: message, page, name, required range and resolution,
 /// validity bit, and how it is filled. The DBC requirements ([`requirements`]), the
@@ -317,6 +369,14 @@ pub const SIGNALS: &[SignalSpec] = &[
     spec(Info, Some(1), "Alpha", (0.0, 90.0), 0.01, None, Fill::Phys(|s| s.info.alpha_deg)),
     spec(Info, Some(1), "Theta", (0.0, 180.0), 0.01, None, Fill::Phys(|s| s.info.theta_deg)),
     spec(Info, Some(1), "Wavelength", (200.0, 2000.0), 0.1, None, Fill::Phys(|s| s.info.wavelength_nm)),
+    spec(RefPoint, None, "RefPointIndex", (0.0, 7.0), 1.0, None, Fill::RawAt(|_, i| i as u64)),
+    // RefValid is written by both velocity slots with the same value: the point's validity.
+    spec(RefPoint, None, "RefVx", (-100.0, 100.0), 0.01, Some("RefValid"), Fill::OptAt(|s, i| s.ref_points.points[i].vx.filter(|_| s.ref_points.points[i].valid()))),
+    spec(RefPoint, None, "RefVy", (-50.0, 50.0), 0.01, Some("RefValid"), Fill::OptAt(|s, i| s.ref_points.points[i].vy.filter(|_| s.ref_points.points[i].valid()))),
+    spec(RefPoint, None, "RefSlipAngle", (-180.0, 180.0), 0.01, None, Fill::OptAt(|s, i| s.ref_points.points[i].slip_deg)),
+    spec(YawRate, None, "YawRate", (-300.0, 300.0), 0.01, Some("YawRateValid"), Fill::Opt(|s| s.yaw_rate.dps)),
+    spec(YawRate, None, "YawRateState", (0.0, 5.0), 1.0, None, Fill::Raw(|s| u64::from(s.yaw_rate.state))),
+    spec(YawRate, None, "YawRateAge", (0.0, 6000.0), 0.1, None, Fill::Opt(|s| s.yaw_rate.age_ms)),
 ];
 
 /// What the gateway needs of the DBC, derived from [`SIGNALS`]: each signal's range and
@@ -390,7 +450,7 @@ pub fn check_requirements(db: &Database, reqs: &[SignalRequirement]) -> Result<(
 }
 
 /// Most frames one [`MessageKind`] encodes to.
-pub const MAX_FRAMES_PER_KIND: usize = 4;
+pub const MAX_FRAMES_PER_KIND: usize = crate::vehicle::MAX_REFERENCE_POINTS;
 
 /// Fixed-capacity output of one encode: no heap.
 #[derive(Debug, Clone)]
@@ -640,7 +700,8 @@ impl GatewayEncoder {
         let plan = &mut self.kinds[kind.index()];
         let m = &self.db.messages()[plan.msg];
         let sg = &m.signals;
-        for frame in &plan.frames {
+        for (i, frame) in (0..kind.repeats(s)).flat_map(|i| plan.frames.iter().map(move |f| (i, f)))
+        {
             let mut f = m.new_frame();
             let d = f.data_mut();
             if let Some((switch, value)) = frame.mux {
@@ -648,21 +709,36 @@ impl GatewayEncoder {
             }
             for slot in &frame.slots {
                 let value = &sg[slot.value];
-                match slot.fill {
-                    Fill::Opt(get) => {
-                        let v = get(s).filter(|x| !x.is_nan());
-                        if let Some(valid) = slot.valid {
-                            sg[valid].encode_raw(d, u64::from(v.is_some()));
-                        }
-                        match v {
-                            Some(x) => value.encode(d, x)?,
-                            None if slot.valid.is_some() => value.encode_raw(d, 0),
-                            None => value.encode_na(d)?,
-                        }
+                let opt = match slot.fill {
+                    Fill::Opt(get) => Some(get(s)),
+                    Fill::OptAt(get) => Some(get(s, i)),
+                    Fill::Phys(get) => {
+                        value.encode(d, get(s))?;
+                        None
                     }
-                    Fill::Phys(get) => value.encode(d, get(s))?,
-                    Fill::Raw(get) => value.encode_raw(d, get(s)),
-                    Fill::Flag(get) => value.encode_raw(d, u64::from(get(s))),
+                    Fill::Raw(get) => {
+                        value.encode_raw(d, get(s));
+                        None
+                    }
+                    Fill::RawAt(get) => {
+                        value.encode_raw(d, get(s, i));
+                        None
+                    }
+                    Fill::Flag(get) => {
+                        value.encode_raw(d, u64::from(get(s)));
+                        None
+                    }
+                };
+                if let Some(v) = opt {
+                    let v = v.filter(|x| !x.is_nan());
+                    if let Some(valid) = slot.valid {
+                        sg[valid].encode_raw(d, u64::from(v.is_some()));
+                    }
+                    match v {
+                        Some(x) => value.encode(d, x)?,
+                        None if slot.valid.is_some() => value.encode_raw(d, 0),
+                        None => value.encode_na(d)?,
+                    }
                 }
             }
             if m.e2e.is_some() {

@@ -5,6 +5,7 @@
 use super::pipeline::Pipeline;
 use super::schedule::{Planned, Schedule};
 use super::tracker::{Measurement, Tracker};
+use super::vehicle::VehicleCore;
 use crate::bus::queue::Output;
 use crate::bus::{BusError, Timestamp};
 use crate::signals::{FrameBuf, GatewayEncoder, GatewaySignals};
@@ -39,6 +40,7 @@ pub struct Core {
     malformed_logged: u64,
     last_malformed_log: Option<Instant>,
     epoch: (Instant, SystemTime),
+    vehicle: Option<VehicleCore>,
 }
 
 impl std::fmt::Debug for Core {
@@ -71,7 +73,19 @@ impl Core {
             malformed_logged: 0,
             last_malformed_log: None,
             epoch: (start, wall),
+            vehicle: None,
         }
+    }
+
+    /// Add the vehicle stage (mounting, reference points, yaw rate).
+    pub fn with_vehicle(mut self, vehicle: VehicleCore) -> Self {
+        self.vehicle = Some(vehicle);
+        self
+    }
+
+    /// The vehicle stage, if configured.
+    pub fn vehicle_mut(&mut self) -> Option<&mut VehicleCore> {
+        self.vehicle.as_mut()
     }
 
     fn timestamp(&self, now: Instant) -> Timestamp {
@@ -80,6 +94,9 @@ impl Core {
 
     /// A measurement arrived at `now`.
     pub fn on_measurement(&mut self, m: &Measurement, now: Instant) {
+        if let Some(v) = self.vehicle.as_mut() {
+            v.on_measurement(m.head_time_ns, now);
+        }
         match self.tracker.update(m, now) {
             Ok(_) => self.schedule.on_measurement(now),
             Err(e) => self.on_malformed(&format!("measurement rejected: {e}"), now),
@@ -105,6 +122,11 @@ impl Core {
         self.tracker.counters.frames_dropped =
             u32::try_from(self.output.stats.dropped).unwrap_or(u32::MAX);
         self.tracker.signals(now, &mut self.signals);
+        if let Some(v) = self.vehicle.as_mut() {
+            if let Err(e) = v.apply(now, &mut self.signals) {
+                tracing::error!("{e}; the yaw rate goes stale");
+            }
+        }
         let at = self.timestamp(now);
         let (encoder, output, signals, frames) = (
             &mut self.encoder,

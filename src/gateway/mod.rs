@@ -13,6 +13,8 @@
 //! - [`tracker`]: measurements → bus signal values, with state, staleness and gating
 //!   ([`tracker::GatingConfig`] is its `[gating]` table);
 //! - [`schedule`]: when each message leaves (cyclic / on measurement);
+//! - [`vehicle`]: mounting rotation, reference points and the yaw rate, applied to the
+//!   tracker's signals (after its filter) at send time;
 //! - [`core`]: [`core::Core`] ties tracker, schedule, encoder and the output queue together,
 //!   the same whether time is the wall clock (the live service) or the head's own timestamps
 //!   ([`core::run_offline`]).
@@ -24,3 +26,4 @@ pub mod core;
 pub mod pipeline;
 pub mod schedule;
 pub mod tracker;
+pub mod vehicle;

@@ -1,0 +1,136 @@
+//! The vehicle stage in the core: after the tracker (and its filter) has produced the head's
+//! signals, rotate them into vehicle axes and add the reference points and the yaw rate.
+//!
+//! `TLDV_Velocity` gets `R · v_head`; `TLDV_Angles` slip `atan2(vy, vx)`, pitch
+//! `atan(vz / vx)` and speed `hypot(vx, vy)` of the rotated velocity (with the tracker's
+//! speed gate); the σ of `TLDV_Quality` page 1 become `sqrt(Σ_j R_ij² σ_j²)` (the tracker
+//! gives no correlations). `TLDV_Distance` stays along the head's X (it differs by
+//! `1 − cos(yaw)·cos(pitch)`: 3e-4 at 1.3°/0.8°). With an aligned mounting every head-level
+//! value passes unchanged.
+//!
+//! Clock: the yaw rate is kept on the head clock. At the first measurement the stage learns
+//! the offset between the core's `Instant`s and head time; live CAN frames are stamped with
+//! their arrival `Instant` through the same offset, offline feeds (log, sim) are read up to
+//! the head time of each send instant.
+
+use crate::signals::GatewaySignals;
+use crate::vehicle::{AxisVelocity, VehicleError, VehicleStage, YawRateStatus};
+use crate::vehicle_feed::{VehicleInput, VehicleInputError};
+use embedded_can::Frame;
+use std::time::Instant;
+
+/// Mounting, reference points and the yaw rate, as the core runs them.
+#[derive(Debug)]
+pub struct VehicleCore {
+    stage: VehicleStage,
+    input: VehicleInput,
+    start: Instant,
+    /// Head time (ns) at `start`, once known.
+    offset: Option<i128>,
+    /// First feed error (reported once; the yaw rate then goes stale).
+    failed: bool,
+}
+
+impl VehicleCore {
+    /// A stage whose clock starts at `start` (the core's schedule start).
+    pub fn new(stage: VehicleStage, input: VehicleInput, start: Instant) -> Self {
+        VehicleCore {
+            stage,
+            input,
+            start,
+            offset: None,
+            failed: false,
+        }
+    }
+
+    /// The yaw-rate input (e.g. to learn the CAN interface to read).
+    pub fn input(&self) -> &VehicleInput {
+        &self.input
+    }
+
+    fn since_start_ns(&self, t: Instant) -> i128 {
+        t.saturating_duration_since(self.start).as_nanos() as i128
+    }
+
+    fn head_ns(&self, t: Instant) -> u64 {
+        let h = self.since_start_ns(t) + self.offset.unwrap_or(0);
+        u64::try_from(h.max(0)).unwrap_or(0)
+    }
+
+    /// A measurement with head time `head_time_ns` arrived at `now`.
+    pub fn on_measurement(&mut self, head_time_ns: u64, now: Instant) {
+        if self.offset.is_none() {
+            self.offset = Some(i128::from(head_time_ns) - self.since_start_ns(now));
+        }
+    }
+
+    /// A frame from a live vehicle bus, received at `at`.
+    pub fn on_frame(&mut self, frame: &impl Frame, at: Instant) -> Result<bool, VehicleError> {
+        let t = self.head_ns(at);
+        self.input.on_frame(t, frame)
+    }
+
+    /// Apply the stage to the tracker's signals at send time `now`.
+    pub fn apply(&mut self, now: Instant, s: &mut GatewaySignals) -> Result<(), VehicleInputError> {
+        let head_now = self.head_ns(now);
+        let mut result = Ok(());
+        if !self.failed {
+            if let Err(e) = self.input.advance_to(head_now) {
+                self.failed = true;
+                result = Err(e);
+            }
+        }
+        let yaw = self.input.status(head_now);
+        let head = AxisVelocity {
+            v: [s.velocity.vx, s.velocity.vy, s.velocity.vz],
+            vz_assumed: s.velocity.vz_assumed,
+        };
+        let out = self.stage.process(&head, yaw);
+        if !self.stage.mounting().is_aligned() {
+            let [vx, vy, vz] = out.head.v;
+            s.velocity.vx = vx;
+            s.velocity.vy = vy;
+            s.velocity.vz = vz;
+            let gated = s.angles.slip_deg.is_some();
+            s.angles.speed_mps = s.angles.speed_mps.and(vx.zip(vy).map(|(x, y)| x.hypot(y)));
+            s.angles.slip_deg = vx
+                .zip(vy)
+                .filter(|_| gated)
+                .map(|(x, y)| y.atan2(x).to_degrees());
+            s.angles.pitch_deg = vx
+                .zip(vz)
+                .filter(|(x, _)| gated && *x != 0.0)
+                .map(|(x, z)| (z / x).atan().to_degrees());
+            let r = self.stage.mounting().rotation();
+            let sig = [s.quality.sigma_vx, s.quality.sigma_vy, s.quality.sigma_vz];
+            let rotated: [Option<f64>; 3] = std::array::from_fn(|i| {
+                (0..3)
+                    .try_fold(0.0, |acc, j| {
+                        let c = r[(i, j)];
+                        if c == 0.0 {
+                            Some(acc)
+                        } else {
+                            sig[j].map(|sj| acc + c * c * sj * sj)
+                        }
+                    })
+                    .map(f64::sqrt)
+            });
+            [s.quality.sigma_vx, s.quality.sigma_vy, s.quality.sigma_vz] = rotated;
+        }
+        s.ref_points.count = out.point_count;
+        s.ref_points.points = out.points;
+        s.yaw_rate.dps = yaw.rad_s().map(f64::to_degrees);
+        s.yaw_rate.state = yaw.code();
+        s.yaw_rate.age_ms = self
+            .input
+            .newest_time_ns()
+            .filter(|_| {
+                !matches!(
+                    yaw,
+                    YawRateStatus::Invalid(crate::vehicle::YawRateFault::NotConfigured)
+                )
+            })
+            .map(|t| head_now.saturating_sub(t) as f64 / 1e6);
+        result
+    }
+}
