@@ -950,3 +950,178 @@ fn tldv_dump_reads_a_live_interface() {
     assert_eq!(lines[1]["data"], "DEADBEEF");
     assert_eq!(lines[2]["e2e"], "crc_error", "{}", lines[2]);
 }
+
+/// Vehicle bus end to end: the head's `TLDV_HeadDoppler` frames (vx = 10 m/s, 1.2 s) and
+/// `VEH_Dynamics` yaw-rate frames (10 deg/s, every 10 ms for the first 0.6 s only) played
+/// with canplayer on vcan1; the gateway reads both there (head input `can:vcan1`, `[vehicle]
+/// source = "can:vcan1"` with the example vehicle DBC) and sends `TLDV_RefPoint` and
+/// `TLDV_YawRate` on vcan0. Checked on the vcan0 capture by `tldv dump` and cantools: the
+/// rear axle, 1.5 m behind the head, moves at vy = −1.5 m × 10°/s = −0.262 m/s while the yaw
+/// rate flows; once it stops, `RefValid` drops to 0 within the 100 ms timeout (+ one 20 ms
+/// cycle + TCG stalls ≤ 70 ms) while `TLDV_Velocity` stays valid.
+#[test]
+fn yaw_rate_on_vcan1_to_reference_points_on_vcan0_and_invalid_when_it_stops() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let f = janus_doppler(10.0);
+    let mut log = String::new();
+    let t0 = 1_765_605_220.0;
+    for k in 0..120u32 {
+        let t = t0 + f64::from(k) * 0.010;
+        for b in 0..3u8 {
+            log += &format!(
+                "({:.6}) vcan1 {}\n",
+                t + f64::from(b) * 0.0002,
+                head_frame(b, (k % 16) as u8, f[usize::from(b)], true)
+            );
+        }
+        if k < 60 {
+            // VEH_Dynamics (0x130): YawRate 10.00 deg/s = raw 1000 = 0x03E8, Intel.
+            log += &format!("({:.6}) vcan1 130#E803000000000000\n", t + 0.0007);
+        }
+    }
+    let head_log = dir.path().join("head.log");
+    std::fs::write(&head_log, log).unwrap();
+    let config = format!(
+        "{GATEWAY_TOML}\
+[mounting]
+position_m = [1.5, 0.0, 0.0]
+[[reference_points]]
+name = \"rear_axle\"
+position_m = [0.0, 0.0, 0.0]
+[[reference_points]]
+name = \"below_head\"
+position_m = [1.5, 0.0, 0.5]
+[vehicle]
+source = \"can:vcan1\"
+yaw_rate = {{ message = \"VEH_Dynamics\", signal = \"YawRate\", unit = \"deg/s\" }}
+timeout_ms = 100
+"
+    );
+    let dump0 = Candump::start(VCAN0, &[]);
+    let dump1 = Candump::start(VCAN1, &[]);
+    let mut gw = Gateway::start(
+        dir,
+        &config,
+        &["--input", "can:vcan1", "--output", VCAN0],
+        Some(VCAN0),
+    );
+    std::thread::sleep(Duration::from_millis(300)); // both CAN sockets open
+    canplayer(&head_log, &[], &[], Duration::from_secs(30));
+    std::thread::sleep(Duration::from_millis(100));
+    assert!(gw.proc.is_running(), "the gateway stopped");
+    let out_log = gw.path("vcan0.log");
+    std::fs::write(&out_log, dump0.stop_log()).unwrap();
+    let in_recs = dump1.stop();
+    let (fin, _) = gw.proc.terminate(Duration::from_secs(1));
+    assert!(fin.status.success(), "{fin:?}");
+
+    // When the last yaw-rate and head frames were actually on vcan1 (candump's clock, the
+    // same system clock as the vcan0 capture).
+    let when = |id: u32| {
+        in_recs
+            .iter()
+            .filter(|r| raw_id(&r.frame) == id)
+            .map(|r| r.t_us as f64 * 1e-6)
+            .fold(f64::NAN, f64::max)
+    };
+    let (last_yaw, last_head) = (when(0x130), when(0x306));
+    assert!(last_yaw < last_head, "yaw {last_yaw} head {last_head}");
+
+    let frames = tldv_dump_json(&out_log);
+    let t_of = |f: &serde_json::Value| f["t"].as_f64().unwrap();
+    let refs: Vec<&serde_json::Value> = frames
+        .iter()
+        .filter(|f| f["name"] == "TLDV_RefPoint" && f["e2e"] == "ok")
+        .collect();
+    let rear = |f: &&&serde_json::Value| f["signals"]["RefPointIndex"] == 0;
+    // While the yaw rate flows: valid, vx = 10, vy = −0.262 (DBC step 0.01 m/s: ±0.005,
+    // plus 1 Hz rounding of the Doppler ≈ 2e-6 m/s).
+    let flowing: Vec<_> = refs
+        .iter()
+        .filter(rear)
+        .filter(|f| t_of(f) < last_yaw)
+        .collect();
+    let valid: Vec<_> = flowing
+        .iter()
+        .filter(|f| f["signals"]["RefValid"] == 1)
+        .collect();
+    assert!(
+        valid.len() >= 10,
+        "{} valid rear-axle frames of {}",
+        valid.len(),
+        flowing.len()
+    );
+    for f in &valid {
+        let s = &f["signals"];
+        assert!((s["RefVx"].as_f64().unwrap() - 10.0).abs() <= 0.0051, "{f}");
+        let vy = s["RefVy"].as_f64().unwrap();
+        assert!((vy + 1.5 * 10f64.to_radians()).abs() <= 0.0051, "{f}");
+        // atan2(−0.262, 10) = −1.50°, to the 0.01 m/s steps of neither: computed unrounded.
+        let slip = s["RefSlipAngle"].as_f64().unwrap();
+        assert!((slip + 1.4999).abs() <= 0.01, "{f}");
+    }
+    // After the timeout: invalid, never a zero yaw rate in disguise.
+    let late = last_yaw + 0.100 + 0.020 + 0.070;
+    let after: Vec<_> = refs
+        .iter()
+        .filter(rear)
+        .filter(|f| t_of(f) > late && t_of(f) < last_head)
+        .collect();
+    assert!(
+        !after.is_empty(),
+        "no rear-axle frames between {late} and {last_head}"
+    );
+    assert!(
+        after.iter().all(|f| f["signals"]["RefValid"] == 0),
+        "RefValid still 1 after the yaw rate stopped: {:?}",
+        after.iter().find(|f| f["signals"]["RefValid"] == 1)
+    );
+    // The point straight below the head needs no yaw rate: still valid.
+    assert!(refs
+        .iter()
+        .filter(|f| f["signals"]["RefPointIndex"] == 1 && t_of(f) > late && t_of(f) < last_head)
+        .all(|f| f["signals"]["RefValid"] == 1));
+    // TLDV_YawRate says why, and the head-level velocity stays valid.
+    let yaw_late: Vec<_> = frames
+        .iter()
+        .filter(|f| f["name"] == "TLDV_YawRate" && t_of(f) > late && t_of(f) < last_head)
+        .collect();
+    assert!(!yaw_late.is_empty());
+    assert!(yaw_late
+        .iter()
+        .all(|f| f["signals"]["YawRateValid"] == 0 && f["signals"]["YawRateState"] == 3));
+    let vel_late: Vec<_> = frames
+        .iter()
+        .filter(|f| f["name"] == "TLDV_Velocity" && t_of(f) > late && t_of(f) < last_head)
+        .collect();
+    assert!(!vel_late.is_empty());
+    assert!(
+        vel_late.iter().all(|f| f["signals"]["VxValid"] == 1),
+        "{vel_late:?}"
+    );
+
+    // cantools decodes the same RefPoint values from the same capture.
+    if let Some(ct) = cantools_decode(&out_log) {
+        let ct_refs: Vec<_> = ct.iter().filter(|c| c["id"] == 0x307).collect();
+        let all_refs: Vec<_> = frames
+            .iter()
+            .filter(|f| f["name"] == "TLDV_RefPoint")
+            .collect();
+        assert_eq!(ct_refs.len(), all_refs.len());
+        for (c, f) in ct_refs.iter().zip(&all_refs) {
+            for k in ["RefPointIndex", "RefValid", "RefVx", "RefVy"] {
+                let (cv, v) = (
+                    c["signals"][k].as_f64().unwrap(),
+                    f["signals"][k].as_f64().unwrap(),
+                );
+                assert!(
+                    (cv - v).abs() <= 1e-9 * v.abs().max(1.0),
+                    "{k}: {cv} vs {v}"
+                );
+            }
+        }
+    } else {
+        eprintln!("(no .venv with cantools: run tools/ensure-venv; cantools check skipped)");
+    }
+}

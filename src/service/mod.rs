@@ -79,6 +79,10 @@ pub async fn run_with(
     let summary_every = Duration::from_secs(config.log.summary_interval_s);
     let mut next_summary = (!summary_every.is_zero()).then(|| now() + summary_every);
     let mut last = core.summary();
+    let mut vehicle_rx = core
+        .vehicle_mut()
+        .and_then(|v| v.input().can_interface().map(str::to_string))
+        .map(spawn_vehicle_bus);
     tokio::pin!(shutdown);
     loop {
         let deadline = [core.next_deadline(), next_summary]
@@ -96,6 +100,18 @@ pub async fn run_with(
             () = &mut shutdown => {
                 tracing::info!("shutting down");
                 break;
+            }
+            Some((frame, at)) = async {
+                match vehicle_rx.as_mut() {
+                    Some(rx) => rx.recv().await,
+                    None => std::future::pending().await,
+                }
+            } => {
+                if let Some(v) = core.vehicle_mut() {
+                    if let Err(e) = v.on_frame(&frame, at) {
+                        core.on_malformed(&format!("vehicle bus: {e}"), at);
+                    }
+                }
             }
             ev = events.recv() => match ev {
                 Some(InputEvent::Measurement(m)) => core.on_measurement(&m, now()),
@@ -130,6 +146,50 @@ pub async fn run_with(
     // Drain: give the bus what is queued, once.
     core.output.flush(now())?;
     Ok(core.summary())
+}
+
+/// Read the vehicle bus (`[vehicle] source = "can:IFACE"`) in its own task: every frame with
+/// its arrival time. An interface that is missing or goes down is retried every 200 ms
+/// (the yaw rate goes stale meanwhile, which invalidates the reference points).
+fn spawn_vehicle_bus(
+    iface: String,
+) -> tokio::sync::mpsc::Receiver<(crate::codec::CanFrame, std::time::Instant)> {
+    let (tx, rx) = tokio::sync::mpsc::channel(256);
+    tokio::spawn(async move {
+        let mut warned = false;
+        loop {
+            let mut src = match crate::bus::socketcan::SocketCanSource::open(&iface) {
+                Ok(s) => s,
+                Err(e) => {
+                    if !warned {
+                        tracing::warn!("[vehicle] can:{iface}: {e}; retrying");
+                        warned = true;
+                    }
+                    tokio::time::sleep(Duration::from_millis(200)).await;
+                    if tx.is_closed() {
+                        return;
+                    }
+                    continue;
+                }
+            };
+            warned = false;
+            loop {
+                match src.recv().await {
+                    Ok((f, _)) => {
+                        let at = tokio::time::Instant::now().into_std();
+                        if tx.send((f, at)).await.is_err() {
+                            return;
+                        }
+                    }
+                    Err(e) => {
+                        tracing::warn!("[vehicle] can:{iface}: {e}; reopening");
+                        break;
+                    }
+                }
+            }
+        }
+    });
+    rx
 }
 
 /// `file:` and `sim:` inputs at `pace = "fast"`: as fast as possible on the head's clock.
