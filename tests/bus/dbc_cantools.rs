@@ -106,6 +106,15 @@ fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
         theta_deg: rng.gen_range(0.0..180.0),
         wavelength_nm: rng.gen_range(200.0..2000.0),
     };
+    s.ref_points.count = rng.gen_range(0..=8);
+    for p in &mut s.ref_points.points {
+        p.vx = rng.gen_bool(0.8).then(|| rng.gen_range(-100.0..100.0));
+        p.vy = rng.gen_bool(0.8).then(|| rng.gen_range(-50.0..50.0));
+        p.slip_deg = rng.gen_bool(0.8).then(|| rng.gen_range(-180.0..180.0));
+    }
+    s.yaw_rate.dps = rng.gen_bool(0.8).then(|| rng.gen_range(-300.0..300.0));
+    s.yaw_rate.state = rng.gen_range(0..=5);
+    s.yaw_rate.age_ms = rng.gen_bool(0.8).then(|| rng.gen_range(0.0..6000.0));
     s
 }
 
@@ -183,6 +192,22 @@ fn expected(s: &GatewaySignals, m: &MessagePlan, data: &[u8]) -> Vec<(&'static s
                 e.push(("Theta", i.theta_deg));
                 e.push(("Wavelength", i.wavelength_nm));
             }
+        }
+        "TLDV_RefPoint" => {
+            let idx = m.signals[m.signal_index("RefPointIndex").unwrap()].decode_raw(data);
+            let p = &s.ref_points.points[idx as usize];
+            let valid = p.valid();
+            e.push(("RefPointIndex", idx as f64));
+            e.push(("RefValid", b(valid)));
+            e.push(("RefVx", if valid { p.vx.unwrap() } else { 0.0 }));
+            e.push(("RefVy", if valid { p.vy.unwrap() } else { 0.0 }));
+            e.push(("RefSlipAngle", p.slip_deg.unwrap_or(f64::NAN)));
+        }
+        "TLDV_YawRate" => {
+            let y = &s.yaw_rate;
+            e.extend(pair("YawRate", "YawRateValid", y.dps));
+            e.push(("YawRateState", f64::from(y.state)));
+            e.push(("YawRateAge", y.age_ms.unwrap_or(f64::NAN)));
         }
         other => panic!("unexpected message {other}"),
     }

@@ -25,3 +25,4 @@ mod replay_pacing;
 mod service_cli;
 mod service_inprocess;
 mod service_sim_truth;
+mod vehicle_e2e;

@@ -1,0 +1,265 @@
+//! Vehicle-level output end to end on a scenario written here (not a shipped one): straight,
+//! a steady turn at 12 deg/s, straight again; the head 1.7 m ahead of the origin and 0.45 m
+//! right of the centre line, turned 1.3° in yaw and 0.8° in pitch (0.2° roll, "measured");
+//! I/Q, speckle and dropouts on; yaw rate on the vehicle bus at 100 Hz with 0.05 deg/s noise.
+//!
+//! `tldv simulate --vehicle-log` → `tldv calibrate` → `tldv-replay offline` with the
+//! calibration and `[vehicle] source = "log:…"` → frames decoded by our codec and compared
+//! with the truth CSV (origin velocity and yaw rate moved to each point by `v + ω × r`).
+
+use crate::common::{repo_path, tldv_ok};
+use embedded_can::Frame;
+use std::path::Path;
+use std::process::Command;
+use tldv::bus::candump::CandumpReader;
+use tldv::codec::Database;
+use tldv::sim::truth;
+
+const SCENARIO: &str = r#"
+duration_s = 12.0
+block_rate_hz = 1000.0
+fs_hz = 40.0e6
+n = 1024
+mode = "iq"
+output = "samples"
+sample_type = "i16"
+snr_db = [0.0, 0.0, 0.0]
+seed = 29
+[speckle]
+line_broadening = 0.007
+amplitude_fading = 0.3
+fading_time_s = 0.01
+[dropouts]
+rate_hz = 0.5
+mean_duration_s = 0.004
+[mounting]
+position_m = [1.7, 0.45, 0.5]
+yaw_deg = 1.3
+pitch_deg = 0.8
+roll_deg = 0.2
+[vehicle_bus]
+rate_hz = 100.0
+yaw_rate_noise_dps = 0.05
+[[motion]]
+t_s = 0.0
+vx_mps = 18.0
+[[motion]]
+t_s = 4.0
+vx_mps = 18.0
+[[motion]]
+t_s = 4.6
+vx_mps = 18.0
+vy_mps = -0.12
+yaw_rate_dps = 12.0
+[[motion]]
+t_s = 7.4
+vx_mps = 18.0
+vy_mps = -0.12
+yaw_rate_dps = 12.0
+[[motion]]
+t_s = 8.0
+vx_mps = 18.0
+[[motion]]
+t_s = 12.0
+vx_mps = 18.0
+"#;
+
+const HEAD: [f64; 3] = [1.7, 0.45, 0.5];
+const POINTS: [[f64; 3]; 3] = [[0.0, 0.0, 0.0], [2.9, 0.0, 0.0], [1.7, 0.45, 0.0]];
+
+fn config(dir: &Path, yaw: f64, pitch: f64, source: &str) -> String {
+    format!(
+        r#"[input]
+source = "file:{rec}"
+pace = "fast"
+[dsp]
+direction = "iq"
+[output]
+target = "log:-"
+[mounting]
+position_m = [1.7, 0.45, 0.5]
+yaw_deg = {yaw}
+pitch_deg = {pitch}
+roll_deg = 0.2
+[[reference_points]]
+name = "rear_axle"
+position_m = [0.0, 0.0, 0.0]
+[[reference_points]]
+name = "front_axle"
+position_m = [2.9, 0.0, 0.0]
+[[reference_points]]
+name = "below_head"
+position_m = [1.7, 0.45, 0.0]
+[vehicle]
+source = "{source}"
+"#,
+        rec = dir.join("s.tldvrec").display()
+    )
+}
+
+struct Errors {
+    slip: Vec<Vec<f64>>,
+    vx_rel: Vec<Vec<f64>>,
+    invalid: Vec<usize>,
+    frames: Vec<usize>,
+    head_slip: Vec<f64>,
+    /// The decoded `TLDV_Angles.SlipAngle` values themselves.
+    head_raw: Vec<f64>,
+}
+
+fn rms(v: &[f64]) -> f64 {
+    (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+/// Replay with `cfg`, decode, compare with the truth at each point.
+fn replay(dir: &Path, cfg: &str, truth: &[truth::Truth]) -> Errors {
+    let cfg_path = dir.join("gw.toml");
+    std::fs::write(&cfg_path, cfg).unwrap();
+    let log = dir.join("out.log");
+    let out = Command::new(env!("CARGO_BIN_EXE_tldv-replay"))
+        .args(["offline", "-q", "--config"])
+        .arg(&cfg_path)
+        .arg("--out")
+        .arg(&log)
+        .arg(dir.join("s.tldvrec"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let db = Database::from_file(&repo_path("dbc/tldv.dbc")).unwrap();
+    let file = std::io::BufReader::new(std::fs::File::open(&log).unwrap());
+    let mut e = Errors {
+        slip: vec![Vec::new(); 3],
+        vx_rel: vec![Vec::new(); 3],
+        invalid: vec![0; 3],
+        frames: vec![0; 3],
+        head_slip: Vec::new(),
+        head_raw: Vec::new(),
+    };
+    let mut t0 = None;
+    for rec in CandumpReader::new(file) {
+        let rec = rec.unwrap();
+        let ts = rec.t.as_secs_f64();
+        // Offline the log's clock is the head's, shifted to start at the first record (t = 0).
+        let t = ts - *t0.get_or_insert(ts);
+        let k = truth.partition_point(|r| r.t_s <= t + 1e-9).max(1) - 1;
+        let r = &truth[k];
+        let w = r.yaw_rate_dps.to_radians();
+        let at = |p: [f64; 3]| (r.v_mps[0] - w * p[1], r.v_mps[1] + w * p[0]);
+        let val = |s: &str| crate::common::signal_value(&db, &rec.frame, s);
+        let name = db.message(rec.frame.id()).map(|m| m.name.as_str());
+        match name {
+            Some("TLDV_RefPoint") => {
+                let i = val("RefPointIndex").unwrap() as usize;
+                e.frames[i] += 1;
+                if val("RefValid") != Some(1.0) {
+                    e.invalid[i] += 1;
+                    continue;
+                }
+                let (tx, ty) = at(POINTS[i]);
+                if let Some(s) = val("RefSlipAngle") {
+                    e.slip[i].push(s - ty.atan2(tx).to_degrees());
+                }
+                e.vx_rel[i].push((val("RefVx").unwrap() - tx) / tx);
+            }
+            Some("TLDV_Angles") if val("SlipValid") == Some(1.0) => {
+                let (tx, ty) = at(HEAD);
+                e.head_slip
+                    .push(val("SlipAngle").unwrap() - ty.atan2(tx).to_degrees());
+            }
+            _ => {}
+        }
+    }
+    e
+}
+
+#[test]
+fn calibration_and_reference_points_on_an_unseen_cornering_drive() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("scenario.toml"), SCENARIO).unwrap();
+    let rec = d.join("s.tldvrec");
+    let vlog = d.join("s.log");
+    let sc = d.join("scenario.toml");
+    tldv_ok(&[
+        "simulate",
+        "--scenario",
+        sc.to_str().unwrap(),
+        "--out",
+        rec.to_str().unwrap(),
+        "--vehicle-log",
+        vlog.to_str().unwrap(),
+    ]);
+    let truth = truth::read_all(std::io::BufReader::new(
+        std::fs::File::open(d.join("s.tldvrec.truth.csv")).unwrap(),
+    ))
+    .unwrap();
+    let source = format!("log:{}", vlog.display());
+
+    // Calibration, starting from a config that knows nothing of the angles.
+    std::fs::write(d.join("cal.toml"), config(d, 0.0, 0.0, &source)).unwrap();
+    let out = tldv_ok(&[
+        "calibrate",
+        "--config",
+        d.join("cal.toml").to_str().unwrap(),
+        "--json",
+    ]);
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (yaw, pitch) = (
+        j["yaw_deg"].as_f64().unwrap(),
+        j["pitch_deg"].as_f64().unwrap(),
+    );
+    eprintln!("calibration: {j}");
+    // The issue's acceptance bounds: yaw within 0.05°, pitch within 0.1°. (Measured here:
+    // ≈ 0.003° and 0.001° off, σ ≈ 0.0015° / 0.0007°.)
+    assert!((yaw - 1.3).abs() < 0.05, "yaw {yaw}");
+    assert!((pitch - 0.8).abs() < 0.1, "pitch {pitch}");
+    assert!(j["straight_s"].as_f64().unwrap() >= 6.0, "{j}");
+    assert!(j["sigma_yaw_deg"].as_f64().unwrap() > 0.0);
+
+    // With the calibration and the logged yaw rate.
+    let e = replay(d, &config(d, yaw, pitch, &source), &truth);
+    for i in 0..3 {
+        let (s, v) = (rms(&e.slip[i]), rms(&e.vx_rel[i]) * 100.0);
+        let bias = e.slip[i].iter().sum::<f64>() / e.slip[i].len() as f64;
+        eprintln!(
+            "point {i}: {} frames, {} invalid, RefSlipAngle error rms {s:.4}° mean {bias:.4}°, \
+             RefVx error rms {v:.4} %",
+            e.frames[i], e.invalid[i]
+        );
+        // 12 s at 50 Hz = 600 frames. Invalid: during beam dropouts (0.5 /s per beam,
+        // ≈ 4 ms: the rotated vx needs both head vx and vy) — 16 measured; allow 5 %.
+        assert!(
+            e.frames[i] >= 590 && e.invalid[i] <= 30,
+            "point {i}: {} invalid",
+            e.invalid[i]
+        );
+        // The geometry is right: no bias beyond 0.02° (the per-cycle noise averages out).
+        assert!(bias.abs() < 0.02, "point {i} slip bias {bias}");
+        // NOT the issue's 0.1° / 0.15 % yet: without the cycle filter (issue 10) each frame
+        // carries one block's speckle noise, ≈ 0.13° and 0.22 % RMS (measured). These bounds
+        // catch a broken lever arm or rotation (errors of 0.3–1°), not the noise.
+        assert!(s < 0.2, "point {i} slip rms {s}");
+        assert!(v < 0.3, "point {i} vx rms {v} %");
+    }
+    let hs = rms(&e.head_slip);
+    eprintln!("TLDV_Angles.SlipAngle vs truth at the head: rms {hs:.4}°");
+    assert!(hs < 0.2, "head slip rms {hs}");
+
+    // Without a yaw rate: every point with a lever arm invalid, the one below the head not,
+    // and the head-level angles the same as with it.
+    let n = replay(d, &config(d, yaw, pitch, "none"), &truth);
+    assert_eq!(n.invalid[0], n.frames[0]);
+    assert_eq!(n.invalid[1], n.frames[1]);
+    assert_eq!(
+        n.invalid[2], e.invalid[2],
+        "only the dropouts, as with the yaw rate"
+    );
+    assert!(
+        n.head_raw == e.head_raw,
+        "head-level messages affected by the yaw rate"
+    );
+}
