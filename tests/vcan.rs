@@ -1103,7 +1103,7 @@ timeout_ms = 100
 
     // cantools decodes the same RefPoint values from the same capture.
     if let Some(ct) = cantools_decode(&out_log) {
-        let ct_refs: Vec<_> = ct.iter().filter(|c| c["id"] == 0x307).collect();
+        let ct_refs: Vec<_> = ct.iter().filter(|c| c["id"] == 0x308).collect();
         let all_refs: Vec<_> = frames
             .iter()
             .filter(|f| f["name"] == "TLDV_RefPoint")
