@@ -24,6 +24,7 @@ fn full_encode_allocates_nothing() {
     s.quality.beam_snr_db = [Some(30.0), None, Some(-50.0)];
     s.doppler[0].hz = Some(-7.7e6);
     s.distance_m = 1e12; // saturates
+    s.ref_points.count = 8; // the most reference points: 8 TLDV_RefPoint frames
     let mut frames = 0usize;
     // Warm-up outside the region (nothing lazy is expected, but be fair).
     for kind in MessageKind::ALL {
@@ -42,7 +43,8 @@ fn full_encode_allocates_nothing() {
     let v = std::hint::black_box(vec![0u8; 16]);
     assert_eq!(probe.change().allocations, 1);
     drop(v);
-    assert_eq!(frames, 100 * 12); // 1 + 1 + 4 Quality pages + 3 Doppler + 1 + 2 Info
+    // 1 + 1 + 4 Quality pages + 3 Doppler + 1 + 2 Info + 8 RefPoint + 1 YawRate
+    assert_eq!(frames, 100 * 21);
     assert_eq!(
         (stats.allocations, stats.reallocations),
         (0, 0),
