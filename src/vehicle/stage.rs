@@ -266,11 +266,12 @@ mod tests {
 
     proptest! {
         // The sim's forward model and the stage are inverses: a head mounted anywhere at any
-        // small angle, reporting v_head = Rᵀ (v_O + ω × r_H), gives back v_O + ω × r_P at each
+        // small angle (vx ≥ 5 m/s and |ω × r| ≤ 3 m/s keep every point above the slip gate),
+        // reporting v_head = Rᵀ (v_O + ω × r_H), gives back v_O + ω × r_P at each
         // point (1e-9 m/s: rotations of values up to 60 m/s).
         #[test]
         fn recovers_the_rigid_body_velocity_at_every_point(
-            vx in 1.0f64..60.0, vy in -5.0f64..5.0, vz in -1.0f64..1.0, w in -1.0f64..1.0,
+            vx in 5.0f64..60.0, vy in -5.0f64..5.0, vz in -1.0f64..1.0, w in -1.0f64..1.0,
             yaw in -0.2f64..0.2, pitch in -0.2f64..0.2, roll in -0.2f64..0.2,
             hx in -3.0f64..3.0, hy in -1.0f64..1.0, hz in -1.0f64..1.0,
             px in -3.0f64..3.0, py in -1.0f64..1.0,
