@@ -22,6 +22,7 @@
 pub mod ambiguity;
 pub mod assemble;
 pub mod bus;
+pub mod calibration;
 pub mod codec;
 pub mod config;
 pub mod decoded_log;
@@ -45,6 +46,8 @@ pub mod service;
 pub mod signals;
 pub mod sim;
 pub mod solve;
+pub mod vehicle;
+pub mod vehicle_feed;
 
 /// Error reports: an error and its `source()` chain, each cause printed once.
 pub mod report {

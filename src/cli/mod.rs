@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+mod calibrate;
 mod check;
 mod design;
 mod dump;
@@ -52,6 +53,8 @@ enum Command {
     Plot(plot::Args),
     /// Live view of a bus (one row per message) or, with --head, of the laser head's spectra.
     Monitor(monitor::Args),
+    /// Estimate the head's yaw and pitch on the vehicle from straight driving.
+    Calibrate(calibrate::Args),
 }
 
 /// Parse the command line, run the subcommand, map errors to exit status 1 (2 for usage).
@@ -73,6 +76,7 @@ pub fn main() -> ExitCode {
         Command::Export(a) => export::run(a),
         Command::Plot(a) => plot::run(a),
         Command::Monitor(a) => monitor::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

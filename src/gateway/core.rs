@@ -5,6 +5,7 @@
 use super::pipeline::Pipeline;
 use super::schedule::{Planned, Schedule};
 use super::tracker::{Measurement, Tracker};
+use super::vehicle::VehicleCore;
 use crate::bus::queue::Output;
 use crate::bus::{BusError, Timestamp};
 use crate::signals::{FrameBuf, GatewayEncoder, GatewaySignals};
@@ -43,6 +44,7 @@ pub struct Core {
     malformed_logged: u64,
     last_malformed_log: Option<Instant>,
     epoch: (Instant, SystemTime),
+    vehicle: Option<VehicleCore>,
 }
 
 impl std::fmt::Debug for Core {
@@ -77,7 +79,19 @@ impl Core {
             malformed_logged: 0,
             last_malformed_log: None,
             epoch: (start, wall),
+            vehicle: None,
         }
+    }
+
+    /// Add the vehicle stage (mounting, reference points, yaw rate).
+    pub fn with_vehicle(mut self, vehicle: VehicleCore) -> Self {
+        self.vehicle = Some(vehicle);
+        self
+    }
+
+    /// The vehicle stage, if configured.
+    pub fn vehicle_mut(&mut self) -> Option<&mut VehicleCore> {
+        self.vehicle.as_mut()
     }
 
     fn timestamp(&self, now: Instant) -> Timestamp {
@@ -86,6 +100,9 @@ impl Core {
 
     /// A measurement arrived at `now`.
     pub fn on_measurement(&mut self, m: &Measurement, now: Instant) {
+        if let Some(v) = self.vehicle.as_mut() {
+            v.on_measurement(m.head_time_ns, now);
+        }
         match self.tracker.update(m, now) {
             Ok(_) => self.schedule.on_measurement(now),
             Err(e) => self.on_malformed(&format!("measurement rejected: {e}"), now),
@@ -127,6 +144,11 @@ impl Core {
         // The output controller's health (bus-off, error passive) on top of the sensor's.
         self.output.poll_health(now);
         self.signals.quality.state = self.output.health.quality(now, self.signals.quality.state);
+        if let Some(v) = self.vehicle.as_mut() {
+            if let Err(e) = v.apply(now, &mut self.signals) {
+                tracing::error!("{e}; the yaw rate goes stale");
+            }
+        }
         let at = self.timestamp(now);
         let (encoder, output, signals, frames) = (
             &mut self.encoder,

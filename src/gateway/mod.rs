@@ -14,6 +14,8 @@
 //!   ([`tracker::GatingConfig`] is its `[gating]` table);
 //! - [`schedule`]: when each message leaves (cyclic / on measurement);
 //! - [`senders`]: which network peer may feed records (allowed ranges, one head at a time);
+//! - [`vehicle`]: mounting rotation, reference points and the yaw rate, applied to the
+//!   tracker's signals (after its filter) at send time;
 //! - [`core`]: [`core::Core`] ties tracker, schedule, encoder and the output queue together,
 //!   the same whether time is the wall clock (the live service) or the head's own timestamps
 //!   ([`core::run_offline`]).
@@ -26,3 +28,4 @@ pub mod pipeline;
 pub mod schedule;
 pub mod senders;
 pub mod tracker;
+pub mod vehicle;

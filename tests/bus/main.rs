@@ -33,3 +33,4 @@ mod see_plot;
 mod service_cli;
 mod service_inprocess;
 mod service_sim_truth;
+mod vehicle_e2e;

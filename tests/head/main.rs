@@ -20,3 +20,4 @@ mod protocol_files;
 mod sim_cli;
 mod sim_scenario;
 mod sim_synthesis;
+mod sim_vehicle;
