@@ -185,18 +185,19 @@ fn a_recording_is_plotted_through_the_offline_pipeline() {
     );
 }
 
-/// The built-in DBC plus what other issues add: `TLDV_RefPoint` (paged by `RefPointIndex`,
+/// The built-in DBC plus a multiplexed variant of the reference points, `TLDV_RefPointMux`
+/// (paged by `RefPointIndex`,
 /// `RefSlipAngle` on every page, `RefValid`; the page signals `RefAge0/1` tell the decoder
 /// which pages exist) and a per-beam line width on a new message.
 fn extended_dbc() -> String {
-    let extra = "BO_ 776 TLDV_RefPoint: 8 TLDV
+    let extra = "BO_ 790 TLDV_RefPointMux: 8 TLDV
  SG_ RefPointIndex M : 0|4@1+ (1,0) [0|15] \"\" VEHICLE
  SG_ RefValid : 4|1@1+ (1,0) [0|1] \"\" VEHICLE
  SG_ RefSlipAngle : 16|16@1- (0.01,0) [-180|180] \"deg\" VEHICLE
  SG_ RefAge0 m0 : 32|8@1+ (1,0) [0|255] \"ms\" VEHICLE
  SG_ RefAge1 m1 : 32|8@1+ (1,0) [0|255] \"ms\" VEHICLE
 
-BO_ 777 TLDV_LineWidth: 8 TLDV
+BO_ 791 TLDV_LineWidth: 8 TLDV
  SG_ Beam1LineWidth : 0|16@1+ (10,0) [0|655350] \"Hz\" VEHICLE
  SG_ Beam2LineWidth : 16|16@1+ (10,0) [0|655350] \"Hz\" VEHICLE
 
@@ -210,7 +211,7 @@ fn reference_points_and_line_width_get_their_panels() {
     use tldv::bus::candump::{IfaceName, LogRecord};
     use tldv::bus::Timestamp;
     let db = Database::from_dbc_str(&extended_dbc()).unwrap();
-    let rp = db.message_by_name("TLDV_RefPoint").unwrap();
+    let rp = db.message_by_name("TLDV_RefPointMux").unwrap();
     let lw = db.message_by_name("TLDV_LineWidth").unwrap();
     let set = |m: &tldv::codec::MessagePlan, data: &mut [u8], name: &str, v: f64| {
         m.signals[m.signal_index(name).unwrap()]
