@@ -570,8 +570,12 @@ fn e2e_simulator_udp_to_vcan0_seen_by_candump() {
             .filter(|r| r.t_s >= (head_t - 0.2).min(last_t) && r.t_s <= head_t + 0.05)
             .map(|r| (vx - r.v_mps[0]).abs())
             .fold(f64::MAX, f64::min);
+        // After the last record the cycle filter keeps predicting with the ramp's
+        // acceleration (5 m/s², 5 → 15 m/s in 2 s) until its staleness timeout, while the
+        // truth CSV ends: allow that extrapolation, 5 m/s² × the time past the last record.
+        let past_end = (head_t - last_t).max(0.0);
         assert!(
-            near < 0.05,
+            near < 0.05 + 5.0 * past_end,
             "Vx {vx} at {t} (head time {head_t:.3} s): {near} m/s off"
         );
         // Vy: truth 0. Offline on the host this scenario (N = 256, 0.7 % speckle broadening)
