@@ -559,6 +559,11 @@ fn e2e_simulator_udp_to_vcan0_seen_by_candump() {
     let last_t = truth.last().unwrap().t_s;
     for (t, vx, vy) in &vel {
         let head_t = t - offset;
+        // The cycle filter's start-up (step overshoot ≤ 18 %, settled within ~0.3 s of head
+        // time, docs/performance.md) is not the steady-state accuracy checked here.
+        if head_t < 0.3 {
+            continue;
+        }
         // The value: within 0.05 m/s (speckle-limited estimator error plus the 0.01 m/s DBC
         // step) of the true vx of a record near its time. Near: at most 200 ms before or
         // 50 ms after the fitted head time — how far the emulated guest delays the
