@@ -40,20 +40,8 @@ fn fixtures() -> Vec<PathBuf> {
     v
 }
 
-fn python() -> PathBuf {
-    let out = Command::new(root().join("tools/ensure-venv"))
-        .output()
-        .expect("cannot run tools/ensure-venv");
-    assert!(
-        out.status.success(),
-        "tools/ensure-venv failed (cantools interop tests need it):\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
-}
-
 fn run_py(args: &[&str]) -> Vec<Value> {
-    let out = Command::new(python())
+    let out = Command::new(crate::common::venv_python())
         .arg(root().join("tests/dbc_interop.py"))
         .args(args)
         .output()

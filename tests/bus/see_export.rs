@@ -19,18 +19,6 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-fn python() -> PathBuf {
-    let out = Command::new(root().join("tools/ensure-venv"))
-        .output()
-        .expect("cannot run tools/ensure-venv");
-    assert!(
-        out.status.success(),
-        "tools/ensure-venv failed (asammdf checks need it):\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
-}
-
 fn tldv(args: &[&str]) -> Output {
     Command::new(TLDV).args(args).output().expect("spawn tldv")
 }
@@ -77,7 +65,7 @@ fn check(mode: &str, file: &Path, dump: &Path) -> Value {
 }
 
 fn check_with(mode: &str, file: &Path, dump: &Path, dbc: &Path) -> Value {
-    let out = Command::new(python())
+    let out = Command::new(crate::common::venv_python())
         .arg(root().join("tests/see_export.py"))
         .args([mode, file.to_str().unwrap(), dump.to_str().unwrap()])
         .arg(dbc)
