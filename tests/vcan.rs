@@ -387,8 +387,10 @@ summary_interval_s = 0
 
 /// config/scenarios/straight.toml made light enough for a TCG guest (~10x slower than the
 /// host, where simulating and estimating 1000 blocks/s of 3 x 1024 samples takes ~9 ms per
-/// block): 2 s, 100 blocks/s (one per Velocity cycle) of 256 samples (N·SNR = 24 dB, still
-/// far above the ~17 dB peak-search threshold). Motion unchanged: vx ramps 5 → 25 m/s over 4 s, so 5 → 15 here.
+/// block): 2 s, 50 blocks/s (one per two Velocity cycles; at 100 blocks/s the simulator in
+/// the guest needs ~13 ms per 10 ms block and falls 0.2–0.6 s behind in 2 s) of 256 samples
+/// (N·SNR = 24 dB, still far above the ~17 dB peak-search threshold). Motion unchanged: vx
+/// ramps 5 → 25 m/s over 4 s, so 5 → 15 here.
 fn short_scenario(dir: &std::path::Path) -> std::path::PathBuf {
     let base = std::fs::read_to_string(
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenarios/straight.toml"),
@@ -397,7 +399,7 @@ fn short_scenario(dir: &std::path::Path) -> std::path::PathBuf {
     let mut text = base.clone();
     for (from, to) in [
         ("duration_s = 5.0 ", "duration_s = 2.0 "),
-        ("block_rate_hz = 1000.0 ", "block_rate_hz = 100.0 "),
+        ("block_rate_hz = 1000.0 ", "block_rate_hz = 50.0 "),
         ("n = 1024 ", "n = 256 "),
     ] {
         assert!(text.contains(from), "straight.toml no longer has {from:?}");
@@ -417,6 +419,19 @@ fn times_of(frames: &[serde_json::Value], name: &str, page: Option<u64>) -> Vec<
         .filter(|f| page.is_none() || f["signals"]["QualityPage"].as_u64() == page)
         .map(|f| f["t"].as_f64().unwrap())
         .collect()
+}
+
+/// The truth's vx at head time `t`, interpolated between rows (clamped to the first and last).
+fn truth_vx_at(truth: &[tldv::sim::truth::Truth], t: f64) -> f64 {
+    match truth.iter().position(|r| r.t_s >= t) {
+        None => truth[truth.len() - 1].v_mps[0],
+        Some(0) => truth[0].v_mps[0],
+        Some(i) => {
+            let (p, q) = (&truth[i - 1], &truth[i]);
+            let w = (t - p.t_s) / (q.t_s - p.t_s);
+            p.v_mps[0] + w * (q.v_mps[0] - p.v_mps[0])
+        }
+    }
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -450,7 +465,7 @@ fn e2e_simulator_udp_to_vcan0_seen_by_candump() {
     let rec = gw.path("run.tldvrec");
     // The head is another device in a car; here it shares the guest's two CPUs with the
     // gateway, so it runs at a lower priority.
-    run(
+    let sim = Spawned::start(
         Command::new("nice")
             .args(["-n", "10"])
             .arg(tldv_bin())
@@ -459,8 +474,11 @@ fn e2e_simulator_udp_to_vcan0_seen_by_candump() {
             .arg("--out")
             .arg(&rec)
             .args(["--udp", &format!("127.0.0.1:{port}")]),
-        Duration::from_secs(60),
-    );
+    )
+    .wait(Duration::from_secs(60));
+    assert!(sim.status.success(), "simulator: {sim:?}");
+    // Whether the simulated head kept its block rate (shown when a check below fails).
+    eprintln!("simulator: {}", sim.stderr.trim());
     std::thread::sleep(Duration::from_millis(300));
     let log = gw.path("vcan0.log");
     std::fs::write(&log, dump.stop_log()).unwrap();
@@ -522,9 +540,16 @@ fn e2e_simulator_udp_to_vcan0_seen_by_candump() {
         );
     }
 
-    // Ground truth: the simulator's own CSV. The bus has wall-clock times and the truth head
-    // times; the offset between them is fitted (median of where each Vx sits on the ramp),
-    // then every valid Vx must lie on the ramp at its own time.
+    // Ground truth: the simulator's own CSV. The bus has wall-clock times, the truth head
+    // times. Each frame carries the filter's prediction to its send instant, mapped to head
+    // time through the newest record's arrival, so a frame's lag behind the truth is that
+    // record's delay in transit — which the emulated guest lets grow from ~0 at the start to
+    // ~80 ms (guest stalls; measured spread from the 5 % percentile: median 0.01–0.02 s,
+    // 95 % 0.02–0.04 s, max 0.06–0.09 s). So no single offset fits every frame: the
+    // zero-delay offset is fitted as a low percentile (5 %) of where each Vx sits on the
+    // ramp, and every valid Vx must lie on the ramp at its own time delayed by 0–250 ms.
+    // What that window cannot see — a jump or a noisy value — the frame-to-frame check
+    // below does.
     let truth = tldv::sim::truth::read_all(std::io::BufReader::new(
         std::fs::File::open(format!("{}.truth.csv", rec.display())).unwrap(),
     ))
@@ -544,11 +569,12 @@ fn e2e_simulator_udp_to_vcan0_seen_by_candump() {
     // 2 s at 10 ms is 200 frames; start-up, the tail and dropouts take some.
     assert!(vel.len() >= 120, "only {} valid velocity frames", vel.len());
     let t_on_ramp = |vx: f64| truth.iter().find(|r| r.v_mps[0] >= vx).map(|r| r.t_s);
-    let offset = median(
-        vel.iter()
-            .filter_map(|(t, vx, _)| t_on_ramp(*vx).map(|h| t - h))
-            .collect(),
-    );
+    let mut delays: Vec<f64> = vel
+        .iter()
+        .filter_map(|(t, vx, _)| t_on_ramp(*vx).map(|h| t - h))
+        .collect();
+    delays.sort_by(f64::total_cmp);
+    let offset = delays[delays.len() / 20];
     let (lo, hi) = vel.iter().fold((f64::MAX, f64::MIN), |(lo, hi), v| {
         (lo.min(v.1), hi.max(v.1))
     });
@@ -565,28 +591,53 @@ fn e2e_simulator_udp_to_vcan0_seen_by_candump() {
             continue;
         }
         // The value: within 0.05 m/s (speckle-limited estimator error plus the 0.01 m/s DBC
-        // step) of the true vx of a record near its time. Near: at most 200 ms before or
-        // 50 ms after the fitted head time — how far the emulated guest delays the
-        // simulator's datagrams (its own stalls reach ~70 ms, the simulator runs at a lower
-        // priority). The exact-time check of the same values is the offline replay test.
-        let near = truth
+        // step) of the true vx near its time. Near: at most 250 ms before
+        // (the transit delay, above) or 20 ms after (the 5 % percentile is not the very
+        // least delay) the fitted head time. The exact-time check of the same values is the
+        // offline replay test.
+        // After the run the gateway holds the last record until input_timeout_ms.
+        let (a, b) = ((head_t - 0.25).min(last_t), head_t + 0.02);
+        // The truth rows are one block apart (20 ms, 0.1 m/s of ramp): interpolate between
+        // them, so the bound is not eaten by the rows' spacing.
+        let (lo, hi) = truth
             .iter()
-            // After the run the gateway holds the last record until input_timeout_ms.
-            .filter(|r| r.t_s >= (head_t - 0.2).min(last_t) && r.t_s <= head_t + 0.05)
-            .map(|r| (vx - r.v_mps[0]).abs())
-            .fold(f64::MAX, f64::min);
+            .filter(|r| r.t_s > a && r.t_s < b)
+            .map(|r| r.v_mps[0])
+            .chain([truth_vx_at(&truth, a), truth_vx_at(&truth, b)])
+            .fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        let near = (lo - vx).max(vx - hi).max(0.0);
         // After the last record the cycle filter keeps predicting with the ramp's
         // acceleration (5 m/s², 5 → 15 m/s in 2 s) until its staleness timeout, while the
         // truth CSV ends: allow that extrapolation, 5 m/s² × the time past the last record.
         let past_end = (head_t - last_t).max(0.0);
         assert!(
             near < 0.05 + 5.0 * past_end,
-            "Vx {vx} at {t} (head time {head_t:.3} s): {near} m/s off"
+            "Vx {vx} at {t} (head time {head_t:.3} s): {near} m/s off; delays p5 {offset:.3} \
+             p50 {:.3} p95 {:.3} max {:.3} s",
+            delays[delays.len() / 2],
+            delays[delays.len() * 19 / 20],
+            delays[delays.len() - 1]
         );
         // Vy: truth 0. Offline on the host this scenario (N = 256, 0.7 % speckle broadening)
         // gives Vy rms 0.068 m/s, max 0.28 m/s over 10 s up to 25 m/s: allow 0.35 m/s per
         // frame (≈ 5 σ) and an rms of 0.1 m/s below.
         assert!(vy.abs() < 0.35, "Vy {vy} at {t}");
+    }
+    // Frame to frame, Vx moves as the ramp does (5 m/s² × Δt) plus the filter's response to
+    // each new measurement: offline, on the host, this scenario (seeds 1–3) steps by at most
+    // 0.15–0.23 m/s beyond the ramp (p95 0.11–0.12): allow 0.3 m/s. A fold, a restart, or a
+    // send-instant mapping that follows the transit jitter (a 30 ms jitter moves the
+    // prediction by 0.15 m/s on top of that) jumps further.
+    for w in vel.windows(2) {
+        let ((t0, v0, _), (t1, v1, _)) = (w[0], w[1]);
+        if t0 - offset < 0.3 {
+            continue;
+        }
+        assert!(
+            (v1 - v0 - 5.0 * (t1 - t0)).abs() <= 0.3,
+            "Vx jumps {v0} → {v1} m/s in {:.3} s at {t1}",
+            t1 - t0
+        );
     }
     let vy_rms = (vel.iter().map(|v| v.2 * v.2).sum::<f64>() / vel.len() as f64).sqrt();
     assert!(vy_rms < 0.1, "Vy rms {vy_rms} m/s");

@@ -12,6 +12,7 @@
 //! - [`pipeline`]: one record's bytes → [`tracker::Measurement`];
 //! - [`tracker`]: measurements → bus signal values, with state, staleness and gating
 //!   ([`tracker::GatingConfig`] is its `[gating]` table);
+//! - [`head_clock`]: send instants → head time, by the least transit delay seen;
 //! - [`schedule`]: when each message leaves (cyclic / on measurement);
 //! - [`senders`]: which network peer may feed records (allowed ranges, one head at a time);
 //! - [`core`]: [`core::Core`] ties tracker, schedule, encoder and the output queue together,
@@ -22,6 +23,7 @@
 //! [`crate::service`].
 
 pub mod core;
+pub mod head_clock;
 pub mod pipeline;
 pub mod schedule;
 pub mod senders;

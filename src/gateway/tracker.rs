@@ -10,12 +10,13 @@
 //! The velocities sent come from the cycle filter ([`crate::filter::VelocityFilter`]): every
 //! measurement is offered to it (components determined by the valid beams; a component that
 //! needs the no-heave assumption only when the filter would otherwise go stale on it), and
-//! each frame carries its prediction to the send instant, mapped to head time as the newest
-//! measurement's head time plus the time since it arrived. `filter.mode = "newest"` sends the
+//! each frame carries its prediction to the send instant, mapped to head time by the least
+//! transit delay of the last second ([`super::head_clock`]). `filter.mode = "newest"` sends the
 //! newest measurement's solution as it is.
 //!
 //! Pure: time comes in as `std::time::Instant` arguments, so tests drive it with any clock.
 
+use super::head_clock::HeadClock;
 use crate::ambiguity::{Aliasing, AmbiguityConfig, Lock, LockState, Measured, Resolver, Step};
 use crate::filter::{
     AxisMeasurement, FilterConfig, FilterError, FilterMode, Outcome, VelocityFilter,
@@ -158,6 +159,8 @@ pub struct Tracker {
     gating: GatingConfig,
     info: InfoSignals,
     latest: Option<Latest>,
+    /// Send instants → head time, for the filter's prediction.
+    clock: HeadClock,
     distance_m: f64,
     last_distance_point: Option<(u64, f64)>,
     slip_enabled: bool,
@@ -190,6 +193,7 @@ impl Tracker {
             gating,
             info,
             latest: None,
+            clock: HeadClock::new(),
             distance_m: 0.0,
             last_distance_point: None,
             slip_enabled: false,
@@ -300,16 +304,10 @@ impl Tracker {
         }
     }
 
-    /// Head time (ns) corresponding to `now`: the newest measurement's head time plus the
-    /// time since it arrived.
+    /// Head time (ns) corresponding to `now`, by the least transit delay of the last second
+    /// ([`HeadClock`]).
     fn head_time_at(&self, now: Instant) -> Option<u64> {
-        let l = self.latest.as_ref()?;
-        let since = now.saturating_duration_since(l.received).as_nanos();
-        Some(
-            l.measurement
-                .head_time_ns
-                .saturating_add(u64::try_from(since).unwrap_or(u64::MAX)),
-        )
+        self.clock.head_time_at(now)
     }
 
     /// Number of beams expected.
@@ -402,6 +400,7 @@ impl Tracker {
         let fault = solution
             .residual_rms_hz
             .is_some_and(|r| r > self.gating.max_residual_hz);
+        self.clock.arrived(m.head_time_ns, now);
         let latest = self.latest.insert(Latest {
             received: now,
             measurement: m,
