@@ -1,7 +1,8 @@
-//! Vehicle-level output end to end on a scenario written here (not a shipped one): straight,
-//! a steady turn at 12 deg/s, straight again; the head 1.7 m ahead of the origin and 0.45 m
-//! right of the centre line, turned 1.3° in yaw and 0.8° in pitch (0.2° roll, "measured");
-//! I/Q, speckle and dropouts on; yaw rate on the vehicle bus at 100 Hz with 0.05 deg/s noise.
+//! Vehicle-level output end to end on scenarios written here (not shipped ones): straight,
+//! a steady turn, straight again. First drive: a right turn at 12 deg/s, the head 1.7 m ahead
+//! of the origin and 0.45 m right of the centre line, turned 1.3° in yaw and 0.8° in pitch
+//! (0.2° roll, "measured"); second: its mirror at 25 m/s with another mounting. I/Q, speckle
+//! and dropouts on; yaw rate on the vehicle bus at 100 Hz with 0.05 deg/s noise.
 //!
 //! `tldv simulate --vehicle-log` → `tldv calibrate` → `tldv-replay offline` with the
 //! calibration and `[vehicle] source = "log:…"` → frames decoded by our codec and compared
@@ -15,7 +16,36 @@ use tldv::bus::candump::CandumpReader;
 use tldv::codec::Database;
 use tldv::sim::truth;
 
-const SCENARIO: &str = r#"
+/// One drive of the class the issue describes: straight 4 s, a 0.6 s transition into a
+/// steady turn, the turn until 7.4 s, out of it by 8 s, straight to 12 s.
+struct Drive {
+    /// The head's true position in the vehicle frame (m).
+    head: [f64; 3],
+    /// The head's true yaw, pitch, roll on the vehicle (deg); roll is "measured" (given).
+    yaw_deg: f64,
+    pitch_deg: f64,
+    roll_deg: f64,
+    /// Speed (m/s), the turn's yaw rate (deg/s) and the origin's lateral velocity in it.
+    vx_mps: f64,
+    yaw_rate_dps: f64,
+    vy_turn_mps: f64,
+    seed: u64,
+}
+
+impl Drive {
+    fn scenario(&self) -> String {
+        let Drive {
+            head: [hx, hy, hz],
+            yaw_deg,
+            pitch_deg,
+            roll_deg,
+            vx_mps: vx,
+            yaw_rate_dps: w,
+            vy_turn_mps: vy,
+            seed,
+        } = self;
+        format!(
+            r#"
 duration_s = 12.0
 block_rate_hz = 1000.0
 fs_hz = 40.0e6
@@ -24,7 +54,7 @@ mode = "iq"
 output = "samples"
 sample_type = "i16"
 snr_db = [0.0, 0.0, 0.0]
-seed = 29
+seed = {seed}
 [speckle]
 line_broadening = 0.007
 amplitude_fading = 0.3
@@ -33,43 +63,55 @@ fading_time_s = 0.01
 rate_hz = 0.5
 mean_duration_s = 0.004
 [mounting]
-position_m = [1.7, 0.45, 0.5]
-yaw_deg = 1.3
-pitch_deg = 0.8
-roll_deg = 0.2
+position_m = [{hx}, {hy}, {hz}]
+yaw_deg = {yaw_deg}
+pitch_deg = {pitch_deg}
+roll_deg = {roll_deg}
 [vehicle_bus]
 rate_hz = 100.0
 yaw_rate_noise_dps = 0.05
 [[motion]]
 t_s = 0.0
-vx_mps = 18.0
+vx_mps = {vx}
 [[motion]]
 t_s = 4.0
-vx_mps = 18.0
+vx_mps = {vx}
 [[motion]]
 t_s = 4.6
-vx_mps = 18.0
-vy_mps = -0.12
-yaw_rate_dps = 12.0
+vx_mps = {vx}
+vy_mps = {vy}
+yaw_rate_dps = {w}
 [[motion]]
 t_s = 7.4
-vx_mps = 18.0
-vy_mps = -0.12
-yaw_rate_dps = 12.0
+vx_mps = {vx}
+vy_mps = {vy}
+yaw_rate_dps = {w}
 [[motion]]
 t_s = 8.0
-vx_mps = 18.0
+vx_mps = {vx}
 [[motion]]
 t_s = 12.0
-vx_mps = 18.0
-"#;
+vx_mps = {vx}
+"#
+        )
+    }
 
-const HEAD: [f64; 3] = [1.7, 0.45, 0.5];
-const POINTS: [[f64; 3]; 3] = [[0.0, 0.0, 0.0], [2.9, 0.0, 0.0], [1.7, 0.45, 0.0]];
+    /// Reference points: rear axle (the origin), front axle, the road below the head.
+    fn points(&self) -> [[f64; 3]; 3] {
+        [
+            [0.0, 0.0, 0.0],
+            [2.9, 0.0, 0.0],
+            [self.head[0], self.head[1], 0.0],
+        ]
+    }
 
-fn config(dir: &Path, yaw: f64, pitch: f64, source: &str) -> String {
-    format!(
-        r#"[input]
+    /// The gateway's config: the head's position and roll as measured, yaw and pitch as
+    /// given (from the calibration, or 0 before it).
+    fn config(&self, dir: &Path, yaw: f64, pitch: f64, source: &str) -> String {
+        let [[ax, ay, az], [bx, by, bz], [cx, cy, cz]] = self.points();
+        let [hx, hy, hz] = self.head;
+        format!(
+            r#"[input]
 source = "file:{rec}"
 pace = "fast"
 [dsp]
@@ -77,24 +119,26 @@ direction = "iq"
 [output]
 target = "log:-"
 [mounting]
-position_m = [1.7, 0.45, 0.5]
+position_m = [{hx}, {hy}, {hz}]
 yaw_deg = {yaw}
 pitch_deg = {pitch}
-roll_deg = 0.2
+roll_deg = {roll}
 [[reference_points]]
 name = "rear_axle"
-position_m = [0.0, 0.0, 0.0]
+position_m = [{ax}, {ay}, {az}]
 [[reference_points]]
 name = "front_axle"
-position_m = [2.9, 0.0, 0.0]
+position_m = [{bx}, {by}, {bz}]
 [[reference_points]]
 name = "below_head"
-position_m = [1.7, 0.45, 0.0]
+position_m = [{cx}, {cy}, {cz}]
 [vehicle]
 source = "{source}"
 "#,
-        rec = dir.join("s.tldvrec").display()
-    )
+            roll = self.roll_deg,
+            rec = dir.join("s.tldvrec").display()
+        )
+    }
 }
 
 struct Errors {
@@ -112,7 +156,7 @@ fn rms(v: &[f64]) -> f64 {
 }
 
 /// Replay with `cfg`, decode, compare with the truth at each point.
-fn replay(dir: &Path, cfg: &str, truth: &[truth::Truth]) -> Errors {
+fn replay(drive: &Drive, dir: &Path, cfg: &str, truth: &[truth::Truth]) -> Errors {
     let cfg_path = dir.join("gw.toml");
     std::fs::write(&cfg_path, cfg).unwrap();
     let log = dir.join("out.log");
@@ -159,14 +203,14 @@ fn replay(dir: &Path, cfg: &str, truth: &[truth::Truth]) -> Errors {
                     e.invalid[i] += 1;
                     continue;
                 }
-                let (tx, ty) = at(POINTS[i]);
+                let (tx, ty) = at(drive.points()[i]);
                 if let Some(s) = val("RefSlipAngle") {
                     e.slip[i].push(s - ty.atan2(tx).to_degrees());
                 }
                 e.vx_rel[i].push((val("RefVx").unwrap() - tx) / tx);
             }
             Some("TLDV_Angles") if val("SlipValid") == Some(1.0) => {
-                let (tx, ty) = at(HEAD);
+                let (tx, ty) = at(drive.head);
                 e.head_slip
                     .push(val("SlipAngle").unwrap() - ty.atan2(tx).to_degrees());
             }
@@ -176,11 +220,43 @@ fn replay(dir: &Path, cfg: &str, truth: &[truth::Truth]) -> Errors {
     e
 }
 
+/// The drive of the module doc: a right turn, the head ahead and right of the centre line.
 #[test]
 fn calibration_and_reference_points_on_an_unseen_cornering_drive() {
+    check(&Drive {
+        head: [1.7, 0.45, 0.5],
+        yaw_deg: 1.3,
+        pitch_deg: 0.8,
+        roll_deg: 0.2,
+        vx_mps: 18.0,
+        yaw_rate_dps: 12.0,
+        vy_turn_mps: -0.12,
+        seed: 29,
+    });
+}
+
+/// The mirror of it and more: a left turn at 25 m/s, the head left of the centre line and
+/// closer to the origin, turned the other way in yaw and roll.
+#[test]
+fn calibration_and_reference_points_on_a_left_turn_with_the_head_turned_left() {
+    check(&Drive {
+        head: [1.1, -0.6, 0.45],
+        yaw_deg: -1.1,
+        pitch_deg: 0.6,
+        roll_deg: -0.3,
+        vx_mps: 25.0,
+        yaw_rate_dps: -10.0,
+        vy_turn_mps: 0.1,
+        seed: 7,
+    });
+}
+
+/// Simulate `drive`, calibrate, replay with and without the yaw rate, check the issue's
+/// acceptance bounds.
+fn check(drive: &Drive) {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    std::fs::write(d.join("scenario.toml"), SCENARIO).unwrap();
+    std::fs::write(d.join("scenario.toml"), drive.scenario()).unwrap();
     let rec = d.join("s.tldvrec");
     let vlog = d.join("s.log");
     let sc = d.join("scenario.toml");
@@ -200,7 +276,7 @@ fn calibration_and_reference_points_on_an_unseen_cornering_drive() {
     let source = format!("log:{}", vlog.display());
 
     // Calibration, starting from a config that knows nothing of the angles.
-    std::fs::write(d.join("cal.toml"), config(d, 0.0, 0.0, &source)).unwrap();
+    std::fs::write(d.join("cal.toml"), drive.config(d, 0.0, 0.0, &source)).unwrap();
     let out = tldv_ok(&[
         "calibrate",
         "--config",
@@ -215,13 +291,13 @@ fn calibration_and_reference_points_on_an_unseen_cornering_drive() {
     eprintln!("calibration: {j}");
     // The issue's acceptance bounds: yaw within 0.05°, pitch within 0.1°. (Measured here:
     // ≈ 0.003° and 0.001° off, σ ≈ 0.0015° / 0.0007°.)
-    assert!((yaw - 1.3).abs() < 0.05, "yaw {yaw}");
-    assert!((pitch - 0.8).abs() < 0.1, "pitch {pitch}");
+    assert!((yaw - drive.yaw_deg).abs() < 0.05, "yaw {yaw}");
+    assert!((pitch - drive.pitch_deg).abs() < 0.1, "pitch {pitch}");
     assert!(j["straight_s"].as_f64().unwrap() >= 6.0, "{j}");
     assert!(j["sigma_yaw_deg"].as_f64().unwrap() > 0.0);
 
     // With the calibration and the logged yaw rate.
-    let e = replay(d, &config(d, yaw, pitch, &source), &truth);
+    let e = replay(drive, d, &drive.config(d, yaw, pitch, &source), &truth);
     for i in 0..3 {
         let (s, v) = (rms(&e.slip[i]), rms(&e.vx_rel[i]) * 100.0);
         let bias = e.slip[i].iter().sum::<f64>() / e.slip[i].len() as f64;
@@ -230,28 +306,31 @@ fn calibration_and_reference_points_on_an_unseen_cornering_drive() {
              RefVx error rms {v:.4} %",
             e.frames[i], e.invalid[i]
         );
-        // 12 s at 50 Hz = 600 frames. Invalid: during beam dropouts (0.5 /s per beam,
-        // ≈ 4 ms: the rotated vx needs both head vx and vy) — 16 measured; allow 5 %.
+        // 12 s at 50 Hz = 600 frames. Invalid: the cycle filter bridges the beam dropouts
+        // (0.5 /s per beam, ≈ 4 ms), so 0 are measured; allow 5 % (a dropout longer than
+        // the filter's staleness).
         assert!(
             e.frames[i] >= 590 && e.invalid[i] <= 30,
             "point {i}: {} invalid",
             e.invalid[i]
         );
-        // The geometry is right: no bias beyond 0.02° (the per-cycle noise averages out).
+        // The geometry is right: no bias beyond 0.02° (the per-cycle noise averages out;
+        // measured ≈ 0.001°).
         assert!(bias.abs() < 0.02, "point {i} slip bias {bias}");
-        // NOT the issue's 0.1° / 0.15 % yet: without the cycle filter (issue 10) each frame
-        // carries one block's speckle noise, ≈ 0.13° and 0.22 % RMS (measured). These bounds
-        // catch a broken lever arm or rotation (errors of 0.3–1°), not the noise.
-        assert!(s < 0.2, "point {i} slip rms {s}");
-        assert!(v < 0.3, "point {i} vx rms {v} %");
+        // The issue's acceptance bounds. Measured with the cycle filter: ≈ 0.036° and
+        // 0.063 % on the right turn (without it, one block's speckle noise per frame gave
+        // 0.13° and 0.22 %).
+        assert!(s < 0.1, "point {i} slip rms {s}");
+        assert!(v < 0.15, "point {i} vx rms {v} %");
     }
     let hs = rms(&e.head_slip);
     eprintln!("TLDV_Angles.SlipAngle vs truth at the head: rms {hs:.4}°");
-    assert!(hs < 0.2, "head slip rms {hs}");
+    // The issue: within 0.1° of the truth at the head (measured ≈ 0.036° RMS).
+    assert!(hs < 0.1, "head slip rms {hs}");
 
     // Without a yaw rate: every point with a lever arm invalid, the one below the head not,
     // and the head-level angles the same as with it.
-    let n = replay(d, &config(d, yaw, pitch, "none"), &truth);
+    let n = replay(drive, d, &drive.config(d, yaw, pitch, "none"), &truth);
     assert_eq!(n.invalid[0], n.frames[0]);
     assert_eq!(n.invalid[1], n.frames[1]);
     assert_eq!(
