@@ -240,7 +240,10 @@ pub struct EstimatorConfig {
     pub estimator: EstimatorKind,
     /// Search band of the *spectral peak* in Hz, as seen in the sampled signal: signed within
     /// (−fs/2, fs/2) for I/Q, within (0, fs/2) for real input (the shift is subtracted after
-    /// the search). `None`: the whole band less 2 bins at DC (real) and at Nyquist.
+    /// the search). `None`: for I/Q the whole circle −fs/2 .. fs/2 without edges (a line at
+    /// ±fs/2 is measured across the wrap and reported in [−fs/2, fs/2)); for real input the
+    /// band less 2 bins at DC and at Nyquist. ([`Self::effective_band_hz`] keeps the 2-bin
+    /// guard for I/Q too: it is the range `tldv design` calls unambiguous.)
     pub band_hz: Option<(f64, f64)>,
     /// Direction mode.
     pub direction: Direction,

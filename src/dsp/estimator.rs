@@ -235,6 +235,10 @@ pub struct BeamEstimator {
     band_bins: (i64, i64),
     /// Search band in Hz.
     band_hz: (f64, f64),
+    /// The band is the whole circle of an I/Q spectrum (−fs/2 .. fs/2, no `band_hz` set): it
+    /// has no edges, a line near ±fs/2 is measured across the wrap, and the frequency is
+    /// reported wrapped into [−fs/2, fs/2) — beyond that, `crate::ambiguity` tracks it.
+    circular: bool,
     spec_len: usize,
     pad: usize,
     /// Smoothed line width (bins) and its noise variance (bins²), over recent blocks.
@@ -322,11 +326,14 @@ impl BeamEstimator {
             (Plan::Real(p), n / 2 + 1, s)
         };
         let bin = cfg.bin_hz();
-        let band_hz = cfg.effective_band_hz();
-        let band_bins = (
-            (band_hz.0 / bin).ceil() as i64,
-            (band_hz.1 / bin).floor() as i64,
-        );
+        let circular = iq && cfg.band_hz.is_none();
+        let (band_hz, band_bins) = if circular {
+            let half = n as i64 / 2;
+            ((-cfg.fs_hz / 2.0, cfg.fs_hz / 2.0), (-half, half - 1))
+        } else {
+            let b = cfg.effective_band_hz();
+            (b, ((b.0 / bin).ceil() as i64, (b.1 / bin).floor() as i64))
+        };
         if band_bins.1 - band_bins.0 < 2 {
             return Err(DspError::Config {
                 field: "band_hz",
@@ -351,6 +358,7 @@ impl BeamEstimator {
             dtft: Dtft::new(n),
             band_bins,
             band_hz,
+            circular,
             spec_len,
             pad,
             width: WidthTrack::default(),
@@ -565,7 +573,7 @@ impl BeamEstimator {
         let (mut g_acc, mut g_var) = (0.0, 0.0);
         // Noise power per bin of the K-summed spectrum, outside ±32 bins of the peak (wider
         // than any line the width estimate measures), and per sample: K·N·σ² per bin.
-        let noise_bin = line::noise_floor(&self.power, peak, 32);
+        let noise_bin = line::noise_floor(&self.power, peak, 32, self.circular);
         let noise_sample = noise_bin / (kb * n) as f64;
         for b in 0..kb {
             let fine = self.fine(b, k);
@@ -597,7 +605,7 @@ impl BeamEstimator {
         // Wide or not, and the window, follow the smoothed width: one block's width is too
         // noisy to switch a pure tone at low SNR away from the interpolator.
         let half = (3.0 * credited + 3.0).ceil().clamp(4.0, 32.0) as usize;
-        let lp = line::line_power(&self.power, peak, half, noise_bin);
+        let lp = line::line_power(&self.power, peak, half, noise_bin, self.circular);
         let line_snr = kb as f64 * lp.line / lp.noise;
         let line_snr_db = 10.0 * line_snr.log10();
         let wide = credited >= WIDE_LINE_BINS;
@@ -618,6 +626,13 @@ impl BeamEstimator {
             1.0 / crlb_info
         };
         let sigma_hz = bin * (crlb_var + KAPPA * credited / kb as f64).sqrt();
+        let nu = if self.circular {
+            // Into [−N/2, N/2): a line at the wrap is one line, on either side of it.
+            let n = n as f64;
+            (nu + n / 2.0).rem_euclid(n) - n / 2.0
+        } else {
+            nu
+        };
         let peak_hz = nu * bin;
         let finite = [snr_db, block_snr_db, peak_hz, sigma_hz]
             .iter()
@@ -631,7 +646,7 @@ impl BeamEstimator {
             })
         } else if peak_hz < self.band_hz.0 || peak_hz > self.band_hz.1 {
             Err(Invalid::OutsideBand { peak_hz })
-        } else if k == lo || k == hi {
+        } else if !self.circular && (k == lo || k == hi) {
             Err(Invalid::AtBandEdge {
                 bin_hz: k as f64 * bin,
             })

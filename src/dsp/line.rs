@@ -110,16 +110,16 @@ pub struct LinePower {
 }
 
 /// Integrated line power and centroid over `peak ± half` bins of `p`.
-/// `noise` is the noise power per bin ([`noise_floor`]).
-pub fn line_power(p: &[f32], peak: usize, half: usize, noise: f64) -> LinePower {
-    let lo = peak.saturating_sub(half);
-    let hi = (peak + half).min(p.len().saturating_sub(1));
-    let win = &p[lo..=hi];
+/// `noise` is the noise power per bin ([`noise_floor`]). With `circular` (an I/Q band that is
+/// the whole circle, −fs/2 .. fs/2), the window wraps around the ends of `p` and the centroid
+/// may lie below 0 or at/above `p.len()` (the caller wraps it); otherwise the window is cut
+/// at the ends.
+pub fn line_power(p: &[f32], peak: usize, half: usize, noise: f64, circular: bool) -> LinePower {
     let (mut w, mut wk) = (0.0, 0.0);
-    for (j, &v) in win.iter().enumerate() {
+    for (k, v) in window(p, peak, half, circular) {
         let e = f64::from(v) - noise;
         w += e;
-        wk += e * (lo + j) as f64;
+        wk += e * k as f64;
     }
     LinePower {
         noise,
@@ -128,15 +128,39 @@ pub fn line_power(p: &[f32], peak: usize, half: usize, noise: f64) -> LinePower 
     }
 }
 
-/// Noise power per bin: the mean of `p` outside `peak ± half` (0 if nothing is outside).
-pub fn noise_floor(p: &[f32], peak: usize, half: usize) -> f64 {
-    let lo = peak.saturating_sub(half);
-    let hi = (peak + half).min(p.len().saturating_sub(1));
-    let outside = p.len() - (hi + 1 - lo);
+/// Noise power per bin: the mean of `p` outside `peak ± half` (0 if nothing is outside);
+/// `circular` as in [`line_power`].
+pub fn noise_floor(p: &[f32], peak: usize, half: usize, circular: bool) -> f64 {
+    let (mut n, mut inside) = (0usize, 0.0);
+    for (_, v) in window(p, peak, half, circular) {
+        n += 1;
+        inside += f64::from(v);
+    }
+    let outside = p.len() - n;
     if outside == 0 {
         return 0.0;
     }
-    ((sum(p) - sum(&p[lo..=hi])) / outside as f64).max(0.0)
+    ((sum(p) - inside) / outside as f64).max(0.0)
+}
+
+/// The bins of `peak ± half` as (unwrapped index, power): each bin at most once; wrapped
+/// around the ends of `p` when `circular`, else cut at them.
+fn window(
+    p: &[f32],
+    peak: usize,
+    half: usize,
+    circular: bool,
+) -> impl Iterator<Item = (i64, f32)> + '_ {
+    let len = p.len() as i64;
+    let (peak, half) = (peak as i64, half as i64);
+    let (lo, hi) = if circular {
+        // At most len bins, centred on the peak.
+        let half = half.min((len - 1) / 2);
+        (peak - half, peak + half)
+    } else {
+        ((peak - half).max(0), (peak + half).min(len - 1))
+    };
+    (lo..=hi).map(move |k| (k, p[k.rem_euclid(len) as usize]))
 }
 
 fn sum(p: &[f32]) -> f64 {
@@ -218,14 +242,32 @@ mod tests {
         for (j, v) in [10.0f32, 20.0, 40.0, 20.0, 10.0].iter().enumerate() {
             p[50 + j] += v;
         }
-        let l = line_power(&p, 52, 4, noise_floor(&p, 52, 4));
+        let l = line_power(&p, 52, 4, noise_floor(&p, 52, 4, false), false);
         // Exact arithmetic on small integers in f32/f64: 1e-9 is round-off.
         assert!((l.noise - 1.0).abs() < 1e-9, "{l:?}");
         assert!((l.line - 100.0).abs() < 1e-6, "{l:?}");
         assert!((l.centroid - 52.0).abs() < 1e-9, "{l:?}");
         // A window clipped at the band edge, away from the line, finds none: its bins are
         // at the noise floor (1 + 100/194 counting the line as noise), so ≤ 0.
-        let e = line_power(&p, 1, 4, noise_floor(&p, 1, 4));
+        let e = line_power(&p, 1, 4, noise_floor(&p, 1, 4, false), false);
         assert!(e.line <= 0.0, "{e:?}");
+    }
+
+    #[test]
+    fn a_circular_band_measures_a_line_across_its_wrap() {
+        // The same line, but split over the ends of the band: 198, 199 | 0, 1, 2.
+        let mut p = vec![1.0f32; 200];
+        for (j, v) in [10.0f32, 20.0, 40.0, 20.0, 10.0].iter().enumerate() {
+            p[(198 + j) % 200] += v;
+        }
+        let noise = noise_floor(&p, 0, 4, true);
+        let l = line_power(&p, 0, 4, noise, true);
+        // As above: round-off only. The centroid is index 0 (the window is −4 ..= 4).
+        assert!((noise - 1.0).abs() < 1e-9, "{l:?}");
+        assert!((l.line - 100.0).abs() < 1e-6, "{l:?}");
+        assert!(l.centroid.abs() < 1e-9, "{l:?}");
+        // Cut at the ends instead, the line loses two bins and the centroid moves inward.
+        let cut = line_power(&p, 0, 4, noise_floor(&p, 0, 4, false), false);
+        assert!(cut.line < 80.0 && cut.centroid > 0.5, "{cut:?}");
     }
 }

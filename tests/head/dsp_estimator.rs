@@ -699,3 +699,55 @@ fn a_broadened_line_is_signal_gated_on_its_integrated_power_with_an_honest_sigma
     let w = e.line_width_hz();
     assert!((w - 2.5).abs() < 0.5, "width {w} bins");
 }
+
+/// `f − f0` wrapped into [−N/2, N/2): the error of an I/Q frequency, which is known mod fs.
+fn wrapped_err(f: f64, f0: f64) -> f64 {
+    let n = N as f64;
+    (f - f0 + n / 2.0).rem_euclid(n) - n / 2.0
+}
+
+#[test]
+fn iq_lines_at_the_wrap_of_half_fs_are_measured_across_it() {
+    // I/Q without a band_hz: the band is the whole circle, so a line at ±fs/2 (which alias
+    // to each other) is one line, measured across the wrap, never "at the band edge".
+    let mut rng = ChaCha8Rng::seed_from_u64(41);
+    let c = EstimatorConfig {
+        min_block_snr_db: 18.0,
+        ..cfg(iq(), EstimatorKind::default())
+    };
+    let half = N as f64 / 2.0;
+    // Pure tones within 1 bin of +fs/2 (= −fs/2), N·ρ = 40 dB: within 0.01 bin (the CRLB
+    // is ≈ 0.002 bin there, the AM estimator's bias < 0.001), reported in [−fs/2, fs/2).
+    let mut e = est(&c);
+    let s = sigma_for_snr(1.0, 40.0 - 10.0 * (N as f64).log10(), false);
+    let mut b = vec![0f32; 2 * N];
+    for f0 in [half - 0.9, half - 0.3, half, half + 0.2, half + 0.7] {
+        complex_tone(&mut b, f0, 1.0, 0.3, s, &mut rng);
+        let r = e.estimate_iq_f32(&b);
+        let f = r
+            .result
+            .unwrap_or_else(|w| panic!("tone at {f0} bins: {w}"));
+        assert!((-half..half).contains(&f), "{f} not wrapped");
+        assert!(wrapped_err(f, f0).abs() < 0.01, "tone at {f0}: {f}");
+    }
+    // Broadened lines (2.5 bins, N·ρ = 23 dB) centred within a bin of the wrap: their
+    // power lies on both sides of it. Every block after the width's ~16-block smoothing
+    // is valid, and the mean error over 400 is below 0.1 bin (scatter ≈ 0.5 bin / √400 =
+    // 0.025; a window cut at the band's ends would pull the centroid inward by bins).
+    let mut e = est(&c);
+    let s2 = 10f64.powf(-(23.0 - 10.0 * (N as f64).log10()) / 10.0);
+    let (trials, mut valid, mut sum) = (400, 0usize, 0.0);
+    for _ in 0..trials {
+        let f0 = half + rng.gen_range(-1.0..1.0);
+        if let Ok(f) = e
+            .estimate_iq_f32(&lorentzian_iq(f0, 2.5, s2, &mut rng))
+            .result
+        {
+            valid += 1;
+            sum += wrapped_err(f, f0);
+        }
+    }
+    assert!(valid >= trials - 16 - trials / 100, "{valid} of {trials}");
+    let bias = sum / valid as f64;
+    assert!(bias.abs() < 0.1, "mean error {bias} bins");
+}
