@@ -23,8 +23,8 @@
 //! frame per page in page order), and its struct in [`GatewaySignals`]. The send plan and
 //! `tldv check` pick it up from the DBC's cycle time.
 //!
-//! Frames per kind: Velocity, Angles, Distance, VelocityRaw, YawRate one each; Quality five
-//! (pages 0 SNR/age, 1 σ, 2 output counters, 3 input counters, 4 line widths); Doppler three
+//! Frames per kind: Velocity, Angles, Distance, VelocityRaw, YawRate one each; Quality six
+//! (pages 0 SNR/age, 1 σ, 2 output counters, 3 input counters, 4 line widths, 5 ambiguity); Doppler three
 //! (one per beam); Info two (version, geometry); RefPoint one per reference point (the same
 //! signals, its index in `RefPointIndex`: entries with a `…At` fill get the repetition number).
 //!
@@ -114,6 +114,29 @@ pub struct QualitySignals {
     /// Per-beam spectral line width (FWHM, Hz), smoothed; `None` when not measured (Doppler
     /// records).
     pub beam_line_width_hz: [Option<f64>; 3],
+    /// The Doppler ambiguity (page 5).
+    pub ambiguity: AmbiguitySignals,
+}
+
+/// `TLDV_Quality` page 5: whether the Doppler aliases are known, and what was refused. The
+/// codes are the DBC's value tables (`crate::ambiguity` names them).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AmbiguitySignals {
+    /// 0 unlocked (velocities invalid), 1 locked with every beam in the sampled band,
+    /// 2 locked with a beam tracked beyond it.
+    pub state: u8,
+    /// How the lock was acquired: 0 none, 1 in band at start-up, 2 coarse speed, 3 the only
+    /// resolution in the envelope.
+    pub basis: u8,
+    /// Why the newest measurement was refused: 0 accepted, 1 no beams, 2 implausible,
+    /// 3 ambiguous, 4 out of envelope, 5 not locked.
+    pub last_refusal: u8,
+    /// Measurements refused as implausible (or outside the envelope) while locked.
+    pub implausible: u32,
+    /// Measurements refused as ambiguous while locked.
+    pub ambiguous: u32,
+    /// Locks lost.
+    pub locks_lost: u32,
 }
 
 /// `TLDV_Doppler`, one beam.
@@ -378,6 +401,12 @@ pub const SIGNALS: &[SignalSpec] = &[
     spec(Quality, Some(4), "Beam1LineWidth", (0.0, 500e3), 100.0, None, Fill::Opt(|s| s.quality.beam_line_width_hz[0])),
     spec(Quality, Some(4), "Beam2LineWidth", (0.0, 500e3), 100.0, None, Fill::Opt(|s| s.quality.beam_line_width_hz[1])),
     spec(Quality, Some(4), "Beam3LineWidth", (0.0, 500e3), 100.0, None, Fill::Opt(|s| s.quality.beam_line_width_hz[2])),
+    spec(Quality, Some(5), "AmbiguityState", (0.0, 2.0), 1.0, None, Fill::Raw(|s| u64::from(s.quality.ambiguity.state))),
+    spec(Quality, Some(5), "LockBasis", (0.0, 3.0), 1.0, None, Fill::Raw(|s| u64::from(s.quality.ambiguity.basis))),
+    spec(Quality, Some(5), "LastRefusal", (0.0, 5.0), 1.0, None, Fill::Raw(|s| u64::from(s.quality.ambiguity.last_refusal))),
+    spec(Quality, Some(5), "ImplausibleCount", (0.0, 65535.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.ambiguity.implausible))),
+    spec(Quality, Some(5), "AmbiguousCount", (0.0, 255.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.ambiguity.ambiguous))),
+    spec(Quality, Some(5), "LockLosses", (0.0, 255.0), 1.0, None, Fill::Phys(|s| f64::from(s.quality.ambiguity.locks_lost))),
     spec(Doppler, Some(0), "Doppler1_Freq", (-50e6, 50e6), 1.0, Some("Doppler1_Valid"), Fill::Opt(|s| s.doppler[0].hz)),
     spec(Doppler, Some(0), "Doppler1_Snr", (0.0, 50.0), 0.5, None, Fill::Opt(|s| s.doppler[0].snr_db)),
     spec(Doppler, Some(1), "Doppler2_Freq", (-50e6, 50e6), 1.0, Some("Doppler2_Valid"), Fill::Opt(|s| s.doppler[1].hz)),
@@ -477,11 +506,11 @@ pub fn check_requirements(db: &Database, reqs: &[SignalRequirement]) -> Result<(
 }
 
 /// Most frames one [`MessageKind`] encodes to per cycle: the reference points (8) or the
-/// Quality pages (5), whichever is more.
-pub const MAX_FRAMES_PER_KIND: usize = if crate::vehicle::MAX_REFERENCE_POINTS > 5 {
+/// Quality pages (6), whichever is more.
+pub const MAX_FRAMES_PER_KIND: usize = if crate::vehicle::MAX_REFERENCE_POINTS > 6 {
     crate::vehicle::MAX_REFERENCE_POINTS
 } else {
-    5
+    6
 };
 
 /// Fixed-capacity output of one encode: no heap.
@@ -963,6 +992,14 @@ mod tests {
         s.quality.sigma_vx = Some(0.012);
         s.quality.beam_line_width_hz[1] = Some(71_930.0);
         s.quality.malformed_inputs = 2_000_000; // beyond the 20-bit field: saturates
+        s.quality.ambiguity = AmbiguitySignals {
+            state: 2,
+            basis: 2,
+            last_refusal: 3,
+            implausible: 70_000, // beyond the 16-bit field: saturates
+            ambiguous: 4,
+            locks_lost: 1,
+        };
         enc.encode(MessageKind::Doppler, &s, &mut out).unwrap();
         let fs: Vec<CanFrame> = out.frames().copied().collect();
         assert_eq!(fs.len(), 3);
@@ -974,7 +1011,7 @@ mod tests {
         assert_eq!(decode(&enc, &fs[0], "Doppler1_Valid"), Some(0.0));
         enc.encode(MessageKind::Quality, &s, &mut out).unwrap();
         let q: Vec<CanFrame> = out.frames().copied().collect();
-        assert_eq!(q.len(), 5);
+        assert_eq!(q.len(), 6);
         // Line width step 100 Hz: exact to half a step; a beam without one reads NA.
         assert!((decode(&enc, &q[4], "Beam2LineWidth").unwrap() - 71_930.0).abs() <= 50.0);
         assert_eq!(decode(&enc, &q[4], "Beam1LineWidth"), None);
@@ -983,6 +1020,17 @@ mod tests {
         assert_eq!(decode(&enc, &q[1], "SigmaVy"), None);
         // Counters are integers: exact, saturating at the field's 2^20 − 1.
         assert_eq!(decode(&enc, &q[3], "MalformedInputs"), Some(1_048_575.0));
+        // Page 5: codes and counters exact, ImplausibleCount saturating at 2^16 − 1.
+        for (name, want) in [
+            ("AmbiguityState", 2.0),
+            ("LockBasis", 2.0),
+            ("LastRefusal", 3.0),
+            ("ImplausibleCount", 65_535.0),
+            ("AmbiguousCount", 4.0),
+            ("LockLosses", 1.0),
+        ] {
+            assert_eq!(decode(&enc, &q[5], name), Some(want), "{name}");
+        }
         enc.encode(MessageKind::Info, &s, &mut out).unwrap();
         assert_eq!(out.len(), 2);
     }

@@ -46,6 +46,17 @@ pub enum Basis {
     Envelope,
 }
 
+impl Basis {
+    /// Its code in `TLDV_Quality.LockBasis` (0 is "no lock").
+    pub fn code(self) -> u8 {
+        match self {
+            Basis::InBandAtStartup => 1,
+            Basis::CoarseSpeed => 2,
+            Basis::Envelope => 3,
+        }
+    }
+}
+
 /// What the lock refused, since start.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Counters {

@@ -130,6 +130,17 @@ pub enum Reason {
 }
 
 impl Reason {
+    /// Its code in `TLDV_Quality.LastRefusal` (0 is "accepted").
+    pub fn code(self) -> u8 {
+        match self {
+            Reason::NoBeams => 1,
+            Reason::Implausible => 2,
+            Reason::Ambiguous => 3,
+            Reason::OutOfEnvelope => 4,
+            Reason::NotLocked => 5,
+        }
+    }
+
     /// Short machine-readable name.
     pub fn name(self) -> &'static str {
         match self {

@@ -17,11 +17,13 @@
 //! Pure: time comes in as `std::time::Instant` arguments, so tests drive it with any clock.
 
 use super::head_clock::HeadClock;
-use crate::ambiguity::{Aliasing, AmbiguityConfig, Lock, LockState, Measured, Resolver, Step};
+use crate::ambiguity::{
+    Aliasing, AmbiguityConfig, Basis, Lock, LockState, Measured, Resolver, Step, Verdict,
+};
 use crate::filter::{
     AxisMeasurement, FilterConfig, FilterError, FilterMode, Outcome, VelocityFilter,
 };
-use crate::signals::{DopplerSignal, GatewaySignals, InfoSignals, SensorState};
+use crate::signals::{AmbiguitySignals, DopplerSignal, GatewaySignals, InfoSignals, SensorState};
 use crate::solve::{ComponentStatus, Solution, SolveError, Solver, MAX_BEAMS};
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -166,6 +168,10 @@ pub struct Tracker {
     slip_enabled: bool,
     last_sequence: Option<u64>,
     lock: Lock,
+    /// How the current lock was acquired (`None` while unlocked).
+    lock_basis: Option<Basis>,
+    /// Whether the newest accepted measurement had a beam beyond its sampled band.
+    beyond_band: bool,
     coarse_speed_mps: Option<f64>,
     filter: VelocityFilter,
     /// Per axis: whether the filter's last update of it relied on the no-heave assumption.
@@ -188,6 +194,8 @@ impl Tracker {
         ));
         Tracker {
             lock,
+            lock_basis: None,
+            beyond_band: false,
             coarse_speed_mps: None,
             solver,
             gating,
@@ -351,6 +359,7 @@ impl Tracker {
             prediction,
             self.coarse_speed_mps,
         );
+        self.note_lock(&ambiguity);
         let trusted = ambiguity.resolution.verdict.is_accepted();
         let mut m = *m;
         if trusted {
@@ -409,6 +418,45 @@ impl Tracker {
             ambiguity,
         });
         Ok(&latest.solution)
+    }
+
+    /// Remember how the lock stands after `step` (for [`Tracker::ambiguity_signals`]).
+    fn note_lock(&mut self, step: &Step) {
+        if let Some(b) = step.acquired {
+            self.lock_basis = Some(b);
+        }
+        if step.state == LockState::Unlocked {
+            self.lock_basis = None;
+            self.beyond_band = false;
+        }
+        match step.resolution.verdict {
+            Verdict::InBand => self.beyond_band = false,
+            Verdict::Unwrapped => self.beyond_band = true,
+            Verdict::Rejected(_) => {}
+        }
+    }
+
+    /// `TLDV_Quality` page 5: lock state, how it was acquired, the newest refusal and the
+    /// refusal counters.
+    pub fn ambiguity_signals(&self) -> AmbiguitySignals {
+        let c = self.lock.counters;
+        AmbiguitySignals {
+            state: match (self.locked(), self.beyond_band) {
+                (false, _) => 0,
+                (true, false) => 1,
+                (true, true) => 2,
+            },
+            basis: self.lock_basis.map_or(0, Basis::code),
+            last_refusal: self.latest.as_ref().map_or(0, |l| {
+                match l.ambiguity.resolution.verdict {
+                    Verdict::Rejected(r) => r.code(),
+                    _ => 0,
+                }
+            }),
+            implausible: c.implausible,
+            ambiguous: c.ambiguous,
+            locks_lost: c.lost,
+        }
     }
 
     /// Trapezoid rule over head time between consecutive measurements *with* vx. One without
@@ -496,6 +544,7 @@ impl Tracker {
         out.quality.sequence_gaps = self.counters.sequence_gaps;
         out.quality.malformed_inputs = self.counters.malformed;
         out.quality.rejected_senders = self.counters.rejected;
+        out.quality.ambiguity = self.ambiguity_signals();
         out.quality.input_age_ms = self
             .age(now)
             .map_or(f64::INFINITY, |a| a.as_secs_f64() * 1000.0);

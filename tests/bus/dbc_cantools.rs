@@ -102,6 +102,14 @@ fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
     for w in &mut q.beam_line_width_hz {
         *w = opt(rng, 0.0, 800e3);
     }
+    q.ambiguity = AmbiguitySignals {
+        state: rng.gen_range(0..=2),
+        basis: rng.gen_range(0..=3),
+        last_refusal: rng.gen_range(0..=5),
+        implausible: rng.gen_range(0..100_000),
+        ambiguous: rng.gen_range(0..1_000),
+        locks_lost: rng.gen_range(0..1_000),
+    };
     s.velocity_raw = VelocitySignals {
         vx: opt(rng, -100.0, 100.0),
         vy: opt(rng, -50.0, 50.0),
@@ -179,6 +187,16 @@ fn expected(s: &GatewaySignals, m: &MessagePlan, data: &[u8]) -> Vec<(&'static s
                 Some(3) => {
                     e.push(("MalformedInputs", f64::from(q.malformed_inputs)));
                     e.push(("RejectedSenders", f64::from(q.rejected_senders)));
+                }
+                Some(5) => {
+                    let a = &q.ambiguity;
+                    e.push(("AmbiguityState", f64::from(a.state)));
+                    e.push(("LockBasis", f64::from(a.basis)));
+                    e.push(("LastRefusal", f64::from(a.last_refusal)));
+                    // Counters saturate at their field's maximum.
+                    e.push(("ImplausibleCount", f64::from(a.implausible.min(65_535))));
+                    e.push(("AmbiguousCount", f64::from(a.ambiguous.min(255))));
+                    e.push(("LockLosses", f64::from(a.locks_lost.min(255))));
                 }
                 _ => {
                     for (k, n) in ["Beam1LineWidth", "Beam2LineWidth", "Beam3LineWidth"]

@@ -67,6 +67,14 @@ fn signals(t: usize) -> GatewaySignals {
         rejected_senders: 3,
         sign_assumed: true,
         beam_line_width_hz: [Some(73_400.0), Some(71_900.0), None],
+        ambiguity: AmbiguitySignals {
+            state: 2,
+            basis: 1,
+            last_refusal: 2,
+            implausible: 17,
+            ambiguous: 3,
+            locks_lost: 1,
+        },
     };
     s.doppler = [
         DopplerSignal {
