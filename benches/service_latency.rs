@@ -110,12 +110,14 @@ fn measure(kind: &str, recs: &[Vec<u8>], n: usize) -> Latencies {
             db,
         };
         let src = InputSource::parse(&cfg.input.source).expect("source");
-        let events = input::start(&src, pipeline, setup).expect("input");
+        let (inputs, events) = input::start(&src, pipeline, setup).expect("input");
         let output = Output::new(Box::new(Notify(tx)), None, 64, Duration::from_millis(200));
-        run_with(&cfg, encoder, output, events, async {
+        let summary = run_with(&cfg, encoder, output, events, async {
             let _ = stop_rx.await;
         })
-        .await
+        .await;
+        inputs.shutdown().await;
+        summary
     });
     std::thread::sleep(Duration::from_millis(200));
     let sock = UdpSocket::bind("127.0.0.1:0").expect("sender");

@@ -91,7 +91,9 @@ pub fn run(args: Args) -> Result<()> {
         summary.malformed,
         summary.sequence_gaps
     );
-    // Input threads may still sit in a blocking read (stdin): do not wait for them.
-    rt.shutdown_timeout(std::time::Duration::from_millis(200));
+    // Every input task has ended (`service::run` shut them down). Only tokio's stdin reader
+    // can still sit in a read on its blocking-pool thread (a blocking read cannot be
+    // interrupted); do not join that thread: the process exits now.
+    rt.shutdown_background();
     Ok(())
 }

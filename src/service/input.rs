@@ -1,12 +1,19 @@
 //! Where laser-head records come from: UDP, TCP, Unix socket, stdin, a recording file, the
 //! built-in simulator, or `TLDV_HeadDoppler` frames on a CAN interface.
 //!
-//! Owns the reading and framing of each source (one record per UDP datagram, length-
-//! prefixed records on streams, recordings paced by their receive timestamps) and runs the
-//! record [`Pipeline`] next to the read, so what crosses into the service loop is a small
-//! `Copy` [`Measurement`] (no per-record allocation). Byte sources run on their own thread
-//! with short read timeouts so they notice when the service stops; the CAN source is a tokio
-//! task.
+//! Every input is one tokio task of its kind (`run_udp`, `run_listener`, `run_stdin`,
+//! `run_file`, `run_sim`, `run_can`) in the [`Inputs`] `JoinSet`. Each task races its body
+//! against the shared stop signal in a `select!`, so [`Inputs::shutdown`] ends all of them at
+//! their next await point, with no thread to wait for and no poll interval. Stream sockets are
+//! tokio listeners read with [`read_framed_async`]; file and simulator records are paced with
+//! `sleep_until` on absolute deadlines (start + offset), so pacing does not drift.
+//!
+//! Records enter the gateway in exactly one place, [`Feed::record`]: it runs the record
+//! [`Pipeline`] next to the read (the UDP latency path: no cross-thread wake-up per record)
+//! and sends the small `Copy` [`Measurement`] to the service loop. The per-record DSP
+//! (≈ 0.1 ms for 3 × 1024 samples) runs inline on the input task: it is short and bounded,
+//! the service loop runs on the other worker, and handing it to `spawn_blocking` would add a
+//! thread hop to every record (benches/service_latency.rs).
 
 use crate::assemble::load_scenario;
 use crate::bus::socketcan::SocketCanSource;
@@ -14,14 +21,18 @@ use crate::codec::Database;
 use crate::config::{InputSource, Pace};
 use crate::gateway::pipeline::Pipeline;
 use crate::gateway::tracker::Measurement;
+use crate::protocol::asyncio::read_framed_async;
 use crate::protocol::recording::RecordingReader;
-use crate::protocol::stream::split_frame;
+use crate::protocol::ProtocolError;
 use crate::signals::HeadDopplerDecoder;
 use crate::sim::Simulator;
-use std::io::{ErrorKind, Read};
-use std::path::Path;
-use std::time::{Duration, Instant};
-use tokio::sync::mpsc;
+use std::future::Future;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use tokio::io::{AsyncRead, BufReader};
+use tokio::sync::{mpsc, watch};
+use tokio::task::JoinSet;
+use tokio::time::{sleep_until, Instant};
 
 /// What an input delivers to the service loop.
 ///
@@ -40,75 +51,120 @@ pub enum InputEvent {
     Failed(String),
 }
 
-/// Read timeout that bounds how long a source thread takes to notice the service stopped.
-const POLL: Duration = Duration::from_millis(100);
-
 type Tx = mpsc::Sender<InputEvent>;
 
-/// Send, blocking the source thread; false when the service has stopped.
-fn deliver(tx: &Tx, ev: InputEvent) -> bool {
-    tx.blocking_send(ev).is_ok()
+/// Capacity of the input → service channel (records).
+const CHANNEL: usize = 1024;
+
+/// How often a `can:` input retries opening an interface that is missing or down (there is
+/// no event for an interface appearing without netlink).
+const CAN_RETRY: Duration = Duration::from_millis(200);
+
+/// Buffer of stream inputs (TCP, Unix, stdin): a few 12 KB sample records per read.
+const STREAM_BUFFER: usize = 64 * 1024;
+
+/// The running input tasks and the signal that stops them.
+#[derive(Debug)]
+pub struct Inputs {
+    tasks: JoinSet<()>,
+    stop: watch::Sender<bool>,
 }
 
-/// The event one record makes: its measurement, or why it was rejected.
-fn record_event(pipeline: &mut Pipeline, bytes: &[u8]) -> InputEvent {
-    match pipeline.process(bytes) {
-        Ok(m) => InputEvent::Measurement(m),
-        Err(e) => InputEvent::Malformed(e.to_string()),
+impl Inputs {
+    fn new() -> Self {
+        Inputs {
+            tasks: JoinSet::new(),
+            stop: watch::Sender::new(false),
+        }
+    }
+
+    /// Spawn one input task: `body` runs until it returns or the stop signal is raised.
+    fn spawn(&mut self, body: impl Future<Output = ()> + Send + 'static) {
+        let mut stop = self.stop.subscribe();
+        self.tasks.spawn(async move {
+            tokio::select! {
+                biased;
+                _ = stop.wait_for(|stopped| *stopped) => {}
+                () = body => {}
+            }
+        });
+    }
+
+    /// Raise the stop signal and wait until every input task has ended (each ends at its
+    /// next await point, so this takes microseconds).
+    pub async fn shutdown(mut self) {
+        self.stop.send_replace(true);
+        while let Some(r) = self.tasks.join_next().await {
+            if let Err(e) = r {
+                if e.is_panic() {
+                    tracing::error!("input task panicked: {e}");
+                }
+            }
+        }
     }
 }
 
-fn process(pipeline: &mut Pipeline, bytes: &[u8], tx: &Tx) -> bool {
-    deliver(tx, record_event(pipeline, bytes))
+/// Where records enter the gateway: the record [`Pipeline`] and the channel to the service
+/// loop. Every byte input hands each record to [`Feed::record`] (via [`Feed::bounded`] for network and stdin records) and nothing else.
+struct Feed {
+    pipeline: Pipeline,
+    tx: Tx,
+    max_len: usize,
 }
 
-/// Framed records from any byte stream until EOF or the service stops. Returns false when
-/// the service stopped. Read timeouts only wake the loop to check for that; partial frames
-/// are kept across them.
-fn pump_stream(mut r: impl Read, pipeline: &mut Pipeline, tx: &Tx, max_len: usize) -> bool {
-    let mut buf: Vec<u8> = Vec::with_capacity(256 * 1024);
-    let mut chunk = vec![0u8; 64 * 1024];
-    loop {
-        loop {
-            let (ev, used) = match split_frame(&buf) {
-                Ok(Some((rec, used))) if rec.len() > max_len => (
-                    InputEvent::Malformed(format!(
-                        "record of {} bytes exceeds input.max_record_bytes = {max_len}",
-                        rec.len()
-                    )),
-                    used,
-                ),
-                Ok(Some((rec, used))) => (record_event(pipeline, rec), used),
-                Ok(None) => break,
-                Err(e) => {
-                    // An absurd length prefix: the stream cannot be re-synchronised.
-                    return deliver(tx, InputEvent::Malformed(format!("stream dropped: {e}")));
-                }
-            };
-            buf.drain(..used);
-            if !deliver(tx, ev) {
-                return false;
-            }
+impl Feed {
+    /// Process one record and deliver its measurement (or why it was rejected); false when
+    /// the service has stopped.
+    async fn record(&mut self, bytes: &[u8]) -> bool {
+        let ev = match self.pipeline.process(bytes) {
+            Ok(m) => InputEvent::Measurement(m),
+            Err(e) => InputEvent::Malformed(e.to_string()),
+        };
+        self.send(ev).await
+    }
+
+    /// [`Feed::record`] for records from the network and stdin, which are first held to
+    /// `input.max_record_bytes` (`what`: "record" or "datagram", for the message).
+    async fn bounded(&mut self, bytes: &[u8], what: &str) -> bool {
+        if bytes.len() > self.max_len {
+            let why = format!(
+                "{what} of {} bytes exceeds input.max_record_bytes = {}",
+                bytes.len(),
+                self.max_len
+            );
+            return self.send(InputEvent::Malformed(why)).await;
         }
-        match r.read(&mut chunk) {
-            Ok(0) => {
-                if !buf.is_empty() {
-                    let msg = format!(
-                        "stream ended inside a record ({} bytes left over)",
-                        buf.len()
-                    );
-                    return deliver(tx, InputEvent::Malformed(msg));
-                }
-                return true;
-            }
-            Ok(k) => buf.extend_from_slice(&chunk[..k]),
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
-                if tx.is_closed() {
+        self.record(bytes).await
+    }
+
+    /// Deliver any other event; false when the service has stopped.
+    async fn send(&self, ev: InputEvent) -> bool {
+        self.tx.send(ev).await.is_ok()
+    }
+}
+
+/// Framed records from a byte stream until EOF. Returns false when the service stopped.
+/// A bad length prefix, a stream cut inside a record or a read error is one malformed
+/// event and ends the stream (framing cannot be re-synchronised).
+async fn pump_stream(r: impl AsyncRead + Unpin, feed: &mut Feed) -> bool {
+    let mut r = BufReader::with_capacity(STREAM_BUFFER, r);
+    let mut buf = Vec::with_capacity(STREAM_BUFFER);
+    loop {
+        match read_framed_async(&mut r, &mut buf).await {
+            Ok(true) => {
+                if !feed.bounded(&buf, "record").await {
                     return false;
                 }
             }
-            Err(e) if e.kind() == ErrorKind::Interrupted => {}
-            Err(e) => return deliver(tx, InputEvent::Malformed(format!("stream read: {e}"))),
+            Ok(false) => return true,
+            Err(e) => {
+                let why = match e {
+                    ProtocolError::Truncated { .. } => format!("stream ended inside a record: {e}"),
+                    ProtocolError::Io { .. } => format!("stream read: {e}"),
+                    _ => format!("stream dropped: {e}"),
+                };
+                return feed.send(InputEvent::Malformed(why)).await;
+            }
         }
     }
 }
@@ -130,122 +186,78 @@ fn bind_udp(addr: std::net::SocketAddr) -> std::io::Result<tokio::net::UdpSocket
     tokio::net::UdpSocket::from_std(s.into())
 }
 
-/// The UDP input is a tokio task, not a thread: a datagram wakes the runtime's own I/O
-/// driver, the record is decoded and processed right there, and the measurement is handed
-/// to the service task on the same worker. That saves one cross-thread wake-up per record,
-/// which on an idle VM is most of the arrival-to-frame latency (docs/performance.md).
-async fn run_udp(sock: tokio::net::UdpSocket, mut pipeline: Pipeline, tx: Tx, max_len: usize) {
+/// One record per datagram. A datagram wakes the runtime's own I/O driver, the record is
+/// decoded and processed right there, and the measurement is handed to the service task:
+/// no cross-thread wake-up per record, which on an idle VM is most of the arrival-to-frame
+/// latency (docs/performance.md).
+async fn run_udp(sock: tokio::net::UdpSocket, mut feed: Feed) {
     let mut buf = vec![0u8; 65_536];
     loop {
-        let received = tokio::select! {
-            r = sock.recv_from(&mut buf) => r,
-            () = tx.closed() => return,
-        };
-        let ev = match received {
-            Ok((len, _)) if len > max_len => InputEvent::Malformed(format!(
-                "datagram of {len} bytes exceeds input.max_record_bytes = {max_len}"
-            )),
-            Ok((len, _)) => record_event(&mut pipeline, &buf[..len]),
-            Err(e) => InputEvent::Malformed(format!("UDP receive: {e}")),
-        };
-        if tx.send(ev).await.is_err() {
-            return;
-        }
-    }
-}
-
-/// A listening stream socket (TCP or Unix), accepted from without blocking.
-trait StreamListener {
-    /// The connection type.
-    type Stream: Read;
-    /// Make `accept` non-blocking.
-    fn nonblocking(&self) -> std::io::Result<()>;
-    /// A new connection, set to blocking reads with the [`POLL`] timeout, if one is waiting.
-    fn try_accept(&self) -> std::io::Result<Option<Self::Stream>>;
-}
-
-/// `Ok(None)` for would-block, the error otherwise.
-fn would_block<T>(e: std::io::Error) -> std::io::Result<Option<T>> {
-    if e.kind() == ErrorKind::WouldBlock {
-        Ok(None)
-    } else {
-        Err(e)
-    }
-}
-
-/// TCP and Unix listeners have the same accept API with different types.
-macro_rules! stream_listener {
-    ($listener:ty, $stream:ty) => {
-        impl StreamListener for $listener {
-            type Stream = $stream;
-            fn nonblocking(&self) -> std::io::Result<()> {
-                self.set_nonblocking(true)
-            }
-            fn try_accept(&self) -> std::io::Result<Option<Self::Stream>> {
-                match self.accept() {
-                    Ok((s, _)) => s
-                        .set_nonblocking(false)
-                        .and(s.set_read_timeout(Some(POLL)))
-                        .map(|()| Some(s)),
-                    Err(e) => would_block(e),
-                }
-            }
-        }
-    };
-}
-
-stream_listener!(std::net::TcpListener, std::net::TcpStream);
-stream_listener!(
-    std::os::unix::net::UnixListener,
-    std::os::unix::net::UnixStream
-);
-
-/// Serve one laser-head connection at a time until the service stops.
-fn run_listener(
-    l: impl StreamListener,
-    what: &str,
-    mut pipeline: Pipeline,
-    tx: Tx,
-    max_len: usize,
-) {
-    if let Err(e) = l.nonblocking() {
-        deliver(&tx, InputEvent::Failed(format!("{what}: {e}")));
-        return;
-    }
-    tracing::info!("listening for laser-head records on {what}");
-    while !tx.is_closed() {
-        match l.try_accept() {
-            Ok(Some(stream)) => {
-                tracing::info!("laser head connected on {what}");
-                if !pump_stream(stream, &mut pipeline, &tx, max_len) {
-                    return;
-                }
-                tracing::info!("laser head disconnected from {what}");
-            }
-            Ok(None) => std::thread::sleep(Duration::from_millis(20)),
+        let alive = match sock.recv_from(&mut buf).await {
+            Ok((len, _)) => feed.bounded(&buf[..len], "datagram").await,
             Err(e) => {
-                deliver(&tx, InputEvent::Failed(format!("{what}: accept: {e}")));
-                return;
+                feed.send(InputEvent::Malformed(format!("UDP receive: {e}")))
+                    .await
             }
+        };
+        if !alive {
+            return;
         }
     }
 }
 
-fn run_file(path: &Path, pace: Pace, mut pipeline: Pipeline, tx: Tx) {
-    let file = match std::fs::File::open(path) {
-        Ok(f) => f,
-        Err(e) => {
-            deliver(
-                &tx,
-                InputEvent::Failed(format!("cannot open recording {}: {e}", path.display())),
-            );
+/// A bound stream listener (TCP or Unix).
+enum Listener {
+    Tcp(tokio::net::TcpListener),
+    Unix(tokio::net::UnixListener),
+}
+
+/// Serve one laser-head connection at a time, for as long as the service runs.
+async fn run_listener(l: Listener, what: String, mut feed: Feed) {
+    tracing::info!("listening for laser-head records on {what}");
+    loop {
+        let alive = match &l {
+            Listener::Tcp(l) => match l.accept().await {
+                Ok((s, _)) => connection(s, &what, &mut feed).await,
+                Err(e) => return accept_failed(&feed, &what, e).await,
+            },
+            Listener::Unix(l) => match l.accept().await {
+                Ok((s, _)) => connection(s, &what, &mut feed).await,
+                Err(e) => return accept_failed(&feed, &what, e).await,
+            },
+        };
+        if !alive {
             return;
         }
-    };
-    let mut reader = match RecordingReader::new(std::io::BufReader::new(file)) {
+    }
+}
+
+async fn connection(s: impl AsyncRead + Unpin, what: &str, feed: &mut Feed) -> bool {
+    tracing::info!("laser head connected on {what}");
+    let alive = pump_stream(s, feed).await;
+    tracing::info!("laser head disconnected from {what}");
+    alive
+}
+
+async fn accept_failed(feed: &Feed, what: &str, e: std::io::Error) {
+    feed.send(InputEvent::Failed(format!("{what}: accept: {e}")))
+        .await;
+}
+
+/// Framed records on stdin until EOF.
+async fn run_stdin(mut feed: Feed) {
+    if pump_stream(tokio::io::stdin(), &mut feed).await {
+        feed.send(InputEvent::End).await;
+    }
+}
+
+/// A recording, paced by its receive timestamps (realtime) or as fast as the service takes
+/// it. Reads are from a local file through a `BufReader` (page cache, ≤ 64 KiB at a time).
+async fn run_file(path: PathBuf, pace: Pace, mut feed: Feed) {
+    let mut reader = match open_recording(&path) {
         Ok(r) => r,
-        Err(e) => {
-            deliver(&tx, InputEvent::Failed(format!("{}: {e}", path.display())));
+        Err(why) => {
+            feed.send(InputEvent::Failed(why)).await;
             return;
         }
     };
@@ -256,29 +268,38 @@ fn run_file(path: &Path, pace: Pace, mut pipeline: Pipeline, tx: Tx) {
             Ok(Some((recv_ns, bytes))) => {
                 if pace == Pace::Realtime {
                     let t0 = *first.get_or_insert(recv_ns);
-                    let due = start + Duration::from_nanos(recv_ns.saturating_sub(t0));
-                    if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                        std::thread::sleep(wait);
-                    }
+                    sleep_until(start + Duration::from_nanos(recv_ns.saturating_sub(t0))).await;
                 }
-                if !process(&mut pipeline, bytes, &tx) {
+                if !feed.record(bytes).await {
                     return;
                 }
             }
             Ok(None) => break,
             Err(e) => {
                 let msg = format!("{} entry {}: {e}", path.display(), reader.entry_number());
-                if !deliver(&tx, InputEvent::Malformed(msg)) {
+                if !feed.send(InputEvent::Malformed(msg)).await {
                     return;
                 }
                 break;
             }
         }
     }
-    deliver(&tx, InputEvent::End);
+    feed.send(InputEvent::End).await;
 }
 
-fn run_sim(mut sim: Simulator, pace: Pace, mut pipeline: Pipeline, tx: Tx) {
+/// Open a recording and read its header.
+pub(crate) fn open_recording(
+    path: &Path,
+) -> Result<RecordingReader<std::io::BufReader<std::fs::File>>, String> {
+    let file = std::fs::File::open(path)
+        .map_err(|e| format!("cannot open recording {}: {e}", path.display()))?;
+    RecordingReader::new(std::io::BufReader::new(file))
+        .map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// The simulator, one block every block period (realtime) or as fast as the service takes
+/// them.
+async fn run_sim(mut sim: Simulator, pace: Pace, mut feed: Feed) {
     let period = sim.block_period();
     let start = Instant::now();
     let mut buf = Vec::new();
@@ -288,22 +309,20 @@ fn run_sim(mut sim: Simulator, pace: Pace, mut pipeline: Pipeline, tx: Tx) {
             Ok(Some(_truth)) => {}
             Ok(None) => break,
             Err(e) => {
-                deliver(&tx, InputEvent::Failed(format!("simulator: {e}")));
+                feed.send(InputEvent::Failed(format!("simulator: {e}")))
+                    .await;
                 return;
             }
         }
         if pace == Pace::Realtime {
-            let due = start + period * k;
-            if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                std::thread::sleep(wait);
-            }
+            sleep_until(start + period * k).await;
         }
         k = k.saturating_add(1);
-        if !process(&mut pipeline, &buf, &tx) {
+        if !feed.record(&buf).await {
             return;
         }
     }
-    deliver(&tx, InputEvent::End);
+    feed.send(InputEvent::End).await;
 }
 
 /// Assembles `TLDV_HeadDoppler` frames (one per beam) into measurements.
@@ -358,6 +377,7 @@ impl HeadAssembler {
     }
 }
 
+/// `TLDV_HeadDoppler` frames from a CAN interface, reopened when it goes down.
 async fn run_can(iface: String, db: Database, tx: Tx) {
     let mut asm = match HeadAssembler::new(&db) {
         Ok(a) => a,
@@ -382,19 +402,12 @@ async fn run_can(iface: String, db: Database, tx: Tx) {
                         tracing::warn!("input can:{iface}: {e}; retrying");
                         warned = true;
                     }
-                    tokio::time::sleep(Duration::from_millis(200)).await;
-                    if tx.is_closed() {
-                        return;
-                    }
+                    tokio::time::sleep(CAN_RETRY).await;
                 }
             }
             continue;
         };
-        let got = tokio::select! {
-            r = s.recv() => r,
-            _ = tx.closed() => return,
-        };
-        let ev = match got {
+        let ev = match s.recv().await {
             Ok((frame, at)) => {
                 let t_ns = u64::try_from(at.as_duration().as_nanos()).unwrap_or(u64::MAX);
                 match asm.push(&frame, t_ns) {
@@ -427,61 +440,47 @@ pub struct InputSetup {
     pub db: Database,
 }
 
-/// Start `source`; events arrive on the returned receiver. Must be called inside a tokio
-/// runtime. Errors that prevent starting (bind, open) are returned at once.
+/// Start `source` as a task; its events arrive on the returned receiver until
+/// [`Inputs::shutdown`]. Must be called inside a tokio runtime. Errors that prevent starting
+/// (bind, open, scenario) are returned at once.
 pub fn start(
     source: &InputSource,
-    mut pipeline: Pipeline,
+    pipeline: Pipeline,
     setup: InputSetup,
-) -> Result<mpsc::Receiver<InputEvent>, String> {
-    let (tx, rx) = mpsc::channel(1024);
-    let max = setup.max_record_bytes;
-    let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
-        std::thread::Builder::new()
-            .name(format!("tldv-input-{name}"))
-            .spawn(f)
-            .map(|_| ())
-            .map_err(|e| format!("cannot start input thread: {e}"))
+) -> Result<(Inputs, mpsc::Receiver<InputEvent>), String> {
+    let (tx, rx) = mpsc::channel(CHANNEL);
+    let mut inputs = Inputs::new();
+    let feed = Feed {
+        pipeline,
+        tx: tx.clone(),
+        max_len: setup.max_record_bytes,
     };
     match source.clone() {
         InputSource::Udp(addr) => {
             let sock = bind_udp(addr).map_err(|e| format!("cannot bind UDP {addr}: {e}"))?;
             tracing::info!("listening for laser-head records on udp://{addr}");
-            tokio::spawn(run_udp(sock, pipeline, tx, max));
+            inputs.spawn(run_udp(sock, feed));
         }
         InputSource::Tcp(addr) => {
             let l = std::net::TcpListener::bind(addr)
+                .and_then(|l| l.set_nonblocking(true).map(|()| l))
+                .and_then(tokio::net::TcpListener::from_std)
                 .map_err(|e| format!("cannot listen on TCP {addr}: {e}"))?;
-            let what = format!("tcp://{addr}");
-            spawn(
-                "tcp",
-                Box::new(move || run_listener(l, &what, pipeline, tx, max)),
-            )?;
+            inputs.spawn(run_listener(
+                Listener::Tcp(l),
+                format!("tcp://{addr}"),
+                feed,
+            ));
         }
         InputSource::Unix(path) => {
             let _ = std::fs::remove_file(&path);
-            let l = std::os::unix::net::UnixListener::bind(&path)
+            let l = tokio::net::UnixListener::bind(&path)
                 .map_err(|e| format!("cannot listen on {}: {e}", path.display()))?;
             let what = format!("unix:{}", path.display());
-            spawn(
-                "unix",
-                Box::new(move || run_listener(l, &what, pipeline, tx, max)),
-            )?;
+            inputs.spawn(run_listener(Listener::Unix(l), what, feed));
         }
-        InputSource::Stdin => spawn(
-            "stdin",
-            Box::new(move || {
-                if pump_stream(std::io::stdin().lock(), &mut pipeline, &tx, max) {
-                    deliver(&tx, InputEvent::End);
-                }
-            }),
-        )?,
-        InputSource::File(path) => {
-            spawn(
-                "file",
-                Box::new(move || run_file(&path, setup.pace, pipeline, tx)),
-            )?;
-        }
+        InputSource::Stdin => inputs.spawn(run_stdin(feed)),
+        InputSource::File(path) => inputs.spawn(run_file(path, setup.pace, feed)),
         InputSource::Sim(name) => {
             let scenario = load_scenario(&name).map_err(|e| e.to_string())?;
             let mut sim = Simulator::new(&scenario).map_err(|e| e.to_string())?;
@@ -493,16 +492,11 @@ pub fn start(
                 sim.block_count(),
                 scenario.block_rate_hz
             );
-            spawn(
-                "sim",
-                Box::new(move || run_sim(sim, setup.pace, pipeline, tx)),
-            )?;
+            inputs.spawn(run_sim(sim, setup.pace, feed));
         }
-        InputSource::Can(iface) => {
-            tokio::spawn(run_can(iface, setup.db, tx));
-        }
+        InputSource::Can(iface) => inputs.spawn(run_can(iface, setup.db, tx)),
     }
-    Ok(rx)
+    Ok((inputs, rx))
 }
 
 #[cfg(test)]

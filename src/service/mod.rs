@@ -15,7 +15,6 @@ use crate::assemble::{
 use crate::bus::queue::Output;
 use crate::config::{Config, InputSource};
 use crate::gateway::core::{Core, RunSummary};
-use crate::protocol::recording::RecordingReader;
 use crate::signals::GatewayEncoder;
 use input::{InputEvent, InputSetup};
 use std::future::Future;
@@ -61,9 +60,10 @@ pub async fn run(
         sim_duration_s: config.input.sim_duration_s,
         db,
     };
-    let events =
-        input::start(&config.input_source()?, pipeline, setup).map_err(ServiceError::Input)?;
-    run_with(&config, encoder, output, events, shutdown).await
+    let (inputs, events) = input::start(&source, pipeline, setup).map_err(ServiceError::Input)?;
+    let result = run_with(&config, encoder, output, events, shutdown).await;
+    inputs.shutdown().await;
+    result
 }
 
 /// The service loop over given parts (tests pass an in-memory output and their own events).
@@ -137,11 +137,7 @@ fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, Service
     let output = open_output(config)?;
     match source {
         InputSource::File(path) => {
-            let file = std::fs::File::open(path).map_err(|e| {
-                ServiceError::Input(format!("cannot open recording {}: {e}", path.display()))
-            })?;
-            let mut reader = RecordingReader::new(std::io::BufReader::new(file))
-                .map_err(|e| ServiceError::Input(format!("{}: {e}", path.display())))?;
+            let mut reader = input::open_recording(path).map_err(ServiceError::Input)?;
             let mut failed = false;
             Ok(run_offline_from(
                 config,

@@ -113,6 +113,11 @@ fn free_port() -> u16 {
 /// starts, and the loop writes its first cyclic frames at once, so a non-empty log means the
 /// gateway is listening.
 fn spawn_gateway(input: &str, log: &str) -> Child {
+    spawn_gateway_with_stdin(input, log, Stdio::null())
+}
+
+/// [`spawn_gateway`] with the gateway's stdin given.
+fn spawn_gateway_with_stdin(input: &str, log: &str, stdin: Stdio) -> Child {
     let child = Command::new(TLDV)
         .args([
             "run",
@@ -123,7 +128,7 @@ fn spawn_gateway(input: &str, log: &str) -> Child {
             "--log-level",
             "info",
         ])
-        .stdin(Stdio::null())
+        .stdin(stdin)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -286,6 +291,28 @@ fn tcp_and_unix_stream_inputs() {
         terminate(child);
         assert_tracks_12_mps(&d.path(log));
     }
+}
+
+/// Inputs are tokio tasks stopped by one signal: SIGTERM ends the gateway within 1 s (checked
+/// by `terminate`) even while stdin is open with half a record read, or a TCP head is
+/// connected and silent in the middle of a record.
+#[test]
+fn sigterm_is_prompt_while_an_input_waits_inside_a_record() {
+    let d = Dir::new();
+    let rec = framed_records(&d);
+    let mut child = spawn_gateway_with_stdin("stdin", &d.s("stdin.log"), Stdio::piped());
+    let mut stdin = child.stdin.take().expect("stdin");
+    stdin.write_all(&rec[..rec.len() / 2]).expect("write");
+    std::thread::sleep(Duration::from_millis(100));
+    terminate(child);
+    drop(stdin);
+
+    let port = free_port();
+    let child = spawn_gateway(&format!("tcp://127.0.0.1:{port}"), &d.s("tcp.log"));
+    let mut conn = std::net::TcpStream::connect(("127.0.0.1", port)).expect("connect tcp");
+    conn.write_all(&rec[..rec.len() / 2]).expect("write");
+    std::thread::sleep(Duration::from_millis(100));
+    terminate(child);
 }
 
 #[test]
