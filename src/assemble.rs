@@ -35,14 +35,41 @@ pub enum AssembleError {
         /// Why.
         source: CodecError,
     },
-    /// A send-plan setting is inconsistent with the DBC.
-    #[error("{0}")]
-    Plan(String),
-    /// The `sim:` scenario cannot be loaded or simulated.
-    #[error("input: {0}")]
-    Scenario(String),
+    /// `output.messages.NAME` names no output message.
+    #[error("{origin}: `output.messages.{name}` is not an output message (accepted: {known})")]
+    UnknownMessage {
+        /// Which config.
+        origin: String,
+        /// The key's message name.
+        name: String,
+        /// The output messages, comma-separated.
+        known: String,
+    },
+    /// A cyclic message has no cycle time in the DBC or the config.
+    #[error(
+        "{name} is cyclic but the DBC gives no GenMsgCycleTime: set output.messages.{name}.cycle_ms"
+    )]
+    NoCycleTime {
+        /// The message.
+        name: &'static str,
+    },
+    /// The `[geometry]` does not describe a usable head.
+    #[error("geometry")]
+    Geometry(#[source] crate::geometry::GeometryError),
+    /// No velocity solver exists for the geometry.
+    #[error("velocity solver")]
+    Solver(#[source] crate::solve::SolveError),
+    /// The `sim:` scenario cannot be loaded.
+    #[error("input sim:{name}")]
+    Scenario {
+        /// The scenario name or path.
+        name: String,
+        /// Why.
+        #[source]
+        source: crate::sim::SimError,
+    },
     /// The output cannot be opened, or failed in an offline run.
-    #[error("output: {0}")]
+    #[error("output")]
     Output(#[from] BusError),
     /// Bad configuration.
     #[error(transparent)]
@@ -105,11 +132,11 @@ pub fn send_plan(config: &Config, encoder: &GatewayEncoder) -> Result<Vec<Planne
     for name in config.output.messages.keys() {
         if !MessageKind::ALL.iter().any(|k| k.message_name() == name) {
             let known: Vec<_> = MessageKind::ALL.iter().map(|k| k.message_name()).collect();
-            return Err(AssembleError::Plan(format!(
-                "{}: `output.messages.{name}` is not an output message (accepted: {})",
-                config.origin,
-                known.join(", ")
-            )));
+            return Err(AssembleError::UnknownMessage {
+                origin: config.origin.clone(),
+                name: name.clone(),
+                known: known.join(", "),
+            });
         }
     }
     let mut plan = Vec::new();
@@ -130,11 +157,11 @@ pub fn send_plan(config: &Config, encoder: &GatewayEncoder) -> Result<Vec<Planne
         };
         let mode = match o.send.unwrap_or(dbc_mode) {
             SendMode::Cyclic => {
-                let ms = o.cycle_ms.or(encoder.cycle_time_ms(kind)).filter(|ms| *ms > 0).ok_or_else(|| {
-                    AssembleError::Plan(format!(
-                        "{name} is cyclic but the DBC gives no GenMsgCycleTime: set output.messages.{name}.cycle_ms"
-                    ))
-                })?;
+                let ms = o
+                    .cycle_ms
+                    .or(encoder.cycle_time_ms(kind))
+                    .filter(|ms| *ms > 0)
+                    .ok_or(AssembleError::NoCycleTime { name })?;
                 Mode::Cyclic(Duration::from_millis(u64::from(ms)))
             }
             SendMode::OnMeasurement => Mode::OnMeasurement(Duration::from_millis(u64::from(
@@ -167,7 +194,7 @@ pub fn beam_count(config: &Config) -> Result<usize, AssembleError> {
     Ok(config
         .geometry
         .build()
-        .map_err(|e| AssembleError::Plan(e.to_string()))?
+        .map_err(AssembleError::Geometry)?
         .beam_count())
 }
 
@@ -176,7 +203,10 @@ pub fn beam_count(config: &Config) -> Result<usize, AssembleError> {
 pub fn build_pipeline(config: &Config, beams: usize) -> Result<Pipeline, AssembleError> {
     let mut dsp = config.dsp.clone();
     if let InputSource::Sim(name) = config.input_source()? {
-        let sc = load_scenario(&name).map_err(|e| AssembleError::Scenario(e.to_string()))?;
+        let sc = load_scenario(&name).map_err(|source| AssembleError::Scenario {
+            name: name.clone(),
+            source,
+        })?;
         dsp.direction = match sc.mode {
             crate::sim::Mode::Iq => Direction::Iq,
             crate::sim::Mode::Real => Direction::RealShift {
@@ -199,11 +229,8 @@ pub fn build_core(
     start: Instant,
     wall: SystemTime,
 ) -> Result<Core, AssembleError> {
-    let geometry = config
-        .geometry
-        .build()
-        .map_err(|e| AssembleError::Plan(e.to_string()))?;
-    let solver = Solver::new(&geometry).map_err(|e| AssembleError::Plan(e.to_string()))?;
+    let geometry = config.geometry.build().map_err(AssembleError::Geometry)?;
+    let solver = Solver::new(&geometry).map_err(AssembleError::Solver)?;
     let plan = send_plan(config, &encoder)?;
     let tracker = Tracker::new(solver, config.gating.clone(), info_signals(config));
     Ok(Core::new(tracker, encoder, &plan, output, start, wall))
@@ -238,7 +265,7 @@ pub fn open_output(config: &Config) -> Result<Output, AssembleError> {
                 Ok(s) => Box::new(s),
                 Err(e) => {
                     // Start anyway: the interface may come up later; Output retries.
-                    tracing::warn!("{e}");
+                    tracing::warn!("{}; will retry", crate::report::chain(&e));
                     Box::new(DownSink(name.clone()))
                 }
             };

@@ -43,6 +43,33 @@ pub enum ConfigError {
         /// toml's message.
         message: String,
     },
+    /// `[geometry]` does not describe a usable head.
+    #[error("{file}: `geometry`")]
+    Geometry {
+        /// The file.
+        file: String,
+        /// Why.
+        #[source]
+        source: crate::geometry::GeometryError,
+    },
+    /// `[dsp]` is out of range or inconsistent.
+    #[error("{file}: `dsp`")]
+    Dsp {
+        /// The file.
+        file: String,
+        /// Why.
+        #[source]
+        source: crate::dsp::DspError,
+    },
+    /// `[gating]` is out of range or inconsistent.
+    #[error("{file}: `gating`")]
+    Gating {
+        /// The file.
+        file: String,
+        /// Why (names the key).
+        #[source]
+        source: crate::gateway::tracker::GatingError,
+    },
     /// A value is out of range or inconsistent.
     #[error("{file}: `{key}`: {message}")]
     Invalid {
@@ -372,15 +399,23 @@ impl Config {
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.input_source()?;
         self.output_target()?;
+        let file = || self.origin.clone();
         self.geometry
             .build()
-            .map_err(|e| self.invalid("geometry", e.to_string()))?;
-        self.dsp
-            .validate()
-            .map_err(|e| self.invalid("dsp", e.to_string()))?;
+            .map_err(|source| ConfigError::Geometry {
+                file: file(),
+                source,
+            })?;
+        self.dsp.validate().map_err(|source| ConfigError::Dsp {
+            file: file(),
+            source,
+        })?;
         self.gating
             .validate()
-            .map_err(|e| self.invalid("gating", e))?;
+            .map_err(|source| ConfigError::Gating {
+                file: file(),
+                source,
+            })?;
         if self.input.max_record_bytes < 64 {
             return Err(self.invalid("input.max_record_bytes", "must be at least 64"));
         }

@@ -107,7 +107,7 @@ pub enum BusError {
     #[error("transmit queue full, frame dropped")]
     WouldBlock,
     /// The interface is down or gone; retry later.
-    #[error("CAN interface {iface} is down or missing ({source}); will retry")]
+    #[error("CAN interface {iface} is down or missing")]
     InterfaceDown {
         /// Interface name.
         iface: String,
@@ -115,7 +115,7 @@ pub enum BusError {
         source: std::io::Error,
     },
     /// Any other I/O error, with what was being done.
-    #[error("{context}: {source}")]
+    #[error("{context}")]
     Io {
         /// What failed, e.g. "writing candump log out.log".
         context: String,

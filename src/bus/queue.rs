@@ -102,7 +102,7 @@ impl Output {
                 match reopen() {
                     Ok(s) => self.sink = Some(s),
                     Err(e) => {
-                        tracing::debug!("reopen failed: {e}");
+                        tracing::debug!("reopen failed: {}", crate::report::chain(&e));
                         self.next_retry = Some(now + self.retry);
                         self.drop_stale(now);
                         return Ok(());
@@ -130,7 +130,11 @@ impl Output {
                 Err(e @ BusError::InterfaceDown { .. }) => {
                     if !was_down {
                         self.stats.outages += 1;
-                        tracing::warn!("{e} every {} ms", self.retry.as_millis());
+                        tracing::warn!(
+                            "{}; retrying every {} ms",
+                            crate::report::chain(&e),
+                            self.retry.as_millis()
+                        );
                     }
                     self.next_retry = Some(now + self.retry);
                     break;

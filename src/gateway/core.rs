@@ -173,7 +173,7 @@ pub fn run_offline(
                 core.on_measurement(&m, t);
                 core.tick(t)?;
             }
-            Err(e) => core.on_malformed(&e.to_string(), t),
+            Err(e) => core.on_malformed(&crate::report::chain(&e), t),
         }
     }
     core.output.flush(t)?;

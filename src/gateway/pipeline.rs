@@ -17,7 +17,7 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum PipelineError {
     /// The bytes are not a valid record.
-    #[error("malformed record: {0}")]
+    #[error("malformed record")]
     Malformed(#[from] ProtocolError),
     /// The record's beam count does not match the configured geometry.
     #[error("record has {got} beams, the geometry has {expected}")]
@@ -27,16 +27,30 @@ pub enum PipelineError {
         /// Beams in the record.
         got: usize,
     },
-    /// The estimator cannot be built for this record's sampling (e.g. real samples with
-    /// `dsp.direction = "iq"`).
-    #[error("cannot process sample record (fs {fs_hz} Hz, N {n}): {message}")]
+    /// The record's N does not split into `dsp.averaging_blocks` blocks.
+    #[error("record N = {n} is not a multiple of dsp.averaging_blocks = {blocks}")]
+    Averaging {
+        /// Record block length.
+        n: u32,
+        /// `dsp.averaging_blocks`.
+        blocks: usize,
+    },
+    /// Real samples while the config says the head samples I/Q.
+    #[error(
+        "real samples need dsp.direction = \"real-unsigned\" or \
+         {{ real-shift = {{ shift_hz = … }} }}, not \"iq\""
+    )]
+    RealWithIq,
+    /// The estimator cannot be built for this record's sampling.
+    #[error("cannot process sample record (fs {fs_hz} Hz, N {n})")]
     Dsp {
         /// Record sample rate.
         fs_hz: f64,
         /// Record block length.
         n: u32,
         /// The estimator's complaint.
-        message: String,
+        #[source]
+        source: crate::dsp::DspError,
     },
 }
 
@@ -107,25 +121,18 @@ impl Pipeline {
         if self.key == Some(key) {
             return Ok(());
         }
-        let err = |message: String| PipelineError::Dsp { fs_hz, n, message };
         let mut cfg = self.dsp.clone();
         cfg.fs_hz = fs_hz;
         // A record carries K·N samples per beam when the spectra of K blocks are averaged.
         let k = cfg.averaging_blocks.max(1);
         if !(n as usize).is_multiple_of(k) {
-            return Err(err(format!(
-                "record N = {n} is not a multiple of dsp.averaging_blocks = {k}"
-            )));
+            return Err(PipelineError::Averaging { n, blocks: k });
         }
         cfg.n = n as usize / k;
         if complex {
             cfg.direction = Direction::Iq;
         } else if cfg.direction == Direction::Iq {
-            return Err(err(
-                "real samples need dsp.direction = \"real-unsigned\" or \
-                 { real-shift = { shift_hz = … } }, not \"iq\""
-                    .into(),
-            ));
+            return Err(PipelineError::RealWithIq);
         }
         let mut estimators = Vec::with_capacity(self.beams);
         for b in 0..self.beams {
@@ -134,7 +141,11 @@ impl Pipeline {
                 let sign = self.sign_pattern.get(b).copied().unwrap_or(Sign::Positive);
                 c.direction = Direction::RealUnsigned { assumed_sign: sign };
             }
-            estimators.push(BeamEstimator::new(&c).map_err(|e| err(e.to_string()))?);
+            estimators.push(BeamEstimator::new(&c).map_err(|source| PipelineError::Dsp {
+                fs_hz,
+                n,
+                source,
+            })?);
         }
         self.estimators = estimators;
         self.key = Some(key);

@@ -81,27 +81,47 @@ impl Default for GatingConfig {
 
 impl GatingConfig {
     /// Check ranges; the error names the key.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), GatingError> {
         if self.input_timeout_ms == 0 {
-            return Err("gating.input_timeout_ms must be > 0".into());
+            return Err(GatingError::ZeroTimeout);
         }
         let finite_pos = |v: f64| v.is_finite() && v >= 0.0;
         if !finite_pos(self.slip_on_speed_mps) || !finite_pos(self.slip_off_speed_mps) {
-            return Err(
-                "gating.slip_on_speed_mps / slip_off_speed_mps must be finite and ≥ 0".into(),
-            );
+            return Err(GatingError::SlipSpeed);
         }
         if self.slip_off_speed_mps > self.slip_on_speed_mps {
-            return Err(format!(
-                "gating.slip_off_speed_mps ({}) must not exceed gating.slip_on_speed_mps ({})",
-                self.slip_off_speed_mps, self.slip_on_speed_mps
-            ));
+            return Err(GatingError::SlipHysteresis {
+                off: self.slip_off_speed_mps,
+                on: self.slip_on_speed_mps,
+            });
         }
         if self.max_residual_hz.is_nan() || self.max_residual_hz <= 0.0 {
-            return Err("gating.max_residual_hz must be > 0".into());
+            return Err(GatingError::Residual);
         }
         Ok(())
     }
+}
+
+/// A `[gating]` value out of range (the message names the key).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GatingError {
+    /// `gating.input_timeout_ms` is 0.
+    #[error("gating.input_timeout_ms must be > 0")]
+    ZeroTimeout,
+    /// A slip speed is negative or not finite.
+    #[error("gating.slip_on_speed_mps / slip_off_speed_mps must be finite and ≥ 0")]
+    SlipSpeed,
+    /// The slip hysteresis is inverted.
+    #[error("gating.slip_off_speed_mps ({off}) must not exceed gating.slip_on_speed_mps ({on})")]
+    SlipHysteresis {
+        /// `gating.slip_off_speed_mps`.
+        off: f64,
+        /// `gating.slip_on_speed_mps`.
+        on: f64,
+    },
+    /// `gating.max_residual_hz` is not positive.
+    #[error("gating.max_residual_hz must be > 0")]
+    Residual,
 }
 
 /// Counters the service reports on the bus and in its summary.

@@ -17,7 +17,7 @@
 
 use crate::assemble::load_scenario;
 use crate::bus::socketcan::SocketCanSource;
-use crate::codec::Database;
+use crate::codec::{CodecError, Database};
 use crate::config::{InputSource, Pace};
 use crate::gateway::pipeline::Pipeline;
 use crate::gateway::tracker::Measurement;
@@ -25,10 +25,11 @@ use crate::protocol::asyncio::read_framed_async;
 use crate::protocol::recording::RecordingReader;
 use crate::protocol::ProtocolError;
 use crate::signals::HeadDopplerDecoder;
-use crate::sim::Simulator;
+use crate::sim::{SimError, Simulator};
 use std::future::Future;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
+use thiserror::Error;
 use tokio::io::{AsyncRead, BufReader};
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinSet;
@@ -39,7 +40,7 @@ use tokio::time::{sleep_until, Instant};
 /// `Measurement` is much larger than the other variants on purpose: it is plain `Copy` data
 /// moved through the channel, and boxing it would allocate once per record.
 #[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub enum InputEvent {
     /// A measurement is ready.
     Measurement(Measurement),
@@ -47,8 +48,74 @@ pub enum InputEvent {
     Malformed(String),
     /// A finite source (file, stdin, simulator) is exhausted.
     End,
-    /// The source failed for good (e.g. cannot bind); the service stops with this error.
-    Failed(String),
+    /// The source failed for good (e.g. accept fails); the service stops with this error.
+    Failed(InputError),
+}
+
+/// Why an input cannot start or failed for good. Each variant's message names the input;
+/// the cause is its `source`.
+#[derive(Debug, Error)]
+pub enum InputError {
+    /// The socket cannot be bound or listened on.
+    #[error("cannot listen on {what}")]
+    Listen {
+        /// The input (`udp://…`, `tcp://…`, `unix:…`).
+        what: String,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Accepting a connection failed.
+    #[error("{what}: accept")]
+    Accept {
+        /// The input.
+        what: String,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The recording cannot be opened.
+    #[error("cannot open recording {}", path.display())]
+    OpenRecording {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The recording's header is not valid.
+    #[error("recording {}", path.display())]
+    RecordingHeader {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: ProtocolError,
+    },
+    /// The `sim:` scenario cannot be loaded.
+    #[error("scenario {name}")]
+    Scenario {
+        /// Name or path.
+        name: String,
+        /// Why.
+        #[source]
+        source: SimError,
+    },
+    /// The simulator cannot run the scenario.
+    #[error("simulator")]
+    Simulator(#[source] SimError),
+    /// The DBC has no usable `TLDV_HeadDoppler` for a `can:` input.
+    #[error("can:{iface}")]
+    HeadDecoder {
+        /// The interface.
+        iface: String,
+        /// Why.
+        #[source]
+        source: CodecError,
+    },
+    /// `pace = "fast"` with an input that has no clock of its own.
+    #[error("pace = \"fast\" applies to file: and sim: inputs only")]
+    FastPace,
 }
 
 type Tx = mpsc::Sender<InputEvent>;
@@ -118,7 +185,7 @@ impl Feed {
     async fn record(&mut self, bytes: &[u8]) -> bool {
         let ev = match self.pipeline.process(bytes) {
             Ok(m) => InputEvent::Measurement(m),
-            Err(e) => InputEvent::Malformed(e.to_string()),
+            Err(e) => InputEvent::Malformed(crate::report::chain(&e)),
         };
         self.send(ev).await
     }
@@ -239,8 +306,9 @@ async fn connection(s: impl AsyncRead + Unpin, what: &str, feed: &mut Feed) -> b
     alive
 }
 
-async fn accept_failed(feed: &Feed, what: &str, e: std::io::Error) {
-    feed.send(InputEvent::Failed(format!("{what}: accept: {e}")))
+async fn accept_failed(feed: &Feed, what: &str, source: std::io::Error) {
+    let what = what.to_owned();
+    feed.send(InputEvent::Failed(InputError::Accept { what, source }))
         .await;
 }
 
@@ -290,11 +358,34 @@ async fn run_file(path: PathBuf, pace: Pace, mut feed: Feed) {
 /// Open a recording and read its header.
 pub(crate) fn open_recording(
     path: &Path,
-) -> Result<RecordingReader<std::io::BufReader<std::fs::File>>, String> {
-    let file = std::fs::File::open(path)
-        .map_err(|e| format!("cannot open recording {}: {e}", path.display()))?;
-    RecordingReader::new(std::io::BufReader::new(file))
-        .map_err(|e| format!("{}: {e}", path.display()))
+) -> Result<RecordingReader<std::io::BufReader<std::fs::File>>, InputError> {
+    let file = std::fs::File::open(path).map_err(|source| InputError::OpenRecording {
+        path: path.to_owned(),
+        source,
+    })?;
+    RecordingReader::new(std::io::BufReader::new(file)).map_err(|source| {
+        InputError::RecordingHeader {
+            path: path.to_owned(),
+            source,
+        }
+    })
+}
+
+/// Load the `sim:` scenario `name` into a simulator, limited to `duration_s` of head time
+/// when given.
+pub(crate) fn open_simulator(
+    name: &str,
+    duration_s: Option<f64>,
+) -> Result<(Simulator, f64), InputError> {
+    let scenario = load_scenario(name).map_err(|source| InputError::Scenario {
+        name: name.to_owned(),
+        source,
+    })?;
+    let mut sim = Simulator::new(&scenario).map_err(InputError::Simulator)?;
+    if let Some(d) = duration_s {
+        sim.set_block_count((d * scenario.block_rate_hz).ceil() as u64);
+    }
+    Ok((sim, scenario.block_rate_hz))
 }
 
 /// The simulator, one block every block period (realtime) or as fast as the service takes
@@ -309,7 +400,7 @@ async fn run_sim(mut sim: Simulator, pace: Pace, mut feed: Feed) {
             Ok(Some(_truth)) => {}
             Ok(None) => break,
             Err(e) => {
-                feed.send(InputEvent::Failed(format!("simulator: {e}")))
+                feed.send(InputEvent::Failed(InputError::Simulator(e)))
                     .await;
                 return;
             }
@@ -381,9 +472,12 @@ impl HeadAssembler {
 async fn run_can(iface: String, db: Database, tx: Tx) {
     let mut asm = match HeadAssembler::new(&db) {
         Ok(a) => a,
-        Err(e) => {
+        Err(source) => {
             let _ = tx
-                .send(InputEvent::Failed(format!("can:{iface}: {e}")))
+                .send(InputEvent::Failed(InputError::HeadDecoder {
+                    iface,
+                    source,
+                }))
                 .await;
             return;
         }
@@ -413,14 +507,16 @@ async fn run_can(iface: String, db: Database, tx: Tx) {
                 match asm.push(&frame, t_ns) {
                     Ok(Some(m)) => InputEvent::Measurement(m),
                     Ok(None) => continue,
-                    Err(e) => InputEvent::Malformed(format!("can:{iface}: {e}")),
+                    Err(e) => {
+                        InputEvent::Malformed(format!("can:{iface}: {}", crate::report::chain(&e)))
+                    }
                 }
             }
             Err(crate::bus::BusError::InterfaceDown { .. }) => {
                 src = None;
                 continue;
             }
-            Err(e) => InputEvent::Malformed(format!("can:{iface}: {e}")),
+            Err(e) => InputEvent::Malformed(format!("can:{iface}: {}", crate::report::chain(&e))),
         };
         if tx.send(ev).await.is_err() {
             return;
@@ -447,7 +543,7 @@ pub fn start(
     source: &InputSource,
     pipeline: Pipeline,
     setup: InputSetup,
-) -> Result<(Inputs, mpsc::Receiver<InputEvent>), String> {
+) -> Result<(Inputs, mpsc::Receiver<InputEvent>), InputError> {
     let (tx, rx) = mpsc::channel(CHANNEL);
     let mut inputs = Inputs::new();
     let feed = Feed {
@@ -457,7 +553,10 @@ pub fn start(
     };
     match source.clone() {
         InputSource::Udp(addr) => {
-            let sock = bind_udp(addr).map_err(|e| format!("cannot bind UDP {addr}: {e}"))?;
+            let sock = bind_udp(addr).map_err(|source| InputError::Listen {
+                what: format!("udp://{addr}"),
+                source,
+            })?;
             tracing::info!("listening for laser-head records on udp://{addr}");
             inputs.spawn(run_udp(sock, feed));
         }
@@ -465,7 +564,10 @@ pub fn start(
             let l = std::net::TcpListener::bind(addr)
                 .and_then(|l| l.set_nonblocking(true).map(|()| l))
                 .and_then(tokio::net::TcpListener::from_std)
-                .map_err(|e| format!("cannot listen on TCP {addr}: {e}"))?;
+                .map_err(|source| InputError::Listen {
+                    what: format!("tcp://{addr}"),
+                    source,
+                })?;
             inputs.spawn(run_listener(
                 Listener::Tcp(l),
                 format!("tcp://{addr}"),
@@ -474,23 +576,20 @@ pub fn start(
         }
         InputSource::Unix(path) => {
             let _ = std::fs::remove_file(&path);
-            let l = tokio::net::UnixListener::bind(&path)
-                .map_err(|e| format!("cannot listen on {}: {e}", path.display()))?;
             let what = format!("unix:{}", path.display());
+            let l = tokio::net::UnixListener::bind(&path).map_err(|source| InputError::Listen {
+                what: what.clone(),
+                source,
+            })?;
             inputs.spawn(run_listener(Listener::Unix(l), what, feed));
         }
         InputSource::Stdin => inputs.spawn(run_stdin(feed)),
         InputSource::File(path) => inputs.spawn(run_file(path, setup.pace, feed)),
         InputSource::Sim(name) => {
-            let scenario = load_scenario(&name).map_err(|e| e.to_string())?;
-            let mut sim = Simulator::new(&scenario).map_err(|e| e.to_string())?;
-            if let Some(d) = setup.sim_duration_s {
-                sim.set_block_count((d * scenario.block_rate_hz).ceil() as u64);
-            }
+            let (sim, rate_hz) = open_simulator(&name, setup.sim_duration_s)?;
             tracing::info!(
-                "simulated head: scenario {name}, {} blocks at {} Hz",
+                "simulated head: scenario {name}, {} blocks at {rate_hz} Hz",
                 sim.block_count(),
-                scenario.block_rate_hz
             );
             inputs.spawn(run_sim(sim, setup.pace, feed));
         }

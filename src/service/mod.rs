@@ -9,14 +9,14 @@
 pub mod input;
 
 use crate::assemble::{
-    beam_count, build_core, build_encoder, build_pipeline, load_scenario, open_output,
-    run_offline_from, AssembleError,
+    beam_count, build_core, build_encoder, build_pipeline, open_output, run_offline_from,
+    AssembleError,
 };
 use crate::bus::queue::Output;
 use crate::config::{Config, InputSource};
 use crate::gateway::core::{Core, RunSummary};
 use crate::signals::GatewayEncoder;
-use input::{InputEvent, InputSetup};
+use input::{InputError, InputEvent, InputSetup};
 use std::future::Future;
 use std::time::{Duration, SystemTime};
 use thiserror::Error;
@@ -28,10 +28,10 @@ pub enum ServiceError {
     #[error(transparent)]
     Assemble(#[from] AssembleError),
     /// The input could not be started or failed for good.
-    #[error("input: {0}")]
-    Input(String),
+    #[error("input")]
+    Input(#[from] InputError),
     /// The output failed for good (e.g. stdout closed, log file unwritable).
-    #[error("output: {0}")]
+    #[error("output")]
     Output(#[from] crate::bus::BusError),
     /// Bad configuration.
     #[error(transparent)]
@@ -100,7 +100,7 @@ pub async fn run_with(
             ev = events.recv() => match ev {
                 Some(InputEvent::Measurement(m)) => core.on_measurement(&m, now()),
                 Some(InputEvent::Malformed(why)) => core.on_malformed(&why, now()),
-                Some(InputEvent::Failed(why)) => return Err(ServiceError::Input(why)),
+                Some(InputEvent::Failed(e)) => return Err(e.into()),
                 Some(InputEvent::End) | None => {
                     tracing::info!("input ended");
                     core.tick(now())?;
@@ -137,7 +137,7 @@ fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, Service
     let output = open_output(config)?;
     match source {
         InputSource::File(path) => {
-            let mut reader = input::open_recording(path).map_err(ServiceError::Input)?;
+            let mut reader = input::open_recording(path)?;
             let mut failed = false;
             Ok(run_offline_from(
                 config,
@@ -167,24 +167,17 @@ fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, Service
             )?)
         }
         InputSource::Sim(name) => {
-            let scenario = load_scenario(name).map_err(|e| ServiceError::Input(e.to_string()))?;
-            let mut sim = crate::sim::Simulator::new(&scenario)
-                .map_err(|e| ServiceError::Input(e.to_string()))?;
-            if let Some(d) = config.input.sim_duration_s {
-                sim.set_block_count((d * scenario.block_rate_hz).ceil() as u64);
-            }
+            let (mut sim, _) = input::open_simulator(name, config.input.sim_duration_s)?;
             Ok(run_offline_from(
                 config,
                 |buf| match sim.next_record(buf) {
                     Ok(Some(_)) => Some(Ok(())),
                     Ok(None) => None,
-                    Err(e) => Some(Err(format!("simulator: {e}"))),
+                    Err(e) => Some(Err(format!("simulator: {}", crate::report::chain(&e)))),
                 },
                 output,
             )?)
         }
-        _ => Err(ServiceError::Input(
-            "pace = \"fast\" applies to file: and sim: inputs only".into(),
-        )),
+        _ => Err(InputError::FastPace.into()),
     }
 }

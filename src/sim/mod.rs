@@ -108,7 +108,7 @@ pub enum SimError {
         why: String,
     },
     /// The geometry section is invalid.
-    #[error("scenario {file}: [geometry]: {source}")]
+    #[error("scenario {file}: [geometry]")]
     Geometry {
         /// The file.
         file: String,
@@ -116,7 +116,7 @@ pub enum SimError {
         source: crate::geometry::GeometryError,
     },
     /// Encoding a record failed (a scenario the checks let through).
-    #[error("encoding a simulated record: {0}")]
+    #[error("encoding a simulated record")]
     Protocol(#[from] crate::protocol::ProtocolError),
     /// A ground-truth CSV line is malformed.
     #[error("truth CSV line {line}: {why}")]

@@ -359,6 +359,46 @@ fn check_explains_broken_configs() {
         ) && err.matches("No such file").count() == 1,
         "{err}"
     );
+    // Typed errors: the CLI prints each cause once, after the message that names the key.
+    std::fs::write(
+        d.path("gating.toml"),
+        "[gating]\nslip_on_speed_mps = 1.0\nslip_off_speed_mps = 2.0\n",
+    )
+    .expect("write");
+    let o = run(&["check", "--config", &d.s("gating.toml")]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("gating.toml: `gating`: gating.slip_off_speed_mps (2) must not exceed")
+            && err.matches("slip_off_speed_mps").count() == 1,
+        "{err}"
+    );
+    let o = run(&[
+        "run",
+        "--input",
+        "file:/nonexistent.tldvrec",
+        "--pace",
+        "fast",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(
+            "tldv: error: input: cannot open recording /nonexistent.tldvrec: No such file"
+        ) && err.matches("No such file").count() == 1,
+        "{err}"
+    );
+    // A DBC that is not UTF-8.
+    std::fs::write(d.path("latin1.dbc"), b"VERSION \"\xe9\"\n").expect("write");
+    std::fs::write(
+        d.path("dbc.toml"),
+        format!("[output]\ndbc = \"{}\"\n", d.s("latin1.dbc")),
+    )
+    .expect("write");
+    let o = run(&["run", "--config", &d.s("dbc.toml")]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("latin1.dbc") && err.matches("valid UTF-8").count() == 1,
+        "{err}"
+    );
     // Typed values print in their config-file form, not as Rust Debug text.
     let o = ok(&["check", "--input", "sim:straight"]);
     let text = String::from_utf8_lossy(&o.stdout);
