@@ -24,10 +24,9 @@ t_s = 0.0
 vx_mps = 1.0
 "#;
 
+/// The error with its causes, as the CLI prints it.
 fn err(text: &str) -> String {
-    Scenario::from_toml_str(text, "test.toml")
-        .unwrap_err()
-        .to_string()
+    tldv::report::chain(&Scenario::from_toml_str(text, "test.toml").unwrap_err())
 }
 
 #[test]
