@@ -17,9 +17,12 @@ use crate::gateway::core::{self, Core, RunSummary};
 use crate::gateway::pipeline::Pipeline;
 use crate::gateway::schedule::{Mode, Planned};
 use crate::gateway::tracker::Tracker;
+use crate::gateway::vehicle::VehicleCore;
 use crate::signals::{GatewayEncoder, InfoSignals, MessageKind, DEFAULT_DBC};
 use crate::sim::Scenario;
 use crate::solve::Solver;
+use crate::vehicle::{SlipGate, VehicleStage};
+use crate::vehicle_feed::VehicleInput;
 use std::path::Path;
 use std::time::{Duration, Instant, SystemTime};
 use thiserror::Error;
@@ -74,6 +77,9 @@ pub enum AssembleError {
     /// Bad configuration.
     #[error(transparent)]
     Config(#[from] ConfigError),
+    /// The yaw-rate input cannot be set up.
+    #[error(transparent)]
+    Vehicle(#[from] Box<crate::vehicle_feed::VehicleInputError>),
 }
 
 /// Built-in scenarios, embedded so `sim:NAME` works from any directory.
@@ -91,6 +97,15 @@ pub const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
         "standstill",
         include_str!("../config/scenarios/standstill.toml"),
     ),
+    (
+        "edge_crossing",
+        include_str!("../config/scenarios/edge_crossing.toml"),
+    ),
+    (
+        "fold_real",
+        include_str!("../config/scenarios/fold_real.toml"),
+    ),
+    ("slalom", include_str!("../config/scenarios/slalom.toml")),
 ];
 
 /// Load `sim:NAME` (a built-in scenario) or `sim:PATH` (a scenario TOML).
@@ -148,7 +163,9 @@ pub fn send_plan(config: &Config, encoder: &GatewayEncoder) -> Result<Vec<Planne
             .get(name)
             .cloned()
             .unwrap_or_default();
-        if o.enabled == Some(false) {
+        if !o.enabled.unwrap_or(kind.default_enabled())
+            || (kind.is_vehicle() && config.reference_points.is_empty())
+        {
             continue;
         }
         let dbc_mode = match encoder.send_type(kind) {
@@ -198,15 +215,20 @@ pub fn beam_count(config: &Config) -> Result<usize, AssembleError> {
         .beam_count())
 }
 
+/// The `sim:NAME` input's scenario.
+fn input_scenario(name: &str) -> Result<Scenario, AssembleError> {
+    load_scenario(name).map_err(|source| AssembleError::Scenario {
+        name: name.to_owned(),
+        source,
+    })
+}
+
 /// The record pipeline for a config (for `sim:` inputs the scenario's own sampling mode
 /// replaces `dsp.direction`, since the built-in head knows how it samples).
 pub fn build_pipeline(config: &Config, beams: usize) -> Result<Pipeline, AssembleError> {
     let mut dsp = config.dsp.clone();
     if let InputSource::Sim(name) = config.input_source()? {
-        let sc = load_scenario(&name).map_err(|source| AssembleError::Scenario {
-            name: name.clone(),
-            source,
-        })?;
+        let sc = input_scenario(&name)?;
         dsp.direction = match sc.mode {
             crate::sim::Mode::Iq => Direction::Iq,
             crate::sim::Mode::Real => Direction::RealShift {
@@ -220,7 +242,7 @@ pub fn build_pipeline(config: &Config, beams: usize) -> Result<Pipeline, Assembl
     Ok(Pipeline::new(beams, dsp, config.input.sign_pattern.clone()))
 }
 
-/// The gateway core for a config: tracker (geometry, gating, info), send plan, `encoder` and
+/// The gateway core for a config: tracker (geometry, gating, cycle filter, info), send plan, `encoder` and
 /// `output`; `start` is time zero of the schedule and `wall` its wall-clock time.
 pub fn build_core(
     config: &Config,
@@ -232,8 +254,51 @@ pub fn build_core(
     let geometry = config.geometry.build().map_err(AssembleError::Geometry)?;
     let solver = Solver::new(&geometry).map_err(AssembleError::Solver)?;
     let plan = send_plan(config, &encoder)?;
-    let tracker = Tracker::new(solver, config.gating.clone(), info_signals(config));
-    Ok(Core::new(tracker, encoder, &plan, output, start, wall))
+    let mut tracker = Tracker::new(solver, config.gating.clone(), info_signals(config))
+        .with_ambiguity(&config.ambiguity)
+        .with_filter(&config.filter)
+        .map_err(|source| ConfigError::Filter {
+            file: config.origin.clone(),
+            source,
+        })?;
+    // The σ sent describes the value as the bus carries it, rounding included.
+    let vel = encoder.message(MessageKind::Velocity);
+    tracker.set_value_steps(
+        ["Vx", "Vy", "Vz"].map(|n| vel.signal_index(n).map_or(0.0, |i| vel.signals[i].factor)),
+    );
+    let core = Core::new(tracker, encoder, &plan, output, start, wall);
+    Ok(match build_vehicle(config, start)? {
+        Some(v) => core.with_vehicle(v),
+        None => core,
+    })
+}
+
+/// The vehicle stage for a config, or `None` when it has none of `[mounting]`,
+/// `[[reference_points]]`, `[vehicle]` (the bus is then exactly as without the stage).
+pub fn build_vehicle(
+    config: &Config,
+    start: Instant,
+) -> Result<Option<VehicleCore>, AssembleError> {
+    if config.mounting.is_none() && config.reference_points.is_empty() && config.vehicle.is_none() {
+        return Ok(None);
+    }
+    let scenario = match config.input_source()? {
+        InputSource::Sim(name) => {
+            let mut sc = input_scenario(&name)?;
+            if let Some(d) = config.input.sim_duration_s {
+                sc.duration_s = d;
+            }
+            Some(sc)
+        }
+        _ => None,
+    };
+    let input = VehicleInput::from_config(config, scenario.as_ref()).map_err(Box::new)?;
+    let gate = SlipGate {
+        on_mps: config.gating.slip_on_speed_mps,
+        off_mps: config.gating.slip_off_speed_mps,
+    };
+    let stage = VehicleStage::new(config.mounting()?, config.reference_points()?, gate);
+    Ok(Some(VehicleCore::new(stage, input, start)))
 }
 
 /// Open the configured output.

@@ -12,9 +12,14 @@
 //! target = "log:-"                 # or a CAN interface name such as can0, or log:PATH
 //! ```
 
+use crate::ambiguity::{AmbiguityConfig, AmbiguityError};
 use crate::dsp::{EstimatorConfig, Sign};
 use crate::gateway::tracker::GatingConfig;
 use crate::geometry::GeometryConfig;
+use crate::vehicle::{
+    build_points, Mounting, MountingConfig, ReferencePoint, ReferencePointConfig, VehicleConfig,
+    VehicleError,
+};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
@@ -70,6 +75,15 @@ pub enum ConfigError {
         #[source]
         source: crate::gateway::tracker::GatingError,
     },
+    /// A `[ambiguity]` value is out of range.
+    #[error("{file}")]
+    Ambiguity {
+        /// The file.
+        file: String,
+        /// Which key and why.
+        #[source]
+        source: AmbiguityError,
+    },
     /// A value is out of range or inconsistent.
     #[error("{file}: `{key}`: {message}")]
     Invalid {
@@ -79,6 +93,15 @@ pub enum ConfigError {
         key: String,
         /// What is wrong and what is accepted.
         message: String,
+    },
+    /// A `[filter]` key is out of range (the source names the key).
+    #[error("{file}")]
+    Filter {
+        /// The file.
+        file: String,
+        /// Which key and why.
+        #[source]
+        source: crate::filter::FilterError,
     },
 }
 
@@ -118,6 +141,11 @@ pub struct InputConfig {
     /// For `sim:` inputs: run this many seconds of head time instead of the scenario's
     /// `duration_s`, shorter or longer (a soak: the motion holds its last keyframe).
     pub sim_duration_s: Option<f64>,
+    /// UDP/TCP senders accepted: addresses or CIDR ranges (empty: any; the first sender of
+    /// a valid record is then the head until silent for `gating.input_timeout_ms`).
+    pub allowed_senders: Vec<String>,
+    /// Permission bits of the `unix:` input's socket file (e.g. `0o660`).
+    pub unix_socket_mode: u32,
 }
 
 impl Default for InputConfig {
@@ -128,6 +156,8 @@ impl Default for InputConfig {
             max_record_bytes: 1 << 20,
             sign_pattern: vec![Sign::Negative, Sign::Positive, Sign::Positive],
             sim_duration_s: None,
+            allowed_senders: Vec::new(),
+            unix_socket_mode: 0o660,
         }
     }
 }
@@ -215,10 +245,24 @@ pub struct Config {
     pub dsp: EstimatorConfig,
     /// `[gating]`: timeouts and validity gates.
     pub gating: GatingConfig,
+    /// `[ambiguity]`: physical limits, alias resolution and lock acquisition.
+    pub ambiguity: AmbiguityConfig,
+    /// `[filter]`: the cycle filter between measurements and frames.
+    pub filter: crate::filter::FilterConfig,
     /// `[output]`.
     pub output: OutputConfig,
     /// `[log]`.
     pub log: LogConfig,
+    /// `[mounting]`: where the head is on the vehicle and how it is turned (absent: at the
+    /// vehicle origin, aligned — the bus then carries head-axis values as before).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mounting: Option<MountingConfig>,
+    /// `[vehicle]`: where the yaw rate comes from (absent: `source = "none"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vehicle: Option<VehicleConfig>,
+    /// `[[reference_points]]`: up to 8 points of the vehicle body sent in `TLDV_RefPoint`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub reference_points: Vec<ReferencePointConfig>,
     /// Where this config came from (not a key).
     #[serde(skip)]
     pub origin: String,
@@ -416,6 +460,18 @@ impl Config {
                 file: file(),
                 source,
             })?;
+        self.ambiguity
+            .validate()
+            .map_err(|source| ConfigError::Ambiguity {
+                file: file(),
+                source,
+            })?;
+        self.filter
+            .validate()
+            .map_err(|source| ConfigError::Filter {
+                file: file(),
+                source,
+            })?;
         if self.input.max_record_bytes < 64 {
             return Err(self.invalid("input.max_record_bytes", "must be at least 64"));
         }
@@ -424,6 +480,16 @@ impl Config {
         }
         if self.output.retry_ms == 0 {
             return Err(self.invalid("output.retry_ms", "must be at least 1"));
+        }
+        self.allowed_senders()?;
+        if self.input.unix_socket_mode > 0o777 {
+            return Err(self.invalid(
+                "input.unix_socket_mode",
+                format!(
+                    "{:#o} is not a permission mode (0o000 ..= 0o777, e.g. 0o660)",
+                    self.input.unix_socket_mode
+                ),
+            ));
         }
         if let Some(d) = self.input.sim_duration_s {
             if !(d.is_finite() && d > 0.0) {
@@ -440,7 +506,42 @@ impl Config {
                 );
             }
         }
+        self.mounting()?;
+        self.reference_points()?;
+        self.vehicle_config()
+            .validate()
+            .map_err(|e| self.vehicle_invalid(e))?;
         Ok(())
+    }
+
+    fn vehicle_invalid(&self, e: VehicleError) -> ConfigError {
+        match e {
+            VehicleError::Invalid { key, why } => self.invalid(&key, why),
+            other => self.invalid("vehicle", other.to_string()),
+        }
+    }
+
+    /// The head's mounting (the aligned default when `[mounting]` is absent).
+    pub fn mounting(&self) -> Result<Mounting, ConfigError> {
+        self.mounting
+            .map_or(Ok(Mounting::default()), |m| m.build("mounting"))
+            .map_err(|e| self.vehicle_invalid(e))
+    }
+
+    /// The validated reference points, in config order.
+    pub fn reference_points(&self) -> Result<Vec<ReferencePoint>, ConfigError> {
+        build_points(&self.reference_points).map_err(|e| self.vehicle_invalid(e))
+    }
+
+    /// The `[vehicle]` table (its defaults, `source = "none"`, when absent).
+    pub fn vehicle_config(&self) -> VehicleConfig {
+        self.vehicle.clone().unwrap_or_default()
+    }
+
+    /// `input.allowed_senders`, parsed (empty: any address).
+    pub fn allowed_senders(&self) -> Result<Vec<crate::gateway::senders::IpRange>, ConfigError> {
+        crate::gateway::senders::parse_allowed(&self.input.allowed_senders)
+            .map_err(|e| self.invalid("input.allowed_senders", e))
     }
 
     /// The typed input source.
@@ -472,6 +573,50 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn vehicle_tables_parse_and_stay_out_of_the_hash_when_absent() {
+        let c = Config::load(Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/config/slalom.toml"
+        )))
+        .unwrap();
+        assert_eq!(c.reference_points().unwrap().len(), 3);
+        let m = c.mounting().unwrap();
+        assert!((m.angles_rad()[0].to_degrees() - 1.0).abs() < 1e-12);
+        assert_eq!(
+            c.vehicle_config().source,
+            crate::vehicle::VehicleSource::Log("s.log".into())
+        );
+        // Without the tables nothing of them is serialised: the ConfigHash is unchanged.
+        let d = Config::embedded_default().unwrap();
+        let text = toml::to_string(&d).unwrap();
+        assert!(
+            !text.contains("mounting") && !text.contains("vehicle") && !text.contains("reference")
+        );
+        assert!(toml::to_string(&c)
+            .unwrap()
+            .contains("[[reference_points]]"));
+    }
+
+    #[test]
+    fn vehicle_errors_name_file_and_key() {
+        for (extra, key) in [
+            ("[mounting]\npitch_deg = 91.0\n", "mounting.pitch_deg"),
+            ("[vehicle]\nsource = \"bus\"\n", "vehicle.source"),
+            ("[vehicle]\ntimeout_ms = 0\n", "vehicle.timeout_ms"),
+            (
+                "[[reference_points]]\nname = \"a b\"\nposition_m = [0.0, 0.0, 0.0]\n",
+                "reference_points[0].name",
+            ),
+            ("[mounting]\nposition = [0.0, 0.0, 0.0]\n", "position"),
+        ] {
+            let e = Config::from_toml(&format!("{DEFAULT_CONFIG}\n{extra}"), "x.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("x.toml") && e.contains(key), "{e}");
+        }
+    }
 
     #[test]
     fn embedded_default_is_valid_and_runs_the_simulator_to_stdout() {
@@ -510,8 +655,12 @@ mod tests {
                 "gating",
             ),
             ("[output]\nqueue_len = 0\n", "output.queue_len"),
+            (
+                "[ambiguity]\nmax_lateral_accel_mps2 = -1\n",
+                "ambiguity.max_lateral_accel_mps2",
+            ),
         ] {
-            let e = Config::from_toml(text, "x.toml").unwrap_err().to_string();
+            let e = crate::report::chain(&Config::from_toml(text, "x.toml").unwrap_err());
             assert!(e.contains(key) && e.contains("x.toml"), "{text}: {e}");
         }
     }

@@ -10,31 +10,44 @@
 //! gateway/   pure, synchronous core: pipeline (record → Measurement), tracker (→ signal
 //!            values), schedule (time → what to send), core (tracker + schedule + encoder
 //!            + output queue)
+//! filter/    pure cycle filter: every measurement → the value at the send instant, with σ
 //! signals    named physical values ↔ DBC messages (encoder, laser-head decoder)
 //! codec/ bus/ protocol/ dsp/ solve geometry design sim/   building blocks
 //! ```
 //!
 //! Beat-frequency input enters at [`solve`]. The pure modules ([`geometry`], [`solve`],
-//! [`design`], [`dsp`], [`codec`], [`gateway`]) know nothing of tokio or sockets. The
+//! [`design`], [`dsp`], [`filter`], [`codec`], [`gateway`]) know nothing of tokio or sockets. The
 //! binaries (`src/main.rs` with `src/cli/`, `tldv-replay`) sit on top.
 
+pub mod ambiguity;
 pub mod assemble;
 pub mod bus;
+pub mod calibration;
 pub mod codec;
 pub mod config;
+pub mod decoded_log;
 pub mod design;
+pub mod drive_plot;
 pub mod dsp;
 pub mod dump;
+pub mod export;
+pub mod filter;
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod gateway;
 pub mod geometry;
 pub mod logging;
+pub mod monitor;
 pub mod plots;
 pub mod protocol;
 pub mod replay;
+pub mod sdnotify;
 pub mod service;
 pub mod signals;
 pub mod sim;
 pub mod solve;
+pub mod vehicle;
+pub mod vehicle_feed;
 
 /// Error reports: an error and its `source()` chain, each cause printed once.
 pub mod report {

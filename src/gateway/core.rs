@@ -5,6 +5,7 @@
 use super::pipeline::Pipeline;
 use super::schedule::{Planned, Schedule};
 use super::tracker::{Measurement, Tracker};
+use super::vehicle::VehicleCore;
 use crate::bus::queue::Output;
 use crate::bus::{BusError, Timestamp};
 use crate::signals::{FrameBuf, GatewayEncoder, GatewaySignals};
@@ -23,6 +24,8 @@ pub struct RunSummary {
     pub frames_dropped: u64,
     /// Sequence gaps seen.
     pub sequence_gaps: u32,
+    /// Datagrams and connections rejected by sender control.
+    pub rejected: u64,
 }
 
 /// Everything between a measurement and the sink, independent of what time is.
@@ -36,9 +39,12 @@ pub struct Core {
     signals: GatewaySignals,
     frames: FrameBuf,
     malformed: u64,
+    rejected: u64,
+    rejected_log: crate::logging::LogLimiter,
     malformed_logged: u64,
     last_malformed_log: Option<Instant>,
     epoch: (Instant, SystemTime),
+    vehicle: Option<VehicleCore>,
 }
 
 impl std::fmt::Debug for Core {
@@ -68,10 +74,24 @@ impl Core {
             signals: GatewaySignals::default(),
             frames: FrameBuf::new(),
             malformed: 0,
+            rejected: 0,
+            rejected_log: crate::logging::LogLimiter::new(5, Duration::from_secs(10)),
             malformed_logged: 0,
             last_malformed_log: None,
             epoch: (start, wall),
+            vehicle: None,
         }
+    }
+
+    /// Add the vehicle stage (mounting, reference points, yaw rate).
+    pub fn with_vehicle(mut self, vehicle: VehicleCore) -> Self {
+        self.vehicle = Some(vehicle);
+        self
+    }
+
+    /// The vehicle stage, if configured.
+    pub fn vehicle_mut(&mut self) -> Option<&mut VehicleCore> {
+        self.vehicle.as_mut()
     }
 
     fn timestamp(&self, now: Instant) -> Timestamp {
@@ -80,6 +100,9 @@ impl Core {
 
     /// A measurement arrived at `now`.
     pub fn on_measurement(&mut self, m: &Measurement, now: Instant) {
+        if let Some(v) = self.vehicle.as_mut() {
+            v.on_measurement(m.head_time_ns, now);
+        }
         match self.tracker.update(m, now) {
             Ok(_) => self.schedule.on_measurement(now),
             Err(e) => self.on_malformed(&format!("measurement rejected: {e}"), now),
@@ -100,11 +123,32 @@ impl Core {
         }
     }
 
+    /// Sender control rejected a datagram or connection (`why` names the peer): count it
+    /// (`TLDV_Quality.RejectedSenders`); log the first few, then at most every 10 s.
+    pub fn on_rejected(&mut self, why: &str, now: Instant) {
+        self.rejected += 1;
+        self.tracker.counters.rejected = u32::try_from(self.rejected).unwrap_or(u32::MAX);
+        if let Some(left_out) = self.rejected_log.allow(now) {
+            tracing::warn!(
+                "rejected input ({} so far, {left_out} not logged): {why}",
+                self.rejected
+            );
+        }
+    }
+
     /// Send whatever is due at `now` and flush the output.
     pub fn tick(&mut self, now: Instant) -> Result<(), BusError> {
         self.tracker.counters.frames_dropped =
             u32::try_from(self.output.stats.dropped).unwrap_or(u32::MAX);
         self.tracker.signals(now, &mut self.signals);
+        // The output controller's health (bus-off, error passive) on top of the sensor's.
+        self.output.poll_health(now);
+        self.signals.quality.state = self.output.health.quality(now, self.signals.quality.state);
+        if let Some(v) = self.vehicle.as_mut() {
+            if let Err(e) = v.apply(now, &mut self.signals) {
+                tracing::error!("{e}; the yaw rate goes stale");
+            }
+        }
         let at = self.timestamp(now);
         let (encoder, output, signals, frames) = (
             &mut self.encoder,
@@ -140,6 +184,7 @@ impl Core {
             frames_sent: self.output.stats.sent,
             frames_dropped: self.output.stats.dropped,
             sequence_gaps: self.tracker.counters.sequence_gaps,
+            rejected: self.rejected,
         }
     }
 }

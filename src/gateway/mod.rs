@@ -12,7 +12,11 @@
 //! - [`pipeline`]: one record's bytes → [`tracker::Measurement`];
 //! - [`tracker`]: measurements → bus signal values, with state, staleness and gating
 //!   ([`tracker::GatingConfig`] is its `[gating]` table);
+//! - [`head_clock`]: send instants → head time, by the least transit delay seen;
 //! - [`schedule`]: when each message leaves (cyclic / on measurement);
+//! - [`senders`]: which network peer may feed records (allowed ranges, one head at a time);
+//! - [`vehicle`]: mounting rotation, reference points and the yaw rate, applied to the
+//!   tracker's signals (after its filter) at send time;
 //! - [`core`]: [`core::Core`] ties tracker, schedule, encoder and the output queue together,
 //!   the same whether time is the wall clock (the live service) or the head's own timestamps
 //!   ([`core::run_offline`]).
@@ -21,6 +25,9 @@
 //! [`crate::service`].
 
 pub mod core;
+pub mod head_clock;
 pub mod pipeline;
 pub mod schedule;
+pub mod senders;
 pub mod tracker;
+pub mod vehicle;

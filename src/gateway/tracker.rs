@@ -7,10 +7,23 @@
 //! timestamps (trapezoid rule on vx, never the wall clock), and the low-speed gate of the
 //! slip and pitch angles, with hysteresis.
 //!
+//! The velocities sent come from the cycle filter ([`crate::filter::VelocityFilter`]): every
+//! measurement is offered to it (components determined by the valid beams; a component that
+//! needs the no-heave assumption only when the filter would otherwise go stale on it), and
+//! each frame carries its prediction to the send instant, mapped to head time by the least
+//! transit delay of the last second ([`super::head_clock`]). `filter.mode = "newest"` sends the
+//! newest measurement's solution as it is.
+//!
 //! Pure: time comes in as `std::time::Instant` arguments, so tests drive it with any clock.
 
+use super::head_clock::HeadClock;
+use crate::ambiguity::{Aliasing, AmbiguityConfig, Lock, LockState, Measured, Resolver, Step};
+use crate::filter::{
+    AxisMeasurement, FilterConfig, FilterError, FilterMode, Outcome, VelocityFilter,
+};
 use crate::signals::{DopplerSignal, GatewaySignals, InfoSignals, SensorState};
-use crate::solve::{Solution, SolveError, Solver, MAX_BEAMS};
+use crate::solve::{ComponentStatus, Solution, SolveError, Solver, MAX_BEAMS};
+use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
@@ -29,10 +42,17 @@ pub struct Measurement {
     pub valid: [bool; MAX_BEAMS],
     /// Per-beam SNR (dB) when known.
     pub snr_db: [Option<f64>; MAX_BEAMS],
-    /// Per-beam frequency standard deviation (Hz) when known (CRLB from the SNR).
+    /// Per-beam frequency standard deviation (Hz) when known (CRLB from the SNR plus the
+    /// scatter of a broadened line).
     pub sigma_hz: [Option<f64>; MAX_BEAMS],
+    /// Per-beam spectral line width (FWHM, Hz), smoothed over the last blocks, when known.
+    pub line_width_hz: [Option<f64>; MAX_BEAMS],
     /// Whether any beam's sign was assumed (real unsigned sampling).
     pub sign_assumed: bool,
+    /// Sample rate of the record (Hz); 0 when unknown (no alias is then considered).
+    pub fs_hz: f64,
+    /// How the head's sampling aliases the Doppler shifts.
+    pub aliasing: Aliasing,
 }
 
 impl Measurement {
@@ -46,7 +66,10 @@ impl Measurement {
             valid: [false; MAX_BEAMS],
             snr_db: [None; MAX_BEAMS],
             sigma_hz: [None; MAX_BEAMS],
+            line_width_hz: [None; MAX_BEAMS],
             sign_assumed: false,
+            fs_hz: 0.0,
+            aliasing: Aliasing::Iq,
         }
     }
 }
@@ -135,6 +158,8 @@ pub struct Counters {
     pub frames_dropped: u32,
     /// Malformed input records.
     pub malformed: u32,
+    /// Datagrams and connections rejected by sender control.
+    pub rejected: u32,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -143,6 +168,8 @@ struct Latest {
     measurement: Measurement,
     solution: Solution,
     fault: bool,
+    /// The alias resolution of this measurement (unwrapped Doppler, or why refused).
+    ambiguity: Step,
 }
 
 /// Turns measurements into bus signals.
@@ -152,28 +179,155 @@ pub struct Tracker {
     gating: GatingConfig,
     info: InfoSignals,
     latest: Option<Latest>,
+    /// Send instants → head time, for the filter's prediction.
+    clock: HeadClock,
     distance_m: f64,
     last_distance_point: Option<(u64, f64)>,
     slip_enabled: bool,
     last_sequence: Option<u64>,
+    lock: Lock,
+    coarse_speed_mps: Option<f64>,
+    filter: VelocityFilter,
+    /// Per axis: whether the filter's last update of it relied on the no-heave assumption.
+    assumed: [bool; 3],
+    /// Resolution of vx, vy, vz on the bus (m/s): the σ sent includes their rounding.
+    value_steps: [f64; 3],
     /// Counters, public for the service to add bus drops and malformed records.
     pub counters: Counters,
 }
 
 impl Tracker {
-    /// A tracker for `solver`'s geometry.
+    /// A tracker for `solver`'s geometry, with the default cycle filter.
     pub fn new(solver: Solver, gating: GatingConfig, info: InfoSignals) -> Self {
+        #[allow(clippy::expect_used)] // the default config is valid (tested in filter::config)
+        let filter = VelocityFilter::new(&FilterConfig::default())
+            .expect("the default filter config is valid");
+        let lock = Lock::new(Resolver::from_solver(
+            solver.clone(),
+            &AmbiguityConfig::default(),
+        ));
         Tracker {
+            lock,
+            coarse_speed_mps: None,
             solver,
             gating,
             info,
             latest: None,
+            clock: HeadClock::new(),
             distance_m: 0.0,
             last_distance_point: None,
             slip_enabled: false,
             last_sequence: None,
+            filter,
+            assumed: [false; 3],
+            value_steps: [0.0; 3],
             counters: Counters::default(),
         }
+    }
+
+    /// The same tracker with the `[ambiguity]` limits `cfg` (alias resolution and lock).
+    pub fn with_ambiguity(mut self, cfg: &AmbiguityConfig) -> Self {
+        self.lock = Lock::new(Resolver::from_solver(self.solver.clone(), cfg));
+        self
+    }
+
+    /// A fresh coarse speed (m/s, e.g. wheel speed from the vehicle bus), or `None` when
+    /// there is none or it went stale: it resolves the aliases at start-up and after a lost
+    /// lock, and drops a lock that disagrees with it.
+    pub fn set_coarse_speed(&mut self, speed_mps: Option<f64>) {
+        self.coarse_speed_mps = speed_mps;
+    }
+
+    /// The alias lock (state and refusal counters).
+    pub fn lock(&self) -> &Lock {
+        &self.lock
+    }
+
+    /// The filter's prediction (velocity, covariance) at head time `t_ns`, when it has vx
+    /// and vy; a vz it lacks is taken as 0 with the envelope's spread.
+    pub fn filter_prediction(&self, t_ns: u64) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+        if !self.kalman() {
+            return None;
+        }
+        let p = [0, 1, 2].map(|j| self.filter.axis(j).and_then(|a| a.predict(t_ns)));
+        let (x, y) = (p[0]?, p[1]?);
+        let (z, zvar) = match p[2] {
+            Some(z) => (z.v, z.p[0][0]),
+            None => {
+                let c = self.lock.resolver().config();
+                let w = c.max_vertical_at(x.v.hypot(y.v)) / c.gate_sigma;
+                (0.0, w * w)
+            }
+        };
+        Some((
+            Vector3::new(x.v, y.v, z),
+            Matrix3::from_diagonal(&Vector3::new(x.p[0][0], y.p[0][0], zvar)),
+        ))
+    }
+
+    /// The same tracker with the cycle filter configured by `cfg` (`[filter]`).
+    pub fn with_filter(mut self, cfg: &FilterConfig) -> Result<Self, FilterError> {
+        self.filter = VelocityFilter::new(cfg)?;
+        Ok(self)
+    }
+
+    /// The resolution of vx, vy, vz on the bus (m/s, the DBC factors): the σ the filter
+    /// sends then describes the value as received, `√(σ² + step²/12)`.
+    pub fn set_value_steps(&mut self, steps: [f64; 3]) {
+        self.value_steps = steps.map(|s| if s.is_finite() { s.abs() } else { 0.0 });
+    }
+
+    /// The cycle filter (its prediction and σ per axis, e.g. for a plausibility gate).
+    pub fn filter(&self) -> &VelocityFilter {
+        &self.filter
+    }
+
+    fn locked(&self) -> bool {
+        self.lock.state() == LockState::Locked
+    }
+
+    fn kalman(&self) -> bool {
+        self.filter.config().mode == FilterMode::Kalman
+    }
+
+    /// Offer `solution` (of a measurement at head time `t_ns`) to the filter.
+    fn feed_filter(&mut self, t_ns: u64, solution: &Solution) {
+        let half_stale = (self.filter.config().stale_ms * 0.5e6) as u64;
+        let mut offer = [None; 3];
+        for (j, o) in offer.iter_mut().enumerate() {
+            let Some(value) = solution.component(j) else {
+                continue;
+            };
+            let fresh = self
+                .filter
+                .axis(j)
+                .and_then(|a| a.last_update_ns())
+                .is_some_and(|t0| t_ns.saturating_sub(t0) <= half_stale);
+            let use_it = match solution.status[j] {
+                ComponentStatus::Exact => true,
+                // The no-heave assumption only bridges what would otherwise go stale.
+                ComponentStatus::AssumesNoHeave => !fresh || self.assumed[j],
+                ComponentStatus::Unavailable => false,
+            };
+            if use_it {
+                *o = Some(AxisMeasurement {
+                    value,
+                    variance: solution.sigma(j).map(|sd| (sd * sd).max(f64::MIN_POSITIVE)),
+                });
+            }
+        }
+        let outcome = self.filter.update(t_ns, offer);
+        for ((assumed, o), status) in self.assumed.iter_mut().zip(outcome).zip(solution.status) {
+            if matches!(o, Outcome::Accepted | Outcome::Started) {
+                *assumed = status == ComponentStatus::AssumesNoHeave;
+            }
+        }
+    }
+
+    /// Head time (ns) corresponding to `now`, by the least transit delay of the last second
+    /// ([`HeadClock`]).
+    fn head_time_at(&self, now: Instant) -> Option<u64> {
+        self.clock.head_time_at(now)
     }
 
     /// Number of beams expected.
@@ -198,6 +352,30 @@ impl Tracker {
         for (s, o) in sigma.iter_mut().zip(&m.sigma_hz) {
             *s = o.unwrap_or(0.0);
         }
+        // Unwrap each beam's alias (or refuse the measurement) before the solve. The lock
+        // predicts with its own α-β tracker and innovation scatter, not with the cycle
+        // filter's prediction: measured on fold_real, the filter's smaller σ picked the wrong
+        // mirror at the real-unsigned fold (132 of 174 valid frames wrong by > 0.3 m/s),
+        // the lock's own prediction none ([`Tracker::filter_prediction`] gives the filter's
+        // for a caller that wants it).
+        let prediction = None;
+        let ambiguity = self.lock.step(
+            m.head_time_ns,
+            &Measured {
+                aliasing: m.aliasing,
+                fs_hz: m.fs_hz,
+                doppler_hz: &m.doppler_hz[..n],
+                valid: &m.valid[..n],
+                sigma_hz: &m.sigma_hz[..n],
+            },
+            prediction,
+            self.coarse_speed_mps,
+        );
+        let trusted = ambiguity.resolution.verdict.is_accepted();
+        let mut m = *m;
+        if trusted {
+            m.doppler_hz[..n].copy_from_slice(&ambiguity.resolution.doppler_hz[..n]);
+        }
         let solution = self.solver.solve_masked(
             &m.doppler_hz[..n],
             &m.valid[..n],
@@ -214,8 +392,23 @@ impl Tracker {
         }
         self.last_sequence = Some(m.sequence);
         self.counters.measurements += 1;
-        self.integrate_distance(m.head_time_ns, solution.component(0));
-        if let Some(speed) = solution.speed() {
+        // A refused measurement (alias unresolved, implausible jump) carries no velocity: not
+        // integrated, not offered to the filter.
+        if trusted {
+            self.integrate_distance(m.head_time_ns, solution.component(0));
+            // Without per-beam σ (Doppler records carry none) the filter learns the noise
+            // from its innovations.
+            self.feed_filter(m.head_time_ns, &solution);
+        }
+        let speed = if !self.locked() {
+            None
+        } else if self.kalman() {
+            let o = self.filter.outputs(m.head_time_ns);
+            o[0].zip(o[1]).map(|(x, y)| x.value.hypot(y.value))
+        } else {
+            solution.speed().filter(|_| trusted)
+        };
+        if let Some(speed) = speed {
             if speed >= self.gating.slip_on_speed_mps {
                 self.slip_enabled = true;
             } else if speed < self.gating.slip_off_speed_mps {
@@ -227,11 +420,13 @@ impl Tracker {
         let fault = solution
             .residual_rms_hz
             .is_some_and(|r| r > self.gating.max_residual_hz);
+        self.clock.arrived(m.head_time_ns, now);
         let latest = self.latest.insert(Latest {
             received: now,
-            measurement: *m,
+            measurement: m,
             solution,
             fault,
+            ambiguity,
         });
         Ok(&latest.solution)
     }
@@ -283,10 +478,26 @@ impl Tracker {
         if l.fault {
             return SensorState::Fault;
         }
+        let refused = !l.ambiguity.resolution.verdict.is_accepted()
+            && l.measurement.valid[..self.beam_count()].iter().any(|v| *v);
+        if !self.locked() || refused {
+            // Signal present, but the speed is not known (or this block was implausible).
+            return SensorState::Degraded;
+        }
         let n = self.beam_count();
         let valid = l.measurement.valid[..n].iter().filter(|v| **v).count();
         if valid == 0 || l.solution.status.iter().all(|s| !s.is_available()) {
-            SensorState::NoSignal
+            // With the filter, a bad newest block does not end the signal: the values the
+            // filter still predicts (from measurements within `filter.stale_ms`) are sent.
+            let bridged = self.kalman()
+                && self
+                    .head_time_at(now)
+                    .is_some_and(|t| self.filter.outputs(t).iter().any(Option::is_some));
+            if bridged {
+                SensorState::Degraded
+            } else {
+                SensorState::NoSignal
+            }
         } else if valid < n || l.solution.assumes_no_heave() {
             SensorState::Degraded
         } else {
@@ -304,6 +515,7 @@ impl Tracker {
         out.quality.frames_dropped = self.counters.frames_dropped;
         out.quality.sequence_gaps = self.counters.sequence_gaps;
         out.quality.malformed_inputs = self.counters.malformed;
+        out.quality.rejected_senders = self.counters.rejected;
         out.quality.input_age_ms = self
             .age(now)
             .map_or(f64::INFINITY, |a| a.as_secs_f64() * 1000.0);
@@ -320,13 +532,41 @@ impl Tracker {
             };
         }
         out.quality.sign_assumed = m.sign_assumed;
+        for (w, src) in out
+            .quality
+            .beam_line_width_hz
+            .iter_mut()
+            .zip(&m.line_width_hz)
+        {
+            *w = src.map(|h| h.max(0.0));
+        }
+        let trusted = l.ambiguity.resolution.verdict.is_accepted();
+        if !self.locked() {
+            // Aliases unknown: no velocity at all, raw or filtered.
+            return;
+        }
+        // TLDV_VelocityRaw: this measurement's own solution, whatever the filter does (none
+        // when the measurement was refused).
+        let s = &l.solution;
+        if trusted {
+            out.velocity_raw.vx = s.component(0);
+            out.velocity_raw.vy = s.component(1);
+            out.velocity_raw.vz = s.component(2);
+            out.velocity_raw.vz_assumed = s.assumes_no_heave();
+        }
         if matches!(
             state,
             SensorState::NoSignal | SensorState::Fault | SensorState::Init
         ) {
             return;
         }
-        let s = &l.solution;
+        if self.kalman() {
+            self.filtered_signals(now, out);
+            return;
+        }
+        if !trusted {
+            return;
+        }
         out.velocity.vx = s.component(0);
         out.velocity.vy = s.component(1);
         out.velocity.vz = s.component(2);
@@ -340,13 +580,42 @@ impl Tracker {
             out.angles.pitch_deg = s.pitch_angle().map(f64::to_degrees);
         }
     }
+
+    /// Velocities, σ and angles from the filter's prediction to the send instant `now`.
+    fn filtered_signals(&self, now: Instant, out: &mut GatewaySignals) {
+        let Some(t) = self.head_time_at(now) else {
+            return;
+        };
+        let o = self.filter.outputs(t);
+        let v = o.map(|a| a.map(|a| a.value));
+        out.velocity.vx = v[0];
+        out.velocity.vy = v[1];
+        out.velocity.vz = v[2];
+        out.velocity.vz_assumed =
+            (v[0].is_some() && self.assumed[0]) || (v[1].is_some() && self.assumed[1]);
+        let sigma = |j: usize| {
+            let q = self.value_steps[j];
+            o[j].map(|a| (a.sigma * a.sigma + q * q / 12.0).sqrt())
+        };
+        out.quality.sigma_vx = sigma(0);
+        out.quality.sigma_vy = sigma(1);
+        out.quality.sigma_vz = sigma(2);
+        out.angles.speed_mps = v[0].zip(v[1]).map(|(x, y)| x.hypot(y));
+        if self.slip_enabled {
+            out.angles.slip_deg = v[0].zip(v[1]).map(|(x, y)| y.atan2(x).to_degrees());
+            // As Solution::pitch_angle: the apparent flow angle atan(vz / vx).
+            out.angles.pitch_deg = v[0]
+                .zip(v[2])
+                .filter(|(x, _)| *x != 0.0)
+                .map(|(x, z)| (z / x).atan().to_degrees());
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::geometry::{Attitude, GeometryConfig};
-    use nalgebra::Vector3;
 
     fn tracker() -> (Tracker, crate::geometry::Geometry) {
         let g = GeometryConfig::default().build().unwrap();
@@ -415,12 +684,21 @@ mod tests {
 
     #[test]
     fn slip_is_gated_at_low_speed_with_hysteresis() {
-        let (mut t, g) = tracker();
+        // The gate acts on whatever speed is sent; with `newest` that is each measurement's
+        // own, so every step below is seen at once (the filter would smooth the jumps).
+        let (t, g) = tracker();
+        let newest = FilterConfig {
+            mode: FilterMode::Newest,
+            ..FilterConfig::default()
+        };
+        let mut t = t.with_filter(&newest).unwrap();
         let now = Instant::now();
         let mut s = GatewaySignals::default();
         let mut step = |t: &mut Tracker, speed: f64, seq: u64| {
             t.update(
-                &meas(&g, Vector3::new(speed, 0.01, 0.0), seq * 10_000_000, seq),
+                // 1 s apart: the speed steps stay within the acceleration limit of the
+                // alias lock.
+                &meas(&g, Vector3::new(speed, 0.01, 0.0), seq * 1_000_000_000, seq),
                 now,
             )
             .unwrap();
@@ -481,6 +759,70 @@ mod tests {
                 t.distance_m()
             );
         }
+    }
+
+    /// Signals at `ms` milliseconds of head time after a measurement at head time 0 arrived
+    /// at `t0` (head time and wall time run together, as offline).
+    fn at(t: &Tracker, t0: Instant, ms: f64) -> GatewaySignals {
+        let mut s = GatewaySignals::default();
+        t.signals(t0 + Duration::from_secs_f64(ms * 1e-3), &mut s);
+        s
+    }
+
+    #[test]
+    fn a_ramp_through_the_filter_has_no_lag() {
+        // 5 m/s² from 10 m/s, a measurement every ms (σ 100 Hz per beam, noise-free values),
+        // frames every 10 ms half-way between two measurements. The newest measurement
+        // would be 0.5 ms old there (2.5 mm/s behind), a cycle mean 5 ms (25 mm/s). The
+        // filter predicts to the send instant: after 0.3 s to settle, every frame must be
+        // within 0.5 mm/s of the truth at its own time (≤ 0.1 ms of equivalent lag).
+        let (mut t, g) = tracker();
+        let t0 = Instant::now();
+        let mut worst = 0.0f64;
+        for k in 0..1000u64 {
+            let v = 10.0 + 5.0 * k as f64 * 1e-3;
+            let now = t0 + Duration::from_millis(k);
+            t.update(&meas(&g, Vector3::new(v, 0.0, 0.0), k * 1_000_000, k), now)
+                .unwrap();
+            if k % 10 == 0 && k >= 300 {
+                let ms = k as f64 + 0.5;
+                let s = at(&t, t0, ms);
+                let want = 10.0 + 5.0 * ms * 1e-3;
+                worst = worst.max((s.velocity.vx.unwrap() - want).abs());
+            }
+        }
+        assert!(worst < 5e-4, "worst frame error {worst} m/s");
+    }
+
+    #[test]
+    fn every_third_block_invalid_still_gives_valid_frames() {
+        // 1 kHz, every third block with no valid beam (the newest measurement at a frame
+        // is then often invalid): every frame must still carry vx, vy, vz and σ, and the
+        // state must not be no_signal.
+        let (mut t, g) = tracker();
+        let t0 = Instant::now();
+        for k in 0..600u64 {
+            let mut m = meas(&g, Vector3::new(20.0, 0.5, 0.1), k * 1_000_000, k);
+            if k % 3 == 2 {
+                m.valid = [false; MAX_BEAMS];
+            }
+            t.update(&m, t0 + Duration::from_millis(k)).unwrap();
+            if k % 10 == 2 {
+                let s = at(&t, t0, k as f64 + 0.5);
+                assert!(
+                    s.velocity.vx.is_some() && s.velocity.vy.is_some() && s.velocity.vz.is_some(),
+                    "frame after block {k}: {:?}",
+                    s.velocity
+                );
+                assert!(s.quality.sigma_vx.is_some());
+                assert_ne!(s.quality.state, SensorState::NoSignal, "block {k}");
+                // 1e-3 m/s: σ of the noise-free filtered value is ~1e-5, quantisation-free.
+                assert!((s.velocity.vx.unwrap() - 20.0).abs() < 1e-3);
+            }
+        }
+        // 50 ms (filter.stale_ms) after the last valid block the values go.
+        let s = at(&t, t0, 598.0 + 51.0);
+        assert!(s.velocity.vx.is_none());
     }
 
     #[test]

@@ -1,12 +1,14 @@
 //! Where laser-head records come from: UDP, TCP, Unix socket, stdin, a recording file, the
-//! built-in simulator, or `TLDV_HeadDoppler` frames on a CAN interface.
+//! built-in simulator, or `TLDV_HeadDoppler` frames on a CAN interface; and the vehicle bus
+//! (`[vehicle] source = "can:IFACE"`) next to them.
 //!
 //! Every input is one tokio task of its kind (`run_udp`, `run_listener`, `run_stdin`,
-//! `run_file`, `run_sim`, `run_can`) in the [`Inputs`] `JoinSet`. Each task races its body
-//! against the shared stop signal in a `select!`, so [`Inputs::shutdown`] ends all of them at
-//! their next await point, with no thread to wait for and no poll interval. Stream sockets are
-//! tokio listeners read with [`read_framed_async`]; file and simulator records are paced with
-//! `sleep_until` on absolute deadlines (start + offset), so pacing does not drift.
+//! `run_file`, `run_sim`, `run_can`, `run_vehicle_bus`) in the [`Inputs`] `JoinSet`. Each task
+//! races its body against the shared stop signal in a `select!`, so [`Inputs::shutdown`] ends
+//! all of them at their next await point, with no thread to wait for and no poll interval.
+//! Stream sockets are tokio listeners read with [`read_framed_async`]; file and simulator
+//! records are paced with `sleep_until` on absolute deadlines (start + offset), so pacing
+//! does not drift.
 //!
 //! Records enter the gateway in exactly one place, [`Feed::record`]: it runs the record
 //! [`Pipeline`] next to the read (the UDP latency path: no cross-thread wake-up per record)
@@ -14,20 +16,36 @@
 //! (≈ 0.1 ms for 3 × 1024 samples) runs inline on the input task: it is short and bounded,
 //! the service loop runs on the other worker, and handing it to `spawn_blocking` would add a
 //! thread hop to every record (benches/service_latency.rs).
+//!
+//! Sender control ([`crate::gateway::senders`]): UDP datagrams pass a [`SenderGate`]; a TCP
+//! connection from outside `input.allowed_senders` is closed at once, and while one
+//! connection is the head (its last valid record within `gating.input_timeout_ms`) every
+//! other connection is closed at once; a silent head is replaced by the newcomer. Each such
+//! datagram or connection is an [`InputEvent::Rejected`]. The `unix:` socket file is created
+//! with `input.unix_socket_mode` and never replaces a file that is not a socket.
+//!
+//! With a systemd watchdog, the head input's task also runs a [`Heartbeat`] in its
+//! `select!`: it beats [`Stage::Input`] while the task is polled, idle or not, so only an
+//! input blocked inside a call (not awaiting) stops the beats.
 
+use super::watchdog::{Progress, Stage};
 use crate::assemble::load_scenario;
 use crate::bus::socketcan::SocketCanSource;
-use crate::codec::{CodecError, Database};
-use crate::config::{InputSource, Pace};
+use crate::codec::{CanFrame, CodecError, Database};
+use crate::config::{Config, ConfigError, InputSource, Pace};
 use crate::gateway::pipeline::Pipeline;
+use crate::gateway::senders::{IpRange, Rejection, SenderGate};
 use crate::gateway::tracker::Measurement;
 use crate::protocol::asyncio::read_framed_async;
 use crate::protocol::recording::RecordingReader;
 use crate::protocol::ProtocolError;
 use crate::signals::HeadDopplerDecoder;
 use crate::sim::{SimError, Simulator};
+use crate::vehicle::VehicleSource;
 use std::future::Future;
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Duration;
 use thiserror::Error;
 use tokio::io::{AsyncRead, BufReader};
@@ -46,6 +64,11 @@ pub enum InputEvent {
     Measurement(Measurement),
     /// A record or frame was rejected (counted, logged at a limited rate).
     Malformed(String),
+    /// Sender control turned a datagram or connection away (counted, logged at a limited
+    /// rate); the text names the peer and why.
+    Rejected(String),
+    /// A frame from the vehicle bus and when it arrived.
+    VehicleFrame(CanFrame, std::time::Instant),
     /// A finite source (file, stdin, simulator) is exhausted.
     End,
     /// The source failed for good (e.g. accept fails); the service stops with this error.
@@ -61,6 +84,36 @@ pub enum InputError {
     Listen {
         /// The input (`udp://…`, `tcp://…`, `unix:…`).
         what: String,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The `unix:` path holds a file that is not a socket (it is never replaced).
+    #[error(
+        "{} exists and is not a socket; not replacing it (remove it or choose another unix: \
+         path)",
+        path.display()
+    )]
+    NotASocket {
+        /// The path.
+        path: PathBuf,
+    },
+    /// A stale socket at the `unix:` path cannot be removed.
+    #[error("cannot remove the stale socket {}", path.display())]
+    StaleSocket {
+        /// The path.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The `unix:` socket's permission bits cannot be set.
+    #[error("cannot set mode {mode:#o} on {}", path.display())]
+    SocketMode {
+        /// The path.
+        path: PathBuf,
+        /// `input.unix_socket_mode`.
+        mode: u32,
         /// Why.
         #[source]
         source: std::io::Error,
@@ -130,6 +183,32 @@ const CAN_RETRY: Duration = Duration::from_millis(200);
 /// Buffer of stream inputs (TCP, Unix, stdin): a few 12 KB sample records per read.
 const STREAM_BUFFER: usize = 64 * 1024;
 
+/// How the head input shows the watchdog it is alive: beat `progress` every `every`.
+#[derive(Debug, Clone)]
+pub struct Heartbeat {
+    /// The watchdog's progress counters.
+    pub progress: Arc<Progress>,
+    /// Beat period (a fraction of the watchdog's check period,
+    /// [`super::watchdog::beat_period`]).
+    pub every: Duration,
+}
+
+impl Heartbeat {
+    /// Beat [`Stage::Input`] forever (or never, without a heartbeat). Raced in the input
+    /// task's `select!`, so it runs only while the task is polled.
+    async fn run(beat: Option<Heartbeat>) {
+        let Some(b) = beat else {
+            return std::future::pending().await;
+        };
+        let mut t = tokio::time::interval(b.every);
+        t.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        loop {
+            t.tick().await;
+            b.progress.beat(Stage::Input);
+        }
+    }
+}
+
 /// The running input tasks and the signal that stops them.
 #[derive(Debug)]
 pub struct Inputs {
@@ -145,14 +224,16 @@ impl Inputs {
         }
     }
 
-    /// Spawn one input task: `body` runs until it returns or the stop signal is raised.
-    fn spawn(&mut self, body: impl Future<Output = ()> + Send + 'static) {
+    /// Spawn one input task: `body` runs until it returns or the stop signal is raised;
+    /// `beat` (the head input's) runs next to it.
+    fn spawn(&mut self, body: impl Future<Output = ()> + Send + 'static, beat: Option<Heartbeat>) {
         let mut stop = self.stop.subscribe();
         self.tasks.spawn(async move {
             tokio::select! {
                 biased;
                 _ = stop.wait_for(|stopped| *stopped) => {}
                 () = body => {}
+                () = Heartbeat::run(beat) => {}
             }
         });
     }
@@ -171,8 +252,20 @@ impl Inputs {
     }
 }
 
+/// What [`Feed::record`] made of a record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Fed {
+    /// A measurement went to the service loop.
+    Measurement,
+    /// The record was rejected (a malformed event went to the service loop).
+    Malformed,
+    /// The service has stopped.
+    Stopped,
+}
+
 /// Where records enter the gateway: the record [`Pipeline`] and the channel to the service
-/// loop. Every byte input hands each record to [`Feed::record`] (via [`Feed::bounded`] for network and stdin records) and nothing else.
+/// loop. Every byte input hands each record to [`Feed::record`] (via [`Feed::bounded`] for
+/// network and stdin records) and nothing else.
 struct Feed {
     pipeline: Pipeline,
     tx: Tx,
@@ -180,59 +273,67 @@ struct Feed {
 }
 
 impl Feed {
-    /// Process one record and deliver its measurement (or why it was rejected); false when
-    /// the service has stopped.
-    async fn record(&mut self, bytes: &[u8]) -> bool {
-        let ev = match self.pipeline.process(bytes) {
-            Ok(m) => InputEvent::Measurement(m),
-            Err(e) => InputEvent::Malformed(crate::report::chain(&e)),
+    /// Process one record and deliver its measurement (or why it was rejected).
+    async fn record(&mut self, bytes: &[u8]) -> Fed {
+        let (ev, fed) = match self.pipeline.process(bytes) {
+            Ok(m) => (InputEvent::Measurement(m), Fed::Measurement),
+            Err(e) => (
+                InputEvent::Malformed(crate::report::chain(&e)),
+                Fed::Malformed,
+            ),
         };
-        self.send(ev).await
+        if self.send(ev).await {
+            fed
+        } else {
+            Fed::Stopped
+        }
     }
 
     /// [`Feed::record`] for records from the network and stdin, which are first held to
     /// `input.max_record_bytes` (`what`: "record" or "datagram", for the message).
-    async fn bounded(&mut self, bytes: &[u8], what: &str) -> bool {
+    async fn bounded(&mut self, bytes: &[u8], what: &str) -> Fed {
         if bytes.len() > self.max_len {
             let why = format!(
                 "{what} of {} bytes exceeds input.max_record_bytes = {}",
                 bytes.len(),
                 self.max_len
             );
-            return self.send(InputEvent::Malformed(why)).await;
+            return self.malformed(why).await;
         }
         self.record(bytes).await
     }
 
-    /// Deliver any other event; false when the service has stopped.
-    async fn send(&self, ev: InputEvent) -> bool {
-        self.tx.send(ev).await.is_ok()
-    }
-}
-
-/// Framed records from a byte stream until EOF. Returns false when the service stopped.
-/// A bad length prefix, a stream cut inside a record or a read error is one malformed
-/// event and ends the stream (framing cannot be re-synchronised).
-async fn pump_stream(r: impl AsyncRead + Unpin, feed: &mut Feed) -> bool {
-    let mut r = BufReader::with_capacity(STREAM_BUFFER, r);
-    let mut buf = Vec::with_capacity(STREAM_BUFFER);
-    loop {
-        match read_framed_async(&mut r, &mut buf).await {
-            Ok(true) => {
-                if !feed.bounded(&buf, "record").await {
-                    return false;
-                }
-            }
-            Ok(false) => return true,
+    /// One result of [`read_framed_async`] on a stream, delivered: `Some` for a record,
+    /// `None` when the stream is over. A bad length prefix, a stream cut inside a record or a
+    /// read error is one malformed event and ends the stream (framing cannot be
+    /// re-synchronised).
+    async fn framed(&mut self, got: Result<bool, ProtocolError>, buf: &[u8]) -> Option<Fed> {
+        match got {
+            Ok(true) => Some(self.bounded(buf, "record").await),
+            Ok(false) => None,
             Err(e) => {
                 let why = match e {
                     ProtocolError::Truncated { .. } => format!("stream ended inside a record: {e}"),
                     ProtocolError::Io { .. } => format!("stream read: {e}"),
                     _ => format!("stream dropped: {e}"),
                 };
-                return feed.send(InputEvent::Malformed(why)).await;
+                self.malformed(why).await;
+                None
             }
         }
+    }
+
+    async fn malformed(&self, why: String) -> Fed {
+        if self.send(InputEvent::Malformed(why)).await {
+            Fed::Malformed
+        } else {
+            Fed::Stopped
+        }
+    }
+
+    /// Deliver any other event; false when the service has stopped.
+    async fn send(&self, ev: InputEvent) -> bool {
+        self.tx.send(ev).await.is_ok()
     }
 }
 
@@ -253,19 +354,31 @@ fn bind_udp(addr: std::net::SocketAddr) -> std::io::Result<tokio::net::UdpSocket
     tokio::net::UdpSocket::from_std(s.into())
 }
 
-/// One record per datagram. A datagram wakes the runtime's own I/O driver, the record is
-/// decoded and processed right there, and the measurement is handed to the service task:
-/// no cross-thread wake-up per record, which on an idle VM is most of the arrival-to-frame
-/// latency (docs/performance.md).
-async fn run_udp(sock: tokio::net::UdpSocket, mut feed: Feed) {
+/// One record per datagram, from the sender the [`SenderGate`] admits. A datagram wakes the
+/// runtime's own I/O driver, the record is decoded and processed right there, and the
+/// measurement is handed to the service task: no cross-thread wake-up per record, which on
+/// an idle VM is most of the arrival-to-frame latency (docs/performance.md).
+async fn run_udp(sock: tokio::net::UdpSocket, mut gate: SenderGate, mut feed: Feed) {
     let mut buf = vec![0u8; 65_536];
     loop {
         let alive = match sock.recv_from(&mut buf).await {
-            Ok((len, _)) => feed.bounded(&buf[..len], "datagram").await,
-            Err(e) => {
-                feed.send(InputEvent::Malformed(format!("UDP receive: {e}")))
-                    .await
+            Ok((len, peer)) => {
+                let now = Instant::now().into_std();
+                match gate.check(peer, now) {
+                    Err(why) => {
+                        let why = format!("UDP datagram from {peer}: {why}");
+                        feed.send(InputEvent::Rejected(why)).await
+                    }
+                    Ok(()) => {
+                        let fed = feed.bounded(&buf[..len], "datagram").await;
+                        if fed == Fed::Measurement && gate.on_valid(peer, now) {
+                            tracing::info!("laser head on UDP: {peer}");
+                        }
+                        fed != Fed::Stopped
+                    }
+                }
             }
+            Err(e) => feed.malformed(format!("UDP receive: {e}")).await != Fed::Stopped,
         };
         if !alive {
             return;
@@ -273,50 +386,219 @@ async fn run_udp(sock: tokio::net::UdpSocket, mut feed: Feed) {
     }
 }
 
-/// A bound stream listener (TCP or Unix).
-enum Listener {
-    Tcp(tokio::net::TcpListener),
-    Unix(tokio::net::UnixListener),
+/// A bound stream listener (TCP or Unix): its connections and their peers' addresses.
+trait Accept {
+    /// The connection type.
+    type Stream: AsyncRead + Unpin + Send + 'static;
+    /// The next connection and its peer's address (TCP; `None` for a local client).
+    fn incoming(
+        &self,
+    ) -> impl Future<Output = std::io::Result<(Self::Stream, Option<SocketAddr>)>> + Send;
 }
 
-/// Serve one laser-head connection at a time, for as long as the service runs.
-async fn run_listener(l: Listener, what: String, mut feed: Feed) {
-    tracing::info!("listening for laser-head records on {what}");
+impl Accept for tokio::net::TcpListener {
+    type Stream = tokio::net::TcpStream;
+    async fn incoming(&self) -> std::io::Result<(Self::Stream, Option<SocketAddr>)> {
+        self.accept().await.map(|(s, peer)| (s, Some(peer)))
+    }
+}
+
+impl Accept for tokio::net::UnixListener {
+    type Stream = tokio::net::UnixStream;
+    async fn incoming(&self) -> std::io::Result<(Self::Stream, Option<SocketAddr>)> {
+        self.accept().await.map(|(s, _)| (s, None))
+    }
+}
+
+/// Sender control of a listener: the allowed ranges and how long a silent head keeps its
+/// place.
+struct ListenCtl {
+    what: String,
+    allowed: Vec<IpRange>,
+    head_timeout: Duration,
+}
+
+impl ListenCtl {
+    /// Whether `peer` passes `input.allowed_senders` (a local client always does).
+    fn allows(&self, peer: Option<SocketAddr>) -> bool {
+        peer.is_none_or(|p| {
+            self.allowed.is_empty() || self.allowed.iter().any(|r| r.contains(p.ip()))
+        })
+    }
+
+    /// The rejection of a connection from `peer` closed at once.
+    fn rejected(&self, peer: Option<SocketAddr>, why: impl std::fmt::Display) -> InputEvent {
+        let what = &self.what;
+        InputEvent::Rejected(format!(
+            "{what}: connection from {}: {why}",
+            peer_name(peer)
+        ))
+    }
+}
+
+fn peer_name(peer: Option<SocketAddr>) -> String {
+    peer.map_or_else(|| "a local client".to_string(), |p| p.to_string())
+}
+
+/// How serving one connection ended.
+enum Served<S> {
+    /// The peer closed it (or its framing broke).
+    Closed,
+    /// The service has stopped.
+    Stopped,
+    /// A newcomer took over from the silent head.
+    TakenOver(S, Option<SocketAddr>),
+    /// Accepting failed for good.
+    Failed(std::io::Error),
+}
+
+/// Serve one laser-head connection at a time, for as long as the service runs (see the
+/// module doc for who is turned away).
+async fn run_listener<L: Accept>(l: L, ctl: ListenCtl, mut feed: Feed) {
+    tracing::info!("listening for laser-head records on {}", ctl.what);
+    let mut next = None;
     loop {
-        let alive = match &l {
-            Listener::Tcp(l) => match l.accept().await {
-                Ok((s, _)) => connection(s, &what, &mut feed).await,
-                Err(e) => return accept_failed(&feed, &what, e).await,
-            },
-            Listener::Unix(l) => match l.accept().await {
-                Ok((s, _)) => connection(s, &what, &mut feed).await,
-                Err(e) => return accept_failed(&feed, &what, e).await,
+        let (stream, peer) = match next.take() {
+            Some(c) => c,
+            None => match l.incoming().await {
+                Ok(c) => c,
+                Err(e) => return accept_failed(&feed, &ctl, e).await,
             },
         };
-        if !alive {
+        if !ctl.allows(peer) {
+            if feed.send(ctl.rejected(peer, Rejection::NotAllowed)).await {
+                continue;
+            }
             return;
+        }
+        tracing::info!(
+            "laser head connected on {} from {}",
+            ctl.what,
+            peer_name(peer)
+        );
+        match serve(&l, &ctl, stream, peer, &mut feed).await {
+            Served::Closed => tracing::info!("laser head disconnected from {}", ctl.what),
+            Served::Stopped => return,
+            Served::TakenOver(s, p) => next = Some((s, p)),
+            Served::Failed(e) => return accept_failed(&feed, &ctl, e).await,
         }
     }
 }
 
-async fn connection(s: impl AsyncRead + Unpin, what: &str, feed: &mut Feed) -> bool {
-    tracing::info!("laser head connected on {what}");
-    let alive = pump_stream(s, feed).await;
-    tracing::info!("laser head disconnected from {what}");
-    alive
+/// Read framed records from `stream` (from `peer`) while turning newcomers away: one outside
+/// `input.allowed_senders`, or any while this connection is the head (a valid record within
+/// the head timeout). A newcomer while the head is silent takes over.
+async fn serve<L: Accept>(
+    l: &L,
+    ctl: &ListenCtl,
+    stream: L::Stream,
+    peer: Option<SocketAddr>,
+    feed: &mut Feed,
+) -> Served<L::Stream> {
+    let reader = BufReader::with_capacity(STREAM_BUFFER, stream);
+    // The pending read lives across the select! rounds, so a newcomer never cuts a record.
+    let mut read = std::pin::pin!(next_frame(reader, Vec::with_capacity(STREAM_BUFFER)));
+    let mut last_valid: Option<Instant> = None;
+    loop {
+        tokio::select! {
+            (reader, buf, got) = &mut read => {
+                match feed.framed(got, &buf).await {
+                    None => return Served::Closed,
+                    Some(Fed::Stopped) => return Served::Stopped,
+                    Some(Fed::Measurement) => last_valid = Some(Instant::now()),
+                    Some(Fed::Malformed) => {}
+                }
+                read.set(next_frame(reader, buf));
+            }
+            got = l.incoming() => {
+                let (newcomer, from) = match got {
+                    Ok(c) => c,
+                    Err(e) => return Served::Failed(e),
+                };
+                let is_head = last_valid.is_some_and(|t| t.elapsed() <= ctl.head_timeout);
+                let ev = if !ctl.allows(from) {
+                    ctl.rejected(from, Rejection::NotAllowed)
+                } else if is_head {
+                    ctl.rejected(from, format_args!("{} is the head", peer_name(peer)))
+                } else {
+                    tracing::info!(
+                        "{}: {} takes over from the silent {}",
+                        ctl.what,
+                        peer_name(from),
+                        peer_name(peer)
+                    );
+                    return Served::TakenOver(newcomer, from);
+                };
+                drop(newcomer);
+                if !feed.send(ev).await {
+                    return Served::Stopped;
+                }
+            }
+        }
+    }
 }
 
-async fn accept_failed(feed: &Feed, what: &str, source: std::io::Error) {
-    let what = what.to_owned();
+/// Read one framed record from `r` into `buf`; both come back with the result, so the read
+/// can be raced against other events and picked up again without losing a partial record.
+async fn next_frame<R: AsyncRead + Unpin>(
+    mut r: BufReader<R>,
+    mut buf: Vec<u8>,
+) -> (BufReader<R>, Vec<u8>, Result<bool, ProtocolError>) {
+    let got = read_framed_async(&mut r, &mut buf).await;
+    (r, buf, got)
+}
+
+async fn accept_failed(feed: &Feed, ctl: &ListenCtl, source: std::io::Error) {
+    let what = ctl.what.clone();
     feed.send(InputEvent::Failed(InputError::Accept { what, source }))
         .await;
 }
 
+/// Bind the `unix:` input's socket at `path` with permission bits `mode`: a stale socket
+/// there is replaced, any other file is an error (never deleted).
+fn bind_unix(path: &Path, mode: u32) -> Result<tokio::net::UnixListener, InputError> {
+    use std::os::unix::fs::{FileTypeExt, PermissionsExt};
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if m.file_type().is_socket() => {
+            std::fs::remove_file(path).map_err(|source| InputError::StaleSocket {
+                path: path.to_owned(),
+                source,
+            })?;
+        }
+        Ok(_) => {
+            return Err(InputError::NotASocket {
+                path: path.to_owned(),
+            })
+        }
+        Err(_) => {}
+    }
+    let l = tokio::net::UnixListener::bind(path).map_err(|source| InputError::Listen {
+        what: format!("unix:{}", path.display()),
+        source,
+    })?;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode)).map_err(|source| {
+        InputError::SocketMode {
+            path: path.to_owned(),
+            mode,
+            source,
+        }
+    })?;
+    Ok(l)
+}
+
 /// Framed records on stdin until EOF.
 async fn run_stdin(mut feed: Feed) {
-    if pump_stream(tokio::io::stdin(), &mut feed).await {
-        feed.send(InputEvent::End).await;
+    let mut r = BufReader::with_capacity(STREAM_BUFFER, tokio::io::stdin());
+    let mut buf = Vec::with_capacity(STREAM_BUFFER);
+    loop {
+        let got = read_framed_async(&mut r, &mut buf).await;
+        match feed.framed(got, &buf).await {
+            Some(Fed::Stopped) => return,
+            Some(_) => {}
+            None => break,
+        }
     }
+    feed.send(InputEvent::End).await;
 }
 
 /// A recording, paced by its receive timestamps (realtime) or as fast as the service takes
@@ -338,7 +620,7 @@ async fn run_file(path: PathBuf, pace: Pace, mut feed: Feed) {
                     let t0 = *first.get_or_insert(recv_ns);
                     sleep_until(start + Duration::from_nanos(recv_ns.saturating_sub(t0))).await;
                 }
-                if !feed.record(bytes).await {
+                if feed.record(bytes).await == Fed::Stopped {
                     return;
                 }
             }
@@ -409,7 +691,7 @@ async fn run_sim(mut sim: Simulator, pace: Pace, mut feed: Feed) {
             sleep_until(start + period * k).await;
         }
         k = k.saturating_add(1);
-        if !feed.record(&buf).await {
+        if feed.record(&buf).await == Fed::Stopped {
             return;
         }
     }
@@ -468,6 +750,24 @@ impl HeadAssembler {
     }
 }
 
+/// Open `iface`, retrying every [`CAN_RETRY`] while it is missing or down (warned once per
+/// outage); `what` names the input in the log ("input", "[vehicle]").
+async fn open_can(iface: &str, what: &str) -> SocketCanSource {
+    let mut warned = false;
+    loop {
+        match SocketCanSource::open(iface) {
+            Ok(s) => return s,
+            Err(e) => {
+                if !warned {
+                    tracing::warn!("{what} can:{iface}: {e}; retrying");
+                    warned = true;
+                }
+                tokio::time::sleep(CAN_RETRY).await;
+            }
+        }
+    }
+}
+
 /// `TLDV_HeadDoppler` frames from a CAN interface, reopened when it goes down.
 async fn run_can(iface: String, db: Database, tx: Tx) {
     let mut asm = match HeadAssembler::new(&db) {
@@ -483,23 +783,10 @@ async fn run_can(iface: String, db: Database, tx: Tx) {
         }
     };
     let mut src: Option<SocketCanSource> = None;
-    let mut warned = false;
     loop {
-        let Some(s) = src.as_mut() else {
-            match SocketCanSource::open(&iface) {
-                Ok(s) => {
-                    src = Some(s);
-                    warned = false;
-                }
-                Err(e) => {
-                    if !warned {
-                        tracing::warn!("input can:{iface}: {e}; retrying");
-                        warned = true;
-                    }
-                    tokio::time::sleep(CAN_RETRY).await;
-                }
-            }
-            continue;
+        let s = match src.as_mut() {
+            Some(s) => s,
+            None => src.insert(open_can(&iface, "input").await),
         };
         let ev = match s.recv().await {
             Ok((frame, at)) => {
@@ -524,6 +811,29 @@ async fn run_can(iface: String, db: Database, tx: Tx) {
     }
 }
 
+/// The vehicle bus (`[vehicle] source = "can:IFACE"`): every frame with its arrival time. An
+/// interface that is missing or fails is reopened every [`CAN_RETRY`] (the yaw rate goes
+/// stale meanwhile, which invalidates the reference points).
+async fn run_vehicle_bus(iface: String, tx: Tx) {
+    loop {
+        let mut src = open_can(&iface, "[vehicle]").await;
+        loop {
+            match src.recv().await {
+                Ok((f, _)) => {
+                    let at = Instant::now().into_std();
+                    if tx.send(InputEvent::VehicleFrame(f, at)).await.is_err() {
+                        return;
+                    }
+                }
+                Err(e) => {
+                    tracing::warn!("[vehicle] can:{iface}: {e}; reopening");
+                    break;
+                }
+            }
+        }
+    }
+}
+
 /// Settings an input needs besides its source.
 pub struct InputSetup {
     /// Pacing of file and sim sources.
@@ -534,11 +844,43 @@ pub struct InputSetup {
     pub sim_duration_s: Option<f64>,
     /// DBC, for `can:` sources.
     pub db: Database,
+    /// `input.allowed_senders`, parsed (empty: any address).
+    pub allowed_senders: Vec<IpRange>,
+    /// How long a silent head keeps its place (`gating.input_timeout_ms`).
+    pub head_timeout: Duration,
+    /// Permission bits of a `unix:` socket.
+    pub unix_socket_mode: u32,
+    /// The vehicle bus interface (`[vehicle] source = "can:IFACE"`), read next to the input.
+    pub vehicle_bus: Option<String>,
+    /// The head input's watchdog heartbeat; `None` without a watchdog.
+    pub heartbeat: Option<Heartbeat>,
 }
 
-/// Start `source` as a task; its events arrive on the returned receiver until
-/// [`Inputs::shutdown`]. Must be called inside a tokio runtime. Errors that prevent starting
-/// (bind, open, scenario) are returned at once.
+impl InputSetup {
+    /// The settings of `config`'s `[input]` (with `gating.input_timeout_ms` and `[vehicle]
+    /// source`), with `db` for `can:` sources; no heartbeat.
+    pub fn from_config(config: &Config, db: Database) -> Result<Self, ConfigError> {
+        let vehicle_bus = match config.vehicle_config().source {
+            VehicleSource::Can(iface) => Some(iface),
+            _ => None,
+        };
+        Ok(InputSetup {
+            pace: config.input.pace,
+            max_record_bytes: config.input.max_record_bytes,
+            sim_duration_s: config.input.sim_duration_s,
+            db,
+            allowed_senders: config.allowed_senders()?,
+            head_timeout: Duration::from_millis(config.gating.input_timeout_ms),
+            unix_socket_mode: config.input.unix_socket_mode,
+            vehicle_bus,
+            heartbeat: None,
+        })
+    }
+}
+
+/// Start `source` as a task (and the vehicle bus, if any, as another); their events arrive
+/// on the returned receiver until [`Inputs::shutdown`]. Must be called inside a tokio
+/// runtime. Errors that prevent starting (bind, open, scenario) are returned at once.
 pub fn start(
     source: &InputSource,
     pipeline: Pipeline,
@@ -551,6 +893,12 @@ pub fn start(
         tx: tx.clone(),
         max_len: setup.max_record_bytes,
     };
+    let listen = |what: String| ListenCtl {
+        what,
+        allowed: setup.allowed_senders.clone(),
+        head_timeout: setup.head_timeout,
+    };
+    let beat = setup.heartbeat.clone();
     match source.clone() {
         InputSource::Udp(addr) => {
             let sock = bind_udp(addr).map_err(|source| InputError::Listen {
@@ -558,42 +906,39 @@ pub fn start(
                 source,
             })?;
             tracing::info!("listening for laser-head records on udp://{addr}");
-            inputs.spawn(run_udp(sock, feed));
+            let gate = SenderGate::new(setup.allowed_senders.clone(), setup.head_timeout);
+            inputs.spawn(run_udp(sock, gate, feed), beat);
         }
         InputSource::Tcp(addr) => {
+            let what = format!("tcp://{addr}");
             let l = std::net::TcpListener::bind(addr)
                 .and_then(|l| l.set_nonblocking(true).map(|()| l))
                 .and_then(tokio::net::TcpListener::from_std)
                 .map_err(|source| InputError::Listen {
-                    what: format!("tcp://{addr}"),
+                    what: what.clone(),
                     source,
                 })?;
-            inputs.spawn(run_listener(
-                Listener::Tcp(l),
-                format!("tcp://{addr}"),
-                feed,
-            ));
+            inputs.spawn(run_listener(l, listen(what), feed), beat);
         }
         InputSource::Unix(path) => {
-            let _ = std::fs::remove_file(&path);
-            let what = format!("unix:{}", path.display());
-            let l = tokio::net::UnixListener::bind(&path).map_err(|source| InputError::Listen {
-                what: what.clone(),
-                source,
-            })?;
-            inputs.spawn(run_listener(Listener::Unix(l), what, feed));
+            let l = bind_unix(&path, setup.unix_socket_mode)?;
+            let ctl = listen(format!("unix:{}", path.display()));
+            inputs.spawn(run_listener(l, ctl, feed), beat);
         }
-        InputSource::Stdin => inputs.spawn(run_stdin(feed)),
-        InputSource::File(path) => inputs.spawn(run_file(path, setup.pace, feed)),
+        InputSource::Stdin => inputs.spawn(run_stdin(feed), beat),
+        InputSource::File(path) => inputs.spawn(run_file(path, setup.pace, feed), beat),
         InputSource::Sim(name) => {
             let (sim, rate_hz) = open_simulator(&name, setup.sim_duration_s)?;
             tracing::info!(
                 "simulated head: scenario {name}, {} blocks at {rate_hz} Hz",
                 sim.block_count(),
             );
-            inputs.spawn(run_sim(sim, setup.pace, feed));
+            inputs.spawn(run_sim(sim, setup.pace, feed), beat);
         }
-        InputSource::Can(iface) => inputs.spawn(run_can(iface, setup.db, tx)),
+        InputSource::Can(iface) => inputs.spawn(run_can(iface, setup.db, tx.clone()), beat),
+    }
+    if let Some(iface) = setup.vehicle_bus {
+        inputs.spawn(run_vehicle_bus(iface, tx), None);
     }
     Ok((inputs, rx))
 }
@@ -688,5 +1033,128 @@ mod tests {
         let ok = head_frame(&db, 0, 4, 1.0e6, true);
         asm.push(&ok, 0).unwrap();
         assert!(asm.push(&ok, 1).is_err(), "repeated counter");
+    }
+
+    #[tokio::test]
+    async fn unix_socket_never_replaces_a_file() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("head.sock");
+        std::fs::write(&path, b"precious").unwrap();
+        let e = bind_unix(&path, 0o660).unwrap_err();
+        assert!(matches!(e, InputError::NotASocket { .. }), "{e:?}");
+        let e = e.to_string();
+        assert!(e.contains("not a socket") && e.contains("head.sock"), "{e}");
+        assert_eq!(std::fs::read(&path).unwrap(), b"precious");
+        // A stale socket is replaced, and the new one gets the configured mode.
+        let stale = dir.path().join("stale.sock");
+        drop(std::os::unix::net::UnixListener::bind(&stale).unwrap());
+        let _l = bind_unix(&stale, 0o640).unwrap();
+        let mode = std::fs::metadata(&stale).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o640);
+    }
+
+    /// A Doppler record (any valid one makes a measurement).
+    fn doppler_record(seq: u64) -> Vec<u8> {
+        use crate::protocol::record::{encode_doppler, DopplerBeam, Meta};
+        let beam = |hz| DopplerBeam {
+            frequency_hz: hz,
+            snr_db: 25.0,
+            valid: true,
+            sign_assumed: false,
+        };
+        let meta = Meta {
+            sequence: seq,
+            timestamp_ns: seq * 1_000_000,
+            sample_rate_hz: 10e6,
+            n: 1024,
+        };
+        let mut out = Vec::new();
+        encode_doppler(&meta, &[beam(-7.0e6), beam(7.2e6), beam(7.1e6)], &mut out).unwrap();
+        out
+    }
+
+    /// The next event, within 5 s (generous: a loaded test host).
+    async fn next(rx: &mut mpsc::Receiver<InputEvent>) -> InputEvent {
+        tokio::time::timeout(Duration::from_secs(5), rx.recv())
+            .await
+            .expect("an input event within 5 s")
+            .expect("the input is running")
+    }
+
+    /// A TCP input on a free loopback port with `allowed` senders and a 150 ms head timeout.
+    fn tcp_input(allowed: &[&str]) -> (SocketAddr, Inputs, mpsc::Receiver<InputEvent>) {
+        let addr = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap();
+        let mut config = Config::embedded_default().unwrap();
+        config.input.allowed_senders = allowed.iter().map(|s| s.to_string()).collect();
+        let db = Database::from_dbc_str(DEFAULT_DBC).unwrap();
+        let mut setup = InputSetup::from_config(&config, db).unwrap();
+        setup.head_timeout = Duration::from_millis(150);
+        let pipeline = crate::assemble::build_pipeline(&config, 3).unwrap();
+        let (inputs, rx) = start(&InputSource::Tcp(addr), pipeline, setup).unwrap();
+        (addr, inputs, rx)
+    }
+
+    async fn send_record(s: &mut tokio::net::TcpStream, seq: u64) {
+        crate::protocol::asyncio::write_framed_async(s, &doppler_record(seq))
+            .await
+            .unwrap();
+    }
+
+    /// Whether the gateway closed `s` (EOF or reset within 5 s).
+    async fn closed_by_gateway(s: &mut tokio::net::TcpStream) -> bool {
+        use tokio::io::AsyncReadExt;
+        let mut b = [0u8; 1];
+        let r = tokio::time::timeout(Duration::from_secs(5), s.read(&mut b)).await;
+        matches!(r, Ok(Ok(0) | Err(_)))
+    }
+
+    #[tokio::test]
+    async fn tcp_newcomer_is_rejected_while_the_head_flows_and_takes_over_when_it_is_silent() {
+        let (addr, inputs, mut rx) = tcp_input(&[]);
+        let mut head = tokio::net::TcpStream::connect(addr).await.unwrap();
+        send_record(&mut head, 1).await;
+        assert!(matches!(next(&mut rx).await, InputEvent::Measurement(_)));
+        // A second connection while the head is fresh: closed and counted, the head's
+        // records keep flowing.
+        let mut other = tokio::net::TcpStream::connect(addr).await.unwrap();
+        match next(&mut rx).await {
+            InputEvent::Rejected(why) => assert!(why.contains("is the head"), "{why}"),
+            ev => panic!("expected a rejection, got {ev:?}"),
+        }
+        assert!(closed_by_gateway(&mut other).await);
+        send_record(&mut head, 2).await;
+        match next(&mut rx).await {
+            InputEvent::Measurement(m) => assert_eq!(m.sequence, 2),
+            ev => panic!("expected the head's record, got {ev:?}"),
+        }
+        // The head falls silent for longer than the 150 ms head timeout: a newcomer takes
+        // over and the old head's connection is closed.
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let mut new_head = tokio::net::TcpStream::connect(addr).await.unwrap();
+        assert!(closed_by_gateway(&mut head).await);
+        send_record(&mut new_head, 7).await;
+        match next(&mut rx).await {
+            InputEvent::Measurement(m) => assert_eq!(m.sequence, 7),
+            ev => panic!("expected the new head's record, got {ev:?}"),
+        }
+        inputs.shutdown().await;
+    }
+
+    #[tokio::test]
+    async fn tcp_sender_outside_allowed_senders_is_rejected() {
+        let (addr, inputs, mut rx) = tcp_input(&["127.0.0.2"]);
+        let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+        match next(&mut rx).await {
+            InputEvent::Rejected(why) => {
+                assert!(why.contains("not in input.allowed_senders"), "{why}");
+            }
+            ev => panic!("expected a rejection, got {ev:?}"),
+        }
+        assert!(closed_by_gateway(&mut s).await);
+        inputs.shutdown().await;
     }
 }

@@ -97,7 +97,17 @@ fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
     q.frames_dropped = rng.gen_range(0..1_000_000);
     q.sequence_gaps = rng.gen_range(0..1_000_000);
     q.malformed_inputs = rng.gen_range(0..1_000_000);
+    q.rejected_senders = rng.gen_range(0..1_000_000);
     q.sign_assumed = rng.gen();
+    for w in &mut q.beam_line_width_hz {
+        *w = opt(rng, 0.0, 800e3);
+    }
+    s.velocity_raw = VelocitySignals {
+        vx: opt(rng, -100.0, 100.0),
+        vy: opt(rng, -50.0, 50.0),
+        vz: opt(rng, -10.0, 10.0),
+        vz_assumed: rng.gen(),
+    };
     s.distance_m = rng.gen_range(-1e7..1e9);
     s.info = InfoSignals {
         sw_version: (rng.gen(), rng.gen(), rng.gen()),
@@ -106,6 +116,15 @@ fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
         theta_deg: rng.gen_range(0.0..180.0),
         wavelength_nm: rng.gen_range(200.0..2000.0),
     };
+    s.ref_points.count = rng.gen_range(0..=8);
+    for p in &mut s.ref_points.points {
+        p.vx = rng.gen_bool(0.8).then(|| rng.gen_range(-100.0..100.0));
+        p.vy = rng.gen_bool(0.8).then(|| rng.gen_range(-50.0..50.0));
+        p.slip_deg = rng.gen_bool(0.8).then(|| rng.gen_range(-180.0..180.0));
+    }
+    s.yaw_rate.dps = rng.gen_bool(0.8).then(|| rng.gen_range(-300.0..300.0));
+    s.yaw_rate.state = rng.gen_range(0..=5);
+    s.yaw_rate.age_ms = rng.gen_bool(0.8).then(|| rng.gen_range(0.0..6000.0));
     s
 }
 
@@ -157,8 +176,26 @@ fn expected(s: &GatewaySignals, m: &MessagePlan, data: &[u8]) -> Vec<(&'static s
                     e.push(("FramesDropped", f64::from(q.frames_dropped)));
                     e.push(("SequenceGaps", f64::from(q.sequence_gaps)));
                 }
-                _ => e.push(("MalformedInputs", f64::from(q.malformed_inputs))),
+                Some(3) => {
+                    e.push(("MalformedInputs", f64::from(q.malformed_inputs)));
+                    e.push(("RejectedSenders", f64::from(q.rejected_senders)));
+                }
+                _ => {
+                    for (k, n) in ["Beam1LineWidth", "Beam2LineWidth", "Beam3LineWidth"]
+                        .into_iter()
+                        .enumerate()
+                    {
+                        e.push((n, q.beam_line_width_hz[k].unwrap_or(f64::NAN)));
+                    }
+                }
             }
+        }
+        "TLDV_VelocityRaw" => {
+            let r = &s.velocity_raw;
+            e.extend(pair("RawVx", "RawVxValid", r.vx));
+            e.extend(pair("RawVy", "RawVyValid", r.vy));
+            e.extend(pair("RawVz", "RawVzValid", r.vz));
+            e.push(("RawVzAssumed", b(r.vz_assumed)));
         }
         "TLDV_Doppler" => {
             let k = mux.unwrap_or(0) as usize;
@@ -183,6 +220,22 @@ fn expected(s: &GatewaySignals, m: &MessagePlan, data: &[u8]) -> Vec<(&'static s
                 e.push(("Theta", i.theta_deg));
                 e.push(("Wavelength", i.wavelength_nm));
             }
+        }
+        "TLDV_RefPoint" => {
+            let idx = m.signals[m.signal_index("RefPointIndex").unwrap()].decode_raw(data);
+            let p = &s.ref_points.points[idx as usize];
+            let valid = p.valid();
+            e.push(("RefPointIndex", idx as f64));
+            e.push(("RefValid", b(valid)));
+            e.push(("RefVx", if valid { p.vx.unwrap() } else { 0.0 }));
+            e.push(("RefVy", if valid { p.vy.unwrap() } else { 0.0 }));
+            e.push(("RefSlipAngle", p.slip_deg.unwrap_or(f64::NAN)));
+        }
+        "TLDV_YawRate" => {
+            let y = &s.yaw_rate;
+            e.extend(pair("YawRate", "YawRateValid", y.dps));
+            e.push(("YawRateState", f64::from(y.state)));
+            e.push(("YawRateAge", y.age_ms.unwrap_or(f64::NAN)));
         }
         other => panic!("unexpected message {other}"),
     }
@@ -240,6 +293,12 @@ fn our_encoder_then_cantools_decode() {
             assert!(t["e2e_ref"].is_null(), "{}: {t}", m.name);
         }
         for (plan, ours) in our_decode(m, f.data()) {
+            assert!(
+                !sig[&plan.name].is_null(),
+                "cantools has no {}.{} in {t}",
+                m.name,
+                plan.name
+            );
             let c = num(&sig[&plan.name]);
             assert!(
                 same_decode(ours, c, plan),

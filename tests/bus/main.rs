@@ -16,12 +16,21 @@
 #[path = "../common/mod.rs"]
 mod common;
 
+mod bus_health;
 mod dbc_cantools;
+mod dbc_decode_kind;
 mod dbc_fuzz;
+mod dbc_interop;
+mod dbc_loader_fuzz;
 mod dbc_requirements;
 mod dump_golden;
+mod hardening;
 mod replay_files;
 mod replay_pacing;
+mod see_export;
+mod see_monitor;
+mod see_plot;
 mod service_cli;
 mod service_inprocess;
 mod service_sim_truth;
+mod vehicle_e2e;
