@@ -14,7 +14,7 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum PlotError {
     /// The output folder could not be created.
-    #[error("cannot create plot folder {path}: {source}")]
+    #[error("cannot create plot folder {}", path.display())]
     Folder {
         /// The folder.
         path: PathBuf,

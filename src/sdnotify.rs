@@ -34,7 +34,7 @@ pub enum NotifyError {
         value: String,
     },
     /// The address could not be built (e.g. a path longer than `sun_path`).
-    #[error("NOTIFY_SOCKET {value:?}: {source}")]
+    #[error("NOTIFY_SOCKET {value:?}")]
     Address {
         /// The variable's value.
         value: String,
@@ -43,10 +43,10 @@ pub enum NotifyError {
         source: std::io::Error,
     },
     /// The datagram socket could not be created.
-    #[error("cannot create a Unix datagram socket for sd_notify: {0}")]
+    #[error("cannot create a Unix datagram socket for sd_notify")]
     Socket(#[source] std::io::Error),
     /// A notification could not be sent.
-    #[error("sending {state:?} to NOTIFY_SOCKET: {source}")]
+    #[error("sending {state:?} to NOTIFY_SOCKET")]
     Send {
         /// What was sent.
         state: String,

@@ -23,7 +23,7 @@ use std::io::BufReader;
 #[derive(Debug, thiserror::Error)]
 pub enum VehicleInputError {
     /// The vehicle DBC or signal is unusable.
-    #[error("[vehicle] in {file}: {source}")]
+    #[error("[vehicle] in {file}")]
     Setup {
         /// The config file.
         file: String,
@@ -32,7 +32,7 @@ pub enum VehicleInputError {
         source: Box<VehicleError>,
     },
     /// The vehicle log could not be opened.
-    #[error("[vehicle] source = \"log:{path}\": {source}")]
+    #[error("[vehicle] source = \"log:{path}\"")]
     Open {
         /// The log path.
         path: String,
@@ -44,7 +44,7 @@ pub enum VehicleInputError {
     #[error(transparent)]
     Log(#[from] VehicleLogError),
     /// The simulated vehicle bus failed.
-    #[error("simulated vehicle bus: {0}")]
+    #[error("simulated vehicle bus")]
     Sim(#[source] Box<crate::sim::SimError>),
     /// `source = "sim"` without a `sim:` input to take it from.
     #[error("[vehicle] source = \"sim\" needs a sim: input (the scenario carries the yaw rate)")]

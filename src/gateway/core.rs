@@ -146,7 +146,7 @@ impl Core {
         self.signals.quality.state = self.output.health.quality(now, self.signals.quality.state);
         if let Some(v) = self.vehicle.as_mut() {
             if let Err(e) = v.apply(now, &mut self.signals) {
-                tracing::error!("{e}; the yaw rate goes stale");
+                tracing::error!("{}; the yaw rate goes stale", crate::report::chain(&e));
             }
         }
         let at = self.timestamp(now);

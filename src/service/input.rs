@@ -759,7 +759,7 @@ async fn open_can(iface: &str, what: &str) -> SocketCanSource {
             Ok(s) => return s,
             Err(e) => {
                 if !warned {
-                    tracing::warn!("{what} can:{iface}: {e}; retrying");
+                    tracing::warn!("{what} can:{iface}: {}; retrying", crate::report::chain(&e));
                     warned = true;
                 }
                 tokio::time::sleep(CAN_RETRY).await;
@@ -826,7 +826,10 @@ async fn run_vehicle_bus(iface: String, tx: Tx) {
                     }
                 }
                 Err(e) => {
-                    tracing::warn!("[vehicle] can:{iface}: {e}; reopening");
+                    tracing::warn!(
+                        "[vehicle] can:{iface}: {}; reopening",
+                        crate::report::chain(&e)
+                    );
                     break;
                 }
             }

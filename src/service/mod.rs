@@ -65,12 +65,12 @@ impl Notify {
         let notifier = match Notifier::from_env() {
             Ok(n) => n?,
             Err(e) => {
-                tracing::warn!("sd_notify disabled: {e}");
+                tracing::warn!("sd_notify disabled: {}", crate::report::chain(&e));
                 return None;
             }
         };
         let watchdog = watchdog_timeout().unwrap_or_else(|e| {
-            tracing::warn!("watchdog disabled: {e}");
+            tracing::warn!("watchdog disabled: {}", crate::report::chain(&e));
             None
         });
         Some(Notify {
@@ -81,7 +81,7 @@ impl Notify {
 
     fn send(&self, what: &str) {
         if let Err(e) = self.notifier.notify(what) {
-            tracing::warn!("sd_notify: {e}");
+            tracing::warn!("sd_notify: {}", crate::report::chain(&e));
         }
     }
 }

@@ -150,7 +150,7 @@ pub fn run(notifier: &Notifier, progress: &Progress, period: Duration) {
                     tracing::info!("watchdog: the {} is making progress again", s.name());
                 }
                 if let Err(e) = notifier.watchdog() {
-                    tracing::warn!("watchdog: {e}");
+                    tracing::warn!("watchdog: {}", crate::report::chain(&e));
                 }
             }
             Err(s) => {

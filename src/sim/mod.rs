@@ -130,7 +130,7 @@ pub enum SimError {
         source: crate::geometry::GeometryError,
     },
     /// The `[mounting]` section is invalid.
-    #[error("scenario {file}: {source}")]
+    #[error("scenario {file}")]
     Vehicle {
         /// The file.
         file: String,

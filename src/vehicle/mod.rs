@@ -73,7 +73,7 @@ pub enum VehicleError {
         source: crate::codec::CodecError,
     },
     /// A yaw-rate frame could not be decoded or encoded.
-    #[error("yaw-rate frame: {source}")]
+    #[error("yaw-rate frame")]
     Frame {
         /// The codec error.
         #[source]
