@@ -125,11 +125,11 @@ mod tests {
             CanFrame::new_data(crate::codec::make_id(0x131, false).unwrap(), &[0; 8]).unwrap();
         assert_eq!(c.decode(&other).unwrap(), None);
         let short = CanFrame::new_data(c.id(), &[0; 1]).unwrap();
-        assert!(c
-            .decode(&short)
-            .unwrap_err()
-            .to_string()
-            .contains("VEH_Dynamics"));
+        let e = crate::report::chain(&c.decode(&short).unwrap_err());
+        assert!(
+            e.starts_with("yaw-rate frame: ") && e.contains("VEH_Dynamics"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -386,19 +386,40 @@ fn check_explains_broken_configs() {
         ) && err.matches("No such file").count() == 1,
         "{err}"
     );
-    // A DBC that is not UTF-8.
-    std::fs::write(d.path("latin1.dbc"), b"VERSION \"\xe9\"\n").expect("write");
-    std::fs::write(
-        d.path("dbc.toml"),
-        format!("[output]\ndbc = \"{}\"\n", d.s("latin1.dbc")),
-    )
-    .expect("write");
-    let o = run(&["run", "--config", &d.s("dbc.toml")]);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        err.contains("latin1.dbc") && err.matches("valid UTF-8").count() == 1,
-        "{err}"
-    );
+    // A DBC that cannot be read, a bad `[ambiguity]` key, a vehicle log that cannot be
+    // opened: each cause once.
+    let cases: [(&str, &[&str], &str, &str); 3] = [
+        (
+            "[output]\ndbc = \"/nonexistent.dbc\"\n",
+            &["run"],
+            "cannot read DBC /nonexistent.dbc: No such file",
+            "No such file",
+        ),
+        (
+            "[ambiguity]\nmax_lateral_accel_mps2 = -1\n",
+            &["check"],
+            "ambiguity.max_lateral_accel_mps2",
+            "max_lateral_accel_mps2",
+        ),
+        (
+            "[vehicle]\nsource = \"log:/nonexistent.log\"\n",
+            &["run", "--input", "sim:straight", "--pace", "fast"],
+            "[vehicle] source = \"log:/nonexistent.log\": No such file",
+            "No such file",
+        ),
+    ];
+    for (text, args, needle, once) in cases {
+        std::fs::write(d.path("once.toml"), text).expect("write");
+        let path = d.s("once.toml");
+        let mut argv = args.to_vec();
+        argv.extend(["--config", &path]);
+        let o = run(&argv);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains(needle) && err.matches(once).count() == 1,
+            "{text}: {err}"
+        );
+    }
     // Typed values print in their config-file form, not as Rust Debug text.
     let o = ok(&["check", "--input", "sim:straight"]);
     let text = String::from_utf8_lossy(&o.stdout);

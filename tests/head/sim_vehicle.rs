@@ -159,9 +159,9 @@ fn bad_vehicle_keys_are_errors_naming_the_key() {
             "vehicle_bus.yaw_rate_noise_dps",
         ),
     ] {
-        let e = Scenario::from_toml_str(&format!("{BASE}{extra}{MOTION}"), "s.toml")
-            .unwrap_err()
-            .to_string();
+        let e = tldv::report::chain(
+            &Scenario::from_toml_str(&format!("{BASE}{extra}{MOTION}"), "s.toml").unwrap_err(),
+        );
         assert!(e.contains(key) && e.contains("s.toml"), "{e}");
     }
     let e = Scenario::from_toml_str(
