@@ -103,15 +103,16 @@ fn measure(kind: &str, recs: &[Vec<u8>], n: usize) -> Latencies {
     let service = rt.spawn(async move {
         let (encoder, db) = build_encoder(&cfg).expect("encoder");
         let pipeline = build_pipeline(&cfg, 3).expect("pipeline");
-        let progress = tldv::service::watchdog::Progress::new();
-        let setup = InputSetup::from_config(&cfg, db, progress).expect("input setup");
+        let setup = InputSetup::from_config(&cfg, db).expect("input setup");
         let src = InputSource::parse(&cfg.input.source).expect("source");
-        let events = input::start(&src, pipeline, setup).expect("input");
+        let (inputs, events) = input::start(&src, pipeline, setup).expect("input");
         let output = Output::new(Box::new(Notify(tx)), None, 64, Duration::from_millis(200));
-        run_with(&cfg, encoder, output, events, async {
+        let summary = run_with(&cfg, encoder, output, events, async {
             let _ = stop_rx.await;
         })
-        .await
+        .await;
+        inputs.shutdown().await;
+        summary
     });
     std::thread::sleep(Duration::from_millis(200));
     let sock = UdpSocket::bind("127.0.0.1:0").expect("sender");

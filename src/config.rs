@@ -48,8 +48,35 @@ pub enum ConfigError {
         /// toml's message.
         message: String,
     },
+    /// `[geometry]` does not describe a usable head.
+    #[error("{file}: `geometry`")]
+    Geometry {
+        /// The file.
+        file: String,
+        /// Why.
+        #[source]
+        source: crate::geometry::GeometryError,
+    },
+    /// `[dsp]` is out of range or inconsistent.
+    #[error("{file}: `dsp`")]
+    Dsp {
+        /// The file.
+        file: String,
+        /// Why.
+        #[source]
+        source: crate::dsp::DspError,
+    },
+    /// `[gating]` is out of range or inconsistent.
+    #[error("{file}: `gating`")]
+    Gating {
+        /// The file.
+        file: String,
+        /// Why (names the key).
+        #[source]
+        source: crate::gateway::tracker::GatingError,
+    },
     /// A `[ambiguity]` value is out of range.
-    #[error("{file}: {source}")]
+    #[error("{file}")]
     Ambiguity {
         /// The file.
         file: String,
@@ -68,7 +95,7 @@ pub enum ConfigError {
         message: String,
     },
     /// A `[filter]` key is out of range (the source names the key).
-    #[error("{file}: {source}")]
+    #[error("{file}")]
     Filter {
         /// The file.
         file: String,
@@ -416,25 +443,33 @@ impl Config {
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.input_source()?;
         self.output_target()?;
+        let file = || self.origin.clone();
         self.geometry
             .build()
-            .map_err(|e| self.invalid("geometry", e.to_string()))?;
-        self.dsp
-            .validate()
-            .map_err(|e| self.invalid("dsp", e.to_string()))?;
+            .map_err(|source| ConfigError::Geometry {
+                file: file(),
+                source,
+            })?;
+        self.dsp.validate().map_err(|source| ConfigError::Dsp {
+            file: file(),
+            source,
+        })?;
         self.gating
             .validate()
-            .map_err(|e| self.invalid("gating", e))?;
+            .map_err(|source| ConfigError::Gating {
+                file: file(),
+                source,
+            })?;
         self.ambiguity
             .validate()
             .map_err(|source| ConfigError::Ambiguity {
-                file: self.origin.clone(),
+                file: file(),
                 source,
             })?;
         self.filter
             .validate()
             .map_err(|source| ConfigError::Filter {
-                file: self.origin.clone(),
+                file: file(),
                 source,
             })?;
         if self.input.max_record_bytes < 64 {
@@ -446,8 +481,7 @@ impl Config {
         if self.output.retry_ms == 0 {
             return Err(self.invalid("output.retry_ms", "must be at least 1"));
         }
-        crate::gateway::senders::parse_allowed(&self.input.allowed_senders)
-            .map_err(|e| self.invalid("input.allowed_senders", e))?;
+        self.allowed_senders()?;
         if self.input.unix_socket_mode > 0o777 {
             return Err(self.invalid(
                 "input.unix_socket_mode",
@@ -502,6 +536,12 @@ impl Config {
     /// The `[vehicle]` table (its defaults, `source = "none"`, when absent).
     pub fn vehicle_config(&self) -> VehicleConfig {
         self.vehicle.clone().unwrap_or_default()
+    }
+
+    /// `input.allowed_senders`, parsed (empty: any address).
+    pub fn allowed_senders(&self) -> Result<Vec<crate::gateway::senders::IpRange>, ConfigError> {
+        crate::gateway::senders::parse_allowed(&self.input.allowed_senders)
+            .map_err(|e| self.invalid("input.allowed_senders", e))
     }
 
     /// The typed input source.
@@ -620,7 +660,7 @@ mod tests {
                 "ambiguity.max_lateral_accel_mps2",
             ),
         ] {
-            let e = Config::from_toml(text, "x.toml").unwrap_err().to_string();
+            let e = crate::report::chain(&Config::from_toml(text, "x.toml").unwrap_err());
             assert!(e.contains(key) && e.contains("x.toml"), "{text}: {e}");
         }
     }

@@ -119,7 +119,7 @@ impl Output {
                         self.health.on_reopened(now);
                     }
                     Err(e) => {
-                        tracing::debug!("reopen failed: {e}");
+                        tracing::debug!("reopen failed: {}", crate::report::chain(&e));
                         self.next_retry = Some(now + self.retry);
                         self.drop_stale(now);
                         return Ok(());
@@ -147,7 +147,11 @@ impl Output {
                 Err(e @ BusError::InterfaceDown { .. }) => {
                     if !was_down {
                         self.stats.outages += 1;
-                        tracing::warn!("{e} every {} ms", self.retry.as_millis());
+                        tracing::warn!(
+                            "{}; retrying every {} ms",
+                            crate::report::chain(&e),
+                            self.retry.as_millis()
+                        );
                     }
                     self.next_retry = Some(now + self.retry);
                     break;

@@ -1,12 +1,21 @@
 //! Where laser-head records come from: UDP, TCP, Unix socket, stdin, a recording file, the
-//! built-in simulator, or `TLDV_HeadDoppler` frames on a CAN interface.
+//! built-in simulator, or `TLDV_HeadDoppler` frames on a CAN interface; and the vehicle bus
+//! (`[vehicle] source = "can:IFACE"`) next to them.
 //!
-//! Owns the reading and framing of each source (one record per UDP datagram, length-
-//! prefixed records on streams, recordings paced by their receive timestamps) and runs the
-//! record [`Pipeline`] next to the read, so what crosses into the service loop is a small
-//! `Copy` [`Measurement`] (no per-record allocation). Byte sources run on their own thread
-//! with short read timeouts so they notice when the service stops; the CAN source is a tokio
-//! task.
+//! Every input is one tokio task of its kind (`run_udp`, `run_listener`, `run_stdin`,
+//! `run_file`, `run_sim`, `run_can`, `run_vehicle_bus`) in the [`Inputs`] `JoinSet`. Each task
+//! races its body against the shared stop signal in a `select!`, so [`Inputs::shutdown`] ends
+//! all of them at their next await point, with no thread to wait for and no poll interval.
+//! Stream sockets are tokio listeners read with [`read_framed_async`]; file and simulator
+//! records are paced with `sleep_until` on absolute deadlines (start + offset), so pacing
+//! does not drift.
+//!
+//! Records enter the gateway in exactly one place, [`Feed::record`]: it runs the record
+//! [`Pipeline`] next to the read (the UDP latency path: no cross-thread wake-up per record)
+//! and sends the small `Copy` [`Measurement`] to the service loop. The per-record DSP
+//! (≈ 0.1 ms for 3 × 1024 samples) runs inline on the input task: it is short and bounded,
+//! the service loop runs on the other worker, and handing it to `spawn_blocking` would add a
+//! thread hop to every record (benches/service_latency.rs).
 //!
 //! Sender control ([`crate::gateway::senders`]): UDP datagrams pass a [`SenderGate`]; a TCP
 //! connection from outside `input.allowed_senders` is closed at once, and while one
@@ -15,34 +24,41 @@
 //! datagram or connection is an [`InputEvent::Rejected`]. The `unix:` socket file is created
 //! with `input.unix_socket_mode` and never replaces a file that is not a socket.
 //!
-//! Every source loop beats [`Stage::Input`] of the watchdog's [`Progress`], also when idle
-//! (its poll timeout), so only a source stuck in a call stops the beats.
+//! With a systemd watchdog, the head input's task also runs a [`Heartbeat`] in its
+//! `select!`: it beats [`Stage::Input`] while the task is polled, idle or not, so only an
+//! input blocked inside a call (not awaiting) stops the beats.
 
 use super::watchdog::{Progress, Stage};
 use crate::assemble::load_scenario;
 use crate::bus::socketcan::SocketCanSource;
-use crate::codec::Database;
-use crate::config::{InputSource, Pace};
+use crate::codec::{CanFrame, CodecError, Database};
+use crate::config::{Config, ConfigError, InputSource, Pace};
 use crate::gateway::pipeline::Pipeline;
-use crate::gateway::senders::{IpRange, SenderGate};
+use crate::gateway::senders::{IpRange, Rejection, SenderGate};
 use crate::gateway::tracker::Measurement;
+use crate::protocol::asyncio::read_framed_async;
 use crate::protocol::recording::RecordingReader;
-use crate::protocol::stream::split_frame;
+use crate::protocol::ProtocolError;
 use crate::signals::HeadDopplerDecoder;
-use crate::sim::Simulator;
-use std::io::{ErrorKind, Read};
+use crate::sim::{SimError, Simulator};
+use crate::vehicle::VehicleSource;
+use std::future::Future;
 use std::net::SocketAddr;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
-use tokio::sync::mpsc;
+use std::time::Duration;
+use thiserror::Error;
+use tokio::io::{AsyncRead, BufReader};
+use tokio::sync::{mpsc, watch};
+use tokio::task::JoinSet;
+use tokio::time::{sleep_until, Instant};
 
 /// What an input delivers to the service loop.
 ///
 /// `Measurement` is much larger than the other variants on purpose: it is plain `Copy` data
 /// moved through the channel, and boxing it would allocate once per record.
 #[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub enum InputEvent {
     /// A measurement is ready.
     Measurement(Measurement),
@@ -51,112 +67,273 @@ pub enum InputEvent {
     /// Sender control turned a datagram or connection away (counted, logged at a limited
     /// rate); the text names the peer and why.
     Rejected(String),
+    /// A frame from the vehicle bus and when it arrived.
+    VehicleFrame(CanFrame, std::time::Instant),
     /// A finite source (file, stdin, simulator) is exhausted.
     End,
-    /// The source failed for good (e.g. cannot bind); the service stops with this error.
-    Failed(String),
+    /// The source failed for good (e.g. accept fails); the service stops with this error.
+    Failed(InputError),
 }
 
-/// Read timeout that bounds how long a source thread takes to notice the service stopped.
-const POLL: Duration = Duration::from_millis(100);
+/// Why an input cannot start or failed for good. Each variant's message names the input;
+/// the cause is its `source`.
+#[derive(Debug, Error)]
+pub enum InputError {
+    /// The socket cannot be bound or listened on.
+    #[error("cannot listen on {what}")]
+    Listen {
+        /// The input (`udp://…`, `tcp://…`, `unix:…`).
+        what: String,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The `unix:` path holds a file that is not a socket (it is never replaced).
+    #[error(
+        "{} exists and is not a socket; not replacing it (remove it or choose another unix: \
+         path)",
+        path.display()
+    )]
+    NotASocket {
+        /// The path.
+        path: PathBuf,
+    },
+    /// A stale socket at the `unix:` path cannot be removed.
+    #[error("cannot remove the stale socket {}", path.display())]
+    StaleSocket {
+        /// The path.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The `unix:` socket's permission bits cannot be set.
+    #[error("cannot set mode {mode:#o} on {}", path.display())]
+    SocketMode {
+        /// The path.
+        path: PathBuf,
+        /// `input.unix_socket_mode`.
+        mode: u32,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Accepting a connection failed.
+    #[error("{what}: accept")]
+    Accept {
+        /// The input.
+        what: String,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The recording cannot be opened.
+    #[error("cannot open recording {}", path.display())]
+    OpenRecording {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The recording's header is not valid.
+    #[error("recording {}", path.display())]
+    RecordingHeader {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: ProtocolError,
+    },
+    /// The `sim:` scenario cannot be loaded.
+    #[error("scenario {name}")]
+    Scenario {
+        /// Name or path.
+        name: String,
+        /// Why.
+        #[source]
+        source: SimError,
+    },
+    /// The simulator cannot run the scenario.
+    #[error("simulator")]
+    Simulator(#[source] SimError),
+    /// The DBC has no usable `TLDV_HeadDoppler` for a `can:` input.
+    #[error("can:{iface}")]
+    HeadDecoder {
+        /// The interface.
+        iface: String,
+        /// Why.
+        #[source]
+        source: CodecError,
+    },
+    /// `pace = "fast"` with an input that has no clock of its own.
+    #[error("pace = \"fast\" applies to file: and sim: inputs only")]
+    FastPace,
+}
 
 type Tx = mpsc::Sender<InputEvent>;
 
-/// Send, blocking the source thread; false when the service has stopped.
-fn deliver(tx: &Tx, ev: InputEvent) -> bool {
-    tx.blocking_send(ev).is_ok()
+/// Capacity of the input → service channel (records).
+const CHANNEL: usize = 1024;
+
+/// How often a `can:` input retries opening an interface that is missing or down (there is
+/// no event for an interface appearing without netlink).
+const CAN_RETRY: Duration = Duration::from_millis(200);
+
+/// Buffer of stream inputs (TCP, Unix, stdin): a few 12 KB sample records per read.
+const STREAM_BUFFER: usize = 64 * 1024;
+
+/// How the head input shows the watchdog it is alive: beat `progress` every `every`.
+#[derive(Debug, Clone)]
+pub struct Heartbeat {
+    /// The watchdog's progress counters.
+    pub progress: Arc<Progress>,
+    /// Beat period (a fraction of the watchdog's check period,
+    /// [`super::watchdog::beat_period`]).
+    pub every: Duration,
 }
 
-/// The event one record makes: its measurement, or why it was rejected.
-fn record_event(pipeline: &mut Pipeline, bytes: &[u8]) -> InputEvent {
-    match pipeline.process(bytes) {
-        Ok(m) => InputEvent::Measurement(m),
-        Err(e) => InputEvent::Malformed(e.to_string()),
-    }
-}
-
-fn process(pipeline: &mut Pipeline, bytes: &[u8], tx: &Tx) -> bool {
-    deliver(tx, record_event(pipeline, bytes))
-}
-
-/// Framed records from any byte stream until EOF or the service stops. Returns false when
-/// the service stopped. Read timeouts only wake the loop to check for that; partial frames
-/// are kept across them.
-fn pump_stream(
-    mut r: impl Read,
-    pipeline: &mut Pipeline,
-    tx: &Tx,
-    max_len: usize,
-    ctl: &mut dyn StreamCtl,
-) -> bool {
-    let mut buf: Vec<u8> = Vec::with_capacity(256 * 1024);
-    let mut chunk = vec![0u8; 64 * 1024];
-    loop {
-        if ctl.abandon(tx) {
-            return !tx.is_closed();
-        }
+impl Heartbeat {
+    /// Beat [`Stage::Input`] forever (or never, without a heartbeat). Raced in the input
+    /// task's `select!`, so it runs only while the task is polled.
+    async fn run(beat: Option<Heartbeat>) {
+        let Some(b) = beat else {
+            return std::future::pending().await;
+        };
+        let mut t = tokio::time::interval(b.every);
+        t.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         loop {
-            let (ev, used) = match split_frame(&buf) {
-                Ok(Some((rec, used))) if rec.len() > max_len => (
-                    InputEvent::Malformed(format!(
-                        "record of {} bytes exceeds input.max_record_bytes = {max_len}",
-                        rec.len()
-                    )),
-                    used,
-                ),
-                Ok(Some((rec, used))) => (record_event(pipeline, rec), used),
-                Ok(None) => break,
-                Err(e) => {
-                    // An absurd length prefix: the stream cannot be re-synchronised.
-                    return deliver(tx, InputEvent::Malformed(format!("stream dropped: {e}")));
-                }
-            };
-            buf.drain(..used);
-            ctl.on_event(&ev);
-            if !deliver(tx, ev) {
-                return false;
-            }
-        }
-        match r.read(&mut chunk) {
-            Ok(0) => {
-                if !buf.is_empty() {
-                    let msg = format!(
-                        "stream ended inside a record ({} bytes left over)",
-                        buf.len()
-                    );
-                    return deliver(tx, InputEvent::Malformed(msg));
-                }
-                return true;
-            }
-            Ok(k) => buf.extend_from_slice(&chunk[..k]),
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
-                if tx.is_closed() {
-                    return false;
-                }
-            }
-            Err(e) if e.kind() == ErrorKind::Interrupted => {}
-            Err(e) => return deliver(tx, InputEvent::Malformed(format!("stream read: {e}"))),
+            t.tick().await;
+            b.progress.beat(Stage::Input);
         }
     }
 }
 
-/// What a stream's reader is told and asked between reads.
-trait StreamCtl {
-    /// An event the stream produced.
-    fn on_event(&mut self, _ev: &InputEvent) {}
-    /// Called after every read (at least every [`POLL`]): `true` to drop this stream.
-    fn abandon(&mut self, _tx: &Tx) -> bool {
-        false
+/// The running input tasks and the signal that stops them.
+#[derive(Debug)]
+pub struct Inputs {
+    tasks: JoinSet<()>,
+    stop: watch::Sender<bool>,
+}
+
+impl Inputs {
+    fn new() -> Self {
+        Inputs {
+            tasks: JoinSet::new(),
+            stop: watch::Sender::new(false),
+        }
+    }
+
+    /// Spawn one input task: `body` runs until it returns or the stop signal is raised;
+    /// `beat` (the head input's) runs next to it.
+    fn spawn(&mut self, body: impl Future<Output = ()> + Send + 'static, beat: Option<Heartbeat>) {
+        let mut stop = self.stop.subscribe();
+        self.tasks.spawn(async move {
+            tokio::select! {
+                biased;
+                _ = stop.wait_for(|stopped| *stopped) => {}
+                () = body => {}
+                () = Heartbeat::run(beat) => {}
+            }
+        });
+    }
+
+    /// Raise the stop signal and wait until every input task has ended (each ends at its
+    /// next await point, so this takes microseconds).
+    pub async fn shutdown(mut self) {
+        self.stop.send_replace(true);
+        while let Some(r) = self.tasks.join_next().await {
+            if let Err(e) = r {
+                if e.is_panic() {
+                    tracing::error!("input task panicked: {e}");
+                }
+            }
+        }
     }
 }
 
-/// Standard input: nothing to control, beats the watchdog.
-struct Plain(Arc<Progress>);
+/// What [`Feed::record`] made of a record.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Fed {
+    /// A measurement went to the service loop.
+    Measurement,
+    /// The record was rejected (a malformed event went to the service loop).
+    Malformed,
+    /// The service has stopped.
+    Stopped,
+}
 
-impl StreamCtl for Plain {
-    fn abandon(&mut self, _tx: &Tx) -> bool {
-        self.0.beat(Stage::Input);
-        false
+/// Where records enter the gateway: the record [`Pipeline`] and the channel to the service
+/// loop. Every byte input hands each record to [`Feed::record`] (via [`Feed::bounded`] for
+/// network and stdin records) and nothing else.
+struct Feed {
+    pipeline: Pipeline,
+    tx: Tx,
+    max_len: usize,
+}
+
+impl Feed {
+    /// Process one record and deliver its measurement (or why it was rejected).
+    async fn record(&mut self, bytes: &[u8]) -> Fed {
+        let (ev, fed) = match self.pipeline.process(bytes) {
+            Ok(m) => (InputEvent::Measurement(m), Fed::Measurement),
+            Err(e) => (
+                InputEvent::Malformed(crate::report::chain(&e)),
+                Fed::Malformed,
+            ),
+        };
+        if self.send(ev).await {
+            fed
+        } else {
+            Fed::Stopped
+        }
+    }
+
+    /// [`Feed::record`] for records from the network and stdin, which are first held to
+    /// `input.max_record_bytes` (`what`: "record" or "datagram", for the message).
+    async fn bounded(&mut self, bytes: &[u8], what: &str) -> Fed {
+        if bytes.len() > self.max_len {
+            let why = format!(
+                "{what} of {} bytes exceeds input.max_record_bytes = {}",
+                bytes.len(),
+                self.max_len
+            );
+            return self.malformed(why).await;
+        }
+        self.record(bytes).await
+    }
+
+    /// One result of [`read_framed_async`] on a stream, delivered: `Some` for a record,
+    /// `None` when the stream is over. A bad length prefix, a stream cut inside a record or a
+    /// read error is one malformed event and ends the stream (framing cannot be
+    /// re-synchronised).
+    async fn framed(&mut self, got: Result<bool, ProtocolError>, buf: &[u8]) -> Option<Fed> {
+        match got {
+            Ok(true) => Some(self.bounded(buf, "record").await),
+            Ok(false) => None,
+            Err(e) => {
+                let why = match e {
+                    ProtocolError::Truncated { .. } => format!("stream ended inside a record: {e}"),
+                    ProtocolError::Io { .. } => format!("stream read: {e}"),
+                    _ => format!("stream dropped: {e}"),
+                };
+                self.malformed(why).await;
+                None
+            }
+        }
+    }
+
+    async fn malformed(&self, why: String) -> Fed {
+        if self.send(InputEvent::Malformed(why)).await {
+            Fed::Malformed
+        } else {
+            Fed::Stopped
+        }
+    }
+
+    /// Deliver any other event; false when the service has stopped.
+    async fn send(&self, ev: InputEvent) -> bool {
+        self.tx.send(ev).await.is_ok()
     }
 }
 
@@ -177,114 +354,85 @@ fn bind_udp(addr: std::net::SocketAddr) -> std::io::Result<tokio::net::UdpSocket
     tokio::net::UdpSocket::from_std(s.into())
 }
 
-/// The UDP input is a tokio task, not a thread: a datagram wakes the runtime's own I/O
-/// driver, the record is decoded and processed right there, and the measurement is handed
-/// to the service task on the same worker. That saves one cross-thread wake-up per record,
-/// which on an idle VM is most of the arrival-to-frame latency (docs/performance.md).
-async fn run_udp(
-    sock: tokio::net::UdpSocket,
-    mut pipeline: Pipeline,
-    tx: Tx,
-    max_len: usize,
-    mut gate: SenderGate,
-    progress: Arc<Progress>,
-) {
+/// One record per datagram, from the sender the [`SenderGate`] admits. A datagram wakes the
+/// runtime's own I/O driver, the record is decoded and processed right there, and the
+/// measurement is handed to the service task: no cross-thread wake-up per record, which on
+/// an idle VM is most of the arrival-to-frame latency (docs/performance.md).
+async fn run_udp(sock: tokio::net::UdpSocket, mut gate: SenderGate, mut feed: Feed) {
     let mut buf = vec![0u8; 65_536];
     loop {
-        progress.beat(Stage::Input);
-        let received = tokio::select! {
-            r = sock.recv_from(&mut buf) => r,
-            () = tx.closed() => return,
-            () = tokio::time::sleep(POLL) => continue,
-        };
-        let now = Instant::now();
-        let ev = match received {
-            Ok((len, peer)) => match gate.check(peer, now) {
-                Err(why) => InputEvent::Rejected(format!("UDP datagram from {peer}: {why}")),
-                Ok(()) if len > max_len => InputEvent::Malformed(format!(
-                    "datagram of {len} bytes exceeds input.max_record_bytes = {max_len}"
-                )),
-                Ok(()) => {
-                    let ev = record_event(&mut pipeline, &buf[..len]);
-                    if matches!(ev, InputEvent::Measurement(_)) && gate.on_valid(peer, now) {
-                        tracing::info!("laser head on UDP: {peer}");
+        let alive = match sock.recv_from(&mut buf).await {
+            Ok((len, peer)) => {
+                let now = Instant::now().into_std();
+                match gate.check(peer, now) {
+                    Err(why) => {
+                        let why = format!("UDP datagram from {peer}: {why}");
+                        feed.send(InputEvent::Rejected(why)).await
                     }
-                    ev
+                    Ok(()) => {
+                        let fed = feed.bounded(&buf[..len], "datagram").await;
+                        if fed == Fed::Measurement && gate.on_valid(peer, now) {
+                            tracing::info!("laser head on UDP: {peer}");
+                        }
+                        fed != Fed::Stopped
+                    }
                 }
-            },
-            Err(e) => InputEvent::Malformed(format!("UDP receive: {e}")),
+            }
+            Err(e) => feed.malformed(format!("UDP receive: {e}")).await != Fed::Stopped,
         };
-        if tx.send(ev).await.is_err() {
+        if !alive {
             return;
         }
     }
 }
 
-/// A listening stream socket (TCP or Unix), accepted from without blocking.
-trait StreamListener {
+/// A bound stream listener (TCP or Unix): its connections and their peers' addresses.
+trait Accept {
     /// The connection type.
-    type Stream: Read;
-    /// Make `accept` non-blocking.
-    fn nonblocking(&self) -> std::io::Result<()>;
-    /// A new connection, set to blocking reads with the [`POLL`] timeout, and its peer's
-    /// address (TCP), if one is waiting.
-    fn try_accept(&self) -> std::io::Result<Option<(Self::Stream, Option<SocketAddr>)>>;
+    type Stream: AsyncRead + Unpin + Send + 'static;
+    /// The next connection and its peer's address (TCP; `None` for a local client).
+    fn incoming(
+        &self,
+    ) -> impl Future<Output = std::io::Result<(Self::Stream, Option<SocketAddr>)>> + Send;
 }
 
-/// `Ok(None)` for would-block, the error otherwise.
-fn would_block<T>(e: std::io::Error) -> std::io::Result<Option<T>> {
-    if e.kind() == ErrorKind::WouldBlock {
-        Ok(None)
-    } else {
-        Err(e)
+impl Accept for tokio::net::TcpListener {
+    type Stream = tokio::net::TcpStream;
+    async fn incoming(&self) -> std::io::Result<(Self::Stream, Option<SocketAddr>)> {
+        self.accept().await.map(|(s, peer)| (s, Some(peer)))
     }
 }
 
-impl StreamListener for std::net::TcpListener {
-    type Stream = std::net::TcpStream;
-    fn nonblocking(&self) -> std::io::Result<()> {
-        self.set_nonblocking(true)
-    }
-    fn try_accept(&self) -> std::io::Result<Option<(Self::Stream, Option<SocketAddr>)>> {
-        match self.accept() {
-            Ok((s, peer)) => s
-                .set_nonblocking(false)
-                .and(s.set_read_timeout(Some(POLL)))
-                .map(|()| Some((s, Some(peer)))),
-            Err(e) => would_block(e),
-        }
+impl Accept for tokio::net::UnixListener {
+    type Stream = tokio::net::UnixStream;
+    async fn incoming(&self) -> std::io::Result<(Self::Stream, Option<SocketAddr>)> {
+        self.accept().await.map(|(s, _)| (s, None))
     }
 }
 
-impl StreamListener for std::os::unix::net::UnixListener {
-    type Stream = std::os::unix::net::UnixStream;
-    fn nonblocking(&self) -> std::io::Result<()> {
-        self.set_nonblocking(true)
-    }
-    fn try_accept(&self) -> std::io::Result<Option<(Self::Stream, Option<SocketAddr>)>> {
-        match self.accept() {
-            Ok((s, _)) => s
-                .set_nonblocking(false)
-                .and(s.set_read_timeout(Some(POLL)))
-                .map(|()| Some((s, None))),
-            Err(e) => would_block(e),
-        }
-    }
-}
-
-/// Sender control of a listener: the allowed ranges, how long a silent head keeps its
-/// place, the watchdog's progress.
+/// Sender control of a listener: the allowed ranges and how long a silent head keeps its
+/// place.
 struct ListenCtl {
+    what: String,
     allowed: Vec<IpRange>,
     head_timeout: Duration,
-    progress: Arc<Progress>,
 }
 
 impl ListenCtl {
+    /// Whether `peer` passes `input.allowed_senders` (a local client always does).
     fn allows(&self, peer: Option<SocketAddr>) -> bool {
         peer.is_none_or(|p| {
             self.allowed.is_empty() || self.allowed.iter().any(|r| r.contains(p.ip()))
         })
+    }
+
+    /// The rejection of a connection from `peer` closed at once.
+    fn rejected(&self, peer: Option<SocketAddr>, why: impl std::fmt::Display) -> InputEvent {
+        let what = &self.what;
+        InputEvent::Rejected(format!(
+            "{what}: connection from {}: {why}",
+            peer_name(peer)
+        ))
     }
 }
 
@@ -292,159 +440,174 @@ fn peer_name(peer: Option<SocketAddr>) -> String {
     peer.map_or_else(|| "a local client".to_string(), |p| p.to_string())
 }
 
-/// The connection being served and the newcomers knocking meanwhile.
-struct Connection<'a, L: StreamListener> {
-    listener: &'a L,
-    ctl: &'a ListenCtl,
-    what: &'a str,
-    peer: Option<SocketAddr>,
-    last_valid: Option<Instant>,
-    takeover: Option<(L::Stream, Option<SocketAddr>)>,
+/// How serving one connection ended.
+enum Served<S> {
+    /// The peer closed it (or its framing broke).
+    Closed,
+    /// The service has stopped.
+    Stopped,
+    /// A newcomer took over from the silent head.
+    TakenOver(S, Option<SocketAddr>),
+    /// Accepting failed for good.
+    Failed(std::io::Error),
 }
 
-impl<L: StreamListener> StreamCtl for Connection<'_, L> {
-    fn on_event(&mut self, ev: &InputEvent) {
-        if matches!(ev, InputEvent::Measurement(_)) {
-            self.last_valid = Some(Instant::now());
-        }
-    }
-
-    fn abandon(&mut self, tx: &Tx) -> bool {
-        self.ctl.progress.beat(Stage::Input);
-        while let Ok(Some((stream, peer))) = self.listener.try_accept() {
-            let is_head = self
-                .last_valid
-                .is_some_and(|t| t.elapsed() <= self.ctl.head_timeout);
-            let why = if !self.ctl.allows(peer) {
-                "not in input.allowed_senders".to_string()
-            } else if is_head {
-                format!("{} is the head", peer_name(self.peer))
-            } else {
-                tracing::info!(
-                    "{}: {} takes over from the silent {}",
-                    self.what,
-                    peer_name(peer),
-                    peer_name(self.peer)
-                );
-                self.takeover = Some((stream, peer));
-                return true;
-            };
-            drop(stream);
-            let msg = format!("{}: connection from {}: {why}", self.what, peer_name(peer));
-            if !deliver(tx, InputEvent::Rejected(msg)) {
-                return true;
-            }
-        }
-        false
-    }
-}
-
-/// Serve one laser-head connection at a time until the service stops (see the module doc
-/// for who is turned away).
-fn run_listener<L: StreamListener>(
-    l: L,
-    what: &str,
-    mut pipeline: Pipeline,
-    tx: Tx,
-    max_len: usize,
-    ctl: ListenCtl,
-) {
-    if let Err(e) = l.nonblocking() {
-        deliver(&tx, InputEvent::Failed(format!("{what}: {e}")));
-        return;
-    }
-    tracing::info!("listening for laser-head records on {what}");
-    let mut next: Option<(L::Stream, Option<SocketAddr>)> = None;
-    while !tx.is_closed() {
-        ctl.progress.beat(Stage::Input);
-        let accepted = match next.take() {
-            Some(c) => Ok(Some(c)),
-            None => l.try_accept(),
+/// Serve one laser-head connection at a time, for as long as the service runs (see the
+/// module doc for who is turned away).
+async fn run_listener<L: Accept>(l: L, ctl: ListenCtl, mut feed: Feed) {
+    tracing::info!("listening for laser-head records on {}", ctl.what);
+    let mut next = None;
+    loop {
+        let (stream, peer) = match next.take() {
+            Some(c) => c,
+            None => match l.incoming().await {
+                Ok(c) => c,
+                Err(e) => return accept_failed(&feed, &ctl, e).await,
+            },
         };
-        match accepted {
-            Ok(Some((_, peer))) if !ctl.allows(peer) => {
-                let msg = format!(
-                    "{what}: connection from {}: not in input.allowed_senders",
-                    peer_name(peer)
-                );
-                if !deliver(&tx, InputEvent::Rejected(msg)) {
-                    return;
-                }
+        if !ctl.allows(peer) {
+            if feed.send(ctl.rejected(peer, Rejection::NotAllowed)).await {
+                continue;
             }
-            Ok(Some((stream, peer))) => {
-                tracing::info!("laser head connected on {what} from {}", peer_name(peer));
-                let mut conn = Connection {
-                    listener: &l,
-                    ctl: &ctl,
-                    what,
-                    peer,
-                    last_valid: None,
-                    takeover: None,
+            return;
+        }
+        tracing::info!(
+            "laser head connected on {} from {}",
+            ctl.what,
+            peer_name(peer)
+        );
+        match serve(&l, &ctl, stream, peer, &mut feed).await {
+            Served::Closed => tracing::info!("laser head disconnected from {}", ctl.what),
+            Served::Stopped => return,
+            Served::TakenOver(s, p) => next = Some((s, p)),
+            Served::Failed(e) => return accept_failed(&feed, &ctl, e).await,
+        }
+    }
+}
+
+/// Read framed records from `stream` (from `peer`) while turning newcomers away: one outside
+/// `input.allowed_senders`, or any while this connection is the head (a valid record within
+/// the head timeout). A newcomer while the head is silent takes over.
+async fn serve<L: Accept>(
+    l: &L,
+    ctl: &ListenCtl,
+    stream: L::Stream,
+    peer: Option<SocketAddr>,
+    feed: &mut Feed,
+) -> Served<L::Stream> {
+    let reader = BufReader::with_capacity(STREAM_BUFFER, stream);
+    // The pending read lives across the select! rounds, so a newcomer never cuts a record.
+    let mut read = std::pin::pin!(next_frame(reader, Vec::with_capacity(STREAM_BUFFER)));
+    let mut last_valid: Option<Instant> = None;
+    loop {
+        tokio::select! {
+            (reader, buf, got) = &mut read => {
+                match feed.framed(got, &buf).await {
+                    None => return Served::Closed,
+                    Some(Fed::Stopped) => return Served::Stopped,
+                    Some(Fed::Measurement) => last_valid = Some(Instant::now()),
+                    Some(Fed::Malformed) => {}
+                }
+                read.set(next_frame(reader, buf));
+            }
+            got = l.incoming() => {
+                let (newcomer, from) = match got {
+                    Ok(c) => c,
+                    Err(e) => return Served::Failed(e),
                 };
-                if !pump_stream(stream, &mut pipeline, &tx, max_len, &mut conn) {
-                    return;
+                let is_head = last_valid.is_some_and(|t| t.elapsed() <= ctl.head_timeout);
+                let ev = if !ctl.allows(from) {
+                    ctl.rejected(from, Rejection::NotAllowed)
+                } else if is_head {
+                    ctl.rejected(from, format_args!("{} is the head", peer_name(peer)))
+                } else {
+                    tracing::info!(
+                        "{}: {} takes over from the silent {}",
+                        ctl.what,
+                        peer_name(from),
+                        peer_name(peer)
+                    );
+                    return Served::TakenOver(newcomer, from);
+                };
+                drop(newcomer);
+                if !feed.send(ev).await {
+                    return Served::Stopped;
                 }
-                next = conn.takeover.take();
-                if next.is_none() {
-                    tracing::info!("laser head disconnected from {what}");
-                }
-            }
-            Ok(None) => std::thread::sleep(Duration::from_millis(20)),
-            Err(e) => {
-                deliver(&tx, InputEvent::Failed(format!("{what}: accept: {e}")));
-                return;
             }
         }
     }
+}
+
+/// Read one framed record from `r` into `buf`; both come back with the result, so the read
+/// can be raced against other events and picked up again without losing a partial record.
+async fn next_frame<R: AsyncRead + Unpin>(
+    mut r: BufReader<R>,
+    mut buf: Vec<u8>,
+) -> (BufReader<R>, Vec<u8>, Result<bool, ProtocolError>) {
+    let got = read_framed_async(&mut r, &mut buf).await;
+    (r, buf, got)
+}
+
+async fn accept_failed(feed: &Feed, ctl: &ListenCtl, source: std::io::Error) {
+    let what = ctl.what.clone();
+    feed.send(InputEvent::Failed(InputError::Accept { what, source }))
+        .await;
 }
 
 /// Bind the `unix:` input's socket at `path` with permission bits `mode`: a stale socket
 /// there is replaced, any other file is an error (never deleted).
-fn bind_unix(path: &Path, mode: u32) -> Result<std::os::unix::net::UnixListener, String> {
+fn bind_unix(path: &Path, mode: u32) -> Result<tokio::net::UnixListener, InputError> {
     use std::os::unix::fs::{FileTypeExt, PermissionsExt};
     match std::fs::symlink_metadata(path) {
-        Ok(m) if m.file_type().is_socket() => std::fs::remove_file(path)
-            .map_err(|e| format!("cannot remove the stale socket {}: {e}", path.display()))?,
+        Ok(m) if m.file_type().is_socket() => {
+            std::fs::remove_file(path).map_err(|source| InputError::StaleSocket {
+                path: path.to_owned(),
+                source,
+            })?;
+        }
         Ok(_) => {
-            return Err(format!(
-                "{} exists and is not a socket; not replacing it (remove it or choose another \
-                 unix: path)",
-                path.display()
-            ))
+            return Err(InputError::NotASocket {
+                path: path.to_owned(),
+            })
         }
         Err(_) => {}
     }
-    let l = std::os::unix::net::UnixListener::bind(path)
-        .map_err(|e| format!("cannot listen on {}: {e}", path.display()))?;
-    std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode))
-        .map_err(|e| format!("cannot set mode {mode:#o} on {}: {e}", path.display()))?;
+    let l = tokio::net::UnixListener::bind(path).map_err(|source| InputError::Listen {
+        what: format!("unix:{}", path.display()),
+        source,
+    })?;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(mode)).map_err(|source| {
+        InputError::SocketMode {
+            path: path.to_owned(),
+            mode,
+            source,
+        }
+    })?;
     Ok(l)
 }
 
-/// Sleep `wait`, beating the watchdog every [`POLL`].
-fn sleep_beating(wait: Duration, progress: &Progress) {
-    let until = Instant::now() + wait;
-    while let Some(left) = until.checked_duration_since(Instant::now()) {
-        progress.beat(Stage::Input);
-        std::thread::sleep(left.min(POLL));
+/// Framed records on stdin until EOF.
+async fn run_stdin(mut feed: Feed) {
+    let mut r = BufReader::with_capacity(STREAM_BUFFER, tokio::io::stdin());
+    let mut buf = Vec::with_capacity(STREAM_BUFFER);
+    loop {
+        let got = read_framed_async(&mut r, &mut buf).await;
+        match feed.framed(got, &buf).await {
+            Some(Fed::Stopped) => return,
+            Some(_) => {}
+            None => break,
+        }
     }
+    feed.send(InputEvent::End).await;
 }
 
-fn run_file(path: &Path, pace: Pace, mut pipeline: Pipeline, tx: Tx, progress: Arc<Progress>) {
-    let file = match std::fs::File::open(path) {
-        Ok(f) => f,
-        Err(e) => {
-            deliver(
-                &tx,
-                InputEvent::Failed(format!("cannot open recording {}: {e}", path.display())),
-            );
-            return;
-        }
-    };
-    let mut reader = match RecordingReader::new(std::io::BufReader::new(file)) {
+/// A recording, paced by its receive timestamps (realtime) or as fast as the service takes
+/// it. Reads are from a local file through a `BufReader` (page cache, ≤ 64 KiB at a time).
+async fn run_file(path: PathBuf, pace: Pace, mut feed: Feed) {
+    let mut reader = match open_recording(&path) {
         Ok(r) => r,
-        Err(e) => {
-            deliver(&tx, InputEvent::Failed(format!("{}: {e}", path.display())));
+        Err(why) => {
+            feed.send(InputEvent::Failed(why)).await;
             return;
         }
     };
@@ -455,36 +618,61 @@ fn run_file(path: &Path, pace: Pace, mut pipeline: Pipeline, tx: Tx, progress: A
             Ok(Some((recv_ns, bytes))) => {
                 if pace == Pace::Realtime {
                     let t0 = *first.get_or_insert(recv_ns);
-                    let due = start + Duration::from_nanos(recv_ns.saturating_sub(t0));
-                    if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                        sleep_beating(wait, &progress);
-                    }
+                    sleep_until(start + Duration::from_nanos(recv_ns.saturating_sub(t0))).await;
                 }
-                progress.beat(Stage::Input);
-                if !process(&mut pipeline, bytes, &tx) {
+                if feed.record(bytes).await == Fed::Stopped {
                     return;
                 }
             }
             Ok(None) => break,
             Err(e) => {
                 let msg = format!("{} entry {}: {e}", path.display(), reader.entry_number());
-                if !deliver(&tx, InputEvent::Malformed(msg)) {
+                if !feed.send(InputEvent::Malformed(msg)).await {
                     return;
                 }
                 break;
             }
         }
     }
-    deliver(&tx, InputEvent::End);
+    feed.send(InputEvent::End).await;
 }
 
-fn run_sim(
-    mut sim: Simulator,
-    pace: Pace,
-    mut pipeline: Pipeline,
-    tx: Tx,
-    progress: Arc<Progress>,
-) {
+/// Open a recording and read its header.
+pub(crate) fn open_recording(
+    path: &Path,
+) -> Result<RecordingReader<std::io::BufReader<std::fs::File>>, InputError> {
+    let file = std::fs::File::open(path).map_err(|source| InputError::OpenRecording {
+        path: path.to_owned(),
+        source,
+    })?;
+    RecordingReader::new(std::io::BufReader::new(file)).map_err(|source| {
+        InputError::RecordingHeader {
+            path: path.to_owned(),
+            source,
+        }
+    })
+}
+
+/// Load the `sim:` scenario `name` into a simulator, limited to `duration_s` of head time
+/// when given.
+pub(crate) fn open_simulator(
+    name: &str,
+    duration_s: Option<f64>,
+) -> Result<(Simulator, f64), InputError> {
+    let scenario = load_scenario(name).map_err(|source| InputError::Scenario {
+        name: name.to_owned(),
+        source,
+    })?;
+    let mut sim = Simulator::new(&scenario).map_err(InputError::Simulator)?;
+    if let Some(d) = duration_s {
+        sim.set_block_count((d * scenario.block_rate_hz).ceil() as u64);
+    }
+    Ok((sim, scenario.block_rate_hz))
+}
+
+/// The simulator, one block every block period (realtime) or as fast as the service takes
+/// them.
+async fn run_sim(mut sim: Simulator, pace: Pace, mut feed: Feed) {
     let period = sim.block_period();
     let start = Instant::now();
     let mut buf = Vec::new();
@@ -494,23 +682,20 @@ fn run_sim(
             Ok(Some(_truth)) => {}
             Ok(None) => break,
             Err(e) => {
-                deliver(&tx, InputEvent::Failed(format!("simulator: {e}")));
+                feed.send(InputEvent::Failed(InputError::Simulator(e)))
+                    .await;
                 return;
             }
         }
         if pace == Pace::Realtime {
-            let due = start + period * k;
-            if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                sleep_beating(wait, &progress);
-            }
+            sleep_until(start + period * k).await;
         }
-        progress.beat(Stage::Input);
         k = k.saturating_add(1);
-        if !process(&mut pipeline, &buf, &tx) {
+        if feed.record(&buf).await == Fed::Stopped {
             return;
         }
     }
-    deliver(&tx, InputEvent::End);
+    feed.send(InputEvent::End).await;
 }
 
 /// Assembles `TLDV_HeadDoppler` frames (one per beam) into measurements.
@@ -565,61 +750,89 @@ impl HeadAssembler {
     }
 }
 
-async fn run_can(iface: String, db: Database, tx: Tx, progress: Arc<Progress>) {
+/// Open `iface`, retrying every [`CAN_RETRY`] while it is missing or down (warned once per
+/// outage); `what` names the input in the log ("input", "[vehicle]").
+async fn open_can(iface: &str, what: &str) -> SocketCanSource {
+    let mut warned = false;
+    loop {
+        match SocketCanSource::open(iface) {
+            Ok(s) => return s,
+            Err(e) => {
+                if !warned {
+                    tracing::warn!("{what} can:{iface}: {}; retrying", crate::report::chain(&e));
+                    warned = true;
+                }
+                tokio::time::sleep(CAN_RETRY).await;
+            }
+        }
+    }
+}
+
+/// `TLDV_HeadDoppler` frames from a CAN interface, reopened when it goes down.
+async fn run_can(iface: String, db: Database, tx: Tx) {
     let mut asm = match HeadAssembler::new(&db) {
         Ok(a) => a,
-        Err(e) => {
+        Err(source) => {
             let _ = tx
-                .send(InputEvent::Failed(format!("can:{iface}: {e}")))
+                .send(InputEvent::Failed(InputError::HeadDecoder {
+                    iface,
+                    source,
+                }))
                 .await;
             return;
         }
     };
     let mut src: Option<SocketCanSource> = None;
-    let mut warned = false;
     loop {
-        progress.beat(Stage::Input);
-        let Some(s) = src.as_mut() else {
-            match SocketCanSource::open(&iface) {
-                Ok(s) => {
-                    src = Some(s);
-                    warned = false;
-                }
-                Err(e) => {
-                    if !warned {
-                        tracing::warn!("input can:{iface}: {e}; retrying");
-                        warned = true;
-                    }
-                    tokio::time::sleep(Duration::from_millis(200)).await;
-                    if tx.is_closed() {
-                        return;
-                    }
-                }
-            }
-            continue;
+        let s = match src.as_mut() {
+            Some(s) => s,
+            None => src.insert(open_can(&iface, "input").await),
         };
-        let got = tokio::select! {
-            r = s.recv() => r,
-            _ = tx.closed() => return,
-            () = tokio::time::sleep(POLL) => continue,
-        };
-        let ev = match got {
+        let ev = match s.recv().await {
             Ok((frame, at)) => {
                 let t_ns = u64::try_from(at.as_duration().as_nanos()).unwrap_or(u64::MAX);
                 match asm.push(&frame, t_ns) {
                     Ok(Some(m)) => InputEvent::Measurement(m),
                     Ok(None) => continue,
-                    Err(e) => InputEvent::Malformed(format!("can:{iface}: {e}")),
+                    Err(e) => {
+                        InputEvent::Malformed(format!("can:{iface}: {}", crate::report::chain(&e)))
+                    }
                 }
             }
             Err(crate::bus::BusError::InterfaceDown { .. }) => {
                 src = None;
                 continue;
             }
-            Err(e) => InputEvent::Malformed(format!("can:{iface}: {e}")),
+            Err(e) => InputEvent::Malformed(format!("can:{iface}: {}", crate::report::chain(&e))),
         };
         if tx.send(ev).await.is_err() {
             return;
+        }
+    }
+}
+
+/// The vehicle bus (`[vehicle] source = "can:IFACE"`): every frame with its arrival time. An
+/// interface that is missing or fails is reopened every [`CAN_RETRY`] (the yaw rate goes
+/// stale meanwhile, which invalidates the reference points).
+async fn run_vehicle_bus(iface: String, tx: Tx) {
+    loop {
+        let mut src = open_can(&iface, "[vehicle]").await;
+        loop {
+            match src.recv().await {
+                Ok((f, _)) => {
+                    let at = Instant::now().into_std();
+                    if tx.send(InputEvent::VehicleFrame(f, at)).await.is_err() {
+                        return;
+                    }
+                }
+                Err(e) => {
+                    tracing::warn!(
+                        "[vehicle] can:{iface}: {}; reopening",
+                        crate::report::chain(&e)
+                    );
+                    break;
+                }
+            }
         }
     }
 }
@@ -640,117 +853,97 @@ pub struct InputSetup {
     pub head_timeout: Duration,
     /// Permission bits of a `unix:` socket.
     pub unix_socket_mode: u32,
-    /// The watchdog's progress counters; every source beats [`Stage::Input`].
-    pub progress: Arc<Progress>,
+    /// The vehicle bus interface (`[vehicle] source = "can:IFACE"`), read next to the input.
+    pub vehicle_bus: Option<String>,
+    /// The head input's watchdog heartbeat; `None` without a watchdog.
+    pub heartbeat: Option<Heartbeat>,
 }
 
 impl InputSetup {
-    /// The settings of `config`'s `[input]` (and `gating.input_timeout_ms`), with `db` for
-    /// `can:` sources and the watchdog's `progress`.
-    pub fn from_config(
-        config: &crate::config::Config,
-        db: Database,
-        progress: Arc<Progress>,
-    ) -> Result<Self, String> {
+    /// The settings of `config`'s `[input]` (with `gating.input_timeout_ms` and `[vehicle]
+    /// source`), with `db` for `can:` sources; no heartbeat.
+    pub fn from_config(config: &Config, db: Database) -> Result<Self, ConfigError> {
+        let vehicle_bus = match config.vehicle_config().source {
+            VehicleSource::Can(iface) => Some(iface),
+            _ => None,
+        };
         Ok(InputSetup {
             pace: config.input.pace,
             max_record_bytes: config.input.max_record_bytes,
             sim_duration_s: config.input.sim_duration_s,
             db,
-            allowed_senders: crate::gateway::senders::parse_allowed(&config.input.allowed_senders)?,
+            allowed_senders: config.allowed_senders()?,
             head_timeout: Duration::from_millis(config.gating.input_timeout_ms),
             unix_socket_mode: config.input.unix_socket_mode,
-            progress,
+            vehicle_bus,
+            heartbeat: None,
         })
     }
 }
 
-/// Start `source`; events arrive on the returned receiver. Must be called inside a tokio
-/// runtime. Errors that prevent starting (bind, open) are returned at once.
+/// Start `source` as a task (and the vehicle bus, if any, as another); their events arrive
+/// on the returned receiver until [`Inputs::shutdown`]. Must be called inside a tokio
+/// runtime. Errors that prevent starting (bind, open, scenario) are returned at once.
 pub fn start(
     source: &InputSource,
-    mut pipeline: Pipeline,
+    pipeline: Pipeline,
     setup: InputSetup,
-) -> Result<mpsc::Receiver<InputEvent>, String> {
-    let (tx, rx) = mpsc::channel(1024);
-    let max = setup.max_record_bytes;
-    let spawn = |name: &str, f: Box<dyn FnOnce() + Send>| {
-        std::thread::Builder::new()
-            .name(format!("tldv-input-{name}"))
-            .spawn(f)
-            .map(|_| ())
-            .map_err(|e| format!("cannot start input thread: {e}"))
+) -> Result<(Inputs, mpsc::Receiver<InputEvent>), InputError> {
+    let (tx, rx) = mpsc::channel(CHANNEL);
+    let mut inputs = Inputs::new();
+    let feed = Feed {
+        pipeline,
+        tx: tx.clone(),
+        max_len: setup.max_record_bytes,
     };
+    let listen = |what: String| ListenCtl {
+        what,
+        allowed: setup.allowed_senders.clone(),
+        head_timeout: setup.head_timeout,
+    };
+    let beat = setup.heartbeat.clone();
     match source.clone() {
         InputSource::Udp(addr) => {
-            let sock = bind_udp(addr).map_err(|e| format!("cannot bind UDP {addr}: {e}"))?;
+            let sock = bind_udp(addr).map_err(|source| InputError::Listen {
+                what: format!("udp://{addr}"),
+                source,
+            })?;
             tracing::info!("listening for laser-head records on udp://{addr}");
-            let gate = SenderGate::new(setup.allowed_senders, setup.head_timeout);
-            tokio::spawn(run_udp(sock, pipeline, tx, max, gate, setup.progress));
+            let gate = SenderGate::new(setup.allowed_senders.clone(), setup.head_timeout);
+            inputs.spawn(run_udp(sock, gate, feed), beat);
         }
         InputSource::Tcp(addr) => {
-            let l = std::net::TcpListener::bind(addr)
-                .map_err(|e| format!("cannot listen on TCP {addr}: {e}"))?;
             let what = format!("tcp://{addr}");
-            let ctl = ListenCtl {
-                allowed: setup.allowed_senders,
-                head_timeout: setup.head_timeout,
-                progress: setup.progress,
-            };
-            spawn(
-                "tcp",
-                Box::new(move || run_listener(l, &what, pipeline, tx, max, ctl)),
-            )?;
+            let l = std::net::TcpListener::bind(addr)
+                .and_then(|l| l.set_nonblocking(true).map(|()| l))
+                .and_then(tokio::net::TcpListener::from_std)
+                .map_err(|source| InputError::Listen {
+                    what: what.clone(),
+                    source,
+                })?;
+            inputs.spawn(run_listener(l, listen(what), feed), beat);
         }
         InputSource::Unix(path) => {
             let l = bind_unix(&path, setup.unix_socket_mode)?;
-            let what = format!("unix:{}", path.display());
-            let ctl = ListenCtl {
-                allowed: Vec::new(),
-                head_timeout: setup.head_timeout,
-                progress: setup.progress,
-            };
-            spawn(
-                "unix",
-                Box::new(move || run_listener(l, &what, pipeline, tx, max, ctl)),
-            )?;
+            let ctl = listen(format!("unix:{}", path.display()));
+            inputs.spawn(run_listener(l, ctl, feed), beat);
         }
-        InputSource::Stdin => spawn(
-            "stdin",
-            Box::new(move || {
-                let mut ctl = Plain(setup.progress);
-                if pump_stream(std::io::stdin().lock(), &mut pipeline, &tx, max, &mut ctl) {
-                    deliver(&tx, InputEvent::End);
-                }
-            }),
-        )?,
-        InputSource::File(path) => {
-            spawn(
-                "file",
-                Box::new(move || run_file(&path, setup.pace, pipeline, tx, setup.progress)),
-            )?;
-        }
+        InputSource::Stdin => inputs.spawn(run_stdin(feed), beat),
+        InputSource::File(path) => inputs.spawn(run_file(path, setup.pace, feed), beat),
         InputSource::Sim(name) => {
-            let scenario = load_scenario(&name).map_err(|e| e.to_string())?;
-            let mut sim = Simulator::new(&scenario).map_err(|e| e.to_string())?;
-            if let Some(d) = setup.sim_duration_s {
-                sim.set_block_count((d * scenario.block_rate_hz).ceil() as u64);
-            }
+            let (sim, rate_hz) = open_simulator(&name, setup.sim_duration_s)?;
             tracing::info!(
-                "simulated head: scenario {name}, {} blocks at {} Hz",
+                "simulated head: scenario {name}, {} blocks at {rate_hz} Hz",
                 sim.block_count(),
-                scenario.block_rate_hz
             );
-            spawn(
-                "sim",
-                Box::new(move || run_sim(sim, setup.pace, pipeline, tx, setup.progress)),
-            )?;
+            inputs.spawn(run_sim(sim, setup.pace, feed), beat);
         }
-        InputSource::Can(iface) => {
-            tokio::spawn(run_can(iface, setup.db, tx, setup.progress));
-        }
+        InputSource::Can(iface) => inputs.spawn(run_can(iface, setup.db, tx.clone()), beat),
     }
-    Ok(rx)
+    if let Some(iface) = setup.vehicle_bus {
+        inputs.spawn(run_vehicle_bus(iface, tx), None);
+    }
+    Ok((inputs, rx))
 }
 
 #[cfg(test)]
@@ -845,13 +1038,15 @@ mod tests {
         assert!(asm.push(&ok, 1).is_err(), "repeated counter");
     }
 
-    #[test]
-    fn unix_socket_never_replaces_a_file() {
+    #[tokio::test]
+    async fn unix_socket_never_replaces_a_file() {
         use std::os::unix::fs::PermissionsExt;
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("head.sock");
         std::fs::write(&path, b"precious").unwrap();
         let e = bind_unix(&path, 0o660).unwrap_err();
+        assert!(matches!(e, InputError::NotASocket { .. }), "{e:?}");
+        let e = e.to_string();
         assert!(e.contains("not a socket") && e.contains("head.sock"), "{e}");
         assert_eq!(std::fs::read(&path).unwrap(), b"precious");
         // A stale socket is replaced, and the new one gets the configured mode.
@@ -860,5 +1055,109 @@ mod tests {
         let _l = bind_unix(&stale, 0o640).unwrap();
         let mode = std::fs::metadata(&stale).unwrap().permissions().mode() & 0o777;
         assert_eq!(mode, 0o640);
+    }
+
+    /// A Doppler record (any valid one makes a measurement).
+    fn doppler_record(seq: u64) -> Vec<u8> {
+        use crate::protocol::record::{encode_doppler, DopplerBeam, Meta};
+        let beam = |hz| DopplerBeam {
+            frequency_hz: hz,
+            snr_db: 25.0,
+            valid: true,
+            sign_assumed: false,
+        };
+        let meta = Meta {
+            sequence: seq,
+            timestamp_ns: seq * 1_000_000,
+            sample_rate_hz: 10e6,
+            n: 1024,
+        };
+        let mut out = Vec::new();
+        encode_doppler(&meta, &[beam(-7.0e6), beam(7.2e6), beam(7.1e6)], &mut out).unwrap();
+        out
+    }
+
+    /// The next event, within 5 s (generous: a loaded test host).
+    async fn next(rx: &mut mpsc::Receiver<InputEvent>) -> InputEvent {
+        tokio::time::timeout(Duration::from_secs(5), rx.recv())
+            .await
+            .expect("an input event within 5 s")
+            .expect("the input is running")
+    }
+
+    /// A TCP input on a free loopback port with `allowed` senders and a 150 ms head timeout.
+    fn tcp_input(allowed: &[&str]) -> (SocketAddr, Inputs, mpsc::Receiver<InputEvent>) {
+        let addr = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap();
+        let mut config = Config::embedded_default().unwrap();
+        config.input.allowed_senders = allowed.iter().map(|s| s.to_string()).collect();
+        let db = Database::from_dbc_str(DEFAULT_DBC).unwrap();
+        let mut setup = InputSetup::from_config(&config, db).unwrap();
+        setup.head_timeout = Duration::from_millis(150);
+        let pipeline = crate::assemble::build_pipeline(&config, 3).unwrap();
+        let (inputs, rx) = start(&InputSource::Tcp(addr), pipeline, setup).unwrap();
+        (addr, inputs, rx)
+    }
+
+    async fn send_record(s: &mut tokio::net::TcpStream, seq: u64) {
+        crate::protocol::asyncio::write_framed_async(s, &doppler_record(seq))
+            .await
+            .unwrap();
+    }
+
+    /// Whether the gateway closed `s` (EOF or reset within 5 s).
+    async fn closed_by_gateway(s: &mut tokio::net::TcpStream) -> bool {
+        use tokio::io::AsyncReadExt;
+        let mut b = [0u8; 1];
+        let r = tokio::time::timeout(Duration::from_secs(5), s.read(&mut b)).await;
+        matches!(r, Ok(Ok(0) | Err(_)))
+    }
+
+    #[tokio::test]
+    async fn tcp_newcomer_is_rejected_while_the_head_flows_and_takes_over_when_it_is_silent() {
+        let (addr, inputs, mut rx) = tcp_input(&[]);
+        let mut head = tokio::net::TcpStream::connect(addr).await.unwrap();
+        send_record(&mut head, 1).await;
+        assert!(matches!(next(&mut rx).await, InputEvent::Measurement(_)));
+        // A second connection while the head is fresh: closed and counted, the head's
+        // records keep flowing.
+        let mut other = tokio::net::TcpStream::connect(addr).await.unwrap();
+        match next(&mut rx).await {
+            InputEvent::Rejected(why) => assert!(why.contains("is the head"), "{why}"),
+            ev => panic!("expected a rejection, got {ev:?}"),
+        }
+        assert!(closed_by_gateway(&mut other).await);
+        send_record(&mut head, 2).await;
+        match next(&mut rx).await {
+            InputEvent::Measurement(m) => assert_eq!(m.sequence, 2),
+            ev => panic!("expected the head's record, got {ev:?}"),
+        }
+        // The head falls silent for longer than the 150 ms head timeout: a newcomer takes
+        // over and the old head's connection is closed.
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let mut new_head = tokio::net::TcpStream::connect(addr).await.unwrap();
+        assert!(closed_by_gateway(&mut head).await);
+        send_record(&mut new_head, 7).await;
+        match next(&mut rx).await {
+            InputEvent::Measurement(m) => assert_eq!(m.sequence, 7),
+            ev => panic!("expected the new head's record, got {ev:?}"),
+        }
+        inputs.shutdown().await;
+    }
+
+    #[tokio::test]
+    async fn tcp_sender_outside_allowed_senders_is_rejected() {
+        let (addr, inputs, mut rx) = tcp_input(&["127.0.0.2"]);
+        let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+        match next(&mut rx).await {
+            InputEvent::Rejected(why) => {
+                assert!(why.contains("not in input.allowed_senders"), "{why}");
+            }
+            ev => panic!("expected a rejection, got {ev:?}"),
+        }
+        assert!(closed_by_gateway(&mut s).await);
+        inputs.shutdown().await;
     }
 }

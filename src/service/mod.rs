@@ -1,10 +1,12 @@
 //! The gateway service: tokio I/O and wiring around the pure [`crate::gateway`] core.
 //!
 //! `run(config, shutdown)` assembles the parts ([`crate::assemble`]), starts the [`input`]
-//! (UDP, TCP, Unix, stdin, file, simulator, CAN → [`crate::gateway::tracker::Measurement`]) and drives the
-//! [`Core`] on the wall clock: measurements in, due messages out at each deadline. `file:`
-//! and `sim:` inputs at `pace = "fast"` run on the head's clock instead
-//! ([`crate::assemble::run_offline_from`]).
+//! tasks (UDP, TCP, Unix, stdin, file, simulator, CAN → [`crate::gateway::tracker::Measurement`];
+//! the vehicle bus → frames for the core's vehicle stage) and drives the [`Core`] on the
+//! wall clock: measurements in, due messages out at each deadline; it tells systemd READY,
+//! WATCHDOG (only while the [`watchdog`] sees progress) and STOPPING, and shuts the input
+//! tasks down when it ends. `file:` and `sim:` inputs at `pace = "fast"` run on the head's
+//! clock instead ([`crate::assemble::run_offline_from`]).
 
 pub mod input;
 pub mod record_queue;
@@ -15,15 +17,14 @@ use std::sync::Arc;
 use watchdog::{Progress, Stage};
 
 use crate::assemble::{
-    beam_count, build_core, build_encoder, build_pipeline, load_scenario, open_output,
-    run_offline_from, AssembleError,
+    beam_count, build_core, build_encoder, build_pipeline, open_output, run_offline_from,
+    AssembleError,
 };
 use crate::bus::queue::Output;
 use crate::config::{Config, InputSource};
 use crate::gateway::core::{Core, RunSummary};
-use crate::protocol::recording::RecordingReader;
 use crate::signals::GatewayEncoder;
-use input::{InputEvent, InputSetup};
+use input::{Heartbeat, InputError, InputEvent, InputSetup};
 use std::future::Future;
 use std::time::{Duration, SystemTime};
 use thiserror::Error;
@@ -35,14 +36,17 @@ pub enum ServiceError {
     #[error(transparent)]
     Assemble(#[from] AssembleError),
     /// The input could not be started or failed for good.
-    #[error("input: {0}")]
-    Input(String),
+    #[error("input")]
+    Input(#[from] InputError),
     /// The output failed for good (e.g. stdout closed, log file unwritable).
-    #[error("output: {0}")]
+    #[error("output")]
     Output(#[from] crate::bus::BusError),
     /// Bad configuration.
     #[error(transparent)]
     Config(#[from] crate::config::ConfigError),
+    /// The watchdog thread cannot be started.
+    #[error("cannot start the watchdog")]
+    Watchdog(#[source] std::io::Error),
 }
 
 /// The service manager to tell about the service's life (`sd_notify`).
@@ -61,12 +65,12 @@ impl Notify {
         let notifier = match Notifier::from_env() {
             Ok(n) => n?,
             Err(e) => {
-                tracing::warn!("sd_notify disabled: {e}");
+                tracing::warn!("sd_notify disabled: {}", crate::report::chain(&e));
                 return None;
             }
         };
         let watchdog = watchdog_timeout().unwrap_or_else(|e| {
-            tracing::warn!("watchdog disabled: {e}");
+            tracing::warn!("watchdog disabled: {}", crate::report::chain(&e));
             None
         });
         Some(Notify {
@@ -77,7 +81,7 @@ impl Notify {
 
     fn send(&self, what: &str) {
         if let Err(e) = self.notifier.notify(what) {
-            tracing::warn!("sd_notify: {e}");
+            tracing::warn!("sd_notify: {}", crate::report::chain(&e));
         }
     }
 }
@@ -111,11 +115,15 @@ pub async fn run_notified(
     let output = open_output(&config)?;
     let pipeline = build_pipeline(&config, beam_count(&config)?)?;
     let progress = Progress::new();
-    let setup =
-        InputSetup::from_config(&config, db, progress.clone()).map_err(ServiceError::Input)?;
-    let events =
-        input::start(&config.input_source()?, pipeline, setup).map_err(ServiceError::Input)?;
-    run_loop(&config, encoder, output, events, shutdown, notify, progress).await
+    let mut setup = InputSetup::from_config(&config, db)?;
+    setup.heartbeat = notify.as_ref().and_then(|n| n.watchdog).map(|t| Heartbeat {
+        progress: progress.clone(),
+        every: watchdog::beat_period(t),
+    });
+    let (inputs, events) = input::start(&source, pipeline, setup)?;
+    let result = run_loop(&config, encoder, output, events, shutdown, notify, progress).await;
+    inputs.shutdown().await;
+    result
 }
 
 /// The service loop over given parts (tests pass an in-memory output and their own events).
@@ -155,7 +163,7 @@ pub async fn run_loop(
         if let Some(timeout) = n.watchdog {
             dog = Some(
                 watchdog::spawn(n.notifier.clone(), progress.clone(), timeout)
-                    .map_err(|e| ServiceError::Input(format!("cannot start the watchdog: {e}")))?,
+                    .map_err(ServiceError::Watchdog)?,
             );
         }
     }
@@ -183,10 +191,6 @@ async fn service_loop(
     let summary_every = Duration::from_secs(config.log.summary_interval_s);
     let mut next_summary = (!summary_every.is_zero()).then(|| now() + summary_every);
     let mut last = core.summary();
-    let mut vehicle_rx = core
-        .vehicle_mut()
-        .and_then(|v| v.input().can_interface().map(str::to_string))
-        .map(spawn_vehicle_bus);
     tokio::pin!(shutdown);
     loop {
         // At least every 250 ms, so an idle schedule still shows the watchdog it is alive.
@@ -207,23 +211,19 @@ async fn service_loop(
                 tracing::info!("shutting down");
                 break;
             }
-            Some((frame, at)) = async {
-                match vehicle_rx.as_mut() {
-                    Some(rx) => rx.recv().await,
-                    None => std::future::pending().await,
-                }
-            } => {
-                if let Some(v) = core.vehicle_mut() {
-                    if let Err(e) = v.on_frame(&frame, at) {
-                        core.on_malformed(&format!("vehicle bus: {e}"), at);
-                    }
-                }
-            }
             ev = events.recv() => match ev {
                 Some(InputEvent::Measurement(m)) => core.on_measurement(&m, now()),
                 Some(InputEvent::Malformed(why)) => core.on_malformed(&why, now()),
                 Some(InputEvent::Rejected(why)) => core.on_rejected(&why, now()),
-                Some(InputEvent::Failed(why)) => return Err(ServiceError::Input(why)),
+                Some(InputEvent::VehicleFrame(frame, at)) => {
+                    if let Some(v) = core.vehicle_mut() {
+                        if let Err(e) = v.on_frame(&frame, at) {
+                            let why = format!("vehicle bus: {}", crate::report::chain(&e));
+                            core.on_malformed(&why, at);
+                        }
+                    }
+                }
+                Some(InputEvent::Failed(e)) => return Err(e.into()),
                 Some(InputEvent::End) | None => {
                     tracing::info!("input ended");
                     core.tick(now())?;
@@ -257,60 +257,12 @@ async fn service_loop(
     Ok(core.summary())
 }
 
-/// Read the vehicle bus (`[vehicle] source = "can:IFACE"`) in its own task: every frame with
-/// its arrival time. An interface that is missing or goes down is retried every 200 ms
-/// (the yaw rate goes stale meanwhile, which invalidates the reference points).
-fn spawn_vehicle_bus(
-    iface: String,
-) -> tokio::sync::mpsc::Receiver<(crate::codec::CanFrame, std::time::Instant)> {
-    let (tx, rx) = tokio::sync::mpsc::channel(256);
-    tokio::spawn(async move {
-        let mut warned = false;
-        loop {
-            let mut src = match crate::bus::socketcan::SocketCanSource::open(&iface) {
-                Ok(s) => s,
-                Err(e) => {
-                    if !warned {
-                        tracing::warn!("[vehicle] can:{iface}: {e}; retrying");
-                        warned = true;
-                    }
-                    tokio::time::sleep(Duration::from_millis(200)).await;
-                    if tx.is_closed() {
-                        return;
-                    }
-                    continue;
-                }
-            };
-            warned = false;
-            loop {
-                match src.recv().await {
-                    Ok((f, _)) => {
-                        let at = tokio::time::Instant::now().into_std();
-                        if tx.send((f, at)).await.is_err() {
-                            return;
-                        }
-                    }
-                    Err(e) => {
-                        tracing::warn!("[vehicle] can:{iface}: {e}; reopening");
-                        break;
-                    }
-                }
-            }
-        }
-    });
-    rx
-}
-
 /// `file:` and `sim:` inputs at `pace = "fast"`: as fast as possible on the head's clock.
 fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, ServiceError> {
     let output = open_output(config)?;
     match source {
         InputSource::File(path) => {
-            let file = std::fs::File::open(path).map_err(|e| {
-                ServiceError::Input(format!("cannot open recording {}: {e}", path.display()))
-            })?;
-            let mut reader = RecordingReader::new(std::io::BufReader::new(file))
-                .map_err(|e| ServiceError::Input(format!("{}: {e}", path.display())))?;
+            let mut reader = input::open_recording(path)?;
             let mut failed = false;
             Ok(run_offline_from(
                 config,
@@ -340,24 +292,17 @@ fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, Service
             )?)
         }
         InputSource::Sim(name) => {
-            let scenario = load_scenario(name).map_err(|e| ServiceError::Input(e.to_string()))?;
-            let mut sim = crate::sim::Simulator::new(&scenario)
-                .map_err(|e| ServiceError::Input(e.to_string()))?;
-            if let Some(d) = config.input.sim_duration_s {
-                sim.set_block_count((d * scenario.block_rate_hz).ceil() as u64);
-            }
+            let (mut sim, _) = input::open_simulator(name, config.input.sim_duration_s)?;
             Ok(run_offline_from(
                 config,
                 |buf| match sim.next_record(buf) {
                     Ok(Some(_)) => Some(Ok(())),
                     Ok(None) => None,
-                    Err(e) => Some(Err(format!("simulator: {e}"))),
+                    Err(e) => Some(Err(format!("simulator: {}", crate::report::chain(&e)))),
                 },
                 output,
             )?)
         }
-        _ => Err(ServiceError::Input(
-            "pace = \"fast\" applies to file: and sim: inputs only".into(),
-        )),
+        _ => Err(InputError::FastPace.into()),
     }
 }

@@ -1,9 +1,10 @@
 //! Liveness for the systemd watchdog: `WATCHDOG=1` only while every stage makes progress.
 //!
 //! Three stages beat a shared [`Progress`]:
-//! - [`Stage::Input`]: the input task went round its loop (a record, a frame, or its idle
-//!   poll timer: an input that is quiet because the head is quiet is alive; one stuck in a
-//!   call is not);
+//! - [`Stage::Input`]: the head input task is being polled: its heartbeat
+//!   ([`super::input::Heartbeat`], every [`beat_period`]) runs in the same `select!` as its
+//!   body, so an input that is quiet because the head is quiet is alive; one blocked inside
+//!   a call is not;
 //! - [`Stage::Schedule`]: the service loop ran a schedule tick (cyclic messages are due every
 //!   few ms, so a live loop ticks all the time);
 //! - [`Stage::Output`]: a flush of the bus output returned (a sink that blocks stops it).
@@ -106,6 +107,12 @@ impl Monitor {
     }
 }
 
+/// How often the head input beats [`Stage::Input`] for a watchdog `timeout`: four beats per
+/// check (checks are every `timeout / 2`), so one late beat never looks like a stall.
+pub fn beat_period(timeout: Duration) -> Duration {
+    (timeout / 8).max(Duration::from_millis(1))
+}
+
 /// Send `WATCHDOG=1` every `timeout / 2` while all stages progress, until
 /// [`Progress::stop`]. Runs on a thread of its own; returns its handle.
 pub fn spawn(
@@ -143,7 +150,7 @@ pub fn run(notifier: &Notifier, progress: &Progress, period: Duration) {
                     tracing::info!("watchdog: the {} is making progress again", s.name());
                 }
                 if let Err(e) = notifier.watchdog() {
-                    tracing::warn!("watchdog: {e}");
+                    tracing::warn!("watchdog: {}", crate::report::chain(&e));
                 }
             }
             Err(s) => {

@@ -122,7 +122,7 @@ pub enum SimError {
         why: String,
     },
     /// The geometry section is invalid.
-    #[error("scenario {file}: [geometry]: {source}")]
+    #[error("scenario {file}: [geometry]")]
     Geometry {
         /// The file.
         file: String,
@@ -130,7 +130,7 @@ pub enum SimError {
         source: crate::geometry::GeometryError,
     },
     /// The `[mounting]` section is invalid.
-    #[error("scenario {file}: {source}")]
+    #[error("scenario {file}")]
     Vehicle {
         /// The file.
         file: String,
@@ -139,7 +139,7 @@ pub enum SimError {
         source: Box<crate::vehicle::VehicleError>,
     },
     /// Encoding a record failed (a scenario the checks let through).
-    #[error("encoding a simulated record: {0}")]
+    #[error("encoding a simulated record")]
     Protocol(#[from] crate::protocol::ProtocolError),
     /// A ground-truth CSV line is malformed.
     #[error("truth CSV line {line}: {why}")]

@@ -113,6 +113,11 @@ fn free_port() -> u16 {
 /// starts, and the loop writes its first cyclic frames at once, so a non-empty log means the
 /// gateway is listening.
 fn spawn_gateway(input: &str, log: &str) -> Child {
+    spawn_gateway_with_stdin(input, log, Stdio::null())
+}
+
+/// [`spawn_gateway`] with the gateway's stdin given.
+fn spawn_gateway_with_stdin(input: &str, log: &str, stdin: Stdio) -> Child {
     let child = Command::new(TLDV)
         .args([
             "run",
@@ -123,7 +128,7 @@ fn spawn_gateway(input: &str, log: &str) -> Child {
             "--log-level",
             "info",
         ])
-        .stdin(Stdio::null())
+        .stdin(stdin)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -288,6 +293,28 @@ fn tcp_and_unix_stream_inputs() {
     }
 }
 
+/// Inputs are tokio tasks stopped by one signal: SIGTERM ends the gateway within 1 s (checked
+/// by `terminate`) even while stdin is open with half a record read, or a TCP head is
+/// connected and silent in the middle of a record.
+#[test]
+fn sigterm_is_prompt_while_an_input_waits_inside_a_record() {
+    let d = Dir::new();
+    let rec = framed_records(&d);
+    let mut child = spawn_gateway_with_stdin("stdin", &d.s("stdin.log"), Stdio::piped());
+    let mut stdin = child.stdin.take().expect("stdin");
+    stdin.write_all(&rec[..rec.len() / 2]).expect("write");
+    std::thread::sleep(Duration::from_millis(100));
+    terminate(child);
+    drop(stdin);
+
+    let port = free_port();
+    let child = spawn_gateway(&format!("tcp://127.0.0.1:{port}"), &d.s("tcp.log"));
+    let mut conn = std::net::TcpStream::connect(("127.0.0.1", port)).expect("connect tcp");
+    conn.write_all(&rec[..rec.len() / 2]).expect("write");
+    std::thread::sleep(Duration::from_millis(100));
+    terminate(child);
+}
+
 #[test]
 fn check_explains_broken_configs() {
     let d = Dir::new();
@@ -332,6 +359,67 @@ fn check_explains_broken_configs() {
         ) && err.matches("No such file").count() == 1,
         "{err}"
     );
+    // Typed errors: the CLI prints each cause once, after the message that names the key.
+    std::fs::write(
+        d.path("gating.toml"),
+        "[gating]\nslip_on_speed_mps = 1.0\nslip_off_speed_mps = 2.0\n",
+    )
+    .expect("write");
+    let o = run(&["check", "--config", &d.s("gating.toml")]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("gating.toml: `gating`: gating.slip_off_speed_mps (2) must not exceed")
+            && err.matches("slip_off_speed_mps").count() == 1,
+        "{err}"
+    );
+    let o = run(&[
+        "run",
+        "--input",
+        "file:/nonexistent.tldvrec",
+        "--pace",
+        "fast",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(
+            "tldv: error: input: cannot open recording /nonexistent.tldvrec: No such file"
+        ) && err.matches("No such file").count() == 1,
+        "{err}"
+    );
+    // A DBC that cannot be read, a bad `[ambiguity]` key, a vehicle log that cannot be
+    // opened: each cause once.
+    let cases: [(&str, &[&str], &str, &str); 3] = [
+        (
+            "[output]\ndbc = \"/nonexistent.dbc\"\n",
+            &["run"],
+            "cannot read DBC /nonexistent.dbc: No such file",
+            "No such file",
+        ),
+        (
+            "[ambiguity]\nmax_lateral_accel_mps2 = -1\n",
+            &["check"],
+            "ambiguity.max_lateral_accel_mps2",
+            "max_lateral_accel_mps2",
+        ),
+        (
+            "[vehicle]\nsource = \"log:/nonexistent.log\"\n",
+            &["run", "--input", "sim:straight", "--pace", "fast"],
+            "[vehicle] source = \"log:/nonexistent.log\": No such file",
+            "No such file",
+        ),
+    ];
+    for (text, args, needle, once) in cases {
+        std::fs::write(d.path("once.toml"), text).expect("write");
+        let path = d.s("once.toml");
+        let mut argv = args.to_vec();
+        argv.extend(["--config", &path]);
+        let o = run(&argv);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains(needle) && err.matches(once).count() == 1,
+            "{text}: {err}"
+        );
+    }
     // Typed values print in their config-file form, not as Rust Debug text.
     let o = ok(&["check", "--input", "sim:straight"]);
     let text = String::from_utf8_lossy(&o.stdout);

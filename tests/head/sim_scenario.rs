@@ -31,10 +31,9 @@ t_s = 0.0
 vx_mps = 1.0
 "#;
 
+/// The error with its causes, as the CLI prints it.
 fn err(text: &str) -> String {
-    Scenario::from_toml_str(text, "test.toml")
-        .unwrap_err()
-        .to_string()
+    tldv::report::chain(&Scenario::from_toml_str(text, "test.toml").unwrap_err())
 }
 
 /// The two out-of-band examples really leave the band (and come back): the I/Q one crosses
