@@ -16,6 +16,7 @@
 #[path = "../common/mod.rs"]
 mod common;
 
+mod band_e2e;
 mod bus_health;
 mod dbc_cantools;
 mod dbc_decode_kind;
