@@ -146,6 +146,9 @@ pub struct InputConfig {
     pub allowed_senders: Vec<String>,
     /// Permission bits of the `unix:` input's socket file (e.g. `0o660`).
     pub unix_socket_mode: u32,
+    /// UDP input: records held between the socket and the pipeline (1..=4096). When the head
+    /// sends faster than the pipeline processes, the oldest are dropped beyond this.
+    pub queue_records: usize,
 }
 
 impl Default for InputConfig {
@@ -158,6 +161,7 @@ impl Default for InputConfig {
             sim_duration_s: None,
             allowed_senders: Vec::new(),
             unix_socket_mode: 0o660,
+            queue_records: 16,
         }
     }
 }
@@ -482,6 +486,12 @@ impl Config {
             return Err(self.invalid("output.retry_ms", "must be at least 1"));
         }
         self.allowed_senders()?;
+        if !(1..=4096).contains(&self.input.queue_records) {
+            return Err(self.invalid(
+                "input.queue_records",
+                format!("= {} must be within 1..=4096", self.input.queue_records),
+            ));
+        }
         if self.input.unix_socket_mode > 0o777 {
             return Err(self.invalid(
                 "input.unix_socket_mode",
@@ -615,6 +625,20 @@ mod tests {
                 .unwrap_err()
                 .to_string();
             assert!(e.contains("x.toml") && e.contains(key), "{e}");
+        }
+    }
+
+    #[test]
+    fn input_queue_out_of_range_names_the_key() {
+        for n in [0, 4097] {
+            let text =
+                DEFAULT_CONFIG.replace("queue_records = 16", &format!("queue_records = {n}"));
+            assert!(text.contains(&format!("queue_records = {n}")));
+            let e = Config::from_toml(&text, "x.toml").unwrap_err().to_string();
+            assert!(
+                e.contains("x.toml") && e.contains("input.queue_records"),
+                "{e}"
+            );
         }
     }
 

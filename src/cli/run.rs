@@ -84,12 +84,14 @@ pub fn run(args: Args) -> Result<()> {
         .context("starting the tokio runtime")?;
     let summary = rt.block_on(tldv::service::run(config, shutdown_signal()))?;
     tracing::info!(
-        "done: {} measurements, {} frames sent, {} dropped, {} malformed, {} sequence gaps",
+        "done: {} measurements, {} frames sent, {} dropped, {} malformed, {} sequence gaps, \
+         {} input overruns",
         summary.measurements,
         summary.frames_sent,
         summary.frames_dropped,
         summary.malformed,
-        summary.sequence_gaps
+        summary.sequence_gaps,
+        summary.input_overruns
     );
     // Every input task has ended (`service::run` shut them down). Only tokio's stdin reader
     // can still sit in a read on its blocking-pool thread (a blocking read cannot be

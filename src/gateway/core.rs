@@ -26,6 +26,8 @@ pub struct RunSummary {
     pub sequence_gaps: u32,
     /// Datagrams and connections rejected by sender control.
     pub rejected: u64,
+    /// Records dropped (the oldest) because the input queue was full.
+    pub input_overruns: u64,
 }
 
 /// Everything between a measurement and the sink, independent of what time is.
@@ -41,6 +43,8 @@ pub struct Core {
     malformed: u64,
     rejected: u64,
     rejected_log: crate::logging::LogLimiter,
+    overruns: u64,
+    overrun_log: crate::logging::LogLimiter,
     malformed_logged: u64,
     last_malformed_log: Option<Instant>,
     epoch: (Instant, SystemTime),
@@ -76,6 +80,8 @@ impl Core {
             malformed: 0,
             rejected: 0,
             rejected_log: crate::logging::LogLimiter::new(5, Duration::from_secs(10)),
+            overruns: 0,
+            overrun_log: crate::logging::LogLimiter::new(5, Duration::from_secs(10)),
             malformed_logged: 0,
             last_malformed_log: None,
             epoch: (start, wall),
@@ -136,6 +142,20 @@ impl Core {
         }
     }
 
+    /// The input dropped `n` records (the oldest) because its queue was full: count them
+    /// (the ECU sees them in `TLDV_Quality.SequenceGaps`); log the first few reports, then at
+    /// most every 10 s.
+    pub fn on_overrun(&mut self, n: u64, now: Instant) {
+        self.overruns += n;
+        if let Some(left_out) = self.overrun_log.allow(now) {
+            tracing::warn!(
+                "input overrun: {n} oldest records dropped ({} so far, {left_out} reports not \
+                 logged): the head sends faster than the pipeline processes",
+                self.overruns
+            );
+        }
+    }
+
     /// Send whatever is due at `now` and flush the output.
     pub fn tick(&mut self, now: Instant) -> Result<(), BusError> {
         self.tracker.counters.frames_dropped =
@@ -185,6 +205,7 @@ impl Core {
             frames_dropped: self.output.stats.dropped,
             sequence_gaps: self.tracker.counters.sequence_gaps,
             rejected: self.rejected,
+            input_overruns: self.overruns,
         }
     }
 }

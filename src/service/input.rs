@@ -28,6 +28,7 @@
 //! `select!`: it beats [`Stage::Input`] while the task is polled, idle or not, so only an
 //! input blocked inside a call (not awaiting) stops the beats.
 
+use super::record_queue::RecordQueue;
 use super::watchdog::{Progress, Stage};
 use crate::assemble::load_scenario;
 use crate::bus::socketcan::SocketCanSource;
@@ -67,6 +68,9 @@ pub enum InputEvent {
     /// Sender control turned a datagram or connection away (counted, logged at a limited
     /// rate); the text names the peer and why.
     Rejected(String),
+    /// This many records were dropped (the oldest) because the input queue was full: the
+    /// head sends faster than the pipeline processes.
+    Overrun(u64),
     /// A frame from the vehicle bus and when it arrived.
     VehicleFrame(CanFrame, std::time::Instant),
     /// A finite source (file, stdin, simulator) is exhausted.
@@ -355,34 +359,91 @@ fn bind_udp(addr: std::net::SocketAddr) -> std::io::Result<tokio::net::UdpSocket
 }
 
 /// One record per datagram, from the sender the [`SenderGate`] admits. A datagram wakes the
-/// runtime's own I/O driver, the record is decoded and processed right there, and the
-/// measurement is handed to the service task: no cross-thread wake-up per record, which on
-/// an idle VM is most of the arrival-to-frame latency (docs/performance.md).
-async fn run_udp(sock: tokio::net::UdpSocket, mut gate: SenderGate, mut feed: Feed) {
+/// runtime's own I/O driver and the record is processed right there, in this task: no
+/// cross-thread wake-up per record, which on an idle VM is most of the arrival-to-frame
+/// latency (docs/performance.md).
+///
+/// Overload: before each record is processed, every datagram already waiting in the socket
+/// is moved into `queue` (bounded, drop-oldest, [`RecordQueue`]), and the oldest queued
+/// record is processed next. When the head sends faster than the pipeline processes, the
+/// oldest records are dropped and counted ([`InputEvent::Overrun`]) instead of the kernel
+/// dropping the newest from a full buffer: what is processed stays fresh, the delay through
+/// the queue stays below `input.queue_records` records, memory is bounded by that many
+/// buffers, and the service loop keeps sending frames on their cycle.
+async fn run_udp(
+    sock: tokio::net::UdpSocket,
+    mut gate: SenderGate,
+    mut feed: Feed,
+    queue: RecordQueue<SocketAddr>,
+) {
     let mut buf = vec![0u8; 65_536];
+    let mut reported = 0;
     loop {
-        let alive = match sock.recv_from(&mut buf).await {
-            Ok((len, peer)) => {
-                let now = Instant::now().into_std();
-                match gate.check(peer, now) {
-                    Err(why) => {
-                        let why = format!("UDP datagram from {peer}: {why}");
-                        feed.send(InputEvent::Rejected(why)).await
-                    }
-                    Ok(()) => {
-                        let fed = feed.bounded(&buf[..len], "datagram").await;
-                        if fed == Fed::Measurement && gate.on_valid(peer, now) {
-                            tracing::info!("laser head on UDP: {peer}");
-                        }
-                        fed != Fed::Stopped
-                    }
-                }
+        if queue.stats().queued == 0 {
+            // Nothing to do: wait for a datagram.
+            let got = sock.recv_from(&mut buf).await;
+            if !admit(got, &buf, &mut gate, &feed, &queue).await {
+                return;
             }
-            Err(e) => feed.malformed(format!("UDP receive: {e}")).await != Fed::Stopped,
+        }
+        // Whatever else has arrived meanwhile joins the queue (the oldest beyond it drop).
+        loop {
+            let got = match sock.try_recv_from(&mut buf) {
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                got => got,
+            };
+            if !admit(got, &buf, &mut gate, &feed, &queue).await {
+                return;
+            }
+        }
+        let dropped = queue.stats().dropped;
+        if dropped > reported {
+            if !feed.send(InputEvent::Overrun(dropped - reported)).await {
+                return;
+            }
+            reported = dropped;
+        }
+        let Some(q) = queue.pop(Duration::ZERO) else {
+            continue;
         };
-        if !alive {
+        let fed = feed.bounded(&q.bytes, "datagram").await;
+        if fed == Fed::Measurement && gate.on_valid(q.tag, q.arrived) {
+            tracing::info!("laser head on UDP: {}", q.tag);
+        }
+        queue.recycle(q.bytes);
+        if fed == Fed::Stopped {
             return;
         }
+    }
+}
+
+/// One UDP receive result: a datagram the [`SenderGate`] admits joins `queue`; one it turns
+/// away is an [`InputEvent::Rejected`], a receive error a malformed input. `false` when the
+/// service has stopped.
+async fn admit(
+    got: std::io::Result<(usize, SocketAddr)>,
+    buf: &[u8],
+    gate: &mut SenderGate,
+    feed: &Feed,
+    queue: &RecordQueue<SocketAddr>,
+) -> bool {
+    match got {
+        Ok((len, peer)) => {
+            let now = Instant::now().into_std();
+            match gate.check(peer, now) {
+                Err(why) => {
+                    let why = format!("UDP datagram from {peer}: {why}");
+                    feed.send(InputEvent::Rejected(why)).await
+                }
+                Ok(()) => {
+                    let mut b = queue.buffer();
+                    b.extend_from_slice(&buf[..len]);
+                    queue.push(b, now, peer);
+                    true
+                }
+            }
+        }
+        Err(e) => feed.malformed(format!("UDP receive: {e}")).await != Fed::Stopped,
     }
 }
 
@@ -853,6 +914,8 @@ pub struct InputSetup {
     pub head_timeout: Duration,
     /// Permission bits of a `unix:` socket.
     pub unix_socket_mode: u32,
+    /// Records the UDP input holds before the oldest are dropped (`input.queue_records`).
+    pub queue_records: usize,
     /// The vehicle bus interface (`[vehicle] source = "can:IFACE"`), read next to the input.
     pub vehicle_bus: Option<String>,
     /// The head input's watchdog heartbeat; `None` without a watchdog.
@@ -875,6 +938,7 @@ impl InputSetup {
             allowed_senders: config.allowed_senders()?,
             head_timeout: Duration::from_millis(config.gating.input_timeout_ms),
             unix_socket_mode: config.input.unix_socket_mode,
+            queue_records: config.input.queue_records,
             vehicle_bus,
             heartbeat: None,
         })
@@ -910,7 +974,8 @@ pub fn start(
             })?;
             tracing::info!("listening for laser-head records on udp://{addr}");
             let gate = SenderGate::new(setup.allowed_senders.clone(), setup.head_timeout);
-            inputs.spawn(run_udp(sock, gate, feed), beat);
+            let queue = RecordQueue::new(setup.queue_records);
+            inputs.spawn(run_udp(sock, gate, feed, queue), beat);
         }
         InputSource::Tcp(addr) => {
             let what = format!("tcp://{addr}");
@@ -1075,6 +1140,69 @@ mod tests {
         let mut out = Vec::new();
         encode_doppler(&meta, &[beam(-7.0e6), beam(7.2e6), beam(7.1e6)], &mut out).unwrap();
         out
+    }
+
+    /// An I/Q sample record of a tone on each of 3 beams, 1024 samples (12 KB), whose DSP
+    /// takes far longer than sending it.
+    fn sample_record(seq: u64) -> Vec<u8> {
+        use crate::protocol::record::{encode_samples, Meta, SampleData};
+        use num_complex::Complex;
+        let n = 1024;
+        let samples: Vec<Complex<i16>> = (0..3 * n)
+            .map(|i| {
+                let ph = 2.0 * std::f64::consts::PI * 100.3 * (i % n) as f64 / n as f64;
+                Complex::new((8000.0 * ph.cos()) as i16, (8000.0 * ph.sin()) as i16)
+            })
+            .collect();
+        let meta = Meta {
+            sequence: seq,
+            timestamp_ns: seq * 1_000_000,
+            sample_rate_hz: 40e6,
+            n: n as u32,
+        };
+        let mut out = Vec::new();
+        encode_samples(&meta, 3, SampleData::Ci16(&samples), &mut out).unwrap();
+        out
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn udp_overload_drops_the_oldest_counts_them_and_processes_the_newest() {
+        let addr = std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap();
+        let config = Config::embedded_default().unwrap();
+        let db = Database::from_dbc_str(DEFAULT_DBC).unwrap();
+        let mut setup = InputSetup::from_config(&config, db).unwrap();
+        setup.queue_records = 4;
+        let pipeline = crate::assemble::build_pipeline(&config, 3).unwrap();
+        let (inputs, mut rx) = start(&InputSource::Udp(addr), pipeline, setup).unwrap();
+        // 300 records as fast as the socket takes them: many times what the DSP keeps up
+        // with (each record is a 3 × 1024-point FFT, a send is a copy).
+        let tx = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let records: Vec<Vec<u8>> = (0..300).map(sample_record).collect();
+        for r in &records {
+            tx.send_to(r, addr).unwrap();
+        }
+        let (mut seqs, mut overruns) = (Vec::new(), 0u64);
+        // Until the newest record has been processed (it must be: what is processed is the
+        // freshest data), within 5 s per event.
+        while seqs.last() != Some(&299) {
+            match next(&mut rx).await {
+                InputEvent::Measurement(m) => seqs.push(m.sequence),
+                InputEvent::Overrun(n) => overruns += n,
+                ev => panic!("unexpected {ev:?}"),
+            }
+        }
+        inputs.shutdown().await;
+        // Records were dropped by the queue and counted, in order: what was processed is
+        // increasing (oldest dropped, never reordered).
+        assert!(overruns > 0, "no overrun in {} measurements", seqs.len());
+        assert!(seqs.len() < 300, "all {} processed", seqs.len());
+        assert!(seqs.windows(2).all(|w| w[0] < w[1]), "{seqs:?}");
+        // Every record is accounted for: processed, dropped by the queue, or (the socket
+        // buffer full before the task drained it) dropped by the kernel.
+        assert!(seqs.len() as u64 + overruns <= 300);
     }
 
     /// The next event, within 5 s (generous: a loaded test host).

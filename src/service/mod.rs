@@ -215,6 +215,7 @@ async fn service_loop(
                 Some(InputEvent::Measurement(m)) => core.on_measurement(&m, now()),
                 Some(InputEvent::Malformed(why)) => core.on_malformed(&why, now()),
                 Some(InputEvent::Rejected(why)) => core.on_rejected(&why, now()),
+                Some(InputEvent::Overrun(n)) => core.on_overrun(n, now()),
                 Some(InputEvent::VehicleFrame(frame, at)) => {
                     if let Some(v) = core.vehicle_mut() {
                         if let Err(e) = v.on_frame(&frame, at) {
