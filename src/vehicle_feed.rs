@@ -1,5 +1,6 @@
-//! The yaw rate the gateway uses, built from `[vehicle]`: the vehicle DBC and signal, the
-//! monitor (timeout, range, unit, factor), and where samples come from.
+//! The yaw rate (and the optional coarse speed) the gateway uses, built from `[vehicle]`: the
+//! vehicle DBC and signals, their monitors (timeout, range, unit, factor), and where samples
+//! come from.
 //!
 //! [`VehicleInput`] is the one object every entry point holds (`tldv run`, `tldv-replay
 //! offline`, `tldv calibrate`): live inputs hand it CAN frames ([`VehicleInput::on_frame`]);
@@ -12,8 +13,8 @@ use crate::codec::Database;
 use crate::config::Config;
 use crate::sim::{Scenario, VehicleBusSim, YawSample};
 use crate::vehicle::{
-    VehicleError, VehicleLogError, VehicleSource, YawRateCodec, YawRateFault, YawRateLog,
-    YawRateMonitor, YawRateStatus, EXAMPLE_VEHICLE_DBC,
+    SignalCodec, SignalConfig, SignalFault, SignalMonitor, SignalStatus, SignalUnit, VehicleError,
+    VehicleLog, VehicleLogError, VehicleSource, EXAMPLE_VEHICLE_DBC,
 };
 use embedded_can::Frame;
 use std::fs::File;
@@ -53,14 +54,63 @@ pub enum VehicleInputError {
 
 enum Feed {
     Quiet,
-    Log(Box<YawRateLog<BufReader<File>>>),
+    Log(Box<VehicleLog<BufReader<File>>>),
     Sim(Box<VehicleBusSim>, Option<YawSample>),
 }
 
-/// The yaw rate in use: codec, monitor and feed.
+/// One configured vehicle-bus signal: its codec and the monitor of its newest sample.
+#[derive(Debug)]
+struct Watched {
+    codec: SignalCodec,
+    monitor: SignalMonitor,
+}
+
+impl Watched {
+    fn new<U: SignalUnit>(
+        db: &Database,
+        cfg: &SignalConfig<U>,
+        key: &str,
+        timeout_ns: u64,
+    ) -> Result<Self, VehicleError> {
+        let codec = SignalCodec::new(db, cfg)?;
+        let monitor = SignalMonitor::new(cfg.scale(key)?, timeout_ns, Some(codec.range()));
+        Ok(Watched { codec, monitor })
+    }
+
+    /// Push the frame's sample if it is this signal's message.
+    fn take(&mut self, t_ns: u64, frame: &impl Frame) -> Result<bool, VehicleError> {
+        match self.codec.decode(frame)? {
+            Some(r) => {
+                self.monitor.push(t_ns, r);
+                Ok(true)
+            }
+            None => Ok(false),
+        }
+    }
+}
+
+/// The yaw rate and the optional speed.
+#[derive(Debug)]
+struct Watch {
+    yaw_rate: Watched,
+    speed: Option<Watched>,
+}
+
+impl Watch {
+    /// Push a frame to every signal it carries; whether any took it.
+    fn take(&mut self, t_ns: u64, frame: &impl Frame) -> Result<bool, VehicleError> {
+        let yaw = self.yaw_rate.take(t_ns, frame)?;
+        let speed = match self.speed.as_mut() {
+            Some(s) => s.take(t_ns, frame)?,
+            None => false,
+        };
+        Ok(yaw || speed)
+    }
+}
+
+/// The yaw rate (and the optional coarse speed) in use: codecs, monitors and feed.
 pub struct VehicleInput {
-    codec: YawRateCodec,
-    monitor: YawRateMonitor,
+    watch: Watch,
     feed: Feed,
     source: VehicleSource,
 }
@@ -98,9 +148,15 @@ impl VehicleInput {
                 source,
             })
         })?;
-        let codec = YawRateCodec::new(&db, &vc.yaw_rate).map_err(setup)?;
-        let scale = vc.yaw_rate.scale().map_err(setup)?;
-        let monitor = YawRateMonitor::new(scale, vc.timeout_ms * 1_000_000, Some(codec.range()));
+        let timeout_ns = vc.timeout_ms * 1_000_000;
+        let watch = Watch {
+            yaw_rate: Watched::new(&db, &vc.yaw_rate, "vehicle.yaw_rate", timeout_ns)
+                .map_err(setup)?,
+            speed: match &vc.speed {
+                Some(c) => Some(Watched::new(&db, c, "vehicle.speed", timeout_ns).map_err(setup)?),
+                None => None,
+            },
+        };
         let feed = match &vc.source {
             VehicleSource::None | VehicleSource::Can(_) => Feed::Quiet,
             VehicleSource::Log(p) => {
@@ -109,11 +165,7 @@ impl VehicleInput {
                     source,
                 })?;
                 let name = p.display().to_string();
-                Feed::Log(Box::new(YawRateLog::new(
-                    BufReader::new(f),
-                    &name,
-                    codec.clone(),
-                )))
+                Feed::Log(Box::new(VehicleLog::new(BufReader::new(f), &name)))
             }
             VehicleSource::Sim => {
                 let sc = scenario.ok_or(VehicleInputError::SimWithoutScenario)?;
@@ -123,8 +175,7 @@ impl VehicleInput {
             }
         };
         Ok(VehicleInput {
-            codec,
-            monitor,
+            watch,
             feed,
             source: vc.source,
         })
@@ -148,23 +199,17 @@ impl VehicleInput {
         }
     }
 
-    /// A frame from the vehicle bus at `t_ns`: pushed if it is the yaw-rate message;
-    /// `Err` if it is but cannot be decoded (too short).
+    /// A frame from the vehicle bus at `t_ns`: pushed if it is the yaw-rate (or speed)
+    /// message; `Err` if it is but cannot be decoded (too short).
     pub fn on_frame(&mut self, t_ns: u64, frame: &impl Frame) -> Result<bool, VehicleError> {
-        match self.codec.decode(frame)? {
-            Some(r) => {
-                self.monitor.push(t_ns, r);
-                Ok(true)
-            }
-            None => Ok(false),
-        }
+        self.watch.take(t_ns, frame)
     }
 
     /// Read the offline feed (log or sim) up to and including `now_ns`.
     pub fn advance_to(&mut self, now_ns: u64) -> Result<(), VehicleInputError> {
         match &mut self.feed {
             Feed::Quiet => Ok(()),
-            Feed::Log(l) => Ok(l.advance_to(now_ns, &mut self.monitor)?),
+            Feed::Log(l) => Ok(l.advance_to(now_ns, |t, f| self.watch.take(t, f))?),
             Feed::Sim(bus, pending) => loop {
                 if pending.is_none() {
                     *pending = bus.next_sample();
@@ -176,29 +221,38 @@ impl VehicleInput {
                 let frame = bus
                     .frame(&s)
                     .map_err(|e| VehicleInputError::Sim(Box::new(e)))?;
-                if let Some(r) = self.codec.decode(&frame).map_err(|e| {
-                    VehicleInputError::Sim(Box::new(crate::sim::SimError::Vehicle {
-                        file: String::new(),
-                        source: Box::new(e),
-                    }))
-                })? {
-                    self.monitor.push((s.t_s * 1e9).round() as u64, r);
-                }
+                self.watch
+                    .take((s.t_s * 1e9).round() as u64, &frame)
+                    .map_err(|e| {
+                        VehicleInputError::Sim(Box::new(crate::sim::SimError::Vehicle {
+                            file: String::new(),
+                            source: Box::new(e),
+                        }))
+                    })?;
             },
         }
     }
 
-    /// The yaw rate in use at `now_ns`.
-    pub fn status(&self, now_ns: u64) -> YawRateStatus {
+    /// The yaw rate in use at `now_ns` (rad/s).
+    pub fn status(&self, now_ns: u64) -> SignalStatus {
         if self.is_configured() {
-            self.monitor.status(now_ns)
+            self.watch.yaw_rate.monitor.status(now_ns)
         } else {
-            YawRateStatus::Invalid(YawRateFault::NotConfigured)
+            SignalStatus::Invalid(SignalFault::NotConfigured)
+        }
+    }
+
+    /// The coarse speed in use at `now_ns` (m/s): invalid when `[vehicle] speed` is absent,
+    /// or its newest sample is missing, stale, not available or out of range.
+    pub fn speed_status(&self, now_ns: u64) -> SignalStatus {
+        match &self.watch.speed {
+            Some(w) if self.is_configured() => w.monitor.status(now_ns),
+            _ => SignalStatus::Invalid(SignalFault::NotConfigured),
         }
     }
 
     /// Time of the newest yaw-rate sample, ns.
     pub fn newest_time_ns(&self) -> Option<u64> {
-        self.monitor.newest_time_ns()
+        self.watch.yaw_rate.monitor.newest_time_ns()
     }
 }

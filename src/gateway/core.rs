@@ -102,6 +102,12 @@ impl Core {
     pub fn on_measurement(&mut self, m: &Measurement, now: Instant) {
         if let Some(v) = self.vehicle.as_mut() {
             v.on_measurement(m.head_time_ns, now);
+            // The coarse speed at the measurement's head time (stale or invalid: none).
+            let speed = v.coarse_speed(m.head_time_ns).unwrap_or_else(|e| {
+                tracing::error!("{}; the vehicle signals go stale", crate::report::chain(&e));
+                None
+            });
+            self.tracker.set_coarse_speed(speed);
         }
         match self.tracker.update(m, now) {
             Ok(_) => self.schedule.on_measurement(now),

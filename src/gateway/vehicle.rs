@@ -70,16 +70,29 @@ impl VehicleCore {
         self.input.on_frame(t, frame)
     }
 
+    /// Read the offline feed up to head time `head_now` (once it failed, never again: the
+    /// signals then go stale).
+    fn advance(&mut self, head_now: u64) -> Result<(), VehicleInputError> {
+        if self.failed {
+            return Ok(());
+        }
+        self.input
+            .advance_to(head_now)
+            .inspect_err(|_| self.failed = true)
+    }
+
+    /// The coarse speed (m/s) at the head time of a measurement, `head_time_ns`, for the
+    /// alias lock: `Ok(None)` when none is configured or it is stale or invalid.
+    pub fn coarse_speed(&mut self, head_time_ns: u64) -> Result<Option<f64>, VehicleInputError> {
+        let result = self.advance(head_time_ns);
+        let speed = self.input.speed_status(head_time_ns).value();
+        result.map(|()| speed)
+    }
+
     /// Apply the stage to the tracker's signals at send time `now`.
     pub fn apply(&mut self, now: Instant, s: &mut GatewaySignals) -> Result<(), VehicleInputError> {
         let head_now = self.head_ns(now);
-        let mut result = Ok(());
-        if !self.failed {
-            if let Err(e) = self.input.advance_to(head_now) {
-                self.failed = true;
-                result = Err(e);
-            }
-        }
+        let result = self.advance(head_now);
         let yaw = self.input.status(head_now);
         let head = AxisVelocity {
             v: [s.velocity.vx, s.velocity.vy, s.velocity.vz],

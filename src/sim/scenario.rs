@@ -87,7 +87,7 @@ impl Default for Dropouts {
     }
 }
 
-/// The simulated vehicle bus (`[vehicle_bus]`): the yaw rate as `VEH_Dynamics` frames of
+/// The simulated vehicle bus (`[vehicle_bus]`): the yaw rate and speed as `VEH_Dynamics` frames of
 /// `dbc/vehicle-example.dbc`, written by `tldv simulate --vehicle-log`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -96,6 +96,8 @@ pub struct VehicleBus {
     pub rate_hz: f64,
     /// Standard deviation of white Gaussian noise on the yaw rate, deg/s.
     pub yaw_rate_noise_dps: f64,
+    /// Standard deviation of white Gaussian noise on the speed (`VehicleSpeed`), km/h.
+    pub speed_noise_kph: f64,
 }
 
 impl Default for VehicleBus {
@@ -103,6 +105,7 @@ impl Default for VehicleBus {
         VehicleBus {
             rate_hz: 100.0,
             yaw_rate_noise_dps: 0.0,
+            speed_noise_kph: 0.5,
         }
     }
 }
@@ -414,6 +417,12 @@ impl Scenario {
         within(
             "vehicle_bus.yaw_rate_noise_dps",
             bus.yaw_rate_noise_dps,
+            0.0,
+            100.0,
+        )?;
+        within(
+            "vehicle_bus.speed_noise_kph",
+            bus.speed_noise_kph,
             0.0,
             100.0,
         )?;

@@ -1,14 +1,18 @@
-//! The `[vehicle]` config table: where the yaw rate comes from and how to read it.
+//! The `[vehicle]` config table: where the yaw rate (and, optionally, a coarse speed) comes
+//! from and how to read them.
 //!
 //! ```toml
 //! [vehicle]
 //! source = "can:can1"              # "can:IFACE" | "log:PATH" | "sim" | "none"
 //! dbc = "dbc/vehicle-example.dbc"  # absent = the embedded example
 //! yaw_rate = { message = "VEH_Dynamics", signal = "YawRate", unit = "deg/s", factor = 1.0 }
+//! speed = { message = "VEH_Dynamics", signal = "VehicleSpeed", unit = "km/h" }  # optional
 //! timeout_ms = 100
 //! ```
 
-use super::yaw_rate::{YawRateScale, YawRateUnit};
+use super::signal::{Scale, SignalUnit};
+use super::speed::SpeedUnit;
+use super::yaw_rate::YawRateUnit;
 use super::VehicleError;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -83,28 +87,35 @@ impl std::fmt::Display for VehicleSource {
     }
 }
 
-/// `[vehicle] yaw_rate`: which signal carries the yaw rate and how to read it.
+/// `[vehicle] yaw_rate` or `speed`: which signal of the vehicle DBC carries it and how to
+/// read it (`U`: the kind's units).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct YawRateSignalConfig {
+#[serde(deny_unknown_fields, bound(deserialize = "U: Deserialize<'de>"))]
+pub struct SignalConfig<U> {
     /// DBC message name.
     pub message: String,
     /// DBC signal name.
     pub signal: String,
-    /// Unit of the signal: "deg/s" or "rad/s".
-    pub unit: YawRateUnit,
+    /// Unit of the signal ("deg/s" or "rad/s" for the yaw rate; "m/s", "km/h" or "mph" for
+    /// the speed).
+    pub unit: U,
     /// Factor applied to the signal (−1 for a yaw rate positive to the left, ISO 8855).
     #[serde(default = "one")]
     pub factor: f64,
 }
 
+/// `[vehicle] yaw_rate`.
+pub type YawRateSignalConfig = SignalConfig<YawRateUnit>;
+/// `[vehicle] speed`.
+pub type SpeedSignalConfig = SignalConfig<SpeedUnit>;
+
 fn one() -> f64 {
     1.0
 }
 
-impl Default for YawRateSignalConfig {
+impl Default for SignalConfig<YawRateUnit> {
     fn default() -> Self {
-        YawRateSignalConfig {
+        SignalConfig {
             message: "VEH_Dynamics".into(),
             signal: "YawRate".into(),
             unit: YawRateUnit::DegPerS,
@@ -113,19 +124,32 @@ impl Default for YawRateSignalConfig {
     }
 }
 
-impl YawRateSignalConfig {
-    /// The scale, after checking the factor (finite, non-zero).
-    pub fn scale(&self) -> Result<YawRateScale, VehicleError> {
+impl Default for SignalConfig<SpeedUnit> {
+    /// The example DBC's `VEH_Dynamics.VehicleSpeed` in km/h.
+    fn default() -> Self {
+        SignalConfig {
+            message: "VEH_Dynamics".into(),
+            signal: "VehicleSpeed".into(),
+            unit: SpeedUnit::KmPerH,
+            factor: 1.0,
+        }
+    }
+}
+
+impl<U: SignalUnit> SignalConfig<U> {
+    /// The scale, after checking the factor (finite, non-zero); `key` names the table in
+    /// errors (`vehicle.yaw_rate`, `vehicle.speed`).
+    pub fn scale(&self, key: &str) -> Result<Scale<U>, VehicleError> {
         if !self.factor.is_finite() || self.factor == 0.0 || self.factor.abs() > 1e6 {
             return Err(VehicleError::Invalid {
-                key: "vehicle.yaw_rate.factor".into(),
+                key: format!("{key}.factor"),
                 why: format!(
                     "= {} must be a finite, non-zero number within ±1e6",
                     self.factor
                 ),
             });
         }
-        Ok(YawRateScale {
+        Ok(Scale {
             unit: self.unit,
             factor: self.factor,
         })
@@ -142,7 +166,10 @@ pub struct VehicleConfig {
     pub dbc: Option<PathBuf>,
     /// The yaw-rate signal.
     pub yaw_rate: YawRateSignalConfig,
-    /// A yaw-rate sample older than this (head time) is stale, ms.
+    /// The coarse speed signal (e.g. wheel speed), optional: it resolves the Doppler aliases
+    /// at start-up and after a lost lock.
+    pub speed: Option<SpeedSignalConfig>,
+    /// A yaw-rate or speed sample older than this (head time) is stale, ms.
     pub timeout_ms: u64,
 }
 
@@ -152,6 +179,7 @@ impl Default for VehicleConfig {
             source: VehicleSource::None,
             dbc: None,
             yaw_rate: YawRateSignalConfig::default(),
+            speed: None,
             timeout_ms: 100,
         }
     }
@@ -160,7 +188,10 @@ impl Default for VehicleConfig {
 impl VehicleConfig {
     /// Check the values (the source was checked when parsed).
     pub fn validate(&self) -> Result<(), VehicleError> {
-        self.yaw_rate.scale()?;
+        self.yaw_rate.scale("vehicle.yaw_rate")?;
+        if let Some(s) = &self.speed {
+            s.scale("vehicle.speed")?;
+        }
         if self.timeout_ms == 0 || self.timeout_ms > MAX_TIMEOUT_MS {
             return Err(VehicleError::Invalid {
                 key: "vehicle.timeout_ms".into(),
@@ -232,11 +263,55 @@ mod tests {
     }
 
     #[test]
+    fn speed_is_optional_and_its_errors_name_the_key() {
+        let c: VehicleConfig = toml::from_str("source = \"sim\"").unwrap();
+        assert_eq!(c.speed, None);
+        let c: VehicleConfig = toml::from_str(
+            r#"speed = { message = "VEH_Dynamics", signal = "VehicleSpeed", unit = "mph", factor = 1.02 }"#,
+        )
+        .unwrap();
+        let s = c.speed.clone().unwrap();
+        assert_eq!((s.unit, s.factor), (SpeedUnit::Mph, 1.02));
+        c.validate().unwrap();
+        let e = toml::from_str::<VehicleConfig>(
+            r#"speed = { message = "M", signal = "S", unit = "knots" }"#,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("vehicle.speed.unit") && e.contains("knots"),
+            "{e}"
+        );
+        let e = toml::from_str::<VehicleConfig>(
+            r#"speed = { message = "M", signal = "S", unit = "m/s", offset = 1 }"#,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("offset"), "{e}");
+        assert!(
+            toml::from_str::<VehicleConfig>(r#"speed = { message = "M", unit = "m/s" }"#)
+                .unwrap_err()
+                .to_string()
+                .contains("signal")
+        );
+        let mut c = VehicleConfig {
+            speed: Some(SpeedSignalConfig::default()),
+            ..Default::default()
+        };
+        c.speed.as_mut().unwrap().factor = f64::INFINITY;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("vehicle.speed.factor"), "{e}");
+    }
+
+    #[test]
     fn example_dbc_has_the_default_signal() {
         let db = crate::codec::Database::from_dbc_str(EXAMPLE_VEHICLE_DBC).unwrap();
         let d = YawRateSignalConfig::default();
         let m = db.message_by_name(&d.message).unwrap();
         let s = &m.signals[m.signal_index(&d.signal).unwrap()];
         assert_eq!(s.unit, "deg/s");
+        let d = SpeedSignalConfig::default();
+        let s = &m.signals[m.signal_index(&d.signal).unwrap()];
+        assert_eq!(s.unit, "km/h");
     }
 }

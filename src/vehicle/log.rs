@@ -1,21 +1,21 @@
 //! A recorded vehicle bus (`[vehicle] source = "log:PATH"`): a candump log on the head clock,
-//! fed into a [`YawRateMonitor`] in step with the head's records.
+//! fed to the yaw-rate and speed decoders in step with the head's records.
 //!
 //! The log's time stamps are head time in seconds (what `tldv simulate --vehicle-log` writes;
 //! for a real drive, a log whose clock was aligned to the head's). Frames of other IDs are
-//! skipped; a line that does not parse, or a yaw-rate frame that is too short, is an error
-//! naming the line. [`YawRateLog::advance_to`] pushes every sample stamped at or before a
-//! head time into the monitor, so the gateway sees exactly what it would have live.
+//! skipped by the consumer; a line that does not parse, or a yaw-rate or speed frame that is
+//! too short, is an error naming the line. [`VehicleLog::advance_to`] hands every frame
+//! stamped at or before a head time to the consumer (the gateway's vehicle input), so the
+//! gateway sees exactly what it would have live.
 //!
 //! ```text
 //! (0000000000.010000) can1 130#B004000000000000
 //! ```
 
-use super::decode::YawRateCodec;
-use super::yaw_rate::{YawRateMonitor, YawRateReading};
 use super::VehicleError;
 use crate::bus::candump::CandumpReader;
 use crate::bus::BusError;
+use crate::codec::CanFrame;
 use std::io::BufRead;
 
 /// Errors reading a vehicle log.
@@ -30,7 +30,7 @@ pub enum VehicleLogError {
         #[source]
         source: Box<BusError>,
     },
-    /// A yaw-rate frame could not be decoded.
+    /// A yaw-rate or speed frame could not be decoded.
     #[error("vehicle log {file} line {line}: {source}")]
     Frame {
         /// The file.
@@ -43,23 +43,21 @@ pub enum VehicleLogError {
     },
 }
 
-/// A candump log of the vehicle bus, read ahead by one yaw-rate sample.
-pub struct YawRateLog<R: BufRead> {
+/// A candump log of the vehicle bus, read ahead by one frame.
+pub struct VehicleLog<R: BufRead> {
     reader: CandumpReader<R>,
-    codec: YawRateCodec,
     file: String,
     line: usize,
-    pending: Option<(u64, YawRateReading)>,
+    pending: Option<(u64, CanFrame)>,
     done: bool,
     samples: u64,
 }
 
-impl<R: BufRead> YawRateLog<R> {
-    /// A log read from `input` (`file` names it in errors), decoded with `codec`.
-    pub fn new(input: R, file: &str, codec: YawRateCodec) -> Self {
-        YawRateLog {
+impl<R: BufRead> VehicleLog<R> {
+    /// A log read from `input` (`file` names it in errors).
+    pub fn new(input: R, file: &str) -> Self {
+        VehicleLog {
             reader: CandumpReader::new(input),
-            codec,
             file: file.to_string(),
             line: 0,
             pending: None,
@@ -68,56 +66,52 @@ impl<R: BufRead> YawRateLog<R> {
         }
     }
 
-    /// Yaw-rate samples taken so far.
+    /// Frames the consumer took so far (those of the yaw-rate or speed message).
     pub fn samples(&self) -> u64 {
         self.samples
     }
 
-    /// The next yaw-rate sample of the log (head time ns, reading), `None` at the end.
-    fn next_sample(&mut self) -> Result<Option<(u64, YawRateReading)>, VehicleLogError> {
-        while !self.done {
-            let Some(rec) = self.reader.next() else {
-                self.done = true;
-                break;
-            };
-            self.line += 1;
-            let rec = rec.map_err(|source| VehicleLogError::Line {
-                file: self.file.clone(),
-                source: Box::new(source),
-            })?;
-            let reading =
-                self.codec
-                    .decode(&rec.frame)
-                    .map_err(|source| VehicleLogError::Frame {
+    /// The next frame of the log (head time ns, frame), `None` at the end.
+    fn next_frame(&mut self) -> Result<Option<(u64, CanFrame)>, VehicleLogError> {
+        if self.done {
+            return Ok(None);
+        }
+        let Some(rec) = self.reader.next() else {
+            self.done = true;
+            return Ok(None);
+        };
+        self.line += 1;
+        let rec = rec.map_err(|source| VehicleLogError::Line {
+            file: self.file.clone(),
+            source: Box::new(source),
+        })?;
+        let t = rec.t;
+        Ok(Some((
+            t.secs * 1_000_000_000 + u64::from(t.micros) * 1000,
+            rec.frame,
+        )))
+    }
+
+    /// Hand every frame stamped at or before head time `now_ns` to `take(t_ns, frame)`,
+    /// which says whether it used the frame (counted in [`VehicleLog::samples`]) or fails
+    /// to decode it (an error naming the line).
+    pub fn advance_to(
+        &mut self,
+        now_ns: u64,
+        mut take: impl FnMut(u64, &CanFrame) -> Result<bool, VehicleError>,
+    ) -> Result<(), VehicleLogError> {
+        loop {
+            if self.pending.is_none() {
+                self.pending = self.next_frame()?;
+            }
+            match &self.pending {
+                Some((t, f)) if *t <= now_ns => {
+                    let used = take(*t, f).map_err(|source| VehicleLogError::Frame {
                         file: self.file.clone(),
                         line: self.line,
                         source: Box::new(source),
                     })?;
-            if let Some(r) = reading {
-                let t = rec.t;
-                return Ok(Some((
-                    t.secs * 1_000_000_000 + u64::from(t.micros) * 1000,
-                    r,
-                )));
-            }
-        }
-        Ok(None)
-    }
-
-    /// Push every sample stamped at or before head time `now_ns` into `monitor`.
-    pub fn advance_to(
-        &mut self,
-        now_ns: u64,
-        monitor: &mut YawRateMonitor,
-    ) -> Result<(), VehicleLogError> {
-        loop {
-            if self.pending.is_none() {
-                self.pending = self.next_sample()?;
-            }
-            match self.pending {
-                Some((t, r)) if t <= now_ns => {
-                    monitor.push(t, r);
-                    self.samples += 1;
+                    self.samples += u64::from(used);
                     self.pending = None;
                 }
                 _ => return Ok(()),
@@ -131,14 +125,37 @@ mod tests {
     use super::*;
     use crate::codec::Database;
     use crate::vehicle::{
-        YawRateScale, YawRateSignalConfig, YawRateStatus, YawRateUnit, EXAMPLE_VEHICLE_DBC,
+        YawRateCodec, YawRateMonitor, YawRateScale, YawRateSignalConfig, YawRateStatus,
+        YawRateUnit, EXAMPLE_VEHICLE_DBC,
     };
     use std::io::Cursor;
 
-    fn log(text: &str) -> YawRateLog<Cursor<String>> {
+    /// A log and a yaw-rate monitor it feeds through the example DBC's codec.
+    struct Fed {
+        log: VehicleLog<Cursor<String>>,
+        codec: YawRateCodec,
+    }
+
+    impl Fed {
+        fn advance_to(&mut self, now: u64, m: &mut YawRateMonitor) -> Result<(), VehicleLogError> {
+            let codec = &self.codec;
+            self.log.advance_to(now, |t, f| {
+                Ok(codec.decode(f)?.map(|r| m.push(t, r)).is_some())
+            })
+        }
+
+        fn samples(&self) -> u64 {
+            self.log.samples()
+        }
+    }
+
+    fn log(text: &str) -> Fed {
         let db = Database::from_dbc_str(EXAMPLE_VEHICLE_DBC).unwrap();
         let codec = YawRateCodec::new(&db, &YawRateSignalConfig::default()).unwrap();
-        YawRateLog::new(Cursor::new(text.to_string()), "v.log", codec)
+        Fed {
+            log: VehicleLog::new(Cursor::new(text.to_string()), "v.log"),
+            codec,
+        }
     }
 
     fn monitor() -> YawRateMonitor {

@@ -7,7 +7,8 @@
 //!   raises its nose), the head's position (lever arm) in the vehicle frame;
 //! - reference points ([`points`]): `v_P = v_H + ω × (r_P − r_H)` with the yaw rate `ω`
 //!   about +Z (positive turning right), slip `atan2(vy, vx)` per point;
-//! - the yaw rate ([`yaw_rate`], [`decode`]): DBC signal → rad/s with unit and factor,
+//! - the vehicle-bus signals ([`signal`], [`decode`]): the yaw rate ([`yaw_rate`], rad/s) and
+//!   the optional coarse speed ([`speed`], m/s), DBC signal → SI with unit and factor,
 //!   stale / not-available / out-of-range → invalid, never zero;
 //! - the stage of one cycle ([`VehicleStage`]): head velocity (after the filter) → vehicle
 //!   axes → reference points;
@@ -22,19 +23,26 @@ pub mod decode;
 pub mod log;
 pub mod mounting;
 pub mod points;
+pub mod signal;
+pub mod speed;
 pub mod stage;
 pub mod yaw_rate;
 
 pub use calibrate::{
     Calibration, CalibrationError, CalibrationSettings, CalibrationYaw, Calibrator,
 };
-pub use config::{VehicleConfig, VehicleSource, YawRateSignalConfig, EXAMPLE_VEHICLE_DBC};
-pub use decode::YawRateCodec;
-pub use log::{VehicleLogError, YawRateLog};
+pub use config::{
+    SignalConfig, SpeedSignalConfig, VehicleConfig, VehicleSource, YawRateSignalConfig,
+    EXAMPLE_VEHICLE_DBC,
+};
+pub use decode::{SignalCodec, YawRateCodec};
+pub use log::{VehicleLog, VehicleLogError};
 pub use mounting::{rotation_zyx, yaw_lever, Mounting, MountingConfig};
 pub use points::{
     build_points, PointOutput, ReferencePoint, ReferencePointConfig, MAX_REFERENCE_POINTS,
 };
+pub use signal::{Scale, SignalFault, SignalMonitor, SignalReading, SignalStatus, SignalUnit};
+pub use speed::SpeedUnit;
 pub use stage::{AxisVelocity, SlipGate, VehicleOutput, VehicleStage};
 pub use yaw_rate::{
     YawRateFault, YawRateMonitor, YawRateReading, YawRateScale, YawRateStatus, YawRateUnit,
@@ -53,7 +61,7 @@ pub enum VehicleError {
         /// What is wrong and what is accepted.
         why: String,
     },
-    /// The configured yaw-rate signal is not usable in the vehicle DBC.
+    /// A configured signal (yaw rate, speed) is not usable in the vehicle DBC.
     #[error("vehicle DBC message {message} signal {signal}: {why}")]
     Signal {
         /// Message name.
@@ -72,8 +80,8 @@ pub enum VehicleError {
         #[source]
         source: crate::codec::CodecError,
     },
-    /// A yaw-rate frame could not be decoded or encoded.
-    #[error("yaw-rate frame")]
+    /// A vehicle-bus frame (yaw rate, speed) could not be decoded or encoded.
+    #[error("vehicle-bus frame")]
     Frame {
         /// The codec error.
         #[source]
