@@ -33,4 +33,5 @@ mod see_plot;
 mod service_cli;
 mod service_inprocess;
 mod service_sim_truth;
+mod speed_e2e;
 mod vehicle_e2e;

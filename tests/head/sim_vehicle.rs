@@ -10,8 +10,8 @@ use tldv::geometry::Attitude;
 use tldv::sim::{truth, Scenario, Simulator, Truth, VehicleBusSim};
 use tldv::solve::Solver;
 use tldv::vehicle::{
-    build_points, AxisVelocity, Mounting, ReferencePointConfig, SlipGate, VehicleStage,
-    YawRateReading, YawRateStatus,
+    build_points, AxisVelocity, Mounting, ReferencePointConfig, SignalReading, SlipGate,
+    VehicleStage, YawRateReading, YawRateStatus,
 };
 
 const BASE: &str = r#"
@@ -75,6 +75,7 @@ fn neutral_mounting_and_a_vehicle_bus_leave_the_head_bytes_unchanged() {
     mounted.vehicle_bus = Some(tldv::sim::VehicleBus {
         rate_hz: 200.0,
         yaw_rate_noise_dps: 1.0,
+        speed_noise_kph: 2.0,
     });
     let (a, ta) = run(&plain);
     let (b, tb) = run(&mounted);
@@ -183,12 +184,15 @@ fn bad_vehicle_keys_are_errors_naming_the_key() {
 #[test]
 fn vehicle_bus_samples_the_yaw_rate_with_the_configured_noise() {
     let s = scenario(&format!(
-        "{}[vehicle_bus]\nrate_hz = 100.0\nyaw_rate_noise_dps = 0.2\n{MOTION}",
+        "{}[vehicle_bus]\nrate_hz = 100.0\nyaw_rate_noise_dps = 0.2\nspeed_noise_kph = 0.5\n{MOTION}",
         BASE.replace("duration_s = 0.05", "duration_s = 20.0")
     ));
     let mut bus = VehicleBusSim::new(&s).unwrap();
     let mut n = 0;
     let (mut sum, mut sum2) = (0.0, 0.0);
+    let (mut ssum, mut ssum2) = (0.0, 0.0);
+    // The speed is the origin's |v| = |(20, −0.1, 0)| m/s, in km/h.
+    let true_kph = 20f64.hypot(0.1) * 3.6;
     while let Some(x) = bus.next_sample() {
         assert!(
             (x.t_s - n as f64 / 100.0).abs() < 1e-12,
@@ -200,6 +204,14 @@ fn vehicle_bus_samples_the_yaw_rate_with_the_configured_noise() {
         };
         // DBC resolution 0.01 deg/s: within half a step (+ rounding).
         assert!((v - x.yaw_rate_dps).abs() <= 0.005 + 1e-9);
+        let SignalReading::Value(kph) = bus.speed_codec().decode(&frame).unwrap().unwrap() else {
+            panic!("NA speed");
+        };
+        // The same frame carries the speed, 0.01 km/h resolution: half a step (+ rounding).
+        assert!((kph - x.speed_kph).abs() <= 0.005 + 1e-9);
+        let es = x.speed_kph - true_kph;
+        ssum += es;
+        ssum2 += es * es;
         let e = x.yaw_rate_dps - 12.0;
         sum += e;
         sum2 += e * e;
@@ -212,6 +224,11 @@ fn vehicle_bus_samples_the_yaw_rate_with_the_configured_noise() {
     // mean within 4 σ/√n = 0.018.
     assert!((sd / 0.2 - 1.0).abs() < 0.05, "σ {sd}");
     assert!(mean.abs() < 0.018, "mean {mean}");
+    // The speed noise, same bounds: σ within ±5 % of 0.5 km/h, mean within 4·0.5/√2000.
+    let smean = ssum / n as f64;
+    let ssd = (ssum2 / n as f64 - smean * smean).sqrt();
+    assert!((ssd / 0.5 - 1.0).abs() < 0.05, "speed σ {ssd}");
+    assert!(smean.abs() < 0.045, "speed mean {smean}");
 }
 
 #[test]
