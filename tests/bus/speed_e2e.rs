@@ -1,6 +1,7 @@
 //! Issue 15 item 3 end to end: a start ABOVE the band resolved by a coarse speed from the
-//! vehicle bus (`[vehicle] speed`), on a scenario written here: complex I/Q at 40 MS/s
-//! (band ≈ 38.2 m/s straight ahead), 45 m/s constant for 2 s, speckle on, the vehicle bus
+//! vehicle bus (`[vehicle] speed`), on a scenario written here (from the shipped edge
+//! crossing's head): complex I/Q at 40 MS/s (band ≈ 38.2 m/s straight ahead), 45 m/s
+//! constant for 2 s, speckle and dropouts on, the vehicle bus
 //! (`VEH_Dynamics`: yaw rate and `VehicleSpeed`, 100 Hz, 0.5 km/h speed noise) logged by
 //! `tldv simulate --vehicle-log` and replayed offline by `tldv-replay offline` with
 //! `[vehicle] source = "log:…"`.
@@ -11,39 +12,28 @@
 //!   (coarse_speed);
 //! - with a vehicle log that stops at 0.8 s (the speed goes stale): the lock keeps tracking.
 
-use crate::common::{repo_path, signal_value, tldv_ok};
+use crate::common::{replay_offline, repo_path, signal_value, tldv_ok};
 use embedded_can::Frame;
 use std::path::Path;
-use std::process::Command;
-use tldv::bus::candump::CandumpReader;
 use tldv::codec::Database;
 use tldv::sim::truth;
 
-const SCENARIO: &str = r#"
-duration_s = 2.0
-block_rate_hz = 1000.0
-fs_hz = 40.0e6
-n = 1024
-mode = "iq"
-output = "samples"
-sample_type = "i16"
-snr_db = [0.0, 0.0, 0.0]
-seed = 41
-allow_out_of_band = true
-[speckle]
-line_broadening = 0.007
-amplitude_fading = 0.3
-fading_time_s = 0.01
-[vehicle_bus]
-rate_hz = 100.0
-speed_noise_kph = 0.5
-[[motion]]
-t_s = 0.0
-vx_mps = 45.0
-[[motion]]
-t_s = 2.0
-vx_mps = 45.0
-"#;
+/// The scenario: the shipped `edge_crossing.toml` (I/Q at 40 MS/s, the issue-15 geometry,
+/// speckle and dropouts) with its own seed, 2 s at a constant 45 m/s, and a vehicle bus.
+fn scenario() -> String {
+    let shipped =
+        std::fs::read_to_string(repo_path("config/scenarios/edge_crossing.toml")).unwrap();
+    let head = &shipped[..shipped.find("[[motion]]").unwrap()];
+    assert!(head.contains("allow_out_of_band = true") && head.contains("mode = \"iq\""));
+    let head = head
+        .replace("duration_s = 6.0", "duration_s = 2.0")
+        .replace("seed = 15", "seed = 41");
+    assert!(head.contains("duration_s = 2.0") && head.contains("seed = 41"));
+    format!(
+        "{head}[vehicle_bus]\nrate_hz = 100.0\nspeed_noise_kph = 0.5\n\
+         [[motion]]\nt_s = 0.0\nvx_mps = 45.0\n[[motion]]\nt_s = 2.0\nvx_mps = 45.0\n"
+    )
+}
 
 /// What the replay put on the bus.
 #[derive(Debug, Default)]
@@ -69,33 +59,11 @@ fn gateway_config(dir: &Path, vlog: &Path, speed: bool) -> String {
 }
 
 fn replay(dir: &Path, cfg: &str) -> Seen {
-    let cfg_path = dir.join("gw.toml");
-    std::fs::write(&cfg_path, cfg).unwrap();
-    let log = dir.join("out.log");
-    let out = Command::new(env!("CARGO_BIN_EXE_tldv-replay"))
-        .args(["offline", "-q", "--config"])
-        .arg(&cfg_path)
-        .arg("--out")
-        .arg(&log)
-        .arg(dir.join("s.tldvrec"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let db = Database::from_file(&repo_path("dbc/tldv.dbc")).unwrap();
-    let file = std::io::BufReader::new(std::fs::File::open(&log).unwrap());
     let mut seen = Seen::default();
-    let mut t0 = None;
-    for rec in CandumpReader::new(file) {
-        let rec = rec.unwrap();
-        let ts = rec.t.as_secs_f64();
-        // Offline the log's clock is the head's, shifted to start at the first record.
-        let t = ts - *t0.get_or_insert(ts);
-        let val = |s: &str| signal_value(&db, &rec.frame, s);
-        match db.message(rec.frame.id()).map(|m| m.name.as_str()) {
+    for (t, frame) in replay_offline(dir, cfg) {
+        let val = |s: &str| signal_value(&db, &frame, s);
+        match db.message(frame.id()).map(|m| m.name.as_str()) {
             Some("TLDV_Velocity") => {
                 seen.velocity
                     .push((t, val("VxValid") == Some(1.0), val("Vx")))
@@ -111,9 +79,8 @@ fn replay(dir: &Path, cfg: &str) -> Seen {
     seen
 }
 
-/// The frames with a coarse speed: valid from soon after the start, accurate, and locked
-/// on the coarse speed. Returns the time of the first valid frame.
-fn check_resolved(seen: &Seen, truth_vx: f64, until_s: f64) -> f64 {
+/// The frames with a coarse speed: valid from soon after the start, and accurate.
+fn check_resolved(seen: &Seen, truth_vx: f64) {
     let first = seen
         .velocity
         .iter()
@@ -123,10 +90,7 @@ fn check_resolved(seen: &Seen, truth_vx: f64, until_s: f64) -> f64 {
     // The speed is known from the first vehicle frame (t = 0); the lock needs one accepted
     // measurement and the cycle filter a few: 0.2 s leaves room for both.
     assert!(t_first < 0.2, "first valid frame at {t_first} s");
-    let after: Vec<_> = seen.velocity[first..]
-        .iter()
-        .filter(|v| v.0 <= until_s)
-        .collect();
+    let after = &seen.velocity[first..];
     let valid: Vec<_> = after.iter().filter(|v| v.1).collect();
     let worst = valid
         .iter()
@@ -148,7 +112,6 @@ fn check_resolved(seen: &Seen, truth_vx: f64, until_s: f64) -> f64 {
         valid.len(),
         after.len()
     );
-    t_first
 }
 
 #[test]
@@ -156,7 +119,7 @@ fn a_start_above_the_band_is_resolved_only_with_a_coarse_speed() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let sc = d.join("scenario.toml");
-    std::fs::write(&sc, SCENARIO).unwrap();
+    std::fs::write(&sc, scenario()).unwrap();
     let rec = d.join("s.tldvrec");
     let vlog = d.join("s.log");
     tldv_ok(&[
@@ -187,7 +150,7 @@ fn a_start_above_the_band_is_resolved_only_with_a_coarse_speed() {
 
     // With the logged `VehicleSpeed`.
     let with = replay(d, &gateway_config(d, &vlog, true));
-    check_resolved(&with, 45.0, 2.0);
+    check_resolved(&with, 45.0);
     let last = with.page5.last().unwrap();
     assert_eq!(
         last.1, 2.0,
@@ -211,7 +174,7 @@ fn a_start_above_the_band_is_resolved_only_with_a_coarse_speed() {
     let short = d.join("short.log");
     std::fs::write(&short, cut).unwrap();
     let stale = replay(d, &gateway_config(d, &short, true));
-    check_resolved(&stale, 45.0, 2.0);
+    check_resolved(&stale, 45.0);
     let late = stale
         .velocity
         .iter()

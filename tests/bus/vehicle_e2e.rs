@@ -8,11 +8,9 @@
 //! calibration and `[vehicle] source = "log:…"` → frames decoded by our codec and compared
 //! with the truth CSV (origin velocity and yaw rate moved to each point by `v + ω × r`).
 
-use crate::common::{repo_path, tldv_ok};
+use crate::common::{replay_offline, repo_path, tldv_ok};
 use embedded_can::Frame;
 use std::path::Path;
-use std::process::Command;
-use tldv::bus::candump::CandumpReader;
 use tldv::codec::Database;
 use tldv::sim::truth;
 
@@ -157,24 +155,7 @@ fn rms(v: &[f64]) -> f64 {
 
 /// Replay with `cfg`, decode, compare with the truth at each point.
 fn replay(drive: &Drive, dir: &Path, cfg: &str, truth: &[truth::Truth]) -> Errors {
-    let cfg_path = dir.join("gw.toml");
-    std::fs::write(&cfg_path, cfg).unwrap();
-    let log = dir.join("out.log");
-    let out = Command::new(env!("CARGO_BIN_EXE_tldv-replay"))
-        .args(["offline", "-q", "--config"])
-        .arg(&cfg_path)
-        .arg("--out")
-        .arg(&log)
-        .arg(dir.join("s.tldvrec"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let db = Database::from_file(&repo_path("dbc/tldv.dbc")).unwrap();
-    let file = std::io::BufReader::new(std::fs::File::open(&log).unwrap());
     let mut e = Errors {
         slip: vec![Vec::new(); 3],
         vx_rel: vec![Vec::new(); 3],
@@ -183,18 +164,13 @@ fn replay(drive: &Drive, dir: &Path, cfg: &str, truth: &[truth::Truth]) -> Error
         head_slip: Vec::new(),
         head_raw: Vec::new(),
     };
-    let mut t0 = None;
-    for rec in CandumpReader::new(file) {
-        let rec = rec.unwrap();
-        let ts = rec.t.as_secs_f64();
-        // Offline the log's clock is the head's, shifted to start at the first record (t = 0).
-        let t = ts - *t0.get_or_insert(ts);
+    for (t, frame) in replay_offline(dir, cfg) {
         let k = truth.partition_point(|r| r.t_s <= t + 1e-9).max(1) - 1;
         let r = &truth[k];
         let w = r.yaw_rate_dps.to_radians();
         let at = |p: [f64; 3]| (r.v_mps[0] - w * p[1], r.v_mps[1] + w * p[0]);
-        let val = |s: &str| crate::common::signal_value(&db, &rec.frame, s);
-        let name = db.message(rec.frame.id()).map(|m| m.name.as_str());
+        let val = |s: &str| crate::common::signal_value(&db, &frame, s);
+        let name = db.message(frame.id()).map(|m| m.name.as_str());
         match name {
             Some("TLDV_RefPoint") => {
                 let i = val("RefPointIndex").unwrap() as usize;

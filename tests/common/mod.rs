@@ -1,6 +1,7 @@
 //! Helpers shared by the integration-test binaries (`tests/head/`, `tests/bus/`): where the
-//! repository and the built binaries are, running `tldv` to completion, and decoding one
-//! signal of a gateway frame with our own codec.
+//! repository and the built binaries are, running `tldv` to completion, replaying a
+//! recording offline (`tldv-replay offline`) into its frames, and decoding one signal of a
+//! gateway frame with our own codec.
 //!
 //! Each binary includes this file with `#[path = "../common/mod.rs"] mod common;`; a binary
 //! need not use every helper.
@@ -88,4 +89,35 @@ pub fn signal_value(db: &Database, frame: &CanFrame, signal: &str) -> Option<f64
     s.active(plan.mux_value(frame.data()))
         .then(|| s.decode(frame.data()))
         .flatten()
+}
+
+/// Run `tldv-replay offline` on `dir/s.tldvrec` with the gateway config `cfg` (written to
+/// `dir/gw.toml`) and return its frames, each with its time in s since the first (offline the
+/// log's clock is the head's, shifted to start at the first record).
+pub fn replay_offline(dir: &std::path::Path, cfg: &str) -> Vec<(f64, CanFrame)> {
+    let cfg_path = dir.join("gw.toml");
+    std::fs::write(&cfg_path, cfg).unwrap();
+    let log = dir.join("out.log");
+    let out = Command::new(env!("CARGO_BIN_EXE_tldv-replay"))
+        .args(["offline", "-q", "--config"])
+        .arg(&cfg_path)
+        .arg("--out")
+        .arg(&log)
+        .arg(dir.join("s.tldvrec"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let file = std::io::BufReader::new(std::fs::File::open(&log).unwrap());
+    let mut t0 = None;
+    tldv::bus::candump::CandumpReader::new(file)
+        .map(|rec| {
+            let rec = rec.unwrap();
+            let ts = rec.t.as_secs_f64();
+            (ts - *t0.get_or_insert(ts), rec.frame)
+        })
+        .collect()
 }
