@@ -256,3 +256,116 @@ impl VehicleInput {
         self.watch.yaw_rate.monitor.newest_time_ns()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+
+    fn config(vehicle: &str) -> Config {
+        Config::from_toml(&format!("[vehicle]\n{vehicle}"), "gw.toml").unwrap()
+    }
+
+    fn straight() -> Scenario {
+        Scenario::load(
+            &std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("config/scenarios/straight.toml"),
+        )
+        .unwrap()
+    }
+
+    const SPEED: &str =
+        "speed = { message = \"VEH_Dynamics\", signal = \"VehicleSpeed\", unit = \"km/h\" }\n";
+
+    #[test]
+    fn sim_source_gives_the_scenario_speed_until_it_goes_stale() {
+        let sc = straight();
+        let mut v =
+            VehicleInput::from_config(&config(&format!("source = \"sim\"\n{SPEED}")), Some(&sc))
+                .unwrap();
+        assert_eq!(
+            v.speed_status(0),
+            SignalStatus::Invalid(SignalFault::NoData)
+        );
+        v.advance_to(4_000 * MS).unwrap();
+        // straight.toml: 25 m/s at 4 s; 0.5 km/h (0.14 m/s) noise by default and 0.01 km/h
+        // steps: within 5 σ = 0.7 m/s.
+        let s = v.speed_status(4_000 * MS).value().unwrap();
+        assert!((s - 25.0).abs() < 0.7, "{s}");
+        assert!(
+            v.status(4_000 * MS).value().is_some(),
+            "the yaw rate still works"
+        );
+        // No sample after 4 s is read: 100 ms later it is stale, so no coarse speed.
+        assert!(matches!(
+            v.speed_status(4_101 * MS),
+            SignalStatus::Invalid(SignalFault::Stale { .. })
+        ));
+    }
+
+    #[test]
+    fn no_speed_key_is_no_coarse_speed() {
+        let sc = straight();
+        let mut v = VehicleInput::from_config(&config("source = \"sim\""), Some(&sc)).unwrap();
+        v.advance_to(1_000 * MS).unwrap();
+        assert_eq!(
+            v.speed_status(1_000 * MS),
+            SignalStatus::Invalid(SignalFault::NotConfigured)
+        );
+        assert!(v.status(1_000 * MS).value().is_some());
+        let none = VehicleInput::from_config(&config(&format!("source = \"none\"\n{SPEED}")), None)
+            .unwrap();
+        assert_eq!(
+            none.speed_status(0).code(),
+            1,
+            "source none: not configured"
+        );
+    }
+
+    #[test]
+    fn speed_na_on_a_live_frame_is_no_speed() {
+        let mut v =
+            VehicleInput::from_config(&config(&format!("source = \"can:vcan1\"\n{SPEED}")), None)
+                .unwrap();
+        let id = crate::codec::make_id(0x130, false).unwrap();
+        let frame = |b: [u8; 4]| {
+            crate::codec::CanFrame::new_data(id, &[b[0], b[1], b[2], b[3], 0, 0, 0, 0]).unwrap()
+        };
+        // 162.00 km/h = raw 0x3F48.
+        assert!(v.on_frame(0, &frame([0, 0, 0x48, 0x3F])).unwrap());
+        // 45 m/s up to one rounding of the km/h conversion.
+        assert!((v.speed_status(0).value().unwrap() - 45.0).abs() < 1e-12);
+        v.on_frame(10 * MS, &frame([0, 0, 0xFF, 0xFF])).unwrap();
+        assert_eq!(
+            v.speed_status(10 * MS),
+            SignalStatus::Invalid(SignalFault::NotAvailable)
+        );
+        // Raw 65534 = 655.34 km/h: beyond the DBC range [0|655].
+        v.on_frame(20 * MS, &frame([0, 0, 0xFE, 0xFF])).unwrap();
+        assert_eq!(v.speed_status(20 * MS).code(), 5, "out of range");
+    }
+
+    #[test]
+    fn a_speed_signal_missing_from_the_dbc_is_a_start_up_error() {
+        let c = config(
+            "source = \"can:can1\"\n\
+             speed = { message = \"VEH_Dynamics\", signal = \"WheelSpeed\", unit = \"km/h\" }",
+        );
+        let e = crate::report::chain(&VehicleInput::from_config(&c, None).unwrap_err());
+        assert!(
+            e.contains("gw.toml") && e.contains("VEH_Dynamics") && e.contains("WheelSpeed"),
+            "{e}"
+        );
+        let e = Config::from_toml(
+            "[vehicle]\nspeed = { message = \"M\", signal = \"S\", unit = \"knots\" }",
+            "gw.toml",
+        )
+        .unwrap_err();
+        let e = crate::report::chain(&e);
+        assert!(
+            e.contains("gw.toml") && e.contains("vehicle.speed.unit"),
+            "{e}"
+        );
+    }
+}
