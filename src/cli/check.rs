@@ -154,6 +154,17 @@ fn print_ranges(
         "  (dropouts up to gating.input_timeout_ms; acquire = {:?})",
         a.acquire
     );
+    let vehicle = config.vehicle_config();
+    match &vehicle.speed {
+        Some(s) if vehicle.source != tldv::vehicle::VehicleSource::None => println!(
+            "  coarse speed {}.{} ({}) from {}: a start above the band can be resolved",
+            s.message,
+            s.signal,
+            tldv::vehicle::SignalUnit::as_str(s.unit),
+            vehicle.source
+        ),
+        _ => println!("  no coarse speed ([vehicle] speed): a start above the band stays invalid"),
+    }
     super::design::print_tracking(&t, &limits, direction);
     Ok(())
 }

@@ -339,6 +339,14 @@ fn check_explains_broken_configs() {
             "[output]\ndbc = \"/nonexistent.dbc\"\n",
             vec!["/nonexistent.dbc"],
         ),
+        (
+            "[vehicle]\nspeed = { message = \"M\", signal = \"S\", unit = \"knots\" }\n",
+            vec!["vehicle.speed.unit", "knots", "bad.toml"],
+        ),
+        (
+            "[vehicle]\nspeed = { message = \"M\", signal = \"S\", unit = \"m/s\", factor = 0 }\n",
+            vec!["vehicle.speed.factor", "bad.toml"],
+        ),
     ];
     for (text, needles) in cases {
         std::fs::write(d.path("bad.toml"), text).expect("write");
@@ -459,11 +467,35 @@ fn check_explains_broken_configs() {
         ),
         ("sim:fold_real", "range    unambiguous 9.554 m/s"),
         ("sim:fold_real", "acquire = \"coarse-speed\""),
+        (
+            "sim:straight",
+            "no coarse speed ([vehicle] speed): a start above the band stays invalid",
+        ),
     ] {
         let o = ok(&["check", "--input", input]);
         let text = String::from_utf8_lossy(&o.stdout);
         assert!(text.contains(want), "{input}: {text}");
     }
+    // Issue 15 item 3: a configured coarse speed is named.
+    let d = Dir::new();
+    std::fs::write(
+        d.path("speed.toml"),
+        "[vehicle]\nsource = \"sim\"\n\
+         speed = { message = \"VEH_Dynamics\", signal = \"VehicleSpeed\", unit = \"km/h\" }\n",
+    )
+    .expect("config");
+    let o = ok(&[
+        "check",
+        "--config",
+        &d.s("speed.toml"),
+        "--input",
+        "sim:straight",
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("coarse speed VEH_Dynamics.VehicleSpeed (km/h) from sim"),
+        "{text}"
+    );
 }
 
 #[test]
