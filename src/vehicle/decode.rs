@@ -158,6 +158,22 @@ mod tests {
         cfg.unit = YawRateUnit::RadPerS;
         let e = YawRateCodec::new(&db, &cfg).unwrap_err().to_string();
         assert!(e.contains("deg/s") && e.contains("rad/s"), "{e}");
+        // The speed: the same checks through the same codec, with its own units.
+        let speed = |signal: &str, unit| SpeedSignalConfig {
+            signal: signal.into(),
+            unit,
+            ..Default::default()
+        };
+        for (cfg, want) in [
+            (
+                speed("WheelSpeed", SpeedUnit::KmPerH),
+                ["WheelSpeed", "no such signal"],
+            ),
+            (speed("VehicleSpeed", SpeedUnit::Mph), ["km/h", "mph"]),
+        ] {
+            let e = SignalCodec::new(&db, &cfg).unwrap_err().to_string();
+            assert!(want.iter().all(|w| e.contains(w)), "{e}");
+        }
     }
 
     #[test]
@@ -175,23 +191,5 @@ mod tests {
         assert_eq!(speed.decode(&f).unwrap(), Some(SignalReading::NotAvailable));
         assert_eq!(&f.data()[2..4], &[0xFF, 0xFF], "raw 65535 is NA");
         assert_eq!(speed.range(), (0.0, 655.0));
-    }
-
-    #[test]
-    fn speed_config_errors_name_message_signal_and_unit() {
-        let db = Database::from_dbc_str(EXAMPLE_VEHICLE_DBC).unwrap();
-        let mut cfg = SpeedSignalConfig {
-            signal: "WheelSpeed".into(),
-            ..Default::default()
-        };
-        let e = SignalCodec::new(&db, &cfg).unwrap_err().to_string();
-        assert!(
-            e.contains("WheelSpeed") && e.contains("no such signal"),
-            "{e}"
-        );
-        cfg.signal = "VehicleSpeed".into();
-        cfg.unit = SpeedUnit::Mph;
-        let e = SignalCodec::new(&db, &cfg).unwrap_err().to_string();
-        assert!(e.contains("km/h") && e.contains("mph"), "{e}");
     }
 }

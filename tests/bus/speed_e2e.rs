@@ -12,11 +12,12 @@
 //!   (coarse_speed);
 //! - with a vehicle log that stops at 0.8 s (the speed goes stale): the lock keeps tracking.
 
-use crate::common::{replay_offline, repo_path, signal_value, tldv_ok};
+use crate::common::{
+    read_frames, replay_offline, repo_path, signal_value, simulate_with_vehicle_log, tldv_ok,
+};
 use embedded_can::Frame;
 use std::path::Path;
 use tldv::codec::Database;
-use tldv::sim::truth;
 
 /// The scenario: the shipped `edge_crossing.toml` (I/Q at 40 MS/s, the issue-15 geometry,
 /// speckle and dropouts) with its own seed, 2 s at a constant 45 m/s, and a vehicle bus.
@@ -59,9 +60,14 @@ fn gateway_config(dir: &Path, vlog: &Path, speed: bool) -> String {
 }
 
 fn replay(dir: &Path, cfg: &str) -> Seen {
+    decode(replay_offline(dir, cfg))
+}
+
+/// The velocity validity and page 5 of `frames` (time s, frame).
+fn decode(frames: Vec<(f64, tldv::codec::CanFrame)>) -> Seen {
     let db = Database::from_file(&repo_path("dbc/tldv.dbc")).unwrap();
     let mut seen = Seen::default();
-    for (t, frame) in replay_offline(dir, cfg) {
+    for (t, frame) in frames {
         let val = |s: &str| signal_value(&db, &frame, s);
         match db.message(frame.id()).map(|m| m.name.as_str()) {
             Some("TLDV_Velocity") => {
@@ -118,23 +124,7 @@ fn check_resolved(seen: &Seen, truth_vx: f64) {
 fn a_start_above_the_band_is_resolved_only_with_a_coarse_speed() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    let sc = d.join("scenario.toml");
-    std::fs::write(&sc, scenario()).unwrap();
-    let rec = d.join("s.tldvrec");
-    let vlog = d.join("s.log");
-    tldv_ok(&[
-        "simulate",
-        "--scenario",
-        sc.to_str().unwrap(),
-        "--out",
-        rec.to_str().unwrap(),
-        "--vehicle-log",
-        vlog.to_str().unwrap(),
-    ]);
-    let truth = truth::read_all(std::io::BufReader::new(
-        std::fs::File::open(d.join("s.tldvrec.truth.csv")).unwrap(),
-    ))
-    .unwrap();
+    let (vlog, truth) = simulate_with_vehicle_log(d, &scenario());
     // Constant speed: every truth row is 45 m/s straight ahead (exact, from the scenario).
     assert!(truth.iter().all(|r| r.v_mps == [45.0, 0.0, 0.0]));
 
@@ -158,6 +148,18 @@ fn a_start_above_the_band_is_resolved_only_with_a_coarse_speed() {
         with.page5
     );
     assert_eq!(last.0, 2.0, "AmbiguityState (2 = beyond_band)");
+
+    // The same through `tldv run --input file:` (the config's input, frames to a log).
+    let run_log = d.join("run.log");
+    let cfg = gateway_config(d, &vlog, true).replace(
+        "target = \"log:-\"",
+        &format!("target = \"log:{}\"", run_log.display()),
+    );
+    std::fs::write(d.join("run.toml"), cfg).unwrap();
+    tldv_ok(&["run", "--config", d.join("run.toml").to_str().unwrap()]);
+    let run = decode(read_frames(&run_log));
+    check_resolved(&run, 45.0);
+    assert_eq!(run.page5.last().unwrap().1, 2.0, "tldv run: LockBasis");
 
     // The vehicle log stops at 0.8 s: the speed goes stale 100 ms later, the lock acquired
     // from it keeps tracking to the end (same bounds on the whole run).

@@ -8,7 +8,7 @@
 //! calibration and `[vehicle] source = "log:…"` → frames decoded by our codec and compared
 //! with the truth CSV (origin velocity and yaw rate moved to each point by `v + ω × r`).
 
-use crate::common::{replay_offline, repo_path, tldv_ok};
+use crate::common::{replay_offline, repo_path, simulate_with_vehicle_log, tldv_ok};
 use embedded_can::Frame;
 use std::path::Path;
 use tldv::codec::Database;
@@ -232,23 +232,7 @@ fn calibration_and_reference_points_on_a_left_turn_with_the_head_turned_left() {
 fn check(drive: &Drive) {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
-    std::fs::write(d.join("scenario.toml"), drive.scenario()).unwrap();
-    let rec = d.join("s.tldvrec");
-    let vlog = d.join("s.log");
-    let sc = d.join("scenario.toml");
-    tldv_ok(&[
-        "simulate",
-        "--scenario",
-        sc.to_str().unwrap(),
-        "--out",
-        rec.to_str().unwrap(),
-        "--vehicle-log",
-        vlog.to_str().unwrap(),
-    ]);
-    let truth = truth::read_all(std::io::BufReader::new(
-        std::fs::File::open(d.join("s.tldvrec.truth.csv")).unwrap(),
-    ))
-    .unwrap();
+    let (vlog, truth) = simulate_with_vehicle_log(d, &drive.scenario());
     let source = format!("log:{}", vlog.display());
 
     // Calibration, starting from a config that knows nothing of the angles.

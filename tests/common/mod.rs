@@ -39,10 +39,14 @@ pub fn tldv(args: &[&str]) -> Output {
 
 /// Runs `tldv ARGS` and fails the test, showing its stderr, unless it exits 0.
 pub fn tldv_ok(args: &[&str]) -> Output {
-    let out = tldv(args);
+    succeeded(&format!("tldv {args:?}"), tldv(args))
+}
+
+/// `out` of the command `what`, failing the test (showing its stderr) unless it exited 0.
+fn succeeded(what: &str, out: Output) -> Output {
     assert!(
         out.status.success(),
-        "tldv {args:?} failed: {}",
+        "{what} failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
     out
@@ -106,12 +110,13 @@ pub fn replay_offline(dir: &std::path::Path, cfg: &str) -> Vec<(f64, CanFrame)> 
         .arg(dir.join("s.tldvrec"))
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let file = std::io::BufReader::new(std::fs::File::open(&log).unwrap());
+    succeeded("tldv-replay offline", out);
+    read_frames(&log)
+}
+
+/// The frames of a candump log, each with its time in s since the first.
+pub fn read_frames(log: &std::path::Path) -> Vec<(f64, CanFrame)> {
+    let file = std::io::BufReader::new(std::fs::File::open(log).unwrap());
     let mut t0 = None;
     tldv::bus::candump::CandumpReader::new(file)
         .map(|rec| {
@@ -120,4 +125,30 @@ pub fn replay_offline(dir: &std::path::Path, cfg: &str) -> Vec<(f64, CanFrame)> 
             (ts - *t0.get_or_insert(ts), rec.frame)
         })
         .collect()
+}
+
+/// `tldv simulate` of the scenario text `scenario` into `dir/s.tldvrec`, with the vehicle bus
+/// in `dir/s.log` (`--vehicle-log`); returns that log's path and the truth CSV's rows.
+pub fn simulate_with_vehicle_log(
+    dir: &std::path::Path,
+    scenario: &str,
+) -> (PathBuf, Vec<tldv::sim::truth::Truth>) {
+    let sc = dir.join("scenario.toml");
+    std::fs::write(&sc, scenario).unwrap();
+    let rec = dir.join("s.tldvrec");
+    let vlog = dir.join("s.log");
+    tldv_ok(&[
+        "simulate",
+        "--scenario",
+        sc.to_str().unwrap(),
+        "--out",
+        rec.to_str().unwrap(),
+        "--vehicle-log",
+        vlog.to_str().unwrap(),
+    ]);
+    let truth = tldv::sim::truth::read_all(std::io::BufReader::new(
+        std::fs::File::open(dir.join("s.tldvrec.truth.csv")).unwrap(),
+    ))
+    .unwrap();
+    (vlog, truth)
 }
