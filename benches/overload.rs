@@ -19,6 +19,10 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
 
+#[path = "common/mod.rs"]
+mod common;
+use common::records;
+
 use std::hint::black_box;
 use std::net::UdpSocket;
 use std::sync::{Arc, Mutex};
@@ -30,7 +34,6 @@ use tldv::codec::CanFrame;
 use tldv::config::{Config, InputSource};
 use tldv::service::input::{self, InputEvent, InputSetup};
 use tldv::service::run_with;
-use tldv::sim::{Scenario, Simulator};
 
 /// `TLDV_Velocity`'s CAN ID (dbc/tldv.dbc).
 const VELOCITY_ID: u32 = 0x300;
@@ -46,19 +49,6 @@ impl FrameSink for Frames {
         }
         Ok(())
     }
-}
-
-fn records(count: usize) -> Vec<Vec<u8>> {
-    let text = include_str!("../config/scenarios/straight.toml");
-    let scenario = Scenario::from_toml_str(text, "straight").expect("scenario");
-    let mut sim = Simulator::new(&scenario).expect("sim");
-    (0..count)
-        .map(|_| {
-            let mut b = Vec::new();
-            sim.next_record(&mut b).expect("synth").expect("record");
-            b
-        })
-        .collect()
 }
 
 /// The pipeline's median time per record (decode + DSP, no I/O).
@@ -218,7 +208,7 @@ fn main() {
     let quick = !std::env::args().any(|a| a == "--bench");
     let secs = if quick { 0.3 } else { 2.0 };
     let queue = 16;
-    let recs = records(64);
+    let recs = records("samples", 64);
     let t = per_record(&recs);
     let dsp_rate = 1.0 / t.as_secs_f64();
     let probe = run(&recs, dsp_rate, secs, queue);
@@ -253,18 +243,11 @@ fn main() {
         rows.join("\n")
     );
     println!("{table}");
-    if let (false, Ok(path)) = (quick, std::env::var("TLDV_BENCH_DOCS")) {
-        let doc = std::fs::read_to_string(&path).unwrap_or_default();
-        let (b, e) = ("<!-- overload:begin -->", "<!-- overload:end -->");
-        let body = format!(
-            "{b}\nUDP loopback, the whole service, release build \
-             (`TLDV_BENCH_DOCS=docs/performance.md cargo bench --bench overload`):\n\n{table}{e}"
-        );
-        let new = match (doc.find(b), doc.find(e)) {
-            (Some(i), Some(j)) if j > i => format!("{}{}{}", &doc[..i], body, &doc[j + e.len()..]),
-            _ => format!("{doc}\n## Overload: input faster than processing (issue 14)\n\n{body}\n"),
-        };
-        std::fs::write(&path, new).expect("write docs");
-        eprintln!("updated {path}");
-    }
+    common::update_docs(
+        quick,
+        "overload",
+        "Overload: input faster than processing (issue 14)",
+        "UDP loopback, the whole service, release build (`TLDV_BENCH_DOCS=docs/performance.md cargo bench --bench overload`):",
+        &table,
+    );
 }

@@ -15,6 +15,10 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
 
+#[path = "common/mod.rs"]
+mod common;
+use common::records;
+
 use std::hint::black_box;
 use std::net::UdpSocket;
 use std::sync::mpsc;
@@ -26,7 +30,6 @@ use tldv::codec::CanFrame;
 use tldv::config::{Config, InputSource};
 use tldv::service::input::{self, InputSetup};
 use tldv::service::run_with;
-use tldv::sim::{Scenario, Simulator};
 
 /// Tells the bench thread when a frame reaches the bus.
 struct Notify(mpsc::Sender<Instant>);
@@ -43,20 +46,6 @@ fn free_port() -> u16 {
         .and_then(|s| s.local_addr())
         .map(|a| a.port())
         .expect("a free UDP port")
-}
-
-fn records(output: &str, count: usize) -> Vec<Vec<u8>> {
-    let text = include_str!("../config/scenarios/straight.toml")
-        .replace("output = \"samples\"", &format!("output = \"{output}\""));
-    let scenario = Scenario::from_toml_str(&text, "straight").expect("scenario");
-    let mut sim = Simulator::new(&scenario).expect("sim");
-    (0..count)
-        .map(|_| {
-            let mut b = Vec::new();
-            sim.next_record(&mut b).expect("synth").expect("record");
-            b
-        })
-        .collect()
 }
 
 /// Latencies of one run, each sorted.
@@ -180,18 +169,11 @@ fn main() {
         rows.join("\n")
     );
     println!("{table}");
-    if let (false, Ok(path)) = (quick, std::env::var("TLDV_BENCH_DOCS")) {
-        let doc = std::fs::read_to_string(&path).unwrap_or_default();
-        let (b, e) = ("<!-- latency:begin -->", "<!-- latency:end -->");
-        let body = format!(
-            "{b}\nUDP loopback → sink, on-measurement mode, one record in flight, release build \
-             (`TLDV_BENCH_DOCS=docs/performance.md cargo bench --bench service_latency`):\n\n{table}{e}"
-        );
-        let new = match (doc.find(b), doc.find(e)) {
-            (Some(i), Some(j)) if j > i => format!("{}{}{}", &doc[..i], body, &doc[j + e.len()..]),
-            _ => format!("{doc}\n## Service latency\n\n{body}\n"),
-        };
-        std::fs::write(&path, new).expect("write docs");
-        eprintln!("updated {path}");
-    }
+    common::update_docs(
+        quick,
+        "latency",
+        "Service latency",
+        "UDP loopback → sink, on-measurement mode, one record in flight, release build (`TLDV_BENCH_DOCS=docs/performance.md cargo bench --bench service_latency`):",
+        &table,
+    );
 }

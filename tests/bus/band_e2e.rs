@@ -17,24 +17,25 @@
 //! measured on the host 15–20 mm/s for these drives, bound 40 mm/s: twice that, as the seeds
 //! differ and speckle makes the error heavy-tailed).
 
-use crate::common::{repo_path, signal_value, tldv_ok};
+use crate::common::{doppler_record, repo_path, signal_value, tldv_ok};
 use embedded_can::Frame;
-use nalgebra::Vector3;
 use std::path::Path;
 use tldv::bus::candump::CandumpReader;
 use tldv::codec::Database;
 use tldv::config::Config;
-use tldv::geometry::Attitude;
-use tldv::protocol::record::{encode_doppler, DopplerBeam, Meta};
 use tldv::protocol::recording::{FileInfo, RecordingWriter};
 use tldv::sim::truth;
 
-/// The sampling, noise and speckle of every I/Q drive here: 40 MS/s, N = 1024 at 1 kHz,
-/// N·ρ ≈ 30 dB, 0.7 % line broadening with amplitude fading.
+/// I/Q sampling at 40 MS/s (with [`HEAD`]).
 const IQ: &str = r#"
 fs_hz = 40.0e6
-n = 1024
 mode = "iq"
+"#;
+
+/// What every drive here shares: N = 1024 ci16 samples at 1 kHz, N·SNR ≈ 30 dB, tones
+/// allowed to alias, 0.7 % line broadening with amplitude fading.
+const HEAD: &str = r#"
+n = 1024
 output = "samples"
 sample_type = "i16"
 snr_db = [0.0, 0.0, 0.0]
@@ -45,6 +46,20 @@ line_broadening = 0.007
 amplitude_fading = 0.3
 fading_time_s = 0.01
 "#;
+
+/// An I/Q drive (`IQ` sampling) with beam dropouts `(rate_hz, mean_duration_s)` (none when
+/// `None`) through the vx keyframes `(t_s, vx_mps)`; it lasts until the last keyframe.
+fn iq_drive(seed: u64, dropouts: Option<(f64, f64)>, motion: &[(f64, f64)]) -> String {
+    let duration = motion.last().map_or(0.0, |m| m.0);
+    let mut s = format!("duration_s = {duration}\nseed = {seed}\n{IQ}{HEAD}");
+    if let Some((rate, mean)) = dropouts {
+        s += &format!("[dropouts]\nrate_hz = {rate}\nmean_duration_s = {mean}\n");
+    }
+    for (t, vx) in motion {
+        s += &format!("[[motion]]\nt_s = {t}\nvx_mps = {vx}\n");
+    }
+    s
+}
 
 /// What one drive gave on the bus.
 struct Drive {
@@ -175,24 +190,10 @@ const IQ_EDGE_MPS: f64 = 38.2;
 #[test]
 fn iq_crossing_the_band_edge_up_and_down_stays_valid_and_right() {
     let dir = tempfile::tempdir().unwrap();
-    let scenario = format!(
-        "duration_s = 2.8\nseed = 151\n{IQ}
-[dropouts]
-rate_hz = 0.5
-mean_duration_s = 0.005
-[[motion]]
-t_s = 0.0
-vx_mps = 34.0
-[[motion]]
-t_s = 1.0
-vx_mps = 42.0
-[[motion]]
-t_s = 1.2
-vx_mps = 42.0
-[[motion]]
-t_s = 2.8
-vx_mps = 34.0
-"
+    let scenario = iq_drive(
+        151,
+        Some((0.5, 0.005)),
+        &[(0.0, 34.0), (1.0, 42.0), (1.2, 42.0), (2.8, 34.0)],
     );
     let d = Drive::run(dir.path(), &scenario);
     d.check("I/Q up at 8 m/s², down at 5 m/s²", 0.95);
@@ -216,19 +217,7 @@ fn iq_dropouts_of_5_to_20_ms_at_the_band_edge_do_not_lose_the_track() {
     let dir = tempfile::tempdir().unwrap();
     // Dropouts 8 per second per beam, 12 ms mean (exponential: most 5–20 ms), while the
     // speed crosses the edge at 5 m/s²: some fall right at it.
-    let scenario = format!(
-        "duration_s = 1.6\nseed = 152\n{IQ}
-[dropouts]
-rate_hz = 8.0
-mean_duration_s = 0.012
-[[motion]]
-t_s = 0.0
-vx_mps = 34.5
-[[motion]]
-t_s = 1.6
-vx_mps = 42.5
-"
-    );
+    let scenario = iq_drive(152, Some((8.0, 0.012)), &[(0.0, 34.5), (1.6, 42.5)]);
     let d = Drive::run(dir.path(), &scenario);
     d.check("I/Q with dropouts at the edge", 0.95);
 }
@@ -238,16 +227,7 @@ fn a_start_above_the_band_without_a_coarse_speed_is_never_valid_and_says_why() {
     let dir = tempfile::tempdir().unwrap();
     // 47 m/s from the first block: as sampled −25 m/s, with every beam consistent with the
     // others — the fold is invisible in one measurement.
-    let scenario = format!(
-        "duration_s = 0.6\nseed = 153\n{IQ}
-[[motion]]
-t_s = 0.0
-vx_mps = 47.0
-[[motion]]
-t_s = 0.6
-vx_mps = 47.0
-"
-    );
+    let scenario = iq_drive(153, None, &[(0.0, 47.0), (0.6, 47.0)]);
     let d = Drive::run(dir.path(), &scenario);
     assert!(d.velocity.len() >= 50, "{} frames", d.velocity.len());
     let valid = d.velocity.iter().filter(|v| v.1.is_some()).count();
@@ -280,22 +260,8 @@ fn real_with_shift_folding_at_zero_and_half_fs_is_followed() {
     let dir = tempfile::tempdir().unwrap();
     // Shift 2.5 MHz at 10 MS/s: the tone 2.5 MHz + f must stay in (0, 5) MHz, so above
     // ≈ 4.8 m/s beams 2/3 fold at fs/2 and beam 1 at 0 (its sign flips): 3.5 → 6.5 → 3.5 m/s.
-    let scenario = r#"
-duration_s = 2.0
-seed = 155
-fs_hz = 10.0e6
-n = 1024
-mode = "real"
-shift_hz = 2.5e6
-output = "samples"
-sample_type = "i16"
-snr_db = [0.0, 0.0, 0.0]
-allow_out_of_band = true
-block_rate_hz = 1000.0
-[speckle]
-line_broadening = 0.007
-amplitude_fading = 0.3
-fading_time_s = 0.01
+    let scenario = format!(
+        "duration_s = 2.0\nseed = 155\nfs_hz = 10.0e6\nmode = \"real\"\nshift_hz = 2.5e6\n{HEAD}
 [dropouts]
 rate_hz = 0.5
 mean_duration_s = 0.005
@@ -308,8 +274,9 @@ vx_mps = 6.5
 [[motion]]
 t_s = 2.0
 vx_mps = 3.5
-"#;
-    let d = Drive::run(dir.path(), scenario);
+"
+    );
+    let d = Drive::run(dir.path(), &scenario);
     d.check("real with shift", 0.95);
 }
 
@@ -323,28 +290,10 @@ fn jump_recording(path: &Path) {
         creator: "band_e2e".into(),
     };
     let mut w = RecordingWriter::new(file, &info).unwrap();
-    let mut buf = Vec::new();
     for k in 0..1000u64 {
         let vx = if (500..503).contains(&k) { 15.0 } else { 10.0 };
-        let beams: Vec<DopplerBeam> = g
-            .forward(&Vector3::new(vx, 0.0, 0.0), &Attitude::LEVEL)
-            .iter()
-            .map(|&hz| DopplerBeam {
-                frequency_hz: hz,
-                snr_db: 25.0,
-                valid: true,
-                sign_assumed: false,
-            })
-            .collect();
-        let meta = Meta {
-            sequence: k,
-            timestamp_ns: k * 1_000_000,
-            sample_rate_hz: 10e6,
-            n: 1024,
-        };
-        buf.clear();
-        encode_doppler(&meta, &beams, &mut buf).unwrap();
-        w.write(k * 1_000_000, &buf).unwrap();
+        w.write(k * 1_000_000, &doppler_record(&g, vx, k, 1_000_000))
+            .unwrap();
     }
     w.finish().unwrap();
 }

@@ -6,9 +6,8 @@
 //! sends −3 m/s records with its own sequence numbers, interleaved. Every valid `TLDV_Velocity`
 //! must carry 10 m/s and `TLDV_Quality.RejectedSenders` must count every intruder datagram.
 
-use crate::common::signal_value;
+use crate::common::{doppler_record, signal_value};
 use embedded_can::Frame;
-use nalgebra::Vector3;
 use std::net::UdpSocket;
 use std::os::unix::net::UnixDatagram;
 use std::sync::Arc;
@@ -16,33 +15,12 @@ use std::time::{Duration, Instant};
 use tldv::bus::candump::CandumpReader;
 use tldv::codec::Database;
 use tldv::config::Config;
-use tldv::geometry::Attitude;
-use tldv::protocol::record::{encode_doppler, DopplerBeam, Meta};
 use tldv::sdnotify::Notifier;
 use tldv::service::{run_notified, Notify};
 use tldv::signals::DEFAULT_DBC;
 
 fn record(cfg: &Config, vx: f64, seq: u64) -> Vec<u8> {
-    let g = cfg.geometry.build().unwrap();
-    let f = g.forward(&Vector3::new(vx, 0.0, 0.0), &Attitude::LEVEL);
-    let beams: Vec<DopplerBeam> = f
-        .iter()
-        .map(|&hz| DopplerBeam {
-            frequency_hz: hz,
-            snr_db: 25.0,
-            valid: true,
-            sign_assumed: false,
-        })
-        .collect();
-    let meta = Meta {
-        sequence: seq,
-        timestamp_ns: seq * 2_000_000,
-        sample_rate_hz: 10e6,
-        n: 1024,
-    };
-    let mut out = Vec::new();
-    encode_doppler(&meta, &beams, &mut out).unwrap();
-    out
+    doppler_record(&cfg.geometry.build().unwrap(), vx, seq, 2_000_000)
 }
 
 /// Datagrams received on the fake notify socket until `until` holds or 10 s pass.

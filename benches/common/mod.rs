@@ -1,0 +1,41 @@
+//! Helpers shared by the bench binaries (each includes this file with
+//! `#[path = "common/mod.rs"] mod common;`).
+
+use tldv::sim::{Scenario, Simulator};
+
+/// `count` records of the built-in `straight` scenario, as `output` ("samples": 3 × 1024
+/// ci16 I/Q; "doppler": Doppler records).
+pub fn records(output: &str, count: usize) -> Vec<Vec<u8>> {
+    let text = include_str!("../../config/scenarios/straight.toml")
+        .replace("output = \"samples\"", &format!("output = \"{output}\""));
+    let scenario = Scenario::from_toml_str(&text, "straight").expect("scenario");
+    let mut sim = Simulator::new(&scenario).expect("sim");
+    (0..count)
+        .map(|_| {
+            let mut b = Vec::new();
+            sim.next_record(&mut b).expect("synth").expect("record");
+            b
+        })
+        .collect()
+}
+
+/// With `TLDV_BENCH_DOCS=FILE` (and not `quick`), put `intro` and `table` between the
+/// `<!-- {marker}:begin -->` / `<!-- {marker}:end -->` lines of FILE, or append them under
+/// `section` when the markers are missing.
+pub fn update_docs(quick: bool, marker: &str, section: &str, intro: &str, table: &str) {
+    let (false, Ok(path)) = (quick, std::env::var("TLDV_BENCH_DOCS")) else {
+        return;
+    };
+    let doc = std::fs::read_to_string(&path).unwrap_or_default();
+    let (b, e) = (
+        format!("<!-- {marker}:begin -->"),
+        format!("<!-- {marker}:end -->"),
+    );
+    let body = format!("{b}\n{intro}\n\n{table}{e}");
+    let new = match (doc.find(&b), doc.find(&e)) {
+        (Some(i), Some(j)) if j > i => format!("{}{}{}", &doc[..i], body, &doc[j + e.len()..]),
+        _ => format!("{doc}\n## {section}\n\n{body}\n"),
+    };
+    std::fs::write(&path, new).expect("write docs");
+    eprintln!("updated {path}");
+}
