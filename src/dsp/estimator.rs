@@ -193,6 +193,39 @@ enum Plan {
     Complex(Arc<dyn Fft<f32>>),
 }
 
+impl Plan {
+    /// Whether both are the same plan object (shared through one [`FftPlans`]).
+    fn same(&self, other: &Plan) -> bool {
+        match (self, other) {
+            (Plan::Real(a), Plan::Real(b)) => Arc::ptr_eq(a, b),
+            (Plan::Complex(a), Plan::Complex(b)) => Arc::ptr_eq(a, b),
+            _ => false,
+        }
+    }
+}
+
+/// FFT planners shared by the estimators of several beams: each size is planned once and
+/// every estimator of that size uses the same plan.
+pub struct FftPlans {
+    complex: FftPlanner<f32>,
+    real: RealFftPlanner<f32>,
+}
+
+impl Default for FftPlans {
+    fn default() -> Self {
+        FftPlans {
+            complex: FftPlanner::new(),
+            real: RealFftPlanner::new(),
+        }
+    }
+}
+
+impl fmt::Debug for FftPlans {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("FftPlans")
+    }
+}
+
 /// Time-domain statistics of one sub-block gathered while loading it.
 #[derive(Debug, Clone, Copy, Default)]
 struct BlockStats {
@@ -312,16 +345,22 @@ impl fmt::Debug for BeamEstimator {
 impl BeamEstimator {
     /// Validate `cfg`, plan the FFT and allocate every buffer the estimator will use.
     pub fn new(cfg: &EstimatorConfig) -> Result<Self, DspError> {
+        Self::with_plans(cfg, &mut FftPlans::default())
+    }
+
+    /// [`BeamEstimator::new`] with the FFT plan taken from (and cached in) `plans`: the
+    /// estimators of all beams share one plan and its twiddle tables.
+    pub fn with_plans(cfg: &EstimatorConfig, plans: &mut FftPlans) -> Result<Self, DspError> {
         cfg.validate()?;
         let n = cfg.n;
         let k = cfg.averaging_blocks;
         let iq = !cfg.direction.is_real();
         let (plan, spec_len, scratch_len) = if iq {
-            let p = FftPlanner::<f32>::new().plan_fft_forward(n);
+            let p = plans.complex.plan_fft_forward(n);
             let s = p.get_inplace_scratch_len();
             (Plan::Complex(p), n, s)
         } else {
-            let p = RealFftPlanner::<f32>::new().plan_fft_forward(n);
+            let p = plans.real.plan_fft_forward(n);
             let s = p.get_scratch_len();
             (Plan::Real(p), n / 2 + 1, s)
         };
@@ -363,6 +402,11 @@ impl BeamEstimator {
             pad,
             width: WidthTrack::default(),
         })
+    }
+
+    /// Whether `other` uses the very same FFT plan (both made through one [`FftPlans`]).
+    pub fn shares_plan_with(&self, other: &BeamEstimator) -> bool {
+        self.plan.same(&other.plan)
     }
 
     /// The line width (FWHM, Hz) smoothed over the last ~16 blocks, as credited in

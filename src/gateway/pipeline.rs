@@ -9,7 +9,7 @@
 
 use super::tracker::Measurement;
 use crate::ambiguity::Aliasing;
-use crate::dsp::{BeamEstimator, Direction, Estimate, EstimatorConfig, Sample, Sign};
+use crate::dsp::{BeamEstimator, Direction, Estimate, EstimatorConfig, FftPlans, Sample, Sign};
 use crate::protocol::record::SampleFormat;
 use crate::protocol::{self, ProtocolError, RecordKind, RecordView};
 use thiserror::Error;
@@ -63,6 +63,8 @@ pub struct Pipeline {
     sign_pattern: Vec<Sign>,
     /// Estimators for the current (fs, N, complex) and the key they were built for.
     estimators: Vec<BeamEstimator>,
+    /// FFT plans shared by the beams' estimators (and kept across re-configurations).
+    plans: FftPlans,
     key: Option<(u64, u32, bool)>,
 }
 
@@ -75,6 +77,7 @@ impl Pipeline {
             dsp,
             sign_pattern,
             estimators: Vec::new(),
+            plans: FftPlans::default(),
             key: None,
         }
     }
@@ -148,11 +151,8 @@ impl Pipeline {
                 let sign = self.sign_pattern.get(b).copied().unwrap_or(Sign::Positive);
                 c.direction = Direction::RealUnsigned { assumed_sign: sign };
             }
-            estimators.push(BeamEstimator::new(&c).map_err(|source| PipelineError::Dsp {
-                fs_hz,
-                n,
-                source,
-            })?);
+            let est = BeamEstimator::with_plans(&c, &mut self.plans);
+            estimators.push(est.map_err(|source| PipelineError::Dsp { fs_hz, n, source })?);
         }
         self.estimators = estimators;
         self.key = Some(key);
@@ -211,5 +211,31 @@ fn estimate<T: Sample>(e: &mut BeamEstimator, complex: bool, x: &[T]) -> Estimat
         e.estimate_iq(x)
     } else {
         e.estimate_real(x)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_beams_share_one_fft_plan() {
+        let config = crate::config::Config::embedded_default().unwrap();
+        let mut p = crate::assemble::build_pipeline(&config, 3).unwrap();
+        let scenario = crate::sim::Scenario::from_toml_str(
+            include_str!("../../config/scenarios/straight.toml"),
+            "straight",
+        )
+        .unwrap();
+        let mut sim = crate::sim::Simulator::new(&scenario).unwrap();
+        let mut rec = Vec::new();
+        sim.next_record(&mut rec).unwrap().unwrap();
+        p.process(&rec).unwrap();
+        let e = &p.estimators;
+        assert_eq!(e.len(), 3);
+        assert!(e[0].shares_plan_with(&e[1]) && e[1].shares_plan_with(&e[2]));
+        // One made on its own plans its own FFT.
+        let own = BeamEstimator::new(e[0].config()).unwrap();
+        assert!(!own.shares_plan_with(&e[0]));
     }
 }
