@@ -216,6 +216,10 @@ impl Core {
     }
 }
 
+/// Offline, how much of a gap in head time between two records is filled with the frames
+/// the cycle would have sent (time enough for staleness to show on the bus).
+pub const MAX_GAP_FILL: Duration = Duration::from_secs(10);
+
 /// Run records through `pipeline` and `core` on the head's own clock, as fast as possible:
 /// cyclic messages fall at head-time deadlines, so the candump log looks as if recorded live.
 /// `next(buf)` fills `buf` with the next record and returns `Some(Ok(()))`, `Some(Err(why))`
@@ -238,8 +242,14 @@ pub fn run_offline(
         match pipeline.process(&buf) {
             Ok(m) => {
                 let t0 = *first.get_or_insert(m.head_time_ns);
+                let prev = t;
                 t = t.max(base + Duration::from_nanos(m.head_time_ns.saturating_sub(t0)));
-                while let Some(d) = core.next_deadline().filter(|d| *d < t) {
+                // The frames of a gap in head time, for at most MAX_GAP_FILL of it (a corrupt
+                // timestamp or a jumped head clock would otherwise mean ticking through days
+                // of 10 ms cycles); beyond it the schedule restarts at `t`, as live after a
+                // stall.
+                let fill_until = t.min(prev + MAX_GAP_FILL);
+                while let Some(d) = core.next_deadline().filter(|d| *d < fill_until) {
                     core.tick(d)?;
                 }
                 core.on_measurement(&m, t);
