@@ -172,12 +172,14 @@ impl Drive {
         (frac, rms, worst)
     }
 
-    /// Page-5 states seen while the truth is above / below `edge_mps`.
+    /// Page-5 states seen while the truth is more than 0.5 m/s above / below `edge_mps`.
     fn states_where(&self, above: bool, edge_mps: f64) -> Vec<u8> {
         self.ambiguity
             .iter()
-            .filter(|a| (self.truth_vx(a.0) > edge_mps + 0.5) == above)
-            .filter(|a| (self.truth_vx(a.0) - edge_mps).abs() > 0.5)
+            .filter(|a| {
+                let d = self.truth_vx(a.0) - edge_mps;
+                d.abs() > 0.5 && (d > 0.0) == above
+            })
             .map(|a| a.1)
             .collect()
     }
