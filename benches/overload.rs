@@ -31,7 +31,7 @@ use tldv::assemble::{build_encoder, build_pipeline};
 use tldv::bus::queue::Output;
 use tldv::bus::{BusError, FrameSink, Timestamp};
 use tldv::codec::CanFrame;
-use tldv::config::{Config, InputSource};
+use tldv::config::Config;
 use tldv::service::input::{self, InputEvent, InputSetup};
 use tldv::service::run_with;
 
@@ -114,7 +114,7 @@ fn run(recs: &[Vec<u8>], rate: f64, secs: f64, queue: usize) -> Row {
         let (encoder, db) = build_encoder(&cfg).unwrap();
         let pipeline = build_pipeline(&cfg, 3).unwrap();
         let setup = InputSetup::from_config(&cfg, db).unwrap();
-        let src = InputSource::parse(&cfg.input.source).unwrap();
+        let src = cfg.input.source.clone();
         let (inputs, mut events) = input::start(&src, pipeline, setup).unwrap();
         // Note each event, then hand it on to the service loop.
         let (tx, rx) = tokio::sync::mpsc::channel(1024);

@@ -27,7 +27,7 @@ use tldv::assemble::{build_encoder, build_pipeline};
 use tldv::bus::queue::Output;
 use tldv::bus::{BusError, FrameSink, Timestamp};
 use tldv::codec::CanFrame;
-use tldv::config::{Config, InputSource};
+use tldv::config::Config;
 use tldv::service::input::{self, InputSetup};
 use tldv::service::run_with;
 
@@ -93,7 +93,7 @@ fn measure(kind: &str, recs: &[Vec<u8>], n: usize) -> Latencies {
         let (encoder, db) = build_encoder(&cfg).expect("encoder");
         let pipeline = build_pipeline(&cfg, 3).expect("pipeline");
         let setup = InputSetup::from_config(&cfg, db).expect("input setup");
-        let src = InputSource::parse(&cfg.input.source).expect("source");
+        let src = cfg.input.source.clone();
         let (inputs, events) = input::start(&src, pipeline, setup).expect("input");
         let output = Output::new(Box::new(Notify(tx)), None, 64, Duration::from_millis(200));
         let summary = run_with(&cfg, encoder, output, events, async {

@@ -12,13 +12,13 @@ use crate::bus::socketcan::SocketCanSink;
 use crate::bus::{BusError, FrameSink, Timestamp};
 use crate::codec::{CanFrame, CodecError, Database};
 use crate::config::{Config, ConfigError, InputSource, OutputTarget, SendMode};
-use crate::dsp::Direction;
 use crate::gateway::core::{self, Core, RunSummary};
 use crate::gateway::pipeline::Pipeline;
 use crate::gateway::schedule::{Mode, Planned};
 use crate::gateway::tracker::Tracker;
 use crate::gateway::vehicle::VehicleCore;
-use crate::signals::{GatewayEncoder, InfoSignals, MessageKind, DEFAULT_DBC};
+use crate::sampling::{Sampling, SamplingError};
+use crate::signals::{names, GatewayEncoder, InfoSignals, MessageKind, DEFAULT_DBC};
 use crate::sim::Scenario;
 use crate::solve::Solver;
 use crate::vehicle::{SlipGate, VehicleStage};
@@ -71,6 +71,9 @@ pub enum AssembleError {
         #[source]
         source: crate::sim::SimError,
     },
+    /// A recording's sampling text does not parse.
+    #[error(transparent)]
+    Sampling(#[from] SamplingError),
     /// The output cannot be opened, or failed in an offline run.
     #[error("output")]
     Output(#[from] BusError),
@@ -223,23 +226,29 @@ fn input_scenario(name: &str) -> Result<Scenario, AssembleError> {
     })
 }
 
-/// The record pipeline for a config (for `sim:` inputs the scenario's own sampling mode
-/// replaces `dsp.direction`, since the built-in head knows how it samples).
+/// The record pipeline for a config. The sampling mode is `dsp.direction` and
+/// `input.sign_pattern`, except that a `sim:` scenario's own mode replaces them (the built-in
+/// head knows how it samples), and a `file:` recording's header mode replaces the default
+/// `"iq"` (see [`crate::sampling`]).
 pub fn build_pipeline(config: &Config, beams: usize) -> Result<Pipeline, AssembleError> {
     let mut dsp = config.dsp.clone();
-    if let InputSource::Sim(name) = config.input_source()? {
-        let sc = input_scenario(&name)?;
-        dsp.direction = match sc.mode {
-            crate::sim::Mode::Iq => Direction::Iq,
-            crate::sim::Mode::Real => Direction::RealShift {
-                shift_hz: sc.shift_hz,
-            },
-            crate::sim::Mode::RealUnsigned => Direction::RealUnsigned {
-                assumed_sign: crate::dsp::Sign::Positive,
-            },
-        };
+    let mut signs = config.input.sign_pattern.clone();
+    match &config.input.source {
+        InputSource::Sim(name) => {
+            let s = Sampling::of_scenario(&input_scenario(name)?);
+            dsp.direction = s.direction;
+            if let Some(p) = s.sign_pattern {
+                signs = p;
+            }
+        }
+        InputSource::File(path) => {
+            if let Some(s) = Sampling::of_recording(path)? {
+                s.apply(&mut dsp.direction, &mut signs);
+            }
+        }
+        _ => {}
     }
-    Ok(Pipeline::new(beams, dsp, config.input.sign_pattern.clone()))
+    Ok(Pipeline::new(beams, dsp, signs))
 }
 
 /// The gateway core for a config: tracker (geometry, gating, cycle filter, info), send plan, `encoder` and
@@ -264,7 +273,8 @@ pub fn build_core(
     // The σ sent describes the value as the bus carries it, rounding included.
     let vel = encoder.message(MessageKind::Velocity);
     tracker.set_value_steps(
-        ["Vx", "Vy", "Vz"].map(|n| vel.signal_index(n).map_or(0.0, |i| vel.signals[i].factor)),
+        [names::VX, names::VY, names::VZ]
+            .map(|n| vel.signal_index(n).map_or(0.0, |i| vel.signals[i].factor)),
     );
     let core = Core::new(tracker, encoder, &plan, output, start, wall);
     Ok(match build_vehicle(config, start)? {
@@ -282,9 +292,9 @@ pub fn build_vehicle(
     if config.mounting.is_none() && config.reference_points.is_empty() && config.vehicle.is_none() {
         return Ok(None);
     }
-    let scenario = match config.input_source()? {
+    let scenario = match &config.input.source {
         InputSource::Sim(name) => {
-            let mut sc = input_scenario(&name)?;
+            let mut sc = input_scenario(name)?;
             if let Some(d) = config.input.sim_duration_s {
                 sc.duration_s = d;
             }
@@ -306,13 +316,13 @@ pub fn open_output(config: &Config) -> Result<Output, AssembleError> {
     let queue = config.output.queue_len;
     let retry = Duration::from_millis(config.output.retry_ms);
     let iface = config.log.log_interface.clone();
-    let (sink, reopen): (BoxSink, Option<Reopen>) = match config.output_target()? {
+    let (sink, reopen): (BoxSink, Option<Reopen>) = match &config.output.target {
         OutputTarget::Stdout => (
             Box::new(CandumpSink::new(std::io::stdout(), &iface, "stdout")),
             None,
         ),
         OutputTarget::LogFile(p) => {
-            let f = std::fs::File::create(&p).map_err(|source| BusError::Io {
+            let f = std::fs::File::create(p).map_err(|source| BusError::Io {
                 context: format!("creating candump log {}", p.display()),
                 source,
             })?;
@@ -326,7 +336,7 @@ pub fn open_output(config: &Config) -> Result<Output, AssembleError> {
             let reopen_name = name.clone();
             let reopen: Reopen =
                 Box::new(move || SocketCanSink::open(&reopen_name).map(|s| Box::new(s) as BoxSink));
-            let sink: BoxSink = match SocketCanSink::open(&name) {
+            let sink: BoxSink = match SocketCanSink::open(name) {
                 Ok(s) => Box::new(s),
                 Err(e) => {
                     // Start anyway: the interface may come up later; Output retries.

@@ -70,9 +70,7 @@ pub fn settings_for(config: &Config) -> CalibrationSettings {
 
 /// Run the calibration over `config`'s input (`file:` or `sim:`).
 pub fn calibrate(config: &Config) -> Result<CalibrationRun, CalibrationRunError> {
-    let input = config
-        .input_source()
-        .map_err(|e| CalibrationRunError::Setup(e.to_string()))?;
+    let input = config.input.source.clone();
     let setup = |e: &dyn std::fmt::Display| CalibrationRunError::Setup(e.to_string());
     let geometry = config.geometry.build().map_err(|e| setup(&e))?;
     let solver = Solver::new(&geometry).map_err(|e| setup(&e))?;

@@ -130,7 +130,7 @@ impl std::fmt::Display for Pace {
 #[serde(deny_unknown_fields, default)]
 pub struct InputConfig {
     /// Where records come from (see [`InputSource::parse`]).
-    pub source: String,
+    pub source: InputSource,
     /// Pacing of `file:` and `sim:` inputs.
     pub pace: Pace,
     /// Largest record accepted, bytes.
@@ -154,7 +154,7 @@ pub struct InputConfig {
 impl Default for InputConfig {
     fn default() -> Self {
         InputConfig {
-            source: "sim:straight".into(),
+            source: InputSource::Sim("straight".into()),
             pace: Pace::Realtime,
             max_record_bytes: 1 << 20,
             sign_pattern: vec![Sign::Negative, Sign::Positive, Sign::Positive],
@@ -195,7 +195,7 @@ pub struct MessageOverride {
 #[serde(deny_unknown_fields, default)]
 pub struct OutputConfig {
     /// Where frames go (see [`OutputTarget::parse`]).
-    pub target: String,
+    pub target: OutputTarget,
     /// DBC file; the embedded `dbc/tldv.dbc` when absent.
     pub dbc: Option<PathBuf>,
     /// Frames held while the bus is busy or down; the oldest are dropped beyond it.
@@ -209,7 +209,7 @@ pub struct OutputConfig {
 impl Default for OutputConfig {
     fn default() -> Self {
         OutputConfig {
-            target: "log:-".into(),
+            target: OutputTarget::Stdout,
             dbc: None,
             queue_len: 256,
             retry_ms: 200,
@@ -272,8 +272,10 @@ pub struct Config {
     pub origin: String,
 }
 
-/// A validated input source.
-#[derive(Debug, Clone, PartialEq)]
+/// A validated input source. In a config file it is the string [`InputSource::parse`]
+/// takes (and [`Display`](std::fmt::Display) writes back), checked when the file is read.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
 pub enum InputSource {
     /// One record per datagram.
     Udp(SocketAddr),
@@ -343,6 +345,32 @@ impl InputSource {
     }
 }
 
+impl TryFrom<String> for InputSource {
+    type Error = String;
+    fn try_from(s: String) -> Result<Self, String> {
+        Self::parse(&s).map_err(|e| format!("input.source: {e}"))
+    }
+}
+
+impl From<InputSource> for String {
+    fn from(s: InputSource) -> String {
+        s.to_string()
+    }
+}
+
+impl TryFrom<String> for OutputTarget {
+    type Error = String;
+    fn try_from(s: String) -> Result<Self, String> {
+        Self::parse(&s).map_err(|e| format!("output.target: {e}"))
+    }
+}
+
+impl From<OutputTarget> for String {
+    fn from(t: OutputTarget) -> String {
+        t.to_string()
+    }
+}
+
 /// The config-file form: `sim:straight`, `udp://127.0.0.1:5555`, …
 impl std::fmt::Display for InputSource {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -358,8 +386,9 @@ impl std::fmt::Display for InputSource {
     }
 }
 
-/// A validated output target.
-#[derive(Debug, Clone, PartialEq)]
+/// A validated output target; in a config file the string [`OutputTarget::parse`] takes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
 pub enum OutputTarget {
     /// A SocketCAN interface.
     Can(String),
@@ -445,8 +474,6 @@ impl Config {
 
     /// Check every value; errors name the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        self.input_source()?;
-        self.output_target()?;
         let file = || self.origin.clone();
         self.geometry
             .build()
@@ -554,16 +581,6 @@ impl Config {
             .map_err(|e| self.invalid("input.allowed_senders", e))
     }
 
-    /// The typed input source.
-    pub fn input_source(&self) -> Result<InputSource, ConfigError> {
-        InputSource::parse(&self.input.source).map_err(|e| self.invalid("input.source", e))
-    }
-
-    /// The typed output target.
-    pub fn output_target(&self) -> Result<OutputTarget, ConfigError> {
-        OutputTarget::parse(&self.output.target).map_err(|e| self.invalid("output.target", e))
-    }
-
     /// A 32-bit FNV-1a hash of the effective settings, sent in `TLDV_Info.ConfigHash`.
     ///
     /// Covers what decides the values on the bus; leaves out where the frames go
@@ -571,9 +588,15 @@ impl Config {
     /// every run, whatever log file or interface it writes to.
     pub fn hash32(&self) -> u32 {
         let mut hashed = self.clone();
-        hashed.output.target.clear();
+        hashed.output.target = OutputTarget::Stdout;
         hashed.log = LogConfig::default();
-        let text = toml::to_string(&hashed).unwrap_or_default();
+        // The hash is of the text with an empty target, as it was while the target was a
+        // plain string: every config keeps the hash an ECU may have learnt for it.
+        let text = toml::to_string(&hashed).unwrap_or_default().replacen(
+            "[output]\ntarget = \"log:-\"\n",
+            "[output]\ntarget = \"\"\n",
+            1,
+        );
         text.bytes().fold(0x811c_9dc5u32, |h, b| {
             (h ^ u32::from(b)).wrapping_mul(0x0100_0193)
         })
@@ -645,8 +668,8 @@ mod tests {
     #[test]
     fn embedded_default_is_valid_and_runs_the_simulator_to_stdout() {
         let c = Config::embedded_default().unwrap();
-        assert!(matches!(c.input_source().unwrap(), InputSource::Sim(_)));
-        assert_eq!(c.output_target().unwrap(), OutputTarget::Stdout);
+        assert!(matches!(c.input.source, InputSource::Sim(_)));
+        assert_eq!(c.output.target, OutputTarget::Stdout);
     }
 
     #[test]
@@ -712,7 +735,7 @@ mod tests {
     fn config_hash_ignores_where_frames_go_but_not_what_they_say() {
         let a = Config::embedded_default().unwrap();
         let mut b = a.clone();
-        b.output.target = "log:/tmp/elsewhere.log".into();
+        b.output.target = OutputTarget::LogFile("/tmp/elsewhere.log".into());
         b.log.summary_interval_s = 0;
         assert_eq!(a.hash32(), b.hash32());
         b.geometry.alpha_deg += 1.0;

@@ -26,6 +26,7 @@
 
 use crate::codec::MuxRole;
 use crate::decoded_log::DecodedLog;
+use crate::signals::names;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -250,7 +251,7 @@ fn is_beam_snr(name: &str) -> bool {
 }
 
 fn state_stretches(log: &DecodedLog, end: f64) -> Vec<(f64, f64, StateShade)> {
-    let Some((ti, si)) = log.find_signal("State") else {
+    let Some((ti, si)) = log.find_signal(names::STATE) else {
         return Vec::new();
     };
     let t = &log.tables[ti];
@@ -324,12 +325,15 @@ pub fn build_figure(log: &DecodedLog, opts: &PlotOptions) -> Result<Figure, Driv
                 n.contains("linewidth") || n.contains("line_width")
             });
             let specs: Vec<(&str, Vec<String>)> = vec![
-                ("Speed and velocity", s(&["Speed", "Vx", "Vy"])),
-                ("Slip angle", s(&["SlipAngle", "RefSlipAngle"])),
-                ("Pitch (bump) angle", s(&["PitchAngle"])),
+                (
+                    "Speed and velocity",
+                    s(&[names::SPEED, names::VX, names::VY]),
+                ),
+                ("Slip angle", s(&[names::SLIP_ANGLE, names::REF_SLIP_ANGLE])),
+                ("Pitch (bump) angle", s(&[names::PITCH_ANGLE])),
                 ("SNR per beam", snr),
                 ("Line width per beam", width),
-                ("Distance", s(&["Distance"])),
+                ("Distance", s(&[names::DISTANCE])),
             ];
             let v: Vec<Panel> = specs
                 .iter()

@@ -20,10 +20,11 @@ use crate::bus::Timestamp;
 use crate::codec::{make_id, CanFrame, Database};
 use crate::config::Config;
 use crate::dump::{json_value, text_line, Dumper};
+use crate::gateway::head_frames::HeadAssembler;
 use crate::protocol::record::crc32;
 use crate::protocol::recording::{RecordingReader, ENTRY_PREFIX_LEN, FILE_HEADER_FIXED_LEN};
 use crate::protocol::{self, stream::split_frame, CRC_LEN, HEADER_LEN};
-use crate::service::input::HeadAssembler;
+use crate::sampling::Sampling;
 use crate::signals::DEFAULT_DBC;
 use embedded_can::Frame;
 use std::sync::OnceLock;
@@ -59,7 +60,7 @@ fn gateway_config() -> &'static Config {
     static CONFIG: OnceLock<Config> = OnceLock::new();
     CONFIG.get_or_init(|| {
         let mut c = Config::embedded_default().unwrap_or_default();
-        c.input.source = "stdin".into();
+        c.input.source = crate::config::InputSource::Stdin;
         c
     })
 }
@@ -176,7 +177,13 @@ pub fn recording(data: &[u8]) {
     let Ok(mut reader) = RecordingReader::new(file.as_slice()) else {
         return;
     };
-    let _ = reader.info();
+    // The header's sampling text: parsed, and when it is a mode, the run uses it (as a
+    // `file:` input would in place of the default `dsp.direction`).
+    let mut config = std::borrow::Cow::Borrowed(gateway_config());
+    if let Ok(Some(sampling)) = Sampling::from_header_text(&reader.info().sampling) {
+        let c = config.to_mut();
+        sampling.apply(&mut c.dsp.direction, &mut c.input.sign_pattern);
+    }
     let mut entries = Vec::new();
     loop {
         match reader.next_raw() {
@@ -188,7 +195,7 @@ pub fn recording(data: &[u8]) {
             }
         }
     }
-    let summary = run_offline(gateway_config(), entries.clone(), null_output());
+    let summary = run_offline(&config, entries.clone(), null_output());
     if let Ok(s) = summary {
         assert_eq!(
             s.measurements + s.malformed,

@@ -7,6 +7,7 @@
 //! service/   tokio I/O and wiring: inputs (UDP, TCP, Unix, stdin, file, sim, CAN) → core → bus
 //! assemble   validated Config → the components below
 //! config     the TOML file → typed, validated settings
+//! sampling   the head's sampling mode carried by a scenario or a recording's header
 //! gateway/   pure, synchronous core: pipeline (record → Measurement), tracker (→ signal
 //!            values), schedule (time → what to send), core (tracker + schedule + encoder
 //!            + output queue)
@@ -41,13 +42,14 @@ pub mod monitor;
 pub mod plots;
 pub mod protocol;
 pub mod replay;
+pub mod sampling;
 pub mod sdnotify;
 pub mod service;
 pub mod signals;
 pub mod sim;
 pub mod solve;
 pub mod vehicle;
-pub mod vehicle_feed;
+pub(crate) mod vehicle_feed;
 
 /// Error reports: an error and its `source()` chain, each cause printed once.
 pub mod report {

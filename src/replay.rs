@@ -26,7 +26,7 @@ use crate::assemble::AssembleError;
 use crate::bus::candump::{CandumpReader, CandumpSink, LogRecord};
 use crate::bus::socketcan::SocketCanSink;
 use crate::bus::{BusError, FrameSink, Timestamp};
-use crate::config::Config;
+use crate::config::{Config, ConfigError, InputSource, OutputTarget};
 use crate::gateway::core::RunSummary;
 use crate::protocol::recording::RecordingReader;
 use crate::protocol::ProtocolError;
@@ -444,10 +444,17 @@ pub fn replay_offline(
     out: &str,
     bar: &indicatif::ProgressBar,
 ) -> Result<RunSummary, ReplayError> {
-    config.output.target = format!("log:{out}");
+    config.output.target = OutputTarget::parse(&format!("log:{out}")).map_err(|message| {
+        AssembleError::from(ConfigError::Invalid {
+            file: "tldv-replay".into(),
+            key: "--out".into(),
+            message,
+        })
+    })?;
     // The recording is the input: without this the default `sim:` source would make the
-    // pipeline take the simulated scenario's sampling mode instead of `dsp.direction`.
-    config.input.source = format!("file:{}", path.display());
+    // pipeline take the simulated scenario's sampling mode instead of the recording's (its
+    // header's, see `crate::sampling`) or `dsp.direction`.
+    config.input.source = InputSource::File(path.to_path_buf());
     config.validate().map_err(AssembleError::from)?;
     let mut rec = open_recording(path, bar)?;
     let output = crate::assemble::open_output(&config)?;

@@ -1,4 +1,5 @@
-//! Integration tests on real SocketCAN `vcan` interfaces (feature `vcan-tests`).
+//! Integration tests on real SocketCAN `vcan` interfaces (`test = false` in Cargo.toml: built by
+//! `cargo test --test vcan`, run by tools/test on the host or in tools/vcan-vm).
 //!
 //! They need `vcan0` and `vcan1` up and root (for `ip link` / `tc`). `tools/test` runs them
 //! with `--test-threads=1`, directly when the host kernel has vcan, otherwise inside the QEMU
@@ -19,7 +20,6 @@
 //! down and a full TX queue; replays of a gateway log; SIGTERM. Tolerances are set for a TCG
 //! guest (≈ 10× slower than the host, with stalls of its own up to ≈ 70 ms, measured with
 //! `cangen -g 10` in the same VM) and stated at each assertion.
-#![cfg(feature = "vcan-tests")]
 // Test code: a failed step is a failed test, and the message says which.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 

@@ -46,6 +46,10 @@ entries = b"".join(struct.pack("<QI", i * 1_000_000, len(r)) + r for i, r in enu
 put("recording", "doppler", b"\x00" + head + entries)
 put("recording", "doppler-fixcrc", b"\x01" + head + entries)
 put("recording", "empty", b"\x00" + head)
+# Version 2: the sampling text after the creator (real samples with a shift, the signs).
+sampling = b'direction = { real-shift = { shift_hz = 250000.0 } }\nsign_pattern = ["negative", "positive", "positive"]\n'
+head2 = b"TLDVREC\0" + struct.pack("<HHQHH", 2, 24 + len(creator) + len(sampling), 0, len(creator), len(sampling)) + creator + sampling
+put("recording", "v2-sampling-fixcrc", b"\x01" + head2 + entries)
 
 golden = os.path.join(os.path.dirname(__file__), "..", "..", "tests", "golden", "dump_input.log")
 lines = open(golden, "rb").read().splitlines(keepends=True)

@@ -8,6 +8,7 @@ use tldv::config::InputSource;
 use tldv::design::{design, tracking, Sampling, SamplingPlan};
 use tldv::dsp::Direction;
 use tldv::gateway::schedule::Mode;
+use tldv::protocol::recording::RecordingReader;
 
 /// Flags of `tldv check`: the same as `tldv run`'s.
 #[derive(Debug, clap::Args)]
@@ -25,14 +26,11 @@ pub fn run(args: Args) -> Result<()> {
     println!("config   {}", config.origin);
     println!(
         "input    {} (pace {})",
-        config.input_source()?,
-        config.input.pace
+        config.input.source, config.input.pace
     );
     println!(
         "output   {}, queue {} frames, retry {} ms",
-        config.output_target()?,
-        config.output.queue_len,
-        config.output.retry_ms
+        config.output.target, config.output.queue_len, config.output.retry_ms
     );
     println!(
         "dbc      {}",
@@ -61,18 +59,25 @@ pub fn run(args: Args) -> Result<()> {
     }
     let pipeline = build_pipeline(&config, g.beam_count())?;
     let d = pipeline.dsp();
-    let from_sim = matches!(config.input_source()?, InputSource::Sim(_));
-    // Real unsigned: the pipeline takes each beam's sign from input.sign_pattern.
+    // Where the sampling mode comes from: a sim: scenario's head, a recording's header
+    // (when it replaced the config's), or the config.
+    let from = match &config.input.source {
+        InputSource::Sim(_) => " (the sim: scenario's sampling)",
+        InputSource::File(_) if d.direction != config.dsp.direction => {
+            " (the recording's sampling)"
+        }
+        _ => "",
+    };
+    // Real unsigned: the pipeline takes each beam's sign from input.sign_pattern (or the
+    // scenario's / recording's).
     let direction = match d.direction {
-        Direction::RealUnsigned { .. } => format!(
-            "RealUnsigned, signs {:?} (input.sign_pattern)",
-            config.input.sign_pattern
-        ),
+        Direction::RealUnsigned { .. } => {
+            format!("RealUnsigned, signs {:?}", pipeline.sign_pattern())
+        }
         other => format!("{other:?}"),
     };
     println!(
-        "dsp      {direction}{}, estimator {:?}, window {:?}, averaging {} block(s), min N·K·SNR {} dB",
-        if from_sim { " (the sim: scenario's sampling)" } else { "" },
+        "dsp      {direction}{from}, estimator {:?}, window {:?}, averaging {} block(s), min N·K·SNR {} dB",
         d.estimator,
         d.window,
         d.averaging_blocks,
@@ -99,8 +104,8 @@ fn print_ranges(
     g: &tldv::geometry::Geometry,
     d: &tldv::dsp::EstimatorConfig,
 ) -> Result<()> {
-    let scenario = match config.input_source()? {
-        InputSource::Sim(name) => Some(tldv::assemble::load_scenario(&name)?),
+    let scenario = match &config.input.source {
+        InputSource::Sim(name) => Some(tldv::assemble::load_scenario(name)?),
         _ => None,
     };
     let (fs_hz, n, direction, block_rate) = match &scenario {
@@ -120,7 +125,13 @@ fn print_ranges(
                 Direction::RealShift { shift_hz } => Sampling::RealShift { shift_hz },
                 Direction::RealUnsigned { .. } => Sampling::Real,
             };
-            (d.fs_hz, d.n, direction, None)
+            // A recording's records say how fast and how long the head samples.
+            let (fs_hz, n, rate) = match &config.input.source {
+                InputSource::File(p) => recording_shape(p, d.averaging_blocks),
+                _ => None,
+            }
+            .unwrap_or((d.fs_hz, d.n, None));
+            (fs_hz, n, direction, rate)
         }
     };
     let plan = SamplingPlan {
@@ -167,4 +178,21 @@ fn print_ranges(
     }
     super::design::print_tracking(&t, &limits, direction);
     Ok(())
+}
+
+/// Sample rate, block length (per averaged block) and block rate of a recording, from its
+/// first two records; `None` when it cannot be read (the run reports that).
+fn recording_shape(path: &std::path::Path, averaging: usize) -> Option<(f64, usize, Option<f64>)> {
+    let file = std::fs::File::open(path).ok()?;
+    let mut r = RecordingReader::new(std::io::BufReader::new(file)).ok()?;
+    let (fs_hz, n, t0) = r
+        .next_record()
+        .ok()
+        .flatten()
+        .map(|(_, v)| (v.header.sample_rate_hz, v.header.n, v.header.timestamp_ns))?;
+    let rate = r.next_record().ok().flatten().and_then(|(_, v)| {
+        let dt = v.header.timestamp_ns.checked_sub(t0)?;
+        (dt > 0).then(|| 1e9 / dt as f64)
+    });
+    Some((fs_hz, n as usize / averaging.max(1), rate))
 }

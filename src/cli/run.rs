@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use std::path::PathBuf;
-use tldv::config::Config;
+use tldv::config::{Config, InputSource, OutputTarget};
 
 /// Config flags shared by `tldv run` and `tldv check`.
 #[derive(Debug, clap::Args)]
@@ -13,12 +13,12 @@ pub struct ConfigArgs {
     pub config: Option<PathBuf>,
     /// Output: a CAN interface (`can0`, `vcan0`), `log:PATH`, or `log:-` (stdout).
     /// Overrides `output.target`.
-    #[arg(long, value_name = "TARGET")]
-    pub output: Option<String>,
+    #[arg(long, value_name = "TARGET", value_parser = OutputTarget::parse)]
+    pub output: Option<OutputTarget>,
     /// Input source, overriding `input.source` (e.g. `udp://127.0.0.1:5555`, `sim:cornering`,
     /// `file:run.rec`, `can:vcan1`).
-    #[arg(long, value_name = "SOURCE")]
-    pub input: Option<String>,
+    #[arg(long, value_name = "SOURCE", value_parser = InputSource::parse)]
+    pub input: Option<InputSource>,
     /// Pace of file:/sim: inputs: realtime or fast. Overrides `input.pace`.
     #[arg(long, value_name = "PACE")]
     pub pace: Option<String>,

@@ -29,13 +29,13 @@
 //! (1700000000.000000) vcan0 300#8510D20400000000
 //! ```
 
-pub mod bits;
+pub(crate) mod bits;
 pub mod e2e;
-pub mod frame;
-pub mod load;
-pub mod mux;
-pub mod plan;
-pub mod require;
+pub(crate) mod frame;
+pub(crate) mod load;
+pub(crate) mod mux;
+pub(crate) mod plan;
+pub(crate) mod require;
 
 pub use bits::ByteOrder;
 pub use frame::{make_id, raw_id, CanFrame, MAX_DATA};
@@ -120,15 +120,5 @@ pub enum CodecError {
         message: String,
         /// ID received.
         id: u32,
-    },
-    /// The same per-beam counter twice in a row: a stale or duplicated input frame.
-    #[error("{message}: beam {beam} counter {counter} repeated (stale or duplicated frame)")]
-    RepeatedCounter {
-        /// Message name.
-        message: String,
-        /// Beam index (0-based).
-        beam: usize,
-        /// The repeated counter value.
-        counter: u8,
     },
 }

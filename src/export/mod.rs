@@ -21,7 +21,7 @@
 //! 1700000000.000000,TLDV_Velocity,133,0,1,…,12.34,0.00,0.000,…
 //! ```
 
-pub mod mdf4;
+pub(crate) mod mdf4;
 
 use crate::bus::candump::LogRecord;
 use crate::bus::Timestamp;

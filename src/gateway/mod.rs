@@ -12,6 +12,7 @@
 //! - [`pipeline`]: one record's bytes → [`tracker::Measurement`];
 //! - [`tracker`]: measurements → bus signal values, with state, staleness and gating
 //!   ([`tracker::GatingConfig`] is its `[gating]` table);
+//! - [`head_frames`]: `TLDV_HeadDoppler` frames from a CAN head → measurements;
 //! - [`head_clock`]: send instants → head time, by the least transit delay seen;
 //! - [`schedule`]: when each message leaves (cyclic / on measurement);
 //! - [`senders`]: which network peer may feed records (allowed ranges, one head at a time);
@@ -25,9 +26,10 @@
 //! [`crate::service`].
 
 pub mod core;
-pub mod head_clock;
-pub mod pipeline;
+pub(crate) mod head_clock;
+pub(crate) mod head_frames;
+pub(crate) mod pipeline;
 pub mod schedule;
-pub mod senders;
+pub(crate) mod senders;
 pub mod tracker;
 pub mod vehicle;

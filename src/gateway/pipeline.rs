@@ -87,6 +87,11 @@ impl Pipeline {
         &self.dsp
     }
 
+    /// The sign per beam used for real unsigned samples.
+    pub fn sign_pattern(&self) -> &[Sign] {
+        &self.sign_pattern
+    }
+
     /// Process one record.
     pub fn process(&mut self, bytes: &[u8]) -> Result<Measurement, PipelineError> {
         let rec = protocol::decode(bytes)?;

@@ -153,11 +153,6 @@ impl SenderGate {
         }
     }
 
-    /// Whether `peer` is allowed by the address list at all (for accepting connections).
-    pub fn allows_address(&self, peer: SocketAddr) -> bool {
-        self.allowed.is_empty() || self.allowed.iter().any(|r| r.contains(peer.ip()))
-    }
-
     /// `peer` delivered a valid record at `now`: it is (or stays) the head. Returns `true`
     /// when the head changed (a new head, or a takeover after the old one went silent).
     pub fn on_valid(&mut self, peer: SocketAddr, now: Instant) -> bool {
@@ -228,7 +223,6 @@ mod tests {
         let allowed = parse_allowed(&["127.0.0.1".into(), "10.0.0.0/8".into()]).unwrap();
         let mut g = SenderGate::new(allowed, Duration::from_millis(50));
         assert_eq!(g.check(sa("127.0.0.2:1"), t0), Err(Rejection::NotAllowed));
-        assert!(!g.allows_address(sa("127.0.0.2:1")));
         assert_eq!(g.check(sa("10.9.8.7:1"), t0), Ok(()));
         assert_eq!(g.check(sa("127.0.0.1:9"), t0), Ok(()));
         assert_eq!(g.rejected, 1);

@@ -5,12 +5,15 @@
 //! ```text
 //! file header
 //!  0  magic         [u8; 8]  "TLDVREC\0"
-//!  8  version       u16      1
-//! 10  header_len    u16      24 + creator_len
+//!  8  version       u16      2 (1 is read too: no sampling text, offset 22 reserved)
+//! 10  header_len    u16      24 + creator_len + sampling_len
 //! 12  created_ns    u64      creation time, ns since the Unix epoch
 //! 20  creator_len   u16      bytes of the creator text
-//! 22  reserved      u16      0
+//! 22  sampling_len  u16      bytes of the sampling text (0: not recorded)
 //! 24  creator       UTF-8    e.g. "tldv 0.1.0 simulate config/scenarios/straight.toml"
+//!  …  sampling      UTF-8    how the head sampled, a TOML table, e.g.
+//!                            `direction = { real-shift = { shift_hz = 2500000.0 } }`
+//!                            (interpreted by `crate::sampling`, not here)
 //! then entries, to the end of the file
 //!  0  recv_ns       u64      receive (or simulated arrival) time, ns, any epoch
 //!  8  len           u32      record length
@@ -26,20 +29,25 @@ use std::io::{Read, Write};
 
 /// Recording file magic.
 pub const FILE_MAGIC: [u8; 8] = *b"TLDVREC\0";
-/// Recording file version this code writes and reads.
-pub const FILE_VERSION: u16 = 1;
+/// Recording file version this code writes (it reads 1 and 2).
+pub const FILE_VERSION: u16 = 2;
+/// The first version, without the sampling text.
+const FILE_VERSION_1: u16 = 1;
 /// Fixed part of the file header.
 pub const FILE_HEADER_FIXED_LEN: usize = 24;
 /// Bytes before each record in an entry (receive time + length).
 pub const ENTRY_PREFIX_LEN: usize = 12;
 
 /// What the file header says.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct FileInfo {
     /// Creation time, ns since the Unix epoch.
     pub created_ns: u64,
     /// Free text naming the program and input that made the file.
     pub creator: String,
+    /// How the head sampled (a TOML table, see `crate::sampling`); empty when unknown, e.g.
+    /// a capture of a live head or a version-1 file.
+    pub sampling: String,
 }
 
 /// Writes a recording to any [`Write`] (wrap files in a `BufWriter`).
@@ -50,25 +58,29 @@ pub struct RecordingWriter<W: Write> {
 }
 
 impl<W: Write> RecordingWriter<W> {
-    /// Write the file header. `creator` longer than 65 535 bytes is an error.
+    /// Write the file header. A header (creator and sampling texts) longer than 65 535
+    /// bytes is an error.
     pub fn new(mut w: W, info: &FileInfo) -> Result<Self, ProtocolError> {
         let creator = info.creator.as_bytes();
-        let limit = usize::from(u16::MAX) - FILE_HEADER_FIXED_LEN;
-        if creator.len() > limit {
+        let sampling = info.sampling.as_bytes();
+        let len = FILE_HEADER_FIXED_LEN + creator.len() + sampling.len();
+        let limit = usize::from(u16::MAX);
+        if len > limit {
             return Err(ProtocolError::Oversized {
-                what: "recording creator text",
-                len: creator.len(),
+                what: "recording header (creator and sampling texts)",
+                len,
                 limit,
             });
         }
-        let mut h = Vec::with_capacity(FILE_HEADER_FIXED_LEN + creator.len());
+        let mut h = Vec::with_capacity(len);
         h.extend_from_slice(&FILE_MAGIC);
         h.extend_from_slice(&FILE_VERSION.to_le_bytes());
-        h.extend_from_slice(&((FILE_HEADER_FIXED_LEN + creator.len()) as u16).to_le_bytes());
+        h.extend_from_slice(&(len as u16).to_le_bytes());
         h.extend_from_slice(&info.created_ns.to_le_bytes());
         h.extend_from_slice(&(creator.len() as u16).to_le_bytes());
-        h.extend_from_slice(&0u16.to_le_bytes());
+        h.extend_from_slice(&(sampling.len() as u16).to_le_bytes());
         h.extend_from_slice(creator);
+        h.extend_from_slice(sampling);
         w.write_all(&h)
             .map_err(|e| ProtocolError::io("writing the recording header", &e))?;
         Ok(RecordingWriter { w, entries: 0 })
@@ -137,7 +149,7 @@ impl<R: Read> RecordingReader<R> {
             });
         }
         let version = u16::from_le_bytes([fixed[8], fixed[9]]);
-        if version != FILE_VERSION {
+        if version != FILE_VERSION && version != FILE_VERSION_1 {
             return Err(ProtocolError::UnsupportedVersion {
                 what: "recording file",
                 found: u32::from(version),
@@ -146,32 +158,40 @@ impl<R: Read> RecordingReader<R> {
         }
         let header_len = usize::from(u16::from_le_bytes([fixed[10], fixed[11]]));
         let creator_len = usize::from(u16::from_le_bytes([fixed[20], fixed[21]]));
-        if header_len != FILE_HEADER_FIXED_LEN + creator_len {
+        let sampling_len = if version == FILE_VERSION_1 {
+            0
+        } else {
+            usize::from(u16::from_le_bytes([fixed[22], fixed[23]]))
+        };
+        let texts = creator_len + sampling_len;
+        if header_len != FILE_HEADER_FIXED_LEN + texts {
             return Err(ProtocolError::PayloadLength {
                 found: header_len,
-                expected: FILE_HEADER_FIXED_LEN + creator_len,
+                expected: FILE_HEADER_FIXED_LEN + texts,
                 why: format!(
                     "the recording header's {FILE_HEADER_FIXED_LEN} fixed bytes + \
-                     {creator_len} creator bytes"
+                     {creator_len} creator bytes + {sampling_len} sampling bytes"
                 ),
             });
         }
         let mut ts = [0u8; 8];
         ts.copy_from_slice(&fixed[12..20]);
-        let mut creator = vec![0u8; creator_len];
-        let got = read_full(&mut r, &mut creator, "reading the recording header")?;
-        if got < creator_len {
+        let mut text = vec![0u8; texts];
+        let got = read_full(&mut r, &mut text, "reading the recording header")?;
+        if got < texts {
             return Err(ProtocolError::Truncated {
                 what: "recording file header",
                 need: header_len,
                 have: FILE_HEADER_FIXED_LEN + got,
             });
         }
+        let (creator, sampling) = text.split_at(creator_len);
         Ok(RecordingReader {
             r,
             info: FileInfo {
                 created_ns: u64::from_le_bytes(ts),
-                creator: String::from_utf8_lossy(&creator).into_owned(),
+                creator: String::from_utf8_lossy(creator).into_owned(),
+                sampling: String::from_utf8_lossy(sampling).into_owned(),
             },
             buf: Vec::new(),
             entry: 0,

@@ -34,13 +34,13 @@ use crate::assemble::load_scenario;
 use crate::bus::socketcan::SocketCanSource;
 use crate::codec::{CanFrame, CodecError, Database};
 use crate::config::{Config, ConfigError, InputSource, Pace};
+use crate::gateway::head_frames::HeadAssembler;
 use crate::gateway::pipeline::Pipeline;
 use crate::gateway::senders::{IpRange, Rejection, SenderGate};
 use crate::gateway::tracker::Measurement;
 use crate::protocol::asyncio::read_framed_async;
 use crate::protocol::recording::RecordingReader;
 use crate::protocol::ProtocolError;
-use crate::signals::HeadDopplerDecoder;
 use crate::sim::{SimError, Simulator};
 use crate::vehicle::VehicleSource;
 use std::future::Future;
@@ -374,7 +374,7 @@ async fn run_udp(
     sock: tokio::net::UdpSocket,
     mut gate: SenderGate,
     mut feed: Feed,
-    queue: RecordQueue<SocketAddr>,
+    mut queue: RecordQueue<SocketAddr>,
 ) {
     let mut buf = vec![0u8; 65_536];
     let mut reported = 0;
@@ -382,7 +382,7 @@ async fn run_udp(
         if queue.stats().queued == 0 {
             // Nothing to do: wait for a datagram.
             let got = sock.recv_from(&mut buf).await;
-            if !admit(got, &buf, &mut gate, &feed, &queue).await {
+            if !admit(got, &buf, &mut gate, &feed, &mut queue).await {
                 return;
             }
         }
@@ -392,7 +392,7 @@ async fn run_udp(
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
                 got => got,
             };
-            if !admit(got, &buf, &mut gate, &feed, &queue).await {
+            if !admit(got, &buf, &mut gate, &feed, &mut queue).await {
                 return;
             }
         }
@@ -403,7 +403,7 @@ async fn run_udp(
             }
             reported = dropped;
         }
-        let Some(q) = queue.pop(Duration::ZERO) else {
+        let Some(q) = queue.pop() else {
             continue;
         };
         let fed = feed.bounded(&q.bytes, "datagram").await;
@@ -425,7 +425,7 @@ async fn admit(
     buf: &[u8],
     gate: &mut SenderGate,
     feed: &Feed,
-    queue: &RecordQueue<SocketAddr>,
+    queue: &mut RecordQueue<SocketAddr>,
 ) -> bool {
     match got {
         Ok((len, peer)) => {
@@ -759,58 +759,6 @@ async fn run_sim(mut sim: Simulator, pace: Pace, mut feed: Feed) {
     feed.send(InputEvent::End).await;
 }
 
-/// Assembles `TLDV_HeadDoppler` frames (one per beam) into measurements.
-#[derive(Debug)]
-pub struct HeadAssembler {
-    decoder: HeadDopplerDecoder,
-    current: Measurement,
-    seen: [bool; 3],
-    sequence: u64,
-}
-
-impl HeadAssembler {
-    /// An assembler for the DBC's `TLDV_HeadDoppler` (3 beams).
-    pub fn new(db: &Database) -> Result<Self, crate::codec::CodecError> {
-        Ok(HeadAssembler {
-            decoder: HeadDopplerDecoder::new(db)?,
-            current: Measurement::empty(3, 0, 0),
-            seen: [false; 3],
-            sequence: 0,
-        })
-    }
-
-    /// Feed one frame received at `t_ns`. A measurement is complete when every beam has
-    /// reported; a beam reporting twice before that closes the set early, with the missing
-    /// beams invalid. Lost frames (counter jumps) advance the sequence number, so the tracker
-    /// counts them as gaps.
-    pub fn push(
-        &mut self,
-        frame: &crate::codec::CanFrame,
-        t_ns: u64,
-    ) -> Result<Option<Measurement>, crate::codec::CodecError> {
-        let hd = self.decoder.decode(frame)?;
-        let mut done = None;
-        if self.seen[hd.beam] {
-            done = Some(self.current);
-            self.seen = [false; 3];
-        }
-        if !self.seen.iter().any(|s| *s) {
-            self.sequence += 1 + u64::from(hd.missed);
-            self.current = Measurement::empty(3, t_ns, self.sequence);
-        }
-        let b = hd.beam;
-        self.current.doppler_hz[b] = hd.doppler_hz;
-        self.current.valid[b] = hd.valid && hd.doppler_hz.is_finite();
-        self.current.snr_db[b] = hd.snr_db;
-        self.seen[b] = true;
-        if self.seen.iter().all(|s| *s) {
-            self.seen = [false; 3];
-            return Ok(Some(self.current));
-        }
-        Ok(done)
-    }
-}
-
 /// Open `iface`, retrying every [`CAN_RETRY`] while it is missing or down (warned once per
 /// outage); `what` names the input in the log ("input", "[vehicle]").
 async fn open_can(iface: &str, what: &str) -> SocketCanSource {
@@ -1014,94 +962,7 @@ pub fn start(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::codec::CanFrame;
     use crate::signals::DEFAULT_DBC;
-
-    fn head_frame(db: &Database, beam: usize, counter: u8, hz: f64, valid: bool) -> CanFrame {
-        let plan = db.message_by_name("TLDV_HeadDoppler").unwrap();
-        let mut data = [0u8; 8];
-        let n = beam + 1;
-        let set = |data: &mut [u8; 8], name: &str, v: f64| {
-            let s = &plan.signals[plan.signal_index(name).unwrap()];
-            s.encode(data, v).unwrap();
-        };
-        set(&mut data, "HeadBeam", beam as f64);
-        set(&mut data, "HeadCounter", f64::from(counter));
-        set(&mut data, &format!("Head{n}_Freq"), hz);
-        set(&mut data, &format!("Head{n}_Snr"), 30.0);
-        set(
-            &mut data,
-            &format!("Head{n}_Valid"),
-            if valid { 1.0 } else { 0.0 },
-        );
-        CanFrame::new_data(plan.id, &data).unwrap()
-    }
-
-    #[test]
-    fn head_frames_assemble_into_measurements() {
-        let db = Database::from_dbc_str(DEFAULT_DBC).unwrap();
-        let mut asm = HeadAssembler::new(&db).unwrap();
-        let f = [-7.0e6, 7.2e6, 7.1e6];
-        // A complete set of three beams → one measurement, exact to the 1 Hz DBC step.
-        assert!(asm
-            .push(&head_frame(&db, 0, 1, f[0], true), 10)
-            .unwrap()
-            .is_none());
-        assert!(asm
-            .push(&head_frame(&db, 1, 1, f[1], true), 11)
-            .unwrap()
-            .is_none());
-        let m = asm
-            .push(&head_frame(&db, 2, 1, f[2], true), 12)
-            .unwrap()
-            .unwrap();
-        assert_eq!(m.head_time_ns, 10);
-        assert_eq!(&m.valid[..3], &[true; 3]);
-        for (got, want) in m.doppler_hz.iter().zip(f) {
-            assert!((got - want).abs() <= 0.5);
-        }
-        // Beam 3 lost: beam 1 reporting again closes the set early with beam 3 invalid.
-        assert!(asm
-            .push(&head_frame(&db, 0, 2, f[0], true), 20)
-            .unwrap()
-            .is_none());
-        assert!(asm
-            .push(&head_frame(&db, 1, 2, f[1], false), 21)
-            .unwrap()
-            .is_none());
-        let early = asm
-            .push(&head_frame(&db, 0, 3, f[0], true), 30)
-            .unwrap()
-            .unwrap();
-        assert_eq!(&early.valid[..3], &[true, false, false]);
-        assert_eq!(early.sequence, m.sequence + 1);
-        // A counter jump of beam 1 (3 → 6: two frames lost) advances the sequence by 3, so
-        // the tracker counts the gap.
-        asm.push(&head_frame(&db, 1, 3, f[1], true), 31).unwrap();
-        asm.push(&head_frame(&db, 2, 3, f[2], true), 32).unwrap();
-        asm.push(&head_frame(&db, 0, 6, f[0], true), 40).unwrap();
-        asm.push(&head_frame(&db, 1, 6, f[1], true), 41).unwrap();
-        let after_gap = asm
-            .push(&head_frame(&db, 2, 6, f[2], true), 42)
-            .unwrap()
-            .unwrap();
-        assert_eq!(after_gap.sequence, early.sequence + 1 + 3);
-    }
-
-    #[test]
-    fn bad_head_frames_are_errors_not_panics() {
-        let db = Database::from_dbc_str(DEFAULT_DBC).unwrap();
-        let mut asm = HeadAssembler::new(&db).unwrap();
-        let other =
-            CanFrame::new_data(crate::codec::make_id(0x123, false).unwrap(), &[0; 8]).unwrap();
-        assert!(asm.push(&other, 0).is_err(), "unknown ID");
-        let short = CanFrame::new_data(db.message_by_name("TLDV_HeadDoppler").unwrap().id, &[0; 3])
-            .unwrap();
-        assert!(asm.push(&short, 0).is_err(), "short frame");
-        let ok = head_frame(&db, 0, 4, 1.0e6, true);
-        asm.push(&ok, 0).unwrap();
-        assert!(asm.push(&ok, 1).is_err(), "repeated counter");
-    }
 
     #[tokio::test]
     async fn unix_socket_never_replaces_a_file() {

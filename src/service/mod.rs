@@ -9,8 +9,8 @@
 //! clock instead ([`crate::assemble::run_offline_from`]).
 
 pub mod input;
-pub mod record_queue;
-pub mod watchdog;
+pub(crate) mod record_queue;
+pub(crate) mod watchdog;
 
 use crate::sdnotify::{watchdog_timeout, Notifier};
 use std::sync::Arc;
@@ -105,7 +105,7 @@ pub async fn run_notified(
     notify: Option<Notify>,
 ) -> Result<RunSummary, ServiceError> {
     config.validate()?;
-    let source = config.input_source()?;
+    let source = config.input.source.clone();
     if config.input.pace == crate::config::Pace::Fast
         && matches!(source, InputSource::File(_) | InputSource::Sim(_))
     {

@@ -19,14 +19,14 @@
 
 pub mod calibrate;
 pub mod config;
-pub mod decode;
-pub mod log;
-pub mod mounting;
-pub mod points;
+pub(crate) mod decode;
+pub(crate) mod log;
+pub(crate) mod mounting;
+pub(crate) mod points;
 pub mod signal;
-pub mod speed;
-pub mod stage;
-pub mod yaw_rate;
+pub(crate) mod speed;
+pub(crate) mod stage;
+pub(crate) mod yaw_rate;
 
 pub use calibrate::{
     Calibration, CalibrationError, CalibrationSettings, CalibrationYaw, Calibrator,

@@ -290,6 +290,7 @@ fn jump_recording(path: &Path) {
     let info = FileInfo {
         created_ns: 1_700_000_000_000_000_000,
         creator: "band_e2e".into(),
+        ..Default::default()
     };
     let mut w = RecordingWriter::new(file, &info).unwrap();
     for k in 0..1000u64 {

@@ -4,8 +4,8 @@
 //! One test binary (linked once); each file is a module named for what it covers. Add a test
 //! to the module of its topic, or add a module here. Shared helpers: `tests/common/mod.rs`.
 //! The counting-allocator tests are separate binaries (`tests/*_alloc.rs`, each needs its own
-//! global allocator and no other test running), and so is `tests/vcan.rs` (real vcan, feature
-//! `vcan-tests`).
+//! global allocator and no other test running), and so is `tests/vcan.rs` (real vcan,
+//! `test = false` in Cargo.toml; tools/test builds and runs it).
 
 #![allow(
     clippy::unwrap_used,

@@ -30,6 +30,7 @@ fn simulate_scenario(path: &Path, scenario: &str, duration_s: f64) -> Vec<Truth>
     let info = FileInfo {
         created_ns: 0,
         creator: "replay_files test".into(),
+        ..Default::default()
     };
     let mut w = RecordingWriter::new(std::fs::File::create(path).unwrap(), &info).unwrap();
     let mut buf = Vec::new();
@@ -344,9 +345,11 @@ fn missing_corrupt_and_truncated_files_are_errors() {
     assert!(e.contains("bad.log") && e.contains("line 2"), "{e}");
 }
 
-/// A recording of real samples (config/scenarios/bumpy.toml samples real, unsigned) replayed
-/// with the default config (I/Q): every record is rejected, and the binary says why on
-/// stderr, not only how many. With `dsp.direction = "real-unsigned"` all are taken.
+/// A recording of real samples (config/scenarios/bumpy.toml samples real, unsigned) that
+/// does not say how it was sampled (written without the header's sampling text, as a
+/// capture of a live head is), replayed with the default config (I/Q): every record is
+/// rejected, and the binary says why on stderr, not only how many. With
+/// `dsp.direction = "real-unsigned"` all are taken.
 #[test]
 fn offline_replay_says_why_records_are_rejected() {
     let dir = tmp();
@@ -380,6 +383,90 @@ fn offline_replay_says_why_records_are_rejected() {
     assert!(
         err.contains(&format!("{n} measurements")) && err.contains(" 0 malformed"),
         "{err}"
+    );
+}
+
+/// The case: `tldv simulate --scenario cornering.toml --out c.tldvrec` (real samples,
+/// 12.5 MHz shift), then `tldv run --input file:c.tldvrec --pace fast` with the default
+/// config (I/Q): the recording's header says how it was sampled, so every record is a
+/// measurement, and the speeds are the scenario's (within 0.1 m/s of its 15 m/s start:
+/// the DSP's error is mm/s, a wrong shift would be off by metres per second). A config
+/// that sets a real-sample mode keeps it (`tldv check` shows which is in use).
+#[test]
+fn a_recording_carries_its_sampling_mode() {
+    let dir = tmp();
+    let rec = dir.path().join("c.tldvrec");
+    let rec_s = rec.to_str().unwrap();
+    tldv_ok(&[
+        "simulate",
+        "--scenario",
+        "config/scenarios/cornering.toml",
+        "--duration",
+        "0.3",
+        "--out",
+        rec_s,
+    ]);
+    let run = |extra: &[&str], log: &Path| {
+        let mut args = vec!["run", "--input"];
+        let input = format!("file:{rec_s}");
+        let output = format!("log:{}", log.display());
+        args.extend([
+            input.as_str(),
+            "--pace",
+            "fast",
+            "--output",
+            output.as_str(),
+        ]);
+        args.extend(extra);
+        let out = Command::new(env!("CARGO_BIN_EXE_tldv"))
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(out.status.success(), "{err}");
+        err
+    };
+    let log = dir.path().join("c.log");
+    let err = run(&[], &log);
+    assert!(
+        err.contains("300 measurements") && err.contains(" 0 malformed"),
+        "{err}"
+    );
+    let vx: Vec<f64> = dump_json(&log)
+        .iter()
+        .filter(|v| v["name"] == "TLDV_Velocity" && v["signals"]["VxValid"] == 1)
+        .map(|v| v["signals"]["Vx"].as_f64().unwrap())
+        .collect();
+    assert!(
+        vx.len() >= 20,
+        "{} valid TLDV_Velocity frames of 30",
+        vx.len()
+    );
+    let sc = Scenario::load(Path::new("config/scenarios/cornering.toml")).unwrap();
+    let v0 = sc.motion.first().map(|k| k.vx_mps).unwrap();
+    let worst = vx.iter().map(|v| (v - v0).abs()).fold(0.0, f64::max);
+    assert!(worst < 0.1, "Vx off the scenario's {v0} m/s by {worst} m/s");
+
+    // `tldv check` says which mode is in use and where it comes from.
+    let input = format!("file:{rec_s}");
+    let stdout = |o: std::process::Output| String::from_utf8_lossy(&o.stdout).into_owned();
+    let check = stdout(tldv_ok(&["check", "--input", &input]));
+    assert!(
+        check.contains("dsp      RealShift { shift_hz: 12500000.0 } (the recording's sampling)"),
+        "{check}"
+    );
+    let cfg = dir.path().join("unsigned.toml");
+    std::fs::write(&cfg, "[dsp]\ndirection = \"real-unsigned\"\n").unwrap();
+    let check = stdout(tldv_ok(&[
+        "check",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--input",
+        &input,
+    ]));
+    assert!(
+        check.contains("dsp      RealUnsigned, signs [Negative, Positive, Positive], "),
+        "{check}"
     );
 }
 

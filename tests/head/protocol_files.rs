@@ -82,6 +82,7 @@ fn recording_round_trip() {
     let info = FileInfo {
         created_ns: 1_700_000_000_000_000_000,
         creator: "tldv test".into(),
+        ..Default::default()
     };
     let mut w = RecordingWriter::new(Vec::new(), &info).unwrap();
     for k in 0..5 {
@@ -102,11 +103,53 @@ fn recording_round_trip() {
     assert_eq!(k, 5);
 }
 
+/// Version 2 carries the sampling text after the creator; version-1 files (offset 22
+/// reserved, no sampling text) still read, with an empty sampling text.
+#[test]
+fn recording_sampling_text_and_version_1_files() {
+    let info = FileInfo {
+        created_ns: 7,
+        creator: "tldv test".into(),
+        sampling: "direction = { real-shift = { shift_hz = 2500000.0 } }\n".into(),
+    };
+    let mut w = RecordingWriter::new(Vec::new(), &info).unwrap();
+    w.write(5, &record(0)).unwrap();
+    let v2 = w.finish().unwrap();
+    assert_eq!(u16::from_le_bytes([v2[8], v2[9]]), 2);
+    let mut r = RecordingReader::new(Cursor::new(&v2)).unwrap();
+    assert_eq!(r.info(), &info);
+    assert_eq!(r.next_record().unwrap().unwrap().0, 5);
+
+    // The same file as version 1 wrote it: no sampling text, header_len 24 + creator.
+    let creator = info.creator.as_bytes();
+    let mut v1 = b"TLDVREC\0".to_vec();
+    v1.extend_from_slice(&1u16.to_le_bytes());
+    v1.extend_from_slice(&(24 + creator.len() as u16).to_le_bytes());
+    v1.extend_from_slice(&7u64.to_le_bytes());
+    v1.extend_from_slice(&(creator.len() as u16).to_le_bytes());
+    v1.extend_from_slice(&0u16.to_le_bytes());
+    v1.extend_from_slice(creator);
+    v1.extend_from_slice(&v2[24 + creator.len() + info.sampling.len()..]);
+    let mut r = RecordingReader::new(Cursor::new(&v1)).unwrap();
+    assert_eq!(r.info().creator, info.creator);
+    assert_eq!(r.info().sampling, "");
+    assert_eq!(r.next_record().unwrap().unwrap().0, 5);
+
+    // A sampling length that runs past the header is an error, not a misread.
+    let mut bad = v2.clone();
+    bad[22] += 1;
+    assert!(matches!(
+        RecordingReader::new(Cursor::new(&bad)).unwrap_err(),
+        ProtocolError::PayloadLength { .. }
+    ));
+}
+
 #[test]
 fn recording_errors() {
     let info = FileInfo {
         created_ns: 0,
         creator: "x".into(),
+        ..Default::default()
     };
     let mut w = RecordingWriter::new(Vec::new(), &info).unwrap();
     w.write(1, &record(0)).unwrap();

@@ -413,6 +413,7 @@ fn recording_with_truth_decodes_back() {
     let info = FileInfo {
         created_ns: 1,
         creator: "test".into(),
+        ..Default::default()
     };
     let mut rec = RecordingWriter::new(Vec::new(), &info).unwrap();
     let mut tcsv = Vec::new();

@@ -1,4 +1,4 @@
-//! Helpers for the real-vcan integration tests (`tests/vcan.rs`, feature `vcan-tests`).
+//! Helpers for the real-vcan integration tests (`tests/vcan.rs`).
 //!
 //! Everything here talks to real kernel interfaces and real processes — no mocks:
 //!
