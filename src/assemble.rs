@@ -86,7 +86,7 @@ pub enum AssembleError {
 }
 
 /// Built-in scenarios, embedded so `sim:NAME` works from any directory.
-pub const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
+pub(crate) const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
     (
         "straight",
         include_str!("../config/scenarios/straight.toml"),
@@ -120,7 +120,7 @@ pub fn load_scenario(name: &str) -> Result<Scenario, crate::sim::SimError> {
 }
 
 /// Load the configured DBC (or the embedded one).
-pub fn load_dbc(config: &Config) -> Result<(Database, String), AssembleError> {
+pub(crate) fn load_dbc(config: &Config) -> Result<(Database, String), AssembleError> {
     match &config.output.dbc {
         Some(p) => {
             let origin = p.display().to_string();
@@ -194,7 +194,7 @@ pub fn send_plan(config: &Config, encoder: &GatewayEncoder) -> Result<Vec<Planne
 }
 
 /// `TLDV_Info` contents for a config.
-pub fn info_signals(config: &Config) -> InfoSignals {
+pub(crate) fn info_signals(config: &Config) -> InfoSignals {
     let v = |s: &str| s.parse::<u8>().unwrap_or(0);
     InfoSignals {
         sw_version: (
@@ -312,7 +312,7 @@ pub fn build_vehicle(
 }
 
 /// Open the configured output.
-pub fn open_output(config: &Config) -> Result<Output, AssembleError> {
+pub(crate) fn open_output(config: &Config) -> Result<Output, AssembleError> {
     let queue = config.output.queue_len;
     let retry = Duration::from_millis(config.output.retry_ms);
     let iface = config.log.log_interface.clone();

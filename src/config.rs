@@ -27,7 +27,7 @@ use std::path::{Path, PathBuf};
 use thiserror::Error;
 
 /// The embedded default configuration (`config/default.toml`).
-pub const DEFAULT_CONFIG: &str = include_str!("../config/default.toml");
+pub(crate) const DEFAULT_CONFIG: &str = include_str!("../config/default.toml");
 
 /// Errors reading or validating a configuration.
 #[derive(Debug, Error)]
@@ -586,7 +586,7 @@ impl Config {
     /// Covers what decides the values on the bus; leaves out where the frames go
     /// (`output.target`) and the `[log]` table, so the same config gives the same hash on
     /// every run, whatever log file or interface it writes to.
-    pub fn hash32(&self) -> u32 {
+    pub(crate) fn hash32(&self) -> u32 {
         let mut hashed = self.clone();
         hashed.output.target = OutputTarget::Stdout;
         hashed.log = LogConfig::default();

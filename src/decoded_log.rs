@@ -92,7 +92,7 @@ impl MessageTable {
     /// Whether row `row` of signal `sig` is vouched for by its validity flag: `Some(false)`
     /// when the flag is on the frame and 0, `None` when the signal has no flag (or the flag is
     /// not on the row's page).
-    pub fn flagged_valid(&self, sig: usize, row: usize) -> Option<bool> {
+    pub(crate) fn flagged_valid(&self, sig: usize, row: usize) -> Option<bool> {
         let flag = validity_flag(&self.plan, sig)?;
         self.raw[flag][row].map(|r| r != 0)
     }
@@ -116,7 +116,7 @@ pub struct DecodedLog {
 }
 
 /// Seconds from `a` to `b` (negative when `b` is earlier), exact to the microsecond.
-pub fn secs_since(a: Timestamp, b: Timestamp) -> f64 {
+pub(crate) fn secs_since(a: Timestamp, b: Timestamp) -> f64 {
     let us = |t: Timestamp| i128::from(t.secs) * 1_000_000 + i128::from(t.micros);
     (us(b) - us(a)) as f64 / 1e6
 }
@@ -149,7 +149,7 @@ impl DecodedLog {
     }
 
     /// Find a signal by name: `(table index, signal index)` of the first message that has it.
-    pub fn find_signal(&self, name: &str) -> Option<(usize, usize)> {
+    pub(crate) fn find_signal(&self, name: &str) -> Option<(usize, usize)> {
         self.tables.iter().enumerate().find_map(|(i, t)| {
             t.plan
                 .signal_index(name)

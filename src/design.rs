@@ -154,7 +154,11 @@ fn positive(name: &'static str, value: f64) -> Result<f64, DesignError> {
 
 /// Largest angle γ between a beam and the axis it measures that still resolves
 /// `resolution_mps` with bins of `bin_hz` (eq. 24 with S of eq. 21), radians.
-pub fn gamma_max(wavelength_m: f64, bin_hz: f64, resolution_mps: f64) -> Result<f64, DesignError> {
+pub(crate) fn gamma_max(
+    wavelength_m: f64,
+    bin_hz: f64,
+    resolution_mps: f64,
+) -> Result<f64, DesignError> {
     let needed = wavelength_m * bin_hz / (4.0 * resolution_mps);
     if needed > 1.0 {
         return Err(DesignError::Unreachable {

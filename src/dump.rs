@@ -89,7 +89,7 @@ impl DecodedSignal<'_> {
     /// The value printed with the precision its scale implies (see [`decimals`]); integers
     /// of up to 64 bits exactly; IEEE floats in their shortest exact form; `NA` for the
     /// not-available raw value.
-    pub fn value_text(&self) -> String {
+    pub(crate) fn value_text(&self) -> String {
         let p = self.plan;
         match self.value() {
             None => "NA".into(),

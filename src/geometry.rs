@@ -25,10 +25,10 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// Largest accepted 2-norm condition number of the beam matrix.
-pub const MAX_CONDITION_NUMBER: f64 = 1.0e6;
+pub(crate) const MAX_CONDITION_NUMBER: f64 = 1.0e6;
 
 /// How far a given "unit" vector's norm may stray from 1.
-pub const UNIT_TOLERANCE: f64 = 1.0e-6;
+pub(crate) const UNIT_TOLERANCE: f64 = 1.0e-6;
 
 /// Errors in building a geometry.
 #[derive(Debug, Error, PartialEq)]
@@ -98,13 +98,13 @@ impl Attitude {
     }
 
     /// `R_β` of eq. 10 (rotation about Y).
-    pub fn r_pitch(&self) -> Matrix3<f64> {
+    pub(crate) fn r_pitch(&self) -> Matrix3<f64> {
         let (s, c) = self.pitch_rad.sin_cos();
         Matrix3::new(c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c)
     }
 
     /// `R_φ` of eq. 11 (rotation about X).
-    pub fn r_roll(&self) -> Matrix3<f64> {
+    pub(crate) fn r_roll(&self) -> Matrix3<f64> {
         let (s, c) = self.roll_rad.sin_cos();
         Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)
     }
@@ -130,7 +130,7 @@ pub struct Geometry {
 }
 
 /// Unit vector of a beam with elevation `alpha` (below the horizontal) and azimuth `theta`.
-pub fn beam_vector(alpha_rad: f64, theta_rad: f64) -> Vector3<f64> {
+pub(crate) fn beam_vector(alpha_rad: f64, theta_rad: f64) -> Vector3<f64> {
     let (sa, ca) = alpha_rad.sin_cos();
     let (st, ct) = theta_rad.sin_cos();
     Vector3::new(ca * ct, ca * st, sa)
@@ -189,7 +189,10 @@ impl Geometry {
     }
 
     /// Beams from per-beam (α_i, θ_i) in radians.
-    pub fn from_angles(wavelength_m: f64, angles: &[(f64, f64)]) -> Result<Self, GeometryError> {
+    pub(crate) fn from_angles(
+        wavelength_m: f64,
+        angles: &[(f64, f64)],
+    ) -> Result<Self, GeometryError> {
         let mut beams = Vec::with_capacity(angles.len());
         for &(a, t) in angles {
             check_finite("alpha", a)?;
@@ -269,7 +272,7 @@ impl Geometry {
     }
 
     /// 3×N pseudo-inverse of M.
-    pub fn pseudo_inverse(&self) -> &DMatrix<f64> {
+    pub(crate) fn pseudo_inverse(&self) -> &DMatrix<f64> {
         &self.pinv
     }
 
@@ -279,12 +282,12 @@ impl Geometry {
     }
 
     /// `(α, θ)` in radians when this is a Janus layout built by [`Geometry::janus`].
-    pub fn janus_angles(&self) -> Option<(f64, f64)> {
+    pub(crate) fn janus_angles(&self) -> Option<(f64, f64)> {
         self.janus
     }
 
     /// Doppler shift scale 2/λ in Hz per (m/s).
-    pub fn doppler_scale(&self) -> f64 {
+    pub(crate) fn doppler_scale(&self) -> f64 {
         2.0 / self.wavelength_m
     }
 

@@ -524,7 +524,7 @@ pub struct Routing {
 
 impl Routing {
     /// The interface a frame logged on `logged` is sent on, `None` to skip it.
-    pub fn route<'a>(&'a self, logged: &'a str) -> Option<&'a str> {
+    pub(crate) fn route<'a>(&'a self, logged: &'a str) -> Option<&'a str> {
         if let Some(i) = &self.all_to {
             return Some(i);
         }

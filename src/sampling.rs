@@ -82,7 +82,7 @@ impl Sampling {
     }
 
     /// Parse a header text; an empty text is `None` (not recorded).
-    pub fn from_header_text(text: &str) -> Result<Option<Self>, toml::de::Error> {
+    pub(crate) fn from_header_text(text: &str) -> Result<Option<Self>, toml::de::Error> {
         if text.trim().is_empty() {
             return Ok(None);
         }
@@ -92,7 +92,7 @@ impl Sampling {
     /// The sampling mode recorded in the header of the recording at `path`. A file that
     /// cannot be opened or whose header does not read gives `Ok(None)`: the input reports
     /// that when it opens the file. A sampling text that does not parse is an error.
-    pub fn of_recording(path: &Path) -> Result<Option<Self>, SamplingError> {
+    pub(crate) fn of_recording(path: &Path) -> Result<Option<Self>, SamplingError> {
         let Ok(file) = std::fs::File::open(path) else {
             return Ok(None);
         };

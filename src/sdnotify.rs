@@ -76,7 +76,7 @@ impl Notifier {
     }
 
     /// From a `NOTIFY_SOCKET` value (`None`/empty: no notifier).
-    pub fn from_value(value: Option<&OsStr>) -> Result<Option<Self>, NotifyError> {
+    pub(crate) fn from_value(value: Option<&OsStr>) -> Result<Option<Self>, NotifyError> {
         match value {
             None => Ok(None),
             Some(v) if v.is_empty() => Ok(None),

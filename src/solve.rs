@@ -64,7 +64,7 @@ pub enum ComponentStatus {
 
 impl ComponentStatus {
     /// Whether a value is available (exact or with the no-heave assumption).
-    pub fn is_available(self) -> bool {
+    pub(crate) fn is_available(self) -> bool {
         self != ComponentStatus::Unavailable
     }
 }
@@ -107,7 +107,7 @@ impl Solution {
     }
 
     /// Vehicle slip angle `atan2(vy, vx)` (rad). Meaningless at standstill: gate it on speed.
-    pub fn slip_angle(&self) -> Option<f64> {
+    pub(crate) fn slip_angle(&self) -> Option<f64> {
         Some(self.component(1)?.atan2(self.component(0)?))
     }
 
@@ -120,7 +120,7 @@ impl Solution {
     }
 
     /// Whether any component relies on the no-heave assumption.
-    pub fn assumes_no_heave(&self) -> bool {
+    pub(crate) fn assumes_no_heave(&self) -> bool {
         self.status.contains(&ComponentStatus::AssumesNoHeave)
     }
 }
@@ -348,7 +348,7 @@ pub fn janus_pitch_eq18(alpha_rad: f64, theta_rad: f64, f: [f64; 3]) -> Option<f
 }
 
 /// The paper's level-corrected forward speed, eq. 17: `λ(f2−f1) / (4 cos α cos θ cos β)`.
-pub fn janus_vx_eq17(
+pub(crate) fn janus_vx_eq17(
     wavelength_m: f64,
     alpha_rad: f64,
     theta_rad: f64,

@@ -187,12 +187,12 @@ impl VehicleInput {
     }
 
     /// Whether a yaw rate is configured at all.
-    pub fn is_configured(&self) -> bool {
+    pub(crate) fn is_configured(&self) -> bool {
         self.source != VehicleSource::None
     }
 
     /// The live interface to read, for `can:IFACE`.
-    pub fn can_interface(&self) -> Option<&str> {
+    pub(crate) fn can_interface(&self) -> Option<&str> {
         match &self.source {
             VehicleSource::Can(i) => Some(i),
             _ => None,
@@ -244,7 +244,7 @@ impl VehicleInput {
 
     /// The coarse speed in use at `now_ns` (m/s): invalid when `[vehicle] speed` is absent,
     /// or its newest sample is missing, stale, not available or out of range.
-    pub fn speed_status(&self, now_ns: u64) -> SignalStatus {
+    pub(crate) fn speed_status(&self, now_ns: u64) -> SignalStatus {
         match &self.watch.speed {
             Some(w) if self.is_configured() => w.monitor.status(now_ns),
             _ => SignalStatus::Invalid(SignalFault::NotConfigured),
@@ -252,7 +252,7 @@ impl VehicleInput {
     }
 
     /// Time of the newest yaw-rate sample, ns.
-    pub fn newest_time_ns(&self) -> Option<u64> {
+    pub(crate) fn newest_time_ns(&self) -> Option<u64> {
         self.watch.yaw_rate.monitor.newest_time_ns()
     }
 }

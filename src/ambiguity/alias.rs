@@ -90,12 +90,6 @@ impl Aliasing {
         }
     }
 
-    /// Whether true Doppler `f_hz` is reported as itself (with assumed sign `sign` for real
-    /// unsigned), within `tol_hz`.
-    pub fn is_identity(self, f_hz: f64, fs_hz: f64, sign: Sign, tol_hz: f64) -> bool {
-        (self.observe(f_hz, fs_hz, sign) - f_hz).abs() <= tol_hz
-    }
-
     /// Every true Doppler in `[lo_hz, hi_hz]` that is reported as `measured_hz`, ascending,
     /// written to the front of `out`; returns how many. Two candidates closer than 1 Hz (a
     /// tone at a fold) count once. Without a sample rate (`fs_hz` not > 0) only the reported

@@ -144,18 +144,18 @@ impl AmbiguityConfig {
     }
 
     /// Half-width (m/s) of the window a coarse speed `speed_mps` puts around vx.
-    pub fn coarse_tolerance(&self, speed_mps: f64) -> f64 {
+    pub(crate) fn coarse_tolerance(&self, speed_mps: f64) -> f64 {
         self.coarse_speed_tolerance_mps
             + self.coarse_speed_tolerance_percent / 100.0 * speed_mps.abs()
     }
 
     /// Largest plausible |vz| (m/s) at horizontal speed `speed_mps`.
-    pub fn max_vertical_at(&self, speed_mps: f64) -> f64 {
+    pub(crate) fn max_vertical_at(&self, speed_mps: f64) -> f64 {
         self.max_vertical_speed_mps + speed_mps.abs() * self.max_pitch_deg.to_radians().tan()
     }
 
     /// Largest plausible |vy| (m/s) at longitudinal speed `vx_mps`.
-    pub fn max_lateral_at(&self, vx_mps: f64) -> f64 {
+    pub(crate) fn max_lateral_at(&self, vx_mps: f64) -> f64 {
         self.max_lateral_speed_mps + vx_mps.abs() * self.max_slip_deg.to_radians().tan()
     }
 }

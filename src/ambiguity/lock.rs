@@ -118,7 +118,8 @@ impl Lock {
     }
 
     /// Whether a lock has been lost since start (the start-up assumption is then spent).
-    pub fn has_lost_lock(&self) -> bool {
+    #[cfg(test)]
+    pub(crate) fn has_lost_lock(&self) -> bool {
         self.lost
     }
 

@@ -51,7 +51,7 @@ impl Predictor {
     }
 
     /// The predicted velocity at `t_ns`.
-    pub fn velocity_at(&self, t_ns: u64) -> Vector3<f64> {
+    pub(crate) fn velocity_at(&self, t_ns: u64) -> Vector3<f64> {
         let dt = t_ns.saturating_sub(self.t_ns) as f64 * 1e-9;
         self.v + self.a * dt
     }

@@ -206,7 +206,7 @@ impl Resolver {
     }
 
     /// A resolver from an already built solver (of the gateway's geometry).
-    pub fn from_solver(solver: Solver, cfg: &AmbiguityConfig) -> Self {
+    pub(crate) fn from_solver(solver: Solver, cfg: &AmbiguityConfig) -> Self {
         Resolver {
             solver,
             cfg: cfg.clone(),
@@ -237,7 +237,7 @@ impl Resolver {
 
     /// Whether `solution` lies inside the physical envelope (speed, reverse speed, |vy|, |vz|
     /// bounds); only available components are judged.
-    pub fn in_envelope(&self, s: &Solution) -> bool {
+    pub(crate) fn in_envelope(&self, s: &Solution) -> bool {
         let c = &self.cfg;
         let vx = s.component(0);
         let vy = s.component(1);
@@ -267,7 +267,7 @@ impl Resolver {
     /// The plausibility test of a measured velocity against a prediction: every exactly
     /// determined component within the physical window (widened by the measurement's own
     /// `gate·σ`), and the whole inside the envelope.
-    pub fn is_plausible(&self, s: &Solution, prior: &Prior) -> bool {
+    pub(crate) fn is_plausible(&self, s: &Solution, prior: &Prior) -> bool {
         if !self.in_envelope(s) {
             return false;
         }
@@ -576,6 +576,22 @@ mod tests {
         p.min(fs / 2.0 - p)
     }
 
+    /// Three valid beams, each with σ from `sigma_hz`.
+    fn three_valid<'a>(
+        aliasing: Aliasing,
+        fs_hz: f64,
+        doppler_hz: &'a [f64],
+        sigma_hz: &'a [Option<f64>],
+    ) -> Measured<'a> {
+        Measured {
+            aliasing,
+            fs_hz,
+            doppler_hz,
+            valid: &[true; 3],
+            sigma_hz,
+        }
+    }
+
     /// Property: random velocities within ±3 m/s of the band edge (straight, with slip and
     /// heave), a prediction off by up to 3σ (σ = 1 cm/s per axis), one block (1 ms) since
     /// the last accepted measurement, measurement noise σ_f = 2 kHz, every sampling mode:
@@ -647,13 +663,7 @@ mod tests {
         let (g, r) = setup();
         let v = Vector3::new(30.0, 0.0, 0.0);
         let meas = observe(&g, Aliasing::Iq, 40e6, v, 0.0, &mut rng);
-        let m_ok = Measured {
-            aliasing: Aliasing::Iq,
-            fs_hz: 40e6,
-            doppler_hz: &meas,
-            valid: &[true; 3],
-            sigma_hz: &[Some(1e3); 3],
-        };
+        let m_ok = three_valid(Aliasing::Iq, 40e6, &meas, &[Some(1e3); 3]);
         // A coarse speed of 30 m/s resolves the true measurement uniquely.
         let coarse = Prior::from_coarse_speed(30.0, r.config());
         let res = r.resolve(&m_ok, Some(&coarse), Selection::Unique);
@@ -683,13 +693,7 @@ mod tests {
             0.0,
             &mut rng,
         );
-        let m = Measured {
-            aliasing: Aliasing::Iq,
-            fs_hz: 40e6,
-            doppler_hz: &meas,
-            valid: &[true; 3],
-            sigma_hz: &[Some(1e3); 3],
-        };
+        let m = three_valid(Aliasing::Iq, 40e6, &meas, &[Some(1e3); 3]);
         let p = prior(Vector3::new(20.0, 0.0, 0.0), 0.01, 0.001);
         assert_eq!(
             r.resolve(&m, Some(&p), Selection::Track).verdict,
@@ -711,13 +715,7 @@ mod tests {
         let (g, r) = setup();
         let v = Vector3::new(45.0, 0.0, 0.0);
         let meas = observe(&g, Aliasing::Iq, 40e6, v, 1e3, &mut rng);
-        let m = Measured {
-            aliasing: Aliasing::Iq,
-            fs_hz: 40e6,
-            doppler_hz: &meas,
-            valid: &[true; 3],
-            sigma_hz: &[Some(1e3); 3],
-        };
+        let m = three_valid(Aliasing::Iq, 40e6, &meas, &[Some(1e3); 3]);
         assert_eq!(
             r.resolve(&m, None, Selection::Track).verdict,
             Verdict::Rejected(Reason::OutOfEnvelope)
@@ -754,13 +752,7 @@ mod tests {
             )
         };
         let meas = measure(14.5, &mut rng);
-        let m = Measured {
-            aliasing: Aliasing::RealUnsigned,
-            fs_hz: 10e6,
-            doppler_hz: &meas,
-            valid: &[true; 3],
-            sigma_hz: &[Some(1e3); 3],
-        };
+        let m = three_valid(Aliasing::RealUnsigned, 10e6, &meas, &[Some(1e3); 3]);
         let as_measured = r.resolve(&m, None, Selection::Track);
         assert_eq!(as_measured.verdict, Verdict::InBand, "looks in band");
         let env = Prior::envelope(r.config());
@@ -795,13 +787,7 @@ mod tests {
         let (g, r) = setup();
         for v in [Vector3::new(-0.8, 0.0, 0.0), Vector3::new(1.0, 1.1, 0.0)] {
             let meas = observe(&g, Aliasing::RealUnsigned, 10e6, v, 500.0, &mut rng);
-            let m = Measured {
-                aliasing: Aliasing::RealUnsigned,
-                fs_hz: 10e6,
-                doppler_hz: &meas,
-                valid: &[true; 3],
-                sigma_hz: &[Some(500.0); 3],
-            };
+            let m = three_valid(Aliasing::RealUnsigned, 10e6, &meas, &[Some(500.0); 3]);
             let as_measured = r.resolve(&m, None, Selection::Track).solution.unwrap();
             assert!(
                 (as_measured.velocity - v).amax() > 0.1,

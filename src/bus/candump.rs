@@ -72,7 +72,7 @@ impl std::fmt::Display for IfaceName {
 const HEX: &[u8; 16] = b"0123456789ABCDEF";
 
 /// Append the frame part (`123#DEADBEEF`, `123##1...`, `123#R`) to `out`.
-pub fn format_frame(out: &mut String, frame: &CanFrame) {
+pub(crate) fn format_frame(out: &mut String, frame: &CanFrame) {
     let (id, ext) = frame.raw_id();
     // Writing to a String cannot fail.
     let _ = if ext {
@@ -216,7 +216,7 @@ pub fn parse_line(text: &str, line_no: usize) -> Result<LogRecord, BusError> {
 }
 
 /// Parse the frame part of a line (`123#DEADBEEF`, ...).
-pub fn parse_frame(s: &str) -> Result<CanFrame, &'static str> {
+pub(crate) fn parse_frame(s: &str) -> Result<CanFrame, &'static str> {
     let (id_s, rest) = s
         .split_once('#')
         .ok_or("frame needs '#' between ID and data")?;

@@ -186,7 +186,7 @@ impl BusHealth {
     /// The interface was reopened after it had gone down: bringing a CAN interface up
     /// restarts its controller, so it is error active again (recovering, see
     /// [`RECOVERY_HOLD`]) even if the restart's error frame went to the closed socket.
-    pub fn on_reopened(&mut self, now: Instant) {
+    pub(crate) fn on_reopened(&mut self, now: Instant) {
         if self.state != ControllerState::ErrorActive {
             tracing::info!("CAN controller back after the interface was reopened");
             self.state = ControllerState::ErrorActive;

@@ -60,12 +60,12 @@ impl Timestamp {
     }
 
     /// From a system time (the epoch if before 1970).
-    pub fn from_system_time(t: SystemTime) -> Self {
+    pub(crate) fn from_system_time(t: SystemTime) -> Self {
         Self::from_duration(t.duration_since(UNIX_EPOCH).unwrap_or_default())
     }
 
     /// As a duration since the epoch.
-    pub fn as_duration(&self) -> Duration {
+    pub(crate) fn as_duration(&self) -> Duration {
         Duration::new(self.secs, self.micros * 1000)
     }
 

@@ -88,7 +88,7 @@ impl Output {
     }
 
     /// Whether the interface is currently down.
-    pub fn is_down(&self) -> bool {
+    pub(crate) fn is_down(&self) -> bool {
         self.next_retry.is_some()
     }
 
@@ -179,7 +179,7 @@ impl Output {
     }
 
     /// When the next retry is due, if the interface is down.
-    pub fn next_retry(&self) -> Option<Instant> {
+    pub(crate) fn next_retry(&self) -> Option<Instant> {
         self.next_retry
     }
 }

@@ -27,7 +27,7 @@ use std::io;
 use std::time::Instant;
 
 /// Map an OS error of interface `iface` to the bus error the caller acts on.
-pub fn map_io(iface: &str, what: &str, e: io::Error) -> BusError {
+pub(crate) fn map_io(iface: &str, what: &str, e: io::Error) -> BusError {
     match e.raw_os_error() {
         Some(libc::ENOBUFS) | Some(libc::EAGAIN) => BusError::WouldBlock,
         Some(libc::ENETDOWN) | Some(libc::ENODEV) | Some(libc::ENXIO) => BusError::InterfaceDown {
@@ -43,7 +43,7 @@ pub fn map_io(iface: &str, what: &str, e: io::Error) -> BusError {
 }
 
 /// Convert a codec frame to a socketcan frame.
-pub fn to_socketcan(f: &CanFrame) -> Result<CanAnyFrame, BusError> {
+pub(crate) fn to_socketcan(f: &CanFrame) -> Result<CanAnyFrame, BusError> {
     use embedded_can::Frame;
     let bad = || BusError::BadFrame(format!("{f:?}"));
     if f.is_remote_frame() {
@@ -67,7 +67,7 @@ pub fn to_socketcan(f: &CanFrame) -> Result<CanAnyFrame, BusError> {
 }
 
 /// Convert a socketcan frame to a codec frame; error frames become [`BusError::ErrorFrame`].
-pub fn from_socketcan(f: &CanAnyFrame) -> Result<CanFrame, BusError> {
+pub(crate) fn from_socketcan(f: &CanAnyFrame) -> Result<CanFrame, BusError> {
     let bad = || BusError::BadFrame(format!("{f:?}"));
     match f {
         CanAnyFrame::Normal(d) => {
@@ -140,7 +140,7 @@ impl FrameSink for SocketCanSink {
 }
 
 /// Most error frames read per [`FrameSink::poll_health`] call.
-pub const MAX_ERROR_FRAMES_PER_POLL: usize = 64;
+pub(crate) const MAX_ERROR_FRAMES_PER_POLL: usize = 64;
 
 /// Feed one frame read from the output socket to `health` (data frames are ignored: the
 /// socket's filter drops them anyway).

@@ -3,7 +3,7 @@
 use super::run::ConfigArgs;
 use anyhow::Result;
 use tldv::ambiguity::TrackingLimits;
-use tldv::assemble::{build_encoder, build_pipeline, send_plan};
+use tldv::assemble::{build_encoder, build_pipeline, build_vehicle, send_plan};
 use tldv::config::InputSource;
 use tldv::design::{design, tracking, Sampling, SamplingPlan};
 use tldv::dsp::Direction;
@@ -22,6 +22,9 @@ pub fn run(args: Args) -> Result<()> {
     let config = args.config.effective()?;
     let (encoder, _db) = build_encoder(&config)?;
     let plan = send_plan(&config, &encoder)?;
+    // The vehicle stage as `run` builds it: its DBC, the yaw-rate and speed signals in it,
+    // a `log:` file (a `can:` interface is not opened here).
+    let vehicle = build_vehicle(&config, std::time::Instant::now())?;
     let g = config.geometry.build()?;
     println!("config   {}", config.origin);
     println!(
@@ -42,6 +45,16 @@ pub fn run(args: Args) -> Result<()> {
                 .display()
                 .to_string())
     );
+    if vehicle.is_some() {
+        let v = config.vehicle_config();
+        println!(
+            "vehicle  {} reference point(s), yaw rate {}.{} from {}",
+            config.reference_points.len(),
+            v.yaw_rate.message,
+            v.yaw_rate.signal,
+            v.source
+        );
+    }
     println!(
         "geometry {} beams, λ {} nm, condition number {:.3}",
         g.beam_count(),

@@ -93,7 +93,7 @@ pub fn extract(data: &[u8], order: ByteOrder, start: u32, len: u32) -> u64 {
 }
 
 /// Sign-extend the low `len` bits of `raw`.
-pub fn sign_extend(raw: u64, len: u32) -> i64 {
+pub(crate) fn sign_extend(raw: u64, len: u32) -> i64 {
     if len >= 64 {
         raw as i64
     } else {

@@ -20,7 +20,7 @@ use crc::{Crc, CRC_8_GSM_A};
 static P11: Crc<u8> = Crc::<u8>::new(&CRC_8_GSM_A);
 
 /// Largest alive-counter value; the counter wraps from here to 0.
-pub const COUNTER_MAX: u8 = 14;
+pub(crate) const COUNTER_MAX: u8 = 14;
 
 /// Profile 11 CRC of `data` with Data ID `data_id`, skipping the byte at `crc_byte`.
 pub fn crc(data_id: u16, data: &[u8], crc_byte: usize) -> u8 {

@@ -4,7 +4,7 @@ use embedded_can::{ExtendedId, Id, StandardId};
 use std::fmt;
 
 /// Largest payload of any frame: CAN FD carries up to 64 bytes.
-pub const MAX_DATA: usize = 64;
+pub(crate) const MAX_DATA: usize = 64;
 
 /// Payload lengths a CAN FD frame can have (the DLC 9..15 steps are 12, 16, 20, 24, 32, 48, 64).
 pub const FD_LENGTHS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64];
@@ -72,7 +72,7 @@ impl CanFrame {
     }
 
     /// Whether the FD bit-rate-switch flag is set.
-    pub fn is_brs(&self) -> bool {
+    pub(crate) fn is_brs(&self) -> bool {
         self.brs
     }
 

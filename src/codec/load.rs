@@ -51,11 +51,6 @@ impl Database {
             other => other,
         })
     }
-
-    /// [`Database::load_file`] for a database that is only decoded.
-    pub fn load_decode_file(path: &Path) -> Result<Self, CodecError> {
-        Self::load_file(path, DbcKind::Decode)
-    }
 }
 
 #[cfg(test)]

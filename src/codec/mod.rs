@@ -38,7 +38,7 @@ pub(crate) mod plan;
 pub(crate) mod require;
 
 pub use bits::ByteOrder;
-pub use frame::{make_id, raw_id, CanFrame, MAX_DATA};
+pub use frame::{make_id, raw_id, CanFrame};
 pub use load::{decode_text, DbcKind};
 pub use mux::Selector;
 pub use plan::{Database, E2eLayout, MessagePlan, MuxRole, SignalPlan, ValueKind};

@@ -28,7 +28,7 @@ pub enum ValueKind {
 
 /// Name of the message placeholder Vector tools use for signals assigned to no frame; it is
 /// skipped when a DBC is loaded (as cantools does).
-pub const PLACEHOLDER_MESSAGE: &str = "VECTOR__INDEPENDENT_SIG_MSG";
+pub(crate) const PLACEHOLDER_MESSAGE: &str = "VECTOR__INDEPENDENT_SIG_MSG";
 
 /// Role of a signal in multiplexing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -136,13 +136,13 @@ impl SignalPlan {
     }
 
     /// Whether physical values are exactly the raw integers (factor 1, offset 0, integer).
-    pub fn is_identity_integer(&self) -> bool {
+    pub(crate) fn is_identity_integer(&self) -> bool {
         self.value_kind == ValueKind::Integer && self.factor == 1.0 && self.offset == 0.0
     }
 
     /// The number a switch's raw value selects pages by: the raw value, or for a scaled
     /// switch its physical value truncated (cantools' rule); `None` if negative or not finite.
-    pub fn mux_key(&self, raw: u64) -> Option<u64> {
+    pub(crate) fn mux_key(&self, raw: u64) -> Option<u64> {
         if self.is_identity_integer() {
             return u64::try_from(self.raw_value(raw)).ok();
         }
@@ -153,7 +153,7 @@ impl SignalPlan {
     }
 
     /// The raw integer with sign extension applied.
-    pub fn raw_value(&self, raw: u64) -> i128 {
+    pub(crate) fn raw_value(&self, raw: u64) -> i128 {
         if self.signed {
             i128::from(bits::sign_extend(raw, self.len))
         } else {
@@ -174,7 +174,7 @@ impl SignalPlan {
     }
 
     /// Write the not-available raw value; an error if the DBC defines none for this signal.
-    pub fn encode_na(&self, data: &mut [u8]) -> Result<(), CodecError> {
+    pub(crate) fn encode_na(&self, data: &mut [u8]) -> Result<(), CodecError> {
         match self.na_raw {
             Some(raw) => {
                 self.encode_raw(data, raw);
@@ -187,7 +187,7 @@ impl SignalPlan {
     }
 
     /// Write a raw integer (low `len` bits).
-    pub fn encode_raw(&self, data: &mut [u8], raw: u64) {
+    pub(crate) fn encode_raw(&self, data: &mut [u8], raw: u64) {
         if let (Some(shift), Ok(word)) = (self.word_shift, <&mut [u8; 8]>::try_from(&mut *data)) {
             bits::insert_word(word, self.byte_order, shift, self.len, raw);
         } else {
@@ -372,7 +372,7 @@ pub struct Database {
 }
 
 /// Name of the message attribute holding the Profile 11 Data ID (−1 or absent: no E2E).
-pub const E2E_ATTRIBUTE: &str = "TLDV_E2EDataID";
+pub(crate) const E2E_ATTRIBUTE: &str = "TLDV_E2EDataID";
 
 impl Database {
     /// Parse and compile DBC text as a send database ([`DbcKind::Send`]).
@@ -398,7 +398,7 @@ impl Database {
     }
 
     /// Compile a parsed DBC of the given kind.
-    pub fn compile_kind(dbc: &Dbc, kind: DbcKind) -> Result<Self, CodecError> {
+    pub(crate) fn compile_kind(dbc: &Dbc, kind: DbcKind) -> Result<Self, CodecError> {
         let mut messages: Vec<MessagePlan> = Vec::with_capacity(dbc.messages.len());
         let mut by_id = HashMap::new();
         for m in &dbc.messages {

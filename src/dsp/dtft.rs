@@ -31,7 +31,7 @@ pub const NF: usize = 3;
 type RowPhasors = [[f32; V]; 2 * NF];
 
 /// Σ_{n=0}^{N−1} e^{j2πμn/N}: the (unnormalised) Dirichlet kernel at μ bins.
-pub fn dirichlet(mu: f64, n: usize) -> Complex64 {
+pub(crate) fn dirichlet(mu: f64, n: usize) -> Complex64 {
     let nf = n as f64;
     let den = (PI * mu / nf).sin();
     if den.abs() < 1e-12 {
@@ -171,7 +171,7 @@ impl Dtft {
 
     /// As [`Dtft::eval_real`] for a complex block given interleaved (re, im, re, im, ...),
     /// `x.len() == 2·padded_len(n)`, zero tail.
-    pub fn eval_complex(&mut self, x: &[f32], nu: f64) -> [Complex64; NF] {
+    pub(crate) fn eval_complex(&mut self, x: &[f32], nu: f64) -> [Complex64; NF] {
         let col = self.prepare(nu);
         let acc = accumulate::<{ 2 * L / V }>(as_rows(x), &self.row_phasors);
         // Column b holds values 2b (re) and 2b+1 (im); with S_c = Σ_a v·cr, S_s = Σ_a v·ci:

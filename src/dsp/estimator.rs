@@ -195,6 +195,7 @@ enum Plan {
 
 impl Plan {
     /// Whether both are the same plan object (shared through one [`FftPlans`]).
+    #[cfg(test)]
     fn same(&self, other: &Plan) -> bool {
         match (self, other) {
             (Plan::Real(a), Plan::Real(b)) => Arc::ptr_eq(a, b),
@@ -350,7 +351,10 @@ impl BeamEstimator {
 
     /// [`BeamEstimator::new`] with the FFT plan taken from (and cached in) `plans`: the
     /// estimators of all beams share one plan and its twiddle tables.
-    pub fn with_plans(cfg: &EstimatorConfig, plans: &mut FftPlans) -> Result<Self, DspError> {
+    pub(crate) fn with_plans(
+        cfg: &EstimatorConfig,
+        plans: &mut FftPlans,
+    ) -> Result<Self, DspError> {
         cfg.validate()?;
         let n = cfg.n;
         let k = cfg.averaging_blocks;
@@ -405,7 +409,8 @@ impl BeamEstimator {
     }
 
     /// Whether `other` uses the very same FFT plan (both made through one [`FftPlans`]).
-    pub fn shares_plan_with(&self, other: &BeamEstimator) -> bool {
+    #[cfg(test)]
+    pub(crate) fn shares_plan_with(&self, other: &BeamEstimator) -> bool {
         self.plan.same(&other.plan)
     }
 
@@ -489,7 +494,7 @@ impl BeamEstimator {
 
     /// Estimate from K·N real samples of any [`Sample`] type (the typed methods above are
     /// this with `T` fixed).
-    pub fn estimate_real<T: Sample>(&mut self, x: &[T]) -> Estimate {
+    pub(crate) fn estimate_real<T: Sample>(&mut self, x: &[T]) -> Estimate {
         if !self.cfg.direction.is_real() {
             return self.wrong_mode(x.len());
         }
@@ -497,7 +502,7 @@ impl BeamEstimator {
     }
 
     /// Estimate from K·N complex samples, interleaved I, Q, of any [`Sample`] type.
-    pub fn estimate_iq<T: Sample>(&mut self, x: &[T]) -> Estimate {
+    pub(crate) fn estimate_iq<T: Sample>(&mut self, x: &[T]) -> Estimate {
         if self.cfg.direction.is_real() {
             return self.wrong_mode(x.len());
         }

@@ -55,7 +55,7 @@ pub fn jacobsen(x: [Complex64; 3], n: usize) -> f64 {
 
 /// Parabola through the log-magnitudes of the three bins (works with any window; biased
 /// on an unwindowed spectrum).
-pub fn parabolic_log(x: [Complex64; 3]) -> f64 {
+pub(crate) fn parabolic_log(x: [Complex64; 3]) -> f64 {
     let tiny = 1e-300;
     let (a, b, c) = (
         x[0].norm().max(tiny).ln(),

@@ -42,11 +42,11 @@ mod line;
 pub mod synth;
 
 pub use config::{Direction, EstimatorConfig, EstimatorKind, Sign, Window};
-pub use dtft::{dirichlet, Dtft};
+pub use dtft::Dtft;
 pub use estimator::{BeamEstimator, Estimate, FftPlans, Invalid, Sample, WIDE_LINE_BINS};
 pub use interp::{
-    crlb_var_complex_hz2, crlb_var_hz2, crlb_var_real_hz2, jacobsen, macleod, parabolic_log,
-    quinn2, three_bin_offset,
+    crlb_var_complex_hz2, crlb_var_hz2, crlb_var_real_hz2, jacobsen, macleod, quinn2,
+    three_bin_offset,
 };
 pub use line::KAPPA;
 

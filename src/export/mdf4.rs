@@ -222,7 +222,7 @@ fn write_channels(buf: &mut Buf, channels: &[Channel]) -> u64 {
 
 /// Serialise a whole file: `start_ns` (ns since the Unix epoch, UTC) is the time the master
 /// channels count from.
-pub fn to_bytes(start_ns: u64, groups: &[Group]) -> Vec<u8> {
+pub(crate) fn to_bytes(start_ns: u64, groups: &[Group]) -> Vec<u8> {
     let mut buf = Buf {
         bytes: Vec::with_capacity(4096 + groups.iter().map(|g| g.records.len()).sum::<usize>()),
     };

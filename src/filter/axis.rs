@@ -32,7 +32,7 @@ pub struct Innovation {
 
 impl Innovation {
     /// Normalised distance |ν|/√S (in σ).
-    pub fn sigmas(&self) -> f64 {
+    pub(crate) fn sigmas(&self) -> f64 {
         self.nu.abs() / self.s.sqrt()
     }
 }
@@ -48,7 +48,7 @@ pub struct AxisFilter {
 
 /// Initial σ of the acceleration when the filter (re)starts (m/s²): anything a road vehicle
 /// does is well inside it.
-pub const INITIAL_ACCEL_SIGMA: f64 = 10.0;
+pub(crate) const INITIAL_ACCEL_SIGMA: f64 = 10.0;
 
 impl AxisFilter {
     /// A filter with jerk density `jerk_mps3²` ((m/s³)²/Hz), not started.
@@ -65,13 +65,13 @@ impl AxisFilter {
     }
 
     /// Head time (ns) of the last update, if started.
-    pub fn last_update_ns(&self) -> Option<u64> {
+    pub(crate) fn last_update_ns(&self) -> Option<u64> {
         self.state.map(|(t, _)| t)
     }
 
     /// The state predicted to head time `t_ns` (never backwards: a time before the last
     /// update gives the posterior at the last update). `None` before the first update.
-    pub fn predict(&self, t_ns: u64) -> Option<AxisState> {
+    pub(crate) fn predict(&self, t_ns: u64) -> Option<AxisState> {
         let (t0, s) = self.state?;
         let dt = t_ns.saturating_sub(t0) as f64 * 1e-9;
         Some(propagate(&s, dt, self.q))

@@ -25,7 +25,7 @@
 mod axis;
 mod config;
 
-pub use axis::{AxisFilter, AxisState, Innovation, INITIAL_ACCEL_SIGMA};
+pub use axis::{AxisFilter, AxisState, Innovation};
 pub use config::{FilterConfig, FilterMode};
 
 /// Errors of this module (configuration only; bad measurements are skipped, not errors).
@@ -148,7 +148,8 @@ impl VelocityFilter {
 
     /// The measurement variance the filter uses for `m` on `axis`: the larger of the
     /// measurement's own and the averaged innovation scatter.
-    pub fn effective_variance(&self, axis: usize, m: &AxisMeasurement) -> f64 {
+    #[cfg(test)]
+    pub(crate) fn effective_variance(&self, axis: usize, m: &AxisMeasurement) -> f64 {
         let s = self.axes.get(axis).and_then(|a| a.scatter);
         match m.variance.filter(|v| *v > 0.0) {
             Some(v) => v.max(s.unwrap_or(0.0)),

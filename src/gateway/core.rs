@@ -90,13 +90,13 @@ impl Core {
     }
 
     /// Add the vehicle stage (mounting, reference points, yaw rate).
-    pub fn with_vehicle(mut self, vehicle: VehicleCore) -> Self {
+    pub(crate) fn with_vehicle(mut self, vehicle: VehicleCore) -> Self {
         self.vehicle = Some(vehicle);
         self
     }
 
     /// The vehicle stage, if configured.
-    pub fn vehicle_mut(&mut self) -> Option<&mut VehicleCore> {
+    pub(crate) fn vehicle_mut(&mut self) -> Option<&mut VehicleCore> {
         self.vehicle.as_mut()
     }
 
@@ -122,7 +122,7 @@ impl Core {
     }
 
     /// A record was rejected: count it; log the first few, then at most every 10 s.
-    pub fn on_malformed(&mut self, why: &str, now: Instant) {
+    pub(crate) fn on_malformed(&mut self, why: &str, now: Instant) {
         self.malformed += 1;
         self.tracker.counters.malformed = u32::try_from(self.malformed).unwrap_or(u32::MAX);
         let quiet = self
@@ -137,7 +137,7 @@ impl Core {
 
     /// Sender control rejected a datagram or connection (`why` names the peer): count it
     /// (`TLDV_Quality.RejectedSenders`); log the first few, then at most every 10 s.
-    pub fn on_rejected(&mut self, why: &str, now: Instant) {
+    pub(crate) fn on_rejected(&mut self, why: &str, now: Instant) {
         self.rejected += 1;
         self.tracker.counters.rejected = u32::try_from(self.rejected).unwrap_or(u32::MAX);
         if let Some(left_out) = self.rejected_log.allow(now) {
@@ -151,7 +151,7 @@ impl Core {
     /// The input dropped `n` records (the oldest) because its queue was full: count them
     /// (the ECU sees them in `TLDV_Quality.SequenceGaps`); log the first few reports, then at
     /// most every 10 s.
-    pub fn on_overrun(&mut self, n: u64, now: Instant) {
+    pub(crate) fn on_overrun(&mut self, n: u64, now: Instant) {
         self.overruns += n;
         if let Some(left_out) = self.overrun_log.allow(now) {
             tracing::warn!(
@@ -218,7 +218,7 @@ impl Core {
 
 /// Offline, how much of a gap in head time between two records is filled with the frames
 /// the cycle would have sent (time enough for staleness to show on the bus).
-pub const MAX_GAP_FILL: Duration = Duration::from_secs(10);
+pub(crate) const MAX_GAP_FILL: Duration = Duration::from_secs(10);
 
 /// Run records through `pipeline` and `core` on the head's own clock, as fast as possible:
 /// cyclic messages fall at head-time deadlines, so the candump log looks as if recorded live.

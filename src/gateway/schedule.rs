@@ -75,7 +75,7 @@ impl Schedule {
 
     /// Take every message due at `now` (calls `emit` for each, in plan order) and advance
     /// the schedule.
-    pub fn take_due(&mut self, now: Instant, mut emit: impl FnMut(MessageKind)) {
+    pub(crate) fn take_due(&mut self, now: Instant, mut emit: impl FnMut(MessageKind)) {
         for e in &mut self.entries {
             let Some(due) = e.next_due else { continue };
             if due > now {

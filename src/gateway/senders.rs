@@ -80,7 +80,7 @@ fn prefix_eq(a: u128, b: u128, prefix: u8, bits: u32) -> bool {
 }
 
 /// Parse the whole `input.allowed_senders` list.
-pub fn parse_allowed(list: &[String]) -> Result<Vec<IpRange>, String> {
+pub(crate) fn parse_allowed(list: &[String]) -> Result<Vec<IpRange>, String> {
     list.iter().map(|s| IpRange::parse(s)).collect()
 }
 
@@ -155,7 +155,7 @@ impl SenderGate {
 
     /// `peer` delivered a valid record at `now`: it is (or stays) the head. Returns `true`
     /// when the head changed (a new head, or a takeover after the old one went silent).
-    pub fn on_valid(&mut self, peer: SocketAddr, now: Instant) -> bool {
+    pub(crate) fn on_valid(&mut self, peer: SocketAddr, now: Instant) -> bool {
         let changed = self.head(now) != Some(peer);
         self.head = Some((peer, now));
         changed

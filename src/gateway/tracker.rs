@@ -25,7 +25,6 @@ use crate::filter::{
 };
 use crate::signals::{AmbiguitySignals, DopplerSignal, GatewaySignals, InfoSignals, SensorState};
 use crate::solve::{ComponentStatus, Solution, SolveError, Solver, MAX_BEAMS};
-use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
@@ -234,7 +233,7 @@ impl Tracker {
     }
 
     /// The same tracker with the `[ambiguity]` limits `cfg` (alias resolution and lock).
-    pub fn with_ambiguity(mut self, cfg: &AmbiguityConfig) -> Self {
+    pub(crate) fn with_ambiguity(mut self, cfg: &AmbiguityConfig) -> Self {
         self.lock = Lock::new(Resolver::from_solver(self.solver.clone(), cfg));
         self
     }
@@ -242,7 +241,7 @@ impl Tracker {
     /// A fresh coarse speed (m/s, e.g. wheel speed from the vehicle bus), or `None` when
     /// there is none or it went stale: it resolves the aliases at start-up and after a lost
     /// lock, and drops a lock that disagrees with it.
-    pub fn set_coarse_speed(&mut self, speed_mps: Option<f64>) {
+    pub(crate) fn set_coarse_speed(&mut self, speed_mps: Option<f64>) {
         self.coarse_speed_mps = speed_mps;
     }
 
@@ -251,37 +250,15 @@ impl Tracker {
         &self.lock
     }
 
-    /// The filter's prediction (velocity, covariance) at head time `t_ns`, when it has vx
-    /// and vy; a vz it lacks is taken as 0 with the envelope's spread.
-    pub fn filter_prediction(&self, t_ns: u64) -> Option<(Vector3<f64>, Matrix3<f64>)> {
-        if !self.kalman() {
-            return None;
-        }
-        let p = [0, 1, 2].map(|j| self.filter.axis(j).and_then(|a| a.predict(t_ns)));
-        let (x, y) = (p[0]?, p[1]?);
-        let (z, zvar) = match p[2] {
-            Some(z) => (z.v, z.p[0][0]),
-            None => {
-                let c = self.lock.resolver().config();
-                let w = c.max_vertical_at(x.v.hypot(y.v)) / c.gate_sigma;
-                (0.0, w * w)
-            }
-        };
-        Some((
-            Vector3::new(x.v, y.v, z),
-            Matrix3::from_diagonal(&Vector3::new(x.p[0][0], y.p[0][0], zvar)),
-        ))
-    }
-
     /// The same tracker with the cycle filter configured by `cfg` (`[filter]`).
-    pub fn with_filter(mut self, cfg: &FilterConfig) -> Result<Self, FilterError> {
+    pub(crate) fn with_filter(mut self, cfg: &FilterConfig) -> Result<Self, FilterError> {
         self.filter = VelocityFilter::new(cfg)?;
         Ok(self)
     }
 
     /// The resolution of vx, vy, vz on the bus (m/s, the DBC factors): the σ the filter
     /// sends then describes the value as received, `√(σ² + step²/12)`.
-    pub fn set_value_steps(&mut self, steps: [f64; 3]) {
+    pub(crate) fn set_value_steps(&mut self, steps: [f64; 3]) {
         self.value_steps = steps.map(|s| if s.is_finite() { s.abs() } else { 0.0 });
     }
 
@@ -364,8 +341,7 @@ impl Tracker {
         // predicts with its own α-β tracker and innovation scatter, not with the cycle
         // filter's prediction: measured on fold_real, the filter's smaller σ picked the wrong
         // mirror at the real-unsigned fold (132 of 174 valid frames wrong by > 0.3 m/s),
-        // the lock's own prediction none ([`Tracker::filter_prediction`] gives the filter's
-        // for a caller that wants it).
+        // the lock's own prediction none.
         let prediction = None;
         let ambiguity = self.lock.step(
             m.head_time_ns,
@@ -504,7 +480,7 @@ impl Tracker {
     }
 
     /// Whether the newest measurement is older than the input timeout at `now` (or absent).
-    pub fn is_stale(&self, now: Instant) -> bool {
+    pub(crate) fn is_stale(&self, now: Instant) -> bool {
         self.age(now)
             .is_none_or(|a| a > Duration::from_millis(self.gating.input_timeout_ms))
     }
@@ -665,6 +641,7 @@ impl Tracker {
 mod tests {
     use super::*;
     use crate::geometry::{Attitude, GeometryConfig};
+    use nalgebra::Vector3;
 
     fn tracker() -> (Tracker, crate::geometry::Geometry) {
         let g = GeometryConfig::default().build().unwrap();

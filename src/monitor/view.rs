@@ -102,7 +102,7 @@ fn signal_lines(row: &MessageRow, width: usize) -> Vec<Line<'static>> {
 }
 
 /// The status line under the table.
-pub fn status_line(state: &MonitorState, source: &str) -> String {
+pub(crate) fn status_line(state: &MonitorState, source: &str) -> String {
     let mut s = format!(
         "{source} · {} frames · {} messages",
         state.frames,
@@ -122,7 +122,7 @@ pub fn status_line(state: &MonitorState, source: &str) -> String {
 }
 
 /// Rows needed to show everything at `width` columns (header, rows, status).
-pub fn needed_height(state: &MonitorState, width: u16) -> u16 {
+pub(crate) fn needed_height(state: &MonitorState, width: u16) -> u16 {
     let sig_w = signals_width(width);
     let body: usize = state
         .rows

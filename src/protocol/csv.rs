@@ -26,7 +26,7 @@ pub struct CsvRow {
 }
 
 /// The header line for `beams` beams (without newline).
-pub fn header_line(beams: usize) -> String {
+pub(crate) fn header_line(beams: usize) -> String {
     let mut s = String::from("t_s");
     for i in 1..=beams {
         s.push_str(&format!(",f{i}_hz"));

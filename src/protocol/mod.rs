@@ -62,13 +62,13 @@ pub use record::{
 use thiserror::Error;
 
 /// Record magic, the ASCII bytes `TLDV`.
-pub const MAGIC: [u8; 4] = *b"TLDV";
+pub(crate) const MAGIC: [u8; 4] = *b"TLDV";
 /// The protocol version this code writes and reads.
 pub const VERSION: u8 = 1;
 /// Length of a version-1 record header in bytes.
 pub const HEADER_LEN: usize = 48;
 /// Length of the CRC-32 trailer in bytes.
-pub const CRC_LEN: usize = 4;
+pub(crate) const CRC_LEN: usize = 4;
 /// Most beams a record may carry.
 pub const MAX_BEAMS: usize = 8;
 /// Most samples per beam a record may carry.

@@ -38,9 +38,9 @@ pub fn crc32(bytes: &[u8]) -> u32 {
 pub const DOPPLER_BEAM_LEN: usize = 16;
 
 /// Flag bit: the beam's frequency is valid.
-pub const FLAG_VALID: u8 = 0x01;
+pub(crate) const FLAG_VALID: u8 = 0x01;
 /// Flag bit: the frequency's sign was assumed (real unsigned sampling), not measured.
-pub const FLAG_SIGN_ASSUMED: u8 = 0x02;
+pub(crate) const FLAG_SIGN_ASSUMED: u8 = 0x02;
 
 /// What a record carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -55,7 +55,7 @@ pub enum RecordKind {
 
 impl RecordKind {
     /// Kind from its wire code.
-    pub fn from_code(code: u8) -> Result<Self, ProtocolError> {
+    pub(crate) fn from_code(code: u8) -> Result<Self, ProtocolError> {
         match code {
             1 => Ok(RecordKind::Doppler),
             2 => Ok(RecordKind::RealSamples),
@@ -91,7 +91,7 @@ pub enum SampleFormat {
 
 impl SampleFormat {
     /// Format from its wire code.
-    pub fn from_code(code: u8) -> Result<Self, ProtocolError> {
+    pub(crate) fn from_code(code: u8) -> Result<Self, ProtocolError> {
         match code {
             0 => Ok(SampleFormat::None),
             1 => Ok(SampleFormat::I16),
@@ -103,7 +103,7 @@ impl SampleFormat {
     }
 
     /// Bytes per sample.
-    pub fn sample_len(self) -> usize {
+    pub(crate) fn sample_len(self) -> usize {
         match self {
             SampleFormat::None => 0,
             SampleFormat::I16 => 2,

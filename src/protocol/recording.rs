@@ -30,13 +30,13 @@ use std::io::{Read, Write};
 /// Recording file magic.
 pub const FILE_MAGIC: [u8; 8] = *b"TLDVREC\0";
 /// Recording file version this code writes (it reads 1 and 2).
-pub const FILE_VERSION: u16 = 2;
+pub(crate) const FILE_VERSION: u16 = 2;
 /// The first version, without the sampling text.
 const FILE_VERSION_1: u16 = 1;
 /// Fixed part of the file header.
-pub const FILE_HEADER_FIXED_LEN: usize = 24;
+pub(crate) const FILE_HEADER_FIXED_LEN: usize = 24;
 /// Bytes before each record in an entry (receive time + length).
-pub const ENTRY_PREFIX_LEN: usize = 12;
+pub(crate) const ENTRY_PREFIX_LEN: usize = 12;
 
 /// What the file header says.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]

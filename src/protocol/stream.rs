@@ -15,7 +15,7 @@ use super::{ProtocolError, MAX_RECORD_LEN};
 use std::io::{ErrorKind, Read, Write};
 
 /// Length of the frame prefix.
-pub const PREFIX_LEN: usize = 4;
+pub(crate) const PREFIX_LEN: usize = 4;
 
 pub(crate) fn check_len(len: usize) -> Result<usize, ProtocolError> {
     if len > MAX_RECORD_LEN {

@@ -79,8 +79,8 @@ impl Notify {
         })
     }
 
-    fn send(&self, what: &str) {
-        if let Err(e) = self.notifier.notify(what) {
+    fn send(&self, what: impl Fn(&Notifier) -> Result<(), crate::sdnotify::NotifyError>) {
+        if let Err(e) = what(&self.notifier) {
             tracing::warn!("sd_notify: {}", crate::report::chain(&e));
         }
     }
@@ -159,7 +159,7 @@ pub async fn run_loop(
 ) -> Result<RunSummary, ServiceError> {
     let mut dog = None;
     if let Some(n) = &notify {
-        n.send("READY=1");
+        n.send(Notifier::ready);
         if let Some(timeout) = n.watchdog {
             dog = Some(
                 watchdog::spawn(n.notifier.clone(), progress.clone(), timeout)
@@ -169,7 +169,7 @@ pub async fn run_loop(
     }
     let result = service_loop(config, encoder, output, &mut events, shutdown, &progress).await;
     if let Some(n) = &notify {
-        n.send("STOPPING=1");
+        n.send(Notifier::stopping);
     }
     progress.stop();
     if let Some(h) = dog {

@@ -84,12 +84,12 @@ impl<T> RecordQueue<T> {
     }
 
     /// The oldest record, if any.
-    pub fn pop(&mut self) -> Option<Queued<T>> {
+    pub(crate) fn pop(&mut self) -> Option<Queued<T>> {
         self.queue.pop_front()
     }
 
     /// Give a processed record's buffer back for reuse.
-    pub fn recycle(&mut self, bytes: Vec<u8>) {
+    pub(crate) fn recycle(&mut self, bytes: Vec<u8>) {
         if self.free.len() <= self.capacity {
             self.free.push(bytes);
         }

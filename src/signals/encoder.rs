@@ -9,7 +9,7 @@ use embedded_can::Id;
 
 /// Most frames one [`MessageKind`] encodes to per cycle: the reference points (8) or the
 /// Quality pages (6), whichever is more.
-pub const MAX_FRAMES_PER_KIND: usize = if crate::vehicle::MAX_REFERENCE_POINTS > 6 {
+pub(crate) const MAX_FRAMES_PER_KIND: usize = if crate::vehicle::MAX_REFERENCE_POINTS > 6 {
     crate::vehicle::MAX_REFERENCE_POINTS
 } else {
     6
@@ -212,7 +212,7 @@ impl GatewayEncoder {
     }
 
     /// `GenMsgSendType` of a kind, if the DBC sets one.
-    pub fn send_type(&self, kind: MessageKind) -> Option<&str> {
+    pub(crate) fn send_type(&self, kind: MessageKind) -> Option<&str> {
         self.message(kind).send_type.as_deref()
     }
 

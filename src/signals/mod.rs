@@ -45,9 +45,10 @@ mod head;
 mod table;
 mod values;
 
-pub use encoder::{FrameBuf, GatewayEncoder, MAX_FRAMES_PER_KIND};
+pub use encoder::{FrameBuf, GatewayEncoder};
 pub use head::{head_requirements, HeadDoppler, HeadDopplerDecoder, HeadFrameError, HEAD_DOPPLER};
-pub use table::{check_requirements, names, requirements, Fill, SignalSpec, SIGNALS};
+pub(crate) use table::check_requirements;
+pub use table::{names, requirements, Fill, SignalSpec, SIGNALS};
 pub use values::*;
 
 use crate::codec::{CodecError, Database, MessagePlan, MuxRole};

@@ -82,23 +82,23 @@ use MessageKind::{
 /// resolution of the velocities); the table's entries use the same constants.
 pub mod names {
     /// `Vx`.
-    pub const VX: &str = "Vx";
+    pub(crate) const VX: &str = "Vx";
     /// `Vy`.
-    pub const VY: &str = "Vy";
+    pub(crate) const VY: &str = "Vy";
     /// `Vz`.
-    pub const VZ: &str = "Vz";
+    pub(crate) const VZ: &str = "Vz";
     /// `SlipAngle`.
-    pub const SLIP_ANGLE: &str = "SlipAngle";
+    pub(crate) const SLIP_ANGLE: &str = "SlipAngle";
     /// `PitchAngle`.
-    pub const PITCH_ANGLE: &str = "PitchAngle";
+    pub(crate) const PITCH_ANGLE: &str = "PitchAngle";
     /// `Speed`.
-    pub const SPEED: &str = "Speed";
+    pub(crate) const SPEED: &str = "Speed";
     /// `State`.
-    pub const STATE: &str = "State";
+    pub(crate) const STATE: &str = "State";
     /// `Distance`.
-    pub const DISTANCE: &str = "Distance";
+    pub(crate) const DISTANCE: &str = "Distance";
     /// `RefSlipAngle`.
-    pub const REF_SLIP_ANGLE: &str = "RefSlipAngle";
+    pub(crate) const REF_SLIP_ANGLE: &str = "RefSlipAngle";
 }
 
 /// Every signal the gateway sends: message, page, name, required range and resolution,
@@ -198,7 +198,10 @@ pub fn requirements() -> Vec<SignalRequirement> {
 }
 
 /// Check requirements, turning failures into one error that lists them all.
-pub fn check_requirements(db: &Database, reqs: &[SignalRequirement]) -> Result<(), CodecError> {
+pub(crate) fn check_requirements(
+    db: &Database,
+    reqs: &[SignalRequirement],
+) -> Result<(), CodecError> {
     let failures = crate::codec::require::check(db, reqs);
     if failures.is_empty() {
         Ok(())

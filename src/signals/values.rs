@@ -218,7 +218,7 @@ impl MessageKind {
 
     /// Whether the message is part of the vehicle-level output (sent only when the config
     /// has reference points).
-    pub fn is_vehicle(self) -> bool {
+    pub(crate) fn is_vehicle(self) -> bool {
         matches!(self, Self::RefPoint | Self::YawRate)
     }
 
@@ -233,12 +233,12 @@ impl MessageKind {
 
     /// Whether the message is sent when the config says nothing
     /// (`output.messages.NAME.enabled`): all but `TLDV_VelocityRaw`.
-    pub fn default_enabled(self) -> bool {
+    pub(crate) fn default_enabled(self) -> bool {
         self != Self::VelocityRaw
     }
 
     /// Whether the message must carry E2E protection (counter and CRC) in the DBC.
-    pub fn needs_e2e(self) -> bool {
+    pub(crate) fn needs_e2e(self) -> bool {
         self != Self::Info
     }
 

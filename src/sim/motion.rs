@@ -6,7 +6,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 /// Largest |yaw rate| of a keyframe, deg/s.
-pub const MAX_YAW_RATE_DPS: f64 = 1000.0;
+pub(crate) const MAX_YAW_RATE_DPS: f64 = 1000.0;
 
 /// One keyframe of the motion profile (`[[motion]]` in a scenario).
 ///

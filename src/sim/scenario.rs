@@ -165,7 +165,7 @@ pub struct Scenario {
 }
 
 /// Longest accepted scenario, seconds (about 116 days).
-pub const MAX_DURATION_S: f64 = 1e7;
+pub(crate) const MAX_DURATION_S: f64 = 1e7;
 
 /// Points checked per motion segment by the band check.
 const BAND_CHECK_POINTS: usize = 64;
@@ -234,7 +234,7 @@ impl Scenario {
     }
 
     /// The head's mounting (`None` when the scenario has no `[mounting]`).
-    pub fn build_mounting(&self) -> Result<Option<Mounting>, SimError> {
+    pub(crate) fn build_mounting(&self) -> Result<Option<Mounting>, SimError> {
         self.mounting
             .map(|m| m.build("mounting"))
             .transpose()

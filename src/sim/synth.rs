@@ -24,7 +24,7 @@ pub const I16_RMS_COUNTS: f64 = 2048.0;
 const DOPPLER_MIN_NSNR: f64 = 39.810_717_055_349_73;
 
 /// SNR written for a beam in dropout in Doppler output, dB.
-pub const DROPOUT_SNR_DB: f32 = -60.0;
+pub(crate) const DROPOUT_SNR_DB: f32 = -60.0;
 
 /// Per-beam synthesis state.
 #[derive(Debug, Clone)]
@@ -164,7 +164,7 @@ impl Simulator {
 
     /// Produce exactly `count` blocks, fewer or more than the scenario's `duration_s` gives
     /// (a soak run): past the last keyframe the motion is held, as everywhere after it.
-    pub fn set_block_count(&mut self, count: u64) {
+    pub(crate) fn set_block_count(&mut self, count: u64) {
         self.blocks = count;
     }
 

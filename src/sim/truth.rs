@@ -52,7 +52,7 @@ impl Truth {
 }
 
 /// The truth CSV header for `beams` beams.
-pub fn header_line(beams: usize) -> String {
+pub(crate) fn header_line(beams: usize) -> String {
     let mut s = String::from("seq,t_s,vx_mps,vy_mps,vz_mps,pitch_deg,roll_deg");
     for i in 1..=beams {
         s.push_str(&format!(",f{i}_hz"));

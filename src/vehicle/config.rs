@@ -21,7 +21,7 @@ use std::path::PathBuf;
 pub const EXAMPLE_VEHICLE_DBC: &str = include_str!("../../dbc/vehicle-example.dbc");
 
 /// Longest accepted yaw-rate timeout, ms.
-pub const MAX_TIMEOUT_MS: u64 = 60_000;
+pub(crate) const MAX_TIMEOUT_MS: u64 = 60_000;
 
 /// Where the yaw rate comes from.
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]

@@ -37,7 +37,8 @@ pub use config::{
 };
 pub use decode::{SignalCodec, YawRateCodec};
 pub use log::{VehicleLog, VehicleLogError};
-pub use mounting::{rotation_zyx, yaw_lever, Mounting, MountingConfig};
+pub(crate) use mounting::yaw_lever;
+pub use mounting::{Mounting, MountingConfig};
 pub use points::{
     build_points, PointOutput, ReferencePoint, ReferencePointConfig, MAX_REFERENCE_POINTS,
 };

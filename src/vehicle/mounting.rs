@@ -20,10 +20,10 @@ use serde::{Deserialize, Serialize};
 pub const MAX_POSITION_M: f64 = 100.0;
 
 /// Largest accepted |yaw| and |roll| of a mounting, degrees.
-pub const MAX_YAW_ROLL_DEG: f64 = 180.0;
+pub(crate) const MAX_YAW_ROLL_DEG: f64 = 180.0;
 
 /// Largest accepted |pitch| of a mounting (exclusive), degrees: ±90° is gimbal lock.
-pub const MAX_PITCH_DEG: f64 = 90.0;
+pub(crate) const MAX_PITCH_DEG: f64 = 90.0;
 
 /// The `[mounting]` table (of a gateway config or of a scenario).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -83,7 +83,7 @@ pub(crate) fn check_position(key: &str, p: [f64; 3]) -> Result<Vector3<f64>, Veh
 }
 
 /// `Rz(yaw) · Ry(pitch) · Rx(roll)`, angles in radians.
-pub fn rotation_zyx(yaw_rad: f64, pitch_rad: f64, roll_rad: f64) -> Matrix3<f64> {
+pub(crate) fn rotation_zyx(yaw_rad: f64, pitch_rad: f64, roll_rad: f64) -> Matrix3<f64> {
     let (sy, cy) = yaw_rad.sin_cos();
     let (sp, cp) = pitch_rad.sin_cos();
     let (sr, cr) = roll_rad.sin_cos();
@@ -124,7 +124,8 @@ impl Mounting {
     }
 
     /// (yaw, pitch, roll) in radians.
-    pub fn angles_rad(&self) -> [f64; 3] {
+    #[cfg(test)]
+    pub(crate) fn angles_rad(&self) -> [f64; 3] {
         self.angles_rad
     }
 
@@ -134,12 +135,12 @@ impl Mounting {
     }
 
     /// Whether the head axes are the vehicle axes (all angles exactly zero).
-    pub fn is_aligned(&self) -> bool {
+    pub(crate) fn is_aligned(&self) -> bool {
         self.angles_rad == [0.0; 3]
     }
 
     /// `R · v_head`: a vector in head axes expressed in vehicle axes.
-    pub fn to_vehicle(&self, v_head: &Vector3<f64>) -> Vector3<f64> {
+    pub(crate) fn to_vehicle(self, v_head: &Vector3<f64>) -> Vector3<f64> {
         self.rotation * v_head
     }
 
@@ -148,21 +149,16 @@ impl Mounting {
         self.rotation.transpose() * v_vehicle
     }
 
-    /// `R Σ Rᵀ`: a covariance in head axes expressed in vehicle axes.
-    pub fn covariance_to_vehicle(&self, cov_head: &Matrix3<f64>) -> Matrix3<f64> {
-        self.rotation * cov_head * self.rotation.transpose()
-    }
-
     /// Which head-axis components vehicle-axis component `axis` (0 x, 1 y, 2 z) depends
     /// on: those with a non-zero coefficient in row `axis` of `R`.
-    pub fn depends_on(&self, axis: usize) -> [bool; 3] {
+    pub(crate) fn depends_on(&self, axis: usize) -> [bool; 3] {
         let r = self.rotation.row(axis.min(2));
         [r[0] != 0.0, r[1] != 0.0, r[2] != 0.0]
     }
 }
 
 /// `ω × r` for a yaw rate `ω` (rad/s) about +Z (down): `(−ω r_y, ω r_x, 0)`.
-pub fn yaw_lever(yaw_rate_rad_s: f64, r: &Vector3<f64>) -> Vector3<f64> {
+pub(crate) fn yaw_lever(yaw_rate_rad_s: f64, r: &Vector3<f64>) -> Vector3<f64> {
     Vector3::new(-yaw_rate_rad_s * r.y, yaw_rate_rad_s * r.x, 0.0)
 }
 

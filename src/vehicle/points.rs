@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 pub const MAX_REFERENCE_POINTS: usize = 8;
 
 /// Longest reference-point name, bytes.
-pub const MAX_NAME_LEN: usize = 32;
+pub(crate) const MAX_NAME_LEN: usize = 32;
 
 /// One `[[reference_points]]` entry.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -116,7 +116,7 @@ impl PointOutput {
 /// Velocity at a point with lever arm `d = r_P − r_H` from the head, given the head's
 /// (vx, vy) in vehicle axes and the yaw rate (rad/s). `None` where an input it needs is
 /// missing: the yaw rate is needed only when `d` has an x or y component.
-pub fn point_velocity(
+pub(crate) fn point_velocity(
     head: [Option<f64>; 2],
     yaw_rate_rad_s: Option<f64>,
     d: &Vector3<f64>,

@@ -111,7 +111,7 @@ impl SignalStatus {
     }
 
     /// The yaw rate in rad/s, if valid (the same as [`SignalStatus::value`]).
-    pub fn rad_s(&self) -> Option<f64> {
+    pub(crate) fn rad_s(&self) -> Option<f64> {
         self.value()
     }
 
@@ -194,7 +194,7 @@ impl SignalMonitor {
     }
 
     /// Head time of the newest sample, ns.
-    pub fn newest_time_ns(&self) -> Option<u64> {
+    pub(crate) fn newest_time_ns(&self) -> Option<u64> {
         self.newest.map(|(t, _)| t)
     }
 }

@@ -11,7 +11,7 @@
 use super::mounting::Mounting;
 use super::points::{point_velocity, PointOutput, ReferencePoint, MAX_REFERENCE_POINTS};
 use super::yaw_rate::YawRateStatus;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 
 /// A velocity with per-component availability.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -91,12 +91,13 @@ impl VehicleStage {
     }
 
     /// Whether any reference point has a lever arm in the XY plane (needs the yaw rate).
-    pub fn needs_yaw_rate(&self) -> bool {
+    #[cfg(test)]
+    pub(crate) fn needs_yaw_rate(&self) -> bool {
         self.levers.iter().any(|d| d.x != 0.0 || d.y != 0.0)
     }
 
     /// The head velocity in vehicle axes (unchanged when the mounting is aligned).
-    pub fn to_vehicle_axes(&self, head: &AxisVelocity) -> AxisVelocity {
+    pub(crate) fn to_vehicle_axes(&self, head: &AxisVelocity) -> AxisVelocity {
         if self.mounting.is_aligned() {
             return *head;
         }
@@ -116,15 +117,6 @@ impl VehicleStage {
             *slot = have.then_some(rv[axis]);
         }
         out
-    }
-
-    /// A head-axis covariance in vehicle axes (`R Σ Rᵀ`; unchanged when aligned).
-    pub fn covariance_to_vehicle(&self, cov_head: &Matrix3<f64>) -> Matrix3<f64> {
-        if self.mounting.is_aligned() {
-            *cov_head
-        } else {
-            self.mounting.covariance_to_vehicle(cov_head)
-        }
     }
 
     /// One cycle: rotate the head velocity and move it to every reference point.

@@ -20,7 +20,7 @@ pub enum YawRateUnit {
 
 impl YawRateUnit {
     /// Radians per second per unit.
-    pub fn rad_s_per_unit(self) -> f64 {
+    pub(crate) fn rad_s_per_unit(self) -> f64 {
         match self {
             YawRateUnit::DegPerS => std::f64::consts::PI / 180.0,
             YawRateUnit::RadPerS => 1.0,

@@ -347,6 +347,12 @@ fn check_explains_broken_configs() {
             "[vehicle]\nspeed = { message = \"M\", signal = \"S\", unit = \"m/s\", factor = 0 }\n",
             vec!["vehicle.speed.factor", "bad.toml"],
         ),
+        // The vehicle stage is built by `check` too: a signal its DBC lacks is refused
+        // before the unit starts, not at the first frame.
+        (
+            "[vehicle]\nsource = \"can:vcan1\"\nspeed = { message = \"VEH_Dynamics\", signal = \"WheelSpd\", unit = \"km/h\" }\n",
+            vec!["WheelSpd", "VEH_Dynamics"],
+        ),
     ];
     for (text, needles) in cases {
         std::fs::write(d.path("bad.toml"), text).expect("write");
