@@ -302,7 +302,8 @@ pub fn build_vehicle(
         }
         _ => None,
     };
-    let input = VehicleInput::from_config(config, scenario.as_ref()).map_err(Box::new)?;
+    let input = VehicleInput::new(config.vehicle_config(), &config.origin, scenario.as_ref())
+        .map_err(Box::new)?;
     let gate = SlipGate {
         on_mps: config.gating.slip_on_speed_mps,
         off_mps: config.gating.slip_off_speed_mps,

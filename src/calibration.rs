@@ -85,7 +85,8 @@ pub fn calibrate(config: &Config) -> Result<CalibrationRun, CalibrationRunError>
         }
         _ => None,
     };
-    let mut vehicle = VehicleInput::from_config(config, scenario.as_ref()).map_err(Box::new)?;
+    let mut vehicle = VehicleInput::new(config.vehicle_config(), &config.origin, scenario.as_ref())
+        .map_err(Box::new)?;
     if let Some(i) = vehicle.can_interface() {
         return Err(CalibrationRunError::LiveYawRate(i.to_string()));
     }

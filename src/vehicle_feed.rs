@@ -10,11 +10,10 @@
 //! clock the caller uses for "now" (the head clock offline, the service's clock live).
 
 use crate::codec::Database;
-use crate::config::Config;
 use crate::sim::{Scenario, VehicleBusSim, YawSample};
 use crate::vehicle::{
-    SignalCodec, SignalConfig, SignalFault, SignalMonitor, SignalStatus, SignalUnit, VehicleError,
-    VehicleLog, VehicleLogError, VehicleSource, EXAMPLE_VEHICLE_DBC,
+    SignalCodec, SignalConfig, SignalFault, SignalMonitor, SignalStatus, SignalUnit, VehicleConfig,
+    VehicleError, VehicleLog, VehicleLogError, VehicleSource, EXAMPLE_VEHICLE_DBC,
 };
 use embedded_can::Frame;
 use std::fs::File;
@@ -124,15 +123,16 @@ impl std::fmt::Debug for VehicleInput {
 }
 
 impl VehicleInput {
-    /// Build from `config`; `scenario` is the `sim:` input's scenario, if any (needed by
-    /// `source = "sim"`). A `can:` source gets no feed: the caller delivers its frames.
-    pub fn from_config(
-        config: &Config,
+    /// Build from the `[vehicle]` table `vc` of the config file `origin` (named in errors);
+    /// `scenario` is the `sim:` input's scenario, if any (needed by `source = "sim"`). A
+    /// `can:` source gets no feed: the caller delivers its frames.
+    pub fn new(
+        vc: VehicleConfig,
+        origin: &str,
         scenario: Option<&Scenario>,
     ) -> Result<Self, VehicleInputError> {
-        let vc = config.vehicle_config();
         let setup = |source: VehicleError| VehicleInputError::Setup {
-            file: config.origin.clone(),
+            file: origin.to_owned(),
             source: Box::new(source),
         };
         let (db, dbc_name) = match &vc.dbc {
@@ -260,6 +260,11 @@ impl VehicleInput {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::Config;
+
+    fn from_config(c: &Config, sc: Option<&Scenario>) -> Result<VehicleInput, VehicleInputError> {
+        VehicleInput::new(c.vehicle_config(), &c.origin, sc)
+    }
 
     const MS: u64 = 1_000_000;
 
@@ -281,9 +286,7 @@ mod tests {
     #[test]
     fn sim_source_gives_the_scenario_speed_until_it_goes_stale() {
         let sc = straight();
-        let mut v =
-            VehicleInput::from_config(&config(&format!("source = \"sim\"\n{SPEED}")), Some(&sc))
-                .unwrap();
+        let mut v = from_config(&config(&format!("source = \"sim\"\n{SPEED}")), Some(&sc)).unwrap();
         assert_eq!(
             v.speed_status(0),
             SignalStatus::Invalid(SignalFault::NoData)
@@ -307,15 +310,14 @@ mod tests {
     #[test]
     fn no_speed_key_is_no_coarse_speed() {
         let sc = straight();
-        let mut v = VehicleInput::from_config(&config("source = \"sim\""), Some(&sc)).unwrap();
+        let mut v = from_config(&config("source = \"sim\""), Some(&sc)).unwrap();
         v.advance_to(1_000 * MS).unwrap();
         assert_eq!(
             v.speed_status(1_000 * MS),
             SignalStatus::Invalid(SignalFault::NotConfigured)
         );
         assert!(v.status(1_000 * MS).value().is_some());
-        let none = VehicleInput::from_config(&config(&format!("source = \"none\"\n{SPEED}")), None)
-            .unwrap();
+        let none = from_config(&config(&format!("source = \"none\"\n{SPEED}")), None).unwrap();
         assert_eq!(
             none.speed_status(0).code(),
             1,
@@ -326,8 +328,7 @@ mod tests {
     #[test]
     fn speed_na_on_a_live_frame_is_no_speed() {
         let mut v =
-            VehicleInput::from_config(&config(&format!("source = \"can:vcan1\"\n{SPEED}")), None)
-                .unwrap();
+            from_config(&config(&format!("source = \"can:vcan1\"\n{SPEED}")), None).unwrap();
         let id = crate::codec::make_id(0x130, false).unwrap();
         let frame = |b: [u8; 4]| {
             crate::codec::CanFrame::new_data(id, &[b[0], b[1], b[2], b[3], 0, 0, 0, 0]).unwrap()
@@ -352,7 +353,7 @@ mod tests {
             "source = \"can:can1\"\n\
              speed = { message = \"VEH_Dynamics\", signal = \"WheelSpeed\", unit = \"km/h\" }",
         );
-        let e = crate::report::chain(&VehicleInput::from_config(&c, None).unwrap_err());
+        let e = crate::report::chain(&from_config(&c, None).unwrap_err());
         assert!(
             e.contains("gw.toml") && e.contains("VEH_Dynamics") && e.contains("WheelSpeed"),
             "{e}"
