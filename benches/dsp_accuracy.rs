@@ -62,7 +62,7 @@ impl Bench {
         self.buf.resize(if real { N } else { 2 * N }, 0.0);
         for _ in 0..trials {
             let f = draw(&mut self.rng);
-            let phase = self.rng.gen_range(0.0..std::f64::consts::TAU);
+            let phase = self.rng.random_range(0.0..std::f64::consts::TAU);
             let e = if real {
                 real_tone(&mut self.buf, f, 1.0, phase, sigma, &mut self.rng);
                 est.estimate_real_f32(&self.buf)
@@ -115,8 +115,8 @@ fn main() {
         buf: Vec::new(),
     };
     let nf = N as f64;
-    let complex_band = move |r: &mut ChaCha8Rng| r.gen_range(-0.49 * nf..0.49 * nf);
-    let real_band = move |r: &mut ChaCha8Rng| r.gen_range(0.05 * nf / 2.0..0.95 * nf / 2.0);
+    let complex_band = move |r: &mut ChaCha8Rng| r.random_range(-0.49 * nf..0.49 * nf);
+    let real_band = move |r: &mut ChaCha8Rng| r.random_range(0.05 * nf / 2.0..0.95 * nf / 2.0);
 
     println!("N = {N}, {trials} trials per cell, seed {seed}. Complex: tone uniform over ±0.49 fs; real: uniform over 5–95 % of 0..fs/2. SNR per sample as in the CRLB (complex ρ = A²/σ², real η = A²/(2σ²)).\n");
     println!("#### RMSE / √CRLB versus N·SNR\n");
@@ -208,7 +208,7 @@ fn main() {
         for p in pos {
             let c0 = p * nf / 2.0;
             let c = b.cell(EstimatorKind::default(), true, s, trials, move |r| {
-                c0 + r.gen_range(-0.5..0.5)
+                c0 + r.random_range(-0.5..0.5)
             });
             print!(" {:.3} |", c.ratio);
         }

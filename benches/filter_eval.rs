@@ -323,9 +323,9 @@ fn line_row(real: bool, gamma: f64, trials: usize) -> String {
     let (mut e2, mut s2, mut ok, mut w) = (0.0, 0.0, 0usize, 0.0);
     let mut x = Vec::with_capacity(2 * n);
     for _ in 0..trials {
-        let f0 = 200.0 + rng.gen::<f64>();
+        let f0 = 200.0 + rng.random::<f64>();
         let step = (2.0 * PI * gamma / n as f64).sqrt();
-        let mut ph: f64 = rng.gen_range(0.0..2.0 * PI);
+        let mut ph: f64 = rng.random_range(0.0..2.0 * PI);
         x.clear();
         for i in 0..n {
             let th = 2.0 * PI * f0 * i as f64 / n as f64 + ph;

@@ -596,9 +596,9 @@ mod tests {
             let (mut accepted, mut unwrapped, trials) = (0, 0, 3000);
             for _ in 0..trials {
                 let v = Vector3::new(
-                    edge + rng.gen_range(-3.0..3.0),
-                    rng.gen_range(-1.5..1.5),
-                    rng.gen_range(-0.3..0.3),
+                    edge + rng.random_range(-3.0..3.0),
+                    rng.random_range(-1.5..1.5),
+                    rng.random_range(-0.3..0.3),
                 );
                 let meas = observe(&g, aliasing, fs, v, sigma_hz, &mut rng);
                 let off = Vector3::from_fn(|_, _| {

@@ -213,9 +213,9 @@ mod word_tests {
                         assert!(!fits(order, start, len, 8));
                         continue;
                     };
-                    let mut a: [u8; 8] = rng.gen();
+                    let mut a: [u8; 8] = rng.random();
                     let mut b = a;
-                    let raw: u64 = rng.gen();
+                    let raw: u64 = rng.random();
                     insert(&mut a, order, start, len, raw);
                     insert_word(&mut b, order, shift, len, raw);
                     assert_eq!(a, b, "{order:?} start {start} len {len}");

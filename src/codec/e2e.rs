@@ -161,11 +161,11 @@ mod tests {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         for _ in 0..200 {
-            let len = rng.gen_range(1..=64);
+            let len = rng.random_range(1..=64);
             let mut data = vec![0u8; len];
             rng.fill(&mut data[..]);
-            let id: u16 = rng.gen();
-            let at = rng.gen_range(0..len);
+            let id: u16 = rng.random();
+            let at = rng.random_range(0..len);
             let mut feed = id.to_le_bytes().to_vec();
             feed.extend(
                 data.iter()

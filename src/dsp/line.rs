@@ -192,7 +192,7 @@ mod tests {
     ) -> Vec<f32> {
         // Phase increment variance 2π·Γ/N per sample gives FWHM Γ bins.
         let step = (2.0 * PI * gamma / n as f64).sqrt();
-        let mut ph: f64 = rng.gen_range(0.0..2.0 * PI);
+        let mut ph: f64 = rng.random_range(0.0..2.0 * PI);
         let mut out = Vec::new();
         for i in 0..n {
             let w: f64 = rng.sample(rand_distr::StandardNormal);

@@ -109,7 +109,7 @@ impl Simulator {
                 BeamState {
                     amplitude,
                     scale: I16_RMS_COUNTS / comp_rms,
-                    phase: rng.gen::<f64>() * TAU,
+                    phase: rng.random::<f64>() * TAU,
                     fading,
                     dropout_left: 0,
                     assumed_sign: if fwd < 0.0 { -1.0 } else { 1.0 },
@@ -212,8 +212,8 @@ impl Simulator {
         for (i, b) in self.beams.iter_mut().enumerate() {
             let w = Complex::new(normal(&mut self.rng), normal(&mut self.rng)) * (0.5f64).sqrt();
             b.fading = b.fading * fade_r + w * (1.0 - fade_r * fade_r).sqrt();
-            if b.dropout_left == 0 && drop_p > 0.0 && self.rng.gen::<f64>() < drop_p {
-                let u: f64 = self.rng.gen::<f64>();
+            if b.dropout_left == 0 && drop_p > 0.0 && self.rng.random::<f64>() < drop_p {
+                let u: f64 = self.rng.random::<f64>();
                 b.dropout_left = ((-(1.0 - u).ln()) * mean_drop_blocks).ceil().max(1.0) as u64;
             }
             let on = if b.dropout_left > 0 {

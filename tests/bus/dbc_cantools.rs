@@ -56,10 +56,10 @@ fn same_decode(a: f64, b: f64, s: &SignalPlan) -> bool {
 
 fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
     let opt = |rng: &mut dyn rand::RngCore, lo: f64, hi: f64| -> Option<f64> {
-        if rng.gen_bool(0.2) {
+        if rng.random_bool(0.2) {
             None
         } else {
-            Some(rng.gen_range(lo..hi))
+            Some(rng.random_range(lo..hi))
         }
     };
     let mut s = GatewaySignals::default();
@@ -67,7 +67,7 @@ fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
         vx: opt(rng, -100.0, 100.0),
         vy: opt(rng, -50.0, 50.0),
         vz: opt(rng, -10.0, 10.0),
-        vz_assumed: rng.gen(),
+        vz_assumed: rng.random(),
     };
     s.angles = AngleSignals {
         slip_deg: opt(rng, -180.0, 180.0),
@@ -77,7 +77,7 @@ fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
     let q = &mut s.quality;
     for b in 0..3 {
         q.beam_snr_db[b] = opt(rng, -10.0, 53.0);
-        q.beam_valid[b] = rng.gen();
+        q.beam_valid[b] = rng.random();
         s.doppler[b] = DopplerSignal {
             hz: opt(rng, -5e7, 5e7),
             snr_db: opt(rng, -10.0, 53.0),
@@ -92,47 +92,53 @@ fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
         SensorState::Degraded,
         SensorState::NoSignal,
         SensorState::Fault,
-    ][rng.gen_range(0..5)];
-    q.input_age_ms = rng.gen_range(0.0..6000.0);
-    q.frames_dropped = rng.gen_range(0..1_000_000);
-    q.sequence_gaps = rng.gen_range(0..1_000_000);
-    q.malformed_inputs = rng.gen_range(0..1_000_000);
-    q.rejected_senders = rng.gen_range(0..1_000_000);
-    q.sign_assumed = rng.gen();
+    ][rng.random_range(0..5)];
+    q.input_age_ms = rng.random_range(0.0..6000.0);
+    q.frames_dropped = rng.random_range(0..1_000_000);
+    q.sequence_gaps = rng.random_range(0..1_000_000);
+    q.malformed_inputs = rng.random_range(0..1_000_000);
+    q.rejected_senders = rng.random_range(0..1_000_000);
+    q.sign_assumed = rng.random();
     for w in &mut q.beam_line_width_hz {
         *w = opt(rng, 0.0, 800e3);
     }
     q.ambiguity = AmbiguitySignals {
-        state: rng.gen_range(0..=2),
-        basis: rng.gen_range(0..=3),
-        last_refusal: rng.gen_range(0..=5),
-        implausible: rng.gen_range(0..100_000),
-        ambiguous: rng.gen_range(0..1_000),
-        locks_lost: rng.gen_range(0..1_000),
+        state: rng.random_range(0..=2),
+        basis: rng.random_range(0..=3),
+        last_refusal: rng.random_range(0..=5),
+        implausible: rng.random_range(0..100_000),
+        ambiguous: rng.random_range(0..1_000),
+        locks_lost: rng.random_range(0..1_000),
     };
     s.velocity_raw = VelocitySignals {
         vx: opt(rng, -100.0, 100.0),
         vy: opt(rng, -50.0, 50.0),
         vz: opt(rng, -10.0, 10.0),
-        vz_assumed: rng.gen(),
+        vz_assumed: rng.random(),
     };
-    s.distance_m = rng.gen_range(-1e7..1e9);
+    s.distance_m = rng.random_range(-1e7..1e9);
     s.info = InfoSignals {
-        sw_version: (rng.gen(), rng.gen(), rng.gen()),
-        config_hash: rng.gen(),
-        alpha_deg: rng.gen_range(0.0..90.0),
-        theta_deg: rng.gen_range(0.0..180.0),
-        wavelength_nm: rng.gen_range(200.0..2000.0),
+        sw_version: (rng.random(), rng.random(), rng.random()),
+        config_hash: rng.random(),
+        alpha_deg: rng.random_range(0.0..90.0),
+        theta_deg: rng.random_range(0.0..180.0),
+        wavelength_nm: rng.random_range(200.0..2000.0),
     };
-    s.ref_points.count = rng.gen_range(0..=8);
+    s.ref_points.count = rng.random_range(0..=8);
     for p in &mut s.ref_points.points {
-        p.vx = rng.gen_bool(0.8).then(|| rng.gen_range(-100.0..100.0));
-        p.vy = rng.gen_bool(0.8).then(|| rng.gen_range(-50.0..50.0));
-        p.slip_deg = rng.gen_bool(0.8).then(|| rng.gen_range(-180.0..180.0));
+        p.vx = rng
+            .random_bool(0.8)
+            .then(|| rng.random_range(-100.0..100.0));
+        p.vy = rng.random_bool(0.8).then(|| rng.random_range(-50.0..50.0));
+        p.slip_deg = rng
+            .random_bool(0.8)
+            .then(|| rng.random_range(-180.0..180.0));
     }
-    s.yaw_rate.dps = rng.gen_bool(0.8).then(|| rng.gen_range(-300.0..300.0));
-    s.yaw_rate.state = rng.gen_range(0..=5);
-    s.yaw_rate.age_ms = rng.gen_bool(0.8).then(|| rng.gen_range(0.0..6000.0));
+    s.yaw_rate.dps = rng
+        .random_bool(0.8)
+        .then(|| rng.random_range(-300.0..300.0));
+    s.yaw_rate.state = rng.random_range(0..=5);
+    s.yaw_rate.age_ms = rng.random_bool(0.8).then(|| rng.random_range(0.0..6000.0));
     s
 }
 

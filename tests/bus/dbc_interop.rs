@@ -179,16 +179,21 @@ fn random_phys(rng: &mut impl Rng, s: &SignalPlan) -> f64 {
     let (lo, hi) = (finite(s.phys_lo, -1e6), finite(s.phys_hi, 1e6));
     match s.value_kind {
         ValueKind::Float32 => {
-            let raw = ((rng.gen_range(lo..=hi) - s.offset) / s.factor) as f32;
+            let raw = ((rng.random_range(lo..=hi) - s.offset) / s.factor) as f32;
             (f64::from(raw) * s.factor + s.offset).clamp(lo, hi)
         }
-        ValueKind::Float64 => rng.gen_range(lo..=hi),
+        ValueKind::Float64 => rng.random_range(lo..=hi),
         ValueKind::Integer => {
             let lo = ((s.phys_lo - s.offset) / s.factor).min((s.phys_hi - s.offset) / s.factor);
             let hi = ((s.phys_lo - s.offset) / s.factor).max((s.phys_hi - s.offset) / s.factor);
             // Stay inside f64's exact integers: the 64-bit fields are tested by cantools' side.
             let (lo, hi) = (lo.ceil().max(-9e15), hi.floor().min(9e15));
-            let raw = if lo < hi { rng.gen_range(lo..=hi) } else { lo }.round();
+            let raw = if lo < hi {
+                rng.random_range(lo..=hi)
+            } else {
+                lo
+            }
+            .round();
             raw * s.factor + s.offset
         }
     }
@@ -214,8 +219,8 @@ fn random_frame(rng: &mut impl Rng, m: &MessagePlan) -> Vec<(String, f64)> {
             if ok {
                 present[i] = true;
                 if !s.pages.is_empty() {
-                    let (lo, hi) = s.pages[rng.gen_range(0..s.pages.len())];
-                    key[i] = Some(rng.gen_range(lo..=hi.min(lo + 1000)));
+                    let (lo, hi) = s.pages[rng.random_range(0..s.pages.len())];
+                    key[i] = Some(rng.random_range(lo..=hi.min(lo + 1000)));
                 }
             }
         }

@@ -89,7 +89,7 @@ fn each_estimator_matches_naive_dft_reference_on_noisy_complex_tones() {
         let c = cfg(iq(), kind);
         let mut e = est(&c);
         for _ in 0..8 {
-            let f = rng.gen_range(-400.0..400.0);
+            let f = rng.random_range(-400.0..400.0);
             complex_tone(
                 &mut buf,
                 f,
@@ -396,7 +396,7 @@ fn monte_carlo(
     let (mut se, mut s) = (0.0, 0.0);
     for _ in 0..trials {
         let ft = f(&mut rng);
-        let ph = rng.gen_range(0.0..2.0 * PI);
+        let ph = rng.random_range(0.0..2.0 * PI);
         let r = if real {
             real_tone(&mut b, ft, 1.0, ph, sigma, &mut rng);
             e.estimate_real_f32(&b)
@@ -424,7 +424,7 @@ fn default_estimator_near_crlb_small_monte_carlo() {
         (unsigned(), 25.0, (485.4, 486.4)), // 95 %
     ];
     for (dir, nsnr, (lo, hi)) in cases {
-        let (ratio, bias) = monte_carlo(dir, nsnr, 400, |r| r.gen_range(lo..hi));
+        let (ratio, bias) = monte_carlo(dir, nsnr, 400, |r| r.random_range(lo..hi));
         assert!(
             (0.85..1.15).contains(&ratio),
             "{dir:?} {nsnr} dB [{lo},{hi}]: RMSE/√CRLB {ratio}"
@@ -617,7 +617,7 @@ fn speckle_broadened_line_is_estimated_at_its_centre_with_averaging() {
     let (mut sum, mut valid) = (0.0, 0usize);
     let trials = 40;
     for _ in 0..trials {
-        let mut phase = rng.gen_range(0.0..2.0 * PI);
+        let mut phase = rng.random_range(0.0..2.0 * PI);
         for (i, v) in b.iter_mut().enumerate() {
             let w: f64 = rng.sample(rand_distr::StandardNormal);
             phase += 0.093 * w;
@@ -641,7 +641,7 @@ fn speckle_broadened_line_is_estimated_at_its_centre_with_averaging() {
 /// amplitude 1, noise of total variance `s2`.
 fn lorentzian_iq(f0: f64, gamma: f64, s2: f64, rng: &mut ChaCha8Rng) -> Vec<f32> {
     let step = (2.0 * PI * gamma / N as f64).sqrt();
-    let mut ph = rng.gen_range(0.0..2.0 * PI);
+    let mut ph = rng.random_range(0.0..2.0 * PI);
     let mut out = Vec::with_capacity(2 * N);
     for i in 0..N {
         let th = 2.0 * PI * f0 * i as f64 / N as f64 + ph;
@@ -671,7 +671,7 @@ fn a_broadened_line_is_signal_gated_on_its_integrated_power_with_an_honest_sigma
     let trials = 400;
     let (mut valid, mut below_tone_gate, mut e2, mut sig2) = (0usize, 0usize, 0.0, 0.0);
     for _ in 0..trials {
-        let f0 = 300.0 + rng.gen::<f64>();
+        let f0 = 300.0 + rng.random::<f64>();
         let r = e.estimate_iq_f32(&lorentzian_iq(f0, 2.5, s2, &mut rng));
         if let (Ok(f), Some(s)) = (r.result, r.sigma_hz) {
             valid += 1;
@@ -738,7 +738,7 @@ fn iq_lines_at_the_wrap_of_half_fs_are_measured_across_it() {
     let s2 = 10f64.powf(-(23.0 - 10.0 * (N as f64).log10()) / 10.0);
     let (trials, mut valid, mut sum) = (400, 0usize, 0.0);
     for _ in 0..trials {
-        let f0 = half + rng.gen_range(-1.0..1.0);
+        let f0 = half + rng.random_range(-1.0..1.0);
         if let Ok(f) = e
             .estimate_iq_f32(&lorentzian_iq(f0, 2.5, s2, &mut rng))
             .result
