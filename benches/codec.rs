@@ -11,8 +11,9 @@
 // criterion_group! generates undocumented items.
 #![allow(missing_docs)]
 
-use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, criterion_main, Criterion};
 use embedded_can::Frame;
+use std::hint::black_box;
 use tldv::codec::CanFrame;
 use tldv::signals::*;
 

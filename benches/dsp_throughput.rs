@@ -7,10 +7,11 @@
 // criterion_group! generates an undocumented `pub fn`.
 #![allow(missing_docs)]
 
-use criterion::{black_box, criterion_group, criterion_main, Criterion};
+use criterion::{criterion_group, criterion_main, Criterion};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use realfft::RealFftPlanner;
+use std::hint::black_box;
 use tldv::dsp::synth::{complex_tone, real_tone, sigma_for_snr};
 use tldv::dsp::{BeamEstimator, Direction, EstimatorConfig};
 

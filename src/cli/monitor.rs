@@ -274,10 +274,8 @@ fn run_head(src: HeadSource, label: &str, width: u16) -> anyhow::Result<()> {
 }
 
 fn head_text(v: &HeadView, label: &str, width: u16, height: u16) -> String {
-    let Ok(mut term) = ratatui::Terminal::new(ratatui::backend::TestBackend::new(width, height))
-    else {
-        return String::new();
-    };
+    // TestBackend cannot fail (its error type is `Infallible`).
+    let Ok(mut term) = ratatui::Terminal::new(ratatui::backend::TestBackend::new(width, height));
     if term
         .draw(|f| tldv::monitor::head::render(f, f.area(), v, label))
         .is_err()

@@ -207,9 +207,8 @@ pub fn buffer_text(buf: &Buffer) -> Vec<String> {
 /// The whole monitor drawn at `width` columns as plain text, for output without a terminal.
 pub fn snapshot_text(state: &MonitorState, now: Timestamp, source: &str, width: u16) -> String {
     let height = needed_height(state, width);
-    let Ok(mut term) = Terminal::new(TestBackend::new(width, height)) else {
-        return String::new();
-    };
+    // TestBackend cannot fail (its error type is `Infallible`).
+    let Ok(mut term) = Terminal::new(TestBackend::new(width, height));
     let drawn = term.draw(|f| render(f, f.area(), state, now, source));
     if drawn.is_err() {
         return String::new();
