@@ -142,13 +142,17 @@ impl Aliasing {
         for &b in &bases[..count] {
             let k0 = ((lo_hz - b) / fs_hz).ceil();
             let k1 = ((hi_hz - b) / fs_hz).floor();
+            if !(k0.is_finite() && k1.is_finite()) || k1 < k0 {
+                continue;
+            }
             if k1 - k0 >= MAX_CANDIDATES as f64 {
                 return Err(TooManyCandidates);
             }
-            let mut k = k0;
-            while k <= k1 {
-                push(b + k * fs_hz, &mut n)?;
-                k += 1.0;
+            // Counted in integers: beyond 2^53 `k += 1.0` would not move k (found by
+            // fuzzing: a record with fs = 1e-307 Hz looped for ever).
+            let steps = (k1 - k0) as usize;
+            for j in 0..=steps {
+                push(b + (k0 + j as f64) * fs_hz, &mut n)?;
             }
         }
         out[..n].sort_by(f64::total_cmp);
@@ -167,6 +171,24 @@ mod tests {
         Aliasing::RealShift { shift_hz: 2.5e6 },
         Aliasing::RealUnsigned,
     ];
+
+    /// A sample rate so small that k·fs spans more than 2^53 steps between the bounds'
+    /// multiples: the enumeration still ends (it looped for ever when counting in floats).
+    #[test]
+    fn candidates_end_for_a_vanishing_sample_rate() {
+        let mut out = [0.0; MAX_CANDIDATES];
+        for a in MODES {
+            // k0 = k1 = 1e17: one multiple at most (rounding may put it outside the bound).
+            let r = a.candidates(0.0, 1e-12, 1e5, 1e5, &mut out);
+            assert!(matches!(r, Ok(n) if n <= 1), "{a:?}: {r:?}");
+            // Far more multiples than MAX_CANDIDATES: refused, not enumerated.
+            let r = a.candidates(3.0, 1e-3, -1e9, 1e9, &mut out);
+            assert!(r.is_err(), "{a:?}: {r:?}");
+            // k beyond f64's range (fs = 6e-308 Hz, the fuzzer's record): no candidate.
+            let r = a.candidates(3.0, 6e-308, -1e9, 1e9, &mut out);
+            assert!(matches!(r, Ok(0)), "{a:?}: {r:?}");
+        }
+    }
 
     #[test]
     fn observe_is_identity_inside_the_band_and_aliases_outside() {
