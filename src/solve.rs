@@ -144,11 +144,21 @@ pub struct Solver {
     plans: Vec<SubsetPlan>,
 }
 
+/// The rank of `m` (from its singular values) and its pseudo-inverse. With full column
+/// rank the pseudo-inverse is `R⁻¹Qᵀ` of a Householder QR, exact to about κ·ε; nalgebra's
+/// SVD pseudo-inverse was off by up to 6e-9 relative on well-conditioned heads (κ < 100),
+/// which the forward∘inverse property test caught. Rank-deficient subsets keep the SVD's.
 fn rank_and_pinv(m: &DMatrix<f64>) -> (usize, DMatrix<f64>) {
     let svd = m.clone().svd(true, true);
     let smax = svd.singular_values.max();
     let tol = (smax * RANK_TOL).max(f64::MIN_POSITIVE);
     let rank = svd.singular_values.iter().filter(|&&s| s > tol).count();
+    if rank == m.ncols() && m.nrows() >= m.ncols() {
+        let qr = m.clone().qr();
+        if let Some(r_inv) = qr.r().try_inverse() {
+            return (rank, r_inv * qr.q().transpose());
+        }
+    }
     let pinv = svd
         .pseudo_inverse(tol)
         .unwrap_or_else(|_| DMatrix::zeros(m.ncols(), m.nrows()));

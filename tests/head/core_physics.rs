@@ -61,11 +61,10 @@ proptest! {
         let units: Vec<[f64; 3]> = g.beams().iter().map(|a| { let b = r * a; [b.x, b.y, b.z] }).collect();
         let tilted = Geometry::from_unit_vectors(g.wavelength_m(), &units).expect("rotated beams");
         let sol = Solver::new(&tilted).expect("solver").solve(&f).expect("solve");
-        // Relative to |v|. A 1e-8 m/s absolute bound failed about once in 10⁴ cases (seen:
-        // 1.3e-10·|v| at 49 m/s, 5.7e-9·|v| at 12 m/s, both κ < 100), far above κ²·ε, so
-        // the solver's SVD pseudo-inverse is less exact than the normal equations' estimate
-        // suggests; 1e-7·|v| passed 100 000 cases and is still 10⁴ below the DSP's noise.
-        let tol = 1e-7 * v.norm().max(1.0);
+        // κ < 100: round-off ≲ κ·ε·|v| ≈ 2e-14·|v|; 1e-11·|v| is generous (100 000 cases
+        // passed at 1e-12). With nalgebra's SVD pseudo-inverse the error reached 6e-9·|v|
+        // (the solver now inverts full-rank subsets by QR).
+        let tol = 1e-11 * v.norm().max(1.0);
         prop_assert!((sol.velocity - v).norm() < tol, "{:?} vs {:?}", sol.velocity, v);
         prop_assert_eq!(sol.status, [ComponentStatus::Exact; 3]);
     }
