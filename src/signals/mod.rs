@@ -47,8 +47,8 @@ mod values;
 
 pub use encoder::{FrameBuf, GatewayEncoder};
 pub use head::{head_requirements, HeadDoppler, HeadDopplerDecoder, HeadFrameError, HEAD_DOPPLER};
-pub(crate) use table::check_requirements;
-pub use table::{names, requirements, Fill, SignalSpec, SIGNALS};
+pub(crate) use table::{check_requirements, names};
+pub use table::{requirements, Fill, SignalSpec, SIGNALS};
 pub use values::*;
 
 use crate::codec::{CodecError, Database, MessagePlan, MuxRole};

@@ -80,7 +80,7 @@ use MessageKind::{
 
 /// Names of the signals other modules read back by name (the drive plot's panels, the σ
 /// resolution of the velocities); the table's entries use the same constants.
-pub mod names {
+pub(crate) mod names {
     /// `Vx`.
     pub(crate) const VX: &str = "Vx";
     /// `Vy`.
