@@ -5,15 +5,19 @@
 //!
 //! ```text
 //! service/   tokio I/O and wiring: inputs (UDP, TCP, Unix, stdin, file, sim, CAN) → core → bus
+//! replay calibration dump decoded_log drive_plot export/ monitor/   the tools around it
 //! assemble   validated Config → the components below
 //! config     the TOML file → typed, validated settings
 //! sampling   the head's sampling mode carried by a scenario or a recording's header
-//! gateway/   pure, synchronous core: pipeline (record → Measurement), tracker (→ signal
-//!            values), schedule (time → what to send), core (tracker + schedule + encoder
-//!            + output queue)
-//! filter/    pure cycle filter: every measurement → the value at the send instant, with σ
-//! signals    named physical values ↔ DBC messages (encoder, laser-head decoder)
+//! gateway/   pure, synchronous core: pipeline (record → Measurement), head_frames (CAN head
+//!            → Measurement), tracker (→ signal values), schedule (time → what to send),
+//!            vehicle (mounting, reference points), core (tracker + schedule + encoder +
+//!            output queue)
+//! vehicle_feed  the yaw rate and coarse speed from the vehicle bus (log, sim, frames)
+//! ambiguity/ filter/ vehicle/   pure: alias tracking, the cycle filter, mounting and points
+//! signals/   named physical values ↔ DBC messages (values, table, encoder, head decoder)
 //! codec/ bus/ protocol/ dsp/ solve geometry design sim/   building blocks
+//! ```
 //! ```
 //!
 //! Beat-frequency input enters at [`solve`]. The pure modules ([`geometry`], [`solve`],
