@@ -345,31 +345,27 @@ impl InputSource {
     }
 }
 
-impl TryFrom<String> for InputSource {
-    type Error = String;
-    fn try_from(s: String) -> Result<Self, String> {
-        Self::parse(&s).map_err(|e| format!("input.source: {e}"))
-    }
+/// The config-file string form of a setting type (serde `try_from`/`into` `String`): parsed
+/// by its `parse`, errors prefixed with the key it is read from.
+macro_rules! string_form {
+    ($ty:ty, $key:literal) => {
+        impl TryFrom<String> for $ty {
+            type Error = String;
+            fn try_from(s: String) -> Result<Self, String> {
+                Self::parse(&s).map_err(|e| format!(concat!($key, ": {}"), e))
+            }
+        }
+
+        impl From<$ty> for String {
+            fn from(v: $ty) -> String {
+                v.to_string()
+            }
+        }
+    };
 }
 
-impl From<InputSource> for String {
-    fn from(s: InputSource) -> String {
-        s.to_string()
-    }
-}
-
-impl TryFrom<String> for OutputTarget {
-    type Error = String;
-    fn try_from(s: String) -> Result<Self, String> {
-        Self::parse(&s).map_err(|e| format!("output.target: {e}"))
-    }
-}
-
-impl From<OutputTarget> for String {
-    fn from(t: OutputTarget) -> String {
-        t.to_string()
-    }
-}
+string_form!(InputSource, "input.source");
+string_form!(OutputTarget, "output.target");
 
 /// The config-file form: `sim:straight`, `udp://127.0.0.1:5555`, …
 impl std::fmt::Display for InputSource {
