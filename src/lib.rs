@@ -18,7 +18,6 @@
 //! signals/   named physical values ↔ DBC messages (values, table, encoder, head decoder)
 //! codec/ bus/ protocol/ dsp/ solve geometry design sim/   building blocks
 //! ```
-//! ```
 //!
 //! Beat-frequency input enters at [`solve`]. The pure modules ([`geometry`], [`solve`],
 //! [`design`], [`dsp`], [`filter`], [`codec`], [`gateway`]) know nothing of tokio or sockets. The
