@@ -111,42 +111,29 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 /// The unambiguous speed range and the range with tracking of the sampling in use (the
-/// `sim:` scenario's when the input is one, else `[dsp]`'s), with `[ambiguity]`'s limits.
+/// `sim:` scenario's or the recording's when the input is one, else `[dsp]`'s), with
+/// `[ambiguity]`'s limits.
 fn print_ranges(
     config: &tldv::config::Config,
     g: &tldv::geometry::Geometry,
     d: &tldv::dsp::EstimatorConfig,
 ) -> Result<()> {
-    let scenario = match &config.input.source {
-        InputSource::Sim(name) => Some(tldv::assemble::load_scenario(name)?),
+    // The pipeline's direction is already the scenario's or the recording's where they set
+    // it (build_pipeline); the rate and block length come from the input when it knows them.
+    let direction = match d.direction {
+        Direction::Iq => Sampling::Iq,
+        Direction::RealShift { shift_hz } => Sampling::RealShift { shift_hz },
+        Direction::RealUnsigned { .. } => Sampling::Real,
+    };
+    let (fs_hz, n, block_rate) = match &config.input.source {
+        InputSource::Sim(name) => {
+            let s = tldv::assemble::load_scenario(name)?;
+            Some((s.fs_hz, s.n as usize, Some(s.block_rate_hz)))
+        }
+        InputSource::File(p) => recording_shape(p, d.averaging_blocks),
         _ => None,
-    };
-    let (fs_hz, n, direction, block_rate) = match &scenario {
-        Some(s) => {
-            let direction = match s.mode {
-                tldv::sim::Mode::Iq => Sampling::Iq,
-                tldv::sim::Mode::Real => Sampling::RealShift {
-                    shift_hz: s.shift_hz,
-                },
-                tldv::sim::Mode::RealUnsigned => Sampling::Real,
-            };
-            (s.fs_hz, s.n as usize, direction, Some(s.block_rate_hz))
-        }
-        None => {
-            let direction = match d.direction {
-                Direction::Iq => Sampling::Iq,
-                Direction::RealShift { shift_hz } => Sampling::RealShift { shift_hz },
-                Direction::RealUnsigned { .. } => Sampling::Real,
-            };
-            // A recording's records say how fast and how long the head samples.
-            let (fs_hz, n, rate) = match &config.input.source {
-                InputSource::File(p) => recording_shape(p, d.averaging_blocks),
-                _ => None,
-            }
-            .unwrap_or((d.fs_hz, d.n, None));
-            (fs_hz, n, direction, rate)
-        }
-    };
+    }
+    .unwrap_or((d.fs_hz, d.n, None));
     let plan = SamplingPlan {
         fs_hz,
         n,

@@ -2,6 +2,7 @@
 //! [`HeadDopplerDecoder`], which also enforces the head's per-beam counter (a repeated
 //! counter is a stale or duplicated frame: [`HeadFrameError::RepeatedCounter`]).
 
+use super::table::FLAG;
 use super::{check_requirements, msg_index, page_of, sig};
 use crate::codec::{CodecError, Database, MessagePlan, SignalRequirement};
 use embedded_can::{Frame, Id};
@@ -35,7 +36,7 @@ pub fn head_requirements() -> Vec<SignalRequirement> {
             [
                 req(freq, (-50e6, 50e6), 1.0),
                 req(snr, (0.0, 50.0), 0.5),
-                req(valid, (0.0, 1.0), 1.0),
+                req(valid, FLAG, 1.0),
             ]
         })
         .collect();

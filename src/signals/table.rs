@@ -43,7 +43,7 @@ pub struct SignalSpec {
     pub fill: Fill,
 }
 
-const FLAG: (f64, f64) = (0.0, 1.0);
+pub(super) const FLAG: (f64, f64) = (0.0, 1.0);
 
 const fn spec(
     message: MessageKind,
