@@ -80,6 +80,27 @@ impl Aliasing {
         }
     }
 
+    /// How far (Hz) the tone behind the reported `measured_hz` lies from the nearest fold of
+    /// a real spectrum, where a broadened line overlaps its own mirror image and the estimate
+    /// is pulled toward the fold: the tone `shift + f` against 0 and fs/2 (real with a shift),
+    /// `|f|` against fs/2 (real unsigned: the fold at 0 is the assumed sign's, not tracked).
+    /// Infinite for I/Q (a wrap, not a fold: the estimator measures across it) and without
+    /// a sample rate.
+    pub fn fold_distance_hz(self, measured_hz: f64, fs_hz: f64) -> f64 {
+        if !(fs_hz.is_finite() && fs_hz > 0.0 && measured_hz.is_finite()) {
+            return f64::INFINITY;
+        }
+        let half = fs_hz / 2.0;
+        match self {
+            Aliasing::Iq => f64::INFINITY,
+            Aliasing::RealShift { shift_hz } => {
+                let p = fold(shift_hz + measured_hz, fs_hz);
+                p.min(half - p)
+            }
+            Aliasing::RealUnsigned => half - fold(measured_hz, fs_hz),
+        }
+    }
+
     /// What an ideal estimator reports for true Doppler `f_hz` (`sign`: the assumed sign of
     /// real unsigned sampling; ignored otherwise).
     pub fn observe(self, f_hz: f64, fs_hz: f64, sign: Sign) -> f64 {
@@ -265,6 +286,22 @@ mod tests {
             .candidates(1.0e6, 0.0, -20e6, 20e6, &mut out)
             .unwrap();
         assert_eq!(&out[..n], &[1e6], "no sample rate: as reported");
+    }
+
+    #[test]
+    fn fold_distance_is_measured_from_the_folds_each_mode_has() {
+        // Exact arithmetic on these values (sums of multiples of 0.5 MHz).
+        assert_eq!(Aliasing::Iq.fold_distance_hz(4.9e6, FS), f64::INFINITY);
+        assert_eq!(Aliasing::RealUnsigned.fold_distance_hz(4.5e6, FS), 0.5e6);
+        assert_eq!(Aliasing::RealUnsigned.fold_distance_hz(-4.5e6, FS), 0.5e6);
+        // Near 0 Hz the unsigned fold is the assumed sign's: measured from fs/2 only.
+        assert_eq!(Aliasing::RealUnsigned.fold_distance_hz(0.5e6, FS), 4.5e6);
+        let shift = Aliasing::RealShift { shift_hz: 2.5e6 };
+        // Tone at 2.5 + 2 = 4.5 MHz: 0.5 MHz below fs/2; at 2.5 − 2 = 0.5 MHz: 0.5 above 0.
+        assert_eq!(shift.fold_distance_hz(2.0e6, FS), 0.5e6);
+        assert_eq!(shift.fold_distance_hz(-2.0e6, FS), 0.5e6);
+        assert_eq!(shift.fold_distance_hz(0.0, FS), 2.5e6);
+        assert_eq!(shift.fold_distance_hz(1.0, 0.0), f64::INFINITY, "no fs");
     }
 
     #[test]

@@ -51,6 +51,17 @@ pub struct AmbiguityConfig {
     pub gate_sigma: f64,
     /// How a lock is acquired without a tracked prediction.
     pub acquire: Acquire,
+    /// The start-up assumption of `acquire = "in-band"`, as a multiple of the band edge (the
+    /// straight-ahead speed where the first beam leaves the band): at start-up the vehicle is
+    /// taken to be slower than this, so a reading locks only when every other alias of it
+    /// would be faster. A start above the band up to this multiple is refused; in the real
+    /// modes a start-up reading then locks only below `(2 − factor)` × the band edge (near
+    /// standstill), in I/Q from standstill up to the edge. In [1, 2].
+    pub start_above_band_factor: f64,
+    /// Longest time (ms of head time) the lock's prediction bridges a fold of real sampling
+    /// (measurements at the fold are used for the output, not to correct the prediction): a
+    /// crossing still unresolved after this is ambiguous.
+    pub max_fold_bridge_ms: u64,
     /// Error bound of the coarse speed (wheel speed vs ground speed): absolute part (m/s).
     pub coarse_speed_tolerance_mps: f64,
     /// Error bound of the coarse speed: relative part (% of the coarse speed).
@@ -74,6 +85,8 @@ impl Default for AmbiguityConfig {
             max_reverse_speed_mps: 5.0,
             gate_sigma: 4.0,
             acquire: Acquire::InBand,
+            start_above_band_factor: 1.8,
+            max_fold_bridge_ms: 1000,
             coarse_speed_tolerance_mps: 0.5,
             coarse_speed_tolerance_percent: 3.0,
             lose_lock_after_ms: 200,
@@ -134,6 +147,19 @@ impl AmbiguityConfig {
                 });
             }
         }
+        let f = self.start_above_band_factor;
+        if !(f.is_finite() && (1.0..=2.0).contains(&f)) {
+            return Err(AmbiguityError::Config {
+                key: "start_above_band_factor",
+                why: format!("= {f} must lie in [1, 2]"),
+            });
+        }
+        if !(1..=60_000).contains(&self.max_fold_bridge_ms) {
+            return Err(AmbiguityError::Config {
+                key: "max_fold_bridge_ms",
+                why: format!("= {} must lie in [1, 60000]", self.max_fold_bridge_ms),
+            });
+        }
         if self.lose_lock_after_ms == 0 {
             return Err(AmbiguityError::Config {
                 key: "lose_lock_after_ms",
@@ -182,6 +208,8 @@ mod tests {
         bad(|c| c.max_reverse_speed_mps = -1.0, "max_reverse_speed_mps");
         bad(|c| c.max_pitch_deg = 75.0, "max_pitch_deg");
         bad(|c| c.lose_lock_after_ms = 0, "lose_lock_after_ms");
+        bad(|c| c.start_above_band_factor = 2.5, "start_above_band_factor");
+        bad(|c| c.max_fold_bridge_ms = 0, "max_fold_bridge_ms");
     }
 
     #[test]

@@ -90,6 +90,9 @@ pub struct Lock {
     lost: bool,
     last_accepted_ns: Option<u64>,
     predictor: Option<Predictor>,
+    /// Head time and speed of the last accepted measurement, kept across a lost lock: a new
+    /// lock is unique only among speeds the vehicle can have reached since.
+    last_speed: Option<(u64, f64)>,
     /// What was refused so far.
     pub counters: Counters,
 }
@@ -103,6 +106,7 @@ impl Lock {
             lost: false,
             last_accepted_ns: None,
             predictor: None,
+            last_speed: None,
             counters: Counters::default(),
         }
     }
@@ -171,11 +175,17 @@ impl Lock {
         self.counters.lost += 1;
     }
 
-    fn accept(&mut self, t_ns: u64, r: &Resolution) {
+    /// Take `r` as the truth at `t_ns`; `steer`: also correct the prediction with it (not
+    /// at a fold, where the estimate is biased toward the fold).
+    fn accept(&mut self, t_ns: u64, r: &Resolution, steer: bool) {
         if let Some(s) = &r.solution {
             match &mut self.predictor {
-                Some(p) => p.update(t_ns, s),
+                Some(p) if steer => p.update(t_ns, s),
+                Some(_) => {}
                 None => self.predictor = Some(Predictor::start(t_ns, s)),
+            }
+            if let Some(v) = s.speed() {
+                self.last_speed = Some((t_ns, v));
             }
         }
         self.last_accepted_ns = Some(t_ns);
@@ -198,9 +208,12 @@ impl Lock {
                 acquired: None,
             };
         };
+        // The rate's uncertainty over the time since the prediction was last corrected:
+        // one block normally, the whole bridge across a fold.
+        let spread = own.extrapolation_covariance(t_ns);
         let (velocity, covariance) = match prediction {
-            Some((v, p)) => (v, p + own.scatter()),
-            None => (own.velocity_at(t_ns), own.scatter()),
+            Some((v, p)) => (v, p + own.scatter() + spread),
+            None => (own.velocity_at(t_ns), own.scatter() + spread),
         };
         let prior = Prior {
             velocity,
@@ -208,11 +221,19 @@ impl Lock {
             elapsed_s,
         };
         let selection = Selection::Track;
-        let mut resolution = self.resolver.resolve(m, Some(&prior), selection);
+        let at_fold = m.any_at_fold();
+        let bridge_ms = t_ns.saturating_sub(own.updated_ns()) as f64 * 1e-6;
+        let mut resolution = if bridge_ms > self.resolver.config().max_fold_bridge_ms as f64 {
+            // The prediction has not been corrected for too long (a fold hovered over): its
+            // extrapolation no longer decides a side.
+            Resolver::refused(m, Reason::Ambiguous)
+        } else {
+            self.resolver.resolve(m, Some(&prior), selection)
+        };
         // A velocity whose only unavailable component is vz is still judged component-wise
         // by the resolver; the degraded components beyond that are the solver's business.
         match resolution.verdict {
-            Verdict::InBand | Verdict::Unwrapped => self.accept(t_ns, &resolution),
+            Verdict::InBand | Verdict::Unwrapped => self.accept(t_ns, &resolution, !at_fold),
             Verdict::Rejected(reason) => {
                 match reason {
                     Reason::Implausible | Reason::OutOfEnvelope => self.counters.implausible += 1,
@@ -234,26 +255,63 @@ impl Lock {
         }
     }
 
+    /// The top speed an acquisition without a coarse speed may assume at `t_ns`: at
+    /// start-up `start_above_band_factor` × the band edge; after a lost lock the last speed
+    /// seen plus what the acceleration limit allows since; never above `max_speed_mps`.
+    fn acquisition_cap_mps(&self, t_ns: u64, m: &Measured<'_>) -> (f64, Basis) {
+        let cfg = self.resolver.config();
+        if cfg.acquire == Acquire::InBand && !self.lost {
+            let edge = self.resolver.band_edge_mps(m);
+            return (cfg.start_above_band_factor * edge, Basis::InBandAtStartup);
+        }
+        let reach = self.last_speed.map_or(f64::INFINITY, |(t0, v)| {
+            let dt = t_ns.saturating_sub(t0) as f64 * 1e-9;
+            v + cfg.max_longitudinal_accel_mps2.max(cfg.max_lateral_accel_mps2) * dt
+        });
+        (reach, Basis::Envelope)
+    }
+
     fn acquire(&mut self, t_ns: u64, m: &Measured<'_>, coarse_mps: Option<f64>) -> Step {
         let cfg = self.resolver.config();
-        let (resolution, basis) = if let Some(speed) = coarse_mps {
+        let (resolution, basis) = if m.any_at_fold() {
+            // A tone at a fold overlaps its mirror: its side is unknown, nothing to lock on.
+            (Resolver::refused(m, Reason::NotLocked), Basis::Envelope)
+        } else if let Some(speed) = coarse_mps {
             let prior = Prior::from_coarse_speed(speed, cfg);
             (
                 self.resolver.resolve(m, Some(&prior), Selection::Unique),
                 Basis::CoarseSpeed,
             )
-        } else if cfg.acquire == Acquire::InBand && !self.lost {
-            (
-                self.resolver.resolve(m, None, Selection::Unique),
-                Basis::InBandAtStartup,
-            )
         } else {
-            let prior = Prior::envelope(cfg);
-            let mut r = self.resolver.resolve(m, Some(&prior), Selection::Unique);
-            if r.verdict == Verdict::Rejected(Reason::Ambiguous) {
-                r.verdict = Verdict::Rejected(Reason::NotLocked);
+            // Unique among every alias the envelope allows up to the speed the vehicle can
+            // have: a reading alone is never taken as in band when an alias of it is a speed
+            // the vehicle might be driving (in the real modes, any in-band reading has one
+            // just above the band).
+            let (cap, basis) = self.acquisition_cap_mps(t_ns, m);
+            let within = |cap: f64| {
+                let prior = Prior::envelope_below(cfg, cap);
+                self.resolver
+                    .resolve_below(m, Some(&prior), Selection::Unique, cap)
+            };
+            let mut r = within(if basis == Basis::Envelope {
+                cfg.max_speed_mps
+            } else {
+                cap
+            });
+            // After a lost lock: unique in the whole envelope, or else among the speeds
+            // reachable since the last one seen (the real modes' mirrors are too many in the
+            // whole envelope).
+            if basis == Basis::Envelope && !r.verdict.is_accepted() && cap < cfg.max_speed_mps {
+                r = within(cap);
             }
-            (r, Basis::Envelope)
+            // At start-up only the reading as measured locks: a start above the band stays
+            // unlocked even where the cap would leave a single alias of it.
+            let startup_alias = basis == Basis::InBandAtStartup && r.verdict == Verdict::Unwrapped;
+            if r.verdict == Verdict::Rejected(Reason::Ambiguous) || startup_alias {
+                r.verdict = Verdict::Rejected(Reason::NotLocked);
+                r.solution = None;
+            }
+            (r, basis)
         };
         // A lock needs vx determined by the beams themselves (the fore/aft pair at least);
         // components it lacks start the predictor as unknown.
@@ -267,7 +325,7 @@ impl Lock {
         }
         let acquired = resolution.verdict.is_accepted().then_some(basis);
         if acquired.is_some() {
-            self.accept(t_ns, &resolution);
+            self.accept(t_ns, &resolution, true);
         }
         Step {
             resolution,

@@ -22,6 +22,16 @@ const INITIAL_SCATTER: f64 = 0.01;
 const UNKNOWN_SCATTER: f64 = 9.0;
 /// Smallest scatter (m²/s²): (2 mm/s)², the DBC step's order of magnitude.
 const MIN_SCATTER: f64 = 4e-6;
+/// Steady-state variance of the α-β rate estimate per unit measurement variance, times the
+/// update interval squared: `2β² / (α (4 − 2α − β))` (Kalata 1984, white noise).
+const RATE_VARIANCE_GAIN: f64 = 2.0 * BETA * BETA / (ALPHA * (4.0 - 2.0 * ALPHA - BETA));
+/// The white-noise rate variance above, widened for noise that is correlated from block to
+/// block (speckle fades over ~10 ms, several blocks): ×4 in variance, ×2 in σ.
+const RATE_VARIANCE_MARGIN: f64 = 4.0;
+/// Smallest rate σ assumed (m/s²).
+const MIN_RATE_SIGMA: f64 = 0.05;
+/// Weight of one update interval in its running average.
+const INTERVAL_WEIGHT: f64 = 0.05;
 
 /// Velocity, rate and innovation scatter per axis, as of the last accepted measurement.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -30,6 +40,8 @@ pub struct Predictor {
     v: Vector3<f64>,
     a: Vector3<f64>,
     scatter: Vector3<f64>,
+    /// Running average of the interval between updates (s); 0 before the second.
+    interval_s: f64,
 }
 
 impl Predictor {
@@ -40,6 +52,7 @@ impl Predictor {
             t_ns,
             v: Vector3::from_fn(|j, _| s.component(j).unwrap_or(0.0)),
             a: Vector3::zeros(),
+            interval_s: 0.0,
             scatter: Vector3::from_fn(|j, _| {
                 if exact(j) {
                     INITIAL_SCATTER
@@ -61,10 +74,36 @@ impl Predictor {
         Matrix3::from_diagonal(&self.scatter)
     }
 
+    /// Head time (ns) of the last update: the prediction extrapolates from here.
+    pub(crate) fn updated_ns(&self) -> u64 {
+        self.t_ns
+    }
+
+    /// Covariance (m²/s²) the rate's own uncertainty adds to the prediction at `t_ns`:
+    /// `σ_a² · Δt²` per axis, Δt since the last update. One block ahead it is negligible; over
+    /// a bridged fold it is what decides whether the side is certain.
+    pub(crate) fn extrapolation_covariance(&self, t_ns: u64) -> Matrix3<f64> {
+        let dt = t_ns.saturating_sub(self.t_ns) as f64 * 1e-9;
+        let t = self.interval_s.max(1e-4);
+        Matrix3::from_diagonal(&self.scatter.map(|s| {
+            let var = (s * RATE_VARIANCE_GAIN * RATE_VARIANCE_MARGIN / (t * t))
+                .max(MIN_RATE_SIGMA * MIN_RATE_SIGMA);
+            var * dt * dt
+        }))
+    }
+
     /// Fold in an accepted measurement at `t_ns`; axes not measured exactly are predicted.
     pub fn update(&mut self, t_ns: u64, s: &Solution) {
         let dt = t_ns.saturating_sub(self.t_ns) as f64 * 1e-9;
         let predicted = self.velocity_at(t_ns);
+        if dt > 0.0 {
+            // Gaps (dropouts, a bridged fold) are not block intervals: left out.
+            if self.interval_s <= 0.0 {
+                self.interval_s = dt;
+            } else if dt < 4.0 * self.interval_s {
+                self.interval_s += INTERVAL_WEIGHT * (dt - self.interval_s);
+            }
+        }
         for j in 0..3 {
             self.v[j] = predicted[j];
             if s.status[j] != ComponentStatus::Exact || dt <= 0.0 {

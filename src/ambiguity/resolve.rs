@@ -66,11 +66,17 @@ impl Prior {
     /// A prior covering the whole physical envelope (for a lock after a lost one: only a
     /// resolution unique inside the envelope counts).
     pub fn envelope(cfg: &AmbiguityConfig) -> Prior {
+        Prior::envelope_below(cfg, cfg.max_speed_mps)
+    }
+
+    /// [`Prior::envelope`] with the top speed lowered to `max_speed_mps`.
+    pub(crate) fn envelope_below(cfg: &AmbiguityConfig, max_speed_mps: f64) -> Prior {
         let g = cfg.gate_sigma;
-        let centre = (cfg.max_speed_mps - cfg.max_reverse_speed_mps) / 2.0;
-        let sx = (cfg.max_speed_mps + cfg.max_reverse_speed_mps) / 2.0 / g;
-        let sy = cfg.max_lateral_at(cfg.max_speed_mps) / g;
-        let sz = cfg.max_vertical_at(cfg.max_speed_mps) / g;
+        let top = max_speed_mps.min(cfg.max_speed_mps).max(0.0);
+        let centre = (top - cfg.max_reverse_speed_mps) / 2.0;
+        let sx = (top + cfg.max_reverse_speed_mps) / 2.0 / g;
+        let sy = cfg.max_lateral_at(top) / g;
+        let sz = cfg.max_vertical_at(top) / g;
         Prior {
             velocity: Vector3::new(centre, 0.0, 0.0),
             covariance: Matrix3::from_diagonal(&Vector3::new(sx * sx, sy * sy, sz * sz)),
@@ -110,6 +116,27 @@ pub struct Measured<'a> {
     pub valid: &'a [bool],
     /// Per-beam frequency σ (Hz); `None` where unknown.
     pub sigma_hz: &'a [Option<f64>],
+    /// Per-beam fold guard (Hz): a real-sampled tone closer than this to a fold
+    /// ([`Aliasing::fold_distance_hz`]) overlaps its own mirror image, so its estimate is
+    /// biased toward the fold and which side it is on is unknown (see [`Measured::at_fold`]).
+    /// Empty (or 0) where none is known.
+    pub fold_guard_hz: &'a [f64],
+}
+
+impl Measured<'_> {
+    /// Whether beam `i`'s tone lies within its fold guard of a fold (never for I/Q).
+    pub fn at_fold(&self, i: usize) -> bool {
+        let guard = self.fold_guard_hz.get(i).copied().unwrap_or(0.0);
+        let Some(&f) = self.doppler_hz.get(i) else {
+            return false;
+        };
+        guard > 0.0 && self.aliasing.fold_distance_hz(f, self.fs_hz) < guard
+    }
+
+    /// Whether any valid beam is [at a fold](Measured::at_fold).
+    pub fn any_at_fold(&self) -> bool {
+        (0..self.doppler_hz.len().min(self.valid.len())).any(|i| self.valid[i] && self.at_fold(i))
+    }
 }
 
 /// Why a measurement is not accepted.
@@ -238,6 +265,11 @@ impl Resolver {
     /// Whether `solution` lies inside the physical envelope (speed, reverse speed, |vy|, |vz|
     /// bounds); only available components are judged.
     pub(crate) fn in_envelope(&self, s: &Solution) -> bool {
+        self.in_envelope_below(s, self.cfg.max_speed_mps)
+    }
+
+    /// [`Resolver::in_envelope`] with the top speed lowered to `max_speed_mps`.
+    fn in_envelope_below(&self, s: &Solution, max_speed_mps: f64) -> bool {
         let c = &self.cfg;
         let vx = s.component(0);
         let vy = s.component(1);
@@ -250,7 +282,7 @@ impl Resolver {
             (None, Some(y)) => y.abs(),
             (None, None) => 0.0,
         };
-        if speed > c.max_speed_mps {
+        if speed > max_speed_mps.min(c.max_speed_mps) {
             return false;
         }
         if let (Some(vx), Some(vy)) = (vx, vy) {
@@ -267,8 +299,9 @@ impl Resolver {
     /// The plausibility test of a measured velocity against a prediction: every exactly
     /// determined component within the physical window (widened by the measurement's own
     /// `gate·σ`), and the whole inside the envelope.
-    pub(crate) fn is_plausible(&self, s: &Solution, prior: &Prior) -> bool {
-        if !self.in_envelope(s) {
+    /// The top speed is `max_speed_mps` where that is below the envelope's.
+    fn is_plausible_below(&self, s: &Solution, prior: &Prior, max_speed_mps: f64) -> bool {
+        if !self.in_envelope_below(s, max_speed_mps) {
             return false;
         }
         let w = self.window(prior);
@@ -296,14 +329,23 @@ impl Resolver {
         v
     }
 
+    /// Beam `i`'s σ (Hz) as the resolution uses it: the measurement's, floored, and at a
+    /// fold at least the fold guard (the estimate's bias there is up to the distance to the
+    /// fold, and the mirror hypothesis lies twice that away).
     fn sigma(m: &Measured<'_>, i: usize) -> f64 {
-        m.sigma_hz
+        let own = m
+            .sigma_hz
             .get(i)
             .copied()
             .flatten()
             .filter(|s| s.is_finite())
             .unwrap_or(0.0)
-            .max(SIGMA_FLOOR_HZ)
+            .max(SIGMA_FLOOR_HZ);
+        if m.at_fold(i) {
+            own.max(m.fold_guard_hz[i])
+        } else {
+            own
+        }
     }
 
     fn solve(&self, m: &Measured<'_>, f: &[f64; MAX_BEAMS]) -> Option<Solution> {
@@ -319,6 +361,11 @@ impl Resolver {
         self.solver
             .solve_masked(&f[..n], &valid[..n], Some(&sig[..n]))
             .ok()
+    }
+
+    /// A refusal of `m` for `reason` (the reported values kept).
+    pub(crate) fn refused(m: &Measured<'_>, reason: Reason) -> Resolution {
+        Self::rejected(m, reason)
     }
 
     fn rejected(m: &Measured<'_>, reason: Reason) -> Resolution {
@@ -339,6 +386,45 @@ impl Resolver {
         m: &Measured<'_>,
         prior: Option<&Prior>,
         selection: Selection,
+    ) -> Resolution {
+        self.resolve_below(m, prior, selection, self.cfg.max_speed_mps)
+    }
+
+    /// The straight-ahead speed (m/s) at which the first beam's Doppler leaves the band that
+    /// `m`'s sampling reports as itself ([`Aliasing::band_hz`], the assumed sign of real
+    /// unsigned sampling taken from the beam's direction); infinite without a sample rate.
+    pub fn band_edge_mps(&self, m: &Measured<'_>) -> f64 {
+        let g = self.solver.geometry();
+        let k = g.doppler_scale();
+        let mut edge = f64::INFINITY;
+        if !(m.fs_hz.is_finite() && m.fs_hz > 0.0) {
+            return edge;
+        }
+        for a in g.beams() {
+            let p = k * a.x;
+            if p.abs() < f64::EPSILON {
+                continue;
+            }
+            let sign = if p > 0.0 {
+                crate::dsp::Sign::Positive
+            } else {
+                crate::dsp::Sign::Negative
+            };
+            let (lo, hi) = m.aliasing.band_hz(m.fs_hz, sign);
+            let limit = if p > 0.0 { hi } else { -lo };
+            edge = edge.min(limit / p.abs());
+        }
+        edge
+    }
+
+    /// [`Resolver::resolve`] with the envelope's top speed lowered to `max_speed_mps` (an
+    /// acquisition that assumes the vehicle is no faster than that).
+    pub(crate) fn resolve_below(
+        &self,
+        m: &Measured<'_>,
+        prior: Option<&Prior>,
+        selection: Selection,
+        max_speed_mps: f64,
     ) -> Resolution {
         let beams = self.valid_beams(m);
         if beams.n == 0 {
@@ -402,7 +488,7 @@ impl Resolver {
         for c in 0..combos {
             self.fill(&mut f, c, &beams, &cand, &count);
             let Some(s) = self.solve(m, &f) else { continue };
-            if !self.is_plausible(&s, prior) {
+            if !self.is_plausible_below(&s, prior, max_speed_mps) {
                 continue;
             }
             let d2 = d2_of(&f);
@@ -424,7 +510,7 @@ impl Resolver {
                 continue;
             }
             let Some(s) = self.solve(m, &f) else { continue };
-            if !self.is_plausible(&s, prior) {
+            if !self.is_plausible_below(&s, prior, max_speed_mps) {
                 continue;
             }
             runner = runner.min(d2_of(&f));
@@ -589,6 +675,7 @@ mod tests {
             doppler_hz,
             valid: &[true; 3],
             sigma_hz,
+            fold_guard_hz: &[],
         }
     }
 
@@ -628,6 +715,7 @@ mod tests {
                     doppler_hz: &meas,
                     valid: &[true; 3],
                     sigma_hz: &sig,
+                    fold_guard_hz: &[],
                 };
                 let res = r.resolve(&m, Some(&p), Selection::Track);
                 if let Some(s) = res.solution {
@@ -810,6 +898,7 @@ mod tests {
             doppler_hz: &[1e6, 2e6, 3e6],
             valid: &[false; 3],
             sigma_hz: &[None; 3],
+            fold_guard_hz: &[],
         };
         assert_eq!(
             r.resolve(&m, None, Selection::Track).verdict,

@@ -172,6 +172,9 @@ impl Pipeline {
         let h = rec.header;
         let complex = h.kind == RecordKind::IqSamples;
         self.ensure_estimators(h.sample_rate_hz, h.n, complex)?;
+        if h.n > 0 {
+            m.bin_hz = h.sample_rate_hz / f64::from(h.n);
+        }
         for b in 0..self.beams {
             let Some(samples) = rec.samples(b) else {
                 m.valid[b] = false;

@@ -52,8 +52,32 @@ pub struct Measurement {
     pub sign_assumed: bool,
     /// Sample rate of the record (Hz); 0 when unknown (no alias is then considered).
     pub fs_hz: f64,
+    /// Spectral resolution of the estimate (Hz, fs/N) for sample records; 0 when unknown.
+    pub bin_hz: f64,
     /// How the head's sampling aliases the Doppler shifts.
     pub aliasing: Aliasing,
+}
+
+/// Fold guard of a real-sampled beam in FFT bins: a clean tone's window lobe overlaps its
+/// mirror image closer than this to a fold.
+const FOLD_GUARD_BINS: f64 = 3.0;
+/// Fold guard in line widths (FWHM): a speckle-broadened line's tails overlap its mirror
+/// closer than this, which pulls the estimate toward the fold.
+const FOLD_GUARD_WIDTHS: f64 = 2.5;
+
+/// Per-beam fold guard (Hz) of `m`: the larger of [`FOLD_GUARD_BINS`] bins and
+/// [`FOLD_GUARD_WIDTHS`] line widths, at least the gate of the beam's own σ; 0 where nothing
+/// is known (a Doppler record without σ).
+fn fold_guard_hz(m: &Measurement) -> [f64; MAX_BEAMS] {
+    let mut g = [0.0; MAX_BEAMS];
+    for (i, g) in g.iter_mut().enumerate().take(m.beams) {
+        let width = m.line_width_hz[i].filter(|w| w.is_finite()).unwrap_or(0.0);
+        let sigma = m.sigma_hz[i].filter(|s| s.is_finite()).unwrap_or(0.0);
+        *g = (FOLD_GUARD_BINS * m.bin_hz)
+            .max(FOLD_GUARD_WIDTHS * width)
+            .max(4.0 * sigma);
+    }
+    g
 }
 
 impl Measurement {
@@ -70,6 +94,7 @@ impl Measurement {
             line_width_hz: [None; MAX_BEAMS],
             sign_assumed: false,
             fs_hz: 0.0,
+            bin_hz: 0.0,
             aliasing: Aliasing::Iq,
         }
     }
@@ -343,20 +368,27 @@ impl Tracker {
         // mirror at the real-unsigned fold (132 of 174 valid frames wrong by > 0.3 m/s),
         // the lock's own prediction none.
         let prediction = None;
-        let ambiguity = self.lock.step(
-            m.head_time_ns,
-            &Measured {
-                aliasing: m.aliasing,
-                fs_hz: m.fs_hz,
-                doppler_hz: &m.doppler_hz[..n],
-                valid: &m.valid[..n],
-                sigma_hz: &m.sigma_hz[..n],
-            },
-            prediction,
-            self.coarse_speed_mps,
-        );
+        let guard = fold_guard_hz(m);
+        let measured = Measured {
+            aliasing: m.aliasing,
+            fs_hz: m.fs_hz,
+            doppler_hz: &m.doppler_hz[..n],
+            valid: &m.valid[..n],
+            sigma_hz: &m.sigma_hz[..n],
+            fold_guard_hz: &guard[..n],
+        };
+        let ambiguity = self
+            .lock
+            .step(m.head_time_ns, &measured, prediction, self.coarse_speed_mps);
         self.note_lock(&ambiguity);
         let trusted = ambiguity.resolution.verdict.is_accepted();
+        // A tone at a fold is biased toward it by up to its distance: its σ covers that, so
+        // the filter leans on its prediction there.
+        for (i, s) in sigma.iter_mut().enumerate().take(n) {
+            if m.valid[i] && measured.at_fold(i) {
+                *s = s.max(guard[i]);
+            }
+        }
         let mut m = *m;
         if trusted {
             m.doppler_hz[..n].copy_from_slice(&ambiguity.resolution.doppler_hz[..n]);
