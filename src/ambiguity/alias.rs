@@ -5,7 +5,8 @@
 //! - Real with an optical shift s: the tone `s + f` is folded into `[0, fs/2]` (`p`); the
 //!   estimator reports `p − s`. True Doppler `f = ±p + k·fs − s`.
 //! - Real unsigned: `|f|` folded into `[0, fs/2]`; the estimator reports `sign · p` with the
-//!   assumed sign. True Doppler `f = ±p + k·fs`.
+//!   assumed sign. True Doppler `f = ±p + k·fs` of that sign (the sign pattern is the
+//!   configuration's assumption, not something the lock decides).
 //!
 //! [`Aliasing::observe`] is the forward model (what an ideal estimator reports for a true
 //! shift); [`Aliasing::candidates`] inverts it within an interval.
@@ -124,8 +125,14 @@ impl Aliasing {
         out: &mut [f64; MAX_CANDIDATES],
     ) -> Result<usize, TooManyCandidates> {
         let mut n = 0usize;
+        // Real unsigned: the reported sign is the configured assumption (forward driving),
+        // kept for every alias; only a reading of exactly 0 allows both.
+        let sign = match self {
+            Aliasing::RealUnsigned if measured_hz != 0.0 => measured_hz.signum(),
+            _ => 0.0,
+        };
         let mut push = |f: f64, n: &mut usize| -> Result<(), TooManyCandidates> {
-            if f < lo_hz || f > hi_hz {
+            if f < lo_hz || f > hi_hz || sign * f < 0.0 {
                 return Ok(());
             }
             if out[..*n].iter().any(|c| (c - f).abs() < 1.0) {
@@ -241,6 +248,10 @@ mod tests {
             for i in 0..2000 {
                 let f = -17.0e6 + i as f64 * 17_003.0;
                 for sign in [Sign::Positive, Sign::Negative] {
+                    if mode == Aliasing::RealUnsigned && f * sign.factor() <= 0.0 {
+                        // Against the assumed sign: not a candidate by design.
+                        continue;
+                    }
                     let m = mode.observe(f, FS, sign);
                     let n = mode
                         .candidates(m, FS, f - 12e6, f + 12e6, &mut out)
