@@ -86,7 +86,7 @@ impl Default for AmbiguityConfig {
             gate_sigma: 4.0,
             acquire: Acquire::InBand,
             start_above_band_factor: 1.8,
-            max_fold_bridge_ms: 1000,
+            max_fold_bridge_ms: 400,
             coarse_speed_tolerance_mps: 0.5,
             coarse_speed_tolerance_percent: 3.0,
             lose_lock_after_ms: 200,

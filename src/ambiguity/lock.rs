@@ -23,6 +23,7 @@
 use super::config::Acquire;
 use super::predict::Predictor;
 use super::resolve::{Measured, Prior, Reason, Resolution, Resolver, Selection, Verdict};
+use crate::solve::MAX_BEAMS;
 use nalgebra::{Matrix3, Vector3};
 
 /// Whether the aliases are known.
@@ -80,6 +81,9 @@ pub struct Step {
     pub state: LockState,
     /// Set when this measurement acquired the lock.
     pub acquired: Option<Basis>,
+    /// Beams left out of the resolution because their tone lay at a fold while other beams
+    /// did not ([`Measured::at_fold`]): the solve must leave them out too.
+    pub dropped: [bool; MAX_BEAMS],
 }
 
 /// The lock state machine over a stream of measurements.
@@ -93,6 +97,10 @@ pub struct Lock {
     /// Head time and speed of the last accepted measurement, kept across a lost lock: a new
     /// lock is unique only among speeds the vehicle can have reached since.
     last_speed: Option<(u64, f64)>,
+    /// A fold crossing under way: `Some(broken)` while some beam's tone lies at a fold (and
+    /// until the side is decided after it), `broken` once a measurement contradicted the
+    /// bridged prediction (the approach's acceleration did not continue: the side is unknown).
+    fold: Option<bool>,
     /// What was refused so far.
     pub counters: Counters,
 }
@@ -107,6 +115,7 @@ impl Lock {
             last_accepted_ns: None,
             predictor: None,
             last_speed: None,
+            fold: None,
             counters: Counters::default(),
         }
     }
@@ -168,6 +177,7 @@ impl Lock {
     }
 
     fn unlock(&mut self) {
+        self.fold = None;
         self.state = LockState::Unlocked;
         self.lost = true;
         self.predictor = None;
@@ -206,6 +216,7 @@ impl Lock {
                 resolution: self.resolver.resolve(m, None, Selection::Unique),
                 state: self.state,
                 acquired: None,
+                dropped: [false; MAX_BEAMS],
             };
         };
         // The rate's uncertainty over the time since the prediction was last corrected:
@@ -221,19 +232,64 @@ impl Lock {
             elapsed_s,
         };
         let selection = Selection::Track;
-        let at_fold = m.any_at_fold();
+        // Beams at a fold: when others are not, they are left out (the others decide, and
+        // steer the prediction); when every beam is, the measurement is resolved with σ
+        // widened over the fold and does not steer the prediction, which bridges the fold.
+        let n = m.valid.len().min(m.doppler_hz.len()).min(MAX_BEAMS);
+        let mut dropped = [false; MAX_BEAMS];
+        let mut valid = [false; MAX_BEAMS];
+        for i in 0..n {
+            valid[i] = m.valid[i];
+            dropped[i] = m.valid[i] && m.at_fold(i);
+        }
+        let near = dropped.iter().any(|&d| d);
+        if near && self.fold.is_none() {
+            self.fold = Some(false);
+        }
+        let kept = (0..n).filter(|&i| valid[i] && !dropped[i]).count();
+        // One beam alone has no consistency to check an alias against: it bridges too.
+        let at_fold = kept < 2 && dropped.iter().any(|&d| d);
+        if at_fold {
+            dropped = [false; MAX_BEAMS];
+        } else {
+            for i in 0..n {
+                valid[i] &= !dropped[i];
+            }
+        }
+        let m = &Measured {
+            valid: &valid[..n],
+            ..*m
+        };
         let bridge_ms = t_ns.saturating_sub(own.updated_ns()) as f64 * 1e-6;
-        let mut resolution = if bridge_ms > self.resolver.config().max_fold_bridge_ms as f64 {
-            // The prediction has not been corrected for too long (a fold hovered over): its
-            // extrapolation no longer decides a side.
+        let too_long = bridge_ms > self.resolver.config().max_fold_bridge_ms as f64;
+        let mut resolution = if too_long || self.fold == Some(true) {
+            // The prediction has not been corrected for too long (a fold hovered over), or
+            // a measurement at the fold contradicted it: its extrapolation no longer decides
+            // a side.
             Resolver::refused(m, Reason::Ambiguous)
         } else {
             self.resolver.resolve(m, Some(&prior), selection)
         };
+        if let Some(broken) = &mut self.fold {
+            if matches!(
+                resolution.verdict,
+                Verdict::Rejected(Reason::Implausible | Reason::OutOfEnvelope)
+            ) {
+                // The bridged prediction failed to explain a measurement at the fold.
+                *broken = true;
+            } else if !near {
+                // Past the fold with the side decided against the bridged prediction.
+                self.fold = None;
+            }
+        }
         // A velocity whose only unavailable component is vz is still judged component-wise
         // by the resolver; the degraded components beyond that are the solver's business.
         match resolution.verdict {
-            Verdict::InBand | Verdict::Unwrapped => self.accept(t_ns, &resolution, !at_fold),
+            Verdict::InBand | Verdict::Unwrapped => {
+                // At a fold (also with the beams there left out, as the others lie near
+                // their folds too) the estimate does not steer the prediction.
+                self.accept(t_ns, &resolution, !near && !at_fold)
+            }
             Verdict::Rejected(reason) => {
                 match reason {
                     Reason::Implausible | Reason::OutOfEnvelope => self.counters.implausible += 1,
@@ -252,6 +308,7 @@ impl Lock {
             resolution,
             state: self.state,
             acquired: None,
+            dropped,
         }
     }
 
@@ -331,6 +388,7 @@ impl Lock {
             resolution,
             state: self.state,
             acquired,
+            dropped: [false; MAX_BEAMS],
         }
     }
 }

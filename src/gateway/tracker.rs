@@ -393,6 +393,9 @@ impl Tracker {
         if trusted {
             m.doppler_hz[..n].copy_from_slice(&ambiguity.resolution.doppler_hz[..n]);
         }
+        for (v, &d) in m.valid.iter_mut().zip(&ambiguity.dropped).take(n) {
+            *v &= !d;
+        }
         let solution = self.solver.solve_masked(
             &m.doppler_hz[..n],
             &m.valid[..n],
