@@ -277,8 +277,9 @@ impl Lock {
             ) {
                 // The bridged prediction failed to explain a measurement at the fold.
                 *broken = true;
-            } else if !near {
-                // Past the fold with the side decided against the bridged prediction.
+            } else if !near && !*broken && resolution.verdict.is_accepted() {
+                // Past the fold with the side decided against the bridged prediction. A
+                // broken bridge ends only with the lock (every measurement is refused).
                 self.fold = None;
             }
         }

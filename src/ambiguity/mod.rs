@@ -42,6 +42,8 @@ mod lock;
 mod predict;
 mod range;
 mod resolve;
+#[cfg(test)]
+mod sweep_tests;
 
 pub use alias::{fold, wrap, Aliasing, TooManyCandidates, MAX_CANDIDATES};
 pub use config::{Acquire, AmbiguityConfig};

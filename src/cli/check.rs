@@ -176,7 +176,13 @@ fn print_ranges(
         ),
         _ => println!("  no coarse speed ([vehicle] speed): a start above the band stays invalid"),
     }
-    super::design::print_tracking(&t, &limits, direction);
+    super::design::print_tracking(
+        &t,
+        &limits,
+        direction,
+        r.max_speed_mps,
+        a.start_above_band_factor,
+    );
     Ok(())
 }
 

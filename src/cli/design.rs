@@ -140,7 +140,8 @@ pub fn run(args: Args) -> Result<()> {
         "  condition number of M           {:.4}",
         r.condition_number
     );
-    print_tracking(&t, &limits, sampling);
+    let factor = tldv::ambiguity::AmbiguityConfig::default().start_above_band_factor;
+    print_tracking(&t, &limits, sampling, r.max_speed_mps, factor);
     Ok(())
 }
 
@@ -153,7 +154,16 @@ struct WithTracking<'a> {
 }
 
 /// The range-with-tracking lines shared by `tldv design` and `tldv check`.
-pub fn print_tracking(t: &TrackingRange, limits: &TrackingLimits, sampling: Sampling) {
+///
+/// `edge_mps`: the band edge straight ahead; `start_factor`: `[ambiguity]
+/// start_above_band_factor`.
+pub fn print_tracking(
+    t: &TrackingRange,
+    limits: &TrackingLimits,
+    sampling: Sampling,
+    edge_mps: f64,
+    start_factor: f64,
+) {
     println!(
         "  tracking beyond the band        steps ≤ {:.3} m/s along a beam between accepted blocks",
         t.max_step_along_beam_mps
@@ -179,16 +189,28 @@ pub fn print_tracking(t: &TrackingRange, limits: &TrackingLimits, sampling: Samp
             t.tracked_speed_mps, t.dropout_ms
         );
     }
+    let fast = start_factor * edge_mps;
     if sampling == Sampling::Iq {
         println!(
-            "    start above the band          reads as a fast reverse speed: refused until a \
-             coarse speed ([vehicle] speed) resolves it"
+            "    start above the band          up to {fast:.3} m/s ({start_factor}× the edge) reads \
+             as a fast reverse speed or lies beyond the start-up assumption: no valid velocity \
+             until a coarse speed ([vehicle] speed) resolves it; a start in band locks at once"
         );
     } else {
         println!(
-            "    start above the band          folds into a plausible lower speed that no \
-             signal tells apart: use a coarse speed ([vehicle] speed) with \
-             [ambiguity] acquire = \"coarse-speed\""
+            "    start above the band          up to {fast:.3} m/s ({start_factor}× the edge) folds \
+             onto a lower speed: refused as ambiguous, no valid velocity until a coarse speed \
+             ([vehicle] speed) resolves it; without one a lock starts only near standstill \
+             (reading below {:.3} m/s) and is tracked from there",
+            (2.0 - start_factor) * edge_mps
         );
     }
+    if sampling == Sampling::Iq {
+        return;
+    }
+    println!(
+        "    at the fold                   a line within 2.5 widths (3 bins) of a fold is sent \
+         with σ widened over it and bridged by the approach's acceleration; a side it cannot \
+         decide (hovering at the fold) is invalid until the lock is acquired again"
+    );
 }

@@ -156,7 +156,10 @@ impl Drive {
             sq += e * e;
             worst = worst.max(e.abs());
         }
-        let frac = n as f64 / self.velocity.len() as f64;
+        // Valid share from the first valid frame on: a real-sampled drive locks only once
+        // near standstill (or with a coarse speed), so the frames before count elsewhere.
+        let first = self.velocity.iter().position(|v| v.1.is_some()).unwrap_or(0);
+        let frac = n as f64 / (self.velocity.len() - first).max(1) as f64;
         let rms = (sq / n.max(1) as f64).sqrt();
         eprintln!(
             "{what}: {n} of {} frames valid, vx RMS {:.1} mm/s, worst {worst:.3} m/s",
@@ -261,25 +264,57 @@ fn real_unsigned_folding_at_half_fs_and_back_is_followed() {
 fn real_with_shift_folding_at_zero_and_half_fs_is_followed() {
     let dir = tempfile::tempdir().unwrap();
     // Shift 2.5 MHz at 10 MS/s: the tone 2.5 MHz + f must stay in (0, 5) MHz, so above
-    // ≈ 4.8 m/s beams 2/3 fold at fs/2 and beam 1 at 0 (its sign flips): 3.5 → 6.5 → 3.5 m/s.
+    // ≈ 4.8 m/s beams 2/3 fold at fs/2 and beam 1 at 0 (its sign flips): from near standstill
+    // (where the lock is acquired) to 3.5 → 6.5 → 3.5 m/s.
     let scenario = format!(
-        "duration_s = 2.0\nseed = 155\nfs_hz = 10.0e6\nmode = \"real\"\nshift_hz = 2.5e6\n{HEAD}
+        "duration_s = 2.5\nseed = 155\nfs_hz = 10.0e6\nmode = \"real\"\nshift_hz = 2.5e6\n{HEAD}
 [dropouts]
 rate_hz = 0.5
 mean_duration_s = 0.005
 [[motion]]
 t_s = 0.0
+vx_mps = 0.2
+[[motion]]
+t_s = 0.5
 vx_mps = 3.5
 [[motion]]
-t_s = 1.0
+t_s = 1.5
 vx_mps = 6.5
 [[motion]]
-t_s = 2.0
+t_s = 2.5
 vx_mps = 3.5
 "
     );
     let d = Drive::run(dir.path(), &scenario);
     d.check("real with shift", 0.95);
+}
+
+/// Issue 19: in a real mode every in-band reading has an alias just above the band, so a
+/// start above it (here 1.1–1.4× the edge, no coarse speed) must give no valid frame at all.
+#[test]
+fn a_start_above_a_real_band_without_a_coarse_speed_is_never_valid() {
+    let dir = tempfile::tempdir().unwrap();
+    for (what, sampling, v0) in [
+        ("real unsigned", "fs_hz = 10.0e6\nmode = \"real_unsigned\"\n", 11.0),
+        ("real unsigned", "fs_hz = 10.0e6\nmode = \"real_unsigned\"\n", 13.0),
+        ("real with shift", "fs_hz = 10.0e6\nmode = \"real\"\nshift_hz = 2.5e6\n", 5.6),
+    ] {
+        let scenario = format!(
+            "duration_s = 0.8\nseed = 157\n{sampling}{HEAD}[[motion]]\nt_s = 0.0\nvx_mps = {v0}\n\
+             [[motion]]\nt_s = 0.8\nvx_mps = {}\n",
+            v0 + 0.4
+        );
+        let d = Drive::run(dir.path(), &scenario);
+        assert!(d.velocity.len() >= 60, "{what}: {} frames", d.velocity.len());
+        let valid = d.velocity.iter().filter(|v| v.1.is_some()).count();
+        eprintln!("{what} starting at {v0} m/s: {valid} of {} valid", d.velocity.len());
+        assert_eq!(valid, 0, "{what} at {v0} m/s: valid before the speed is known");
+        // Unlocked all along, and why: not locked (ambiguous at start-up).
+        for &(t, state, basis, refusal, _) in &d.ambiguity {
+            assert_eq!((state, basis), (0, 0), "{what} at {t}");
+            assert!(refusal == 4 || refusal == 5, "{what} at {t}: refusal {refusal}");
+        }
+    }
 }
 
 /// Doppler records of vx at 1 kHz with a 5 m/s jump for 3 records in the middle.
