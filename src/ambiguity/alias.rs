@@ -5,8 +5,8 @@
 //! - Real with an optical shift s: the tone `s + f` is folded into `[0, fs/2]` (`p`); the
 //!   estimator reports `p − s`. True Doppler `f = ±p + k·fs − s`.
 //! - Real unsigned: `|f|` folded into `[0, fs/2]`; the estimator reports `sign · p` with the
-//!   assumed sign. True Doppler `f = ±p + k·fs` of that sign (the sign pattern is the
-//!   configuration's assumption, not something the lock decides).
+//!   assumed sign. True Doppler `f = ±p + k·fs` (of the assumed sign only, when a lock is
+//!   acquired with no track: the sign pattern is then the configuration's assumption).
 //!
 //! [`Aliasing::observe`] is the forward model (what an ideal estimator reports for a true
 //! shift); [`Aliasing::candidates`] inverts it within an interval.
@@ -124,11 +124,25 @@ impl Aliasing {
         hi_hz: f64,
         out: &mut [f64; MAX_CANDIDATES],
     ) -> Result<usize, TooManyCandidates> {
+        self.candidates_with(measured_hz, fs_hz, lo_hz, hi_hz, out, false)
+    }
+
+    /// [`Aliasing::candidates`]; with `assumed_sign`, real unsigned sampling keeps only the
+    /// candidates of the reported (assumed) sign — an acquisition with no track takes the
+    /// configured sign pattern as given, where tracking lets the prediction decide a sign
+    /// through zero. A reading of exactly 0 allows both.
+    pub(crate) fn candidates_with(
+        self,
+        measured_hz: f64,
+        fs_hz: f64,
+        lo_hz: f64,
+        hi_hz: f64,
+        out: &mut [f64; MAX_CANDIDATES],
+        assumed_sign: bool,
+    ) -> Result<usize, TooManyCandidates> {
         let mut n = 0usize;
-        // Real unsigned: the reported sign is the configured assumption (forward driving),
-        // kept for every alias; only a reading of exactly 0 allows both.
         let sign = match self {
-            Aliasing::RealUnsigned if measured_hz != 0.0 => measured_hz.signum(),
+            Aliasing::RealUnsigned if assumed_sign && measured_hz != 0.0 => measured_hz.signum(),
             _ => 0.0,
         };
         let mut push = |f: f64, n: &mut usize| -> Result<(), TooManyCandidates> {
@@ -248,10 +262,6 @@ mod tests {
             for i in 0..2000 {
                 let f = -17.0e6 + i as f64 * 17_003.0;
                 for sign in [Sign::Positive, Sign::Negative] {
-                    if mode == Aliasing::RealUnsigned && f * sign.factor() <= 0.0 {
-                        // Against the assumed sign: not a candidate by design.
-                        continue;
-                    }
                     let m = mode.observe(f, FS, sign);
                     let n = mode
                         .candidates(m, FS, f - 12e6, f + 12e6, &mut out)
@@ -297,6 +307,22 @@ mod tests {
             .candidates(1.0e6, 0.0, -20e6, 20e6, &mut out)
             .unwrap();
         assert_eq!(&out[..n], &[1e6], "no sample rate: as reported");
+    }
+
+    #[test]
+    fn the_assumed_sign_keeps_only_candidates_of_that_sign() {
+        let mut out = [0.0; MAX_CANDIDATES];
+        let u = Aliasing::RealUnsigned;
+        let n = u.candidates(1e6, FS, -12e6, 12e6, &mut out).unwrap();
+        assert_eq!(&out[..n], &[-11e6, -9e6, -1e6, 1e6, 9e6, 11e6]);
+        let n = u
+            .candidates_with(1e6, FS, -12e6, 12e6, &mut out, true)
+            .unwrap();
+        assert_eq!(&out[..n], &[1e6, 9e6, 11e6]);
+        let n = u
+            .candidates_with(-1e6, FS, -12e6, 12e6, &mut out, true)
+            .unwrap();
+        assert_eq!(&out[..n], &[-11e6, -9e6, -1e6]);
     }
 
     #[test]

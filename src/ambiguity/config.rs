@@ -9,10 +9,11 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Acquire {
-    /// At start-up, a measurement whose as-measured velocity lies inside the physical
-    /// envelope is taken to be in band (the head is assumed to start inside its band, as
-    /// it does when powered with the vehicle). After a lost lock, and whenever a coarse
-    /// speed is available, only an unambiguous resolution locks.
+    /// At start-up, a measurement is taken as in band when no other alias of it is a speed
+    /// below `start_above_band_factor` × the band edge (the vehicle is assumed slower than
+    /// that when the head powers up; in the real modes this leaves readings near standstill).
+    /// After a lost lock, and whenever a coarse speed is available, only an unambiguous
+    /// resolution locks.
     #[default]
     InBand,
     /// Only a coarse speed (`[vehicle] speed`) or a resolution that is unique inside the
@@ -86,7 +87,7 @@ impl Default for AmbiguityConfig {
             gate_sigma: 4.0,
             acquire: Acquire::InBand,
             start_above_band_factor: 1.8,
-            max_fold_bridge_ms: 400,
+            max_fold_bridge_ms: 1000,
             coarse_speed_tolerance_mps: 0.5,
             coarse_speed_tolerance_percent: 3.0,
             lose_lock_after_ms: 200,
@@ -208,7 +209,10 @@ mod tests {
         bad(|c| c.max_reverse_speed_mps = -1.0, "max_reverse_speed_mps");
         bad(|c| c.max_pitch_deg = 75.0, "max_pitch_deg");
         bad(|c| c.lose_lock_after_ms = 0, "lose_lock_after_ms");
-        bad(|c| c.start_above_band_factor = 2.5, "start_above_band_factor");
+        bad(
+            |c| c.start_above_band_factor = 2.5,
+            "start_above_band_factor",
+        );
         bad(|c| c.max_fold_bridge_ms = 0, "max_fold_bridge_ms");
     }
 

@@ -39,7 +39,8 @@ pub enum LockState {
 /// How a lock was acquired.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Basis {
-    /// At start-up, the as-measured velocity inside the envelope (assumed in band).
+    /// At start-up, the as-measured velocity with no other alias below
+    /// `start_above_band_factor` × the band edge (near standstill in the real modes).
     InBandAtStartup,
     /// A coarse speed resolved every beam uniquely.
     CoarseSpeed,
@@ -248,18 +249,7 @@ impl Lock {
         }
         let kept = (0..n).filter(|&i| valid[i] && !dropped[i]).count();
         // One beam alone has no consistency to check an alias against: it bridges too.
-        let at_fold = kept < 2 && dropped.iter().any(|&d| d);
-        if at_fold {
-            dropped = [false; MAX_BEAMS];
-        } else {
-            for i in 0..n {
-                valid[i] &= !dropped[i];
-            }
-        }
-        let m = &Measured {
-            valid: &valid[..n],
-            ..*m
-        };
+        let mut at_fold = kept < 2 && near;
         let bridge_ms = t_ns.saturating_sub(own.updated_ns()) as f64 * 1e-6;
         let too_long = bridge_ms > self.resolver.config().max_fold_bridge_ms as f64;
         let mut resolution = if too_long || self.fold == Some(true) {
@@ -268,8 +258,33 @@ impl Lock {
             // a side.
             Resolver::refused(m, Reason::Ambiguous)
         } else {
-            self.resolver.resolve(m, Some(&prior), selection)
+            let mut r = None;
+            if near && !at_fold {
+                let mut clear = valid;
+                for (c, d) in clear.iter_mut().zip(&dropped) {
+                    *c &= !d;
+                }
+                let kept_only = Measured {
+                    valid: &clear[..n],
+                    ..*m
+                };
+                let k = self.resolver.resolve(&kept_only, Some(&prior), selection);
+                // The beams clear of their folds must give vx themselves (beams 1 and 3,
+                // both seeing vx − vy, do not); otherwise every beam bridges.
+                let vx_exact = k
+                    .solution
+                    .is_some_and(|s| s.status[0] == crate::solve::ComponentStatus::Exact);
+                if vx_exact || !k.verdict.is_accepted() {
+                    r = Some(k);
+                } else {
+                    at_fold = true;
+                }
+            }
+            r.unwrap_or_else(|| self.resolver.resolve(m, Some(&prior), selection))
         };
+        if at_fold {
+            dropped = [false; MAX_BEAMS];
+        }
         if let Some(broken) = &mut self.fold {
             if matches!(
                 resolution.verdict,
@@ -324,7 +339,10 @@ impl Lock {
         }
         let reach = self.last_speed.map_or(f64::INFINITY, |(t0, v)| {
             let dt = t_ns.saturating_sub(t0) as f64 * 1e-9;
-            v + cfg.max_longitudinal_accel_mps2.max(cfg.max_lateral_accel_mps2) * dt
+            v + cfg
+                .max_longitudinal_accel_mps2
+                .max(cfg.max_lateral_accel_mps2)
+                * dt
         });
         (reach, Basis::Envelope)
     }
@@ -349,7 +367,7 @@ impl Lock {
             let within = |cap: f64| {
                 let prior = Prior::envelope_below(cfg, cap);
                 self.resolver
-                    .resolve_below(m, Some(&prior), Selection::Unique, cap)
+                    .resolve_below(m, Some(&prior), Selection::Unique, cap, true)
             };
             let mut r = within(if basis == Basis::Envelope {
                 cfg.max_speed_mps
@@ -377,7 +395,22 @@ impl Lock {
             .solution
             .is_some_and(|s| s.status[0] == crate::solve::ComponentStatus::Exact);
         let mut resolution = resolution;
-        if resolution.verdict.is_accepted() && !complete {
+        // And the next measurements must track from it: near standstill in real unsigned
+        // sampling each beam's sign is open to tracking, and a lock whose first prediction
+        // (coarse on purpose) cannot tell the signs apart would be refused at once and lost.
+        let trackable = resolution.solution.is_some_and(|s| {
+            let p = Predictor::start(t_ns, &s);
+            let prior = Prior {
+                velocity: p.velocity_at(t_ns),
+                covariance: p.scatter(),
+                elapsed_s: 0.0,
+            };
+            self.resolver
+                .resolve(m, Some(&prior), Selection::Track)
+                .verdict
+                != Verdict::Rejected(Reason::Ambiguous)
+        });
+        if resolution.verdict.is_accepted() && !(complete && trackable) {
             resolution.verdict = Verdict::Rejected(Reason::NotLocked);
             resolution.solution = None;
         }
@@ -436,6 +469,7 @@ mod tests {
                 doppler_hz: &f,
                 valid: &[true; 3],
                 sigma_hz: &[Some(1e3); 3],
+                fold_guard_hz: &[],
             };
             let s = l.step(b * 1_000_000, &m, None, coarse(t));
             if let Some(sol) = s.resolution.solution {
@@ -480,11 +514,11 @@ mod tests {
         assert_eq!((ok, wrong), (500, 0));
     }
 
-    /// Real unsigned at 10 MS/s started at 14.5 m/s reads 4.6 m/s: in band at start-up that
-    /// is taken as the speed (nothing in the signal tells), but a coarse speed that arrives
-    /// later disagrees, drops the wrong lock and locks on the truth.
+    /// Real unsigned at 10 MS/s started at 14.5 m/s reads 4.6 m/s, whose mirror 14.5 m/s is
+    /// below 1.8× the band edge: refused at start-up (it once locked on 4.6 m/s, valid and
+    /// wrong), until a coarse speed arrives and locks on the truth.
     #[test]
-    fn a_coarse_speed_corrects_a_wrong_start_up_assumption() {
+    fn a_start_above_a_real_band_waits_for_the_coarse_speed() {
         let a = Aliasing::RealUnsigned;
         let (g, mut l) = lock(AmbiguityConfig::default());
         let coarse = |t: f64| (t >= 0.1).then_some(14.3);
@@ -498,15 +532,18 @@ mod tests {
                 doppler_hz: &f,
                 valid: &[true; 3],
                 sigma_hz: &[Some(1e3); 3],
+                fold_guard_hz: &[],
             };
             let s = l.step(b * 1_000_000, &m, None, coarse(t));
-            if let (true, Some(sol)) = (t >= 0.1, s.resolution.solution) {
+            if t < 0.1 {
+                assert!(s.resolution.solution.is_none(), "accepted at {t} s");
+            } else if let Some(sol) = s.resolution.solution {
                 // 1 cm/s: noise-free input.
                 wrong_after += usize::from((sol.velocity.x - 14.5).abs() > 0.01);
             }
         }
         assert_eq!(wrong_after, 0);
-        assert_eq!(l.counters.coarse_disagreements, 1);
+        assert_eq!(l.counters.coarse_disagreements, 0);
         assert_eq!(l.state(), LockState::Locked);
     }
 
@@ -523,6 +560,7 @@ mod tests {
             doppler_hz: &f,
             valid: &[true, false, true],
             sigma_hz: &[Some(1e3); 3],
+            fold_guard_hz: &[],
         };
         let s = l.step(0, &m, None, None);
         assert_eq!(s.resolution.verdict, Verdict::Rejected(Reason::NotLocked));
@@ -586,6 +624,7 @@ mod tests {
                 doppler_hz: &f,
                 valid: &[true; 3],
                 sigma_hz: &[Some(1e3); 3],
+                fold_guard_hz: &[],
             };
             last = Some(l.step(b * 1_000_000, &m, None, None));
             if b < 200 {

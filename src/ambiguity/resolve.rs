@@ -387,7 +387,7 @@ impl Resolver {
         prior: Option<&Prior>,
         selection: Selection,
     ) -> Resolution {
-        self.resolve_below(m, prior, selection, self.cfg.max_speed_mps)
+        self.resolve_below(m, prior, selection, self.cfg.max_speed_mps, false)
     }
 
     /// The straight-ahead speed (m/s) at which the first beam's Doppler leaves the band that
@@ -418,13 +418,15 @@ impl Resolver {
     }
 
     /// [`Resolver::resolve`] with the envelope's top speed lowered to `max_speed_mps` (an
-    /// acquisition that assumes the vehicle is no faster than that).
+    /// acquisition that assumes the vehicle is no faster than that); `assumed_sign`: real
+    /// unsigned candidates keep the reported sign ([`Aliasing::candidates_with`]).
     pub(crate) fn resolve_below(
         &self,
         m: &Measured<'_>,
         prior: Option<&Prior>,
         selection: Selection,
         max_speed_mps: f64,
+        assumed_sign: bool,
     ) -> Resolution {
         let beams = self.valid_beams(m);
         if beams.n == 0 {
@@ -451,12 +453,13 @@ impl Resolver {
             let half = k * (a.x.abs() * w[0] + a.y.abs() * w[1] + a.z.abs() * w[2])
                 + gate * Self::sigma(m, i);
             predicted[slot] = f_hat;
-            match m.aliasing.candidates(
+            match m.aliasing.candidates_with(
                 m.doppler_hz[i],
                 m.fs_hz,
                 f_hat - half,
                 f_hat + half,
                 &mut cand[slot],
+                assumed_sign,
             ) {
                 Ok(0) => return Self::rejected(m, Reason::Implausible),
                 Ok(c) => count[slot] = c,

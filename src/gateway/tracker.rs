@@ -377,9 +377,9 @@ impl Tracker {
             sigma_hz: &m.sigma_hz[..n],
             fold_guard_hz: &guard[..n],
         };
-        let ambiguity = self
-            .lock
-            .step(m.head_time_ns, &measured, prediction, self.coarse_speed_mps);
+        let ambiguity =
+            self.lock
+                .step(m.head_time_ns, &measured, prediction, self.coarse_speed_mps);
         self.note_lock(&ambiguity);
         let trusted = ambiguity.resolution.verdict.is_accepted();
         // A tone at a fold is biased toward it by up to its distance: its σ covers that, so

@@ -158,7 +158,11 @@ impl Drive {
         }
         // Valid share from the first valid frame on: a real-sampled drive locks only once
         // near standstill (or with a coarse speed), so the frames before count elsewhere.
-        let first = self.velocity.iter().position(|v| v.1.is_some()).unwrap_or(0);
+        let first = self
+            .velocity
+            .iter()
+            .position(|v| v.1.is_some())
+            .unwrap_or(0);
         let frac = n as f64 / (self.velocity.len() - first).max(1) as f64;
         let rms = (sq / n.max(1) as f64).sqrt();
         eprintln!(
@@ -295,9 +299,21 @@ vx_mps = 3.5
 fn a_start_above_a_real_band_without_a_coarse_speed_is_never_valid() {
     let dir = tempfile::tempdir().unwrap();
     for (what, sampling, v0) in [
-        ("real unsigned", "fs_hz = 10.0e6\nmode = \"real_unsigned\"\n", 11.0),
-        ("real unsigned", "fs_hz = 10.0e6\nmode = \"real_unsigned\"\n", 13.0),
-        ("real with shift", "fs_hz = 10.0e6\nmode = \"real\"\nshift_hz = 2.5e6\n", 5.6),
+        (
+            "real unsigned",
+            "fs_hz = 10.0e6\nmode = \"real_unsigned\"\n",
+            11.0,
+        ),
+        (
+            "real unsigned",
+            "fs_hz = 10.0e6\nmode = \"real_unsigned\"\n",
+            13.0,
+        ),
+        (
+            "real with shift",
+            "fs_hz = 10.0e6\nmode = \"real\"\nshift_hz = 2.5e6\n",
+            5.6,
+        ),
     ] {
         let scenario = format!(
             "duration_s = 0.8\nseed = 157\n{sampling}{HEAD}[[motion]]\nt_s = 0.0\nvx_mps = {v0}\n\
@@ -305,14 +321,27 @@ fn a_start_above_a_real_band_without_a_coarse_speed_is_never_valid() {
             v0 + 0.4
         );
         let d = Drive::run(dir.path(), &scenario);
-        assert!(d.velocity.len() >= 60, "{what}: {} frames", d.velocity.len());
+        assert!(
+            d.velocity.len() >= 60,
+            "{what}: {} frames",
+            d.velocity.len()
+        );
         let valid = d.velocity.iter().filter(|v| v.1.is_some()).count();
-        eprintln!("{what} starting at {v0} m/s: {valid} of {} valid", d.velocity.len());
-        assert_eq!(valid, 0, "{what} at {v0} m/s: valid before the speed is known");
+        eprintln!(
+            "{what} starting at {v0} m/s: {valid} of {} valid",
+            d.velocity.len()
+        );
+        assert_eq!(
+            valid, 0,
+            "{what} at {v0} m/s: valid before the speed is known"
+        );
         // Unlocked all along, and why: not locked (ambiguous at start-up).
         for &(t, state, basis, refusal, _) in &d.ambiguity {
             assert_eq!((state, basis), (0, 0), "{what} at {t}");
-            assert!(refusal == 4 || refusal == 5, "{what} at {t}: refusal {refusal}");
+            assert!(
+                refusal == 4 || refusal == 5,
+                "{what} at {t}: refusal {refusal}"
+            );
         }
     }
 }
