@@ -3,16 +3,20 @@
 //!
 //! It makes the lock work on its own (and covers the instants a cycle filter has no state);
 //! with a filter, the filter's prediction replaces the mean and its σ adds to the scatter
-//! here. Gains: α = 0.05, β = α²/(2 − α) (Benedict–Bordner), so a velocity ramp is followed
+//! here. Gains: α = 0.05 at 1 kHz blocks (scaled to the same smoothing time at other rates),
+//! β = α²/(2 − α) (Benedict–Bordner), so a velocity ramp is followed
 //! without lag; the scatter is an exponential average over ~50 accepted measurements.
 
 use crate::solve::{ComponentStatus, Solution};
 use nalgebra::{Matrix3, Vector3};
 
-/// Position gain of the α-β tracker.
+/// Position gain of the α-β tracker at [`GAIN_INTERVAL_S`] between updates; at other block
+/// rates the gain is scaled so the smoothing time stays the same (≈ 20 ms): at 4 kHz a fixed
+/// per-block gain would follow the noise four times as fast and make the rate four times as
+/// noisy, which is what decides a fold crossing.
 const ALPHA: f64 = 0.05;
-/// Rate gain (Benedict–Bordner: α²/(2 − α)).
-const BETA: f64 = ALPHA * ALPHA / (2.0 - ALPHA);
+/// The update interval [`ALPHA`] is for (1 kHz blocks).
+const GAIN_INTERVAL_S: f64 = 1e-3;
 /// Weight of one innovation in the scatter average.
 const SCATTER_WEIGHT: f64 = 0.02;
 /// Scatter (m²/s²) assumed before any innovation is seen: (0.1 m/s)², coarse on purpose.
@@ -22,9 +26,23 @@ const INITIAL_SCATTER: f64 = 0.01;
 const UNKNOWN_SCATTER: f64 = 9.0;
 /// Smallest scatter (m²/s²): (2 mm/s)², the DBC step's order of magnitude.
 const MIN_SCATTER: f64 = 4e-6;
+/// The gains `(α, β)` for updates `interval_s` apart: `α = 1 − (1 − ALPHA)^(interval / 1 ms)`
+/// (the same smoothing time), `β = α²/(2 − α)` (Benedict–Bordner).
+fn gains(interval_s: f64) -> (f64, f64) {
+    let k = if interval_s > 0.0 {
+        interval_s / GAIN_INTERVAL_S
+    } else {
+        1.0
+    };
+    let alpha = (1.0 - (1.0 - ALPHA).powf(k)).clamp(0.005, 0.5);
+    (alpha, alpha * alpha / (2.0 - alpha))
+}
+
 /// Steady-state variance of the α-β rate estimate per unit measurement variance, times the
 /// update interval squared: `2β² / (α (4 − 2α − β))` (Kalata 1984, white noise).
-const RATE_VARIANCE_GAIN: f64 = 2.0 * BETA * BETA / (ALPHA * (4.0 - 2.0 * ALPHA - BETA));
+fn rate_variance_gain(alpha: f64, beta: f64) -> f64 {
+    2.0 * beta * beta / (alpha * (4.0 - 2.0 * alpha - beta))
+}
 /// The white-noise rate variance above, widened for noise that is correlated from block to
 /// block (speckle fades over ~10 ms, several blocks): ×4 in variance, ×2 in σ.
 const RATE_VARIANCE_MARGIN: f64 = 4.0;
@@ -86,7 +104,8 @@ impl Predictor {
         let dt = t_ns.saturating_sub(self.t_ns) as f64 * 1e-9;
         let t = self.interval_s.max(1e-4);
         Matrix3::from_diagonal(&self.scatter.map(|s| {
-            let var = (s * RATE_VARIANCE_GAIN * RATE_VARIANCE_MARGIN / (t * t))
+            let (alpha, beta) = gains(t);
+            let var = (s * rate_variance_gain(alpha, beta) * RATE_VARIANCE_MARGIN / (t * t))
                 .max(MIN_RATE_SIGMA * MIN_RATE_SIGMA);
             var * dt * dt
         }))
@@ -96,6 +115,7 @@ impl Predictor {
     pub fn update(&mut self, t_ns: u64, s: &Solution) {
         let dt = t_ns.saturating_sub(self.t_ns) as f64 * 1e-9;
         let predicted = self.velocity_at(t_ns);
+        let (alpha, beta) = gains(self.interval_s);
         if dt > 0.0 {
             // Gaps (dropouts, a bridged fold) are not block intervals: left out.
             if self.interval_s <= 0.0 {
@@ -121,8 +141,8 @@ impl Predictor {
             }
             self.scatter[j] =
                 (self.scatter[j] + SCATTER_WEIGHT * (r * r - self.scatter[j])).max(MIN_SCATTER);
-            self.v[j] += ALPHA * r;
-            self.a[j] += BETA * r / dt;
+            self.v[j] += alpha * r;
+            self.a[j] += beta * r / dt;
         }
         self.t_ns = t_ns;
     }
