@@ -293,9 +293,19 @@ impl Lock {
                 // The bridged prediction failed to explain a measurement at the fold.
                 *broken = true;
             } else if !near && !*broken && resolution.verdict.is_accepted() {
-                // Past the fold with the side decided against the bridged prediction. A
-                // broken bridge ends only with the lock (every measurement is refused).
-                self.fold = None;
+                // Past the fold with the side decided against the bridged prediction. The
+                // side it picked must also lie *on* that prediction (within half the gate):
+                // a vehicle that turned inside the fold leaves it on the entry side, where
+                // the mirror of the reading sits far ahead of or behind the extrapolation.
+                // A broken bridge ends only with the lock (every measurement is refused).
+                if resolution.solution.is_some_and(|s| {
+                    on_prediction(&s, &prior, 0.75 * self.resolver.config().gate_sigma)
+                }) {
+                    self.fold = None;
+                } else {
+                    *broken = true;
+                    resolution = Resolver::refused(m, Reason::Ambiguous);
+                }
             }
         }
         // A velocity whose only unavailable component is vz is still judged component-wise
@@ -425,6 +435,19 @@ impl Lock {
             dropped: [false; MAX_BEAMS],
         }
     }
+}
+
+/// Whether every exactly measured component of `s` lies within `gate` standard deviations
+/// (the prior's and the solution's own, combined) of `prior`.
+fn on_prediction(s: &crate::solve::Solution, prior: &Prior, gate: f64) -> bool {
+    (0..3).all(|j| {
+        if s.status[j] != crate::solve::ComponentStatus::Exact {
+            return true;
+        }
+        let own = s.sigma(j).unwrap_or(0.0);
+        let var = prior.covariance[(j, j)].max(0.0) + own * own;
+        (s.velocity[j] - prior.velocity[j]).abs() <= gate * var.sqrt()
+    })
 }
 
 #[cfg(test)]

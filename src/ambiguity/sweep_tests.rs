@@ -148,8 +148,8 @@ impl Drive {
         (3.0 * self.fs_hz / 1024.0).max(2.5 * self.width_hz)
     }
 
-    /// Whether a beam's acceleration changes near its fold: within twice its fold guard
-    /// plus 0.3 m/s of the fold, by more than 2 m/s² (a turn included). Beams 1 and 3 see
+    /// Whether a beam's speed turns, or its acceleration changes by more than 2 m/s², near
+    /// its fold (within twice its fold guard plus 0.3 m/s). Beams 1 and 3 see
     /// vx − vy, beam 2 vx + vy (θ = 45°), each folding at the band edge; a piecewise-linear
     /// drive changes acceleration only at keyframes. The lock bridges a fold at the
     /// approach's acceleration, so a change there (a turn inside the guard reads exactly like
@@ -166,8 +166,9 @@ impl Drive {
                 let slope = |a: &(f64, f64, f64), b: &(f64, f64, f64)| {
                     (u(b) - u(a)) / (b.0 - a.0).max(1e-9)
                 };
-                let change = (slope(&w[1], &w[2]) - slope(&w[0], &w[1])).abs();
-                change > 2.0 && (u(&w[1]) - edge).abs() < near
+                let (before, after) = (slope(&w[0], &w[1]), slope(&w[1], &w[2]));
+                let turns = before * after <= 0.0;
+                (turns || (after - before).abs() > 2.0) && (u(&w[1]) - edge).abs() < near
             })
         })
     }
