@@ -11,7 +11,8 @@ use serde::{Deserialize, Serialize};
 pub enum Acquire {
     /// At start-up, a measurement is taken as in band when no other alias of it is a speed
     /// below `start_above_band_factor` × the band edge (the vehicle is assumed slower than
-    /// that when the head powers up; in the real modes this leaves readings near standstill).
+    /// that when the head powers up; in the real modes this leaves readings below
+    /// `(2 − factor)` × the band edge).
     /// After a lost lock, and whenever a coarse speed is available, only an unambiguous
     /// resolution locks.
     #[default]
@@ -86,7 +87,7 @@ impl Default for AmbiguityConfig {
             max_reverse_speed_mps: 5.0,
             gate_sigma: 4.0,
             acquire: Acquire::InBand,
-            start_above_band_factor: 1.8,
+            start_above_band_factor: 1.25,
             max_fold_bridge_ms: 1000,
             coarse_speed_tolerance_mps: 0.5,
             coarse_speed_tolerance_percent: 3.0,

@@ -40,7 +40,8 @@ pub enum LockState {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Basis {
     /// At start-up, the as-measured velocity with no other alias below
-    /// `start_above_band_factor` × the band edge (near standstill in the real modes).
+    /// `start_above_band_factor` × the band edge (in the real modes: a reading below
+    /// `(2 − factor)` × the edge).
     InBandAtStartup,
     /// A coarse speed resolved every beam uniquely.
     CoarseSpeed,
@@ -537,11 +538,12 @@ mod tests {
         assert_eq!((ok, wrong), (500, 0));
     }
 
-    /// Real unsigned at 10 MS/s started at 14.5 m/s reads 4.6 m/s, whose mirror 14.5 m/s is
-    /// below 1.8× the band edge: refused at start-up (it once locked on 4.6 m/s, valid and
-    /// wrong), until a coarse speed arrives and locks on the truth.
+    /// Real unsigned at 10 MS/s started at 14.5 m/s reads 4.6 m/s, whose mirror (14.5 m/s,
+    /// 1.52× the band edge) is beyond the start-up assumption (1.25×): taken as in band at
+    /// start-up (nothing in the signal tells), but a coarse speed that arrives later
+    /// disagrees, drops the wrong lock and locks on the truth.
     #[test]
-    fn a_start_above_a_real_band_waits_for_the_coarse_speed() {
+    fn a_coarse_speed_corrects_a_wrong_start_up_assumption() {
         let a = Aliasing::RealUnsigned;
         let (g, mut l) = lock(AmbiguityConfig::default());
         let coarse = |t: f64| (t >= 0.1).then_some(14.3);
@@ -558,16 +560,32 @@ mod tests {
                 fold_guard_hz: &[],
             };
             let s = l.step(b * 1_000_000, &m, None, coarse(t));
-            if t < 0.1 {
-                assert!(s.resolution.solution.is_none(), "accepted at {t} s");
-            } else if let Some(sol) = s.resolution.solution {
+            if let (true, Some(sol)) = (t >= 0.1, s.resolution.solution) {
                 // 1 cm/s: noise-free input.
                 wrong_after += usize::from((sol.velocity.x - 14.5).abs() > 0.01);
             }
         }
         assert_eq!(wrong_after, 0);
-        assert_eq!(l.counters.coarse_disagreements, 0);
+        assert_eq!(l.counters.coarse_disagreements, 1);
         assert_eq!(l.state(), LockState::Locked);
+    }
+
+    /// Real unsigned at 10 MS/s started at 11 m/s (1.15× the band edge) reads 8.1 m/s, whose
+    /// mirror 11 m/s is within the start-up assumption: refused (it once locked on 8.1 m/s,
+    /// valid and wrong). Even a coarse speed does not resolve it this close to the fold: one
+    /// beam's mirror alone is a plausible vy/vz within the envelope.
+    #[test]
+    fn a_start_just_above_a_real_band_is_refused() {
+        let a = Aliasing::RealUnsigned;
+        let (g, mut l) = lock(AmbiguityConfig::default());
+        let (ok, _) = drive(&g, &mut l, a, 10e6, 1000, |_| 11.0, |_| None);
+        assert_eq!(ok, 0);
+        assert_eq!(l.state(), LockState::Unlocked);
+        // Near standstill the same head locks (the mirror of 0.5 m/s is 18.6 m/s, beyond
+        // 1.25× the band edge) and tracks from there.
+        let (g, mut l) = lock(AmbiguityConfig::default());
+        let (ok, wrong) = drive(&g, &mut l, a, 10e6, 1000, |t| 0.5 + 5.0 * t, |_| None);
+        assert_eq!((ok, wrong), (1000, 0));
     }
 
     /// Beams 1 and 3 alone do not determine vx: no lock from them, even in band; the

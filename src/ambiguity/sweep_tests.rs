@@ -76,8 +76,8 @@ fn draw(rng: &mut ChaCha8Rng) -> Drive {
     };
     let mut keys = Vec::new();
     let mut crossings = Vec::new();
-    // Real modes start near standstill (the only place a lock is acquired without a coarse
-    // speed), I/Q in band; then a steady ramp at `accel` through the fold.
+    // Real modes start near standstill (a lock there needs no coarse speed), I/Q in band;
+    // then a steady ramp at `accel` through the fold.
     let approach = if aliasing == Aliasing::Iq {
         rng.random_range(0.6..0.8) * edge
     } else {
@@ -118,8 +118,12 @@ fn draw(rng: &mut ChaCha8Rng) -> Drive {
             }
         }
         Kind::StartAbove => {
-            let v0 = rng.random_range(1.05..1.5) * edge;
-            keys = vec![(0.0, v0, vy), (0.8, v0 + rng.random_range(-0.5..0.5), vy)];
+            // Within the start-up assumption ([ambiguity] start_above_band_factor = 1.25).
+            let v0 = rng.random_range(1.03..1.23) * edge;
+            keys = vec![
+                (0.0, v0, vy),
+                (0.8, v0 + rng.random_range(-0.02..0.02) * edge, vy),
+            ];
         }
     }
     Drive {

@@ -200,8 +200,9 @@ pub fn print_tracking(
         println!(
             "    start above the band          up to {fast:.3} m/s ({start_factor}× the edge) folds \
              onto a lower speed: refused as ambiguous, no valid velocity until a coarse speed \
-             ([vehicle] speed) resolves it; without one a lock starts only near standstill \
-             (reading below {:.3} m/s) and is tracked from there",
+             ([vehicle] speed) resolves it; without one a start-up reading locks only below \
+             {:.3} m/s (its mirror is then faster than the start-up assumption) and is \
+             tracked from there",
             (2.0 - start_factor) * edge_mps
         );
     }

@@ -294,7 +294,8 @@ vx_mps = 3.5
 }
 
 /// Issue 19: in a real mode every in-band reading has an alias just above the band, so a
-/// start above it (here 1.1–1.4× the edge, no coarse speed) must give no valid frame at all.
+/// start above it (here 1.15–1.23× the edge, within `start_above_band_factor` = 1.25, no
+/// coarse speed) must give no valid frame at all.
 #[test]
 fn a_start_above_a_real_band_without_a_coarse_speed_is_never_valid() {
     let dir = tempfile::tempdir().unwrap();
@@ -307,7 +308,7 @@ fn a_start_above_a_real_band_without_a_coarse_speed_is_never_valid() {
         (
             "real unsigned",
             "fs_hz = 10.0e6\nmode = \"real_unsigned\"\n",
-            13.0,
+            11.7,
         ),
         (
             "real with shift",

@@ -44,8 +44,10 @@ fn a_second_sender_is_rejected_and_counted_while_the_head_keeps_flowing_and_syst
         .port();
     let log = dir.path().join("out.log");
     let text = format!(
+        // I/Q: the head's 10 m/s at fs = 10 MHz lies above a real band (9.55 m/s), where a
+        // start-up reading is ambiguous and refused (issue 19); this test is about senders.
         "[input]\nsource = \"udp://127.0.0.1:{port}\"\n[output]\ntarget = \"log:{}\"\n\
-         [log]\nsummary_interval_s = 0\n",
+         [log]\nsummary_interval_s = 0\n[dsp]\ndirection = \"iq\"\n",
         log.display()
     );
     let cfg = Config::from_toml(&text, "test.toml").unwrap();

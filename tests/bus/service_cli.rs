@@ -472,7 +472,12 @@ fn check_explains_broken_configs() {
             "speed range with tracking     100.000 m/s (top speed)",
         ),
         ("sim:fold_real", "range    unambiguous 9.554 m/s"),
-        ("sim:fold_real", "acquire = \"coarse-speed\""),
+        // Issue 19: what a start above a real band does, with the figures.
+        (
+            "sim:fold_real",
+            "start above the band          up to 11.943 m/s (1.25× the edge) folds",
+        ),
+        ("sim:fold_real", "locks only below 7.166 m/s"),
         (
             "sim:straight",
             "no coarse speed ([vehicle] speed): a start above the band stays invalid",
