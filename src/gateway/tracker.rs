@@ -18,7 +18,7 @@
 
 use super::head_clock::HeadClock;
 use crate::ambiguity::{
-    Aliasing, AmbiguityConfig, Basis, Lock, LockState, Measured, Resolver, Step, Verdict,
+    Aliasing, AmbiguityConfig, Basis, Lock, LockState, Measured, Reason, Resolver, Step, Verdict,
 };
 use crate::filter::{
     AxisMeasurement, FilterConfig, FilterError, FilterMode, Outcome, VelocityFilter,
@@ -618,6 +618,11 @@ impl Tracker {
             state,
             SensorState::NoSignal | SensorState::Fault | SensorState::Init
         ) {
+            return;
+        }
+        if l.ambiguity.resolution.verdict == Verdict::Rejected(Reason::Ambiguous) {
+            // Which alias (which side of a fold) is unknown right now: the filter's value,
+            // last corrected before, may be on the wrong one; nothing is sent until resolved.
             return;
         }
         if self.kalman() {
