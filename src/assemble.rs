@@ -116,7 +116,21 @@ pub fn load_scenario(name: &str) -> Result<Scenario, crate::sim::SimError> {
     if let Some((n, text)) = BUILTIN_SCENARIOS.iter().find(|(n, _)| *n == name) {
         return Scenario::from_toml_str(text, &format!("<built-in scenario {n}>"));
     }
-    Scenario::load(Path::new(name))
+    read_scenario(Path::new(name))
+}
+
+/// Read, parse and validate a scenario file of at most [`crate::limits::MAX_CONFIG_BYTES`]
+/// (`Scenario::load` reads any length; an endless file must be an error, not all memory).
+pub fn read_scenario(path: &Path) -> Result<Scenario, crate::sim::SimError> {
+    let file = path.display().to_string();
+    let text =
+        crate::limits::read_text_file(path, crate::limits::MAX_CONFIG_BYTES).map_err(|e| {
+            crate::sim::SimError::Read {
+                file: file.clone(),
+                message: e.to_string(),
+            }
+        })?;
+    Scenario::from_toml_str(&text, &file)
 }
 
 /// Load the configured DBC (or the embedded one).

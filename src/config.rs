@@ -125,6 +125,12 @@ impl std::fmt::Display for Pace {
     }
 }
 
+/// Largest `input.max_record_bytes`: a record of 2²⁰ complex f32 samples on three beams
+/// (the protocol's largest block) fits with room to spare.
+pub const MAX_RECORD_BYTES: usize = 32 << 20;
+/// Largest `output.queue_len` (65 536 frames are about 7 MB).
+pub const MAX_QUEUE_LEN: usize = 65_536;
+
 /// `[input]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -453,10 +459,12 @@ impl Config {
     /// Read and validate a file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-            file: file.clone(),
-            source,
-        })?;
+        let text = crate::limits::read_text_file(path, crate::limits::MAX_CONFIG_BYTES).map_err(
+            |source| ConfigError::Read {
+                file: file.clone(),
+                source,
+            },
+        )?;
         Self::from_toml(&text, &file)
     }
 
@@ -466,6 +474,26 @@ impl Config {
             key: key.to_string(),
             message: message.into(),
         }
+    }
+
+    /// `Err` naming `key` unless `value` is within `range`.
+    fn within<T: PartialOrd + std::fmt::Display>(
+        &self,
+        key: &str,
+        value: T,
+        range: std::ops::RangeInclusive<T>,
+    ) -> Result<(), ConfigError> {
+        if range.contains(&value) {
+            return Ok(());
+        }
+        Err(self.invalid(
+            key,
+            format!(
+                "= {value} must be within {}..={}",
+                range.start(),
+                range.end()
+            ),
+        ))
     }
 
     /// Check every value; errors name the key.
@@ -499,22 +527,22 @@ impl Config {
                 file: file(),
                 source,
             })?;
-        if self.input.max_record_bytes < 64 {
-            return Err(self.invalid("input.max_record_bytes", "must be at least 64"));
-        }
-        if self.output.queue_len == 0 {
-            return Err(self.invalid("output.queue_len", "must be at least 1"));
-        }
-        if self.output.retry_ms == 0 {
-            return Err(self.invalid("output.retry_ms", "must be at least 1"));
-        }
+        self.within(
+            "input.max_record_bytes",
+            self.input.max_record_bytes,
+            64..=MAX_RECORD_BYTES,
+        )?;
+        self.within("output.queue_len", self.output.queue_len, 1..=MAX_QUEUE_LEN)?;
+        self.within("output.retry_ms", self.output.retry_ms, 1..=60_000)?;
+        self.within(
+            "log.summary_interval_s",
+            self.log.summary_interval_s,
+            0..=86_400,
+        )?;
+        crate::bus::candump::check_iface_name(&self.log.log_interface)
+            .map_err(|m| self.invalid("log.log_interface", m))?;
         self.allowed_senders()?;
-        if !(1..=4096).contains(&self.input.queue_records) {
-            return Err(self.invalid(
-                "input.queue_records",
-                format!("= {} must be within 1..=4096", self.input.queue_records),
-            ));
-        }
+        self.within("input.queue_records", self.input.queue_records, 1..=4096)?;
         if self.input.unix_socket_mode > 0o777 {
             return Err(self.invalid(
                 "input.unix_socket_mode",
@@ -698,6 +726,23 @@ mod tests {
                 "gating",
             ),
             ("[output]\nqueue_len = 0\n", "output.queue_len"),
+            // 10⁹ frames passed `check`, then `run` aborted allocating 112 GB.
+            ("[output]\nqueue_len = 1000000000\n", "output.queue_len"),
+            (
+                "[output]\nretry_ms = 18446744073709551615\n",
+                "output.retry_ms",
+            ),
+            (
+                "[input]\nmax_record_bytes = 1000000000000\n",
+                "input.max_record_bytes",
+            ),
+            (
+                "[log]\nsummary_interval_s = 18446744073709551615\n",
+                "log.summary_interval_s",
+            ),
+            // Accepted before; `tldv dump` then rejected every line the gateway wrote.
+            ("[log]\nlog_interface = \"a b)c\"\n", "log.log_interface"),
+            ("[log]\nlog_interface = \"\"\n", "log.log_interface"),
             (
                 "[ambiguity]\nmax_lateral_accel_mps2 = -1\n",
                 "ambiguity.max_lateral_accel_mps2",
@@ -706,6 +751,21 @@ mod tests {
             let e = crate::report::chain(&Config::from_toml(text, "x.toml").unwrap_err());
             assert!(e.contains(key) && e.contains("x.toml"), "{text}: {e}");
         }
+    }
+
+    #[test]
+    fn the_largest_accepted_values_load() {
+        let text = format!(
+            "[output]\nqueue_len = {MAX_QUEUE_LEN}\n[input]\nmax_record_bytes = {MAX_RECORD_BYTES}\n"
+        );
+        let c = Config::from_toml(&text, "x.toml").unwrap();
+        assert_eq!(c.output.queue_len, MAX_QUEUE_LEN);
+    }
+
+    #[test]
+    fn a_config_file_past_the_size_limit_is_an_error_naming_it() {
+        let e = crate::report::chain(&Config::load(Path::new("/dev/zero")).unwrap_err());
+        assert!(e.contains("/dev/zero") && e.contains("limit"), "{e}");
     }
 
     #[test]

@@ -40,6 +40,7 @@ pub mod filter;
 pub mod fuzzing;
 pub mod gateway;
 pub mod geometry;
+pub mod limits;
 pub mod logging;
 pub mod monitor;
 pub mod plots;

@@ -109,14 +109,21 @@ pub enum Speed {
 }
 
 impl Speed {
-    /// Checks a `--speed` factor: finite and > 0.
+    /// Slowest `--speed` factor accepted (a 1 s log then takes about 17 min).
+    pub const MIN_FACTOR: f64 = 1e-3;
+    /// Fastest `--speed` factor accepted (beyond it, `--fast` is the same).
+    pub const MAX_FACTOR: f64 = 1e6;
+
+    /// Checks a `--speed` factor: within [`Speed::MIN_FACTOR`] ..= [`Speed::MAX_FACTOR`].
     pub fn times(factor: f64) -> Result<Speed, ReplayError> {
-        if factor.is_finite() && factor > 0.0 {
+        if (Self::MIN_FACTOR..=Self::MAX_FACTOR).contains(&factor) {
             Ok(Speed::Times(factor))
         } else {
             Err(ReplayError::Usage(format!(
-                "--speed {factor}: must be a number > 0 (1 = real time, 2 = twice as fast); \
-                 use --fast for no pacing"
+                "--speed {factor:?}: must be a number from {} to {} (1 = real time, 2 = twice \
+                 as fast); use --fast for no pacing",
+                Self::MIN_FACTOR,
+                Self::MAX_FACTOR
             )))
         }
     }
@@ -191,13 +198,19 @@ impl<C: Clock> Pacer<C> {
     }
 
     /// The wall-clock time the entry at schedule time `at` (since the schedule's start) is due.
-    /// `None` when not pacing (`Fast`).
+    /// `None` when not pacing (`Fast`). A due time beyond what an `Instant` can hold (a
+    /// factor not checked by [`Speed::times`], a log spanning centuries) is the farthest
+    /// representable one, about a century ahead: never a panic.
     pub fn due(&mut self, at: Duration) -> Option<Instant> {
         let Speed::Times(k) = self.speed else {
             return None;
         };
+        const FAR: Duration = Duration::from_secs(100 * 365 * 86_400);
         let start = *self.start.get_or_insert_with(|| self.clock.now());
-        Some(start + at.div_f64(k))
+        let after = Duration::try_from_secs_f64(at.as_secs_f64() / k)
+            .unwrap_or(FAR)
+            .min(FAR);
+        Some(start.checked_add(after).unwrap_or(start))
     }
 
     /// Waits until the entry at schedule time `at` is due, then returns how late it is
@@ -552,7 +565,8 @@ pub struct CanReplay {
     pub skip_over: Option<Duration>,
     /// Gap between loops (and after a skipped gap).
     pub loop_gap: Duration,
-    /// Passes over the log; `None` = forever.
+    /// Passes over the log; `None` = forever. A pass that sends no frame (an empty log, or
+    /// no frame routed to an interface) ends the replay.
     pub loops: Option<u64>,
     /// Stop after this many frames.
     pub count: Option<u64>,
@@ -656,6 +670,7 @@ pub fn replay_can<C: Clock>(
         } else {
             Box::new(open(path, bar)?)
         };
+        let before = s.sent;
         for item in CandumpReader::new(input) {
             if opts.count.is_some_and(|c| s.sent + s.skipped >= c) {
                 break 'passes;
@@ -683,7 +698,9 @@ pub fn replay_can<C: Clock>(
             }
         }
         pass += 1;
-        if stdin {
+        // A pass that sent nothing (an empty log, or every frame routed away) would do the
+        // same again: with `-l i` that is a spin at full CPU with no output. It ends the replay.
+        if stdin || s.sent == before {
             break;
         }
     }

@@ -134,13 +134,29 @@ fn is_broken_pipe(e: &anyhow::Error) -> bool {
     })
 }
 
+/// The error and each cause in its chain, joined by `": "`; a cause whose text the message
+/// already holds (some library errors embed their source) is not repeated.
+fn report(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for c in e.chain() {
+        let text = c.to_string();
+        if out.contains(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
+}
+
 fn main() -> std::process::ExitCode {
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) if is_broken_pipe(&e) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            // The library errors embed their causes in their own message.
-            eprintln!("tldv-replay: {e}");
+            eprintln!("tldv-replay: {}", report(&e));
             std::process::ExitCode::FAILURE
         }
     }

@@ -57,6 +57,31 @@ impl IfaceName {
     }
 }
 
+/// Checks a network interface name as Linux does (`dev_valid_name`): 1 to 15 bytes, not `.`
+/// or `..`, no `/`, `:` or white space; and, so that a candump line naming it reads back,
+/// printable ASCII only. `Err` says what is wrong.
+pub fn check_iface_name(name: &str) -> Result<(), String> {
+    if name.is_empty() || name.len() > 15 {
+        return Err(format!(
+            "{name:?}: an interface name has 1 to 15 characters, not {}",
+            name.len()
+        ));
+    }
+    if name == "." || name == ".." {
+        return Err(format!("{name:?} is not an interface name"));
+    }
+    if let Some(c) = name
+        .chars()
+        .find(|&c| !c.is_ascii_graphic() || c == '/' || c == ':')
+    {
+        return Err(format!(
+            "{name:?}: an interface name cannot contain {c:?} (printable ASCII without '/', \
+             ':' or spaces, e.g. vcan0)"
+        ));
+    }
+    Ok(())
+}
+
 impl std::fmt::Debug for IfaceName {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "{:?}", self.as_str())
@@ -286,20 +311,32 @@ pub(crate) fn parse_frame(s: &str) -> Result<CanFrame, &'static str> {
 }
 
 /// Reads `candump -L` records from any [`BufRead`]; blank lines are skipped. Each item is a
-/// record or an error naming the line number.
+/// record or an error naming the line number. A line that is not UTF-8 is a
+/// [`BusError::Parse`] error and reading goes on with the next line; a line longer than
+/// [`crate::limits::MAX_LINE_BYTES`] or a read error is a [`BusError::Io`] error and ends the
+/// iteration (there may be no end of that line to skip to: `/dev/zero`).
 pub struct CandumpReader<R: BufRead> {
     input: R,
     line_no: usize,
-    buf: String,
+    buf: Vec<u8>,
+    limit: usize,
+    done: bool,
 }
 
 impl<R: BufRead> CandumpReader<R> {
     /// Wrap a reader.
     pub fn new(input: R) -> Self {
+        Self::with_line_limit(input, crate::limits::MAX_LINE_BYTES)
+    }
+
+    /// Wrap a reader with another line-length limit (tests).
+    pub fn with_line_limit(input: R, limit: usize) -> Self {
         Self {
             input,
             line_no: 0,
-            buf: String::new(),
+            buf: Vec::new(),
+            limit,
+            done: false,
         }
     }
 }
@@ -308,26 +345,46 @@ impl<R: BufRead> Iterator for CandumpReader<R> {
     type Item = Result<LogRecord, BusError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        loop {
-            self.buf.clear();
+        use crate::limits::{read_line, Line};
+        while !self.done {
             self.line_no += 1;
-            match self.input.read_line(&mut self.buf) {
-                Ok(0) => return None,
-                Ok(_) => {
-                    let t = self.buf.trim();
+            let fatal = |source: std::io::Error| BusError::Io {
+                context: format!("reading candump log line {}", self.line_no),
+                source,
+            };
+            match read_line(&mut self.input, &mut self.buf, self.limit) {
+                Ok(Line::Eof) => self.done = true,
+                Ok(Line::Read) => {
+                    let Ok(text) = std::str::from_utf8(&self.buf) else {
+                        return Some(Err(BusError::Parse {
+                            line: self.line_no,
+                            reason: "not UTF-8 text".into(),
+                            text: String::from_utf8_lossy(&self.buf)
+                                .chars()
+                                .take(80)
+                                .collect(),
+                        }));
+                    };
+                    let t = text.trim();
                     if t.is_empty() {
                         continue;
                     }
                     return Some(parse_line(t, self.line_no));
                 }
+                Ok(Line::TooLong) => {
+                    self.done = true;
+                    return Some(Err(fatal(std::io::Error::new(
+                        std::io::ErrorKind::InvalidData,
+                        format!("longer than the limit of {} bytes", self.limit),
+                    ))));
+                }
                 Err(e) => {
-                    return Some(Err(BusError::Io {
-                        context: format!("reading candump log line {}", self.line_no),
-                        source: e,
-                    }))
+                    self.done = true;
+                    return Some(Err(fatal(e)));
                 }
             }
         }
+        None
     }
 }
 
@@ -407,5 +464,55 @@ mod tests {
         ] {
             assert!(parse_line(bad, 7).is_err(), "{bad}");
         }
+    }
+
+    #[test]
+    fn interface_names_follow_linux_rules() {
+        for ok in ["vcan0", "can-1_a", "x", "abcdefghijklmno"] {
+            assert_eq!(check_iface_name(ok), Ok(()), "{ok}");
+        }
+        for bad in [
+            "",
+            "a b)c",
+            "abcdefghijklmnop",
+            ".",
+            "..",
+            "a/b",
+            "a:b",
+            "tab\t",
+            "é",
+        ] {
+            assert!(check_iface_name(bad).is_err(), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn a_non_utf8_line_is_a_parse_error_and_reading_goes_on() {
+        let input = b"(1.000000) vcan0 123#00\n\xff\xfe junk\n(2.000000) vcan0 124#01\n";
+        let got: Vec<_> = CandumpReader::new(&input[..]).collect();
+        assert_eq!(got.len(), 3, "{got:?}");
+        assert!(got[0].is_ok() && got[2].is_ok());
+        match &got[1] {
+            Err(BusError::Parse {
+                line: 2, reason, ..
+            }) => assert!(reason.contains("UTF-8")),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_line_past_the_limit_ends_the_log_with_an_error_naming_it() {
+        let input = b"(1.000000) vcan0 123#00\n(2.000000) vcan0 124#0102030405060708\nnever read\n";
+        let got: Vec<_> = CandumpReader::with_line_limit(&input[..], 30).collect();
+        assert_eq!(got.len(), 2, "{got:?}");
+        let e = crate::report::chain(got[1].as_ref().unwrap_err());
+        assert!(
+            e.contains("line 2") && e.contains("limit of 30 bytes"),
+            "{e}"
+        );
+        // An endless line (`/dev/zero`) ends too, after at most the limit in memory.
+        let mut zeros = CandumpReader::new(std::io::BufReader::new(std::io::repeat(0)));
+        assert!(matches!(zeros.next(), Some(Err(BusError::Io { .. }))));
+        assert!(zeros.next().is_none());
     }
 }

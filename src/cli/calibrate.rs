@@ -59,11 +59,11 @@ pub fn run(args: Args) -> Result<()> {
             yaw_rate_checked: c.yaw_rate_checked,
             records: r.records,
         };
-        println!("{}", serde_json::to_string(&j)?);
+        outln!("{}", serde_json::to_string(&j)?);
         return Ok(());
     }
     let s = tldv::calibration::settings_for(&config);
-    println!(
+    outln!(
         "straight driving used: {:.2} s in {} windows of {} s ({})",
         c.straight_s,
         c.windows,
@@ -74,13 +74,14 @@ pub fn run(args: Args) -> Result<()> {
             "NO yaw rate configured: every steady window above the speed threshold was taken as straight"
         }
     );
-    println!("# paste into [mounting] ({ROLL_NOTE}):");
-    println!("yaw_deg = {:.3}     # σ {:.3}°", c.yaw_deg, c.sigma_yaw_deg);
-    println!(
+    outln!("# paste into [mounting] ({ROLL_NOTE}):");
+    outln!("yaw_deg = {:.3}     # σ {:.3}°", c.yaw_deg, c.sigma_yaw_deg);
+    outln!(
         "pitch_deg = {:.3}   # σ {:.3}°",
-        c.pitch_deg, c.sigma_pitch_deg
+        c.pitch_deg,
+        c.sigma_pitch_deg
     );
-    println!(
+    outln!(
         "roll_deg = {}      # from the config, not estimated",
         c.roll_deg
     );

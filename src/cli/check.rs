@@ -26,16 +26,19 @@ pub fn run(args: Args) -> Result<()> {
     // a `log:` file (a `can:` interface is not opened here).
     let vehicle = build_vehicle(&config, std::time::Instant::now())?;
     let g = config.geometry.build()?;
-    println!("config   {}", config.origin);
-    println!(
+    outln!("config   {}", config.origin);
+    outln!(
         "input    {} (pace {})",
-        config.input.source, config.input.pace
+        config.input.source,
+        config.input.pace
     );
-    println!(
+    outln!(
         "output   {}, queue {} frames, retry {} ms",
-        config.output.target, config.output.queue_len, config.output.retry_ms
+        config.output.target,
+        config.output.queue_len,
+        config.output.retry_ms
     );
-    println!(
+    outln!(
         "dbc      {}",
         config
             .output
@@ -47,7 +50,7 @@ pub fn run(args: Args) -> Result<()> {
     );
     if vehicle.is_some() {
         let v = config.vehicle_config();
-        println!(
+        outln!(
             "vehicle  {} reference point(s), yaw rate {}.{} from {}",
             config.reference_points.len(),
             v.yaw_rate.message,
@@ -55,14 +58,14 @@ pub fn run(args: Args) -> Result<()> {
             v.source
         );
     }
-    println!(
+    outln!(
         "geometry {} beams, λ {} nm, condition number {:.3}",
         g.beam_count(),
         config.geometry.wavelength_nm,
         g.condition_number()
     );
     for (i, b) in g.beams().iter().enumerate() {
-        println!(
+        outln!(
             "  beam {}  A = ({:+.4}, {:+.4}, {:+.4})",
             i + 1,
             b.x,
@@ -89,7 +92,7 @@ pub fn run(args: Args) -> Result<()> {
         }
         other => format!("{other:?}"),
     };
-    println!(
+    outln!(
         "dsp      {direction}{from}, estimator {:?}, window {:?}, averaging {} block(s), min N·K·SNR {} dB",
         d.estimator,
         d.window,
@@ -97,16 +100,16 @@ pub fn run(args: Args) -> Result<()> {
         d.min_block_snr_db
     );
     print_ranges(&config, &g, d)?;
-    println!("messages");
+    outln!("messages");
     for p in &plan {
         let id = tldv::codec::raw_id(encoder.id(p.kind));
         let mode = match p.mode {
             Mode::Cyclic(d) => format!("cyclic every {} ms", d.as_millis()),
             Mode::OnMeasurement(d) => format!("on measurement, at most every {} ms", d.as_millis()),
         };
-        println!("  {:#05X}  {:<14} {mode}", id.0, p.kind.message_name());
+        outln!("  {:#05X}  {:<14} {mode}", id.0, p.kind.message_name());
     }
-    println!("ok");
+    outln!("ok");
     Ok(())
 }
 
@@ -150,7 +153,7 @@ fn print_ranges(
         max_speed_mps: a.max_speed_mps,
     };
     let t = tracking(g, &plan, &r, &limits)?;
-    println!(
+    outln!(
         "range    unambiguous {:.3} m/s straight ahead ({:.3} m/s any heading) at fs {} Hz{}",
         r.max_speed_mps,
         r.max_speed_any_heading_mps,
@@ -161,22 +164,22 @@ fn print_ranges(
             ""
         }
     );
-    println!(
+    outln!(
         "  (dropouts up to gating.input_timeout_ms; acquire = {:?})",
         a.acquire
     );
     let vehicle = config.vehicle_config();
     match &vehicle.speed {
-        Some(s) if vehicle.source != tldv::vehicle::VehicleSource::None => println!(
+        Some(s) if vehicle.source != tldv::vehicle::VehicleSource::None => outln!(
             "  coarse speed {}.{} ({}) from {}: a start above the band can be resolved",
             s.message,
             s.signal,
             tldv::vehicle::SignalUnit::as_str(s.unit),
             vehicle.source
         ),
-        _ => println!("  no coarse speed ([vehicle] speed): a start above the band stays invalid"),
+        _ => outln!("  no coarse speed ([vehicle] speed): a start above the band stays invalid"),
     }
-    super::design::print_tracking(&t, &limits, direction);
+    super::design::print_tracking(&t, &limits, direction)?;
     Ok(())
 }
 

@@ -91,13 +91,16 @@ pub fn run(args: Args) -> Result<()> {
             tracking: t,
         });
     }
-    println!(
+    outln!(
         "TLDV design ({} beams, λ = {} nm, fs = {} Hz, N = {})",
-        r.beam_count, r.wavelength_nm, fs_hz, n
+        r.beam_count,
+        r.wavelength_nm,
+        fs_hz,
+        n
     );
-    println!("  beam   γx (deg)   γy (deg)   γz (deg)");
+    outln!("  beam   γx (deg)   γy (deg)   γz (deg)");
     for (i, b) in r.beams.iter().enumerate() {
-        println!(
+        outln!(
             "  {:>4}   {:>8.3}   {:>8.3}   {:>8.3}",
             i + 1,
             b.gamma_x_deg,
@@ -105,17 +108,18 @@ pub fn run(args: Args) -> Result<()> {
             b.gamma_z_deg
         );
     }
-    println!(
+    outln!(
         "  sensitivity S = 4 cos γx2 / λ   {:.6e} Hz/(m/s) = {:.4} kHz/(cm/s)",
-        r.sensitivity_hz_per_mps, r.sensitivity_khz_per_cmps
+        r.sensitivity_hz_per_mps,
+        r.sensitivity_khz_per_cmps
     );
-    println!(
+    outln!(
         "  frequency resolution F = fs/N   {:.3} Hz",
         r.frequency_resolution_hz
     );
     let [x, y, z] = r.velocity_resolution_mps;
-    println!("  velocity resolution x/y/z       {x:.5} / {y:.5} / {z:.5} m/s");
-    println!(
+    outln!("  velocity resolution x/y/z       {x:.5} / {y:.5} / {z:.5} m/s");
+    outln!(
         "  for {} m/s resolution:  γ_max = {:.3}°, α_max = {}",
         r.target_resolution_mps,
         r.gamma_max_deg,
@@ -124,23 +128,25 @@ pub fn run(args: Args) -> Result<()> {
                 "{a:.3}°"
             ))
     );
-    println!(
+    outln!(
         "  unambiguous Doppler band        {:.0} … {:.0} Hz ({:?})",
-        r.doppler_band_hz.0, r.doppler_band_hz.1, sampling
+        r.doppler_band_hz.0,
+        r.doppler_band_hz.1,
+        sampling
     );
-    println!(
+    outln!(
         "  max speed straight ahead        {:.3} m/s",
         r.max_speed_mps
     );
-    println!(
+    outln!(
         "  max speed, any heading          {:.3} m/s",
         r.max_speed_any_heading_mps
     );
-    println!(
+    outln!(
         "  condition number of M           {:.4}",
         r.condition_number
     );
-    print_tracking(&t, &limits, sampling);
+    print_tracking(&t, &limits, sampling)?;
     Ok(())
 }
 
@@ -153,12 +159,16 @@ struct WithTracking<'a> {
 }
 
 /// The range-with-tracking lines shared by `tldv design` and `tldv check`.
-pub fn print_tracking(t: &TrackingRange, limits: &TrackingLimits, sampling: Sampling) {
-    println!(
+pub fn print_tracking(
+    t: &TrackingRange,
+    limits: &TrackingLimits,
+    sampling: Sampling,
+) -> Result<()> {
+    outln!(
         "  tracking beyond the band        steps ≤ {:.3} m/s along a beam between accepted blocks",
         t.max_step_along_beam_mps
     );
-    println!(
+    outln!(
         "    longest gap bridged           {:.1} ms at {} m/s² ({:.0} blocks at {} Hz; \
          up to {:.0} m/s² with no dropout)",
         t.max_gap_ms,
@@ -168,27 +178,30 @@ pub fn print_tracking(t: &TrackingRange, limits: &TrackingLimits, sampling: Samp
         t.max_accel_tracked_mps2
     );
     if t.dropout_bridged {
-        println!(
+        outln!(
             "    speed range with tracking     {:.3} m/s (top speed), with dropouts ≤ {} ms",
-            t.tracked_speed_mps, t.dropout_ms
+            t.tracked_speed_mps,
+            t.dropout_ms
         );
     } else {
-        println!(
+        outln!(
             "    speed range with tracking     {:.3} m/s only: a {} ms dropout is longer than \
              tracking bridges",
-            t.tracked_speed_mps, t.dropout_ms
+            t.tracked_speed_mps,
+            t.dropout_ms
         );
     }
     if sampling == Sampling::Iq {
-        println!(
+        outln!(
             "    start above the band          reads as a fast reverse speed: refused until a \
              coarse speed ([vehicle] speed) resolves it"
         );
     } else {
-        println!(
+        outln!(
             "    start above the band          folds into a plausible lower speed that no \
              signal tells apart: use a coarse speed ([vehicle] speed) with \
              [ambiguity] acquire = \"coarse-speed\""
         );
     }
+    Ok(())
 }

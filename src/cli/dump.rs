@@ -73,7 +73,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 out.flush()?;
                 eprintln!("tldv dump: {e}");
             }
-            Err(e) => return Err(e.into()),
+            Err(e) => {
+                let from = args
+                    .log
+                    .as_ref()
+                    .map_or_else(|| "stdin".to_string(), |p| p.display().to_string());
+                return Err(anyhow::Error::new(e).context(format!("reading {from}")));
+            }
         }
     }
     out.flush()?;

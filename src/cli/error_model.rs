@@ -93,16 +93,16 @@ pub fn run(args: Args) -> Result<()> {
     if args.json {
         return print_json(&out);
     }
-    println!(
+    outln!(
         "eq. 19  Δvx/vx = −(vz/vx)·tan β = {:+.6} ({:+.4} %)",
         eq19,
         eq19 * 100.0
     );
-    println!(
+    outln!(
         "simulated (rotated beams, eq. 17) = {:+.6} ({:+.4} %)",
         sim,
         sim * 100.0
     );
-    println!("(body frame, Z down: the paper's upward heave v_up is −vz)");
+    outln!("(body frame, Z down: the paper's upward heave v_up is −vz)");
     Ok(())
 }

@@ -46,8 +46,8 @@ pub struct FromConfig {
     pub n: Option<usize>,
 }
 
-fn read_config(path: &PathBuf) -> Result<FromConfig> {
-    let text = std::fs::read_to_string(path)
+fn read_config(path: &std::path::Path) -> Result<FromConfig> {
+    let text = tldv::limits::read_text_file(path, tldv::limits::MAX_CONFIG_BYTES)
         .with_context(|| format!("cannot read config {}", path.display()))?;
     let value: toml::Table =
         toml::from_str(&text).with_context(|| format!("{}: invalid TOML", path.display()))?;

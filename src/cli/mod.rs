@@ -3,6 +3,25 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+/// `println!` that returns a failed write as an error (`?`) instead of panicking, so a closed
+/// stdout (`tldv check | head -0`) ends the command cleanly through [`is_broken_pipe`].
+macro_rules! outln {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout().lock(), $($arg)*)?
+    }};
+}
+
+/// `print!` counterpart of [`outln!`].
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let mut o = std::io::stdout().lock();
+        write!(o, $($arg)*)?;
+        o.flush()?
+    }};
+}
+
 mod calibrate;
 mod check;
 mod design;

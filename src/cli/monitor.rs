@@ -96,7 +96,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     })?;
     if ended {
         let st = lock(&state);
-        print!("{}", view::snapshot_text(&st, now(&st), &label, args.width));
+        out!("{}", view::snapshot_text(&st, now(&st), &label, args.width));
     }
     Ok(())
 }
@@ -268,7 +268,7 @@ fn run_head(src: HeadSource, label: &str, width: u16) -> anyhow::Result<()> {
     })?;
     if ended {
         let st = lock(&shared);
-        print!("{}", head_text(&st.view, label, width, height));
+        out!("{}", head_text(&st.view, label, width, height));
     }
     Ok(())
 }
@@ -287,10 +287,19 @@ fn head_text(v: &HeadView, label: &str, width: u16, height: u16) -> String {
     s
 }
 
+/// Counts one record and keeps it for the next screen. Every record is checked here (the
+/// screen analyses only the newest one, so a bad record between two screens would otherwise
+/// go uncounted): one that does not decode (CRC, lengths, values) counts as bad and is not
+/// shown.
 fn put(shared: &Mutex<HeadShared>, bytes: &[u8]) {
+    let ok = tldv::protocol::decode(bytes).is_ok();
     let mut st = lock(shared);
     st.view.records += 1;
-    st.latest = Some(bytes.to_vec());
+    if ok {
+        st.latest = Some(bytes.to_vec());
+    } else {
+        st.view.bad += 1;
+    }
 }
 
 /// Feed head records into `shared` until the source ends; `paced`: at the head's rate.

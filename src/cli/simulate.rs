@@ -100,7 +100,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
              --vehicle-log FILE"
         );
     }
-    let mut scenario = Scenario::load(&args.scenario)?;
+    let mut scenario = tldv::assemble::read_scenario(&args.scenario)?;
     if let Some(d) = args.duration {
         scenario.duration_s = d;
     }

@@ -58,21 +58,21 @@ pub fn run(args: Args) -> Result<()> {
     if args.json {
         return print_json(&out);
     }
-    println!("vx    {:>12.5} m/s", out.vx_mps);
-    println!("vy    {:>12.5} m/s", out.vy_mps);
-    println!("vz    {:>12.5} m/s   (body Z points down)", out.vz_mps);
-    println!("speed {:>12.5} m/s   (hypot(vx, vy))", out.speed_mps);
-    println!("slip  {:>12.5} deg   (atan2(vy, vx))", out.slip_angle_deg);
+    outln!("vx    {:>12.5} m/s", out.vx_mps);
+    outln!("vy    {:>12.5} m/s", out.vy_mps);
+    outln!("vz    {:>12.5} m/s   (body Z points down)", out.vz_mps);
+    outln!("speed {:>12.5} m/s   (hypot(vx, vy))", out.speed_mps);
+    outln!("slip  {:>12.5} deg   (atan2(vy, vx))", out.slip_angle_deg);
     match out.pitch_angle_deg {
-        Some(p) => println!("pitch {p:>12.5} deg   (eq. 18: atan(vz/vx), assumes no heave)"),
-        None => println!("pitch          n/a   (vx = 0)"),
+        Some(p) => outln!("pitch {p:>12.5} deg   (eq. 18: atan(vz/vx), assumes no heave)"),
+        None => outln!("pitch          n/a   (vx = 0)"),
     }
-    println!(
+    outln!(
         "level {:>12.5} m/s   (eq. 17: vx / cos β)",
         out.level_speed_mps
     );
     if let Some(r) = out.residual_rms_hz {
-        println!(
+        outln!(
             "residual {r:>9.3} Hz RMS (least squares over {} beams)",
             geometry.beam_count()
         );

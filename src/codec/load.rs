@@ -42,9 +42,11 @@ pub fn decode_text(bytes: &[u8]) -> Cow<'_, str> {
 impl Database {
     /// Read, decode (see [`decode_text`]), parse and compile a DBC file of the given kind.
     pub fn load_file(path: &Path, kind: DbcKind) -> Result<Self, CodecError> {
-        let bytes = std::fs::read(path).map_err(|e| CodecError::Read {
-            path: path.display().to_string(),
-            source: e,
+        let bytes = crate::limits::read_file(path, crate::limits::MAX_DBC_BYTES).map_err(|e| {
+            CodecError::Read {
+                path: path.display().to_string(),
+                source: e,
+            }
         })?;
         Self::from_dbc_str_kind(&decode_text(&bytes), kind).map_err(|e| match e {
             CodecError::Parse(m) => CodecError::Parse(format!("{}: {m}", path.display())),

@@ -554,9 +554,20 @@ fn compile_message(
         .resolved_message_attribute(m.id, "GenMsgSendType")
         .and_then(|v| attr_label(dbc, "GenMsgSendType", v));
 
-    let mut signals = Vec::with_capacity(m.signals.len());
+    let mut signals: Vec<SignalPlan> = Vec::with_capacity(m.signals.len());
     for s in &m.signals {
-        signals.push(compile_signal(dbc, m, &name, s, kind)?);
+        let plan = compile_signal(dbc, m, &name, s, kind)?;
+        // Decoders key values by signal name (JSON objects, CSV columns `MSG.SIG`): a second
+        // signal of the same name would overwrite the first or make two columns of one name.
+        if signals.iter().any(|o| o.name == plan.name) {
+            return Err(layout_err(
+                &plan.name,
+                "the message has two signals of this name (signal names must be unique \
+                 within a message)"
+                    .to_string(),
+            ));
+        }
+        signals.push(plan);
     }
     let selectors = mux::selectors(dbc, m);
     for (i, sel) in selectors.iter().enumerate() {

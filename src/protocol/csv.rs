@@ -120,14 +120,37 @@ fn csv_err(line: usize, column: impl Into<String>, problem: impl Into<String>) -
     }
 }
 
+/// Reads line `line_no` into `out` (cleared; the newline dropped) with at most
+/// [`crate::limits::MAX_LINE_BYTES`] bytes; `Ok(false)` at the end of input. A longer line or
+/// one that is not UTF-8 is an error naming it.
+fn next_line<R: BufRead>(
+    r: &mut R,
+    out: &mut String,
+    line_no: usize,
+    what: &'static str,
+) -> Result<bool, ProtocolError> {
+    use crate::limits::{read_line, Line, MAX_LINE_BYTES};
+    let mut buf = std::mem::take(out).into_bytes();
+    let got = read_line(r, &mut buf, MAX_LINE_BYTES).map_err(|e| ProtocolError::io(what, &e))?;
+    match got {
+        Line::Eof => Ok(false),
+        Line::TooLong => Err(csv_err(
+            line_no,
+            "1",
+            format!("line longer than the limit of {MAX_LINE_BYTES} bytes"),
+        )),
+        Line::Read => {
+            *out = String::from_utf8(buf).map_err(|_| csv_err(line_no, "1", "not UTF-8 text"))?;
+            Ok(true)
+        }
+    }
+}
+
 impl<R: BufRead> CsvReader<R> {
     /// Read and check the header line.
     pub fn new(mut r: R) -> Result<Self, ProtocolError> {
         let mut line = String::new();
-        let n = r
-            .read_line(&mut line)
-            .map_err(|e| ProtocolError::io("reading the CSV header", &e))?;
-        if n == 0 {
+        if !next_line(&mut r, &mut line, 1, "reading the CSV header")? {
             return Err(csv_err(
                 1,
                 "1",
@@ -177,15 +200,15 @@ impl<R: BufRead> CsvReader<R> {
     /// Blank lines are skipped.
     pub fn read_row(&mut self, row: &mut CsvRow) -> Result<bool, ProtocolError> {
         loop {
-            self.line.clear();
-            let n = self
-                .r
-                .read_line(&mut self.line)
-                .map_err(|e| ProtocolError::io("reading a CSV row", &e))?;
-            if n == 0 {
+            self.line_no += 1;
+            if !next_line(
+                &mut self.r,
+                &mut self.line,
+                self.line_no,
+                "reading a CSV row",
+            )? {
                 return Ok(false);
             }
-            self.line_no += 1;
             if !self.line.trim().is_empty() {
                 break;
             }

@@ -82,6 +82,20 @@ fn broken_layouts_are_refused_at_load() {
     let text = with_edit("SG_ Vy : 32|16@1-", "SG_ Vy : 24|16@1-");
     let e = Database::from_dbc_str(&text).unwrap_err().to_string();
     assert!(e.contains("Vy") && e.contains("overlaps signal Vx"), "{e}");
+    // Two signals of one name in one message: JSON kept one value and CSV wrote two columns
+    // `T.S,T.S`; now refused at load, naming both, whether for sending or decoding.
+    let text = with_edit("SG_ Vy : 32|16@1-", "SG_ Vx : 32|16@1-");
+    for kind in [tldv::codec::DbcKind::Send, tldv::codec::DbcKind::Decode] {
+        let e = Database::from_dbc_str_kind(&text, kind)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("TLDV_Velocity")
+                && e.contains("Vx")
+                && e.contains("two signals of this name"),
+            "{kind:?}: {e}"
+        );
+    }
     // Not a DBC at all.
     assert!(matches!(
         Database::from_dbc_str("BO_ nonsense"),

@@ -287,6 +287,67 @@ fn can_replay_routing_defaults_and_single_interface() {
     assert_eq!(printed(&out), ["vcan9 300#01", "vcan9 301#02"]);
 }
 
+/// `-l i` over an empty log (or one whose frames are all routed away) ends after the first
+/// pass instead of spinning forever; a log with frames still loops (here until `-n`).
+#[test]
+fn endless_loops_over_a_log_that_sends_nothing_end() {
+    let dir = tmp();
+    let out = dir.path().join("out.log");
+    let empty = dir.path().join("empty.log");
+    std::fs::write(&empty, "\n\n").unwrap();
+    let mut pacer = Pacer::new(JumpClock::new(), Speed::Fast);
+    let mut opts = can_opts(Routing::default(), &out);
+    opts.loops = None;
+    let s = replay_can(&empty, &opts, &mut pacer, &hidden()).unwrap();
+    assert_eq!((s.sent, s.skipped), (0, 0));
+    let log = dir.path().join("in.log");
+    std::fs::write(&log, LOG).unwrap();
+    opts.routing.maps = vec!["vcan0=nowhere".parse::<IfaceMap>().unwrap()];
+    let s = replay_can(&log, &opts, &mut pacer, &hidden()).unwrap();
+    assert_eq!((s.sent, s.skipped), (0, 3));
+    opts.routing.maps.clear();
+    opts.count = Some(10);
+    let s = replay_can(&log, &opts, &mut pacer, &hidden()).unwrap();
+    assert_eq!(s.sent, 10);
+}
+
+/// The binary with a speed it cannot pace (`--speed 1e-300` panicked at replay.rs:200):
+/// exit status 1 and a message naming the flag, for `can` and `head` alike.
+#[test]
+fn binary_refuses_an_unpaceable_speed() {
+    let dir = tmp();
+    let log = dir.path().join("in.log");
+    std::fs::write(&log, LOG).unwrap();
+    for args in [
+        vec![
+            "can",
+            log.to_str().unwrap(),
+            "--dry-run",
+            "--speed",
+            "1e-300",
+        ],
+        vec![
+            "head",
+            log.to_str().unwrap(),
+            "--udp",
+            "127.0.0.1:9",
+            "--speed",
+            "1e-300",
+        ],
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_tldv-replay"))
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+        assert!(
+            err.contains("--speed 1e-300") && !err.contains("panic"),
+            "{err}"
+        );
+    }
+}
+
 fn offline_err(path: &Path) -> ReplayError {
     let cfg = tldv::config::Config::embedded_default().unwrap();
     let out = path.with_extension("log");

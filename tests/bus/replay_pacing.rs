@@ -126,14 +126,42 @@ fn fast_never_sleeps() {
     assert_eq!(pacer.stats().paced, 0);
 }
 
-/// A speed of 0, a negative one or NaN is refused with the option's name.
+/// A speed of 0, a negative one, NaN, or one outside 1e-3 ..= 1e6 (`--speed 1e-300` made
+/// the due time overflow an `Instant` and panic) is refused with the option's name.
 #[test]
 fn bad_speed_is_an_error() {
-    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+    for bad in [
+        0.0,
+        -1.0,
+        f64::NAN,
+        f64::INFINITY,
+        1e-300,
+        1e-4,
+        1e7,
+        f64::MAX,
+    ] {
         let e = Speed::times(bad).unwrap_err().to_string();
         assert!(e.contains("--speed"), "{e}");
     }
     assert_eq!(Speed::times(2.0).unwrap(), Speed::Times(2.0));
+    assert_eq!(Speed::times(1e-3).unwrap(), Speed::Times(1e-3));
+    assert_eq!(Speed::times(1e6).unwrap(), Speed::Times(1e6));
+}
+
+/// A due time past what an `Instant` holds (a factor that skipped `Speed::times`, or a log
+/// spanning 10¹⁵ s) is clamped to about a century ahead instead of panicking.
+#[test]
+fn an_unrepresentable_due_time_does_not_panic() {
+    let clock = FakeClock::new(Duration::ZERO);
+    let start = clock.now();
+    let mut pacer = Pacer::new(clock.clone(), Speed::Times(1e-300));
+    pacer.due(Duration::ZERO);
+    let due = pacer.due(Duration::from_secs(1)).unwrap();
+    let century = Duration::from_secs(100 * 365 * 86_400);
+    assert!(due >= start && due - start <= century);
+    let mut pacer = Pacer::new(clock, Speed::Times(1.0));
+    pacer.due(Duration::ZERO);
+    assert!(pacer.due(Duration::MAX).is_some());
 }
 
 fn at(ms: u64) -> Duration {

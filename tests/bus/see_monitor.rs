@@ -167,4 +167,67 @@ fn without_a_terminal_monitor_prints_once_and_exits_0_at_eof() {
         s.contains("Beam 3 · peak") && s.contains("50 records (0 bad)"),
         "{s}"
     );
+
+    // Every 5th record with one payload byte flipped (its CRC no longer matches): all 10
+    // count as bad (reported "50 records (0 bad)" before: only the newest was checked).
+    let bad = dir.path().join("bad.tldvrec");
+    {
+        use tldv::protocol::recording::{RecordingReader, RecordingWriter};
+        let mut r = RecordingReader::new(std::fs::File::open(&rec).unwrap()).unwrap();
+        let info = r.info().clone();
+        let mut w = RecordingWriter::new(std::fs::File::create(&bad).unwrap(), &info).unwrap();
+        let mut k = 0;
+        while let Some((t, bytes)) = r.next_raw().unwrap() {
+            let mut b = bytes.to_vec();
+            if k % 5 == 0 {
+                let mid = b.len() / 2;
+                b[mid] ^= 0x55;
+            }
+            w.write(t, &b).unwrap();
+            k += 1;
+        }
+        w.finish().unwrap();
+    }
+    let o = Command::new(TLDV)
+        .arg("monitor")
+        .arg("--head")
+        .arg(format!("file:{}", bad.display()))
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(s.contains("50 records (10 bad)"), "{s}");
+}
+
+/// `tldv monitor -` reads on past a line that is not UTF-8 (it stopped there, "end of
+/// input" after the frames before it) and counts it as a bad line.
+#[test]
+fn monitor_reads_past_a_non_utf8_line() {
+    let mut child = Command::new(TLDV)
+        .args(["monitor", "-"])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    {
+        use std::io::Write;
+        let mut stdin = child.stdin.take().unwrap();
+        let mut lines = LOG.lines();
+        let first = lines.next().unwrap();
+        writeln!(stdin, "{first}").unwrap();
+        stdin.write_all(b"\xff\xfe\x80 not text\n").unwrap();
+        for l in lines {
+            writeln!(stdin, "{l}").unwrap();
+        }
+    }
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = String::from_utf8_lossy(&out.stdout);
+    assert!(s.contains("4 frames · 2 messages · 1 bad lines"), "{s}");
 }

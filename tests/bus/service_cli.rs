@@ -315,6 +315,88 @@ fn sigterm_is_prompt_while_an_input_waits_inside_a_record() {
     terminate(child);
 }
 
+/// A closed stdout is a clean end for the commands that print a report (they panicked with
+/// "failed printing to stdout: Broken pipe", exit 101): the read end of the pipe is closed
+/// before the command starts, so every write fails with EPIPE.
+#[test]
+fn reports_into_a_closed_pipe_end_cleanly() {
+    for args in [
+        &["check"][..],
+        &["design"],
+        &["solve", "--doppler-hz", "1e6,-1e6,2e5"],
+        &[
+            "error-model",
+            "--vx-mps",
+            "15",
+            "--vz-mps",
+            "-0.2",
+            "--bump-deg",
+            "10",
+        ],
+    ] {
+        let (reader, writer) = std::io::pipe().expect("pipe");
+        drop(reader);
+        let o = Command::new(env!("CARGO_BIN_EXE_tldv"))
+            .args(args)
+            .stdout(writer)
+            .stderr(Stdio::piped())
+            .output()
+            .expect("run tldv");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(0), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
+
+/// Files with no end (`/dev/zero`) as a config, DBC, scenario or candump log: an error
+/// naming the file and the limit, after reading at most the limit (it grew ~1 GB/s).
+#[test]
+fn endless_input_files_are_errors_naming_the_limit() {
+    let d = Dir::new();
+    std::fs::write(d.path("zero-dbc.toml"), "[output]\ndbc = \"/dev/zero\"\n").expect("write");
+    for args in [
+        vec!["check".to_string(), "--config".into(), "/dev/zero".into()],
+        vec!["check".into(), "--config".into(), d.s("zero-dbc.toml")],
+        vec!["dump".into(), "--log".into(), "/dev/zero".into()],
+        vec![
+            "plot".into(),
+            "/dev/zero".into(),
+            "--out".into(),
+            d.s("x.png"),
+        ],
+        vec![
+            "simulate".into(),
+            "--scenario".into(),
+            "/dev/zero".into(),
+            "--out".into(),
+            d.s("x.rec"),
+        ],
+        vec![
+            "dump".into(),
+            "--log".into(),
+            d.s("x.log"),
+            "--dbc".into(),
+            "/dev/zero".into(),
+        ],
+    ] {
+        std::fs::write(d.path("x.log"), "(1.000000) vcan0 123#00\n").expect("write");
+        let t0 = Instant::now();
+        let o = Command::new(env!("CARGO_BIN_EXE_tldv"))
+            .args(&args)
+            .stdin(Stdio::null())
+            .output()
+            .expect("run tldv");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert!(
+            err.contains("/dev/zero") && err.contains("limit"),
+            "{args:?}: {err}"
+        );
+        // Generous for a debug build on a loaded machine; unbounded, it never ended.
+        assert!(t0.elapsed() < Duration::from_secs(20), "{args:?}");
+    }
+}
+
 #[test]
 fn check_explains_broken_configs() {
     let d = Dir::new();
@@ -352,6 +434,16 @@ fn check_explains_broken_configs() {
         (
             "[vehicle]\nsource = \"can:vcan1\"\nspeed = { message = \"VEH_Dynamics\", signal = \"WheelSpd\", unit = \"km/h\" }\n",
             vec!["WheelSpd", "VEH_Dynamics"],
+        ),
+        // Passed `check` before; `run` then aborted allocating 112 GB.
+        (
+            "[output]\nqueue_len = 1000000000\n",
+            vec!["output.queue_len", "1..=65536", "bad.toml"],
+        ),
+        // Passed before; `tldv dump` then rejected every line the gateway wrote.
+        (
+            "[log]\nlog_interface = \"a b)c\"\n",
+            vec!["log.log_interface", "bad.toml"],
         ),
     ];
     for (text, needles) in cases {

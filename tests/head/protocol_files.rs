@@ -240,6 +240,29 @@ fn csv_error(text: &str) -> String {
     }
 }
 
+/// A row with no end (`/dev/zero` as CSV) is an error naming its line once it passes
+/// `limits::MAX_LINE_BYTES`, not an ever-growing string; a row that is not UTF-8 is an error
+/// naming its line.
+#[test]
+fn csv_lines_are_bounded_and_text() {
+    use std::io::Read;
+    let mut row = CsvRow {
+        t_s: 0.0,
+        freqs_hz: Vec::new(),
+    };
+    let endless = Cursor::new(b"t_s,f1_hz\n0,1\n".to_vec()).chain(std::io::repeat(b'7'));
+    let mut r = CsvReader::new(std::io::BufReader::new(endless)).unwrap();
+    assert!(r.read_row(&mut row).unwrap());
+    let e = r.read_row(&mut row).unwrap_err().to_string();
+    assert!(
+        e.contains("line 3") && e.contains("limit of 65536 bytes"),
+        "{e}"
+    );
+    let mut r = CsvReader::new(Cursor::new(b"t_s,f1_hz\n0,\xff\n".to_vec())).unwrap();
+    let e = r.read_row(&mut row).unwrap_err().to_string();
+    assert!(e.contains("line 2") && e.contains("UTF-8"), "{e}");
+}
+
 #[test]
 fn csv_errors_name_line_and_column() {
     let h = "t_s,f1_hz,f2_hz,f3_hz\n";
