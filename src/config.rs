@@ -319,6 +319,17 @@ impl InputSource {
     pub fn parse(s: &str) -> Result<Self, String> {
         const ACCEPTED: &str =
             "udp://HOST:PORT, tcp://HOST:PORT, unix:PATH, file:PATH, stdin, sim:SCENARIO, can:IFACE";
+        // Longer than a path can be (PATH_MAX): said without echoing it (a 10 MB `sim:`
+        // name was printed twice).
+        const MAX_SOURCE_BYTES: usize = 4096;
+        if s.len() > MAX_SOURCE_BYTES {
+            return Err(format!(
+                "an input source of {} bytes is longer than any path ({MAX_SOURCE_BYTES} bytes): \
+                 `{}…`",
+                s.len(),
+                s.chars().take(32).collect::<String>()
+            ));
+        }
         let nonempty = |v: &str, what: &str| {
             if v.is_empty() {
                 Err(format!("`{s}`: {what} is empty (accepted: {ACCEPTED})"))
@@ -342,7 +353,8 @@ impl InputSource {
             return nonempty(r, "the scenario").map(InputSource::Sim);
         }
         if let Some(r) = s.strip_prefix("can:") {
-            return nonempty(r, "the interface").map(InputSource::Can);
+            crate::bus::candump::check_iface_name(r)?;
+            return Ok(InputSource::Can(r.to_string()));
         }
         if s == "stdin" || s == "-" {
             return Ok(InputSource::Stdin);
@@ -810,6 +822,9 @@ mod tests {
         );
         assert_eq!(InputSource::parse("stdin").unwrap(), InputSource::Stdin);
         assert!(InputSource::parse("file:").is_err());
+        assert!(InputSource::parse("can:a b").is_err());
+        let e = InputSource::parse(&format!("sim:{}", "a".repeat(10 << 20))).unwrap_err();
+        assert!(e.len() < 200 && e.contains("10485764 bytes"), "{e}");
         assert_eq!(
             OutputTarget::parse("vcan0").unwrap(),
             OutputTarget::Can("vcan0".into())

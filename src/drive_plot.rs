@@ -281,6 +281,15 @@ fn state_stretches(log: &DecodedLog, end: f64) -> Vec<(f64, f64, StateShade)> {
 /// Build the figure of `log`.
 pub fn build_figure(log: &DecodedLog, opts: &PlotOptions) -> Result<Figure, DrivePlotError> {
     let end = log.duration();
+    if end < 0.0 {
+        // Not a window problem: said as what it is (it read "--from 0 s is after the end of
+        // the log (-28.920 s)" with no --from given).
+        return Err(DrivePlotError::Window(format!(
+            "the log's time stamps go backwards (its last frame is {:.3} s before its \
+             first): plot needs a log in time order",
+            -end
+        )));
+    }
     let from = opts.from.unwrap_or(0.0);
     let to = opts.to.unwrap_or(end);
     if !from.is_finite() || !to.is_finite() || from < 0.0 {
@@ -510,7 +519,13 @@ pub fn write_figure(fig: &Figure, path: &Path) -> Result<(), DrivePlotError> {
         path: path.to_path_buf(),
         message,
     };
-    match path.extension().and_then(|e| e.to_str()) {
+    let ext = path.extension().and_then(|e| e.to_str());
+    if matches!(ext, Some("png" | "svg")) {
+        // Create the file first, so that a directory that cannot be written is said as the
+        // OS says it, not as plotters' `ImageError(IoError(Os { .. }))`.
+        std::fs::File::create(path).map_err(|e| err(e.to_string()))?;
+    }
+    match ext {
         Some("png") => draw(BitMapBackend::new(path, size).into_drawing_area(), fig).map_err(err),
         Some("svg") => draw(SVGBackend::new(path, size).into_drawing_area(), fig).map_err(err),
         _ => Err(DrivePlotError::Extension(path.to_path_buf())),

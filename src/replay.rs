@@ -443,6 +443,13 @@ pub fn replay_head<C: Clock>(
     s.elapsed = pacer.clock().now().saturating_duration_since(began);
     s.timing = pacer.stats();
     bar.finish_and_clear();
+    if s.skipped > 0 {
+        tracing::warn!(
+            "{} of {} datagrams refused: nothing listens on {addr} (ICMP port unreachable)",
+            s.skipped,
+            s.sent + s.skipped
+        );
+    }
     Ok(s)
 }
 

@@ -180,11 +180,7 @@ fn run() -> anyhow::Result<()> {
             };
             let bar = progress_for(&rec, show && out != "-");
             let s = replay_offline(&rec, config, &out, &bar)?;
-            eprintln!(
-                "tldv-replay offline: {} measurements, {} frames written, {} dropped, \
-                 {} malformed, {} sequence gaps",
-                s.measurements, s.frames_sent, s.frames_dropped, s.malformed, s.sequence_gaps
-            );
+            eprintln!("tldv-replay offline: {s}");
         }
         Cmd::Can {
             args,

@@ -39,7 +39,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         args.dbc
             .iter()
-            .map(|p| Database::load_file(p, DbcKind::Decode))
+            .map(|p| super::see_input::load_dbc_file(p, DbcKind::Decode))
             .collect::<Result<_, _>>()?
     };
     let mut dumper = Dumper::with_databases(dbs);

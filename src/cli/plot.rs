@@ -60,10 +60,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         tldv::replay::replay_offline(&args.log, config, &out, &bar)
             .with_context(|| format!("running {} through the pipeline", args.log.display()))?;
         DecodedLog::read(open_log(tmp.path())?, db)
+            .with_context(|| format!("decoding {}", args.log.display()))?
     } else {
-        DecodedLog::read(open_log(&args.log)?, db)
-    }
-    .with_context(|| format!("decoding {}", args.log.display()))?;
+        DecodedLog::read(open_log(&args.log)?, db).map_err(|e| {
+            let what = match e {
+                tldv::decoded_log::DecodedLogError::Read(_) => format!(
+                    "reading {} as a candump log (it is not a recording either: no TLDVREC \
+                     header)",
+                    args.log.display()
+                ),
+                _ => format!("decoding {}", args.log.display()),
+            };
+            anyhow::Error::new(e).context(what)
+        })?
+    };
     let opts = PlotOptions {
         signals: args.signals,
         from: args.from,

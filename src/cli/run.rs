@@ -19,7 +19,8 @@ pub struct ConfigArgs {
     /// `file:run.rec`, `can:vcan1`).
     #[arg(long, value_name = "SOURCE", value_parser = InputSource::parse)]
     pub input: Option<InputSource>,
-    /// Pace of file:/sim: inputs: realtime or fast. Overrides `input.pace`.
+    /// Pace of file:/sim:/stdin inputs: realtime or fast (on the head's clock). Overrides
+    /// `input.pace`.
     #[arg(long, value_name = "PACE")]
     pub pace: Option<String>,
 }
@@ -83,16 +84,8 @@ pub fn run(args: Args) -> Result<()> {
         .build()
         .context("starting the tokio runtime")?;
     let summary = rt.block_on(tldv::service::run(config, shutdown_signal()))?;
-    tracing::info!(
-        "done: {} measurements, {} frames sent, {} dropped, {} malformed, {} sequence gaps, \
-         {} input overruns",
-        summary.measurements,
-        summary.frames_sent,
-        summary.frames_dropped,
-        summary.malformed,
-        summary.sequence_gaps,
-        summary.input_overruns
-    );
+    // Every counter, including the senders rejected by sender control (it was missing).
+    tracing::info!("done: {summary}");
     // Every input task has ended (`service::run` shut them down). Only tokio's stdin reader
     // can still sit in a read on its blocking-pool thread (a blocking read cannot be
     // interrupted); do not join that thread: the process exits now.

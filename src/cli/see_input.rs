@@ -10,8 +10,16 @@ use tldv::signals::DEFAULT_DBC;
 /// The DBC named by `--dbc`, or the built-in one.
 pub fn load_db(path: Option<&Path>) -> anyhow::Result<Database> {
     Ok(match path {
-        Some(p) => Database::from_file(p)?,
+        Some(p) => load_dbc_file(p, tldv::codec::DbcKind::Send)?,
         None => Database::from_dbc_str(DEFAULT_DBC).context("built-in DBC")?,
+    })
+}
+
+/// A DBC file; every error names the file once (a read error already does).
+pub fn load_dbc_file(path: &Path, kind: tldv::codec::DbcKind) -> anyhow::Result<Database> {
+    Database::load_file(path, kind).map_err(|e| match e {
+        tldv::codec::CodecError::Read { .. } => anyhow::Error::new(e),
+        other => anyhow::Error::new(other).context(format!("DBC {}", path.display())),
     })
 }
 

@@ -48,10 +48,8 @@ impl Database {
                 source: e,
             }
         })?;
-        Self::from_dbc_str_kind(&decode_text(&bytes), kind).map_err(|e| match e {
-            CodecError::Parse(m) => CodecError::Parse(format!("{}: {m}", path.display())),
-            other => other,
-        })
+        // Callers name the file (every caller has it, and most say it already).
+        Self::from_dbc_str_kind(&decode_text(&bytes), kind)
     }
 }
 

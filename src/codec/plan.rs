@@ -382,7 +382,9 @@ impl Database {
 
     /// Parse and compile DBC text of the given kind.
     pub fn from_dbc_str_kind(text: &str, kind: DbcKind) -> Result<Self, CodecError> {
-        let dbc = Dbc::try_from(text).map_err(|e| CodecError::Parse(format!("{e:?}")))?;
+        // The parser's own message (for a syntax error: line, column and the line itself),
+        // not its Debug form (`Pest(Error { .. })`).
+        let dbc = Dbc::try_from(text).map_err(|e| CodecError::Parse(e.to_string()))?;
         Self::compile_kind(&dbc, kind)
     }
 

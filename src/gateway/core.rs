@@ -30,6 +30,26 @@ pub struct RunSummary {
     pub input_overruns: u64,
 }
 
+/// The one-line summary `tldv run` logs at the end and `tldv-replay offline` prints:
+/// `500 measurements, 1510 frames sent, 0 dropped, 0 malformed, 0 sequence gaps, 0 rejected
+/// senders, 0 input overruns`.
+impl std::fmt::Display for RunSummary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} measurements, {} frames sent, {} dropped, {} malformed, {} sequence gaps, \
+             {} rejected senders, {} input overruns",
+            self.measurements,
+            self.frames_sent,
+            self.frames_dropped,
+            self.malformed,
+            self.sequence_gaps,
+            self.rejected,
+            self.input_overruns
+        )
+    }
+}
+
 /// Everything between a measurement and the sink, independent of what time is.
 pub struct Core {
     /// Measurement state.
@@ -260,4 +280,29 @@ pub fn run_offline(
     }
     core.output.flush(t)?;
     Ok(core.summary())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::RunSummary;
+
+    /// Every counter is in the summary line, the rejected senders included (`tldv run`'s
+    /// "done:" line had no rejected count although the bus showed 421).
+    #[test]
+    fn the_summary_line_has_every_counter() {
+        let s = RunSummary {
+            measurements: 1,
+            malformed: 2,
+            frames_sent: 3,
+            frames_dropped: 4,
+            sequence_gaps: 5,
+            rejected: 421,
+            input_overruns: 7,
+        };
+        assert_eq!(
+            s.to_string(),
+            "1 measurements, 3 frames sent, 4 dropped, 2 malformed, 5 sequence gaps, \
+             421 rejected senders, 7 input overruns"
+        );
+    }
 }

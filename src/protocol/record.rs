@@ -267,13 +267,20 @@ fn expected_payload(
             format: format.name(),
         });
     }
+    // For Doppler records too (the block length they came from): the protocol says
+    // 1 ..= 2²⁰ for every kind; n = 0 and n = 2³¹ were accepted in Doppler records.
+    check_sample_count(n)?;
     if kind == RecordKind::Doppler {
         return Ok(beams * DOPPLER_BEAM_LEN);
     }
+    Ok(beams * n as usize * format.sample_len())
+}
+
+fn check_sample_count(n: u32) -> Result<(), ProtocolError> {
     if n == 0 || n > MAX_N {
         return Err(ProtocolError::BadSampleCount(u64::from(n)));
     }
-    Ok(beams * n as usize * format.sample_len())
+    Ok(())
 }
 
 /// How [`expected_payload`] derived its length, for error messages.
@@ -641,7 +648,7 @@ fn beam_count_u8(beams: usize) -> Result<u8, ProtocolError> {
 /// Append a Doppler record of `beams` to `out`; returns the record's length.
 ///
 /// Errors (nothing is appended then): beam count out of range, non-finite frequency or SNR,
-/// bad sample rate.
+/// bad sample rate, `meta.n` (the block length) outside 1 ..= 2²⁰.
 pub fn encode_doppler(
     meta: &Meta,
     beams: &[DopplerBeam],
@@ -652,6 +659,7 @@ pub fn encode_doppler(
     for (i, d) in beams.iter().enumerate() {
         check_doppler_beam(i + 1, d)?;
     }
+    check_sample_count(meta.n)?;
     let start = out.len();
     let payload = beams.len() * DOPPLER_BEAM_LEN;
     out.reserve(HEADER_LEN + payload + CRC_LEN);

@@ -171,7 +171,7 @@ pub enum InputError {
         source: CodecError,
     },
     /// `pace = "fast"` with an input that has no clock of its own.
-    #[error("pace = \"fast\" applies to file: and sim: inputs only")]
+    #[error("pace = \"fast\" applies to file:, sim: and stdin inputs only")]
     FastPace,
 }
 
@@ -185,7 +185,7 @@ const CHANNEL: usize = 1024;
 const CAN_RETRY: Duration = Duration::from_millis(200);
 
 /// Buffer of stream inputs (TCP, Unix, stdin): a few 12 KB sample records per read.
-const STREAM_BUFFER: usize = 64 * 1024;
+pub(crate) const STREAM_BUFFER: usize = 64 * 1024;
 
 /// How the head input shows the watchdog it is alive: beat `progress` every `every`.
 #[derive(Debug, Clone)]

@@ -86,8 +86,8 @@ impl Notify {
     }
 }
 
-/// Run the gateway until `shutdown` resolves or a finite input ends. `file:` and `sim:`
-/// inputs with `pace = "fast"` run on the head's clock instead (see [`run_offline`]).
+/// Run the gateway until `shutdown` resolves or a finite input ends. `file:`, `sim:` and
+/// `stdin` inputs with `pace = "fast"` run on the head's clock instead (see [`run_offline`]).
 /// Tells systemd (`NOTIFY_SOCKET`, if set) READY, WATCHDOG and STOPPING ([`run_notified`]).
 pub async fn run(
     config: Config,
@@ -107,7 +107,10 @@ pub async fn run_notified(
     config.validate()?;
     let source = config.input.source.clone();
     if config.input.pace == crate::config::Pace::Fast
-        && matches!(source, InputSource::File(_) | InputSource::Sim(_))
+        && matches!(
+            source,
+            InputSource::File(_) | InputSource::Sim(_) | InputSource::Stdin
+        )
     {
         return run_fast(&config, &source);
     }
@@ -300,6 +303,31 @@ fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, Service
                     Ok(Some(_)) => Some(Ok(())),
                     Ok(None) => None,
                     Err(e) => Some(Err(format!("simulator: {}", crate::report::chain(&e)))),
+                },
+                output,
+            )?)
+        }
+        InputSource::Stdin => {
+            // A pipe from a recorded or simulated head (`tldv simulate --framed - | tldv run
+            // --input stdin --pace fast`): on the head's clock, like a recording. At the
+            // realtime pace the records are taken as they arrive, on the system clock.
+            let mut r = std::io::BufReader::with_capacity(input::STREAM_BUFFER, std::io::stdin());
+            let mut failed = false;
+            Ok(run_offline_from(
+                config,
+                |buf| {
+                    if failed {
+                        return None;
+                    }
+                    match crate::protocol::stream::read_framed(&mut r, buf) {
+                        Ok(true) => Some(Ok(())),
+                        Ok(false) => None,
+                        Err(e) => {
+                            // Framing is lost after a bad length prefix: count it and stop.
+                            failed = true;
+                            Some(Err(format!("stdin: {e}")))
+                        }
+                    }
                 },
                 output,
             )?)

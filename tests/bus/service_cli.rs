@@ -222,6 +222,66 @@ fn framed_records_on_stdin() {
     assert_tracks_12_mps(&d.path("out.log"));
 }
 
+/// `tldv simulate --framed - | tldv run --input stdin --pace fast` runs on the head's clock:
+/// the same frames as the recording of the same scenario through `--input file:R --pace
+/// fast` (stdin had no way to: a 5 s drive became 1.08 s of frames). Compared exactly, ID
+/// and data of every frame but `TLDV_Info` (timestamps differ: they start at the wall clock).
+#[test]
+fn framed_stdin_at_the_fast_pace_runs_on_the_head_clock() {
+    let d = Dir::new();
+    let sim = framed_records(&d);
+    ok(&[
+        "simulate",
+        "--scenario",
+        &d.s("scenario.toml"),
+        "--out",
+        &d.s("r.rec"),
+    ]);
+    let mut child = Command::new(TLDV)
+        .args(["run", "--input", "stdin", "--pace", "fast", "--output"])
+        .arg(format!("log:{}", d.s("stdin.log")))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(&sim)
+        .expect("write");
+    let out = wait_with_timeout(child, Duration::from_secs(20));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    ok(&[
+        "run",
+        "--input",
+        &format!("file:{}", d.s("r.rec")),
+        "--pace",
+        "fast",
+        "--output",
+        &format!("log:{}", d.s("file.log")),
+    ]);
+    let frames = |name: &str| -> Vec<String> {
+        std::fs::read_to_string(d.path(name))
+            .expect("log")
+            .lines()
+            .map(|l| l.split_whitespace().nth(2).unwrap_or_default().to_string())
+            // TLDV_Info carries the configuration's hash, and the input source is part of it.
+            .filter(|f| !f.starts_with("305#"))
+            .collect()
+    };
+    let (a, b) = (frames("stdin.log"), frames("file.log"));
+    // 0.3 s of head time: 30 TLDV_Velocity frames at 100 Hz (± the cycle at either end).
+    let velocity = a.iter().filter(|f| f.starts_with("300#")).count();
+    assert!((29..=31).contains(&velocity), "{velocity} velocity frames");
+    assert_eq!(a, b);
+}
+
 #[test]
 fn udp_input_streams_live_and_counts_malformed_datagrams() {
     let d = Dir::new();
@@ -395,6 +455,89 @@ fn endless_input_files_are_errors_naming_the_limit() {
         // Generous for a debug build on a loaded machine; unbounded, it never ended.
         assert!(t0.elapsed() < Duration::from_secs(20), "{args:?}");
     }
+}
+
+/// Errors that said nothing of what was wrong now say it (each case was a bare or Debug-
+/// formatted message before: "tldv-replay: output", "reading candump log line 1", `Pest(..)`,
+/// "--from 0 s is after the end of the log (-28.920 s)", invalid UTF-8, `ImageError(..)`,
+/// "100 skipped").
+#[test]
+fn errors_say_what_is_wrong() {
+    let d = Dir::new();
+    ok(&[
+        "simulate",
+        "--scenario",
+        &d.s("scenario.toml"),
+        "--out",
+        &d.s("r.rec"),
+    ]);
+    let replay = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_tldv-replay"))
+            .args(args)
+            .output()
+            .expect("run tldv-replay")
+    };
+    std::fs::write(d.path("garbage.log"), "garbage\n").expect("write");
+    std::fs::write(
+        d.path("back.log"),
+        "(100.000000) vcan0 300#8510D20400000000\n(50.000000) vcan0 300#8510D20400000000\n",
+    )
+    .expect("write");
+    std::fs::write(
+        d.path("fwd.log"),
+        "(50.000000) vcan0 300#8510D20400000000\n(50.010000) vcan0 300#8510D20400000000\n",
+    )
+    .expect("write");
+    std::fs::write(d.path("bad.dbc"), "VERSION \"\"\nBO_ nonsense\n").expect("write");
+    std::fs::write(d.path("random.bin"), [0xffu8, 0xfe, 0x00, 0x9a, 0x10, 0x80]).expect("write");
+    let cases: Vec<(Output, Vec<&str>)> = vec![
+        (
+            replay(&["offline", &d.s("r.rec"), "--out", "/dev/full"]),
+            vec!["/dev/full", "No space left on device"],
+        ),
+        (
+            replay(&["can", &d.s("garbage.log"), "--dry-run"]),
+            vec!["garbage.log", "line 1", "missing interface name"],
+        ),
+        (
+            run(&["dump", "--log", &d.s("back.log"), "--dbc", &d.s("bad.dbc")]),
+            vec!["bad.dbc", "2:5", "expected message_id"],
+        ),
+        (
+            run(&["plot", &d.s("back.log"), "--out", &d.s("x.png")]),
+            vec!["time stamps go backwards"],
+        ),
+        (
+            run(&["plot", &d.s("random.bin"), "--out", &d.s("x.png")]),
+            vec!["random.bin", "not a recording", "not UTF-8"],
+        ),
+        (
+            run(&["plot", &d.s("fwd.log"), "--out", "/nonexistent/x.png"]),
+            vec!["/nonexistent/x.png", "No such file or directory"],
+        ),
+    ];
+    for (o, needles) in cases {
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        for n in needles {
+            assert!(err.contains(n), "`{n}` missing in: {err}");
+        }
+        for junk in ["Pest(", "ImageError", "--from", "panicked"] {
+            assert!(!err.contains(junk), "`{junk}` in: {err}");
+        }
+    }
+    // Nothing listens on the port: the datagrams refused are counted and the reason said.
+    let port = free_port();
+    let o = replay(&[
+        "head",
+        &d.s("r.rec"),
+        "--udp",
+        &format!("127.0.0.1:{port}"),
+        "--fast",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("nothing listens on 127.0.0.1"), "{err}");
 }
 
 #[test]

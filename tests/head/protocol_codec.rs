@@ -127,8 +127,8 @@ fn sample_round_trips_all_formats() {
 fn encoder_appends_and_reuses_the_buffer() {
     let mut buf = Vec::with_capacity(4096);
     let cap = buf.capacity();
-    let a = encode_doppler(&meta(0), &beams3(), &mut buf).unwrap();
-    let b = encode_doppler(&meta(0), &beams3(), &mut buf).unwrap();
+    let a = encode_doppler(&meta(1), &beams3(), &mut buf).unwrap();
+    let b = encode_doppler(&meta(1), &beams3(), &mut buf).unwrap();
     assert_eq!(a, HEADER_LEN + 3 * DOPPLER_BEAM_LEN + 4);
     assert_eq!(buf.len(), a + b);
     assert_eq!(buf.capacity(), cap, "no reallocation for records that fit");
@@ -317,6 +317,26 @@ fn encoder_rejects_bad_inputs() {
         encode_doppler(&meta(0), &many, &mut out),
         Err(ProtocolError::BadBeamCount(9))
     );
+    // A Doppler record's n (the block length) is 1 ..= 2²⁰ like a sample record's: n = 0
+    // and n = 2³¹ were accepted by both sides.
+    for n in [0, (1 << 20) + 1, 1 << 31] {
+        assert_eq!(
+            encode_doppler(&meta(n), &beams3(), &mut out),
+            Err(ProtocolError::BadSampleCount(u64::from(n)))
+        );
+        let mut b = Vec::new();
+        encode_doppler(&meta(1024), &beams3(), &mut b).unwrap();
+        b[40..44].copy_from_slice(&n.to_le_bytes());
+        fix_crc(&mut b);
+        assert_eq!(
+            decode(&b).map(|_| ()),
+            Err(ProtocolError::BadSampleCount(u64::from(n)))
+        );
+    }
+    assert!(out.is_empty());
+    let mut ok = Vec::new();
+    encode_doppler(&meta(1 << 20), &beams3(), &mut ok).unwrap();
+    encode_doppler(&meta(1), &beams3(), &mut ok).unwrap();
     let s = vec![0i16; 7];
     assert!(matches!(
         encode_samples(&meta(4), 2, SampleData::I16(&s), &mut out),
