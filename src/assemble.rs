@@ -7,6 +7,7 @@
 //! the config file, [`crate::service`] and [`crate::replay`] call this module.
 
 use crate::bus::candump::CandumpSink;
+use crate::bus::detached::DetachedLogSink;
 use crate::bus::queue::{BoxSink, Output, Reopen};
 use crate::bus::socketcan::SocketCanSink;
 use crate::bus::{BusError, FrameSink, Timestamp};
@@ -326,28 +327,60 @@ pub fn build_vehicle(
     Ok(Some(VehicleCore::new(stage, input, start)))
 }
 
+/// How a candump log output (`log:PATH`, `log:-`) is written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum LogWrites {
+    /// In the caller's thread: offline runs, where a slow disk slows the run and no frame
+    /// may be dropped.
+    Blocking,
+    /// From a thread of its own ([`crate::bus::detached`]): the live service, which must
+    /// never wait for a reader; a stalled one drops frames like a full CAN queue.
+    Detached,
+}
+
 /// Open the configured output.
-pub(crate) fn open_output(config: &Config) -> Result<Output, AssembleError> {
+pub(crate) fn open_output(config: &Config, writes: LogWrites) -> Result<Output, AssembleError> {
     let queue = config.output.queue_len;
     let retry = Duration::from_millis(config.output.retry_ms);
     let iface = config.log.log_interface.clone();
-    let (sink, reopen): (BoxSink, Option<Reopen>) = match &config.output.target {
-        OutputTarget::Stdout => (
+    let (sink, reopen): (BoxSink, Option<Reopen>) = match (&config.output.target, writes) {
+        (OutputTarget::Stdout, LogWrites::Detached) => (
+            Box::new(DetachedLogSink::spawn(
+                Box::new(|| Ok(Box::new(std::io::stdout()) as Box<dyn std::io::Write + Send>)),
+                &iface,
+                "stdout",
+            )?),
+            None,
+        ),
+        (OutputTarget::LogFile(p), LogWrites::Detached) => {
+            let what = p.display().to_string();
+            let path = p.clone();
+            // A FIFO is opened by the writer thread (opening blocks until a reader opens
+            // it); a file here, so that a path that cannot be created stops the start.
+            let open: crate::bus::detached::OpenWriter = if is_fifo(p) {
+                Box::new(move || {
+                    let f = std::fs::OpenOptions::new().write(true).open(&path)?;
+                    Ok(Box::new(f) as Box<dyn std::io::Write + Send>)
+                })
+            } else {
+                let f = create_log(p)?;
+                Box::new(move || Ok(Box::new(f) as Box<dyn std::io::Write + Send>))
+            };
+            (Box::new(DetachedLogSink::spawn(open, &iface, &what)?), None)
+        }
+        (OutputTarget::Stdout, LogWrites::Blocking) => (
             Box::new(CandumpSink::new(std::io::stdout(), &iface, "stdout")),
             None,
         ),
-        OutputTarget::LogFile(p) => {
-            let f = std::fs::File::create(p).map_err(|source| BusError::Io {
-                context: format!("creating candump log {}", p.display()),
-                source,
-            })?;
+        (OutputTarget::LogFile(p), LogWrites::Blocking) => {
+            let f = create_log(p)?;
             let what = p.display().to_string();
             (
                 Box::new(CandumpSink::new(std::io::BufWriter::new(f), &iface, &what)),
                 None,
             )
         }
-        OutputTarget::Can(name) => {
+        (OutputTarget::Can(name), _) => {
             let reopen_name = name.clone();
             let reopen: Reopen =
                 Box::new(move || SocketCanSink::open(&reopen_name).map(|s| Box::new(s) as BoxSink));
@@ -363,6 +396,18 @@ pub(crate) fn open_output(config: &Config) -> Result<Output, AssembleError> {
         }
     };
     Ok(Output::new(sink, reopen, queue, retry))
+}
+
+fn is_fifo(p: &Path) -> bool {
+    use std::os::unix::fs::FileTypeExt;
+    std::fs::metadata(p).is_ok_and(|m| m.file_type().is_fifo())
+}
+
+fn create_log(p: &Path) -> Result<std::fs::File, BusError> {
+    std::fs::File::create(p).map_err(|source| BusError::Io {
+        context: format!("creating candump log {}", p.display()),
+        source,
+    })
 }
 
 /// Stand-in for an interface that could not be opened at start-up.

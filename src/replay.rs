@@ -477,7 +477,7 @@ pub fn replay_offline(
     config.input.source = InputSource::File(path.to_path_buf());
     config.validate().map_err(AssembleError::from)?;
     let mut rec = open_recording(path, bar)?;
-    let output = crate::assemble::open_output(&config)?;
+    let output = crate::assemble::open_output(&config, crate::assemble::LogWrites::Blocking)?;
     // Streamed: one record in memory at a time. A corrupt entry ends the stream; the log
     // then holds what came before it, and the entry is reported as the error.
     let mut corrupt: Option<ReplayError> = None;

@@ -159,12 +159,17 @@ impl<W: Write> CandumpSink<W> {
     }
 }
 
+/// Append one `candump -L` line (with its newline) for `frame` sent at `at` on `iface`.
+pub fn append_line(out: &mut String, at: Timestamp, iface: &str, frame: &CanFrame) {
+    let _ = write!(out, "({at}) {iface} ");
+    format_frame(out, frame);
+    out.push('\n');
+}
+
 impl<W: Write> FrameSink for CandumpSink<W> {
     fn send(&mut self, frame: &CanFrame, at: Timestamp) -> Result<(), BusError> {
         self.line.clear();
-        let _ = write!(self.line, "({at}) {} ", self.iface);
-        format_frame(&mut self.line, frame);
-        self.line.push('\n');
+        append_line(&mut self.line, at, &self.iface, frame);
         self.out
             .write_all(self.line.as_bytes())
             .map_err(|e| BusError::Io {

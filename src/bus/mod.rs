@@ -14,6 +14,9 @@
 //!   (1700000000.124000) vcan0 123##1DEADBEEF00112233
 //!   ```
 //!   (`##` marks CAN FD, followed by one hex digit of flags: 1 = BRS, 2 = ESI.)
+//! - [`detached::DetachedLogSink`]: the same lines written by a thread of its own, so a
+//!   stalled reader (a pipe or FIFO nobody drains) never blocks the service: it fills a
+//!   bounded buffer, then `send` says `WouldBlock` and the frames are dropped and counted.
 //! - [`memory::MemorySink`]: in-memory, optionally bounded, for tests.
 //!
 //! [`queue::Output`] is the bounded drop-oldest queue in front of a sink, with the retry of a
@@ -26,6 +29,7 @@
 //! [`socketcan::SocketCanSource`] (tokio).
 
 pub mod candump;
+pub mod detached;
 pub mod health;
 pub mod memory;
 pub mod queue;
@@ -95,6 +99,12 @@ pub trait FrameSink {
     /// Feed what the bus reported about itself since the last call (error frames) into
     /// `health`, at `now`; never blocks. A no-op for sinks without a CAN controller.
     fn poll_health(&mut self, _health: &mut health::BusHealth, _now: std::time::Instant) {}
+
+    /// The last flush at the end of a run: like [`FrameSink::flush`], and a sink that writes
+    /// from a thread of its own waits at most `within` for it to finish.
+    fn close(&mut self, _within: Duration) -> Result<(), BusError> {
+        self.flush()
+    }
 }
 
 impl<S: FrameSink + ?Sized> FrameSink for Box<S> {
@@ -108,6 +118,10 @@ impl<S: FrameSink + ?Sized> FrameSink for Box<S> {
 
     fn poll_health(&mut self, health: &mut health::BusHealth, now: std::time::Instant) {
         (**self).poll_health(health, now)
+    }
+
+    fn close(&mut self, within: Duration) -> Result<(), BusError> {
+        (**self).close(within)
     }
 }
 
@@ -133,6 +147,14 @@ pub enum BusError {
         context: String,
         /// The I/O error.
         source: std::io::Error,
+    },
+    /// The reader of an output (a pipe, a FIFO) went away (EPIPE): nothing more can be
+    /// written. Not a broken pipe to shrug off: the service ends with an error, so that
+    /// systemd's `Restart=on-failure` restarts it.
+    #[error("{what} closed: its reader went away (broken pipe)")]
+    OutputClosed {
+        /// The output, e.g. "stdout" or the FIFO's path.
+        what: String,
     },
     /// A line of a candump log could not be parsed.
     #[error("candump log line {line}: {reason}: {text:?}")]

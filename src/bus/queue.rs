@@ -167,6 +167,16 @@ impl Output {
         sink.flush()
     }
 
+    /// The end of a run: send what the sink takes, then close it, waiting at most `within`
+    /// for a sink that writes from a thread of its own ([`FrameSink::close`]).
+    pub fn close(&mut self, now: Instant, within: Duration) -> Result<(), BusError> {
+        self.flush(now)?;
+        match self.sink.as_mut() {
+            Some(sink) => sink.close(within),
+            None => Ok(()),
+        }
+    }
+
     fn drop_stale(&mut self, now: Instant) {
         while self
             .queue

@@ -18,7 +18,7 @@ use watchdog::{Progress, Stage};
 
 use crate::assemble::{
     beam_count, build_core, build_encoder, build_pipeline, open_output, run_offline_from,
-    AssembleError,
+    AssembleError, LogWrites,
 };
 use crate::bus::queue::Output;
 use crate::config::{Config, InputSource};
@@ -115,7 +115,7 @@ pub async fn run_notified(
         return run_fast(&config, &source);
     }
     let (encoder, db) = build_encoder(&config)?;
-    let output = open_output(&config)?;
+    let output = open_output(&config, LogWrites::Detached)?;
     let pipeline = build_pipeline(&config, beam_count(&config)?)?;
     let progress = Progress::new();
     let mut setup = InputSetup::from_config(&config, db)?;
@@ -256,14 +256,15 @@ async fn service_loop(
             next_summary = Some(ns + summary_every);
         }
     }
-    // Drain: give the bus what is queued, once.
-    core.output.flush(now())?;
+    // Drain: give the bus what is queued, once, and wait a little for a log's writer
+    // (bounded: a reader that does not read must not hold up SIGTERM past 1 s).
+    core.output.close(now(), Duration::from_millis(500))?;
     Ok(core.summary())
 }
 
 /// `file:` and `sim:` inputs at `pace = "fast"`: as fast as possible on the head's clock.
 fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, ServiceError> {
-    let output = open_output(config)?;
+    let output = open_output(config, LogWrites::Blocking)?;
     match source {
         InputSource::File(path) => {
             let mut reader = input::open_recording(path)?;

@@ -540,6 +540,101 @@ fn errors_say_what_is_wrong() {
     assert!(err.contains("nothing listens on 127.0.0.1"), "{err}");
 }
 
+/// A config whose output is ~4000 frames/s (four messages at 1 ms), so that a pipe and the
+/// writer's buffer fill in well under a second.
+const BUSY_OUTPUT: &str = "[input]\nsource = \"sim:straight\"\nsim_duration_s = 60.0\n\
+    [output.messages.TLDV_Velocity]\ncycle_ms = 1\n[output.messages.TLDV_Angles]\ncycle_ms = 1\n\
+    [output.messages.TLDV_Quality]\ncycle_ms = 1\n[output.messages.TLDV_Doppler]\ncycle_ms = 1\n";
+
+fn spawn_busy(d: &Dir, output: &str, stdout: Stdio) -> Child {
+    std::fs::write(d.path("busy.toml"), BUSY_OUTPUT).expect("write");
+    Command::new(TLDV)
+        .args(["run", "--config", &d.s("busy.toml"), "--output", output])
+        .stdin(Stdio::null())
+        .stdout(stdout)
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn")
+}
+
+fn mkfifo(d: &Dir, name: &str) -> String {
+    let p = d.s(name);
+    assert!(Command::new("mkfifo")
+        .arg(&p)
+        .status()
+        .expect("mkfifo")
+        .success());
+    p
+}
+
+fn dropped(err: &str) -> u64 {
+    err.lines()
+        .find_map(|l| l.split("done: ").nth(1))
+        .and_then(|d| d.split(", ").find_map(|p| p.strip_suffix(" dropped")))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no dropped count in: {err}"))
+}
+
+/// Outputs whose reader does not read (`log:FIFO` opened and never read, `log:FIFO` never
+/// opened at all, `log:-` into a pipe nobody drains): `run` blocked in the write, ignored
+/// SIGTERM and logged nothing. Now the frames past the buffer are dropped and counted, the
+/// stall is logged, and SIGTERM stops it within 1 s with exit 0 (`terminate` asserts both).
+#[test]
+fn a_stalled_output_drops_frames_and_sigterm_still_stops_it() {
+    use std::os::unix::fs::OpenOptionsExt;
+    let d = Dir::new();
+    let fifo = mkfifo(&d, "read-never.fifo");
+    // The reader: open (non-blocking, so this test does not wait for the writer), never read.
+    let _reader = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(&fifo)
+        .expect("open the FIFO for reading");
+    let child = spawn_busy(&d, &format!("log:{fifo}"), Stdio::null());
+    std::thread::sleep(Duration::from_secs(2));
+    let out = terminate(child);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("is not being read"), "{err}");
+    // 2 s at ~4000 frames/s against < 200 kB of pipe and buffer: most are dropped.
+    assert!(dropped(&err) > 1000, "{err}");
+
+    let unopened = mkfifo(&d, "open-never.fifo");
+    let child = spawn_busy(&d, &format!("log:{unopened}"), Stdio::null());
+    std::thread::sleep(Duration::from_secs(1));
+    let out = terminate(child);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(dropped(&err) > 1000, "{err}");
+
+    // log:- into a pipe that is never read (`terminate` reads it only after the exit).
+    let child = spawn_busy(&d, "log:-", Stdio::piped());
+    std::thread::sleep(Duration::from_secs(2));
+    let out = terminate(child);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("stdout is not being read"), "{err}");
+    assert!(dropped(&err) > 1000, "{err}");
+}
+
+/// The reader of `log:-` goes away: `run` exited 0 in 0.14 s with no message (so systemd's
+/// `Restart=on-failure` would not restart it). Now exit status 1 and a message saying so.
+#[test]
+fn a_closed_output_ends_the_run_with_an_error() {
+    use std::io::Read;
+    let d = Dir::new();
+    let mut child = spawn_busy(&d, "log:-", Stdio::piped());
+    let mut first = [0u8; 100];
+    child
+        .stdout
+        .take()
+        .expect("stdout")
+        .read_exact(&mut first)
+        .expect("the first frames");
+    // (The read end is dropped here.)
+    let out = wait_with_timeout(child, Duration::from_secs(5));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("stdout closed: its reader went away"), "{err}");
+}
+
 #[test]
 fn check_explains_broken_configs() {
     let d = Dir::new();
