@@ -198,9 +198,10 @@ pub fn recording(data: &[u8]) {
     let summary = run_offline(&config, entries.clone(), null_output());
     if let Ok(s) = summary {
         assert_eq!(
-            s.measurements + s.malformed,
+            s.measurements + s.malformed + s.held_back,
             entries.len() as u64,
-            "every entry is either a measurement or counted as malformed"
+            "every entry is a measurement, counted as malformed, or held back by the \
+             head-clock check"
         );
     }
 }

@@ -43,8 +43,8 @@ fn full_encode_allocates_nothing() {
     let v = std::hint::black_box(vec![0u8; 16]);
     assert_eq!(probe.change().allocations, 1);
     drop(v);
-    // 1 + 1 + 6 Quality pages + 3 Doppler + 1 + 2 Info + 1 VelocityRaw + 8 RefPoint + 1 YawRate
-    assert_eq!(frames, 100 * 24);
+    // 1 + 1 + 7 Quality pages + 3 Doppler + 1 + 2 Info + 1 VelocityRaw + 8 RefPoint + 1 YawRate
+    assert_eq!(frames, 100 * 25);
     assert_eq!(
         (stats.allocations, stats.reallocations),
         (0, 0),

@@ -70,8 +70,8 @@ fn steady_state_processing_allocates_nothing() {
         (0, 0),
         "200 records of 3 × 1024 I/Q samples through the whole pipeline: {stats:?}"
     );
-    // 300 ms of schedule: Velocity and Angles 30 each, the 100 ms messages 3 × (6 Quality
-    // pages + 3 Doppler beams + 1 Distance) frames, Info 2: 92 frames (TLDV_VelocityRaw is off
+    // 300 ms of schedule: Velocity and Angles 30 each, the 100 ms messages 3 × (7 Quality
+    // pages + 3 Doppler beams + 1 Distance) frames, Info 2: 95 frames (TLDV_VelocityRaw is off
     // by default), so frames really flowed through the measured region.
-    assert_eq!(core.summary().frames_sent, 92, "{:?}", core.summary());
+    assert_eq!(core.summary().frames_sent, 95, "{:?}", core.summary());
 }

@@ -28,24 +28,28 @@ pub struct RunSummary {
     pub rejected: u64,
     /// Records dropped (the oldest) because the input queue was full.
     pub input_overruns: u64,
+    /// Records left out while the head clock re-synchronised (a reboot: their head time
+    /// could not be known).
+    pub held_back: u64,
 }
 
 /// The one-line summary `tldv run` logs at the end and `tldv-replay offline` prints:
 /// `500 measurements, 1510 frames sent, 0 dropped, 0 malformed, 0 sequence gaps, 0 rejected
-/// senders, 0 input overruns`.
+/// senders, 0 input overruns, 0 held back (head clock)`.
 impl std::fmt::Display for RunSummary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
             "{} measurements, {} frames sent, {} dropped, {} malformed, {} sequence gaps, \
-             {} rejected senders, {} input overruns",
+             {} rejected senders, {} input overruns, {} held back (head clock)",
             self.measurements,
             self.frames_sent,
             self.frames_dropped,
             self.malformed,
             self.sequence_gaps,
             self.rejected,
-            self.input_overruns
+            self.input_overruns,
+            self.held_back
         )
     }
 }
@@ -124,8 +128,16 @@ impl Core {
         Timestamp::from_system_time(self.epoch.1 + now.saturating_duration_since(self.epoch.0))
     }
 
-    /// A measurement arrived at `now`.
+    /// A measurement arrived at `now`: its head time is checked and made continuous first
+    /// ([`Tracker::rebase`]); one whose time cannot be known yet is left out.
     pub fn on_measurement(&mut self, m: &Measurement, now: Instant) {
+        if let Some(m) = self.tracker.rebase(m, now) {
+            self.on_rebased(&m, now);
+        }
+    }
+
+    /// A measurement whose head time [`Tracker::rebase`] has made continuous.
+    fn on_rebased(&mut self, m: &Measurement, now: Instant) {
         if let Some(v) = self.vehicle.as_mut() {
             v.on_measurement(m.head_time_ns, now);
             // The coarse speed at the measurement's head time (stale or invalid: none).
@@ -232,6 +244,7 @@ impl Core {
             sequence_gaps: self.tracker.counters.sequence_gaps,
             rejected: self.rejected,
             input_overruns: self.overruns,
+            held_back: self.tracker.held_back(),
         }
     }
 }
@@ -261,6 +274,12 @@ pub fn run_offline(
         }
         match pipeline.process(&buf) {
             Ok(m) => {
+                // Head time through the head-clock fault check first: the schedule below
+                // runs on it (a clock that jumped a minute ahead gave 10 s of gap fill and
+                // then no frame for the rest of the recording).
+                let Some(m) = core.tracker.rebase(&m, t) else {
+                    continue;
+                };
                 let t0 = *first.get_or_insert(m.head_time_ns);
                 let prev = t;
                 t = t.max(base + Duration::from_nanos(m.head_time_ns.saturating_sub(t0)));
@@ -272,7 +291,7 @@ pub fn run_offline(
                 while let Some(d) = core.next_deadline().filter(|d| *d < fill_until) {
                     core.tick(d)?;
                 }
-                core.on_measurement(&m, t);
+                core.on_rebased(&m, t);
                 core.tick(t)?;
             }
             Err(e) => core.on_malformed(&crate::report::chain(&e), t),
@@ -298,11 +317,12 @@ mod tests {
             sequence_gaps: 5,
             rejected: 421,
             input_overruns: 7,
+            held_back: 2,
         };
         assert_eq!(
             s.to_string(),
             "1 measurements, 3 frames sent, 4 dropped, 2 malformed, 5 sequence gaps, \
-             421 rejected senders, 7 input overruns"
+             421 rejected senders, 7 input overruns, 2 held back (head clock)"
         );
     }
 }

@@ -20,6 +20,13 @@
 //! proof of the offset), nor more than [`MAX_LEAD`] after it. A head clock that goes
 //! backwards (a restarted head) starts the mapping afresh.
 
+//!
+//! Before any of that, [`HeadTimeline`] checks each record's head time against its sequence
+//! number and makes the time every later stage sees continuous through the faults of a real
+//! head clock: a jump ahead or back, a reboot (the clock restarts at 0), a stall (the same
+//! time again and again).
+
+use crate::signals::HeadClockSignals;
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
@@ -133,6 +140,281 @@ impl HeadClock {
     }
 }
 
+/// Records in a row that must agree with each other on a new head timeline before the
+/// gateway follows it (one glitched record, or two, never moves the timeline).
+pub const RESYNC_RECORDS: u32 = 3;
+
+/// A forward step of the head clock this much longer than the sequence numbers say (or
+/// twice as long, whichever is more) is a jump; shorter ones are jitter, and harmless.
+pub const JUMP_MIN: Duration = Duration::from_millis(20);
+
+/// A backward step to a head time below this is a reboot (the clock restarted at 0).
+pub const REBOOT_BELOW: Duration = Duration::from_secs(10);
+
+/// Longest block period learnt from the records (a slower head is not a head).
+const MAX_PERIOD_NS: f64 = 1e9;
+
+/// Largest sequence step a record may be retimed over (about 100 s at 1 kHz).
+const MAX_SEQUENCE_STEP: u64 = 100_000;
+
+/// What a record's head time was found to be.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ClockFault {
+    /// Further ahead than its sequence number says.
+    JumpAhead,
+    /// Behind the previous record, but not near 0.
+    JumpBack,
+    /// Back near 0 (below [`REBOOT_BELOW`]): the head restarted.
+    Reboot,
+    /// The same head time as the previous record, with a later sequence number.
+    Stall,
+}
+
+impl ClockFault {
+    fn name(self) -> &'static str {
+        match self {
+            ClockFault::JumpAhead => "jumped ahead",
+            ClockFault::JumpBack => "jumped back",
+            ClockFault::Reboot => "restarted (head reboot)",
+            ClockFault::Stall => "stalled",
+        }
+    }
+}
+
+/// The newest record of a timeline: sequence number and raw head time.
+#[derive(Debug, Clone, Copy)]
+struct Mark {
+    seq: u64,
+    raw_ns: u64,
+}
+
+/// A head timeline the records may have moved to, not yet followed.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    last: Mark,
+    agreeing: u32,
+}
+
+/// Makes head time continuous through head-clock faults (see the module documentation).
+///
+/// Each record's step in head time is compared with its step in sequence number times the
+/// block period (learnt from the records). A record that agrees is passed on at its own time
+/// (plus the offset of the last re-synchronisation). One that does not is a fault of the
+/// head clock: it is passed on at the time its sequence number gives (the previous record's
+/// plus the steps times the period), so that one glitched record, or a stalled clock, costs
+/// nothing; when its sequence number is no help either (a reboot restarts it too), it is
+/// held back. Once [`RESYNC_RECORDS`] records in a row agree with each other on a new
+/// timeline, that timeline is followed, shifted to continue where the old one ended. Each
+/// fault is counted by kind ([`HeadClockSignals`], `TLDV_Quality` page 6) and logged once.
+#[derive(Debug, Clone)]
+pub struct HeadTimeline {
+    /// The last record that agreed with the followed timeline.
+    main: Option<Mark>,
+    /// Added to a raw head time on the followed timeline.
+    offset_ns: i128,
+    /// The last record passed on: sequence number, head time given, arrival.
+    out: Option<(u64, u64, Instant)>,
+    /// Block period (ns per sequence step), once learnt.
+    period_ns: Option<f64>,
+    candidate: Option<Candidate>,
+    /// The fault being ridden out, if any (counted when it began).
+    fault: Option<ClockFault>,
+    held: u64,
+    held_total: u64,
+    /// Faults seen, by kind.
+    pub counts: HeadClockSignals,
+    log: crate::logging::LogLimiter,
+}
+
+impl Default for HeadTimeline {
+    fn default() -> Self {
+        HeadTimeline {
+            main: None,
+            offset_ns: 0,
+            out: None,
+            period_ns: None,
+            candidate: None,
+            fault: None,
+            held: 0,
+            held_total: 0,
+            counts: HeadClockSignals::default(),
+            log: crate::logging::LogLimiter::new(5, Duration::from_secs(10)),
+        }
+    }
+}
+
+/// Whether a step of `ds` sequence numbers and `dt` ns agrees with the period `p`.
+fn agrees(ds: u64, dt: i128, p: Option<f64>) -> bool {
+    if ds == 0 || ds > MAX_SEQUENCE_STEP || dt <= 0 {
+        return false;
+    }
+    match p {
+        Some(p) => {
+            let e = ds as f64 * p;
+            (dt as f64) <= e + e.max(JUMP_MIN.as_nanos() as f64)
+        }
+        None => (dt as f64) / (ds as f64) <= MAX_PERIOD_NS,
+    }
+}
+
+impl HeadTimeline {
+    /// A timeline that has seen no record.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Records held back since start (their time could not be known).
+    pub fn held_back(&self) -> u64 {
+        self.held_total
+    }
+
+    /// The head time to use for a record stamped `raw_ns` with sequence number `seq`,
+    /// arrived at `now`; `None` when it is held back (its time cannot be known yet).
+    pub fn rebase(&mut self, seq: u64, raw_ns: u64, now: Instant) -> Option<u64> {
+        let this = Mark { seq, raw_ns };
+        let Some(main) = self.main else {
+            self.main = Some(this);
+            return Some(self.emit(seq, i128::from(raw_ns), now));
+        };
+        let ds = seq.wrapping_sub(main.seq);
+        let dt = i128::from(raw_ns) - i128::from(main.raw_ns);
+        // After a fault, the followed timeline must also continue past what was passed on
+        // meanwhile (a clock that stalled and then resumed where it stopped is behind).
+        let past_out = self
+            .out
+            .is_none_or(|(_, t0, _)| i128::from(raw_ns) + self.offset_ns > i128::from(t0));
+        if agrees(ds, dt, self.period_ns) && past_out {
+            self.learn_period(ds, dt);
+            self.main = Some(this);
+            self.candidate = None;
+            if let Some(f) = self.fault.take() {
+                tracing::info!(
+                    "head clock back on its timeline after it {} ({} records held back)",
+                    f.name(),
+                    std::mem::take(&mut self.held)
+                );
+            }
+            return Some(self.emit(seq, i128::from(raw_ns) + self.offset_ns, now));
+        }
+        if self.fault.is_none() {
+            let kind = if dt > 0 {
+                ClockFault::JumpAhead
+            } else if dt == 0 {
+                ClockFault::Stall
+            } else if u128::from(raw_ns) < REBOOT_BELOW.as_nanos() {
+                ClockFault::Reboot
+            } else {
+                ClockFault::JumpBack
+            };
+            self.count(kind, seq, dt, now);
+        }
+        // A new timeline? The records since the fault must agree with each other.
+        let agreeing = match self.candidate {
+            Some(c) => {
+                let cds = seq.wrapping_sub(c.last.seq);
+                let cdt = i128::from(raw_ns) - i128::from(c.last.raw_ns);
+                if agrees(cds, cdt, self.period_ns) {
+                    c.agreeing + 1
+                } else {
+                    1
+                }
+            }
+            None => 1,
+        };
+        self.candidate = Some(Candidate {
+            last: this,
+            agreeing,
+        });
+        let retimed = self.retimed(seq);
+        if agreeing >= RESYNC_RECORDS {
+            let t = retimed.unwrap_or_else(|| self.after_hold(now));
+            self.offset_ns = t - i128::from(raw_ns);
+            self.main = Some(this);
+            self.candidate = None;
+            if let Some(f) = self.fault.take() {
+                tracing::warn!(
+                    "head clock re-synchronised after it {}: {RESYNC_RECORDS} records agree on                      the new timeline ({} records held back)",
+                    f.name(),
+                    std::mem::take(&mut self.held)
+                );
+            }
+            return Some(self.emit(seq, t, now));
+        }
+        match retimed {
+            Some(t) => Some(self.emit(seq, t, now)),
+            None => {
+                self.held += 1;
+                self.held_total += 1;
+                None
+            }
+        }
+    }
+
+    /// The time the sequence number gives: the last record passed on plus the steps since
+    /// it times the period (`None` without a period or a plausible step).
+    fn retimed(&self, seq: u64) -> Option<i128> {
+        let (s0, t0, _) = self.out?;
+        let p = self.period_ns?;
+        let ds = seq.wrapping_sub(s0);
+        (1..=MAX_SEQUENCE_STEP)
+            .contains(&ds)
+            .then(|| i128::from(t0) + (ds as f64 * p).round() as i128)
+    }
+
+    /// The time for the first record of a new timeline after records were held back: one
+    /// period per record since the last one passed on, or the wall-clock time since it
+    /// arrived if that is longer (a live head that was off).
+    fn after_hold(&self, now: Instant) -> i128 {
+        let Some((_, t0, at)) = self.out else {
+            return 0;
+        };
+        let p = self.period_ns.unwrap_or(0.0);
+        let by_count = ((self.held + 1) as f64 * p).round() as i128;
+        let by_wall = now.saturating_duration_since(at).as_nanos() as i128;
+        i128::from(t0) + by_count.max(by_wall).max(1)
+    }
+
+    fn learn_period(&mut self, ds: u64, dt: i128) {
+        let x = dt as f64 / ds as f64;
+        match self.period_ns {
+            None if x <= MAX_PERIOD_NS => self.period_ns = Some(x),
+            Some(p) if (0.5 * p..=2.0 * p).contains(&x) => {
+                self.period_ns = Some(p + 0.05 * (x - p))
+            }
+            _ => {}
+        }
+    }
+
+    /// Pass a record on at head time `t` (kept after the previous one: never backwards).
+    fn emit(&mut self, seq: u64, t: i128, now: Instant) -> u64 {
+        let floor = self.out.map_or(0, |(_, t0, _)| i128::from(t0) + 1);
+        let t = u64::try_from(t.max(floor).max(0)).unwrap_or(u64::MAX);
+        self.out = Some((seq, t, now));
+        t
+    }
+
+    fn count(&mut self, kind: ClockFault, seq: u64, dt: i128, now: Instant) {
+        self.fault = Some(kind);
+        let c = &mut self.counts;
+        let n = match kind {
+            ClockFault::JumpAhead => &mut c.jumps_ahead,
+            ClockFault::JumpBack => &mut c.jumps_back,
+            ClockFault::Reboot => &mut c.reboots,
+            ClockFault::Stall => &mut c.stalls,
+        };
+        *n = n.saturating_add(1);
+        if let Some(left_out) = self.log.allow(now) {
+            tracing::warn!(
+                "head clock {} by {:.3} s at sequence {seq}; the gateway keeps its own time \
+                 and follows a new timeline once {RESYNC_RECORDS} records agree on it \
+                 ({left_out} faults not logged)",
+                kind.name(),
+                dt as f64 * 1e-9
+            );
+        }
+    }
+}
+
 /// `to − from` in ns, negative when `to` is earlier.
 fn since_ns(from: Instant, to: Instant) -> i128 {
     match to.checked_duration_since(from) {
@@ -228,5 +510,211 @@ mod tests {
     #[test]
     fn no_arrival_no_mapping() {
         assert_eq!(HeadClock::new().head_time_at(Instant::now()), None);
+    }
+
+    /// Feeds (sequence, raw head time) pairs 1 ms apart on the wall clock; the times given
+    /// (`None`: held back).
+    fn timeline(records: &[(u64, u64)]) -> (HeadTimeline, Vec<Option<u64>>) {
+        let t0 = Instant::now();
+        let mut tl = HeadTimeline::new();
+        let out = records
+            .iter()
+            .enumerate()
+            .map(|(k, &(seq, raw))| tl.rebase(seq, raw, t0 + Duration::from_millis(k as u64)))
+            .collect();
+        (tl, out)
+    }
+
+    /// Head time of the first record of [`clean`] (beyond [`REBOOT_BELOW`]).
+    const BASE: u64 = 50_000 * MS;
+
+    /// 1 kHz records: sequence k at k ms, with the head's clock offset 50 s.
+    fn clean(n: u64) -> Vec<(u64, u64)> {
+        (0..n).map(|k| (k, BASE + k * MS)).collect()
+    }
+
+    #[test]
+    fn a_clean_clock_passes_unchanged() {
+        let r = clean(500);
+        let (tl, out) = timeline(&r);
+        let want: Vec<Option<u64>> = r.iter().map(|&(_, t)| Some(t)).collect();
+        assert_eq!(out, want);
+        assert_eq!(tl.counts, HeadClockSignals::default());
+    }
+
+    /// One record a minute ahead (the drive that died: every frame after it invalid): it is
+    /// passed on at the time its sequence number gives, the others as they are; one jump.
+    #[test]
+    fn one_glitched_record_moves_nothing() {
+        for glitch in [60_000 * MS, 1_000 * MS, 86_400_000 * MS] {
+            let mut r = clean(200);
+            r[100].1 += glitch;
+            let (tl, out) = timeline(&r);
+            let want: Vec<Option<u64>> = clean(200).iter().map(|&(_, t)| Some(t)).collect();
+            assert_eq!(out, want, "glitch {glitch}");
+            assert_eq!(tl.counts.jumps_ahead, 1);
+        }
+        // Two glitched records in a row (< RESYNC_RECORDS) are still a glitch; one back.
+        let mut r = clean(200);
+        r[100].1 += 60_000 * MS;
+        r[101].1 += 60_000 * MS;
+        r[150].1 -= 4_000 * MS;
+        let (tl, out) = timeline(&r);
+        let want: Vec<Option<u64>> = clean(200).iter().map(|&(_, t)| Some(t)).collect();
+        assert_eq!(out, want);
+        assert_eq!((tl.counts.jumps_ahead, tl.counts.jumps_back), (1, 1));
+    }
+
+    /// Steps of the times given: after a jump that stays, a reboot or a stall, every step is
+    /// one period again, so the time every later stage sees never jumps.
+    fn steps(out: &[Option<u64>]) -> Vec<u64> {
+        let given: Vec<u64> = out.iter().flatten().copied().collect();
+        given.windows(2).map(|w| w[1] - w[0]).collect()
+    }
+
+    #[test]
+    fn a_jump_that_stays_is_followed_after_three_records_seamlessly() {
+        for jump in [60_000 * MS, 20 * MS + 1] {
+            let r: Vec<(u64, u64)> = clean(300)
+                .into_iter()
+                .map(|(k, t)| (k, if k >= 100 { t + jump } else { t }))
+                .collect();
+            let (tl, out) = timeline(&r);
+            assert!(out.iter().all(Option::is_some));
+            assert!(steps(&out).iter().all(|&d| d == MS), "jump {jump}");
+            assert_eq!(tl.counts.jumps_ahead, 1);
+        }
+        let r: Vec<(u64, u64)> = clean(300)
+            .into_iter()
+            .map(|(k, t)| (k, if k >= 100 { t - 3_000 * MS } else { t }))
+            .collect();
+        let (tl, out) = timeline(&r);
+        assert!(steps(&out).iter().all(|&d| d == MS));
+        assert_eq!(tl.counts.jumps_back, 1);
+    }
+
+    /// A head reboot: clock and sequence restart at 0. Two records are held back (no time
+    /// can be known for them); the third agreeing one continues one period per record.
+    #[test]
+    fn a_reboot_is_followed_after_three_records() {
+        let mut r = clean(100);
+        r.extend((0..100).map(|k| (k, k * MS)));
+        let (tl, out) = timeline(&r);
+        assert_eq!(out.iter().filter(|o| o.is_none()).count(), 2);
+        let st = steps(&out);
+        // From the last record before the reboot to the first after it: 3 periods (the two
+        // held back and itself); every other step one period.
+        assert_eq!(st[99], 3 * MS);
+        assert!(st.iter().enumerate().all(|(i, &d)| i == 99 || d == MS));
+        assert_eq!(tl.counts.reboots, 1);
+        assert_eq!(tl.counts.jumps_back + tl.counts.jumps_ahead, 0);
+    }
+
+    /// A stalled clock (the same time for 50 records), resuming where it stopped or where
+    /// it should be: every record is passed on, one period apart.
+    #[test]
+    fn a_stalled_clock_is_ridden_out() {
+        for resume_where_stopped in [true, false] {
+            let r: Vec<(u64, u64)> = clean(300)
+                .into_iter()
+                .map(|(k, t)| {
+                    let stall = (100..150).contains(&k);
+                    let t = match (stall, k >= 150, resume_where_stopped) {
+                        (true, _, _) => BASE + 100 * MS,
+                        (false, true, true) => t - 49 * MS,
+                        _ => t,
+                    };
+                    (k, t)
+                })
+                .collect();
+            let (tl, out) = timeline(&r);
+            assert!(out.iter().all(Option::is_some));
+            assert!(
+                steps(&out).iter().all(|&d| d == MS),
+                "{resume_where_stopped}"
+            );
+            assert_eq!(tl.counts.stalls, 1);
+        }
+    }
+
+    proptest::proptest! {
+        /// Random fault drives (jumps of ±1 ms … ±days, reboots, stalls, one or several
+        /// glitched records, at random times, with lost records): the time given never goes
+        /// back, and from RESYNC_RECORDS records after the last fault on it advances exactly
+        /// as the raw clock does.
+        #[test]
+        fn any_fault_drive_gives_a_monotonic_time_that_settles(
+            faults in proptest::collection::vec(
+                (0u64..400, 0u8..5, 1u64..4, -172_800_000i64..172_800_000),
+                0..6,
+            ),
+        ) {
+            // (at record, kind, length in records, jump in ms); every 37th record lost.
+            let mut r: Vec<(u64, u64)> = clean(500).into_iter().filter(|(k, _)| k % 37 != 5).collect();
+            let mut last_bad = 0;
+            let mut faults = faults;
+            faults.sort_by_key(|f| f.0);
+            let mut glitches: Vec<(u64, u64, i128)> = Vec::new();
+            for &(at, kind, len, jump_ms) in &faults {
+                match kind {
+                    // A clock jump that stays.
+                    0 => {
+                        let j = i128::from(jump_ms) * i128::from(MS);
+                        if j != 0 {
+                            glitches.push((at, u64::MAX, j));
+                        }
+                    }
+                    // Glitched records that do not stay.
+                    1 => glitches.push((at, at + len, i128::from(jump_ms) * i128::from(MS))),
+                    // A stall of len × 10 records.
+                    2 => glitches.push((at, at + 10 * len, 0)),
+                    // A reboot (clock and sequence from 0).
+                    _ => glitches.push((at, u64::MAX, i128::MIN)),
+                }
+            }
+            let mut out_r = Vec::new();
+            for (k, (seq, t)) in r.drain(..).enumerate() {
+                let k = k as u64;
+                let (mut s, mut tt) = (i128::from(seq), i128::from(t));
+                for &(from, to, j) in &glitches {
+                    if k >= from && k < to {
+                        if j == i128::MIN {
+                            // Reboot: both restart at the fault.
+                            s = i128::from(k - from);
+                            tt = i128::from((k - from) * MS);
+                        } else if j == 0 {
+                            tt = i128::from(BASE + from * MS);
+                        } else {
+                            tt += j;
+                        }
+                        last_bad = last_bad.max(k);
+                    }
+                }
+                out_r.push((u64::try_from(s.max(0)).unwrap_or(0), u64::try_from(tt.max(0)).unwrap_or(0)));
+            }
+            let (_, out) = timeline(&out_r);
+            let given: Vec<(usize, u64)> = out
+                .iter()
+                .enumerate()
+                .filter_map(|(i, o)| o.map(|t| (i, t)))
+                .collect();
+            for w in given.windows(2) {
+                proptest::prop_assert!(w[1].1 > w[0].1, "time went back: {:?}", w);
+            }
+            // A fault that lasts to the end (a jump or a reboot) is settled once
+            // RESYNC_RECORDS records agree: from then on the raw steps are followed.
+            let settled = if glitches.iter().any(|g| g.1 == u64::MAX) {
+                glitches.iter().map(|g| g.0).max().unwrap_or(0) + u64::from(RESYNC_RECORDS)
+            } else {
+                last_bad + 2
+            }
+            .max(last_bad + 2);
+            for w in given.windows(2) {
+                if w[0].0 as u64 >= settled {
+                    let raw = out_r[w[1].0].1 - out_r[w[0].0].1;
+                    proptest::prop_assert_eq!(w[1].1 - w[0].1, raw);
+                }
+            }
+        }
     }
 }

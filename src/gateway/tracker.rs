@@ -16,7 +16,7 @@
 //!
 //! Pure: time comes in as `std::time::Instant` arguments, so tests drive it with any clock.
 
-use super::head_clock::HeadClock;
+use super::head_clock::{HeadClock, HeadTimeline};
 use crate::ambiguity::{
     Aliasing, AmbiguityConfig, Basis, Lock, LockState, Measured, Resolver, Step, Verdict,
 };
@@ -182,6 +182,8 @@ pub struct Tracker {
     latest: Option<Latest>,
     /// Send instants → head time, for the filter's prediction.
     clock: HeadClock,
+    /// Head time made continuous through head-clock faults ([`Tracker::rebase`]).
+    timeline: HeadTimeline,
     distance_m: f64,
     last_distance_point: Option<(u64, f64)>,
     slip_enabled: bool,
@@ -221,6 +223,7 @@ impl Tracker {
             info,
             latest: None,
             clock: HeadClock::new(),
+            timeline: HeadTimeline::new(),
             distance_m: 0.0,
             last_distance_point: None,
             slip_enabled: false,
@@ -313,6 +316,24 @@ impl Tracker {
     /// ([`HeadClock`]).
     fn head_time_at(&self, now: Instant) -> Option<u64> {
         self.clock.head_time_at(now)
+    }
+
+    /// The measurement with its head time made continuous through faults of the head's
+    /// clock (jumps, reboots, stalls: [`HeadTimeline`]), or `None` when its time cannot be
+    /// known yet and it is left out (counted on `TLDV_Quality` page 6 with its fault). Every
+    /// later stage (alias lock, filter, distance, send-time mapping, the offline schedule)
+    /// sees only this time.
+    pub fn rebase(&mut self, m: &Measurement, now: Instant) -> Option<Measurement> {
+        let t = self.timeline.rebase(m.sequence, m.head_time_ns, now)?;
+        Some(Measurement {
+            head_time_ns: t,
+            ..*m
+        })
+    }
+
+    /// Records left out by [`Tracker::rebase`] since start.
+    pub fn held_back(&self) -> u64 {
+        self.timeline.held_back()
     }
 
     /// Number of beams expected.
@@ -541,6 +562,7 @@ impl Tracker {
         out.quality.malformed_inputs = self.counters.malformed;
         out.quality.rejected_senders = self.counters.rejected;
         out.quality.ambiguity = self.ambiguity_signals();
+        out.quality.head_clock = self.timeline.counts;
         out.quality.input_age_ms = self
             .age(now)
             .map_or(f64::INFINITY, |a| a.as_secs_f64() * 1000.0);

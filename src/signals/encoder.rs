@@ -368,6 +368,12 @@ mod tests {
             ambiguous: 4,
             locks_lost: 1,
         };
+        s.quality.head_clock = super::super::HeadClockSignals {
+            jumps_ahead: 3,
+            jumps_back: 0,
+            reboots: 5_000, // beyond the 10-bit field: saturates
+            stalls: 1,
+        };
         enc.encode(MessageKind::Doppler, &s, &mut out).unwrap();
         let fs: Vec<CanFrame> = out.frames().copied().collect();
         assert_eq!(fs.len(), 3);
@@ -379,7 +385,7 @@ mod tests {
         assert_eq!(decode(&enc, &fs[0], "Doppler1_Valid"), Some(0.0));
         enc.encode(MessageKind::Quality, &s, &mut out).unwrap();
         let q: Vec<CanFrame> = out.frames().copied().collect();
-        assert_eq!(q.len(), 6);
+        assert_eq!(q.len(), 7);
         // Line width step 100 Hz: exact to half a step; a beam without one reads NA.
         assert!((decode(&enc, &q[4], "Beam2LineWidth").unwrap() - 71_930.0).abs() <= 50.0);
         assert_eq!(decode(&enc, &q[4], "Beam1LineWidth"), None);
@@ -398,6 +404,15 @@ mod tests {
             ("LockLosses", 1.0),
         ] {
             assert_eq!(decode(&enc, &q[5], name), Some(want), "{name}");
+        }
+        // Page 6: head-clock faults, exact, HeadReboots saturating at 2^10 − 1.
+        for (name, want) in [
+            ("ClockJumpsAhead", 3.0),
+            ("ClockJumpsBack", 0.0),
+            ("HeadReboots", 1023.0),
+            ("ClockStalls", 1.0),
+        ] {
+            assert_eq!(decode(&enc, &q[6], name), Some(want), "{name}");
         }
         enc.encode(MessageKind::Info, &s, &mut out).unwrap();
         assert_eq!(out.len(), 2);

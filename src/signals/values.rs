@@ -74,6 +74,22 @@ pub struct QualitySignals {
     pub beam_line_width_hz: [Option<f64>; 3],
     /// The Doppler ambiguity (page 5).
     pub ambiguity: AmbiguitySignals,
+    /// Faults of the head's clock (page 6).
+    pub head_clock: HeadClockSignals,
+}
+
+/// `TLDV_Quality` page 6: faults of the head's clock seen since start, by kind (each fault
+/// counted once, however many records it spans; 10 bit on the bus, saturating).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct HeadClockSignals {
+    /// Records further ahead than their sequence number says.
+    pub jumps_ahead: u32,
+    /// Records behind the previous one (not near 0).
+    pub jumps_back: u32,
+    /// Head clock back near 0: the head restarted.
+    pub reboots: u32,
+    /// Head time repeated with a later sequence number.
+    pub stalls: u32,
 }
 
 /// `TLDV_Quality` page 5: whether the Doppler aliases are known, and what was refused. The

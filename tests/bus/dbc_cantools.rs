@@ -110,6 +110,12 @@ fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
         ambiguous: rng.random_range(0..1_000),
         locks_lost: rng.random_range(0..1_000),
     };
+    q.head_clock = tldv::signals::HeadClockSignals {
+        jumps_ahead: rng.random_range(0..2_000),
+        jumps_back: rng.random_range(0..2_000),
+        reboots: rng.random_range(0..2_000),
+        stalls: rng.random_range(0..2_000),
+    };
     s.velocity_raw = VelocitySignals {
         vx: opt(rng, -100.0, 100.0),
         vy: opt(rng, -50.0, 50.0),
@@ -203,6 +209,14 @@ fn expected(s: &GatewaySignals, m: &MessagePlan, data: &[u8]) -> Vec<(&'static s
                     e.push(("ImplausibleCount", f64::from(a.implausible.min(65_535))));
                     e.push(("AmbiguousCount", f64::from(a.ambiguous.min(255))));
                     e.push(("LockLosses", f64::from(a.locks_lost.min(255))));
+                }
+                Some(6) => {
+                    let c = &q.head_clock;
+                    // 10-bit counters, saturating at 1023.
+                    e.push(("ClockJumpsAhead", f64::from(c.jumps_ahead.min(1023))));
+                    e.push(("ClockJumpsBack", f64::from(c.jumps_back.min(1023))));
+                    e.push(("HeadReboots", f64::from(c.reboots.min(1023))));
+                    e.push(("ClockStalls", f64::from(c.stalls.min(1023))));
                 }
                 _ => {
                     for (k, n) in ["Beam1LineWidth", "Beam2LineWidth", "Beam3LineWidth"]

@@ -75,6 +75,12 @@ fn signals(t: usize) -> GatewaySignals {
             ambiguous: 3,
             locks_lost: 1,
         },
+        head_clock: tldv::signals::HeadClockSignals {
+            jumps_ahead: 2,
+            jumps_back: 1,
+            reboots: 1,
+            stalls: 4,
+        },
     };
     s.doppler = [
         DopplerSignal {

@@ -26,6 +26,7 @@ mod dbc_loader_fuzz;
 mod dbc_requirements;
 mod dump_golden;
 mod hardening;
+mod head_clock_faults;
 mod replay_files;
 mod replay_pacing;
 mod see_export;

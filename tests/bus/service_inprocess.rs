@@ -111,7 +111,7 @@ async fn cycle_times_follow_the_dbc() {
     let (_, frames) = h.finish().await;
     let db = db();
     // One second of paused time: 10 ms messages 100 (+1 for the send at t = 0 and at the end
-    // there may be one more), 100 ms messages 10 (×5 pages for Quality, ×3 for Doppler),
+    // there may be one more), 100 ms messages 10 (×7 pages for Quality, ×3 for Doppler),
     // 1000 ms Info 1 (×2 pages), each ±1 cycle for the boundaries.
     let count = |name| frames_named(&db, &frames, name).len();
     assert!(
@@ -121,7 +121,7 @@ async fn cycle_times_follow_the_dbc() {
     );
     assert!((100..=102).contains(&count("TLDV_Angles")));
     assert!(
-        (50..=60).contains(&count("TLDV_Quality")),
+        (70..=77).contains(&count("TLDV_Quality")),
         "{}",
         count("TLDV_Quality")
     );
@@ -137,6 +137,62 @@ async fn cycle_times_follow_the_dbc() {
     let last = vel.last().expect("frames");
     assert!((value(&db, &last.1, "Vx").expect("vx") - 20.0).abs() <= 0.005);
     assert_eq!(value(&db, &last.1, "VxValid"), Some(1.0));
+}
+
+/// Live, one record whose head clock is 60 s ahead: every `TLDV_Velocity` after it was
+/// invalid for the rest of the run, with nothing logged. Now the frames stay valid (the
+/// record is taken at the time its sequence number gives), with vx right, and
+/// `ClockJumpsAhead` is 1; then a head reboot (clock and sequence from 0) is followed too.
+#[tokio::test(start_paused = true)]
+async fn a_head_clock_jump_or_reboot_live_keeps_the_velocity_valid() {
+    let h = start(config(""), MemorySink::new(), 256);
+    let v = Vector3::new(15.0, 0.0, 0.0);
+    for k in 0..100u64 {
+        let t_ms = match k {
+            30 => k * 10 + 60_000,
+            // The head reboots at 600 ms: its clock and sequence restart at 0.
+            60.. => (k - 60) * 10,
+            _ => k * 10,
+        };
+        let seq = if k >= 60 { k - 60 } else { k };
+        h.feed(v, t_ms, seq).await;
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let (_, frames) = h.finish().await;
+    let db = db();
+    let vel = frames_named(&db, &frames, "TLDV_Velocity");
+    let t0 = vel[0].0.as_secs_f64();
+    let late: Vec<_> = vel
+        .iter()
+        .filter(|f| f.0.as_secs_f64() - t0 > 0.05)
+        .collect();
+    let valid = late
+        .iter()
+        .filter(|f| value(&db, &f.1, "VxValid") == Some(1.0))
+        .count();
+    // 50 ms in, the filter is running; from then on the 60 s glitch at 300 ms and the
+    // reboot at 600 ms cost at most the two records held back after the reboot (20 ms,
+    // inside the 50 ms input timeout): every frame valid.
+    assert_eq!(valid, late.len(), "{valid} of {} valid", late.len());
+    for f in &late {
+        // Constant 15 m/s: within half a DBC step (0.005 m/s).
+        assert!((value(&db, &f.1, "Vx").expect("vx") - 15.0).abs() <= 0.005);
+    }
+    let q = frames_named(&db, &frames, "TLDV_Quality");
+    let last = |name| {
+        q.iter()
+            .filter_map(|f| value(&db, &f.1, name))
+            .next_back()
+            .expect("page 6 sent")
+    };
+    assert_eq!(
+        (
+            last("ClockJumpsAhead"),
+            last("HeadReboots"),
+            last("ClockJumpsBack")
+        ),
+        (1.0, 1.0, 0.0)
+    );
 }
 
 #[tokio::test(start_paused = true)]
@@ -221,7 +277,10 @@ async fn a_full_bus_drops_oldest_never_stalls_and_reports_drops_on_the_bus() {
     // The sink holds 40 frames until the test drains it: a TX queue that stops draining
     // for 300 ms, then drains again.
     let sink = MemorySink::bounded(40);
-    let h = start(config("[output]\nqueue_len = 8\n"), sink.clone(), 8);
+    // 12 queued: one 100 ms cycle makes 13 frames (7 Quality pages, 3 Doppler beams,
+    // Velocity, Angles, Distance), so a queue of 8 dropped every Quality page 2 even after
+    // the bus drained, and the drop count never reached it.
+    let h = start(config("[output]\nqueue_len = 12\n"), sink.clone(), 12);
     let mut seen = Vec::new();
     for k in 0..60u64 {
         h.feed(Vector3::new(10.0, 0.0, 0.0), k * 10, k).await;
@@ -234,7 +293,7 @@ async fn a_full_bus_drops_oldest_never_stalls_and_reports_drops_on_the_bus() {
     seen.extend(rest);
     let db = db();
     // In the blocked 300 ms about 80 frames are made (Velocity and Angles 30 each, the
-    // 100 ms messages 3 times); 40 fill the sink, 8 wait, the rest are dropped.
+    // 100 ms messages 3 times); 40 fill the sink, 12 wait, the rest are dropped.
     assert!(summary.frames_dropped >= 25, "{summary:?}");
     // The pipeline never stalled: every measurement was taken.
     assert_eq!(summary.measurements, 60);
