@@ -17,6 +17,7 @@ mod fuzz_corpus;
 mod protocol_codec;
 mod protocol_doc;
 mod protocol_files;
+mod readers_proptest;
 mod sim_cli;
 mod sim_scenario;
 mod sim_synthesis;
