@@ -1,7 +1,7 @@
 //! `tldv export LOG [--dbc F] --format mf4|csv|mf4-bus --out F`: a candump log as MDF4 or CSV
 //! (see `tldv::export` for the file layouts).
 
-use super::see_input::{load_db, read_records};
+use super::see_input::{load_db, open_log, read_records};
 use anyhow::Context;
 use std::io::Write;
 use std::path::PathBuf;
@@ -25,31 +25,47 @@ pub struct Args {
     out: PathBuf,
 }
 
-/// Run the subcommand.
+/// Run the subcommand. The log is decoded as it is read (only `mf4-bus` keeps the raw
+/// records), and the output is written as it is made, into a temporary file beside `--out`
+/// that replaces it only when complete: memory holds the decoded columns once, not also the
+/// records and the whole output file (1 M frames: 504 MB before).
 pub fn run(args: Args) -> anyhow::Result<()> {
     let format: Format = args.format.parse()?;
-    let records = read_records(&args.log)?;
-    let mut bytes = Vec::new();
-    match format {
-        Format::Mf4Bus => write_mf4_bus(&records, &mut bytes)?,
-        Format::Mf4 | Format::Csv => {
-            let db = load_db(args.dbc.as_deref())?;
-            let log = DecodedLog::from_records(&records, db)
-                .with_context(|| format!("decoding {}", args.log.display()))?;
-            if format == Format::Mf4 {
-                write_mf4(&log, &mut bytes)?;
-            } else {
-                write_csv(&log, &mut bytes)?;
+    let write = |out: &mut dyn Write| -> anyhow::Result<()> {
+        let mut out = std::io::BufWriter::new(out);
+        match format {
+            Format::Mf4Bus => write_mf4_bus(&read_records(&args.log)?, &mut out)?,
+            Format::Mf4 | Format::Csv => {
+                let db = load_db(args.dbc.as_deref())?;
+                let log = DecodedLog::read(open_log(&args.log)?, db)
+                    .with_context(|| format!("decoding {}", args.log.display()))?;
+                if format == Format::Mf4 {
+                    write_mf4(&log, &mut out)?;
+                } else {
+                    write_csv(&log, &mut out)?;
+                }
             }
         }
-    }
-    if args.out.as_os_str() == "-" {
-        let mut out = std::io::stdout().lock();
-        out.write_all(&bytes)?;
         out.flush()?;
-    } else {
-        std::fs::write(&args.out, &bytes)
-            .with_context(|| format!("cannot write {}", args.out.display()))?;
+        Ok(())
+    };
+    if args.out.as_os_str() == "-" {
+        return write(&mut std::io::stdout().lock());
     }
+    let dir = match args.out.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => std::path::Path::new("."),
+    };
+    let mut tmp = tempfile::NamedTempFile::new_in(dir)
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    write(tmp.as_file_mut())?;
+    // A temporary file is created 0600; the export is an ordinary file (as `fs::write`
+    // made it before).
+    use std::os::unix::fs::PermissionsExt;
+    tmp.as_file()
+        .set_permissions(std::fs::Permissions::from_mode(0o644))
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    tmp.persist(&args.out)
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
     Ok(())
 }
