@@ -144,9 +144,10 @@ impl HeadClock {
 /// gateway follows it (one glitched record, or two, never moves the timeline).
 pub const RESYNC_RECORDS: u32 = 3;
 
-/// A forward step of the head clock this much longer than the sequence numbers say (or
-/// twice as long, whichever is more) is a jump; shorter ones are jitter, and harmless.
-pub const JUMP_MIN: Duration = Duration::from_millis(20);
+/// A forward step of the head clock longer than its sequence numbers say by more than half
+/// the expected step, or by this much if that is more, is a jump; smaller excesses
+/// are jitter (a head time-stamping by arrival), and harmless.
+pub const JUMP_MIN: Duration = Duration::from_millis(1);
 
 /// A backward step to a head time below this is a reboot (the clock restarted at 0).
 pub const REBOOT_BELOW: Duration = Duration::from_secs(10);
@@ -251,7 +252,7 @@ fn agrees(ds: u64, dt: i128, p: Option<f64>) -> bool {
     match p {
         Some(p) => {
             let e = ds as f64 * p;
-            (dt as f64) <= e + e.max(JUMP_MIN.as_nanos() as f64)
+            (dt as f64) < e + (0.5 * e).max(JUMP_MIN.as_nanos() as f64)
         }
         None => (dt as f64) / (ds as f64) <= MAX_PERIOD_NS,
     }
@@ -574,7 +575,7 @@ mod tests {
 
     #[test]
     fn a_jump_that_stays_is_followed_after_three_records_seamlessly() {
-        for jump in [60_000 * MS, 20 * MS + 1] {
+        for jump in [60_000 * MS, 20 * MS] {
             let r: Vec<(u64, u64)> = clean(300)
                 .into_iter()
                 .map(|(k, t)| (k, if k >= 100 { t + jump } else { t }))
@@ -584,6 +585,18 @@ mod tests {
             assert!(steps(&out).iter().all(|&d| d == MS), "jump {jump}");
             assert_eq!(tl.counts.jumps_ahead, 1);
         }
+        // A 1 ms jump at 1 kHz is seen (and counted), but three records on, the old
+        // timeline's tolerance (half of three periods) covers it: the time then follows
+        // the head's clock, one step of 2 ms. Harmless: 1 ms is what the head said.
+        let r: Vec<(u64, u64)> = clean(300)
+            .into_iter()
+            .map(|(k, t)| (k, if k >= 100 { t + MS } else { t }))
+            .collect();
+        let (tl, out) = timeline(&r);
+        let st = steps(&out);
+        assert_eq!(st.iter().filter(|&&d| d == 2 * MS).count(), 1);
+        assert!(st.iter().all(|&d| d == MS || d == 2 * MS));
+        assert_eq!(tl.counts.jumps_ahead, 1);
         let r: Vec<(u64, u64)> = clean(300)
             .into_iter()
             .map(|(k, t)| (k, if k >= 100 { t - 3_000 * MS } else { t }))

@@ -194,3 +194,96 @@ fn head_clock_faults_are_survived_and_counted_on_the_bus() {
     });
     check("stall", &look(&frames, &truth, 1.2), [0.0, 0.0, 0.0, 1.0]);
 }
+
+/// Fault drives not seen before (the bar): 16 drives, each with one to three
+/// faults at random records — jumps of ±1 ms … ±2 days that stay, one to three glitched
+/// records, stalls of 10 … 200 records (resuming where the clock stopped or where it should
+/// be), reboots — from a fixed seed. Every drive keeps its 300 velocity frames, ≥ 90 % are
+/// valid from 0.5 s after the last bad record, and none valid is off the truth.
+#[test]
+fn random_fault_drives_keep_valid_and_right_velocities() {
+    use rand::{Rng, SeedableRng};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (recs, truth) = drive();
+    let period = recs[1].1 - recs[0].1;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(25);
+    for drive_no in 0..16 {
+        let mut seq: Vec<i128> = recs.iter().map(|r| i128::from(r.0)).collect();
+        let mut t: Vec<i128> = recs.iter().map(|r| i128::from(r.1)).collect();
+        let mut at: Vec<usize> = (0..rng.random_range(1..=3))
+            .map(|_| rng.random_range(300..2300))
+            .collect();
+        at.sort_unstable();
+        let mut last_bad = 0;
+        let mut what = Vec::new();
+        for k in at {
+            // ±1 ms … ±2 days, log-uniform.
+            let jump = |rng: &mut rand_chacha::ChaCha8Rng| -> i128 {
+                let ms = 10f64.powf(rng.random_range(0.0..8.24));
+                let sign = if rng.random_bool(0.5) { 1 } else { -1 };
+                sign * (ms * 1e6) as i128
+            };
+            match rng.random_range(0..4) {
+                0 => {
+                    let (n, j) = (rng.random_range(1..=3), jump(&mut rng));
+                    for x in &mut t[k..k + n] {
+                        *x = (*x + j).max(0);
+                    }
+                    last_bad = last_bad.max(k + n - 1);
+                    what.push(format!("{n} glitched by {j} ns at {k}"));
+                }
+                1 => {
+                    let j = jump(&mut rng).max(10_000 * i128::from(MS) - t[k]);
+                    for x in &mut t[k..] {
+                        *x += j;
+                    }
+                    last_bad = last_bad.max(k);
+                    what.push(format!("jump {j} ns at {k}"));
+                }
+                2 => {
+                    let n = rng.random_range(10..=200);
+                    let where_stopped = rng.random_bool(0.5);
+                    let t_stop = t[k];
+                    for x in &mut t[k..k + n] {
+                        *x = t_stop;
+                    }
+                    if where_stopped {
+                        for x in &mut t[k + n..] {
+                            *x -= (n as i128 - 1) * i128::from(period);
+                        }
+                    }
+                    last_bad = last_bad.max(k + n);
+                    what.push(format!("stall of {n} at {k} ({where_stopped})"));
+                }
+                _ => {
+                    let (s0, t0) = (seq[k], t[k]);
+                    for i in k..seq.len() {
+                        seq[i] -= s0;
+                        t[i] -= t0;
+                    }
+                    last_bad = last_bad.max(k);
+                    what.push(format!("reboot at {k}"));
+                }
+            }
+        }
+        let frames = run_faulty(dir.path(), &recs, |k, _, _| {
+            (
+                u64::try_from(seq[k]).unwrap_or(0),
+                u64::try_from(t[k]).unwrap_or(0),
+            )
+        });
+        let last_bad_s = truth[last_bad].t_s - truth[0].t_s;
+        let seen = look(&frames, &truth, last_bad_s);
+        let name = format!("drive {drive_no}: {}", what.join(", "));
+        assert!(
+            (299..=301).contains(&seen.velocity_frames),
+            "{name}: {} velocity frames",
+            seen.velocity_frames
+        );
+        let (valid, all) = seen.valid_after;
+        assert!(
+            all > 0 && valid * 10 >= all * 9,
+            "{name}: {valid} of {all} valid"
+        );
+    }
+}
