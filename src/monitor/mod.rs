@@ -79,6 +79,14 @@ fn micros(t: Timestamp) -> i128 {
     i128::from(t.secs) * 1_000_000 + i128::from(t.micros)
 }
 
+/// Rows (distinct CAN IDs) the monitor keeps; frames of further IDs are only counted
+/// ([`MonitorState::untracked`]), so a stream of random IDs cannot grow it without end.
+pub const MAX_ROWS: usize = 4096;
+
+/// Frame times a row keeps for its rate (a second's worth; more only when many frames
+/// share a time stamp): the rate shown saturates here instead of memory growing.
+pub const MAX_RECENT: usize = 65_536;
+
 /// Everything the monitor shows.
 #[derive(Debug)]
 pub struct MonitorState {
@@ -90,6 +98,8 @@ pub struct MonitorState {
     pub frames: u64,
     /// Input lines that were not candump lines.
     pub bad_lines: u64,
+    /// Frames of IDs beyond the first [`MAX_ROWS`] (not shown).
+    pub untracked: u64,
     /// The last such line's error.
     pub last_error: Option<String>,
     /// Time of the newest frame (the stream's clock).
@@ -107,6 +117,7 @@ impl MonitorState {
             index: HashMap::new(),
             frames: 0,
             bad_lines: 0,
+            untracked: 0,
             last_error: None,
             newest: Timestamp::default(),
             eof: false,
@@ -119,6 +130,10 @@ impl MonitorState {
         self.newest = self.newest.max(rec.t);
         let r = self.dumper.process(rec);
         let key = rec.frame.raw_id();
+        if self.rows.len() >= MAX_ROWS && !self.index.contains_key(&key) {
+            self.untracked += 1;
+            return;
+        }
         let i = *self.index.entry(key).or_insert_with(|| {
             self.rows.push(MessageRow {
                 name: r.msg.map_or("<unknown>".into(), |m| m.name.clone()),
@@ -142,7 +157,9 @@ impl MonitorState {
         row.last = rec.t;
         let now = micros(rec.t);
         row.recent.push_back(now);
-        while row.recent.front().is_some_and(|&t| now - t > 1_000_000) {
+        while row.recent.front().is_some_and(|&t| now - t > 1_000_000)
+            || row.recent.len() > MAX_RECENT
+        {
             row.recent.pop_front();
         }
         row.data = rec
@@ -200,6 +217,26 @@ mod tests {
     use super::*;
     use crate::bus::candump::parse_line;
     use crate::signals::DEFAULT_DBC;
+
+    /// A stream of frames that all share one time stamp, and one of ever new IDs: memory
+    /// stays at the caps (it grew by every frame), the rest is counted.
+    #[test]
+    fn rows_and_rates_are_bounded() {
+        let mut m = MonitorState::new(Database::from_dbc_str(DEFAULT_DBC).unwrap());
+        let rec = parse_line("(1700000000.000000) vcan0 123#00", 1).unwrap();
+        for _ in 0..MAX_RECENT + 1000 {
+            m.process(&rec);
+        }
+        assert_eq!(m.rows[0].recent.len(), MAX_RECENT);
+        assert_eq!(m.rows[0].count, (MAX_RECENT + 1000) as u64);
+        for id in 0..(MAX_ROWS as u32 + 100) {
+            let line = format!("(1700000000.000000) vcan0 {:08X}#00", 0x1000 + id);
+            m.process(&parse_line(&line, 1).unwrap());
+        }
+        assert_eq!(m.rows.len(), MAX_ROWS);
+        assert_eq!(m.untracked, 101, "the first ID had a row already");
+        assert!(view::status_line(&m, "stdin").contains("101 frames of further IDs"));
+    }
 
     #[test]
     fn rows_count_rate_e2e_and_invalid_values() {

@@ -108,6 +108,13 @@ pub(crate) fn status_line(state: &MonitorState, source: &str) -> String {
         state.frames,
         state.rows.len()
     );
+    if state.untracked > 0 {
+        s.push_str(&format!(
+            " · {} frames of further IDs (beyond {} rows) not shown",
+            state.untracked,
+            super::MAX_ROWS
+        ));
+    }
     if state.bad_lines > 0 {
         s.push_str(&format!(" · {} bad lines", state.bad_lines));
         if let Some(e) = &state.last_error {
