@@ -565,10 +565,11 @@ impl Config {
             ));
         }
         if let Some(d) = self.input.sim_duration_s {
-            if !(d.is_finite() && d > 0.0) {
+            // At most a scenario's own longest `duration_s` (1e7 s, 116 days).
+            if !(d.is_finite() && d > 0.0 && d <= 1e7) {
                 return Err(self.invalid(
                     "input.sim_duration_s",
-                    "must be a positive number of seconds",
+                    format!("= {d} must be a positive number of seconds, at most 1e7"),
                 ));
             }
         }
@@ -752,6 +753,7 @@ mod tests {
                 "[log]\nsummary_interval_s = 18446744073709551615\n",
                 "log.summary_interval_s",
             ),
+            ("[input]\nsim_duration_s = 1e300\n", "input.sim_duration_s"),
             // Accepted before; `tldv dump` then rejected every line the gateway wrote.
             ("[log]\nlog_interface = \"a b)c\"\n", "log.log_interface"),
             ("[log]\nlog_interface = \"\"\n", "log.log_interface"),
