@@ -134,13 +134,29 @@ fn is_broken_pipe(e: &anyhow::Error) -> bool {
     })
 }
 
+/// The error and each cause in its chain, joined by `": "`; a cause whose text the message
+/// already holds (some library errors embed their source) is not repeated.
+fn report(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for c in e.chain() {
+        let text = c.to_string();
+        if out.contains(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
+}
+
 fn main() -> std::process::ExitCode {
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) if is_broken_pipe(&e) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            // The library errors embed their causes in their own message.
-            eprintln!("tldv-replay: {e}");
+            eprintln!("tldv-replay: {}", report(&e));
             std::process::ExitCode::FAILURE
         }
     }
@@ -164,11 +180,7 @@ fn run() -> anyhow::Result<()> {
             };
             let bar = progress_for(&rec, show && out != "-");
             let s = replay_offline(&rec, config, &out, &bar)?;
-            eprintln!(
-                "tldv-replay offline: {} measurements, {} frames written, {} dropped, \
-                 {} malformed, {} sequence gaps",
-                s.measurements, s.frames_sent, s.frames_dropped, s.malformed, s.sequence_gaps
-            );
+            eprintln!("tldv-replay offline: {s}");
         }
         Cmd::Can {
             args,

@@ -39,7 +39,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         args.dbc
             .iter()
-            .map(|p| Database::load_file(p, DbcKind::Decode))
+            .map(|p| super::see_input::load_dbc_file(p, DbcKind::Decode))
             .collect::<Result<_, _>>()?
     };
     let mut dumper = Dumper::with_databases(dbs);
@@ -73,7 +73,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 out.flush()?;
                 eprintln!("tldv dump: {e}");
             }
-            Err(e) => return Err(e.into()),
+            Err(e) => {
+                let from = args
+                    .log
+                    .as_ref()
+                    .map_or_else(|| "stdin".to_string(), |p| p.display().to_string());
+                return Err(anyhow::Error::new(e).context(format!("reading {from}")));
+            }
         }
     }
     out.flush()?;

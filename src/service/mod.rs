@@ -18,7 +18,7 @@ use watchdog::{Progress, Stage};
 
 use crate::assemble::{
     beam_count, build_core, build_encoder, build_pipeline, open_output, run_offline_from,
-    AssembleError,
+    AssembleError, LogWrites,
 };
 use crate::bus::queue::Output;
 use crate::config::{Config, InputSource};
@@ -86,8 +86,8 @@ impl Notify {
     }
 }
 
-/// Run the gateway until `shutdown` resolves or a finite input ends. `file:` and `sim:`
-/// inputs with `pace = "fast"` run on the head's clock instead (see [`run_offline`]).
+/// Run the gateway until `shutdown` resolves or a finite input ends. `file:`, `sim:` and
+/// `stdin` inputs with `pace = "fast"` run on the head's clock instead (see [`run_offline`]).
 /// Tells systemd (`NOTIFY_SOCKET`, if set) READY, WATCHDOG and STOPPING ([`run_notified`]).
 pub async fn run(
     config: Config,
@@ -107,12 +107,15 @@ pub async fn run_notified(
     config.validate()?;
     let source = config.input.source.clone();
     if config.input.pace == crate::config::Pace::Fast
-        && matches!(source, InputSource::File(_) | InputSource::Sim(_))
+        && matches!(
+            source,
+            InputSource::File(_) | InputSource::Sim(_) | InputSource::Stdin
+        )
     {
         return run_fast(&config, &source);
     }
     let (encoder, db) = build_encoder(&config)?;
-    let output = open_output(&config)?;
+    let output = open_output(&config, LogWrites::Detached)?;
     let pipeline = build_pipeline(&config, beam_count(&config)?)?;
     let progress = Progress::new();
     let mut setup = InputSetup::from_config(&config, db)?;
@@ -253,14 +256,15 @@ async fn service_loop(
             next_summary = Some(ns + summary_every);
         }
     }
-    // Drain: give the bus what is queued, once.
-    core.output.flush(now())?;
+    // Drain: give the bus what is queued, once, and wait a little for a log's writer
+    // (bounded: a reader that does not read must not hold up SIGTERM past 1 s).
+    core.output.close(now(), Duration::from_millis(500))?;
     Ok(core.summary())
 }
 
 /// `file:` and `sim:` inputs at `pace = "fast"`: as fast as possible on the head's clock.
 fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, ServiceError> {
-    let output = open_output(config)?;
+    let output = open_output(config, LogWrites::Blocking)?;
     match source {
         InputSource::File(path) => {
             let mut reader = input::open_recording(path)?;
@@ -300,6 +304,31 @@ fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, Service
                     Ok(Some(_)) => Some(Ok(())),
                     Ok(None) => None,
                     Err(e) => Some(Err(format!("simulator: {}", crate::report::chain(&e)))),
+                },
+                output,
+            )?)
+        }
+        InputSource::Stdin => {
+            // A pipe from a recorded or simulated head (`tldv simulate --framed - | tldv run
+            // --input stdin --pace fast`): on the head's clock, like a recording. At the
+            // realtime pace the records are taken as they arrive, on the system clock.
+            let mut r = std::io::BufReader::with_capacity(input::STREAM_BUFFER, std::io::stdin());
+            let mut failed = false;
+            Ok(run_offline_from(
+                config,
+                |buf| {
+                    if failed {
+                        return None;
+                    }
+                    match crate::protocol::stream::read_framed(&mut r, buf) {
+                        Ok(true) => Some(Ok(())),
+                        Ok(false) => None,
+                        Err(e) => {
+                            // Framing is lost after a bad length prefix: count it and stop.
+                            failed = true;
+                            Some(Err(format!("stdin: {e}")))
+                        }
+                    }
                 },
                 output,
             )?)

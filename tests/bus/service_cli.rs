@@ -222,6 +222,66 @@ fn framed_records_on_stdin() {
     assert_tracks_12_mps(&d.path("out.log"));
 }
 
+/// `tldv simulate --framed - | tldv run --input stdin --pace fast` runs on the head's clock:
+/// the same frames as the recording of the same scenario through `--input file:R --pace
+/// fast` (stdin had no way to: a 5 s drive became 1.08 s of frames). Compared exactly, ID
+/// and data of every frame but `TLDV_Info` (timestamps differ: they start at the wall clock).
+#[test]
+fn framed_stdin_at_the_fast_pace_runs_on_the_head_clock() {
+    let d = Dir::new();
+    let sim = framed_records(&d);
+    ok(&[
+        "simulate",
+        "--scenario",
+        &d.s("scenario.toml"),
+        "--out",
+        &d.s("r.rec"),
+    ]);
+    let mut child = Command::new(TLDV)
+        .args(["run", "--input", "stdin", "--pace", "fast", "--output"])
+        .arg(format!("log:{}", d.s("stdin.log")))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(&sim)
+        .expect("write");
+    let out = wait_with_timeout(child, Duration::from_secs(20));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    ok(&[
+        "run",
+        "--input",
+        &format!("file:{}", d.s("r.rec")),
+        "--pace",
+        "fast",
+        "--output",
+        &format!("log:{}", d.s("file.log")),
+    ]);
+    let frames = |name: &str| -> Vec<String> {
+        std::fs::read_to_string(d.path(name))
+            .expect("log")
+            .lines()
+            .map(|l| l.split_whitespace().nth(2).unwrap_or_default().to_string())
+            // TLDV_Info carries the configuration's hash, and the input source is part of it.
+            .filter(|f| !f.starts_with("305#"))
+            .collect()
+    };
+    let (a, b) = (frames("stdin.log"), frames("file.log"));
+    // 0.3 s of head time: 30 TLDV_Velocity frames at 100 Hz (± the cycle at either end).
+    let velocity = a.iter().filter(|f| f.starts_with("300#")).count();
+    assert!((29..=31).contains(&velocity), "{velocity} velocity frames");
+    assert_eq!(a, b);
+}
+
 #[test]
 fn udp_input_streams_live_and_counts_malformed_datagrams() {
     let d = Dir::new();
@@ -315,6 +375,266 @@ fn sigterm_is_prompt_while_an_input_waits_inside_a_record() {
     terminate(child);
 }
 
+/// A closed stdout is a clean end for the commands that print a report (they panicked with
+/// "failed printing to stdout: Broken pipe", exit 101): the read end of the pipe is closed
+/// before the command starts, so every write fails with EPIPE.
+#[test]
+fn reports_into_a_closed_pipe_end_cleanly() {
+    for args in [
+        &["check"][..],
+        &["design"],
+        &["solve", "--doppler-hz", "1e6,-1e6,2e5"],
+        &[
+            "error-model",
+            "--vx-mps",
+            "15",
+            "--vz-mps",
+            "-0.2",
+            "--bump-deg",
+            "10",
+        ],
+    ] {
+        let (reader, writer) = std::io::pipe().expect("pipe");
+        drop(reader);
+        let o = Command::new(env!("CARGO_BIN_EXE_tldv"))
+            .args(args)
+            .stdout(writer)
+            .stderr(Stdio::piped())
+            .output()
+            .expect("run tldv");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(0), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
+
+/// Files with no end (`/dev/zero`) as a config, DBC, scenario or candump log: an error
+/// naming the file and the limit, after reading at most the limit (it grew ~1 GB/s).
+#[test]
+fn endless_input_files_are_errors_naming_the_limit() {
+    let d = Dir::new();
+    std::fs::write(d.path("zero-dbc.toml"), "[output]\ndbc = \"/dev/zero\"\n").expect("write");
+    for args in [
+        vec!["check".to_string(), "--config".into(), "/dev/zero".into()],
+        vec!["check".into(), "--config".into(), d.s("zero-dbc.toml")],
+        vec!["dump".into(), "--log".into(), "/dev/zero".into()],
+        vec![
+            "plot".into(),
+            "/dev/zero".into(),
+            "--out".into(),
+            d.s("x.png"),
+        ],
+        vec![
+            "simulate".into(),
+            "--scenario".into(),
+            "/dev/zero".into(),
+            "--out".into(),
+            d.s("x.rec"),
+        ],
+        vec![
+            "dump".into(),
+            "--log".into(),
+            d.s("x.log"),
+            "--dbc".into(),
+            "/dev/zero".into(),
+        ],
+    ] {
+        std::fs::write(d.path("x.log"), "(1.000000) vcan0 123#00\n").expect("write");
+        let t0 = Instant::now();
+        let o = Command::new(env!("CARGO_BIN_EXE_tldv"))
+            .args(&args)
+            .stdin(Stdio::null())
+            .output()
+            .expect("run tldv");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert!(
+            err.contains("/dev/zero") && err.contains("limit"),
+            "{args:?}: {err}"
+        );
+        // Generous for a debug build on a loaded machine; unbounded, it never ended.
+        assert!(t0.elapsed() < Duration::from_secs(20), "{args:?}");
+    }
+}
+
+/// Errors that said nothing of what was wrong now say it (each case was a bare or Debug-
+/// formatted message before: "tldv-replay: output", "reading candump log line 1", `Pest(..)`,
+/// "--from 0 s is after the end of the log (-28.920 s)", invalid UTF-8, `ImageError(..)`,
+/// "100 skipped").
+#[test]
+fn errors_say_what_is_wrong() {
+    let d = Dir::new();
+    ok(&[
+        "simulate",
+        "--scenario",
+        &d.s("scenario.toml"),
+        "--out",
+        &d.s("r.rec"),
+    ]);
+    let replay = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_tldv-replay"))
+            .args(args)
+            .output()
+            .expect("run tldv-replay")
+    };
+    std::fs::write(d.path("garbage.log"), "garbage\n").expect("write");
+    std::fs::write(
+        d.path("back.log"),
+        "(100.000000) vcan0 300#8510D20400000000\n(50.000000) vcan0 300#8510D20400000000\n",
+    )
+    .expect("write");
+    std::fs::write(
+        d.path("fwd.log"),
+        "(50.000000) vcan0 300#8510D20400000000\n(50.010000) vcan0 300#8510D20400000000\n",
+    )
+    .expect("write");
+    std::fs::write(d.path("bad.dbc"), "VERSION \"\"\nBO_ nonsense\n").expect("write");
+    std::fs::write(d.path("random.bin"), [0xffu8, 0xfe, 0x00, 0x9a, 0x10, 0x80]).expect("write");
+    let cases: Vec<(Output, Vec<&str>)> = vec![
+        (
+            replay(&["offline", &d.s("r.rec"), "--out", "/dev/full"]),
+            vec!["/dev/full", "No space left on device"],
+        ),
+        (
+            replay(&["can", &d.s("garbage.log"), "--dry-run"]),
+            vec!["garbage.log", "line 1", "missing interface name"],
+        ),
+        (
+            run(&["dump", "--log", &d.s("back.log"), "--dbc", &d.s("bad.dbc")]),
+            vec!["bad.dbc", "2:5", "expected message_id"],
+        ),
+        (
+            run(&["plot", &d.s("back.log"), "--out", &d.s("x.png")]),
+            vec!["time stamps go backwards"],
+        ),
+        (
+            run(&["plot", &d.s("random.bin"), "--out", &d.s("x.png")]),
+            vec!["random.bin", "not a recording", "not UTF-8"],
+        ),
+        (
+            run(&["plot", &d.s("fwd.log"), "--out", "/nonexistent/x.png"]),
+            vec!["/nonexistent/x.png", "No such file or directory"],
+        ),
+    ];
+    for (o, needles) in cases {
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        for n in needles {
+            assert!(err.contains(n), "`{n}` missing in: {err}");
+        }
+        for junk in ["Pest(", "ImageError", "--from", "panicked"] {
+            assert!(!err.contains(junk), "`{junk}` in: {err}");
+        }
+    }
+    // Nothing listens on the port: the datagrams refused are counted and the reason said.
+    let port = free_port();
+    let o = replay(&[
+        "head",
+        &d.s("r.rec"),
+        "--udp",
+        &format!("127.0.0.1:{port}"),
+        "--fast",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("nothing listens on 127.0.0.1"), "{err}");
+}
+
+/// A config whose output is ~4000 frames/s (four messages at 1 ms), so that a pipe and the
+/// writer's buffer fill in well under a second.
+const BUSY_OUTPUT: &str = "[input]\nsource = \"sim:straight\"\nsim_duration_s = 60.0\n\
+    [output.messages.TLDV_Velocity]\ncycle_ms = 1\n[output.messages.TLDV_Angles]\ncycle_ms = 1\n\
+    [output.messages.TLDV_Quality]\ncycle_ms = 1\n[output.messages.TLDV_Doppler]\ncycle_ms = 1\n";
+
+fn spawn_busy(d: &Dir, output: &str, stdout: Stdio) -> Child {
+    std::fs::write(d.path("busy.toml"), BUSY_OUTPUT).expect("write");
+    Command::new(TLDV)
+        .args(["run", "--config", &d.s("busy.toml"), "--output", output])
+        .stdin(Stdio::null())
+        .stdout(stdout)
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn")
+}
+
+fn mkfifo(d: &Dir, name: &str) -> String {
+    let p = d.s(name);
+    assert!(Command::new("mkfifo")
+        .arg(&p)
+        .status()
+        .expect("mkfifo")
+        .success());
+    p
+}
+
+fn dropped(err: &str) -> u64 {
+    err.lines()
+        .find_map(|l| l.split("done: ").nth(1))
+        .and_then(|d| d.split(", ").find_map(|p| p.strip_suffix(" dropped")))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no dropped count in: {err}"))
+}
+
+/// Outputs whose reader does not read (`log:FIFO` opened and never read, `log:FIFO` never
+/// opened at all, `log:-` into a pipe nobody drains): `run` blocked in the write, ignored
+/// SIGTERM and logged nothing. Now the frames past the buffer are dropped and counted, the
+/// stall is logged, and SIGTERM stops it within 1 s with exit 0 (`terminate` asserts both).
+#[test]
+fn a_stalled_output_drops_frames_and_sigterm_still_stops_it() {
+    use std::os::unix::fs::OpenOptionsExt;
+    let d = Dir::new();
+    let fifo = mkfifo(&d, "read-never.fifo");
+    // The reader: open (non-blocking, so this test does not wait for the writer), never read.
+    let _reader = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(&fifo)
+        .expect("open the FIFO for reading");
+    let child = spawn_busy(&d, &format!("log:{fifo}"), Stdio::null());
+    std::thread::sleep(Duration::from_secs(2));
+    let out = terminate(child);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("is not being read"), "{err}");
+    // 2 s at ~4000 frames/s against < 200 kB of pipe and buffer: most are dropped.
+    assert!(dropped(&err) > 1000, "{err}");
+
+    let unopened = mkfifo(&d, "open-never.fifo");
+    let child = spawn_busy(&d, &format!("log:{unopened}"), Stdio::null());
+    std::thread::sleep(Duration::from_secs(1));
+    let out = terminate(child);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(dropped(&err) > 1000, "{err}");
+
+    // log:- into a pipe that is never read (`terminate` reads it only after the exit).
+    let child = spawn_busy(&d, "log:-", Stdio::piped());
+    std::thread::sleep(Duration::from_secs(2));
+    let out = terminate(child);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("stdout is not being read"), "{err}");
+    assert!(dropped(&err) > 1000, "{err}");
+}
+
+/// The reader of `log:-` goes away: `run` exited 0 in 0.14 s with no message (so systemd's
+/// `Restart=on-failure` would not restart it). Now exit status 1 and a message saying so.
+#[test]
+fn a_closed_output_ends_the_run_with_an_error() {
+    use std::io::Read;
+    let d = Dir::new();
+    let mut child = spawn_busy(&d, "log:-", Stdio::piped());
+    let mut first = [0u8; 100];
+    child
+        .stdout
+        .take()
+        .expect("stdout")
+        .read_exact(&mut first)
+        .expect("the first frames");
+    // (The read end is dropped here.)
+    let out = wait_with_timeout(child, Duration::from_secs(5));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("stdout closed: its reader went away"), "{err}");
+}
+
 #[test]
 fn check_explains_broken_configs() {
     let d = Dir::new();
@@ -352,6 +672,16 @@ fn check_explains_broken_configs() {
         (
             "[vehicle]\nsource = \"can:vcan1\"\nspeed = { message = \"VEH_Dynamics\", signal = \"WheelSpd\", unit = \"km/h\" }\n",
             vec!["WheelSpd", "VEH_Dynamics"],
+        ),
+        // Passed `check` before; `run` then aborted allocating 112 GB.
+        (
+            "[output]\nqueue_len = 1000000000\n",
+            vec!["output.queue_len", "1..=65536", "bad.toml"],
+        ),
+        // Passed before; `tldv dump` then rejected every line the gateway wrote.
+        (
+            "[log]\nlog_interface = \"a b)c\"\n",
+            vec!["log.log_interface", "bad.toml"],
         ),
     ];
     for (text, needles) in cases {
