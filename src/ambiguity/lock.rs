@@ -358,6 +358,42 @@ impl Lock {
         (reach, Basis::Envelope)
     }
 
+    /// The start-up resolution of `m`: the reading as measured, in the envelope, and the only
+    /// reading of the *whole head* below `cap` — every alias that keeps the measured |vy| and
+    /// |vz| (a speed alias: all beams folded or wrapped together, which at most flips vy's
+    /// and vz's signs). Aliases of single beams, which would add metres per second of lateral
+    /// or vertical speed, are the in-band assumption's to take, as each beam is assumed in
+    /// band at start-up; what the start-up assumption guards against is a vehicle faster than
+    /// the band.
+    fn startup_resolution(&self, m: &Measured<'_>, cap: f64) -> Resolution {
+        let cfg = self.resolver.config();
+        let as_measured = self.resolver.resolve(m, None, Selection::Unique);
+        let Some(s0) = as_measured.solution else {
+            return as_measured;
+        };
+        // Half-widths: the measured |vy| and |vz| plus the measurement noise and a margin.
+        const MARGIN_MPS: f64 = 0.3;
+        let half = |j: usize| {
+            s0.component(j).map_or(MARGIN_MPS, |v| v.abs())
+                + cfg.gate_sigma * s0.sigma(j).unwrap_or(0.0)
+                + MARGIN_MPS
+        };
+        let g = cfg.gate_sigma;
+        let top = cap.min(cfg.max_speed_mps).max(0.0);
+        let (sx, sy, sz) = (
+            (top + cfg.max_reverse_speed_mps) / 2.0 / g,
+            half(1) / g,
+            half(2) / g,
+        );
+        let prior = Prior {
+            velocity: Vector3::new((top - cfg.max_reverse_speed_mps) / 2.0, 0.0, 0.0),
+            covariance: Matrix3::from_diagonal(&Vector3::new(sx * sx, sy * sy, sz * sz)),
+            elapsed_s: 0.0,
+        };
+        self.resolver
+            .resolve_below(m, Some(&prior), Selection::Unique, cap, true)
+    }
+
     fn acquire(&mut self, t_ns: u64, m: &Measured<'_>, coarse_mps: Option<f64>) -> Step {
         let cfg = self.resolver.config();
         let (resolution, basis) = if m.any_at_fold() {
@@ -380,11 +416,11 @@ impl Lock {
                 self.resolver
                     .resolve_below(m, Some(&prior), Selection::Unique, cap, true)
             };
-            let mut r = within(if basis == Basis::Envelope {
-                cfg.max_speed_mps
+            let mut r = if basis == Basis::Envelope {
+                within(cfg.max_speed_mps)
             } else {
-                cap
-            });
+                self.startup_resolution(m, cap)
+            };
             // After a lost lock: unique in the whole envelope, or else among the speeds
             // reachable since the last one seen (the real modes' mirrors are too many in the
             // whole envelope).
