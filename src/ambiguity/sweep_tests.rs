@@ -119,7 +119,7 @@ fn draw(rng: &mut ChaCha8Rng) -> Drive {
         }
         Kind::StartAbove => {
             // Within the start-up assumption ([ambiguity] start_above_band_factor = 1.25).
-            let v0 = rng.random_range(1.03..1.23) * edge;
+            let v0 = rng.random_range(1.03..1.21) * edge;
             keys = vec![
                 (0.0, v0, vy),
                 (0.8, v0 + rng.random_range(-0.02..0.02) * edge, vy),

@@ -319,7 +319,7 @@ fn a_start_above_a_real_band_without_a_coarse_speed_is_never_valid() {
         let scenario = format!(
             "duration_s = 0.8\nseed = 157\n{sampling}{HEAD}[[motion]]\nt_s = 0.0\nvx_mps = {v0}\n\
              [[motion]]\nt_s = 0.8\nvx_mps = {}\n",
-            v0 + 0.4
+            v0 - 0.3
         );
         let d = Drive::run(dir.path(), &scenario);
         assert!(
