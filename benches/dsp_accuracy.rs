@@ -6,7 +6,8 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tldv::dsp::synth::{complex_tone, real_tone, sigma_for_snr};
-use tldv::dsp::{crlb_var_hz2, BeamEstimator, Direction, EstimatorConfig, EstimatorKind, Sign};
+use tldv::dsp::{crlb_var_hz2, BeamEstimator, EstimatorConfig, EstimatorKind};
+use tldv::sampling::SamplingMode;
 
 const N: usize = 1024;
 const SNRS: [f64; 10] = [10.0, 14.0, 16.0, 18.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0];
@@ -36,11 +37,9 @@ impl Bench {
         mut draw: impl FnMut(&mut ChaCha8Rng) -> f64,
     ) -> Cell {
         let direction = if real {
-            Direction::RealUnsigned {
-                assumed_sign: Sign::Positive,
-            }
+            SamplingMode::RealUnsigned
         } else {
-            Direction::Iq
+            SamplingMode::Iq
         };
         let cfg = EstimatorConfig {
             n: N,

@@ -13,7 +13,8 @@ use rand_chacha::ChaCha8Rng;
 use realfft::RealFftPlanner;
 use std::hint::black_box;
 use tldv::dsp::synth::{complex_tone, real_tone, sigma_for_snr};
-use tldv::dsp::{BeamEstimator, Direction, EstimatorConfig};
+use tldv::dsp::{BeamEstimator, EstimatorConfig};
+use tldv::sampling::SamplingMode;
 
 const N: usize = 1024;
 
@@ -44,7 +45,7 @@ fn pipeline(c: &mut Criterion) {
             direction: if real {
                 EstimatorConfig::default().direction
             } else {
-                Direction::Iq
+                SamplingMode::Iq
             },
             ..Default::default()
         };

@@ -305,13 +305,14 @@ fn responses(fc: &FilterConfig, step: f64) -> (f64, f64, f64, f64) {
 fn line_row(real: bool, gamma: f64, trials: usize) -> String {
     use rand::{Rng, SeedableRng};
     use std::f64::consts::PI;
-    use tldv::dsp::{BeamEstimator, Direction, EstimatorConfig};
+    use tldv::dsp::{BeamEstimator, EstimatorConfig};
+    use tldv::sampling::SamplingMode;
     let n = 1024;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let direction = if real {
-        Direction::RealShift { shift_hz: 1.0 }
+        SamplingMode::RealShift { shift_hz: 1.0 }
     } else {
-        Direction::Iq
+        SamplingMode::Iq
     };
     let cfg = EstimatorConfig {
         fs_hz: n as f64,

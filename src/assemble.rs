@@ -18,7 +18,7 @@ use crate::gateway::pipeline::Pipeline;
 use crate::gateway::schedule::{Mode, Planned};
 use crate::gateway::tracker::Tracker;
 use crate::gateway::vehicle::VehicleCore;
-use crate::sampling::{Sampling, SamplingError};
+use crate::sampling::{SamplingError, SamplingHeader};
 use crate::signals::{names, GatewayEncoder, InfoSignals, MessageKind, DEFAULT_DBC};
 use crate::sim::Scenario;
 use crate::solve::Solver;
@@ -250,14 +250,14 @@ pub fn build_pipeline(config: &Config, beams: usize) -> Result<Pipeline, Assembl
     let mut signs = config.input.sign_pattern.clone();
     match &config.input.source {
         InputSource::Sim(name) => {
-            let s = Sampling::of_scenario(&input_scenario(name)?);
+            let s = SamplingHeader::of_scenario(&input_scenario(name)?);
             dsp.direction = s.direction;
             if let Some(p) = s.sign_pattern {
                 signs = p;
             }
         }
         InputSource::File(path) => {
-            if let Some(s) = Sampling::of_recording(path)? {
+            if let Some(s) = SamplingHeader::of_recording(path)? {
                 s.apply(&mut dsp.direction, &mut signs);
             }
         }

@@ -12,45 +12,20 @@
 //! step on that axis that moves the beam combination measuring it by one frequency bin. For
 //! the Janus layout this is exactly the paper's `F / S` for vx (and the analogue for vy, vz).
 
-use crate::ambiguity::{tracking_range, Aliasing, TrackingLimits, TrackingRange};
+use crate::ambiguity::{tracking_range, TrackingLimits, TrackingRange};
 use crate::geometry::Geometry;
-use serde::{Deserialize, Serialize};
+use crate::sampling::SamplingMode;
+use serde::Serialize;
 use thiserror::Error;
 
-/// How the head digitises the beat signal; decides the unambiguous frequency band.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum Sampling {
-    /// Real samples, no optical shift: |f| < fs/2, sign assumed from the driving direction.
-    Real,
-    /// Real samples with an optical frequency shift: zero speed sits at `shift_hz`, so
-    /// `−shift < f < fs/2 − shift`.
-    RealShift {
-        /// Optical (Bragg) shift in Hz.
-        shift_hz: f64,
-    },
-    /// Complex I/Q samples: signed, `−fs/2 < f < fs/2`.
-    Iq,
-}
-
-impl Sampling {
-    /// The signed Doppler band `(min, max)` in Hz that this sampling measures unambiguously.
-    pub fn doppler_band_hz(&self, fs_hz: f64) -> (f64, f64) {
-        let nyq = fs_hz / 2.0;
-        match *self {
-            Sampling::Real | Sampling::Iq => (-nyq, nyq),
-            Sampling::RealShift { shift_hz } => (-shift_hz, nyq - shift_hz),
-        }
-    }
-}
-
-impl From<Sampling> for Aliasing {
-    fn from(s: Sampling) -> Self {
-        match s {
-            Sampling::Real => Aliasing::RealUnsigned,
-            Sampling::RealShift { shift_hz } => Aliasing::RealShift { shift_hz },
-            Sampling::Iq => Aliasing::Iq,
-        }
+/// The signed Doppler band `(min, max)` in Hz that `sampling` measures unambiguously: ±fs/2
+/// for I/Q and for real unsigned samples (the sign assumed from the driving direction),
+/// `−shift < f < fs/2 − shift` with an optical shift.
+fn doppler_band_hz(sampling: SamplingMode, fs_hz: f64) -> (f64, f64) {
+    let nyq = fs_hz / 2.0;
+    match sampling {
+        SamplingMode::RealUnsigned | SamplingMode::Iq => (-nyq, nyq),
+        SamplingMode::RealShift { shift_hz } => (-shift_hz, nyq - shift_hz),
     }
 }
 
@@ -88,7 +63,7 @@ pub struct SamplingPlan {
     /// FFT length N.
     pub n: usize,
     /// How samples are taken.
-    pub sampling: Sampling,
+    pub sampling: SamplingMode,
 }
 
 /// Angles of one beam to the body axes (degrees).
@@ -204,7 +179,7 @@ pub fn design(
         });
     }
     let target = positive("velocity_resolution_mps", target_resolution_mps)?;
-    if let Sampling::RealShift { shift_hz } = plan.sampling {
+    if let SamplingMode::RealShift { shift_hz } = plan.sampling {
         if !(shift_hz > 0.0 && shift_hz < fs / 2.0) {
             return Err(DesignError::BadParameter {
                 name: "shift_hz",
@@ -240,7 +215,7 @@ pub fn design(
         let c = gmax.cos() / limit;
         (limit > 0.0 && c <= 1.0).then(|| c.acos().to_degrees())
     };
-    let band = plan.sampling.doppler_band_hz(fs);
+    let band = doppler_band_hz(plan.sampling, fs);
     let forward = max_speed_along(geometry, [1.0, 0.0, 0.0], band);
     let any = (0..3600)
         .map(|i| {
@@ -289,7 +264,7 @@ pub fn tracking(
         });
     }
     Ok(tracking_range(
-        plan.sampling.into(),
+        plan.sampling,
         geometry.wavelength_m(),
         positive("fs_hz", plan.fs_hz)?,
         report.max_speed_mps,
@@ -302,7 +277,7 @@ mod tests {
     use super::*;
     use crate::geometry::GeometryConfig;
 
-    fn paper_report(sampling: Sampling) -> DesignReport {
+    fn paper_report(sampling: SamplingMode) -> DesignReport {
         let g = GeometryConfig::default().build().unwrap();
         let plan = SamplingPlan {
             fs_hz: 10e6,
@@ -314,7 +289,7 @@ mod tests {
 
     #[test]
     fn paper_section_4_numbers() {
-        let r = paper_report(Sampling::Real);
+        let r = paper_report(SamplingMode::RealUnsigned);
         // Paper: γx2 = γy2 = 66° (rounded); exact value 66.07°, ±0.005° for print rounding.
         assert!((r.gamma_x_deg - 66.07).abs() < 0.005, "{}", r.gamma_x_deg);
         assert!((r.gamma_y_deg - 66.07).abs() < 0.005);
@@ -345,16 +320,16 @@ mod tests {
     fn speed_range_by_sampling() {
         // Straight ahead, the largest shift is beam 2/3's: (2/λ) cos α cos θ · v.
         let k = 2.0 / 1550e-9 * 55f64.to_radians().cos() * 45f64.to_radians().cos();
-        let real = paper_report(Sampling::Real);
+        let real = paper_report(SamplingMode::RealUnsigned);
         // Relative 1e-12: closed form vs the same formula evaluated per beam.
         assert!((real.max_speed_mps / (5e6 / k) - 1.0).abs() < 1e-12);
         assert!(
             real.max_speed_mps < 15.0,
             "15 m/s is out of band for real 10 MHz sampling"
         );
-        let iq = paper_report(Sampling::Iq);
+        let iq = paper_report(SamplingMode::Iq);
         assert_eq!(iq.max_speed_mps, real.max_speed_mps);
-        let shifted = paper_report(Sampling::RealShift { shift_hz: 2.5e6 });
+        let shifted = paper_report(SamplingMode::RealShift { shift_hz: 2.5e6 });
         // Beam 1 goes negative down to −2.5 MHz, beams 2/3 up to +2.5 MHz: half the range.
         assert!((shifted.max_speed_mps / (2.5e6 / k) - 1.0).abs() < 1e-12);
         // Any heading is never better than straight ahead.
@@ -374,8 +349,8 @@ mod tests {
             max_speed_mps: 70.0,
         };
         for (fs_hz, sampling, band, gap_ms) in [
-            (40e6, Sampling::Iq, 38.217, 1033.3),
-            (10e6, Sampling::Real, 9.554, 129.2),
+            (40e6, SamplingMode::Iq, 38.217, 1033.3),
+            (10e6, SamplingMode::RealUnsigned, 9.554, 129.2),
         ] {
             let plan = SamplingPlan {
                 fs_hz,
@@ -398,7 +373,7 @@ mod tests {
         let plan = SamplingPlan {
             fs_hz: 10e6,
             n: 1024,
-            sampling: Sampling::Iq,
+            sampling: SamplingMode::Iq,
         };
         let r = design(&g, &plan, 0.01).unwrap();
         let bad = TrackingLimits {
@@ -412,14 +387,14 @@ mod tests {
     fn bad_parameters_are_errors() {
         let g = GeometryConfig::default().build().unwrap();
         let plan = |fs_hz, n, sampling| SamplingPlan { fs_hz, n, sampling };
-        assert!(design(&g, &plan(f64::NAN, 1024, Sampling::Iq), 0.01).is_err());
-        assert!(design(&g, &plan(10e6, 1, Sampling::Iq), 0.01).is_err());
-        assert!(design(&g, &plan(10e6, 1024, Sampling::Iq), -1.0).is_err());
-        let shift = Sampling::RealShift { shift_hz: 6e6 };
+        assert!(design(&g, &plan(f64::NAN, 1024, SamplingMode::Iq), 0.01).is_err());
+        assert!(design(&g, &plan(10e6, 1, SamplingMode::Iq), 0.01).is_err());
+        assert!(design(&g, &plan(10e6, 1024, SamplingMode::Iq), -1.0).is_err());
+        let shift = SamplingMode::RealShift { shift_hz: 6e6 };
         assert!(design(&g, &plan(10e6, 1024, shift), 0.01).is_err());
         // 1 µm/s with 9.8 kHz bins is unreachable.
         assert!(matches!(
-            design(&g, &plan(10e6, 1024, Sampling::Iq), 1e-6),
+            design(&g, &plan(10e6, 1024, SamplingMode::Iq), 1e-6),
             Err(DesignError::Unreachable { .. })
         ));
     }

@@ -24,7 +24,7 @@ use crate::gateway::head_frames::HeadAssembler;
 use crate::protocol::record::crc32;
 use crate::protocol::recording::{RecordingReader, ENTRY_PREFIX_LEN, FILE_HEADER_FIXED_LEN};
 use crate::protocol::{self, stream::split_frame, CRC_LEN, HEADER_LEN};
-use crate::sampling::Sampling;
+use crate::sampling::SamplingHeader;
 use crate::signals::DEFAULT_DBC;
 use embedded_can::Frame;
 use std::sync::OnceLock;
@@ -180,7 +180,7 @@ pub fn recording(data: &[u8]) {
     // The header's sampling text: parsed, and when it is a mode, the run uses it (as a
     // `file:` input would in place of the default `dsp.direction`).
     let mut config = std::borrow::Cow::Borrowed(gateway_config());
-    if let Ok(Some(sampling)) = Sampling::from_header_text(&reader.info().sampling) {
+    if let Ok(Some(sampling)) = SamplingHeader::from_header_text(&reader.info().sampling) {
         let c = config.to_mut();
         sampling.apply(&mut c.dsp.direction, &mut c.input.sign_pattern);
     }

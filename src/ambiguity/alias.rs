@@ -8,28 +8,15 @@
 //!   assumed sign. True Doppler `f = ±p + k·fs` (of the assumed sign only, when a lock is
 //!   acquired with no track: the sign pattern is then the configuration's assumption).
 //!
-//! [`Aliasing::observe`] is the forward model (what an ideal estimator reports for a true
-//! shift); [`Aliasing::candidates`] inverts it within an interval.
+//! [`SamplingMode::observe`] is the forward model (what an ideal estimator reports for a true
+//! shift); [`SamplingMode::candidates`] inverts it within an interval.
 
-use crate::dsp::{Direction, Sign};
+use crate::dsp::Sign;
+use crate::sampling::SamplingMode;
 
 /// Most candidates one beam may have inside a window; more means the window is wider than the
 /// alias spacing allows to resolve (the caller reports the measurement as ambiguous).
 pub const MAX_CANDIDATES: usize = 8;
-
-/// The sampling mode as far as aliasing is concerned.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Aliasing {
-    /// Complex samples: known modulo fs.
-    Iq,
-    /// Real samples with an optical (Bragg) shift in Hz: folded at 0 and fs/2 around the shift.
-    RealShift {
-        /// The shift in Hz (zero speed sits here).
-        shift_hz: f64,
-    },
-    /// Real samples, no shift: `|f|` folded at 0 and fs/2, sign assumed.
-    RealUnsigned,
-}
 
 /// A window holds more candidates than [`MAX_CANDIDATES`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -50,21 +37,12 @@ pub fn wrap(x: f64, fs_hz: f64) -> f64 {
     (x + fs_hz / 2.0).rem_euclid(fs_hz) - fs_hz / 2.0
 }
 
-impl From<Direction> for Aliasing {
-    fn from(d: Direction) -> Self {
-        match d {
-            Direction::Iq => Aliasing::Iq,
-            Direction::RealShift { shift_hz } => Aliasing::RealShift { shift_hz },
-            Direction::RealUnsigned { .. } => Aliasing::RealUnsigned,
-        }
-    }
-}
-
-impl Aliasing {
+/// The aliasing maths of each sampling mode, kept beside the resolver that uses it.
+impl SamplingMode {
     /// The shift subtracted from the tone (0 unless real with shift).
     fn shift(self) -> f64 {
         match self {
-            Aliasing::RealShift { shift_hz } => shift_hz,
+            SamplingMode::RealShift { shift_hz } => shift_hz,
             _ => 0.0,
         }
     }
@@ -74,10 +52,10 @@ impl Aliasing {
     pub fn band_hz(self, fs_hz: f64, sign: Sign) -> (f64, f64) {
         let half = fs_hz / 2.0;
         match (self, sign) {
-            (Aliasing::Iq, _) => (-half, half),
-            (Aliasing::RealShift { shift_hz }, _) => (-shift_hz, half - shift_hz),
-            (Aliasing::RealUnsigned, Sign::Positive) => (0.0, half),
-            (Aliasing::RealUnsigned, Sign::Negative) => (-half, 0.0),
+            (SamplingMode::Iq, _) => (-half, half),
+            (SamplingMode::RealShift { shift_hz }, _) => (-shift_hz, half - shift_hz),
+            (SamplingMode::RealUnsigned, Sign::Positive) => (0.0, half),
+            (SamplingMode::RealUnsigned, Sign::Negative) => (-half, 0.0),
         }
     }
 
@@ -93,12 +71,12 @@ impl Aliasing {
         }
         let half = fs_hz / 2.0;
         match self {
-            Aliasing::Iq => f64::INFINITY,
-            Aliasing::RealShift { shift_hz } => {
+            SamplingMode::Iq => f64::INFINITY,
+            SamplingMode::RealShift { shift_hz } => {
                 let p = fold(shift_hz + measured_hz, fs_hz);
                 p.min(half - p)
             }
-            Aliasing::RealUnsigned => half - fold(measured_hz, fs_hz),
+            SamplingMode::RealUnsigned => half - fold(measured_hz, fs_hz),
         }
     }
 
@@ -106,9 +84,9 @@ impl Aliasing {
     /// real unsigned sampling; ignored otherwise).
     pub fn observe(self, f_hz: f64, fs_hz: f64, sign: Sign) -> f64 {
         match self {
-            Aliasing::Iq => wrap(f_hz, fs_hz),
-            Aliasing::RealShift { shift_hz } => fold(shift_hz + f_hz, fs_hz) - shift_hz,
-            Aliasing::RealUnsigned => sign.factor() * fold(f_hz, fs_hz),
+            SamplingMode::Iq => wrap(f_hz, fs_hz),
+            SamplingMode::RealShift { shift_hz } => fold(shift_hz + f_hz, fs_hz) - shift_hz,
+            SamplingMode::RealUnsigned => sign.factor() * fold(f_hz, fs_hz),
         }
     }
 
@@ -127,7 +105,7 @@ impl Aliasing {
         self.candidates_with(measured_hz, fs_hz, lo_hz, hi_hz, out, false)
     }
 
-    /// [`Aliasing::candidates`]; with `assumed_sign`, real unsigned sampling keeps only the
+    /// [`SamplingMode::candidates`]; with `assumed_sign`, real unsigned sampling keeps only the
     /// candidates of the reported (assumed) sign — an acquisition with no track takes the
     /// configured sign pattern as given, where tracking lets the prediction decide a sign
     /// through zero. A reading of exactly 0 allows both.
@@ -142,7 +120,9 @@ impl Aliasing {
     ) -> Result<usize, TooManyCandidates> {
         let mut n = 0usize;
         let sign = match self {
-            Aliasing::RealUnsigned if assumed_sign && measured_hz != 0.0 => measured_hz.signum(),
+            SamplingMode::RealUnsigned if assumed_sign && measured_hz != 0.0 => {
+                measured_hz.signum()
+            }
             _ => 0.0,
         };
         let mut push = |f: f64, n: &mut usize| -> Result<(), TooManyCandidates> {
@@ -162,12 +142,12 @@ impl Aliasing {
         // Base values b with f = b + k·fs.
         let s = self.shift();
         let (bases, count) = match self {
-            Aliasing::Iq => ([measured_hz, 0.0], 1),
-            Aliasing::RealShift { .. } => {
+            SamplingMode::Iq => ([measured_hz, 0.0], 1),
+            SamplingMode::RealShift { .. } => {
                 let p = measured_hz + s;
                 ([p - s, -p - s], 2)
             }
-            Aliasing::RealUnsigned => {
+            SamplingMode::RealUnsigned => {
                 let p = measured_hz.abs();
                 ([p, -p], 2)
             }
@@ -208,10 +188,10 @@ mod tests {
     use super::*;
 
     const FS: f64 = 10e6;
-    const MODES: [Aliasing; 3] = [
-        Aliasing::Iq,
-        Aliasing::RealShift { shift_hz: 2.5e6 },
-        Aliasing::RealUnsigned,
+    const MODES: [SamplingMode; 3] = [
+        SamplingMode::Iq,
+        SamplingMode::RealShift { shift_hz: 2.5e6 },
+        SamplingMode::RealUnsigned,
     ];
 
     /// A sample rate so small that k·fs spans more than 2^53 steps between the bounds'
@@ -235,15 +215,15 @@ mod tests {
     #[test]
     fn observe_is_identity_inside_the_band_and_aliases_outside() {
         // In band: reported as itself (exact arithmetic on these values).
-        assert_eq!(Aliasing::Iq.observe(4.0e6, FS, Sign::Positive), 4.0e6);
-        assert_eq!(Aliasing::Iq.observe(6.0e6, FS, Sign::Positive), -4.0e6);
-        let shift = Aliasing::RealShift { shift_hz: 2.5e6 };
+        assert_eq!(SamplingMode::Iq.observe(4.0e6, FS, Sign::Positive), 4.0e6);
+        assert_eq!(SamplingMode::Iq.observe(6.0e6, FS, Sign::Positive), -4.0e6);
+        let shift = SamplingMode::RealShift { shift_hz: 2.5e6 };
         assert_eq!(shift.observe(-2.0e6, FS, Sign::Positive), -2.0e6);
         // 3 MHz + 2.5 MHz = 5.5 MHz folds to 4.5 MHz, reported as 2 MHz.
         assert_eq!(shift.observe(3.0e6, FS, Sign::Positive), 2.0e6);
         // −3 MHz + 2.5 MHz = −0.5 MHz folds to +0.5 MHz, reported as −2 MHz.
         assert_eq!(shift.observe(-3.0e6, FS, Sign::Positive), -2.0e6);
-        let u = Aliasing::RealUnsigned;
+        let u = SamplingMode::RealUnsigned;
         assert_eq!(u.observe(-3.0e6, FS, Sign::Negative), -3.0e6);
         assert_eq!(u.observe(6.0e6, FS, Sign::Positive), 4.0e6);
         assert_eq!(
@@ -275,7 +255,7 @@ mod tests {
                     for c in &out[..n] {
                         let back = mode.observe(*c, FS, sign);
                         // Real unsigned loses the sign: compare magnitudes there.
-                        let same = if mode == Aliasing::RealUnsigned {
+                        let same = if mode == SamplingMode::RealUnsigned {
                             (back.abs() - m.abs()).abs() < 1.0
                         } else {
                             (back - m).abs() < 1.0
@@ -290,20 +270,20 @@ mod tests {
     #[test]
     fn iq_candidates_are_fs_apart_and_a_wide_window_is_refused() {
         let mut out = [0.0; MAX_CANDIDATES];
-        let n = Aliasing::Iq
+        let n = SamplingMode::Iq
             .candidates(1.0e6, FS, -20e6, 20e6, &mut out)
             .unwrap();
         assert_eq!(&out[..n], &[-19e6, -9e6, 1e6, 11e6]);
         assert_eq!(
-            Aliasing::Iq.candidates(1.0e6, FS, -1e9, 1e9, &mut out),
+            SamplingMode::Iq.candidates(1.0e6, FS, -1e9, 1e9, &mut out),
             Err(TooManyCandidates)
         );
         assert_eq!(
-            Aliasing::Iq.candidates(1.0e6, FS, 2e6, 1e6, &mut out),
+            SamplingMode::Iq.candidates(1.0e6, FS, 2e6, 1e6, &mut out),
             Ok(0),
             "empty window"
         );
-        let n = Aliasing::Iq
+        let n = SamplingMode::Iq
             .candidates(1.0e6, 0.0, -20e6, 20e6, &mut out)
             .unwrap();
         assert_eq!(&out[..n], &[1e6], "no sample rate: as reported");
@@ -312,7 +292,7 @@ mod tests {
     #[test]
     fn the_assumed_sign_keeps_only_candidates_of_that_sign() {
         let mut out = [0.0; MAX_CANDIDATES];
-        let u = Aliasing::RealUnsigned;
+        let u = SamplingMode::RealUnsigned;
         let n = u.candidates(1e6, FS, -12e6, 12e6, &mut out).unwrap();
         assert_eq!(&out[..n], &[-11e6, -9e6, -1e6, 1e6, 9e6, 11e6]);
         let n = u
@@ -328,12 +308,21 @@ mod tests {
     #[test]
     fn fold_distance_is_measured_from_the_folds_each_mode_has() {
         // Exact arithmetic on these values (sums of multiples of 0.5 MHz).
-        assert_eq!(Aliasing::Iq.fold_distance_hz(4.9e6, FS), f64::INFINITY);
-        assert_eq!(Aliasing::RealUnsigned.fold_distance_hz(4.5e6, FS), 0.5e6);
-        assert_eq!(Aliasing::RealUnsigned.fold_distance_hz(-4.5e6, FS), 0.5e6);
+        assert_eq!(SamplingMode::Iq.fold_distance_hz(4.9e6, FS), f64::INFINITY);
+        assert_eq!(
+            SamplingMode::RealUnsigned.fold_distance_hz(4.5e6, FS),
+            0.5e6
+        );
+        assert_eq!(
+            SamplingMode::RealUnsigned.fold_distance_hz(-4.5e6, FS),
+            0.5e6
+        );
         // Near 0 Hz the unsigned fold is the assumed sign's: measured from fs/2 only.
-        assert_eq!(Aliasing::RealUnsigned.fold_distance_hz(0.5e6, FS), 4.5e6);
-        let shift = Aliasing::RealShift { shift_hz: 2.5e6 };
+        assert_eq!(
+            SamplingMode::RealUnsigned.fold_distance_hz(0.5e6, FS),
+            4.5e6
+        );
+        let shift = SamplingMode::RealShift { shift_hz: 2.5e6 };
         // Tone at 2.5 + 2 = 4.5 MHz: 0.5 MHz below fs/2; at 2.5 − 2 = 0.5 MHz: 0.5 above 0.
         assert_eq!(shift.fold_distance_hz(2.0e6, FS), 0.5e6);
         assert_eq!(shift.fold_distance_hz(-2.0e6, FS), 0.5e6);
@@ -345,7 +334,7 @@ mod tests {
     fn a_tone_at_a_fold_gives_one_candidate_not_two() {
         let mut out = [0.0; MAX_CANDIDATES];
         // Real unsigned at exactly fs/2: +5 MHz and −5 MHz + 10 MHz coincide.
-        let n = Aliasing::RealUnsigned
+        let n = SamplingMode::RealUnsigned
             .candidates(5.0e6, FS, 0.0, 9.0e6, &mut out)
             .unwrap();
         assert_eq!(&out[..n], &[5.0e6]);

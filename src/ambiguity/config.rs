@@ -22,6 +22,16 @@ pub enum Acquire {
     CoarseSpeed,
 }
 
+/// For people, as in the TOML: `in-band`, `coarse-speed`.
+impl std::fmt::Display for Acquire {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Acquire::InBand => "in-band",
+            Acquire::CoarseSpeed => "coarse-speed",
+        })
+    }
+}
+
 /// `[ambiguity]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

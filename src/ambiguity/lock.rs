@@ -455,9 +455,10 @@ fn on_prediction(s: &crate::solve::Solution, prior: &Prior, gate: f64) -> bool {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::ambiguity::{Aliasing, AmbiguityConfig};
+    use crate::ambiguity::AmbiguityConfig;
     use crate::dsp::Sign;
     use crate::geometry::{Attitude, Geometry, GeometryConfig};
+    use crate::sampling::SamplingMode;
 
     const SIGNS: [Sign; 3] = [Sign::Negative, Sign::Positive, Sign::Positive];
 
@@ -467,7 +468,7 @@ mod tests {
         (g, Lock::new(r))
     }
 
-    fn seen(g: &Geometry, a: Aliasing, fs: f64, vx: f64) -> [f64; 3] {
+    fn seen(g: &Geometry, a: SamplingMode, fs: f64, vx: f64) -> [f64; 3] {
         let f = g.forward(&Vector3::new(vx, 0.0, 0.0), &Attitude::LEVEL);
         [0, 1, 2].map(|i| a.observe(f[i], fs, SIGNS[i]))
     }
@@ -477,7 +478,7 @@ mod tests {
     fn drive(
         g: &Geometry,
         l: &mut Lock,
-        a: Aliasing,
+        a: SamplingMode,
         fs: f64,
         blocks: u64,
         speed: impl Fn(f64) -> f64,
@@ -518,7 +519,7 @@ mod tests {
                 48.0 - 6.0 * (t - 3.0)
             }
         };
-        let (ok, wrong) = drive(&g, &mut l, Aliasing::Iq, 40e6, 6000, v, |_| None);
+        let (ok, wrong) = drive(&g, &mut l, SamplingMode::Iq, 40e6, 6000, v, |_| None);
         assert_eq!(wrong, 0);
         assert_eq!(ok, 6000, "every block resolved");
         assert_eq!(l.counters, Counters::default());
@@ -528,13 +529,13 @@ mod tests {
     fn a_start_above_the_band_waits_for_a_coarse_speed() {
         let (g, mut l) = lock(AmbiguityConfig::default());
         // 45 m/s from the start: nothing accepted in the first second.
-        let (ok, _) = drive(&g, &mut l, Aliasing::Iq, 40e6, 1000, |_| 45.0, |_| None);
+        let (ok, _) = drive(&g, &mut l, SamplingMode::Iq, 40e6, 1000, |_| 45.0, |_| None);
         assert_eq!(ok, 0);
         assert_eq!(l.state(), LockState::Unlocked);
         // A coarse speed from t = 0.5 s on: locked from then, and right.
         let (g, mut l) = lock(AmbiguityConfig::default());
         let coarse = |t: f64| (t >= 0.5).then_some(44.2);
-        let (ok, wrong) = drive(&g, &mut l, Aliasing::Iq, 40e6, 1000, |_| 45.0, coarse);
+        let (ok, wrong) = drive(&g, &mut l, SamplingMode::Iq, 40e6, 1000, |_| 45.0, coarse);
         assert_eq!((ok, wrong), (500, 0));
     }
 
@@ -544,7 +545,7 @@ mod tests {
     /// disagrees, drops the wrong lock and locks on the truth.
     #[test]
     fn a_coarse_speed_corrects_a_wrong_start_up_assumption() {
-        let a = Aliasing::RealUnsigned;
+        let a = SamplingMode::RealUnsigned;
         let (g, mut l) = lock(AmbiguityConfig::default());
         let coarse = |t: f64| (t >= 0.1).then_some(14.3);
         let mut wrong_after = 0;
@@ -576,7 +577,7 @@ mod tests {
     /// beam's mirror alone is a plausible vy/vz within the envelope.
     #[test]
     fn a_start_just_above_a_real_band_is_refused() {
-        let a = Aliasing::RealUnsigned;
+        let a = SamplingMode::RealUnsigned;
         let (g, mut l) = lock(AmbiguityConfig::default());
         let (ok, _) = drive(&g, &mut l, a, 10e6, 1000, |_| 11.0, |_| None);
         assert_eq!(ok, 0);
@@ -592,7 +593,7 @@ mod tests {
     /// fore/aft pair 1 and 2 does, and the next complete measurement tracks.
     #[test]
     fn a_lock_needs_vx_from_the_beams() {
-        let a = Aliasing::Iq;
+        let a = SamplingMode::Iq;
         let (g, mut l) = lock(AmbiguityConfig::default());
         let f = seen(&g, a, 40e6, 10.0);
         let m = Measured {
@@ -633,7 +634,7 @@ mod tests {
         let (ok, _) = drive(
             &g,
             &mut l,
-            Aliasing::RealUnsigned,
+            SamplingMode::RealUnsigned,
             10e6,
             200,
             |_| 7.0,
@@ -642,7 +643,7 @@ mod tests {
         assert_eq!(ok, 0);
         // I/Q at 40 MS/s at 30 m/s: the alias 106 m/s is beyond max_speed 100: unique.
         let (g, mut l) = lock(cfg);
-        let (ok, wrong) = drive(&g, &mut l, Aliasing::Iq, 40e6, 200, |_| 30.0, |_| None);
+        let (ok, wrong) = drive(&g, &mut l, SamplingMode::Iq, 40e6, 200, |_| 30.0, |_| None);
         assert_eq!((ok, wrong), (200, 0));
     }
 
@@ -651,7 +652,7 @@ mod tests {
     /// start-up assumption is then spent, so an in-band reading no longer locks by itself.
     #[test]
     fn persistent_implausible_jumps_lose_the_lock() {
-        let a = Aliasing::Iq;
+        let a = SamplingMode::Iq;
         let (g, mut l) = lock(AmbiguityConfig::default());
         let (ok, _) = drive(&g, &mut l, a, 40e6, 10, |_| 20.0, |_| None);
         assert_eq!(ok, 10);

@@ -5,7 +5,7 @@
 //! (real unsigned). Above the band the tone aliases: at 40 MS/s I/Q, 45 m/s straight ahead
 //! reads as −31.4 m/s with every beam consistent with the others. This module owns
 //!
-//! - the aliasing model of each sampling mode ([`Aliasing`]: forward, and every true shift a
+//! - the aliasing model of each sampling mode ([`SamplingMode`](crate::sampling::SamplingMode): forward, and every true shift a
 //!   reported one allows);
 //! - the resolution of one measurement against a prior — a filter's prediction with its σ,
 //!   or a coarse speed from the vehicle bus — using the physical limits of `[ambiguity]`
@@ -18,15 +18,16 @@
 //! Pure and allocation-free per measurement; time comes in as head nanoseconds.
 //!
 //! ```
-//! use tldv::ambiguity::{Aliasing, AmbiguityConfig, Measured, Prior, Resolver, Selection, Verdict};
+//! use tldv::ambiguity::{AmbiguityConfig, Measured, Prior, Resolver, Selection, Verdict};
+//! use tldv::sampling::SamplingMode;
 //! use tldv::geometry::{Attitude, GeometryConfig};
 //! use nalgebra::Vector3;
 //! let g = GeometryConfig::default().build()?;
 //! let r = Resolver::new(&g, &AmbiguityConfig::default())?;
 //! // 45 m/s straight ahead, sampled I/Q at 40 MS/s: every beam aliases.
 //! let truth = g.forward(&Vector3::new(45.0, 0.0, 0.0), &Attitude::LEVEL);
-//! let seen: Vec<f64> = truth.iter().map(|&f| Aliasing::Iq.observe(f, 40e6, tldv::dsp::Sign::Positive)).collect();
-//! let m = Measured { aliasing: Aliasing::Iq, fs_hz: 40e6, doppler_hz: &seen, valid: &[true; 3], sigma_hz: &[Some(1e3); 3], fold_guard_hz: &[] };
+//! let seen: Vec<f64> = truth.iter().map(|&f| SamplingMode::Iq.observe(f, 40e6, tldv::dsp::Sign::Positive)).collect();
+//! let m = Measured { aliasing: SamplingMode::Iq, fs_hz: 40e6, doppler_hz: &seen, valid: &[true; 3], sigma_hz: &[Some(1e3); 3], fold_guard_hz: &[] };
 //! // As measured it is −31.4 m/s, a reverse speed no car does: refused.
 //! assert!(!r.resolve(&m, None, Selection::Track).verdict.is_accepted());
 //! // With a coarse speed of 44 m/s it unwraps to 45 m/s.
@@ -45,7 +46,7 @@ mod resolve;
 #[cfg(test)]
 mod sweep_tests;
 
-pub use alias::{fold, wrap, Aliasing, TooManyCandidates, MAX_CANDIDATES};
+pub use alias::{fold, wrap, TooManyCandidates, MAX_CANDIDATES};
 pub use config::{Acquire, AmbiguityConfig};
 pub use lock::{Basis, Counters, Lock, LockState, Step};
 pub use predict::Predictor;

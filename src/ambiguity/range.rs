@@ -13,7 +13,7 @@
 //! The longest gap bridged is `step / a_max`; as long as every dropout (plus one block) is
 //! shorter, the speed range is the vehicle's envelope (`max_speed_mps`), not the band.
 
-use super::alias::Aliasing;
+use crate::sampling::SamplingMode;
 use serde::Serialize;
 
 /// What bounds tracking: the acceleration limit, the block rate, the dropouts to survive.
@@ -53,15 +53,15 @@ pub struct TrackingRange {
 /// The tracking figures for `aliasing` at `fs_hz` with wavelength `wavelength_m`, given the
 /// band's own unambiguous speed `unambiguous_mps` (from the design report).
 pub fn tracking_range(
-    aliasing: Aliasing,
+    aliasing: SamplingMode,
     wavelength_m: f64,
     fs_hz: f64,
     unambiguous_mps: f64,
     limits: &TrackingLimits,
 ) -> TrackingRange {
     let spacing = match aliasing {
-        Aliasing::Iq => fs_hz,
-        Aliasing::RealShift { .. } | Aliasing::RealUnsigned => fs_hz / 2.0,
+        SamplingMode::Iq => fs_hz,
+        SamplingMode::RealShift { .. } | SamplingMode::RealUnsigned => fs_hz / 2.0,
     };
     // Half the spacing, in m/s along a beam (Doppler 2/λ per m/s).
     let step = spacing / 2.0 * wavelength_m / 2.0;
@@ -97,13 +97,13 @@ mod tests {
     #[test]
     fn iq_at_40_msps_bridges_a_second_and_real_at_10_msps_an_eighth() {
         // I/Q: λ fs / 4 = 1550e-9 · 40e6 / 4 = 15.5 m/s; / 15 m/s² = 1.0333 s (relative 1e-12).
-        let r = tracking_range(Aliasing::Iq, 1550e-9, 40e6, 38.2, &LIMITS);
+        let r = tracking_range(SamplingMode::Iq, 1550e-9, 40e6, 38.2, &LIMITS);
         assert!((r.max_step_along_beam_mps / 15.5 - 1.0).abs() < 1e-12);
         assert!((r.max_gap_ms / 1_033.333_333_333 - 1.0).abs() < 1e-9);
         assert!(r.dropout_bridged);
         assert_eq!(r.tracked_speed_mps, 100.0);
         // Real unsigned: λ fs / 8 = 1.9375 m/s, 129.2 ms at 15 m/s².
-        let r = tracking_range(Aliasing::RealUnsigned, 1550e-9, 10e6, 9.55, &LIMITS);
+        let r = tracking_range(SamplingMode::RealUnsigned, 1550e-9, 10e6, 9.55, &LIMITS);
         assert!((r.max_step_along_beam_mps / 1.9375 - 1.0).abs() < 1e-12);
         assert!((r.max_gap_ms / 129.166_666_667 - 1.0).abs() < 1e-9);
         // A 200 ms dropout is not bridged: the range falls back to the band.
@@ -111,7 +111,7 @@ mod tests {
             max_dropout_s: 0.2,
             ..LIMITS
         };
-        let r = tracking_range(Aliasing::RealUnsigned, 1550e-9, 10e6, 9.55, &long);
+        let r = tracking_range(SamplingMode::RealUnsigned, 1550e-9, 10e6, 9.55, &long);
         assert!(!r.dropout_bridged);
         assert_eq!(r.tracked_speed_mps, 9.55);
     }

@@ -1,7 +1,7 @@
 //! Alias resolution of one measurement: which true Doppler each beam saw, from a predicted
 //! velocity and the consistency of the beams with each other, or a refusal with its reason.
 //!
-//! Every beam's measured value allows several true values ([`Aliasing::candidates`]). Around
+//! Every beam's measured value allows several true values ([`SamplingMode::candidates`]). Around
 //! a prior (a filter's prediction or a coarse speed) only those inside the *physical window*
 //! are kept: per axis `gate·σ + a_max·Δt` (σ of prediction and measurement, `a_max` the
 //! configured acceleration limit, `Δt` the head time since the last accepted measurement),
@@ -24,9 +24,10 @@
 //! Allocation-free: candidates live in fixed arrays, the solve uses [`Solver`]'s tabulated
 //! subsets, the covariance is an 8×8 stack matrix.
 
-use super::alias::{Aliasing, MAX_CANDIDATES};
+use super::alias::MAX_CANDIDATES;
 use super::config::AmbiguityConfig;
 use crate::geometry::Geometry;
+use crate::sampling::SamplingMode;
 use crate::solve::{ComponentStatus, Solution, SolveError, Solver, MAX_BEAMS};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
@@ -107,7 +108,7 @@ pub enum Selection {
 #[derive(Debug, Clone, Copy)]
 pub struct Measured<'a> {
     /// How the head's sampling aliases.
-    pub aliasing: Aliasing,
+    pub aliasing: SamplingMode,
     /// Sample rate of the record (Hz); 0 when unknown (then no alias is considered).
     pub fs_hz: f64,
     /// Reported (aliased) Doppler per beam, Hz; ignored where not valid.
@@ -117,7 +118,7 @@ pub struct Measured<'a> {
     /// Per-beam frequency σ (Hz); `None` where unknown.
     pub sigma_hz: &'a [Option<f64>],
     /// Per-beam fold guard (Hz): a real-sampled tone closer than this to a fold
-    /// ([`Aliasing::fold_distance_hz`]) overlaps its own mirror image, so its estimate is
+    /// ([`SamplingMode::fold_distance_hz`]) overlaps its own mirror image, so its estimate is
     /// biased toward the fold and which side it is on is unknown (see [`Measured::at_fold`]).
     /// Empty (or 0) where none is known.
     pub fold_guard_hz: &'a [f64],
@@ -391,7 +392,7 @@ impl Resolver {
     }
 
     /// The straight-ahead speed (m/s) at which the first beam's Doppler leaves the band that
-    /// `m`'s sampling reports as itself ([`Aliasing::band_hz`], the assumed sign of real
+    /// `m`'s sampling reports as itself ([`SamplingMode::band_hz`], the assumed sign of real
     /// unsigned sampling taken from the beam's direction); infinite without a sample rate.
     pub fn band_edge_mps(&self, m: &Measured<'_>) -> f64 {
         let g = self.solver.geometry();
@@ -419,7 +420,7 @@ impl Resolver {
 
     /// [`Resolver::resolve`] with the envelope's top speed lowered to `max_speed_mps` (an
     /// acquisition that assumes the vehicle is no faster than that); `assumed_sign`: real
-    /// unsigned candidates keep the reported sign ([`Aliasing::candidates_with`]).
+    /// unsigned candidates keep the reported sign ([`SamplingMode::candidates_with`]).
     pub(crate) fn resolve_below(
         &self,
         m: &Measured<'_>,
@@ -603,11 +604,11 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
     use rand_distr::StandardNormal;
 
-    const MODES: [(Aliasing, f64); 4] = [
-        (Aliasing::Iq, 40e6),
-        (Aliasing::Iq, 20e6),
-        (Aliasing::RealShift { shift_hz: 2.5e6 }, 10e6),
-        (Aliasing::RealUnsigned, 10e6),
+    const MODES: [(SamplingMode, f64); 4] = [
+        (SamplingMode::Iq, 40e6),
+        (SamplingMode::Iq, 20e6),
+        (SamplingMode::RealShift { shift_hz: 2.5e6 }, 10e6),
+        (SamplingMode::RealUnsigned, 10e6),
     ];
     const SIGNS: [Sign; 3] = [Sign::Negative, Sign::Positive, Sign::Positive];
 
@@ -620,7 +621,7 @@ mod tests {
     /// What the head reports for true velocity `v`, with Gaussian noise of `sigma_hz`.
     fn observe(
         g: &Geometry,
-        aliasing: Aliasing,
+        aliasing: SamplingMode,
         fs: f64,
         v: Vector3<f64>,
         sigma_hz: f64,
@@ -636,10 +637,10 @@ mod tests {
     }
 
     /// The speed straight ahead at which beams 2/3 reach the fold (fs/2, or fs/2 − shift).
-    fn edge_speed(g: &Geometry, aliasing: Aliasing, fs: f64) -> f64 {
+    fn edge_speed(g: &Geometry, aliasing: SamplingMode, fs: f64) -> f64 {
         let rate = g.forward(&Vector3::x(), &Attitude::LEVEL)[1];
         let edge = match aliasing {
-            Aliasing::RealShift { shift_hz } => (fs / 2.0 - shift_hz).min(shift_hz),
+            SamplingMode::RealShift { shift_hz } => (fs / 2.0 - shift_hz).min(shift_hz),
             _ => fs / 2.0,
         };
         edge / rate
@@ -655,11 +656,11 @@ mod tests {
 
     /// Distance (Hz) of the tone of true Doppler `f` from the nearest fold (0 or fs/2 in the
     /// folded spectrum) of a real sampling mode; infinite for I/Q, which has none.
-    fn fold_distance(aliasing: Aliasing, fs: f64, f: f64) -> f64 {
+    fn fold_distance(aliasing: SamplingMode, fs: f64, f: f64) -> f64 {
         let tone = match aliasing {
-            Aliasing::Iq => return f64::INFINITY,
-            Aliasing::RealShift { shift_hz } => shift_hz + f,
-            Aliasing::RealUnsigned => f,
+            SamplingMode::Iq => return f64::INFINITY,
+            SamplingMode::RealShift { shift_hz } => shift_hz + f,
+            SamplingMode::RealUnsigned => f,
         };
         let p = crate::ambiguity::fold(tone, fs);
         p.min(fs / 2.0 - p)
@@ -667,7 +668,7 @@ mod tests {
 
     /// Three valid beams, each with σ from `sigma_hz`.
     fn three_valid<'a>(
-        aliasing: Aliasing,
+        aliasing: SamplingMode,
         fs_hz: f64,
         doppler_hz: &'a [f64],
         sigma_hz: &'a [Option<f64>],
@@ -753,8 +754,8 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let (g, r) = setup();
         let v = Vector3::new(30.0, 0.0, 0.0);
-        let meas = observe(&g, Aliasing::Iq, 40e6, v, 0.0, &mut rng);
-        let m_ok = three_valid(Aliasing::Iq, 40e6, &meas, &[Some(1e3); 3]);
+        let meas = observe(&g, SamplingMode::Iq, 40e6, v, 0.0, &mut rng);
+        let m_ok = three_valid(SamplingMode::Iq, 40e6, &meas, &[Some(1e3); 3]);
         // A coarse speed of 30 m/s resolves the true measurement uniquely.
         let coarse = Prior::from_coarse_speed(30.0, r.config());
         let res = r.resolve(&m_ok, Some(&coarse), Selection::Unique);
@@ -762,7 +763,7 @@ mod tests {
         // The same with beam 1 replaced by a tone 12 MHz off (a spurious peak): no
         // combination of k explains all three beams inside the envelope.
         let mut bad = meas;
-        bad[0] = Aliasing::Iq.observe(meas[0] + 12e6, 40e6, Sign::Positive);
+        bad[0] = SamplingMode::Iq.observe(meas[0] + 12e6, 40e6, Sign::Positive);
         let m_bad = Measured {
             doppler_hz: &bad,
             ..m_ok
@@ -778,13 +779,13 @@ mod tests {
         // Predicted 20 m/s, measured 21 m/s 1 ms later: 1000 m/s², far above 15 m/s².
         let meas = observe(
             &g,
-            Aliasing::Iq,
+            SamplingMode::Iq,
             40e6,
             Vector3::new(21.0, 0.0, 0.0),
             0.0,
             &mut rng,
         );
-        let m = three_valid(Aliasing::Iq, 40e6, &meas, &[Some(1e3); 3]);
+        let m = three_valid(SamplingMode::Iq, 40e6, &meas, &[Some(1e3); 3]);
         let p = prior(Vector3::new(20.0, 0.0, 0.0), 0.01, 0.001);
         assert_eq!(
             r.resolve(&m, Some(&p), Selection::Track).verdict,
@@ -805,8 +806,8 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let (g, r) = setup();
         let v = Vector3::new(45.0, 0.0, 0.0);
-        let meas = observe(&g, Aliasing::Iq, 40e6, v, 1e3, &mut rng);
-        let m = three_valid(Aliasing::Iq, 40e6, &meas, &[Some(1e3); 3]);
+        let meas = observe(&g, SamplingMode::Iq, 40e6, v, 1e3, &mut rng);
+        let m = three_valid(SamplingMode::Iq, 40e6, &meas, &[Some(1e3); 3]);
         assert_eq!(
             r.resolve(&m, None, Selection::Track).verdict,
             Verdict::Rejected(Reason::OutOfEnvelope)
@@ -835,7 +836,7 @@ mod tests {
         let measure = |vx: f64, rng: &mut ChaCha8Rng| {
             observe(
                 &g,
-                Aliasing::RealUnsigned,
+                SamplingMode::RealUnsigned,
                 10e6,
                 Vector3::new(vx, 0.0, 0.0),
                 0.0,
@@ -843,7 +844,7 @@ mod tests {
             )
         };
         let meas = measure(14.5, &mut rng);
-        let m = three_valid(Aliasing::RealUnsigned, 10e6, &meas, &[Some(1e3); 3]);
+        let m = three_valid(SamplingMode::RealUnsigned, 10e6, &meas, &[Some(1e3); 3]);
         let as_measured = r.resolve(&m, None, Selection::Track);
         assert_eq!(as_measured.verdict, Verdict::InBand, "looks in band");
         let env = Prior::envelope(r.config());
@@ -877,8 +878,8 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let (g, r) = setup();
         for v in [Vector3::new(-0.8, 0.0, 0.0), Vector3::new(1.0, 1.1, 0.0)] {
-            let meas = observe(&g, Aliasing::RealUnsigned, 10e6, v, 500.0, &mut rng);
-            let m = three_valid(Aliasing::RealUnsigned, 10e6, &meas, &[Some(500.0); 3]);
+            let meas = observe(&g, SamplingMode::RealUnsigned, 10e6, v, 500.0, &mut rng);
+            let m = three_valid(SamplingMode::RealUnsigned, 10e6, &meas, &[Some(500.0); 3]);
             let as_measured = r.resolve(&m, None, Selection::Track).solution.unwrap();
             assert!(
                 (as_measured.velocity - v).amax() > 0.1,
@@ -896,7 +897,7 @@ mod tests {
     fn no_valid_beam_and_a_nan_prior_are_refused() {
         let (_, r) = setup();
         let m = Measured {
-            aliasing: Aliasing::Iq,
+            aliasing: SamplingMode::Iq,
             fs_hz: 40e6,
             doppler_hz: &[1e6, 2e6, 3e6],
             valid: &[false; 3],

@@ -17,9 +17,10 @@
 //! line width, block rate) from a seed printed on failure; `tools/band-sweep` runs the whole
 //! gateway on simulated samples for thousands of them.
 
-use super::{Aliasing, AmbiguityConfig, Lock, Measured, Resolver};
+use super::{AmbiguityConfig, Lock, Measured, Resolver};
 use crate::dsp::Sign;
 use crate::geometry::{Attitude, GeometryConfig};
+use crate::sampling::SamplingMode;
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -42,7 +43,7 @@ enum Kind {
 /// A drawn drive: sampling, keyframes `(t, vx, vy)` (piecewise linear), noise and gaps.
 #[derive(Debug)]
 struct Drive {
-    aliasing: Aliasing,
+    aliasing: SamplingMode,
     fs_hz: f64,
     kind: Kind,
     keys: Vec<(f64, f64, f64)>,
@@ -53,18 +54,21 @@ struct Drive {
     crossings: Vec<f64>,
 }
 
-fn edge_mps(aliasing: Aliasing, fs_hz: f64) -> f64 {
+fn edge_mps(aliasing: SamplingMode, fs_hz: f64) -> f64 {
     match aliasing {
-        Aliasing::RealShift { shift_hz } => shift_hz.min(fs_hz / 2.0 - shift_hz) / P_HZ_PER_MPS,
+        SamplingMode::RealShift { shift_hz } => shift_hz.min(fs_hz / 2.0 - shift_hz) / P_HZ_PER_MPS,
         _ => fs_hz / 2.0 / P_HZ_PER_MPS,
     }
 }
 
 fn draw(rng: &mut ChaCha8Rng) -> Drive {
     let (aliasing, fs_hz) = match rng.random_range(0..3) {
-        0 => (Aliasing::RealUnsigned, [5e6, 10e6][rng.random_range(0..2)]),
-        1 => (Aliasing::RealShift { shift_hz: 2.5e6 }, 10e6),
-        _ => (Aliasing::Iq, [20e6, 40e6][rng.random_range(0..2)]),
+        0 => (
+            SamplingMode::RealUnsigned,
+            [5e6, 10e6][rng.random_range(0..2)],
+        ),
+        1 => (SamplingMode::RealShift { shift_hz: 2.5e6 }, 10e6),
+        _ => (SamplingMode::Iq, [20e6, 40e6][rng.random_range(0..2)]),
     };
     let kind = [Kind::Up, Kind::UpDown, Kind::Hover, Kind::StartAbove][rng.random_range(0..4)];
     let edge = edge_mps(aliasing, fs_hz);
@@ -78,7 +82,7 @@ fn draw(rng: &mut ChaCha8Rng) -> Drive {
     let mut crossings = Vec::new();
     // Real modes start near standstill (a lock there needs no coarse speed), I/Q in band;
     // then a steady ramp at `accel` through the fold.
-    let approach = if aliasing == Aliasing::Iq {
+    let approach = if aliasing == SamplingMode::Iq {
         rng.random_range(0.6..0.8) * edge
     } else {
         rng.random_range(0.02..0.12) * edge
@@ -159,7 +163,7 @@ impl Drive {
     /// approach's acceleration, so a change there (a turn inside the guard reads exactly like
     /// a continued crossing) is not decided from frequencies; the known residual of issue 19.
     fn turns_at_fold(&self) -> bool {
-        if self.aliasing == Aliasing::Iq {
+        if self.aliasing == SamplingMode::Iq {
             return false;
         }
         let edge = edge_mps(self.aliasing, self.fs_hz);

@@ -5,10 +5,10 @@ use anyhow::Result;
 use tldv::ambiguity::TrackingLimits;
 use tldv::assemble::{build_encoder, build_pipeline, build_vehicle, send_plan};
 use tldv::config::InputSource;
-use tldv::design::{design, tracking, Sampling, SamplingPlan};
-use tldv::dsp::Direction;
+use tldv::design::{design, tracking, SamplingPlan};
 use tldv::gateway::schedule::Mode;
 use tldv::protocol::recording::RecordingReader;
+use tldv::sampling::SamplingMode;
 
 /// Flags of `tldv check`: the same as `tldv run`'s.
 #[derive(Debug, clap::Args)]
@@ -87,13 +87,18 @@ pub fn run(args: Args) -> Result<()> {
     // Real unsigned: the pipeline takes each beam's sign from input.sign_pattern (or the
     // scenario's / recording's).
     let direction = match d.direction {
-        Direction::RealUnsigned { .. } => {
-            format!("RealUnsigned, signs {:?}", pipeline.sign_pattern())
+        SamplingMode::RealUnsigned => {
+            let signs: Vec<String> = pipeline
+                .sign_pattern()
+                .iter()
+                .map(|s| s.to_string())
+                .collect();
+            format!("{}, signs {}", d.direction, signs.join(" "))
         }
-        other => format!("{other:?}"),
+        other => other.to_string(),
     };
     outln!(
-        "dsp      {direction}{from}, estimator {:?}, window {:?}, averaging {} block(s), min N·K·SNR {} dB",
+        "dsp      {direction}{from}, estimator {}, window {}, averaging {} block(s), min N·K·SNR {} dB",
         d.estimator,
         d.window,
         d.averaging_blocks,
@@ -123,11 +128,6 @@ fn print_ranges(
 ) -> Result<()> {
     // The pipeline's direction is already the scenario's or the recording's where they set
     // it (build_pipeline); the rate and block length come from the input when it knows them.
-    let direction = match d.direction {
-        Direction::Iq => Sampling::Iq,
-        Direction::RealShift { shift_hz } => Sampling::RealShift { shift_hz },
-        Direction::RealUnsigned { .. } => Sampling::Real,
-    };
     let (fs_hz, n, block_rate) = match &config.input.source {
         InputSource::Sim(name) => {
             let s = tldv::assemble::load_scenario(name)?;
@@ -140,7 +140,7 @@ fn print_ranges(
     let plan = SamplingPlan {
         fs_hz,
         n,
-        sampling: direction,
+        sampling: d.direction,
     };
     // Only the band figures are printed: a coarse resolution target (1 m/s) keeps the γ_max
     // part of the design from refusing fast sampling (40 MS/s cannot resolve 1 cm/s).
@@ -165,7 +165,7 @@ fn print_ranges(
         }
     );
     outln!(
-        "  (dropouts up to gating.input_timeout_ms; acquire = {:?})",
+        "  (dropouts up to gating.input_timeout_ms; acquire = \"{}\")",
         a.acquire
     );
     let vehicle = config.vehicle_config();
@@ -182,7 +182,7 @@ fn print_ranges(
     super::design::print_tracking(
         &t,
         &limits,
-        direction,
+        d.direction,
         r.max_speed_mps,
         a.start_above_band_factor,
     )?;

@@ -4,7 +4,8 @@ use super::geometry_args::{print_json, GeometryArgs, SamplingArgs};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 use tldv::ambiguity::{TrackingLimits, TrackingRange};
-use tldv::design::{design, tracking, DesignReport, Sampling, SamplingPlan};
+use tldv::design::{design, tracking, DesignReport, SamplingPlan};
+use tldv::sampling::SamplingMode;
 
 /// How the head samples the beat signal.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -59,9 +60,9 @@ pub fn run(args: Args) -> Result<()> {
     let (geometry, from) = args.geometry.build()?;
     let (fs_hz, n) = args.sampling.resolve(&from);
     let sampling = match (args.sampling_kind, args.shift_hz) {
-        (SamplingKind::Real, None) => Sampling::Real,
-        (SamplingKind::Iq, None) => Sampling::Iq,
-        (SamplingKind::RealShift, Some(shift_hz)) => Sampling::RealShift { shift_hz },
+        (SamplingKind::Real, None) => SamplingMode::RealUnsigned,
+        (SamplingKind::Iq, None) => SamplingMode::Iq,
+        (SamplingKind::RealShift, Some(shift_hz)) => SamplingMode::RealShift { shift_hz },
         (SamplingKind::RealShift, None) => {
             anyhow::bail!("--sampling-kind real-shift needs --shift-hz")
         }
@@ -166,7 +167,7 @@ struct WithTracking<'a> {
 pub fn print_tracking(
     t: &TrackingRange,
     limits: &TrackingLimits,
-    sampling: Sampling,
+    sampling: SamplingMode,
     edge_mps: f64,
     start_factor: f64,
 ) -> Result<()> {
@@ -198,7 +199,7 @@ pub fn print_tracking(
         );
     }
     let fast = start_factor * edge_mps;
-    if sampling == Sampling::Iq {
+    if sampling == SamplingMode::Iq {
         outln!(
             "    start above the band          up to {fast:.3} m/s ({start_factor}× the edge) reads \
              as a fast reverse speed or lies beyond the start-up assumption: no valid velocity \
@@ -214,7 +215,7 @@ pub fn print_tracking(
             (2.0 - start_factor) * edge_mps
         );
     }
-    if sampling == Sampling::Iq {
+    if sampling == SamplingMode::Iq {
         return Ok(());
     }
     outln!(

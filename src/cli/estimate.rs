@@ -10,7 +10,8 @@
 use anyhow::{bail, Context};
 use std::io::{BufWriter, Read, Write};
 use std::path::PathBuf;
-use tldv::dsp::{BeamEstimator, Direction, Estimate, EstimatorConfig, EstimatorKind, Sign, Window};
+use tldv::dsp::{BeamEstimator, Estimate, EstimatorConfig, EstimatorKind, Sign, Window};
+use tldv::sampling::SamplingMode;
 
 /// Sample format on the input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -109,14 +110,9 @@ fn config(a: &Args) -> anyhow::Result<EstimatorConfig> {
     let iq = matches!(a.format, Format::Ci16 | Format::Cf32);
     let direction = match (iq, a.shift_hz) {
         (true, Some(_)) => bail!("--shift-hz applies to real input only (format i16 or f32)"),
-        (true, None) => Direction::Iq,
-        (false, Some(shift_hz)) => Direction::RealShift { shift_hz },
-        (false, None) => Direction::RealUnsigned {
-            assumed_sign: match a.assume_sign {
-                SignArg::Positive => Sign::Positive,
-                SignArg::Negative => Sign::Negative,
-            },
-        },
+        (true, None) => SamplingMode::Iq,
+        (false, Some(shift_hz)) => SamplingMode::RealShift { shift_hz },
+        (false, None) => SamplingMode::RealUnsigned,
     };
     let mut cfg = EstimatorConfig {
         fs_hz: a.fs_hz,
@@ -129,6 +125,10 @@ fn config(a: &Args) -> anyhow::Result<EstimatorConfig> {
         estimator: EstimatorKind::from_name(&a.estimator)?,
         band_hz: a.band_hz.as_deref().map(parse_band).transpose()?,
         direction,
+        assumed_sign: match a.assume_sign {
+            SignArg::Positive => Sign::Positive,
+            SignArg::Negative => Sign::Negative,
+        },
         averaging_blocks: a.average,
         ..Default::default()
     };

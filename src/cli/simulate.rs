@@ -139,7 +139,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     env!("CARGO_PKG_VERSION"),
                     args.scenario.display()
                 ),
-                sampling: tldv::sampling::Sampling::of_scenario(&scenario).to_header_text(),
+                sampling: tldv::sampling::SamplingHeader::of_scenario(&scenario).to_header_text(),
             };
             Some(RecordingWriter::new(create(p)?, &info)?)
         }

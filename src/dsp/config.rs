@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 
 use super::DspError;
+use crate::sampling::SamplingMode;
 
 /// Window applied before the FFT used for the coarse peak search (and by the three-bin
 /// interpolators that read FFT bins).
@@ -32,6 +33,17 @@ impl Window {
                 0.35875 - 0.48829 * x.cos() + 0.14128 * (2.0 * x).cos() - 0.01168 * (3.0 * x).cos()
             }
         }
+    }
+}
+
+/// For people, as in the TOML: `rectangular`, `hann`, `blackman-harris`.
+impl fmt::Display for Window {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Window::Rectangular => "rectangular",
+            Window::Hann => "hann",
+            Window::BlackmanHarris => "blackman-harris",
+        })
     }
 }
 
@@ -107,6 +119,21 @@ impl EstimatorKind {
     }
 }
 
+/// For people: the kebab-case name, with the iterations of Aboutanios–Mulgrew
+/// (`aboutanios-mulgrew (1 iteration)`).
+impl fmt::Display for EstimatorKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())?;
+        match *self {
+            EstimatorKind::AboutaniosMulgrew { iterations: 1 } => f.write_str(" (1 iteration)"),
+            EstimatorKind::AboutaniosMulgrew { iterations } => {
+                write!(f, " ({iterations} iterations)")
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
 /// Sign of a Doppler shift.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -117,6 +144,16 @@ pub enum Sign {
     Negative,
 }
 
+/// For people: `+` or `−`.
+impl fmt::Display for Sign {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Sign::Positive => "+",
+            Sign::Negative => "−",
+        })
+    }
+}
+
 impl Sign {
     /// +1.0 or −1.0.
     pub fn factor(self) -> f64 {
@@ -124,94 +161,6 @@ impl Sign {
             Sign::Positive => 1.0,
             Sign::Negative => -1.0,
         }
-    }
-}
-
-/// How the sign of the Doppler shift is recovered (DESIGN §1).
-///
-/// In TOML: `"iq"`, `{ real-shift = { shift_hz = 2.5e6 } }`, or `{ real-unsigned =
-/// { assumed_sign = "positive" } }`; the bare string `"real-unsigned"` means an assumed
-/// positive sign (the service takes the sign per beam from `input.sign_pattern` anyway).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Direction {
-    /// Complex I/Q samples: signed over ±fs/2.
-    Iq,
-    /// Real samples with a known optical (Bragg) shift: Doppler = f_peak − shift_hz.
-    RealShift {
-        /// Optical frequency shift in Hz (zero speed sits here), 0 < shift < fs/2.
-        shift_hz: f64,
-    },
-    /// Real samples, no shift: |Doppler| only; the sign is assumed (and flagged).
-    RealUnsigned {
-        /// Sign given to the estimate.
-        assumed_sign: Sign,
-    },
-}
-
-/// The table forms of [`Direction`], as serde derives them (their errors name the fields).
-#[derive(Deserialize)]
-#[serde(rename_all = "kebab-case", deny_unknown_fields)]
-enum DirectionTable {
-    Iq,
-    RealShift { shift_hz: f64 },
-    RealUnsigned { assumed_sign: Sign },
-}
-
-impl<'de> Deserialize<'de> for Direction {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct V;
-        impl<'de> serde::de::Visitor<'de> for V {
-            type Value = Direction;
-            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-                f.write_str(
-                    "\"iq\", \"real-unsigned\", { real-shift = { shift_hz = … } } or \
-                     { real-unsigned = { assumed_sign = \"positive\" | \"negative\" } }",
-                )
-            }
-            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Direction, E> {
-                match v {
-                    "iq" => Ok(Direction::Iq),
-                    "real-unsigned" => Ok(Direction::RealUnsigned {
-                        assumed_sign: Sign::Positive,
-                    }),
-                    "real-shift" => Err(E::custom(
-                        "real-shift needs its shift: { real-shift = { shift_hz = … } }",
-                    )),
-                    other => Err(E::unknown_variant(
-                        other,
-                        &["iq", "real-shift", "real-unsigned"],
-                    )),
-                }
-            }
-            fn visit_map<A: serde::de::MapAccess<'de>>(self, m: A) -> Result<Direction, A::Error> {
-                let t =
-                    DirectionTable::deserialize(serde::de::value::MapAccessDeserializer::new(m))?;
-                Ok(match t {
-                    DirectionTable::Iq => Direction::Iq,
-                    DirectionTable::RealShift { shift_hz } => Direction::RealShift { shift_hz },
-                    DirectionTable::RealUnsigned { assumed_sign } => {
-                        Direction::RealUnsigned { assumed_sign }
-                    }
-                })
-            }
-        }
-        d.deserialize_any(V)
-    }
-}
-
-impl Default for Direction {
-    fn default() -> Self {
-        Direction::RealUnsigned {
-            assumed_sign: Sign::Positive,
-        }
-    }
-}
-
-impl Direction {
-    /// True for the real-sample modes.
-    pub fn is_real(self) -> bool {
-        !matches!(self, Direction::Iq)
     }
 }
 
@@ -245,8 +194,12 @@ pub struct EstimatorConfig {
     /// band less 2 bins at DC and at Nyquist. ([`Self::effective_band_hz`] keeps the 2-bin
     /// guard for I/Q too: it is the range `tldv design` calls unambiguous.)
     pub band_hz: Option<(f64, f64)>,
-    /// Direction mode.
-    pub direction: Direction,
+    /// How the head samples (the TOML key is `direction`, as it has always been).
+    pub direction: SamplingMode,
+    /// Real unsigned only: the sign given to the estimate (the service sets it per beam from
+    /// `input.sign_pattern`; not read from TOML).
+    #[serde(skip)]
+    pub assumed_sign: Sign,
     /// K: blocks of N whose power spectra are averaged for one estimate (1..=64). One call
     /// of an `estimate_*` method takes K·N samples.
     pub averaging_blocks: usize,
@@ -276,7 +229,8 @@ impl Default for EstimatorConfig {
             window: Window::default(),
             estimator: EstimatorKind::default(),
             band_hz: None,
-            direction: Direction::default(),
+            direction: SamplingMode::default(),
+            assumed_sign: Sign::Positive,
             averaging_blocks: 1,
             min_block_snr_db: 18.0,
             clip_level: 32767.0,
@@ -353,7 +307,7 @@ impl EstimatorConfig {
             _ => {}
         }
         let half = self.fs_hz / 2.0;
-        if let Direction::RealShift { shift_hz } = self.direction {
+        if let SamplingMode::RealShift { shift_hz } = self.direction {
             if !(shift_hz.is_finite() && shift_hz > 0.0 && shift_hz < half) {
                 return Err(bad(
                     "direction.shift_hz",
@@ -425,10 +379,10 @@ mod tests {
 
     #[derive(Serialize, Deserialize)]
     struct W {
-        direction: Direction,
+        direction: SamplingMode,
     }
 
-    fn parse(v: &str) -> Result<Direction, String> {
+    fn parse(v: &str) -> Result<SamplingMode, String> {
         toml::from_str::<W>(&format!("direction = {v}"))
             .map(|w| w.direction)
             .map_err(|e| e.to_string())
@@ -436,16 +390,15 @@ mod tests {
 
     #[test]
     fn direction_accepts_strings_and_tables_and_names_mistakes() {
-        let unsigned = |s| Direction::RealUnsigned { assumed_sign: s };
-        assert_eq!(parse("\"iq\""), Ok(Direction::Iq));
-        assert_eq!(parse("\"real-unsigned\""), Ok(unsigned(Sign::Positive)));
+        assert_eq!(parse("\"iq\""), Ok(SamplingMode::Iq));
+        assert_eq!(parse("\"real-unsigned\""), Ok(SamplingMode::RealUnsigned));
         assert_eq!(
             parse("{ real-unsigned = { assumed_sign = \"negative\" } }"),
-            Ok(unsigned(Sign::Negative))
+            Ok(SamplingMode::RealUnsigned)
         );
         assert_eq!(
             parse("{ real-shift = { shift_hz = 2.5e6 } }"),
-            Ok(Direction::RealShift { shift_hz: 2.5e6 })
+            Ok(SamplingMode::RealShift { shift_hz: 2.5e6 })
         );
         let e = parse("\"real-shift\"").unwrap_err();
         assert!(e.contains("shift_hz"), "{e}");
@@ -453,8 +406,14 @@ mod tests {
         assert!(e.contains("IQ") && e.contains("real-unsigned"), "{e}");
         let e = parse("{ real-shift = { shift_khz = 2500 } }").unwrap_err();
         assert!(e.contains("shift_khz"), "{e}");
+        let e = parse("{ real-unsigned = { assumed_sign = \"up\" } }").unwrap_err();
+        assert!(e.contains("up"), "{e}");
         // What serde writes back reads the same.
-        for d in [Direction::Iq, unsigned(Sign::Negative)] {
+        for d in [
+            SamplingMode::Iq,
+            SamplingMode::RealUnsigned,
+            SamplingMode::RealShift { shift_hz: 2.5e6 },
+        ] {
             let text = toml::to_string(&W { direction: d }).unwrap();
             let back: W = toml::from_str(&text).unwrap();
             assert_eq!(back.direction, d, "{text}");

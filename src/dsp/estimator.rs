@@ -10,11 +10,12 @@ use rustfft::{Fft, FftPlanner};
 use std::fmt;
 use std::sync::Arc;
 
-use super::config::{Direction, EstimatorConfig, EstimatorKind, Window};
+use super::config::{EstimatorConfig, EstimatorKind, Window};
 use super::dtft::{dirichlet, padded_len, Dtft};
 use super::interp::{crlb_var_hz2, jacobsen, three_bin_offset};
 use super::line::{self, KAPPA};
 use super::DspError;
+use crate::sampling::SamplingMode;
 
 /// A line at least this wide (FWHM, bins, smoothed over the last blocks) is treated as a
 /// broadened line: gated on its integrated power and estimated at its power centroid.
@@ -126,7 +127,7 @@ pub struct Estimate {
     pub block_snr_db: Option<f64>,
     /// Interpolated peak frequency in Hz of the sampled signal (before shift / sign).
     pub peak_hz: Option<f64>,
-    /// True when the sign of `result` is assumed (`Direction::RealUnsigned`).
+    /// True when the sign of `result` is assumed (`SamplingMode::RealUnsigned`).
     pub sign_assumed: bool,
     /// Standard deviation of the frequency in Hz: the CRLB at the estimated SNR (the
     /// interpolators reach it within ~1–15 %, see docs/performance.md) plus the scatter a
@@ -478,7 +479,7 @@ impl BeamEstimator {
     }
 
     fn sign_assumed(&self) -> bool {
-        matches!(self.cfg.direction, Direction::RealUnsigned { .. })
+        matches!(self.cfg.direction, SamplingMode::RealUnsigned)
     }
 
     /// The input's kind (real / I/Q) does not match the configured direction.
@@ -701,9 +702,9 @@ impl BeamEstimator {
             })
         } else {
             Ok(match self.cfg.direction {
-                Direction::Iq => peak_hz,
-                Direction::RealShift { shift_hz } => peak_hz - shift_hz,
-                Direction::RealUnsigned { assumed_sign } => assumed_sign.factor() * peak_hz,
+                SamplingMode::Iq => peak_hz,
+                SamplingMode::RealShift { shift_hz } => peak_hz - shift_hz,
+                SamplingMode::RealUnsigned => self.cfg.assumed_sign.factor() * peak_hz,
             })
         };
         let opt = |v: f64| v.is_finite().then_some(v);

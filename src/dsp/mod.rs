@@ -14,8 +14,9 @@
 //! speckle too. A pure tone takes exactly the path it took before.
 //!
 //! ```
-//! use tldv::dsp::{BeamEstimator, EstimatorConfig, Direction};
-//! let cfg = EstimatorConfig { fs_hz: 10e6, n: 1024, direction: Direction::Iq,
+//! use tldv::dsp::{BeamEstimator, EstimatorConfig};
+//! use tldv::sampling::SamplingMode;
+//! let cfg = EstimatorConfig { fs_hz: 10e6, n: 1024, direction: SamplingMode::Iq,
 //!                             ..Default::default() };
 //! let mut est = BeamEstimator::new(&cfg).unwrap();
 //! let f = 1.234_5e6;
@@ -41,7 +42,7 @@ mod interp;
 mod line;
 pub mod synth;
 
-pub use config::{Direction, EstimatorConfig, EstimatorKind, Sign, Window};
+pub use config::{EstimatorConfig, EstimatorKind, Sign, Window};
 pub use dtft::Dtft;
 pub use estimator::{BeamEstimator, Estimate, FftPlans, Invalid, Sample, WIDE_LINE_BINS};
 pub use interp::{

@@ -8,10 +8,10 @@
 //! Pure: no sockets, no tokio.
 
 use super::tracker::Measurement;
-use crate::ambiguity::Aliasing;
-use crate::dsp::{BeamEstimator, Direction, Estimate, EstimatorConfig, FftPlans, Sample, Sign};
+use crate::dsp::{BeamEstimator, Estimate, EstimatorConfig, FftPlans, Sample, Sign};
 use crate::protocol::record::SampleFormat;
 use crate::protocol::{self, ProtocolError, RecordKind, RecordView};
+use crate::sampling::SamplingMode;
 use thiserror::Error;
 
 /// Why a record produced no measurement.
@@ -106,9 +106,9 @@ impl Pipeline {
         let mut m = Measurement::empty(self.beams, h.timestamp_ns, h.sequence);
         m.fs_hz = h.sample_rate_hz;
         m.aliasing = match h.kind {
-            RecordKind::IqSamples => Aliasing::Iq,
+            RecordKind::IqSamples => SamplingMode::Iq,
             // Real samples and frequencies the head estimated: the configured sampling.
-            RecordKind::RealSamples | RecordKind::Doppler => Aliasing::from(self.dsp.direction),
+            RecordKind::RealSamples | RecordKind::Doppler => self.dsp.direction,
         };
         match h.kind {
             RecordKind::Doppler => {
@@ -145,16 +145,15 @@ impl Pipeline {
         }
         cfg.n = n as usize / k;
         if complex {
-            cfg.direction = Direction::Iq;
-        } else if cfg.direction == Direction::Iq {
+            cfg.direction = SamplingMode::Iq;
+        } else if cfg.direction == SamplingMode::Iq {
             return Err(PipelineError::RealWithIq);
         }
         let mut estimators = Vec::with_capacity(self.beams);
         for b in 0..self.beams {
             let mut c = cfg.clone();
-            if let Direction::RealUnsigned { .. } = c.direction {
-                let sign = self.sign_pattern.get(b).copied().unwrap_or(Sign::Positive);
-                c.direction = Direction::RealUnsigned { assumed_sign: sign };
+            if c.direction == SamplingMode::RealUnsigned {
+                c.assumed_sign = self.sign_pattern.get(b).copied().unwrap_or(Sign::Positive);
             }
             let est = BeamEstimator::with_plans(&c, &mut self.plans);
             estimators.push(est.map_err(|source| PipelineError::Dsp { fs_hz, n, source })?);

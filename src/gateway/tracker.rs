@@ -18,11 +18,12 @@
 
 use super::head_clock::{HeadClock, HeadTimeline};
 use crate::ambiguity::{
-    Aliasing, AmbiguityConfig, Basis, Lock, LockState, Measured, Reason, Resolver, Step, Verdict,
+    AmbiguityConfig, Basis, Lock, LockState, Measured, Reason, Resolver, Step, Verdict,
 };
 use crate::filter::{
     AxisMeasurement, FilterConfig, FilterError, FilterMode, Outcome, VelocityFilter,
 };
+use crate::sampling::SamplingMode;
 use crate::signals::{AmbiguitySignals, DopplerSignal, GatewaySignals, InfoSignals, SensorState};
 use crate::solve::{ComponentStatus, Solution, SolveError, Solver, MAX_BEAMS};
 use serde::{Deserialize, Serialize};
@@ -55,7 +56,7 @@ pub struct Measurement {
     /// Spectral resolution of the estimate (Hz, fs/N) for sample records; 0 when unknown.
     pub bin_hz: f64,
     /// How the head's sampling aliases the Doppler shifts.
-    pub aliasing: Aliasing,
+    pub aliasing: SamplingMode,
 }
 
 /// Fold guard of a real-sampled beam in FFT bins: a clean tone's window lobe overlaps its
@@ -95,7 +96,7 @@ impl Measurement {
             sign_assumed: false,
             fs_hz: 0.0,
             bin_hz: 0.0,
-            aliasing: Aliasing::Iq,
+            aliasing: SamplingMode::Iq,
         }
     }
 }

@@ -19,7 +19,7 @@
 //!
 //! Out of band (`allow_out_of_band = true`) both alias as a real head would: the sampled
 //! tone wraps modulo fs (I/Q) or folds at 0 and fs/2 (real), and a Doppler record carries
-//! what the head's estimator would report ([`crate::ambiguity::Aliasing::observe`]), while
+//! what the head's estimator would report ([`crate::sampling::SamplingMode::observe`]), while
 //! the truth keeps the true shift.
 //!
 //! **SNR** is per sample: complex `ρ = A²/σ²` (σ² the total complex noise variance, σ²/2 per

@@ -3,9 +3,9 @@
 
 use super::motion::{Keyframe, MotionProfile, MotionState};
 use super::SimError;
-use crate::ambiguity::Aliasing;
 use crate::geometry::{Attitude, Geometry, GeometryConfig};
 use crate::protocol::{CRC_LEN, HEADER_LEN, MAX_BEAMS, MAX_N, MAX_RECORD_LEN};
+use crate::sampling::SamplingMode;
 use crate::vehicle::{yaw_lever, Mounting, MountingConfig};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -278,14 +278,14 @@ impl Scenario {
         }
     }
 
-    /// How this mode aliases a Doppler shift (what an ideal estimator reports).
-    pub fn aliasing(&self) -> Aliasing {
+    /// The head's sampling mode.
+    pub fn sampling(&self) -> SamplingMode {
         match self.mode {
-            Mode::Iq => Aliasing::Iq,
-            Mode::Real => Aliasing::RealShift {
+            Mode::Iq => SamplingMode::Iq,
+            Mode::Real => SamplingMode::RealShift {
                 shift_hz: self.shift_hz,
             },
-            Mode::RealUnsigned => Aliasing::RealUnsigned,
+            Mode::RealUnsigned => SamplingMode::RealUnsigned,
         }
     }
 

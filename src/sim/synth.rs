@@ -279,7 +279,7 @@ impl Simulator {
             } else {
                 Sign::Positive
             };
-            let frequency_hz = sc.aliasing().observe(measured, sc.fs_hz, sign);
+            let frequency_hz = sc.sampling().observe(measured, sc.fs_hz, sign);
             self.doppler_out.push(DopplerBeam {
                 frequency_hz,
                 snr_db: (10.0 * snr.log10()) as f32,

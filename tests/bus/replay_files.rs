@@ -513,7 +513,7 @@ fn a_recording_carries_its_sampling_mode() {
     let stdout = |o: std::process::Output| String::from_utf8_lossy(&o.stdout).into_owned();
     let check = stdout(tldv_ok(&["check", "--input", &input]));
     assert!(
-        check.contains("dsp      RealShift { shift_hz: 12500000.0 } (the recording's sampling)"),
+        check.contains("dsp      real with a 12.5 MHz shift (the recording's sampling)"),
         "{check}"
     );
     let cfg = dir.path().join("unsigned.toml");
@@ -526,7 +526,7 @@ fn a_recording_carries_its_sampling_mode() {
         &input,
     ]));
     assert!(
-        check.contains("dsp      RealUnsigned, signs [Negative, Positive, Positive], "),
+        check.contains("dsp      real-unsigned, signs − + +, "),
         "{check}"
     );
 }

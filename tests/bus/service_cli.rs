@@ -785,13 +785,10 @@ fn check_explains_broken_configs() {
     );
     // The sampling mode records will be processed with: the config's for a real head, the
     // scenario's for sim: (bumpy samples real, unsigned; straight I/Q).
-    assert!(text.contains("dsp      Iq, estimator"), "{text}");
+    assert!(text.contains("dsp      iq, estimator"), "{text}");
     for (input, want) in [
-        (
-            "sim:bumpy",
-            "dsp      RealUnsigned, signs [Negative, Positive, Positive]",
-        ),
-        ("sim:straight", "dsp      Iq (the sim: scenario's sampling)"),
+        ("sim:bumpy", "dsp      real-unsigned, signs − + +"),
+        ("sim:straight", "dsp      iq (the sim: scenario's sampling)"),
         // Issue 15: the band and the range with tracking of the scenario's sampling.
         (
             "sim:straight",

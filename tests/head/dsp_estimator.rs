@@ -7,24 +7,23 @@ use rand_chacha::ChaCha8Rng;
 use std::f64::consts::PI;
 use tldv::dsp::synth::{complex_tone, real_tone, sigma_for_snr};
 use tldv::dsp::{
-    crlb_var_complex_hz2, crlb_var_hz2, three_bin_offset, BeamEstimator, Direction,
-    EstimatorConfig, EstimatorKind, Invalid, Sign, Window,
+    crlb_var_complex_hz2, crlb_var_hz2, three_bin_offset, BeamEstimator, EstimatorConfig,
+    EstimatorKind, Invalid, Sign, Window,
 };
+use tldv::sampling::SamplingMode;
 
 const N: usize = 1024;
 const ALL: [EstimatorKind; 6] = EstimatorKind::ALL;
 
-fn iq() -> Direction {
-    Direction::Iq
+fn iq() -> SamplingMode {
+    SamplingMode::Iq
 }
-fn unsigned() -> Direction {
-    Direction::RealUnsigned {
-        assumed_sign: Sign::Positive,
-    }
+fn unsigned() -> SamplingMode {
+    SamplingMode::RealUnsigned
 }
 
 /// Config in "bin units" (fs = N, so Hz = bins) with the low-SNR gate off unless asked.
-fn cfg(direction: Direction, estimator: EstimatorKind) -> EstimatorConfig {
+fn cfg(direction: SamplingMode, estimator: EstimatorKind) -> EstimatorConfig {
     EstimatorConfig {
         fs_hz: N as f64,
         n: N,
@@ -178,7 +177,7 @@ fn direction_modes_give_the_sign() {
     let mut b = vec![0f32; N];
     // Real with a known shift at bin 256: a tone at 200 is Doppler −56, at 300 is +44.
     let mut e = est(&cfg(
-        Direction::RealShift { shift_hz: 256.0 },
+        SamplingMode::RealShift { shift_hz: 256.0 },
         EstimatorKind::default(),
     ));
     for (tone, doppler) in [(200.25, -55.75), (300.5, 44.5)] {
@@ -192,12 +191,10 @@ fn direction_modes_give_the_sign() {
         assert!(!r.sign_assumed);
     }
     // Real unsigned with an assumed negative sign.
-    let mut e = est(&cfg(
-        Direction::RealUnsigned {
-            assumed_sign: Sign::Negative,
-        },
-        EstimatorKind::default(),
-    ));
+    let mut e = est(&EstimatorConfig {
+        assumed_sign: Sign::Negative,
+        ..cfg(SamplingMode::RealUnsigned, EstimatorKind::default())
+    });
     real_tone(&mut b, 123.4, 100.0, 0.0, 0.0, &mut rng);
     let r = e.estimate_real_f32(&b);
     assert!((r.result.unwrap_or(f64::NAN) + 123.4).abs() < 1e-4, "{r:?}");
@@ -380,7 +377,7 @@ fn no_false_dropout_or_clip_on_clean_tones_across_the_band() {
 
 /// RMSE/√CRLB and mean error (bins) of the default estimator over `trials` blocks.
 fn monte_carlo(
-    dir: Direction,
+    dir: SamplingMode,
     nsnr_db: f64,
     trials: usize,
     mut f: impl FnMut(&mut ChaCha8Rng) -> f64,
@@ -417,7 +414,7 @@ fn default_estimator_near_crlb_small_monte_carlo() {
     // window [0.85, 1.15] around the ~1.0 measured in the bench is > 4σ wide, while the
     // Jacobsen (≈1.5) or any image-biased variant would fail it. Bias: std of the mean is
     // √CRLB/20 ≈ 0.0006 bin at 30 dB, against a 0.01-bin target.
-    let cases: [(Direction, f64, (f64, f64)); 4] = [
+    let cases: [(SamplingMode, f64, (f64, f64)); 4] = [
         (iq(), 30.0, (-500.0, 500.0)),
         (unsigned(), 30.0, (25.6, 486.4)),
         (unsigned(), 25.0, (25.6, 26.6)),   // 5 % of the band
@@ -550,7 +547,7 @@ fn config_errors_name_the_field() {
         ),
         (
             EstimatorConfig {
-                direction: Direction::RealShift { shift_hz: 6e6 },
+                direction: SamplingMode::RealShift { shift_hz: 6e6 },
                 ..base.clone()
             },
             "`direction.shift_hz`",
@@ -584,7 +581,7 @@ averaging_blocks = 2
 min_block_snr_db = 18.0
 "#;
     let c: EstimatorConfig = toml::from_str(text).unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(c.direction, Direction::RealShift { shift_hz: 2.5e6 });
+    assert_eq!(c.direction, SamplingMode::RealShift { shift_hz: 2.5e6 });
     assert_eq!(c.averaging_blocks, 2);
     assert!(c.validate().is_ok());
     let back: EstimatorConfig =
