@@ -151,7 +151,7 @@ impl SamplingHeader {
     /// The mode of a scenario's simulated head; the signs are those of each beam's Doppler
     /// when its geometry drives forward.
     pub fn of_scenario(sc: &crate::sim::Scenario) -> Self {
-        let direction = sc.sampling();
+        let direction = sc.sampling;
         let sign_pattern = match (direction, sc.geometry.build()) {
             (SamplingMode::RealUnsigned, Ok(g)) => Some(
                 g.forward(

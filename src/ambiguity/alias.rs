@@ -39,8 +39,8 @@ pub fn wrap(x: f64, fs_hz: f64) -> f64 {
 
 /// The aliasing maths of each sampling mode, kept beside the resolver that uses it.
 impl SamplingMode {
-    /// The shift subtracted from the tone (0 unless real with shift).
-    fn shift(self) -> f64 {
+    /// The optical shift in Hz, subtracted from the tone (0 unless real with a shift).
+    pub fn shift_hz(self) -> f64 {
         match self {
             SamplingMode::RealShift { shift_hz } => shift_hz,
             _ => 0.0,
@@ -140,7 +140,7 @@ impl SamplingMode {
             Ok(())
         };
         // Base values b with f = b + k·fs.
-        let s = self.shift();
+        let s = self.shift_hz();
         let (bases, count) = match self {
             SamplingMode::Iq => ([measured_hz, 0.0], 1),
             SamplingMode::RealShift { .. } => {

@@ -85,7 +85,7 @@ pub mod truth;
 pub mod vehicle_bus;
 
 pub use motion::{Keyframe, MotionProfile, MotionState};
-pub use scenario::{Dropouts, Mode, Output, SampleType, Scenario, Speckle, VehicleBus};
+pub use scenario::{Dropouts, Output, SampleType, Scenario, Speckle, VehicleBus};
 pub use synth::{Simulator, I16_RMS_COUNTS};
 pub use truth::Truth;
 pub use vehicle_bus::{VehicleBusSim, YawSample};

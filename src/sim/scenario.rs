@@ -11,17 +11,38 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// How the head detects the beat signal.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Mode {
-    /// Complex I/Q samples: sign unambiguous over ±fs/2.
-    Iq,
-    /// Real samples with an optical frequency shift `shift_hz`: the tone sits at
-    /// `shift_hz + f`, which must lie in (0, fs/2).
-    Real,
-    /// Real samples, no shift: only |f| is observable; the sign is assumed (forward driving).
-    RealUnsigned,
+/// The scenario's spelling of the sampling mode: `mode = "iq" | "real" | "real_unsigned"`,
+/// the shift of `"real"` in the `shift_hz` key beside it (folded in by
+/// [`Scenario::from_toml_str`]).
+mod mode_key {
+    use crate::sampling::SamplingMode;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    /// The key's value for `mode`.
+    pub(super) fn name(mode: SamplingMode) -> &'static str {
+        match mode {
+            SamplingMode::Iq => "iq",
+            SamplingMode::RealShift { .. } => "real",
+            SamplingMode::RealUnsigned => "real_unsigned",
+        }
+    }
+
+    pub(super) fn serialize<S: Serializer>(mode: &SamplingMode, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(name(*mode))
+    }
+
+    pub(super) fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<SamplingMode, D::Error> {
+        let v = String::deserialize(d)?;
+        match v.as_str() {
+            "iq" => Ok(SamplingMode::Iq),
+            "real" => Ok(SamplingMode::RealShift { shift_hz: 0.0 }),
+            "real_unsigned" => Ok(SamplingMode::RealUnsigned),
+            other => Err(serde::de::Error::unknown_variant(
+                other,
+                &["iq", "real", "real_unsigned"],
+            )),
+        }
+    }
 }
 
 /// What the simulated head sends.
@@ -125,11 +146,14 @@ pub struct Scenario {
     pub fs_hz: f64,
     /// Samples per beam per block.
     pub n: u32,
-    /// Detection mode.
-    pub mode: Mode,
-    /// Optical frequency shift for `mode = "real"`, Hz.
-    #[serde(default)]
-    pub shift_hz: f64,
+    /// How the head samples: the `mode` key, with the `shift_hz` key's shift for
+    /// `mode = "real"`.
+    #[serde(rename = "mode", with = "mode_key")]
+    pub sampling: SamplingMode,
+    /// The `shift_hz` key as written (Hz; only for `mode = "real"`, where it is the shift of
+    /// `sampling`).
+    #[serde(default, rename = "shift_hz")]
+    shift_key_hz: f64,
     /// Samples or Doppler records.
     #[serde(default)]
     pub output: Output,
@@ -178,6 +202,9 @@ impl Scenario {
             message: e.to_string(),
         })?;
         s.origin = origin.to_string();
+        if let SamplingMode::RealShift { shift_hz } = &mut s.sampling {
+            *shift_hz = s.shift_key_hz;
+        }
         s.validate()?;
         Ok(s)
     }
@@ -216,7 +243,7 @@ impl Scenario {
 
     /// Whether samples are complex.
     pub fn is_complex(&self) -> bool {
-        self.mode == Mode::Iq
+        self.sampling == SamplingMode::Iq
     }
 
     /// The built geometry.
@@ -271,30 +298,19 @@ impl Scenario {
 
     /// The frequency at which beam tone `f` (Doppler, Hz) appears in the samples.
     pub fn tone_hz(&self, f: f64) -> f64 {
-        match self.mode {
-            Mode::Iq => f,
-            Mode::Real => self.shift_hz + f,
-            Mode::RealUnsigned => f.abs(),
-        }
-    }
-
-    /// The head's sampling mode.
-    pub fn sampling(&self) -> SamplingMode {
-        match self.mode {
-            Mode::Iq => SamplingMode::Iq,
-            Mode::Real => SamplingMode::RealShift {
-                shift_hz: self.shift_hz,
-            },
-            Mode::RealUnsigned => SamplingMode::RealUnsigned,
+        match self.sampling {
+            SamplingMode::Iq => f,
+            SamplingMode::RealShift { shift_hz } => shift_hz + f,
+            SamplingMode::RealUnsigned => f.abs(),
         }
     }
 
     /// The measurable tone band `(low, high)` in Hz (open interval) of this mode.
     pub fn band_hz(&self) -> (f64, f64) {
         let nyq = self.fs_hz / 2.0;
-        match self.mode {
-            Mode::Iq => (-nyq, nyq),
-            Mode::Real | Mode::RealUnsigned => (0.0, nyq),
+        match self.sampling {
+            SamplingMode::Iq => (-nyq, nyq),
+            SamplingMode::RealShift { .. } | SamplingMode::RealUnsigned => (0.0, nyq),
         }
     }
 
@@ -343,10 +359,10 @@ impl Scenario {
         if self.block_count() == 0 {
             return Err(self.invalid("duration_s", "is shorter than one block period"));
         }
-        if !self.shift_hz.is_finite() {
+        if !self.shift_key_hz.is_finite() {
             return Err(self.invalid("shift_hz", "must be a finite number"));
         }
-        if self.mode != Mode::Real && self.shift_hz != 0.0 {
+        if !matches!(self.sampling, SamplingMode::RealShift { .. }) && self.shift_key_hz != 0.0 {
             return Err(self.invalid("shift_hz", "applies only to mode = \"real\""));
         }
         let geometry = self.build_geometry()?;
@@ -465,12 +481,12 @@ impl Scenario {
                         "motion",
                         format!(
                             "puts beam {} at a tone of {:.0} Hz at t = {t:.4} s (Doppler {fi:.0} \
-                             Hz), outside the measurable band ({lo:.0}, {hi:.0}) Hz of mode {:?} \
+                             Hz), outside the measurable band ({lo:.0}, {hi:.0}) Hz of mode = {:?} \
                              at fs_hz = {}; lower the speed, raise fs_hz, use mode = \"iq\", or \
                              set allow_out_of_band = true",
                             i + 1,
                             tone,
-                            self.mode,
+                            mode_key::name(self.sampling),
                             self.fs_hz
                         ),
                     ));

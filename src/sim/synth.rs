@@ -1,12 +1,13 @@
 //! Signal synthesis: per block and beam, a tone (or a Doppler value) from the forward model.
 
 use super::motion::MotionProfile;
-use super::scenario::{Mode, Output, SampleType, Scenario};
+use super::scenario::{Output, SampleType, Scenario};
 use super::truth::Truth;
 use super::SimError;
 use crate::dsp::Sign;
 use crate::geometry::Geometry;
 use crate::protocol::{encode_doppler, encode_samples, DopplerBeam, Meta, SampleData, MAX_BEAMS};
+use crate::sampling::SamplingMode;
 use crate::vehicle::Mounting;
 use nalgebra::Vector3;
 use num_complex::Complex;
@@ -255,7 +256,7 @@ impl Simulator {
             let a = b.amplitude * envelope[i];
             // Per-sample SNR of this block (same definitions as the samples).
             let snr = if complex { a * a } else { a * a / 2.0 };
-            let sign_assumed = sc.mode == Mode::RealUnsigned;
+            let sign_assumed = sc.sampling == SamplingMode::RealUnsigned;
             if envelope[i] == 0.0 || snr * n < DOPPLER_MIN_NSNR {
                 self.doppler_out.push(DopplerBeam {
                     frequency_hz: 0.0,
@@ -279,7 +280,7 @@ impl Simulator {
             } else {
                 Sign::Positive
             };
-            let frequency_hz = sc.sampling().observe(measured, sc.fs_hz, sign);
+            let frequency_hz = sc.sampling.observe(measured, sc.fs_hz, sign);
             self.doppler_out.push(DopplerBeam {
                 frequency_hz,
                 snr_db: (10.0 * snr.log10()) as f32,

@@ -147,7 +147,7 @@ fn out_of_band_tones_and_doppler_records_alias_like_a_real_head() {
             for beam in 0..3 {
                 let f = t.doppler()[beam];
                 assert!(
-                    f.abs() > s.fs_hz / 2.0 - s.shift_hz,
+                    f.abs() > s.fs_hz / 2.0 - s.sampling.shift_hz(),
                     "{head}: truth is out of band"
                 );
                 let x = beam_samples(&bytes, beam);
@@ -184,7 +184,7 @@ fn out_of_band_tones_and_doppler_records_alias_like_a_real_head() {
                 } else {
                     Sign::Positive
                 };
-                let want = s.sampling().observe(t.doppler()[i], s.fs_hz, sign);
+                let want = s.sampling.observe(t.doppler()[i], s.fs_hz, sign);
                 // 10 dB per sample, N = 256: the simulated CRLB error is ≈ 1 kHz; 20 kHz is
                 // > 15σ, while a value that had not aliased is MHz away.
                 assert!(
