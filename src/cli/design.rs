@@ -130,7 +130,7 @@ pub fn run(args: Args) -> Result<()> {
             ))
     );
     outln!(
-        "  unambiguous Doppler band        {:.0} … {:.0} Hz ({:?})",
+        "  unambiguous Doppler band        {:.0} … {:.0} Hz ({})",
         r.doppler_band_hz.0,
         r.doppler_band_hz.1,
         sampling

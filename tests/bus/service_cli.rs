@@ -897,3 +897,55 @@ fn sim_duration_longer_than_the_scenario_runs_longer() {
         "{velocity} Velocity frames"
     );
 }
+
+/// Issue 20: `tldv check` speaks to people. For every shipped scenario (and with the vehicle
+/// config, which adds the vehicle lines) its text holds no Rust Debug form: no struct brace
+/// and no variant name of the enums it reports (sampling mode, sign, estimator, window,
+/// acquisition, send mode).
+#[test]
+fn check_prints_no_debug_text_for_any_shipped_scenario() {
+    const VARIANTS: [&str; 19] = [
+        "Iq",
+        "RealShift",
+        "RealUnsigned",
+        "Real",
+        "Positive",
+        "Negative",
+        "AboutaniosMulgrew",
+        "Quinn2",
+        "Macleod",
+        "Jacobsen",
+        "Parabolic",
+        "Rectangular",
+        "Hann",
+        "BlackmanHarris",
+        "InBand",
+        "CoarseSpeed",
+        "Cyclic",
+        "OnMeasurement",
+        "Some",
+    ];
+    let dir = crate::common::repo_path("config/scenarios");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 10, "{files:?}");
+    let vehicle = crate::common::repo_path("config/vehicle.toml");
+    for file in &files {
+        let name = file.display();
+        let input = format!("sim:{name}");
+        for extra in [&[][..], &["--config", vehicle.to_str().unwrap()][..]] {
+            let mut args = vec!["check", "--input", &input];
+            args.extend_from_slice(extra);
+            let text = String::from_utf8_lossy(&ok(&args).stdout).into_owned();
+            assert!(!text.contains("{ "), "{name}: a struct brace in\n{text}");
+            let word = text
+                .split(|c: char| !c.is_alphanumeric())
+                .find(|w| VARIANTS.contains(w));
+            assert!(word.is_none(), "{name}: {word:?} in\n{text}");
+        }
+    }
+}
