@@ -51,6 +51,8 @@ enum ModeTable {
         shift_hz: f64,
     },
     RealUnsigned {
+        /// Read so that a bad sign is an error; the sign per beam is
+        /// `EstimatorConfig::assumed_sign`'s, from `input.sign_pattern`.
         #[allow(dead_code)]
         assumed_sign: Sign,
     },
