@@ -209,13 +209,17 @@ impl Scenario {
         Ok(s)
     }
 
-    /// Read, parse and validate a scenario file.
+    /// Read (at most [`crate::limits::MAX_CONFIG_BYTES`]), parse and validate a scenario
+    /// file.
     pub fn load(path: &Path) -> Result<Self, SimError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| SimError::Read {
-            file: file.clone(),
-            message: e.to_string(),
-        })?;
+        let text =
+            crate::limits::read_text_file(path, crate::limits::MAX_CONFIG_BYTES).map_err(|e| {
+                SimError::Read {
+                    file: file.clone(),
+                    message: e.to_string(),
+                }
+            })?;
         Self::from_toml_str(&text, &file)
     }
 

@@ -227,3 +227,13 @@ fn motion_is_piecewise_linear_and_held_at_the_ends() {
     assert_eq!(i, 0);
     assert!(MotionProfile::new(vec![key(0.0, 1.0, 95.0)]).is_err());
 }
+
+/// A scenario file past the size limit (1 MiB) is an error naming the file and the limit,
+/// not a read of everything (`/dev/zero` never ends).
+#[test]
+fn an_endless_scenario_file_is_an_error_naming_it() {
+    let e = Scenario::load(Path::new("/dev/zero"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("/dev/zero") && e.contains("limit"), "{e}");
+}
