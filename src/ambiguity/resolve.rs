@@ -349,12 +349,19 @@ impl Resolver {
         }
     }
 
-    fn solve(&self, m: &Measured<'_>, f: &[f64; MAX_BEAMS]) -> Option<Solution> {
+    /// [`Resolver::sigma`] of every beam, once per measurement (the combination loops
+    /// solve up to [`MAX_COMBINATIONS`] times with the same σ).
+    fn sigmas(m: &Measured<'_>) -> [f64; MAX_BEAMS] {
+        std::array::from_fn(|i| Self::sigma(m, i))
+    }
+
+    fn solve(
+        &self,
+        m: &Measured<'_>,
+        f: &[f64; MAX_BEAMS],
+        sig: &[f64; MAX_BEAMS],
+    ) -> Option<Solution> {
         let n = self.solver.geometry().beam_count();
-        let mut sig = [0.0; MAX_BEAMS];
-        for (i, s) in sig.iter_mut().enumerate().take(n) {
-            *s = Self::sigma(m, i);
-        }
         let mut valid = [false; MAX_BEAMS];
         for (v, &mv) in valid.iter_mut().zip(m.valid).take(n) {
             *v = mv;
@@ -443,6 +450,7 @@ impl Resolver {
         let k = geometry.doppler_scale();
         let w = self.window(prior);
         let gate = self.cfg.gate_sigma;
+        let sig = Self::sigmas(m);
         // Candidates per valid beam inside the window projected on that beam.
         let mut cand = [[0.0; MAX_CANDIDATES]; MAX_BEAMS];
         let mut count = [0usize; MAX_BEAMS];
@@ -451,8 +459,7 @@ impl Resolver {
         for (slot, &i) in beams.idx[..beams.n].iter().enumerate() {
             let a = geometry.beams()[i];
             let f_hat = k * a.dot(&prior.velocity);
-            let half = k * (a.x.abs() * w[0] + a.y.abs() * w[1] + a.z.abs() * w[2])
-                + gate * Self::sigma(m, i);
+            let half = k * (a.x.abs() * w[0] + a.y.abs() * w[1] + a.z.abs() * w[2]) + gate * sig[i];
             predicted[slot] = f_hat;
             match m.aliasing.candidates_with(
                 m.doppler_hz[i],
@@ -471,7 +478,7 @@ impl Resolver {
         if combos > MAX_COMBINATIONS {
             return Self::rejected(m, Reason::Ambiguous);
         }
-        let Some(chol) = self.innovation_cholesky(m, &beams, prior) else {
+        let Some(chol) = self.innovation_cholesky(&sig, &beams, prior) else {
             return Self::rejected(m, Reason::NotLocked);
         };
         let d2_of = |f: &[f64; MAX_BEAMS]| -> f64 {
@@ -491,7 +498,9 @@ impl Resolver {
         let mut best: Option<(f64, [f64; MAX_BEAMS], Solution)> = None;
         for c in 0..combos {
             self.fill(&mut f, c, &beams, &cand, &count);
-            let Some(s) = self.solve(m, &f) else { continue };
+            let Some(s) = self.solve(m, &f, &sig) else {
+                continue;
+            };
             if !self.is_plausible_below(&s, prior, max_speed_mps) {
                 continue;
             }
@@ -509,11 +518,13 @@ impl Resolver {
             self.fill(&mut f, c, &beams, &cand, &count);
             let distinct = beams.idx[..beams.n]
                 .iter()
-                .any(|&i| (f[i] - f_best[i]).abs() > gate * Self::sigma(m, i));
+                .any(|&i| (f[i] - f_best[i]).abs() > gate * sig[i]);
             if !distinct {
                 continue;
             }
-            let Some(s) = self.solve(m, &f) else { continue };
+            let Some(s) = self.solve(m, &f, &sig) else {
+                continue;
+            };
             if !self.is_plausible_below(&s, prior, max_speed_mps) {
                 continue;
             }
@@ -558,7 +569,7 @@ impl Resolver {
     /// Cholesky factor of `k² M P Mᵀ + R` over the valid beams (identity padding).
     fn innovation_cholesky(
         &self,
-        m: &Measured<'_>,
+        sig: &[f64; MAX_BEAMS],
         beams: &ValidBeams,
         prior: &Prior,
     ) -> Option<nalgebra::Cholesky<f64, nalgebra::Const<MAX_BEAMS>>> {
@@ -571,8 +582,7 @@ impl Resolver {
                 let aj = geometry.beams()[j];
                 s[(r, c)] = k * k * (ai.transpose() * prior.covariance * aj)[(0, 0)];
             }
-            let sig = Self::sigma(m, i);
-            s[(r, r)] += sig * sig;
+            s[(r, r)] += sig[i] * sig[i];
         }
         s.cholesky()
     }
@@ -583,7 +593,7 @@ impl Resolver {
         for (d, &v) in f.iter_mut().zip(m.doppler_hz) {
             *d = v;
         }
-        match self.solve(m, &f) {
+        match self.solve(m, &f, &Self::sigmas(m)) {
             Some(s) if self.in_envelope(&s) => Resolution {
                 verdict: Verdict::InBand,
                 doppler_hz: f,
