@@ -239,16 +239,14 @@ impl Lock {
         // widened over the fold and does not steer the prediction, which bridges the fold.
         let n = m.valid.len().min(m.doppler_hz.len()).min(MAX_BEAMS);
         let mut dropped = [false; MAX_BEAMS];
-        let mut valid = [false; MAX_BEAMS];
-        for i in 0..n {
-            valid[i] = m.valid[i];
-            dropped[i] = m.valid[i] && m.at_fold(i);
+        for (i, d) in dropped.iter_mut().enumerate().take(n) {
+            *d = m.valid[i] && m.at_fold(i);
         }
         let near = dropped.iter().any(|&d| d);
         if near && self.fold.is_none() {
             self.fold = Some(false);
         }
-        let kept = (0..n).filter(|&i| valid[i] && !dropped[i]).count();
+        let kept = (0..n).filter(|&i| m.valid[i] && !dropped[i]).count();
         // One beam alone has no consistency to check an alias against: it bridges too.
         let mut at_fold = kept < 2 && near;
         let bridge_ms = t_ns.saturating_sub(own.updated_ns()) as f64 * 1e-6;
@@ -257,14 +255,12 @@ impl Lock {
             // The prediction has not been corrected for too long (a fold hovered over), or
             // a measurement at the fold contradicted it: its extrapolation no longer decides
             // a side.
-            Resolver::refused(m, Reason::Ambiguous)
+            Resolver::rejected(m, Reason::Ambiguous)
         } else {
             let mut r = None;
             if near && !at_fold {
-                let mut clear = valid;
-                for (c, d) in clear.iter_mut().zip(&dropped) {
-                    *c &= !d;
-                }
+                let clear: [bool; MAX_BEAMS] =
+                    std::array::from_fn(|i| i < n && m.valid[i] && !dropped[i]);
                 let kept_only = Measured {
                     valid: &clear[..n],
                     ..*m
@@ -295,7 +291,7 @@ impl Lock {
                 *broken = true;
             } else if !near && !*broken && resolution.verdict.is_accepted() {
                 // Past the fold with the side decided against the bridged prediction. The
-                // side it picked must also lie *on* that prediction (within half the gate):
+                // side it picked must also lie *on* that prediction (within 3/4 of the gate):
                 // a vehicle that turned inside the fold leaves it on the entry side, where
                 // the mirror of the reading sits far ahead of or behind the extrapolation.
                 // A broken bridge ends only with the lock (every measurement is refused).
@@ -305,7 +301,7 @@ impl Lock {
                     self.fold = None;
                 } else {
                     *broken = true;
-                    resolution = Resolver::refused(m, Reason::Ambiguous);
+                    resolution = Resolver::rejected(m, Reason::Ambiguous);
                 }
             }
         }
@@ -378,18 +374,11 @@ impl Lock {
                 + cfg.gate_sigma * s0.sigma(j).unwrap_or(0.0)
                 + MARGIN_MPS
         };
-        let g = cfg.gate_sigma;
-        let top = cap.min(cfg.max_speed_mps).max(0.0);
-        let (sx, sy, sz) = (
-            (top + cfg.max_reverse_speed_mps) / 2.0 / g,
-            half(1) / g,
-            half(2) / g,
-        );
-        let prior = Prior {
-            velocity: Vector3::new((top - cfg.max_reverse_speed_mps) / 2.0, 0.0, 0.0),
-            covariance: Matrix3::from_diagonal(&Vector3::new(sx * sx, sy * sy, sz * sz)),
-            elapsed_s: 0.0,
-        };
+        // The envelope's box in vx, narrowed to the measured |vy| and |vz|.
+        let mut prior = Prior::envelope_below(cfg, cap);
+        for j in [1, 2] {
+            prior.covariance[(j, j)] = (half(j) / cfg.gate_sigma).powi(2);
+        }
         self.resolver
             .resolve_below(m, Some(&prior), Selection::Unique, cap, true)
     }
@@ -398,7 +387,7 @@ impl Lock {
         let cfg = self.resolver.config();
         let (resolution, basis) = if m.any_at_fold() {
             // A tone at a fold overlaps its mirror: its side is unknown, nothing to lock on.
-            (Resolver::refused(m, Reason::NotLocked), Basis::Envelope)
+            (Resolver::rejected(m, Reason::NotLocked), Basis::Envelope)
         } else if let Some(speed) = coarse_mps {
             let prior = Prior::from_coarse_speed(speed, cfg);
             (

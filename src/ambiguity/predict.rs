@@ -103,10 +103,10 @@ impl Predictor {
     pub(crate) fn extrapolation_covariance(&self, t_ns: u64) -> Matrix3<f64> {
         let dt = t_ns.saturating_sub(self.t_ns) as f64 * 1e-9;
         let t = self.interval_s.max(1e-4);
+        let (alpha, beta) = gains(t);
+        let gain = rate_variance_gain(alpha, beta) * RATE_VARIANCE_MARGIN / (t * t);
         Matrix3::from_diagonal(&self.scatter.map(|s| {
-            let (alpha, beta) = gains(t);
-            let var = (s * rate_variance_gain(alpha, beta) * RATE_VARIANCE_MARGIN / (t * t))
-                .max(MIN_RATE_SIGMA * MIN_RATE_SIGMA);
+            let var = (s * gain).max(MIN_RATE_SIGMA * MIN_RATE_SIGMA);
             var * dt * dt
         }))
     }

@@ -372,11 +372,7 @@ impl Resolver {
     }
 
     /// A refusal of `m` for `reason` (the reported values kept).
-    pub(crate) fn refused(m: &Measured<'_>, reason: Reason) -> Resolution {
-        Self::rejected(m, reason)
-    }
-
-    fn rejected(m: &Measured<'_>, reason: Reason) -> Resolution {
+    pub(crate) fn rejected(m: &Measured<'_>, reason: Reason) -> Resolution {
         let mut doppler_hz = [f64::NAN; MAX_BEAMS];
         for (d, &v) in doppler_hz.iter_mut().zip(m.doppler_hz) {
             *d = v;

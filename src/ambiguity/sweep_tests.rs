@@ -48,7 +48,6 @@ struct Drive {
     kind: Kind,
     keys: Vec<(f64, f64, f64)>,
     width_hz: f64,
-    noise_hz: f64,
     dropout_rate_hz: f64,
     block_rate_hz: f64,
     crossings: Vec<f64>,
@@ -135,20 +134,18 @@ fn draw(rng: &mut ChaCha8Rng) -> Drive {
         fs_hz,
         kind,
         keys,
-        // Line width (FWHM) 0–1.2 % of the fold frequency, noise a tenth of it (≥ 300 Hz).
+        // Line width (FWHM) 0–1.2 % of the fold frequency.
         width_hz: rng.random_range(0.0..0.012) * fs_hz / 2.0,
-        noise_hz: 0.0,
         dropout_rate_hz: rng.random_range(0.0..4.0),
         block_rate_hz: [1000.0, 2000.0, 4000.0][rng.random_range(0..3)],
         crossings,
     }
-    .with_noise()
 }
 
 impl Drive {
-    fn with_noise(mut self) -> Self {
-        self.noise_hz = (self.width_hz / 10.0).max(300.0);
-        self
+    /// Frequency noise per block (Hz): a tenth of the line width, at least 300 Hz.
+    fn noise_hz(&self) -> f64 {
+        (self.width_hz / 10.0).max(300.0)
     }
 
     /// The fold guard (Hz) the run uses: 3 bins of N = 1024, or 2.5 line widths.
@@ -224,7 +221,7 @@ fn run(d: &Drive, rng: &mut ChaCha8Rng) -> (usize, usize, usize, usize) {
         let mut seen = [0.0; 3];
         for i in 0..3 {
             let o = d.aliasing.observe(f[i], d.fs_hz, SIGNS[i]);
-            let noise = d.noise_hz * rng.sample::<f64, _>(StandardNormal);
+            let noise = d.noise_hz() * rng.sample::<f64, _>(StandardNormal);
             let dist = d.aliasing.fold_distance_hz(o, d.fs_hz);
             // A line within its guard of the fold: merged with its mirror, read at the fold.
             seen[i] = if dist < guard {
@@ -244,7 +241,7 @@ fn run(d: &Drive, rng: &mut ChaCha8Rng) -> (usize, usize, usize, usize) {
             fs_hz: d.fs_hz,
             doppler_hz: &seen,
             valid: &valid,
-            sigma_hz: &[Some(d.noise_hz); 3],
+            sigma_hz: &[Some(d.noise_hz()); 3],
             fold_guard_hz: &[guard; 3],
         };
         let s = lock.step((t * 1e9) as u64, &m, None, None);
