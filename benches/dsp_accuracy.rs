@@ -7,7 +7,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tldv::dsp::synth::{complex_tone, real_tone, sigma_for_snr};
 use tldv::dsp::{crlb_var_hz2, BeamEstimator, EstimatorConfig, EstimatorKind};
-use tldv::sampling::SamplingMode;
+use tldv::head::sampling::SamplingMode;
 
 const N: usize = 1024;
 const SNRS: [f64; 10] = [10.0, 14.0, 16.0, 18.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0];

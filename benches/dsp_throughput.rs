@@ -14,7 +14,7 @@ use realfft::RealFftPlanner;
 use std::hint::black_box;
 use tldv::dsp::synth::{complex_tone, real_tone, sigma_for_snr};
 use tldv::dsp::{BeamEstimator, EstimatorConfig};
-use tldv::sampling::SamplingMode;
+use tldv::head::sampling::SamplingMode;
 
 const N: usize = 1024;
 

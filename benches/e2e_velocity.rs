@@ -8,11 +8,11 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // test/bench code: a panic is the failure report
 
-use tldv::assemble::build_pipeline;
-use tldv::config::Config;
+use tldv::app::assemble::build_pipeline;
+use tldv::app::config::Config;
 use tldv::dsp::crlb_var_hz2;
+use tldv::physics::solve::Solver;
 use tldv::sim::{Scenario, Simulator};
-use tldv::solve::Solver;
 
 fn scenario(snr_db: f64, broadening: f64, blocks: usize, mode: &str) -> String {
     let (fs, extra) = match mode {

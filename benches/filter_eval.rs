@@ -14,15 +14,15 @@
 
 use embedded_can::Frame;
 use std::time::Duration;
-use tldv::assemble::{build_pipeline, load_scenario, run_offline};
+use tldv::app::assemble::{build_pipeline, load_scenario, run_offline};
+use tldv::app::config::Config;
 use tldv::bus::memory::MemorySink;
 use tldv::bus::queue::Output;
 use tldv::codec::{CanFrame, Database};
-use tldv::config::Config;
 use tldv::filter::{AxisMeasurement, FilterConfig, VelocityFilter};
+use tldv::physics::solve::{ComponentStatus, Solver};
 use tldv::signals::DEFAULT_DBC;
 use tldv::sim::{MotionProfile, Scenario, Simulator};
-use tldv::solve::{ComponentStatus, Solver};
 
 /// Scenarios: the shipped built-ins, then the ones written for this issue.
 const SCENARIOS: &[&str] = &[
@@ -306,7 +306,7 @@ fn line_row(real: bool, gamma: f64, trials: usize) -> String {
     use rand::{Rng, SeedableRng};
     use std::f64::consts::PI;
     use tldv::dsp::{BeamEstimator, EstimatorConfig};
-    use tldv::sampling::SamplingMode;
+    use tldv::head::sampling::SamplingMode;
     let n = 1024;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let direction = if real {

@@ -27,11 +27,11 @@ use std::hint::black_box;
 use std::net::UdpSocket;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use tldv::assemble::{build_encoder, build_pipeline};
+use tldv::app::assemble::{build_encoder, build_pipeline};
+use tldv::app::config::Config;
 use tldv::bus::queue::Output;
 use tldv::bus::{BusError, FrameSink, Timestamp};
 use tldv::codec::CanFrame;
-use tldv::config::Config;
 use tldv::service::input::{self, InputEvent, InputSetup};
 use tldv::service::run_with;
 
@@ -68,7 +68,7 @@ fn per_record(recs: &[Vec<u8>]) -> Duration {
 
 /// Sequence numbers come from the records; rewrite them so each send has its own.
 fn with_sequence(rec: &[u8], seq: u64, out: &mut Vec<u8>) {
-    let mut view = tldv::protocol::record::decode(rec).expect("record");
+    let mut view = tldv::head::protocol::record::decode(rec).expect("record");
     view.header.sequence = seq;
     view.header.timestamp_ns = seq * 1_000_000;
     out.clear();

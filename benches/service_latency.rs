@@ -23,11 +23,11 @@ use std::hint::black_box;
 use std::net::UdpSocket;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
-use tldv::assemble::{build_encoder, build_pipeline};
+use tldv::app::assemble::{build_encoder, build_pipeline};
+use tldv::app::config::Config;
 use tldv::bus::queue::Output;
 use tldv::bus::{BusError, FrameSink, Timestamp};
 use tldv::codec::CanFrame;
-use tldv::config::Config;
 use tldv::service::input::{self, InputSetup};
 use tldv::service::run_with;
 

@@ -1,59 +1,51 @@
 //! TLDV gateway: a triple-beam (Janus) laser Doppler velocimeter turned into CAN frames.
 //!
-//! Data flows one way, pure logic in the middle and I/O at the edges. Each layer uses only
-//! the layers below it:
+//! The modules are declared below in data-path order, and each uses only the modules declared
+//! before it (`tests/layering.rs` fails on any import that runs back up, and on any cycle
+//! between the files of one folder):
 //!
 //! ```text
-//! service/   tokio I/O and wiring: inputs (UDP, TCP, Unix, stdin, file, sim, CAN) → core → bus
-//! replay calibration dump decoded_log drive_plot export/ monitor/   the tools around it
-//! assemble   validated Config → the components below
-//! config     the TOML file → typed, validated settings
-//! sampling   the head's sampling mode carried by a scenario or a recording's header
-//! gateway/   pure, synchronous core: pipeline (record → Measurement), head_frames (CAN head
-//!            → Measurement), tracker (→ signal values), schedule (time → what to send),
-//!            vehicle (mounting, reference points), core (tracker + schedule + encoder +
-//!            output queue)
-//! vehicle_feed  the yaw rate and coarse speed from the vehicle bus (log, sim, frames)
-//! ambiguity/ filter/ vehicle/   pure: alias tracking, the cycle filter, mounting and points
+//! limits logging   bounds on untrusted input; rate-limited log lines
+//! head/      what the head sends: wire protocol, recordings, CSV; its sampling mode
+//! codec/     DBC files → send plans, frame encode/decode, E2E protection
+//! bus/       CAN frame I/O: SocketCAN, candump logs, the output queue, bus health
+//! dsp/       raw samples of a beam → Doppler frequency, SNR, line width, σ
+//! physics/   beam geometry and the solver: Doppler shifts → body velocity, slip, pitch
+//! ambiguity/ which alias of each beam is the real one (bands, folds, locks)
+//! filter/    the cycle filter: one velocity per bus cycle with an honest σ
+//! vehicle/   mounting, reference points, the vehicle bus's yaw rate and speed
+//! sim/       the simulated head and vehicle bus (scenarios, tones, truth)
 //! signals/   named physical values ↔ DBC messages (values, table, encoder, head decoder)
-//! codec/ bus/ protocol/ dsp/ solve geometry design sim/   building blocks
+//! gateway/   the pure, synchronous core: record → measurement → signals → due frames
+//! app/       the config file, the assembly of the core from it, design metrics
+//! service/   tokio I/O around the core: inputs, sender control, watchdog, systemd
+//! tools/     replay, calibration, dump, decoded logs, plots, export, monitor
 //! ```
 //!
-//! Beat-frequency input enters at [`solve`]. The pure modules ([`geometry`], [`solve`],
-//! [`design`], [`dsp`], [`filter`], [`codec`], [`gateway`]) know nothing of tokio or sockets. The
-//! binaries (`src/main.rs` with `src/cli/`, `tldv-replay`) sit on top.
+//! Beat-frequency input enters at [`physics::solve`]. Everything up to [`gateway`] is pure and
+//! knows nothing of tokio or sockets. The binaries (`src/main.rs` with `src/cli/`,
+//! `tldv-replay`) sit on top.
 
-pub mod ambiguity;
-pub mod assemble;
-pub mod bus;
-pub mod calibration;
-pub mod codec;
-pub mod config;
-pub mod decoded_log;
-pub mod design;
-pub mod drive_plot;
-pub mod dsp;
-pub mod dump;
-pub mod export;
-pub mod filter;
-#[doc(hidden)]
-pub mod fuzzing;
-pub mod gateway;
-pub mod geometry;
+// In data-path order: each module uses only the modules above it (checked by
+// tests/layering.rs).
 pub mod limits;
 pub mod logging;
-pub mod monitor;
-pub mod plots;
-pub mod protocol;
-pub mod replay;
-pub mod sampling;
-pub mod sdnotify;
-pub mod service;
-pub mod signals;
-pub mod sim;
-pub mod solve;
+pub mod head;
+pub mod codec;
+pub mod bus;
+pub mod dsp;
+pub mod physics;
+pub mod ambiguity;
+pub mod filter;
 pub mod vehicle;
-pub(crate) mod vehicle_feed;
+pub mod sim;
+pub mod signals;
+pub mod gateway;
+pub mod app;
+pub mod service;
+pub mod tools;
+#[doc(hidden)]
+pub mod testkit;
 
 /// Error reports: an error and its `source()` chain, each cause printed once.
 pub mod report {

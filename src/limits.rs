@@ -13,7 +13,7 @@
 //! | a configuration or scenario file | [`MAX_CONFIG_BYTES`] (1 MiB; the shipped ones are < 20 KiB) | an error naming the file |
 //! | a DBC file | [`MAX_DBC_BYTES`] (16 MiB; the largest of the opendbc corpus is < 1 MiB) | an error naming the file |
 //!
-//! Recordings and wire records are bounded by their own format (`crate::protocol`).
+//! Recordings and wire records are bounded by their own format (`crate::head::protocol`).
 
 use std::io::{self, BufRead, Read};
 use std::path::Path;

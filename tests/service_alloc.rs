@@ -8,11 +8,11 @@
 use stats_alloc::{Region, StatsAlloc, INSTRUMENTED_SYSTEM};
 use std::alloc::System;
 use std::time::{Duration, Instant, SystemTime};
-use tldv::assemble::{build_core, build_encoder, build_pipeline};
+use tldv::app::assemble::{build_core, build_encoder, build_pipeline};
+use tldv::app::config::Config;
 use tldv::bus::queue::Output;
 use tldv::bus::{BusError, FrameSink, Timestamp};
 use tldv::codec::CanFrame;
-use tldv::config::Config;
 use tldv::sim::{Scenario, Simulator};
 
 #[global_allocator]

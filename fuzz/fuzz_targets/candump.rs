@@ -1,4 +1,4 @@
-//! cargo-fuzz target `candump`: see `tldv::fuzzing::candump`.
+//! cargo-fuzz target `candump`: see `tldv::testkit::fuzzing::candump`.
 #![no_main]
 
-libfuzzer_sys::fuzz_target!(|data: &[u8]| tldv::fuzzing::candump(data));
+libfuzzer_sys::fuzz_target!(|data: &[u8]| tldv::testkit::fuzzing::candump(data));

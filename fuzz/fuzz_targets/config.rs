@@ -1,4 +1,4 @@
-//! cargo-fuzz target `config`: see `tldv::fuzzing::config`.
+//! cargo-fuzz target `config`: see `tldv::testkit::fuzzing::config`.
 #![no_main]
 
-libfuzzer_sys::fuzz_target!(|data: &[u8]| tldv::fuzzing::config(data));
+libfuzzer_sys::fuzz_target!(|data: &[u8]| tldv::testkit::fuzzing::config(data));

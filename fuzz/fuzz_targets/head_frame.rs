@@ -1,4 +1,4 @@
-//! cargo-fuzz target `head_frame`: see `tldv::fuzzing::head_frame`.
+//! cargo-fuzz target `head_frame`: see `tldv::testkit::fuzzing::head_frame`.
 #![no_main]
 
-libfuzzer_sys::fuzz_target!(|data: &[u8]| tldv::fuzzing::head_frame(data));
+libfuzzer_sys::fuzz_target!(|data: &[u8]| tldv::testkit::fuzzing::head_frame(data));

@@ -12,7 +12,7 @@
 //! shift); [`SamplingMode::candidates`] inverts it within an interval.
 
 use crate::dsp::Sign;
-use crate::sampling::SamplingMode;
+use crate::head::sampling::SamplingMode;
 
 /// Most candidates one beam may have inside a window; more means the window is wider than the
 /// alias spacing allows to resolve (the caller reports the measurement as ambiguous).

@@ -240,7 +240,7 @@ mod tests {
     /// `config/default.toml` documents every key of `[ambiguity]` with its default value.
     #[test]
     fn default_toml_lists_every_key_with_its_default() {
-        let t: toml::Table = toml::from_str(crate::config::DEFAULT_CONFIG).unwrap();
+        let t: toml::Table = toml::from_str(crate::app::config::DEFAULT_CONFIG).unwrap();
         let table = t["ambiguity"].as_table().unwrap();
         let parsed: AmbiguityConfig = toml::Value::Table(table.clone()).try_into().unwrap();
         assert_eq!(parsed, AmbiguityConfig::default());

@@ -23,7 +23,7 @@
 use super::config::Acquire;
 use super::predict::Predictor;
 use super::resolve::{Measured, Prior, Reason, Resolution, Resolver, Selection, Verdict};
-use crate::solve::MAX_BEAMS;
+use crate::physics::solve::MAX_BEAMS;
 use nalgebra::{Matrix3, Vector3};
 
 /// Whether the aliases are known.
@@ -270,7 +270,7 @@ impl Lock {
                 // both seeing vx − vy, do not); otherwise every beam bridges.
                 let vx_exact = k
                     .solution
-                    .is_some_and(|s| s.status[0] == crate::solve::ComponentStatus::Exact);
+                    .is_some_and(|s| s.status[0] == crate::physics::solve::ComponentStatus::Exact);
                 if vx_exact || !k.verdict.is_accepted() {
                     r = Some(k);
                 } else {
@@ -429,7 +429,7 @@ impl Lock {
         // components it lacks start the predictor as unknown.
         let complete = resolution
             .solution
-            .is_some_and(|s| s.status[0] == crate::solve::ComponentStatus::Exact);
+            .is_some_and(|s| s.status[0] == crate::physics::solve::ComponentStatus::Exact);
         let mut resolution = resolution;
         // And the next measurements must track from it: near standstill in real unsigned
         // sampling each beam's sign is open to tracking, and a lock whose first prediction
@@ -465,9 +465,9 @@ impl Lock {
 
 /// Whether every exactly measured component of `s` lies within `gate` standard deviations
 /// (the prior's and the solution's own, combined) of `prior`.
-fn on_prediction(s: &crate::solve::Solution, prior: &Prior, gate: f64) -> bool {
+fn on_prediction(s: &crate::physics::solve::Solution, prior: &Prior, gate: f64) -> bool {
     (0..3).all(|j| {
-        if s.status[j] != crate::solve::ComponentStatus::Exact {
+        if s.status[j] != crate::physics::solve::ComponentStatus::Exact {
             return true;
         }
         let own = s.sigma(j).unwrap_or(0.0);
@@ -482,8 +482,8 @@ mod tests {
     use super::*;
     use crate::ambiguity::AmbiguityConfig;
     use crate::dsp::Sign;
-    use crate::geometry::{Attitude, Geometry, GeometryConfig};
-    use crate::sampling::SamplingMode;
+    use crate::head::sampling::SamplingMode;
+    use crate::physics::geometry::{Attitude, Geometry, GeometryConfig};
 
     const SIGNS: [Sign; 3] = [Sign::Negative, Sign::Positive, Sign::Positive];
 

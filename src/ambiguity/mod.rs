@@ -5,7 +5,7 @@
 //! (real unsigned). Above the band the tone aliases: at 40 MS/s I/Q, 45 m/s straight ahead
 //! reads as −31.4 m/s with every beam consistent with the others. This module owns
 //!
-//! - the aliasing model of each sampling mode ([`SamplingMode`](crate::sampling::SamplingMode): forward, and every true shift a
+//! - the aliasing model of each sampling mode ([`SamplingMode`](crate::head::sampling::SamplingMode): forward, and every true shift a
 //!   reported one allows);
 //! - the resolution of one measurement against a prior — a filter's prediction with its σ,
 //!   or a coarse speed from the vehicle bus — using the physical limits of `[ambiguity]`
@@ -19,8 +19,8 @@
 //!
 //! ```
 //! use tldv::ambiguity::{AmbiguityConfig, Measured, Prior, Resolver, Selection, Verdict};
-//! use tldv::sampling::SamplingMode;
-//! use tldv::geometry::{Attitude, GeometryConfig};
+//! use tldv::head::sampling::SamplingMode;
+//! use tldv::physics::geometry::{Attitude, GeometryConfig};
 //! use nalgebra::Vector3;
 //! let g = GeometryConfig::default().build()?;
 //! let r = Resolver::new(&g, &AmbiguityConfig::default())?;

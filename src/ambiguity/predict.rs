@@ -7,7 +7,7 @@
 //! β = α²/(2 − α) (Benedict–Bordner), so a velocity ramp is followed
 //! without lag; the scatter is an exponential average over ~50 accepted measurements.
 
-use crate::solve::{ComponentStatus, Solution};
+use crate::physics::solve::{ComponentStatus, Solution};
 use nalgebra::{Matrix3, Vector3};
 
 /// Position gain of the α-β tracker at [`GAIN_INTERVAL_S`] between updates; at other block
@@ -152,8 +152,8 @@ impl Predictor {
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
-    use crate::geometry::{Attitude, GeometryConfig};
-    use crate::solve::Solver;
+    use crate::physics::geometry::{Attitude, GeometryConfig};
+    use crate::physics::solve::Solver;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
     use rand_distr::{Distribution, Normal};

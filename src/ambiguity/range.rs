@@ -13,7 +13,7 @@
 //! The longest gap bridged is `step / a_max`; as long as every dropout (plus one block) is
 //! shorter, the speed range is the vehicle's envelope (`max_speed_mps`), not the band.
 
-use crate::sampling::SamplingMode;
+use crate::head::sampling::SamplingMode;
 use serde::Serialize;
 
 /// What bounds tracking: the acceleration limit, the block rate, the dropouts to survive.

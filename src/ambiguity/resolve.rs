@@ -26,9 +26,9 @@
 
 use super::alias::MAX_CANDIDATES;
 use super::config::AmbiguityConfig;
-use crate::geometry::Geometry;
-use crate::sampling::SamplingMode;
-use crate::solve::{ComponentStatus, Solution, SolveError, Solver, MAX_BEAMS};
+use crate::head::sampling::SamplingMode;
+use crate::physics::geometry::Geometry;
+use crate::physics::solve::{ComponentStatus, Solution, SolveError, Solver, MAX_BEAMS};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
 /// Most combinations of candidates examined for one measurement; more is ambiguous.
@@ -605,7 +605,7 @@ impl Resolver {
 mod tests {
     use super::*;
     use crate::dsp::Sign;
-    use crate::geometry::{Attitude, GeometryConfig};
+    use crate::physics::geometry::{Attitude, GeometryConfig};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
     use rand_distr::StandardNormal;

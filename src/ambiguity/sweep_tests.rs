@@ -19,8 +19,8 @@
 
 use super::{AmbiguityConfig, Lock, Measured, Resolver};
 use crate::dsp::Sign;
-use crate::geometry::{Attitude, GeometryConfig};
-use crate::sampling::SamplingMode;
+use crate::head::sampling::SamplingMode;
+use crate::physics::geometry::{Attitude, GeometryConfig};
 use nalgebra::Vector3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -1,4 +1,4 @@
-//! `tldv-replay`: replays laser-head recordings and candump logs (logic in `tldv::replay`).
+//! `tldv-replay`: replays laser-head recordings and candump logs (logic in `tldv::tools::replay`).
 //!
 //! ```text
 //! tldv-replay head run.tldvrec --udp 127.0.0.1:5555 [--speed 2 | --fast]
@@ -14,8 +14,8 @@ use anyhow::{bail, Context};
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::time::Duration;
-use tldv::config::Config;
-use tldv::replay::{
+use tldv::app::config::Config;
+use tldv::tools::replay::{
     progress_for, replay_can, replay_head, replay_offline, CanReplay, IfaceMap, Pacer, Routing,
     Speed, SystemClock, Timing,
 };

@@ -3,12 +3,12 @@
 use super::run::ConfigArgs;
 use anyhow::Result;
 use tldv::ambiguity::TrackingLimits;
-use tldv::assemble::{build_encoder, build_pipeline, build_vehicle, send_plan};
-use tldv::config::InputSource;
-use tldv::design::{design, tracking, SamplingPlan};
+use tldv::app::assemble::{build_encoder, build_pipeline, build_vehicle, send_plan};
+use tldv::app::config::InputSource;
+use tldv::app::design::{design, tracking, SamplingPlan};
 use tldv::gateway::schedule::Mode;
-use tldv::protocol::recording::RecordingReader;
-use tldv::sampling::SamplingMode;
+use tldv::head::protocol::recording::RecordingReader;
+use tldv::head::sampling::SamplingMode;
 
 /// Flags of `tldv check`: the same as `tldv run`'s.
 #[derive(Debug, clap::Args)]
@@ -122,15 +122,15 @@ pub fn run(args: Args) -> Result<()> {
 /// `sim:` scenario's or the recording's when the input is one, else `[dsp]`'s), with
 /// `[ambiguity]`'s limits.
 fn print_ranges(
-    config: &tldv::config::Config,
-    g: &tldv::geometry::Geometry,
+    config: &tldv::app::config::Config,
+    g: &tldv::physics::geometry::Geometry,
     d: &tldv::dsp::EstimatorConfig,
 ) -> Result<()> {
     // The pipeline's direction is already the scenario's or the recording's where they set
     // it (build_pipeline); the rate and block length come from the input when it knows them.
     let (fs_hz, n, block_rate) = match &config.input.source {
         InputSource::Sim(name) => {
-            let s = tldv::assemble::load_scenario(name)?;
+            let s = tldv::app::assemble::load_scenario(name)?;
             Some((s.fs_hz, s.n as usize, Some(s.block_rate_hz)))
         }
         InputSource::File(p) => recording_shape(p, d.averaging_blocks),

@@ -4,8 +4,8 @@ use super::geometry_args::{print_json, GeometryArgs, SamplingArgs};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 use tldv::ambiguity::{TrackingLimits, TrackingRange};
-use tldv::design::{design, tracking, DesignReport, SamplingPlan};
-use tldv::sampling::SamplingMode;
+use tldv::app::design::{design, tracking, DesignReport, SamplingPlan};
+use tldv::head::sampling::SamplingMode;
 
 /// How the head samples the beat signal.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -80,7 +80,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     let t = tracking(&geometry, &plan, &r, &limits)?;
     if let Some(dir) = &args.plot_dir {
-        let files = tldv::plots::write_figures(dir, &geometry)
+        let files = tldv::tools::plots::write_figures(dir, &geometry)
             .with_context(|| format!("writing figures to {}", dir.display()))?;
         for f in files {
             eprintln!("wrote {}", f.display());

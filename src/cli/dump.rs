@@ -6,8 +6,8 @@ use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
 use tldv::bus::candump::{CandumpReader, IfaceName, LogRecord};
 use tldv::codec::{Database, DbcKind};
-use tldv::dump::{json_value_opts, text_line, Dumper};
 use tldv::signals::DEFAULT_DBC;
+use tldv::tools::dump::{json_value_opts, text_line, Dumper};
 
 /// Flags of this subcommand.
 #[derive(Debug, clap::Args)]

@@ -11,7 +11,7 @@ use anyhow::{bail, Context};
 use std::io::{BufWriter, Read, Write};
 use std::path::PathBuf;
 use tldv::dsp::{BeamEstimator, Estimate, EstimatorConfig, EstimatorKind, Sign, Window};
-use tldv::sampling::SamplingMode;
+use tldv::head::sampling::SamplingMode;
 
 /// Sample format on the input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

@@ -5,7 +5,7 @@
 
 use anyhow::{Context, Result};
 use std::path::PathBuf;
-use tldv::geometry::{Geometry, GeometryConfig};
+use tldv::physics::geometry::{Geometry, GeometryConfig};
 
 /// Beam geometry flags.
 #[derive(Debug, Clone, clap::Args)]

@@ -1,5 +1,5 @@
 //! `tldv monitor [IFACE | -] [--dbc F]` and `tldv monitor --head SRC`: live terminal views
-//! (see `tldv::monitor`).
+//! (see `tldv::tools::monitor`).
 //!
 //! Threads: a reader thread decodes every frame (or keeps the newest head record) into shared
 //! state as fast as it arrives; the main thread redraws from that state at most 20 times a
@@ -23,9 +23,9 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use tldv::bus::candump::{CandumpReader, IfaceName, LogRecord};
 use tldv::bus::Timestamp;
-use tldv::monitor::head::{HeadAnalyser, HeadSource, HeadView};
-use tldv::monitor::{view, MonitorState};
-use tldv::protocol::recording::RecordingReader;
+use tldv::head::protocol::recording::RecordingReader;
+use tldv::tools::monitor::head::{HeadAnalyser, HeadSource, HeadView};
+use tldv::tools::monitor::{view, MonitorState};
 
 /// Flags of this subcommand.
 #[derive(Debug, clap::Args)]
@@ -263,7 +263,7 @@ fn run_head(src: HeadSource, label: &str, width: u16) -> anyhow::Result<()> {
     let ended = tui(|f| {
         let mut st = lock(&shared);
         refresh(&mut st);
-        tldv::monitor::head::render(f, f.area(), &st.view, label);
+        tldv::tools::monitor::head::render(f, f.area(), &st.view, label);
         st.view.eof
     })?;
     if ended {
@@ -277,7 +277,7 @@ fn head_text(v: &HeadView, label: &str, width: u16, height: u16) -> String {
     // TestBackend cannot fail (its error type is `Infallible`).
     let Ok(mut term) = ratatui::Terminal::new(ratatui::backend::TestBackend::new(width, height));
     if term
-        .draw(|f| tldv::monitor::head::render(f, f.area(), v, label))
+        .draw(|f| tldv::tools::monitor::head::render(f, f.area(), v, label))
         .is_err()
     {
         return String::new();
@@ -292,7 +292,7 @@ fn head_text(v: &HeadView, label: &str, width: u16, height: u16) -> String {
 /// go uncounted): one that does not decode (CRC, lengths, values) counts as bad and is not
 /// shown.
 fn put(shared: &Mutex<HeadShared>, bytes: &[u8]) {
-    let ok = tldv::protocol::decode(bytes).is_ok();
+    let ok = tldv::head::protocol::decode(bytes).is_ok();
     let mut st = lock(shared);
     st.view.records += 1;
     if ok {
@@ -306,8 +306,8 @@ fn put(shared: &Mutex<HeadShared>, bytes: &[u8]) {
 fn read_head(src: &HeadSource, paced: bool, shared: &Mutex<HeadShared>) -> anyhow::Result<()> {
     match src {
         HeadSource::Sim(name) => {
-            let scenario =
-                tldv::assemble::load_scenario(name).with_context(|| format!("scenario {name}"))?;
+            let scenario = tldv::app::assemble::load_scenario(name)
+                .with_context(|| format!("scenario {name}"))?;
             let mut sim = tldv::sim::Simulator::new(&scenario)?;
             let period = sim.block_period();
             let start = Instant::now();

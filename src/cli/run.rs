@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use std::path::PathBuf;
-use tldv::config::{Config, InputSource, OutputTarget};
+use tldv::app::config::{Config, InputSource, OutputTarget};
 
 /// Config flags shared by `tldv run` and `tldv check`.
 #[derive(Debug, clap::Args)]
@@ -47,8 +47,8 @@ impl ConfigArgs {
         }
         if let Some(p) = &self.pace {
             c.input.pace = match p.as_str() {
-                "realtime" => tldv::config::Pace::Realtime,
-                "fast" => tldv::config::Pace::Fast,
+                "realtime" => tldv::app::config::Pace::Realtime,
+                "fast" => tldv::app::config::Pace::Fast,
                 other => anyhow::bail!("--pace {other:?}: expected realtime or fast"),
             };
         }

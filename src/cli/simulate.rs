@@ -21,9 +21,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tldv::bus::candump::format_line;
 use tldv::bus::Timestamp;
-use tldv::protocol::csv::CsvWriter;
-use tldv::protocol::recording::{FileInfo, RecordingWriter};
-use tldv::protocol::{decode, MAX_DATAGRAM_LEN};
+use tldv::head::protocol::csv::CsvWriter;
+use tldv::head::protocol::recording::{FileInfo, RecordingWriter};
+use tldv::head::protocol::{decode, MAX_DATAGRAM_LEN};
 use tldv::sim::vehicle_bus::VEHICLE_LOG_IFACE;
 use tldv::sim::{truth, Output, Scenario, Simulator, VehicleBusSim};
 
@@ -100,7 +100,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
              --vehicle-log FILE"
         );
     }
-    let mut scenario = tldv::assemble::read_scenario(&args.scenario)?;
+    let mut scenario = tldv::app::assemble::read_scenario(&args.scenario)?;
     if let Some(d) = args.duration {
         scenario.duration_s = d;
     }
@@ -139,7 +139,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     env!("CARGO_PKG_VERSION"),
                     args.scenario.display()
                 ),
-                sampling: tldv::sampling::SamplingHeader::of_scenario(&scenario).to_header_text(),
+                sampling: tldv::head::sampling::SamplingHeader::of_scenario(&scenario)
+                    .to_header_text(),
             };
             Some(RecordingWriter::new(create(p)?, &info)?)
         }

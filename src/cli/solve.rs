@@ -3,7 +3,7 @@
 use super::geometry_args::{print_json, GeometryArgs};
 use anyhow::{Context, Result};
 use serde::Serialize;
-use tldv::solve::Solver;
+use tldv::physics::solve::Solver;
 
 /// Flags of `tldv solve`.
 #[derive(Debug, clap::Args)]

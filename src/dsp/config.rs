@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 
 use super::DspError;
-use crate::sampling::SamplingMode;
+use crate::head::sampling::SamplingMode;
 
 /// Window applied before the FFT used for the coarse peak search (and by the three-bin
 /// interpolators that read FFT bins).

@@ -15,7 +15,7 @@ use super::dtft::{dirichlet, padded_len, Dtft};
 use super::interp::{crlb_var_hz2, jacobsen, three_bin_offset};
 use super::line::{self, KAPPA};
 use super::DspError;
-use crate::sampling::SamplingMode;
+use crate::head::sampling::SamplingMode;
 
 /// A line at least this wide (FWHM, bins, smoothed over the last blocks) is treated as a
 /// broadened line: gated on its integrated power and estimated at its power centroid.

@@ -15,7 +15,7 @@
 //!
 //! ```
 //! use tldv::dsp::{BeamEstimator, EstimatorConfig};
-//! use tldv::sampling::SamplingMode;
+//! use tldv::head::sampling::SamplingMode;
 //! let cfg = EstimatorConfig { fs_hz: 10e6, n: 1024, direction: SamplingMode::Iq,
 //!                             ..Default::default() };
 //! let mut est = BeamEstimator::new(&cfg).unwrap();

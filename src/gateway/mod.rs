@@ -15,14 +15,14 @@
 //! - [`head_frames`]: `TLDV_HeadDoppler` frames from a CAN head → measurements;
 //! - [`head_clock`]: send instants → head time, by the least transit delay seen;
 //! - [`schedule`]: when each message leaves (cyclic / on measurement);
-//! - [`senders`]: which network peer may feed records (allowed ranges, one head at a time);
+//! - [`vehicle_feed`]: the yaw rate and coarse speed from the vehicle bus (log, sim, frames);
 //! - [`vehicle`]: mounting rotation, reference points and the yaw rate, applied to the
 //!   tracker's signals (after its filter) at send time;
 //! - [`core`]: [`core::Core`] ties tracker, schedule, encoder and the output queue together,
 //!   the same whether time is the wall clock (the live service) or the head's own timestamps
 //!   ([`core::run_offline`]).
 //!
-//! Built from a [`crate::config::Config`] by [`crate::assemble`]; run live by
+//! Built from a [`crate::app::config::Config`] by [`crate::app::assemble`]; run live by
 //! [`crate::service`].
 
 pub mod core;
@@ -30,6 +30,6 @@ pub(crate) mod head_clock;
 pub(crate) mod head_frames;
 pub(crate) mod pipeline;
 pub mod schedule;
-pub(crate) mod senders;
 pub mod tracker;
 pub mod vehicle;
+pub(crate) mod vehicle_feed;

@@ -9,9 +9,9 @@
 
 use super::tracker::Measurement;
 use crate::dsp::{BeamEstimator, Estimate, EstimatorConfig, FftPlans, Sample, Sign};
-use crate::protocol::record::SampleFormat;
-use crate::protocol::{self, ProtocolError, RecordKind, RecordView};
-use crate::sampling::SamplingMode;
+use crate::head::protocol::record::SampleFormat;
+use crate::head::protocol::{self, ProtocolError, RecordKind, RecordView};
+use crate::head::sampling::SamplingMode;
 use thiserror::Error;
 
 /// Why a record produced no measurement.
@@ -227,8 +227,8 @@ mod tests {
 
     #[test]
     fn the_beams_share_one_fft_plan() {
-        let config = crate::config::Config::embedded_default().unwrap();
-        let mut p = crate::assemble::build_pipeline(&config, 3).unwrap();
+        let config = crate::app::config::Config::embedded_default().unwrap();
+        let mut p = crate::app::assemble::build_pipeline(&config, 3).unwrap();
         let scenario = crate::sim::Scenario::from_toml_str(
             include_str!("../../config/scenarios/straight.toml"),
             "straight",

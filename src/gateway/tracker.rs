@@ -23,9 +23,9 @@ use crate::ambiguity::{
 use crate::filter::{
     AxisMeasurement, FilterConfig, FilterError, FilterMode, Outcome, VelocityFilter,
 };
-use crate::sampling::SamplingMode;
+use crate::head::sampling::SamplingMode;
+use crate::physics::solve::{ComponentStatus, Solution, SolveError, Solver, MAX_BEAMS};
 use crate::signals::{AmbiguitySignals, DopplerSignal, GatewaySignals, InfoSignals, SensorState};
-use crate::solve::{ComponentStatus, Solution, SolveError, Solver, MAX_BEAMS};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
@@ -703,10 +703,10 @@ impl Tracker {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{Attitude, GeometryConfig};
+    use crate::physics::geometry::{Attitude, GeometryConfig};
     use nalgebra::Vector3;
 
-    fn tracker() -> (Tracker, crate::geometry::Geometry) {
+    fn tracker() -> (Tracker, crate::physics::geometry::Geometry) {
         let g = GeometryConfig::default().build().unwrap();
         let t = Tracker::new(
             Solver::new(&g).unwrap(),
@@ -716,7 +716,12 @@ mod tests {
         (t, g)
     }
 
-    fn meas(g: &crate::geometry::Geometry, v: Vector3<f64>, t_ns: u64, seq: u64) -> Measurement {
+    fn meas(
+        g: &crate::physics::geometry::Geometry,
+        v: Vector3<f64>,
+        t_ns: u64,
+        seq: u64,
+    ) -> Measurement {
         let mut m = Measurement::empty(3, t_ns, seq);
         let f = g.forward(&v, &Attitude::LEVEL);
         for (b, &fb) in f.iter().enumerate() {

@@ -13,9 +13,9 @@
 //! their arrival `Instant` through the same offset, offline feeds (log, sim) are read up to
 //! the head time of each send instant.
 
+use crate::gateway::vehicle_feed::{VehicleInput, VehicleInputError};
 use crate::signals::GatewaySignals;
 use crate::vehicle::{AxisVelocity, VehicleError, VehicleStage, YawRateStatus};
-use crate::vehicle_feed::{VehicleInput, VehicleInputError};
 use embedded_can::Frame;
 use std::time::Instant;
 

@@ -17,7 +17,7 @@
 //! the service loop runs on the other worker, and handing it to `spawn_blocking` would add a
 //! thread hop to every record (benches/service_latency.rs).
 //!
-//! Sender control ([`crate::gateway::senders`]): UDP datagrams pass a [`SenderGate`]; a TCP
+//! Sender control ([`crate::service::senders`]): UDP datagrams pass a [`SenderGate`]; a TCP
 //! connection from outside `input.allowed_senders` is closed at once, and while one
 //! connection is the head (its last valid record within `gating.input_timeout_ms`) every
 //! other connection is closed at once; a silent head is replaced by the newcomer. Each such
@@ -30,17 +30,17 @@
 
 use super::record_queue::RecordQueue;
 use super::watchdog::{Progress, Stage};
-use crate::assemble::load_scenario;
+use crate::app::assemble::load_scenario;
+use crate::app::config::{Config, ConfigError, InputSource, Pace};
 use crate::bus::socketcan::SocketCanSource;
 use crate::codec::{CanFrame, CodecError, Database};
-use crate::config::{Config, ConfigError, InputSource, Pace};
 use crate::gateway::head_frames::HeadAssembler;
 use crate::gateway::pipeline::Pipeline;
-use crate::gateway::senders::{IpRange, Rejection, SenderGate};
 use crate::gateway::tracker::Measurement;
-use crate::protocol::asyncio::read_framed_async;
-use crate::protocol::recording::RecordingReader;
-use crate::protocol::ProtocolError;
+use crate::head::protocol::asyncio::read_framed_async;
+use crate::head::protocol::recording::RecordingReader;
+use crate::head::protocol::ProtocolError;
+use crate::service::senders::{IpRange, Rejection, SenderGate};
 use crate::sim::{SimError, Simulator};
 use crate::vehicle::VehicleSource;
 use std::future::Future;
@@ -985,7 +985,7 @@ mod tests {
 
     /// A Doppler record (any valid one makes a measurement).
     fn doppler_record(seq: u64) -> Vec<u8> {
-        use crate::protocol::record::{encode_doppler, DopplerBeam, Meta};
+        use crate::head::protocol::record::{encode_doppler, DopplerBeam, Meta};
         let beam = |hz| DopplerBeam {
             frequency_hz: hz,
             snr_db: 25.0,
@@ -1006,7 +1006,7 @@ mod tests {
     /// An I/Q sample record of a tone on each of 3 beams, 1024 samples (12 KB), whose DSP
     /// takes far longer than sending it.
     fn sample_record(seq: u64) -> Vec<u8> {
-        use crate::protocol::record::{encode_samples, Meta, SampleData};
+        use crate::head::protocol::record::{encode_samples, Meta, SampleData};
         use num_complex::Complex;
         let n = 1024;
         let samples: Vec<Complex<i16>> = (0..3 * n)
@@ -1036,7 +1036,7 @@ mod tests {
         let db = Database::from_dbc_str(DEFAULT_DBC).unwrap();
         let mut setup = InputSetup::from_config(&config, db).unwrap();
         setup.queue_records = 4;
-        let pipeline = crate::assemble::build_pipeline(&config, 3).unwrap();
+        let pipeline = crate::app::assemble::build_pipeline(&config, 3).unwrap();
         let (inputs, mut rx) = start(&InputSource::Udp(addr), pipeline, setup).unwrap();
         // 300 records as fast as the socket takes them: many times what the DSP keeps up
         // with (each record is a 3 × 1024-point FFT, a send is a copy).
@@ -1085,13 +1085,13 @@ mod tests {
         let db = Database::from_dbc_str(DEFAULT_DBC).unwrap();
         let mut setup = InputSetup::from_config(&config, db).unwrap();
         setup.head_timeout = Duration::from_millis(150);
-        let pipeline = crate::assemble::build_pipeline(&config, 3).unwrap();
+        let pipeline = crate::app::assemble::build_pipeline(&config, 3).unwrap();
         let (inputs, rx) = start(&InputSource::Tcp(addr), pipeline, setup).unwrap();
         (addr, inputs, rx)
     }
 
     async fn send_record(s: &mut tokio::net::TcpStream, seq: u64) {
-        crate::protocol::asyncio::write_framed_async(s, &doppler_record(seq))
+        crate::head::protocol::asyncio::write_framed_async(s, &doppler_record(seq))
             .await
             .unwrap();
     }

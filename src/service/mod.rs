@@ -1,27 +1,29 @@
 //! The gateway service: tokio I/O and wiring around the pure [`crate::gateway`] core.
 //!
-//! `run(config, shutdown)` assembles the parts ([`crate::assemble`]), starts the [`input`]
+//! `run(config, shutdown)` assembles the parts ([`crate::app::assemble`]), starts the [`input`]
 //! tasks (UDP, TCP, Unix, stdin, file, simulator, CAN → [`crate::gateway::tracker::Measurement`];
 //! the vehicle bus → frames for the core's vehicle stage) and drives the [`Core`] on the
 //! wall clock: measurements in, due messages out at each deadline; it tells systemd READY,
 //! WATCHDOG (only while the [`watchdog`] sees progress) and STOPPING, and shuts the input
 //! tasks down when it ends. `file:` and `sim:` inputs at `pace = "fast"` run on the head's
-//! clock instead ([`crate::assemble::run_offline_from`]).
+//! clock instead ([`crate::app::assemble::run_offline_from`]).
 
 pub mod input;
 pub(crate) mod record_queue;
+pub mod sdnotify;
+pub(crate) mod senders;
 pub(crate) mod watchdog;
 
-use crate::sdnotify::{watchdog_timeout, Notifier};
+use crate::service::sdnotify::{watchdog_timeout, Notifier};
 use std::sync::Arc;
 use watchdog::{Progress, Stage};
 
-use crate::assemble::{
+use crate::app::assemble::{
     beam_count, build_core, build_encoder, build_pipeline, open_output, run_offline_from,
     AssembleError, LogWrites,
 };
+use crate::app::config::{Config, InputSource};
 use crate::bus::queue::Output;
-use crate::config::{Config, InputSource};
 use crate::gateway::core::{Core, RunSummary};
 use crate::signals::GatewayEncoder;
 use input::{Heartbeat, InputError, InputEvent, InputSetup};
@@ -43,7 +45,7 @@ pub enum ServiceError {
     Output(#[from] crate::bus::BusError),
     /// Bad configuration.
     #[error(transparent)]
-    Config(#[from] crate::config::ConfigError),
+    Config(#[from] crate::app::config::ConfigError),
     /// The watchdog thread cannot be started.
     #[error("cannot start the watchdog")]
     Watchdog(#[source] std::io::Error),
@@ -79,7 +81,7 @@ impl Notify {
         })
     }
 
-    fn send(&self, what: impl Fn(&Notifier) -> Result<(), crate::sdnotify::NotifyError>) {
+    fn send(&self, what: impl Fn(&Notifier) -> Result<(), crate::service::sdnotify::NotifyError>) {
         if let Err(e) = what(&self.notifier) {
             tracing::warn!("sd_notify: {}", crate::report::chain(&e));
         }
@@ -106,7 +108,7 @@ pub async fn run_notified(
 ) -> Result<RunSummary, ServiceError> {
     config.validate()?;
     let source = config.input.source.clone();
-    if config.input.pace == crate::config::Pace::Fast
+    if config.input.pace == crate::app::config::Pace::Fast
         && matches!(
             source,
             InputSource::File(_) | InputSource::Sim(_) | InputSource::Stdin
@@ -320,7 +322,7 @@ fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, Service
                     if failed {
                         return None;
                     }
-                    match crate::protocol::stream::read_framed(&mut r, buf) {
+                    match crate::head::protocol::stream::read_framed(&mut r, buf) {
                         Ok(true) => Some(Ok(())),
                         Ok(false) => None,
                         Err(e) => {

@@ -15,7 +15,7 @@
 //! The check runs on its own thread, so a runtime whose workers are all blocked (a
 //! deadlock) stops the beats too rather than the watchdog.
 
-use crate::sdnotify::Notifier;
+use crate::service::sdnotify::Notifier;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;

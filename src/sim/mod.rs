@@ -2,12 +2,12 @@
 //!
 //! Owns: the scenario TOML form ([`Scenario`], examples in `config/scenarios/`), the
 //! piecewise-linear motion profile ([`MotionProfile`]), the synthesis of per-beam samples or
-//! Doppler records from the forward model of [`crate::geometry`] ([`Simulator`]), and the
+//! Doppler records from the forward model of [`crate::physics::geometry`] ([`Simulator`]), and the
 //! ground-truth sidecar CSV ([`truth`]).
 //!
 //! Per block k (timestamp `t_k = k / block_rate_hz`) and beam i the simulator evaluates the
 //! motion profile at `t_k`, computes the true Doppler `f_i` with
-//! [`crate::geometry::Geometry::forward_into`], and either
+//! [`crate::physics::geometry::Geometry::forward_into`], and either
 //!
 //! - synthesises N samples of a tone at `f_i` (I/Q), `shift_hz + f_i` (real) or `|f_i|`
 //!   (real unsigned), frequency held constant within the block, phase continuous across
@@ -19,7 +19,7 @@
 //!
 //! Out of band (`allow_out_of_band = true`) both alias as a real head would: the sampled
 //! tone wraps modulo fs (I/Q) or folds at 0 and fs/2 (real), and a Doppler record carries
-//! what the head's estimator would report ([`crate::sampling::SamplingMode::observe`]), while
+//! what the head's estimator would report ([`crate::head::sampling::SamplingMode::observe`]), while
 //! the truth keeps the true shift.
 //!
 //! **SNR** is per sample: complex `ρ = A²/σ²` (σ² the total complex noise variance, σ²/2 per
@@ -47,7 +47,7 @@
 //! Use from code (what the service's `sim:` input does, pacing on [`Simulator::block_period`]):
 //!
 //! ```
-//! use tldv::protocol::{decode, RecordKind};
+//! use tldv::head::protocol::{decode, RecordKind};
 //! use tldv::sim::{Scenario, Simulator};
 //!
 //! let s = Scenario::from_toml_str(
@@ -127,7 +127,7 @@ pub enum SimError {
         /// The file.
         file: String,
         /// The geometry error.
-        source: crate::geometry::GeometryError,
+        source: crate::physics::geometry::GeometryError,
     },
     /// The `[mounting]` section is invalid.
     #[error("scenario {file}")]
@@ -140,7 +140,7 @@ pub enum SimError {
     },
     /// Encoding a record failed (a scenario the checks let through).
     #[error("encoding a simulated record")]
-    Protocol(#[from] crate::protocol::ProtocolError),
+    Protocol(#[from] crate::head::protocol::ProtocolError),
     /// A ground-truth CSV line is malformed.
     #[error("truth CSV line {line}: {why}")]
     TruthCsv {

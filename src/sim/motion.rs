@@ -1,7 +1,7 @@
 //! Piecewise-linear motion profile: keyframes of the vehicle origin's velocity, attitude and
 //! yaw rate over time.
 
-use crate::geometry::Attitude;
+use crate::physics::geometry::Attitude;
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 

@@ -3,9 +3,9 @@
 
 use super::motion::{Keyframe, MotionProfile, MotionState};
 use super::SimError;
-use crate::geometry::{Attitude, Geometry, GeometryConfig};
-use crate::protocol::{CRC_LEN, HEADER_LEN, MAX_BEAMS, MAX_N, MAX_RECORD_LEN};
-use crate::sampling::SamplingMode;
+use crate::head::protocol::{CRC_LEN, HEADER_LEN, MAX_BEAMS, MAX_N, MAX_RECORD_LEN};
+use crate::head::sampling::SamplingMode;
+use crate::physics::geometry::{Attitude, Geometry, GeometryConfig};
 use crate::vehicle::{yaw_lever, Mounting, MountingConfig};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -15,7 +15,7 @@ use std::path::Path;
 /// the shift of `"real"` in the `shift_hz` key beside it (folded in by
 /// [`Scenario::from_toml_str`]).
 mod mode_key {
-    use crate::sampling::SamplingMode;
+    use crate::head::sampling::SamplingMode;
     use serde::{Deserialize, Deserializer, Serializer};
 
     /// The key's value for `mode`.

@@ -5,9 +5,11 @@ use super::scenario::{Output, SampleType, Scenario};
 use super::truth::Truth;
 use super::SimError;
 use crate::dsp::Sign;
-use crate::geometry::Geometry;
-use crate::protocol::{encode_doppler, encode_samples, DopplerBeam, Meta, SampleData, MAX_BEAMS};
-use crate::sampling::SamplingMode;
+use crate::head::protocol::{
+    encode_doppler, encode_samples, DopplerBeam, Meta, SampleData, MAX_BEAMS,
+};
+use crate::head::sampling::SamplingMode;
+use crate::physics::geometry::Geometry;
 use crate::vehicle::Mounting;
 use nalgebra::Vector3;
 use num_complex::Complex;
@@ -81,7 +83,7 @@ impl Simulator {
         geometry
             .forward_into(
                 &Vector3::x(),
-                &crate::geometry::Attitude::LEVEL,
+                &crate::physics::geometry::Attitude::LEVEL,
                 &mut assumed,
             )
             .map_err(|source| SimError::Geometry {

@@ -13,7 +13,7 @@
 //! yaw-rate column existed (no last column) are read with a yaw rate of 0.
 
 use super::SimError;
-use crate::protocol::MAX_BEAMS;
+use crate::head::protocol::MAX_BEAMS;
 use std::io::{BufRead, Write};
 
 /// What was simulated for one record.

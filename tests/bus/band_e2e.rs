@@ -20,10 +20,10 @@
 use crate::common::{doppler_record, repo_path, signal_value, tldv_ok};
 use embedded_can::Frame;
 use std::path::Path;
+use tldv::app::config::Config;
 use tldv::bus::candump::CandumpReader;
 use tldv::codec::Database;
-use tldv::config::Config;
-use tldv::protocol::recording::{FileInfo, RecordingWriter};
+use tldv::head::protocol::recording::{FileInfo, RecordingWriter};
 use tldv::sim::truth;
 
 /// I/Q sampling at 40 MS/s (with [`HEAD`]).

@@ -9,17 +9,17 @@ use nalgebra::Vector3;
 use socketcan::{CanAnyFrame, CanErrorFrame};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant, SystemTime};
-use tldv::assemble::{build_core, build_encoder};
+use tldv::app::assemble::{build_core, build_encoder};
+use tldv::app::config::Config;
 use tldv::bus::health::{BusHealth, RECOVERY_HOLD};
 use tldv::bus::memory::MemorySink;
 use tldv::bus::queue::Output;
 use tldv::bus::socketcan::feed_error_frame;
 use tldv::bus::{BusError, FrameSink, Timestamp};
 use tldv::codec::{CanFrame, Database};
-use tldv::config::Config;
 use tldv::gateway::core::Core;
 use tldv::gateway::tracker::Measurement;
-use tldv::geometry::Attitude;
+use tldv::physics::geometry::Attitude;
 use tldv::signals::DEFAULT_DBC;
 
 /// A memory sink whose `poll_health` delivers the error frames queued in `pending`.

@@ -14,7 +14,7 @@ use std::path::PathBuf;
 use std::process::Command;
 use tldv::bus::candump::parse_line;
 use tldv::codec::{Database, DbcKind, ValueKind};
-use tldv::dump::{json_value_opts, text_line, Dumper};
+use tldv::tools::dump::{json_value_opts, text_line, Dumper};
 
 fn dbc(messages: &str, tail: &str) -> String {
     format!("VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: A B\n\n{messages}\n\n{tail}\n")

@@ -5,8 +5,8 @@ use proptest::prelude::*;
 use tldv::bus::candump::{parse_line, IfaceName, LogRecord};
 use tldv::bus::Timestamp;
 use tldv::codec::{make_id, CanFrame, Database};
-use tldv::dump::{json_value, text_line, Dumper};
 use tldv::signals::{HeadDopplerDecoder, DEFAULT_DBC};
+use tldv::tools::dump::{json_value, text_line, Dumper};
 
 fn frame_strategy() -> impl Strategy<Value = CanFrame> {
     // Bias IDs toward the DBC's 0x300..0x306 so most frames hit real messages.

@@ -12,10 +12,10 @@ use std::net::UdpSocket;
 use std::os::unix::net::UnixDatagram;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use tldv::app::config::Config;
 use tldv::bus::candump::CandumpReader;
 use tldv::codec::Database;
-use tldv::config::Config;
-use tldv::sdnotify::Notifier;
+use tldv::service::sdnotify::Notifier;
 use tldv::service::{run_notified, Notify};
 use tldv::signals::DEFAULT_DBC;
 

@@ -7,8 +7,8 @@
 use crate::common::{read_frames, signal_value};
 use std::path::Path;
 use tldv::codec::Database;
-use tldv::protocol::record::crc32;
-use tldv::protocol::recording::{FileInfo, RecordingWriter};
+use tldv::head::protocol::record::crc32;
+use tldv::head::protocol::recording::{FileInfo, RecordingWriter};
 use tldv::sim::{truth::Truth, Scenario, Simulator};
 
 const MS: u64 = 1_000_000;
@@ -61,8 +61,8 @@ fn run_faulty(
     }
     w.finish().expect("finish");
     let log = dir.join("faulty.log");
-    let cfg = tldv::config::Config::embedded_default().expect("config");
-    tldv::replay::replay_offline(
+    let cfg = tldv::app::config::Config::embedded_default().expect("config");
+    tldv::tools::replay::replay_offline(
         &rec,
         cfg,
         log.to_str().expect("path"),

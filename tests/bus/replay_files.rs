@@ -10,12 +10,12 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::rc::Rc;
 use std::time::{Duration, Instant};
-use tldv::protocol::recording::{FileInfo, RecordingWriter};
-use tldv::replay::{
+use tldv::head::protocol::recording::{FileInfo, RecordingWriter};
+use tldv::sim::{truth::Truth, Scenario, Simulator};
+use tldv::tools::replay::{
     replay_can, replay_head, replay_offline, CanReplay, Clock, IfaceMap, Pacer, ReplayError,
     Routing, Speed, Timing,
 };
-use tldv::sim::{truth::Truth, Scenario, Simulator};
 
 /// Writes `duration_s` of config/scenarios/straight.toml as a recording; returns the truth.
 fn simulate(path: &Path, duration_s: f64) -> Vec<Truth> {
@@ -199,7 +199,7 @@ fn head_replay_sends_every_record_over_udp_on_schedule() {
     );
 
     let mut reader =
-        tldv::protocol::recording::RecordingReader::new(std::fs::File::open(&rec).unwrap())
+        tldv::head::protocol::recording::RecordingReader::new(std::fs::File::open(&rec).unwrap())
             .unwrap();
     let got = receiver.join().unwrap();
     for (i, datagram) in got.iter().enumerate() {
@@ -349,7 +349,7 @@ fn binary_refuses_an_unpaceable_speed() {
 }
 
 fn offline_err(path: &Path) -> ReplayError {
-    let cfg = tldv::config::Config::embedded_default().unwrap();
+    let cfg = tldv::app::config::Config::embedded_default().unwrap();
     let out = path.with_extension("log");
     replay_offline(path, cfg, &out.display().to_string(), &hidden()).unwrap_err()
 }

@@ -5,7 +5,7 @@
 use std::cell::{Cell, RefCell};
 use std::rc::Rc;
 use std::time::{Duration, Instant};
-use tldv::replay::{Clock, Pacer, Speed, Timeline, Timing};
+use tldv::tools::replay::{Clock, Pacer, Speed, Timeline, Timing};
 
 /// A clock that only moves when told to: `sleep_until` jumps to the deadline plus a fixed
 /// oversleep (a late wake-up), and the test advances it to model work between sends.

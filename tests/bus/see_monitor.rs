@@ -10,9 +10,9 @@ use ratatui::Terminal;
 use std::process::{Command, Stdio};
 use tldv::bus::candump::parse_line;
 use tldv::codec::Database;
-use tldv::monitor::head::{HeadAnalyser, HeadView};
-use tldv::monitor::{view, MonitorState};
 use tldv::signals::DEFAULT_DBC;
+use tldv::tools::monitor::head::{HeadAnalyser, HeadView};
+use tldv::tools::monitor::{view, MonitorState};
 
 const TLDV: &str = env!("CARGO_BIN_EXE_tldv");
 
@@ -92,7 +92,7 @@ fn head_view_peaks_at_the_simulated_doppler() {
         assert!(b.snr_db.unwrap() > 10.0 && b.line_width_hz.unwrap() >= bin);
     }
     let mut term = Terminal::new(TestBackend::new(120, 31)).unwrap();
-    term.draw(|f| tldv::monitor::head::render(f, f.area(), &v, "sim:straight"))
+    term.draw(|f| tldv::tools::monitor::head::render(f, f.area(), &v, "sim:straight"))
         .unwrap();
     let s = view::buffer_text(term.backend().buffer()).join("\n");
     for want in [
@@ -172,7 +172,7 @@ fn without_a_terminal_monitor_prints_once_and_exits_0_at_eof() {
     // count as bad (reported "50 records (0 bad)" before: only the newest was checked).
     let bad = dir.path().join("bad.tldvrec");
     {
-        use tldv::protocol::recording::{RecordingReader, RecordingWriter};
+        use tldv::head::protocol::recording::{RecordingReader, RecordingWriter};
         let mut r = RecordingReader::new(std::fs::File::open(&rec).unwrap()).unwrap();
         let info = r.info().clone();
         let mut w = RecordingWriter::new(std::fs::File::create(&bad).unwrap(), &info).unwrap();

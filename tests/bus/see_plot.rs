@@ -8,9 +8,11 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use tldv::codec::Database;
-use tldv::decoded_log::DecodedLog;
-use tldv::drive_plot::{build_figure, figure_size, render_rgb, render_svg, PlotOptions, PALETTE};
 use tldv::signals::DEFAULT_DBC;
+use tldv::tools::decoded_log::DecodedLog;
+use tldv::tools::drive_plot::{
+    build_figure, figure_size, render_rgb, render_svg, PlotOptions, PALETTE,
+};
 
 const TLDV: &str = env!("CARGO_BIN_EXE_tldv");
 

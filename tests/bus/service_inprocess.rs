@@ -6,15 +6,15 @@ use crate::common::signal_value as value;
 use embedded_can::Frame;
 use nalgebra::Vector3;
 use std::time::Duration;
-use tldv::assemble::build_encoder;
+use tldv::app::assemble::build_encoder;
+use tldv::app::config::Config;
 use tldv::bus::memory::MemorySink;
 use tldv::bus::queue::Output;
 use tldv::bus::Timestamp;
 use tldv::codec::{CanFrame, Database};
-use tldv::config::Config;
 use tldv::gateway::core::RunSummary;
 use tldv::gateway::tracker::Measurement;
-use tldv::geometry::{Attitude, Geometry};
+use tldv::physics::geometry::{Attitude, Geometry};
 use tldv::service::input::InputEvent;
 use tldv::service::run_with;
 use tldv::signals::DEFAULT_DBC;
@@ -375,7 +375,7 @@ async fn malformed_input_is_counted_not_fatal_and_shutdown_is_prompt() {
 fn config_naming_an_unknown_message_is_refused() {
     let cfg = config("[output.messages.TLDV_Velocty]\ncycle_ms = 20\n");
     let (enc, _) = build_encoder(&cfg).expect("encoder");
-    let e = tldv::assemble::send_plan(&cfg, &enc)
+    let e = tldv::app::assemble::send_plan(&cfg, &enc)
         .expect_err("typo")
         .to_string();
     assert!(

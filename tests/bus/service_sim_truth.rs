@@ -5,11 +5,11 @@
 use crate::common::signal_value as value;
 use embedded_can::Frame;
 use std::time::Duration;
-use tldv::assemble::run_offline;
+use tldv::app::assemble::run_offline;
+use tldv::app::config::Config;
 use tldv::bus::memory::MemorySink;
 use tldv::bus::queue::Output;
 use tldv::codec::Database;
-use tldv::config::Config;
 use tldv::signals::DEFAULT_DBC;
 use tldv::sim::{Scenario, Simulator};
 

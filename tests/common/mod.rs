@@ -156,15 +156,15 @@ pub fn simulate_with_vehicle_log(
 /// The Doppler beams `g` sees at `vx` straight ahead (level, no vy/vz): valid, 25 dB, signs
 /// measured — what a head's Doppler record carries for that speed.
 pub fn doppler_beams(
-    g: &tldv::geometry::Geometry,
+    g: &tldv::physics::geometry::Geometry,
     vx: f64,
-) -> Vec<tldv::protocol::record::DopplerBeam> {
+) -> Vec<tldv::head::protocol::record::DopplerBeam> {
     g.forward(
         &nalgebra::Vector3::new(vx, 0.0, 0.0),
-        &tldv::geometry::Attitude::LEVEL,
+        &tldv::physics::geometry::Attitude::LEVEL,
     )
     .iter()
-    .map(|&hz| tldv::protocol::record::DopplerBeam {
+    .map(|&hz| tldv::head::protocol::record::DopplerBeam {
         frequency_hz: hz,
         snr_db: 25.0,
         valid: true,
@@ -175,15 +175,20 @@ pub fn doppler_beams(
 
 /// A Doppler record of `vx` straight ahead (see [`doppler_beams`]), sequence `seq`, stamped
 /// `seq × period_ns` on the head clock.
-pub fn doppler_record(g: &tldv::geometry::Geometry, vx: f64, seq: u64, period_ns: u64) -> Vec<u8> {
-    let meta = tldv::protocol::record::Meta {
+pub fn doppler_record(
+    g: &tldv::physics::geometry::Geometry,
+    vx: f64,
+    seq: u64,
+    period_ns: u64,
+) -> Vec<u8> {
+    let meta = tldv::head::protocol::record::Meta {
         sequence: seq,
         timestamp_ns: seq * period_ns,
         sample_rate_hz: 10e6,
         n: 1024,
     };
     let mut out = Vec::new();
-    tldv::protocol::record::encode_doppler(&meta, &doppler_beams(g, vx), &mut out)
+    tldv::head::protocol::record::encode_doppler(&meta, &doppler_beams(g, vx), &mut out)
         .expect("a Doppler record of finite values encodes");
     out
 }

@@ -4,8 +4,10 @@
 use crate::common::tldv;
 use nalgebra::Vector3;
 use proptest::prelude::*;
-use tldv::geometry::{Attitude, BeamConfig, Geometry, GeometryConfig};
-use tldv::solve::{relative_error_eq19, simulated_relative_error, ComponentStatus, Solver};
+use tldv::physics::geometry::{Attitude, BeamConfig, Geometry, GeometryConfig};
+use tldv::physics::solve::{
+    relative_error_eq19, simulated_relative_error, ComponentStatus, Solver,
+};
 
 fn paper() -> Geometry {
     GeometryConfig::default().build().expect("paper geometry")

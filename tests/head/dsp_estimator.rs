@@ -10,7 +10,7 @@ use tldv::dsp::{
     crlb_var_complex_hz2, crlb_var_hz2, three_bin_offset, BeamEstimator, EstimatorConfig,
     EstimatorKind, Invalid, Sign, Window,
 };
-use tldv::sampling::SamplingMode;
+use tldv::head::sampling::SamplingMode;
 
 const N: usize = 1024;
 const ALL: [EstimatorKind; 6] = EstimatorKind::ALL;

@@ -2,8 +2,8 @@
 
 use num_complex::Complex;
 use proptest::prelude::*;
-use tldv::protocol::record::{crc32, DOPPLER_BEAM_LEN};
-use tldv::protocol::{
+use tldv::head::protocol::record::{crc32, DOPPLER_BEAM_LEN};
+use tldv::head::protocol::{
     decode, encode_doppler, encode_samples, DopplerBeam, Meta, ProtocolError, RecordKind,
     SampleData, SampleFormat, HEADER_LEN, MAX_BEAMS,
 };
@@ -455,7 +455,7 @@ fn reserved_fields_and_sample_rate_are_checked() {
 
 #[test]
 fn oversized_input_is_rejected_before_parsing() {
-    let big = vec![0u8; tldv::protocol::MAX_RECORD_LEN + 1];
+    let big = vec![0u8; tldv::head::protocol::MAX_RECORD_LEN + 1];
     assert!(matches!(
         decode(&big),
         Err(ProtocolError::Oversized { what: "record", .. })

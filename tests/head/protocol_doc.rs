@@ -3,7 +3,7 @@
 //! `TLDV_BLESS=1 cargo test --test head protocol_doc` rewrites them from the code.
 
 use num_complex::Complex;
-use tldv::protocol::{
+use tldv::head::protocol::{
     decode, encode_doppler, encode_samples, hex_dump, DopplerBeam, Meta, SampleData,
 };
 

@@ -2,10 +2,10 @@
 
 use proptest::prelude::*;
 use std::io::Cursor;
-use tldv::protocol::csv::{CsvReader, CsvRow, CsvWriter};
-use tldv::protocol::recording::{FileInfo, RecordingReader, RecordingWriter, FILE_MAGIC};
-use tldv::protocol::stream::{read_framed, split_frame, write_framed};
-use tldv::protocol::{encode_doppler, DopplerBeam, Meta, ProtocolError, MAX_RECORD_LEN};
+use tldv::head::protocol::csv::{CsvReader, CsvRow, CsvWriter};
+use tldv::head::protocol::recording::{FileInfo, RecordingReader, RecordingWriter, FILE_MAGIC};
+use tldv::head::protocol::stream::{read_framed, split_frame, write_framed};
+use tldv::head::protocol::{encode_doppler, DopplerBeam, Meta, ProtocolError, MAX_RECORD_LEN};
 
 fn record(seq: u64) -> Vec<u8> {
     let m = Meta {
@@ -36,7 +36,10 @@ fn framed_stream_round_trip_and_clean_eof() {
     for k in 0..3 {
         assert!(read_framed(&mut r, &mut buf).unwrap());
         assert_eq!(buf, record(k));
-        assert_eq!(tldv::protocol::decode(&buf).unwrap().header.sequence, k);
+        assert_eq!(
+            tldv::head::protocol::decode(&buf).unwrap().header.sequence,
+            k
+        );
     }
     assert!(!read_framed(&mut r, &mut buf).unwrap(), "clean EOF");
 
@@ -308,7 +311,7 @@ proptest! {
 
 #[tokio::test]
 async fn async_framing_matches_sync() {
-    use tldv::protocol::asyncio::{read_framed_async, write_framed_async};
+    use tldv::head::protocol::asyncio::{read_framed_async, write_framed_async};
     let mut w: Vec<u8> = Vec::new();
     for k in 0..3 {
         write_framed_async(&mut w, &record(k)).await.unwrap();

@@ -82,7 +82,7 @@ fn repo(rel: &str) -> Vec<u8> {
 
 /// A small valid recording: 40 Doppler records of the straight scenario, as a file image.
 fn recording_seed() -> Vec<u8> {
-    use tldv::protocol::recording::{FileInfo, RecordingWriter};
+    use tldv::head::protocol::recording::{FileInfo, RecordingWriter};
     let text = String::from_utf8(repo("config/scenarios/straight.toml")).unwrap();
     let text = text.replace("output = \"samples\"", "output = \"doppler\"");
     let mut sc = tldv::sim::Scenario::from_toml_str(&text, "seed").unwrap();
@@ -103,7 +103,7 @@ fn recording(bytes: Vec<u8>) -> Result<(), TestCaseError> {
         for mode in [0u8, 1] {
             let mut data = vec![mode];
             data.extend_from_slice(&bytes);
-            tldv::fuzzing::recording(&data);
+            tldv::testkit::fuzzing::recording(&data);
         }
     })
 }
@@ -120,22 +120,22 @@ fn candump(bytes: Vec<u8>) -> Result<(), TestCaseError> {
             }
         }
         let db = tldv::codec::Database::from_dbc_str(tldv::signals::DEFAULT_DBC).unwrap();
-        let _ = tldv::decoded_log::DecodedLog::read(bytes.as_slice(), db);
-        tldv::fuzzing::candump(&bytes);
+        let _ = tldv::tools::decoded_log::DecodedLog::read(bytes.as_slice(), db);
+        tldv::testkit::fuzzing::candump(&bytes);
     })
 }
 
 /// A DBC: the fuzz target (load, compile, encode every signal, E2E, requirements, dump).
 fn dbc(bytes: Vec<u8>) -> Result<(), TestCaseError> {
-    bounded("dbc", move || tldv::fuzzing::dbc(&bytes))
+    bounded("dbc", move || tldv::testkit::fuzzing::dbc(&bytes))
 }
 
 /// A configuration: the fuzz target (load, validate, round trip), and the file reader.
 fn config(bytes: Vec<u8>) -> Result<(), TestCaseError> {
     bounded("config", move || {
-        tldv::fuzzing::config(&bytes);
+        tldv::testkit::fuzzing::config(&bytes);
         if let Ok(text) = std::str::from_utf8(&bytes) {
-            if let Ok(c) = tldv::config::Config::from_toml(text, "edited.toml") {
+            if let Ok(c) = tldv::app::config::Config::from_toml(text, "edited.toml") {
                 let _ = c.validate();
             }
         }

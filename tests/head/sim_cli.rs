@@ -3,9 +3,9 @@
 use crate::common::{self, tldv};
 use std::fs::File;
 use std::io::BufReader;
-use tldv::protocol::csv::{CsvReader, CsvRow};
-use tldv::protocol::recording::RecordingReader;
-use tldv::protocol::{decode, RecordKind};
+use tldv::head::protocol::csv::{CsvReader, CsvRow};
+use tldv::head::protocol::recording::RecordingReader;
+use tldv::head::protocol::{decode, RecordKind};
 use tldv::sim::truth;
 
 fn scenario_path(name: &str) -> String {
@@ -182,7 +182,7 @@ fn framed_output_is_the_stream_form() {
     let mut r = BufReader::new(File::open(&f).unwrap());
     let mut buf = Vec::new();
     let mut k = 0;
-    while tldv::protocol::stream::read_framed(&mut r, &mut buf).unwrap() {
+    while tldv::head::protocol::stream::read_framed(&mut r, &mut buf).unwrap() {
         let v = decode(&buf).unwrap();
         assert_eq!(v.header.sequence, k);
         assert_eq!(v.header.n, 1024);

@@ -41,7 +41,9 @@ fn err(text: &str) -> String {
 /// stay inside, so they load without allow_out_of_band.
 #[test]
 fn out_of_band_examples_cross_the_edge_and_come_back() {
-    let g = tldv::geometry::GeometryConfig::default().build().unwrap();
+    let g = tldv::physics::geometry::GeometryConfig::default()
+        .build()
+        .unwrap();
     for (name, out_of_band) in [
         ("edge_crossing", true),
         ("fold_real", true),

@@ -6,9 +6,9 @@ use nalgebra::Vector3;
 use num_complex::Complex;
 use std::f64::consts::TAU;
 use std::io::Cursor;
-use tldv::geometry::{Attitude, GeometryConfig};
-use tldv::protocol::recording::{FileInfo, RecordingReader, RecordingWriter};
-use tldv::protocol::{decode, RecordKind, SampleFormat};
+use tldv::head::protocol::recording::{FileInfo, RecordingReader, RecordingWriter};
+use tldv::head::protocol::{decode, RecordKind, SampleFormat};
+use tldv::physics::geometry::{Attitude, GeometryConfig};
 use tldv::sim::{truth, Scenario, Simulator, Truth, I16_RMS_COUNTS};
 
 /// A scenario with no speckle, fading or dropouts unless `extra` adds them.

@@ -6,9 +6,9 @@ use nalgebra::Vector3;
 use std::io::{BufReader, Cursor};
 use std::process::Command;
 use tldv::bus::candump::CandumpReader;
-use tldv::geometry::Attitude;
+use tldv::physics::geometry::Attitude;
+use tldv::physics::solve::Solver;
 use tldv::sim::{truth, Scenario, Simulator, Truth, VehicleBusSim};
-use tldv::solve::Solver;
 use tldv::vehicle::{
     build_points, AxisVelocity, Mounting, ReferencePointConfig, SignalReading, SlipGate,
     VehicleStage, YawRateReading, YawRateStatus,

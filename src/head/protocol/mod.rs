@@ -32,7 +32,7 @@
 //! Encoding into a reused buffer and decoding without copying:
 //!
 //! ```
-//! use tldv::protocol::{decode, encode_doppler, DopplerBeam, Meta};
+//! use tldv::head::protocol::{decode, encode_doppler, DopplerBeam, Meta};
 //!
 //! let meta = Meta { sequence: 1, timestamp_ns: 1_000_000, sample_rate_hz: 10e6, n: 1024 };
 //! let beam = |f| DopplerBeam { frequency_hz: f, snr_db: 12.0, valid: true, sign_assumed: false };
@@ -42,7 +42,7 @@
 //! assert_eq!(rec.doppler(1).map(|b| b.frequency_hz), Some(4.2e6));
 //! buf[60] ^= 1; // a flipped bit
 //! assert!(decode(&buf).unwrap_err().to_string().starts_with("wrong CRC-32"));
-//! # Ok::<(), tldv::protocol::ProtocolError>(())
+//! # Ok::<(), tldv::head::protocol::ProtocolError>(())
 //! ```
 //!
 //! The codec is pure and synchronous: no sockets, no tokio (only [`asyncio`] touches tokio,

@@ -7,7 +7,7 @@
 //! (last verdict, CRC errors and counter jumps counted) and the cycle-time violations counted
 //! (gap above 1.5× or below 0.5× `GenMsgCycleTime`, as `tldv dump` flags them). A value is
 //! marked invalid (`!`) when it is the NA raw value or its validity flag is 0 (see
-//! [`crate::decoded_log::validity_flag`]). IDs not in the DBC get a row with their raw data.
+//! [`crate::tools::decoded_log::validity_flag`]). IDs not in the DBC get a row with their raw data.
 //!
 //! [`head`] is the laser-head view of `tldv monitor --head`.
 
@@ -17,8 +17,8 @@ pub mod view;
 use crate::bus::candump::LogRecord;
 use crate::bus::Timestamp;
 use crate::codec::Database;
-use crate::decoded_log::validity_flag;
-use crate::dump::{Dumper, E2eVerdict};
+use crate::tools::decoded_log::validity_flag;
+use crate::tools::dump::{Dumper, E2eVerdict};
 use embedded_can::Frame as _;
 use std::collections::{HashMap, VecDeque};
 

@@ -2,10 +2,10 @@
 //!
 //! Owns three replays and the pacing they share:
 //! - [`replay_head`]: a laser-head recording (`tldv simulate --out`, see
-//!   [`crate::protocol::recording`]) sent to a running gateway over UDP, one record per
+//!   [`crate::head::protocol::recording`]) sent to a running gateway over UDP, one record per
 //!   datagram, paced by the recorded receive times;
 //! - [`replay_offline`]: the same recording run through the gateway pipeline on the head's own
-//!   clock ([`crate::assemble::run_offline`]) straight to a candump log;
+//!   clock ([`crate::app::assemble::run_offline`]) straight to a candump log;
 //! - [`replay_can`]: a `candump -L` log put back onto CAN interfaces with its original timing,
 //!   canplayer style (`vcan0=can0` maps frames logged on `can0` to `vcan0`), e.g. the lines
 //!
@@ -22,14 +22,14 @@
 //! schedule is measured and summarised ([`TimingStats`]). Time comes from a [`Clock`], so the
 //! schedule is tested with a fake one.
 
-use crate::assemble::AssembleError;
+use crate::app::assemble::AssembleError;
+use crate::app::config::{Config, ConfigError, InputSource, OutputTarget};
 use crate::bus::candump::{CandumpReader, CandumpSink, LogRecord};
 use crate::bus::socketcan::SocketCanSink;
 use crate::bus::{BusError, FrameSink, Timestamp};
-use crate::config::{Config, ConfigError, InputSource, OutputTarget};
 use crate::gateway::core::RunSummary;
-use crate::protocol::recording::RecordingReader;
-use crate::protocol::ProtocolError;
+use crate::head::protocol::recording::RecordingReader;
+use crate::head::protocol::ProtocolError;
 use std::collections::HashMap;
 use std::fmt;
 use std::fs::File;
@@ -473,11 +473,12 @@ pub fn replay_offline(
     })?;
     // The recording is the input: without this the default `sim:` source would make the
     // pipeline take the simulated scenario's sampling mode instead of the recording's (its
-    // header's, see `crate::sampling`) or `dsp.direction`.
+    // header's, see `crate::head::sampling`) or `dsp.direction`.
     config.input.source = InputSource::File(path.to_path_buf());
     config.validate().map_err(AssembleError::from)?;
     let mut rec = open_recording(path, bar)?;
-    let output = crate::assemble::open_output(&config, crate::assemble::LogWrites::Blocking)?;
+    let output =
+        crate::app::assemble::open_output(&config, crate::app::assemble::LogWrites::Blocking)?;
     // Streamed: one record in memory at a time. A corrupt entry ends the stream; the log
     // then holds what came before it, and the entry is reported as the error.
     let mut corrupt: Option<ReplayError> = None;
@@ -497,7 +498,7 @@ pub fn replay_offline(
             None
         }
     };
-    let summary = crate::assemble::run_offline_from(&config, next, output)?;
+    let summary = crate::app::assemble::run_offline_from(&config, next, output)?;
     bar.finish_and_clear();
     if let Some(e) = corrupt {
         return Err(e);

@@ -25,8 +25,8 @@ pub(crate) mod mdf4;
 
 use crate::bus::candump::LogRecord;
 use crate::bus::Timestamp;
-use crate::decoded_log::{DecodedLog, MessageTable};
-use crate::dump::DecodedSignal;
+use crate::tools::decoded_log::{DecodedLog, MessageTable};
+use crate::tools::dump::DecodedSignal;
 use embedded_can::Frame as _;
 use mdf4::{Channel, DataType, Group, Source};
 use std::collections::HashMap;
@@ -198,7 +198,7 @@ pub fn write_mf4_bus(records: &[LogRecord], out: &mut impl Write) -> Result<(), 
         bytes.extend_from_slice(data);
         bytes.resize(bytes.len() + width as usize - data.len(), 0);
         bytes.push(1); // Dir: 1 = Tx (frames the gateway sent)
-        let t = crate::decoded_log::secs_since(first.t, r.t);
+        let t = crate::tools::decoded_log::secs_since(first.t, r.t);
         bytes.extend_from_slice(&t.to_le_bytes());
     }
     let group = Group {

@@ -13,8 +13,8 @@
 //! the Janus layout this is exactly the paper's `F / S` for vx (and the analogue for vy, vz).
 
 use crate::ambiguity::{tracking_range, TrackingLimits, TrackingRange};
-use crate::geometry::Geometry;
-use crate::sampling::SamplingMode;
+use crate::head::sampling::SamplingMode;
+use crate::physics::geometry::Geometry;
 use serde::Serialize;
 use thiserror::Error;
 
@@ -275,7 +275,7 @@ pub fn tracking(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::GeometryConfig;
+    use crate::physics::geometry::GeometryConfig;
 
     fn paper_report(sampling: SamplingMode) -> DesignReport {
         let g = GeometryConfig::default().build().unwrap();

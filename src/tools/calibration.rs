@@ -7,15 +7,15 @@
 //! head time, then [`Calibrator::push`]. The estimator's settings take the roll and the lever
 //! arm from `[mounting]` (roll cannot be calibrated from straight driving).
 
-use crate::assemble::{build_pipeline, load_scenario};
-use crate::config::{Config, InputSource};
-use crate::protocol::recording::RecordingReader;
+use crate::app::assemble::{build_pipeline, load_scenario};
+use crate::app::config::{Config, InputSource};
+use crate::gateway::vehicle_feed::{VehicleInput, VehicleInputError};
+use crate::head::protocol::recording::RecordingReader;
+use crate::physics::solve::{ComponentStatus, Solver};
 use crate::sim::Simulator;
-use crate::solve::{ComponentStatus, Solver};
 use crate::vehicle::{
     Calibration, CalibrationError, CalibrationSettings, CalibrationYaw, Calibrator,
 };
-use crate::vehicle_feed::{VehicleInput, VehicleInputError};
 use nalgebra::Vector3;
 use std::io::BufReader;
 

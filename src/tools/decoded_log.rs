@@ -1,7 +1,7 @@
 //! A candump log decoded with a DBC into per-message columns: what `tldv plot` and
 //! `tldv export` work from.
 //!
-//! Every frame of a known message that decodes (see [`crate::dump::Dumper`]) becomes one row of
+//! Every frame of a known message that decodes (see [`crate::tools::dump::Dumper`]) becomes one row of
 //! its message's table: the time in seconds since the first frame of the log, the multiplexer
 //! value, and per DBC signal the raw field value, or nothing when the signal is not on the
 //! frame's multiplexer page. Unknown IDs and frames that do not decode (short, unknown page)
@@ -22,7 +22,7 @@
 use crate::bus::candump::{CandumpReader, LogRecord};
 use crate::bus::{BusError, Timestamp};
 use crate::codec::{Database, MessagePlan, SignalPlan};
-use crate::dump::Dumper;
+use crate::tools::dump::Dumper;
 use embedded_can::Frame as _;
 use std::io::BufRead;
 use thiserror::Error;

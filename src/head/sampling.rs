@@ -1,7 +1,7 @@
 //! The head's sampling mode — how the sign of the Doppler shift is recovered
 //! ([`SamplingMode`]) and, for real unsigned samples, the sign assumed per beam — as a value
 //! that travels with the data: what a simulated scenario samples with, what a recording
-//! carries in its header (`sampling` text, see [`crate::protocol::recording`]), and how it
+//! carries in its header (`sampling` text, see [`crate::head::protocol::recording`]), and how it
 //! takes the place of the config's `dsp.direction` / `input.sign_pattern`.
 //!
 //! A recording made by `tldv simulate --out` of a real-sample scenario therefore replays
@@ -10,7 +10,7 @@
 //! version-1 file) leaves the config as it is.
 
 use crate::dsp::Sign;
-use crate::protocol::recording::RecordingReader;
+use crate::head::protocol::recording::RecordingReader;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::Path;
@@ -158,7 +158,7 @@ impl SamplingHeader {
             (SamplingMode::RealUnsigned, Ok(g)) => Some(
                 g.forward(
                     &nalgebra::Vector3::new(1.0, 0.0, 0.0),
-                    &crate::geometry::Attitude::default(),
+                    &crate::physics::geometry::Attitude::default(),
                 )
                 .iter()
                 .map(|&f| {
@@ -273,15 +273,15 @@ mod tests {
             ("cornering", SamplingMode::RealShift { shift_hz: 12.5e6 }),
             ("standstill", SamplingMode::RealShift { shift_hz: 2.5e6 }),
         ] {
-            let sc = crate::assemble::load_scenario(name).unwrap();
+            let sc = crate::app::assemble::load_scenario(name).unwrap();
             let s = SamplingHeader::of_scenario(&sc);
             assert_eq!((s.direction, s.sign_pattern), (want, None), "{name}");
         }
         // Real unsigned: the forward signs of the Janus head (beam 1 looks back), which is
         // what config/default.toml's input.sign_pattern says.
-        let s = SamplingHeader::of_scenario(&crate::assemble::load_scenario("bumpy").unwrap());
+        let s = SamplingHeader::of_scenario(&crate::app::assemble::load_scenario("bumpy").unwrap());
         assert!(s.direction == SamplingMode::RealUnsigned);
-        let default = crate::config::Config::default().input.sign_pattern;
+        let default = crate::app::config::Config::default().input.sign_pattern;
         assert_eq!(s.sign_pattern, Some(default));
     }
 }

@@ -21,12 +21,12 @@
 //! Shading, on every panel: the sensor state (`State` of the log, by its `VAL_` names:
 //! degraded yellow, no_signal orange, fault red, init grey; ok unshaded) and, in violet,
 //! stretches where a panel's signal is invalid (its validity flag is 0, see
-//! [`crate::decoded_log::validity_flag`], or it holds the NA raw value). Invalid samples are
+//! [`crate::tools::decoded_log::validity_flag`], or it holds the NA raw value). Invalid samples are
 //! not drawn: lines break there.
 
 use crate::codec::MuxRole;
-use crate::decoded_log::DecodedLog;
 use crate::signals::names;
+use crate::tools::decoded_log::DecodedLog;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};

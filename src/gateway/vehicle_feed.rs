@@ -260,7 +260,7 @@ impl VehicleInput {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::Config;
+    use crate::app::config::Config;
 
     fn from_config(c: &Config, sc: Option<&Scenario>) -> Result<VehicleInput, VehicleInputError> {
         VehicleInput::new(c.vehicle_config(), &c.origin, sc)

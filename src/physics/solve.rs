@@ -14,7 +14,7 @@
 //! Sign convention: body frame X forward, Y right, Z down. A positive `vz` is a downward
 //! velocity; the paper's "upward heave speed" of Fig. 4 is `-vz`.
 
-use crate::geometry::Geometry;
+use crate::physics::geometry::Geometry;
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use thiserror::Error;
 
@@ -380,7 +380,7 @@ pub fn relative_error_eq19(vx_mps: f64, vz_mps: f64, pitch_rad: f64) -> f64 {
 pub fn simulated_relative_error(
     geometry: &Geometry,
     velocity: Vector3<f64>,
-    attitude: &crate::geometry::Attitude,
+    attitude: &crate::physics::geometry::Attitude,
 ) -> Result<f64, SolveError> {
     let (alpha, theta) = geometry.janus_angles().ok_or(SolveError::NotJanus)?;
     let f = geometry.forward(&velocity, attitude);
@@ -397,7 +397,7 @@ pub fn simulated_relative_error(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{Attitude, GeometryConfig};
+    use crate::physics::geometry::{Attitude, GeometryConfig};
 
     fn paper() -> Geometry {
         GeometryConfig::default().build().unwrap()
@@ -508,7 +508,7 @@ mod tests {
     fn redundant_beams_give_a_residual_that_flags_a_fault() {
         let mut beams = vec![];
         for (a, t) in [(55.0, 135.0), (55.0, 45.0), (55.0, -45.0), (55.0, -135.0)] {
-            beams.push(crate::geometry::BeamConfig {
+            beams.push(crate::physics::geometry::BeamConfig {
                 alpha_deg: Some(a),
                 theta_deg: Some(t),
                 unit: None,

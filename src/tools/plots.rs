@@ -3,8 +3,8 @@
 //!
 //! The data functions are pure ([`fig4_series`], [`fig5_series`]); [`write_figures`] renders.
 
-use crate::geometry::{Attitude, Geometry};
-use crate::solve::{relative_error_eq19, simulated_relative_error, SolveError};
+use crate::physics::geometry::{Attitude, Geometry};
+use crate::physics::solve::{relative_error_eq19, simulated_relative_error, SolveError};
 use nalgebra::Vector3;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
@@ -197,7 +197,7 @@ pub fn write_figures(dir: &Path, geometry: &Geometry) -> Result<Vec<PathBuf>, Pl
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::GeometryConfig;
+    use crate::physics::geometry::GeometryConfig;
 
     #[test]
     fn fig4_simulation_agrees_with_eq19_on_the_whole_grid() {

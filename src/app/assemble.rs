@@ -4,26 +4,26 @@
 //!
 //! The layer between the configuration and the components (as ripgrep builds its matcher,
 //! searcher and printer from its validated arguments): [`crate::gateway`] knows nothing of
-//! the config file, [`crate::service`] and [`crate::replay`] call this module.
+//! the config file, [`crate::service`] and [`crate::tools::replay`] call this module.
 
+use crate::app::config::{Config, ConfigError, InputSource, OutputTarget, SendMode};
 use crate::bus::candump::CandumpSink;
 use crate::bus::detached::DetachedLogSink;
 use crate::bus::queue::{BoxSink, Output, Reopen};
 use crate::bus::socketcan::SocketCanSink;
 use crate::bus::{BusError, FrameSink, Timestamp};
 use crate::codec::{CanFrame, CodecError, Database};
-use crate::config::{Config, ConfigError, InputSource, OutputTarget, SendMode};
 use crate::gateway::core::{self, Core, RunSummary};
 use crate::gateway::pipeline::Pipeline;
 use crate::gateway::schedule::{Mode, Planned};
 use crate::gateway::tracker::Tracker;
 use crate::gateway::vehicle::VehicleCore;
-use crate::sampling::{SamplingError, SamplingHeader};
+use crate::gateway::vehicle_feed::VehicleInput;
+use crate::head::sampling::{SamplingError, SamplingHeader};
+use crate::physics::solve::Solver;
 use crate::signals::{names, GatewayEncoder, InfoSignals, MessageKind, DEFAULT_DBC};
 use crate::sim::Scenario;
-use crate::solve::Solver;
 use crate::vehicle::{SlipGate, VehicleStage};
-use crate::vehicle_feed::VehicleInput;
 use std::path::Path;
 use std::time::{Duration, Instant, SystemTime};
 use thiserror::Error;
@@ -59,10 +59,10 @@ pub enum AssembleError {
     },
     /// The `[geometry]` does not describe a usable head.
     #[error("geometry")]
-    Geometry(#[source] crate::geometry::GeometryError),
+    Geometry(#[source] crate::physics::geometry::GeometryError),
     /// No velocity solver exists for the geometry.
     #[error("velocity solver")]
-    Solver(#[source] crate::solve::SolveError),
+    Solver(#[source] crate::physics::solve::SolveError),
     /// The `sim:` scenario cannot be loaded.
     #[error("input sim:{name}")]
     Scenario {
@@ -83,33 +83,33 @@ pub enum AssembleError {
     Config(#[from] ConfigError),
     /// The yaw-rate input cannot be set up.
     #[error(transparent)]
-    Vehicle(#[from] Box<crate::vehicle_feed::VehicleInputError>),
+    Vehicle(#[from] Box<crate::gateway::vehicle_feed::VehicleInputError>),
 }
 
 /// Built-in scenarios, embedded so `sim:NAME` works from any directory.
 pub(crate) const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
     (
         "straight",
-        include_str!("../config/scenarios/straight.toml"),
+        include_str!("../../config/scenarios/straight.toml"),
     ),
     (
         "cornering",
-        include_str!("../config/scenarios/cornering.toml"),
+        include_str!("../../config/scenarios/cornering.toml"),
     ),
-    ("bumpy", include_str!("../config/scenarios/bumpy.toml")),
+    ("bumpy", include_str!("../../config/scenarios/bumpy.toml")),
     (
         "standstill",
-        include_str!("../config/scenarios/standstill.toml"),
+        include_str!("../../config/scenarios/standstill.toml"),
     ),
     (
         "edge_crossing",
-        include_str!("../config/scenarios/edge_crossing.toml"),
+        include_str!("../../config/scenarios/edge_crossing.toml"),
     ),
     (
         "fold_real",
-        include_str!("../config/scenarios/fold_real.toml"),
+        include_str!("../../config/scenarios/fold_real.toml"),
     ),
-    ("slalom", include_str!("../config/scenarios/slalom.toml")),
+    ("slalom", include_str!("../../config/scenarios/slalom.toml")),
 ];
 
 /// Load `sim:NAME` (a built-in scenario) or `sim:PATH` (a scenario TOML).
@@ -244,7 +244,7 @@ fn input_scenario(name: &str) -> Result<Scenario, AssembleError> {
 /// The record pipeline for a config. The sampling mode is `dsp.direction` and
 /// `input.sign_pattern`, except that a `sim:` scenario's own mode replaces them (the built-in
 /// head knows how it samples), and a `file:` recording's header mode replaces the default
-/// `"iq"` (see [`crate::sampling`]).
+/// `"iq"` (see [`crate::head::sampling`]).
 pub fn build_pipeline(config: &Config, beams: usize) -> Result<Pipeline, AssembleError> {
     let mut dsp = config.dsp.clone();
     let mut signs = config.input.sign_pattern.clone();

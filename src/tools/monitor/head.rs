@@ -12,8 +12,8 @@
 //! Sources ([`HeadSource`]): `sim:NAME` (the built-in simulated head, real time), `file:REC`
 //! (a recording, paced by its receive times), `udp://HOST:PORT` (records as datagrams).
 
-use crate::protocol::record::RecordKind;
-use crate::protocol::{self, RecordView};
+use crate::head::protocol::record::RecordKind;
+use crate::head::protocol::{self, RecordView};
 use num_complex::Complex;
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Style};

@@ -15,7 +15,7 @@
 use crate::ambiguity::{AmbiguityConfig, AmbiguityError};
 use crate::dsp::{EstimatorConfig, Sign};
 use crate::gateway::tracker::GatingConfig;
-use crate::geometry::GeometryConfig;
+use crate::physics::geometry::GeometryConfig;
 use crate::vehicle::{
     build_points, Mounting, MountingConfig, ReferencePoint, ReferencePointConfig, VehicleConfig,
     VehicleError,
@@ -27,7 +27,7 @@ use std::path::{Path, PathBuf};
 use thiserror::Error;
 
 /// The embedded default configuration (`config/default.toml`).
-pub(crate) const DEFAULT_CONFIG: &str = include_str!("../config/default.toml");
+pub(crate) const DEFAULT_CONFIG: &str = include_str!("../../config/default.toml");
 
 /// Errors reading or validating a configuration.
 #[derive(Debug, Error)]
@@ -55,7 +55,7 @@ pub enum ConfigError {
         file: String,
         /// Why.
         #[source]
-        source: crate::geometry::GeometryError,
+        source: crate::physics::geometry::GeometryError,
     },
     /// `[dsp]` is out of range or inconsistent.
     #[error("{file}: `dsp`")]
@@ -613,8 +613,8 @@ impl Config {
     }
 
     /// `input.allowed_senders`, parsed (empty: any address).
-    pub fn allowed_senders(&self) -> Result<Vec<crate::gateway::senders::IpRange>, ConfigError> {
-        crate::gateway::senders::parse_allowed(&self.input.allowed_senders)
+    pub fn allowed_senders(&self) -> Result<Vec<crate::service::senders::IpRange>, ConfigError> {
+        crate::service::senders::parse_allowed(&self.input.allowed_senders)
             .map_err(|e| self.invalid("input.allowed_senders", e))
     }
 

@@ -13,7 +13,7 @@
 //! 24  creator       UTF-8    e.g. "tldv 0.1.0 simulate config/scenarios/straight.toml"
 //!  …  sampling      UTF-8    how the head sampled, a TOML table, e.g.
 //!                            `direction = { real-shift = { shift_hz = 2500000.0 } }`
-//!                            (interpreted by `crate::sampling`, not here)
+//!                            (interpreted by `crate::head::sampling`, not here)
 //! then entries, to the end of the file
 //!  0  recv_ns       u64      receive (or simulated arrival) time, ns, any epoch
 //!  8  len           u32      record length
@@ -45,7 +45,7 @@ pub struct FileInfo {
     pub created_ns: u64,
     /// Free text naming the program and input that made the file.
     pub creator: String,
-    /// How the head sampled (a TOML table, see `crate::sampling`); empty when unknown, e.g.
+    /// How the head sampled (a TOML table, see `crate::head::sampling`); empty when unknown, e.g.
     /// a capture of a live head or a version-1 file.
     pub sampling: String,
 }

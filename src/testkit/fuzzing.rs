@@ -13,19 +13,19 @@
 //! CRC-32) use the first input byte as a mode: bit 0 set = fix the checksum(s) before
 //! parsing, so mutations reach the checks behind it.
 
-use crate::assemble::{build_core, build_encoder, build_pipeline, run_offline};
+use crate::app::assemble::{build_core, build_encoder, build_pipeline, run_offline};
+use crate::app::config::Config;
 use crate::bus::candump::{format_line, parse_line, CandumpSink, IfaceName, LogRecord};
 use crate::bus::queue::Output;
 use crate::bus::Timestamp;
 use crate::codec::{make_id, CanFrame, Database};
-use crate::config::Config;
-use crate::dump::{json_value, text_line, Dumper};
 use crate::gateway::head_frames::HeadAssembler;
-use crate::protocol::record::crc32;
-use crate::protocol::recording::{RecordingReader, ENTRY_PREFIX_LEN, FILE_HEADER_FIXED_LEN};
-use crate::protocol::{self, stream::split_frame, CRC_LEN, HEADER_LEN};
-use crate::sampling::SamplingHeader;
+use crate::head::protocol::record::crc32;
+use crate::head::protocol::recording::{RecordingReader, ENTRY_PREFIX_LEN, FILE_HEADER_FIXED_LEN};
+use crate::head::protocol::{self, stream::split_frame, CRC_LEN, HEADER_LEN};
+use crate::head::sampling::SamplingHeader;
 use crate::signals::DEFAULT_DBC;
+use crate::tools::dump::{json_value, text_line, Dumper};
 use embedded_can::Frame;
 use std::sync::OnceLock;
 use std::time::{Duration, Instant, SystemTime};
@@ -60,7 +60,7 @@ fn gateway_config() -> &'static Config {
     static CONFIG: OnceLock<Config> = OnceLock::new();
     CONFIG.get_or_init(|| {
         let mut c = Config::embedded_default().unwrap_or_default();
-        c.input.source = crate::config::InputSource::Stdin;
+        c.input.source = crate::app::config::InputSource::Stdin;
         c
     })
 }

@@ -1,0 +1,11 @@
+//! What the laser head sends and how it sampled it: the first stage of the data path.
+//!
+//! - [`protocol`]: the wire format of a record (Doppler frequencies, real or I/Q samples),
+//!   its framing on datagrams and byte streams, recordings and the CSV Doppler form;
+//! - [`sampling`]: the head's sampling mode ([`sampling::SamplingMode`]), the one type the DSP,
+//!   the ambiguity resolver, the design check, the simulator and recordings share.
+//!
+//! Nothing here knows the DSP or the physics; everything above reads the head through it.
+
+pub mod protocol;
+pub mod sampling;
