@@ -250,7 +250,7 @@ pub fn build_pipeline(config: &Config, beams: usize) -> Result<Pipeline, Assembl
     let mut signs = config.input.sign_pattern.clone();
     match &config.input.source {
         InputSource::Sim(name) => {
-            let s = SamplingHeader::of_scenario(&input_scenario(name)?);
+            let s = input_scenario(name)?.sampling_header();
             dsp.direction = s.direction;
             if let Some(p) = s.sign_pattern {
                 signs = p;

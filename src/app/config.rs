@@ -613,8 +613,8 @@ impl Config {
     }
 
     /// `input.allowed_senders`, parsed (empty: any address).
-    pub fn allowed_senders(&self) -> Result<Vec<crate::service::senders::IpRange>, ConfigError> {
-        crate::service::senders::parse_allowed(&self.input.allowed_senders)
+    pub fn allowed_senders(&self) -> Result<Vec<crate::app::ip_range::IpRange>, ConfigError> {
+        crate::app::ip_range::parse_allowed(&self.input.allowed_senders)
             .map_err(|e| self.invalid("input.allowed_senders", e))
     }
 

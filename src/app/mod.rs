@@ -2,8 +2,10 @@
 //!
 //! - [`config`]: the TOML file → typed, validated settings;
 //! - [`assemble`]: a validated config → the gateway's components and the offline run;
+//! - [`ip_range`]: the address ranges of `input.allowed_senders`;
 //! - [`design`]: design metrics of a geometry and a sampling plan (`tldv design`, `tldv check`).
 
 pub mod assemble;
 pub mod config;
 pub mod design;
+pub mod ip_range;

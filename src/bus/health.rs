@@ -3,7 +3,8 @@
 //! The output socket subscribes to error frames ([`ERROR_MASK`]: bus-off, controller state
 //! changes, restarts, protocol/ACK/bus errors, error counters). Each one is fed to
 //! [`BusHealth::on_error`], which keeps the controller state and counts the errors;
-//! [`BusHealth::quality`] then folds that state into `TLDV_Quality.State`:
+//! [`BusHealth::condition`] says what that state allows, and
+//! `signals::SensorState::on_bus` folds it into `TLDV_Quality.State`:
 //!
 //! | controller                               | `TLDV_Quality.State`               |
 //! |------------------------------------------|------------------------------------|
@@ -25,7 +26,6 @@
 //! ```
 
 use crate::logging::LogLimiter;
-use crate::signals::SensorState;
 use ::socketcan::errors::ControllerProblems;
 use ::socketcan::{CanError, ErrorCause};
 use std::time::{Duration, Instant};
@@ -194,26 +194,30 @@ impl BusHealth {
         self.recovered_at = Some(now);
     }
 
-    /// `TLDV_Quality.State` at `now` given the sensor's own state (see the module table).
-    pub fn quality(&self, now: Instant, sensor: SensorState) -> SensorState {
+    /// What the controller's state at `now` allows `TLDV_Quality.State` to be (see the
+    /// module table).
+    pub fn condition(&self, now: Instant) -> BusCondition {
         let recovering = self
             .recovered_at
             .is_some_and(|t| now.saturating_duration_since(t) < RECOVERY_HOLD);
         match self.state {
-            ControllerState::BusOff => SensorState::Fault,
-            ControllerState::ErrorPassive => degrade(sensor),
-            _ if recovering => degrade(sensor),
-            _ => sensor,
+            ControllerState::BusOff => BusCondition::Off,
+            ControllerState::ErrorPassive => BusCondition::Impaired,
+            _ if recovering => BusCondition::Impaired,
+            _ => BusCondition::Healthy,
         }
     }
 }
 
-fn degrade(sensor: SensorState) -> SensorState {
-    if sensor == SensorState::Ok {
-        SensorState::Degraded
-    } else {
-        sensor
-    }
+/// What the output bus allows the sensor state to be.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BusCondition {
+    /// Error active or warning, not recovering: the sensor's own state.
+    Healthy,
+    /// Error passive, or within [`RECOVERY_HOLD`] of a restart: at best `degraded`.
+    Impaired,
+    /// Bus-off: `fault`, whatever the sensor says.
+    Off,
 }
 
 /// The state a controller-problem report announces, if any.
@@ -264,22 +268,17 @@ mod tests {
     fn error_passive_degrades_an_ok_sensor_and_recovers_after_the_hold() {
         let t0 = Instant::now();
         let mut h = BusHealth::new();
-        assert_eq!(h.quality(t0, SensorState::Ok), SensorState::Ok);
+        assert_eq!(h.condition(t0), BusCondition::Healthy);
         h.on_error("can0", &passive_tx(), t0);
         assert_eq!(h.state(), ControllerState::ErrorPassive);
         assert_eq!(h.counts.error_passive, 1);
-        assert_eq!(h.quality(t0, SensorState::Ok), SensorState::Degraded);
-        // A worse sensor state is not hidden.
-        assert_eq!(h.quality(t0, SensorState::NoSignal), SensorState::NoSignal);
+        assert_eq!(h.condition(t0), BusCondition::Impaired);
         let t1 = t0 + Duration::from_secs(5);
         let active = frame(libc::CAN_ERR_CRTL, &[0, libc::CAN_ERR_CRTL_ACTIVE as u8]);
         h.on_error("can0", &active, t1);
         assert_eq!(h.state(), ControllerState::ErrorActive);
-        assert_eq!(h.quality(t1, SensorState::Ok), SensorState::Degraded);
-        assert_eq!(
-            h.quality(t1 + RECOVERY_HOLD, SensorState::Ok),
-            SensorState::Ok
-        );
+        assert_eq!(h.condition(t1), BusCondition::Impaired);
+        assert_eq!(h.condition(t1 + RECOVERY_HOLD), BusCondition::Healthy);
     }
 
     #[test]
@@ -288,8 +287,7 @@ mod tests {
         let mut h = BusHealth::new();
         h.on_error("can0", &frame(libc::CAN_ERR_BUSOFF, &[]), t0);
         assert_eq!(h.state(), ControllerState::BusOff);
-        assert_eq!(h.quality(t0, SensorState::Ok), SensorState::Fault);
-        assert_eq!(h.quality(t0, SensorState::Init), SensorState::Fault);
+        assert_eq!(h.condition(t0), BusCondition::Off);
         // A controller report while bus-off does not end it; only the restart does.
         h.on_error("can0", &passive_tx(), t0);
         assert_eq!(h.state(), ControllerState::BusOff);
@@ -299,11 +297,8 @@ mod tests {
         assert_eq!(h.counts.bus_off, 1);
         assert_eq!(h.counts.restarts, 1);
         assert_eq!(h.counts.error_frames, 3);
-        assert_eq!(h.quality(t1, SensorState::Ok), SensorState::Degraded);
-        assert_eq!(
-            h.quality(t1 + RECOVERY_HOLD, SensorState::Ok),
-            SensorState::Ok
-        );
+        assert_eq!(h.condition(t1), BusCondition::Impaired);
+        assert_eq!(h.condition(t1 + RECOVERY_HOLD), BusCondition::Healthy);
     }
 
     #[test]
@@ -314,11 +309,8 @@ mod tests {
         h.on_reopened(t0 + Duration::from_secs(2));
         assert_eq!(h.state(), ControllerState::ErrorActive);
         let t = t0 + Duration::from_secs(2);
-        assert_eq!(h.quality(t, SensorState::Ok), SensorState::Degraded);
-        assert_eq!(
-            h.quality(t + RECOVERY_HOLD, SensorState::Ok),
-            SensorState::Ok
-        );
+        assert_eq!(h.condition(t), BusCondition::Impaired);
+        assert_eq!(h.condition(t + RECOVERY_HOLD), BusCondition::Healthy);
     }
 
     #[test]
@@ -331,13 +323,13 @@ mod tests {
         );
         h.on_error("can0", &warn, t0);
         assert_eq!(h.state(), ControllerState::Warning);
-        assert_eq!(h.quality(t0, SensorState::Ok), SensorState::Ok);
+        assert_eq!(h.condition(t0), BusCondition::Healthy);
         for _ in 0..100 {
             h.on_error("can0", &frame(libc::CAN_ERR_ACK, &[]), t0);
         }
         assert_eq!(h.counts.error_frames, 101);
         assert_eq!(h.state(), ControllerState::Warning);
-        assert_eq!(h.quality(t0, SensorState::Ok), SensorState::Ok);
+        assert_eq!(h.condition(t0), BusCondition::Healthy);
     }
 
     #[test]

@@ -139,8 +139,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     env!("CARGO_PKG_VERSION"),
                     args.scenario.display()
                 ),
-                sampling: tldv::head::sampling::SamplingHeader::of_scenario(&scenario)
-                    .to_header_text(),
+                sampling: scenario.sampling_header().to_header_text(),
             };
             Some(RecordingWriter::new(create(p)?, &info)?)
         }

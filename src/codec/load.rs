@@ -13,18 +13,9 @@
 //! duplicate IDs are accepted as cantools accepts them) and never make loading fail.
 
 use super::plan::Database;
-use super::CodecError;
+use super::{CodecError, DbcKind};
 use std::borrow::Cow;
 use std::path::Path;
-
-/// Which rules a DBC is held to (see the module doc).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum DbcKind {
-    /// The gateway sends with it: its requirements, NA/range rules and E2E apply.
-    Send,
-    /// Only decoded (a vehicle's DBC): loading never fails on the gateway's rules.
-    Decode,
-}
 
 /// The text of a DBC file: UTF-8 (BOM dropped) if it is valid UTF-8, else Windows-1252.
 pub fn decode_text(bytes: &[u8]) -> Cow<'_, str> {

@@ -30,6 +30,7 @@
 //! ```
 
 pub(crate) mod bits;
+pub(crate) mod demux;
 pub mod e2e;
 pub(crate) mod frame;
 pub(crate) mod load;
@@ -39,10 +40,19 @@ pub(crate) mod require;
 
 pub use bits::ByteOrder;
 pub use frame::{make_id, raw_id, CanFrame};
-pub use load::{decode_text, DbcKind};
+pub use load::decode_text;
 pub use mux::Selector;
 pub use plan::{Database, E2eLayout, MessagePlan, MuxRole, SignalPlan, ValueKind};
 pub use require::{RequirementFailure, SignalRequirement};
+
+/// Which rules a DBC is held to (see the module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DbcKind {
+    /// The gateway sends with it: its requirements, NA/range rules and E2E apply.
+    Send,
+    /// Only decoded (a vehicle's DBC): loading never fails on the gateway's rules.
+    Decode,
+}
 
 /// Errors of this module.
 #[derive(Debug, thiserror::Error)]

@@ -9,7 +9,7 @@
 //! is always present; one whose switch is absent from the frame is absent too. A switch
 //! value is the switch's raw value (its physical value, truncated, if it is scaled) and must
 //! be one of the values that select a signal or name a `VAL_` entry, else the frame is an
-//! [`CodecError::UnknownMux`].
+//! [`super::CodecError::UnknownMux`] (decoding is [`super::demux`]'s).
 //!
 //! ```text
 //! BO_ 200 Nested: 8 A
@@ -20,14 +20,12 @@
 //! SG_MUL_VAL_ 200 Leaf Inner 2-3;
 //! ```
 
-use super::plan::{MessagePlan, SignalPlan};
-use super::CodecError;
 use can_dbc::{Dbc, MultiplexIndicator};
 
 /// Where a multiplexed signal hangs: its switch and the switch values that select it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Selector {
-    /// Index of the switch signal in [`MessagePlan::signals`].
+    /// Index of the switch signal in [`super::MessagePlan::signals`].
     pub switch: usize,
     /// Inclusive ranges of switch values that select the signal (sorted, merged).
     pub ranges: Vec<(u64, u64)>,
@@ -131,7 +129,7 @@ pub(crate) fn selectors(dbc: &Dbc, m: &can_dbc::Message) -> Vec<Option<Selector>
 /// For each switch (by index), the values that select something: the selectors' ranges
 /// expanded plus the switch's own `VAL_` keys. Very wide ranges are kept as ranges.
 pub(crate) fn switch_pages(
-    signals: &[SignalPlan],
+    choices: &[(i64, String)],
     sel: &[Option<Selector>],
     i: usize,
 ) -> Vec<(u64, u64)> {
@@ -142,88 +140,12 @@ pub(crate) fn switch_pages(
         .flat_map(|s| s.ranges.iter().copied())
         .collect();
     r.extend(
-        signals[i]
-            .choices
+        choices
             .iter()
             .filter_map(|(k, _)| u64::try_from(*k).ok())
             .map(|k| (k, k)),
     );
     merge(r)
-}
-
-#[derive(Clone, Copy, PartialEq)]
-enum State {
-    Unknown,
-    Absent,
-    Present,
-}
-
-impl MessagePlan {
-    /// The signals a payload carries, in DBC order, for any multiplexing (nested, several
-    /// switches, `SG_MUL_VAL_` ranges). Errors: payload shorter than the message, or a present
-    /// switch whose value selects nothing.
-    pub fn present_signals(&self, data: &[u8]) -> Result<Vec<&SignalPlan>, CodecError> {
-        if data.len() < self.size {
-            return Err(CodecError::ShortFrame {
-                message: self.name.clone(),
-                len: data.len(),
-                need: self.size,
-            });
-        }
-        let n = self.signals.len();
-        let mut state = vec![State::Unknown; n];
-        // Each pass settles at least one more level of the tree; a cycle stays Unknown.
-        for _ in 0..=n {
-            let mut changed = false;
-            for i in 0..n {
-                if state[i] != State::Unknown {
-                    continue;
-                }
-                let s = &self.signals[i];
-                let new = match &s.selector {
-                    None => State::Present,
-                    Some(sel) => match state[sel.switch] {
-                        State::Unknown => continue,
-                        State::Absent => State::Absent,
-                        State::Present => {
-                            let sw = &self.signals[sel.switch];
-                            match sw.mux_key(sw.decode_raw(data)) {
-                                Some(k) if sel.contains(k) => State::Present,
-                                _ => State::Absent,
-                            }
-                        }
-                    },
-                };
-                state[i] = new;
-                changed = true;
-            }
-            if !changed {
-                break;
-            }
-        }
-        for (i, s) in self.signals.iter().enumerate() {
-            if state[i] != State::Present || s.pages.is_empty() {
-                continue;
-            }
-            let raw = s.decode_raw(data);
-            let ok = s
-                .mux_key(raw)
-                .is_some_and(|k| s.pages.iter().any(|&(lo, hi)| lo <= k && k <= hi));
-            if !ok {
-                return Err(CodecError::UnknownMux {
-                    message: self.name.clone(),
-                    value: raw,
-                });
-            }
-        }
-        Ok(self
-            .signals
-            .iter()
-            .zip(&state)
-            .filter(|(_, st)| **st == State::Present)
-            .map(|(s, _)| s)
-            .collect())
-    }
 }
 
 #[cfg(test)]

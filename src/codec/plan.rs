@@ -5,9 +5,9 @@
 use super::bits::{self, ByteOrder};
 use super::e2e;
 use super::frame::{make_id, raw_id, CanFrame, FD_LENGTHS, MAX_DATA};
-use super::load::DbcKind;
 use super::mux::{self, Selector};
 use super::CodecError;
+use super::DbcKind;
 use can_dbc::{
     AttributeDefinition, AttributeValue, AttributeValueType, Dbc, MultiplexIndicator,
     SignalExtendedValueType,
@@ -575,13 +575,13 @@ fn compile_message(
     for (i, sel) in selectors.iter().enumerate() {
         signals[i].selector = sel.clone();
     }
-    for i in 0..signals.len() {
+    for (i, (plan, sig)) in signals.iter_mut().zip(&m.signals).enumerate() {
         if matches!(
-            m.signals[i].multiplexer_indicator,
+            sig.multiplexer_indicator,
             MultiplexIndicator::Multiplexor
                 | MultiplexIndicator::MultiplexorAndMultiplexedSignal(_)
         ) {
-            signals[i].pages = mux::switch_pages(&signals, &selectors, i);
+            plan.pages = mux::switch_pages(&plan.choices, &selectors, i);
         }
     }
     let multiplexor = signals.iter().position(|s| s.mux == MuxRole::Multiplexor);

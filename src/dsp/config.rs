@@ -6,6 +6,7 @@ use std::fmt;
 
 use super::DspError;
 use crate::head::sampling::SamplingMode;
+use crate::head::sampling::Sign;
 
 /// Window applied before the FFT used for the coarse peak search (and by the three-bin
 /// interpolators that read FFT bins).
@@ -130,36 +131,6 @@ impl fmt::Display for EstimatorKind {
                 write!(f, " ({iterations} iterations)")
             }
             _ => Ok(()),
-        }
-    }
-}
-
-/// Sign of a Doppler shift.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Sign {
-    /// Positive Doppler shift.
-    Positive,
-    /// Negative Doppler shift.
-    Negative,
-}
-
-/// For people: `+` or `−`.
-impl fmt::Display for Sign {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Sign::Positive => "+",
-            Sign::Negative => "−",
-        })
-    }
-}
-
-impl Sign {
-    /// +1.0 or −1.0.
-    pub fn factor(self) -> f64 {
-        match self {
-            Sign::Positive => 1.0,
-            Sign::Negative => -1.0,
         }
     }
 }

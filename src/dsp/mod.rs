@@ -42,7 +42,8 @@ mod interp;
 mod line;
 pub mod synth;
 
-pub use config::{EstimatorConfig, EstimatorKind, Sign, Window};
+pub use crate::head::sampling::Sign;
+pub use config::{EstimatorConfig, EstimatorKind, Window};
 pub use dtft::Dtft;
 pub use estimator::{BeamEstimator, Estimate, FftPlans, Invalid, Sample, WIDE_LINE_BINS};
 pub use interp::{

@@ -201,7 +201,11 @@ impl Core {
         self.tracker.signals(now, &mut self.signals);
         // The output controller's health (bus-off, error passive) on top of the sensor's.
         self.output.poll_health(now);
-        self.signals.quality.state = self.output.health.quality(now, self.signals.quality.state);
+        self.signals.quality.state = self
+            .signals
+            .quality
+            .state
+            .on_bus(self.output.health.condition(now));
         if let Some(v) = self.vehicle.as_mut() {
             if let Err(e) = v.apply(now, &mut self.signals) {
                 tracing::error!("{}; the yaw rate goes stale", crate::report::chain(&e));

@@ -9,7 +9,6 @@
 //! installation knows best), and a recording without the text (a capture of a live head, a
 //! version-1 file) leaves the config as it is.
 
-use crate::dsp::Sign;
 use crate::head::protocol::recording::RecordingReader;
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -150,34 +149,6 @@ pub struct SamplingError {
 }
 
 impl SamplingHeader {
-    /// The mode of a scenario's simulated head; the signs are those of each beam's Doppler
-    /// when its geometry drives forward.
-    pub fn of_scenario(sc: &crate::sim::Scenario) -> Self {
-        let direction = sc.sampling;
-        let sign_pattern = match (direction, sc.geometry.build()) {
-            (SamplingMode::RealUnsigned, Ok(g)) => Some(
-                g.forward(
-                    &nalgebra::Vector3::new(1.0, 0.0, 0.0),
-                    &crate::physics::geometry::Attitude::default(),
-                )
-                .iter()
-                .map(|&f| {
-                    if f < 0.0 {
-                        Sign::Negative
-                    } else {
-                        Sign::Positive
-                    }
-                })
-                .collect(),
-            ),
-            _ => None,
-        };
-        SamplingHeader {
-            direction,
-            sign_pattern,
-        }
-    }
-
     /// The header text of a recording (a TOML table).
     pub fn to_header_text(&self) -> String {
         toml::to_string(self).unwrap_or_default()
@@ -220,6 +191,36 @@ impl SamplingHeader {
             signs.clone_from(p);
         }
         true
+    }
+}
+
+/// Sign of a Doppler shift.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Sign {
+    /// Positive Doppler shift.
+    Positive,
+    /// Negative Doppler shift.
+    Negative,
+}
+
+/// For people: `+` or `−`.
+impl fmt::Display for Sign {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Sign::Positive => "+",
+            Sign::Negative => "−",
+        })
+    }
+}
+
+impl Sign {
+    /// +1.0 or −1.0.
+    pub fn factor(self) -> f64 {
+        match self {
+            Sign::Positive => 1.0,
+            Sign::Negative => -1.0,
+        }
     }
 }
 
@@ -274,12 +275,14 @@ mod tests {
             ("standstill", SamplingMode::RealShift { shift_hz: 2.5e6 }),
         ] {
             let sc = crate::app::assemble::load_scenario(name).unwrap();
-            let s = SamplingHeader::of_scenario(&sc);
+            let s = sc.sampling_header();
             assert_eq!((s.direction, s.sign_pattern), (want, None), "{name}");
         }
         // Real unsigned: the forward signs of the Janus head (beam 1 looks back), which is
         // what config/default.toml's input.sign_pattern says.
-        let s = SamplingHeader::of_scenario(&crate::app::assemble::load_scenario("bumpy").unwrap());
+        let s = crate::app::assemble::load_scenario("bumpy")
+            .unwrap()
+            .sampling_header();
         assert!(s.direction == SamplingMode::RealUnsigned);
         let default = crate::app::config::Config::default().input.sign_pattern;
         assert_eq!(s.sign_pattern, Some(default));

@@ -18,6 +18,20 @@ pub enum SensorState {
     Fault = 4,
 }
 
+impl SensorState {
+    /// The state `TLDV_Quality` carries on a bus in `bus`'s condition: bus-off is a fault
+    /// whatever the sensor says; an impaired bus (error passive, just restarted) degrades an
+    /// `ok` sensor and hides no worse state (see [`crate::bus::health`]).
+    pub fn on_bus(self, bus: crate::bus::health::BusCondition) -> SensorState {
+        use crate::bus::health::BusCondition;
+        match bus {
+            BusCondition::Off => SensorState::Fault,
+            BusCondition::Impaired if self == SensorState::Ok => SensorState::Degraded,
+            _ => self,
+        }
+    }
+}
+
 /// `TLDV_Velocity`: body-frame velocity in m/s.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct VelocitySignals {
@@ -260,5 +274,31 @@ impl MessageKind {
 
     pub(super) fn index(self) -> usize {
         self as usize
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::health::BusCondition;
+
+    #[test]
+    fn the_bus_condition_folds_into_the_sensor_state() {
+        use SensorState::*;
+        for (sensor, healthy, impaired) in [
+            (Init, Init, Init),
+            (Ok, Ok, Degraded),
+            (Degraded, Degraded, Degraded),
+            (NoSignal, NoSignal, NoSignal),
+            (Fault, Fault, Fault),
+        ] {
+            assert_eq!(sensor.on_bus(BusCondition::Healthy), healthy);
+            assert_eq!(
+                sensor.on_bus(BusCondition::Impaired),
+                impaired,
+                "{sensor:?}"
+            );
+            assert_eq!(sensor.on_bus(BusCondition::Off), Fault);
+        }
     }
 }

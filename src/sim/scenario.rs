@@ -500,3 +500,34 @@ impl Scenario {
         Ok(())
     }
 }
+
+impl Scenario {
+    /// The sampling header of this scenario's simulated head (what a recording of it carries); the signs are those of each beam's Doppler
+    /// when its geometry drives forward.
+    pub fn sampling_header(&self) -> crate::head::sampling::SamplingHeader {
+        let sc = self;
+        let direction = sc.sampling;
+        let sign_pattern = match (direction, sc.geometry.build()) {
+            (crate::head::sampling::SamplingMode::RealUnsigned, Ok(g)) => Some(
+                g.forward(
+                    &nalgebra::Vector3::new(1.0, 0.0, 0.0),
+                    &crate::physics::geometry::Attitude::default(),
+                )
+                .iter()
+                .map(|&f| {
+                    if f < 0.0 {
+                        crate::head::sampling::Sign::Negative
+                    } else {
+                        crate::head::sampling::Sign::Positive
+                    }
+                })
+                .collect(),
+            ),
+            _ => None,
+        };
+        crate::head::sampling::SamplingHeader {
+            direction,
+            sign_pattern,
+        }
+    }
+}

@@ -106,7 +106,7 @@ fn num(v: &serde_json::Value, key: &str) -> f64 {
 #[test]
 fn design_json_has_the_paper_numbers() {
     let v = json(&["design", "--json"]);
-    // Tolerances: the paper's printed rounding (see src/design.rs tests).
+    // Tolerances: the paper's printed rounding (see src/app/design.rs tests).
     assert!((num(&v, "gamma_x_deg") - 66.07).abs() < 0.005);
     assert!((num(&v, "gamma_y_deg") - 66.07).abs() < 0.005);
     assert!((num(&v, "gamma_max_deg") - 67.76).abs() < 0.005);

@@ -100,12 +100,12 @@ fn sample_sizes_are_as_documented() {
 
 #[test]
 fn module_doc_hex_matches_encoder() {
-    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/src/protocol/mod.rs"))
+    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/src/head/protocol/mod.rs"))
         .unwrap();
     for line in hex_dump(&doppler_sample()).lines() {
         assert!(
             src.contains(&format!("//! {line}\n")),
-            "src/protocol/mod.rs lacks the hex line {line:?}"
+            "src/head/protocol/mod.rs lacks the hex line {line:?}"
         );
     }
 }

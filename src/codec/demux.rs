@@ -1,0 +1,80 @@
+//! Which signals one payload carries: the multiplexer tree of [`super::mux`] evaluated on a
+//! frame's bytes ([`MessagePlan::present_signals`]).
+
+use super::plan::{MessagePlan, SignalPlan};
+use super::CodecError;
+
+#[derive(Clone, Copy, PartialEq)]
+enum State {
+    Unknown,
+    Absent,
+    Present,
+}
+
+impl MessagePlan {
+    /// The signals a payload carries, in DBC order, for any multiplexing (nested, several
+    /// switches, `SG_MUL_VAL_` ranges). Errors: payload shorter than the message, or a present
+    /// switch whose value selects nothing.
+    pub fn present_signals(&self, data: &[u8]) -> Result<Vec<&SignalPlan>, CodecError> {
+        if data.len() < self.size {
+            return Err(CodecError::ShortFrame {
+                message: self.name.clone(),
+                len: data.len(),
+                need: self.size,
+            });
+        }
+        let n = self.signals.len();
+        let mut state = vec![State::Unknown; n];
+        // Each pass settles at least one more level of the tree; a cycle stays Unknown.
+        for _ in 0..=n {
+            let mut changed = false;
+            for i in 0..n {
+                if state[i] != State::Unknown {
+                    continue;
+                }
+                let s = &self.signals[i];
+                let new = match &s.selector {
+                    None => State::Present,
+                    Some(sel) => match state[sel.switch] {
+                        State::Unknown => continue,
+                        State::Absent => State::Absent,
+                        State::Present => {
+                            let sw = &self.signals[sel.switch];
+                            match sw.mux_key(sw.decode_raw(data)) {
+                                Some(k) if sel.contains(k) => State::Present,
+                                _ => State::Absent,
+                            }
+                        }
+                    },
+                };
+                state[i] = new;
+                changed = true;
+            }
+            if !changed {
+                break;
+            }
+        }
+        for (i, s) in self.signals.iter().enumerate() {
+            if state[i] != State::Present || s.pages.is_empty() {
+                continue;
+            }
+            let raw = s.decode_raw(data);
+            let ok = s
+                .mux_key(raw)
+                .is_some_and(|k| s.pages.iter().any(|&(lo, hi)| lo <= k && k <= hi));
+            if !ok {
+                return Err(CodecError::UnknownMux {
+                    message: self.name.clone(),
+                    value: raw,
+                });
+            }
+        }
+        Ok(self
+            .signals
+            .iter()
+            .zip(&state)
+            .filter(|(_, st)| **st == State::Present)
+            .map(|(s, _)| s)
+            .collect())
+    }
+}
