@@ -5,9 +5,9 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tldv::dsp::synth::{complex_tone, real_tone, sigma_for_snr};
 use tldv::dsp::{crlb_var_hz2, BeamEstimator, EstimatorConfig, EstimatorKind};
 use tldv::head::sampling::SamplingMode;
+use tldv::testkit::tones::{complex_tone, real_tone, sigma_for_snr};
 
 const N: usize = 1024;
 const SNRS: [f64; 10] = [10.0, 14.0, 16.0, 18.0, 20.0, 25.0, 30.0, 40.0, 50.0, 60.0];

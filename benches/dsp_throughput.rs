@@ -12,9 +12,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use realfft::RealFftPlanner;
 use std::hint::black_box;
-use tldv::dsp::synth::{complex_tone, real_tone, sigma_for_snr};
 use tldv::dsp::{BeamEstimator, EstimatorConfig};
 use tldv::head::sampling::SamplingMode;
+use tldv::testkit::tones::{complex_tone, real_tone, sigma_for_snr};
 
 const N: usize = 1024;
 

@@ -22,30 +22,87 @@
 //! tools/     replay, calibration, dump, decoded logs, plots, export, monitor
 //! ```
 //!
-//! Beat-frequency input enters at [`physics::solve`]. Everything up to [`gateway`] is pure and
+//! Beat-frequency input enters at `physics::solve`. Everything up to `gateway` is pure and
 //! knows nothing of tokio or sockets. The binaries (`src/main.rs` with `src/cli/`,
 //! `tldv-replay`) sit on top.
 
-// In data-path order: each module uses only the modules above it (checked by
-// tests/layering.rs).
-pub mod limits;
-pub mod logging;
-pub mod head;
-pub mod codec;
-pub mod bus;
-pub mod dsp;
-pub mod physics;
-pub mod ambiguity;
-pub mod filter;
-pub mod vehicle;
-pub mod sim;
-pub mod signals;
-pub mod gateway;
-pub mod app;
-pub mod service;
-pub mod tools;
+/// Declares the layers, in data-path order. Each is `pub(crate)`: the crate's API is the
+/// facade below. The `testkit` feature (on for this package's own tests, benches and fuzz
+/// targets, through its dev-dependency on itself) makes them `pub`; it is not API.
+macro_rules! layers {
+    ($($name:ident;)*) => {$(
+        #[cfg(feature = "testkit")]
+        #[doc(hidden)]
+        pub mod $name;
+        // Without the test kit, items that only the tests, benches and fuzz targets reach are
+        // unused here (the layers were all `pub` before, so no more was checked then).
+        #[cfg(not(feature = "testkit"))]
+        #[allow(dead_code, unused_imports)]
+        pub(crate) mod $name;
+    )*};
+}
+
+layers! {
+    limits;
+    logging;
+    head;
+    codec;
+    bus;
+    dsp;
+    physics;
+    ambiguity;
+    filter;
+    vehicle;
+    sim;
+    signals;
+    gateway;
+    app;
+    service;
+    tools;
+}
+
+/// Test support (fuzz entry points, test tones): only with the `testkit` feature.
+#[cfg(feature = "testkit")]
 #[doc(hidden)]
 pub mod testkit;
+
+mod cli;
+
+// The facade: what a program using the crate needs.
+
+/// The record pipeline and the offline run: records in, candump lines out.
+pub use app::assemble::{run_offline, AssembleError};
+/// The configuration file: [`Config::load`] reads and validates it.
+pub use app::config::{Config, ConfigError};
+/// DBC files compiled for encoding and decoding, and the frames.
+pub use codec::{CanFrame, CodecError, Database, DbcKind};
+/// One beam's samples → Doppler frequency, SNR, line width and σ.
+pub use dsp::{BeamEstimator, DspError, Estimate, EstimatorConfig};
+/// The gateway core, for a caller that drives it on its own clock.
+pub use gateway::core::{Core, RunSummary};
+/// Laser-head recordings.
+pub use head::protocol::recording::{RecordingReader, RecordingWriter};
+/// Errors of the head protocol and recordings.
+pub use head::protocol::ProtocolError;
+/// The head's sampling mode.
+pub use head::sampling::SamplingMode;
+/// Doppler shifts → body velocity, slip and pitch.
+pub use physics::geometry::{Geometry, GeometryConfig, GeometryError};
+/// Doppler shifts → body velocity, slip and pitch.
+pub use physics::solve::{Solution, SolveError, Solver};
+/// The live service (tokio), as `tldv run` runs it.
+pub use service::{run, ServiceError};
+
+/// The `tldv` command line (what the `tldv` binary runs): parses the arguments, runs the
+/// subcommand, maps errors to exit status 1 (2 for usage).
+pub fn main() -> std::process::ExitCode {
+    cli::main()
+}
+
+/// The `tldv-replay` command line (what the `tldv-replay` binary runs).
+pub fn replay_main() -> std::process::ExitCode {
+    cli::tldv_replay::main()
+}
 
 /// Error reports: an error and its `source()` chain, each cause printed once.
 pub mod report {

@@ -1,9 +1,5 @@
-//! `tldv`: the TLDV gateway command line. Thin: parses flags, calls the library.
+//! `tldv`: the TLDV gateway command line (the subcommands are `src/cli/`).
 
-mod cli;
-
-use std::process::ExitCode;
-
-fn main() -> ExitCode {
-    cli::main()
+fn main() -> std::process::ExitCode {
+    tldv::main()
 }

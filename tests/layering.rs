@@ -185,11 +185,11 @@ fn collect(dir: &Path, module: &[String], out: &mut Vec<Source>, skip: &BTreeSet
     }
 }
 
-/// The library's sources: everything under `src/` but the binaries (`main.rs`, `cli/`,
-/// `bin/`), `lib.rs` itself and test modules kept in files of their own.
+/// The library's sources: everything under `src/` but the binaries (`main.rs`,
+/// `bin/`; the front end `cli/` is read), `lib.rs` itself and test modules kept in files of their own.
 fn library_sources() -> Vec<Source> {
     let src = main_src();
-    let mut skip: BTreeSet<PathBuf> = ["main.rs", "lib.rs", "cli", "bin"]
+    let mut skip: BTreeSet<PathBuf> = ["main.rs", "lib.rs", "bin"]
         .iter()
         .map(|p| src.join(p))
         .collect();
@@ -225,13 +225,27 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// Top-level modules in the order `src/lib.rs` declares them.
+/// Top-level modules in the order `src/lib.rs` declares them (`cli`, the binaries' front end,
+/// is left out with them).
 fn declared_order() -> Vec<String> {
     let lib = fs::read_to_string(main_src().join("lib.rs")).expect("read lib.rs");
     let code = strip_comments_and_strings(&lib);
+    // The names of the `layers! { … }` invocation, then any `mod` declarations after it.
+    let mut in_layers = false;
     code.lines()
         .filter_map(|l| {
             let l = l.trim();
+            if l.starts_with("layers!") {
+                in_layers = true;
+                return None;
+            }
+            if in_layers {
+                if l.starts_with('}') {
+                    in_layers = false;
+                    return None;
+                }
+                return l.strip_suffix(';').map(|n| n.trim().to_string());
+            }
             let l = l
                 .strip_prefix("pub(crate) mod ")
                 .or_else(|| l.strip_prefix("pub mod "))

@@ -423,7 +423,7 @@ impl FrameSink for DownSink {
 }
 
 /// Run a recording (or any record sequence) through the gateway on the head's own clock,
-/// as fast as possible (see [`core::run_offline`]). `records` yields raw record bytes.
+/// as fast as possible (see `core::run_offline`). `records` yields raw record bytes.
 pub fn run_offline<B: AsRef<[u8]>>(
     config: &Config,
     records: impl IntoIterator<Item = Result<B, String>>,

@@ -44,7 +44,7 @@ const ROLL_NOTE: &str = "roll cannot be seen from straight driving: measure it";
 /// Run the subcommand.
 pub fn run(args: Args) -> Result<()> {
     let config = args.config.effective()?;
-    let r = tldv::tools::calibration::calibrate(&config)?;
+    let r = crate::tools::calibration::calibrate(&config)?;
     let c = r.calibration;
     if args.json {
         let j = Json {
@@ -62,7 +62,7 @@ pub fn run(args: Args) -> Result<()> {
         outln!("{}", serde_json::to_string(&j)?);
         return Ok(());
     }
-    let s = tldv::tools::calibration::settings_for(&config);
+    let s = crate::tools::calibration::settings_for(&config);
     outln!(
         "straight driving used: {:.2} s in {} windows of {} s ({})",
         c.straight_s,

@@ -1,14 +1,14 @@
 //! `tldv check`: validate a configuration together with its DBC and print the effective plan.
 
 use super::run::ConfigArgs;
+use crate::ambiguity::TrackingLimits;
+use crate::app::assemble::{build_encoder, build_pipeline, build_vehicle, send_plan};
+use crate::app::config::InputSource;
+use crate::app::design::{design, tracking, SamplingPlan};
+use crate::gateway::schedule::Mode;
+use crate::head::protocol::recording::RecordingReader;
+use crate::head::sampling::SamplingMode;
 use anyhow::Result;
-use tldv::ambiguity::TrackingLimits;
-use tldv::app::assemble::{build_encoder, build_pipeline, build_vehicle, send_plan};
-use tldv::app::config::InputSource;
-use tldv::app::design::{design, tracking, SamplingPlan};
-use tldv::gateway::schedule::Mode;
-use tldv::head::protocol::recording::RecordingReader;
-use tldv::head::sampling::SamplingMode;
 
 /// Flags of `tldv check`: the same as `tldv run`'s.
 #[derive(Debug, clap::Args)]
@@ -107,7 +107,7 @@ pub fn run(args: Args) -> Result<()> {
     print_ranges(&config, &g, d)?;
     outln!("messages");
     for p in &plan {
-        let id = tldv::codec::raw_id(encoder.id(p.kind));
+        let id = crate::codec::raw_id(encoder.id(p.kind));
         let mode = match p.mode {
             Mode::Cyclic(d) => format!("cyclic every {} ms", d.as_millis()),
             Mode::OnMeasurement(d) => format!("on measurement, at most every {} ms", d.as_millis()),
@@ -122,15 +122,15 @@ pub fn run(args: Args) -> Result<()> {
 /// `sim:` scenario's or the recording's when the input is one, else `[dsp]`'s), with
 /// `[ambiguity]`'s limits.
 fn print_ranges(
-    config: &tldv::app::config::Config,
-    g: &tldv::physics::geometry::Geometry,
-    d: &tldv::dsp::EstimatorConfig,
+    config: &crate::app::config::Config,
+    g: &crate::physics::geometry::Geometry,
+    d: &crate::dsp::EstimatorConfig,
 ) -> Result<()> {
     // The pipeline's direction is already the scenario's or the recording's where they set
     // it (build_pipeline); the rate and block length come from the input when it knows them.
     let (fs_hz, n, block_rate) = match &config.input.source {
         InputSource::Sim(name) => {
-            let s = tldv::app::assemble::load_scenario(name)?;
+            let s = crate::app::assemble::load_scenario(name)?;
             Some((s.fs_hz, s.n as usize, Some(s.block_rate_hz)))
         }
         InputSource::File(p) => recording_shape(p, d.averaging_blocks),
@@ -170,11 +170,11 @@ fn print_ranges(
     );
     let vehicle = config.vehicle_config();
     match &vehicle.speed {
-        Some(s) if vehicle.source != tldv::vehicle::VehicleSource::None => outln!(
+        Some(s) if vehicle.source != crate::vehicle::VehicleSource::None => outln!(
             "  coarse speed {}.{} ({}) from {}: a start above the band can be resolved",
             s.message,
             s.signal,
-            tldv::vehicle::SignalUnit::as_str(s.unit),
+            crate::vehicle::SignalUnit::as_str(s.unit),
             vehicle.source
         ),
         _ => outln!("  no coarse speed ([vehicle] speed): a start above the band stays invalid"),

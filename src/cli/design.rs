@@ -1,11 +1,11 @@
 //! `tldv design`: the paper's §4 design figures for a geometry and sampling plan.
 
 use super::geometry_args::{print_json, GeometryArgs, SamplingArgs};
+use crate::ambiguity::{TrackingLimits, TrackingRange};
+use crate::app::design::{design, tracking, DesignReport, SamplingPlan};
+use crate::head::sampling::SamplingMode;
 use anyhow::{Context, Result};
 use std::path::PathBuf;
-use tldv::ambiguity::{TrackingLimits, TrackingRange};
-use tldv::app::design::{design, tracking, DesignReport, SamplingPlan};
-use tldv::head::sampling::SamplingMode;
 
 /// How the head samples the beat signal.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -80,7 +80,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     let t = tracking(&geometry, &plan, &r, &limits)?;
     if let Some(dir) = &args.plot_dir {
-        let files = tldv::tools::plots::write_figures(dir, &geometry)
+        let files = crate::tools::plots::write_figures(dir, &geometry)
             .with_context(|| format!("writing figures to {}", dir.display()))?;
         for f in files {
             eprintln!("wrote {}", f.display());
@@ -147,7 +147,7 @@ pub fn run(args: Args) -> Result<()> {
         "  condition number of M           {:.4}",
         r.condition_number
     );
-    let factor = tldv::ambiguity::AmbiguityConfig::default().start_above_band_factor;
+    let factor = crate::ambiguity::AmbiguityConfig::default().start_above_band_factor;
     print_tracking(&t, &limits, sampling, r.max_speed_mps, factor)?;
     Ok(())
 }

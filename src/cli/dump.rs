@@ -1,13 +1,13 @@
 //! `tldv dump [IFACE | --log FILE | -] [--dbc F]... [--json [--choice-names]]`: decode CAN
 //! frames with one or more DBCs.
 
+use crate::bus::candump::{CandumpReader, IfaceName, LogRecord};
+use crate::codec::{Database, DbcKind};
+use crate::signals::DEFAULT_DBC;
+use crate::tools::dump::{json_value_opts, text_line, Dumper};
 use anyhow::{bail, Context};
 use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
-use tldv::bus::candump::{CandumpReader, IfaceName, LogRecord};
-use tldv::codec::{Database, DbcKind};
-use tldv::signals::DEFAULT_DBC;
-use tldv::tools::dump::{json_value_opts, text_line, Dumper};
 
 /// Flags of this subcommand.
 #[derive(Debug, clap::Args)]
@@ -68,7 +68,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for item in CandumpReader::new(input) {
         match item {
             Ok(rec) => emit(&mut dumper, &rec, &mut out)?,
-            Err(e @ tldv::bus::BusError::Parse { .. }) => {
+            Err(e @ crate::bus::BusError::Parse { .. }) => {
                 bad += 1;
                 out.flush()?;
                 eprintln!("tldv dump: {e}");
@@ -103,7 +103,7 @@ fn live(
         .enable_all()
         .build()?;
     rt.block_on(async {
-        let mut src = tldv::bus::socketcan::SocketCanSource::open(iface)?;
+        let mut src = crate::bus::socketcan::SocketCanSource::open(iface)?;
         loop {
             let next = tokio::select! {
                 r = src.recv() => r,
@@ -122,7 +122,7 @@ fn live(
                     )?;
                     out.flush()?;
                 }
-                Err(e @ tldv::bus::BusError::ErrorFrame(_)) => eprintln!("tldv dump: {e}"),
+                Err(e @ crate::bus::BusError::ErrorFrame(_)) => eprintln!("tldv dump: {e}"),
                 Err(e) => return Err(anyhow::Error::from(e)),
             }
         }

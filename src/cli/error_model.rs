@@ -1,11 +1,11 @@
 //! `tldv error-model`: vx error from bump and heave, eq. 19 next to full simulation.
 
 use super::geometry_args::{print_json, GeometryArgs};
+use crate::physics::geometry::Attitude;
+use crate::physics::solve::{relative_error_eq19, simulated_relative_error};
 use anyhow::Result;
 use nalgebra::Vector3;
 use serde::Serialize;
-use tldv::physics::geometry::Attitude;
-use tldv::physics::solve::{relative_error_eq19, simulated_relative_error};
 
 /// Flags of `tldv error-model`. Velocities are body frame: X forward, Y right, Z down, so
 /// the paper's upward heave of 0.2 m/s is `--vz-mps -0.2`.

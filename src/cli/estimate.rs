@@ -7,11 +7,11 @@
 //! {"block":1,"frequency_hz":null,...,"valid":false,"reason":"low-snr","message":"low SNR: 9.8 dB < 18.0 dB"}
 //! ```
 
+use crate::dsp::{BeamEstimator, Estimate, EstimatorConfig, EstimatorKind, Sign, Window};
+use crate::head::sampling::SamplingMode;
 use anyhow::{bail, Context};
 use std::io::{BufWriter, Read, Write};
 use std::path::PathBuf;
-use tldv::dsp::{BeamEstimator, Estimate, EstimatorConfig, EstimatorKind, Sign, Window};
-use tldv::head::sampling::SamplingMode;
 
 /// Sample format on the input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

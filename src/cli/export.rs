@@ -1,12 +1,12 @@
 //! `tldv export LOG [--dbc F] --format mf4|csv|mf4-bus --out F`: a candump log as MDF4 or CSV
-//! (see `tldv::tools::export` for the file layouts).
+//! (see `crate::tools::export` for the file layouts).
 
 use super::see_input::{load_db, open_log, read_records};
+use crate::tools::decoded_log::DecodedLog;
+use crate::tools::export::{write_csv, write_mf4, write_mf4_bus, Format};
 use anyhow::Context;
 use std::io::Write;
 use std::path::PathBuf;
-use tldv::tools::decoded_log::DecodedLog;
-use tldv::tools::export::{write_csv, write_mf4, write_mf4_bus, Format};
 
 /// Flags of this subcommand.
 #[derive(Debug, clap::Args)]

@@ -3,9 +3,9 @@
 //! Precedence: explicit flags override the `[geometry]` table of `--config`, which overrides
 //! the paper's defaults (λ 1550 nm, α 55°, θ 45°, fs 10 MHz, N 1024).
 
+use crate::physics::geometry::{Geometry, GeometryConfig};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
-use tldv::physics::geometry::{Geometry, GeometryConfig};
 
 /// Beam geometry flags.
 #[derive(Debug, Clone, clap::Args)]
@@ -47,7 +47,7 @@ pub struct FromConfig {
 }
 
 fn read_config(path: &std::path::Path) -> Result<FromConfig> {
-    let text = tldv::limits::read_text_file(path, tldv::limits::MAX_CONFIG_BYTES)
+    let text = crate::limits::read_text_file(path, crate::limits::MAX_CONFIG_BYTES)
         .with_context(|| format!("cannot read config {}", path.display()))?;
     let value: toml::Table =
         toml::from_str(&text).with_context(|| format!("{}: invalid TOML", path.display()))?;

@@ -36,6 +36,7 @@ mod run;
 mod see_input;
 mod simulate;
 mod solve;
+pub(crate) mod tldv_replay;
 
 /// Triple-beam laser Doppler velocimeter → CAN gateway.
 #[derive(Debug, Parser)]
@@ -79,7 +80,7 @@ enum Command {
 /// Parse the command line, run the subcommand, map errors to exit status 1 (2 for usage).
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
-    if let Err(e) = tldv::logging::init(&cli.log_level) {
+    if let Err(e) = crate::logging::init(&cli.log_level) {
         eprintln!("tldv: error: {e}");
         return ExitCode::from(2);
     }

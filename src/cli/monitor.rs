@@ -1,5 +1,5 @@
 //! `tldv monitor [IFACE | -] [--dbc F]` and `tldv monitor --head SRC`: live terminal views
-//! (see `tldv::tools::monitor`).
+//! (see `crate::tools::monitor`).
 //!
 //! Threads: a reader thread decodes every frame (or keeps the newest head record) into shared
 //! state as fast as it arrives; the main thread redraws from that state at most 20 times a
@@ -15,17 +15,17 @@
 //! table is printed after the terminal is restored), or on `q` / Ctrl-C before that.
 
 use super::see_input::load_db;
+use crate::bus::candump::{CandumpReader, IfaceName, LogRecord};
+use crate::bus::Timestamp;
+use crate::head::protocol::recording::RecordingReader;
+use crate::tools::monitor::head::{HeadAnalyser, HeadSource, HeadView};
+use crate::tools::monitor::{view, MonitorState};
 use anyhow::Context;
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
-use tldv::bus::candump::{CandumpReader, IfaceName, LogRecord};
-use tldv::bus::Timestamp;
-use tldv::head::protocol::recording::RecordingReader;
-use tldv::tools::monitor::head::{HeadAnalyser, HeadSource, HeadView};
-use tldv::tools::monitor::{view, MonitorState};
 
 /// Flags of this subcommand.
 #[derive(Debug, clap::Args)]
@@ -177,7 +177,7 @@ fn read_stdin(state: &Mutex<MonitorState>) {
         let mut st = lock(state);
         match item {
             Ok(rec) => st.process(&rec),
-            Err(e @ tldv::bus::BusError::Parse { .. }) => st.bad_line(e.to_string()),
+            Err(e @ crate::bus::BusError::Parse { .. }) => st.bad_line(e.to_string()),
             Err(e) => {
                 st.bad_line(e.to_string());
                 break;
@@ -193,7 +193,7 @@ fn read_iface(name: IfaceName, state: &Mutex<MonitorState>) {
             .enable_all()
             .build()?;
         rt.block_on(async {
-            let mut src = tldv::bus::socketcan::SocketCanSource::open(name.as_str())?;
+            let mut src = crate::bus::socketcan::SocketCanSource::open(name.as_str())?;
             loop {
                 match src.recv().await {
                     Ok((frame, t)) => lock(state).process(&LogRecord {
@@ -201,7 +201,7 @@ fn read_iface(name: IfaceName, state: &Mutex<MonitorState>) {
                         iface: name,
                         frame,
                     }),
-                    Err(e @ tldv::bus::BusError::ErrorFrame(_)) => {
+                    Err(e @ crate::bus::BusError::ErrorFrame(_)) => {
                         lock(state).bad_line(e.to_string())
                     }
                     Err(e) => return Err(anyhow::Error::from(e)),
@@ -263,7 +263,7 @@ fn run_head(src: HeadSource, label: &str, width: u16) -> anyhow::Result<()> {
     let ended = tui(|f| {
         let mut st = lock(&shared);
         refresh(&mut st);
-        tldv::tools::monitor::head::render(f, f.area(), &st.view, label);
+        crate::tools::monitor::head::render(f, f.area(), &st.view, label);
         st.view.eof
     })?;
     if ended {
@@ -277,7 +277,7 @@ fn head_text(v: &HeadView, label: &str, width: u16, height: u16) -> String {
     // TestBackend cannot fail (its error type is `Infallible`).
     let Ok(mut term) = ratatui::Terminal::new(ratatui::backend::TestBackend::new(width, height));
     if term
-        .draw(|f| tldv::tools::monitor::head::render(f, f.area(), v, label))
+        .draw(|f| crate::tools::monitor::head::render(f, f.area(), v, label))
         .is_err()
     {
         return String::new();
@@ -292,7 +292,7 @@ fn head_text(v: &HeadView, label: &str, width: u16, height: u16) -> String {
 /// go uncounted): one that does not decode (CRC, lengths, values) counts as bad and is not
 /// shown.
 fn put(shared: &Mutex<HeadShared>, bytes: &[u8]) {
-    let ok = tldv::head::protocol::decode(bytes).is_ok();
+    let ok = crate::head::protocol::decode(bytes).is_ok();
     let mut st = lock(shared);
     st.view.records += 1;
     if ok {
@@ -306,9 +306,9 @@ fn put(shared: &Mutex<HeadShared>, bytes: &[u8]) {
 fn read_head(src: &HeadSource, paced: bool, shared: &Mutex<HeadShared>) -> anyhow::Result<()> {
     match src {
         HeadSource::Sim(name) => {
-            let scenario = tldv::app::assemble::load_scenario(name)
+            let scenario = crate::app::assemble::load_scenario(name)
                 .with_context(|| format!("scenario {name}"))?;
-            let mut sim = tldv::sim::Simulator::new(&scenario)?;
+            let mut sim = crate::sim::Simulator::new(&scenario)?;
             let period = sim.block_period();
             let start = Instant::now();
             let mut buf = Vec::new();

@@ -1,15 +1,15 @@
 //! `tldv plot LOG [--dbc F] [--out drive.png|drive.svg] [--signals A,B,…] [--from S --to S]`:
-//! a quick-look figure of a drive (see `tldv::tools::drive_plot`). LOG is a `candump -L` log, or a
+//! a quick-look figure of a drive (see `crate::tools::drive_plot`). LOG is a `candump -L` log, or a
 //! laser-head recording (`.tldvrec`, recognised by its magic), which is first run through the
 //! gateway pipeline on the head's clock (`--config`, default the embedded one).
 
 use super::see_input::{load_db, open_log};
+use crate::head::protocol::recording::FILE_MAGIC;
+use crate::tools::decoded_log::DecodedLog;
+use crate::tools::drive_plot::{build_figure, write_figure, PlotOptions};
 use anyhow::Context;
 use std::io::Read;
 use std::path::{Path, PathBuf};
-use tldv::head::protocol::recording::FILE_MAGIC;
-use tldv::tools::decoded_log::DecodedLog;
-use tldv::tools::drive_plot::{build_figure, write_figure, PlotOptions};
 
 /// Flags of this subcommand.
 #[derive(Debug, clap::Args)]
@@ -51,20 +51,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let db = load_db(args.dbc.as_deref())?;
     let log = if is_recording(&args.log) {
         let config = match &args.config {
-            Some(p) => tldv::app::config::Config::load(p)?,
-            None => tldv::app::config::Config::embedded_default()?,
+            Some(p) => crate::app::config::Config::load(p)?,
+            None => crate::app::config::Config::embedded_default()?,
         };
         let tmp = tempfile::NamedTempFile::new().context("creating a temporary candump log")?;
         let out = tmp.path().to_string_lossy().into_owned();
         let bar = indicatif::ProgressBar::hidden();
-        tldv::tools::replay::replay_offline(&args.log, config, &out, &bar)
+        crate::tools::replay::replay_offline(&args.log, config, &out, &bar)
             .with_context(|| format!("running {} through the pipeline", args.log.display()))?;
         DecodedLog::read(open_log(tmp.path())?, db)
             .with_context(|| format!("decoding {}", args.log.display()))?
     } else {
         DecodedLog::read(open_log(&args.log)?, db).map_err(|e| {
             let what = match e {
-                tldv::tools::decoded_log::DecodedLogError::Read(_) => format!(
+                crate::tools::decoded_log::DecodedLogError::Read(_) => format!(
                     "reading {} as a candump log (it is not a recording either: no TLDVREC \
                      header)",
                     args.log.display()

@@ -1,8 +1,8 @@
 //! `tldv run`: the gateway service.
 
+use crate::app::config::{Config, InputSource, OutputTarget};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
-use tldv::app::config::{Config, InputSource, OutputTarget};
 
 /// Config flags shared by `tldv run` and `tldv check`.
 #[derive(Debug, clap::Args)]
@@ -47,8 +47,8 @@ impl ConfigArgs {
         }
         if let Some(p) = &self.pace {
             c.input.pace = match p.as_str() {
-                "realtime" => tldv::app::config::Pace::Realtime,
-                "fast" => tldv::app::config::Pace::Fast,
+                "realtime" => crate::app::config::Pace::Realtime,
+                "fast" => crate::app::config::Pace::Fast,
                 other => anyhow::bail!("--pace {other:?}: expected realtime or fast"),
             };
         }
@@ -83,7 +83,7 @@ pub fn run(args: Args) -> Result<()> {
         .enable_all()
         .build()
         .context("starting the tokio runtime")?;
-    let summary = rt.block_on(tldv::service::run(config, shutdown_signal()))?;
+    let summary = rt.block_on(crate::service::run(config, shutdown_signal()))?;
     // Every counter, including the senders rejected by sender control (it was missing).
     tracing::info!("done: {summary}");
     // Every input task has ended (`service::run` shut them down). Only tokio's stdin reader

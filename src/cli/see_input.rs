@@ -1,24 +1,24 @@
 //! Inputs shared by `tldv plot`, `tldv export` and `tldv monitor`: the DBC and a candump log.
 
+use crate::bus::candump::{CandumpReader, LogRecord};
+use crate::codec::Database;
+use crate::signals::DEFAULT_DBC;
 use anyhow::Context;
 use std::io::{BufRead, BufReader};
 use std::path::Path;
-use tldv::bus::candump::{CandumpReader, LogRecord};
-use tldv::codec::Database;
-use tldv::signals::DEFAULT_DBC;
 
 /// The DBC named by `--dbc`, or the built-in one.
 pub fn load_db(path: Option<&Path>) -> anyhow::Result<Database> {
     Ok(match path {
-        Some(p) => load_dbc_file(p, tldv::codec::DbcKind::Send)?,
+        Some(p) => load_dbc_file(p, crate::codec::DbcKind::Send)?,
         None => Database::from_dbc_str(DEFAULT_DBC).context("built-in DBC")?,
     })
 }
 
 /// A DBC file; every error names the file once (a read error already does).
-pub fn load_dbc_file(path: &Path, kind: tldv::codec::DbcKind) -> anyhow::Result<Database> {
+pub fn load_dbc_file(path: &Path, kind: crate::codec::DbcKind) -> anyhow::Result<Database> {
     Database::load_file(path, kind).map_err(|e| match e {
-        tldv::codec::CodecError::Read { .. } => anyhow::Error::new(e),
+        crate::codec::CodecError::Read { .. } => anyhow::Error::new(e),
         other => anyhow::Error::new(other).context(format!("DBC {}", path.display())),
     })
 }

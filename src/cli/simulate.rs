@@ -12,20 +12,20 @@
 //! time at the head's block rate; `--csv` writes the Doppler CSV form (the scenario's output
 //! is switched to Doppler records for that); `--framed` writes the length-prefixed stream
 //! form to a file or stdout; `--vehicle-log` writes the vehicle bus (`VEH_Dynamics` yaw-rate
-//! frames, see `tldv::sim::vehicle_bus`) as candump lines on the head clock. Outputs combine.
+//! frames, see `crate::sim::vehicle_bus`) as candump lines on the head clock. Outputs combine.
 
+use crate::bus::candump::format_line;
+use crate::bus::Timestamp;
+use crate::head::protocol::csv::CsvWriter;
+use crate::head::protocol::recording::{FileInfo, RecordingWriter};
+use crate::head::protocol::{decode, MAX_DATAGRAM_LEN};
+use crate::sim::vehicle_bus::VEHICLE_LOG_IFACE;
+use crate::sim::{truth, Output, Scenario, Simulator, VehicleBusSim};
 use anyhow::{bail, Context};
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
-use tldv::bus::candump::format_line;
-use tldv::bus::Timestamp;
-use tldv::head::protocol::csv::CsvWriter;
-use tldv::head::protocol::recording::{FileInfo, RecordingWriter};
-use tldv::head::protocol::{decode, MAX_DATAGRAM_LEN};
-use tldv::sim::vehicle_bus::VEHICLE_LOG_IFACE;
-use tldv::sim::{truth, Output, Scenario, Simulator, VehicleBusSim};
 
 /// Flags of `tldv simulate`.
 #[derive(Debug, clap::Args)]
@@ -100,7 +100,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
              --vehicle-log FILE"
         );
     }
-    let mut scenario = tldv::app::assemble::read_scenario(&args.scenario)?;
+    let mut scenario = crate::app::assemble::read_scenario(&args.scenario)?;
     if let Some(d) = args.duration {
         scenario.duration_s = d;
     }

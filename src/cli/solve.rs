@@ -1,9 +1,9 @@
 //! `tldv solve`: three (or N) Doppler shifts → body-frame velocity, slip and pitch angles.
 
 use super::geometry_args::{print_json, GeometryArgs};
+use crate::physics::solve::Solver;
 use anyhow::{Context, Result};
 use serde::Serialize;
-use tldv::physics::solve::Solver;
 
 /// Flags of `tldv solve`.
 #[derive(Debug, clap::Args)]

@@ -24,7 +24,7 @@ pub struct CanFrame {
 }
 
 impl CanFrame {
-    /// A classic (≤ 8 bytes) or FD (any of [`FD_LENGTHS`]) data frame; `None` for a length no
+    /// A classic (≤ 8 bytes) or FD (any of `FD_LENGTHS`) data frame; `None` for a length no
     /// frame can have. Lengths ≤ 8 make a classic frame; use [`CanFrame::new_fd`] to force FD.
     pub fn new_data(id: Id, data: &[u8]) -> Option<Self> {
         Self::build(id, data, data.len() > 8)

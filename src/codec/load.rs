@@ -31,7 +31,7 @@ pub fn decode_text(bytes: &[u8]) -> Cow<'_, str> {
 }
 
 impl Database {
-    /// Read, decode (see [`decode_text`]), parse and compile a DBC file of the given kind.
+    /// Read, decode (see `decode_text`), parse and compile a DBC file of the given kind.
     pub fn load_file(path: &Path, kind: DbcKind) -> Result<Self, CodecError> {
         let bytes = crate::limits::read_file(path, crate::limits::MAX_DBC_BYTES).map_err(|e| {
             CodecError::Read {

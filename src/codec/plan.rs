@@ -389,7 +389,7 @@ impl Database {
     }
 
     /// Read, parse and compile a send DBC file (any encoding, see
-    /// [`super::load::decode_text`]).
+    /// `super::load::decode_text`).
     pub fn from_file(path: &std::path::Path) -> Result<Self, CodecError> {
         Self::load_file(path, DbcKind::Send)
     }

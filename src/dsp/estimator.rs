@@ -141,7 +141,7 @@ pub struct Estimate {
     pub line_width_hz: Option<f64>,
     /// Detection SNR in dB of the line's power integrated over its width (same convention
     /// as `block_snr_db`, which is the power at the fitted tone only). The validity gate uses
-    /// this one for lines wider than [`WIDE_LINE_BINS`].
+    /// this one for lines wider than `WIDE_LINE_BINS`.
     pub line_snr_db: Option<f64>,
 }
 

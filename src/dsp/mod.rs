@@ -40,7 +40,6 @@ mod dtft;
 mod estimator;
 mod interp;
 mod line;
-pub mod synth;
 
 pub use crate::head::sampling::Sign;
 pub use config::{EstimatorConfig, EstimatorKind, Window};
@@ -52,7 +51,7 @@ pub use interp::{
 };
 pub use line::KAPPA;
 
-/// Errors of this module (configuration only: bad blocks give [`Invalid`], not errors).
+/// Errors of this module (configuration only: bad blocks give `Invalid`, not errors).
 #[derive(Debug, thiserror::Error)]
 pub enum DspError {
     /// A configuration field is out of range or inconsistent.

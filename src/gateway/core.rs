@@ -129,7 +129,7 @@ impl Core {
     }
 
     /// A measurement arrived at `now`: its head time is checked and made continuous first
-    /// ([`Tracker::rebase`]); one whose time cannot be known yet is left out.
+    /// (`Tracker::rebase`); one whose time cannot be known yet is left out.
     pub fn on_measurement(&mut self, m: &Measurement, now: Instant) {
         if let Some(m) = self.tracker.rebase(m, now) {
             self.on_rebased(&m, now);

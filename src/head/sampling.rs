@@ -17,14 +17,14 @@ use thiserror::Error;
 
 /// How the head samples the beat signal, and so how the sign of the Doppler shift is
 /// recovered (DESIGN §1): the one sampling-mode type of the DSP, the ambiguity resolver
-/// (its aliasing maths is in [`crate::ambiguity`]), the design check, the simulator and
+/// (its aliasing maths is in `crate::ambiguity`), the design check, the simulator and
 /// recordings.
 ///
 /// In TOML (`dsp.direction`, a recording's `sampling` text): `"iq"`, `"real-unsigned"`,
 /// `{ real-shift = { shift_hz = 2.5e6 } }`; the long form `{ real-unsigned = { assumed_sign =
 /// "positive" } }` is read too (the sign per beam is the config's `input.sign_pattern`, see
 /// [`crate::dsp::EstimatorConfig::assumed_sign`]). Scenarios spell it `mode = "iq" | "real" |
-/// "real_unsigned"` with `shift_hz` beside it (see [`crate::sim::Scenario`]).
+/// "real_unsigned"` with `shift_hz` beside it (see `crate::sim::Scenario`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum SamplingMode {

@@ -89,8 +89,8 @@ impl Notify {
 }
 
 /// Run the gateway until `shutdown` resolves or a finite input ends. `file:`, `sim:` and
-/// `stdin` inputs with `pace = "fast"` run on the head's clock instead (see [`run_offline`]).
-/// Tells systemd (`NOTIFY_SOCKET`, if set) READY, WATCHDOG and STOPPING ([`run_notified`]).
+/// `stdin` inputs with `pace = "fast"` run on the head's clock instead (see `run_offline`).
+/// Tells systemd (`NOTIFY_SOCKET`, if set) READY, WATCHDOG and STOPPING (`run_notified`).
 pub async fn run(
     config: Config,
     shutdown: impl Future<Output = ()>,

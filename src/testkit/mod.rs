@@ -1,4 +1,9 @@
-//! Test support shared by the unit tests, the integration tests, the benches and the fuzz
-//! targets: the fuzz entry points ([`fuzzing`]). Not part of the gateway's API.
+//! Test support shared by the integration tests, the benches and the fuzz targets (only with
+//! the `testkit` feature; not part of the gateway's API):
+//!
+//! - [`fuzzing`]: one entry point per untrusted-input parser, for `fuzz/` and the corpus
+//!   replay test;
+//! - [`tones`]: synthetic tones of known frequency and SNR in white Gaussian noise.
 
 pub mod fuzzing;
+pub mod tones;

@@ -145,7 +145,7 @@ impl Mounting {
     }
 
     /// `Rᵀ · v_vehicle`: a vector in vehicle axes expressed in head axes.
-    pub fn to_head(&self, v_vehicle: &Vector3<f64>) -> Vector3<f64> {
+    pub fn to_head(self, v_vehicle: &Vector3<f64>) -> Vector3<f64> {
         self.rotation.transpose() * v_vehicle
     }
 

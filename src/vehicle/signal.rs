@@ -31,7 +31,7 @@ pub struct Scale<U> {
 
 impl<U: SignalUnit> Scale<U> {
     /// `value · factor` in SI units.
-    pub fn to_si(&self, value: f64) -> f64 {
+    pub fn to_si(self, value: f64) -> f64 {
         value * self.factor * self.unit.si_per_unit()
     }
 }

@@ -5,7 +5,7 @@ use crate::common::tldv_with_stdin;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use tldv::dsp::crlb_var_complex_hz2;
-use tldv::dsp::synth::{complex_tone, sigma_for_snr};
+use tldv::testkit::tones::{complex_tone, sigma_for_snr};
 
 const N: usize = 1024;
 const FS: f64 = 10e6;

@@ -5,12 +5,12 @@ use num_complex::Complex64;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::f64::consts::PI;
-use tldv::dsp::synth::{complex_tone, real_tone, sigma_for_snr};
 use tldv::dsp::{
     crlb_var_complex_hz2, crlb_var_hz2, three_bin_offset, BeamEstimator, EstimatorConfig,
     EstimatorKind, Invalid, Sign, Window,
 };
 use tldv::head::sampling::SamplingMode;
+use tldv::testkit::tones::{complex_tone, real_tone, sigma_for_snr};
 
 const N: usize = 1024;
 const ALL: [EstimatorKind; 6] = EstimatorKind::ALL;

@@ -100,8 +100,11 @@ fn sample_sizes_are_as_documented() {
 
 #[test]
 fn module_doc_hex_matches_encoder() {
-    let src = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/src/head/protocol/mod.rs"))
-        .unwrap();
+    let src = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/src/head/protocol/mod.rs"
+    ))
+    .unwrap();
     for line in hex_dump(&doppler_sample()).lines() {
         assert!(
             src.contains(&format!("//! {line}\n")),

@@ -135,10 +135,10 @@ pub enum ProtocolError {
         /// Value of the field.
         found: u16,
     },
-    /// The beam count is 0 or more than [`MAX_BEAMS`].
+    /// The beam count is 0 or more than `MAX_BEAMS`.
     #[error("beam count {0} is out of range 1..={MAX_BEAMS}")]
     BadBeamCount(usize),
-    /// The samples per beam are 0 or more than [`MAX_N`] in a sample record.
+    /// The samples per beam are 0 or more than `MAX_N` in a sample record.
     #[error("samples per beam N = {0} is out of range 1..={MAX_N}")]
     BadSampleCount(u64),
     /// The payload length does not match what the header implies.
