@@ -158,7 +158,7 @@ fn gateway(name: &str, recs: &[Vec<u8>], mode: &str) -> Vec<Seen> {
         1 << 16,
         Duration::from_millis(200),
     );
-    run_offline(&cfg, recs.iter().map(|r| Ok(r.as_slice())), output).expect("run");
+    run_offline(&cfg, recs, output).expect("run");
     let db = Database::from_dbc_str(DEFAULT_DBC).expect("dbc");
     let id = |n: &str| db.message_by_name(n).expect("message").id;
     let (vel, qual, ang) = (id("TLDV_Velocity"), id("TLDV_Quality"), id("TLDV_Angles"));

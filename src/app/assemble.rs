@@ -422,32 +422,31 @@ impl FrameSink for DownSink {
     }
 }
 
-/// Run a recording (or any record sequence) through the gateway on the head's own clock,
-/// as fast as possible (see `core::run_offline`). `records` yields raw record bytes.
+/// Run a sequence of records through the gateway on the head's own clock, as fast as
+/// possible (see `core::run_offline`). `records` yields raw record bytes; a recording file is
+/// read with [`run_offline_from`] and a `RecordingEntries` instead.
 pub fn run_offline<B: AsRef<[u8]>>(
     config: &Config,
-    records: impl IntoIterator<Item = Result<B, String>>,
+    records: impl IntoIterator<Item = B>,
     output: Output,
 ) -> Result<RunSummary, AssembleError> {
     let mut it = records.into_iter();
     run_offline_from(
         config,
         |buf| {
-            it.next().map(|r| {
-                r.map(|b| {
-                    buf.clear();
-                    buf.extend_from_slice(b.as_ref());
-                })
-            })
+            let b = it.next()?;
+            buf.clear();
+            buf.extend_from_slice(b.as_ref());
+            Some(Ok::<(), std::convert::Infallible>(()))
         },
         output,
     )
 }
 
 /// [`run_offline`] over a pull source (see [`core::run_offline`] for `next`).
-pub fn run_offline_from(
+pub fn run_offline_from<E: std::error::Error + 'static>(
     config: &Config,
-    next: impl FnMut(&mut Vec<u8>) -> Option<Result<(), String>>,
+    next: impl FnMut(&mut Vec<u8>) -> Option<Result<(), E>>,
     output: Output,
 ) -> Result<RunSummary, AssembleError> {
     let (encoder, _db) = build_encoder(config)?;

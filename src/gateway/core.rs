@@ -149,19 +149,23 @@ impl Core {
         }
         match self.tracker.update(m, now) {
             Ok(_) => self.schedule.on_measurement(now),
-            Err(e) => self.on_malformed(&format!("measurement rejected: {e}"), now),
+            Err(e) => self.on_malformed(&MeasurementRejected(e), now),
         }
     }
 
     /// A record was rejected: count it; log the first few, then at most every 10 s.
-    pub(crate) fn on_malformed(&mut self, why: &str, now: Instant) {
+    pub(crate) fn on_malformed(&mut self, why: &(dyn std::error::Error + 'static), now: Instant) {
         self.malformed += 1;
         self.tracker.counters.malformed = u32::try_from(self.malformed).unwrap_or(u32::MAX);
         let quiet = self
             .last_malformed_log
             .is_some_and(|t| now.saturating_duration_since(t) < Duration::from_secs(10));
         if self.malformed_logged < 5 || !quiet {
-            tracing::warn!("malformed input ({} so far): {why}", self.malformed);
+            tracing::warn!(
+                "malformed input ({} so far): {}",
+                self.malformed,
+                crate::report::chain(why)
+            );
             self.malformed_logged += 1;
             self.last_malformed_log = Some(now);
         }
@@ -169,7 +173,7 @@ impl Core {
 
     /// Sender control rejected a datagram or connection (`why` names the peer): count it
     /// (`TLDV_Quality.RejectedSenders`); log the first few, then at most every 10 s.
-    pub(crate) fn on_rejected(&mut self, why: &str, now: Instant) {
+    pub(crate) fn on_rejected(&mut self, why: &dyn std::fmt::Display, now: Instant) {
         self.rejected += 1;
         self.tracker.counters.rejected = u32::try_from(self.rejected).unwrap_or(u32::MAX);
         if let Some(left_out) = self.rejected_log.allow(now) {
@@ -253,27 +257,33 @@ impl Core {
     }
 }
 
+/// A measurement the solver refused (counted as malformed input).
+#[derive(Debug, thiserror::Error)]
+#[error("measurement rejected")]
+struct MeasurementRejected(#[source] crate::physics::solve::SolveError);
+
 /// Offline, how much of a gap in head time between two records is filled with the frames
 /// the cycle would have sent (time enough for staleness to show on the bus).
 pub(crate) const MAX_GAP_FILL: Duration = Duration::from_secs(10);
 
 /// Run records through `pipeline` and `core` on the head's own clock, as fast as possible:
 /// cyclic messages fall at head-time deadlines, so the candump log looks as if recorded live.
-/// `next(buf)` fills `buf` with the next record and returns `Some(Ok(()))`, `Some(Err(why))`
-/// for a rejected entry (counted), or `None` at the end. The buffer is reused, so a long
+/// `next(buf)` fills `buf` with the next record and returns `Some(Ok(()))`, `Some(Err(e))`
+/// for an entry the source could not read (counted as malformed input, and logged with its
+/// causes), or `None` at the end. The buffer is reused, so a long
 /// recording allocates nothing per record. `core` must have been started at `base`.
-pub fn run_offline(
+pub fn run_offline<E: std::error::Error + 'static>(
     pipeline: &mut Pipeline,
     mut core: Core,
     base: Instant,
-    mut next: impl FnMut(&mut Vec<u8>) -> Option<Result<(), String>>,
+    mut next: impl FnMut(&mut Vec<u8>) -> Option<Result<(), E>>,
 ) -> Result<RunSummary, BusError> {
     let mut first: Option<u64> = None;
     let mut t = base;
     let mut buf = Vec::new();
     while let Some(r) = next(&mut buf) {
-        if let Err(why) = r {
-            core.on_malformed(&why, t);
+        if let Err(e) = r {
+            core.on_malformed(&e, t);
             continue;
         }
         match pipeline.process(&buf) {
@@ -298,7 +308,7 @@ pub fn run_offline(
                 core.on_rebased(&m, t);
                 core.tick(t)?;
             }
-            Err(e) => core.on_malformed(&crate::report::chain(&e), t),
+            Err(e) => core.on_malformed(&e, t),
         }
     }
     core.output.flush(t)?;

@@ -28,7 +28,7 @@
 pub mod core;
 pub(crate) mod head_clock;
 pub(crate) mod head_frames;
-pub(crate) mod pipeline;
+pub mod pipeline;
 pub mod schedule;
 pub mod tracker;
 pub mod vehicle;

@@ -36,10 +36,11 @@ use crate::app::ip_range::IpRange;
 use crate::bus::socketcan::SocketCanSource;
 use crate::codec::{CanFrame, CodecError, Database};
 use crate::gateway::head_frames::HeadAssembler;
-use crate::gateway::pipeline::Pipeline;
+use crate::signals::HeadFrameError;
+use crate::gateway::pipeline::{Pipeline, PipelineError};
 use crate::gateway::tracker::Measurement;
 use crate::head::protocol::asyncio::read_framed_async;
-use crate::head::protocol::recording::RecordingReader;
+use crate::head::protocol::recording::{EntryError, RecordingEntries, RecordingReader};
 use crate::head::protocol::ProtocolError;
 use crate::service::senders::{Rejection, SenderGate};
 use crate::sim::{SimError, Simulator};
@@ -55,6 +56,105 @@ use tokio::sync::{mpsc, watch};
 use tokio::task::JoinSet;
 use tokio::time::{sleep_until, Instant};
 
+/// Why an input turned a record or frame away ([`InputEvent::Malformed`]), causes kept.
+#[derive(Debug, Error)]
+pub enum MalformedInput {
+    /// The record pipeline refused the record (decoding, DSP, sampling).
+    #[error(transparent)]
+    Record(#[from] PipelineError),
+    /// A record or datagram longer than `input.max_record_bytes`.
+    #[error("{what} of {len} bytes exceeds input.max_record_bytes = {max}")]
+    TooLong {
+        /// "record" or "datagram".
+        what: &'static str,
+        /// Its length.
+        len: usize,
+        /// The limit.
+        max: usize,
+    },
+    /// A byte stream's framing broke (cut inside a record, a bad length prefix, a read
+    /// error): the stream ends.
+    #[error("{}", stream_fault(.0))]
+    Framing(#[source] ProtocolError),
+    /// A corrupt recording entry: the recording ends there.
+    #[error(transparent)]
+    Entry(Arc<EntryError>),
+    /// A frame from a CAN head that does not assemble into a measurement.
+    #[error("can:{iface}")]
+    HeadFrame {
+        /// The interface.
+        iface: String,
+        /// Why.
+        #[source]
+        source: HeadFrameError,
+    },
+    /// Receiving from a CAN head failed.
+    #[error("can:{iface}")]
+    CanHead {
+        /// The interface.
+        iface: String,
+        /// Why.
+        #[source]
+        source: crate::bus::BusError,
+    },
+    /// A vehicle-bus frame that does not decode.
+    #[error("vehicle bus")]
+    VehicleFrame(#[source] crate::vehicle::VehicleError),
+    /// Receiving a datagram failed (the socket stays open).
+    #[error("UDP receive")]
+    UdpReceive(#[source] std::io::Error),
+    /// The simulated head failed to make a record.
+    #[error("simulator")]
+    Simulator(#[source] SimError),
+}
+
+/// What a broken stream's framing is called in the log.
+fn stream_fault(e: &ProtocolError) -> &'static str {
+    match e {
+        ProtocolError::Truncated { .. } => "stream ended inside a record",
+        ProtocolError::Io { .. } => "stream read",
+        _ => "stream dropped",
+    }
+}
+
+/// A datagram or connection that sender control turned away ([`InputEvent::Rejected`]).
+#[derive(Debug)]
+pub struct RejectedInput {
+    /// What arrived where: `UDP datagram` or `tcp://…: connection`.
+    pub what: String,
+    /// The peer (`None`: a local client of a `unix:` socket).
+    pub peer: Option<SocketAddr>,
+    /// Why it was turned away.
+    pub why: RejectReason,
+}
+
+/// Why sender control turned a peer away.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RejectReason {
+    /// The sender gate's rule (allowed ranges, one head at a time).
+    Sender(Rejection),
+    /// Another connection is the head and has not gone silent.
+    HeadConnected {
+        /// The head's peer (`None`: a local client).
+        head: Option<SocketAddr>,
+    },
+}
+
+impl std::fmt::Display for RejectedInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let peer = peer_name(self.peer);
+        match (&self.why, self.what.as_str()) {
+            (RejectReason::Sender(r), "UDP datagram") => write!(f, "UDP datagram from {peer}: {r}"),
+            (RejectReason::Sender(r), what) => write!(f, "{what}: connection from {peer}: {r}"),
+            (RejectReason::HeadConnected { head }, what) => write!(
+                f,
+                "{what}: connection from {peer}: {} is the head",
+                peer_name(*head)
+            ),
+        }
+    }
+}
+
 /// What an input delivers to the service loop.
 ///
 /// `Measurement` is much larger than the other variants on purpose: it is plain `Copy` data
@@ -64,11 +164,11 @@ use tokio::time::{sleep_until, Instant};
 pub enum InputEvent {
     /// A measurement is ready.
     Measurement(Measurement),
-    /// A record or frame was rejected (counted, logged at a limited rate).
-    Malformed(String),
+    /// A record or frame was rejected (counted, logged at a limited rate with its causes).
+    Malformed(MalformedInput),
     /// Sender control turned a datagram or connection away (counted, logged at a limited
-    /// rate); the text names the peer and why.
-    Rejected(String),
+    /// rate).
+    Rejected(RejectedInput),
     /// This many records were dropped (the oldest) because the input queue was full: the
     /// head sends faster than the pipeline processes.
     Overrun(u64),
@@ -282,10 +382,7 @@ impl Feed {
     async fn record(&mut self, bytes: &[u8]) -> Fed {
         let (ev, fed) = match self.pipeline.process(bytes) {
             Ok(m) => (InputEvent::Measurement(m), Fed::Measurement),
-            Err(e) => (
-                InputEvent::Malformed(crate::report::chain(&e)),
-                Fed::Malformed,
-            ),
+            Err(e) => (InputEvent::Malformed(e.into()), Fed::Malformed),
         };
         if self.send(ev).await {
             fed
@@ -296,13 +393,13 @@ impl Feed {
 
     /// [`Feed::record`] for records from the network and stdin, which are first held to
     /// `input.max_record_bytes` (`what`: "record" or "datagram", for the message).
-    async fn bounded(&mut self, bytes: &[u8], what: &str) -> Fed {
+    async fn bounded(&mut self, bytes: &[u8], what: &'static str) -> Fed {
         if bytes.len() > self.max_len {
-            let why = format!(
-                "{what} of {} bytes exceeds input.max_record_bytes = {}",
-                bytes.len(),
-                self.max_len
-            );
+            let why = MalformedInput::TooLong {
+                what,
+                len: bytes.len(),
+                max: self.max_len,
+            };
             return self.malformed(why).await;
         }
         self.record(bytes).await
@@ -317,18 +414,13 @@ impl Feed {
             Ok(true) => Some(self.bounded(buf, "record").await),
             Ok(false) => None,
             Err(e) => {
-                let why = match e {
-                    ProtocolError::Truncated { .. } => format!("stream ended inside a record: {e}"),
-                    ProtocolError::Io { .. } => format!("stream read: {e}"),
-                    _ => format!("stream dropped: {e}"),
-                };
-                self.malformed(why).await;
+                self.malformed(MalformedInput::Framing(e)).await;
                 None
             }
         }
     }
 
-    async fn malformed(&self, why: String) -> Fed {
+    async fn malformed(&self, why: MalformedInput) -> Fed {
         if self.send(InputEvent::Malformed(why)).await {
             Fed::Malformed
         } else {
@@ -433,7 +525,11 @@ async fn admit(
             let now = Instant::now().into_std();
             match gate.check(peer, now) {
                 Err(why) => {
-                    let why = format!("UDP datagram from {peer}: {why}");
+                    let why = RejectedInput {
+                        what: "UDP datagram".into(),
+                        peer: Some(peer),
+                        why: RejectReason::Sender(why),
+                    };
                     feed.send(InputEvent::Rejected(why)).await
                 }
                 Ok(()) => {
@@ -444,7 +540,7 @@ async fn admit(
                 }
             }
         }
-        Err(e) => feed.malformed(format!("UDP receive: {e}")).await != Fed::Stopped,
+        Err(e) => feed.malformed(MalformedInput::UdpReceive(e)).await != Fed::Stopped,
     }
 }
 
@@ -489,12 +585,12 @@ impl ListenCtl {
     }
 
     /// The rejection of a connection from `peer` closed at once.
-    fn rejected(&self, peer: Option<SocketAddr>, why: impl std::fmt::Display) -> InputEvent {
-        let what = &self.what;
-        InputEvent::Rejected(format!(
-            "{what}: connection from {}: {why}",
-            peer_name(peer)
-        ))
+    fn rejected(&self, peer: Option<SocketAddr>, why: RejectReason) -> InputEvent {
+        InputEvent::Rejected(RejectedInput {
+            what: self.what.clone(),
+            peer,
+            why,
+        })
     }
 }
 
@@ -528,7 +624,7 @@ async fn run_listener<L: Accept>(l: L, ctl: ListenCtl, mut feed: Feed) {
             },
         };
         if !ctl.allows(peer) {
-            if feed.send(ctl.rejected(peer, Rejection::NotAllowed)).await {
+            if feed.send(ctl.rejected(peer, RejectReason::Sender(Rejection::NotAllowed))).await {
                 continue;
             }
             return;
@@ -579,9 +675,9 @@ async fn serve<L: Accept>(
                 };
                 let is_head = last_valid.is_some_and(|t| t.elapsed() <= ctl.head_timeout);
                 let ev = if !ctl.allows(from) {
-                    ctl.rejected(from, Rejection::NotAllowed)
+                    ctl.rejected(from, RejectReason::Sender(Rejection::NotAllowed))
                 } else if is_head {
-                    ctl.rejected(from, format_args!("{} is the head", peer_name(peer)))
+                    ctl.rejected(from, RejectReason::HeadConnected { head: peer })
                 } else {
                     tracing::info!(
                         "{}: {} takes over from the silent {}",
@@ -666,8 +762,8 @@ async fn run_stdin(mut feed: Feed) {
 /// A recording, paced by its receive timestamps (realtime) or as fast as the service takes
 /// it. Reads are from a local file through a `BufReader` (page cache, ≤ 64 KiB at a time).
 async fn run_file(path: PathBuf, pace: Pace, mut feed: Feed) {
-    let mut reader = match open_recording(&path) {
-        Ok(r) => r,
+    let mut entries = match open_recording(&path) {
+        Ok(r) => RecordingEntries::new(r, &path),
         Err(why) => {
             feed.send(InputEvent::Failed(why)).await;
             return;
@@ -675,9 +771,9 @@ async fn run_file(path: PathBuf, pace: Pace, mut feed: Feed) {
     };
     let start = Instant::now();
     let mut first: Option<u64> = None;
-    loop {
-        match reader.next_raw() {
-            Ok(Some((recv_ns, bytes))) => {
+    while let Some(entry) = entries.next_entry() {
+        match entry {
+            Ok((recv_ns, bytes)) => {
                 if pace == Pace::Realtime {
                     let t0 = *first.get_or_insert(recv_ns);
                     sleep_until(start + Duration::from_nanos(recv_ns.saturating_sub(t0))).await;
@@ -686,13 +782,10 @@ async fn run_file(path: PathBuf, pace: Pace, mut feed: Feed) {
                     return;
                 }
             }
-            Ok(None) => break,
             Err(e) => {
-                let msg = format!("{} entry {}: {e}", path.display(), reader.entry_number());
-                if !feed.send(InputEvent::Malformed(msg)).await {
+                if !feed.send(InputEvent::Malformed(MalformedInput::Entry(e))).await {
                     return;
                 }
-                break;
             }
         }
     }
@@ -804,16 +897,20 @@ async fn run_can(iface: String, db: Database, tx: Tx) {
                 match asm.push(&frame, t_ns) {
                     Ok(Some(m)) => InputEvent::Measurement(m),
                     Ok(None) => continue,
-                    Err(e) => {
-                        InputEvent::Malformed(format!("can:{iface}: {}", crate::report::chain(&e)))
-                    }
+                    Err(source) => InputEvent::Malformed(MalformedInput::HeadFrame {
+                        iface: iface.clone(),
+                        source,
+                    }),
                 }
             }
             Err(crate::bus::BusError::InterfaceDown { .. }) => {
                 src = None;
                 continue;
             }
-            Err(e) => InputEvent::Malformed(format!("can:{iface}: {}", crate::report::chain(&e))),
+            Err(source) => InputEvent::Malformed(MalformedInput::CanHead {
+                iface: iface.clone(),
+                source,
+            }),
         };
         if tx.send(ev).await.is_err() {
             return;
@@ -1115,7 +1212,7 @@ mod tests {
         // records keep flowing.
         let mut other = tokio::net::TcpStream::connect(addr).await.unwrap();
         match next(&mut rx).await {
-            InputEvent::Rejected(why) => assert!(why.contains("is the head"), "{why}"),
+            InputEvent::Rejected(why) => assert!(why.to_string().contains("is the head"), "{why}"),
             ev => panic!("expected a rejection, got {ev:?}"),
         }
         assert!(closed_by_gateway(&mut other).await);
@@ -1143,7 +1240,7 @@ mod tests {
         let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
         match next(&mut rx).await {
             InputEvent::Rejected(why) => {
-                assert!(why.contains("not in input.allowed_senders"), "{why}");
+                assert!(why.to_string().contains("not in input.allowed_senders"), "{why}");
             }
             ev => panic!("expected a rejection, got {ev:?}"),
         }

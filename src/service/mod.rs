@@ -24,6 +24,7 @@ use crate::app::assemble::{
 };
 use crate::app::config::{Config, InputSource};
 use crate::bus::queue::Output;
+use crate::head::protocol::recording::RecordingEntries;
 use crate::gateway::core::{Core, RunSummary};
 use crate::signals::GatewayEncoder;
 use input::{Heartbeat, InputError, InputEvent, InputSetup};
@@ -224,8 +225,7 @@ async fn service_loop(
                 Some(InputEvent::VehicleFrame(frame, at)) => {
                     if let Some(v) = core.vehicle_mut() {
                         if let Err(e) = v.on_frame(&frame, at) {
-                            let why = format!("vehicle bus: {}", crate::report::chain(&e));
-                            core.on_malformed(&why, at);
+                            core.on_malformed(&input::MalformedInput::VehicleFrame(e), at);
                         }
                     }
                 }
@@ -269,32 +269,11 @@ fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, Service
     let output = open_output(config, LogWrites::Blocking)?;
     match source {
         InputSource::File(path) => {
-            let mut reader = input::open_recording(path)?;
-            let mut failed = false;
+            // Counted and ended at a corrupt entry, as the live `file:` input does.
+            let mut entries = RecordingEntries::new(input::open_recording(path)?, path);
             Ok(run_offline_from(
                 config,
-                |buf| {
-                    if failed {
-                        return None;
-                    }
-                    match reader.next_raw() {
-                        Ok(Some((_, bytes))) => {
-                            buf.clear();
-                            buf.extend_from_slice(bytes);
-                            Some(Ok(()))
-                        }
-                        Ok(None) => None,
-                        Err(e) => {
-                            // Framing is lost after a bad entry: count it and stop.
-                            failed = true;
-                            Some(Err(format!(
-                                "{} entry {}: {e}",
-                                path.display(),
-                                reader.entry_number()
-                            )))
-                        }
-                    }
-                },
+                |buf| entries.next_into(buf),
                 output,
             )?)
         }
@@ -305,7 +284,7 @@ fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, Service
                 |buf| match sim.next_record(buf) {
                     Ok(Some(_)) => Some(Ok(())),
                     Ok(None) => None,
-                    Err(e) => Some(Err(format!("simulator: {}", crate::report::chain(&e)))),
+                    Err(e) => Some(Err(input::MalformedInput::Simulator(e))),
                 },
                 output,
             )?)
@@ -328,7 +307,7 @@ fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, Service
                         Err(e) => {
                             // Framing is lost after a bad length prefix: count it and stop.
                             failed = true;
-                            Some(Err(format!("stdin: {e}")))
+                            Some(Err(input::MalformedInput::Framing(e)))
                         }
                     }
                 },

@@ -13,7 +13,7 @@
 //! CRC-32) use the first input byte as a mode: bit 0 set = fix the checksum(s) before
 //! parsing, so mutations reach the checks behind it.
 
-use crate::app::assemble::{build_core, build_encoder, build_pipeline, run_offline};
+use crate::app::assemble::{build_core, build_encoder, build_pipeline, run_offline_from};
 use crate::app::config::Config;
 use crate::bus::candump::{format_line, parse_line, CandumpSink, IfaceName, LogRecord};
 use crate::bus::queue::Output;
@@ -21,7 +21,9 @@ use crate::bus::Timestamp;
 use crate::codec::{make_id, CanFrame, Database};
 use crate::gateway::head_frames::HeadAssembler;
 use crate::head::protocol::record::crc32;
-use crate::head::protocol::recording::{RecordingReader, ENTRY_PREFIX_LEN, FILE_HEADER_FIXED_LEN};
+use crate::head::protocol::recording::{
+    RecordingEntries, RecordingReader, ENTRY_PREFIX_LEN, FILE_HEADER_FIXED_LEN,
+};
 use crate::head::protocol::{self, stream::split_frame, CRC_LEN, HEADER_LEN};
 use crate::head::sampling::SamplingHeader;
 use crate::signals::DEFAULT_DBC;
@@ -174,7 +176,7 @@ pub fn recording(data: &[u8]) {
     if mode & 1 == 1 {
         fix_recording_crcs(&mut file);
     }
-    let Ok(mut reader) = RecordingReader::new(file.as_slice()) else {
+    let Ok(reader) = RecordingReader::new(file.as_slice()) else {
         return;
     };
     // The header's sampling text: parsed, and when it is a mode, the run uses it (as a
@@ -184,22 +186,21 @@ pub fn recording(data: &[u8]) {
         let c = config.to_mut();
         sampling.apply(&mut c.dsp.direction, &mut c.input.sign_pattern);
     }
-    let mut entries = Vec::new();
-    loop {
-        match reader.next_raw() {
-            Ok(Some((_, rec))) => entries.push(Ok(rec.to_vec())),
-            Ok(None) => break,
-            Err(e) => {
-                entries.push(Err(e.to_string()));
-                break;
-            }
-        }
-    }
-    let summary = run_offline(&config, entries.clone(), null_output());
+    let mut entries = RecordingEntries::new(reader, "<fuzz input>");
+    let mut n = 0u64;
+    let summary = run_offline_from(
+        &config,
+        |buf| {
+            let r = entries.next_into(buf);
+            n += u64::from(r.is_some());
+            r
+        },
+        null_output(),
+    );
     if let Ok(s) = summary {
         assert_eq!(
             s.measurements + s.malformed + s.held_back,
-            entries.len() as u64,
+            n,
             "every entry is a measurement, counted as malformed, or held back by the \
              head-clock check"
         );
@@ -353,7 +354,7 @@ pub fn head_frame(data: &[u8]) {
         match asm.push(&frame, ns) {
             Ok(Some(m)) => core.on_measurement(&m, t),
             Ok(None) => {}
-            Err(e) => core.on_malformed(&e.to_string(), t),
+            Err(e) => core.on_malformed(&e, t),
         }
         while let Some(d) = core.next_deadline().filter(|d| *d <= t) {
             if core.tick(d).is_err() {

@@ -28,13 +28,14 @@ use crate::bus::candump::{CandumpReader, CandumpSink, LogRecord};
 use crate::bus::socketcan::SocketCanSink;
 use crate::bus::{BusError, FrameSink, Timestamp};
 use crate::gateway::core::RunSummary;
-use crate::head::protocol::recording::RecordingReader;
+use crate::head::protocol::recording::{EntryError, RecordingEntries, RecordingReader};
 use crate::head::protocol::ProtocolError;
 use std::collections::HashMap;
 use std::fmt;
 use std::fs::File;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use thiserror::Error;
 
@@ -59,6 +60,9 @@ pub enum ReplayError {
         /// What is wrong.
         source: ProtocolError,
     },
+    /// A recording entry is corrupt (the replay ended there).
+    #[error(transparent)]
+    Entry(Arc<EntryError>),
     /// A candump log line could not be parsed (or the log could not be read).
     #[error("{path}: {source}")]
     Log {
@@ -380,21 +384,12 @@ fn for_each_entry(
     bar: &indicatif::ProgressBar,
     mut each: impl FnMut(Duration, &[u8]) -> Result<(), ReplayError>,
 ) -> Result<(), ReplayError> {
-    let mut rec = open_recording(path, bar)?;
-    loop {
-        let entry = match rec.next_raw() {
-            Ok(Some((t_ns, bytes))) => (Duration::from_nanos(t_ns), bytes),
-            Ok(None) => return Ok(()),
-            Err(source) => {
-                return Err(ReplayError::Recording {
-                    path: path.to_path_buf(),
-                    entry: rec.entry_number(),
-                    source,
-                })
-            }
-        };
-        each(entry.0, entry.1)?;
+    let mut entries = RecordingEntries::new(open_recording(path, bar)?, path);
+    while let Some(entry) = entries.next_entry() {
+        let (t_ns, bytes) = entry.map_err(ReplayError::Entry)?;
+        each(Duration::from_nanos(t_ns), bytes)?;
     }
+    Ok(())
 }
 
 /// Sends every record of the recording at `path` as one UDP datagram to `addr`, paced by the
@@ -476,32 +471,17 @@ pub fn replay_offline(
     // header's, see `crate::head::sampling`) or `dsp.direction`.
     config.input.source = InputSource::File(path.to_path_buf());
     config.validate().map_err(AssembleError::from)?;
-    let mut rec = open_recording(path, bar)?;
+    let mut entries = RecordingEntries::new(open_recording(path, bar)?, path);
     let output =
         crate::app::assemble::open_output(&config, crate::app::assemble::LogWrites::Blocking)?;
-    // Streamed: one record in memory at a time. A corrupt entry ends the stream; the log
-    // then holds what came before it, and the entry is reported as the error.
-    let mut corrupt: Option<ReplayError> = None;
-    let next = |buf: &mut Vec<u8>| match rec.next_raw() {
-        Ok(Some((_, bytes))) => {
-            buf.clear();
-            buf.extend_from_slice(bytes);
-            Some(Ok(()))
-        }
-        Ok(None) => None,
-        Err(source) => {
-            corrupt = Some(ReplayError::Recording {
-                path: path.to_path_buf(),
-                entry: rec.entry_number(),
-                source,
-            });
-            None
-        }
-    };
+    // Streamed: one record in memory at a time. A corrupt entry ends the stream (counted as
+    // malformed, as `tldv run` counts it); the log then holds what came before it, and the
+    // entry is reported as the error.
+    let next = |buf: &mut Vec<u8>| entries.next_into(buf);
     let summary = crate::app::assemble::run_offline_from(&config, next, output)?;
     bar.finish_and_clear();
-    if let Some(e) = corrupt {
-        return Err(e);
+    if let Some(e) = entries.corrupt() {
+        return Err(ReplayError::Entry(Arc::clone(e)));
     }
     Ok(summary)
 }

@@ -382,7 +382,7 @@ fn missing_corrupt_and_truncated_files_are_errors() {
     f.set_len(len - 10).unwrap();
     let e = offline_err(&cut);
     assert!(
-        matches!(e, ReplayError::Recording { entry: 3, .. }),
+        matches!(&e, ReplayError::Entry(entry) if entry.entry == 3),
         "{e:?}"
     );
     // Streamed: the frames of the two complete entries are in the log.

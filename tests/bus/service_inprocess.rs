@@ -13,6 +13,7 @@ use tldv::bus::queue::Output;
 use tldv::bus::Timestamp;
 use tldv::codec::{CanFrame, Database};
 use tldv::gateway::core::RunSummary;
+use tldv::gateway::pipeline::PipelineError;
 use tldv::gateway::tracker::Measurement;
 use tldv::physics::geometry::{Attitude, Geometry};
 use tldv::service::input::InputEvent;
@@ -346,7 +347,8 @@ async fn on_measurement_mode_sends_each_measurement_rate_limited() {
 async fn malformed_input_is_counted_not_fatal_and_shutdown_is_prompt() {
     let h = start(config(""), MemorySink::new(), 256);
     for _ in 0..100 {
-        h.tx.send(InputEvent::Malformed("bad CRC".into()))
+        let bad_crc = tldv::head::protocol::decode(&[0u8; 3]).expect_err("not a record");
+        h.tx.send(InputEvent::Malformed(PipelineError::from(bad_crc).into()))
             .await
             .expect("alive");
     }

@@ -65,8 +65,7 @@ fn decoded_velocity_and_slip_match_ground_truth_within_crlb_tolerances() {
         4096,
         Duration::from_millis(200),
     );
-    let summary =
-        run_offline(&config, records.iter().map(|r| Ok(r.as_slice())), output).expect("run");
+    let summary = run_offline(&config, records, output).expect("run");
     assert_eq!(summary.measurements, 200);
     assert_eq!(summary.malformed, 0);
 
@@ -198,7 +197,7 @@ fn frames_of(
         1 << 16,
         Duration::from_millis(200),
     );
-    run_offline(&config, records.iter().map(|r| Ok(r.as_slice())), output).expect("run");
+    run_offline(&config, records, output).expect("run");
     sink.frames()
 }
 

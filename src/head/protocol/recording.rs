@@ -26,6 +26,8 @@
 use super::stream::read_full;
 use super::{decode, ProtocolError, RecordView, MAX_RECORD_LEN};
 use std::io::{Read, Write};
+use std::path::PathBuf;
+use std::sync::Arc;
 
 /// Recording file magic.
 pub const FILE_MAGIC: [u8; 8] = *b"TLDVREC\0";
@@ -205,6 +207,11 @@ impl<R: Read> RecordingReader<R> {
 
     /// Read the next entry's raw record bytes: `Ok(None)` at the end of the file.
     pub fn next_raw(&mut self) -> Result<Option<(u64, &[u8])>, ProtocolError> {
+        Ok(self.read_entry()?.map(|t| (t, self.buf.as_slice())))
+    }
+
+    /// Read the next entry into `self.buf`; its receive time, `None` at the end of the file.
+    fn read_entry(&mut self) -> Result<Option<u64>, ProtocolError> {
         let mut p = [0u8; ENTRY_PREFIX_LEN];
         let got = read_full(&mut self.r, &mut p, "reading a recording entry")?;
         if got == 0 {
@@ -238,7 +245,7 @@ impl<R: Read> RecordingReader<R> {
                 have: got,
             });
         }
-        Ok(Some((u64::from_le_bytes(ts), &self.buf)))
+        Ok(Some(u64::from_le_bytes(ts)))
     }
 
     /// Read and decode the next entry: `Ok(None)` at the end of the file.
@@ -252,5 +259,83 @@ impl<R: Read> RecordingReader<R> {
     /// 1-based number of the entry last read (for error messages).
     pub fn entry_number(&self) -> u64 {
         self.entry
+    }
+}
+
+/// A corrupt entry of a recording file (a truncated entry, a bad record length, a read
+/// error), named by file and entry.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: entry {entry}", path.display())]
+pub struct EntryError {
+    /// The recording.
+    pub path: PathBuf,
+    /// 1-based entry number.
+    pub entry: u64,
+    /// What is wrong with it.
+    #[source]
+    pub source: ProtocolError,
+}
+
+/// One entry of a recording: its receive time (ns) and its record's bytes.
+pub type Entry<'a> = (u64, &'a [u8]);
+
+/// A recording as a record source, the one reader of `tldv run`'s `file:` input (live and
+/// at `pace = "fast"`) and of `tldv-replay offline`: one record in memory at a time. A
+/// corrupt entry ends it (the framing after it is lost): it is handed on once, to be counted
+/// as malformed input, and stays available as [`RecordingEntries::corrupt`].
+#[derive(Debug)]
+pub struct RecordingEntries<R: Read> {
+    reader: RecordingReader<R>,
+    path: PathBuf,
+    corrupt: Option<Arc<EntryError>>,
+}
+
+impl<R: Read> RecordingEntries<R> {
+    /// The entries of `reader`, a recording read from `path` (for the errors).
+    pub fn new(reader: RecordingReader<R>, path: impl Into<PathBuf>) -> Self {
+        RecordingEntries {
+            reader,
+            path: path.into(),
+            corrupt: None,
+        }
+    }
+
+    /// The next entry: its receive time (ns) and record. `None` at the end of the file and
+    /// after a corrupt entry.
+    pub fn next_entry(&mut self) -> Option<Result<Entry<'_>, Arc<EntryError>>> {
+        if self.corrupt.is_some() {
+            return None;
+        }
+        match self.reader.read_entry() {
+            Ok(Some(t)) => Some(Ok((t, self.reader.buf.as_slice()))),
+            Ok(None) => None,
+            Err(source) => {
+                let e = Arc::new(EntryError {
+                    path: self.path.clone(),
+                    entry: self.reader.entry_number(),
+                    source,
+                });
+                self.corrupt = Some(Arc::clone(&e));
+                Some(Err(e))
+            }
+        }
+    }
+
+    /// [`RecordingEntries::next_entry`] as the offline run pulls it: the record into `buf`.
+    pub fn next_into(&mut self, buf: &mut Vec<u8>) -> Option<Result<(), Arc<EntryError>>> {
+        Some(self.next_entry()?.map(|(_, bytes)| {
+            buf.clear();
+            buf.extend_from_slice(bytes);
+        }))
+    }
+
+    /// The corrupt entry that ended the recording, if one did.
+    pub fn corrupt(&self) -> Option<&Arc<EntryError>> {
+        self.corrupt.as_ref()
+    }
+
+    /// The file header.
+    pub fn info(&self) -> &FileInfo {
+        self.reader.info()
     }
 }
