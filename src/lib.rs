@@ -75,7 +75,7 @@ pub use app::assemble::{run_offline, AssembleError};
 /// The configuration file: [`Config::load`] reads and validates it.
 pub use app::config::{Config, ConfigError};
 /// DBC files compiled for encoding and decoding, and the frames.
-pub use codec::{CanFrame, CodecError, Database, DbcKind};
+pub use codec::{CanFrame, Database, DbcError, DbcKind, FrameError};
 /// One beam's samples → Doppler frequency, SNR, line width and σ.
 pub use dsp::{BeamEstimator, DspError, Estimate, EstimatorConfig};
 /// The gateway core, for a caller that drives it on its own clock.

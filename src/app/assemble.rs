@@ -12,7 +12,7 @@ use crate::bus::detached::DetachedLogSink;
 use crate::bus::queue::{BoxSink, Output, Reopen};
 use crate::bus::socketcan::SocketCanSink;
 use crate::bus::{BusError, FrameSink, Timestamp};
-use crate::codec::{CanFrame, CodecError, Database};
+use crate::codec::{CanFrame, DbcError, Database};
 use crate::gateway::core::{self, Core, RunSummary};
 use crate::gateway::pipeline::Pipeline;
 use crate::gateway::schedule::{Mode, Planned};
@@ -37,7 +37,7 @@ pub enum AssembleError {
         /// Which DBC.
         origin: String,
         /// Why.
-        source: CodecError,
+        source: DbcError,
     },
     /// `output.messages.NAME` names no output message.
     #[error("{origin}: `output.messages.{name}` is not an output message (accepted: {known})")]

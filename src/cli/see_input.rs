@@ -18,7 +18,7 @@ pub fn load_db(path: Option<&Path>) -> anyhow::Result<Database> {
 /// A DBC file; every error names the file once (a read error already does).
 pub fn load_dbc_file(path: &Path, kind: crate::codec::DbcKind) -> anyhow::Result<Database> {
     Database::load_file(path, kind).map_err(|e| match e {
-        crate::codec::CodecError::Read { .. } => anyhow::Error::new(e),
+        crate::codec::DbcError::Read { .. } => anyhow::Error::new(e),
         other => anyhow::Error::new(other).context(format!("DBC {}", path.display())),
     })
 }

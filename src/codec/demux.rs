@@ -2,7 +2,7 @@
 //! frame's bytes ([`MessagePlan::present_signals`]).
 
 use super::plan::{MessagePlan, SignalPlan};
-use super::CodecError;
+use super::FrameError;
 
 #[derive(Clone, Copy, PartialEq)]
 enum State {
@@ -15,9 +15,9 @@ impl MessagePlan {
     /// The signals a payload carries, in DBC order, for any multiplexing (nested, several
     /// switches, `SG_MUL_VAL_` ranges). Errors: payload shorter than the message, or a present
     /// switch whose value selects nothing.
-    pub fn present_signals(&self, data: &[u8]) -> Result<Vec<&SignalPlan>, CodecError> {
+    pub fn present_signals(&self, data: &[u8]) -> Result<Vec<&SignalPlan>, FrameError> {
         if data.len() < self.size {
-            return Err(CodecError::ShortFrame {
+            return Err(FrameError::ShortFrame {
                 message: self.name.clone(),
                 len: data.len(),
                 need: self.size,
@@ -63,7 +63,7 @@ impl MessagePlan {
                 .mux_key(raw)
                 .is_some_and(|k| s.pages.iter().any(|&(lo, hi)| lo <= k && k <= hi));
             if !ok {
-                return Err(CodecError::UnknownMux {
+                return Err(FrameError::UnknownMux {
                     message: self.name.clone(),
                     value: raw,
                 });

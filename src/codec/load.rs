@@ -13,7 +13,7 @@
 //! duplicate IDs are accepted as cantools accepts them) and never make loading fail.
 
 use super::plan::Database;
-use super::{CodecError, DbcKind};
+use super::{DbcError, DbcKind};
 use std::borrow::Cow;
 use std::path::Path;
 
@@ -32,9 +32,9 @@ pub fn decode_text(bytes: &[u8]) -> Cow<'_, str> {
 
 impl Database {
     /// Read, decode (see `decode_text`), parse and compile a DBC file of the given kind.
-    pub fn load_file(path: &Path, kind: DbcKind) -> Result<Self, CodecError> {
+    pub fn load_file(path: &Path, kind: DbcKind) -> Result<Self, DbcError> {
         let bytes = crate::limits::read_file(path, crate::limits::MAX_DBC_BYTES).map_err(|e| {
-            CodecError::Read {
+            DbcError::Read {
                 path: path.display().to_string(),
                 source: e,
             }

@@ -54,12 +54,13 @@ pub enum DbcKind {
     Decode,
 }
 
-/// Errors of this module.
+/// Errors loading a DBC: reading, parsing, compiling it and checking it against the
+/// gateway's needs. A loaded [`Database`] never fails for these reasons again.
 #[derive(Debug, thiserror::Error)]
-pub enum CodecError {
-    /// The DBC text could not be parsed.
+pub enum DbcError {
+    /// The DBC text could not be parsed (the parser's message: line, column and the line).
     #[error("DBC parse error: {0}")]
-    Parse(String),
+    Parse(can_dbc::DbcError),
     /// The DBC file could not be read.
     #[error("cannot read DBC {path}")]
     Read {
@@ -91,6 +92,11 @@ pub enum CodecError {
     /// The DBC lacks what the gateway needs (all failures listed).
     #[error("the DBC does not meet the gateway's needs:\n  {}", .0.iter().map(ToString::to_string).collect::<Vec<_>>().join("\n  "))]
     Requirements(Vec<RequirementFailure>),
+}
+
+/// Errors encoding or decoding one frame with a loaded [`Database`].
+#[derive(Debug, thiserror::Error)]
+pub enum FrameError {
     /// NaN given for a signal with no not-available raw value.
     #[error("signal {signal} has no NA raw value, so a missing (NaN) value cannot be encoded")]
     NoNotAvailable {

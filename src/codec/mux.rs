@@ -9,7 +9,7 @@
 //! is always present; one whose switch is absent from the frame is absent too. A switch
 //! value is the switch's raw value (its physical value, truncated, if it is scaled) and must
 //! be one of the values that select a signal or name a `VAL_` entry, else the frame is an
-//! [`super::CodecError::UnknownMux`] (decoding is [`super::demux`]'s).
+//! [`super::FrameError::UnknownMux`] (decoding is [`super::demux`]'s).
 //!
 //! ```text
 //! BO_ 200 Nested: 8 A

@@ -6,7 +6,7 @@ use super::bits::{self, ByteOrder};
 use super::e2e;
 use super::frame::{make_id, raw_id, CanFrame, FD_LENGTHS, MAX_DATA};
 use super::mux::{self, Selector};
-use super::CodecError;
+use super::{DbcError, FrameError};
 use super::DbcKind;
 use can_dbc::{
     AttributeDefinition, AttributeValue, AttributeValueType, Dbc, MultiplexIndicator,
@@ -163,7 +163,7 @@ impl SignalPlan {
 
     /// Write a physical value (saturating, see [`SignalPlan::raw_from_phys`]); NaN writes the
     /// not-available raw value, or fails if the signal has none.
-    pub fn encode(&self, data: &mut [u8], phys: f64) -> Result<(), CodecError> {
+    pub fn encode(&self, data: &mut [u8], phys: f64) -> Result<(), FrameError> {
         match self.raw_from_phys(phys) {
             Some(raw) => {
                 self.encode_raw(data, raw);
@@ -174,13 +174,13 @@ impl SignalPlan {
     }
 
     /// Write the not-available raw value; an error if the DBC defines none for this signal.
-    pub(crate) fn encode_na(&self, data: &mut [u8]) -> Result<(), CodecError> {
+    pub(crate) fn encode_na(&self, data: &mut [u8]) -> Result<(), FrameError> {
         match self.na_raw {
             Some(raw) => {
                 self.encode_raw(data, raw);
                 Ok(())
             }
-            None => Err(CodecError::NoNotAvailable {
+            None => Err(FrameError::NoNotAvailable {
                 signal: self.name.clone(),
             }),
         }
@@ -293,9 +293,9 @@ impl MessagePlan {
 
     /// Check a received payload before decoding: long enough, and a known multiplexer value.
     /// Returns the multiplexer value.
-    pub fn check_payload(&self, data: &[u8]) -> Result<Option<u64>, CodecError> {
+    pub fn check_payload(&self, data: &[u8]) -> Result<Option<u64>, FrameError> {
         if data.len() < self.size {
-            return Err(CodecError::ShortFrame {
+            return Err(FrameError::ShortFrame {
                 message: self.name.clone(),
                 len: data.len(),
                 need: self.size,
@@ -304,7 +304,7 @@ impl MessagePlan {
         let mux = self.mux_value(data);
         if let Some(v) = mux {
             if !self.mux_values.contains(&v) {
-                return Err(CodecError::UnknownMux {
+                return Err(FrameError::UnknownMux {
                     message: self.name.clone(),
                     value: v,
                 });
@@ -324,14 +324,14 @@ impl MessagePlan {
     /// A frame with the given physical values (by signal name), every other bit 0. Switches
     /// are ordinary signals here: give them the page value. Saturation and NaN follow
     /// [`SignalPlan::encode`].
-    pub fn encode_named(&self, values: &[(&str, f64)]) -> Result<CanFrame, CodecError> {
+    pub fn encode_named(&self, values: &[(&str, f64)]) -> Result<CanFrame, FrameError> {
         let mut f = self.new_frame();
         for &(name, v) in values {
             let s = self
                 .signals
                 .iter()
                 .find(|s| s.name == name)
-                .ok_or_else(|| CodecError::UnknownSignal {
+                .ok_or_else(|| FrameError::UnknownSignal {
                     message: self.name.clone(),
                     signal: name.to_string(),
                 })?;
@@ -376,31 +376,31 @@ pub(crate) const E2E_ATTRIBUTE: &str = "TLDV_E2EDataID";
 
 impl Database {
     /// Parse and compile DBC text as a send database ([`DbcKind::Send`]).
-    pub fn from_dbc_str(text: &str) -> Result<Self, CodecError> {
+    pub fn from_dbc_str(text: &str) -> Result<Self, DbcError> {
         Self::from_dbc_str_kind(text, DbcKind::Send)
     }
 
     /// Parse and compile DBC text of the given kind.
-    pub fn from_dbc_str_kind(text: &str, kind: DbcKind) -> Result<Self, CodecError> {
+    pub fn from_dbc_str_kind(text: &str, kind: DbcKind) -> Result<Self, DbcError> {
         // The parser's own message (for a syntax error: line, column and the line itself),
         // not its Debug form (`Pest(Error { .. })`).
-        let dbc = Dbc::try_from(text).map_err(|e| CodecError::Parse(e.to_string()))?;
+        let dbc = Dbc::try_from(text).map_err(DbcError::Parse)?;
         Self::compile_kind(&dbc, kind)
     }
 
     /// Read, parse and compile a send DBC file (any encoding, see
     /// `super::load::decode_text`).
-    pub fn from_file(path: &std::path::Path) -> Result<Self, CodecError> {
+    pub fn from_file(path: &std::path::Path) -> Result<Self, DbcError> {
         Self::load_file(path, DbcKind::Send)
     }
 
     /// Compile a parsed DBC as a send database.
-    pub fn compile(dbc: &Dbc) -> Result<Self, CodecError> {
+    pub fn compile(dbc: &Dbc) -> Result<Self, DbcError> {
         Self::compile_kind(dbc, DbcKind::Send)
     }
 
     /// Compile a parsed DBC of the given kind.
-    pub(crate) fn compile_kind(dbc: &Dbc, kind: DbcKind) -> Result<Self, CodecError> {
+    pub(crate) fn compile_kind(dbc: &Dbc, kind: DbcKind) -> Result<Self, DbcError> {
         let mut messages: Vec<MessagePlan> = Vec::with_capacity(dbc.messages.len());
         let mut by_id = HashMap::new();
         for m in &dbc.messages {
@@ -413,7 +413,7 @@ impl Database {
             let plan = compile_message(dbc, m, kind)?;
             match by_id.insert(raw_id(plan.id), messages.len()) {
                 Some(old) if kind == DbcKind::Send => {
-                    return Err(CodecError::Layout {
+                    return Err(DbcError::Layout {
                         message: plan.name,
                         signal: String::new(),
                         reason: format!("duplicate CAN ID (also {})", messages[old].name),
@@ -519,10 +519,10 @@ fn compile_message(
     dbc: &Dbc,
     m: &can_dbc::Message,
     kind: DbcKind,
-) -> Result<MessagePlan, CodecError> {
+) -> Result<MessagePlan, DbcError> {
     let name = attr_string(dbc.message_attribute(m.id, "SystemMessageLongSymbol"))
         .unwrap_or_else(|| m.name.clone());
-    let layout_err = |signal: &str, reason: String| CodecError::Layout {
+    let layout_err = |signal: &str, reason: String| DbcError::Layout {
         message: name.clone(),
         signal: signal.to_string(),
         reason,
@@ -638,8 +638,8 @@ fn compile_message(
 
 /// The layout rules a send database must meet: at most one top-level switch, no `mN`
 /// without it, and no two signals on the same bit in the same frame.
-fn send_rules(name: &str, signals: &[SignalPlan], size: usize) -> Result<(), CodecError> {
-    let err = |reason: &str| CodecError::Layout {
+fn send_rules(name: &str, signals: &[SignalPlan], size: usize) -> Result<(), DbcError> {
+    let err = |reason: &str| DbcError::Layout {
         message: name.to_string(),
         signal: String::new(),
         reason: reason.into(),
@@ -660,8 +660,8 @@ fn send_rules(name: &str, signals: &[SignalPlan], size: usize) -> Result<(), Cod
     check_overlap(name, signals, size)
 }
 
-fn e2e_layout(name: &str, signals: &[SignalPlan], data_id: f64) -> Result<E2eLayout, CodecError> {
-    let err = |reason: String| CodecError::Layout {
+fn e2e_layout(name: &str, signals: &[SignalPlan], data_id: f64) -> Result<E2eLayout, DbcError> {
+    let err = |reason: String| DbcError::Layout {
         message: name.to_string(),
         signal: String::new(),
         reason,
@@ -711,10 +711,10 @@ fn compile_signal(
     message: &str,
     s: &can_dbc::Signal,
     kind: DbcKind,
-) -> Result<SignalPlan, CodecError> {
+) -> Result<SignalPlan, DbcError> {
     let name = attr_string(dbc.signal_attribute(m.id, &s.name, "SystemSignalLongSymbol"))
         .unwrap_or_else(|| s.name.clone());
-    let err = |reason: String| CodecError::Layout {
+    let err = |reason: String| DbcError::Layout {
         message: message.to_string(),
         signal: name.clone(),
         reason,
@@ -731,7 +731,7 @@ fn compile_signal(
         ValueKind::Float64 => Some(64),
     };
     if float_len.is_some_and(|l| l != len) {
-        return Err(CodecError::Unsupported {
+        return Err(DbcError::Unsupported {
             message: message.to_string(),
             signal: name,
             what: format!("an IEEE float (SIG_VALTYPE_) of {len} bits"),
@@ -850,7 +850,7 @@ fn compile_signal(
 }
 
 /// Reject two signals that occupy the same bit and can appear in the same frame.
-fn check_overlap(name: &str, signals: &[SignalPlan], size: usize) -> Result<(), CodecError> {
+fn check_overlap(name: &str, signals: &[SignalPlan], size: usize) -> Result<(), DbcError> {
     let occupancy = |s: &SignalPlan| {
         let mut d = vec![0u8; size];
         bits::insert(&mut d, s.byte_order, s.start_bit, s.len, u64::MAX);
@@ -864,7 +864,7 @@ fn check_overlap(name: &str, signals: &[SignalPlan], size: usize) -> Result<(), 
                 _ => true,
             };
             if coexist && maps[i].iter().zip(&maps[j]).any(|(a, b)| a & b != 0) {
-                return Err(CodecError::Layout {
+                return Err(DbcError::Layout {
                     message: name.to_string(),
                     signal: signals[j].name.clone(),
                     reason: format!("overlaps signal {}", signals[i].name),

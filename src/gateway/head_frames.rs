@@ -1,7 +1,7 @@
 //! `TLDV_HeadDoppler` frames (one per beam, from a laser head on a sensor bus) → measurements.
 
 use super::tracker::Measurement;
-use crate::codec::{CanFrame, CodecError, Database};
+use crate::codec::{CanFrame, DbcError, Database};
 use crate::signals::{HeadDopplerDecoder, HeadFrameError};
 
 /// Assembles `TLDV_HeadDoppler` frames (one per beam) into measurements.
@@ -15,7 +15,7 @@ pub struct HeadAssembler {
 
 impl HeadAssembler {
     /// An assembler for the DBC's `TLDV_HeadDoppler` (3 beams).
-    pub fn new(db: &Database) -> Result<Self, CodecError> {
+    pub fn new(db: &Database) -> Result<Self, DbcError> {
         Ok(HeadAssembler {
             decoder: HeadDopplerDecoder::new(db)?,
             current: Measurement::empty(3, 0, 0),

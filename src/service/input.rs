@@ -34,7 +34,7 @@ use crate::app::assemble::load_scenario;
 use crate::app::config::{Config, ConfigError, InputSource, Pace};
 use crate::app::ip_range::IpRange;
 use crate::bus::socketcan::SocketCanSource;
-use crate::codec::{CanFrame, CodecError, Database};
+use crate::codec::{CanFrame, DbcError, Database};
 use crate::gateway::head_frames::HeadAssembler;
 use crate::signals::HeadFrameError;
 use crate::gateway::pipeline::{Pipeline, PipelineError};
@@ -269,7 +269,7 @@ pub enum InputError {
         iface: String,
         /// Why.
         #[source]
-        source: CodecError,
+        source: DbcError,
     },
     /// `pace = "fast"` with an input that has no clock of its own.
     #[error("pace = \"fast\" applies to file:, sim: and stdin inputs only")]

@@ -4,7 +4,7 @@
 use super::table::{check_requirements, requirements, Fill, SignalSpec, SIGNALS};
 use super::values::{GatewaySignals, MessageKind};
 use super::{msg_index, page_of, sig, DEFAULT_DBC};
-use crate::codec::{e2e::AliveCounter, CanFrame, CodecError, Database, MessagePlan, MuxRole};
+use crate::codec::{e2e::AliveCounter, CanFrame, Database, DbcError, FrameError, MessagePlan, MuxRole};
 use embedded_can::Id;
 
 /// Most frames one [`MessageKind`] encodes to per cycle: the reference points (8) or the
@@ -97,7 +97,7 @@ pub struct GatewayEncoder {
 /// Signal `i` of `m` may be written on a frame with switch `mux`: a plain signal anywhere,
 /// a multiplexed one only on its own page. The DBC could put, say, `Beam2Snr` on another
 /// page than `Beam1Snr`; refuse that instead of sending it wrong.
-fn check_page(m: &MessagePlan, i: usize, mux: Option<(usize, u64)>) -> Result<(), CodecError> {
+fn check_page(m: &MessagePlan, i: usize, mux: Option<(usize, u64)>) -> Result<(), DbcError> {
     let s = &m.signals[i];
     let ok = match (s.mux, mux) {
         (MuxRole::Plain, _) => true,
@@ -107,7 +107,7 @@ fn check_page(m: &MessagePlan, i: usize, mux: Option<(usize, u64)>) -> Result<()
     if ok {
         return Ok(());
     }
-    Err(CodecError::Layout {
+    Err(DbcError::Layout {
         message: m.name.clone(),
         signal: s.name.clone(),
         reason: match mux {
@@ -118,10 +118,10 @@ fn check_page(m: &MessagePlan, i: usize, mux: Option<(usize, u64)>) -> Result<()
 }
 
 /// The frames of `kind` in `m`, resolved from [`SIGNALS`].
-fn plan_frames(kind: MessageKind, m: &MessagePlan) -> Result<Vec<FramePlan>, CodecError> {
+fn plan_frames(kind: MessageKind, m: &MessagePlan) -> Result<Vec<FramePlan>, DbcError> {
     let entries = || SIGNALS.iter().filter(move |s| s.message == kind);
     let pages = entries().filter_map(|s| s.page).max().map_or(0, |p| p + 1);
-    let resolve = |s: &SignalSpec| -> Result<Slot, CodecError> {
+    let resolve = |s: &SignalSpec| -> Result<Slot, DbcError> {
         Ok(Slot {
             value: sig(m, s.name)?,
             valid: s.valid.map(|v| sig(m, v)).transpose()?,
@@ -135,7 +135,7 @@ fn plan_frames(kind: MessageKind, m: &MessagePlan) -> Result<Vec<FramePlan>, Cod
             Some(p) => {
                 let first = entries()
                     .find(|s| s.page == Some(p))
-                    .ok_or(CodecError::Layout {
+                    .ok_or(DbcError::Layout {
                         message: m.name.clone(),
                         signal: String::new(),
                         reason: format!("the signal table has no entry on page {p}"),
@@ -161,19 +161,19 @@ fn plan_frames(kind: MessageKind, m: &MessagePlan) -> Result<Vec<FramePlan>, Cod
 
 impl GatewayEncoder {
     /// Build from the embedded [`DEFAULT_DBC`].
-    pub fn from_default_dbc() -> Result<Self, CodecError> {
+    pub fn from_default_dbc() -> Result<Self, DbcError> {
         Self::new(Database::from_dbc_str(DEFAULT_DBC)?)
     }
 
     /// Check [`requirements`] against `db` and resolve every signal of [`SIGNALS`].
-    pub fn new(db: Database) -> Result<Self, CodecError> {
+    pub fn new(db: Database) -> Result<Self, DbcError> {
         check_requirements(&db, &requirements())?;
         let mut kinds = Vec::with_capacity(MessageKind::ALL.len());
         for k in MessageKind::ALL {
             let msg = msg_index(&db, k.message_name())?;
             let m = &db.messages()[msg];
             if k.needs_e2e() && m.e2e.is_none() {
-                return Err(CodecError::Layout {
+                return Err(DbcError::Layout {
                     message: m.name.clone(),
                     signal: String::new(),
                     reason: format!(
@@ -225,7 +225,7 @@ impl GatewayEncoder {
         kind: MessageKind,
         s: &GatewaySignals,
         out: &mut FrameBuf,
-    ) -> Result<(), CodecError> {
+    ) -> Result<(), FrameError> {
         out.clear();
         let plan = &mut self.kinds[kind.index()];
         let m = &self.db.messages()[plan.msg];

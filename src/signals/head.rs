@@ -4,7 +4,7 @@
 
 use super::table::FLAG;
 use super::{check_requirements, msg_index, page_of, sig};
-use crate::codec::{CodecError, Database, MessagePlan, SignalRequirement};
+use crate::codec::{Database, DbcError, FrameError, MessagePlan, SignalRequirement};
 use embedded_can::{Frame, Id};
 use thiserror::Error;
 
@@ -49,7 +49,7 @@ pub fn head_requirements() -> Vec<SignalRequirement> {
 pub enum HeadFrameError {
     /// The frame does not decode (another ID, short, an unknown beam page).
     #[error(transparent)]
-    Codec(#[from] CodecError),
+    Codec(#[from] FrameError),
     /// The same per-beam counter twice in a row: a stale or duplicated input frame.
     #[error("{message}: beam {beam} counter {counter} repeated (stale or duplicated frame)")]
     RepeatedCounter {
@@ -90,7 +90,7 @@ pub struct HeadDopplerDecoder {
 
 impl HeadDopplerDecoder {
     /// Resolve the message in `db`, checking [`head_requirements`].
-    pub fn new(db: &Database) -> Result<Self, CodecError> {
+    pub fn new(db: &Database) -> Result<Self, DbcError> {
         check_requirements(db, &head_requirements())?;
         let plan = db.messages()[msg_index(db, HEAD_DOPPLER)?].clone();
         let mut beams = [(0, 0, 0, 0); 3];
@@ -119,7 +119,7 @@ impl HeadDopplerDecoder {
     /// beam, or a counter equal to the previous one of the same beam (stale/duplicate).
     pub fn decode(&mut self, frame: &impl Frame) -> Result<HeadDoppler, HeadFrameError> {
         if crate::codec::raw_id(frame.id()) != crate::codec::raw_id(self.plan.id) {
-            return Err(CodecError::WrongId {
+            return Err(FrameError::WrongId {
                 message: self.plan.name.clone(),
                 id: crate::codec::raw_id(frame.id()).0,
             }
@@ -131,7 +131,7 @@ impl HeadDopplerDecoder {
             .beams
             .iter()
             .position(|b| Some(b.0) == mux)
-            .ok_or_else(|| CodecError::UnknownMux {
+            .ok_or_else(|| FrameError::UnknownMux {
                 message: self.plan.name.clone(),
                 value: mux.unwrap_or(0),
             })?;
@@ -219,7 +219,7 @@ mod tests {
         let short = CanFrame::new_data(m.id, &[0x01, 0, 0]).unwrap();
         assert!(matches!(
             dec.decode(&short),
-            Err(HeadFrameError::Codec(CodecError::ShortFrame {
+            Err(HeadFrameError::Codec(FrameError::ShortFrame {
                 len: 3,
                 need: 8,
                 ..
@@ -228,7 +228,7 @@ mod tests {
         let bad = CanFrame::new_data(m.id, &[0x07, 0, 0, 0, 0, 0, 0, 0]).unwrap();
         assert!(matches!(
             dec.decode(&bad),
-            Err(HeadFrameError::Codec(CodecError::UnknownMux {
+            Err(HeadFrameError::Codec(FrameError::UnknownMux {
                 value: 7,
                 ..
             }))
@@ -236,7 +236,7 @@ mod tests {
         let other = CanFrame::new_data(make_id(0x300, false).unwrap(), &[0; 8]).unwrap();
         assert!(matches!(
             dec.decode(&other),
-            Err(HeadFrameError::Codec(CodecError::WrongId { id: 0x300, .. }))
+            Err(HeadFrameError::Codec(FrameError::WrongId { id: 0x300, .. }))
         ));
     }
 }

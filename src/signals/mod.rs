@@ -51,25 +51,25 @@ pub(crate) use table::{check_requirements, names};
 pub use table::{requirements, Fill, SignalSpec, SIGNALS};
 pub use values::*;
 
-use crate::codec::{CodecError, Database, MessagePlan, MuxRole};
+use crate::codec::{DbcError, Database, MessagePlan, MuxRole};
 
 /// The DBC shipped with the gateway, embedded so the binary works from anywhere.
 pub const DEFAULT_DBC: &str = include_str!("../../dbc/tldv.dbc");
 
-fn msg_index(db: &Database, name: &str) -> Result<usize, CodecError> {
+fn msg_index(db: &Database, name: &str) -> Result<usize, DbcError> {
     db.messages()
         .iter()
         .position(|m| m.name == name)
         .ok_or_else(|| {
-            CodecError::Requirements(vec![crate::codec::RequirementFailure::MissingMessage {
+            DbcError::Requirements(vec![crate::codec::RequirementFailure::MissingMessage {
                 message: name.into(),
             }])
         })
 }
 
-fn sig(m: &MessagePlan, name: &str) -> Result<usize, CodecError> {
+fn sig(m: &MessagePlan, name: &str) -> Result<usize, DbcError> {
     m.signal_index(name).ok_or_else(|| {
-        CodecError::Requirements(vec![crate::codec::RequirementFailure::MissingSignal {
+        DbcError::Requirements(vec![crate::codec::RequirementFailure::MissingSignal {
             message: m.name.clone(),
             signal: name.into(),
         }])
@@ -77,11 +77,11 @@ fn sig(m: &MessagePlan, name: &str) -> Result<usize, CodecError> {
 }
 
 /// The multiplexer switch (signal index, value) of the page on which signal `name` lives.
-fn page_of(m: &MessagePlan, name: &str) -> Result<(usize, u64), CodecError> {
+fn page_of(m: &MessagePlan, name: &str) -> Result<(usize, u64), DbcError> {
     let s = &m.signals[sig(m, name)?];
     match (s.mux, m.multiplexor) {
         (MuxRole::Multiplexed(value), Some(mux_signal)) => Ok((mux_signal, value)),
-        _ => Err(CodecError::Layout {
+        _ => Err(DbcError::Layout {
             message: m.name.clone(),
             signal: name.into(),
             reason: "must be a multiplexed signal (mN) of this message".into(),

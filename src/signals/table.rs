@@ -2,7 +2,7 @@
 //! requirements derived from it.
 
 use super::values::{GatewaySignals, MessageKind};
-use crate::codec::{CodecError, Database, SignalRequirement};
+use crate::codec::{DbcError, Database, SignalRequirement};
 
 /// How one bus signal gets its value from [`GatewaySignals`].
 #[derive(Debug, Clone, Copy)]
@@ -205,11 +205,11 @@ pub fn requirements() -> Vec<SignalRequirement> {
 pub(crate) fn check_requirements(
     db: &Database,
     reqs: &[SignalRequirement],
-) -> Result<(), CodecError> {
+) -> Result<(), DbcError> {
     let failures = crate::codec::require::check(db, reqs);
     if failures.is_empty() {
         Ok(())
     } else {
-        Err(CodecError::Requirements(failures))
+        Err(DbcError::Requirements(failures))
     }
 }

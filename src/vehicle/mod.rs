@@ -79,13 +79,13 @@ pub enum VehicleError {
         path: String,
         /// The codec error.
         #[source]
-        source: crate::codec::CodecError,
+        source: crate::codec::DbcError,
     },
     /// A vehicle-bus frame (yaw rate, speed) could not be decoded or encoded.
     #[error("vehicle-bus frame")]
     Frame {
         /// The codec error.
         #[source]
-        source: crate::codec::CodecError,
+        source: crate::codec::FrameError,
     },
 }

@@ -1,7 +1,7 @@
 //! The start-up requirement check refuses a DBC that lacks what the gateway needs, and says
 //! which message and signal, and what is needed versus what is there.
 
-use tldv::codec::{CodecError, Database};
+use tldv::codec::{Database, DbcError};
 use tldv::signals::{GatewayEncoder, HeadDopplerDecoder, DEFAULT_DBC};
 
 fn with_edit(from: &str, to: &str) -> String {
@@ -99,7 +99,7 @@ fn broken_layouts_are_refused_at_load() {
     // Not a DBC at all.
     assert!(matches!(
         Database::from_dbc_str("BO_ nonsense"),
-        Err(CodecError::Parse(_))
+        Err(DbcError::Parse(_))
     ));
 }
 

@@ -29,6 +29,7 @@ mod hardening;
 mod head_clock_faults;
 mod replay_files;
 mod replay_pacing;
+mod scenario_bus_lines;
 mod see_export;
 mod see_monitor;
 mod see_plot;
