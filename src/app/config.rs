@@ -105,8 +105,9 @@ pub enum ConfigError {
     },
 }
 
-/// How a recording (`file:` input) is paced.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+/// How a recording (`file:` input) is paced: `input.pace` and `tldv run --pace` (one
+/// spelling for both, from serde and clap).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum Pace {
     /// At the pace of the recorded receive timestamps.
@@ -118,10 +119,11 @@ pub enum Pace {
 
 impl std::fmt::Display for Pace {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Pace::Realtime => "realtime",
-            Pace::Fast => "fast",
-        })
+        use clap::ValueEnum as _;
+        match self.to_possible_value() {
+            Some(v) => f.write_str(v.get_name()),
+            None => Ok(()),
+        }
     }
 }
 

@@ -22,7 +22,7 @@ pub struct ConfigArgs {
     /// Pace of file:/sim:/stdin inputs: realtime or fast (on the head's clock). Overrides
     /// `input.pace`.
     #[arg(long, value_name = "PACE")]
-    pub pace: Option<String>,
+    pub pace: Option<crate::app::config::Pace>,
 }
 
 /// Flags of `tldv run`.
@@ -45,12 +45,8 @@ impl ConfigArgs {
         if let Some(i) = &self.input {
             c.input.source = i.clone();
         }
-        if let Some(p) = &self.pace {
-            c.input.pace = match p.as_str() {
-                "realtime" => crate::app::config::Pace::Realtime,
-                "fast" => crate::app::config::Pace::Fast,
-                other => anyhow::bail!("--pace {other:?}: expected realtime or fast"),
-            };
+        if let Some(p) = self.pace {
+            c.input.pace = p;
         }
         c.validate()
             .with_context(|| "after applying command-line overrides")?;

@@ -18,8 +18,8 @@ use crate::physics::geometry::Geometry;
 use nalgebra::{DMatrix, Matrix3, Vector3};
 use thiserror::Error;
 
-/// Most beams a solver handles (subsets are tabulated: 2^N entries).
-pub const MAX_BEAMS: usize = 8;
+/// Most beams a solver handles (subsets are tabulated: 2^N entries): the protocol's limit.
+pub use crate::head::protocol::MAX_BEAMS;
 
 /// Relative singular-value threshold below which a direction counts as undetermined.
 const RANK_TOL: f64 = 1.0e-9;
