@@ -71,7 +71,7 @@ mod cli;
 // The facade: what a program using the crate needs.
 
 /// The record pipeline and the offline run: records in, candump lines out.
-pub use app::assemble::{run_offline, AssembleError};
+pub use app::assemble::{run_offline, run_offline_from, AssembleError};
 /// The configuration file: [`Config::load`] reads and validates it.
 pub use app::config::{Config, ConfigError};
 /// DBC files compiled for encoding and decoding, and the frames.
@@ -81,7 +81,9 @@ pub use dsp::{BeamEstimator, DspError, Estimate, EstimatorConfig};
 /// The gateway core, for a caller that drives it on its own clock.
 pub use gateway::core::{Core, RunSummary};
 /// Laser-head recordings.
-pub use head::protocol::recording::{RecordingReader, RecordingWriter};
+pub use head::protocol::recording::{
+    EntryError, RecordingEntries, RecordingReader, RecordingWriter,
+};
 /// Errors of the head protocol and recordings.
 pub use head::protocol::ProtocolError;
 /// The head's sampling mode.

@@ -424,7 +424,7 @@ impl FrameSink for DownSink {
 
 /// Run a sequence of records through the gateway on the head's own clock, as fast as
 /// possible (see `core::run_offline`). `records` yields raw record bytes; a recording file is
-/// read with [`run_offline_from`] and a `RecordingEntries` instead.
+/// read with [`run_offline_from`] and a [`RecordingEntries`](crate::RecordingEntries) instead.
 pub fn run_offline<B: AsRef<[u8]>>(
     config: &Config,
     records: impl IntoIterator<Item = B>,
