@@ -443,7 +443,9 @@ pub fn run_offline<B: AsRef<[u8]>>(
     )
 }
 
-/// [`run_offline`] over a pull source (see [`core::run_offline`] for `next`).
+/// [`run_offline`] over a pull source: `next(buf)` fills `buf` with the next record and
+/// returns `Some(Ok(()))`, `Some(Err(e))` for an entry it could not read (counted as malformed
+/// input), or `None` at the end.
 pub fn run_offline_from<E: std::error::Error + 'static>(
     config: &Config,
     next: impl FnMut(&mut Vec<u8>) -> Option<Result<(), E>>,
