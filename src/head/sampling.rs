@@ -98,9 +98,10 @@ impl<'de> Deserialize<'de> for SamplingMode {
 }
 
 impl Default for SamplingMode {
-    /// Real unsigned, the default `dsp.direction`.
+    /// I/Q, the default `dsp.direction` (as `config/default.toml` documents it; a config
+    /// that leaves the key out got real unsigned before).
     fn default() -> Self {
-        SamplingMode::RealUnsigned
+        SamplingMode::Iq
     }
 }
 
