@@ -26,40 +26,108 @@
 //! knows nothing of tokio or sockets. The binaries (`src/main.rs` with `src/cli/`,
 //! `tldv-replay`) sit on top.
 
-/// Declares the layers, in data-path order. Each is `pub(crate)`: the crate's API is the
-/// facade below. The `testkit` feature (on for this package's own tests, benches and fuzz
-/// targets, through its dev-dependency on itself) makes them `pub`; it is not API.
-macro_rules! layers {
-    ($($name:ident;)*) => {$(
-        #[cfg(feature = "testkit")]
-        #[doc(hidden)]
-        pub mod $name;
-        // Without the test kit, items that only the tests, benches and fuzz targets reach are
-        // unused here (the layers were all `pub` before, so no more was checked then).
-        #[cfg(not(feature = "testkit"))]
-        #[allow(dead_code, unused_imports)]
-        pub(crate) mod $name;
-    )*};
-}
-
-layers! {
-    limits;
-    logging;
-    head;
-    codec;
-    bus;
-    dsp;
-    physics;
-    ambiguity;
-    filter;
-    vehicle;
-    sim;
-    signals;
-    gateway;
-    app;
-    service;
-    tools;
-}
+// The layers, in data-path order. Each is `pub(crate)`: the crate's API is the facade below.
+// The `testkit` feature (on for this package's own tests, benches and fuzz targets, through
+// its dev-dependency on itself) makes them `pub`; that is not API. Written out twice rather
+// than by a macro so that rustfmt (which does not look into macros) formats every file.
+// Without the test kit, items that only the tests, benches and fuzz targets reach are unused
+// (the layers were all `pub` before, so no more was checked then).
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod limits;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod limits;
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod logging;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod logging;
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod head;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod head;
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod codec;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod codec;
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod bus;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod bus;
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod dsp;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod dsp;
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod physics;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod physics;
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod ambiguity;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod ambiguity;
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod filter;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod filter;
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod vehicle;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod vehicle;
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod sim;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod sim;
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod signals;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod signals;
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod gateway;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod gateway;
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod app;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod app;
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod service;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod service;
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod tools;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod tools;
 
 /// Test support (fuzz entry points, test tones): only with the `testkit` feature.
 #[cfg(feature = "testkit")]

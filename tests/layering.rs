@@ -230,28 +230,19 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
 fn declared_order() -> Vec<String> {
     let lib = fs::read_to_string(main_src().join("lib.rs")).expect("read lib.rs");
     let code = strip_comments_and_strings(&lib);
-    // The names of the `layers! { … }` invocation, then any `mod` declarations after it.
-    let mut in_layers = false;
+    // Each layer is declared twice (`pub(crate)`, and `pub` with the test kit): the first
+    // declaration of a name gives its place.
+    let mut seen = BTreeSet::new();
     code.lines()
         .filter_map(|l| {
             let l = l.trim();
-            if l.starts_with("layers!") {
-                in_layers = true;
-                return None;
-            }
-            if in_layers {
-                if l.starts_with('}') {
-                    in_layers = false;
-                    return None;
-                }
-                return l.strip_suffix(';').map(|n| n.trim().to_string());
-            }
             let l = l
                 .strip_prefix("pub(crate) mod ")
                 .or_else(|| l.strip_prefix("pub mod "))
                 .or_else(|| l.strip_prefix("mod "))?;
             l.strip_suffix(';').map(|n| n.trim().to_string())
         })
+        .filter(|n| seen.insert(n.clone()))
         .collect()
 }
 

@@ -12,7 +12,7 @@ use crate::bus::detached::DetachedLogSink;
 use crate::bus::queue::{BoxSink, Output, Reopen};
 use crate::bus::socketcan::SocketCanSink;
 use crate::bus::{BusError, FrameSink, Timestamp};
-use crate::codec::{CanFrame, DbcError, Database};
+use crate::codec::{CanFrame, Database, DbcError};
 use crate::gateway::core::{self, Core, RunSummary};
 use crate::gateway::pipeline::Pipeline;
 use crate::gateway::schedule::{Mode, Planned};

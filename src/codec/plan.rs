@@ -6,8 +6,8 @@ use super::bits::{self, ByteOrder};
 use super::e2e;
 use super::frame::{make_id, raw_id, CanFrame, FD_LENGTHS, MAX_DATA};
 use super::mux::{self, Selector};
-use super::{DbcError, FrameError};
 use super::DbcKind;
+use super::{DbcError, FrameError};
 use can_dbc::{
     AttributeDefinition, AttributeValue, AttributeValueType, Dbc, MultiplexIndicator,
     SignalExtendedValueType,

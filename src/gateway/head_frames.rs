@@ -1,7 +1,7 @@
 //! `TLDV_HeadDoppler` frames (one per beam, from a laser head on a sensor bus) → measurements.
 
 use super::tracker::Measurement;
-use crate::codec::{CanFrame, DbcError, Database};
+use crate::codec::{CanFrame, Database, DbcError};
 use crate::signals::{HeadDopplerDecoder, HeadFrameError};
 
 /// Assembles `TLDV_HeadDoppler` frames (one per beam) into measurements.

@@ -34,15 +34,15 @@ use crate::app::assemble::load_scenario;
 use crate::app::config::{Config, ConfigError, InputSource, Pace};
 use crate::app::ip_range::IpRange;
 use crate::bus::socketcan::SocketCanSource;
-use crate::codec::{CanFrame, DbcError, Database};
+use crate::codec::{CanFrame, Database, DbcError};
 use crate::gateway::head_frames::HeadAssembler;
-use crate::signals::HeadFrameError;
 use crate::gateway::pipeline::{Pipeline, PipelineError};
 use crate::gateway::tracker::Measurement;
 use crate::head::protocol::asyncio::read_framed_async;
 use crate::head::protocol::recording::{EntryError, RecordingEntries, RecordingReader};
 use crate::head::protocol::ProtocolError;
 use crate::service::senders::{Rejection, SenderGate};
+use crate::signals::HeadFrameError;
 use crate::sim::{SimError, Simulator};
 use crate::vehicle::VehicleSource;
 use std::future::Future;
@@ -624,7 +624,10 @@ async fn run_listener<L: Accept>(l: L, ctl: ListenCtl, mut feed: Feed) {
             },
         };
         if !ctl.allows(peer) {
-            if feed.send(ctl.rejected(peer, RejectReason::Sender(Rejection::NotAllowed))).await {
+            if feed
+                .send(ctl.rejected(peer, RejectReason::Sender(Rejection::NotAllowed)))
+                .await
+            {
                 continue;
             }
             return;
@@ -783,7 +786,10 @@ async fn run_file(path: PathBuf, pace: Pace, mut feed: Feed) {
                 }
             }
             Err(e) => {
-                if !feed.send(InputEvent::Malformed(MalformedInput::Entry(e))).await {
+                if !feed
+                    .send(InputEvent::Malformed(MalformedInput::Entry(e)))
+                    .await
+                {
                     return;
                 }
             }
@@ -1240,7 +1246,10 @@ mod tests {
         let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
         match next(&mut rx).await {
             InputEvent::Rejected(why) => {
-                assert!(why.to_string().contains("not in input.allowed_senders"), "{why}");
+                assert!(
+                    why.to_string().contains("not in input.allowed_senders"),
+                    "{why}"
+                );
             }
             ev => panic!("expected a rejection, got {ev:?}"),
         }

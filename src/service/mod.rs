@@ -24,8 +24,8 @@ use crate::app::assemble::{
 };
 use crate::app::config::{Config, InputSource};
 use crate::bus::queue::Output;
-use crate::head::protocol::recording::RecordingEntries;
 use crate::gateway::core::{Core, RunSummary};
+use crate::head::protocol::recording::RecordingEntries;
 use crate::signals::GatewayEncoder;
 use input::{Heartbeat, InputError, InputEvent, InputSetup};
 use std::future::Future;

@@ -4,7 +4,9 @@
 use super::table::{check_requirements, requirements, Fill, SignalSpec, SIGNALS};
 use super::values::{GatewaySignals, MessageKind};
 use super::{msg_index, page_of, sig, DEFAULT_DBC};
-use crate::codec::{e2e::AliveCounter, CanFrame, Database, DbcError, FrameError, MessagePlan, MuxRole};
+use crate::codec::{
+    e2e::AliveCounter, CanFrame, Database, DbcError, FrameError, MessagePlan, MuxRole,
+};
 use embedded_can::Id;
 
 /// Most frames one [`MessageKind`] encodes to per cycle: the reference points (8) or the

@@ -51,7 +51,7 @@ pub(crate) use table::{check_requirements, names};
 pub use table::{requirements, Fill, SignalSpec, SIGNALS};
 pub use values::*;
 
-use crate::codec::{DbcError, Database, MessagePlan, MuxRole};
+use crate::codec::{Database, DbcError, MessagePlan, MuxRole};
 
 /// The DBC shipped with the gateway, embedded so the binary works from anywhere.
 pub const DEFAULT_DBC: &str = include_str!("../../dbc/tldv.dbc");

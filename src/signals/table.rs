@@ -2,7 +2,7 @@
 //! requirements derived from it.
 
 use super::values::{GatewaySignals, MessageKind};
-use crate::codec::{DbcError, Database, SignalRequirement};
+use crate::codec::{Database, DbcError, SignalRequirement};
 
 /// How one bus signal gets its value from [`GatewaySignals`].
 #[derive(Debug, Clone, Copy)]
