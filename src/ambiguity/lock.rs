@@ -477,7 +477,6 @@ fn on_prediction(s: &crate::physics::solve::Solution, prior: &Prior, gate: f64) 
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use crate::ambiguity::AmbiguityConfig;

@@ -149,7 +149,6 @@ impl Predictor {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use crate::physics::geometry::{Attitude, GeometryConfig};

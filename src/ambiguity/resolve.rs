@@ -601,7 +601,6 @@ impl Resolver {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use crate::dsp::Sign;

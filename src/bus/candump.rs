@@ -394,11 +394,6 @@ impl<R: BufRead> Iterator for CandumpReader<R> {
 }
 
 #[cfg(test)]
-#[allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::field_reassign_with_default
-)]
 mod tests {
     use super::*;
 

@@ -230,7 +230,6 @@ impl FrameSink for DetachedLogSink {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
     use crate::codec::make_id;

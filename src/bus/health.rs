@@ -246,7 +246,6 @@ fn describe(err: &CanError) -> String {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
     use ::socketcan::CanErrorFrame;

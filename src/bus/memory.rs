@@ -66,11 +66,6 @@ impl FrameSink for MemorySink {
 }
 
 #[cfg(test)]
-#[allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::field_reassign_with_default
-)]
 mod tests {
     use super::*;
     use crate::codec::make_id;

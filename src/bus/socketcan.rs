@@ -184,11 +184,6 @@ impl SocketCanSource {
 }
 
 #[cfg(test)]
-#[allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::field_reassign_with_default
-)]
 mod tests {
     use super::*;
     use crate::codec::make_id;

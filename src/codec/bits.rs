@@ -103,11 +103,6 @@ pub(crate) fn sign_extend(raw: u64, len: u32) -> i64 {
 }
 
 #[cfg(test)]
-#[allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::field_reassign_with_default
-)]
 mod tests {
     use super::*;
 
@@ -197,7 +192,6 @@ pub fn extract_word(data: &[u8; 8], order: ByteOrder, shift: u32, len: u32) -> u
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod word_tests {
     use super::*;
     use rand::{Rng, SeedableRng};

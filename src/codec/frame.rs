@@ -175,11 +175,6 @@ impl fmt::Debug for CanFrame {
 }
 
 #[cfg(test)]
-#[allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::field_reassign_with_default
-)]
 mod tests {
     use super::*;
     use embedded_can::Frame;

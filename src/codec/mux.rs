@@ -149,7 +149,6 @@ pub(crate) fn switch_pages(
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use crate::codec::{Database, DbcKind};
 

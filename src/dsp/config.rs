@@ -344,7 +344,6 @@ impl EstimatorConfig {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

@@ -57,7 +57,6 @@ impl HeadAssembler {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use crate::signals::DEFAULT_DBC;

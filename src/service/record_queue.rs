@@ -105,7 +105,6 @@ impl<T> RecordQueue<T> {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 

@@ -167,7 +167,6 @@ pub fn watchdog_timeout_from(
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
     use std::ffi::OsString;

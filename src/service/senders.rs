@@ -101,7 +101,6 @@ impl SenderGate {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
     use crate::app::ip_range::parse_allowed;

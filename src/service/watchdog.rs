@@ -167,7 +167,6 @@ pub fn run(notifier: &Notifier, progress: &Progress, period: Duration) {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 

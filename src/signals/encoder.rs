@@ -281,11 +281,6 @@ impl GatewayEncoder {
 }
 
 #[cfg(test)]
-#[allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::field_reassign_with_default
-)]
 mod tests {
     use super::*;
     use crate::codec::make_id;
@@ -311,12 +306,14 @@ mod tests {
     fn velocity_roundtrip_validity_and_saturation() {
         let mut enc = encoder();
         let mut out = FrameBuf::new();
-        let mut s = GatewaySignals::default();
-        s.velocity = VelocitySignals {
-            vx: Some(12.34),
-            vy: Some(-400.0),
-            vz: None,
-            vz_assumed: true,
+        let s = GatewaySignals {
+            velocity: VelocitySignals {
+                vx: Some(12.34),
+                vy: Some(-400.0),
+                vz: None,
+                vz_assumed: true,
+            },
+            ..GatewaySignals::default()
         };
         enc.encode(MessageKind::Velocity, &s, &mut out).unwrap();
         assert_eq!(out.len(), 1);

@@ -167,7 +167,6 @@ impl HeadDopplerDecoder {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use crate::codec::{make_id, CanFrame};

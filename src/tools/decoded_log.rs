@@ -253,7 +253,6 @@ fn flag_prefix(f: &SignalPlan) -> Option<&str> {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
     use crate::signals::DEFAULT_DBC;

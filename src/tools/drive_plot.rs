@@ -554,7 +554,6 @@ pub fn render_svg(fig: &Figure) -> Result<String, String> {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

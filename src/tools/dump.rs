@@ -353,11 +353,6 @@ pub fn json_value_opts(r: &DumpRecord<'_>, choice_names: bool) -> Value {
 }
 
 #[cfg(test)]
-#[allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::field_reassign_with_default
-)]
 mod tests {
     use super::*;
     use crate::bus::candump::parse_line;

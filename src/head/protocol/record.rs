@@ -760,7 +760,6 @@ pub fn encode_samples(
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

@@ -291,7 +291,6 @@ pub fn write(out: &mut impl Write, start_ns: u64, groups: &[Group]) -> std::io::
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

@@ -273,7 +273,6 @@ pub fn write_csv(log: &DecodedLog, out: &mut impl Write) -> Result<(), ExportErr
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use crate::bus::candump::parse_line;

@@ -357,7 +357,6 @@ pub fn render(frame: &mut Frame<'_>, area: Rect, view: &HeadView, source: &str) 
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

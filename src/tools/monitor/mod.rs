@@ -212,7 +212,6 @@ impl MonitorState {
 }
 
 #[cfg(test)]
-#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use crate::bus::candump::parse_line;
