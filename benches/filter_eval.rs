@@ -13,16 +13,14 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // bench code: a panic is the failure report
 
 use embedded_can::Frame;
-use std::time::Duration;
-use tldv::app::assemble::{build_pipeline, load_scenario, run_offline};
+use tldv::app::assemble::{build_pipeline, load_scenario};
 use tldv::app::config::Config;
-use tldv::bus::memory::MemorySink;
-use tldv::bus::queue::Output;
 use tldv::codec::{CanFrame, Database};
 use tldv::filter::{AxisMeasurement, FilterConfig, VelocityFilter};
 use tldv::physics::solve::{ComponentStatus, Solver};
 use tldv::signals::DEFAULT_DBC;
 use tldv::sim::{MotionProfile, Scenario, Simulator};
+use tldv::testkit::offline::run_to_memory;
 
 /// Scenarios: the shipped built-ins, then the ones written for this issue.
 const SCENARIOS: &[&str] = &[
@@ -151,18 +149,10 @@ fn config(name: &str, mode: &str) -> Config {
 /// (what an ECU has at that moment) and the `TLDV_Angles` frame of the same tick.
 fn gateway(name: &str, recs: &[Vec<u8>], mode: &str) -> Vec<Seen> {
     let cfg = config(name, mode);
-    let sink = MemorySink::new();
-    let output = Output::new(
-        Box::new(sink.clone()),
-        None,
-        1 << 16,
-        Duration::from_millis(200),
-    );
-    run_offline(&cfg, recs.iter().map(|r| Ok(r.as_slice())), output).expect("run");
+    let (_, frames) = run_to_memory(&cfg, recs, 1 << 16).expect("run");
     let db = Database::from_dbc_str(DEFAULT_DBC).expect("dbc");
     let id = |n: &str| db.message_by_name(n).expect("message").id;
     let (vel, qual, ang) = (id("TLDV_Velocity"), id("TLDV_Quality"), id("TLDV_Angles"));
-    let frames = sink.frames();
     let t0 = frames.first().map_or(0.0, |f| f.0.as_secs_f64());
     let mut sigma = [None, None];
     let mut out = Vec::new();

@@ -3,7 +3,9 @@
 //!
 //! - [`fuzzing`]: one entry point per untrusted-input parser, for `fuzz/` and the corpus
 //!   replay test;
-//! - [`tones`]: synthetic tones of known frequency and SNR in white Gaussian noise.
+//! - [`tones`]: synthetic tones of known frequency and SNR in white Gaussian noise;
+//! - [`offline`]: the gateway run offline into memory, for comparing its frames with a truth.
 
 pub mod fuzzing;
+pub mod offline;
 pub mod tones;

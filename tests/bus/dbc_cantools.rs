@@ -6,7 +6,7 @@
 //!
 //! Needs the venv made by `tools/ensure-venv`; if it cannot be made the test FAILS.
 
-use crate::common::{repo_path, venv_python};
+use crate::common::{assert_ok, repo_path, venv_python};
 use embedded_can::Frame;
 use rand::{Rng, SeedableRng};
 use serde_json::Value;
@@ -23,11 +23,7 @@ fn run_py(args: &[&str]) -> Vec<Value> {
         .args(args)
         .output()
         .expect("cannot run the venv python");
-    assert!(
-        out.status.success(),
-        "dbc_cantools.py {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, &format!("dbc_cantools.py {args:?}"));
     String::from_utf8_lossy(&out.stdout)
         .lines()
         .map(|l| serde_json::from_str(l).expect("bad JSON from dbc_cantools.py"))
@@ -448,11 +444,7 @@ fn cantools_strict_load_of_the_dbc() {
         .arg(repo_path("dbc/tldv.dbc"))
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "cantools dump failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "cantools dump");
     let text = String::from_utf8_lossy(&out.stdout);
     for name in MessageKind::ALL
         .map(MessageKind::message_name)

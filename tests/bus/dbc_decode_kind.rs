@@ -3,12 +3,7 @@
 //! message is skipped; long names; precision from the scale; choices by name; a multiplexer
 //! value named only in its value table; several `--dbc`.
 
-#![allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::field_reassign_with_default
-)]
-
+use crate::common::assert_ok;
 use embedded_can::Frame;
 use std::path::PathBuf;
 use std::process::Command;
@@ -206,11 +201,7 @@ fn several_dbc_flags_decode_each_ecus_frames() {
         .arg(&log)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "tldv dump --json (three DBCs)");
     let rows: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())

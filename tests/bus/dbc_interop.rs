@@ -11,12 +11,7 @@
 //!
 //! Needs the venv made by `tools/ensure-venv`; if it cannot be made the test FAILS.
 
-#![allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::field_reassign_with_default
-)]
-
+use crate::common::assert_ok;
 use rand::{Rng, SeedableRng};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -46,11 +41,7 @@ fn run_py(args: &[&str]) -> Vec<Value> {
         .args(args)
         .output()
         .expect("cannot run the venv python");
-    assert!(
-        out.status.success(),
-        "dbc_interop.py {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, &format!("dbc_interop.py {args:?}"));
     String::from_utf8_lossy(&out.stdout)
         .lines()
         .map(|l| serde_json::from_str(l).expect("bad JSON from dbc_interop.py"))
@@ -65,12 +56,7 @@ fn tldv_dump(dbc: &Path, log: &Path) -> Vec<Value> {
         .arg(log)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "tldv dump failed on {}: {}",
-        dbc.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, &format!("tldv dump on {}", dbc.display()));
     String::from_utf8_lossy(&out.stdout)
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())

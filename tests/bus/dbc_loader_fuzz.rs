@@ -3,12 +3,6 @@
 //! duplicated lines, numbers swapped for extreme ones), through both kinds of database and
 //! then through a decode of random payloads of every message.
 
-#![allow(
-    clippy::unwrap_used,
-    clippy::expect_used,
-    clippy::field_reassign_with_default
-)]
-
 use proptest::prelude::*;
 use tldv::codec::{decode_text, Database, DbcKind};
 

@@ -4,7 +4,7 @@
 //!
 //! Set `UPDATE_GOLDEN=1` to rewrite the files under `tests/golden/` after a deliberate change.
 
-use crate::common::{repo_path, tldv, tldv_ok, tldv_with_stdin, venv_python};
+use crate::common::{assert_ok, repo_path, tldv, tldv_ok, tldv_with_stdin, venv_python};
 use serde_json::Value;
 use std::path::PathBuf;
 use std::process::Command;
@@ -212,7 +212,7 @@ fn golden_text_output() {
 fn golden_json_output_and_stdin() {
     let log = std::fs::read(golden("dump_input.log")).unwrap();
     let out = tldv_with_stdin(&["dump", "--json", "-"], &log);
-    assert!(out.status.success());
+    assert_ok(&out, "tldv dump --json -");
     let got = String::from_utf8(out.stdout).unwrap();
     check_golden("dump_json.out", &got);
     let rows: Vec<Value> = got
@@ -264,11 +264,7 @@ fn gateway_log_decodes_the_same_with_cantools_and_tldv_dump() {
         ])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "dbc_cantools.py decode");
     let theirs: Vec<Value> = String::from_utf8_lossy(&out.stdout)
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())

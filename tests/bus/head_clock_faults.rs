@@ -133,7 +133,8 @@ fn look(frames: &[(f64, tldv::codec::CanFrame)], truth: &[Truth], last_bad_s: f6
     seen
 }
 
-fn check(name: &str, seen: &Seen, counts: [f64; 4]) {
+/// A 3 s drive's velocity frames all there, and valid again after the last bad record.
+fn check_recovered(name: &str, seen: &Seen) {
     // 3 s of head time at the 10 ms cycle (± one at either end).
     assert!(
         (299..=301).contains(&seen.velocity_frames),
@@ -147,6 +148,10 @@ fn check(name: &str, seen: &Seen, counts: [f64; 4]) {
         all > 0 && valid * 10 >= all * 9,
         "{name}: {valid} of {all} valid"
     );
+}
+
+fn check(name: &str, seen: &Seen, counts: [f64; 4]) {
+    check_recovered(name, seen);
     assert_eq!(seen.counts, counts, "{name}: page 6 counters");
 }
 
@@ -275,15 +280,6 @@ fn random_fault_drives_keep_valid_and_right_velocities() {
         let last_bad_s = truth[last_bad].t_s - truth[0].t_s;
         let seen = look(&frames, &truth, last_bad_s);
         let name = format!("drive {drive_no}: {}", what.join(", "));
-        assert!(
-            (299..=301).contains(&seen.velocity_frames),
-            "{name}: {} velocity frames",
-            seen.velocity_frames
-        );
-        let (valid, all) = seen.valid_after;
-        assert!(
-            all > 0 && valid * 10 >= all * 9,
-            "{name}: {valid} of {all} valid"
-        );
+        check_recovered(&name, &seen);
     }
 }

@@ -6,8 +6,7 @@
 //!
 //! Needs the venv made by `tools/ensure-venv`; if it cannot be made the test FAILS.
 
-#![allow(clippy::unwrap_used, clippy::expect_used)]
-
+use crate::common::assert_ok;
 use serde_json::Value;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -25,11 +24,7 @@ fn tldv(args: &[&str]) -> Output {
 
 fn ok(args: &[&str]) -> Output {
     let out = tldv(args);
-    assert!(
-        out.status.success(),
-        "tldv {args:?} failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, &format!("tldv {args:?}"));
     out
 }
 
@@ -71,11 +66,7 @@ fn check_with(mode: &str, file: &Path, dump: &Path, dbc: &Path) -> Value {
         .arg(dbc)
         .output()
         .expect("cannot run the venv python");
-    assert!(
-        out.status.success(),
-        "see_export.py {mode} found mismatches:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, &format!("see_export.py {mode} (mismatches)"));
     serde_json::from_slice(&out.stdout).expect("bad JSON from see_export.py")
 }
 

@@ -3,8 +3,7 @@
 //! at the simulated Doppler; without a terminal `tldv monitor - < log` and
 //! `tldv monitor --head file:REC` print the view once and exit 0.
 
-#![allow(clippy::unwrap_used, clippy::expect_used)]
-
+use crate::common::{assert_ok, tldv_with_stdin};
 use ratatui::backend::TestBackend;
 use ratatui::Terminal;
 use std::process::{Command, Stdio};
@@ -109,25 +108,8 @@ fn head_view_peaks_at_the_simulated_doppler() {
 
 #[test]
 fn without_a_terminal_monitor_prints_once_and_exits_0_at_eof() {
-    let mut child = Command::new(TLDV)
-        .args(["monitor", "-"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    {
-        use std::io::Write;
-        let mut stdin = child.stdin.take().unwrap();
-        stdin.write_all(LOG.as_bytes()).unwrap();
-        stdin.write_all(b"garbage line\n").unwrap();
-    }
-    let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = tldv_with_stdin(&["monitor", "-"], format!("{LOG}garbage line\n").as_bytes());
+    assert_ok(&out, "tldv monitor -");
     let s = String::from_utf8_lossy(&out.stdout);
     assert!(
         s.contains("Vx=14.90 m/s") && s.contains("end of input"),
@@ -153,7 +135,7 @@ fn without_a_terminal_monitor_prints_once_and_exits_0_at_eof() {
         .arg(&rec)
         .output()
         .unwrap();
-    assert!(o.status.success());
+    assert_ok(&o, "tldv simulate --out");
     let o = Command::new(TLDV)
         .arg("monitor")
         .arg("--head")
@@ -161,7 +143,7 @@ fn without_a_terminal_monitor_prints_once_and_exits_0_at_eof() {
         .stdin(Stdio::null())
         .output()
         .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_ok(&o, "tldv monitor --head");
     let s = String::from_utf8_lossy(&o.stdout);
     assert!(
         s.contains("Beam 3 · peak") && s.contains("50 records (0 bad)"),
@@ -195,7 +177,7 @@ fn without_a_terminal_monitor_prints_once_and_exits_0_at_eof() {
         .stdin(Stdio::null())
         .output()
         .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_ok(&o, "tldv monitor --head (bad records)");
     let s = String::from_utf8_lossy(&o.stdout);
     assert!(s.contains("50 records (10 bad)"), "{s}");
 }
@@ -204,30 +186,15 @@ fn without_a_terminal_monitor_prints_once_and_exits_0_at_eof() {
 /// input" after the frames before it) and counts it as a bad line.
 #[test]
 fn monitor_reads_past_a_non_utf8_line() {
-    let mut child = Command::new(TLDV)
-        .args(["monitor", "-"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    {
-        use std::io::Write;
-        let mut stdin = child.stdin.take().unwrap();
-        let mut lines = LOG.lines();
-        let first = lines.next().unwrap();
-        writeln!(stdin, "{first}").unwrap();
-        stdin.write_all(b"\xff\xfe\x80 not text\n").unwrap();
-        for l in lines {
-            writeln!(stdin, "{l}").unwrap();
-        }
+    let mut input = Vec::new();
+    let mut lines = LOG.lines();
+    input.extend_from_slice(format!("{}\n", lines.next().unwrap()).as_bytes());
+    input.extend_from_slice(b"\xff\xfe\x80 not text\n");
+    for l in lines {
+        input.extend_from_slice(format!("{l}\n").as_bytes());
     }
-    let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = tldv_with_stdin(&["monitor", "-"], &input);
+    assert_ok(&out, "tldv monitor - (a non-UTF-8 line)");
     let s = String::from_utf8_lossy(&out.stdout);
     assert!(s.contains("4 frames · 2 messages · 1 bad lines"), "{s}");
 }

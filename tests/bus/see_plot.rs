@@ -3,8 +3,7 @@
 //! has the size the layout gives; bad windows and unknown signals are clear errors; a
 //! recording is plotted through the offline pipeline.
 
-#![allow(clippy::unwrap_used, clippy::expect_used)]
-
+use crate::common::assert_ok;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use tldv::codec::Database;
@@ -22,7 +21,7 @@ fn tldv(args: &[&str]) -> Output {
 
 fn drive_log(dir: &Path) -> PathBuf {
     let out = tldv(&["run", "--pace", "fast", "--log-level", "warn"]);
-    assert!(out.status.success());
+    assert_ok(&out, "tldv run --pace fast");
     let p = dir.join("drive.log");
     std::fs::write(&p, &out.stdout).unwrap();
     p
@@ -106,11 +105,7 @@ fn every_panel_of_the_drive_is_drawn() {
         "--out",
         png.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "tldv plot");
     assert_eq!(png_size(&png), (w, h));
 }
 
@@ -132,11 +127,7 @@ fn signals_window_and_errors() {
         "--out",
         svg.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "tldv plot --signals");
     let text = std::fs::read_to_string(&svg).unwrap();
     assert!(text.contains("Vx (m/s)") && text.contains("InputAge (ms)"));
     assert!(!text.contains("Distance"));
@@ -170,7 +161,7 @@ fn a_recording_is_plotted_through_the_offline_pipeline() {
         "--duration",
         "1",
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_ok(&o, "tldv simulate --out");
     let png = dir.path().join("rec.png");
     let o = tldv(&[
         "plot",
@@ -178,7 +169,7 @@ fn a_recording_is_plotted_through_the_offline_pipeline() {
         "--out",
         png.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_ok(&o, "tldv plot (a recording)");
     let (w, h) = png_size(&png);
     assert_eq!(w, 1400);
     assert!(

@@ -8,20 +8,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 /// A short scenario: 0.3 s of Doppler records at 200 Hz (fast to synthesise in debug builds).
-const SCENARIO: &str = r#"
-duration_s = 0.3
-block_rate_hz = 200.0
-fs_hz = 40.0e6
-n = 1024
-mode = "iq"
-output = "doppler"
-snr_db = [0.0, 0.0, 0.0]
-seed = 3
-[[motion]]
-t_s = 0.0
-vx_mps = 12.0
-vy_mps = 0.5
-"#;
+const SCENARIO: &str = include_str!("../common/scenarios/iq_doppler_12mps.toml");
 
 struct Dir {
     tmp: tempfile::TempDir,
@@ -41,7 +28,7 @@ impl Dir {
     }
 }
 
-use crate::common::{tldv as run, tldv_ok as ok, TLDV};
+use crate::common::{assert_ok, tldv as run, tldv_ok as ok, TLDV};
 
 /// Decoded Velocity frames of a candump log: (vx, vx_valid) via `tldv dump --json`.
 fn velocities(log: &Path) -> Vec<(f64, bool)> {
@@ -158,12 +145,7 @@ fn terminate(child: Child) -> Output {
         "took {:?}",
         t.elapsed()
     );
-    assert!(
-        out.status.success(),
-        "exit {:?}: {}",
-        out.status,
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "tldv run (SIGTERM)");
     out
 }
 
@@ -214,11 +196,7 @@ fn framed_records_on_stdin() {
     }
     drop(stdin);
     let out = wait_with_timeout(child, Duration::from_secs(10));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "tldv run --input stdin");
     assert_tracks_12_mps(&d.path("out.log"));
 }
 
@@ -252,11 +230,7 @@ fn framed_stdin_at_the_fast_pace_runs_on_the_head_clock() {
         .write_all(&sim)
         .expect("write");
     let out = wait_with_timeout(child, Duration::from_secs(20));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "tldv run --input stdin --pace fast");
     ok(&[
         "run",
         "--input",
@@ -635,54 +609,46 @@ fn a_closed_output_ends_the_run_with_an_error() {
     assert!(err.contains("stdout closed: its reader went away"), "{err}");
 }
 
+/// `tldv ARGS`' stderr.
+fn stderr_of(args: &[&str]) -> String {
+    String::from_utf8_lossy(&run(args).stderr).into_owned()
+}
+
+/// `tldv check` refuses a broken config, naming the key (and the file, and the right
+/// spelling where it can).
 #[test]
 fn check_explains_broken_configs() {
     let d = Dir::new();
-    let cases = [
-        (
-            "[input]\nsorce = \"stdin\"\n",
-            vec!["sorce", "source", "bad.toml"],
-        ),
-        (
-            "[output]\ntarget = \"log:\"\n",
-            vec!["output.target", "bad.toml"],
-        ),
-        (
-            "[input]\nsource = \"http://x\"\n",
-            vec!["input.source", "udp://"],
-        ),
+    let cases: [(&str, &[&str]); 10] = [
+        ("[input]\nsorce = \"stdin\"\n", &["sorce", "source", "bad.toml"]),
+        ("[output]\ntarget = \"log:\"\n", &["output.target", "bad.toml"]),
+        ("[input]\nsource = \"http://x\"\n", &["input.source", "udp://"]),
         (
             "[output.messages.TLDV_Velocty]\ncycle_ms = 5\n",
-            vec!["TLDV_Velocty", "TLDV_Velocity"],
+            &["TLDV_Velocty", "TLDV_Velocity"],
         ),
-        (
-            "[output]\ndbc = \"/nonexistent.dbc\"\n",
-            vec!["/nonexistent.dbc"],
-        ),
+        ("[output]\ndbc = \"/nonexistent.dbc\"\n", &["/nonexistent.dbc"]),
         (
             "[vehicle]\nspeed = { message = \"M\", signal = \"S\", unit = \"knots\" }\n",
-            vec!["vehicle.speed.unit", "knots", "bad.toml"],
+            &["vehicle.speed.unit", "knots", "bad.toml"],
         ),
         (
             "[vehicle]\nspeed = { message = \"M\", signal = \"S\", unit = \"m/s\", factor = 0 }\n",
-            vec!["vehicle.speed.factor", "bad.toml"],
+            &["vehicle.speed.factor", "bad.toml"],
         ),
         // The vehicle stage is built by `check` too: a signal its DBC lacks is refused
         // before the unit starts, not at the first frame.
         (
             "[vehicle]\nsource = \"can:vcan1\"\nspeed = { message = \"VEH_Dynamics\", signal = \"WheelSpd\", unit = \"km/h\" }\n",
-            vec!["WheelSpd", "VEH_Dynamics"],
+            &["WheelSpd", "VEH_Dynamics"],
         ),
         // Passed `check` before; `run` then aborted allocating 112 GB.
         (
             "[output]\nqueue_len = 1000000000\n",
-            vec!["output.queue_len", "1..=65536", "bad.toml"],
+            &["output.queue_len", "1..=65536", "bad.toml"],
         ),
         // Passed before; `tldv dump` then rejected every line the gateway wrote.
-        (
-            "[log]\nlog_interface = \"a b)c\"\n",
-            vec!["log.log_interface", "bad.toml"],
-        ),
+        ("[log]\nlog_interface = \"a b)c\"\n", &["log.log_interface", "bad.toml"]),
     ];
     for (text, needles) in cases {
         std::fs::write(d.path("bad.toml"), text).expect("write");
@@ -694,9 +660,13 @@ fn check_explains_broken_configs() {
         }
         assert!(!err.contains("panicked"), "{err}");
     }
-    // Each cause printed once (the error's own message, then its source).
-    let o = run(&["run", "--config", "/nonexistent"]);
-    let err = String::from_utf8_lossy(&o.stderr);
+}
+
+/// Each cause printed once (the error's own message, then its source).
+#[test]
+fn errors_print_each_cause_once() {
+    let d = Dir::new();
+    let err = stderr_of(&["run", "--config", "/nonexistent"]);
     assert!(
         err.contains(
             "tldv: error: cannot read config /nonexistent: No such file or directory (os error 2)"
@@ -709,21 +679,19 @@ fn check_explains_broken_configs() {
         "[gating]\nslip_on_speed_mps = 1.0\nslip_off_speed_mps = 2.0\n",
     )
     .expect("write");
-    let o = run(&["check", "--config", &d.s("gating.toml")]);
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = stderr_of(&["check", "--config", &d.s("gating.toml")]);
     assert!(
         err.contains("gating.toml: `gating`: gating.slip_off_speed_mps (2) must not exceed")
             && err.matches("slip_off_speed_mps").count() == 1,
         "{err}"
     );
-    let o = run(&[
+    let err = stderr_of(&[
         "run",
         "--input",
         "file:/nonexistent.tldvrec",
         "--pace",
         "fast",
     ]);
-    let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains(
             "tldv: error: input: cannot open recording /nonexistent.tldvrec: No such file"
@@ -764,19 +732,27 @@ fn check_explains_broken_configs() {
             "{text}: {err}"
         );
     }
-    // Typed values print in their config-file form, not as Rust Debug text.
-    let o = ok(&["check", "--input", "sim:straight"]);
-    let text = String::from_utf8_lossy(&o.stdout);
+}
+
+/// `tldv ARGS`' stdout, failing the test unless it exits 0.
+fn stdout_of(args: &[&str]) -> String {
+    String::from_utf8_lossy(&ok(args).stdout).into_owned()
+}
+
+/// Typed values print in their config-file form, not as Rust Debug text; the sampling mode,
+/// the band and the ranges are the ones records will be processed with.
+#[test]
+fn check_prints_the_config_as_written() {
+    let text = stdout_of(&["check", "--input", "sim:straight"]);
     assert!(
         text.contains("input    sim:straight (pace realtime)") && text.contains("output   log:-,"),
         "{text}"
     );
-    let good = ok(&[
+    let text = stdout_of(&[
         "check",
         "--config",
         concat!(env!("CARGO_MANIFEST_DIR"), "/config/vehicle.toml"),
     ]);
-    let text = String::from_utf8_lossy(&good.stdout);
     assert!(
         text.contains("0x300")
             && text.contains("TLDV_Velocity")
@@ -810,8 +786,7 @@ fn check_explains_broken_configs() {
             "no coarse speed ([vehicle] speed): a start above the band stays invalid",
         ),
     ] {
-        let o = ok(&["check", "--input", input]);
-        let text = String::from_utf8_lossy(&o.stdout);
+        let text = stdout_of(&["check", "--input", input]);
         assert!(text.contains(want), "{input}: {text}");
     }
     // Issue 15 item 3: a configured coarse speed is named.
@@ -822,14 +797,13 @@ fn check_explains_broken_configs() {
          speed = { message = \"VEH_Dynamics\", signal = \"VehicleSpeed\", unit = \"km/h\" }\n",
     )
     .expect("config");
-    let o = ok(&[
+    let text = stdout_of(&[
         "check",
         "--config",
         &d.s("speed.toml"),
         "--input",
         "sim:straight",
     ]);
-    let text = String::from_utf8_lossy(&o.stdout);
     assert!(
         text.contains("coarse speed VEH_Dynamics.VehicleSpeed (km/h) from sim"),
         "{text}"

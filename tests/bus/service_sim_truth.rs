@@ -4,37 +4,24 @@
 
 use crate::common::signal_value as value;
 use embedded_can::Frame;
-use std::time::Duration;
-use tldv::app::assemble::run_offline;
 use tldv::app::config::Config;
-use tldv::bus::memory::MemorySink;
-use tldv::bus::queue::Output;
 use tldv::codec::Database;
 use tldv::signals::DEFAULT_DBC;
 use tldv::sim::{Scenario, Simulator};
+use tldv::testkit::offline::run_to_memory;
 
-const SCENARIO: &str = r#"
-duration_s = 1.0
-block_rate_hz = 200.0
-fs_hz = 40.0e6
-n = 1024
-mode = "iq"
-output = "samples"
-sample_type = "f32"
-snr_db = [0.0, 0.0, 0.0]     # complex ρ = 1 per sample: N·ρ = 30 dB
-seed = 7
-[speckle]
-line_broadening = 0.0        # a pure tone, so the CRLB is the right yardstick
-amplitude_fading = 0.0
-fading_time_s = 0.01
-[dropouts]
-rate_hz = 0.0
-mean_duration_s = 0.001
-[[motion]]
-t_s = 0.0
-vx_mps = 15.0
-vy_mps = 1.2
-"#;
+const SCENARIO: &str = include_str!("../common/scenarios/iq_samples_pure_tone.toml");
+
+/// The gateway's config for I/Q records on stdin, no summaries, with `extra` (TOML) appended.
+fn config(extra: &str) -> Config {
+    Config::from_toml(
+        &format!(
+            "[input]\nsource = \"stdin\"\n[dsp]\ndirection = \"iq\"\n[log]\nsummary_interval_s = 0\n{extra}"
+        ),
+        "test.toml",
+    )
+    .expect("config")
+}
 
 #[test]
 fn decoded_velocity_and_slip_match_ground_truth_within_crlb_tolerances() {
@@ -53,20 +40,7 @@ fn decoded_velocity_and_slip_match_ground_truth_within_crlb_tolerances() {
         }
     }
     assert_eq!(records.len(), 200);
-    let config = Config::from_toml(
-        "[input]\nsource = \"stdin\"\n[dsp]\ndirection = \"iq\"\n[log]\nsummary_interval_s = 0\n",
-        "test.toml",
-    )
-    .expect("config");
-    let sink = MemorySink::new();
-    let output = Output::new(
-        Box::new(sink.clone()),
-        None,
-        4096,
-        Duration::from_millis(200),
-    );
-    let summary =
-        run_offline(&config, records.iter().map(|r| Ok(r.as_slice())), output).expect("run");
+    let (summary, frames) = run_to_memory(&config(""), &records, 4096).expect("run");
     assert_eq!(summary.measurements, 200);
     assert_eq!(summary.malformed, 0);
 
@@ -87,7 +61,6 @@ fn decoded_velocity_and_slip_match_ground_truth_within_crlb_tolerances() {
     let tol_slip = 5.0 * 1.1 * sigma_slip + 0.005;
 
     let db = Database::from_dbc_str(DEFAULT_DBC).expect("dbc");
-    let frames = sink.frames();
     let vel_id = db.message_by_name("TLDV_Velocity").expect("msg").id;
     let ang_id = db.message_by_name("TLDV_Angles").expect("msg").id;
     let mut n_vel = 0;
@@ -139,31 +112,7 @@ fn decoded_velocity_and_slip_match_ground_truth_within_crlb_tolerances() {
 }
 
 /// A speckled run (0.7 % Lorentzian line, fading, dropouts) under acceleration and slip.
-const SPECKLED: &str = r#"
-duration_s = 2.0
-block_rate_hz = 1000.0
-fs_hz = 40.0e6
-n = 1024
-mode = "iq"
-output = "samples"
-sample_type = "i16"
-snr_db = [-1.0, -1.0, -1.0]
-seed = 17
-[speckle]
-line_broadening = 0.007
-amplitude_fading = 0.3
-fading_time_s = 0.01
-[dropouts]
-rate_hz = 2.0
-mean_duration_s = 0.004
-[[motion]]
-t_s = 0.0
-vx_mps = 12.0
-[[motion]]
-t_s = 2.0
-vx_mps = 18.0
-vy_mps = 1.2
-"#;
+const SPECKLED: &str = include_str!("../common/scenarios/iq_samples_speckled.toml");
 
 /// Records and truth of a scenario.
 fn simulate(text: &str) -> (Scenario, Vec<Vec<u8>>) {
@@ -184,22 +133,9 @@ fn frames_of(
     records: &[Vec<u8>],
     extra: &str,
 ) -> Vec<(tldv::bus::Timestamp, tldv::codec::CanFrame)> {
-    let config = Config::from_toml(
-        &format!(
-            "[input]\nsource = \"stdin\"\n[dsp]\ndirection = \"iq\"\n[log]\nsummary_interval_s = 0\n{extra}"
-        ),
-        "test.toml",
-    )
-    .expect("config");
-    let sink = MemorySink::new();
-    let output = Output::new(
-        Box::new(sink.clone()),
-        None,
-        1 << 16,
-        Duration::from_millis(200),
-    );
-    run_offline(&config, records.iter().map(|r| Ok(r.as_slice())), output).expect("run");
-    sink.frames()
+    run_to_memory(&config(extra), records, 1 << 16)
+        .expect("run")
+        .1
 }
 
 #[test]

@@ -4,7 +4,9 @@
 //! gateway frame with our own codec.
 //!
 //! Each binary includes this file with `#[path = "../common/mod.rs"] mod common;`; a binary
-//! need not use every helper.
+//! need not use every helper. Scenario fixtures the tests share or edit (beside the shipped
+//! ones in `config/scenarios/`) are in `tests/common/scenarios/`, included with
+//! `include_str!`.
 
 #![allow(dead_code)]
 
@@ -43,13 +45,20 @@ pub fn tldv_ok(args: &[&str]) -> Output {
 }
 
 /// `out` of the command `what`, failing the test (showing its stderr) unless it exited 0.
-fn succeeded(what: &str, out: Output) -> Output {
+pub fn succeeded(what: &str, out: Output) -> Output {
+    assert_ok(&out, what);
+    out
+}
+
+/// Fails the test, showing `what` (the command) and its exit status and stderr, unless `out`
+/// exited 0.
+pub fn assert_ok(out: &Output, what: &str) {
     assert!(
         out.status.success(),
-        "{what} failed: {}",
+        "{what} failed ({}):\n{}",
+        out.status,
         String::from_utf8_lossy(&out.stderr)
     );
-    out
 }
 
 /// Runs `tldv ARGS` with `input` on its stdin, to completion.
@@ -77,10 +86,9 @@ pub fn venv_python() -> PathBuf {
     let out = Command::new(repo_path("tools/ensure-venv"))
         .output()
         .expect("cannot run tools/ensure-venv");
-    assert!(
-        out.status.success(),
-        "tools/ensure-venv failed (cantools interop tests need it):\n{}",
-        String::from_utf8_lossy(&out.stderr)
+    assert_ok(
+        &out,
+        "tools/ensure-venv (the cantools interop tests need it)",
     );
     PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
 }

@@ -1,7 +1,7 @@
 //! Core physics end to end: property tests of forward ∘ inverse, the paper's invariances,
 //! and the `design` / `solve` / `error-model` subcommands as a user runs them.
 
-use crate::common::tldv;
+use crate::common::{assert_ok, tldv};
 use nalgebra::Vector3;
 use proptest::prelude::*;
 use tldv::physics::geometry::{Attitude, BeamConfig, Geometry, GeometryConfig};
@@ -89,11 +89,7 @@ proptest! {
 
 fn json(args: &[&str]) -> serde_json::Value {
     let out = tldv(args);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, &format!("tldv {args:?}"));
     serde_json::from_slice(&out.stdout).expect("one JSON object")
 }
 

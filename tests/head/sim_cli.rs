@@ -28,11 +28,7 @@ fn writes_a_recording_with_truth() {
         "--count",
         "25",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out, "tldv simulate --out");
     let truths = truth::read_all(BufReader::new(
         File::open(dir.path().join("s.tldvrec.truth.csv")).unwrap(),
     ))
@@ -68,11 +64,7 @@ fn csv_output_follows_truth() {
         "--duration",
         "0.2",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out, "tldv simulate --csv");
     let truths = truth::read_all(BufReader::new(File::open(&tr).unwrap())).unwrap();
     assert_eq!(truths.len(), 200);
     let mut r = CsvReader::new(BufReader::new(File::open(&csv).unwrap())).unwrap();
@@ -124,11 +116,7 @@ fn streams_over_udp() {
         assert_eq!(v.header.kind, RecordKind::RealSamples);
     }
     let out = child.join().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out, "tldv simulate --udp");
 }
 
 #[test]
@@ -174,11 +162,7 @@ fn framed_output_is_the_stream_form() {
         "--count",
         "4",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out, "tldv simulate --framed");
     let mut r = BufReader::new(File::open(&f).unwrap());
     let mut buf = Vec::new();
     let mut k = 0;

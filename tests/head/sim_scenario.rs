@@ -19,17 +19,7 @@ fn example(name: &str) -> Scenario {
     Scenario::load(&p).unwrap_or_else(|e| panic!("{name}: {e}"))
 }
 
-const BASE: &str = r#"
-duration_s = 1.0
-block_rate_hz = 1000.0
-fs_hz = 10.0e6
-n = 1024
-mode = "iq"
-snr_db = [0.0, 0.0, 0.0]
-[[motion]]
-t_s = 0.0
-vx_mps = 1.0
-"#;
+const BASE: &str = include_str!("../common/scenarios/iq_1mps.toml");
 
 /// The error with its causes, as the CLI prints it.
 fn err(text: &str) -> String {

@@ -2,6 +2,7 @@
 //! rate in `[[motion]]`, the vehicle bus (`[vehicle_bus]`, `--vehicle-log`) and the truth
 //! CSV's yaw-rate column — and that scenarios without them give exactly the bytes they did.
 
+use crate::common::assert_ok;
 use nalgebra::Vector3;
 use std::io::{BufReader, Cursor};
 use std::process::Command;
@@ -14,16 +15,7 @@ use tldv::vehicle::{
     VehicleStage, YawRateReading, YawRateStatus,
 };
 
-const BASE: &str = r#"
-duration_s = 0.05
-block_rate_hz = 1000.0
-fs_hz = 40.0e6
-n = 256
-mode = "iq"
-output = "doppler"
-snr_db = [10.0, 10.0, 10.0]
-seed = 3
-"#;
+const BASE: &str = include_str!("../common/scenarios/iq_doppler_header.toml");
 
 const MOTION: &str = r#"
 [[motion]]
@@ -277,11 +269,7 @@ fn simulate_writes_the_vehicle_log_on_the_head_clock() {
         .arg(&log)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "tldv simulate --vehicle-log");
     let text = std::fs::read_to_string(&log).unwrap();
     assert!(
         text.starts_with("(0000000000.000000) can1 130#"),
