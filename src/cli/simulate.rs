@@ -100,16 +100,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
              --vehicle-log FILE"
         );
     }
-    let mut scenario = crate::app::assemble::read_scenario(&args.scenario)?;
-    if let Some(d) = args.duration {
-        scenario.duration_s = d;
-    }
-    if let Some(s) = args.seed {
-        scenario.seed = s;
-    }
-    if args.csv.is_some() {
-        scenario.output = Output::Doppler;
-    }
+    let scenario = scenario_with_overrides(&args)?;
     let mut sim = Simulator::new(&scenario).with_context(|| {
         format!(
             "with the command-line overrides applied to {}",
@@ -123,134 +114,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let end_s = sim.block_count() as f64 / scenario.block_rate_hz;
         write_vehicle_log(&scenario, end_s, p)?;
     }
-    let beams = sim.beam_count();
-    let block_ns = f64::from(scenario.n) / scenario.fs_hz * 1e9;
-
-    let mut rec = match &args.out {
-        Some(p) => {
-            let created_ns = SystemTime::now()
-                .duration_since(UNIX_EPOCH)
-                .map(|d| d.as_nanos() as u64)
-                .unwrap_or(0);
-            let info = FileInfo {
-                created_ns,
-                creator: format!(
-                    "tldv {} simulate {}",
-                    env!("CARGO_PKG_VERSION"),
-                    args.scenario.display()
-                ),
-                sampling: scenario.sampling_header().to_header_text(),
-            };
-            Some(RecordingWriter::new(create(p)?, &info)?)
-        }
-        None => None,
-    };
-    let truth_path = args.truth.clone().or_else(|| {
-        args.out.as_ref().map(|p| {
-            let mut s = p.clone().into_os_string();
-            s.push(".truth.csv");
-            PathBuf::from(s)
-        })
-    });
-    let mut truth_w = match &truth_path {
-        Some(p) => {
-            let mut w = create(p)?;
-            truth::write_header(&mut w, beams)?;
-            Some(w)
-        }
-        None => None,
-    };
-    let mut csv = match &args.csv {
-        Some(p) => Some(CsvWriter::new(create(p)?, beams)?),
-        None => None,
-    };
-    let mut framed: Option<Box<dyn Write>> = match &args.framed {
-        Some(p) if p.as_os_str() == "-" => Some(Box::new(BufWriter::new(std::io::stdout().lock()))),
-        Some(p) => Some(Box::new(create(p)?)),
-        None => None,
-    };
-    let udp = match &args.udp {
-        Some(addr) => {
-            use std::net::ToSocketAddrs;
-            let dest = addr
-                .to_socket_addrs()
-                .with_context(|| format!("cannot resolve UDP destination {addr:?} (host:port)"))?
-                .next()
-                .with_context(|| format!("UDP destination {addr:?} resolves to no address"))?;
-            let local = if dest.is_ipv6() {
-                "[::]:0"
-            } else {
-                "0.0.0.0:0"
-            };
-            let sock = std::net::UdpSocket::bind(local).context("cannot open a UDP socket")?;
-            sock.connect(dest)
-                .with_context(|| format!("cannot reach UDP destination {addr}"))?;
-            Some(sock)
-        }
-        None => None,
-    };
-
+    let mut sinks = Sinks::open(&args, &scenario, sim.beam_count())?;
     let period = sim.block_period();
+    let block_ns = f64::from(scenario.n) / scenario.fs_hz * 1e9;
     let start = Instant::now();
+    let mut pace = Pace {
+        start,
+        period,
+        late: 0,
+    };
     let mut buf = Vec::new();
-    let mut freqs = vec![None; beams];
     let mut k: u64 = 0;
-    // Datagrams sent more than one block period after their due time.
-    let mut late: u64 = 0;
     while let Some(t) = sim.next_record(&mut buf)? {
-        if let Some(w) = rec.as_mut() {
-            // Simulated arrival: when the block's last sample has been taken.
-            w.write((t.t_s * 1e9 + block_ns).round() as u64, &buf)?;
-        }
-        if let Some(w) = truth_w.as_mut() {
-            truth::write_row(w, &t)?;
-        }
-        if let Some(w) = framed.as_mut() {
-            // The stream form (see protocol::stream), written here with plain io so that a
-            // closed pipe surfaces as an io::Error (a normal end for `| head`).
-            w.write_all(&(buf.len() as u32).to_le_bytes())?;
-            w.write_all(&buf)?;
-        }
-        if let Some(w) = csv.as_mut() {
-            let view = decode(&buf)?;
-            for (slot, d) in freqs.iter_mut().zip(view.doppler_beams()) {
-                *slot = d.valid.then_some(d.frequency_hz);
-            }
-            w.write_row(t.t_s, &freqs)?;
-        }
-        if let Some(s) = &udp {
-            if buf.len() > MAX_DATAGRAM_LEN {
-                bail!(
-                    "records are {} bytes, more than one UDP datagram carries ({MAX_DATAGRAM_LEN}); \
-                     lower n or use sample_type = \"i16\"",
-                    buf.len()
-                );
-            }
-            // Pace on absolute time so jitter does not accumulate.
-            let due = start + period.mul_f64(k as f64);
-            let now = Instant::now();
-            if due > now {
-                std::thread::sleep(due - now);
-            } else if now - due > period {
-                late += 1;
-            }
-            s.send(&buf).context("sending a UDP datagram")?;
+        sinks.write(&t, &buf, block_ns)?;
+        if let Some(s) = &sinks.udp {
+            pace.send(s, k, &buf)?;
         }
         k += 1;
     }
-    if let Some(w) = rec {
-        w.finish()?;
-    }
-    if let Some(mut w) = truth_w {
-        w.flush()?;
-    }
-    if let Some(w) = csv {
-        w.finish()?;
-    }
-    if let Some(mut w) = framed {
-        w.flush()?;
-    }
+    let truth_path = sinks.finish()?;
     let elapsed = start.elapsed();
+    let late = pace.late;
     if late > 0 {
         eprintln!(
             "warning: {late} of {k} datagrams left more than one block period late: the \
@@ -267,4 +151,194 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .unwrap_or_default()
     );
     Ok(())
+}
+
+/// The scenario file with `--duration`, `--seed` and `--csv` (Doppler output) applied.
+fn scenario_with_overrides(args: &Args) -> anyhow::Result<Scenario> {
+    let mut scenario = crate::app::assemble::read_scenario(&args.scenario)?;
+    if let Some(d) = args.duration {
+        scenario.duration_s = d;
+    }
+    if let Some(s) = args.seed {
+        scenario.seed = s;
+    }
+    if args.csv.is_some() {
+        scenario.output = Output::Doppler;
+    }
+    Ok(scenario)
+}
+
+/// Where the records go: each output the flags asked for.
+struct Sinks {
+    rec: Option<RecordingWriter<BufWriter<File>>>,
+    truth_path: Option<PathBuf>,
+    truth: Option<BufWriter<File>>,
+    csv: Option<CsvWriter<BufWriter<File>>>,
+    framed: Option<Box<dyn Write>>,
+    udp: Option<std::net::UdpSocket>,
+    /// The CSV row's frequencies, reused.
+    freqs: Vec<Option<f64>>,
+}
+
+impl Sinks {
+    /// Creates the outputs, in flag order: recording, truth, CSV, framed, UDP.
+    fn open(args: &Args, scenario: &Scenario, beams: usize) -> anyhow::Result<Self> {
+        let rec = match &args.out {
+            Some(p) => Some(recording_writer(p, &args.scenario, scenario)?),
+            None => None,
+        };
+        let truth_path = args.truth.clone().or_else(|| {
+            args.out.as_ref().map(|p| {
+                let mut s = p.clone().into_os_string();
+                s.push(".truth.csv");
+                PathBuf::from(s)
+            })
+        });
+        let truth = match &truth_path {
+            Some(p) => {
+                let mut w = create(p)?;
+                truth::write_header(&mut w, beams)?;
+                Some(w)
+            }
+            None => None,
+        };
+        let csv = match &args.csv {
+            Some(p) => Some(CsvWriter::new(create(p)?, beams)?),
+            None => None,
+        };
+        let framed: Option<Box<dyn Write>> = match &args.framed {
+            Some(p) if p.as_os_str() == "-" => {
+                Some(Box::new(BufWriter::new(std::io::stdout().lock())))
+            }
+            Some(p) => Some(Box::new(create(p)?)),
+            None => None,
+        };
+        let udp = match &args.udp {
+            Some(addr) => Some(udp_socket(addr)?),
+            None => None,
+        };
+        Ok(Sinks {
+            rec,
+            truth_path,
+            truth,
+            csv,
+            framed,
+            udp,
+            freqs: vec![None; beams],
+        })
+    }
+
+    /// Writes record `buf` (truth `t`) to every file output (UDP is sent by [`Pace`]).
+    fn write(&mut self, t: &truth::Truth, buf: &[u8], block_ns: f64) -> anyhow::Result<()> {
+        if let Some(w) = self.rec.as_mut() {
+            // Simulated arrival: when the block's last sample has been taken.
+            w.write((t.t_s * 1e9 + block_ns).round() as u64, buf)?;
+        }
+        if let Some(w) = self.truth.as_mut() {
+            truth::write_row(w, t)?;
+        }
+        if let Some(w) = self.framed.as_mut() {
+            // The stream form (see protocol::stream), written here with plain io so that a
+            // closed pipe surfaces as an io::Error (a normal end for `| head`).
+            w.write_all(&(buf.len() as u32).to_le_bytes())?;
+            w.write_all(buf)?;
+        }
+        if let Some(w) = self.csv.as_mut() {
+            let view = decode(buf)?;
+            for (slot, d) in self.freqs.iter_mut().zip(view.doppler_beams()) {
+                *slot = d.valid.then_some(d.frequency_hz);
+            }
+            w.write_row(t.t_s, &self.freqs)?;
+        }
+        Ok(())
+    }
+
+    /// Finishes and flushes the files; returns the truth CSV's path, if one was written.
+    fn finish(self) -> anyhow::Result<Option<PathBuf>> {
+        if let Some(w) = self.rec {
+            w.finish()?;
+        }
+        if let Some(mut w) = self.truth {
+            w.flush()?;
+        }
+        if let Some(w) = self.csv {
+            w.finish()?;
+        }
+        if let Some(mut w) = self.framed {
+            w.flush()?;
+        }
+        Ok(self.truth_path)
+    }
+}
+
+/// A recording at `path`, its header naming the scenario file `scenario_file`.
+fn recording_writer(
+    path: &Path,
+    scenario_file: &Path,
+    scenario: &Scenario,
+) -> anyhow::Result<RecordingWriter<BufWriter<File>>> {
+    let created_ns = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0);
+    let info = FileInfo {
+        created_ns,
+        creator: format!(
+            "tldv {} simulate {}",
+            env!("CARGO_PKG_VERSION"),
+            scenario_file.display()
+        ),
+        sampling: scenario.sampling_header().to_header_text(),
+    };
+    Ok(RecordingWriter::new(create(path)?, &info)?)
+}
+
+/// A UDP socket connected to `addr` (host:port).
+fn udp_socket(addr: &str) -> anyhow::Result<std::net::UdpSocket> {
+    use std::net::ToSocketAddrs;
+    let dest = addr
+        .to_socket_addrs()
+        .with_context(|| format!("cannot resolve UDP destination {addr:?} (host:port)"))?
+        .next()
+        .with_context(|| format!("UDP destination {addr:?} resolves to no address"))?;
+    let local = if dest.is_ipv6() {
+        "[::]:0"
+    } else {
+        "0.0.0.0:0"
+    };
+    let sock = std::net::UdpSocket::bind(local).context("cannot open a UDP socket")?;
+    sock.connect(dest)
+        .with_context(|| format!("cannot reach UDP destination {addr}"))?;
+    Ok(sock)
+}
+
+/// Live pacing of the UDP datagrams on absolute time at the block rate.
+struct Pace {
+    start: Instant,
+    period: Duration,
+    /// Datagrams sent more than one block period after their due time.
+    late: u64,
+}
+
+impl Pace {
+    /// Sends record `k` (`buf`) on `sock` at its due time.
+    fn send(&mut self, sock: &std::net::UdpSocket, k: u64, buf: &[u8]) -> anyhow::Result<()> {
+        if buf.len() > MAX_DATAGRAM_LEN {
+            bail!(
+                "records are {} bytes, more than one UDP datagram carries ({MAX_DATAGRAM_LEN}); \
+                 lower n or use sample_type = \"i16\"",
+                buf.len()
+            );
+        }
+        // Pace on absolute time so jitter does not accumulate.
+        let due = self.start + self.period.mul_f64(k as f64);
+        let now = Instant::now();
+        if due > now {
+            std::thread::sleep(due - now);
+        } else if now - due > self.period {
+            self.late += 1;
+        }
+        sock.send(buf).context("sending a UDP datagram")?;
+        Ok(())
+    }
 }

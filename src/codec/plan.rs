@@ -776,51 +776,8 @@ fn compile_signal(
         .find(|(_, d)| d.eq_ignore_ascii_case("NA") || d.eq_ignore_ascii_case("not_available"))
         .map(|(k, _)| *k);
     let na_raw = na.map(|k| (k as u64) & bits::mask(len));
-    // Physical span of the raw range (factor may be negative).
-    let (rep_lo, rep_hi) = match value_kind {
-        ValueKind::Integer => {
-            let a = raw_lo as f64 * s.factor + s.offset;
-            let b = raw_hi as f64 * s.factor + s.offset;
-            (a.min(b), a.max(b))
-        }
-        ValueKind::Float32 | ValueKind::Float64 => (f64::NEG_INFINITY, f64::INFINITY),
-    };
-    let (dmin, dmax) = (numeric(&s.min), numeric(&s.max));
-    let (mut phys_lo, mut phys_hi) = if dmin == 0.0 && dmax == 0.0 {
-        (rep_lo, rep_hi)
-    } else if dmin > dmax {
-        match kind {
-            DbcKind::Send => return Err(err(format!("minimum {dmin} above maximum {dmax}"))),
-            // cantools keeps such limits; decoding does not use them.
-            DbcKind::Decode => (rep_lo, rep_hi),
-        }
-    } else {
-        (dmin.max(rep_lo), dmax.min(rep_hi))
-    };
-    if let (Some(k), DbcKind::Send) = (na, kind) {
-        let na_phys = k as f64 * s.factor + s.offset;
-        let step = s.factor.abs();
-        if (na_phys - phys_hi).abs() < step / 2.0 {
-            phys_hi -= step;
-        } else if (na_phys - phys_lo).abs() < step / 2.0 {
-            phys_lo += step;
-        } else if na_phys > phys_lo && na_phys < phys_hi {
-            return Err(err(format!(
-                "not-available raw {k} (= {na_phys}) lies inside the valid range [{phys_lo}, {phys_hi}]"
-            )));
-        }
-    }
-    // Inverted (or NaN) limits: nothing the raw field holds is inside them.
-    if phys_lo.partial_cmp(&phys_hi).is_none_or(|o| o.is_gt()) {
-        match kind {
-            DbcKind::Send => {
-                return Err(err(format!(
-                    "range [{dmin}, {dmax}] leaves nothing the raw field [{rep_lo}, {rep_hi}] can encode"
-                )))
-            }
-            DbcKind::Decode => (phys_lo, phys_hi) = (rep_lo, rep_hi),
-        }
-    }
+    let (phys_lo, phys_hi) =
+        physical_range(s, kind, value_kind, (raw_lo as f64, raw_hi as f64), na).map_err(err)?;
     Ok(SignalPlan {
         name,
         start_bit,
@@ -847,6 +804,65 @@ fn compile_signal(
             None
         },
     })
+}
+
+/// The valid physical range `[lo, hi]` of signal `s`: the DBC's minimum and maximum (none
+/// when both are 0) within what the raw field `raw` spans, less the not-available raw value
+/// `na` where it sits at an end. The error is the reason, for [`CodecError::Layout`]; a decode
+/// database keeps limits a send database refuses and falls back to the raw span.
+fn physical_range(
+    s: &can_dbc::Signal,
+    kind: DbcKind,
+    value_kind: ValueKind,
+    (raw_lo, raw_hi): (f64, f64),
+    na: Option<i64>,
+) -> Result<(f64, f64), String> {
+    // Physical span of the raw range (factor may be negative).
+    let (rep_lo, rep_hi) = match value_kind {
+        ValueKind::Integer => {
+            let a = raw_lo * s.factor + s.offset;
+            let b = raw_hi * s.factor + s.offset;
+            (a.min(b), a.max(b))
+        }
+        ValueKind::Float32 | ValueKind::Float64 => (f64::NEG_INFINITY, f64::INFINITY),
+    };
+    let (dmin, dmax) = (numeric(&s.min), numeric(&s.max));
+    let (mut phys_lo, mut phys_hi) = if dmin == 0.0 && dmax == 0.0 {
+        (rep_lo, rep_hi)
+    } else if dmin > dmax {
+        match kind {
+            DbcKind::Send => return Err(format!("minimum {dmin} above maximum {dmax}")),
+            // cantools keeps such limits; decoding does not use them.
+            DbcKind::Decode => (rep_lo, rep_hi),
+        }
+    } else {
+        (dmin.max(rep_lo), dmax.min(rep_hi))
+    };
+    if let (Some(k), DbcKind::Send) = (na, kind) {
+        let na_phys = k as f64 * s.factor + s.offset;
+        let step = s.factor.abs();
+        if (na_phys - phys_hi).abs() < step / 2.0 {
+            phys_hi -= step;
+        } else if (na_phys - phys_lo).abs() < step / 2.0 {
+            phys_lo += step;
+        } else if na_phys > phys_lo && na_phys < phys_hi {
+            return Err(format!(
+                "not-available raw {k} (= {na_phys}) lies inside the valid range [{phys_lo}, {phys_hi}]"
+            ));
+        }
+    }
+    // Inverted (or NaN) limits: nothing the raw field holds is inside them.
+    if phys_lo.partial_cmp(&phys_hi).is_none_or(|o| o.is_gt()) {
+        match kind {
+            DbcKind::Send => {
+                return Err(format!(
+                    "range [{dmin}, {dmax}] leaves nothing the raw field [{rep_lo}, {rep_hi}] can encode"
+                ))
+            }
+            DbcKind::Decode => (phys_lo, phys_hi) = (rep_lo, rep_hi),
+        }
+    }
+    Ok((phys_lo, phys_hi))
 }
 
 /// Reject two signals that occupy the same bit and can appear in the same frame.

@@ -320,24 +320,56 @@ impl Scenario {
 
     /// Check every value and the consistency of the whole; errors name the key.
     pub fn validate(&self) -> Result<(), SimError> {
-        let pos = |key: &str, v: f64| -> Result<(), SimError> {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(self.invalid(key, format!("= {v} must be a finite number > 0")))
-            }
-        };
-        let within = |key: &str, v: f64, lo: f64, hi: f64| -> Result<(), SimError> {
-            if v.is_finite() && v >= lo && v <= hi {
-                Ok(())
-            } else {
-                Err(self.invalid(key, format!("= {v} must lie in [{lo:e}, {hi:e}]")))
-            }
-        };
-        pos("duration_s", self.duration_s)?;
-        within("duration_s", self.duration_s, 0.0, MAX_DURATION_S)?;
-        within("block_rate_hz", self.block_rate_hz, 1e-3, 1e6)?;
-        within("fs_hz", self.fs_hz, 1.0, 1e11)?;
+        self.validate_timing()?;
+        let geometry = self.validate_beams()?;
+        self.validate_noise()?;
+        self.validate_record_len(geometry.beam_count())?;
+        let profile = self.profile()?;
+        let mounting = self.build_mounting()?;
+        let bus = self.vehicle_bus();
+        self.within("vehicle_bus.rate_hz", bus.rate_hz, 1e-3, 1e5)?;
+        self.within(
+            "vehicle_bus.yaw_rate_noise_dps",
+            bus.yaw_rate_noise_dps,
+            0.0,
+            100.0,
+        )?;
+        self.within(
+            "vehicle_bus.speed_noise_kph",
+            bus.speed_noise_kph,
+            0.0,
+            100.0,
+        )?;
+        if !self.allow_out_of_band {
+            self.check_band(&geometry, &profile, mounting.as_ref())?;
+        }
+        Ok(())
+    }
+
+    /// `key = v` must be a finite number > 0.
+    fn positive(&self, key: &str, v: f64) -> Result<(), SimError> {
+        if v.is_finite() && v > 0.0 {
+            Ok(())
+        } else {
+            Err(self.invalid(key, format!("= {v} must be a finite number > 0")))
+        }
+    }
+
+    /// `key = v` must lie in `[lo, hi]`.
+    fn within(&self, key: &str, v: f64, lo: f64, hi: f64) -> Result<(), SimError> {
+        if v.is_finite() && v >= lo && v <= hi {
+            Ok(())
+        } else {
+            Err(self.invalid(key, format!("= {v} must lie in [{lo:e}, {hi:e}]")))
+        }
+    }
+
+    /// The duration, block rate, sample rate and block length, and the frequency shift.
+    fn validate_timing(&self) -> Result<(), SimError> {
+        self.positive("duration_s", self.duration_s)?;
+        self.within("duration_s", self.duration_s, 0.0, MAX_DURATION_S)?;
+        self.within("block_rate_hz", self.block_rate_hz, 1e-3, 1e6)?;
+        self.within("fs_hz", self.fs_hz, 1.0, 1e11)?;
         if self.n < 2 || self.n > MAX_N {
             return Err(self.invalid(
                 "n",
@@ -369,6 +401,11 @@ impl Scenario {
         if !matches!(self.sampling, SamplingMode::RealShift { .. }) && self.shift_key_hz != 0.0 {
             return Err(self.invalid("shift_hz", "applies only to mode = \"real\""));
         }
+        Ok(())
+    }
+
+    /// The geometry (at most [`MAX_BEAMS`] beams) and one SNR per beam; returns the geometry.
+    fn validate_beams(&self) -> Result<Geometry, SimError> {
         let geometry = self.build_geometry()?;
         let beams = geometry.beam_count();
         if beams > MAX_BEAMS {
@@ -397,6 +434,11 @@ impl Scenario {
                 format!("= {v} must be within ±200 dB"),
             ));
         }
+        Ok(geometry)
+    }
+
+    /// `[speckle]` and `[dropouts]`.
+    fn validate_noise(&self) -> Result<(), SimError> {
         let sp = &self.speckle;
         if !(0.0..=0.5).contains(&sp.line_broadening) {
             return Err(self.invalid(
@@ -410,14 +452,18 @@ impl Scenario {
                 format!("= {} must lie in [0, 1]", sp.amplitude_fading),
             ));
         }
-        pos("speckle.fading_time_s", sp.fading_time_s)?;
+        self.positive("speckle.fading_time_s", sp.fading_time_s)?;
         if !(self.dropouts.rate_hz.is_finite() && self.dropouts.rate_hz >= 0.0) {
             return Err(self.invalid(
                 "dropouts.rate_hz",
                 format!("= {} must be a finite number ≥ 0", self.dropouts.rate_hz),
             ));
         }
-        pos("dropouts.mean_duration_s", self.dropouts.mean_duration_s)?;
+        self.positive("dropouts.mean_duration_s", self.dropouts.mean_duration_s)
+    }
+
+    /// A sample record of `beams` beams must fit in [`MAX_RECORD_LEN`].
+    fn validate_record_len(&self, beams: usize) -> Result<(), SimError> {
         let sample_len = match (self.is_complex(), self.sample_type) {
             (false, SampleType::I16) => 2,
             (false, SampleType::F32) | (true, SampleType::I16) => 4,
@@ -429,25 +475,6 @@ impl Scenario {
                 "n",
                 format!("makes {record}-byte records, above the {MAX_RECORD_LEN}-byte limit"),
             ));
-        }
-        let profile = self.profile()?;
-        let mounting = self.build_mounting()?;
-        let bus = self.vehicle_bus();
-        within("vehicle_bus.rate_hz", bus.rate_hz, 1e-3, 1e5)?;
-        within(
-            "vehicle_bus.yaw_rate_noise_dps",
-            bus.yaw_rate_noise_dps,
-            0.0,
-            100.0,
-        )?;
-        within(
-            "vehicle_bus.speed_noise_kph",
-            bus.speed_noise_kph,
-            0.0,
-            100.0,
-        )?;
-        if !self.allow_out_of_band {
-            self.check_band(&geometry, &profile, mounting.as_ref())?;
         }
         Ok(())
     }
