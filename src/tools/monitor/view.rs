@@ -1,5 +1,6 @@
 //! Drawing the monitor with ratatui: one table row per message, signals wrapped to the
-//! width of the last column, a status line at the bottom. The same drawing goes to the
+//! width of the last column between fields (`name=value`, never inside one; a field wider
+//! than the column is cut with `…`), a status line at the bottom. The same drawing goes to the
 //! terminal, to ratatui's `TestBackend` in tests, and to plain text ([`snapshot_text`]) when
 //! there is no terminal.
 //!
@@ -12,7 +13,7 @@ use super::{MessageRow, MonitorState};
 use crate::bus::Timestamp;
 use ratatui::backend::TestBackend;
 use ratatui::buffer::Buffer;
-use ratatui::layout::{Constraint, Layout, Rect};
+use ratatui::layout::{Constraint, Flex, Layout, Rect};
 use ratatui::style::{Color, Modifier, Style};
 use ratatui::text::{Line, Span};
 use ratatui::widgets::{Cell, Paragraph, Row, Table};
@@ -20,6 +21,17 @@ use ratatui::{Frame, Terminal};
 
 /// Widths of the fixed columns (message, ID, rate, age, E2E, cycle).
 const FIXED: [u16; 6] = [18, 10, 7, 8, 22, 6];
+
+/// Columns between the table's columns.
+const COLUMN_SPACING: u16 = 1;
+
+/// The table's column widths: the fixed columns, then the signals (at least 20 when the
+/// screen has room).
+fn column_constraints() -> Vec<Constraint> {
+    let mut widths: Vec<Constraint> = FIXED.iter().map(|&w| Constraint::Length(w)).collect();
+    widths.push(Constraint::Min(20));
+    widths
+}
 
 fn age_text(row: &MessageRow, now: Timestamp) -> String {
     let us = |t: Timestamp| i128::from(t.secs) * 1_000_000 + i128::from(t.micros);
@@ -47,12 +59,26 @@ fn e2e_text(row: &MessageRow) -> (String, Style) {
     }
 }
 
-/// Signal text wrapped into lines of at most `width` columns.
+/// `text` cut to at most `width` columns, ending in `…` where it was cut.
+fn fit(text: String, width: usize) -> String {
+    if text.chars().count() <= width {
+        return text;
+    }
+    let mut cut: String = text.chars().take(width.saturating_sub(1)).collect();
+    cut.push('…');
+    cut
+}
+
+/// Signal text wrapped into lines of at most `width` columns, between fields: a field
+/// (`name=value`) goes whole onto the next line when it does not fit on this one, and one
+/// wider than `width` is cut with `…`.
 fn signal_lines(row: &MessageRow, width: usize) -> Vec<Line<'static>> {
+    let width = width.max(1);
     let mut lines: Vec<Line<'static>> = Vec::new();
     let mut cur: Vec<Span<'static>> = Vec::new();
     let mut used = 0usize;
     let mut push = |text: String, style: Style, cur: &mut Vec<Span<'static>>, used: &mut usize| {
+        let text = fit(text, width);
         let w = text.chars().count();
         if *used > 0 && *used + 1 + w > width {
             lines.push(Line::from(std::mem::take(cur)));
@@ -139,9 +165,14 @@ pub(crate) fn needed_height(state: &MonitorState, width: u16) -> u16 {
     (body + 3).min(u16::MAX as usize) as u16
 }
 
+/// Width of the signals column on a screen `width` columns wide: the table's own layout of
+/// [`column_constraints`], so that the lines wrapped to it are the lines the cell shows.
 fn signals_width(width: u16) -> usize {
-    let fixed: u16 = FIXED.iter().sum::<u16>() + FIXED.len() as u16;
-    usize::from(width.saturating_sub(fixed).max(20))
+    let columns = Layout::horizontal(column_constraints())
+        .flex(Flex::Start)
+        .spacing(COLUMN_SPACING)
+        .split(Rect::new(0, 0, width, 1));
+    usize::from(columns.last().map_or(0, |c| c.width)).max(1)
 }
 
 /// Draw the monitor into `area` of `frame`; `now` is the time ages count to.
@@ -188,9 +219,11 @@ pub fn render(
             .height(h)
         })
         .collect();
-    let mut widths: Vec<Constraint> = FIXED.iter().map(|&w| Constraint::Length(w)).collect();
-    widths.push(Constraint::Min(20));
-    frame.render_widget(Table::new(rows, widths).header(header), table_area);
+    let table = Table::new(rows, column_constraints())
+        .header(header)
+        .flex(Flex::Start)
+        .column_spacing(COLUMN_SPACING);
+    frame.render_widget(table, table_area);
     frame.render_widget(
         Paragraph::new(status_line(state, source)).style(Style::default().fg(Color::Cyan)),
         status_area,
@@ -223,4 +256,44 @@ pub fn snapshot_text(state: &MonitorState, now: Timestamp, source: &str, width: 
     let mut out = buffer_text(term.backend().buffer()).join("\n");
     out.push('\n');
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::candump::parse_line;
+    use crate::codec::Database;
+    use crate::signals::DEFAULT_DBC;
+
+    /// At every screen width the signal text breaks between fields, never inside one
+    /// (`VzAssume` / `d=0` before): each field shows whole on one line, or cut with `…`.
+    #[test]
+    fn signals_wrap_between_fields_at_every_width() {
+        let mut m = MonitorState::new(Database::from_dbc_str(DEFAULT_DBC).unwrap());
+        let lines = (0x300..=0x309).map(|id| format!("(1700000000.000000) vcan0 {id:03X}#0000000000000000"));
+        for (k, line) in lines.enumerate() {
+            m.process(&parse_line(&line, k + 1).unwrap());
+        }
+        let fields: Vec<String> = m
+            .rows
+            .iter()
+            .flat_map(|r| r.signals.iter())
+            .map(|c| format!("{}={}{}", c.name, c.text, if c.invalid { "!" } else { "" }))
+            .collect();
+        assert!(fields.iter().any(|f| f.starts_with("VzAssumed=")), "{fields:?}");
+        for width in 40..=200u16 {
+            let screen = snapshot_text(&m, m.newest, "test", width);
+            for f in &fields {
+                // Whole, between spaces; or cut with `…` at the end of its line.
+                let ok = screen.lines().any(|l| {
+                    format!("{l} ").contains(&format!(" {f} "))
+                        || (1..f.chars().count()).any(|n| {
+                            let cut: String = f.chars().take(n).collect();
+                            l.ends_with(&format!(" {cut}…"))
+                        })
+                });
+                assert!(ok, "width {width}: {f:?} broken:\n{screen}");
+            }
+        }
+    }
 }
