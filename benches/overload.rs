@@ -21,9 +21,8 @@
 
 #[path = "common/mod.rs"]
 mod common;
-use common::records;
+use common::{pipeline_alone, records};
 
-use std::hint::black_box;
 use std::net::UdpSocket;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -53,16 +52,7 @@ impl FrameSink for Frames {
 
 /// The pipeline's median time per record (decode + DSP, no I/O).
 fn per_record(recs: &[Vec<u8>]) -> Duration {
-    let cfg = Config::from_toml("[dsp]\ndirection = \"iq\"\n", "bench").expect("config");
-    let mut p = build_pipeline(&cfg, 3).expect("pipeline");
-    let mut v: Vec<Duration> = (0..1000)
-        .map(|i| {
-            let t = Instant::now();
-            black_box(p.process(black_box(&recs[i % recs.len()])).expect("record"));
-            t.elapsed()
-        })
-        .collect();
-    v.sort();
+    let v = pipeline_alone(recs, 1000);
     v[v.len() / 2]
 }
 

@@ -17,9 +17,8 @@
 
 #[path = "common/mod.rs"]
 mod common;
-use common::records;
+use common::{pipeline_alone, records};
 
-use std::hint::black_box;
 use std::net::UdpSocket;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
@@ -54,21 +53,6 @@ struct Latencies {
     from_arrival: Vec<Duration>,
     /// From the sender's `send()` call.
     from_send_call: Vec<Duration>,
-}
-
-/// The pipeline alone (decode + DSP of each record, no I/O), sorted.
-fn pipeline_alone(recs: &[Vec<u8>], n: usize) -> Vec<Duration> {
-    let cfg = Config::from_toml("[dsp]\ndirection = \"iq\"\n", "bench").expect("config");
-    let mut p = build_pipeline(&cfg, 3).expect("pipeline");
-    let mut v: Vec<Duration> = (0..n)
-        .map(|i| {
-            let t = Instant::now();
-            black_box(p.process(black_box(&recs[i % recs.len()])).expect("record"));
-            t.elapsed()
-        })
-        .collect();
-    v.sort();
-    v
 }
 
 fn measure(kind: &str, recs: &[Vec<u8>], n: usize) -> Latencies {

@@ -25,6 +25,8 @@ import sys
 import cantools
 from e2e.p11 import E2E_P11_DATAID_BOTH, e2e_p11_check
 
+from candump_log import parse_log
+
 
 def crc8_p11(data_id, payload, crc_byte):
     c = 0
@@ -34,19 +36,6 @@ def crc8_p11(data_id, payload, crc_byte):
         for _ in range(8):
             c = ((c << 1) ^ 0x1D) & 0xFF if c & 0x80 else (c << 1) & 0xFF
     return c
-
-
-def parse_log(path):
-    with open(path) as f:
-        for line in f:
-            line = line.strip()
-            if not line:
-                continue
-            _ts, _iface, frame = line.split()[:3]
-            ident, data = frame.split("#", 1)
-            if data.startswith("#"):
-                data = data[2:]
-            yield int(ident, 16), len(ident) == 8, bytes.fromhex(data)
 
 
 def frame_id(msg):

@@ -24,6 +24,8 @@ import sys
 
 import cantools
 
+from candump_log import parse_log
+
 
 def encoding_of(path):
     with open(path, "rb") as f:
@@ -45,19 +47,6 @@ def plain(v):
     if hasattr(v, "name"):  # NamedSignalValue
         return str(v.name)
     return str(v)
-
-
-def parse_log(path):
-    with open(path) as f:
-        for line in f:
-            line = line.strip()
-            if not line:
-                continue
-            _ts, _iface, frame = line.split()[:3]
-            ident, data = frame.split("#", 1)
-            if data.startswith("#"):
-                data = data[2:]
-            yield int(ident, 16), len(ident) == 8, bytes.fromhex(data)
 
 
 def random_raw(rng, s):

@@ -490,6 +490,14 @@ fn e2e_simulator_udp_to_vcan0_seen_by_candump() {
         assert!(f["name"].is_string(), "unknown frame on vcan0: {f}");
         assert!(f["e2e"].is_null() || f["e2e"] == "ok", "E2E: {f}");
     }
+    check_cycle_times(&frames);
+    check_velocity_against_truth(&frames, &rec);
+    check_cantools_agrees(&log, &frames);
+}
+
+/// Every message of `frames` (`tldv dump --json`) at its DBC cycle time (see
+/// [`e2e_simulator_udp_to_vcan0_seen_by_candump`]).
+fn check_cycle_times(frames: &[serde_json::Value]) {
     for (name, page, cycle_s) in [
         ("TLDV_Velocity", None, 0.010),
         ("TLDV_Angles", None, 0.010),
@@ -498,7 +506,7 @@ fn e2e_simulator_udp_to_vcan0_seen_by_candump() {
         ("TLDV_Quality", Some(3), 0.100),
         ("TLDV_Distance", None, 0.100),
     ] {
-        let ts = times_of(&frames, name, page);
+        let ts = times_of(frames, name, page);
         assert!(ts.len() >= 10, "{name}: only {} frames", ts.len());
         let gaps: Vec<f64> = ts.windows(2).map(|w| w[1] - w[0]).collect();
         let med = median(gaps.clone());
@@ -539,7 +547,11 @@ fn e2e_simulator_udp_to_vcan0_seen_by_candump() {
             pct(0.99)
         );
     }
+}
 
+/// The valid Vx of `frames` follow the truth ramp of the recording `rec` (its truth CSV)
+/// within the transit delay, Vy ≈ 0, and Vx moves frame to frame as the ramp does.
+fn check_velocity_against_truth(frames: &[serde_json::Value], rec: &std::path::Path) {
     // Ground truth: the simulator's own CSV. The bus has wall-clock times, the truth head
     // times. Each frame carries the filter's prediction to its send instant, mapped to head
     // time through the newest record's arrival, so a frame's lag behind the truth is that
@@ -641,15 +653,19 @@ fn e2e_simulator_udp_to_vcan0_seen_by_candump() {
     }
     let vy_rms = (vel.iter().map(|v| v.2 * v.2).sum::<f64>() / vel.len() as f64).sqrt();
     assert!(vy_rms < 0.1, "Vy rms {vy_rms} m/s");
+}
 
+/// cantools, an independent decoder, reads the same values as `frames` from the capture
+/// `log` (skipped without a `.venv` with cantools).
+fn check_cantools_agrees(log: &std::path::Path, frames: &[serde_json::Value]) {
     // cantools, an independent decoder, reads the same values from the same capture.
-    match cantools_decode(&log) {
+    match cantools_decode(log) {
         None => {
             eprintln!("(no .venv with cantools: run tools/ensure-venv; cantools check skipped)")
         }
         Some(ct) => {
             assert_eq!(ct.len(), frames.len());
-            for (c, f) in ct.iter().zip(&frames) {
+            for (c, f) in ct.iter().zip(frames) {
                 assert_eq!(c["id"], f["id"]);
                 let (cs, fs) = (&c["signals"], f["signals"].as_object().unwrap());
                 for (k, v) in fs {
@@ -1023,23 +1039,7 @@ fn tldv_dump_reads_a_live_interface() {
 fn yaw_rate_on_vcan1_to_reference_points_on_vcan0_and_invalid_when_it_stops() {
     let _s = serial();
     let dir = tempfile::tempdir().unwrap();
-    let f = janus_doppler(10.0);
-    let mut log = String::new();
-    let t0 = 1_765_605_220.0;
-    for k in 0..120u32 {
-        let t = t0 + f64::from(k) * 0.010;
-        for b in 0..3u8 {
-            log += &format!(
-                "({:.6}) vcan1 {}\n",
-                t + f64::from(b) * 0.0002,
-                head_frame(b, (k % 16) as u8, f[usize::from(b)], true)
-            );
-        }
-        if k < 60 {
-            // VEH_Dynamics (0x130): YawRate 10.00 deg/s = raw 1000 = 0x03E8, Intel.
-            log += &format!("({:.6}) vcan1 130#E803000000000000\n", t + 0.0007);
-        }
-    }
+    let log = head_and_yaw_log();
     let head_log = dir.path().join("head.log");
     std::fs::write(&head_log, log).unwrap();
     let config = format!(
@@ -1089,6 +1089,37 @@ timeout_ms = 100
     assert!(last_yaw < last_head, "yaw {last_yaw} head {last_head}");
 
     let frames = tldv_dump_json(&out_log);
+    check_reference_points(&frames, last_yaw, last_head);
+    check_cantools_ref_points(&out_log, &frames);
+}
+
+/// 1.2 s of candump log on vcan1: the head's `TLDV_HeadDoppler` frames at vx = 10 m/s every
+/// 10 ms, and `VEH_Dynamics` yaw-rate frames (10 deg/s) for the first 0.6 s only.
+fn head_and_yaw_log() -> String {
+    let f = janus_doppler(10.0);
+    let mut log = String::new();
+    let t0 = 1_765_605_220.0;
+    for k in 0..120u32 {
+        let t = t0 + f64::from(k) * 0.010;
+        for b in 0..3u8 {
+            log += &format!(
+                "({:.6}) vcan1 {}\n",
+                t + f64::from(b) * 0.0002,
+                head_frame(b, (k % 16) as u8, f[usize::from(b)], true)
+            );
+        }
+        if k < 60 {
+            // VEH_Dynamics (0x130): YawRate 10.00 deg/s = raw 1000 = 0x03E8, Intel.
+            log += &format!("({:.6}) vcan1 130#E803000000000000\n", t + 0.0007);
+        }
+    }
+    log
+}
+
+/// The rear axle's `TLDV_RefPoint` frames in `frames` (the vcan0 capture) valid and right
+/// while the yaw rate flowed (until `last_yaw`), invalid after its timeout, while the point
+/// below the head, `TLDV_YawRate`'s reason and `TLDV_Velocity` behave (until `last_head`).
+fn check_reference_points(frames: &[serde_json::Value], last_yaw: f64, last_head: f64) {
     let t_of = |f: &serde_json::Value| f["t"].as_f64().unwrap();
     let refs: Vec<&serde_json::Value> = frames
         .iter()
@@ -1160,9 +1191,12 @@ timeout_ms = 100
         vel_late.iter().all(|f| f["signals"]["VxValid"] == 1),
         "{vel_late:?}"
     );
+}
 
+/// cantools decodes the same RefPoint values as `frames` from the capture `out_log`.
+fn check_cantools_ref_points(out_log: &std::path::Path, frames: &[serde_json::Value]) {
     // cantools decodes the same RefPoint values from the same capture.
-    if let Some(ct) = cantools_decode(&out_log) {
+    if let Some(ct) = cantools_decode(out_log) {
         let ct_refs: Vec<_> = ct.iter().filter(|c| c["id"] == 0x308).collect();
         let all_refs: Vec<_> = frames
             .iter()

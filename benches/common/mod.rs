@@ -1,6 +1,10 @@
 //! Helpers shared by the bench binaries (each includes this file with
 //! `#[path = "common/mod.rs"] mod common;`).
 
+use std::hint::black_box;
+use std::time::{Duration, Instant};
+use tldv::app::assemble::build_pipeline;
+use tldv::app::config::Config;
 use tldv::sim::{Scenario, Simulator};
 
 /// `count` records of the built-in `straight` scenario, as `output` ("samples": 3 × 1024
@@ -38,4 +42,20 @@ pub fn update_docs(quick: bool, marker: &str, section: &str, intro: &str, table:
     };
     std::fs::write(&path, new).expect("write docs");
     eprintln!("updated {path}");
+}
+
+/// The time the record pipeline alone (I/Q DSP and solve, no service) takes for each of `n`
+/// records taken in turn from `recs`, sorted.
+pub fn pipeline_alone(recs: &[Vec<u8>], n: usize) -> Vec<Duration> {
+    let cfg = Config::from_toml("[dsp]\ndirection = \"iq\"\n", "bench").expect("config");
+    let mut p = build_pipeline(&cfg, 3).expect("pipeline");
+    let mut v: Vec<Duration> = (0..n)
+        .map(|i| {
+            let t = Instant::now();
+            black_box(p.process(black_box(&recs[i % recs.len()])).expect("record"));
+            t.elapsed()
+        })
+        .collect();
+    v.sort();
+    v
 }

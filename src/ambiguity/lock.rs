@@ -221,18 +221,7 @@ impl Lock {
                 dropped: [false; MAX_BEAMS],
             };
         };
-        // The rate's uncertainty over the time since the prediction was last corrected:
-        // one block normally, the whole bridge across a fold.
-        let spread = own.extrapolation_covariance(t_ns);
-        let (velocity, covariance) = match prediction {
-            Some((v, p)) => (v, p + own.scatter() + spread),
-            None => (own.velocity_at(t_ns), own.scatter() + spread),
-        };
-        let prior = Prior {
-            velocity,
-            covariance,
-            elapsed_s,
-        };
+        let prior = track_prior(&own, t_ns, prediction, elapsed_s);
         let selection = Selection::Track;
         // Beams at a fold: when others are not, they are left out (the others decide, and
         // steer the prediction); when every beam is, the measurement is resolved with σ
@@ -282,6 +271,27 @@ impl Lock {
         if at_fold {
             dropped = [false; MAX_BEAMS];
         }
+        self.check_fold_exit(&mut resolution, m, &prior, near);
+        self.settle(t_ns, &mut resolution, !near && !at_fold, elapsed_s);
+        Step {
+            resolution,
+            state: self.state,
+            acquired: None,
+            dropped,
+        }
+    }
+
+    /// While a fold is being bridged: a measurement at the fold the bridged prediction
+    /// cannot explain breaks the bridge; past the fold, the side decided must lie on the
+    /// prediction, or the bridge breaks and `resolution` is refused as ambiguous.
+    fn check_fold_exit(
+        &mut self,
+        resolution: &mut Resolution,
+        m: &Measured<'_>,
+        prior: &Prior,
+        near: bool,
+    ) {
+        let gate_sigma = self.resolver.config().gate_sigma;
         if let Some(broken) = &mut self.fold {
             if matches!(
                 resolution.verdict,
@@ -295,23 +305,30 @@ impl Lock {
                 // a vehicle that turned inside the fold leaves it on the entry side, where
                 // the mirror of the reading sits far ahead of or behind the extrapolation.
                 // A broken bridge ends only with the lock (every measurement is refused).
-                if resolution.solution.is_some_and(|s| {
-                    on_prediction(&s, &prior, 0.75 * self.resolver.config().gate_sigma)
-                }) {
+                if resolution
+                    .solution
+                    .is_some_and(|s| on_prediction(&s, prior, 0.75 * gate_sigma))
+                {
                     self.fold = None;
                 } else {
                     *broken = true;
-                    resolution = Resolver::rejected(m, Reason::Ambiguous);
+                    *resolution = Resolver::rejected(m, Reason::Ambiguous);
                 }
             }
         }
+    }
+
+    /// Accepts `resolution` (steering the prediction with it if `steer`), or counts its
+    /// refusal and unlocks after `lose_lock_after_ms` of refusals (`elapsed_s` since the last
+    /// accepted measurement).
+    fn settle(&mut self, t_ns: u64, resolution: &mut Resolution, steer: bool, elapsed_s: f64) {
         // A velocity whose only unavailable component is vz is still judged component-wise
         // by the resolver; the degraded components beyond that are the solver's business.
         match resolution.verdict {
             Verdict::InBand | Verdict::Unwrapped => {
                 // At a fold (also with the beams there left out, as the others lie near
                 // their folds too) the estimate does not steer the prediction.
-                self.accept(t_ns, &resolution, !near && !at_fold)
+                self.accept(t_ns, resolution, steer)
             }
             Verdict::Rejected(reason) => {
                 match reason {
@@ -326,12 +343,6 @@ impl Lock {
                     resolution.verdict = Verdict::Rejected(Reason::NotLocked);
                 }
             }
-        }
-        Step {
-            resolution,
-            state: self.state,
-            acquired: None,
-            dropped,
         }
     }
 
@@ -476,6 +487,28 @@ fn on_prediction(s: &crate::physics::solve::Solution, prior: &Prior, gate: f64) 
     })
 }
 
+/// The prior of a tracked measurement at `t_ns`: the predictor's velocity (or the vehicle's
+/// `prediction`, with its covariance) with the predictor's scatter and the rate's uncertainty
+/// over the time since the prediction was last corrected (one block normally, the whole
+/// bridge across a fold).
+fn track_prior(
+    own: &Predictor,
+    t_ns: u64,
+    prediction: Option<(Vector3<f64>, Matrix3<f64>)>,
+    elapsed_s: f64,
+) -> Prior {
+    let spread = own.extrapolation_covariance(t_ns);
+    let (velocity, covariance) = match prediction {
+        Some((v, p)) => (v, p + own.scatter() + spread),
+        None => (own.velocity_at(t_ns), own.scatter() + spread),
+    };
+    Prior {
+        velocity,
+        covariance,
+        elapsed_s,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -483,6 +516,18 @@ mod tests {
     use crate::dsp::Sign;
     use crate::head::sampling::SamplingMode;
     use crate::physics::geometry::{Attitude, Geometry, GeometryConfig};
+
+    /// A measurement of three valid beams, each with σ = 1 kHz.
+    fn three_valid(aliasing: SamplingMode, fs_hz: f64, doppler_hz: &[f64]) -> Measured<'_> {
+        Measured {
+            aliasing,
+            fs_hz,
+            doppler_hz,
+            valid: &[true; 3],
+            sigma_hz: &[Some(1e3); 3],
+            fold_guard_hz: &[],
+        }
+    }
 
     const SIGNS: [Sign; 3] = [Sign::Negative, Sign::Positive, Sign::Positive];
 
@@ -512,14 +557,7 @@ mod tests {
         for b in 0..blocks {
             let t = b as f64 * 1e-3;
             let f = seen(g, a, fs, speed(t));
-            let m = Measured {
-                aliasing: a,
-                fs_hz: fs,
-                doppler_hz: &f,
-                valid: &[true; 3],
-                sigma_hz: &[Some(1e3); 3],
-                fold_guard_hz: &[],
-            };
+            let m = three_valid(a, fs, &f);
             let s = l.step(b * 1_000_000, &m, None, coarse(t));
             if let Some(sol) = s.resolution.solution {
                 ok += 1;
@@ -576,14 +614,7 @@ mod tests {
         for b in 0..300u64 {
             let t = b as f64 * 1e-3;
             let f = seen(&g, a, 10e6, 14.5);
-            let m = Measured {
-                aliasing: a,
-                fs_hz: 10e6,
-                doppler_hz: &f,
-                valid: &[true; 3],
-                sigma_hz: &[Some(1e3); 3],
-                fold_guard_hz: &[],
-            };
+            let m = three_valid(a, 10e6, &f);
             let s = l.step(b * 1_000_000, &m, None, coarse(t));
             if let (true, Some(sol)) = (t >= 0.1, s.resolution.solution) {
                 // 1 cm/s: noise-free input.
@@ -684,14 +715,7 @@ mod tests {
         let mut last = None;
         for b in 10..400u64 {
             let f = seen(&g, a, 40e6, 30.0);
-            let m = Measured {
-                aliasing: a,
-                fs_hz: 40e6,
-                doppler_hz: &f,
-                valid: &[true; 3],
-                sigma_hz: &[Some(1e3); 3],
-                fold_guard_hz: &[],
-            };
+            let m = three_valid(a, 40e6, &f);
             last = Some(l.step(b * 1_000_000, &m, None, None));
             if b < 200 {
                 assert!(last.unwrap().resolution.solution.is_none(), "block {b}");

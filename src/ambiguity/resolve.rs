@@ -224,6 +224,15 @@ struct ValidBeams {
     n: usize,
 }
 
+/// The candidates of each valid beam (slot = position among the valid beams): their
+/// values, how many, the beam's predicted Doppler, and the number of combinations.
+struct Candidates {
+    cand: [[f64; MAX_CANDIDATES]; MAX_BEAMS],
+    count: [usize; MAX_BEAMS],
+    predicted: [f64; MAX_BEAMS],
+    combos: usize,
+}
+
 impl Resolver {
     /// A resolver for `geometry` with the limits of `cfg`.
     pub fn new(geometry: &Geometry, cfg: &AmbiguityConfig) -> Result<Self, SolveError> {
@@ -442,38 +451,17 @@ impl Resolver {
         if !prior.is_finite() {
             return Self::rejected(m, Reason::NotLocked);
         }
-        let geometry = self.solver.geometry();
-        let k = geometry.doppler_scale();
-        let w = self.window(prior);
         let gate = self.cfg.gate_sigma;
         let sig = Self::sigmas(m);
-        // Candidates per valid beam inside the window projected on that beam.
-        let mut cand = [[0.0; MAX_CANDIDATES]; MAX_BEAMS];
-        let mut count = [0usize; MAX_BEAMS];
-        let mut predicted = [0.0; MAX_BEAMS];
-        let mut combos = 1usize;
-        for (slot, &i) in beams.idx[..beams.n].iter().enumerate() {
-            let a = geometry.beams()[i];
-            let f_hat = k * a.dot(&prior.velocity);
-            let half = k * (a.x.abs() * w[0] + a.y.abs() * w[1] + a.z.abs() * w[2]) + gate * sig[i];
-            predicted[slot] = f_hat;
-            match m.aliasing.candidates_with(
-                m.doppler_hz[i],
-                m.fs_hz,
-                f_hat - half,
-                f_hat + half,
-                &mut cand[slot],
-                assumed_sign,
-            ) {
-                Ok(0) => return Self::rejected(m, Reason::Implausible),
-                Ok(c) => count[slot] = c,
-                Err(_) => return Self::rejected(m, Reason::Ambiguous),
-            }
-            combos = combos.saturating_mul(count[slot]);
-        }
-        if combos > MAX_COMBINATIONS {
-            return Self::rejected(m, Reason::Ambiguous);
-        }
+        let Candidates {
+            cand,
+            count,
+            predicted,
+            combos,
+        } = match self.window_candidates(m, &beams, prior, &sig, assumed_sign) {
+            Ok(c) => c,
+            Err(reason) => return Self::rejected(m, reason),
+        };
         let Some(chol) = self.innovation_cholesky(&sig, &beams, prior) else {
             return Self::rejected(m, Reason::NotLocked);
         };
@@ -545,6 +533,52 @@ impl Resolver {
             doppler_hz: f_best,
             solution: Some(s_best),
         }
+    }
+
+    /// Each valid beam's candidates inside the prior's window projected on that beam (widened
+    /// by the gate times the beam's σ `sig`), refused when a beam has none (implausible), too
+    /// many, or the beams together more than [`MAX_COMBINATIONS`] (ambiguous).
+    fn window_candidates(
+        &self,
+        m: &Measured<'_>,
+        beams: &ValidBeams,
+        prior: &Prior,
+        sig: &[f64; MAX_BEAMS],
+        assumed_sign: bool,
+    ) -> Result<Candidates, Reason> {
+        let geometry = self.solver.geometry();
+        let k = geometry.doppler_scale();
+        let w = self.window(prior);
+        let gate = self.cfg.gate_sigma;
+        let mut c = Candidates {
+            cand: [[0.0; MAX_CANDIDATES]; MAX_BEAMS],
+            count: [0usize; MAX_BEAMS],
+            predicted: [0.0; MAX_BEAMS],
+            combos: 1,
+        };
+        for (slot, &i) in beams.idx[..beams.n].iter().enumerate() {
+            let a = geometry.beams()[i];
+            let f_hat = k * a.dot(&prior.velocity);
+            let half = k * (a.x.abs() * w[0] + a.y.abs() * w[1] + a.z.abs() * w[2]) + gate * sig[i];
+            c.predicted[slot] = f_hat;
+            match m.aliasing.candidates_with(
+                m.doppler_hz[i],
+                m.fs_hz,
+                f_hat - half,
+                f_hat + half,
+                &mut c.cand[slot],
+                assumed_sign,
+            ) {
+                Ok(0) => return Err(Reason::Implausible),
+                Ok(n) => c.count[slot] = n,
+                Err(_) => return Err(Reason::Ambiguous),
+            }
+            c.combos = c.combos.saturating_mul(c.count[slot]);
+        }
+        if c.combos > MAX_COMBINATIONS {
+            return Err(Reason::Ambiguous);
+        }
+        Ok(c)
     }
 
     /// Combination number `c` of the candidates into `f` (mixed-radix digits per beam).

@@ -250,6 +250,20 @@ mod tests {
     use super::*;
     use ::socketcan::CanErrorFrame;
 
+    /// Impaired at `t`, healthy again one [`RECOVERY_HOLD`] later.
+    fn assert_recovers_from(h: &BusHealth, t: Instant) {
+        assert_eq!(h.condition(t), BusCondition::Impaired);
+        assert_eq!(h.condition(t + RECOVERY_HOLD), BusCondition::Healthy);
+    }
+
+    /// A bus that went off at the returned instant.
+    fn bus_off() -> (Instant, BusHealth) {
+        let t0 = Instant::now();
+        let mut h = BusHealth::new();
+        h.on_error("can0", &frame(libc::CAN_ERR_BUSOFF, &[]), t0);
+        (t0, h)
+    }
+
     /// An error frame as the kernel builds it: class bits in the ID, details in the data.
     fn frame(class: u32, data: &[u8]) -> CanError {
         CanErrorFrame::new_error(class, data).unwrap().into_error()
@@ -276,15 +290,12 @@ mod tests {
         let active = frame(libc::CAN_ERR_CRTL, &[0, libc::CAN_ERR_CRTL_ACTIVE as u8]);
         h.on_error("can0", &active, t1);
         assert_eq!(h.state(), ControllerState::ErrorActive);
-        assert_eq!(h.condition(t1), BusCondition::Impaired);
-        assert_eq!(h.condition(t1 + RECOVERY_HOLD), BusCondition::Healthy);
+        assert_recovers_from(&h, t1);
     }
 
     #[test]
     fn bus_off_is_a_fault_until_the_controller_restarts() {
-        let t0 = Instant::now();
-        let mut h = BusHealth::new();
-        h.on_error("can0", &frame(libc::CAN_ERR_BUSOFF, &[]), t0);
+        let (t0, mut h) = bus_off();
         assert_eq!(h.state(), ControllerState::BusOff);
         assert_eq!(h.condition(t0), BusCondition::Off);
         // A controller report while bus-off does not end it; only the restart does.
@@ -296,20 +307,16 @@ mod tests {
         assert_eq!(h.counts.bus_off, 1);
         assert_eq!(h.counts.restarts, 1);
         assert_eq!(h.counts.error_frames, 3);
-        assert_eq!(h.condition(t1), BusCondition::Impaired);
-        assert_eq!(h.condition(t1 + RECOVERY_HOLD), BusCondition::Healthy);
+        assert_recovers_from(&h, t1);
     }
 
     #[test]
     fn a_reopened_interface_ends_bus_off_even_without_the_restart_frame() {
-        let t0 = Instant::now();
-        let mut h = BusHealth::new();
-        h.on_error("can0", &frame(libc::CAN_ERR_BUSOFF, &[]), t0);
+        let (t0, mut h) = bus_off();
         h.on_reopened(t0 + Duration::from_secs(2));
         assert_eq!(h.state(), ControllerState::ErrorActive);
         let t = t0 + Duration::from_secs(2);
-        assert_eq!(h.condition(t), BusCondition::Impaired);
-        assert_eq!(h.condition(t + RECOVERY_HOLD), BusCondition::Healthy);
+        assert_recovers_from(&h, t);
     }
 
     #[test]

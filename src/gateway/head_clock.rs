@@ -286,13 +286,10 @@ impl HeadTimeline {
             .is_none_or(|(_, t0, _)| i128::from(raw_ns) + self.offset_ns > i128::from(t0));
         if agrees(ds, dt, self.period_ns) && past_out {
             self.learn_period(ds, dt);
-            self.main = Some(this);
-            self.candidate = None;
-            if let Some(f) = self.fault.take() {
+            if let Some((f, held)) = self.follow(this) {
                 tracing::info!(
-                    "head clock back on its timeline after it {} ({} records held back)",
-                    f.name(),
-                    std::mem::take(&mut self.held)
+                    "head clock back on its timeline after it {} ({held} records held back)",
+                    f.name()
                 );
             }
             return Some(self.emit(seq, i128::from(raw_ns) + self.offset_ns, now));
@@ -330,13 +327,10 @@ impl HeadTimeline {
         if agreeing >= RESYNC_RECORDS {
             let t = retimed.unwrap_or_else(|| self.after_hold(now));
             self.offset_ns = t - i128::from(raw_ns);
-            self.main = Some(this);
-            self.candidate = None;
-            if let Some(f) = self.fault.take() {
+            if let Some((f, held)) = self.follow(this) {
                 tracing::warn!(
-                    "head clock re-synchronised after it {}: {RESYNC_RECORDS} records agree on                      the new timeline ({} records held back)",
-                    f.name(),
-                    std::mem::take(&mut self.held)
+                    "head clock re-synchronised after it {}: {RESYNC_RECORDS} records agree on                      the new timeline ({held} records held back)",
+                    f.name()
                 );
             }
             return Some(self.emit(seq, t, now));
@@ -373,6 +367,15 @@ impl HeadTimeline {
         let by_count = ((self.held + 1) as f64 * p).round() as i128;
         let by_wall = now.saturating_duration_since(at).as_nanos() as i128;
         i128::from(t0) + by_count.max(by_wall).max(1)
+    }
+
+    /// Follows the timeline of `this` from now on; returns the fault that ends there, if
+    /// any, with the number of records held back during it.
+    fn follow(&mut self, this: Mark) -> Option<(ClockFault, u64)> {
+        self.main = Some(this);
+        self.candidate = None;
+        let f = self.fault.take()?;
+        Some((f, std::mem::take(&mut self.held)))
     }
 
     fn learn_period(&mut self, ds: u64, dt: i128) {

@@ -86,49 +86,33 @@ mod tests {
         let db = Database::from_dbc_str(DEFAULT_DBC).unwrap();
         let mut asm = HeadAssembler::new(&db).unwrap();
         let f = [-7.0e6, 7.2e6, 7.1e6];
+        // Beam `beam`'s frame (counter, valid) at head time `t`: the measurement it completes.
+        let mut push = |beam: usize, counter: u8, valid: bool, t: u64| {
+            asm.push(&head_frame(&db, beam, counter, f[beam], valid), t)
+                .unwrap()
+        };
         // A complete set of three beams → one measurement, exact to the 1 Hz DBC step.
-        assert!(asm
-            .push(&head_frame(&db, 0, 1, f[0], true), 10)
-            .unwrap()
-            .is_none());
-        assert!(asm
-            .push(&head_frame(&db, 1, 1, f[1], true), 11)
-            .unwrap()
-            .is_none());
-        let m = asm
-            .push(&head_frame(&db, 2, 1, f[2], true), 12)
-            .unwrap()
-            .unwrap();
+        assert!(push(0, 1, true, 10).is_none());
+        assert!(push(1, 1, true, 11).is_none());
+        let m = push(2, 1, true, 12).unwrap();
         assert_eq!(m.head_time_ns, 10);
         assert_eq!(&m.valid[..3], &[true; 3]);
         for (got, want) in m.doppler_hz.iter().zip(f) {
             assert!((got - want).abs() <= 0.5);
         }
         // Beam 3 lost: beam 1 reporting again closes the set early with beam 3 invalid.
-        assert!(asm
-            .push(&head_frame(&db, 0, 2, f[0], true), 20)
-            .unwrap()
-            .is_none());
-        assert!(asm
-            .push(&head_frame(&db, 1, 2, f[1], false), 21)
-            .unwrap()
-            .is_none());
-        let early = asm
-            .push(&head_frame(&db, 0, 3, f[0], true), 30)
-            .unwrap()
-            .unwrap();
+        assert!(push(0, 2, true, 20).is_none());
+        assert!(push(1, 2, false, 21).is_none());
+        let early = push(0, 3, true, 30).unwrap();
         assert_eq!(&early.valid[..3], &[true, false, false]);
         assert_eq!(early.sequence, m.sequence + 1);
         // A counter jump of beam 1 (3 → 6: two frames lost) advances the sequence by 3, so
         // the tracker counts the gap.
-        asm.push(&head_frame(&db, 1, 3, f[1], true), 31).unwrap();
-        asm.push(&head_frame(&db, 2, 3, f[2], true), 32).unwrap();
-        asm.push(&head_frame(&db, 0, 6, f[0], true), 40).unwrap();
-        asm.push(&head_frame(&db, 1, 6, f[1], true), 41).unwrap();
-        let after_gap = asm
-            .push(&head_frame(&db, 2, 6, f[2], true), 42)
-            .unwrap()
-            .unwrap();
+        push(1, 3, true, 31);
+        push(2, 3, true, 32);
+        push(0, 6, true, 40);
+        push(1, 6, true, 41);
+        let after_gap = push(2, 6, true, 42).unwrap();
         assert_eq!(after_gap.sequence, early.sequence + 1 + 3);
     }
 

@@ -392,13 +392,15 @@ impl GeometryConfig {
     }
 }
 
+/// The paper's geometry (λ 1550 nm, Janus α 55°, θ 45°), for unit tests.
+#[cfg(test)]
+pub(crate) fn paper() -> Geometry {
+    GeometryConfig::default().build().unwrap()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn paper() -> Geometry {
-        GeometryConfig::default().build().unwrap()
-    }
 
     #[test]
     fn janus_vectors_follow_eq_3() {

@@ -397,11 +397,7 @@ pub fn simulated_relative_error(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::physics::geometry::{Attitude, GeometryConfig};
-
-    fn paper() -> Geometry {
-        GeometryConfig::default().build().unwrap()
-    }
+    use crate::physics::geometry::{paper, Attitude, GeometryConfig};
 
     #[test]
     fn general_inverse_agrees_with_closed_form() {

@@ -99,42 +99,28 @@ fn bus_off_and_error_passive_show_in_the_quality_state() {
     assert!(!healthy.is_empty());
     assert!(healthy[5..].iter().all(|s| *s == ok), "{healthy:?}");
 
+    let inject = |class, data: &[u8]| pending.lock().unwrap().push(error_frame(class, data));
+    // Some States were sent, and all of them were `want`.
+    let all = |states: &[f64], want: f64| !states.is_empty() && states.iter().all(|s| *s == want);
+
     // TX error passive (CAN_ERR_CRTL with data[1] = TX_PASSIVE, counters 130/0).
-    pending.lock().unwrap().push(error_frame(
+    inject(
         libc::CAN_ERR_CRTL | libc::CAN_ERR_CNT,
         &[0, libc::CAN_ERR_CRTL_TX_PASSIVE as u8, 0, 0, 0, 0, 130, 0],
-    ));
-    let passive = run(&mut core, 500, 1000);
-    assert!(
-        !passive.is_empty() && passive.iter().all(|s| *s == degraded),
-        "{passive:?}"
     );
+    let passive = run(&mut core, 500, 1000);
+    assert!(all(&passive, degraded), "{passive:?}");
 
     // Bus-off: every State sent while it lasts is fault.
-    pending
-        .lock()
-        .unwrap()
-        .push(error_frame(libc::CAN_ERR_BUSOFF, &[]));
+    inject(libc::CAN_ERR_BUSOFF, &[]);
     let off = run(&mut core, 1000, 1500);
-    assert!(
-        !off.is_empty() && off.iter().all(|s| *s == fault),
-        "{off:?}"
-    );
+    assert!(all(&off, fault), "{off:?}");
 
     // Restarted: degraded during the recovery hold, then ok again.
-    pending
-        .lock()
-        .unwrap()
-        .push(error_frame(libc::CAN_ERR_RESTARTED, &[]));
+    inject(libc::CAN_ERR_RESTARTED, &[]);
     let hold_ms = RECOVERY_HOLD.as_millis() as u64;
     let recovering = run(&mut core, 1500, 1500 + hold_ms - 20);
-    assert!(
-        !recovering.is_empty() && recovering.iter().all(|s| *s == degraded),
-        "{recovering:?}"
-    );
+    assert!(all(&recovering, degraded), "{recovering:?}");
     let back = run(&mut core, 1500 + hold_ms + 20, 1500 + hold_ms + 500);
-    assert!(
-        !back.is_empty() && back.iter().all(|s| *s == ok),
-        "{back:?}"
-    );
+    assert!(all(&back, ok), "{back:?}");
 }

@@ -6,7 +6,7 @@
 //!
 //! Needs the venv made by `tools/ensure-venv`; if it cannot be made the test FAILS.
 
-use crate::common::{assert_ok, repo_path, venv_python};
+use crate::common::{assert_ok, json_lines, repo_path, venv_python, venv_script};
 use embedded_can::Frame;
 use rand::{Rng, SeedableRng};
 use serde_json::Value;
@@ -18,16 +18,7 @@ use tldv::codec::{make_id, CanFrame, Database, MessagePlan, SignalPlan};
 use tldv::signals::*;
 
 fn run_py(args: &[&str]) -> Vec<Value> {
-    let out = Command::new(venv_python())
-        .arg(repo_path("tests/dbc_cantools.py"))
-        .args(args)
-        .output()
-        .expect("cannot run the venv python");
-    assert_ok(&out, &format!("dbc_cantools.py {args:?}"));
-    String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("bad JSON from dbc_cantools.py"))
-        .collect()
+    json_lines(&venv_script("dbc_cantools.py", args))
 }
 
 fn num(v: &Value) -> f64 {
@@ -42,6 +33,17 @@ fn our_decode<'a>(m: &'a MessagePlan, data: &[u8]) -> Vec<(&'a SignalPlan, f64)>
     m.active_signals(mux)
         .map(|s| (s, s.phys_from_raw(s.decode_raw(data))))
         .collect()
+}
+
+/// Fails unless our decode `ours` of `m`'s signal `plan` and cantools' `theirs` agree
+/// ([`same_decode`]).
+fn assert_same_decode(m: &MessagePlan, plan: &SignalPlan, ours: f64, theirs: f64) {
+    assert!(
+        same_decode(ours, theirs, plan),
+        "{}.{}: ours {ours}, cantools {theirs}",
+        m.name,
+        plan.name
+    );
 }
 
 /// Two decoders of the same raw value differ only by float rounding: allow 1e-6 of a step
@@ -144,6 +146,66 @@ fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
     s
 }
 
+/// [`expected`] of a `TLDV_Quality` frame of multiplexer page `mux`, appended to `e`.
+fn expected_quality(q: &QualitySignals, mux: Option<u64>, e: &mut Vec<(&'static str, f64)>) {
+    let b = |x: bool| f64::from(u8::from(x));
+    e.push(("State", q.state as u8 as f64));
+    e.push(("SignAssumed", b(q.sign_assumed)));
+    for (k, n) in ["Beam1Valid", "Beam2Valid", "Beam3Valid"]
+        .into_iter()
+        .enumerate()
+    {
+        e.push((n, b(q.beam_valid[k])));
+    }
+    match mux {
+        Some(0) => {
+            for (k, n) in ["Beam1Snr", "Beam2Snr", "Beam3Snr"].into_iter().enumerate() {
+                e.push((n, q.beam_snr_db[k].unwrap_or(f64::NAN)));
+            }
+            e.push(("InputAge", q.input_age_ms));
+        }
+        Some(1) => {
+            e.push(("SigmaVx", q.sigma_vx.unwrap_or(f64::NAN)));
+            e.push(("SigmaVy", q.sigma_vy.unwrap_or(f64::NAN)));
+            e.push(("SigmaVz", q.sigma_vz.unwrap_or(f64::NAN)));
+        }
+        Some(2) => {
+            e.push(("FramesDropped", f64::from(q.frames_dropped)));
+            e.push(("SequenceGaps", f64::from(q.sequence_gaps)));
+        }
+        Some(3) => {
+            e.push(("MalformedInputs", f64::from(q.malformed_inputs)));
+            e.push(("RejectedSenders", f64::from(q.rejected_senders)));
+        }
+        Some(5) => {
+            let a = &q.ambiguity;
+            e.push(("AmbiguityState", f64::from(a.state)));
+            e.push(("LockBasis", f64::from(a.basis)));
+            e.push(("LastRefusal", f64::from(a.last_refusal)));
+            // Counters saturate at their field's maximum.
+            e.push(("ImplausibleCount", f64::from(a.implausible.min(65_535))));
+            e.push(("AmbiguousCount", f64::from(a.ambiguous.min(255))));
+            e.push(("LockLosses", f64::from(a.locks_lost.min(255))));
+        }
+        Some(6) => {
+            let c = &q.head_clock;
+            // 10-bit counters, saturating at 1023.
+            e.push(("ClockJumpsAhead", f64::from(c.jumps_ahead.min(1023))));
+            e.push(("ClockJumpsBack", f64::from(c.jumps_back.min(1023))));
+            e.push(("HeadReboots", f64::from(c.reboots.min(1023))));
+            e.push(("ClockStalls", f64::from(c.stalls.min(1023))));
+        }
+        _ => {
+            for (k, n) in ["Beam1LineWidth", "Beam2LineWidth", "Beam3LineWidth"]
+                .into_iter()
+                .enumerate()
+            {
+                e.push((n, q.beam_line_width_hz[k].unwrap_or(f64::NAN)));
+            }
+        }
+    }
+}
+
 /// What each signal of a frame should hold, from the inputs: `Some(x)` a value, `None` the
 /// NA raw (or 0 with its validity bit cleared, given separately).
 fn expected(s: &GatewaySignals, m: &MessagePlan, data: &[u8]) -> Vec<(&'static str, f64)> {
@@ -167,63 +229,7 @@ fn expected(s: &GatewaySignals, m: &MessagePlan, data: &[u8]) -> Vec<(&'static s
             e.extend(pair("PitchAngle", "PitchValid", s.angles.pitch_deg));
             e.extend(pair("Speed", "SpeedValid", s.angles.speed_mps));
         }
-        "TLDV_Quality" => {
-            e.push(("State", q.state as u8 as f64));
-            e.push(("SignAssumed", b(q.sign_assumed)));
-            for (k, n) in ["Beam1Valid", "Beam2Valid", "Beam3Valid"]
-                .into_iter()
-                .enumerate()
-            {
-                e.push((n, b(q.beam_valid[k])));
-            }
-            match mux {
-                Some(0) => {
-                    for (k, n) in ["Beam1Snr", "Beam2Snr", "Beam3Snr"].into_iter().enumerate() {
-                        e.push((n, q.beam_snr_db[k].unwrap_or(f64::NAN)));
-                    }
-                    e.push(("InputAge", q.input_age_ms));
-                }
-                Some(1) => {
-                    e.push(("SigmaVx", q.sigma_vx.unwrap_or(f64::NAN)));
-                    e.push(("SigmaVy", q.sigma_vy.unwrap_or(f64::NAN)));
-                    e.push(("SigmaVz", q.sigma_vz.unwrap_or(f64::NAN)));
-                }
-                Some(2) => {
-                    e.push(("FramesDropped", f64::from(q.frames_dropped)));
-                    e.push(("SequenceGaps", f64::from(q.sequence_gaps)));
-                }
-                Some(3) => {
-                    e.push(("MalformedInputs", f64::from(q.malformed_inputs)));
-                    e.push(("RejectedSenders", f64::from(q.rejected_senders)));
-                }
-                Some(5) => {
-                    let a = &q.ambiguity;
-                    e.push(("AmbiguityState", f64::from(a.state)));
-                    e.push(("LockBasis", f64::from(a.basis)));
-                    e.push(("LastRefusal", f64::from(a.last_refusal)));
-                    // Counters saturate at their field's maximum.
-                    e.push(("ImplausibleCount", f64::from(a.implausible.min(65_535))));
-                    e.push(("AmbiguousCount", f64::from(a.ambiguous.min(255))));
-                    e.push(("LockLosses", f64::from(a.locks_lost.min(255))));
-                }
-                Some(6) => {
-                    let c = &q.head_clock;
-                    // 10-bit counters, saturating at 1023.
-                    e.push(("ClockJumpsAhead", f64::from(c.jumps_ahead.min(1023))));
-                    e.push(("ClockJumpsBack", f64::from(c.jumps_back.min(1023))));
-                    e.push(("HeadReboots", f64::from(c.reboots.min(1023))));
-                    e.push(("ClockStalls", f64::from(c.stalls.min(1023))));
-                }
-                _ => {
-                    for (k, n) in ["Beam1LineWidth", "Beam2LineWidth", "Beam3LineWidth"]
-                        .into_iter()
-                        .enumerate()
-                    {
-                        e.push((n, q.beam_line_width_hz[k].unwrap_or(f64::NAN)));
-                    }
-                }
-            }
-        }
+        "TLDV_Quality" => expected_quality(q, mux, &mut e),
         "TLDV_VelocityRaw" => {
             let r = &s.velocity_raw;
             e.extend(pair("RawVx", "RawVxValid", r.vx));
@@ -333,13 +339,7 @@ fn our_encoder_then_cantools_decode() {
                 m.name,
                 plan.name
             );
-            let c = num(&sig[&plan.name]);
-            assert!(
-                same_decode(ours, c, plan),
-                "{}.{}: ours {ours} cantools {c}",
-                m.name,
-                plan.name
-            );
+            assert_same_decode(m, plan, ours, num(&sig[&plan.name]));
         }
         for (name, want) in expected(s, m, f.data()) {
             let plan = &m.signals[m.signal_index(name).unwrap()];
@@ -408,13 +408,7 @@ fn cantools_encode_then_ours(dbc: &Path, n: usize, seed: u64) {
         let theirs = row["signals"].as_object().unwrap();
         assert_eq!(ours.len(), theirs.len(), "{}: signal sets differ", m.name);
         for (plan, v) in ours {
-            let c = num(&theirs[&plan.name]);
-            assert!(
-                same_decode(v, c, plan),
-                "{}.{}: ours {v}, cantools {c}",
-                m.name,
-                plan.name
-            );
+            assert_same_decode(m, plan, v, num(&theirs[&plan.name]));
             // cantools' input was a whole number of steps: exact up to half a step.
             let input = num(&row["inputs"][&plan.name]);
             assert!(

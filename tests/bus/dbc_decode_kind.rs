@@ -3,7 +3,7 @@
 //! message is skipped; long names; precision from the scale; choices by name; a multiplexer
 //! value named only in its value table; several `--dbc`.
 
-use crate::common::assert_ok;
+use crate::common::{assert_ok, json_lines};
 use embedded_can::Frame;
 use std::path::PathBuf;
 use std::process::Command;
@@ -22,14 +22,24 @@ fn both(text: &str) -> (Result<Database, String>, Database) {
     (send, decode)
 }
 
+/// The decode database of `text`, whose send database must be refused with a message
+/// containing `refusal`.
+fn decode_only(text: &str, refusal: &str) -> Database {
+    let (send, decode) = both(text);
+    match send {
+        Ok(_) => panic!("a send database accepted what it must refuse ({refusal})"),
+        Err(e) => assert!(e.contains(refusal), "{e}"),
+    }
+    decode
+}
+
 #[test]
 fn not_available_inside_the_range_fails_only_a_send_dbc() {
     let text = dbc(
         "BO_ 1 M: 1 A\n SG_ P : 0|2@1+ (1,0) [0|3] \"\" B",
         "VAL_ 1 P 0 \"released\" 1 \"not_available\" 2 \"pressed\" 3 \"error\" ;",
     );
-    let (send, decode) = both(&text);
-    assert!(send.unwrap_err().contains("lies inside the valid range"));
+    let decode = decode_only(&text, "lies inside the valid range");
     let s = &decode.messages()[0].signals[0];
     // Decoding narrows nothing: the full DBC range stays.
     assert_eq!((s.phys_lo, s.phys_hi), (0.0, 3.0));
@@ -42,8 +52,7 @@ fn range_outside_the_raw_field_fails_only_a_send_dbc() {
         "BO_ 1 M: 2 A\n SG_ S : 0|16@1+ (1,0) [2147483648|4294967295] \"\" B",
         "",
     );
-    let (send, decode) = both(&text);
-    assert!(send.unwrap_err().contains("leaves nothing the raw field"));
+    let decode = decode_only(&text, "leaves nothing the raw field");
     let s = &decode.messages()[0].signals[0];
     assert_eq!((s.phys_lo, s.phys_hi), (0.0, 65535.0));
     // Encoding saturates inside the raw field, never panics.
@@ -56,24 +65,21 @@ fn bad_e2e_layout_overlap_and_duplicate_ids_fail_only_a_send_dbc() {
         "BO_ 1 M: 8 A\n SG_ X : 0|8@1+ (1,0) [0|0] \"\" B",
         "BA_DEF_ BO_ \"TLDV_E2EDataID\" INT -1 65535;\nBA_ \"TLDV_E2EDataID\" BO_ 1 5;",
     );
-    let (send, decode) = both(&e2e);
-    assert!(send.unwrap_err().contains("no signal named *_CRC"));
+    let decode = decode_only(&e2e, "no signal named *_CRC");
     assert!(decode.messages()[0].e2e.is_none());
 
     let overlap = dbc(
         "BO_ 1 M: 2 A\n SG_ X : 0|8@1+ (1,0) [0|0] \"\" B\n SG_ Y : 4|8@1+ (1,0) [0|0] \"\" B",
         "",
     );
-    let (send, decode) = both(&overlap);
-    assert!(send.unwrap_err().contains("overlaps signal X"));
+    let decode = decode_only(&overlap, "overlaps signal X");
     assert_eq!(decode.messages()[0].signals.len(), 2);
 
     let dup = dbc(
         "BO_ 1 First: 1 A\n SG_ X : 0|8@1+ (1,0) [0|0] \"\" B\n\nBO_ 1 Second: 1 A\n SG_ Y : 0|8@1+ (1,0) [0|0] \"\" B",
         "",
     );
-    let (send, decode) = both(&dup);
-    assert!(send.unwrap_err().contains("duplicate CAN ID"));
+    let decode = decode_only(&dup, "duplicate CAN ID");
     // As in cantools, the later message owns the ID.
     let id = decode.messages()[0].id;
     assert_eq!(decode.message(id).unwrap().name, "Second");
@@ -202,10 +208,7 @@ fn several_dbc_flags_decode_each_ecus_frames() {
         .output()
         .unwrap();
     assert_ok(&out, "tldv dump --json (three DBCs)");
-    let rows: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+    let rows = json_lines(&out);
     let names: Vec<&str> = rows.iter().map(|r| r["name"].as_str().unwrap()).collect();
     // 0x300 is in the vendor DBC and in tldv's: the first --dbc given owns it.
     assert_eq!(names, ["EngineData", "ModeMux", "TLDV_Angles", "EEC1"]);

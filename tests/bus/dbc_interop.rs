@@ -11,7 +11,7 @@
 //!
 //! Needs the venv made by `tools/ensure-venv`; if it cannot be made the test FAILS.
 
-use crate::common::assert_ok;
+use crate::common::{assert_ok, files_in, json_lines, venv_script};
 use rand::{Rng, SeedableRng};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -20,32 +20,14 @@ use tldv::bus::candump::CandumpSink;
 use tldv::bus::{FrameSink, Timestamp};
 use tldv::codec::{Database, DbcKind, MessagePlan, SignalPlan, ValueKind};
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
 fn fixtures() -> Vec<PathBuf> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(root().join("tests/golden/dbc"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "dbc"))
-        .collect();
-    v.sort();
+    let v = files_in("tests/golden/dbc", "dbc");
     assert!(v.len() >= 4, "fixtures missing: {v:?}");
     v
 }
 
 fn run_py(args: &[&str]) -> Vec<Value> {
-    let out = Command::new(crate::common::venv_python())
-        .arg(root().join("tests/dbc_interop.py"))
-        .args(args)
-        .output()
-        .expect("cannot run the venv python");
-    assert_ok(&out, &format!("dbc_interop.py {args:?}"));
-    String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("bad JSON from dbc_interop.py"))
-        .collect()
+    json_lines(&venv_script("dbc_interop.py", args))
 }
 
 fn tldv_dump(dbc: &Path, log: &Path) -> Vec<Value> {
@@ -57,10 +39,7 @@ fn tldv_dump(dbc: &Path, log: &Path) -> Vec<Value> {
         .output()
         .unwrap();
     assert_ok(&out, &format!("tldv dump on {}", dbc.display()));
-    String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
+    json_lines(&out)
 }
 
 /// Tolerance between a value and its decode: half a scale step (the criterion; two

@@ -4,10 +4,11 @@
 //!
 //! Set `UPDATE_GOLDEN=1` to rewrite the files under `tests/golden/` after a deliberate change.
 
-use crate::common::{assert_ok, repo_path, tldv, tldv_ok, tldv_with_stdin, venv_python};
+use crate::common::{
+    assert_ok, json_lines, repo_path, tldv, tldv_ok, tldv_with_stdin, venv_script,
+};
 use serde_json::Value;
 use std::path::PathBuf;
-use std::process::Command;
 use tldv::bus::candump::{format_line, parse_line, CandumpSink};
 use tldv::bus::{FrameSink, Timestamp};
 use tldv::codec::{make_id, CanFrame};
@@ -255,20 +256,14 @@ fn gateway_log_decodes_the_same_with_cantools_and_tldv_dump() {
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
-    let out = Command::new(venv_python())
-        .arg(repo_path("tests/dbc_cantools.py"))
-        .args([
+    let theirs = json_lines(&venv_script(
+        "dbc_cantools.py",
+        &[
             "decode",
             repo_path("dbc/tldv.dbc").to_str().unwrap(),
             p.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    assert_ok(&out, "dbc_cantools.py decode");
-    let theirs: Vec<Value> = String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
+        ],
+    ));
     assert_eq!(ours.len(), theirs.len());
     for (o, t) in ours.iter().zip(&theirs) {
         assert_eq!(o["e2e"].as_str().unwrap_or("ok"), "ok", "{o}");

@@ -4,7 +4,7 @@
 //! the errors for missing, corrupt and truncated files.
 
 // Test code: a failed step is a failed test.
-use crate::common::tldv_ok;
+use crate::common::{json_lines, tldv_ok};
 use std::cell::Cell;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -53,12 +53,12 @@ fn hidden() -> indicatif::ProgressBar {
 
 /// `tldv dump --json --log LOG`, one JSON value per line.
 fn dump_json(log: &Path) -> Vec<serde_json::Value> {
-    let out = tldv_ok(&["dump", "--json", "--log", log.to_str().unwrap()]);
-    String::from_utf8(out.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
+    json_lines(&tldv_ok(&[
+        "dump",
+        "--json",
+        "--log",
+        log.to_str().unwrap(),
+    ]))
 }
 
 /// `tldv-replay offline` (the binary) of 0.5 s of the straight scenario: every frame decodes
@@ -235,14 +235,20 @@ fn printed(out: &Path) -> Vec<String> {
         .collect()
 }
 
+/// A temporary folder with [`LOG`] in `in.log`, and the path `out.log` beside it.
+fn log_in_tmp() -> (tempfile::TempDir, PathBuf, PathBuf) {
+    let dir = tmp();
+    let log = dir.path().join("in.log");
+    std::fs::write(&log, LOG).unwrap();
+    let out = dir.path().join("out.log");
+    (dir, log, out)
+}
+
 /// canplayer-style assignment `vcan0=can0`: only can0's frames go out, renamed, two loops;
 /// the schedule is the log's gaps, and loops chain with the 1 ms gap.
 #[test]
 fn can_replay_maps_interfaces_and_loops_on_schedule() {
-    let dir = tmp();
-    let log = dir.path().join("in.log");
-    let out = dir.path().join("out.log");
-    std::fs::write(&log, LOG).unwrap();
+    let (_dir, log, out) = log_in_tmp();
     let routing = Routing {
         maps: vec!["vcan0=can0".parse::<IfaceMap>().unwrap()],
         all_to: None,
@@ -269,10 +275,7 @@ fn can_replay_maps_interfaces_and_loops_on_schedule() {
 /// Without assignments frames keep their logged interface; `--iface` sends all on one.
 #[test]
 fn can_replay_routing_defaults_and_single_interface() {
-    let dir = tmp();
-    let log = dir.path().join("in.log");
-    let out = dir.path().join("out.log");
-    std::fs::write(&log, LOG).unwrap();
+    let (_dir, log, out) = log_in_tmp();
     let mut pacer = Pacer::new(JumpClock::new(), Speed::Fast);
     let mut opts = can_opts(Routing::default(), &out);
     opts.loops = Some(1);

@@ -6,7 +6,7 @@
 //!
 //! Needs the venv made by `tools/ensure-venv`; if it cannot be made the test FAILS.
 
-use crate::common::assert_ok;
+use crate::common::{assert_ok, venv_script};
 use serde_json::Value;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -55,18 +55,47 @@ fn dump_counts(dump: &Path) -> (usize, usize) {
     (names.len(), values)
 }
 
-fn check(mode: &str, file: &Path, dump: &Path) -> Value {
-    check_with(mode, file, dump, &root().join("dbc/tldv.dbc"))
+/// `tldv export LOG [--dbc DBC]` to each format (MDF4, MDF4 of the bus, CSV) in `dir`, each
+/// file checked against the dump by see_export.py (with that DBC, default `dbc/tldv.dbc`):
+/// the format, the checker's mode and its report.
+fn export_each(
+    dir: &Path,
+    log: &str,
+    dbc: Option<&Path>,
+    dump: &Path,
+) -> Vec<(&'static str, &'static str, Value)> {
+    let default_dbc = root().join("dbc/tldv.dbc");
+    let dbc_args = match dbc {
+        Some(p) => vec!["--dbc", p.to_str().unwrap()],
+        None => vec![],
+    };
+    [
+        ("mf4", "mf4", "drive.mf4"),
+        ("mf4-bus", "bus", "bus.mf4"),
+        ("csv", "csv", "drive.csv"),
+    ]
+    .into_iter()
+    .map(|(format, mode, name)| {
+        let file = dir.join(name);
+        let out = file.to_str().unwrap();
+        ok(&[
+            &["export", log],
+            &dbc_args[..],
+            &["--format", format, "--out", out],
+        ]
+        .concat());
+        let report = check_with(mode, &file, dump, dbc.unwrap_or(&default_dbc));
+        (format, mode, report)
+    })
+    .collect()
 }
 
 fn check_with(mode: &str, file: &Path, dump: &Path, dbc: &Path) -> Value {
-    let out = Command::new(crate::common::venv_python())
-        .arg(root().join("tests/see_export.py"))
-        .args([mode, file.to_str().unwrap(), dump.to_str().unwrap()])
-        .arg(dbc)
-        .output()
-        .expect("cannot run the venv python");
-    assert_ok(&out, &format!("see_export.py {mode} (mismatches)"));
+    let path = |p: &Path| p.to_str().expect("a UTF-8 path").to_string();
+    let args = [mode.to_string(), path(file), path(dump), path(dbc)];
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    // Its exit status tells whether it found mismatches.
+    let out = venv_script("see_export.py", &args);
     serde_json::from_slice(&out.stdout).expect("bad JSON from see_export.py")
 }
 
@@ -80,21 +109,7 @@ fn asammdf_and_pandas_read_what_tldv_dump_shows() {
         "a real drive: {signals} signals, {values} values"
     );
     let log = log.to_str().unwrap();
-    for (format, mode, name) in [
-        ("mf4", "mf4", "drive.mf4"),
-        ("mf4-bus", "bus", "bus.mf4"),
-        ("csv", "csv", "drive.csv"),
-    ] {
-        let file = dir.path().join(name);
-        ok(&[
-            "export",
-            log,
-            "--format",
-            format,
-            "--out",
-            file.to_str().unwrap(),
-        ]);
-        let r = check(mode, &file, &dump);
+    for (format, mode, r) in export_each(dir.path(), log, None, &dump) {
         // The checker compares every value it finds and fails on any sample missing on
         // either side; here: it found every signal and at least every non-null value.
         assert!(
@@ -211,23 +226,7 @@ fn extended_ids_motorola_and_can_fd_survive_every_format() {
         signals >= 8 && values >= 100,
         "{signals} signals, {values} values"
     );
-    for (format, mode, name) in [
-        ("mf4", "mf4", "f.mf4"),
-        ("mf4-bus", "bus", "fbus.mf4"),
-        ("csv", "csv", "f.csv"),
-    ] {
-        let file = dir.path().join(name);
-        ok(&[
-            "export",
-            log,
-            "--dbc",
-            dbc_s,
-            "--format",
-            format,
-            "--out",
-            file.to_str().unwrap(),
-        ]);
-        let r = check_with(mode, &file, &dump, &dbc);
+    for (format, _, r) in export_each(dir.path(), log, Some(&dbc), &dump) {
         assert!(
             r["values"].as_u64().unwrap() as usize >= values,
             "{format}: {r}"

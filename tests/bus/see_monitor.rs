@@ -3,17 +3,14 @@
 //! at the simulated Doppler; without a terminal `tldv monitor - < log` and
 //! `tldv monitor --head file:REC` print the view once and exit 0.
 
-use crate::common::{assert_ok, tldv_with_stdin};
+use crate::common::{assert_ok, tldv_ok, tldv_with_stdin};
 use ratatui::backend::TestBackend;
 use ratatui::Terminal;
-use std::process::{Command, Stdio};
 use tldv::bus::candump::parse_line;
 use tldv::codec::Database;
 use tldv::signals::DEFAULT_DBC;
 use tldv::tools::monitor::head::{HeadAnalyser, HeadView};
 use tldv::tools::monitor::{view, MonitorState};
-
-const TLDV: &str = env!("CARGO_BIN_EXE_tldv");
 
 const LOG: &str = "(1700000000.000000) vcan0 300#8510D20400000000
 (1700000000.010000) vcan0 300#8510D20400000000
@@ -123,27 +120,16 @@ fn without_a_terminal_monitor_prints_once_and_exits_0_at_eof() {
         env!("CARGO_MANIFEST_DIR"),
         "/config/scenarios/straight.toml"
     );
-    let o = Command::new(TLDV)
-        .args([
-            "simulate",
-            "--scenario",
-            scenario,
-            "--duration",
-            "0.05",
-            "--out",
-        ])
-        .arg(&rec)
-        .output()
-        .unwrap();
-    assert_ok(&o, "tldv simulate --out");
-    let o = Command::new(TLDV)
-        .arg("monitor")
-        .arg("--head")
-        .arg(format!("file:{}", rec.display()))
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    assert_ok(&o, "tldv monitor --head");
+    tldv_ok(&[
+        "simulate",
+        "--scenario",
+        scenario,
+        "--duration",
+        "0.05",
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    let o = tldv_ok(&["monitor", "--head", &format!("file:{}", rec.display())]);
     let s = String::from_utf8_lossy(&o.stdout);
     assert!(
         s.contains("Beam 3 · peak") && s.contains("50 records (0 bad)"),
@@ -170,14 +156,7 @@ fn without_a_terminal_monitor_prints_once_and_exits_0_at_eof() {
         }
         w.finish().unwrap();
     }
-    let o = Command::new(TLDV)
-        .arg("monitor")
-        .arg("--head")
-        .arg(format!("file:{}", bad.display()))
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    assert_ok(&o, "tldv monitor --head (bad records)");
+    let o = tldv_ok(&["monitor", "--head", &format!("file:{}", bad.display())]);
     let s = String::from_utf8_lossy(&o.stdout);
     assert!(s.contains("50 records (10 bad)"), "{s}");
 }

@@ -19,6 +19,17 @@ fn tldv(args: &[&str]) -> Output {
     Command::new(TLDV).args(args).output().expect("spawn tldv")
 }
 
+/// `tldv plot INPUT --out OUT`, which must succeed.
+fn plot(input: &Path, out: &Path) {
+    let out = tldv(&[
+        "plot",
+        input.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_ok(&out, "tldv plot");
+}
+
 fn drive_log(dir: &Path) -> PathBuf {
     let out = tldv(&["run", "--pace", "fast", "--log-level", "warn"]);
     assert_ok(&out, "tldv run --pace fast");
@@ -99,13 +110,7 @@ fn every_panel_of_the_drive_is_drawn() {
     }
     // The CLI writes a PNG of that size.
     let png = dir.path().join("drive.png");
-    let out = tldv(&[
-        "plot",
-        log_path.to_str().unwrap(),
-        "--out",
-        png.to_str().unwrap(),
-    ]);
-    assert_ok(&out, "tldv plot");
+    plot(&log_path, &png);
     assert_eq!(png_size(&png), (w, h));
 }
 
@@ -163,13 +168,7 @@ fn a_recording_is_plotted_through_the_offline_pipeline() {
     ]);
     assert_ok(&o, "tldv simulate --out");
     let png = dir.path().join("rec.png");
-    let o = tldv(&[
-        "plot",
-        rec.to_str().unwrap(),
-        "--out",
-        png.to_str().unwrap(),
-    ]);
-    assert_ok(&o, "tldv plot (a recording)");
+    plot(&rec, &png);
     let (w, h) = png_size(&png);
     assert_eq!(w, 1400);
     assert!(

@@ -26,6 +26,28 @@ impl Dir {
     fn s(&self, name: &str) -> String {
         self.path(name).display().to_string()
     }
+    /// `tldv run` of the recording `rec` at the fast pace into the candump log `log`.
+    fn run_fast(&self, rec: &str, log: &str) {
+        ok(&[
+            "run",
+            "--input",
+            &format!("file:{}", self.s(rec)),
+            "--pace",
+            "fast",
+            "--output",
+            &format!("log:{}", self.s(log)),
+        ]);
+    }
+    /// `tldv simulate` of `scenario.toml` into the recording `name`.
+    fn simulate(&self, name: &str) {
+        ok(&[
+            "simulate",
+            "--scenario",
+            &self.s("scenario.toml"),
+            "--out",
+            &self.s(name),
+        ]);
+    }
 }
 
 use crate::common::{assert_ok, tldv as run, tldv_ok as ok, TLDV};
@@ -152,22 +174,8 @@ fn terminate(child: Child) -> Output {
 #[test]
 fn recording_file_through_the_gateway_to_a_candump_log() {
     let d = Dir::new();
-    ok(&[
-        "simulate",
-        "--scenario",
-        &d.s("scenario.toml"),
-        "--out",
-        &d.s("run.rec"),
-    ]);
-    ok(&[
-        "run",
-        "--input",
-        &format!("file:{}", d.s("run.rec")),
-        "--pace",
-        "fast",
-        "--output",
-        &format!("log:{}", d.s("out.log")),
-    ]);
+    d.simulate("run.rec");
+    d.run_fast("run.rec", "out.log");
     assert_tracks_12_mps(&d.path("out.log"));
 }
 
@@ -208,13 +216,7 @@ fn framed_records_on_stdin() {
 fn framed_stdin_at_the_fast_pace_runs_on_the_head_clock() {
     let d = Dir::new();
     let sim = framed_records(&d);
-    ok(&[
-        "simulate",
-        "--scenario",
-        &d.s("scenario.toml"),
-        "--out",
-        &d.s("r.rec"),
-    ]);
+    d.simulate("r.rec");
     let mut child = Command::new(TLDV)
         .args(["run", "--input", "stdin", "--pace", "fast", "--output"])
         .arg(format!("log:{}", d.s("stdin.log")))
@@ -231,15 +233,7 @@ fn framed_stdin_at_the_fast_pace_runs_on_the_head_clock() {
         .expect("write");
     let out = wait_with_timeout(child, Duration::from_secs(20));
     assert_ok(&out, "tldv run --input stdin --pace fast");
-    ok(&[
-        "run",
-        "--input",
-        &format!("file:{}", d.s("r.rec")),
-        "--pace",
-        "fast",
-        "--output",
-        &format!("log:{}", d.s("file.log")),
-    ]);
+    d.run_fast("r.rec", "file.log");
     let frames = |name: &str| -> Vec<String> {
         std::fs::read_to_string(d.path(name))
             .expect("log")
@@ -358,15 +352,7 @@ fn reports_into_a_closed_pipe_end_cleanly() {
         &["check"][..],
         &["design"],
         &["solve", "--doppler-hz", "1e6,-1e6,2e5"],
-        &[
-            "error-model",
-            "--vx-mps",
-            "15",
-            "--vz-mps",
-            "-0.2",
-            "--bump-deg",
-            "10",
-        ],
+        &crate::common::PAPER_ERROR_MODEL,
     ] {
         let (reader, writer) = std::io::pipe().expect("pipe");
         drop(reader);
@@ -438,13 +424,7 @@ fn endless_input_files_are_errors_naming_the_limit() {
 #[test]
 fn errors_say_what_is_wrong() {
     let d = Dir::new();
-    ok(&[
-        "simulate",
-        "--scenario",
-        &d.s("scenario.toml"),
-        "--out",
-        &d.s("r.rec"),
-    ]);
+    d.simulate("r.rec");
     let replay = |args: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_tldv-replay"))
             .args(args)
@@ -899,13 +879,7 @@ fn check_prints_no_debug_text_for_any_shipped_scenario() {
         "OnMeasurement",
         "Some",
     ];
-    let dir = crate::common::repo_path("config/scenarios");
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
-        .collect();
-    files.sort();
+    let files = crate::common::files_in("config/scenarios", "toml");
     assert!(files.len() >= 10, "{files:?}");
     let vehicle = crate::common::repo_path("config/vehicle.toml");
     for file in &files {

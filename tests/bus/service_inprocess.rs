@@ -93,6 +93,14 @@ impl Harness {
             .expect("service alive");
     }
 
+    /// Feeds `v` as records `seqs` (sequence k at head time 10·k ms), one every 10 ms.
+    async fn feed_every_10ms(&self, v: Vector3<f64>, seqs: std::ops::Range<u64>) {
+        for k in seqs {
+            self.feed(v, k * 10, k).await;
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    }
+
     async fn finish(self) -> (RunSummary, Vec<(Timestamp, CanFrame)>) {
         let _ = self.stop.send(());
         let summary = self.task.await.expect("join").expect("service result");
@@ -104,10 +112,7 @@ impl Harness {
 async fn cycle_times_follow_the_dbc() {
     let h = start(config(""), MemorySink::new(), 256);
     let v = Vector3::new(20.0, 0.5, 0.0);
-    for k in 0..100u64 {
-        h.feed(v, k * 10, k).await;
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
+    h.feed_every_10ms(v, 0..100).await;
     let (_, frames) = h.finish().await;
     let db = db();
     // One second of paused time: 10 ms messages 100 (+1 for the send at t = 0 and at the end
@@ -199,16 +204,10 @@ async fn a_head_clock_jump_or_reboot_live_keeps_the_velocity_valid() {
 async fn stale_input_goes_no_signal_within_two_cycles_and_recovers() {
     let h = start(config(""), MemorySink::new(), 256);
     let v = Vector3::new(15.0, 0.0, 0.0);
-    for k in 0..20u64 {
-        h.feed(v, k * 10, k).await;
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
+    h.feed_every_10ms(v, 0..20).await;
     // Silence from 200 ms to 500 ms, then data again.
     tokio::time::sleep(Duration::from_millis(300)).await;
-    for k in 50..70u64 {
-        h.feed(v, k * 10, k).await;
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
+    h.feed_every_10ms(v, 50..70).await;
     let (summary, frames) = h.finish().await;
     let db = db();
     let vel = frames_named(&db, &frames, "TLDV_Velocity");

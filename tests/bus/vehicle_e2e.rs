@@ -42,56 +42,23 @@ impl Drive {
             vy_turn_mps: vy,
             seed,
         } = self;
-        format!(
-            r#"
-duration_s = 12.0
-block_rate_hz = 1000.0
-fs_hz = 40.0e6
-n = 1024
-mode = "iq"
-output = "samples"
-sample_type = "i16"
-snr_db = [0.0, 0.0, 0.0]
-seed = {seed}
-[speckle]
-line_broadening = 0.007
-amplitude_fading = 0.3
-fading_time_s = 0.01
-[dropouts]
-rate_hz = 0.5
-mean_duration_s = 0.004
-[mounting]
-position_m = [{hx}, {hy}, {hz}]
-yaw_deg = {yaw_deg}
-pitch_deg = {pitch_deg}
-roll_deg = {roll_deg}
-[vehicle_bus]
-rate_hz = 100.0
-yaw_rate_noise_dps = 0.05
-[[motion]]
-t_s = 0.0
-vx_mps = {vx}
-[[motion]]
-t_s = 4.0
-vx_mps = {vx}
-[[motion]]
-t_s = 4.6
-vx_mps = {vx}
-vy_mps = {vy}
-yaw_rate_dps = {w}
-[[motion]]
-t_s = 7.4
-vx_mps = {vx}
-vy_mps = {vy}
-yaw_rate_dps = {w}
-[[motion]]
-t_s = 8.0
-vx_mps = {vx}
-[[motion]]
-t_s = 12.0
-vx_mps = {vx}
-"#
-        )
+        let mut text = include_str!("../common/scenarios/vehicle_turn.toml").to_string();
+        for (key, value) in [
+            ("seed", seed.to_string()),
+            ("hx", hx.to_string()),
+            ("hy", hy.to_string()),
+            ("hz", hz.to_string()),
+            ("yaw_deg", yaw_deg.to_string()),
+            ("pitch_deg", pitch_deg.to_string()),
+            ("roll_deg", roll_deg.to_string()),
+            ("vx", vx.to_string()),
+            ("vy", vy.to_string()),
+            ("w", w.to_string()),
+        ] {
+            text = text.replace(&format!("{{{key}}}"), &value);
+        }
+        assert!(!text.contains('{'), "a placeholder left: {text}");
+        text
     }
 
     /// Reference points: rear axle (the origin), front axle, the road below the head.

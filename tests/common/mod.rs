@@ -25,10 +25,37 @@ pub fn repo_path(rel: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
 }
 
+/// The files `*.<ext>` in the folder `rel` of the repository, sorted.
+pub fn files_in(rel: &str, ext: &str) -> Vec<PathBuf> {
+    let dir = repo_path(rel);
+    let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("cannot list {}: {e}", dir.display()))
+        .map(|e| {
+            e.unwrap_or_else(|e| panic!("listing {}: {e}", dir.display()))
+                .path()
+        })
+        .filter(|p| p.extension().is_some_and(|x| x == ext))
+        .collect();
+    v.sort();
+    v
+}
+
 /// A shipped scenario, `config/scenarios/<name>.toml`.
 pub fn scenario_path(name: &str) -> PathBuf {
     repo_path(&format!("config/scenarios/{name}.toml"))
 }
+
+/// `tldv error-model` at the paper's Fig. 4 point (vx = 15 m/s, heave 0.2 m/s upward, bump
+/// 10°): a relative vx error of 0.2351 %.
+pub const PAPER_ERROR_MODEL: [&str; 7] = [
+    "error-model",
+    "--vx-mps",
+    "15",
+    "--vz-mps",
+    "-0.2",
+    "--bump-deg",
+    "10",
+];
 
 /// Runs `tldv ARGS` to completion (stdin empty).
 pub fn tldv(args: &[&str]) -> Output {
@@ -91,6 +118,26 @@ pub fn venv_python() -> PathBuf {
         "tools/ensure-venv (the cantools interop tests need it)",
     );
     PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
+}
+
+/// Runs the project's Python script `tests/<script>` with `args` in the venv (see
+/// [`venv_python`]); fails the test, showing its stderr, unless it exits 0.
+pub fn venv_script(script: &str, args: &[&str]) -> Output {
+    let out = Command::new(venv_python())
+        .arg(repo_path("tests").join(script))
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run the venv python: {e}"));
+    assert_ok(&out, &format!("{script} {args:?}"));
+    out
+}
+
+/// The stdout of `out`, one JSON value a line.
+pub fn json_lines(out: &Output) -> Vec<serde_json::Value> {
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("bad JSON line {l:?}: {e}")))
+        .collect()
 }
 
 /// Physical value of `signal` in `frame` decoded by our codec (None when the message is

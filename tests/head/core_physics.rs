@@ -1,7 +1,7 @@
 //! Core physics end to end: property tests of forward ∘ inverse, the paper's invariances,
 //! and the `design` / `solve` / `error-model` subcommands as a user runs them.
 
-use crate::common::{assert_ok, tldv};
+use crate::common::{assert_ok, tldv, PAPER_ERROR_MODEL};
 use nalgebra::Vector3;
 use proptest::prelude::*;
 use tldv::physics::geometry::{Attitude, BeamConfig, Geometry, GeometryConfig};
@@ -167,18 +167,7 @@ fn solve_json_inverts_the_forward_model() {
 
 #[test]
 fn error_model_json_matches_the_paper() {
-    let out = json(&[
-        "error-model",
-        "--vx-mps",
-        "15",
-        "--vz-mps",
-        "-0.2",
-        "--bump-deg",
-        "10",
-        "--roll-deg",
-        "7",
-        "--json",
-    ]);
+    let out = json(&[&PAPER_ERROR_MODEL[..], &["--roll-deg", "7", "--json"]].concat());
     // Paper: 0.2351 % (4 significant digits → ±5e-8 as a fraction).
     assert!((num(&out, "relative_error") - 0.002351).abs() < 5e-8);
     assert!((num(&out, "simulated_relative_error") - num(&out, "relative_error")).abs() < 1e-12);

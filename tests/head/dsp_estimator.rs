@@ -34,6 +34,14 @@ fn cfg(direction: SamplingMode, estimator: EstimatorKind) -> EstimatorConfig {
     }
 }
 
+/// [`cfg`] with the default estimator and the default 18 dB low-SNR gate on.
+fn gated(direction: SamplingMode) -> EstimatorConfig {
+    EstimatorConfig {
+        min_block_snr_db: 18.0,
+        ..cfg(direction, EstimatorKind::default())
+    }
+}
+
 fn est(c: &EstimatorConfig) -> BeamEstimator {
     match BeamEstimator::new(c) {
         Ok(e) => e,
@@ -306,10 +314,7 @@ fn expect_invalid(r: Result<f64, Invalid>, code: &str) {
 #[test]
 fn every_invalid_reason() {
     let mut rng = ChaCha8Rng::seed_from_u64(9);
-    let gate = EstimatorConfig {
-        min_block_snr_db: 18.0,
-        ..cfg(unsigned(), EstimatorKind::default())
-    };
+    let gate = gated(unsigned());
     let mut e = est(&gate);
     let mut b = vec![0f32; N];
 
@@ -362,10 +367,7 @@ fn every_invalid_reason() {
 
 #[test]
 fn no_false_dropout_or_clip_on_clean_tones_across_the_band() {
-    let mut e = est(&EstimatorConfig {
-        min_block_snr_db: 18.0,
-        ..cfg(unsigned(), EstimatorKind::default())
-    });
+    let mut e = est(&gated(unsigned()));
     let mut rng = ChaCha8Rng::seed_from_u64(4);
     let mut b = vec![0f32; N];
     for f in [2.5, 5.0, 26.0, 255.5, 500.0, 509.5] {
@@ -605,8 +607,7 @@ fn speckle_broadened_line_is_estimated_at_its_centre_with_averaging() {
     let k = 4;
     let c = EstimatorConfig {
         averaging_blocks: k,
-        min_block_snr_db: 18.0,
-        ..cfg(unsigned(), EstimatorKind::default())
+        ..gated(unsigned())
     };
     let mut e = est(&c);
     let f0 = 200.3;
@@ -659,10 +660,7 @@ fn a_broadened_line_is_signal_gated_on_its_integrated_power_with_an_honest_sigma
     // A 2.5-bin line at N·ρ = 23 dB: its power is spread, so the fitted tone holds ~5 dB
     // less than the line; the default 18 dB gate must judge the line, not the tone.
     let mut rng = ChaCha8Rng::seed_from_u64(31);
-    let c = EstimatorConfig {
-        min_block_snr_db: 18.0,
-        ..cfg(iq(), EstimatorKind::default())
-    };
+    let c = gated(iq());
     let mut e = est(&c);
     let s2 = 10f64.powf(-(23.0 - 10.0 * (N as f64).log10()) / 10.0);
     let trials = 400;
@@ -708,10 +706,7 @@ fn iq_lines_at_the_wrap_of_half_fs_are_measured_across_it() {
     // I/Q without a band_hz: the band is the whole circle, so a line at ±fs/2 (which alias
     // to each other) is one line, measured across the wrap, never "at the band edge".
     let mut rng = ChaCha8Rng::seed_from_u64(41);
-    let c = EstimatorConfig {
-        min_block_snr_db: 18.0,
-        ..cfg(iq(), EstimatorKind::default())
-    };
+    let c = gated(iq());
     let half = N as f64 / 2.0;
     // Pure tones within 1 bin of +fs/2 (= −fs/2), N·ρ = 40 dB: within 0.01 bin (the CRLB
     // is ≈ 0.002 bin there, the AM estimator's bias < 0.001), reported in [−fs/2, fs/2).

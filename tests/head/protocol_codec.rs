@@ -423,34 +423,28 @@ proptest! {
 
 #[test]
 fn reserved_fields_and_sample_rate_are_checked() {
-    let mut b = doppler_bytes();
-    b[10] = 1;
-    fix_crc(&mut b);
+    // The Doppler sample with `bytes` written at `at`, its CRC fixed: what `decode` says.
+    let patched = |at: usize, bytes: &[u8]| {
+        let mut b = doppler_bytes();
+        b[at..at + bytes.len()].copy_from_slice(bytes);
+        fix_crc(&mut b);
+        decode(&b).map(|_| ())
+    };
+    let reserved = |what, value| Err(ProtocolError::Reserved { what, value });
+    assert_eq!(patched(10, &[1]), reserved("header bytes 10..12", 1));
     assert_eq!(
-        decode(&b),
-        Err(ProtocolError::Reserved {
-            what: "header bytes 10..12",
-            value: 1
-        })
+        patched(47, &[0x80]),
+        reserved("header bytes 44..48", 0x8000_0000)
     );
-    let mut b = doppler_bytes();
-    b[47] = 0x80;
-    fix_crc(&mut b);
-    assert_eq!(
-        decode(&b),
-        Err(ProtocolError::Reserved {
-            what: "header bytes 44..48",
-            value: 0x8000_0000
-        })
-    );
-    let mut b = doppler_bytes();
-    b[32..40].copy_from_slice(&f64::NAN.to_le_bytes());
-    fix_crc(&mut b);
-    assert!(matches!(decode(&b), Err(ProtocolError::BadSampleRate(_))));
-    let mut b = doppler_bytes();
-    b[HEADER_LEN + 14] = 1; // beam padding
-    fix_crc(&mut b);
-    assert!(matches!(decode(&b), Err(ProtocolError::Reserved { .. })));
+    assert!(matches!(
+        patched(32, &f64::NAN.to_le_bytes()),
+        Err(ProtocolError::BadSampleRate(_))
+    ));
+    // Beam padding.
+    assert!(matches!(
+        patched(HEADER_LEN + 14, &[1]),
+        Err(ProtocolError::Reserved { .. })
+    ));
 }
 
 #[test]

@@ -80,13 +80,18 @@ fn framed_stream_errors() {
     assert!(split_frame(&huge).is_err());
 }
 
+/// A recording header without a sampling mode.
+fn info(created_ns: u64, creator: &str) -> FileInfo {
+    FileInfo {
+        created_ns,
+        creator: creator.into(),
+        ..Default::default()
+    }
+}
+
 #[test]
 fn recording_round_trip() {
-    let info = FileInfo {
-        created_ns: 1_700_000_000_000_000_000,
-        creator: "tldv test".into(),
-        ..Default::default()
-    };
+    let info = info(1_700_000_000_000_000_000, "tldv test");
     let mut w = RecordingWriter::new(Vec::new(), &info).unwrap();
     for k in 0..5 {
         w.write(10_000 + k, &record(k)).unwrap();
@@ -149,12 +154,7 @@ fn recording_sampling_text_and_version_1_files() {
 
 #[test]
 fn recording_errors() {
-    let info = FileInfo {
-        created_ns: 0,
-        creator: "x".into(),
-        ..Default::default()
-    };
-    let mut w = RecordingWriter::new(Vec::new(), &info).unwrap();
+    let mut w = RecordingWriter::new(Vec::new(), &info(0, "x")).unwrap();
     w.write(1, &record(0)).unwrap();
     let bytes = w.finish().unwrap();
 

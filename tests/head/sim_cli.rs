@@ -16,19 +16,20 @@ fn simulate(args: &[&str]) -> std::process::Output {
     tldv(&[&["simulate"], args].concat())
 }
 
+/// `tldv simulate --scenario config/scenarios/<name>.toml ARGS`, which must succeed.
+fn simulate_ok(name: &str, args: &[&str]) -> std::process::Output {
+    let scenario = scenario_path(name);
+    common::tldv_ok(&[&["simulate", "--scenario", &scenario], args].concat())
+}
+
 #[test]
 fn writes_a_recording_with_truth() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("s.tldvrec");
-    let out = simulate(&[
-        "--scenario",
-        &scenario_path("cornering"),
-        "--out",
-        rec.to_str().unwrap(),
-        "--count",
-        "25",
-    ]);
-    common::assert_ok(&out, "tldv simulate --out");
+    simulate_ok(
+        "cornering",
+        &["--out", rec.to_str().unwrap(), "--count", "25"],
+    );
     let truths = truth::read_all(BufReader::new(
         File::open(dir.path().join("s.tldvrec.truth.csv")).unwrap(),
     ))
@@ -54,17 +55,17 @@ fn csv_output_follows_truth() {
     let dir = tempfile::tempdir().unwrap();
     let csv = dir.path().join("d.csv");
     let tr = dir.path().join("t.csv");
-    let out = simulate(&[
-        "--scenario",
-        &scenario_path("straight"),
-        "--csv",
-        csv.to_str().unwrap(),
-        "--truth",
-        tr.to_str().unwrap(),
-        "--duration",
-        "0.2",
-    ]);
-    common::assert_ok(&out, "tldv simulate --csv");
+    simulate_ok(
+        "straight",
+        &[
+            "--csv",
+            csv.to_str().unwrap(),
+            "--truth",
+            tr.to_str().unwrap(),
+            "--duration",
+            "0.2",
+        ],
+    );
     let truths = truth::read_all(BufReader::new(File::open(&tr).unwrap())).unwrap();
     assert_eq!(truths.len(), 200);
     let mut r = CsvReader::new(BufReader::new(File::open(&csv).unwrap())).unwrap();
@@ -98,16 +99,8 @@ fn streams_over_udp() {
     sock.set_read_timeout(Some(std::time::Duration::from_secs(10)))
         .unwrap();
     let addr = sock.local_addr().unwrap().to_string();
-    let child = std::thread::spawn(move || {
-        simulate(&[
-            "--scenario",
-            &scenario_path("standstill"),
-            "--udp",
-            &addr,
-            "--count",
-            "5",
-        ])
-    });
+    let child =
+        std::thread::spawn(move || simulate_ok("standstill", &["--udp", &addr, "--count", "5"]));
     let mut buf = vec![0u8; 70_000];
     for k in 0..5 {
         let n = sock.recv(&mut buf).unwrap();
@@ -115,8 +108,7 @@ fn streams_over_udp() {
         assert_eq!(v.header.sequence, k);
         assert_eq!(v.header.kind, RecordKind::RealSamples);
     }
-    let out = child.join().unwrap();
-    common::assert_ok(&out, "tldv simulate --udp");
+    child.join().expect("tldv simulate --udp succeeds");
 }
 
 #[test]
@@ -154,15 +146,7 @@ fn bad_scenario_names_file_and_key() {
 fn framed_output_is_the_stream_form() {
     let dir = tempfile::tempdir().unwrap();
     let f = dir.path().join("s.framed");
-    let out = simulate(&[
-        "--scenario",
-        &scenario_path("bumpy"),
-        "--framed",
-        f.to_str().unwrap(),
-        "--count",
-        "4",
-    ]);
-    common::assert_ok(&out, "tldv simulate --framed");
+    simulate_ok("bumpy", &["--framed", f.to_str().unwrap(), "--count", "4"]);
     let mut r = BufReader::new(File::open(&f).unwrap());
     let mut buf = Vec::new();
     let mut k = 0;

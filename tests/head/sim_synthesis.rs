@@ -19,6 +19,9 @@ fn scenario(head: &str, motion: &str, extra: &str) -> Scenario {
     Scenario::from_toml_str(&text, "test").unwrap()
 }
 
+/// A nearly noiseless (SNR 120 dB) I/Q head of f32 samples at 10 MHz.
+const IQ_F32_NOISELESS: &str =
+    "fs_hz = 10e6\nmode = \"iq\"\nsample_type = \"f32\"\nsnr_db = [120.0, 120.0, 120.0]";
 const STEADY: &str = "[[motion]]\nt_s = 0.0\nvx_mps = 3.0\nvy_mps = 0.4\nvz_mps = 0.1\n";
 
 fn run(s: &Scenario, blocks: usize) -> Vec<(Vec<u8>, Truth)> {
@@ -249,11 +252,7 @@ fn i16_output_has_the_documented_rms() {
 #[test]
 fn phase_is_continuous_across_blocks() {
     // Nearly noiseless (SNR 120 dB) complex tone; blocks every 1 ms of which 25.6 µs are taken.
-    let s = scenario(
-        "fs_hz = 10e6\nmode = \"iq\"\nsample_type = \"f32\"\nsnr_db = [120.0, 120.0, 120.0]",
-        STEADY,
-        "",
-    );
+    let s = scenario(IQ_F32_NOISELESS, STEADY, "");
     let recs = run(&s, 4);
     let period_samples = s.fs_hz / s.block_rate_hz;
     for beam in 0..3 {
@@ -275,7 +274,7 @@ fn phase_is_continuous_across_blocks() {
 fn speckle_phase_walk_gives_the_configured_line_width() {
     let lb = 0.01;
     let s = scenario(
-        "fs_hz = 10e6\nmode = \"iq\"\nsample_type = \"f32\"\nsnr_db = [120.0, 120.0, 120.0]",
+        IQ_F32_NOISELESS,
         STEADY,
         &format!("[speckle]\nline_broadening = {lb}\n"),
     );

@@ -270,7 +270,8 @@ mod tests {
     #[test]
     fn signals_wrap_between_fields_at_every_width() {
         let mut m = MonitorState::new(Database::from_dbc_str(DEFAULT_DBC).unwrap());
-        let lines = (0x300..=0x309).map(|id| format!("(1700000000.000000) vcan0 {id:03X}#0000000000000000"));
+        let lines = (0x300..=0x309)
+            .map(|id| format!("(1700000000.000000) vcan0 {id:03X}#0000000000000000"));
         for (k, line) in lines.enumerate() {
             m.process(&parse_line(&line, k + 1).unwrap());
         }
@@ -280,7 +281,10 @@ mod tests {
             .flat_map(|r| r.signals.iter())
             .map(|c| format!("{}={}{}", c.name, c.text, if c.invalid { "!" } else { "" }))
             .collect();
-        assert!(fields.iter().any(|f| f.starts_with("VzAssumed=")), "{fields:?}");
+        assert!(
+            fields.iter().any(|f| f.starts_with("VzAssumed=")),
+            "{fields:?}"
+        );
         for width in 40..=200u16 {
             let screen = snapshot_text(&m, m.newest, "test", width);
             for f in &fields {
