@@ -429,12 +429,18 @@ mod tests {
         assert!((sol.pitch_angle().unwrap() - eq18).abs() < 1e-12);
     }
 
-    #[test]
-    fn fore_aft_pair_alone_gives_exact_vx() {
+    /// The paper geometry's solver, a velocity with slip and heave, and its Doppler shifts
+    /// (level).
+    fn solver_and_shifts() -> (Solver, Vector3<f64>, Vec<f64>) {
         let g = paper();
-        let s = Solver::new(&g).unwrap();
         let v = Vector3::new(12.0, 0.8, 0.3);
         let f = g.forward(&v, &Attitude::LEVEL);
+        (Solver::new(&g).unwrap(), v, f)
+    }
+
+    #[test]
+    fn fore_aft_pair_alone_gives_exact_vx() {
+        let (s, v, f) = solver_and_shifts();
         let sol = s.solve_masked(&f, &[true, true, false], None).unwrap();
         assert_eq!(sol.status[0], ComponentStatus::Exact);
         assert_eq!(sol.status[1], ComponentStatus::AssumesNoHeave);
@@ -449,10 +455,7 @@ mod tests {
 
     #[test]
     fn outer_pair_gives_vz_only() {
-        let g = paper();
-        let s = Solver::new(&g).unwrap();
-        let v = Vector3::new(12.0, 0.8, 0.3);
-        let f = g.forward(&v, &Attitude::LEVEL);
+        let (s, v, f) = solver_and_shifts();
         let sol = s.solve_masked(&f, &[true, false, true], None).unwrap();
         assert_eq!(
             sol.status,
