@@ -3,18 +3,14 @@
 //! at the simulated Doppler; without a terminal `tldv monitor - < log` and
 //! `tldv monitor --head file:REC` print the view once and exit 0.
 
-#![allow(clippy::unwrap_used, clippy::expect_used)]
-
+use crate::common::{assert_ok, tldv_ok, tldv_with_stdin};
 use ratatui::backend::TestBackend;
 use ratatui::Terminal;
-use std::process::{Command, Stdio};
 use tldv::bus::candump::parse_line;
 use tldv::codec::Database;
 use tldv::signals::DEFAULT_DBC;
 use tldv::tools::monitor::head::{HeadAnalyser, HeadView};
 use tldv::tools::monitor::{view, MonitorState};
-
-const TLDV: &str = env!("CARGO_BIN_EXE_tldv");
 
 const LOG: &str = "(1700000000.000000) vcan0 300#8510D20400000000
 (1700000000.010000) vcan0 300#8510D20400000000
@@ -109,25 +105,8 @@ fn head_view_peaks_at_the_simulated_doppler() {
 
 #[test]
 fn without_a_terminal_monitor_prints_once_and_exits_0_at_eof() {
-    let mut child = Command::new(TLDV)
-        .args(["monitor", "-"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    {
-        use std::io::Write;
-        let mut stdin = child.stdin.take().unwrap();
-        stdin.write_all(LOG.as_bytes()).unwrap();
-        stdin.write_all(b"garbage line\n").unwrap();
-    }
-    let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = tldv_with_stdin(&["monitor", "-"], format!("{LOG}garbage line\n").as_bytes());
+    assert_ok(&out, "tldv monitor -");
     let s = String::from_utf8_lossy(&out.stdout);
     assert!(
         s.contains("Vx=14.90 m/s") && s.contains("end of input"),
@@ -141,27 +120,16 @@ fn without_a_terminal_monitor_prints_once_and_exits_0_at_eof() {
         env!("CARGO_MANIFEST_DIR"),
         "/config/scenarios/straight.toml"
     );
-    let o = Command::new(TLDV)
-        .args([
-            "simulate",
-            "--scenario",
-            scenario,
-            "--duration",
-            "0.05",
-            "--out",
-        ])
-        .arg(&rec)
-        .output()
-        .unwrap();
-    assert!(o.status.success());
-    let o = Command::new(TLDV)
-        .arg("monitor")
-        .arg("--head")
-        .arg(format!("file:{}", rec.display()))
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    tldv_ok(&[
+        "simulate",
+        "--scenario",
+        scenario,
+        "--duration",
+        "0.05",
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    let o = tldv_ok(&["monitor", "--head", &format!("file:{}", rec.display())]);
     let s = String::from_utf8_lossy(&o.stdout);
     assert!(
         s.contains("Beam 3 · peak") && s.contains("50 records (0 bad)"),
@@ -188,14 +156,7 @@ fn without_a_terminal_monitor_prints_once_and_exits_0_at_eof() {
         }
         w.finish().unwrap();
     }
-    let o = Command::new(TLDV)
-        .arg("monitor")
-        .arg("--head")
-        .arg(format!("file:{}", bad.display()))
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = tldv_ok(&["monitor", "--head", &format!("file:{}", bad.display())]);
     let s = String::from_utf8_lossy(&o.stdout);
     assert!(s.contains("50 records (10 bad)"), "{s}");
 }
@@ -204,30 +165,15 @@ fn without_a_terminal_monitor_prints_once_and_exits_0_at_eof() {
 /// input" after the frames before it) and counts it as a bad line.
 #[test]
 fn monitor_reads_past_a_non_utf8_line() {
-    let mut child = Command::new(TLDV)
-        .args(["monitor", "-"])
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    {
-        use std::io::Write;
-        let mut stdin = child.stdin.take().unwrap();
-        let mut lines = LOG.lines();
-        let first = lines.next().unwrap();
-        writeln!(stdin, "{first}").unwrap();
-        stdin.write_all(b"\xff\xfe\x80 not text\n").unwrap();
-        for l in lines {
-            writeln!(stdin, "{l}").unwrap();
-        }
+    let mut input = Vec::new();
+    let mut lines = LOG.lines();
+    input.extend_from_slice(format!("{}\n", lines.next().unwrap()).as_bytes());
+    input.extend_from_slice(b"\xff\xfe\x80 not text\n");
+    for l in lines {
+        input.extend_from_slice(format!("{l}\n").as_bytes());
     }
-    let out = child.wait_with_output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = tldv_with_stdin(&["monitor", "-"], &input);
+    assert_ok(&out, "tldv monitor - (a non-UTF-8 line)");
     let s = String::from_utf8_lossy(&out.stdout);
     assert!(s.contains("4 frames · 2 messages · 1 bad lines"), "{s}");
 }

@@ -4,7 +4,9 @@
 //! gateway frame with our own codec.
 //!
 //! Each binary includes this file with `#[path = "../common/mod.rs"] mod common;`; a binary
-//! need not use every helper.
+//! need not use every helper. Scenario fixtures the tests share or edit (beside the shipped
+//! ones in `config/scenarios/`) are in `tests/common/scenarios/`, included with
+//! `include_str!`.
 
 #![allow(dead_code)]
 
@@ -23,10 +25,37 @@ pub fn repo_path(rel: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
 }
 
+/// The files `*.<ext>` in the folder `rel` of the repository, sorted.
+pub fn files_in(rel: &str, ext: &str) -> Vec<PathBuf> {
+    let dir = repo_path(rel);
+    let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("cannot list {}: {e}", dir.display()))
+        .map(|e| {
+            e.unwrap_or_else(|e| panic!("listing {}: {e}", dir.display()))
+                .path()
+        })
+        .filter(|p| p.extension().is_some_and(|x| x == ext))
+        .collect();
+    v.sort();
+    v
+}
+
 /// A shipped scenario, `config/scenarios/<name>.toml`.
 pub fn scenario_path(name: &str) -> PathBuf {
     repo_path(&format!("config/scenarios/{name}.toml"))
 }
+
+/// `tldv error-model` at the paper's Fig. 4 point (vx = 15 m/s, heave 0.2 m/s upward, bump
+/// 10°): a relative vx error of 0.2351 %.
+pub const PAPER_ERROR_MODEL: [&str; 7] = [
+    "error-model",
+    "--vx-mps",
+    "15",
+    "--vz-mps",
+    "-0.2",
+    "--bump-deg",
+    "10",
+];
 
 /// Runs `tldv ARGS` to completion (stdin empty).
 pub fn tldv(args: &[&str]) -> Output {
@@ -43,13 +72,20 @@ pub fn tldv_ok(args: &[&str]) -> Output {
 }
 
 /// `out` of the command `what`, failing the test (showing its stderr) unless it exited 0.
-fn succeeded(what: &str, out: Output) -> Output {
+pub fn succeeded(what: &str, out: Output) -> Output {
+    assert_ok(&out, what);
+    out
+}
+
+/// Fails the test, showing `what` (the command) and its exit status and stderr, unless `out`
+/// exited 0.
+pub fn assert_ok(out: &Output, what: &str) {
     assert!(
         out.status.success(),
-        "{what} failed: {}",
+        "{what} failed ({}):\n{}",
+        out.status,
         String::from_utf8_lossy(&out.stderr)
     );
-    out
 }
 
 /// Runs `tldv ARGS` with `input` on its stdin, to completion.
@@ -77,12 +113,31 @@ pub fn venv_python() -> PathBuf {
     let out = Command::new(repo_path("tools/ensure-venv"))
         .output()
         .expect("cannot run tools/ensure-venv");
-    assert!(
-        out.status.success(),
-        "tools/ensure-venv failed (cantools interop tests need it):\n{}",
-        String::from_utf8_lossy(&out.stderr)
+    assert_ok(
+        &out,
+        "tools/ensure-venv (the cantools interop tests need it)",
     );
     PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
+}
+
+/// Runs the project's Python script `tests/<script>` with `args` in the venv (see
+/// [`venv_python`]); fails the test, showing its stderr, unless it exits 0.
+pub fn venv_script(script: &str, args: &[&str]) -> Output {
+    let out = Command::new(venv_python())
+        .arg(repo_path("tests").join(script))
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run the venv python: {e}"));
+    assert_ok(&out, &format!("{script} {args:?}"));
+    out
+}
+
+/// The stdout of `out`, one JSON value a line.
+pub fn json_lines(out: &Output) -> Vec<serde_json::Value> {
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("bad JSON line {l:?}: {e}")))
+        .collect()
 }
 
 /// Physical value of `signal` in `frame` decoded by our codec (None when the message is
