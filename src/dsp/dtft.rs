@@ -5,12 +5,18 @@
 //! pipeline, so the block is viewed as a matrix of rows of [`L`] samples, n = L·a + b:
 //!
 //! ```text
-//! X(ν) = Σ_b e^{-j2πνb/N} · Σ_a x[L·a + b] · e^{-j2πνL·a/N}
+//! X(ν) = Σ_a e^{-j2πνL·a/N} · r_a(ν),   r_a(ν) = Σ_b x[L·a + b] · e^{-j2πνb/N}
 //! ```
 //!
-//! The inner sum is an axpy over a contiguous row for each `a` (vectorises), the phasors
-//! are two short geometric sequences per frequency (built by recursion in f64, no sin/cos
-//! per sample). Blocks are zero-padded to a whole number of rows.
+//! Each row sum r_a is a dot product of a contiguous row with a fixed table of column
+//! phasors (vectorises, f32); the rows are then combined in f64. The phasors are two short
+//! geometric sequences per frequency (built by recursion in f64, no sin/cos per sample).
+//! Blocks are zero-padded to a whole number of rows.
+//!
+//! The row sums at the centre frequency are kept: the sum of the demodulated samples over
+//! any run of whole rows is then a few complex multiply-adds ([`Dtft::segment_sums`]), which
+//! is what the line width of [`super::line`] needs, without a pass over the samples of its
+//! own.
 
 use num_complex::Complex64;
 use std::f64::consts::PI;
@@ -18,17 +24,30 @@ use std::f64::consts::PI;
 /// Row length of the matrix view of a block.
 pub const L: usize = 32;
 
-/// f32 lanes of one SSE register: the accumulation kernel works on groups of `V` values
-/// and the row phasors are stored pre-broadcast to `V` lanes, so the inner loop is pure
-/// vertical multiply-adds with memory operands (six accumulators + one data register fit
-/// the 16 SSE registers of the baseline x86-64 target without spilling).
+/// f32 lanes of one SSE register: the row kernel works on groups of `V` values; its six
+/// accumulators (re, im of three frequencies) and one data register fit the 16 SSE
+/// registers of the baseline x86-64 target with the phasors read from memory.
 const V: usize = 4;
+
+/// Groups of [`V`] values in one row of interleaved I/Q (the longest row).
+const G_MAX: usize = 2 * L / V;
 
 /// Number of frequencies evaluated together.
 pub const NF: usize = 3;
 
-/// Per row a: Re, Im of e^{-j2πν_f L a/N} for the NF frequencies, each broadcast to V lanes.
-type RowPhasors = [[f32; V]; 2 * NF];
+/// Column phasor tables: for each of the 2·NF outputs (re, im per frequency) the factor
+/// each value of a row is multiplied by, in groups of [`V`]. Real rows use the first
+/// L/V groups: re = Σ x·cos-part, im = Σ x·sin-part. Interleaved I/Q rows (x_r, x_i, ...)
+/// use all: with the phasor c = c_r + j c_i, re takes (c_r, −c_i), im takes (c_i, c_r).
+type ColTables = [[[f32; V]; G_MAX]; 2 * NF];
+
+/// The 2·NF sums of one row as [`V`] lane partials (see [`row_sums`]).
+type RowSums = [[f32; V]; 2 * NF];
+
+/// Σ of the lane partials of one row sum, in f64.
+fn lanes(v: &[f32; V]) -> f64 {
+    v.iter().map(|&x| f64::from(x)).sum()
+}
 
 /// Σ_{n=0}^{N−1} e^{j2πμn/N}: the (unnormalised) Dirichlet kernel at μ bins.
 pub(crate) fn dirichlet(mu: f64, n: usize) -> Complex64 {
@@ -55,10 +74,13 @@ pub struct Dtft {
     half_row: Vec<Complex64>,
     /// e^{-jπ b / N}: the half-bin shift of the column phasors.
     half_col: [Complex64; L],
-    /// Per row: the phasors of the NF frequencies (see [`RowPhasors`]).
-    row_phasors: Vec<RowPhasors>,
-    /// Scratch: e^{-j2πνLa/N} for the centre frequency.
+    /// Scratch: e^{-j2πνLa/N} for the centre frequency of the last evaluation.
     row0: Vec<Complex64>,
+    /// Scratch: per row, the 2·NF row sums (re, im per frequency) of the last evaluation,
+    /// each still as [`V`] lane partial sums.
+    rows: Vec<RowSums>,
+    /// Scratch: the column phasor tables of the last evaluation.
+    col: ColTables,
 }
 
 /// w^0..w^(len−1) into `out`, w = e^{-j2π·step}: eight interleaved recursions (so the
@@ -77,38 +99,23 @@ fn phasor_sequence(step: f64, out: &mut [Complex64]) {
     }
 }
 
-/// acc[k][g][i] = Σ_a rows[a][g][i] · ph[a][k][i]: for every value of a row (G groups of V)
-/// and each of the 2·NF phasor components, the sum down the rows. One group at a time so
-/// its 2·NF accumulators stay in registers while streaming down the rows.
-fn accumulate<const G: usize>(
-    rows: &[[[f32; V]; G]],
-    ph: &[RowPhasors],
-) -> [[[f32; V]; G]; 2 * NF] {
-    let mut acc = [[[0.0f32; V]; G]; 2 * NF];
-    // Two groups per pass down the rows: 12 accumulators + 2 data registers, and half the
-    // loop overhead per multiply-add.
-    for g in (0..G).step_by(2) {
-        let mut a = [[[0.0f32; V]; 2]; 2 * NF];
-        for (row, p) in rows.iter().zip(ph) {
-            let (x0, x1) = (&row[g], &row[g + 1]);
-            for (ak, pk) in a.iter_mut().zip(p) {
+/// out[a][k] = Σ_j rows[a][j] · col[k][j] over the G groups of a row, per lane: the 2·NF
+/// row sums of every row as lane partials (f32: a lane sums 8 or 16 values, ~1e-7
+/// relative error). The accumulators of one row stay in registers. The lanes are added
+/// later, in f64: adding them here turned the whole kernel into scalar code.
+fn row_sums<const G: usize>(x: &[f32], col: &ColTables, out: &mut [RowSums]) {
+    let rows = x.as_chunks::<V>().0.as_chunks::<G>().0;
+    for (row, o) in rows.iter().zip(out.iter_mut()) {
+        let mut acc = [[0.0f32; V]; 2 * NF];
+        for (g, xv) in row.iter().enumerate() {
+            for (ak, ck) in acc.iter_mut().zip(col) {
                 for i in 0..V {
-                    ak[0][i] += x0[i] * pk[i];
-                    ak[1][i] += x1[i] * pk[i];
+                    ak[i] += xv[i] * ck[g][i];
                 }
             }
         }
-        for (acck, ak) in acc.iter_mut().zip(&a) {
-            acck[g] = ak[0];
-            acck[g + 1] = ak[1];
-        }
+        *o = acc;
     }
-    acc
-}
-
-/// The block (`len` values, whole rows of `R = G·V` values) as rows of G groups of V.
-fn as_rows<const G: usize>(x: &[f32]) -> &[[[f32; V]; G]] {
-    x.as_chunks::<V>().0.as_chunks::<G>().0
 }
 
 impl Dtft {
@@ -128,79 +135,85 @@ impl Dtft {
             n,
             half_row,
             half_col,
-            row_phasors: vec![[[0.0; V]; 2 * NF]; rows],
             row0: vec![Complex64::new(0.0, 0.0); rows],
+            rows: vec![[[0.0; V]; 2 * NF]; rows],
+            col: [[[0.0; V]; G_MAX]; 2 * NF],
         }
     }
 
-    /// Fill the row phasors for ν − ½, ν, ν + ½ and return the column phasors.
-    fn prepare(&mut self, nu: f64) -> [[Complex64; L]; NF] {
+    /// Fill the row phasors of the centre frequency ν and the column tables for ν − ½,
+    /// ν, ν + ½ (`complex`: the interleaved I/Q layout, else real).
+    fn prepare(&mut self, nu: f64, complex: bool) {
         let nf = self.n as f64;
         phasor_sequence(nu * L as f64 / nf, &mut self.row0);
-        for ((r, p), h) in self
-            .row_phasors
-            .iter_mut()
-            .zip(&self.row0)
-            .zip(&self.half_row)
-        {
-            let (m, c, q) = (p * h.conj(), *p, p * h);
-            *r = [m.re, m.im, c.re, c.im, q.re, q.im].map(|v| [v as f32; V]);
-        }
         let mut c0 = [Complex64::new(0.0, 0.0); L];
         phasor_sequence(nu / nf, &mut c0);
-        let mut col = [[Complex64::new(0.0, 0.0); L]; NF];
         for b in 0..L {
-            col[0][b] = c0[b] * self.half_col[b].conj();
-            col[1][b] = c0[b];
-            col[2][b] = c0[b] * self.half_col[b];
+            let h = self.half_col[b];
+            let c = [c0[b] * h.conj(), c0[b], c0[b] * h];
+            for (f, c) in c.iter().enumerate() {
+                let (re, im) = (c.re as f32, c.im as f32);
+                let (tr, ti) = (2 * f, 2 * f + 1);
+                if complex {
+                    let (j0, j1) = (2 * b, 2 * b + 1);
+                    self.col[tr][j0 / V][j0 % V] = re;
+                    self.col[tr][j1 / V][j1 % V] = -im;
+                    self.col[ti][j0 / V][j0 % V] = im;
+                    self.col[ti][j1 / V][j1 % V] = re;
+                } else {
+                    self.col[tr][b / V][b % V] = re;
+                    self.col[ti][b / V][b % V] = im;
+                }
+            }
         }
-        col
+    }
+
+    /// Σ_a (row phasor of frequency f at row a) · r_a(ν_f) for the three frequencies, in f64.
+    fn combine(&self) -> [Complex64; NF] {
+        let mut out = [Complex64::new(0.0, 0.0); NF];
+        for ((r, p), h) in self.rows.iter().zip(&self.row0).zip(&self.half_row) {
+            let ph = [p * h.conj(), *p, p * h];
+            for (f, o) in out.iter_mut().enumerate() {
+                *o += ph[f] * Complex64::new(lanes(&r[2 * f]), lanes(&r[2 * f + 1]));
+            }
+        }
+        out
     }
 
     /// X(ν−½), X(ν), X(ν+½), X(ν) = Σ x[n] e^{-j2πνn/N}, of a real block
     /// (`x.len() == padded_len(n)`, zero tail), ν in bins.
     pub fn eval_real(&mut self, x: &[f32], nu: f64) -> [Complex64; NF] {
-        let col = self.prepare(nu);
-        let acc = accumulate::<{ L / V }>(as_rows(x), &self.row_phasors);
-        // Column b = g·V + i: Σ_a x·(cr + j ci) = acc[2f] + j acc[2f+1].
-        combine(&col, |f, b| {
-            let (g, i) = (b / V, b % V);
-            (acc[2 * f][g][i], acc[2 * f + 1][g][i])
-        })
+        self.prepare(nu, false);
+        row_sums::<{ L / V }>(x, &self.col, &mut self.rows);
+        self.combine()
     }
 
     /// As [`Dtft::eval_real`] for a complex block given interleaved (re, im, re, im, ...),
     /// `x.len() == 2·padded_len(n)`, zero tail.
     pub(crate) fn eval_complex(&mut self, x: &[f32], nu: f64) -> [Complex64; NF] {
-        let col = self.prepare(nu);
-        let acc = accumulate::<{ 2 * L / V }>(as_rows(x), &self.row_phasors);
-        // Column b holds values 2b (re) and 2b+1 (im); with S_c = Σ_a v·cr, S_s = Σ_a v·ci:
-        // Σ_a (xr + j xi)(cr + j ci) = (S_c[2b] − S_s[2b+1]) + j (S_s[2b] + S_c[2b+1]).
-        combine(&col, |f, b| {
-            let at = |k: usize, j: usize| acc[k][j / V][j % V];
-            let (c, s) = (2 * f, 2 * f + 1);
-            (
-                at(c, 2 * b) - at(s, 2 * b + 1),
-                at(s, 2 * b) + at(c, 2 * b + 1),
-            )
-        })
+        self.prepare(nu, true);
+        row_sums::<{ 2 * L / V }>(x, &self.col, &mut self.rows);
+        self.combine()
     }
-}
 
-/// Σ_b col[f][b] · row_sum(f, b) for each frequency f, in f64, where `row_sum(f, b)` gives
-/// (Re, Im) of Σ_a x[L·a + b] · e^{-j2πν_f L a/N}.
-fn combine(
-    col: &[[Complex64; L]; NF],
-    row_sum: impl Fn(usize, usize) -> (f32, f32),
-) -> [Complex64; NF] {
-    let mut out = [Complex64::new(0.0, 0.0); NF];
-    for (f, o) in out.iter_mut().enumerate() {
-        for (b, c) in col[f].iter().enumerate() {
-            let (re, im) = row_sum(f, b);
-            *o += Complex64::new(re as f64, im as f64) * c;
+    /// After an evaluation at ν: into `out[s]`, the sum of the block's samples demodulated
+    /// by ν over rows `s·per .. (s+1)·per` (Σ x[n] e^{-j2πνn/N} over those n), for as many
+    /// segments as `out` holds. `false` (and `out` untouched) when they do not fit in the
+    /// block's rows.
+    pub(crate) fn segment_sums(&self, per: usize, out: &mut [Complex64]) -> bool {
+        if per == 0 || out.len() * per > self.rows.len() {
+            return false;
         }
+        let rows = self.rows.chunks_exact(per).zip(self.row0.chunks_exact(per));
+        for (o, (r, p)) in out.iter_mut().zip(rows) {
+            *o = r
+                .iter()
+                .zip(p)
+                .map(|(r, p)| p * Complex64::new(lanes(&r[2]), lanes(&r[3])))
+                .sum();
+        }
+        true
     }
-    out
 }
 
 #[cfg(test)]
@@ -249,6 +262,46 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn segment_sums_are_the_demodulated_sums_over_whole_rows() {
+        let n = 1024;
+        let x: Vec<Complex64> = (0..n)
+            .map(|i| Complex64::new((i as f64 * 0.29).sin() - 0.3, (i as f64 * 0.07).cos()))
+            .collect();
+        let re: Vec<f32> = x.iter().map(|v| v.re as f32).collect();
+        let iq: Vec<f32> = x.iter().flat_map(|v| [v.re as f32, v.im as f32]).collect();
+        let mut d = Dtft::new(n);
+        let nu = 123.37;
+        let mut seg = [Complex64::new(0.0, 0.0); 16];
+        for complex in [false, true] {
+            if complex {
+                d.eval_complex(&iq, nu);
+            } else {
+                d.eval_real(&re, nu);
+            }
+            assert!(d.segment_sums(2, &mut seg));
+            for (s, got) in seg.iter().enumerate() {
+                let want: Complex64 = (64 * s..64 * (s + 1))
+                    .map(|i| {
+                        let v = if complex {
+                            x[i]
+                        } else {
+                            Complex64::new(x[i].re, 0.0)
+                        };
+                        v * Complex64::from_polar(1.0, -2.0 * PI * nu * i as f64 / n as f64)
+                    })
+                    .sum();
+                // f32 data and row sums of 32 values: ~1e-6 relative to Σ|x| (≤ 2·64).
+                assert!(
+                    (got - want).norm() < 2e-6 * 128.0,
+                    "complex {complex}, seg {s}"
+                );
+            }
+        }
+        // 17 segments of 2 rows do not fit in the 32 rows of N = 1024.
+        assert!(!d.segment_sums(2, &mut [Complex64::new(0.0, 0.0); 17]));
     }
 
     #[test]

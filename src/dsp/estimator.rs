@@ -11,7 +11,7 @@ use std::fmt;
 use std::sync::Arc;
 
 use super::config::{EstimatorConfig, EstimatorKind, Window};
-use super::dtft::{dirichlet, padded_len, Dtft};
+use super::dtft::{dirichlet, padded_len, Dtft, L as DTFT_ROW};
 use super::interp::{crlb_var_hz2, jacobsen, three_bin_offset};
 use super::line::{self, KAPPA};
 use super::DspError;
@@ -135,9 +135,11 @@ pub struct Estimate {
     /// last blocks when it is significant ([`BeamEstimator::line_width_hz`]); for σ
     /// propagation.
     pub sigma_hz: Option<f64>,
-    /// This block's line width (Lorentzian FWHM, Hz) from the lag correlation of the samples.
-    /// Unclamped: noise scatters it about the true width, below 0 for a pure tone, so that
-    /// averages stay unbiased; clamp it for display.
+    /// This block's line width (Lorentzian FWHM, Hz) from the phase walk of the samples,
+    /// never negative: noise scatters the raw estimate about the true width, below 0 for a
+    /// pure tone, and a negative width is that noise, not a measurement, so it is reported
+    /// as 0. The width smoothed over blocks ([`BeamEstimator::line_width_hz`], the one σ
+    /// uses) is fed the unclamped values, so that its average stays unbiased.
     pub line_width_hz: Option<f64>,
     /// Detection SNR in dB of the line's power integrated over its width (same convention
     /// as `block_snr_db`, which is the power at the fitted tone only). The validity gate uses
@@ -635,9 +637,18 @@ impl BeamEstimator {
             amp_acc += fine.amp2;
             noise_acc += fine.noise;
             crlb_info += 1.0 / self.crlb_var_bins2(self.per_sample_snr(fine.amp2, fine.noise));
-            let stride = self.pad * self.s;
-            let x = &self.time[b * stride..(b + 1) * stride];
-            let (g, v) = line::width_bins(x, n, real, fine.nu, noise_sample);
+            // The segment sums of the width: from the row sums of the DTFT just evaluated
+            // (at the ν of the last interpolation step; the width removes the mean phase
+            // step, so a residual frequency does not matter), else from the samples.
+            let (segs, l) = line::segments(n);
+            let mut sums = [Complex64::new(0.0, 0.0); line::SEGMENTS];
+            let sums = &mut sums[..segs];
+            if l % DTFT_ROW != 0 || !self.dtft.segment_sums(l / DTFT_ROW, sums) {
+                let stride = self.pad * self.s;
+                let x = &self.time[b * stride..(b + 1) * stride];
+                line::segment_sums(x, n, real, fine.nu, sums);
+            }
+            let (g, v) = line::width_from_sums(sums, n, noise_sample);
             g_acc += g;
             g_var += v;
         }
@@ -715,7 +726,7 @@ impl BeamEstimator {
             peak_hz: opt(peak_hz),
             sign_assumed,
             sigma_hz: opt(sigma_hz),
-            line_width_hz: opt(gamma * bin),
+            line_width_hz: opt(gamma * bin).map(|w| if w > 0.0 { w } else { 0.0 }),
             line_snr_db: opt(line_snr_db),
         }
     }
@@ -1028,6 +1039,69 @@ mod tests {
             }
         }
         best.0
+    }
+
+    #[test]
+    fn a_clean_tone_never_reports_a_negative_line_width() {
+        use crate::dsp::synth::{complex_tone, real_tone, sigma_for_snr};
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+        for real in [false, true] {
+            let cfg = EstimatorConfig {
+                direction: if real {
+                    SamplingMode::RealUnsigned
+                } else {
+                    SamplingMode::Iq
+                },
+                ..Default::default()
+            };
+            let Ok(mut est) = BeamEstimator::new(&cfg) else {
+                panic!("default config must be valid");
+            };
+            let mut x = vec![0.0f32; if real { 1024 } else { 2048 }];
+            // Noise-free (the `tldv estimate` case of issue 23: −0.205 Hz) and at per-sample
+            // SNR 0 and 20 dB, where the raw width of a pure tone scatters about 0.
+            let (mut zeros, mut blocks) = (0, 0);
+            for snr_db in [f64::INFINITY, 0.0, 20.0] {
+                for i in 0..100 {
+                    let f = 150.3 + 0.37 * i as f64;
+                    let s = if snr_db.is_finite() {
+                        sigma_for_snr(1000.0, snr_db, real)
+                    } else {
+                        0.0
+                    };
+                    if real {
+                        real_tone(&mut x, f, 1000.0, 0.3, s, &mut rng);
+                    } else {
+                        complex_tone(&mut x, f, 1000.0, 0.3, s, &mut rng);
+                    }
+                    let e = if real {
+                        est.estimate_real_f32(&x)
+                    } else {
+                        est.estimate_iq_f32(&x)
+                    };
+                    assert!(e.result.is_ok(), "real {real}, {snr_db} dB: {:?}", e.result);
+                    let Some(w) = e.line_width_hz else {
+                        panic!("real {real}, {snr_db} dB: no width");
+                    };
+                    // Never negative, not even −0.0 (JSON would print the sign).
+                    assert!(w >= 0.0 && w.is_sign_positive(), "{w}");
+                    zeros += usize::from(w == 0.0);
+                    blocks += 1;
+                }
+            }
+            // The clamp acts (a pure tone's raw width is negative about half the time) ...
+            assert!(
+                zeros > blocks / 5,
+                "real {real}: {zeros} of {blocks} clamped"
+            );
+            // ... but not in the smoothed width, which is fed the raw values and so still
+            // averages about 0 (its last ~16 blocks at 20 dB scatter by ≪ 0.05 bin; a
+            // clamped feed would sit above 0 by about half the per-block scatter). The
+            // width credited in σ is 0 for a pure tone.
+            assert!(est.width.mean.abs() < 0.05, "real {real}: {:?}", est.width);
+            assert_eq!(est.line_width_hz(), 0.0, "real {real}");
+        }
     }
 
     #[test]

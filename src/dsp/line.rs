@@ -3,19 +3,21 @@
 //!
 //! A speckle signal is a tone whose phase walks (Wiener phase noise): its line is a
 //! Lorentzian of FWHM Γ, and the walk's variance grows as 2πΓ per unit time, which the
-//! phase steps between segments of the block show (see [`width_bins`]). A line wider than a bin spreads its power over several bins: the peak bin's SNR
+//! phase steps between segments of the block show (see [`width_from_sums`]). A line wider than a bin spreads its power over several bins: the peak bin's SNR
 //! understates it, so the validity gate of a wide line uses the power integrated over the
 //! line, and its frequency is the power centroid of the line rather than the peak of one
 //! realisation's periodogram.
 //!
 //! Everything here works on buffers the estimator owns; nothing allocates.
 
+use num_complex::Complex64;
+
 /// f32 lanes of the band-power sum.
 const LANES: usize = 8;
 
-/// Segments a block is cut into for the width: the phase of each segment's demodulated sum
-/// follows the line's phase walk; 16 segments of 64 samples at N = 1024.
-const SEGMENTS: usize = 16;
+/// Most segments a block is cut into for the width: the phase of each segment's demodulated
+/// sum follows the line's phase walk; 16 segments of 64 samples at N = 1024.
+pub const SEGMENTS: usize = 16;
 
 /// The frequency error variance of one block of a Lorentzian line of FWHM Γ bins, in bins²,
 /// is `KAPPA · Γ` (for Γ·T small this is the least-squares slope of a Wiener phase,
@@ -23,30 +25,23 @@ const SEGMENTS: usize = 16;
 /// `cargo bench --bench filter_eval`, see docs/performance.md).
 pub const KAPPA: f64 = 0.19;
 
-/// Line width estimate (FWHM, bins of N) of one block of `n` samples held in `x` (real, or
-/// interleaved I/Q), whose line lies at `nu` bins, with per-sample noise variance `noise`
-/// (total complex variance for I/Q, the real variance for real input).
-///
-/// The block is demodulated by the line frequency and cut into S segments of L samples;
-/// the phase differences Δ of consecutive segment sums scatter, about their mean (the
-/// residual frequency), with variance (2/3)·D·L + (the two segments' phase noise), where
-/// D = 2πΓ/N is the phase-walk variance per sample of a line of FWHM Γ bins. The noise
-/// term of segment s is L·σ²/(2·P_s) with P_s its signal power, so
-/// Γ = (var Δ − noise)·3/(2L)·N/(2π).
-///
-/// Returns the width and its noise variance (bins²; the variance of a sample variance of
-/// S−1 values, 2/(S−2) of its square, without the width's own share). Unclamped: noise
-/// makes it scatter about the true width (and below zero for a pure tone), so averages
-/// over blocks stay unbiased; clamp before display.
-pub fn width_bins(x: &[f32], n: usize, real: bool, nu: f64, noise: f64) -> (f64, f64) {
+/// Segments a block of `n` samples is cut into for the width, and their length.
+pub fn segments(n: usize) -> (usize, usize) {
     let segs = SEGMENTS.min(n / 8).max(3);
-    let l = n / segs;
+    (segs, n / segs)
+}
+
+/// The demodulated segment sums [`width_bins`] needs, computed directly from the samples
+/// (f64): `c[s] = Σ x[n] e^{-j2πνn/N}` over segment s. The estimator takes them from the
+/// DTFT's row sums instead ([`super::Dtft::segment_sums`]) when segments are whole rows.
+/// `c` holds the first `c.len()` segments (at most [`segments`]`(n).0`).
+pub fn segment_sums(x: &[f32], n: usize, real: bool, nu: f64, c: &mut [Complex64]) {
+    let (segs, l) = segments(n);
     let omega = 2.0 * std::f64::consts::PI * nu / n as f64;
-    let step = num_complex::Complex64::from_polar(1.0, -omega);
-    let mut c = [num_complex::Complex64::new(0.0, 0.0); SEGMENTS];
+    let step = Complex64::from_polar(1.0, -omega);
     for (s, cs) in c.iter_mut().enumerate().take(segs) {
-        let mut w = num_complex::Complex64::from_polar(1.0, -omega * (s * l) as f64);
-        let mut acc = num_complex::Complex64::new(0.0, 0.0);
+        let mut w = Complex64::from_polar(1.0, -omega * (s * l) as f64);
+        let mut acc = Complex64::new(0.0, 0.0);
         if real {
             for &v in &x[s * l..(s + 1) * l] {
                 acc += w * f64::from(v);
@@ -54,15 +49,47 @@ pub fn width_bins(x: &[f32], n: usize, real: bool, nu: f64, noise: f64) -> (f64,
             }
         } else {
             for v in x[2 * s * l..2 * (s + 1) * l].as_chunks::<2>().0 {
-                acc += w * num_complex::Complex64::new(f64::from(v[0]), f64::from(v[1]));
+                acc += w * Complex64::new(f64::from(v[0]), f64::from(v[1]));
                 w *= step;
             }
         }
         *cs = acc;
     }
-    let c = &c[..segs];
+}
+
+/// Line width estimate (FWHM, bins of N) of one block of `n` samples held in `x` (real, or
+/// interleaved I/Q), whose line lies at `nu` bins, with per-sample noise variance `noise`
+/// (total complex variance for I/Q, the real variance for real input): [`segment_sums`]
+/// then [`width_from_sums`] (the reference the estimator's path is tested against).
+#[cfg(test)]
+pub fn width_bins(x: &[f32], n: usize, real: bool, nu: f64, noise: f64) -> (f64, f64) {
+    let mut c = [Complex64::new(0.0, 0.0); SEGMENTS];
+    let c = &mut c[..segments(n).0];
+    segment_sums(x, n, real, nu, c);
+    width_from_sums(c, n, noise)
+}
+
+/// Line width (FWHM, bins of N) from the demodulated sums `c` of consecutive segments of
+/// L = n / c.len() samples of one block of `n` (see [`segments`]).
+///
+/// The phase differences Δ of consecutive segment sums scatter, about their mean (the
+/// residual frequency: the demodulation need not be at the line's exact frequency), with
+/// variance (2/3)·D·L + (the two segments' phase noise), where D = 2πΓ/N is the phase-walk
+/// variance per sample of a line of FWHM Γ bins. The noise term of segment s is L·σ²/(2·P_s)
+/// with P_s its signal power, so Γ = (var Δ − noise)·3/(2L)·N/(2π).
+///
+/// Returns the width and its noise variance (bins²; the variance of a sample variance of
+/// S−1 values, 2/(S−2) of its square, without the width's own share). Unclamped: noise
+/// makes it scatter about the true width (and below zero for a pure tone), so averages
+/// over blocks stay unbiased; clamp before display.
+pub fn width_from_sums(c: &[Complex64], n: usize, noise: f64) -> (f64, f64) {
+    let segs = c.len();
+    if segs < 3 {
+        return (f64::NAN, f64::NAN);
+    }
+    let l = n / segs;
     // Mean phase step (the residual frequency), then the scatter about it.
-    let mean: num_complex::Complex64 = c.windows(2).map(|p| p[1] * p[0].conj()).sum();
+    let mean: Complex64 = c.windows(2).map(|p| p[1] * p[0].conj()).sum();
     if mean.norm().is_nan() || mean.norm() <= 0.0 {
         return (f64::NAN, f64::NAN);
     }
@@ -70,7 +97,7 @@ pub fn width_bins(x: &[f32], n: usize, real: bool, nu: f64, noise: f64) -> (f64,
     let lf = l as f64;
     let floor = lf * noise;
     let (mut var, mut nv) = (0.0, 0.0);
-    let seg_noise = |p: &num_complex::Complex64| {
+    let seg_noise = |p: &Complex64| {
         // Phase variance of a segment sum: (L σ²/2) / signal power; a segment with less
         // signal than noise has no usable phase (uniform phase: π²/3).
         let sig = p.norm_sqr() - floor;
