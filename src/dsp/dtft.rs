@@ -21,13 +21,16 @@
 use num_complex::Complex64;
 use std::f64::consts::PI;
 
+use super::simd::{Isa, Kernel};
+
 /// Row length of the matrix view of a block.
 pub const L: usize = 32;
 
-/// f32 lanes of one SSE register: the row kernel works on groups of `V` values; its six
-/// accumulators (re, im of three frequencies) and one data register fit the 16 SSE
-/// registers of the baseline x86-64 target with the phasors read from memory.
-const V: usize = 4;
+/// f32 lanes of one AVX register (two SSE registers): the row kernel works on groups of
+/// `V` values; its six accumulators (re, im of three frequencies) and one data register fit
+/// the 16 registers of either with the phasors read from memory. It runs through
+/// [`Isa::run`] (AVX2 where the CPU has it).
+const V: usize = 8;
 
 /// Groups of [`V`] values in one row of interleaved I/Q (the longest row).
 const G_MAX: usize = 2 * L / V;
@@ -44,9 +47,11 @@ type ColTables = [[[f32; V]; G_MAX]; 2 * NF];
 /// The 2·NF sums of one row as [`V`] lane partials (see [`row_sums`]).
 type RowSums = [[f32; V]; 2 * NF];
 
-/// Σ of the lane partials of one row sum, in f64.
+/// Σ of the lane partials of one row sum: a tree of f32 additions (three deep, so a row's
+/// sum is no less accurate than a 32-term sequential f32 sum), as f64.
 fn lanes(v: &[f32; V]) -> f64 {
-    v.iter().map(|&x| f64::from(x)).sum()
+    let h = [v[0] + v[4], v[1] + v[5], v[2] + v[6], v[3] + v[7]];
+    f64::from((h[0] + h[2]) + (h[1] + h[3]))
 }
 
 /// Σ_{n=0}^{N−1} e^{j2πμn/N}: the (unnormalised) Dirichlet kernel at μ bins.
@@ -79,8 +84,12 @@ pub struct Dtft {
     /// Scratch: per row, the 2·NF row sums (re, im per frequency) of the last evaluation,
     /// each still as [`V`] lane partial sums.
     rows: Vec<RowSums>,
+    /// Scratch: per row, its term of X(ν) in the last evaluation (the row's samples
+    /// demodulated by ν and summed), for [`Dtft::segment_sums`].
+    centre: Vec<Complex64>,
     /// Scratch: the column phasor tables of the last evaluation.
     col: ColTables,
+    isa: Isa,
 }
 
 /// w^0..w^(len−1) into `out`, w = e^{-j2π·step}: eight interleaved recursions (so the
@@ -100,21 +109,43 @@ fn phasor_sequence(step: f64, out: &mut [Complex64]) {
 }
 
 /// out[a][k] = Σ_j rows[a][j] · col[k][j] over the G groups of a row, per lane: the 2·NF
-/// row sums of every row as lane partials (f32: a lane sums 8 or 16 values, ~1e-7
+/// row sums of every row as lane partials (f32: a lane sums 4 or 8 values, ~1e-7
 /// relative error). The accumulators of one row stay in registers. The lanes are added
 /// later, in f64: adding them here turned the whole kernel into scalar code.
+struct RowSumsKernel<'a, const G: usize> {
+    x: &'a [f32],
+    col: &'a ColTables,
+    out: &'a mut [RowSums],
+}
+
+impl<const G: usize> Kernel for RowSumsKernel<'_, G> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        row_sums::<G>(self.x, self.col, self.out)
+    }
+}
+
+#[inline(always)]
 fn row_sums<const G: usize>(x: &[f32], col: &ColTables, out: &mut [RowSums]) {
     let rows = x.as_chunks::<V>().0.as_chunks::<G>().0;
+    // Six named accumulators, not an array of six looped over: with the array, LLVM made
+    // the loop over the six the innermost one (scalar code, accumulators on the stack).
     for (row, o) in rows.iter().zip(out.iter_mut()) {
-        let mut acc = [[0.0f32; V]; 2 * NF];
+        let [mut a0, mut a1, mut a2, mut a3, mut a4, mut a5] = [[0.0f32; V]; 2 * NF];
         for (g, xv) in row.iter().enumerate() {
-            for (ak, ck) in acc.iter_mut().zip(col) {
-                for i in 0..V {
-                    ak[i] += xv[i] * ck[g][i];
-                }
+            let (c0, c1, c2) = (&col[0][g], &col[1][g], &col[2][g]);
+            let (c3, c4, c5) = (&col[3][g], &col[4][g], &col[5][g]);
+            for i in 0..V {
+                a0[i] += xv[i] * c0[i];
+                a1[i] += xv[i] * c1[i];
+                a2[i] += xv[i] * c2[i];
+                a3[i] += xv[i] * c3[i];
+                a4[i] += xv[i] * c4[i];
+                a5[i] += xv[i] * c5[i];
             }
         }
-        *o = acc;
+        *o = [a0, a1, a2, a3, a4, a5];
     }
 }
 
@@ -137,7 +168,9 @@ impl Dtft {
             half_col,
             row0: vec![Complex64::new(0.0, 0.0); rows],
             rows: vec![[[0.0; V]; 2 * NF]; rows],
+            centre: vec![Complex64::new(0.0, 0.0); rows],
             col: [[[0.0; V]; G_MAX]; 2 * NF],
+            isa: Isa::default(),
         }
     }
 
@@ -169,13 +202,16 @@ impl Dtft {
     }
 
     /// Σ_a (row phasor of frequency f at row a) · r_a(ν_f) for the three frequencies, in f64.
-    fn combine(&self) -> [Complex64; NF] {
+    /// Keeps each row's term of X(ν) in `centre`.
+    fn combine(&mut self) -> [Complex64; NF] {
         let mut out = [Complex64::new(0.0, 0.0); NF];
-        for ((r, p), h) in self.rows.iter().zip(&self.row0).zip(&self.half_row) {
-            let ph = [p * h.conj(), *p, p * h];
-            for (f, o) in out.iter_mut().enumerate() {
-                *o += ph[f] * Complex64::new(lanes(&r[2 * f]), lanes(&r[2 * f + 1]));
-            }
+        let rows = self.rows.iter().zip(&self.row0).zip(&self.half_row);
+        for (((r, p), h), c) in rows.zip(self.centre.iter_mut()) {
+            let sum = |f: usize| Complex64::new(lanes(&r[2 * f]), lanes(&r[2 * f + 1]));
+            *c = p * sum(1);
+            out[0] += p * h.conj() * sum(0);
+            out[1] += *c;
+            out[2] += p * h * sum(2);
         }
         out
     }
@@ -184,7 +220,11 @@ impl Dtft {
     /// (`x.len() == padded_len(n)`, zero tail), ν in bins.
     pub fn eval_real(&mut self, x: &[f32], nu: f64) -> [Complex64; NF] {
         self.prepare(nu, false);
-        row_sums::<{ L / V }>(x, &self.col, &mut self.rows);
+        self.isa.run(RowSumsKernel::<{ L / V }> {
+            x,
+            col: &self.col,
+            out: &mut self.rows,
+        });
         self.combine()
     }
 
@@ -192,7 +232,11 @@ impl Dtft {
     /// `x.len() == 2·padded_len(n)`, zero tail.
     pub(crate) fn eval_complex(&mut self, x: &[f32], nu: f64) -> [Complex64; NF] {
         self.prepare(nu, true);
-        row_sums::<{ 2 * L / V }>(x, &self.col, &mut self.rows);
+        self.isa.run(RowSumsKernel::<{ 2 * L / V }> {
+            x,
+            col: &self.col,
+            out: &mut self.rows,
+        });
         self.combine()
     }
 
@@ -204,13 +248,8 @@ impl Dtft {
         if per == 0 || out.len() * per > self.rows.len() {
             return false;
         }
-        let rows = self.rows.chunks_exact(per).zip(self.row0.chunks_exact(per));
-        for (o, (r, p)) in out.iter_mut().zip(rows) {
-            *o = r
-                .iter()
-                .zip(p)
-                .map(|(r, p)| p * Complex64::new(lanes(&r[2]), lanes(&r[3])))
-                .sum();
+        for (o, c) in out.iter_mut().zip(self.centre.chunks_exact(per)) {
+            *o = c.iter().sum();
         }
         true
     }

@@ -14,6 +14,7 @@ use super::config::{EstimatorConfig, EstimatorKind, Window};
 use super::dtft::{dirichlet, padded_len, Dtft, L as DTFT_ROW};
 use super::interp::{crlb_var_hz2, jacobsen, three_bin_offset};
 use super::line::{self, KAPPA};
+use super::simd::{Isa, Kernel};
 use super::DspError;
 use crate::sampling::SamplingMode;
 
@@ -168,11 +169,13 @@ pub trait Sample: Copy {
     fn to_f32(self) -> f32;
 }
 impl Sample for i16 {
+    #[inline(always)]
     fn to_f32(self) -> f32 {
         self as f32
     }
 }
 impl Sample for f32 {
+    #[inline(always)]
     fn to_f32(self) -> f32 {
         self
     }
@@ -180,12 +183,14 @@ impl Sample for f32 {
 /// A little-endian i16 as it lies in a record's bytes (`bytes.as_chunks::<2>()`), so a
 /// record's samples load with no decode pass of their own.
 impl Sample for [u8; 2] {
+    #[inline(always)]
     fn to_f32(self) -> f32 {
         f32::from(i16::from_le_bytes(self))
     }
 }
 /// A little-endian f32 as it lies in a record's bytes (`bytes.as_chunks::<4>()`).
 impl Sample for [u8; 4] {
+    #[inline(always)]
     fn to_f32(self) -> f32 {
         f32::from_le_bytes(self)
     }
@@ -280,6 +285,7 @@ pub struct BeamEstimator {
     pad: usize,
     /// Smoothed line width (bins) and its noise variance (bins²), over recent blocks.
     width: WidthTrack,
+    isa: Isa,
 }
 
 /// Smoothed line width and the variance of that smoothed value: a running mean over the
@@ -408,6 +414,7 @@ impl BeamEstimator {
             spec_len,
             pad,
             width: WidthTrack::default(),
+            isa: Isa::default(),
         })
     }
 
@@ -519,11 +526,12 @@ impl BeamEstimator {
         }
         let row = self.cfg.n * self.s;
         let stride = self.pad * self.s;
-        for (dst, src) in self.time.chunks_exact_mut(stride).zip(x.chunks_exact(row)) {
-            for (d, v) in dst.iter_mut().zip(src) {
-                *d = v.to_f32();
-            }
-        }
+        self.isa.run(Load {
+            time: &mut self.time,
+            x,
+            row,
+            stride,
+        });
         self.check_and_finish(expected)
     }
 
@@ -542,16 +550,16 @@ impl BeamEstimator {
         got + x.count()
     }
 
-    /// Validate the loaded block (`got` values were given) and estimate.
+    /// Validate the loaded block (`got` values were given) and estimate; the loops over the
+    /// samples and the spectrum run with the best instruction set ([`Isa::run`]).
     fn check_and_finish(&mut self, got: usize) -> Estimate {
-        match self.check(got) {
-            Ok(()) => self.finish(),
-            Err(why) => Estimate::rejected(why, self.sign_assumed()),
-        }
+        let isa = self.isa;
+        isa.run(CheckAndFinish { est: self, got })
     }
 
     /// Check length, NaN, clipping and dropout of the block loaded into `time`, and record
     /// each sub-block's energy and sum, in one pass over the samples.
+    #[inline(always)]
     fn check(&mut self, got: usize) -> Result<(), Invalid> {
         let expected = self.block_values();
         if got != expected {
@@ -568,6 +576,7 @@ impl BeamEstimator {
             // Per segment: Σ|x|², Σx (at most 64 segments, validated). For I/Q the values are
             // interleaved, so Σ|x|² = Σ(I² + Q²) and clipped I and Q values count separately.
             let mut seg = [(0.0f64, 0.0f64); 64];
+            let seg = &mut seg[..nseg];
             for (st, part) in seg.iter_mut().zip(block[..n * s].chunks_exact(seg_len * s)) {
                 let (e, sum, c) = lane_stats(part, clip, s == 1);
                 // NaN or ±inf anywhere in the segment makes its energy non-finite.
@@ -577,7 +586,6 @@ impl BeamEstimator {
                 *st = (e, sum);
                 clipped += c;
             }
-            let seg = &seg[..nseg];
             let energy: f64 = seg.iter().map(|s| s.0).sum();
             let sum: f64 = seg.iter().map(|s| s.1).sum();
             // Real input: AC energy of each segment about the *block* mean (a DC offset is no
@@ -608,6 +616,7 @@ impl BeamEstimator {
     }
 
     /// FFT every sub-block, average the band power, find the peak, interpolate, validate.
+    #[inline(always)]
     fn finish(&mut self) -> Estimate {
         let sign_assumed = self.sign_assumed();
         if self.fft_all().is_err() {
@@ -747,6 +756,7 @@ impl BeamEstimator {
         crlb_var_hz2(n as f64, n, snr, self.cfg.direction.is_real())
     }
 
+    #[inline(always)]
     fn fft_all(&mut self) -> Result<(), realfft::FftError> {
         let n = self.cfg.n;
         let (lo, _) = self.band_bins;
@@ -898,12 +908,52 @@ impl BeamEstimator {
     }
 }
 
+/// The checks and the estimate of a loaded block, as one [`Kernel`].
+struct CheckAndFinish<'a> {
+    est: &'a mut BeamEstimator,
+    got: usize,
+}
+
+impl Kernel for CheckAndFinish<'_> {
+    type Output = Estimate;
+    #[inline(always)]
+    fn run(self) -> Estimate {
+        match self.est.check(self.got) {
+            Ok(()) => self.est.finish(),
+            Err(why) => Estimate::rejected(why, self.est.sign_assumed()),
+        }
+    }
+}
+
+/// Samples → the sub-block buffers as f32 (`row` values of `x` into each `stride` of
+/// `time`), as a [`Kernel`].
+struct Load<'a, T> {
+    time: &'a mut [f32],
+    x: &'a [T],
+    row: usize,
+    stride: usize,
+}
+
+impl<T: Sample> Kernel for Load<'_, T> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        let rows = self.x.chunks_exact(self.row);
+        for (dst, src) in self.time.chunks_exact_mut(self.stride).zip(rows) {
+            for (d, v) in dst.iter_mut().zip(src) {
+                *d = v.to_f32();
+            }
+        }
+    }
+}
+
 /// f32 lanes of the vectorised helpers below (two SSE registers / one AVX register).
 const LANES: usize = 8;
 
 /// Σ f(v) over `chunks`, accumulated in [`LANES`] f32 lanes, total in f64. One quantity per
 /// loop: the SLP vectoriser turns the lanes into whole registers only when a loop
 /// accumulates a single array (fusing Σv² and Σv in one loop came out as scalar code).
+#[inline(always)]
 fn lane_sum(chunks: &[[f32; LANES]], f: impl Fn(f32) -> f32) -> f64 {
     let mut acc = [0.0f32; LANES];
     for ch in chunks {
@@ -917,6 +967,7 @@ fn lane_sum(chunks: &[[f32; LANES]], f: impl Fn(f32) -> f32) -> f64 {
 /// (Σv², Σv, #|v| ≥ clip) of a segment (Σv only `with_sum`, else 0): float sums in [`LANES`] f32 lanes so they vectorise
 /// (segments are short: f32 partial sums keep ~1e-7 relative accuracy), totals in f64; the
 /// count is an exact integer reduction.
+#[inline(always)]
 fn lane_stats(v: &[f32], clip: f32, with_sum: bool) -> (f64, f64, usize) {
     let (chunks, rest) = v.as_chunks::<LANES>();
     let mut energy = lane_sum(chunks, |x| x * x);
@@ -936,6 +987,7 @@ fn lane_stats(v: &[f32], clip: f32, with_sum: bool) -> (f64, f64, usize) {
 }
 
 /// p = |c|² (or p += |c|² when `add`) over the common length of `p` and `c`.
+#[inline(always)]
 fn add_power(p: &mut [f32], c: &[Complex<f32>], add: bool) {
     if add {
         for (p, c) in p.iter_mut().zip(c) {
@@ -951,6 +1003,7 @@ fn add_power(p: &mut [f32], c: &[Complex<f32>], add: bool) {
 /// Index of the first largest value of `p` (0 for an empty slice or when no value
 /// exceeds −∞, e.g. all NaN), as a sequential scan with `>` would give: the maximum in
 /// [`LANES`] lanes (vectorises), then the first chunk holding it, scanned.
+#[inline(always)]
 fn argmax(p: &[f32]) -> usize {
     let (chunks, rest) = p.as_chunks::<LANES>();
     let mut m = [f32::NEG_INFINITY; LANES];

@@ -108,9 +108,14 @@ pub fn width_from_sums(c: &[Complex64], n: usize, noise: f64) -> (f64, f64) {
         }
     };
     for p in c.windows(2) {
-        let d = (p[1] * p[0].conj() * rot).arg();
+        let z = p[1] * p[0].conj() * rot;
+        let d = atan2(z.im, z.re);
         var += d * d;
-        nv += seg_noise(&p[0]) + seg_noise(&p[1]);
+    }
+    // Each step takes the phase noise of both its segments: the inner ones count twice.
+    for (s, p) in c.iter().enumerate() {
+        let weight = if s == 0 || s + 1 == segs { 1.0 } else { 2.0 };
+        nv += weight * seg_noise(p);
     }
     let k = (segs - 1) as f64;
     // One degree of freedom goes to the mean.
@@ -123,6 +128,41 @@ pub fn width_from_sums(c: &[Complex64], n: usize, noise: f64) -> (f64, f64) {
     let scale = 3.0 / (2.0 * lf) * n as f64 / (2.0 * std::f64::consts::PI);
     let g = (v - noise_part) * scale;
     (g, 2.0 / (k - 1.0) * (noise_part * scale).powi(2))
+}
+
+/// atan2(y, x) in (−π, π], within 1e-10 rad of `f64::atan2` (tested), without a libm call:
+/// the width takes 15 per block, and libm's correctly rounded one cost as much as the rest
+/// of the width. Octant reduction to |u| ≤ tan(π/8), then the odd Taylor series of atan to
+/// u²³ (remainder < tan(π/8)²⁵/25 ≈ 1e-11). atan2(0, 0) = 0; NaN in, NaN out.
+fn atan2(y: f64, x: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+    let (ax, ay) = (x.abs(), y.abs());
+    let steep = ay > ax;
+    let (mn, mx) = if steep { (ax, ay) } else { (ay, ax) };
+    if mx == 0.0 {
+        return if x.is_sign_negative() {
+            PI.copysign(y)
+        } else {
+            0.0f64.copysign(y)
+        };
+    }
+    let t = mn / mx;
+    let (u, base) = if t > 0.414_213_562_373_095_1 {
+        ((t - 1.0) / (t + 1.0), FRAC_PI_4)
+    } else {
+        (t, 0.0)
+    };
+    let u2 = u * u;
+    // Σ_{k=0}^{11} (−1)^k u^{2k+1} / (2k+1), by Horner from the highest term.
+    let mut p = 0.0;
+    for k in (0..12).rev() {
+        let c = if k % 2 == 0 { 1.0 } else { -1.0 } / f64::from(2 * k + 1);
+        p = p * u2 + c;
+    }
+    let r = base + u * p;
+    let r = if steep { FRAC_PI_2 - r } else { r };
+    let r = if x < 0.0 { PI - r } else { r };
+    r.copysign(y)
 }
 
 /// The line in the averaged band power `p` (one value per band bin) around index `peak`.
@@ -141,6 +181,7 @@ pub struct LinePower {
 /// the whole circle, −fs/2 .. fs/2), the window wraps around the ends of `p` and the centroid
 /// may lie below 0 or at/above `p.len()` (the caller wraps it); otherwise the window is cut
 /// at the ends.
+#[inline(always)]
 pub fn line_power(p: &[f32], peak: usize, half: usize, noise: f64, circular: bool) -> LinePower {
     let (mut w, mut wk) = (0.0, 0.0);
     for (k, v) in window(p, peak, half, circular) {
@@ -157,6 +198,7 @@ pub fn line_power(p: &[f32], peak: usize, half: usize, noise: f64, circular: boo
 
 /// Noise power per bin: the mean of `p` outside `peak ± half` (0 if nothing is outside);
 /// `circular` as in [`line_power`].
+#[inline(always)]
 pub fn noise_floor(p: &[f32], peak: usize, half: usize, circular: bool) -> f64 {
     let (mut n, mut inside) = (0usize, 0.0);
     for (_, v) in window(p, peak, half, circular) {
@@ -190,6 +232,7 @@ fn window(
     (lo..=hi).map(move |k| (k, p[k.rem_euclid(len) as usize]))
 }
 
+#[inline(always)]
 fn sum(p: &[f32]) -> f64 {
     let (chunks, rest) = p.as_chunks::<LANES>();
     let mut acc = [0.0f32; LANES];
@@ -260,6 +303,37 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn atan2_matches_std() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let mut worst: f64 = 0.0;
+        for i in 0..200_000 {
+            // Every octant, small and large magnitudes, and the axes and diagonals exactly.
+            let (y, x) = match i % 4 {
+                0 => (rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)),
+                1 => (rng.random_range(-1e-6..1e-6), rng.random_range(-1e3..1e3)),
+                2 => {
+                    let a: f64 = rng.random_range(-PI..PI);
+                    (a.sin(), a.cos())
+                }
+                _ => {
+                    let k = f64::from(i % 16) * PI / 8.0 - PI;
+                    (k.sin(), k.cos())
+                }
+            };
+            let (got, want) = (atan2(y, x), y.atan2(x));
+            // The branch cut: ±π are the same angle.
+            let e = (got - want).abs().min(2.0 * PI - (got - want).abs());
+            worst = worst.max(e);
+        }
+        // The series remainder is 1e-11; the rest is rounding of a dozen f64 operations.
+        assert!(worst < 1e-10, "worst error {worst:e} rad");
+        assert_eq!(atan2(0.0, 0.0), 0.0);
+        assert_eq!(atan2(0.0, -1.0), PI);
+        assert_eq!(atan2(-1.0, 0.0), -PI / 2.0);
+        assert!(atan2(f64::NAN, 1.0).is_nan() && atan2(1.0, f64::NAN).is_nan());
     }
 
     #[test]

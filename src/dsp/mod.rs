@@ -40,6 +40,7 @@ mod dtft;
 mod estimator;
 mod interp;
 mod line;
+mod simd;
 pub mod synth;
 
 pub use config::{EstimatorConfig, EstimatorKind, Sign, Window};

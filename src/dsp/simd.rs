@@ -1,0 +1,52 @@
+//! Runtime instruction-set dispatch for the DSP's hot loops, without `unsafe` in this crate.
+//!
+//! The loops are plain Rust over fixed-size lane arrays (`[f32; 8]`), which the compiler
+//! vectorises. Built for the x86-64 baseline they can only use SSE2; [`Isa::run`] runs a
+//! [`Kernel`] through `pulp::Arch::dispatch`, which calls it inside a function compiled for
+//! the best instruction set the CPU has (AVX2 on x86-64-v3), so the same source becomes
+//! 256-bit code where the CPU allows and stays SSE2 (or scalar elsewhere) where not.
+//!
+//! Results do not depend on the path taken: the kernels fix their own lane count and order
+//! of additions, and no fused multiply-add is used (Rust never contracts `a * b + c`), so
+//! AVX2 and SSE2 give the same bits.
+//!
+//! For the dispatch to reach the loop, everything between [`Kernel::run`] and the loop must
+//! be inlined into it: `run` and the helpers it calls are `#[inline(always)]`.
+
+/// A loop to run with the best instruction set (see the module doc).
+pub(crate) trait Kernel {
+    /// What the loop returns.
+    type Output;
+    /// The loop itself; implementations must be `#[inline(always)]`.
+    fn run(self) -> Self::Output;
+}
+
+/// The instruction set detected once (cheap to copy; dispatching is a match on it).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Isa(pulp::Arch);
+
+impl Default for Isa {
+    fn default() -> Self {
+        Isa(pulp::Arch::new())
+    }
+}
+
+/// Adapter from a [`Kernel`] to pulp's entry point.
+struct Run<K>(K);
+
+impl<K: Kernel> pulp::WithSimd for Run<K> {
+    type Output = K::Output;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> K::Output {
+        self.0.run()
+    }
+}
+
+impl Isa {
+    /// Run `k` compiled for the detected instruction set.
+    #[inline]
+    pub(crate) fn run<K: Kernel>(self, k: K) -> K::Output {
+        self.0.dispatch(Run(k))
+    }
+}
