@@ -181,9 +181,8 @@ impl Dtft {
         phasor_sequence(nu * L as f64 / nf, &mut self.row0);
         let mut c0 = [Complex64::new(0.0, 0.0); L];
         phasor_sequence(nu / nf, &mut c0);
-        for b in 0..L {
-            let h = self.half_col[b];
-            let c = [c0[b] * h.conj(), c0[b], c0[b] * h];
+        for (b, (&p, &h)) in c0.iter().zip(&self.half_col).enumerate() {
+            let c = [p * h.conj(), p, p * h];
             for (f, c) in c.iter().enumerate() {
                 let (re, im) = (c.re as f32, c.im as f32);
                 let (tr, ti) = (2 * f, 2 * f + 1);

@@ -6,9 +6,9 @@
 //! the best instruction set the CPU has (AVX2 on x86-64-v3), so the same source becomes
 //! 256-bit code where the CPU allows and stays SSE2 (or scalar elsewhere) where not.
 //!
-//! Results do not depend on the path taken: the kernels fix their own lane count and order
-//! of additions, and no fused multiply-add is used (Rust never contracts `a * b + c`), so
-//! AVX2 and SSE2 give the same bits.
+//! Results should not depend on the path taken: the kernels fix their own lane count and
+//! order of additions, and no fused multiply-add is used (Rust never contracts `a * b + c`),
+//! so AVX2 and SSE2 do the same operations in the same order.
 //!
 //! For the dispatch to reach the loop, everything between [`Kernel::run`] and the loop must
 //! be inlined into it: `run` and the helpers it calls are `#[inline(always)]`.
