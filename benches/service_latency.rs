@@ -108,7 +108,7 @@ fn measure(kind: &str, recs: &[Vec<u8>], n: usize) -> Latencies {
     sock.connect(("127.0.0.1", port)).expect("connect");
     let mut from_arrival = Vec::with_capacity(n);
     let mut from_send_call = Vec::with_capacity(n);
-    let warmup = 200;
+    let warmup = WARMUP;
     for i in 0..n + warmup {
         let rec = &recs[i % recs.len()];
         let t0 = Instant::now();
@@ -133,6 +133,9 @@ fn measure(kind: &str, recs: &[Vec<u8>], n: usize) -> Latencies {
     }
 }
 
+/// Records sent before the measured ones.
+const WARMUP: usize = 200;
+
 fn pct(v: &[Duration], p: f64) -> f64 {
     let i = ((v.len() as f64 - 1.0) * p).round() as usize;
     v[i].as_secs_f64() * 1e6
@@ -148,7 +151,9 @@ fn main() {
         ("doppler", "Doppler record (3 beams)"),
         ("samples", "3 × 1024 I/Q ci16 samples"),
     ] {
-        let recs = records(kind, 64);
+        // One record per send, never replayed: a record repeated makes the head clock jump
+        // back, which the service treats as a clock fault (issue 25) and sends nothing for.
+        let recs = records(kind, n + WARMUP);
         let alone = pipeline_alone(&recs, n);
         let lat = measure(kind, &recs, n);
         let a = &lat.from_arrival;

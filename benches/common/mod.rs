@@ -6,8 +6,13 @@ use tldv::sim::{Scenario, Simulator};
 /// `count` records of the built-in `straight` scenario, as `output` ("samples": 3 × 1024
 /// ci16 I/Q; "doppler": Doppler records).
 pub fn records(output: &str, count: usize) -> Vec<Vec<u8>> {
-    let text = include_str!("../../config/scenarios/straight.toml")
+    let mut text = include_str!("../../config/scenarios/straight.toml")
         .replace("output = \"samples\"", &format!("output = \"{output}\""));
+    // The scenario runs 5 s at 1000 records/s: longer when more records are asked for.
+    if count > 4_900 {
+        let s = format!("duration_s = {:.1} ", count as f64 / 1000.0 + 1.0);
+        text = text.replace("duration_s = 5.0 ", &s);
+    }
     let scenario = Scenario::from_toml_str(&text, "straight").expect("scenario");
     let mut sim = Simulator::new(&scenario).expect("sim");
     (0..count)
