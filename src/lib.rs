@@ -130,7 +130,7 @@ pub(crate) mod tools;
 pub mod tools;
 
 /// Test support (fuzz entry points, test tones): only with the `testkit` feature.
-#[cfg(feature = "testkit")]
+#[cfg(any(test, feature = "testkit"))]
 #[doc(hidden)]
 pub mod testkit;
 

@@ -11,9 +11,10 @@ use std::fmt;
 use std::sync::Arc;
 
 use super::config::{EstimatorConfig, EstimatorKind, Window};
-use super::dtft::{dirichlet, padded_len, Dtft};
+use super::dtft::{dirichlet, padded_len, Dtft, L as DTFT_ROW};
 use super::interp::{crlb_var_hz2, jacobsen, three_bin_offset};
 use super::line::{self, KAPPA};
+use super::simd::{Isa, Kernel};
 use super::DspError;
 use crate::head::sampling::SamplingMode;
 
@@ -135,9 +136,11 @@ pub struct Estimate {
     /// last blocks when it is significant ([`BeamEstimator::line_width_hz`]); for σ
     /// propagation.
     pub sigma_hz: Option<f64>,
-    /// This block's line width (Lorentzian FWHM, Hz) from the lag correlation of the samples.
-    /// Unclamped: noise scatters it about the true width, below 0 for a pure tone, so that
-    /// averages stay unbiased; clamp it for display.
+    /// This block's line width (Lorentzian FWHM, Hz) from the phase walk of the samples,
+    /// never negative: noise scatters the raw estimate about the true width, below 0 for a
+    /// pure tone, and a negative width is that noise, not a measurement, so it is reported
+    /// as 0. The width smoothed over blocks ([`BeamEstimator::line_width_hz`], the one σ
+    /// uses) is fed the unclamped values, so that its average stays unbiased.
     pub line_width_hz: Option<f64>,
     /// Detection SNR in dB of the line's power integrated over its width (same convention
     /// as `block_snr_db`, which is the power at the fitted tone only). The validity gate uses
@@ -166,11 +169,13 @@ pub trait Sample: Copy {
     fn to_f32(self) -> f32;
 }
 impl Sample for i16 {
+    #[inline(always)]
     fn to_f32(self) -> f32 {
         self as f32
     }
 }
 impl Sample for f32 {
+    #[inline(always)]
     fn to_f32(self) -> f32 {
         self
     }
@@ -178,12 +183,14 @@ impl Sample for f32 {
 /// A little-endian i16 as it lies in a record's bytes (`bytes.as_chunks::<2>()`), so a
 /// record's samples load with no decode pass of their own.
 impl Sample for [u8; 2] {
+    #[inline(always)]
     fn to_f32(self) -> f32 {
         f32::from(i16::from_le_bytes(self))
     }
 }
 /// A little-endian f32 as it lies in a record's bytes (`bytes.as_chunks::<4>()`).
 impl Sample for [u8; 4] {
+    #[inline(always)]
     fn to_f32(self) -> f32 {
         f32::from_le_bytes(self)
     }
@@ -278,6 +285,7 @@ pub struct BeamEstimator {
     pad: usize,
     /// Smoothed line width (bins) and its noise variance (bins²), over recent blocks.
     width: WidthTrack,
+    isa: Isa,
 }
 
 /// Smoothed line width and the variance of that smoothed value: a running mean over the
@@ -406,6 +414,7 @@ impl BeamEstimator {
             spec_len,
             pad,
             width: WidthTrack::default(),
+            isa: Isa::default(),
         })
     }
 
@@ -517,11 +526,12 @@ impl BeamEstimator {
         }
         let row = self.cfg.n * self.s;
         let stride = self.pad * self.s;
-        for (dst, src) in self.time.chunks_exact_mut(stride).zip(x.chunks_exact(row)) {
-            for (d, v) in dst.iter_mut().zip(src) {
-                *d = v.to_f32();
-            }
-        }
+        self.isa.run(Load {
+            time: &mut self.time,
+            x,
+            row,
+            stride,
+        });
         self.check_and_finish(expected)
     }
 
@@ -540,16 +550,16 @@ impl BeamEstimator {
         got + x.count()
     }
 
-    /// Validate the loaded block (`got` values were given) and estimate.
+    /// Validate the loaded block (`got` values were given) and estimate; the loops over the
+    /// samples and the spectrum run with the best instruction set ([`Isa::run`]).
     fn check_and_finish(&mut self, got: usize) -> Estimate {
-        match self.check(got) {
-            Ok(()) => self.finish(),
-            Err(why) => Estimate::rejected(why, self.sign_assumed()),
-        }
+        let isa = self.isa;
+        isa.run(CheckAndFinish { est: self, got })
     }
 
     /// Check length, NaN, clipping and dropout of the block loaded into `time`, and record
     /// each sub-block's energy and sum, in one pass over the samples.
+    #[inline(always)]
     fn check(&mut self, got: usize) -> Result<(), Invalid> {
         let expected = self.block_values();
         if got != expected {
@@ -566,6 +576,7 @@ impl BeamEstimator {
             // Per segment: Σ|x|², Σx (at most 64 segments, validated). For I/Q the values are
             // interleaved, so Σ|x|² = Σ(I² + Q²) and clipped I and Q values count separately.
             let mut seg = [(0.0f64, 0.0f64); 64];
+            let seg = &mut seg[..nseg];
             for (st, part) in seg.iter_mut().zip(block[..n * s].chunks_exact(seg_len * s)) {
                 let (e, sum, c) = lane_stats(part, clip, s == 1);
                 // NaN or ±inf anywhere in the segment makes its energy non-finite.
@@ -575,7 +586,6 @@ impl BeamEstimator {
                 *st = (e, sum);
                 clipped += c;
             }
-            let seg = &seg[..nseg];
             let energy: f64 = seg.iter().map(|s| s.0).sum();
             let sum: f64 = seg.iter().map(|s| s.1).sum();
             // Real input: AC energy of each segment about the *block* mean (a DC offset is no
@@ -606,6 +616,7 @@ impl BeamEstimator {
     }
 
     /// FFT every sub-block, average the band power, find the peak, interpolate, validate.
+    #[inline(always)]
     fn finish(&mut self) -> Estimate {
         let sign_assumed = self.sign_assumed();
         if self.fft_all().is_err() {
@@ -635,9 +646,18 @@ impl BeamEstimator {
             amp_acc += fine.amp2;
             noise_acc += fine.noise;
             crlb_info += 1.0 / self.crlb_var_bins2(self.per_sample_snr(fine.amp2, fine.noise));
-            let stride = self.pad * self.s;
-            let x = &self.time[b * stride..(b + 1) * stride];
-            let (g, v) = line::width_bins(x, n, real, fine.nu, noise_sample);
+            // The segment sums of the width: from the row sums of the DTFT just evaluated
+            // (at the ν of the last interpolation step; the width removes the mean phase
+            // step, so a residual frequency does not matter), else from the samples.
+            let (segs, l) = line::segments(n);
+            let mut sums = [Complex64::new(0.0, 0.0); line::SEGMENTS];
+            let sums = &mut sums[..segs];
+            if l % DTFT_ROW != 0 || !self.dtft.segment_sums(l / DTFT_ROW, sums) {
+                let stride = self.pad * self.s;
+                let x = &self.time[b * stride..(b + 1) * stride];
+                line::segment_sums(x, n, real, fine.nu, sums);
+            }
+            let (g, v) = line::width_from_sums(sums, n, noise_sample);
             g_acc += g;
             g_var += v;
         }
@@ -715,7 +735,7 @@ impl BeamEstimator {
             peak_hz: opt(peak_hz),
             sign_assumed,
             sigma_hz: opt(sigma_hz),
-            line_width_hz: opt(gamma * bin),
+            line_width_hz: opt(gamma * bin).map(|w| if w > 0.0 { w } else { 0.0 }),
             line_snr_db: opt(line_snr_db),
         }
     }
@@ -736,6 +756,7 @@ impl BeamEstimator {
         crlb_var_hz2(n as f64, n, snr, self.cfg.direction.is_real())
     }
 
+    #[inline(always)]
     fn fft_all(&mut self) -> Result<(), realfft::FftError> {
         let n = self.cfg.n;
         let (lo, _) = self.band_bins;
@@ -887,12 +908,52 @@ impl BeamEstimator {
     }
 }
 
+/// The checks and the estimate of a loaded block, as one [`Kernel`].
+struct CheckAndFinish<'a> {
+    est: &'a mut BeamEstimator,
+    got: usize,
+}
+
+impl Kernel for CheckAndFinish<'_> {
+    type Output = Estimate;
+    #[inline(always)]
+    fn run(self) -> Estimate {
+        match self.est.check(self.got) {
+            Ok(()) => self.est.finish(),
+            Err(why) => Estimate::rejected(why, self.est.sign_assumed()),
+        }
+    }
+}
+
+/// Samples → the sub-block buffers as f32 (`row` values of `x` into each `stride` of
+/// `time`), as a [`Kernel`].
+struct Load<'a, T> {
+    time: &'a mut [f32],
+    x: &'a [T],
+    row: usize,
+    stride: usize,
+}
+
+impl<T: Sample> Kernel for Load<'_, T> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        let rows = self.x.chunks_exact(self.row);
+        for (dst, src) in self.time.chunks_exact_mut(self.stride).zip(rows) {
+            for (d, v) in dst.iter_mut().zip(src) {
+                *d = v.to_f32();
+            }
+        }
+    }
+}
+
 /// f32 lanes of the vectorised helpers below (two SSE registers / one AVX register).
 const LANES: usize = 8;
 
 /// Σ f(v) over `chunks`, accumulated in [`LANES`] f32 lanes, total in f64. One quantity per
 /// loop: the SLP vectoriser turns the lanes into whole registers only when a loop
 /// accumulates a single array (fusing Σv² and Σv in one loop came out as scalar code).
+#[inline(always)]
 fn lane_sum(chunks: &[[f32; LANES]], f: impl Fn(f32) -> f32) -> f64 {
     let mut acc = [0.0f32; LANES];
     for ch in chunks {
@@ -906,6 +967,7 @@ fn lane_sum(chunks: &[[f32; LANES]], f: impl Fn(f32) -> f32) -> f64 {
 /// (Σv², Σv, #|v| ≥ clip) of a segment (Σv only `with_sum`, else 0): float sums in [`LANES`] f32 lanes so they vectorise
 /// (segments are short: f32 partial sums keep ~1e-7 relative accuracy), totals in f64; the
 /// count is an exact integer reduction.
+#[inline(always)]
 fn lane_stats(v: &[f32], clip: f32, with_sum: bool) -> (f64, f64, usize) {
     let (chunks, rest) = v.as_chunks::<LANES>();
     let mut energy = lane_sum(chunks, |x| x * x);
@@ -925,6 +987,7 @@ fn lane_stats(v: &[f32], clip: f32, with_sum: bool) -> (f64, f64, usize) {
 }
 
 /// p = |c|² (or p += |c|² when `add`) over the common length of `p` and `c`.
+#[inline(always)]
 fn add_power(p: &mut [f32], c: &[Complex<f32>], add: bool) {
     if add {
         for (p, c) in p.iter_mut().zip(c) {
@@ -940,6 +1003,7 @@ fn add_power(p: &mut [f32], c: &[Complex<f32>], add: bool) {
 /// Index of the first largest value of `p` (0 for an empty slice or when no value
 /// exceeds −∞, e.g. all NaN), as a sequential scan with `>` would give: the maximum in
 /// [`LANES`] lanes (vectorises), then the first chunk holding it, scanned.
+#[inline(always)]
 fn argmax(p: &[f32]) -> usize {
     let (chunks, rest) = p.as_chunks::<LANES>();
     let mut m = [f32::NEG_INFINITY; LANES];
@@ -1028,6 +1092,69 @@ mod tests {
             }
         }
         best.0
+    }
+
+    #[test]
+    fn a_clean_tone_never_reports_a_negative_line_width() {
+        use crate::testkit::tones::{complex_tone, real_tone, sigma_for_snr};
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+        for real in [false, true] {
+            let cfg = EstimatorConfig {
+                direction: if real {
+                    SamplingMode::RealUnsigned
+                } else {
+                    SamplingMode::Iq
+                },
+                ..Default::default()
+            };
+            let Ok(mut est) = BeamEstimator::new(&cfg) else {
+                panic!("default config must be valid");
+            };
+            let mut x = vec![0.0f32; if real { 1024 } else { 2048 }];
+            // Noise-free (the `tldv estimate` case of issue 23: −0.205 Hz) and at per-sample
+            // SNR 0 and 20 dB, where the raw width of a pure tone scatters about 0.
+            let (mut zeros, mut blocks) = (0, 0);
+            for snr_db in [f64::INFINITY, 0.0, 20.0] {
+                for i in 0..100 {
+                    let f = 150.3 + 0.37 * i as f64;
+                    let s = if snr_db.is_finite() {
+                        sigma_for_snr(1000.0, snr_db, real)
+                    } else {
+                        0.0
+                    };
+                    if real {
+                        real_tone(&mut x, f, 1000.0, 0.3, s, &mut rng);
+                    } else {
+                        complex_tone(&mut x, f, 1000.0, 0.3, s, &mut rng);
+                    }
+                    let e = if real {
+                        est.estimate_real_f32(&x)
+                    } else {
+                        est.estimate_iq_f32(&x)
+                    };
+                    assert!(e.result.is_ok(), "real {real}, {snr_db} dB: {:?}", e.result);
+                    let Some(w) = e.line_width_hz else {
+                        panic!("real {real}, {snr_db} dB: no width");
+                    };
+                    // Never negative, not even −0.0 (JSON would print the sign).
+                    assert!(w >= 0.0 && w.is_sign_positive(), "{w}");
+                    zeros += usize::from(w == 0.0);
+                    blocks += 1;
+                }
+            }
+            // The clamp acts (a pure tone's raw width is negative about half the time) ...
+            assert!(
+                zeros > blocks / 5,
+                "real {real}: {zeros} of {blocks} clamped"
+            );
+            // ... but not in the smoothed width, which is fed the raw values and so still
+            // averages about 0 (its last ~16 blocks at 20 dB scatter by ≪ 0.05 bin; a
+            // clamped feed would sit above 0 by about half the per-block scatter). The
+            // width credited in σ is 0 for a pure tone.
+            assert!(est.width.mean.abs() < 0.05, "real {real}: {:?}", est.width);
+            assert_eq!(est.line_width_hz(), 0.0, "real {real}");
+        }
     }
 
     #[test]

@@ -40,6 +40,7 @@ mod dtft;
 mod estimator;
 mod interp;
 mod line;
+mod simd;
 
 pub use crate::head::sampling::Sign;
 pub use config::{EstimatorConfig, EstimatorKind, Window};
