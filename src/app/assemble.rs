@@ -181,7 +181,8 @@ pub fn send_plan(config: &Config, encoder: &GatewayEncoder) -> Result<Vec<Planne
             .get(name)
             .cloned()
             .unwrap_or_default();
-        if !o.enabled.unwrap_or(kind.default_enabled())
+        if kind.is_event()
+            || !o.enabled.unwrap_or(kind.default_enabled())
             || (kind.is_vehicle() && config.reference_points.is_empty())
         {
             continue;
@@ -247,23 +248,41 @@ fn input_scenario(name: &str) -> Result<Scenario, AssembleError> {
 /// `"iq"` (see [`crate::head::sampling`]).
 pub fn build_pipeline(config: &Config, beams: usize) -> Result<Pipeline, AssembleError> {
     let mut dsp = config.dsp.clone();
+    let s = effective_sampling(config)?;
+    dsp.direction = s.direction;
+    Ok(Pipeline::new(
+        beams,
+        dsp,
+        s.sign_pattern
+            .unwrap_or_else(|| config.input.sign_pattern.clone()),
+    ))
+}
+
+/// The sampling mode the pipeline runs with (see [`build_pipeline`]), as a recording's
+/// header carries it: what the drive recorder writes, so that its recording replays with
+/// the mode the live run used.
+pub(crate) fn effective_sampling(config: &Config) -> Result<SamplingHeader, AssembleError> {
+    let mut direction = config.dsp.direction;
     let mut signs = config.input.sign_pattern.clone();
     match &config.input.source {
         InputSource::Sim(name) => {
             let s = SamplingHeader::of_scenario(&input_scenario(name)?);
-            dsp.direction = s.direction;
+            direction = s.direction;
             if let Some(p) = s.sign_pattern {
                 signs = p;
             }
         }
         InputSource::File(path) => {
             if let Some(s) = SamplingHeader::of_recording(path)? {
-                s.apply(&mut dsp.direction, &mut signs);
+                s.apply(&mut direction, &mut signs);
             }
         }
         _ => {}
     }
-    Ok(Pipeline::new(beams, dsp, signs))
+    Ok(SamplingHeader {
+        direction,
+        sign_pattern: Some(signs),
+    })
 }
 
 /// The gateway core for a config: tracker (geometry, gating, cycle filter, info), send plan, `encoder` and
@@ -338,12 +357,37 @@ pub(crate) enum LogWrites {
     Detached,
 }
 
-/// Open the configured output.
+/// Open the configured outputs (`output.target`, one or several): each gets a queue of its
+/// own in the [`Output`], and every frame goes to each.
 pub(crate) fn open_output(config: &Config, writes: LogWrites) -> Result<Output, AssembleError> {
     let queue = config.output.queue_len;
     let retry = Duration::from_millis(config.output.retry_ms);
+    let mut output: Option<Output> = None;
+    for target in &config.output.target {
+        let (sink, reopen) = open_target(config, target, writes)?;
+        let what = target.to_string();
+        match output.as_mut() {
+            None => output = Some(Output::new(sink, reopen, queue, retry).named(&what)),
+            Some(o) => o.add_named(&what, sink, reopen),
+        }
+    }
+    output.ok_or_else(|| {
+        AssembleError::Config(ConfigError::Invalid {
+            file: config.origin.clone(),
+            key: "output.target".into(),
+            message: "needs at least one target".into(),
+        })
+    })
+}
+
+/// Open one output target: its sink and, for CAN, how to reopen it.
+fn open_target(
+    config: &Config,
+    target: &OutputTarget,
+    writes: LogWrites,
+) -> Result<(BoxSink, Option<Reopen>), AssembleError> {
     let iface = config.log.log_interface.clone();
-    let (sink, reopen): (BoxSink, Option<Reopen>) = match (&config.output.target, writes) {
+    Ok(match (target, writes) {
         (OutputTarget::Stdout, LogWrites::Detached) => (
             Box::new(DetachedLogSink::spawn(
                 Box::new(|| Ok(Box::new(std::io::stdout()) as Box<dyn std::io::Write + Send>)),
@@ -394,8 +438,7 @@ pub(crate) fn open_output(config: &Config, writes: LogWrites) -> Result<Output, 
             };
             (sink, Some(reopen))
         }
-    };
-    Ok(Output::new(sink, reopen, queue, retry))
+    })
 }
 
 fn is_fifo(p: &Path) -> bool {
@@ -450,9 +493,26 @@ pub fn run_offline_from(
     next: impl FnMut(&mut Vec<u8>) -> Option<Result<(), String>>,
     output: Output,
 ) -> Result<RunSummary, AssembleError> {
+    run_offline_at(config, next, output, None)
+}
+
+/// [`run_offline_from`] with the first record at system time `wall` (frame times and
+/// `TLDV_Time`); `None`: now.
+pub(crate) fn run_offline_at(
+    config: &Config,
+    next: impl FnMut(&mut Vec<u8>) -> Option<Result<(), String>>,
+    output: Output,
+    wall: Option<SystemTime>,
+) -> Result<RunSummary, AssembleError> {
     let (encoder, _db) = build_encoder(config)?;
     let mut pipeline = build_pipeline(config, beam_count(config)?)?;
     let base = Instant::now();
-    let core = build_core(config, encoder, output, base, SystemTime::now())?;
+    let core = build_core(
+        config,
+        encoder,
+        output,
+        base,
+        wall.unwrap_or_else(SystemTime::now),
+    )?;
     Ok(core::run_offline(&mut pipeline, core, base, next)?)
 }

@@ -24,6 +24,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::time::{SystemTime, UNIX_EPOCH};
 use thiserror::Error;
 
 /// The embedded default configuration (`config/default.toml`).
@@ -200,8 +201,9 @@ pub struct MessageOverride {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OutputConfig {
-    /// Where frames go (see [`OutputTarget::parse`]).
-    pub target: OutputTarget,
+    /// Where frames go: one target or a list (see [`OutputTarget::parse`]); every target
+    /// gets every frame, and one that fails never stops the others.
+    pub target: Targets,
     /// DBC file; the embedded `dbc/tldv.dbc` when absent.
     pub dbc: Option<PathBuf>,
     /// Frames held while the bus is busy or down; the oldest are dropped beyond it.
@@ -215,7 +217,7 @@ pub struct OutputConfig {
 impl Default for OutputConfig {
     fn default() -> Self {
         OutputConfig {
-            target: OutputTarget::Stdout,
+            target: Targets::one(OutputTarget::Stdout),
             dbc: None,
             queue_len: 256,
             retry_ms: 200,
@@ -273,6 +275,12 @@ pub struct Config {
     /// `[[reference_points]]`: up to 8 points of the vehicle body sent in `TLDV_RefPoint`.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub reference_points: Vec<ReferencePointConfig>,
+    /// `[record]`: record the drive while running (absent: no recording).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub record: Option<RecordConfig>,
+    /// `[control]`: the local command socket and the state file (absent: neither).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub control: Option<ControlConfig>,
     /// Where this config came from (not a key).
     #[serde(skip)]
     pub origin: String,
@@ -451,6 +459,221 @@ impl OutputTarget {
     }
 }
 
+/// `[record]`: the drive recorder of `tldv run` (see `crate::service::recorder`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordConfig {
+    /// The recording's path; may hold `%Y %m %d %H %M %S` (UTC). The vehicle-bus log is
+    /// `PATH.vehicle.log`.
+    pub path: String,
+    /// Start a new file when one reaches this many MB (10⁶ bytes); absent: never.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_mb: Option<u64>,
+    /// Keep only this many recordings of this run (with `max_mb`); absent: all.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keep: Option<usize>,
+}
+
+impl RecordConfig {
+    /// Check the keys: `Err((key, why))` names the key under `record.`.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        if self.path.trim().is_empty() {
+            return Err((
+                "path",
+                "is empty (a file path, e.g. /var/log/tldv/drive-%Y%m%d-%H%M%S.tldvrec)".into(),
+            ));
+        }
+        expand_pattern(&self.path, SystemTime::UNIX_EPOCH).map_err(|why| ("path", why))?;
+        if let Some(mb) = self.max_mb {
+            if !(1..=1_000_000).contains(&mb) {
+                return Err(("max_mb", format!("= {mb} must be within 1..=1000000")));
+            }
+        }
+        if let Some(k) = self.keep {
+            if k == 0 {
+                return Err((
+                    "keep",
+                    "= 0 would delete every recording; at least 1".into(),
+                ));
+            }
+            if self.max_mb.is_none() {
+                return Err((
+                    "keep",
+                    "needs `record.max_mb` (without rotation there is one file)".into(),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `path` with its time pattern expanded for `at` (UTC).
+pub fn expand_pattern(path: &str, at: SystemTime) -> Result<String, String> {
+    let secs = at.duration_since(UNIX_EPOCH).unwrap_or_default().as_secs();
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    let (y, m, d) = civil_from_days(days as i64);
+    let mut out = String::with_capacity(path.len() + 8);
+    let mut chars = path.chars();
+    while let Some(c) = chars.next() {
+        if c != '%' {
+            out.push(c);
+            continue;
+        }
+        match chars.next() {
+            Some('Y') => out.push_str(&format!("{y:04}")),
+            Some('m') => out.push_str(&format!("{m:02}")),
+            Some('d') => out.push_str(&format!("{d:02}")),
+            Some('H') => out.push_str(&format!("{:02}", rem / 3600)),
+            Some('M') => out.push_str(&format!("{:02}", rem / 60 % 60)),
+            Some('S') => out.push_str(&format!("{:02}", rem % 60)),
+            Some('%') => out.push('%'),
+            Some(o) => {
+                return Err(format!(
+                    "`%{o}` in `{path}` is not a time field (accepted: %Y %m %d %H %M %S %%)"
+                ))
+            }
+            None => return Err(format!("`{path}` ends in a lone `%` (write `%%` for one)")),
+        }
+    }
+    Ok(out)
+}
+
+/// Year, month, day of a day count since 1970-01-01 (H. Hinnant's `civil_from_days`).
+fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let y = yoe + era * 400;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (if m <= 2 { y + 1 } else { y }, m, d)
+}
+
+/// `[control]`: commands from the laptop (`tldv ctl`) and the state that survives a
+/// restart (the applied mounting calibration, the trip distance).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlConfig {
+    /// The local command socket (`tldv ctl --socket PATH`), a Unix stream socket; absent:
+    /// commands only from the CAN bus (`TLDV_Command`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub socket: Option<PathBuf>,
+    /// Its permission bits (default 0o660: the service's user and group).
+    #[serde(default = "default_control_mode")]
+    pub socket_mode: u32,
+    /// Where the applied calibration and the trip distance are kept (written atomically);
+    /// absent: not kept over a restart.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub state_file: Option<PathBuf>,
+}
+
+fn default_control_mode() -> u32 {
+    0o660
+}
+
+/// `output.target`: one [`OutputTarget`] (`target = "can0"`) or several (`target = ["can0",
+/// "log:/var/log/tldv/drive.log"]`). Never empty; the first is the primary one (its sent
+/// count is the summary's). Written back as a string when there is one target, so a config
+/// with one target keeps its `TLDV_Info.ConfigHash`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Targets(Vec<OutputTarget>);
+
+impl Targets {
+    /// One target.
+    pub fn one(t: OutputTarget) -> Self {
+        Targets(vec![t])
+    }
+
+    /// Several targets; an error when `ts` is empty or names one target twice.
+    pub fn new(ts: Vec<OutputTarget>) -> Result<Self, String> {
+        if ts.is_empty() {
+            return Err("needs at least one target (a CAN interface, log:PATH or log:-)".into());
+        }
+        for (i, t) in ts.iter().enumerate() {
+            if ts[..i].contains(t) {
+                return Err(format!("`{t}` is given twice"));
+            }
+        }
+        if ts.iter().filter(|t| **t == OutputTarget::Stdout).count() > 1 {
+            return Err("`log:-` (stdout) can be given once".into());
+        }
+        Ok(Targets(ts))
+    }
+
+    /// The targets, primary first.
+    pub fn iter(&self) -> std::slice::Iter<'_, OutputTarget> {
+        self.0.iter()
+    }
+
+    /// Number of targets (≥ 1).
+    pub fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    /// Always `false` (a `Targets` is never empty); for clippy's `len_without_is_empty`.
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+}
+
+impl<'a> IntoIterator for &'a Targets {
+    type Item = &'a OutputTarget;
+    type IntoIter = std::slice::Iter<'a, OutputTarget>;
+    fn into_iter(self) -> Self::IntoIter {
+        self.0.iter()
+    }
+}
+
+/// The config-file form, comma-separated (`can0, log:/tmp/drive.log`).
+impl std::fmt::Display for Targets {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        for (i, t) in self.0.iter().enumerate() {
+            if i > 0 {
+                f.write_str(", ")?;
+            }
+            write!(f, "{t}")?;
+        }
+        Ok(())
+    }
+}
+
+impl Serialize for Targets {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self.0.as_slice() {
+            [one] => one.serialize(s),
+            many => many.serialize(s),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Targets {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Form {
+            One(String),
+            Many(Vec<String>),
+        }
+        let many = match Form::deserialize(d).map_err(|_| {
+            serde::de::Error::custom(
+                "output.target: expected a string (`can0`, `log:PATH`, `log:-`) or a list of them",
+            )
+        })? {
+            Form::One(s) => vec![s],
+            Form::Many(v) => v,
+        };
+        let ts = many
+            .into_iter()
+            .map(OutputTarget::try_from)
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(serde::de::Error::custom)?;
+        Targets::new(ts).map_err(|e| serde::de::Error::custom(format!("output.target: {e}")))
+    }
+}
+
 impl Config {
     /// Parse TOML text; `origin` names the file in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
@@ -580,6 +803,21 @@ impl Config {
                 );
             }
         }
+        if let Some(r) = &self.record {
+            r.validate()
+                .map_err(|(key, why)| self.invalid(&format!("record.{key}"), why))?;
+        }
+        if let Some(c) = &self.control {
+            if c.socket.as_ref().is_some_and(|s| s.as_os_str().is_empty()) {
+                return Err(self.invalid("control.socket", "is empty (a path, e.g. /run/tldv/ctl)"));
+            }
+            if c.socket_mode > 0o777 {
+                return Err(self.invalid(
+                    "control.socket_mode",
+                    format!("{:#o} is not a permission mode (e.g. 0o660)", c.socket_mode),
+                ));
+            }
+        }
         self.mounting()?;
         self.reference_points()?;
         self.vehicle_config()
@@ -625,8 +863,11 @@ impl Config {
     /// every run, whatever log file or interface it writes to.
     pub(crate) fn hash32(&self) -> u32 {
         let mut hashed = self.clone();
-        hashed.output.target = OutputTarget::Stdout;
+        hashed.output.target = Targets::one(OutputTarget::Stdout);
         hashed.log = LogConfig::default();
+        // Where the drive is recorded and commanded from is not what the bus says either.
+        hashed.record = None;
+        hashed.control = None;
         // The hash is of the text with an empty target, as it was while the target was a
         // plain string: every config keeps the hash an ECU may have learnt for it.
         let text = toml::to_string(&hashed).unwrap_or_default().replacen(
@@ -706,7 +947,7 @@ mod tests {
     fn embedded_default_is_valid_and_runs_the_simulator_to_stdout() {
         let c = Config::embedded_default().unwrap();
         assert!(matches!(c.input.source, InputSource::Sim(_)));
-        assert_eq!(c.output.target, OutputTarget::Stdout);
+        assert_eq!(c.output.target, Targets::one(OutputTarget::Stdout));
     }
 
     #[test]
@@ -805,7 +1046,7 @@ mod tests {
     fn config_hash_ignores_where_frames_go_but_not_what_they_say() {
         let a = Config::embedded_default().unwrap();
         let mut b = a.clone();
-        b.output.target = OutputTarget::LogFile("/tmp/elsewhere.log".into());
+        b.output.target = Targets::one(OutputTarget::LogFile("/tmp/elsewhere.log".into()));
         b.log.summary_interval_s = 0;
         assert_eq!(a.hash32(), b.hash32());
         b.geometry.alpha_deg += 1.0;
@@ -836,5 +1077,96 @@ mod tests {
             OutputTarget::LogFile("/tmp/x.log".into())
         );
         assert!(OutputTarget::parse("this-name-is-far-too-long").is_err());
+    }
+
+    /// `output.target` takes a string or a list; a list is every target in order; bad
+    /// lists are errors naming the key.
+    #[test]
+    fn output_target_is_a_string_or_a_list() {
+        let one = Config::from_toml("[output]\ntarget = \"vcan0\"\n", "x.toml").unwrap();
+        assert_eq!(
+            one.output.target,
+            Targets::one(OutputTarget::Can("vcan0".into()))
+        );
+        let two = Config::from_toml(
+            "[output]\ntarget = [\"vcan0\", \"log:/tmp/d.log\"]\n",
+            "x.toml",
+        )
+        .unwrap();
+        let ts: Vec<_> = two.output.target.iter().cloned().collect();
+        assert_eq!(
+            ts,
+            vec![
+                OutputTarget::Can("vcan0".into()),
+                OutputTarget::LogFile("/tmp/d.log".into())
+            ]
+        );
+        assert_eq!(two.output.target.to_string(), "vcan0, log:/tmp/d.log");
+        // One target serialises as the string it always was (the ConfigHash is kept).
+        assert!(toml::to_string(&one)
+            .unwrap()
+            .contains("target = \"vcan0\""));
+        for (text, needle) in [
+            ("target = []", "at least one"),
+            ("target = [\"vcan0\", \"vcan0\"]", "twice"),
+            ("target = [\"log:-\", \"-\"]", "twice"),
+            ("target = [\"vcan0\", \"log:\"]", "needs a path"),
+            ("target = 3", "a string"),
+        ] {
+            let e = Config::from_toml(&format!("[output]\n{text}\n"), "x.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("x.toml") && e.contains("output.target") && e.contains(needle),
+                "{text}: {e}"
+            );
+        }
+    }
+    #[test]
+    fn time_patterns_expand_in_utc_and_bad_ones_are_named() {
+        // 2026-12-18 08:15:07 UTC.
+        let t = UNIX_EPOCH + std::time::Duration::from_secs(1_797_581_707);
+        assert_eq!(
+            expand_pattern("/d/drive-%Y%m%d-%H%M%S%%.rec", t).unwrap(),
+            "/d/drive-20261218-081507%.rec"
+        );
+        assert_eq!(expand_pattern("a-%Y", UNIX_EPOCH).unwrap(), "a-1970");
+        assert!(expand_pattern("a%q", t).unwrap_err().contains("%q"));
+        assert!(expand_pattern("a%", t).unwrap_err().contains("lone"));
+    }
+
+    #[test]
+    fn bad_keys_are_errors_naming_the_key() {
+        for (table, key) in [
+            ("[record]\npath = \"\"", "record.path"),
+            ("[record]\npath = \"x%j\"", "record.path"),
+            ("[record]\npath = \"x\"\nmax_mb = 0", "record.max_mb"),
+            (
+                "[record]\npath = \"x\"\nmax_mb = 10\nkeep = 0",
+                "record.keep",
+            ),
+            ("[record]\npath = \"x\"\nkeep = 3", "record.keep"),
+            ("[record]\npath = \"x\"\nevery = 3", "every"),
+            ("[control]\nsocket = \"\"", "control.socket"),
+            ("[control]\nsocket_mode = 4096", "control.socket_mode"),
+        ] {
+            let e = Config::from_toml(table, "x.toml")
+                .and_then(|c| c.validate())
+                .unwrap_err();
+            let e = crate::report::chain(&e);
+            assert!(e.contains(key) && e.contains("x.toml"), "{table}: {e}");
+        }
+        let ok = Config::from_toml(
+            "[record]\npath = \"/tmp/d-%H.rec\"\nmax_mb = 100\nkeep = 3\n[control]\nsocket = \"/tmp/c\"\nstate_file = \"/tmp/s.json\"\n",
+            "x.toml",
+        )
+        .unwrap();
+        ok.validate().unwrap();
+        assert_eq!(ok.control.as_ref().unwrap().socket_mode, 0o660);
+        // Neither table changes what the bus says, so neither changes the ConfigHash.
+        assert_eq!(
+            ok.hash32(),
+            Config::from_toml("", "x.toml").unwrap().hash32()
+        );
     }
 }

@@ -3,6 +3,7 @@
 //! ```text
 //! tldv-replay head run.tldvrec --udp 127.0.0.1:5555 [--speed 2 | --fast]
 //! tldv-replay offline run.tldvrec [--config F] --out run.log      (or --out - for stdout)
+//! tldv-replay offline drive.tldvrec --vehicle-log drive.tldvrec.vehicle.log --out re.log
 //! tldv-replay can -I run.log vcan0=can0 [--speed X] [-l N|i] [-t -g MS] [-s S] [-n COUNT]
 //! tldv-replay can run.log --iface vcan0 --dry-run
 //! ```
@@ -81,6 +82,10 @@ enum Cmd {
         /// candump log to write, `-` for stdout.
         #[arg(long, value_name = "LOG|-")]
         out: String,
+        /// The vehicle bus recorded beside it (`tldv run --record` writes
+        /// REC.vehicle.log): sets `[vehicle] source = "log:FILE"`.
+        #[arg(long, value_name = "FILE")]
+        vehicle_log: Option<PathBuf>,
     },
     /// Replay a candump log onto CAN interfaces with its original timing (canplayer-like).
     Can {
@@ -173,11 +178,21 @@ fn run() -> anyhow::Result<()> {
             let s = replay_head(&rec, &udp, &mut pacer, &bar)?;
             eprintln!("tldv-replay head: {s}");
         }
-        Cmd::Offline { rec, config, out } => {
-            let config = match &config {
+        Cmd::Offline {
+            rec,
+            config,
+            out,
+            vehicle_log,
+        } => {
+            let mut config = match &config {
                 Some(p) => Config::load(p)?,
                 None => Config::embedded_default()?,
             };
+            if let Some(v) = vehicle_log {
+                let mut vc = config.vehicle.clone().unwrap_or_default();
+                vc.source = tldv::vehicle::VehicleSource::Log(v);
+                config.vehicle = Some(vc);
+            }
             let bar = progress_for(&rec, show && out != "-");
             let s = replay_offline(&rec, config, &out, &bar)?;
             eprintln!("tldv-replay offline: {s}");

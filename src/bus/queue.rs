@@ -12,8 +12,15 @@
 //! - the sink's error frames (bus-off, error passive, restarts) keep [`Output::health`]
 //!   current ([`Output::poll_health`]); a sink reopened after an outage starts error active.
 //!
-//! Other sink errors (a log file that cannot be written, a closed stdout) are returned: they
-//! end the service.
+//! - a queue that overflows while its sink is up (ENOBUFS from a full CAN transmit queue, a
+//!   log nobody reads) is logged once when the burst starts and once when it ends, with the
+//!   count; every drop is in `TLDV_Quality.FramesDropped`.
+//!
+//! Several targets (`output.target = ["can0", "log:drive.log"]`) each get a queue, a sink and
+//! a retry of their own ([`Output::add_named`]): one that is down, full or slow never holds
+//! up another. Other sink errors (a log file that cannot be written, a closed stdout) are
+//! returned and end the service when the target is the only one; with several, the failed
+//! target is logged and left, and the others go on.
 
 use super::health::BusHealth;
 use super::{BusError, FrameSink, Timestamp};
@@ -30,33 +37,46 @@ pub type Reopen = Box<dyn FnMut() -> Result<BoxSink, BusError> + Send>;
 /// Output counters.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct OutputStats {
-    /// Frames handed to the sink.
+    /// Frames handed to the sink (of the primary target, with several).
     pub sent: u64,
-    /// Frames dropped (queue full, or too old after an outage).
+    /// Frames dropped (queue full, or too old after an outage), over all targets.
     pub dropped: u64,
-    /// Times the interface went down.
+    /// Times the interface went down, over all targets.
     pub outages: u64,
 }
 
-/// Queue + sink + retry.
-pub struct Output {
+/// One target: its queue, sink, retry and counters.
+struct Lane {
+    what: String,
     sink: Option<BoxSink>,
     reopen: Option<Reopen>,
     queue: VecDeque<(Instant, Timestamp, CanFrame)>,
+    next_retry: Option<Instant>,
+    stats: OutputStats,
+    /// Failed for good (with other targets still running): no more frames.
+    failed: bool,
+    /// A burst of drops on a full queue: its start and the drops in it, logged once.
+    burst: Option<(Instant, u64)>,
+}
+
+/// Queue + sink + retry, for one target or several (each with its own queue: one that is
+/// down, full or failed never holds up another).
+pub struct Output {
+    lanes: Vec<Lane>,
     capacity: usize,
     retry: Duration,
     max_age: Duration,
-    next_retry: Option<Instant>,
-    /// Counters.
+    /// Counters (sent: the primary target's; dropped and outages: all targets').
     pub stats: OutputStats,
-    /// The CAN controller's state, from the sink's error frames.
+    /// The CAN controller's state, from the sinks' error frames.
     pub health: BusHealth,
 }
 
 impl std::fmt::Debug for Output {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Output")
-            .field("queued", &self.queue.len())
+            .field("targets", &self.lanes.len())
+            .field("queued", &self.queued())
             .field("down", &self.is_down())
             .field("stats", &self.stats)
             .finish()
@@ -67,47 +87,180 @@ impl Output {
     /// An output over `sink` holding at most `capacity` frames; `reopen` (for CAN) is called
     /// every `retry` while the interface is down.
     pub fn new(sink: BoxSink, reopen: Option<Reopen>, capacity: usize, retry: Duration) -> Self {
-        Output {
-            sink: Some(sink),
-            reopen,
-            queue: VecDeque::with_capacity(capacity.max(1)),
+        let mut o = Output {
+            lanes: Vec::new(),
             capacity: capacity.max(1),
             retry,
             max_age: Duration::from_millis(100),
-            next_retry: None,
             stats: OutputStats::default(),
             health: BusHealth::new(),
-        }
+        };
+        o.add_named("output", sink, reopen);
+        o
     }
 
-    /// Read the sink's pending error frames into [`Output::health`] (never blocks).
+    /// Another target beside the first ones, named `what` in messages, with a queue of its
+    /// own of the same capacity: every frame pushed goes to every target.
+    pub fn add_named(&mut self, what: &str, sink: BoxSink, reopen: Option<Reopen>) {
+        self.lanes.push(Lane {
+            what: what.to_string(),
+            sink: Some(sink),
+            reopen,
+            queue: VecDeque::with_capacity(self.capacity),
+            next_retry: None,
+            stats: OutputStats::default(),
+            failed: false,
+            burst: None,
+        });
+    }
+
+    /// Names the first target in messages (it is `"output"` from [`Output::new`]).
+    pub fn named(mut self, what: &str) -> Self {
+        if let Some(l) = self.lanes.first_mut() {
+            l.what = what.to_string();
+        }
+        self
+    }
+
+    /// Read the sinks' pending error frames into [`Output::health`] (never blocks).
     pub fn poll_health(&mut self, now: Instant) {
-        if let Some(sink) = self.sink.as_mut() {
-            sink.poll_health(&mut self.health, now);
+        for l in &mut self.lanes {
+            if let Some(sink) = l.sink.as_mut() {
+                sink.poll_health(&mut self.health, now);
+            }
         }
     }
 
-    /// Whether the interface is currently down.
+    /// Whether an interface is currently down.
     pub(crate) fn is_down(&self) -> bool {
-        self.next_retry.is_some()
+        self.lanes.iter().any(|l| l.next_retry.is_some())
     }
 
-    /// Frames waiting.
+    /// Frames waiting (the longest queue of all targets).
     pub fn queued(&self) -> usize {
-        self.queue.len()
+        self.lanes.iter().map(|l| l.queue.len()).max().unwrap_or(0)
     }
 
-    /// Queue one frame created at `now` with bus time `at`; drops the oldest when full.
+    /// Each target's name and counters, primary first.
+    pub fn target_stats(&self) -> Vec<(String, OutputStats, bool)> {
+        self.lanes
+            .iter()
+            .map(|l| (l.what.clone(), l.stats, l.failed))
+            .collect()
+    }
+
+    /// Queue one frame created at `now` with bus time `at` on every target; a full queue
+    /// drops its oldest.
     pub fn push(&mut self, frame: CanFrame, now: Instant, at: Timestamp) {
-        if self.queue.len() == self.capacity {
-            self.queue.pop_front();
-            self.stats.dropped += 1;
+        for l in self.lanes.iter_mut().filter(|l| !l.failed) {
+            if l.queue.len() == self.capacity {
+                l.queue.pop_front();
+                l.stats.dropped += 1;
+                if l.next_retry.is_none() {
+                    l.note_drop(now);
+                }
+            }
+            l.queue.push_back((now, at, frame));
         }
-        self.queue.push_back((now, at, frame));
+        self.sum();
     }
 
-    /// Send what the sink takes. Returns only errors that should end the service.
+    /// Send what the sinks take. Returns only errors that should end the service: with one
+    /// target its failure, with several the failure of the last one still running (a
+    /// target that fails while another runs is logged and left).
     pub fn flush(&mut self, now: Instant) -> Result<(), BusError> {
+        let several = self.lanes.len() > 1;
+        let mut result = Ok(());
+        for i in 0..self.lanes.len() {
+            if self.lanes[i].failed {
+                continue;
+            }
+            let (retry, max_age) = (self.retry, self.max_age);
+            if let Err(e) = self.lanes[i].flush(now, retry, max_age, &mut self.health) {
+                let running = self.lanes.iter().filter(|l| !l.failed).count();
+                if !several || running <= 1 {
+                    result = Err(e);
+                    break;
+                }
+                let l = &mut self.lanes[i];
+                tracing::error!(
+                    "output {} failed, the other outputs go on: {}",
+                    l.what,
+                    crate::report::chain(&e)
+                );
+                l.failed = true;
+                l.stats.dropped += l.queue.len() as u64;
+                l.queue.clear();
+            }
+        }
+        self.sum();
+        result
+    }
+
+    /// The end of a run: send what the sinks take, then close them, waiting at most
+    /// `within` for a sink that writes from a thread of its own ([`FrameSink::close`]).
+    pub fn close(&mut self, now: Instant, within: Duration) -> Result<(), BusError> {
+        self.flush(now)?;
+        let several = self.lanes.len() > 1;
+        let mut result = Ok(());
+        for l in self.lanes.iter_mut().filter(|l| !l.failed) {
+            if let Some(sink) = l.sink.as_mut() {
+                if let Err(e) = sink.close(within) {
+                    if several {
+                        tracing::error!("closing output {}: {}", l.what, crate::report::chain(&e));
+                    }
+                    if result.is_ok() {
+                        result = Err(e);
+                    }
+                }
+            }
+        }
+        // With several outputs, one that could not be closed is logged; the run still ends
+        // well if another took every frame.
+        if several && self.lanes.iter().any(|l| !l.failed) {
+            return Ok(());
+        }
+        result
+    }
+
+    fn sum(&mut self) {
+        self.stats = OutputStats {
+            sent: self.lanes.first().map_or(0, |l| l.stats.sent),
+            dropped: self.lanes.iter().map(|l| l.stats.dropped).sum(),
+            outages: self.lanes.iter().map(|l| l.stats.outages).sum(),
+        };
+    }
+
+    /// When the next retry is due, if an interface is down.
+    pub(crate) fn next_retry(&self) -> Option<Instant> {
+        self.lanes.iter().filter_map(|l| l.next_retry).min()
+    }
+}
+
+impl Lane {
+    /// A frame dropped on a full queue: the first of a burst is logged (ENOBUFS on a CAN
+    /// interface whose transmit queue is full, or a log nobody reads).
+    fn note_drop(&mut self, now: Instant) {
+        match &mut self.burst {
+            Some((_, n)) => *n += 1,
+            None => {
+                tracing::warn!(
+                    "output {}: transmit queue full (ENOBUFS or a stalled reader): the oldest \
+                     frames are dropped and counted in TLDV_Quality.FramesDropped",
+                    self.what
+                );
+                self.burst = Some((now, 1));
+            }
+        }
+    }
+
+    fn flush(
+        &mut self,
+        now: Instant,
+        retry: Duration,
+        max_age: Duration,
+        health: &mut BusHealth,
+    ) -> Result<(), BusError> {
         if let Some(at) = self.next_retry {
             if now < at {
                 return Ok(());
@@ -116,20 +269,20 @@ impl Output {
                 match reopen() {
                     Ok(s) => {
                         self.sink = Some(s);
-                        self.health.on_reopened(now);
+                        health.on_reopened(now);
                     }
                     Err(e) => {
                         tracing::debug!("reopen failed: {}", crate::report::chain(&e));
-                        self.next_retry = Some(now + self.retry);
-                        self.drop_stale(now);
+                        self.next_retry = Some(now + retry);
+                        self.drop_stale(now, max_age);
                         return Ok(());
                     }
                 }
             }
         }
-        let was_down = self.is_down();
+        let was_down = self.next_retry.is_some();
         if was_down {
-            self.drop_stale(now);
+            self.drop_stale(now, max_age);
         }
         let Some(sink) = self.sink.as_mut() else {
             return Ok(());
@@ -140,7 +293,7 @@ impl Output {
                     self.queue.pop_front();
                     self.stats.sent += 1;
                     if self.next_retry.take().is_some() {
-                        tracing::info!("CAN output resumed");
+                        tracing::info!("CAN output {} resumed", self.what);
                     }
                 }
                 Err(BusError::WouldBlock) => break,
@@ -150,10 +303,10 @@ impl Output {
                         tracing::warn!(
                             "{}; retrying every {} ms",
                             crate::report::chain(&e),
-                            self.retry.as_millis()
+                            retry.as_millis()
                         );
                     }
-                    self.next_retry = Some(now + self.retry);
+                    self.next_retry = Some(now + retry);
                     break;
                 }
                 Err(BusError::BadFrame(m)) => {
@@ -164,33 +317,27 @@ impl Output {
                 Err(e) => return Err(e),
             }
         }
+        if self.queue.is_empty() {
+            if let Some((since, n)) = self.burst.take() {
+                tracing::info!(
+                    "output {} takes frames again: {n} dropped in {:.1} s",
+                    self.what,
+                    now.saturating_duration_since(since).as_secs_f64()
+                );
+            }
+        }
         sink.flush()
     }
 
-    /// The end of a run: send what the sink takes, then close it, waiting at most `within`
-    /// for a sink that writes from a thread of its own ([`FrameSink::close`]).
-    pub fn close(&mut self, now: Instant, within: Duration) -> Result<(), BusError> {
-        self.flush(now)?;
-        match self.sink.as_mut() {
-            Some(sink) => sink.close(within),
-            None => Ok(()),
-        }
-    }
-
-    fn drop_stale(&mut self, now: Instant) {
+    fn drop_stale(&mut self, now: Instant, max_age: Duration) {
         while self
             .queue
             .front()
-            .is_some_and(|(t, _, _)| now.saturating_duration_since(*t) > self.max_age)
+            .is_some_and(|(t, _, _)| now.saturating_duration_since(*t) > max_age)
         {
             self.queue.pop_front();
             self.stats.dropped += 1;
         }
-    }
-
-    /// When the next retry is due, if the interface is down.
-    pub(crate) fn next_retry(&self) -> Option<Instant> {
-        self.next_retry
     }
 }
 
@@ -299,5 +446,41 @@ mod tests {
             "the 400 ms old frame was dropped, not sent late"
         );
         assert_eq!(out.stats.dropped, 1);
+    }
+
+    /// A sink failing for good (a full disk) or down never stops a second target.
+    #[test]
+    fn one_failing_target_never_stops_another() {
+        struct Broken;
+        impl FrameSink for Broken {
+            fn send(&mut self, _: &CanFrame, _: Timestamp) -> Result<(), BusError> {
+                Err(BusError::Io {
+                    context: "writing candump log /dev/full".into(),
+                    source: std::io::Error::from_raw_os_error(libc::ENOSPC),
+                })
+            }
+        }
+        let good = Scripted::default();
+        good.state.lock().unwrap().0 = 1000;
+        let down = Scripted::default();
+        down.state.lock().unwrap().1 = true;
+        let mut out = Output::new(Box::new(Broken), None, 8, Duration::from_millis(200))
+            .named("log:/dev/full");
+        out.add_named("vcan1", Box::new(down.clone()), None);
+        out.add_named("vcan0", Box::new(good.clone()), None);
+        let t0 = Instant::now();
+        for i in 0..20 {
+            out.push(frame(i), t0, Timestamp::default());
+            out.flush(t0).unwrap();
+        }
+        assert_eq!(good.sent_ids(), (0..20).collect::<Vec<_>>());
+        let stats = out.target_stats();
+        assert!(stats[0].2, "the broken target is marked failed");
+        assert!(!stats[2].2);
+        assert_eq!(stats[2].1.sent, 20);
+        // The lone survivor failing ends the output as a single target does.
+        let mut lone = Output::new(Box::new(Broken), None, 8, Duration::from_millis(200));
+        lone.push(frame(0), t0, Timestamp::default());
+        assert!(lone.flush(t0).is_err());
     }
 }

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result};
 use std::path::PathBuf;
-use tldv::app::config::{Config, InputSource, OutputTarget};
+use tldv::app::config::{Config, InputSource, OutputTarget, Targets};
 
 /// Config flags shared by `tldv run` and `tldv check`.
 #[derive(Debug, clap::Args)]
@@ -11,10 +11,10 @@ pub struct ConfigArgs {
     /// candump lines on stdout].
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Output: a CAN interface (`can0`, `vcan0`), `log:PATH`, or `log:-` (stdout).
-    /// Overrides `output.target`.
+    /// Output: a CAN interface (`can0`, `vcan0`), `log:PATH`, or `log:-` (stdout); give it
+    /// more than once for several outputs at once. Overrides `output.target`.
     #[arg(long, value_name = "TARGET", value_parser = OutputTarget::parse)]
-    pub output: Option<OutputTarget>,
+    pub output: Vec<OutputTarget>,
     /// Input source, overriding `input.source` (e.g. `udp://127.0.0.1:5555`, `sim:cornering`,
     /// `file:run.rec`, `can:vcan1`).
     #[arg(long, value_name = "SOURCE", value_parser = InputSource::parse)]
@@ -30,6 +30,15 @@ pub struct ConfigArgs {
 pub struct Args {
     #[command(flatten)]
     config: ConfigArgs,
+    /// Record the drive: every head record as received into PATH (a recording, as
+    /// `tldv simulate --out` writes), the vehicle-bus frames used into PATH.vehicle.log.
+    /// PATH may hold a UTC time pattern (%Y%m%d-%H%M%S). Overrides `record.path`.
+    #[arg(long, value_name = "PATH")]
+    record: Option<String>,
+    /// The local command socket for `tldv ctl` (mode `control.socket_mode`, default 0660).
+    /// Overrides `control.socket`.
+    #[arg(long, value_name = "PATH")]
+    control: Option<PathBuf>,
 }
 
 impl ConfigArgs {
@@ -39,8 +48,9 @@ impl ConfigArgs {
             Some(p) => Config::load(p)?,
             None => Config::embedded_default()?,
         };
-        if let Some(o) = &self.output {
-            c.output.target = o.clone();
+        if !self.output.is_empty() {
+            c.output.target =
+                Targets::new(self.output.clone()).map_err(|e| anyhow::anyhow!("--output: {e}"))?;
         }
         if let Some(i) = &self.input {
             c.input.source = i.clone();
@@ -77,7 +87,34 @@ async fn shutdown_signal() {
 
 /// Run `tldv run`.
 pub fn run(args: Args) -> Result<()> {
-    let config = args.config.effective()?;
+    let mut config = args.config.effective()?;
+    if let Some(p) = args.record {
+        match config.record.as_mut() {
+            Some(r) => r.path = p,
+            None => {
+                config.record = Some(tldv::app::config::RecordConfig {
+                    path: p,
+                    max_mb: None,
+                    keep: None,
+                })
+            }
+        }
+    }
+    if let Some(p) = args.control {
+        match config.control.as_mut() {
+            Some(c) => c.socket = Some(p),
+            None => {
+                config.control = Some(tldv::app::config::ControlConfig {
+                    socket: Some(p),
+                    socket_mode: 0o660,
+                    state_file: None,
+                })
+            }
+        }
+    }
+    config
+        .validate()
+        .context("after applying --record / --control")?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

@@ -8,7 +8,7 @@ use super::tracker::{Measurement, Tracker};
 use super::vehicle::VehicleCore;
 use crate::bus::queue::Output;
 use crate::bus::{BusError, Timestamp};
-use crate::signals::{FrameBuf, GatewayEncoder, GatewaySignals};
+use crate::signals::{FrameBuf, GatewayEncoder, GatewaySignals, MessageKind};
 use std::time::{Duration, Instant, SystemTime};
 
 /// What a finished run reports.
@@ -73,6 +73,8 @@ pub struct Core {
     last_malformed_log: Option<Instant>,
     epoch: (Instant, SystemTime),
     vehicle: Option<VehicleCore>,
+    /// The last command acknowledged (`TLDV_CommandAck`).
+    ack: crate::signals::AckSignals,
 }
 
 impl std::fmt::Debug for Core {
@@ -110,6 +112,7 @@ impl Core {
             last_malformed_log: None,
             epoch: (start, wall),
             vehicle: None,
+            ack: crate::signals::AckSignals::default(),
         }
     }
 
@@ -207,6 +210,11 @@ impl Core {
                 tracing::error!("{}; the yaw rate goes stale", crate::report::chain(&e));
             }
         }
+        let wall_now = self.epoch.1 + now.saturating_duration_since(self.epoch.0);
+        self.signals.time = self
+            .tracker
+            .time_signals(now, wall_now, &self.signals.velocity);
+        self.signals.ack = self.ack;
         let at = self.timestamp(now);
         let (encoder, output, signals, frames) = (
             &mut self.encoder,
@@ -224,6 +232,28 @@ impl Core {
                 Err(e) => tracing::error!("encoding {}: {e}", kind.message_name()),
             });
         self.output.flush(now)
+    }
+
+    /// Send `TLDV_CommandAck` for one command at once (not on the schedule); `ack`
+    /// stays the last acknowledgement the bus has seen.
+    pub(crate) fn send_ack(&mut self, ack: crate::signals::AckSignals, now: Instant) {
+        self.ack = ack;
+        self.signals.ack = ack;
+        let at = self.timestamp(now);
+        match self
+            .encoder
+            .encode(MessageKind::CommandAck, &self.signals, &mut self.frames)
+        {
+            Ok(()) => {
+                for f in self.frames.frames() {
+                    self.output.push(*f, now, at);
+                }
+            }
+            Err(e) => tracing::error!("encoding TLDV_CommandAck: {e}"),
+        }
+        if let Err(e) = self.output.flush(now) {
+            tracing::error!("sending TLDV_CommandAck: {}", crate::report::chain(&e));
+        }
     }
 
     /// The next time `tick` has work.

@@ -199,6 +199,10 @@ struct Latest {
     ambiguity: Step,
 }
 
+/// Below this ground speed (m/s) the vehicle stands still (`TLDV_Time.Standstill`): about
+/// five σ of the filtered velocity of a good head at rest.
+pub(crate) const STANDSTILL_MPS: f64 = 0.05;
+
 /// Turns measurements into bus signals.
 #[derive(Debug, Clone)]
 pub struct Tracker {
@@ -212,6 +216,11 @@ pub struct Tracker {
     timeline: HeadTimeline,
     distance_m: f64,
     last_distance_point: Option<(u64, f64)>,
+    /// Path length over the ground (∫|v_xy| dt) since the last reset, m.
+    path_m: f64,
+    last_path_point: Option<(u64, f64)>,
+    /// Distance resets since start.
+    distance_resets: u32,
     slip_enabled: bool,
     last_sequence: Option<u64>,
     lock: Lock,
@@ -252,6 +261,9 @@ impl Tracker {
             timeline: HeadTimeline::new(),
             distance_m: 0.0,
             last_distance_point: None,
+            path_m: 0.0,
+            last_path_point: None,
+            distance_resets: 0,
             slip_enabled: false,
             last_sequence: None,
             filter,
@@ -438,6 +450,11 @@ impl Tracker {
         // integrated, not offered to the filter.
         if trusted {
             self.integrate_distance(m.head_time_ns, solution.component(0));
+            let ground = solution
+                .component(0)
+                .zip(solution.component(1))
+                .map(|(x, y)| x.hypot(y));
+            self.integrate_path(m.head_time_ns, ground);
             // Without per-beam σ (Doppler records carry none) the filter learns the noise
             // from its innovations.
             self.feed_filter(m.head_time_ns, &solution);
@@ -531,9 +548,79 @@ impl Tracker {
         self.last_distance_point = Some((t_ns, vx));
     }
 
+    /// [`Tracker::integrate_distance`] for the path length, of the ground speed |v_xy|.
+    fn integrate_path(&mut self, t_ns: u64, ground: Option<f64>) {
+        let Some(g) = ground else {
+            return;
+        };
+        if let Some((t0, g0)) = self.last_path_point {
+            if t_ns > t0 {
+                let dt = (t_ns - t0) as f64 * 1e-9;
+                if dt * 1000.0 <= self.gating.max_distance_step_ms as f64 {
+                    self.path_m += 0.5 * (g0 + g) * dt;
+                }
+            }
+        }
+        self.last_path_point = Some((t_ns, g));
+    }
+
     /// Distance travelled so far (m), integrated over head time.
     pub fn distance_m(&self) -> f64 {
         self.distance_m
+    }
+
+    /// Path length over the ground since the last reset (m).
+    pub fn path_length_m(&self) -> f64 {
+        self.path_m
+    }
+
+    /// Reset the distance and the path length to 0 (the start line); integration goes on
+    /// from the newest measurement.
+    pub(crate) fn reset_distance(&mut self) {
+        self.distance_m = 0.0;
+        self.path_m = 0.0;
+        self.distance_resets = self.distance_resets.wrapping_add(1);
+    }
+
+    /// Start from a distance and path length kept over a restart (`[control] state_file`).
+    pub(crate) fn restore_distance(&mut self, distance_m: f64, path_m: f64) {
+        if distance_m.is_finite() && path_m.is_finite() && path_m >= 0.0 {
+            self.distance_m = distance_m;
+            self.path_m = path_m;
+        }
+    }
+
+    /// The time of the velocity sent at `now` and the motion state ([`TimeSignals`]);
+    /// `wall_now` is the system time of `now`.
+    pub(crate) fn time_signals(
+        &self,
+        now: Instant,
+        wall_now: std::time::SystemTime,
+        velocity: &crate::signals::VelocitySignals,
+    ) -> crate::signals::TimeSignals {
+        let mut t = crate::signals::TimeSignals::default();
+        let ground = velocity.vx.zip(velocity.vy).map(|(x, y)| x.hypot(y));
+        t.standstill = ground.is_some_and(|g| g < STANDSTILL_MPS);
+        t.direction = match velocity.vx {
+            Some(_) if t.standstill => 0,
+            Some(vx) if vx > 0.0 => 1,
+            Some(_) => 2,
+            None => 0,
+        };
+        let (Some(l), Some(h_now)) = (&self.latest, self.head_time_at(now)) else {
+            return t;
+        };
+        // The head time the velocity describes: the send instant's (the filter predicts to
+        // it), or the newest measurement's (without the filter).
+        let newest = l.measurement.head_time_ns;
+        let described = if self.kalman() { h_now } else { newest };
+        let back = Duration::from_nanos(h_now.saturating_sub(described));
+        let utc = wall_now
+            .checked_sub(back)
+            .and_then(|w| w.duration_since(std::time::UNIX_EPOCH).ok());
+        t.utc_ms = utc.map(|d| d.as_millis() as f64);
+        t.age_ms = Some(h_now.saturating_sub(newest) as f64 * 1e-6).filter(|a| *a <= 62.0);
+        t
     }
 
     /// Whether the newest measurement is older than the input timeout at `now` (or absent).
@@ -592,6 +679,8 @@ impl Tracker {
         *out = GatewaySignals::default();
         out.info = self.info;
         out.distance_m = self.distance_m;
+        out.path_length_m = self.path_m;
+        out.distance_resets = self.distance_resets;
         out.quality.state = state;
         out.quality.frames_dropped = self.counters.frames_dropped;
         out.quality.sequence_gaps = self.counters.sequence_gaps;

@@ -274,11 +274,16 @@ struct Feed {
     pipeline: Pipeline,
     tx: Tx,
     max_len: usize,
+    /// `--record`: every record goes to the recorder first, as received (never blocks).
+    recorder: Option<super::recorder::Recorder>,
 }
 
 impl Feed {
     /// Process one record and deliver its measurement (or why it was rejected).
     async fn record(&mut self, bytes: &[u8]) -> Fed {
+        if let Some(r) = &self.recorder {
+            r.record(bytes);
+        }
         let (ev, fed) = match self.pipeline.process(bytes) {
             Ok(m) => (InputEvent::Measurement(m), Fed::Measurement),
             Err(e) => (
@@ -868,6 +873,8 @@ pub struct InputSetup {
     pub vehicle_bus: Option<String>,
     /// The head input's watchdog heartbeat; `None` without a watchdog.
     pub heartbeat: Option<Heartbeat>,
+    /// The drive recorder (`--record`), handed every head record as received.
+    pub recorder: Option<super::recorder::Recorder>,
 }
 
 impl InputSetup {
@@ -889,6 +896,7 @@ impl InputSetup {
             queue_records: config.input.queue_records,
             vehicle_bus,
             heartbeat: None,
+            recorder: None,
         })
     }
 }
@@ -907,6 +915,7 @@ pub fn start(
         pipeline,
         tx: tx.clone(),
         max_len: setup.max_record_bytes,
+        recorder: setup.recorder.clone(),
     };
     let listen = |what: String| ListenCtl {
         what,

@@ -10,6 +10,7 @@
 
 pub mod input;
 pub(crate) mod record_queue;
+pub(crate) mod recorder;
 pub mod sdnotify;
 pub(crate) mod senders;
 pub(crate) mod watchdog;
@@ -49,6 +50,9 @@ pub enum ServiceError {
     /// The watchdog thread cannot be started.
     #[error("cannot start the watchdog")]
     Watchdog(#[source] std::io::Error),
+    /// The drive recorder cannot start (`[record]`, `--record`).
+    #[error("recorder")]
+    Recorder(#[from] recorder::RecorderError),
 }
 
 /// The service manager to tell about the service's life (`sd_notify`).
@@ -125,10 +129,41 @@ pub async fn run_notified(
         progress: progress.clone(),
         every: watchdog::beat_period(t),
     });
+    let mut extras = Extras::default();
+    let mut recorder_join = None;
+    if let Some(rc) = &config.record {
+        let sampling = crate::app::assemble::effective_sampling(&config)?;
+        let creator = format!(
+            "tldv {} run --record, input {}",
+            env!("CARGO_PKG_VERSION"),
+            config.input.source
+        );
+        let vehicle_iface = match config.vehicle_config().source {
+            crate::vehicle::VehicleSource::Can(i) => i,
+            _ => "can1".to_string(),
+        };
+        let (r, join) = recorder::Recorder::start(rc, &sampling, &creator, &vehicle_iface)?;
+        setup.recorder = Some(r.clone());
+        extras.recorder = Some(r);
+        recorder_join = Some(join);
+    }
     let (inputs, events) = input::start(&source, pipeline, setup)?;
-    let result = run_loop(&config, encoder, output, events, shutdown, notify, progress).await;
+    let result = run_loop(
+        &config, encoder, output, events, shutdown, notify, progress, extras,
+    )
+    .await;
     inputs.shutdown().await;
+    if let Some(j) = recorder_join {
+        j.finish(Duration::from_secs(2));
+    }
     result
+}
+
+/// What the live service loop has beside the core: the recorder's handle (for the vehicle
+/// frames it uses).
+#[derive(Default)]
+pub(crate) struct Extras {
+    recorder: Option<recorder::Recorder>,
 }
 
 /// The service loop over given parts (tests pass an in-memory output and their own events).
@@ -147,13 +182,15 @@ pub async fn run_with(
         shutdown,
         None,
         Progress::new(),
+        Extras::default(),
     )
     .await
 }
 
 /// The service loop, telling `notify` (READY at once: the input and output are up when
 /// this is called), beating `progress` for the watchdog.
-pub async fn run_loop(
+#[allow(clippy::too_many_arguments)]
+pub(crate) async fn run_loop(
     config: &Config,
     encoder: GatewayEncoder,
     output: Output,
@@ -161,6 +198,7 @@ pub async fn run_loop(
     shutdown: impl Future<Output = ()>,
     notify: Option<Notify>,
     progress: Arc<Progress>,
+    extras: Extras,
 ) -> Result<RunSummary, ServiceError> {
     let mut dog = None;
     if let Some(n) = &notify {
@@ -172,7 +210,16 @@ pub async fn run_loop(
             );
         }
     }
-    let result = service_loop(config, encoder, output, &mut events, shutdown, &progress).await;
+    let result = service_loop(
+        config,
+        encoder,
+        output,
+        &mut events,
+        shutdown,
+        &progress,
+        extras,
+    )
+    .await;
     if let Some(n) = &notify {
         n.send(Notifier::stopping);
     }
@@ -190,7 +237,12 @@ async fn service_loop(
     events: &mut tokio::sync::mpsc::Receiver<InputEvent>,
     shutdown: impl Future<Output = ()>,
     progress: &Progress,
+    extras: Extras,
 ) -> Result<RunSummary, ServiceError> {
+    let Extras { recorder } = extras;
+    // The newest measurement's head time and arrival: vehicle frames are recorded on the
+    // head clock through it, as `[vehicle] source = "log:…"` replays them.
+    let mut last_head: Option<(u64, std::time::Instant)> = None;
     let now = || tokio::time::Instant::now().into_std();
     let mut core: Core = build_core(config, encoder, output, now(), SystemTime::now())?;
     let summary_every = Duration::from_secs(config.log.summary_interval_s);
@@ -217,11 +269,19 @@ async fn service_loop(
                 break;
             }
             ev = events.recv() => match ev {
-                Some(InputEvent::Measurement(m)) => core.on_measurement(&m, now()),
+                Some(InputEvent::Measurement(m)) => {
+                    let t = now();
+                    last_head = Some((m.head_time_ns, t));
+                    core.on_measurement(&m, t)
+                }
                 Some(InputEvent::Malformed(why)) => core.on_malformed(&why, now()),
                 Some(InputEvent::Rejected(why)) => core.on_rejected(&why, now()),
                 Some(InputEvent::Overrun(n)) => core.on_overrun(n, now()),
                 Some(InputEvent::VehicleFrame(frame, at)) => {
+                    if let (Some(r), Some((head_ns, t))) = (&recorder, last_head) {
+                        let d = at.saturating_duration_since(t).as_nanos();
+                        r.vehicle_frame(&frame, head_ns.saturating_add(d as u64));
+                    }
                     if let Some(v) = core.vehicle_mut() {
                         if let Err(e) = v.on_frame(&frame, at) {
                             let why = format!("vehicle bus: {}", crate::report::chain(&e));
@@ -261,6 +321,19 @@ async fn service_loop(
     // Drain: give the bus what is queued, once, and wait a little for a log's writer
     // (bounded: a reader that does not read must not hold up SIGTERM past 1 s).
     core.output.close(now(), Duration::from_millis(500))?;
+    if let Some(r) = &recorder {
+        let st = r.stats();
+        use std::sync::atomic::Ordering::Relaxed;
+        tracing::info!(
+            "recorder: {} records and {} vehicle frames in {} file(s); {} dropped (disk too \
+             slow), {} lost to write errors",
+            st.records.load(Relaxed),
+            st.frames.load(Relaxed),
+            st.files.load(Relaxed),
+            st.dropped.load(Relaxed),
+            st.failed.load(Relaxed)
+        );
+    }
     Ok(core.summary())
 }
 

@@ -75,7 +75,8 @@ const fn flag(
 }
 
 use MessageKind::{
-    Angles, Distance, Doppler, Info, Quality, RefPoint, Velocity, VelocityRaw, YawRate,
+    Angles, CommandAck, Distance, Doppler, Info, Path, Quality, RefPoint, Time, Velocity,
+    VelocityRaw, YawRate,
 };
 
 /// Names of the signals other modules read back by name (the drive plot's panels, the σ
@@ -172,6 +173,17 @@ pub const SIGNALS: &[SignalSpec] = &[
     spec(YawRate, None, "YawRate", (-300.0, 300.0), 0.01, Some("YawRateValid"), Fill::Opt(|s| s.yaw_rate.dps)),
     spec(YawRate, None, "YawRateState", (0.0, 5.0), 1.0, None, Fill::Raw(|s| u64::from(s.yaw_rate.state))),
     spec(YawRate, None, "YawRateAge", (0.0, 6000.0), 0.1, None, Fill::Opt(|s| s.yaw_rate.age_ms)),
+    // 42 bits of ms reach 2109; f64 holds them exactly.
+    spec(Time, None, "TimeUtc", (0.0, 4.0e12), 1.0, Some("TimeValid"), Fill::Opt(|s| s.time.utc_ms)),
+    spec(Time, None, "TimeAge", (0.0, 62.0), 1.0, None, Fill::Opt(|s| s.time.age_ms)),
+    flag(Time, "Standstill", |s| s.time.standstill),
+    spec(Time, None, "Direction", (0.0, 2.0), 1.0, None, Fill::Raw(|s| u64::from(s.time.direction))),
+    spec(Path, None, "PathLength", (0.0, 1e9), 0.001, None, Fill::Phys(|s| s.path_length_m)),
+    spec(Path, None, "DistanceResets", (0.0, 255.0), 1.0, None, Fill::Raw(|s| u64::from(s.distance_resets % 256))),
+    spec(CommandAck, None, "AckCommand", (0.0, 255.0), 1.0, None, Fill::Raw(|s| u64::from(s.ack.command))),
+    spec(CommandAck, None, "AckCounter", (0.0, 15.0), 1.0, None, Fill::Raw(|s| u64::from(s.ack.counter))),
+    spec(CommandAck, None, "AckResult", (0.0, 3.0), 1.0, None, Fill::Raw(|s| u64::from(s.ack.result))),
+    spec(CommandAck, None, "CalibrationState", (0.0, 2.0), 1.0, None, Fill::Raw(|s| u64::from(s.ack.calibration))),
 ];
 
 /// What the gateway needs of the DBC, derived from [`SIGNALS`]: each signal's range and

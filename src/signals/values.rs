@@ -157,6 +157,32 @@ pub struct YawRateSignals {
     pub age_ms: Option<f64>,
 }
 
+/// `TLDV_Time`: the time of the measurement `TLDV_Velocity` carries, and the motion state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TimeSignals {
+    /// UTC time of that measurement, ms since the epoch (`None`: no head time yet).
+    pub utc_ms: Option<f64>,
+    /// Age of the newest measurement at send time, ms (`None`: older than 62 ms, or none).
+    pub age_ms: Option<f64>,
+    /// The vehicle stands still.
+    pub standstill: bool,
+    /// 0 unknown, 1 forward, 2 reverse.
+    pub direction: u8,
+}
+
+/// `TLDV_CommandAck`: the acknowledgement of one command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct AckSignals {
+    /// The command (`TLDV_Command.Command`).
+    pub command: u8,
+    /// Its `Command_Counter` (15: from the local socket).
+    pub counter: u8,
+    /// 0 done, 1 refused, 2 bad E2E, 3 busy.
+    pub result: u8,
+    /// 0 idle, 1 running, 2 applied.
+    pub calibration: u8,
+}
+
 /// Everything the gateway puts on the bus.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct GatewaySignals {
@@ -170,8 +196,16 @@ pub struct GatewaySignals {
     pub quality: QualitySignals,
     /// Diagnostic Doppler frequencies, beams 1..3.
     pub doppler: [DopplerSignal; 3],
-    /// Distance travelled in m.
+    /// Distance travelled along X in m (signed; reset by the distance reset command).
     pub distance_m: f64,
+    /// Path length over the ground (∫|v_xy| dt) since the last reset, m.
+    pub path_length_m: f64,
+    /// Distance resets since start.
+    pub distance_resets: u32,
+    /// `TLDV_Time`.
+    pub time: TimeSignals,
+    /// `TLDV_CommandAck` (sent on a command, not cyclically).
+    pub ack: AckSignals,
     /// Static information.
     pub info: InfoSignals,
     /// Reference points (vehicle stage).
@@ -201,11 +235,17 @@ pub enum MessageKind {
     RefPoint,
     /// `TLDV_YawRate`.
     YawRate,
+    /// `TLDV_Time`: measurement time (UTC) and motion state.
+    Time,
+    /// `TLDV_Path`: path length over the ground.
+    Path,
+    /// `TLDV_CommandAck`: sent once per command, never on the schedule.
+    CommandAck,
 }
 
 impl MessageKind {
     /// All kinds, in ID order.
-    pub const ALL: [MessageKind; 9] = [
+    pub const ALL: [MessageKind; 12] = [
         Self::Velocity,
         Self::Angles,
         Self::Quality,
@@ -215,6 +255,9 @@ impl MessageKind {
         Self::VelocityRaw,
         Self::RefPoint,
         Self::YawRate,
+        Self::Time,
+        Self::Path,
+        Self::CommandAck,
     ];
 
     /// DBC message name.
@@ -229,6 +272,9 @@ impl MessageKind {
             Self::VelocityRaw => "TLDV_VelocityRaw",
             Self::RefPoint => "TLDV_RefPoint",
             Self::YawRate => "TLDV_YawRate",
+            Self::Time => "TLDV_Time",
+            Self::Path => "TLDV_Path",
+            Self::CommandAck => "TLDV_CommandAck",
         }
     }
 
@@ -251,6 +297,11 @@ impl MessageKind {
     /// (`output.messages.NAME.enabled`): all but `TLDV_VelocityRaw`.
     pub(crate) fn default_enabled(self) -> bool {
         self != Self::VelocityRaw
+    }
+
+    /// Whether the message is sent on an event of its own (a command), never planned.
+    pub(crate) fn is_event(self) -> bool {
+        self == Self::CommandAck
     }
 
     /// Whether the message must carry E2E protection (counter and CRC) in the DBC.

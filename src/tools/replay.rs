@@ -23,7 +23,7 @@
 //! schedule is tested with a fake one.
 
 use crate::app::assemble::AssembleError;
-use crate::app::config::{Config, ConfigError, InputSource, OutputTarget};
+use crate::app::config::{Config, ConfigError, InputSource, OutputTarget, Targets};
 use crate::bus::candump::{CandumpReader, CandumpSink, LogRecord};
 use crate::bus::socketcan::SocketCanSink;
 use crate::bus::{BusError, FrameSink, Timestamp};
@@ -464,19 +464,33 @@ pub fn replay_offline(
     out: &str,
     bar: &indicatif::ProgressBar,
 ) -> Result<RunSummary, ReplayError> {
-    config.output.target = OutputTarget::parse(&format!("log:{out}")).map_err(|message| {
-        AssembleError::from(ConfigError::Invalid {
-            file: "tldv-replay".into(),
-            key: "--out".into(),
-            message,
-        })
-    })?;
+    config.output.target = Targets::one(OutputTarget::parse(&format!("log:{out}")).map_err(
+        |message| {
+            AssembleError::from(ConfigError::Invalid {
+                file: "tldv-replay".into(),
+                key: "--out".into(),
+                message,
+            })
+        },
+    )?);
     // The recording is the input: without this the default `sim:` source would make the
     // pipeline take the simulated scenario's sampling mode instead of the recording's (its
     // header's, see `crate::head::sampling`) or `dsp.direction`.
     config.input.source = InputSource::File(path.to_path_buf());
     config.validate().map_err(AssembleError::from)?;
     let mut rec = open_recording(path, bar)?;
+    // A drive recorded by `tldv run --record` has system-clock receive times: its frames
+    // are stamped on them again (the first record's arrival is time zero), so the
+    // re-processed log lines up with the live one and `TLDV_Time` reads the drive's time.
+    let wall = if rec
+        .info()
+        .creator
+        .contains(crate::service::recorder::CREATOR_MARK)
+    {
+        first_receive_time(path)
+    } else {
+        None
+    };
     let output =
         crate::app::assemble::open_output(&config, crate::app::assemble::LogWrites::Blocking)?;
     // Streamed: one record in memory at a time. A corrupt entry ends the stream; the log
@@ -498,12 +512,20 @@ pub fn replay_offline(
             None
         }
     };
-    let summary = crate::app::assemble::run_offline_from(&config, next, output)?;
+    let summary = crate::app::assemble::run_offline_at(&config, next, output, wall)?;
     bar.finish_and_clear();
     if let Some(e) = corrupt {
         return Err(e);
     }
     Ok(summary)
+}
+
+/// The receive time of the first entry of the recording at `path`, as a system time.
+fn first_receive_time(path: &Path) -> Option<std::time::SystemTime> {
+    let f = File::open(path).ok()?;
+    let mut r = RecordingReader::new(BufReader::new(f)).ok()?;
+    let (t_ns, _) = r.next_raw().ok()??;
+    Some(std::time::UNIX_EPOCH + Duration::from_nanos(t_ns))
 }
 
 /// One `NEW=OLD` interface assignment of canplayer: frames logged on `OLD` go to `NEW`.

@@ -36,4 +36,5 @@ mod service_cli;
 mod service_inprocess;
 mod service_sim_truth;
 mod speed_e2e;
+mod test_day;
 mod vehicle_e2e;

@@ -106,6 +106,14 @@ impl<W: Write> RecordingWriter<W> {
         Ok(())
     }
 
+    /// Push buffered entries to the inner writer (a recorder that runs for hours flushes
+    /// while idle, so a crash loses little).
+    pub fn flush(&mut self) -> Result<(), ProtocolError> {
+        self.w
+            .flush()
+            .map_err(|e| ProtocolError::io("flushing the recording", &e))
+    }
+
     /// Entries written so far.
     pub fn entries(&self) -> u64 {
         self.entries

@@ -1,0 +1,547 @@
+//! The drive recorder of `tldv run --record PATH` (`[record] path`): every record that
+//! arrived from the head, as received, in the recording format of
+//! [`crate::head::protocol::recording`] (what `tldv-replay offline` and `tldv calibrate`
+//! read), and beside it the vehicle-bus frames the gateway used, as a `candump -L` log on the
+//! head clock (`PATH.vehicle.log`, what `[vehicle] source = "log:PATH"` replays):
+//!
+//! ```text
+//! drive-20261218-101500.tldvrec              TLDVREC\0 v2 header, then (recv_ns, len, record)…
+//! drive-20261218-101500.tldvrec.vehicle.log  (0000000012.345678) can1 130#B004000000000000
+//! ```
+//!
+//! The recorder runs beside the CAN path, on a thread of its own behind a bounded queue
+//! ([`QUEUE_ITEMS`] records and frames): the input task and the service loop only
+//! `try_send` a copy, never wait. When the disk is slow and the queue is full, the item is
+//! dropped and counted; when a write fails (`/dev/full`: ENOSPC), the failure is counted and
+//! logged once, and the recorder stops writing that file (the gateway goes on). Neither
+//! ever delays or drops a CAN frame.
+//!
+//! `path` may hold a UTC time pattern (`%Y %m %d %H %M %S`, `%%`), expanded when a file is
+//! started. With `max_mb`, a file that has reached that size is closed and the next one
+//! started (the pattern expanded again; `-1`, `-2`… appended when the name is taken); with
+//! `keep`, only the newest `keep` recordings of this run are kept (older ones, with their
+//! vehicle logs, are deleted).
+
+use crate::app::config::{expand_pattern, RecordConfig};
+use crate::bus::candump::append_line;
+use crate::bus::Timestamp;
+use crate::codec::CanFrame;
+use crate::head::protocol::recording::{FileInfo, RecordingWriter};
+use crate::head::sampling::SamplingHeader;
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
+use std::sync::Arc;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+/// What the creator text of a recording made by the recorder holds (`tldv-replay offline`
+/// then stamps its frames on the recorded receive times).
+pub(crate) const CREATOR_MARK: &str = "run --record";
+
+/// Items (records and vehicle frames) waiting for the writer thread; beyond it the newest
+/// is dropped and counted. 512 records of 12 KB are 6 MB, half a second at 1 kHz.
+pub(crate) const QUEUE_ITEMS: usize = 512;
+
+/// Why the recorder cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum RecorderError {
+    /// The first file cannot be created.
+    #[error("cannot create recording {}", path.display())]
+    Create {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The writer thread cannot be started.
+    #[error("cannot start the recorder thread")]
+    Thread(#[source] std::io::Error),
+}
+
+/// The vehicle log beside a recording.
+pub fn vehicle_log_path(recording: &Path) -> PathBuf {
+    let mut s = recording.as_os_str().to_owned();
+    s.push(".vehicle.log");
+    PathBuf::from(s)
+}
+
+/// What goes to the writer thread.
+enum Item {
+    /// A head record as received, with its receive time (ns since the Unix epoch).
+    Record(u64, Vec<u8>),
+    /// A vehicle-bus frame, stamped on the head clock, and its interface.
+    Frame(Timestamp, CanFrame),
+}
+
+/// The recorder's counters, shared with the writer thread.
+#[derive(Debug, Default)]
+pub struct RecorderStats {
+    /// Head records written.
+    pub records: AtomicU64,
+    /// Vehicle frames written.
+    pub frames: AtomicU64,
+    /// Items dropped: the queue was full (the disk slower than the head).
+    pub dropped: AtomicU64,
+    /// Items lost to write errors (a full disk).
+    pub failed: AtomicU64,
+    /// Files started.
+    pub files: AtomicU64,
+}
+
+/// The handle the input task and the service loop hold: cheap to clone, never blocks.
+#[derive(Clone)]
+pub struct Recorder {
+    tx: SyncSender<Item>,
+    spare: Arc<std::sync::Mutex<Receiver<Vec<u8>>>>,
+    stats: Arc<RecorderStats>,
+    warned_full: Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorder")
+            .field("stats", &self.stats)
+            .finish()
+    }
+}
+
+impl Recorder {
+    /// Start recording as `config` says; `sampling` goes into each file's header,
+    /// `creator` names the program. The first file is created here (an unwritable path is
+    /// an error at start-up); later ones by the writer thread.
+    pub fn start(
+        config: &RecordConfig,
+        sampling: &SamplingHeader,
+        creator: &str,
+        vehicle_iface: &str,
+    ) -> Result<(Recorder, RecorderJoin), RecorderError> {
+        let info = FileInfo {
+            created_ns: now_ns(),
+            creator: creator.to_string(),
+            sampling: sampling.to_header_text(),
+        };
+        let mut files = Files {
+            pattern: config.path.clone(),
+            max_bytes: config.max_mb.map(|mb| mb * 1_000_000),
+            keep: config.keep,
+            info,
+            iface: vehicle_iface.to_string(),
+            done: Vec::new(),
+            used: Vec::new(),
+            current: None,
+            line: String::new(),
+        };
+        let first = files.next_path();
+        files.open(&first).map_err(|source| RecorderError::Create {
+            path: first.clone(),
+            source,
+        })?;
+        tracing::info!(
+            "recording the head to {} (vehicle bus: {})",
+            first.display(),
+            vehicle_log_path(&first).display()
+        );
+        let (tx, rx) = mpsc::sync_channel::<Item>(QUEUE_ITEMS);
+        let (spare_tx, spare_rx) = mpsc::channel::<Vec<u8>>();
+        let stats = Arc::new(RecorderStats::default());
+        stats.files.store(1, Ordering::Relaxed);
+        let s = Arc::clone(&stats);
+        let handle = std::thread::Builder::new()
+            .name("tldv-recorder".into())
+            .spawn(move || writer(files, rx, spare_tx, &s))
+            .map_err(RecorderError::Thread)?;
+        Ok((
+            Recorder {
+                tx,
+                spare: Arc::new(std::sync::Mutex::new(spare_rx)),
+                stats,
+                warned_full: Arc::default(),
+            },
+            RecorderJoin(Some(handle)),
+        ))
+    }
+
+    /// The counters.
+    pub fn stats(&self) -> &RecorderStats {
+        &self.stats
+    }
+
+    /// A head record as it arrived: copied into a reused buffer and queued; dropped and
+    /// counted when the queue is full.
+    pub fn record(&self, bytes: &[u8]) {
+        let mut buf = self
+            .spare
+            .try_lock()
+            .ok()
+            .and_then(|r| r.try_recv().ok())
+            .unwrap_or_default();
+        buf.clear();
+        buf.extend_from_slice(bytes);
+        self.offer(Item::Record(now_ns(), buf));
+    }
+
+    /// A vehicle-bus frame the gateway used, at head time `head_ns`.
+    pub fn vehicle_frame(&self, frame: &CanFrame, head_ns: u64) {
+        let at = Timestamp::from_duration(Duration::from_nanos(head_ns));
+        self.offer(Item::Frame(at, *frame));
+    }
+
+    fn offer(&self, item: Item) {
+        match self.tx.try_send(item) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) => {
+                self.stats.dropped.fetch_add(1, Ordering::Relaxed);
+                if !self.warned_full.swap(true, Ordering::Relaxed) {
+                    tracing::warn!(
+                        "recorder: the disk is slower than the head; records are dropped from \
+                         the recording (counted; the CAN output is not affected)"
+                    );
+                }
+            }
+            // The writer has ended (it only ends when the handle is dropped).
+            Err(TrySendError::Disconnected(_)) => {
+                self.stats.failed.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+}
+
+/// The writer thread, joined (bounded) by [`RecorderJoin::finish`].
+pub struct RecorderJoin(Option<std::thread::JoinHandle<()>>);
+
+impl RecorderJoin {
+    /// Wait at most `within` for the writer to write what is queued and close its files;
+    /// all [`Recorder`] handles must have been dropped first.
+    pub fn finish(mut self, within: Duration) {
+        let Some(h) = self.0.take() else { return };
+        let deadline = std::time::Instant::now() + within;
+        while !h.is_finished() && std::time::Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        if h.is_finished() {
+            let _ = h.join();
+        } else {
+            tracing::warn!("recorder: the disk did not take the last records in time");
+        }
+    }
+}
+
+fn now_ns() -> u64 {
+    u64::try_from(
+        SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .unwrap_or_default()
+            .as_nanos(),
+    )
+    .unwrap_or(u64::MAX)
+}
+
+/// The open pair of files and the rotation state (on the writer thread).
+struct Files {
+    pattern: String,
+    max_bytes: Option<u64>,
+    keep: Option<usize>,
+    info: FileInfo,
+    iface: String,
+    done: Vec<PathBuf>,
+    /// Every name this run has written (a name is never reused, even once deleted).
+    used: Vec<PathBuf>,
+    current: Option<Current>,
+    line: String,
+}
+
+struct Current {
+    path: PathBuf,
+    rec: RecordingWriter<BufWriter<File>>,
+    vehicle: Option<BufWriter<File>>,
+    bytes: u64,
+    failed: bool,
+}
+
+impl Files {
+    /// The next file name: the pattern expanded now, made unique among the run's files.
+    fn next_path(&self) -> PathBuf {
+        let base = expand_pattern(&self.pattern, SystemTime::now()).unwrap_or_default();
+        let taken = |p: &Path| self.used.iter().any(|d| d == p);
+        let mut p = PathBuf::from(&base);
+        let mut n = 1;
+        while taken(&p) {
+            p = PathBuf::from(format!("{base}-{n}"));
+            n += 1;
+        }
+        p
+    }
+
+    fn open(&mut self, path: &Path) -> std::io::Result<()> {
+        let f = File::create(path)?;
+        // The vehicle log is a convenience beside the recording: one that cannot be
+        // created (a recording to /dev/full, whose directory is not writable) is logged,
+        // and its frames are counted as lost.
+        let vpath = vehicle_log_path(path);
+        let vehicle = match File::create(&vpath) {
+            Ok(v) => Some(BufWriter::new(v)),
+            Err(e) => {
+                tracing::error!(
+                    "recorder: cannot create the vehicle log {}: {e}; vehicle frames are not \
+                     recorded",
+                    vpath.display()
+                );
+                None
+            }
+        };
+        let mut info = self.info.clone();
+        info.created_ns = now_ns();
+        let rec = RecordingWriter::new(BufWriter::with_capacity(256 << 10, f), &info)
+            .map_err(|e| std::io::Error::other(e.to_string()))?;
+        self.used.push(path.to_path_buf());
+        self.current = Some(Current {
+            path: path.to_path_buf(),
+            rec,
+            vehicle,
+            bytes: 0,
+            failed: false,
+        });
+        Ok(())
+    }
+
+    /// Close the current file; with `keep`, delete the oldest beyond it.
+    fn close(&mut self, stats: &RecorderStats) {
+        if let Some(c) = self.current.take() {
+            let mut ok = !c.failed;
+            ok &= c.rec.finish().is_ok();
+            if let Some(mut v) = c.vehicle {
+                ok &= v.flush().is_ok();
+            }
+            if !ok && !c.failed {
+                stats.failed.fetch_add(1, Ordering::Relaxed);
+                tracing::error!(
+                    "recorder: {} could not be written to the end",
+                    c.path.display()
+                );
+            }
+            self.done.push(c.path);
+        }
+        if let Some(k) = self.keep {
+            while self.done.len() > k {
+                let old = self.done.remove(0);
+                let _ = std::fs::remove_file(vehicle_log_path(&old));
+                match std::fs::remove_file(&old) {
+                    Ok(()) => {
+                        tracing::info!("recorder: removed {} (record.keep = {k})", old.display())
+                    }
+                    Err(e) => tracing::warn!("recorder: cannot remove {}: {e}", old.display()),
+                }
+            }
+        }
+    }
+
+    fn write(&mut self, item: &Item, stats: &RecorderStats) {
+        if let (Some(max), Some(c)) = (self.max_bytes, self.current.as_ref()) {
+            if c.bytes >= max && !c.failed {
+                self.close(stats);
+                let next = self.next_path();
+                match self.open(&next) {
+                    Ok(()) => {
+                        stats.files.fetch_add(1, Ordering::Relaxed);
+                        tracing::info!("recorder: now writing {}", next.display());
+                    }
+                    Err(e) => {
+                        tracing::error!(
+                            "recorder: cannot create {}: {e}; recording stops",
+                            next.display()
+                        );
+                    }
+                }
+            }
+        }
+        let Some(c) = self.current.as_mut() else {
+            stats.failed.fetch_add(1, Ordering::Relaxed);
+            return;
+        };
+        if c.failed {
+            stats.failed.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        let r = match item {
+            Item::Record(t, bytes) => {
+                c.bytes += 12 + bytes.len() as u64;
+                c.rec.write(*t, bytes).map_err(|e| e.to_string())
+            }
+            Item::Frame(at, frame) => {
+                let Some(v) = c.vehicle.as_mut() else {
+                    stats.failed.fetch_add(1, Ordering::Relaxed);
+                    return;
+                };
+                self.line.clear();
+                append_line(&mut self.line, *at, &self.iface, frame);
+                c.bytes += self.line.len() as u64;
+                v.write_all(self.line.as_bytes()).map_err(|e| e.to_string())
+            }
+        };
+        match r {
+            Ok(()) => match item {
+                Item::Record(..) => stats.records.fetch_add(1, Ordering::Relaxed),
+                Item::Frame(..) => stats.frames.fetch_add(1, Ordering::Relaxed),
+            },
+            Err(e) => {
+                c.failed = true;
+                stats.failed.fetch_add(1, Ordering::Relaxed);
+                tracing::error!(
+                    "recorder: writing {}: {e}; the recording stops here (the gateway and \
+                     its CAN output go on; lost records are counted)",
+                    c.path.display()
+                );
+                0
+            }
+        };
+    }
+
+    /// Push buffered bytes to the files when the queue is idle; a failure is as a write's.
+    fn flush(&mut self, stats: &RecorderStats) {
+        if let Some(c) = self.current.as_mut().filter(|c| !c.failed) {
+            let r = match c.vehicle.as_mut() {
+                Some(v) => v.flush().map_err(|e| e.to_string()),
+                None => Ok(()),
+            }
+            .and_then(|()| c.rec.flush().map_err(|e| e.to_string()));
+            if let Err(e) = r {
+                c.failed = true;
+                stats.failed.fetch_add(1, Ordering::Relaxed);
+                tracing::error!(
+                    "recorder: writing {}: {e}; the recording stops here (the gateway and \
+                     its CAN output go on; lost records are counted)",
+                    c.path.display()
+                );
+            }
+        }
+    }
+}
+
+fn writer(
+    mut files: Files,
+    rx: Receiver<Item>,
+    spare: mpsc::Sender<Vec<u8>>,
+    stats: &RecorderStats,
+) {
+    loop {
+        let item = match rx.recv_timeout(Duration::from_millis(200)) {
+            Ok(i) => i,
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                files.flush(stats);
+                continue;
+            }
+            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+        };
+        files.write(&item, stats);
+        if let Item::Record(_, buf) = item {
+            let _ = spare.send(buf);
+        }
+    }
+    files.close(stats);
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+
+    fn sampling() -> SamplingHeader {
+        SamplingHeader {
+            direction: crate::head::sampling::SamplingMode::Iq,
+            sign_pattern: None,
+        }
+    }
+
+    /// Records and frames arrive in their files; rotation keeps the newest `keep`.
+    #[test]
+    fn records_and_vehicle_frames_are_written_and_rotated() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d.rec");
+        let cfg = RecordConfig {
+            path: path.display().to_string(),
+            max_mb: Some(1),
+            keep: Some(2),
+        };
+        let (r, join) = Recorder::start(&cfg, &sampling(), "test", "can1").unwrap();
+        let rec = vec![7u8; 100_000];
+        let frame =
+            CanFrame::new_data(crate::codec::make_id(0x130, false).unwrap(), &[1, 2]).unwrap();
+        for _ in 0..35 {
+            r.record(&rec);
+            r.vehicle_frame(&frame, 1_500_000_000);
+            // Never more than the queue holds at once: no drops in this test.
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let stats = Arc::clone(&r.stats);
+        drop(r);
+        join.finish(Duration::from_secs(10));
+        assert_eq!(stats.records.load(Ordering::Relaxed), 35);
+        assert_eq!(stats.dropped.load(Ordering::Relaxed), 0);
+        // 35 records of 100 kB at 1 MB per file: 4 files; the newest 2 are kept.
+        assert_eq!(stats.files.load(Ordering::Relaxed), 4);
+        let mut names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        names.sort();
+        assert_eq!(
+            names,
+            [
+                "d.rec-2",
+                "d.rec-2.vehicle.log",
+                "d.rec-3",
+                "d.rec-3.vehicle.log"
+            ]
+        );
+        let log = std::fs::read_to_string(dir.path().join("d.rec-3.vehicle.log")).unwrap();
+        assert!(
+            log.starts_with("(0000000001.500000) can1 130#0102\n"),
+            "{log}"
+        );
+        let mut rd = crate::head::protocol::recording::RecordingReader::new(
+            File::open(dir.path().join("d.rec-3")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(rd.info().creator, "test");
+        let (_, b) = rd.next_raw().unwrap().unwrap();
+        assert_eq!(b, rec.as_slice());
+    }
+
+    /// `/dev/full`: every write fails; the failure is counted, `record` never blocks.
+    #[test]
+    fn a_full_disk_is_counted_and_never_blocks() {
+        let cfg = RecordConfig {
+            path: "/dev/full".into(),
+            max_mb: None,
+            keep: None,
+        };
+        // The vehicle log beside /dev/full cannot be created in /dev as a user: use a
+        // symlink in a temporary directory instead.
+        let dir = tempfile::tempdir().unwrap();
+        let link = dir.path().join("full.rec");
+        std::os::unix::fs::symlink("/dev/full", &link).unwrap();
+        let cfg = RecordConfig {
+            path: link.display().to_string(),
+            ..cfg
+        };
+        let (r, join) = Recorder::start(&cfg, &sampling(), "test", "can1").unwrap();
+        let t0 = std::time::Instant::now();
+        let rec = vec![1u8; 12_340];
+        for _ in 0..2000 {
+            r.record(&rec);
+        }
+        // 2000 try_sends: microseconds each; 2 s allowed for a loaded machine.
+        assert!(t0.elapsed() < Duration::from_secs(2));
+        let stats = Arc::clone(&r.stats);
+        drop(r);
+        join.finish(Duration::from_secs(10));
+        let lost = stats.failed.load(Ordering::Relaxed) + stats.dropped.load(Ordering::Relaxed);
+        assert!(stats.failed.load(Ordering::Relaxed) >= 1);
+        // Every record is either written (into the 256 KB buffer before the first flush
+        // failed) or counted as lost.
+        assert_eq!(stats.records.load(Ordering::Relaxed) + lost, 2000);
+    }
+}

@@ -1,0 +1,262 @@
+//! Issue 21, a test day in a real car, as processes: a simulated head over UDP in real time
+//! into `tldv run` with two outputs and the recorder; the recording re-processed with
+//! `tldv-replay offline`; `TLDV_Time` against the system clock; a recorder writing to
+//! `/dev/full`; bad `--output` / `--record` values.
+
+use crate::common::{repo_path, tldv as run, TLDV};
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+use tldv::bus::candump::CandumpReader;
+use tldv::codec::Database;
+use tldv::signals::DEFAULT_DBC;
+
+fn free_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .expect("port")
+        .port()
+}
+
+/// `tldv run` on `udp://127.0.0.1:PORT` with `extra` flags, started once its first output
+/// file `first_log` has frames (the input is bound before the loop writes).
+fn spawn(port: u16, extra: &[&str], first_log: &Path) -> Child {
+    let child = Command::new(TLDV)
+        .args(["run", "--input", &format!("udp://127.0.0.1:{port}")])
+        .args(extra)
+        .args(["--log-level", "info"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn gateway");
+    let t0 = Instant::now();
+    while std::fs::metadata(first_log).map_or(0, |m| m.len()) == 0 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "gateway did not start"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    child
+}
+
+/// SIGTERM, then the output (exit 0 required).
+fn stop(child: Child) -> Output {
+    let ok = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("kill");
+    assert!(ok.success());
+    let out = child.wait_with_output().expect("wait");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// The slalom scenario (yaw, lateral velocity changing all the time) over UDP for `s`
+/// seconds, in real time.
+fn drive(port: u16, s: &str) {
+    let out = Command::new(TLDV)
+        .args(["simulate", "--scenario"])
+        .arg(repo_path("config/scenarios/slalom.toml"))
+        .args(["--udp", &format!("127.0.0.1:{port}"), "--duration", s])
+        .output()
+        .expect("simulate");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// Per cycle of a log: (candump time s, TimeUtc ms, Vx, Vy) of each `TLDV_Velocity` with
+/// valid vx/vy followed by its `TLDV_Time` with a valid time.
+fn timed_velocities(log: &Path) -> Vec<(f64, f64, f64, f64)> {
+    let db = Database::from_dbc_str(DEFAULT_DBC).unwrap();
+    let r = CandumpReader::new(std::io::BufReader::new(std::fs::File::open(log).unwrap()));
+    let get = |f: &tldv::codec::CanFrame, s: &str| crate::common::signal_value(&db, f, s);
+    let mut out = Vec::new();
+    let mut vel = None;
+    for rec in r {
+        let rec = rec.unwrap();
+        let f = rec.frame;
+        match db
+            .message(embedded_can::Frame::id(&f))
+            .map(|m| m.name.as_str())
+        {
+            Some("TLDV_Velocity") => {
+                vel = (get(&f, "VxValid") == Some(1.0) && get(&f, "VyValid") == Some(1.0))
+                    .then(|| (get(&f, "Vx").unwrap(), get(&f, "Vy").unwrap()));
+            }
+            Some("TLDV_Time") => {
+                if let (Some((vx, vy)), Some(1.0)) = (vel.take(), get(&f, "TimeValid")) {
+                    out.push((rec.t.as_secs_f64(), get(&f, "TimeUtc").unwrap(), vx, vy));
+                }
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+/// `series` (sorted by time) linearly interpolated at `t`, if `t` lies between two samples
+/// at most 25 ms apart.
+fn at(series: &[(f64, f64, f64, f64)], t: f64) -> Option<(f64, f64)> {
+    let i = series.partition_point(|s| s.1 < t);
+    let (a, b) = (series.get(i.checked_sub(1)?)?, series.get(i)?);
+    if b.1 - a.1 > 25.0 {
+        return None;
+    }
+    let w = if b.1 > a.1 {
+        (t - a.1) / (b.1 - a.1)
+    } else {
+        0.0
+    };
+    Some((a.2 + w * (b.2 - a.2), a.3 + w * (b.3 - a.3)))
+}
+
+/// Done-when of issue 21, part one: two log outputs carry the same frames; the recording
+/// replays offline to the live velocities; `TLDV_Time` is the system clock's time.
+#[test]
+fn two_outputs_agree_and_the_recording_replays_to_the_live_velocities() {
+    let d = tempfile::tempdir().unwrap();
+    let (a, b, rec) = (
+        d.path().join("a.log"),
+        d.path().join("b.log"),
+        d.path().join("r.rec"),
+    );
+    let port = free_port();
+    let child = spawn(
+        port,
+        &[
+            "--output",
+            &format!("log:{}", a.display()),
+            "--output",
+            &format!("log:{}", b.display()),
+            "--record",
+            &rec.display().to_string(),
+        ],
+        &a,
+    );
+    drive(port, "3");
+    let out = stop(child);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("0 dropped (disk too slow), 0 lost"), "{err}");
+    // The same frames, byte for byte, in both outputs.
+    let (ta, tb) = (std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+    assert!(!ta.is_empty());
+    assert!(ta == tb, "the two log outputs differ");
+
+    let live = timed_velocities(&a);
+    // 3 s at 100 Hz; a loaded machine may lose a few cycles at start and end.
+    assert!(live.len() > 200, "{} timed velocity frames", live.len());
+    // TLDV_Time is the system clock's time of the measurement sent: within 50 ms of the
+    // frame's own (system-clock) candump stamp.
+    let worst = live
+        .iter()
+        .map(|(t, utc, ..)| (t * 1e3 - utc).abs())
+        .fold(0.0, f64::max);
+    assert!(worst <= 50.0, "TLDV_Time {worst} ms from the system clock");
+
+    let re = d.path().join("re.log");
+    let o = Command::new(env!("CARGO_BIN_EXE_tldv-replay"))
+        .args(["-q", "offline"])
+        .arg(&rec)
+        .arg("--vehicle-log")
+        .arg(d.path().join("r.rec.vehicle.log"))
+        .arg("--out")
+        .arg(&re)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let offline = timed_velocities(&re);
+    // Matched by head time: both runs map head time to UTC (live through the head-clock
+    // fit, offline from the recorded arrival of the first record), and the offline series
+    // is interpolated at each live frame's time.
+    let diffs: Vec<(f64, f64)> = live
+        .iter()
+        .filter_map(|&(_, utc, vx, vy)| at(&offline, utc).map(|(x, y)| (vx - x, vy - y)))
+        .collect();
+    assert!(
+        diffs.len() * 10 >= live.len() * 9,
+        "{} of {} matched",
+        diffs.len(),
+        live.len()
+    );
+    let rms = |k: fn(&(f64, f64)) -> f64| {
+        (diffs.iter().map(|d| k(d).powi(2)).sum::<f64>() / diffs.len() as f64).sqrt()
+    };
+    let (rx, ry) = (rms(|d| d.0), rms(|d| d.1));
+    eprintln!(
+        "live vs offline: RMS vx {:.1} mm/s, vy {:.1} mm/s over {} frames",
+        rx * 1e3,
+        ry * 1e3,
+        diffs.len()
+    );
+    // Tolerance: the bus rounds to 10 mm/s (≈ 2.9 mm/s RMS per side), and live frames are
+    // predicted to send instants that are not the offline ones (the filter has taken in
+    // different measurements by then): measured 8–9 mm/s on this machine under load; 15
+    // mm/s is what a replay that diverged (another lock, a lost record stream) would
+    // exceed by far (the slalom's vy swings by ±0.4 m/s).
+    assert!(rx < 0.015 && ry < 0.015, "RMS vx {rx} vy {ry} m/s");
+}
+
+/// A recorder that can write nothing (`/dev/full`) is counted and logged once; the CAN path
+/// (here a log output) loses no frame.
+#[test]
+fn recording_to_dev_full_loses_no_frame() {
+    let d = tempfile::tempdir().unwrap();
+    let a = d.path().join("a.log");
+    let port = free_port();
+    let child = spawn(
+        port,
+        &[
+            "--output",
+            &format!("log:{}", a.display()),
+            "--record",
+            "/dev/full",
+        ],
+        &a,
+    );
+    drive(port, "2");
+    let out = stop(child);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        err.matches("the recording stops here").count(),
+        1,
+        "the write error is logged once: {err}"
+    );
+    let done = err
+        .lines()
+        .find(|l| l.contains("done: "))
+        .unwrap_or_default();
+    assert!(done.contains(" 0 dropped"), "{done}");
+    // 2 s of 10 ms velocity cycles were all sent.
+    let n = timed_velocities(&a).len();
+    assert!(n > 150, "{n} velocity frames");
+}
+
+/// Bad values are errors naming the flag or key.
+#[test]
+fn bad_outputs_and_recordings_are_clear_errors() {
+    for (args, needle) in [
+        (
+            vec!["--output", "vcan0", "--output", "vcan0"],
+            "given twice",
+        ),
+        (vec!["--record", "/tmp/x-%q.rec"], "%q"),
+        (
+            vec!["--record", "/nonexistent-dir/x.rec"],
+            "cannot create recording /nonexistent-dir/x.rec",
+        ),
+    ] {
+        let mut a = vec!["run", "--input", "sim:straight"];
+        a.extend(args);
+        let o = run(&a);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(needle), "{a:?}: {err}");
+    }
+}
