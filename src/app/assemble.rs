@@ -310,11 +310,39 @@ pub fn build_core(
         [names::VX, names::VY, names::VZ]
             .map(|n| vel.signal_index(n).map_or(0.0, |i| vel.signals[i].factor)),
     );
-    let core = Core::new(tracker, encoder, &plan, output, start, wall);
+    let mut core = Core::new(tracker, encoder, &plan, output, start, wall);
+    if config.control.is_some() {
+        let m = config.mounting.unwrap_or_default();
+        let settings = crate::vehicle::CalibrationSettings {
+            roll_deg: m.roll_deg,
+            head_position_m: m.position_m,
+            ..crate::vehicle::CalibrationSettings::default()
+        };
+        let yaw = !matches!(
+            config.vehicle_config().source,
+            crate::vehicle::VehicleSource::None
+        );
+        let template =
+            crate::gateway::commands::LiveCalibration::new(solver_for(config)?, settings, yaw)
+                .map_err(|e| {
+                    AssembleError::Config(ConfigError::Invalid {
+                        file: config.origin.clone(),
+                        key: "control".into(),
+                        message: e.to_string(),
+                    })
+                })?;
+        core = core.with_commands(template);
+    }
     Ok(match build_vehicle(config, start)? {
         Some(v) => core.with_vehicle(v),
         None => core,
     })
+}
+
+/// The velocity solver of the configured geometry.
+pub(crate) fn solver_for(config: &Config) -> Result<Solver, AssembleError> {
+    let geometry = config.geometry.build().map_err(AssembleError::Geometry)?;
+    Solver::new(&geometry).map_err(AssembleError::Solver)
 }
 
 /// The vehicle stage for a config, or `None` when it has none of `[mounting]`,
@@ -323,7 +351,11 @@ pub fn build_vehicle(
     config: &Config,
     start: Instant,
 ) -> Result<Option<VehicleCore>, AssembleError> {
-    if config.mounting.is_none() && config.reference_points.is_empty() && config.vehicle.is_none() {
+    if config.mounting.is_none()
+        && config.reference_points.is_empty()
+        && config.vehicle.is_none()
+        && config.control.is_none()
+    {
         return Ok(None);
     }
     let scenario = match &config.input.source {

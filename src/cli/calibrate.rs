@@ -9,7 +9,15 @@
 //! roll_deg = 0.3      # from the config, not estimated
 //! $ tldv calibrate --config config/slalom.toml --input file:s.tldvrec --json
 //! {"yaw_deg":1.003,"pitch_deg":0.598,"sigma_yaw_deg":0.002,"sigma_pitch_deg":0.001,"straight_s":6.0,...}
+//! $ tldv calibrate --config /etc/tldv/vehicle.toml --write-config /etc/tldv/vehicle.toml
+//! calibrating live on udp://0.0.0.0:5555: drive straight at a steady speed; Ctrl-C ends
+//! straight 2.5 s (5 windows), yaw 1.004° ± 0.012°, pitch 0.597° ± 0.006°
+//! …
 //! ```
+//!
+//! A live input (UDP, TCP, unix or CAN head) is calibrated live: progress once a second on
+//! stderr, until both σ reach `--sigma-deg`, `--max-s` passes, or Ctrl-C. `--write-config F`
+//! writes the angles into F's `[mounting]`, keeping its comments and layout.
 
 use super::run::ConfigArgs;
 use anyhow::Result;
@@ -23,6 +31,16 @@ pub struct Args {
     /// Print one JSON object instead of the `[mounting]` lines.
     #[arg(long)]
     json: bool,
+    /// Live input: stop once the σ of both yaw and pitch are at most this, degrees.
+    #[arg(long, value_name = "DEG", default_value_t = 0.01)]
+    sigma_deg: f64,
+    /// Live input: stop after this many seconds at the latest.
+    #[arg(long, value_name = "S")]
+    max_s: Option<f64>,
+    /// Write the yaw and pitch into this config file's `[mounting]` (comments and layout
+    /// kept; written atomically).
+    #[arg(long, value_name = "FILE")]
+    write_config: Option<std::path::PathBuf>,
 }
 
 #[derive(Serialize)]
@@ -44,8 +62,59 @@ const ROLL_NOTE: &str = "roll cannot be seen from straight driving: measure it";
 /// Run the subcommand.
 pub fn run(args: Args) -> Result<()> {
     let config = args.config.effective()?;
-    let r = tldv::tools::calibration::calibrate(&config)?;
+    if !(args.sigma_deg.is_finite() && args.sigma_deg > 0.0) {
+        anyhow::bail!(
+            "--sigma-deg {}: must be a positive number of degrees",
+            args.sigma_deg
+        );
+    }
+    if let Some(m) = args.max_s {
+        if !(m.is_finite() && m > 0.0) {
+            anyhow::bail!("--max-s {m}: must be a positive number of seconds");
+        }
+    }
+    let r = if tldv::tools::calibration::is_live(&config) {
+        eprintln!(
+            "calibrating live on {}: drive straight at a steady speed; Ctrl-C ends",
+            config.input.source
+        );
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(2)
+            .enable_all()
+            .build()?;
+        let r = rt.block_on(tldv::tools::calibration::calibrate_live(
+            &config,
+            args.sigma_deg,
+            args.max_s,
+            async {
+                let _ = tokio::signal::ctrl_c().await;
+            },
+            |p| {
+                let est = match (p.yaw_deg, p.sigma_yaw_deg, p.pitch_deg, p.sigma_pitch_deg) {
+                    (Some(y), Some(sy), Some(q), Some(sq)) => {
+                        format!(", yaw {y:.3}° ± {sy:.3}°, pitch {q:.3}° ± {sq:.3}°")
+                    }
+                    _ => String::new(),
+                };
+                eprintln!(
+                    "straight {:.1} s ({} windows, {} measurements){est}",
+                    p.straight_s, p.windows, p.samples
+                );
+            },
+        ));
+        rt.shutdown_background();
+        r?
+    } else {
+        tldv::tools::calibration::calibrate(&config)?
+    };
     let c = r.calibration;
+    if let Some(f) = &args.write_config {
+        write_config(f, &c)?;
+        eprintln!(
+            "wrote yaw_deg and pitch_deg into [mounting] of {}",
+            f.display()
+        );
+    }
     if args.json {
         let j = Json {
             yaw_deg: c.yaw_deg,
@@ -85,5 +154,39 @@ pub fn run(args: Args) -> Result<()> {
         "roll_deg = {}      # from the config, not estimated",
         c.roll_deg
     );
+    Ok(())
+}
+
+/// Edit `[mounting]` of the config file `path` (atomically: a temporary file renamed over it).
+fn write_config(path: &std::path::Path, c: &tldv::vehicle::Calibration) -> Result<()> {
+    use anyhow::Context;
+    use std::io::Write;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("--write-config: cannot read {}", path.display()))?;
+    let edited = tldv::tools::calibration::write_mounting(&text, c)
+        .map_err(|e| anyhow::anyhow!("--write-config {}: {e}", path.display()))?;
+    // The result must still be a valid config.
+    tldv::app::config::Config::from_toml(&edited, &path.display().to_string())
+        .and_then(|cfg| cfg.validate().map(|()| cfg))
+        .with_context(|| {
+            format!(
+                "--write-config: the edited {} would not be valid",
+                path.display()
+            )
+        })?;
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(std::path::Path::new("."));
+    let mut tmp = tempfile::NamedTempFile::new_in(dir)
+        .with_context(|| format!("--write-config: cannot write in {}", dir.display()))?;
+    tmp.write_all(edited.as_bytes())?;
+    tmp.as_file().sync_all()?;
+    if let Ok(m) = std::fs::metadata(path) {
+        let _ = std::fs::set_permissions(tmp.path(), m.permissions());
+    }
+    tmp.persist(path)
+        .map_err(|e| e.error)
+        .with_context(|| format!("--write-config: cannot replace {}", path.display()))?;
     Ok(())
 }

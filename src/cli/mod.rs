@@ -24,6 +24,7 @@ macro_rules! out {
 
 mod calibrate;
 mod check;
+mod ctl;
 mod design;
 mod dump;
 mod error_model;
@@ -72,8 +73,11 @@ enum Command {
     Plot(plot::Args),
     /// Live view of a bus (one row per message) or, with --head, of the laser head's spectra.
     Monitor(monitor::Args),
-    /// Estimate the head's yaw and pitch on the vehicle from straight driving.
+    /// Estimate the head's yaw and pitch on the vehicle from straight driving (a recording,
+    /// the simulator, or live from the config's input).
     Calibrate(calibrate::Args),
+    /// Command a running gateway: reset-distance, calibrate start|stop|cancel, status.
+    Ctl(ctl::Args),
 }
 
 /// Parse the command line, run the subcommand, map errors to exit status 1 (2 for usage).
@@ -96,6 +100,7 @@ pub fn main() -> ExitCode {
         Command::Plot(a) => plot::run(a),
         Command::Monitor(a) => monitor::run(a),
         Command::Calibrate(a) => calibrate::run(a),
+        Command::Ctl(a) => ctl::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,6 +2,7 @@
 //! output queue — independent of what time is, and [`run_offline`], which drives a pipeline
 //! and a core on the head's own clock as fast as possible.
 
+use super::commands::{Command, CommandResult, LiveCalibration};
 use super::pipeline::Pipeline;
 use super::schedule::{Planned, Schedule};
 use super::tracker::{Measurement, Tracker};
@@ -9,6 +10,7 @@ use super::vehicle::VehicleCore;
 use crate::bus::queue::Output;
 use crate::bus::{BusError, Timestamp};
 use crate::signals::{FrameBuf, GatewayEncoder, GatewaySignals, MessageKind};
+use crate::vehicle::Calibration;
 use std::time::{Duration, Instant, SystemTime};
 
 /// What a finished run reports.
@@ -75,6 +77,30 @@ pub struct Core {
     vehicle: Option<VehicleCore>,
     /// The last command acknowledged (`TLDV_CommandAck`).
     ack: crate::signals::AckSignals,
+    /// Commands: how to start a calibration, and the one running.
+    commands: Option<CommandSetup>,
+}
+
+/// What the core needs to run calibrations on command.
+#[derive(Debug, Clone)]
+pub(crate) struct CommandSetup {
+    /// A fresh calibration (cloned at each start).
+    pub(crate) template: LiveCalibration,
+    /// The one running.
+    pub(crate) running: Option<LiveCalibration>,
+    /// The last one applied since start.
+    pub(crate) applied: Option<Calibration>,
+}
+
+/// What a command did.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct CommandOutcome {
+    /// Its result on the bus.
+    pub(crate) result: CommandResult,
+    /// A person's account of it (the `tldv ctl` reply, the log line).
+    pub(crate) message: String,
+    /// A calibration was applied: the new yaw and pitch (to be kept in the state file).
+    pub(crate) applied: Option<Calibration>,
 }
 
 impl std::fmt::Debug for Core {
@@ -113,6 +139,7 @@ impl Core {
             epoch: (start, wall),
             vehicle: None,
             ack: crate::signals::AckSignals::default(),
+            commands: None,
         }
     }
 
@@ -120,6 +147,111 @@ impl Core {
     pub(crate) fn with_vehicle(mut self, vehicle: VehicleCore) -> Self {
         self.vehicle = Some(vehicle);
         self
+    }
+
+    /// Accept calibration commands, starting each calibration from `template`.
+    pub(crate) fn with_commands(mut self, template: LiveCalibration) -> Self {
+        self.commands = Some(CommandSetup {
+            template,
+            running: None,
+            applied: None,
+        });
+        self
+    }
+
+    /// The command state (`None`: commands not set up).
+    pub(crate) fn command_setup(&self) -> Option<&CommandSetup> {
+        self.commands.as_ref()
+    }
+
+    /// The head's yaw and pitch on the vehicle in use, degrees.
+    pub(crate) fn mounting_angles_deg(&self) -> Option<(f64, f64)> {
+        self.vehicle.as_ref().map(VehicleCore::angles_deg)
+    }
+
+    /// Calibration state code: 0 idle, 1 running, 2 applied (since start).
+    pub(crate) fn calibration_state(&self) -> u8 {
+        match &self.commands {
+            Some(c) if c.running.is_some() => 1,
+            Some(c) if c.applied.is_some() => 2,
+            _ => 0,
+        }
+    }
+
+    /// Execute `command` (`None`: an unknown code) at `now`.
+    pub(crate) fn command(&mut self, command: Option<Command>) -> CommandOutcome {
+        let outcome = |result, message: String| CommandOutcome {
+            result,
+            message,
+            applied: None,
+        };
+        let Some(command) = command else {
+            return outcome(CommandResult::Refused, "unknown command".into());
+        };
+        match command {
+            Command::ResetDistance => {
+                self.tracker.reset_distance();
+                outcome(CommandResult::Done, "distance reset to 0".into())
+            }
+            _ if self.commands.is_none() || self.vehicle.is_none() => outcome(
+                CommandResult::Refused,
+                "calibration commands need the vehicle stage ([control] or [mounting])".into(),
+            ),
+            Command::CalibrationStart => {
+                let Some(c) = self.commands.as_mut() else {
+                    return outcome(CommandResult::Refused, "no commands".into());
+                };
+                if c.running.is_some() {
+                    return outcome(
+                        CommandResult::Busy,
+                        "a calibration is already running".into(),
+                    );
+                }
+                c.running = Some(c.template.clone());
+                outcome(
+                    CommandResult::Done,
+                    "calibration started: drive straight at a steady speed".into(),
+                )
+            }
+            Command::CalibrationCancel => {
+                match self.commands.as_mut().and_then(|c| c.running.take()) {
+                    Some(_) => outcome(CommandResult::Done, "calibration cancelled".into()),
+                    None => outcome(CommandResult::Refused, "no calibration is running".into()),
+                }
+            }
+            Command::CalibrationStop => {
+                let Some(run) = self.commands.as_mut().and_then(|c| c.running.take()) else {
+                    return outcome(CommandResult::Refused, "no calibration is running".into());
+                };
+                match run.finish() {
+                    Ok(cal) => {
+                        if let Some(v) = self.vehicle.as_mut() {
+                            v.set_angles(cal.yaw_deg.to_radians(), cal.pitch_deg.to_radians());
+                        }
+                        if let Some(c) = self.commands.as_mut() {
+                            c.applied = Some(cal);
+                        }
+                        CommandOutcome {
+                            result: CommandResult::Done,
+                            message: format!(
+                                "calibration applied: yaw {:.3}° ± {:.3}°, pitch {:.3}° ± {:.3}° \
+                                 from {:.1} s of straight driving",
+                                cal.yaw_deg,
+                                cal.sigma_yaw_deg,
+                                cal.pitch_deg,
+                                cal.sigma_pitch_deg,
+                                cal.straight_s
+                            ),
+                            applied: Some(cal),
+                        }
+                    }
+                    Err(e) => outcome(
+                        CommandResult::Refused,
+                        format!("calibration not applied: {e}"),
+                    ),
+                }
+            }
+        }
     }
 
     /// The vehicle stage, if configured.
@@ -149,6 +281,12 @@ impl Core {
                 None
             });
             self.tracker.set_coarse_speed(speed);
+        }
+        if let (Some(c), Some(v)) = (
+            self.commands.as_mut().and_then(|c| c.running.as_mut()),
+            self.vehicle.as_ref(),
+        ) {
+            c.push(m, v.calibration_yaw(m.head_time_ns));
         }
         match self.tracker.update(m, now) {
             Ok(_) => self.schedule.on_measurement(now),
@@ -239,17 +377,33 @@ impl Core {
     pub(crate) fn send_ack(&mut self, ack: crate::signals::AckSignals, now: Instant) {
         self.ack = ack;
         self.signals.ack = ack;
+        // A distance reset shows at once, not at the next 100 ms cycle (at 20 m/s that is
+        // 2 m later).
+        let reset = ack.command == Command::ResetDistance.code()
+            && ack.result == CommandResult::Done.code();
+        if reset {
+            self.signals.distance_m = self.tracker.distance_m();
+            self.signals.path_length_m = self.tracker.path_length_m();
+        }
         let at = self.timestamp(now);
-        match self
-            .encoder
-            .encode(MessageKind::CommandAck, &self.signals, &mut self.frames)
-        {
-            Ok(()) => {
-                for f in self.frames.frames() {
-                    self.output.push(*f, now, at);
+        let kinds: &[MessageKind] = if reset {
+            &[
+                MessageKind::CommandAck,
+                MessageKind::Distance,
+                MessageKind::Path,
+            ]
+        } else {
+            &[MessageKind::CommandAck]
+        };
+        for kind in kinds {
+            match self.encoder.encode(*kind, &self.signals, &mut self.frames) {
+                Ok(()) => {
+                    for f in self.frames.frames() {
+                        self.output.push(*f, now, at);
+                    }
                 }
+                Err(e) => tracing::error!("encoding {}: {e}", kind.message_name()),
             }
-            Err(e) => tracing::error!("encoding TLDV_CommandAck: {e}"),
         }
         if let Err(e) = self.output.flush(now) {
             tracing::error!("sending TLDV_CommandAck: {}", crate::report::chain(&e));

@@ -18,6 +18,8 @@
 //! - [`vehicle_feed`]: the yaw rate and coarse speed from the vehicle bus (log, sim, frames);
 //! - [`vehicle`]: mounting rotation, reference points and the yaw rate, applied to the
 //!   tracker's signals (after its filter) at send time;
+//! - [`commands`]: `TLDV_Command` frames and `tldv ctl` commands (distance reset, live
+//!   mounting calibration) and their `TLDV_CommandAck` results;
 //! - [`core`]: [`core::Core`] ties tracker, schedule, encoder and the output queue together,
 //!   the same whether time is the wall clock (the live service) or the head's own timestamps
 //!   ([`core::run_offline`]).
@@ -25,6 +27,7 @@
 //! Built from a [`crate::app::config::Config`] by [`crate::app::assemble`]; run live by
 //! [`crate::service`].
 
+pub(crate) mod commands;
 pub mod core;
 pub(crate) mod head_clock;
 pub(crate) mod head_frames;

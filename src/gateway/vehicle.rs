@@ -43,6 +43,29 @@ impl VehicleCore {
         }
     }
 
+    /// Turn the head to a calibrated yaw and pitch at once.
+    pub(crate) fn set_angles(&mut self, yaw_rad: f64, pitch_rad: f64) {
+        self.stage.set_angles(yaw_rad, pitch_rad);
+    }
+
+    /// The head's yaw and pitch on the vehicle, degrees.
+    pub(crate) fn angles_deg(&self) -> (f64, f64) {
+        let a = self.stage.mounting().angles_rad();
+        (a[0].to_degrees(), a[1].to_degrees())
+    }
+
+    /// The yaw rate in use at head time `head_ns`, for the calibration.
+    pub(crate) fn calibration_yaw(&self, head_ns: u64) -> crate::vehicle::CalibrationYaw {
+        if self.input.is_configured() {
+            self.input.status(head_ns).rad_s().map_or(
+                crate::vehicle::CalibrationYaw::Missing,
+                crate::vehicle::CalibrationYaw::Valid,
+            )
+        } else {
+            crate::vehicle::CalibrationYaw::NotConfigured
+        }
+    }
+
     /// The yaw-rate input (e.g. to learn the CAN interface to read).
     pub fn input(&self) -> &VehicleInput {
         &self.input

@@ -73,6 +73,10 @@ pub enum InputEvent {
     Overrun(u64),
     /// A frame from the vehicle bus and when it arrived.
     VehicleFrame(CanFrame, std::time::Instant),
+    /// A `TLDV_Command` frame from a CAN output interface (E2E checked by the loop).
+    CanCommand(CanFrame),
+    /// A request on the control socket (`tldv ctl`), with where its reply goes.
+    Control(super::control::Pending),
     /// A finite source (file, stdin, simulator) is exhausted.
     End,
     /// The source failed for good (e.g. accept fails); the service stops with this error.
@@ -622,7 +626,7 @@ async fn accept_failed(feed: &Feed, ctl: &ListenCtl, source: std::io::Error) {
 
 /// Bind the `unix:` input's socket at `path` with permission bits `mode`: a stale socket
 /// there is replaced, any other file is an error (never deleted).
-fn bind_unix(path: &Path, mode: u32) -> Result<tokio::net::UnixListener, InputError> {
+pub(crate) fn bind_unix(path: &Path, mode: u32) -> Result<tokio::net::UnixListener, InputError> {
     use std::os::unix::fs::{FileTypeExt, PermissionsExt};
     match std::fs::symlink_metadata(path) {
         Ok(m) if m.file_type().is_socket() => {
@@ -875,6 +879,10 @@ pub struct InputSetup {
     pub heartbeat: Option<Heartbeat>,
     /// The drive recorder (`--record`), handed every head record as received.
     pub recorder: Option<super::recorder::Recorder>,
+    /// The control socket (`[control] socket`), bound, served next to the input.
+    pub control: Option<tokio::net::UnixListener>,
+    /// CAN interfaces to read `TLDV_Command` (this ID) from: the CAN outputs.
+    pub command_ifaces: Vec<(String, embedded_can::Id)>,
 }
 
 impl InputSetup {
@@ -897,6 +905,8 @@ impl InputSetup {
             vehicle_bus,
             heartbeat: None,
             recorder: None,
+            control: None,
+            command_ifaces: Vec::new(),
         })
     }
 }
@@ -961,6 +971,15 @@ pub fn start(
             inputs.spawn(run_sim(sim, setup.pace, feed), beat);
         }
         InputSource::Can(iface) => inputs.spawn(run_can(iface, setup.db, tx.clone()), beat),
+    }
+    if let Some(l) = setup.control {
+        inputs.spawn(super::control::serve(l, tx.clone()), None);
+    }
+    for (iface, id) in setup.command_ifaces {
+        inputs.spawn(
+            super::control::read_can_commands(iface, id, tx.clone()),
+            None,
+        );
     }
     if let Some(iface) = setup.vehicle_bus {
         inputs.spawn(run_vehicle_bus(iface, tx), None);

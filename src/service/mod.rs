@@ -9,6 +9,7 @@
 //! clock instead ([`crate::app::assemble::run_offline_from`]).
 
 pub mod input;
+pub(crate) mod control;
 pub(crate) mod record_queue;
 pub(crate) mod recorder;
 pub mod sdnotify;
@@ -25,7 +26,9 @@ use crate::app::assemble::{
 };
 use crate::app::config::{Config, InputSource};
 use crate::bus::queue::Output;
+use crate::gateway::commands::{Command, CommandResult};
 use crate::gateway::core::{Core, RunSummary};
+use crate::signals::AckSignals;
 use crate::signals::GatewayEncoder;
 use input::{Heartbeat, InputError, InputEvent, InputSetup};
 use std::future::Future;
@@ -53,6 +56,9 @@ pub enum ServiceError {
     /// The drive recorder cannot start (`[record]`, `--record`).
     #[error("recorder")]
     Recorder(#[from] recorder::RecorderError),
+    /// The state file (`[control] state_file`) cannot be read.
+    #[error(transparent)]
+    State(#[from] control::StateError),
 }
 
 /// The service manager to tell about the service's life (`sd_notify`).
@@ -106,11 +112,32 @@ pub async fn run(
 /// every half watchdog interval while the input, the schedule and the output all make
 /// progress ([`watchdog`]), `STOPPING=1` on shutdown.
 pub async fn run_notified(
-    config: Config,
+    mut config: Config,
     shutdown: impl Future<Output = ()>,
     notify: Option<Notify>,
 ) -> Result<RunSummary, ServiceError> {
     config.validate()?;
+    // The state kept over a restart: an applied calibration replaces [mounting]'s yaw and
+    // pitch (logged), the trip distance goes on.
+    let state_file = config.control.as_ref().and_then(|c| c.state_file.clone());
+    let state = match &state_file {
+        Some(p) => control::State::load(p)?,
+        None => control::State::default(),
+    };
+    if let Some(m) = state.mounting {
+        let mut mc = config.mounting.unwrap_or_default();
+        tracing::info!(
+            "mounting from the state file: yaw {:.3}°, pitch {:.3}° (the config says {:.3}°, {:.3}°)",
+            m.yaw_deg,
+            m.pitch_deg,
+            mc.yaw_deg,
+            mc.pitch_deg
+        );
+        mc.yaw_deg = m.yaw_deg;
+        mc.pitch_deg = m.pitch_deg;
+        config.mounting = Some(mc);
+        config.validate()?;
+    }
     let source = config.input.source.clone();
     if config.input.pace == crate::app::config::Pace::Fast
         && matches!(
@@ -129,7 +156,31 @@ pub async fn run_notified(
         progress: progress.clone(),
         every: watchdog::beat_period(t),
     });
-    let mut extras = Extras::default();
+    let mut extras = Extras {
+        state_file,
+        state,
+        ..Extras::default()
+    };
+    let mut control_path = None;
+    if let Some(c) = &config.control {
+        extras.decoder = crate::gateway::commands::CommandDecoder::new(&db_for_commands(&config)?);
+        if let Some(p) = &c.socket {
+            setup.control = Some(control::bind(p, c.socket_mode)?);
+            tracing::info!(
+                "commands on {} (tldv ctl --socket {})",
+                p.display(),
+                p.display()
+            );
+            control_path = Some(p.clone());
+        }
+        if let Some(d) = &extras.decoder {
+            for t in &config.output.target {
+                if let crate::app::config::OutputTarget::Can(i) = t {
+                    setup.command_ifaces.push((i.clone(), d.id()));
+                }
+            }
+        }
+    }
     let mut recorder_join = None;
     if let Some(rc) = &config.record {
         let sampling = crate::app::assemble::effective_sampling(&config)?;
@@ -156,14 +207,25 @@ pub async fn run_notified(
     if let Some(j) = recorder_join {
         j.finish(Duration::from_secs(2));
     }
+    if let Some(p) = control_path {
+        let _ = std::fs::remove_file(p);
+    }
     result
 }
 
+/// The DBC the commands are decoded with (the gateway's).
+fn db_for_commands(config: &Config) -> Result<crate::codec::Database, ServiceError> {
+    Ok(crate::app::assemble::load_dbc(config)?.0)
+}
+
 /// What the live service loop has beside the core: the recorder's handle (for the vehicle
-/// frames it uses).
+/// frames it uses), the command decoder and the state kept over a restart.
 #[derive(Default)]
 pub(crate) struct Extras {
     recorder: Option<recorder::Recorder>,
+    decoder: Option<crate::gateway::commands::CommandDecoder>,
+    state_file: Option<std::path::PathBuf>,
+    state: control::State,
 }
 
 /// The service loop over given parts (tests pass an in-memory output and their own events).
@@ -239,12 +301,25 @@ async fn service_loop(
     progress: &Progress,
     extras: Extras,
 ) -> Result<RunSummary, ServiceError> {
-    let Extras { recorder } = extras;
+    let Extras {
+        recorder,
+        decoder,
+        state_file,
+        mut state,
+    } = extras;
     // The newest measurement's head time and arrival: vehicle frames are recorded on the
     // head clock through it, as `[vehicle] source = "log:…"` replays them.
     let mut last_head: Option<(u64, std::time::Instant)> = None;
     let now = || tokio::time::Instant::now().into_std();
     let mut core: Core = build_core(config, encoder, output, now(), SystemTime::now())?;
+    core.tracker
+        .restore_distance(state.distance_m, state.path_length_m);
+    if let Some(m) = state.mounting {
+        // The calibration from the state file is in the config: also the one applied.
+        tracing::debug!("calibration kept: {m:?}");
+    }
+    let save_every = Duration::from_secs(5);
+    let mut next_save = now() + save_every;
     let summary_every = Duration::from_secs(config.log.summary_interval_s);
     let mut next_summary = (!summary_every.is_zero()).then(|| now() + summary_every);
     let mut last = core.summary();
@@ -289,6 +364,37 @@ async fn service_loop(
                         }
                     }
                 }
+                Some(InputEvent::CanCommand(frame)) => {
+                    if let Some(cf) = decoder.as_ref().and_then(|d| d.decode(&frame)) {
+                        let t = now();
+                        let result = if cf.crc_ok {
+                            let o = core.command(Command::from_code(cf.code));
+                            tracing::info!("TLDV_Command {} (counter {}): {}", cf.code, cf.counter, o.message);
+                            after_command(&mut core, &o, &mut state, state_file.as_deref(), t);
+                            o.result
+                        } else {
+                            core.on_malformed(
+                                &format!("TLDV_Command (counter {}): E2E CRC mismatch, refused", cf.counter),
+                                t,
+                            );
+                            CommandResult::BadE2e
+                        };
+                        core.send_ack(
+                            AckSignals {
+                                command: cf.code,
+                                counter: cf.counter,
+                                result: result.code(),
+                                calibration: core.calibration_state(),
+                            },
+                            t,
+                        );
+                    }
+                }
+                Some(InputEvent::Control(p)) => {
+                    let t = now();
+                    let reply = control_reply(&mut core, p.request, &mut state, state_file.as_deref(), t);
+                    let _ = p.reply.send(reply);
+                }
                 Some(InputEvent::Failed(e)) => return Err(e.into()),
                 Some(InputEvent::End) | None => {
                     tracing::info!("input ended");
@@ -301,6 +407,10 @@ async fn service_loop(
         let t = now();
         progress.beat(Stage::Schedule);
         core.tick(t)?;
+        if t >= next_save {
+            next_save = t + save_every;
+            save_distance(&core, &mut state, state_file.as_deref());
+        }
         progress.beat(Stage::Output);
         if let Some(ns) = next_summary.filter(|ns| t >= *ns) {
             let s = core.summary();
@@ -320,6 +430,7 @@ async fn service_loop(
     }
     // Drain: give the bus what is queued, once, and wait a little for a log's writer
     // (bounded: a reader that does not read must not hold up SIGTERM past 1 s).
+    save_distance(&core, &mut state, state_file.as_deref());
     core.output.close(now(), Duration::from_millis(500))?;
     if let Some(r) = &recorder {
         let st = r.stats();
@@ -335,6 +446,130 @@ async fn service_loop(
         );
     }
     Ok(core.summary())
+}
+
+/// Keep the trip distance in the state file when it changed (an error is logged: the bus
+/// goes on).
+fn save_distance(core: &Core, state: &mut control::State, file: Option<&std::path::Path>) {
+    let Some(p) = file else { return };
+    let (d, l) = (core.tracker.distance_m(), core.tracker.path_length_m());
+    if d == state.distance_m && l == state.path_length_m {
+        return;
+    }
+    state.distance_m = d;
+    state.path_length_m = l;
+    if let Err(e) = state.save(p) {
+        tracing::error!("{}", crate::report::chain(&e));
+    }
+}
+
+/// After a command: keep what it changed (the distance at once, an applied calibration).
+fn after_command(
+    core: &mut Core,
+    o: &crate::gateway::core::CommandOutcome,
+    state: &mut control::State,
+    file: Option<&std::path::Path>,
+    _now: std::time::Instant,
+) {
+    if let Some(c) = o.applied {
+        state.mounting = Some(control::KeptMounting {
+            yaw_deg: c.yaw_deg,
+            pitch_deg: c.pitch_deg,
+        });
+        // Forces the save below.
+        state.distance_m = f64::NAN;
+    }
+    if o.result == CommandResult::Done {
+        save_distance(core, state, file);
+    }
+}
+
+/// The reply to one control-socket request (a JSON line), after executing it.
+fn control_reply(
+    core: &mut Core,
+    request: Result<control::Request, String>,
+    state: &mut control::State,
+    file: Option<&std::path::Path>,
+    now: std::time::Instant,
+) -> String {
+    let req = match request {
+        Ok(r) => r,
+        Err(why) => {
+            return serde_json::json!({"result": "refused", "message": why}).to_string();
+        }
+    };
+    let command = match req.command.as_str() {
+        "status" => return status_json(core, now),
+        "reset-distance" => Some(Command::ResetDistance),
+        "calibrate-start" => Some(Command::CalibrationStart),
+        "calibrate-stop" => Some(Command::CalibrationStop),
+        "calibrate-cancel" => Some(Command::CalibrationCancel),
+        other => {
+            return serde_json::json!({
+                "result": "refused",
+                "message": format!(
+                    "unknown command {other:?} (accepted: reset-distance, calibrate-start, \
+                     calibrate-stop, calibrate-cancel, status)"
+                )
+            })
+            .to_string();
+        }
+    };
+    let o = core.command(command);
+    tracing::info!("control socket: {}: {}", req.command, o.message);
+    after_command(core, &o, state, file, now);
+    core.send_ack(
+        AckSignals {
+            command: command.map_or(0, Command::code),
+            counter: 15,
+            result: o.result.code(),
+            calibration: core.calibration_state(),
+        },
+        now,
+    );
+    let mut j = serde_json::json!({"result": o.result, "message": o.message});
+    if let Some(c) = o.applied {
+        j["yaw_deg"] = c.yaw_deg.into();
+        j["pitch_deg"] = c.pitch_deg.into();
+        j["sigma_yaw_deg"] = c.sigma_yaw_deg.into();
+        j["sigma_pitch_deg"] = c.sigma_pitch_deg.into();
+    }
+    j.to_string()
+}
+
+/// `tldv ctl status`: the gateway's state as one JSON object.
+fn status_json(core: &Core, now: std::time::Instant) -> String {
+    let s = core.summary();
+    let cal = core.command_setup().map(|c| {
+        let state = match core.calibration_state() {
+            1 => "running",
+            2 => "applied",
+            _ => "idle",
+        };
+        serde_json::json!({
+            "state": state,
+            "progress": c.running.as_ref().map(|r| r.progress()),
+            "applied": c.applied.map(|a| serde_json::json!({
+                "yaw_deg": a.yaw_deg, "pitch_deg": a.pitch_deg,
+                "sigma_yaw_deg": a.sigma_yaw_deg, "sigma_pitch_deg": a.sigma_pitch_deg,
+                "straight_s": a.straight_s,
+            })),
+        })
+    });
+    serde_json::json!({
+        "result": "done",
+        "state": core.tracker.state(now),
+        "distance_m": core.tracker.distance_m(),
+        "path_length_m": core.tracker.path_length_m(),
+        "measurements": s.measurements,
+        "frames_sent": s.frames_sent,
+        "frames_dropped": s.frames_dropped,
+        "malformed": s.malformed,
+        "sequence_gaps": s.sequence_gaps,
+        "mounting": core.mounting_angles_deg().map(|(y, p)| serde_json::json!({"yaw_deg": y, "pitch_deg": p})),
+        "calibration": cal,
+    })
+    .to_string()
 }
 
 /// `file:` and `sim:` inputs at `pace = "fast"`: as fast as possible on the head's clock.

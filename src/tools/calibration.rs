@@ -22,9 +22,15 @@ use std::io::BufReader;
 /// Errors of a calibration run.
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrationRunError {
-    /// The input cannot be calibrated from (live sources are not supported offline).
-    #[error("calibrate reads input.source = \"file:REC\" or \"sim:…\", not {0:?}; record the drive first")]
+    /// The input cannot be calibrated from here (a live source goes to [`calibrate_live`]).
+    #[error("calibrate reads input.source = \"file:REC\" or \"sim:…\" offline, not {0:?}; live inputs are calibrated live (tldv calibrate without --input file:)")]
     UnsupportedInput(String),
+    /// The live input cannot be started or failed.
+    #[error("live input")]
+    Live(#[source] Box<crate::service::input::InputError>),
+    /// Interrupted before there was an estimate.
+    #[error("stopped before an estimate: {0}")]
+    Interrupted(String),
     /// A yaw rate from a live CAN interface cannot be merged with an offline input.
     #[error("[vehicle] source = \"can:{0}\" cannot be merged with a recording: record the vehicle bus (candump -L) and use source = \"log:PATH\"")]
     LiveYawRate(String),
@@ -66,6 +72,158 @@ pub fn settings_for(config: &Config) -> CalibrationSettings {
         head_position_m: m.position_m,
         ..CalibrationSettings::default()
     }
+}
+
+/// Whether `config`'s input is live (a head that sends, not a file or the simulator at
+/// the fast pace): [`calibrate_live`] then reads it.
+pub fn is_live(config: &Config) -> bool {
+    use crate::app::config::Pace;
+    match &config.input.source {
+        InputSource::Udp(_) | InputSource::Tcp(_) | InputSource::Unix(_) | InputSource::Can(_) => {
+            true
+        }
+        InputSource::Stdin => config.input.pace == Pace::Realtime,
+        _ => false,
+    }
+}
+
+/// Live calibration on `config`'s input (UDP, TCP, unix or CAN head; the yaw rate live from
+/// `[vehicle] source = "can:…"`): measurements through the estimator as they arrive, with
+/// `progress` called about once a second, until both σ are at most `sigma_target_deg`,
+/// `max_s` seconds have passed, or `stop` resolves (Ctrl-C). Must run inside tokio.
+pub async fn calibrate_live(
+    config: &Config,
+    sigma_target_deg: f64,
+    max_s: Option<f64>,
+    stop: impl std::future::Future<Output = ()>,
+    mut progress: impl FnMut(&crate::gateway::commands::CalibrationProgress),
+) -> Result<CalibrationRun, CalibrationRunError> {
+    use crate::gateway::commands::LiveCalibration;
+    use crate::service::input::{self, InputEvent, InputSetup};
+    let setup_err = |e: &dyn std::fmt::Display| CalibrationRunError::Setup(e.to_string());
+    let (_, db) = crate::app::assemble::build_encoder(config)
+        .map_err(|e| setup_err(&crate::report::chain(&e)))?;
+    let geometry = config.geometry.build().map_err(|e| setup_err(&e))?;
+    let solver = Solver::new(&geometry).map_err(|e| setup_err(&e))?;
+    let pipeline = build_pipeline(config, geometry.beam_count()).map_err(|e| setup_err(&e))?;
+    let mut vehicle =
+        VehicleInput::new(config.vehicle_config(), &config.origin, None).map_err(Box::new)?;
+    let mut cal = LiveCalibration::new(solver, settings_for(config), vehicle.is_configured())?;
+    let setup = InputSetup::from_config(config, db).map_err(|e| setup_err(&e))?;
+    let (inputs, mut events) = input::start(&config.input.source, pipeline, setup)
+        .map_err(|e| CalibrationRunError::Live(Box::new(e)))?;
+    let start = std::time::Instant::now();
+    // Head time at `start` (from the first measurement): the vehicle frames' clock.
+    let mut offset: Option<i128> = None;
+    let (mut records, mut rejected) = (0u64, 0u64);
+    let mut next_report = start + std::time::Duration::from_secs(1);
+    let mut end = None;
+    tokio::pin!(stop);
+    loop {
+        let tick = tokio::time::sleep_until((next_report).into());
+        tokio::select! {
+            () = &mut stop => { end = Some("interrupted"); break; }
+            () = tick => {}
+            ev = events.recv() => match ev {
+                Some(InputEvent::Measurement(m)) => {
+                    records += 1;
+                    if offset.is_none() {
+                        offset = Some(i128::from(m.head_time_ns) - start.elapsed().as_nanos() as i128);
+                    }
+                    vehicle.advance_to(m.head_time_ns).map_err(Box::new)?;
+                    let yaw = if vehicle.is_configured() {
+                        vehicle
+                            .status(m.head_time_ns)
+                            .rad_s()
+                            .map_or(CalibrationYaw::Missing, CalibrationYaw::Valid)
+                    } else {
+                        CalibrationYaw::NotConfigured
+                    };
+                    cal.push(&m, yaw);
+                }
+                Some(InputEvent::VehicleFrame(f, at)) => {
+                    if let Some(off) = offset {
+                        let t = at.saturating_duration_since(start).as_nanos() as i128 + off;
+                        let _ = vehicle.on_frame(u64::try_from(t.max(0)).unwrap_or(0), &f);
+                    }
+                }
+                Some(InputEvent::Malformed(_)) => rejected += 1,
+                Some(InputEvent::Failed(e)) => {
+                    inputs.shutdown().await;
+                    return Err(CalibrationRunError::Live(Box::new(e)));
+                }
+                Some(InputEvent::End) | None => { end = Some("the input ended"); break; }
+                Some(_) => {}
+            },
+        }
+        let now = std::time::Instant::now();
+        if now >= next_report {
+            next_report = now + std::time::Duration::from_secs(1);
+            let p = cal.progress();
+            progress(&p);
+            let done = p
+                .sigma_yaw_deg
+                .zip(p.sigma_pitch_deg)
+                .is_some_and(|(y, q)| y <= sigma_target_deg && q <= sigma_target_deg);
+            if done {
+                break;
+            }
+            if max_s.is_some_and(|m| start.elapsed().as_secs_f64() >= m) {
+                end = Some("--max-s reached");
+                break;
+            }
+        }
+    }
+    inputs.shutdown().await;
+    let calibration = cal.finish().map_err(|e| match end {
+        Some(why) => CalibrationRunError::Interrupted(format!("{why}: {e}")),
+        None => CalibrationRunError::Estimate(e),
+    })?;
+    Ok(CalibrationRun {
+        calibration,
+        records,
+        rejected,
+    })
+}
+
+/// Write `cal`'s yaw and pitch into the `[mounting]` table of the config file `text`,
+/// keeping every comment and the layout (`toml_edit`); a missing table is appended.
+pub fn write_mounting(text: &str, cal: &Calibration) -> Result<String, String> {
+    let mut doc: toml_edit::DocumentMut = text.parse().map_err(|e| format!("{e}"))?;
+    if !doc.contains_key("mounting") {
+        doc["mounting"] = toml_edit::table();
+    }
+    let t = doc["mounting"]
+        .as_table_mut()
+        .ok_or("`mounting` is not a table")?;
+    let round = |v: f64| (v * 1000.0).round() / 1000.0;
+    for (key, v, sigma) in [
+        ("yaw_deg", cal.yaw_deg, cal.sigma_yaw_deg),
+        ("pitch_deg", cal.pitch_deg, cal.sigma_pitch_deg),
+    ] {
+        let note = format!(
+            " # calibrated: σ {:.3}°, {:.1} s straight",
+            sigma, cal.straight_s
+        );
+        match t.get_mut(key).and_then(|i| i.as_value_mut()) {
+            Some(old) => {
+                // Keep the comment above the key; replace the value and its trailing note.
+                let prefix = old.decor().prefix().cloned();
+                let mut v = toml_edit::Value::from(round(v));
+                if let Some(p) = prefix {
+                    v.decor_mut().set_prefix(p);
+                }
+                v.decor_mut().set_suffix(note);
+                *old = v;
+            }
+            None => {
+                let mut v = toml_edit::Value::from(round(v));
+                v.decor_mut().set_suffix(note);
+                t.insert(key, toml_edit::Item::Value(v));
+            }
+        }
+    }
+    Ok(doc.to_string())
 }
 
 /// Run the calibration over `config`'s input (`file:` or `sim:`).

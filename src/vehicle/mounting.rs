@@ -124,7 +124,6 @@ impl Mounting {
     }
 
     /// (yaw, pitch, roll) in radians.
-    #[cfg(test)]
     pub(crate) fn angles_rad(&self) -> [f64; 3] {
         self.angles_rad
     }

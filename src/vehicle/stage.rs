@@ -85,6 +85,13 @@ impl VehicleStage {
         &self.mounting
     }
 
+    /// Turn the head to a new yaw and pitch (a calibration applied live); position and
+    /// roll stay.
+    pub(crate) fn set_angles(&mut self, yaw_rad: f64, pitch_rad: f64) {
+        let roll = self.mounting.angles_rad()[2];
+        self.mounting = Mounting::new(self.mounting.position(), yaw_rad, pitch_rad, roll);
+    }
+
     /// The reference points.
     pub fn points(&self) -> &[ReferencePoint] {
         &self.points

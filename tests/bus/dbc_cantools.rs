@@ -145,6 +145,18 @@ fn random_signals(rng: &mut impl Rng) -> GatewaySignals {
         .then(|| rng.random_range(-300.0..300.0));
     s.yaw_rate.state = rng.random_range(0..=5);
     s.yaw_rate.age_ms = rng.random_bool(0.8).then(|| rng.random_range(0.0..6000.0));
+    s.time.utc_ms = rng
+        .random_bool(0.8)
+        .then(|| rng.random_range(1.7e12..4.0e12_f64).round());
+    s.time.age_ms = rng.random_bool(0.8).then(|| rng.random_range(0.0..62.0));
+    s.time.standstill = rng.random();
+    s.time.direction = rng.random_range(0..=2);
+    s.path_length_m = rng.random_range(0.0..1e9);
+    s.distance_resets = rng.random_range(0..=255);
+    s.ack.command = rng.random_range(0..=255);
+    s.ack.counter = rng.random_range(0..=15);
+    s.ack.result = rng.random_range(0..=3);
+    s.ack.calibration = rng.random_range(0..=2);
     s
 }
 
@@ -274,6 +286,24 @@ fn expected(s: &GatewaySignals, m: &MessagePlan, data: &[u8]) -> Vec<(&'static s
             e.extend(pair("YawRate", "YawRateValid", y.dps));
             e.push(("YawRateState", f64::from(y.state)));
             e.push(("YawRateAge", y.age_ms.unwrap_or(f64::NAN)));
+        }
+        "TLDV_Time" => {
+            let t = &s.time;
+            e.extend(pair("TimeUtc", "TimeValid", t.utc_ms));
+            e.push(("TimeAge", t.age_ms.unwrap_or(f64::NAN)));
+            e.push(("Standstill", b(t.standstill)));
+            e.push(("Direction", f64::from(t.direction)));
+        }
+        "TLDV_Path" => {
+            e.push(("PathLength", s.path_length_m));
+            e.push(("DistanceResets", f64::from(s.distance_resets)));
+        }
+        "TLDV_CommandAck" => {
+            let a = &s.ack;
+            e.push(("AckCommand", f64::from(a.command)));
+            e.push(("AckCounter", f64::from(a.counter)));
+            e.push(("AckResult", f64::from(a.result)));
+            e.push(("CalibrationState", f64::from(a.calibration)));
         }
         other => panic!("unexpected message {other}"),
     }

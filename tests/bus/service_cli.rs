@@ -271,8 +271,9 @@ fn framed_stdin_at_the_fast_pace_runs_on_the_head_clock() {
             .expect("log")
             .lines()
             .map(|l| l.split_whitespace().nth(2).unwrap_or_default().to_string())
-            // TLDV_Info carries the configuration's hash, and the input source is part of it.
-            .filter(|f| !f.starts_with("305#"))
+            // TLDV_Info carries the configuration's hash, and the input source is part of it;
+            // TLDV_Time the system-clock time of the run (like the candump stamps).
+            .filter(|f| !f.starts_with("305#") && !f.starts_with("30A#"))
             .collect()
     };
     let (a, b) = (frames("stdin.log"), frames("file.log"));
