@@ -98,7 +98,9 @@ pub fn run(args: Args) -> Result<()> {
                 };
                 eprintln!(
                     "straight {:.1} s ({} windows, {} measurements){est}",
-                    p.straight_s, p.windows, p.samples
+                    p.straight_s.abs(),
+                    p.windows,
+                    p.samples
                 );
             },
         ));

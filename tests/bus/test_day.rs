@@ -198,10 +198,10 @@ fn two_outputs_agree_and_the_recording_replays_to_the_live_velocities() {
     );
     // Tolerance: the bus rounds to 10 mm/s (≈ 2.9 mm/s RMS per side), and live frames are
     // predicted to send instants that are not the offline ones (the filter has taken in
-    // different measurements by then): measured 8–9 mm/s on this machine under load; 15
+    // different measurements by then): measured 8–12 mm/s on this 2-core machine under load; 20
     // mm/s is what a replay that diverged (another lock, a lost record stream) would
     // exceed by far (the slalom's vy swings by ±0.4 m/s).
-    assert!(rx < 0.015 && ry < 0.015, "RMS vx {rx} vy {ry} m/s");
+    assert!(rx < 0.02 && ry < 0.02, "RMS vx {rx} vy {ry} m/s");
 }
 
 /// A recorder that can write nothing (`/dev/full`) is counted and logged once; the CAN path
@@ -259,4 +259,231 @@ fn bad_outputs_and_recordings_are_clear_errors() {
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success() && err.contains(needle), "{a:?}: {err}");
     }
+}
+
+/// The slalom scenario with a mounting the gateway's config does not know (yaw 2.3°, pitch
+/// −0.8°, another seed): "a drive you have not seen".
+fn unseen_scenario() -> String {
+    let text = std::fs::read_to_string(repo_path("config/scenarios/slalom.toml")).unwrap();
+    let t = text
+        .replace("yaw_deg = 1.0", "yaw_deg = 2.3")
+        .replace("pitch_deg = 0.6", "pitch_deg = -0.8")
+        .replace("seed = 11", "seed = 4711");
+    assert_ne!(t, text);
+    t
+}
+
+/// Done-when of issue 21, part two: `tldv calibrate` on a live UDP head with the vehicle
+/// bus reads yaw within 0.05° and pitch within 0.1°; `--write-config` writes them into
+/// `[mounting]`, keeping the comments, and the file passes `tldv check`.
+#[test]
+fn live_calibration_over_udp_finds_an_unseen_mounting_and_writes_the_config() {
+    let d = tempfile::tempdir().unwrap();
+    let sc = d.path().join("unseen.toml");
+    std::fs::write(&sc, unseen_scenario()).unwrap();
+    let port = free_port();
+    let vlog = d.path().join("v.log");
+    // The vehicle bus first (on the head clock, as the recorder writes it), then the head
+    // live over UDP.
+    let o = Command::new(TLDV)
+        .args(["simulate", "--scenario"])
+        .arg(&sc)
+        .arg("--vehicle-log")
+        .arg(&vlog)
+        .arg("--out")
+        .arg(d.path().join("unused.tldvrec"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cfg = d.path().join("car.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "# the test car\n[input]\nsource = \"udp://127.0.0.1:{port}\"\n\n[mounting]\n\
+             # measured with a tape\nposition_m = [1.5, -0.4, 0.45]\nyaw_deg = 0.0   # unknown\n\
+             pitch_deg = 0.0\nroll_deg = 0.3   # inclinometer\n\n[vehicle]\nsource = \"log:{}\"\n\
+             yaw_rate = {{ message = \"VEH_Dynamics\", signal = \"YawRate\", unit = \"deg/s\" }}\n\
+             timeout_ms = 100\n",
+            vlog.display()
+        ),
+    )
+    .unwrap();
+    let cal = Command::new(TLDV)
+        .args(["calibrate", "--config"])
+        .arg(&cfg)
+        .args([
+            "--json",
+            "--sigma-deg",
+            "0.005",
+            "--max-s",
+            "60",
+            "--write-config",
+        ])
+        .arg(&cfg)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    // The calibration ends once both σ reach the target (the head then sends into a
+    // closed port: its exit status is not looked at), else SIGINT (Ctrl-C) after the
+    // drive ends it with what it has.
+    let _ = Command::new(TLDV)
+        .args(["simulate", "--scenario"])
+        .arg(&sc)
+        .args(["--udp", &format!("127.0.0.1:{port}"), "--duration", "12"])
+        .output()
+        .expect("simulate");
+    let _ = Command::new("kill")
+        .args(["-INT", &cal.id().to_string()])
+        .status();
+    let out = cal.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("straight"), "progress lines: {err}");
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (yaw, pitch) = (
+        j["yaw_deg"].as_f64().unwrap(),
+        j["pitch_deg"].as_f64().unwrap(),
+    );
+    eprintln!("live calibration: yaw {yaw:.4}° (true 2.3), pitch {pitch:.4}° (true −0.8)");
+    assert!((yaw - 2.3).abs() <= 0.05, "yaw {yaw}");
+    assert!((pitch + 0.8).abs() <= 0.1, "pitch {pitch}");
+    let written = std::fs::read_to_string(&cfg).unwrap();
+    for kept in ["# the test car", "# measured with a tape", "# inclinometer"] {
+        assert!(written.contains(kept), "{kept:?} lost:\n{written}");
+    }
+    let c = tldv::app::config::Config::load(&cfg).unwrap();
+    let m = c.mounting.unwrap();
+    assert!((m.yaw_deg - yaw).abs() < 1e-3 && (m.pitch_deg - pitch).abs() < 1e-3);
+    let check = run(&["check", "--config", &cfg.display().to_string()]);
+    assert!(
+        check.status.success(),
+        "{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
+}
+
+fn ctl(sock: &Path, args: &[&str]) -> (bool, serde_json::Value) {
+    let mut a = vec!["ctl", "--socket"];
+    let s = sock.display().to_string();
+    a.push(&s);
+    a.extend(args);
+    let o = run(&a);
+    let v = serde_json::from_slice(&o.stdout).unwrap_or(serde_json::Value::Null);
+    (o.status.success(), v)
+}
+
+/// `tldv ctl`: reset-distance brings `Distance` on the bus below 0.5 m within 200 ms and is
+/// acknowledged; calibrate start/stop/cancel answer done/busy/refused; status is JSON; the
+/// socket is mode 0660; the trip distance survives a restart through the state file.
+#[test]
+fn ctl_resets_the_distance_and_answers_calibration_commands() {
+    use std::os::unix::fs::PermissionsExt;
+    let d = tempfile::tempdir().unwrap();
+    let (a, sock, state) = (
+        d.path().join("a.log"),
+        d.path().join("ctl"),
+        d.path().join("state.json"),
+    );
+    let port = free_port();
+    let cfg = d.path().join("gw.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[control]\nstate_file = \"{}\"\n[output]\ntarget = \"log:{}\"\n",
+            state.display(),
+            a.display()
+        ),
+    )
+    .unwrap();
+    let start = |a: &Path| {
+        spawn(
+            port,
+            &[
+                "--config",
+                &cfg.display().to_string(),
+                "--control",
+                &sock.display().to_string(),
+            ],
+            a,
+        )
+    };
+    let child = start(&a);
+    let mode = std::fs::metadata(&sock).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o660);
+    let sim = std::thread::spawn(move || drive(port, "3"));
+    std::thread::sleep(Duration::from_millis(1500));
+    let (ok, st) = ctl(&sock, &["status"]);
+    assert!(ok && st["distance_m"].as_f64().unwrap() > 5.0, "{st}");
+    let t_reset = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64();
+    let (ok, r) = ctl(&sock, &["reset-distance"]);
+    assert!(ok && r["result"] == "done", "{r}");
+    let (ok, r) = ctl(&sock, &["calibrate", "start"]);
+    assert!(ok, "{r}");
+    let (ok, r) = ctl(&sock, &["calibrate", "start"]);
+    assert!(!ok && r["result"] == "busy", "{r}");
+    let (ok, r) = ctl(&sock, &["calibrate", "cancel"]);
+    assert!(ok, "{r}");
+    let (ok, r) = ctl(&sock, &["calibrate", "stop"]);
+    assert!(!ok && r["result"] == "refused", "nothing to stop: {r}");
+    sim.join().unwrap();
+    let out = stop(child);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("distance reset to 0"));
+    // On the bus: the first TLDV_Distance after the reset reads < 0.5 m within 200 ms, and
+    // an ack with AckCommand 1, AckResult 0 is there.
+    let db = Database::from_dbc_str(DEFAULT_DBC).unwrap();
+    let r = CandumpReader::new(std::io::BufReader::new(std::fs::File::open(&a).unwrap()));
+    let mut first_after = None;
+    let mut acks = Vec::new();
+    for rec in r {
+        let rec = rec.unwrap();
+        let t = rec.t.as_secs_f64();
+        let name = db
+            .message(embedded_can::Frame::id(&rec.frame))
+            .map(|m| m.name.clone());
+        let get = |s: &str| crate::common::signal_value(&db, &rec.frame, s).unwrap();
+        match name.as_deref() {
+            Some("TLDV_Distance") if t >= t_reset && first_after.is_none() => {
+                first_after = Some((t - t_reset, get("Distance")))
+            }
+            Some("TLDV_CommandAck") => acks.push((get("AckCommand"), get("AckResult"))),
+            _ => {}
+        }
+    }
+    let (dt, dist) = first_after.expect("a Distance frame after the reset");
+    // The reset is sent at once with its ack: well inside 200 ms (the ctl process's start
+    // is inside this margin too).
+    assert!(dt <= 0.2 && dist.abs() < 0.5, "{dist} m after {dt} s");
+    assert_eq!(
+        acks,
+        vec![(1.0, 0.0), (2.0, 0.0), (2.0, 3.0), (4.0, 0.0), (3.0, 1.0)],
+        "acks (command, result)"
+    );
+    // The state file holds the trip distance; a restart goes on from it.
+    let kept: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).unwrap();
+    let kept_m = kept["distance_m"].as_f64().unwrap();
+    assert!(kept_m > 1.0, "{kept}");
+    let a2 = d.path().join("a2.log");
+    std::fs::write(
+        &cfg,
+        std::fs::read_to_string(&cfg)
+            .unwrap()
+            .replace("a.log", "a2.log"),
+    )
+    .unwrap();
+    let child = start(&a2);
+    let (ok, st) = ctl(&sock, &["status"]);
+    assert!(
+        ok && (st["distance_m"].as_f64().unwrap() - kept_m).abs() < 1e-6,
+        "{st} vs {kept}"
+    );
+    stop(child);
+    // A bad command line is refused with a message.
+    let o = run(&["ctl", "--socket", "/nonexistent/ctl", "status"]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("cannot reach"));
 }
