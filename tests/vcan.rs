@@ -1185,3 +1185,98 @@ timeout_ms = 100
         eprintln!("(no .venv with cantools: run tools/ensure-venv; cantools check skipped)");
     }
 }
+
+/// A `TLDV_Command` frame (ID 0x30C) for `cansend`: counter, command, and the E2E Profile
+/// 11 CRC over Data ID 0x030C (computed with the gateway's own CRC; the DBC tests check it
+/// against autosar-e2e); `corrupt` flips a bit of the CRC.
+fn command_frame(counter: u8, command: u8, corrupt: bool) -> String {
+    let mut d = [0u8; 8];
+    d[1] = counter & 0x0F;
+    d[2] = command;
+    d[0] = tldv::codec::e2e::crc(0x030C, &d, 0) ^ u8::from(corrupt);
+    let hex: String = d.iter().map(|b| format!("{b:02X}")).collect();
+    format!("30C#{hex}")
+}
+
+/// Issue 21 in the VM: one gateway with a CAN output (vcan0), a log output beside it and
+/// the recorder. `cansend` commands on vcan0: a reset with a good CRC is done and
+/// acknowledged with its counter; one with a bad CRC is refused (bad_e2e) and counted in
+/// `MalformedInputs`. The log output holds exactly the frames candump saw the gateway send,
+/// and the recording has the head's records.
+#[test]
+fn cansend_commands_can_and_log_outputs_and_the_recorder() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = short_scenario(dir.path());
+    let dump = Candump::start(VCAN0, &[]);
+    let mut gw = Gateway::start(
+        dir,
+        &format!("{GATEWAY_TOML}[control]\n"),
+        &[
+            "--input",
+            &format!("sim:{}", scenario.display()),
+            "--output",
+            VCAN0,
+            "--output",
+            "log:{dir}/out.log",
+            "--record",
+            "{dir}/r.tldvrec",
+        ],
+        Some(VCAN0),
+    );
+    std::thread::sleep(Duration::from_millis(300)); // the command reader opens vcan0
+    cansend(VCAN0, &command_frame(5, 1, false));
+    cansend(VCAN0, &command_frame(6, 1, true));
+    std::thread::sleep(Duration::from_millis(400));
+    assert!(gw.proc.is_running(), "commands stopped the gateway");
+    let (fin, _) = gw.proc.terminate(Duration::from_secs(2));
+    assert!(fin.status.success(), "{fin:?}");
+    let bus = gw.dir.path().join("bus.log");
+    std::fs::write(&bus, dump.stop_log()).unwrap();
+    let frames = tldv_dump_json(&bus);
+    let acks: Vec<(u64, u64, u64)> = frames
+        .iter()
+        .filter(|f| f["name"] == "TLDV_CommandAck")
+        .map(|f| {
+            let s = &f["signals"];
+            (
+                s["AckCommand"].as_u64().unwrap(),
+                s["AckCounter"].as_u64().unwrap(),
+                s["AckResult"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        acks,
+        vec![(1, 5, 0), (1, 6, 2)],
+        "acks (command, counter, result)"
+    );
+    let malformed = frames
+        .iter()
+        .rev()
+        .filter(|f| f["name"] == "TLDV_Quality" && f["signals"]["QualityPage"] == 3)
+        .find_map(|f| f["signals"]["MalformedInputs"].as_u64());
+    assert!(malformed.is_some_and(|n| n >= 1), "{malformed:?}");
+    // CAN and log carry the same frames: the log's ID#DATA sequence is what candump saw
+    // from the gateway (the test's own 0x30C frames left out).
+    let ids = |text: &str| -> Vec<String> {
+        text.lines()
+            .filter_map(|l| l.split_whitespace().nth(2))
+            .filter(|f| !f.starts_with("30C#"))
+            .map(str::to_string)
+            .collect()
+    };
+    let on_bus = ids(&std::fs::read_to_string(&bus).unwrap());
+    let in_log = ids(&std::fs::read_to_string(gw.dir.path().join("out.log")).unwrap());
+    assert!(!in_log.is_empty());
+    assert_eq!(on_bus, in_log, "the CAN and the log output differ");
+    let rec = std::fs::File::open(gw.dir.path().join("r.tldvrec")).unwrap();
+    let mut r = tldv::head::protocol::recording::RecordingReader::new(std::io::BufReader::new(rec))
+        .unwrap();
+    let mut n = 0;
+    while r.next_raw().unwrap().is_some() {
+        n += 1;
+    }
+    // 2 s at 50 blocks/s; TCG may stop the run before the end.
+    assert!(n >= 20, "{n} records recorded");
+}
