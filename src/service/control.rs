@@ -205,16 +205,11 @@ pub(crate) async fn read_can_commands(
                 Err(_) => tokio::time::sleep(std::time::Duration::from_millis(500)).await,
             }
         };
-        loop {
-            match src.recv().await {
-                Ok((f, _)) => {
-                    if embedded_can::Frame::id(&f) == id
-                        && tx.send(InputEvent::CanCommand(f)).await.is_err()
-                    {
-                        return;
-                    }
-                }
-                Err(_) => break,
+        while let Ok((f, _)) = src.recv().await {
+            if embedded_can::Frame::id(&f) == id
+                && tx.send(InputEvent::CanCommand(f)).await.is_err()
+            {
+                return;
             }
         }
     }
