@@ -38,6 +38,30 @@ pub fn run(args: Args) -> Result<()> {
         config.output.queue_len,
         config.output.retry_ms
     );
+    if let Some(r) = &config.record {
+        outln!(
+            "record   {}{}{}",
+            r.path,
+            r.max_mb
+                .map_or(String::new(), |m| format!(", a new file every {m} MB")),
+            r.keep
+                .map_or(String::new(), |k| format!(", the newest {k} kept"))
+        );
+    }
+    if let Some(c) = &config.control {
+        outln!(
+            "control  socket {} (mode {:#o}), state file {}",
+            c.socket
+                .as_ref()
+                .map_or("none (TLDV_Command only)".to_string(), |p| p
+                    .display()
+                    .to_string()),
+            c.socket_mode,
+            c.state_file
+                .as_ref()
+                .map_or("none".to_string(), |p| p.display().to_string())
+        );
+    }
     outln!(
         "dbc      {}",
         config

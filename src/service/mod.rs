@@ -145,6 +145,12 @@ pub async fn run_notified(
             InputSource::File(_) | InputSource::Sim(_) | InputSource::Stdin
         )
     {
+        if config.record.is_some() || config.control.is_some() {
+            tracing::warn!(
+                "[record] and [control] are for live runs: at the fast pace the input is already \
+                 a recording, nothing is recorded and no command is read"
+            );
+        }
         return run_fast(&config, &source);
     }
     let (encoder, db) = build_encoder(&config)?;
