@@ -44,7 +44,8 @@ fn full_encode_allocates_nothing() {
     assert_eq!(probe.change().allocations, 1);
     drop(v);
     // 1 + 1 + 7 Quality pages + 3 Doppler + 1 + 2 Info + 1 VelocityRaw + 8 RefPoint + 1 YawRate
-    assert_eq!(frames, 100 * 25);
+    // + 1 Time + 1 Path + 1 CommandAck
+    assert_eq!(frames, 100 * 28);
     assert_eq!(
         (stats.allocations, stats.reallocations),
         (0, 0),
