@@ -548,3 +548,73 @@ pub(crate) fn run_offline_at(
     )?;
     Ok(core::run_offline(&mut pipeline, core, base, next)?)
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+    use crate::gateway::commands::{Command, CommandResult};
+
+    /// A calibration started and stopped by command on the simulated slalom (3 s straight
+    /// first) finds its true mounting (yaw 1.0°, pitch 0.6°) and is applied to the vehicle
+    /// stage at once; start twice is busy, cancel without a run refused, reset zeroes the
+    /// distance.
+    #[test]
+    fn commands_calibrate_apply_and_reset_in_the_core() {
+        let text = format!(
+            "[input]\nsource = \"sim:slalom\"\n[control]\n[mounting]\nposition_m = [1.5, -0.4, 0.45]\n\
+             roll_deg = 0.3\n[vehicle]\nsource = \"sim\"\n\
+             yaw_rate = {{ message = \"VEH_Dynamics\", signal = \"YawRate\", unit = \"deg/s\" }}\n"
+        );
+        let config = Config::from_toml(&text, "t.toml").unwrap();
+        config.validate().unwrap();
+        let (encoder, _) = build_encoder(&config).unwrap();
+        let output = Output::new(
+            Box::new(crate::bus::memory::MemorySink::new()),
+            None,
+            4096,
+            Duration::from_millis(200),
+        );
+        let base = Instant::now();
+        let mut core = build_core(&config, encoder, output, base, SystemTime::now()).unwrap();
+        let mut pipeline = build_pipeline(&config, 3).unwrap();
+        let mut sim = crate::sim::Simulator::new(&load_scenario("slalom").unwrap()).unwrap();
+        assert_eq!(
+            core.command(Some(Command::CalibrationCancel)).result,
+            CommandResult::Refused
+        );
+        assert_eq!(
+            core.command(Some(Command::CalibrationStart)).result,
+            CommandResult::Done
+        );
+        assert_eq!(
+            core.command(Some(Command::CalibrationStart)).result,
+            CommandResult::Busy
+        );
+        assert_eq!(core.calibration_state(), 1);
+        let mut buf = Vec::new();
+        // 3.5 s: the 3 s straight, then the turn in (its windows are refused as turning).
+        for _ in 0..3500 {
+            sim.next_record(&mut buf).unwrap().unwrap();
+            let m = pipeline.process(&buf).unwrap();
+            let t = base + Duration::from_nanos(m.head_time_ns);
+            core.on_measurement(&m, t);
+        }
+        let o = core.command(Some(Command::CalibrationStop));
+        assert_eq!(o.result, CommandResult::Done, "{}", o.message);
+        let c = o.applied.unwrap();
+        // Tolerances of issue 11 (0.05° yaw, 0.1° pitch); measured ≈ 0.003°.
+        assert!((c.yaw_deg - 1.0).abs() < 0.05, "{c:?}");
+        assert!((c.pitch_deg - 0.6).abs() < 0.1, "{c:?}");
+        let (y, p) = core.mounting_angles_deg().unwrap();
+        assert!((y - c.yaw_deg).abs() < 1e-9 && (p - c.pitch_deg).abs() < 1e-9);
+        assert_eq!(core.calibration_state(), 2);
+        assert!(core.tracker.distance_m() > 50.0);
+        assert_eq!(
+            core.command(Some(Command::ResetDistance)).result,
+            CommandResult::Done
+        );
+        assert_eq!(core.tracker.distance_m(), 0.0);
+        assert_eq!(core.command(None).result, CommandResult::Refused);
+    }
+}

@@ -16,6 +16,9 @@
 //! logged once, and the recorder stops writing that file (the gateway goes on). Neither
 //! ever delays or drops a CAN frame.
 //!
+//! A `can:` head (`TLDV_HeadDoppler` frames) has no records to record: the service warns and
+//! writes nothing for it.
+//!
 //! `path` may hold a UTC time pattern (`%Y %m %d %H %M %S`, `%%`), expanded when a file is
 //! started. With `max_mb`, a file that has reached that size is closed and the next one
 //! started (the pattern expanded again; `-1`, `-2`… appended when the name is taken); with
