@@ -561,12 +561,11 @@ mod tests {
     /// distance.
     #[test]
     fn commands_calibrate_apply_and_reset_in_the_core() {
-        let text = format!(
+        let text =
             "[input]\nsource = \"sim:slalom\"\n[control]\n[mounting]\nposition_m = [1.5, -0.4, 0.45]\n\
              roll_deg = 0.3\n[vehicle]\nsource = \"sim\"\n\
-             yaw_rate = {{ message = \"VEH_Dynamics\", signal = \"YawRate\", unit = \"deg/s\" }}\n"
-        );
-        let config = Config::from_toml(&text, "t.toml").unwrap();
+             yaw_rate = { message = \"VEH_Dynamics\", signal = \"YawRate\", unit = \"deg/s\" }\n";
+        let config = Config::from_toml(text, "t.toml").unwrap();
         config.validate().unwrap();
         let (encoder, _) = build_encoder(&config).unwrap();
         let output = Output::new(
