@@ -181,7 +181,8 @@ pub fn send_plan(config: &Config, encoder: &GatewayEncoder) -> Result<Vec<Planne
             .get(name)
             .cloned()
             .unwrap_or_default();
-        if !o.enabled.unwrap_or(kind.default_enabled())
+        if kind.is_event()
+            || !o.enabled.unwrap_or(kind.default_enabled())
             || (kind.is_vehicle() && config.reference_points.is_empty())
         {
             continue;
@@ -247,23 +248,41 @@ fn input_scenario(name: &str) -> Result<Scenario, AssembleError> {
 /// `"iq"` (see [`crate::head::sampling`]).
 pub fn build_pipeline(config: &Config, beams: usize) -> Result<Pipeline, AssembleError> {
     let mut dsp = config.dsp.clone();
+    let s = effective_sampling(config)?;
+    dsp.direction = s.direction;
+    Ok(Pipeline::new(
+        beams,
+        dsp,
+        s.sign_pattern
+            .unwrap_or_else(|| config.input.sign_pattern.clone()),
+    ))
+}
+
+/// The sampling mode the pipeline runs with (see [`build_pipeline`]), as a recording's
+/// header carries it: what the drive recorder writes, so that its recording replays with
+/// the mode the live run used.
+pub(crate) fn effective_sampling(config: &Config) -> Result<SamplingHeader, AssembleError> {
+    let mut direction = config.dsp.direction;
     let mut signs = config.input.sign_pattern.clone();
     match &config.input.source {
         InputSource::Sim(name) => {
             let s = input_scenario(name)?.sampling_header();
-            dsp.direction = s.direction;
+            direction = s.direction;
             if let Some(p) = s.sign_pattern {
                 signs = p;
             }
         }
         InputSource::File(path) => {
             if let Some(s) = SamplingHeader::of_recording(path)? {
-                s.apply(&mut dsp.direction, &mut signs);
+                s.apply(&mut direction, &mut signs);
             }
         }
         _ => {}
     }
-    Ok(Pipeline::new(beams, dsp, signs))
+    Ok(SamplingHeader {
+        direction,
+        sign_pattern: Some(signs),
+    })
 }
 
 /// The gateway core for a config: tracker (geometry, gating, cycle filter, info), send plan, `encoder` and
@@ -291,11 +310,39 @@ pub fn build_core(
         [names::VX, names::VY, names::VZ]
             .map(|n| vel.signal_index(n).map_or(0.0, |i| vel.signals[i].factor)),
     );
-    let core = Core::new(tracker, encoder, &plan, output, start, wall);
+    let mut core = Core::new(tracker, encoder, &plan, output, start, wall);
+    if config.control.is_some() {
+        let m = config.mounting.unwrap_or_default();
+        let settings = crate::vehicle::CalibrationSettings {
+            roll_deg: m.roll_deg,
+            head_position_m: m.position_m,
+            ..crate::vehicle::CalibrationSettings::default()
+        };
+        let yaw = !matches!(
+            config.vehicle_config().source,
+            crate::vehicle::VehicleSource::None
+        );
+        let template =
+            crate::gateway::commands::LiveCalibration::new(solver_for(config)?, settings, yaw)
+                .map_err(|e| {
+                    AssembleError::Config(ConfigError::Invalid {
+                        file: config.origin.clone(),
+                        key: "control".into(),
+                        message: e.to_string(),
+                    })
+                })?;
+        core = core.with_commands(template);
+    }
     Ok(match build_vehicle(config, start)? {
         Some(v) => core.with_vehicle(v),
         None => core,
     })
+}
+
+/// The velocity solver of the configured geometry.
+pub(crate) fn solver_for(config: &Config) -> Result<Solver, AssembleError> {
+    let geometry = config.geometry.build().map_err(AssembleError::Geometry)?;
+    Solver::new(&geometry).map_err(AssembleError::Solver)
 }
 
 /// The vehicle stage for a config, or `None` when it has none of `[mounting]`,
@@ -304,7 +351,11 @@ pub fn build_vehicle(
     config: &Config,
     start: Instant,
 ) -> Result<Option<VehicleCore>, AssembleError> {
-    if config.mounting.is_none() && config.reference_points.is_empty() && config.vehicle.is_none() {
+    if config.mounting.is_none()
+        && config.reference_points.is_empty()
+        && config.vehicle.is_none()
+        && config.control.is_none()
+    {
         return Ok(None);
     }
     let scenario = match &config.input.source {
@@ -338,12 +389,37 @@ pub(crate) enum LogWrites {
     Detached,
 }
 
-/// Open the configured output.
+/// Open the configured outputs (`output.target`, one or several): each gets a queue of its
+/// own in the [`Output`], and every frame goes to each.
 pub(crate) fn open_output(config: &Config, writes: LogWrites) -> Result<Output, AssembleError> {
     let queue = config.output.queue_len;
     let retry = Duration::from_millis(config.output.retry_ms);
+    let mut output: Option<Output> = None;
+    for target in &config.output.target {
+        let (sink, reopen) = open_target(config, target, writes)?;
+        let what = target.to_string();
+        match output.as_mut() {
+            None => output = Some(Output::new(sink, reopen, queue, retry).named(&what)),
+            Some(o) => o.add_named(&what, sink, reopen),
+        }
+    }
+    output.ok_or_else(|| {
+        AssembleError::Config(ConfigError::Invalid {
+            file: config.origin.clone(),
+            key: "output.target".into(),
+            message: "needs at least one target".into(),
+        })
+    })
+}
+
+/// Open one output target: its sink and, for CAN, how to reopen it.
+fn open_target(
+    config: &Config,
+    target: &OutputTarget,
+    writes: LogWrites,
+) -> Result<(BoxSink, Option<Reopen>), AssembleError> {
     let iface = config.log.log_interface.clone();
-    let (sink, reopen): (BoxSink, Option<Reopen>) = match (&config.output.target, writes) {
+    Ok(match (target, writes) {
         (OutputTarget::Stdout, LogWrites::Detached) => (
             Box::new(DetachedLogSink::spawn(
                 Box::new(|| Ok(Box::new(std::io::stdout()) as Box<dyn std::io::Write + Send>)),
@@ -394,8 +470,7 @@ pub(crate) fn open_output(config: &Config, writes: LogWrites) -> Result<Output, 
             };
             (sink, Some(reopen))
         }
-    };
-    Ok(Output::new(sink, reopen, queue, retry))
+    })
 }
 
 fn is_fifo(p: &Path) -> bool {
@@ -451,9 +526,95 @@ pub fn run_offline_from<E: std::error::Error + 'static>(
     next: impl FnMut(&mut Vec<u8>) -> Option<Result<(), E>>,
     output: Output,
 ) -> Result<RunSummary, AssembleError> {
+    run_offline_at(config, next, output, None)
+}
+
+/// [`run_offline_from`] with the first record at system time `wall` (frame times and
+/// `TLDV_Time`); `None`: now.
+pub(crate) fn run_offline_at<E: std::error::Error + 'static>(
+    config: &Config,
+    next: impl FnMut(&mut Vec<u8>) -> Option<Result<(), E>>,
+    output: Output,
+    wall: Option<SystemTime>,
+) -> Result<RunSummary, AssembleError> {
     let (encoder, _db) = build_encoder(config)?;
     let mut pipeline = build_pipeline(config, beam_count(config)?)?;
     let base = Instant::now();
-    let core = build_core(config, encoder, output, base, SystemTime::now())?;
+    let core = build_core(
+        config,
+        encoder,
+        output,
+        base,
+        wall.unwrap_or_else(SystemTime::now),
+    )?;
     Ok(core::run_offline(&mut pipeline, core, base, next)?)
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+    use crate::gateway::commands::{Command, CommandResult};
+
+    /// A calibration started and stopped by command on the simulated slalom (3 s straight
+    /// first) finds its true mounting (yaw 1.0°, pitch 0.6°) and is applied to the vehicle
+    /// stage at once; start twice is busy, cancel without a run refused, reset zeroes the
+    /// distance.
+    #[test]
+    fn commands_calibrate_apply_and_reset_in_the_core() {
+        let text =
+            "[input]\nsource = \"sim:slalom\"\n[control]\n[mounting]\nposition_m = [1.5, -0.4, 0.45]\n\
+             roll_deg = 0.3\n[vehicle]\nsource = \"sim\"\n\
+             yaw_rate = { message = \"VEH_Dynamics\", signal = \"YawRate\", unit = \"deg/s\" }\n";
+        let config = Config::from_toml(text, "t.toml").unwrap();
+        config.validate().unwrap();
+        let (encoder, _) = build_encoder(&config).unwrap();
+        let output = Output::new(
+            Box::new(crate::bus::memory::MemorySink::new()),
+            None,
+            4096,
+            Duration::from_millis(200),
+        );
+        let base = Instant::now();
+        let mut core = build_core(&config, encoder, output, base, SystemTime::now()).unwrap();
+        let mut pipeline = build_pipeline(&config, 3).unwrap();
+        let mut sim = crate::sim::Simulator::new(&load_scenario("slalom").unwrap()).unwrap();
+        assert_eq!(
+            core.command(Some(Command::CalibrationCancel)).result,
+            CommandResult::Refused
+        );
+        assert_eq!(
+            core.command(Some(Command::CalibrationStart)).result,
+            CommandResult::Done
+        );
+        assert_eq!(
+            core.command(Some(Command::CalibrationStart)).result,
+            CommandResult::Busy
+        );
+        assert_eq!(core.calibration_state(), 1);
+        let mut buf = Vec::new();
+        // 3.5 s: the 3 s straight, then the turn in (its windows are refused as turning).
+        for _ in 0..3500 {
+            sim.next_record(&mut buf).unwrap().unwrap();
+            let m = pipeline.process(&buf).unwrap();
+            let t = base + Duration::from_nanos(m.head_time_ns);
+            core.on_measurement(&m, t);
+        }
+        let o = core.command(Some(Command::CalibrationStop));
+        assert_eq!(o.result, CommandResult::Done, "{}", o.message);
+        let c = o.applied.unwrap();
+        // Tolerances of issue 11 (0.05° yaw, 0.1° pitch); measured ≈ 0.003°.
+        assert!((c.yaw_deg - 1.0).abs() < 0.05, "{c:?}");
+        assert!((c.pitch_deg - 0.6).abs() < 0.1, "{c:?}");
+        let (y, p) = core.mounting_angles_deg().unwrap();
+        assert!((y - c.yaw_deg).abs() < 1e-9 && (p - c.pitch_deg).abs() < 1e-9);
+        assert_eq!(core.calibration_state(), 2);
+        assert!(core.tracker.distance_m() > 50.0);
+        assert_eq!(
+            core.command(Some(Command::ResetDistance)).result,
+            CommandResult::Done
+        );
+        assert_eq!(core.tracker.distance_m(), 0.0);
+        assert_eq!(core.command(None).result, CommandResult::Refused);
+    }
 }

@@ -100,6 +100,12 @@ pub enum MalformedInput {
     /// A vehicle-bus frame that does not decode.
     #[error("vehicle bus")]
     VehicleFrame(#[source] crate::vehicle::VehicleError),
+    /// A `TLDV_Command` whose E2E CRC does not match: refused (and acknowledged as such).
+    #[error("TLDV_Command (counter {counter}): E2E CRC mismatch, refused")]
+    CommandE2e {
+        /// Its alive counter.
+        counter: u8,
+    },
     /// Receiving a datagram failed (the socket stays open).
     #[error("UDP receive")]
     UdpReceive(#[source] std::io::Error),
@@ -174,6 +180,10 @@ pub enum InputEvent {
     Overrun(u64),
     /// A frame from the vehicle bus and when it arrived.
     VehicleFrame(CanFrame, std::time::Instant),
+    /// A `TLDV_Command` frame from a CAN output interface (E2E checked by the loop).
+    CanCommand(CanFrame),
+    /// A request on the control socket (`tldv ctl`), with where its reply goes.
+    Control(super::command::Pending),
     /// A finite source (file, stdin, simulator) is exhausted.
     End,
     /// The source failed for good (e.g. accept fails); the service stops with this error.
@@ -375,11 +385,16 @@ struct Feed {
     pipeline: Pipeline,
     tx: Tx,
     max_len: usize,
+    /// `--record`: every record goes to the recorder first, as received (never blocks).
+    recorder: Option<super::recorder::Recorder>,
 }
 
 impl Feed {
     /// Process one record and deliver its measurement (or why it was rejected).
     async fn record(&mut self, bytes: &[u8]) -> Fed {
+        if let Some(r) = &self.recorder {
+            r.record(bytes);
+        }
         let (ev, fed) = match self.pipeline.process(bytes) {
             Ok(m) => (InputEvent::Measurement(m), Fed::Measurement),
             Err(e) => (InputEvent::Malformed(e.into()), Fed::Malformed),
@@ -717,7 +732,7 @@ async fn accept_failed(feed: &Feed, ctl: &ListenCtl, source: std::io::Error) {
 
 /// Bind the `unix:` input's socket at `path` with permission bits `mode`: a stale socket
 /// there is replaced, any other file is an error (never deleted).
-fn bind_unix(path: &Path, mode: u32) -> Result<tokio::net::UnixListener, InputError> {
+pub(crate) fn bind_unix(path: &Path, mode: u32) -> Result<tokio::net::UnixListener, InputError> {
     use std::os::unix::fs::{FileTypeExt, PermissionsExt};
     match std::fs::symlink_metadata(path) {
         Ok(m) if m.file_type().is_socket() => {
@@ -972,7 +987,19 @@ pub struct InputSetup {
     pub vehicle_bus: Option<String>,
     /// The head input's watchdog heartbeat; `None` without a watchdog.
     pub heartbeat: Option<Heartbeat>,
+    /// The drive recorder (`--record`), handed every head record as received.
+    pub recorder: Option<super::recorder::Recorder>,
+    /// Tasks run next to the input until shutdown, each given the event channel (the
+    /// command channels: the control socket, `TLDV_Command` on the CAN outputs).
+    pub tasks: Vec<InputTask>,
 }
+
+/// A task run next to the input (see [`InputSetup::tasks`]): given the event channel, the
+/// future to run.
+pub type InputTask = Box<
+    dyn FnOnce(mpsc::Sender<InputEvent>) -> std::pin::Pin<Box<dyn Future<Output = ()> + Send>>
+        + Send,
+>;
 
 impl InputSetup {
     /// The settings of `config`'s `[input]` (with `gating.input_timeout_ms` and `[vehicle]
@@ -993,6 +1020,8 @@ impl InputSetup {
             queue_records: config.input.queue_records,
             vehicle_bus,
             heartbeat: None,
+            recorder: None,
+            tasks: Vec::new(),
         })
     }
 }
@@ -1011,6 +1040,7 @@ pub fn start(
         pipeline,
         tx: tx.clone(),
         max_len: setup.max_record_bytes,
+        recorder: setup.recorder.clone(),
     };
     let listen = |what: String| ListenCtl {
         what,
@@ -1056,6 +1086,9 @@ pub fn start(
             inputs.spawn(run_sim(sim, setup.pace, feed), beat);
         }
         InputSource::Can(iface) => inputs.spawn(run_can(iface, setup.db, tx.clone()), beat),
+    }
+    for task in setup.tasks {
+        inputs.spawn(task(tx.clone()), None);
     }
     if let Some(iface) = setup.vehicle_bus {
         inputs.spawn(run_vehicle_bus(iface, tx), None);
