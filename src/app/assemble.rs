@@ -6,7 +6,7 @@
 //! searcher and printer from its validated arguments): [`crate::gateway`] knows nothing of
 //! the config file, [`crate::service`] and [`crate::tools::replay`] call this module.
 
-use crate::app::config::{Config, ConfigError, InputSource, OutputTarget, SendMode};
+use crate::app::config::{Config, ConfigError, InputFormat, InputSource, OutputTarget, SendMode};
 use crate::bus::candump::CandumpSink;
 use crate::bus::detached::DetachedLogSink;
 use crate::bus::queue::{BoxSink, Output, Reopen};
@@ -256,14 +256,43 @@ pub fn build_pipeline(config: &Config, beams: usize) -> Result<Pipeline, Assembl
                 signs = p;
             }
         }
-        InputSource::File(path) => {
+        InputSource::File(path) if config.input.format == InputFormat::Tldv => {
             if let Some(s) = SamplingHeader::of_recording(path)? {
                 s.apply(&mut dsp.direction, &mut signs);
             }
         }
-        _ => {}
+        _ => {
+            // WAV, SigMF and raw streams: complex samples are I/Q (the records say so);
+            // real ones make the default "iq" give way to real-unsigned with
+            // input.sign_pattern, and a real mode set in the config wins.
+            if source_sample_type(config).is_some_and(|t| !t.complex) {
+                let real = SamplingHeader {
+                    direction: crate::head::sampling::SamplingMode::RealUnsigned,
+                    sign_pattern: None,
+                };
+                real.apply(&mut dsp.direction, &mut signs);
+            }
+        }
     }
     Ok(Pipeline::new(beams, dsp, signs))
+}
+
+/// The sample type of a `wav:` or `sigmf:` input (from its header; `None` when it cannot be
+/// read: the input says why when it starts) or of a raw stream (`[input.raw]`).
+pub fn source_sample_type(config: &Config) -> Option<crate::head::raw::SampleType> {
+    let beams = beam_count(config).ok()?;
+    match &config.input.source {
+        InputSource::Wav(p) => crate::head::wav::WavInfo::open(p, beams, config.dsp.n)
+            .ok()
+            .map(|(i, _)| i.format.sample),
+        InputSource::Sigmf(p) => crate::head::sigmf::SigmfInfo::open(p, beams, config.dsp.n)
+            .ok()
+            .map(|(i, _)| i.format.sample),
+        _ => (config.input.format == InputFormat::Raw)
+            .then_some(config.input.raw)
+            .flatten()
+            .map(|r| r.sample),
+    }
 }
 
 /// The gateway core for a config: tracker (geometry, gating, cycle filter, info), send plan, `encoder` and

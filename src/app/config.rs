@@ -7,7 +7,9 @@
 //!
 //! ```toml
 //! [input]
-//! source = "sim:straight"          # or udp://127.0.0.1:5555, tcp://…, unix:PATH, file:REC, stdin, can:can1
+//! source = "sim:straight"          # or udp://127.0.0.1:5555, tcp://…, unix:PATH, file:REC, stdin, can:can1,
+//!                                  # wav:PATH, sigmf:PATH, serial:/dev/ttyUSB0?baud=115200
+//! format = "tldv"                  # or "raw" (headerless samples, shaped by [input.raw])
 //! [output]
 //! target = "log:-"                 # or a CAN interface name such as can0, or log:PATH
 //! ```
@@ -15,6 +17,7 @@
 use crate::ambiguity::{AmbiguityConfig, AmbiguityError};
 use crate::dsp::{EstimatorConfig, Sign};
 use crate::gateway::tracker::GatingConfig;
+use crate::head::raw::RawFormat;
 use crate::physics::geometry::GeometryConfig;
 use crate::vehicle::{
     build_points, Mounting, MountingConfig, ReferencePoint, ReferencePointConfig, VehicleConfig,
@@ -155,6 +158,31 @@ pub struct InputConfig {
     /// UDP input: records held between the socket and the pipeline (1..=4096). When the head
     /// sends faster than the pipeline processes, the oldest are dropped beyond this.
     pub queue_records: usize,
+    /// What the byte inputs (udp, tcp, unix, stdin, file) carry: `"tldv"`, the wire protocol,
+    /// or `"raw"`, headerless samples shaped by `[input.raw]`.
+    #[serde(skip_serializing_if = "InputFormat::is_tldv")]
+    pub format: InputFormat,
+    /// `[input.raw]`: rate, block, sample type, beams and layout of a raw stream.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub raw: Option<RawFormat>,
+}
+
+/// `input.format`: what the byte inputs carry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum InputFormat {
+    /// Records of the wire protocol (`docs/laser-head-protocol.md`).
+    #[default]
+    Tldv,
+    /// Headerless samples, cut into blocks as `[input.raw]` says
+    /// ([`crate::head::raw`]).
+    Raw,
+}
+
+impl InputFormat {
+    fn is_tldv(&self) -> bool {
+        *self == InputFormat::Tldv
+    }
 }
 
 impl Default for InputConfig {
@@ -168,6 +196,8 @@ impl Default for InputConfig {
             allowed_senders: Vec::new(),
             unix_socket_mode: 0o660,
             queue_records: 16,
+            format: InputFormat::Tldv,
+            raw: None,
         }
     }
 }
@@ -297,6 +327,68 @@ pub enum InputSource {
     Sim(String),
     /// `TLDV_HeadDoppler` frames on a CAN interface.
     Can(String),
+    /// A WAV file (RIFF/WAVE): channels are beams, or I/Q pairs of beams.
+    Wav(PathBuf),
+    /// A SigMF recording: the `.sigmf-meta` / `.sigmf-data` pair, named by either file or by
+    /// their common base.
+    Sigmf(PathBuf),
+    /// Lines of Doppler frequencies (the CSV form) on a serial port.
+    Serial {
+        /// The device, e.g. `/dev/ttyUSB0`.
+        path: PathBuf,
+        /// Line speed, bits per second.
+        baud: u32,
+    },
+}
+
+/// Line speeds a `serial:` input accepts (`?baud=`).
+pub const BAUD_RATES: &[u32] = &[
+    1200, 2400, 4800, 9600, 19_200, 38_400, 57_600, 115_200, 230_400, 460_800, 500_000, 576_000,
+    921_600, 1_000_000, 1_152_000, 1_500_000, 2_000_000, 2_500_000, 3_000_000, 3_500_000,
+    4_000_000,
+];
+
+/// `serial:PATH?baud=N` (without the prefix) → path and speed (115200 when absent).
+fn parse_serial(rest: &str) -> Result<InputSource, String> {
+    let (path, query) = match rest.split_once('?') {
+        Some((p, q)) => (p, Some(q)),
+        None => (rest, None),
+    };
+    if path.is_empty() {
+        return Err(format!("`serial:{rest}`: the device path is empty (e.g. serial:/dev/ttyUSB0?baud=115200)"));
+    }
+    let mut baud = 115_200;
+    if let Some(q) = query {
+        for kv in q.split('&') {
+            match kv.split_once('=') {
+                Some(("baud", v)) => {
+                    baud = v
+                        .parse()
+                        .ok()
+                        .filter(|b| BAUD_RATES.contains(b))
+                        .ok_or_else(|| {
+                            format!(
+                                "`serial:{rest}`: baud={v} is not a line speed this port takes                                  ({})",
+                                BAUD_RATES
+                                    .iter()
+                                    .map(|b| b.to_string())
+                                    .collect::<Vec<_>>()
+                                    .join(", ")
+                            )
+                        })?
+                }
+                _ => {
+                    return Err(format!(
+                        "`serial:{rest}`: unknown option `{kv}` (accepted: baud=N)"
+                    ))
+                }
+            }
+        }
+    }
+    Ok(InputSource::Serial {
+        path: path.into(),
+        baud,
+    })
 }
 
 fn parse_addr(rest: &str) -> Result<SocketAddr, String> {
@@ -315,10 +407,12 @@ fn parse_addr(rest: &str) -> Result<SocketAddr, String> {
 
 impl InputSource {
     /// Parse `udp://HOST:PORT`, `tcp://HOST:PORT` (`:PORT` binds 127.0.0.1), `unix:PATH`,
-    /// `file:REC`, `stdin`, `sim:SCENARIO`, `can:IFACE`.
+    /// `file:REC`, `stdin`, `sim:SCENARIO`, `can:IFACE`, `wav:PATH`, `sigmf:PATH`,
+    /// `serial:DEVICE?baud=N`.
     pub fn parse(s: &str) -> Result<Self, String> {
-        const ACCEPTED: &str =
-            "udp://HOST:PORT, tcp://HOST:PORT, unix:PATH, file:PATH, stdin, sim:SCENARIO, can:IFACE";
+        const ACCEPTED: &str = "udp://HOST:PORT, tcp://HOST:PORT, unix:PATH, file:PATH, stdin, \
+                                sim:SCENARIO, can:IFACE, wav:PATH, sigmf:PATH, \
+                                serial:DEVICE?baud=N";
         // Longer than a path can be (PATH_MAX): said without echoing it (a 10 MB `sim:`
         // name was printed twice).
         const MAX_SOURCE_BYTES: usize = 4096;
@@ -355,6 +449,15 @@ impl InputSource {
         if let Some(r) = s.strip_prefix("can:") {
             crate::bus::candump::check_iface_name(r)?;
             return Ok(InputSource::Can(r.to_string()));
+        }
+        if let Some(r) = s.strip_prefix("wav:") {
+            return nonempty(r, "the path").map(|p| InputSource::Wav(p.into()));
+        }
+        if let Some(r) = s.strip_prefix("sigmf:") {
+            return nonempty(r, "the path").map(|p| InputSource::Sigmf(p.into()));
+        }
+        if let Some(r) = s.strip_prefix("serial:") {
+            return parse_serial(r);
         }
         if s == "stdin" || s == "-" {
             return Ok(InputSource::Stdin);
@@ -396,6 +499,11 @@ impl std::fmt::Display for InputSource {
             InputSource::Stdin => f.write_str("stdin"),
             InputSource::Sim(s) => write!(f, "sim:{s}"),
             InputSource::Can(i) => write!(f, "can:{i}"),
+            InputSource::Wav(p) => write!(f, "wav:{}", p.display()),
+            InputSource::Sigmf(p) => write!(f, "sigmf:{}", p.display()),
+            InputSource::Serial { path, baud } => {
+                write!(f, "serial:{}?baud={baud}", path.display())
+            }
         }
     }
 }
@@ -580,12 +688,65 @@ impl Config {
                 );
             }
         }
+        self.validate_raw()?;
         self.mounting()?;
         self.reference_points()?;
         self.vehicle_config()
             .validate()
             .map_err(|e| self.vehicle_invalid(e))?;
         Ok(())
+    }
+
+    /// `input.format` and `[input.raw]`: a raw stream needs its table, a byte input, and as
+    /// many beams as the geometry.
+    fn validate_raw(&self) -> Result<(), ConfigError> {
+        match (self.input.format, &self.input.raw) {
+            (InputFormat::Tldv, None) => Ok(()),
+            (InputFormat::Tldv, Some(_)) => Err(self.invalid(
+                "input.raw",
+                "is set but input.format is \"tldv\": set input.format = \"raw\" to read a \
+                 headerless stream, or remove [input.raw]",
+            )),
+            (InputFormat::Raw, None) => Err(self.invalid(
+                "input.raw",
+                "input.format = \"raw\" needs [input.raw] with fs_hz, block, sample, beams \
+                 (and layout)",
+            )),
+            (InputFormat::Raw, Some(raw)) => {
+                let byte_input = matches!(
+                    self.input.source,
+                    InputSource::Udp(_)
+                        | InputSource::Tcp(_)
+                        | InputSource::Unix(_)
+                        | InputSource::Stdin
+                        | InputSource::File(_)
+                );
+                if !byte_input {
+                    return Err(self.invalid(
+                        "input.format",
+                        format!(
+                            "= \"raw\" applies to udp://, tcp://, unix:, stdin and file: \
+                             inputs, not {}",
+                            self.input.source
+                        ),
+                    ));
+                }
+                raw.validate("input.raw").map_err(|e| match e {
+                    crate::head::raw::RawError::Setting { key, message } => {
+                        self.invalid(&key, message)
+                    }
+                    other => self.invalid("input.raw", other.to_string()),
+                })?;
+                let beams = self.geometry.build().map(|g| g.beam_count()).unwrap_or(0);
+                if raw.beams != beams {
+                    return Err(self.invalid(
+                        "input.raw.beams",
+                        format!("= {} but [geometry] has {beams} beams", raw.beams),
+                    ));
+                }
+                Ok(())
+            }
+        }
     }
 
     fn vehicle_invalid(&self, e: VehicleError) -> ConfigError {

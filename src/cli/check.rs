@@ -26,12 +26,27 @@ pub fn run(args: Args) -> Result<()> {
     // a `log:` file (a `can:` interface is not opened here).
     let vehicle = build_vehicle(&config, std::time::Instant::now())?;
     let g = config.geometry.build()?;
+    // A wav:, sigmf: or raw file: input is opened here, so a bad header fails the check
+    // with the file and the key named.
+    let blocks = tldv::service::input::open_blocks(&config)?;
     outln!("config   {}", config.origin);
     outln!(
         "input    {} (pace {})",
         config.input.source,
         config.input.pace
     );
+    if let Some(b) = &blocks {
+        outln!("  {}", b.describe());
+    } else if let (tldv::app::config::InputFormat::Raw, Some(r)) =
+        (config.input.format, config.input.raw)
+    {
+        outln!("  raw samples: {}", r.describe());
+    } else if let InputSource::Serial { baud, .. } = &config.input.source {
+        outln!(
+            "  Doppler lines t_s,f1_hz…f{}_hz at {baud} baud, 8N1 (no SNR on the line)",
+            g.beam_count()
+        );
+    }
     outln!(
         "output   {}, queue {} frames, retry {} ms",
         config.output.target,
@@ -79,9 +94,12 @@ pub fn run(args: Args) -> Result<()> {
     // (when it replaced the config's), or the config.
     let from = match &config.input.source {
         InputSource::Sim(_) => " (the sim: scenario's sampling)",
-        InputSource::File(_) if d.direction != config.dsp.direction => {
+        InputSource::File(_) | InputSource::Wav(_) | InputSource::Sigmf(_)
+            if d.direction != config.dsp.direction =>
+        {
             " (the recording's sampling)"
         }
+        _ if d.direction != config.dsp.direction => " (the raw stream's sampling)",
         _ => "",
     };
     // Real unsigned: the pipeline takes each beam's sign from input.sign_pattern (or the
@@ -133,6 +151,7 @@ fn print_ranges(
             let s = tldv::app::assemble::load_scenario(name)?;
             Some((s.fs_hz, s.n as usize, Some(s.block_rate_hz)))
         }
+        _ if raw_shape(config).is_some() => raw_shape(config),
         InputSource::File(p) => recording_shape(p, d.averaging_blocks),
         _ => None,
     }
@@ -187,6 +206,19 @@ fn print_ranges(
         a.start_above_band_factor,
     )?;
     Ok(())
+}
+
+/// Sample rate, block length and block rate of a `wav:`, `sigmf:` or raw input.
+fn raw_shape(config: &tldv::app::config::Config) -> Option<(f64, usize, Option<f64>)> {
+    let f = match tldv::service::input::open_blocks(config).ok().flatten() {
+        Some(b) => *b.format(),
+        None => match config.input.format {
+            tldv::app::config::InputFormat::Raw => config.input.raw?,
+            tldv::app::config::InputFormat::Tldv => return None,
+        },
+    };
+    let n = f.block as usize / config.dsp.averaging_blocks.max(1);
+    Some((f.fs_hz, n, Some(f.block_rate_hz())))
 }
 
 /// Sample rate, block length (per averaged block) and block rate of a recording, from its

@@ -31,7 +31,8 @@
 use super::record_queue::RecordQueue;
 use super::watchdog::{Progress, Stage};
 use crate::app::assemble::load_scenario;
-use crate::app::config::{Config, ConfigError, InputSource, Pace};
+use crate::app::config::{Config, ConfigError, InputFormat, InputSource, Pace};
+use crate::head::raw::{BlockSource, RawFormat, RawReader};
 use crate::bus::socketcan::SocketCanSource;
 use crate::codec::{CanFrame, CodecError, Database};
 use crate::gateway::head_frames::HeadAssembler;
@@ -171,8 +172,32 @@ pub enum InputError {
         source: CodecError,
     },
     /// `pace = "fast"` with an input that has no clock of its own.
-    #[error("pace = \"fast\" applies to file:, sim: and stdin inputs only")]
+    #[error("pace = \"fast\" applies to file:, sim:, wav:, sigmf: and stdin inputs only")]
     FastPace,
+    /// The `wav:` file cannot be read as beams.
+    #[error("input")]
+    Wav(#[source] crate::head::wav::WavError),
+    /// The `sigmf:` recording cannot be read as beams.
+    #[error("input")]
+    Sigmf(#[source] crate::head::sigmf::SigmfError),
+    /// A raw `file:` cannot be opened.
+    #[error("cannot open raw samples {}", path.display())]
+    OpenRaw {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A thread of the input cannot be started.
+    #[error("{what}: cannot start a thread")]
+    Thread {
+        /// The input.
+        what: String,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 type Tx = mpsc::Sender<InputEvent>;
@@ -868,6 +893,12 @@ pub struct InputSetup {
     pub vehicle_bus: Option<String>,
     /// The head input's watchdog heartbeat; `None` without a watchdog.
     pub heartbeat: Option<Heartbeat>,
+    /// `[input.raw]` when `input.format = "raw"`.
+    pub raw: Option<RawFormat>,
+    /// Beams of the geometry (`wav:`, `sigmf:` and `serial:` inputs map channels to them).
+    pub beams: usize,
+    /// Samples per block of `wav:` and `sigmf:` inputs (`dsp.n`).
+    pub block_n: usize,
 }
 
 impl InputSetup {
@@ -889,7 +920,130 @@ impl InputSetup {
             queue_records: config.input.queue_records,
             vehicle_bus,
             heartbeat: None,
+            raw: raw_format(config),
+            beams: config.geometry.build().map_or(3, |g| g.beam_count()),
+            block_n: config.dsp.n,
         })
+    }
+}
+
+/// `[input.raw]` when `input.format = "raw"`.
+fn raw_format(config: &Config) -> Option<RawFormat> {
+    (config.input.format == InputFormat::Raw)
+        .then_some(config.input.raw)
+        .flatten()
+}
+
+/// The block source of a `wav:`, `sigmf:` or raw `file:` input (`None` for other inputs),
+/// opened: its header read, its shape checked against the geometry and `dsp.n`.
+pub fn open_blocks(config: &Config) -> Result<Option<Box<dyn BlockSource>>, InputError> {
+    let beams = config.geometry.build().map_or(3, |g| g.beam_count());
+    open_source_blocks(
+        &config.input.source,
+        raw_format(config),
+        beams,
+        config.dsp.n,
+    )
+}
+
+fn open_source_blocks(
+    source: &InputSource,
+    raw: Option<RawFormat>,
+    beams: usize,
+    n: usize,
+) -> Result<Option<Box<dyn BlockSource>>, InputError> {
+    Ok(match source {
+        InputSource::Wav(p) => {
+            let (_, src) = crate::head::wav::WavInfo::open(p, beams, n).map_err(InputError::Wav)?;
+            Some(Box::new(src))
+        }
+        InputSource::Sigmf(p) => {
+            let (_, src) =
+                crate::head::sigmf::SigmfInfo::open(p, beams, n).map_err(InputError::Sigmf)?;
+            Some(src)
+        }
+        InputSource::File(p) => match raw {
+            Some(f) => {
+                let file = std::fs::File::open(p).map_err(|source| InputError::OpenRaw {
+                    path: p.clone(),
+                    source,
+                })?;
+                let r = std::io::BufReader::with_capacity(1 << 20, file);
+                Some(Box::new(RawReader::new(r, &p.display().to_string(), f, 0, None)))
+            }
+            None => None,
+        },
+        _ => None,
+    })
+}
+
+/// A block source (WAV, SigMF, raw file) at its own rate: block k is handed over when its
+/// last sample would have arrived (start + its end time on the source's clock), so the
+/// pipeline sees the rate the recording was made at.
+async fn run_blocks(mut src: Box<dyn BlockSource>, mut feed: Feed) {
+    tracing::info!("replaying {}", src.describe());
+    let start = Instant::now();
+    let t0 = src.next_time_ns();
+    let block_ns = (f64::from(src.format().block) / src.format().fs_hz * 1e9) as u64;
+    let mut rec = Vec::new();
+    loop {
+        let due = src.next_time_ns().saturating_sub(t0).saturating_add(block_ns);
+        match src.next_record(&mut rec) {
+            Ok(true) => {}
+            Ok(false) => break,
+            Err(e) => {
+                let msg = crate::report::chain(&e);
+                if !feed.send(InputEvent::Malformed(msg)).await {
+                    return;
+                }
+                break;
+            }
+        }
+        sleep_until(start + Duration::from_nanos(due)).await;
+        if feed.record(&rec).await == Fed::Stopped {
+            return;
+        }
+    }
+    feed.send(InputEvent::End).await;
+}
+
+/// A raw stream listener (TCP or Unix): one connection at a time (others wait in the
+/// backlog until it closes), each read to its end as a stream of its own (block numbers
+/// from 0).
+async fn run_raw_listener<L: Accept>(l: L, ctl: ListenCtl, format: RawFormat, feed: Feed) {
+    tracing::info!(
+        "listening for raw samples ({}) on {}",
+        format.describe(),
+        ctl.what
+    );
+    let Feed { pipeline, tx, .. } = feed;
+    let mut pipeline = Some(pipeline);
+    loop {
+        let (stream, peer) = match l.incoming().await {
+            Ok(c) => c,
+            Err(source) => {
+                let what = ctl.what.clone();
+                let _ = tx
+                    .send(InputEvent::Failed(InputError::Accept { what, source }))
+                    .await;
+                return;
+            }
+        };
+        if !ctl.allows(peer) {
+            if tx.send(ctl.rejected(peer, Rejection::NotAllowed)).await.is_err() {
+                return;
+            }
+            continue;
+        }
+        let Some(p) = pipeline.take() else {
+            return;
+        };
+        let what = format!("raw {} from {}", ctl.what, peer_name(peer));
+        tracing::info!("{what}: connected");
+        pipeline = super::raw::read_stream(stream, what, format, p, &tx).await;
+        if tx.is_closed() {
+            return;
+        }
     }
 }
 
@@ -914,8 +1068,56 @@ pub fn start(
         head_timeout: setup.head_timeout,
     };
     let beat = setup.heartbeat.clone();
-    match source.clone() {
-        InputSource::Udp(addr) => {
+    match (source.clone(), setup.raw) {
+        (InputSource::File(_), Some(_)) | (InputSource::Wav(_) | InputSource::Sigmf(_), _) => {
+            if let Some(src) = open_source_blocks(source, setup.raw, setup.beams, setup.block_n)? {
+                inputs.spawn(run_blocks(src, feed), beat);
+            }
+        }
+        (InputSource::Udp(addr), Some(format)) => {
+            let what = format!("raw udp://{addr}");
+            let sock = bind_udp(addr).map_err(|source| InputError::Listen {
+                what: what.clone(),
+                source,
+            })?;
+            tracing::info!("listening for raw samples ({}) on udp://{addr}", format.describe());
+            let Feed { pipeline, tx, .. } = feed;
+            inputs.spawn(super::raw::read_udp(sock, what, format, pipeline, tx), beat);
+        }
+        (InputSource::Tcp(addr), Some(format)) => {
+            let what = format!("tcp://{addr}");
+            let l = std::net::TcpListener::bind(addr)
+                .and_then(|l| l.set_nonblocking(true).map(|()| l))
+                .and_then(tokio::net::TcpListener::from_std)
+                .map_err(|source| InputError::Listen {
+                    what: what.clone(),
+                    source,
+                })?;
+            inputs.spawn(run_raw_listener(l, listen(what), format, feed), beat);
+        }
+        (InputSource::Unix(path), Some(format)) => {
+            let l = bind_unix(&path, setup.unix_socket_mode)?;
+            let ctl = listen(format!("unix:{}", path.display()));
+            inputs.spawn(run_raw_listener(l, ctl, format, feed), beat);
+        }
+        (InputSource::Stdin, Some(format)) => {
+            let Feed { pipeline, tx, .. } = feed;
+            inputs.spawn(
+                async move {
+                    let what = "raw stdin".to_string();
+                    super::raw::read_stream(tokio::io::stdin(), what, format, pipeline, &tx)
+                        .await;
+                    let _ = tx.send(InputEvent::End).await;
+                },
+                beat,
+            );
+        }
+        (InputSource::Serial { path, baud }, _) => {
+            let Feed { tx, pipeline, .. } = feed;
+            let port = super::serial::SerialInput::new(path, baud, setup.beams);
+            inputs.spawn(port.run(pipeline, tx), beat);
+        }
+        (InputSource::Udp(addr), None) => {
             let sock = bind_udp(addr).map_err(|source| InputError::Listen {
                 what: format!("udp://{addr}"),
                 source,
@@ -925,7 +1127,7 @@ pub fn start(
             let queue = RecordQueue::new(setup.queue_records);
             inputs.spawn(run_udp(sock, gate, feed, queue), beat);
         }
-        InputSource::Tcp(addr) => {
+        (InputSource::Tcp(addr), None) => {
             let what = format!("tcp://{addr}");
             let l = std::net::TcpListener::bind(addr)
                 .and_then(|l| l.set_nonblocking(true).map(|()| l))
@@ -936,14 +1138,14 @@ pub fn start(
                 })?;
             inputs.spawn(run_listener(l, listen(what), feed), beat);
         }
-        InputSource::Unix(path) => {
+        (InputSource::Unix(path), None) => {
             let l = bind_unix(&path, setup.unix_socket_mode)?;
             let ctl = listen(format!("unix:{}", path.display()));
             inputs.spawn(run_listener(l, ctl, feed), beat);
         }
-        InputSource::Stdin => inputs.spawn(run_stdin(feed), beat),
-        InputSource::File(path) => inputs.spawn(run_file(path, setup.pace, feed), beat),
-        InputSource::Sim(name) => {
+        (InputSource::Stdin, None) => inputs.spawn(run_stdin(feed), beat),
+        (InputSource::File(path), None) => inputs.spawn(run_file(path, setup.pace, feed), beat),
+        (InputSource::Sim(name), _) => {
             let (sim, rate_hz) = open_simulator(&name, setup.sim_duration_s)?;
             tracing::info!(
                 "simulated head: scenario {name}, {} blocks at {rate_hz} Hz",
@@ -951,7 +1153,9 @@ pub fn start(
             );
             inputs.spawn(run_sim(sim, setup.pace, feed), beat);
         }
-        InputSource::Can(iface) => inputs.spawn(run_can(iface, setup.db, tx.clone()), beat),
+        (InputSource::Can(iface), _) => {
+            inputs.spawn(run_can(iface, setup.db, tx.clone()), beat)
+        }
     }
     if let Some(iface) = setup.vehicle_bus {
         inputs.spawn(run_vehicle_bus(iface, tx), None);

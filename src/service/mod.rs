@@ -9,9 +9,11 @@
 //! clock instead ([`crate::app::assemble::run_offline_from`]).
 
 pub mod input;
+pub(crate) mod raw;
 pub(crate) mod record_queue;
 pub mod sdnotify;
 pub(crate) mod senders;
+pub(crate) mod serial;
 pub(crate) mod watchdog;
 
 use crate::service::sdnotify::{watchdog_timeout, Notifier};
@@ -111,7 +113,11 @@ pub async fn run_notified(
     if config.input.pace == crate::app::config::Pace::Fast
         && matches!(
             source,
-            InputSource::File(_) | InputSource::Sim(_) | InputSource::Stdin
+            InputSource::File(_)
+                | InputSource::Sim(_)
+                | InputSource::Stdin
+                | InputSource::Wav(_)
+                | InputSource::Sigmf(_)
         )
     {
         return run_fast(&config, &source);
@@ -267,6 +273,36 @@ async fn service_loop(
 /// `file:` and `sim:` inputs at `pace = "fast"`: as fast as possible on the head's clock.
 fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, ServiceError> {
     let output = open_output(config, LogWrites::Blocking)?;
+    let mut blocks = input::open_blocks(config)?;
+    if blocks.is_none() && *source == InputSource::Stdin {
+        if let (crate::app::config::InputFormat::Raw, Some(f)) =
+            (config.input.format, config.input.raw)
+        {
+            let r = std::io::BufReader::with_capacity(1 << 20, std::io::stdin());
+            blocks = Some(Box::new(crate::head::raw::RawReader::new(r, "stdin", f, 0, None)));
+        }
+    }
+    if let Some(mut src) = blocks {
+        tracing::info!("reading {} as fast as possible", src.describe());
+        let mut failed = false;
+        return Ok(run_offline_from(
+            config,
+            |buf| {
+                if failed {
+                    return None;
+                }
+                match src.next_record(buf) {
+                    Ok(true) => Some(Ok(())),
+                    Ok(false) => None,
+                    Err(e) => {
+                        failed = true;
+                        Some(Err(crate::report::chain(&e)))
+                    }
+                }
+            },
+            output,
+        )?);
+    }
     match source {
         InputSource::File(path) => {
             let mut reader = input::open_recording(path)?;

@@ -1,0 +1,241 @@
+//! Raw sample streams on the live byte inputs (`input.format = "raw"` over tcp, udp, unix
+//! and stdin): the tokio side of [`crate::head::raw`].
+//!
+//! The reading task only cuts the stream into gapless blocks ([`BlockCutter`]); the DSP runs
+//! on a thread of its own that holds at most one block waiting. When a block is complete and
+//! due ([`Thinning`]), it goes to the DSP if there is room; otherwise it is skipped. So a
+//! stream faster than the DSP is never queued: the DSP works on an evenly spaced subset (one
+//! block every `stride`), every block keeps its own sequence number and head time, and what
+//! was skipped shows on the bus as `TLDV_Quality.SequenceGaps` (the tracker counts the missing
+//! sequence numbers) and in the log, once a second while it lasts and in a summary when the
+//! stream ends:
+//!
+//! ```text
+//! WARN raw tcp://127.0.0.1:7000: the DSP keeps up with 1 block in 5: 7820 of 9766 blocks skipped (80.1 %) in the last 1.0 s (TLDV_Quality.SequenceGaps counts them)
+//! INFO raw tcp://127.0.0.1:7000: stream ended after 48828 blocks (0 bytes of a partial block left): 9480 processed, 39348 skipped (80.6 %)
+//! ```
+
+use super::input::InputEvent;
+use crate::gateway::pipeline::Pipeline;
+use crate::head::raw::{BlockCutter, BlockEncoder, RawFormat, Thinning};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncRead, AsyncReadExt};
+use tokio::sync::mpsc;
+
+/// The DSP thread of one raw stream: takes numbered blocks, makes them records, runs the
+/// pipeline, sends the measurements.
+pub(crate) struct Dsp {
+    to: SyncSender<(u64, Vec<u8>)>,
+    back: Receiver<Vec<u8>>,
+    spare: Vec<Vec<u8>>,
+    handle: Option<std::thread::JoinHandle<Pipeline>>,
+}
+
+impl Dsp {
+    /// Start the thread with `pipeline`; measurements go to `tx`.
+    pub(crate) fn start(
+        format: RawFormat,
+        mut pipeline: Pipeline,
+        tx: mpsc::Sender<InputEvent>,
+        what: String,
+    ) -> std::io::Result<Self> {
+        // One block waiting while one is processed: bounded, never a growing queue.
+        let (to, rx) = sync_channel::<(u64, Vec<u8>)>(1);
+        let (give_back, back) = sync_channel::<Vec<u8>>(4);
+        let handle = std::thread::Builder::new()
+            .name("tldv-raw-dsp".into())
+            .spawn(move || {
+                let mut enc = BlockEncoder::new(format);
+                let mut rec = Vec::new();
+                while let Ok((k, block)) = rx.recv() {
+                    let made = enc.encode(&block, k, &mut rec);
+                    let _ = give_back.try_send(block);
+                    let ev = match made {
+                        Ok(()) => match pipeline.process(&rec) {
+                            Ok(m) => InputEvent::Measurement(m),
+                            Err(e) => InputEvent::Malformed(format!(
+                                "{what} block {k}: {}",
+                                crate::report::chain(&e)
+                            )),
+                        },
+                        Err(e) => InputEvent::Malformed(format!(
+                            "{what}: {}",
+                            crate::report::chain(&e)
+                        )),
+                    };
+                    if tx.blocking_send(ev).is_err() {
+                        break;
+                    }
+                }
+                pipeline
+            })?;
+        Ok(Dsp {
+            to,
+            back,
+            spare: Vec::new(),
+            handle: Some(handle),
+        })
+    }
+
+    /// Hand block `k` to the DSP if it has room; false when it is busy.
+    fn offer(&mut self, k: u64, block: &[u8]) -> bool {
+        while let Ok(b) = self.back.try_recv() {
+            self.spare.push(b);
+        }
+        let mut buf = self.spare.pop().unwrap_or_default();
+        buf.clear();
+        buf.extend_from_slice(block);
+        match self.to.try_send((k, buf)) {
+            Ok(()) => true,
+            Err(TrySendError::Full((_, b)) | TrySendError::Disconnected((_, b))) => {
+                self.spare.push(b);
+                false
+            }
+        }
+    }
+
+    /// Wait until every block handed over is processed; returns the pipeline.
+    pub(crate) async fn finish(self) -> Option<Pipeline> {
+        let Dsp { to, handle, .. } = self;
+        drop(to);
+        let h = handle?;
+        tokio::task::spawn_blocking(move || h.join().ok())
+            .await
+            .ok()
+            .flatten()
+    }
+}
+
+/// One stream's block accounting and its log lines.
+pub(crate) struct StreamCut {
+    what: String,
+    cutter: BlockCutter,
+    thin: Thinning,
+    last_log: Instant,
+    logged: (u64, u64),
+}
+
+/// How often the skipped share is logged while blocks are being skipped.
+const LOG_EVERY: Duration = Duration::from_secs(1);
+
+impl StreamCut {
+    /// Accounting for a stream `what` of `format`.
+    pub(crate) fn new(what: String, format: &RawFormat) -> Self {
+        StreamCut {
+            what,
+            cutter: BlockCutter::new(format.block_bytes()),
+            thin: Thinning::default(),
+            last_log: Instant::now(),
+            logged: (0, 0),
+        }
+    }
+
+    /// Bytes as they arrived: every block they complete is offered to `dsp`.
+    pub(crate) fn push(&mut self, bytes: &[u8], dsp: &mut Dsp) {
+        let thin = &mut self.thin;
+        let _ = self.cutter.push::<()>(bytes, |k, block| {
+            thin.offer(k, || dsp.offer(k, block));
+            Ok(())
+        });
+        if self.last_log.elapsed() >= LOG_EVERY {
+            let (o, s) = (
+                self.thin.offered - self.logged.0,
+                self.thin.skipped - self.logged.1,
+            );
+            if s > 0 {
+                tracing::warn!(
+                    "{}: the DSP keeps up with 1 block in {}: {s} of {o} blocks skipped ({:.1} %) \
+                     in the last {:.1} s (TLDV_Quality.SequenceGaps counts them)",
+                    self.what,
+                    self.thin.stride(),
+                    100.0 * s as f64 / o.max(1) as f64,
+                    self.last_log.elapsed().as_secs_f64()
+                );
+            }
+            self.logged = (self.thin.offered, self.thin.skipped);
+            self.last_log = Instant::now();
+        }
+    }
+
+    /// The summary line at the end of the stream.
+    pub(crate) fn finish(&self) {
+        let t = &self.thin;
+        tracing::info!(
+            "{}: stream ended after {} blocks ({} bytes of a partial block left): {} processed, \
+             {} skipped ({:.1} %)",
+            self.what,
+            self.cutter.blocks,
+            self.cutter.partial(),
+            t.offered - t.skipped,
+            t.skipped,
+            100.0 * t.skipped as f64 / t.offered.max(1) as f64
+        );
+    }
+}
+
+/// Read a raw byte stream to its end (or an error, logged), DSP on its own thread. Returns
+/// the pipeline for the next stream.
+pub(crate) async fn read_stream<R: AsyncRead + Unpin>(
+    mut r: R,
+    what: String,
+    format: RawFormat,
+    pipeline: Pipeline,
+    tx: &mpsc::Sender<InputEvent>,
+) -> Option<Pipeline> {
+    let mut dsp = match Dsp::start(format, pipeline, tx.clone(), what.clone()) {
+        Ok(d) => d,
+        Err(e) => {
+            tracing::error!("{what}: cannot start the DSP thread: {e}");
+            return None;
+        }
+    };
+    let mut cut = StreamCut::new(what.clone(), &format);
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        match r.read(&mut buf).await {
+            Ok(0) => break,
+            Ok(n) => cut.push(&buf[..n], &mut dsp),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => {
+                let _ = tx
+                    .send(InputEvent::Malformed(format!("{what}: read: {e}")))
+                    .await;
+                break;
+            }
+        }
+    }
+    cut.finish();
+    dsp.finish().await
+}
+
+/// Raw samples in UDP datagrams, concatenated in arrival order (a datagram lost on the way
+/// shifts the blocks: send whole blocks per datagram, or use TCP, where it matters).
+pub(crate) async fn read_udp(
+    sock: tokio::net::UdpSocket,
+    what: String,
+    format: RawFormat,
+    pipeline: Pipeline,
+    tx: mpsc::Sender<InputEvent>,
+) {
+    let Ok(mut dsp) = Dsp::start(format, pipeline, tx.clone(), what.clone()) else {
+        tracing::error!("{what}: cannot start the DSP thread");
+        return;
+    };
+    let mut cut = StreamCut::new(what, &format);
+    let mut buf = vec![0u8; 65_536];
+    loop {
+        match sock.recv(&mut buf).await {
+            Ok(n) => cut.push(&buf[..n], &mut dsp),
+            Err(e) => {
+                if tx
+                    .send(InputEvent::Malformed(format!("udp receive: {e}")))
+                    .await
+                    .is_err()
+                {
+                    return;
+                }
+            }
+        }
+    }
+}
