@@ -599,10 +599,13 @@ impl Thinning {
             }
             true
         } else {
+            // Busy: the stride grows by one per refusal, and the next try is a stride on
+            // (trying again at the very next block would grow it once per block while the
+            // DSP works on one, far past the rate it keeps up with).
             self.skipped += 1;
             self.stride = (self.stride + 1).min(MAX_STRIDE);
             self.easy = 0;
-            self.next = k + 1;
+            self.next = k + self.stride;
             false
         }
     }
