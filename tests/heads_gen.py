@@ -169,6 +169,47 @@ def serial_lines(args):
             time.sleep(1.0 / rate)
 
 
+def serial_pty(args):
+    """A pseudo-terminal at the path args.out (a symlink to its slave side), written like
+    an LDV processor's port: lines for --seconds, then the cable pulled (the master closed,
+    the link removed) for 1 s, then plugged back (a new pty at the same path) for --seconds
+    more. The times go on across the replug."""
+    import os
+    import pty
+
+    f = doppler(args.vx, args.vy)
+    rate = 200.0
+    k = 0
+    for phase in range(2):
+        master, slave = pty.openpty()
+        name = os.ttyname(slave)
+        if os.path.lexists(args.out):
+            os.unlink(args.out)
+        os.symlink(name, args.out)
+        os.close(slave)
+        time.sleep(1.0)  # the gateway opens it within its 200 ms retry
+        lines = 0
+        if phase == 0:
+            os.write(master, b"t_s,f1_hz,f2_hz,f3_hz\r\n")
+        for _ in range(int(args.seconds * rate)):
+            t = args.t0 + k / rate
+            os.write(master, f"{t:.6f},{f[0]:.3f},{f[1]:.3f},{f[2]:.3f}\r\n".encode())
+            lines += 1
+            if k % 50 == 7:
+                os.write(master, b"#ERR overrange\r\n")
+            if k % 50 == 21:
+                os.write(master, b"0.1,12,,\xff\xfe\r\n")
+            k += 1
+            time.sleep(1.0 / rate)
+        print(f"phase {phase}: {lines} lines on {name}", file=sys.stderr)
+        time.sleep(0.2)
+        os.unlink(args.out)
+        os.close(master)
+        if phase == 0:
+            time.sleep(1.0)
+    print(f"garbage {sum(1 for j in range(k) if j % 50 in (7, 21))}")
+
+
 def check_sigmf(args):
     import sigmf
 
@@ -206,6 +247,7 @@ def main():
         "sigmf": sigmf_ci16,
         "raw-tcp": raw_tcp,
         "serial": serial_lines,
+        "serial-pty": serial_pty,
         "check-sigmf": check_sigmf,
     }[args.what](args)
 

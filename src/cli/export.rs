@@ -1,5 +1,7 @@
 //! `tldv export LOG [--dbc F] --format mf4|csv|mf4-bus --out F`: a candump log as MDF4 or CSV
-//! (see `tldv::tools::export` for the file layouts).
+//! (see `tldv::tools::export` for the file layouts); `tldv export REC --format sigmf --out
+//! BASE [--config F]`: a recording of sample records as SigMF with the estimated Doppler per
+//! block (`tldv::tools::export::sigmf`).
 
 use super::see_input::{load_db, open_log, read_records};
 use anyhow::Context;
@@ -11,18 +13,25 @@ use tldv::tools::export::{write_csv, write_mf4, write_mf4_bus, Format};
 /// Flags of this subcommand.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// The `candump -L` log (`-` for stdin).
-    #[arg(value_name = "LOG")]
+    /// The `candump -L` log (`-` for stdin); for `--format sigmf` a recording (`tldv
+    /// simulate --out`, `tldv run --record`).
+    #[arg(value_name = "LOG|REC")]
     log: PathBuf,
     /// DBC file (default: the DBC built into tldv, `dbc/tldv.dbc`).
     #[arg(long, value_name = "FILE")]
     dbc: Option<PathBuf>,
-    /// mf4 (decoded signals), csv (decoded signals) or mf4-bus (raw CAN bus logging).
+    /// mf4 (decoded signals), csv (decoded signals), mf4-bus (raw CAN bus logging), or
+    /// sigmf (a recording's samples, `--out` is the base name of the pair).
     #[arg(long, value_name = "FORMAT")]
     format: String,
-    /// Output file (`-` for stdout).
+    /// Output file (`-` for stdout); for sigmf the base name: BASE.sigmf-data and
+    /// BASE.sigmf-meta.
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
+    /// For sigmf: the config whose [geometry] and [dsp] estimate the Doppler per block
+    /// (default: the embedded one).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
 }
 
 /// Run the subcommand. The log is decoded as it is read (only `mf4-bus` keeps the raw
@@ -30,6 +39,21 @@ pub struct Args {
 /// that replaces it only when complete: memory holds the decoded columns once, not also the
 /// records and the whole output file (1 M frames: 504 MB before).
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.format == "sigmf" {
+        let config = match &args.config {
+            Some(p) => tldv::app::config::Config::load(p)?,
+            None => tldv::app::config::Config::embedded_default()?,
+        };
+        let s = tldv::tools::export::sigmf::export_sigmf(&config, &args.log, &args.out)?;
+        eprintln!(
+            "tldv export: {} blocks, {} samples per channel of {} → {}.sigmf-data, .sigmf-meta",
+            s.blocks,
+            s.samples,
+            s.datatype,
+            args.out.display()
+        );
+        return Ok(());
+    }
     let format: Format = args.format.parse()?;
     let write = |out: &mut dyn Write| -> anyhow::Result<()> {
         let mut out = std::io::BufWriter::new(out);

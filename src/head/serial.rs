@@ -112,8 +112,13 @@ impl LineParser {
     }
 
     /// The Doppler record of a row, appended to `out` (cleared): numbered in arrival order,
-    /// at head time `t_s`, fs 0 (the processor's own sampling is not known here).
-    pub fn record(&mut self, t_s: f64, freqs_hz: &[Option<f64>], out: &mut Vec<u8>) {
+    /// at head time `t_s`, fs 0 and N 1 (the processor's own sampling is not known here).
+    pub fn record(
+        &mut self,
+        t_s: f64,
+        freqs_hz: &[Option<f64>],
+        out: &mut Vec<u8>,
+    ) -> Result<(), crate::head::protocol::ProtocolError> {
         out.clear();
         let mut beams = [DopplerBeam {
             frequency_hz: 0.0,
@@ -131,11 +136,10 @@ impl LineParser {
             sequence: self.seq,
             timestamp_ns: (t_s * 1e9) as u64,
             sample_rate_hz: 0.0,
-            n: 0,
+            n: 1,
         };
         self.seq += 1;
-        // Every value was checked (finite, beams in range): encoding cannot fail.
-        let _ = encode_doppler(&meta, &beams[..self.beams], out);
+        encode_doppler(&meta, &beams[..self.beams], out).map(|_| ())
     }
 }
 
@@ -168,7 +172,8 @@ mod tests {
         }
         assert_eq!((p.lines, p.garbage), (8, 6));
         let mut out = Vec::new();
-        p.record(0.25, &[Some(-1e6), None, Some(2e6)], &mut out);
+        p.record(0.25, &[Some(-1e6), None, Some(2e6)], &mut out)
+            .unwrap();
         let v = crate::head::protocol::decode(&out).unwrap();
         assert_eq!(v.header.timestamp_ns, 250_000_000);
         assert_eq!(v.doppler(1).map(|b| b.valid), Some(false));

@@ -72,8 +72,8 @@ impl SerialInput {
             let ev = match parser.parse(&line) {
                 Ok(Line::Skip) => continue,
                 Ok(Line::Row { t_s, freqs_hz }) => {
-                    parser.record(t_s, &freqs_hz, &mut rec);
-                    match pipeline.process(&rec) {
+                    let made = parser.record(t_s, &freqs_hz, &mut rec);
+                    match made.map_err(crate::gateway::pipeline::PipelineError::from).and_then(|()| pipeline.process(&rec)) {
                         Ok(m) => InputEvent::Measurement(m),
                         Err(e) => InputEvent::Malformed(format!(
                             "{what}: line {}: {}",

@@ -22,6 +22,7 @@
 //! ```
 
 pub(crate) mod mdf4;
+pub mod sigmf;
 
 use crate::bus::candump::LogRecord;
 use crate::bus::Timestamp;
@@ -41,7 +42,7 @@ pub enum ExportError {
     #[error("writing the export")]
     Write(#[source] std::io::Error),
     /// An unknown `--format`.
-    #[error("unknown export format {0:?}: expected mf4, csv or mf4-bus")]
+    #[error("unknown export format {0:?}: expected mf4, csv, mf4-bus or sigmf (of a recording)")]
     Format(String),
     /// The log has no frame at all (bus logging).
     #[error("the log holds no frame")]
