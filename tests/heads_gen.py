@@ -211,20 +211,24 @@ def serial_pty(args):
 
 
 def check_sigmf(args):
+    """Validate with the sigmf package and write what it reads, in the dataset's own sample
+    type (i16 read back as floats must be whole numbers in range: then converted exactly),
+    channels interleaved, I then Q."""
     import sigmf
 
     rec = sigmf.fromfile(args.out, autoscale=False)
     rec.validate()
     g = rec.get_global_info()
-    x = rec.read_samples(autoscale=False) if "autoscale" in rec.read_samples.__code__.co_varnames else rec.read_samples()
-    print(
-        "valid",
-        g["core:datatype"],
-        g.get("core:num_channels"),
-        len(rec.get_annotations()),
-        x.dtype,
-        x.shape,
-    )
+    x = rec.read_samples()
+    dt = g["core:datatype"]
+    if np.iscomplexobj(x):
+        x = np.stack([x.real, x.imag], axis=-1)
+    if "i16" in dt:
+        assert np.all(x == np.round(x)) and np.abs(x).max() <= 32768, "not i16 values"
+        x = x.astype("<i2")
+    else:
+        x = x.astype("<f4")
+    print("valid", dt, g.get("core:num_channels"), len(rec.get_annotations()), x.shape)
     np.ascontiguousarray(x).tofile(args.extra)
 
 

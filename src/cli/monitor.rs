@@ -36,9 +36,14 @@ pub struct Args {
     /// DBC file (default: the DBC built into tldv, `dbc/tldv.dbc`).
     #[arg(long, value_name = "FILE")]
     dbc: Option<PathBuf>,
-    /// Show the laser head instead: sim:NAME, file:REC or udp://HOST:PORT.
+    /// Show the laser head instead: sim:NAME, file:REC, udp://HOST:PORT, wav:PATH,
+    /// sigmf:PATH, serial:DEVICE?baud=N, or (with a raw --config) tcp://HOST:PORT.
     #[arg(long, value_name = "SRC", conflicts_with = "source")]
     head: Option<String>,
+    /// With --head: the config whose [geometry], [dsp] n and [input.raw] shape the source
+    /// (default: the embedded one).
+    #[arg(long, value_name = "FILE", requires = "head")]
+    config: Option<PathBuf>,
     /// Width of the plain-text output when there is no terminal.
     #[arg(long, value_name = "COLUMNS", default_value_t = 160)]
     width: u16,
@@ -59,7 +64,22 @@ fn interactive() -> bool {
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(h) = &args.head {
-        return run_head(HeadSource::parse(h)?, h, args.width);
+        let mut src = HeadSource::parse(h)?;
+        let mut config = match &args.config {
+            Some(p) => tldv::app::config::Config::load(p)?,
+            None => tldv::app::config::Config::embedded_default()?,
+        };
+        if config.input.format == tldv::app::config::InputFormat::Raw {
+            // A raw config reads file: and udp:// as raw samples too.
+            src = HeadSource::Input(tldv::app::config::InputSource::parse(h).map_err(anyhow::Error::msg)?);
+        }
+        if let HeadSource::Input(i) = &src {
+            config.input.source = i.clone();
+            config.validate()?;
+            // Opened here so a bad header is an error before the screen starts.
+            tldv::service::input::open_blocks(&config)?;
+        }
+        return run_head(src, h, args.width, config);
     }
     let source = args.source.clone().unwrap_or_else(|| "-".into());
     let state = Arc::new(Mutex::new(MonitorState::new(load_db(args.dbc.as_deref())?)));
@@ -228,16 +248,30 @@ impl HasEof for HeadShared {
     }
 }
 
-fn run_head(src: HeadSource, label: &str, width: u16) -> anyhow::Result<()> {
+fn run_head(
+    src: HeadSource,
+    label: &str,
+    width: u16,
+    config: tldv::app::config::Config,
+) -> anyhow::Result<()> {
     let shared = Arc::new(Mutex::new(HeadShared {
         latest: None,
         view: HeadView::default(),
     }));
     let paced = interactive();
-    let finite = !matches!(src, HeadSource::Udp(_));
+    let finite = match &src {
+        HeadSource::Udp(_) => false,
+        HeadSource::Input(i) => matches!(
+            i,
+            tldv::app::config::InputSource::Wav(_)
+                | tldv::app::config::InputSource::Sigmf(_)
+                | tldv::app::config::InputSource::File(_)
+        ),
+        _ => true,
+    };
     let reader = Arc::clone(&shared);
     std::thread::spawn(move || {
-        let r = read_head(&src, paced, &reader);
+        let r = read_head(&src, paced, &reader, &config);
         let mut st = lock(&reader);
         if let Err(e) = r {
             st.view.bad += 1;
@@ -303,8 +337,14 @@ fn put(shared: &Mutex<HeadShared>, bytes: &[u8]) {
 }
 
 /// Feed head records into `shared` until the source ends; `paced`: at the head's rate.
-fn read_head(src: &HeadSource, paced: bool, shared: &Mutex<HeadShared>) -> anyhow::Result<()> {
+fn read_head(
+    src: &HeadSource,
+    paced: bool,
+    shared: &Mutex<HeadShared>,
+    config: &tldv::app::config::Config,
+) -> anyhow::Result<()> {
     match src {
+        HeadSource::Input(input) => read_other_head(input, paced, shared, config)?,
         HeadSource::Sim(name) => {
             let scenario = tldv::app::assemble::load_scenario(name)
                 .with_context(|| format!("scenario {name}"))?;
@@ -348,6 +388,94 @@ fn read_head(src: &HeadSource, paced: bool, shared: &Mutex<HeadShared>) -> anyho
                 put(shared, &buf[..n]);
             }
         }
+    }
+    Ok(())
+}
+
+/// The heads of other makers: WAV, SigMF and raw files at their own rate, serial Doppler
+/// lines, raw TCP streams (one connection; every block is shown, the stream waits for the
+/// screen).
+fn read_other_head(
+    input: &tldv::app::config::InputSource,
+    paced: bool,
+    shared: &Mutex<HeadShared>,
+    config: &tldv::app::config::Config,
+) -> anyhow::Result<()> {
+    use tldv::app::config::InputSource;
+    let beams = config.geometry.build()?.beam_count();
+    if let Some(mut b) = tldv::service::input::open_blocks(config)? {
+        let start = Instant::now();
+        let t0 = b.next_time_ns();
+        let mut rec = Vec::new();
+        loop {
+            let due = Duration::from_nanos(b.next_time_ns().saturating_sub(t0));
+            if !b.next_record(&mut rec)? {
+                break;
+            }
+            if paced {
+                if let Some(wait) = due.checked_sub(start.elapsed()) {
+                    std::thread::sleep(wait);
+                }
+            }
+            put(shared, &rec);
+        }
+        return Ok(());
+    }
+    match input {
+        InputSource::Serial { path, baud } => {
+            let mut parser = tldv::head::serial::LineParser::new(beams);
+            let mut rec = Vec::new();
+            tldv::service::serial::read_port(path, *baud, |ev| {
+                match ev {
+                    tldv::service::serial::PortEvent::Line(l) => match parser.parse(&l) {
+                        Ok(tldv::head::serial::Line::Row { t_s, freqs_hz }) => {
+                            if parser.record(t_s, &freqs_hz, &mut rec).is_ok() {
+                                put(shared, &rec);
+                            }
+                        }
+                        Ok(tldv::head::serial::Line::Skip) => {}
+                        Err(_) => {
+                            let mut st = lock(shared);
+                            st.view.records += 1;
+                            st.view.bad += 1;
+                        }
+                    },
+                    tldv::service::serial::PortEvent::Note(n) => {
+                        eprintln!("tldv monitor: {}: {n}", path.display())
+                    }
+                    tldv::service::serial::PortEvent::Idle => {}
+                }
+                true
+            });
+        }
+        InputSource::Tcp(addr) => {
+            let raw = config
+                .input
+                .raw
+                .filter(|_| config.input.format == tldv::app::config::InputFormat::Raw)
+                .ok_or_else(|| {
+                    anyhow::anyhow!("--head tcp:// needs a --config with input.format = \"raw\"")
+                })?;
+            let l = std::net::TcpListener::bind(addr).with_context(|| format!("binding {addr}"))?;
+            let (mut s, _) = l.accept()?;
+            let mut cut = tldv::head::raw::BlockCutter::new(raw.block_bytes());
+            let mut enc = tldv::head::raw::BlockEncoder::new(raw);
+            let mut buf = vec![0u8; 1 << 20];
+            let mut rec = Vec::new();
+            loop {
+                use std::io::Read;
+                let n = s.read(&mut buf)?;
+                if n == 0 {
+                    break;
+                }
+                cut.push(&buf[..n], |k, block| {
+                    enc.encode(block, k, &mut rec)?;
+                    put(shared, &rec);
+                    anyhow::Ok(())
+                })?;
+            }
+        }
+        other => anyhow::bail!("tldv monitor --head does not read {other}"),
     }
     Ok(())
 }

@@ -13,7 +13,7 @@ pub(crate) mod raw;
 pub(crate) mod record_queue;
 pub mod sdnotify;
 pub(crate) mod senders;
-pub(crate) mod serial;
+pub mod serial;
 pub(crate) mod watchdog;
 
 use crate::service::sdnotify::{watchdog_timeout, Notifier};

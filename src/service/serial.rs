@@ -29,10 +29,15 @@ pub(crate) struct SerialInput {
     beams: usize,
 }
 
-/// What the reading thread passes on.
-enum Got {
+/// What [`read_port`] passes on.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum PortEvent {
+    /// One line, without its `\n`.
     Line(Vec<u8>),
+    /// An outage or its end, for the log.
     Note(String),
+    /// A read timed out (every 200 ms without data): a chance to stop.
+    Idle,
 }
 
 impl SerialInput {
@@ -48,11 +53,16 @@ impl SerialInput {
     /// Run until the service stops.
     pub(crate) async fn run(self, mut pipeline: Pipeline, tx: mpsc::Sender<InputEvent>) {
         let what = self.what();
-        let (ltx, mut lines) = mpsc::channel::<Got>(256);
+        let (ltx, mut lines) = mpsc::channel::<PortEvent>(256);
         let (path, baud) = (self.path.clone(), self.baud);
         let spawned = std::thread::Builder::new()
             .name("tldv-serial".into())
-            .spawn(move || read_port(&path, baud, &ltx));
+            .spawn(move || {
+                read_port(&path, baud, |ev| match ev {
+                    PortEvent::Idle => !ltx.is_closed(),
+                    ev => ltx.blocking_send(ev).is_ok(),
+                })
+            });
         if let Err(source) = spawned {
             let e = super::input::InputError::Thread { what, source };
             let _ = tx.send(InputEvent::Failed(e)).await;
@@ -63,11 +73,12 @@ impl SerialInput {
         let mut rec = Vec::new();
         while let Some(got) = lines.recv().await {
             let line = match got {
-                Got::Line(l) => l,
-                Got::Note(n) => {
+                PortEvent::Line(l) => l,
+                PortEvent::Note(n) => {
                     tracing::warn!("{what}: {n}");
                     continue;
                 }
+                PortEvent::Idle => continue,
             };
             let ev = match parser.parse(&line) {
                 Ok(Line::Skip) => continue,
@@ -133,30 +144,32 @@ fn baud_rate(baud: u32) -> nix::sys::termios::BaudRate {
     }
 }
 
-/// The reading thread: open, read lines, reopen after an unplug, until `out` is closed.
-fn read_port(path: &std::path::Path, baud: u32, out: &mpsc::Sender<Got>) {
+/// Read the port at `path` (`baud` bits per second) line by line until `sink` returns false:
+/// open it (retrying every 200 ms while it is missing), hand each line to `sink`, and reopen
+/// it after an unplug (its node gone, a read error). Blocking: run it on a thread of its own.
+pub fn read_port(path: &std::path::Path, baud: u32, mut sink: impl FnMut(PortEvent) -> bool) {
     let mut outage = false;
     let mut buf = [0u8; 4096];
     let mut line = Vec::with_capacity(256);
-    let note = |n: String| out.blocking_send(Got::Note(n)).is_ok();
     loop {
         let mut f = match open(path, baud) {
             Ok(f) => f,
             Err(e) => {
                 if !outage {
                     outage = true;
-                    if !note(format!("cannot open ({e}); retrying every 200 ms")) {
+                    let n = format!("cannot open ({e}); retrying every 200 ms");
+                    if !sink(PortEvent::Note(n)) {
                         return;
                     }
                 }
-                if out.is_closed() {
+                if !sink(PortEvent::Idle) {
                     return;
                 }
                 std::thread::sleep(RETRY);
                 continue;
             }
         };
-        if outage && !note("open again; reading resumes".into()) {
+        if outage && !sink(PortEvent::Note("open again; reading resumes".into())) {
             return;
         }
         outage = false;
@@ -167,7 +180,7 @@ fn read_port(path: &std::path::Path, baud: u32, out: &mpsc::Sender<Got>) {
             match f.read(&mut buf) {
                 Ok(0) => {
                     // The read timed out (VMIN = 0): see whether the device is still there.
-                    if out.is_closed() {
+                    if !sink(PortEvent::Idle) {
                         return;
                     }
                     if !path.exists() {
@@ -177,7 +190,7 @@ fn read_port(path: &std::path::Path, baud: u32, out: &mpsc::Sender<Got>) {
                 Ok(n) => {
                     for &b in &buf[..n] {
                         if b == b'\n' {
-                            if !discard && out.blocking_send(Got::Line(line.clone())).is_err() {
+                            if !discard && !sink(PortEvent::Line(std::mem::take(&mut line))) {
                                 return;
                             }
                             line.clear();
@@ -187,7 +200,7 @@ fn read_port(path: &std::path::Path, baud: u32, out: &mpsc::Sender<Got>) {
                         } else if !discard {
                             discard = true;
                             let n = format!("a line longer than {MAX_LINE} bytes: dropped");
-                            if out.blocking_send(Got::Line(n.into_bytes())).is_err() {
+                            if !sink(PortEvent::Line(n.into_bytes())) {
                                 return;
                             }
                         }
@@ -195,7 +208,8 @@ fn read_port(path: &std::path::Path, baud: u32, out: &mpsc::Sender<Got>) {
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
                 Err(e) => {
-                    if !note(format!("read failed ({e}): unplugged? reopening")) {
+                    let n = format!("read failed ({e}): unplugged? reopening");
+                    if !sink(PortEvent::Note(n)) {
                         return;
                     }
                     outage = true;
@@ -205,7 +219,7 @@ fn read_port(path: &std::path::Path, baud: u32, out: &mpsc::Sender<Got>) {
         }
         if !outage {
             outage = true;
-            if !note("device gone: unplugged? reopening".into()) {
+            if !sink(PortEvent::Note("device gone: unplugged? reopening".into())) {
                 return;
             }
         }

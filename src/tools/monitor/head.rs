@@ -10,7 +10,10 @@
 //! the head's frequency and SNR without a spectrum.
 //!
 //! Sources ([`HeadSource`]): `sim:NAME` (the built-in simulated head, real time), `file:REC`
-//! (a recording, paced by its receive times), `udp://HOST:PORT` (records as datagrams).
+//! (a recording, paced by its receive times), `udp://HOST:PORT` (records as datagrams), and
+//! the heads of other makers: `wav:PATH`, `sigmf:PATH` (at their own rate), `serial:DEVICE`
+//! (Doppler lines) and, with a `--config` of `input.format = "raw"`, a raw `tcp://` stream
+//! or `file:`.
 
 use crate::head::protocol::record::RecordKind;
 use crate::head::protocol::{self, RecordView};
@@ -26,7 +29,10 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum HeadError {
     /// `--head` names no source this view reads.
-    #[error("head source {0:?}: expected sim:NAME, file:REC or udp://HOST:PORT")]
+    #[error(
+        "head source {0:?}: expected sim:NAME, file:REC, udp://HOST:PORT, wav:PATH, sigmf:PATH, \
+         serial:DEVICE?baud=N, or with a raw --config tcp://HOST:PORT"
+    )]
     Source(String),
     /// The record does not decode.
     #[error("bad head record")]
@@ -34,7 +40,7 @@ pub enum HeadError {
 }
 
 /// Where head records come from.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum HeadSource {
     /// The simulated head running a scenario (name or TOML path).
     Sim(String),
@@ -42,6 +48,9 @@ pub enum HeadSource {
     File(String),
     /// Datagrams on a UDP address (`udp://:5555` binds 127.0.0.1).
     Udp(String),
+    /// Any other input of the gateway: `wav:`, `sigmf:`, `serial:`, and with a raw
+    /// `--config` `tcp://` and `file:` (see [`crate::app::config::InputSource::parse`]).
+    Input(crate::app::config::InputSource),
 }
 
 impl HeadSource {
@@ -59,7 +68,9 @@ impl HeadSource {
             };
             Ok(Self::Udp(a))
         } else {
-            Err(HeadError::Source(s.into()))
+            crate::app::config::InputSource::parse(s)
+                .map(Self::Input)
+                .map_err(|_| HeadError::Source(s.into()))
         }
     }
 }
@@ -396,7 +407,11 @@ mod tests {
             HeadSource::parse("udp://:5555").unwrap(),
             HeadSource::Udp("127.0.0.1:5555".into())
         );
-        assert!(HeadSource::parse("tcp://x").is_err() && HeadSource::parse("sim:").is_err());
+        assert!(HeadSource::parse("http://x").is_err() && HeadSource::parse("sim:").is_err());
+        assert!(matches!(
+            HeadSource::parse("wav:x.wav").unwrap(),
+            HeadSource::Input(crate::app::config::InputSource::Wav(_))
+        ));
     }
 
     #[test]
