@@ -27,6 +27,7 @@ mod dbc_requirements;
 mod dump_golden;
 mod hardening;
 mod head_clock_faults;
+mod heads;
 mod replay_files;
 mod replay_pacing;
 mod see_export;
