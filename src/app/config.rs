@@ -355,7 +355,9 @@ fn parse_serial(rest: &str) -> Result<InputSource, String> {
         None => (rest, None),
     };
     if path.is_empty() {
-        return Err(format!("`serial:{rest}`: the device path is empty (e.g. serial:/dev/ttyUSB0?baud=115200)"));
+        return Err(format!(
+            "`serial:{rest}`: the device path is empty (e.g. serial:/dev/ttyUSB0?baud=115200)"
+        ));
     }
     let mut baud = 115_200;
     if let Some(q) = query {
@@ -960,6 +962,47 @@ mod tests {
             assert_eq!(OutputTarget::parse(s).unwrap().to_string(), s);
         }
         assert_eq!(Pace::Fast.to_string(), "fast");
+    }
+
+    #[test]
+    fn head_sources_and_raw_settings_parse_and_name_their_keys() {
+        for src in ["wav:x.wav", "sigmf:rec", "serial:/dev/ttyUSB0?baud=921600"] {
+            assert_eq!(InputSource::parse(src).unwrap().to_string(), src);
+        }
+        assert_eq!(
+            InputSource::parse("serial:/dev/ttyS0").unwrap(),
+            InputSource::Serial {
+                path: "/dev/ttyS0".into(),
+                baud: 115_200
+            }
+        );
+        for bad in [
+            "serial:/dev/x?baud=12345",
+            "serial:?baud=9600",
+            "serial:/d?parity=odd",
+        ] {
+            assert!(InputSource::parse(bad).is_err(), "{bad}");
+        }
+        let raw = "[input]\nsource = \"tcp://:7000\"\nformat = \"raw\"\n[input.raw]\n\
+                   fs_hz = 10e6\nblock = 1024\nsample = \"ci16_be\"\nbeams = 3\n";
+        let c = Config::from_toml(raw, "x.toml").unwrap();
+        assert_eq!(
+            c.input.raw.map(|r| r.sample.to_string()).as_deref(),
+            Some("ci16_be")
+        );
+        // The raw table stays in the hash's text only when it is there.
+        assert!(toml::to_string(&c).unwrap().contains("[input.raw]"));
+        for (text, key) in [
+            (raw.replace("beams = 3", "beams = 2"), "input.raw.beams"),
+            (raw.replace("block = 1024", "block = 4"), "input.raw.block"),
+            (raw.replace("ci16_be", "i12"), "i12"),
+            (raw.replace("format = \"raw\"\n", ""), "input.raw"),
+            (raw.replace("tcp://:7000", "sim:straight"), "input.format"),
+            ("[input]\nformat = \"raw\"\n".to_string(), "input.raw"),
+        ] {
+            let e = crate::report::chain(&Config::from_toml(&text, "x.toml").unwrap_err());
+            assert!(e.contains(key) && e.contains("x.toml"), "{text}: {e}");
+        }
     }
 
     #[test]

@@ -71,7 +71,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         };
         if config.input.format == tldv::app::config::InputFormat::Raw {
             // A raw config reads file: and udp:// as raw samples too.
-            src = HeadSource::Input(tldv::app::config::InputSource::parse(h).map_err(anyhow::Error::msg)?);
+            src = HeadSource::Input(
+                tldv::app::config::InputSource::parse(h).map_err(anyhow::Error::msg)?,
+            );
         }
         if let HeadSource::Input(i) = &src {
             config.input.source = i.clone();

@@ -79,7 +79,7 @@ pub enum Scalar {
 
 impl Scalar {
     /// Bytes of one component.
-    pub fn len(self) -> usize {
+    pub fn byte_len(self) -> usize {
         match self {
             Scalar::I8 | Scalar::U8 => 1,
             Scalar::I16 => 2,
@@ -147,13 +147,13 @@ impl SampleType {
     }
 
     /// Bytes of one sample (both components of a complex one).
-    pub fn len(self) -> usize {
-        self.scalar.len() * if self.complex { 2 } else { 1 }
+    pub fn byte_len(self) -> usize {
+        self.scalar.byte_len() * if self.complex { 2 } else { 1 }
     }
 
     /// The SigMF `core:datatype` of this type (`ci16_le`, `rf32_be`, …).
     pub fn sigmf_name(self) -> String {
-        let order = if self.scalar.len() == 1 {
+        let order = if self.scalar.byte_len() == 1 {
             ""
         } else if self.big_endian {
             "_be"
@@ -170,7 +170,7 @@ impl SampleType {
     /// Component `i` (0-based, counting I and Q separately) of `bytes` as f64.
     #[inline]
     fn component(self, bytes: &[u8], i: usize) -> f64 {
-        let w = self.scalar.len();
+        let w = self.scalar.byte_len();
         let b = &bytes[i * w..(i + 1) * w];
         macro_rules! num {
             ($t:ty, $n:literal) => {{
@@ -295,7 +295,10 @@ impl RawFormat {
         if !(self.fs_hz.is_finite() && self.fs_hz > 0.0 && self.fs_hz <= 1e11) {
             return Err(bad(
                 "fs_hz",
-                format!("= {} must be a sample rate in Hz, > 0 and ≤ 1e11", self.fs_hz),
+                format!(
+                    "= {} must be a sample rate in Hz, > 0 and ≤ 1e11",
+                    self.fs_hz
+                ),
             ));
         }
         if self.beams == 0 || self.beams > MAX_BEAMS {
@@ -307,7 +310,10 @@ impl RawFormat {
         if self.block < 8 || self.block > MAX_N {
             return Err(bad(
                 "block",
-                format!("= {} must be within 8..={MAX_N} samples per beam", self.block),
+                format!(
+                    "= {} must be within 8..={MAX_N} samples per beam",
+                    self.block
+                ),
             ));
         }
         let record = HEADER_LEN + 4 + self.record_payload_len();
@@ -326,7 +332,7 @@ impl RawFormat {
 
     /// Bytes of one block in the stream.
     pub fn block_bytes(&self) -> usize {
-        self.block as usize * self.beams * self.sample.len()
+        self.block as usize * self.beams * self.sample.byte_len()
     }
 
     /// Blocks per second.
@@ -364,7 +370,7 @@ impl RawFormat {
             self.fs_hz,
             self.block,
             self.block_rate_hz(),
-            self.fs_hz * (self.beams * self.sample.len()) as f64 / 1e6
+            self.fs_hz * (self.beams * self.sample.byte_len()) as f64 / 1e6
         )
     }
 }
@@ -642,7 +648,9 @@ pub enum ReadError {
         source: RawError,
     },
     /// The file ends inside a block (the partial block is not processed).
-    #[error("{file} ends inside block {block} at {at}: {have} (the partial block is not processed)")]
+    #[error(
+        "{file} ends inside block {block} at {at}: {have} (the partial block is not processed)"
+    )]
     Partial {
         /// The file.
         file: String,
@@ -872,7 +880,10 @@ mod tests {
         let mut bytes = vec![0u8; f.block_bytes()];
         bytes[4 * 7..4 * 8].copy_from_slice(&f32::NAN.to_le_bytes()); // frame 2, beam 2
         let e = BlockEncoder::new(f).encode(&bytes, 3, &mut r).unwrap_err();
-        assert_eq!(e.to_string(), "block 3, beam 2, sample 2: not a finite number");
+        assert_eq!(
+            e.to_string(),
+            "block 3, beam 2, sample 2: not a finite number"
+        );
     }
 
     #[test]
@@ -911,7 +922,10 @@ mod tests {
         assert_eq!(t.skipped + taken.len() as u64, 4000);
         // About a quarter processed, evenly spaced: the gaps are 4 or 5 blocks.
         let last = &taken[taken.len() / 2..];
-        assert!(last.windows(2).all(|w| (4..=5).contains(&(w[1] - w[0]))), "{last:?}");
+        assert!(
+            last.windows(2).all(|w| (4..=5).contains(&(w[1] - w[0]))),
+            "{last:?}"
+        );
         assert!((900..=1000).contains(&taken.len()), "{}", taken.len());
     }
 
@@ -919,16 +933,106 @@ mod tests {
     fn settings_out_of_range_name_the_key() {
         let mut f = fmt("i16", Layout::Interleaved);
         f.block = 4;
-        assert!(f.validate("input.raw").unwrap_err().to_string().contains("input.raw.block"));
+        assert!(f
+            .validate("input.raw")
+            .unwrap_err()
+            .to_string()
+            .contains("input.raw.block"));
         f.block = 1 << 20;
         f.sample = SampleType::parse("cf32").unwrap();
         let e = f.validate("input.raw").unwrap_err().to_string();
         assert!(e.contains("input.raw.block") && e.contains("limit"), "{e}");
         f.block = 1024;
         f.beams = 9;
-        assert!(f.validate("input.raw").unwrap_err().to_string().contains("input.raw.beams"));
+        assert!(f
+            .validate("input.raw")
+            .unwrap_err()
+            .to_string()
+            .contains("input.raw.beams"));
         f.beams = 3;
         f.fs_hz = f64::NAN;
-        assert!(f.validate("input.raw").unwrap_err().to_string().contains("input.raw.fs_hz"));
+        assert!(f
+            .validate("input.raw")
+            .unwrap_err()
+            .to_string()
+            .contains("input.raw.fs_hz"));
+    }
+
+    #[test]
+    fn random_bytes_never_panic_the_readers() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(22);
+        let types = [
+            "i16", "ci16_be", "f32", "cf32", "i32_be", "ci32", "u8", "ci8", "rf64_le", "cf64_be",
+        ];
+        let dir = tempfile::tempdir().unwrap();
+        for round in 0..400 {
+            let len = rng.random_range(0..2048);
+            let mut bytes: Vec<u8> = (0..len).map(|_| rng.random()).collect();
+            let f = RawFormat {
+                fs_hz: 1e6,
+                block: rng.random_range(8..40),
+                sample: SampleType::parse(types[rng.random_range(0..types.len())]).unwrap(),
+                beams: rng.random_range(1..4),
+                layout: if rng.random() {
+                    Layout::Planar
+                } else {
+                    Layout::Interleaved
+                },
+            };
+            let limit = rng.random_range(0..4096u64);
+            let mut r = RawReader::new(&bytes[..], "x", f, 0, Some(limit));
+            let mut out = Vec::new();
+            for _ in 0..200 {
+                if !matches!(r.next_record(&mut out), Ok(true)) {
+                    break;
+                }
+            }
+            let mut p = crate::head::serial::LineParser::new(3);
+            for line in bytes.split(|&b| b == b'\n') {
+                if let Ok(crate::head::serial::Line::Row { t_s, freqs_hz }) = p.parse(line) {
+                    p.record(t_s, &freqs_hz, &mut out).unwrap();
+                }
+            }
+            let _ = SampleType::parse(&String::from_utf8_lossy(&bytes[..bytes.len().min(12)]));
+            // A WAV: random bytes, or a valid header over random bytes with random sizes.
+            if round % 2 == 0 && bytes.len() > 44 {
+                bytes[..4].copy_from_slice(b"RIFF");
+                bytes[8..16].copy_from_slice(b"WAVEfmt ");
+                bytes[16..20].copy_from_slice(&16u32.to_le_bytes());
+                bytes[20..22].copy_from_slice(&[1, 0]);
+                bytes[22..24].copy_from_slice(&[rng.random_range(1..7), 0]);
+                bytes[36..40].copy_from_slice(b"data");
+            }
+            let wav = dir.path().join("x.wav");
+            std::fs::write(&wav, &bytes).unwrap();
+            if let Ok((_, mut src)) = crate::head::wav::WavInfo::open(&wav, 3, 8) {
+                for _ in 0..200 {
+                    if !matches!(src.next_record(&mut out), Ok(true)) {
+                        break;
+                    }
+                }
+            }
+            // A SigMF metadata file with random values in its keys.
+            let meta = format!(
+                r#"{{"global":{{"core:datatype":"{}","core:sample_rate":{},"core:num_channels":{},"core:trailing_bytes":{}}},"captures":[{{"core:sample_start":0,"core:header_bytes":{}}}]}}"#,
+                types[rng.random_range(0..types.len())],
+                [1e6, 0.0, -1.0, 1e300][rng.random_range(0..4)],
+                rng.random_range(0..5),
+                rng.random_range(0..3000),
+                rng.random_range(0..3000),
+            );
+            std::fs::write(dir.path().join("x.sigmf-meta"), meta).unwrap();
+            std::fs::write(dir.path().join("x.sigmf-data"), &bytes).unwrap();
+            if let Ok((_, mut src)) =
+                crate::head::sigmf::SigmfInfo::open(&dir.path().join("x"), 3, 8)
+            {
+                for _ in 0..200 {
+                    if !matches!(src.next_record(&mut out), Ok(true)) {
+                        break;
+                    }
+                }
+            }
+        }
     }
 }

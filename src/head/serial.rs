@@ -94,7 +94,10 @@ impl LineParser {
                 .filter(|v| v.is_finite())
                 .ok_or_else(|| {
                     let shown: String = c.chars().take(24).collect();
-                    format!("line {}, column {name}: {shown:?} is not a finite number", self.lines)
+                    format!(
+                        "line {}, column {name}: {shown:?} is not a finite number",
+                        self.lines
+                    )
                 })
         };
         let t_s = num(0, cells[0])?;

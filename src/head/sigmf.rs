@@ -105,7 +105,11 @@ pub fn paths(path: &Path) -> (PathBuf, PathBuf) {
 
 impl SigmfInfo {
     /// Read the metadata of the recording at `path` for `beams` beams and blocks of `n`.
-    pub fn open(path: &Path, beams: usize, n: usize) -> Result<(Self, Box<dyn BlockSource>), SigmfError> {
+    pub fn open(
+        path: &Path,
+        beams: usize,
+        n: usize,
+    ) -> Result<(Self, Box<dyn BlockSource>), SigmfError> {
         let (meta, mut data) = paths(path);
         let file = meta.display().to_string();
         let text = crate::limits::read_text_file(&meta, MAX_META_BYTES).map_err(|source| {
@@ -123,10 +127,12 @@ impl SigmfInfo {
             key: key.to_string(),
             message,
         };
-        let global = v
-            .get("global")
-            .and_then(Value::as_object)
-            .ok_or_else(|| key("global", "missing: a SigMF metadata file has a global object".into()))?;
+        let global = v.get("global").and_then(Value::as_object).ok_or_else(|| {
+            key(
+                "global",
+                "missing: a SigMF metadata file has a global object".into(),
+            )
+        })?;
         let datatype = global
             .get("core:datatype")
             .and_then(Value::as_str)
@@ -158,7 +164,12 @@ impl SigmfInfo {
                 .as_u64()
                 .and_then(|c| usize::try_from(c).ok())
                 .filter(|&c| c >= 1)
-                .ok_or_else(|| key("global.core:num_channels", format!("{c} is not a count ≥ 1")))?,
+                .ok_or_else(|| {
+                    key(
+                        "global.core:num_channels",
+                        format!("{c} is not a count ≥ 1"),
+                    )
+                })?,
         };
         if channels != beams {
             return Err(key(
@@ -203,7 +214,10 @@ impl SigmfInfo {
         for (i, c) in captures.iter().enumerate() {
             if let Some(h) = c.get("core:header_bytes") {
                 let h = h.as_u64().ok_or_else(|| {
-                    key(&format!("captures[{i}].core:header_bytes"), format!("{h} is not a count"))
+                    key(
+                        &format!("captures[{i}].core:header_bytes"),
+                        format!("{h} is not a count"),
+                    )
                 })?;
                 if i > 0 && h > 0 {
                     return Err(key(
@@ -233,9 +247,9 @@ impl SigmfInfo {
             beams,
             layout: Layout::Interleaved,
         };
-        format.validate("dsp.n / the SigMF global").map_err(|e| {
-            key("global.core:sample_rate", e.to_string())
-        })?;
+        format
+            .validate("dsp.n / the SigMF global")
+            .map_err(|e| key("global.core:sample_rate", e.to_string()))?;
         let dfile = data.display().to_string();
         let len = std::fs::metadata(&data)
             .map_err(|source| SigmfError::Io {
@@ -281,7 +295,7 @@ impl SigmfInfo {
     /// `SigMF x.sigmf-meta: ci16_le, 3 channel(s) at 10000000 Hz → 3 I/Q beams, 0.5 s from
     /// 2026-12-18T10:00:00Z, blocks of 1024`.
     pub fn describe(&self) -> String {
-        let per = (self.format.sample.len() * self.channels) as f64;
+        let per = (self.format.sample.byte_len() * self.channels) as f64;
         format!(
             "SigMF {}: {}, {} channel(s) at {} Hz → {} {} beams, {:.3} s from {}{}, blocks of \
              {} ({:.1} blocks/s)",
@@ -290,7 +304,11 @@ impl SigmfInfo {
             self.channels,
             self.format.fs_hz,
             self.format.beams,
-            if self.format.sample.complex { "I/Q" } else { "real" },
+            if self.format.sample.complex {
+                "I/Q"
+            } else {
+                "real"
+            },
             self.data_bytes as f64 / per / self.format.fs_hz,
             self.datetime.as_deref().unwrap_or("an unknown time"),
             self.hardware
@@ -349,8 +367,12 @@ impl<W: Write> SigmfWriter<W> {
 
     /// Append one block: `planes[b]` holds beam b's samples as little-endian bytes of the
     /// writer's sample type (all planes the same length), interleaved here per sample.
-    pub fn write_block(&mut self, planes: &[&[u8]], note: Option<BlockNote>) -> std::io::Result<()> {
-        let w = self.sample.len();
+    pub fn write_block(
+        &mut self,
+        planes: &[&[u8]],
+        note: Option<BlockNote>,
+    ) -> std::io::Result<()> {
+        let w = self.sample.byte_len();
         let n = planes.first().map_or(0, |p| p.len() / w);
         self.bytes.clear();
         for k in 0..n {
@@ -361,7 +383,9 @@ impl<W: Write> SigmfWriter<W> {
         self.data.write_all(&self.bytes)?;
         if let Some(note) = note {
             let opt = |v: &[Option<f64>]| -> Vec<Value> {
-                v.iter().map(|x| x.map_or(Value::Null, |x| json!(x))).collect()
+                v.iter()
+                    .map(|x| x.map_or(Value::Null, |x| json!(x)))
+                    .collect()
             };
             self.notes.push(json!({
                 "core:sample_start": note.sample_start,
@@ -485,8 +509,13 @@ mod tests {
         assert!(!src.next_record(&mut rec).unwrap());
         // Wrong channel count, missing rate: errors name the file and the key.
         let e = SigmfInfo::open(&base, 4, 8).err().unwrap().to_string();
-        assert!(e.contains("r.sigmf-meta") && e.contains("core:num_channels"), "{e}");
-        let text = std::fs::read_to_string(&meta).unwrap().replace("core:sample_rate", "x:y");
+        assert!(
+            e.contains("r.sigmf-meta") && e.contains("core:num_channels"),
+            "{e}"
+        );
+        let text = std::fs::read_to_string(&meta)
+            .unwrap()
+            .replace("core:sample_rate", "x:y");
         std::fs::write(&meta, text).unwrap();
         let e = SigmfInfo::open(&base, 3, 8).err().unwrap().to_string();
         assert!(e.contains("core:sample_rate"), "{e}");

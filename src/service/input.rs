@@ -32,7 +32,6 @@ use super::record_queue::RecordQueue;
 use super::watchdog::{Progress, Stage};
 use crate::app::assemble::load_scenario;
 use crate::app::config::{Config, ConfigError, InputFormat, InputSource, Pace};
-use crate::head::raw::{BlockSource, RawFormat, RawReader};
 use crate::bus::socketcan::SocketCanSource;
 use crate::codec::{CanFrame, CodecError, Database};
 use crate::gateway::head_frames::HeadAssembler;
@@ -41,6 +40,7 @@ use crate::gateway::tracker::Measurement;
 use crate::head::protocol::asyncio::read_framed_async;
 use crate::head::protocol::recording::RecordingReader;
 use crate::head::protocol::ProtocolError;
+use crate::head::raw::{BlockSource, RawFormat, RawReader};
 use crate::service::senders::{IpRange, Rejection, SenderGate};
 use crate::sim::{SimError, Simulator};
 use crate::vehicle::VehicleSource;
@@ -927,6 +927,24 @@ impl InputSetup {
     }
 }
 
+/// A [`super::raw::Sink`] whose results become events on `tx` (measurements, malformed
+/// inputs), and the future that forwards them; it ends when every sender is gone.
+fn forward(tx: Tx) -> (super::raw::Sink, impl Future<Output = ()> + Send) {
+    let (sink, mut from) = mpsc::channel(CHANNEL);
+    let fwd = async move {
+        while let Some(r) = from.recv().await {
+            let ev = match r {
+                Ok(m) => InputEvent::Measurement(m),
+                Err(why) => InputEvent::Malformed(why),
+            };
+            if tx.send(ev).await.is_err() {
+                return;
+            }
+        }
+    };
+    (sink, fwd)
+}
+
 /// `[input.raw]` when `input.format = "raw"`.
 fn raw_format(config: &Config) -> Option<RawFormat> {
     (config.input.format == InputFormat::Raw)
@@ -969,7 +987,13 @@ fn open_source_blocks(
                     source,
                 })?;
                 let r = std::io::BufReader::with_capacity(1 << 20, file);
-                Some(Box::new(RawReader::new(r, &p.display().to_string(), f, 0, None)))
+                Some(Box::new(RawReader::new(
+                    r,
+                    &p.display().to_string(),
+                    f,
+                    0,
+                    None,
+                )))
             }
             None => None,
         },
@@ -987,7 +1011,10 @@ async fn run_blocks(mut src: Box<dyn BlockSource>, mut feed: Feed) {
     let block_ns = (f64::from(src.format().block) / src.format().fs_hz * 1e9) as u64;
     let mut rec = Vec::new();
     loop {
-        let due = src.next_time_ns().saturating_sub(t0).saturating_add(block_ns);
+        let due = src
+            .next_time_ns()
+            .saturating_sub(t0)
+            .saturating_add(block_ns);
         match src.next_record(&mut rec) {
             Ok(true) => {}
             Ok(false) => break,
@@ -1017,34 +1044,42 @@ async fn run_raw_listener<L: Accept>(l: L, ctl: ListenCtl, format: RawFormat, fe
         ctl.what
     );
     let Feed { pipeline, tx, .. } = feed;
-    let mut pipeline = Some(pipeline);
-    loop {
-        let (stream, peer) = match l.incoming().await {
-            Ok(c) => c,
-            Err(source) => {
-                let what = ctl.what.clone();
-                let _ = tx
-                    .send(InputEvent::Failed(InputError::Accept { what, source }))
-                    .await;
+    let (sink, fwd) = forward(tx.clone());
+    let serve = async move {
+        let mut pipeline = Some(pipeline);
+        loop {
+            let (stream, peer) = match l.incoming().await {
+                Ok(c) => c,
+                Err(source) => {
+                    let what = ctl.what.clone();
+                    let _ = tx
+                        .send(InputEvent::Failed(InputError::Accept { what, source }))
+                        .await;
+                    return;
+                }
+            };
+            if !ctl.allows(peer) {
+                if tx
+                    .send(ctl.rejected(peer, Rejection::NotAllowed))
+                    .await
+                    .is_err()
+                {
+                    return;
+                }
+                continue;
+            }
+            let Some(p) = pipeline.take() else {
+                return;
+            };
+            let what = format!("raw {} from {}", ctl.what, peer_name(peer));
+            tracing::info!("{what}: connected");
+            pipeline = super::raw::read_stream(stream, what, format, p, &sink).await;
+            if tx.is_closed() {
                 return;
             }
-        };
-        if !ctl.allows(peer) {
-            if tx.send(ctl.rejected(peer, Rejection::NotAllowed)).await.is_err() {
-                return;
-            }
-            continue;
         }
-        let Some(p) = pipeline.take() else {
-            return;
-        };
-        let what = format!("raw {} from {}", ctl.what, peer_name(peer));
-        tracing::info!("{what}: connected");
-        pipeline = super::raw::read_stream(stream, what, format, p, &tx).await;
-        if tx.is_closed() {
-            return;
-        }
-    }
+    };
+    tokio::join!(serve, fwd);
 }
 
 /// Start `source` as a task (and the vehicle bus, if any, as another); their events arrive
@@ -1080,9 +1115,19 @@ pub fn start(
                 what: what.clone(),
                 source,
             })?;
-            tracing::info!("listening for raw samples ({}) on udp://{addr}", format.describe());
+            tracing::info!(
+                "listening for raw samples ({}) on udp://{addr}",
+                format.describe()
+            );
             let Feed { pipeline, tx, .. } = feed;
-            inputs.spawn(super::raw::read_udp(sock, what, format, pipeline, tx), beat);
+            let (sink, fwd) = forward(tx);
+            let read = super::raw::read_udp(sock, what, format, pipeline, sink);
+            inputs.spawn(
+                async move {
+                    tokio::join!(read, fwd);
+                },
+                beat,
+            );
         }
         (InputSource::Tcp(addr), Some(format)) => {
             let what = format!("tcp://{addr}");
@@ -1104,9 +1149,14 @@ pub fn start(
             let Feed { pipeline, tx, .. } = feed;
             inputs.spawn(
                 async move {
-                    let what = "raw stdin".to_string();
-                    super::raw::read_stream(tokio::io::stdin(), what, format, pipeline, &tx)
-                        .await;
+                    let (sink, fwd) = forward(tx.clone());
+                    let read = async move {
+                        let what = "raw stdin".to_string();
+                        super::raw::read_stream(tokio::io::stdin(), what, format, pipeline, &sink)
+                            .await;
+                    };
+                    // The end comes after the last measurement is forwarded.
+                    tokio::join!(read, fwd);
                     let _ = tx.send(InputEvent::End).await;
                 },
                 beat,
@@ -1114,8 +1164,19 @@ pub fn start(
         }
         (InputSource::Serial { path, baud }, _) => {
             let Feed { tx, pipeline, .. } = feed;
-            let port = super::serial::SerialInput::new(path, baud, setup.beams);
-            inputs.spawn(port.run(pipeline, tx), beat);
+            let port = super::serial::SerialInput::new(path.clone(), baud, setup.beams);
+            inputs.spawn(
+                async move {
+                    let (sink, fwd) = forward(tx.clone());
+                    let (ran, ()) = tokio::join!(port.run(pipeline, sink), fwd);
+                    if let Err(source) = ran {
+                        let what = format!("serial:{}", path.display());
+                        let e = InputError::Thread { what, source };
+                        let _ = tx.send(InputEvent::Failed(e)).await;
+                    }
+                },
+                beat,
+            );
         }
         (InputSource::Udp(addr), None) => {
             let sock = bind_udp(addr).map_err(|source| InputError::Listen {
@@ -1153,9 +1214,7 @@ pub fn start(
             );
             inputs.spawn(run_sim(sim, setup.pace, feed), beat);
         }
-        (InputSource::Can(iface), _) => {
-            inputs.spawn(run_can(iface, setup.db, tx.clone()), beat)
-        }
+        (InputSource::Can(iface), _) => inputs.spawn(run_can(iface, setup.db, tx.clone()), beat),
     }
     if let Some(iface) = setup.vehicle_bus {
         inputs.spawn(run_vehicle_bus(iface, tx), None);

@@ -279,7 +279,9 @@ fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, Service
             (config.input.format, config.input.raw)
         {
             let r = std::io::BufReader::with_capacity(1 << 20, std::io::stdin());
-            blocks = Some(Box::new(crate::head::raw::RawReader::new(r, "stdin", f, 0, None)));
+            blocks = Some(Box::new(crate::head::raw::RawReader::new(
+                r, "stdin", f, 0, None,
+            )));
         }
     }
     if let Some(mut src) = blocks {

@@ -11,17 +11,22 @@
 //! stream ends:
 //!
 //! ```text
-//! WARN raw tcp://127.0.0.1:7000: the DSP keeps up with 1 block in 5: 7820 of 9766 blocks skipped (80.1 %) in the last 1.0 s (TLDV_Quality.SequenceGaps counts them)
-//! INFO raw tcp://127.0.0.1:7000: stream ended after 48828 blocks (0 bytes of a partial block left): 9480 processed, 39348 skipped (80.6 %)
+//! WARN raw tcp://127.0.0.1:7000 from 127.0.0.1:36326: the DSP keeps up with 1 block in 5: 7820 of 9766 blocks skipped (80.1 %) in the last 1.00 s (TLDV_Quality.SequenceGaps counts them)
+//! WARN raw tcp://127.0.0.1:7000 from 127.0.0.1:36326: stream ended after 48828 blocks (768 bytes of a partial block left): 224 processed, 48604 skipped (99.5 %)
 //! ```
 
-use super::input::InputEvent;
 use crate::gateway::pipeline::Pipeline;
+use crate::gateway::tracker::Measurement;
 use crate::head::raw::{BlockCutter, BlockEncoder, RawFormat, Thinning};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncRead, AsyncReadExt};
 use tokio::sync::mpsc;
+
+/// What a raw stream (or a serial port) hands its input task: a measurement, or why a block or
+/// a read failed (the input task makes these its events; kept apart so this file does not
+/// depend on `input.rs`, which starts it).
+pub(crate) type Sink = mpsc::Sender<Result<Measurement, String>>;
 
 /// The DSP thread of one raw stream: takes numbered blocks, makes them records, runs the
 /// pipeline, sends the measurements.
@@ -37,7 +42,7 @@ impl Dsp {
     pub(crate) fn start(
         format: RawFormat,
         mut pipeline: Pipeline,
-        tx: mpsc::Sender<InputEvent>,
+        tx: Sink,
         what: String,
     ) -> std::io::Result<Self> {
         // One block waiting while one is processed: bounded, never a growing queue.
@@ -52,17 +57,10 @@ impl Dsp {
                     let made = enc.encode(&block, k, &mut rec);
                     let _ = give_back.try_send(block);
                     let ev = match made {
-                        Ok(()) => match pipeline.process(&rec) {
-                            Ok(m) => InputEvent::Measurement(m),
-                            Err(e) => InputEvent::Malformed(format!(
-                                "{what} block {k}: {}",
-                                crate::report::chain(&e)
-                            )),
-                        },
-                        Err(e) => InputEvent::Malformed(format!(
-                            "{what}: {}",
-                            crate::report::chain(&e)
-                        )),
+                        Ok(()) => pipeline
+                            .process(&rec)
+                            .map_err(|e| format!("{what} block {k}: {}", crate::report::chain(&e))),
+                        Err(e) => Err(format!("{what}: {}", crate::report::chain(&e))),
                     };
                     if tx.blocking_send(ev).is_err() {
                         break;
@@ -114,6 +112,7 @@ pub(crate) struct StreamCut {
     thin: Thinning,
     last_log: Instant,
     logged: (u64, u64),
+    warned: bool,
 }
 
 /// How often the skipped share is logged while blocks are being skipped.
@@ -128,6 +127,7 @@ impl StreamCut {
             thin: Thinning::default(),
             last_log: Instant::now(),
             logged: (0, 0),
+            warned: false,
         }
     }
 
@@ -138,21 +138,25 @@ impl StreamCut {
             thin.offer(k, || dsp.offer(k, block));
             Ok(())
         });
-        if self.last_log.elapsed() >= LOG_EVERY {
-            let (o, s) = (
-                self.thin.offered - self.logged.0,
-                self.thin.skipped - self.logged.1,
+        let (o, sk) = (
+            self.thin.offered - self.logged.0,
+            self.thin.skipped - self.logged.1,
+        );
+        // The first skip is said at once (a burst may be over within a second), then at
+        // most once a second while skipping goes on.
+        let due = !self.warned || self.last_log.elapsed() >= LOG_EVERY;
+        if sk > 0 && due {
+            tracing::warn!(
+                "{}: the DSP keeps up with 1 block in {}: {sk} of {o} blocks skipped ({:.1} %) \
+                 in the last {:.2} s (TLDV_Quality.SequenceGaps counts them)",
+                self.what,
+                self.thin.stride(),
+                100.0 * sk as f64 / o.max(1) as f64,
+                self.last_log.elapsed().as_secs_f64()
             );
-            if s > 0 {
-                tracing::warn!(
-                    "{}: the DSP keeps up with 1 block in {}: {s} of {o} blocks skipped ({:.1} %) \
-                     in the last {:.1} s (TLDV_Quality.SequenceGaps counts them)",
-                    self.what,
-                    self.thin.stride(),
-                    100.0 * s as f64 / o.max(1) as f64,
-                    self.last_log.elapsed().as_secs_f64()
-                );
-            }
+            self.warned = true;
+        }
+        if (sk > 0 && due) || (sk == 0 && self.last_log.elapsed() >= LOG_EVERY) {
             self.logged = (self.thin.offered, self.thin.skipped);
             self.last_log = Instant::now();
         }
@@ -161,7 +165,7 @@ impl StreamCut {
     /// The summary line at the end of the stream.
     pub(crate) fn finish(&self) {
         let t = &self.thin;
-        tracing::info!(
+        let line = format!(
             "{}: stream ended after {} blocks ({} bytes of a partial block left): {} processed, \
              {} skipped ({:.1} %)",
             self.what,
@@ -171,6 +175,11 @@ impl StreamCut {
             t.skipped,
             100.0 * t.skipped as f64 / t.offered.max(1) as f64
         );
+        if t.skipped > 0 {
+            tracing::warn!("{line}");
+        } else {
+            tracing::info!("{line}");
+        }
     }
 }
 
@@ -181,7 +190,7 @@ pub(crate) async fn read_stream<R: AsyncRead + Unpin>(
     what: String,
     format: RawFormat,
     pipeline: Pipeline,
-    tx: &mpsc::Sender<InputEvent>,
+    tx: &Sink,
 ) -> Option<Pipeline> {
     let mut dsp = match Dsp::start(format, pipeline, tx.clone(), what.clone()) {
         Ok(d) => d,
@@ -198,9 +207,7 @@ pub(crate) async fn read_stream<R: AsyncRead + Unpin>(
             Ok(n) => cut.push(&buf[..n], &mut dsp),
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
             Err(e) => {
-                let _ = tx
-                    .send(InputEvent::Malformed(format!("{what}: read: {e}")))
-                    .await;
+                let _ = tx.send(Err(format!("{what}: read: {e}"))).await;
                 break;
             }
         }
@@ -216,7 +223,7 @@ pub(crate) async fn read_udp(
     what: String,
     format: RawFormat,
     pipeline: Pipeline,
-    tx: mpsc::Sender<InputEvent>,
+    tx: Sink,
 ) {
     let Ok(mut dsp) = Dsp::start(format, pipeline, tx.clone(), what.clone()) else {
         tracing::error!("{what}: cannot start the DSP thread");
@@ -228,11 +235,7 @@ pub(crate) async fn read_udp(
         match sock.recv(&mut buf).await {
             Ok(n) => cut.push(&buf[..n], &mut dsp),
             Err(e) => {
-                if tx
-                    .send(InputEvent::Malformed(format!("udp receive: {e}")))
-                    .await
-                    .is_err()
-                {
+                if tx.send(Err(format!("udp receive: {e}"))).await.is_err() {
                     return;
                 }
             }

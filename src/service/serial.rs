@@ -9,7 +9,7 @@
 //! makes each a Doppler record for the pipeline; garbage lines are malformed inputs
 //! (`TLDV_Quality.MalformedInputs`), never a stop.
 
-use super::input::InputEvent;
+use super::raw::Sink;
 use crate::gateway::pipeline::Pipeline;
 use crate::head::serial::{Line, LineParser};
 use std::io::Read;
@@ -50,8 +50,8 @@ impl SerialInput {
         format!("serial:{}", self.path.display())
     }
 
-    /// Run until the service stops.
-    pub(crate) async fn run(self, mut pipeline: Pipeline, tx: mpsc::Sender<InputEvent>) {
+    /// Run until the service stops; `Err` when the reading thread cannot be started.
+    pub(crate) async fn run(self, mut pipeline: Pipeline, tx: Sink) -> std::io::Result<()> {
         let what = self.what();
         let (ltx, mut lines) = mpsc::channel::<PortEvent>(256);
         let (path, baud) = (self.path.clone(), self.baud);
@@ -63,11 +63,7 @@ impl SerialInput {
                     ev => ltx.blocking_send(ev).is_ok(),
                 })
             });
-        if let Err(source) = spawned {
-            let e = super::input::InputError::Thread { what, source };
-            let _ = tx.send(InputEvent::Failed(e)).await;
-            return;
-        }
+        spawned?;
         tracing::info!("reading Doppler lines from {what} at {} baud", self.baud);
         let mut parser = LineParser::new(self.beams);
         let mut rec = Vec::new();
@@ -84,28 +80,33 @@ impl SerialInput {
                 Ok(Line::Skip) => continue,
                 Ok(Line::Row { t_s, freqs_hz }) => {
                     let made = parser.record(t_s, &freqs_hz, &mut rec);
-                    match made.map_err(crate::gateway::pipeline::PipelineError::from).and_then(|()| pipeline.process(&rec)) {
-                        Ok(m) => InputEvent::Measurement(m),
-                        Err(e) => InputEvent::Malformed(format!(
-                            "{what}: line {}: {}",
-                            parser.lines,
-                            crate::report::chain(&e)
-                        )),
-                    }
+                    made.map_err(crate::gateway::pipeline::PipelineError::from)
+                        .and_then(|()| pipeline.process(&rec))
+                        .map_err(|e| {
+                            format!(
+                                "{what}: line {}: {}",
+                                parser.lines,
+                                crate::report::chain(&e)
+                            )
+                        })
                 }
-                Err(why) => InputEvent::Malformed(format!("{what}: garbage {why}")),
+                Err(why) => Err(format!("{what}: garbage {why}")),
             };
             if tx.send(ev).await.is_err() {
-                return;
+                return Ok(());
             }
         }
+        Ok(())
     }
 }
 
 /// Open `path` raw at `baud` with a 200 ms read timeout.
 fn open(path: &std::path::Path, baud: u32) -> std::io::Result<std::fs::File> {
     use nix::sys::termios::{self, SetArg, SpecialCharacterIndices as Cc};
-    let f = std::fs::OpenOptions::new().read(true).write(true).open(path)?;
+    let f = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(path)?;
     let mut t = termios::tcgetattr(&f).map_err(std::io::Error::from)?;
     termios::cfmakeraw(&mut t);
     t.control_flags |= termios::ControlFlags::CLOCAL | termios::ControlFlags::CREAD;

@@ -207,7 +207,10 @@ fn spawn(dir: &Path, cfg: &str) -> Child {
     let log = dir.join("out.log");
     let t0 = Instant::now();
     while std::fs::metadata(&log).map_or(0, |m| m.len()) == 0 {
-        assert!(t0.elapsed() < Duration::from_secs(20), "gateway did not start");
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "gateway did not start"
+        );
         std::thread::sleep(Duration::from_millis(10));
     }
     child
@@ -225,7 +228,10 @@ fn stop(dir: &Path, mut child: Child) -> String {
         if let Some(s) = child.try_wait().unwrap() {
             break s;
         }
-        assert!(t0.elapsed() < Duration::from_secs(5), "no exit after SIGTERM");
+        assert!(
+            t0.elapsed() < Duration::from_secs(5),
+            "no exit after SIGTERM"
+        );
         std::thread::sleep(Duration::from_millis(10));
     };
     let err = std::fs::read_to_string(dir.join("err.txt")).unwrap();
@@ -235,7 +241,9 @@ fn stop(dir: &Path, mut child: Child) -> String {
 
 /// The number before `word` in `text` (`"353 processed"` → 353).
 fn number_before(text: &str, word: &str) -> u64 {
-    let i = text.find(word).unwrap_or_else(|| panic!("no {word:?} in {text}"));
+    let i = text
+        .find(word)
+        .unwrap_or_else(|| panic!("no {word:?} in {text}"));
     text[..i]
         .split_whitespace()
         .next_back()
@@ -272,7 +280,10 @@ fn a_raw_i16_tcp_stream_of_5_s_at_10_msps_sent_flat_out_is_thinned_and_says_so_o
     let end = err.lines().find(|l| l.contains("stream ended")).unwrap();
     // Every block accounted for: 5 s × 10 MS/s / 1024 = 48828 whole blocks (768 bytes of a
     // 49th left over), each processed or skipped.
-    assert!(end.contains("stream ended after 48828 blocks (768 bytes"), "{end}");
+    assert!(
+        end.contains("stream ended after 48828 blocks (768 bytes"),
+        "{end}"
+    );
     let processed = number_before(end, "processed");
     let skipped = number_before(end, "skipped");
     assert_eq!(processed + skipped, 48828, "{end}");
@@ -281,7 +292,10 @@ fn a_raw_i16_tcp_stream_of_5_s_at_10_msps_sent_flat_out_is_thinned_and_says_so_o
     // TLDV_Quality.SequenceGaps (the blocks keep their numbers), so the bus says at least
     // that share, and never more than was skipped.
     let gaps = last_counter(&log, "SequenceGaps").unwrap() as u64;
-    assert!(gaps <= skipped && gaps + 2 * 4096 >= skipped, "gaps {gaps}, {end}");
+    assert!(
+        gaps <= skipped && gaps + 2 * 4096 >= skipped,
+        "gaps {gaps}, {end}"
+    );
     assert_velocity(&log, 1, "raw TCP stream");
     eprintln!("{end}");
 }
@@ -301,10 +315,18 @@ fn serial_lines_on_a_pty_give_the_velocity_count_garbage_and_resume_after_a_repl
     let said = gen(&["serial-pty", tty.to_str().unwrap(), "--seconds", "1.5"]);
     std::thread::sleep(Duration::from_millis(300));
     let err = stop(d.path(), gw);
-    let garbage: u64 = said.trim().strip_prefix("garbage ").unwrap().parse().unwrap();
+    let garbage: u64 = said
+        .trim()
+        .strip_prefix("garbage ")
+        .unwrap()
+        .parse()
+        .unwrap();
     // Both phases' lines became measurements: the replug resumed.
     assert!(err.contains("600 measurements"), "{err}");
-    assert!(err.contains("reopening") && err.contains("reading resumes"), "{err}");
+    assert!(
+        err.contains("reopening") && err.contains("reading resumes"),
+        "{err}"
+    );
     assert_eq!(last_counter(&log, "MalformedInputs"), Some(garbage as f64));
     assert_velocity(&log, 100, "serial lines");
 }
@@ -333,7 +355,11 @@ fn an_exported_sigmf_recording_validates_and_reads_back_sample_exact_in_the_sigm
         base.to_str().unwrap(),
     ]);
     let back = d.path().join("back.raw");
-    let said = gen(&["check-sigmf", base.to_str().unwrap(), back.to_str().unwrap()]);
+    let said = gen(&[
+        "check-sigmf",
+        base.to_str().unwrap(),
+        back.to_str().unwrap(),
+    ]);
     assert!(said.starts_with("valid ci16_le 3 50 "), "{said}");
     // What the sigmf package read, interleaved per channel, is each record's samples.
     let mut want = Vec::new();

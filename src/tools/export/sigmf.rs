@@ -72,7 +72,11 @@ pub struct SigmfSummary {
 /// block's Doppler with `config`'s DSP (the recording's sampling mode applies, as in `tldv run
 /// --input file:REC`). Both files are written beside their final names and renamed into
 /// place when complete.
-pub fn export_sigmf(config: &Config, rec: &Path, base: &Path) -> Result<SigmfSummary, SigmfExportError> {
+pub fn export_sigmf(
+    config: &Config,
+    rec: &Path,
+    base: &Path,
+) -> Result<SigmfSummary, SigmfExportError> {
     let file = rec.display().to_string();
     let mut config = config.clone();
     config.input.source = InputSource::File(rec.to_path_buf());
@@ -97,7 +101,8 @@ pub fn export_sigmf(config: &Config, rec: &Path, base: &Path) -> Result<SigmfSum
         move |source| SigmfExportError::Write { file, source }
     };
     let tmp = tempfile::NamedTempFile::new_in(&dir).map_err(write_err(&data_path))?;
-    let out = std::io::BufWriter::with_capacity(1 << 20, tmp.reopen().map_err(write_err(&data_path))?);
+    let out =
+        std::io::BufWriter::with_capacity(1 << 20, tmp.reopen().map_err(write_err(&data_path))?);
     let mut writer: Option<SigmfWriter<std::io::BufWriter<std::fs::File>>> = None;
     let mut out = Some(out);
     let mut shape = None;
@@ -132,8 +137,7 @@ pub fn export_sigmf(config: &Config, rec: &Path, base: &Path) -> Result<SigmfSum
                     _ => "f32",
                 };
                 let c = if h.format.is_complex() { "c" } else { "" };
-                let st = SampleType::parse(&format!("{c}{scalar}_le"))
-                    .map_err(shape_err)?;
+                let st = SampleType::parse(&format!("{c}{scalar}_le")).map_err(shape_err)?;
                 datatype = st.sigmf_name();
                 if let Some(o) = out.take() {
                     writer = Some(SigmfWriter::new(o, st, v.beam_count(), h.sample_rate_hz));
@@ -202,7 +206,8 @@ pub fn export_sigmf(config: &Config, rec: &Path, base: &Path) -> Result<SigmfSum
     let mut description = format!(
         "tldv export of {}: {blocks} blocks, one channel per beam; tldv:doppler_hz per block \
          from the gateway's DSP",
-        rec.file_name().map_or(file.clone(), |n| n.to_string_lossy().into_owned())
+        rec.file_name()
+            .map_or(file.clone(), |n| n.to_string_lossy().into_owned())
     );
     if gaps > 0 {
         description.push_str(&format!(
