@@ -8,8 +8,9 @@ white noise, as
                 WAVE_FORMAT_IEEE_FLOAT written byte by byte), I1 Q1 I2 Q2 I3 Q3
   sigmf BASE    a SigMF ci16_le recording, 3 interleaved channels (the `sigmf` package),
                 with core:datetime
-  raw-tcp HOST:PORT  interleaved i16, 3 beams, sent over TCP as fast as loopback takes it;
-                prints the bytes and the seconds it took
+  raw-file OUT  ci16 big-endian, planar per block of 1024 (a DAQ's binary file)
+  raw-tcp HOST:PORT  interleaved i16, 3 beams, sent over TCP as fast as loopback takes it
+                (or at its own rate with --realtime); prints the bytes and the seconds it took
   serial DEV    Doppler lines (CSV form) written to a tty, with garbage lines in between
   check-sigmf BASE OUT  validate a SigMF recording with the `sigmf` package and write its
                 samples (as read by the package, not scaled) to OUT as raw bytes
@@ -146,11 +147,29 @@ def raw_tcp(args):
     view = memoryview(pcm)
     step = 1 << 20
     for i in range(0, len(view), step):
+        if args.realtime:
+            # At the digitizer's own rate: byte i is due at i / (bytes per second).
+            due = t0 + i / (args.fs * 3 * 2)
+            time.sleep(max(0.0, due - time.monotonic()))
         s.sendall(view[i : i + step])
     s.shutdown(socket.SHUT_WR)
     dt = time.monotonic() - t0
     s.close()
     print(f"sent {len(pcm)} bytes in {dt:.3f} s ({len(pcm) / dt / 1e6:.1f} MB/s)")
+
+
+def raw_file(args):
+    """Raw ci16 big-endian samples in the planar layout (per block of 1024: all of beam 1,
+    then beam 2, then beam 3) into a file: the other [input.raw] options than raw-tcp's."""
+    x = tones(args, True)
+    block = 1024
+    blocks = x.shape[1] // block
+    out = np.empty((blocks, 3, block, 2), dtype=">i2")
+    for b in range(3):
+        v = x[b, : blocks * block].reshape(blocks, block)
+        out[:, b, :, 0] = np.clip(np.round(v.real * 8000), -32768, 32767)
+        out[:, b, :, 1] = np.clip(np.round(v.imag * 8000), -32768, 32767)
+    out.tofile(args.out)
 
 
 def serial_lines(args):
@@ -244,12 +263,14 @@ def main():
     p.add_argument("--snr-db", type=float, default=10.0)
     p.add_argument("--seed", type=int, default=22)
     p.add_argument("--t0", type=float, default=0.0)
+    p.add_argument("--realtime", action="store_true", help="raw-tcp: at the stream's own rate")
     args = p.parse_args()
     {
         "wav-real": wav_real,
         "wav-iq": wav_iq,
         "sigmf": sigmf_ci16,
         "raw-tcp": raw_tcp,
+        "raw-file": raw_file,
         "serial": serial_lines,
         "serial-pty": serial_pty,
         "check-sigmf": check_sigmf,

@@ -920,12 +920,14 @@ mod tests {
         }
         assert_eq!(t.offered, 4000);
         assert_eq!(t.skipped + taken.len() as u64, 4000);
-        // About a quarter processed, evenly spaced: the gaps are 4 or 5 blocks.
+        // About a quarter processed, evenly spaced: the gaps are the DSP's 4 blocks, except
+        // after each probe for a smaller stride (every 64 taken: stride 3 refused, the next
+        // try a stride of 4 later, a gap of 7).
         let last = &taken[taken.len() / 2..];
-        assert!(
-            last.windows(2).all(|w| (4..=5).contains(&(w[1] - w[0]))),
-            "{last:?}"
-        );
+        let gaps: Vec<u64> = last.windows(2).map(|w| w[1] - w[0]).collect();
+        assert!(gaps.iter().all(|g| (4..=7).contains(g)), "{gaps:?}");
+        let even = gaps.iter().filter(|&&g| g == 4).count();
+        assert!(even * 100 >= 95 * gaps.len(), "{gaps:?}");
         assert!((900..=1000).contains(&taken.len()), "{}", taken.len());
     }
 

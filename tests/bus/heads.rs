@@ -158,6 +158,57 @@ fn a_sigmf_ci16_recording_from_the_sigmf_package_gives_the_velocity() {
 }
 
 #[test]
+fn a_raw_planar_big_endian_ci16_file_replays_fast_and_monitor_shows_a_wav() {
+    let d = tempfile::tempdir().unwrap();
+    let bin = d.path().join("capture.bin");
+    gen(&["raw-file", bin.to_str().unwrap()]);
+    let log = d.path().join("out.log");
+    let cfg = d.path().join("raw.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[input]\nsource = \"file:{}\"\nformat = \"raw\"\npace = \"fast\"\n\
+             [input.raw]\nfs_hz = 10e6\nblock = 1024\nsample = \"ci16_be\"\nbeams = 3\n\
+             layout = \"planar\"\n[output]\ntarget = \"log:{}\"\n",
+            bin.display(),
+            log.display()
+        ),
+    )
+    .unwrap();
+    let check = tldv_ok(&["check", "--config", cfg.to_str().unwrap()]);
+    let check = String::from_utf8_lossy(&check.stdout).into_owned();
+    assert!(
+        check.contains("ci16_be, 3 beam(s) planar, fs 10000000 Hz, block 1024"),
+        "{check}"
+    );
+    let out = tldv_ok(&["run", "--config", cfg.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    // 0.2 s: 1953 whole blocks (the file holds whole blocks only), none malformed.
+    assert!(
+        err.contains("1953 measurements") && err.contains("0 malformed"),
+        "{err}"
+    );
+    assert_velocity(&log, 15, "raw planar ci16_be file");
+
+    // tldv monitor --head on a WAV: the spectra of the last block, the partial block named.
+    let wav = d.path().join("real.wav");
+    gen(&["wav-real", wav.to_str().unwrap()]);
+    let o = Command::new(TLDV)
+        .args(["monitor", "--head", &format!("wav:{}", wav.display())])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(s.contains("Beam 2 · peak 1.83"), "{s}");
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("ends inside block 1953"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+#[test]
 fn bad_wav_and_sigmf_inputs_are_errors_naming_the_file_and_the_key() {
     let d = tempfile::tempdir().unwrap();
     let wav = d.path().join("junk.wav");
