@@ -557,8 +557,11 @@ impl BlockCutter {
 }
 
 /// Which blocks of a stream faster than the DSP are processed: an evenly spaced subset, one
-/// every `stride` blocks, the stride raised when the DSP was still busy with the last one and
-/// lowered again after a run of blocks it took at once. Counts what it skipped.
+/// every `stride` blocks, handed to a bounded queue in front of the DSP. The stride is raised
+/// by one whenever a due block finds the queue full, and lowered by one after
+/// [`EASE_AFTER`] due blocks in a row found it (nearly) empty. The queue absorbs the bursts a
+/// network delivers (a read brings tens of blocks at once); the stride settles where the DSP
+/// keeps up with what is due. Counts what it skipped.
 #[derive(Debug, Clone)]
 pub struct Thinning {
     stride: u64,
@@ -570,8 +573,9 @@ pub struct Thinning {
     pub skipped: u64,
 }
 
-/// Consecutive accepted blocks after which the stride is lowered by one.
-const EASE_AFTER: u32 = 64;
+/// Due blocks in a row that found the queue at most one deep, after which the stride is
+/// lowered by one.
+pub const EASE_AFTER: u32 = 8;
 /// Largest stride (one block in 4096).
 const MAX_STRIDE: u64 = 4096;
 
@@ -588,31 +592,39 @@ impl Default for Thinning {
 }
 
 impl Thinning {
-    /// Offer block `k`: `take(k)` is called when it is due, and says whether the DSP took it
-    /// (false: still busy). Returns whether the block was taken.
-    pub fn offer(&mut self, k: u64, take: impl FnOnce() -> bool) -> bool {
+    /// Offer block `k`: when it is due, `take()` hands it to the queue and says how deep the
+    /// queue was before it (`None`: full, the block is not taken). Returns whether the block
+    /// was taken.
+    pub fn offer(&mut self, k: u64, take: impl FnOnce() -> Option<usize>) -> bool {
         self.offered += 1;
         if k < self.next {
             self.skipped += 1;
             return false;
         }
-        if take() {
-            self.next = k + self.stride;
-            self.easy += 1;
-            if self.easy >= EASE_AFTER && self.stride > 1 {
-                self.stride -= 1;
-                self.easy = 0;
+        match take() {
+            Some(depth) => {
+                self.next = k + self.stride;
+                if depth <= 1 {
+                    self.easy += 1;
+                    if self.easy >= EASE_AFTER && self.stride > 1 {
+                        self.stride -= 1;
+                        self.easy = 0;
+                    }
+                } else {
+                    self.easy = 0;
+                }
+                true
             }
-            true
-        } else {
-            // Busy: the stride grows by one per refusal, and the next try is a stride on
-            // (trying again at the very next block would grow it once per block while the
-            // DSP works on one, far past the rate it keeps up with).
-            self.skipped += 1;
-            self.stride = (self.stride + 1).min(MAX_STRIDE);
-            self.easy = 0;
-            self.next = k + self.stride;
-            false
+            None => {
+                // Full: the stride grows by one per refusal, and the next try is a stride on
+                // (trying again at the very next block would grow it once per block of a
+                // burst, far past the rate the DSP keeps up with).
+                self.skipped += 1;
+                self.stride = (self.stride + 1).min(MAX_STRIDE);
+                self.easy = 0;
+                self.next = k + self.stride;
+                false
+            }
         }
     }
 
@@ -908,27 +920,49 @@ mod tests {
 
     #[test]
     fn thinning_settles_on_an_even_stride_and_counts_every_skip() {
-        // A DSP that takes one block in 4: it is free again 4 blocks after it took one.
-        let mut t = Thinning::default();
-        let mut busy_until = 0u64;
-        let mut taken = Vec::new();
-        for k in 0..4000u64 {
-            if t.offer(k, || k >= busy_until) {
-                busy_until = k + 4;
-                taken.push(k);
+        // A DSP that takes 4 block times per block behind a queue of 8, blocks arriving
+        // one at a time or in bursts of 85 (a 1 MB read of 3 × 1024 i16).
+        for burst in [1u64, 85] {
+            let mut t = Thinning::default();
+            let (mut queue, mut taken) = (std::collections::VecDeque::new(), Vec::new());
+            let mut dsp_free_at = 0u64;
+            for k in 0..40_000u64 {
+                // The DSP works on in block time; a burst arrives all at its last block's time.
+                let now = (k / burst + 1) * burst;
+                while let Some(&q) = queue.front() {
+                    let start = dsp_free_at.max(q);
+                    if start + 4 > now {
+                        break;
+                    }
+                    dsp_free_at = start + 4;
+                    queue.pop_front();
+                }
+                if t.offer(k, || {
+                    (queue.len() < 8).then(|| {
+                        queue.push_back(now);
+                        queue.len() - 1
+                    })
+                }) {
+                    taken.push(k);
+                }
             }
+            assert_eq!(t.skipped + taken.len() as u64, 40_000);
+            // About a quarter processed (the DSP's rate), evenly spaced: after settling every
+            // gap is within one of the stride the rate needs.
+            let share = taken.len() as f64 / 40_000.0;
+            assert!(
+                (0.2..=0.26).contains(&share),
+                "burst {burst}: share {share}"
+            );
+            let gaps: Vec<u64> = taken[taken.len() / 2..]
+                .windows(2)
+                .map(|w| w[1] - w[0])
+                .collect();
+            assert!(
+                gaps.iter().all(|g| (3..=6).contains(g)),
+                "burst {burst}: {gaps:?}"
+            );
         }
-        assert_eq!(t.offered, 4000);
-        assert_eq!(t.skipped + taken.len() as u64, 4000);
-        // About a quarter processed, evenly spaced: the gaps are the DSP's 4 blocks, except
-        // after each probe for a smaller stride (every 64 taken: stride 3 refused, the next
-        // try a stride of 4 later, a gap of 7).
-        let last = &taken[taken.len() / 2..];
-        let gaps: Vec<u64> = last.windows(2).map(|w| w[1] - w[0]).collect();
-        assert!(gaps.iter().all(|g| (4..=7).contains(g)), "{gaps:?}");
-        let even = gaps.iter().filter(|&&g| g == 4).count();
-        assert!(even * 100 >= 95 * gaps.len(), "{gaps:?}");
-        assert!((900..=1000).contains(&taken.len()), "{}", taken.len());
     }
 
     #[test]

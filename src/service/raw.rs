@@ -2,10 +2,11 @@
 //! and stdin): the tokio side of [`crate::head::raw`].
 //!
 //! The reading task only cuts the stream into gapless blocks ([`BlockCutter`]); the DSP runs
-//! on a thread of its own that holds at most one block waiting. When a block is complete and
-//! due ([`Thinning`]), it goes to the DSP if there is room; otherwise it is skipped. So a
-//! stream faster than the DSP is never queued: the DSP works on an evenly spaced subset (one
-//! block every `stride`), every block keeps its own sequence number and head time, and what
+//! on a thread of its own behind a bounded queue (at most 32 blocks or 4 MB: one network
+//! read's burst). When a block is complete and due ([`Thinning`]), it joins the queue if there
+//! is room; otherwise it is skipped and the stride grows. So a stream faster than the DSP
+//! never makes a growing queue: the DSP works on an evenly spaced subset (one block every
+//! `stride`), every block keeps its own sequence number and head time, and what
 //! was skipped shows on the bus as `TLDV_Quality.SequenceGaps` (the tracker counts the missing
 //! sequence numbers) and in the log, once a second while it lasts and in a summary when the
 //! stream ends:
@@ -34,6 +35,8 @@ pub(crate) struct Dsp {
     to: SyncSender<(u64, Vec<u8>)>,
     back: Receiver<Vec<u8>>,
     spare: Vec<Vec<u8>>,
+    /// Blocks handed over and not yet given back (queued or being encoded).
+    in_flight: usize,
     handle: Option<std::thread::JoinHandle<Pipeline>>,
 }
 
@@ -45,9 +48,11 @@ impl Dsp {
         tx: Sink,
         what: String,
     ) -> std::io::Result<Self> {
-        // One block waiting while one is processed: bounded, never a growing queue.
-        let (to, rx) = sync_channel::<(u64, Vec<u8>)>(1);
-        let (give_back, back) = sync_channel::<Vec<u8>>(4);
+        // A bounded queue, deep enough to take the blocks of one network read (a burst) and
+        // at most QUEUE_BYTES: never a growing queue.
+        let depth = (QUEUE_BYTES / format.block_bytes().max(1)).clamp(1, MAX_QUEUE);
+        let (to, rx) = sync_channel::<(u64, Vec<u8>)>(depth);
+        let (give_back, back) = sync_channel::<Vec<u8>>(depth + 2);
         let handle = std::thread::Builder::new()
             .name("tldv-raw-dsp".into())
             .spawn(move || {
@@ -72,23 +77,29 @@ impl Dsp {
             to,
             back,
             spare: Vec::new(),
+            in_flight: 0,
             handle: Some(handle),
         })
     }
 
-    /// Hand block `k` to the DSP if it has room; false when it is busy.
-    fn offer(&mut self, k: u64, block: &[u8]) -> bool {
+    /// Hand block `k` to the DSP's queue if it has room: how many blocks were queued before
+    /// it, or `None` when the queue is full.
+    fn offer(&mut self, k: u64, block: &[u8]) -> Option<usize> {
         while let Ok(b) = self.back.try_recv() {
             self.spare.push(b);
+            self.in_flight = self.in_flight.saturating_sub(1);
         }
         let mut buf = self.spare.pop().unwrap_or_default();
         buf.clear();
         buf.extend_from_slice(block);
         match self.to.try_send((k, buf)) {
-            Ok(()) => true,
+            Ok(()) => {
+                self.in_flight += 1;
+                Some(self.in_flight - 1)
+            }
             Err(TrySendError::Full((_, b)) | TrySendError::Disconnected((_, b))) => {
                 self.spare.push(b);
-                false
+                None
             }
         }
     }
@@ -114,6 +125,12 @@ pub(crate) struct StreamCut {
     logged: (u64, u64),
     warned: bool,
 }
+
+/// Most bytes of blocks queued in front of the DSP (the queue is this deep in blocks, at
+/// most [`MAX_QUEUE`], at least 1).
+const QUEUE_BYTES: usize = 4 << 20;
+/// Most blocks queued in front of the DSP (3.3 ms of 3 × 1024 samples at 10 MS/s).
+const MAX_QUEUE: usize = 32;
 
 /// How often the skipped share is logged while blocks are being skipped.
 const LOG_EVERY: Duration = Duration::from_secs(1);
