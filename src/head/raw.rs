@@ -558,8 +558,8 @@ impl BlockCutter {
 
 /// Which blocks of a stream faster than the DSP are processed: an evenly spaced subset, one
 /// every `stride` blocks, handed to a bounded queue in front of the DSP. The stride is raised
-/// by one whenever a due block finds the queue full, and lowered by one after
-/// [`EASE_AFTER`] due blocks in a row found it (nearly) empty. The queue absorbs the bursts a
+/// by one whenever a due block finds the queue full, and lowered by one when a due block finds
+/// it empty (at most once per [`EASE_AFTER`] blocks taken). The queue absorbs the bursts a
 /// network delivers (a read brings tens of blocks at once); the stride settles where the DSP
 /// keeps up with what is due. Counts what it skipped.
 #[derive(Debug, Clone)]
@@ -573,8 +573,7 @@ pub struct Thinning {
     pub skipped: u64,
 }
 
-/// Due blocks in a row that found the queue at most one deep, after which the stride is
-/// lowered by one.
+/// Blocks taken between two lowerings of the stride.
 pub const EASE_AFTER: u32 = 8;
 /// Largest stride (one block in 4096).
 const MAX_STRIDE: u64 = 4096;
@@ -603,14 +602,13 @@ impl Thinning {
         }
         match take() {
             Some(depth) => {
+                // The queue was empty: the DSP had caught up, so it can take more; lowered
+                // at most once per EASE_AFTER blocks taken, so a burst's first block (the
+                // queue drained since the last burst) does not undo the refusals.
                 self.next = k + self.stride;
-                if depth <= 1 {
-                    self.easy += 1;
-                    if self.easy >= EASE_AFTER && self.stride > 1 {
-                        self.stride -= 1;
-                        self.easy = 0;
-                    }
-                } else {
+                self.easy = self.easy.saturating_add(1);
+                if depth == 0 && self.easy >= EASE_AFTER && self.stride > 1 {
+                    self.stride -= 1;
                     self.easy = 0;
                 }
                 true
@@ -920,9 +918,9 @@ mod tests {
 
     #[test]
     fn thinning_settles_on_an_even_stride_and_counts_every_skip() {
-        // A DSP that takes 4 block times per block behind a queue of 8, blocks arriving
-        // one at a time or in bursts of 85 (a 1 MB read of 3 × 1024 i16).
-        for burst in [1u64, 85] {
+        // A DSP that takes 4 block times per block behind a queue of 32 (the service's for
+        // 3 × 1024 i16), blocks arriving one at a time or in bursts of 42 (a 256 KiB read).
+        for burst in [1u64, 42] {
             let mut t = Thinning::default();
             let (mut queue, mut taken) = (std::collections::VecDeque::new(), Vec::new());
             let mut dsp_free_at = 0u64;
@@ -938,7 +936,7 @@ mod tests {
                     queue.pop_front();
                 }
                 if t.offer(k, || {
-                    (queue.len() < 8).then(|| {
+                    (queue.len() < 32).then(|| {
                         queue.push_back(now);
                         queue.len() - 1
                     })
@@ -947,19 +945,20 @@ mod tests {
                 }
             }
             assert_eq!(t.skipped + taken.len() as u64, 40_000);
-            // About a quarter processed (the DSP's rate), evenly spaced: after settling every
-            // gap is within one of the stride the rate needs.
+            // About a quarter processed (the DSP's rate); one at a time, evenly spaced at its
+            // stride of 4; in bursts, spread over each burst (every gap under a third of it).
             let share = taken.len() as f64 / 40_000.0;
             assert!(
-                (0.2..=0.26).contains(&share),
+                (0.22..=0.26).contains(&share),
                 "burst {burst}: share {share}"
             );
             let gaps: Vec<u64> = taken[taken.len() / 2..]
                 .windows(2)
                 .map(|w| w[1] - w[0])
                 .collect();
+            let most = if burst == 1 { 4..=4 } else { 2..=burst / 3 };
             assert!(
-                gaps.iter().all(|g| (3..=6).contains(g)),
+                gaps.iter().all(|g| most.contains(g)),
                 "burst {burst}: {gaps:?}"
             );
         }

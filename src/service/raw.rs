@@ -132,6 +132,10 @@ const QUEUE_BYTES: usize = 4 << 20;
 /// Most blocks queued in front of the DSP (3.3 ms of 3 × 1024 samples at 10 MS/s).
 const MAX_QUEUE: usize = 32;
 
+/// Bytes asked for per read of a stream: at most this many arrive at once (a burst of 42
+/// blocks of 3 × 1024 i16), which the queue takes without refusing.
+const READ_BYTES: usize = 256 << 10;
+
 /// How often the skipped share is logged while blocks are being skipped.
 const LOG_EVERY: Duration = Duration::from_secs(1);
 
@@ -217,7 +221,7 @@ pub(crate) async fn read_stream<R: AsyncRead + Unpin>(
         }
     };
     let mut cut = StreamCut::new(what.clone(), &format);
-    let mut buf = vec![0u8; 1 << 20];
+    let mut buf = vec![0u8; READ_BYTES];
     loop {
         match r.read(&mut buf).await {
             Ok(0) => break,
