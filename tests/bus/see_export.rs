@@ -139,7 +139,7 @@ fn bad_format_and_foreign_log_are_clear_errors() {
     let run = |a: Vec<String>| Command::new(TLDV).args(a).output().unwrap();
     let o = run(args("mdf"));
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("expected mf4, csv or mf4-bus"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("expected mf4, csv, mf4-bus or sigmf"));
     let o = run(args("mf4"));
     assert!(!o.status.success());
     assert!(
