@@ -285,7 +285,7 @@ mod tests {
     fn formats_and_empty_input_are_errors_not_files() {
         assert_eq!("mf4-bus".parse::<Format>().unwrap(), Format::Mf4Bus);
         let e = "mdf".parse::<Format>().unwrap_err();
-        assert!(e.to_string().contains("expected mf4, csv or mf4-bus"));
+        assert!(e.to_string().contains("expected mf4, csv, mf4-bus or sigmf"));
         let mut out = Vec::new();
         assert!(matches!(
             write_mf4_bus(&[], &mut out),
