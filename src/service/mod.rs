@@ -11,10 +11,12 @@
 pub mod input;
 pub(crate) mod command;
 pub(crate) mod control;
+pub(crate) mod raw;
 pub(crate) mod record_queue;
 pub(crate) mod recorder;
 pub mod sdnotify;
 pub(crate) mod senders;
+pub mod serial;
 pub(crate) mod watchdog;
 
 use crate::service::sdnotify::{watchdog_timeout, Notifier};
@@ -144,7 +146,11 @@ pub async fn run_notified(
     if config.input.pace == crate::app::config::Pace::Fast
         && matches!(
             source,
-            InputSource::File(_) | InputSource::Sim(_) | InputSource::Stdin
+            InputSource::File(_)
+                | InputSource::Sim(_)
+                | InputSource::Stdin
+                | InputSource::Wav(_)
+                | InputSource::Sigmf(_)
         )
     {
         if config.record.is_some() || config.control.is_some() {
@@ -594,6 +600,38 @@ fn status_json(core: &Core, now: std::time::Instant) -> String {
 /// `file:` and `sim:` inputs at `pace = "fast"`: as fast as possible on the head's clock.
 fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, ServiceError> {
     let output = open_output(config, LogWrites::Blocking)?;
+    let mut blocks = input::open_blocks(config)?;
+    if blocks.is_none() && *source == InputSource::Stdin {
+        if let (crate::app::config::InputFormat::Raw, Some(f)) =
+            (config.input.format, config.input.raw)
+        {
+            let r = std::io::BufReader::with_capacity(1 << 20, std::io::stdin());
+            blocks = Some(Box::new(crate::head::raw::RawReader::new(
+                r, "stdin", f, 0, None,
+            )));
+        }
+    }
+    if let Some(mut src) = blocks {
+        tracing::info!("reading {} as fast as possible", src.describe());
+        let mut failed = false;
+        return Ok(run_offline_from(
+            config,
+            |buf| {
+                if failed {
+                    return None;
+                }
+                match src.next_record(buf) {
+                    Ok(true) => Some(Ok(())),
+                    Ok(false) => None,
+                    Err(e) => {
+                        failed = true;
+                        Some(Err(input::MalformedInput::Block(e)))
+                    }
+                }
+            },
+            output,
+        )?);
+    }
     match source {
         InputSource::File(path) => {
             // Counted and ended at a corrupt entry, as the live `file:` input does.

@@ -2,8 +2,8 @@
 //! change that is meant to leave behaviour alone (a refactor) must leave every frame of every
 //! scenario as it was. Each scenario runs offline (`tldv run --input sim:NAME --pace fast`,
 //! the default config and DBC); the candump lines without their timestamps are counted and
-//! hashed (FNV-1a, 64 bit). The timestamps are left out because the offline run starts its
-//! clock at the wall-clock time of the run.
+//! hashed (FNV-1a, 64 bit). The timestamps, and the wall-clock part of `TLDV_Time`, are left
+//! out because the offline run starts its clock at the wall-clock time of the run.
 //!
 //! The golden file was written after issue 20's reorganisation; the binary of the commit
 //! before it (2d64686) gave the same lines for all eleven scenarios (compared by md5 of the
@@ -25,6 +25,21 @@ fn fnv1a(bytes: &[u8], mut h: u64) -> u64 {
     h
 }
 
+/// `TLDV_Time` (0x30A) carries the wall-clock time of the run (`TimeUtc`, `TimeAge`, and the
+/// CRC over them): of its payload only byte 1 (counter, `TimeValid`, `Standstill`,
+/// `Direction`) is the scenario's. Every other frame is kept whole.
+fn without_wall_clock(frame: &str) -> std::borrow::Cow<'_, str> {
+    match frame
+        .split_once(' ')
+        .map(|(iface, f)| (iface, f.split_once('#')))
+    {
+        Some((iface, Some(("30A", data)))) if data.len() >= 4 => {
+            format!("{iface} 30A#..{}", &data[2..4]).into()
+        }
+        _ => frame.into(),
+    }
+}
+
 /// `NAME LINES HASH` for one scenario's bus lines.
 fn fingerprint(name: &str) -> String {
     let path = scenario_path(name);
@@ -41,6 +56,7 @@ fn fingerprint(name: &str) -> String {
     for line in text.lines() {
         // `(1765605220.123456) can0 123#...`: the frame is what follows the timestamp.
         let frame = line.split_once(") ").map_or(line, |(_, f)| f);
+        let frame = without_wall_clock(frame);
         h = fnv1a(frame.as_bytes(), h);
         h = fnv1a(b"\n", h);
         n += 1;

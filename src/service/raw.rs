@@ -1,0 +1,293 @@
+//! Raw sample streams on the live byte inputs (`input.format = "raw"` over tcp, udp, unix
+//! and stdin): the tokio side of [`crate::head::raw`].
+//!
+//! The reading task only cuts the stream into gapless blocks ([`BlockCutter`]); the DSP runs
+//! on a thread of its own behind a bounded queue (at most 32 blocks or 4 MB: one network
+//! read's burst). When a block is complete and due ([`Thinning`]), it joins the queue if there
+//! is room; otherwise it is skipped and the stride grows. So a stream faster than the DSP
+//! never makes a growing queue: the DSP works on an evenly spaced subset (one block every
+//! `stride`), every block keeps its own sequence number and head time, and what
+//! was skipped shows on the bus as `TLDV_Quality.SequenceGaps` (the tracker counts the missing
+//! sequence numbers) and in the log, once a second while it lasts and in a summary when the
+//! stream ends:
+//!
+//! ```text
+//! WARN raw tcp://127.0.0.1:7000 from 127.0.0.1:36326: the DSP keeps up with 1 block in 5: 7820 of 9766 blocks skipped (80.1 %) in the last 1.00 s (TLDV_Quality.SequenceGaps counts them)
+//! WARN raw tcp://127.0.0.1:7000 from 127.0.0.1:36326: stream ended after 48828 blocks (768 bytes of a partial block left): 224 processed, 48604 skipped (99.5 %)
+//! ```
+
+use crate::gateway::pipeline::Pipeline;
+use crate::gateway::tracker::Measurement;
+use crate::head::raw::{BlockCutter, BlockEncoder, RawFormat, Thinning};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
+use std::time::{Duration, Instant};
+use tokio::io::{AsyncRead, AsyncReadExt};
+use tokio::sync::mpsc;
+
+/// What a raw stream (or a serial port) hands its input task: a measurement, or why a block or
+/// a read failed (the input task makes these its events; kept apart so this file does not
+/// depend on `input.rs`, which starts it).
+pub(crate) type Sink = mpsc::Sender<Result<Measurement, SourceFault>>;
+
+/// Why a block of a raw stream (or a line of a serial port) gave no measurement: where, and
+/// the cause, kept.
+#[derive(Debug, thiserror::Error)]
+#[error("{at}")]
+pub struct SourceFault {
+    /// Where: the input and the block, line or read.
+    pub at: String,
+    /// Why (`None`: `at` says it all, e.g. a garbage line).
+    #[source]
+    pub source: Option<Box<dyn std::error::Error + Send + Sync>>,
+}
+
+impl SourceFault {
+    /// A fault at `at` caused by `e`.
+    pub(crate) fn new(at: String, e: impl std::error::Error + Send + Sync + 'static) -> Self {
+        SourceFault {
+            at,
+            source: Some(Box::new(e)),
+        }
+    }
+}
+
+/// The DSP thread of one raw stream: takes numbered blocks, makes them records, runs the
+/// pipeline, sends the measurements.
+pub(crate) struct Dsp {
+    to: SyncSender<(u64, Vec<u8>)>,
+    back: Receiver<Vec<u8>>,
+    spare: Vec<Vec<u8>>,
+    /// Blocks handed over and not yet given back (queued or being encoded).
+    in_flight: usize,
+    handle: Option<std::thread::JoinHandle<Pipeline>>,
+}
+
+impl Dsp {
+    /// Start the thread with `pipeline`; measurements go to `tx`.
+    pub(crate) fn start(
+        format: RawFormat,
+        mut pipeline: Pipeline,
+        tx: Sink,
+        what: String,
+    ) -> std::io::Result<Self> {
+        // A bounded queue, deep enough to take the blocks of one network read (a burst) and
+        // at most QUEUE_BYTES: never a growing queue.
+        let depth = (QUEUE_BYTES / format.block_bytes().max(1)).clamp(1, MAX_QUEUE);
+        let (to, rx) = sync_channel::<(u64, Vec<u8>)>(depth);
+        let (give_back, back) = sync_channel::<Vec<u8>>(depth + 2);
+        let handle = std::thread::Builder::new()
+            .name("tldv-raw-dsp".into())
+            .spawn(move || {
+                let mut enc = BlockEncoder::new(format);
+                let mut rec = Vec::new();
+                while let Ok((k, block)) = rx.recv() {
+                    let made = enc.encode(&block, k, &mut rec);
+                    let _ = give_back.try_send(block);
+                    let ev = match made {
+                        Ok(()) => pipeline
+                            .process(&rec)
+                            .map_err(|e| SourceFault::new(format!("{what} block {k}"), e)),
+                        Err(e) => Err(SourceFault::new(what.clone(), e)),
+                    };
+                    if tx.blocking_send(ev).is_err() {
+                        break;
+                    }
+                }
+                pipeline
+            })?;
+        Ok(Dsp {
+            to,
+            back,
+            spare: Vec::new(),
+            in_flight: 0,
+            handle: Some(handle),
+        })
+    }
+
+    /// Hand block `k` to the DSP's queue if it has room: how many blocks were queued before
+    /// it, or `None` when the queue is full.
+    fn offer(&mut self, k: u64, block: &[u8]) -> Option<usize> {
+        while let Ok(b) = self.back.try_recv() {
+            self.spare.push(b);
+            self.in_flight = self.in_flight.saturating_sub(1);
+        }
+        let mut buf = self.spare.pop().unwrap_or_default();
+        buf.clear();
+        buf.extend_from_slice(block);
+        match self.to.try_send((k, buf)) {
+            Ok(()) => {
+                self.in_flight += 1;
+                Some(self.in_flight - 1)
+            }
+            Err(TrySendError::Full((_, b)) | TrySendError::Disconnected((_, b))) => {
+                self.spare.push(b);
+                None
+            }
+        }
+    }
+
+    /// Wait until every block handed over is processed; returns the pipeline.
+    pub(crate) async fn finish(self) -> Option<Pipeline> {
+        let Dsp { to, handle, .. } = self;
+        drop(to);
+        let h = handle?;
+        tokio::task::spawn_blocking(move || h.join().ok())
+            .await
+            .ok()
+            .flatten()
+    }
+}
+
+/// One stream's block accounting and its log lines.
+pub(crate) struct StreamCut {
+    what: String,
+    cutter: BlockCutter,
+    thin: Thinning,
+    last_log: Instant,
+    logged: (u64, u64),
+    warned: bool,
+}
+
+/// Most bytes of blocks queued in front of the DSP (the queue is this deep in blocks, at
+/// most [`MAX_QUEUE`], at least 1).
+const QUEUE_BYTES: usize = 4 << 20;
+/// Most blocks queued in front of the DSP (3.3 ms of 3 × 1024 samples at 10 MS/s).
+const MAX_QUEUE: usize = 32;
+
+/// Bytes asked for per read of a stream: at most this many arrive at once (a burst of 42
+/// blocks of 3 × 1024 i16), which the queue takes without refusing.
+const READ_BYTES: usize = 256 << 10;
+
+/// How often the skipped share is logged while blocks are being skipped.
+const LOG_EVERY: Duration = Duration::from_secs(1);
+
+impl StreamCut {
+    /// Accounting for a stream `what` of `format`.
+    pub(crate) fn new(what: String, format: &RawFormat) -> Self {
+        StreamCut {
+            what,
+            cutter: BlockCutter::new(format.block_bytes()),
+            thin: Thinning::default(),
+            last_log: Instant::now(),
+            logged: (0, 0),
+            warned: false,
+        }
+    }
+
+    /// Bytes as they arrived: every block they complete is offered to `dsp`.
+    pub(crate) fn push(&mut self, bytes: &[u8], dsp: &mut Dsp) {
+        let thin = &mut self.thin;
+        let _ = self.cutter.push::<()>(bytes, |k, block| {
+            thin.offer(k, || dsp.offer(k, block));
+            Ok(())
+        });
+        let (o, sk) = (
+            self.thin.offered - self.logged.0,
+            self.thin.skipped - self.logged.1,
+        );
+        // The first skip is said at once (a burst may be over within a second), then at
+        // most once a second while skipping goes on.
+        let due = !self.warned || self.last_log.elapsed() >= LOG_EVERY;
+        if sk > 0 && due {
+            tracing::warn!(
+                "{}: the DSP keeps up with 1 block in {}: {sk} of {o} blocks skipped ({:.1} %) \
+                 in the last {:.2} s (TLDV_Quality.SequenceGaps counts them)",
+                self.what,
+                self.thin.stride(),
+                100.0 * sk as f64 / o.max(1) as f64,
+                self.last_log.elapsed().as_secs_f64()
+            );
+            self.warned = true;
+        }
+        if (sk > 0 && due) || (sk == 0 && self.last_log.elapsed() >= LOG_EVERY) {
+            self.logged = (self.thin.offered, self.thin.skipped);
+            self.last_log = Instant::now();
+        }
+    }
+
+    /// The summary line at the end of the stream.
+    pub(crate) fn finish(&self) {
+        let t = &self.thin;
+        let line = format!(
+            "{}: stream ended after {} blocks ({} bytes of a partial block left): {} processed, \
+             {} skipped ({:.1} %)",
+            self.what,
+            self.cutter.blocks,
+            self.cutter.partial(),
+            t.offered - t.skipped,
+            t.skipped,
+            100.0 * t.skipped as f64 / t.offered.max(1) as f64
+        );
+        if t.skipped > 0 {
+            tracing::warn!("{line}");
+        } else {
+            tracing::info!("{line}");
+        }
+    }
+}
+
+/// Read a raw byte stream to its end (or an error, logged), DSP on its own thread. Returns
+/// the pipeline for the next stream.
+pub(crate) async fn read_stream<R: AsyncRead + Unpin>(
+    mut r: R,
+    what: String,
+    format: RawFormat,
+    pipeline: Pipeline,
+    tx: &Sink,
+) -> Option<Pipeline> {
+    let mut dsp = match Dsp::start(format, pipeline, tx.clone(), what.clone()) {
+        Ok(d) => d,
+        Err(e) => {
+            tracing::error!("{what}: cannot start the DSP thread: {e}");
+            return None;
+        }
+    };
+    let mut cut = StreamCut::new(what.clone(), &format);
+    let mut buf = vec![0u8; READ_BYTES];
+    loop {
+        match r.read(&mut buf).await {
+            Ok(0) => break,
+            Ok(n) => cut.push(&buf[..n], &mut dsp),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => {
+                let _ = tx
+                    .send(Err(SourceFault::new(format!("{what}: read"), e)))
+                    .await;
+                break;
+            }
+        }
+    }
+    cut.finish();
+    dsp.finish().await
+}
+
+/// Raw samples in UDP datagrams, concatenated in arrival order (a datagram lost on the way
+/// shifts the blocks: send whole blocks per datagram, or use TCP, where it matters).
+pub(crate) async fn read_udp(
+    sock: tokio::net::UdpSocket,
+    what: String,
+    format: RawFormat,
+    pipeline: Pipeline,
+    tx: Sink,
+) {
+    let Ok(mut dsp) = Dsp::start(format, pipeline, tx.clone(), what.clone()) else {
+        tracing::error!("{what}: cannot start the DSP thread");
+        return;
+    };
+    let mut cut = StreamCut::new(what, &format);
+    let mut buf = vec![0u8; 65_536];
+    loop {
+        match sock.recv(&mut buf).await {
+            Ok(n) => cut.push(&buf[..n], &mut dsp),
+            Err(e) => {
+                if tx
+                    .send(Err(SourceFault::new("udp receive".into(), e)))
+                    .await
+                    .is_err()
+                {
+                    return;
+                }
+            }
+        }
+    }
+}
