@@ -70,8 +70,9 @@ fn steady_state_processing_allocates_nothing() {
         (0, 0),
         "200 records of 3 × 1024 I/Q samples through the whole pipeline: {stats:?}"
     );
-    // 300 ms of schedule: Velocity and Angles 30 each, the 100 ms messages 3 × (7 Quality
-    // pages + 3 Doppler beams + 1 Distance) frames, Info 2: 95 frames (TLDV_VelocityRaw is off
-    // by default), so frames really flowed through the measured region.
-    assert_eq!(core.summary().frames_sent, 95, "{:?}", core.summary());
+    // 300 ms of schedule: Velocity, Angles and Time 30 each, the 100 ms messages 3 × (7
+    // Quality pages + 3 Doppler beams + 1 Distance + 1 Path) frames, Info 2: 128 frames
+    // (TLDV_VelocityRaw is off by default), so frames really flowed through the measured
+    // region.
+    assert_eq!(core.summary().frames_sent, 128, "{:?}", core.summary());
 }
