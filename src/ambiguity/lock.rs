@@ -518,9 +518,9 @@ mod tests {
     use crate::physics::geometry::{Attitude, Geometry, GeometryConfig};
 
     /// A measurement of three valid beams, each with σ = 1 kHz.
-    fn three_valid(aliasing: SamplingMode, fs_hz: f64, doppler_hz: &[f64]) -> Measured<'_> {
+    fn three_valid(sampling: SamplingMode, fs_hz: f64, doppler_hz: &[f64]) -> Measured<'_> {
         Measured {
-            aliasing,
+            sampling,
             fs_hz,
             doppler_hz,
             valid: &[true; 3],
@@ -652,7 +652,7 @@ mod tests {
         let (g, mut l) = lock(AmbiguityConfig::default());
         let f = seen(&g, a, 40e6, 10.0);
         let m = Measured {
-            aliasing: a,
+            sampling: a,
             fs_hz: 40e6,
             doppler_hz: &f,
             valid: &[true, false, true],

@@ -27,7 +27,7 @@
 //! // 45 m/s straight ahead, sampled I/Q at 40 MS/s: every beam aliases.
 //! let truth = g.forward(&Vector3::new(45.0, 0.0, 0.0), &Attitude::LEVEL);
 //! let seen: Vec<f64> = truth.iter().map(|&f| SamplingMode::Iq.observe(f, 40e6, tldv::dsp::Sign::Positive)).collect();
-//! let m = Measured { aliasing: SamplingMode::Iq, fs_hz: 40e6, doppler_hz: &seen, valid: &[true; 3], sigma_hz: &[Some(1e3); 3], fold_guard_hz: &[] };
+//! let m = Measured { sampling: SamplingMode::Iq, fs_hz: 40e6, doppler_hz: &seen, valid: &[true; 3], sigma_hz: &[Some(1e3); 3], fold_guard_hz: &[] };
 //! // As measured it is −31.4 m/s, a reverse speed no car does: refused.
 //! assert!(!r.resolve(&m, None, Selection::Track).verdict.is_accepted());
 //! // With a coarse speed of 44 m/s it unwraps to 45 m/s.

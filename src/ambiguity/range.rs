@@ -53,13 +53,13 @@ pub struct TrackingRange {
 /// The tracking figures for `aliasing` at `fs_hz` with wavelength `wavelength_m`, given the
 /// band's own unambiguous speed `unambiguous_mps` (from the design report).
 pub fn tracking_range(
-    aliasing: SamplingMode,
+    sampling: SamplingMode,
     wavelength_m: f64,
     fs_hz: f64,
     unambiguous_mps: f64,
     limits: &TrackingLimits,
 ) -> TrackingRange {
-    let spacing = match aliasing {
+    let spacing = match sampling {
         SamplingMode::Iq => fs_hz,
         SamplingMode::RealShift { .. } | SamplingMode::RealUnsigned => fs_hz / 2.0,
     };

@@ -108,7 +108,7 @@ pub enum Selection {
 #[derive(Debug, Clone, Copy)]
 pub struct Measured<'a> {
     /// How the head's sampling aliases.
-    pub aliasing: SamplingMode,
+    pub sampling: SamplingMode,
     /// Sample rate of the record (Hz); 0 when unknown (then no alias is considered).
     pub fs_hz: f64,
     /// Reported (aliased) Doppler per beam, Hz; ignored where not valid.
@@ -131,7 +131,7 @@ impl Measured<'_> {
         let Some(&f) = self.doppler_hz.get(i) else {
             return false;
         };
-        guard > 0.0 && self.aliasing.fold_distance_hz(f, self.fs_hz) < guard
+        guard > 0.0 && self.sampling.fold_distance_hz(f, self.fs_hz) < guard
     }
 
     /// Whether any valid beam is [at a fold](Measured::at_fold).
@@ -423,7 +423,7 @@ impl Resolver {
             } else {
                 crate::dsp::Sign::Negative
             };
-            let (lo, hi) = m.aliasing.band_hz(m.fs_hz, sign);
+            let (lo, hi) = m.sampling.band_hz(m.fs_hz, sign);
             let limit = if p > 0.0 { hi } else { -lo };
             edge = edge.min(limit / p.abs());
         }
@@ -561,7 +561,7 @@ impl Resolver {
             let f_hat = k * a.dot(&prior.velocity);
             let half = k * (a.x.abs() * w[0] + a.y.abs() * w[1] + a.z.abs() * w[2]) + gate * sig[i];
             c.predicted[slot] = f_hat;
-            match m.aliasing.candidates_with(
+            match m.sampling.candidates_with(
                 m.doppler_hz[i],
                 m.fs_hz,
                 f_hat - half,
@@ -660,7 +660,7 @@ mod tests {
     /// What the head reports for true velocity `v`, with Gaussian noise of `sigma_hz`.
     fn observe(
         g: &Geometry,
-        aliasing: SamplingMode,
+        sampling: SamplingMode,
         fs: f64,
         v: Vector3<f64>,
         sigma_hz: f64,
@@ -670,15 +670,15 @@ mod tests {
         let mut out = [0.0; 3];
         for i in 0..3 {
             let noisy = f[i] + sigma_hz * rng.sample::<f64, _>(StandardNormal);
-            out[i] = aliasing.observe(noisy, fs, SIGNS[i]);
+            out[i] = sampling.observe(noisy, fs, SIGNS[i]);
         }
         out
     }
 
     /// The speed straight ahead at which beams 2/3 reach the fold (fs/2, or fs/2 − shift).
-    fn edge_speed(g: &Geometry, aliasing: SamplingMode, fs: f64) -> f64 {
+    fn edge_speed(g: &Geometry, sampling: SamplingMode, fs: f64) -> f64 {
         let rate = g.forward(&Vector3::x(), &Attitude::LEVEL)[1];
-        let edge = match aliasing {
+        let edge = match sampling {
             SamplingMode::RealShift { shift_hz } => (fs / 2.0 - shift_hz).min(shift_hz),
             _ => fs / 2.0,
         };
@@ -695,8 +695,8 @@ mod tests {
 
     /// Distance (Hz) of the tone of true Doppler `f` from the nearest fold (0 or fs/2 in the
     /// folded spectrum) of a real sampling mode; infinite for I/Q, which has none.
-    fn fold_distance(aliasing: SamplingMode, fs: f64, f: f64) -> f64 {
-        let tone = match aliasing {
+    fn fold_distance(sampling: SamplingMode, fs: f64, f: f64) -> f64 {
+        let tone = match sampling {
             SamplingMode::Iq => return f64::INFINITY,
             SamplingMode::RealShift { shift_hz } => shift_hz + f,
             SamplingMode::RealUnsigned => f,
@@ -707,13 +707,13 @@ mod tests {
 
     /// Three valid beams, each with σ from `sigma_hz`.
     fn three_valid<'a>(
-        aliasing: SamplingMode,
+        sampling: SamplingMode,
         fs_hz: f64,
         doppler_hz: &'a [f64],
         sigma_hz: &'a [Option<f64>],
     ) -> Measured<'a> {
         Measured {
-            aliasing,
+            sampling,
             fs_hz,
             doppler_hz,
             valid: &[true; 3],
@@ -734,9 +734,9 @@ mod tests {
     #[test]
     fn random_velocities_across_the_band_edge_resolve_to_the_truth() {
         let mut rng = ChaCha8Rng::seed_from_u64(15);
-        for (aliasing, fs) in MODES {
+        for (sampling, fs) in MODES {
             let (g, r) = setup();
-            let edge = edge_speed(&g, aliasing, fs);
+            let edge = edge_speed(&g, sampling, fs);
             let sigma_hz = 2_000.0;
             let sigma_pred = 0.01;
             let (mut accepted, mut unwrapped, trials) = (0, 0, 3000);
@@ -746,14 +746,14 @@ mod tests {
                     rng.random_range(-1.5..1.5),
                     rng.random_range(-0.3..0.3),
                 );
-                let meas = observe(&g, aliasing, fs, v, sigma_hz, &mut rng);
+                let meas = observe(&g, sampling, fs, v, sigma_hz, &mut rng);
                 let off = Vector3::from_fn(|_, _| {
                     sigma_pred * rng.sample::<f64, _>(StandardNormal).clamp(-3.0, 3.0)
                 });
                 let p = prior(v + off, sigma_pred, 0.001);
                 let sig = [Some(sigma_hz); 3];
                 let m = Measured {
-                    aliasing,
+                    sampling,
                     fs_hz: fs,
                     doppler_hz: &meas,
                     valid: &[true; 3],
@@ -765,14 +765,14 @@ mod tests {
                     accepted += 1;
                     unwrapped += usize::from(res.verdict == Verdict::Unwrapped);
                     let err = (s.velocity - v).amax();
-                    assert!(err < 0.03, "{aliasing:?} fs {fs}: v {v} got {}", s.velocity);
+                    assert!(err < 0.03, "{sampling:?} fs {fs}: v {v} got {}", s.velocity);
                 } else {
                     let f = g.forward(&v, &Attitude::LEVEL);
-                    let near = f.iter().map(|&fi| fold_distance(aliasing, fs, fi));
+                    let near = f.iter().map(|&fi| fold_distance(sampling, fs, fi));
                     let nearest = near.fold(f64::INFINITY, f64::min);
                     assert!(
                         nearest < 80e3,
-                        "{aliasing:?} fs {fs}: v {v} refused ({:?}) {nearest:.0} Hz from a fold",
+                        "{sampling:?} fs {fs}: v {v} refused ({:?}) {nearest:.0} Hz from a fold",
                         res.verdict
                     );
                 }
@@ -780,9 +780,9 @@ mod tests {
             // Half the trials lie above the edge: they must have been unwrapped.
             assert!(
                 unwrapped > trials / 3,
-                "{aliasing:?}: {unwrapped} unwrapped"
+                "{sampling:?}: {unwrapped} unwrapped"
             );
-            eprintln!("{aliasing:?} fs {fs}: {accepted}/{trials} accepted");
+            eprintln!("{sampling:?} fs {fs}: {accepted}/{trials} accepted");
         }
     }
 
@@ -936,7 +936,7 @@ mod tests {
     fn no_valid_beam_and_a_nan_prior_are_refused() {
         let (_, r) = setup();
         let m = Measured {
-            aliasing: SamplingMode::Iq,
+            sampling: SamplingMode::Iq,
             fs_hz: 40e6,
             doppler_hz: &[1e6, 2e6, 3e6],
             valid: &[false; 3],

@@ -43,7 +43,7 @@ enum Kind {
 /// A drawn drive: sampling, keyframes `(t, vx, vy)` (piecewise linear), noise and gaps.
 #[derive(Debug)]
 struct Drive {
-    aliasing: SamplingMode,
+    sampling: SamplingMode,
     fs_hz: f64,
     kind: Kind,
     keys: Vec<(f64, f64, f64)>,
@@ -53,15 +53,15 @@ struct Drive {
     crossings: Vec<f64>,
 }
 
-fn edge_mps(aliasing: SamplingMode, fs_hz: f64) -> f64 {
-    match aliasing {
+fn edge_mps(sampling: SamplingMode, fs_hz: f64) -> f64 {
+    match sampling {
         SamplingMode::RealShift { shift_hz } => shift_hz.min(fs_hz / 2.0 - shift_hz) / P_HZ_PER_MPS,
         _ => fs_hz / 2.0 / P_HZ_PER_MPS,
     }
 }
 
 fn draw(rng: &mut ChaCha8Rng) -> Drive {
-    let (aliasing, fs_hz) = match rng.random_range(0..3) {
+    let (sampling, fs_hz) = match rng.random_range(0..3) {
         0 => (
             SamplingMode::RealUnsigned,
             [5e6, 10e6][rng.random_range(0..2)],
@@ -70,7 +70,7 @@ fn draw(rng: &mut ChaCha8Rng) -> Drive {
         _ => (SamplingMode::Iq, [20e6, 40e6][rng.random_range(0..2)]),
     };
     let kind = [Kind::Up, Kind::UpDown, Kind::Hover, Kind::StartAbove][rng.random_range(0..4)];
-    let edge = edge_mps(aliasing, fs_hz);
+    let edge = edge_mps(sampling, fs_hz);
     let accel = rng.random_range(1.0..8.0);
     let vy: f64 = if rng.random_bool(0.5) {
         rng.random_range(-0.6..0.6)
@@ -81,7 +81,7 @@ fn draw(rng: &mut ChaCha8Rng) -> Drive {
     let mut crossings = Vec::new();
     // Real modes start near standstill (a lock there needs no coarse speed), I/Q in band;
     // then a steady ramp at `accel` through the fold.
-    let approach = if aliasing == SamplingMode::Iq {
+    let approach = if sampling == SamplingMode::Iq {
         rng.random_range(0.6..0.8) * edge
     } else {
         rng.random_range(0.02..0.12) * edge
@@ -130,7 +130,7 @@ fn draw(rng: &mut ChaCha8Rng) -> Drive {
         }
     }
     Drive {
-        aliasing,
+        sampling,
         fs_hz,
         kind,
         keys,
@@ -160,10 +160,10 @@ impl Drive {
     /// approach's acceleration, so a change there (a turn inside the guard reads exactly like
     /// a continued crossing) is not decided from frequencies; the known residual of issue 19.
     fn turns_at_fold(&self) -> bool {
-        if self.aliasing == SamplingMode::Iq {
+        if self.sampling == SamplingMode::Iq {
             return false;
         }
-        let edge = edge_mps(self.aliasing, self.fs_hz);
+        let edge = edge_mps(self.sampling, self.fs_hz);
         let near = 2.0 * self.guard_hz() / P_HZ_PER_MPS + 0.3;
         self.keys.windows(3).any(|w| {
             [1.0, -1.0].iter().any(|s| {
@@ -220,12 +220,12 @@ fn run(d: &Drive, rng: &mut ChaCha8Rng) -> (usize, usize, usize, usize) {
         let f = g.forward(&Vector3::new(vx, vy, 0.0), &Attitude::LEVEL);
         let mut seen = [0.0; 3];
         for i in 0..3 {
-            let o = d.aliasing.observe(f[i], d.fs_hz, SIGNS[i]);
+            let o = d.sampling.observe(f[i], d.fs_hz, SIGNS[i]);
             let noise = d.noise_hz() * rng.sample::<f64, _>(StandardNormal);
-            let dist = d.aliasing.fold_distance_hz(o, d.fs_hz);
+            let dist = d.sampling.fold_distance_hz(o, d.fs_hz);
             // A line within its guard of the fold: merged with its mirror, read at the fold.
             seen[i] = if dist < guard {
-                let towards = if d.aliasing.fold_distance_hz(o + dist, d.fs_hz) < dist {
+                let towards = if d.sampling.fold_distance_hz(o + dist, d.fs_hz) < dist {
                     dist
                 } else {
                     -dist
@@ -237,7 +237,7 @@ fn run(d: &Drive, rng: &mut ChaCha8Rng) -> (usize, usize, usize, usize) {
         }
         let valid = [t >= dropout_until; 3];
         let m = Measured {
-            aliasing: d.aliasing,
+            sampling: d.sampling,
             fs_hz: d.fs_hz,
             doppler_hz: &seen,
             valid: &valid,
@@ -291,7 +291,7 @@ fn random_drives_at_the_folds_are_never_valid_and_wrong() {
         total_wrong += wrong;
         eprintln!(
             "{k:2} {:?} {:?} fs {} a/keys {:?}: accepted {accepted}, wrong {wrong}, crossing {cross_ok}/{cross_n}",
-            d.aliasing, d.kind, d.fs_hz, d.keys.iter().map(|k| (k.0 * 100.0).round() / 100.0).collect::<Vec<_>>()
+            d.sampling, d.kind, d.fs_hz, d.keys.iter().map(|k| (k.0 * 100.0).round() / 100.0).collect::<Vec<_>>()
         );
         if d.turns_at_fold() {
             undecidable += 1;

@@ -105,7 +105,7 @@ impl Pipeline {
         let h = rec.header;
         let mut m = Measurement::empty(self.beams, h.timestamp_ns, h.sequence);
         m.fs_hz = h.sample_rate_hz;
-        m.aliasing = match h.kind {
+        m.sampling = match h.kind {
             RecordKind::IqSamples => SamplingMode::Iq,
             // Real samples and frequencies the head estimated: the configured sampling.
             RecordKind::RealSamples | RecordKind::Doppler => self.dsp.direction,

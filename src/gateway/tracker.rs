@@ -56,7 +56,7 @@ pub struct Measurement {
     /// Spectral resolution of the estimate (Hz, fs/N) for sample records; 0 when unknown.
     pub bin_hz: f64,
     /// How the head's sampling aliases the Doppler shifts.
-    pub aliasing: SamplingMode,
+    pub sampling: SamplingMode,
 }
 
 /// Fold guard of a real-sampled beam in FFT bins: a clean tone's window lobe overlaps its
@@ -96,7 +96,7 @@ impl Measurement {
             sign_assumed: false,
             fs_hz: 0.0,
             bin_hz: 0.0,
-            aliasing: SamplingMode::Iq,
+            sampling: SamplingMode::Iq,
         }
     }
 }
@@ -404,7 +404,7 @@ impl Tracker {
         let prediction = None;
         let guard = fold_guard_hz(m);
         let measured = Measured {
-            aliasing: m.aliasing,
+            sampling: m.sampling,
             fs_hz: m.fs_hz,
             doppler_hz: &m.doppler_hz[..n],
             valid: &m.valid[..n],
