@@ -761,6 +761,19 @@ async fn accept_failed(feed: &Feed, ctl: &ListenCtl, source: std::io::Error) {
         .await;
 }
 
+/// Binds a non-blocking TCP listener on `addr`; also returns its `tcp://` name for the log.
+fn bind_tcp(addr: std::net::SocketAddr) -> Result<(tokio::net::TcpListener, String), InputError> {
+    let what = format!("tcp://{addr}");
+    let l = std::net::TcpListener::bind(addr)
+        .and_then(|l| l.set_nonblocking(true).map(|()| l))
+        .and_then(tokio::net::TcpListener::from_std)
+        .map_err(|source| InputError::Listen {
+            what: what.clone(),
+            source,
+        })?;
+    Ok((l, what))
+}
+
 /// Bind the `unix:` input's socket at `path` with permission bits `mode`: a stale socket
 /// there is replaced, any other file is an error (never deleted).
 pub(crate) fn bind_unix(path: &Path, mode: u32) -> Result<tokio::net::UnixListener, InputError> {
@@ -1272,14 +1285,7 @@ pub fn start(
             );
         }
         (InputSource::Tcp(addr), Some(format)) => {
-            let what = format!("tcp://{addr}");
-            let l = std::net::TcpListener::bind(addr)
-                .and_then(|l| l.set_nonblocking(true).map(|()| l))
-                .and_then(tokio::net::TcpListener::from_std)
-                .map_err(|source| InputError::Listen {
-                    what: what.clone(),
-                    source,
-                })?;
+            let (l, what) = bind_tcp(addr)?;
             inputs.spawn(run_raw_listener(l, listen(what), format, feed), beat);
         }
         (InputSource::Unix(path), Some(format)) => {
@@ -1331,14 +1337,7 @@ pub fn start(
             inputs.spawn(run_udp(sock, gate, feed, queue), beat);
         }
         (InputSource::Tcp(addr), None) => {
-            let what = format!("tcp://{addr}");
-            let l = std::net::TcpListener::bind(addr)
-                .and_then(|l| l.set_nonblocking(true).map(|()| l))
-                .and_then(tokio::net::TcpListener::from_std)
-                .map_err(|source| InputError::Listen {
-                    what: what.clone(),
-                    source,
-                })?;
+            let (l, what) = bind_tcp(addr)?;
             inputs.spawn(run_listener(l, listen(what), feed), beat);
         }
         (InputSource::Unix(path), None) => {

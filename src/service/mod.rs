@@ -597,6 +597,28 @@ fn status_json(core: &Core, now: std::time::Instant) -> String {
     .to_string()
 }
 
+/// A record source for [`run_offline_from`] from `read` (`Ok(false)` at the end): the first
+/// error is handed on as `wrap` makes it, and the source ends there.
+fn until_error<E>(
+    mut read: impl FnMut(&mut Vec<u8>) -> Result<bool, E>,
+    wrap: impl Fn(E) -> input::MalformedInput,
+) -> impl FnMut(&mut Vec<u8>) -> Option<Result<(), input::MalformedInput>> {
+    let mut failed = false;
+    move |buf| {
+        if failed {
+            return None;
+        }
+        match read(buf) {
+            Ok(true) => Some(Ok(())),
+            Ok(false) => None,
+            Err(e) => {
+                failed = true;
+                Some(Err(wrap(e)))
+            }
+        }
+    }
+}
+
 /// `file:` and `sim:` inputs at `pace = "fast"`: as fast as possible on the head's clock.
 fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, ServiceError> {
     let output = open_output(config, LogWrites::Blocking)?;
@@ -613,22 +635,9 @@ fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, Service
     }
     if let Some(mut src) = blocks {
         tracing::info!("reading {} as fast as possible", src.describe());
-        let mut failed = false;
         return Ok(run_offline_from(
             config,
-            |buf| {
-                if failed {
-                    return None;
-                }
-                match src.next_record(buf) {
-                    Ok(true) => Some(Ok(())),
-                    Ok(false) => None,
-                    Err(e) => {
-                        failed = true;
-                        Some(Err(input::MalformedInput::Block(e)))
-                    }
-                }
-            },
+            until_error(|buf| src.next_record(buf), input::MalformedInput::Block),
             output,
         )?);
     }
@@ -659,23 +668,13 @@ fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, Service
             // --input stdin --pace fast`): on the head's clock, like a recording. At the
             // realtime pace the records are taken as they arrive, on the system clock.
             let mut r = std::io::BufReader::with_capacity(input::STREAM_BUFFER, std::io::stdin());
-            let mut failed = false;
+            // Framing is lost after a bad length prefix: counted, and the input stops.
             Ok(run_offline_from(
                 config,
-                |buf| {
-                    if failed {
-                        return None;
-                    }
-                    match crate::head::protocol::stream::read_framed(&mut r, buf) {
-                        Ok(true) => Some(Ok(())),
-                        Ok(false) => None,
-                        Err(e) => {
-                            // Framing is lost after a bad length prefix: count it and stop.
-                            failed = true;
-                            Some(Err(input::MalformedInput::Framing(e)))
-                        }
-                    }
-                },
+                until_error(
+                    |buf| crate::head::protocol::stream::read_framed(&mut r, buf),
+                    input::MalformedInput::Framing,
+                ),
                 output,
             )?)
         }

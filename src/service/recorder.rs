@@ -264,6 +264,19 @@ struct Current {
     failed: bool,
 }
 
+impl Current {
+    /// A write to this file failed with `e`: the recording stops here, counted and logged.
+    fn fail(&mut self, stats: &RecorderStats, e: &str) {
+        self.failed = true;
+        stats.failed.fetch_add(1, Ordering::Relaxed);
+        tracing::error!(
+            "recorder: writing {}: {e}; the recording stops here (the gateway and \
+             its CAN output go on; lost records are counted)",
+            self.path.display()
+        );
+    }
+}
+
 impl Files {
     /// The next file name: the pattern expanded now, made unique among the run's files.
     fn next_path(&self) -> PathBuf {
@@ -390,13 +403,7 @@ impl Files {
                 Item::Frame(..) => stats.frames.fetch_add(1, Ordering::Relaxed),
             },
             Err(e) => {
-                c.failed = true;
-                stats.failed.fetch_add(1, Ordering::Relaxed);
-                tracing::error!(
-                    "recorder: writing {}: {e}; the recording stops here (the gateway and \
-                     its CAN output go on; lost records are counted)",
-                    c.path.display()
-                );
+                c.fail(stats, &e);
                 0
             }
         };
@@ -411,13 +418,7 @@ impl Files {
             }
             .and_then(|()| c.rec.flush().map_err(|e| e.to_string()));
             if let Err(e) = r {
-                c.failed = true;
-                stats.failed.fetch_add(1, Ordering::Relaxed);
-                tracing::error!(
-                    "recorder: writing {}: {e}; the recording stops here (the gateway and \
-                     its CAN output go on; lost records are counted)",
-                    c.path.display()
-                );
+                c.fail(stats, &e);
             }
         }
     }

@@ -130,15 +130,7 @@ pub async fn calibrate_live(
                     if offset.is_none() {
                         offset = Some(i128::from(m.head_time_ns) - start.elapsed().as_nanos() as i128);
                     }
-                    vehicle.advance_to(m.head_time_ns).map_err(Box::new)?;
-                    let yaw = if vehicle.is_configured() {
-                        vehicle
-                            .status(m.head_time_ns)
-                            .rad_s()
-                            .map_or(CalibrationYaw::Missing, CalibrationYaw::Valid)
-                    } else {
-                        CalibrationYaw::NotConfigured
-                    };
+                    let yaw = yaw_at(&mut vehicle, m.head_time_ns)?;
                     cal.push(&m, yaw);
                 }
                 Some(InputEvent::VehicleFrame(f, at)) => {
@@ -183,6 +175,19 @@ pub async fn calibrate_live(
         calibration,
         records,
         rejected,
+    })
+}
+
+/// Advances the vehicle input to `now_ns` and returns the yaw rate the estimator gets then.
+fn yaw_at(vehicle: &mut VehicleInput, now_ns: u64) -> Result<CalibrationYaw, CalibrationRunError> {
+    vehicle.advance_to(now_ns).map_err(Box::new)?;
+    Ok(if vehicle.is_configured() {
+        vehicle
+            .status(now_ns)
+            .rad_s()
+            .map_or(CalibrationYaw::Missing, CalibrationYaw::Valid)
+    } else {
+        CalibrationYaw::NotConfigured
     })
 }
 
@@ -262,15 +267,7 @@ pub fn calibrate(config: &Config) -> Result<CalibrationRun, CalibrationRunError>
             .ok()
             .filter(|s| s.status.iter().all(|c| *c == ComponentStatus::Exact))
             .map(|s| Vector3::new(s.velocity.x, s.velocity.y, s.velocity.z));
-        vehicle.advance_to(m.head_time_ns).map_err(Box::new)?;
-        let yaw = if vehicle.is_configured() {
-            vehicle
-                .status(m.head_time_ns)
-                .rad_s()
-                .map_or(CalibrationYaw::Missing, CalibrationYaw::Valid)
-        } else {
-            CalibrationYaw::NotConfigured
-        };
+        let yaw = yaw_at(&mut vehicle, m.head_time_ns)?;
         cal.push(m.head_time_ns as f64 * 1e-9, v, yaw);
         Ok(())
     };
