@@ -406,16 +406,6 @@ impl BlockEncoder {
         &self.format
     }
 
-    /// Byte offset of component `c` of sample `k` of beam `b` within a block, in components.
-    #[inline]
-    fn index(&self, b: usize, k: usize, c: usize) -> usize {
-        let comps = if self.format.sample.complex { 2 } else { 1 };
-        match self.format.layout {
-            Layout::Interleaved => (k * self.format.beams + b) * comps + c,
-            Layout::Planar => (b * self.format.block as usize + k) * comps + c,
-        }
-    }
-
     /// Encode `bytes` (exactly [`RawFormat::block_bytes`] of them) as block `k`: a sample
     /// record appended to `out` (cleared first).
     pub fn encode(&mut self, bytes: &[u8], k: u64, out: &mut Vec<u8>) -> Result<(), RawError> {
@@ -444,53 +434,41 @@ impl BlockEncoder {
             beam: b + 1,
             index: i,
         };
+        let at = |b: usize, i: usize, c: usize| component_index(&f, b, i, c);
         let data = match (st.scalar, st.complex) {
             (Scalar::I16, false) => {
-                self.i16s.clear();
-                for b in 0..f.beams {
-                    for i in 0..n {
-                        let v = st.component_i16(bytes, self.index(b, i, 0));
-                        self.i16s.push(v);
-                    }
-                }
+                fill(&mut self.i16s, f.beams, n, |b, i| {
+                    Ok(st.component_i16(bytes, at(b, i, 0)))
+                })?;
                 SampleData::I16(&self.i16s)
             }
             (Scalar::I16, true) => {
-                self.ci16s.clear();
-                for b in 0..f.beams {
-                    for i in 0..n {
-                        let re = st.component_i16(bytes, self.index(b, i, 0));
-                        let im = st.component_i16(bytes, self.index(b, i, 1));
-                        self.ci16s.push(Complex::new(re, im));
-                    }
-                }
+                fill(&mut self.ci16s, f.beams, n, |b, i| {
+                    let re = st.component_i16(bytes, at(b, i, 0));
+                    let im = st.component_i16(bytes, at(b, i, 1));
+                    Ok(Complex::new(re, im))
+                })?;
                 SampleData::Ci16(&self.ci16s)
             }
             (_, false) => {
-                self.f32s.clear();
-                for b in 0..f.beams {
-                    for i in 0..n {
-                        let v = st.component(bytes, self.index(b, i, 0)) as f32;
-                        if !v.is_finite() {
-                            return Err(nonfinite(b, i));
-                        }
-                        self.f32s.push(v);
+                fill(&mut self.f32s, f.beams, n, |b, i| {
+                    let v = st.component(bytes, at(b, i, 0)) as f32;
+                    if !v.is_finite() {
+                        return Err(nonfinite(b, i));
                     }
-                }
+                    Ok(v)
+                })?;
                 SampleData::F32(&self.f32s)
             }
             (_, true) => {
-                self.cf32s.clear();
-                for b in 0..f.beams {
-                    for i in 0..n {
-                        let re = st.component(bytes, self.index(b, i, 0)) as f32;
-                        let im = st.component(bytes, self.index(b, i, 1)) as f32;
-                        if !re.is_finite() || !im.is_finite() {
-                            return Err(nonfinite(b, i));
-                        }
-                        self.cf32s.push(Complex::new(re, im));
+                fill(&mut self.cf32s, f.beams, n, |b, i| {
+                    let re = st.component(bytes, at(b, i, 0)) as f32;
+                    let im = st.component(bytes, at(b, i, 1)) as f32;
+                    if !re.is_finite() || !im.is_finite() {
+                        return Err(nonfinite(b, i));
                     }
-                }
+                    Ok(Complex::new(re, im))
+                })?;
                 SampleData::Cf32(&self.cf32s)
             }
         };
@@ -804,6 +782,34 @@ impl<R: std::io::Read + Send> BlockSource for RawReader<R> {
     }
 }
 
+/// Offset of component `c` of sample `k` of beam `b` within a block of format `f`, in
+/// components.
+#[inline]
+fn component_index(f: &RawFormat, b: usize, k: usize, c: usize) -> usize {
+    let comps = if f.sample.complex { 2 } else { 1 };
+    match f.layout {
+        Layout::Interleaved => (k * f.beams + b) * comps + c,
+        Layout::Planar => (b * f.block as usize + k) * comps + c,
+    }
+}
+
+/// Refill `out` with `sample(b, i)` for sample `i` of beam `b`, beam by beam; the first
+/// error ends it.
+fn fill<T>(
+    out: &mut Vec<T>,
+    beams: usize,
+    n: usize,
+    mut sample: impl FnMut(usize, usize) -> Result<T, RawError>,
+) -> Result<(), RawError> {
+    out.clear();
+    for b in 0..beams {
+        for i in 0..n {
+            out.push(sample(b, i)?);
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
@@ -966,31 +972,20 @@ mod tests {
 
     #[test]
     fn settings_out_of_range_name_the_key() {
+        let err = |f: &RawFormat| f.validate("input.raw").unwrap_err().to_string();
         let mut f = fmt("i16", Layout::Interleaved);
         f.block = 4;
-        assert!(f
-            .validate("input.raw")
-            .unwrap_err()
-            .to_string()
-            .contains("input.raw.block"));
+        assert!(err(&f).contains("input.raw.block"));
         f.block = 1 << 20;
         f.sample = SampleType::parse("cf32").unwrap();
-        let e = f.validate("input.raw").unwrap_err().to_string();
+        let e = err(&f);
         assert!(e.contains("input.raw.block") && e.contains("limit"), "{e}");
         f.block = 1024;
         f.beams = 9;
-        assert!(f
-            .validate("input.raw")
-            .unwrap_err()
-            .to_string()
-            .contains("input.raw.beams"));
+        assert!(err(&f).contains("input.raw.beams"));
         f.beams = 3;
         f.fs_hz = f64::NAN;
-        assert!(f
-            .validate("input.raw")
-            .unwrap_err()
-            .to_string()
-            .contains("input.raw.fs_hz"));
+        assert!(err(&f).contains("input.raw.fs_hz"));
     }
 
     #[test]
