@@ -12,7 +12,9 @@
 //! the filter settling. Two steps admit the rounding but not an error as large as issue 10
 //! allows for a speckled line.
 
-use crate::common::{read_frames, repo_path, signal_value, tldv, tldv_ok, venv_python, TLDV};
+use crate::common::{
+    read_frames, repo_path, signal_value, simulate_to, tldv, tldv_ok, venv_python, TLDV,
+};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -98,14 +100,25 @@ fn run_fast(dir: &Path, src: &str) -> (PathBuf, String) {
     (log, String::from_utf8_lossy(&out.stderr).into_owned())
 }
 
+/// `gen KIND DIR/FILE`: the generated file's path and its input (`SCHEME:path`).
+fn generated(dir: &Path, kind: &str, file: &str, scheme: &str) -> (PathBuf, String) {
+    let path = dir.join(file);
+    gen(&[kind, path.to_str().unwrap()]);
+    let src = format!("{scheme}:{}", path.display());
+    (path, src)
+}
+
+/// What `tldv check --input SRC` prints.
+fn check_input(src: &str) -> String {
+    String::from_utf8_lossy(&tldv_ok(&["check", "--input", src]).stdout).into_owned()
+}
+
 #[test]
 fn a_three_channel_real_wav_from_pythons_wave_module_gives_the_velocity() {
     let d = tempfile::tempdir().unwrap();
-    let wav = d.path().join("real.wav");
-    gen(&["wav-real", wav.to_str().unwrap()]);
-    let src = format!("wav:{}", wav.display());
+    let (_, src) = generated(d.path(), "wav-real", "real.wav", "wav");
     // tldv check shows what the header says and the sampling it implies.
-    let check = String::from_utf8_lossy(&tldv_ok(&["check", "--input", &src]).stdout).into_owned();
+    let check = check_input(&src);
     assert!(
         check.contains("3 channels of 16-bit PCM at 10000000 Hz → 3 real beams")
             && check.contains("real-unsigned, signs − + + (the recording's sampling)"),
@@ -126,10 +139,8 @@ fn a_three_channel_real_wav_from_pythons_wave_module_gives_the_velocity() {
 #[test]
 fn a_six_channel_iq_float_wav_gives_the_velocity() {
     let d = tempfile::tempdir().unwrap();
-    let wav = d.path().join("iq.wav");
-    gen(&["wav-iq", wav.to_str().unwrap()]);
-    let src = format!("wav:{}", wav.display());
-    let check = String::from_utf8_lossy(&tldv_ok(&["check", "--input", &src]).stdout).into_owned();
+    let (_, src) = generated(d.path(), "wav-iq", "iq.wav", "wav");
+    let check = check_input(&src);
     assert!(
         check.contains("6 channels of 32-bit float at 10000000 Hz → 3 I/Q beams"),
         "{check}"
@@ -141,10 +152,8 @@ fn a_six_channel_iq_float_wav_gives_the_velocity() {
 #[test]
 fn a_sigmf_ci16_recording_from_the_sigmf_package_gives_the_velocity() {
     let d = tempfile::tempdir().unwrap();
-    let base = d.path().join("rec");
-    gen(&["sigmf", base.to_str().unwrap()]);
-    let src = format!("sigmf:{}", base.display());
-    let check = String::from_utf8_lossy(&tldv_ok(&["check", "--input", &src]).stdout).into_owned();
+    let (base, src) = generated(d.path(), "sigmf", "rec", "sigmf");
+    let check = check_input(&src);
     assert!(
         check.contains("ci16_le, 3 channel(s) at 10000000 Hz → 3 I/Q beams")
             && check.contains("from 2026-12-18T10:00:00.000000Z"),
@@ -387,15 +396,7 @@ fn an_exported_sigmf_recording_validates_and_reads_back_sample_exact_in_the_sigm
     let d = tempfile::tempdir().unwrap();
     let rec = d.path().join("s.tldvrec");
     let sc = repo_path("config/scenarios/straight.toml");
-    tldv_ok(&[
-        "simulate",
-        "--scenario",
-        sc.to_str().unwrap(),
-        "--out",
-        rec.to_str().unwrap(),
-        "--count",
-        "50",
-    ]);
+    simulate_to(&sc, &rec, &["--count", "50"]);
     let base = d.path().join("exp");
     tldv_ok(&[
         "export",

@@ -182,6 +182,19 @@ pub fn read_frames(log: &std::path::Path) -> Vec<(f64, CanFrame)> {
         .collect()
 }
 
+/// `tldv simulate --scenario SCENARIO --out OUT` and `extra`; fails the test unless it
+/// succeeds.
+pub fn simulate_to(scenario: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> Output {
+    let head = [
+        "simulate",
+        "--scenario",
+        scenario.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    tldv_ok(&[&head[..], extra].concat())
+}
+
 /// `tldv simulate` of the scenario text `scenario` into `dir/s.tldvrec`, with the vehicle bus
 /// in `dir/s.log` (`--vehicle-log`); returns that log's path and the truth CSV's rows.
 pub fn simulate_with_vehicle_log(
@@ -192,15 +205,7 @@ pub fn simulate_with_vehicle_log(
     std::fs::write(&sc, scenario).unwrap();
     let rec = dir.join("s.tldvrec");
     let vlog = dir.join("s.log");
-    tldv_ok(&[
-        "simulate",
-        "--scenario",
-        sc.to_str().unwrap(),
-        "--out",
-        rec.to_str().unwrap(),
-        "--vehicle-log",
-        vlog.to_str().unwrap(),
-    ]);
+    simulate_to(&sc, &rec, &["--vehicle-log", vlog.to_str().unwrap()]);
     let truth = tldv::sim::truth::read_all(std::io::BufReader::new(
         std::fs::File::open(dir.join("s.tldvrec.truth.csv")).unwrap(),
     ))
