@@ -13,7 +13,8 @@
 //! allows for a speckled line.
 
 use crate::common::{
-    read_frames, repo_path, signal_value, simulate_to, tldv, tldv_ok, venv_python, TLDV,
+    read_frames, repo_path, signal_value, simulate_to, tldv, tldv_ok, venv_python, wait_for_output,
+    TLDV,
 };
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -265,14 +266,7 @@ fn spawn(dir: &Path, cfg: &str) -> Child {
         .spawn()
         .unwrap();
     let log = dir.join("out.log");
-    let t0 = Instant::now();
-    while std::fs::metadata(&log).map_or(0, |m| m.len()) == 0 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "gateway did not start"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_for_output(&log, Duration::from_secs(20));
     child
 }
 

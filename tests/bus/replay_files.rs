@@ -4,7 +4,7 @@
 //! the errors for missing, corrupt and truncated files.
 
 // Test code: a failed step is a failed test.
-use crate::common::{json_lines, tldv_ok};
+use crate::common::{json_lines, tldv_ok, wait_for_output};
 use std::cell::Cell;
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -572,14 +572,7 @@ fn head_replay_feeds_a_running_gateway() {
         .spawn()
         .unwrap();
     // The gateway writes cyclic frames from the start: a non-empty log means it is up.
-    let t0 = Instant::now();
-    while std::fs::metadata(&log).map_or(0, |m| m.len()) == 0 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(10),
-            "gateway did not start"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_for_output(&log, Duration::from_secs(10));
     let out = Command::new(env!("CARGO_BIN_EXE_tldv-replay"))
         .arg("head")
         .arg(&rec)

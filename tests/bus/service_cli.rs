@@ -50,7 +50,7 @@ impl Dir {
     }
 }
 
-use crate::common::{assert_ok, tldv as run, tldv_ok as ok, TLDV};
+use crate::common::{assert_ok, tldv as run, tldv_ok as ok, wait_for_output, TLDV};
 
 /// Decoded Velocity frames of a candump log: (vx, vx_valid) via `tldv dump --json`.
 fn velocities(log: &Path) -> Vec<(f64, bool)> {
@@ -142,14 +142,7 @@ fn spawn_gateway_with_stdin(input: &str, log: &str, stdin: Stdio) -> Child {
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn gateway");
-    let t0 = Instant::now();
-    while std::fs::metadata(log).map_or(0, |m| m.len()) == 0 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "gateway did not start"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_for_output(Path::new(log), Duration::from_secs(20));
     child
 }
 

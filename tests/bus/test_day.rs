@@ -3,10 +3,10 @@
 //! `tldv-replay offline`; `TLDV_Time` against the system clock; a recorder writing to
 //! `/dev/full`; bad `--output` / `--record` values.
 
-use crate::common::{repo_path, tldv as run, TLDV};
+use crate::common::{repo_path, tldv as run, wait_for_output, TLDV};
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use tldv::bus::candump::CandumpReader;
 use tldv::codec::Database;
 use tldv::signals::DEFAULT_DBC;
@@ -29,14 +29,7 @@ fn spawn(port: u16, extra: &[&str], first_log: &Path) -> Child {
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn gateway");
-    let t0 = Instant::now();
-    while std::fs::metadata(first_log).map_or(0, |m| m.len()) == 0 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "gateway did not start"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_for_output(first_log, Duration::from_secs(20));
     child
 }
 

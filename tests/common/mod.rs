@@ -77,6 +77,16 @@ pub fn succeeded(what: &str, out: Output) -> Output {
     out
 }
 
+/// Waits until the gateway's output file `log` has bytes (it writes cyclic frames from the
+/// start: a non-empty file means it is up); fails the test after `limit`.
+pub fn wait_for_output(log: &std::path::Path, limit: std::time::Duration) {
+    let t0 = std::time::Instant::now();
+    while std::fs::metadata(log).map_or(0, |m| m.len()) == 0 {
+        assert!(t0.elapsed() < limit, "gateway did not start");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}
+
 /// Fails the test, showing `what` (the command) and its exit status and stderr, unless `out`
 /// exited 0.
 pub fn assert_ok(out: &Output, what: &str) {
