@@ -26,6 +26,27 @@
 //! knows nothing of tokio or sockets. The binaries (`src/main.rs` with `src/cli/`,
 //! `tldv-replay`) sit on top.
 
+/// `impl Debug for TYPE` showing only the named fields (the others are buffers, handles or
+/// channels); a trailing `..` marks the list as not exhaustive.
+macro_rules! debug_fields {
+    ($t:ident { $($f:ident),* }) => {
+        impl std::fmt::Debug for $t {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.debug_struct(stringify!($t))$(.field(stringify!($f), &self.$f))*.finish()
+            }
+        }
+    };
+    ($t:ident { $($f:ident),* , .. }) => {
+        impl std::fmt::Debug for $t {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.debug_struct(stringify!($t))
+                    $(.field(stringify!($f), &self.$f))*
+                    .finish_non_exhaustive()
+            }
+        }
+    };
+}
+
 // The layers, in data-path order. Each is `pub(crate)`: the crate's API is the facade below.
 // The `testkit` feature (on for this package's own tests, benches and fuzz targets, through
 // its dev-dependency on itself) makes them `pub`; that is not API. Written out twice rather

@@ -103,13 +103,7 @@ pub(crate) struct CommandOutcome {
     pub(crate) applied: Option<Calibration>,
 }
 
-impl std::fmt::Debug for Core {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Core")
-            .field("output", &self.output)
-            .finish()
-    }
-}
+debug_fields!(Core { output });
 
 impl Core {
     /// A core sending `plan`; `start` is time zero of the schedule and `wall` the wall-clock

@@ -114,13 +114,7 @@ pub struct VehicleInput {
     source: VehicleSource,
 }
 
-impl std::fmt::Debug for VehicleInput {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("VehicleInput")
-            .field("source", &self.source)
-            .finish_non_exhaustive()
-    }
-}
+debug_fields!(VehicleInput { source, .. });
 
 impl VehicleInput {
     /// Build from the `[vehicle]` table `vc` of the config file `origin` (named in errors);

@@ -103,13 +103,7 @@ pub struct Recorder {
     warned_full: Arc<std::sync::atomic::AtomicBool>,
 }
 
-impl std::fmt::Debug for Recorder {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Recorder")
-            .field("stats", &self.stats)
-            .finish()
-    }
-}
+debug_fields!(Recorder { stats });
 
 impl Recorder {
     /// Start recording as `config` says; `sampling` goes into each file's header,

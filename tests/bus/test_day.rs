@@ -61,25 +61,20 @@ fn drive(port: u16, s: &str) {
     let dir = tempfile::tempdir().unwrap();
     let sc = dir.path().join("slalom-light.toml");
     std::fs::write(&sc, light).unwrap();
-    let out = Command::new(TLDV)
-        .args(["simulate", "--scenario"])
-        .arg(&sc)
-        .args(["--udp", &format!("127.0.0.1:{port}"), "--duration", s])
-        .output()
-        .expect("simulate");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    simulate_udp(&sc, port, s);
 }
 
 /// The full slalom (1000 blocks/s of 1024 samples), as the test car's head sends it: the
 /// live-vs-offline comparison needs the filter fed as densely as in a car.
 fn drive_full(port: u16, s: &str) {
+    simulate_udp(&repo_path("config/scenarios/slalom.toml"), port, s);
+}
+
+/// `tldv simulate` of `scenario` over UDP to `127.0.0.1:PORT` for `s` seconds, in real time.
+fn simulate_udp(scenario: &Path, port: u16, s: &str) {
     let out = Command::new(TLDV)
         .args(["simulate", "--scenario"])
-        .arg(repo_path("config/scenarios/slalom.toml"))
+        .arg(scenario)
         .args(["--udp", &format!("127.0.0.1:{port}"), "--duration", s])
         .output()
         .expect("simulate");
@@ -141,11 +136,7 @@ fn at(series: &[(f64, f64, f64, f64)], t: f64) -> Option<(f64, f64)> {
 #[test]
 fn two_outputs_agree_and_the_recording_replays_to_the_live_velocities() {
     let d = tempfile::tempdir().unwrap();
-    let (a, b, rec) = (
-        d.path().join("a.log"),
-        d.path().join("b.log"),
-        d.path().join("r.rec"),
-    );
+    let [a, b, rec] = ["a.log", "b.log", "r.rec"].map(|f| d.path().join(f));
     let port = free_port();
     let child = spawn(
         port,
@@ -401,11 +392,7 @@ fn ctl(sock: &Path, args: &[&str]) -> (bool, serde_json::Value) {
 fn ctl_resets_the_distance_and_answers_calibration_commands() {
     use std::os::unix::fs::PermissionsExt;
     let d = tempfile::tempdir().unwrap();
-    let (a, sock, state) = (
-        d.path().join("a.log"),
-        d.path().join("ctl"),
-        d.path().join("state.json"),
-    );
+    let [a, sock, state] = ["a.log", "ctl", "state.json"].map(|f| d.path().join(f));
     let port = free_port();
     let cfg = d.path().join("gw.toml");
     std::fs::write(
