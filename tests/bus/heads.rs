@@ -13,8 +13,8 @@
 //! allows for a speckled line.
 
 use crate::common::{
-    read_frames, repo_path, signal_value, simulate_to, tldv, tldv_ok, venv_python, wait_for_output,
-    TLDV,
+    assert_ok, read_frames, repo_path, signal_value, sigterm, simulate_to, tldv, tldv_ok,
+    venv_python, wait_for_output, TLDV,
 };
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -34,11 +34,7 @@ fn gen(args: &[&str]) -> String {
         .args(args)
         .output()
         .expect("run heads_gen.py");
-    assert!(
-        out.status.success(),
-        "heads_gen.py {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, &format!("heads_gen.py {args:?}"));
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
@@ -272,11 +268,7 @@ fn spawn(dir: &Path, cfg: &str) -> Child {
 
 /// SIGTERM, and the gateway's stderr once it has exited 0.
 fn stop(dir: &Path, mut child: Child) -> String {
-    let ok = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(ok.success());
+    sigterm(&child);
     let t0 = Instant::now();
     let status = loop {
         if let Some(s) = child.try_wait().unwrap() {

@@ -50,7 +50,7 @@ impl Dir {
     }
 }
 
-use crate::common::{assert_ok, tldv as run, tldv_ok as ok, wait_for_output, TLDV};
+use crate::common::{assert_ok, sigterm, tldv as run, tldv_ok as ok, wait_for_output, TLDV};
 
 /// Decoded Velocity frames of a candump log: (vx, vx_valid) via `tldv dump --json`.
 fn velocities(log: &Path) -> Vec<(f64, bool)> {
@@ -147,11 +147,7 @@ fn spawn_gateway_with_stdin(input: &str, log: &str, stdin: Stdio) -> Child {
 }
 
 fn terminate(child: Child) -> Output {
-    let status = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .expect("kill");
-    assert!(status.success());
+    sigterm(&child);
     let t = Instant::now();
     let out = wait_with_timeout(child, Duration::from_secs(3));
     // Issue 5: SIGTERM → drain and exit 0 within 1 s.

@@ -3,7 +3,7 @@
 //! `tldv-replay offline`; `TLDV_Time` against the system clock; a recorder writing to
 //! `/dev/full`; bad `--output` / `--record` values.
 
-use crate::common::{repo_path, tldv as run, wait_for_output, TLDV};
+use crate::common::{assert_ok, repo_path, sigterm, tldv as run, wait_for_output, TLDV};
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::Duration;
@@ -35,11 +35,7 @@ fn spawn(port: u16, extra: &[&str], first_log: &Path) -> Child {
 
 /// SIGTERM, then the output (exit 0 required).
 fn stop(child: Child) -> Output {
-    let ok = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .expect("kill");
-    assert!(ok.success());
+    sigterm(&child);
     let out = child.wait_with_output().expect("wait");
     assert!(
         out.status.success(),
@@ -78,11 +74,7 @@ fn simulate_udp(scenario: &Path, port: u16, s: &str) {
         .args(["--udp", &format!("127.0.0.1:{port}"), "--duration", s])
         .output()
         .expect("simulate");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "simulate");
 }
 
 /// Per cycle of a log: (candump time s, TimeUtc ms, Vx, Vy) of each `TLDV_Velocity` with

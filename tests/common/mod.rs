@@ -87,6 +87,15 @@ pub fn wait_for_output(log: &std::path::Path, limit: std::time::Duration) {
     }
 }
 
+/// Sends SIGTERM to `child` (`kill -TERM`), which must succeed.
+pub fn sigterm(child: &std::process::Child) {
+    let ok = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("kill");
+    assert!(ok.success());
+}
+
 /// Fails the test, showing `what` (the command) and its exit status and stderr, unless `out`
 /// exited 0.
 pub fn assert_ok(out: &Output, what: &str) {
