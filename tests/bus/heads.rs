@@ -105,23 +105,40 @@ fn generated(dir: &Path, kind: &str, file: &str, scheme: &str) -> (PathBuf, Stri
     (path, src)
 }
 
-/// What `tldv check --input SRC` prints.
-fn check_input(src: &str) -> String {
-    String::from_utf8_lossy(&tldv_ok(&["check", "--input", src]).stdout).into_owned()
+/// `tldv check --input SRC` prints each of `says`.
+fn check_says(src: &str, says: &[&str]) {
+    let check = String::from_utf8_lossy(&tldv_ok(&["check", "--input", src]).stdout).into_owned();
+    assert!(says.iter().all(|s| check.contains(s)), "{check}");
+}
+
+/// `gen KIND FILE` in a fresh directory as input `SCHEME:path`: `tldv check` of it prints each
+/// of `says`, and `tldv run` of it at the fast pace gives the velocity (`what` names it in
+/// messages). The directory, the input and the run's stderr.
+fn generated_gives_the_velocity(
+    (kind, file, scheme): (&str, &str, &str),
+    says: &[&str],
+    what: &str,
+) -> (tempfile::TempDir, String, String) {
+    let d = tempfile::tempdir().unwrap();
+    let (_, src) = generated(d.path(), kind, file, scheme);
+    check_says(&src, says);
+    let (log, err) = run_fast(d.path(), &src);
+    // 0.2 s of head time at 10 ms per velocity frame: about 20 frames.
+    assert_velocity(&log, 15, what);
+    (d, src, err)
 }
 
 #[test]
 fn a_three_channel_real_wav_from_pythons_wave_module_gives_the_velocity() {
-    let d = tempfile::tempdir().unwrap();
-    let (_, src) = generated(d.path(), "wav-real", "real.wav", "wav");
     // tldv check shows what the header says and the sampling it implies.
-    let check = check_input(&src);
-    assert!(
-        check.contains("3 channels of 16-bit PCM at 10000000 Hz → 3 real beams")
-            && check.contains("real-unsigned, signs − + + (the recording's sampling)"),
-        "{check}"
+    let (_d, _, err) = generated_gives_the_velocity(
+        ("wav-real", "real.wav", "wav"),
+        &[
+            "3 channels of 16-bit PCM at 10000000 Hz → 3 real beams",
+            "real-unsigned, signs − + + (the recording's sampling)",
+        ],
+        "3-channel real WAV",
     );
-    let (log, err) = run_fast(d.path(), &src);
     // 0.2 s of 10 MS/s is 1953 whole blocks of 1024 and a partial one, which is reported
     // (file and position), not processed.
     assert!(err.contains("1953 measurements"), "{err}");
@@ -129,37 +146,29 @@ fn a_three_channel_real_wav_from_pythons_wave_module_gives_the_velocity() {
         err.contains("real.wav ends inside block 1953 at sample frame 1999872"),
         "{err}"
     );
-    // 0.2 s of head time at 10 ms per velocity frame: about 20 frames.
-    assert_velocity(&log, 15, "3-channel real WAV");
 }
 
 #[test]
 fn a_six_channel_iq_float_wav_gives_the_velocity() {
-    let d = tempfile::tempdir().unwrap();
-    let (_, src) = generated(d.path(), "wav-iq", "iq.wav", "wav");
-    let check = check_input(&src);
-    assert!(
-        check.contains("6 channels of 32-bit float at 10000000 Hz → 3 I/Q beams"),
-        "{check}"
+    generated_gives_the_velocity(
+        ("wav-iq", "iq.wav", "wav"),
+        &["6 channels of 32-bit float at 10000000 Hz → 3 I/Q beams"],
+        "6-channel I/Q WAV",
     );
-    let (log, _) = run_fast(d.path(), &src);
-    assert_velocity(&log, 15, "6-channel I/Q WAV");
 }
 
 #[test]
 fn a_sigmf_ci16_recording_from_the_sigmf_package_gives_the_velocity() {
-    let d = tempfile::tempdir().unwrap();
-    let (base, src) = generated(d.path(), "sigmf", "rec", "sigmf");
-    let check = check_input(&src);
-    assert!(
-        check.contains("ci16_le, 3 channel(s) at 10000000 Hz → 3 I/Q beams")
-            && check.contains("from 2026-12-18T10:00:00.000000Z"),
-        "{check}"
+    let (_d, src, _) = generated_gives_the_velocity(
+        ("sigmf", "rec", "sigmf"),
+        &[
+            "ci16_le, 3 channel(s) at 10000000 Hz → 3 I/Q beams",
+            "from 2026-12-18T10:00:00.000000Z",
+        ],
+        "SigMF ci16",
     );
-    let (log, _) = run_fast(d.path(), &src);
-    assert_velocity(&log, 15, "SigMF ci16");
     // Either file of the pair names the recording too.
-    let meta = format!("sigmf:{}.sigmf-meta", base.display());
+    let meta = format!("{src}.sigmf-meta");
     tldv_ok(&["check", "--input", &meta]);
 }
 

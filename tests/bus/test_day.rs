@@ -33,6 +33,16 @@ fn spawn(port: u16, extra: &[&str], first_log: &Path) -> Child {
     child
 }
 
+/// [`spawn`] with its first output the candump log `log`, then `extra`.
+fn spawn_logging(port: u16, log: &Path, extra: &[&str]) -> Child {
+    let out = format!("log:{}", log.display());
+    spawn(
+        port,
+        &[&["--output", out.as_str()][..], extra].concat(),
+        log,
+    )
+}
+
 /// SIGTERM, then the output (exit 0 required).
 fn stop(child: Child) -> Output {
     sigterm(&child);
@@ -130,17 +140,15 @@ fn two_outputs_agree_and_the_recording_replays_to_the_live_velocities() {
     let d = tempfile::tempdir().unwrap();
     let [a, b, rec] = ["a.log", "b.log", "r.rec"].map(|f| d.path().join(f));
     let port = free_port();
-    let child = spawn(
+    let child = spawn_logging(
         port,
+        &a,
         &[
-            "--output",
-            &format!("log:{}", a.display()),
             "--output",
             &format!("log:{}", b.display()),
             "--record",
             &rec.display().to_string(),
         ],
-        &a,
     );
     drive_full(port, "3");
     let out = stop(child);
@@ -214,16 +222,7 @@ fn recording_to_dev_full_loses_no_frame() {
     let d = tempfile::tempdir().unwrap();
     let a = d.path().join("a.log");
     let port = free_port();
-    let child = spawn(
-        port,
-        &[
-            "--output",
-            &format!("log:{}", a.display()),
-            "--record",
-            "/dev/full",
-        ],
-        &a,
-    );
+    let child = spawn_logging(port, &a, &["--record", "/dev/full"]);
     drive(port, "2");
     let out = stop(child);
     let err = String::from_utf8_lossy(&out.stderr);
