@@ -9,13 +9,18 @@ use tldv::head::protocol::{
 
 const DOC: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/docs/laser-head-protocol.md");
 
+/// The record metadata of the document's examples.
+fn meta(sequence: u64, timestamp_ns: u64, sample_rate_hz: f64, n: u32) -> Meta {
+    Meta {
+        sequence,
+        timestamp_ns,
+        sample_rate_hz,
+        n,
+    }
+}
+
 fn doppler_sample() -> Vec<u8> {
-    let meta = Meta {
-        sequence: 42,
-        timestamp_ns: 100_000_000,
-        sample_rate_hz: 10.0e6,
-        n: 1024,
-    };
+    let meta = meta(42, 100_000_000, 10.0e6, 1024);
     let beam = |f: f64, snr: f32, assumed: bool| DopplerBeam {
         frequency_hz: f,
         snr_db: snr,
@@ -37,12 +42,7 @@ fn doppler_sample() -> Vec<u8> {
 }
 
 fn iq_sample() -> Vec<u8> {
-    let meta = Meta {
-        sequence: 7,
-        timestamp_ns: 1_000_000,
-        sample_rate_hz: 40.0e6,
-        n: 4,
-    };
+    let meta = meta(7, 1_000_000, 40.0e6, 4);
     let c = Complex::new;
     let s = [
         c(1000, 0),
