@@ -152,11 +152,8 @@ pub(crate) fn switch_pages(
 mod tests {
     use crate::codec::{Database, DbcKind};
 
-    const NESTED: &str = r#"VERSION ""
-NS_ :
-BS_:
-BU_: A
-BO_ 200 Nested: 8 A
+    /// The node list and message of the nested-multiplexing DBC (after [`dbc`]'s header).
+    const NESTED: &str = r#"BO_ 200 Nested: 8 A
  SG_ Top M : 0|4@1+ (1,0) [0|15] "" A
  SG_ Inner m1M : 4|4@1+ (1,0) [0|15] "" A
  SG_ Leaf m2 : 8|8@1+ (1,0) [0|255] "" A
@@ -167,6 +164,11 @@ SG_MUL_VAL_ 200 Leaf Inner 2-3;
 SG_MUL_VAL_ 200 Other Top 0-0, 5-6;
 "#;
 
+    /// A DBC file of node `A` with the messages and attributes `body`.
+    fn dbc(body: &str) -> String {
+        format!("VERSION \"\"\nNS_ :\nBS_:\nBU_: A\n{body}")
+    }
+
     fn names(db: &Database, data: [u8; 8]) -> Result<Vec<String>, String> {
         db.messages()[0]
             .present_signals(&data)
@@ -176,7 +178,7 @@ SG_MUL_VAL_ 200 Other Top 0-0, 5-6;
 
     #[test]
     fn nested_and_ranges() {
-        let db = Database::from_dbc_str_kind(NESTED, DbcKind::Decode).unwrap();
+        let db = Database::from_dbc_str_kind(&dbc(NESTED), DbcKind::Decode).unwrap();
         assert_eq!(
             names(&db, [0x21, 9, 0, 0, 0, 0, 0, 0]).unwrap(),
             ["Top", "Inner", "Leaf", "Always"]
@@ -199,16 +201,12 @@ SG_MUL_VAL_ 200 Other Top 0-0, 5-6;
 
     #[test]
     fn value_named_only_in_val_table_decodes_the_switch() {
-        let text = r#"VERSION ""
-NS_ :
-BS_:
-BU_: A
-BO_ 1 M: 2 A
+        let text = r#"BO_ 1 M: 2 A
  SG_ Sel M : 0|8@1+ (1,0) [0|0] "" A
  SG_ X m0 : 8|8@1+ (1,0) [0|0] "" A
 VAL_ 1 Sel 0 "zero" 7 "seven_no_signals" ;
 "#;
-        let db = Database::from_dbc_str_kind(text, DbcKind::Decode).unwrap();
+        let db = Database::from_dbc_str_kind(&dbc(text), DbcKind::Decode).unwrap();
         let m = &db.messages()[0];
         let p = m.present_signals(&[7, 1]).unwrap();
         assert_eq!(
