@@ -12,7 +12,10 @@
 //! the filter settling. Two steps admit the rounding but not an error as large as issue 10
 //! allows for a speckled line.
 
-use crate::common::{read_frames, repo_path, signal_value, tldv, tldv_ok, venv_python, TLDV};
+use crate::common::{
+    assert_ok, read_frames, repo_path, signal_value, sigterm, simulate_to, tldv, tldv_ok,
+    venv_python, wait_for_output, TLDV,
+};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -31,11 +34,7 @@ fn gen(args: &[&str]) -> String {
         .args(args)
         .output()
         .expect("run heads_gen.py");
-    assert!(
-        out.status.success(),
-        "heads_gen.py {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, &format!("heads_gen.py {args:?}"));
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
@@ -98,20 +97,48 @@ fn run_fast(dir: &Path, src: &str) -> (PathBuf, String) {
     (log, String::from_utf8_lossy(&out.stderr).into_owned())
 }
 
+/// `gen KIND DIR/FILE`: the generated file's path and its input (`SCHEME:path`).
+fn generated(dir: &Path, kind: &str, file: &str, scheme: &str) -> (PathBuf, String) {
+    let path = dir.join(file);
+    gen(&[kind, path.to_str().unwrap()]);
+    let src = format!("{scheme}:{}", path.display());
+    (path, src)
+}
+
+/// `tldv check --input SRC` prints each of `says`.
+fn check_says(src: &str, says: &[&str]) {
+    let check = String::from_utf8_lossy(&tldv_ok(&["check", "--input", src]).stdout).into_owned();
+    assert!(says.iter().all(|s| check.contains(s)), "{check}");
+}
+
+/// `gen KIND FILE` in a fresh directory as input `SCHEME:path`: `tldv check` of it prints each
+/// of `says`, and `tldv run` of it at the fast pace gives the velocity (`what` names it in
+/// messages). The directory, the input and the run's stderr.
+fn generated_gives_the_velocity(
+    (kind, file, scheme): (&str, &str, &str),
+    says: &[&str],
+    what: &str,
+) -> (tempfile::TempDir, String, String) {
+    let d = tempfile::tempdir().unwrap();
+    let (_, src) = generated(d.path(), kind, file, scheme);
+    check_says(&src, says);
+    let (log, err) = run_fast(d.path(), &src);
+    // 0.2 s of head time at 10 ms per velocity frame: about 20 frames.
+    assert_velocity(&log, 15, what);
+    (d, src, err)
+}
+
 #[test]
 fn a_three_channel_real_wav_from_pythons_wave_module_gives_the_velocity() {
-    let d = tempfile::tempdir().unwrap();
-    let wav = d.path().join("real.wav");
-    gen(&["wav-real", wav.to_str().unwrap()]);
-    let src = format!("wav:{}", wav.display());
     // tldv check shows what the header says and the sampling it implies.
-    let check = String::from_utf8_lossy(&tldv_ok(&["check", "--input", &src]).stdout).into_owned();
-    assert!(
-        check.contains("3 channels of 16-bit PCM at 10000000 Hz → 3 real beams")
-            && check.contains("real-unsigned, signs − + + (the recording's sampling)"),
-        "{check}"
+    let (_d, _, err) = generated_gives_the_velocity(
+        ("wav-real", "real.wav", "wav"),
+        &[
+            "3 channels of 16-bit PCM at 10000000 Hz → 3 real beams",
+            "real-unsigned, signs − + + (the recording's sampling)",
+        ],
+        "3-channel real WAV",
     );
-    let (log, err) = run_fast(d.path(), &src);
     // 0.2 s of 10 MS/s is 1953 whole blocks of 1024 and a partial one, which is reported
     // (file and position), not processed.
     assert!(err.contains("1953 measurements"), "{err}");
@@ -119,41 +146,29 @@ fn a_three_channel_real_wav_from_pythons_wave_module_gives_the_velocity() {
         err.contains("real.wav ends inside block 1953 at sample frame 1999872"),
         "{err}"
     );
-    // 0.2 s of head time at 10 ms per velocity frame: about 20 frames.
-    assert_velocity(&log, 15, "3-channel real WAV");
 }
 
 #[test]
 fn a_six_channel_iq_float_wav_gives_the_velocity() {
-    let d = tempfile::tempdir().unwrap();
-    let wav = d.path().join("iq.wav");
-    gen(&["wav-iq", wav.to_str().unwrap()]);
-    let src = format!("wav:{}", wav.display());
-    let check = String::from_utf8_lossy(&tldv_ok(&["check", "--input", &src]).stdout).into_owned();
-    assert!(
-        check.contains("6 channels of 32-bit float at 10000000 Hz → 3 I/Q beams"),
-        "{check}"
+    generated_gives_the_velocity(
+        ("wav-iq", "iq.wav", "wav"),
+        &["6 channels of 32-bit float at 10000000 Hz → 3 I/Q beams"],
+        "6-channel I/Q WAV",
     );
-    let (log, _) = run_fast(d.path(), &src);
-    assert_velocity(&log, 15, "6-channel I/Q WAV");
 }
 
 #[test]
 fn a_sigmf_ci16_recording_from_the_sigmf_package_gives_the_velocity() {
-    let d = tempfile::tempdir().unwrap();
-    let base = d.path().join("rec");
-    gen(&["sigmf", base.to_str().unwrap()]);
-    let src = format!("sigmf:{}", base.display());
-    let check = String::from_utf8_lossy(&tldv_ok(&["check", "--input", &src]).stdout).into_owned();
-    assert!(
-        check.contains("ci16_le, 3 channel(s) at 10000000 Hz → 3 I/Q beams")
-            && check.contains("from 2026-12-18T10:00:00.000000Z"),
-        "{check}"
+    let (_d, src, _) = generated_gives_the_velocity(
+        ("sigmf", "rec", "sigmf"),
+        &[
+            "ci16_le, 3 channel(s) at 10000000 Hz → 3 I/Q beams",
+            "from 2026-12-18T10:00:00.000000Z",
+        ],
+        "SigMF ci16",
     );
-    let (log, _) = run_fast(d.path(), &src);
-    assert_velocity(&log, 15, "SigMF ci16");
     // Either file of the pair names the recording too.
-    let meta = format!("sigmf:{}.sigmf-meta", base.display());
+    let meta = format!("{src}.sigmf-meta");
     tldv_ok(&["check", "--input", &meta]);
 }
 
@@ -256,24 +271,13 @@ fn spawn(dir: &Path, cfg: &str) -> Child {
         .spawn()
         .unwrap();
     let log = dir.join("out.log");
-    let t0 = Instant::now();
-    while std::fs::metadata(&log).map_or(0, |m| m.len()) == 0 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "gateway did not start"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_for_output(&log, Duration::from_secs(20));
     child
 }
 
 /// SIGTERM, and the gateway's stderr once it has exited 0.
 fn stop(dir: &Path, mut child: Child) -> String {
-    let ok = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(ok.success());
+    sigterm(&child);
     let t0 = Instant::now();
     let status = loop {
         if let Some(s) = child.try_wait().unwrap() {
@@ -387,15 +391,7 @@ fn an_exported_sigmf_recording_validates_and_reads_back_sample_exact_in_the_sigm
     let d = tempfile::tempdir().unwrap();
     let rec = d.path().join("s.tldvrec");
     let sc = repo_path("config/scenarios/straight.toml");
-    tldv_ok(&[
-        "simulate",
-        "--scenario",
-        sc.to_str().unwrap(),
-        "--out",
-        rec.to_str().unwrap(),
-        "--count",
-        "50",
-    ]);
+    simulate_to(&sc, &rec, &["--count", "50"]);
     let base = d.path().join("exp");
     tldv_ok(&[
         "export",

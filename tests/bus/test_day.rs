@@ -3,10 +3,10 @@
 //! `tldv-replay offline`; `TLDV_Time` against the system clock; a recorder writing to
 //! `/dev/full`; bad `--output` / `--record` values.
 
-use crate::common::{repo_path, tldv as run, TLDV};
+use crate::common::{assert_ok, repo_path, sigterm, tldv as run, wait_for_output, TLDV};
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use tldv::bus::candump::CandumpReader;
 use tldv::codec::Database;
 use tldv::signals::DEFAULT_DBC;
@@ -29,24 +29,23 @@ fn spawn(port: u16, extra: &[&str], first_log: &Path) -> Child {
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn gateway");
-    let t0 = Instant::now();
-    while std::fs::metadata(first_log).map_or(0, |m| m.len()) == 0 {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "gateway did not start"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_for_output(first_log, Duration::from_secs(20));
     child
+}
+
+/// [`spawn`] with its first output the candump log `log`, then `extra`.
+fn spawn_logging(port: u16, log: &Path, extra: &[&str]) -> Child {
+    let out = format!("log:{}", log.display());
+    spawn(
+        port,
+        &[&["--output", out.as_str()][..], extra].concat(),
+        log,
+    )
 }
 
 /// SIGTERM, then the output (exit 0 required).
 fn stop(child: Child) -> Output {
-    let ok = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .expect("kill");
-    assert!(ok.success());
+    sigterm(&child);
     let out = child.wait_with_output().expect("wait");
     assert!(
         out.status.success(),
@@ -68,33 +67,24 @@ fn drive(port: u16, s: &str) {
     let dir = tempfile::tempdir().unwrap();
     let sc = dir.path().join("slalom-light.toml");
     std::fs::write(&sc, light).unwrap();
-    let out = Command::new(TLDV)
-        .args(["simulate", "--scenario"])
-        .arg(&sc)
-        .args(["--udp", &format!("127.0.0.1:{port}"), "--duration", s])
-        .output()
-        .expect("simulate");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    simulate_udp(&sc, port, s);
 }
 
 /// The full slalom (1000 blocks/s of 1024 samples), as the test car's head sends it: the
 /// live-vs-offline comparison needs the filter fed as densely as in a car.
 fn drive_full(port: u16, s: &str) {
+    simulate_udp(&repo_path("config/scenarios/slalom.toml"), port, s);
+}
+
+/// `tldv simulate` of `scenario` over UDP to `127.0.0.1:PORT` for `s` seconds, in real time.
+fn simulate_udp(scenario: &Path, port: u16, s: &str) {
     let out = Command::new(TLDV)
         .args(["simulate", "--scenario"])
-        .arg(repo_path("config/scenarios/slalom.toml"))
+        .arg(scenario)
         .args(["--udp", &format!("127.0.0.1:{port}"), "--duration", s])
         .output()
         .expect("simulate");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out, "simulate");
 }
 
 /// Per cycle of a log: (candump time s, TimeUtc ms, Vx, Vy) of each `TLDV_Velocity` with
@@ -148,23 +138,17 @@ fn at(series: &[(f64, f64, f64, f64)], t: f64) -> Option<(f64, f64)> {
 #[test]
 fn two_outputs_agree_and_the_recording_replays_to_the_live_velocities() {
     let d = tempfile::tempdir().unwrap();
-    let (a, b, rec) = (
-        d.path().join("a.log"),
-        d.path().join("b.log"),
-        d.path().join("r.rec"),
-    );
+    let [a, b, rec] = ["a.log", "b.log", "r.rec"].map(|f| d.path().join(f));
     let port = free_port();
-    let child = spawn(
+    let child = spawn_logging(
         port,
+        &a,
         &[
-            "--output",
-            &format!("log:{}", a.display()),
             "--output",
             &format!("log:{}", b.display()),
             "--record",
             &rec.display().to_string(),
         ],
-        &a,
     );
     drive_full(port, "3");
     let out = stop(child);
@@ -238,16 +222,7 @@ fn recording_to_dev_full_loses_no_frame() {
     let d = tempfile::tempdir().unwrap();
     let a = d.path().join("a.log");
     let port = free_port();
-    let child = spawn(
-        port,
-        &[
-            "--output",
-            &format!("log:{}", a.display()),
-            "--record",
-            "/dev/full",
-        ],
-        &a,
-    );
+    let child = spawn_logging(port, &a, &["--record", "/dev/full"]);
     drive(port, "2");
     let out = stop(child);
     let err = String::from_utf8_lossy(&out.stderr);
@@ -408,11 +383,7 @@ fn ctl(sock: &Path, args: &[&str]) -> (bool, serde_json::Value) {
 fn ctl_resets_the_distance_and_answers_calibration_commands() {
     use std::os::unix::fs::PermissionsExt;
     let d = tempfile::tempdir().unwrap();
-    let (a, sock, state) = (
-        d.path().join("a.log"),
-        d.path().join("ctl"),
-        d.path().join("state.json"),
-    );
+    let [a, sock, state] = ["a.log", "ctl", "state.json"].map(|f| d.path().join(f));
     let port = free_port();
     let cfg = d.path().join("gw.toml");
     std::fs::write(

@@ -77,6 +77,25 @@ pub fn succeeded(what: &str, out: Output) -> Output {
     out
 }
 
+/// Waits until the gateway's output file `log` has bytes (it writes cyclic frames from the
+/// start: a non-empty file means it is up); fails the test after `limit`.
+pub fn wait_for_output(log: &std::path::Path, limit: std::time::Duration) {
+    let t0 = std::time::Instant::now();
+    while std::fs::metadata(log).map_or(0, |m| m.len()) == 0 {
+        assert!(t0.elapsed() < limit, "gateway did not start");
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+}
+
+/// Sends SIGTERM to `child` (`kill -TERM`), which must succeed.
+pub fn sigterm(child: &std::process::Child) {
+    let ok = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("kill");
+    assert!(ok.success());
+}
+
 /// Fails the test, showing `what` (the command) and its exit status and stderr, unless `out`
 /// exited 0.
 pub fn assert_ok(out: &Output, what: &str) {
@@ -182,6 +201,19 @@ pub fn read_frames(log: &std::path::Path) -> Vec<(f64, CanFrame)> {
         .collect()
 }
 
+/// `tldv simulate --scenario SCENARIO --out OUT` and `extra`; fails the test unless it
+/// succeeds.
+pub fn simulate_to(scenario: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> Output {
+    let head = [
+        "simulate",
+        "--scenario",
+        scenario.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    tldv_ok(&[&head[..], extra].concat())
+}
+
 /// `tldv simulate` of the scenario text `scenario` into `dir/s.tldvrec`, with the vehicle bus
 /// in `dir/s.log` (`--vehicle-log`); returns that log's path and the truth CSV's rows.
 pub fn simulate_with_vehicle_log(
@@ -192,15 +224,7 @@ pub fn simulate_with_vehicle_log(
     std::fs::write(&sc, scenario).unwrap();
     let rec = dir.join("s.tldvrec");
     let vlog = dir.join("s.log");
-    tldv_ok(&[
-        "simulate",
-        "--scenario",
-        sc.to_str().unwrap(),
-        "--out",
-        rec.to_str().unwrap(),
-        "--vehicle-log",
-        vlog.to_str().unwrap(),
-    ]);
+    simulate_to(&sc, &rec, &["--vehicle-log", vlog.to_str().unwrap()]);
     let truth = tldv::sim::truth::read_all(std::io::BufReader::new(
         std::fs::File::open(dir.join("s.tldvrec.truth.csv")).unwrap(),
     ))
