@@ -1081,8 +1081,12 @@ impl InputSetup {
 
 /// A [`super::raw::Sink`] whose results become events on `tx` (measurements, malformed
 /// inputs), and the future that forwards them; it ends when every sender is gone.
-fn forward(tx: Tx) -> (super::raw::Sink, impl Future<Output = ()> + Send) {
-    let (sink, mut from) = mpsc::channel(CHANNEL);
+fn forward(
+    tx: Tx,
+    recorder: Option<super::recorder::Recorder>,
+) -> (super::raw::Sink, impl Future<Output = ()> + Send) {
+    let (to, mut from) = mpsc::channel(CHANNEL);
+    let sink = super::raw::Sink { tx: to, recorder };
     let fwd = async move {
         while let Some(r) = from.recv().await {
             let ev = match r {
@@ -1197,8 +1201,13 @@ async fn run_raw_listener<L: Accept>(l: L, ctl: ListenCtl, format: RawFormat, fe
         format.describe(),
         ctl.what
     );
-    let Feed { pipeline, tx, .. } = feed;
-    let (sink, fwd) = forward(tx.clone());
+    let Feed {
+        pipeline,
+        tx,
+        recorder,
+        ..
+    } = feed;
+    let (sink, fwd) = forward(tx.clone(), recorder.clone());
     let serve = async move {
         let mut pipeline = Some(pipeline);
         loop {
@@ -1274,8 +1283,13 @@ pub fn start(
                 "listening for raw samples ({}) on udp://{addr}",
                 format.describe()
             );
-            let Feed { pipeline, tx, .. } = feed;
-            let (sink, fwd) = forward(tx);
+            let Feed {
+                pipeline,
+                tx,
+                recorder,
+                ..
+            } = feed;
+            let (sink, fwd) = forward(tx, recorder);
             let read = super::raw::read_udp(sock, what, format, pipeline, sink);
             inputs.spawn(
                 async move {
@@ -1294,10 +1308,15 @@ pub fn start(
             inputs.spawn(run_raw_listener(l, ctl, format, feed), beat);
         }
         (InputSource::Stdin, Some(format)) => {
-            let Feed { pipeline, tx, .. } = feed;
+            let Feed {
+                pipeline,
+                tx,
+                recorder,
+                ..
+            } = feed;
             inputs.spawn(
                 async move {
-                    let (sink, fwd) = forward(tx.clone());
+                    let (sink, fwd) = forward(tx.clone(), recorder.clone());
                     let read = async move {
                         let what = "raw stdin".to_string();
                         super::raw::read_stream(tokio::io::stdin(), what, format, pipeline, &sink)
@@ -1311,11 +1330,16 @@ pub fn start(
             );
         }
         (InputSource::Serial { path, baud }, _) => {
-            let Feed { tx, pipeline, .. } = feed;
+            let Feed {
+                tx,
+                pipeline,
+                recorder,
+                ..
+            } = feed;
             let port = super::serial::SerialInput::new(path.clone(), baud, setup.beams);
             inputs.spawn(
                 async move {
-                    let (sink, fwd) = forward(tx.clone());
+                    let (sink, fwd) = forward(tx.clone(), recorder.clone());
                     let (ran, ()) = tokio::join!(port.run(pipeline, sink), fwd);
                     if let Err(source) = ran {
                         let what = format!("serial:{}", path.display());

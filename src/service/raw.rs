@@ -27,7 +27,14 @@ use tokio::sync::mpsc;
 /// What a raw stream (or a serial port) hands its input task: a measurement, or why a block or
 /// a read failed (the input task makes these its events; kept apart so this file does not
 /// depend on `input.rs`, which starts it).
-pub(crate) type Sink = mpsc::Sender<Result<Measurement, SourceFault>>;
+#[derive(Clone)]
+pub(crate) struct Sink {
+    /// Where the results go.
+    pub(crate) tx: mpsc::Sender<Result<Measurement, SourceFault>>,
+    /// `--record`: every record made from a block (or a line), handed over before it is
+    /// processed, as the other inputs hand theirs.
+    pub(crate) recorder: Option<super::recorder::Recorder>,
+}
 
 /// Why a block of a raw stream (or a line of a serial port) gave no measurement: where, and
 /// the cause, kept.
@@ -83,13 +90,16 @@ impl Dsp {
                 while let Ok((k, block)) = rx.recv() {
                     let made = enc.encode(&block, k, &mut rec);
                     let _ = give_back.try_send(block);
+                    if let (Ok(()), Some(r)) = (&made, &tx.recorder) {
+                        r.record(&rec);
+                    }
                     let ev = match made {
                         Ok(()) => pipeline
                             .process(&rec)
                             .map_err(|e| SourceFault::new(format!("{what} block {k}"), e)),
                         Err(e) => Err(SourceFault::new(what.clone(), e)),
                     };
-                    if tx.blocking_send(ev).is_err() {
+                    if tx.tx.blocking_send(ev).is_err() {
                         break;
                     }
                 }
@@ -251,6 +261,7 @@ pub(crate) async fn read_stream<R: AsyncRead + Unpin>(
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
             Err(e) => {
                 let _ = tx
+                    .tx
                     .send(Err(SourceFault::new(format!("{what}: read"), e)))
                     .await;
                 break;
@@ -281,6 +292,7 @@ pub(crate) async fn read_udp(
             Ok(n) => cut.push(&buf[..n], &mut dsp),
             Err(e) => {
                 if tx
+                    .tx
                     .send(Err(SourceFault::new("udp receive".into(), e)))
                     .await
                     .is_err()

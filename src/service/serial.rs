@@ -80,6 +80,9 @@ impl SerialInput {
                 Ok(Line::Skip) => continue,
                 Ok(Line::Row { t_s, freqs_hz }) => {
                     let made = parser.record(t_s, &freqs_hz, &mut rec);
+                    if let (Ok(()), Some(r)) = (&made, &tx.recorder) {
+                        r.record(&rec);
+                    }
                     made.map_err(crate::gateway::pipeline::PipelineError::from)
                         .and_then(|()| pipeline.process(&rec))
                         .map_err(|e| {
@@ -94,7 +97,7 @@ impl SerialInput {
                     source: None,
                 }),
             };
-            if tx.send(ev).await.is_err() {
+            if tx.tx.send(ev).await.is_err() {
                 return Ok(());
             }
         }

@@ -42,11 +42,14 @@ fn without_wall_clock(frame: &str) -> std::borrow::Cow<'_, str> {
 
 /// `NAME LINES HASH` for one scenario's bus lines.
 fn fingerprint(name: &str) -> String {
-    let path = scenario_path(name);
+    // The scenario by its path relative to the repository (cargo runs the tests there): the
+    // input's text is in `TLDV_Quality.ConfigHash`, so an absolute path would make the lines
+    // depend on where the checkout is.
+    assert!(scenario_path(name).exists(), "no scenario {name}");
     let out = tldv_ok(&[
         "run",
         "--input",
-        &format!("sim:{}", path.display()),
+        &format!("sim:config/scenarios/{name}.toml"),
         "--pace",
         "fast",
     ]);
