@@ -360,6 +360,8 @@ impl Heartbeat {
 pub struct Inputs {
     tasks: JoinSet<()>,
     stop: watch::Sender<bool>,
+    /// Raw DSP threads cut loose by the stop (joined by [`Inputs::shutdown`]).
+    producers: super::raw::Producers,
 }
 
 impl Inputs {
@@ -367,6 +369,7 @@ impl Inputs {
         Inputs {
             tasks: JoinSet::new(),
             stop: watch::Sender::new(false),
+            producers: super::raw::Producers::default(),
         }
     }
 
@@ -385,7 +388,9 @@ impl Inputs {
     }
 
     /// Raise the stop signal and wait until every input task has ended (each ends at its
-    /// next await point, so this takes microseconds).
+    /// next await point, so this takes microseconds), then until the raw DSP threads the stop
+    /// cut loose have ended (each after the block in hand: at most 2 s are waited). Every
+    /// record made is with the recorder (`--record`) when this returns.
     pub async fn shutdown(mut self) {
         self.stop.send_replace(true);
         while let Some(r) = self.tasks.join_next().await {
@@ -395,6 +400,8 @@ impl Inputs {
                 }
             }
         }
+        let p = self.producers.clone();
+        let _ = tokio::task::spawn_blocking(move || p.join_all(Duration::from_secs(2))).await;
     }
 }
 
@@ -418,6 +425,8 @@ struct Feed {
     max_len: usize,
     /// `--record`: every record goes to the recorder first, as received (never blocks).
     recorder: Option<super::recorder::Recorder>,
+    /// Where raw DSP threads go when a stop cuts them loose (see [`Inputs::shutdown`]).
+    producers: super::raw::Producers,
 }
 
 impl Feed {
@@ -1084,9 +1093,14 @@ impl InputSetup {
 fn forward(
     tx: Tx,
     recorder: Option<super::recorder::Recorder>,
+    producers: super::raw::Producers,
 ) -> (super::raw::Sink, impl Future<Output = ()> + Send) {
     let (to, mut from) = mpsc::channel(CHANNEL);
-    let sink = super::raw::Sink { tx: to, recorder };
+    let sink = super::raw::Sink {
+        tx: to,
+        recorder,
+        producers,
+    };
     let fwd = async move {
         while let Some(r) = from.recv().await {
             let ev = match r {
@@ -1205,9 +1219,10 @@ async fn run_raw_listener<L: Accept>(l: L, ctl: ListenCtl, format: RawFormat, fe
         pipeline,
         tx,
         recorder,
+        producers,
         ..
     } = feed;
-    let (sink, fwd) = forward(tx.clone(), recorder.clone());
+    let (sink, fwd) = forward(tx.clone(), recorder.clone(), producers);
     let serve = async move {
         let mut pipeline = Some(pipeline);
         loop {
@@ -1260,6 +1275,7 @@ pub fn start(
         tx: tx.clone(),
         max_len: setup.max_record_bytes,
         recorder: setup.recorder.clone(),
+        producers: inputs.producers.clone(),
     };
     let listen = |what: String| ListenCtl {
         what,
@@ -1287,9 +1303,10 @@ pub fn start(
                 pipeline,
                 tx,
                 recorder,
+                producers,
                 ..
             } = feed;
-            let (sink, fwd) = forward(tx, recorder);
+            let (sink, fwd) = forward(tx, recorder, producers);
             let read = super::raw::read_udp(sock, what, format, pipeline, sink);
             inputs.spawn(
                 async move {
@@ -1312,11 +1329,12 @@ pub fn start(
                 pipeline,
                 tx,
                 recorder,
+                producers,
                 ..
             } = feed;
             inputs.spawn(
                 async move {
-                    let (sink, fwd) = forward(tx.clone(), recorder.clone());
+                    let (sink, fwd) = forward(tx.clone(), recorder.clone(), producers);
                     let read = async move {
                         let what = "raw stdin".to_string();
                         super::raw::read_stream(tokio::io::stdin(), what, format, pipeline, &sink)
@@ -1334,12 +1352,13 @@ pub fn start(
                 tx,
                 pipeline,
                 recorder,
+                producers,
                 ..
             } = feed;
             let port = super::serial::SerialInput::new(path.clone(), baud, setup.beams);
             inputs.spawn(
                 async move {
-                    let (sink, fwd) = forward(tx.clone(), recorder.clone());
+                    let (sink, fwd) = forward(tx.clone(), recorder.clone(), producers);
                     let (ran, ()) = tokio::join!(port.run(pipeline, sink), fwd);
                     if let Err(source) = ran {
                         let what = format!("serial:{}", path.display());

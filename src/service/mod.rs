@@ -229,6 +229,9 @@ pub async fn run_notified(
         &config, encoder, output, events, shutdown, notify, progress, extras,
     )
     .await;
+    // Shutdown order: the inputs first, with every DSP thread they started (all record
+    // producers then have ended and dropped their recorder handles), then the recorder,
+    // which writes what is queued, closes its files and logs its final counts.
     inputs.shutdown().await;
     if let Some(j) = recorder_join {
         j.finish(Duration::from_secs(2));
@@ -457,19 +460,9 @@ async fn service_loop(
     // (bounded: a reader that does not read must not hold up SIGTERM past 1 s).
     save_distance(&core, &mut state, state_file.as_deref());
     core.output.close(now(), Duration::from_millis(500))?;
-    if let Some(r) = &recorder {
-        let st = r.stats();
-        use std::sync::atomic::Ordering::Relaxed;
-        tracing::info!(
-            "recorder: {} records and {} vehicle frames in {} file(s); {} dropped (disk too \
-             slow), {} lost to write errors",
-            st.records.load(Relaxed),
-            st.frames.load(Relaxed),
-            st.files.load(Relaxed),
-            st.dropped.load(Relaxed),
-            st.failed.load(Relaxed)
-        );
-    }
+    // The recorder's own line comes once it has written the last record
+    // (`RecorderJoin::finish`, after the inputs and their DSP threads have ended).
+    drop(recorder);
     Ok(core.summary())
 }
 

@@ -19,7 +19,10 @@
 use crate::gateway::pipeline::Pipeline;
 use crate::gateway::tracker::Measurement;
 use crate::head::raw::{BlockCutter, BlockEncoder, RawFormat, Thinning};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncRead, AsyncReadExt};
 use tokio::sync::mpsc;
@@ -34,6 +37,45 @@ pub(crate) struct Sink {
     /// `--record`: every record made from a block (or a line), handed over before it is
     /// processed, as the other inputs hand theirs.
     pub(crate) recorder: Option<super::recorder::Recorder>,
+    /// Where a DSP thread goes when its stream is cut off by a stop, to be joined before the
+    /// recorder closes.
+    pub(crate) producers: Producers,
+}
+
+/// The DSP threads that a stop cut loose from their stream (its task was dropped while
+/// blocks were queued): the service joins them ([`Producers::join_all`]) after the input
+/// tasks have ended and before it closes the recorder, so every record a thread made reaches
+/// the recording and the recorder's count is final when it is logged.
+#[derive(Clone, Default)]
+pub(crate) struct Producers(Arc<Mutex<Vec<JoinHandle<Pipeline>>>>);
+
+impl std::fmt::Debug for Producers {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Producers")
+    }
+}
+
+impl Producers {
+    fn keep(&self, h: JoinHandle<Pipeline>) {
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).push(h);
+    }
+
+    /// Wait (blocking) at most `within` for every thread kept; one still running then is
+    /// warned about and left (it ends at its next block).
+    pub(crate) fn join_all(&self, within: Duration) {
+        let hs = std::mem::take(&mut *self.0.lock().unwrap_or_else(|e| e.into_inner()));
+        let deadline = Instant::now() + within;
+        for h in hs {
+            while !h.is_finished() && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            if h.is_finished() {
+                let _ = h.join();
+            } else {
+                tracing::warn!("a raw DSP thread did not end within {within:?} of the stop");
+            }
+        }
+    }
 }
 
 /// Why a block of a raw stream (or a line of a serial port) gave no measurement: where, and
@@ -61,12 +103,28 @@ impl SourceFault {
 /// The DSP thread of one raw stream: takes numbered blocks, makes them records, runs the
 /// pipeline, sends the measurements.
 pub(crate) struct Dsp {
-    to: SyncSender<(u64, Vec<u8>)>,
+    to: Option<SyncSender<(u64, Vec<u8>)>>,
     back: Receiver<Vec<u8>>,
     spare: Vec<Vec<u8>>,
     /// Blocks handed over and not yet given back (queued or being encoded).
     in_flight: usize,
-    handle: Option<std::thread::JoinHandle<Pipeline>>,
+    handle: Option<JoinHandle<Pipeline>>,
+    /// Set when the stream's task is dropped (a stop): the thread ends after the block in
+    /// hand instead of working through the queue.
+    cancel: Arc<AtomicBool>,
+    producers: Producers,
+}
+
+impl Drop for Dsp {
+    /// A stop dropped the stream's task before [`Dsp::finish`]: the thread is told to end and
+    /// handed to [`Producers`], which the service joins before it closes the recorder.
+    fn drop(&mut self) {
+        self.cancel.store(true, Ordering::Relaxed);
+        self.to = None;
+        if let Some(h) = self.handle.take() {
+            self.producers.keep(h);
+        }
+    }
 }
 
 impl Dsp {
@@ -82,12 +140,18 @@ impl Dsp {
         let depth = (QUEUE_BYTES / format.block_bytes().max(1)).clamp(1, MAX_QUEUE);
         let (to, rx) = sync_channel::<(u64, Vec<u8>)>(depth);
         let (give_back, back) = sync_channel::<Vec<u8>>(depth + 2);
+        let cancel = Arc::new(AtomicBool::new(false));
+        let stop = Arc::clone(&cancel);
+        let producers = tx.producers.clone();
         let handle = std::thread::Builder::new()
             .name("tldv-raw-dsp".into())
             .spawn(move || {
                 let mut enc = BlockEncoder::new(format);
                 let mut rec = Vec::new();
                 while let Ok((k, block)) = rx.recv() {
+                    if stop.load(Ordering::Relaxed) {
+                        break;
+                    }
                     let made = enc.encode(&block, k, &mut rec);
                     let _ = give_back.try_send(block);
                     if let (Ok(()), Some(r)) = (&made, &tx.recorder) {
@@ -106,11 +170,13 @@ impl Dsp {
                 pipeline
             })?;
         Ok(Dsp {
-            to,
+            to: Some(to),
             back,
             spare: Vec::new(),
             in_flight: 0,
             handle: Some(handle),
+            cancel,
+            producers,
         })
     }
 
@@ -124,7 +190,11 @@ impl Dsp {
         let mut buf = self.spare.pop().unwrap_or_default();
         buf.clear();
         buf.extend_from_slice(block);
-        match self.to.try_send((k, buf)) {
+        let Some(to) = &self.to else {
+            self.spare.push(buf);
+            return None;
+        };
+        match to.try_send((k, buf)) {
             Ok(()) => {
                 self.in_flight += 1;
                 Some(self.in_flight - 1)
@@ -137,10 +207,9 @@ impl Dsp {
     }
 
     /// Wait until every block handed over is processed; returns the pipeline.
-    pub(crate) async fn finish(self) -> Option<Pipeline> {
-        let Dsp { to, handle, .. } = self;
-        drop(to);
-        let h = handle?;
+    pub(crate) async fn finish(mut self) -> Option<Pipeline> {
+        self.to = None;
+        let h = self.handle.take()?;
         tokio::task::spawn_blocking(move || h.join().ok())
             .await
             .ok()
@@ -217,6 +286,11 @@ impl StreamCut {
 
     /// The summary line at the end of the stream.
     pub(crate) fn finish(&self) {
+        self.finish_with("", false);
+    }
+
+    /// [`StreamCut::finish`] with `more` appended (after `; `), a warning when `warn`.
+    fn finish_with(&self, more: &str, warn: bool) {
         let t = &self.thin;
         let line = format!(
             "{}: stream ended after {} blocks ({} bytes of a partial block left): {} processed, \
@@ -228,7 +302,12 @@ impl StreamCut {
             t.skipped,
             100.0 * t.skipped as f64 / t.offered.max(1) as f64
         );
-        if t.skipped > 0 {
+        let line = if more.is_empty() {
+            line
+        } else {
+            format!("{line}; {more}")
+        };
+        if t.skipped > 0 || warn {
             tracing::warn!("{line}");
         } else {
             tracing::info!("{line}");
@@ -268,12 +347,19 @@ pub(crate) async fn read_stream<R: AsyncRead + Unpin>(
             }
         }
     }
+    // The summary once the DSP has worked through its queue: "processed" blocks are then
+    // processed (their records made, recorded and measured).
+    let pipeline = dsp.finish().await;
     cut.finish();
-    dsp.finish().await
+    pipeline
 }
 
-/// Raw samples in UDP datagrams, concatenated in arrival order (a datagram lost on the way
-/// shifts the blocks: send whole blocks per datagram, or use TCP, where it matters).
+/// Raw samples in UDP datagrams, concatenated in arrival order. Raw datagrams carry no
+/// sequence numbers, so a datagram lost on the network cannot be seen: it shifts the blocks
+/// (send whole blocks per datagram, or use TCP, where it matters). What can be seen is
+/// counted and said in the end-of-run summary ([`UdpCount`]): datagrams the kernel dropped
+/// because this socket's buffer was full (`SO_RXQ_OVFL`, Linux), and datagrams whose length
+/// is not a whole number of sample frames (a lost one of those also misplaces the beams).
 pub(crate) async fn read_udp(
     sock: tokio::net::UdpSocket,
     what: String,
@@ -285,11 +371,39 @@ pub(crate) async fn read_udp(
         tracing::error!("{what}: cannot start the DSP thread");
         return;
     };
-    let mut cut = StreamCut::new(what, &format);
+    let overflow = count_kernel_drops(&sock);
+    if let Err(e) = &overflow {
+        tracing::warn!(
+            "{what}: the kernel's count of dropped datagrams (SO_RXQ_OVFL) is not available \
+             ({e}): datagrams dropped for a full socket buffer go unseen"
+        );
+    }
+    // Logged when the task ends (the stream has no end of its own: a stop drops it).
+    let mut end = UdpEnd {
+        cut: StreamCut::new(what.clone(), &format),
+        count: UdpCount::new(frame_bytes(&format), overflow.is_ok()),
+    };
     let mut buf = vec![0u8; 65_536];
+    let mut cmsg = nix::cmsg_space!(u32);
     loop {
-        match sock.recv(&mut buf).await {
-            Ok(n) => cut.push(&buf[..n], &mut dsp),
+        let got = sock
+            .async_io(tokio::io::Interest::READABLE, || {
+                recv_counted(&sock, &mut buf, &mut cmsg)
+            })
+            .await;
+        match got {
+            Ok((n, dropped)) => {
+                if end.count.datagram(n, dropped) {
+                    tracing::warn!(
+                        "{what}: a datagram of {n} bytes is not a whole number of {}-byte \
+                         sample frames: a lost datagram would misplace the beams, and raw \
+                         datagrams carry no sequence numbers to see it by (send whole blocks \
+                         per datagram, or use TCP); counted in the end summary",
+                        end.count.frame
+                    );
+                }
+                end.cut.push(&buf[..n], &mut dsp);
+            }
             Err(e) => {
                 if tx
                     .tx
@@ -301,5 +415,116 @@ pub(crate) async fn read_udp(
                 }
             }
         }
+    }
+}
+
+/// Bytes of one sample frame of `format` on the wire: one sample of every beam (interleaved),
+/// or one sample (planar, where a block's beams follow each other).
+fn frame_bytes(format: &RawFormat) -> usize {
+    match format.layout {
+        crate::head::raw::Layout::Interleaved => format.beams * format.sample.byte_len(),
+        crate::head::raw::Layout::Planar => format.sample.byte_len(),
+    }
+    .max(1)
+}
+
+/// Ask the kernel to attach its count of datagrams dropped on `sock` to every datagram.
+fn count_kernel_drops(sock: &tokio::net::UdpSocket) -> nix::Result<()> {
+    nix::sys::socket::setsockopt(sock, nix::sys::socket::sockopt::RxqOvfl, &1)
+}
+
+/// One datagram into `buf`: its length, and the kernel's drop count if it came with one.
+fn recv_counted(
+    sock: &tokio::net::UdpSocket,
+    buf: &mut [u8],
+    cmsg: &mut [u8],
+) -> std::io::Result<(usize, Option<u32>)> {
+    use nix::sys::socket::{recvmsg, ControlMessageOwned, MsgFlags};
+    use std::os::fd::AsRawFd;
+    let mut iov = [std::io::IoSliceMut::new(buf)];
+    let msg = recvmsg::<()>(sock.as_raw_fd(), &mut iov, Some(cmsg), MsgFlags::empty())
+        .map_err(std::io::Error::from)?;
+    let mut dropped = None;
+    if let Ok(cs) = msg.cmsgs() {
+        for c in cs {
+            if let ControlMessageOwned::RxqOvfl(d) = c {
+                dropped = Some(d);
+            }
+        }
+    }
+    Ok((msg.bytes, dropped))
+}
+
+/// What a raw UDP stream's datagrams showed, for the end-of-run summary.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) struct UdpCount {
+    /// Bytes of a sample frame.
+    pub(crate) frame: usize,
+    /// Datagrams received.
+    pub(crate) datagrams: u64,
+    /// Bytes received.
+    pub(crate) bytes: u64,
+    /// Datagrams whose length is not a whole number of frames.
+    pub(crate) unaligned: u64,
+    /// Datagrams the kernel dropped for a full socket buffer (its count since the socket was
+    /// made, the newest seen); `None` when the kernel does not say.
+    pub(crate) kernel_dropped: Option<u32>,
+}
+
+impl UdpCount {
+    /// Counts for frames of `frame` bytes; `kernel`: the kernel's drop count was asked for.
+    pub(crate) fn new(frame: usize, kernel: bool) -> Self {
+        UdpCount {
+            frame,
+            datagrams: 0,
+            bytes: 0,
+            unaligned: 0,
+            kernel_dropped: kernel.then_some(0),
+        }
+    }
+
+    /// A datagram of `n` bytes, with the kernel's drop count if attached; true the first
+    /// time a datagram is not a whole number of frames (to be said at once).
+    pub(crate) fn datagram(&mut self, n: usize, dropped: Option<u32>) -> bool {
+        self.datagrams += 1;
+        self.bytes += n as u64;
+        if let (Some(d), Some(k)) = (dropped, self.kernel_dropped.as_mut()) {
+            *k = (*k).max(d);
+        }
+        if n % self.frame != 0 {
+            self.unaligned += 1;
+            return self.unaligned == 1;
+        }
+        false
+    }
+
+    /// The summary's datagram part.
+    pub(crate) fn describe(&self) -> String {
+        let kernel = match self.kernel_dropped {
+            Some(k) => format!("{k} dropped by the kernel (socket buffer full)"),
+            None => "drops by the kernel not known".into(),
+        };
+        format!(
+            "{} datagrams ({} bytes) received, {kernel}, {} not a whole number of {}-byte \
+             sample frames; datagrams lost on the network cannot be seen (no sequence numbers)",
+            self.datagrams, self.bytes, self.unaligned, self.frame
+        )
+    }
+
+    /// Whether anything was seen lost or misaligned.
+    fn troubled(&self) -> bool {
+        self.unaligned > 0 || self.kernel_dropped.is_some_and(|k| k > 0)
+    }
+}
+
+/// A raw UDP stream's accounting, logged when its task ends (a stop drops it).
+struct UdpEnd {
+    cut: StreamCut,
+    count: UdpCount,
+}
+
+impl Drop for UdpEnd {
+    fn drop(&mut self) {
+        self.cut.finish_with(&self.count.describe(), self.count.troubled());
     }
 }

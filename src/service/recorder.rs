@@ -146,6 +146,7 @@ impl Recorder {
         let stats = Arc::new(RecorderStats::default());
         stats.files.store(1, Ordering::Relaxed);
         let s = Arc::clone(&stats);
+        let kept = Arc::clone(&stats);
         let handle = std::thread::Builder::new()
             .name("tldv-recorder".into())
             .spawn(move || writer(files, rx, spare_tx, &s))
@@ -157,7 +158,7 @@ impl Recorder {
                 stats,
                 warned_full: Arc::default(),
             },
-            RecorderJoin(Some(handle)),
+            RecorderJoin(Some(handle), kept),
         ))
     }
 
@@ -206,12 +207,17 @@ impl Recorder {
     }
 }
 
-/// The writer thread, joined (bounded) by [`RecorderJoin::finish`].
-pub struct RecorderJoin(Option<std::thread::JoinHandle<()>>);
+/// The writer thread, joined (bounded) by [`RecorderJoin::finish`], and its counters.
+pub struct RecorderJoin(Option<std::thread::JoinHandle<()>>, Arc<RecorderStats>);
 
 impl RecorderJoin {
-    /// Wait at most `within` for the writer to write what is queued and close its files;
-    /// all [`Recorder`] handles must have been dropped first.
+    /// Wait at most `within` for the writer to write what is queued and close its files
+    /// (it ends when the last [`Recorder`] handle is dropped: every producer must have ended
+    /// first), then log the final counts:
+    ///
+    /// ```text
+    /// INFO recorder: 1507 records and 0 vehicle frames in 1 file(s); 0 dropped (disk too slow), 0 lost to write errors
+    /// ```
     pub fn finish(mut self, within: Duration) {
         let Some(h) = self.0.take() else { return };
         let deadline = std::time::Instant::now() + within;
@@ -221,8 +227,21 @@ impl RecorderJoin {
         if h.is_finished() {
             let _ = h.join();
         } else {
-            tracing::warn!("recorder: the disk did not take the last records in time");
+            tracing::warn!(
+                "recorder: the disk did not take the last records in time (or a record \
+                 producer is still running): the counts below are not final"
+            );
         }
+        let st = &self.1;
+        tracing::info!(
+            "recorder: {} records and {} vehicle frames in {} file(s); {} dropped (disk too \
+             slow), {} lost to write errors",
+            st.records.load(Ordering::Relaxed),
+            st.frames.load(Ordering::Relaxed),
+            st.files.load(Ordering::Relaxed),
+            st.dropped.load(Ordering::Relaxed),
+            st.failed.load(Ordering::Relaxed)
+        );
     }
 }
 
