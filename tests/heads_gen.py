@@ -11,7 +11,10 @@ white noise, as
   raw-file OUT  ci16 big-endian, planar per block of 1024 (a DAQ's binary file)
   raw-tcp HOST:PORT  interleaved i16, 3 beams, sent over TCP as fast as loopback takes it
                 (or at its own rate with --realtime); prints the bytes and the seconds it took
+  raw-udp HOST:PORT  interleaved i16, 3 beams, in datagrams of --datagram bytes at its own
+                rate, then one datagram of 7 bytes (not a whole sample frame); prints what it sent
   serial DEV    Doppler lines (CSV form) written to a tty, with garbage lines in between
+  serial-pty LINK  Doppler lines on a pseudo-terminal, --phases of them with a replug between
   check-sigmf BASE OUT  validate a SigMF recording with the `sigmf` package and write its
                 samples (as read by the package, not scaled) to OUT as raw bytes
 
@@ -158,6 +161,31 @@ def raw_tcp(args):
     print(f"sent {len(pcm)} bytes in {dt:.3f} s ({len(pcm) / dt / 1e6:.1f} MB/s)")
 
 
+def raw_udp(args):
+    """Interleaved i16 of three beams in datagrams of --datagram bytes, paced at the stream's
+    rate, and last a 7-byte datagram (not a whole 6-byte sample frame)."""
+    n = int(args.fs * args.seconds)
+    t = np.arange(n) / args.fs
+    rng = np.random.default_rng(args.seed)
+    sigma = 10 ** (-args.snr_db / 20.0)
+    pcm = np.empty((n, 3), dtype="<i2")
+    for b, fb in enumerate(doppler(args.vx, args.vy)):
+        x = np.cos(2 * np.pi * fb * t + b) + sigma * rng.standard_normal(n)
+        pcm[:, b] = np.clip(np.round(x * 8000), -32768, 32767)
+    data = pcm.tobytes()
+    host, port = args.out.rsplit(":", 1)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    t0 = time.monotonic()
+    sent = 0
+    for i in range(0, len(data), args.datagram):
+        due = t0 + i / (args.fs * 3 * 2)
+        time.sleep(max(0.0, due - time.monotonic()))
+        sent += s.sendto(data[i : i + args.datagram], (host, int(port)))
+    time.sleep(0.05)
+    sent += s.sendto(b"\x01" * 7, (host, int(port)))
+    print(f"sent {sent} bytes in {len(range(0, len(data), args.datagram)) + 1} datagrams")
+
+
 def raw_file(args):
     """Raw ci16 big-endian samples in the planar layout (per block of 1024: all of beam 1,
     then beam 2, then beam 3) into a file: the other [input.raw] options than raw-tcp's."""
@@ -199,7 +227,7 @@ def serial_pty(args):
     f = doppler(args.vx, args.vy)
     rate = 200.0
     k = 0
-    for phase in range(2):
+    for phase in range(args.phases):
         master, slave = pty.openpty()
         name = os.ttyname(slave)
         if os.path.lexists(args.out):
@@ -224,7 +252,7 @@ def serial_pty(args):
         time.sleep(0.2)
         os.unlink(args.out)
         os.close(master)
-        if phase == 0:
+        if phase + 1 < args.phases:
             time.sleep(1.0)
     print(f"garbage {sum(1 for j in range(k) if j % 50 in (7, 21))}")
 
@@ -264,12 +292,15 @@ def main():
     p.add_argument("--seed", type=int, default=22)
     p.add_argument("--t0", type=float, default=0.0)
     p.add_argument("--realtime", action="store_true", help="raw-tcp: at the stream's own rate")
+    p.add_argument("--phases", type=int, default=2, help="serial-pty: plugged-in phases")
+    p.add_argument("--datagram", type=int, default=6000, help="raw-udp: bytes per datagram")
     args = p.parse_args()
     {
         "wav-real": wav_real,
         "wav-iq": wav_iq,
         "sigmf": sigmf_ci16,
         "raw-tcp": raw_tcp,
+        "raw-udp": raw_udp,
         "raw-file": raw_file,
         "serial": serial_lines,
         "serial-pty": serial_pty,

@@ -263,11 +263,13 @@ fn run_head(
     let paced = interactive();
     let finite = match &src {
         HeadSource::Udp(_) => false,
+        // A raw TCP stream is one connection: it ends when the sender closes it.
         HeadSource::Input(i) => matches!(
             i,
             crate::app::config::InputSource::Wav(_)
                 | crate::app::config::InputSource::Sigmf(_)
                 | crate::app::config::InputSource::File(_)
+                | crate::app::config::InputSource::Tcp(_)
         ),
         _ => true,
     };

@@ -10,8 +10,9 @@
 //! A header line (`t_s,…`) may come at any time (a processor that restarts prints it again)
 //! and is skipped; an empty cell is a beam without a valid measurement; a line with the wrong
 //! number of fields, a cell that is not a finite number, a negative or absurd time, or bytes
-//! that are not text is *garbage*: counted by the caller, never a stop. A line carries no SNR:
-//! the records say 0 dB. The port's I/O (opening, line speed, unplug and replug) is
+//! that are not text is *garbage*: counted by the caller, never a stop. A line carries no SNR
+//! (the protocol doc's CSV form has none): the records say so (flag bit 2, "no SNR"), and the
+//! bus sends `BeamNSnr` as not available. The port's I/O (opening, line speed, unplug and replug) is
 //! `crate::service::serial`'s.
 
 use crate::head::protocol::record::{encode_doppler, DopplerBeam, Meta};
@@ -125,7 +126,7 @@ impl LineParser {
         out.clear();
         let mut beams = [DopplerBeam {
             frequency_hz: 0.0,
-            snr_db: 0.0,
+            snr_db: f32::NAN,
             valid: false,
             sign_assumed: false,
         }; MAX_BEAMS];
@@ -181,5 +182,7 @@ mod tests {
         assert_eq!(v.header.timestamp_ns, 250_000_000);
         assert_eq!(v.doppler(1).map(|b| b.valid), Some(false));
         assert_eq!(v.doppler(2).map(|b| b.frequency_hz), Some(2e6));
+        // No SNR on the line: none in the record (not a fake 0 dB).
+        assert!(v.doppler(0).is_some_and(|b| b.snr_db.is_nan()));
     }
 }

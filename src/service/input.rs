@@ -1206,9 +1206,9 @@ async fn run_blocks(mut src: Box<dyn BlockSource>, mut feed: Feed) {
     feed.send(InputEvent::End).await;
 }
 
-/// A raw stream listener (TCP or Unix): one connection at a time (others wait in the
-/// backlog until it closes), each read to its end as a stream of its own (block numbers
-/// from 0).
+/// A raw stream listener (TCP or Unix): one connection at a time (another one while it is
+/// read is closed at once and counted as a rejected sender: "… is the head"), each read to
+/// its end as a stream of its own (block numbers from 0).
 async fn run_raw_listener<L: Accept>(l: L, ctl: ListenCtl, format: RawFormat, feed: Feed) {
     tracing::info!(
         "listening for raw samples ({}) on {}",
@@ -1251,7 +1251,36 @@ async fn run_raw_listener<L: Accept>(l: L, ctl: ListenCtl, format: RawFormat, fe
             };
             let what = format!("raw {} from {}", ctl.what, peer_name(peer));
             tracing::info!("{what}: connected");
-            pipeline = super::raw::read_stream(stream, what, format, p, &sink).await;
+            let read = super::raw::read_stream(stream, what, format, p, &sink);
+            tokio::pin!(read);
+            // One stream at a time: a connection while one is read is turned away at once
+            // (closed, logged and counted as a rejected sender), never queued behind it.
+            pipeline = loop {
+                tokio::select! {
+                    p = &mut read => break p,
+                    got = l.incoming() => {
+                        let (newcomer, from) = match got {
+                            Ok(c) => c,
+                            Err(source) => {
+                                let what = ctl.what.clone();
+                                let _ = tx
+                                    .send(InputEvent::Failed(InputError::Accept { what, source }))
+                                    .await;
+                                return;
+                            }
+                        };
+                        drop(newcomer);
+                        let why = if ctl.allows(from) {
+                            RejectReason::HeadConnected { head: peer }
+                        } else {
+                            RejectReason::Sender(Rejection::NotAllowed)
+                        };
+                        if tx.send(ctl.rejected(from, why)).await.is_err() {
+                            return;
+                        }
+                    }
+                }
+            };
             if tx.is_closed() {
                 return;
             }

@@ -19,7 +19,7 @@
 use crate::gateway::pipeline::Pipeline;
 use crate::gateway::tracker::Measurement;
 use crate::head::raw::{BlockCutter, BlockEncoder, RawFormat, Thinning};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -113,6 +113,8 @@ pub(crate) struct Dsp {
     /// hand instead of working through the queue.
     cancel: Arc<AtomicBool>,
     producers: Producers,
+    /// Blocks the thread has processed (made a record of and run through the pipeline).
+    done: Arc<AtomicU64>,
 }
 
 impl Drop for Dsp {
@@ -143,6 +145,8 @@ impl Dsp {
         let cancel = Arc::new(AtomicBool::new(false));
         let stop = Arc::clone(&cancel);
         let producers = tx.producers.clone();
+        let done = Arc::new(AtomicU64::new(0));
+        let counted = Arc::clone(&done);
         let handle = std::thread::Builder::new()
             .name("tldv-raw-dsp".into())
             .spawn(move || {
@@ -163,6 +167,7 @@ impl Dsp {
                             .map_err(|e| SourceFault::new(format!("{what} block {k}"), e)),
                         Err(e) => Err(SourceFault::new(what.clone(), e)),
                     };
+                    counted.fetch_add(1, Ordering::Relaxed);
                     if tx.tx.blocking_send(ev).is_err() {
                         break;
                     }
@@ -177,6 +182,7 @@ impl Dsp {
             handle: Some(handle),
             cancel,
             producers,
+            done,
         })
     }
 
@@ -284,21 +290,27 @@ impl StreamCut {
         }
     }
 
-    /// The summary line at the end of the stream.
-    pub(crate) fn finish(&self) {
-        self.finish_with("", false);
+    /// The summary line at the end of the stream, `processed` blocks processed by the DSP.
+    pub(crate) fn finish(&self, processed: u64) {
+        self.finish_with(processed, "", false);
     }
 
     /// [`StreamCut::finish`] with `more` appended (after `; `), a warning when `warn`.
-    fn finish_with(&self, more: &str, warn: bool) {
+    fn finish_with(&self, processed: u64, more: &str, warn: bool) {
         let t = &self.thin;
+        // Handed to the DSP but not processed: still queued when a stop cut the stream off.
+        let queued = (t.offered - t.skipped).saturating_sub(processed);
+        let queued = if queued > 0 {
+            format!(", {queued} queued at the stop (not processed)")
+        } else {
+            String::new()
+        };
         let line = format!(
-            "{}: stream ended after {} blocks ({} bytes of a partial block left): {} processed, \
-             {} skipped ({:.1} %)",
+            "{}: stream ended after {} blocks ({} bytes of a partial block left): {processed} \
+             processed, {} skipped ({:.1} %){queued}",
             self.what,
             self.cutter.blocks,
             self.cutter.partial(),
-            t.offered - t.skipped,
             t.skipped,
             100.0 * t.skipped as f64 / t.offered.max(1) as f64
         );
@@ -349,8 +361,9 @@ pub(crate) async fn read_stream<R: AsyncRead + Unpin>(
     }
     // The summary once the DSP has worked through its queue: "processed" blocks are then
     // processed (their records made, recorded and measured).
+    let done = Arc::clone(&dsp.done);
     let pipeline = dsp.finish().await;
-    cut.finish();
+    cut.finish(done.load(Ordering::Relaxed));
     pipeline
 }
 
@@ -382,6 +395,7 @@ pub(crate) async fn read_udp(
     let mut end = UdpEnd {
         cut: StreamCut::new(what.clone(), &format),
         count: UdpCount::new(frame_bytes(&format), overflow.is_ok()),
+        processed: Arc::clone(&dsp.done),
     };
     let mut buf = vec![0u8; 65_536];
     let mut cmsg = nix::cmsg_space!(u32);
@@ -521,10 +535,13 @@ impl UdpCount {
 struct UdpEnd {
     cut: StreamCut,
     count: UdpCount,
+    processed: Arc<AtomicU64>,
 }
 
 impl Drop for UdpEnd {
     fn drop(&mut self) {
-        self.cut.finish_with(&self.count.describe(), self.count.troubled());
+        let p = self.processed.load(Ordering::Relaxed);
+        self.cut
+            .finish_with(p, &self.count.describe(), self.count.troubled());
     }
 }

@@ -123,7 +123,8 @@ fn check_record(bytes: &[u8]) {
     );
     for b in 0..view.beam_count() + 1 {
         if let Some(d) = view.doppler(b) {
-            assert!(d.frequency_hz.is_finite() && d.snr_db.is_finite());
+            // NaN SNR: "no SNR" (flag bit 2); never infinite.
+            assert!(d.frequency_hz.is_finite() && !d.snr_db.is_infinite());
         }
         if let Some(s) = view.samples(b) {
             if let Some(it) = s.real() {

@@ -294,6 +294,221 @@ fn stop(dir: &Path, mut child: Child) -> String {
     err
 }
 
+/// `[input]` of raw interleaved i16, 3 beams at 10 MS/s in blocks of 1024 from `source`,
+/// frames to the candump log `log`.
+fn raw_i16_config(source: &str, log: &Path) -> String {
+    format!(
+        "[input]\nsource = \"{source}\"\nformat = \"raw\"\n\
+         [input.raw]\nfs_hz = 10e6\nblock = 1024\nsample = \"i16\"\nbeams = 3\n\
+         layout = \"interleaved\"\n[output]\ntarget = \"log:{}\"\n",
+        log.display()
+    )
+}
+
+/// Wait for the raw stream's end summary in `dir/err.txt` (logged once the DSP has worked
+/// through its queue), then [`stop`] the gateway: its stderr.
+fn stop_after_stream_end(dir: &Path, gw: Child) -> String {
+    let t0 = Instant::now();
+    while !std::fs::read_to_string(dir.join("err.txt"))
+        .unwrap()
+        .contains("stream ended")
+    {
+        assert!(t0.elapsed() < Duration::from_secs(30), "no end of stream");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // The last measurements are on their way to the service loop (two channel hops).
+    std::thread::sleep(Duration::from_millis(300));
+    stop(dir, gw)
+}
+
+/// The line of `text` holding `marker`.
+fn line_with<'a>(text: &'a str, marker: &str) -> &'a str {
+    text.lines()
+        .find(|l| l.contains(marker))
+        .unwrap_or_else(|| panic!("no {marker:?} in {text}"))
+}
+
+/// Records in the recording at `path`.
+fn records_in(path: &Path) -> u64 {
+    let f = std::fs::File::open(path).unwrap();
+    let mut r =
+        tldv::head::protocol::recording::RecordingReader::new(std::io::BufReader::new(f)).unwrap();
+    let mut n = 0;
+    while r.next_raw().unwrap().is_some() {
+        n += 1;
+    }
+    n
+}
+
+/// `--record`: the run recorded every measurement it processed — the gateway's own count
+/// (`done: N measurements`), the recorder's (`recorder: N records`) and the records in
+/// `dir/replay/s.tldvrec` agree with `want` — and `tldv-replay offline` of the recording with
+/// the run's config `cfg` gives the live run's velocities on the bus (`live`).
+///
+/// Tolerance: every valid velocity frame of both runs within [`TOL_MPS`] of the truth, and
+/// the two runs' mean vx and vy within 0.005 m/s (half a bus step) of each other. The replay
+/// processes the same records with the same DSP and solver, so the measurements are
+/// identical; only which of them the cycle filter has taken in at each send instant differs
+/// (the live loop's wall clock against the recorded receive times), and on these constant
+/// tones that moves the filter output by far less than the bus's 0.01 m/s step.
+fn recorded_and_replays_the_same(dir: &Path, err: &str, want: u64, cfg: &str, live: &Path) {
+    let done = line_with(err, "done: ");
+    assert_eq!(number_before(done, "measurements"), want, "{done}");
+    let rec_line = line_with(err, " vehicle frames in ");
+    assert_eq!(number_before(rec_line, "records"), want, "{rec_line}");
+    assert!(rec_line.contains("0 dropped (disk too slow), 0 lost"), "{rec_line}");
+    let replay = dir.join("replay");
+    assert_eq!(records_in(&replay.join("s.tldvrec")), want);
+    crate::common::replay_offline(&replay, cfg);
+    let replayed = replay.join("out.log");
+    let min = (want as usize / 40).max(5);
+    assert_velocity(live, min, "live");
+    assert_velocity(&replayed, min, "tldv-replay offline of the recording");
+    let mean = |log: &Path| {
+        let (v, _) = velocities(log);
+        let n = v.len() as f64;
+        (
+            v.iter().map(|x| x.0).sum::<f64>() / n,
+            v.iter().map(|x| x.1).sum::<f64>() / n,
+        )
+    };
+    let (a, b) = (mean(live), mean(&replayed));
+    assert!(
+        (a.0 - b.0).abs() <= 0.005 && (a.1 - b.1).abs() <= 0.005,
+        "live mean vx, vy {a:?}, replayed {b:?}"
+    );
+    eprintln!("live mean {a:?}, replayed {b:?}, {want} records");
+}
+
+/// `[record]` into `dir/replay/s.tldvrec` (the file name `replay_offline` reads).
+fn record_section(dir: &Path) -> String {
+    let replay = dir.join("replay");
+    std::fs::create_dir_all(&replay).unwrap();
+    format!(
+        "[record]\npath = \"{}\"\n",
+        replay.join("s.tldvrec").display()
+    )
+}
+
+#[test]
+fn record_on_a_raw_tcp_stream_keeps_every_processed_block_and_replays_to_the_same_velocities() {
+    let d = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let log = d.path().join("out.log");
+    let cfg = raw_i16_config(&format!("tcp://127.0.0.1:{port}"), &log);
+    let gw = spawn(d.path(), &format!("{cfg}{}", record_section(d.path())));
+    // 1 s at the digitizer's own rate (60 MB/s): the DSP takes an evenly spaced subset.
+    let sent = gen(&[
+        "raw-tcp",
+        &format!("127.0.0.1:{port}"),
+        "--seconds",
+        "1",
+        "--realtime",
+    ]);
+    assert!(sent.contains("sent 60000000 bytes"), "{sent}");
+    let err = stop_after_stream_end(d.path(), gw);
+    let end = line_with(&err, "stream ended");
+    let processed = number_before(end, "processed");
+    assert!(processed >= 100, "{end}");
+    recorded_and_replays_the_same(d.path(), &err, processed, &cfg, &log);
+}
+
+#[test]
+fn record_on_a_serial_port_keeps_every_line_and_replays_to_the_same_velocities() {
+    let d = tempfile::tempdir().unwrap();
+    let tty = d.path().join("ttyLDV");
+    let log = d.path().join("out.log");
+    let cfg = format!(
+        "[input]\nsource = \"serial:{}?baud=115200\"\n[output]\ntarget = \"log:{}\"\n",
+        tty.display(),
+        log.display()
+    );
+    let gw = spawn(d.path(), &format!("{cfg}{}", record_section(d.path())));
+    // 1 s of lines at 200 Hz, plugged in once.
+    gen(&[
+        "serial-pty",
+        tty.to_str().unwrap(),
+        "--seconds",
+        "1",
+        "--phases",
+        "1",
+    ]);
+    std::thread::sleep(Duration::from_millis(300));
+    let err = stop(d.path(), gw);
+    recorded_and_replays_the_same(d.path(), &err, 200, &cfg, &log);
+    // The lines carry no SNR: the bus says "not available" (the NA raw value), not 0 dB.
+    let db = Database::from_dbc_str(DEFAULT_DBC).unwrap();
+    let frames = read_frames(&log);
+    let page0 = frames
+        .iter()
+        .filter(|(_, f)| signal_value(&db, f, "InputAge").is_some())
+        .count();
+    assert!(page0 > 10, "{page0} quality page-0 frames");
+    for s in ["Beam1Snr", "Beam2Snr", "Beam3Snr"] {
+        assert!(
+            frames.iter().all(|(_, f)| signal_value(&db, f, s).is_none()),
+            "{s} is sent as a value"
+        );
+    }
+}
+
+#[test]
+fn raw_udp_counts_datagrams_kernel_drops_and_misaligned_ones_in_its_end_summary() {
+    let d = tempfile::tempdir().unwrap();
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .unwrap()
+        .port();
+    let log = d.path().join("out.log");
+    let gw = spawn(
+        d.path(),
+        &raw_i16_config(&format!("udp://127.0.0.1:{port}"), &log),
+    );
+    // 0.1 s at its own rate in datagrams of 6000 bytes (1000 sample frames), then 7 bytes.
+    let sent = gen(&[
+        "raw-udp",
+        &format!("127.0.0.1:{port}"),
+        "--seconds",
+        "0.1",
+        "--datagram",
+        "6000",
+    ]);
+    assert!(sent.contains("sent 6000007 bytes in 1001 datagrams"), "{sent}");
+    std::thread::sleep(Duration::from_millis(500));
+    let err = stop(d.path(), gw);
+    let misaligned = line_with(&err, "not a whole number of 6-byte sample frames: a lost");
+    assert!(misaligned.contains("a datagram of 7 bytes"), "{misaligned}");
+    // The summary, when the stop ends the stream.
+    let end = line_with(&err, "stream ended after");
+    let got = number_before(end, "datagrams");
+    let kernel = number_before(end, "dropped by the kernel");
+    // Loopback loses a datagram only where the kernel counts it (the socket's buffer full):
+    // every datagram sent is received or counted.
+    assert_eq!(got + kernel, 1001, "{end}");
+    assert_eq!(number_before(end, "not a whole number"), 1, "{end}");
+    let bytes: u64 = end
+        .split(" datagrams (")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no byte count in {end}"));
+    let blocks = bytes / 6144;
+    assert!(
+        end.contains(&format!(
+            "stream ended after {blocks} blocks ({} bytes",
+            bytes - blocks * 6144
+        )),
+        "{end}"
+    );
+    assert_eq!(
+        number_before(end, "processed") + number_before(end, "skipped"),
+        blocks,
+        "{end}"
+    );
+    assert!(end.contains("cannot be seen (no sequence numbers)"), "{end}");
+    eprintln!("{end}");
+}
+
 /// The number before `word` in `text` (`"353 processed"` → 353).
 fn number_before(text: &str, word: &str) -> u64 {
     let i = text
@@ -311,27 +526,12 @@ fn a_raw_i16_tcp_stream_of_5_s_at_10_msps_sent_flat_out_is_thinned_and_says_so_o
     let d = tempfile::tempdir().unwrap();
     let port = free_port();
     let log = d.path().join("out.log");
-    let cfg = format!(
-        "[input]\nsource = \"tcp://127.0.0.1:{port}\"\nformat = \"raw\"\n\
-         [input.raw]\nfs_hz = 10e6\nblock = 1024\nsample = \"i16\"\nbeams = 3\n\
-         layout = \"interleaved\"\n[output]\ntarget = \"log:{}\"\n",
-        log.display()
-    );
+    let cfg = raw_i16_config(&format!("tcp://127.0.0.1:{port}"), &log);
     let gw = spawn(d.path(), &cfg);
     // 300 MB: 5 s of three beams at 10 MS/s, as fast as loopback takes it.
     let sent = gen(&["raw-tcp", &format!("127.0.0.1:{port}"), "--seconds", "5"]);
     assert!(sent.contains("sent 300000000 bytes"), "{sent}");
-    // The summary line comes when the stream ends; give the DSP thread time to finish.
-    let t0 = Instant::now();
-    while !std::fs::read_to_string(d.path().join("err.txt"))
-        .unwrap()
-        .contains("stream ended")
-    {
-        assert!(t0.elapsed() < Duration::from_secs(30), "no end of stream");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    std::thread::sleep(Duration::from_millis(300));
-    let err = stop(d.path(), gw);
+    let err = stop_after_stream_end(d.path(), gw);
     let end = err.lines().find(|l| l.contains("stream ended")).unwrap();
     // Every block accounted for: 5 s × 10 MS/s / 1024 = 48828 whole blocks (768 bytes of a
     // 49th left over), each processed or skipped.
@@ -432,4 +632,189 @@ fn an_exported_sigmf_recording_validates_and_reads_back_sample_exact_in_the_sigm
     assert_eq!(notes.len(), 50);
     assert_eq!(notes[3]["core:sample_start"], 3 * 1024);
     assert!(notes[3]["tldv:doppler_hz"][1].as_f64().unwrap() > 1e6);
+}
+
+/// `tldv monitor ARGS` without a terminal (the view as text: once at the end of a finite
+/// source, every second for a live one) while `feed` runs: its stdout once that shows every
+/// one of `want` (the test fails after 20 s). `ends`: the source is finite, and the monitor
+/// must exit 0 by itself (within 10 s); otherwise it is killed.
+fn monitor_while(args: &[&str], feed: impl FnOnce(), want: &[&str], ends: bool) -> String {
+    use std::io::Read;
+    use std::sync::{Arc, Mutex};
+    let mut child = Command::new(TLDV)
+        .arg("monitor")
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let text = Arc::new(Mutex::new(String::new()));
+    let mut out = child.stdout.take().unwrap();
+    let t = Arc::clone(&text);
+    let reader = std::thread::spawn(move || {
+        let mut buf = [0u8; 4096];
+        while let Ok(n) = out.read(&mut buf) {
+            if n == 0 {
+                break;
+            }
+            t.lock().unwrap().push_str(&String::from_utf8_lossy(&buf[..n]));
+        }
+    });
+    feed();
+    let t0 = Instant::now();
+    let shows = || {
+        let s = text.lock().unwrap();
+        want.iter().all(|w| s.contains(w))
+    };
+    let mut exited = None;
+    while !shows() && exited.is_none() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "monitor {args:?} never showed {want:?}:\n{}",
+            text.lock().unwrap()
+        );
+        exited = child.try_wait().unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    if ends {
+        let t1 = Instant::now();
+        while exited.is_none() && t1.elapsed() < Duration::from_secs(10) {
+            std::thread::sleep(Duration::from_millis(20));
+            exited = child.try_wait().unwrap();
+        }
+    }
+    if exited.is_none() {
+        // A live source (or a monitor that did not end): stop the one this test started.
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+    reader.join().unwrap();
+    let s = text.lock().unwrap().clone();
+    assert!(shows(), "monitor {args:?} did not show {want:?}:\n{s}");
+    if ends {
+        assert!(
+            exited.is_some_and(|e| e.success()),
+            "monitor {args:?} did not end with its source ({exited:?}):\n{s}"
+        );
+    }
+    s
+}
+
+#[test]
+fn monitor_shows_serial_lines_live_without_a_fake_snr() {
+    let d = tempfile::tempdir().unwrap();
+    let tty = d.path().join("ttyLDV");
+    let head = format!("serial:{}?baud=115200", tty.display());
+    let s = monitor_while(
+        &["--head", &head],
+        || {
+            gen(&[
+                "serial-pty",
+                tty.to_str().unwrap(),
+                "--seconds",
+                "1",
+                "--phases",
+                "1",
+            ]);
+        },
+        // The lines' Doppler of beam 2 (+1.832 MHz), no SNR (a dash, not 0 dB); the garbage
+        // lines (2 in every 50: 8 beside the 200 rows) counted as bad.
+        &[
+            "Beam 2 · peak 1.83",
+            "SNR —",
+            "Doppler record: no spectrum",
+            "208 records (8 bad)",
+        ],
+        false,
+    );
+    assert!(!s.contains("SNR 0.0 dB"), "{s}");
+}
+
+#[test]
+fn monitor_shows_a_raw_tcp_stream_and_ends_with_it() {
+    let d = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let cfg = d.path().join("raw.toml");
+    std::fs::write(
+        &cfg,
+        raw_i16_config("tcp://127.0.0.1:1", &d.path().join("unused.log")),
+    )
+    .unwrap();
+    let head = format!("tcp://127.0.0.1:{port}");
+    monitor_while(
+        &["--head", &head, "--config", cfg.to_str().unwrap()],
+        || {
+            // 0.05 s flat out: 3 MB, 488 whole blocks of 3 × 1024 i16 (and 1728 bytes over).
+            gen(&["raw-tcp", &format!("127.0.0.1:{port}"), "--seconds", "0.05"]);
+        },
+        &["Beam 2 · peak 1.83", "488 records (0 bad)", "end of input"],
+        true,
+    );
+}
+
+#[test]
+fn check_on_a_serial_port_says_the_line_format_and_speed_in_words() {
+    let out = tldv_ok(&["check", "--input", "serial:/dev/ttyLDV0?baud=230400"]);
+    let s = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        s.contains("input    serial:/dev/ttyLDV0?baud=230400 (pace realtime)")
+            && s.contains("Doppler lines t_s,f1_hz…f3_hz at 230400 baud, 8N1 (no SNR on the line)"),
+        "{s}"
+    );
+    // Words, not Rust's Debug forms of the config.
+    for debug in ["Serial {", "path:", "baud:", "Some(", "PathBuf"] {
+        assert!(!s.contains(debug), "{debug:?} in:\n{s}");
+    }
+}
+
+#[test]
+fn a_second_raw_tcp_connection_while_one_streams_is_refused_and_counted() {
+    use std::io::Read;
+    let d = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let log = d.path().join("out.log");
+    let gw = spawn(
+        d.path(),
+        &raw_i16_config(&format!("tcp://127.0.0.1:{port}"), &log),
+    );
+    let addr = format!("127.0.0.1:{port}");
+    let first = {
+        let addr = addr.clone();
+        std::thread::spawn(move || gen(&["raw-tcp", &addr, "--seconds", "1", "--realtime"]))
+    };
+    let t0 = Instant::now();
+    while !std::fs::read_to_string(d.path().join("err.txt"))
+        .unwrap()
+        .contains(": connected")
+    {
+        assert!(t0.elapsed() < Duration::from_secs(30), "the stream never connected");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // A second sender while the first streams: closed by the gateway at once (not left
+    // waiting in the backlog for the first to end, 1 s from now).
+    let mut second = std::net::TcpStream::connect(&addr).unwrap();
+    second
+        .set_read_timeout(Some(Duration::from_millis(700)))
+        .unwrap();
+    let t1 = Instant::now();
+    let got = second.read(&mut [0u8; 16]);
+    assert!(
+        matches!(got, Ok(0)) || got.as_ref().is_err_and(|e| e.kind() == std::io::ErrorKind::ConnectionReset),
+        "the second connection was not closed: {got:?} after {:?}",
+        t1.elapsed()
+    );
+    let me = second.local_addr().unwrap();
+    let sent = first.join().unwrap();
+    assert!(sent.contains("sent 60000000 bytes"), "{sent}");
+    let err = stop_after_stream_end(d.path(), gw);
+    let refused = line_with(&err, "rejected input (1 so far");
+    assert!(
+        refused.contains(&format!("connection from {me}: 127.0.0.1:")) && refused.contains("is the head"),
+        "{refused}"
+    );
+    // The first stream went on to its end: 1 s at 10 MS/s is 9765 whole blocks.
+    let end = line_with(&err, "stream ended");
+    assert!(end.contains("stream ended after 9765 blocks"), "{end}");
+    assert_eq!(last_counter(&log, "RejectedSenders"), Some(1.0));
 }

@@ -254,6 +254,40 @@ fn wrong_counts_and_codes() {
     assert_eq!(decode(&b), Err(ProtocolError::BadSampleCount(0)));
 }
 
+/// A source that gives no SNR (serial lines): a NaN SNR is written as flag bit 2 with the
+/// field 0, reads back NaN, and re-encodes to the same bytes; the flag with a non-zero field,
+/// and a NaN in the field without the flag, are refused.
+#[test]
+fn no_snr_is_flag_bit_2_and_reads_back_nan() {
+    let mut beams = beams3();
+    beams[1].snr_db = f32::NAN;
+    let mut b = Vec::new();
+    encode_doppler(&meta(1024), &beams, &mut b).unwrap();
+    let at = HEADER_LEN + DOPPLER_BEAM_LEN; // beam 2
+    assert_eq!(b[at + 12] & 0x04, 0x04);
+    assert_eq!(&b[at + 8..at + 12], &[0, 0, 0, 0]);
+    let v = decode(&b).unwrap();
+    assert!(v.doppler(1).unwrap().snr_db.is_nan());
+    assert_eq!(v.doppler(0).unwrap().snr_db, beams3()[0].snr_db);
+    let mut again = Vec::new();
+    v.encode_into(&mut again);
+    assert_eq!(again, b);
+
+    let mut bad = b.clone();
+    bad[at + 8..at + 12].copy_from_slice(&5.0f32.to_le_bytes());
+    fix_crc(&mut bad);
+    assert!(matches!(decode(&bad), Err(ProtocolError::Reserved { .. })));
+    let mut bad = doppler_bytes();
+    bad[at + 8..at + 12].copy_from_slice(&f32::NAN.to_le_bytes());
+    fix_crc(&mut bad);
+    assert!(matches!(
+        decode(&bad),
+        Err(ProtocolError::NonFiniteSnr { beam: 2, .. })
+    ));
+    beams[1].snr_db = f32::INFINITY;
+    assert!(encode_doppler(&meta(1024), &beams, &mut Vec::new()).is_err());
+}
+
 #[test]
 fn nan_doppler_snr_and_samples_are_rejected() {
     let mut b = doppler_bytes();

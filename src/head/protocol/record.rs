@@ -21,7 +21,8 @@
 //! ```
 //!
 //! Doppler payload: per beam 16 bytes — `f64` frequency (Hz, signed), `f32` SNR (dB),
-//! `u8` flags (bit 0 valid, bit 1 sign assumed), 3 zero bytes. Sample payload: beam-major,
+//! `u8` flags (bit 0 valid, bit 1 sign assumed, bit 2 no SNR: the source measured none, the
+//! SNR field is 0 and reads as NaN), 3 zero bytes. Sample payload: beam-major,
 //! beam 1's N samples, then beam 2's, …; complex samples are I then Q.
 
 use super::{ProtocolError, CRC_LEN, HEADER_LEN, MAGIC, MAX_BEAMS, MAX_N, MAX_RECORD_LEN, VERSION};
@@ -41,6 +42,9 @@ pub const DOPPLER_BEAM_LEN: usize = 16;
 pub(crate) const FLAG_VALID: u8 = 0x01;
 /// Flag bit: the frequency's sign was assumed (real unsigned sampling), not measured.
 pub(crate) const FLAG_SIGN_ASSUMED: u8 = 0x02;
+/// Flag bit: the source gives no SNR (e.g. an LDV processor's serial lines); the SNR field
+/// is 0 on the wire and [`DopplerBeam::snr_db`] is NaN ("not available" on the bus).
+pub(crate) const FLAG_NO_SNR: u8 = 0x04;
 
 /// What a record carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -183,7 +187,8 @@ pub struct Meta {
 pub struct DopplerBeam {
     /// Signed Doppler frequency, Hz (finite; 0 by convention when invalid).
     pub frequency_hz: f64,
-    /// Signal-to-noise ratio, dB (finite).
+    /// Signal-to-noise ratio, dB: finite, or NaN when the source gives none (flag bit 2 on
+    /// the wire, "not available" on the bus).
     pub snr_db: f32,
     /// Whether the frequency is a measurement to trust.
     pub valid: bool,
@@ -422,7 +427,8 @@ fn check_doppler_beam(beam: usize, d: &DopplerBeam) -> Result<(), ProtocolError>
             value: d.frequency_hz,
         });
     }
-    if !d.snr_db.is_finite() {
+    // NaN: no SNR (flag bit 2); an infinite one is an error.
+    if d.snr_db.is_infinite() {
         return Err(ProtocolError::NonFiniteSnr {
             beam,
             value: d.snr_db,
@@ -437,10 +443,24 @@ impl<'a> RecordView<'a> {
             RecordKind::Doppler => {
                 for (i, chunk) in self.payload.chunks_exact(DOPPLER_BEAM_LEN).enumerate() {
                     let flags = chunk[12];
-                    if flags & !(FLAG_VALID | FLAG_SIGN_ASSUMED) != 0 {
+                    if flags & !(FLAG_VALID | FLAG_SIGN_ASSUMED | FLAG_NO_SNR) != 0 {
                         return Err(ProtocolError::Reserved {
-                            what: "Doppler flag bits 2..8",
+                            what: "Doppler flag bits 3..8",
                             value: u64::from(flags),
+                        });
+                    }
+                    let stored = rd_f32(chunk, 8);
+                    if flags & FLAG_NO_SNR != 0 {
+                        if stored.to_bits() != 0 {
+                            return Err(ProtocolError::Reserved {
+                                what: "Doppler SNR field with flag bit 2 (no SNR): must be 0",
+                                value: u64::from(stored.to_bits()),
+                            });
+                        }
+                    } else if !stored.is_finite() {
+                        return Err(ProtocolError::NonFiniteSnr {
+                            beam: i + 1,
+                            value: stored,
                         });
                     }
                     if chunk[13..16] != [0, 0, 0] {
@@ -542,7 +562,11 @@ impl<'a> RecordView<'a> {
 fn doppler_from(chunk: &[u8]) -> DopplerBeam {
     DopplerBeam {
         frequency_hz: rd_f64(chunk, 0),
-        snr_db: rd_f32(chunk, 8),
+        snr_db: if chunk[12] & FLAG_NO_SNR != 0 {
+            f32::NAN
+        } else {
+            rd_f32(chunk, 8)
+        },
         valid: chunk[12] & FLAG_VALID != 0,
         sign_assumed: chunk[12] & FLAG_SIGN_ASSUMED != 0,
     }
@@ -647,7 +671,10 @@ fn beam_count_u8(beams: usize) -> Result<u8, ProtocolError> {
 
 /// Append a Doppler record of `beams` to `out`; returns the record's length.
 ///
-/// Errors (nothing is appended then): beam count out of range, non-finite frequency or SNR,
+/// A NaN SNR is written as "no SNR" (flag bit 2, the field 0).
+///
+/// Errors (nothing is appended then): beam count out of range, non-finite frequency, infinite
+/// SNR,
 /// bad sample rate, `meta.n` (the block length) outside 1 ..= 2²⁰.
 pub fn encode_doppler(
     meta: &Meta,
@@ -673,9 +700,12 @@ pub fn encode_doppler(
     );
     for d in beams {
         out.extend_from_slice(&d.frequency_hz.to_le_bytes());
-        out.extend_from_slice(&d.snr_db.to_le_bytes());
+        let no_snr = d.snr_db.is_nan();
+        let snr = if no_snr { 0.0f32 } else { d.snr_db };
+        out.extend_from_slice(&snr.to_le_bytes());
         let flags = (if d.valid { FLAG_VALID } else { 0 })
-            | (if d.sign_assumed { FLAG_SIGN_ASSUMED } else { 0 });
+            | (if d.sign_assumed { FLAG_SIGN_ASSUMED } else { 0 })
+            | (if no_snr { FLAG_NO_SNR } else { 0 });
         out.extend_from_slice(&[flags, 0, 0, 0]);
     }
     finish_crc(out, start);

@@ -252,7 +252,8 @@ impl HeadAnalyser {
                     spectrum_db: Vec::new(),
                     span_hz: (0.0, 0.0),
                     peak_hz: b.valid.then_some(b.frequency_hz),
-                    snr_db: Some(f64::from(b.snr_db)),
+                    // NaN: the source gives none (serial lines).
+                    snr_db: b.snr_db.is_finite().then_some(f64::from(b.snr_db)),
                     line_width_hz: None,
                 });
             }
