@@ -11,8 +11,9 @@ white noise, as
   raw-file OUT  ci16 big-endian, planar per block of 1024 (a DAQ's binary file)
   raw-tcp HOST:PORT  interleaved i16, 3 beams, sent over TCP as fast as loopback takes it
                 (or at its own rate with --realtime); prints the bytes and the seconds it took
-  raw-udp HOST:PORT  interleaved i16, 3 beams, in datagrams of --datagram bytes at its own
-                rate, then one datagram of 7 bytes (not a whole sample frame); prints what it sent
+  raw-udp HOST:PORT  interleaved i16, 3 beams, in datagrams of --datagram bytes as fast as
+                it can (at its own rate with --realtime), then one datagram of 7 bytes (not a
+                whole sample frame); prints what it sent
   serial DEV    Doppler lines (CSV form) written to a tty, with garbage lines in between
   serial-pty LINK  Doppler lines on a pseudo-terminal, --phases of them with a replug between
   check-sigmf BASE OUT  validate a SigMF recording with the `sigmf` package and write its
@@ -162,8 +163,8 @@ def raw_tcp(args):
 
 
 def raw_udp(args):
-    """Interleaved i16 of three beams in datagrams of --datagram bytes, paced at the stream's
-    rate, and last a 7-byte datagram (not a whole 6-byte sample frame)."""
+    """Interleaved i16 of three beams in datagrams of --datagram bytes, flat out (or paced at
+    the stream's rate), and last a 7-byte datagram (not a whole 6-byte sample frame)."""
     n = int(args.fs * args.seconds)
     t = np.arange(n) / args.fs
     rng = np.random.default_rng(args.seed)
@@ -178,10 +179,12 @@ def raw_udp(args):
     t0 = time.monotonic()
     sent = 0
     for i in range(0, len(data), args.datagram):
-        due = t0 + i / (args.fs * 3 * 2)
-        time.sleep(max(0.0, due - time.monotonic()))
+        if args.realtime:
+            due = t0 + i / (args.fs * 3 * 2)
+            time.sleep(max(0.0, due - time.monotonic()))
         sent += s.sendto(data[i : i + args.datagram], (host, int(port)))
-    time.sleep(0.05)
+    # Time for the gateway to empty its socket buffer, so the last one is not dropped there.
+    time.sleep(0.3)
     sent += s.sendto(b"\x01" * 7, (host, int(port)))
     print(f"sent {sent} bytes in {len(range(0, len(data), args.datagram)) + 1} datagrams")
 
@@ -291,7 +294,7 @@ def main():
     p.add_argument("--snr-db", type=float, default=10.0)
     p.add_argument("--seed", type=int, default=22)
     p.add_argument("--t0", type=float, default=0.0)
-    p.add_argument("--realtime", action="store_true", help="raw-tcp: at the stream's own rate")
+    p.add_argument("--realtime", action="store_true", help="raw-tcp, raw-udp: at the stream's own rate")
     p.add_argument("--phases", type=int, default=2, help="serial-pty: plugged-in phases")
     p.add_argument("--datagram", type=int, default=6000, help="raw-udp: bytes per datagram")
     args = p.parse_args()

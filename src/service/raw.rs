@@ -505,7 +505,7 @@ impl UdpCount {
         if let (Some(d), Some(k)) = (dropped, self.kernel_dropped.as_mut()) {
             *k = (*k).max(d);
         }
-        if n % self.frame != 0 {
+        if !n.is_multiple_of(self.frame) {
             self.unaligned += 1;
             return self.unaligned == 1;
         }

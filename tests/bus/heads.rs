@@ -356,7 +356,10 @@ fn recorded_and_replays_the_same(dir: &Path, err: &str, want: u64, cfg: &str, li
     assert_eq!(number_before(done, "measurements"), want, "{done}");
     let rec_line = line_with(err, " vehicle frames in ");
     assert_eq!(number_before(rec_line, "records"), want, "{rec_line}");
-    assert!(rec_line.contains("0 dropped (disk too slow), 0 lost"), "{rec_line}");
+    assert!(
+        rec_line.contains("0 dropped (disk too slow), 0 lost"),
+        "{rec_line}"
+    );
     let replay = dir.join("replay");
     assert_eq!(records_in(&replay.join("s.tldvrec")), want);
     crate::common::replay_offline(&replay, cfg);
@@ -446,7 +449,9 @@ fn record_on_a_serial_port_keeps_every_line_and_replays_to_the_same_velocities()
     assert!(page0 > 10, "{page0} quality page-0 frames");
     for s in ["Beam1Snr", "Beam2Snr", "Beam3Snr"] {
         assert!(
-            frames.iter().all(|(_, f)| signal_value(&db, f, s).is_none()),
+            frames
+                .iter()
+                .all(|(_, f)| signal_value(&db, f, s).is_none()),
             "{s} is sent as a value"
         );
     }
@@ -464,16 +469,21 @@ fn raw_udp_counts_datagrams_kernel_drops_and_misaligned_ones_in_its_end_summary(
         d.path(),
         &raw_i16_config(&format!("udp://127.0.0.1:{port}"), &log),
     );
-    // 0.1 s at its own rate in datagrams of 6000 bytes (1000 sample frames), then 7 bytes.
+    // 0.5 s of samples sent as fast as Python can in datagrams of 6000 bytes (1000 sample
+    // frames; faster than the gateway reads, on this machine the kernel drops some), then
+    // 7 bytes.
     let sent = gen(&[
         "raw-udp",
         &format!("127.0.0.1:{port}"),
         "--seconds",
-        "0.1",
+        "0.5",
         "--datagram",
         "6000",
     ]);
-    assert!(sent.contains("sent 6000007 bytes in 1001 datagrams"), "{sent}");
+    assert!(
+        sent.contains("sent 30000007 bytes in 5001 datagrams"),
+        "{sent}"
+    );
     std::thread::sleep(Duration::from_millis(500));
     let err = stop(d.path(), gw);
     let misaligned = line_with(&err, "not a whole number of 6-byte sample frames: a lost");
@@ -484,7 +494,7 @@ fn raw_udp_counts_datagrams_kernel_drops_and_misaligned_ones_in_its_end_summary(
     let kernel = number_before(end, "dropped by the kernel");
     // Loopback loses a datagram only where the kernel counts it (the socket's buffer full):
     // every datagram sent is received or counted.
-    assert_eq!(got + kernel, 1001, "{end}");
+    assert_eq!(got + kernel, 5001, "{end}");
     assert_eq!(number_before(end, "not a whole number"), 1, "{end}");
     let bytes: u64 = end
         .split(" datagrams (")
@@ -505,7 +515,10 @@ fn raw_udp_counts_datagrams_kernel_drops_and_misaligned_ones_in_its_end_summary(
         blocks,
         "{end}"
     );
-    assert!(end.contains("cannot be seen (no sequence numbers)"), "{end}");
+    assert!(
+        end.contains("cannot be seen (no sequence numbers)"),
+        "{end}"
+    );
     eprintln!("{end}");
 }
 
@@ -634,6 +647,16 @@ fn an_exported_sigmf_recording_validates_and_reads_back_sample_exact_in_the_sigm
     assert!(notes[3]["tldv:doppler_hz"][1].as_f64().unwrap() > 1e6);
 }
 
+/// A child process killed (if still running) and waited for when dropped.
+struct Reaped(Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 /// `tldv monitor ARGS` without a terminal (the view as text: once at the end of a finite
 /// source, every second for a live one) while `feed` runs: its stdout once that shows every
 /// one of `want` (the test fails after 20 s). `ends`: the source is finite, and the monitor
@@ -641,16 +664,19 @@ fn an_exported_sigmf_recording_validates_and_reads_back_sample_exact_in_the_sigm
 fn monitor_while(args: &[&str], feed: impl FnOnce(), want: &[&str], ends: bool) -> String {
     use std::io::Read;
     use std::sync::{Arc, Mutex};
-    let mut child = Command::new(TLDV)
-        .arg("monitor")
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    // Killed and waited for on every way out (a panic in `feed` too).
+    let mut child = Reaped(
+        Command::new(TLDV)
+            .arg("monitor")
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
     let text = Arc::new(Mutex::new(String::new()));
-    let mut out = child.stdout.take().unwrap();
+    let mut out = child.0.stdout.take().unwrap();
     let t = Arc::clone(&text);
     let reader = std::thread::spawn(move || {
         let mut buf = [0u8; 4096];
@@ -658,7 +684,9 @@ fn monitor_while(args: &[&str], feed: impl FnOnce(), want: &[&str], ends: bool) 
             if n == 0 {
                 break;
             }
-            t.lock().unwrap().push_str(&String::from_utf8_lossy(&buf[..n]));
+            t.lock()
+                .unwrap()
+                .push_str(&String::from_utf8_lossy(&buf[..n]));
         }
     });
     feed();
@@ -668,27 +696,19 @@ fn monitor_while(args: &[&str], feed: impl FnOnce(), want: &[&str], ends: bool) 
         want.iter().all(|w| s.contains(w))
     };
     let mut exited = None;
-    while !shows() && exited.is_none() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "monitor {args:?} never showed {want:?}:\n{}",
-            text.lock().unwrap()
-        );
-        exited = child.try_wait().unwrap();
+    while !shows() && exited.is_none() && t0.elapsed() < Duration::from_secs(20) {
+        exited = child.0.try_wait().ok().flatten();
         std::thread::sleep(Duration::from_millis(50));
     }
     if ends {
         let t1 = Instant::now();
         while exited.is_none() && t1.elapsed() < Duration::from_secs(10) {
             std::thread::sleep(Duration::from_millis(20));
-            exited = child.try_wait().unwrap();
+            exited = child.0.try_wait().ok().flatten();
         }
     }
-    if exited.is_none() {
-        // A live source (or a monitor that did not end): stop the one this test started.
-        let _ = child.kill();
-        let _ = child.wait();
-    }
+    // A live source (or a monitor that did not end): stop the one this test started.
+    drop(child);
     reader.join().unwrap();
     let s = text.lock().unwrap().clone();
     assert!(shows(), "monitor {args:?} did not show {want:?}:\n{s}");
@@ -788,7 +808,10 @@ fn a_second_raw_tcp_connection_while_one_streams_is_refused_and_counted() {
         .unwrap()
         .contains(": connected")
     {
-        assert!(t0.elapsed() < Duration::from_secs(30), "the stream never connected");
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the stream never connected"
+        );
         std::thread::sleep(Duration::from_millis(10));
     }
     // A second sender while the first streams: closed by the gateway at once (not left
@@ -800,7 +823,10 @@ fn a_second_raw_tcp_connection_while_one_streams_is_refused_and_counted() {
     let t1 = Instant::now();
     let got = second.read(&mut [0u8; 16]);
     assert!(
-        matches!(got, Ok(0)) || got.as_ref().is_err_and(|e| e.kind() == std::io::ErrorKind::ConnectionReset),
+        matches!(got, Ok(0))
+            || got
+                .as_ref()
+                .is_err_and(|e| e.kind() == std::io::ErrorKind::ConnectionReset),
         "the second connection was not closed: {got:?} after {:?}",
         t1.elapsed()
     );
@@ -810,7 +836,8 @@ fn a_second_raw_tcp_connection_while_one_streams_is_refused_and_counted() {
     let err = stop_after_stream_end(d.path(), gw);
     let refused = line_with(&err, "rejected input (1 so far");
     assert!(
-        refused.contains(&format!("connection from {me}: 127.0.0.1:")) && refused.contains("is the head"),
+        refused.contains(&format!("connection from {me}: 127.0.0.1:"))
+            && refused.contains("is the head"),
         "{refused}"
     );
     // The first stream went on to its end: 1 s at 10 MS/s is 9765 whole blocks.
