@@ -579,6 +579,29 @@ pub(crate) fn run_offline_at<E: std::error::Error + 'static>(
     Ok(core::run_offline(&mut pipeline, core, base, next)?)
 }
 
+/// A recording made by `tldv run --record` re-processed on the live run's send instants
+/// (see [`crate::gateway::live_timing`]): `next(buf)` fills `buf` with the next record and
+/// returns its receive time (ns since the Unix epoch).
+pub(crate) fn run_offline_live<E: std::error::Error + 'static>(
+    config: &Config,
+    next: impl FnMut(&mut Vec<u8>) -> Option<Result<u64, E>>,
+    output: Output,
+    timeline: &crate::gateway::live_timing::Timeline,
+) -> Result<RunSummary, AssembleError> {
+    let (encoder, _db) = build_encoder(config)?;
+    let mut pipeline = build_pipeline(config, beam_count(config)?)?;
+    let base = Instant::now();
+    let wall = std::time::UNIX_EPOCH + std::time::Duration::from_nanos(timeline.start_ns);
+    let core = build_core(config, encoder, output, base, wall)?;
+    Ok(crate::gateway::live_timing::run_offline_live(
+        &mut pipeline,
+        core,
+        base,
+        timeline,
+        next,
+    )?)
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {

@@ -3,7 +3,7 @@
 //! ```text
 //! tldv-replay head run.tldvrec --udp 127.0.0.1:5555 [--speed 2 | --fast]
 //! tldv-replay offline run.tldvrec [--config F] --out run.log      (or --out - for stdout)
-//! tldv-replay offline drive.tldvrec --vehicle-log drive.tldvrec.vehicle.log --out re.log
+//! tldv-replay offline drive.tldvrec --vehicle-log drive.tldvrec.vehicle.log --sends drive.tldvrec.sends --out re.log
 //! tldv-replay can -I run.log vcan0=can0 [--speed X] [-l N|i] [-t -g MS] [-s S] [-n COUNT]
 //! tldv-replay can run.log --iface vcan0 --dry-run
 //! ```
@@ -13,8 +13,8 @@
 
 use crate::app::config::Config;
 use crate::tools::replay::{
-    progress_for, replay_can, replay_head, replay_offline, CanReplay, IfaceMap, Pacer, Routing,
-    Speed, SystemClock, Timing,
+    progress_for, replay_can, replay_head, replay_offline_timed, CanReplay, IfaceMap, Pacer,
+    Routing, Speed, SystemClock, Timing,
 };
 use anyhow::{bail, Context};
 use clap::{Parser, Subcommand};
@@ -86,6 +86,11 @@ enum Cmd {
         /// REC.vehicle.log): sets `[vehicle] source = "log:FILE"`.
         #[arg(long, value_name = "FILE")]
         vehicle_log: Option<PathBuf>,
+        /// The live run's send instants (`tldv run --record` writes REC.sends): records
+        /// at their receive times and frames at the live instants, so the log holds the
+        /// live frames again, value for value.
+        #[arg(long, value_name = "FILE")]
+        sends: Option<PathBuf>,
     },
     /// Replay a candump log onto CAN interfaces with its original timing (canplayer-like).
     Can {
@@ -184,6 +189,7 @@ fn run() -> anyhow::Result<()> {
             config,
             out,
             vehicle_log,
+            sends,
         } => {
             let mut config = match &config {
                 Some(p) => Config::load(p)?,
@@ -195,7 +201,7 @@ fn run() -> anyhow::Result<()> {
                 config.vehicle = Some(vc);
             }
             let bar = progress_for(&rec, show && out != "-");
-            let s = replay_offline(&rec, config, &out, &bar)?;
+            let s = replay_offline_timed(&rec, config, &out, &bar, sends.as_deref())?;
             eprintln!("tldv-replay offline: {s}");
         }
         Cmd::Can {

@@ -79,6 +79,8 @@ pub struct Core {
     ack: crate::signals::AckSignals,
     /// Commands: how to start a calibration, and the one running.
     commands: Option<CommandSetup>,
+    /// Ticks that sent scheduled frames (what `tldv run --record` marks as send instants).
+    sending_ticks: u64,
 }
 
 /// What the core needs to run calibrations on command.
@@ -134,7 +136,18 @@ impl Core {
             vehicle: None,
             ack: crate::signals::AckSignals::default(),
             commands: None,
+            sending_ticks: 0,
         }
+    }
+
+    /// How many ticks have sent scheduled frames so far: a tick that changed it sent frames.
+    pub fn sending_ticks(&self) -> u64 {
+        self.sending_ticks
+    }
+
+    /// The system time of `now` on the core's clock (the candump stamps' and `TLDV_Time`'s).
+    pub fn wall_at(&self, now: Instant) -> SystemTime {
+        self.epoch.1 + now.saturating_duration_since(self.epoch.0)
     }
 
     /// Add the vehicle stage (mounting, reference points, yaw rate).
@@ -254,7 +267,7 @@ impl Core {
     }
 
     fn timestamp(&self, now: Instant) -> Timestamp {
-        Timestamp::from_system_time(self.epoch.1 + now.saturating_duration_since(self.epoch.0))
+        Timestamp::from_system_time(self.wall_at(now))
     }
 
     /// A measurement arrived at `now`: its head time is checked and made continuous first
@@ -350,7 +363,7 @@ impl Core {
                 tracing::error!("{}; the yaw rate goes stale", crate::report::chain(&e));
             }
         }
-        let wall_now = self.epoch.1 + now.saturating_duration_since(self.epoch.0);
+        let wall_now = self.wall_at(now);
         self.signals.time = self
             .tracker
             .time_signals(now, wall_now, &self.signals.velocity);
@@ -362,15 +375,19 @@ impl Core {
             &self.signals,
             &mut self.frames,
         );
-        self.schedule
-            .take_due(now, |kind| match encoder.encode(kind, signals, frames) {
+        let mut sent = false;
+        self.schedule.take_due(now, |kind| {
+            sent = true;
+            match encoder.encode(kind, signals, frames) {
                 Ok(()) => {
                     for f in frames.frames() {
                         output.push(*f, now, at);
                     }
                 }
                 Err(e) => tracing::error!("encoding {}: {e}", kind.message_name()),
-            });
+            }
+        });
+        self.sending_ticks += u64::from(sent);
         self.output.flush(now)
     }
 

@@ -20,6 +20,7 @@
 //!   tracker's signals (after its filter) at send time;
 //! - [`commands`]: `TLDV_Command` frames and `tldv ctl` commands (distance reset, live
 //!   mounting calibration) and their `TLDV_CommandAck` results;
+//! - [`live_timing`]: a recorded drive re-processed on the live run's send instants;
 //! - [`core`]: [`core::Core`] ties tracker, schedule, encoder and the output queue together,
 //!   the same whether time is the wall clock (the live service) or the head's own timestamps
 //!   ([`core::run_offline`]).
@@ -31,6 +32,7 @@ pub(crate) mod commands;
 pub mod core;
 pub(crate) mod head_clock;
 pub(crate) mod head_frames;
+pub mod live_timing;
 pub mod pipeline;
 pub mod schedule;
 pub mod tracker;

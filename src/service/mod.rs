@@ -31,6 +31,7 @@ use crate::app::config::{Config, InputSource};
 use crate::bus::queue::Output;
 use crate::gateway::commands::{Command, CommandResult};
 use crate::gateway::core::{Core, RunSummary};
+use crate::gateway::live_timing::{RecordKey, SendMark};
 use crate::head::protocol::recording::RecordingEntries;
 use crate::signals::AckSignals;
 use crate::signals::GatewayEncoder;
@@ -336,8 +337,26 @@ async fn service_loop(
     // The newest measurement's head time and arrival: vehicle frames are recorded on the
     // head clock through it, as `[vehicle] source = "log:…"` replays them.
     let mut last_head: Option<(u64, std::time::Instant)> = None;
+    // The newest record taken in, for the recorder's send instants.
+    let mut last_key: Option<RecordKey> = None;
     let now = || tokio::time::Instant::now().into_std();
-    let mut core: Core = build_core(config, encoder, output, now(), SystemTime::now())?;
+    let start = now();
+    let mut core: Core = build_core(config, encoder, output, start, SystemTime::now())?;
+    if let Some(r) = &recorder {
+        r.schedule_start(recorder::wall_ns(core.wall_at(start)));
+    }
+    // A tick, and the recorder told when it sent frames (`tldv-replay offline` replays them).
+    let tick = |core: &mut Core, t, last_key| -> Result<(), ServiceError> {
+        let before = core.sending_ticks();
+        core.tick(t)?;
+        if let Some(r) = recorder.as_ref().filter(|_| core.sending_ticks() != before) {
+            r.send_mark(SendMark {
+                wall_ns: recorder::wall_ns(core.wall_at(t)),
+                after: last_key,
+            });
+        }
+        Ok(())
+    };
     core.tracker
         .restore_distance(state.distance_m, state.path_length_m);
     if let Some(m) = state.mounting {
@@ -373,6 +392,7 @@ async fn service_loop(
                 Some(InputEvent::Measurement(m)) => {
                     let t = now();
                     last_head = Some((m.head_time_ns, t));
+                    last_key = Some(RecordKey { sequence: m.sequence, head_time_ns: m.head_time_ns });
                     core.on_measurement(&m, t)
                 }
                 Some(InputEvent::Malformed(why)) => core.on_malformed(&why, now()),
@@ -423,7 +443,7 @@ async fn service_loop(
                 Some(InputEvent::Failed(e)) => return Err(e.into()),
                 Some(InputEvent::End) | None => {
                     tracing::info!("input ended");
-                    core.tick(now())?;
+                    tick(&mut core, now(), last_key)?;
                     break;
                 }
             },
@@ -431,7 +451,7 @@ async fn service_loop(
         }
         let t = now();
         progress.beat(Stage::Schedule);
-        core.tick(t)?;
+        tick(&mut core, t, last_key)?;
         if t >= next_save {
             next_save = t + save_every;
             save_distance(&core, &mut state, state_file.as_deref());

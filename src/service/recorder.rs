@@ -2,11 +2,14 @@
 //! arrived from the head, as received, in the recording format of
 //! [`crate::head::protocol::recording`] (what `tldv-replay offline` and `tldv calibrate`
 //! read), and beside it the vehicle-bus frames the gateway used, as a `candump -L` log on the
-//! head clock (`PATH.vehicle.log`, what `[vehicle] source = "log:PATH"` replays):
+//! head clock (`PATH.vehicle.log`, what `[vehicle] source = "log:PATH"` replays), and the
+//! live run's send instants (`PATH.sends`, [`crate::gateway::live_timing`]: what lets
+//! `tldv-replay offline` give the live frames again, value for value):
 //!
 //! ```text
 //! drive-20261218-101500.tldvrec              TLDVREC\0 v2 header, then (recv_ns, len, record)…
 //! drive-20261218-101500.tldvrec.vehicle.log  (0000000012.345678) can1 130#B004000000000000
+//! drive-20261218-101500.tldvrec.sends        start 1766052900000000000, then wall_ns seq head_ns…
 //! ```
 //!
 //! The recorder runs beside the CAN path, on a thread of its own behind a bounded queue
@@ -29,6 +32,7 @@ use crate::app::config::{expand_pattern, RecordConfig};
 use crate::bus::candump::append_line;
 use crate::bus::Timestamp;
 use crate::codec::CanFrame;
+use crate::gateway::live_timing::{SendMark, HEADER as SENDS_HEADER};
 use crate::head::protocol::recording::{FileInfo, RecordingWriter};
 use crate::head::sampling::SamplingHeader;
 use std::fs::File;
@@ -71,12 +75,24 @@ pub fn vehicle_log_path(recording: &Path) -> PathBuf {
     PathBuf::from(s)
 }
 
+/// The send-instant file beside a recording.
+pub fn sends_path(recording: &Path) -> PathBuf {
+    let mut s = recording.as_os_str().to_owned();
+    s.push(".sends");
+    PathBuf::from(s)
+}
+
 /// What goes to the writer thread.
 enum Item {
     /// A head record as received, with its receive time (ns since the Unix epoch).
     Record(u64, Vec<u8>),
     /// A vehicle-bus frame, stamped on the head clock, and its interface.
     Frame(Timestamp, CanFrame),
+    /// The live schedule's start (ns since the Unix epoch): the first line of every sends
+    /// file.
+    Start(u64),
+    /// A tick of the live run that sent frames.
+    Send(SendMark),
 }
 
 /// The recorder's counters, shared with the writer thread.
@@ -90,6 +106,8 @@ pub struct RecorderStats {
     pub dropped: AtomicU64,
     /// Items lost to write errors (a full disk).
     pub failed: AtomicU64,
+    /// Send instants written.
+    pub sends: AtomicU64,
     /// Files started.
     pub files: AtomicU64,
 }
@@ -130,6 +148,7 @@ impl Recorder {
             used: Vec::new(),
             current: None,
             line: String::new(),
+            start_ns: None,
         };
         let first = files.next_path();
         files.open(&first).map_err(|source| RecorderError::Create {
@@ -180,6 +199,17 @@ impl Recorder {
         self.offer(Item::Record(now_ns(), buf));
     }
 
+    /// The live cycle schedule started at system time `wall_ns` (ns since the Unix epoch);
+    /// given once, before any [`Recorder::send_mark`].
+    pub fn schedule_start(&self, wall_ns: u64) {
+        self.offer(Item::Start(wall_ns));
+    }
+
+    /// A tick of the live run sent frames.
+    pub fn send_mark(&self, mark: SendMark) {
+        self.offer(Item::Send(mark));
+    }
+
     /// A vehicle-bus frame the gateway used, at head time `head_ns`.
     pub fn vehicle_frame(&self, frame: &CanFrame, head_ns: u64) {
         let at = Timestamp::from_duration(Duration::from_nanos(head_ns));
@@ -227,13 +257,12 @@ impl RecorderJoin {
 }
 
 fn now_ns() -> u64 {
-    u64::try_from(
-        SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .unwrap_or_default()
-            .as_nanos(),
-    )
-    .unwrap_or(u64::MAX)
+    wall_ns(SystemTime::now())
+}
+
+/// `t` in ns since the Unix epoch (0 before it, `u64::MAX` beyond 2554).
+pub fn wall_ns(t: SystemTime) -> u64 {
+    u64::try_from(t.duration_since(UNIX_EPOCH).unwrap_or_default().as_nanos()).unwrap_or(u64::MAX)
 }
 
 /// The open pair of files and the rotation state (on the writer thread).
@@ -248,12 +277,15 @@ struct Files {
     used: Vec<PathBuf>,
     current: Option<Current>,
     line: String,
+    /// The live schedule's start, once known: repeated at the top of each sends file.
+    start_ns: Option<u64>,
 }
 
 struct Current {
     path: PathBuf,
     rec: RecordingWriter<BufWriter<File>>,
     vehicle: Option<BufWriter<File>>,
+    sends: Option<BufWriter<File>>,
     bytes: u64,
     failed: bool,
 }
@@ -287,21 +319,17 @@ impl Files {
 
     fn open(&mut self, path: &Path) -> std::io::Result<()> {
         let f = File::create(path)?;
-        // The vehicle log is a convenience beside the recording: one that cannot be
-        // created (a recording to /dev/full, whose directory is not writable) is logged,
-        // and its frames are counted as lost.
-        let vpath = vehicle_log_path(path);
-        let vehicle = match File::create(&vpath) {
-            Ok(v) => Some(BufWriter::new(v)),
-            Err(e) => {
-                tracing::error!(
-                    "recorder: cannot create the vehicle log {}: {e}; vehicle frames are not \
-                     recorded",
-                    vpath.display()
-                );
-                None
+        // The vehicle log and the sends file are conveniences beside the recording: one
+        // that cannot be created (a recording to /dev/full, whose directory is not
+        // writable) is logged, and its lines are counted as lost.
+        let vehicle = create_beside(&vehicle_log_path(path), "the vehicle log", "vehicle frames");
+        let mut sends = create_beside(&sends_path(path), "the send instants", "send instants");
+        if let (Some(w), Some(start)) = (sends.as_mut(), self.start_ns) {
+            if let Err(e) = writeln!(w, "{SENDS_HEADER}\nstart {start}") {
+                tracing::error!("recorder: writing the send instants: {e}");
+                sends = None;
             }
-        };
+        }
         let mut info = self.info.clone();
         info.created_ns = now_ns();
         let rec = RecordingWriter::new(BufWriter::with_capacity(256 << 10, f), &info)
@@ -311,6 +339,7 @@ impl Files {
             path: path.to_path_buf(),
             rec,
             vehicle,
+            sends,
             bytes: 0,
             failed: false,
         });
@@ -322,7 +351,7 @@ impl Files {
         if let Some(c) = self.current.take() {
             let mut ok = !c.failed;
             ok &= c.rec.finish().is_ok();
-            if let Some(mut v) = c.vehicle {
+            for mut v in [c.vehicle, c.sends].into_iter().flatten() {
                 ok &= v.flush().is_ok();
             }
             if !ok && !c.failed {
@@ -338,6 +367,7 @@ impl Files {
             while self.done.len() > k {
                 let old = self.done.remove(0);
                 let _ = std::fs::remove_file(vehicle_log_path(&old));
+                let _ = std::fs::remove_file(sends_path(&old));
                 match std::fs::remove_file(&old) {
                     Ok(()) => {
                         tracing::info!("recorder: removed {} (record.keep = {k})", old.display())
@@ -390,11 +420,34 @@ impl Files {
                 c.bytes += self.line.len() as u64;
                 v.write_all(self.line.as_bytes()).map_err(|e| e.to_string())
             }
+            Item::Start(ns) => {
+                // Known from now on; the first file was opened before it came.
+                let first = self.start_ns.replace(*ns).is_none();
+                match c.sends.as_mut() {
+                    Some(w) if first => {
+                        writeln!(w, "{SENDS_HEADER}\nstart {ns}").map_err(|e| e.to_string())
+                    }
+                    _ => Ok(()),
+                }
+            }
+            Item::Send(mark) => {
+                let Some(w) = c.sends.as_mut().filter(|_| self.start_ns.is_some()) else {
+                    stats.failed.fetch_add(1, Ordering::Relaxed);
+                    return;
+                };
+                self.line.clear();
+                mark.to_line(&mut self.line);
+                self.line.push('\n');
+                c.bytes += self.line.len() as u64;
+                w.write_all(self.line.as_bytes()).map_err(|e| e.to_string())
+            }
         };
         match r {
             Ok(()) => match item {
                 Item::Record(..) => stats.records.fetch_add(1, Ordering::Relaxed),
                 Item::Frame(..) => stats.frames.fetch_add(1, Ordering::Relaxed),
+                Item::Send(..) => stats.sends.fetch_add(1, Ordering::Relaxed),
+                Item::Start(..) => 0,
             },
             Err(e) => {
                 c.fail(stats, &e);
@@ -406,14 +459,29 @@ impl Files {
     /// Push buffered bytes to the files when the queue is idle; a failure is as a write's.
     fn flush(&mut self, stats: &RecorderStats) {
         if let Some(c) = self.current.as_mut().filter(|c| !c.failed) {
-            let r = match c.vehicle.as_mut() {
-                Some(v) => v.flush().map_err(|e| e.to_string()),
-                None => Ok(()),
-            }
-            .and_then(|()| c.rec.flush().map_err(|e| e.to_string()));
+            let r = [c.vehicle.as_mut(), c.sends.as_mut()]
+                .into_iter()
+                .flatten()
+                .try_for_each(|v| v.flush())
+                .map_err(|e| e.to_string())
+                .and_then(|()| c.rec.flush().map_err(|e| e.to_string()));
             if let Err(e) = r {
                 c.fail(stats, &e);
             }
+        }
+    }
+}
+
+/// A text file beside a recording, or `None` (logged: its `what` are not recorded).
+fn create_beside(path: &Path, name: &str, what: &str) -> Option<BufWriter<File>> {
+    match File::create(path) {
+        Ok(v) => Some(BufWriter::new(v)),
+        Err(e) => {
+            tracing::error!(
+                "recorder: cannot create {name} {}: {e}; {what} are not recorded",
+                path.display()
+            );
+            None
         }
     }
 }
@@ -467,9 +535,17 @@ mod tests {
         let rec = vec![7u8; 100_000];
         let frame =
             CanFrame::new_data(crate::codec::make_id(0x130, false).unwrap(), &[1, 2]).unwrap();
-        for _ in 0..35 {
+        r.schedule_start(1_000);
+        for i in 0..35 {
             r.record(&rec);
             r.vehicle_frame(&frame, 1_500_000_000);
+            r.send_mark(SendMark {
+                wall_ns: 2_000 + i,
+                after: Some(crate::gateway::live_timing::RecordKey {
+                    sequence: i,
+                    head_time_ns: 5,
+                }),
+            });
             // Never more than the queue holds at once: no drops in this test.
             std::thread::sleep(Duration::from_millis(2));
         }
@@ -489,11 +565,19 @@ mod tests {
             names,
             [
                 "d.rec-2",
+                "d.rec-2.sends",
                 "d.rec-2.vehicle.log",
                 "d.rec-3",
+                "d.rec-3.sends",
                 "d.rec-3.vehicle.log"
             ]
         );
+        // Each sends file starts with the run's schedule start, and reads back.
+        let p = dir.path().join("d.rec-3.sends");
+        let t = crate::gateway::live_timing::Timeline::read(&p).unwrap();
+        assert_eq!(t.start_ns, 1_000);
+        assert!(!t.marks.is_empty());
+        assert_eq!(t.marks.last().unwrap().wall_ns, 2_034);
         let log = std::fs::read_to_string(dir.path().join("d.rec-3.vehicle.log")).unwrap();
         assert!(
             log.starts_with("(0000000001.500000) can1 130#0102\n"),

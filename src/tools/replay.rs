@@ -455,9 +455,23 @@ pub fn replay_head<C: Clock>(
 /// the entries before it).
 pub fn replay_offline(
     path: &Path,
+    config: Config,
+    out: &str,
+    bar: &indicatif::ProgressBar,
+) -> Result<RunSummary, ReplayError> {
+    replay_offline_timed(path, config, out, bar, None)
+}
+
+/// [`replay_offline`], on the live run's send instants when `sends` names the file
+/// `tldv run --record` wrote beside the recording (`REC.sends`): each record at its
+/// receive time and each tick at its recorded instant, so the log holds the live frames
+/// again, value for value ([`crate::gateway::live_timing`]).
+pub fn replay_offline_timed(
+    path: &Path,
     mut config: Config,
     out: &str,
     bar: &indicatif::ProgressBar,
+    sends: Option<&Path>,
 ) -> Result<RunSummary, ReplayError> {
     config.output.target = Targets::one(OutputTarget::parse(&format!("log:{out}")).map_err(
         |message| {
@@ -473,26 +487,52 @@ pub fn replay_offline(
     // header's, see `crate::head::sampling`) or `dsp.direction`.
     config.input.source = InputSource::File(path.to_path_buf());
     config.validate().map_err(AssembleError::from)?;
+    let timeline = sends
+        .map(crate::gateway::live_timing::Timeline::read)
+        .transpose()
+        .map_err(|e| ReplayError::Usage(crate::report::chain(&e)))?;
     let mut entries = RecordingEntries::new(open_recording(path, bar)?, path);
-    // A drive recorded by `tldv run --record` has system-clock receive times: its frames
-    // are stamped on them again (the first record's arrival is time zero), so the
-    // re-processed log lines up with the live one and `TLDV_Time` reads the drive's time.
-    let wall = if entries
+    let recorded_live = entries
         .info()
         .creator
-        .contains(crate::service::recorder::CREATOR_MARK)
-    {
-        first_receive_time(path)
-    } else {
-        None
-    };
+        .contains(crate::service::recorder::CREATOR_MARK);
     let output =
         crate::app::assemble::open_output(&config, crate::app::assemble::LogWrites::Blocking)?;
     // Streamed: one record in memory at a time. A corrupt entry ends the stream (counted as
     // malformed, as `tldv run` counts it); the log then holds what came before it, and the
     // entry is reported as the error.
-    let next = |buf: &mut Vec<u8>| entries.next_into(buf);
-    let summary = crate::app::assemble::run_offline_at(&config, next, output, wall)?;
+    let summary = match &timeline {
+        Some(tl) => {
+            let next = |buf: &mut Vec<u8>| {
+                Some(entries.next_entry()?.map(|(t, bytes)| {
+                    buf.clear();
+                    buf.extend_from_slice(bytes);
+                    t
+                }))
+            };
+            crate::app::assemble::run_offline_live(&config, next, output, tl)?
+        }
+        None => {
+            if recorded_live && path.exists() {
+                let s = crate::service::recorder::sends_path(path);
+                if s.exists() {
+                    tracing::info!(
+                        "{} is beside the recording: `--sends {}` re-processes on the live \
+                         run's send instants and gives its frames again",
+                        s.display(),
+                        s.display()
+                    );
+                }
+            }
+            // A drive recorded by `tldv run --record` has system-clock receive times: its
+            // frames are stamped on them again (the first record's arrival is time zero), so
+            // the re-processed log lines up with the live one and `TLDV_Time` reads the
+            // drive's time.
+            let wall = recorded_live.then(|| first_receive_time(path)).flatten();
+            let next = |buf: &mut Vec<u8>| entries.next_into(buf);
+            crate::app::assemble::run_offline_at(&config, next, output, wall)?
+        }
+    };
     bar.finish_and_clear();
     if let Some(e) = entries.corrupt() {
         return Err(ReplayError::Entry(Arc::clone(e)));

@@ -117,22 +117,6 @@ fn timed_velocities(log: &Path) -> Vec<(f64, f64, f64, f64)> {
     out
 }
 
-/// `series` (sorted by time) linearly interpolated at `t`, if `t` lies between two samples
-/// at most 25 ms apart.
-fn at(series: &[(f64, f64, f64, f64)], t: f64) -> Option<(f64, f64)> {
-    let i = series.partition_point(|s| s.1 < t);
-    let (a, b) = (series.get(i.checked_sub(1)?)?, series.get(i)?);
-    if b.1 - a.1 > 25.0 {
-        return None;
-    }
-    let w = if b.1 > a.1 {
-        (t - a.1) / (b.1 - a.1)
-    } else {
-        0.0
-    };
-    Some((a.2 + w * (b.2 - a.2), a.3 + w * (b.3 - a.3)))
-}
-
 /// Done-when of issue 21, part one: two log outputs carry the same frames; the recording
 /// replays offline to the live velocities; `TLDV_Time` is the system clock's time.
 #[test]
@@ -176,22 +160,27 @@ fn two_outputs_agree_and_the_recording_replays_to_the_live_velocities() {
         .arg(&rec)
         .arg("--vehicle-log")
         .arg(d.path().join("r.rec.vehicle.log"))
+        .arg("--sends")
+        .arg(d.path().join("r.rec.sends"))
         .arg("--out")
         .arg(&re)
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let offline = timed_velocities(&re);
-    // Matched by head time: both runs map head time to UTC (live through the head-clock
-    // fit, offline from the recorded arrival of the first record), and the offline series
-    // is interpolated at each live frame's time.
+    // Matched by time: on the live run's send instants (`--sends`) the offline frames fall
+    // at the live ticks, so a live frame's TimeUtc is also an offline frame's.
+    let by_time: std::collections::HashMap<i64, (f64, f64)> = offline
+        .iter()
+        .map(|&(_, utc, vx, vy)| (utc as i64, (vx, vy)))
+        .collect();
     let diffs: Vec<(f64, f64)> = live
         .iter()
-        .filter_map(|&(_, utc, vx, vy)| at(&offline, utc).map(|(x, y)| (vx - x, vy - y)))
+        .filter_map(|&(_, utc, vx, vy)| by_time.get(&(utc as i64)).map(|(x, y)| (vx - x, vy - y)))
         .collect();
     assert!(
-        diffs.len() * 10 >= live.len() * 9,
-        "{} of {} matched",
+        diffs.len() * 100 >= live.len() * 99,
+        "{} of {} live frames have an offline frame at their time",
         diffs.len(),
         live.len()
     );
@@ -199,20 +188,20 @@ fn two_outputs_agree_and_the_recording_replays_to_the_live_velocities() {
         (diffs.iter().map(|d| k(d).powi(2)).sum::<f64>() / diffs.len() as f64).sqrt()
     };
     let (rx, ry) = (rms(|d| d.0), rms(|d| d.1));
+    let differ = diffs.iter().filter(|d| d.0 != 0.0 || d.1 != 0.0).count();
     eprintln!(
-        "live vs offline: RMS vx {:.1} mm/s, vy {:.1} mm/s over {} frames",
+        "live vs offline: RMS vx {:.2} mm/s, vy {:.2} mm/s over {} frames ({differ} differ)",
         rx * 1e3,
         ry * 1e3,
         diffs.len()
     );
-    // Tolerance: the bus rounds to 10 mm/s (≈ 2.9 mm/s RMS per side), and live frames are
-    // predicted to send instants that are not the offline ones (the filter has taken in
-    // different measurements by then): measured 8–12 mm/s on this 2-core machine, 22–24 mm/s
-    // with the other tests running beside it (records arrive in bursts: the live filter has
-    // fewer of them at its send instants); 40 mm/s is what a replay that diverged (another lock, a lost record
-    // stream) would exceed by far (the slalom's vy swings by ±0.4 m/s). The issue's 2 mm/s
-    // is below the bus's own 10 mm/s step and is not reached.
-    assert!(rx < 0.04 && ry < 0.04, "RMS vx {rx} vy {ry} m/s");
+    // The issue's bound, 2 mm/s RMS. Replayed on the live timeline the filter takes in the
+    // same measurements in the same order and predicts to the same instants, so the frames
+    // are the same bit for bit; what is left is the head-clock mapping, fitted on the
+    // recorded receive times offline and on the (µs later) loop times live, which moves a
+    // prediction by µs (1 m/s² × 10 µs = 0.01 mm/s) and can flip a value across a 10 mm/s
+    // bus step now and then: one flip in 25 frames is 2 mm/s RMS.
+    assert!(rx <= 0.002 && ry <= 0.002, "RMS vx {rx} vy {ry} m/s");
 }
 
 /// A recorder that can write nothing (`/dev/full`) is counted and logged once; the CAN path
@@ -260,6 +249,43 @@ fn bad_outputs_and_recordings_are_clear_errors() {
         let o = run(&a);
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success() && err.contains(needle), "{a:?}: {err}");
+    }
+    // A sends file that is not one names its file and line; a missing one its file.
+    let d = tempfile::tempdir().unwrap();
+    let (rec, sends) = (d.path().join("r.rec"), d.path().join("r.rec.sends"));
+    let o = run(&[
+        "simulate",
+        "--scenario",
+        &repo_path("config/scenarios/straight.toml")
+            .display()
+            .to_string(),
+        "--duration",
+        "0.05",
+        "--out",
+        &rec.display().to_string(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::write(&sends, "start 10\n12 x 3\n").unwrap();
+    for (file, needle) in [
+        (
+            sends.clone(),
+            format!("{}:2: sequence `x` is not a whole number", sends.display()),
+        ),
+        (
+            d.path().join("none.sends"),
+            format!("cannot read {}", d.path().join("none.sends").display()),
+        ),
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_tldv-replay"))
+            .args(["-q", "offline"])
+            .arg(&rec)
+            .arg("--sends")
+            .arg(&file)
+            .args(["--out", "-"])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(&needle), "{err}");
     }
 }
 
