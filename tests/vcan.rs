@@ -1234,8 +1234,8 @@ fn command_frame(counter: u8, command: u8, corrupt: bool) -> String {
 
 /// Issue 21 in the VM: one gateway with a CAN output (vcan0), a log output beside it and
 /// the recorder. `cansend` commands on vcan0: a reset with a good CRC is done and
-/// acknowledged with its counter; one with a bad CRC is refused (bad_e2e) and counted in
-/// `MalformedInputs`. The log output holds exactly the frames candump saw the gateway send,
+/// acknowledged with its counter; one with a bad CRC, and the good one sent again (its
+/// counter repeated), are refused (bad_e2e) and counted in `MalformedInputs`. The log output holds exactly the frames candump saw the gateway send,
 /// and the recording has the head's records.
 #[test]
 fn cansend_commands_can_and_log_outputs_and_the_recorder() {
@@ -1261,6 +1261,9 @@ fn cansend_commands_can_and_log_outputs_and_the_recorder() {
     std::thread::sleep(Duration::from_millis(300)); // the command reader opens vcan0
     cansend(VCAN0, &command_frame(5, 1, false));
     cansend(VCAN0, &command_frame(6, 1, true));
+    // The good frame again (same counter): a replay, refused; then the next counter is done.
+    cansend(VCAN0, &command_frame(5, 1, false));
+    cansend(VCAN0, &command_frame(7, 1, false));
     std::thread::sleep(Duration::from_millis(400));
     assert!(gw.proc.is_running(), "commands stopped the gateway");
     let (fin, _) = gw.proc.terminate(Duration::from_secs(2));
@@ -1282,7 +1285,7 @@ fn cansend_commands_can_and_log_outputs_and_the_recorder() {
         .collect();
     assert_eq!(
         acks,
-        vec![(1, 5, 0), (1, 6, 2)],
+        vec![(1, 5, 0), (1, 6, 2), (1, 5, 2), (1, 7, 0)],
         "acks (command, counter, result)"
     );
     let malformed = frames
@@ -1290,7 +1293,8 @@ fn cansend_commands_can_and_log_outputs_and_the_recorder() {
         .rev()
         .filter(|f| f["name"] == "TLDV_Quality" && f["signals"]["QualityPage"] == 3)
         .find_map(|f| f["signals"]["MalformedInputs"].as_u64());
-    assert!(malformed.is_some_and(|n| n >= 1), "{malformed:?}");
+    // The bad CRC and the repeated counter.
+    assert!(malformed.is_some_and(|n| n >= 2), "{malformed:?}");
     // CAN and log carry the same frames: the log's ID#DATA sequence is what candump saw
     // from the gateway (the test's own 0x30C frames left out).
     let ids = |text: &str| -> Vec<String> {

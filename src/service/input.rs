@@ -107,6 +107,13 @@ pub enum MalformedInput {
         /// Its alive counter.
         counter: u8,
     },
+    /// A `TLDV_Command` whose alive counter repeats the last one's: the same frame again,
+    /// refused (acknowledged as a bad E2E check) and not done twice.
+    #[error("TLDV_Command (counter {counter}): the counter repeats the last command's, refused")]
+    CommandRepeated {
+        /// Its alive counter.
+        counter: u8,
+    },
     /// A raw stream's block or a serial port's line that gave no measurement.
     #[error(transparent)]
     Source(super::raw::SourceFault),

@@ -339,6 +339,8 @@ async fn service_loop(
     let mut last_head: Option<(u64, std::time::Instant)> = None;
     // The newest record taken in, for the recorder's send instants.
     let mut last_key: Option<RecordKey> = None;
+    // The alive counter of the last `TLDV_Command` with a good CRC.
+    let mut last_counter: Option<u8> = None;
     let now = || tokio::time::Instant::now().into_std();
     let start = now();
     let mut core: Core = build_core(config, encoder, output, start, SystemTime::now())?;
@@ -412,7 +414,16 @@ async fn service_loop(
                 Some(InputEvent::CanCommand(frame)) => {
                     if let Some(cf) = decoder.as_ref().and_then(|d| d.decode(&frame)) {
                         let t = now();
-                        let result = if cf.crc_ok {
+                        // E2E: a counter equal to the last good command's is the same frame
+                        // again (a stuck or replaying sender): refused, never done twice.
+                        let repeated = cf.crc_ok && last_counter.replace(cf.counter) == Some(cf.counter);
+                        let result = if repeated {
+                            core.on_malformed(
+                                &input::MalformedInput::CommandRepeated { counter: cf.counter },
+                                t,
+                            );
+                            CommandResult::BadE2e
+                        } else if cf.crc_ok {
                             let o = core.command(Command::from_code(cf.code));
                             tracing::info!("TLDV_Command {} (counter {}): {}", cf.code, cf.counter, o.message);
                             after_command(&mut core, &o, &mut state, state_file.as_deref(), t);

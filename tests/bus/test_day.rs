@@ -440,6 +440,16 @@ fn ctl_resets_the_distance_and_answers_calibration_commands() {
     std::thread::sleep(Duration::from_millis(1500));
     let (ok, st) = ctl(&sock, &["status"]);
     assert!(ok && st["distance_m"].as_f64().unwrap() > 5.0, "{st}");
+    // The whole status: a running sensor's counters, its mounting, no calibration yet.
+    // 1.5 s of the drive's 200 records/s is 300 measurements; over 100 leaves a loaded
+    // machine its start-up.
+    assert!(st["measurements"].as_u64().unwrap() > 100, "{st}");
+    assert!(st["frames_sent"].as_u64().unwrap() > 100, "{st}");
+    for k in ["frames_dropped", "malformed", "sequence_gaps"] {
+        assert!(st[k].as_u64().is_some(), "{k}: {st}");
+    }
+    assert!(st["mounting"]["yaw_deg"].as_f64().is_some(), "{st}");
+    assert_eq!(st["calibration"]["state"], "idle", "{st}");
     let t_reset = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap()
@@ -448,6 +458,14 @@ fn ctl_resets_the_distance_and_answers_calibration_commands() {
     assert!(ok && r["result"] == "done", "{r}");
     let (ok, r) = ctl(&sock, &["calibrate", "start"]);
     assert!(ok, "{r}");
+    let (ok, st) = ctl(&sock, &["status"]);
+    assert!(ok && st["calibration"]["state"] == "running", "{st}");
+    assert!(
+        st["calibration"]["progress"]["straight_s"]
+            .as_f64()
+            .is_some(),
+        "{st}"
+    );
     let (ok, r) = ctl(&sock, &["calibrate", "start"]);
     assert!(!ok && r["result"] == "busy", "{r}");
     let (ok, r) = ctl(&sock, &["calibrate", "cancel"]);
