@@ -725,7 +725,9 @@ fn summary_count(stderr: &str, what: &str) -> u64 {
 /// A head's `TLDV_HeadDoppler` frames, played with canplayer on vcan1 (100 sets, 10 ms
 /// apart, vx = 10 m/s), become valid velocity frames on vcan0. Then junk is injected with
 /// cansend: an unknown ID, a short frame, a repeated counter; and a set whose counter jumps.
-/// The gateway counts them (malformed ≥ 3, sequence gaps ≥ 1) and keeps running.
+/// The gateway counts them (malformed ≥ 3, sequence gaps ≥ 1) and keeps running. The
+/// recorder (`--record`) writes each assembled measurement as a Doppler record, and
+/// `tldv-replay offline` of the recording gives the same velocity.
 #[test]
 fn can_input_head_doppler_on_vcan1_to_velocity_on_vcan0() {
     let _s = serial();
@@ -748,7 +750,14 @@ fn can_input_head_doppler_on_vcan1_to_velocity_on_vcan0() {
     let mut gw = Gateway::start(
         dir,
         GATEWAY_TOML,
-        &["--input", "can:vcan1", "--output", VCAN0],
+        &[
+            "--input",
+            "can:vcan1",
+            "--output",
+            VCAN0,
+            "--record",
+            "{dir}/head.tldvrec",
+        ],
         Some(VCAN0),
     );
     std::thread::sleep(Duration::from_millis(200)); // the CAN input opens its socket
@@ -764,6 +773,11 @@ fn can_input_head_doppler_on_vcan1_to_velocity_on_vcan0() {
     assert!(gw.proc.is_running(), "junk on vcan1 stopped the gateway");
     let out_log = gw.path("vcan0.log");
     std::fs::write(&out_log, dump.stop_log()).unwrap();
+    let (rec, re, cfg) = (
+        gw.path("head.tldvrec"),
+        gw.path("re.log"),
+        gw.path("gateway.toml"),
+    );
     let (fin, _) = gw.proc.terminate(Duration::from_secs(1));
     assert!(fin.status.success(), "{fin:?}");
 
@@ -795,6 +809,42 @@ fn can_input_head_doppler_on_vcan1_to_velocity_on_vcan0() {
         "{}",
         fin.stderr
     );
+    // The recording: one Doppler record per measurement the gateway took in (101 sets
+    // assembled; the summary counts the same), replayed offline to the same vx.
+    let out = Spawned::start(
+        Command::new(replay_bin())
+            .args(["-q", "offline"])
+            .arg(&rec)
+            .arg("--config")
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&re),
+    )
+    .wait(Duration::from_secs(60));
+    assert!(out.status.success(), "tldv-replay offline: {out:?}");
+    let measured = summary_count(&fin.stderr, "measurements");
+    let replayed: Option<u64> = out
+        .stderr
+        .lines()
+        .find_map(|l| l.strip_prefix("tldv-replay offline: "))
+        .and_then(|l| l.split(' ').next()?.parse().ok());
+    assert!(
+        replayed == Some(measured) && measured >= 100,
+        "replayed {replayed:?} of {measured} measurements: {}",
+        out.stderr
+    );
+    let vx_re: Vec<f64> = tldv_dump_json(&re)
+        .iter()
+        .filter(|f| f["name"] == "TLDV_Velocity" && f["signals"]["VxValid"] == 1)
+        .map(|f| f["signals"]["Vx"].as_f64().unwrap())
+        .collect();
+    // The same 1 s of input on the head's clock: ~100 cycles; same bound as live.
+    assert!(
+        vx_re.len() >= 80,
+        "{} valid velocity frames offline",
+        vx_re.len()
+    );
+    assert!(vx_re.iter().all(|v| (v - 10.0).abs() <= 0.01), "{vx_re:?}");
 }
 
 /// `ip link set vcan0 down` for 0.5 s while the gateway sends: it keeps running, and once

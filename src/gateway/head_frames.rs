@@ -2,6 +2,8 @@
 
 use super::tracker::Measurement;
 use crate::codec::{CanFrame, Database, DbcError};
+use crate::head::protocol::record::{encode_doppler, DopplerBeam, Meta};
+use crate::head::protocol::ProtocolError;
 use crate::signals::{HeadDopplerDecoder, HeadFrameError};
 
 /// Assembles `TLDV_HeadDoppler` frames (one per beam) into measurements.
@@ -54,6 +56,30 @@ impl HeadAssembler {
         }
         Ok(done)
     }
+}
+
+/// `m`, a measurement a CAN head's frames assembled, as the Doppler record a laser head
+/// would have sent for it (what `tldv run --record` writes for a `can:` head, and what
+/// `tldv-replay offline` turns back into the same measurement): sequence and head time as
+/// assembled, no sample rate (none is known: no alias is considered, as live), an invalid
+/// beam at 0 Hz by the protocol's convention, and an SNR the frame had as NA at 0 dB (the
+/// record has no NA; the SNR reaches only `BeamNSnr`, never a velocity).
+pub fn doppler_record(m: &Measurement, out: &mut Vec<u8>) -> Result<usize, ProtocolError> {
+    let beams: Vec<DopplerBeam> = (0..m.beams)
+        .map(|b| DopplerBeam {
+            frequency_hz: if m.valid[b] { m.doppler_hz[b] } else { 0.0 },
+            snr_db: m.snr_db[b].map_or(0.0, |s| s as f32),
+            valid: m.valid[b],
+            sign_assumed: false,
+        })
+        .collect();
+    let meta = Meta {
+        sequence: m.sequence,
+        timestamp_ns: m.head_time_ns,
+        sample_rate_hz: 0.0,
+        n: 1,
+    };
+    encode_doppler(&meta, &beams, out)
 }
 
 #[cfg(test)]
@@ -129,5 +155,32 @@ mod tests {
         let ok = head_frame(&db, 0, 4, 1.0e6, true);
         asm.push(&ok, 0).unwrap();
         assert!(asm.push(&ok, 1).is_err(), "repeated counter");
+    }
+
+    /// A measurement assembled from CAN frames, recorded and decoded again, is the same
+    /// measurement: sequence, head time, beams, frequencies and validity exact; an invalid
+    /// beam at 0 Hz.
+    #[test]
+    fn a_can_measurement_is_recorded_as_its_doppler_record() {
+        let db = Database::from_dbc_str(DEFAULT_DBC).unwrap();
+        let mut asm = HeadAssembler::new(&db).unwrap();
+        asm.push(&head_frame(&db, 0, 1, 1.25e6, true), 10).unwrap();
+        asm.push(&head_frame(&db, 1, 1, -2.5e5, false), 11).unwrap();
+        let m = asm
+            .push(&head_frame(&db, 2, 1, 7.5e5, true), 12)
+            .unwrap()
+            .unwrap();
+        let mut out = Vec::new();
+        doppler_record(&m, &mut out).unwrap();
+        let r = crate::head::protocol::decode(&out).unwrap();
+        assert_eq!(r.header.sequence, m.sequence);
+        assert_eq!(r.header.timestamp_ns, m.head_time_ns);
+        let beams: Vec<_> = r.doppler_beams().collect();
+        assert_eq!(beams.len(), 3);
+        for (b, d) in beams.iter().enumerate() {
+            assert_eq!(d.valid, m.valid[b], "beam {b}");
+            let want = if m.valid[b] { m.doppler_hz[b] } else { 0.0 };
+            assert_eq!(d.frequency_hz, want, "beam {b}");
+        }
     }
 }

@@ -944,7 +944,7 @@ async fn open_can(iface: &str, what: &str) -> SocketCanSource {
 }
 
 /// `TLDV_HeadDoppler` frames from a CAN interface, reopened when it goes down.
-async fn run_can(iface: String, db: Database, tx: Tx) {
+async fn run_can(iface: String, db: Database, tx: Tx, recorder: Option<super::recorder::Recorder>) {
     let mut asm = match HeadAssembler::new(&db) {
         Ok(a) => a,
         Err(source) => {
@@ -958,6 +958,7 @@ async fn run_can(iface: String, db: Database, tx: Tx) {
         }
     };
     let mut src: Option<SocketCanSource> = None;
+    let mut rec = Vec::new();
     loop {
         let s = match src.as_mut() {
             Some(s) => s,
@@ -967,7 +968,17 @@ async fn run_can(iface: String, db: Database, tx: Tx) {
             Ok((frame, at)) => {
                 let t_ns = u64::try_from(at.as_duration().as_nanos()).unwrap_or(u64::MAX);
                 match asm.push(&frame, t_ns) {
-                    Ok(Some(m)) => InputEvent::Measurement(m),
+                    Ok(Some(m)) => {
+                        // Recorded as the Doppler record the frames stand for.
+                        if let Some(r) = &recorder {
+                            rec.clear();
+                            match crate::gateway::head_frames::doppler_record(&m, &mut rec) {
+                                Ok(_) => r.record(&rec),
+                                Err(e) => tracing::debug!("CAN head measurement not recorded: {e}"),
+                            }
+                        }
+                        InputEvent::Measurement(m)
+                    }
                     Ok(None) => continue,
                     Err(source) => InputEvent::Malformed(MalformedInput::HeadFrame {
                         iface: iface.clone(),
@@ -1386,7 +1397,10 @@ pub fn start(
             );
             inputs.spawn(run_sim(sim, setup.pace, feed), beat);
         }
-        (InputSource::Can(iface), _) => inputs.spawn(run_can(iface, setup.db, tx.clone()), beat),
+        (InputSource::Can(iface), _) => inputs.spawn(
+            run_can(iface, setup.db, tx.clone(), setup.recorder.clone()),
+            beat,
+        ),
     }
     for task in setup.tasks {
         inputs.spawn(task(tx.clone()), None);

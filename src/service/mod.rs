@@ -203,12 +203,6 @@ pub async fn run_notified(
         }
     }
     let mut recorder_join = None;
-    if let (Some(_), InputSource::Can(i)) = (&config.record, &source) {
-        tracing::warn!(
-            "input can:{i}: a CAN head sends frames, not records; the recorder writes no \
-             recording of it (record the bus with candump -L instead)"
-        );
-    }
     if let Some(rc) = &config.record {
         let sampling = crate::app::assemble::effective_sampling(&config)?;
         let creator = format!(

@@ -19,8 +19,9 @@
 //! logged once, and the recorder stops writing that file (the gateway goes on). Neither
 //! ever delays or drops a CAN frame.
 //!
-//! A `can:` head (`TLDV_HeadDoppler` frames) has no records to record: the service warns and
-//! writes nothing for it.
+//! A `can:` head (`TLDV_HeadDoppler` frames) has no records of its own: each measurement its
+//! frames assemble is recorded as the Doppler record a laser head would have sent for it
+//! ([`crate::gateway::head_frames::doppler_record`]), so it replays offline like any head.
 //!
 //! `path` may hold a UTC time pattern (`%Y %m %d %H %M %S`, `%%`), expanded when a file is
 //! started. With `max_mb`, a file that has reached that size is closed and the next one
