@@ -62,13 +62,13 @@ impl HeadAssembler {
 /// would have sent for it (what `tldv run --record` writes for a `can:` head, and what
 /// `tldv-replay offline` turns back into the same measurement): sequence and head time as
 /// assembled, no sample rate (none is known: no alias is considered, as live), an invalid
-/// beam at 0 Hz by the protocol's convention, and an SNR the frame had as NA at 0 dB (the
-/// record has no NA; the SNR reaches only `BeamNSnr`, never a velocity).
+/// beam at 0 Hz by the protocol's convention, and an SNR the frame had as NA as "no SNR"
+/// (Doppler flag bit 2: NA again on the bus when replayed, not 0 dB).
 pub fn doppler_record(m: &Measurement, out: &mut Vec<u8>) -> Result<usize, ProtocolError> {
     let beams: Vec<DopplerBeam> = (0..m.beams)
         .map(|b| DopplerBeam {
             frequency_hz: if m.valid[b] { m.doppler_hz[b] } else { 0.0 },
-            snr_db: m.snr_db[b].map_or(0.0, |s| s as f32),
+            snr_db: m.snr_db[b].map_or(f32::NAN, |s| s as f32),
             valid: m.valid[b],
             sign_assumed: false,
         })
