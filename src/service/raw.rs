@@ -47,7 +47,14 @@ pub(crate) struct Sink {
 /// tasks have ended and before it closes the recorder, so every record a thread made reaches
 /// the recording and the recorder's count is final when it is logged.
 #[derive(Clone, Default)]
-pub(crate) struct Producers(Arc<Mutex<Vec<JoinHandle<Pipeline>>>>);
+pub(crate) struct Producers(Arc<Mutex<Vec<Kept>>>);
+
+/// A DSP thread cut loose, with its stream's summary to log once it has ended.
+struct Kept {
+    handle: JoinHandle<Pipeline>,
+    summary: Option<Summary>,
+    done: Arc<AtomicU64>,
+}
 
 impl std::fmt::Debug for Producers {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -56,23 +63,27 @@ impl std::fmt::Debug for Producers {
 }
 
 impl Producers {
-    fn keep(&self, h: JoinHandle<Pipeline>) {
-        self.0.lock().unwrap_or_else(|e| e.into_inner()).push(h);
+    fn keep(&self, k: Kept) {
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).push(k);
     }
 
-    /// Wait (blocking) at most `within` for every thread kept; one still running then is
-    /// warned about and left (it ends at its next block).
+    /// Wait (blocking) at most `within` for every thread kept, then log its stream's summary
+    /// with the blocks it processed; one still running then is warned about and left (it
+    /// ends at its next block).
     pub(crate) fn join_all(&self, within: Duration) {
-        let hs = std::mem::take(&mut *self.0.lock().unwrap_or_else(|e| e.into_inner()));
+        let kept = std::mem::take(&mut *self.0.lock().unwrap_or_else(|e| e.into_inner()));
         let deadline = Instant::now() + within;
-        for h in hs {
-            while !h.is_finished() && Instant::now() < deadline {
+        for k in kept {
+            while !k.handle.is_finished() && Instant::now() < deadline {
                 std::thread::sleep(Duration::from_millis(2));
             }
-            if h.is_finished() {
-                let _ = h.join();
+            if k.handle.is_finished() {
+                let _ = k.handle.join();
             } else {
                 tracing::warn!("a raw DSP thread did not end within {within:?} of the stop");
+            }
+            if let Some(s) = k.summary {
+                s.log(k.done.load(Ordering::Relaxed));
             }
         }
     }
@@ -115,6 +126,8 @@ pub(crate) struct Dsp {
     producers: Producers,
     /// Blocks the thread has processed (made a record of and run through the pipeline).
     done: Arc<AtomicU64>,
+    /// The stream's summary, logged by [`Producers::join_all`] after a stop.
+    on_stop: Option<Summary>,
 }
 
 impl Drop for Dsp {
@@ -123,8 +136,12 @@ impl Drop for Dsp {
     fn drop(&mut self) {
         self.cancel.store(true, Ordering::Relaxed);
         self.to = None;
-        if let Some(h) = self.handle.take() {
-            self.producers.keep(h);
+        if let Some(handle) = self.handle.take() {
+            self.producers.keep(Kept {
+                handle,
+                summary: self.on_stop.take(),
+                done: Arc::clone(&self.done),
+            });
         }
     }
 }
@@ -183,6 +200,7 @@ impl Dsp {
             cancel,
             producers,
             done,
+            on_stop: None,
         })
     }
 
@@ -290,39 +308,103 @@ impl StreamCut {
         }
     }
 
-    /// The summary line at the end of the stream, `processed` blocks processed by the DSP.
-    pub(crate) fn finish(&self, processed: u64) {
-        self.finish_with(processed, "", false);
+    /// What the end-of-stream line says, `more` appended (after `; `), a warning when `warn`
+    /// (or when blocks were skipped).
+    fn summary(&self, more: String, warn: bool) -> Summary {
+        Summary {
+            what: self.what.clone(),
+            blocks: self.cutter.blocks,
+            partial: self.cutter.partial(),
+            offered: self.thin.offered,
+            skipped: self.thin.skipped,
+            more,
+            warn,
+        }
     }
+}
 
-    /// [`StreamCut::finish`] with `more` appended (after `; `), a warning when `warn`.
-    fn finish_with(&self, processed: u64, more: &str, warn: bool) {
-        let t = &self.thin;
+/// A stream's end-of-run line, logged once the DSP thread has ended (so "processed" is what
+/// it processed: made records of, handed to `--record`, and measured).
+#[derive(Debug, Clone)]
+struct Summary {
+    what: String,
+    blocks: u64,
+    partial: usize,
+    offered: u64,
+    skipped: u64,
+    more: String,
+    warn: bool,
+}
+
+impl Summary {
+    fn log(&self, processed: u64) {
         // Handed to the DSP but not processed: still queued when a stop cut the stream off.
-        let queued = (t.offered - t.skipped).saturating_sub(processed);
+        let queued = (self.offered - self.skipped).saturating_sub(processed);
         let queued = if queued > 0 {
             format!(", {queued} queued at the stop (not processed)")
         } else {
             String::new()
         };
-        let line = format!(
+        let mut line = format!(
             "{}: stream ended after {} blocks ({} bytes of a partial block left): {processed} \
              processed, {} skipped ({:.1} %){queued}",
             self.what,
-            self.cutter.blocks,
-            self.cutter.partial(),
-            t.skipped,
-            100.0 * t.skipped as f64 / t.offered.max(1) as f64
+            self.blocks,
+            self.partial,
+            self.skipped,
+            100.0 * self.skipped as f64 / self.offered.max(1) as f64
         );
-        let line = if more.is_empty() {
-            line
-        } else {
-            format!("{line}; {more}")
-        };
-        if t.skipped > 0 || warn {
+        if !self.more.is_empty() {
+            line.push_str("; ");
+            line.push_str(&self.more);
+        }
+        if self.skipped > 0 || self.warn {
             tracing::warn!("{line}");
         } else {
             tracing::info!("{line}");
+        }
+    }
+}
+
+/// A stream being read: its accounting and its DSP thread (and, for UDP, the datagram
+/// counts). At its end ([`Stream::finish`]) the DSP is joined and the summary logged; when a
+/// stop drops it first, the thread and the summary go to [`Producers`], which logs the
+/// summary once the thread has ended.
+struct Stream {
+    cut: StreamCut,
+    dsp: Option<Dsp>,
+    udp: Option<UdpCount>,
+}
+
+impl Stream {
+    fn push(&mut self, bytes: &[u8]) {
+        if let Some(d) = self.dsp.as_mut() {
+            self.cut.push(bytes, d);
+        }
+    }
+
+    fn summary(&self) -> Summary {
+        match &self.udp {
+            Some(u) => self.cut.summary(u.describe(), u.troubled()),
+            None => self.cut.summary(String::new(), false),
+        }
+    }
+
+    /// The stream ended: wait until the DSP has worked through its queue, log the summary;
+    /// the pipeline for the next stream.
+    async fn finish(mut self) -> Option<Pipeline> {
+        let dsp = self.dsp.take()?;
+        let done = Arc::clone(&dsp.done);
+        let pipeline = dsp.finish().await;
+        self.summary().log(done.load(Ordering::Relaxed));
+        pipeline
+    }
+}
+
+impl Drop for Stream {
+    fn drop(&mut self) {
+        if let Some(mut d) = self.dsp.take() {
+            d.on_stop = Some(self.summary());
         }
     }
 }
@@ -336,19 +418,23 @@ pub(crate) async fn read_stream<R: AsyncRead + Unpin>(
     pipeline: Pipeline,
     tx: &Sink,
 ) -> Option<Pipeline> {
-    let mut dsp = match Dsp::start(format, pipeline, tx.clone(), what.clone()) {
+    let dsp = match Dsp::start(format, pipeline, tx.clone(), what.clone()) {
         Ok(d) => d,
         Err(e) => {
             tracing::error!("{what}: cannot start the DSP thread: {e}");
             return None;
         }
     };
-    let mut cut = StreamCut::new(what.clone(), &format);
+    let mut stream = Stream {
+        cut: StreamCut::new(what.clone(), &format),
+        dsp: Some(dsp),
+        udp: None,
+    };
     let mut buf = vec![0u8; READ_BYTES];
     loop {
         match r.read(&mut buf).await {
             Ok(0) => break,
-            Ok(n) => cut.push(&buf[..n], &mut dsp),
+            Ok(n) => stream.push(&buf[..n]),
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
             Err(e) => {
                 let _ = tx
@@ -359,12 +445,7 @@ pub(crate) async fn read_stream<R: AsyncRead + Unpin>(
             }
         }
     }
-    // The summary once the DSP has worked through its queue: "processed" blocks are then
-    // processed (their records made, recorded and measured).
-    let done = Arc::clone(&dsp.done);
-    let pipeline = dsp.finish().await;
-    cut.finish(done.load(Ordering::Relaxed));
-    pipeline
+    stream.finish().await
 }
 
 /// Raw samples in UDP datagrams, concatenated in arrival order. Raw datagrams carry no
@@ -380,7 +461,7 @@ pub(crate) async fn read_udp(
     pipeline: Pipeline,
     tx: Sink,
 ) {
-    let Ok(mut dsp) = Dsp::start(format, pipeline, tx.clone(), what.clone()) else {
+    let Ok(dsp) = Dsp::start(format, pipeline, tx.clone(), what.clone()) else {
         tracing::error!("{what}: cannot start the DSP thread");
         return;
     };
@@ -392,10 +473,10 @@ pub(crate) async fn read_udp(
         );
     }
     // Logged when the task ends (the stream has no end of its own: a stop drops it).
-    let mut end = UdpEnd {
+    let mut stream = Stream {
         cut: StreamCut::new(what.clone(), &format),
-        count: UdpCount::new(frame_bytes(&format), overflow.is_ok()),
-        processed: Arc::clone(&dsp.done),
+        dsp: Some(dsp),
+        udp: Some(UdpCount::new(frame_bytes(&format), overflow.is_ok())),
     };
     let mut buf = vec![0u8; 65_536];
     let mut cmsg = nix::cmsg_space!(u32);
@@ -407,16 +488,20 @@ pub(crate) async fn read_udp(
             .await;
         match got {
             Ok((n, dropped)) => {
-                if end.count.datagram(n, dropped) {
+                let count = stream
+                    .udp
+                    .as_mut()
+                    .map(|u| (u.datagram(n, dropped), u.frame));
+                if let Some((true, frame)) = count {
                     tracing::warn!(
                         "{what}: a datagram of {n} bytes is not a whole number of {}-byte \
                          sample frames: a lost datagram would misplace the beams, and raw \
                          datagrams carry no sequence numbers to see it by (send whole blocks \
                          per datagram, or use TCP); counted in the end summary",
-                        end.count.frame
+                        frame
                     );
                 }
-                end.cut.push(&buf[..n], &mut dsp);
+                stream.push(&buf[..n]);
             }
             Err(e) => {
                 if tx
@@ -528,20 +613,5 @@ impl UdpCount {
     /// Whether anything was seen lost or misaligned.
     fn troubled(&self) -> bool {
         self.unaligned > 0 || self.kernel_dropped.is_some_and(|k| k > 0)
-    }
-}
-
-/// A raw UDP stream's accounting, logged when its task ends (a stop drops it).
-struct UdpEnd {
-    cut: StreamCut,
-    count: UdpCount,
-    processed: Arc<AtomicU64>,
-}
-
-impl Drop for UdpEnd {
-    fn drop(&mut self) {
-        let p = self.processed.load(Ordering::Relaxed);
-        self.cut
-            .finish_with(p, &self.count.describe(), self.count.troubled());
     }
 }

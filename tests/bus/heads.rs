@@ -308,17 +308,25 @@ fn raw_i16_config(source: &str, log: &Path) -> String {
 /// Wait for the raw stream's end summary in `dir/err.txt` (logged once the DSP has worked
 /// through its queue), then [`stop`] the gateway: its stderr.
 fn stop_after_stream_end(dir: &Path, gw: Child) -> String {
-    let t0 = Instant::now();
-    while !std::fs::read_to_string(dir.join("err.txt"))
-        .unwrap()
-        .contains("stream ended")
-    {
-        assert!(t0.elapsed() < Duration::from_secs(30), "no end of stream");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_log(dir, "stream ended");
     // The last measurements are on their way to the service loop (two channel hops).
     std::thread::sleep(Duration::from_millis(300));
     stop(dir, gw)
+}
+
+/// Wait (at most 30 s) until the gateway's stderr, `dir/err.txt`, holds `text`.
+fn wait_for_log(dir: &Path, text: &str) {
+    let t0 = Instant::now();
+    while !std::fs::read_to_string(dir.join("err.txt"))
+        .unwrap()
+        .contains(text)
+    {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "no {text:?} in the log"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
 }
 
 /// The line of `text` holding `marker`.
@@ -803,17 +811,7 @@ fn a_second_raw_tcp_connection_while_one_streams_is_refused_and_counted() {
         let addr = addr.clone();
         std::thread::spawn(move || gen(&["raw-tcp", &addr, "--seconds", "1", "--realtime"]))
     };
-    let t0 = Instant::now();
-    while !std::fs::read_to_string(d.path().join("err.txt"))
-        .unwrap()
-        .contains(": connected")
-    {
-        assert!(
-            t0.elapsed() < Duration::from_secs(30),
-            "the stream never connected"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_for_log(d.path(), ": connected");
     // A second sender while the first streams: closed by the gateway at once (not left
     // waiting in the backlog for the first to end, 1 s from now).
     let mut second = std::net::TcpStream::connect(&addr).unwrap();
@@ -844,4 +842,51 @@ fn a_second_raw_tcp_connection_while_one_streams_is_refused_and_counted() {
     let end = line_with(&err, "stream ended");
     assert!(end.contains("stream ended after 9765 blocks"), "{end}");
     assert_eq!(last_counter(&log, "RejectedSenders"), Some(1.0));
+}
+
+#[test]
+fn a_stop_in_the_middle_of_a_raw_stream_still_records_every_block_the_dsp_processed() {
+    let d = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let log = d.path().join("out.log");
+    let cfg = raw_i16_config(&format!("tcp://127.0.0.1:{port}"), &log);
+    let gw = spawn(d.path(), &format!("{cfg}{}", record_section(d.path())));
+    // 3 s at its own rate; the gateway is stopped about 1 s into it (the sender then fails
+    // on the closed connection, and is reaped).
+    let sender = Reaped(
+        Command::new(venv_python())
+            .arg(repo_path("tests/heads_gen.py"))
+            .args([
+                "raw-tcp",
+                &format!("127.0.0.1:{port}"),
+                "--seconds",
+                "3",
+                "--realtime",
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    wait_for_log(d.path(), ": connected");
+    std::thread::sleep(Duration::from_secs(1));
+    let err = stop(d.path(), gw);
+    drop(sender);
+    // The summary comes after the stop has joined the DSP thread: "processed" is final, and
+    // each of those blocks is in the recording (the recorder closed after the thread ended).
+    let end = line_with(&err, "stream ended");
+    let processed = number_before(end, "processed");
+    assert!(processed >= 50, "{end}");
+    let rec_line = line_with(&err, " vehicle frames in ");
+    assert_eq!(number_before(rec_line, "records"), processed, "{rec_line}");
+    assert_eq!(
+        records_in(&d.path().join("replay/s.tldvrec")),
+        processed,
+        "{end}"
+    );
+    // The service loop stopped first: measurements still on their way to it are recorded but
+    // not counted there, never the other way round.
+    let done = line_with(&err, "done: ");
+    assert!(number_before(done, "measurements") <= processed, "{done}");
+    eprintln!("{end}\n{done}");
 }
