@@ -15,6 +15,12 @@
 //! WARN raw tcp://127.0.0.1:7000 from 127.0.0.1:36326: the DSP keeps up with 1 block in 5: 7820 of 9766 blocks skipped (80.1 %) in the last 1.00 s (TLDV_Quality.SequenceGaps counts them)
 //! WARN raw tcp://127.0.0.1:7000 from 127.0.0.1:36326: stream ended after 48828 blocks (768 bytes of a partial block left): 224 processed, 48604 skipped (99.5 %)
 //! ```
+//!
+//! The summary is logged once the DSP thread has ended, so "processed" is exact: each of
+//! those blocks was made a record, handed to `--record`'s recorder and measured. A stream
+//! the service's stop cuts off (every UDP stream ends so) hands its thread and its summary
+//! to [`Producers`]: the thread ends after the block in hand, and the service joins it
+//! before it closes the recorder. Raw UDP adds what its datagrams showed ([`UdpCount`]).
 
 use crate::gateway::pipeline::Pipeline;
 use crate::gateway::tracker::Measurement;
