@@ -746,8 +746,10 @@ fn monitor_shows_serial_lines_live_without_a_fake_snr() {
                 "1",
             ]);
         },
-        // The lines' Doppler of beam 2 (+1.832 MHz), no SNR (a dash, not 0 dB); the garbage
-        // lines (2 in every 50: 8 beside the 200 rows) counted as bad.
+        // The lines' Doppler of beam 2 (+1.832 MHz, printed to the 10 kHz digit: the tone is
+        // exact on the line, so "1.83" is the tolerance of the display's rounding), no SNR (a
+        // dash, not 0 dB); the garbage lines (2 in every 50: 8 beside the 200 rows) counted
+        // as bad.
         &[
             "Beam 2 · peak 1.83",
             "SNR —",
@@ -774,6 +776,8 @@ fn monitor_shows_a_raw_tcp_stream_and_ends_with_it() {
         &["--head", &head, "--config", cfg.to_str().unwrap()],
         || {
             // 0.05 s flat out: 3 MB, 488 whole blocks of 3 × 1024 i16 (and 1728 bytes over).
+            // Beam 2's peak "1.83" MHz: the tone at 1.8317 MHz within ±5 kHz (the spectrum's
+            // 9.8 kHz bins, peak-refined), well inside the display's 10 kHz digit.
             gen(&["raw-tcp", &format!("127.0.0.1:{port}"), "--seconds", "0.05"]);
         },
         &["Beam 2 · peak 1.83", "488 records (0 bad)", "end of input"],
