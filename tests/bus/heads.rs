@@ -776,8 +776,8 @@ fn monitor_shows_a_raw_tcp_stream_and_ends_with_it() {
         &["--head", &head, "--config", cfg.to_str().unwrap()],
         || {
             // 0.05 s flat out: 3 MB, 488 whole blocks of 3 × 1024 i16 (and 1728 bytes over).
-            // Beam 2's peak "1.83" MHz: the tone at 1.8317 MHz within ±5 kHz (the spectrum's
-            // 9.8 kHz bins, peak-refined), well inside the display's 10 kHz digit.
+            // Beam 2's peak "1.83…" accepts 1.8300–1.8399 MHz: the tone is at 1.8317 MHz and
+            // a bin is 9.8 kHz, so a peak a bin off passes and any other line does not.
             gen(&["raw-tcp", &format!("127.0.0.1:{port}"), "--seconds", "0.05"]);
         },
         &["Beam 2 · peak 1.83", "488 records (0 bad)", "end of input"],
