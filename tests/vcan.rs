@@ -1368,3 +1368,102 @@ fn cansend_commands_can_and_log_outputs_and_the_recorder() {
     // 2 s at 50 blocks/s; TCG may stop the run before the end.
     assert!(n >= 20, "{n} records recorded");
 }
+
+/// Issue 21, live calibration with the yaw rate from the vehicle bus: `tldv calibrate` on a
+/// UDP head with `[vehicle] source = "can:vcan1"`, the vehicle bus (`VEH_Dynamics`, written
+/// by `tldv simulate --vehicle-log`) played onto vcan1 by canplayer while the simulator
+/// sends the head. The drive is the slalom with a mounting the config does not know (yaw
+/// 2.3°, pitch −0.8°), its head sending frequencies (`output = "doppler"`) at 200 records/s,
+/// light enough for a TCG guest. Its straight parts (3 s before and after the bends) are
+/// found from the CAN yaw rate (`yaw_rate_checked`), and the angles are read within the
+/// issue's 0.05° (yaw) and 0.1° (pitch). Measured in the guest: 2.2998° and −0.79996°
+/// (frequencies from the head carry no DSP noise; the bound is what a user needs).
+#[test]
+fn live_calibration_with_the_yaw_rate_from_vcan1() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenarios/slalom.toml"),
+    )
+    .unwrap();
+    let mut sc = text.clone();
+    for (from, to) in [
+        ("yaw_deg = 1.0", "yaw_deg = 2.3"),
+        ("pitch_deg = 0.6", "pitch_deg = -0.8"),
+        ("seed = 11", "seed = 4711"),
+        ("block_rate_hz = 1000.0", "block_rate_hz = 200.0"),
+        ("output = \"samples\"", "output = \"doppler\""),
+    ] {
+        assert!(sc.contains(from), "slalom.toml no longer has {from:?}");
+        sc = sc.replacen(from, to, 1);
+    }
+    let scenario = dir.path().join("unseen.toml");
+    std::fs::write(&scenario, sc).unwrap();
+    let vlog = dir.path().join("vehicle.log");
+    run(
+        Command::new(tldv_bin())
+            .args(["simulate", "--scenario"])
+            .arg(&scenario)
+            .arg("--vehicle-log")
+            .arg(&vlog)
+            .arg("--out")
+            .arg(dir.path().join("unused.tldvrec")),
+        Duration::from_secs(120),
+    );
+    let port = free_udp_port();
+    let cfg = dir.path().join("car.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[input]\nsource = \"udp://127.0.0.1:{port}\"\n[mounting]\n\
+             position_m = [1.5, -0.4, 0.45]\nroll_deg = 0.3\n[vehicle]\nsource = \"can:vcan1\"\n\
+             yaw_rate = {{ message = \"VEH_Dynamics\", signal = \"YawRate\", unit = \"deg/s\" }}\n\
+             timeout_ms = 250\n"
+        ),
+    )
+    .unwrap();
+    let cal = Spawned::start(
+        Command::new(tldv_bin())
+            .args([
+                "calibrate",
+                "--json",
+                "--sigma-deg",
+                "0.002",
+                "--max-s",
+                "60",
+                "--config",
+            ])
+            .arg(&cfg),
+    );
+    std::thread::sleep(Duration::from_millis(500)); // its sockets open
+    let head = Spawned::start(
+        Command::new(tldv_bin())
+            .args(["simulate", "--scenario"])
+            .arg(&scenario)
+            .args(["--udp", &format!("127.0.0.1:{port}")]),
+    );
+    canplayer(&vlog, &[], &["vcan1=can1"], Duration::from_secs(60));
+    let _ = head.wait(Duration::from_secs(60));
+    let _ = Command::new("kill")
+        .args(["-INT", &cal.id().to_string()])
+        .status();
+    let fin = cal.wait(Duration::from_secs(20));
+    assert!(fin.status.success(), "{fin:?}");
+    assert!(
+        fin.stderr.contains("straight"),
+        "progress lines: {}",
+        fin.stderr
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(fin.stdout.trim()).unwrap_or_else(|e| panic!("{e}: {}", fin.stdout));
+    let (yaw, pitch) = (
+        j["yaw_deg"].as_f64().unwrap(),
+        j["pitch_deg"].as_f64().unwrap(),
+    );
+    eprintln!("live calibration from the yaw rate on vcan1: yaw {yaw}°, pitch {pitch}°: {j}");
+    assert!(
+        j["yaw_rate_checked"] == true && (yaw - 2.3).abs() <= 0.05 && (pitch + 0.8).abs() <= 0.1,
+        "yaw {yaw}° pitch {pitch}°: {}",
+        fin.stderr
+    );
+}
