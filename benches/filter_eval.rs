@@ -12,6 +12,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)] // bench code: a panic is the failure report
 
+#[path = "common/bound.rs"]
+mod bound;
+
 use embedded_can::Frame;
 use tldv::app::assemble::{build_pipeline, load_scenario};
 use tldv::app::config::Config;
@@ -119,19 +122,41 @@ fn valid(db: &Database, frame: &CanFrame, flag: &str, signal: &str) -> Option<f6
         .flatten()
 }
 
-fn records(sc: &Scenario, seconds: Option<f64>) -> Vec<Vec<u8>> {
+/// The scenario's records and the truth of each.
+fn records(sc: &Scenario, seconds: Option<f64>) -> (Vec<Vec<u8>>, Vec<tldv::sim::truth::Truth>) {
     let mut sim = Simulator::new(sc).expect("simulator");
     if let Some(d) = seconds {
         sim.limit_blocks((d * sc.block_rate_hz) as u64);
     }
-    let mut out = Vec::new();
+    let (mut out, mut truth) = (Vec::new(), Vec::new());
     loop {
         let mut buf = Vec::new();
         match sim.next_record(&mut buf).expect("synthesis") {
-            Some(_) => out.push(buf),
-            None => return out,
+            Some(t) => {
+                out.push(buf);
+                truth.push(t);
+            }
+            None => return (out, truth),
         }
     }
+}
+
+/// The oracle's frames as the ECU would see them (slip from the rounded vx, vy above the
+/// slip speed, as the gateway computes it), with the analytic bound as their σ.
+fn oracle_seen(o: &bound::Oracle) -> Vec<Seen> {
+    o.frames
+        .iter()
+        .map(|&(t_s, vx, vy)| Seen {
+            t_s,
+            vx,
+            vy,
+            sigma: [Some(o.analytic[0]), Some(o.analytic[1])],
+            slip_deg: vx
+                .zip(vy)
+                .filter(|(x, y)| x.hypot(*y) >= SLIP_ON_MPS)
+                .map(|(x, y)| quantise(y.atan2(x).to_degrees(), SLIP_STEP)),
+        })
+        .collect()
 }
 
 fn config(name: &str, mode: &str) -> Config {
@@ -365,23 +390,44 @@ fn main() {
     let seconds = quick.then_some(1.0);
     let fc = FilterConfig::default();
     let mut table = String::from(
-        "| scenario | mean speed | mode | invalid frames | vx RMS (mm/s, % of speed) | vx bias | vy RMS | vy bias | slip RMS | RMS(err)/RMS(σ) vx / vy |\n|---|---:|---|---:|---:|---:|---:|---:|---:|---:|\n",
+        "| scenario | mean speed | mode | invalid frames | vx RMS (mm/s, % of speed) | vx bias | vy RMS | vy bias | slip RMS | RMS(err)/RMS(σ) vx / vy | RMS ÷ bound vx / vy / slip |\n|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
+    let mut bounds = String::from(
+        "| scenario | per-block σ vx / vy (mm/s) | filtered σ, analytic, vx / vy (mm/s) | oracle RMS vx (mm/s, % of speed) / vy | oracle slip RMS | oracle ÷ analytic vx / vy |\n|---|---:|---:|---:|---:|---:|\n",
+    );
+    let kalman = config("straight", "kalman").filter;
     for name in SCENARIOS {
         let sc = load_scenario(name).expect("scenario");
         let profile = sc.profile().expect("profile");
-        let recs = records(&sc, seconds);
+        let (recs, truth) = records(&sc, seconds);
         let short = name
             .trim_start_matches("config/scenarios/")
             .trim_end_matches(".toml");
+        let o = bound::run(&sc, &truth, &kalman, CYCLE_MS, V_STEP, 23);
+        let b = stats(&oracle_seen(&o), &profile);
+        bounds.push_str(&format!(
+            "| {short} | {:.1} / {:.1} | {:.2} / {:.2} | {:.2} ({:.4} %) / {:.2} | {:.4}° | {:.2} / {:.2} |\n",
+            o.block_var[0].sqrt() * 1e3,
+            o.block_var[1].sqrt() * 1e3,
+            o.analytic[0] * 1e3,
+            o.analytic[1] * 1e3,
+            b.rms[0] * 1e3,
+            100.0 * b.rms[0] / b.mean_speed.max(1e-9),
+            b.rms[1] * 1e3,
+            b.slip_rms,
+            b.ratio[0],
+            b.ratio[1],
+        ));
         for (mode, seen) in [
             ("newest", gateway(name, &recs, "newest")),
             ("cycle mean", cycle_mean(name, &recs)),
             ("kalman", gateway(name, &recs, "kalman")),
+            ("oracle (bound)", oracle_seen(&o)),
         ] {
             let s = stats(&seen, &profile);
+            let over = |a: f64, bnd: f64| a / bnd.max(1e-12);
             table.push_str(&format!(
-                "| {short} | {:.1} m/s | {mode} | {:.1} % of {} | {:.1} ({:.3} %) | {:+.1} | {:.1} | {:+.1} | {:.3}° | {:.2} / {:.2} |\n",
+                "| {short} | {:.1} m/s | {mode} | {:.1} % of {} | {:.1} ({:.3} %) | {:+.1} | {:.1} | {:+.1} | {:.3}° | {:.2} / {:.2} | {:.2} / {:.2} / {:.2} |\n",
                 s.mean_speed,
                 100.0 * s.invalid as f64 / s.frames.max(1) as f64,
                 s.frames,
@@ -393,6 +439,9 @@ fn main() {
                 s.slip_rms,
                 s.ratio[0],
                 s.ratio[1],
+                over(s.rms[0], b.rms[0]),
+                over(s.rms[1], b.rms[1]),
+                over(s.slip_rms, b.slip_rms),
             ));
         }
         eprintln!("{short} done");
@@ -425,12 +474,12 @@ fn main() {
             lines.push_str(&line_row(real, gamma, trials));
         }
     }
-    println!("{table}\n{resp}\n{lines}");
+    println!("{table}\n{bounds}\n{resp}\n{lines}");
     if let (false, Ok(path)) = (quick, std::env::var("TLDV_BENCH_DOCS")) {
         let doc = std::fs::read_to_string(&path).unwrap_or_default();
         let (b, e) = ("<!-- filter:begin -->", "<!-- filter:end -->");
         let body = format!(
-            "{b}\nFrames compared with the truth at their own time (`TLDV_BENCH_DOCS=docs/performance.md cargo bench --bench filter_eval`):\n\n{table}\nStep (1 m/s) and ramp response of the filter, noise-free measurements at 1 kHz claiming σ = 40 mm/s, read at 10 ms frames:\n\n{resp}\nOne beam's estimator on Lorentzian (Wiener-phase) lines at N·SNR 30 dB, {trials} blocks per row: σ_hz follows the line width (`KAPPA`·Γ bins² on top of the CRLB), and the width smoothed over ~16 blocks tracks the truth:\n\n{lines}{e}"
+            "{b}\nFrames compared with the truth at their own time (`TLDV_BENCH_DOCS=docs/performance.md cargo bench --bench filter_eval`); the last column divides each RMS by the oracle's (the bound, below):\n\n{table}\nThe bound (`benches/common/bound.rs`): an oracle estimator at the speckle and noise limit of each block (the truth plus noise of variance Γ/(2πT) from the phase walk and the Cramér–Rao bound at the block's SNR and fading), solved by the gateway's solver, through the gateway's cycle filter, read at 10 ms frames rounded to the bus step; the analytic column is the filter's steady state at the mean per-block variance:\n\n{bounds}\nStep (1 m/s) and ramp response of the filter, noise-free measurements at 1 kHz claiming σ = 40 mm/s, read at 10 ms frames:\n\n{resp}\nOne beam's estimator on Lorentzian (Wiener-phase) lines at N·SNR 30 dB, {trials} blocks per row: σ_hz follows the line width (`KAPPA`·Γ bins² on top of the CRLB), and the width smoothed over ~16 blocks tracks the truth:\n\n{lines}{e}"
         );
         let new = match (doc.find(b), doc.find(e)) {
             (Some(i), Some(j)) if j > i => format!("{}{}{}", &doc[..i], body, &doc[j + e.len()..]),
