@@ -5,10 +5,11 @@
 //! clock ([`super::core::run_offline`]) the same recording gives frames at other instants
 //! from a filter that has seen other measurements by then: within a bus step or two, but not
 //! the same values. To give *the same* frames, `tldv run --record` writes beside the
-//! recording the live run's send instants ([`SendMark`]s: when a tick sent frames, and
-//! which record was then the newest the gateway had taken in), and [`run_offline_live`]
-//! replays records at their recorded receive times and ticks at those instants, in the live
-//! order.
+//! recording the live run's timeline: when the gateway took each record in ([`TakenIn`]),
+//! and when a tick sent frames and which record was then the newest taken in
+//! ([`SendMark`]). [`run_offline_live`] takes records in and ticks at those instants, in
+//! the live order, so the head-clock fit, the filter and the schedule see what they saw
+//! live.
 //!
 //! The sidecar (`PATH.sends`, next to `PATH.vehicle.log`) is text, one line each:
 //!
@@ -16,12 +17,16 @@
 //! # tldv send instants v1: start, then `wall_ns sequence head_ns` per tick that sent frames
 //! start 1766052900000000000
 //! 1766052900010000213 - -
+//! in 1766052900011000410 17 16000000
 //! 1766052900020000874 17 16000000
 //! ```
 //!
 //! `start` is the system time (ns since the Unix epoch) at which the live cycle schedule
 //! started (its cyclic deadlines are start + k × period); `-` marks a tick before any
-//! record. Commands (`tldv ctl`, `TLDV_Command`) are not replayed: the distance after a
+//! record; an `in` line is a record taken in (its sequence number and head time). All times
+//! are on the gateway's own clock (the candump stamps'). A record without an `in` line (one
+//! the recorder's queue dropped) is taken in at its receive time.
+//! Commands (`tldv ctl`, `TLDV_Command`) are not replayed: the distance after a
 //! reset differs, the velocities do not.
 
 use super::core::{Core, RunSummary};
@@ -63,6 +68,27 @@ impl SendMark {
     }
 }
 
+/// When the live gateway took a record in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TakenIn {
+    /// System time (ns since the Unix epoch) on the gateway's clock.
+    pub wall_ns: u64,
+    /// The record.
+    pub key: RecordKey,
+}
+
+impl TakenIn {
+    /// The line (without the newline).
+    pub fn to_line(&self, line: &mut String) {
+        use std::fmt::Write;
+        let _ = write!(
+            line,
+            "in {} {} {}",
+            self.wall_ns, self.key.sequence, self.key.head_time_ns
+        );
+    }
+}
+
 /// A send-instant file that cannot be read.
 #[derive(Debug, thiserror::Error)]
 pub enum TimelineError {
@@ -94,6 +120,8 @@ pub struct Timeline {
     pub start_ns: u64,
     /// The ticks that sent frames.
     pub marks: Vec<SendMark>,
+    /// The records taken in, in order.
+    pub taken: Vec<TakenIn>,
 }
 
 impl Timeline {
@@ -105,7 +133,7 @@ impl Timeline {
             message,
         };
         let mut start = None;
-        let mut marks = Vec::new();
+        let (mut marks, mut taken) = (Vec::new(), Vec::new());
         for (i, l) in text.lines().enumerate() {
             let n = i + 1;
             let l = l.trim();
@@ -123,6 +151,13 @@ impl Timeline {
                         return Err(bad(n, "a second `start` line".into()));
                     }
                 }
+                ["in", wall, seq, head] => taken.push(TakenIn {
+                    wall_ns: num(wall, "wall_ns")?,
+                    key: RecordKey {
+                        sequence: num(seq, "sequence")?,
+                        head_time_ns: num(head, "head_ns")?,
+                    },
+                }),
                 [wall, "-", "-"] => marks.push(SendMark {
                     wall_ns: num(wall, "wall_ns")?,
                     after: None,
@@ -137,7 +172,10 @@ impl Timeline {
                 _ => {
                     return Err(bad(
                         n,
-                        format!("expected `wall_ns sequence head_ns` or `start NS`, found `{l}`"),
+                        format!(
+                            "expected `wall_ns sequence head_ns`, `in wall_ns sequence head_ns` \
+                             or `start NS`, found `{l}`"
+                        ),
                     ))
                 }
             }
@@ -146,7 +184,11 @@ impl Timeline {
             }
         }
         let start_ns = start.ok_or_else(|| bad(1, "no `start` line".into()))?;
-        Ok(Timeline { start_ns, marks })
+        Ok(Timeline {
+            start_ns,
+            marks,
+            taken,
+        })
     }
 
     /// Read and parse the file at `path`.
@@ -161,9 +203,9 @@ impl Timeline {
 }
 
 /// Run recorded records through `pipeline` and `core` on the live run's timeline: each
-/// record at its receive time, each tick at its [`SendMark`] in the order the live gateway
-/// took them (a tick that came after record k and before record k + 1 was taken in is
-/// replayed between them). `next(buf)` fills `buf` with the next record and returns its
+/// record when the live gateway took it in ([`TakenIn`]; else at its receive time), each
+/// tick at its [`SendMark`] in the order the live gateway took them (a tick that came after
+/// record k and before record k + 1 was taken in is replayed between them). `next(buf)` fills `buf` with the next record and returns its
 /// receive time (ns since the Unix epoch), `Some(Err(e))` for an entry that could not be read
 /// (counted as malformed), or `None` at the end. `core` must have been started at `base`,
 /// which stands for `timeline.start_ns`.
@@ -176,6 +218,7 @@ pub fn run_offline_live<E: std::error::Error + 'static>(
 ) -> Result<RunSummary, BusError> {
     let at = |ns: u64| base + Duration::from_nanos(ns.saturating_sub(timeline.start_ns));
     let mut marks = timeline.marks.iter().peekable();
+    let mut taken = timeline.taken.iter().peekable();
     let mut last: Option<RecordKey> = None;
     let mut t = base;
     let mut buf = Vec::new();
@@ -187,15 +230,32 @@ pub fn run_offline_live<E: std::error::Error + 'static>(
                 continue;
             }
         };
+        let m = pipeline.process(&buf);
+        // When live took it in: its `in` line (those of records the recording lacks are
+        // passed over: sequence numbers grow), else its arrival.
+        let when = match &m {
+            Ok(m) => {
+                let key = RecordKey {
+                    sequence: m.sequence,
+                    head_time_ns: m.head_time_ns,
+                };
+                while taken
+                    .next_if(|x| x.key != key && x.key.sequence < key.sequence)
+                    .is_some()
+                {}
+                taken.next_if(|x| x.key == key).map_or(recv, |x| x.wall_ns)
+            }
+            Err(_) => recv,
+        };
         // Ticks taken before this record: those after the newest record taken in so far,
-        // and any from before this record's arrival (a mark whose record was not recorded:
-        // the recorder's queue was full, or it is in the previous file of a rotation).
-        while let Some(m) = marks.next_if(|m| m.after == last || m.wall_ns < recv) {
-            t = t.max(at(m.wall_ns));
+        // and any from before it was taken in (a mark whose record was not recorded: the
+        // recorder's queue was full, or it is in the previous file of a rotation).
+        while let Some(mk) = marks.next_if(|mk| mk.after == last || mk.wall_ns < when) {
+            t = t.max(at(mk.wall_ns));
             core.tick(t)?;
         }
-        t = t.max(at(recv));
-        match pipeline.process(&buf) {
+        t = t.max(at(when));
+        match m {
             Ok(m) => {
                 last = Some(RecordKey {
                     sequence: m.sequence,
@@ -233,14 +293,24 @@ mod tests {
                 }),
             },
         ];
+        let taken = TakenIn {
+            wall_ns: 1_000_000_015,
+            key: RecordKey {
+                sequence: 17,
+                head_time_ns: 16_000_000,
+            },
+        };
         let mut text = format!("{HEADER}\nstart 1000000000\n");
-        for m in &marks {
-            m.to_line(&mut text);
-            text.push('\n');
-        }
+        marks[0].to_line(&mut text);
+        text.push('\n');
+        taken.to_line(&mut text);
+        text.push('\n');
+        marks[1].to_line(&mut text);
+        text.push('\n');
         let t = Timeline::parse(&text, "x.sends").unwrap();
         assert_eq!(t.start_ns, 1_000_000_000);
         assert_eq!(t.marks, marks);
+        assert_eq!(t.taken, [taken]);
     }
 
     #[test]

@@ -31,7 +31,7 @@ use crate::app::config::{Config, InputSource};
 use crate::bus::queue::Output;
 use crate::gateway::commands::{Command, CommandResult};
 use crate::gateway::core::{Core, RunSummary};
-use crate::gateway::live_timing::{RecordKey, SendMark};
+use crate::gateway::live_timing::{RecordKey, SendMark, TakenIn};
 use crate::head::protocol::recording::RecordingEntries;
 use crate::signals::AckSignals;
 use crate::signals::GatewayEncoder;
@@ -391,8 +391,12 @@ async fn service_loop(
                 Some(InputEvent::Measurement(m)) => {
                     let t = now();
                     last_head = Some((m.head_time_ns, t));
-                    last_key = Some(RecordKey { sequence: m.sequence, head_time_ns: m.head_time_ns });
-                    core.on_measurement(&m, t)
+                    let key = RecordKey { sequence: m.sequence, head_time_ns: m.head_time_ns };
+                    last_key = Some(key);
+                    core.on_measurement(&m, t);
+                    if let Some(r) = &recorder {
+                        r.taken_in(TakenIn { wall_ns: recorder::wall_ns(core.wall_at(t)), key });
+                    }
                 }
                 Some(InputEvent::Malformed(why)) => core.on_malformed(&why, now()),
                 Some(InputEvent::Rejected(why)) => core.on_rejected(&why, now()),

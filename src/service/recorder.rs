@@ -33,7 +33,7 @@ use crate::app::config::{expand_pattern, RecordConfig};
 use crate::bus::candump::append_line;
 use crate::bus::Timestamp;
 use crate::codec::CanFrame;
-use crate::gateway::live_timing::{SendMark, HEADER as SENDS_HEADER};
+use crate::gateway::live_timing::{SendMark, TakenIn, HEADER as SENDS_HEADER};
 use crate::head::protocol::recording::{FileInfo, RecordingWriter};
 use crate::head::sampling::SamplingHeader;
 use std::fs::File;
@@ -48,9 +48,10 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 /// then stamps its frames on the recorded receive times).
 pub(crate) const CREATOR_MARK: &str = "run --record";
 
-/// Items (records and vehicle frames) waiting for the writer thread; beyond it the newest
-/// is dropped and counted. 512 records of 12 KB are 6 MB, half a second at 1 kHz.
-pub(crate) const QUEUE_ITEMS: usize = 512;
+/// Items (records, vehicle frames and timeline lines) waiting for the writer thread;
+/// beyond it the newest is dropped and counted. Each record comes with its `in` line, so
+/// 1024 items are at most 512 records of 12 KB (6 MB), half a second at 1 kHz.
+pub(crate) const QUEUE_ITEMS: usize = 1024;
 
 /// Why the recorder cannot start.
 #[derive(Debug, thiserror::Error)]
@@ -94,6 +95,8 @@ enum Item {
     Start(u64),
     /// A tick of the live run that sent frames.
     Send(SendMark),
+    /// A record the live run took in.
+    Taken(TakenIn),
 }
 
 /// The recorder's counters, shared with the writer thread.
@@ -210,6 +213,11 @@ impl Recorder {
     /// A tick of the live run sent frames.
     pub fn send_mark(&self, mark: SendMark) {
         self.offer(Item::Send(mark));
+    }
+
+    /// The live run took a record in.
+    pub fn taken_in(&self, t: TakenIn) {
+        self.offer(Item::Taken(t));
     }
 
     /// A vehicle-bus frame the gateway used, at head time `head_ns`.
@@ -450,13 +458,17 @@ impl Files {
                     _ => Ok(()),
                 }
             }
-            Item::Send(mark) => {
+            Item::Send(_) | Item::Taken(_) => {
                 let Some(w) = c.sends.as_mut().filter(|_| self.start_ns.is_some()) else {
                     stats.failed.fetch_add(1, Ordering::Relaxed);
                     return;
                 };
                 self.line.clear();
-                mark.to_line(&mut self.line);
+                match item {
+                    Item::Send(mark) => mark.to_line(&mut self.line),
+                    Item::Taken(t) => t.to_line(&mut self.line),
+                    _ => {}
+                }
                 self.line.push('\n');
                 c.bytes += self.line.len() as u64;
                 w.write_all(self.line.as_bytes()).map_err(|e| e.to_string())
@@ -467,7 +479,7 @@ impl Files {
                 Item::Record(..) => stats.records.fetch_add(1, Ordering::Relaxed),
                 Item::Frame(..) => stats.frames.fetch_add(1, Ordering::Relaxed),
                 Item::Send(..) => stats.sends.fetch_add(1, Ordering::Relaxed),
-                Item::Start(..) => 0,
+                Item::Start(..) | Item::Taken(..) => 0,
             },
             Err(e) => {
                 c.fail(stats, &e);
