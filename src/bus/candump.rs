@@ -94,17 +94,25 @@ impl std::fmt::Display for IfaceName {
     }
 }
 
-const HEX: &[u8; 16] = b"0123456789ABCDEF";
+/// Upper-case hex digits, by value.
+pub(crate) const HEX: &[u8; 16] = b"0123456789ABCDEF";
+
+/// Append `bytes` as upper-case hex, two digits a byte.
+pub(crate) fn push_hex(out: &mut String, bytes: &[u8]) {
+    for b in bytes {
+        out.push(char::from(HEX[usize::from(b >> 4)]));
+        out.push(char::from(HEX[usize::from(b & 0xF)]));
+    }
+}
 
 /// Append the frame part (`123#DEADBEEF`, `123##1...`, `123#R`) to `out`.
 pub(crate) fn format_frame(out: &mut String, frame: &CanFrame) {
     let (id, ext) = frame.raw_id();
-    // Writing to a String cannot fail.
-    let _ = if ext {
-        write!(out, "{id:08X}")
-    } else {
-        write!(out, "{id:03X}")
-    };
+    // As "{id:08X}" / "{id:03X}" (the ID fits the width).
+    let digits = if ext { 8 } else { 3 };
+    for k in (0..digits).rev() {
+        out.push(char::from(HEX[((id >> (4 * k)) & 0xF) as usize]));
+    }
     if frame.is_remote_frame() {
         out.push_str("#R");
         if frame.dlc() > 0 {
@@ -117,10 +125,7 @@ pub(crate) fn format_frame(out: &mut String, frame: &CanFrame) {
         out.push('#');
         out.push(char::from(HEX[usize::from(frame.is_brs())]));
     }
-    for b in frame.data() {
-        out.push(char::from(HEX[usize::from(b >> 4)]));
-        out.push(char::from(HEX[usize::from(b & 0xF)]));
-    }
+    push_hex(out, frame.data());
 }
 
 /// A whole log line without the newline.

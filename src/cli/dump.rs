@@ -4,7 +4,7 @@
 use crate::bus::candump::{CandumpReader, IfaceName, LogRecord};
 use crate::codec::{Database, DbcKind};
 use crate::signals::DEFAULT_DBC;
-use crate::tools::dump::{json_value_opts, text_line, Dumper};
+use crate::tools::dump::{push_json_line, push_text_line, Dumper};
 use anyhow::{bail, Context};
 use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
@@ -45,16 +45,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut dumper = Dumper::with_databases(dbs);
     let choice_names = args.choice_names;
     let stdout = std::io::stdout();
-    let mut out = std::io::BufWriter::new(stdout.lock());
+    let mut out = std::io::BufWriter::with_capacity(1 << 16, stdout.lock());
     let json = args.json;
+    // One line buffer for the whole stream.
+    let (mut text, mut bytes) = (String::new(), Vec::new());
     let mut emit =
         |dumper: &mut Dumper, rec: &LogRecord, out: &mut dyn Write| -> std::io::Result<()> {
             let r = dumper.process(rec);
-            if json {
-                writeln!(out, "{}", json_value_opts(&r, choice_names))
+            let line = if json {
+                bytes.clear();
+                push_json_line(&mut bytes, &r, choice_names);
+                bytes.push(b'\n');
+                &bytes[..]
             } else {
-                writeln!(out, "{}", text_line(&r))
-            }
+                text.clear();
+                push_text_line(&mut text, &r);
+                text.push('\n');
+                text.as_bytes()
+            };
+            out.write_all(line)
         };
     let input: Box<dyn BufRead> = match (&args.log, args.source.as_deref()) {
         (Some(p), _) => Box::new(BufReader::new(

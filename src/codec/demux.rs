@@ -16,6 +16,19 @@ impl MessagePlan {
     /// switches, `SG_MUL_VAL_` ranges). Errors: payload shorter than the message, or a present
     /// switch whose value selects nothing.
     pub fn present_signals(&self, data: &[u8]) -> Result<Vec<&SignalPlan>, FrameError> {
+        let mut out = Vec::with_capacity(self.signals.len());
+        self.for_each_present(data, |_, s| out.push(s))?;
+        Ok(out)
+    }
+
+    /// [`MessagePlan::present_signals`] without a vector: `f` gets the index and plan of each
+    /// signal the payload carries, in DBC order, once the payload is known to be valid (on an
+    /// error it is never called).
+    pub fn for_each_present<'a>(
+        &'a self,
+        data: &[u8],
+        mut f: impl FnMut(usize, &'a SignalPlan),
+    ) -> Result<(), FrameError> {
         if data.len() < self.size {
             return Err(FrameError::ShortFrame {
                 message: self.name.clone(),
@@ -24,7 +37,24 @@ impl MessagePlan {
             });
         }
         let n = self.signals.len();
-        let mut state = vec![State::Unknown; n];
+        if self
+            .signals
+            .iter()
+            .all(|s| s.selector.is_none() && s.pages.is_empty())
+        {
+            // Not multiplexed: every signal, no switch to check.
+            self.signals.iter().enumerate().for_each(|(i, s)| f(i, s));
+            return Ok(());
+        }
+        // Most messages have few signals: their states live on the stack.
+        let mut small = [State::Unknown; 64];
+        let mut large = Vec::new();
+        let state: &mut [State] = if n <= small.len() {
+            &mut small[..n]
+        } else {
+            large.resize(n, State::Unknown);
+            &mut large
+        };
         // Each pass settles at least one more level of the tree; a cycle stays Unknown.
         for _ in 0..=n {
             let mut changed = false;
@@ -69,12 +99,11 @@ impl MessagePlan {
                 });
             }
         }
-        Ok(self
-            .signals
-            .iter()
-            .zip(&state)
-            .filter(|(_, st)| **st == State::Present)
-            .map(|(s, _)| s)
-            .collect())
+        for (i, (s, st)) in self.signals.iter().zip(state.iter()).enumerate() {
+            if *st == State::Present {
+                f(i, s);
+            }
+        }
+        Ok(())
     }
 }

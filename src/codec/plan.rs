@@ -85,6 +85,8 @@ pub struct SignalPlan {
     raw_hi: f64,
     /// Shift in the 8-byte payload word when the message is exactly 8 bytes (fast path).
     word_shift: Option<u32>,
+    /// [`SignalPlan::step_decimals`], computed once.
+    step_decimals: usize,
 }
 
 impl SignalPlan {
@@ -133,6 +135,12 @@ impl SignalPlan {
         } else {
             raw as f64
         }
+    }
+
+    /// Decimals that show every step of the signal exactly: as many as its factor and offset
+    /// have in their shortest decimal form (factor 0.01 → 2, 9.53e-07 → 9, 2^-20 → 20).
+    pub fn step_decimals(&self) -> usize {
+        self.step_decimals
     }
 
     /// Whether physical values are exactly the raw integers (factor 1, offset 0, integer).
@@ -273,9 +281,18 @@ pub struct MessagePlan {
     /// `CM_ BO_` comment.
     pub comment: Option<String>,
     template: CanFrame,
+    /// [`MessagePlan::name_rank`] of each signal.
+    name_rank: Vec<u32>,
 }
 
 impl MessagePlan {
+    /// Rank of the name of signal `i` (an index into `signals`) among the message's distinct
+    /// signal names in byte order: the order of keys in a sorted map such as a JSON object.
+    /// Signals of the same name share a rank.
+    pub fn name_rank(&self, i: usize) -> usize {
+        self.name_rank[i] as usize
+    }
+
     /// Index of a signal by name.
     pub fn signal_index(&self, name: &str) -> Option<usize> {
         self.signals.iter().position(|s| s.name == name)
@@ -448,7 +465,13 @@ impl Database {
 
     /// The message with this identifier.
     pub fn message(&self, id: Id) -> Option<&MessagePlan> {
-        self.by_id.get(&raw_id(id)).map(|&i| &self.messages[i])
+        self.message_index(id).map(|i| &self.messages[i])
+    }
+
+    /// Position in [`Database::messages`] of the message with this identifier (of several
+    /// that share it, the one frames decode as).
+    pub fn message_index(&self, id: Id) -> Option<usize> {
+        self.by_id.get(&raw_id(id)).copied()
     }
 
     /// The message with this name.
@@ -627,12 +650,13 @@ fn compile_message(
         fd,
         cycle_time_ms,
         send_type,
-        signals,
         multiplexor,
         mux_values,
         e2e,
         comment: dbc.message_comment(m.id).map(unescape),
         template,
+        name_rank: name_ranks(&signals),
+        signals,
     })
 }
 
@@ -803,7 +827,29 @@ fn compile_signal(
         } else {
             None
         },
+        step_decimals: frac_digits(s.factor).max(frac_digits(s.offset)),
     })
+}
+
+/// Digits after the point in the shortest decimal form of `x`.
+fn frac_digits(x: f64) -> usize {
+    let t = x.abs().to_string();
+    t.split_once('.').map_or(0, |(_, f)| f.len())
+}
+
+/// For each signal, the rank of its name among the distinct names (byte order).
+fn name_ranks(signals: &[SignalPlan]) -> Vec<u32> {
+    let mut names: Vec<&str> = signals.iter().map(|s| s.name.as_str()).collect();
+    names.sort_unstable();
+    names.dedup();
+    signals
+        .iter()
+        .map(|s| {
+            names
+                .binary_search(&s.name.as_str())
+                .map_or(0, |i| i as u32)
+        })
+        .collect()
 }
 
 /// The valid physical range `[lo, hi]` of signal `s`: the DBC's minimum and maximum (none

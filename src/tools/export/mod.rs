@@ -262,7 +262,11 @@ pub fn write_csv(log: &DecodedLog, out: &mut impl Write) -> Result<(), ExportErr
         row[1] = csv_field(&t.plan.name);
         for (si, s) in t.plan.signals.iter().enumerate() {
             if let Some(raw) = t.raw[si][r] {
-                let d = DecodedSignal { plan: s, raw };
+                let d = DecodedSignal {
+                    plan: s,
+                    index: si,
+                    raw,
+                };
                 if d.value().is_some() {
                     row[col[ti][si]] = d.value_text();
                 }
