@@ -66,10 +66,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             out.write_all(line)
         };
     let input: Box<dyn BufRead> = match (&args.log, args.source.as_deref()) {
-        (Some(p), _) => Box::new(BufReader::new(
+        (Some(p), _) => Box::new(BufReader::with_capacity(
+            1 << 16,
             std::fs::File::open(p).with_context(|| format!("cannot open log {}", p.display()))?,
         )),
-        (None, Some("-")) => Box::new(BufReader::new(std::io::stdin())),
+        (None, Some("-")) => Box::new(BufReader::with_capacity(1 << 16, std::io::stdin())),
         (None, Some(iface)) => return live(iface, &mut dumper, &mut out, &mut emit),
         (None, None) => bail!("say where frames come from: a CAN interface (tldv dump vcan0), --log FILE, or - for stdin"),
     };

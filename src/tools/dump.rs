@@ -105,7 +105,7 @@ const POW10: [f64; 16] = [
 /// 2^53 or more, not finite), and the formatter must decide.
 fn fixed_digits(v: f64, d: usize) -> Option<(bool, u64)> {
     let y = v.abs() * POW10.get(d)?;
-    if !(y < 9_007_199_254_740_992.0) {
+    if !y.is_finite() || y >= 9_007_199_254_740_992.0 {
         return None;
     }
     // The product is within half an ulp of the exact one, at most y·2^-53: a fraction
@@ -132,6 +132,17 @@ fn push_fixed(out: &mut String, negative: bool, digits: u64, d: usize) {
         out.push_str(int);
         out.push('.');
         out.push_str(frac);
+    }
+}
+
+/// `v` with `d` decimals, as `write!(out, "{v:.d$}")` writes it.
+fn push_decimals(out: &mut String, v: f64, d: usize) {
+    match fixed_digits(v, d) {
+        Some((neg, digits)) => push_fixed(out, neg, digits, d),
+        // Writing to a String cannot fail.
+        None => {
+            let _ = write!(out, "{v:.d$}");
+        }
     }
 }
 
@@ -174,26 +185,18 @@ impl<'a> DecodedSignal<'a> {
 
     /// [`DecodedSignal::value_text`], appended to `out`.
     fn push_value_text(&self, out: &mut String) {
-        // Writing to a String cannot fail.
-        let _ = match self.shown(false) {
-            Shown::Na | Shown::Choice(_) => {
-                out.push_str("NA");
-                Ok(())
+        match self.shown(false) {
+            Shown::Na | Shown::Choice(_) => out.push_str("NA"),
+            Shown::Int(i) => out.push_str(itoa::Buffer::new().format(i)),
+            // Writing to a String cannot fail.
+            Shown::F32(x) => {
+                let _ = write!(out, "{x}");
             }
-            Shown::Int(i) => {
-                out.push_str(itoa::Buffer::new().format(i));
-                Ok(())
+            Shown::F64(x) => {
+                let _ = write!(out, "{x}");
             }
-            Shown::F32(x) => write!(out, "{x}"),
-            Shown::F64(x) => write!(out, "{x}"),
-            Shown::Fixed(v, d) => match fixed_digits(v, d) {
-                Some((neg, digits)) => {
-                    push_fixed(out, neg, digits, d);
-                    Ok(())
-                }
-                None => write!(out, "{v:.d$}"),
-            },
-        };
+            Shown::Fixed(v, d) => push_decimals(out, v, d),
+        }
     }
 
     /// The JSON number (or string, or null) of this signal.
@@ -495,16 +498,19 @@ pub fn push_text_line(s: &mut String, r: &DumpRecord<'_>) {
             let _ = write!(s, " [e2e counter_jump: {why}]");
         }
         Some(v) => {
-            let _ = write!(s, " [e2e {}]", v.as_str());
+            s.push_str(" [e2e ");
+            s.push_str(v.as_str());
+            s.push(']');
         }
         None => {}
     }
     if let Some(c) = r.cycle {
-        let _ = write!(
-            s,
-            " [cycle {:.1} ms, expected {} ms]",
-            c.dt_ms, c.expected_ms
-        );
+        // " [cycle {:.1} ms, expected {} ms]"
+        s.push_str(" [cycle ");
+        push_decimals(s, c.dt_ms, 1);
+        s.push_str(" ms, expected ");
+        s.push_str(itoa::Buffer::new().format(c.expected_ms));
+        s.push_str(" ms]");
     }
     if let Some(e) = &r.error {
         let _ = write!(s, " [error: {e}]");
@@ -571,9 +577,21 @@ fn push_json<T: serde::Serialize + ?Sized>(out: &mut Vec<u8>, v: &T) {
     let _ = serde_json::to_writer(&mut *out, v);
 }
 
+/// A JSON string, as `serde_json` writes it: quoted, with only `"`, `\` and control
+/// characters escaped (the plain names of nearly every DBC are copied as they are).
+fn push_json_str(out: &mut Vec<u8>, s: &str) {
+    if s.bytes().all(|b| b >= 0x20 && b != b'"' && b != b'\\') {
+        out.push(b'"');
+        out.extend_from_slice(s.as_bytes());
+        out.push(b'"');
+    } else {
+        push_json(out, s);
+    }
+}
+
 fn push_json_opt_str(out: &mut Vec<u8>, v: Option<&str>) {
     match v {
-        Some(s) => push_json(out, s),
+        Some(s) => push_json_str(out, s),
         None => out.extend_from_slice(b"null"),
     }
 }
@@ -610,7 +628,7 @@ pub fn push_json_line(out: &mut Vec<u8>, r: &DumpRecord<'_>, choice_names: bool)
     });
     out.extend_from_slice(itoa::Buffer::new().format(id).as_bytes());
     out.extend_from_slice(b",\"iface\":");
-    push_json(out, r.rec.iface.as_str());
+    push_json_str(out, r.rec.iface.as_str());
     out.extend_from_slice(b",\"name\":");
     push_json_opt_str(out, r.msg.map(|m| m.name.as_str()));
     out.extend_from_slice(b",\"signals\":{");
@@ -620,11 +638,11 @@ pub fn push_json_line(out: &mut Vec<u8>, r: &DumpRecord<'_>, choice_names: bool)
             out.push(b',');
         }
         first = false;
-        push_json(out, d.plan.name.as_str());
+        push_json_str(out, &d.plan.name);
         out.push(b':');
         match d.json_scalar(choice_names) {
             JsonScalar::Null => out.extend_from_slice(b"null"),
-            JsonScalar::Str(s) => push_json(out, s),
+            JsonScalar::Str(s) => push_json_str(out, s),
             JsonScalar::I64(i) => out.extend_from_slice(itoa::Buffer::new().format(i).as_bytes()),
             JsonScalar::U64(u) => out.extend_from_slice(itoa::Buffer::new().format(u).as_bytes()),
             JsonScalar::F64(x) => push_json(out, &x),
@@ -809,6 +827,26 @@ mod tests {
                     assert_eq!(std::str::from_utf8(&bytes).unwrap(), want);
                 }
             }
+        }
+    }
+
+    #[test]
+    fn json_strings_are_escaped_as_serde_json_does() {
+        for t in [
+            "Vx",
+            "a\"b",
+            "back\\slash",
+            "é ü €",
+            "\u{1}\t\n",
+            "\u{7f}/<>",
+            "",
+        ] {
+            let mut out = Vec::new();
+            push_json_str(&mut out, t);
+            assert_eq!(
+                String::from_utf8(out).unwrap(),
+                serde_json::to_string(t).unwrap()
+            );
         }
     }
 }
