@@ -577,21 +577,9 @@ fn push_json<T: serde::Serialize + ?Sized>(out: &mut Vec<u8>, v: &T) {
     let _ = serde_json::to_writer(&mut *out, v);
 }
 
-/// A JSON string, as `serde_json` writes it: quoted, with only `"`, `\` and control
-/// characters escaped (the plain names of nearly every DBC are copied as they are).
-fn push_json_str(out: &mut Vec<u8>, s: &str) {
-    if s.bytes().all(|b| b >= 0x20 && b != b'"' && b != b'\\') {
-        out.push(b'"');
-        out.extend_from_slice(s.as_bytes());
-        out.push(b'"');
-    } else {
-        push_json(out, s);
-    }
-}
-
 fn push_json_opt_str(out: &mut Vec<u8>, v: Option<&str>) {
     match v {
-        Some(s) => push_json_str(out, s),
+        Some(s) => push_json(out, s),
         None => out.extend_from_slice(b"null"),
     }
 }
@@ -628,7 +616,7 @@ pub fn push_json_line(out: &mut Vec<u8>, r: &DumpRecord<'_>, choice_names: bool)
     });
     out.extend_from_slice(itoa::Buffer::new().format(id).as_bytes());
     out.extend_from_slice(b",\"iface\":");
-    push_json_str(out, r.rec.iface.as_str());
+    push_json(out, r.rec.iface.as_str());
     out.extend_from_slice(b",\"name\":");
     push_json_opt_str(out, r.msg.map(|m| m.name.as_str()));
     out.extend_from_slice(b",\"signals\":{");
@@ -638,11 +626,11 @@ pub fn push_json_line(out: &mut Vec<u8>, r: &DumpRecord<'_>, choice_names: bool)
             out.push(b',');
         }
         first = false;
-        push_json_str(out, &d.plan.name);
+        push_json(out, d.plan.name.as_str());
         out.push(b':');
         match d.json_scalar(choice_names) {
             JsonScalar::Null => out.extend_from_slice(b"null"),
-            JsonScalar::Str(s) => push_json_str(out, s),
+            JsonScalar::Str(s) => push_json(out, s),
             JsonScalar::I64(i) => out.extend_from_slice(itoa::Buffer::new().format(i).as_bytes()),
             JsonScalar::U64(u) => out.extend_from_slice(itoa::Buffer::new().format(u).as_bytes()),
             JsonScalar::F64(x) => push_json(out, &x),
@@ -827,26 +815,6 @@ mod tests {
                     assert_eq!(std::str::from_utf8(&bytes).unwrap(), want);
                 }
             }
-        }
-    }
-
-    #[test]
-    fn json_strings_are_escaped_as_serde_json_does() {
-        for t in [
-            "Vx",
-            "a\"b",
-            "back\\slash",
-            "é ü €",
-            "\u{1}\t\n",
-            "\u{7f}/<>",
-            "",
-        ] {
-            let mut out = Vec::new();
-            push_json_str(&mut out, t);
-            assert_eq!(
-                String::from_utf8(out).unwrap(),
-                serde_json::to_string(t).unwrap()
-            );
         }
     }
 }
