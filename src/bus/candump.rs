@@ -202,6 +202,11 @@ fn hex_nibble(c: u8) -> Option<u8> {
 
 /// Parse one `candump -L` line (`line_no` only for error messages).
 pub fn parse_line(text: &str, line_no: usize) -> Result<LogRecord, BusError> {
+    parse_canonical(text).map_or_else(|| parse_words(text, line_no), Ok)
+}
+
+/// [`parse_line`] for any shape: split into words, each checked with a reason for the error.
+fn parse_words(text: &str, line_no: usize) -> Result<LogRecord, BusError> {
     let err = |reason: &str| BusError::Parse {
         line: line_no,
         reason: reason.to_string(),
@@ -247,6 +252,45 @@ pub fn parse_line(text: &str, line_no: usize) -> Result<LogRecord, BusError> {
         },
         iface,
         frame,
+    })
+}
+
+/// A line as candump writes it, `(SECS.UUUUUU) IFACE FRAME` with single spaces and six
+/// fraction digits, read without splitting it into words (the hot path of `tldv dump`);
+/// `None` for any other shape, and [`parse_line`] then decides and says what is wrong. Takes
+/// nothing [`parse_line`] refuses, and reads the record it reads.
+fn parse_canonical(text: &str) -> Option<LogRecord> {
+    fn digits(b: &[u8]) -> Option<u64> {
+        b.iter().try_fold(0u64, |n, &c| {
+            c.is_ascii_digit().then(|| n * 10 + u64::from(c - b'0'))
+        })
+    }
+    let b = text.as_bytes();
+    let dot = b.iter().position(|&c| c == b'.')?;
+    // Up to 19 digits of seconds cannot overflow a u64.
+    if b.first() != Some(&b'(') || !(2..=20).contains(&dot) {
+        return None;
+    }
+    let secs = digits(&b[1..dot])?;
+    let micros = digits(b.get(dot + 1..dot + 7)?)?;
+    if b.get(dot + 7..dot + 9)? != b") " {
+        return None;
+    }
+    let rest = &text[dot + 9..];
+    let (iface, frame) = rest.split_once(' ')?;
+    if iface.is_empty()
+        || frame.is_empty()
+        || rest.bytes().filter(u8::is_ascii_whitespace).count() != 1
+    {
+        return None;
+    }
+    Some(LogRecord {
+        t: Timestamp {
+            secs,
+            micros: micros as u32,
+        },
+        iface: IfaceName::new(iface)?,
+        frame: parse_frame(frame).ok()?,
     })
 }
 
@@ -416,6 +460,51 @@ mod tests {
             let r = parse_line(line, 1).unwrap();
             assert_eq!(format_line(r.t, r.iface.as_str(), &r.frame), line);
         }
+    }
+
+    #[test]
+    fn the_canonical_fast_path_reads_what_the_word_parser_reads() {
+        let mut fast = 0;
+        for line in [
+            "(1700000000.123456) vcan0 123#DEADBEEF",
+            "(1700000000.000001) vcan0 1ABCDEF0#0102",
+            "(0000000001.500000) can1 7FF#",
+            "(1700000000.123456) vcan0 123#R4",
+            "(1700000000.124000) vcan0 00000123##0000102030405060708090A0B",
+            "(9999999999999999999.999999) vcan0 123#00",
+            "(99999999999999999999.999999) vcan0 123#00",
+            "(18446744073709551616.000000) vcan0 123#00",
+            "(+1.000000) vcan0 123#00",
+            "(1.000000) vcan0 123#00 R",
+            "(1.000000) vcan0 123#00 X",
+            "(1.000000)  vcan0 123#00",
+            "(1.000000) vcan0\t123#00",
+            "(1.000000) vcan0 123#0",
+            "(1.000000) vcan0 800#00",
+            "(1.0000000) vcan0 123#00",
+            "(1.00000) vcan0 123#00",
+            "(1.00000a) vcan0 123#00",
+            "(.000000) vcan0 123#00",
+            "(1.000000)vcan0 123#00",
+            "(1.000000) vcan0 ",
+            "(1.000000)  123#00",
+            "(1.000000) abcdefghijklmnopq 123#00",
+            "(1.000000) é 123#00",
+            "(1.000000) vcan0 123#00\u{a0}",
+            "(1.000000) vcan0 123#00\n",
+            "1.000000 vcan0 123#00",
+            "(1700000000.123456) vcan0 123#de.ad",
+        ] {
+            let words = parse_words(line, 1);
+            match parse_canonical(line) {
+                Some(r) => {
+                    fast += 1;
+                    assert_eq!(words.ok(), Some(r), "{line:?}");
+                }
+                None => assert_eq!(parse_line(line, 1).ok(), words.ok(), "{line:?}"),
+            }
+        }
+        assert_eq!(fast, 8);
     }
 
     #[test]
