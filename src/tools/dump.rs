@@ -308,7 +308,6 @@ struct IdState {
 const NO_ENTRY: u32 = u32::MAX;
 
 /// Stateful decoder over a stream of frames.
-#[derive(Debug)]
 pub struct Dumper {
     dbs: Vec<Database>,
     /// One entry per CAN ID some database knows.
@@ -318,6 +317,8 @@ pub struct Dumper {
     /// Entry of each extended ID.
     extended: HashMap<u32, u32>,
 }
+
+debug_fields!(Dumper { dbs, ids, .. });
 
 fn micros(t: Timestamp) -> i128 {
     i128::from(t.secs) * 1_000_000 + i128::from(t.micros)
