@@ -952,6 +952,14 @@ async fn open_can(iface: &str, what: &str) -> SocketCanSource {
     }
 }
 
+/// A raw listener that cannot accept any more: the input fails with it.
+async fn raw_accept_failed(tx: &Tx, what: &str, source: std::io::Error) {
+    let what = what.to_string();
+    let _ = tx
+        .send(InputEvent::Failed(InputError::Accept { what, source }))
+        .await;
+}
+
 /// `TLDV_HeadDoppler` frames from a CAN interface, reopened when it goes down.
 async fn run_can(iface: String, db: Database, tx: Tx, recorder: Option<super::recorder::Recorder>) {
     let mut asm = match HeadAssembler::new(&db) {
@@ -1246,13 +1254,7 @@ async fn run_raw_listener<L: Accept>(l: L, ctl: ListenCtl, format: RawFormat, fe
         loop {
             let (stream, peer) = match l.incoming().await {
                 Ok(c) => c,
-                Err(source) => {
-                    let what = ctl.what.clone();
-                    let _ = tx
-                        .send(InputEvent::Failed(InputError::Accept { what, source }))
-                        .await;
-                    return;
-                }
+                Err(source) => return raw_accept_failed(&tx, &ctl.what, source).await,
             };
             if !ctl.allows(peer) {
                 if tx
@@ -1279,13 +1281,7 @@ async fn run_raw_listener<L: Accept>(l: L, ctl: ListenCtl, format: RawFormat, fe
                     got = l.incoming() => {
                         let (newcomer, from) = match got {
                             Ok(c) => c,
-                            Err(source) => {
-                                let what = ctl.what.clone();
-                                let _ = tx
-                                    .send(InputEvent::Failed(InputError::Accept { what, source }))
-                                    .await;
-                                return;
-                            }
+                            Err(source) => return raw_accept_failed(&tx, &ctl.what, source).await,
                         };
                         drop(newcomer);
                         let why = if ctl.allows(from) {

@@ -429,11 +429,7 @@ fn record_on_a_serial_port_keeps_every_line_and_replays_to_the_same_velocities()
     let d = tempfile::tempdir().unwrap();
     let tty = d.path().join("ttyLDV");
     let log = d.path().join("out.log");
-    let cfg = format!(
-        "[input]\nsource = \"serial:{}?baud=115200\"\n[output]\ntarget = \"log:{}\"\n",
-        tty.display(),
-        log.display()
-    );
+    let cfg = serial_config(&tty, &log);
     let gw = spawn(d.path(), &format!("{cfg}{}", record_section(d.path())));
     // 1 s of lines at 200 Hz, plugged in once.
     gen(&[
@@ -581,11 +577,7 @@ fn serial_lines_on_a_pty_give_the_velocity_count_garbage_and_resume_after_a_repl
     let d = tempfile::tempdir().unwrap();
     let tty = d.path().join("ttyLDV");
     let log = d.path().join("out.log");
-    let cfg = format!(
-        "[input]\nsource = \"serial:{}?baud=115200\"\n[output]\ntarget = \"log:{}\"\n",
-        tty.display(),
-        log.display()
-    );
+    let cfg = serial_config(&tty, &log);
     let gw = spawn(d.path(), &cfg);
     // 1.5 s of lines at 200 Hz, the cable pulled for 1 s, 1.5 s more.
     let said = gen(&["serial-pty", tty.to_str().unwrap(), "--seconds", "1.5"]);
@@ -893,4 +885,13 @@ fn a_stop_in_the_middle_of_a_raw_stream_still_records_every_block_the_dsp_proces
     let done = line_with(&err, "done: ");
     assert!(number_before(done, "measurements") <= processed, "{done}");
     eprintln!("{end}\n{done}");
+}
+
+/// A gateway config reading serial lines from `tty` into the log `log`.
+fn serial_config(tty: &Path, log: &Path) -> String {
+    format!(
+        "[input]\nsource = \"serial:{}?baud=115200\"\n[output]\ntarget = \"log:{}\"\n",
+        tty.display(),
+        log.display()
+    )
 }
