@@ -42,8 +42,10 @@ fn pipeline(c: &mut Criterion) {
         let cfg = EstimatorConfig {
             fs_hz: 10e6,
             n: N,
+            // Real samples without a frequency shift (the default mode is I/Q since the
+            // one `SamplingMode`, so "the default's" would be I/Q here).
             direction: if real {
-                EstimatorConfig::default().direction
+                SamplingMode::RealUnsigned
             } else {
                 SamplingMode::Iq
             },
