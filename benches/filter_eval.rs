@@ -141,15 +141,16 @@ fn records(sc: &Scenario, seconds: Option<f64>) -> (Vec<Vec<u8>>, Vec<tldv::sim:
     }
 }
 
-/// The oracle's frames as the ECU would see them (slip from the rounded vx, vy above the
-/// slip speed, as the gateway computes it), with the analytic bound as their σ.
+/// The oracle's frames as the ECU would see them: vx, vy rounded to the bus step, the slip
+/// from the filter's unrounded vx, vy above the slip speed (as the gateway computes it),
+/// with the analytic bound as their σ.
 fn oracle_seen(o: &bound::Oracle) -> Vec<Seen> {
     o.frames
         .iter()
         .map(|&(t_s, vx, vy)| Seen {
             t_s,
-            vx,
-            vy,
+            vx: vx.map(|v| quantise(v, V_STEP)),
+            vy: vy.map(|v| quantise(v, V_STEP)),
             sigma: [Some(o.analytic[0]), Some(o.analytic[1])],
             slip_deg: vx
                 .zip(vy)

@@ -34,7 +34,8 @@ use tldv::sim::Scenario;
 /// frequency.
 const MIN_NSNR: f64 = 39.810_717_055_349_73;
 
-/// One oracle frame: head time (s), vx and vy rounded to `step`, when the filter has them.
+/// One oracle frame: head time (s), vx and vy as the filter has them (not yet rounded: the
+/// gateway computes the slip from these, and rounds the velocities for the bus).
 pub type OracleFrame = (f64, Option<f64>, Option<f64>);
 
 /// The oracle run of a scenario.
@@ -59,8 +60,8 @@ pub fn beam_variance(sc: &Scenario, f: f64, snr: f64) -> f64 {
 }
 
 /// The oracle over `truth` (one row per block, as the simulator drew them): frames every
-/// `cycle_ms`, values rounded to `step`, through a filter of `fc`; `seed` draws the noise and
-/// the fading.
+/// `cycle_ms` through a filter of `fc`; `step` is the bus's rounding (in the analytic σ);
+/// `seed` draws the noise and the fading.
 pub fn run(
     sc: &Scenario,
     truth: &[Truth],
@@ -87,7 +88,6 @@ pub fn run(
     }
     let snr0: Vec<f64> = sc.snr_db.iter().map(|d| 10f64.powf(d / 10.0)).collect();
     let (mut frames, mut var_sum, mut var_n) = (Vec::new(), [0.0; 2], [0usize; 2]);
-    let quantise = |v: f64| (v / step).round() * step;
     let cycle_ns = cycle_ms * 1_000_000;
     let mut next_ns = 0u64;
     let t0 = truth.first().map_or(0.0, |r| r.t_s);
@@ -97,8 +97,8 @@ pub fn run(
             let o = f.outputs(next_ns);
             frames.push((
                 next_ns as f64 * 1e-9 + t0,
-                o[0].map(|a| quantise(a.value)),
-                o[1].map(|a| quantise(a.value)),
+                o[0].map(|a| a.value),
+                o[1].map(|a| a.value),
             ));
             next_ns += cycle_ns;
         }
