@@ -386,6 +386,86 @@ fn line_row(real: bool, gamma: f64, trials: usize) -> String {
     )
 }
 
+/// A drive drawn at random over the class of issue 10's scenarios: I/Q at 40 MHz or real
+/// with a 15 MHz shift at 60 MHz, 4 s at 1 kHz, per-sample SNR −4…2 dB, line broadening
+/// 0–1.5 %, fading 0–0.5, dropouts 0–2 /s, vx 5–25 m/s changing by up to 3 m/s² each
+/// second, vy ±1 m/s and yaw rate ±10 °/s. Returns its name (what it drew) and its TOML.
+fn random_drive(rng: &mut rand_chacha::ChaCha8Rng, seed: u64) -> (String, String) {
+    use rand::Rng;
+    let iq = rng.random_bool(0.5);
+    let snr: f64 = rng.random_range(-4.0..2.0);
+    let lb: f64 = rng.random_range(0.0..0.015);
+    let fade: f64 = rng.random_range(0.0..0.5);
+    let drops: f64 = rng.random_range(0.0..2.0);
+    let mut vx: f64 = rng.random_range(5.0..25.0);
+    let head = if iq {
+        "fs_hz = 40.0e6\nmode = \"iq\"\n"
+    } else {
+        "fs_hz = 60.0e6\nmode = \"real\"\nshift_hz = 15.0e6\n"
+    };
+    let mut text = format!(
+        "duration_s = 4.0\nblock_rate_hz = 1000.0\nn = 1024\n{head}output = \"samples\"\n\
+         sample_type = \"i16\"\nsnr_db = [{snr}, {snr}, {snr}]\nseed = {seed}\n\
+         [geometry]\nwavelength_nm = 1550.0\nalpha_deg = 55.0\ntheta_deg = 45.0\n\
+         [speckle]\nline_broadening = {lb}\namplitude_fading = {fade}\nfading_time_s = 0.01\n\
+         [dropouts]\nrate_hz = {drops}\nmean_duration_s = 0.003\n"
+    );
+    for k in 0..5 {
+        let (vy, yaw): (f64, f64) = if k == 0 {
+            (0.0, 0.0)
+        } else {
+            (rng.random_range(-1.0..1.0), rng.random_range(-10.0..10.0))
+        };
+        text += &format!(
+            "[[motion]]\nt_s = {k}.0\nvx_mps = {vx}\nvy_mps = {vy}\nyaw_rate_dps = {yaw}\n"
+        );
+        vx = (vx + rng.random_range(-3.0..3.0)).clamp(5.0, 25.0);
+    }
+    let name = format!(
+        "{} {snr:.1} dB, line {:.2} %, fading {fade:.2}",
+        if iq { "I/Q" } else { "real" },
+        lb * 100.0
+    );
+    (name, text)
+}
+
+/// Kalman against the bound on `n` random drives ([`random_drive`]) drawn from `seed`.
+fn random_drives(n: usize, seed: u64) -> String {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let kalman = config("straight", "kalman").filter;
+    let mut t = format!(
+        "Random drives (seed {seed}, `TLDV_EVAL_SEED`):\n\n| drive | mean speed | vx RMS (% of speed) | slip RMS | bound vx (%) / slip | RMS ÷ bound vx / vy / slip |\n|---|---:|---:|---:|---:|---:|\n"
+    );
+    for i in 0..n {
+        let (what, text) = random_drive(&mut rng, seed.wrapping_add(i as u64));
+        let path = dir.path().join(format!("drive{i}.toml"));
+        std::fs::write(&path, &text).expect("write drive");
+        let name = path.display().to_string();
+        let sc = load_scenario(&name).expect("random drive");
+        let profile = sc.profile().expect("profile");
+        let (recs, truth) = records(&sc, None);
+        let o = bound::run(&sc, &truth, &kalman, CYCLE_MS, V_STEP, 23 + i as u64);
+        let b = stats(&oracle_seen(&o), &profile);
+        let s = stats(&gateway(&name, &recs, "kalman"), &profile);
+        let pct = |x: &Stats| 100.0 * x.rms[0] / x.mean_speed.max(1e-9);
+        t.push_str(&format!(
+            "| {what} | {:.1} m/s | {:.3} % | {:.3}° | {:.3} % / {:.3}° | {:.2} / {:.2} / {:.2} |\n",
+            s.mean_speed,
+            pct(&s),
+            s.slip_rms,
+            pct(&b),
+            b.slip_rms,
+            s.rms[0] / b.rms[0].max(1e-12),
+            s.rms[1] / b.rms[1].max(1e-12),
+            s.slip_rms / b.slip_rms.max(1e-12),
+        ));
+        eprintln!("random drive {i} done");
+    }
+    t
+}
+
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let seconds = quick.then_some(1.0);
@@ -475,12 +555,21 @@ fn main() {
             lines.push_str(&line_row(real, gamma, trials));
         }
     }
-    println!("{table}\n{bounds}\n{resp}\n{lines}");
+    let seed = std::env::var("TLDV_EVAL_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(1, |d| d.as_secs())
+        });
+    let random = random_drives(if quick { 2 } else { 8 }, seed);
+    println!("{table}\n{bounds}\n{random}\n{resp}\n{lines}");
     if let (false, Ok(path)) = (quick, std::env::var("TLDV_BENCH_DOCS")) {
         let doc = std::fs::read_to_string(&path).unwrap_or_default();
         let (b, e) = ("<!-- filter:begin -->", "<!-- filter:end -->");
         let body = format!(
-            "{b}\nFrames compared with the truth at their own time (`TLDV_BENCH_DOCS=docs/performance.md cargo bench --bench filter_eval`); the last column divides each RMS by the oracle's (the bound, below):\n\n{table}\nThe bound (`benches/common/bound.rs`): an oracle estimator at the speckle and noise limit of each block (the truth plus noise of variance Γ/(2πT) from the phase walk and the Cramér–Rao bound at the block's SNR and fading), solved by the gateway's solver, through the gateway's cycle filter, read at 10 ms frames rounded to the bus step; the analytic column is the filter's steady state at the mean per-block variance:\n\n{bounds}\nStep (1 m/s) and ramp response of the filter, noise-free measurements at 1 kHz claiming σ = 40 mm/s, read at 10 ms frames:\n\n{resp}\nOne beam's estimator on Lorentzian (Wiener-phase) lines at N·SNR 30 dB, {trials} blocks per row: σ_hz follows the line width (`KAPPA`·Γ bins² on top of the CRLB), and the width smoothed over ~16 blocks tracks the truth:\n\n{lines}{e}"
+            "{b}\nFrames compared with the truth at their own time (`TLDV_BENCH_DOCS=docs/performance.md cargo bench --bench filter_eval`); the last column divides each RMS by the oracle's (the bound, below):\n\n{table}\nThe bound (`benches/common/bound.rs`): an oracle estimator at the speckle and noise limit of each block (the truth plus noise of variance Γ/(2πT) from the phase walk and the Cramér–Rao bound at the block's SNR and fading), solved by the gateway's solver, through the gateway's cycle filter, read at 10 ms frames rounded to the bus step; the analytic column is the filter's steady state at the mean per-block variance:\n\n{bounds}\n{random}\nStep (1 m/s) and ramp response of the filter, noise-free measurements at 1 kHz claiming σ = 40 mm/s, read at 10 ms frames:\n\n{resp}\nOne beam's estimator on Lorentzian (Wiener-phase) lines at N·SNR 30 dB, {trials} blocks per row: σ_hz follows the line width (`KAPPA`·Γ bins² on top of the CRLB), and the width smoothed over ~16 blocks tracks the truth:\n\n{lines}{e}"
         );
         let new = match (doc.find(b), doc.find(e)) {
             (Some(i), Some(j)) if j > i => format!("{}{}{}", &doc[..i], body, &doc[j + e.len()..]),
