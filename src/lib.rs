@@ -14,6 +14,7 @@
 //! ambiguity/ which alias of each beam is the real one (bands, folds, locks)
 //! filter/    the cycle filter: one velocity per bus cycle with an honest σ
 //! vehicle/   mounting, reference points, the vehicle bus's yaw rate and speed
+//! fusion/    several heads on one rigid body: body velocity, yaw/pitch/roll rates, gating
 //! sim/       the simulated head and vehicle bus (scenarios, tones, truth)
 //! signals/   named physical values ↔ DBC messages (values, table, encoder, head decoder)
 //! gateway/   the pure, synchronous core: record → measurement → signals → due frames
@@ -113,6 +114,12 @@ pub(crate) mod vehicle;
 #[cfg(feature = "testkit")]
 #[doc(hidden)]
 pub mod vehicle;
+#[cfg(not(feature = "testkit"))]
+#[allow(dead_code, unused_imports)]
+pub(crate) mod fusion;
+#[cfg(feature = "testkit")]
+#[doc(hidden)]
+pub mod fusion;
 #[cfg(not(feature = "testkit"))]
 #[allow(dead_code, unused_imports)]
 pub(crate) mod sim;
