@@ -223,7 +223,7 @@ impl RigidBodyFilter {
             return Ok(Verdict::Accepted { distance: 0.0 });
         };
         let distance = nu.dot(&chol.solve(&nu)).max(0.0).sqrt();
-        if !(distance <= self.settings.gate_sigma) {
+        if distance.is_nan() || distance > self.settings.gate_sigma {
             self.heads[head].reject();
             return Ok(Verdict::Rejected { distance });
         }

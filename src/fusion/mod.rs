@@ -36,12 +36,15 @@
 //!
 //! # What two heads cannot tell
 //!
-//! With two heads, a lateral bias of one head is indistinguishable from a yaw rate (`Δv_y =
-//! ω_z Δx`): the gate rejects a sudden jump, but a bias the state has absorbed (present from
-//! the start, or growing slowly) is not detected and shifts the yaw rate by `b / Δx`. Three
-//! heads not on one line over-determine the lateral velocities and can flag it. A head that
-//! disagrees from the very start is a calibration check's job (issue 24, item 5), not the
-//! gate's: the gate compares with the state the heads built together.
+//! With two heads, a bias of one head is mostly indistinguishable from a rate: the heads'
+//! difference is `ω × d`, and only its component along `d` (the rigid distance between
+//! them, `Δv · d = 0`) is a check. The gate rejects a sudden jump, but a bias the state has
+//! absorbed (present from the start, growing slowly, or let back in once the other head's
+//! silence has widened the prediction) shifts the yaw rate by its least-squares share
+//! (`b d_x / |d|²` for a lateral bias `b`). Three heads not on one line over-determine the
+//! lateral velocities and flag it. A head that disagrees from the very start is a
+//! calibration check's job (issue 24, item 5), not the gate's: the gate compares with the
+//! state the heads built together.
 
 pub mod filter;
 pub mod heads;

@@ -65,7 +65,7 @@ impl PointVelocity {
         let (vx, vy) = (self.v.x, self.v.y);
         let n2 = vx * vx + vy * vy;
         let slip = vy.atan2(vx);
-        if !(n2 > 0.0) {
+        if n2.is_nan() || n2 <= 0.0 {
             return (slip, f64::INFINITY, false);
         }
         // ∂/∂vx = −vy/n², ∂/∂vy = vx/n².
