@@ -125,6 +125,18 @@ impl RigidBodyFilter {
             .is_some_and(|r| r.status == super::HeadStatus::Ok)
     }
 
+    /// The observability of ω from the heads that count at `t_ns`, and one of them.
+    pub(crate) fn counting(&self, t_ns: u64) -> (Observability, Option<Vector3<f64>>) {
+        let arms: Vec<Vector3<f64>> = (0..self.arms.len())
+            .filter(|&i| self.is_active(i, t_ns))
+            .map(|i| self.arms[i])
+            .collect();
+        (
+            Observability::of(&arms, self.settings.min_separation_m),
+            arms.first().copied(),
+        )
+    }
+
     fn k(&self) -> usize {
         self.basis.ncols()
     }
@@ -238,7 +250,37 @@ impl RigidBodyFilter {
         let p = (&p + p.transpose()) * 0.5;
         self.state = Some(State { t_ns, x, p });
         self.heads[head].accept(t_ns);
+        self.cap_unseen(t_ns);
         Ok(Verdict::Accepted { distance })
+    }
+
+    /// Keeps the state bounded in the rate directions the counting heads cannot see now (a
+    /// head stale or disagreeing for the rest of a drive would otherwise let their variance
+    /// grow as t³, and with it the cancellation in the velocity they are tied to): when the
+    /// σ of such a direction passes twice `unobserved_rate_sigma_radps` (of its rate: twice
+    /// the initial angular-acceleration σ), a pseudo-measurement "0 ± that σ" is folded in.
+    /// Nothing valid depends on those directions.
+    fn cap_unseen(&mut self, t_ns: u64) {
+        let (now, _) = self.counting(t_ns);
+        let k = self.k();
+        let su = self.settings.unobserved_rate_sigma_radps;
+        for n in now.unseen() {
+            let c = self.basis.transpose() * n;
+            if c.norm() < 1e-9 {
+                continue; // Not in the state at all.
+            }
+            for (offset, sigma) in [(6, su), (6 + k, INITIAL_ANGULAR_ACCEL_SIGMA)] {
+                let Some(s) = self.state.as_mut() else { return };
+                let mut h = DVector::<f64>::zeros(s.x.len());
+                h.rows_mut(offset, k).copy_from(&c);
+                let ph = &s.p * &h;
+                let var = h.dot(&ph);
+                let r = sigma * sigma;
+                if var.is_finite() && var > 4.0 * r {
+                    pseudo_update(s, &h, &ph, var, r);
+                }
+            }
+        }
     }
 
     fn start(
@@ -271,6 +313,20 @@ impl RigidBodyFilter {
         self.state = Some(State { t_ns, x, p });
         self.heads[head].accept(t_ns);
     }
+}
+
+/// Folds the scalar pseudo-measurement `hᵀ x = 0` with variance `r` into `s` (`ph = P h`,
+/// `var = hᵀ P h`).
+fn pseudo_update(s: &mut State, h: &DVector<f64>, ph: &DVector<f64>, var: f64, r: f64) {
+    let sv = var + r;
+    let kg = ph / sv;
+    let nu = -h.dot(&s.x);
+    s.x += &kg * nu;
+    // Joseph form for a scalar: (I − k hᵀ) P (I − k hᵀ)ᵀ + r k kᵀ.
+    let n = s.x.len();
+    let ikh = DMatrix::<f64>::identity(n, n) - &kg * h.transpose();
+    let p = &ikh * &s.p * ikh.transpose() + &kg * kg.transpose() * r;
+    s.p = (&p + p.transpose()) * 0.5;
 }
 
 /// The measurement checked: every value finite, the covariance symmetric (to 1e-9 of its

@@ -11,7 +11,7 @@
 use nalgebra::{DMatrix, Matrix3, Vector3};
 
 use super::filter::RigidBodyFilter;
-use super::observability::{skew, Observability};
+use super::observability::skew;
 
 /// The largest leak of a rate the counting heads cannot see into a valid output: 0.05 rad/s
 /// per rad/s into a rate, 0.05 m/s per rad/s (a 5 cm lever) into a velocity component.
@@ -77,18 +77,6 @@ impl PointVelocity {
 }
 
 impl RigidBodyFilter {
-    /// The observability of ω from the heads that count at `t_ns`, and one of them.
-    fn counting(&self, t_ns: u64) -> (Observability, Option<Vector3<f64>>) {
-        let arms: Vec<Vector3<f64>> = (0..self.arms.len())
-            .filter(|&i| self.is_active(i, t_ns))
-            .map(|i| self.arms[i])
-            .collect();
-        (
-            Observability::of(&arms, self.settings.min_separation_m),
-            arms.first().copied(),
-        )
-    }
-
     /// The angular rates predicted to `t_ns` (`None` before the first measurement).
     pub fn rates(&self, t_ns: u64) -> Option<BodyRates> {
         let s = self.predict(t_ns)?;

@@ -20,14 +20,16 @@ pub struct FusionSettings {
     /// outlier is only rejected).
     pub disagree_after: u32,
     /// A head none of whose measurements was accepted for this long (ms) no longer counts
-    /// for the validity of the outputs.
+    /// for the validity of the outputs. It must exceed every head's measurement period: a
+    /// measurement arriving when every head is stale restarts the filter.
     pub stale_ms: f64,
     /// The smallest lever-arm separation (m) that makes a component of the angular rate
     /// observable (threshold on the square root of the eigenvalues of `Σ [dᵢ]×ᵀ[dᵢ]×`,
     /// `dᵢ = rᵢ − r₀`).
     pub min_separation_m: f64,
     /// σ (rad/s) assumed for the rate components no head pair can see (kept out of the
-    /// state, pinned at 0): what they may leak into an output is added to its σ.
+    /// state, pinned at 0): what they may leak into an output is added to its σ. The rate
+    /// directions the heads counting now cannot see are held within twice it.
     pub unobserved_rate_sigma_radps: f64,
 }
 
@@ -63,17 +65,10 @@ impl FusionSettings {
         pos("gate_sigma", self.gate_sigma)?;
         pos("stale_ms", self.stale_ms)?;
         pos("min_separation_m", self.min_separation_m)?;
-        if !(self.unobserved_rate_sigma_radps.is_finite()
-            && self.unobserved_rate_sigma_radps >= 0.0)
-        {
-            return Err(FusionError::Setting {
-                key: "unobserved_rate_sigma_radps",
-                why: format!(
-                    "must be finite and ≥ 0, got {}",
-                    self.unobserved_rate_sigma_radps
-                ),
-            });
-        }
+        pos(
+            "unobserved_rate_sigma_radps",
+            self.unobserved_rate_sigma_radps,
+        )?;
         if self.disagree_after == 0 {
             return Err(FusionError::Setting {
                 key: "disagree_after",

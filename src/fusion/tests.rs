@@ -147,7 +147,7 @@ fn a_cut_head_makes_what_it_determined_invalid_and_it_comes_back() {
     // one cycle (1 ms) to 5 s and valid again within 0.2 s of 5 s. Throughout the drive, every
     // valid component of every output must be within 5σ of the truth (a Gaussian error
     // leaves 5σ with probability 6·10⁻⁷; the drive has ≈ 10⁵ checked values): nothing valid
-    // is wrong.
+    // is wrong. From 0.2 s after the return the yaw rate RMS is within 0.2 °/s again.
     let arms = two_heads();
     let s = FusionSettings::default();
     let stale_s = s.stale_ms * 1e-3;
@@ -161,6 +161,7 @@ fn a_cut_head_makes_what_it_determined_invalid_and_it_comes_back() {
     ];
     let (mut invalid_from, mut valid_again) = (None::<f64>, None::<f64>);
     let mut head_point_valid_in_cut = 0;
+    let (mut back_e2, mut back_n) = (0.0, 0);
     drive(&mut f, &arms, 7.0, false, &cut, |f, t_ns, k, _| {
         let t = t_ns as f64 * 1e-9;
         let (v, w) = truth(t, false);
@@ -201,6 +202,10 @@ fn a_cut_head_makes_what_it_determined_invalid_and_it_comes_back() {
                 }
             }
         }
+        if t >= 5.2 {
+            back_e2 += (yaw.value_radps - w.z).powi(2);
+            back_n += 1;
+        }
         if (3.1..5.0).contains(&t) {
             let vh = f.velocity_at(t_ns, &arms[0]).unwrap();
             // Head 1 alone determines the velocity at its own point, all three components.
@@ -217,6 +222,11 @@ fn a_cut_head_makes_what_it_determined_invalid_and_it_comes_back() {
     eprintln!("cut: yaw invalid from {off:.4} s, valid again at {on:.4} s");
     assert!(off <= 3.0 + stale_s + 1e-3 + 1e-9, "{off}");
     assert!(on <= 5.2, "{on}");
+    // And it is as good as before the cut from 0.2 s after the return (the bound of the
+    // slalom test).
+    let back = rms(back_e2, back_n) / DEG;
+    eprintln!("cut: yaw RMS from 5.2 s to 7 s {back:.4} °/s");
+    assert!(back <= 0.2, "{back}");
     assert!(head_point_valid_in_cut > 1800);
 }
 
@@ -308,8 +318,21 @@ fn with_three_heads_a_biased_head_is_flagged_and_does_not_pull_the_yaw_rate() {
         n += 1;
     });
     let yaw = rms(e2, n) / DEG;
+    // Roll and pitch are unseen since the onset: without the cap their σ would have grown
+    // to ≈ 3 · √(5³/3) ≈ 19 rad/s; it is held near 2 · unobserved_rate_sigma (0.6 rad/s;
+    // 1 % over for the growth between two caps).
+    let end = f.rates(8_000 * MS).unwrap();
+    let cap = 2.0 * s.unobserved_rate_sigma_radps * 1.01;
+    assert!(
+        end.roll.sigma_radps <= cap && end.pitch.sigma_radps <= cap,
+        "{end:?}"
+    );
     let c = f.head_report(2, 8_000 * MS).unwrap().counters;
-    eprintln!("biased third head: flagged at {flagged_at:?} s, yaw RMS {yaw:.4} °/s, {c:?}");
+    eprintln!(
+        "biased third head: flagged at {flagged_at:?} s, yaw RMS {yaw:.4} °/s, roll σ at the \
+         end {:.3} rad/s, {c:?}",
+        end.roll.sigma_radps
+    );
     assert!(yaw <= 0.2, "{yaw}");
     assert!(flagged_at.is_some_and(|t| t <= 3.006));
     assert_eq!(f.head_report(0, 8_000 * MS).unwrap().counters.rejected, 0);
