@@ -236,7 +236,7 @@ impl RigidBodyFilter {
         };
         let distance = nu.dot(&chol.solve(&nu)).max(0.0).sqrt();
         if distance.is_nan() || distance > self.settings.gate_sigma {
-            self.heads[head].reject();
+            self.heads[head].reject(self.settings.disagree_after);
             return Ok(Verdict::Rejected { distance });
         }
         // K = P Hᵀ S⁻¹, i.e. Kᵀ = S⁻¹ H P (P symmetric).

@@ -22,6 +22,9 @@ pub struct HeadCounters {
     pub rejected: u64,
     /// Rejections since the last accepted measurement.
     pub consecutive_rejected: u32,
+    /// Times the head became disagreeing (a head let back in once the others' prediction
+    /// has widened is `Ok` again; this keeps the record).
+    pub flagged: u32,
     /// Measurements refused as input errors (non-finite value, covariance not symmetric
     /// positive definite).
     pub invalid: u64,
@@ -68,9 +71,12 @@ impl HeadTrack {
         self.last_accepted_ns = Some(t_ns);
     }
 
-    pub(crate) fn reject(&mut self) {
+    pub(crate) fn reject(&mut self, disagree_after: u32) {
         self.counters.rejected += 1;
         self.counters.consecutive_rejected = self.counters.consecutive_rejected.saturating_add(1);
+        if self.counters.consecutive_rejected == disagree_after {
+            self.counters.flagged = self.counters.flagged.saturating_add(1);
+        }
     }
 
     pub(crate) fn report(&self, t_ns: u64, stale_ns: u64, disagree_after: u32) -> HeadReport {
@@ -93,14 +99,15 @@ mod tests {
         h.accept(10);
         assert_eq!(h.status(60, 50, 3), HeadStatus::Ok);
         assert_eq!(h.status(61, 50, 3), HeadStatus::Stale);
-        h.reject();
+        h.reject(3);
         assert_eq!(h.status(20, 50, 3), HeadStatus::Ok);
-        h.reject();
-        h.reject();
+        h.reject(3);
+        h.reject(3);
         assert_eq!(h.status(20, 50, 3), HeadStatus::Disagreeing);
         h.accept(30);
         assert_eq!(h.status(30, 50, 3), HeadStatus::Ok);
         assert_eq!(h.counters.rejected, 3);
         assert_eq!(h.counters.accepted, 2);
+        assert_eq!(h.counters.flagged, 1);
     }
 }

@@ -103,6 +103,7 @@ fn slalom_with_two_heads_gives_the_yaw_rate_and_the_slip_at_both_axles() {
     let rear = Vector3::zeros();
     let (mut e2, mut s2, mut n) = (0.0, 0.0, 0);
     let (mut ef2, mut er2) = (0.0, 0.0);
+    let (mut vy_e2, mut vy_s2) = (0.0, 0.0);
     drive(&mut f, &arms, 10.0, false, &none, |f, t_ns, k, _| {
         if k < 500 {
             return;
@@ -127,6 +128,9 @@ fn slalom_with_two_heads_gives_the_yaw_rate_and_the_slip_at_both_axles() {
         let (sr, _, okr) = vr.slip();
         assert!(okf && okr);
         ef2 += (sf - slip_truth(t, &front)).powi(2);
+        let (v, w) = truth(t, false);
+        vy_e2 += (vf.v.y - (v + w.cross(&front)).y).powi(2);
+        vy_s2 += vf.cov[(1, 1)];
         er2 += (sr - slip_truth(t, &rear)).powi(2);
     });
     let (yaw, sig) = (rms(e2, n) / DEG, rms(s2, n) / DEG);
@@ -139,6 +143,14 @@ fn slalom_with_two_heads_gives_the_yaw_rate_and_the_slip_at_both_axles() {
     assert!(yaw <= 0.2, "yaw rate RMS {yaw} °/s");
     assert!((0.7..=1.4).contains(&(yaw / sig)), "RMS {yaw} σ {sig}");
     assert!(slip_f <= 0.05 && slip_r <= 0.05, "{slip_f} {slip_r}");
+    // The lateral velocity at the front axle has an honest σ too (same bounds, same reason).
+    let (vy, vys) = (rms(vy_e2, n), rms(vy_s2, n));
+    eprintln!(
+        "front axle v_y RMS {:.2} mm/s, σ {:.2} mm/s",
+        vy * 1e3,
+        vys * 1e3
+    );
+    assert!((0.7..=1.4).contains(&(vy / vys)), "{vy} {vys}");
 }
 
 #[test]
@@ -407,6 +419,11 @@ fn with_two_heads_a_jump_is_rejected_but_a_lasting_bias_cannot_be_told_from_yaw(
         off / DEG
     );
     assert!(flagged);
+    // Let back in, head 2 is thrown out again and again while the state settles on the
+    // bias (25 flags in these 2 s): its record keeps every one, for the bus to show.
+    let rep = f.head_report(1, 5_000 * MS).unwrap();
+    eprintln!("two heads, lasting bias: {:?}", rep.counters);
+    assert!(rep.counters.flagged > 1);
     let expected = -0.3 * 2.8 / (2.8f64.powi(2) + 0.8f64.powi(2));
     assert!((off / expected - 1.0).abs() < 0.03, "{} °/s", off / DEG);
 }
