@@ -21,7 +21,10 @@
 //! see ([`Observability`]): two heads along X see yaw (from their lateral velocities) and
 //! pitch (from their vertical ones), not roll; roll needs heads apart in Y or Z; three heads
 //! not on one line see all three. The unseen directions are kept out of the state (pinned at
-//! 0); what they could leak into an output is added to its σ.
+//! 0); what they could leak into an output is added to its σ. The directions the heads
+//! counting *now* cannot see (one head stale or disagreeing) stay in the state but are held
+//! within twice `unobserved_rate_sigma_radps` by a pseudo-measurement, so that a head lost
+//! for the rest of a drive does not let their variance grow without bound.
 //!
 //! Each measurement is folded in at its own time: predict to `t` (`F`, `Q` of the CA model),
 //! innovation `ν = zᵢ − H x`, `S = H P Hᵀ + Rᵢ`, `H = [I, 0, −[rᵢ]× U, 0]`; a measurement with
