@@ -22,6 +22,10 @@ use crate::head::sampling::SamplingMode;
 /// broadened line: gated on its integrated power and estimated at its power centroid.
 pub const WIDE_LINE_BINS: f64 = 1.0;
 
+/// Smoothed line width (bins) from which the frequency of a block may come from the phase
+/// steps between its segments weighted for the walk ([`line::gls_offset`]).
+pub const GLS_MIN_BINS: f64 = 0.05;
+
 /// Smoothing of the line width across blocks: exponential, weight 1/`WIDTH_BLOCKS` per
 /// block (the surface and the optics change slowly; one block's width is noisy).
 const WIDTH_BLOCKS: f64 = 16.0;
@@ -251,6 +255,8 @@ struct Fine {
     amp2: f64,
     /// Noise variance per sample (total complex variance for I/Q).
     noise: f64,
+    /// Where the DTFT was last evaluated (bins): the demodulation frequency of its row sums.
+    nu_dtft: f64,
 }
 
 /// Estimator for one beam: FFT planned once, all scratch owned and reused.
@@ -632,6 +638,9 @@ impl BeamEstimator {
         let (mut wsum, mut nu_acc, mut amp_acc, mut noise_acc, mut crlb_info) =
             (0.0, 0.0, 0.0, 0.0, 0.0);
         let (mut g_acc, mut g_var) = (0.0, 0.0);
+        // One block (K = 1): its segment sums and their demodulation frequency, for the
+        // offset of a broadened line by the walk's own weights ([`line::gls_offset`]).
+        let mut walk = None;
         // Noise power per bin of the K-summed spectrum, outside ±32 bins of the peak (wider
         // than any line the width estimate measures), and per sample: K·N·σ² per bin.
         let noise_bin = line::noise_floor(&self.power, peak, 32, self.circular);
@@ -652,12 +661,19 @@ impl BeamEstimator {
             let (segs, l) = line::segments(n);
             let mut sums = [Complex64::new(0.0, 0.0); line::SEGMENTS];
             let sums = &mut sums[..segs];
+            let mut nu_d = fine.nu_dtft;
             if l % DTFT_ROW != 0 || !self.dtft.segment_sums(l / DTFT_ROW, sums) {
                 let stride = self.pad * self.s;
                 let x = &self.time[b * stride..(b + 1) * stride];
                 line::segment_sums(x, n, real, fine.nu, sums);
+                nu_d = fine.nu;
             }
             let (g, v) = line::width_from_sums(sums, n, noise_sample);
+            if kb == 1 {
+                let mut c = [Complex64::new(0.0, 0.0); line::SEGMENTS];
+                c[..segs].copy_from_slice(sums);
+                walk = Some((c, segs, nu_d));
+            }
             g_acc += g;
             g_var += v;
         }
@@ -695,7 +711,22 @@ impl BeamEstimator {
         } else {
             1.0 / crlb_info
         };
-        let sigma_hz = bin * (crlb_var + KAPPA * credited / kb as f64).sqrt();
+        let mut var = crlb_var + KAPPA * credited / kb as f64;
+        let mut nu = nu;
+        // A broadened line: the walk's own weights where they promise less (and, for real
+        // samples, where the image is far enough from the line to leave the segment sums
+        // alone: 32 bins from DC and from fs/2).
+        if let Some((c, segs, nu_d)) = walk.filter(|_| credited > GLS_MIN_BINS) {
+            let half_n = n as f64 / 2.0;
+            let clear = !real || (nu_d.min(half_n - nu_d) >= 32.0);
+            if let Some((off, v)) = line::gls_offset(&c[..segs], n, noise_sample, credited) {
+                if clear && v < var && (nu_d + off - nu).abs() < 1.0 {
+                    nu = nu_d + off;
+                    var = v;
+                }
+            }
+        }
+        let sigma_hz = bin * var.sqrt();
         let nu = if self.circular {
             // Into [−N/2, N/2): a line at the wrap is one line, on either side of it.
             let n = n as f64;
@@ -894,6 +925,7 @@ impl BeamEstimator {
             let proj = 2.0 * (fit.a.conj() * x0).re + fit.c * st.sum;
             Fine {
                 nu,
+                nu_dtft: nu_x0,
                 amp2: fit.a.norm_sqr(),
                 noise: ((st.energy - proj) / (nf - 3.0)).max(noise_floor(st.energy, nf)),
             }
@@ -901,6 +933,7 @@ impl BeamEstimator {
             let energy = st.energy;
             Fine {
                 nu,
+                nu_dtft: nu_x0,
                 amp2: x0.norm_sqr() / (nf * nf),
                 noise: ((energy - x0.norm_sqr() / nf) / (nf - 1.0)).max(noise_floor(energy, nf)),
             }

@@ -130,6 +130,79 @@ pub fn width_from_sums(c: &[Complex64], n: usize, noise: f64) -> (f64, f64) {
     (g, 2.0 / (k - 1.0) * (noise_part * scale).powi(2))
 }
 
+/// The frequency offset of a broadened line from the demodulation frequency of its segment
+/// sums `c` (segments of equal length over a block of `n` samples), by generalised least
+/// squares over the phase steps between segments: bins, and its variance (bins²).
+///
+/// A Lorentzian line of FWHM Γ bins is a tone whose phase walks (Wiener): the steps
+/// between segment phases are the offset plus the walk (q = 2π·Γ·L/N rad² per segment of L
+/// samples; averaged over a segment, so a step has 2q/3 of variance and neighbours share
+/// q/6) plus each segment's phase noise (`r_s`, from its power over `noise`, the noise
+/// power per sample, as [`width_from_sums`]). The weights of the steps follow from that
+/// covariance (a tridiagonal system): for a walk they tend to equal weights (the endpoint
+/// difference, the least variance the walk allows, Γ/(2π) bins² per block), for noise to
+/// those of a least-squares phase slope. `None` when a segment has no usable phase or the
+/// covariance is not positive definite.
+pub fn gls_offset(c: &[Complex64], n: usize, noise: f64, gamma_bins: f64) -> Option<(f64, f64)> {
+    let segs = c.len();
+    if segs < 3 || !gamma_bins.is_finite() || gamma_bins < 0.0 {
+        return None;
+    }
+    let l = n / segs;
+    let floor = l as f64 * noise;
+    let mean: Complex64 = c.windows(2).map(|p| p[1] * p[0].conj()).sum();
+    if mean.norm().is_nan() || mean.norm() <= 0.0 {
+        return None;
+    }
+    let rot = (mean / mean.norm()).conj();
+    let base = atan2(mean.im, mean.re);
+    let mut r = [0.0f64; SEGMENTS];
+    for (rs, p) in r.iter_mut().zip(c) {
+        let sig = p.norm_sqr() - floor;
+        if sig.is_nan() || sig <= floor {
+            return None;
+        }
+        *rs = floor / (2.0 * sig);
+    }
+    let q = 2.0 * std::f64::consts::PI * gamma_bins * l as f64 / n as f64;
+    let k = segs - 1;
+    let mut d = [0.0f64; SEGMENTS];
+    for (ds, p) in d.iter_mut().zip(c.windows(2)) {
+        let z = p[1] * p[0].conj() * rot;
+        *ds = base + atan2(z.im, z.re);
+    }
+    // C y = 1 by the Thomas algorithm: diag 2q/3 + r_s + r_{s+1}, off q/6 − r_{s+1}.
+    let diag = |s: usize| 2.0 * q / 3.0 + r[s] + r[s + 1];
+    let off = |s: usize| q / 6.0 - r[s + 1];
+    let (mut cp, mut dp) = ([0.0f64; SEGMENTS], [0.0f64; SEGMENTS]);
+    let mut piv = diag(0);
+    if piv.is_nan() || piv <= 0.0 {
+        return None;
+    }
+    cp[0] = off(0) / piv;
+    dp[0] = 1.0 / piv;
+    for s in 1..k {
+        piv = diag(s) - off(s - 1) * cp[s - 1];
+        if piv.is_nan() || piv <= 0.0 {
+            return None;
+        }
+        cp[s] = if s + 1 < k { off(s) / piv } else { 0.0 };
+        dp[s] = (1.0 - off(s - 1) * dp[s - 1]) / piv;
+    }
+    let mut y = [0.0f64; SEGMENTS];
+    y[k - 1] = dp[k - 1];
+    for s in (0..k - 1).rev() {
+        y[s] = dp[s] - cp[s] * y[s + 1];
+    }
+    let w: f64 = y[..k].iter().sum();
+    if w.is_nan() || w <= 0.0 {
+        return None;
+    }
+    let est = y[..k].iter().zip(&d[..k]).map(|(a, b)| a * b).sum::<f64>() / w;
+    let scale = n as f64 / (2.0 * std::f64::consts::PI * l as f64);
+    Some((est * scale, scale * scale / w))
+}
+
 /// atan2(y, x) in (−π, π], within 1e-10 rad of `f64::atan2` (tested), without a libm call:
 /// the width takes 15 per block, and libm's correctly rounded one cost as much as the rest
 /// of the width. Octant reduction to |u| ≤ tan(π/8), then the odd Taylor series of atan to
@@ -303,6 +376,48 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// The walk-weighted offset: on Wiener lines of 0.5 and 2 bins (complex, 3 dB per
+    /// sample), demodulated 0.2 bin off the tone, its mean is that 0.2 bin and its scatter
+    /// is the bound Γ/(2π) (plus the noise's share) within 15 %, and it says so: RMSE over
+    /// the σ it gives within 0.85–1.15 (1000 blocks: the RMS of 1000 is within ±5 % at 2σ).
+    /// A block of noise alone has no usable phase.
+    #[test]
+    fn the_walk_weighted_offset_reaches_the_walk_bound() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let (n, nu) = (1024, 200.3);
+        for gamma in [0.5, 2.0] {
+            let (mut e2, mut v, mut e1) = (0.0, 0.0, 0.0);
+            let trials = 1000;
+            for _ in 0..trials {
+                let x = speckle(n, nu, gamma, 0.5, false, &mut rng);
+                let mut c = [Complex64::new(0.0, 0.0); SEGMENTS];
+                segment_sums(&x, n, false, nu - 0.2, &mut c);
+                let (off, var) = gls_offset(&c, n, 0.5, gamma).unwrap();
+                e1 += off - 0.2;
+                e2 += (off - 0.2).powi(2);
+                v += var;
+            }
+            let k = trials as f64;
+            let (rmse, sig) = ((e2 / k).sqrt(), (v / k).sqrt());
+            let bound = (gamma / (2.0 * PI)).sqrt();
+            assert!((e1 / k).abs() < 0.1 * bound, "Γ {gamma}: bias {}", e1 / k);
+            assert!(
+                rmse < 1.15 * bound.hypot(0.02),
+                "Γ {gamma}: RMSE {rmse}, bound {bound}"
+            );
+            assert!(
+                (0.85..1.15).contains(&(rmse / sig)),
+                "Γ {gamma}: RMSE {rmse}, σ {sig}"
+            );
+        }
+        let noise: Vec<f32> = (0..2 * n)
+            .map(|_| rng.sample::<f64, _>(rand_distr::StandardNormal) as f32)
+            .collect();
+        let mut c = [Complex64::new(0.0, 0.0); SEGMENTS];
+        segment_sums(&noise, n, false, nu, &mut c);
+        assert!(gls_offset(&c, n, 1.0, 1.0).is_none());
     }
 
     #[test]
