@@ -392,22 +392,36 @@ summary_interval_s = 0
 /// (N·SNR = 24 dB, still far above the ~17 dB peak-search threshold). Motion unchanged: vx
 /// ramps 5 → 25 m/s over 4 s, so 5 → 15 here.
 fn short_scenario(dir: &std::path::Path) -> std::path::PathBuf {
-    let base = std::fs::read_to_string(
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenarios/straight.toml"),
+    edited_scenario(
+        "straight.toml",
+        &[
+            ("duration_s = 5.0 ", "duration_s = 2.0 "),
+            ("block_rate_hz = 1000.0 ", "block_rate_hz = 50.0 "),
+            ("n = 1024 ", "n = 256 "),
+        ],
+        &dir.join("short.toml"),
+    )
+}
+
+/// `config/scenarios/NAME` with each `from` replaced by `to` once (each must be there),
+/// written to `out`.
+fn edited_scenario(
+    name: &str,
+    edits: &[(&str, &str)],
+    out: &std::path::Path,
+) -> std::path::PathBuf {
+    let mut text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("config/scenarios")
+            .join(name),
     )
     .unwrap();
-    let mut text = base.clone();
-    for (from, to) in [
-        ("duration_s = 5.0 ", "duration_s = 2.0 "),
-        ("block_rate_hz = 1000.0 ", "block_rate_hz = 50.0 "),
-        ("n = 1024 ", "n = 256 "),
-    ] {
-        assert!(text.contains(from), "straight.toml no longer has {from:?}");
+    for (from, to) in edits {
+        assert!(text.contains(from), "{name} no longer has {from:?}");
         text = text.replacen(from, to, 1);
     }
-    let p = dir.join("short.toml");
-    std::fs::write(&p, text).unwrap();
-    p
+    std::fs::write(out, text).unwrap();
+    out.to_path_buf()
 }
 
 /// Log timestamps of the frames of `name` (and multiplexer page, for Quality) in a
@@ -1382,23 +1396,17 @@ fn cansend_commands_can_and_log_outputs_and_the_recorder() {
 fn live_calibration_with_the_yaw_rate_from_vcan1() {
     let _s = serial();
     let dir = tempfile::tempdir().unwrap();
-    let text = std::fs::read_to_string(
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/scenarios/slalom.toml"),
-    )
-    .unwrap();
-    let mut sc = text.clone();
-    for (from, to) in [
-        ("yaw_deg = 1.0", "yaw_deg = 2.3"),
-        ("pitch_deg = 0.6", "pitch_deg = -0.8"),
-        ("seed = 11", "seed = 4711"),
-        ("block_rate_hz = 1000.0", "block_rate_hz = 200.0"),
-        ("output = \"samples\"", "output = \"doppler\""),
-    ] {
-        assert!(sc.contains(from), "slalom.toml no longer has {from:?}");
-        sc = sc.replacen(from, to, 1);
-    }
-    let scenario = dir.path().join("unseen.toml");
-    std::fs::write(&scenario, sc).unwrap();
+    let scenario = edited_scenario(
+        "slalom.toml",
+        &[
+            ("yaw_deg = 1.0", "yaw_deg = 2.3"),
+            ("pitch_deg = 0.6", "pitch_deg = -0.8"),
+            ("seed = 11", "seed = 4711"),
+            ("block_rate_hz = 1000.0", "block_rate_hz = 200.0"),
+            ("output = \"samples\"", "output = \"doppler\""),
+        ],
+        &dir.path().join("unseen.toml"),
+    );
     let vlog = dir.path().join("vehicle.log");
     run(
         Command::new(tldv_bin())
