@@ -141,11 +141,12 @@ pub fn width_from_sums(c: &[Complex64], n: usize, noise: f64) -> (f64, f64) {
 /// power per sample, as [`width_from_sums`]). The weights of the steps follow from that
 /// covariance (a tridiagonal system): for a walk they tend to equal weights (the endpoint
 /// difference, the least variance the walk allows, Γ/(2π) bins² per block), for noise to
-/// those of a least-squares phase slope. `None` when a segment has no usable phase or the
-/// covariance is not positive definite.
+/// those of a least-squares phase slope. `None` when a segment has no usable phase, the
+/// covariance is not positive definite, or there are fewer than 3 or more than
+/// [`SEGMENTS`] segments.
 pub fn gls_offset(c: &[Complex64], n: usize, noise: f64, gamma_bins: f64) -> Option<(f64, f64)> {
     let segs = c.len();
-    if segs < 3 || !gamma_bins.is_finite() || gamma_bins < 0.0 {
+    if !(3..=SEGMENTS).contains(&segs) || !gamma_bins.is_finite() || gamma_bins < 0.0 {
         return None;
     }
     let l = n / segs;

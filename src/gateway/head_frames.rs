@@ -3,7 +3,7 @@
 use super::tracker::Measurement;
 use crate::codec::{CanFrame, Database, DbcError};
 use crate::head::protocol::record::{encode_doppler, DopplerBeam, Meta};
-use crate::head::protocol::ProtocolError;
+use crate::head::protocol::{ProtocolError, MAX_BEAMS};
 use crate::signals::{HeadDopplerDecoder, HeadFrameError};
 
 /// Assembles `TLDV_HeadDoppler` frames (one per beam) into measurements.
@@ -65,21 +65,20 @@ impl HeadAssembler {
 /// beam at 0 Hz by the protocol's convention, and an SNR the frame had as NA as "no SNR"
 /// (Doppler flag bit 2: NA again on the bus when replayed, not 0 dB).
 pub fn doppler_record(m: &Measurement, out: &mut Vec<u8>) -> Result<usize, ProtocolError> {
-    let beams: Vec<DopplerBeam> = (0..m.beams)
-        .map(|b| DopplerBeam {
-            frequency_hz: if m.valid[b] { m.doppler_hz[b] } else { 0.0 },
-            snr_db: m.snr_db[b].map_or(f32::NAN, |s| s as f32),
-            valid: m.valid[b],
-            sign_assumed: false,
-        })
-        .collect();
+    // On the stack: this runs for every measurement of a recorded CAN head.
+    let beams: [DopplerBeam; MAX_BEAMS] = std::array::from_fn(|b| DopplerBeam {
+        frequency_hz: if m.valid[b] { m.doppler_hz[b] } else { 0.0 },
+        snr_db: m.snr_db[b].map_or(f32::NAN, |s| s as f32),
+        valid: m.valid[b],
+        sign_assumed: false,
+    });
     let meta = Meta {
         sequence: m.sequence,
         timestamp_ns: m.head_time_ns,
         sample_rate_hz: 0.0,
         n: 1,
     };
-    encode_doppler(&meta, &beams, out)
+    encode_doppler(&meta, &beams[..m.beams.min(MAX_BEAMS)], out)
 }
 
 #[cfg(test)]

@@ -437,6 +437,21 @@ struct Feed {
 }
 
 impl Feed {
+    /// The feed of a raw or serial source, whose records are made on a thread of their
+    /// own: its pipeline, its event sender, and the sink that thread writes to with the
+    /// task that forwards what arrives there ([`forward`]).
+    fn into_sink(
+        self,
+    ) -> (
+        Pipeline,
+        Tx,
+        super::raw::Sink,
+        impl Future<Output = ()> + Send,
+    ) {
+        let (sink, fwd) = forward(self.tx.clone(), self.recorder, self.producers);
+        (self.pipeline, self.tx, sink, fwd)
+    }
+
     /// Process one record and deliver its measurement (or why it was rejected).
     async fn record(&mut self, bytes: &[u8]) -> Fed {
         if let Some(r) = &self.recorder {
@@ -1241,14 +1256,7 @@ async fn run_raw_listener<L: Accept>(l: L, ctl: ListenCtl, format: RawFormat, fe
         format.describe(),
         ctl.what
     );
-    let Feed {
-        pipeline,
-        tx,
-        recorder,
-        producers,
-        ..
-    } = feed;
-    let (sink, fwd) = forward(tx.clone(), recorder.clone(), producers);
+    let (pipeline, tx, sink, fwd) = feed.into_sink();
     let serve = async move {
         let mut pipeline = Some(pipeline);
         loop {
@@ -1342,14 +1350,7 @@ pub fn start(
                 "listening for raw samples ({}) on udp://{addr}",
                 format.describe()
             );
-            let Feed {
-                pipeline,
-                tx,
-                recorder,
-                producers,
-                ..
-            } = feed;
-            let (sink, fwd) = forward(tx, recorder, producers);
+            let (pipeline, _, sink, fwd) = feed.into_sink();
             let read = super::raw::read_udp(sock, what, format, pipeline, sink);
             inputs.spawn(
                 async move {
@@ -1368,16 +1369,9 @@ pub fn start(
             inputs.spawn(run_raw_listener(l, ctl, format, feed), beat);
         }
         (InputSource::Stdin, Some(format)) => {
-            let Feed {
-                pipeline,
-                tx,
-                recorder,
-                producers,
-                ..
-            } = feed;
+            let (pipeline, tx, sink, fwd) = feed.into_sink();
             inputs.spawn(
                 async move {
-                    let (sink, fwd) = forward(tx.clone(), recorder.clone(), producers);
                     let read = async move {
                         let what = "raw stdin".to_string();
                         super::raw::read_stream(tokio::io::stdin(), what, format, pipeline, &sink)
@@ -1391,17 +1385,10 @@ pub fn start(
             );
         }
         (InputSource::Serial { path, baud }, _) => {
-            let Feed {
-                tx,
-                pipeline,
-                recorder,
-                producers,
-                ..
-            } = feed;
+            let (pipeline, tx, sink, fwd) = feed.into_sink();
             let port = super::serial::SerialInput::new(path.clone(), baud, setup.beams);
             inputs.spawn(
                 async move {
-                    let (sink, fwd) = forward(tx.clone(), recorder.clone(), producers);
                     let (ran, ()) = tokio::join!(port.run(pipeline, sink), fwd);
                     if let Err(source) = ran {
                         let what = format!("serial:{}", path.display());

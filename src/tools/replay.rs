@@ -513,7 +513,7 @@ pub fn replay_offline_timed(
             crate::app::assemble::run_offline_live(&config, next, output, tl)?
         }
         None => {
-            if recorded_live && path.exists() {
+            if recorded_live {
                 let s = crate::service::recorder::sends_path(path);
                 if s.exists() {
                     tracing::info!(
