@@ -155,8 +155,8 @@ pub(crate) fn load_dbc(config: &Config) -> Result<(Database, String), AssembleEr
 /// Build the encoder (checking the DBC against what the gateway needs).
 pub fn build_encoder(config: &Config) -> Result<(GatewayEncoder, Database), AssembleError> {
     let (db, origin) = load_dbc(config)?;
-    let enc =
-        GatewayEncoder::new(db.clone()).map_err(|source| AssembleError::Dbc { origin, source })?;
+    let enc = GatewayEncoder::with_heads(db.clone(), config.is_fused())
+        .map_err(|source| AssembleError::Dbc { origin, source })?;
     Ok((enc, db))
 }
 
@@ -182,8 +182,11 @@ pub fn send_plan(config: &Config, encoder: &GatewayEncoder) -> Result<Vec<Planne
             .cloned()
             .unwrap_or_default();
         if kind.is_event()
+            || !encoder.has(kind)
             || !o.enabled.unwrap_or(kind.default_enabled())
-            || (kind.is_vehicle() && config.reference_points.is_empty())
+            || (kind.is_vehicle()
+                && config.reference_points.is_empty()
+                && !(kind == MessageKind::YawRate && config.is_fused()))
         {
             continue;
         }
@@ -323,23 +326,19 @@ pub fn build_core(
     start: Instant,
     wall: SystemTime,
 ) -> Result<Core, AssembleError> {
-    let geometry = config.geometry.build().map_err(AssembleError::Geometry)?;
-    let solver = Solver::new(&geometry).map_err(AssembleError::Solver)?;
     let plan = send_plan(config, &encoder)?;
-    let mut tracker = Tracker::new(solver, config.gating.clone(), info_signals(config))
-        .with_ambiguity(&config.ambiguity)
-        .with_filter(&config.filter)
-        .map_err(|source| ConfigError::Filter {
-            file: config.origin.clone(),
-            source,
-        })?;
-    // The σ sent describes the value as the bus carries it, rounding included.
-    let vel = encoder.message(MessageKind::Velocity);
-    tracker.set_value_steps(
-        [names::VX, names::VY, names::VZ]
-            .map(|n| vel.signal_index(n).map_or(0.0, |i| vel.signals[i].factor)),
-    );
+    let heads = config.head_configs();
+    let fused = config
+        .is_fused()
+        .then(|| build_fused(&heads, &encoder, start))
+        .transpose()?;
+    // With `[[heads]]`, head 0's one-head config is the core's; the others are lanes.
+    let config = &heads[0].1;
+    let tracker = build_tracker(config, &encoder)?;
     let mut core = Core::new(tracker, encoder, &plan, output, start, wall);
+    if let Some(f) = fused {
+        core = core.with_fused(f);
+    }
     if config.control.is_some() {
         let m = config.mounting.unwrap_or_default();
         let settings = crate::vehicle::CalibrationSettings {
@@ -366,6 +365,68 @@ pub fn build_core(
         Some(v) => core.with_vehicle(v),
         None => core,
     })
+}
+
+/// The tracker of a one-head config (solver, gating, alias lock, cycle filter), its σ
+/// resolution taken from `encoder`'s `TLDV_Velocity`.
+fn build_tracker(config: &Config, encoder: &GatewayEncoder) -> Result<Tracker, AssembleError> {
+    let geometry = config.geometry.build().map_err(AssembleError::Geometry)?;
+    let solver = Solver::new(&geometry).map_err(AssembleError::Solver)?;
+    let mut tracker = Tracker::new(solver, config.gating.clone(), info_signals(config))
+        .with_ambiguity(&config.ambiguity)
+        .with_filter(&config.filter)
+        .map_err(|source| ConfigError::Filter {
+            file: config.origin.clone(),
+            source,
+        })?;
+    // The σ sent describes the value as the bus carries it, rounding included.
+    let vel = encoder.message(MessageKind::Velocity);
+    tracker.set_value_steps(
+        [names::VX, names::VY, names::VZ]
+            .map(|n| vel.signal_index(n).map_or(0.0, |i| vel.signals[i].factor)),
+    );
+    Ok(tracker)
+}
+
+/// The `[[heads]]` stage: a lane per head (head 0's tracker is the core's), the
+/// rigid-body filter over their lever arms, the reference points and output point.
+fn build_fused(
+    heads: &[(String, Config)],
+    encoder: &GatewayEncoder,
+    start: Instant,
+) -> Result<crate::gateway::fused::FusedStage, AssembleError> {
+    let first = &heads[0].1;
+    let mut lanes = Vec::with_capacity(heads.len());
+    let mut arms = Vec::with_capacity(heads.len());
+    let positions: Vec<[f64; 3]> = heads
+        .iter()
+        .map(|(_, c)| c.mounting.unwrap_or_default().position_m)
+        .collect();
+    for (i, (name, c)) in heads.iter().enumerate() {
+        let mounting = c.mounting()?;
+        arms.push(mounting.position());
+        lanes.push(crate::gateway::fused::HeadLane {
+            name: name.clone(),
+            tracker: (i > 0).then(|| build_tracker(c, encoder)).transpose()?,
+            mounting,
+        });
+    }
+    let filter =
+        crate::fusion::RigidBodyFilter::new(&arms, first.fusion.settings()).map_err(|e| {
+            AssembleError::Config(ConfigError::Invalid {
+                file: first.origin.clone(),
+                key: "heads".into(),
+                message: e.to_string(),
+            })
+        })?;
+    Ok(crate::gateway::fused::FusedStage::new(
+        lanes,
+        filter,
+        first.reference_points()?,
+        nalgebra::Vector3::from(first.fusion.output_point(&positions)),
+        &first.gating,
+        start,
+    ))
 }
 
 /// The velocity solver of the configured geometry.
@@ -577,6 +638,28 @@ pub(crate) fn run_offline_at<E: std::error::Error + 'static>(
         wall.unwrap_or_else(SystemTime::now),
     )?;
     Ok(core::run_offline(&mut pipeline, core, base, next)?)
+}
+
+/// [`run_offline_from`] for a `[[heads]]` config: `next(buf)` fills `buf` with the next
+/// record in time order and says which head (its place in `[[heads]]`) it is of.
+pub fn run_offline_heads<E: std::error::Error + 'static>(
+    config: &Config,
+    next: impl FnMut(&mut Vec<u8>) -> Option<Result<usize, E>>,
+    output: Output,
+) -> Result<RunSummary, AssembleError> {
+    let (encoder, _db) = build_encoder(config)?;
+    let mut pipelines = config
+        .head_configs()
+        .iter()
+        .enumerate()
+        .map(|(i, (_, c))| {
+            let p = build_pipeline(c, beam_count(c)?)?;
+            Ok(p.for_head(u8::try_from(i).unwrap_or(u8::MAX)))
+        })
+        .collect::<Result<Vec<_>, AssembleError>>()?;
+    let base = Instant::now();
+    let core = build_core(config, encoder, output, base, SystemTime::now())?;
+    Ok(core::run_offline_heads(&mut pipelines, core, base, next)?)
 }
 
 /// A recording made by `tldv run --record` re-processed on the live run's send instants

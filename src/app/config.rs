@@ -313,9 +313,19 @@ pub struct Config {
     /// `[control]`: the local command socket and the state file (absent: neither).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub control: Option<ControlConfig>,
+    /// `[[heads]]`: several heads on one rigid body (absent: the one head of `[input]`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub heads: Vec<super::heads::HeadConfig>,
+    /// `[fusion]`: the rigid-body filter of `[[heads]]`.
+    #[serde(default, skip_serializing_if = "is_default_fusion")]
+    pub fusion: super::heads::FusionConfig,
     /// Where this config came from (not a key).
     #[serde(skip)]
     pub origin: String,
+}
+
+fn is_default_fusion(f: &super::heads::FusionConfig) -> bool {
+    *f == super::heads::FusionConfig::default()
 }
 
 /// A validated input source. In a config file it is the string [`InputSource::parse`]
@@ -936,7 +946,7 @@ impl Config {
         self.vehicle_config()
             .validate()
             .map_err(|e| self.vehicle_invalid(e))?;
-        Ok(())
+        self.validate_heads()
     }
 
     /// `input.format` and `[input.raw]`: a raw stream needs its table, a byte input, and as

@@ -148,7 +148,6 @@ impl VelocityFilter {
 
     /// The measurement variance the filter uses for `m` on `axis`: the larger of the
     /// measurement's own and the averaged innovation scatter.
-    #[cfg(test)]
     pub(crate) fn effective_variance(&self, axis: usize, m: &AxisMeasurement) -> f64 {
         let s = self.axes.get(axis).and_then(|a| a.scatter);
         match m.variance.filter(|v| *v > 0.0) {

@@ -37,7 +37,7 @@ impl Default for FusionSettings {
     fn default() -> Self {
         FusionSettings {
             jerk_mps3: 20.0,
-            angular_jerk_radps3: 3.0,
+            angular_jerk_radps3: 1.0,
             gate_sigma: 5.0,
             disagree_after: 5,
             stale_ms: 50.0,

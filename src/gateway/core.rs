@@ -81,6 +81,8 @@ pub struct Core {
     commands: Option<CommandSetup>,
     /// Ticks that sent scheduled frames (what `tldv run --record` marks as send instants).
     sending_ticks: u64,
+    /// Several heads on one body (`[[heads]]`).
+    fused: Option<super::fused::FusedStage>,
 }
 
 /// What the core needs to run calibrations on command.
@@ -137,7 +139,19 @@ impl Core {
             ack: crate::signals::AckSignals::default(),
             commands: None,
             sending_ticks: 0,
+            fused: None,
         }
+    }
+
+    /// Fuse several heads (`[[heads]]`): head 0 is this core's tracker.
+    pub(crate) fn with_fused(mut self, fused: super::fused::FusedStage) -> Self {
+        self.fused = Some(fused);
+        self
+    }
+
+    /// The `[[heads]]` stage, if configured.
+    pub(crate) fn fused(&self) -> Option<&super::fused::FusedStage> {
+        self.fused.as_ref()
     }
 
     /// How many ticks have sent scheduled frames so far: a tick that changed it sent frames.
@@ -273,6 +287,15 @@ impl Core {
     /// A measurement arrived at `now`: its head time is checked and made continuous first
     /// (`Tracker::rebase`); one whose time cannot be known yet is left out.
     pub fn on_measurement(&mut self, m: &Measurement, now: Instant) {
+        if m.head > 0 {
+            let Some(f) = self.fused.as_mut() else {
+                return;
+            };
+            if let Err(e) = f.on_measurement(m, now) {
+                self.on_malformed(&MeasurementRejected(e), now);
+            }
+            return;
+        }
         if let Some(m) = self.tracker.rebase(m, now) {
             self.on_rebased(&m, now);
         }
@@ -296,7 +319,12 @@ impl Core {
             c.push(m, v.calibration_yaw(m.head_time_ns));
         }
         match self.tracker.update(m, now) {
-            Ok(_) => self.schedule.on_measurement(now),
+            Ok(_) => {
+                if let Some(f) = self.fused.as_mut() {
+                    f.fuse(0, self.tracker.fusion_input(), now);
+                }
+                self.schedule.on_measurement(now)
+            }
             Err(e) => self.on_malformed(&MeasurementRejected(e), now),
         }
     }
@@ -362,6 +390,9 @@ impl Core {
             if let Err(e) = v.apply(now, &mut self.signals) {
                 tracing::error!("{}; the yaw rate goes stale", crate::report::chain(&e));
             }
+        }
+        if let Some(f) = self.fused.as_mut() {
+            f.apply(now, &self.tracker, &mut self.signals);
         }
         let wall_now = self.wall_at(now);
         self.signals.time = self
@@ -469,25 +500,52 @@ pub(crate) const MAX_GAP_FILL: Duration = Duration::from_secs(10);
 /// recording allocates nothing per record. `core` must have been started at `base`.
 pub fn run_offline<E: std::error::Error + 'static>(
     pipeline: &mut Pipeline,
-    mut core: Core,
+    core: Core,
     base: Instant,
     mut next: impl FnMut(&mut Vec<u8>) -> Option<Result<(), E>>,
+) -> Result<RunSummary, BusError> {
+    run_offline_heads(std::slice::from_mut(pipeline), core, base, |buf| {
+        next(buf).map(|r| r.map(|()| 0))
+    })
+}
+
+/// [`run_offline`] for several heads (`[[heads]]`): `next(buf)` also says which head the
+/// record is of (its index into `pipelines`), and the records come in the order of one
+/// clock (the heads' times are taken as one timeline: heads on a common clock, or merged
+/// by it).
+pub fn run_offline_heads<E: std::error::Error + 'static>(
+    pipelines: &mut [Pipeline],
+    mut core: Core,
+    base: Instant,
+    mut next: impl FnMut(&mut Vec<u8>) -> Option<Result<usize, E>>,
 ) -> Result<RunSummary, BusError> {
     let mut first: Option<u64> = None;
     let mut t = base;
     let mut buf = Vec::new();
     while let Some(r) = next(&mut buf) {
-        if let Err(e) = r {
-            core.on_malformed(&e, t);
+        let head = match r {
+            Ok(h) => h,
+            Err(e) => {
+                core.on_malformed(&e, t);
+                continue;
+            }
+        };
+        let Some(pipeline) = pipelines.get_mut(head) else {
             continue;
-        }
+        };
         match pipeline.process(&buf) {
             Ok(m) => {
                 // Head time through the head-clock fault check first: the schedule below
                 // runs on it (a clock that jumped a minute ahead gave 10 s of gap fill and
-                // then no frame for the rest of the recording).
-                let Some(m) = core.tracker.rebase(&m, t) else {
-                    continue;
+                // then no frame for the rest of the recording). The other heads' clocks are
+                // checked by their own trackers, in the core.
+                let m = if head == 0 {
+                    let Some(m) = core.tracker.rebase(&m, t) else {
+                        continue;
+                    };
+                    m
+                } else {
+                    m
                 };
                 let t0 = *first.get_or_insert(m.head_time_ns);
                 let prev = t;
@@ -500,7 +558,11 @@ pub fn run_offline<E: std::error::Error + 'static>(
                 while let Some(d) = core.next_deadline().filter(|d| *d < fill_until) {
                     core.tick(d)?;
                 }
-                core.on_rebased(&m, t);
+                if head == 0 {
+                    core.on_rebased(&m, t);
+                } else {
+                    core.on_measurement(&m, t);
+                }
                 core.tick(t)?;
             }
             Err(e) => core.on_malformed(&e, t),

@@ -20,6 +20,8 @@
 //!   tracker's signals (after its filter) at send time;
 //! - [`commands`]: `TLDV_Command` frames and `tldv ctl` commands (distance reset, live
 //!   mounting calibration) and their `TLDV_CommandAck` results;
+//! - [`fused`]: several heads (`[[heads]]`): per-head trackers into one rigid-body filter,
+//!   whose state the body-level messages carry;
 //! - [`live_timing`]: a recorded drive re-processed on the live run's send instants;
 //! - [`core`]: [`core::Core`] ties tracker, schedule, encoder and the output queue together,
 //!   the same whether time is the wall clock (the live service) or the head's own timestamps
@@ -30,6 +32,7 @@
 
 pub(crate) mod commands;
 pub mod core;
+pub(crate) mod fused;
 pub(crate) mod head_clock;
 pub(crate) mod head_frames;
 pub mod live_timing;

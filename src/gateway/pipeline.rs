@@ -66,6 +66,8 @@ pub struct Pipeline {
     /// FFT plans shared by the beams' estimators (and kept across re-configurations).
     plans: FftPlans,
     key: Option<(u64, u32, bool)>,
+    /// The head's place in `[[heads]]`, stamped on every measurement.
+    head: u8,
 }
 
 impl Pipeline {
@@ -79,7 +81,14 @@ impl Pipeline {
             estimators: Vec::new(),
             plans: FftPlans::default(),
             key: None,
+            head: 0,
         }
+    }
+
+    /// The same pipeline for head `head` of `[[heads]]` (its measurements carry the index).
+    pub fn for_head(mut self, head: u8) -> Self {
+        self.head = head;
+        self
     }
 
     /// The estimator settings records are processed with (fs and N come from each record).
@@ -104,6 +113,7 @@ impl Pipeline {
         }
         let h = rec.header;
         let mut m = Measurement::empty(self.beams, h.timestamp_ns, h.sequence);
+        m.head = self.head;
         m.fs_hz = h.sample_rate_hz;
         m.sampling = match h.kind {
             RecordKind::IqSamples => SamplingMode::Iq,

@@ -57,6 +57,8 @@ pub struct Measurement {
     pub bin_hz: f64,
     /// How the head's sampling aliases the Doppler shifts.
     pub sampling: SamplingMode,
+    /// Which head it came from: its place in `[[heads]]` (0 with one head).
+    pub head: u8,
 }
 
 /// Fold guard of a real-sampled beam in FFT bins: a clean tone's window lobe overlaps its
@@ -97,6 +99,7 @@ impl Measurement {
             fs_hz: 0.0,
             bin_hz: 0.0,
             sampling: SamplingMode::Iq,
+            head: 0,
         }
     }
 }
@@ -202,6 +205,10 @@ struct Latest {
 /// Below this ground speed (m/s) the vehicle stands still (`TLDV_Time.Standstill`): about
 /// five σ of the filtered velocity of a good head at rest.
 pub(crate) const STANDSTILL_MPS: f64 = 0.05;
+
+/// σ (m/s) given to a velocity component a measurement does not have when it goes to the
+/// rigid-body filter (it then carries no information about it).
+pub(crate) const UNMEASURED_SIGMA_MPS: f64 = 100.0;
 
 /// Turns measurements into bus signals.
 #[derive(Debug, Clone)]
@@ -348,6 +355,66 @@ impl Tracker {
                 *assumed = status == ComponentStatus::AssumesNoHeave;
             }
         }
+    }
+
+    /// The newest measurement's velocity (head axes, m/s) with its covariance, for the
+    /// rigid-body filter of `[[heads]]`; `None` when it was refused (alias unresolved,
+    /// implausible) or has no horizontal velocity. The covariance is the solver's, each
+    /// axis scaled up to the cycle filter's innovation scatter where that is larger (so a
+    /// Doppler record without σ gets the noise the filter has learnt); a component the
+    /// measurement does not have, or has only by assuming vz = 0 (a beam out), gets value 0
+    /// and σ [`UNMEASURED_SIGMA_MPS`].
+    pub(crate) fn fusion_input(&self) -> Option<(nalgebra::Vector3<f64>, nalgebra::Matrix3<f64>)> {
+        let l = self.latest.as_ref()?;
+        if !l.ambiguity.resolution.verdict.is_accepted() {
+            return None;
+        }
+        let sol = &l.solution;
+        if sol.status.iter().all(|s| *s != ComponentStatus::Exact) {
+            return None;
+        }
+        let mut v = nalgebra::Vector3::zeros();
+        let mut cov = sol.covariance.unwrap_or_else(nalgebra::Matrix3::zeros);
+        let unmeasured = UNMEASURED_SIGMA_MPS * UNMEASURED_SIGMA_MPS;
+        for j in 0..3 {
+            // A component that leans on vz = 0 (a beam out) is not measured: a mounting
+            // pitch of 0.2° at 20 m/s is 7 cm/s of head-axis vz, and a two-head yaw rate
+            // took 1–3 °/s spikes from it at every dropout.
+            let exact = sol.status[j] == ComponentStatus::Exact;
+            match sol.component(j).filter(|_| exact) {
+                Some(x) => {
+                    v[j] = x;
+                    let own = sol.sigma(j).map(|s| s * s);
+                    let m = AxisMeasurement {
+                        value: x,
+                        variance: own,
+                    };
+                    let var = self.filter.effective_variance(j, &m).max(1e-12);
+                    let have = cov[(j, j)];
+                    if have > 0.0 && var > have {
+                        let k = (var / have).sqrt();
+                        for i in 0..3 {
+                            cov[(i, j)] *= k;
+                            cov[(j, i)] *= k;
+                        }
+                    } else if have <= 0.0 {
+                        for i in 0..3 {
+                            cov[(i, j)] = 0.0;
+                            cov[(j, i)] = 0.0;
+                        }
+                        cov[(j, j)] = var;
+                    }
+                }
+                None => {
+                    for i in 0..3 {
+                        cov[(i, j)] = 0.0;
+                        cov[(j, i)] = 0.0;
+                    }
+                    cov[(j, j)] = unmeasured;
+                }
+            }
+        }
+        Some((v, cov))
     }
 
     /// Head time (ns) corresponding to `now`, by the least transit delay of the last second

@@ -1319,8 +1319,37 @@ pub fn start(
     pipeline: Pipeline,
     setup: InputSetup,
 ) -> Result<(Inputs, mpsc::Receiver<InputEvent>), InputError> {
+    start_heads(vec![(source.clone(), pipeline)], setup)
+}
+
+/// [`start`] for several heads (`[[heads]]`): each source with its own pipeline (which
+/// stamps its head's index on every measurement), all events on one receiver.
+pub fn start_heads(
+    heads: Vec<(InputSource, Pipeline)>,
+    setup: InputSetup,
+) -> Result<(Inputs, mpsc::Receiver<InputEvent>), InputError> {
     let (tx, rx) = mpsc::channel(CHANNEL);
     let mut inputs = Inputs::new();
+    for (source, pipeline) in heads {
+        start_one(&source, pipeline, &setup, &tx, &mut inputs)?;
+    }
+    for task in setup.tasks {
+        inputs.spawn(task(tx.clone()), None);
+    }
+    if let Some(iface) = setup.vehicle_bus {
+        inputs.spawn(run_vehicle_bus(iface, tx), None);
+    }
+    Ok((inputs, rx))
+}
+
+/// Start one head's `source` as a task of `inputs`, its events on `tx`.
+fn start_one(
+    source: &InputSource,
+    pipeline: Pipeline,
+    setup: &InputSetup,
+    tx: &Tx,
+    inputs: &mut Inputs,
+) -> Result<(), InputError> {
     let feed = Feed {
         pipeline,
         tx: tx.clone(),
@@ -1429,17 +1458,11 @@ pub fn start(
             inputs.spawn(run_sim(sim, setup.pace, feed), beat);
         }
         (InputSource::Can(iface), _) => inputs.spawn(
-            run_can(iface, setup.db, tx.clone(), setup.recorder.clone()),
+            run_can(iface, setup.db.clone(), tx.clone(), setup.recorder.clone()),
             beat,
         ),
     }
-    for task in setup.tasks {
-        inputs.spawn(task(tx.clone()), None);
-    }
-    if let Some(iface) = setup.vehicle_bus {
-        inputs.spawn(run_vehicle_bus(iface, tx), None);
-    }
-    Ok((inputs, rx))
+    Ok(())
 }
 
 #[cfg(test)]

@@ -129,7 +129,7 @@ pub async fn run_notified(
         Some(p) => control::State::load(p)?,
         None => control::State::default(),
     };
-    if let Some(m) = state.mounting {
+    if let Some(m) = state.mounting.filter(|_| !config.is_fused()) {
         let mut mc = config.mounting.unwrap_or_default();
         tracing::info!(
             "mounting from the state file: yaw {:.3}°, pitch {:.3}° (the config says {:.3}°, {:.3}°)",
@@ -143,7 +143,21 @@ pub async fn run_notified(
         config.mounting = Some(mc);
         config.validate()?;
     }
+    if config.is_fused() && config.record.is_some() {
+        return Err(ServiceError::Config(
+            crate::app::config::ConfigError::Invalid {
+                file: config.origin.clone(),
+                key: "record".into(),
+                message: "recording several heads ([[heads]]) is not supported yet: record each \
+                      head with its own one-head gateway"
+                    .into(),
+            },
+        ));
+    }
     let source = config.input.source.clone();
+    if config.is_fused() && config.input.pace == crate::app::config::Pace::Fast {
+        return run_fast_heads(&config);
+    }
     if config.input.pace == crate::app::config::Pace::Fast
         && matches!(
             source,
@@ -164,7 +178,14 @@ pub async fn run_notified(
     }
     let (encoder, db) = build_encoder(&config)?;
     let output = open_output(&config, LogWrites::Detached)?;
-    let pipeline = build_pipeline(&config, beam_count(&config)?)?;
+    let mut pipelines = Vec::new();
+    for (i, (_, c)) in config.head_configs().iter().enumerate() {
+        let p = build_pipeline(c, beam_count(c)?)?;
+        pipelines.push((
+            c.input.source.clone(),
+            p.for_head(u8::try_from(i).unwrap_or(u8::MAX)),
+        ));
+    }
     let progress = Progress::new();
     let mut setup = InputSetup::from_config(&config, db)?;
     setup.heartbeat = notify.as_ref().and_then(|n| n.watchdog).map(|t| Heartbeat {
@@ -219,7 +240,7 @@ pub async fn run_notified(
         extras.recorder = Some(r);
         recorder_join = Some(join);
     }
-    let (inputs, events) = input::start(&source, pipeline, setup)?;
+    let (inputs, events) = input::start_heads(pipelines, setup)?;
     let result = run_loop(
         &config, encoder, output, events, shutdown, notify, progress, extras,
     )
@@ -639,6 +660,47 @@ fn until_error<E>(
             }
         }
     }
+}
+
+/// `[[heads]]` at `pace = "fast"`: every head a `file:` or `sim:` input, their records
+/// merged in head-time order (the heads are taken to share one clock, as simulated heads
+/// and heads synchronised by PTP do), as fast as possible.
+fn run_fast_heads(config: &Config) -> Result<RunSummary, ServiceError> {
+    use crate::app::merge::{Pull, SourceError};
+    let output = open_output(config, LogWrites::Blocking)?;
+    let mut pulls: Vec<Pull> = Vec::new();
+    for (name, c) in config.head_configs() {
+        match c.input.source {
+            InputSource::File(path) => {
+                let mut entries = RecordingEntries::new(input::open_recording(&path)?, &path);
+                pulls.push(Box::new(move |buf| {
+                    entries
+                        .next_into(buf)
+                        .map(|r| r.map_err(|e| e as SourceError))
+                }));
+            }
+            InputSource::Sim(scenario) => {
+                let (mut sim, _) = input::open_simulator(&scenario, config.input.sim_duration_s)?;
+                pulls.push(Box::new(move |buf| match sim.next_record(buf) {
+                    Ok(Some(_)) => Some(Ok(())),
+                    Ok(None) => None,
+                    Err(e) => Some(Err(
+                        Arc::new(input::MalformedInput::Simulator(e)) as SourceError
+                    )),
+                }));
+            }
+            other => {
+                tracing::error!("head {name}: {other} cannot be read at the fast pace");
+                return Err(InputError::FastPace.into());
+            }
+        }
+    }
+    let mut merge = crate::app::merge::TimeMerge::new(pulls);
+    Ok(crate::app::assemble::run_offline_heads(
+        config,
+        |buf| merge.next_into(buf),
+        output,
+    )?)
 }
 
 /// `file:` and `sim:` inputs at `pace = "fast"`: as fast as possible on the head's clock.

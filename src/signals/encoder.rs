@@ -1,7 +1,7 @@
 //! [`GatewayEncoder`]: the signal table resolved against a loaded DBC, encoding
 //! [`GatewaySignals`] into frames with no allocation; [`FrameBuf`] holds one kind's frames.
 
-use super::table::{check_requirements, requirements, Fill, SignalSpec, SIGNALS};
+use super::table::{check_requirements, requirements_of, table, Fill, SignalSpec};
 use super::values::{GatewaySignals, MessageKind};
 use super::{msg_index, page_of, sig, DEFAULT_DBC};
 use crate::codec::{
@@ -9,12 +9,12 @@ use crate::codec::{
 };
 use embedded_can::Id;
 
-/// Most frames one [`MessageKind`] encodes to per cycle: the reference points (8) or the
-/// Quality pages (6), whichever is more.
-pub(crate) const MAX_FRAMES_PER_KIND: usize = if crate::vehicle::MAX_REFERENCE_POINTS > 6 {
+/// Most frames one [`MessageKind`] encodes to per cycle: the reference points (8), the
+/// heads (8) or the Quality pages (8 with `[[heads]]`), whichever is more.
+pub(crate) const MAX_FRAMES_PER_KIND: usize = if crate::vehicle::MAX_REFERENCE_POINTS > 8 {
     crate::vehicle::MAX_REFERENCE_POINTS
 } else {
-    6
+    8
 };
 
 /// Fixed-capacity output of one encode: no heap.
@@ -93,7 +93,10 @@ struct KindPlan {
 #[derive(Debug, Clone)]
 pub struct GatewayEncoder {
     db: Database,
-    kinds: Vec<KindPlan>,
+    /// Per kind in [`MessageKind::ALL`] order; `None`: a `[[heads]]` kind of an encoder
+    /// built without them.
+    kinds: Vec<Option<KindPlan>>,
+    fused: bool,
 }
 
 /// Signal `i` of `m` may be written on a frame with switch `mux`: a plain signal anywhere,
@@ -119,9 +122,14 @@ fn check_page(m: &MessagePlan, i: usize, mux: Option<(usize, u64)>) -> Result<()
     })
 }
 
-/// The frames of `kind` in `m`, resolved from [`SIGNALS`].
-fn plan_frames(kind: MessageKind, m: &MessagePlan) -> Result<Vec<FramePlan>, DbcError> {
-    let entries = || SIGNALS.iter().filter(move |s| s.message == kind);
+/// The frames of `kind` in `m`, resolved from the signal table (with the `[[heads]]`
+/// signals when `fused`).
+fn plan_frames(
+    kind: MessageKind,
+    m: &MessagePlan,
+    fused: bool,
+) -> Result<Vec<FramePlan>, DbcError> {
+    let entries = || table(fused).filter(move |s| s.message == kind);
     let pages = entries().filter_map(|s| s.page).max().map_or(0, |p| p + 1);
     let resolve = |s: &SignalSpec| -> Result<Slot, DbcError> {
         Ok(Slot {
@@ -167,11 +175,22 @@ impl GatewayEncoder {
         Self::new(Database::from_dbc_str(DEFAULT_DBC)?)
     }
 
-    /// Check [`requirements`] against `db` and resolve every signal of [`SIGNALS`].
+    /// Check [`requirements`](super::requirements) against `db` and resolve every signal
+    /// of [`SIGNALS`](super::SIGNALS).
     pub fn new(db: Database) -> Result<Self, DbcError> {
-        check_requirements(&db, &requirements())?;
+        Self::with_heads(db, false)
+    }
+
+    /// [`GatewayEncoder::new`], and with `fused` (a `[[heads]]` config) also the signals
+    /// of [`FUSED_SIGNALS`](super::FUSED_SIGNALS), which the DBC must then have.
+    pub fn with_heads(db: Database, fused: bool) -> Result<Self, DbcError> {
+        check_requirements(&db, &requirements_of(fused))?;
         let mut kinds = Vec::with_capacity(MessageKind::ALL.len());
         for k in MessageKind::ALL {
+            if k.is_fused() && !fused {
+                kinds.push(None);
+                continue;
+            }
             let msg = msg_index(&db, k.message_name())?;
             let m = &db.messages()[msg];
             if k.needs_e2e() && m.e2e.is_none() {
@@ -184,13 +203,23 @@ impl GatewayEncoder {
                     ),
                 });
             }
-            kinds.push(KindPlan {
+            kinds.push(Some(KindPlan {
                 msg,
                 counter: AliveCounter::new(),
-                frames: plan_frames(k, m)?,
-            });
+                frames: plan_frames(k, m, fused)?,
+            }));
         }
-        Ok(Self { db, kinds })
+        Ok(Self { db, kinds, fused })
+    }
+
+    /// Whether it encodes the `[[heads]]` signals.
+    pub fn is_fused(&self) -> bool {
+        self.fused
+    }
+
+    /// Whether it encodes `kind` (a `[[heads]]` kind only when fused).
+    pub fn has(&self, kind: MessageKind) -> bool {
+        self.kinds[kind.index()].is_some()
     }
 
     /// The compiled DBC.
@@ -199,8 +228,15 @@ impl GatewayEncoder {
     }
 
     /// The message plan of a kind.
+    ///
+    /// # Panics
+    /// For a `[[heads]]` kind of an encoder built without them ([`GatewayEncoder::has`]):
+    /// a send plan never holds one.
     pub fn message(&self, kind: MessageKind) -> &MessagePlan {
-        &self.db.messages()[self.kinds[kind.index()].msg]
+        let plan = self.kinds[kind.index()]
+            .as_ref()
+            .expect("a [[heads]] message of an encoder built without [[heads]]");
+        &self.db.messages()[plan.msg]
     }
 
     /// CAN identifier of a kind (from the DBC).
@@ -229,7 +265,10 @@ impl GatewayEncoder {
         out: &mut FrameBuf,
     ) -> Result<(), FrameError> {
         out.clear();
-        let plan = &mut self.kinds[kind.index()];
+        let Some(plan) = self.kinds[kind.index()].as_mut() else {
+            // A `[[heads]]` message without them: nothing to send.
+            return Ok(());
+        };
         let m = &self.db.messages()[plan.msg];
         let sg = &m.signals;
         for (i, frame) in (0..kind.repeats(s)).flat_map(|i| plan.frames.iter().map(move |f| (i, f)))

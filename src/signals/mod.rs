@@ -48,7 +48,7 @@ mod values;
 pub use encoder::{FrameBuf, GatewayEncoder};
 pub use head::{head_requirements, HeadDoppler, HeadDopplerDecoder, HeadFrameError, HEAD_DOPPLER};
 pub(crate) use table::{check_requirements, names};
-pub use table::{requirements, Fill, SignalSpec, SIGNALS};
+pub use table::{requirements, requirements_of, Fill, SignalSpec, FUSED_SIGNALS, SIGNALS};
 pub use values::*;
 
 use crate::codec::{Database, DbcError, MessagePlan, MuxRole};

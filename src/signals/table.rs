@@ -75,8 +75,8 @@ const fn flag(
 }
 
 use MessageKind::{
-    Angles, CommandAck, Distance, Doppler, Info, Path, Quality, RefPoint, Time, Velocity,
-    VelocityRaw, YawRate,
+    Angles, CommandAck, Distance, Doppler, HeadVelocity, Info, Path, Quality, RefPoint, Time,
+    Velocity, VelocityRaw, YawRate,
 };
 
 /// Names of the signals other modules read back by name (the drive plot's panels, the σ
@@ -186,12 +186,44 @@ pub const SIGNALS: &[SignalSpec] = &[
     spec(CommandAck, None, "CalibrationState", (0.0, 2.0), 1.0, None, Fill::Raw(|s| u64::from(s.ack.calibration))),
 ];
 
+/// The signals sent only with `[[heads]]` (several heads fused): a DBC needs them only
+/// then. `TLDV_HeadVelocity` is one frame per head (its index in `HeadIndex`); the head
+/// states are `TLDV_Quality` page 7; the yaw rate's σ rides in `TLDV_YawRate`.
+#[rustfmt::skip]
+pub const FUSED_SIGNALS: &[SignalSpec] = &[
+    spec(Quality, Some(7), "Head1State", (0.0, 3.0), 1.0, None, Fill::Raw(|s| u64::from(s.heads.state(0)))),
+    spec(Quality, Some(7), "Head2State", (0.0, 3.0), 1.0, None, Fill::Raw(|s| u64::from(s.heads.state(1)))),
+    spec(Quality, Some(7), "Head3State", (0.0, 3.0), 1.0, None, Fill::Raw(|s| u64::from(s.heads.state(2)))),
+    spec(Quality, Some(7), "Head4State", (0.0, 3.0), 1.0, None, Fill::Raw(|s| u64::from(s.heads.state(3)))),
+    spec(Quality, Some(7), "Head5State", (0.0, 3.0), 1.0, None, Fill::Raw(|s| u64::from(s.heads.state(4)))),
+    spec(Quality, Some(7), "Head6State", (0.0, 3.0), 1.0, None, Fill::Raw(|s| u64::from(s.heads.state(5)))),
+    spec(Quality, Some(7), "Head7State", (0.0, 3.0), 1.0, None, Fill::Raw(|s| u64::from(s.heads.state(6)))),
+    spec(Quality, Some(7), "Head8State", (0.0, 3.0), 1.0, None, Fill::Raw(|s| u64::from(s.heads.state(7)))),
+    spec(Quality, Some(7), "HeadCount", (0.0, 8.0), 1.0, None, Fill::Raw(|s| s.heads.count as u64)),
+    spec(YawRate, None, "YawRateSigma", (0.0, 20.0), 0.01, None, Fill::Opt(|s| s.yaw_rate.sigma_dps)),
+    spec(HeadVelocity, None, "HeadIndex", (0.0, 7.0), 1.0, None, Fill::RawAt(|_, i| i as u64)),
+    spec(HeadVelocity, None, "HeadVx", (-100.0, 100.0), 0.01, Some("HeadVxValid"), Fill::OptAt(|s, i| s.heads.heads[i].v[0])),
+    spec(HeadVelocity, None, "HeadVy", (-50.0, 50.0), 0.01, Some("HeadVyValid"), Fill::OptAt(|s, i| s.heads.heads[i].v[1])),
+    spec(HeadVelocity, None, "HeadVz", (-10.0, 10.0), 0.01, Some("HeadVzValid"), Fill::OptAt(|s, i| s.heads.heads[i].v[2])),
+];
+
+/// The signal table in use: [`SIGNALS`], and [`FUSED_SIGNALS`] with `[[heads]]`.
+pub(crate) fn table(fused: bool) -> impl Iterator<Item = &'static SignalSpec> + Clone {
+    let extra: &'static [SignalSpec] = if fused { FUSED_SIGNALS } else { &[] };
+    SIGNALS.iter().chain(extra)
+}
+
 /// What the gateway needs of the DBC, derived from [`SIGNALS`]: each signal's range and
 /// resolution, and each validity bit as a flag. Counter and CRC fields are checked by the
 /// E2E layout, mux switches by the page lookup.
 pub fn requirements() -> Vec<SignalRequirement> {
+    requirements_of(false)
+}
+
+/// [`requirements`], with those of [`FUSED_SIGNALS`] when `fused`.
+pub fn requirements_of(fused: bool) -> Vec<SignalRequirement> {
     let mut out = Vec::with_capacity(SIGNALS.len() * 2);
-    for s in SIGNALS {
+    for s in table(fused) {
         let message = s.message.message_name();
         out.push(SignalRequirement {
             message,

@@ -169,6 +169,42 @@ pub struct YawRateSignals {
     pub state: u8,
     /// Age of the newest sample at send time, ms.
     pub age_ms: Option<f64>,
+    /// Its σ, deg/s (`[[heads]]` only: the rigid-body filter's).
+    pub sigma_dps: Option<f64>,
+}
+
+/// The most heads `TLDV_HeadVelocity` and `TLDV_Quality` page 7 carry.
+pub const MAX_BUS_HEADS: usize = 8;
+
+/// One head of `[[heads]]`: its own velocity and its state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct HeadOutput {
+    /// The velocity of the head's point from its own measurements (its cycle filter,
+    /// rotated into vehicle axes), m/s.
+    pub v: [Option<f64>; 3],
+    /// 0 ok, 1 stale (nothing accepted within `fusion.stale_ms`), 2 disagreeing (rejected
+    /// by the rigid-body check), 3 not configured.
+    pub state: u8,
+}
+
+/// `TLDV_HeadVelocity` and the head states of `TLDV_Quality` page 7 (`[[heads]]` only).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct HeadSignals {
+    /// Heads configured (frames of `TLDV_HeadVelocity` per cycle).
+    pub count: usize,
+    /// Per head, in `[[heads]]` order.
+    pub heads: [HeadOutput; MAX_BUS_HEADS],
+}
+
+impl HeadSignals {
+    /// The state code of head `i` (3 beyond the configured ones).
+    pub fn state(&self, i: usize) -> u8 {
+        if i < self.count {
+            self.heads[i].state
+        } else {
+            3
+        }
+    }
 }
 
 /// `TLDV_Time`: the time of the measurement `TLDV_Velocity` carries, and the motion state.
@@ -224,8 +260,10 @@ pub struct GatewaySignals {
     pub info: InfoSignals,
     /// Reference points (vehicle stage).
     pub ref_points: RefPointSignals,
-    /// The yaw rate in use (vehicle stage).
+    /// The yaw rate in use (vehicle stage, or the rigid-body filter of `[[heads]]`).
     pub yaw_rate: YawRateSignals,
+    /// The heads of `[[heads]]`.
+    pub heads: HeadSignals,
 }
 
 /// The gateway's output messages.
@@ -255,11 +293,13 @@ pub enum MessageKind {
     Path,
     /// `TLDV_CommandAck`: sent once per command, never on the schedule.
     CommandAck,
+    /// `TLDV_HeadVelocity`: one frame per head of `[[heads]]` (sent only with them).
+    HeadVelocity,
 }
 
 impl MessageKind {
     /// All kinds, in ID order.
-    pub const ALL: [MessageKind; 12] = [
+    pub const ALL: [MessageKind; 13] = [
         Self::Velocity,
         Self::Angles,
         Self::Quality,
@@ -272,6 +312,7 @@ impl MessageKind {
         Self::Time,
         Self::Path,
         Self::CommandAck,
+        Self::HeadVelocity,
     ];
 
     /// DBC message name.
@@ -289,6 +330,7 @@ impl MessageKind {
             Self::Time => "TLDV_Time",
             Self::Path => "TLDV_Path",
             Self::CommandAck => "TLDV_CommandAck",
+            Self::HeadVelocity => "TLDV_HeadVelocity",
         }
     }
 
@@ -303,8 +345,14 @@ impl MessageKind {
     pub fn repeats(self, s: &GatewaySignals) -> usize {
         match self {
             Self::RefPoint => s.ref_points.count.min(crate::vehicle::MAX_REFERENCE_POINTS),
+            Self::HeadVelocity => s.heads.count.min(MAX_BUS_HEADS),
             _ => 1,
         }
+    }
+
+    /// Whether the message exists only with `[[heads]]` (a DBC may lack it otherwise).
+    pub(crate) fn is_fused(self) -> bool {
+        self == Self::HeadVelocity
     }
 
     /// Whether the message is sent when the config says nothing
