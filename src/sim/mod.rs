@@ -85,6 +85,7 @@ pub mod truth;
 pub mod vehicle_bus;
 
 pub use motion::{Keyframe, MotionProfile, MotionState};
+pub use scenario::heads::{Cut, HeadLink, HeadSpec, MAX_CLOCK_OFFSET_S, MAX_HEADS};
 pub use scenario::{Dropouts, Output, SampleType, Scenario, Speckle, VehicleBus};
 pub use synth::{Simulator, I16_RMS_COUNTS};
 pub use truth::Truth;
@@ -141,6 +142,16 @@ pub enum SimError {
     /// Encoding a record failed (a scenario the checks let through).
     #[error("encoding a simulated record")]
     Protocol(#[from] crate::head::protocol::ProtocolError),
+    /// [`Scenario::for_head`] was asked for a head the scenario does not have.
+    #[error("scenario {file}: no head named {name:?} in [[heads]]; the heads are: {heads}")]
+    UnknownHead {
+        /// The file.
+        file: String,
+        /// The name asked for.
+        name: String,
+        /// The heads it has, comma-separated.
+        heads: String,
+    },
     /// A ground-truth CSV line is malformed.
     #[error("truth CSV line {line}: {why}")]
     TruthCsv {

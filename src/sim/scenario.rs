@@ -11,6 +11,9 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+pub mod heads;
+use heads::{HeadLink, HeadSpec};
+
 /// The scenario's spelling of the sampling mode: `mode = "iq" | "real" | "real_unsigned"`,
 /// the shift of `"real"` in the `shift_hz` key beside it (folded in by
 /// [`Scenario::from_toml_str`]).
@@ -183,6 +186,15 @@ pub struct Scenario {
     pub vehicle_bus: Option<VehicleBus>,
     /// Motion keyframes (`[[motion]]`) of the vehicle origin, piecewise linear in time.
     pub motion: Vec<Keyframe>,
+    /// Several heads on this body (`[[heads]]`, see [`heads`]); empty: the scenario is one
+    /// head (at `[mounting]`, or at the origin). With heads, run each through
+    /// [`Scenario::for_head`]; [`crate::sim::Simulator::new`] refuses the whole.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub heads: Vec<HeadSpec>,
+    /// The link of the head this scenario runs: its cuts and clock offset, set by
+    /// [`Scenario::for_head`] (not a TOML key; default: none).
+    #[serde(skip)]
+    pub link: HeadLink,
     /// Where the scenario came from, for error messages (not a TOML key).
     #[serde(skip)]
     pub origin: String,
@@ -293,11 +305,17 @@ impl Scenario {
         match mounting {
             None => (s.v, s.attitude()),
             Some(m) => {
-                let v_h = s.v + yaw_lever(s.yaw_rate_dps.to_radians(), &m.position());
+                let v_h = Self::point_velocity(m, s);
                 let level = s.attitude().rotation().transpose() * v_h;
                 (m.to_head(&level), Attitude::LEVEL)
             }
         }
+    }
+
+    /// The velocity of the point where `mounting` puts the head, in vehicle axes, at
+    /// motion state `s`: `v + ω × r` (ω the yaw rate about +Z, r the position).
+    pub fn point_velocity(mounting: &Mounting, s: &MotionState) -> Vector3<f64> {
+        s.v + yaw_lever(s.yaw_rate_dps.to_radians(), &mounting.position())
     }
 
     /// The frequency at which beam tone `f` (Doppler, Hz) appears in the samples.
@@ -340,6 +358,11 @@ impl Scenario {
             0.0,
             100.0,
         )?;
+        self.link.check(self, self.duration_s)?;
+        if !self.heads.is_empty() {
+            // No head sits at the origin: each head's own scenario checks its band.
+            return self.check_heads();
+        }
         if !self.allow_out_of_band {
             self.check_band(&geometry, &profile, mounting.as_ref())?;
         }

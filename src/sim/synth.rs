@@ -72,8 +72,22 @@ fn normal(rng: &mut ChaCha8Rng) -> f64 {
 
 impl Simulator {
     /// Validate the scenario and prepare the state (seeded RNG, buffers sized once).
+    ///
+    /// A scenario with `[[heads]]` is refused: run each head's
+    /// [`Scenario::for_head`] in a simulator of its own.
     pub fn new(scenario: &Scenario) -> Result<Self, SimError> {
         scenario.validate()?;
+        if !scenario.heads.is_empty() {
+            return Err(SimError::Invalid {
+                file: scenario.origin.clone(),
+                key: "heads".into(),
+                why: format!(
+                    "makes this a scenario of {} heads ({}): one simulator runs one head,                      `Scenario::for_head(name)`",
+                    scenario.heads.len(),
+                    scenario.head_names().join(", ")
+                ),
+            });
+        }
         let geometry = scenario.build_geometry()?;
         let profile = scenario.profile()?;
         let mounting = scenario.build_mounting()?;
@@ -178,7 +192,22 @@ impl Simulator {
 
     /// Clear `buf` and write the next record into it; returns its ground truth, or `None`
     /// when the scenario is over.
+    ///
+    /// A head with cuts ([`crate::sim::HeadLink`]) returns no record inside a cut: the blocks
+    /// there are synthesised (so what follows is the uncut run's) and dropped, and the next
+    /// record's sequence number jumps across them. Its records' timestamps read body time +
+    /// `clock_offset_s`; the truth's `t_s` is body time.
     pub fn next_record(&mut self, buf: &mut Vec<u8>) -> Result<Option<Truth>, SimError> {
+        loop {
+            match self.next_block(buf)? {
+                Some(t) if self.scenario.link.in_cut(t.t_s) => {}
+                other => return Ok(other),
+            }
+        }
+    }
+
+    /// The next block, whether or not it falls in a cut.
+    fn next_block(&mut self, buf: &mut Vec<u8>) -> Result<Option<Truth>, SimError> {
         if self.block >= self.blocks {
             return Ok(None);
         }
@@ -206,6 +235,10 @@ impl Simulator {
             pitch_deg: state.pitch_deg,
             roll_deg: state.roll_deg,
             yaw_rate_dps: state.yaw_rate_dps,
+            point_v_mps: self.mounting.as_ref().map(|m| {
+                let p = Scenario::point_velocity(m, &state);
+                [p.x, p.y, p.z]
+            }),
             beams: self.doppler.len(),
             doppler_hz: [0.0; MAX_BEAMS],
             signal: [false; MAX_BEAMS],
@@ -232,7 +265,7 @@ impl Simulator {
         }
         let meta = Meta {
             sequence: k,
-            timestamp_ns: (t_s * 1e9).round() as u64,
+            timestamp_ns: sc.link.timestamp_ns(t_s),
             sample_rate_hz: sc.fs_hz,
             n: sc.n,
         };

@@ -11,7 +11,22 @@
 //! before any optical shift), `signalN` 1 when beam N carries signal and 0 during a dropout,
 //! `yaw_rate_dps` the yaw rate about +Z (positive turning right). Files written before the
 //! yaw-rate column existed (no last column) are read with a yaw rate of 0.
+//!
+//! A head with a mounting (a scenario's `[mounting]`, or any head of `[[heads]]`) adds
+//! `vx_point_mps,vy_point_mps,vz_point_mps`: the true velocity of the head's point in vehicle
+//! axes, `v + ω × r` ([`Truth::point_v_mps`]). Files without them read with `None`.
+//!
+//! The body's truth of a multi-head scenario (`P.body.csv` beside `P.<head>.tldvrec`,
+//! [`write_body`]) is one row per block of the scenario's block rate (`t_s = k /
+//! block_rate_hz`, body time, the grid every head's blocks sit on, cut or not): the vehicle
+//! origin's velocity in vehicle axes and the yaw rate.
+//!
+//! ```text
+//! t_s,vx_mps,vy_mps,vz_mps,yaw_rate_dps
+//! 0.000000000,20.000000000,0.000000000,0.000000000,0.000000000
+//! ```
 
+use super::scenario::Scenario;
 use super::SimError;
 use crate::head::protocol::MAX_BEAMS;
 use std::io::{BufRead, Write};
@@ -31,6 +46,9 @@ pub struct Truth {
     pub roll_deg: f64,
     /// Yaw rate about +Z, deg/s (positive turning right).
     pub yaw_rate_dps: f64,
+    /// The true velocity of the head's point in vehicle axes, `v + ω × r`, m/s, when the
+    /// head has a mounting (`None`: the head is the origin, whose velocity is `v_mps`).
+    pub point_v_mps: Option<[f64; 3]>,
     /// Number of beams used in the arrays below.
     pub beams: usize,
     /// True signed Doppler per beam, Hz (first `beams` entries).
@@ -64,9 +82,22 @@ pub(crate) fn header_line(beams: usize) -> String {
     s
 }
 
-/// Write the header line.
+/// The columns a head with a mounting appends.
+const POINT_COLUMNS: &str = ",vx_point_mps,vy_point_mps,vz_point_mps";
+
+/// Write the header line (no point-velocity columns).
 pub fn write_header<W: Write>(w: &mut W, beams: usize) -> std::io::Result<()> {
     writeln!(w, "{}", header_line(beams))
+}
+
+/// Write the header line, with the point-velocity columns when `point` (the head has a
+/// mounting, so its rows carry [`Truth::point_v_mps`]).
+pub fn write_header_with<W: Write>(w: &mut W, beams: usize, point: bool) -> std::io::Result<()> {
+    if point {
+        writeln!(w, "{}{POINT_COLUMNS}", header_line(beams))
+    } else {
+        write_header(w, beams)
+    }
 }
 
 /// Write one truth row.
@@ -82,7 +113,11 @@ pub fn write_row<W: Write>(w: &mut W, t: &Truth) -> std::io::Result<()> {
     for s in t.signal() {
         write!(w, ",{}", u8::from(*s))?;
     }
-    writeln!(w, ",{:.9}", t.yaw_rate_dps)
+    write!(w, ",{:.9}", t.yaw_rate_dps)?;
+    if let Some(p) = t.point_v_mps {
+        write!(w, ",{:.9},{:.9},{:.9}", p[0], p[1], p[2])?;
+    }
+    writeln!(w)
 }
 
 /// Read a whole truth CSV (as written by [`write_row`]).
@@ -93,6 +128,11 @@ pub fn read_all<R: BufRead>(r: R) -> Result<Vec<Truth>, SimError> {
         Some(h) => h.map_err(|e| err(1, e.to_string()))?,
         None => return Err(err(1, "empty file".into())),
     };
+    let (header, point) = match header.trim_end().strip_suffix(POINT_COLUMNS) {
+        Some(h) => (h.to_string(), true),
+        None => (header, false),
+    };
+    let extra = if point { 3 } else { 0 };
     let cols = header.trim_end().split(',').count();
     // 7 + 2·beams columns, plus yaw_rate_dps in files of this version (8 + 2·beams: even).
     let has_yaw = cols % 2 == 0;
@@ -120,8 +160,11 @@ pub fn read_all<R: BufRead>(r: R) -> Result<Vec<Truth>, SimError> {
             continue;
         }
         let f: Vec<&str> = line.trim_end().split(',').collect();
-        if f.len() != cols {
-            return Err(err(ln, format!("{} fields, header has {cols}", f.len())));
+        if f.len() != cols + extra {
+            return Err(err(
+                ln,
+                format!("{} fields, header has {}", f.len(), cols + extra),
+            ));
         }
         let num = |j: usize| -> Result<f64, SimError> {
             f[j].parse::<f64>()
@@ -143,6 +186,11 @@ pub fn read_all<R: BufRead>(r: R) -> Result<Vec<Truth>, SimError> {
             pitch_deg: num(5)?,
             roll_deg: num(6)?,
             yaw_rate_dps: if has_yaw { num(7 + 2 * beams)? } else { 0.0 },
+            point_v_mps: if point {
+                Some([num(cols)?, num(cols + 1)?, num(cols + 2)?])
+            } else {
+                None
+            },
             beams,
             doppler_hz: [0.0; MAX_BEAMS],
             signal: [false; MAX_BEAMS],
@@ -161,6 +209,76 @@ pub fn read_all<R: BufRead>(r: R) -> Result<Vec<Truth>, SimError> {
             };
         }
         out.push(t);
+    }
+    Ok(out)
+}
+
+/// The body truth CSV's header.
+pub const BODY_HEADER: &str = "t_s,vx_mps,vy_mps,vz_mps,yaw_rate_dps";
+
+/// One row of the body truth: the vehicle origin at one instant of body time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyTruth {
+    /// Body time, seconds.
+    pub t_s: f64,
+    /// Velocity of the vehicle origin (vx, vy, vz) in vehicle axes, m/s.
+    pub v_mps: [f64; 3],
+    /// Yaw rate about +Z, deg/s (positive turning right).
+    pub yaw_rate_dps: f64,
+}
+
+/// Write the body truth of `scenario` for its first `blocks` blocks: the header and one row
+/// per block at `t_s = k / block_rate_hz`.
+pub fn write_body<W: Write>(w: &mut W, scenario: &Scenario, blocks: u64) -> Result<(), SimError> {
+    let profile = scenario.profile()?;
+    let io = |e: std::io::Error| SimError::TruthCsv {
+        line: 0,
+        why: format!("writing the body truth: {e}"),
+    };
+    writeln!(w, "{BODY_HEADER}").map_err(io)?;
+    for k in 0..blocks {
+        let t_s = k as f64 / scenario.block_rate_hz;
+        let m = profile.at(t_s);
+        writeln!(
+            w,
+            "{t_s:.9},{:.9},{:.9},{:.9},{:.9}",
+            m.v.x, m.v.y, m.v.z, m.yaw_rate_dps
+        )
+        .map_err(io)?;
+    }
+    Ok(())
+}
+
+/// Read a whole body truth CSV (as written by [`write_body`]).
+pub fn read_body<R: BufRead>(r: R) -> Result<Vec<BodyTruth>, SimError> {
+    let err = |line: usize, why: String| SimError::TruthCsv { line, why };
+    let mut lines = r.lines();
+    match lines.next() {
+        Some(Ok(h)) if h.trim_end() == BODY_HEADER => {}
+        Some(Err(e)) => return Err(err(1, e.to_string())),
+        _ => return Err(err(1, format!("header is not {BODY_HEADER:?}"))),
+    }
+    let mut out = Vec::new();
+    for (i, line) in lines.enumerate() {
+        let ln = i + 2;
+        let line = line.map_err(|e| err(ln, e.to_string()))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let v: Vec<f64> = line
+            .trim_end()
+            .split(',')
+            .map(|f| f.parse::<f64>().ok().filter(|v| v.is_finite()))
+            .collect::<Option<_>>()
+            .ok_or_else(|| err(ln, "a field is not a finite number".into()))?;
+        let [t_s, vx, vy, vz, yaw] = v[..] else {
+            return Err(err(ln, format!("{} fields, header has 5", v.len())));
+        };
+        out.push(BodyTruth {
+            t_s,
+            v_mps: [vx, vy, vz],
+            yaw_rate_dps: yaw,
+        });
     }
     Ok(out)
 }
