@@ -27,6 +27,8 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+mod heads;
+
 /// Flags of `tldv simulate`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -39,9 +41,10 @@ pub struct Args {
     /// Ground-truth CSV path (default: REC.truth.csv next to --out).
     #[arg(long, value_name = "FILE")]
     truth: Option<PathBuf>,
-    /// Stream records over UDP to ADDR (host:port), live at the block rate.
-    #[arg(long, value_name = "ADDR")]
-    udp: Option<String>,
+    /// Stream records over UDP to ADDR (host:port), live at the block rate. With a
+    /// `[[heads]]` scenario: NAME=ADDR, once for each head.
+    #[arg(long, value_name = "ADDR|NAME=ADDR")]
+    udp: Vec<String>,
     /// Write length-prefixed records (the stream form) to FILE, or to stdout with `-`;
     /// e.g. `tldv simulate --scenario S --framed - | tldv run …`. Fast as possible unless
     /// --udp paces the run.
@@ -90,7 +93,7 @@ fn create(path: &Path) -> anyhow::Result<BufWriter<File>> {
 /// Run the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.out.is_none()
-        && args.udp.is_none()
+        && args.udp.is_empty()
         && args.csv.is_none()
         && args.framed.is_none()
         && args.vehicle_log.is_none()
@@ -101,6 +104,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     let scenario = scenario_with_overrides(&args)?;
+    if !scenario.heads.is_empty() {
+        return heads::run(&args, &scenario);
+    }
+    if let Some(a) = args.udp.iter().find(|a| a.contains('=')) {
+        bail!(
+            "--udp {a}: NAME=ADDR is for a scenario with [[heads]]; {} has none, give --udp \
+             ADDR",
+            args.scenario.display()
+        );
+    }
+    if args.udp.len() > 1 {
+        bail!("--udp is given {} times; a single-head scenario sends to one ADDR", args.udp.len());
+    }
     let mut sim = Simulator::new(&scenario).with_context(|| {
         format!(
             "with the command-line overrides applied to {}",
@@ -128,7 +144,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     while let Some(t) = sim.next_record(&mut buf)? {
         sinks.write(&t, &buf, block_ns)?;
         if let Some(s) = &sinks.udp {
-            pace.send(s, k, &buf)?;
+            pace.send(s, period.mul_f64(k as f64), &buf)?;
         }
         k += 1;
     }
@@ -184,7 +200,11 @@ impl Sinks {
     /// Creates the outputs, in flag order: recording, truth, CSV, framed, UDP.
     fn open(args: &Args, scenario: &Scenario, beams: usize) -> anyhow::Result<Self> {
         let rec = match &args.out {
-            Some(p) => Some(recording_writer(p, &args.scenario, scenario)?),
+            Some(p) => Some(recording_writer(
+                p,
+                &args.scenario.display().to_string(),
+                scenario,
+            )?),
             None => None,
         };
         let truth_path = args.truth.clone().or_else(|| {
@@ -197,7 +217,7 @@ impl Sinks {
         let truth = match &truth_path {
             Some(p) => {
                 let mut w = create(p)?;
-                truth::write_header(&mut w, beams)?;
+                truth::write_header_with(&mut w, beams, scenario.mounting.is_some())?;
                 Some(w)
             }
             None => None,
@@ -213,7 +233,7 @@ impl Sinks {
             Some(p) => Some(Box::new(create(p)?)),
             None => None,
         };
-        let udp = match &args.udp {
+        let udp = match args.udp.first() {
             Some(addr) => Some(udp_socket(addr)?),
             None => None,
         };
@@ -271,10 +291,10 @@ impl Sinks {
     }
 }
 
-/// A recording at `path`, its header naming the scenario file `scenario_file`.
+/// A recording at `path`, its header naming the scenario `source` (its file, and the head).
 fn recording_writer(
     path: &Path,
-    scenario_file: &Path,
+    source: &str,
     scenario: &Scenario,
 ) -> anyhow::Result<RecordingWriter<BufWriter<File>>> {
     let created_ns = SystemTime::now()
@@ -284,9 +304,8 @@ fn recording_writer(
     let info = FileInfo {
         created_ns,
         creator: format!(
-            "tldv {} simulate {}",
+            "tldv {} simulate {source}",
             env!("CARGO_PKG_VERSION"),
-            scenario_file.display()
         ),
         sampling: scenario.sampling_header().to_header_text(),
     };
@@ -321,8 +340,13 @@ struct Pace {
 }
 
 impl Pace {
-    /// Sends record `k` (`buf`) on `sock` at its due time.
-    fn send(&mut self, sock: &std::net::UdpSocket, k: u64, buf: &[u8]) -> anyhow::Result<()> {
+    /// Sends record `buf` on `sock` at its due time, `at` after the start.
+    fn send(
+        &mut self,
+        sock: &std::net::UdpSocket,
+        at: Duration,
+        buf: &[u8],
+    ) -> anyhow::Result<()> {
         if buf.len() > MAX_DATAGRAM_LEN {
             bail!(
                 "records are {} bytes, more than one UDP datagram carries ({MAX_DATAGRAM_LEN}); \
@@ -331,7 +355,7 @@ impl Pace {
             );
         }
         // Pace on absolute time so jitter does not accumulate.
-        let due = self.start + self.period.mul_f64(k as f64);
+        let due = self.start + at;
         let now = Instant::now();
         if due > now {
             std::thread::sleep(due - now);

@@ -2,19 +2,24 @@
 //!
 //! ```text
 //! tldv-replay head run.tldvrec --udp 127.0.0.1:5555 [--speed 2 | --fast]
+//! tldv-replay heads --rec run.front.tldvrec=127.0.0.1:5700 --rec run.rear.tldvrec=127.0.0.1:5701
 //! tldv-replay offline run.tldvrec [--config F] --out run.log      (or --out - for stdout)
 //! tldv-replay offline drive.tldvrec --vehicle-log drive.tldvrec.vehicle.log --sends drive.tldvrec.sends --out re.log
 //! tldv-replay can -I run.log vcan0=can0 [--speed X] [-l N|i] [-t -g MS] [-s S] [-n COUNT]
 //! tldv-replay can run.log --iface vcan0 --dry-run
 //! ```
 //!
+//! `heads` replays several recordings (the heads of one drive) on one clock: their entries
+//! are merged by receive time, so the relative timing of the heads is kept, each record going
+//! to its own recording's address ([`crate::tools::replay::replay_heads`]).
+//!
 //! A progress bar is drawn on stderr when it is a terminal; a one-line summary (frames,
 //! duration, lateness against the schedule) is printed on stderr at the end.
 
 use crate::app::config::Config;
 use crate::tools::replay::{
-    progress_for, replay_can, replay_head, replay_offline_timed, CanReplay, IfaceMap, Pacer,
-    Routing, Speed, SystemClock, Timing,
+    progress_for, replay_can, replay_head, replay_heads, replay_offline_timed, CanReplay,
+    HeadReplay, IfaceMap, Pacer, Routing, Speed, SystemClock, Timing,
 };
 use anyhow::{bail, Context};
 use clap::{Parser, Subcommand};
@@ -68,6 +73,16 @@ enum Cmd {
         /// Destination host:port (the gateway's `input.source = "udp://…"`).
         #[arg(long, value_name = "ADDR")]
         udp: String,
+        #[command(flatten)]
+        pace: PaceArgs,
+    },
+    /// Send several laser-head recordings (the heads of one drive, `tldv simulate --out` of a
+    /// `[[heads]]` scenario) over UDP on one clock: merged by their receive times, each record
+    /// to its own recording's address.
+    Heads {
+        /// A recording and the address its records go to (repeat for each head).
+        #[arg(long = "rec", value_name = "REC=HOST:PORT", required = true)]
+        recs: Vec<String>,
         #[command(flatten)]
         pace: PaceArgs,
     },
@@ -183,6 +198,22 @@ fn run() -> anyhow::Result<()> {
             let bar = progress_for(&rec, show);
             let s = replay_head(&rec, &udp, &mut pacer, &bar)?;
             eprintln!("tldv-replay head: {s}");
+        }
+        Cmd::Heads { recs, pace } => {
+            let heads = recs
+                .iter()
+                .map(|r| r.parse::<HeadReplay>())
+                .collect::<Result<Vec<_>, _>>()?;
+            let mut pacer = pace.pacer()?;
+            let bar = progress_for(&heads[0].rec, show);
+            let total: u64 = heads
+                .iter()
+                .filter_map(|h| std::fs::metadata(&h.rec).ok())
+                .map(|m| m.len())
+                .sum();
+            bar.set_length(total);
+            let s = replay_heads(&heads, &mut pacer, &bar)?;
+            eprintln!("tldv-replay heads: {s}");
         }
         Cmd::Offline {
             rec,

@@ -1,9 +1,12 @@
 //! Replay of recorded data, the library behind the `tldv-replay` binary.
 //!
-//! Owns three replays and the pacing they share:
+//! Owns the replays and the pacing they share:
 //! - [`replay_head`]: a laser-head recording (`tldv simulate --out`, see
 //!   [`crate::head::protocol::recording`]) sent to a running gateway over UDP, one record per
-//!   datagram, paced by the recorded receive times;
+//!   datagram, paced by the recorded receive times; [`replay_heads`]: several recordings
+//!   (the heads of one drive, e.g. `tldv simulate --out` of a `[[heads]]` scenario), each to
+//!   its own address, merged onto one clock by their receive times so the heads keep their
+//!   interleaving;
 //! - [`replay_offline`]: the same recording run through the gateway pipeline on the head's own
 //!   clock ([`crate::app::assemble::run_offline`]) straight to a candump log;
 //! - [`replay_can`]: a `candump -L` log put back onto CAN interfaces with its original timing,
@@ -405,22 +408,7 @@ pub fn replay_head<C: Clock>(
         addr: addr.to_string(),
         source,
     };
-    let dest = std::net::ToSocketAddrs::to_socket_addrs(addr)
-        .map_err(udp_err)?
-        .next()
-        .ok_or_else(|| {
-            udp_err(std::io::Error::new(
-                std::io::ErrorKind::NotFound,
-                "the name resolves to no address",
-            ))
-        })?;
-    let any = if dest.is_ipv6() {
-        "[::]:0"
-    } else {
-        "0.0.0.0:0"
-    };
-    let sock = std::net::UdpSocket::bind(any).map_err(udp_err)?;
-    sock.connect(dest).map_err(udp_err)?;
+    let sock = udp_to(addr)?;
     let began = pacer.clock().now();
     let mut s = ReplaySummary::default();
     let mut timeline = Timeline::new(Timing::Recorded, None, Duration::ZERO);
@@ -441,6 +429,145 @@ pub fn replay_head<C: Clock>(
     if s.skipped > 0 {
         tracing::warn!(
             "{} of {} datagrams refused: nothing listens on {addr} (ICMP port unreachable)",
+            s.skipped,
+            s.sent + s.skipped
+        );
+    }
+    Ok(s)
+}
+
+/// A UDP socket connected to `addr` (host:port).
+fn udp_to(addr: &str) -> Result<std::net::UdpSocket, ReplayError> {
+    let udp_err = |source| ReplayError::Udp {
+        addr: addr.to_string(),
+        source,
+    };
+    let dest = std::net::ToSocketAddrs::to_socket_addrs(addr)
+        .map_err(udp_err)?
+        .next()
+        .ok_or_else(|| {
+            udp_err(std::io::Error::new(
+                std::io::ErrorKind::NotFound,
+                "the name resolves to no address",
+            ))
+        })?;
+    let any = if dest.is_ipv6() {
+        "[::]:0"
+    } else {
+        "0.0.0.0:0"
+    };
+    let sock = std::net::UdpSocket::bind(any).map_err(udp_err)?;
+    sock.connect(dest).map_err(udp_err)?;
+    Ok(sock)
+}
+
+/// One recording of [`replay_heads`]: the file and the address its records go to.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct HeadReplay {
+    /// The recording.
+    pub rec: PathBuf,
+    /// Destination host:port.
+    pub addr: String,
+}
+
+impl std::str::FromStr for HeadReplay {
+    type Err = ReplayError;
+
+    /// `REC=HOST:PORT` (split at the last `=`, so a file name may hold one).
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.rsplit_once('=') {
+            Some((rec, addr)) if !rec.is_empty() && !addr.is_empty() => Ok(HeadReplay {
+                rec: PathBuf::from(rec),
+                addr: addr.to_string(),
+            }),
+            _ => Err(ReplayError::Usage(format!(
+                "--rec {s:?}: expected REC=HOST:PORT, e.g. run.front.tldvrec=127.0.0.1:5700"
+            ))),
+        }
+    }
+}
+
+/// Sends several recordings (the heads of one drive) over UDP on ONE clock: every entry of
+/// every recording is merged onto one timeline by its recorded receive time (the earliest
+/// first entry is time zero; a tie goes to the recording given first), so the heads keep
+/// their relative timing and interleaving. Each record goes to its recording's address;
+/// refused datagrams are counted in `skipped`, as in [`replay_head`]. `bar` counts the
+/// bytes of all the files.
+pub fn replay_heads<C: Clock>(
+    heads: &[HeadReplay],
+    pacer: &mut Pacer<C>,
+    bar: &indicatif::ProgressBar,
+) -> Result<ReplaySummary, ReplayError> {
+    if heads.is_empty() {
+        return Err(ReplayError::Usage(
+            "no recording to replay: give --rec REC=HOST:PORT".into(),
+        ));
+    }
+    struct Source<R: Read> {
+        entries: RecordingEntries<R>,
+        sock: std::net::UdpSocket,
+        addr: String,
+        next: Option<(u64, Vec<u8>)>,
+    }
+    fn pull<R: Read>(s: &mut Source<R>) -> Result<(), ReplayError> {
+        let mut buf = s.next.take().map(|(_, b)| b).unwrap_or_default();
+        s.next = match s.entries.next_entry() {
+            None => None,
+            Some(Err(e)) => return Err(ReplayError::Entry(e)),
+            Some(Ok((t, bytes))) => {
+                buf.clear();
+                buf.extend_from_slice(bytes);
+                Some((t, buf))
+            }
+        };
+        Ok(())
+    }
+    let mut sources = Vec::with_capacity(heads.len());
+    for h in heads {
+        let mut src = Source {
+            entries: RecordingEntries::new(open_recording(&h.rec, bar)?, &h.rec),
+            sock: udp_to(&h.addr)?,
+            addr: h.addr.clone(),
+            next: None,
+        };
+        pull(&mut src)?;
+        sources.push(src);
+    }
+    let began = pacer.clock().now();
+    let mut s = ReplaySummary::default();
+    let mut timeline = Timeline::new(Timing::Recorded, None, Duration::ZERO);
+    while let Some(i) = sources
+        .iter()
+        .enumerate()
+        .filter_map(|(i, src)| src.next.as_ref().map(|(t, _)| (i, *t)))
+        .min_by_key(|&(i, t)| (t, i))
+        .map(|(i, _)| i)
+    {
+        let src = &mut sources[i];
+        if let Some((t, bytes)) = &src.next {
+            let at = timeline.next(Duration::from_nanos(*t));
+            pacer.wait(at);
+            s.schedule = at;
+            match src.sock.send(bytes) {
+                Ok(_) => s.sent += 1,
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => s.skipped += 1,
+                Err(source) => {
+                    return Err(ReplayError::Udp {
+                        addr: src.addr.clone(),
+                        source,
+                    })
+                }
+            }
+        }
+        pull(src)?;
+    }
+    s.elapsed = pacer.clock().now().saturating_duration_since(began);
+    s.timing = pacer.stats();
+    bar.finish_and_clear();
+    if s.skipped > 0 {
+        tracing::warn!(
+            "{} of {} datagrams refused: nothing listens on one of the addresses (ICMP port \
+             unreachable)",
             s.skipped,
             s.sent + s.skipped
         );
