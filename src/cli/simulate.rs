@@ -115,7 +115,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     if args.udp.len() > 1 {
-        bail!("--udp is given {} times; a single-head scenario sends to one ADDR", args.udp.len());
+        bail!(
+            "--udp is given {} times; a single-head scenario sends to one ADDR",
+            args.udp.len()
+        );
     }
     let mut sim = Simulator::new(&scenario).with_context(|| {
         format!(
@@ -217,7 +220,7 @@ impl Sinks {
         let truth = match &truth_path {
             Some(p) => {
                 let mut w = create(p)?;
-                truth::write_header_with(&mut w, beams, scenario.mounting.is_some())?;
+                truth::write_header(&mut w, beams)?;
                 Some(w)
             }
             None => None,
@@ -303,10 +306,7 @@ fn recording_writer(
         .unwrap_or(0);
     let info = FileInfo {
         created_ns,
-        creator: format!(
-            "tldv {} simulate {source}",
-            env!("CARGO_PKG_VERSION"),
-        ),
+        creator: format!("tldv {} simulate {source}", env!("CARGO_PKG_VERSION"),),
         sampling: scenario.sampling_header().to_header_text(),
     };
     Ok(RecordingWriter::new(create(path)?, &info)?)
@@ -341,12 +341,7 @@ struct Pace {
 
 impl Pace {
     /// Sends record `buf` on `sock` at its due time, `at` after the start.
-    fn send(
-        &mut self,
-        sock: &std::net::UdpSocket,
-        at: Duration,
-        buf: &[u8],
-    ) -> anyhow::Result<()> {
+    fn send(&mut self, sock: &std::net::UdpSocket, at: Duration, buf: &[u8]) -> anyhow::Result<()> {
         if buf.len() > MAX_DATAGRAM_LEN {
             bail!(
                 "records are {} bytes, more than one UDP datagram carries ({MAX_DATAGRAM_LEN}); \

@@ -235,10 +235,16 @@ impl Simulator {
             pitch_deg: state.pitch_deg,
             roll_deg: state.roll_deg,
             yaw_rate_dps: state.yaw_rate_dps,
-            point_v_mps: self.mounting.as_ref().map(|m| {
-                let p = Scenario::point_velocity(m, &state);
-                [p.x, p.y, p.z]
-            }),
+            // A head of `[[heads]]` (which always has a mounting); a single-head scenario's
+            // truth stays as it was before heads existed.
+            point_v_mps: self
+                .mounting
+                .as_ref()
+                .filter(|_| sc.link.name.is_some())
+                .map(|m| {
+                    let p = Scenario::point_velocity(m, &state);
+                    [p.x, p.y, p.z]
+                }),
             beams: self.doppler.len(),
             doppler_hz: [0.0; MAX_BEAMS],
             signal: [false; MAX_BEAMS],

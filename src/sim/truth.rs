@@ -12,9 +12,10 @@
 //! `yaw_rate_dps` the yaw rate about +Z (positive turning right). Files written before the
 //! yaw-rate column existed (no last column) are read with a yaw rate of 0.
 //!
-//! A head with a mounting (a scenario's `[mounting]`, or any head of `[[heads]]`) adds
+//! A head of a `[[heads]]` scenario (each has a mounting) adds
 //! `vx_point_mps,vy_point_mps,vz_point_mps`: the true velocity of the head's point in vehicle
-//! axes, `v + ω × r` ([`Truth::point_v_mps`]). Files without them read with `None`.
+//! axes, `v + ω × r` ([`Truth::point_v_mps`]). A single-head scenario's truth is unchanged
+//! (with a `[mounting]`, too); files without the columns read with `None`.
 //!
 //! The body's truth of a multi-head scenario (`P.body.csv` beside `P.<head>.tldvrec`,
 //! [`write_body`]) is one row per block of the scenario's block rate (`t_s = k /
@@ -46,8 +47,9 @@ pub struct Truth {
     pub roll_deg: f64,
     /// Yaw rate about +Z, deg/s (positive turning right).
     pub yaw_rate_dps: f64,
-    /// The true velocity of the head's point in vehicle axes, `v + ω × r`, m/s, when the
-    /// head has a mounting (`None`: the head is the origin, whose velocity is `v_mps`).
+    /// The true velocity of the head's point in vehicle axes, `v + ω × r`, m/s, for a head
+    /// of `[[heads]]` ([`crate::sim::Scenario::for_head`]); `None` for a single-head
+    /// scenario (its truth as before heads existed).
     pub point_v_mps: Option<[f64; 3]>,
     /// Number of beams used in the arrays below.
     pub beams: usize,

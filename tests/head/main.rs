@@ -19,6 +19,7 @@ mod protocol_doc;
 mod protocol_files;
 mod readers_proptest;
 mod sim_cli;
+mod sim_heads;
 mod sim_scenario;
 mod sim_synthesis;
 mod sim_vehicle;

@@ -112,7 +112,7 @@ fn open_heads(args: &Args, scenario: &Scenario) -> anyhow::Result<Vec<Head>> {
                 let rec = recording_writer(&rec_path, &format!("{file} head {name}"), &hs)?;
                 let truth_path = out_path(out, &format!(".{name}.tldvrec.truth.csv"));
                 let mut w = create(&truth_path)?;
-                truth::write_header_with(&mut w, sim.beam_count(), hs.mounting.is_some())?;
+                truth::write_header_with(&mut w, sim.beam_count(), true)?;
                 (Some(rec), Some(w))
             }
             None => (None, None),
@@ -150,11 +150,7 @@ pub(super) fn run(args: &Args, scenario: &Scenario) -> anyhow::Result<()> {
         }
     }
     let mut heads = open_heads(args, scenario)?;
-    let blocks = heads
-        .iter()
-        .map(|h| h.sim.block_count())
-        .max()
-        .unwrap_or(0);
+    let blocks = heads.iter().map(|h| h.sim.block_count()).max().unwrap_or(0);
     if let Some(p) = &args.vehicle_log {
         write_vehicle_log(scenario, blocks as f64 / scenario.block_rate_hz, p)?;
     }
