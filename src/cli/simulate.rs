@@ -13,6 +13,12 @@
 //! is switched to Doppler records for that); `--framed` writes the length-prefixed stream
 //! form to a file or stdout; `--vehicle-log` writes the vehicle bus (`VEH_Dynamics` yaw-rate
 //! frames, see `crate::sim::vehicle_bus`) as candump lines on the head clock. Outputs combine.
+//!
+//! A scenario with `[[heads]]` runs every head on one clock (`simulate/heads.rs`):
+//! `--out P.tldvrec` writes `P.<head>.tldvrec` with its truth per head and `P.body.csv`,
+//! `--udp NAME=ADDR` (once per head) sends each head to its own address; `--framed`, `--csv`
+//! and `--truth` are refused there. A `--udp NAME=ADDR` with a single-head scenario is an
+//! error.
 
 use crate::bus::candump::format_line;
 use crate::bus::Timestamp;

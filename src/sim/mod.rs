@@ -34,6 +34,19 @@
 //! origin, aligned, and the output is exactly that of earlier versions. [`VehicleBusSim`]
 //! sends the yaw rate as `VEH_Dynamics` frames on the head clock.
 //!
+//! **Several heads** on one body: a scenario's `[[heads]]` ([`HeadSpec`]: `name`,
+//! `mounting` (required; no top-level `[mounting]` then), optional `seed` (default: the
+//! scenario's + 1000 · (index + 1)), overrides of `snr_db`, `speckle`, `dropouts`, `cuts =
+//! [{ from_s, to_s }]` of silence in body time, `clock_offset_s`). [`Scenario::head_names`]
+//! lists them and [`Scenario::for_head`] gives the single-head scenario one head runs, its
+//! cuts and clock offset in [`Scenario::link`] ([`HeadLink`]): the [`Simulator`] emits no
+//! record inside a cut (the blocks are still synthesised, so the records after it are the
+//! uncut run's and the sequence jumps across it) and stamps its records with body time +
+//! offset, while the truth's `t_s` stays body time. A head's truth adds its point velocity
+//! `v + ω × r` ([`Truth::point_v_mps`]); [`truth::write_body`] writes the body's. The
+//! [`Simulator`] refuses a scenario that still has `[[heads]]`. Example:
+//! `config/scenarios/two_heads.toml`; `tldv simulate` runs all heads on one clock.
+//!
 //! Ground truth: [`Truth`] per record (t, the origin's vx, vy, vz, pitch, roll, true Doppler
 //! per beam, dropout state, yaw rate), written by `tldv simulate` to `REC.truth.csv`:
 //!
