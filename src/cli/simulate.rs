@@ -312,7 +312,7 @@ fn recording_writer(
         .unwrap_or(0);
     let info = FileInfo {
         created_ns,
-        creator: format!("tldv {} simulate {source}", env!("CARGO_PKG_VERSION"),),
+        creator: format!("tldv {} simulate {source}", env!("CARGO_PKG_VERSION")),
         sampling: scenario.sampling_header().to_header_text(),
     };
     Ok(RecordingWriter::new(create(path)?, &info)?)

@@ -82,7 +82,8 @@ impl Simulator {
                 file: scenario.origin.clone(),
                 key: "heads".into(),
                 why: format!(
-                    "makes this a scenario of {} heads ({}): one simulator runs one head,                      `Scenario::for_head(name)`",
+                    "makes this a scenario of {} heads ({}): one simulator runs one head, \
+                     `Scenario::for_head(name)`",
                     scenario.heads.len(),
                     scenario.head_names().join(", ")
                 ),

@@ -285,7 +285,7 @@ fn bad_heads_are_errors_naming_the_head_and_the_key() {
         ),
         (
             format!("{BODY}[[heads]]\nname = \"a\"\n"),
-            &["heads[0] (a).mounting", "required"],
+            &["missing field `mounting`", "[[heads]]"],
         ),
         (
             format!("{BODY}[mounting]\nposition_m = [1.0, 0.0, 0.0]\n{HEADS}"),

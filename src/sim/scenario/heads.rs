@@ -40,9 +40,9 @@ pub const MAX_CLOCK_OFFSET_S: f64 = 1e7;
 pub struct HeadSpec {
     /// The head's name (`[A-Za-z0-9_-]+`, unique): it names its files and its `--udp NAME=…`.
     pub name: String,
-    /// Its true mounting (like the scenario's `[mounting]`); required.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub mounting: Option<MountingConfig>,
+    /// Its true mounting (like the scenario's `[mounting]`); required (a missing key is a
+    /// parse error naming `mounting`; keys missing inside it are 0).
+    pub mounting: MountingConfig,
     /// Its RNG seed; default: the scenario's `seed` + 1000 · (index + 1), index 0-based.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
@@ -184,7 +184,7 @@ impl Scenario {
         let mut s = self.clone();
         s.heads.clear();
         s.origin = format!("{} [[heads]] {}", self.origin(), h.name);
-        s.mounting = h.mounting;
+        s.mounting = Some(h.mounting);
         s.seed = h
             .seed
             .unwrap_or_else(|| self.seed.wrapping_add(1000 * (i as u64 + 1)));
@@ -206,8 +206,8 @@ impl Scenario {
         Ok(s)
     }
 
-    /// The `[[heads]]` list itself: at most [`MAX_HEADS`], plain unique names, a mounting
-    /// on each and none at the top level.
+    /// The `[[heads]]` list itself: at most [`MAX_HEADS`], plain unique names, and no
+    /// top-level `[mounting]` (each head has its own).
     pub(super) fn check_head_list(&self) -> Result<(), SimError> {
         if self.heads.is_empty() {
             return Ok(());
@@ -239,13 +239,6 @@ impl Scenario {
                 return Err(self.invalid(
                     format!("heads[{i}].name"),
                     format!("= {:?} is already the name of heads[{j}]", h.name),
-                ));
-            }
-            if h.mounting.is_none() {
-                return Err(self.invalid(
-                    format!("heads[{i}] ({}).mounting", h.name),
-                    "is required: where the head sits on the body (position_m, yaw_deg, \
-                     pitch_deg, roll_deg)",
                 ));
             }
         }
