@@ -186,9 +186,9 @@ pub struct Scenario {
     pub vehicle_bus: Option<VehicleBus>,
     /// Motion keyframes (`[[motion]]`) of the vehicle origin, piecewise linear in time.
     pub motion: Vec<Keyframe>,
-    /// Several heads on this body (`[[heads]]`, see [`heads`]); empty: the scenario is one
-    /// head (at `[mounting]`, or at the origin). With heads, run each through
-    /// [`Scenario::for_head`]; [`crate::sim::Simulator::new`] refuses the whole.
+    /// Several heads on this body (`[[heads]]`, see [`crate::sim::HeadSpec`]); empty: the
+    /// scenario is one head (at `[mounting]`, or at the origin). With heads, run each
+    /// through [`Scenario::for_head`]; [`crate::sim::Simulator::new`] refuses the whole.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub heads: Vec<HeadSpec>,
     /// The link of the head this scenario runs: its cuts and clock offset, set by
