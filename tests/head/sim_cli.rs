@@ -223,13 +223,23 @@ fn two_heads_out_writes_each_head_and_the_body() {
     let dir = tempfile::tempdir().unwrap();
     let sc = two_heads_file(dir.path());
     let out = dir.path().join("run.tldvrec");
+    let vlog = dir.path().join("run.vehicle.log");
     common::tldv_ok(&[
         "simulate",
         "--scenario",
         &sc,
         "--out",
         out.to_str().unwrap(),
+        "--vehicle-log",
+        vlog.to_str().unwrap(),
     ]);
+    // The body's vehicle bus, as for one head: 100 frames/s over 30 ms.
+    let lines = std::fs::read_to_string(&vlog).unwrap();
+    assert_eq!(lines.lines().count(), 3, "{lines}");
+    assert!(
+        lines.starts_with("(0000000000.000000) can1 130#"),
+        "{lines}"
+    );
     let mut recv_of = Vec::new();
     for (name, count) in [("a", 25), ("b", 30)] {
         let truths = truth::read_all(BufReader::new(
