@@ -458,3 +458,69 @@ fn replay_of_two_recordings_keeps_their_interleaving() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("REC=HOST:PORT"));
 }
+
+/// A clock that jumps to each deadline and records it (the replay's schedule, exactly).
+#[derive(Clone)]
+struct StepClock {
+    now: std::rc::Rc<std::cell::Cell<std::time::Instant>>,
+    deadlines: std::rc::Rc<std::cell::RefCell<Vec<std::time::Instant>>>,
+}
+
+impl tldv::tools::replay::Clock for StepClock {
+    fn now(&self) -> std::time::Instant {
+        self.now.get()
+    }
+
+    fn sleep_until(&mut self, deadline: std::time::Instant) {
+        self.deadlines.borrow_mut().push(deadline);
+        if deadline > self.now.get() {
+            self.now.set(deadline);
+        }
+    }
+}
+
+#[test]
+fn replay_of_two_recordings_keeps_their_relative_timing() {
+    use std::time::Duration;
+    use tldv::tools::replay::{replay_heads, HeadReplay, Pacer, Speed};
+    let dir = tempfile::tempdir().unwrap();
+    let (ra, rb) = (dir.path().join("a.tldvrec"), dir.path().join("b.tldvrec"));
+    // B's first entry comes before A's: time zero is the earliest first entry of all.
+    doppler_recording(&ra, &[(0, 105), (1, 113), (2, 140)]);
+    doppler_recording(&rb, &[(100, 100), (101, 120), (102, 121)]);
+    let sink = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let addr = sink.local_addr().unwrap().to_string();
+    let clock = StepClock {
+        now: std::rc::Rc::new(std::cell::Cell::new(std::time::Instant::now())),
+        deadlines: std::rc::Rc::default(),
+    };
+    let start = clock.now.get();
+    let mut pacer = Pacer::new(clock.clone(), Speed::Times(2.0));
+    let heads = [
+        HeadReplay {
+            rec: ra,
+            addr: addr.clone(),
+        },
+        HeadReplay { rec: rb, addr },
+    ];
+    let s = replay_heads(&heads, &mut pacer, &indicatif::ProgressBar::hidden()).unwrap();
+    assert_eq!(s.sent, 6);
+    assert_eq!(s.schedule, Duration::from_millis(40));
+    // Due at (t − 100 ms) / 2 on the one clock, in merged order. Within 1 µs: the pacer
+    // divides by the speed factor in f64 seconds (ns round-off); a wrong interleaving or
+    // time zero would be off by ≥ 0.5 ms.
+    let want = [100u64, 105, 113, 120, 121, 140].map(|t| Duration::from_millis(t - 100) / 2);
+    let got: Vec<Duration> = clock
+        .deadlines
+        .borrow()
+        .iter()
+        .map(|d| *d - start)
+        .collect();
+    assert_eq!(got.len(), want.len());
+    for (g, w) in got.iter().zip(&want) {
+        assert!(
+            g.abs_diff(*w) < Duration::from_micros(1),
+            "{got:?} vs {want:?}"
+        );
+    }
+}
