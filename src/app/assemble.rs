@@ -110,10 +110,18 @@ pub(crate) const BUILTIN_SCENARIOS: &[(&str, &str)] = &[
         include_str!("../../config/scenarios/fold_real.toml"),
     ),
     ("slalom", include_str!("../../config/scenarios/slalom.toml")),
+    (
+        "two_heads",
+        include_str!("../../config/scenarios/two_heads.toml"),
+    ),
 ];
 
-/// Load `sim:NAME` (a built-in scenario) or `sim:PATH` (a scenario TOML).
+/// Load `sim:NAME` (a built-in scenario) or `sim:PATH` (a scenario TOML); `NAME#HEAD` or
+/// `PATH#HEAD` is head `HEAD` of a scenario with `[[heads]]` (what one head of it sends).
 pub fn load_scenario(name: &str) -> Result<Scenario, crate::sim::SimError> {
+    if let Some((base, head)) = name.rsplit_once('#') {
+        return load_scenario(base)?.for_head(head);
+    }
     if let Some((n, text)) = BUILTIN_SCENARIOS.iter().find(|(n, _)| *n == name) {
         return Scenario::from_toml_str(text, &format!("<built-in scenario {n}>"));
     }

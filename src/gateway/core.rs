@@ -379,6 +379,13 @@ impl Core {
         self.tracker.counters.frames_dropped =
             u32::try_from(self.output.stats.dropped).unwrap_or(u32::MAX);
         self.tracker.signals(now, &mut self.signals);
+        if let Some(f) = &self.fused {
+            self.signals.quality.sequence_gaps = self
+                .signals
+                .quality
+                .sequence_gaps
+                .saturating_add(f.other_gaps());
+        }
         // The output controller's health (bus-off, error passive) on top of the sensor's.
         self.output.poll_health(now);
         self.signals.quality.state = self
@@ -470,12 +477,16 @@ impl Core {
 
     /// Counters so far.
     pub fn summary(&self) -> RunSummary {
+        let (more, gaps) = self
+            .fused
+            .as_ref()
+            .map_or((0, 0), |f| (f.other_measurements(), f.other_gaps()));
         RunSummary {
-            measurements: self.tracker.counters.measurements,
+            measurements: self.tracker.counters.measurements + more,
             malformed: self.malformed,
             frames_sent: self.output.stats.sent,
             frames_dropped: self.output.stats.dropped,
-            sequence_gaps: self.tracker.counters.sequence_gaps,
+            sequence_gaps: self.tracker.counters.sequence_gaps.saturating_add(gaps),
             rejected: self.rejected,
             input_overruns: self.overruns,
             held_back: self.tracker.held_back(),

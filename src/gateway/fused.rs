@@ -19,8 +19,8 @@
 //!   determines it now);
 //! - `TLDV_HeadVelocity`: each head's own velocity at its point, vehicle axes (its cycle
 //!   filter, rotated), and page 7 of `TLDV_Quality`: each head's state;
-//! - `State`: ok with every head ok, degraded with one or more heads stale or disagreeing
-//!   while the velocity is still determined, no signal when it is not.
+//! - `State`: ok with every head ok (and head 0's own state ok), degraded while at least
+//!   one head is, no signal when none is.
 
 use super::tracker::{Measurement, Tracker};
 use crate::fusion::{HeadStatus, PointVelocity, RigidBodyFilter};
@@ -77,6 +77,23 @@ impl FusedStage {
             slip_enabled: false,
             rejected_log: crate::logging::LogLimiter::new(5, Duration::from_secs(10)),
         }
+    }
+
+    /// Measurements the heads other than head 0 have had accepted by their trackers.
+    pub(crate) fn other_measurements(&self) -> u64 {
+        self.lanes
+            .iter()
+            .filter_map(|l| l.tracker.as_ref())
+            .map(|t| t.counters.measurements)
+            .sum()
+    }
+
+    /// Sequence gaps of the heads other than head 0.
+    pub(crate) fn other_gaps(&self) -> u32 {
+        self.lanes
+            .iter()
+            .filter_map(|l| l.tracker.as_ref())
+            .fold(0u32, |a, t| a.saturating_add(t.counters.sequence_gaps))
     }
 
     /// The heads' names, in `[[heads]]` order.
@@ -241,16 +258,15 @@ impl FusedStage {
                 },
             };
         }
-        s.quality.state = match (s.velocity.vx.is_some() && s.velocity.vy.is_some(), all_ok) {
-            (false, _) => {
-                if self.filter.last_update_ns().is_none() {
-                    SensorState::Init
-                } else {
-                    SensorState::NoSignal
-                }
-            }
-            (true, true) if s.quality.state == SensorState::Ok => SensorState::Ok,
-            (true, _) => SensorState::Degraded,
+        let any_ok = s.heads.heads[..s.heads.count].iter().any(|h| h.state == 0);
+        s.quality.state = if self.filter.last_update_ns().is_none() {
+            SensorState::Init
+        } else if !any_ok {
+            SensorState::NoSignal
+        } else if all_ok && s.quality.state == SensorState::Ok && s.velocity.vx.is_some() {
+            SensorState::Ok
+        } else {
+            SensorState::Degraded
         };
     }
 }

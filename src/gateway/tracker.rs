@@ -359,9 +359,10 @@ impl Tracker {
 
     /// The newest measurement's velocity (head axes, m/s) with its covariance, for the
     /// rigid-body filter of `[[heads]]`; `None` when it was refused (alias unresolved,
-    /// implausible) or has no horizontal velocity. The covariance is the solver's, each
-    /// axis scaled up to the cycle filter's innovation scatter where that is larger (so a
-    /// Doppler record without σ gets the noise the filter has learnt); a component the
+    /// implausible) or has no exact component. The covariance is the solver's from the
+    /// beams' σ; without them (Doppler records carry none) the cycle filter's innovation
+    /// scatter per axis. (Not the larger of both: the scatter holds the cycle filter's lag
+    /// in a manoeuvre, and taking it as noise made the fused yaw rate lag.) A component the
     /// measurement does not have, or has only by assuming vz = 0 (a beam out), gets value 0
     /// and σ [`UNMEASURED_SIGMA_MPS`].
     pub(crate) fn fusion_input(&self) -> Option<(nalgebra::Vector3<f64>, nalgebra::Matrix3<f64>)> {
@@ -389,15 +390,9 @@ impl Tracker {
                         value: x,
                         variance: own,
                     };
-                    let var = self.filter.effective_variance(j, &m).max(1e-12);
                     let have = cov[(j, j)];
-                    if have > 0.0 && var > have {
-                        let k = (var / have).sqrt();
-                        for i in 0..3 {
-                            cov[(i, j)] *= k;
-                            cov[(j, i)] *= k;
-                        }
-                    } else if have <= 0.0 {
+                    if have <= 0.0 {
+                        let var = self.filter.effective_variance(j, &m).max(1e-12);
                         for i in 0..3 {
                             cov[(i, j)] = 0.0;
                             cov[(j, i)] = 0.0;

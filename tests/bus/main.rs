@@ -25,6 +25,7 @@ mod dbc_interop;
 mod dbc_loader_fuzz;
 mod dbc_requirements;
 mod dump_golden;
+mod fused_heads;
 mod hardening;
 mod head_clock_faults;
 mod heads;
