@@ -16,7 +16,9 @@ static GLOBAL: &StatsAlloc<System> = &INSTRUMENTED_SYSTEM;
 
 #[test]
 fn full_encode_allocates_nothing() {
-    let mut enc = GatewayEncoder::from_default_dbc().unwrap();
+    // With the `[[heads]]` signals: every message and page there is.
+    let db = tldv::codec::Database::from_dbc_str(DEFAULT_DBC).unwrap();
+    let mut enc = GatewayEncoder::with_heads(db, true).unwrap();
     let mut buf = FrameBuf::new();
     let mut s = GatewaySignals::default();
     s.velocity.vx = Some(15.0);
@@ -25,6 +27,7 @@ fn full_encode_allocates_nothing() {
     s.doppler[0].hz = Some(-7.7e6);
     s.distance_m = 1e12; // saturates
     s.ref_points.count = 8; // the most reference points: 8 TLDV_RefPoint frames
+    s.heads.count = 8; // the most heads: 8 TLDV_HeadVelocity frames
     let mut frames = 0usize;
     // Warm-up outside the region (nothing lazy is expected, but be fair).
     for kind in MessageKind::ALL {
@@ -43,9 +46,9 @@ fn full_encode_allocates_nothing() {
     let v = std::hint::black_box(vec![0u8; 16]);
     assert_eq!(probe.change().allocations, 1);
     drop(v);
-    // 1 + 1 + 7 Quality pages + 3 Doppler + 1 + 2 Info + 1 VelocityRaw + 8 RefPoint + 1 YawRate
-    // + 1 Time + 1 Path + 1 CommandAck
-    assert_eq!(frames, 100 * 28);
+    // 1 + 1 + 8 Quality pages + 3 Doppler + 1 + 2 Info + 1 VelocityRaw + 8 RefPoint + 1 YawRate
+    // + 1 Time + 1 Path + 1 CommandAck + 8 HeadVelocity
+    assert_eq!(frames, 100 * 37);
     assert_eq!(
         (stats.allocations, stats.reallocations),
         (0, 0),

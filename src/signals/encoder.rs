@@ -164,6 +164,23 @@ fn plan_frames(
             }
             slots.push(slot);
         }
+        if !fused {
+            // A `[[heads]]` signal the DBC has on a frame that is sent anyway (YawRateSigma)
+            // goes out as not available, never as a raw 0 that would read as a value.
+            let absent = super::table::FUSED_SIGNALS
+                .iter()
+                .filter(|s| s.message == kind && s.page.is_none());
+            for s in absent {
+                if let (Some(value), Fill::Opt(_)) = (m.signal_index(s.name), s.fill) {
+                    let valid = s.valid.and_then(|v| m.signal_index(v));
+                    slots.push(Slot {
+                        value,
+                        valid,
+                        fill: Fill::Opt(|_| None),
+                    });
+                }
+            }
+        }
         frames.push(FramePlan { mux, slots });
     }
     Ok(frames)
@@ -244,14 +261,19 @@ impl GatewayEncoder {
         self.message(kind).id
     }
 
-    /// `GenMsgCycleTime` of a kind in ms, if the DBC sets one.
+    /// `GenMsgCycleTime` of a kind in ms, if the DBC sets one (`None` also for a kind it
+    /// does not encode, see [`GatewayEncoder::has`]).
     pub fn cycle_time_ms(&self, kind: MessageKind) -> Option<u32> {
-        self.message(kind).cycle_time_ms
+        self.has(kind)
+            .then(|| self.message(kind).cycle_time_ms)
+            .flatten()
     }
 
     /// `GenMsgSendType` of a kind, if the DBC sets one.
     pub(crate) fn send_type(&self, kind: MessageKind) -> Option<&str> {
-        self.message(kind).send_type.as_deref()
+        self.has(kind)
+            .then(|| self.message(kind).send_type.as_deref())
+            .flatten()
     }
 
     /// Encode one kind into `out` (cleared first), one frame per page. No allocation on

@@ -122,7 +122,7 @@ fn head_decoder_requirements() {
 fn signal_on_the_wrong_page_is_refused() {
     let e = encoder_error(&with_edit(
         "SG_ Beam3Snr m0 : 40|8@1+",
-        "SG_ Beam3Snr m7 : 40|8@1+",
+        "SG_ Beam3Snr m9 : 40|8@1+",
     ));
     assert!(
         e.contains("TLDV_Quality") && e.contains("Beam3Snr") && e.contains("page 0"),

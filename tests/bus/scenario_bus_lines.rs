@@ -46,13 +46,13 @@ fn fingerprint(name: &str) -> String {
     // input's text is in `TLDV_Quality.ConfigHash`, so an absolute path would make the lines
     // depend on where the checkout is.
     assert!(scenario_path(name).exists(), "no scenario {name}");
-    let out = tldv_ok(&[
-        "run",
-        "--input",
-        &format!("sim:config/scenarios/{name}.toml"),
-        "--pace",
-        "fast",
-    ]);
+    let input = format!("sim:config/scenarios/{name}.toml");
+    lines_of(name, &["run", "--input", &input, "--pace", "fast"])
+}
+
+/// `NAME LINES HASH` of what `tldv ARGS` puts on stdout.
+fn lines_of(name: &str, args: &[&str]) -> String {
+    let out = tldv_ok(args);
     let text = String::from_utf8(out.stdout).expect("candump lines are UTF-8");
     let mut h = 0xcbf2_9ce4_8422_2325;
     let mut n = 0usize;
@@ -73,7 +73,10 @@ fn shipped_scenarios() -> Vec<String> {
         .expect("config/scenarios")
         .filter_map(|e| {
             let p = e.expect("dir entry").path();
-            (p.extension()? == "toml").then(|| p.file_stem()?.to_str().map(str::to_string))?
+            // A scenario of several heads runs through `[[heads]]` (its own line below).
+            let one_head = !std::fs::read_to_string(&p).ok()?.contains("\n[[heads]]");
+            (p.extension()? == "toml" && one_head)
+                .then(|| p.file_stem()?.to_str().map(str::to_string))?
         })
         .collect();
     names.sort();
@@ -88,6 +91,9 @@ fn scenario_bus_lines() {
     for name in shipped_scenarios() {
         let _ = writeln!(now, "{}", fingerprint(&name));
     }
+    // The two-head scenario through its `[[heads]]` config.
+    let two = lines_of("two_heads", &["run", "--config", "config/two_heads.toml"]);
+    let _ = writeln!(now, "{two}");
     if std::env::var_os("TLDV_BLESS").is_some() {
         std::fs::write(&golden_path, &now).expect("write the golden file");
         return;

@@ -6,6 +6,9 @@
 //!
 //! Needs the venv made by `tools/ensure-venv`; if it cannot be made the test FAILS.
 
+/// Signals of `TLDV_Quality` page 7 (head states, `[[heads]]` only) in dbc/tldv.dbc.
+const QUALITY_PAGE7_SIGNALS: usize = 9;
+
 use crate::common::{assert_ok, venv_script};
 use serde_json::Value;
 use std::collections::BTreeSet;
@@ -117,9 +120,13 @@ fn asammdf_and_pandas_read_what_tldv_dump_shows() {
             "{format}: {r} checked, the dump has {values} values"
         );
         if mode != "csv" {
+            // The decoded MDF4 has a channel for every DBC signal of each message seen: the
+            // dump's, and those of pages this drive never sends (TLDV_Quality page 7 is
+            // `[[heads]]` only), whose samples are all invalid. The bus form decodes frames.
+            let unsent = if mode == "mf4" { QUALITY_PAGE7_SIGNALS } else { 0 };
             assert_eq!(
                 r["signals"].as_u64().unwrap() as usize,
-                signals,
+                signals + unsent,
                 "{format}: {r}"
             );
         }
