@@ -1477,3 +1477,193 @@ fn live_calibration_with_the_yaw_rate_from_vcan1() {
         fin.stderr
     );
 }
+
+/// Issue 24 on vcan: two heads of config/scenarios/two_heads.toml (made light for TCG: 100
+/// Doppler records per second per head) streamed by `tldv simulate --udp front=… --udp
+/// rear=…` on one clock to a gateway with `[[heads]]`, fused onto vcan0 and captured by
+/// candump. Checked on the capture: `TLDV_HeadVelocity` for both heads, `TLDV_Quality`
+/// page 7 with 2 heads and the rear head stale through its 2 s cut, the fused yaw rate
+/// against the body truth (no vehicle yaw rate is given), invalid through the cut and back
+/// after it.
+#[test]
+fn two_heads_over_udp_fused_onto_vcan0() {
+    let _s = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = edited_scenario(
+        "two_heads.toml",
+        &[
+            ("block_rate_hz = 1000.0", "block_rate_hz = 100.0"),
+            ("output = \"samples\"", "output = \"doppler\""),
+        ],
+        &dir.path().join("two.toml"),
+    );
+    let (pf, pr) = (free_udp_port(), free_udp_port());
+    // stale_ms 250: TCG stalls of up to ~70 ms must not make a head stale (a real outage,
+    // the 2 s cut, still shows).
+    let config = format!(
+        "{GATEWAY_TOML}[fusion]\nstale_ms = 250.0\n\
+         [[reference_points]]\nname = \"front_axle\"\nposition_m = [1.4, 0.0, 0.45]\n\
+         [[heads]]\nname = \"front\"\nsource = \"udp://127.0.0.1:{pf}\"\n\
+         mounting = {{ position_m = [1.4, 0.0, 0.45], yaw_deg = 0.5, pitch_deg = 0.3 }}\n\
+         [[heads]]\nname = \"rear\"\nsource = \"udp://127.0.0.1:{pr}\"\n\
+         mounting = {{ position_m = [-1.4, 0.0, 0.45], yaw_deg = -0.8, pitch_deg = 0.5, roll_deg = 0.2 }}\n"
+    );
+    let dump = Candump::start(VCAN0, &[]);
+    let gw = Gateway::start(dir, &config, &["--output", VCAN0], Some(VCAN0));
+    let rec = gw.path("two.tldvrec");
+    let sim = Spawned::start(
+        Command::new("nice")
+            .args(["-n", "10"])
+            .arg(tldv_bin())
+            .args(["simulate", "--scenario"])
+            .arg(&scenario)
+            .arg("--out")
+            .arg(&rec)
+            .args(["--udp", &format!("front=127.0.0.1:{pf}")])
+            .args(["--udp", &format!("rear=127.0.0.1:{pr}")]),
+    )
+    .wait(Duration::from_secs(90));
+    assert!(sim.status.success(), "simulator: {sim:?}");
+    eprintln!("simulator: {}", sim.stderr.trim());
+    std::thread::sleep(Duration::from_millis(300));
+    let log = gw.path("vcan0.log");
+    let body_path = gw.path("two.body.csv");
+    std::fs::write(&log, dump.stop_log()).unwrap();
+    let (gw_out, _dir) = (gw.proc.stop(), gw.dir);
+    assert!(gw_out.status.success(), "gateway: {gw_out:?}");
+    let body = tldv::sim::truth::read_body(std::io::BufReader::new(
+        std::fs::File::open(&body_path).unwrap(),
+    ))
+    .unwrap();
+    if let Some(keep) = std::env::var_os("TLDV_VCAN_KEEP") {
+        // A failure's evidence: the capture and the truth, kept where the host sees them.
+        let keep = std::path::PathBuf::from(keep);
+        let _ = std::fs::create_dir_all(&keep);
+        let _ = std::fs::copy(&log, keep.join("two_heads.vcan0.log"));
+        let _ = std::fs::copy(&body_path, keep.join("two_heads.body.csv"));
+    }
+    let frames = tldv_dump_json(&log);
+    for f in &frames {
+        assert!(f["name"].is_string(), "unknown frame on vcan0: {f}");
+        assert!(f["e2e"].is_null() || f["e2e"] == "ok", "E2E: {f}");
+    }
+    let sig = |f: &serde_json::Value, n: &str| f["signals"][n].as_f64();
+    // Both heads' own velocities, ≈ 20 m/s forward.
+    for head in [0.0, 1.0] {
+        let vx: Vec<f64> = frames
+            .iter()
+            .filter(|f| f["name"] == "TLDV_HeadVelocity" && sig(f, "HeadIndex") == Some(head))
+            .filter(|f| sig(f, "HeadVxValid") == Some(1.0))
+            .filter_map(|f| sig(f, "HeadVx"))
+            .collect();
+        assert!(
+            vx.len() > 100,
+            "head {head}: {} valid HeadVelocity",
+            vx.len()
+        );
+        // 20 m/s straight and slalom, 15–20 m/s in the circle (two_heads.toml).
+        assert!(
+            vx.iter().all(|v| (10.0..=21.0).contains(v)),
+            "head {head}: {vx:?}"
+        );
+    }
+    // Body time of a frame: its capture time less that of the first valid head velocity
+    // (the first record's arrival), refined by the one offset (±2 s, 5 ms steps) that
+    // fits the yaw rate best: the simulator and the gateway share no clock.
+    let t_first = frames
+        .iter()
+        .find(|f| f["name"] == "TLDV_HeadVelocity" && sig(f, "HeadVxValid") == Some(1.0))
+        .and_then(|f| f["t"].as_f64())
+        .expect("a valid head velocity");
+    let truth_yaw = |t: f64| {
+        let i = body.partition_point(|b| b.t_s < t).min(body.len() - 1);
+        body[i].yaw_rate_dps
+    };
+    let yaw: Vec<(f64, Option<f64>, f64)> = frames
+        .iter()
+        .filter(|f| f["name"] == "TLDV_YawRate")
+        .map(|f| {
+            let valid = sig(f, "YawRateValid") == Some(1.0);
+            let t = f["t"].as_f64().unwrap() - t_first;
+            (
+                t,
+                sig(f, "YawRate").filter(|_| valid),
+                sig(f, "YawRateSigma").unwrap_or(0.0),
+            )
+        })
+        .collect();
+    let rms_at = |off: f64| {
+        let e: Vec<f64> = yaw
+            .iter()
+            .filter(|(t, v, _)| v.is_some() && *t > 0.5 && !(9.9..12.5).contains(t))
+            .map(|(t, v, _)| (v.unwrap() - truth_yaw(t + off)).powi(2))
+            .collect();
+        (
+            (e.iter().sum::<f64>() / e.len().max(1) as f64).sqrt(),
+            e.len(),
+        )
+    };
+    let (off, (rms, n)) = (-400..=400)
+        .map(|k| f64::from(k) * 0.005)
+        .map(|o| (o, rms_at(o)))
+        .min_by(|a, b| a.1 .0.total_cmp(&b.1 .0))
+        .unwrap();
+    eprintln!("yaw rate: RMS {rms:.3} °/s over {n} valid frames (offset {off:+.3} s)");
+    // Per second, to see where a failure comes from (TCG stalls are local).
+    for sec in 0..15 {
+        let e: Vec<f64> = yaw
+            .iter()
+            .filter(|(t, v, _)| v.is_some() && (f64::from(sec)..f64::from(sec + 1)).contains(t))
+            .map(|(t, v, _)| v.unwrap() - truth_yaw(t + off))
+            .collect();
+        let max = e.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        eprintln!("  {sec:2} s: {} valid, max |error| {max:.2} °/s", e.len());
+    }
+    // The heads are Doppler records at the bound (no speckle): on the host 0.08 °/s; TCG's
+    // jitter is what the head clock removes, its stalls are not (0.5 °/s).
+    assert!(n > 300, "{n} valid yaw frames");
+    assert!(rms <= 0.5, "yaw rate RMS {rms:.3} °/s");
+    // The rear head is cut 10–12 s: the yaw rate goes invalid (stale_ms 250 ms + a 20 ms
+    // cycle, and TCG: 0.4 s) and comes back within 0.4 s of its return.
+    let cut: Vec<_> = yaw
+        .iter()
+        .filter(|(t, _, _)| (10.4 + off..12.0 + off).contains(t))
+        .collect();
+    assert!(
+        cut.len() > 50 && cut.iter().all(|(_, v, _)| v.is_none()),
+        "yaw valid in the cut"
+    );
+    let back = yaw
+        .iter()
+        .find(|(t, v, _)| *t > 12.0 + off && v.is_some())
+        .map(|(t, _, _)| *t - 12.0 - off)
+        .expect("the yaw rate comes back");
+    assert!(back <= 0.4, "yaw rate back {back:.3} s after the head");
+    // Page 7: two heads, the rear stale in the cut and ok before it.
+    let page7: Vec<(f64, f64, f64)> = frames
+        .iter()
+        .filter(|f| f["name"] == "TLDV_Quality" && sig(f, "QualityPage") == Some(7.0))
+        .map(|f| {
+            (
+                f["t"].as_f64().unwrap() - t_first,
+                sig(f, "HeadCount").unwrap(),
+                sig(f, "Head2State").unwrap(),
+            )
+        })
+        .collect();
+    assert!(page7.iter().all(|p| p.1 == 2.0), "HeadCount");
+    assert!(
+        page7
+            .iter()
+            .filter(|p| (10.4 + off..12.0 + off).contains(&p.0))
+            .all(|p| p.2 == 1.0),
+        "Head2State not stale in the cut"
+    );
+    assert!(
+        page7
+            .iter()
+            .filter(|p| (3.0..9.5).contains(&p.0))
+            .all(|p| p.2 == 0.0),
+        "Head2State not ok before the cut"
+    );
+}

@@ -648,6 +648,20 @@ pub(crate) fn run_offline_at<E: std::error::Error + 'static>(
     Ok(core::run_offline(&mut pipeline, core, base, next)?)
 }
 
+/// One pipeline per head of `config` (one for a one-head config), each stamping its head's
+/// index on its measurements.
+pub fn head_pipelines(config: &Config) -> Result<Vec<Pipeline>, AssembleError> {
+    config
+        .head_configs()
+        .iter()
+        .enumerate()
+        .map(|(i, (_, c))| {
+            let p = build_pipeline(c, beam_count(c)?)?;
+            Ok(p.for_head(u8::try_from(i).unwrap_or(u8::MAX)))
+        })
+        .collect()
+}
+
 /// [`run_offline_from`] for a `[[heads]]` config: `next(buf)` fills `buf` with the next
 /// record in time order and says which head (its place in `[[heads]]`) it is of.
 pub fn run_offline_heads<E: std::error::Error + 'static>(
@@ -656,18 +670,34 @@ pub fn run_offline_heads<E: std::error::Error + 'static>(
     output: Output,
 ) -> Result<RunSummary, AssembleError> {
     let (encoder, _db) = build_encoder(config)?;
-    let mut pipelines = config
-        .head_configs()
-        .iter()
-        .enumerate()
-        .map(|(i, (_, c))| {
-            let p = build_pipeline(c, beam_count(c)?)?;
-            Ok(p.for_head(u8::try_from(i).unwrap_or(u8::MAX)))
-        })
-        .collect::<Result<Vec<_>, AssembleError>>()?;
+    let mut pipelines = head_pipelines(config)?;
     let base = Instant::now();
     let core = build_core(config, encoder, output, base, SystemTime::now())?;
     Ok(core::run_offline_heads(&mut pipelines, core, base, next)?)
+}
+
+/// [`run_offline_heads`], returning each head's report from the rigid-body filter at the
+/// end of the drive (name, state and counters), for `tldv calibrate`'s agreement check.
+pub(crate) fn run_offline_heads_reports<E: std::error::Error + 'static>(
+    config: &Config,
+    next: impl FnMut(&mut Vec<u8>) -> Option<Result<usize, E>>,
+    output: Output,
+) -> Result<Vec<(String, crate::fusion::HeadReport)>, AssembleError> {
+    let (encoder, _db) = build_encoder(config)?;
+    let mut pipelines = head_pipelines(config)?;
+    let base = Instant::now();
+    let core = build_core(config, encoder, output, base, SystemTime::now())?;
+    let (_, core) = core::run_offline_heads_core(&mut pipelines, core, base, next)?;
+    let end = core.end.unwrap_or(base);
+    Ok(core
+        .fused()
+        .map(|f| {
+            f.reports(end)
+                .into_iter()
+                .map(|(n, r)| (n.to_string(), r))
+                .collect()
+        })
+        .unwrap_or_default())
 }
 
 /// A recording made by `tldv run --record` re-processed on the live run's send instants

@@ -73,6 +73,9 @@ pub fn run(args: Args) -> Result<()> {
             anyhow::bail!("--max-s {m}: must be a positive number of seconds");
         }
     }
+    if config.is_fused() {
+        return run_heads(&config, &args);
+    }
     let r = if crate::tools::calibration::is_live(&config) {
         eprintln!(
             "calibrating live on {}: drive straight at a steady speed; Ctrl-C ends",
@@ -156,6 +159,91 @@ pub fn run(args: Args) -> Result<()> {
         "roll_deg = {}      # from the config, not estimated",
         c.roll_deg
     );
+    Ok(())
+}
+
+/// `tldv calibrate` of a `[[heads]]` config: each head's yaw and pitch from the one drive,
+/// then the agreement check; exit status 1 when a head disagrees.
+fn run_heads(config: &crate::app::config::Config, args: &Args) -> Result<()> {
+    if args.write_config.is_some() {
+        anyhow::bail!(
+            "--write-config edits [mounting]; with [[heads]] paste each head's lines into its \
+             [heads.mounting]"
+        );
+    }
+    if config
+        .head_configs()
+        .iter()
+        .any(|(_, c)| crate::tools::calibration::is_live(c))
+    {
+        anyhow::bail!(
+            "with [[heads]], calibrate from a recording of each head (source = \"file:…\"); \
+             live calibration takes one head at a time (a one-head config per head)"
+        );
+    }
+    let r = crate::tools::calibration::calibrate_heads(config)?;
+    if args.json {
+        let heads: Vec<_> = r
+            .heads
+            .iter()
+            .zip(&r.agreement)
+            .map(|(h, a)| {
+                let c = h.run.calibration;
+                serde_json::json!({
+                    "name": h.name, "yaw_deg": c.yaw_deg, "pitch_deg": c.pitch_deg,
+                    "sigma_yaw_deg": c.sigma_yaw_deg, "sigma_pitch_deg": c.sigma_pitch_deg,
+                    "straight_s": c.straight_s, "windows": c.windows, "roll_deg": c.roll_deg,
+                    "yaw_rate_checked": c.yaw_rate_checked, "records": h.run.records,
+                    "accepted": a.accepted, "rejected": a.rejected, "flagged": a.flagged,
+                    "agrees": a.agrees,
+                })
+            })
+            .collect();
+        outln!(
+            "{}",
+            serde_json::json!({ "heads": heads, "roll_note": ROLL_NOTE })
+        );
+    } else {
+        for (h, a) in r.heads.iter().zip(&r.agreement) {
+            let c = h.run.calibration;
+            outln!(
+                "# [[heads]] {}: {:.2} s of straight driving in {} windows ({}); \
+                 paste into its [heads.mounting]:",
+                h.name,
+                c.straight_s,
+                c.windows,
+                if c.yaw_rate_checked {
+                    "yaw rate checked"
+                } else {
+                    "NO yaw rate configured: steady windows taken as straight"
+                }
+            );
+            outln!("yaw_deg = {:.3}     # σ {:.3}°", c.yaw_deg, c.sigma_yaw_deg);
+            outln!(
+                "pitch_deg = {:.3}   # σ {:.3}°",
+                c.pitch_deg,
+                c.sigma_pitch_deg
+            );
+            outln!(
+                "# agreement with the other heads (calibrated): {} accepted, {} rejected, \
+                 flagged {} times: {}",
+                a.accepted,
+                a.rejected,
+                a.flagged,
+                if a.agrees { "agrees" } else { "DISAGREES" }
+            );
+        }
+    }
+    if let Some(a) = r.agreement.iter().find(|a| !a.agrees) {
+        anyhow::bail!(
+            "head {} contradicts the others' rigid-body solution ({} of {} measurements \
+             rejected, flagged {} times): check its mounting, lever arm and wavelength",
+            a.name,
+            a.rejected,
+            a.accepted + a.rejected,
+            a.flagged
+        );
+    }
     Ok(())
 }
 

@@ -17,6 +17,12 @@ pub const MAX_HEADS: usize = 8;
 const INITIAL_ACCEL_SIGMA: f64 = 10.0;
 /// Initial σ of each seen component of the angular rate (rad/s) when the filter starts.
 const INITIAL_RATE_SIGMA: f64 = 1.0;
+/// A measurement at most this much older than the state (ns) is carried forward to it by
+/// the model and folded in; an older one is refused as out of order. Heads on separate
+/// links arrive out of their time order by their transit jitter, and a stalled scheduler
+/// delays one head's records by tens of milliseconds.
+pub const MAX_LATE_NS: u64 = 200_000_000;
+
 /// Initial σ of the angular acceleration (rad/s²) when the filter starts.
 const INITIAL_ANGULAR_ACCEL_SIGMA: f64 = 5.0;
 
@@ -206,16 +212,29 @@ impl RigidBodyFilter {
                 return Err(e);
             }
         };
-        if let Some(s) = &self.state {
-            if t_ns < s.t_ns {
-                self.heads[head].counters.out_of_order += 1;
-                return Err(FusionError::OutOfOrder {
-                    head,
-                    t_ns,
-                    state_ns: s.t_ns,
-                });
+        let (t_ns, v_meas) = match &self.state {
+            Some(s) if t_ns < s.t_ns => {
+                let late = s.t_ns - t_ns;
+                if late > MAX_LATE_NS {
+                    self.heads[head].counters.out_of_order += 1;
+                    return Err(FusionError::OutOfOrder {
+                        head,
+                        t_ns,
+                        state_ns: s.t_ns,
+                    });
+                }
+                // A measurement a little older than the state (heads on different links
+                // arrive out of their time order): carried to the state's time by the
+                // model, z + δ·(a − [r]× U θ̇), and folded in there.
+                let k = self.k();
+                let dt = late as f64 * 1e-9;
+                let a = Vector3::new(s.x[3], s.x[4], s.x[5]);
+                let w_dot = &self.basis * s.x.rows(6 + k, k);
+                let w_dot = Vector3::new(w_dot[0], w_dot[1], w_dot[2]);
+                (s.t_ns, v_meas + (a - skew(&r) * w_dot) * dt)
             }
-        }
+            _ => (t_ns, v_meas),
+        };
         let any_active = (0..self.arms.len()).any(|i| self.is_active(i, t_ns));
         let prior = match self.predict(t_ns) {
             Some(p) if any_active => p,

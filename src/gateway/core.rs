@@ -83,6 +83,8 @@ pub struct Core {
     sending_ticks: u64,
     /// Several heads on one body (`[[heads]]`).
     fused: Option<super::fused::FusedStage>,
+    /// Offline: the time of the last record (when the run ended).
+    pub(crate) end: Option<Instant>,
 }
 
 /// What the core needs to run calibrations on command.
@@ -140,6 +142,7 @@ impl Core {
             commands: None,
             sending_ticks: 0,
             fused: None,
+            end: None,
         }
     }
 
@@ -321,7 +324,8 @@ impl Core {
         match self.tracker.update(m, now) {
             Ok(_) => {
                 if let Some(f) = self.fused.as_mut() {
-                    f.fuse(0, self.tracker.fusion_input(), now);
+                    let at = self.tracker.measured_at(m.head_time_ns, now);
+                    f.fuse(0, self.tracker.fusion_input(), at, now);
                 }
                 self.schedule.on_measurement(now)
             }
@@ -526,10 +530,21 @@ pub fn run_offline<E: std::error::Error + 'static>(
 /// by it).
 pub fn run_offline_heads<E: std::error::Error + 'static>(
     pipelines: &mut [Pipeline],
+    core: Core,
+    base: Instant,
+    next: impl FnMut(&mut Vec<u8>) -> Option<Result<usize, E>>,
+) -> Result<RunSummary, BusError> {
+    run_offline_heads_core(pipelines, core, base, next).map(|(s, _)| s)
+}
+
+/// [`run_offline_heads`], giving back the core too (its heads' reports, for the agreement
+/// check of `tldv calibrate`).
+pub(crate) fn run_offline_heads_core<E: std::error::Error + 'static>(
+    pipelines: &mut [Pipeline],
     mut core: Core,
     base: Instant,
     mut next: impl FnMut(&mut Vec<u8>) -> Option<Result<usize, E>>,
-) -> Result<RunSummary, BusError> {
+) -> Result<(RunSummary, Core), BusError> {
     let mut first: Option<u64> = None;
     let mut t = base;
     let mut buf = Vec::new();
@@ -580,7 +595,9 @@ pub fn run_offline_heads<E: std::error::Error + 'static>(
         }
     }
     core.output.flush(t)?;
-    Ok(core.summary())
+    // The heads' reports are read at the end of the drive.
+    core.end = Some(t);
+    Ok((core.summary(), core))
 }
 
 #[cfg(test)]

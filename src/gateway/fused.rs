@@ -5,8 +5,11 @@
 //! counters and its distance are what `TLDV_Quality` pages 0–6, `TLDV_Doppler`,
 //! `TLDV_Distance` and `TLDV_Path` carry); the others live here. Each accepted measurement's
 //! velocity, rotated into vehicle axes by its head's mounting, goes into one
-//! [`RigidBodyFilter`] at its arrival time on the core's clock, so heads with unrelated
-//! clocks share one timeline.
+//! [`RigidBodyFilter`] at the time it was taken on the core's clock (its arrival less its
+//! age by its head clock, the least transit delay seen: jitter-free), so heads with
+//! unrelated clocks share one timeline. A head's measurement that arrives after another's
+//! younger one is carried forward to it by the filter's model (at most
+//! [`crate::fusion::filter::MAX_LATE_NS`]).
 //!
 //! At each send instant the stage overwrites, from the fused state:
 //!
@@ -96,9 +99,15 @@ impl FusedStage {
             .fold(0u32, |a, t| a.saturating_add(t.counters.sequence_gaps))
     }
 
-    /// The heads' names, in `[[heads]]` order.
-    pub(crate) fn names(&self) -> impl Iterator<Item = &str> {
-        self.lanes.iter().map(|l| l.name.as_str())
+    /// Per head, in `[[heads]]` order: its name and its state and counters in the
+    /// rigid-body filter at `now` (`tldv ctl status`).
+    pub(crate) fn reports(&self, now: Instant) -> Vec<(&str, crate::fusion::HeadReport)> {
+        let t = self.t_ns(now);
+        self.lanes
+            .iter()
+            .enumerate()
+            .filter_map(|(i, l)| Some((l.name.as_str(), self.filter.head_report(i, t)?)))
+            .collect()
     }
 
     fn t_ns(&self, now: Instant) -> u64 {
@@ -121,15 +130,18 @@ impl FusedStage {
         };
         tracker.update(&m, now)?;
         let input = tracker.fusion_input();
-        self.fuse(head, input, now);
+        let at = tracker.measured_at(m.head_time_ns, now);
+        self.fuse(head, input, at, now);
         Ok(())
     }
 
-    /// Fold head `head`'s newest velocity (head axes, with covariance) in at `now`.
+    /// Fold head `head`'s newest velocity (head axes, with covariance), taken at `at` on
+    /// the local clock (its head time through the head clock), in; `now` is its arrival.
     pub(crate) fn fuse(
         &mut self,
         head: usize,
         input: Option<(Vector3<f64>, nalgebra::Matrix3<f64>)>,
+        at: Instant,
         now: Instant,
     ) {
         let Some((v, cov)) = input else { return };
@@ -140,7 +152,7 @@ impl FusedStage {
         let z = r * v;
         let c = r * cov * r.transpose();
         let c = (c + c.transpose()) * 0.5;
-        let t = self.t_ns(now);
+        let t = self.t_ns(at);
         match self.filter.update(head, t, z, c) {
             Ok(crate::fusion::Verdict::Accepted { .. }) => {}
             Ok(crate::fusion::Verdict::Rejected { distance }) => {

@@ -412,6 +412,16 @@ impl Tracker {
         Some((v, cov))
     }
 
+    /// When, on the local clock, the measurement of head time `head_ns` was taken: `now`
+    /// less its age by the head clock (the least transit delay seen), so network jitter and
+    /// a stalled scheduler do not move it; `now` while the head clock is not known yet.
+    pub(crate) fn measured_at(&self, head_ns: u64, now: Instant) -> Instant {
+        let age = self
+            .head_time_at(now)
+            .map_or(0, |h| h.saturating_sub(head_ns));
+        now.checked_sub(Duration::from_nanos(age)).unwrap_or(now)
+    }
+
     /// Head time (ns) corresponding to `now`, by the least transit delay of the last second
     /// ([`HeadClock`]).
     fn head_time_at(&self, now: Instant) -> Option<u64> {

@@ -636,6 +636,19 @@ fn status_json(core: &Core, now: std::time::Instant) -> String {
         "sequence_gaps": s.sequence_gaps,
         "mounting": core.mounting_angles_deg().map(|(y, p)| serde_json::json!({"yaw_deg": y, "pitch_deg": p})),
         "calibration": cal,
+        "heads": core.fused().map(|f| f.reports(now).into_iter().map(|(name, r)| {
+            let state = match r.status {
+                crate::fusion::HeadStatus::Ok => "ok",
+                crate::fusion::HeadStatus::Stale => "stale",
+                crate::fusion::HeadStatus::Disagreeing => "disagreeing",
+            };
+            serde_json::json!({
+                "name": name, "state": state,
+                "accepted": r.counters.accepted, "rejected": r.counters.rejected,
+                "flagged": r.counters.flagged, "invalid": r.counters.invalid,
+                "out_of_order": r.counters.out_of_order,
+            })
+        }).collect::<Vec<_>>()),
     })
     .to_string()
 }
@@ -666,8 +679,21 @@ fn until_error<E>(
 /// merged in head-time order (the heads are taken to share one clock, as simulated heads
 /// and heads synchronised by PTP do), as fast as possible.
 fn run_fast_heads(config: &Config) -> Result<RunSummary, ServiceError> {
-    use crate::app::merge::{Pull, SourceError};
     let output = open_output(config, LogWrites::Blocking)?;
+    let mut merge = crate::app::merge::TimeMerge::new(head_pulls(config)?);
+    Ok(crate::app::assemble::run_offline_heads(
+        config,
+        |buf| merge.next_into(buf),
+        output,
+    )?)
+}
+
+/// Each head's `file:` or `sim:` input of a `[[heads]]` config as a pull source (for
+/// [`crate::app::merge::TimeMerge`]); any other input is an error naming the head.
+pub(crate) fn head_pulls(
+    config: &Config,
+) -> Result<Vec<crate::app::merge::Pull<'static>>, ServiceError> {
+    use crate::app::merge::{Pull, SourceError};
     let mut pulls: Vec<Pull> = Vec::new();
     for (name, c) in config.head_configs() {
         match c.input.source {
@@ -695,12 +721,7 @@ fn run_fast_heads(config: &Config) -> Result<RunSummary, ServiceError> {
             }
         }
     }
-    let mut merge = crate::app::merge::TimeMerge::new(pulls);
-    Ok(crate::app::assemble::run_offline_heads(
-        config,
-        |buf| merge.next_into(buf),
-        output,
-    )?)
+    Ok(pulls)
 }
 
 /// `file:` and `sim:` inputs at `pace = "fast"`: as fast as possible on the head's clock.

@@ -299,3 +299,89 @@ pub fn calibrate(config: &Config) -> Result<CalibrationRun, CalibrationRunError>
         rejected,
     })
 }
+
+/// One head's calibration in a `[[heads]]` config.
+#[derive(Debug, Clone)]
+pub struct HeadCalibration {
+    /// The head's name.
+    pub name: String,
+    /// Its estimate.
+    pub run: CalibrationRun,
+}
+
+/// How one head fared against the others' rigid-body solution, with the calibrated
+/// mountings (the agreement check).
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeadAgreement {
+    /// The head's name.
+    pub name: String,
+    /// Measurements the rigid-body filter took in.
+    pub accepted: u64,
+    /// Measurements its gate rejected (contradicting the others).
+    pub rejected: u64,
+    /// Times the head was flagged disagreeing (rejected `fusion.disagree_after` in a row).
+    pub flagged: u32,
+    /// No flag and at most [`MAX_REJECTED_SHARE`] of its measurements rejected.
+    pub agrees: bool,
+}
+
+/// A head whose measurements the rigid-body gate rejects more often than this (with the
+/// calibrated mountings) does not agree with the others. At `gate_sigma` 5 a consistent
+/// head is rejected about once in 10⁵.
+pub const MAX_REJECTED_SHARE: f64 = 0.01;
+
+/// `tldv calibrate` of a `[[heads]]` config: every head's mounting from the same drive,
+/// then the drive fused again with the calibrated mountings to check that the heads agree.
+#[derive(Debug, Clone)]
+pub struct HeadsCalibration {
+    /// Per head, in `[[heads]]` order.
+    pub heads: Vec<HeadCalibration>,
+    /// Per head, in `[[heads]]` order.
+    pub agreement: Vec<HeadAgreement>,
+}
+
+/// Calibrate every head of a `[[heads]]` config offline (each a `file:` or `sim:` input),
+/// then check their agreement (see [`HeadsCalibration`]).
+pub fn calibrate_heads(config: &Config) -> Result<HeadsCalibration, CalibrationRunError> {
+    let mut heads = Vec::new();
+    let mut calibrated = config.clone();
+    for ((name, c), h) in config.head_configs().into_iter().zip(&mut calibrated.heads) {
+        let run = calibrate(&c)?;
+        h.mounting.yaw_deg = run.calibration.yaw_deg;
+        h.mounting.pitch_deg = run.calibration.pitch_deg;
+        heads.push(HeadCalibration { name, run });
+    }
+    let setup = |e: &dyn std::fmt::Display| CalibrationRunError::Setup(e.to_string());
+    let pulls =
+        crate::service::head_pulls(&calibrated).map_err(|e| setup(&crate::report::chain(&e)))?;
+    let mut merge = crate::app::merge::TimeMerge::new(pulls);
+    // The frames are not looked at: only the heads' reports at the end.
+    let sink = crate::bus::memory::MemorySink::new();
+    let output = crate::bus::queue::Output::new(
+        Box::new(sink),
+        None,
+        crate::app::config::MAX_QUEUE_LEN,
+        std::time::Duration::from_millis(200),
+    );
+    let reports = crate::app::assemble::run_offline_heads_reports(
+        &calibrated,
+        |buf| merge.next_into(buf),
+        output,
+    )
+    .map_err(|e| setup(&crate::report::chain(&e)))?;
+    let agreement = reports
+        .into_iter()
+        .map(|(name, r)| {
+            let c = r.counters;
+            let total = (c.accepted + c.rejected).max(1) as f64;
+            HeadAgreement {
+                name,
+                accepted: c.accepted,
+                rejected: c.rejected,
+                flagged: c.flagged,
+                agrees: c.flagged == 0 && c.rejected as f64 / total <= MAX_REJECTED_SHARE,
+            }
+        })
+        .collect();
+    Ok(HeadsCalibration { heads, agreement })
+}

@@ -123,7 +123,11 @@ fn asammdf_and_pandas_read_what_tldv_dump_shows() {
             // The decoded MDF4 has a channel for every DBC signal of each message seen: the
             // dump's, and those of pages this drive never sends (TLDV_Quality page 7 is
             // `[[heads]]` only), whose samples are all invalid. The bus form decodes frames.
-            let unsent = if mode == "mf4" { QUALITY_PAGE7_SIGNALS } else { 0 };
+            let unsent = if mode == "mf4" {
+                QUALITY_PAGE7_SIGNALS
+            } else {
+                0
+            };
             assert_eq!(
                 r["signals"].as_u64().unwrap() as usize,
                 signals + unsent,
