@@ -1568,8 +1568,9 @@ fn two_heads_over_udp_fused_onto_vcan0() {
         );
     }
     // Body time of a frame: its capture time less that of the first valid head velocity
-    // (the first record's arrival), refined by the one offset (±2 s, 5 ms steps) that
-    // fits the yaw rate best: the simulator and the gateway share no clock.
+    // (the first record's arrival), plus the one offset (±2 s, 5 ms steps) that fits the
+    // yaw rate best: the simulator and the gateway share no clock. A body time B is frame
+    // time B − off.
     let t_first = frames
         .iter()
         .find(|f| f["name"] == "TLDV_HeadVelocity" && sig(f, "HeadVxValid") == Some(1.0))
@@ -1619,15 +1620,16 @@ fn two_heads_over_udp_fused_onto_vcan0() {
         let max = e.iter().fold(0.0f64, |m, x| m.max(x.abs()));
         eprintln!("  {sec:2} s: {} valid, max |error| {max:.2} °/s", e.len());
     }
-    // The heads are Doppler records at the bound (no speckle): on the host 0.08 °/s; TCG's
-    // jitter is what the head clock removes, its stalls are not (0.5 °/s).
+    // The heads are Doppler records at the bound (no speckle): 0.08–0.10 °/s on the host,
+    // 0.16 °/s measured in the TCG guest (its stalls: up to 1.2 °/s for a moment in the
+    // slalom); 0.5 °/s leaves room for a slower guest.
     assert!(n > 300, "{n} valid yaw frames");
     assert!(rms <= 0.5, "yaw rate RMS {rms:.3} °/s");
     // The rear head is cut 10–12 s: the yaw rate goes invalid (stale_ms 250 ms + a 20 ms
     // cycle, and TCG: 0.4 s) and comes back within 0.4 s of its return.
     let cut: Vec<_> = yaw
         .iter()
-        .filter(|(t, _, _)| (10.4 + off..12.0 + off).contains(t))
+        .filter(|(t, _, _)| (10.4 - off..12.0 - off).contains(t))
         .collect();
     assert!(
         cut.len() > 50 && cut.iter().all(|(_, v, _)| v.is_none()),
@@ -1635,8 +1637,8 @@ fn two_heads_over_udp_fused_onto_vcan0() {
     );
     let back = yaw
         .iter()
-        .find(|(t, v, _)| *t > 12.0 + off && v.is_some())
-        .map(|(t, _, _)| *t - 12.0 - off)
+        .find(|(t, v, _)| *t > 12.0 - off && v.is_some())
+        .map(|(t, _, _)| *t - (12.0 - off))
         .expect("the yaw rate comes back");
     assert!(back <= 0.4, "yaw rate back {back:.3} s after the head");
     // Page 7: two heads, the rear stale in the cut and ok before it.
@@ -1655,7 +1657,7 @@ fn two_heads_over_udp_fused_onto_vcan0() {
     assert!(
         page7
             .iter()
-            .filter(|p| (10.4 + off..12.0 + off).contains(&p.0))
+            .filter(|p| (10.4 - off..12.0 - off).contains(&p.0))
             .all(|p| p.2 == 1.0),
         "Head2State not stale in the cut"
     );
