@@ -7,6 +7,7 @@ use nalgebra::{Matrix3, Vector3};
 use num_complex::{Complex, Complex64};
 use realfft::{RealFftPlanner, RealToComplex};
 use rustfft::{Fft, FftPlanner};
+use std::f64::consts::PI;
 use std::fmt;
 use std::sync::Arc;
 
@@ -291,6 +292,9 @@ pub struct BeamEstimator {
     pad: usize,
     /// Smoothed line width (bins) and its noise variance (bins²), over recent blocks.
     width: WidthTrack,
+    /// e^{jπ/(2N)}: half a bin's phase step over the Dirichlet kernel's N (see
+    /// [`RealKernels`]).
+    half_bin_n: Complex64,
     isa: Isa,
 }
 
@@ -420,6 +424,7 @@ impl BeamEstimator {
             spec_len,
             pad,
             width: WidthTrack::default(),
+            half_bin_n: Complex64::from_polar(1.0, std::f64::consts::PI / (2.0 * n as f64)),
             isa: Isa::default(),
         })
     }
@@ -880,9 +885,13 @@ impl BeamEstimator {
                 for it in 0..iterations {
                     let (mut xm, mut xp) = (x[0], x[2]);
                     if real {
-                        let fit = RealFit::solve(x[1], self.stats[b].sum, nu, n);
-                        xm -= fit.leak(nu - 0.5, nu, n);
-                        xp -= fit.leak(nu + 0.5, nu, n);
+                        // The six Dirichlet kernels of the fit and its leakage at ν ± ½
+                        // from two sincos (one per kernel was 18 libm calls per block).
+                        let d = RealKernels::new(nu, n, self.half_bin_n);
+                        let fit =
+                            RealFit::with_kernels(x[1], self.stats[b].sum, d.tone, d.image, n);
+                        xm -= fit.a.conj() * d.image_m + fit.c * d.dc_m;
+                        xp -= fit.a.conj() * d.image_p + fit.c * d.dc_p;
                         fit_x0 = Some(fit);
                     }
                     let step = 0.5 * ((xp + xm) / (xp - xm)).re;
@@ -1073,11 +1082,62 @@ struct RealFit {
     c: f64,
 }
 
+/// The Dirichlet kernels ([`dirichlet`]) the real fit at ν and its leakage into X(ν ± ½)
+/// need, D(ν), D(2ν) and D(−(ν ∓ ½)), D(−(2ν ∓ ½)), from e^{j2πν} and e^{jπν/N} alone:
+/// D(μ) = (e^{j2πμ} − 1) / (2j·sin(πμ/N)) · e^{−jπμ/N}, and every μ here is ±ν or ±2ν
+/// shifted by 0 or ½ bin, whose factors are products of those two and of
+/// `half_bin_n` = e^{jπ/(2N)}.
+#[derive(Debug, Clone, Copy)]
+struct RealKernels {
+    /// D(ν): the tone's own column (Σ e^{jωn}).
+    tone: Complex64,
+    /// D(2ν): the image's.
+    image: Complex64,
+    /// D(−(2ν − ½)), D(−(2ν + ½)): the image's leakage into X(ν − ½), X(ν + ½).
+    image_m: Complex64,
+    image_p: Complex64,
+    /// D(−(ν − ½)), D(−(ν + ½)): DC's leakage into X(ν − ½), X(ν + ½).
+    dc_m: Complex64,
+    dc_p: Complex64,
+}
+
+impl RealKernels {
+    fn new(nu: f64, n: usize, half_bin_n: Complex64) -> Self {
+        let nf = n as f64;
+        let e1 = Complex64::from_polar(1.0, 2.0 * PI * nu);
+        let w1 = Complex64::from_polar(1.0, PI * nu / nf);
+        let (e2, w2) = (e1 * e1, w1 * w1);
+        // e^{j2πμ} at μ = −(ν ∓ ½) is −e^{−j2πν} (likewise for 2ν).
+        let (f1, f2) = (-e1.conj(), -e2.conj());
+        let h = half_bin_n;
+        let d = |e: Complex64, u: Complex64| -> Complex64 {
+            if u.im.abs() < 1e-12 {
+                // μ is a multiple of N: every term is 1.
+                return Complex64::new(nf, 0.0);
+            }
+            // (e − 1) / (2j·s) = (Im e − j(Re e − 1)) / (2s).
+            let s2 = 2.0 * u.im;
+            Complex64::new(e.im / s2, -(e.re - 1.0) / s2) * u.conj()
+        };
+        RealKernels {
+            tone: d(e1, w1),
+            image: d(e2, w2),
+            image_m: d(f2, w2.conj() * h),
+            image_p: d(f2, w2.conj() * h.conj()),
+            dc_m: d(f1, w1.conj() * h),
+            dc_p: d(f1, w1.conj() * h.conj()),
+        }
+    }
+}
+
 impl RealFit {
     fn solve(x0: Complex64, sum: f64, nu: f64, n: usize) -> Self {
+        Self::with_kernels(x0, sum, dirichlet(nu, n), dirichlet(2.0 * nu, n), n)
+    }
+
+    /// [`RealFit::solve`] given s1 = D(ν) and s2 = D(2ν).
+    fn with_kernels(x0: Complex64, sum: f64, s1: Complex64, s2: Complex64, n: usize) -> Self {
         let nf = n as f64;
-        let s2 = dirichlet(2.0 * nu, n);
-        let s1 = dirichlet(nu, n);
         // Columns of H: 2cos(ωn), −2sin(ωn), 1; unknowns Re a, Im a, c.
         let cc = 2.0 * (nf + s2.re); // Σ 4cos²
         let ss = 2.0 * (nf - s2.re); // Σ 4sin²
@@ -1187,6 +1247,31 @@ mod tests {
             // width credited in σ is 0 for a pure tone.
             assert!(est.width.mean.abs() < 0.05, "real {real}: {:?}", est.width);
             assert_eq!(est.line_width_hz(), 0.0, "real {real}");
+        }
+    }
+
+    #[test]
+    fn real_kernels_match_the_dirichlet_kernel() {
+        for n in [64usize, 1000, 1024] {
+            let h = Complex64::from_polar(1.0, PI / (2.0 * n as f64));
+            for nu in [2.0, 2.37, 17.5, 0.25 * n as f64 + 0.1, 0.5 * n as f64 - 2.2] {
+                let d = RealKernels::new(nu, n, h);
+                let want = [
+                    (d.tone, dirichlet(nu, n)),
+                    (d.image, dirichlet(2.0 * nu, n)),
+                    (d.image_m, dirichlet(-(2.0 * nu - 0.5), n)),
+                    (d.image_p, dirichlet(-(2.0 * nu + 0.5), n)),
+                    (d.dc_m, dirichlet(-(nu - 0.5), n)),
+                    (d.dc_p, dirichlet(-(nu + 0.5), n)),
+                ];
+                for (i, (got, want)) in want.iter().enumerate() {
+                    // Two f64 routes to |D| ≤ N: agreement to ~1e-12 of N.
+                    assert!(
+                        (got - want).norm() < 1e-9,
+                        "n {n}, ν {nu}, kernel {i}: {got} vs {want}"
+                    );
+                }
+            }
         }
     }
 
