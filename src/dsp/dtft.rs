@@ -44,8 +44,13 @@ pub const NF: usize = 3;
 /// use all: with the phasor c = c_r + j c_i, re takes (c_r, −c_i), im takes (c_i, c_r).
 type ColTables = [[[f32; V]; G_MAX]; 2 * NF];
 
-/// The 2·NF sums of one row as [`V`] lane partials (see [`row_sums`]).
-type RowSums = [[f32; V]; 2 * NF];
+/// The centre frequency's sum of one row (re, im) as [`V`] lane partials (see
+/// [`row_sums`]).
+type RowSums = [[f32; V]; 2];
+
+/// X(ν − ½) and X(ν + ½) (re, im of each) as [`V`] lane partials: the row sums of those two
+/// frequencies times their row phasors, summed over the rows in the kernel.
+type Sides = [[f32; V]; 4];
 
 /// Σ of the lane partials of one row sum: a tree of f32 additions (three deep, so a row's
 /// sum is no less accurate than a 32-term sequential f32 sum), as f64.
@@ -81,8 +86,10 @@ pub struct Dtft {
     half_col: [Complex64; L],
     /// Scratch: e^{-j2πνLa/N} for the centre frequency of the last evaluation.
     row0: Vec<Complex64>,
-    /// Scratch: per row, the 2·NF row sums (re, im per frequency) of the last evaluation,
-    /// each still as [`V`] lane partial sums.
+    /// Scratch: the row phasors of ν − ½ and ν + ½ (re, im of each) as f32, for the kernel.
+    row_sides: Vec<[f32; 4]>,
+    /// Scratch: per row, the centre frequency's row sum (re, im) of the last evaluation,
+    /// still as [`V`] lane partial sums.
     rows: Vec<RowSums>,
     /// Scratch: per row, its term of X(ν) in the last evaluation (the row's samples
     /// demodulated by ν and summed), for [`Dtft::segment_sums`].
@@ -108,30 +115,40 @@ fn phasor_sequence(step: f64, out: &mut [Complex64]) {
     }
 }
 
-/// out[a][k] = Σ_j rows[a][j] · col[k][j] over the G groups of a row, per lane: the 2·NF
-/// row sums of every row as lane partials (f32: a lane sums 4 or 8 values, ~1e-7
-/// relative error). The accumulators of one row stay in registers. The lanes are added
-/// later, in f64: adding them here turned the whole kernel into scalar code.
+/// The 2·NF sums Σ_j row[j] · col[k][j] over the G groups of each row, per lane (f32: a
+/// lane sums 4 or 8 values, ~1e-7 relative error), in registers. The centre frequency's
+/// two go to `out` (its row terms are kept, for [`Dtft::segment_sums`]); those of ν ± ½
+/// are multiplied by their row phasors (`sides`, f32) and summed over the rows here, per
+/// lane, and returned. The lanes are added later, in f64: adding them here turned the
+/// whole kernel into scalar code, and adding 6 per row outside it cost as much as the
+/// kernel.
 struct RowSumsKernel<'a, const G: usize> {
     x: &'a [f32],
     col: &'a ColTables,
+    sides: &'a [[f32; 4]],
     out: &'a mut [RowSums],
 }
 
 impl<const G: usize> Kernel for RowSumsKernel<'_, G> {
-    type Output = ();
+    type Output = Sides;
     #[inline(always)]
-    fn run(self) {
-        row_sums::<G>(self.x, self.col, self.out)
+    fn run(self) -> Sides {
+        row_sums::<G>(self.x, self.col, self.sides, self.out)
     }
 }
 
 #[inline(always)]
-fn row_sums<const G: usize>(x: &[f32], col: &ColTables, out: &mut [RowSums]) {
+fn row_sums<const G: usize>(
+    x: &[f32],
+    col: &ColTables,
+    sides: &[[f32; 4]],
+    out: &mut [RowSums],
+) -> Sides {
     let rows = x.as_chunks::<V>().0.as_chunks::<G>().0;
+    let [mut t0, mut t1, mut t2, mut t3] = [[0.0f32; V]; 4];
     // Six named accumulators, not an array of six looped over: with the array, LLVM made
     // the loop over the six the innermost one (scalar code, accumulators on the stack).
-    for (row, o) in rows.iter().zip(out.iter_mut()) {
+    for ((row, o), p) in rows.iter().zip(out.iter_mut()).zip(sides) {
         let [mut a0, mut a1, mut a2, mut a3, mut a4, mut a5] = [[0.0f32; V]; 2 * NF];
         for (g, xv) in row.iter().enumerate() {
             let (c0, c1, c2) = (&col[0][g], &col[1][g], &col[2][g]);
@@ -145,8 +162,17 @@ fn row_sums<const G: usize>(x: &[f32], col: &ColTables, out: &mut [RowSums]) {
                 a5[i] += xv[i] * c5[i];
             }
         }
-        *o = [a0, a1, a2, a3, a4, a5];
+        // (t0 + j t1) += P₋ · (a0 + j a1), (t2 + j t3) += P₊ · (a4 + j a5).
+        let [pmr, pmi, ppr, ppi] = *p;
+        for i in 0..V {
+            t0[i] += pmr * a0[i] - pmi * a1[i];
+            t1[i] += pmr * a1[i] + pmi * a0[i];
+            t2[i] += ppr * a4[i] - ppi * a5[i];
+            t3[i] += ppr * a5[i] + ppi * a4[i];
+        }
+        *o = [a2, a3];
     }
+    [t0, t1, t2, t3]
 }
 
 impl Dtft {
@@ -167,7 +193,8 @@ impl Dtft {
             half_row,
             half_col,
             row0: vec![Complex64::new(0.0, 0.0); rows],
-            rows: vec![[[0.0; V]; 2 * NF]; rows],
+            row_sides: vec![[0.0; 4]; rows],
+            rows: vec![[[0.0; V]; 2]; rows],
             centre: vec![Complex64::new(0.0, 0.0); rows],
             col: [[[0.0; V]; G_MAX]; 2 * NF],
             isa: Isa::default(),
@@ -179,6 +206,15 @@ impl Dtft {
     fn prepare(&mut self, nu: f64, complex: bool) {
         let nf = self.n as f64;
         phasor_sequence(nu * L as f64 / nf, &mut self.row0);
+        for ((s, &p), &h) in self
+            .row_sides
+            .iter_mut()
+            .zip(&self.row0)
+            .zip(&self.half_row)
+        {
+            let (m, q) = (p * h.conj(), p * h);
+            *s = [m.re as f32, m.im as f32, q.re as f32, q.im as f32];
+        }
         let mut c0 = [Complex64::new(0.0, 0.0); L];
         phasor_sequence(nu / nf, &mut c0);
         for (b, (&p, &h)) in c0.iter().zip(&self.half_col).enumerate() {
@@ -200,43 +236,45 @@ impl Dtft {
         }
     }
 
-    /// Σ_a (row phasor of frequency f at row a) · r_a(ν_f) for the three frequencies, in f64.
-    /// Keeps each row's term of X(ν) in `centre`.
-    fn combine(&mut self) -> [Complex64; NF] {
-        let mut out = [Complex64::new(0.0, 0.0); NF];
-        let rows = self.rows.iter().zip(&self.row0).zip(&self.half_row);
-        for (((r, p), h), c) in rows.zip(self.centre.iter_mut()) {
-            let sum = |f: usize| Complex64::new(lanes(&r[2 * f]), lanes(&r[2 * f + 1]));
-            *c = p * sum(1);
-            out[0] += p * h.conj() * sum(0);
-            out[1] += *c;
-            out[2] += p * h * sum(2);
+    /// X(ν): Σ_a (row phasor at row a) · r_a(ν) in f64, keeping each row's term in
+    /// `centre`; X(ν ± ½) from the kernel's lane sums `sides`.
+    fn combine(&mut self, sides: &Sides) -> [Complex64; NF] {
+        let mut x = Complex64::new(0.0, 0.0);
+        for ((r, p), c) in self.rows.iter().zip(&self.row0).zip(self.centre.iter_mut()) {
+            *c = p * Complex64::new(lanes(&r[0]), lanes(&r[1]));
+            x += *c;
         }
-        out
+        [
+            Complex64::new(lanes(&sides[0]), lanes(&sides[1])),
+            x,
+            Complex64::new(lanes(&sides[2]), lanes(&sides[3])),
+        ]
     }
 
     /// X(ν−½), X(ν), X(ν+½), X(ν) = Σ x[n] e^{-j2πνn/N}, of a real block
     /// (`x.len() == padded_len(n)`, zero tail), ν in bins.
     pub fn eval_real(&mut self, x: &[f32], nu: f64) -> [Complex64; NF] {
         self.prepare(nu, false);
-        self.isa.run(RowSumsKernel::<{ L / V }> {
+        let sides = self.isa.run(RowSumsKernel::<{ L / V }> {
             x,
             col: &self.col,
+            sides: &self.row_sides,
             out: &mut self.rows,
         });
-        self.combine()
+        self.combine(&sides)
     }
 
     /// As [`Dtft::eval_real`] for a complex block given interleaved (re, im, re, im, ...),
     /// `x.len() == 2·padded_len(n)`, zero tail.
     pub(crate) fn eval_complex(&mut self, x: &[f32], nu: f64) -> [Complex64; NF] {
         self.prepare(nu, true);
-        self.isa.run(RowSumsKernel::<{ 2 * L / V }> {
+        let sides = self.isa.run(RowSumsKernel::<{ 2 * L / V }> {
             x,
             col: &self.col,
+            sides: &self.row_sides,
             out: &mut self.rows,
         });
-        self.combine()
+        self.combine(&sides)
     }
 
     /// After an evaluation at ν: into `out[s]`, the sum of the block's samples demodulated
