@@ -1043,29 +1043,36 @@ fn add_power(p: &mut [f32], c: &[Complex<f32>], add: bool) {
 }
 
 /// Index of the first largest value of `p` (0 for an empty slice or when no value
-/// exceeds −∞, e.g. all NaN), as a sequential scan with `>` would give: the maximum in
-/// [`LANES`] lanes (vectorises), then the first chunk holding it, scanned.
+/// exceeds −∞, e.g. all NaN), as a sequential scan with `>` would give, in one pass: per
+/// lane of [`LANES`] the first maximum and the chunk it lies in (vectorises), then the
+/// lanes holding the largest, the one at the smallest index, then the tail.
 #[inline(always)]
 fn argmax(p: &[f32]) -> usize {
     let (chunks, rest) = p.as_chunks::<LANES>();
     let mut m = [f32::NEG_INFINITY; LANES];
-    for ch in chunks {
+    let mut at = [0u32; LANES];
+    for (j, ch) in chunks.iter().enumerate() {
+        let j = j as u32;
         for i in 0..LANES {
-            m[i] = if ch[i] > m[i] { ch[i] } else { m[i] };
+            let gt = ch[i] > m[i];
+            m[i] = if gt { ch[i] } else { m[i] };
+            at[i] = if gt { j } else { at[i] };
         }
     }
-    let max = m
-        .iter()
-        .chain(rest)
-        .fold(f32::NEG_INFINITY, |a, &v| if v > a { v } else { a });
-    if max == f32::NEG_INFINITY {
-        return 0;
+    let (mut best, mut best_at) = (f32::NEG_INFINITY, 0usize);
+    for i in 0..LANES {
+        let idx = at[i] as usize * LANES + i;
+        if m[i] > best || (m[i] == best && m[i] > f32::NEG_INFINITY && idx < best_at) {
+            (best, best_at) = (m[i], idx);
+        }
     }
-    p.chunks(LANES)
-        .enumerate()
-        .find(|(_, ch)| ch.iter().fold(false, |hit, &v| hit | (v == max)))
-        .and_then(|(j, ch)| Some(j * LANES + ch.iter().position(|&v| v == max)?))
-        .unwrap_or(0)
+    // The tail lies after every chunk: it wins only when strictly larger.
+    for (t, &v) in rest.iter().enumerate() {
+        if v > best {
+            (best, best_at) = (v, chunks.len() * LANES + t);
+        }
+    }
+    best_at
 }
 
 /// Smallest noise variance credited: f32 rounding of the samples (~1e-7 relative amplitude)

@@ -82,6 +82,7 @@ pub fn width_bins(x: &[f32], n: usize, real: bool, nu: f64, noise: f64) -> (f64,
 /// S−1 values, 2/(S−2) of its square, without the width's own share). Unclamped: noise
 /// makes it scatter about the true width (and below zero for a pure tone), so averages
 /// over blocks stay unbiased; clamp before display.
+#[inline(always)]
 pub fn width_from_sums(c: &[Complex64], n: usize, noise: f64) -> (f64, f64) {
     let segs = c.len();
     if segs < 3 {
@@ -107,10 +108,28 @@ pub fn width_from_sums(c: &[Complex64], n: usize, noise: f64) -> (f64, f64) {
             std::f64::consts::PI.powi(2) / 3.0
         }
     };
-    for p in c.windows(2) {
-        let z = p[1] * p[0].conj() * rot;
-        let d = atan2(z.im, z.re);
-        var += d * d;
+    // The steps' phases, all at once: the atan2 below is branch-free, so the loop over
+    // them vectorises (one at a time, its dependent polynomial was most of the width).
+    // (More segments than that, which the estimator never uses: one at a time.)
+    if segs <= SEGMENTS {
+        let (mut zy, mut zx) = ([0.0f64; SEGMENTS], [0.0f64; SEGMENTS]);
+        for ((y, x), p) in zy.iter_mut().zip(zx.iter_mut()).zip(c.windows(2)) {
+            let z = p[1] * p[0].conj() * rot;
+            (*y, *x) = (z.im, z.re);
+        }
+        let mut d = [0.0f64; SEGMENTS];
+        for ((d, &y), &x) in d.iter_mut().zip(&zy).zip(&zx) {
+            *d = atan2_select(y, x);
+        }
+        for d in &d[..segs - 1] {
+            var += d * d;
+        }
+    } else {
+        for p in c.windows(2) {
+            let z = p[1] * p[0].conj() * rot;
+            let d = atan2(z.im, z.re);
+            var += d * d;
+        }
     }
     // Each step takes the phase noise of both its segments: the inner ones count twice.
     for (s, p) in c.iter().enumerate() {
@@ -239,6 +258,37 @@ fn atan2(y: f64, x: f64) -> f64 {
     r.copysign(y)
 }
 
+/// [`atan2`] without branches (every value is computed and the results selected), so
+/// that a loop of them vectorises; the same operations in the same order, so the same
+/// result to the bit (tested).
+#[inline(always)]
+fn atan2_select(y: f64, x: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+    let (ax, ay) = (x.abs(), y.abs());
+    let steep = ay > ax;
+    let mn = if steep { ax } else { ay };
+    let mx = if steep { ay } else { ax };
+    let zero = mx == 0.0;
+    let q = mn / mx;
+    let t = if zero { 0.0 } else { q };
+    let big = t > 0.414_213_562_373_095_1;
+    let v = (t - 1.0) / (t + 1.0);
+    let u = if big { v } else { t };
+    let base = if big { FRAC_PI_4 } else { 0.0 };
+    let u2 = u * u;
+    let mut p = 0.0;
+    for k in (0..12).rev() {
+        let c = if k % 2 == 0 { 1.0 } else { -1.0 } / f64::from(2 * k + 1);
+        p = p * u2 + c;
+    }
+    let r = base + u * p;
+    let r = if steep { FRAC_PI_2 - r } else { r };
+    // atan2(±0, x): 0 or π by the sign of x, −0 included.
+    let neg = if zero { x.is_sign_negative() } else { x < 0.0 };
+    let r = if neg { PI - r } else { r };
+    r.copysign(y)
+}
+
 /// The line in the averaged band power `p` (one value per band bin) around index `peak`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LinePower {
@@ -271,19 +321,38 @@ pub fn line_power(p: &[f32], peak: usize, half: usize, noise: f64, circular: boo
 }
 
 /// Noise power per bin: the mean of `p` outside `peak ± half` (0 if nothing is outside);
-/// `circular` as in [`line_power`].
+/// `circular` as in [`line_power`]. The bins outside are one or two runs of `p`, summed in
+/// f32 lanes (vectorises).
 #[inline(always)]
 pub fn noise_floor(p: &[f32], peak: usize, half: usize, circular: bool) -> f64 {
-    let (mut n, mut inside) = (0usize, 0.0);
-    for (_, v) in window(p, peak, half, circular) {
-        n += 1;
-        inside += f64::from(v);
-    }
-    let outside = p.len() - n;
+    let len = p.len() as i64;
+    let (lo, hi) = bounds(p.len(), peak, half, circular);
+    let (a, b) = if lo < 0 {
+        (&p[(hi + 1) as usize..(lo + len) as usize], &p[..0])
+    } else if hi >= len {
+        (&p[(hi - len + 1) as usize..lo as usize], &p[..0])
+    } else {
+        (&p[..lo as usize], &p[(hi + 1) as usize..])
+    };
+    let outside = a.len() + b.len();
     if outside == 0 {
         return 0.0;
     }
-    ((sum(p) - inside) / outside as f64).max(0.0)
+    ((sum(a) + sum(b)) / outside as f64).max(0.0)
+}
+
+/// First and last (unwrapped) index of `peak ± half` over `len` bins, as [`window`] walks
+/// them: lo > −len and hi < 2·len when `circular`, else 0 ≤ lo ≤ hi < len.
+fn bounds(len: usize, peak: usize, half: usize, circular: bool) -> (i64, i64) {
+    let len = len as i64;
+    let (peak, half) = (peak as i64, half as i64);
+    if circular {
+        // At most len bins, centred on the peak.
+        let half = half.min((len - 1) / 2);
+        (peak - half, peak + half)
+    } else {
+        ((peak - half).max(0), (peak + half).min(len - 1))
+    }
 }
 
 /// The bins of `peak ± half` as (unwrapped index, power): each bin at most once; wrapped
@@ -295,14 +364,7 @@ fn window(
     circular: bool,
 ) -> impl Iterator<Item = (i64, f32)> + '_ {
     let len = p.len() as i64;
-    let (peak, half) = (peak as i64, half as i64);
-    let (lo, hi) = if circular {
-        // At most len bins, centred on the peak.
-        let half = half.min((len - 1) / 2);
-        (peak - half, peak + half)
-    } else {
-        ((peak - half).max(0), (peak + half).min(len - 1))
-    };
+    let (lo, hi) = bounds(p.len(), peak, half, circular);
     // lo > −len and hi < 2·len: one conditional step wraps an index (`rem_euclid` here
     // was an integer division per bin, ~10 % of the pipeline's time at ±32 bins).
     (lo..=hi).map(move |k| {
@@ -451,12 +513,38 @@ mod tests {
                 }
             };
             let (got, want) = (atan2(y, x), y.atan2(x));
+            assert_eq!(got.to_bits(), atan2_select(y, x).to_bits(), "({y}, {x})");
             // The branch cut: ±π are the same angle.
             let e = (got - want).abs().min(2.0 * PI - (got - want).abs());
             worst = worst.max(e);
         }
         // The series remainder is 1e-11; the rest is rounding of a dozen f64 operations.
         assert!(worst < 1e-10, "worst error {worst:e} rad");
+        for (y, x) in [
+            (0.0, 0.0),
+            (-0.0, 0.0),
+            (0.0, -0.0),
+            (-0.0, -0.0),
+            (0.0, -1.0),
+        ] {
+            assert_eq!(
+                atan2(y, x).to_bits(),
+                atan2_select(y, x).to_bits(),
+                "({y}, {x})"
+            );
+        }
+        for (y, x) in [
+            (f64::NAN, 1.0),
+            (1.0, f64::NAN),
+            (f64::NAN, 0.0),
+            (0.0, f64::NAN),
+        ] {
+            assert_eq!(
+                atan2(y, x).is_nan(),
+                atan2_select(y, x).is_nan(),
+                "({y}, {x})"
+            );
+        }
         assert_eq!(atan2(0.0, 0.0), 0.0);
         assert_eq!(atan2(0.0, -1.0), PI);
         assert_eq!(atan2(-1.0, 0.0), -PI / 2.0);
