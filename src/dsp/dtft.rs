@@ -217,21 +217,30 @@ impl Dtft {
         }
         let mut c0 = [Complex64::new(0.0, 0.0); L];
         phasor_sequence(nu / nf, &mut c0);
-        for (b, (&p, &h)) in c0.iter().zip(&self.half_col).enumerate() {
-            let c = [p * h.conj(), p, p * h];
-            for (f, c) in c.iter().enumerate() {
-                let (re, im) = (c.re as f32, c.im as f32);
-                let (tr, ti) = (2 * f, 2 * f + 1);
-                if complex {
-                    let (j0, j1) = (2 * b, 2 * b + 1);
-                    self.col[tr][j0 / V][j0 % V] = re;
-                    self.col[tr][j1 / V][j1 % V] = -im;
-                    self.col[ti][j0 / V][j0 % V] = im;
-                    self.col[ti][j1 / V][j1 % V] = re;
-                } else {
-                    self.col[tr][b / V][b % V] = re;
-                    self.col[ti][b / V][b % V] = im;
+        // The three frequencies' column phasors p·h*, p, p·h, planar (re, im per
+        // frequency) so that the loops vectorise; the same products num_complex forms.
+        let (mut re, mut im) = ([[0.0f32; L]; NF], [[0.0f32; L]; NF]);
+        for (b, (p, h)) in c0.iter().zip(&self.half_col).enumerate() {
+            re[0][b] = (p.re * h.re + p.im * h.im) as f32;
+            im[0][b] = (p.im * h.re - p.re * h.im) as f32;
+            re[1][b] = p.re as f32;
+            im[1][b] = p.im as f32;
+            re[2][b] = (p.re * h.re - p.im * h.im) as f32;
+            im[2][b] = (p.re * h.im + p.im * h.re) as f32;
+        }
+        for f in 0..NF {
+            let (tr, ti) = self.col.split_at_mut(2 * f + 1);
+            let (tr, ti) = (tr[2 * f].as_flattened_mut(), ti[0].as_flattened_mut());
+            if complex {
+                // Interleaved rows (x_r, x_i, ...): re takes (c_r, −c_i), im (c_i, c_r).
+                let (r2, i2) = (tr.as_chunks_mut::<2>().0, ti.as_chunks_mut::<2>().0);
+                for (((r2, i2), &cr), &ci) in r2.iter_mut().zip(i2).zip(&re[f]).zip(&im[f]) {
+                    *r2 = [cr, -ci];
+                    *i2 = [ci, cr];
                 }
+            } else {
+                tr[..L].copy_from_slice(&re[f]);
+                ti[..L].copy_from_slice(&im[f]);
             }
         }
     }
