@@ -1042,26 +1042,30 @@ fn add_power(p: &mut [f32], c: &[Complex<f32>], add: bool) {
     }
 }
 
+/// Lanes of [`argmax`]: four registers of [`LANES`], so that four independent compare-and-
+/// select chains run at once (one chain was latency-bound).
+const ARG_LANES: usize = 4 * LANES;
+
 /// Index of the first largest value of `p` (0 for an empty slice or when no value
 /// exceeds −∞, e.g. all NaN), as a sequential scan with `>` would give, in one pass: per
-/// lane of [`LANES`] the first maximum and the chunk it lies in (vectorises), then the
+/// lane of [`ARG_LANES`] the first maximum and the chunk it lies in (vectorises), then the
 /// lanes holding the largest, the one at the smallest index, then the tail.
 #[inline(always)]
 fn argmax(p: &[f32]) -> usize {
-    let (chunks, rest) = p.as_chunks::<LANES>();
-    let mut m = [f32::NEG_INFINITY; LANES];
-    let mut at = [0u32; LANES];
+    let (chunks, rest) = p.as_chunks::<ARG_LANES>();
+    let mut m = [f32::NEG_INFINITY; ARG_LANES];
+    let mut at = [0u32; ARG_LANES];
     for (j, ch) in chunks.iter().enumerate() {
         let j = j as u32;
-        for i in 0..LANES {
+        for i in 0..ARG_LANES {
             let gt = ch[i] > m[i];
             m[i] = if gt { ch[i] } else { m[i] };
             at[i] = if gt { j } else { at[i] };
         }
     }
     let (mut best, mut best_at) = (f32::NEG_INFINITY, 0usize);
-    for i in 0..LANES {
-        let idx = at[i] as usize * LANES + i;
+    for i in 0..ARG_LANES {
+        let idx = at[i] as usize * ARG_LANES + i;
         if m[i] > best || (m[i] == best && m[i] > f32::NEG_INFINITY && idx < best_at) {
             (best, best_at) = (m[i], idx);
         }
@@ -1069,7 +1073,7 @@ fn argmax(p: &[f32]) -> usize {
     // The tail lies after every chunk: it wins only when strictly larger.
     for (t, &v) in rest.iter().enumerate() {
         if v > best {
-            (best, best_at) = (v, chunks.len() * LANES + t);
+            (best, best_at) = (v, chunks.len() * ARG_LANES + t);
         }
     }
     best_at
