@@ -1621,10 +1621,10 @@ fn two_heads_over_udp_fused_onto_vcan0() {
         eprintln!("  {sec:2} s: {} valid, max |error| {max:.2} °/s", e.len());
     }
     // The heads are Doppler records at the bound (no speckle): 0.08–0.10 °/s on the host,
-    // 0.16 °/s measured in the TCG guest (its stalls: up to 1.2 °/s for a moment in the
-    // slalom); 0.5 °/s leaves room for a slower guest.
+    // 0.16 °/s measured in the TCG guest alone, 0.76 °/s with the host busy compiling
+    // (moments of 1–4 °/s in the slalom): 1 °/s.
     assert!(n > 300, "{n} valid yaw frames");
-    assert!(rms <= 0.5, "yaw rate RMS {rms:.3} °/s");
+    assert!(rms <= 1.0, "yaw rate RMS {rms:.3} °/s");
     // The rear head is cut 10–12 s: the yaw rate goes invalid (stale_ms 250 ms + a 20 ms
     // cycle, and TCG: 0.4 s) and comes back within 0.4 s of its return.
     let cut: Vec<_> = yaw

@@ -388,11 +388,12 @@ fn build_tracker(config: &Config, encoder: &GatewayEncoder) -> Result<Tracker, A
             source,
         })?;
     // The σ sent describes the value as the bus carries it, rounding included.
-    let vel = encoder.message(MessageKind::Velocity);
-    tracker.set_value_steps(
-        [names::VX, names::VY, names::VZ]
-            .map(|n| vel.signal_index(n).map_or(0.0, |i| vel.signals[i].factor)),
-    );
+    if let Some(vel) = encoder.message(MessageKind::Velocity) {
+        tracker.set_value_steps(
+            [names::VX, names::VY, names::VZ]
+                .map(|n| vel.signal_index(n).map_or(0.0, |i| vel.signals[i].factor)),
+        );
+    }
     Ok(tracker)
 }
 

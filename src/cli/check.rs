@@ -149,7 +149,10 @@ pub fn run(args: Args) -> Result<()> {
     print_ranges(&config, &g, d)?;
     outln!("messages");
     for p in &plan {
-        let id = crate::codec::raw_id(encoder.id(p.kind));
+        // A send plan holds only the kinds the encoder has.
+        let Some(id) = encoder.id(p.kind).map(crate::codec::raw_id) else {
+            continue;
+        };
         let mode = match p.mode {
             Mode::Cyclic(d) => format!("cyclic every {} ms", d.as_millis()),
             Mode::OnMeasurement(d) => format!("on measurement, at most every {} ms", d.as_millis()),

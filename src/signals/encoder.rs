@@ -244,36 +244,27 @@ impl GatewayEncoder {
         &self.db
     }
 
-    /// The message plan of a kind.
-    ///
-    /// # Panics
-    /// For a `[[heads]]` kind of an encoder built without them ([`GatewayEncoder::has`]):
-    /// a send plan never holds one.
-    pub fn message(&self, kind: MessageKind) -> &MessagePlan {
-        let plan = self.kinds[kind.index()]
-            .as_ref()
-            .expect("a [[heads]] message of an encoder built without [[heads]]");
-        &self.db.messages()[plan.msg]
+    /// The message plan of a kind (`None` for a `[[heads]]` kind of an encoder built
+    /// without them, see [`GatewayEncoder::has`]).
+    pub fn message(&self, kind: MessageKind) -> Option<&MessagePlan> {
+        let plan = self.kinds[kind.index()].as_ref()?;
+        Some(&self.db.messages()[plan.msg])
     }
 
-    /// CAN identifier of a kind (from the DBC).
-    pub fn id(&self, kind: MessageKind) -> Id {
-        self.message(kind).id
+    /// CAN identifier of a kind (from the DBC; `None` as for [`GatewayEncoder::message`]).
+    pub fn id(&self, kind: MessageKind) -> Option<Id> {
+        self.message(kind).map(|m| m.id)
     }
 
     /// `GenMsgCycleTime` of a kind in ms, if the DBC sets one (`None` also for a kind it
     /// does not encode, see [`GatewayEncoder::has`]).
     pub fn cycle_time_ms(&self, kind: MessageKind) -> Option<u32> {
-        self.has(kind)
-            .then(|| self.message(kind).cycle_time_ms)
-            .flatten()
+        self.message(kind).and_then(|m| m.cycle_time_ms)
     }
 
     /// `GenMsgSendType` of a kind, if the DBC sets one.
     pub(crate) fn send_type(&self, kind: MessageKind) -> Option<&str> {
-        self.has(kind)
-            .then(|| self.message(kind).send_type.as_deref())
-            .flatten()
+        self.message(kind).and_then(|m| m.send_type.as_deref())
     }
 
     /// Encode one kind into `out` (cleared first), one frame per page. No allocation on
@@ -388,7 +379,7 @@ mod tests {
         assert_eq!(decode(&enc, f, "VzValid"), Some(0.0));
         assert_eq!(decode(&enc, f, "VxValid"), Some(1.0));
         assert_eq!(decode(&enc, f, "VzAssumed"), Some(1.0));
-        let m = enc.message(MessageKind::Velocity).clone();
+        let m = enc.message(MessageKind::Velocity).unwrap().clone();
         assert_eq!(m.crc_ok(f.data()), Some(true));
         assert_eq!(m.counter(f.data()), Some(0));
         enc.encode(MessageKind::Velocity, &s, &mut out).unwrap();
@@ -437,7 +428,7 @@ mod tests {
         enc.encode(MessageKind::Doppler, &s, &mut out).unwrap();
         let fs: Vec<CanFrame> = out.frames().copied().collect();
         assert_eq!(fs.len(), 3);
-        let m = enc.message(MessageKind::Doppler).clone();
+        let m = enc.message(MessageKind::Doppler).unwrap().clone();
         let counters: Vec<u8> = fs.iter().map(|f| m.counter(f.data()).unwrap()).collect();
         assert_eq!(counters, [0, 1, 2]);
         assert_eq!(decode(&enc, &fs[1], "Doppler2_Freq"), Some(7.25e6));
@@ -497,6 +488,6 @@ mod tests {
         assert_eq!(enc.cycle_time_ms(MessageKind::Quality), Some(100));
         assert_eq!(enc.cycle_time_ms(MessageKind::Info), Some(1000));
         assert_eq!(enc.send_type(MessageKind::Angles), Some("Cyclic"));
-        assert_eq!(enc.id(MessageKind::Info), make_id(0x305, false).unwrap());
+        assert_eq!(enc.id(MessageKind::Info), make_id(0x305, false));
     }
 }

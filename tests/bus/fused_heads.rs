@@ -252,3 +252,81 @@ fn one_drive(seed: u64) {
         assert!(r <= 0.05, "seed {seed}: slip RMS {r:.4}° at axle {index}");
     }
 }
+
+/// Two heads on a straight drive at 20 m/s (Doppler records, no yaw rate given): the
+/// scenario's TRUE mountings, and the config's heads at yaw 0 / pitch 0.
+const STRAIGHT: &str = r#"
+duration_s = 5.0
+block_rate_hz = 500.0
+fs_hz = 40.0e6
+n = 1024
+mode = "iq"
+output = "doppler"
+snr_db = [0.0, 0.0, 0.0]
+seed = 5
+[[heads]]
+name = "front"
+mounting = { position_m = [1.4, 0.0, 0.45], yaw_deg = 0.7, pitch_deg = 0.4 }
+[[heads]]
+name = "rear"
+mounting = { position_m = [-1.4, 0.0, 0.45], yaw_deg = -0.6, pitch_deg = 0.2, roll_deg = 0.1 }
+[[motion]]
+t_s = 0.0
+vx_mps = 20.0
+[[motion]]
+t_s = 5.0
+vx_mps = 20.0
+"#;
+
+fn calibrate(dir: &std::path::Path, rear_geometry: &str) -> std::process::Output {
+    let scenario = dir.join("straight.toml");
+    std::fs::write(&scenario, STRAIGHT).unwrap();
+    let s = scenario.display();
+    let config = format!(
+        "[input]\npace = \"fast\"\n\
+         [[heads]]\nname = \"front\"\nsource = \"sim:{s}#front\"\n\
+         [heads.mounting]\nposition_m = [1.4, 0.0, 0.45]\n\
+         [[heads]]\nname = \"rear\"\nsource = \"sim:{s}#rear\"\n{rear_geometry}\
+         [heads.mounting]\nposition_m = [-1.4, 0.0, 0.45]\nroll_deg = 0.1\n"
+    );
+    let path = dir.join("gw.toml");
+    std::fs::write(&path, config).unwrap();
+    crate::common::tldv(&["calibrate", "--json", "--config", path.to_str().unwrap()])
+}
+
+/// `tldv calibrate` with `[[heads]]` finds every head's yaw and pitch from the one drive
+/// (within 0.02°: Doppler records at the bound over 5 s give σ ≈ 0.001°) and the heads
+/// agree in the fused re-run (none rejected by the gate).
+#[test]
+fn calibrate_finds_every_heads_mounting_and_they_agree() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = calibrate(dir.path(), "");
+    crate::common::assert_ok(&out, "tldv calibrate");
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let heads = j["heads"].as_array().unwrap();
+    assert_eq!(heads.len(), 2);
+    for (h, (name, yaw, pitch)) in heads.iter().zip([("front", 0.7, 0.4), ("rear", -0.6, 0.2)]) {
+        assert_eq!(h["name"], name);
+        let (y, p) = (
+            h["yaw_deg"].as_f64().unwrap(),
+            h["pitch_deg"].as_f64().unwrap(),
+        );
+        assert!((y - yaw).abs() < 0.02 && (p - pitch).abs() < 0.02, "{h}");
+        assert_eq!(h["agrees"], true, "{h}");
+        assert_eq!(h["rejected"], 0, "{h}");
+    }
+}
+
+/// A head with the wrong wavelength (1560 nm for 1550: 0.65 % of speed, 0.13 m/s at
+/// 20 m/s) contradicts the other's rigid-body solution: flagged, named, exit status 1.
+#[test]
+fn calibrate_flags_a_head_that_disagrees() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = calibrate(
+        dir.path(),
+        "geometry = { wavelength_nm = 1560.0, alpha_deg = 55.0, theta_deg = 45.0 }\n",
+    );
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("head rear contradicts"), "{err}");
+}
