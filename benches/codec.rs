@@ -62,7 +62,10 @@ fn bench(c: &mut Criterion) {
             black_box(buf.len())
         })
     });
-    let vel = enc.message(MessageKind::Velocity).expect("TLDV_Velocity").clone();
+    let vel = enc
+        .message(MessageKind::Velocity)
+        .expect("TLDV_Velocity")
+        .clone();
     let vx = &vel.signals[vel.signal_index("Vx").unwrap()];
     let mut data = [0u8; 8];
     c.bench_function("one signal: physical -> raw -> bits (Vx)", |b| {
