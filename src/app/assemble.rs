@@ -420,14 +420,23 @@ fn build_fused(
             mounting,
         });
     }
-    let filter =
-        crate::fusion::RigidBodyFilter::new(&arms, first.fusion.settings()).map_err(|e| {
-            AssembleError::Config(ConfigError::Invalid {
-                file: first.origin.clone(),
-                key: "heads".into(),
-                message: e.to_string(),
-            })
-        })?;
+    let gyro = !matches!(
+        first.vehicle_config().source,
+        crate::vehicle::VehicleSource::None
+    ) && first.fusion.vehicle_yaw_sigma_dps > 0.0;
+    let settings = first.fusion.settings();
+    let filter = if gyro {
+        crate::fusion::RigidBodyFilter::with_yaw_sensor(&arms, settings)
+    } else {
+        crate::fusion::RigidBodyFilter::new(&arms, settings)
+    }
+    .map_err(|e| {
+        AssembleError::Config(ConfigError::Invalid {
+            file: first.origin.clone(),
+            key: "heads".into(),
+            message: e.to_string(),
+        })
+    })?;
     Ok(crate::gateway::fused::FusedStage::new(
         lanes,
         filter,
@@ -435,7 +444,8 @@ fn build_fused(
         nalgebra::Vector3::from(first.fusion.output_point(&positions)),
         &first.gating,
         start,
-    ))
+    )
+    .with_vehicle_yaw_sigma(gyro.then(|| first.fusion.vehicle_yaw_sigma_dps.to_radians())))
 }
 
 /// The velocity solver of the configured geometry.

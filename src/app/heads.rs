@@ -76,6 +76,9 @@ pub struct FusionConfig {
     pub min_separation_m: f64,
     /// See [`FusionSettings::unobserved_rate_sigma_radps`].
     pub unobserved_rate_sigma_radps: f64,
+    /// With `[vehicle]` giving a yaw rate: its σ as a measurement of the body's yaw rate,
+    /// deg/s (a gyro's bias included: a few tenths of a °/s is common); `0`: not fused.
+    pub vehicle_yaw_sigma_dps: f64,
     /// The point whose velocity `TLDV_Velocity` and `TLDV_Angles` carry (vehicle axes, m).
     /// Default: the vehicle origin in X and Y, at the heads' mean height. Two heads along X
     /// cannot see the roll rate, and a roll rate moves a point above or below them
@@ -95,6 +98,7 @@ impl Default for FusionConfig {
             stale_ms: s.stale_ms,
             min_separation_m: s.min_separation_m,
             unobserved_rate_sigma_radps: s.unobserved_rate_sigma_radps,
+            vehicle_yaw_sigma_dps: DEFAULT_VEHICLE_YAW_SIGMA_DPS,
             output_point_m: None,
         }
     }
@@ -123,6 +127,9 @@ impl FusionConfig {
         }
     }
 }
+
+/// Default `fusion.vehicle_yaw_sigma_dps`: a vehicle gyro's noise and bias together.
+pub const DEFAULT_VEHICLE_YAW_SIGMA_DPS: f64 = 0.3;
 
 /// Longest head name (it is shown in logs and `tldv ctl status`).
 pub const MAX_HEAD_NAME: usize = 16;
@@ -163,6 +170,13 @@ impl Config {
     pub(crate) fn validate_heads(&self) -> Result<(), ConfigError> {
         if let Err(e) = self.fusion.settings().validate() {
             return Err(self.invalid_key("fusion", e.to_string()));
+        }
+        let g = self.fusion.vehicle_yaw_sigma_dps;
+        if !(g.is_finite() && g >= 0.0) {
+            return Err(self.invalid_key(
+                "fusion.vehicle_yaw_sigma_dps",
+                format!("= {g} must be ≥ 0 deg/s (0: the vehicle yaw rate is not fused)"),
+            ));
         }
         if self
             .fusion

@@ -69,6 +69,8 @@ pub struct RigidBodyFilter {
     pub(crate) basis: Matrix3xX<f64>,
     pub(crate) heads: Vec<HeadTrack>,
     pub(crate) state: Option<State>,
+    /// The vehicle's yaw-rate sensor, when one is fused ([`RigidBodyFilter::with_yaw_sensor`]).
+    pub(crate) yaw_sensor: Option<super::yaw_sensor::YawSensor>,
 }
 
 impl RigidBodyFilter {
@@ -94,6 +96,7 @@ impl RigidBodyFilter {
             basis,
             heads: vec![HeadTrack::default(); arms.len()],
             state: None,
+            yaw_sensor: None,
         })
     }
 
@@ -137,8 +140,13 @@ impl RigidBodyFilter {
             .filter(|&i| self.is_active(i, t_ns))
             .map(|i| self.arms[i])
             .collect();
+        let gyro = self.yaw_sensor_active(t_ns).then_some(Vector3::z());
         (
-            Observability::of(&arms, self.settings.min_separation_m),
+            Observability::with_rate_sensors(
+                &arms,
+                gyro.as_slice(),
+                self.settings.min_separation_m,
+            ),
             arms.first().copied(),
         )
     }

@@ -54,6 +54,7 @@ pub mod heads;
 pub mod observability;
 pub mod outputs;
 pub mod settings;
+pub mod yaw_sensor;
 
 #[cfg(test)]
 mod tests;

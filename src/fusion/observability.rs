@@ -26,6 +26,16 @@ impl Observability {
     /// seen when the heads are at least `min_separation_m` apart across it. No head or one
     /// head: nothing is seen.
     pub fn of(arms: &[Vector3<f64>], min_separation_m: f64) -> Self {
+        Self::with_rate_sensors(arms, &[], min_separation_m)
+    }
+
+    /// [`Observability::of`], with rate sensors (a gyro's unit axis each) seeing their axis
+    /// directly, as a head pair far enough apart would.
+    pub fn with_rate_sensors(
+        arms: &[Vector3<f64>],
+        axes: &[Vector3<f64>],
+        min_separation_m: f64,
+    ) -> Self {
         let mut g = Matrix3::zeros();
         if let Some((r0, rest)) = arms.split_first() {
             for r in rest {
@@ -33,8 +43,11 @@ impl Observability {
                 g += s.transpose() * s;
             }
         }
-        let e = g.symmetric_eigen();
         let threshold = min_separation_m * min_separation_m;
+        for n in axes {
+            g += n * n.transpose() * (4.0 * threshold);
+        }
+        let e = g.symmetric_eigen();
         let (mut seen, mut unseen) = (Vec::new(), Vec::new());
         for i in 0..3 {
             let v = e.eigenvectors.column(i).into_owned();

@@ -441,8 +441,11 @@ fn bad_input_is_an_error_not_a_number() {
         Err(FusionError::NonFinite { head: 0 })
     );
     assert!(f.last_update_ns().is_none());
-    f.update(0, 0, v, c).unwrap();
-    f.update(1, MS, v, c).unwrap();
+    // Heads 0 and 1 start 300 ms in, so a measurement of time 0 is older than the state
+    // by more than MAX_LATE_NS (200 ms): refused as out of order.
+    let t0 = 300 * MS;
+    f.update(0, t0, v, c).unwrap();
+    f.update(1, t0 + MS, v, c).unwrap();
     let before = f.clone();
     let bad = [
         Matrix3::identity() * f64::NAN,
@@ -453,27 +456,30 @@ fn bad_input_is_an_error_not_a_number() {
     ];
     for b in bad {
         assert_eq!(
-            f.update(0, 2 * MS, v, b),
+            f.update(0, t0 + 2 * MS, v, b),
             Err(FusionError::NotPositiveDefinite { head: 0 }),
             "{b}"
         );
     }
     assert_eq!(
-        f.update(0, 2 * MS, Vector3::new(0.0, f64::INFINITY, 0.0), c),
+        f.update(0, t0 + 2 * MS, Vector3::new(0.0, f64::INFINITY, 0.0), c),
         Err(FusionError::NonFinite { head: 0 })
     );
-    assert_eq!(f.update(5, 2 * MS, v, c), Err(FusionError::UnknownHead(5)));
+    assert_eq!(
+        f.update(5, t0 + 2 * MS, v, c),
+        Err(FusionError::UnknownHead(5))
+    );
     assert!(matches!(
-        f.update(0, MS / 2, v, c),
+        f.update(0, 0, v, c),
         Err(FusionError::OutOfOrder { .. })
     ));
-    let counters = f.head_report(0, 2 * MS).unwrap().counters;
+    let counters = f.head_report(0, t0 + 2 * MS).unwrap().counters;
     assert_eq!((counters.invalid, counters.out_of_order), (7, 1));
     // The state did not move.
     assert_eq!(f.state, before.state);
     // A NaN point gives invalid outputs, not a panic.
     let p = f
-        .velocity_at(2 * MS, &Vector3::new(f64::NAN, 0.0, 0.0))
+        .velocity_at(t0 + 2 * MS, &Vector3::new(f64::NAN, 0.0, 0.0))
         .unwrap();
     assert_eq!(p.valid, [false; 3]);
 
@@ -538,4 +544,31 @@ fn one_head_determines_only_its_own_point() {
     assert!(!rates.yaw.valid && !rates.roll.valid && !rates.pitch.valid);
     // Stale after stale_ms: nothing valid.
     assert_eq!(f.velocity_at(200 * MS, &r).unwrap().valid, [false; 3]);
+}
+
+/// A measurement a little older than the state (another head's younger one came first) is
+/// carried forward by the model, not refused: on a constant 2 m/s² ramp the result equals
+/// folding it in at its own time to within 1 mm/s.
+#[test]
+fn a_late_measurement_is_carried_forward_not_refused() {
+    let arms = two_heads();
+    let c = Matrix3::identity() * 1e-4;
+    let v_at = |t: u64| Vector3::new(20.0 + 2.0 * t as f64 * 1e-9, 0.0, 0.0);
+    let mut in_order = RigidBodyFilter::new(&arms, FusionSettings::default()).unwrap();
+    let mut late = in_order.clone();
+    for k in 0..500u64 {
+        let (t0, t1) = (k * 2 * MS, k * 2 * MS + MS);
+        in_order.update(0, t0, v_at(t0), c).unwrap();
+        in_order.update(1, t1, v_at(t1), c).unwrap();
+        // Head 1's record first, head 0's (1 ms older) after it.
+        late.update(1, t1, v_at(t1), c).unwrap();
+        late.update(0, t0, v_at(t0), c).unwrap();
+    }
+    let t = 1000 * MS;
+    let (a, b) = (
+        in_order.velocity_at(t, &Vector3::zeros()).unwrap(),
+        late.velocity_at(t, &Vector3::zeros()).unwrap(),
+    );
+    assert!((a.v - b.v).norm() < 1e-3, "{} vs {}", a.v, b.v);
+    assert_eq!(late.head_report(0, t).unwrap().counters.out_of_order, 0);
 }

@@ -19,7 +19,9 @@
 //! - `TLDV_RefPoint`: `v + ω × r_P` at each reference point (valid only when the heads that
 //!   count determine it);
 //! - `TLDV_YawRate`: the fused yaw rate with its σ (`YawRateState` 0 valid, 2 no head pair
-//!   determines it now);
+//!   determines it now). With `[vehicle]` giving a yaw rate, each of its samples is one
+//!   more measurement (σ `fusion.vehicle_yaw_sigma_dps`), gated like a head's; while it is
+//!   fresh the yaw rate is determined even by one head;
 //! - `TLDV_HeadVelocity`: each head's own velocity at its point, vehicle axes (its cycle
 //!   filter, rotated), and page 7 of `TLDV_Quality`: each head's state;
 //! - `State`: ok with every head ok (and head 0's own state ok), degraded while at least
@@ -56,6 +58,10 @@ pub(crate) struct FusedStage {
     slip_off_mps: f64,
     slip_enabled: bool,
     rejected_log: crate::logging::LogLimiter,
+    /// σ (rad/s) of the vehicle's yaw rate as a measurement; `None`: not fused.
+    vehicle_yaw_sigma: Option<f64>,
+    /// Time (ns, core clock) of the last vehicle yaw-rate sample folded in.
+    last_yaw_ns: Option<u64>,
 }
 
 impl FusedStage {
@@ -79,6 +85,42 @@ impl FusedStage {
             slip_off_mps: gating.slip_off_speed_mps,
             slip_enabled: false,
             rejected_log: crate::logging::LogLimiter::new(5, Duration::from_secs(10)),
+            vehicle_yaw_sigma: None,
+            last_yaw_ns: None,
+        }
+    }
+
+    /// Fuse the vehicle's yaw rate (`[vehicle]`) with σ `sigma_radps` (`None`: do not).
+    pub(crate) fn with_vehicle_yaw_sigma(mut self, sigma_radps: Option<f64>) -> Self {
+        self.vehicle_yaw_sigma = sigma_radps;
+        self
+    }
+
+    /// The vehicle stage's yaw rate at `now` (`dps`, valid; `age_ms` of its newest sample):
+    /// each new sample is folded in once, at its own time.
+    fn fuse_vehicle_yaw(&mut self, now: Instant, dps: Option<f64>, age_ms: Option<f64>) {
+        let (Some(sigma), Some(dps), Some(age)) = (self.vehicle_yaw_sigma, dps, age_ms) else {
+            return;
+        };
+        let t = self.t_ns(now).saturating_sub((age.max(0.0) * 1e6) as u64);
+        if self.last_yaw_ns.is_some_and(|l| t <= l) {
+            return;
+        }
+        self.last_yaw_ns = Some(t);
+        match self
+            .filter
+            .update_yaw_rate(t, dps.to_radians(), sigma * sigma)
+        {
+            Ok(Some(crate::fusion::Verdict::Rejected { distance })) => {
+                if let Some(left_out) = self.rejected_log.allow(now) {
+                    tracing::warn!(
+                        "vehicle yaw rate {dps:.2} °/s rejected by the rigid-body check \
+                         ({distance:.1} σ from the heads'; {left_out} not logged)"
+                    );
+                }
+            }
+            Ok(_) => {}
+            Err(e) => tracing::debug!("vehicle yaw rate not fused: {e}"),
         }
     }
 
@@ -175,6 +217,8 @@ impl FusedStage {
     /// Overwrite the body-level signals of `s` from the fused state at `now`; `head0` is
     /// the core's tracker (head 0's own signals).
     pub(crate) fn apply(&mut self, now: Instant, head0: &Tracker, s: &mut GatewaySignals) {
+        // The vehicle stage has just put its yaw rate in `s`: fold it in before reading.
+        self.fuse_vehicle_yaw(now, s.yaw_rate.dps, s.yaw_rate.age_ms);
         let t = self.t_ns(now);
         let out = self.filter.velocity_at(t, &self.output_point);
         let get =
