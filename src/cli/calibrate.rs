@@ -149,17 +149,22 @@ pub fn run(args: Args) -> Result<()> {
         }
     );
     outln!("# paste into [mounting] ({ROLL_NOTE}):");
+    print_angles(&c);
+    outln!(
+        "roll_deg = {}      # from the config, not estimated",
+        c.roll_deg
+    );
+    Ok(())
+}
+
+/// The `yaw_deg` and `pitch_deg` lines to paste into a mounting table.
+fn print_angles(c: &crate::vehicle::Calibration) {
     outln!("yaw_deg = {:.3}     # σ {:.3}°", c.yaw_deg, c.sigma_yaw_deg);
     outln!(
         "pitch_deg = {:.3}   # σ {:.3}°",
         c.pitch_deg,
         c.sigma_pitch_deg
     );
-    outln!(
-        "roll_deg = {}      # from the config, not estimated",
-        c.roll_deg
-    );
-    Ok(())
 }
 
 /// `tldv calibrate` of a `[[heads]]` config: each head's yaw and pitch from the one drive,
@@ -218,12 +223,7 @@ fn run_heads(config: &crate::app::config::Config, args: &Args) -> Result<()> {
                     "NO yaw rate configured: steady windows taken as straight"
                 }
             );
-            outln!("yaw_deg = {:.3}     # σ {:.3}°", c.yaw_deg, c.sigma_yaw_deg);
-            outln!(
-                "pitch_deg = {:.3}   # σ {:.3}°",
-                c.pitch_deg,
-                c.sigma_pitch_deg
-            );
+            print_angles(&c);
             outln!(
                 "# agreement with the other heads (calibrated): {} accepted, {} rejected, \
                  flagged {} times: {}",
