@@ -149,7 +149,7 @@ pub fn run(args: Args) -> Result<()> {
         }
     );
     outln!("# paste into [mounting] ({ROLL_NOTE}):");
-    print_angles(&c);
+    print_angles(&c)?;
     outln!(
         "roll_deg = {}      # from the config, not estimated",
         c.roll_deg
@@ -158,13 +158,14 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 /// The `yaw_deg` and `pitch_deg` lines to paste into a mounting table.
-fn print_angles(c: &crate::vehicle::Calibration) {
+fn print_angles(c: &crate::vehicle::Calibration) -> Result<()> {
     outln!("yaw_deg = {:.3}     # σ {:.3}°", c.yaw_deg, c.sigma_yaw_deg);
     outln!(
         "pitch_deg = {:.3}   # σ {:.3}°",
         c.pitch_deg,
         c.sigma_pitch_deg
     );
+    Ok(())
 }
 
 /// `tldv calibrate` of a `[[heads]]` config: each head's yaw and pitch from the one drive,
@@ -223,7 +224,7 @@ fn run_heads(config: &crate::app::config::Config, args: &Args) -> Result<()> {
                     "NO yaw rate configured: steady windows taken as straight"
                 }
             );
-            print_angles(&c);
+            print_angles(&c)?;
             outln!(
                 "# agreement with the other heads (calibrated): {} accepted, {} rejected, \
                  flagged {} times: {}",
