@@ -14,6 +14,8 @@
 //! target = "log:-"                 # or a CAN interface name such as can0, or log:PATH
 //! ```
 
+pub mod heads;
+
 use crate::ambiguity::{AmbiguityConfig, AmbiguityError};
 use crate::dsp::{EstimatorConfig, Sign};
 use crate::gateway::tracker::GatingConfig;
@@ -315,17 +317,17 @@ pub struct Config {
     pub control: Option<ControlConfig>,
     /// `[[heads]]`: several heads on one rigid body (absent: the one head of `[input]`).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub heads: Vec<super::heads::HeadConfig>,
+    pub heads: Vec<heads::HeadConfig>,
     /// `[fusion]`: the rigid-body filter of `[[heads]]`.
     #[serde(default, skip_serializing_if = "is_default_fusion")]
-    pub fusion: super::heads::FusionConfig,
+    pub fusion: heads::FusionConfig,
     /// Where this config came from (not a key).
     #[serde(skip)]
     pub origin: String,
 }
 
-fn is_default_fusion(f: &super::heads::FusionConfig) -> bool {
-    *f == super::heads::FusionConfig::default()
+fn is_default_fusion(f: &heads::FusionConfig) -> bool {
+    *f == heads::FusionConfig::default()
 }
 
 /// A validated input source. In a config file it is the string [`InputSource::parse`]

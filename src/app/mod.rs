@@ -9,7 +9,7 @@
 
 pub mod assemble;
 pub mod config;
+pub use config::heads;
 pub mod design;
-pub mod heads;
 pub mod ip_range;
 pub mod merge;

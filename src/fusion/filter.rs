@@ -70,7 +70,7 @@ pub struct RigidBodyFilter {
     pub(crate) heads: Vec<HeadTrack>,
     pub(crate) state: Option<State>,
     /// The vehicle's yaw-rate sensor, when one is fused ([`RigidBodyFilter::with_yaw_sensor`]).
-    pub(crate) yaw_sensor: Option<super::yaw_sensor::YawSensor>,
+    pub(crate) yaw_sensor: Option<super::heads::YawSensor>,
 }
 
 impl RigidBodyFilter {

@@ -1,5 +1,6 @@
 //! Per-head bookkeeping for the bus: whether a head's measurements are being accepted
-//! ([`HeadStatus`]) and its counters ([`HeadCounters`]).
+//! ([`HeadStatus`]) and its counters ([`HeadCounters`]); the same record for the vehicle's
+//! yaw-rate sensor ([`YawSensor`]).
 
 /// The state of one head at an instant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -110,4 +111,10 @@ mod tests {
         assert_eq!(h.counters.accepted, 2);
         assert_eq!(h.counters.flagged, 1);
     }
+}
+
+/// The vehicle's yaw-rate sensor's record in the filter (see [`super::yaw_sensor`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct YawSensor {
+    pub(crate) track: HeadTrack,
 }

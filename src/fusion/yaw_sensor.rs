@@ -9,15 +9,9 @@
 //! rejected and counted, not averaged in.
 
 use super::filter::{RigidBodyFilter, State, Verdict, MAX_LATE_NS};
-use super::heads::HeadTrack;
+use super::heads::YawSensor;
 use super::FusionError;
 use nalgebra::{DMatrix, DVector, Vector3};
-
-/// The sensor's record in the filter.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct YawSensor {
-    pub(crate) track: HeadTrack,
-}
 
 impl RigidBodyFilter {
     /// A filter for heads at `arms` that also fuses a yaw-rate sensor: the yaw direction is

@@ -33,7 +33,7 @@
 //! pipeline and tracker as for one head, and then fuses their velocities
 //! ([`crate::gateway::fused`]).
 
-use super::config::{Config, ConfigError, InputSource};
+use super::{Config, ConfigError, InputSource};
 use crate::dsp::EstimatorConfig;
 use crate::fusion::{FusionSettings, MAX_HEADS};
 use crate::physics::geometry::GeometryConfig;
