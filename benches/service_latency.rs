@@ -62,7 +62,8 @@ fn measure(kind: &str, recs: &[Vec<u8>], n: usize) -> Latencies {
          [output.messages.TLDV_Velocity]\nsend = \"on_measurement\"\nmin_interval_ms = 0\n\
          [output.messages.TLDV_Angles]\nenabled = false\n[output.messages.TLDV_Quality]\nenabled = false\n\
          [output.messages.TLDV_Doppler]\nenabled = false\n[output.messages.TLDV_Distance]\nenabled = false\n\
-         [output.messages.TLDV_Info]\nenabled = false\n"
+         [output.messages.TLDV_Info]\nenabled = false\n[output.messages.TLDV_Time]\nenabled = false\n\
+         [output.messages.TLDV_Path]\nenabled = false\n"
     );
     let config = Config::from_toml(&text, "bench").expect("config");
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -95,6 +96,9 @@ fn measure(kind: &str, recs: &[Vec<u8>], n: usize) -> Latencies {
     let warmup = WARMUP;
     for i in 0..n + warmup {
         let rec = &recs[i % recs.len()];
+        // Only this record's frame may be timed: anything queued before it (a cyclic
+        // message the config left on) would read as a 0 µs latency.
+        while rx.try_recv().is_ok() {}
         let t0 = Instant::now();
         sock.send(rec).expect("send");
         let t_sent = Instant::now();
