@@ -11,12 +11,16 @@ pub type SourceError = Arc<dyn std::error::Error + Send + Sync>;
 pub type Pull<'a> = Box<dyn FnMut(&mut Vec<u8>) -> Option<Result<(), SourceError>> + 'a>;
 
 /// K-way merge of the heads' records by the head time in each record's header (the heads
-/// are taken to share one clock). One record per head is held; buffers are swapped, not
-/// copied. A record whose header cannot be read sorts first: the pipeline then counts it as
+/// are taken to share one clock). One record per head is held, in a buffer per head that is
+/// swapped with the caller's: no copy, and no allocation once the buffers have grown. A
+/// record whose header cannot be read sorts first: the pipeline then counts it as
 /// malformed.
 pub struct TimeMerge<'a> {
     pulls: Vec<Pull<'a>>,
-    pending: Vec<Option<(u64, Vec<u8>)>>,
+    /// Per head: its next record's bytes (valid while `times[i]` is `Some`).
+    bufs: Vec<Vec<u8>>,
+    /// Per head: the head time of the record held, if one is.
+    times: Vec<Option<u64>>,
     ended: Vec<bool>,
 }
 
@@ -26,7 +30,8 @@ impl<'a> TimeMerge<'a> {
         let n = pulls.len();
         TimeMerge {
             pulls,
-            pending: vec![None; n],
+            bufs: vec![Vec::new(); n],
+            times: vec![None; n],
             ended: vec![false; n],
         }
     }
@@ -35,29 +40,28 @@ impl<'a> TimeMerge<'a> {
     /// source could not read; `None` when every source has ended.
     pub fn next_into(&mut self, buf: &mut Vec<u8>) -> Option<Result<usize, SourceError>> {
         for i in 0..self.pulls.len() {
-            if self.pending[i].is_some() || self.ended[i] {
+            if self.times[i].is_some() || self.ended[i] {
                 continue;
             }
-            let mut b = Vec::new();
-            match (self.pulls[i])(&mut b) {
+            match (self.pulls[i])(&mut self.bufs[i]) {
                 Some(Ok(())) => {
-                    let t = crate::head::protocol::decode(&b)
+                    let t = crate::head::protocol::decode(&self.bufs[i])
                         .map(|r| r.header.timestamp_ns)
                         .unwrap_or(0);
-                    self.pending[i] = Some((t, b));
+                    self.times[i] = Some(t);
                 }
                 Some(Err(e)) => return Some(Err(e)),
                 None => self.ended[i] = true,
             }
         }
         let (i, _) = self
-            .pending
+            .times
             .iter()
             .enumerate()
-            .filter_map(|(i, p)| p.as_ref().map(|(t, _)| (i, *t)))
+            .filter_map(|(i, t)| t.map(|t| (i, t)))
             .min_by_key(|(_, t)| *t)?;
-        let (_, b) = self.pending[i].take()?;
-        *buf = b;
+        self.times[i] = None;
+        std::mem::swap(buf, &mut self.bufs[i]);
         Some(Ok(i))
     }
 }
