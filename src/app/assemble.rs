@@ -698,8 +698,7 @@ pub(crate) fn run_offline_heads_reports<E: std::error::Error + 'static>(
     let mut pipelines = head_pipelines(config)?;
     let base = Instant::now();
     let core = build_core(config, encoder, output, base, SystemTime::now())?;
-    let (_, core) = core::run_offline_heads_core(&mut pipelines, core, base, next)?;
-    let end = core.end.unwrap_or(base);
+    let (_, core, end) = core::run_offline_heads_core(&mut pipelines, core, base, next)?;
     Ok(core
         .fused()
         .map(|f| {

@@ -83,8 +83,6 @@ pub struct Core {
     sending_ticks: u64,
     /// Several heads on one body (`[[heads]]`).
     fused: Option<super::fused::FusedStage>,
-    /// Offline: the time of the last record (when the run ended).
-    pub(crate) end: Option<Instant>,
 }
 
 /// What the core needs to run calibrations on command.
@@ -142,7 +140,6 @@ impl Core {
             commands: None,
             sending_ticks: 0,
             fused: None,
-            end: None,
         }
     }
 
@@ -290,22 +287,30 @@ impl Core {
     /// A measurement arrived at `now`: its head time is checked and made continuous first
     /// (`Tracker::rebase`); one whose time cannot be known yet is left out.
     pub fn on_measurement(&mut self, m: &Measurement, now: Instant) {
-        if m.head > 0 {
-            let Some(f) = self.fused.as_mut() else {
-                return;
-            };
-            if let Err(e) = f.on_measurement(m, now) {
-                self.on_malformed(&MeasurementRejected(e), now);
-            }
-            return;
-        }
-        if let Some(m) = self.tracker.rebase(m, now) {
+        if let Some(m) = self.rebase(m, now) {
             self.on_rebased(&m, now);
         }
     }
 
-    /// A measurement whose head time [`Tracker::rebase`] has made continuous.
+    /// `m` with its head time made continuous by its head's tracker ([`Tracker::rebase`]:
+    /// head 0's is this core's, the others' are in the `[[heads]]` stage).
+    fn rebase(&mut self, m: &Measurement, now: Instant) -> Option<Measurement> {
+        if m.head == 0 {
+            self.tracker.rebase(m, now)
+        } else {
+            self.fused.as_mut()?.rebase(m, now)
+        }
+    }
+
+    /// A measurement whose head time [`Core::rebase`] has made continuous.
     fn on_rebased(&mut self, m: &Measurement, now: Instant) {
+        if m.head > 0 {
+            let result = self.fused.as_mut().map_or(Ok(()), |f| f.on_rebased(m, now));
+            if let Err(e) = result {
+                self.on_malformed(&MeasurementRejected(e), now);
+            }
+            return;
+        }
         if let Some(v) = self.vehicle.as_mut() {
             v.on_measurement(m.head_time_ns, now);
             // The coarse speed at the measurement's head time (stale or invalid: none).
@@ -534,17 +539,17 @@ pub fn run_offline_heads<E: std::error::Error + 'static>(
     base: Instant,
     next: impl FnMut(&mut Vec<u8>) -> Option<Result<usize, E>>,
 ) -> Result<RunSummary, BusError> {
-    run_offline_heads_core(pipelines, core, base, next).map(|(s, _)| s)
+    run_offline_heads_core(pipelines, core, base, next).map(|(s, _, _)| s)
 }
 
-/// [`run_offline_heads`], giving back the core too (its heads' reports, for the agreement
-/// check of `tldv calibrate`).
+/// [`run_offline_heads`], giving back the core too and the time the drive ended (its heads'
+/// reports then, for the agreement check of `tldv calibrate`).
 pub(crate) fn run_offline_heads_core<E: std::error::Error + 'static>(
     pipelines: &mut [Pipeline],
     mut core: Core,
     base: Instant,
     mut next: impl FnMut(&mut Vec<u8>) -> Option<Result<usize, E>>,
-) -> Result<(RunSummary, Core), BusError> {
+) -> Result<(RunSummary, Core, Instant), BusError> {
     let mut first: Option<u64> = None;
     let mut t = base;
     let mut buf = Vec::new();
@@ -563,15 +568,10 @@ pub(crate) fn run_offline_heads_core<E: std::error::Error + 'static>(
             Ok(m) => {
                 // Head time through the head-clock fault check first: the schedule below
                 // runs on it (a clock that jumped a minute ahead gave 10 s of gap fill and
-                // then no frame for the rest of the recording). The other heads' clocks are
-                // checked by their own trackers, in the core.
-                let m = if head == 0 {
-                    let Some(m) = core.tracker.rebase(&m, t) else {
-                        continue;
-                    };
-                    m
-                } else {
-                    m
+                // then no frame for the rest of the recording), each head's by its own
+                // tracker.
+                let Some(m) = core.rebase(&m, t) else {
+                    continue;
                 };
                 let t0 = *first.get_or_insert(m.head_time_ns);
                 let prev = t;
@@ -584,20 +584,14 @@ pub(crate) fn run_offline_heads_core<E: std::error::Error + 'static>(
                 while let Some(d) = core.next_deadline().filter(|d| *d < fill_until) {
                     core.tick(d)?;
                 }
-                if head == 0 {
-                    core.on_rebased(&m, t);
-                } else {
-                    core.on_measurement(&m, t);
-                }
+                core.on_rebased(&m, t);
                 core.tick(t)?;
             }
             Err(e) => core.on_malformed(&e, t),
         }
     }
     core.output.flush(t)?;
-    // The heads' reports are read at the end of the drive.
-    core.end = Some(t);
-    Ok((core.summary(), core))
+    Ok((core.summary(), core, t))
 }
 
 #[cfg(test)]

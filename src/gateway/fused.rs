@@ -156,25 +156,33 @@ impl FusedStage {
         now.saturating_duration_since(self.start).as_nanos() as u64
     }
 
-    /// A measurement of head `m.head` ≥ 1 arrived at `now`: through its own tracker, then
-    /// into the filter. `Err` for a measurement its solver refused (counted as malformed).
-    pub(crate) fn on_measurement(
+    /// Head `m.head` ≥ 1's measurement with its head time made continuous by that head's
+    /// own tracker (`Tracker::rebase`); `None` while its time cannot be known, or for a head
+    /// this stage does not have.
+    pub(crate) fn rebase(&mut self, m: &Measurement, now: Instant) -> Option<Measurement> {
+        self.lane_tracker(m.head)?.rebase(m, now)
+    }
+
+    /// A measurement of head `m.head` ≥ 1, rebased ([`FusedStage::rebase`]), arrived at
+    /// `now`: through its own tracker, then into the filter. `Err` for a measurement its
+    /// solver refused (counted as malformed).
+    pub(crate) fn on_rebased(
         &mut self,
         m: &Measurement,
         now: Instant,
     ) -> Result<(), crate::physics::solve::SolveError> {
-        let head = usize::from(m.head);
-        let Some(tracker) = self.lanes.get_mut(head).and_then(|l| l.tracker.as_mut()) else {
+        let Some(tracker) = self.lane_tracker(m.head) else {
             return Ok(());
         };
-        let Some(m) = tracker.rebase(m, now) else {
-            return Ok(());
-        };
-        tracker.update(&m, now)?;
+        tracker.update(m, now)?;
         let input = tracker.fusion_input();
         let at = tracker.measured_at(m.head_time_ns, now);
-        self.fuse(head, input, at, now);
+        self.fuse(usize::from(m.head), input, at, now);
         Ok(())
+    }
+
+    fn lane_tracker(&mut self, head: u8) -> Option<&mut Tracker> {
+        self.lanes.get_mut(usize::from(head))?.tracker.as_mut()
     }
 
     /// Fold head `head`'s newest velocity (head axes, with covariance), taken at `at` on

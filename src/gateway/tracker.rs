@@ -376,7 +376,12 @@ impl Tracker {
         }
         let mut v = nalgebra::Vector3::zeros();
         let mut cov = sol.covariance.unwrap_or_else(nalgebra::Matrix3::zeros);
-        let unmeasured = UNMEASURED_SIGMA_MPS * UNMEASURED_SIGMA_MPS;
+        // Axis j uncorrelated with the others, at variance `var`.
+        let alone = |cov: &mut nalgebra::Matrix3<f64>, j: usize, var: f64| {
+            cov.row_mut(j).fill(0.0);
+            cov.column_mut(j).fill(0.0);
+            cov[(j, j)] = var;
+        };
         for j in 0..3 {
             // A component that leans on vz = 0 (a beam out) is not measured: a mounting
             // pitch of 0.2° at 20 m/s is 7 cm/s of head-axis vz, and a two-head yaw rate
@@ -385,28 +390,15 @@ impl Tracker {
             match sol.component(j).filter(|_| exact) {
                 Some(x) => {
                     v[j] = x;
-                    let own = sol.sigma(j).map(|s| s * s);
-                    let m = AxisMeasurement {
-                        value: x,
-                        variance: own,
-                    };
-                    let have = cov[(j, j)];
-                    if have <= 0.0 {
-                        let var = self.filter.effective_variance(j, &m).max(1e-12);
-                        for i in 0..3 {
-                            cov[(i, j)] = 0.0;
-                            cov[(j, i)] = 0.0;
-                        }
-                        cov[(j, j)] = var;
+                    if cov[(j, j)] <= 0.0 {
+                        let m = AxisMeasurement {
+                            value: x,
+                            variance: None,
+                        };
+                        alone(&mut cov, j, self.filter.effective_variance(j, &m).max(1e-12));
                     }
                 }
-                None => {
-                    for i in 0..3 {
-                        cov[(i, j)] = 0.0;
-                        cov[(j, i)] = 0.0;
-                    }
-                    cov[(j, j)] = unmeasured;
-                }
+                None => alone(&mut cov, j, UNMEASURED_SIGMA_MPS * UNMEASURED_SIGMA_MPS),
             }
         }
         Some((v, cov))

@@ -693,35 +693,44 @@ fn run_fast_heads(config: &Config) -> Result<RunSummary, ServiceError> {
 pub(crate) fn head_pulls(
     config: &Config,
 ) -> Result<Vec<crate::app::merge::Pull<'static>>, ServiceError> {
-    use crate::app::merge::{Pull, SourceError};
-    let mut pulls: Vec<Pull> = Vec::new();
+    let mut pulls = Vec::new();
     for (name, c) in config.head_configs() {
-        match c.input.source {
-            InputSource::File(path) => {
-                let mut entries = RecordingEntries::new(input::open_recording(&path)?, &path);
-                pulls.push(Box::new(move |buf| {
-                    entries
-                        .next_into(buf)
-                        .map(|r| r.map_err(|e| e as SourceError))
-                }));
-            }
-            InputSource::Sim(scenario) => {
-                let (mut sim, _) = input::open_simulator(&scenario, config.input.sim_duration_s)?;
-                pulls.push(Box::new(move |buf| match sim.next_record(buf) {
-                    Ok(Some(_)) => Some(Ok(())),
-                    Ok(None) => None,
-                    Err(e) => Some(Err(
-                        Arc::new(input::MalformedInput::Simulator(e)) as SourceError
-                    )),
-                }));
-            }
-            other => {
-                tracing::error!("head {name}: {other} cannot be read at the fast pace");
-                return Err(InputError::FastPace.into());
-            }
-        }
+        let Some(pull) = record_pull(&c.input.source, config)? else {
+            tracing::error!("head {name}: {} cannot be read at the fast pace", c.input.source);
+            return Err(InputError::FastPace.into());
+        };
+        pulls.push(pull);
     }
     Ok(pulls)
+}
+
+/// A `file:` recording or a `sim:` scenario as a pull source of records (a corrupt entry
+/// is counted and ends the recording, as the live `file:` input does); `None` for any other
+/// input.
+fn record_pull(
+    source: &InputSource,
+    config: &Config,
+) -> Result<Option<crate::app::merge::Pull<'static>>, ServiceError> {
+    use crate::app::merge::SourceError;
+    Ok(match source {
+        InputSource::File(path) => {
+            let mut entries = RecordingEntries::new(input::open_recording(path)?, path);
+            Some(Box::new(move |buf| {
+                entries
+                    .next_into(buf)
+                    .map(|r| r.map_err(|e| e as SourceError))
+            }))
+        }
+        InputSource::Sim(scenario) => {
+            let (mut sim, _) = input::open_simulator(scenario, config.input.sim_duration_s)?;
+            Some(Box::new(move |buf| match sim.next_record(buf) {
+                Ok(Some(_)) => Some(Ok(())),
+                Ok(None) => None,
+                Err(e) => Some(Err(Arc::new(input::MalformedInput::Simulator(e)) as SourceError)),
+            }))
+        }
+        _ => None,
+    })
 }
 
 /// `file:` and `sim:` inputs at `pace = "fast"`: as fast as possible on the head's clock.
@@ -746,28 +755,10 @@ fn run_fast(config: &Config, source: &InputSource) -> Result<RunSummary, Service
             output,
         )?);
     }
+    if let Some(mut pull) = record_pull(source, config)? {
+        return Ok(run_offline_from(config, |buf| pull(buf), output)?);
+    }
     match source {
-        InputSource::File(path) => {
-            // Counted and ended at a corrupt entry, as the live `file:` input does.
-            let mut entries = RecordingEntries::new(input::open_recording(path)?, path);
-            Ok(run_offline_from(
-                config,
-                |buf| entries.next_into(buf),
-                output,
-            )?)
-        }
-        InputSource::Sim(name) => {
-            let (mut sim, _) = input::open_simulator(name, config.input.sim_duration_s)?;
-            Ok(run_offline_from(
-                config,
-                |buf| match sim.next_record(buf) {
-                    Ok(Some(_)) => Some(Ok(())),
-                    Ok(None) => None,
-                    Err(e) => Some(Err(input::MalformedInput::Simulator(e))),
-                },
-                output,
-            )?)
-        }
         InputSource::Stdin => {
             // A pipe from a recorded or simulated head (`tldv simulate --framed - | tldv run
             // --input stdin --pace fast`): on the head's clock, like a recording. At the
