@@ -395,7 +395,11 @@ impl Tracker {
                             value: x,
                             variance: None,
                         };
-                        alone(&mut cov, j, self.filter.effective_variance(j, &m).max(1e-12));
+                        alone(
+                            &mut cov,
+                            j,
+                            self.filter.effective_variance(j, &m).max(1e-12),
+                        );
                     }
                 }
                 None => alone(&mut cov, j, UNMEASURED_SIGMA_MPS * UNMEASURED_SIGMA_MPS),

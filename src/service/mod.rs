@@ -696,7 +696,10 @@ pub(crate) fn head_pulls(
     let mut pulls = Vec::new();
     for (name, c) in config.head_configs() {
         let Some(pull) = record_pull(&c.input.source, config)? else {
-            tracing::error!("head {name}: {} cannot be read at the fast pace", c.input.source);
+            tracing::error!(
+                "head {name}: {} cannot be read at the fast pace",
+                c.input.source
+            );
             return Err(InputError::FastPace.into());
         };
         pulls.push(pull);
@@ -726,7 +729,9 @@ fn record_pull(
             Some(Box::new(move |buf| match sim.next_record(buf) {
                 Ok(Some(_)) => Some(Ok(())),
                 Ok(None) => None,
-                Err(e) => Some(Err(Arc::new(input::MalformedInput::Simulator(e)) as SourceError)),
+                Err(e) => Some(Err(
+                    Arc::new(input::MalformedInput::Simulator(e)) as SourceError
+                )),
             }))
         }
         _ => None,

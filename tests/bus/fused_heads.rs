@@ -171,10 +171,15 @@ fn one_drive(seed: u64) {
     let settled = |t: f64| t > 0.5 && !(t > cut_from && t < cut.1 + 0.1);
 
     let mut yaw_sq = Vec::new();
+    let mut sigma_sq = Vec::new();
     let mut back_at = None;
+    let mut gone_at = None;
     for (t, f) in frames.iter().filter(|(_, f)| f.id() == yaw_id) {
         let truth = profile.at(*t).yaw_rate_dps;
         let valid = flag(&db, f, "YawRateValid");
+        if *t >= cut_from && !valid && gone_at.is_none() {
+            gone_at = Some(*t);
+        }
         if in_cut(*t) {
             assert!(
                 !valid,
@@ -195,16 +200,28 @@ fn one_drive(seed: u64) {
         );
         if settled(*t) {
             yaw_sq.push((y - truth).powi(2));
+            sigma_sq.push(s * s);
         }
     }
     let back = back_at.expect("the yaw rate comes back after the cut");
+    if let Some(gone) = gone_at {
+        println!(
+            "yaw rate invalid {:.0} ms after the cut, valid {:.0} ms after its end",
+            (gone - cut_from) * 1e3,
+            (back - cut.1) * 1e3
+        );
+    }
     assert!(
         back - cut.1 <= 0.1,
         "seed {seed}: yaw rate back at {back:.3} s"
     );
     let rms = |v: &[f64]| (v.iter().sum::<f64>() / v.len().max(1) as f64).sqrt();
     let yaw_rms = rms(&yaw_sq);
-    println!("yaw rate RMS {yaw_rms:.3} °/s over {} frames", yaw_sq.len());
+    println!(
+        "yaw rate RMS {yaw_rms:.3} °/s over {} frames, RMS(error)/RMS(σ) {:.2}",
+        yaw_sq.len(),
+        yaw_rms / rms(&sigma_sq)
+    );
     assert!(
         yaw_sq.len() > 400,
         "seed {seed}: {} valid yaw frames",
@@ -371,6 +388,10 @@ fn a_vehicle_yaw_rate_carries_the_yaw_rate_through_a_cut_head() {
         sq.push((y - truth).powi(2));
     }
     let rms = (sq.iter().sum::<f64>() / sq.len() as f64).sqrt();
+    println!(
+        "with the vehicle yaw rate: yaw rate RMS {rms:.3} °/s over {} frames",
+        sq.len()
+    );
     assert!(
         sq.len() > 600 && rms <= 0.2,
         "yaw rate RMS {rms:.3} over {}",
