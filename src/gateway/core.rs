@@ -388,6 +388,8 @@ impl Core {
         self.tracker.counters.frames_dropped =
             u32::try_from(self.output.stats.dropped).unwrap_or(u32::MAX);
         self.tracker.signals(now, &mut self.signals);
+        // Head 0's own velocity, before the vehicle stage turns it into vehicle axes.
+        let head0 = self.signals.velocity;
         if let Some(f) = &self.fused {
             self.signals.quality.sequence_gaps = self
                 .signals
@@ -408,7 +410,7 @@ impl Core {
             }
         }
         if let Some(f) = self.fused.as_mut() {
-            f.apply(now, &self.tracker, &mut self.signals);
+            f.apply(now, head0, &mut self.signals);
         }
         let wall_now = self.wall_at(now);
         self.signals.time = self

@@ -223,8 +223,13 @@ impl FusedStage {
     }
 
     /// Overwrite the body-level signals of `s` from the fused state at `now`; `head0` is
-    /// the core's tracker (head 0's own signals).
-    pub(crate) fn apply(&mut self, now: Instant, head0: &Tracker, s: &mut GatewaySignals) {
+    /// head 0's own velocity (head axes), as the core's tracker gave it for this instant.
+    pub(crate) fn apply(
+        &mut self,
+        now: Instant,
+        head0: crate::signals::VelocitySignals,
+        s: &mut GatewaySignals,
+    ) {
         // The vehicle stage has just put its yaw rate in `s`: fold it in before reading.
         self.fuse_vehicle_yaw(now, s.yaw_rate.dps, s.yaw_rate.age_ms);
         let t = self.t_ns(now);
@@ -296,10 +301,15 @@ impl FusedStage {
         s.heads.count = self.lanes.len().min(MAX_BUS_HEADS);
         let mut all_ok = true;
         for (i, lane) in self.lanes.iter().take(MAX_BUS_HEADS).enumerate() {
-            let tracker = lane.tracker.as_ref().unwrap_or(head0);
-            let mut own = GatewaySignals::default();
-            tracker.signals(now, &mut own);
-            let hv = [own.velocity.vx, own.velocity.vy, own.velocity.vz];
+            let own = match &lane.tracker {
+                Some(tracker) => {
+                    let mut own = GatewaySignals::default();
+                    tracker.signals(now, &mut own);
+                    own.velocity
+                }
+                None => head0,
+            };
+            let hv = [own.vx, own.vy, own.vz];
             let v = match hv {
                 [Some(x), Some(y), z] => {
                     let r = lane.mounting.rotation();
