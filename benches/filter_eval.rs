@@ -429,45 +429,95 @@ fn random_drive(rng: &mut rand_chacha::ChaCha8Rng, seed: u64) -> (String, String
     (name, text)
 }
 
+/// Header of the random-drive table ([`drive_row`]).
+const DRIVE_HEADER: &str = "| drive | mean speed | vx RMS (% of speed) | slip RMS | bound vx (%) / slip | RMS ÷ bound vx / vy / slip |\n|---|---:|---:|---:|---:|---:|\n";
+
+/// One row of the random-drive table: the gateway's Kalman output on scenario file `name`
+/// against its bound (the oracle drawn with `oracle_seed`).
+fn drive_row(what: &str, name: &str, oracle_seed: u64) -> String {
+    let kalman = config("straight", "kalman").filter;
+    let sc = load_scenario(name).expect("drive scenario");
+    let profile = sc.profile().expect("profile");
+    let (recs, truth) = records(&sc, None);
+    let o = bound::run(&sc, &truth, &kalman, CYCLE_MS, V_STEP, oracle_seed);
+    let b = stats(&oracle_seen(&o), &profile);
+    let s = stats(&gateway(name, &recs, "kalman"), &profile);
+    let pct = |x: &Stats| 100.0 * x.rms[0] / x.mean_speed.max(1e-9);
+    format!(
+        "| {what} | {:.1} m/s | {:.3} % | {:.3}° | {:.3} % / {:.3}° | {:.2} / {:.2} / {:.2} |\n",
+        s.mean_speed,
+        pct(&s),
+        s.slip_rms,
+        pct(&b),
+        b.slip_rms,
+        s.rms[0] / b.rms[0].max(1e-12),
+        s.rms[1] / b.rms[1].max(1e-12),
+        s.slip_rms / b.slip_rms.max(1e-12),
+    )
+}
+
 /// Kalman against the bound on `n` random drives ([`random_drive`]) drawn from `seed`.
 fn random_drives(n: usize, seed: u64) -> String {
     use rand::SeedableRng;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let dir = tempfile::tempdir().expect("tempdir");
-    let kalman = config("straight", "kalman").filter;
-    let mut t = format!(
-        "Random drives (seed {seed}, `TLDV_EVAL_SEED`):\n\n| drive | mean speed | vx RMS (% of speed) | slip RMS | bound vx (%) / slip | RMS ÷ bound vx / vy / slip |\n|---|---:|---:|---:|---:|---:|\n"
-    );
+    let mut t = format!("Random drives (seed {seed}, `TLDV_EVAL_SEED`):\n\n{DRIVE_HEADER}");
     for i in 0..n {
         let (what, text) = random_drive(&mut rng, seed.wrapping_add(i as u64));
         let path = dir.path().join(format!("drive{i}.toml"));
         std::fs::write(&path, &text).expect("write drive");
+        // `TLDV_EVAL_KEEP=DIR`: keep the drives, to rerun one (`tldv simulate DIR/driveN.toml`).
+        if let Ok(keep) = std::env::var("TLDV_EVAL_KEEP") {
+            let kept = std::path::Path::new(&keep).join(format!("drive{i}.toml"));
+            std::fs::create_dir_all(&keep).expect("TLDV_EVAL_KEEP directory");
+            std::fs::write(&kept, &text).expect("keep drive");
+        }
         let name = path.display().to_string();
-        let sc = load_scenario(&name).expect("random drive");
-        let profile = sc.profile().expect("profile");
-        let (recs, truth) = records(&sc, None);
-        let o = bound::run(&sc, &truth, &kalman, CYCLE_MS, V_STEP, 23 + i as u64);
-        let b = stats(&oracle_seen(&o), &profile);
-        let s = stats(&gateway(&name, &recs, "kalman"), &profile);
-        let pct = |x: &Stats| 100.0 * x.rms[0] / x.mean_speed.max(1e-9);
-        t.push_str(&format!(
-            "| {what} | {:.1} m/s | {:.3} % | {:.3}° | {:.3} % / {:.3}° | {:.2} / {:.2} / {:.2} |\n",
-            s.mean_speed,
-            pct(&s),
-            s.slip_rms,
-            pct(&b),
-            b.slip_rms,
-            s.rms[0] / b.rms[0].max(1e-12),
-            s.rms[1] / b.rms[1].max(1e-12),
-            s.slip_rms / b.slip_rms.max(1e-12),
-        ));
+        t.push_str(&drive_row(&what, &name, 23 + i as u64));
         eprintln!("random drive {i} done");
     }
     t
 }
 
+/// `TLDV_EVAL_SEED` (default: the clock) and `TLDV_EVAL_DRIVES` (default 8, 2 quick).
+fn random_drives_from_env(quick: bool) -> String {
+    let seed = std::env::var("TLDV_EVAL_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| {
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(1, |d| d.as_secs())
+        });
+    let n = std::env::var("TLDV_EVAL_DRIVES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(if quick { 2 } else { 8 });
+    random_drives(n, seed)
+}
+
 fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
+    // `cargo bench --bench filter_eval -- --drive FILE…`: only these scenario files, as
+    // rows of the random-drive table (a kept drive rerun, or your own).
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(i) = args.iter().position(|a| a == "--drive") {
+        let mut t = String::from(DRIVE_HEADER);
+        for (j, f) in args[i + 1..]
+            .iter()
+            .filter(|a| !a.starts_with("--"))
+            .enumerate()
+        {
+            t.push_str(&drive_row(f, f, 23 + j as u64));
+        }
+        println!("{t}");
+        return;
+    }
+    // `cargo bench --bench filter_eval -- --random-only`: only the random drives.
+    if std::env::args().any(|a| a == "--random-only") {
+        println!("{}", random_drives_from_env(quick));
+        return;
+    }
     let seconds = quick.then_some(1.0);
     let fc = FilterConfig::default();
     let mut table = String::from(
@@ -555,15 +605,7 @@ fn main() {
             lines.push_str(&line_row(real, gamma, trials));
         }
     }
-    let seed = std::env::var("TLDV_EVAL_SEED")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| {
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(1, |d| d.as_secs())
-        });
-    let random = random_drives(if quick { 2 } else { 8 }, seed);
+    let random = random_drives_from_env(quick);
     println!("{table}\n{bounds}\n{random}\n{resp}\n{lines}");
     if let (false, Ok(path)) = (quick, std::env::var("TLDV_BENCH_DOCS")) {
         let doc = std::fs::read_to_string(&path).unwrap_or_default();
