@@ -429,6 +429,9 @@ fn random_drive(rng: &mut rand_chacha::ChaCha8Rng, seed: u64) -> (String, String
     (name, text)
 }
 
+/// Header of the one-beam Lorentzian table ([`line_row`]).
+const LINES_HEADER: &str = "| input | line FWHM Γ (bins) | RMSE (bins) | RMS σ_hz (bins) | RMSE / RMS σ | smoothed width (bins) | invalid |\n|---|---:|---:|---:|---:|---:|---:|\n";
+
 /// Header of the random-drive table ([`drive_row`]).
 const DRIVE_HEADER: &str = "| drive | mean speed | vx RMS (% of speed) | slip RMS | bound vx (%) / slip | RMS ÷ bound vx / vy / slip |\n|---|---:|---:|---:|---:|---:|\n";
 
@@ -509,6 +512,17 @@ fn main() {
             .enumerate()
         {
             t.push_str(&drive_row(f, f, 23 + j as u64));
+        }
+        println!("{t}");
+        return;
+    }
+    // `cargo bench --bench filter_eval -- --lines`: only the one-beam Lorentzian table.
+    if args.iter().any(|a| a == "--lines") {
+        let mut t = String::from(LINES_HEADER);
+        for real in [false, true] {
+            for gamma in [0.0, 0.3, 0.6, 1.0, 1.5, 2.5, 4.0, 6.0] {
+                t.push_str(&line_row(real, gamma, 2000));
+            }
         }
         println!("{t}");
         return;
@@ -596,12 +610,10 @@ fn main() {
             ));
         }
     }
-    let mut lines = String::from(
-        "| input | line FWHM Γ (bins) | RMSE (bins) | RMS σ_hz (bins) | RMSE / RMS σ | smoothed width (bins) | invalid |\n|---|---:|---:|---:|---:|---:|---:|\n",
-    );
+    let mut lines = String::from(LINES_HEADER);
     let trials = if quick { 300 } else { 2000 };
     for real in [false, true] {
-        for gamma in [0.0, 0.3, 1.0, 2.5] {
+        for gamma in [0.0, 0.3, 0.6, 1.0, 1.5, 2.5] {
             lines.push_str(&line_row(real, gamma, trials));
         }
     }

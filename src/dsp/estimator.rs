@@ -27,6 +27,11 @@ pub const WIDE_LINE_BINS: f64 = 1.0;
 /// steps between its segments weighted for the walk ([`line::gls_offset`]).
 pub const GLS_MIN_BINS: f64 = 0.05;
 
+/// The walk-weighted offset replaces the interpolated or centroid frequency only within
+/// this many of the latter's σ of it (at least 1 bin): farther, one of them has failed (a
+/// phase step wrapped, or a wrong line).
+pub const GLS_GUARD_SIGMAS: f64 = 4.0;
+
 /// Smoothing of the line width across blocks: exponential, weight 1/`WIDTH_BLOCKS` per
 /// block (the surface and the optics change slowly; one block's width is noisy).
 const WIDTH_BLOCKS: f64 = 16.0;
@@ -667,17 +672,20 @@ impl BeamEstimator {
             let mut sums = [Complex64::new(0.0, 0.0); line::SEGMENTS];
             let sums = &mut sums[..segs];
             let mut nu_d = fine.nu_dtft;
+            // Rows per segment, when the sums come from the DTFT's rows.
+            let mut rows = Some(l / DTFT_ROW);
             if l % DTFT_ROW != 0 || !self.dtft.segment_sums(l / DTFT_ROW, sums) {
                 let stride = self.pad * self.s;
                 let x = &self.time[b * stride..(b + 1) * stride];
                 line::segment_sums(x, n, real, fine.nu, sums);
                 nu_d = fine.nu;
+                rows = None;
             }
             let (g, v) = line::width_from_sums(sums, n, noise_sample);
             if kb == 1 {
-                let mut c = [Complex64::new(0.0, 0.0); line::SEGMENTS];
+                let mut c = [Complex64::new(0.0, 0.0); line::GLS_SEGMENTS];
                 c[..segs].copy_from_slice(sums);
-                walk = Some((c, segs, nu_d));
+                walk = Some((c, segs, nu_d, rows));
             }
             g_acc += g;
             g_var += v;
@@ -721,11 +729,24 @@ impl BeamEstimator {
         // A broadened line: the walk's own weights where they promise less (and, for real
         // samples, where the image is far enough from the line to leave the segment sums
         // alone: 32 bins from DC and from fs/2).
-        if let Some((c, segs, nu_d)) = walk.filter(|_| credited > GLS_MIN_BINS) {
+        if let Some((mut c, mut segs, nu_d, rows)) = walk.filter(|_| credited > GLS_MIN_BINS) {
+            // A wide line: segments of half the length, from the same rows.
+            if let Some(r) = rows.filter(|r| credited > line::GLS_FINE_BINS && r % 2 == 0) {
+                let mut fine = [Complex64::new(0.0, 0.0); line::GLS_SEGMENTS];
+                let twice = 2 * segs;
+                if twice <= line::GLS_SEGMENTS && self.dtft.segment_sums(r / 2, &mut fine[..twice])
+                {
+                    (c, segs) = (fine, twice);
+                }
+            }
             let half_n = n as f64 / 2.0;
             let clear = !real || (nu_d.min(half_n - nu_d) >= 32.0);
             if let Some((off, v)) = line::gls_offset(&c[..segs], n, noise_sample, credited) {
-                if clear && v < var && (nu_d + off - nu).abs() < 1.0 {
+                // The two may differ by the other's own scatter (KAPPA·Γ): a bin-wide
+                // guard threw away 2.4 % of the walk's estimates at Γ = 1 bin, where the
+                // periodogram's split peak was the one off by 1.3 bins RMS.
+                let guard = (GLS_GUARD_SIGMAS * var.sqrt()).max(1.0);
+                if clear && v < var && (nu_d + off - nu).abs() < guard {
                     nu = nu_d + off;
                     var = v;
                 }

@@ -19,6 +19,16 @@ const LANES: usize = 8;
 /// sum follows the line's phase walk; 16 segments of 64 samples at N = 1024.
 pub const SEGMENTS: usize = 16;
 
+/// Most segments [`gls_offset`] takes: a line wider than [`GLS_FINE_BINS`] is cut into
+/// 32 segments of 32 samples at N = 1024 (the DTFT's rows), so that the walk within one
+/// segment stays well below a radian.
+pub const GLS_SEGMENTS: usize = 32;
+
+/// Smoothed line width (bins) above which the walk-weighted offset uses segments of half
+/// the width's length: at 64 samples and Γ = 4 bins a step between segments walks by
+/// 1.0 rad RMS and wraps often enough to cost 7 % (at 6 bins, 25 %) over the walk's bound.
+pub const GLS_FINE_BINS: f64 = 1.5;
+
 /// The frequency error variance of one block of a Lorentzian line of FWHM Γ bins, in bins²,
 /// is `KAPPA · Γ` (for Γ·T small this is the least-squares slope of a Wiener phase,
 /// 3/(5π) ≈ 0.19; the value used is the one measured with the estimator in
@@ -162,10 +172,10 @@ pub fn width_from_sums(c: &[Complex64], n: usize, noise: f64) -> (f64, f64) {
 /// difference, the least variance the walk allows, Γ/(2π) bins² per block), for noise to
 /// those of a least-squares phase slope. `None` when a segment has no usable phase, the
 /// covariance is not positive definite, or there are fewer than 3 or more than
-/// [`SEGMENTS`] segments.
+/// [`GLS_SEGMENTS`] segments.
 pub fn gls_offset(c: &[Complex64], n: usize, noise: f64, gamma_bins: f64) -> Option<(f64, f64)> {
     let segs = c.len();
-    if !(3..=SEGMENTS).contains(&segs) || !gamma_bins.is_finite() || gamma_bins < 0.0 {
+    if !(3..=GLS_SEGMENTS).contains(&segs) || !gamma_bins.is_finite() || gamma_bins < 0.0 {
         return None;
     }
     let l = n / segs;
@@ -176,7 +186,7 @@ pub fn gls_offset(c: &[Complex64], n: usize, noise: f64, gamma_bins: f64) -> Opt
     }
     let rot = (mean / mean.norm()).conj();
     let base = atan2(mean.im, mean.re);
-    let mut r = [0.0f64; SEGMENTS];
+    let mut r = [0.0f64; GLS_SEGMENTS];
     for (rs, p) in r.iter_mut().zip(c) {
         let sig = p.norm_sqr() - floor;
         if sig.is_nan() || sig <= floor {
@@ -186,7 +196,7 @@ pub fn gls_offset(c: &[Complex64], n: usize, noise: f64, gamma_bins: f64) -> Opt
     }
     let q = 2.0 * std::f64::consts::PI * gamma_bins * l as f64 / n as f64;
     let k = segs - 1;
-    let mut d = [0.0f64; SEGMENTS];
+    let mut d = [0.0f64; GLS_SEGMENTS];
     for (ds, p) in d.iter_mut().zip(c.windows(2)) {
         let z = p[1] * p[0].conj() * rot;
         *ds = base + atan2(z.im, z.re);
@@ -194,7 +204,7 @@ pub fn gls_offset(c: &[Complex64], n: usize, noise: f64, gamma_bins: f64) -> Opt
     // C y = 1 by the Thomas algorithm: diag 2q/3 + r_s + r_{s+1}, off q/6 − r_{s+1}.
     let diag = |s: usize| 2.0 * q / 3.0 + r[s] + r[s + 1];
     let off = |s: usize| q / 6.0 - r[s + 1];
-    let (mut cp, mut dp) = ([0.0f64; SEGMENTS], [0.0f64; SEGMENTS]);
+    let (mut cp, mut dp) = ([0.0f64; GLS_SEGMENTS], [0.0f64; GLS_SEGMENTS]);
     let mut piv = diag(0);
     if piv.is_nan() || piv <= 0.0 {
         return None;
@@ -209,7 +219,7 @@ pub fn gls_offset(c: &[Complex64], n: usize, noise: f64, gamma_bins: f64) -> Opt
         cp[s] = if s + 1 < k { off(s) / piv } else { 0.0 };
         dp[s] = (1.0 - off(s - 1) * dp[s - 1]) / piv;
     }
-    let mut y = [0.0f64; SEGMENTS];
+    let mut y = [0.0f64; GLS_SEGMENTS];
     y[k - 1] = dp[k - 1];
     for s in (0..k - 1).rev() {
         y[s] = dp[s] - cp[s] * y[s + 1];

@@ -695,6 +695,40 @@ fn a_broadened_line_is_signal_gated_on_its_integrated_power_with_an_honest_sigma
     assert!((w - 2.5).abs() < 0.5, "width {w} bins");
 }
 
+#[test]
+fn broadened_lines_are_estimated_at_the_walk_bound() {
+    // One block of a Wiener-phase line cannot tell its frequency better than the walk's
+    // own mean-frequency scatter, Γ/(2π) bins²; the estimator reaches it from narrow to
+    // wide lines. Before: 1.11× at Γ = 1 (the bin-wide guard threw away the walk's
+    // estimate on 2.4 % of the blocks, where the periodogram was the one off) and 1.21× at
+    // Γ = 6 (phase steps between 64-sample segments wrapped).
+    for (gamma, seed) in [(1.0, 41), (6.0, 43)] {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut e = est(&cfg(iq(), EstimatorKind::default()));
+        let s2 = 1.0; // ρ = 0 dB per sample, N·ρ = 30 dB
+        let trials = 2000;
+        let (mut n_ok, mut e2) = (0usize, 0.0);
+        for _ in 0..trials {
+            let f0 = 200.0 + rng.random::<f64>();
+            if let Ok(f) = e
+                .estimate_iq_f32(&lorentzian_iq(f0, gamma, s2, &mut rng))
+                .result
+            {
+                n_ok += 1;
+                e2 += (f - f0).powi(2);
+            }
+        }
+        assert!(n_ok >= trials - 20, "Γ = {gamma}: {n_ok} of {trials} valid");
+        let ratio = (e2 / n_ok as f64).sqrt() / (gamma / (2.0 * PI)).sqrt();
+        // 2000 blocks: the RMSE itself scatters by 1.6 % (1/√(2·2000)); 1.06 is 3.5 of
+        // those above the bound (measured 1.00 and 1.01), below what either fault gave.
+        assert!(
+            ratio < 1.06,
+            "Γ = {gamma} bins: RMSE / walk bound = {ratio:.3}"
+        );
+    }
+}
+
 /// `f − f0` wrapped into [−N/2, N/2): the error of an I/Q frequency, which is known mod fs.
 fn wrapped_err(f: f64, f0: f64) -> f64 {
     let n = N as f64;
