@@ -397,7 +397,10 @@ fn random_drive(rng: &mut rand_chacha::ChaCha8Rng, seed: u64) -> (String, String
     let lb: f64 = rng.random_range(0.0..0.015);
     let fade: f64 = rng.random_range(0.0..0.5);
     let drops: f64 = rng.random_range(0.0..2.0);
-    let mut vx: f64 = rng.random_range(5.0..25.0);
+    // A drive starts where the head can lock without a coarse speed: real sampling locks at
+    // start-up only below 0.75× its band edge (≈ 28.5 m/s here: `start_above_band_factor`),
+    // so a real drive starts below 20 m/s; it may then speed up to 25.
+    let mut vx: f64 = rng.random_range(5.0..if iq { 25.0 } else { 20.0 });
     let head = if iq {
         "fs_hz = 40.0e6\nmode = \"iq\"\n"
     } else {
@@ -433,7 +436,7 @@ fn random_drive(rng: &mut rand_chacha::ChaCha8Rng, seed: u64) -> (String, String
 const LINES_HEADER: &str = "| input | line FWHM Γ (bins) | RMSE (bins) | RMS σ_hz (bins) | RMSE / RMS σ | smoothed width (bins) | invalid |\n|---|---:|---:|---:|---:|---:|---:|\n";
 
 /// Header of the random-drive table ([`drive_row`]).
-const DRIVE_HEADER: &str = "| drive | mean speed | vx RMS (% of speed) | slip RMS | bound vx (%) / slip | RMS ÷ bound vx / vy / slip |\n|---|---:|---:|---:|---:|---:|\n";
+const DRIVE_HEADER: &str = "| drive | mean speed | invalid frames | vx RMS (% of speed) | slip RMS | bound vx (%) / slip | RMS ÷ bound vx / vy / slip |\n|---|---:|---:|---:|---:|---:|---:|\n";
 
 /// One row of the random-drive table: the gateway's Kalman output on scenario file `name`
 /// against its bound (the oracle drawn with `oracle_seed`).
@@ -447,8 +450,9 @@ fn drive_row(what: &str, name: &str, oracle_seed: u64) -> String {
     let s = stats(&gateway(name, &recs, "kalman"), &profile);
     let pct = |x: &Stats| 100.0 * x.rms[0] / x.mean_speed.max(1e-9);
     format!(
-        "| {what} | {:.1} m/s | {:.3} % | {:.3}° | {:.3} % / {:.3}° | {:.2} / {:.2} / {:.2} |\n",
+        "| {what} | {:.1} m/s | {:.1} % | {:.3} % | {:.3}° | {:.3} % / {:.3}° | {:.2} / {:.2} / {:.2} |\n",
         s.mean_speed,
+        100.0 * s.invalid as f64 / s.frames.max(1) as f64,
         pct(&s),
         s.slip_rms,
         pct(&b),
