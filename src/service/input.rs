@@ -556,19 +556,7 @@ async fn run_udp(
                 return;
             }
         }
-        // The oldest record kept first; what arrived while it was processed joins the queue
-        // after it (the oldest beyond the queue drop). Draining after, not before, keeps the
-        // socket's would-block read off the path of a record that arrives alone.
-        if let Some(q) = queue.pop() {
-            let fed = feed.bounded(&q.bytes, "datagram").await;
-            if fed == Fed::Measurement && gate.on_valid(q.tag, q.arrived) {
-                tracing::info!("laser head on UDP: {}", q.tag);
-            }
-            queue.recycle(q.bytes);
-            if fed == Fed::Stopped {
-                return;
-            }
-        }
+        // Whatever else has arrived meanwhile joins the queue (the oldest beyond it drop).
         loop {
             let got = match sock.try_recv_from(&mut buf) {
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
@@ -584,6 +572,17 @@ async fn run_udp(
                 return;
             }
             reported = dropped;
+        }
+        let Some(q) = queue.pop() else {
+            continue;
+        };
+        let fed = feed.bounded(&q.bytes, "datagram").await;
+        if fed == Fed::Measurement && gate.on_valid(q.tag, q.arrived) {
+            tracing::info!("laser head on UDP: {}", q.tag);
+        }
+        queue.recycle(q.bytes);
+        if fed == Fed::Stopped {
+            return;
         }
     }
 }
