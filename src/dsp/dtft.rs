@@ -54,6 +54,7 @@ type Sides = [[f32; V]; 4];
 
 /// Σ of the lane partials of one row sum: a tree of f32 additions (three deep, so a row's
 /// sum is no less accurate than a 32-term sequential f32 sum), as f64.
+#[inline(always)]
 fn lanes(v: &[f32; V]) -> f64 {
     let h = [v[0] + v[4], v[1] + v[5], v[2] + v[6], v[3] + v[7]];
     f64::from((h[0] + h[2]) + (h[1] + h[3]))
@@ -80,12 +81,13 @@ pub fn padded_len(n: usize) -> usize {
 #[derive(Debug, Clone)]
 pub struct Dtft {
     n: usize,
-    /// e^{-jπ L a / N}: the half-bin shift of the row phasors.
-    half_row: Vec<Complex64>,
-    /// e^{-jπ b / N}: the half-bin shift of the column phasors.
-    half_col: [Complex64; L],
-    /// Scratch: e^{-j2πνLa/N} for the centre frequency of the last evaluation.
-    row0: Vec<Complex64>,
+    /// e^{-jπ L a / N}: the half-bin shift of the row phasors (re, im planar).
+    half_row: [Vec<f64>; 2],
+    /// e^{-jπ b / N}: the half-bin shift of the column phasors (re, im planar).
+    half_col: [[f64; L]; 2],
+    /// Scratch: e^{-j2πνLa/N} for the centre frequency of the last evaluation (re, im
+    /// planar, so that the loops over the rows vectorise).
+    row0: [Vec<f64>; 2],
     /// Scratch: the row phasors of ν − ½ and ν + ½ (re, im of each) as f32, for the kernel.
     row_sides: Vec<[f32; 4]>,
     /// Scratch: per row, the centre frequency's row sum (re, im) of the last evaluation,
@@ -99,19 +101,66 @@ pub struct Dtft {
     isa: Isa,
 }
 
-/// w^0..w^(len−1) into `out`, w = e^{-j2π·step}: eight interleaved recursions (so the
-/// multiplies pipeline instead of forming one long dependency chain), each seeded exactly.
-fn phasor_sequence(step: f64, out: &mut [Complex64]) {
+/// w^0..w^(len−1) into (`re`, `im`), w = e^{-j2π·step}: eight interleaved recursions (so the
+/// multiplies pipeline instead of forming one long dependency chain, and each group of
+/// eight is one vector step from the one before), each seeded exactly. The products are
+/// num_complex's (same bits).
+#[inline(always)]
+fn phasor_sequence(step: f64, re: &mut [f64], im: &mut [f64]) {
     let w = Complex64::from_polar(1.0, -2.0 * PI * step);
     let mut seed = Complex64::new(1.0, 0.0);
-    let head = out.len().min(8);
-    for o in out.iter_mut().take(head) {
-        *o = seed;
+    let len = re.len().min(im.len());
+    for i in 0..len.min(8) {
+        (re[i], im[i]) = (seed.re, seed.im);
         seed *= w;
     }
     // seed = w⁸ now (or w^len for short sequences, unused then).
-    for i in 8..out.len() {
-        out[i] = out[i - 8] * seed;
+    let (rc, r_tail) = re[..len].as_chunks_mut::<8>();
+    let (ic, i_tail) = im[..len].as_chunks_mut::<8>();
+    for j in 1..rc.len() {
+        let (pr, pi) = (rc[j - 1], ic[j - 1]);
+        for i in 0..8 {
+            rc[j][i] = pr[i] * seed.re - pi[i] * seed.im;
+            ic[j][i] = pr[i] * seed.im + pi[i] * seed.re;
+        }
+    }
+    if let (Some(pr), Some(pi)) = (rc.last(), ic.last()) {
+        for ((r, i), (&a, &b)) in r_tail.iter_mut().zip(i_tail).zip(pr.iter().zip(pi)) {
+            *r = a * seed.re - b * seed.im;
+            *i = a * seed.im + b * seed.re;
+        }
+    }
+}
+
+/// [`Dtft::prepare`] as a [`Kernel`] (its loops are planar f64, which AVX2 takes four at
+/// a time). The row kernel runs as a kernel of its own ([`RowSumsKernel`]): inlined together with
+/// the tables' loops, LLVM compiled it into half again as many instructions.
+struct Prepare<'a> {
+    dtft: &'a mut Dtft,
+    nu: f64,
+    complex: bool,
+}
+
+impl Kernel for Prepare<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn run(self) {
+        self.dtft.prepare(self.nu, self.complex);
+    }
+}
+
+/// [`row_sums`] over the `G` groups of each row, as a [`Kernel`].
+struct RowSumsKernel<'a, const G: usize> {
+    dtft: &'a mut Dtft,
+    x: &'a [f32],
+}
+
+impl<const G: usize> Kernel for RowSumsKernel<'_, G> {
+    type Output = Sides;
+    #[inline(always)]
+    fn run(self) -> Sides {
+        let d = self.dtft;
+        row_sums::<G>(self.x, &d.col, &d.row_sides, &mut d.rows)
     }
 }
 
@@ -122,21 +171,6 @@ fn phasor_sequence(step: f64, out: &mut [Complex64]) {
 /// lane, and returned. The lanes are added later, in f64: adding them here turned the
 /// whole kernel into scalar code, and adding 6 per row outside it cost as much as the
 /// kernel.
-struct RowSumsKernel<'a, const G: usize> {
-    x: &'a [f32],
-    col: &'a ColTables,
-    sides: &'a [[f32; 4]],
-    out: &'a mut [RowSums],
-}
-
-impl<const G: usize> Kernel for RowSumsKernel<'_, G> {
-    type Output = Sides;
-    #[inline(always)]
-    fn run(self) -> Sides {
-        row_sums::<G>(self.x, self.col, self.sides, self.out)
-    }
-}
-
 #[inline(always)]
 fn row_sums<const G: usize>(
     x: &[f32],
@@ -180,19 +214,22 @@ impl Dtft {
     pub fn new(n: usize) -> Self {
         let rows = padded_len(n) / L;
         let nf = n as f64;
-        let mut half_row = vec![Complex64::new(0.0, 0.0); rows];
-        for (a, h) in half_row.iter_mut().enumerate() {
-            *h = Complex64::from_polar(1.0, -PI * (L * a) as f64 / nf);
-        }
-        let mut half_col = [Complex64::new(0.0, 0.0); L];
-        for (b, h) in half_col.iter_mut().enumerate() {
-            *h = Complex64::from_polar(1.0, -PI * b as f64 / nf);
+        let (hr_re, hr_im) = (0..rows)
+            .map(|a| {
+                let h = Complex64::from_polar(1.0, -PI * (L * a) as f64 / nf);
+                (h.re, h.im)
+            })
+            .unzip();
+        let mut half_col = [[0.0; L]; 2];
+        for b in 0..L {
+            let h = Complex64::from_polar(1.0, -PI * b as f64 / nf);
+            (half_col[0][b], half_col[1][b]) = (h.re, h.im);
         }
         Dtft {
             n,
-            half_row,
+            half_row: [hr_re, hr_im],
             half_col,
-            row0: vec![Complex64::new(0.0, 0.0); rows],
+            row0: [vec![0.0; rows], vec![0.0; rows]],
             row_sides: vec![[0.0; 4]; rows],
             rows: vec![[[0.0; V]; 2]; rows],
             centre: vec![Complex64::new(0.0, 0.0); rows],
@@ -202,31 +239,41 @@ impl Dtft {
     }
 
     /// Fill the row phasors of the centre frequency ν and the column tables for ν − ½,
-    /// ν, ν + ½ (`complex`: the interleaved I/Q layout, else real).
+    /// ν, ν + ½ (`complex`: the interleaved I/Q layout, else real). Planar f64 (re, im
+    /// apart), so that the loops vectorise; the products are those num_complex forms.
+    #[inline(always)]
     fn prepare(&mut self, nu: f64, complex: bool) {
         let nf = self.n as f64;
-        phasor_sequence(nu * L as f64 / nf, &mut self.row0);
-        for ((s, &p), &h) in self
+        let [r0_re, r0_im] = &mut self.row0;
+        phasor_sequence(nu * L as f64 / nf, r0_re, r0_im);
+        let [h_re, h_im] = &self.half_row;
+        // The row phasors of ν ∓ ½: p·h*, p·h.
+        for ((s, (&pr, &pi)), (&hr, &hi)) in self
             .row_sides
             .iter_mut()
-            .zip(&self.row0)
-            .zip(&self.half_row)
+            .zip(r0_re.iter().zip(r0_im.iter()))
+            .zip(h_re.iter().zip(h_im))
         {
-            let (m, q) = (p * h.conj(), p * h);
-            *s = [m.re as f32, m.im as f32, q.re as f32, q.im as f32];
+            *s = [
+                (pr * hr + pi * hi) as f32,
+                (pi * hr - pr * hi) as f32,
+                (pr * hr - pi * hi) as f32,
+                (pr * hi + pi * hr) as f32,
+            ];
         }
-        let mut c0 = [Complex64::new(0.0, 0.0); L];
-        phasor_sequence(nu / nf, &mut c0);
-        // The three frequencies' column phasors p·h*, p, p·h, planar (re, im per
-        // frequency) so that the loops vectorise; the same products num_complex forms.
+        let (mut p_re, mut p_im) = ([0.0f64; L], [0.0f64; L]);
+        phasor_sequence(nu / nf, &mut p_re, &mut p_im);
+        // The three frequencies' column phasors p·h*, p, p·h, planar (re, im per frequency).
         let (mut re, mut im) = ([[0.0f32; L]; NF], [[0.0f32; L]; NF]);
-        for (b, (p, h)) in c0.iter().zip(&self.half_col).enumerate() {
-            re[0][b] = (p.re * h.re + p.im * h.im) as f32;
-            im[0][b] = (p.im * h.re - p.re * h.im) as f32;
-            re[1][b] = p.re as f32;
-            im[1][b] = p.im as f32;
-            re[2][b] = (p.re * h.re - p.im * h.im) as f32;
-            im[2][b] = (p.re * h.im + p.im * h.re) as f32;
+        let [h_re, h_im] = &self.half_col;
+        for b in 0..L {
+            let (pr, pi, hr, hi) = (p_re[b], p_im[b], h_re[b], h_im[b]);
+            re[0][b] = (pr * hr + pi * hi) as f32;
+            im[0][b] = (pi * hr - pr * hi) as f32;
+            re[1][b] = pr as f32;
+            im[1][b] = pi as f32;
+            re[2][b] = (pr * hr - pi * hi) as f32;
+            im[2][b] = (pr * hi + pi * hr) as f32;
         }
         for f in 0..NF {
             let (tr, ti) = self.col.split_at_mut(2 * f + 1);
@@ -249,8 +296,15 @@ impl Dtft {
     /// `centre`; X(ν ± ½) from the kernel's lane sums `sides`.
     fn combine(&mut self, sides: &Sides) -> [Complex64; NF] {
         let mut x = Complex64::new(0.0, 0.0);
-        for ((r, p), c) in self.rows.iter().zip(&self.row0).zip(self.centre.iter_mut()) {
-            *c = p * Complex64::new(lanes(&r[0]), lanes(&r[1]));
+        let [p_re, p_im] = &self.row0;
+        for ((r, (&pr, &pi)), c) in self
+            .rows
+            .iter()
+            .zip(p_re.iter().zip(p_im))
+            .zip(self.centre.iter_mut())
+        {
+            let (rr, ri) = (lanes(&r[0]), lanes(&r[1]));
+            *c = Complex64::new(pr * rr - pi * ri, pr * ri + pi * rr);
             x += *c;
         }
         [
@@ -263,27 +317,25 @@ impl Dtft {
     /// X(ν−½), X(ν), X(ν+½), X(ν) = Σ x[n] e^{-j2πνn/N}, of a real block
     /// (`x.len() == padded_len(n)`, zero tail), ν in bins.
     pub fn eval_real(&mut self, x: &[f32], nu: f64) -> [Complex64; NF] {
-        self.prepare(nu, false);
-        let sides = self.isa.run(RowSumsKernel::<{ L / V }> {
-            x,
-            col: &self.col,
-            sides: &self.row_sides,
-            out: &mut self.rows,
+        self.eval::<{ L / V }>(x, nu, false)
+    }
+
+    /// Prepare the tables for ν, then the rows of `G` groups of `x`.
+    fn eval<const G: usize>(&mut self, x: &[f32], nu: f64, complex: bool) -> [Complex64; NF] {
+        let isa = self.isa;
+        isa.run(Prepare {
+            dtft: self,
+            nu,
+            complex,
         });
+        let sides = isa.run(RowSumsKernel::<G> { dtft: self, x });
         self.combine(&sides)
     }
 
     /// As [`Dtft::eval_real`] for a complex block given interleaved (re, im, re, im, ...),
     /// `x.len() == 2·padded_len(n)`, zero tail.
     pub(crate) fn eval_complex(&mut self, x: &[f32], nu: f64) -> [Complex64; NF] {
-        self.prepare(nu, true);
-        let sides = self.isa.run(RowSumsKernel::<{ 2 * L / V }> {
-            x,
-            col: &self.col,
-            sides: &self.row_sides,
-            out: &mut self.rows,
-        });
-        self.combine(&sides)
+        self.eval::<{ 2 * L / V }>(x, nu, true)
     }
 
     /// After an evaluation at ν: into `out[s]`, the sum of the block's samples demodulated

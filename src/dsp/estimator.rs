@@ -5,7 +5,6 @@
 
 use nalgebra::{Matrix3, Vector3};
 use num_complex::{Complex, Complex64};
-use realfft::{RealFftPlanner, RealToComplex};
 use rustfft::{Fft, FftPlanner};
 use std::f64::consts::PI;
 use std::fmt;
@@ -13,9 +12,10 @@ use std::sync::Arc;
 
 use super::config::{EstimatorConfig, EstimatorKind, Window};
 use super::dtft::{dirichlet, padded_len, Dtft, L as DTFT_ROW};
+use super::fft::RealFft;
 use super::interp::{crlb_var_hz2, jacobsen, three_bin_offset};
 use super::line::{self, KAPPA};
-use super::simd::{Isa, Kernel};
+use super::simd::{lane_sum, Isa, Kernel, LANES};
 use super::DspError;
 use crate::head::sampling::SamplingMode;
 
@@ -202,7 +202,7 @@ impl Sample for [u8; 4] {
 }
 
 enum Plan {
-    Real(Arc<dyn RealToComplex<f32>>),
+    Real(Arc<RealFft>),
     Complex(Arc<dyn Fft<f32>>),
 }
 
@@ -222,15 +222,28 @@ impl Plan {
 /// every estimator of that size uses the same plan.
 pub struct FftPlans {
     complex: FftPlanner<f32>,
-    real: RealFftPlanner<f32>,
+    /// Real FFTs planned so far, by size.
+    real: Vec<(usize, Arc<RealFft>)>,
 }
 
 impl Default for FftPlans {
     fn default() -> Self {
         FftPlans {
             complex: FftPlanner::new(),
-            real: RealFftPlanner::new(),
+            real: Vec::new(),
         }
+    }
+}
+
+impl FftPlans {
+    /// The real FFT of `n` samples, planned on first use.
+    fn real(&mut self, n: usize) -> Arc<RealFft> {
+        if let Some((_, p)) = self.real.iter().find(|(m, _)| *m == n) {
+            return Arc::clone(p);
+        }
+        let p = Arc::new(RealFft::new(n, &mut self.complex));
+        self.real.push((n, Arc::clone(&p)));
+        p
     }
 }
 
@@ -271,8 +284,10 @@ pub struct BeamEstimator {
     time: Vec<f32>,
     /// Values per sample: 1 (real) or 2 (I/Q).
     s: usize,
-    /// FFT input (real FFT only; realfft uses it as scratch).
-    fft_in: Vec<f32>,
+    /// FFT input of a windowed block (the samples times the window, as the FFT's complex
+    /// values: pairs of real samples, or I/Q); empty for the rectangular window, whose FFT
+    /// reads the samples in `time` where they lie.
+    fft_in: Vec<Complex<f32>>,
     /// K spectra, `spec_len` bins each.
     spectra: Vec<Complex<f32>>,
     fft_scratch: Vec<Complex<f32>>,
@@ -380,11 +395,11 @@ impl BeamEstimator {
         let iq = !cfg.direction.is_real();
         let (plan, spec_len, scratch_len) = if iq {
             let p = plans.complex.plan_fft_forward(n);
-            let s = p.get_inplace_scratch_len();
+            let s = p.get_immutable_scratch_len();
             (Plan::Complex(p), n, s)
         } else {
-            let p = plans.real.plan_fft_forward(n);
-            let s = p.get_scratch_len();
+            let p = plans.real(n);
+            let s = p.scratch_len();
             (Plan::Real(p), n / 2 + 1, s)
         };
         let bin = cfg.bin_hz();
@@ -412,7 +427,11 @@ impl BeamEstimator {
             window,
             time: vec![0.0; k * pad * if iq { 2 } else { 1 }],
             s: if iq { 2 } else { 1 },
-            fft_in: if iq { Vec::new() } else { vec![0.0; n] },
+            fft_in: if cfg.window == Window::Rectangular {
+                Vec::new()
+            } else {
+                vec![Complex::new(0.0, 0.0); if iq { n } else { n / 2 }]
+            },
             spectra: vec![Complex::new(0.0, 0.0); k * spec_len],
             fft_scratch: vec![Complex::new(0.0, 0.0); scratch_len],
             power: vec![0.0; (band_bins.1 - band_bins.0 + 1) as usize],
@@ -630,10 +649,7 @@ impl BeamEstimator {
     #[inline(always)]
     fn finish(&mut self) -> Estimate {
         let sign_assumed = self.sign_assumed();
-        if self.fft_all().is_err() {
-            // Only possible if buffer sizes were wrong, which `new` rules out.
-            return Estimate::rejected(Invalid::NotANumber, sign_assumed);
-        }
+        self.fft_all();
         let (lo, hi) = self.band_bins;
         let peak = argmax(&self.power);
         let k = lo + peak as i64;
@@ -793,7 +809,7 @@ impl BeamEstimator {
     }
 
     #[inline(always)]
-    fn fft_all(&mut self) -> Result<(), realfft::FftError> {
+    fn fft_all(&mut self) {
         let n = self.cfg.n;
         let (lo, _) = self.band_bins;
         let stride = self.pad * self.s;
@@ -801,29 +817,27 @@ impl BeamEstimator {
         for b in 0..self.cfg.averaging_blocks {
             let x = &self.time[b * stride..b * stride + n * self.s];
             let spec = &mut self.spectra[b * self.spec_len..(b + 1) * self.spec_len];
-            match &self.plan {
-                Plan::Real(p) => {
-                    if rect {
-                        self.fft_in.copy_from_slice(x);
-                    } else {
-                        for ((d, s), w) in self.fft_in.iter_mut().zip(x).zip(&self.window) {
-                            *d = s * w;
-                        }
+            // The FFT's complex input: real samples as pairs, or I/Q, read in place.
+            let input: &[Complex<f32>] = if rect {
+                bytemuck::cast_slice(x)
+            } else {
+                let d = bytemuck::cast_slice_mut::<_, f32>(&mut self.fft_in);
+                if self.s == 1 {
+                    for ((d, v), w) in d.iter_mut().zip(x).zip(&self.window) {
+                        *d = v * w;
                     }
-                    p.process_with_scratch(&mut self.fft_in, spec, &mut self.fft_scratch)?;
+                } else {
+                    let (d, x) = (d.as_chunks_mut::<2>().0, x.as_chunks::<2>().0);
+                    for ((d, v), w) in d.iter_mut().zip(x).zip(&self.window) {
+                        *d = [v[0] * w, v[1] * w];
+                    }
                 }
+                &self.fft_in
+            };
+            match &self.plan {
+                Plan::Real(p) => p.process(input, spec, &mut self.fft_scratch),
                 Plan::Complex(p) => {
-                    let iq = x.as_chunks::<2>().0;
-                    if rect {
-                        for (d, v) in spec.iter_mut().zip(iq) {
-                            *d = Complex::new(v[0], v[1]);
-                        }
-                    } else {
-                        for ((d, v), w) in spec.iter_mut().zip(iq).zip(&self.window) {
-                            *d = Complex::new(v[0] * w, v[1] * w);
-                        }
-                    }
-                    p.process_with_scratch(spec, &mut self.fft_scratch);
+                    p.process_immutable_with_scratch(input, spec, &mut self.fft_scratch)
                 }
             }
             // Band bins are contiguous in the spectrum, except that an I/Q band crossing 0 Hz
@@ -836,7 +850,6 @@ impl BeamEstimator {
             add_power(p1, &spec[start..], add);
             add_power(p2, spec, add);
         }
-        Ok(())
     }
 
     /// Bin `k` (signed) of sub-block `b`'s spectrum, as f64.
@@ -989,23 +1002,6 @@ impl<T: Sample> Kernel for Load<'_, T> {
     }
 }
 
-/// f32 lanes of the vectorised helpers below (two SSE registers / one AVX register).
-const LANES: usize = 8;
-
-/// Σ f(v) over `chunks`, accumulated in [`LANES`] f32 lanes, total in f64. One quantity per
-/// loop: the SLP vectoriser turns the lanes into whole registers only when a loop
-/// accumulates a single array (fusing Σv² and Σv in one loop came out as scalar code).
-#[inline(always)]
-fn lane_sum(chunks: &[[f32; LANES]], f: impl Fn(f32) -> f32) -> f64 {
-    let mut acc = [0.0f32; LANES];
-    for ch in chunks {
-        for i in 0..LANES {
-            acc[i] += f(ch[i]);
-        }
-    }
-    acc.iter().map(|&v| v as f64).sum()
-}
-
 /// (Σv², Σv, #|v| ≥ clip) of a segment (Σv only `with_sum`, else 0): float sums in [`LANES`] f32 lanes so they vectorise
 /// (segments are short: f32 partial sums keep ~1e-7 relative accuracy), totals in f64; the
 /// count is an exact integer reduction.
@@ -1046,28 +1042,46 @@ fn add_power(p: &mut [f32], c: &[Complex<f32>], add: bool) {
 /// select chains run at once (one chain was latency-bound).
 const ARG_LANES: usize = 4 * LANES;
 
+/// One chunk of [`argmax`] into one register's lanes: per lane, the largest value so far
+/// (`m`) and the chunk it was first seen in (`at`).
+#[inline(always)]
+fn argmax_step(m: &mut [f32; LANES], at: &mut [u32; LANES], ch: &[f32; LANES], j: u32) {
+    for i in 0..LANES {
+        let gt = ch[i] > m[i];
+        m[i] = if gt { ch[i] } else { m[i] };
+        at[i] = if gt { j } else { at[i] };
+    }
+}
+
 /// Index of the first largest value of `p` (0 for an empty slice or when no value
 /// exceeds −∞, e.g. all NaN), as a sequential scan with `>` would give, in one pass: per
 /// lane of [`ARG_LANES`] the first maximum and the chunk it lies in (vectorises), then the
-/// lanes holding the largest, the one at the smallest index, then the tail.
+/// lanes holding the largest, the one at the smallest index, then the tail. The four
+/// registers' lanes are named arrays (as one array of 32, LLVM kept the maxima in memory
+/// and updated them with masked stores).
 #[inline(always)]
 fn argmax(p: &[f32]) -> usize {
     let (chunks, rest) = p.as_chunks::<ARG_LANES>();
-    let mut m = [f32::NEG_INFINITY; ARG_LANES];
-    let mut at = [0u32; ARG_LANES];
+    let [mut m0, mut m1, mut m2, mut m3] = [[f32::NEG_INFINITY; LANES]; 4];
+    let [mut at0, mut at1, mut at2, mut at3] = [[0u32; LANES]; 4];
     for (j, ch) in chunks.iter().enumerate() {
         let j = j as u32;
-        for i in 0..ARG_LANES {
-            let gt = ch[i] > m[i];
-            m[i] = if gt { ch[i] } else { m[i] };
-            at[i] = if gt { j } else { at[i] };
-        }
+        let c = ch.as_chunks::<LANES>().0;
+        argmax_step(&mut m0, &mut at0, &c[0], j);
+        argmax_step(&mut m1, &mut at1, &c[1], j);
+        argmax_step(&mut m2, &mut at2, &c[2], j);
+        argmax_step(&mut m3, &mut at3, &c[3], j);
     }
     let (mut best, mut best_at) = (f32::NEG_INFINITY, 0usize);
-    for i in 0..ARG_LANES {
-        let idx = at[i] as usize * ARG_LANES + i;
-        if m[i] > best || (m[i] == best && m[i] > f32::NEG_INFINITY && idx < best_at) {
-            (best, best_at) = (m[i], idx);
+    for (q, (m, at)) in [(m0, at0), (m1, at1), (m2, at2), (m3, at3)]
+        .iter()
+        .enumerate()
+    {
+        for i in 0..LANES {
+            let idx = at[i] as usize * ARG_LANES + q * LANES + i;
+            if m[i] > best || (m[i] == best && m[i] > f32::NEG_INFINITY && idx < best_at) {
+                (best, best_at) = (m[i], idx);
+            }
         }
     }
     // The tail lies after every chunk: it wins only when strictly larger.

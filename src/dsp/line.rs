@@ -12,8 +12,7 @@
 
 use num_complex::Complex64;
 
-/// f32 lanes of the band-power sum.
-const LANES: usize = 8;
+use super::simd::{lane_sum, LANES};
 
 /// Most segments a block is cut into for the width: the phase of each segment's demodulated
 /// sum follows the line's phase walk; 16 segments of 64 samples at N = 1024.
@@ -382,13 +381,7 @@ fn window(
 #[inline(always)]
 fn sum(p: &[f32]) -> f64 {
     let (chunks, rest) = p.as_chunks::<LANES>();
-    let mut acc = [0.0f32; LANES];
-    for ch in chunks {
-        for i in 0..LANES {
-            acc[i] += ch[i];
-        }
-    }
-    acc.iter().chain(rest).map(|&v| f64::from(v)).sum()
+    lane_sum(chunks, |v| v) + rest.iter().map(|&v| f64::from(v)).sum::<f64>()
 }
 
 #[cfg(test)]

@@ -38,6 +38,7 @@
 mod config;
 mod dtft;
 mod estimator;
+mod fft;
 mod interp;
 mod line;
 mod simd;
