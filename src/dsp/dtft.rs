@@ -149,6 +149,21 @@ impl Kernel for Prepare<'_> {
     }
 }
 
+/// [`Dtft::combine`] as a [`Kernel`] of its own (inlined into the row kernel, it made that
+/// one slower).
+struct Combine<'a> {
+    dtft: &'a mut Dtft,
+    sides: Sides,
+}
+
+impl Kernel for Combine<'_> {
+    type Output = [Complex64; NF];
+    #[inline(always)]
+    fn run(self) -> [Complex64; NF] {
+        self.dtft.combine(&self.sides)
+    }
+}
+
 /// [`row_sums`] over the `G` groups of each row, as a [`Kernel`].
 struct RowSumsKernel<'a, const G: usize> {
     dtft: &'a mut Dtft,
@@ -187,13 +202,15 @@ fn row_sums<const G: usize>(
         for (g, xv) in row.iter().enumerate() {
             let (c0, c1, c2) = (&col[0][g], &col[1][g], &col[2][g]);
             let (c3, c4, c5) = (&col[3][g], &col[4][g], &col[5][g]);
+            // Fused multiply-adds (one rounding each, on every path: see the module doc of
+            // `super::simd`).
             for i in 0..V {
-                a0[i] += xv[i] * c0[i];
-                a1[i] += xv[i] * c1[i];
-                a2[i] += xv[i] * c2[i];
-                a3[i] += xv[i] * c3[i];
-                a4[i] += xv[i] * c4[i];
-                a5[i] += xv[i] * c5[i];
+                a0[i] = xv[i].mul_add(c0[i], a0[i]);
+                a1[i] = xv[i].mul_add(c1[i], a1[i]);
+                a2[i] = xv[i].mul_add(c2[i], a2[i]);
+                a3[i] = xv[i].mul_add(c3[i], a3[i]);
+                a4[i] = xv[i].mul_add(c4[i], a4[i]);
+                a5[i] = xv[i].mul_add(c5[i], a5[i]);
             }
         }
         // (t0 + j t1) += P₋ · (a0 + j a1), (t2 + j t3) += P₊ · (a4 + j a5).
@@ -221,9 +238,10 @@ impl Dtft {
             })
             .unzip();
         let mut half_col = [[0.0; L]; 2];
-        for b in 0..L {
+        let [hc_re, hc_im] = &mut half_col;
+        for (b, (re, im)) in hc_re.iter_mut().zip(hc_im.iter_mut()).enumerate() {
             let h = Complex64::from_polar(1.0, -PI * b as f64 / nf);
-            (half_col[0][b], half_col[1][b]) = (h.re, h.im);
+            (*re, *im) = (h.re, h.im);
         }
         Dtft {
             n,
@@ -294,6 +312,7 @@ impl Dtft {
 
     /// X(ν): Σ_a (row phasor at row a) · r_a(ν) in f64, keeping each row's term in
     /// `centre`; X(ν ± ½) from the kernel's lane sums `sides`.
+    #[inline(always)]
     fn combine(&mut self, sides: &Sides) -> [Complex64; NF] {
         let mut x = Complex64::new(0.0, 0.0);
         let [p_re, p_im] = &self.row0;
@@ -329,7 +348,7 @@ impl Dtft {
             complex,
         });
         let sides = isa.run(RowSumsKernel::<G> { dtft: self, x });
-        self.combine(&sides)
+        isa.run(Combine { dtft: self, sides })
     }
 
     /// As [`Dtft::eval_real`] for a complex block given interleaved (re, im, re, im, ...),

@@ -7,8 +7,11 @@
 //! 256-bit code where the CPU allows and stays SSE2 (or scalar elsewhere) where not.
 //!
 //! Results should not depend on the path taken: the kernels fix their own lane count and
-//! order of additions, and no fused multiply-add is used (Rust never contracts `a * b + c`),
-//! so AVX2 and SSE2 do the same operations in the same order.
+//! order of additions, and Rust never contracts `a * b + c` into a fused multiply-add, so
+//! AVX2 and SSE2 do the same operations in the same order. Where a kernel wants fused
+//! multiply-adds (the DTFT's row kernel) it asks for them with `mul_add`, which is fused on
+//! every path: one instruction on x86-64-v3 (AVX2 + FMA, what pulp's dispatch takes) and on
+//! aarch64, a correctly rounded libm call on a CPU without FMA (slow, same bits).
 //!
 //! For the dispatch to reach the loop, everything between [`Kernel::run`] and the loop must
 //! be inlined into it: `run` and the helpers it calls are `#[inline(always)]`.
