@@ -1008,9 +1008,9 @@ impl<T: Sample> Kernel for Load<'_, T> {
 #[inline(always)]
 fn lane_stats(v: &[f32], clip: f32, with_sum: bool) -> (f64, f64, usize) {
     let (chunks, rest) = v.as_chunks::<LANES>();
-    let mut energy = lane_sum(chunks, |x| x * x);
+    let mut energy = lane_sum(chunks, |a, x| x.mul_add(x, a));
     let mut sum = if with_sum {
-        lane_sum(chunks, |x| x)
+        lane_sum(chunks, |a, x| a + x)
     } else {
         0.0
     };
@@ -1024,16 +1024,17 @@ fn lane_stats(v: &[f32], clip: f32, with_sum: bool) -> (f64, f64, usize) {
     (energy, sum, clipped as usize)
 }
 
-/// p = |c|² (or p += |c|² when `add`) over the common length of `p` and `c`.
+/// p = |c|² (or p += |c|² when `add`) over the common length of `p` and `c`; re² + im² with
+/// one fused multiply-add (see `super::simd` on `mul_add`).
 #[inline(always)]
 fn add_power(p: &mut [f32], c: &[Complex<f32>], add: bool) {
     if add {
         for (p, c) in p.iter_mut().zip(c) {
-            *p += c.re * c.re + c.im * c.im;
+            *p += c.re.mul_add(c.re, c.im * c.im);
         }
     } else {
         for (p, c) in p.iter_mut().zip(c) {
-            *p = c.re * c.re + c.im * c.im;
+            *p = c.re.mul_add(c.re, c.im * c.im);
         }
     }
 }

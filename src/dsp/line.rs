@@ -381,7 +381,7 @@ fn window(
 #[inline(always)]
 fn sum(p: &[f32]) -> f64 {
     let (chunks, rest) = p.as_chunks::<LANES>();
-    lane_sum(chunks, |v| v) + rest.iter().map(|&v| f64::from(v)).sum::<f64>()
+    lane_sum(chunks, |a, v| a + v) + rest.iter().map(|&v| f64::from(v)).sum::<f64>()
 }
 
 #[cfg(test)]

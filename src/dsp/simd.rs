@@ -57,25 +57,26 @@ impl Isa {
 /// f32 lanes of the vectorised helpers (two SSE registers / one AVX register).
 pub(crate) const LANES: usize = 8;
 
-/// Σ f(v) over `chunks`, accumulated in four sets of [`LANES`] f32 lanes (four independent
+/// Σ over `chunks` by `f(partial, v)` (the partial sum with v's term added: `a + v`, or
+/// `v.mul_add(v, a)` for Σv²), accumulated in four sets of [`LANES`] f32 lanes (four independent
 /// chains of additions: one was latency-bound), total in f64. One quantity per loop: the
 /// SLP vectoriser turns the lanes into whole registers only when a loop accumulates a
 /// single quantity (fusing Σv² and Σv in one loop came out as scalar code).
 #[inline(always)]
-pub(crate) fn lane_sum(chunks: &[[f32; LANES]], f: impl Fn(f32) -> f32) -> f64 {
+pub(crate) fn lane_sum(chunks: &[[f32; LANES]], f: impl Fn(f32, f32) -> f32) -> f64 {
     let (quads, rest) = chunks.as_chunks::<4>();
     let [mut a0, mut a1, mut a2, mut a3] = [[0.0f32; LANES]; 4];
     for q in quads {
         for i in 0..LANES {
-            a0[i] += f(q[0][i]);
-            a1[i] += f(q[1][i]);
-            a2[i] += f(q[2][i]);
-            a3[i] += f(q[3][i]);
+            a0[i] = f(a0[i], q[0][i]);
+            a1[i] = f(a1[i], q[1][i]);
+            a2[i] = f(a2[i], q[2][i]);
+            a3[i] = f(a3[i], q[3][i]);
         }
     }
     for ch in rest {
         for i in 0..LANES {
-            a0[i] += f(ch[i]);
+            a0[i] = f(a0[i], ch[i]);
         }
     }
     let mut total = 0.0;
