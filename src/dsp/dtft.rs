@@ -213,13 +213,13 @@ fn row_sums<const G: usize>(
                 a5[i] = xv[i].mul_add(c5[i], a5[i]);
             }
         }
-        // (t0 + j t1) += P₋ · (a0 + j a1), (t2 + j t3) += P₊ · (a4 + j a5).
+        // (t0 + j t1) += P₋ · (a0 + j a1), (t2 + j t3) += P₊ · (a4 + j a5), in fused steps.
         let [pmr, pmi, ppr, ppi] = *p;
         for i in 0..V {
-            t0[i] += pmr * a0[i] - pmi * a1[i];
-            t1[i] += pmr * a1[i] + pmi * a0[i];
-            t2[i] += ppr * a4[i] - ppi * a5[i];
-            t3[i] += ppr * a5[i] + ppi * a4[i];
+            t0[i] = (-pmi).mul_add(a1[i], pmr.mul_add(a0[i], t0[i]));
+            t1[i] = pmi.mul_add(a0[i], pmr.mul_add(a1[i], t1[i]));
+            t2[i] = (-ppi).mul_add(a5[i], ppr.mul_add(a4[i], t2[i]));
+            t3[i] = ppi.mul_add(a4[i], ppr.mul_add(a5[i], t3[i]));
         }
         *o = [a2, a3];
     }
@@ -314,7 +314,6 @@ impl Dtft {
     /// `centre`; X(ν ± ½) from the kernel's lane sums `sides`.
     #[inline(always)]
     fn combine(&mut self, sides: &Sides) -> [Complex64; NF] {
-        let mut x = Complex64::new(0.0, 0.0);
         let [p_re, p_im] = &self.row0;
         for ((r, (&pr, &pi)), c) in self
             .rows
@@ -324,8 +323,16 @@ impl Dtft {
         {
             let (rr, ri) = (lanes(&r[0]), lanes(&r[1]));
             *c = Complex64::new(pr * rr - pi * ri, pr * ri + pi * rr);
-            x += *c;
         }
+        // Σ of the row terms in four chains (one chain of f64 additions was latency-bound).
+        let (quads, rest) = self.centre.as_chunks::<4>();
+        let mut acc = [Complex64::new(0.0, 0.0); 4];
+        for q in quads {
+            for (a, c) in acc.iter_mut().zip(q) {
+                *a += c;
+            }
+        }
+        let x = (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest.iter().sum::<Complex64>();
         [
             Complex64::new(lanes(&sides[0]), lanes(&sides[1])),
             x,
