@@ -55,10 +55,10 @@ struct Latencies {
     from_send_call: Vec<Duration>,
 }
 
-fn measure(kind: &str, recs: &[Vec<u8>], n: usize) -> Latencies {
+fn measure(kind: &str, recs: &[Vec<u8>], n: usize, input_extra: &str) -> Latencies {
     let port = free_port();
     let text = format!(
-        "[input]\nsource = \"udp://127.0.0.1:{port}\"\n[dsp]\ndirection = \"iq\"\n[log]\nsummary_interval_s = 0\n\
+        "[input]\nsource = \"udp://127.0.0.1:{port}\"\n{input_extra}[dsp]\ndirection = \"iq\"\n[log]\nsummary_interval_s = 0\n\
          [output.messages.TLDV_Velocity]\nsend = \"on_measurement\"\nmin_interval_ms = 0\n\
          [output.messages.TLDV_Angles]\nenabled = false\n[output.messages.TLDV_Quality]\nenabled = false\n\
          [output.messages.TLDV_Doppler]\nenabled = false\n[output.messages.TLDV_Distance]\nenabled = false\n\
@@ -129,6 +129,21 @@ fn pct(v: &[Duration], p: f64) -> f64 {
     v[i].as_secs_f64() * 1e6
 }
 
+/// One table row: `label`, the pipeline alone and the latencies of one run.
+fn row(label: &str, alone: &[Duration], lat: &Latencies) -> String {
+    let a = &lat.from_arrival;
+    format!(
+        "| {label} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} | {:.1} |",
+        a.len(),
+        pct(alone, 0.5),
+        pct(a, 0.5),
+        pct(a, 0.99),
+        pct(a, 1.0),
+        pct(a, 0.99) / 200.0,
+        pct(&lat.from_send_call, 0.99),
+    )
+}
+
 fn main() {
     // `cargo bench` passes `--bench`; `cargo test --benches` passes nothing special: keep
     // that run short so it only proves the bench works.
@@ -143,18 +158,12 @@ fn main() {
         // back, which the service treats as a clock fault (issue 25) and sends nothing for.
         let recs = records(kind, n + WARMUP);
         let alone = pipeline_alone(&recs, n);
-        let lat = measure(kind, &recs, n);
-        let a = &lat.from_arrival;
-        rows.push(format!(
-            "| {label} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} | {:.1} |",
-            a.len(),
-            pct(&alone, 0.5),
-            pct(a, 0.5),
-            pct(a, 0.99),
-            pct(a, 1.0),
-            pct(a, 0.99) / 200.0,
-            pct(&lat.from_send_call, 0.99),
-        ));
+        // The kernel's default, then with the CPU wake-up latency held at 0 µs (needs
+        // root: without it the service logs a warning and the row equals the first).
+        for (extra, how) in [("", ""), ("cpu_latency_us = 0\n", ", `cpu_latency_us = 0`")] {
+            let lat = measure(kind, &recs, n, extra);
+            rows.push(row(&format!("{label}{how}"), &alone, &lat));
+        }
     }
     let table = format!(
         "| record | n | pipeline alone p50 (µs) | arrival → sink p50 (µs) | p99 (µs) | max (µs) | \

@@ -163,6 +163,12 @@ pub struct InputConfig {
     /// UDP input: records held between the socket and the pipeline (1..=4096). When the head
     /// sends faster than the pipeline processes, the oldest are dropped beyond this.
     pub queue_records: usize,
+    /// Hold the kernel's CPU wake-up latency request (PM QoS, `/dev/cpu_dma_latency`) at
+    /// this many µs while the service runs: idle CPUs then stay in states that wake within
+    /// it (0: polling), so a record that arrives on an idle machine is processed at once,
+    /// at the cost of power (`service::cpu_latency`). Unset: the kernel's default.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cpu_latency_us: Option<u32>,
     /// What the byte inputs (udp, tcp, unix, stdin, file) carry: `"tldv"`, the wire protocol,
     /// or `"raw"`, headerless samples shaped by `[input.raw]`.
     #[serde(skip_serializing_if = "InputFormat::is_tldv")]
@@ -201,6 +207,7 @@ impl Default for InputConfig {
             allowed_senders: Vec::new(),
             unix_socket_mode: 0o660,
             queue_records: 16,
+            cpu_latency_us: None,
             format: InputFormat::Tldv,
             raw: None,
         }
@@ -902,6 +909,9 @@ impl Config {
             .map_err(|m| self.invalid("log.log_interface", m))?;
         self.allowed_senders()?;
         self.within("input.queue_records", self.input.queue_records, 1..=4096)?;
+        if let Some(us) = self.input.cpu_latency_us {
+            self.within("input.cpu_latency_us", us, 0..=1_000_000)?;
+        }
         if self.input.unix_socket_mode > 0o777 {
             return Err(self.invalid(
                 "input.unix_socket_mode",
@@ -1116,6 +1126,28 @@ mod tests {
             assert!(
                 e.contains("x.toml") && e.contains("input.queue_records"),
                 "{e}"
+            );
+        }
+    }
+
+    #[test]
+    fn cpu_latency_request_is_optional_bounded_and_typed() {
+        let with = |v: &str| {
+            let text =
+                DEFAULT_CONFIG.replace("# cpu_latency_us = 0", &format!("cpu_latency_us = {v}"));
+            assert!(text.contains(&format!("cpu_latency_us = {v}")));
+            Config::from_toml(&text, "x.toml")
+        };
+        assert_eq!(
+            Config::embedded_default().unwrap().input.cpu_latency_us,
+            None
+        );
+        assert_eq!(with("0").unwrap().input.cpu_latency_us, Some(0));
+        for bad in ["2000000", "-1", "\"fast\""] {
+            let e = with(bad).unwrap_err().to_string();
+            assert!(
+                e.contains("x.toml") && e.contains("cpu_latency_us"),
+                "{bad}: {e}"
             );
         }
     }

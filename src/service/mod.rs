@@ -11,6 +11,7 @@
 pub mod input;
 pub(crate) mod command;
 pub(crate) mod control;
+pub mod cpu_latency;
 pub(crate) mod raw;
 pub(crate) mod record_queue;
 pub(crate) mod recorder;
@@ -307,6 +308,11 @@ pub(crate) async fn run_loop(
     progress: Arc<Progress>,
     extras: Extras,
 ) -> Result<RunSummary, ServiceError> {
+    // Held until the loop returns (`input.cpu_latency_us`).
+    let _latency = config
+        .input
+        .cpu_latency_us
+        .and_then(cpu_latency::hold_logged);
     let mut dog = None;
     if let Some(n) = &notify {
         n.send(Notifier::ready);
