@@ -128,7 +128,7 @@ pub fn width_from_sums(c: &[Complex64], n: usize, noise: f64) -> (f64, f64) {
         }
         let mut d = [0.0f64; SEGMENTS];
         for ((d, &y), &x) in d.iter_mut().zip(&zy).zip(&zx) {
-            *d = atan2_select(y, x);
+            *d = atan2(y, x);
         }
         for d in &d[..segs - 1] {
             var += d * d;
@@ -235,43 +235,11 @@ pub fn gls_offset(c: &[Complex64], n: usize, noise: f64, gamma_bins: f64) -> Opt
 /// atan2(y, x) in (−π, π], within 1e-10 rad of `f64::atan2` (tested), without a libm call:
 /// the width takes 15 per block, and libm's correctly rounded one cost as much as the rest
 /// of the width. Octant reduction to |u| ≤ tan(π/8), then the odd Taylor series of atan to
-/// u²³ (remainder < tan(π/8)²⁵/25 ≈ 1e-11). atan2(0, 0) = 0; NaN in, NaN out.
-fn atan2(y: f64, x: f64) -> f64 {
-    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
-    let (ax, ay) = (x.abs(), y.abs());
-    let steep = ay > ax;
-    let (mn, mx) = if steep { (ax, ay) } else { (ay, ax) };
-    if mx == 0.0 {
-        return if x.is_sign_negative() {
-            PI.copysign(y)
-        } else {
-            0.0f64.copysign(y)
-        };
-    }
-    let t = mn / mx;
-    let (u, base) = if t > 0.414_213_562_373_095_1 {
-        ((t - 1.0) / (t + 1.0), FRAC_PI_4)
-    } else {
-        (t, 0.0)
-    };
-    let u2 = u * u;
-    // Σ_{k=0}^{11} (−1)^k u^{2k+1} / (2k+1), by Horner from the highest term.
-    let mut p = 0.0;
-    for k in (0..12).rev() {
-        let c = if k % 2 == 0 { 1.0 } else { -1.0 } / f64::from(2 * k + 1);
-        p = p * u2 + c;
-    }
-    let r = base + u * p;
-    let r = if steep { FRAC_PI_2 - r } else { r };
-    let r = if x < 0.0 { PI - r } else { r };
-    r.copysign(y)
-}
-
-/// [`atan2`] without branches (every value is computed and the results selected), so
-/// that a loop of them vectorises; the same operations in the same order, so the same
-/// result to the bit (tested).
+/// u²³ (remainder < tan(π/8)²⁵/25 ≈ 1e-11). Without branches (every value is computed and
+/// the results selected), so that a loop of them vectorises. Signed zeros as `f64::atan2`;
+/// NaN in, NaN out, except atan2(NaN, ±0) = ±0 (callers check their sums for NaN first).
 #[inline(always)]
-fn atan2_select(y: f64, x: f64) -> f64 {
+fn atan2(y: f64, x: f64) -> f64 {
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
     let (ax, ay) = (x.abs(), y.abs());
     let steep = ay > ax;
@@ -516,13 +484,13 @@ mod tests {
                 }
             };
             let (got, want) = (atan2(y, x), y.atan2(x));
-            assert_eq!(got.to_bits(), atan2_select(y, x).to_bits(), "({y}, {x})");
             // The branch cut: ±π are the same angle.
             let e = (got - want).abs().min(2.0 * PI - (got - want).abs());
             worst = worst.max(e);
         }
         // The series remainder is 1e-11; the rest is rounding of a dozen f64 operations.
         assert!(worst < 1e-10, "worst error {worst:e} rad");
+        // Signed zeros: the same bits as std (±0, or ±π by the sign of x).
         for (y, x) in [
             (0.0, 0.0),
             (-0.0, 0.0),
@@ -530,24 +498,13 @@ mod tests {
             (-0.0, -0.0),
             (0.0, -1.0),
         ] {
-            assert_eq!(
-                atan2(y, x).to_bits(),
-                atan2_select(y, x).to_bits(),
-                "({y}, {x})"
-            );
+            assert_eq!(atan2(y, x).to_bits(), y.atan2(x).to_bits(), "({y}, {x})");
         }
-        for (y, x) in [
-            (f64::NAN, 1.0),
-            (1.0, f64::NAN),
-            (f64::NAN, 0.0),
-            (0.0, f64::NAN),
-        ] {
-            assert_eq!(
-                atan2(y, x).is_nan(),
-                atan2_select(y, x).is_nan(),
-                "({y}, {x})"
-            );
+        for (y, x) in [(f64::NAN, 1.0), (1.0, f64::NAN), (0.0, f64::NAN)] {
+            assert!(atan2(y, x).is_nan(), "({y}, {x})");
         }
+        // The one exception, as documented (x = 0 is taken as the zero vector first).
+        assert_eq!(atan2(f64::NAN, 0.0).abs(), 0.0);
         assert_eq!(atan2(0.0, 0.0), 0.0);
         assert_eq!(atan2(0.0, -1.0), PI);
         assert_eq!(atan2(-1.0, 0.0), -PI / 2.0);
