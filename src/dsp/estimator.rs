@@ -745,15 +745,23 @@ impl BeamEstimator {
         // A broadened line: the walk's own weights where they promise less (and, for real
         // samples, where the image is far enough from the line to leave the segment sums
         // alone: 32 bins from DC and from fs/2).
-        if let Some((mut c, mut segs, nu_d, rows)) = walk.filter(|_| credited > GLS_MIN_BINS) {
+        // Distance of a real line from DC and fs/2 (bins): its image lies twice as far.
+        let edge = |nu_d: f64| {
+            if real {
+                nu_d.min(n as f64 / 2.0 - nu_d)
+            } else {
+                f64::INFINITY
+            }
+        };
+        let walk = walk.filter(|w| credited > GLS_MIN_BINS && edge(w.2) >= 32.0);
+        if let Some((mut c, mut segs, nu_d, rows)) = walk {
             // A wide line: segments of half the length, from the same rows. Real samples
             // only with the image ≥ 256 bins away: a 32-sample segment sees 32 bins wide,
             // and on `rough` (tones ≈ 63 bins from DC and fs/2, 2.7-bin line, −4 dB) the
             // image's leakage cost more than the shorter walk gained (slip 1.18× the bound
             // with 64-sample segments, 1.26× with 32).
-            let half_n = n as f64 / 2.0;
-            let far = !real || (nu_d.min(half_n - nu_d) >= 128.0);
-            if let Some(r) = rows.filter(|r| far && credited > line::GLS_FINE_BINS && r % 2 == 0) {
+            let fine_ok = credited > line::GLS_FINE_BINS && edge(nu_d) >= 128.0;
+            if let Some(r) = rows.filter(|r| fine_ok && r % 2 == 0) {
                 let mut fine = [Complex64::new(0.0, 0.0); line::GLS_SEGMENTS];
                 let twice = 2 * segs;
                 if twice <= line::GLS_SEGMENTS && self.dtft.segment_sums(r / 2, &mut fine[..twice])
@@ -761,13 +769,12 @@ impl BeamEstimator {
                     (c, segs) = (fine, twice);
                 }
             }
-            let clear = !real || (nu_d.min(half_n - nu_d) >= 32.0);
             if let Some((off, v)) = line::gls_offset(&c[..segs], n, noise_sample, credited) {
                 // The two may differ by the other's own scatter (KAPPA·Γ): a bin-wide
                 // guard threw away 2.4 % of the walk's estimates at Γ = 1 bin, where the
                 // periodogram's split peak was the one off by 1.3 bins RMS.
                 let guard = (GLS_GUARD_SIGMAS * var.sqrt()).max(1.0);
-                if clear && v < var && (nu_d + off - nu).abs() < guard {
+                if v < var && (nu_d + off - nu).abs() < guard {
                     nu = nu_d + off;
                     var = v;
                 }
