@@ -9,6 +9,12 @@
 //! call (which adds the kernel's copy of a 12 KB datagram) and the pipeline alone (decode +
 //! DSP in a tight loop, no I/O), so the parts can be told apart.
 //!
+//! Beside each kind, the machine's floor: the same ping-pong through a bare tokio UDP task that
+//! only tells the bench thread (the same runtime, socket, channel and wake-ups, no gateway
+//! work). On a VM most of the p99 is the hypervisor waking an idle vCPU, which no code in the
+//! gateway can shorten; the "÷ floor" column is the gateway's own share, comparable between
+//! machines where the absolute figures are not.
+//!
 //! `cargo bench --bench service_latency` prints a markdown table; with
 //! `TLDV_BENCH_DOCS=docs/performance.md` it also replaces the table between the
 //! `<!-- latency:begin -->` / `<!-- latency:end -->` markers of that file.
@@ -89,12 +95,62 @@ fn measure(kind: &str, recs: &[Vec<u8>], n: usize, input_extra: &str) -> Latenci
         summary
     });
     std::thread::sleep(Duration::from_millis(200));
+    let lat = ping_pong(kind, port, recs, n, &rx);
+    let _ = stop_tx.send(());
+    let _ = rt.block_on(service);
+    rt.shutdown_timeout(Duration::from_millis(300));
+    lat
+}
+
+/// The floor of [`measure`] on this machine: the same ping-pong through a tokio task that
+/// receives each datagram and at once tells the bench thread, with no gateway behind it.
+/// `hold_us`: the wake-up latency held meanwhile, as the gateway's `cpu_latency_us`.
+fn measure_floor(recs: &[Vec<u8>], n: usize, hold_us: Option<u32>) -> Latencies {
+    let _held = hold_us.and_then(tldv::service::cpu_latency::hold_logged);
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .expect("runtime");
+    let (tx, rx) = mpsc::channel();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let sock = rt
+        .block_on(tokio::net::UdpSocket::bind("127.0.0.1:0"))
+        .expect("floor socket");
+    let port = sock.local_addr().expect("floor address").port();
+    let echo = rt.spawn(async move {
+        let mut buf = vec![0u8; 65_536];
+        let run = async {
+            while sock.recv_from(&mut buf).await.is_ok() {
+                let _ = tx.send(Instant::now());
+            }
+        };
+        tokio::select! {
+            _ = run => {}
+            _ = stop_rx => {}
+        }
+    });
+    let lat = ping_pong("floor", port, recs, n, &rx);
+    let _ = stop_tx.send(());
+    let _ = rt.block_on(echo);
+    rt.shutdown_timeout(Duration::from_millis(300));
+    lat
+}
+
+/// Send `n` (+ [`WARMUP`]) records to `port` one at a time, each after the frame of the one
+/// before reached `rx`; the latencies, sorted.
+fn ping_pong(
+    kind: &str,
+    port: u16,
+    recs: &[Vec<u8>],
+    n: usize,
+    rx: &mpsc::Receiver<Instant>,
+) -> Latencies {
     let sock = UdpSocket::bind("127.0.0.1:0").expect("sender");
     sock.connect(("127.0.0.1", port)).expect("connect");
     let mut from_arrival = Vec::with_capacity(n);
     let mut from_send_call = Vec::with_capacity(n);
-    let warmup = WARMUP;
-    for i in 0..n + warmup {
+    for i in 0..n + WARMUP {
         let rec = &recs[i % recs.len()];
         // Only this record's frame may be timed: anything queued before it (a cyclic
         // message the config left on) would read as a 0 µs latency.
@@ -105,14 +161,11 @@ fn measure(kind: &str, recs: &[Vec<u8>], n: usize, input_extra: &str) -> Latenci
         let t1 = rx
             .recv_timeout(Duration::from_secs(2))
             .unwrap_or_else(|_| panic!("{kind}: no frame for record {i}"));
-        if i >= warmup {
+        if i >= WARMUP {
             from_arrival.push(t1.saturating_duration_since(t_sent));
             from_send_call.push(t1 - t0);
         }
     }
-    let _ = stop_tx.send(());
-    let _ = rt.block_on(service);
-    rt.shutdown_timeout(Duration::from_millis(300));
     from_arrival.sort();
     from_send_call.sort();
     Latencies {
@@ -129,11 +182,13 @@ fn pct(v: &[Duration], p: f64) -> f64 {
     v[i].as_secs_f64() * 1e6
 }
 
-/// One table row: `label`, the pipeline alone and the latencies of one run.
-fn row(label: &str, alone: &[Duration], lat: &Latencies) -> String {
+/// One table row: `label`, the pipeline alone, the latencies of one run and the floor
+/// measured beside it.
+fn row(label: &str, alone: &[Duration], lat: &Latencies, floor: &Latencies) -> String {
     let a = &lat.from_arrival;
+    let f = &floor.from_arrival;
     format!(
-        "| {label} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} | {:.1} |",
+        "| {label} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} | {:.1} | {:.1} · {:.1} | {:.2} |",
         a.len(),
         pct(alone, 0.5),
         pct(a, 0.5),
@@ -141,6 +196,9 @@ fn row(label: &str, alone: &[Duration], lat: &Latencies) -> String {
         pct(a, 1.0),
         pct(a, 0.99) / 200.0,
         pct(&lat.from_send_call, 0.99),
+        pct(f, 0.5),
+        pct(f, 0.99),
+        pct(a, 0.99) / pct(f, 0.99),
     )
 }
 
@@ -160,14 +218,20 @@ fn main() {
         let alone = pipeline_alone(&recs, n);
         // The kernel's default, then with the CPU wake-up latency held at 0 µs (needs
         // root: without it the service logs a warning and the row equals the first).
-        for (extra, how) in [("", ""), ("cpu_latency_us = 0\n", ", `cpu_latency_us = 0`")] {
+        // Each beside its floor, measured just before it under the same request.
+        for (extra, hold, how) in [
+            ("", None, ""),
+            ("cpu_latency_us = 0\n", Some(0), ", `cpu_latency_us = 0`"),
+        ] {
+            let floor = measure_floor(&recs, n, hold);
             let lat = measure(kind, &recs, n, extra);
-            rows.push(row(&format!("{label}{how}"), &alone, &lat));
+            rows.push(row(&format!("{label}{how}"), &alone, &lat, &floor));
         }
     }
     let table = format!(
         "| record | n | pipeline alone p50 (µs) | arrival → sink p50 (µs) | p99 (µs) | max (µs) | \
-         p99 / 200 µs target | from send() call p99 (µs) |\n|---|---|---|---|---|---|---|---|\n{}\n",
+         p99 / 200 µs target | from send() call p99 (µs) | floor p50 · p99 (µs) | p99 ÷ floor p99 |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n{}\n",
         rows.join("\n")
     );
     println!("{table}");
