@@ -265,6 +265,15 @@ struct BlockStats {
     sum: f64,
 }
 
+/// Σ|x|², Σx (real input only, else 0) and the count of clipped values of one dropout
+/// segment, from [`load_stats`].
+#[derive(Debug, Clone, Copy, Default)]
+struct SegStats {
+    energy: f64,
+    sum: f64,
+    clipped: usize,
+}
+
 /// Fine estimate of one sub-block.
 #[derive(Debug, Clone, Copy)]
 struct Fine {
@@ -299,6 +308,12 @@ pub struct BeamEstimator {
     /// Averaged power over the band bins `band_bins.0 ..= band_bins.1`.
     power: Vec<f32>,
     stats: Vec<BlockStats>,
+    /// Per sub-block and dropout segment (`dropout_segments` of each), its Σ|x|², Σx and
+    /// clipped values, gathered by the pass that loads the samples ([`Load`]).
+    segs: Vec<SegStats>,
+    /// Scratch of the iterator inputs: their values are collected here, then loaded as a
+    /// slice is.
+    iter_buf: Vec<f32>,
     dtft: Dtft,
     /// Search band in signed bins (inclusive).
     band_bins: (i64, i64),
@@ -441,6 +456,8 @@ impl BeamEstimator {
             fft_scratch: vec![Complex::new(0.0, 0.0); scratch_len],
             power: vec![0.0; (band_bins.1 - band_bins.0 + 1) as usize],
             stats: vec![BlockStats::default(); k],
+            segs: vec![SegStats::default(); k * cfg.dropout_segments],
+            iter_buf: Vec::new(),
             dtft: Dtft::new(n),
             band_bins,
             band_hz,
@@ -507,8 +524,12 @@ impl BeamEstimator {
             let got = 2 * x.into_iter().count();
             return self.wrong_mode(got);
         }
-        let got = self.fill_iter(x.into_iter().flat_map(|c| [c.re, c.im]));
-        self.check_and_finish(got)
+        let mut v = std::mem::take(&mut self.iter_buf);
+        v.clear();
+        v.extend(x.into_iter().flat_map(|c| [c.re, c.im]));
+        let e = self.estimate_slice(&v);
+        self.iter_buf = v;
+        e
     }
 
     /// Estimate from K·N real samples given as an iterator (see
@@ -518,8 +539,12 @@ impl BeamEstimator {
             let got = x.into_iter().count();
             return self.wrong_mode(got);
         }
-        let got = self.fill_iter(x.into_iter());
-        self.check_and_finish(got)
+        let mut v = std::mem::take(&mut self.iter_buf);
+        v.clear();
+        v.extend(x);
+        let e = self.estimate_slice(&v);
+        self.iter_buf = v;
+        e
     }
 
     fn sign_assumed(&self) -> bool {
@@ -563,26 +588,15 @@ impl BeamEstimator {
         let stride = self.pad * self.s;
         self.isa.run(Load {
             time: &mut self.time,
+            segs: &mut self.segs,
             x,
             row,
             stride,
+            seg: row / self.cfg.dropout_segments,
+            clip: self.cfg.clip_level as f32,
+            real: self.s == 1,
         });
         self.check_and_finish(expected)
-    }
-
-    /// Write the values of `x` into the sub-block buffers; returns how many `x` held (all
-    /// are counted, so a too-long input is reported with its true length).
-    fn fill_iter(&mut self, mut x: impl Iterator<Item = f32>) -> usize {
-        let row = self.cfg.n * self.s;
-        let stride = self.pad * self.s;
-        let mut got = 0;
-        for dst in self.time.chunks_exact_mut(stride) {
-            for (d, v) in dst[..row].iter_mut().zip(&mut x) {
-                *d = v;
-                got += 1;
-            }
-        }
-        got + x.count()
     }
 
     /// Validate the loaded block (`got` values were given) and estimate; the loops over the
@@ -592,8 +606,8 @@ impl BeamEstimator {
         isa.run(CheckAndFinish { est: self, got })
     }
 
-    /// Check length, NaN, clipping and dropout of the block loaded into `time`, and record
-    /// each sub-block's energy and sum, in one pass over the samples.
+    /// Check length, NaN, clipping and dropout of the block loaded into `time` from the
+    /// segment statistics its load gathered, and record each sub-block's energy and sum.
     #[inline(always)]
     fn check(&mut self, got: usize) -> Result<(), Invalid> {
         let expected = self.block_values();
@@ -602,24 +616,22 @@ impl BeamEstimator {
         }
         let n = self.cfg.n;
         let s = self.s;
-        let clip = self.cfg.clip_level as f32;
         let nseg = self.cfg.dropout_segments;
         let seg_len = n / nseg;
         let mut clipped = 0usize;
         let mut worst_ratio = f64::INFINITY;
-        for (kb, block) in self.time.chunks_exact(self.pad * s).enumerate() {
+        for (kb, segs) in self.segs.chunks_exact(nseg).enumerate() {
             // Per segment: Σ|x|², Σx (at most 64 segments, validated). For I/Q the values are
             // interleaved, so Σ|x|² = Σ(I² + Q²) and clipped I and Q values count separately.
             let mut seg = [(0.0f64, 0.0f64); 64];
             let seg = &mut seg[..nseg];
-            for (st, part) in seg.iter_mut().zip(block[..n * s].chunks_exact(seg_len * s)) {
-                let (e, sum, c) = lane_stats(part, clip, s == 1);
+            for (st, g) in seg.iter_mut().zip(segs) {
                 // NaN or ±inf anywhere in the segment makes its energy non-finite.
-                if !e.is_finite() {
+                if !g.energy.is_finite() {
                     return Err(Invalid::NotANumber);
                 }
-                *st = (e, sum);
-                clipped += c;
+                *st = (g.energy, g.sum);
+                clipped += g.clipped;
             }
             let energy: f64 = seg.iter().map(|s| s.0).sum();
             let sum: f64 = seg.iter().map(|s| s.1).sum();
@@ -1014,12 +1026,18 @@ impl Kernel for CheckAndFinish<'_> {
 }
 
 /// Samples → the sub-block buffers as f32 (`row` values of `x` into each `stride` of
-/// `time`), as a [`Kernel`].
+/// `time`), with each `seg` values' statistics into `segs`, in one pass, as a [`Kernel`].
 struct Load<'a, T> {
     time: &'a mut [f32],
+    segs: &'a mut [SegStats],
     x: &'a [T],
     row: usize,
     stride: usize,
+    /// Values per dropout segment.
+    seg: usize,
+    clip: f32,
+    /// Real input: Σx is gathered too.
+    real: bool,
 }
 
 impl<T: Sample> Kernel for Load<'_, T> {
@@ -1027,34 +1045,96 @@ impl<T: Sample> Kernel for Load<'_, T> {
     #[inline(always)]
     fn run(self) {
         let rows = self.x.chunks_exact(self.row);
-        for (dst, src) in self.time.chunks_exact_mut(self.stride).zip(rows) {
-            for (d, v) in dst.iter_mut().zip(src) {
-                *d = v.to_f32();
+        let segs_per_row = self.row / self.seg;
+        let blocks = self.time.chunks_exact_mut(self.stride).zip(rows);
+        for ((dst, src), out) in blocks.zip(self.segs.chunks_exact_mut(segs_per_row)) {
+            let parts = dst[..self.row].chunks_exact_mut(self.seg);
+            for ((d, s), o) in parts.zip(src.chunks_exact(self.seg)).zip(out) {
+                *o = if self.real {
+                    load_stats::<T, true>(s, d, self.clip)
+                } else {
+                    load_stats::<T, false>(s, d, self.clip)
+                };
             }
         }
     }
 }
 
-/// (Σv², Σv, #|v| ≥ clip) of a segment (Σv only `with_sum`, else 0): float sums in [`LANES`] f32 lanes so they vectorise
-/// (segments are short: f32 partial sums keep ~1e-7 relative accuracy), totals in f64; the
-/// count is an exact integer reduction.
+/// Values of one [`load_stats`] step: four registers of [`LANES`].
+const QUAD: usize = 4 * LANES;
+
+/// `src` as f32 into `dst` (the same length), and its [`SegStats`] (Σx only when `SUM`), in
+/// one pass. Σx² and Σx in four chains of [`LANES`] f32 lanes each (segments are short: f32
+/// partials keep ~1e-7 relative accuracy; four chains, as one was latency-bound), totals in
+/// f64; the clip count is exact. The order of the additions is fixed, so the result does not
+/// depend on the instruction set.
 #[inline(always)]
-fn lane_stats(v: &[f32], clip: f32, with_sum: bool) -> (f64, f64, usize) {
-    let (chunks, rest) = v.as_chunks::<LANES>();
-    let mut energy = lane_sum(chunks, |a, x| x.mul_add(x, a));
-    let mut sum = if with_sum {
-        lane_sum(chunks, |a, x| a + x)
-    } else {
-        0.0
-    };
-    for &r in rest {
-        energy += (r as f64) * (r as f64);
-        if with_sum {
-            sum += r as f64;
+fn load_stats<T: Sample, const SUM: bool>(src: &[T], dst: &mut [f32], clip: f32) -> SegStats {
+    let (sq, s_rest) = src.as_chunks::<QUAD>();
+    let (dq, d_rest) = dst[..src.len()].as_chunks_mut::<QUAD>();
+    let [mut e0, mut e1, mut e2, mut e3] = [[0.0f32; LANES]; 4];
+    let [mut s0, mut s1, mut s2, mut s3] = [[0.0f32; LANES]; 4];
+    let mut c = [0u32; LANES];
+    for (s, d) in sq.iter().zip(dq.iter_mut()) {
+        let mut v = [0.0f32; QUAD];
+        for (v, s) in v.iter_mut().zip(s) {
+            *v = s.to_f32();
+        }
+        *d = v;
+        for i in 0..LANES {
+            let (v0, v1, v2, v3) = (v[i], v[LANES + i], v[2 * LANES + i], v[3 * LANES + i]);
+            e0[i] = v0.mul_add(v0, e0[i]);
+            e1[i] = v1.mul_add(v1, e1[i]);
+            e2[i] = v2.mul_add(v2, e2[i]);
+            e3[i] = v3.mul_add(v3, e3[i]);
+            if SUM {
+                s0[i] += v0;
+                s1[i] += v1;
+                s2[i] += v2;
+                s3[i] += v3;
+            }
+            c[i] += u32::from(v0.abs() >= clip)
+                + u32::from(v1.abs() >= clip)
+                + u32::from(v2.abs() >= clip)
+                + u32::from(v3.abs() >= clip);
         }
     }
-    let clipped: u32 = v.iter().map(|x| u32::from(x.abs() >= clip)).sum();
-    (energy, sum, clipped as usize)
+    // Whole registers after the last step of four join the first chain.
+    let (sc, tail) = s_rest.as_chunks::<LANES>();
+    let (dc, d_tail) = d_rest.as_chunks_mut::<LANES>();
+    for (s, d) in sc.iter().zip(dc.iter_mut()) {
+        for i in 0..LANES {
+            let v = s[i].to_f32();
+            d[i] = v;
+            e0[i] = v.mul_add(v, e0[i]);
+            if SUM {
+                s0[i] += v;
+            }
+            c[i] += u32::from(v.abs() >= clip);
+        }
+    }
+    let (mut energy, mut sum) = (0.0, 0.0);
+    for i in 0..LANES {
+        energy += f64::from((e0[i] + e1[i]) + (e2[i] + e3[i]));
+        if SUM {
+            sum += f64::from((s0[i] + s1[i]) + (s2[i] + s3[i]));
+        }
+    }
+    let mut clipped: u32 = c.iter().sum();
+    for (s, d) in tail.iter().zip(d_tail.iter_mut()) {
+        let v = s.to_f32();
+        *d = v;
+        energy += f64::from(v) * f64::from(v);
+        if SUM {
+            sum += f64::from(v);
+        }
+        clipped += u32::from(v.abs() >= clip);
+    }
+    SegStats {
+        energy,
+        sum,
+        clipped: clipped as usize,
+    }
 }
 
 /// p = |c|² (or p += |c|² when `add`) over the common length of `p` and `c`; re² + im² with
@@ -1353,10 +1433,14 @@ mod tests {
     }
 
     #[test]
-    fn lane_stats_match_f64_sums() {
+    fn load_stats_copy_the_samples_and_match_f64_sums() {
         let v: Vec<f32> = (0..203).map(|i| ((i as f32) * 0.731).sin() * 3e4).collect();
-        let (e, s, c) = lane_stats(&v, 2.9e4, true);
-        assert_eq!(lane_stats(&v, 2.9e4, false).1, 0.0);
+        let mut d = vec![0.0f32; 203];
+        let st = load_stats::<f32, true>(&v, &mut d, 2.9e4);
+        assert_eq!(d, v);
+        let (e, s, c) = (st.energy, st.sum, st.clipped);
+        let no_sum = load_stats::<f32, false>(&v, &mut d, 2.9e4);
+        assert_eq!((no_sum.sum, no_sum.energy, no_sum.clipped), (0.0, e, c));
         let e64: f64 = v.iter().map(|&x| (x as f64) * (x as f64)).sum();
         let s64: f64 = v.iter().map(|&x| x as f64).sum();
         let c64 = v.iter().filter(|x| x.abs() >= 2.9e4).count();
