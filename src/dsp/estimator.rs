@@ -15,7 +15,7 @@ use super::dtft::{dirichlet, padded_len, Dtft, L as DTFT_ROW};
 use super::fft::RealFft;
 use super::interp::{crlb_var_hz2, jacobsen, three_bin_offset};
 use super::line::{self, KAPPA};
-use super::simd::{lane_sum, Isa, Kernel, LANES};
+use super::simd::{Isa, Kernel, LANES};
 use super::DspError;
 use crate::head::sampling::SamplingMode;
 
