@@ -61,6 +61,35 @@ struct Latencies {
     from_send_call: Vec<Duration>,
 }
 
+/// Start a task on a runtime of one worker (the service's input and loop share one) with the
+/// channel it tells the bench thread on and a stop signal (`start` returns the UDP port it
+/// listens on and the task), ping-pong `recs` at it, stop it.
+fn run_ping_pong<T: Send + 'static>(
+    kind: &str,
+    recs: &[Vec<u8>],
+    n: usize,
+    start: impl FnOnce(
+        &tokio::runtime::Runtime,
+        mpsc::Sender<Instant>,
+        tokio::sync::oneshot::Receiver<()>,
+    ) -> (u16, tokio::task::JoinHandle<T>),
+) -> Latencies {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .expect("runtime");
+    let (tx, rx) = mpsc::channel();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let (port, task) = start(&rt, tx, stop_rx);
+    std::thread::sleep(Duration::from_millis(200));
+    let lat = ping_pong(kind, port, recs, n, &rx);
+    let _ = stop_tx.send(());
+    let _ = rt.block_on(task);
+    rt.shutdown_timeout(Duration::from_millis(300));
+    lat
+}
+
 fn measure(kind: &str, recs: &[Vec<u8>], n: usize, input_extra: &str) -> Latencies {
     let port = free_port();
     let text = format!(
@@ -72,34 +101,23 @@ fn measure(kind: &str, recs: &[Vec<u8>], n: usize, input_extra: &str) -> Latenci
          [output.messages.TLDV_Path]\nenabled = false\n"
     );
     let config = Config::from_toml(&text, "bench").expect("config");
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .expect("runtime");
-    let (tx, rx) = mpsc::channel();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let cfg = config.clone();
-    let service = rt.spawn(async move {
-        let (encoder, db) = build_encoder(&cfg).expect("encoder");
-        let pipeline = build_pipeline(&cfg, 3).expect("pipeline");
-        let setup = InputSetup::from_config(&cfg, db).expect("input setup");
-        let src = cfg.input.source.clone();
-        let (inputs, events) = input::start(&src, pipeline, setup).expect("input");
-        let output = Output::new(Box::new(Notify(tx)), None, 64, Duration::from_millis(200));
-        let summary = run_with(&cfg, encoder, output, events, async {
-            let _ = stop_rx.await;
-        })
-        .await;
-        inputs.shutdown().await;
-        summary
-    });
-    std::thread::sleep(Duration::from_millis(200));
-    let lat = ping_pong(kind, port, recs, n, &rx);
-    let _ = stop_tx.send(());
-    let _ = rt.block_on(service);
-    rt.shutdown_timeout(Duration::from_millis(300));
-    lat
+    run_ping_pong(kind, recs, n, |rt, tx, stop_rx| {
+        let service = rt.spawn(async move {
+            let (encoder, db) = build_encoder(&config).expect("encoder");
+            let pipeline = build_pipeline(&config, 3).expect("pipeline");
+            let setup = InputSetup::from_config(&config, db).expect("input setup");
+            let src = config.input.source.clone();
+            let (inputs, events) = input::start(&src, pipeline, setup).expect("input");
+            let output = Output::new(Box::new(Notify(tx)), None, 64, Duration::from_millis(200));
+            let summary = run_with(&config, encoder, output, events, async {
+                let _ = stop_rx.await;
+            })
+            .await;
+            inputs.shutdown().await;
+            summary
+        });
+        (port, service)
+    })
 }
 
 /// The floor of [`measure`] on this machine: the same ping-pong through a tokio task that
@@ -107,34 +125,25 @@ fn measure(kind: &str, recs: &[Vec<u8>], n: usize, input_extra: &str) -> Latenci
 /// `hold_us`: the wake-up latency held meanwhile, as the gateway's `cpu_latency_us`.
 fn measure_floor(recs: &[Vec<u8>], n: usize, hold_us: Option<u32>) -> Latencies {
     let _held = hold_us.and_then(tldv::service::cpu_latency::hold_logged);
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .expect("runtime");
-    let (tx, rx) = mpsc::channel();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let sock = rt
-        .block_on(tokio::net::UdpSocket::bind("127.0.0.1:0"))
-        .expect("floor socket");
-    let port = sock.local_addr().expect("floor address").port();
-    let echo = rt.spawn(async move {
-        let mut buf = vec![0u8; 65_536];
-        let run = async {
-            while sock.recv_from(&mut buf).await.is_ok() {
-                let _ = tx.send(Instant::now());
+    run_ping_pong("floor", recs, n, |rt, tx, stop_rx| {
+        let sock = rt
+            .block_on(tokio::net::UdpSocket::bind("127.0.0.1:0"))
+            .expect("floor socket");
+        let port = sock.local_addr().expect("floor address").port();
+        let echo = rt.spawn(async move {
+            let mut buf = vec![0u8; 65_536];
+            let run = async {
+                while sock.recv_from(&mut buf).await.is_ok() {
+                    let _ = tx.send(Instant::now());
+                }
+            };
+            tokio::select! {
+                _ = run => {}
+                _ = stop_rx => {}
             }
-        };
-        tokio::select! {
-            _ = run => {}
-            _ = stop_rx => {}
-        }
-    });
-    let lat = ping_pong("floor", port, recs, n, &rx);
-    let _ = stop_tx.send(());
-    let _ = rt.block_on(echo);
-    rt.shutdown_timeout(Duration::from_millis(300));
-    lat
+        });
+        (port, echo)
+    })
 }
 
 /// Send `n` (+ [`WARMUP`]) records to `port` one at a time, each after the frame of the one
