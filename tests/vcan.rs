@@ -1654,28 +1654,44 @@ fn two_heads_over_udp_fused_onto_vcan0() {
         rms_tolerant <= 1.0,
         "yaw rate RMS {rms_tolerant:.3} °/s within ±{SLACK} s (plain {rms:.3} °/s)"
     );
-    // The rear head is cut 10–12 s: the yaw rate goes invalid (stale_ms 250 ms + a 20 ms
-    // cycle, and TCG's lag: up to 0.4 s more) and comes back within 0.4 s of its return
-    // (+ SLACK). The window ends 0.1 s early: the single offset is good to ±0.1 s there.
-    let (cut_from, cut_to) = (10.8 - off, 11.9 - off);
+    // The rear head is cut 10–12 s of body time. Where that lies in capture time is read
+    // off the capture itself, not the offset: the gap in the rear head's own valid
+    // `TLDV_HeadVelocity` frames (the last before it, the first after it). The yaw rate
+    // goes invalid within 0.4 s of the last (stale_ms 250 ms + a 20 ms cycle + TCG), stays
+    // so until the first (less 0.1 s: the two messages' ticks need not be in order), and
+    // is valid again within 0.4 s of it.
+    let rear: Vec<f64> = frames
+        .iter()
+        .filter(|f| f["name"] == "TLDV_HeadVelocity" && sig(f, "HeadIndex") == Some(1.0))
+        .filter(|f| sig(f, "HeadVxValid") == Some(1.0))
+        .filter_map(|f| f["t"].as_f64())
+        .map(|t| t - t_first)
+        .collect();
+    let (last, first) = rear
+        .windows(2)
+        .map(|w| (w[0], w[1]))
+        .max_by(|a, b| (a.1 - a.0).total_cmp(&(b.1 - b.0)))
+        .expect("rear head frames");
+    assert!(
+        (1.5..2.5).contains(&(first - last)) && (9.0..12.5).contains(&last),
+        "the rear head's cut: valid frames at {last:.3} s, then {first:.3} s"
+    );
+    let (cut_from, cut_to) = (last + 0.4, first - 0.1);
     let cut: Vec<_> = yaw
         .iter()
         .filter(|(t, _, _)| (cut_from..cut_to).contains(t))
         .collect();
     assert!(
-        cut.len() > 40 && cut.iter().all(|(_, v, _)| v.is_none()),
+        cut.len() > 50 && cut.iter().all(|(_, v, _)| v.is_none()),
         "yaw valid in the cut ({} frames from {cut_from:.3} to {cut_to:.3} s)",
         cut.len()
     );
     let back = yaw
         .iter()
-        .find(|(t, v, _)| *t > 12.0 - off && v.is_some())
-        .map(|(t, _, _)| *t - (12.0 - off))
+        .find(|(t, v, _)| *t > first && v.is_some())
+        .map(|(t, _, _)| *t - first)
         .expect("the yaw rate comes back");
-    assert!(
-        back <= 0.4 + SLACK,
-        "yaw rate back {back:.3} s after the head"
-    );
+    assert!(back <= 0.4, "yaw rate back {back:.3} s after the head");
     // Page 7: two heads, the rear stale in the cut and ok before it.
     let page7: Vec<(f64, f64, f64)> = frames
         .iter()
