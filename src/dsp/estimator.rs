@@ -524,12 +524,7 @@ impl BeamEstimator {
             let got = 2 * x.into_iter().count();
             return self.wrong_mode(got);
         }
-        let mut v = std::mem::take(&mut self.iter_buf);
-        v.clear();
-        v.extend(x.into_iter().flat_map(|c| [c.re, c.im]));
-        let e = self.estimate_slice(&v);
-        self.iter_buf = v;
-        e
+        self.estimate_collected(x.into_iter().flat_map(|c| [c.re, c.im]))
     }
 
     /// Estimate from K·N real samples given as an iterator (see
@@ -539,10 +534,23 @@ impl BeamEstimator {
             let got = x.into_iter().count();
             return self.wrong_mode(got);
         }
+        self.estimate_collected(x.into_iter())
+    }
+
+    /// The iterator inputs: at most one block's values collected into `iter_buf`, then
+    /// loaded as a slice is; a longer input is only counted, so it is reported with its
+    /// true length without being held in memory.
+    fn estimate_collected(&mut self, mut x: impl Iterator<Item = f32>) -> Estimate {
+        let expected = self.block_values();
         let mut v = std::mem::take(&mut self.iter_buf);
         v.clear();
-        v.extend(x);
-        let e = self.estimate_slice(&v);
+        v.extend(x.by_ref().take(expected));
+        let extra = x.count();
+        let e = if extra == 0 {
+            self.estimate_slice(&v)
+        } else {
+            self.check_and_finish(v.len() + extra)
+        };
         self.iter_buf = v;
         e
     }
@@ -620,27 +628,22 @@ impl BeamEstimator {
         let seg_len = n / nseg;
         let mut clipped = 0usize;
         let mut worst_ratio = f64::INFINITY;
-        for (kb, segs) in self.segs.chunks_exact(nseg).enumerate() {
-            // Per segment: Σ|x|², Σx (at most 64 segments, validated). For I/Q the values are
-            // interleaved, so Σ|x|² = Σ(I² + Q²) and clipped I and Q values count separately.
-            let mut seg = [(0.0f64, 0.0f64); 64];
-            let seg = &mut seg[..nseg];
-            for (st, g) in seg.iter_mut().zip(segs) {
-                // NaN or ±inf anywhere in the segment makes its energy non-finite.
-                if !g.energy.is_finite() {
-                    return Err(Invalid::NotANumber);
-                }
-                *st = (g.energy, g.sum);
-                clipped += g.clipped;
+        for (kb, seg) in self.segs.chunks_exact(nseg).enumerate() {
+            // Per segment: Σ|x|², Σx. For I/Q the values are interleaved, so Σ|x|² = Σ(I² +
+            // Q²) and clipped I and Q values count separately. NaN or ±inf anywhere in a
+            // segment makes its energy non-finite.
+            if seg.iter().any(|g| !g.energy.is_finite()) {
+                return Err(Invalid::NotANumber);
             }
-            let energy: f64 = seg.iter().map(|s| s.0).sum();
-            let sum: f64 = seg.iter().map(|s| s.1).sum();
+            clipped += seg.iter().map(|g| g.clipped).sum::<usize>();
+            let energy: f64 = seg.iter().map(|g| g.energy).sum();
+            let sum: f64 = seg.iter().map(|g| g.sum).sum();
             // Real input: AC energy of each segment about the *block* mean (a DC offset is no
             // signal, and real tones near DC are outside any valid band). I/Q: raw energy, as
             // a tone near 0 Hz (standstill) is mostly "DC" over a block.
             let mr = if s == 1 { sum / n as f64 } else { 0.0 };
             let l = seg_len as f64;
-            let ac = |s: &(f64, f64)| s.0 - 2.0 * mr * s.1 + l * mr * mr;
+            let ac = |g: &SegStats| g.energy - 2.0 * mr * g.sum + l * mr * mr;
             let seg_min = seg.iter().map(ac).fold(f64::INFINITY, f64::min);
             let mean_seg = seg.iter().map(ac).sum::<f64>() / nseg as f64;
             let ratio = if mean_seg > 0.0 {
