@@ -38,11 +38,14 @@ const G_MAX: usize = 2 * L / V;
 /// Number of frequencies evaluated together.
 pub const NF: usize = 3;
 
-/// Column phasor tables: for each of the 2·NF outputs (re, im per frequency) the factor
-/// each value of a row is multiplied by, in groups of [`V`]. Real rows use the first
-/// L/V groups: re = Σ x·cos-part, im = Σ x·sin-part. Interleaved I/Q rows (x_r, x_i, ...)
-/// use all: with the phasor c = c_r + j c_i, re takes (c_r, −c_i), im takes (c_i, c_r).
+/// Column phasor tables of real rows: for each of the 2·NF outputs (re, im per frequency)
+/// the factor each value of a row is multiplied by, in groups of [`V`] (the first L/V
+/// groups): re = Σ x·cos-part, im = Σ x·sin-part.
 type ColTables = [[[f32; V]; G_MAX]; 2 * NF];
+
+/// Two column tables of interleaved I/Q rows (x_r, x_i, ...), each value of a pair's
+/// factor laid out for its lane (see [`row_sums_iq`]).
+type IqTables = [[[f32; V]; G_MAX]; 2];
 
 /// The centre frequency's sum of one row (re, im) as [`V`] lane partials (see
 /// [`row_sums`]).
@@ -96,8 +99,16 @@ pub struct Dtft {
     /// Scratch: per row, its term of X(ν) in the last evaluation (the row's samples
     /// demodulated by ν and summed), for [`Dtft::segment_sums`].
     centre: Vec<Complex64>,
-    /// Scratch: the column phasor tables of the last evaluation.
+    /// Scratch: the column phasor tables of the last evaluation of a real block.
     col: ColTables,
+    /// Scratch: the centre column phasors p of the last evaluation of an I/Q block, as
+    /// [`row_sums_iq`] takes them: (p_r, p_r) and (−p_i, p_i) per sample.
+    col_iq: IqTables,
+    /// The half-bin shift of the column phasors for I/Q rows: (h_r, h_r) and (h_i, h_i) per
+    /// sample, h = e^{-jπb/N}.
+    half_iq: IqTables,
+    /// The last evaluation was of an I/Q block (the layout of `rows` and of the sides).
+    complex: bool,
     isa: Isa,
 }
 
@@ -179,6 +190,21 @@ impl<const G: usize> Kernel for RowSumsKernel<'_, G> {
     }
 }
 
+/// [`row_sums_iq`] as a [`Kernel`].
+struct RowSumsIqKernel<'a> {
+    dtft: &'a mut Dtft,
+    x: &'a [f32],
+}
+
+impl Kernel for RowSumsIqKernel<'_> {
+    type Output = Sides;
+    #[inline(always)]
+    fn run(self) -> Sides {
+        let d = self.dtft;
+        row_sums_iq(self.x, &d.col_iq, &d.half_iq, &d.row_sides, &mut d.rows)
+    }
+}
+
 /// The 2·NF sums Σ_j row[j] · col[k][j] over the G groups of each row, per lane (f32: a
 /// lane sums 4 or 8 values, ~1e-7 relative error), in registers. The centre frequency's
 /// two go to `out` (its row terms are kept, for [`Dtft::segment_sums`]); those of ν ± ½
@@ -226,6 +252,111 @@ fn row_sums<const G: usize>(
     [t0, t1, t2, t3]
 }
 
+/// [`row_sums`] for rows of interleaved I/Q values, with half the multiplies: the row's
+/// samples demodulated by the centre frequency, z = x·p (per pair: x·(p_r, p_r) +
+/// swap(x)·(−p_i, p_i)), give the centre's sum A = Σ z and, with the half-bin shift h of
+/// each column, C = Σ z·h_r and S = Σ z·h_i, from which the row sums of ν ∓ ½ are
+/// Σ z·h* = C − jS and Σ z·h = C + jS. Each is then multiplied by its row phasor P∓ and
+/// summed over the rows: P₋(C − jS) = P₋·C + (−jP₋)·S, P₊(C + jS) = P₊·C + (jP₊)·S.
+/// Four multiplies per group of [`V`] values where [`row_sums`] takes six, and four
+/// table reads where it takes six.
+///
+/// Every value stays interleaved (even lanes re, odd lanes im): `out` gets A in its first
+/// array, the returned sides are the lane partials of X(ν − ½) and X(ν + ½) in the first
+/// two ([`lanes_re`], [`lanes_im`] add them up).
+#[inline(always)]
+fn row_sums_iq(
+    x: &[f32],
+    col: &IqTables,
+    half: &IqTables,
+    sides: &[[f32; 4]],
+    out: &mut [RowSums],
+) -> Sides {
+    let rows = x.as_chunks::<V>().0.as_chunks::<G_MAX>().0;
+    let mut t = [[0.0f32; V]; 2];
+    // Two rows at a time, so that each table value read serves both (one row at a time, the
+    // loop waited on its five reads per group more than on its four multiplies).
+    let (pairs, odd) = rows.as_chunks::<2>();
+    let (out_pairs, out_odd) = out.as_chunks_mut::<2>();
+    let (side_pairs, side_odd) = sides.as_chunks::<2>();
+    for ((r, o), p) in pairs.iter().zip(out_pairs).zip(side_pairs) {
+        let [mut a0, mut c0, mut s0] = [[0.0f32; V]; 3];
+        let [mut a1, mut c1, mut s1] = [[0.0f32; V]; 3];
+        for g in 0..G_MAX {
+            let tables = (&col[0][g], &col[1][g], &half[0][g], &half[1][g]);
+            demod_step(&r[0][g], tables, &mut a0, &mut c0, &mut s0);
+            demod_step(&r[1][g], tables, &mut a1, &mut c1, &mut s1);
+        }
+        add_sides(&mut t, &c0, &s0, &p[0]);
+        add_sides(&mut t, &c1, &s1, &p[1]);
+        (o[0][0], o[1][0]) = (a0, a1);
+    }
+    for ((row, o), p) in odd.iter().zip(out_odd).zip(side_odd) {
+        let [mut a, mut c, mut s] = [[0.0f32; V]; 3];
+        for (g, xv) in row.iter().enumerate() {
+            let tables = (&col[0][g], &col[1][g], &half[0][g], &half[1][g]);
+            demod_step(xv, tables, &mut a, &mut c, &mut s);
+        }
+        add_sides(&mut t, &c, &s, p);
+        o[0] = a;
+    }
+    [t[0], t[1], [0.0; V], [0.0; V]]
+}
+
+/// One group of an I/Q row in [`row_sums_iq`]: z = x·p from the tables (p_r, p_r), (−p_i,
+/// p_i), then A += z, C += z·h_r, S += z·h_i.
+#[inline(always)]
+fn demod_step(
+    xv: &[f32; V],
+    (pd, ps, hr, hi): (&[f32; V], &[f32; V], &[f32; V], &[f32; V]),
+    a: &mut [f32; V],
+    c: &mut [f32; V],
+    s: &mut [f32; V],
+) {
+    let mut z = [0.0f32; V];
+    for i in 0..V {
+        z[i] = xv[i ^ 1].mul_add(ps[i], xv[i] * pd[i]);
+    }
+    for i in 0..V {
+        a[i] += z[i];
+        c[i] = z[i].mul_add(hr[i], c[i]);
+        s[i] = z[i].mul_add(hi[i], s[i]);
+    }
+}
+
+/// One row's terms of X(ν ∓ ½) into `t` (interleaved lanes): t₋ += P₋·C + (−jP₋)·S and
+/// t₊ += P₊·C + (jP₊)·S, the row phasors P∓ = `p` (re, im of each).
+#[inline(always)]
+fn add_sides(t: &mut [[f32; V]; 2], c: &[f32; V], s: &[f32; V], p: &[f32; 4]) {
+    // The sign of the term of a product with a swapped pair: −1 in re lanes.
+    let sign = |i: usize| if i % 2 == 0 { -1.0f32 } else { 1.0 };
+    let [pmr, pmi, ppr, ppi] = *p;
+    let [tm, tp] = t;
+    for i in 0..V {
+        let (cs, ss, g) = (c[i ^ 1], s[i ^ 1], sign(i));
+        tm[i] = c[i].mul_add(pmr, tm[i]);
+        tm[i] = cs.mul_add(g * pmi, tm[i]);
+        tm[i] = s[i].mul_add(pmi, tm[i]);
+        tm[i] = ss.mul_add(-g * pmr, tm[i]);
+        tp[i] = c[i].mul_add(ppr, tp[i]);
+        tp[i] = cs.mul_add(g * ppi, tp[i]);
+        tp[i] = s[i].mul_add(-ppi, tp[i]);
+        tp[i] = ss.mul_add(g * ppr, tp[i]);
+    }
+}
+
+/// Σ of the re lanes (even) of interleaved lane partials, as f64 (a tree, as [`lanes`]).
+#[inline(always)]
+fn lanes_re(v: &[f32; V]) -> f64 {
+    f64::from((v[0] + v[4]) + (v[2] + v[6]))
+}
+
+/// Σ of the im lanes (odd) of interleaved lane partials, as f64.
+#[inline(always)]
+fn lanes_im(v: &[f32; V]) -> f64 {
+    f64::from((v[1] + v[5]) + (v[3] + v[7]))
+}
+
 impl Dtft {
     /// Evaluator for blocks of `n` samples (the caller pads blocks to [`padded_len`]).
     pub fn new(n: usize) -> Self {
@@ -243,10 +374,21 @@ impl Dtft {
             let h = Complex64::from_polar(1.0, -PI * b as f64 / nf);
             (*re, *im) = (h.re, h.im);
         }
+        let mut half_iq = [[[0.0f32; V]; G_MAX]; 2];
+        for b in 0..L {
+            let (g, i) = (2 * b / V, 2 * b % V);
+            for (t, h) in half_iq.iter_mut().zip(&half_col) {
+                t[g][i] = h[b] as f32;
+                t[g][i + 1] = h[b] as f32;
+            }
+        }
         Dtft {
             n,
             half_row: [hr_re, hr_im],
             half_col,
+            half_iq,
+            col_iq: [[[0.0; V]; G_MAX]; 2],
+            complex: false,
             row0: [vec![0.0; rows], vec![0.0; rows]],
             row_sides: vec![[0.0; 4]; rows],
             rows: vec![[[0.0; V]; 2]; rows],
@@ -281,6 +423,19 @@ impl Dtft {
         }
         let (mut p_re, mut p_im) = ([0.0f64; L], [0.0f64; L]);
         phasor_sequence(nu / nf, &mut p_re, &mut p_im);
+        self.complex = complex;
+        if complex {
+            // Only the centre's phasors: the kernel shifts them by ±½ bin itself.
+            let [pd, ps] = &mut self.col_iq;
+            let (pd, ps) = (pd.as_flattened_mut(), ps.as_flattened_mut());
+            let (pd, ps) = (pd.as_chunks_mut::<2>().0, ps.as_chunks_mut::<2>().0);
+            for (((d, s), &pr), &pi) in pd.iter_mut().zip(ps).zip(&p_re).zip(&p_im) {
+                let (pr, pi) = (pr as f32, pi as f32);
+                *d = [pr, pr];
+                *s = [-pi, pi];
+            }
+            return;
+        }
         // The three frequencies' column phasors p·h*, p, p·h, planar (re, im per frequency).
         let (mut re, mut im) = ([[0.0f32; L]; NF], [[0.0f32; L]; NF]);
         let [h_re, h_im] = &self.half_col;
@@ -296,17 +451,8 @@ impl Dtft {
         for f in 0..NF {
             let (tr, ti) = self.col.split_at_mut(2 * f + 1);
             let (tr, ti) = (tr[2 * f].as_flattened_mut(), ti[0].as_flattened_mut());
-            if complex {
-                // Interleaved rows (x_r, x_i, ...): re takes (c_r, −c_i), im (c_i, c_r).
-                let (r2, i2) = (tr.as_chunks_mut::<2>().0, ti.as_chunks_mut::<2>().0);
-                for (((r2, i2), &cr), &ci) in r2.iter_mut().zip(i2).zip(&re[f]).zip(&im[f]) {
-                    *r2 = [cr, -ci];
-                    *i2 = [ci, cr];
-                }
-            } else {
-                tr[..L].copy_from_slice(&re[f]);
-                ti[..L].copy_from_slice(&im[f]);
-            }
+            tr[..L].copy_from_slice(&re[f]);
+            ti[..L].copy_from_slice(&im[f]);
         }
     }
 
@@ -321,7 +467,11 @@ impl Dtft {
             .zip(p_re.iter().zip(p_im))
             .zip(self.centre.iter_mut())
         {
-            let (rr, ri) = (lanes(&r[0]), lanes(&r[1]));
+            let (rr, ri) = if self.complex {
+                (lanes_re(&r[0]), lanes_im(&r[0]))
+            } else {
+                (lanes(&r[0]), lanes(&r[1]))
+            };
             *c = Complex64::new(pr * rr - pi * ri, pr * ri + pi * rr);
         }
         // Σ of the row terms in four chains (one chain of f64 additions was latency-bound).
@@ -333,11 +483,16 @@ impl Dtft {
             }
         }
         let x = (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest.iter().sum::<Complex64>();
-        [
-            Complex64::new(lanes(&sides[0]), lanes(&sides[1])),
-            x,
-            Complex64::new(lanes(&sides[2]), lanes(&sides[3])),
-        ]
+        if self.complex {
+            let side = |v: &[f32; V]| Complex64::new(lanes_re(v), lanes_im(v));
+            [side(&sides[0]), x, side(&sides[1])]
+        } else {
+            [
+                Complex64::new(lanes(&sides[0]), lanes(&sides[1])),
+                x,
+                Complex64::new(lanes(&sides[2]), lanes(&sides[3])),
+            ]
+        }
     }
 
     /// X(ν−½), X(ν), X(ν+½), X(ν) = Σ x[n] e^{-j2πνn/N}, of a real block
@@ -354,7 +509,11 @@ impl Dtft {
             nu,
             complex,
         });
-        let sides = isa.run(RowSumsKernel::<G> { dtft: self, x });
+        let sides = if complex {
+            isa.run(RowSumsIqKernel { dtft: self, x })
+        } else {
+            isa.run(RowSumsKernel::<G> { dtft: self, x })
+        };
         isa.run(Combine { dtft: self, sides })
     }
 
@@ -394,7 +553,7 @@ mod tests {
     #[test]
     fn matches_naive_dtft_real_and_complex() {
         // N = 100 is not a multiple of L, so the zero padding is exercised too.
-        for &n in &[64usize, 100, 1024] {
+        for &n in &[64usize, 96, 100, 1024] {
             let x: Vec<Complex64> = (0..n)
                 .map(|i| Complex64::new((i as f64 * 0.37).sin() + 0.1, (i as f64 * 0.11).cos()))
                 .collect();

@@ -1069,15 +1069,27 @@ const QUAD: usize = 4 * LANES;
 /// `src` as f32 into `dst` (the same length), and its [`SegStats`] (Σx only when `SUM`), in
 /// one pass. Σx² and Σx in four chains of [`LANES`] f32 lanes each (segments are short: f32
 /// partials keep ~1e-7 relative accuracy; four chains, as one was latency-bound), totals in
-/// f64; the clip count is exact. The order of the additions is fixed, so the result does not
-/// depend on the instruction set.
+/// f64. The order of the additions is fixed, so the result does not depend on the
+/// instruction set. The pass keeps only the largest |x| of the segment (a compare-and-select
+/// per value, where counting took three operations); the exact clip count is a second
+/// pass over `dst`, run only when that largest value reaches `clip`.
 #[inline(always)]
 fn load_stats<T: Sample, const SUM: bool>(src: &[T], dst: &mut [f32], clip: f32) -> SegStats {
     let (sq, s_rest) = src.as_chunks::<QUAD>();
     let (dq, d_rest) = dst[..src.len()].as_chunks_mut::<QUAD>();
     let [mut e0, mut e1, mut e2, mut e3] = [[0.0f32; LANES]; 4];
     let [mut s0, mut s1, mut s2, mut s3] = [[0.0f32; LANES]; 4];
-    let mut c = [0u32; LANES];
+    let mut m = [0.0f32; LANES];
+    // Largest |v| so far, per lane, as `maxps` takes it (a NaN is skipped: the energy is NaN
+    // then, and the block is rejected for it before its clip count matters).
+    let big = |m: f32, v: f32| {
+        let a = v.abs();
+        if a > m {
+            a
+        } else {
+            m
+        }
+    };
     for (s, d) in sq.iter().zip(dq.iter_mut()) {
         let mut v = [0.0f32; QUAD];
         for (v, s) in v.iter_mut().zip(s) {
@@ -1096,10 +1108,8 @@ fn load_stats<T: Sample, const SUM: bool>(src: &[T], dst: &mut [f32], clip: f32)
                 s2[i] += v2;
                 s3[i] += v3;
             }
-            c[i] += u32::from(v0.abs() >= clip)
-                + u32::from(v1.abs() >= clip)
-                + u32::from(v2.abs() >= clip)
-                + u32::from(v3.abs() >= clip);
+            m[i] = big(big(m[i], v0), v1);
+            m[i] = big(big(m[i], v2), v3);
         }
     }
     // Whole registers after the last step of four join the first chain.
@@ -1113,7 +1123,7 @@ fn load_stats<T: Sample, const SUM: bool>(src: &[T], dst: &mut [f32], clip: f32)
             if SUM {
                 s0[i] += v;
             }
-            c[i] += u32::from(v.abs() >= clip);
+            m[i] = big(m[i], v);
         }
     }
     let (mut energy, mut sum) = (0.0, 0.0);
@@ -1123,7 +1133,7 @@ fn load_stats<T: Sample, const SUM: bool>(src: &[T], dst: &mut [f32], clip: f32)
             sum += f64::from((s0[i] + s1[i]) + (s2[i] + s3[i]));
         }
     }
-    let mut clipped: u32 = c.iter().sum();
+    let mut largest = m.iter().fold(0.0f32, |a, &v| a.max(v));
     for (s, d) in tail.iter().zip(d_tail.iter_mut()) {
         let v = s.to_f32();
         *d = v;
@@ -1131,12 +1141,17 @@ fn load_stats<T: Sample, const SUM: bool>(src: &[T], dst: &mut [f32], clip: f32)
         if SUM {
             sum += f64::from(v);
         }
-        clipped += u32::from(v.abs() >= clip);
+        largest = big(largest, v);
     }
+    let clipped = if largest >= clip {
+        dst[..src.len()].iter().filter(|v| v.abs() >= clip).count()
+    } else {
+        0
+    };
     SegStats {
         energy,
         sum,
-        clipped: clipped as usize,
+        clipped,
     }
 }
 
