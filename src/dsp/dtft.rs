@@ -329,7 +329,7 @@ fn demod_step(
 #[inline(always)]
 fn add_sides(t: &mut [[f32; V]; 2], c: &[f32; V], s: &[f32; V], p: &[f32; 4]) {
     // The sign of the term of a product with a swapped pair: −1 in re lanes.
-    let sign = |i: usize| if i % 2 == 0 { -1.0f32 } else { 1.0 };
+    let sign = |i: usize| if i.is_multiple_of(2) { -1.0f32 } else { 1.0 };
     let [pmr, pmi, ppr, ppi] = *p;
     let [tm, tp] = t;
     for i in 0..V {
