@@ -38,10 +38,13 @@ const G_MAX: usize = 2 * L / V;
 /// Number of frequencies evaluated together.
 pub const NF: usize = 3;
 
+/// Groups of [`V`] values in one row of real samples.
+const G_REAL: usize = L / V;
+
 /// Column phasor tables of real rows: for each of the 2·NF outputs (re, im per frequency)
-/// the factor each value of a row is multiplied by, in groups of [`V`] (the first L/V
-/// groups): re = Σ x·cos-part, im = Σ x·sin-part.
-type ColTables = [[[f32; V]; G_MAX]; 2 * NF];
+/// the factor each value of a row is multiplied by, in groups of [`V`]: re = Σ x·cos-part,
+/// im = Σ x·sin-part.
+type ColTables = [[[f32; V]; G_REAL]; 2 * NF];
 
 /// Two column tables of interleaved I/Q rows (x_r, x_i, ...), each value of a pair's
 /// factor laid out for its lane (see [`row_sums_iq`]).
@@ -107,8 +110,6 @@ pub struct Dtft {
     /// The half-bin shift of the column phasors for I/Q rows: (h_r, h_r) and (h_i, h_i) per
     /// sample, h = e^{-jπb/N}.
     half_iq: IqTables,
-    /// The last evaluation was of an I/Q block (the layout of `rows` and of the sides).
-    complex: bool,
     isa: Isa,
 }
 
@@ -165,28 +166,30 @@ impl Kernel for Prepare<'_> {
 struct Combine<'a> {
     dtft: &'a mut Dtft,
     sides: Sides,
+    /// The rows and sides are those of an I/Q block ([`row_sums_iq`]'s layout).
+    complex: bool,
 }
 
 impl Kernel for Combine<'_> {
     type Output = [Complex64; NF];
     #[inline(always)]
     fn run(self) -> [Complex64; NF] {
-        self.dtft.combine(&self.sides)
+        self.dtft.combine(&self.sides, self.complex)
     }
 }
 
-/// [`row_sums`] over the `G` groups of each row, as a [`Kernel`].
-struct RowSumsKernel<'a, const G: usize> {
+/// [`row_sums`] as a [`Kernel`].
+struct RowSumsKernel<'a> {
     dtft: &'a mut Dtft,
     x: &'a [f32],
 }
 
-impl<const G: usize> Kernel for RowSumsKernel<'_, G> {
+impl Kernel for RowSumsKernel<'_> {
     type Output = Sides;
     #[inline(always)]
     fn run(self) -> Sides {
         let d = self.dtft;
-        row_sums::<G>(self.x, &d.col, &d.row_sides, &mut d.rows)
+        row_sums(self.x, &d.col, &d.row_sides, &mut d.rows)
     }
 }
 
@@ -205,7 +208,7 @@ impl Kernel for RowSumsIqKernel<'_> {
     }
 }
 
-/// The 2·NF sums Σ_j row[j] · col[k][j] over the G groups of each row, per lane (f32: a
+/// The 2·NF sums Σ_j row[j] · col[k][j] over the [`G_REAL`] groups of each real row, per lane (f32: a
 /// lane sums 4 or 8 values, ~1e-7 relative error), in registers. The centre frequency's
 /// two go to `out` (its row terms are kept, for [`Dtft::segment_sums`]); those of ν ± ½
 /// are multiplied by their row phasors (`sides`, f32) and summed over the rows here, per
@@ -213,13 +216,8 @@ impl Kernel for RowSumsIqKernel<'_> {
 /// whole kernel into scalar code, and adding 6 per row outside it cost as much as the
 /// kernel.
 #[inline(always)]
-fn row_sums<const G: usize>(
-    x: &[f32],
-    col: &ColTables,
-    sides: &[[f32; 4]],
-    out: &mut [RowSums],
-) -> Sides {
-    let rows = x.as_chunks::<V>().0.as_chunks::<G>().0;
+fn row_sums(x: &[f32], col: &ColTables, sides: &[[f32; 4]], out: &mut [RowSums]) -> Sides {
+    let rows = x.as_chunks::<V>().0.as_chunks::<G_REAL>().0;
     let [mut t0, mut t1, mut t2, mut t3] = [[0.0f32; V]; 4];
     // Six named accumulators, not an array of six looped over: with the array, LLVM made
     // the loop over the six the innermost one (scalar code, accumulators on the stack).
@@ -388,12 +386,11 @@ impl Dtft {
             half_col,
             half_iq,
             col_iq: [[[0.0; V]; G_MAX]; 2],
-            complex: false,
             row0: [vec![0.0; rows], vec![0.0; rows]],
             row_sides: vec![[0.0; 4]; rows],
             rows: vec![[[0.0; V]; 2]; rows],
             centre: vec![Complex64::new(0.0, 0.0); rows],
-            col: [[[0.0; V]; G_MAX]; 2 * NF],
+            col: [[[0.0; V]; G_REAL]; 2 * NF],
             isa: Isa::default(),
         }
     }
@@ -423,7 +420,6 @@ impl Dtft {
         }
         let (mut p_re, mut p_im) = ([0.0f64; L], [0.0f64; L]);
         phasor_sequence(nu / nf, &mut p_re, &mut p_im);
-        self.complex = complex;
         if complex {
             // Only the centre's phasors: the kernel shifts them by ±½ bin itself.
             let [pd, ps] = &mut self.col_iq;
@@ -451,15 +447,16 @@ impl Dtft {
         for f in 0..NF {
             let (tr, ti) = self.col.split_at_mut(2 * f + 1);
             let (tr, ti) = (tr[2 * f].as_flattened_mut(), ti[0].as_flattened_mut());
-            tr[..L].copy_from_slice(&re[f]);
-            ti[..L].copy_from_slice(&im[f]);
+            tr.copy_from_slice(&re[f]);
+            ti.copy_from_slice(&im[f]);
         }
     }
 
     /// X(ν): Σ_a (row phasor at row a) · r_a(ν) in f64, keeping each row's term in
-    /// `centre`; X(ν ± ½) from the kernel's lane sums `sides`.
+    /// `centre`; X(ν ± ½) from the kernel's lane sums `sides` (`complex`: both in the
+    /// interleaved layout of [`row_sums_iq`], else that of [`row_sums`]).
     #[inline(always)]
-    fn combine(&mut self, sides: &Sides) -> [Complex64; NF] {
+    fn combine(&mut self, sides: &Sides, complex: bool) -> [Complex64; NF] {
         let [p_re, p_im] = &self.row0;
         for ((r, (&pr, &pi)), c) in self
             .rows
@@ -467,7 +464,7 @@ impl Dtft {
             .zip(p_re.iter().zip(p_im))
             .zip(self.centre.iter_mut())
         {
-            let (rr, ri) = if self.complex {
+            let (rr, ri) = if complex {
                 (lanes_re(&r[0]), lanes_im(&r[0]))
             } else {
                 (lanes(&r[0]), lanes(&r[1]))
@@ -483,7 +480,7 @@ impl Dtft {
             }
         }
         let x = (acc[0] + acc[1]) + (acc[2] + acc[3]) + rest.iter().sum::<Complex64>();
-        if self.complex {
+        if complex {
             let side = |v: &[f32; V]| Complex64::new(lanes_re(v), lanes_im(v));
             [side(&sides[0]), x, side(&sides[1])]
         } else {
@@ -498,11 +495,11 @@ impl Dtft {
     /// X(ν−½), X(ν), X(ν+½), X(ν) = Σ x[n] e^{-j2πνn/N}, of a real block
     /// (`x.len() == padded_len(n)`, zero tail), ν in bins.
     pub fn eval_real(&mut self, x: &[f32], nu: f64) -> [Complex64; NF] {
-        self.eval::<{ L / V }>(x, nu, false)
+        self.eval(x, nu, false)
     }
 
     /// Prepare the tables for ν, then the rows of `G` groups of `x`.
-    fn eval<const G: usize>(&mut self, x: &[f32], nu: f64, complex: bool) -> [Complex64; NF] {
+    fn eval(&mut self, x: &[f32], nu: f64, complex: bool) -> [Complex64; NF] {
         let isa = self.isa;
         isa.run(Prepare {
             dtft: self,
@@ -512,15 +509,19 @@ impl Dtft {
         let sides = if complex {
             isa.run(RowSumsIqKernel { dtft: self, x })
         } else {
-            isa.run(RowSumsKernel::<G> { dtft: self, x })
+            isa.run(RowSumsKernel { dtft: self, x })
         };
-        isa.run(Combine { dtft: self, sides })
+        isa.run(Combine {
+            dtft: self,
+            sides,
+            complex,
+        })
     }
 
     /// As [`Dtft::eval_real`] for a complex block given interleaved (re, im, re, im, ...),
     /// `x.len() == 2·padded_len(n)`, zero tail.
     pub(crate) fn eval_complex(&mut self, x: &[f32], nu: f64) -> [Complex64; NF] {
-        self.eval::<{ 2 * L / V }>(x, nu, true)
+        self.eval(x, nu, true)
     }
 
     /// After an evaluation at ν: into `out[s]`, the sum of the block's samples demodulated
