@@ -1468,5 +1468,13 @@ mod tests {
         assert!((s - s64).abs() <= 2e-6 * 203.0 * 3e4, "{s} vs {s64}");
         assert_eq!(c, c64);
         assert!(c > 0, "the test vector must exercise the clip count");
+        // Nothing reaches the clip level: no count pass, 0. One value in the scalar tail
+        // (203 = 6·32 + 8 + 3) that does: counted, as are values in the whole registers.
+        assert_eq!(load_stats::<f32, false>(&v, &mut d, 3.1e4).clipped, 0);
+        let mut w = v.clone();
+        w[201] = 3.2e4;
+        assert_eq!(load_stats::<f32, false>(&w, &mut d, 3.1e4).clipped, 1);
+        w[195] = -3.2e4;
+        assert_eq!(load_stats::<f32, false>(&w, &mut d, 3.1e4).clipped, 2);
     }
 }
