@@ -5,9 +5,10 @@
 //! guest on the same core) slows the numerator and the denominator of a round together; the
 //! ratio reported is the median over rounds of each round's ratio, beside min ÷ min.
 //!
-//! Criterion (`dsp_throughput`) runs each bench for seconds on its own, and on the shared
-//! 2-vCPU VMs here the FFT alone moved between 1.8 and 2.4 µs from one run to the next, which
-//! moved its ratios by ±10 %; the paired median moved by about 1 %.
+//! Criterion (`dsp_throughput`) runs each bench for seconds on its own. On the shared 2-vCPU
+//! Zen 1 VM here (2026-12-24), separate criterion runs of one build gave the FFT 2.3–3.8 µs
+//! and the I/Q ratio 6.2–9.4×; nine runs of this bench on that build gave 8.79–8.89× while
+//! the host was steady, and two more 7.97× and 8.59× when it was not.
 //!
 //! `cargo bench --bench dsp_ratio` prints a markdown table (`-- --json`: one JSON object;
 //! `-- --rounds R`, default 400). `cargo test --benches` runs a few rounds only, to prove it
