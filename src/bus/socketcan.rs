@@ -172,6 +172,27 @@ impl SocketCanSource {
         &self.iface
     }
 
+    /// Have the kernel deliver only data frames with identifier `id` (standard or
+    /// extended, as `id` is): the rest of a shared bus's traffic then never wakes the
+    /// reader.
+    pub fn accept_only(&self, id: embedded_can::Id) -> Result<(), BusError> {
+        let (raw, extended) = crate::codec::raw_id(id);
+        let filter = if extended {
+            ::socketcan::CanFilter::new(
+                raw | libc::CAN_EFF_FLAG,
+                libc::CAN_EFF_MASK | libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG,
+            )
+        } else {
+            ::socketcan::CanFilter::new(
+                raw,
+                libc::CAN_SFF_MASK | libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG,
+            )
+        };
+        self.sock
+            .set_filters(&[filter])
+            .map_err(|e| map_io(&self.iface, "setting the receive filter", e))
+    }
+
     /// Next frame and its arrival time (system clock at wake-up).
     pub async fn recv(&mut self) -> Result<(CanFrame, Timestamp), BusError> {
         let f = self

@@ -26,6 +26,11 @@ impl HeadAssembler {
         })
     }
 
+    /// Identifier of `TLDV_HeadDoppler`: the only frames of a shared bus that are the head's.
+    pub fn id(&self) -> embedded_can::Id {
+        self.decoder.id()
+    }
+
     /// Feed one frame received at `t_ns`. A measurement is complete when every beam has
     /// reported; a beam reporting twice before that closes the set early, with the missing
     /// beams invalid. Lost frames (counter jumps) advance the sequence number, so the tracker

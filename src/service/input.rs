@@ -975,7 +975,9 @@ async fn raw_accept_failed(tx: &Tx, what: &str, source: std::io::Error) {
         .await;
 }
 
-/// `TLDV_HeadDoppler` frames from a CAN interface, reopened when it goes down.
+/// `TLDV_HeadDoppler` frames from a CAN interface, reopened when it goes down. Other traffic
+/// on the same bus (a vehicle bus the head shares) is not the head's and is ignored, not
+/// counted as malformed.
 async fn run_can(iface: String, db: Database, tx: Tx, recorder: Option<super::recorder::Recorder>) {
     let mut asm = match HeadAssembler::new(&db) {
         Ok(a) => a,
@@ -994,9 +996,20 @@ async fn run_can(iface: String, db: Database, tx: Tx, recorder: Option<super::re
     loop {
         let s = match src.as_mut() {
             Some(s) => s,
-            None => src.insert(open_can(&iface, "input").await),
+            None => {
+                let s = open_can(&iface, "input").await;
+                // A head shares its bus with other traffic; without the kernel filter every
+                // other frame still wakes this task and is skipped below.
+                if let Err(e) = s.accept_only(asm.id()) {
+                    tracing::warn!("input can:{iface}: {}", crate::report::chain(&e));
+                }
+                src.insert(s)
+            }
         };
         let ev = match s.recv().await {
+            Ok((frame, _)) if frame.raw_id() != crate::codec::raw_id(asm.id()) => {
+                continue;
+            }
             Ok((frame, at)) => {
                 let t_ns = u64::try_from(at.as_duration().as_nanos()).unwrap_or(u64::MAX);
                 match asm.push(&frame, t_ns) {

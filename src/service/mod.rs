@@ -490,7 +490,12 @@ async fn service_loop(
         }
         let t = now();
         progress.beat(Stage::Schedule);
-        tick(&mut core, t, last_key)?;
+        // Only when something is due (a cycle, an on-measurement message, a retry): building
+        // every signal after each input event as well left a slow host's core 0.2 s behind
+        // its inputs (a TCG guest with a head and a vehicle bus at 100 frames/s each).
+        if core.next_deadline().is_some_and(|d| d <= t) {
+            tick(&mut core, t, last_key)?;
+        }
         if t >= next_save {
             next_save = t + save_every;
             save_distance(&core, &mut state, state_file.as_deref());
