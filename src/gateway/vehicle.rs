@@ -83,7 +83,11 @@ impl VehicleCore {
     /// A measurement with head time `head_time_ns` arrived at `now`.
     pub fn on_measurement(&mut self, head_time_ns: u64, now: Instant) {
         if self.offset.is_none() {
-            self.offset = Some(i128::from(head_time_ns) - self.since_start_ns(now));
+            let offset = i128::from(head_time_ns) - self.since_start_ns(now);
+            self.offset = Some(offset);
+            // A vehicle frame before this was stamped without the offset (a yaw rate seen as
+            // hours old at the next send, or one a later frame could not replace).
+            self.input.shift_live(offset);
         }
     }
 
@@ -168,5 +172,72 @@ impl VehicleCore {
             })
             .map(|t| head_now.saturating_sub(t) as f64 / 1e6);
         result
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::app::config::Config;
+    use crate::vehicle::{Mounting, SlipGate};
+    use std::time::Duration;
+
+    /// A stage fed from a live bus (`can:vcan1`, the example vehicle DBC's yaw rate).
+    fn live(start: Instant) -> VehicleCore {
+        let c = Config::from_toml(
+            "[vehicle]\nsource = \"can:vcan1\"\n\
+             yaw_rate = { message = \"VEH_Dynamics\", signal = \"YawRate\", unit = \"deg/s\" }\n\
+             timeout_ms = 100\n",
+            "gw.toml",
+        )
+        .unwrap();
+        let input = VehicleInput::new(c.vehicle_config(), &c.origin, None).unwrap();
+        let gate = SlipGate {
+            on_mps: 1.0,
+            off_mps: 0.5,
+        };
+        VehicleCore::new(
+            VehicleStage::new(Mounting::default(), vec![], gate),
+            input,
+            start,
+        )
+    }
+
+    /// `VEH_Dynamics` with a yaw rate of 10.00 deg/s (raw 1000, Intel).
+    fn yaw_frame() -> crate::codec::CanFrame {
+        let id = crate::codec::make_id(0x130, false).unwrap();
+        crate::codec::CanFrame::new_data(id, &[0xE8, 0x03, 0, 0, 0, 0, 0, 0]).unwrap()
+    }
+
+    #[test]
+    fn a_yaw_rate_seen_before_the_first_measurement_is_on_the_head_clock_after_it() {
+        let start = Instant::now();
+        let ms = Duration::from_millis;
+        let mut v = live(start);
+        // The yaw rate arrives 1 ms before the first measurement, whose head time (a receive
+        // time since the Unix epoch, as for a CAN head) is far from the core's start.
+        assert!(v.on_frame(&yaw_frame(), start + ms(10)).unwrap());
+        v.on_measurement(1_798_000_000_000_000_000, start + ms(11));
+        let mut s = GatewaySignals::default();
+        v.apply(start + ms(12), &mut s).unwrap();
+        // Exact to the ns the Instants carry: 2 ms old, valid at 10 deg/s (DBC step 0.01).
+        assert_eq!(s.yaw_rate.state, 0, "{:?}", s.yaw_rate);
+        assert!((s.yaw_rate.dps.unwrap() - 10.0).abs() < 1e-9);
+        assert!(
+            (s.yaw_rate.age_ms.unwrap() - 2.0).abs() < 1e-6,
+            "{:?}",
+            s.yaw_rate
+        );
+        // A later frame replaces it (it is newer on the same clock), and 100 ms after the
+        // last one the yaw rate is stale (state 3).
+        assert!(v.on_frame(&yaw_frame(), start + ms(20)).unwrap());
+        v.apply(start + ms(21), &mut s).unwrap();
+        assert!(
+            (s.yaw_rate.age_ms.unwrap() - 1.0).abs() < 1e-6,
+            "{:?}",
+            s.yaw_rate
+        );
+        v.apply(start + ms(121), &mut s).unwrap();
+        assert_eq!(s.yaw_rate.state, 3, "{:?}", s.yaw_rate);
     }
 }

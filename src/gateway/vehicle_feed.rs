@@ -245,6 +245,17 @@ impl VehicleInput {
         }
     }
 
+    /// Frames of a live bus (`can:`) stamped before the head clock was known: move them by
+    /// `delta_ns` onto it. Offline feeds are read on head time and are left as they are.
+    pub(crate) fn shift_live(&mut self, delta_ns: i128) {
+        if matches!(self.source, VehicleSource::Can(_)) {
+            self.watch.yaw_rate.monitor.shift(delta_ns);
+            if let Some(w) = &mut self.watch.speed {
+                w.monitor.shift(delta_ns);
+            }
+        }
+    }
+
     /// Time of the newest yaw-rate sample, ns.
     pub(crate) fn newest_time_ns(&self) -> Option<u64> {
         self.watch.yaw_rate.monitor.newest_time_ns()

@@ -193,6 +193,14 @@ impl SignalMonitor {
         }
     }
 
+    /// Move the newest sample's time by `delta_ns` (it was stamped on a clock that turned out
+    /// to be `delta_ns` off the head clock).
+    pub(crate) fn shift(&mut self, delta_ns: i128) {
+        if let Some((t, _)) = &mut self.newest {
+            *t = u64::try_from((i128::from(*t) + delta_ns).max(0)).unwrap_or(u64::MAX);
+        }
+    }
+
     /// Head time of the newest sample, ns.
     pub(crate) fn newest_time_ns(&self) -> Option<u64> {
         self.newest.map(|(t, _)| t)
