@@ -149,6 +149,9 @@ pub const RESYNC_RECORDS: u32 = 3;
 /// are jitter (a head time-stamping by arrival), and harmless.
 pub const JUMP_MIN: Duration = Duration::from_millis(1);
 
+/// Steps whose median is the first block period learnt.
+pub const PERIOD_STEPS: usize = 5;
+
 /// A backward step to a head time below this is a reboot (the clock restarted at 0).
 pub const REBOOT_BELOW: Duration = Duration::from_secs(10);
 
@@ -217,6 +220,10 @@ pub struct HeadTimeline {
     out: Option<(u64, u64, Instant)>,
     /// Block period (ns per sequence step), once learnt.
     period_ns: Option<f64>,
+    /// The first steps (ns per sequence step) while the period is being learnt.
+    first_steps: [f64; PERIOD_STEPS],
+    /// How many of `first_steps` are filled.
+    first_count: usize,
     candidate: Option<Candidate>,
     /// The fault being ridden out, if any (counted when it began).
     fault: Option<ClockFault>,
@@ -234,6 +241,8 @@ impl Default for HeadTimeline {
             offset_ns: 0,
             out: None,
             period_ns: None,
+            first_steps: [0.0; PERIOD_STEPS],
+            first_count: 0,
             candidate: None,
             fault: None,
             held: 0,
@@ -378,10 +387,22 @@ impl HeadTimeline {
         Some((f, std::mem::take(&mut self.held)))
     }
 
+    /// Learn the block period from a step that agreed: first the median of the first
+    /// [`PERIOD_STEPS`] steps (a head stamped by arrival jitters: one short first step taken
+    /// as the period made every later step a "jump", and the time given ran slow), then a
+    /// slow average of the steps near it.
     fn learn_period(&mut self, ds: u64, dt: i128) {
         let x = dt as f64 / ds as f64;
         match self.period_ns {
-            None if x <= MAX_PERIOD_NS => self.period_ns = Some(x),
+            None if x <= MAX_PERIOD_NS => {
+                self.first_steps[self.first_count] = x;
+                self.first_count += 1;
+                if self.first_count == PERIOD_STEPS {
+                    let mut s = self.first_steps;
+                    s.sort_by(f64::total_cmp);
+                    self.period_ns = Some(s[PERIOD_STEPS / 2]);
+                }
+            }
             Some(p) if (0.5 * p..=2.0 * p).contains(&x) => {
                 self.period_ns = Some(p + 0.05 * (x - p))
             }
@@ -544,6 +565,35 @@ mod tests {
         let want: Vec<Option<u64>> = r.iter().map(|&(_, t)| Some(t)).collect();
         assert_eq!(out, want);
         assert_eq!(tl.counts, HeadClockSignals::default());
+    }
+
+    /// A 100 Hz head stamped by its arrival (a CAN head): the first step only 4 ms (the
+    /// second record's frames came early), then 10 ms ± 3 ms of jitter. Learnt from one
+    /// step, the period was 4 ms and every later step a "jump" retimed 4 ms apart (the
+    /// velocity went stale in a TCG guest); from the median of the first steps, nothing
+    /// is a fault and every time passes unchanged.
+    #[test]
+    fn a_jittered_first_step_is_not_the_period() {
+        let jitter = [0i64, 3, -2, 1, -3, 2, 0, -1, 3, -2];
+        let r: Vec<(u64, u64)> = (0..200u64)
+            .map(|k| {
+                let t = match k {
+                    0 => 0,
+                    1 => 4 * MS,
+                    _ => {
+                        let j = jitter[(k % 10) as usize] * i64::try_from(MS).unwrap();
+                        (i64::try_from(k * 10 * MS).unwrap() + j) as u64
+                    }
+                };
+                (k, BASE + t)
+            })
+            .collect();
+        let (tl, out) = timeline(&r);
+        let want: Vec<Option<u64>> = r.iter().map(|&(_, t)| Some(t)).collect();
+        assert_eq!(out, want);
+        assert_eq!(tl.counts, HeadClockSignals::default());
+        // Exact: the median of the first five steps (4, 14, 13, 6, 15 ms).
+        assert_eq!(timeline(&r[..6]).0.period_ns, Some(13e6));
     }
 
     /// One record a minute ahead (the drive that died: every frame after it invalid): it is
