@@ -1095,14 +1095,17 @@ fn tldv_dump_reads_a_live_interface() {
 
 /// Vehicle bus end to end: the head's `TLDV_HeadDoppler` frames (vx = 10 m/s, 1.2 s) and
 /// `VEH_Dynamics` yaw-rate frames (10 deg/s, every 10 ms for the first 0.6 s only) played
-/// with canplayer on vcan1; the gateway reads both there (head input `can:vcan1`, `[vehicle]
+/// with canplayer on vcan1; the gateway reads both there (the yaw-rate frames are not the
+/// head's: ignored by the head input, not counted as malformed) (head input `can:vcan1`, `[vehicle]
 /// source = "can:vcan1"` with the example vehicle DBC) and sends `TLDV_RefPoint` and
 /// `TLDV_YawRate` on vcan0. Checked on the vcan0 capture by `tldv dump` and cantools: the
 /// rear axle, 1.5 m behind the head, moves at vy = −1.5 m × 10°/s = −0.262 m/s while the yaw
-/// rate flows; once it stops, `RefValid` drops to 0 within the 100 ms timeout (+ one 20 ms
+/// rate flows; once it stops, `RefValid` drops to 0 within the yaw-rate timeout (+ one 20 ms
 /// cycle + TCG stalls ≤ 70 ms) while `TLDV_Velocity` stays valid.
 #[test]
 fn yaw_rate_on_vcan1_to_reference_points_on_vcan0_and_invalid_when_it_stops() {
+    // 250 ms, not a car's 100: the TCG guest's gateway fell up to 0.2 s behind its input
+    // at times, and a yaw rate that old is stale (it was, every rear-axle frame, in CI).
     let _s = serial();
     let dir = tempfile::tempdir().unwrap();
     let log = head_and_yaw_log();
@@ -1121,7 +1124,11 @@ position_m = [1.5, 0.0, 0.5]
 [vehicle]
 source = \"can:vcan1\"
 yaw_rate = {{ message = \"VEH_Dynamics\", signal = \"YawRate\", unit = \"deg/s\" }}
-timeout_ms = 100
+timeout_ms = {YAW_TIMEOUT_MS}
+[filter]
+# As input_timeout_ms: the TCG guest's gateway fell up to 0.2 s behind its input at times
+# (measured by YawRateAge), and 50 ms made the head-level velocity honestly stale then.
+stale_ms = 250.0
 "
     );
     let dump0 = Candump::start(VCAN0, &[]);
@@ -1141,6 +1148,8 @@ timeout_ms = 100
     let in_recs = dump1.stop();
     let (fin, _) = gw.proc.terminate(Duration::from_secs(1));
     assert!(fin.status.success(), "{fin:?}");
+    // The yaw-rate frames share vcan1 with the head's: other traffic, not malformed input.
+    assert_eq!(summary_count(&fin.stderr, "malformed"), 0, "{}", fin.stderr);
 
     // When the last yaw-rate and head frames were actually on vcan1 (candump's clock, the
     // same system clock as the vcan0 capture).
@@ -1158,6 +1167,9 @@ timeout_ms = 100
     check_reference_points(&frames, last_yaw, last_head);
     check_cantools_ref_points(&out_log, &frames);
 }
+
+/// `[vehicle] timeout_ms` of the reference-point test.
+const YAW_TIMEOUT_MS: u64 = 250;
 
 /// 1.2 s of candump log on vcan1: the head's `TLDV_HeadDoppler` frames at vx = 10 m/s every
 /// 10 ms, and `VEH_Dynamics` yaw-rate frames (10 deg/s) for the first 0.6 s only.
@@ -1219,7 +1231,7 @@ fn check_reference_points(frames: &[serde_json::Value], last_yaw: f64, last_head
         assert!((slip + 1.4999).abs() <= 0.01, "{f}");
     }
     // After the timeout: invalid, never a zero yaw rate in disguise.
-    let late = last_yaw + 0.100 + 0.020 + 0.070;
+    let late = last_yaw + YAW_TIMEOUT_MS as f64 * 1e-3 + 0.020 + 0.070;
     let after: Vec<_> = refs
         .iter()
         .filter(rear)
