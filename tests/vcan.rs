@@ -738,8 +738,9 @@ fn summary_count(stderr: &str, what: &str) -> u64 {
 
 /// A head's `TLDV_HeadDoppler` frames, played with canplayer on vcan1 (100 sets, 10 ms
 /// apart, vx = 10 m/s), become valid velocity frames on vcan0. Then junk is injected with
-/// cansend: an unknown ID, a short frame, a repeated counter; and a set whose counter jumps.
-/// The gateway counts them (malformed ≥ 3, sequence gaps ≥ 1) and keeps running. The
+/// cansend: an unknown ID (other traffic on the head's bus: ignored), a short frame, a
+/// repeated counter; and a set whose counter jumps. The gateway counts the head's bad frames
+/// (malformed ≥ 2, sequence gaps ≥ 1) and keeps running. The
 /// recorder (`--record`) writes each assembled measurement as a Doppler record, and
 /// `tldv-replay offline` of the recording gives the same velocity.
 #[test]
@@ -777,7 +778,7 @@ fn can_input_head_doppler_on_vcan1_to_velocity_on_vcan0() {
     std::thread::sleep(Duration::from_millis(200)); // the CAN input opens its socket
     canplayer(&head_log, &[], &[], Duration::from_secs(30));
     // Last set used counter 99 % 16 = 3.
-    cansend(VCAN1, "123#DEADBEEF"); // not a head frame
+    cansend(VCAN1, "123#DEADBEEF"); // not a head frame: another node's, not malformed
     cansend(VCAN1, "306#01"); // too short
     cansend(VCAN1, &head_frame(2, 3, f[2], true)); // beam 3 repeats counter 3
     for b in 0..3u8 {
@@ -806,7 +807,7 @@ fn can_input_head_doppler_on_vcan1_to_velocity_on_vcan0() {
     // Frequencies rounded to 1 Hz are 2e-6 m/s of vx; the DBC step is 0.01 m/s.
     assert!(vx.iter().all(|v| (v - 10.0).abs() <= 0.01), "{vx:?}");
     let malformed = summary_count(&fin.stderr, "malformed");
-    assert!(malformed >= 3, "{}", fin.stderr);
+    assert!(malformed >= 2, "{}", fin.stderr);
     // The ECU sees the rejects too: TLDV_Quality page 3 (sent every 100 ms; the 200 ms wait
     // after the junk covers a cycle even with TCG's stalls).
     let on_bus = frames
@@ -815,7 +816,7 @@ fn can_input_head_doppler_on_vcan1_to_velocity_on_vcan0() {
         .filter(|f| f["name"] == "TLDV_Quality" && f["signals"]["QualityPage"] == 3)
         .find_map(|f| f["signals"]["MalformedInputs"].as_u64());
     assert!(
-        on_bus.is_some_and(|n| (3..=malformed).contains(&n)),
+        on_bus.is_some_and(|n| (2..=malformed).contains(&n)),
         "MalformedInputs on the bus {on_bus:?}, gateway summary {malformed}"
     );
     assert!(
