@@ -1173,18 +1173,20 @@ stale_ms = 250.0
 const YAW_TIMEOUT_MS: u64 = 250;
 
 /// 1.2 s of candump log on vcan1: the head's `TLDV_HeadDoppler` frames at vx = 10 m/s every
-/// 10 ms, and `VEH_Dynamics` yaw-rate frames (10 deg/s) for the first 0.6 s only.
+/// 20 ms, and `VEH_Dynamics` yaw-rate frames (10 deg/s) for the first 0.6 s only.
 fn head_and_yaw_log() -> String {
     let f = janus_doppler(10.0);
     let mut log = String::new();
     let t0 = 1_765_605_220.0;
     for k in 0..120u32 {
         let t = t0 + f64::from(k) * 0.010;
-        for b in 0..3u8 {
+        // The head every 20 ms: half the guest's load of a 100 Hz head, which with the yaw
+        // rate's 100 Hz left the TCG guest's gateway up to 0.2 s behind at times.
+        for b in (0..3u8).filter(|_| k % 2 == 0) {
             log += &format!(
                 "({:.6}) vcan1 {}\n",
                 t + f64::from(b) * 0.0002,
-                head_frame(b, (k % 16) as u8, f[usize::from(b)], true)
+                head_frame(b, ((k / 2) % 16) as u8, f[usize::from(b)], true)
             );
         }
         if k < 60 {
