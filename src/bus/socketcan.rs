@@ -177,17 +177,14 @@ impl SocketCanSource {
     /// reader.
     pub fn accept_only(&self, id: embedded_can::Id) -> Result<(), BusError> {
         let (raw, extended) = crate::codec::raw_id(id);
-        let filter = if extended {
-            ::socketcan::CanFilter::new(
-                raw | libc::CAN_EFF_FLAG,
-                libc::CAN_EFF_MASK | libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG,
-            )
+        let (flag, mask) = if extended {
+            (libc::CAN_EFF_FLAG, libc::CAN_EFF_MASK)
         } else {
-            ::socketcan::CanFilter::new(
-                raw,
-                libc::CAN_SFF_MASK | libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG,
-            )
+            (0, libc::CAN_SFF_MASK)
         };
+        // The frame format and RTR bits are compared too: data frames of this format only.
+        let filter =
+            ::socketcan::CanFilter::new(raw | flag, mask | libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG);
         self.sock
             .set_filters(&[filter])
             .map_err(|e| map_io(&self.iface, "setting the receive filter", e))
