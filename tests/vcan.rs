@@ -1096,17 +1096,15 @@ fn tldv_dump_reads_a_live_interface() {
 
 /// Vehicle bus end to end: the head's `TLDV_HeadDoppler` frames (vx = 10 m/s, 1.2 s) and
 /// `VEH_Dynamics` yaw-rate frames (10 deg/s, every 10 ms for the first 0.6 s only) played
-/// with canplayer on vcan1; the gateway reads both there (the yaw-rate frames are not the
-/// head's: ignored by the head input, not counted as malformed) (head input `can:vcan1`, `[vehicle]
-/// source = "can:vcan1"` with the example vehicle DBC) and sends `TLDV_RefPoint` and
+/// with canplayer on vcan1; the gateway reads both there (head input `can:vcan1`, which
+/// ignores the yaw-rate frames as other traffic; `[vehicle] source = "can:vcan1"` with the
+/// example vehicle DBC) and sends `TLDV_RefPoint` and
 /// `TLDV_YawRate` on vcan0. Checked on the vcan0 capture by `tldv dump` and cantools: the
 /// rear axle, 1.5 m behind the head, moves at vy = −1.5 m × 10°/s = −0.262 m/s while the yaw
 /// rate flows; once it stops, `RefValid` drops to 0 within the yaw-rate timeout (+ one 20 ms
 /// cycle + TCG stalls ≤ 70 ms) while `TLDV_Velocity` stays valid.
 #[test]
 fn yaw_rate_on_vcan1_to_reference_points_on_vcan0_and_invalid_when_it_stops() {
-    // 250 ms, not a car's 100: the TCG guest's gateway fell up to 0.2 s behind its input
-    // at times, and a yaw rate that old is stale (it was, every rear-axle frame, in CI).
     let _s = serial();
     let dir = tempfile::tempdir().unwrap();
     let log = head_and_yaw_log();
@@ -1169,7 +1167,9 @@ stale_ms = 250.0
     check_cantools_ref_points(&out_log, &frames);
 }
 
-/// `[vehicle] timeout_ms` of the reference-point test.
+/// `[vehicle] timeout_ms` of the reference-point test: 250 ms, not a car's 100. The TCG
+/// guest's gateway fell up to 0.2 s behind its input at times (guest on the HPET clock), and
+/// a yaw rate that old is stale (it was, for every rear-axle frame but one, in CI).
 const YAW_TIMEOUT_MS: u64 = 250;
 
 /// 1.2 s of candump log on vcan1: the head's `TLDV_HeadDoppler` frames at vx = 10 m/s every
@@ -1182,12 +1182,14 @@ fn head_and_yaw_log() -> String {
         let t = t0 + f64::from(k) * 0.010;
         // The head every 20 ms: half the guest's load of a 100 Hz head, which with the yaw
         // rate's 100 Hz left the TCG guest's gateway up to 0.2 s behind at times.
-        for b in (0..3u8).filter(|_| k % 2 == 0) {
-            log += &format!(
-                "({:.6}) vcan1 {}\n",
-                t + f64::from(b) * 0.0002,
-                head_frame(b, ((k / 2) % 16) as u8, f[usize::from(b)], true)
-            );
+        if k % 2 == 0 {
+            for b in 0..3u8 {
+                log += &format!(
+                    "({:.6}) vcan1 {}\n",
+                    t + f64::from(b) * 0.0002,
+                    head_frame(b, ((k / 2) % 16) as u8, f[usize::from(b)], true)
+                );
+            }
         }
         if k < 60 {
             // VEH_Dynamics (0x130): YawRate 10.00 deg/s = raw 1000 = 0x03E8, Intel.

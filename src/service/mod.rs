@@ -490,9 +490,9 @@ async fn service_loop(
         }
         let t = now();
         progress.beat(Stage::Schedule);
-        // Only when something is due (a cycle, an on-measurement message, a retry): building
-        // every signal after each input event as well left a slow host's core 0.2 s behind
-        // its inputs (a TCG guest with a head and a vehicle bus at 100 frames/s each).
+        // Only when something is due (a cycle, an on-measurement message, a retry): after any
+        // other input event (a vehicle-bus frame, a command) building every signal again
+        // sends nothing.
         if core.next_deadline().is_some_and(|d| d <= t) {
             tick(&mut core, t, last_key)?;
         }
